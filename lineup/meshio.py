@@ -1,0 +1,512 @@
+"""Mesh input and output that keeps vertex order.
+
+Vertex order *is* the correspondence between the meshes of a family: the spectral
+method mixes vertex ``i`` of one car with vertex ``i`` of another. So every reader
+here calls trimesh with ``process=False`` (no merging of duplicate vertices, no
+removal of degenerate faces) and ``maintain_order=True`` (OBJ: no re-indexing by
+texture/normal tuples), and every writer writes vertices in the order they came.
+
+Quads and larger polygons are fan-triangulated by trimesh deterministically from the
+face array alone, so two files with the same ``f`` lines give the same triangle list
+and therefore the same :attr:`Mesh.topology_id`.
+
+Validation (:func:`validate`) rejects what would make a Laplacian meaningless, with a
+:class:`~lineup.errors.MeshError` whose ``code`` says what is wrong:
+
+``no-faces``            the file has no triangles
+``face-index-out-of-range``  a face refers to a vertex that does not exist
+``non-finite-vertices`` NaN or inf coordinates
+``degenerate-faces``    more than ``degenerate_tolerance`` (default 0.1 %) of the faces
+                        have zero area (area <= 1e-14 * bbox_diagonal**2, or a
+                        repeated vertex index) -- a few are tolerated and handled by
+                        clamping in the Laplacian, many mean a broken mesh
+``duplicate-faces``     more than ``degenerate_tolerance`` of the faces repeat
+                        another face's vertex set
+``mesh-too-large``      more vertices/faces than the configured cap (HTTP 413)
+``unparseable-mesh``    trimesh could not read the bytes at all
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from .errors import MeshError, MeshTooLargeError
+
+#: File types we read; the key is the lower-case extension without the dot.
+READ_FORMATS = ("obj", "ply", "stl", "off", "glb", "gltf")
+#: File types :func:`export_mesh` writes.
+WRITE_FORMATS = ("obj", "ply", "off", "stl", "glb")
+
+#: Relative area (area / bbox_diagonal**2) below which a triangle counts as degenerate.
+ZERO_AREA_RELATIVE = 1e-14
+
+
+@dataclass(frozen=True)
+class MeshLimits:
+    """Caps and tolerances applied by :func:`load_mesh`.
+
+    Attributes
+    ----------
+    max_vertices, max_faces
+        Larger meshes raise :class:`~lineup.errors.MeshTooLargeError`.
+    degenerate_tolerance
+        Fraction of faces that may be degenerate or duplicated before the mesh is
+        rejected (default 0.001, i.e. 0.1 %).
+    """
+
+    max_vertices: int = 250_000
+    max_faces: int = 500_000
+    degenerate_tolerance: float = 0.001
+
+
+DEFAULT_LIMITS = MeshLimits()
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """A triangle mesh with fixed vertex order.
+
+    Attributes
+    ----------
+    vertices
+        ``(n, 3)`` float64 positions.
+    faces
+        ``(m, 3)`` int64 vertex indices, counter-clockwise as read.
+    name
+        A human label (file stem by default).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    name: str = "mesh"
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        v = np.ascontiguousarray(self.vertices, dtype=np.float64)
+        f = np.ascontiguousarray(self.faces, dtype=np.int64)
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise MeshError(f"vertices must be an (n, 3) array, got shape {v.shape}")
+        if f.ndim != 2 or f.shape[1] != 3:
+            raise MeshError(f"faces must be an (m, 3) array of triangles, got shape {f.shape}")
+        v.setflags(write=False)
+        f.setflags(write=False)
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "faces", f)
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.faces.shape[0])
+
+    @cached_property
+    def topology_id(self) -> str:
+        """Stable id of the connectivity: meshes with equal ids can be mixed."""
+        return topology_id(self.faces, self.n_vertices)
+
+    @cached_property
+    def geometry_hash(self) -> str:
+        """Hash of connectivity *and* positions: the cache key of anything derived."""
+        h = hashlib.sha256()
+        h.update(self.topology_id.encode())
+        h.update(np.ascontiguousarray(self.vertices, dtype="<f8").tobytes())
+        return h.hexdigest()[:32]
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """``(2, 3)`` array of the axis-aligned bounding box corners."""
+        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+    @property
+    def diagonal(self) -> float:
+        """Length of the bounding-box diagonal (the scale all tolerances use)."""
+        lo, hi = self.bounds
+        return float(np.linalg.norm(hi - lo))
+
+    def with_vertices(self, vertices: np.ndarray, name: str | None = None) -> Mesh:
+        """Same connectivity, new positions."""
+        vertices = np.asarray(vertices, dtype=np.float64)
+        if vertices.shape != self.vertices.shape:
+            raise MeshError(
+                f"new vertices have shape {vertices.shape}, expected {self.vertices.shape}"
+            )
+        return Mesh(vertices, self.faces, name or self.name, dict(self.metadata))
+
+    def to_trimesh(self) -> trimesh.Trimesh:
+        """A trimesh view that will not merge or reorder anything."""
+        return trimesh.Trimesh(
+            vertices=np.array(self.vertices), faces=np.array(self.faces), process=False
+        )
+
+
+def topology_id(faces: np.ndarray, n_vertices: int) -> str:
+    """Hash of the face array and the vertex count.
+
+    Two meshes with the same id have identical triangle lists over the same number of
+    vertices, which is exactly what eigenspace mixing needs.
+    """
+    h = hashlib.sha256()
+    h.update(f"v{int(n_vertices)}:".encode())
+    h.update(np.ascontiguousarray(faces, dtype="<i8").tobytes())
+    return "t" + h.hexdigest()[:20]
+
+
+class _NoResolver(trimesh.resolvers.Resolver):
+    """Refuses every external reference.
+
+    A glTF may name buffers and images by URI; resolving them against the server's
+    disk or network would be a file-disclosure / SSRF hole, so we never do.
+    """
+
+    def __init__(self) -> None:  # noqa: D107 - nothing to set up
+        pass
+
+    def get(self, name: str) -> bytes:
+        raise MeshError(
+            f"external reference {name!r} is not allowed: embed buffers in the file "
+            "(use .glb or data: URIs)",
+            code="external-reference",
+        )
+
+    def write(self, name: str, data: Any) -> None:  # pragma: no cover - never written
+        raise MeshError("writing external references is not supported")
+
+    def namespaced(self, namespace: str) -> _NoResolver:  # pragma: no cover
+        return self
+
+    def keys(self):  # pragma: no cover
+        return iter(())
+
+
+def _file_type(path: str | Path | None, file_type: str | None) -> str:
+    if file_type:
+        ft = file_type.lower().lstrip(".")
+    elif path is not None:
+        ft = Path(path).suffix.lower().lstrip(".")
+    else:
+        raise MeshError("cannot tell the mesh format: give a file name with an extension")
+    if ft not in READ_FORMATS:
+        raise MeshError(
+            f"unsupported mesh format {ft!r}; supported: {', '.join(READ_FORMATS)}",
+            code="unsupported-format",
+        )
+    return ft
+
+
+def _sniff(data: bytes, ft: str) -> None:
+    """Cheap checks that catch random bytes before trimesh sees them."""
+    if not data:
+        raise MeshError("the file is empty", code="unparseable-mesh")
+    if ft == "glb":
+        if len(data) < 20 or data[:4] != b"glTF":
+            raise MeshError("not a GLB file: missing 'glTF' magic header", code="unparseable-mesh")
+        declared = int.from_bytes(data[8:12], "little")
+        if declared != len(data):
+            raise MeshError(
+                f"truncated or padded GLB: header says {declared} bytes, file has {len(data)}",
+                code="unparseable-mesh",
+            )
+    elif ft in ("obj", "off", "gltf"):
+        try:
+            data[:4096].decode("utf-8")
+        except UnicodeDecodeError:
+            # a cut in the middle of a multi-byte char at 4096 is fine; real binary is not
+            try:
+                data[:4090].decode("utf-8")
+            except UnicodeDecodeError:
+                raise MeshError(
+                    f"a .{ft} file must be text; this looks like binary data",
+                    code="unparseable-mesh",
+                ) from None
+
+
+def _to_single_mesh(loaded: Any) -> tuple[np.ndarray, np.ndarray]:
+    if isinstance(loaded, trimesh.Scene):
+        # Scene graph order with node transforms applied; util.concatenate only offsets
+        # indices, it never merges vertices.
+        geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
+        if not geoms:
+            raise MeshError("the file contains no triangle mesh", code="no-faces")
+        if len(geoms) == 1:
+            loaded = geoms[0]
+        else:
+            loaded = trimesh.util.concatenate(geoms)
+    if isinstance(loaded, trimesh.PointCloud) or not hasattr(loaded, "faces"):
+        raise MeshError("the file contains points but no faces", code="no-faces")
+    return np.asarray(loaded.vertices), np.asarray(loaded.faces)
+
+
+def parse_mesh_bytes(data: bytes, file_type: str) -> tuple[np.ndarray, np.ndarray]:
+    """Parse ``data`` into raw ``(vertices, faces)`` without validating geometry."""
+    ft = _file_type(None, file_type)
+    _sniff(data, ft)
+    try:
+        loaded = trimesh.load(
+            io.BytesIO(data),
+            file_type=ft,
+            process=False,
+            maintain_order=True,
+            resolver=_NoResolver(),
+            skip_materials=True,
+        )
+    except MeshError:
+        raise
+    except Exception as exc:  # trimesh raises anything from KeyError to struct.error
+        raise MeshError(
+            f"could not parse the .{ft} file: {type(exc).__name__}: {str(exc)[:200]}",
+            code="unparseable-mesh",
+        ) from exc
+    return _to_single_mesh(loaded)
+
+
+def validate(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    limits: MeshLimits = DEFAULT_LIMITS,
+) -> None:
+    """Raise :class:`MeshError` if the mesh cannot be used; see the module docstring."""
+    v = np.asarray(vertices)
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] == 0:
+        raise MeshError("the mesh has no vertices", code="no-vertices")
+    if f.size == 0:
+        raise MeshError("the mesh has no faces", code="no-faces")
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise MeshError(f"faces must be triangles, got shape {f.shape}", code="no-faces")
+    if v.shape[0] > limits.max_vertices:
+        raise MeshTooLargeError(
+            f"the mesh has {v.shape[0]} vertices; the limit is {limits.max_vertices}",
+            limit=limits.max_vertices,
+        )
+    if f.shape[0] > limits.max_faces:
+        raise MeshTooLargeError(
+            f"the mesh has {f.shape[0]} faces; the limit is {limits.max_faces}",
+            limit=limits.max_faces,
+        )
+    if not np.issubdtype(f.dtype, np.integer):
+        raise MeshError("face indices must be integers", code="face-index-out-of-range")
+    lo, hi = int(f.min()), int(f.max())
+    if lo < 0 or hi >= v.shape[0]:
+        raise MeshError(
+            f"face indices must be in [0, {v.shape[0] - 1}]; found {lo if lo < 0 else hi}",
+            code="face-index-out-of-range",
+        )
+    bad = ~np.isfinite(v).all(axis=1)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise MeshError(
+            f"{int(bad.sum())} vertices have NaN or infinite coordinates (first: vertex {first})",
+            code="non-finite-vertices",
+        )
+    allowed = int(np.floor(limits.degenerate_tolerance * f.shape[0]))
+    diag = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    if diag == 0.0:
+        raise MeshError("all vertices coincide: the mesh has zero extent", code="degenerate-faces")
+    areas = face_areas(v, f)
+    repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+    degenerate = repeated | (areas <= ZERO_AREA_RELATIVE * diag * diag)
+    n_deg = int(degenerate.sum())
+    if n_deg > allowed:
+        raise MeshError(
+            f"{n_deg} of {f.shape[0]} faces are degenerate (zero area or a repeated vertex); "
+            f"at most {allowed} ({limits.degenerate_tolerance:.2%}) are tolerated",
+            code="degenerate-faces",
+            count=n_deg,
+        )
+    sorted_f = np.sort(f, axis=1)
+    _, counts = np.unique(sorted_f, axis=0, return_counts=True)
+    n_dup = int((counts - 1).sum())
+    if n_dup > allowed:
+        raise MeshError(
+            f"{n_dup} faces duplicate another face; at most {allowed} are tolerated",
+            code="duplicate-faces",
+            count=n_dup,
+        )
+
+
+def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Triangle areas, ``0.5 * |(b - a) x (c - a)|``."""
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+
+def load_mesh(
+    source: str | Path | bytes,
+    file_type: str | None = None,
+    *,
+    name: str | None = None,
+    limits: MeshLimits = DEFAULT_LIMITS,
+) -> Mesh:
+    """Read and validate a mesh, keeping vertex order.
+
+    Parameters
+    ----------
+    source
+        A path, or the raw bytes of a file (then ``file_type`` is required).
+    file_type
+        ``obj``, ``ply``, ``stl``, ``off``, ``glb`` or ``gltf``; inferred from a path.
+    name
+        Label of the mesh; defaults to the file stem.
+    limits
+        Caps and tolerances, see :class:`MeshLimits`.
+
+    Raises
+    ------
+    MeshError
+        With a ``code`` naming the problem (see the module docstring).
+    """
+    if isinstance(source, bytes | bytearray | memoryview):
+        data = bytes(source)
+        ft = _file_type(None, file_type)
+        label = name or "mesh"
+    else:
+        path = Path(source)
+        ft = _file_type(path, file_type)
+        if not path.is_file():
+            raise MeshError(f"no such file: {path}", code="not-found")
+        data = path.read_bytes()
+        label = name or path.stem
+    vertices, faces = parse_mesh_bytes(data, ft)
+    validate(vertices, faces, limits)
+    return Mesh(vertices, faces, label)
+
+
+@dataclass(frozen=True)
+class MeshReport:
+    """Facts about a mesh that users see on upload."""
+
+    n_vertices: int
+    n_faces: int
+    topology_id: str
+    bounds: list[list[float]]
+    watertight: bool
+    components: int
+    boundary_edges: int
+    non_manifold_edges: int
+    unreferenced_vertices: int
+
+
+def _edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    return np.unique(edges, axis=0, return_counts=True)
+
+
+def report(mesh: Mesh) -> MeshReport:
+    """Summarise topology: components, boundary / non-manifold edges, watertightness."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    edges, counts = _edge_counts(mesh.faces)
+    used = np.zeros(mesh.n_vertices, dtype=bool)
+    used[mesh.faces.ravel()] = True
+    n = mesh.n_vertices
+    adj = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    n_comp, labels = connected_components(adj, directed=False)
+    # isolated (unreferenced) vertices are their own components; do not count them
+    components = len(np.unique(labels[used]))
+    boundary = int((counts == 1).sum())
+    non_manifold = int((counts > 2).sum())
+    return MeshReport(
+        n_vertices=n,
+        n_faces=mesh.n_faces,
+        topology_id=mesh.topology_id,
+        bounds=mesh.bounds.tolist(),
+        watertight=boundary == 0 and non_manifold == 0,
+        components=int(components),
+        boundary_edges=boundary,
+        non_manifold_edges=non_manifold,
+        unreferenced_vertices=int((~used).sum()),
+    )
+
+
+# --------------------------------------------------------------------------- writers
+
+
+def _obj_bytes(mesh: Mesh) -> bytes:
+    buf = io.StringIO()
+    buf.write(f"# {mesh.name}: {mesh.n_vertices} vertices, {mesh.n_faces} faces (lineup)\n")
+    np.savetxt(buf, mesh.vertices, fmt="v %.9g %.9g %.9g")
+    np.savetxt(buf, mesh.faces + 1, fmt="f %d %d %d")
+    return buf.getvalue().encode()
+
+
+def _off_bytes(mesh: Mesh) -> bytes:
+    buf = io.StringIO()
+    buf.write(f"OFF\n{mesh.n_vertices} {mesh.n_faces} 0\n")
+    np.savetxt(buf, mesh.vertices, fmt="%.9g %.9g %.9g")
+    np.savetxt(buf, mesh.faces, fmt="3 %d %d %d")
+    return buf.getvalue().encode()
+
+
+def _ply_bytes(mesh: Mesh, colors: np.ndarray | None = None) -> bytes:
+    header = [
+        "ply",
+        "format binary_little_endian 1.0",
+        f"comment {mesh.name} (lineup, vertex order preserved)",
+        f"element vertex {mesh.n_vertices}",
+        "property float x",
+        "property float y",
+        "property float z",
+    ]
+    vdtype = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+    if colors is not None:
+        header += ["property uchar red", "property uchar green", "property uchar blue"]
+        vdtype += [("r", "u1"), ("g", "u1"), ("b", "u1")]
+    header += [
+        f"element face {mesh.n_faces}",
+        "property list uchar int vertex_indices",
+        "end_header",
+    ]
+    vert = np.empty(mesh.n_vertices, dtype=vdtype)
+    vert["x"], vert["y"], vert["z"] = mesh.vertices.T.astype(np.float32)
+    if colors is not None:
+        c = np.asarray(colors)[:, :3].astype(np.uint8)
+        vert["r"], vert["g"], vert["b"] = c.T
+    face = np.empty(mesh.n_faces, dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    face["n"] = 3
+    face["i"] = mesh.faces.astype(np.int32)
+    return ("\n".join(header) + "\n").encode() + vert.tobytes() + face.tobytes()
+
+
+def export_mesh(mesh: Mesh, file_type: str) -> bytes:
+    """Serialise one mesh, vertex order kept exactly.
+
+    OBJ, OFF and PLY are written by hand (trivial formats; we control ordering and
+    precision: OBJ/OFF use 9 significant digits, i.e. float32 round-trip exact; PLY is
+    binary float32). STL has no shared vertices at all. GLB goes through
+    :mod:`lineup.gltf` so single members and line-ups share one writer.
+    """
+    ft = file_type.lower().lstrip(".")
+    if ft == "obj":
+        return _obj_bytes(mesh)
+    if ft == "off":
+        return _off_bytes(mesh)
+    if ft == "ply":
+        return _ply_bytes(mesh)
+    if ft == "stl":
+        return mesh.to_trimesh().export(file_type="stl")
+    if ft == "glb":
+        from .gltf import mesh_to_glb
+
+        return mesh_to_glb(mesh)
+    raise MeshError(
+        f"cannot write {ft!r}; supported: {', '.join(WRITE_FORMATS)}", code="unsupported-format"
+    )
+
+
+def save_mesh(mesh: Mesh, path: str | Path) -> Path:
+    """Write ``mesh`` to ``path``; the format comes from the extension."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(export_mesh(mesh, path.suffix))
+    return path

@@ -1,0 +1,180 @@
+"""The artifact store: uploaded meshes, eigenbases and results behind one interface.
+
+Keys are ``/``-separated relative paths (``meshes/<tenant>/<id>.npz``,
+``bases/<key>.npz``, ``results/<job>/lineup.glb``). Two back ends:
+
+* :class:`LocalStore` -- a directory; writes go to a temporary file first and are
+  renamed into place, so a reader never sees half a file even with several worker
+  processes on one machine.
+* :class:`FsspecStore` -- any fsspec URL (``s3://bucket/prefix`` through s3fs for
+  MinIO / S3, ``memory://`` in tests), for several machines.
+
+:func:`open_store` picks one from a URL or path.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from abc import ABC, abstractmethod
+from collections.abc import Iterator
+from pathlib import Path
+
+_KEY_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._\-]*(/[A-Za-z0-9][A-Za-z0-9._\-]*)*$")
+
+
+def check_key(key: str) -> str:
+    """Reject keys that could escape the store (``..``, absolute paths, odd characters)."""
+    if not _KEY_RE.match(key) or ".." in key.split("/"):
+        raise ValueError(f"invalid artifact key {key!r}")
+    return key
+
+
+class ArtifactStore(ABC):
+    """Minimal blob store interface; all methods are safe to call from many processes."""
+
+    @abstractmethod
+    def put_bytes(self, key: str, data: bytes) -> None:
+        """Store ``data`` under ``key`` atomically (replacing any old value)."""
+
+    @abstractmethod
+    def get_bytes(self, key: str) -> bytes:
+        """Return the bytes under ``key``; raise :class:`KeyError` if absent."""
+
+    @abstractmethod
+    def exists(self, key: str) -> bool:
+        """Whether ``key`` is present."""
+
+    @abstractmethod
+    def delete(self, key: str) -> None:
+        """Remove ``key`` (no error if absent)."""
+
+    @abstractmethod
+    def list(self, prefix: str = "") -> Iterator[str]:
+        """Keys under ``prefix``."""
+
+    def ping(self) -> bool:
+        """Whether the store is reachable (for ``/readyz``)."""
+        try:
+            self.exists("__ping__")
+            return True
+        except Exception:
+            return False
+
+
+class LocalStore(ArtifactStore):
+    """A directory on local disk."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root).expanduser().resolve()
+        self.root.mkdir(parents=True, exist_ok=True)
+
+    def _path(self, key: str) -> Path:
+        return self.root / check_key(key)
+
+    def put_bytes(self, key: str, data: bytes) -> None:
+        path = self._path(key)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # write-then-rename: rename is atomic on POSIX, so concurrent readers see the
+        # old file or the new one, never a torn write
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+    def get_bytes(self, key: str) -> bytes:
+        try:
+            return self._path(key).read_bytes()
+        except FileNotFoundError:
+            raise KeyError(key) from None
+
+    def exists(self, key: str) -> bool:
+        return self._path(key).is_file()
+
+    def delete(self, key: str) -> None:
+        self._path(key).unlink(missing_ok=True)
+
+    def list(self, prefix: str = "") -> Iterator[str]:
+        base = self.root / prefix if prefix else self.root
+        if not base.exists():
+            return
+        for p in sorted(base.rglob("*")):
+            if p.is_file() and not p.name.startswith(".tmp-"):
+                yield p.relative_to(self.root).as_posix()
+
+    def ping(self) -> bool:
+        return self.root.is_dir() and os.access(self.root, os.W_OK)
+
+    def __repr__(self) -> str:
+        return f"LocalStore({str(self.root)!r})"
+
+
+class FsspecStore(ArtifactStore):
+    """Any fsspec file system: ``s3://bucket/prefix`` (MinIO, S3), ``memory://x``."""
+
+    def __init__(self, url: str, **storage_options: object) -> None:
+        import fsspec
+
+        self.url = url.rstrip("/")
+        self.fs, self.base = fsspec.core.url_to_fs(self.url, **storage_options)
+        self.base = self.base.rstrip("/")
+
+    def _path(self, key: str) -> str:
+        return f"{self.base}/{check_key(key)}"
+
+    def put_bytes(self, key: str, data: bytes) -> None:
+        # object stores replace whole objects atomically on PUT
+        self.fs.pipe_file(self._path(key), data)
+
+    def get_bytes(self, key: str) -> bytes:
+        try:
+            return self.fs.cat_file(self._path(key))
+        except FileNotFoundError:
+            raise KeyError(key) from None
+
+    def exists(self, key: str) -> bool:
+        return bool(self.fs.exists(self._path(key)))
+
+    def delete(self, key: str) -> None:
+        try:
+            self.fs.rm_file(self._path(key))
+        except FileNotFoundError:
+            pass
+
+    def list(self, prefix: str = "") -> Iterator[str]:
+        root = f"{self.base}/{prefix}".rstrip("/")
+        try:
+            found = self.fs.find(root)
+        except FileNotFoundError:
+            return
+        for p in sorted(found):
+            yield p[len(self.base) + 1 :]
+
+    def __repr__(self) -> str:
+        return f"FsspecStore({self.url!r})"
+
+
+def default_data_dir() -> Path:
+    """Per-user data directory: ``$XDG_CACHE_HOME/lineup`` or ``~/.cache/lineup``."""
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "lineup"
+
+
+def open_store(location: str | Path | None = None) -> ArtifactStore:
+    """Open a store from a URL (``s3://``, ``memory://``, ``file://``) or a directory.
+
+    ``None`` means ``$LINEUP_CACHE_DIR`` or :func:`default_data_dir`.
+    """
+    if location is None:
+        location = os.environ.get("LINEUP_CACHE_DIR") or default_data_dir()
+    loc = str(location)
+    if loc.startswith("file://"):
+        return LocalStore(loc[len("file://") :])
+    if "://" in loc:
+        return FsspecStore(loc)
+    return LocalStore(loc)
