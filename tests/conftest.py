@@ -1,0 +1,33 @@
+"""Shared fixtures: where ../shared lives, and the meshes tests read from it.
+
+The research-only Umetani cars are read from ``../shared`` (never copied into the
+repo). ``LINEUP_SHARED_DIR`` overrides the location.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = Path(os.environ.get("LINEUP_SHARED_DIR", REPO.parent / "shared")).resolve()
+DATA = SHARED / "data"
+UMETANI_DIR = DATA / "umetani_cars_xuyanwen2012"
+
+
+def shared_mesh(relpath: str) -> Path:
+    """Path of a mesh under ../shared/data; skips the test if the data is absent."""
+    path = DATA / relpath
+    if not path.is_file():
+        pytest.skip(f"shared data not available: {path}")
+    return path
+
+
+@pytest.fixture(scope="session")
+def umetani_paths() -> list[Path]:
+    paths = sorted(UMETANI_DIR.glob("*.obj"))
+    if len(paths) < 2:
+        pytest.skip(f"Umetani cars not found in {UMETANI_DIR}")
+    return paths
