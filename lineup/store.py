@@ -14,12 +14,15 @@ Keys are ``/``-separated relative paths (``meshes/<tenant>/<id>.npz``,
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import tempfile
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from pathlib import Path
+
+from .meshio import Mesh
 
 _KEY_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._\-]*(/[A-Za-z0-9][A-Za-z0-9._\-]*)*$")
 
@@ -141,10 +144,8 @@ class FsspecStore(ArtifactStore):
         return bool(self.fs.exists(self._path(key)))
 
     def delete(self, key: str) -> None:
-        try:
+        with contextlib.suppress(FileNotFoundError):
             self.fs.rm_file(self._path(key))
-        except FileNotFoundError:
-            pass
 
     def list(self, prefix: str = "") -> Iterator[str]:
         root = f"{self.base}/{prefix}".rstrip("/")
@@ -178,3 +179,35 @@ def open_store(location: str | Path | None = None) -> ArtifactStore:
     if "://" in loc:
         return FsspecStore(loc)
     return LocalStore(loc)
+
+
+# ----------------------------------------------------------------- mesh blobs
+
+
+def mesh_key(geometry_hash: str) -> str:
+    """Store key of a parsed mesh; content-addressed, so equal meshes share one blob."""
+    return f"meshes/{check_key(geometry_hash)}.npz"
+
+
+def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:
+    """Store the parsed mesh (float64 vertices, int64 faces, exact) and return its key."""
+    import io
+
+    import numpy as np
+
+    key = mesh_key(mesh.geometry_hash)
+    if not store.exists(key):
+        buf = io.BytesIO()
+        np.savez(buf, vertices=mesh.vertices, faces=mesh.faces, name=np.array(mesh.name))
+        store.put_bytes(key, buf.getvalue())
+    return key
+
+
+def get_mesh(store: ArtifactStore, key: str) -> Mesh:
+    """Load a mesh stored by :func:`put_mesh`; raises :class:`KeyError` if absent."""
+    import io
+
+    import numpy as np
+
+    with np.load(io.BytesIO(store.get_bytes(key)), allow_pickle=False) as z:
+        return Mesh(z["vertices"], z["faces"], str(z["name"]))
