@@ -23,7 +23,19 @@ Validation (:func:`validate`) rejects what would make a Laplacian meaningless, w
 ``duplicate-faces``     more than ``degenerate_tolerance`` of the faces repeat
                         another face's vertex set
 ``mesh-too-large``      more vertices/faces than the configured cap (HTTP 413)
-``unparseable-mesh``    trimesh could not read the bytes at all
+``unparseable-mesh``    not a mesh file of that type: random or truncated bytes, a
+                        GLB whose header length disagrees with the file, binary data
+                        in a text format (any NUL or > 1 % control bytes), an STL
+                        whose triangle count does not fit the file
+``external-reference``  a glTF names a buffer or image by URI: never resolved against
+                        the disk or the network (embed it: .glb or ``data:`` URIs)
+``unsupported-format``  an extension we do not read or write
+``no-vertices``, ``not-found``  an empty vertex list; a path that does not exist
+
+Files with several meshes (a line-up GLB, a multi-object OBJ) are concatenated in
+trimesh's scene-graph order with node transforms applied, never merged;
+:func:`load_scene_meshes` returns them one by one instead. STL stores no shared
+vertices (three per triangle), so it cannot carry a family's correspondence.
 """
 
 from __future__ import annotations
@@ -217,17 +229,41 @@ def _sniff(data: bytes, ft: str) -> None:
                 code="unparseable-mesh",
             )
     elif ft in ("obj", "off", "gltf"):
-        try:
-            data[:4096].decode("utf-8")
-        except UnicodeDecodeError:
-            # a cut in the middle of a multi-byte char at 4096 is fine; real binary is not
-            try:
-                data[:4090].decode("utf-8")
-            except UnicodeDecodeError:
+        if _looks_binary(data):
+            raise MeshError(
+                f"a .{ft} file must be text; this looks like binary data",
+                code="unparseable-mesh",
+            )
+    elif ft == "stl":
+        # binary STL: 80-byte header, uint32 count, 50 bytes per triangle; else ASCII
+        is_ascii = data[:5].lower() == b"solid" and not _looks_binary(data)
+        if not is_ascii:
+            if len(data) < 84:
+                raise MeshError("not an STL file: too short", code="unparseable-mesh")
+            count = int.from_bytes(data[80:84], "little")
+            if len(data) < 84 + 50 * count or count == 0:
                 raise MeshError(
-                    f"a .{ft} file must be text; this looks like binary data",
+                    f"not a binary STL file: header announces {count} triangles "
+                    f"({84 + 50 * count} bytes) but the file has {len(data)} bytes",
                     code="unparseable-mesh",
-                ) from None
+                )
+
+
+#: Control bytes that never occur in a text mesh (tab, LF, VT, FF, CR are allowed).
+_BINARY_BYTES = bytes(range(0, 9)) + bytes(range(14, 32)) + b"\x7f"
+
+
+def _looks_binary(data: bytes) -> bool:
+    """Whether ``data`` is binary rather than text.
+
+    Any NUL byte, or more than 1 % control bytes in the first 64 KiB, means binary.
+    (Non-UTF-8 text such as Latin-1 comments is still text: no control bytes.)
+    """
+    if b"\x00" in data:
+        return True
+    head = data[:65536]
+    n_ctrl = len(head) - len(head.translate(None, _BINARY_BYTES))
+    return n_ctrl > 0.01 * len(head)
 
 
 def _to_single_mesh(loaded: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -237,10 +273,7 @@ def _to_single_mesh(loaded: Any) -> tuple[np.ndarray, np.ndarray]:
         geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
         if not geoms:
             raise MeshError("the file contains no triangle mesh", code="no-faces")
-        if len(geoms) == 1:
-            loaded = geoms[0]
-        else:
-            loaded = trimesh.util.concatenate(geoms)
+        loaded = geoms[0] if len(geoms) == 1 else trimesh.util.concatenate(geoms)
     if isinstance(loaded, trimesh.PointCloud) or not hasattr(loaded, "faces"):
         raise MeshError("the file contains points but no faces", code="no-faces")
     return np.asarray(loaded.vertices), np.asarray(loaded.faces)
@@ -262,11 +295,22 @@ def parse_mesh_bytes(data: bytes, file_type: str) -> tuple[np.ndarray, np.ndarra
     except MeshError:
         raise
     except Exception as exc:  # trimesh raises anything from KeyError to struct.error
-        raise MeshError(
-            f"could not parse the .{ft} file: {type(exc).__name__}: {str(exc)[:200]}",
-            code="unparseable-mesh",
-        ) from exc
+        raise _parse_error(exc, ft) from exc
     return _to_single_mesh(loaded)
+
+
+def _parse_error(exc: Exception, ft: str) -> MeshError:
+    """Classify a trimesh failure: bad face indices get their own code, the rest is
+    ``unparseable-mesh``. (The OBJ and OFF readers index the vertex array while
+    parsing, so an out-of-range face fails there rather than in :func:`validate`.)"""
+    msg = str(exc)
+    detail = f"could not parse the .{ft} file: {type(exc).__name__}: {msg[:200]}"
+    if isinstance(exc, IndexError) or "face index outside" in msg:
+        return MeshError(
+            f"a face refers to a vertex that does not exist ({detail})",
+            code="face-index-out-of-range",
+        )
+    return MeshError(detail, code="unparseable-mesh")
 
 
 def validate(
@@ -379,6 +423,48 @@ def load_mesh(
     vertices, faces = parse_mesh_bytes(data, ft)
     validate(vertices, faces, limits)
     return Mesh(vertices, faces, label)
+
+
+def load_scene_meshes(
+    source: str | Path | bytes,
+    file_type: str | None = None,
+    *,
+    limits: MeshLimits = DEFAULT_LIMITS,
+) -> dict[str, Mesh]:
+    """Every mesh of a file by its name, each in its own coordinates and vertex order.
+
+    For a line-up GLB written by :func:`lineup.gltf.lineup_to_glb` the keys are the
+    member names and each mesh is that member exactly as stored (node translations
+    of the row layout are *not* applied).
+    """
+    if isinstance(source, bytes | bytearray | memoryview):
+        data, ft = bytes(source), _file_type(None, file_type)
+    else:
+        path = Path(source)
+        ft = _file_type(path, file_type)
+        if not path.is_file():
+            raise MeshError(f"no such file: {path}", code="not-found")
+        data = path.read_bytes()
+    _sniff(data, ft)
+    try:
+        loaded = trimesh.load(
+            io.BytesIO(data), file_type=ft, process=False, maintain_order=True,
+            resolver=_NoResolver(), skip_materials=True,
+        )
+    except MeshError:
+        raise
+    except Exception as exc:
+        raise _parse_error(exc, ft) from exc
+    geoms = loaded.geometry if isinstance(loaded, trimesh.Scene) else {"mesh": loaded}
+    out: dict[str, Mesh] = {}
+    for name, g in geoms.items():
+        if not isinstance(g, trimesh.Trimesh):
+            continue
+        validate(g.vertices, g.faces, limits)
+        out[str(name)] = Mesh(np.asarray(g.vertices), np.asarray(g.faces), str(name))
+    if not out:
+        raise MeshError("the file contains no triangle mesh", code="no-faces")
+    return out
 
 
 @dataclass(frozen=True)

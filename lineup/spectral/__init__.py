@@ -1,0 +1,39 @@
+"""Spectral mesh processing and eigenspace mixing (the method of spectral-lineups.txt).
+
+Modules: :mod:`.laplacian` (operators), :mod:`.basis` (eigenbases), :mod:`.weights`
+(the mix weight spec), :mod:`.mixing` (projections, Eq. 12), :mod:`.filters`
+(Chebyshev filters for the fast route), :mod:`.cache` (stored bases) and
+:mod:`.lineup` (one style -> a family). See docs/spectral.md.
+"""
+
+from .basis import Basis, compute_basis
+from .cache import BasisCache
+from .laplacian import (
+    Operator,
+    combinatorial_laplacian,
+    cotangent_stiffness,
+    mass_matrix,
+    operator,
+)
+from .lineup import style_lineup
+from .mixing import lowpass, mean_mesh, mix, mix_from_bases, project, reconstruct
+from .weights import MixWeights
+
+__all__ = [
+    "Basis",
+    "BasisCache",
+    "MixWeights",
+    "Operator",
+    "combinatorial_laplacian",
+    "compute_basis",
+    "cotangent_stiffness",
+    "lowpass",
+    "mass_matrix",
+    "mean_mesh",
+    "mix",
+    "mix_from_bases",
+    "operator",
+    "project",
+    "reconstruct",
+    "style_lineup",
+]

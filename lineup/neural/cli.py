@@ -1,0 +1,194 @@
+"""``lineup stylize`` and ``lineup train-meshnet``.
+
+:func:`add_parser` hooks both subcommands into the main ``lineup`` CLI
+(``lineup/cli.py``); :func:`main` runs them standalone::
+
+    python -m lineup.neural.cli stylize spot.obj -o spot_cube.obj --style cube
+    python -m lineup.neural.cli train-meshnet --out lineup/neural/weights
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from tqdm import tqdm
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``stylize`` and ``train-meshnet`` to an argparse subparsers object.
+
+    Each parser sets ``func`` (called with the parsed namespace, returns an exit code).
+    """
+    from .meshnet import LAYERS
+    from .styles import STYLE_NAMES
+
+    p = subparsers.add_parser(
+        "stylize",
+        help="neural style transfer with MeshNet features (Gram matrices)",
+        description="Deform CONTENT towards the geometric style of a style mesh "
+        "(paper: neural-mesh-style). Writes OUT, OUT's loss curve as "
+        "<stem>.losses.json and <stem>.losses.png, and prints the quality metrics.",
+    )
+    p.add_argument("content", type=Path, help="content mesh (obj/ply/off/stl/glb)")
+    p.add_argument("-o", "--out", type=Path, required=True, help="output mesh file")
+    p.add_argument("--style", default="cube",
+                   help=f"{'|'.join(STYLE_NAMES)} or a mesh file (default cube)")
+    p.add_argument("--iterations", type=int, default=None, help="Adam steps (300)")
+    p.add_argument("--layer", choices=LAYERS, default=None, help="style layer (L3)")
+    p.add_argument("--style-weight", type=float, default=None, help="lambda_s (0.01)")
+    p.add_argument("--reg-weight", type=float, default=None, help="lambda_r (30000)")
+    p.add_argument("--lr", type=float, default=None, help="Adam learning rate (0.002)")
+    p.add_argument("--faces", type=int, default=None, help="working face count (2000)")
+    p.add_argument("--device", default=None, help="cpu, cuda or auto (auto)")
+    p.add_argument("--no-plot", action="store_true", help="skip the PNG loss plot")
+    p.set_defaults(func=_cmd_stylize)
+
+    t = subparsers.add_parser(
+        "train-meshnet",
+        help="train the MeshNet feature extractor",
+        description="Build the generated classification set (or read Manifold40) and "
+        "train MeshNet with AdamW + cosine schedule; writes meshnet.pt and meshnet.json.",
+    )
+    t.add_argument("--out", type=Path, default=Path("lineup/neural/weights"),
+                   help="output folder (default: lineup/neural/weights)")
+    t.add_argument("--manifold40", type=Path, default=None,
+                   help="train on a Manifold40 copy (<class>/<train|test>/*.obj) instead")
+    t.add_argument("--epochs", type=int, default=None)
+    t.add_argument("--batch-size", type=int, default=None)
+    t.add_argument("--lr", type=float, default=None)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=2)
+    t.add_argument("--train-per-class", type=int, default=None)
+    t.add_argument("--test-per-class", type=int, default=None)
+    t.add_argument("--no-cars", action="store_true", help="leave out the car class")
+    t.add_argument("--cache", type=Path, default=Path.home() / ".cache/lineup/meshnet-dataset",
+                   help="dataset cache folder")
+    t.add_argument("--device", default="cpu")
+    t.set_defaults(func=_cmd_train)
+
+
+class _Bar:
+    """tqdm bar driven by ``progress(fraction, stage, info)`` callbacks."""
+
+    def __init__(self, desc: str) -> None:
+        self.bar = tqdm(total=1000, desc=desc, unit="‰", leave=True,
+                        bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}")
+
+    def __call__(self, fraction: float, stage: str, info: dict | None = None) -> None:
+        self.bar.n = int(round(1000 * min(max(fraction, 0.0), 1.0)))
+        post = {"stage": stage}
+        for k, v in (info or {}).items():
+            if isinstance(v, float):
+                post[k] = f"{v:.4g}"
+            elif isinstance(v, int | str):
+                post[k] = v
+        self.bar.set_postfix(post, refresh=False)
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _cmd_stylize(args: argparse.Namespace) -> int:
+    from ..meshio import load_mesh, save_mesh
+    from .plots import plot_losses
+    from .stylize import StylizeParams, stylize
+
+    overrides = {
+        "iterations": args.iterations, "layer": args.layer, "style_weight": args.style_weight,
+        "reg_weight": args.reg_weight, "lr": args.lr, "target_faces": args.faces,
+        "device": args.device,
+    }
+    params = StylizeParams(**{k: v for k, v in overrides.items() if v is not None})
+    content = load_mesh(args.content)
+    style = args.style if args.style in _style_names() else load_mesh(Path(args.style))
+    bar = _Bar(f"stylize {content.name}")
+    try:
+        result = stylize(content, style, params, progress=bar)
+    finally:
+        bar.close()
+    save_mesh(result.mesh, args.out)
+    stem = args.out.with_suffix("")
+    curve = Path(f"{stem}.losses.json")
+    curve.write_text(json.dumps({"params": params.model_dump(), "losses": result.losses,
+                                 "metrics": result.metrics}, indent=1))
+    written = [str(args.out), str(curve)]
+    if not args.no_plot:
+        png = Path(f"{stem}.losses.png")
+        plot_losses(result.losses, png, title=f"{content.name} <- {result.metrics['style']}")
+        written.append(str(png))
+    print(json.dumps(result.metrics, indent=1))
+    print("wrote " + ", ".join(written))
+    return 0
+
+
+def _style_names() -> tuple[str, ...]:
+    from .styles import STYLE_NAMES
+
+    return STYLE_NAMES
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from .dataset import DatasetConfig, cached_dataset, load_manifold40
+    from .train import TrainConfig, save_weights, train_meshnet
+
+    tcfg = TrainConfig(seed=args.seed, threads=args.threads)
+    for name in ("epochs", "batch_size", "lr"):
+        if getattr(args, name) is not None:
+            setattr(tcfg, name, getattr(args, name))
+    dcfg = None
+    notes: list[str] = []
+    bar = _Bar("dataset")
+    try:
+        if args.manifold40 is not None:
+            train, test = load_manifold40(args.manifold40,
+                                          progress=lambda f, s: bar(f, s, None))
+            notes = [f"Manifold40 from {args.manifold40}"]
+        else:
+            dcfg = DatasetConfig(seed=args.seed, include_cars=not args.no_cars)
+            if args.train_per_class is not None:
+                dcfg.train_per_class = args.train_per_class
+            if args.test_per_class is not None:
+                dcfg.test_per_class = args.test_per_class
+            train, test, notes = cached_dataset(dcfg, args.cache,
+                                                progress=lambda f, s: bar(f, s, None))
+    finally:
+        bar.close()
+    for n in notes:
+        print("note:", n)
+    print(f"{len(train)} train / {len(test)} test samples, classes: "
+          f"{', '.join(train.class_names)}")
+    bar = _Bar("train-meshnet")
+    try:
+        model, report = train_meshnet(train, test, tcfg, progress=bar, device=args.device)
+    finally:
+        bar.close()
+    pt, js = save_weights(model, report, args.out, train_cfg=tcfg, dataset_cfg=dcfg,
+                          dataset_notes=notes)
+    print(f"test accuracy {report.test_accuracy:.3f}, train {report.train_seconds:.0f} s, "
+          f"{report.n_parameters} parameters, {pt.stat().st_size / 1e6:.2f} MB")
+    print(f"wrote {pt} and {js}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Standalone entry point: ``python -m lineup.neural.cli {stylize,train-meshnet}``."""
+    parser = argparse.ArgumentParser(prog="lineup-neural", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_parser(sub)
+    args = parser.parse_args(argv)
+    from ..errors import LineupInputError
+
+    try:
+        return int(args.func(args))
+    except LineupInputError as exc:
+        print(f"error [{exc.code}]: {exc.detail}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,329 @@
+"""Eigenbases of mesh Laplacians: ``L e = lambda M e``, M-orthonormal, ascending.
+
+Solvers (chosen by ``k`` and ``n`` from measurements on the project's 2-core machine,
+n = 6146, float64; see docs/spectral.md):
+
+``eigsh``  sparse shift-invert Lanczos (ARPACK) around ``sigma`` slightly below 0, so
+           ``L - sigma M`` is positive definite although ``L`` is singular. Cost grows
+           roughly like ``n k^2``: k = 100 / 300 / 1000 took 0.49 / 2.3 / 29.7 s.
+``dense``  one full LAPACK divide-and-conquer solve (``syevd``, scipy driver ``evd``) of
+           the *standard* form ``S = M^-1/2 L M^-1/2`` (15.5 s for n = 6146), then
+           ``E = M^-1/2 U`` and a slice. The generalized ``gvd`` driver is ~20 % slower
+           (18.3 s) and the subset drivers (``evr``/``evx``/``gvx`` for k = 3000) are
+           *slower than the full solve* (52-57 s), so they are never used.
+``auto``   dense when ``k > DENSE_FRACTION * n`` and the dense matrices fit
+           (``n <= DENSE_MAX_N``), otherwise eigsh. From the anchors above eigsh costs
+           ~4.8e-9 n k^2 s and dense ~6.7e-11 n^3 s; they cross at k ~ 0.12 n.
+
+Float32 *solves* are not accurate enough (low eigenvalues off by up to 3 %), so all
+solves are float64; float32 is only used to *store* bases (:mod:`.cache`).
+
+Conventions that make cached bases reproducible:
+
+* eigenvalues ascending; eigenvectors ``E`` with ``E^T M E = I``;
+* the null space (one zero eigenvalue per connected component) is replaced by the
+  exact M-normalised component indicators ``1_c / sqrt(M(c))``, ordered by the
+  lowest vertex index of each component, with eigenvalue exactly 0 -- so
+  ``lambda_1 = 0`` with a constant eigenvector, deterministically;
+* every other eigenvector is signed so that its largest-magnitude entry is positive;
+  entries within a relative 1e-6 of the largest count as ties and the lowest vertex
+  index among them decides (left-right symmetric cars have exact +/- pairs);
+* vertices no face references have mass 0 and are left out of the solve; their rows
+  of ``E`` are 0 and the mixing code passes their positions through.
+
+Within a repeated eigenvalue (symmetric shapes) the basis is whatever the solver
+returns; the cache is what makes that reproducible.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import BandError
+from .laplacian import Operator, effective_mass_kind, operator
+
+Progress = Callable[[float, str], None]
+Solver = Literal["auto", "eigsh", "dense"]
+
+#: Code version that goes into every cache key; bump when results would change.
+CODE_VERSION = "1"
+#: ``auto`` uses the dense solver above this fraction of the spectrum.
+DENSE_FRACTION = 0.1
+#: Largest n for the dense solver (two n x n float64 matrices: 2 x 3.2 GB at 20000).
+DENSE_MAX_N = 20_000
+#: Relative tolerance for ties in the sign convention.
+SIGN_TIE_RTOL = 1e-6
+
+
+@dataclass(frozen=True, eq=False)
+class Basis:
+    """A truncated M-orthonormal eigenbasis of one mesh.
+
+    Attributes
+    ----------
+    eigenvalues
+        ``(k,)`` float64, ascending, ``eigenvalues[0] == 0``.
+    eigenvectors
+        ``(n, k)`` float64 (fresh) or float32 (from the cache); ``E^T diag(mass) E = I``.
+    mass
+        ``(n,)`` float64 lumped mass (0 on unreferenced vertices).
+    laplacian, mass_kind
+        Operator the basis belongs to.
+    key
+        Cache key (see :func:`basis_key`).
+    n
+        Number of mesh vertices.
+    n_modes
+        Size of the full spectrum (number of referenced vertices): the top index a band
+        may reach.
+    topology_id, solver, seconds
+        Provenance: connectivity id, solver used, solve time.
+    """
+
+    eigenvalues: np.ndarray
+    eigenvectors: np.ndarray
+    mass: np.ndarray
+    laplacian: str
+    mass_kind: str
+    key: str
+    n: int
+    n_modes: int = 0
+    topology_id: str = ""
+    solver: str = ""
+    seconds: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def k(self) -> int:
+        return int(self.eigenvalues.shape[0])
+
+    @property
+    def referenced(self) -> np.ndarray:
+        return self.mass > 0
+
+    def truncated(self, k: int) -> Basis:
+        """The first ``k`` modes (a view, no copy)."""
+        if k > self.k:
+            raise BandError(f"basis has {self.k} modes, {k} requested", code="invalid-band")
+        return Basis(
+            self.eigenvalues[:k],
+            self.eigenvectors[:, :k],
+            self.mass,
+            self.laplacian,
+            self.mass_kind,
+            self.key,
+            self.n,
+            self.n_modes,
+            self.topology_id,
+            self.solver,
+            self.seconds,
+            dict(self.extra),
+        )
+
+
+def basis_key(mesh: object, k: int, laplacian: str, mass: str) -> str:
+    """``(geometry hash, laplacian, mass, k, code version)`` as a file-name-safe string.
+
+    The combinatorial basis depends on connectivity only, so its key uses the
+    topology id: one cached basis serves the whole family.
+    """
+    mk = effective_mass_kind(laplacian, mass)
+    ident = mesh.topology_id if laplacian == "combinatorial" else mesh.geometry_hash  # type: ignore[attr-defined]
+    return f"{ident}-{laplacian}-{mk}-k{int(k)}-v{CODE_VERSION}"
+
+
+def choose_solver(k: int, n: int) -> str:
+    """``dense`` if ``k > DENSE_FRACTION * n`` and ``n <= DENSE_MAX_N``, else ``eigsh``."""
+    if n <= DENSE_MAX_N and (k > DENSE_FRACTION * n or n <= 400):
+        return "dense"
+    return "eigsh"
+
+
+def _shift(L: sp.csr_matrix, mass: np.ndarray) -> float:
+    """Shift-invert target below 0, scaled with the mesh.
+
+    For a round surface of area A, lambda_2 ~ 8 pi / A; sigma = -1 % of that keeps
+    ``L - sigma M`` positive definite and well conditioned, and scales correctly when
+    the mesh is scaled (mm vs m).
+    """
+    area = float(mass.sum())
+    return -0.01 * 8.0 * np.pi / area
+
+
+def _solve_eigsh(L: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    n = L.shape[0]
+    sigma = _shift(L, mass)
+    M = sp.diags(mass).tocsc()
+    # a deterministic start vector: ARPACK's default is random
+    v0 = np.cos(np.arange(n) * 0.7) + 1.5
+    ncv = min(n, max(2 * k + 1, k + 32))
+    vals, vecs = spla.eigsh(L.tocsc(), k=k, M=M, sigma=sigma, which="LM", v0=v0, ncv=ncv)
+    order = np.argsort(vals)
+    return vals[order], vecs[:, order]
+
+
+def _solve_dense(L: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    isq = 1.0 / np.sqrt(mass)
+    S = L.toarray()
+    S *= isq[:, None]
+    S *= isq[None, :]
+    vals, U = sla.eigh(S, driver="evd", overwrite_a=True, check_finite=False)
+    del S
+    U = U[:, :k]
+    U *= isq[:, None]
+    return vals[:k], U
+
+
+def _fix_null_space(
+    labels: np.ndarray, mass: np.ndarray, vals: np.ndarray, vecs: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Replace the first ``c`` modes by M-normalised component indicators (exact zeros).
+
+    ``L`` is a sum of PSD triangle elements whose null spaces are the constants, so its
+    null space is exactly the span of the per-component indicators.
+    """
+    _, labels = np.unique(labels, return_inverse=True)
+    n_comp = int(labels.max()) + 1
+    c = min(n_comp, vecs.shape[1])
+    # components in order of their lowest vertex index
+    first = np.full(n_comp, labels.shape[0])
+    np.minimum.at(first, labels, np.arange(labels.shape[0]))
+    order = np.argsort(first)
+    for j in range(c):
+        ind = (labels == order[j]).astype(np.float64)
+        vecs[:, j] = ind / np.sqrt(float(mass @ ind))
+        vals[j] = 0.0
+    if c < vecs.shape[1]:
+        # remove the solver's round-off components along the null space
+        N = vecs[:, :c]
+        rest = vecs[:, c:]
+        rest -= N @ (N.T @ (mass[:, None] * rest))
+    return vals, vecs
+
+
+def _fix_signs(vecs: np.ndarray, start: int) -> np.ndarray:
+    """Largest-|entry| positive, ties (rtol 1e-6) broken by the lowest vertex index."""
+    if start >= vecs.shape[1]:
+        return vecs
+    X = vecs[:, start:]
+    a = np.abs(X)
+    big = a >= (1.0 - SIGN_TIE_RTOL) * a.max(axis=0, keepdims=True)
+    idx = np.argmax(big, axis=0)  # first True = lowest vertex index among ties
+    s = np.sign(X[idx, np.arange(X.shape[1])])
+    s[s == 0] = 1.0
+    X *= s[None, :]
+    return vecs
+
+
+def solve_operator(
+    op: Operator,
+    k: int | None,
+    *,
+    solver: Solver = "auto",
+    progress: Progress | None = None,
+) -> tuple[np.ndarray, np.ndarray, str]:
+    """Solve ``L e = lambda M e`` on the referenced vertices; return full-size vectors.
+
+    Returns ``(eigenvalues (k,), eigenvectors (n, k), solver used)``.
+    """
+    ref = op.referenced
+    idx = np.flatnonzero(ref)
+    m = len(idx)
+    if k is None:
+        k = m
+    if k < 1 or k > m:
+        raise BandError(
+            f"cannot compute {k} modes: the mesh has {m} referenced vertices, so the "
+            f"spectrum has modes 0..{m - 1}",
+            code="invalid-band",
+        )
+    Lr = op.L[idx][:, idx].tocsr() if m < op.n else op.L
+    mr = op.mass[idx]
+    used = choose_solver(k, m) if solver == "auto" else solver
+    if used == "eigsh" and k >= m - 1:
+        used = "dense"  # ARPACK needs k < n - 1
+    if progress:
+        progress(0.05, f"eigensolve ({used}, k={k}, n={m})")
+    if used == "eigsh":
+        vals, vecs = _solve_eigsh(Lr, mr, k)
+    elif used == "dense":
+        if m > DENSE_MAX_N:
+            raise BandError(
+                f"{k} modes of a {m}-vertex mesh would need a dense solve larger than "
+                f"{DENSE_MAX_N} vertices; ask for fewer modes or use the fast route",
+                code="basis-too-large",
+            )
+        vals, vecs = _solve_dense(Lr, mr, k)
+    else:
+        raise ValueError(f"unknown solver {solver!r}; use auto, eigsh or dense")
+    vals = np.array(vals, dtype=np.float64)
+    vecs = np.array(vecs, dtype=np.float64)
+    vals, vecs = _fix_null_space(op.component_labels()[idx], mr, vals, vecs)
+    n_zero = int(np.sum(vals == 0.0))
+    vecs = _fix_signs(vecs, n_zero)
+    if m < op.n:
+        full = np.zeros((op.n, k))
+        full[idx] = vecs
+        vecs = full
+    if progress:
+        progress(1.0, "eigensolve done")
+    return vals, vecs, used
+
+
+def compute_basis(
+    mesh: object,
+    k: int | None,
+    *,
+    laplacian: str = "cotangent",
+    mass: str = "voronoi",
+    solver: Solver = "auto",
+    progress: Progress | None = None,
+) -> Basis:
+    """Eigenbasis of the first ``k`` modes of ``mesh`` (all of them for ``k=None``).
+
+    Parameters
+    ----------
+    mesh
+        A :class:`lineup.meshio.Mesh`.
+    k
+        Number of modes (``1 <= k <=`` number of referenced vertices).
+    laplacian, mass
+        See :func:`lineup.spectral.laplacian.operator`.
+    solver
+        ``auto`` (by k and n, see the module docstring), ``eigsh`` or ``dense``.
+    progress
+        ``progress(fraction, stage)``.
+
+    Raises
+    ------
+    BandError
+        ``k`` outside ``[1, n_modes]``.
+    """
+    if progress:
+        progress(0.0, f"assembling {laplacian} Laplacian")
+    op = operator(mesh, laplacian, mass)  # type: ignore[arg-type]
+    t0 = time.perf_counter()
+    vals, vecs, used = solve_operator(op, k, solver=solver, progress=progress)
+    dt = time.perf_counter() - t0
+    kk = vals.shape[0]
+    return Basis(
+        eigenvalues=vals,
+        eigenvectors=vecs,
+        mass=op.mass,
+        laplacian=op.laplacian,
+        mass_kind=op.mass_kind,
+        key=basis_key(mesh, kk, laplacian, mass),
+        n=op.n,
+        n_modes=int(op.referenced.sum()),
+        topology_id=mesh.topology_id,  # type: ignore[attr-defined]
+        solver=used,
+        seconds=dt,
+    )

@@ -1,0 +1,167 @@
+"""Helpers shared by the routes: tenant-scoped look-ups and record -> public models.
+
+Every look-up takes the tenant: a mesh, set or job of another tenant is answered
+exactly like one that does not exist (404 with the same detail), so ids cannot be
+probed across tenants.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from lineup.meshio import Mesh
+from lineup.store import ArtifactStore, get_mesh
+from service.core.problems import ApiProblem
+from service.models import (
+    JobErrorPublic,
+    JobPublic,
+    JobResult,
+    MeshPublic,
+    PrototypeMember,
+    PrototypeSetPublic,
+)
+from worker.records import BUILTIN_TENANT, JobRecord, JobStore, MeshRecord, PrototypeSetRecord
+
+
+def mesh_not_found(mesh_id: str) -> ApiProblem:
+    return ApiProblem(404, "mesh-not-found", f"no mesh with id {mesh_id!r}")
+
+
+def resolve_mesh(jobs: JobStore, tenant: str, mesh_id: str) -> MeshRecord:
+    """The tenant's (or a built-in) mesh record; 404 problem otherwise."""
+    rec = jobs.get_mesh(mesh_id, tenant) if _plausible_id(mesh_id) else None
+    if rec is None:
+        raise mesh_not_found(mesh_id)
+    return rec
+
+
+def _plausible_id(s: str) -> bool:
+    return 0 < len(s) <= 64 and all(c.isalnum() or c in "_-" for c in s)
+
+
+def load_record_mesh(store: ArtifactStore, rec: MeshRecord) -> Mesh:
+    """The parsed mesh of a record (float64 exactly as uploaded)."""
+    try:
+        mesh = get_mesh(store, rec.key)
+    except KeyError:
+        raise ApiProblem(
+            410, "mesh-data-missing", f"the data of mesh {rec.id!r} is no longer in the store"
+        ) from None
+    return Mesh(mesh.vertices, mesh.faces, rec.name)
+
+
+def mesh_public(rec: MeshRecord) -> MeshPublic:
+    r = rec.report
+    return MeshPublic(
+        id=rec.id,
+        name=rec.name,
+        n_vertices=rec.n_vertices,
+        n_faces=rec.n_faces,
+        topology_id=rec.topology_id,
+        bounds=r.get("bounds", [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+        watertight=bool(r.get("watertight", False)),
+        components=int(r.get("components", 1)),
+        boundary_edges=int(r.get("boundary_edges", 0)),
+        non_manifold_edges=int(r.get("non_manifold_edges", 0)),
+        unreferenced_vertices=int(r.get("unreferenced_vertices", 0)),
+        builtin=rec.tenant == BUILTIN_TENANT,
+        created_at=rec.created_at,
+        links={
+            "self": f"/v1/meshes/{rec.id}",
+            "download": f"/v1/meshes/{rec.id}/download?format=glb",
+        },
+    )
+
+
+def resolve_set(jobs: JobStore, tenant: str, name: str) -> PrototypeSetRecord:
+    rec = jobs.get_prototype_set(name, tenant) if _plausible_id(name) else None
+    if rec is None:
+        raise ApiProblem(404, "prototype-set-not-found", f"no prototype set named {name!r}")
+    return rec
+
+
+def set_public(rec: PrototypeSetRecord) -> PrototypeSetPublic:
+    return PrototypeSetPublic(
+        name=rec.name,
+        builtin=rec.builtin or rec.tenant == BUILTIN_TENANT,
+        topology_id=rec.topology_id,
+        members=[PrototypeMember(name=n, mesh_id=m) for n, m in rec.members.items()],
+        basis_status=rec.basis_status,
+        basis_job_id=rec.basis_job_id,
+        basis_k=rec.basis_k,
+        created_at=rec.created_at,
+        links={"self": f"/v1/prototype-sets/{rec.name}"},
+    )
+
+
+def resolve_job(jobs: JobStore, tenant: str, job_id: str) -> JobRecord:
+    rec = jobs.get(job_id, tenant) if _plausible_id(job_id) else None
+    if rec is None:
+        raise ApiProblem(404, "job-not-found", f"no job with id {job_id!r}")
+    return rec
+
+
+def job_public(rec: JobRecord) -> JobPublic:
+    base = f"/v1/jobs/{rec.id}"
+    result: JobResult | None = None
+    if rec.status.value == "succeeded":
+        r: dict[str, Any] = rec.result or {}
+        members = r.get("members") or {}
+        extra = {k: v for k, v in r.items() if k not in ("glb", "members", "metrics", "losses",
+                                                          "losses_png", "loss_png", "losses_json")}
+        result = JobResult(
+            glb=f"{base}/result.glb" if r.get("glb") else None,
+            members={name: f"{base}/members/{name}.glb" for name in members},
+            losses_json=f"{base}/losses.json" if _has_losses(r) else None,
+            losses_png=f"{base}/losses.png" if _losses_png_key(r) else None,
+            metrics=r.get("metrics") if isinstance(r.get("metrics"), dict) else None,
+            extra={k: v for k, v in extra.items() if not _looks_like_key(v)},
+        )
+    error = None
+    if rec.error:
+        e = dict(rec.error)
+        e.setdefault("type", "about:blank")
+        e.setdefault("title", "Job failed")
+        e.setdefault("status", 500)
+        e.setdefault("detail", "the job failed")
+        e.setdefault("code", "internal-error")
+        e.setdefault("kind", "internal")
+        if e["kind"] not in ("input", "internal"):
+            e["kind"] = "internal"
+        error = JobErrorPublic.model_validate(e)
+    links = {"self": base}
+    if result is not None and result.glb:
+        links["result"] = result.glb
+    return JobPublic(
+        id=rec.id,
+        kind=rec.kind,
+        status=rec.status.value,
+        progress=rec.progress,
+        stage=rec.stage,
+        info=rec.info,
+        params=rec.params,
+        created_at=rec.created_at,
+        started_at=rec.started_at,
+        finished_at=rec.finished_at,
+        updated_at=rec.updated_at,
+        attempts=rec.attempts,
+        cache_hit=rec.cache_hit,
+        reused_from=rec.reused_from,
+        error=error,
+        result=result,
+        links=links,
+    )
+
+
+def _has_losses(r: dict[str, Any]) -> bool:
+    return bool(r.get("losses_json") or r.get("losses"))
+
+
+def _losses_png_key(r: dict[str, Any]) -> str | None:
+    v = r.get("losses_png") or r.get("loss_png")
+    return v if isinstance(v, str) else None
+
+
+def _looks_like_key(v: Any) -> bool:
+    # artifact-store keys are internal; never show them
+    return isinstance(v, str) and (v.startswith(("results/", "meshes/", "bases/")))

@@ -1,0 +1,99 @@
+"""Annotated dependencies of the routes: tenant, settings, stores, the app context.
+
+The app keeps one :class:`AppContext` in ``app.state.ctx`` (built by
+:func:`service.main.create_app`); the routes only ever reach it through these
+dependencies, so a test can build an app with its own settings, Redis namespace and
+artifact store.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Annotated, Any
+
+from fastapi import Depends, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from redis import Redis
+
+from lineup.store import ArtifactStore
+from service.core.config import Settings
+from service.core.problems import ApiProblem
+from service.core.security import KeyRing
+from worker.records import JobStore
+
+
+@dataclass
+class AppContext:
+    """Everything a request handler needs, built once per app."""
+
+    settings: Settings
+    keyring: KeyRing
+    redis: Redis
+    jobs: JobStore
+    store: ArtifactStore
+    #: in-process caches (decoded bases and meshes for /v1/preview)
+    preview: Any = None
+    state: dict[str, Any] = field(default_factory=dict)
+
+
+def get_ctx(request: Request) -> AppContext:
+    return request.app.state.ctx
+
+
+Ctx = Annotated[AppContext, Depends(get_ctx)]
+
+# documents the scheme in OpenAPI; auto_error=False so we answer 401 as problem+json
+_bearer = HTTPBearer(
+    auto_error=False,
+    scheme_name="ApiKey",
+    description="API key: `Authorization: Bearer <key>`; each key belongs to one tenant.",
+)
+
+
+def get_tenant(
+    request: Request,
+    ctx: Ctx,
+    _creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+) -> str:
+    """The tenant of the request's API key (401 problem when missing or unknown)."""
+    tenant = ctx.keyring.authenticate(request.headers.get("authorization"))
+    request.state.tenant = tenant
+    return tenant
+
+
+Tenant = Annotated[str, Depends(get_tenant)]
+
+
+def get_settings_dep(ctx: Ctx) -> Settings:
+    return ctx.settings
+
+
+def get_jobs(ctx: Ctx) -> JobStore:
+    return ctx.jobs
+
+
+def get_store(ctx: Ctx) -> ArtifactStore:
+    return ctx.store
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
+Jobs = Annotated[JobStore, Depends(get_jobs)]
+Store = Annotated[ArtifactStore, Depends(get_store)]
+
+
+def require_json(request: Request) -> None:
+    """415 unless the body is declared as JSON (before FastAPI tries to parse it)."""
+    ctype = request.headers.get("content-type", "")
+    main = ctype.split(";", 1)[0].strip().lower()
+    is_json = main == "application/json" or (
+        main.startswith("application/") and main.endswith("+json")
+    )
+    if not is_json:
+        raise ApiProblem(
+            415,
+            "unsupported-media-type",
+            f"send the body as application/json (got {ctype or 'no Content-Type'})",
+        )
+
+
+JsonBody = Depends(require_json)

@@ -1,0 +1,60 @@
+"""Operations: ``/healthz`` (alive), ``/readyz`` (Redis + store reachable), ``/metrics``.
+
+These three need no API key (probes and Prometheus scrapers have none); they show
+no tenant data -- ``/metrics`` only has counts summed over all tenants.
+"""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Response
+from fastapi.concurrency import run_in_threadpool
+
+from service.api.deps import Ctx
+from service.core.problems import problem_response, problem_responses
+from service.models import Health, Readiness
+
+router = APIRouter(tags=["operations"])
+
+
+@router.get("/healthz", response_model=Health, summary="Liveness: the process answers")
+def healthz() -> Health:
+    return Health()
+
+
+@router.get(
+    "/readyz",
+    response_model=Readiness,
+    summary="Readiness: Redis and the artifact store are reachable",
+    responses=problem_responses(503),
+)
+async def readyz(ctx: Ctx) -> Response | Readiness:
+    redis_ok = await run_in_threadpool(ctx.jobs.ping)
+    store_ok = await run_in_threadpool(ctx.store.ping)
+    checks = {"redis": redis_ok, "store": store_ok}
+    if not all(checks.values()):
+        down = ", ".join(k for k, v in checks.items() if not v)
+        return problem_response(
+            503, "not-ready", f"not ready: {down} unreachable", instance="/readyz", checks=checks
+        )
+    return Readiness(status="ready", checks=checks)
+
+
+@router.get(
+    "/metrics",
+    summary="Prometheus metrics (jobs by state, durations, cache hits)",
+    response_class=Response,
+    responses={200: {"description": "Prometheus text exposition format.",
+                     "content": {"text/plain": {"schema": {"type": "string"}}}},
+               **problem_responses(503)},
+)
+async def metrics(ctx: Ctx) -> Response:
+    from worker.metrics import render_metrics
+
+    try:
+        body, ctype = await run_in_threadpool(render_metrics, ctx.jobs)
+    except Exception as exc:  # Redis down: say so instead of a 500
+        return problem_response(
+            503, "metrics-unavailable", f"metrics are unavailable: {type(exc).__name__}",
+            instance="/metrics",
+        )
+    return Response(body, media_type=ctype)

@@ -1,0 +1,93 @@
+"""``POST /v1/lineups``: one style mesh onto every prototype of a set (202 + job)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Header, Request, Response
+
+from service.api.builtin import ensure_builtin_once
+from service.api.common import job_public, resolve_mesh, resolve_set
+from service.api.deps import Ctx, JsonBody, Tenant
+from service.api.submit import submit_job
+from service.api.validation import check_bands, check_same_topology, spectrum_size
+from service.core.problems import ApiProblem, problem_responses
+from service.models import JobPublic, LineupCreate
+from worker.records import BUILTIN_SET, MeshRecord
+
+router = APIRouter(prefix="/v1", tags=["jobs"])
+
+IdempotencyKey = Annotated[
+    str | None,
+    Header(
+        alias="Idempotency-Key",
+        description="Same key + same body -> the same job; same key + other body -> 422.",
+    ),
+]
+
+ACCEPTED = {
+    "description": "The job (queued, or already finished when the result was cached). "
+    "Location: /v1/jobs/{id}.",
+    "headers": {"Location": {"schema": {"type": "string"}, "description": "/v1/jobs/{id}"}},
+}
+
+
+def unique_names(recs: list[MeshRecord]) -> dict[str, MeshRecord]:
+    """Member names from mesh names, made unique and URL-safe (``sedan``, ``sedan-2``)."""
+    out: dict[str, MeshRecord] = {}
+    for rec in recs:
+        base = "".join(c if c.isalnum() or c in "-_" else "-" for c in rec.name)[:48] or "mesh"
+        name, i = base, 2
+        while name in out:
+            name, i = f"{base}-{i}", i + 1
+        out[name] = rec
+    return out
+
+
+@router.post(
+    "/lineups",
+    status_code=202,
+    response_model=JobPublic,
+    summary="Start a line-up: the style on every prototype",
+    dependencies=[JsonBody],
+    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422)},
+)
+def create_lineup(
+    body: LineupCreate,
+    request: Request,
+    response: Response,
+    tenant: Tenant,
+    ctx: Ctx,
+    idempotency_key: IdempotencyKey = None,
+) -> JobPublic:
+    style = resolve_mesh(ctx.jobs, tenant, body.style)
+    if body.prototypes is not None and body.prototype_set is not None:
+        raise ApiProblem(
+            422, "invalid-request", "give either 'prototypes' (mesh ids) or 'prototype_set', "
+            "not both"
+        )
+    set_name: str | None = None
+    if body.prototypes is not None:
+        members = unique_names([resolve_mesh(ctx.jobs, tenant, m) for m in body.prototypes])
+    else:
+        set_name = body.prototype_set or BUILTIN_SET
+        if set_name == BUILTIN_SET:
+            ensure_builtin_once(ctx)
+        pset = resolve_set(ctx.jobs, tenant, set_name)
+        members = {n: resolve_mesh(ctx.jobs, tenant, mid) for n, mid in pset.members.items()}
+    check_same_topology(style, "style", {f"prototype {n!r}, mesh": r for n, r in members.items()})
+    check_bands(body.weights, spectrum_size(style))
+    params = {
+        "weights": body.weights.model_dump(mode="json"),
+        "method": body.method,
+        "solver": body.solver,
+        "prototype_set": set_name,
+        "style_mesh": style.id,
+        "prototype_meshes": {n: r.id for n, r in members.items()},
+    }
+    inputs = {"style": style.key, "prototypes": {n: r.key for n, r in members.items()}}
+    rec = submit_job(
+        ctx, request, response, tenant, kind="lineup", inputs=inputs, params=params,
+        body=body.model_dump(mode="json"), idempotency_key=idempotency_key,
+    )
+    return job_public(rec)

@@ -1,0 +1,271 @@
+"""``/v1/meshes``: upload, list, get, download, delete.
+
+Uploads are content-addressed: the id is derived from the tenant and the parsed
+geometry (:func:`worker.records.mesh_id_for` of ``Mesh.geometry_hash``), so the same
+file uploaded twice is one mesh. The first upload answers **201 Created**, a repeat
+**200 OK** with the same body.
+
+Parsing never resolves a glTF's external buffer/image URIs (``lineup.meshio`` refuses
+them with ``external-reference``), so an upload cannot make the server read its own
+files or the network.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Depends, File, Form, Query, Request, Response, UploadFile
+from fastapi.concurrency import run_in_threadpool
+
+from lineup.errors import MeshError
+from lineup.meshio import READ_FORMATS, MeshLimits, export_mesh, load_mesh
+from service.api.common import job_public, load_record_mesh, mesh_public, resolve_mesh
+from service.api.deps import Ctx, JsonBody, Tenant
+from service.api.routes.lineups import ACCEPTED, IdempotencyKey
+from service.api.submit import submit_job
+from service.api.validation import check_k, spectrum_size
+from service.core.problems import ApiProblem, problem_responses
+from service.models import BasisCreate, JobPublic, MeshList, MeshPublic
+from worker.catalog import register_mesh
+from worker.records import BUILTIN_TENANT, mesh_id_for
+
+router = APIRouter(prefix="/v1/meshes", tags=["meshes"])
+
+_CONTENT_TYPES = {
+    "model/gltf-binary": "glb",
+    "model/gltf+json": "gltf",
+    "model/obj": "obj",
+    "model/stl": "stl",
+    "application/sla": "stl",
+    "model/x-ply": "ply",
+    "application/x-ply": "ply",
+    "model/ply": "ply",
+    "application/off": "off",
+}
+_DOWNLOAD_TYPES = {
+    "glb": "model/gltf-binary",
+    "obj": "model/obj",
+    "ply": "application/octet-stream",
+    "off": "text/plain",
+    "stl": "model/stl",
+}
+
+
+def detect_format(filename: str | None, content_type: str | None, head: bytes) -> str:
+    """Mesh format from the file name, else its Content-Type, else its first bytes."""
+    if filename and "." in filename:
+        ext = filename.rsplit(".", 1)[1].lower()
+        if ext in READ_FORMATS:
+            return ext
+        raise MeshError(
+            f"unsupported file extension '.{ext}'; supported: {', '.join(READ_FORMATS)}",
+            code="unsupported-format",
+        )
+    ct = (content_type or "").split(";", 1)[0].strip().lower()
+    if ct in _CONTENT_TYPES:
+        return _CONTENT_TYPES[ct]
+    h = head[:256]
+    if h.startswith(b"glTF"):
+        return "glb"
+    if h.startswith(b"ply"):
+        return "ply"
+    if h.lstrip().startswith(b"OFF"):
+        return "off"
+    if h.lstrip().startswith(b"{"):
+        return "gltf"
+    if b"\nv " in b"\n" + h or b"\nf " in b"\n" + h:
+        return "obj"
+    raise MeshError(
+        "cannot tell the mesh format: give the file a name with an extension "
+        f"({', '.join(READ_FORMATS)}) or a format field",
+        code="unsupported-format",
+    )
+
+
+def _require_multipart(request: Request) -> None:
+    ctype = request.headers.get("content-type", "")
+    if not ctype.lower().startswith("multipart/form-data"):
+        raise ApiProblem(
+            415,
+            "unsupported-media-type",
+            "upload the mesh as multipart/form-data with the file in the field 'file' "
+            f"(got {ctype or 'no Content-Type'})",
+        )
+
+
+@router.post(
+    "",
+    status_code=201,
+    response_model=MeshPublic,
+    summary="Upload a mesh (OBJ, PLY, STL, OFF, GLB, glTF with embedded buffers)",
+    dependencies=[Depends(_require_multipart)],
+    responses={
+        201: {"description": "Uploaded: a new mesh (Location: /v1/meshes/{id})."},
+        200: {"description": "This tenant uploaded the same mesh before: the existing record.",
+              "model": MeshPublic},
+        **problem_responses(400, 401, 413, 415, 422),
+    },
+)
+async def upload_mesh(
+    request: Request,
+    response: Response,
+    tenant: Tenant,
+    ctx: Ctx,
+    file: Annotated[UploadFile, File(description="The mesh file.")],
+    name: Annotated[str | None, Form(max_length=128, description="Label (default: file stem).")]
+    = None,
+    format: Annotated[
+        Literal["obj", "ply", "stl", "off", "glb", "gltf"] | None,
+        Form(description="Format, when the file name has no extension."),
+    ] = None,
+) -> MeshPublic:
+    settings = ctx.settings
+    data = await file.read(settings.max_upload_bytes + 1)
+    if len(data) > settings.max_upload_bytes:
+        raise ApiProblem(
+            413,
+            "file-too-large",
+            f"the file is larger than the limit of {settings.max_upload_bytes} bytes",
+            limit=settings.max_upload_bytes,
+        )
+    ft = format or detect_format(file.filename, file.content_type, data[:256])
+    label = (name or _stem(file.filename) or "mesh").strip()[:128] or "mesh"
+    limits = MeshLimits(max_vertices=settings.max_vertices, max_faces=settings.max_faces)
+    if ft == "gltf":
+        _check_gltf_json(data)
+    mesh = await run_in_threadpool(load_mesh, data, ft, name=label, limits=limits)
+    existed = ctx.jobs.get_mesh(mesh_id_for(tenant, mesh.geometry_hash), tenant, builtin=False)
+    # always through the catalogue: it re-stores the blob should the store have lost it
+    stored = await run_in_threadpool(register_mesh, ctx.jobs, ctx.store, tenant, mesh, label)
+    if existed is not None:
+        response.status_code = 200
+    response.headers["Location"] = f"/v1/meshes/{stored.id}"
+    return mesh_public(stored)
+
+
+def _check_gltf_json(data: bytes) -> None:
+    # trimesh, given a .gltf that is not JSON, goes looking for other files (which our
+    # resolver refuses with a confusing "external reference" message): say what is wrong
+    import json
+
+    try:
+        doc = json.loads(data)
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise MeshError(
+            f"a .gltf file must be glTF JSON; this is not valid JSON ({exc})"[:300],
+            code="unparseable-mesh",
+        ) from None
+    if not isinstance(doc, dict) or "asset" not in doc:
+        raise MeshError("not a glTF document: the JSON has no 'asset' object",
+                        code="unparseable-mesh")
+
+
+def _stem(filename: str | None) -> str | None:
+    if not filename:
+        return None
+    base = filename.replace("\\", "/").rsplit("/", 1)[-1]
+    return base.rsplit(".", 1)[0] if "." in base else base
+
+
+@router.get(
+    "",
+    response_model=MeshList,
+    summary="List meshes",
+    responses=problem_responses(401, 422),
+)
+def list_meshes(
+    tenant: Tenant,
+    ctx: Ctx,
+    topology_id: Annotated[str | None, Query(max_length=64, description="Only this topology.")]
+    = None,
+    builtin: Annotated[bool, Query(description="Include the built-in car meshes.")] = False,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 200,
+) -> MeshList:
+    recs = ctx.jobs.list_meshes(tenant, topology_id, include_builtin=builtin, limit=limit)
+    items = [mesh_public(r) for r in recs]
+    return MeshList(items=items, count=len(items))
+
+
+@router.get(
+    "/{mesh_id}",
+    response_model=MeshPublic,
+    summary="Get a mesh's record",
+    responses=problem_responses(401, 404),
+)
+def get_mesh_record(mesh_id: str, tenant: Tenant, ctx: Ctx) -> MeshPublic:
+    return mesh_public(resolve_mesh(ctx.jobs, tenant, mesh_id))
+
+
+@router.get(
+    "/{mesh_id}/download",
+    summary="Download a mesh (vertex order exactly as uploaded)",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "The mesh file.",
+            "content": {ct: {"schema": {"type": "string", "format": "binary"}}
+                        for ct in sorted(set(_DOWNLOAD_TYPES.values()))},
+        },
+        **problem_responses(401, 404, 422),
+    },
+)
+def download_mesh(
+    mesh_id: str,
+    tenant: Tenant,
+    ctx: Ctx,
+    format: Annotated[Literal["glb", "obj", "ply", "off", "stl"], Query()] = "glb",
+) -> Response:
+    rec = resolve_mesh(ctx.jobs, tenant, mesh_id)
+    mesh = load_record_mesh(ctx.store, rec)
+    data = export_mesh(mesh, format)
+    return Response(
+        data,
+        media_type=_DOWNLOAD_TYPES[format],
+        headers={"Content-Disposition": f'attachment; filename="{_safe(rec.name)}.{format}"'},
+    )
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)[:64] or "mesh"
+
+
+@router.delete(
+    "/{mesh_id}",
+    status_code=204,
+    summary="Delete a mesh from this tenant's catalogue",
+    response_class=Response,
+    responses=problem_responses(401, 403, 404),
+)
+def delete_mesh(mesh_id: str, tenant: Tenant, ctx: Ctx) -> Response:
+    rec = resolve_mesh(ctx.jobs, tenant, mesh_id)
+    if rec.tenant == BUILTIN_TENANT:
+        raise ApiProblem(403, "builtin-read-only", "built-in meshes cannot be deleted")
+    ctx.jobs.delete_mesh(rec.id, tenant)
+    return Response(status_code=204)
+
+
+@router.post(
+    "/{mesh_id}/basis",
+    status_code=202,
+    response_model=JobPublic,
+    summary="Compute (or reuse) a mesh's eigenbasis",
+    dependencies=[JsonBody],
+    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422)},
+)
+def create_basis(
+    mesh_id: str,
+    body: BasisCreate,
+    request: Request,
+    response: Response,
+    tenant: Tenant,
+    ctx: Ctx,
+    idempotency_key: IdempotencyKey = None,
+) -> JobPublic:
+    rec = resolve_mesh(ctx.jobs, tenant, mesh_id)
+    check_k(body.k, spectrum_size(rec))
+    job = submit_job(
+        ctx, request, response, tenant, kind="basis", inputs={"mesh": rec.key},
+        params={**body.model_dump(mode="json"), "mesh_id": rec.id},
+        body=body.model_dump(mode="json"), idempotency_key=idempotency_key,
+    )
+    return job_public(job)

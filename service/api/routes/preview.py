@@ -1,0 +1,128 @@
+"""``POST /v1/preview``: synchronous re-mix from cached bases, for sliders.
+
+No queue and no eigensolve: the content and style bases must be in the basis cache
+already (a line-up, a prototype-set job or ``POST /v1/meshes/{id}/basis`` puts them
+there); otherwise the answer is 409 ``bases-not-cached`` with the request to make
+that computes them. The mix is :func:`lineup.spectral.mixing.mix_from_bases` on
+bases decoded once per process (:mod:`service.api.preview_cache`), a few
+milliseconds for a 6k-vertex car; the server time is in ``Server-Timing``.
+
+Bands that stop below the top of the spectrum need that many modes (the paper's
+``[100, 3000)`` needs 3000); for live previews use an open band (``[100, null]`` --
+"everything above 100", computed as ``V - low-pass``), which needs only the modes
+below its lower edge.
+
+The answer is compact: the mixed positions as base64 of little-endian float32
+``x0 y0 z0 x1 ...`` in the content mesh's vertex order (a three.js
+``BufferAttribute`` takes it as is), optionally the displacement magnitudes
+``|V_mix - V_content|`` per vertex for a heat map. ``Accept: application/octet-stream``
+returns the raw float32 positions instead.
+"""
+
+from __future__ import annotations
+
+import base64
+import time
+
+import numpy as np
+from fastapi import APIRouter, Request, Response
+from fastapi.concurrency import run_in_threadpool
+
+from lineup.spectral.mixing import mix_from_bases
+from service.api.common import resolve_mesh
+from service.api.deps import AppContext, Ctx, JsonBody, Tenant
+from service.api.validation import check_same_topology, spectrum_size
+from service.core.problems import ApiProblem, problem_responses
+from service.models import PreviewRequest, PreviewResponse
+from worker.records import MeshRecord
+
+router = APIRouter(prefix="/v1", tags=["preview"])
+
+
+def _b64(a: np.ndarray) -> str:
+    return base64.b64encode(np.ascontiguousarray(a, dtype="<f4").tobytes()).decode("ascii")
+
+
+def _needed_modes(body: PreviewRequest, n: int) -> int:
+    return max(1, body.weights.content(n).k, body.weights.style(n).k)
+
+
+def _basis_or_409(ctx: AppContext, rec: MeshRecord, role: str, k: int, body: PreviewRequest):  # noqa: ANN202
+    mesh = ctx.preview.mesh(rec.key)
+    basis = ctx.preview.basis(mesh, k, body.laplacian, body.mass)
+    if basis is None:
+        raise ApiProblem(
+            409,
+            "bases-not-cached",
+            f"the {role} mesh {rec.id!r} has no cached basis with {k} modes yet "
+            f"({body.laplacian}/{body.mass}); compute it first with POST "
+            f"/v1/meshes/{rec.id}/basis {{\"k\": {k}, \"laplacian\": \"{body.laplacian}\", "
+            f"\"mass\": \"{body.mass}\"}} (or run a line-up with these meshes) and retry "
+            "when that job has succeeded",
+            hint=f"POST /v1/meshes/{rec.id}/basis",
+            mesh_id=rec.id,
+            k=k,
+        )
+    return mesh, basis
+
+
+def _compute(ctx: AppContext, content: MeshRecord, style: MeshRecord, body: PreviewRequest):  # noqa: ANN202
+    n = spectrum_size(content)
+    k = max(_needed_modes(body, n), body.k or 0)
+    mc, bc = _basis_or_409(ctx, content, "content", k, body)
+    if body.method == "spectral-shared":
+        ms, bs = ctx.preview.mesh(style.key), bc
+    else:
+        ms, bs = _basis_or_409(ctx, style, "style", k, body)
+    t0 = time.perf_counter()
+    V = mix_from_bases(bc, mc.vertices, bs, ms.vertices, body.weights)
+    disp = np.linalg.norm(V - mc.vertices, axis=1) if body.displacement else None
+    return V, disp, min(bc.k, bs.k), (time.perf_counter() - t0) * 1000.0
+
+
+@router.post(
+    "/preview",
+    response_model=PreviewResponse,
+    summary="Real-time re-mix from cached bases (no queue)",
+    dependencies=[JsonBody],
+    responses={
+        200: {
+            "description": "The mixed vertex positions (JSON, or raw float32 with "
+            "Accept: application/octet-stream).",
+            "headers": {"Server-Timing": {"schema": {"type": "string"},
+                                          "description": "mix;dur=<ms>, total;dur=<ms>"}},
+            "content": {"application/octet-stream": {"schema": {"type": "string",
+                                                                "format": "binary"}}},
+        },
+        **problem_responses(400, 401, 404, 409, 413, 415, 422),
+    },
+)
+async def preview(
+    body: PreviewRequest, request: Request, tenant: Tenant, ctx: Ctx
+) -> Response | PreviewResponse:
+    t0 = time.perf_counter()
+    content = resolve_mesh(ctx.jobs, tenant, body.content)
+    style = resolve_mesh(ctx.jobs, tenant, body.style)
+    check_same_topology(content, "content", {"style mesh": style})
+    # in the thread pool: a cold basis is read from the store, and BLAS releases the GIL
+    V, disp, k, mix_ms = await run_in_threadpool(_compute, ctx, content, style, body)
+    total_ms = (time.perf_counter() - t0) * 1000.0
+    timing = f"mix;dur={mix_ms:.2f}, total;dur={total_ms:.2f}"
+    if "application/octet-stream" in request.headers.get("accept", ""):
+        return Response(
+            np.ascontiguousarray(V, dtype="<f4").tobytes(),
+            media_type="application/octet-stream",
+            headers={"Server-Timing": timing, "X-Vertex-Count": str(V.shape[0]),
+                     "X-Basis-K": str(k)},
+        )
+    out = PreviewResponse(
+        n_vertices=int(V.shape[0]),
+        positions=_b64(V),
+        displacement=_b64(disp) if disp is not None else None,
+        displacement_max=float(disp.max()) if disp is not None and disp.size else None,
+        k=k,
+        server_ms=round(total_ms, 3),
+    )
+    return Response(
+        out.model_dump_json(), media_type="application/json", headers={"Server-Timing": timing}
+    )

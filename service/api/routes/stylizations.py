@@ -1,0 +1,119 @@
+"""``POST /v1/stylizations``: neural style transfer (MeshNet Gram matrices), any topology.
+
+``content`` is one mesh id or several (several -> one line-up GLB with a member per
+content mesh); ``style`` is a built-in solid (cube, octahedron, decahedron,
+icosahedron) or a mesh id. ``overrides`` are fields of
+:class:`lineup.neural.stylize.StylizeParams`, validated here so a typo or an
+out-of-range value is a 422 before anything is queued.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Any
+
+from fastapi import APIRouter, Request, Response
+from pydantic import ValidationError
+
+from lineup.errors import LineupInputError
+from service.api.common import job_public, resolve_mesh
+from service.api.deps import Ctx, JsonBody, Tenant
+from service.api.routes.lineups import ACCEPTED, IdempotencyKey, unique_names
+from service.api.submit import submit_job
+from service.core.problems import ApiProblem, problem_responses
+from service.models import JobPublic, StylizationCreate
+
+router = APIRouter(prefix="/v1", tags=["jobs"])
+
+BUILTIN_STYLES = ("cube", "octahedron", "decahedron", "icosahedron")
+MAX_CONTENTS = 16
+
+
+@lru_cache(maxsize=1)
+def _params_class() -> Any:
+    # imported on first use: the neural package pulls in torch (seconds, hundreds of MB)
+    from lineup.neural.stylize import StylizeParams
+
+    return StylizeParams
+
+
+def validate_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
+    """The overrides as StylizeParams would accept them (JSON-able), or a 422 problem."""
+    reserved = {"style", "content_names"} & set(overrides)
+    if reserved:
+        raise LineupInputError(
+            f"'{sorted(reserved)[0]}' cannot be given in overrides", code="invalid-overrides"
+        )
+    try:
+        cls = _params_class()
+    except ImportError as exc:
+        raise ApiProblem(
+            503, "neural-unavailable", f"neural stylization is not available here ({exc})"
+        ) from exc
+    try:
+        params = cls.model_validate(overrides) if hasattr(cls, "model_validate") else cls(
+            **overrides
+        )
+    except ValidationError as exc:
+        parts = [
+            f"overrides.{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors()[:3]
+        ]
+        raise LineupInputError(
+            "invalid stylization parameters: " + "; ".join(parts), code="invalid-overrides"
+        ) from None
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, LineupInputError):
+            raise
+        raise LineupInputError(
+            f"invalid stylization parameters: {exc}", code="invalid-overrides"
+        ) from None
+    # only what the user set (defaults may change with the weights version)
+    return {k: v for k, v in overrides.items() if hasattr(params, k)}
+
+
+@router.post(
+    "/stylizations",
+    status_code=202,
+    response_model=JobPublic,
+    summary="Start a neural stylization (one mesh, or a line-up of several)",
+    dependencies=[JsonBody],
+    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422, 503)},
+)
+def create_stylization(
+    body: StylizationCreate,
+    request: Request,
+    response: Response,
+    tenant: Tenant,
+    ctx: Ctx,
+    idempotency_key: IdempotencyKey = None,
+) -> JobPublic:
+    ids = [body.content] if isinstance(body.content, str) else list(body.content)
+    if not ids:
+        raise LineupInputError("content must name at least one mesh", code="invalid-request")
+    if len(ids) > MAX_CONTENTS:
+        raise LineupInputError(
+            f"at most {MAX_CONTENTS} content meshes per stylization ({len(ids)} given)",
+            code="invalid-request",
+        )
+    contents = unique_names([resolve_mesh(ctx.jobs, tenant, m) for m in ids])
+    style_key = None
+    style_mesh_id = None
+    if body.style in BUILTIN_STYLES:
+        style_spec = body.style
+    else:
+        try:
+            style_rec = resolve_mesh(ctx.jobs, tenant, body.style)
+        except ApiProblem as exc:
+            exc.detail += f"; the style is a mesh id or one of {', '.join(BUILTIN_STYLES)}"
+            raise
+        style_spec, style_key, style_mesh_id = "mesh", style_rec.key, style_rec.id
+    overrides = validate_overrides(body.overrides)
+    params = {"style": style_spec, **overrides}
+    inputs: dict[str, Any] = {"content": {n: r.key for n, r in contents.items()},
+                              "style": style_key}
+    rec = submit_job(
+        ctx, request, response, tenant, kind="stylization", inputs=inputs, params=params,
+        body={**body.model_dump(mode="json"), "style_mesh": style_mesh_id},
+        idempotency_key=idempotency_key,
+    )
+    return job_public(rec)

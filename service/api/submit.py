@@ -1,0 +1,123 @@
+"""Submitting a job from a route: Idempotency-Key, the computation cache, the queue.
+
+``POST`` routes that create jobs validate everything first (meshes exist for this
+tenant, topologies agree, bands fit the spectrum) and only then call
+:func:`submit_job`, so a bad request never leaves a record or a queued task behind.
+
+Idempotency (``Idempotency-Key`` header, any string of 1-200 printable characters):
+the first request with a key stores ``key -> (job id, hash of route + normalised
+body)`` for 24 h. A repeat with the same body answers the same job (and
+``Idempotent-Replayed: true``); a repeat with another body is a 422
+``idempotency-key-reused``. Two concurrent first requests race on ``SET NX`` in
+Redis: one wins, and the loser cancels its own fresh job and answers the winner's.
+
+The computation cache (same request twice costs one computation) is the queue
+side's :func:`worker.dispatch.submit`: it derives the cache key from the inputs'
+content and the normalised parameters and reuses a succeeded job's result.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from fastapi import Request, Response
+
+from service.api.deps import AppContext
+from service.core.problems import ApiProblem
+from worker.records import JobRecord, body_hash
+
+log = logging.getLogger("lineup.api.jobs")
+
+IDEMPOTENCY_TTL_S = 24 * 3600
+
+
+def check_idempotency_key(key: str | None) -> str | None:
+    if key is None:
+        return None
+    if not (1 <= len(key) <= 200) or not key.isprintable():
+        raise ApiProblem(
+            400,
+            "invalid-idempotency-key",
+            "Idempotency-Key must be 1 to 200 printable characters",
+        )
+    return key
+
+
+def submit_job(
+    ctx: AppContext,
+    request: Request,
+    response: Response,
+    tenant: str,
+    *,
+    kind: str,
+    inputs: dict[str, Any],
+    params: dict[str, Any],
+    body: dict[str, Any],
+    idempotency_key: str | None,
+) -> JobRecord:
+    """Create (or reuse) the job; sets 202's ``Location`` header on ``response``."""
+    from worker.dispatch import submit
+
+    key = check_idempotency_key(idempotency_key)
+    bhash = body_hash({"route": request.url.path, "body": body})
+    if key is not None:
+        prior = ctx.jobs.get_idempotency(tenant, key)
+        if prior is not None:
+            rec = _replay(ctx, tenant, prior, bhash)
+            if rec is not None:
+                _mark(request, response, rec, replayed=True)
+                return rec
+
+    record = JobRecord(tenant=tenant, kind=kind, inputs=inputs, params=params)
+    try:
+        rec = submit(ctx.jobs, record, ctx.settings, store=ctx.store)
+    except Exception as exc:
+        log.exception("could not queue job %s", record.id)
+        raise ApiProblem(
+            503, "queue-unavailable", f"the job could not be queued ({type(exc).__name__}); "
+            "try again shortly", job_id=record.id,
+        ) from exc
+
+    if key is not None:
+        won_id, won_hash = ctx.jobs.set_idempotency(
+            tenant, key, rec.id, bhash, ttl_seconds=IDEMPOTENCY_TTL_S
+        )
+        if won_id != rec.id:
+            # a concurrent request with the same key got there first: drop ours
+            if not rec.cache_hit:
+                ctx.jobs.request_cancel(rec.id, tenant)
+            other = _replay(ctx, tenant, (won_id, won_hash), bhash)
+            if other is not None:
+                rec = other
+    _mark(request, response, rec, replayed=False)
+    return rec
+
+
+def _replay(
+    ctx: AppContext, tenant: str, prior: tuple[str, str], bhash: str
+) -> JobRecord | None:
+    job_id, stored_hash = prior
+    if stored_hash != bhash:
+        raise ApiProblem(
+            422,
+            "idempotency-key-reused",
+            "this Idempotency-Key was already used with a different request body; use a "
+            "new key for a new request",
+            job_id=job_id,
+        )
+    return ctx.jobs.get(job_id, tenant)  # None if it expired: then submit afresh
+
+
+def _mark(request: Request, response: Response, rec: JobRecord, *, replayed: bool) -> None:
+    request.state.job_id = rec.id
+    response.headers["Location"] = f"/v1/jobs/{rec.id}"
+    if replayed:
+        response.headers["Idempotent-Replayed"] = "true"
+    log.info(
+        "job %s %s (%s)",
+        rec.id,
+        "replayed" if replayed else ("reused" if rec.cache_hit else "queued"),
+        rec.kind,
+        extra={"job_id": rec.id, "kind": rec.kind, "cache_hit": rec.cache_hit},
+    )

@@ -1,0 +1,197 @@
+"""Configuration of the API and the workers: one ``Settings`` object, ``LINEUP_*`` variables.
+
+Both the FastAPI app (``service/``) and the Celery workers (``worker/``) read this
+module, so it imports neither FastAPI nor Celery. Every field can be set from the
+environment with the ``LINEUP_`` prefix (``LINEUP_REDIS_URL``, ``LINEUP_API_KEYS``,
+``LINEUP_VISIBILITY_TIMEOUT`` ...) or from a ``.env`` file in the working directory.
+
+Queue timing, and why the defaults are what they are
+----------------------------------------------------
+Celery on Redis has no broker-side acknowledgements: a task that a worker took but
+did not acknowledge sits in the ``unacked`` hash, and it is only put back on the queue
+by a periodic sweep (``restore_visible``) in some *other* live worker, after
+``visibility_timeout`` seconds. So
+
+* ``visibility_timeout`` must be longer than the longest job may run
+  (``task_time_limit``), or a healthy long job is delivered a second time while it
+  runs; :class:`Settings` refuses a configuration that breaks this;
+* the sweep runs every ``unacked_restore_interval * unacked_restore_throttle`` seconds
+  (kombu's defaults are 10 and 10); we set the throttle to 1 so the interval alone
+  decides. Measured here: with ``visibility_timeout=10, unacked_restore_interval=5``
+  a task whose worker was SIGKILLed came back in about 15 s, with the visibility
+  timeout alone it did not come back within 50 s.
+
+Celery has no cap on redeliveries, so a job that kills its worker would loop for
+ever; our job records count attempts and fail a job after ``max_attempts`` starts
+(see :mod:`worker.records`).
+"""
+
+from __future__ import annotations
+
+import os
+from functools import lru_cache
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """All run-time configuration; each field is the variable ``LINEUP_<FIELD>``."""
+
+    model_config = SettingsConfigDict(
+        env_prefix="LINEUP_", env_file=".env", extra="ignore", validate_default=True
+    )
+
+    # ------------------------------------------------------------------ wiring
+    redis_url: str = Field(
+        "redis://127.0.0.1:6379/0",
+        description="Redis for the job records, the Celery broker and its result store.",
+    )
+    store_url: str | None = Field(
+        None,
+        description="Artifact store: a directory, file://, s3://bucket/prefix (needs the "
+        "[s3] extra) or memory://. Default: LINEUP_CACHE_DIR, else ~/.cache/lineup.",
+    )
+    cache_dir: Path | None = Field(
+        None, description="Local data directory (store default, embedded Redis data)."
+    )
+    namespace: str = Field(
+        "lineup",
+        pattern=r"^[A-Za-z0-9_.\-]+$",
+        description="Prefix of every Redis key and Celery queue; tests use a unique one "
+        "so they never touch another run's data.",
+    )
+
+    # ------------------------------------------------------------------ access
+    api_keys: str = Field(
+        "", description='API keys and their tenants: "key1=tenant-a,key2=tenant-b".'
+    )
+    api_keys_file: Path | None = Field(
+        None, description="File with one `key=tenant` per line (# comments allowed)."
+    )
+
+    # ------------------------------------------------------------------ input caps
+    max_upload_bytes: int = Field(50 * 1024 * 1024, gt=0, description="Largest upload.")
+    max_vertices: int = Field(250_000, gt=0, description="Largest mesh, in vertices.")
+    max_faces: int = Field(500_000, gt=0, description="Largest mesh, in faces.")
+    # API only: JSON bodies (job requests, previews) larger than this are a 413
+    max_json_bytes: int = Field(
+        1024 * 1024, gt=0, description="Largest JSON request body (API)."
+    )
+    preview_cache_bases: int = Field(
+        32, ge=1, description="Decoded eigenbases each API process keeps for /v1/preview."
+    )
+
+    # ------------------------------------------------------------------ queue
+    queue_spectral: str = Field(
+        "spectral", description="Celery queue of line-up, mix, basis and prototype-set jobs."
+    )
+    queue_neural: str = Field("neural", description="Celery queue of stylization jobs.")
+    task_soft_time_limit: int = Field(
+        3300, gt=0, description="Seconds before a job is asked to stop (SoftTimeLimitExceeded)."
+    )
+    task_time_limit: int = Field(
+        3600, gt=0, description="Seconds before a job's worker process is killed."
+    )
+    visibility_timeout: int = Field(
+        4200,
+        gt=0,
+        description="Seconds a taken but unacknowledged task waits before it is redelivered; "
+        "must exceed task_time_limit.",
+    )
+    unacked_restore_interval: int = Field(
+        30, gt=0, description="Seconds between sweeps that redeliver abandoned tasks."
+    )
+    max_attempts: int = Field(
+        3, ge=1, description="Starts of one job before it is failed as a poison job."
+    )
+    result_ttl_days: float = Field(
+        7.0, gt=0, description="Days job records, and Celery's own results, are kept."
+    )
+    worker_concurrency: int = Field(1, ge=1, description="Processes per `lineup worker`.")
+    enable_test_tasks: bool = Field(
+        False, description="Accept the test-only `sleep` job kind (never in production)."
+    )
+
+    # ------------------------------------------------------------------ computation
+    prototype_basis_k: int = Field(
+        100,
+        ge=1,
+        description="Eigenpairs computed for each prototype-set member (100 = the paper's "
+        "content band, what a default line-up needs of every prototype).",
+    )
+    register_builtin: bool = Field(
+        True, description='Register the built-in car family as prototype set "builtin".'
+    )
+
+    # ------------------------------------------------------------------ logging
+    log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
+    json_logs: bool = Field(True, description="One JSON object per log line.")
+
+    @model_validator(mode="after")
+    def _check_timing(self) -> Settings:
+        # a visibility timeout below the hard limit redelivers healthy long jobs
+        if self.visibility_timeout <= self.task_time_limit:
+            raise ValueError(
+                f"visibility_timeout ({self.visibility_timeout} s) must exceed "
+                f"task_time_limit ({self.task_time_limit} s)"
+            )
+        if self.task_soft_time_limit >= self.task_time_limit:
+            raise ValueError("task_soft_time_limit must be below task_time_limit")
+        return self
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def data_dir(self) -> Path:
+        """Local data directory: ``cache_dir`` or ``lineup.store.default_data_dir()``."""
+        if self.cache_dir is not None:
+            return Path(self.cache_dir).expanduser()
+        from lineup.store import default_data_dir
+
+        return default_data_dir()
+
+    @property
+    def store_location(self) -> str:
+        """What :func:`lineup.store.open_store` is given."""
+        return self.store_url or str(self.data_dir)
+
+    @property
+    def result_ttl_seconds(self) -> int:
+        return int(self.result_ttl_days * 86400)
+
+    def api_key_map(self) -> dict[str, str]:
+        """``{api_key: tenant}`` from ``api_keys`` and ``api_keys_file`` (file wins)."""
+        pairs = [p for p in self.api_keys.split(",") if p.strip()]
+        if self.api_keys_file is not None and Path(self.api_keys_file).is_file():
+            for line in Path(self.api_keys_file).read_text().splitlines():
+                line = line.split("#", 1)[0].strip()
+                if line:
+                    pairs.append(line)
+        out: dict[str, str] = {}
+        for pair in pairs:
+            key, sep, tenant = pair.strip().partition("=")
+            if not sep or not key.strip() or not tenant.strip():
+                raise ValueError(f"API key entry {pair.strip()!r} is not key=tenant")
+            out[key.strip()] = tenant.strip()
+        return out
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The process-wide settings (read once; ``get_settings.cache_clear()`` re-reads)."""
+    return Settings()
+
+
+def env_for_subprocess(settings: Settings) -> dict[str, str]:
+    """``os.environ`` plus ``LINEUP_*`` variables that reproduce ``settings`` in a child."""
+    env = dict(os.environ)
+    for name, value in settings.model_dump().items():
+        if value is None:
+            env.pop(f"LINEUP_{name.upper()}", None)
+            continue
+        env[f"LINEUP_{name.upper()}"] = str(value).lower() if isinstance(value, bool) else str(
+            value
+        )
+    return env

@@ -1,0 +1,426 @@
+"""Request (``...Create``) and response (``...Public``) models of the HTTP API.
+
+Requests forbid unknown fields (a typo such as ``"wieghts"`` is a 422 naming the
+field, not silently ignored). Every model carries an example, which ends up in the
+OpenAPI document (``openapi/openapi.json``) and in schemathesis' test cases.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from lineup.spectral.weights import MixWeights
+
+MESH_ID_EXAMPLE = "m_3f2a9c0d41b7e85a6c21"
+MESH_ID_EXAMPLE_2 = "m_0a1b2c3d4e5f60718293"
+JOB_ID_EXAMPLE = "j_5d0c1f9a2b3e4d5f6a7b8c9d"
+TOPOLOGY_EXAMPLE = "t0f3c9a1b2d4e5f60718"
+
+Method = Literal["spectral", "spectral-shared", "mean"]
+LaplacianKind = Literal["cotangent", "combinatorial", "robust"]
+MassKind = Literal["voronoi", "barycentric"]
+BuiltinStyle = Literal["cube", "octahedron", "decahedron", "icosahedron"]
+JobStatusName = Literal["queued", "running", "succeeded", "failed", "canceled"]
+JobKindName = Literal["lineup", "mix", "basis", "prototype-set", "stylization", "sleep"]
+
+_ID = {"min_length": 1, "max_length": 64, "pattern": r"^[A-Za-z0-9_\-]+$"}
+
+
+class _Request(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# ------------------------------------------------------------------ meshes
+
+
+class MeshPublic(BaseModel):
+    """An uploaded (or built-in) mesh and what we found out about it."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "id": MESH_ID_EXAMPLE,
+                    "name": "sedan",
+                    "n_vertices": 6146,
+                    "n_faces": 12288,
+                    "topology_id": TOPOLOGY_EXAMPLE,
+                    "bounds": [[-2.2, 0.0, -0.9], [2.2, 1.4, 0.9]],
+                    "watertight": True,
+                    "components": 1,
+                    "boundary_edges": 0,
+                    "non_manifold_edges": 0,
+                    "unreferenced_vertices": 0,
+                    "builtin": False,
+                    "created_at": "2026-01-01T12:00:00Z",
+                    "links": {
+                        "self": f"/v1/meshes/{MESH_ID_EXAMPLE}",
+                        "download": f"/v1/meshes/{MESH_ID_EXAMPLE}/download?format=glb",
+                    },
+                }
+            ]
+        }
+    )
+
+    id: str = Field(description="Content-addressed id: the same file uploaded twice has one id.")
+    name: str
+    n_vertices: int
+    n_faces: int
+    topology_id: str = Field(description="Meshes with equal topology ids can be mixed.")
+    bounds: list[list[float]] = Field(
+        description="Bounding box [[xmin, ymin, zmin], [xmax, ymax, zmax]]."
+    )
+    watertight: bool
+    components: int
+    boundary_edges: int
+    non_manifold_edges: int
+    unreferenced_vertices: int
+    builtin: bool = Field(description="Part of the built-in car family (read-only).")
+    created_at: datetime
+    links: dict[str, str]
+
+
+class MeshList(BaseModel):
+    items: list[MeshPublic]
+    count: int
+
+
+# ------------------------------------------------------------------ prototype sets
+
+
+class PrototypeSetCreate(_Request):
+    """A named family of meshes with one connectivity; its bases are computed once."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [{"name": "my-family", "meshes": [MESH_ID_EXAMPLE, MESH_ID_EXAMPLE_2]}]
+        },
+    )
+
+    name: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")
+    meshes: list[str] = Field(min_length=1, max_length=32, description="Mesh ids (same topology).")
+
+
+class PrototypeMember(BaseModel):
+    name: str
+    mesh_id: str
+
+
+class PrototypeSetPublic(BaseModel):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "name": "builtin",
+                    "builtin": True,
+                    "topology_id": TOPOLOGY_EXAMPLE,
+                    "members": [{"name": "sedan", "mesh_id": MESH_ID_EXAMPLE}],
+                    "basis_status": "ready",
+                    "basis_job_id": JOB_ID_EXAMPLE,
+                    "basis_k": 300,
+                    "created_at": "2026-01-01T12:00:00Z",
+                    "links": {"self": "/v1/prototype-sets/builtin"},
+                }
+            ]
+        }
+    )
+
+    name: str
+    builtin: bool
+    topology_id: str
+    members: list[PrototypeMember]
+    basis_status: str = Field(description="pending | queued | running | ready | failed")
+    basis_job_id: str | None
+    basis_k: int | None
+    created_at: datetime
+    links: dict[str, str]
+
+
+class PrototypeSetCreated(BaseModel):
+    """The new set and the job that computes its bases."""
+
+    prototype_set: PrototypeSetPublic
+    job: JobPublic
+
+
+class PrototypeSetList(BaseModel):
+    items: list[PrototypeSetPublic]
+    count: int
+
+
+# ------------------------------------------------------------------ jobs: requests
+
+_WEIGHTS_DOC = (
+    "Frequency bands and gains (lineup.spectral.weights.MixWeights); the default is the "
+    "paper's split: content = modes [0, 100), style = modes [100, 3000)."
+)
+
+
+class LineupCreate(_Request):
+    """One style mesh applied to every prototype of a set (the paper's portfolio)."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {"style": MESH_ID_EXAMPLE, "prototype_set": "builtin", "method": "spectral"},
+                {
+                    "style": MESH_ID_EXAMPLE,
+                    "prototypes": [MESH_ID_EXAMPLE_2],
+                    "weights": {"content_band": [0, 60], "style_band": [60, None], "ramp": 10},
+                    "method": "spectral-shared",
+                },
+            ]
+        },
+    )
+
+    style: str = Field(description="Mesh id of the style car.", **_ID)
+    prototypes: list[str] | None = Field(
+        None, min_length=1, max_length=32, description="Mesh ids; instead of prototype_set."
+    )
+    prototype_set: str | None = Field(
+        None, max_length=64, description='Name of a prototype set (default "builtin").'
+    )
+    weights: MixWeights = Field(default_factory=MixWeights, description=_WEIGHTS_DOC)
+    method: Method = "spectral"
+    solver: Literal["exact", "fast"] = Field(
+        "exact", description="exact: eigenbases; fast: Chebyshev filters (no eigensolve)."
+    )
+
+
+class MixCreate(_Request):
+    """One content mesh, one style mesh, same connectivity."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {"content": MESH_ID_EXAMPLE, "style": MESH_ID_EXAMPLE_2, "method": "spectral"}
+            ]
+        },
+    )
+
+    content: str = Field(**_ID)
+    style: str = Field(**_ID)
+    weights: MixWeights = Field(default_factory=MixWeights, description=_WEIGHTS_DOC)
+    method: Method = "spectral"
+    solver: Literal["exact", "fast"] = "exact"
+
+
+class BasisCreate(_Request):
+    """Compute (or reuse) the first k eigenpairs of a mesh's Laplacian."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"examples": [{"k": 300, "laplacian": "cotangent", "mass": "voronoi"}]},
+    )
+
+    k: int = Field(300, ge=1, le=5000, description="Number of eigenpairs (capped at n).")
+    laplacian: LaplacianKind = "cotangent"
+    mass: MassKind = "voronoi"
+
+
+class StylizationCreate(_Request):
+    """Neural style transfer (MeshNet Gram matrices) onto one or several meshes."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {"content": MESH_ID_EXAMPLE, "style": "cube"},
+                {
+                    "content": [MESH_ID_EXAMPLE, MESH_ID_EXAMPLE_2],
+                    "style": "icosahedron",
+                    "overrides": {"iterations": 200, "layer": "L3", "style_weight": 0.02},
+                },
+            ]
+        },
+    )
+
+    content: str | list[str] = Field(
+        description="One mesh id, or several (-> a line-up GLB with one member each)."
+    )
+    style: str = Field(
+        description="cube | octahedron | decahedron | icosahedron, or a mesh id.", max_length=64
+    )
+    overrides: dict[str, Any] = Field(
+        default_factory=dict,
+        description="Fields of lineup.neural.stylize.StylizeParams (iterations, layer, "
+        "style_weight, lr, ...); unknown fields are a 422.",
+    )
+
+
+# ------------------------------------------------------------------ jobs: responses
+
+
+class JobErrorPublic(BaseModel):
+    """Why a job failed: RFC 9457 fields plus ``kind`` (input = your data, internal = ours)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    type: str
+    title: str
+    status: int
+    detail: str
+    code: str
+    kind: Literal["input", "internal"]
+
+
+class JobPublic(BaseModel):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "id": JOB_ID_EXAMPLE,
+                    "kind": "lineup",
+                    "status": "running",
+                    "progress": 0.4,
+                    "stage": "basis sedan",
+                    "info": {},
+                    "params": {"method": "spectral", "prototype_set": "builtin"},
+                    "created_at": "2026-01-01T12:00:00Z",
+                    "started_at": "2026-01-01T12:00:01Z",
+                    "finished_at": None,
+                    "updated_at": "2026-01-01T12:00:03Z",
+                    "attempts": 1,
+                    "cache_hit": False,
+                    "reused_from": None,
+                    "error": None,
+                    "result": None,
+                    "links": {"self": f"/v1/jobs/{JOB_ID_EXAMPLE}"},
+                }
+            ]
+        }
+    )
+
+    id: str
+    kind: JobKindName
+    status: JobStatusName
+    progress: float = Field(ge=0, le=1)
+    stage: str
+    info: dict[str, Any] = Field(description="Live details of the stage (iteration, losses).")
+    params: dict[str, Any]
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    updated_at: datetime
+    attempts: int
+    cache_hit: bool = Field(description="The result was reused from an identical earlier job.")
+    reused_from: str | None
+    error: JobErrorPublic | None
+    result: JobResult | None
+    links: dict[str, str]
+
+
+class JobResult(BaseModel):
+    """Links to a succeeded job's artifacts (relative URLs), plus small extras."""
+
+    glb: str | None = Field(None, description="The whole result (a line-up scene) as GLB.")
+    members: dict[str, str] = Field(default_factory=dict, description="Member name -> GLB URL.")
+    losses_json: str | None = None
+    losses_png: str | None = None
+    metrics: dict[str, Any] | None = None
+    extra: dict[str, Any] = Field(default_factory=dict)
+
+
+class JobList(BaseModel):
+    items: list[JobPublic]
+    count: int
+
+
+# ------------------------------------------------------------------ preview
+
+
+class PreviewRequest(_Request):
+    """Re-mix from cached bases, synchronously (the studio's sliders)."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {
+                    "content": MESH_ID_EXAMPLE,
+                    "style": MESH_ID_EXAMPLE_2,
+                    "weights": {
+                        "content_band": [0, 40], "style_band": [40, None], "style_gain": 1.5
+                    },
+                    "displacement": True,
+                }
+            ]
+        },
+    )
+
+    content: str = Field(**_ID)
+    style: str = Field(**_ID)
+    weights: MixWeights = Field(default_factory=MixWeights, description=_WEIGHTS_DOC)
+    method: Literal["spectral", "spectral-shared"] = Field(
+        "spectral", description="spectral: each mesh in its own basis; spectral-shared: the "
+        "style projected on the content's basis (only the content basis is needed).",
+    )
+    k: int | None = Field(
+        None, ge=1, le=5000, description="Use at least this many modes (default: what the "
+        "weights need).",
+    )
+    laplacian: LaplacianKind = "cotangent"
+    mass: MassKind = "voronoi"
+    displacement: bool = Field(
+        False, description="Also return |mixed - content| per vertex (for a heat map)."
+    )
+
+
+class PreviewResponse(BaseModel):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "n_vertices": 3,
+                    "encoding": "base64-float32-le",
+                    "positions": "AACAPwAAAEAAAEBAAACAQAAAoEAAAMBAAADgQAAAAEEAABBB",
+                    "displacement": None,
+                    "displacement_max": None,
+                    "k": 300,
+                    "server_ms": 4.2,
+                }
+            ]
+        }
+    )
+
+    n_vertices: int
+    encoding: Literal["base64-float32-le"] = Field(
+        "base64-float32-le",
+        description="positions: base64 of n*3 little-endian float32 (x0,y0,z0,x1,...), in "
+        "the content mesh's vertex order; feed it to a three.js BufferAttribute.",
+    )
+    positions: str
+    displacement: str | None = Field(
+        None, description="base64 of n little-endian float32 |mixed - content| values."
+    )
+    displacement_max: float | None = None
+    k: int = Field(description="Basis size used.")
+    server_ms: float = Field(description="Server time of the re-mix (also in Server-Timing).")
+
+
+# ------------------------------------------------------------------ operations
+
+
+class Health(BaseModel):
+    status: Literal["ok"] = "ok"
+
+
+class Readiness(BaseModel):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [{"status": "ready", "checks": {"redis": True, "store": True}}]
+        }
+    )
+
+    status: Literal["ready", "unavailable"]
+    checks: dict[str, bool]
+
+
+JobPublic.model_rebuild()
+PrototypeSetCreated.model_rebuild()

@@ -1,0 +1,146 @@
+// A small client of the public Lineup API (the same routes any HTTP client uses).
+// Every error answer of the API is RFC 9457 problem details; they are raised as ApiError
+// carrying the problem object so the page can show title, detail and code verbatim.
+
+const KEY_STORAGE = 'lineup.studio.apiKey';
+
+/** The API key of this tab: sessionStorage only (gone when the tab closes, never in a URL). */
+export const keyStore = {
+  get() {
+    try {
+      return sessionStorage.getItem(KEY_STORAGE) || '';
+    } catch {
+      return '';
+    }
+  },
+  set(key) {
+    sessionStorage.setItem(KEY_STORAGE, key);
+  },
+  clear() {
+    sessionStorage.removeItem(KEY_STORAGE);
+  },
+};
+
+export class ApiError extends Error {
+  /**
+   * @param {object} problem RFC 9457 problem details (type, title, status, detail, code, ...)
+   */
+  constructor(problem) {
+    super(problem.detail || problem.title || `HTTP ${problem.status}`);
+    this.name = 'ApiError';
+    this.problem = problem;
+    this.status = problem.status;
+    this.code = problem.code;
+  }
+}
+
+/** Problem details of a failed response (a synthetic one when the body is not problem+json). */
+async function problemOf(res) {
+  const type = res.headers.get('content-type') || '';
+  let body = null;
+  try {
+    body = type.includes('json') ? await res.json() : await res.text();
+  } catch {
+    body = null;
+  }
+  if (body && typeof body === 'object' && (body.title || body.detail)) {
+    return { status: res.status, ...body };
+  }
+  return {
+    type: 'about:blank',
+    title: res.statusText || `HTTP ${res.status}`,
+    status: res.status,
+    detail: typeof body === 'string' && body ? body.slice(0, 300) : `HTTP ${res.status}`,
+    code: 'http-' + res.status,
+  };
+}
+
+export class Api {
+  /**
+   * @param {string} base URL of the service root (the API lives under base + 'v1/')
+   * @param {() => string} getKey returns the current API key
+   */
+  constructor(base, getKey) {
+    this.base = new URL(base, location.href);
+    this.getKey = getKey;
+  }
+
+  url(path, query) {
+    const u = new URL(path.replace(/^\//, ''), this.base);
+    for (const [k, v] of Object.entries(query || {})) {
+      if (v !== undefined && v !== null && v !== '') u.searchParams.set(k, String(v));
+    }
+    return u;
+  }
+
+  /**
+   * One request; resolves to the Response when it is 2xx, throws ApiError otherwise.
+   * @param {string} method
+   * @param {string} path e.g. '/v1/meshes'
+   * @param {{json?: any, body?: BodyInit, query?: object, headers?: object, signal?: AbortSignal}} opts
+   */
+  async request(method, path, opts = {}) {
+    const headers = { Accept: 'application/json, application/problem+json', ...(opts.headers || {}) };
+    const key = this.getKey();
+    if (key) headers.Authorization = `Bearer ${key}`;
+    let body = opts.body;
+    if (opts.json !== undefined) {
+      headers['Content-Type'] = 'application/json';
+      body = JSON.stringify(opts.json);
+    }
+    let res;
+    try {
+      res = await fetch(this.url(path, opts.query), {
+        method,
+        headers,
+        body,
+        signal: opts.signal,
+        credentials: 'omit',
+        cache: 'no-store',
+      });
+    } catch (err) {
+      if (err && err.name === 'AbortError') throw err;
+      throw new ApiError({
+        type: 'about:blank',
+        title: 'Network error',
+        status: 0,
+        detail: `the service could not be reached (${err && err.message ? err.message : err})`,
+        code: 'network-error',
+      });
+    }
+    if (!res.ok) throw new ApiError(await problemOf(res));
+    return res;
+  }
+
+  async json(method, path, opts) {
+    const res = await this.request(method, path, opts);
+    if (res.status === 204) return null;
+    return res.json();
+  }
+
+  get(path, query) {
+    return this.json('GET', path, { query });
+  }
+
+  post(path, json, headers) {
+    return this.json('POST', path, { json, headers });
+  }
+
+  async bytes(path, query) {
+    const res = await this.request('GET', path, {
+      query,
+      headers: { Accept: 'model/gltf-binary, application/octet-stream, */*' },
+    });
+    return { buffer: await res.arrayBuffer(), type: res.headers.get('content-type') || '', res };
+  }
+}
+
+/** Items of a list answer, whether it is a bare array or {items: [...]}-style. */
+export function itemsOf(answer, ...keys) {
+  if (Array.isArray(answer)) return answer;
+  if (!answer || typeof answer !== 'object') return [];
+  for (const k of [...keys, 'items', 'data', 'results']) {
+    if (Array.isArray(answer[k])) return answer[k];
+  }
+  return [];
+}

@@ -1,0 +1,377 @@
+// The 3D view of a line-up: three.js scene, GLB loading, labels, live vertex updates and
+// the displacement heat-map. Knows nothing about the API (studio.js feeds it bytes and
+// vertex arrays), so it can be reasoned about on its own.
+//
+// Why render on demand instead of a requestAnimationFrame loop: the studio is a tool that
+// sits open for hours; a scene that only changes when the camera moves or a slider re-mixes
+// a member should not burn a CPU core (and headless CI runs on software GL).
+
+import * as THREE from 'three';
+import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+import { CSS2DObject, CSS2DRenderer } from 'three/addons/renderers/CSS2DRenderer.js';
+
+// Viridis at 9 stops (matplotlib's perceptually uniform map, the one the GLB writer uses),
+// sRGB; linear interpolation between stops is visually indistinguishable from the full table.
+const VIRIDIS = [
+  [0.267, 0.005, 0.329], [0.283, 0.141, 0.458], [0.254, 0.265, 0.530],
+  [0.207, 0.372, 0.553], [0.164, 0.471, 0.558], [0.128, 0.567, 0.551],
+  [0.135, 0.659, 0.518], [0.267, 0.749, 0.441], [0.478, 0.821, 0.318],
+  [0.741, 0.873, 0.150], [0.993, 0.906, 0.144],
+];
+
+/** sRGB colour of t in [0, 1] on viridis. */
+export function viridis(t) {
+  const x = Math.min(1, Math.max(0, Number.isFinite(t) ? t : 0)) * (VIRIDIS.length - 1);
+  const i = Math.min(VIRIDIS.length - 2, Math.floor(x));
+  const f = x - i;
+  const a = VIRIDIS[i];
+  const b = VIRIDIS[i + 1];
+  return [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])];
+}
+
+/** |p_i - q_i| per vertex of two flat xyz arrays of equal length. */
+export function displacement(p, q) {
+  const n = p.length / 3;
+  const out = new Float32Array(n);
+  for (let i = 0; i < n; i++) {
+    const dx = p[3 * i] - q[3 * i];
+    const dy = p[3 * i + 1] - q[3 * i + 1];
+    const dz = p[3 * i + 2] - q[3 * i + 2];
+    out[i] = Math.sqrt(dx * dx + dy * dy + dz * dz);
+  }
+  return out;
+}
+
+/** The q-quantile (0..1) of a numeric array (sorts a copy). */
+function quantile(values, q) {
+  if (!values.length) return 0;
+  const s = Float32Array.from(values).sort();
+  return s[Math.min(s.length - 1, Math.floor(q * (s.length - 1)))];
+}
+
+const BODY = new THREE.Color(0x8f9bb0);
+
+export class LineupViewer {
+  /**
+   * @param {HTMLElement} container element that receives the WebGL canvas and the labels
+   */
+  constructor(container) {
+    this.container = container;
+    this.scene = new THREE.Scene();
+    this.scene.background = new THREE.Color(0xf3f4f7);
+    this.camera = new THREE.PerspectiveCamera(35, 1, 0.01, 1000);
+    this.camera.position.set(4, 2.5, 6);
+
+    this.webgl = true;
+    try {
+      this.renderer = new THREE.WebGLRenderer({ antialias: true });
+    } catch (err) {
+      // No WebGL (old GPU, locked-down browser): the scene graph still works, the page
+      // says why nothing is drawn instead of throwing.
+      this.webgl = false;
+      this.renderer = null;
+      this.webglError = String(err && err.message ? err.message : err);
+    }
+    if (this.renderer) {
+      this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+      this.renderer.outputColorSpace = THREE.SRGBColorSpace;
+      this.renderer.domElement.setAttribute('aria-hidden', 'true');
+      container.appendChild(this.renderer.domElement);
+    }
+    this.labels = new CSS2DRenderer();
+    this.labels.domElement.className = 'label-layer';
+    container.appendChild(this.labels.domElement);
+
+    // Soft lighting: a sky/ground hemisphere for the ambient gradient plus one warm key
+    // light from the front-left-above and a weak cool fill, so the character lines of the
+    // style read as shading.
+    this.scene.add(new THREE.HemisphereLight(0xf4f7ff, 0x6b6152, 1.7));
+    const key = new THREE.DirectionalLight(0xfff4e5, 2.0);
+    key.position.set(-4, 6, 5);
+    this.scene.add(key);
+    const fill = new THREE.DirectionalLight(0xdde8ff, 0.6);
+    fill.position.set(5, 2, -4);
+    this.scene.add(fill);
+
+    this.grid = new THREE.GridHelper(20, 40, 0xb9bdc7, 0xd9dce3);
+    this.scene.add(this.grid);
+
+    this.controls = new OrbitControls(this.camera, this.labels.domElement);
+    this.controls.enableDamping = false;
+    this.controls.addEventListener('change', () => this.requestRender());
+
+    /** @type {THREE.Group | null} */
+    this.lineup = null;
+    /** name -> {mesh, loaded: Float32Array, source: Float32Array|null, label} */
+    this.members = new Map();
+    this.heatmap = false;
+    this.heatScale = 0;
+    this.updates = 0; // number of in-place geometry updates (for the test hook)
+    this._pending = false;
+
+    this._resize = () => this.resize();
+    new ResizeObserver(this._resize).observe(container);
+    this.resize();
+  }
+
+  resize() {
+    const w = Math.max(1, this.container.clientWidth);
+    const h = Math.max(1, this.container.clientHeight);
+    this.camera.aspect = w / h;
+    this.camera.updateProjectionMatrix();
+    if (this.renderer) this.renderer.setSize(w, h, false);
+    this.labels.setSize(w, h);
+    this.requestRender();
+  }
+
+  requestRender() {
+    if (this._pending) return;
+    this._pending = true;
+    requestAnimationFrame(() => {
+      this._pending = false;
+      this.renderNow();
+    });
+  }
+
+  renderNow() {
+    if (this.renderer) this.renderer.render(this.scene, this.camera);
+    this.labels.render(this.scene, this.camera);
+  }
+
+  /** Remove the current line-up from the scene and free its GPU buffers. */
+  clear() {
+    if (!this.lineup) return;
+    this.scene.remove(this.lineup);
+    this.lineup.traverse((o) => {
+      if (o.isMesh) {
+        o.geometry.dispose();
+        o.material.dispose();
+      }
+      if (o.isCSS2DObject) o.element.remove();
+    });
+    this.lineup = null;
+    this.members.clear();
+    this.requestRender();
+  }
+
+  /**
+   * Show a line-up GLB (as produced by lineup.gltf.lineup_to_glb: one named node per member).
+   * @param {ArrayBuffer} glb
+   * @returns {Promise<string[]>} member names in file order
+   */
+  async load(glb) {
+    const gltf = await new GLTFLoader().parseAsync(glb, '');
+    this.clear();
+    const group = new THREE.Group();
+    group.name = 'lineup';
+    group.userData = { ...(gltf.scene.userData || {}) };
+    // GLTFLoader turns a node with one primitive into a Mesh named after the node.
+    const meshes = [];
+    gltf.scene.traverse((o) => {
+      if (o.isMesh) meshes.push(o);
+    });
+    for (const src of meshes) {
+      src.updateWorldMatrix(true, false);
+      const mesh = new THREE.Mesh(
+        src.geometry,
+        new THREE.MeshStandardMaterial({
+          color: BODY,
+          roughness: 0.55,
+          metalness: 0.15,
+          vertexColors: false,
+        }),
+      );
+      mesh.name = src.name;
+      mesh.userData = { ...src.userData, member: true };
+      src.matrixWorld.decompose(mesh.position, mesh.quaternion, mesh.scale);
+      const pos = mesh.geometry.getAttribute('position');
+      pos.setUsage(THREE.DynamicDrawUsage);
+      if (!mesh.geometry.getAttribute('normal')) mesh.geometry.computeVertexNormals();
+      // The file's own colours (displacement colours if the job wrote them) are replaced by
+      // ours: one colour attribute we own and rewrite on every re-mix.
+      const n = pos.count;
+      mesh.geometry.setAttribute('color', new THREE.BufferAttribute(new Float32Array(3 * n), 3));
+      mesh.geometry.computeBoundingBox();
+      const box = mesh.geometry.boundingBox;
+      const el = document.createElement('div');
+      el.className = 'member-label';
+      el.textContent = src.name;
+      const label = new CSS2DObject(el);
+      label.position.set(
+        (box.min.x + box.max.x) / 2,
+        box.max.y + 0.06 * (box.max.y - box.min.y),
+        (box.min.z + box.max.z) / 2,
+      );
+      label.center.set(0.5, 1);
+      mesh.add(label);
+      group.add(mesh);
+      this.members.set(src.name, {
+        mesh,
+        label,
+        loaded: Float32Array.from(pos.array),
+        source: null,
+      });
+    }
+    this.lineup = group;
+    this.scene.add(group);
+    this.heatScale = 0;
+    this.frame();
+    this.applyHeatmap();
+    this.requestRender();
+    return [...this.members.keys()];
+  }
+
+  /** Point the camera at the whole line-up from a front three-quarter view. */
+  frame() {
+    if (!this.lineup) return;
+    const box = new THREE.Box3().setFromObject(this.lineup);
+    const size = box.getSize(new THREE.Vector3());
+    const centre = box.getCenter(new THREE.Vector3());
+    const radius = Math.max(1e-6, size.length() / 2);
+    const fov = THREE.MathUtils.degToRad(this.camera.fov);
+    // distance that fits the bounding sphere into the narrower of the two view angles
+    const fit = Math.min(fov, 2 * Math.atan(Math.tan(fov / 2) * this.camera.aspect));
+    const dist = (radius / Math.sin(fit / 2)) * 1.02;
+    const dir = new THREE.Vector3(0.35, 0.45, 1).normalize();
+    this.camera.position.copy(centre).addScaledVector(dir, dist);
+    this.camera.near = dist / 100;
+    this.camera.far = dist * 100;
+    this.camera.updateProjectionMatrix();
+    this.controls.target.copy(centre);
+    this.controls.update();
+    this.grid.position.y = box.min.y;
+    this.grid.scale.setScalar(Math.max(size.x, size.z) / 8);
+    this.requestRender();
+  }
+
+  /**
+   * The vertices each member came from (its prototype), for the displacement heat-map.
+   * @param {string} name
+   * @param {Float32Array} xyz flat positions, same vertex order and count as the member
+   */
+  setSource(name, xyz) {
+    const m = this.members.get(name);
+    if (!m || xyz.length !== m.loaded.length) return false;
+    m.source = xyz;
+    if (this.heatmap) this.applyHeatmap();
+    return true;
+  }
+
+  /**
+   * Re-mix result for one member: overwrite its position buffer in place (no new geometry,
+   * no re-upload of the index buffer) and recompute normals.
+   * @param {string} name
+   * @param {ArrayLike<number>} xyz flat positions (n*3)
+   */
+  setPositions(name, xyz) {
+    const m = this.members.get(name);
+    if (!m) return false;
+    const attr = m.mesh.geometry.getAttribute('position');
+    if (xyz.length !== attr.array.length) {
+      throw new Error(`member ${name}: got ${xyz.length / 3} vertices, has ${attr.count}`);
+    }
+    attr.array.set(xyz);
+    attr.needsUpdate = true;
+    m.mesh.geometry.computeVertexNormals();
+    m.mesh.geometry.computeBoundingSphere();
+    this.updates += 1;
+    if (this.heatmap) this.colourMember(m);
+    this.requestRender();
+    return true;
+  }
+
+  /** Put every member back to the positions of the loaded GLB. */
+  resetPositions() {
+    for (const [name, m] of this.members) this.setPositions(name, m.loaded);
+  }
+
+  setHeatmap(on) {
+    this.heatmap = Boolean(on);
+    this.applyHeatmap();
+  }
+
+  /** Whether every member has its source vertices (needed for the heat-map). */
+  hasSources() {
+    return this.members.size > 0 && [...this.members.values()].every((m) => m.source);
+  }
+
+  applyHeatmap() {
+    if (this.heatmap && this.hasSources() && !this.heatScale) {
+      // One scale for the whole line-up, fixed while tuning, so colours compare between
+      // members and a slider move shows as more or less colour: the 99th percentile of
+      // the loaded line-up's displacement, as lineup.gltf does.
+      let all = [];
+      for (const m of this.members.values()) all = all.concat(Array.from(displacement(m.loaded, m.source)));
+      this.heatScale = quantile(all, 0.99) || 1e-9;
+    }
+    for (const m of this.members.values()) this.colourMember(m);
+    this.requestRender();
+  }
+
+  colourMember(m) {
+    const mat = m.mesh.material;
+    const on = this.heatmap && Boolean(m.source);
+    if (mat.vertexColors !== on) {
+      mat.vertexColors = on;
+      mat.color.set(on ? 0xffffff : BODY);
+      mat.needsUpdate = true;
+    }
+    if (!on) return;
+    const pos = m.mesh.geometry.getAttribute('position').array;
+    const d = displacement(pos, m.source);
+    const col = m.mesh.geometry.getAttribute('color');
+    const c = new THREE.Color();
+    for (let i = 0; i < d.length; i++) {
+      const [r, g, b] = viridis(d[i] / this.heatScale);
+      c.setRGB(r, g, b, THREE.SRGBColorSpace); // stored linear, as three.js expects
+      col.setXYZ(i, c.r, c.g, c.b);
+    }
+    col.needsUpdate = true;
+  }
+
+  /**
+   * Positions of the first mesh of a GLB (a single-mesh download), in file vertex order.
+   * @param {ArrayBuffer} glb
+   * @returns {Promise<Float32Array>}
+   */
+  static async firstPositions(glb) {
+    const gltf = await new GLTFLoader().parseAsync(glb, '');
+    let found = null;
+    gltf.scene.traverse((o) => {
+      if (!found && o.isMesh) found = o;
+    });
+    if (!found) throw new Error('the GLB has no mesh');
+    const xyz = Float32Array.from(found.geometry.getAttribute('position').array);
+    found.geometry.dispose();
+    return xyz;
+  }
+
+  /** Read-only summary of the scene graph (for the test hook and the caption). */
+  summary() {
+    const out = [];
+    if (!this.lineup) return out;
+    this.lineup.traverse((o) => {
+      if (o.isMesh && o.userData.member) {
+        const pos = o.geometry.getAttribute('position');
+        out.push({
+          name: o.name,
+          vertices: pos.count,
+          // same geometry uuid + higher version = the buffer was updated in place
+          geometry: o.geometry.uuid,
+          positionVersion: pos.version,
+          vertexColors: Boolean(o.material.vertexColors),
+          label: o.children.some((c) => c.isCSS2DObject),
+          extras: JSON.parse(JSON.stringify(o.userData || {})),
+        });
+      }
+    });
+    return out;
+  }
+
+  /** A copy of a member's current position buffer. */
+  positions(name) {
+    const m = this.members.get(name);
+    return m ? Array.from(m.mesh.geometry.getAttribute('position').array) : null;
+  }
+}

@@ -1,0 +1,173 @@
+"""``/v1/meshes``: every input format, content addressing, downloads keep vertex order."""
+
+from __future__ import annotations
+
+import base64
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from lineup.meshio import Mesh, export_mesh, load_mesh
+from tests.service.helpers import A, B, obj_bytes, sphere_family, tetra_obj, upload
+
+PROBLEM = "application/problem+json"
+
+
+def _family_mesh(i: int = 0) -> Mesh:
+    return sphere_family(3, seed=7)[i]
+
+
+def _gltf_embedded(mesh: Mesh) -> bytes:
+    """A .gltf (JSON) with its buffer as a data: URI -- allowed."""
+    v = mesh.vertices.astype("<f4")
+    f = mesh.faces.astype("<u4")
+    blob = v.tobytes() + f.tobytes()
+    doc = {
+        "asset": {"version": "2.0"},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
+        "buffers": [{"byteLength": len(blob),
+                     "uri": "data:application/octet-stream;base64," + base64.b64encode(blob).decode()}],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": v.nbytes},
+            {"buffer": 0, "byteOffset": v.nbytes, "byteLength": f.nbytes},
+        ],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": len(v), "type": "VEC3",
+             "min": v.min(axis=0).tolist(), "max": v.max(axis=0).tolist()},
+            {"bufferView": 1, "componentType": 5125, "count": f.size, "type": "SCALAR"},
+        ],
+    }
+    return json.dumps(doc).encode()
+
+
+@pytest.mark.parametrize("fmt", ["obj", "ply", "stl", "off", "glb", "gltf"])
+def test_upload_every_format_reports_the_mesh(client, fmt: str) -> None:
+    mesh = _family_mesh(1)
+    if fmt == "gltf":
+        data = _gltf_embedded(mesh)
+    else:
+        data = export_mesh(mesh, fmt)
+    r = upload(client, A, data, f"blob.{fmt}")
+    assert r.status_code in (200, 201), r.text
+    body = r.json()
+    # STL stores each triangle's corners separately: 3 vertices per face, by design
+    n = 3 * mesh.n_faces if fmt == "stl" else mesh.n_vertices
+    assert body["n_vertices"] == n
+    assert body["n_faces"] == mesh.n_faces
+    assert body["components"] == (mesh.n_faces if fmt == "stl" else 1)
+    assert body["watertight"] is (fmt != "stl")
+    lo, hi = np.asarray(body["bounds"])
+    np.testing.assert_allclose(lo, mesh.vertices.min(axis=0), atol=1e-6)
+    np.testing.assert_allclose(hi, mesh.vertices.max(axis=0), atol=1e-6)
+    assert r.headers["location"] == f"/v1/meshes/{body['id']}"
+
+
+def test_same_file_twice_is_one_mesh_201_then_200(client) -> None:
+    data = obj_bytes(_family_mesh(2))
+    first = upload(client, A, data, "same.obj")
+    second = upload(client, A, data, "same-again.obj")
+    assert (first.status_code, second.status_code) == (201, 200)
+    assert first.json()["id"] == second.json()["id"]
+    # a different name does not make another mesh; the first record is kept
+    assert second.json()["name"] == "same"
+
+
+def test_topology_id_matches_library_and_list_filters_by_it(client) -> None:
+    fam = sphere_family(2, seed=11)
+    ids = [upload(client, A, obj_bytes(m), f"{m.name}.obj").json() for m in fam]
+    assert ids[0]["topology_id"] == ids[1]["topology_id"] == fam[0].topology_id
+    t = upload(client, A, tetra_obj(), "tet.obj").json()
+    r = client.get("/v1/meshes", params={"topology_id": fam[0].topology_id}, headers=A)
+    got = {m["id"] for m in r.json()["items"]}
+    assert {ids[0]["id"], ids[1]["id"]} <= got
+    assert t["id"] not in got
+    assert all(m["topology_id"] == fam[0].topology_id for m in r.json()["items"])
+
+
+@pytest.mark.parametrize("fmt", ["obj", "ply", "glb", "off"])
+def test_download_keeps_vertex_order(client, fmt: str) -> None:
+    mesh = _family_mesh(0)
+    # shuffle the vertex order: a download that re-sorted or merged would not match
+    perm = np.random.default_rng(3).permutation(mesh.n_vertices)
+    inv = np.argsort(perm)
+    shuffled = Mesh(mesh.vertices[perm], inv[mesh.faces], "shuffled")
+    body = upload(client, A, obj_bytes(shuffled), "shuffled.obj").json()
+    r = client.get(f"/v1/meshes/{body['id']}/download", params={"format": fmt}, headers=A)
+    assert r.status_code == 200, r.text
+    back = load_mesh(r.content, fmt)
+    np.testing.assert_array_equal(back.faces, shuffled.faces)
+    # OBJ/OFF: 9 significant digits; PLY/GLB: float32
+    np.testing.assert_allclose(back.vertices, shuffled.vertices, rtol=0, atol=1e-6)
+
+
+def test_download_glb_is_valid_gltf(client) -> None:
+    from tests.gltf_validator import assert_valid_glb
+
+    body = upload(client, A, obj_bytes(_family_mesh(0)), "valid.obj").json()
+    r = client.get(f"/v1/meshes/{body['id']}/download", headers=A)
+    assert r.headers["content-type"] == "model/gltf-binary"
+    assert_valid_glb(r.content)
+
+
+def test_get_list_delete_and_other_tenant_sees_nothing(client) -> None:
+    body = upload(client, A, obj_bytes(sphere_family(1, seed=99)[0]), "mine.obj").json()
+    mid = body["id"]
+    assert client.get(f"/v1/meshes/{mid}", headers=A).json() == body
+    assert mid in {m["id"] for m in client.get("/v1/meshes", headers=A).json()["items"]}
+    # tenant B: not listed, not readable, not downloadable, not deletable -- all 404
+    assert mid not in {m["id"] for m in client.get("/v1/meshes", headers=B).json()["items"]}
+    for method, path in [("GET", f"/v1/meshes/{mid}"), ("GET", f"/v1/meshes/{mid}/download"),
+                         ("DELETE", f"/v1/meshes/{mid}")]:
+        r = client.request(method, path, headers=B)
+        assert r.status_code == 404 and r.headers["content-type"] == PROBLEM
+    assert client.get(f"/v1/meshes/{mid}", headers=A).status_code == 200  # B's delete did nothing
+    assert client.delete(f"/v1/meshes/{mid}", headers=A).status_code == 204
+    assert client.get(f"/v1/meshes/{mid}", headers=A).status_code == 404
+
+
+def test_same_file_two_tenants_two_ids(client) -> None:
+    data = obj_bytes(sphere_family(1, seed=5)[0])
+    a = upload(client, A, data, "x.obj").json()
+    b = upload(client, B, data, "x.obj").json()
+    assert a["id"] != b["id"]  # ids never reveal that another tenant has the file
+    assert a["topology_id"] == b["topology_id"]
+
+
+def test_builtin_meshes_readable_not_deletable(client, builtin_set) -> None:
+    mid = builtin_set["members"][0]["mesh_id"]
+    for h in (A, B):
+        r = client.get(f"/v1/meshes/{mid}", headers=h)
+        assert r.status_code == 200 and r.json()["builtin"] is True
+    r = client.delete(f"/v1/meshes/{mid}", headers=A)
+    assert r.status_code == 403 and r.json()["code"] == "builtin-read-only"
+    listed = client.get("/v1/meshes", params={"builtin": "true"}, headers=B).json()["items"]
+    assert mid in {m["id"] for m in listed}
+
+
+def test_gltf_external_uri_is_never_resolved(client, tmp_path) -> None:
+    """A .gltf naming a file on the server's disk (or a URL) is refused, not read."""
+    mesh = _family_mesh(0)
+    secret = tmp_path / "secret.bin"
+    v = mesh.vertices.astype("<f4")
+    f = mesh.faces.astype("<u4")
+    secret.write_bytes(v.tobytes() + f.tobytes())
+    doc = json.loads(_gltf_embedded(mesh))
+    for uri in (str(secret), "file://" + str(secret), "../../../../" + str(secret),
+                "http://127.0.0.1:1/x.bin"):
+        doc["buffers"][0]["uri"] = uri
+        r = upload(client, A, json.dumps(doc).encode(), "ext.gltf")
+        assert r.status_code == 422, (uri, r.text)
+        assert r.json()["code"] in ("external-reference", "unparseable-mesh"), r.json()
+        assert "external" in r.json()["detail"] or "reference" in r.json()["detail"]
+
+
+def test_stl_triangle_soup_reports_components(client) -> None:
+    box = trimesh.creation.box()
+    data = box.export(file_type="stl")
+    body = upload(client, A, data, "box.stl").json()
+    assert body["n_faces"] == 12

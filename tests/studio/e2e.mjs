@@ -1,0 +1,259 @@
+// End-to-end test of Lineup Studio in headless Chromium (Debian's /usr/bin/chromium,
+// driven by playwright-core; no browser download). Run by tests/studio/test_studio_e2e.py,
+// which starts the real service and a real Celery worker and passes, in the environment:
+//
+//   STUDIO_URL      e.g. http://127.0.0.1:PORT/studio/
+//   STUDIO_API_KEY  a key of the service
+//   STUDIO_STYLE    path of a style car OBJ to upload
+//   STUDIO_SHOTS    folder for studio-lineup.png / studio-mobile.png (docs/img)
+//   STUDIO_WORK     scratch folder (downloads, browser profile)
+//   STUDIO_SOLVER   line-up solver to pick (exact | fast)
+//
+// The main path is driven with the keyboard only (Tab / Enter / Space / arrow keys); mouse
+// or direct element actions are used nowhere on that path. The last stdout line is a JSON
+// summary the pytest side checks further (GLB validation, image sizes).
+
+import fs from 'node:fs';
+import path from 'node:path';
+import { chromium } from 'playwright-core';
+
+const env = (k, d) => {
+  const v = process.env[k] ?? d;
+  if (v === undefined) throw new Error(`${k} is not set`);
+  return v;
+};
+const URL_ = env('STUDIO_URL');
+const KEY = env('STUDIO_API_KEY');
+const STYLE = env('STUDIO_STYLE');
+const SHOTS = env('STUDIO_SHOTS');
+const WORK = env('STUDIO_WORK');
+const SOLVER = env('STUDIO_SOLVER', 'exact');
+const JOB_TIMEOUT_MS = Number(env('STUDIO_JOB_TIMEOUT_MS', '75000'));
+
+const t0 = Date.now();
+const log = (...a) => console.error(`[e2e ${((Date.now() - t0) / 1000).toFixed(1)}s]`, ...a);
+function check(cond, msg) {
+  if (!cond) throw new Error(`assertion failed: ${msg}`);
+}
+
+const consoleErrors = [];
+const summary = { steps: [] };
+const step = (name, extra = {}) => {
+  summary.steps.push({ name, t: (Date.now() - t0) / 1000, ...extra });
+  log(name, Object.keys(extra).length ? JSON.stringify(extra) : '');
+};
+
+const profile = fs.mkdtempSync(path.join(WORK, 'chromium-profile-'));
+const context = await chromium.launchPersistentContext(profile, {
+  executablePath: '/usr/bin/chromium',
+  headless: true,
+  args: [
+    '--headless', '--no-sandbox', '--disable-gpu', '--disable-background-networking',
+    '--disable-quic', '--no-first-run', '--disable-component-update', '--disable-sync',
+  ],
+  viewport: { width: 1280, height: 800 },
+  deviceScaleFactor: 1,
+  acceptDownloads: true,
+});
+
+try {
+  const page = context.pages()[0] || (await context.newPage());
+  page.setDefaultTimeout(20000);
+  page.on('console', (m) => {
+    if (m.type() === 'error') consoleErrors.push(m.text());
+  });
+  page.on('pageerror', (e) => consoleErrors.push(`pageerror: ${e.message}`));
+
+  /** Press Tab until the element with this id has focus; returns the ids passed on the way. */
+  async function tabTo(id, max = 25) {
+    const seen = [];
+    for (let i = 0; i < max; i++) {
+      const cur = await page.evaluate(() => document.activeElement && document.activeElement.id);
+      if (cur === id) return seen;
+      await page.keyboard.press('Tab');
+      seen.push(await page.evaluate(() => document.activeElement && (document.activeElement.id || document.activeElement.tagName)));
+    }
+    throw new Error(`Tab never reached #${id}; went through ${seen.join(' > ')}`);
+  }
+  const focusedId = () => page.evaluate(() => document.activeElement && document.activeElement.id);
+  /** The focused control shows a visible focus indicator (an outline that is not 'none'). */
+  const focusVisible = () => page.evaluate(() => {
+    const el = document.activeElement;
+    const cs = getComputedStyle(el);
+    return el.matches(':focus-visible') && cs.outlineStyle !== 'none' && parseFloat(cs.outlineWidth) >= 2;
+  });
+  const stats = () => page.evaluate(() => window.__studio.stats());
+
+  // ---------------------------------------------------------------- sign in (keyboard)
+  await page.goto(URL_);
+  await page.waitForFunction(() => window.__studio !== undefined);
+  check((await focusedId()) === 'api-key', 'the key field has focus on load');
+  await page.keyboard.type(KEY);
+  await page.keyboard.press('Enter');
+  await page.locator('#studio').waitFor({ state: 'visible' });
+  check(!page.url().includes(KEY), 'the API key is not in the URL');
+  const stored = await page.evaluate(() => sessionStorage.getItem('lineup.studio.apiKey'));
+  check(stored === KEY, 'the key is kept in sessionStorage');
+  const local = await page.evaluate(() => JSON.stringify(localStorage));
+  check(!local.includes(KEY), 'the key is not in localStorage');
+  step('signed in');
+
+  // ---------------------------------------------------------------- upload (keyboard)
+  check((await focusedId()) === 'choose-files', 'focus moves to "Choose files" after sign-in');
+  check(await focusVisible(), 'focus is visible on "Choose files"');
+  const [chooser] = await Promise.all([page.waitForEvent('filechooser'), page.keyboard.press('Enter')]);
+  await chooser.setFiles(STYLE);
+  const styleName = path.basename(STYLE).replace(/\.[^.]+$/, '');
+  const row = page.locator('#mesh-rows tr', { hasText: styleName });
+  await row.first().waitFor();
+  const rowText = await row.first().innerText();
+  const topo = (await row.first().locator('td.topo').innerText()).trim();
+  check(/^\w{8,}$/.test(topo), `the mesh row shows a topology id (got ${topo})`);
+  const styleId = await row.first().getAttribute('data-mesh-id');
+  check((await page.locator('#style-select').inputValue()) === styleId, 'the upload is picked as the style');
+  step('uploaded', { styleId, topology: topo, row: rowText.replace(/\s+/g, ' ') });
+
+  // ---------------------------------------------------------------- start line-up (keyboard)
+  const order = await tabTo('style-select');
+  check(await focusVisible(), 'focus is visible on the style select');
+  await tabTo('set-select');
+  const setValue = await page.locator('#set-select').inputValue();
+  check(setValue === 'builtin', `the built-in prototype set is the default (got ${setValue})`);
+  await tabTo('method-select');
+  await tabTo('solver-select');
+  if (SOLVER !== (await page.locator('#solver-select').inputValue())) {
+    // closed <select>: arrow keys change the choice without opening the list
+    await page.keyboard.press(SOLVER === 'fast' ? 'ArrowDown' : 'ArrowUp');
+  }
+  check((await page.locator('#solver-select').inputValue()) === SOLVER, `solver ${SOLVER} chosen with the keyboard`);
+  await tabTo('start-lineup');
+  check(await focusVisible(), 'focus is visible on "Start line-up"');
+  await page.keyboard.press('Enter');
+  step('line-up submitted', { tabOrder: order });
+
+  await page.waitForFunction(
+    () => window.__studio.stats().jobs.some((j) => j.kind === 'lineup' && j.status !== 'queued'),
+    null, { timeout: JOB_TIMEOUT_MS },
+  ).catch(() => {});
+  const job = await page.waitForFunction(() => {
+    const j = window.__studio.stats().jobs.find((x) => x.kind === 'lineup');
+    return j && ['succeeded', 'failed', 'canceled'].includes(j.status) ? j : null;
+  }, null, { timeout: JOB_TIMEOUT_MS, polling: 250 }).then((h) => h.jsonValue());
+  const jobText = await page.locator(`#job-list li[data-job-id="${job.id}"]`).innerText();
+  check(job.status === 'succeeded', `line-up job succeeded (got ${job.status}: ${jobText})`);
+  step('line-up finished', { job: job.id });
+
+  // the finished line-up opens by itself in the view
+  await page.waitForFunction(() => window.__studio.members().length > 0, null, { timeout: 20000 });
+  const members = await page.evaluate(() => window.__studio.members());
+  check(members.length === 5, `five members in the scene graph (got ${members.length})`);
+  check(members.every((m) => m.label), 'every member carries a label');
+  check(members.every((m) => m.vertices === members[0].vertices), 'members share one vertex count');
+  const labels = await page.locator('.member-label').allInnerTexts();
+  check(labels.length === 5, `five labels drawn (got ${labels.length})`);
+  const st0 = await stats();
+  check(st0.webgl === true, 'WebGL renderer is running');
+  const status = await page.locator('#status').innerText();
+  step('scene', { members: members.map((m) => m.name), status });
+
+  // let two frames pass so the canvas shows the loaded scene
+  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+  fs.mkdirSync(SHOTS, { recursive: true });
+  await page.screenshot({ path: path.join(SHOTS, 'studio-lineup.png') });
+  step('screenshot 1280x800');
+
+  // ---------------------------------------------------------------- live re-mix (keyboard)
+  const name = members[0].name;
+  const before = await page.evaluate((n) => window.__studio.positions(n), name);
+  await tabTo('style-gain');
+  check(await focusVisible(), 'focus is visible on the style-gain slider');
+  for (let i = 0; i < 10; i++) await page.keyboard.press('ArrowRight'); // gain 1.00 -> 1.50
+  const gain = await page.locator('#style-gain').inputValue();
+  check(Math.abs(Number(gain) - 1.5) < 1e-9, `style gain moved to 1.5 by the keyboard (got ${gain})`);
+  const roundsBefore = st0.previewRounds;
+  await page.waitForFunction((r) => {
+    const s = window.__studio.stats();
+    return (s.previewRounds > r && !s.previewBusy) || s.previewErrors > 0;
+  }, roundsBefore, { timeout: 20000 });
+  const st1 = await stats();
+  const previewError = await page.locator('#preview-error').innerText();
+  check(st1.previewErrors === 0, `preview without errors (${previewError})`);
+  const after = await page.evaluate((n) => window.__studio.positions(n), name);
+  check(after.length === before.length, 'same vertex count after the preview');
+  let maxDiff = 0;
+  for (let i = 0; i < after.length; i++) maxDiff = Math.max(maxDiff, Math.abs(after[i] - before[i]));
+  check(maxDiff > 1e-5, `the preview changed the vertex buffer (max |diff| ${maxDiff})`);
+  const members1 = await page.evaluate(() => window.__studio.members());
+  for (const [i, m] of members1.entries()) {
+    check(m.geometry === members[i].geometry, `member ${m.name}: same BufferGeometry (updated in place)`);
+    check(m.positionVersion > members[i].positionVersion, `member ${m.name}: position attribute re-uploaded`);
+  }
+  step('preview', {
+    member: name, maxDiff, rounds: st1.previewRounds, browserMs: st1.lastPreviewMs,
+    serverMs: st1.lastServerMs,
+  });
+
+  // heat-map toggle (Space on the checkbox)
+  await tabTo('heatmap');
+  await page.keyboard.press('Space');
+  await page.waitForFunction(() => window.__studio.stats().hasSources, null, { timeout: 15000 });
+  const heat = await page.evaluate(() => window.__studio.members().every((m) => m.vertexColors));
+  check(heat, 'the heat-map colours every member by vertex');
+  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+  await page.screenshot({ path: path.join(WORK, 'studio-heatmap.png') });
+  await page.keyboard.press('Space');
+  step('heat-map');
+
+  // ---------------------------------------------------------------- download (keyboard)
+  const dl = page.locator(`#job-list li[data-job-id="${job.id}"] button`, { hasText: 'Download line-up GLB' });
+  await dl.waitFor();
+  // reach it with Tab from the jobs' Refresh button (start of the jobs panel)
+  await tabTo('refresh-jobs');
+  let reached = false;
+  for (let i = 0; i < 40 && !reached; i++) {
+    await page.keyboard.press('Tab');
+    reached = await dl.evaluate((b) => b === document.activeElement);
+  }
+  check(reached, 'the download button is reachable with Tab');
+  const [download] = await Promise.all([page.waitForEvent('download'), page.keyboard.press('Enter')]);
+  const glbPath = path.join(WORK, 'lineup.glb');
+  await download.saveAs(glbPath);
+  const head = fs.readFileSync(glbPath).subarray(0, 4).toString('latin1');
+  check(head === 'glTF', `the download is a GLB (magic ${JSON.stringify(head)})`);
+  const memberButtons = await page.locator(`#job-list li[data-job-id="${job.id}"] button`, { hasText: '.glb' }).count();
+  check(memberButtons === 5, `one download button per member (got ${memberButtons})`);
+  step('downloaded', { glbPath, bytes: fs.statSync(glbPath).size, suggested: download.suggestedFilename() });
+
+  // ---------------------------------------------------------------- phone layout
+  await page.setViewportSize({ width: 390, height: 844 });
+  const overflow = await page.evaluate(() => document.documentElement.scrollWidth - window.innerWidth);
+  check(overflow <= 0, `no horizontal scrolling at 390 px (overflow ${overflow}px)`);
+  await page.locator('#viewer').scrollIntoViewIfNeeded();
+  await page.evaluate(() => document.getElementById('viewer').scrollIntoView({ block: 'start' }));
+  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+  await page.screenshot({ path: path.join(SHOTS, 'studio-mobile.png') });
+  step('screenshot 390x844');
+
+  check(consoleErrors.length === 0, `no console errors: ${JSON.stringify(consoleErrors)}`);
+  summary.ok = true;
+  summary.members = members.map((m) => m.name);
+  summary.glb = glbPath;
+  summary.preview = { maxDiff, browserMs: st1.lastPreviewMs, serverMs: st1.lastServerMs };
+  summary.consoleErrors = consoleErrors;
+  summary.seconds = (Date.now() - t0) / 1000;
+} catch (err) {
+  summary.ok = false;
+  summary.error = String(err && err.stack ? err.stack : err);
+  summary.consoleErrors = consoleErrors;
+  try {
+    const p = context.pages()[0];
+    if (p) await p.screenshot({ path: path.join(WORK, 'failure.png'), fullPage: true });
+  } catch {
+    /* the failure itself is what matters */
+  }
+} finally {
+  await context.close();
+  fs.rmSync(profile, { recursive: true, force: true });
+}
+console.log(JSON.stringify(summary));
+process.exit(summary.ok ? 0 : 1);

@@ -1,0 +1,213 @@
+"""End-to-end test of Lineup Studio: headless Chromium against the real service.
+
+Starts the real API (``uvicorn --factory service.main:create_app`` on a free port) and a
+real Celery worker (``celery -A worker.celery_app worker``) on the real Redis at
+127.0.0.1:6379, under a unique ``LINEUP_NAMESPACE`` so nothing is shared with other runs,
+then runs ``tests/studio/e2e.mjs`` (playwright-core driving Debian's ``/usr/bin/chromium``):
+sign in, upload a built-in style car as OBJ, start a line-up, see five labelled members
+in the three.js scene graph, move a slider and see the preview rewrite the vertex
+buffer in place, toggle the heat-map, download the line-up GLB; keyboard only on that
+path, no console errors, screenshots at 1280x800 and 390x844 into ``docs/img/``.
+
+Here the downloaded GLB is checked independently of the browser: it passes the Khronos
+validator (when installed) and its JSON names the five member nodes the page showed.
+
+Skips with the reason when Chromium, node or ``node_modules`` (three, playwright-core)
+is missing, or Redis is not reachable; CI installs all of them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import struct
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+NODE_MODULES = REPO / "node_modules"
+CHROMIUM = Path("/usr/bin/chromium")
+SCRIPT = Path(__file__).with_name("e2e.mjs")
+SHOTS = REPO / "docs" / "img"
+REDIS_HOST, REDIS_PORT = "127.0.0.1", 6379
+API_KEY = "studio-e2e-key-0123456789"
+
+pytestmark = [pytest.mark.browser, pytest.mark.integration, pytest.mark.slow]
+
+
+def _missing() -> str | None:
+    if not CHROMIUM.exists():
+        return f"{CHROMIUM} is missing: apt-get install -y chromium chromium-driver"
+    if shutil.which("node") is None:
+        return "node is not installed"
+    for pkg in ("three", "playwright-core"):
+        if not (NODE_MODULES / pkg / "package.json").is_file():
+            return f"{NODE_MODULES / pkg} is missing: run `npm ci` in {REPO}"
+    try:
+        with socket.create_connection((REDIS_HOST, REDIS_PORT), timeout=1.0):
+            pass
+    except OSError as exc:
+        return f"Redis is not reachable at {REDIS_HOST}:{REDIS_PORT} ({exc})"
+    return None
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    """Width and height from a PNG's IHDR chunk (bytes 16-24)."""
+    head = path.read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG"
+    return struct.unpack(">II", head[16:24])
+
+
+def _glb_json(data: bytes) -> dict:
+    """The JSON chunk of a GLB, read by hand (header, then chunk 0 = JSON)."""
+    magic, version, length = struct.unpack_from("<4sII", data, 0)
+    assert magic == b"glTF" and version == 2 and length == len(data)
+    chunk_len, chunk_type = struct.unpack_from("<II", data, 12)
+    assert chunk_type == 0x4E4F534A
+    return json.loads(data[20 : 20 + chunk_len])
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+
+
+@pytest.fixture()
+def live_service(tmp_path: Path) -> Iterator[dict]:
+    """The real API + one real worker on a private namespace; yields url, env, log paths."""
+    reason = _missing()
+    if reason:
+        pytest.skip(reason)
+    import redis
+
+    namespace = f"studio-e2e-{uuid.uuid4().hex[:10]}"
+    data = tmp_path / "data"
+    data.mkdir()
+    env = dict(os.environ)
+    env.update(
+        LINEUP_NAMESPACE=namespace,
+        LINEUP_REDIS_URL=f"redis://{REDIS_HOST}:{REDIS_PORT}/0",
+        LINEUP_API_KEYS=f"{API_KEY}=studio-tenant",
+        LINEUP_CACHE_DIR=str(data),
+        LINEUP_STORE_URL=str(data / "store"),
+        LINEUP_JSON_LOGS="false",
+        LINEUP_LOG_LEVEL="WARNING",
+        PYTHONPATH=str(REPO) + os.pathsep + env.get("PYTHONPATH", ""),
+    )
+    port = _free_port()
+    logs = {"api": tmp_path / "api.log", "worker": tmp_path / "worker.log"}
+    queues = f"{namespace}.spectral,{namespace}.neural"
+    worker = subprocess.Popen(
+        [sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker", "-Q", queues,
+         "-c", "1", "--pool", "prefork", "-n", f"{namespace}@%h", "--without-gossip",
+         "--without-mingle", "--without-heartbeat", "-l", "WARNING"],
+        cwd=REPO, env=env, stdout=logs["worker"].open("wb"), stderr=subprocess.STDOUT,
+    )
+    api = subprocess.Popen(
+        [sys.executable, "-m", "uvicorn", "--factory", "service.main:create_app",
+         "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"],
+        cwd=REPO, env=env, stdout=logs["api"].open("wb"), stderr=subprocess.STDOUT,
+    )
+    r = redis.Redis(host=REDIS_HOST, port=REDIS_PORT, db=0)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        import httpx
+
+        deadline = time.monotonic() + 40
+        up = worker_up = False
+        while time.monotonic() < deadline and not (up and worker_up):
+            for name, proc in (("api", api), ("worker", worker)):
+                if proc.poll() is not None:
+                    pytest.fail(f"{name} exited early:\n{logs[name].read_text()[-3000:]}")
+            if not up:
+                try:
+                    up = httpx.get(f"{base}/healthz", timeout=1.0).status_code == 200
+                except httpx.HTTPError:
+                    up = False
+            if not worker_up:
+                worker_up = any(True for _ in r.scan_iter(f"{namespace}:worker:*", count=100))
+            time.sleep(0.2)
+        assert up, f"the API did not come up:\n{logs['api'].read_text()[-3000:]}"
+        assert worker_up, f"the worker did not come up:\n{logs['worker'].read_text()[-3000:]}"
+        page = httpx.get(f"{base}/studio/", timeout=5.0)
+        assert page.status_code == 200 and "importmap" in page.text, (
+            "create_app() does not mount the studio (service.studio_mount.mount_studio)"
+        )
+        yield {"url": f"{base}/studio/", "base": base, "env": env, "logs": logs}
+    finally:
+        _stop(api)
+        _stop(worker)
+        for key in r.scan_iter(f"{namespace}:*", count=1000):
+            r.delete(key)
+        r.close()
+
+
+def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
+    from lineup.cars import style_cars
+    from lineup.meshio import save_mesh
+
+    name, car = next(iter(style_cars().items()))
+    style = tmp_path / f"style-{name}.obj"
+    save_mesh(car, style)
+    work = tmp_path / "browser"
+    work.mkdir()
+    env = dict(live_service["env"])
+    env.update(
+        STUDIO_URL=live_service["url"],
+        STUDIO_API_KEY=API_KEY,
+        STUDIO_STYLE=str(style),
+        STUDIO_SHOTS=str(SHOTS),
+        STUDIO_WORK=str(work),
+        STUDIO_SOLVER=os.environ.get("STUDIO_SOLVER", "exact"),
+    )
+    proc = subprocess.run(
+        ["node", str(SCRIPT)], cwd=REPO, env=env, capture_output=True, text=True,
+        timeout=110, check=False,
+    )
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    summary = json.loads(lines[-1]) if lines else {}
+    logs = "\n".join(
+        f"--- {k} log ---\n{p.read_text()[-2500:]}" for k, p in live_service["logs"].items()
+    )
+    assert proc.returncode == 0 and summary.get("ok"), (
+        f"e2e failed: {summary.get('error')}\n--- e2e stderr ---\n{proc.stderr[-4000:]}\n{logs}"
+    )
+    assert summary["consoleErrors"] == []
+
+    # the downloaded GLB, checked without the browser: five named member nodes, all
+    # with the vertex count of the car family
+    glb = Path(summary["glb"]).read_bytes()
+    doc = _glb_json(glb)
+    node_names = sorted(n["name"] for n in doc["nodes"] if "mesh" in n)
+    assert node_names == sorted(summary["members"])
+    assert len(node_names) == 5
+    counts = {doc["accessors"][p["attributes"]["POSITION"]]["count"]
+              for m in doc["meshes"] for p in m["primitives"]}
+    assert counts == {car.n_vertices}
+    from tests.gltf_validator import assert_valid_glb, validator_missing_reason
+
+    if validator_missing_reason() is None:
+        assert_valid_glb(glb)
+
+    assert summary["preview"]["maxDiff"] > 1e-5
+    assert _png_size(SHOTS / "studio-lineup.png") == (1280, 800)
+    assert _png_size(SHOTS / "studio-mobile.png") == (390, 844)

@@ -1,0 +1,213 @@
+"""Every job kind end to end through a real worker, with the real library.
+
+Small meshes (an icosphere family of 642 vertices, one connectivity) keep the
+eigensolves short; the spectral identities themselves are tested in tests/lineup.
+Here: the worker computes exactly what the library computes in-process, writes GLBs
+that pass the Khronos validator, reuses cached bases, and turns the library's input
+errors into ``input`` problems.
+"""
+
+from __future__ import annotations
+
+import subprocess
+
+import numpy as np
+import pytest
+import trimesh
+
+from lineup.meshio import Mesh, load_mesh
+from lineup.store import put_mesh
+from service.core.config import Settings
+from tests.gltf_validator import assert_valid_glb, require_validator
+from worker import metrics
+from worker.catalog import create_prototype_set, ensure_builtin, register_mesh
+from worker.dispatch import submit
+from worker.records import BUILTIN_SET, BUILTIN_TENANT, JobRecord, JobStatus, JobStore, wait_for
+from worker.runtime import get_job_store, get_store
+
+from .conftest import make_settings
+
+pytestmark = pytest.mark.integration
+
+TENANT = "tenant-h"
+WEIGHTS = {"content_band": [0, 20], "style_band": [20, None]}
+
+
+def _sphere() -> tuple[np.ndarray, np.ndarray]:
+    s = trimesh.creation.icosphere(subdivisions=3)
+    return np.asarray(s.vertices, dtype=np.float64), np.asarray(s.faces, dtype=np.int64)
+
+
+@pytest.fixture(scope="module")
+def family() -> dict[str, Mesh]:
+    V, F = _sphere()
+    rng = np.random.default_rng(7)
+    out = {
+        "round": Mesh(V * [1.0, 1.0, 1.0], F, "round"),
+        "long": Mesh(V * [2.0, 0.8, 0.9], F, "long"),
+        "tall": Mesh(V * [1.0, 1.6, 0.8], F, "tall"),
+    }
+    # the style: a sphere with fine bumps (high frequencies to transfer)
+    bumps = 1.0 + 0.04 * np.sin(9 * V[:, 0]) * np.cos(7 * V[:, 1]) + 0.01 * rng.standard_normal(
+        len(V)
+    )
+    out["style"] = Mesh(V * bumps[:, None], F, "style")
+    return out
+
+
+@pytest.fixture(scope="module")
+def catalog(family: dict[str, Mesh], jobs: JobStore, wsettings: Settings) -> dict[str, object]:
+    store = get_store(wsettings)
+    return {n: register_mesh(jobs, store, TENANT, m, n) for n, m in family.items()}
+
+
+def test_prototype_set_then_lineup(
+    worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
+    family: dict[str, Mesh], catalog: dict[str, object],
+) -> None:
+    pytest.importorskip("lineup.spectral.lineup")
+    protos = {n: catalog[n] for n in ("round", "long", "tall")}
+    pset, job = create_prototype_set(jobs, TENANT, "spheres", protos, wsettings)  # type: ignore[arg-type]
+    assert job is not None and pset.basis_status == "queued"
+    done = wait_for(jobs, job.id, timeout=90)
+    assert done.status is JobStatus.succeeded, done.error
+    bases = done.result["bases"]
+    assert set(bases) == {"round", "long", "tall"}
+    for b in bases.values():
+        ev = b["eigenvalues_head"]
+        assert b["k"] == wsettings.prototype_basis_k and abs(ev[0]) < 1e-8
+        assert all(x <= y + 1e-12 for x, y in zip(ev, ev[1:], strict=False))
+    got = jobs.get_prototype_set("spheres", TENANT)
+    assert got is not None and got.basis_status == "ready" and got.basis_job_id == job.id
+
+    before = jobs.counters(metrics.BASIS_CACHE).get("hit", 0)
+    rec = JobRecord(
+        tenant=TENANT, kind="lineup",
+        params={"weights": WEIGHTS, "method": "spectral", "solver": "exact"},
+        inputs={"style": catalog["style"].key,  # type: ignore[attr-defined]
+                "prototypes": {n: m.key for n, m in protos.items()}},  # type: ignore[attr-defined]
+    )
+    out = wait_for(jobs, submit(jobs, rec, wsettings).id, timeout=90)
+    assert out.status is JobStatus.succeeded, out.error
+    # the prototypes' bases came from the prototype-set job (truncated 100 -> 20 modes)
+    assert out.result["basis_cache"]["hits"] >= 3
+    assert jobs.counters(metrics.BASIS_CACHE)["hit"] >= before + 3
+
+    # what the worker stored is what the library computes here, member by member
+    from lineup.spectral.cache import BasisCache
+    from lineup.spectral.lineup import style_lineup
+
+    store = get_store(wsettings)
+    ref = style_lineup(
+        family["style"], {n: family[n] for n in protos}, WEIGHTS, method="spectral",
+        solver="exact", cache=BasisCache(store),
+    )
+    assert list(out.result["members"]) == ["round", "long", "tall"]
+    for member in ref:
+        glb = store.get_bytes(out.result["members"][member.name])
+        mesh = load_mesh(glb, "glb")
+        np.testing.assert_allclose(mesh.vertices, member.mesh.vertices, atol=1e-5)
+        assert np.array_equal(mesh.faces, family["round"].faces)
+    whole = store.get_bytes(out.result["glb"])
+    require_validator()
+    assert_valid_glb(whole)
+
+
+def test_mix_and_basis_jobs(
+    worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
+    family: dict[str, Mesh], catalog: dict[str, object],
+) -> None:
+    pytest.importorskip("lineup.spectral.mixing")
+    from lineup.spectral.cache import BasisCache
+    from lineup.spectral.mixing import mix
+
+    rec = JobRecord(
+        tenant=TENANT, kind="mix", params={"weights": WEIGHTS},
+        inputs={"content": catalog["long"].key, "style": catalog["style"].key},  # type: ignore[attr-defined]
+    )
+    out = wait_for(jobs, submit(jobs, rec, wsettings).id, timeout=90)
+    assert out.status is JobStatus.succeeded, out.error
+    store = get_store(wsettings)
+    V = mix(family["long"], family["style"], WEIGHTS, cache=BasisCache(store))
+    got = load_mesh(store.get_bytes(out.result["glb"]), "glb")
+    np.testing.assert_allclose(got.vertices, V, atol=1e-5)
+
+    basis = JobRecord(tenant=TENANT, kind="basis", params={"k": 30},
+                      inputs={"mesh": catalog["style"].key})  # type: ignore[attr-defined]
+    b = wait_for(jobs, submit(jobs, basis, wsettings).id, timeout=90)
+    assert b.status is JobStatus.succeeded, b.error
+    assert b.result["basis"]["k"] == 30 and abs(b.result["basis"]["eigenvalues_head"][0]) < 1e-8
+
+
+def test_library_input_errors_become_input_problems(
+    worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
+    catalog: dict[str, object],
+) -> None:
+    pytest.importorskip("lineup.spectral.cache")
+    n = catalog["style"].n_vertices  # type: ignore[attr-defined]
+    too_many = JobRecord(tenant=TENANT, kind="basis", params={"k": n + 5},
+                         inputs={"mesh": catalog["style"].key})  # type: ignore[attr-defined]
+    bad_weights = JobRecord(
+        tenant=TENANT, kind="mix", params={"weights": {"content_band": [50, 10]}},
+        inputs={"content": catalog["long"].key, "style": catalog["style"].key},  # type: ignore[attr-defined]
+    )
+    # a mesh that is stored but broken (NaN coordinates), as if written by an old bug
+    V, F = _sphere()
+    V[3] = np.nan
+    broken_key = put_mesh(get_store(wsettings), Mesh(V, F, "broken"))
+    broken = JobRecord(tenant=TENANT, kind="basis", params={"k": 10}, inputs={"mesh": broken_key})
+    ids = [submit(jobs, r, wsettings, use_cache=False).id for r in (too_many, bad_weights, broken)]
+    for job_id in ids:
+        rec = wait_for(jobs, job_id, timeout=60)
+        assert rec.status is JobStatus.failed and rec.error is not None
+        assert rec.error["status"] in (413, 422)
+        assert rec.error["kind"] == "input", rec.error
+    assert worker.poll() is None
+
+
+def test_stylization_job(
+    worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
+    catalog: dict[str, object],
+) -> None:
+    pytest.importorskip("lineup.neural.stylize")
+    rec = JobRecord(
+        tenant=TENANT, kind="stylization",
+        params={"style": "cube", "iterations": 4, "target_faces": 300},
+        inputs={"content": {"round": catalog["round"].key, "tall": catalog["tall"].key},  # type: ignore[attr-defined]
+                "style": None},
+    )
+    out = wait_for(jobs, submit(jobs, rec, wsettings).id, timeout=120)
+    assert out.status is JobStatus.succeeded, out.error
+    store = get_store(wsettings)
+    import json
+
+    losses = json.loads(store.get_bytes(out.result["losses"]))
+    assert set(losses) == {"round", "tall"} and len(losses["round"]) == 4
+    assert store.get_bytes(out.result["loss_png"]["round"])[:8] == b"\x89PNG\r\n\x1a\n"
+    assert set(out.result["metrics"]["round"]) >= {"style_loss_reduction"}
+    require_validator()
+    assert_valid_glb(store.get_bytes(out.result["glb"]))
+
+
+def test_builtin_registration_is_idempotent(tmp_path: object, redis_up: None) -> None:
+    pytest.importorskip("lineup.cars")
+    s = make_settings(tmp_path, "-builtin").model_copy(update={"register_builtin": True})  # type: ignore[arg-type]
+    jobs = get_job_store(s)
+    try:
+        pset = ensure_builtin(s)
+        assert pset is not None and pset.name == BUILTIN_SET and pset.builtin
+        assert set(pset.members) == {"compact", "sedan", "suv", "sport", "van"}
+        job = jobs.get(pset.basis_job_id)  # type: ignore[arg-type]
+        assert job is not None and job.kind == "prototype-set" and job.status is JobStatus.queued
+        # visible to every tenant, with its meshes
+        seen = jobs.get_prototype_set(BUILTIN_SET, "anyone")
+        assert seen is not None and seen.basis_job_id == job.id
+        assert jobs.get_mesh(pset.members["sedan"], "anyone") is not None
+        assert len(jobs.list_meshes(BUILTIN_TENANT)) >= 5
+        # the second start neither re-registers nor queues a second basis job
+        again = ensure_builtin(s)
+        assert again is not None and again.basis_job_id == job.id
+        queue_key = f"{s.namespace}:celery:{s.namespace}.{s.queue_spectral}"
+        assert jobs.r.llen(queue_key) == 1
+    finally:
+        jobs.purge_namespace()

@@ -1,0 +1,153 @@
+"""The mesh and prototype-set catalogue: registering meshes and sets, and the built-in set.
+
+Shared by the API (uploads, ``POST /v1/prototype-sets``) and the workers (the built-in
+car family is registered when a worker starts). Mesh blobs are content-addressed in
+the artifact store (:func:`lineup.store.put_mesh`); the ids users see are scoped by
+tenant (:func:`worker.records.mesh_id_for`), so the same file uploaded twice is one
+mesh, and ids say nothing across tenants.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Mapping
+
+from lineup.errors import LineupInputError, TopologyMismatchError
+from lineup.meshio import Mesh, report
+from lineup.store import ArtifactStore, put_mesh
+from service.core.config import Settings, get_settings
+from worker.records import (
+    BUILTIN_SET,
+    BUILTIN_TENANT,
+    JobRecord,
+    JobStatus,
+    JobStore,
+    MeshRecord,
+    PrototypeSetRecord,
+    mesh_id_for,
+)
+
+log = logging.getLogger("lineup.worker.catalog")
+
+
+def register_mesh(
+    jobs: JobStore, store: ArtifactStore, tenant: str, mesh: Mesh, name: str | None = None
+) -> MeshRecord:
+    """Store the mesh blob and its catalogue record; the same mesh again -> same record."""
+    key = put_mesh(store, mesh)
+    rep = dataclasses.asdict(report(mesh))
+    rec = MeshRecord(
+        id=mesh_id_for(tenant, mesh.geometry_hash),
+        tenant=tenant,
+        name=name or mesh.name or "mesh",
+        key=key,
+        geometry_hash=mesh.geometry_hash,
+        topology_id=mesh.topology_id,
+        n_vertices=mesh.n_vertices,
+        n_faces=mesh.n_faces,
+        report=rep,
+    )
+    return jobs.put_mesh(rec)
+
+
+def create_prototype_set(
+    jobs: JobStore,
+    tenant: str,
+    name: str,
+    members: Mapping[str, MeshRecord],
+    settings: Settings | None = None,
+    *,
+    builtin: bool = False,
+    compute_bases: bool = True,
+) -> tuple[PrototypeSetRecord, JobRecord | None]:
+    """Record a named prototype set and queue the job that computes its bases once.
+
+    Raises:
+        LineupInputError: no members.
+        TopologyMismatchError: members of different connectivity (both ids named).
+    """
+    from worker.dispatch import submit
+
+    s = settings or get_settings()
+    if not members:
+        raise LineupInputError("a prototype set needs at least one mesh", code="empty-set")
+    topo = {m.topology_id for m in members.values()}
+    if len(topo) > 1:
+        first = next(iter(members.values()))
+        other = next(m for m in members.values() if m.topology_id != first.topology_id)
+        raise TopologyMismatchError(
+            f"prototype set members must share one connectivity: {first.name!r} has "
+            f"topology {first.topology_id}, {other.name!r} has {other.topology_id}",
+            topology_ids=[first.topology_id, other.topology_id],
+        )
+    pset = PrototypeSetRecord(
+        name=name,
+        tenant=tenant,
+        members={n: m.id for n, m in members.items()},
+        member_keys={n: m.key for n, m in members.items()},
+        topology_id=topo.pop(),
+        builtin=builtin,
+    )
+    job = None
+    if compute_bases:
+        job = JobRecord(
+            tenant=tenant,
+            kind="prototype-set",
+            params={"set": name, "owner": tenant, "k": None},
+            inputs={"members": dict(pset.member_keys)},
+        )
+        pset.basis_status = "queued"
+        pset.basis_job_id = job.id
+    jobs.put_prototype_set(pset)
+    if job is not None:
+        # the record is a fresh one per set; the bases underneath are cached by content,
+        # so a second set with the same meshes costs no eigensolve
+        job = submit(jobs, job, s, use_cache=False)
+    return pset, job
+
+
+def ensure_builtin(settings: Settings | None = None) -> PrototypeSetRecord | None:
+    """Register the built-in car family as prototype set ``builtin`` (idempotent).
+
+    Also registers the built-in style cars as meshes of the built-in tenant (readable by
+    everyone). The bases job is queued unless one is queued, running or done; a lock
+    keeps two workers starting at once from doing it twice.
+    """
+    from worker.runtime import get_job_store, get_store
+
+    s = settings or get_settings()
+    jobs, store = get_job_store(s), get_store(s)
+    existing = jobs.get_prototype_set(BUILTIN_SET, BUILTIN_TENANT, builtin=False)
+    if existing is not None and existing.basis_job_id:
+        job = jobs.get(existing.basis_job_id)
+        if job is not None and job.status in (
+            JobStatus.queued, JobStatus.running, JobStatus.succeeded
+        ):
+            return existing
+    lock = jobs._k("builtin", "lock")
+    if not jobs.r.set(lock, "1", nx=True, ex=120):
+        return existing
+    try:
+        try:
+            from lineup.cars import prototype_family, style_cars
+        except ImportError:  # pragma: no cover - library part not written yet
+            log.warning("lineup.cars is not available; no built-in prototype set")
+            return None
+        family = prototype_family()
+        members = {
+            n: register_mesh(jobs, store, BUILTIN_TENANT, m.with_vertices(m.vertices, name=n), n)
+            for n, m in family.items()
+        }
+        try:
+            for n, m in style_cars().items():
+                register_mesh(jobs, store, BUILTIN_TENANT, m.with_vertices(m.vertices, name=n), n)
+        except Exception:  # style cars are a convenience; the set matters
+            log.exception("registering the built-in style cars failed")
+        pset, job = create_prototype_set(
+            jobs, BUILTIN_TENANT, BUILTIN_SET, members, s, builtin=True
+        )
+        log.info("registered built-in prototype set", extra={"basis_job": job.id if job else None})
+        return pset
+    finally:
+        jobs.r.delete(lock)

@@ -1,0 +1,584 @@
+"""What a job *does*: load inputs from the store, call the library, store the results.
+
+:func:`run_job` is the whole life of one delivery of a job; the Celery tasks in
+:mod:`worker.tasks` only call it. It
+
+1. refuses to run a job that is unknown, already finished or canceled (a
+   redelivered duplicate or a job canceled while queued);
+2. counts the start (``attempts``) and fails the job as a *poison job* once it has
+   been started more than ``max_attempts`` times -- each extra start means an earlier
+   one killed its worker, and Celery would redeliver it for ever;
+3. runs the kind's handler with a :class:`Reporter` that writes progress into the
+   record and raises :class:`JobCanceled` at the next progress report after a cancel
+   request (so the library's own loops are the stage boundaries);
+4. ends the record: succeeded with result keys; failed with an ``input`` problem for
+   :class:`~lineup.errors.LineupInputError` (the user's data: 4xx-like) or an
+   ``internal`` one for anything else. It never lets an exception out, so bad data
+   never kills a worker.
+
+Results are written as ``results/<job id>/lineup.glb`` (the whole result) and
+``results/<job id>/members/<name>.glb`` (each member).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+import signal
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from pydantic import ValidationError
+
+from lineup.errors import LineupInputError
+from lineup.store import ArtifactStore, get_mesh
+from service.core.config import Settings, get_settings
+from service.core.logging import job_id_var
+from worker import metrics
+from worker.records import (
+    JobRecord,
+    JobStatus,
+    JobStore,
+    PrototypeSetRecord,
+)
+from worker.runtime import get_job_store, get_store
+
+log = logging.getLogger("lineup.worker")
+
+
+class JobCanceled(Exception):  # noqa: N818 - a signal, not an error
+    """Raised inside a job when its cancel was requested."""
+
+
+def problem(
+    code: str, title: str, status: int, detail: str, kind: str, **extra: Any
+) -> dict[str, Any]:
+    """An RFC 9457 problem dict (``type`` = ``/problems/<code>`` like the API's) + ``kind``."""
+    return {
+        "type": f"/problems/{code}",
+        "title": title,
+        "status": status,
+        "detail": detail,
+        "code": code,
+        "kind": kind,
+        **extra,
+    }
+
+
+def input_problem(exc: LineupInputError) -> dict[str, Any]:
+    extra = {k: v for k, v in exc.extra.items() if k not in ("type", "title", "status")}
+    return problem(
+        exc.code, "Invalid input", int(getattr(exc, "status", 422)), exc.detail, "input", **extra
+    )
+
+
+# --------------------------------------------------------------------------- progress
+
+
+class Reporter:
+    """Progress callback handed to the library: ``reporter(fraction, stage, info=None)``.
+
+    Writes at most one progress update per ``min_interval`` seconds (stage changes
+    always go through), maps ``fraction`` into ``[lo, hi]`` of the whole job for
+    multi-step jobs (:meth:`part`), and raises :class:`JobCanceled` when the job's
+    cancel flag is set.
+    """
+
+    def __init__(
+        self, jobs: JobStore, job_id: str, lo: float = 0.0, hi: float = 1.0,
+        min_interval: float = 0.2, prefix: str = "",
+    ) -> None:
+        self.jobs, self.job_id = jobs, job_id
+        self.lo, self.hi = lo, hi
+        self.min_interval = min_interval
+        self.prefix = prefix
+        self._last_t = 0.0
+        self._last_stage: str | None = None
+        self._last_cancel_check = 0.0
+
+    def part(self, lo: float, hi: float, prefix: str = "") -> Reporter:
+        """A reporter for the sub-range ``[lo, hi]`` of this one (fractions of it)."""
+        span = self.hi - self.lo
+        return Reporter(
+            self.jobs, self.job_id, self.lo + lo * span, self.lo + hi * span,
+            self.min_interval, prefix or self.prefix,
+        )
+
+    def check_cancel(self) -> None:
+        if self.jobs.is_cancel_requested(self.job_id):
+            raise JobCanceled(self.job_id)
+
+    def __call__(
+        self, fraction: float, stage: str = "", info: dict[str, Any] | None = None
+    ) -> None:
+        now = time.monotonic()
+        stage = f"{self.prefix}{stage}" if self.prefix else stage
+        if stage == self._last_stage and now - self._last_t < self.min_interval:
+            return
+        self._last_t, self._last_stage = now, stage
+        self.check_cancel()
+        f = min(1.0, max(0.0, float(fraction)))
+        self.jobs.set_progress(self.job_id, self.lo + f * (self.hi - self.lo), stage, info)
+
+
+@dataclass
+class JobContext:
+    """What a handler gets."""
+
+    record: JobRecord
+    jobs: JobStore
+    store: ArtifactStore
+    settings: Settings
+    progress: Reporter
+
+    @property
+    def job_id(self) -> str:
+        return self.record.id
+
+    def result_key(self, name: str) -> str:
+        return f"results/{self.job_id}/{name}"
+
+    def put_json(self, name: str, obj: Any) -> str:
+        key = self.result_key(name)
+        self.store.put_bytes(key, json.dumps(obj, default=_json_default).encode())
+        return key
+
+    def count_basis_cache(self, cache: Any) -> dict[str, int]:
+        hits, misses = int(getattr(cache, "hits", 0)), int(getattr(cache, "misses", 0))
+        if hits:
+            self.jobs.incr_counter(metrics.BASIS_CACHE, "hit", hits)
+        if misses:
+            self.jobs.incr_counter(metrics.BASIS_CACHE, "miss", misses)
+        return {"hits": hits, "misses": misses}
+
+
+def _json_default(o: Any) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if hasattr(o, "model_dump"):
+        return o.model_dump(mode="json")
+    return str(o)
+
+
+_SAFE = re.compile(r"[^A-Za-z0-9._\-]")
+
+
+def safe_names(names: list[str]) -> dict[str, str]:
+    """Member name -> file-name-safe, unique store name."""
+    out: dict[str, str] = {}
+    used: set[str] = set()
+    for n in names:
+        s = _SAFE.sub("_", n).lstrip("._-")[:64] or "member"
+        base, i = s, 2
+        while s in used:
+            s, i = f"{base}-{i}", i + 1
+        used.add(s)
+        out[n] = s
+    return out
+
+
+def _load(ctx: JobContext, key: str, name: str | None = None) -> Any:
+    try:
+        mesh = get_mesh(ctx.store, key)
+    except KeyError:
+        raise LineupInputError(
+            f"input mesh {key!r} is no longer in the store", code="mesh-missing"
+        ) from None
+    if name is not None:
+        from lineup.meshio import Mesh
+
+        mesh = Mesh(mesh.vertices, mesh.faces, name)
+    return mesh
+
+
+def _store_members(ctx: JobContext, members: list[Any]) -> dict[str, str]:
+    from lineup.gltf import mesh_to_glb
+
+    names = safe_names([m.name for m in members])
+    out: dict[str, str] = {}
+    for m in members:
+        key = ctx.result_key(f"members/{names[m.name]}.glb")
+        ctx.store.put_bytes(key, mesh_to_glb(m.mesh, extras=m.extras or None))
+        out[m.name] = key
+    return out
+
+
+def _glb_extras(ctx: JobContext) -> dict[str, Any]:
+    import lineup
+
+    return {
+        "job_id": ctx.job_id,
+        "kind": ctx.record.kind,
+        "params": ctx.record.params,
+        "lineup_version": lineup.__version__,
+    }
+
+
+# --------------------------------------------------------------------------- handlers
+
+
+def handle_lineup(ctx: JobContext) -> dict[str, Any]:
+    """One style car -> the whole prototype family wearing it (spectral-lineups paper)."""
+    from lineup.gltf import lineup_to_glb
+    from lineup.spectral.cache import BasisCache
+    from lineup.spectral.lineup import style_lineup
+    from lineup.spectral.weights import MixWeights
+
+    p, inp = ctx.record.params, ctx.record.inputs
+    ctx.progress(0.0, "loading meshes")
+    style = _load(ctx, inp["style"], p.get("style_name") or "style")
+    protos = {name: _load(ctx, key, name) for name, key in inp["prototypes"].items()}
+    weights = MixWeights.model_validate(p.get("weights") or {})
+    cache = BasisCache(ctx.store)
+    kwargs: dict[str, Any] = {"method": p.get("method", "spectral"), "cache": cache}
+    if p.get("solver"):
+        kwargs["solver"] = p["solver"]
+    members = style_lineup(
+        style, protos, weights, progress=ctx.progress.part(0.02, 0.9), **kwargs
+    )
+    ctx.progress(0.9, "writing glTF")
+    glb = lineup_to_glb(
+        members,
+        extras=_glb_extras(ctx),
+        displacement_colors=bool(p.get("displacement_colors", False)),
+    )
+    key = ctx.result_key("lineup.glb")
+    ctx.store.put_bytes(key, glb)
+    member_keys = _store_members(ctx, members)
+    return {
+        "glb": key,
+        "members": member_keys,
+        "basis_cache": ctx.count_basis_cache(cache),
+    }
+
+
+def handle_mix(ctx: JobContext) -> dict[str, Any]:
+    """Content's low frequencies + style's high frequencies (one pair)."""
+    from lineup.gltf import LineupMember, mesh_to_glb
+    from lineup.spectral.cache import BasisCache
+    from lineup.spectral.mixing import mix
+    from lineup.spectral.weights import MixWeights
+
+    p, inp = ctx.record.params, ctx.record.inputs
+    ctx.progress(0.0, "loading meshes")
+    content = _load(ctx, inp["content"], p.get("content_name") or "content")
+    style = _load(ctx, inp["style"], p.get("style_name") or "style")
+    weights = MixWeights.model_validate(p.get("weights") or {})
+    cache = BasisCache(ctx.store)
+    kwargs: dict[str, Any] = {"cache": cache}
+    for name in ("basis", "solver"):
+        if p.get(name):
+            kwargs[name] = p[name]
+    V = mix(content, style, weights, progress=ctx.progress.part(0.02, 0.9), **kwargs)
+    ctx.progress(0.9, "writing glTF")
+    out = content.with_vertices(V, name=p.get("name") or "mix")
+    extras = _glb_extras(ctx)
+    key = ctx.result_key("lineup.glb")
+    ctx.store.put_bytes(key, mesh_to_glb(out, extras=extras))
+    members = _store_members(ctx, [LineupMember(out.name, out, content, extras)])
+    return {"glb": key, "members": members, "basis_cache": ctx.count_basis_cache(cache)}
+
+
+def _basis_params(p: dict[str, Any], default_k: int) -> tuple[int, str, str]:
+    return int(p.get("k") or default_k), p.get("laplacian", "cotangent"), p.get("mass", "voronoi")
+
+
+def _basis_summary(basis: Any) -> dict[str, Any]:
+    ev = [float(x) for x in basis.eigenvalues[:10]]
+    return {
+        "key": basis.key,
+        "k": int(basis.k),
+        "n": int(basis.n),
+        "laplacian": basis.laplacian,
+        "mass": basis.mass_kind,
+        "solver": getattr(basis, "solver", ""),
+        "seconds": float(getattr(basis, "seconds", 0.0)),
+        "eigenvalues_head": ev,
+    }
+
+
+def _get_or_compute(cache: Any, mesh: Any, k: int, lap: str, mass: str, progress: Reporter) -> Any:
+    return cache.get_or_compute(mesh, k, laplacian=lap, mass=mass, progress=progress)
+
+
+def handle_basis(ctx: JobContext) -> dict[str, Any]:
+    """Compute (or find) one mesh's eigenbasis and cache it in the store."""
+    from lineup.spectral.cache import BasisCache
+
+    p = ctx.record.params
+    k, lap, mass = _basis_params(p, ctx.settings.prototype_basis_k)
+    mesh = _load(ctx, ctx.record.inputs["mesh"])
+    cache = BasisCache(ctx.store)
+    basis = _get_or_compute(cache, mesh, k, lap, mass, ctx.progress.part(0.0, 0.95))
+    out = _basis_summary(basis)
+    return {"basis": out, "basis_cache": ctx.count_basis_cache(cache)}
+
+
+def handle_prototype_set(ctx: JobContext) -> dict[str, Any]:
+    """Bases for every member of a prototype set, computed once and cached for reuse."""
+    from lineup.spectral.cache import BasisCache
+
+    p, inp = ctx.record.params, ctx.record.inputs
+    owner, set_name = p.get("owner") or ctx.record.tenant, p.get("set")
+    _set_pset(ctx, owner, set_name, "running")
+    k, lap, mass = _basis_params(p, ctx.settings.prototype_basis_k)
+    cache = BasisCache(ctx.store)
+    members = list(inp["members"].items())
+    bases: dict[str, Any] = {}
+    for i, (name, key) in enumerate(members):
+        mesh = _load(ctx, key, name)
+        # a default k larger than a small mesh's spectrum is clamped, not an error
+        kk = min(k, max(1, mesh.n_vertices - 1)) if not p.get("k") else k
+        part = ctx.progress.part(i / len(members), (i + 1) / len(members), prefix=f"{name}: ")
+        basis = _get_or_compute(cache, mesh, kk, lap, mass, part)
+        bases[name] = _basis_summary(basis)
+    return {"bases": bases, "basis_cache": ctx.count_basis_cache(cache)}
+
+
+def _set_pset(ctx: JobContext, owner: str, name: str | None, status: str, k: int | None = None
+              ) -> None:
+    if not name:
+        return
+
+    def fn(rec: PrototypeSetRecord) -> None:
+        if rec.basis_job_id in (None, ctx.job_id):
+            rec.basis_status = status
+            rec.basis_job_id = ctx.job_id
+            if k is not None:
+                rec.basis_k = k
+
+    ctx.jobs.update_prototype_set(name, owner, fn)
+
+
+def _loss_png(losses: list[dict[str, Any]], title: str) -> bytes | None:
+    """The loss curve as PNG bytes (lineup.neural.plots, via a temporary file)."""
+    if not losses:
+        return None
+    import tempfile
+    from pathlib import Path
+
+    from lineup.neural.plots import plot_losses
+
+    with tempfile.TemporaryDirectory() as d:
+        path = plot_losses(losses, Path(d) / "losses.png", title=title)
+        return path.read_bytes()
+
+
+def handle_stylization(ctx: JobContext) -> dict[str, Any]:
+    """Neural stylization (MeshNet Gram-matrix style) of one or several content meshes.
+
+    The style's Gram matrices are cached in the artifact store (per style mesh, layer
+    and weights version), so every later job with that style skips them.
+    """
+    from lineup.gltf import LineupMember, lineup_to_glb, mesh_to_glb
+    from lineup.meshio import Mesh
+    from lineup.neural.stylize import GramCache, StylizeParams, stylize
+
+    p, inp = ctx.record.params, ctx.record.inputs
+    style: Any = _load(ctx, inp["style"], "style") if inp.get("style") else p.get("style", "cube")
+    params = StylizeParams.model_validate(
+        {k: v for k, v in p.items() if k in StylizeParams.model_fields}
+    )
+    gram_cache = GramCache(ctx.store)
+    contents = list(inp["content"].items())
+    members: list[Any] = []
+    all_losses: dict[str, Any] = {}
+    all_metrics: dict[str, Any] = {}
+    for i, (name, key) in enumerate(contents):
+        content = _load(ctx, key, name)
+        part = ctx.progress.part(
+            0.9 * i / len(contents), 0.9 * (i + 1) / len(contents),
+            prefix=f"{name}: " if len(contents) > 1 else "",
+        )
+        res = stylize(content, style, params, progress=part, cache=gram_cache)
+        members.append(LineupMember(
+            name=name,
+            mesh=Mesh(res.mesh.vertices, res.mesh.faces, name),
+            source_mesh=res.content_mesh,
+            extras={"method": "neural", "metrics": res.metrics},
+        ))
+        all_losses[name] = res.losses
+        all_metrics[name] = res.metrics
+    ctx.progress(0.92, "writing glTF")
+    key = ctx.result_key("lineup.glb")
+    if len(members) == 1:
+        ctx.store.put_bytes(key, mesh_to_glb(members[0].mesh, extras=_glb_extras(ctx)))
+    else:
+        ctx.store.put_bytes(key, lineup_to_glb(members, extras=_glb_extras(ctx)))
+    result: dict[str, Any] = {
+        "glb": key,
+        "members": _store_members(ctx, members),
+        "metrics": all_metrics,
+        "losses": ctx.put_json("losses.json", all_losses),
+        "loss_png": {},
+    }
+    for name, losses in all_losses.items():
+        png = _loss_png(losses, f"{name} ({params.layer})")
+        if png is not None:
+            pkey = ctx.result_key(f"losses/{safe_names([name])[name]}.png")
+            ctx.store.put_bytes(pkey, png)
+            result["loss_png"][name] = pkey
+    return result
+
+
+def handle_sleep(ctx: JobContext) -> dict[str, Any]:
+    """Test-only job (``enable_test_tasks``): sleeps in steps, can crash or fail on demand.
+
+    params: ``seconds`` (total), ``crash`` (SIGKILL its own process: a poison job),
+    ``fail`` ("input" | "internal").
+    """
+    if not ctx.settings.enable_test_tasks:
+        raise LineupInputError("unknown job kind 'sleep'", code="unknown-kind")
+    p = ctx.record.params
+    if p.get("crash"):
+        os.kill(os.getpid(), signal.SIGKILL)
+    if p.get("fail") == "input":
+        raise LineupInputError("the test asked for an input error", code="test-input-error")
+    if p.get("fail") == "internal":
+        raise RuntimeError("the test asked for an internal error")
+    seconds = float(p.get("seconds", 1.0))
+    steps = max(1, int(seconds / 0.1))
+    for i in range(steps):
+        ctx.progress(i / steps, "sleeping", {"step": i, "pid": os.getpid()})
+        time.sleep(seconds / steps)
+    ctx.progress.check_cancel()
+    return {"slept": seconds, "pid": os.getpid(), "json": ctx.put_json("sleep.json", p)}
+
+
+HANDLERS: dict[str, Callable[[JobContext], dict[str, Any]]] = {
+    "lineup": handle_lineup,
+    "mix": handle_mix,
+    "basis": handle_basis,
+    "prototype-set": handle_prototype_set,
+    "stylization": handle_stylization,
+    "sleep": handle_sleep,
+}
+
+
+# --------------------------------------------------------------------------- driver
+
+
+def run_job(job_id: str, settings: Settings | None = None) -> dict[str, Any]:
+    """Run one delivery of a job to its end; never raises. Returns a small summary."""
+    s = settings or get_settings()
+    jobs, store = get_job_store(s), get_store(s)
+    token = job_id_var.set(job_id)
+    try:
+        return _run(job_id, s, jobs, store)
+    finally:
+        job_id_var.reset(token)
+
+
+def _run(job_id: str, s: Settings, jobs: JobStore, store: ArtifactStore) -> dict[str, Any]:
+    rec = jobs.get(job_id)
+    if rec is None:
+        log.warning("job record not found; dropping the task")
+        return {"status": "missing"}
+    if rec.status.terminal:
+        log.info("job already %s; not running it again", rec.status.value)
+        return {"status": rec.status.value}
+    if jobs.is_cancel_requested(job_id):
+        jobs.mark_canceled(job_id)
+        return {"status": "canceled"}
+    rec = jobs.mark_running(job_id, worker=f"{socket.gethostname()}:{os.getpid()}")
+    if rec is None or rec.status is not JobStatus.running:
+        return {"status": rec.status.value if rec else "missing"}
+    if rec.attempts > 1:
+        jobs.incr_counter(metrics.REDELIVERIES, rec.kind)
+        log.warning("job redelivered (attempt %d of %d)", rec.attempts, s.max_attempts)
+    if rec.attempts > s.max_attempts:
+        # every earlier start ended with its worker dead (else it would be terminal)
+        err = problem(
+            "poison-job", "Job crashed its worker", 500,
+            f"the job was started {rec.attempts - 1} times and each time its worker process "
+            f"died; it is not retried again (max_attempts={s.max_attempts})",
+            "internal", attempts=rec.attempts - 1,
+        )
+        _after(rec, jobs, "failed")
+        jobs.mark_failed(job_id, err)
+        log.error("poison job failed after %d attempts", rec.attempts - 1)
+        return {"status": "failed"}
+
+    handler = HANDLERS.get(rec.kind)
+    ctx = JobContext(rec, jobs, store, s, Reporter(jobs, job_id))
+    t0 = time.perf_counter()
+    try:
+        if handler is None:
+            raise LineupInputError(f"unknown job kind {rec.kind!r}", code="unknown-kind")
+        ctx.progress(0.0, "starting")
+        result = handler(ctx)
+    except JobCanceled:
+        _after(rec, jobs, "canceled")
+        jobs.mark_canceled(job_id)
+        log.info("job canceled")
+        return {"status": "canceled"}
+    except ValidationError as exc:  # parameters that the library's models refuse
+        msg = "; ".join(
+            f"{'.'.join(map(str, e['loc'])) or 'params'}: {e['msg']}" for e in exc.errors()
+        )
+        _after(rec, jobs, "failed")
+        jobs.mark_failed(job_id, problem(
+            "invalid-parameters", "Invalid input", 422, f"invalid job parameters: {msg}", "input"
+        ))
+        return {"status": "failed"}
+    except LineupInputError as exc:
+        _after(rec, jobs, "failed")
+        jobs.mark_failed(job_id, input_problem(exc))
+        log.info("job failed on its input: %s", exc.detail, extra={"code": exc.code})
+        return {"status": "failed"}
+    except Exception as exc:  # noqa: BLE001 - any fault ends the job, never the worker
+        from celery.exceptions import SoftTimeLimitExceeded
+
+        if isinstance(exc, SoftTimeLimitExceeded):
+            err = problem(
+                "time-limit", "Job ran too long", 500,
+                f"the job was stopped after its time limit of {s.task_soft_time_limit} s",
+                "internal",
+            )
+        else:
+            err = problem(
+                "internal-error", "Internal error", 500,
+                f"the job failed because of an internal error ({type(exc).__name__}); "
+                f"the server log has the details under job id {job_id}",
+                "internal", exception=type(exc).__name__,
+            )
+        log.exception("job failed with an internal error")
+        _after(rec, jobs, "failed")
+        jobs.mark_failed(job_id, err)
+        return {"status": "failed"}
+    # the set's basis status first: whoever sees the job finished sees the set ready
+    _after(rec, jobs, "ready", result)
+    jobs.mark_succeeded(job_id, result)
+    log.info("job succeeded in %.2f s", time.perf_counter() - t0)
+    return {"status": "succeeded"}
+
+
+def _after(rec: JobRecord, jobs: JobStore, status: str, result: dict[str, Any] | None = None
+           ) -> None:
+    """Side effects of a finished job on other records (prototype-set basis status)."""
+    if rec.kind != "prototype-set":
+        return
+    owner, name = rec.params.get("owner") or rec.tenant, rec.params.get("set")
+    if not name:
+        return
+    k = None
+    if result and result.get("bases"):
+        k = min(int(b["k"]) for b in result["bases"].values())
+
+    def fn(p: PrototypeSetRecord) -> None:
+        if p.basis_job_id in (None, rec.id):
+            p.basis_status = status
+            p.basis_job_id = rec.id
+            if k is not None:
+                p.basis_k = k
+
+    jobs.update_prototype_set(name, owner, fn)

@@ -1,0 +1,111 @@
+"""Prometheus metrics shared by the API and the workers, counted in Redis.
+
+The API process and every worker process change the same numbers, so the counts
+live in Redis (:meth:`worker.records.JobStore.incr_counter` and the counters the
+record transitions bump) and a custom collector reads them at scrape time: one
+consistent value across any number of processes and machines, no multiprocess
+directory to manage. The API mounts :func:`render_metrics` at ``/metrics``.
+
+Exposed families (names are stable):
+
+``lineup_jobs{state}``                       gauge: jobs queued / running now
+``lineup_jobs_created_total{kind}``          jobs created
+``lineup_jobs_finished_total{kind,status}``  jobs that ended succeeded / failed / canceled
+``lineup_job_duration_seconds{kind}``        histogram of start -> finish time
+``lineup_cache_hits_total{kind}``            requests answered from an earlier identical job
+``lineup_basis_cache_total{result}``         eigenbasis look-ups in BasisCache (hit / miss)
+``lineup_job_redeliveries_total{kind}``      starts after the first (worker died mid-job)
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Iterator
+
+from prometheus_client import CollectorRegistry, generate_latest
+from prometheus_client.core import (
+    CounterMetricFamily,
+    GaugeMetricFamily,
+    HistogramMetricFamily,
+    Metric,
+)
+from prometheus_client.exposition import CONTENT_TYPE_LATEST
+
+from worker.records import JobStore
+
+#: counter hash names in Redis (``{ns}:metrics:{name}``), field = label value
+CACHE_HITS = "cache_hits"
+BASIS_CACHE = "basis_cache"
+REDELIVERIES = "redeliveries"
+
+
+class RedisMetricsCollector:
+    """A prometheus_client collector that reads the shared counters from Redis."""
+
+    def __init__(self, store: JobStore) -> None:
+        self.store = store
+
+    def collect(self) -> Iterator[Metric]:
+        s = self.store
+        g = GaugeMetricFamily("lineup_jobs", "Jobs queued or running now.", labels=["state"])
+        g.add_metric(["queued"], s.r.scard(s._k("state", "queued")))
+        g.add_metric(["running"], s.r.scard(s._k("state", "running")))
+        yield g
+
+        c = CounterMetricFamily("lineup_jobs_created", "Jobs created.", labels=["kind"])
+        for kind, n in sorted(s.counters("created").items()):
+            c.add_metric([kind], n)
+        yield c
+
+        f = CounterMetricFamily(
+            "lineup_jobs_finished", "Jobs finished, by final status.", labels=["kind", "status"]
+        )
+        for field, n in sorted(s.counters("finished").items()):
+            kind, _, status = field.partition("|")
+            f.add_metric([kind, status], n)
+        yield f
+
+        h = HistogramMetricFamily(
+            "lineup_job_duration_seconds", "Job run time (start to finish).", labels=["kind"]
+        )
+        per_kind: dict[str, dict[str, float]] = defaultdict(dict)
+        for field, n in s.counters("duration").items():
+            kind, _, bound = field.partition("|")
+            per_kind[kind][bound] = n
+        for kind, d in sorted(per_kind.items()):
+            finite = [(b, v) for b, v in d.items() if b not in ("sum", "+Inf")]
+            buckets = sorted(finite, key=lambda x: float(x[0]))
+            h.add_metric(
+                [kind],
+                [(str(float(b)), v) for b, v in buckets] + [("+Inf", d.get("+Inf", 0.0))],
+                sum_value=d.get("sum", 0.0),
+            )
+        yield h
+
+        ch = CounterMetricFamily(
+            "lineup_cache_hits", "Requests answered from an earlier identical job.", labels=["kind"]
+        )
+        for kind, n in sorted(s.counters(CACHE_HITS).items()):
+            ch.add_metric([kind], n)
+        yield ch
+
+        bc = CounterMetricFamily(
+            "lineup_basis_cache", "Eigenbasis cache look-ups.", labels=["result"]
+        )
+        for result, n in sorted(s.counters(BASIS_CACHE).items()):
+            bc.add_metric([result], n)
+        yield bc
+
+        rd = CounterMetricFamily(
+            "lineup_job_redeliveries", "Job starts after the first one.", labels=["kind"]
+        )
+        for kind, n in sorted(s.counters(REDELIVERIES).items()):
+            rd.add_metric([kind], n)
+        yield rd
+
+
+def render_metrics(store: JobStore) -> tuple[bytes, str]:
+    """The Prometheus text exposition of the shared metrics and its content type."""
+    reg = CollectorRegistry(auto_describe=False)
+    reg.register(RedisMetricsCollector(store))
+    return generate_latest(reg), CONTENT_TYPE_LATEST
