@@ -15,7 +15,8 @@ triangle fans at the poles: ``n = (N_RINGS - 1) * N_AROUND + 2`` vertices.
 Correspondence (why a vertex means the same thing on every car): ring ``i`` sits at a
 canonical station ``zeta_i`` in [-1, 1] mapped to the car's own ``z`` through the
 *wheel landmarks* (rear end, rear axle, front axle, front end) with a monotone cubic,
-so the same rings run over the wheels of every car; around a ring the vertices are
+and the wheel-arch ends (axle -+ 1.2 r), so the same rings run over the wheels of
+every car, whatever their size; around a ring the vertices are
 placed at fixed fractions of arc length of three fixed pieces (lower body, shoulder
 ledge, greenhouse), so the same vertices form the sills, the belt line and the
 windows. This is what makes high-frequency style details land in the same place.
@@ -35,7 +36,9 @@ Geometry of one car (:class:`CarSpec`)
 
 Prototypes (:func:`prototype_family`) are smooth -- only these low-frequency shapes.
 Style cars (:func:`style_cars`) add *high-frequency* details as displacements along
-the normal, each a few vertex spacings wide with sharp edges: character lines,
+the normal, each a few vertex spacings wide and built from zero-mean profiles (a
+ridge between two grooves, a recess inside a raised bezel) so they carry no mean
+offset for the low modes to absorb: character lines,
 wheel-arch flares, grille and lamp recesses, a spoiler lip, hood creases, side skirts,
 roof rails. Their wavelength (5-20 cm) is far above mode 100 of the template (mode
 100 has a wavelength of about 1 m on a 4.5 m car), so the paper's style band
@@ -68,6 +71,10 @@ assert _SEG_LOWER + _SEG_LEDGE + _SEG_UPPER == _HALF
 #: Canonical stations of the axles (zeta in [-1, 1], front = +1).
 _ZETA_FRONT_AXLE = 0.6
 _ZETA_REAR_AXLE = -0.58
+#: Canonical half-width of a wheel-arch zone in zeta; its ends map to axle -+ 1.2 r, so
+#: the tyre and arch edges fall on the same rings whatever the wheel size.
+_ZETA_ARCH = 0.17
+_ARCH_R = 1.2
 
 PROTOTYPE_NAMES = ("compact", "sedan", "suv", "sport", "van")
 STYLE_NAMES = ("gt", "rally", "luxury", "offroad")
@@ -167,8 +174,8 @@ STYLE_SPECS: dict[str, tuple[CarSpec, StyleDetails]] = {
     "gt": (
         replace(PROTOTYPE_SPECS["sport"], roof=1.26, deck=0.93),
         StyleDetails(
-            character_line=0.035, character_height=0.7, flare=0.05, grille=0.05,
-            lamps=0.04, spoiler=0.07, hood_creases=0.025, vents=0.03,
+            character_line=0.05, character_height=0.7, flare=0.065, grille=0.06,
+            lamps=0.05, spoiler=0.1, hood_creases=0.035, vents=0.045,
             tags=("character lines", "flares", "spoiler", "vents"),
         ),
     ),
@@ -176,8 +183,8 @@ STYLE_SPECS: dict[str, tuple[CarSpec, StyleDetails]] = {
     "rally": (
         replace(PROTOTYPE_SPECS["compact"], half_width=0.9, clearance=0.17),
         StyleDetails(
-            flare=0.075, skirt=0.04, spoiler=0.08, lamps=0.045, grille=0.04,
-            character_line=0.02, character_height=0.55,
+            flare=0.095, skirt=0.05, spoiler=0.1, lamps=0.05, grille=0.05,
+            character_line=0.03, character_height=0.55,
             tags=("flares", "skirts", "spoiler", "lamps"),
         ),
     ),
@@ -185,8 +192,8 @@ STYLE_SPECS: dict[str, tuple[CarSpec, StyleDetails]] = {
     "luxury": (
         replace(PROTOTYPE_SPECS["sedan"], length=4.9, front_overhang=0.95, roof=1.45),
         StyleDetails(
-            character_line=0.03, character_height=0.8, grille=0.07, lamps=0.035,
-            hood_creases=0.03, skirt=0.02,
+            character_line=0.045, character_height=0.8, grille=0.08, lamps=0.045,
+            hood_creases=0.04, skirt=0.03,
             tags=("waist line", "grille", "hood creases"),
         ),
     ),
@@ -194,8 +201,8 @@ STYLE_SPECS: dict[str, tuple[CarSpec, StyleDetails]] = {
     "offroad": (
         replace(PROTOTYPE_SPECS["suv"], clearance=0.27),
         StyleDetails(
-            flare=0.065, roof_rails=0.05, skirt=0.05, lamps=0.05, grille=0.05,
-            character_line=0.02, character_height=0.5,
+            flare=0.085, roof_rails=0.06, skirt=0.06, lamps=0.055, grille=0.06,
+            character_line=0.03, character_height=0.5,
             tags=("flares", "roof rails", "sliders", "lamps"),
         ),
     ),
@@ -302,7 +309,12 @@ def _profiles(spec: CarSpec) -> _Profiles:
     zf, zr = spec.length / 2.0, -spec.length / 2.0
     z_fa, z_ra = zf - spec.front_overhang, zr + spec.rear_overhang
     # landmark map zeta -> z through the axles (monotone cubic)
-    zmap = PchipInterpolator([-1.0, _ZETA_REAR_AXLE, _ZETA_FRONT_AXLE, 1.0], [zr, z_ra, z_fa, zf])
+    a = _ARCH_R * spec.wheel_radius
+    zmap = PchipInterpolator(
+        [-1.0, _ZETA_REAR_AXLE - _ZETA_ARCH, _ZETA_REAR_AXLE, _ZETA_REAR_AXLE + _ZETA_ARCH,
+         _ZETA_FRONT_AXLE - _ZETA_ARCH, _ZETA_FRONT_AXLE, _ZETA_FRONT_AXLE + _ZETA_ARCH, 1.0],
+        [zr, z_ra - a, z_ra, z_ra + a, z_fa - a, z_fa, z_fa + a, zf],
+    )
     z = zmap(zeta)
 
     def at(frac: float) -> float:  # station a fraction of the length behind the front
@@ -354,7 +366,9 @@ def _half_sections(spec: CarSpec, p: _Profiles) -> np.ndarray:
     lo = _resample(lower, _SEG_LOWER, include_end=False)
     le = ledge[:, :-1]
     up = _resample(upper, _SEG_UPPER + 1, include_end=True)
-    return np.concatenate([lo, le, up], axis=1)
+    out = np.concatenate([lo, le, up], axis=1)
+    out[:, [0, -1], 0] = 0.0  # bottom and top centre lie on the mirror plane exactly
+    return out
 
 
 def _assemble(spec: CarSpec) -> tuple[np.ndarray, _Profiles, np.ndarray]:
@@ -426,20 +440,35 @@ def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return n
 
 
-def _tent(t: np.ndarray) -> np.ndarray:
-    """Sharp ridge: 1 at 0, falling linearly to 0 at |t| = 1."""
-    return np.clip(1.0 - np.abs(t), 0.0, 1.0)
+def _ridge(t: np.ndarray) -> np.ndarray:
+    """Zero-mean crease profile (a Ricker wavelet): a ridge ``|t| < 1`` between two
+    grooves, ``(1 - t^2) exp(-t^2 / 2)``, cut off at ``|t| = 4``.
+
+    Its integral across the line is zero, so a detail built from it has no mean
+    offset -- nothing for the low modes to pick up: the detail *is* high frequency.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    return np.where(np.abs(t) < 4.0, (1.0 - t * t) * np.exp(-0.5 * t * t), 0.0)
 
 
 def _box(t: np.ndarray, edge: float = 0.25) -> np.ndarray:
-    """Plateau of half-width 1 with linear edges of width ``edge`` (a recess/step)."""
+    """Plateau of half-width 1 with linear edges of width ``edge``."""
     return np.clip((1.0 + edge - np.abs(t)) / edge, 0.0, 1.0)
+
+
+def _pocket(tx: np.ndarray, ty: np.ndarray, edge: float = 0.3) -> np.ndarray:
+    """Zero-mean recess with a raised bezel: ``box(tx) box(ty) - box(tx/2) box(ty/2) / 4``.
+
+    The inner box has area 4 and the outer one 16, so the 1/4 weight cancels the mean:
+    a recessed lamp or grille surrounded by a rim (negate for a pocket).
+    """
+    return _box(tx, edge) * _box(ty, edge) - 0.25 * _box(tx / 2, edge) * _box(ty / 2, edge)
 
 
 def _details(
     spec: CarSpec, det: StyleDetails, V: np.ndarray, p: _Profiles, section: np.ndarray
 ) -> np.ndarray:
-    """Displacement ``(n, 3)`` of the style details, mostly along the normal."""
+    """Displacement of the style details along the normal, all zero-mean profiles."""
     F = template_faces()
     N = vertex_normals(V, F)
     x, y, z = V[:, 0], V[:, 1], V[:, 2]
@@ -449,57 +478,53 @@ def _details(
     fl, be, tp = p.floor[ring], p.belt[ring], p.top[ring]
     zf, zr = spec.length / 2, -spec.length / 2
     lower = (section >= 0) & (section < _SEG_LOWER)
-    side = lower & (ax > 0.9 * W)
+    side = lower & (ax > 0.88 * W)
     amount = np.zeros(len(V))  # along the normal
     r = spec.wheel_radius
     arch_d = np.min([np.hypot(z - za, y - r) for za in p.axles], axis=0)
-    off_arch = np.clip((arch_d - r * 1.3) / 0.05, 0, 1)
+    off_arch = np.clip((arch_d - r * 1.45) / 0.06, 0, 1)
 
     if det.character_line:
+        # crease along the flank, fading out before the bumpers and around the arches
         yc = fl + det.character_height * (be - fl)
-        amount += det.character_line * _tent((y - yc) / 0.07) * side * off_arch * (
-            (z < zf - 0.25) & (z > zr + 0.2)
-        )
+        along = np.clip((zf - 0.3 - z) / 0.3, 0, 1) * np.clip((z - zr - 0.3) / 0.3, 0, 1)
+        amount += det.character_line * _ridge((y - yc) / 0.035) * side * off_arch * along
     if det.flare:
-        # lip around each arch: sharp inner edge at 1.12 r, fading out by 1.45 r
-        t = (arch_d - r * 1.12) / (r * 0.33)
-        lip = np.where(t < 0, np.clip(1 + t / 0.15, 0, 1), np.clip(1 - t, 0, 1))
-        amount += det.flare * lip * (ax > 0.75 * W) * (y > 0.05)
+        # lip around each arch (ridge at 1.25 r) on the outer body
+        amount += det.flare * _ridge((arch_d - 1.25 * r) / 0.045) * (ax > 0.75 * W) * (y > 0.04)
     if det.skirt:
-        ys = fl + 0.12 * (be - fl)
-        step = _box((y - ys - 0.04) / 0.06, 0.5)
-        amount += det.skirt * step * side * (arch_d > r * 1.2)
+        ys = fl + 0.14 * (be - fl)
+        amount += det.skirt * _ridge((y - ys) / 0.03) * side * (arch_d > r * 1.35)
     if det.grille:
-        front = (z > zf - 0.12) & (ax < 0.42 * W)
-        yg = fl + 0.25 * (tp - fl)
-        hg = 0.17 * (tp - fl)
-        amount -= det.grille * front * _box((y - yg) / hg, 0.35) * _box(x / (0.36 * W), 0.2)
+        front = (z > zf - 0.14) & (section >= 0)
+        yg = fl + 0.3 * (tp - fl)
+        hg = 0.1 * (tp - fl)
+        amount -= det.grille * front * _pocket(x / (0.22 * W), (y - yg) / hg)
     if det.lamps:
         # headlamp pockets at the upper front corners, tail lamps at the rear
         for zsel, yfrac in (((z > zf - 0.22), 0.72), ((z < zr + 0.2), 0.74)):
             yl = fl + yfrac * (tp - fl)
-            pocket = _box((y - yl) / (0.07 * (tp - fl) + 0.03), 0.4)
-            pocket *= _box((ax - 0.7 * W) / (0.18 * W), 0.35)
-            amount -= det.lamps * pocket * zsel
+            hl = 0.045 * (tp - fl) + 0.015
+            amount -= det.lamps * zsel * _pocket((ax - 0.7 * W) / (0.1 * W), (y - yl) / hl)
     if det.spoiler:
-        # a lip standing up on the rear edge of the deck
-        zs = zr + 0.16
-        lip = _box((z - zs) / 0.06, 0.6) * (ax < 0.86 * W) * (y > be - 0.02)
+        # a lip standing up across the rear edge of the deck
+        zs = zr + 0.2
+        lip = _ridge((z - zs) / 0.05) * (ax < 0.86 * W) * (y > be - 0.02)
         V = V + np.outer(det.spoiler * lip, [0.0, 1.0, 0.0])
     if det.hood_creases:
         hood = (z > p.axles[0] - 0.9) & (z < zf - 0.15) & (section >= _SEG_LOWER)
         for xc in (-0.42, 0.42):
-            amount += det.hood_creases * _tent((x - xc * W) / (0.06 * W + 0.01)) * hood
+            amount += det.hood_creases * _ridge((x - xc * W) / 0.03) * hood
     if det.roof_rails:
-        roof = (y > tp - 0.06) & (section >= _SEG_LOWER + _SEG_LEDGE)
+        roof = (y > tp - 0.08) & (section >= _SEG_LOWER + _SEG_LEDGE)
         rail_z = (z < p.axles[0] - 0.6) & (z > p.axles[1] - 0.25)
-        for xc in (-0.62, 0.62):
-            amount += det.roof_rails * _box((x - xc * W) / 0.035, 0.5) * roof * rail_z
+        for xc in (-0.6, 0.6):
+            amount += det.roof_rails * _ridge((x - xc * W) / 0.03) * roof * rail_z
     if det.vents:
-        zv = p.axles[0] - r * 1.6
+        zv = p.axles[0] - r * 1.7
         yv = fl + 0.55 * (be - fl)
         for k in range(3):
-            slot = _box((z - (zv - k * 0.1)) / 0.03, 0.5) * _box((y - yv) / 0.07, 0.4)
+            slot = _pocket((z - (zv - k * 0.11)) / 0.025, (y - yv) / 0.06)
             amount -= det.vents * slot * side
     return V + N * amount[:, None]
 

@@ -27,9 +27,10 @@ Displacement colours (``displacement_colors=True``): per-vertex ``COLOR_0`` of
 ``|v_i - v_i^source|`` (distance of each vertex from the prototype it came from, i.e.
 where the style landed), mapped through matplotlib's perceptually uniform *viridis*
 colormap with **one scale for the whole line-up** (the largest member 99th
-percentile, or the largest displacement when under 1 % of the vertices moved), so colours are comparable between members. The scale is stored in the
-scene ``extras`` (``displacement_scale``). Colours are given in sRGB (as seen) and
-stored linear, as glTF requires for ``COLOR_0``.
+percentile, or the largest displacement when under 1 % of the vertices moved), so
+colours are comparable between members. The scale is stored in the scene ``extras``
+(``displacement_scale``). Colours are given in sRGB (as seen) and stored linear, as
+glTF requires for ``COLOR_0``.
 """
 
 from __future__ import annotations

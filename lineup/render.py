@@ -32,6 +32,7 @@ VIEW_SIDE = (90.0, 4.0)
 VIEW_FRONT = (0.0, 8.0)
 
 PAINT = np.array([0.70, 0.12, 0.10])  # body paint (sRGB)
+STYLE_PAINT = (0.16, 0.36, 0.62)  # paint of a style source, to tell it from the family
 _PART_COLORS = np.array(
     [
         PAINT,  # body
@@ -50,6 +51,7 @@ class RenderItem:
     title: str = ""
     source: Mesh | None = None
     colors: np.ndarray | None = None
+    paint: tuple[float, float, float] | None = None
 
 
 def _camera(view: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -63,7 +65,9 @@ def _camera(view: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return right, up, d
 
 
-def builtin_part_colors(mesh: Mesh, source: Mesh | None = None) -> np.ndarray | None:
+def builtin_part_colors(
+    mesh: Mesh, source: Mesh | None = None, paint: Sequence[float] | None = None
+) -> np.ndarray | None:
     """Part colours when ``mesh`` (or its source) is a built-in car, else ``None``."""
     from . import cars
 
@@ -71,7 +75,10 @@ def builtin_part_colors(mesh: Mesh, source: Mesh | None = None) -> np.ndarray | 
         return None
     name = cars.match_builtin(source) if source is not None else None
     name = name or cars.match_builtin(mesh) or "sedan"
-    return _PART_COLORS[cars.part_labels(name)]
+    table = _PART_COLORS.copy()
+    if paint is not None:
+        table[0] = paint
+    return table[cars.part_labels(name)]
 
 
 def _vertex_colors(item: RenderItem, disp_scale: float | None) -> np.ndarray:
@@ -85,10 +92,10 @@ def _vertex_colors(item: RenderItem, disp_scale: float | None) -> np.ndarray:
         d = np.linalg.norm(item.mesh.vertices - item.source.vertices, axis=1)
         t = np.clip(d / disp_scale, 0, 1) if disp_scale > 0 else np.zeros(n)
         return np.asarray(colormaps["viridis"](t))[:, :3]
-    parts = builtin_part_colors(item.mesh, item.source)
+    parts = builtin_part_colors(item.mesh, item.source, item.paint)
     if parts is not None:
         return parts
-    return np.tile(PAINT, (n, 1))
+    return np.tile(PAINT if item.paint is None else np.asarray(item.paint), (n, 1))
 
 
 def _draw(ax, mesh: Mesh, vcolors: np.ndarray, view: tuple[float, float]) -> np.ndarray:
@@ -149,7 +156,9 @@ def _figure(
         disp_scale = float(max(ds)) if ds else None
     ncol, nrow = len(items), len(views)
     fig, axes = plt.subplots(
-        nrow, ncol, figsize=(panel_inches * ncol, panel_inches * 0.62 * nrow), squeeze=False
+        nrow, ncol, figsize=(panel_inches * ncol + (1.2 if disp_scale is not None else 0.0),
+                             panel_inches * 0.62 * nrow + (0.4 if title else 0.0)),
+        squeeze=False, layout="constrained",
     )
     fig.patch.set_facecolor("white")
     boxes = []
@@ -176,9 +185,8 @@ def _figure(
         from matplotlib.colors import Normalize
 
         sm = ScalarMappable(norm=Normalize(0, disp_scale), cmap=colormaps["viridis"])
-        fig.colorbar(sm, ax=axes.ravel().tolist(), shrink=0.6, label="displacement from prototype")
-    else:
-        fig.tight_layout()
+        fig.colorbar(sm, ax=axes.ravel().tolist(), shrink=0.7, fraction=0.03, pad=0.01,
+                     label="displacement from prototype")
     return fig
 
 
@@ -258,7 +266,7 @@ def render_lineup(
     """
     items: list[RenderItem] = []
     if style is not None:
-        items.append(RenderItem(style, f"style: {style.name}"))
+        items.append(RenderItem(style, f"style: {style.name}", paint=STYLE_PAINT))
     for m in members:
         items.append(RenderItem(m.mesh, m.name, getattr(m, "source_mesh", None)))
     return render_items(

@@ -35,7 +35,7 @@ def build_spec() -> dict[str, Any]:
         redis_url="redis://127.0.0.1:6379/0",
         store_url="memory://lineup-openapi",
         json_logs=True,
-        log_level="WARNING",
+        log_level="ERROR",
     )
     return create_app(settings).openapi()
 

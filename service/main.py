@@ -11,7 +11,6 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI
@@ -52,10 +51,6 @@ tenant, and a tenant never sees another tenant's meshes or jobs (they are 404).
 **Idempotency**: send `Idempotency-Key: <unique string>` on a job POST to make a retry
 safe: the same key with the same body returns the same job, with another body 422.
 """
-
-STUDIO_DIR = Path(__file__).resolve().parent / "studio"
-REPO_NODE_MODULES = Path(__file__).resolve().parents[1] / "node_modules"
-
 
 def create_app(
     settings: Settings | None = None,
@@ -130,7 +125,9 @@ def create_app(
 
     for module in (meshes, prototype_sets, lineups, mixes, stylizations, jobs, preview, health):
         app.include_router(module.router)
-    _mount_studio(app)
+    from service.studio_mount import mount_studio
+
+    mount_studio(app)  # Lineup Studio (issue 5) at /studio/, three.js from node_modules
 
     def limit_for(scope: Scope) -> int:
         if scope.get("method") == "POST" and scope.get("path", "").rstrip("/") == "/v1/meshes":
@@ -144,15 +141,29 @@ def create_app(
     return app
 
 
-def _mount_studio(app: FastAPI) -> None:
-    """Serve the Lineup Studio (issue 5) and three.js from node_modules, when present."""
-    from fastapi.staticfiles import StaticFiles
+def _document_stylize_params(schemas: dict[str, Any]) -> None:
+    """Show the fields of StylizeParams as the schema of ``StylizationCreate.overrides``.
 
-    if (STUDIO_DIR / "index.html").is_file():
-        three = REPO_NODE_MODULES / "three"
-        if three.is_dir():
-            app.mount("/studio/vendor/three", StaticFiles(directory=three), name="three")
-        app.mount("/studio", StaticFiles(directory=STUDIO_DIR, html=True), name="studio")
+    The request model keeps ``overrides`` a plain object so the API does not import
+    torch at start-up; the document still says exactly which fields are accepted.
+    """
+    try:
+        from lineup.neural.stylize import StylizeParams
+    except ImportError:  # pragma: no cover - neural part absent
+        return
+    sp = StylizeParams.model_json_schema(ref_template="#/components/schemas/{model}")
+    for name, sub in sp.pop("$defs", {}).items():
+        schemas.setdefault(name, sub)
+    sp["title"] = "StylizeParams"
+    sp["description"] = (
+        "Overrides of the neural stylization (lineup.neural.stylize.StylizeParams); every "
+        "field is optional and defaults to the paper's value."
+    )
+    sp.pop("required", None)
+    schemas["StylizeParams"] = sp
+    create = schemas.get("StylizationCreate", {}).get("properties", {})
+    if "overrides" in create:
+        create["overrides"] = {"$ref": "#/components/schemas/StylizeParams"}
 
 
 def _openapi(app: FastAPI) -> dict[str, Any]:
@@ -189,5 +200,6 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
                     r["content"] = {PROBLEM_MEDIA_TYPE: problem_content[PROBLEM_MEDIA_TYPE]}
     for name in ("HTTPValidationError", "ValidationError"):
         schemas.pop(name, None)
+    _document_stylize_params(schemas)
     app.openapi_schema = doc
     return doc

@@ -19,7 +19,10 @@ MESH_ID_EXAMPLE_2 = "m_0a1b2c3d4e5f60718293"
 JOB_ID_EXAMPLE = "j_5d0c1f9a2b3e4d5f6a7b8c9d"
 TOPOLOGY_EXAMPLE = "t0f3c9a1b2d4e5f60718"
 
-Method = Literal["spectral", "spectral-shared", "mean"]
+#: spectral: each mesh in its own basis (the paper); spectral-shared: the style projected
+#: on the content's basis; spectral-combinatorial: the graph-Laplacian basis shared by the
+#: whole family; mean: the paper's baseline, the vertex average
+Method = Literal["spectral", "spectral-shared", "spectral-combinatorial", "mean"]
 LaplacianKind = Literal["cotangent", "combinatorial", "robust"]
 MassKind = Literal["voronoi", "barycentric"]
 BuiltinStyle = Literal["cube", "octahedron", "decahedron", "icosahedron"]
@@ -357,9 +360,10 @@ class PreviewRequest(_Request):
     content: str = Field(**_ID)
     style: str = Field(**_ID)
     weights: MixWeights = Field(default_factory=MixWeights, description=_WEIGHTS_DOC)
-    method: Literal["spectral", "spectral-shared"] = Field(
+    method: Literal["spectral", "spectral-shared", "spectral-combinatorial"] = Field(
         "spectral", description="spectral: each mesh in its own basis; spectral-shared: the "
-        "style projected on the content's basis (only the content basis is needed).",
+        "style projected on the content's basis (only the content basis is needed); "
+        "spectral-combinatorial: the family's graph-Laplacian basis (laplacian is ignored).",
     )
     k: int | None = Field(
         None, ge=1, le=5000, description="Use at least this many modes (default: what the "

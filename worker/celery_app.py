@@ -114,9 +114,47 @@ def _setup_logging(**_: object) -> None:
     root.setLevel(s.log_level)
 
 
+#: a live worker refreshes its key every WORKER_KEY_TTL / 3 seconds
+WORKER_KEY_TTL = 30
+
+
 def worker_key(settings: Settings, hostname: str) -> str:
-    """Redis key a live worker sets when it is ready (tests and /readyz look at it)."""
+    """Redis key a live worker keeps set (tests and /readyz look at it)."""
     return f"{settings.namespace}:worker:{hostname}"
+
+
+def live_workers(settings: Settings) -> list[str]:
+    """Node names of the workers of this namespace that refreshed their key lately."""
+    from worker.runtime import get_redis
+
+    prefix = f"{settings.namespace}:worker:"
+    r = get_redis(settings)
+    names = [k.decode() if isinstance(k, bytes) else k for k in r.scan_iter(match=prefix + "*")]
+    return sorted(n[len(prefix):] for n in names)
+
+
+def _start_heartbeat(key: str, value: str) -> None:
+    """A daemon thread of the worker's main process that keeps ``key`` alive.
+
+    (Celery's own heartbeats are broadcast events we switch off; a key with a TTL is
+    all /readyz and the tests need, and it disappears by itself when the worker dies.)
+    """
+    import threading
+    import time
+
+    from worker.runtime import get_redis
+
+    s = get_settings()
+
+    def beat() -> None:
+        while True:
+            time.sleep(WORKER_KEY_TTL / 3)
+            try:
+                get_redis(s).set(key, value, ex=WORKER_KEY_TTL)
+            except Exception:  # Redis away for a moment: try again next beat
+                continue
+
+    threading.Thread(target=beat, name="lineup-heartbeat", daemon=True).start()
 
 
 @worker_ready.connect
@@ -127,7 +165,9 @@ def _on_worker_ready(sender: object = None, **_: object) -> None:
 
     s = get_settings()
     hostname = getattr(sender, "hostname", None) or "worker"
-    get_redis(s).set(worker_key(s, hostname), str(os.getpid()), ex=s.result_ttl_seconds)
+    key = worker_key(s, hostname)
+    get_redis(s).set(key, str(os.getpid()), ex=WORKER_KEY_TTL)
+    _start_heartbeat(key, str(os.getpid()))
     # the built-in car family is there from the first start (idempotent, one worker wins)
     if s.register_builtin:
         from worker.catalog import ensure_builtin

@@ -64,8 +64,8 @@ def normalize_params(kind: str, params: dict[str, Any]) -> dict[str, Any]:
             out["weights"] = MixWeights.model_validate(out.get("weights") or {}).model_dump(
                 mode="json"
             )
-        except ImportError:  # pragma: no cover - library part not there yet
-            pass
+        except ValueError:
+            pass  # invalid weights hash as given; the job fails on them with an input problem
     return out
 
 

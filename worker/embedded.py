@@ -180,19 +180,12 @@ def worker_command(
     queues: list[str] | None = None, pool: str = "prefork", loglevel: str | None = None,
 ) -> list[str]:
     """The ``celery worker`` command line for ``settings`` (used by tests and serve)."""
-    from worker.celery_app import queue_name
+    from worker.cli import celery_worker_args
 
-    qs = queues or [settings.queue_spectral, settings.queue_neural]
-    return [
-        sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker",
-        "-Q", ",".join(queue_name(settings, q) for q in qs),
-        "-c", str(concurrency or settings.worker_concurrency),
-        "-P", pool,
-        "-n", name or f"lineup-{uuid.uuid4().hex[:8]}@{socket.gethostname()}",
-        "-l", loglevel or settings.log_level,
-        # gossip/mingle/heartbeat are broadcast chatter we do not use
-        "--without-gossip", "--without-mingle", "--without-heartbeat",
-    ]
+    return [sys.executable, "-m", "celery", "-A", "worker.celery_app", *celery_worker_args(
+        settings, queues=queues, concurrency=concurrency, name=name, loglevel=loglevel,
+        pool=pool,
+    )]
 
 
 def start_worker(

@@ -419,14 +419,13 @@ def handle_stylization(ctx: JobContext) -> dict[str, Any]:
         "members": _store_members(ctx, members),
         "metrics": all_metrics,
         "losses": ctx.put_json("losses.json", all_losses),
-        "loss_png": {},
     }
-    for name, losses in all_losses.items():
-        png = _loss_png(losses, f"{name} ({params.layer})")
-        if png is not None:
-            pkey = ctx.result_key(f"losses/{safe_names([name])[name]}.png")
-            ctx.store.put_bytes(pkey, png)
-            result["loss_png"][name] = pkey
+    # one plot (of the first member: a line-up's members share style and settings)
+    first, losses = next(iter(all_losses.items()))
+    png = _loss_png(losses, f"{first} ({params.layer})")
+    if png is not None:
+        result["losses_png"] = ctx.result_key("losses.png")
+        ctx.store.put_bytes(result["losses_png"], png)
     return result
 
 

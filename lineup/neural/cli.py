@@ -61,7 +61,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--batch-size", type=int, default=None)
     t.add_argument("--lr", type=float, default=None)
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--threads", type=int, default=2)
+    t.add_argument("--threads", type=int, default=1,
+                   help="torch threads (1: on a shared CPU, 2 threads ran 3x slower)")
     t.add_argument("--train-per-class", type=int, default=None)
     t.add_argument("--test-per-class", type=int, default=None)
     t.add_argument("--no-cars", action="store_true", help="leave out the car class")

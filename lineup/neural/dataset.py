@@ -107,7 +107,7 @@ class DatasetConfig:
     """What :func:`build_dataset` makes; its hash names the cache file."""
 
     faces: int = 500
-    train_per_class: int = 64
+    train_per_class: int = 40
     test_per_class: int = 16
     seed: int = 0
     noise: float = 0.005

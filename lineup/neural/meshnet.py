@@ -63,10 +63,10 @@ class MeshNetConfig:
     num_kernel: int = 32
     sigma: float = 0.2
     structural: int = 67
-    conv1: tuple[int, int] = (128, 128)
-    conv2: tuple[int, int] = (256, 256)
-    fusion: int = 256
-    concat: int = 256
+    conv1: tuple[int, int] = (64, 64)
+    conv2: tuple[int, int] = (128, 128)
+    fusion: int = 128
+    concat: int = 128
     classifier: tuple[int, int] = (128, 64)
     dropout: float = 0.5
     mask_ratio: float = 0.95

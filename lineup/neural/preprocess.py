@@ -4,10 +4,9 @@ The paper (Sec. 4.1) "pre-process[es] the mesh model by sampling it to 2000 face
 moving it to the geometric center, and normalizing it to a unit sphere". We do:
 
 1. **resample** to about ``target_faces`` triangles: larger meshes are decimated by
-   quadric edge collapse (``fast-simplification``, MIT), smaller ones are midpoint-
-   subdivided (which keeps the shape exactly) until they have at least
-   ``target_faces`` / 4 faces -- a 12-face cube becomes 768 or 3072 faces, then
-   decimation takes it to the target;
+   quadric edge collapse (``fast-simplification``, MIT), smaller ones are first
+   midpoint-subdivided (which keeps the shape exactly) until they have at least
+   ``target_faces`` -- a 12-face cube becomes 3072 faces -- then decimated;
 2. **centre**: subtract the bounding-box centre ``c = (min + max) / 2`` (as the
    MeshNet reference does);
 3. **unit sphere**: divide by ``s = max_i |v_i - c|``.
@@ -83,7 +82,7 @@ def resample(
     f = np.array(faces, dtype=np.int64, order="C")
     if target_faces < 4:
         raise MeshError(f"target face count must be >= 4, got {target_faces}")
-    while f.shape[0] * 4 <= target_faces * (1 + slack):
+    while f.shape[0] < target_faces:
         v, f = trimesh.remesh.subdivide(v, f)
     if f.shape[0] > target_faces * (1 + slack):
         v, f = fast_simplification.simplify(v, f.astype(np.int32), target_count=target_faces,

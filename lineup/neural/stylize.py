@@ -35,7 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from ..errors import LineupInputError
 from ..meshio import Mesh
 from ..store import ArtifactStore
-from . import losses as L
+from . import losses as lo
 from .features import face_neighbors, mesh_input
 from .meshnet import LAYERS, MeshNet, load_pretrained, weights_version
 from .metrics import quality_metrics
@@ -190,7 +190,7 @@ def per_face_gram(model: MeshNet, w: _Working, layer: str) -> torch.Tensor:
     """``G(F_l) / m`` of a working mesh (no grad)."""
     with torch.no_grad():
         f = model.features(mesh_input(w.V, w.F, w.nb), (layer,))[layer][0]
-        return L.gram(f) / f.shape[1]
+        return lo.gram(f) / f.shape[1]
 
 
 def style_gram(
@@ -217,7 +217,7 @@ def _terms(
     model: MeshNet,
     V: torch.Tensor,
     w: _Working,
-    topo: L.Topology,
+    topo: lo.Topology,
     f_content: torch.Tensor,
     g_style: torch.Tensor,
     p: StylizeParams,
@@ -227,13 +227,13 @@ def _terms(
     feats = model.features(x, layers)
     fm_style = feats[p.layer][0]
     m = fm_style.shape[1]
-    lc = L.content_loss(f_content, feats[p.content_layer][0])
+    lc = lo.content_loss(f_content, feats[p.content_layer][0])
     # paper's unnormalised Gram; the cached style Gram is per face, scaled to m faces
-    ls = L.style_loss(m * g_style, L.gram(fm_style))
+    ls = lo.style_loss(m * g_style, lo.gram(fm_style))
     normals = x.normals[0].T
-    le = L.edge_loss(V, topo.edges)
-    ln = L.normal_consistency(normals, topo.face_pairs)
-    ll = L.laplacian_loss(V, topo.laplacian)
+    le = lo.edge_loss(V, topo.edges)
+    ln = lo.normal_consistency(normals, topo.face_pairs)
+    ll = lo.laplacian_loss(V, topo.laplacian)
     reg = p.edge_weight * le + p.normal_weight * ln + p.laplacian_weight * ll
     total = lc + p.style_weight * ls + p.reg_weight * reg
     return total, {"content": lc, "style": ls, "edge": le, "normal": ln, "laplacian": ll,
@@ -286,7 +286,7 @@ def stylize(
     style_label = style if isinstance(style, str) else style_mesh.name
     report(0.0, "prepare", {})
     wc = _working(prepare(content, p.target_faces), device)
-    topo = L.topology(wc.prep.faces, wc.prep.vertices.shape[0]).to(device)
+    topo = lo.topology(wc.prep.faces, wc.prep.vertices.shape[0]).to(device)
     report(0.01, "style", {})
     g_style, _, hit = style_gram(net, style_mesh, p.layer, p.style_faces or p.target_faces,
                                  device, cache, version)

@@ -36,12 +36,14 @@ ProgressFn = Callable[[float, str, dict], None]
 class TrainConfig:
     """Optimisation settings (reference values in comments)."""
 
-    epochs: int = 30  # reference: 250
+    epochs: int = 18  # reference: 250
     batch_size: int = 32  # reference: 128
-    lr: float = 1e-3  # reference: 6e-4 at batch 128
+    lr: float = 2e-3  # reference: 6e-4 at batch 128 over 250 epochs
     weight_decay: float = 5e-4  # reference
     seed: int = 0
-    threads: int = 2
+    # one thread: on the shared 2-core CI box two intra-op threads wait on each other
+    # and a batch took ~3x longer than with one (measured 00:35 UTC, load ~7)
+    threads: int = 1
     model: MeshNetConfig = field(default_factory=MeshNetConfig)
 
 

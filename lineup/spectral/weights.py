@@ -92,6 +92,22 @@ class MixWeights(BaseModel):
             raise BandError(_explain(exc), code="invalid-band") from None
 
     @classmethod
+    def model_validate(cls, obj: Any, *args: Any, **kwargs: Any) -> MixWeights:  # type: ignore[override]
+        """Pydantic validation, with failures as :class:`BandError` (a 4xx for the API)."""
+        try:
+            return super().model_validate(obj, *args, **kwargs)
+        except ValidationError as exc:
+            raise BandError(_explain(exc), code="invalid-band") from None
+
+    @classmethod
+    def model_validate_json(cls, data: Any, *args: Any, **kwargs: Any) -> MixWeights:  # type: ignore[override]
+        """JSON validation, with failures as :class:`BandError`."""
+        try:
+            return super().model_validate_json(data, *args, **kwargs)
+        except ValidationError as exc:
+            raise BandError(_explain(exc), code="invalid-band") from None
+
+    @classmethod
     def parse(cls, spec: MixWeights | dict[str, Any] | None) -> MixWeights:
         """Accept a MixWeights, a dict or None (the paper's defaults)."""
         if spec is None:
@@ -186,5 +202,11 @@ def _explain(exc: ValidationError) -> str:
         loc = ".".join(str(p) for p in err.get("loc", ())) or "weights"
         msg = str(err.get("msg", "invalid"))
         msg = msg.removeprefix("Value error, ")
+        if msg.startswith(_PREFIX):  # raised by our own __init__ inside model_validate
+            parts.append(msg[len(_PREFIX) :])
+            continue
         parts.append(f"{loc}: {msg}")
-    return "invalid mix weights: " + "; ".join(parts)
+    return _PREFIX + "; ".join(parts)
+
+
+_PREFIX = "invalid mix weights: "

@@ -186,12 +186,17 @@ def get_settings() -> Settings:
 
 def env_for_subprocess(settings: Settings) -> dict[str, str]:
     """``os.environ`` plus ``LINEUP_*`` variables that reproduce ``settings`` in a child."""
+    import json
+
     env = dict(os.environ)
-    for name, value in settings.model_dump().items():
+    for name, value in settings.model_dump(mode="json").items():
+        var = f"LINEUP_{name.upper()}"
         if value is None:
-            env.pop(f"LINEUP_{name.upper()}", None)
-            continue
-        env[f"LINEUP_{name.upper()}"] = str(value).lower() if isinstance(value, bool) else str(
-            value
-        )
+            env.pop(var, None)
+        elif isinstance(value, bool):
+            env[var] = "true" if value else "false"
+        elif isinstance(value, dict | list):
+            env[var] = json.dumps(value)  # pydantic-settings parses complex fields as JSON
+        else:
+            env[var] = str(value)
     return env

@@ -25,25 +25,36 @@ function iterationOf(rec, fallback) {
 
 /**
  * Update and return the loss series of a job entry: [{iteration, total}] sorted by iteration.
- * @param {{losses: Array}} entry the studio's per-job state (holds the accumulated points)
+ * A job over several content meshes reports `info.member`; the series shown is the member
+ * being optimised now (each member restarts at iteration 0).
+ * @param {{losses: Array, lossMember?: string}} entry the studio's per-job state
  * @param {object} job the job as the API returned it
  */
 export function lossSeries(entry, job) {
   const info = job.info || {};
   const list = info.losses || info.history || info.loss_history;
   if (Array.isArray(list) && list.length) {
-    entry.losses = list
-      .map((r, i) => ({ iteration: iterationOf(r, i), total: totalOf(r) }))
-      .filter((p) => Number.isFinite(p.total));
-  } else {
-    const total = totalOf(info);
-    const it = iterationOf(info, null);
-    if (Number.isFinite(total) && it !== null && !entry.losses.some((p) => p.iteration === it)) {
-      entry.losses.push({ iteration: it, total });
-      entry.losses.sort((a, b) => a.iteration - b.iteration);
-    }
+    entry.losses = toSeries(list);
+    return entry.losses;
+  }
+  const total = totalOf(info);
+  const it = iterationOf(info, null);
+  if (!Number.isFinite(total) || it === null) return entry.losses;
+  const member = typeof info.member === 'string' ? info.member : '';
+  if (entry.lossMember !== undefined && entry.lossMember !== member) entry.losses = [];
+  entry.lossMember = member;
+  if (!entry.losses.some((p) => p.iteration === it)) {
+    entry.losses.push({ iteration: it, total });
+    entry.losses.sort((a, b) => a.iteration - b.iteration);
   }
   return entry.losses;
+}
+
+/** [{iteration, total}] of a list of loss records (losses.json's per-member arrays). */
+export function toSeries(list) {
+  return list
+    .map((r, i) => ({ iteration: iterationOf(r, i), total: totalOf(r) }))
+    .filter((p) => Number.isFinite(p.total));
 }
 
 /**

@@ -8,7 +8,7 @@
 
 import { Api, ApiError, itemsOf, keyStore } from './api.js';
 import { LineupViewer } from './viewer.js';
-import { drawLossPlot, lossSeries } from './plot.js';
+import { drawLossPlot, lossSeries, toSeries } from './plot.js';
 
 const $ = (id) => document.getElementById(id);
 const POLL_MS = 600;
@@ -26,7 +26,8 @@ const state = {
   jobs: new Map(),
   /** the line-up shown in the view */
   shown: null, // {jobId, style, members: [{name, meshId}], k}
-  basisK: 300,
+  /** modes the sliders reach: the prototype set's basis k (the server's default is 100) */
+  basisK: 100,
   preview: { busy: false, dirty: false, rounds: 0, lastMs: null, lastServerMs: null, errors: 0 },
   errors: [],
 };
@@ -137,7 +138,11 @@ async function signIn(key, { quiet = false } = {}) {
   $('session').hidden = false;
   ensureViewer();
   announce('Signed in. Upload a style mesh or pick one, then start a line-up.');
-  await Promise.allSettled([refreshMeshes(), refreshSets(), refreshJobs()]);
+  // meshes and sets first: the jobs list names meshes and sets by name
+  const loaded = await Promise.allSettled([refreshMeshes(), refreshSets()]);
+  loaded.concat(await Promise.allSettled([refreshJobs()])).forEach((r) => {
+    if (r.status === 'rejected') announce(`Could not load the studio: ${r.reason.message}`);
+  });
   $('choose-files').focus();
   return true;
 }
@@ -267,34 +272,41 @@ function currentSet() {
 const SLIDERS = ['content-cut', 'style-lo', 'style-hi', 'ramp', 'style-gain'];
 
 function updateSliderRanges() {
+  // The sliders reach as far as the cached bases do (the set's basis k): a live re-mix
+  // needs max(content cut-off, style band start, finite style band end) modes.
   const set = currentSet();
-  const k = (set && set.basis_k) || state.basisK;
+  const k = (set && set.basis_k) || 100;
   state.basisK = k;
-  for (const id of ['content-cut', 'style-lo']) $(id).max = String(k - 1);
-  $('style-hi').max = String(k);
-  $('ramp').max = String(Math.max(1, Math.floor(k / 3)));
+  const hi = $('style-hi');
+  const hiWasTop = hi.value === hi.max;
+  for (const id of ['content-cut', 'style-lo']) $(id).max = String(k);
+  hi.max = String(k + 1); // the last step means "to the top of the spectrum"
+  if (hiWasTop) hi.value = hi.max;
+  $('ramp').max = String(Math.max(1, Math.floor(k / 2)));
   syncOutputs();
+}
+
+function styleTop() {
+  const hi = $('style-hi');
+  return hi.value === hi.max;
 }
 
 function syncOutputs() {
   $('content-cut-out').value = $('content-cut').value;
   $('style-lo-out').value = $('style-lo').value;
   const hi = $('style-hi');
-  $('style-hi-out').value = hi.value === hi.max ? 'top' : hi.value;
-  hi.setAttribute('aria-valuetext', hi.value === hi.max ? 'top of the spectrum' : hi.value);
+  $('style-hi-out').value = styleTop() ? 'top' : hi.value;
+  hi.setAttribute('aria-valuetext', styleTop() ? 'top of the spectrum' : hi.value);
   $('ramp-out').value = $('ramp').value;
   $('style-gain-out').value = Number($('style-gain').value).toFixed(2);
 }
 
 /** The MixWeights of the sliders. The rightmost "to" position means the top of the spectrum. */
 function currentWeights() {
-  const c = Number($('content-cut').value);
   const lo = Number($('style-lo').value);
-  const hiEl = $('style-hi');
-  const hi = hiEl.value === hiEl.max ? null : Number(hiEl.value);
   return {
-    content_band: [0, c],
-    style_band: [lo, hi === null ? null : Math.max(hi, lo + 1)],
+    content_band: [0, Math.max(1, Number($('content-cut').value))],
+    style_band: [lo, styleTop() ? null : Math.max(Number($('style-hi').value), lo + 1)],
     ramp: Number($('ramp').value),
     style_gain: Number($('style-gain').value),
   };
@@ -304,7 +316,7 @@ function onSlider(ev) {
   // keep the style band non-empty: moving one end pushes the other
   const lo = $('style-lo');
   const hi = $('style-hi');
-  if (Number(hi.value) <= Number(lo.value)) {
+  if (!styleTop() && Number(hi.value) <= Number(lo.value)) {
     if (ev && ev.target === hi) lo.value = String(Math.max(0, Number(hi.value) - 1));
     else hi.value = String(Math.min(Number(hi.max), Number(lo.value) + 1));
   }
@@ -313,8 +325,9 @@ function onSlider(ev) {
 }
 
 function resetBands() {
-  $('content-cut').value = '100';
-  $('style-lo').value = '100';
+  // the paper's split: content = modes [0, 100), style = everything above
+  $('content-cut').value = String(Math.min(100, state.basisK));
+  $('style-lo').value = String(Math.min(100, state.basisK));
   $('style-hi').value = $('style-hi').max;
   $('ramp').value = '0';
   $('style-gain').value = '1';
@@ -398,9 +411,10 @@ function describeJob(job) {
     return `Line-up · ${style ? style.name : shortId(p.style_mesh || '')} on ${p.prototype_set || 'prototypes'} (${p.method || 'spectral'})`;
   }
   if (job.kind === 'stylization') {
-    const style = typeof p.style === 'string' ? p.style : '';
-    const m = state.meshes.find((x) => x.id === style);
-    return `Stylization · ${m ? m.name : style}`;
+    // params.style is a built-in solid or "mesh" (an uploaded style mesh)
+    const style = p.style === 'mesh' ? 'mesh style' : `${p.style || 'cube'} style`;
+    const extra = [p.layer, p.iterations ? `${p.iterations} it.` : ''].filter(Boolean).join(', ');
+    return `Stylization · ${style}${extra ? ` (${extra})` : ''}`;
   }
   if (job.kind === 'basis') {
     const m = state.meshes.find((x) => x.id === (p.mesh || p.mesh_id));
@@ -414,7 +428,7 @@ function jobItem(job) {
   if (!entry) {
     const el = $('job-template').content.firstElementChild.cloneNode(true);
     el.dataset.jobId = job.id;
-    entry = { job, el, losses: [] };
+    entry = { job: { ...job, status: null }, el, losses: [], fresh: true };
     state.jobs.set(job.id, entry);
     $('job-list').prepend(el);
   }
@@ -424,6 +438,8 @@ function jobItem(job) {
 function renderJob(job) {
   const entry = jobItem(job);
   const prevStatus = entry.job.status;
+  const fresh = entry.fresh;
+  entry.fresh = false;
   entry.job = job;
   const { el } = entry;
   el.dataset.status = job.status;
@@ -443,14 +459,16 @@ function renderJob(job) {
   showProblem(el.querySelector('.job-problem'), job.error ? { problem: job.error } : null);
 
   if (job.kind === 'stylization') {
-    const series = lossSeries(entry, job);
-    const canvas = el.querySelector('.loss-plot');
-    if (series.length) {
-      canvas.hidden = false;
-      canvas.setAttribute('role', 'img');
-      const last = series[series.length - 1];
-      canvas.setAttribute('aria-label', `Loss curve: ${series.length} points, last loss ${last.total.toPrecision(4)}`);
-      drawLossPlot(canvas, series);
+    drawLosses(entry, lossSeries(entry, job));
+    // the live samples are throttled by the worker; once done, draw every iteration
+    if (prevStatus !== job.status && job.status === 'succeeded' && job.result && job.result.losses_json) {
+      api.get(job.result.losses_json).then((all) => {
+        const first = Object.values(all || {}).find(Array.isArray);
+        if (first) {
+          entry.losses = toSeries(first);
+          drawLosses(entry, entry.losses);
+        }
+      }).catch(() => {});
     }
   }
 
@@ -458,10 +476,21 @@ function renderJob(job) {
   if (prevStatus !== job.status || !el.querySelector('.job-actions').childElementCount) {
     renderJobActions(entry);
   }
-  if (prevStatus !== job.status && TERMINAL.has(job.status)) {
+  if (!fresh && prevStatus !== job.status && TERMINAL.has(job.status)) {
     announce(`${describeJob(job)}: ${job.status}${job.error ? ` (${job.error.detail})` : ''}.`);
   }
   return entry;
+}
+
+function drawLosses(entry, series) {
+  if (!series.length) return;
+  const canvas = entry.el.querySelector('.loss-plot');
+  canvas.hidden = false;
+  canvas.setAttribute('role', 'img');
+  const last = series[series.length - 1];
+  canvas.setAttribute('aria-label',
+    `Loss curve: ${series.length} points, loss ${last.total.toPrecision(4)} at iteration ${last.iteration}`);
+  drawLossPlot(canvas, series);
 }
 
 function renderJobActions(entry) {
@@ -564,9 +593,14 @@ async function submitJob(path, body, errorEl) {
   try {
     const job = await api.post(path, body);
     const entry = renderJob(job);
-    entry.onDone = (j) => (j.status === 'succeeded' ? openJob(j.id) : null);
-    announce(`${describeJob(job)}: ${job.status}.`);
-    ensurePolling();
+    announce(`${describeJob(job)}: ${job.status}${job.cache_hit ? ' (cached result)' : ''}.`);
+    const done = (j) => (j.status === 'succeeded' ? openJob(j.id) : null);
+    if (TERMINAL.has(job.status)) {
+      await done(job); // answered from the cache: nothing to wait for
+    } else {
+      entry.onDone = done;
+      ensurePolling();
+    }
     return job;
   } catch (err) {
     showProblem(errorEl, err);
@@ -624,6 +658,8 @@ async function openJob(id) {
   const job = entry.job;
   announce(`Loading ${describeJob(job)}…`);
   try {
+    // the set's basis k is known once its bases are computed (often by this very job)
+    await refreshSets().catch(() => {});
     const { buffer } = await api.bytes(job.result.glb);
     const names = await viewer.load(buffer);
     $('viewport-empty').hidden = true;

@@ -86,8 +86,8 @@ export class LineupViewer {
     // Soft lighting: a sky/ground hemisphere for the ambient gradient plus one warm key
     // light from the front-left-above and a weak cool fill, so the character lines of the
     // style read as shading.
-    this.scene.add(new THREE.HemisphereLight(0xf4f7ff, 0x6b6152, 1.7));
-    const key = new THREE.DirectionalLight(0xfff4e5, 2.0);
+    this.scene.add(new THREE.HemisphereLight(0xf4f7ff, 0x5f5648, 1.25));
+    const key = new THREE.DirectionalLight(0xfff4e5, 2.6);
     key.position.set(-4, 6, 5);
     this.scene.add(key);
     const fill = new THREE.DirectionalLight(0xdde8ff, 0.6);
@@ -100,6 +100,11 @@ export class LineupViewer {
     this.controls = new OrbitControls(this.camera, this.labels.domElement);
     this.controls.enableDamping = false;
     this.controls.addEventListener('change', () => this.requestRender());
+    // once the user has moved the camera, a resize keeps their view instead of re-framing
+    this.userMoved = false;
+    this.controls.addEventListener('start', () => {
+      this.userMoved = true;
+    });
 
     /** @type {THREE.Group | null} */
     this.lineup = null;
@@ -122,6 +127,7 @@ export class LineupViewer {
     this.camera.updateProjectionMatrix();
     if (this.renderer) this.renderer.setSize(w, h, false);
     this.labels.setSize(w, h);
+    if (this.lineup && !this.userMoved) this.frame();
     this.requestRender();
   }
 
@@ -216,28 +222,46 @@ export class LineupViewer {
     this.lineup = group;
     this.scene.add(group);
     this.heatScale = 0;
+    this.userMoved = false;
     this.frame();
     this.applyHeatmap();
     this.requestRender();
     return [...this.members.keys()];
   }
 
-  /** Point the camera at the whole line-up from a front three-quarter view. */
+  /**
+   * Point the camera at the whole line-up from a front three-quarter view, as close as
+   * fits: the distance is refined until the projected bounding box fills ~90 % of the
+   * narrower screen dimension (a bounding-sphere fit leaves a wide row tiny).
+   */
   frame() {
     if (!this.lineup) return;
     const box = new THREE.Box3().setFromObject(this.lineup);
     const size = box.getSize(new THREE.Vector3());
     const centre = box.getCenter(new THREE.Vector3());
-    const radius = Math.max(1e-6, size.length() / 2);
-    const fov = THREE.MathUtils.degToRad(this.camera.fov);
-    // distance that fits the bounding sphere into the narrower of the two view angles
-    const fit = Math.min(fov, 2 * Math.atan(Math.tan(fov / 2) * this.camera.aspect));
-    const dist = (radius / Math.sin(fit / 2)) * 1.02;
-    const dir = new THREE.Vector3(0.35, 0.45, 1).normalize();
-    this.camera.position.copy(centre).addScaledVector(dir, dist);
-    this.camera.near = dist / 100;
-    this.camera.far = dist * 100;
-    this.camera.updateProjectionMatrix();
+    const corners = [];
+    for (const x of [box.min.x, box.max.x]) {
+      for (const y of [box.min.y, box.max.y]) {
+        for (const z of [box.min.z, box.max.z]) corners.push(new THREE.Vector3(x, y, z));
+      }
+    }
+    const dir = new THREE.Vector3(0.32, 0.34, 1).normalize();
+    let dist = Math.max(1e-6, size.length());
+    const v = new THREE.Vector3();
+    for (let it = 0; it < 8; it++) {
+      this.camera.position.copy(centre).addScaledVector(dir, dist);
+      this.camera.near = dist / 100;
+      this.camera.far = dist * 100;
+      this.camera.lookAt(centre);
+      this.camera.updateMatrixWorld();
+      this.camera.updateProjectionMatrix();
+      let extent = 0;
+      for (const c of corners) {
+        v.copy(c).project(this.camera);
+        extent = v.z > 1 ? 10 : Math.max(extent, Math.abs(v.x), Math.abs(v.y));
+      }
+      dist *= Math.min(4, Math.max(0.25, extent / 0.9));
+    }
     this.controls.target.copy(centre);
     this.controls.update();
     this.grid.position.y = box.min.y;

@@ -30,8 +30,8 @@ def _gltf_embedded(mesh: Mesh) -> bytes:
         "scenes": [{"nodes": [0]}],
         "nodes": [{"mesh": 0}],
         "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
-        "buffers": [{"byteLength": len(blob),
-                     "uri": "data:application/octet-stream;base64," + base64.b64encode(blob).decode()}],
+        "buffers": [{"byteLength": len(blob), "uri": "data:application/octet-stream;base64,"
+                     + base64.b64encode(blob).decode()}],
         "bufferViews": [
             {"buffer": 0, "byteOffset": 0, "byteLength": v.nbytes},
             {"buffer": 0, "byteOffset": v.nbytes, "byteLength": f.nbytes},
@@ -48,10 +48,7 @@ def _gltf_embedded(mesh: Mesh) -> bytes:
 @pytest.mark.parametrize("fmt", ["obj", "ply", "stl", "off", "glb", "gltf"])
 def test_upload_every_format_reports_the_mesh(client, fmt: str) -> None:
     mesh = _family_mesh(1)
-    if fmt == "gltf":
-        data = _gltf_embedded(mesh)
-    else:
-        data = export_mesh(mesh, fmt)
+    data = _gltf_embedded(mesh) if fmt == "gltf" else export_mesh(mesh, fmt)
     r = upload(client, A, data, f"blob.{fmt}")
     assert r.status_code in (200, 201), r.text
     body = r.json()

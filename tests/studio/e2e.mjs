@@ -28,7 +28,7 @@ const STYLE = env('STUDIO_STYLE');
 const SHOTS = env('STUDIO_SHOTS');
 const WORK = env('STUDIO_WORK');
 const SOLVER = env('STUDIO_SOLVER', 'exact');
-const JOB_TIMEOUT_MS = Number(env('STUDIO_JOB_TIMEOUT_MS', '75000'));
+const JOB_TIMEOUT_MS = Number(env('STUDIO_JOB_TIMEOUT_MS', '85000'));
 
 const t0 = Date.now();
 const log = (...a) => console.error(`[e2e ${((Date.now() - t0) / 1000).toFixed(1)}s]`, ...a);
@@ -104,8 +104,13 @@ try {
   const [chooser] = await Promise.all([page.waitForEvent('filechooser'), page.keyboard.press('Enter')]);
   await chooser.setFiles(STYLE);
   const styleName = path.basename(STYLE).replace(/\.[^.]+$/, '');
+  // the live region says when the upload has been answered
+  await page.locator('#status', { hasText: `Uploaded ${path.basename(STYLE)}` }).waitFor();
   const row = page.locator('#mesh-rows tr', { hasText: styleName });
-  await row.first().waitFor();
+  await page.waitForFunction(
+    (n) => document.getElementById('style-select').selectedOptions[0]?.textContent.startsWith(n),
+    styleName,
+  );
   const rowText = await row.first().innerText();
   const topo = (await row.first().locator('td.topo').innerText()).trim();
   check(/^\w{8,}$/.test(topo), `the mesh row shows a topology id (got ${topo})`);
@@ -128,23 +133,21 @@ try {
   check((await page.locator('#solver-select').inputValue()) === SOLVER, `solver ${SOLVER} chosen with the keyboard`);
   await tabTo('start-lineup');
   check(await focusVisible(), 'focus is visible on "Start line-up"');
+  const known = (await stats()).jobs.map((j) => j.id);
   await page.keyboard.press('Enter');
   step('line-up submitted', { tabOrder: order });
 
-  await page.waitForFunction(
-    () => window.__studio.stats().jobs.some((j) => j.kind === 'lineup' && j.status !== 'queued'),
-    null, { timeout: JOB_TIMEOUT_MS },
-  ).catch(() => {});
-  const job = await page.waitForFunction(() => {
-    const j = window.__studio.stats().jobs.find((x) => x.kind === 'lineup');
+  const job = await page.waitForFunction((old) => {
+    const j = window.__studio.stats().jobs.find((x) => x.kind === 'lineup' && !old.includes(x.id));
     return j && ['succeeded', 'failed', 'canceled'].includes(j.status) ? j : null;
-  }, null, { timeout: JOB_TIMEOUT_MS, polling: 250 }).then((h) => h.jsonValue());
+  }, known, { timeout: JOB_TIMEOUT_MS, polling: 250 }).then((h) => h.jsonValue());
   const jobText = await page.locator(`#job-list li[data-job-id="${job.id}"]`).innerText();
   check(job.status === 'succeeded', `line-up job succeeded (got ${job.status}: ${jobText})`);
   step('line-up finished', { job: job.id });
 
   // the finished line-up opens by itself in the view
-  await page.waitForFunction(() => window.__studio.members().length > 0, null, { timeout: 20000 });
+  await page.waitForFunction((id) => window.__studio.stats().shownJob === id
+    && window.__studio.members().length > 0, job.id, { timeout: 20000 });
   const members = await page.evaluate(() => window.__studio.members());
   check(members.length === 5, `five members in the scene graph (got ${members.length})`);
   check(members.every((m) => m.label), 'every member carries a label');
@@ -156,11 +159,6 @@ try {
   const status = await page.locator('#status').innerText();
   step('scene', { members: members.map((m) => m.name), status });
 
-  // let two frames pass so the canvas shows the loaded scene
-  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
-  fs.mkdirSync(SHOTS, { recursive: true });
-  await page.screenshot({ path: path.join(SHOTS, 'studio-lineup.png') });
-  step('screenshot 1280x800');
 
   // ---------------------------------------------------------------- live re-mix (keyboard)
   const name = members[0].name;
@@ -193,6 +191,14 @@ try {
     serverMs: st1.lastServerMs,
   });
 
+  // the README picture: the line-up after a live re-mix, from the top of the page (two
+  // frames so the canvas is drawn)
+  await page.evaluate(() => window.scrollTo(0, 0));
+  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+  fs.mkdirSync(SHOTS, { recursive: true });
+  await page.screenshot({ path: path.join(SHOTS, 'studio-lineup.png') });
+  step('screenshot 1280x800');
+
   // heat-map toggle (Space on the checkbox)
   await tabTo('heatmap');
   await page.keyboard.press('Space');
@@ -223,6 +229,34 @@ try {
   const memberButtons = await page.locator(`#job-list li[data-job-id="${job.id}"] button`, { hasText: '.glb' }).count();
   check(memberButtons === 5, `one download button per member (got ${memberButtons})`);
   step('downloaded', { glbPath, bytes: fs.statSync(glbPath).size, suggested: download.suggestedFilename() });
+
+  // ---------------------------------------------------------------- drag and drop
+  check(consoleErrors.length === 0, `no console errors so far: ${JSON.stringify(consoleErrors)}`);
+  const drop = (name, text) => page.evaluate(({ name, text }) => {
+    const dt = new DataTransfer();
+    dt.items.add(new File([text], name, { type: 'text/plain' }));
+    const zone = document.getElementById('dropzone');
+    for (const type of ['dragenter', 'dragover', 'drop']) {
+      zone.dispatchEvent(new DragEvent(type, { dataTransfer: dt, bubbles: true, cancelable: true }));
+    }
+  }, { name, text });
+  // a new mesh: the style car with every vertex scaled by 1.01 (another geometry hash)
+  const scaled = fs.readFileSync(STYLE, 'utf8').split('\n').map((ln) => (ln.startsWith('v ')
+    ? 'v ' + ln.slice(2).trim().split(/\s+/).map((x) => String(Number(x) * 1.01)).join(' ')
+    : ln)).join('\n');
+  await drop('dropped-car.obj', scaled);
+  await page.locator('#mesh-rows tr', { hasText: 'dropped-car' }).waitFor();
+  check((await page.locator('#upload-error').isHidden()), 'the dropped car uploads without error');
+  // a broken file: its face names vertex 3 of a one-vertex mesh -> the API's problem details
+  await drop('broken.obj', 'v 0 0 0\nf 1 2 3\n');
+  await page.locator('#upload-error').waitFor({ state: 'visible' });
+  const problem = await page.locator('#upload-error').innerText();
+  check(/face-index-out-of-range|invalid-mesh|unparseable/.test(problem), `problem details with a code shown: ${problem}`);
+  // Chromium logs every 4xx fetch as "Failed to load resource"; that one is expected here
+  const unexpected = consoleErrors.filter((e) => !/Failed to load resource: .*status of 4\d\d/.test(e));
+  check(unexpected.length === 0, `no console errors besides the refused upload: ${JSON.stringify(consoleErrors)}`);
+  consoleErrors.length = 0;
+  step('drag and drop', { problem: problem.replace(/\s+/g, ' ') });
 
   // ---------------------------------------------------------------- phone layout
   await page.setViewportSize({ width: 390, height: 844 });

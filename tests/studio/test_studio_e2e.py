@@ -115,17 +115,53 @@ def live_service(tmp_path: Path) -> Iterator[dict]:
     )
     port = _free_port()
     logs = {"api": tmp_path / "api.log", "worker": tmp_path / "worker.log"}
+    outs = {k: p.open("wb") for k, p in logs.items()}
     queues = f"{namespace}.spectral,{namespace}.neural"
     worker = subprocess.Popen(
-        [sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker", "-Q", queues,
-         "-c", "1", "--pool", "prefork", "-n", f"{namespace}@%h", "--without-gossip",
-         "--without-mingle", "--without-heartbeat", "-l", "WARNING"],
-        cwd=REPO, env=env, stdout=logs["worker"].open("wb"), stderr=subprocess.STDOUT,
+        [
+            sys.executable,
+            "-m",
+            "celery",
+            "-A",
+            "worker.celery_app",
+            "worker",
+            "-Q",
+            queues,
+            "-c",
+            "1",
+            "--pool",
+            "prefork",
+            "-n",
+            f"{namespace}@%h",
+            "--without-gossip",
+            "--without-mingle",
+            "--without-heartbeat",
+            "-l",
+            "WARNING",
+        ],
+        cwd=REPO,
+        env=env,
+        stdout=outs["worker"],
+        stderr=subprocess.STDOUT,
     )
     api = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "--factory", "service.main:create_app",
-         "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"],
-        cwd=REPO, env=env, stdout=logs["api"].open("wb"), stderr=subprocess.STDOUT,
+        [
+            sys.executable,
+            "-m",
+            "uvicorn",
+            "--factory",
+            "service.main:create_app",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--log-level",
+            "warning",
+        ],
+        cwd=REPO,
+        env=env,
+        stdout=outs["api"],
+        stderr=subprocess.STDOUT,
     )
     r = redis.Redis(host=REDIS_HOST, port=REDIS_PORT, db=0)
     base = f"http://127.0.0.1:{port}"
@@ -156,6 +192,8 @@ def live_service(tmp_path: Path) -> Iterator[dict]:
     finally:
         _stop(api)
         _stop(worker)
+        for f in outs.values():
+            f.close()
         for key in r.scan_iter(f"{namespace}:*", count=1000):
             r.delete(key)
         r.close()
@@ -180,8 +218,13 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
         STUDIO_SOLVER=os.environ.get("STUDIO_SOLVER", "exact"),
     )
     proc = subprocess.run(
-        ["node", str(SCRIPT)], cwd=REPO, env=env, capture_output=True, text=True,
-        timeout=110, check=False,
+        ["node", str(SCRIPT)],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=115,
+        check=False,
     )
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
     summary = json.loads(lines[-1]) if lines else {}
@@ -200,8 +243,11 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
     node_names = sorted(n["name"] for n in doc["nodes"] if "mesh" in n)
     assert node_names == sorted(summary["members"])
     assert len(node_names) == 5
-    counts = {doc["accessors"][p["attributes"]["POSITION"]]["count"]
-              for m in doc["meshes"] for p in m["primitives"]}
+    counts = {
+        doc["accessors"][p["attributes"]["POSITION"]]["count"]
+        for m in doc["meshes"]
+        for p in m["primitives"]
+    }
     assert counts == {car.n_vertices}
     from tests.gltf_validator import assert_valid_glb, validator_missing_reason
 

@@ -64,7 +64,8 @@ def test_import_map_targets_are_served(tmp_path: Path) -> None:
     main = c.get("/studio/" + imports["three"].removeprefix("./"))
     assert main.status_code == 200
     assert main.content == (nm / "three/build/three.module.js").read_bytes()
-    addon = c.get("/studio/" + imports["three/addons/"].removeprefix("./") + "loaders/GLTFLoader.js")
+    addons = imports["three/addons/"].removeprefix("./")
+    addon = c.get(f"/studio/{addons}loaders/GLTFLoader.js")
     assert addon.status_code == 200
     assert addon.content == (nm / "three/examples/jsm/loaders/GLTFLoader.js").read_bytes()
 
@@ -110,8 +111,11 @@ def test_real_three_is_served_from_node_modules() -> None:
     assert r.status_code == 200
     assert r.content == (THREE / "build" / "three.module.js").read_bytes()
     # the addons the studio imports exist in the installed version
-    for addon in ("loaders/GLTFLoader.js", "controls/OrbitControls.js",
-                  "renderers/CSS2DRenderer.js"):
+    for addon in (
+        "loaders/GLTFLoader.js",
+        "controls/OrbitControls.js",
+        "renderers/CSS2DRenderer.js",
+    ):
         assert c.get(f"/studio/vendor/three/examples/jsm/{addon}").status_code == 200, addon
     # three.module.js imports its core by a relative URL that must resolve too
     assert c.get("/studio/vendor/three/build/three.core.js").status_code == 200

@@ -31,21 +31,26 @@ def _redis_up() -> bool:
         return False
 
 
-def make_settings(tmp: Path, suffix: str = "") -> Settings:
+def make_settings(tmp: Path, suffix: str = "", *, fast_recovery: bool = False) -> Settings:
+    """Settings of a fresh namespace; ``fast_recovery``: the SIGKILL test's timings."""
+    timing = (
+        # the measured recovery settings of issue 3: a killed task is back in ~15 s
+        {"visibility_timeout": 10, "unacked_restore_interval": 5,
+         "task_time_limit": 8, "task_soft_time_limit": 7}
+        if fast_recovery
+        else {"visibility_timeout": 240, "unacked_restore_interval": 5,
+              "task_time_limit": 200, "task_soft_time_limit": 180}
+    )
     return Settings(
         redis_url=REDIS_URL,
         namespace=f"lineup-test-{uuid.uuid4().hex[:10]}{suffix}",
         cache_dir=tmp,
         enable_test_tasks=True,
         register_builtin=False,
-        # the measured recovery settings of issue 3: a killed task is back in ~15 s
-        visibility_timeout=10,
-        unacked_restore_interval=5,
-        task_time_limit=8,
-        task_soft_time_limit=7,
         max_attempts=3,
         json_logs=False,
         log_level="INFO",
+        **timing,
     )
 
 

@@ -170,6 +170,10 @@ def test_stylization_job(
     catalog: dict[str, object],
 ) -> None:
     pytest.importorskip("lineup.neural.stylize")
+    from lineup.neural.meshnet import WEIGHTS_DIR
+
+    if not (WEIGHTS_DIR / "meshnet.json").is_file():
+        pytest.skip("the trained MeshNet weights are not in the package yet")
     rec = JobRecord(
         tenant=TENANT, kind="stylization",
         params={"style": "cube", "iterations": 4, "target_faces": 300},
@@ -183,7 +187,7 @@ def test_stylization_job(
 
     losses = json.loads(store.get_bytes(out.result["losses"]))
     assert set(losses) == {"round", "tall"} and len(losses["round"]) == 4
-    assert store.get_bytes(out.result["loss_png"]["round"])[:8] == b"\x89PNG\r\n\x1a\n"
+    assert store.get_bytes(out.result["losses_png"])[:8] == b"\x89PNG\r\n\x1a\n"
     assert set(out.result["metrics"]["round"]) >= {"style_loss_reduction"}
     require_validator()
     assert_valid_glb(store.get_bytes(out.result["glb"]))

@@ -41,12 +41,13 @@ def _wait_running(jobs: JobStore, job_id: str, timeout: float = 30) -> JobRecord
     raise TimeoutError(f"{job_id} never ran: {jobs.get(job_id)}")
 
 
-def test_config_sets_the_recovery_options(wsettings: Settings) -> None:
-    conf = celery_config(wsettings)
+def test_config_sets_the_recovery_options(tmp_path: Path) -> None:
+    s = make_settings(tmp_path, fast_recovery=True)
+    conf = celery_config(s)
     opts = conf["broker_transport_options"]
     assert opts["visibility_timeout"] == 10 and opts["unacked_restore_interval"] == 5
     assert opts["unacked_restore_throttle"] == 1
-    assert opts["global_keyprefix"] == f"{wsettings.namespace}:celery:"
+    assert opts["global_keyprefix"] == f"{s.namespace}:celery:"
     assert conf["task_acks_late"] and conf["task_reject_on_worker_lost"]
     assert conf["worker_prefetch_multiplier"] == 1
     assert conf["accept_content"] == ["json"]
@@ -168,7 +169,7 @@ def test_sigkilled_worker_loses_no_job(pool: WorkerPool, tmp_path: Path) -> None
 
     Own namespace, so no other worker of the session can pick the job up.
     """
-    s = make_settings(tmp_path, "-kill")
+    s = make_settings(tmp_path, "-kill", fast_recovery=True)
     jobs = get_job_store(s)
     try:
         first = pool.start(s)
@@ -184,5 +185,9 @@ def test_sigkilled_worker_loses_no_job(pool: WorkerPool, tmp_path: Path) -> None
         assert got.status is JobStatus.succeeded, got.error
         assert got.attempts == 2  # one redelivery, counted
         print(f"\nSIGKILLed job recovered and finished {recovered:.1f} s after the kill")
+        # a job past its soft time limit (7 s) is stopped and failed, the worker lives on
+        slow = wait_for(jobs, submit(jobs, _sleep_job(seconds=9.0), s).id, timeout=30)
+        assert slow.status is JobStatus.failed and slow.error is not None
+        assert (slow.error["code"], slow.error["kind"]) == ("time-limit", "internal")
     finally:
         jobs.purge_namespace()

@@ -15,7 +15,12 @@ from service.models import JobPublic, MixCreate
 router = APIRouter(prefix="/v1", tags=["jobs"])
 
 #: API method -> the library's ``mixing.mix(basis=...)``
-BASIS_OF_METHOD = {"spectral": "own", "spectral-shared": "shared", "mean": None}
+BASIS_OF_METHOD = {
+    "spectral": "own",
+    "spectral-shared": "shared",
+    "spectral-combinatorial": "combinatorial",
+    "mean": None,
+}
 
 
 @router.post(

@@ -47,17 +47,24 @@ def _needed_modes(body: PreviewRequest, n: int) -> int:
     return max(1, body.weights.content(n).k, body.weights.style(n).k)
 
 
+def _operator(body: PreviewRequest) -> tuple[str, str]:
+    if body.method == "spectral-combinatorial":
+        return "combinatorial", body.mass
+    return body.laplacian, body.mass
+
+
 def _basis_or_409(ctx: AppContext, rec: MeshRecord, role: str, k: int, body: PreviewRequest):  # noqa: ANN202
     mesh = ctx.preview.mesh(rec.key)
-    basis = ctx.preview.basis(mesh, k, body.laplacian, body.mass)
+    lap, mass = _operator(body)
+    basis = ctx.preview.basis(mesh, k, lap, mass)
     if basis is None:
         raise ApiProblem(
             409,
             "bases-not-cached",
             f"the {role} mesh {rec.id!r} has no cached basis with {k} modes yet "
-            f"({body.laplacian}/{body.mass}); compute it first with POST "
-            f"/v1/meshes/{rec.id}/basis {{\"k\": {k}, \"laplacian\": \"{body.laplacian}\", "
-            f"\"mass\": \"{body.mass}\"}} (or run a line-up with these meshes) and retry "
+            f"({lap}/{mass}); compute it first with POST "
+            f"/v1/meshes/{rec.id}/basis {{\"k\": {k}, \"laplacian\": \"{lap}\", "
+            f"\"mass\": \"{mass}\"}} (or run a line-up with these meshes) and retry "
             "when that job has succeeded",
             hint=f"POST /v1/meshes/{rec.id}/basis",
             mesh_id=rec.id,

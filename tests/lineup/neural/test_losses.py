@@ -10,7 +10,7 @@ import pytest
 import torch
 import trimesh
 
-from lineup.neural import losses as L
+from lineup.neural import losses as lo
 from lineup.neural.features import face_geometry
 
 
@@ -39,9 +39,9 @@ def test_edge_loss_matches_loop() -> None:
     v, f = _mesh_with_boundary_and_non_manifold()
     edges = _naive_edges(f)
     naive = sum(float(np.sum((v[a] - v[b]) ** 2)) for a, b in edges) / len(edges)
-    topo = L.topology(f, len(v))
+    topo = lo.topology(f, len(v))
     assert topo.edges.shape[0] == len(edges)
-    got = L.edge_loss(torch.tensor(v), topo.edges).item()
+    got = lo.edge_loss(torch.tensor(v), topo.edges).item()
     assert got == pytest.approx(naive, rel=1e-12)
 
 
@@ -58,10 +58,10 @@ def test_normal_consistency_matches_loop() -> None:
         if shared >= 2:
             terms.append(1.0 - float(unit_normal(f[i]) @ unit_normal(f[j])))
     naive = sum(terms) / len(terms)
-    topo = L.topology(f, len(v))
+    topo = lo.topology(f, len(v))
     assert topo.face_pairs.shape[0] == len(terms)
     _, _, normals = face_geometry(torch.tensor(v), torch.tensor(f))
-    got = L.normal_consistency(normals, topo.face_pairs).item()
+    got = lo.normal_consistency(normals, topo.face_pairs).item()
     assert got == pytest.approx(naive, rel=1e-10)
 
 
@@ -79,8 +79,8 @@ def test_laplacian_matches_loop() -> None:
             mean = sum(v[j] for j in nbrs[i]) / len(nbrs[i])
             total += math.sqrt(float(np.sum((v[i] - mean) ** 2)))
     naive = total / len(v)
-    topo = L.topology(f, len(v))
-    got = L.laplacian_loss(torch.tensor(v, dtype=torch.float32), topo.laplacian).item()
+    topo = lo.topology(f, len(v))
+    got = lo.laplacian_loss(torch.tensor(v, dtype=torch.float32), topo.laplacian).item()
     assert got == pytest.approx(naive, rel=1e-5)  # float32 sparse operator
 
 
@@ -89,19 +89,19 @@ def test_regularizers_hand_values() -> None:
     # cos = -1/3 between outward normals -> 1 - cos = 4/3
     v = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float) / math.sqrt(8)
     f = np.array([[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]])
-    topo = L.topology(f, 4)
+    topo = lo.topology(f, 4)
     V = torch.tensor(v)
-    assert L.edge_loss(V, topo.edges).item() == pytest.approx(1.0)
+    assert lo.edge_loss(V, topo.edges).item() == pytest.approx(1.0)
     _, _, n = face_geometry(V, torch.tensor(f))
-    assert L.normal_consistency(n, topo.face_pairs).item() == pytest.approx(4 / 3)
+    assert lo.normal_consistency(n, topo.face_pairs).item() == pytest.approx(4 / 3)
     # each vertex: v_i - mean(others) = v_i - (-v_i / 3) = 4/3 v_i, |v_i| = sqrt(3/8)
-    lap = L.laplacian_loss(V.float(), topo.laplacian).item()
+    lap = lo.laplacian_loss(V.float(), topo.laplacian).item()
     assert lap == pytest.approx(4 / 3 * math.sqrt(3 / 8), rel=1e-6)
     # a flat (subdivided, planar) square: all normals agree -> exactly 0
     s, sf = trimesh.remesh.subdivide(np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.0]]),
                                      np.array([[0, 1, 2], [0, 2, 3]]))
     _, _, n = face_geometry(torch.tensor(s), torch.tensor(sf))
-    assert L.normal_consistency(n, L.topology(sf, len(s)).face_pairs).item() == 0.0
+    assert lo.normal_consistency(n, lo.topology(sf, len(s)).face_pairs).item() == 0.0
 
 
 def test_gram_and_style_loss_match_loops() -> None:
@@ -113,9 +113,9 @@ def test_gram_and_style_loss_match_loops() -> None:
         for j in range(5):
             G[i, j] = sum(F1[i, k] * F1[j, k] for k in range(40))
     t1, t2 = torch.tensor(F1), torch.tensor(F2)
-    np.testing.assert_allclose(L.gram(t1).numpy(), G, rtol=1e-12)
+    np.testing.assert_allclose(lo.gram(t1).numpy(), G, rtol=1e-12)
     G2 = F2 @ F2.T
     naive = sum((G[i, j] - G2[i, j]) ** 2 for i in range(5) for j in range(5))
-    assert L.style_loss(L.gram(t1), L.gram(t2)).item() == pytest.approx(naive, rel=1e-12)
+    assert lo.style_loss(lo.gram(t1), lo.gram(t2)).item() == pytest.approx(naive, rel=1e-12)
     naive_c = sum((F1[i, k] - F2[i, k]) ** 2 for i in range(5) for k in range(40))
-    assert L.content_loss(t1, t2).item() == pytest.approx(naive_c, rel=1e-12)
+    assert lo.content_loss(t1, t2).item() == pytest.approx(naive_c, rel=1e-12)

@@ -103,3 +103,16 @@ def test_ramped_band_both_edges() -> None:
     full = s.full()
     assert full[89] == 0.0 and full[110] == 1.0 and 0 < full[100] < 1
     assert full[2989] == 1.0 and full[3010] == 0.0 and 0 < full[2999] < 1
+
+
+def test_model_validate_paths_raise_band_error() -> None:
+    """The service and workers validate with model_validate: same error type and code."""
+    with pytest.raises(BandError, match="ramp"):
+        MixWeights.model_validate({"ramp": -1})
+    with pytest.raises(BandError, match="empty"):
+        MixWeights.model_validate_json('{"style_band": [5, 2]}')
+    with pytest.raises(BandError):
+        MixWeights.model_validate([1, 2])
+    w = MixWeights.model_validate({"style_band": [100, None]})
+    assert w.style_band == (100, None)
+    assert MixWeights.model_validate(w.model_dump(mode="json")) == w

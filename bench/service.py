@@ -1,0 +1,211 @@
+"""Service benchmark on loopback: status reads, previews, and a line-up job end to end.
+
+Starts the real stack -- the API under uvicorn (a subprocess, HTTP on 127.0.0.1), one
+Celery worker, Redis (the one at ``--redis``, or a private embedded one with
+``--embedded``) under a fresh namespace -- then measures, bounded in count and time:
+
+* ``GET /healthz`` (no Redis, no auth): the baseline of the HTTP stack itself;
+* ``GET /v1/jobs/{id}`` under ``--concurrency`` clients: throughput, p50/p99;
+* ``POST /v1/preview`` for a 6k-vertex built-in car (bases cached by the line-up job):
+  client p50/p99 and the server's own time from ``Server-Timing``;
+* a line-up job over the built-in family: submit -> succeeded (cold), and the same
+  request again (answered from the computation cache).
+
+Prints a table (with each throughput as a ratio to the healthz baseline of the same
+run: timings on a shared 2-core machine are noisy, the ratios less so). Targets of
+issue 3: >= 1000 status reads/s, preview p99 < 100 ms.
+
+    python bench/service.py [--requests 3000] [--concurrency 16] [--api-workers 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import re
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+KEY = "bench-key-0123456789"
+HEAD = {"Authorization": f"Bearer {KEY}"}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _pct(xs: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(xs), q)) if xs else float("nan")
+
+
+async def _load(url: str, n: int, conc: int, seconds: float, method: str = "GET",
+                json: dict | None = None, headers: dict | None = None
+                ) -> tuple[float, list[float], list[float], int]:
+    """``n`` requests by ``conc`` clients (stops after ``seconds``): (req/s, latencies ms,
+    server ms from Server-Timing, non-2xx count)."""
+    lat: list[float] = []
+    srv: list[float] = []
+    bad = 0
+    left = n
+    stop_at = time.perf_counter() + seconds
+    limits = httpx.Limits(max_connections=conc, max_keepalive_connections=conc)
+    async with httpx.AsyncClient(limits=limits, timeout=30, headers=headers) as client:
+
+        async def worker() -> None:
+            nonlocal left, bad
+            while left > 0 and time.perf_counter() < stop_at:
+                left -= 1
+                t0 = time.perf_counter()
+                r = await client.request(method, url, json=json)
+                lat.append((time.perf_counter() - t0) * 1000)
+                if r.status_code >= 300:
+                    bad += 1
+                m = re.search(r"total;dur=([0-9.]+)", r.headers.get("server-timing", ""))
+                if m:
+                    srv.append(float(m.group(1)))
+
+        t0 = time.perf_counter()
+        await asyncio.gather(*(worker() for _ in range(conc)))
+        wall = time.perf_counter() - t0
+    return len(lat) / wall, lat, srv, bad
+
+
+def _wait(url: str, proc: subprocess.Popen, timeout: float = 60) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise SystemExit(f"API exited early ({proc.returncode})")
+        try:
+            httpx.get(url, timeout=1)
+            return
+        except httpx.HTTPError:
+            time.sleep(0.2)
+    raise SystemExit("API did not come up")
+
+
+def _wait_job(base: str, job_id: str, timeout: float = 300) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        j = httpx.get(f"{base}/v1/jobs/{job_id}", headers=HEAD).json()
+        if j["status"] in ("succeeded", "failed", "canceled"):
+            return j
+        time.sleep(0.05)
+    raise SystemExit(f"job {job_id} did not finish")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--redis", default="redis://127.0.0.1:6379/0")
+    ap.add_argument("--embedded", action="store_true", help="private redis-server instead")
+    ap.add_argument("--requests", type=int, default=3000, help="status reads (max)")
+    ap.add_argument("--previews", type=int, default=300, help="previews (max)")
+    ap.add_argument("--concurrency", type=int, default=16)
+    ap.add_argument("--seconds", type=float, default=10.0, help="time cap per phase")
+    ap.add_argument("--api-workers", type=int, default=1, help="uvicorn worker processes")
+    ap.add_argument("--content-modes", type=int, default=20,
+                    help="content band [0, K), style band [K, top)")
+    args = ap.parse_args(argv)
+
+    from lineup.cars import style_cars
+    from lineup.meshio import export_mesh
+    from service.core.config import Settings, env_for_subprocess
+    from worker.embedded import EmbeddedRedis, start_worker, stop_worker, wait_for_workers
+    from worker.records import JobStore
+
+    tmp = Path(tempfile.mkdtemp(prefix="lineup-bench-"))
+    embedded = EmbeddedRedis(tmp / "redis") if args.embedded else None
+    redis_url = embedded.start() if embedded else args.redis
+    s = Settings(_env_file=None, redis_url=redis_url, cache_dir=tmp / "store",  # type: ignore[call-arg]
+                 namespace=f"lineup-bench-{uuid.uuid4().hex[:8]}", api_keys=f"{KEY}=bench",
+                 register_builtin=True, log_level="WARNING", prototype_basis_k=args.content_modes)
+    port = _free_port()
+    base = f"http://127.0.0.1:{port}"
+    env = env_for_subprocess(s)
+    api = subprocess.Popen(  # noqa: S603
+        [sys.executable, "-m", "uvicorn", "--factory", "service.main:create_app", "--host",
+         "127.0.0.1", "--port", str(port), "--workers", str(args.api_workers),
+         "--log-level", "warning", "--no-access-log"],
+        env=env, cwd=tmp, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    worker = start_worker(s, log_path=tmp / "worker.log", concurrency=1)
+    rows: list[tuple[str, str, str, str, str]] = []
+    try:
+        wait_for_workers(s, [worker])
+        _wait(f"{base}/healthz", api)
+        # ------------------------------------------------ line-up job end to end
+        car = next(iter(style_cars().values()))
+        up = httpx.post(f"{base}/v1/meshes", headers=HEAD,
+                        files={"file": ("style.obj", export_mesh(car, "obj"))}).json()
+        k = args.content_modes
+        body = {"style": up["id"], "weights": {"content_band": [0, k], "style_band": [k, None]}}
+        t0 = time.perf_counter()
+        job = httpx.post(f"{base}/v1/lineups", json=body, headers=HEAD).json()
+        done = _wait_job(base, job["id"])
+        cold = time.perf_counter() - t0
+        assert done["status"] == "succeeded", done
+        t0 = time.perf_counter()
+        again = httpx.post(f"{base}/v1/lineups", json=body, headers=HEAD).json()
+        warm = time.perf_counter() - t0
+        assert again["cache_hit"], again
+        # ------------------------------------------------ baseline and status reads
+        n, c, sec = args.requests, args.concurrency, args.seconds
+        rps0, lat0, _, _ = asyncio.run(_load(f"{base}/healthz", n, c, sec))
+        rps1, lat1, _, bad1 = asyncio.run(_load(f"{base}/v1/jobs/{job['id']}", n, c, sec,
+                                                headers=HEAD))
+        rows.append(("GET /healthz (baseline)", f"{rps0:.0f}", f"{_pct(lat0, 50):.1f}",
+                     f"{_pct(lat0, 99):.1f}", "1.00"))
+        rows.append((f"GET /v1/jobs/{{id}} (c={c})", f"{rps1:.0f}", f"{_pct(lat1, 50):.1f}",
+                     f"{_pct(lat1, 99):.1f}", f"{rps1 / rps0:.2f}"))
+        # ------------------------------------------------ preview of a 6k-vertex car
+        sets = httpx.get(f"{base}/v1/prototype-sets/builtin", headers=HEAD).json()
+        sedan = next(m["mesh_id"] for m in sets["members"] if m["name"] == "sedan")
+        pbody = {"content": sedan, "style": up["id"], "weights": body["weights"],
+                 "displacement": True}
+        first = httpx.post(f"{base}/v1/preview", json=pbody, headers=HEAD)
+        assert first.status_code == 200, first.text
+        n_v = first.json()["n_vertices"]
+        for conc in (1, 4):
+            rps, lat, srv, bad = asyncio.run(_load(f"{base}/v1/preview", args.previews, conc,
+                                                   sec, "POST", pbody, HEAD))
+            rows.append((f"POST /v1/preview n={n_v} (c={conc})", f"{rps:.0f}",
+                         f"{_pct(lat, 50):.1f}", f"{_pct(lat, 99):.1f}", f"{rps / rps0:.2f}"))
+            rows.append((f"  server time (Server-Timing, c={conc})", "",
+                         f"{statistics.median(srv):.1f}", f"{_pct(srv, 99):.1f}", ""))
+        print()
+        print(f"| {'operation':<44} | {'req/s':>7} | {'p50 ms':>7} | {'p99 ms':>7} | "
+              f"{'x baseline':>10} |")
+        print(f"|{'-' * 46}|{'-' * 9}|{'-' * 9}|{'-' * 9}|{'-' * 12}|")
+        for r in rows:
+            print(f"| {r[0]:<44} | {r[1]:>7} | {r[2]:>7} | {r[3]:>7} | {r[4]:>10} |")
+        print()
+        print(f"line-up job (5 cars, {n_v} vertices, bands [0,{k})+[{k},top)): "
+              f"{cold:.2f} s submit -> succeeded (cold, incl. the built-in set's bases); "
+              f"identical request again: {warm * 1000:.1f} ms (cache hit)")
+        print(f"non-2xx status reads: {bad1}; cpu count: {os.cpu_count()}")
+    finally:
+        api.terminate()
+        api.wait(10)
+        stop_worker(worker)
+        JobStore(__import__("redis").Redis.from_url(redis_url), s.namespace).purge_namespace()
+        if embedded:
+            embedded.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

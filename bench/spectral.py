@@ -1,0 +1,345 @@
+"""Benchmark of the spectral engine (issue 2, "What must be shown").
+
+For one Umetani car (n = 6146) and the armadillo (n = 43243; dense parts skipped):
+
+* Laplacian assembly (cotangent stiffness + Voronoi mass);
+* basis time for k = 100, 300 with the chosen solver (eigsh) and, car only, k = 3000
+  (dense standard-form evd), against plain ``scipy.linalg.eigh(L.toarray(),
+  M.toarray())`` in the same run (ratio);
+* one mix from cached (float32) bases, including the two cache reads;
+* a five-member line-up from an unseen style with cached prototype bases (the other
+  five Umetani cars are the prototypes): (a) exact own-basis route vs one full
+  standard-form solve of the style car, (b) the fast route (eigsh + Chebyshev) and
+  its deviation from (a), (c) the shared-basis route (no eigensolve of the style
+  car), (d) one re-mix from cached bases;
+* the own-vs-shared comparison on the cars (metrics + a PNG).
+
+The machine is shared, so absolute timings are noisy: read the ratios. Results go to
+``docs/spectral-bench.json`` and the table between the ``bench:`` markers of
+``docs/spectral.md``.
+
+Usage::
+
+    python bench/spectral.py [--no-armadillo] [--no-compare] [--no-write]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg as sla
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from lineup.meshio import Mesh, load_mesh  # noqa: E402
+from lineup.spectral import (  # noqa: E402
+    BasisCache,
+    MixWeights,
+    compute_basis,
+    mix_from_bases,
+    style_lineup,
+)
+from lineup.spectral.laplacian import cotangent_stiffness, mass_matrix, operator  # noqa: E402
+from lineup.spectral.mixing import band_part  # noqa: E402
+from lineup.store import LocalStore  # noqa: E402
+
+SHARED = Path(os.environ.get("LINEUP_SHARED_DIR", REPO.parent / "shared")) / "data"
+UMETANI = SHARED / "umetani_cars_xuyanwen2012"
+ARMADILLO = SHARED / "libigl-tutorial-data" / "armadillo.obj"
+DOCS = REPO / "docs"
+
+Row = dict[str, object]
+
+
+def timed(fn: Callable[[], object], repeat: int = 1) -> tuple[float, object]:
+    """Median wall time of ``repeat`` calls and the last result."""
+    times, out = [], None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times), out
+
+
+def log(msg: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def smooth_family(mesh: Mesh, count: int) -> dict[str, Mesh]:
+    """Prototypes for a mesh without a family: smooth anisotropic deformations of it."""
+    out = {}
+    V = mesh.vertices
+    lo, hi = V.min(0), V.max(0)
+    u = (V - lo) / (hi - lo)
+    for i in range(count):
+        rng = np.random.default_rng(i)
+        scale = 1 + rng.uniform(-0.15, 0.15, 3)
+        bend = 0.05 * (hi - lo).max() * np.sin(np.pi * u @ rng.normal(size=(3, 3)) * 0.5)
+        out[f"proto{i}"] = mesh.with_vertices((V - V.mean(0)) * scale + V.mean(0) + bend)
+    return out
+
+
+def max_dev(a: list, b: list) -> float:
+    """Largest vertex distance between two line-ups, in bbox diagonals of the member."""
+    return max(
+        float(np.linalg.norm(x.mesh.vertices - y.mesh.vertices, axis=1).max() / x.mesh.diagonal)
+        for x, y in zip(a, b, strict=True)
+    )
+
+
+def bench_mesh(
+    label: str,
+    style: Mesh,
+    prototypes: dict[str, Mesh],
+    *,
+    dense: bool,
+    cache_dir: Path,
+) -> list[Row]:
+    rows: list[Row] = []
+    n = style.n_vertices
+
+    def add(what: str, seconds: float, **kw: object) -> None:
+        rows.append({"mesh": label, "n": n, "what": what, "seconds": seconds, **kw})
+        extra = "  ".join(f"{k}={v}" for k, v in kw.items())
+        log(f"{label:10s} {what:52s} {seconds:9.3f} s  {extra}")
+
+    V, F = style.vertices, style.faces
+    t, _ = timed(lambda: (cotangent_stiffness(V, F), mass_matrix(V, F, "voronoi")), repeat=5)
+    add("Laplacian assembly (cotangent + Voronoi)", t)
+
+    for k in (100, 300):
+        t, b = timed(lambda k=k: compute_basis(style, k, solver="auto"))
+        add(f"basis k={k} ({b.solver})", t)
+
+    weights = MixWeights()  # the paper's content [0, 100), style [100, 3000)
+    cache = BasisCache(LocalStore(cache_dir / label))
+    # prototype bases: computed once, offline (the paper's "precomputed prototypes")
+    t0 = time.perf_counter()
+    for p in prototypes.values():
+        cache.get_or_compute(p, weights.content(p.n_vertices).k)
+    add("prototype bases k=100, 5 cars (offline, once)", time.perf_counter() - t0)
+
+    t_gen = t_std = t_a = None
+    exact = None
+    if dense:
+        op = operator(style)
+        Ld, Md = op.L.toarray(), np.diag(op.mass)
+        t_gen, _ = timed(lambda: sla.eigh(Ld, Md))
+        add("baseline scipy.linalg.eigh(L.toarray(), M.toarray())", t_gen)
+        del Ld, Md
+        isq = 1 / np.sqrt(op.mass)
+
+        def standard() -> object:
+            S = op.L.toarray() * isq[:, None] * isq[None, :]
+            return sla.eigh(S, driver="evd", overwrite_a=True, check_finite=False)
+
+        t_std, _ = timed(standard)
+        add("one full standard-form solve (evd)", t_std, vs_baseline=round(t_std / t_gen, 3))
+        t_a, exact = timed(lambda: style_lineup(style, prototypes, weights, cache=cache))
+        sb = cache.get(style, 3000)
+        assert sb is not None
+        add(
+            "basis k=3000 (dense, inside the line-up)",
+            sb.seconds,
+            vs_baseline=round(sb.seconds / t_gen, 3),
+        )
+        add(
+            "(a) line-up, 5 cars, exact own bases",
+            t_a,
+            vs_full_solve=round(t_a / t_std, 3),
+            target="<= 1.15",
+        )
+    t_b, fast = timed(lambda: style_lineup(style, prototypes, weights, solver="fast", cache=cache))
+    kw: dict[str, object] = {"target": "< 2 s"}
+    if exact is not None:
+        kw["max_dev_vs_exact_diag"] = f"{max_dev(fast, exact):.2e}"
+    add("(b) line-up, 5 cars, fast own route", t_b, **kw)
+    # (c) shared basis: the Chebyshev parameters of each prototype are prototype
+    # properties (computed once with its basis); warm them, then time
+    style_lineup(style, prototypes, weights, method="spectral-shared", solver="fast", cache=cache)
+    t_c, shared = timed(
+        lambda: style_lineup(
+            style, prototypes, weights, method="spectral-shared", solver="fast", cache=cache
+        ),
+        repeat=3,
+    )
+    add("(c) line-up, 5 cars, shared basis (fast)", t_c, target="< 1 s")
+
+    # one mix from cached bases (two cache reads + projections)
+    name, proto = next(iter(prototypes.items()))
+    ks = 3000 if dense else weights.content(n).k
+
+    def one_mix() -> np.ndarray:
+        cb = cache.get(proto, 100)
+        sb_ = cache.get(style, ks)
+        assert cb is not None and sb_ is not None
+        w = weights if dense else MixWeights(style_band=(100, None))
+        return mix_from_bases(cb, proto.vertices, sb_, style.vertices, w)
+
+    t_mix, _ = timed(one_mix, repeat=5)
+    add(f"one mix from cached float32 bases (k_s={ks}, incl. reads)", t_mix)
+    cb, sb2 = cache.get(proto, 100), cache.get(style, ks)
+    w2 = weights if dense else MixWeights(style_band=(100, None))
+    t_d, _ = timed(lambda: mix_from_bases(cb, proto.vertices, sb2, style.vertices, w2), repeat=21)
+    add(f"(d) re-mix from cached bases (k_s={ks})", t_d, target="< 20 ms")
+    if exact is not None:
+        rows.append({"mesh": label, "shared_vs_exact_diag": max_dev(shared, exact)})
+    return rows
+
+
+# ------------------------------------------------------------------ own vs shared
+
+
+def compare_own_shared(style: Mesh, content: Mesh, cache_dir: Path) -> dict[str, object]:
+    """Own-basis (paper) vs shared-basis mixing of one style onto one prototype, exact.
+
+    Metrics (all in bbox diagonals of the content car):
+
+    * ``content_leak``: RMS (area-weighted) of ``P_c(V_mix) - P_c(V_c)``, the change of
+      the content's own 100-mode low-pass: how much the mix disturbs the coarse shape it
+      should keep (0 by construction for the shared basis);
+    * ``detail``: RMS of ``V_mix - P_c(V_mix)``, the detail layer that landed;
+    * ``flipped``: fraction of faces whose normal turns by > 90 deg vs the content
+      (fold-overs: visible artefacts);
+    * ``roughness``: sqrt(trace(D^T L_c D) / area) of ``D = V_mix - V_c``.
+    """
+    w = MixWeights()
+    cache = BasisCache(LocalStore(cache_dir / "compare"))
+    cb = cache.get_or_compute(content, 3000)
+    sb = cache.get_or_compute(style, 3000)
+    own = mix_from_bases(cb, content.vertices, sb, style.vertices, w)
+    shared = mix_from_bases(cb, content.vertices, cb, style.vertices, w)
+    op = operator(content)
+    area = float(op.mass.sum())
+    diag = content.diagonal
+    low = MixWeights(content_band=(0, 100), style_gain=0.0)
+
+    def rms(X: np.ndarray) -> float:
+        return float(np.sqrt((op.mass[:, None] * X * X).sum() / area) / diag)
+
+    def normals(V: np.ndarray) -> np.ndarray:
+        f = content.faces
+        nrm = np.cross(V[f[:, 1]] - V[f[:, 0]], V[f[:, 2]] - V[f[:, 0]])
+        return nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+
+    n0 = normals(content.vertices)
+    ns = normals(style.vertices)
+    out: dict[str, object] = {"content": content.name, "style": style.name}
+    for name, V in (("own", own), ("shared", shared)):
+        P = band_part(cb, V, low.content(cb.n_modes))
+        Pc = band_part(cb, content.vertices, low.content(cb.n_modes))
+        D = V - content.vertices
+        nm = normals(V)
+        out[name] = {
+            "content_leak": rms(P - Pc),
+            "detail": rms(V - P),
+            "flipped_vs_content": float(np.mean((nm * n0).sum(1) < 0)),
+            "flipped_vs_style": float(np.mean((nm * ns).sum(1) < 0)),
+            "roughness": float(np.sqrt(np.einsum("ij,ij->", D, op.L @ D) / area) / diag),
+        }
+    out["style_detail"] = rms(
+        style.vertices - band_part(sb, style.vertices, low.content(sb.n_modes))
+    )
+    try:
+        from lineup.render import RenderItem, render_items
+
+        items = [
+            RenderItem(content, "content (prototype)"),
+            RenderItem(style, "style"),
+            RenderItem(content.with_vertices(own), "own bases (paper)"),
+            RenderItem(content.with_vertices(shared), "shared basis"),
+        ]
+        render_items(items, DOCS / "spectral-own-vs-shared.png", title="own vs shared basis")
+        out["png"] = "docs/spectral-own-vs-shared.png"
+    except Exception as exc:  # rendering is a nice-to-have here
+        out["png_error"] = f"{type(exc).__name__}: {exc}"
+    return out
+
+
+# ------------------------------------------------------------------ output
+
+
+def table(rows: list[Row]) -> str:
+    lines = [
+        "| mesh | n | what | seconds | ratio / notes |",
+        "|---|---:|---|---:|---|",
+    ]
+    for r in rows:
+        if "what" not in r:
+            continue
+        notes = ", ".join(
+            f"{k} {v}" for k, v in r.items() if k not in ("mesh", "n", "what", "seconds")
+        )
+        s = float(r["seconds"])  # type: ignore[arg-type]
+        val = f"{s * 1000:.1f} ms" if s < 0.1 else f"{s:.2f}"
+        lines.append(f"| {r['mesh']} | {r['n']} | {r['what']} | {val} | {notes} |")
+    return "\n".join(lines)
+
+
+def write_docs(md: str) -> None:
+    path = DOCS / "spectral.md"
+    if not path.exists():
+        return
+    text = path.read_text()
+    start, end = "<!-- bench:start -->", "<!-- bench:end -->"
+    if start in text and end in text:
+        head, rest = text.split(start, 1)
+        _, tail = rest.split(end, 1)
+        path.write_text(f"{head}{start}\n{md}\n{end}{tail}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--no-armadillo", action="store_true")
+    ap.add_argument("--no-compare", action="store_true")
+    ap.add_argument("--no-write", action="store_true", help="do not update docs/")
+    args = ap.parse_args(argv)
+    paths = sorted(UMETANI.glob("*.obj"))
+    if len(paths) < 6:
+        print(f"Umetani cars not found in {UMETANI}", file=sys.stderr)
+        return 2
+    cars = [load_mesh(p) for p in paths]
+    style, protos = cars[0], {c.name[:8]: c for c in cars[1:]}
+    rows: list[Row] = []
+    comparison = None
+    with tempfile.TemporaryDirectory(prefix="lineup-bench-") as tmp:
+        tmpd = Path(tmp)
+        rows += bench_mesh("car", style, protos, dense=True, cache_dir=tmpd)
+        if not args.no_compare:
+            log("own vs shared comparison (two dense k=3000 bases)")
+            comparison = compare_own_shared(style, cars[1], tmpd)
+            log(json.dumps(comparison, indent=1))
+        if not args.no_armadillo and ARMADILLO.is_file():
+            arm = load_mesh(ARMADILLO)
+            rows += bench_mesh("armadillo", arm, smooth_family(arm, 5), dense=False, cache_dir=tmpd)
+    md = table(rows)
+    print(md)
+    if not args.no_write:
+        import platform
+
+        meta = {
+            "date_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime()),
+            "cpus": os.cpu_count(),
+            "load_avg": os.getloadavg(),
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+        }
+        (DOCS / "spectral-bench.json").write_text(
+            json.dumps({"meta": meta, "rows": rows, "own_vs_shared": comparison}, indent=1)
+        )
+        write_docs(md + f"\n\n_Run {meta['date_utc']} UTC, load average {meta['load_avg']}._")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,125 @@
+"""Dataset builder, Manifold40 reader, training loop and the CLI, at toy sizes."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import trimesh
+
+from lineup.meshio import Mesh, save_mesh
+from lineup.neural import cli
+from lineup.neural.dataset import DatasetConfig, build_dataset, load_manifold40, make_sample
+from lineup.neural.features import face_neighbors
+from lineup.neural.meshnet import load_pretrained, model_card
+from lineup.neural.train import TrainConfig, save_weights, train_meshnet
+
+TOY = DatasetConfig(train_per_class=3, test_per_class=2, classes=["box", "torus", "cone"],
+                    include_cars=False)
+
+
+def test_sample_has_fixed_face_count_and_valid_features() -> None:
+    s = trimesh.creation.icosphere(subdivisions=4)  # 5120 faces
+    rng = np.random.default_rng(0)
+    feat = make_sample(np.array(s.vertices), np.array(s.faces), rng, DatasetConfig())
+    assert feat["centers"].shape == (500, 3) and feat["neighbors"].shape == (500, 3)
+    assert np.isfinite(feat["normals"]).all()
+    np.testing.assert_allclose(np.linalg.norm(feat["normals"], axis=1), 1.0, atol=1e-5)
+    # corners are relative to the centre: they sum to zero per face
+    np.testing.assert_allclose(feat["corners"].reshape(-1, 3, 3).sum(1), 0, atol=1e-5)
+    assert np.linalg.norm(feat["centers"], axis=1).max() <= 1.0 + 0.05  # unit sphere+noise
+    assert feat["neighbors"].min() >= 0 and feat["neighbors"].max() < 500
+
+
+def test_build_is_reproducible_and_splits_are_disjoint() -> None:
+    a_tr, a_te, _ = build_dataset(TOY)
+    b_tr, _, _ = build_dataset(TOY)
+    assert a_tr.class_names == ["box", "cone", "torus"]
+    np.testing.assert_array_equal(a_tr.centers, b_tr.centers)
+    np.testing.assert_array_equal(a_tr.labels, [0, 0, 0, 1, 1, 1, 2, 2, 2])
+    assert len(a_te) == 6
+    # train and test come from different random streams: no sample repeats
+    for c in a_te.centers:
+        assert not any(np.array_equal(c, t) for t in a_tr.centers)
+
+
+def test_manifold40_layout_reader(tmp_path) -> None:
+    for cls, mk in (("cup", trimesh.creation.cylinder), ("ball", trimesh.creation.icosphere)):
+        for split in ("train", "test"):
+            d = tmp_path / cls / split
+            d.mkdir(parents=True)
+            m = mk()
+            save_mesh(Mesh(np.array(m.vertices), np.array(m.faces), cls), d / f"{cls}_1.obj")
+    train, test = load_manifold40(tmp_path)
+    assert train.class_names == ["ball", "cup"]
+    assert train.centers.shape == (2, 500, 3) and len(test) == 2
+    assert train.labels.tolist() == [0, 1]
+
+
+def test_training_writes_a_loadable_model_card(tmp_path) -> None:
+    train, test, notes = build_dataset(TOY)
+    cfg = TrainConfig(epochs=2, batch_size=4, threads=1)
+    model, report = train_meshnet(train, test, cfg)
+    assert len(report.history) == 2 and 0.0 <= report.test_accuracy <= 1.0
+    assert sum(map(sum, report.confusion)) == len(test)
+    pt, js = save_weights(model, report, tmp_path, train_cfg=cfg, dataset_cfg=TOY,
+                          dataset_notes=notes)
+    card = model_card(tmp_path)
+    assert card["classes"] == ["box", "cone", "torus"] and card["seed"] == 0
+    net = load_pretrained("cpu", weights_dir=tmp_path)
+    # the reloaded network predicts exactly what the trained one does
+    from lineup.neural.train import predict
+
+    np.testing.assert_array_equal(predict(net, test), predict(model, test))
+    # same seed -> same weights (determinism of the whole loop)
+    model2, _ = train_meshnet(train, test, cfg)
+    for (k, a), b in zip(model.state_dict().items(), model2.state_dict().values(),
+                         strict=True):
+        assert np.array_equal(a.numpy(), b.numpy()), k
+
+
+def test_cli_stylize_writes_mesh_and_loss_curve(tmp_path, capsys) -> None:
+    s = trimesh.creation.icosphere(subdivisions=2)
+    src = tmp_path / "ball.obj"
+    save_mesh(Mesh(np.array(s.vertices) * [2, 1, 1], np.array(s.faces), "ball"), src)
+    out = tmp_path / "ball_cube.obj"
+    rc = cli.main(["stylize", str(src), "-o", str(out), "--style", "cube",
+                   "--iterations", "3", "--layer", "L2", "--style-weight", "0.02",
+                   "--faces", "320", "--device", "cpu"])
+    assert rc == 0 and out.is_file()
+    curve = json.loads((tmp_path / "ball_cube.losses.json").read_text())
+    assert [r["iteration"] for r in curve["losses"]] == [0, 1, 2]
+    assert curve["params"]["layer"] == "L2" and curve["params"]["style_weight"] == 0.02
+    assert (tmp_path / "ball_cube.losses.png").read_bytes()[:4] == b"\x89PNG"
+    assert "chamfer" in capsys.readouterr().out
+
+
+def test_cli_bad_style_path_is_a_clean_error(tmp_path, capsys) -> None:
+    s = trimesh.creation.icosphere(subdivisions=1)
+    src = tmp_path / "b.obj"
+    save_mesh(Mesh(np.array(s.vertices), np.array(s.faces), "b"), src)
+    rc = cli.main(["stylize", str(src), "-o", str(tmp_path / "o.obj"), "--style",
+                   str(tmp_path / "missing.obj")])
+    assert rc == 2 and "not-found" in capsys.readouterr().err
+
+
+def test_add_parser_plugs_into_a_main_cli() -> None:
+    parser = argparse.ArgumentParser(prog="lineup")
+    cli.add_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["stylize", "x.obj", "-o", "y.glb", "--style", "icosahedron",
+                              "--iterations", "5", "--layer", "L4", "--style-weight", "0.1"])
+    assert (args.style, args.iterations, args.layer, args.style_weight) == (
+        "icosahedron", 5, "L4", 0.1)
+    assert callable(args.func)
+    t = parser.parse_args(["train-meshnet", "--epochs", "3"])
+    assert t.epochs == 3 and t.func is cli._cmd_train
+
+
+def test_neighbours_of_decimated_dataset_mesh_are_symmetric() -> None:
+    # on a closed manifold mesh, "g is across an edge of f" is symmetric
+    s = trimesh.creation.torus(1.0, 0.3)
+    nb = face_neighbors(np.array(s.faces))
+    for f in range(0, len(nb), 37):
+        for g in nb[f]:
+            assert f in nb[g]

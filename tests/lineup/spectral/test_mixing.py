@@ -1,0 +1,228 @@
+"""Projections and Eq. 12 mixing: identities against naive dense implementations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from lineup.errors import BandError, TopologyMismatchError
+from lineup.meshio import Mesh
+from lineup.spectral import (
+    MixWeights,
+    compute_basis,
+    lowpass,
+    mean_mesh,
+    mix,
+    mix_from_bases,
+    project,
+)
+from lineup.spectral import mixing as mixing_mod
+
+
+@pytest.fixture(scope="module")
+def pair(knight: Mesh, shapes) -> tuple[Mesh, Mesh]:
+    """Content = a smooth variant of the knight, style = the knight itself."""
+    return shapes.smooth_variant(knight, 7, name="content"), knight
+
+
+@pytest.fixture(scope="module")
+def full_bases(pair):
+    c, s = pair
+    return compute_basis(c, None), compute_basis(s, None)
+
+
+def _naive_mix(cb, Vc, sb, Vs, wc: np.ndarray, ws: np.ndarray) -> np.ndarray:
+    """Eq. 12 with explicit dense diagonal W matrices and full bases."""
+    Cc = cb.eigenvectors.T @ np.diag(cb.mass) @ Vc
+    Cs = sb.eigenvectors.T @ np.diag(sb.mass) @ Vs
+    return cb.eigenvectors @ np.diag(wc) @ Cc + sb.eigenvectors @ np.diag(ws) @ Cs
+
+
+def test_identity_content_weights_return_content_exactly(pair) -> None:
+    c, s = pair
+    w = MixWeights(content_band=(0, None), style_gain=0.0, style_band=(30, 200))
+    out = mix(c, s, w)
+    assert np.array_equal(out, c.vertices)  # W_c = I costs no eigenvectors at all
+
+
+def test_identity_via_full_head(pair, full_bases) -> None:
+    c, s = pair
+    cb, sb = full_bases
+    n = c.n_vertices
+    w = MixWeights(content_weights=[1.0] * n, style_gain=0.0)
+    out = mix_from_bases(cb, c.vertices, sb, s.vertices, w)
+    assert np.abs(out - c.vertices).max() < 1e-9 * c.diagonal
+
+
+@settings(max_examples=20, deadline=None)
+@given(cut=st.integers(1, 480), ramp=st.floats(0.0, 40.0))
+def test_self_mix_through_complementary_bands(cut: int, ramp: float, pair, full_bases) -> None:
+    _, s = pair
+    sb = full_bases[1]
+    w = MixWeights(content_band=(0, cut), style_band=(cut, None), ramp=ramp)
+    out = mix_from_bases(sb, s.vertices, sb, s.vertices, w)
+    assert np.abs(out - s.vertices).max() < 1e-9 * s.diagonal
+
+
+def test_complement_route_equals_full_route(pair, full_bases) -> None:
+    """[lo, top) as V - low-pass (lo eigenvectors) == the explicit sum over all modes."""
+    c, s = pair
+    cb, sb = full_bases
+    n = c.n_vertices
+    lo = 40
+    short = MixWeights(content_band=(0, lo), style_band=(lo, None), ramp=10, style_gain=1.7)
+    ws = short.style(n).full()
+    wc = short.content(n).full()
+    assert short.style(n).k == lo + 5  # only the modes below the ramp's end are needed
+    long = MixWeights(content_weights=list(wc), style_weights=list(ws))
+    a = mix_from_bases(cb, c.vertices, sb, s.vertices, short)
+    b = mix_from_bases(cb, c.vertices, sb, s.vertices, long)
+    naive = _naive_mix(cb, c.vertices, sb, s.vertices, wc, ws)
+    assert np.abs(a - b).max() < 1e-9 * c.diagonal
+    assert np.abs(a - naive).max() < 1e-9 * c.diagonal
+    # and mix() with truncated bases (computed for k=45 only) gives the same
+    assert np.abs(mix(c, s, short) - naive).max() < 1e-8 * c.diagonal
+
+
+def test_paper_bands_against_naive(pair, full_bases) -> None:
+    c, s = pair
+    cb, sb = full_bases
+    n = c.n_vertices
+    w = MixWeights(content_band=(0, 25), style_band=(25, 300), ramp=6, style_gain=1.3)
+    got = mix(c, s, w)  # own bases, exact route, truncated at 303 modes
+    naive = _naive_mix(cb, c.vertices, sb, s.vertices, w.content(n).full(), w.style(n).full())
+    assert np.abs(got - naive).max() < 1e-8 * c.diagonal
+
+
+def test_shared_basis_against_naive(pair, full_bases) -> None:
+    c, s = pair
+    cb, _ = full_bases
+    n = c.n_vertices
+    w = MixWeights(content_band=(0, 25), style_band=(25, 300))
+    got = mix(c, s, w, basis="shared")
+    # the style is projected onto the content basis with the content mass
+    naive = _naive_mix(cb, c.vertices, cb, s.vertices, w.content(n).full(), w.style(n).full())
+    assert np.abs(got - naive).max() < 1e-8 * c.diagonal
+    # mixing a mesh with itself: the shared and own routes coincide
+    own = mix(s, s, w)
+    shared = mix(s, s, w, basis="shared")
+    assert np.abs(own - shared).max() < 1e-9 * s.diagonal
+
+
+def test_combinatorial_basis_mix(pair) -> None:
+    c, s = pair
+    w = MixWeights(content_band=(0, 25), style_band=(25, None))
+    got = mix(c, s, w, basis="combinatorial")
+    b = compute_basis(c, 25, laplacian="combinatorial")
+    # identical basis for both meshes: V_c's low band + V_s - V_s's low band
+    expect = (
+        b.eigenvectors @ project(b, c.vertices) + s.vertices - b.eigenvectors @ project(b, s.vertices)
+    )
+    assert np.abs(got - expect).max() < 1e-9 * c.diagonal
+    self_mix = mix(s, s, w, basis="combinatorial")
+    assert np.abs(self_mix - s.vertices).max() < 1e-9 * s.diagonal
+
+
+def test_lowpass_parseval(pair, full_bases) -> None:
+    """||V - lowpass_k V||_M^2 = sum_{i >= k} |c_i|^2 (M-orthonormal basis)."""
+    _, s = pair
+    sb = full_bases[1]
+    C = project(sb, s.vertices)
+    for k in (1, 4, 24, 100, 502):
+        R = s.vertices - lowpass(sb, s.vertices, k)
+        lhs = float((sb.mass[:, None] * R * R).sum())
+        rhs = float((C[k:] ** 2).sum())
+        assert lhs == pytest.approx(rhs, rel=1e-8, abs=1e-20 * float((C**2).sum()))
+    with pytest.raises(BandError):
+        lowpass(sb.truncated(10), s.vertices, 20)
+
+
+def test_mean_mesh(pair) -> None:
+    c, s = pair
+    np.testing.assert_allclose(mean_mesh(c, s), (c.vertices + s.vertices) / 2)
+    with pytest.raises(TopologyMismatchError):
+        mean_mesh(c.vertices, s.vertices[:-1])
+
+
+@pytest.mark.parametrize("basis", ["own", "shared"])
+def test_fast_route_is_its_transfer_function(basis, pair, full_bases, monkeypatch) -> None:
+    """fast = E_K (w_K C_K) + sum_{i >= K} h(lambda_i) e_i c_i, exactly.
+
+    ``h`` is the Jackson-damped Chebyshev step the route evaluates with the recurrence;
+    checking it against the eigen-expansion of the same polynomial proves the route's
+    algebra (exact low part + filtered residual) independently of how well ``h``
+    approximates the hard cut. The deviation from the hard cut is a property of the
+    mesh's spectrum and is measured in bench/spectral.py on the cars.
+    """
+    from lineup.spectral import filters
+    from lineup.spectral.laplacian import operator
+
+    c, s = pair
+    cb, sb = full_bases
+    monkeypatch.setattr(mixing_mod, "FAST_EXACT_MAX_K", 50)
+    w = MixWeights(content_band=(0, 25), style_band=(25, 250))
+    assert mixing_mod.fast_split(w, c.n_vertices) == (25, 250, 1.0)
+    fast = mix(c, s, w, solver="fast", basis=basis)
+    B = sb if basis == "own" else cb
+    op = operator(s if basis == "own" else c)
+    form = filters.SymmetricForm(op.L, op.mass)
+    lmax, lam = mixing_mod.filter_parameters(
+        s if basis == "own" else c, form, 250, filters.DEFAULT_DEGREE, "cotangent", "voronoi"
+    )
+    coeffs = filters.step_coefficients(2 * lam / lmax - 1, filters.DEFAULT_DEGREE)
+    h = filters.evaluate_series(coeffs, 2 * B.eigenvalues / lmax - 1)
+    n = c.n_vertices
+    ws = w.style(n).full()
+    wf = np.where(np.arange(n) < 25, ws, h)
+    naive = _naive_mix(cb, c.vertices, B, s.vertices, w.content(n).full(), wf)
+    assert np.abs(fast - naive).max() < 1e-9 * c.diagonal
+    # the estimated cut sits near the true eigenvalue of mode 250
+    assert abs(int((B.eigenvalues <= lam).sum()) - 250) <= 15
+
+
+def test_topology_mismatch_names_both_ids(pair, shapes) -> None:
+    c, _ = pair
+    other = shapes.icosahedron()
+    with pytest.raises(TopologyMismatchError) as ei:
+        mix(c, other)
+    msg = str(ei.value)
+    assert c.topology_id in msg and other.topology_id in msg
+    b1 = compute_basis(c, 5)
+    b2 = compute_basis(other, 5)
+    with pytest.raises(TopologyMismatchError):
+        mix_from_bases(b1, c.vertices, b2, other.vertices)
+
+
+def test_band_needs_more_modes_than_the_basis(pair) -> None:
+    c, s = pair
+    b = compute_basis(c, 10)
+    with pytest.raises(BandError, match="need"):
+        mix_from_bases(b, c.vertices, b, s.vertices, MixWeights(content_band=(0, 20)))
+    with pytest.raises(BandError):
+        mix(c, s, basis="nope")  # type: ignore[arg-type]
+    with pytest.raises(BandError):
+        mix(c, s, solver="slow")  # type: ignore[arg-type]
+
+
+def test_unreferenced_vertices_pass_through(knight: Mesh, shapes) -> None:
+    extra = np.array([[7.0, 7.0, 7.0]])
+    content = Mesh(np.vstack([knight.vertices, extra]), knight.faces)
+    style = Mesh(np.vstack([shapes.smooth_variant(knight, 3).vertices, extra * 2]), knight.faces)
+    out = mix(content, style, MixWeights(content_band=(0, 20), style_band=(20, None)))
+    np.testing.assert_array_equal(out[-1], extra[0])
+    assert np.isfinite(out).all()
+
+
+def test_float32_bases_mix_like_float64(pair) -> None:
+    from lineup.spectral.cache import decode_basis, encode_basis
+
+    c, s = pair
+    w = MixWeights(content_band=(0, 25), style_band=(25, 300))
+    cb, sb = compute_basis(c, 25), compute_basis(s, 300)
+    cb32, sb32 = decode_basis(encode_basis(cb)), decode_basis(encode_basis(sb))
+    assert sb32.eigenvectors.dtype == np.float32
+    a = mix_from_bases(cb, c.vertices, sb, s.vertices, w)
+    b = mix_from_bases(cb32, c.vertices, sb32, s.vertices, w)
+    assert np.abs(a - b).max() < 1e-5 * c.diagonal

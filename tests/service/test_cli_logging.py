@@ -1,0 +1,158 @@
+"""``lineup api`` / ``lineup serve`` as real processes, and the structured request logs."""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import httpx
+import pytest
+
+from service.core.logging import JsonFormatter
+from tests.service.helpers import A, KEY_A, REDIS_URL, _redis_up
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _clean_env(**extra: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("LINEUP_")}
+    env.update(extra)
+    return env
+
+
+def _wait_http(url: str, proc: subprocess.Popen, timeout: float = 60.0) -> httpx.Response:
+    deadline = time.monotonic() + timeout
+    while True:
+        if proc.poll() is not None:
+            raise AssertionError(f"process exited with {proc.returncode}")
+        try:
+            return httpx.get(url, timeout=2)
+        except httpx.HTTPError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+
+
+def test_request_log_line_is_json_with_request_tenant_and_job(client, blobs) -> None:  # noqa: ANN001
+    job = client.post("/v1/mixes", json={"content": blobs[0]["id"], "style": blobs[1]["id"],
+                                         "weights": {"content_band": [0, 4],
+                                                     "style_band": [4, None]}},
+                      headers=A).json()
+    client.delete(f"/v1/jobs/{job['id']}", headers=A)  # never run it
+    buf = io.StringIO()
+    handler = logging.StreamHandler(buf)
+    handler.setFormatter(JsonFormatter())
+    logger = logging.getLogger("lineup.api.access")
+    logger.addHandler(handler)
+    old = logger.level
+    logger.setLevel(logging.INFO)
+    try:
+        r = client.get(f"/v1/jobs/{job['id']}", headers={**A, "X-Request-ID": "req-123"})
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(old)
+    assert r.headers["x-request-id"] == "req-123"
+    line = json.loads(buf.getvalue().strip().splitlines()[-1])
+    assert line["request_id"] == "req-123"
+    assert line["tenant"] == "tenant-a"
+    assert line["job_id"] == job["id"]
+    assert line["status"] == 200 and line["method"] == "GET"
+    assert line["path"] == f"/v1/jobs/{job['id']}"
+    assert isinstance(line["duration_ms"], float)
+    assert line["ts"].endswith("Z") and line["level"] == "INFO"
+
+
+def test_lineup_api_serves_with_keys_from_the_environment(tmp_path: Path) -> None:
+    if not _redis_up():
+        pytest.skip("no Redis")
+    port = _free_port()
+    ns = f"lineup-apitest-cli-{uuid.uuid4().hex[:8]}"
+    keyfile = tmp_path / "keys"
+    keyfile.write_text("# comment\nfile-key-123456=tenant-f\n")
+    env = _clean_env(LINEUP_REDIS_URL=REDIS_URL, LINEUP_NAMESPACE=ns,
+                     LINEUP_API_KEYS=f"{KEY_A}=tenant-a", LINEUP_API_KEYS_FILE=str(keyfile),
+                     LINEUP_REGISTER_BUILTIN="false", LINEUP_CACHE_DIR=str(tmp_path / "d"))
+    proc = subprocess.Popen(  # noqa: S603
+        [sys.executable, "-m", "service.cli", "api", "--host", "127.0.0.1", "--port", str(port)],
+        cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )
+    try:
+        base = f"http://127.0.0.1:{port}"
+        assert _wait_http(f"{base}/healthz", proc).json() == {"status": "ok"}
+        assert httpx.get(f"{base}/readyz").json()["status"] == "ready"
+        r = httpx.get(f"{base}/v1/jobs", headers=A)
+        assert r.status_code == 200 and r.json() == {"items": [], "count": 0}
+        r = httpx.get(f"{base}/v1/jobs", headers={"Authorization": "Bearer file-key-123456"})
+        assert r.status_code == 200  # the keys file works next to the variable
+        r = httpx.get(f"{base}/v1/jobs")
+        assert r.status_code == 401 and r.headers["content-type"] == "application/problem+json"
+    finally:
+        _stop(proc)
+        from redis import Redis
+
+        from worker.records import JobStore
+
+        JobStore(Redis.from_url(REDIS_URL), ns).purge_namespace()
+    err = proc.stderr.read().decode() if proc.stderr else ""
+    # the access log is JSON, one object per line
+    access = [json.loads(x) for x in err.splitlines() if x.startswith("{")]
+    assert any(x.get("path") == "/v1/jobs" and x.get("status") == 200 for x in access), err[-2000:]
+
+
+@pytest.mark.slow
+def test_lineup_serve_embedded_prints_a_working_local_key(tmp_path: Path) -> None:
+    port = _free_port()
+    data = tmp_path / "data"
+    env = _clean_env(LINEUP_REGISTER_BUILTIN="false", LINEUP_LOG_LEVEL="WARNING")
+    cmd = [sys.executable, "-m", "service.cli", "serve", "--port", str(port),
+           "--data-dir", str(data)]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE,  # noqa: S603
+                            stderr=subprocess.DEVNULL, text=True)
+    key = None
+    try:
+        deadline = time.monotonic() + 90
+        assert proc.stdout is not None
+        while key is None and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            if line.startswith("Local API key"):
+                key = line.rsplit(" ", 1)[-1].strip()
+        assert key, "serve did not print the local API key"
+        base = f"http://127.0.0.1:{port}"
+        assert _wait_http(f"{base}/readyz", proc).json()["status"] == "ready"
+        r = httpx.get(f"{base}/v1/jobs", headers={"Authorization": f"Bearer {key}"})
+        assert r.status_code == 200
+        again = subprocess.run(cmd + ["--print-key"], cwd=tmp_path, env=env,  # noqa: S603
+                               capture_output=True, text=True, timeout=60, check=True)
+        assert again.stdout.strip() == key
+        assert oct((data / "api-keys").stat().st_mode & 0o777) == "0o600"
+    finally:
+        _stop(proc)
+    assert proc.returncode is not None
+    # everything it started is gone with it: nobody answers on its port any more
+    with pytest.raises(httpx.HTTPError):
+        httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1)

@@ -1,0 +1,67 @@
+"""Property-based conformance of the app to the *committed* OpenAPI document.
+
+schemathesis generates requests from ``openapi/openapi.json`` (not from the running
+app, so a drift between code and document shows up here too) and sends them to the
+ASGI app in-process. Every response must: not be a 5xx; have a status code, content
+type, headers and body that the document declares for that operation. Bounded to a
+few examples per operation so the whole run stays well under a minute.
+
+The app under test has its own Redis namespace and no worker, so the jobs the
+generated requests create are never run (and are deleted at the end).
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import schemathesis
+from hypothesis import HealthCheck, settings
+from schemathesis.checks import not_a_server_error
+from schemathesis.specs.openapi.checks import (
+    content_type_conformance,
+    response_headers_conformance,
+    response_schema_conformance,
+    status_code_conformance,
+)
+
+from service.main import create_app
+from tests.service.helpers import A, _redis_up, make_api_settings
+
+SPEC = Path(__file__).resolve().parents[2] / "openapi" / "openapi.json"
+CHECKS = [
+    not_a_server_error,
+    status_code_conformance,
+    content_type_conformance,
+    response_headers_conformance,
+    response_schema_conformance,
+]
+
+
+
+if not _redis_up():  # pragma: no cover - CI has Redis
+    pytest.skip("no Redis at 127.0.0.1:6379", allow_module_level=True)
+
+# the app and its document are bound at import: schemathesis' pytest integration
+# parametrizes the test at collection time (one test per operation)
+_settings = make_api_settings(Path(tempfile.mkdtemp(prefix="lineup-st-")), register_builtin=False)
+_app = create_app(_settings)
+schema = schemathesis.openapi.from_path(str(SPEC))
+schema.app = _app  # requests go to the ASGI app in-process, no server
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _cleanup() -> Iterator[None]:
+    yield
+    _app.state.ctx.jobs.purge_namespace()
+    shutil.rmtree(_settings.cache_dir, ignore_errors=True)
+
+
+@schema.parametrize()
+@settings(max_examples=6, deadline=None, derandomize=True,
+          suppress_health_check=list(HealthCheck))
+def test_api_conforms_to_committed_spec(case: schemathesis.Case) -> None:
+    case.call_and_validate(headers=A, checks=CHECKS)

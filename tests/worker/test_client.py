@@ -1,0 +1,110 @@
+"""lineup_client against the real app (uvicorn on loopback) and a real worker."""
+
+from __future__ import annotations
+
+import io
+import socket
+import subprocess
+import threading
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import trimesh
+
+from service.core.config import Settings
+from tests.gltf_validator import assert_valid_glb, require_validator
+
+pytestmark = pytest.mark.integration
+
+KEY_A, KEY_B = "client-key-a", "client-key-b"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def base_url(worker: subprocess.Popen[bytes], wsettings: Settings) -> Iterator[str]:
+    main = pytest.importorskip("service.main")
+    import uvicorn
+
+    s = wsettings.model_copy(update={"api_keys": f"{KEY_A}=client-a,{KEY_B}=client-b"})
+    app = main.create_app(s)
+    port = _free_port()
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_config=None,
+                                           lifespan="on"))
+    th = threading.Thread(target=server.run, daemon=True)
+    th.start()
+    deadline = time.monotonic() + 30
+    while not server.started:
+        if time.monotonic() > deadline or not th.is_alive():
+            pytest.fail("uvicorn did not start")
+        time.sleep(0.05)
+    yield f"http://127.0.0.1:{port}"
+    server.should_exit = True
+    th.join(10)
+
+
+def _obj(V: np.ndarray, F: np.ndarray) -> bytes:
+    buf = io.StringIO()
+    for v in V:
+        buf.write(f"v {v[0]:.9g} {v[1]:.9g} {v[2]:.9g}\n")
+    for f in F:
+        buf.write(f"f {f[0] + 1} {f[1] + 1} {f[2] + 1}\n")
+    return buf.getvalue().encode()
+
+
+def test_upload_lineup_wait_download(base_url: str) -> None:
+    from lineup_client import LineupAPIError, LineupClient
+
+    s = trimesh.creation.icosphere(subdivisions=3)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    seen: list[float] = []
+    with LineupClient(base_url, KEY_A) as lc:
+        protos = [lc.upload_mesh(_obj(V * sc, F), filename=f"p{i}.obj", name=f"p{i}")
+                  for i, sc in enumerate(([1, 1, 1], [1.8, 0.9, 1.0]))]
+        style = lc.upload_mesh(_obj(V * (1 + 0.03 * np.sin(8 * V[:, :1])), F),
+                               filename="style.obj")
+        again = lc.upload_mesh(_obj(V * [1, 1, 1], F), filename="again.obj")
+        assert again["id"] == protos[0]["id"]  # content-addressed
+        assert {m["id"] for m in lc.list_meshes()} >= {p["id"] for p in protos}
+        job = lc.create_lineup(
+            style["id"], prototypes=[p["id"] for p in protos],
+            weights={"content_band": [0, 20], "style_band": [20, None]},
+        )
+        assert job["status"] in ("queued", "running", "succeeded")
+        done = lc.wait(job, timeout=120, poll_interval=0.1,
+                       progress=lambda j: seen.append(j["progress"]))
+        assert done["status"] == "succeeded" and seen and seen[-1] == 1.0
+        glb = lc.download_result(done)
+        assert glb[:4] == b"glTF"
+        member = next(iter(done["result"]["members"]))
+        assert lc.download_result(done, member=member)[:4] == b"glTF"
+        # the other tenant sees none of it
+        with LineupClient(base_url, KEY_B) as other:
+            with pytest.raises(LineupAPIError) as ei:
+                other.get_job(done["id"])
+            assert ei.value.status == 404 and ei.value.problem["status"] == 404
+        with pytest.raises(LineupAPIError) as ei:
+            lc.get_job("j_unknown")
+        assert ei.value.status == 404 and ei.value.code
+    require_validator()
+    assert_valid_glb(glb)
+
+
+def test_errors_carry_problem_details(base_url: str) -> None:
+    from lineup_client import LineupAPIError, LineupClient
+
+    with LineupClient(base_url, "not-a-key") as bad:
+        with pytest.raises(LineupAPIError) as ei:
+            bad.list_meshes()
+        assert ei.value.status == 401
+    with LineupClient(base_url, KEY_A) as lc:
+        with pytest.raises(LineupAPIError) as ei:
+            lc.upload_mesh(b"\x00garbage\xff" * 10, filename="x.ply")
+        assert 400 <= ei.value.status < 500 and ei.value.detail
+        assert ei.value.problem["type"].startswith("/problems/")
