@@ -117,6 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--concurrency", type=int, default=16)
     ap.add_argument("--seconds", type=float, default=10.0, help="time cap per phase")
     ap.add_argument("--api-workers", type=int, default=1, help="uvicorn worker processes")
+    ap.add_argument("--plain", action="store_true",
+                    help="uvicorn with the pure-Python stack (asyncio loop, h11) for comparison")
     ap.add_argument("--content-modes", type=int, default=20,
                     help="content band [0, K), style band [K, top)")
     args = ap.parse_args(argv)
@@ -139,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
     api = subprocess.Popen(  # noqa: S603
         [sys.executable, "-m", "uvicorn", "--factory", "service.main:create_app", "--host",
          "127.0.0.1", "--port", str(port), "--workers", str(args.api_workers),
-         "--log-level", "warning", "--no-access-log"],
+         "--log-level", "warning", "--no-access-log",
+         *(["--loop", "asyncio", "--http", "h11"] if args.plain else [])],
         env=env, cwd=tmp, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
     worker = start_worker(s, log_path=tmp / "worker.log", concurrency=1)

@@ -35,8 +35,28 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-import scipy.linalg as sla
+
+def _threads_from_argv() -> str:
+    """BLAS threads, set before numpy loads: ``--threads N``; default 1 when overloaded.
+
+    On an oversubscribed machine (load average above the core count) a multi-threaded
+    OpenBLAS spins in barriers and a dense solve gets many times slower; one thread per
+    process is the honest setting there. Ratios are taken within one run either way.
+    """
+    if "--threads" in sys.argv:
+        return sys.argv[sys.argv.index("--threads") + 1]
+    if os.getloadavg()[0] > (os.cpu_count() or 1):
+        return "1"
+    return ""
+
+
+_THREADS = _threads_from_argv()
+if _THREADS:
+    for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[_var] = _THREADS
+
+import numpy as np  # noqa: E402
+import scipy.linalg as sla  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -104,6 +124,8 @@ def bench_mesh(
     *,
     dense: bool,
     cache_dir: Path,
+    weights: MixWeights | None = None,
+    basis_ks: tuple[int, ...] = (100, 300),
 ) -> list[Row]:
     rows: list[Row] = []
     n = style.n_vertices
@@ -117,17 +139,23 @@ def bench_mesh(
     t, _ = timed(lambda: (cotangent_stiffness(V, F), mass_matrix(V, F, "voronoi")), repeat=5)
     add("Laplacian assembly (cotangent + Voronoi)", t)
 
-    for k in (100, 300):
+    for k in basis_ks:
         t, b = timed(lambda k=k: compute_basis(style, k, solver="auto"))
         add(f"basis k={k} ({b.solver})", t)
 
-    weights = MixWeights()  # the paper's content [0, 100), style [100, 3000)
+    weights = weights or MixWeights()  # the paper's content [0, 100), style [100, 3000)
+    kc = weights.content(n).k
+    ks_full = weights.style(n).k
+    lo = weights.style_band[0]
+    complement = MixWeights(
+        content_band=weights.content_band, style_band=(lo, None), ramp=weights.ramp
+    )
     cache = BasisCache(LocalStore(cache_dir / label))
     # prototype bases: computed once, offline (the paper's "precomputed prototypes")
     t0 = time.perf_counter()
     for p in prototypes.values():
         cache.get_or_compute(p, weights.content(p.n_vertices).k)
-    add("prototype bases k=100, 5 cars (offline, once)", time.perf_counter() - t0)
+    add(f"prototype bases k={kc}, 5 meshes (offline, once)", time.perf_counter() - t0)
 
     t_gen = t_std = t_a = None
     exact = None
@@ -146,10 +174,10 @@ def bench_mesh(
         t_std, _ = timed(standard)
         add("one full standard-form solve (evd)", t_std, vs_baseline=round(t_std / t_gen, 3))
         t_a, exact = timed(lambda: style_lineup(style, prototypes, weights, cache=cache))
-        sb = cache.get(style, 3000)
+        sb = cache.get(style, ks_full)
         assert sb is not None
         add(
-            "basis k=3000 (dense, inside the line-up)",
+            f"basis k={ks_full} ({sb.solver}, inside the line-up)",
             sb.seconds,
             vs_baseline=round(sb.seconds / t_gen, 3),
         )
@@ -177,19 +205,19 @@ def bench_mesh(
 
     # one mix from cached bases (two cache reads + projections)
     name, proto = next(iter(prototypes.items()))
-    ks = 3000 if dense else weights.content(n).k
+    # without a dense style basis the re-mix uses the complement form [lo, top)
+    ks = ks_full if dense else complement.style(n).k
+    w2 = weights if dense else complement
 
     def one_mix() -> np.ndarray:
-        cb = cache.get(proto, 100)
+        cb = cache.get(proto, kc)
         sb_ = cache.get(style, ks)
         assert cb is not None and sb_ is not None
-        w = weights if dense else MixWeights(style_band=(100, None))
-        return mix_from_bases(cb, proto.vertices, sb_, style.vertices, w)
+        return mix_from_bases(cb, proto.vertices, sb_, style.vertices, w2)
 
     t_mix, _ = timed(one_mix, repeat=5)
     add(f"one mix from cached float32 bases (k_s={ks}, incl. reads)", t_mix)
-    cb, sb2 = cache.get(proto, 100), cache.get(style, ks)
-    w2 = weights if dense else MixWeights(style_band=(100, None))
+    cb, sb2 = cache.get(proto, kc), cache.get(style, ks)
     t_d, _ = timed(lambda: mix_from_bases(cb, proto.vertices, sb2, style.vertices, w2), repeat=21)
     add(f"(d) re-mix from cached bases (k_s={ks})", t_d, target="< 20 ms")
     if exact is not None:
@@ -200,7 +228,9 @@ def bench_mesh(
 # ------------------------------------------------------------------ own vs shared
 
 
-def compare_own_shared(style: Mesh, content: Mesh, cache_dir: Path) -> dict[str, object]:
+def compare_own_shared(
+    style: Mesh, content: Mesh, cache: BasisCache, w: MixWeights | None = None
+) -> dict[str, object]:
     """Own-basis (paper) vs shared-basis mixing of one style onto one prototype, exact.
 
     Metrics (all in bbox diagonals of the content car):
@@ -213,16 +243,16 @@ def compare_own_shared(style: Mesh, content: Mesh, cache_dir: Path) -> dict[str,
       (fold-overs: visible artefacts);
     * ``roughness``: sqrt(trace(D^T L_c D) / area) of ``D = V_mix - V_c``.
     """
-    w = MixWeights()
-    cache = BasisCache(LocalStore(cache_dir / "compare"))
-    cb = cache.get_or_compute(content, 3000)
-    sb = cache.get_or_compute(style, 3000)
+    w = w or MixWeights()
+    k = w.style(content.n_vertices).k
+    cb = cache.get_or_compute(content, k)
+    sb = cache.get_or_compute(style, k)
     own = mix_from_bases(cb, content.vertices, sb, style.vertices, w)
     shared = mix_from_bases(cb, content.vertices, cb, style.vertices, w)
     op = operator(content)
     area = float(op.mass.sum())
     diag = content.diagonal
-    low = MixWeights(content_band=(0, 100), style_gain=0.0)
+    low = MixWeights(content_band=w.content_band, style_gain=0.0)
 
     def rms(X: np.ndarray) -> float:
         return float(np.sqrt((op.mass[:, None] * X * X).sum() / area) / diag)
@@ -301,9 +331,27 @@ def write_docs(md: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--no-armadillo", action="store_true")
+    ap.add_argument("--smoke", action="store_true", help="tiny run on the knight (checks code)")
     ap.add_argument("--no-compare", action="store_true")
     ap.add_argument("--no-write", action="store_true", help="do not update docs/")
+    ap.add_argument("--threads", default="", help="BLAS threads (default: 1 if overloaded)")
     args = ap.parse_args(argv)
+    if args.smoke:
+        knight = load_mesh(SHARED / "libigl-tutorial-data" / "decimated-knight.off")
+        fam = smooth_family(knight, 5)
+        w = MixWeights(content_band=(0, 20), style_band=(20, 300))
+        with tempfile.TemporaryDirectory(prefix="lineup-bench-") as tmp:
+            rows = bench_mesh(
+                "knight", knight, fam, dense=True, cache_dir=Path(tmp), weights=w, basis_ks=(20,)
+            )
+            rows += bench_mesh(
+                "knight-nd", knight, fam, dense=False, cache_dir=Path(tmp), weights=w,
+                basis_ks=(20,),
+            )  # fmt: skip
+            cmp = compare_own_shared(knight, fam["proto0"], BasisCache(Path(tmp) / "c"), w)
+        print(table(rows))
+        print(json.dumps(cmp, indent=1))
+        return 0
     paths = sorted(UMETANI.glob("*.obj"))
     if len(paths) < 6:
         print(f"Umetani cars not found in {UMETANI}", file=sys.stderr)
@@ -317,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
         rows += bench_mesh("car", style, protos, dense=True, cache_dir=tmpd)
         if not args.no_compare:
             log("own vs shared comparison (two dense k=3000 bases)")
-            comparison = compare_own_shared(style, cars[1], tmpd)
+            comparison = compare_own_shared(style, cars[1], BasisCache(LocalStore(tmpd / "car")))
             log(json.dumps(comparison, indent=1))
         if not args.no_armadillo and ARMADILLO.is_file():
             arm = load_mesh(ARMADILLO)
@@ -333,6 +381,7 @@ def main(argv: list[str] | None = None) -> int:
             "load_avg": os.getloadavg(),
             "python": platform.python_version(),
             "numpy": np.__version__,
+            "blas_threads": _THREADS or "default",
         }
         (DOCS / "spectral-bench.json").write_text(
             json.dumps({"meta": meta, "rows": rows, "own_vs_shared": comparison}, indent=1)

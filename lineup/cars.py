@@ -80,7 +80,7 @@ PROTOTYPE_NAMES = ("compact", "sedan", "suv", "sport", "van")
 STYLE_NAMES = ("gt", "rally", "luxury", "offroad")
 
 #: Part labels of :func:`part_labels`.
-PART_BODY, PART_GLASS, PART_TYRE, PART_LAMP = 0, 1, 2, 3
+PART_BODY, PART_GLASS, PART_TYRE, PART_LAMP, PART_RIM = 0, 1, 2, 3, 4
 
 
 @dataclass(frozen=True)
@@ -491,10 +491,11 @@ def _details(
         amount += det.character_line * _ridge((y - yc) / 0.035) * side * off_arch * along
     if det.flare:
         # lip around each arch (ridge at 1.25 r) on the outer body
-        amount += det.flare * _ridge((arch_d - 1.25 * r) / 0.045) * (ax > 0.75 * W) * (y > 0.04)
+        outer = np.clip((ax / W - 0.7) / 0.12, 0, 1) * np.clip((y - 0.03) / 0.06, 0, 1)
+        amount += det.flare * _ridge((arch_d - 1.25 * r) / 0.06) * outer
     if det.skirt:
         ys = fl + 0.14 * (be - fl)
-        amount += det.skirt * _ridge((y - ys) / 0.03) * side * (arch_d > r * 1.35)
+        amount += det.skirt * _ridge((y - ys) / 0.04) * side * (arch_d > r * 1.35)
     if det.grille:
         front = (z > zf - 0.14) & (section >= 0)
         yg = fl + 0.3 * (tp - fl)
@@ -594,7 +595,7 @@ def _labels(name: str) -> np.ndarray:
     gh = tp - be
     tall = upper & (gh > 0.2)
     side_glass = tall & (z < z_cowl - 0.05) & (z > z_deck + 0.05)
-    side_glass &= (y > be + 0.03) & (y < be + 0.8 * gh) & (np.abs(N[:, 1]) < 0.9)
+    side_glass &= (y > be + 0.03) & (y < be + 0.86 * gh) & (np.abs(N[:, 1]) < 0.92)
     b_pillar = np.abs(z - (0.55 * z_rf + 0.45 * z_rr)) < 0.05
     side_glass &= ~b_pillar
     screens = tall & (
@@ -606,7 +607,9 @@ def _labels(name: str) -> np.ndarray:
     r = spec.wheel_radius
     for za in p.axles:
         d = np.hypot(z - za, y - r)
-        lab[(d < r * 0.97) & (np.abs(x) > 0.55 * W) & (section < _SEG_LOWER)] = PART_TYRE
+        wheel = (np.abs(x) > 0.55 * W) & (section < _SEG_LOWER)
+        lab[(d < r * 0.97) & wheel] = PART_TYRE
+        lab[(d < r * 0.62) & wheel & (np.abs(x) > 0.8 * W)] = PART_RIM  # the hub, side on
     # lamps: upper front corners and rear corners of the lower body
     for zsel, yfrac in (((z > zf - 0.16), 0.72), ((z < zr + 0.14), 0.74)):
         yl = fl + yfrac * (tp - fl)
@@ -618,7 +621,7 @@ def _labels(name: str) -> np.ndarray:
 
 
 def part_labels(name: str) -> np.ndarray:
-    """Per-vertex part of a built-in car: body, glass, tyre or lamp (for renders).
+    """Per-vertex part of a built-in car: body, glass, tyre, lamp or rim (for renders).
 
     A stylized prototype keeps the labels of its prototype (its content decides where
     windows and wheels are).

@@ -355,8 +355,13 @@ def _add_cache_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars or messages")
 
 
-def build_parser(full_neural: bool = False) -> argparse.ArgumentParser:
-    """The argument parser; ``full_neural`` registers the real neural commands."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser.
+
+    ``command`` is the subcommand about to run: only the service / neural command
+    named there gets its real options (importing its package); the others appear in
+    ``--help`` without importing anything.
+    """
     from .spectral.lineup import METHODS
 
     parser = argparse.ArgumentParser(
@@ -443,34 +448,36 @@ def build_parser(full_neural: bool = False) -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_cars)
 
-    _add_service_commands(sub)
-    _add_neural_commands(sub, full_neural)
+    _add_service_commands(sub, command)
+    _add_neural_commands(sub, command in NEURAL_COMMANDS)
     return parser
 
 
-def _add_service_commands(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("api", help="run the HTTP API (uvicorn)",
-                       description="Run the FastAPI service (service.cli:run_api).")
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=8000)
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--reload", action="store_true")
-    p.set_defaults(func=_delegate("service.cli:run_api", "web service"))
+#: ``command: (module, add-arguments function, run function, help)``: the service and
+#: worker packages own their options; their modules are imported only when one of
+#: these commands runs (they pull in pydantic-settings, uvicorn, celery).
+SERVICE_COMMANDS: dict[str, tuple[str, str, str, str]] = {
+    "api": ("service.cli", "add_api_arguments", "run_api", "run the HTTP API (uvicorn)"),
+    "worker": ("worker.cli", "add_worker_arguments", "run_worker", "run a Celery worker"),
+    "serve": ("service.cli", "add_serve_arguments", "run_serve",
+              "API + workers + embedded Redis in one command"),
+}
 
-    p = sub.add_parser("worker", help="run a Celery worker",
-                       description="Run a Celery worker (worker.cli:run_worker).")
-    p.add_argument("--concurrency", type=int, default=None)
-    p.add_argument("--queues", default=None, help="comma-separated queue names")
-    p.add_argument("--loglevel", default="info")
-    p.set_defaults(func=_delegate("worker.cli:run_worker", "worker package"))
 
-    p = sub.add_parser("serve", help="API + worker + embedded Redis in one command",
-                       description="Single-machine mode (service.cli:run_serve).")
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=8000)
-    p.add_argument("--concurrency", type=int, default=None)
-    p.add_argument("--data-dir", type=Path, default=None)
-    p.set_defaults(func=_delegate("service.cli:run_serve", "web service"))
+def _add_service_commands(sub: argparse._SubParsersAction, command: str | None) -> None:
+    for name, (module, add_fn, run_fn, text) in SERVICE_COMMANDS.items():
+        if name != command:  # listed in --help, never parsed: no import
+            sub.add_parser(name, help=text, add_help=False)
+            continue
+        p = sub.add_parser(name, help=text, description=f"{text} ({module}:{run_fn}).")
+        try:
+            mod = importlib.import_module(module)
+            getattr(mod, add_fn)(p)
+        except (ImportError, AttributeError):
+            # keep parsing whatever was given; the command itself reports the problem
+            p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+        p.set_defaults(func=_delegate(f"{module}:{run_fn}",
+                                      "web service" if name != "worker" else "worker package"))
 
 
 #: Subcommands that lineup.neural.cli registers (its add_parser imports torch: ~3-6 s).
@@ -516,7 +523,7 @@ def _command_of(argv: Sequence[str]) -> str | None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``lineup`` console script; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser(full_neural=_command_of(argv) in NEURAL_COMMANDS)
+    parser = build_parser(_command_of(argv))
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

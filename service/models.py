@@ -291,6 +291,7 @@ class JobPublic(BaseModel):
                     "updated_at": "2026-01-01T12:00:03Z",
                     "attempts": 1,
                     "cache_hit": False,
+                    "cancel_requested": False,
                     "reused_from": None,
                     "error": None,
                     "result": None,
@@ -313,6 +314,9 @@ class JobPublic(BaseModel):
     updated_at: datetime
     attempts: int
     cache_hit: bool = Field(description="The result was reused from an identical earlier job.")
+    cancel_requested: bool = Field(
+        False, description="DELETE was called; a running job stops at its next progress step."
+    )
     reused_from: str | None
     error: JobErrorPublic | None
     result: JobResult | None

@@ -32,7 +32,7 @@ below is about not losing or repeating work:
 from __future__ import annotations
 
 from celery import Celery
-from celery.signals import setup_logging, worker_ready, worker_shutdown
+from celery.signals import setup_logging, task_failure, worker_ready, worker_shutdown
 
 from service.core.config import Settings, get_settings
 
@@ -190,3 +190,42 @@ def _on_worker_shutdown(sender: object = None, **_: object) -> None:
     hostname = getattr(sender, "hostname", None) or "worker"
     with contextlib.suppress(Exception):  # Redis already gone: nothing to clean
         get_redis(s).delete(worker_key(s, hostname))
+
+
+@task_failure.connect
+def _on_task_failure(
+    sender: object = None, task_id: str | None = None, exception: BaseException | None = None,
+    args: tuple[object, ...] | None = None, **_: object,
+) -> None:
+    """End the job record when Celery itself failed the task.
+
+    Our tasks never raise, so this runs for what happens *around* them: the hard time
+    limit (the pool process is killed; Celery then acknowledges the message, so
+    without this the record would say "running" for ever) or a task that could not
+    even start. Runs in the worker's main process.
+    """
+    from celery.exceptions import TimeLimitExceeded
+
+    from worker.handlers import problem
+    from worker.runtime import get_job_store
+
+    job_id = str(args[0]) if args else task_id
+    if not job_id:
+        return
+    s = get_settings()
+    if isinstance(exception, TimeLimitExceeded):
+        err = problem(
+            "time-limit", "Job ran too long", 500,
+            f"the job was killed at its hard time limit of {s.task_time_limit} s",
+            "internal", hard=True,
+        )
+    else:
+        err = problem(
+            "internal-error", "Internal error", 500,
+            f"the job's task failed ({type(exception).__name__}); the server log has the "
+            f"details under job id {job_id}", "internal",
+        )
+    import contextlib
+
+    with contextlib.suppress(Exception):  # Redis away: the record stays as it was
+        get_job_store(s).mark_failed(job_id, err)

@@ -195,17 +195,19 @@ def start_worker(
     """Start one worker subprocess (its own process group, so it can be killed whole)."""
     env = env_for_subprocess(settings)
     name = str(kwargs.pop("name", None) or f"lineup-{uuid.uuid4().hex[:8]}@{socket.gethostname()}")
-    out = open(log_path, "ab") if log_path else subprocess.DEVNULL  # noqa: SIM115
+    # without a log file the worker writes to our terminal (``lineup serve``)
+    out = open(log_path, "ab") if log_path else None  # noqa: SIM115
     try:
         proc = subprocess.Popen(  # noqa: S603 - fixed command
             worker_command(settings, name=name, **kwargs),  # type: ignore[arg-type]
-            env=env, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+            env=env, stdin=subprocess.DEVNULL, stdout=out,
+            stderr=subprocess.STDOUT if out is not None else None,
             start_new_session=True,
             preexec_fn=_die_with_parent if die_with_parent else None,  # noqa: PLW1509
         )
     finally:
-        if log_path:
-            out.close()  # type: ignore[union-attr]
+        if out is not None:
+            out.close()
     proc.lineup_name = name  # type: ignore[attr-defined]
     return proc
 

@@ -433,7 +433,7 @@ def handle_sleep(ctx: JobContext) -> dict[str, Any]:
     """Test-only job (``enable_test_tasks``): sleeps in steps, can crash or fail on demand.
 
     params: ``seconds`` (total), ``crash`` (SIGKILL its own process: a poison job),
-    ``fail`` ("input" | "internal").
+    ``fail`` ("input" | "internal"), ``ignore_soft_limit`` (run into the hard limit).
     """
     if not ctx.settings.enable_test_tasks:
         raise LineupInputError("unknown job kind 'sleep'", code="unknown-kind")
@@ -448,7 +448,13 @@ def handle_sleep(ctx: JobContext) -> dict[str, Any]:
     steps = max(1, int(seconds / 0.1))
     for i in range(steps):
         ctx.progress(i / steps, "sleeping", {"step": i, "pid": os.getpid()})
-        time.sleep(seconds / steps)
+        try:
+            time.sleep(seconds / steps)
+        except Exception as exc:  # only the test of the hard time limit swallows the soft one
+            from celery.exceptions import SoftTimeLimitExceeded
+
+            if not (p.get("ignore_soft_limit") and isinstance(exc, SoftTimeLimitExceeded)):
+                raise
     ctx.progress.check_cancel()
     return {"slept": seconds, "pid": os.getpid(), "json": ctx.put_json("sleep.json", p)}
 

@@ -17,13 +17,16 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+#: the style layers (same as lineup.neural.meshnet.LAYERS, kept here to avoid torch)
+LAYERS: tuple[str, ...] = ("L1", "L2", "L3", "L4")
+
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add ``stylize`` and ``train-meshnet`` to an argparse subparsers object.
 
     Each parser sets ``func`` (called with the parsed namespace, returns an exit code).
+    Registering imports neither torch nor the network (the main CLI stays fast).
     """
-    from .meshnet import LAYERS
     from .styles import STYLE_NAMES
 
     p = subparsers.add_parser(
@@ -60,6 +63,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--epochs", type=int, default=None)
     t.add_argument("--batch-size", type=int, default=None)
     t.add_argument("--lr", type=float, default=None)
+    t.add_argument("--mask-ratio", type=float, default=None,
+                   help="fraction of faces dropped before pooling in training (0.95)")
+    t.add_argument("--dropout", type=float, default=None, help="classifier dropout (0.5)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=1,
                    help="torch threads (1: on a shared CPU, 2 threads ran 3x slower)")
@@ -141,6 +147,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     for name in ("epochs", "batch_size", "lr"):
         if getattr(args, name) is not None:
             setattr(tcfg, name, getattr(args, name))
+    for name in ("mask_ratio", "dropout"):
+        if getattr(args, name) is not None:
+            setattr(tcfg.model, name, getattr(args, name))
     dcfg = None
     notes: list[str] = []
     bar = _Bar("dataset")

@@ -146,6 +146,7 @@ def job_public(rec: JobRecord) -> JobPublic:
         updated_at=rec.updated_at,
         attempts=rec.attempts,
         cache_hit=rec.cache_hit,
+        cancel_requested=rec.cancel_requested,
         reused_from=rec.reused_from,
         error=error,
         result=result,

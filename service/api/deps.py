@@ -36,7 +36,7 @@ class AppContext:
     state: dict[str, Any] = field(default_factory=dict)
 
 
-def get_ctx(request: Request) -> AppContext:
+async def get_ctx(request: Request) -> AppContext:
     return request.app.state.ctx
 
 
@@ -50,12 +50,16 @@ _bearer = HTTPBearer(
 )
 
 
-def get_tenant(
+async def get_tenant(
     request: Request,
     ctx: Ctx,
     _creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> str:
-    """The tenant of the request's API key (401 problem when missing or unknown)."""
+    """The tenant of the request's API key (401 problem when missing or unknown).
+
+    The small dependencies are ``async``: FastAPI runs a sync one in the thread pool,
+    and those hops were most of the cost of a status read.
+    """
     tenant = ctx.keyring.authenticate(request.headers.get("authorization"))
     request.state.tenant = tenant
     return tenant
@@ -64,15 +68,15 @@ def get_tenant(
 Tenant = Annotated[str, Depends(get_tenant)]
 
 
-def get_settings_dep(ctx: Ctx) -> Settings:
+async def get_settings_dep(ctx: Ctx) -> Settings:
     return ctx.settings
 
 
-def get_jobs(ctx: Ctx) -> JobStore:
+async def get_jobs(ctx: Ctx) -> JobStore:
     return ctx.jobs
 
 
-def get_store(ctx: Ctx) -> ArtifactStore:
+async def get_store(ctx: Ctx) -> ArtifactStore:
     return ctx.store
 
 
@@ -81,7 +85,7 @@ Jobs = Annotated[JobStore, Depends(get_jobs)]
 Store = Annotated[ArtifactStore, Depends(get_store)]
 
 
-def require_json(request: Request) -> None:
+async def require_json(request: Request) -> None:
     """415 unless the body is declared as JSON (before FastAPI tries to parse it)."""
     ctype = request.headers.get("content-type", "")
     main = ctype.split(";", 1)[0].strip().lower()

@@ -137,19 +137,20 @@ async function signIn(key, { quiet = false } = {}) {
   $('studio').hidden = false;
   $('session').hidden = false;
   ensureViewer();
+  $('choose-files').focus(); // the next step of the main flow
   announce('Signed in. Upload a style mesh or pick one, then start a line-up.');
   // meshes and sets first: the jobs list names meshes and sets by name
   const loaded = await Promise.allSettled([refreshMeshes(), refreshSets()]);
   loaded.concat(await Promise.allSettled([refreshJobs()])).forEach((r) => {
     if (r.status === 'rejected') announce(`Could not load the studio: ${r.reason.message}`);
   });
-  $('choose-files').focus();
   return true;
 }
 
 function signOut() {
   keyStore.clear();
   stopPolling();
+  clearTimeout(setsTimer);
   state.jobs.clear();
   state.shown = null;
   $('job-list').replaceChildren();
@@ -247,20 +248,49 @@ async function uploadFiles(files) {
 
 // ------------------------------------------------------------------ prototype sets
 
+const BASES_PENDING = new Set(['pending', 'queued', 'running']);
+let setsTimer = null;
+
+function setLabel(s) {
+  const n = (s.members || []).length;
+  const bases = s.basis_status === 'ready'
+    ? `bases ready${s.basis_k ? ` (k = ${s.basis_k})` : ''}`
+    : BASES_PENDING.has(s.basis_status) ? 'bases computing…' : `bases ${s.basis_status}`;
+  return `${s.name}${s.builtin ? ' (built-in)' : ''} · ${n} cars · ${bases}`;
+}
+
+/**
+ * Prototype sets and the state of their bases. While a set's bases are being computed
+ * (the built-in set right after the service starts) it is re-read every 2 s, so the
+ * label and the sliders' reach (the set's basis k) follow without a reload.
+ */
 async function refreshSets() {
+  const before = new Map(state.sets.map((x) => [x.name, x.basis_status]));
   const answer = await api.get('/v1/prototype-sets');
   state.sets = itemsOf(answer, 'prototype_sets', 'sets');
   const sel = $('set-select');
   const keep = sel.value;
-  sel.replaceChildren();
-  for (const s of state.sets) {
-    const n = (s.members || []).length;
-    sel.append(option(s.name, `${s.name}${s.builtin ? ' (built-in)' : ''} · ${n} cars`));
+  const names = state.sets.map((x) => x.name);
+  if (names.join('\n') === [...sel.options].map((o) => o.value).join('\n')) {
+    // same sets: relabel in place (keeps the selection and a keyboard user's focus)
+    state.sets.forEach((x, i) => { sel.options[i].textContent = setLabel(x); });
+  } else {
+    sel.replaceChildren(...state.sets.map((x) => option(x.name, setLabel(x))));
+    const builtin = state.sets.find((x) => x.builtin) || state.sets[0];
+    if (keep && names.includes(keep)) sel.value = keep;
+    else if (builtin) sel.value = builtin.name;
   }
-  const builtin = state.sets.find((s) => s.builtin) || state.sets[0];
-  if (keep && state.sets.some((s) => s.name === keep)) sel.value = keep;
-  else if (builtin) sel.value = builtin.name;
+  for (const x of state.sets) {
+    if (BASES_PENDING.has(before.get(x.name)) && x.basis_status === 'ready') {
+      announce(`The bases of prototype set ${x.name} are ready (k = ${x.basis_k}).`);
+    }
+  }
   updateSliderRanges();
+  clearTimeout(setsTimer);
+  setsTimer = null;
+  if (state.sets.some((x) => BASES_PENDING.has(x.basis_status)) && keyStore.get()) {
+    setsTimer = setTimeout(() => refreshSets().catch(() => {}), 2000);
+  }
 }
 
 function currentSet() {
@@ -706,8 +736,25 @@ async function prepareTuning(shown) {
     ready(); // only the prototypes' bases are used
     return;
   }
+  const k = state.basisK;
   try {
-    const job = await api.post(`/v1/meshes/${encodeURIComponent(shown.style)}/basis`, { k: state.basisK });
+    // a probe that needs k modes of both meshes: answered at once when they are cached
+    await api.post('/v1/preview', {
+      content: shown.members[0].meshId,
+      style: shown.style,
+      method: shown.method,
+      weights: { content_band: [0, k], style_band: [k, null] },
+    });
+    ready();
+    return;
+  } catch (err) {
+    if (!(err instanceof ApiError && err.code === 'bases-not-cached')) {
+      showProblem($('preview-error'), err);
+      return;
+    }
+  }
+  try {
+    const job = await api.post(`/v1/meshes/${encodeURIComponent(shown.style)}/basis`, { k });
     const entry = renderJob(job);
     if (job.status === 'succeeded') {
       ready();
@@ -718,7 +765,7 @@ async function prepareTuning(shown) {
       else showProblem($('preview-error'), { problem: j.error || { title: 'Basis job ' + j.status, detail: 'live tuning is not available for this line-up' } });
     };
     ensurePolling();
-    announce(`Preparing live tuning: computing the style basis (k = ${state.basisK})…`);
+    announce(`Preparing live tuning: computing the style basis (k = ${k})…`);
   } catch (err) {
     showProblem($('preview-error'), err);
   }

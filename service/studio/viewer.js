@@ -11,13 +11,17 @@ import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { CSS2DObject, CSS2DRenderer } from 'three/addons/renderers/CSS2DRenderer.js';
 
-// Viridis at 9 stops (matplotlib's perceptually uniform map, the one the GLB writer uses),
-// sRGB; linear interpolation between stops is visually indistinguishable from the full table.
+// Viridis at 21 stops (matplotlib's perceptually uniform map, the one the GLB writer uses),
+// sRGB; linear interpolation between them stays within 0.013 of the full map per channel
+// (tests/studio/test_studio_units.py compares it with matplotlib).
 const VIRIDIS = [
-  [0.267, 0.005, 0.329], [0.283, 0.141, 0.458], [0.254, 0.265, 0.530],
-  [0.207, 0.372, 0.553], [0.164, 0.471, 0.558], [0.128, 0.567, 0.551],
-  [0.135, 0.659, 0.518], [0.267, 0.749, 0.441], [0.478, 0.821, 0.318],
-  [0.741, 0.873, 0.150], [0.993, 0.906, 0.144],
+  [0.267, 0.005, 0.329], [0.280, 0.073, 0.397], [0.283, 0.141, 0.458],
+  [0.273, 0.205, 0.502], [0.254, 0.265, 0.530], [0.230, 0.322, 0.546],
+  [0.207, 0.372, 0.553], [0.184, 0.422, 0.557], [0.164, 0.471, 0.558],
+  [0.145, 0.519, 0.557], [0.128, 0.567, 0.551], [0.119, 0.611, 0.539],
+  [0.135, 0.659, 0.518], [0.186, 0.705, 0.485], [0.267, 0.749, 0.441],
+  [0.369, 0.789, 0.383], [0.478, 0.821, 0.318], [0.606, 0.851, 0.237],
+  [0.741, 0.873, 0.150], [0.876, 0.891, 0.095], [0.993, 0.906, 0.144],
 ];
 
 /** sRGB colour of t in [0, 1] on viridis. */

@@ -117,9 +117,9 @@ def test_part_labels_and_matching(family):
     for name, m in family.items():
         lab = cars.part_labels(name)
         assert lab.shape == (m.n_vertices,)
-        counts = np.bincount(lab, minlength=4)
+        counts = np.bincount(lab, minlength=5)
         assert all(counts > 20), (name, counts)
-        tyres = m.vertices[lab == cars.PART_TYRE]
+        tyres = m.vertices[(lab == cars.PART_TYRE) | (lab == cars.PART_RIM)]
         assert tyres[:, 1].max() < 2.1 * (cars.PROTOTYPE_SPECS.get(name)
                                          or cars.STYLE_SPECS[name][0]).wheel_radius
         glass = m.vertices[lab == cars.PART_GLASS]

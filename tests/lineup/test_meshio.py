@@ -367,3 +367,15 @@ def test_mesh_is_immutable_and_with_vertices_checks_shape():
     m2 = m.with_vertices(m.vertices * 2)
     assert m2.topology_id == m.topology_id and m2.geometry_hash != m.geometry_hash
     assert m2.diagonal == pytest.approx(2 * m.diagonal)
+
+
+def test_glb_with_external_buffer_refused():
+    """A GLB whose JSON names an outside buffer (no BIN chunk) is refused the same way."""
+    doc = json.loads(_gltf_with_uri("/etc/passwd"))
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    glb = struct.pack("<III", 0x46546C67, 2, 20 + len(js)) + struct.pack(
+        "<II", len(js), 0x4E4F534A) + js
+    with pytest.raises(MeshError) as ei:
+        load_mesh(glb, "glb")
+    assert _code(ei) == "external-reference"

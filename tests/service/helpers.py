@@ -102,3 +102,11 @@ def upload(client: TestClient, headers: dict[str, str], data: bytes, filename: s
         "/v1/meshes", files={"file": (filename, io.BytesIO(data))}, data=form or None,
         headers=headers,
     )
+
+
+def cancel_queued(client: TestClient) -> None:
+    """Cancel every queued job of both tenants (a later worker then skips them)."""
+    for h in (A, B):
+        r = client.get("/v1/jobs", params={"status": "queued", "limit": 500}, headers=h)
+        for j in r.json()["items"]:
+            client.delete(f"/v1/jobs/{j['id']}", headers=h)

@@ -20,7 +20,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from lineup.meshio import Mesh, export_mesh
-from tests.service.helpers import A, obj_bytes, sphere_family, tetra_obj, upload
+from tests.service.helpers import A, cancel_queued, obj_bytes, sphere_family, tetra_obj, upload
 
 PROBLEM = "application/problem+json"
 
@@ -218,6 +218,14 @@ CASES: list[Case] = [
     Case("stylization with an unknown style", _json(
         "/v1/stylizations", lambda ctx: {"content": ctx["b0"], "style": "dodecahedron"}),
          404, "mesh-not-found", "cube"),
+    Case("stylization with an unknown override", _json(
+        "/v1/stylizations", lambda ctx: {"content": ctx["b0"], "style": "cube",
+                                         "overrides": {"iterashuns": 10}}),
+         422, "invalid-overrides", "iterashuns"),
+    Case("stylization with an out-of-range override", _json(
+        "/v1/stylizations", lambda ctx: {"content": ctx["b0"], "style": "cube",
+                                         "overrides": {"layer": "L9", "iterations": -1}}),
+         422, "invalid-overrides", "layer"),
     Case("Idempotency-Key reused with another body",
          lambda c, ctx: c.post("/v1/mixes", json={"content": ctx["b0"], "style": ctx["b2"],
                                                   "weights": {"content_band": [0, 8],
@@ -234,6 +242,12 @@ CASES: list[Case] = [
     Case("wrong method", lambda c, ctx: c.put("/v1/jobs", headers=A), 405,
          "method-not-allowed", "allowed"),
 ]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _cancel_leftovers(client: TestClient) -> Iterator[None]:
+    yield
+    cancel_queued(client)  # no worker runs here; a later module's worker need not either
 
 
 @pytest.fixture(scope="module")

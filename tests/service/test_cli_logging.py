@@ -18,7 +18,7 @@ import httpx
 import pytest
 
 from service.core.logging import JsonFormatter
-from tests.service.helpers import A, KEY_A, REDIS_URL, _redis_up
+from tests.service.helpers import KEY_A, REDIS_URL, A, _redis_up
 
 
 def _free_port() -> int:
@@ -109,6 +109,7 @@ def test_lineup_api_serves_with_keys_from_the_environment(tmp_path: Path) -> Non
         assert r.status_code == 200  # the keys file works next to the variable
         r = httpx.get(f"{base}/v1/jobs")
         assert r.status_code == 401 and r.headers["content-type"] == "application/problem+json"
+        _assert_413_before_the_body_is_sent(port)
     finally:
         _stop(proc)
         from redis import Redis
@@ -120,6 +121,38 @@ def test_lineup_api_serves_with_keys_from_the_environment(tmp_path: Path) -> Non
     # the access log is JSON, one object per line
     access = [json.loads(x) for x in err.splitlines() if x.startswith("{")]
     assert any(x.get("path") == "/v1/jobs" and x.get("status") == 200 for x in access), err[-2000:]
+
+
+def _raw_response(port: int, head: bytes, first_part: bytes) -> bytes:
+    """Send the request head and only the first part of a body, then read the answer."""
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as sock:
+        sock.sendall(head + first_part)
+        data = b""
+        while b"\r\n\r\n" not in data:
+            chunk = sock.recv(65536)
+            if not chunk:
+                break
+            data += chunk
+        return data
+
+
+def _assert_413_before_the_body_is_sent(port: int) -> None:
+    auth = f"Authorization: Bearer {KEY_A}\r\n".encode()
+    # 1. a declared 10 GB upload: refused from the headers alone
+    head = (b"POST /v1/meshes HTTP/1.1\r\nHost: x\r\n" + auth
+            + b"Content-Type: multipart/form-data; boundary=b\r\n"
+            b"Content-Length: 10000000000\r\n\r\n")
+    resp = _raw_response(port, head, b"--b\r\n")
+    assert resp.startswith(b"HTTP/1.1 413"), resp[:200]
+    assert b"application/problem+json" in resp
+    # 2. a chunked JSON body that never ends: its first 1.2 MB pass the default JSON cap
+    #    (1 MiB), and the 413 comes while the client still "has more to send"
+    big = b"x" * 1_200_000
+    chunk = f"{len(big):x}\r\n".encode() + big + b"\r\n"
+    head = (b"POST /v1/mixes HTTP/1.1\r\nHost: x\r\n" + auth
+            + b"Content-Type: application/json\r\nTransfer-Encoding: chunked\r\n\r\n")
+    resp = _raw_response(port, head, chunk)  # no terminating chunk: the body is unfinished
+    assert resp.startswith(b"HTTP/1.1 413"), resp[:200]
 
 
 @pytest.mark.slow

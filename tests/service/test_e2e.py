@@ -10,6 +10,7 @@ lives on; tenant isolation on every route with real, finished jobs.
 from __future__ import annotations
 
 import base64
+import json
 import re
 from typing import Any
 
@@ -78,9 +79,15 @@ def test_lineup_result_is_a_valid_glb_with_five_members(client, lineup_job) -> N
     report = assert_valid_glb(r.content)
     members = lineup_job["result"]["members"]
     assert list(members) == ["compact", "sedan", "suv", "sport", "van"]
-    assert report["info"]["drawCallCount"] >= 5 if "drawCallCount" in report["info"] else True
+    assert report["issues"]["numErrors"] == 0
+    # the scene graph names the five members (read from the GLB's JSON chunk by hand)
+    length = int.from_bytes(r.content[12:16], "little")
+    assert r.content[16:20] == b"JSON"
+    doc = json.loads(r.content[20 : 20 + length])
+    node_names = {n.get("name") for n in doc["nodes"]}
+    assert set(members) <= node_names, node_names
     glbs = []
-    for name, url in members.items():
+    for url in members.values():
         m = client.get(url, headers=A)
         assert m.status_code == 200
         glbs.append(m.content)
@@ -270,3 +277,48 @@ def test_history_and_results_survive_an_api_restart(api_settings, lineup_job) ->
         got = c.get(f"/v1/jobs/{lineup_job['id']}", headers=A).json()
         assert got["status"] == "succeeded" and got["result"] == lineup_job["result"]
         assert c.get(got["result"]["glb"], headers=A).status_code == 200
+
+
+def test_cancel_a_running_job(client, style_car, lineup_job) -> None:  # noqa: ANN001
+    """DELETE while running: the worker stops at its next progress report."""
+    import time
+
+    # 90 content modes per car (not cached yet): seconds of eigensolves, reported per car
+    body = {"style": style_car["id"], "weights": {"content_band": [0, 90],
+                                                  "style_band": [90, None]}}
+    job = client.post("/v1/lineups", json=body, headers=A).json()
+    deadline = time.monotonic() + 60
+    while client.get(f"/v1/jobs/{job['id']}", headers=A).json()["status"] == "queued":
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    r = client.delete(f"/v1/jobs/{job['id']}", headers=A).json()
+    assert r["cancel_requested"] is True or r["status"] == "canceled"
+    done = wait_job(client, job["id"], A, timeout=60)
+    assert done["status"] == "canceled", done
+    assert done["result"] is None
+    assert client.get(f"/v1/jobs/{job['id']}/result.glb", headers=A).status_code == 409
+
+
+def test_stylization_job_gives_glb_and_loss_curve(client, blobs, worker) -> None:  # noqa: ANN001
+    from lineup.neural.meshnet import WEIGHTS_DIR, model_card
+
+    try:
+        model_card(WEIGHTS_DIR)
+    except FileNotFoundError as exc:
+        pytest.skip(f"no trained MeshNet weights in the package yet: {exc}")
+    from tests.gltf_validator import assert_valid_glb
+
+    r = client.post("/v1/stylizations", json={
+        "content": blobs[0]["id"], "style": "cube",
+        "overrides": {"iterations": 4, "target_faces": 200}}, headers=A)
+    assert r.status_code == 202, r.text
+    job = wait_job(client, r.json()["id"], A, timeout=120)
+    assert job["status"] == "succeeded", job
+    assert job["params"] == {"style": "cube", "iterations": 4, "target_faces": 200}
+    assert_valid_glb(client.get(job["result"]["glb"], headers=A).content)
+    losses = client.get(job["result"]["losses_json"], headers=A).json()
+    (curve,) = losses.values()
+    assert [d["iteration"] for d in curve] == list(range(len(curve))) and len(curve) >= 4
+    png = client.get(job["result"]["losses_png"], headers=A)
+    assert png.headers["content-type"] == "image/png" and png.content[:8] == b"\x89PNG\r\n\x1a\n"
+    assert job["result"]["metrics"]

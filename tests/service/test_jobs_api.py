@@ -16,7 +16,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from service.main import create_app
-from tests.service.helpers import A, B
+from tests.service.helpers import A, B, cancel_queued
 
 CHEAP = {"content_band": [0, 6], "style_band": [6, None]}
 
@@ -24,10 +24,7 @@ CHEAP = {"content_band": [0, 6], "style_band": [6, None]}
 @pytest.fixture(scope="module", autouse=True)
 def _cancel_leftovers(client: TestClient) -> Iterator[None]:
     yield
-    for h in (A, B):
-        for j in client.get("/v1/jobs", params={"status": "queued", "limit": 500},
-                            headers=h).json()["items"]:
-            client.delete(f"/v1/jobs/{j['id']}", headers=h)
+    cancel_queued(client)
 
 
 def _job_count(client: TestClient, h: dict[str, str]) -> int:
@@ -263,3 +260,18 @@ def test_problem_of_a_failed_job_is_shown(client, app, blobs) -> None:
     err: dict[str, Any] = body["error"]
     assert err["kind"] == "input" and err["code"] == "invalid-band" and err["status"] == 422
     assert err["detail"] == "the band is bad"
+
+
+def test_a_set_survives_deleting_a_member_meshs_record(client) -> None:
+    from tests.service.helpers import obj_bytes, sphere_family, upload
+
+    fam = sphere_family(2, seed=303)
+    ids = [upload(client, A, obj_bytes(m), f"del{i}.obj").json()["id"] for i, m in enumerate(fam)]
+    name = f"del-{uuid.uuid4().hex[:6]}"
+    assert client.post("/v1/prototype-sets", json={"name": name, "meshes": ids},
+                       headers=A).status_code == 202
+    assert client.delete(f"/v1/meshes/{ids[1]}", headers=A).status_code == 204
+    r = client.post("/v1/lineups", json={"style": ids[0], "prototype_set": name,
+                                         "weights": CHEAP}, headers=A)
+    assert r.status_code == 202, r.text
+    assert r.json()["params"]["prototype_meshes"] == {"del0": ids[0], "del1": ids[1]}

@@ -28,6 +28,7 @@ const STYLE = env('STUDIO_STYLE');
 const SHOTS = env('STUDIO_SHOTS');
 const WORK = env('STUDIO_WORK');
 const SOLVER = env('STUDIO_SOLVER', 'exact');
+const BASIS_K = process.env.STUDIO_BASIS_K || null; // the service's prototype basis k
 const JOB_TIMEOUT_MS = Number(env('STUDIO_JOB_TIMEOUT_MS', '85000'));
 
 const t0 = Date.now();
@@ -36,7 +37,16 @@ function check(cond, msg) {
   if (!cond) throw new Error(`assertion failed: ${msg}`);
 }
 
+// Console errors, each tagged with the step it happened in. Two steps provoke an error
+// answer on purpose (a wrong key: 401, a broken file: 422), and Chromium logs every 4xx
+// fetch as "Failed to load resource"; exactly those are expected, anything else fails.
 const consoleErrors = [];
+let phase = 'start';
+const EXPECTED = {
+  'wrong-key': /Failed to load resource: .*status of 401/,
+  'bad-upload': /Failed to load resource: .*status of 422/,
+};
+const unexpectedErrors = () => consoleErrors.filter((e) => !(EXPECTED[e.phase] && EXPECTED[e.phase].test(e.text)));
 const summary = { steps: [] };
 const step = (name, extra = {}) => {
   summary.steps.push({ name, t: (Date.now() - t0) / 1000, ...extra });
@@ -60,9 +70,14 @@ try {
   const page = context.pages()[0] || (await context.newPage());
   page.setDefaultTimeout(20000);
   page.on('console', (m) => {
-    if (m.type() === 'error') consoleErrors.push(m.text());
+    if (m.type() === 'error') consoleErrors.push({ phase, text: m.text() });
   });
-  page.on('pageerror', (e) => consoleErrors.push(`pageerror: ${e.message}`));
+  page.on('pageerror', (e) => consoleErrors.push({ phase, text: `pageerror: ${e.message}` }));
+  // Listen for file choosers from the start: Playwright turns on the interception
+  // asynchronously when the first listener is added, so adding it right before the key
+  // press can miss the dialog on a busy machine.
+  const choosers = [];
+  page.on('filechooser', (fc) => choosers.push(fc));
 
   /** Press Tab until the element with this id has focus; returns the ids passed on the way. */
   async function tabTo(id, max = 25) {
@@ -88,6 +103,17 @@ try {
   await page.goto(URL_);
   await page.waitForFunction(() => window.__studio !== undefined);
   check((await focusedId()) === 'api-key', 'the key field has focus on load');
+  // a wrong key first: the API's 401 problem details are shown, nothing is kept
+  phase = 'wrong-key';
+  await page.keyboard.type('not-a-valid-key-42');
+  await page.keyboard.press('Enter');
+  await page.locator('#signin-error').waitFor({ state: 'visible' });
+  const denied = await page.locator('#signin-error').innerText();
+  check(/401/.test(denied) && /invalid-credentials/.test(denied), `401 problem shown: ${denied}`);
+  check(await page.evaluate(() => sessionStorage.length === 0), 'a refused key is not stored');
+  check(await page.locator('#studio').isHidden(), 'the studio stays closed');
+  phase = 'sign-in';
+  await page.keyboard.press('Control+A');
   await page.keyboard.type(KEY);
   await page.keyboard.press('Enter');
   await page.locator('#studio').waitFor({ state: 'visible' });
@@ -99,10 +125,16 @@ try {
   step('signed in');
 
   // ---------------------------------------------------------------- upload (keyboard)
+  await page.waitForFunction(() => document.activeElement.id === 'choose-files', null, { timeout: 5000 })
+    .catch(() => {});
   check((await focusedId()) === 'choose-files', 'focus moves to "Choose files" after sign-in');
+  // the lists are loaded before the flow goes on (the style select fills from them)
+  await page.locator('#set-select option').first().waitFor({ state: 'attached' });
   check(await focusVisible(), 'focus is visible on "Choose files"');
-  const [chooser] = await Promise.all([page.waitForEvent('filechooser'), page.keyboard.press('Enter')]);
-  await chooser.setFiles(STYLE);
+  await page.keyboard.press('Enter');
+  for (let i = 0; i < 100 && !choosers.length; i++) await page.waitForTimeout(50);
+  check(choosers.length === 1, 'Enter on "Choose files" opens the file dialog');
+  await choosers[0].setFiles(STYLE);
   const styleName = path.basename(STYLE).replace(/\.[^.]+$/, '');
   // the live region says when the upload has been answered
   await page.locator('#status', { hasText: `Uploaded ${path.basename(STYLE)}` }).waitFor();
@@ -124,6 +156,12 @@ try {
   await tabTo('set-select');
   const setValue = await page.locator('#set-select').inputValue();
   check(setValue === 'builtin', `the built-in prototype set is the default (got ${setValue})`);
+  // on a fresh service the built-in bases are being computed: the set's label says so
+  // and turns to "bases ready (k = ...)" by itself; a designer waits for it, so does this
+  await page.locator('#set-select option[value="builtin"]', { hasText: 'bases ready' })
+    .waitFor({ state: 'attached', timeout: JOB_TIMEOUT_MS });
+  const setLabel = await page.locator('#set-select option[value="builtin"]').innerText();
+  step('prototype bases ready', { setLabel });
   await tabTo('method-select');
   await tabTo('solver-select');
   if (SOLVER !== (await page.locator('#solver-select').inputValue())) {
@@ -154,6 +192,11 @@ try {
   check(members.every((m) => m.vertices === members[0].vertices), 'members share one vertex count');
   const labels = await page.locator('.member-label').allInnerTexts();
   check(labels.length === 5, `five labels drawn (got ${labels.length})`);
+  if (BASIS_K) {
+    // the sliders reach exactly as far as the prototype set's cached bases
+    const max = await page.locator('#content-cut').getAttribute('max');
+    check(max === BASIS_K, `content cut-off slider max = the set's basis k ${BASIS_K} (got ${max})`);
+  }
   const st0 = await stats();
   check(st0.webgl === true, 'WebGL renderer is running');
   const status = await page.locator('#status').innerText();
@@ -231,7 +274,7 @@ try {
   step('downloaded', { glbPath, bytes: fs.statSync(glbPath).size, suggested: download.suggestedFilename() });
 
   // ---------------------------------------------------------------- drag and drop
-  check(consoleErrors.length === 0, `no console errors so far: ${JSON.stringify(consoleErrors)}`);
+  phase = 'drop';
   const drop = (name, text) => page.evaluate(({ name, text }) => {
     const dt = new DataTransfer();
     dt.items.add(new File([text], name, { type: 'text/plain' }));
@@ -248,15 +291,13 @@ try {
   await page.locator('#mesh-rows tr', { hasText: 'dropped-car' }).waitFor();
   check((await page.locator('#upload-error').isHidden()), 'the dropped car uploads without error');
   // a broken file: its face names vertex 3 of a one-vertex mesh -> the API's problem details
+  phase = 'bad-upload';
   await drop('broken.obj', 'v 0 0 0\nf 1 2 3\n');
   await page.locator('#upload-error').waitFor({ state: 'visible' });
   const problem = await page.locator('#upload-error').innerText();
   check(/face-index-out-of-range|invalid-mesh|unparseable/.test(problem), `problem details with a code shown: ${problem}`);
-  // Chromium logs every 4xx fetch as "Failed to load resource"; that one is expected here
-  const unexpected = consoleErrors.filter((e) => !/Failed to load resource: .*status of 4\d\d/.test(e));
-  check(unexpected.length === 0, `no console errors besides the refused upload: ${JSON.stringify(consoleErrors)}`);
-  consoleErrors.length = 0;
   step('drag and drop', { problem: problem.replace(/\s+/g, ' ') });
+  phase = 'mobile';
 
   // ---------------------------------------------------------------- phone layout
   await page.setViewportSize({ width: 390, height: 844 });
@@ -268,20 +309,29 @@ try {
   await page.screenshot({ path: path.join(SHOTS, 'studio-mobile.png') });
   step('screenshot 390x844');
 
-  check(consoleErrors.length === 0, `no console errors: ${JSON.stringify(consoleErrors)}`);
+  check(unexpectedErrors().length === 0, `no console errors: ${JSON.stringify(unexpectedErrors())}`);
+  check(consoleErrors.some((e) => e.phase === 'wrong-key'), 'the 401 was seen (the console check works)');
   summary.ok = true;
+  summary.expectedConsoleErrors = consoleErrors;
   summary.members = members.map((m) => m.name);
   summary.glb = glbPath;
   summary.preview = { maxDiff, browserMs: st1.lastPreviewMs, serverMs: st1.lastServerMs };
-  summary.consoleErrors = consoleErrors;
+  summary.consoleErrors = unexpectedErrors();
   summary.seconds = (Date.now() - t0) / 1000;
 } catch (err) {
   summary.ok = false;
   summary.error = String(err && err.stack ? err.stack : err);
-  summary.consoleErrors = consoleErrors;
+  summary.consoleErrors = unexpectedErrors();
   try {
     const p = context.pages()[0];
-    if (p) await p.screenshot({ path: path.join(WORK, 'failure.png'), fullPage: true });
+    if (p) {
+      summary.page = {
+        status: await p.locator('#status').innerText(),
+        jobs: (await p.locator('#job-list').innerText()).replace(/\s+/g, ' ').slice(0, 1500),
+        sets: await p.locator('#set-select').innerText(),
+      };
+      await p.screenshot({ path: path.join(WORK, 'failure.png'), fullPage: true });
+    }
   } catch {
     /* the failure itself is what matters */
   }

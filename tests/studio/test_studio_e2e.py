@@ -39,6 +39,9 @@ SCRIPT = Path(__file__).with_name("e2e.mjs")
 SHOTS = REPO / "docs" / "img"
 REDIS_HOST, REDIS_PORT = "127.0.0.1", 6379
 API_KEY = "studio-e2e-key-0123456789"
+#: modes of the prototype bases in this test (the sliders then reach 30, the paper's 100
+#: needs ~10x the eigensolver time, see below)
+BASIS_K = 30
 
 pytestmark = [pytest.mark.browser, pytest.mark.integration, pytest.mark.slow]
 
@@ -111,6 +114,10 @@ def live_service(tmp_path: Path) -> Iterator[dict]:
         LINEUP_STORE_URL=str(data / "store"),
         LINEUP_JSON_LOGS="false",
         LINEUP_LOG_LEVEL="WARNING",
+        # The flow is the same with any k; 30 modes keep the six eigensolves (five
+        # prototypes, one style car) to seconds on a busy 2-core box. Measured here under
+        # load, one car: k = 20 / 40 / 100 -> 0.7 / 3.4 / 33 s (shift-invert eigsh).
+        LINEUP_PROTOTYPE_BASIS_K=str(BASIS_K),
         PYTHONPATH=str(REPO) + os.pathsep + env.get("PYTHONPATH", ""),
     )
     port = _free_port()
@@ -216,6 +223,7 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
         STUDIO_SHOTS=str(SHOTS),
         STUDIO_WORK=str(work),
         STUDIO_SOLVER=os.environ.get("STUDIO_SOLVER", "exact"),
+        STUDIO_BASIS_K=str(BASIS_K),
     )
     proc = subprocess.run(
         ["node", str(SCRIPT)],
@@ -232,9 +240,11 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
         f"--- {k} log ---\n{p.read_text()[-2500:]}" for k, p in live_service["logs"].items()
     )
     assert proc.returncode == 0 and summary.get("ok"), (
-        f"e2e failed: {summary.get('error')}\n--- e2e stderr ---\n{proc.stderr[-4000:]}\n{logs}"
+        f"e2e failed: {summary.get('error')}\npage: {summary.get('page')}\n--- e2e stderr ---\n{proc.stderr[-4000:]}\n{logs}"
     )
     assert summary["consoleErrors"] == []
+    # step timings, shown with `pytest -rP` (the job time dominates: bases + line-up)
+    print(json.dumps([(st["name"], st["t"]) for st in summary["steps"]]))
 
     # the downloaded GLB, checked without the browser: five named member nodes, all
     # with the vertex count of the car family

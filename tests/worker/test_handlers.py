@@ -169,6 +169,7 @@ def test_stylization_job(
     worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
     catalog: dict[str, object],
 ) -> None:
+    """Two content meshes, one built-in style: a line-up GLB, the loss curve, metrics."""
     pytest.importorskip("lineup.neural.stylize")
     from lineup.neural.meshnet import WEIGHTS_DIR
 
@@ -176,7 +177,7 @@ def test_stylization_job(
         pytest.skip("the trained MeshNet weights are not in the package yet")
     rec = JobRecord(
         tenant=TENANT, kind="stylization",
-        params={"style": "cube", "iterations": 4, "target_faces": 300},
+        params={"style": "cube", "iterations": 3, "target_faces": 300},
         inputs={"content": {"round": catalog["round"].key, "tall": catalog["tall"].key},  # type: ignore[attr-defined]
                 "style": None},
     )
@@ -186,9 +187,11 @@ def test_stylization_job(
     import json
 
     losses = json.loads(store.get_bytes(out.result["losses"]))
-    assert set(losses) == {"round", "tall"} and len(losses["round"]) == 4
+    assert set(losses) == {"round", "tall"}
+    assert [r["iteration"] for r in losses["tall"]] == [0, 1, 2]
     assert store.get_bytes(out.result["losses_png"])[:8] == b"\x89PNG\r\n\x1a\n"
-    assert set(out.result["metrics"]["round"]) >= {"style_loss_reduction"}
+    assert set(out.result["members"]) == {"round", "tall"}
+    assert "style_loss_reduction" in out.result["metrics"]["tall"]
     require_validator()
     assert_valid_glb(store.get_bytes(out.result["glb"]))
 
@@ -215,3 +218,25 @@ def test_builtin_registration_is_idempotent(tmp_path: object, redis_up: None) ->
         assert jobs.r.llen(queue_key) == 1
     finally:
         jobs.purge_namespace()
+
+
+def test_reporter_maps_sub_ranges_throttles_and_cancels(jobs: JobStore) -> None:
+    from worker.handlers import JobCanceled, Reporter
+
+    rec = jobs.create(JobRecord(tenant=TENANT, kind="basis"))
+    jobs.mark_running(rec.id)
+    part = Reporter(jobs, rec.id, min_interval=0).part(0.5, 1.0).part(0.0, 0.5, prefix="b: ")
+    part(0.5, "solve", {"i": 1})
+    got = jobs.get(rec.id)
+    # [0.5, 1] then its first half: [0.5, 0.75]; halfway is 0.625
+    assert got is not None and got.progress == pytest.approx(0.625)
+    assert (got.stage, got.info) == ("b: solve", {"i": 1})
+    slow = Reporter(jobs, rec.id, min_interval=60)
+    slow(0.1, "s1")
+    slow(0.2, "s1")  # same stage within min_interval: not written
+    assert jobs.get(rec.id).progress == pytest.approx(0.1)  # type: ignore[union-attr]
+    slow(0.3, "s2")  # a new stage always is
+    assert jobs.get(rec.id).stage == "s2"  # type: ignore[union-attr]
+    jobs.request_cancel(rec.id)
+    with pytest.raises(JobCanceled):
+        part(0.9, "next")

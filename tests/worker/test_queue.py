@@ -16,7 +16,7 @@ import pytest
 
 from service.core.config import Settings
 from worker import metrics
-from worker.celery_app import celery_config
+from worker.celery_app import celery_config, live_workers
 from worker.dispatch import enqueue, submit
 from worker.records import JobRecord, JobStatus, JobStore, wait_for
 from worker.runtime import get_job_store
@@ -57,6 +57,10 @@ def test_config_sets_the_recovery_options(tmp_path: Path) -> None:
 def test_settings_refuse_visibility_below_time_limit() -> None:
     with pytest.raises(ValueError, match="visibility_timeout"):
         Settings(visibility_timeout=60, task_time_limit=120, task_soft_time_limit=100)
+
+
+def test_live_workers_are_listed(worker: subprocess.Popen[bytes], wsettings: Settings) -> None:
+    assert worker.lineup_name in live_workers(wsettings)  # type: ignore[attr-defined]
 
 
 def test_job_runs_and_reports_progress(
@@ -189,5 +193,14 @@ def test_sigkilled_worker_loses_no_job(pool: WorkerPool, tmp_path: Path) -> None
         slow = wait_for(jobs, submit(jobs, _sleep_job(seconds=9.0), s).id, timeout=30)
         assert slow.status is JobStatus.failed and slow.error is not None
         assert (slow.error["code"], slow.error["kind"]) == ("time-limit", "internal")
+        # one that ignores the soft limit is killed at the hard one (8 s); the record still
+        # ends (Celery acknowledges such a task, so nothing else would ever end it)
+        hard = submit(jobs, _sleep_job(seconds=12.0, ignore_soft_limit=True), s)
+        hard_rec = wait_for(jobs, hard.id, timeout=30)
+        assert hard_rec.status is JobStatus.failed and hard_rec.error is not None
+        assert hard_rec.error["code"] == "time-limit" and hard_rec.error.get("hard") is True
+        assert hard_rec.attempts == 1
+        after = wait_for(jobs, submit(jobs, _sleep_job(seconds=0.1), s).id, timeout=30)
+        assert after.status is JobStatus.succeeded  # the pool replaced its killed process
     finally:
         jobs.purge_namespace()

@@ -57,9 +57,12 @@ def list_jobs(
     summary="A job's status, progress, parameters, error and result links",
     responses=problem_responses(401, 404),
 )
-def get_job(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> JobPublic:
+async def get_job(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> Response:
+    # the endpoint clients poll: async (no thread-pool hop; the one Redis GET on a pooled
+    # connection takes well under a millisecond) and serialised once, by the model
     _track(request, job_id)
-    return job_public(resolve_job(ctx.jobs, tenant, job_id))
+    pub = job_public(resolve_job(ctx.jobs, tenant, job_id))
+    return Response(pub.model_dump_json(), media_type="application/json")
 
 
 @router.delete(

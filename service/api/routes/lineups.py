@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, Request, Response
 
+from lineup.errors import TopologyMismatchError
 from service.api.builtin import ensure_builtin_once
 from service.api.common import job_public, resolve_mesh, resolve_set
 from service.api.deps import Ctx, JsonBody, Tenant
@@ -69,13 +70,27 @@ def create_lineup(
     set_name: str | None = None
     if body.prototypes is not None:
         members = unique_names([resolve_mesh(ctx.jobs, tenant, m) for m in body.prototypes])
+        check_same_topology(
+            style, "style", {f"prototype {n!r}, mesh": r for n, r in members.items()}
+        )
+        member_ids = {n: r.id for n, r in members.items()}
+        member_keys = {n: r.key for n, r in members.items()}
     else:
         set_name = body.prototype_set or BUILTIN_SET
         if set_name == BUILTIN_SET:
             ensure_builtin_once(ctx)
         pset = resolve_set(ctx.jobs, tenant, set_name)
-        members = {n: resolve_mesh(ctx.jobs, tenant, mid) for n, mid in pset.members.items()}
-    check_same_topology(style, "style", {f"prototype {n!r}, mesh": r for n, r in members.items()})
+        # the set's own keys: it keeps working if a member's catalogue record is deleted
+        member_ids, member_keys = dict(pset.members), dict(pset.member_keys)
+        if style.topology_id != pset.topology_id:
+            raise TopologyMismatchError(
+                f"style mesh {style.id!r} has topology {style.topology_id} ({style.n_vertices} "
+                f"vertices, {style.n_faces} faces) but prototype set {set_name!r} has topology "
+                f"{pset.topology_id}; spectral mixing needs meshes with the same connectivity "
+                "(same vertex count, vertex order and faces)",
+                expected_topology_id=style.topology_id,
+                actual_topology_id=pset.topology_id,
+            )
     check_bands(body.weights, spectrum_size(style))
     params = {
         "weights": body.weights.model_dump(mode="json"),
@@ -83,9 +98,9 @@ def create_lineup(
         "solver": body.solver,
         "prototype_set": set_name,
         "style_mesh": style.id,
-        "prototype_meshes": {n: r.id for n, r in members.items()},
+        "prototype_meshes": member_ids,
     }
-    inputs = {"style": style.key, "prototypes": {n: r.key for n, r in members.items()}}
+    inputs = {"style": style.key, "prototypes": member_keys}
     rec = submit_job(
         ctx, request, response, tenant, kind="lineup", inputs=inputs, params=params,
         body=body.model_dump(mode="json"), idempotency_key=idempotency_key,

@@ -82,7 +82,7 @@ def detect_format(filename: str | None, content_type: str | None, head: bytes) -
     )
 
 
-def _require_multipart(request: Request) -> None:
+async def _require_multipart(request: Request) -> None:
     ctype = request.headers.get("content-type", "")
     if not ctype.lower().startswith("multipart/form-data"):
         raise ApiProblem(

@@ -114,6 +114,9 @@ def test_add_parser_plugs_into_a_main_cli() -> None:
     assert callable(args.func)
     t = parser.parse_args(["train-meshnet", "--epochs", "3"])
     assert t.epochs == 3 and t.func is cli._cmd_train
+    from lineup.neural.meshnet import LAYERS
+
+    assert cli.LAYERS == LAYERS
 
 
 def test_neighbours_of_decimated_dataset_mesh_are_symmetric() -> None:

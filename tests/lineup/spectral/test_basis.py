@@ -71,7 +71,7 @@ def test_grid_spectrum_closed_form(shapes) -> None:
     g = shapes.grid(p, q, h=h, flip=True)
     b = compute_basis(g, None)
     a_idx, b_idx = np.meshgrid(np.arange(p + 1), np.arange(q + 1), indexing="ij")
-    lam = (4 * np.sin(np.pi * a_idx / (2 * p)) ** 2 + 4 * np.sin(np.pi * b_idx / (2 * q)) ** 2)
+    lam = 4 * np.sin(np.pi * a_idx / (2 * p)) ** 2 + 4 * np.sin(np.pi * b_idx / (2 * q)) ** 2
     lam = lam / h**2
     np.testing.assert_allclose(b.eigenvalues, np.sort(lam.ravel()), atol=1e-9 * lam.max())
     # mode (1, 0) is the lowest non-zero one and simple: cos(pi i / p), up to scale/sign

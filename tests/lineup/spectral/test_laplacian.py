@@ -69,10 +69,8 @@ def test_symmetric_psd_zero_rows_on_random_meshes(seed, jitter, scale, lift, sha
     """Jittered, lifted grids have obtuse and skinny triangles: L stays symmetric PSD."""
     rng = np.random.default_rng(seed)
     g = shapes.grid(5, 4, flip=True)
-    V = g.vertices + np.concatenate(
-        [rng.uniform(-jitter, jitter, (g.n_vertices, 2)), lift * rng.normal(size=(g.n_vertices, 1))],
-        axis=1,
-    )
+    n = g.n_vertices
+    V = g.vertices + np.c_[rng.uniform(-jitter, jitter, (n, 2)), lift * rng.normal(size=(n, 1))]
     V *= scale
     L = lap.cotangent_stiffness(V, g.faces)
     _check_algebra(L)

@@ -117,9 +117,8 @@ def test_combinatorial_basis_mix(pair) -> None:
     got = mix(c, s, w, basis="combinatorial")
     b = compute_basis(c, 25, laplacian="combinatorial")
     # identical basis for both meshes: V_c's low band + V_s - V_s's low band
-    expect = (
-        b.eigenvectors @ project(b, c.vertices) + s.vertices - b.eigenvectors @ project(b, s.vertices)
-    )
+    E = b.eigenvectors
+    expect = E @ project(b, c.vertices) + s.vertices - E @ project(b, s.vertices)
     assert np.abs(got - expect).max() < 1e-9 * c.diagonal
     self_mix = mix(s, s, w, basis="combinatorial")
     assert np.abs(self_mix - s.vertices).max() < 1e-9 * s.diagonal
