@@ -200,6 +200,15 @@ def _load(ctx: JobContext, key: str, name: str | None = None) -> Any:
     return mesh
 
 
+def _mesh_name(ctx: JobContext, mesh_id: Any, default: str) -> str:
+    """The catalogue name of an input mesh (``params`` carry the ids), else ``default``."""
+    if isinstance(mesh_id, str):
+        rec = ctx.jobs.get_mesh(mesh_id, ctx.record.tenant)
+        if rec is not None and rec.name:
+            return rec.name
+    return default
+
+
 def _store_members(ctx: JobContext, members: list[Any]) -> dict[str, str]:
     from lineup.gltf import mesh_to_glb
 
@@ -235,7 +244,7 @@ def handle_lineup(ctx: JobContext) -> dict[str, Any]:
 
     p, inp = ctx.record.params, ctx.record.inputs
     ctx.progress(0.0, "loading meshes")
-    style = _load(ctx, inp["style"], p.get("style_name") or "style")
+    style = _load(ctx, inp["style"], _mesh_name(ctx, p.get("style_mesh"), "style"))
     protos = {name: _load(ctx, key, name) for name, key in inp["prototypes"].items()}
     weights = MixWeights.model_validate(p.get("weights") or {})
     cache = BasisCache(ctx.store)
@@ -270,8 +279,8 @@ def handle_mix(ctx: JobContext) -> dict[str, Any]:
 
     p, inp = ctx.record.params, ctx.record.inputs
     ctx.progress(0.0, "loading meshes")
-    content = _load(ctx, inp["content"], p.get("content_name") or "content")
-    style = _load(ctx, inp["style"], p.get("style_name") or "style")
+    content = _load(ctx, inp["content"], _mesh_name(ctx, p.get("content_mesh"), "content"))
+    style = _load(ctx, inp["style"], _mesh_name(ctx, p.get("style_mesh"), "style"))
     weights = MixWeights.model_validate(p.get("weights") or {})
     cache = BasisCache(ctx.store)
     kwargs: dict[str, Any] = {"cache": cache}
@@ -280,11 +289,11 @@ def handle_mix(ctx: JobContext) -> dict[str, Any]:
             kwargs[name] = p[name]
     V = mix(content, style, weights, progress=ctx.progress.part(0.02, 0.9), **kwargs)
     ctx.progress(0.9, "writing glTF")
-    out = content.with_vertices(V, name=p.get("name") or "mix")
+    out = content.with_vertices(V, name=f"{content.name}-{style.name}")
     extras = _glb_extras(ctx)
     key = ctx.result_key("lineup.glb")
     ctx.store.put_bytes(key, mesh_to_glb(out, extras=extras))
-    members = _store_members(ctx, [LineupMember(out.name, out, content, extras)])
+    members = _store_members(ctx, [LineupMember("mix", out, content, extras)])
     return {"glb": key, "members": members, "basis_cache": ctx.count_basis_cache(cache)}
 
 

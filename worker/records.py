@@ -291,8 +291,8 @@ class JobStore:
                     old = JobRecord.model_validate_json(raw)
                     rec = old.model_copy(deep=True)
                     got = fn(rec)
-                    if got is not None:
-                        rec = got
+                    # re-validate: fn assigns fields directly (status as a plain string ...)
+                    rec = JobRecord.model_validate((got or rec).model_dump())
                     if rec == old:  # nothing changed: no write (and the TTL stays)
                         pipe.unwatch()
                         return old

@@ -64,6 +64,9 @@ class StylizeParams(BaseModel):
     target_faces: int = Field(2000, ge=100, le=20000, description="working face count")
     style_faces: int | None = Field(
         None, ge=100, le=20000, description="style face count (None: target_faces)")
+    gram_norm: Literal["faces", "none"] = Field(
+        "faces", description="faces: Gram per face F^T F / m (default); none: the paper's "
+        "unnormalised F^T F (then lambda_s must be ~1e-5 smaller for our network)")
     device: str = Field("auto", description="cpu, cuda, or auto (cuda when available)")
     seed: int = Field(0, description="seed of the metric sampling (the optimisation is "
                                      "deterministic)")
@@ -228,8 +231,10 @@ def _terms(
     fm_style = feats[p.layer][0]
     m = fm_style.shape[1]
     lc = lo.content_loss(f_content, feats[p.content_layer][0])
-    # paper's unnormalised Gram; the cached style Gram is per face, scaled to m faces
-    ls = lo.style_loss(m * g_style, lo.gram(fm_style))
+    if p.gram_norm == "faces":
+        ls = lo.style_loss(g_style, lo.gram(fm_style) / m)
+    else:  # the paper's unnormalised Gram; the cached per-face style Gram scaled to m
+        ls = lo.style_loss(m * g_style, lo.gram(fm_style))
     normals = x.normals[0].T
     le = lo.edge_loss(V, topo.edges)
     ln = lo.normal_consistency(normals, topo.face_pairs)

@@ -254,9 +254,9 @@ let setsTimer = null;
 function setLabel(s) {
   const n = (s.members || []).length;
   const bases = s.basis_status === 'ready'
-    ? `bases ready${s.basis_k ? ` (k = ${s.basis_k})` : ''}`
+    ? `ready${s.basis_k ? `, k = ${s.basis_k}` : ''}`
     : BASES_PENDING.has(s.basis_status) ? 'bases computing…' : `bases ${s.basis_status}`;
-  return `${s.name}${s.builtin ? ' (built-in)' : ''} · ${n} cars · ${bases}`;
+  return `${s.name} (${n} cars, ${bases})`;
 }
 
 /**
@@ -709,7 +709,7 @@ async function openJob(id) {
       loadSources(state.shown); // for the heat-map; in the background
       prepareTuning(state.shown);
     } else {
-      $('viewer-caption').textContent = `${names.length} members: ${names.join(', ')}.`;
+      $('viewer-caption').textContent = `${names.length} member${names.length === 1 ? '' : 's'}: ${names.join(', ')}.`;
     }
     announce(`Showing ${describeJob(job)}: ${names.length} members (${names.join(', ')}).`);
   } catch (err) {

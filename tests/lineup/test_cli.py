@@ -191,11 +191,11 @@ def test_console_script_and_no_web_imports(tmp_path):
                           capture_output=True, text=True, cwd=tmp_path, env=env, check=False)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "lineup: error:" in proc.stderr
-    proc = subprocess.run([*cmd, "--help"], capture_output=True, text=True, env=env,
-                          check=False)
-    assert proc.returncode == 0
+    from lineup.cli import build_parser
+
+    text = build_parser().format_help()
     for sub in ("basis", "mix", "lineup", "demo", "cars", "api", "worker", "serve", "stylize"):
-        assert sub in proc.stdout
+        assert sub in text
 
 
 def _face_coloured_cube():

@@ -8,7 +8,7 @@ await page.fill('#api-key', 'devkey-0123456789'); await page.press('#api-key', '
 await page.locator('#studio').waitFor();
 await page.waitForTimeout(1000);
 await page.selectOption('#neural-style', 'cube');
-await page.fill('#neural-iterations', '60');
+await page.fill('#neural-iterations', '40');
 await page.click('#start-neural');
 const t0 = Date.now();
 for (let i = 0; i < 120; i++) {
@@ -16,7 +16,7 @@ for (let i = 0; i < 120; i++) {
   const s = await page.evaluate(() => window.__studio.stats().jobs.find(j => j.kind === 'stylization'));
   const stage = await page.locator('#job-list li').first().innerText();
   if (i % 5 === 0) console.log((Date.now()-t0)/1000, JSON.stringify(s), stage.replace(/\s+/g,' ').slice(0,200));
-  if (i === 12) await page.locator('#neural').screenshot({ path: '/tmp/neural-running.png' });
+  if (stage.includes('optimize') && /[4-8]\d %/.test(stage)) await page.locator('#jobs').screenshot({ path: '/tmp/neural-running.png' });
   if (s && ['succeeded','failed','canceled'].includes(s.status)) { console.log('done', s.status, stage.replace(/\s+/g,' ')); break; }
 }
 await page.waitForTimeout(1500);

@@ -157,8 +157,8 @@ try {
   const setValue = await page.locator('#set-select').inputValue();
   check(setValue === 'builtin', `the built-in prototype set is the default (got ${setValue})`);
   // on a fresh service the built-in bases are being computed: the set's label says so
-  // and turns to "bases ready (k = ...)" by itself; a designer waits for it, so does this
-  await page.locator('#set-select option[value="builtin"]', { hasText: 'bases ready' })
+  // and turns to "ready, k = ..." by itself; a designer waits for it, so does this
+  await page.locator('#set-select option[value="builtin"]', { hasText: 'ready' })
     .waitFor({ state: 'attached', timeout: JOB_TIMEOUT_MS });
   const setLabel = await page.locator('#set-select option[value="builtin"]').innerText();
   step('prototype bases ready', { setLabel });

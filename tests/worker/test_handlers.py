@@ -240,3 +240,27 @@ def test_reporter_maps_sub_ranges_throttles_and_cancels(jobs: JobStore) -> None:
     jobs.request_cancel(rec.id)
     with pytest.raises(JobCanceled):
         part(0.9, "next")
+
+
+def test_handlers_work_on_an_fsspec_store(
+    jobs: JobStore, wsettings: Settings, family: dict[str, Mesh]
+) -> None:
+    """The same handler code on FsspecStore (what s3:// / MinIO uses), here memory://,
+    run in this process (a memory file system is not shared with worker processes)."""
+    pytest.importorskip("lineup.spectral.cache")
+    from lineup.store import FsspecStore
+    from worker.handlers import run_job
+
+    s = wsettings.model_copy(update={"store_url": "memory://lineup-test-bucket/a"})
+    store = get_store(s)
+    assert isinstance(store, FsspecStore)
+    mesh = register_mesh(jobs, store, TENANT, family["tall"], "tall")
+    rec = jobs.create(JobRecord(tenant=TENANT, kind="basis", params={"k": 12},
+                                inputs={"mesh": mesh.key}))
+    assert run_job(rec.id, s) == {"status": "succeeded"}
+    done = jobs.get(rec.id)
+    assert done is not None and done.result["basis"]["k"] == 12
+    blob = f"bases/{done.result['basis']['key']}.npz"
+    assert store.exists(blob)
+    # the session's local directory store never saw it
+    assert not get_store(wsettings).exists(blob)

@@ -110,6 +110,14 @@ def knight() -> Mesh:
 
 
 @pytest.fixture(scope="session")
+def knight_full(knight: Mesh):
+    """All 502 modes of the knight (float64), computed once per session."""
+    from lineup.spectral import compute_basis
+
+    return compute_basis(knight, None)
+
+
+@pytest.fixture(scope="session")
 def car() -> Mesh:
     """One Umetani car (6146 vertices)."""
     return shared_mesh("umetani_cars_xuyanwen2012/1abeca7159db7ed9f200a72c9245aee7.obj")

@@ -16,8 +16,8 @@ def _gram_error(b) -> float:
     return float(np.abs(E.T @ (b.mass[:, None] * E) - np.eye(b.k)).max())
 
 
-def test_full_basis_reconstructs_exactly(knight: Mesh) -> None:
-    b = compute_basis(knight, None)  # all 502 modes
+def test_full_basis_reconstructs_exactly(knight: Mesh, knight_full) -> None:
+    b = knight_full  # all 502 modes
     assert b.k == knight.n_vertices == b.n_modes
     assert _gram_error(b) < 1e-8
     V = reconstruct(b, project(b, knight.vertices))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lineup.meshio import Mesh
-from lineup.spectral import BasisCache, compute_basis, project, reconstruct
+from lineup.spectral import BasisCache, project, reconstruct
 from lineup.spectral.cache import decode_basis, encode_basis
 from lineup.store import FsspecStore, LocalStore
 
@@ -34,9 +34,9 @@ def test_miss_compute_hit(cache: BasisCache, knight: Mesh) -> None:
     assert keys == [f"bases/{first.key}.npz"]
 
 
-def test_float32_storage_error(knight: Mesh) -> None:
+def test_float32_storage_error(knight: Mesh, knight_full) -> None:
     """float32 eigenvectors: rounding 2^-24 relative per entry, i.e. ~1e-7 of the diagonal."""
-    b = compute_basis(knight, None)
+    b = knight_full
     b32 = decode_basis(encode_basis(b))
     assert b32.eigenvectors.dtype == np.float32 and b32.eigenvalues.dtype == np.float64
     np.testing.assert_array_equal(b32.eigenvalues, b.eigenvalues)

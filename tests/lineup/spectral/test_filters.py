@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from lineup.meshio import Mesh
-from lineup.spectral import compute_basis, project
 from lineup.spectral import filters as fl
+from lineup.spectral import project
 from lineup.spectral.laplacian import operator
 
 
 @pytest.fixture(scope="module")
-def setup(knight: Mesh):
-    b = compute_basis(knight, None)
+def setup(knight: Mesh, knight_full):
+    b = knight_full
     op = operator(knight)
     return knight, b, fl.SymmetricForm(op.L, op.mass)
 

@@ -11,7 +11,10 @@ from lineup.spectral import BasisCache, MixWeights, mean_mesh, mix, style_lineup
 from lineup.spectral import mixing as mixing_mod
 from lineup.store import LocalStore
 
+#: the paper's shape of bands, scaled to the 502-vertex knight
 W = MixWeights(content_band=(0, 20), style_band=(20, 200), ramp=4)
+#: a style band to the top: complement route, 22 eigenvectors per mesh (cheap)
+W_TOP = MixWeights(content_band=(0, 20), style_band=(20, None), ramp=4)
 
 
 @pytest.fixture
@@ -35,26 +38,26 @@ def test_members_equal_single_mixes(knight: Mesh, family, cache) -> None:
 
 
 def test_prototype_bases_are_computed_once(knight: Mesh, family, cache, shapes) -> None:
-    style_lineup(knight, family, W, cache=cache)
+    style_lineup(knight, family, W_TOP, cache=cache)
     misses = cache.misses
     assert misses == len(family) + 1  # each prototype and the style, once
     new_style = shapes.smooth_variant(knight, 99, amount=0.02)
-    style_lineup(new_style, family, W, cache=cache)
+    style_lineup(new_style, family, W_TOP, cache=cache)
     assert cache.misses == misses + 1  # only the unseen style is solved
     assert cache.hits >= len(family)
 
 
 def test_methods(knight: Mesh, family, cache) -> None:
-    mean = style_lineup(knight, family, W, method="mean")
+    mean = style_lineup(knight, family, W_TOP, method="mean")
     for m in mean:
         np.testing.assert_allclose(m.mesh.vertices, mean_mesh(family[m.name], knight))
-    shared = style_lineup(knight, family, W, method="spectral-shared", cache=cache)
+    shared = style_lineup(knight, family, W_TOP, method="spectral-shared", cache=cache)
     for m in shared:
-        expect = mix(family[m.name], knight, W, basis="shared")
+        expect = mix(family[m.name], knight, W_TOP, basis="shared")
         assert np.abs(m.mesh.vertices - expect).max() < 1e-5 * knight.diagonal
-    comb = style_lineup(knight, family, W, method="spectral-combinatorial", cache=cache)
+    comb = style_lineup(knight, family, W_TOP, method="spectral-combinatorial", cache=cache)
     for m in comb:
-        expect = mix(family[m.name], knight, W, basis="combinatorial")
+        expect = mix(family[m.name], knight, W_TOP, basis="combinatorial")
         assert np.abs(m.mesh.vertices - expect).max() < 1e-5 * knight.diagonal
 
 
@@ -72,7 +75,7 @@ def test_topology_mismatch_names_both_ids(knight: Mesh, family, shapes) -> None:
     ico = shapes.icosahedron()
     bad["ico"] = ico
     with pytest.raises(TopologyMismatchError) as ei:
-        style_lineup(knight, bad, W)
+        style_lineup(knight, bad, W_TOP)
     msg = str(ei.value)
     assert ico.topology_id in msg and knight.topology_id in msg and "'ico'" in msg
     assert ei.value.code == "topology-mismatch"

@@ -28,9 +28,9 @@ def pair(knight: Mesh, shapes) -> tuple[Mesh, Mesh]:
 
 
 @pytest.fixture(scope="module")
-def full_bases(pair):
-    c, s = pair
-    return compute_basis(c, None), compute_basis(s, None)
+def full_bases(pair, knight_full):
+    c, _ = pair
+    return compute_basis(c, None), knight_full
 
 
 def _naive_mix(cb, Vc, sb, Vs, wc: np.ndarray, ws: np.ndarray) -> np.ndarray:
