@@ -69,6 +69,25 @@ def _png_rows(rows: list[list], path: Path) -> None:
     mpimg.imsave(path, np.vstack(padded)[:, :, :3])
 
 
+def run_sweep(content: Mesh, args: argparse.Namespace, cache: GramCache) -> list[dict]:
+    """lambda_s under both Gram conventions, with and without the regularizer."""
+    out = []
+    for gram_norm, sw, reg in (("none", 0.01, True), ("none", 0.01, False),
+                               ("faces", 0.01, True), ("faces", 1.0, True),
+                               ("faces", 1.0, False), ("faces", 10.0, True)):
+        p = StylizeParams(iterations=args.iterations, target_faces=args.faces, device="cpu",
+                          gram_norm=gram_norm, style_weight=sw,
+                          reg_weight=30000.0 if reg else 0.0)
+        m = stylize(content, "cube", p, cache=cache).metrics
+        out.append({"gram_norm": gram_norm, "style_weight": sw, "regularizer": reg,
+                    **{k: m[k] for k in ("style_loss_reduction", "chamfer", "hausdorff",
+                                         "cubeness", "flipped_faces",
+                                         "min_triangle_quality")}})
+        print(f"sweep {gram_norm} {sw} reg={reg} cube {m['cubeness']:.3f} "
+              f"flips {m['flipped_faces']}", flush=True)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=300)
@@ -79,6 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--table", type=Path, default=REPO / "bench/out/neural_ablation.md")
     ap.add_argument("--json", type=Path, default=REPO / "bench/out/neural_ablation.json")
     ap.add_argument("--png", type=Path, default=REPO / "docs/img/neural_ablation.png")
+    ap.add_argument("--no-sweep", action="store_true",
+                    help="skip the style-weight / Gram-normalisation sweep on Spot")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     cache = GramCache()
@@ -113,6 +134,8 @@ def main(argv: list[str] | None = None) -> int:
                     if reg or layer == "L3":
                         row.append((res.mesh, f"{layer}{'' if reg else ' no reg'}"))
             grid_rows.append(row)
+    sweep = [] if args.no_sweep or "spot" not in meshes else run_sweep(
+        meshes["spot"], args, cache)
     total = time.perf_counter() - t_all
     lines = [
         f"{args.iterations} iterations, {args.faces} faces, "
@@ -129,11 +152,21 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['chamfer']:.4f} | {r['hausdorff']:.4f} | "
             f"{r['cubeness']:.3f} ({r['cubeness_content']:.3f}) | {r['flipped_faces']} | "
             f"{r['min_triangle_quality']:.3f} | {r['seconds']:.1f} |")
+    if sweep:
+        lines += ["", "Style weight and Gram normalisation (Spot, cube, L3):", "",
+                  "| Gram | λs | reg | style loss reduction | Chamfer | Hausdorff | cubeness "
+                  "| flipped faces | min tri quality |", "|---|---|---|---|---|---|---|---|---|"]
+        for r in sweep:
+            lines.append(
+                f"| {r['gram_norm']} | {r['style_weight']:g} | "
+                f"{'yes' if r['regularizer'] else 'no'} | {r['style_loss_reduction']:.3f} | "
+                f"{r['chamfer']:.4f} | {r['hausdorff']:.4f} | {r['cubeness']:.3f} | "
+                f"{r['flipped_faces']} | {r['min_triangle_quality']:.3f} |")
     table = "\n".join(lines)
     print(table)
     args.table.parent.mkdir(parents=True, exist_ok=True)
     args.table.write_text(table + "\n")
-    args.json.write_text(json.dumps(results, indent=1))
+    args.json.write_text(json.dumps({"runs": results, "sweep": sweep}, indent=1))
     _png_rows(grid_rows, args.png)
     print(f"wrote {args.table}, {args.json}, {args.png}")
     return 0

@@ -156,6 +156,16 @@ def bench_mesh(
     for p in prototypes.values():
         cache.get_or_compute(p, weights.content(p.n_vertices).k)
     add(f"prototype bases k={kc}, 5 meshes (offline, once)", time.perf_counter() - t0)
+    proto_keys = list(cache.store.list(f"{cache.prefix}/"))
+    fresh_count = [0]
+
+    def fresh_cache() -> BasisCache:
+        """A cache holding only the prototypes' bases: the style is unseen."""
+        fresh_count[0] += 1
+        c = BasisCache(LocalStore(cache_dir / f"{label}-run{fresh_count[0]}"))
+        for key in proto_keys:
+            c.store.put_bytes(key, cache.store.get_bytes(key))
+        return c
 
     t_gen = t_std = t_a = None
     exact = None
@@ -173,8 +183,9 @@ def bench_mesh(
 
         t_std, _ = timed(standard)
         add("one full standard-form solve (evd)", t_std, vs_baseline=round(t_std / t_gen, 3))
-        t_a, exact = timed(lambda: style_lineup(style, prototypes, weights, cache=cache))
-        sb = cache.get(style, ks_full)
+        cache_a = fresh_cache()
+        t_a, exact = timed(lambda: style_lineup(style, prototypes, weights, cache=cache_a))
+        sb = cache_a.get(style, ks_full)
         assert sb is not None
         add(
             f"basis k={ks_full} ({sb.solver}, inside the line-up)",
@@ -187,7 +198,10 @@ def bench_mesh(
             vs_full_solve=round(t_a / t_std, 3),
             target="<= 1.15",
         )
-    t_b, fast = timed(lambda: style_lineup(style, prototypes, weights, solver="fast", cache=cache))
+    cache_b = fresh_cache()  # the fast route must pay for the style's eigsh too
+    t_b, fast = timed(
+        lambda: style_lineup(style, prototypes, weights, solver="fast", cache=cache_b)
+    )
     kw: dict[str, object] = {"target": "< 2 s"}
     if exact is not None:
         kw["max_dev_vs_exact_diag"] = f"{max_dev(fast, exact):.2e}"
@@ -207,17 +221,18 @@ def bench_mesh(
     name, proto = next(iter(prototypes.items()))
     # without a dense style basis the re-mix uses the complement form [lo, top)
     ks = ks_full if dense else complement.style(n).k
+    cache_r = cache_a if dense else cache_b
     w2 = weights if dense else complement
 
     def one_mix() -> np.ndarray:
-        cb = cache.get(proto, kc)
-        sb_ = cache.get(style, ks)
+        cb = cache_r.get(proto, kc)
+        sb_ = cache_r.get(style, ks)
         assert cb is not None and sb_ is not None
         return mix_from_bases(cb, proto.vertices, sb_, style.vertices, w2)
 
     t_mix, _ = timed(one_mix, repeat=5)
     add(f"one mix from cached float32 bases (k_s={ks}, incl. reads)", t_mix)
-    cb, sb2 = cache.get(proto, kc), cache.get(style, ks)
+    cb, sb2 = cache_r.get(proto, kc), cache_r.get(style, ks)
     t_d, _ = timed(lambda: mix_from_bases(cb, proto.vertices, sb2, style.vertices, w2), repeat=21)
     add(f"(d) re-mix from cached bases (k_s={ks})", t_d, target="< 20 ms")
     if exact is not None:
@@ -365,7 +380,9 @@ def main(argv: list[str] | None = None) -> int:
         rows += bench_mesh("car", style, protos, dense=True, cache_dir=tmpd)
         if not args.no_compare:
             log("own vs shared comparison (two dense k=3000 bases)")
-            comparison = compare_own_shared(style, cars[1], BasisCache(LocalStore(tmpd / "car")))
+            comparison = compare_own_shared(
+                style, cars[1], BasisCache(LocalStore(tmpd / "car-run1"))
+            )
             log(json.dumps(comparison, indent=1))
         if not args.no_armadillo and ARMADILLO.is_file():
             arm = load_mesh(ARMADILLO)

@@ -73,12 +73,11 @@ class RedisMetricsCollector:
             kind, _, bound = field.partition("|")
             per_kind[kind][bound] = n
         for kind, d in sorted(per_kind.items()):
-            finite = [(b, v) for b, v in d.items() if b not in ("sum", "+Inf")]
-            buckets = sorted(finite, key=lambda x: float(x[0]))
+            # every bucket, empty ones too: Prometheus histograms are cumulative and
+            # only the buckets a job fell into exist in Redis
+            buckets = [(str(float(b)), d.get(str(b), 0.0)) for b in JobStore.DURATION_BUCKETS]
             h.add_metric(
-                [kind],
-                [(str(float(b)), v) for b, v in buckets] + [("+Inf", d.get("+Inf", 0.0))],
-                sum_value=d.get("sum", 0.0),
+                [kind], buckets + [("+Inf", d.get("+Inf", 0.0))], sum_value=d.get("sum", 0.0)
             )
         yield h
 

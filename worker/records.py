@@ -482,11 +482,11 @@ class JobStore:
         return got if got is not None else (job_id, body_hash_)
 
     # ------------------------------------------------------------------ metrics
-    _DURATION_BUCKETS = (0.1, 0.5, 1, 2, 5, 10, 30, 60, 120, 300, 600, 1800, 3600)
+    DURATION_BUCKETS = (0.1, 0.5, 1, 2, 5, 10, 30, 60, 120, 300, 600, 1800, 3600)
 
     def _observe_duration(self, pipe: Any, kind: str, seconds: float) -> None:
         hk = self._k("metrics", "duration")
-        for b in self._DURATION_BUCKETS:
+        for b in self.DURATION_BUCKETS:
             if seconds <= b:
                 pipe.hincrby(hk, f"{kind}|{b}", 1)
         pipe.hincrby(hk, f"{kind}|+Inf", 1)

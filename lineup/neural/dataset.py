@@ -315,23 +315,27 @@ def available_sources(cfg: DatasetConfig, data_dir: Path | None = None
     data_dir = data_dir or shared_data_dir()
     notes: list[str] = []
     sources: dict[str, list] = {}
-    for cls in GENERATED_CLASSES:
+
+    def wanted(cls: str) -> bool:
+        return not cfg.classes or cls in cfg.classes
+
+    for cls in filter(wanted, GENERATED_CLASSES):
         extra = [data_dir / p for p in EXTRA_FILES.get(cls, ())]
         sources[cls] = [None] + [_load_source(p) for p in extra if p.is_file()]
     for cls, rels in FILE_CLASSES.items():
+        if not wanted(cls):
+            continue
         found = [data_dir / p for p in rels if (data_dir / p).is_file()]
         if len(found) < len(rels):
             notes.append(f"{cls}: {len(rels) - len(found)} of {len(rels)} files missing")
         if found:
             sources[cls] = [_load_source(p) for p in found]
-    if cfg.include_cars:
+    if cfg.include_cars and wanted("car"):
         cars = _car_sources()
         if cars:
             sources["car"] = cars
         else:
             notes.append("car: lineup.cars not available, class skipped")
-    if cfg.classes:
-        sources = {c: s for c, s in sources.items() if c in cfg.classes}
     return sources, notes
 
 

@@ -64,9 +64,10 @@ class StylizeParams(BaseModel):
     target_faces: int = Field(2000, ge=100, le=20000, description="working face count")
     style_faces: int | None = Field(
         None, ge=100, le=20000, description="style face count (None: target_faces)")
-    gram_norm: Literal["faces", "none"] = Field(
-        "faces", description="faces: Gram per face F^T F / m (default); none: the paper's "
-        "unnormalised F^T F (then lambda_s must be ~1e-5 smaller for our network)")
+    gram_norm: Literal["none", "faces"] = Field(
+        "none", description="none: the paper's unnormalised Gram F^T F (default); faces: "
+        "per-face Gram F^T F / m, which makes lambda_s independent of the face count "
+        "(with our network lambda_s ~ 1 is then the balanced setting)")
     device: str = Field("auto", description="cpu, cuda, or auto (cuda when available)")
     seed: int = Field(0, description="seed of the metric sampling (the optimisation is "
                                      "deterministic)")

@@ -18,10 +18,26 @@ from lineup.spectral.basis import Basis
 from lineup.spectral.cache import BasisCache
 from lineup.store import ArtifactStore, get_mesh
 
+#: Bytes of decoded bases one process keeps at most (a 6k-vertex car with 3000 modes is
+#: 74 MB of float32 eigenvectors; with 300 modes 7 MB).
+DEFAULT_MAX_BYTES = 512 * 1024 * 1024
+
+
+def _nbytes(value: Any) -> int:
+    if isinstance(value, Basis):
+        return int(value.eigenvectors.nbytes + value.mass.nbytes + value.eigenvalues.nbytes)
+    if isinstance(value, Mesh):
+        return int(value.vertices.nbytes + value.faces.nbytes)
+    return 0
+
 
 class _LRU:
-    def __init__(self, capacity: int) -> None:
+    """Least-recently-used map capped by entry count and by total bytes."""
+
+    def __init__(self, capacity: int, max_bytes: int = DEFAULT_MAX_BYTES) -> None:
         self.capacity = max(1, int(capacity))
+        self.max_bytes = int(max_bytes)
+        self.bytes = 0
         self._d: OrderedDict[Any, Any] = OrderedDict()
         self._lock = threading.Lock()
 
@@ -34,10 +50,15 @@ class _LRU:
 
     def put(self, key: Any, value: Any) -> None:
         with self._lock:
+            if key in self._d:
+                self.bytes -= _nbytes(self._d.pop(key))
             self._d[key] = value
-            self._d.move_to_end(key)
-            while len(self._d) > self.capacity:
-                self._d.popitem(last=False)
+            self.bytes += _nbytes(value)
+            # always keep the newest entry, even if it alone is over the byte cap
+            while len(self._d) > 1 and (len(self._d) > self.capacity
+                                        or self.bytes > self.max_bytes):
+                _, old = self._d.popitem(last=False)
+                self.bytes -= _nbytes(old)
 
     def __len__(self) -> int:
         return len(self._d)
@@ -46,11 +67,14 @@ class _LRU:
 class PreviewCache:
     """Decoded meshes and bases, most recently used kept."""
 
-    def __init__(self, store: ArtifactStore, bases: int = 32, meshes: int = 128) -> None:
+    def __init__(
+        self, store: ArtifactStore, bases: int = 32, meshes: int = 128,
+        max_bytes: int = DEFAULT_MAX_BYTES,
+    ) -> None:
         self.store = store
         self.basis_cache = BasisCache(store)
-        self._bases = _LRU(bases)
-        self._meshes = _LRU(meshes)
+        self._bases = _LRU(bases, max_bytes)
+        self._meshes = _LRU(meshes, max_bytes // 4)
         self.hits = 0
         self.misses = 0
 

@@ -269,6 +269,7 @@ _DESCRIPTIONS = {
     401: "Missing or unknown API key.",
     404: "No such resource for this tenant.",
     409: "The request conflicts with the current state (see the problem's hint).",
+    410: "The data behind this resource is no longer in the artifact store.",
     413: "The request body, file or mesh is larger than the configured limits.",
     415: "Wrong Content-Type for this operation.",
     422: "The request is well-formed but its content cannot be used.",

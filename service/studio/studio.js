@@ -11,11 +11,11 @@ import { LineupViewer } from './viewer.js';
 import { drawLossPlot, lossSeries, toSeries } from './plot.js';
 
 const $ = (id) => document.getElementById(id);
-const POLL_MS = 600;
+/** job polling period; status reads are cheap, and the loss curve wants samples */
+const POLL_MS = 400;
 const TERMINAL = new Set(['succeeded', 'failed', 'canceled']);
 /** Minimum time between two preview rounds: throttles a fast drag without lagging it. */
 const PREVIEW_MIN_INTERVAL_MS = 60;
-const STYLE_TOP = 'top';
 
 const api = new Api(new URL('../', document.baseURI).href, () => keyStore.get());
 
@@ -24,12 +24,11 @@ const state = {
   sets: [],
   /** id -> {job, el, losses: []} */
   jobs: new Map(),
-  /** the line-up shown in the view */
-  shown: null, // {jobId, style, members: [{name, meshId}], k}
+  /** the line-up shown in the view: {jobId, style, method, members: [{name, meshId}], ready} */
+  shown: null,
   /** modes the sliders reach: the prototype set's basis k (the server's default is 100) */
   basisK: 100,
   preview: { busy: false, dirty: false, rounds: 0, lastMs: null, lastServerMs: null, errors: 0 },
-  errors: [],
 };
 let viewer = null;
 let pollTimer = null;
@@ -37,12 +36,13 @@ let pollTimer = null;
 // ------------------------------------------------------------------ small helpers
 
 function announce(text) {
-  // Clear first so the same sentence twice is announced twice.
+  // Clear first so the same sentence twice is announced twice (a timer, not a frame:
+  // frames stop in a background tab, the status must not).
   const el = $('status');
   el.textContent = '';
-  requestAnimationFrame(() => {
+  setTimeout(() => {
     el.textContent = text;
-  });
+  }, 30);
 }
 
 /** Render problem details (title, detail, code) into an element, or hide it. */
@@ -350,6 +350,14 @@ function onSlider(ev) {
     if (ev && ev.target === hi) lo.value = String(Math.max(0, Number(hi.value) - 1));
     else hi.value = String(Math.min(Number(hi.max), Number(lo.value) + 1));
   }
+  // A ramp of width w centred on an edge e needs modes up to ceil(e + w/2)
+  // (lineup.spectral.weights); keep that within the cached k so no move ends in a 409:
+  // widening the ramp stops at the limit, moving an edge up narrows the ramp.
+  const edges = [Number($('content-cut').value), Number(lo.value)];
+  if (!styleTop()) edges.push(Number(hi.value));
+  const room = 2 * (state.basisK - Math.max(...edges));
+  const ramp = $('ramp');
+  if (Number(ramp.value) > room) ramp.value = String(Math.max(0, room));
   syncOutputs();
   schedulePreview();
 }
@@ -391,6 +399,10 @@ function schedulePreview() {
 async function runPreviewRound() {
   const p = state.preview;
   const shown = state.shown;
+  if (!shown || !shown.ready) {
+    p.busy = false; // signed out or another line-up opened since it was scheduled
+    return;
+  }
   p.dirty = false;
   lastRoundAt = performance.now();
   const weights = currentWeights();
@@ -514,6 +526,7 @@ function renderJob(job) {
 
 function drawLosses(entry, series) {
   if (!series.length) return;
+  if (!TERMINAL.has(entry.job.status)) entry.livePoints = Math.max(entry.livePoints || 0, series.length);
   const canvas = entry.el.querySelector('.loss-plot');
   canvas.hidden = false;
   canvas.setAttribute('role', 'img');
@@ -662,6 +675,7 @@ async function startStylization(ev) {
     iterations: Number($('neural-iterations').value),
     style_weight: Number($('neural-ls').value),
     reg_weight: Number($('neural-lr').value),
+    target_faces: Number($('neural-faces').value),
   };
   await submitJob('/v1/stylizations', {
     content: $('neural-content').value,
@@ -693,6 +707,8 @@ async function openJob(id) {
     const { buffer } = await api.bytes(job.result.glb);
     const names = await viewer.load(buffer);
     $('viewport-empty').hidden = true;
+    $('viewport').setAttribute('aria-label',
+      `3D view of ${describeJob(job)}: ${names.join(', ')}; arrow keys pan the camera`);
     for (const e of state.jobs.values()) e.el.classList.toggle('current', e.job.id === id);
     const members = lineupMembers(job, names);
     const method = (job.params || {}).method || 'spectral';
@@ -873,7 +889,13 @@ Object.defineProperty(window, '__studio', {
       hasSources: viewer ? viewer.hasSources() : false,
       webgl: viewer ? viewer.webgl : null,
       shownJob: state.shown ? state.shown.jobId : null,
-      jobs: [...state.jobs.values()].map((e) => ({ id: e.job.id, kind: e.job.kind, status: e.job.status })),
+      jobs: [...state.jobs.values()].map((e) => ({
+        id: e.job.id,
+        kind: e.job.kind,
+        status: e.job.status,
+        lossPoints: e.losses.length, // points of the loss curve drawn now
+        liveLossPoints: e.livePoints || 0, // most points drawn while the job was running
+      })),
       previewBusy: state.preview.busy,
     }),
     weights: () => currentWeights(),

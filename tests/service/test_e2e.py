@@ -279,26 +279,6 @@ def test_history_and_results_survive_an_api_restart(api_settings, lineup_job) ->
         assert c.get(got["result"]["glb"], headers=A).status_code == 200
 
 
-def test_cancel_a_running_job(client, style_car, lineup_job) -> None:  # noqa: ANN001
-    """DELETE while running: the worker stops at its next progress report."""
-    import time
-
-    # 90 content modes per car (not cached yet): seconds of eigensolves, reported per car
-    body = {"style": style_car["id"], "weights": {"content_band": [0, 90],
-                                                  "style_band": [90, None]}}
-    job = client.post("/v1/lineups", json=body, headers=A).json()
-    deadline = time.monotonic() + 60
-    while client.get(f"/v1/jobs/{job['id']}", headers=A).json()["status"] == "queued":
-        assert time.monotonic() < deadline
-        time.sleep(0.05)
-    r = client.delete(f"/v1/jobs/{job['id']}", headers=A).json()
-    assert r["cancel_requested"] is True or r["status"] == "canceled"
-    done = wait_job(client, job["id"], A, timeout=60)
-    assert done["status"] == "canceled", done
-    assert done["result"] is None
-    assert client.get(f"/v1/jobs/{job['id']}/result.glb", headers=A).status_code == 409
-
-
 def test_stylization_job_gives_glb_and_loss_curve(client, blobs, worker) -> None:  # noqa: ANN001
     from lineup.neural.meshnet import WEIGHTS_DIR, model_card
 
@@ -322,3 +302,28 @@ def test_stylization_job_gives_glb_and_loss_curve(client, blobs, worker) -> None
     png = client.get(job["result"]["losses_png"], headers=A)
     assert png.headers["content-type"] == "image/png" and png.content[:8] == b"\x89PNG\r\n\x1a\n"
     assert job["result"]["metrics"]
+
+
+def test_cancel_a_running_job(client, blobs, worker) -> None:  # noqa: ANN001
+    """DELETE while running: the worker stops at its next progress report."""
+    import time
+
+    r = client.post("/v1/stylizations", json={
+        "content": blobs[2]["id"], "style": "octahedron",
+        "overrides": {"iterations": 5000, "target_faces": 200}}, headers=A)
+    if r.status_code == 503:
+        pytest.skip(r.json()["detail"])
+    job = r.json()
+    deadline = time.monotonic() + 60
+    while True:  # until the optimisation loop is reporting iterations
+        cur = client.get(f"/v1/jobs/{job['id']}", headers=A).json()
+        if cur["status"] == "running" and "iteration" in cur["info"]:
+            break
+        assert cur["status"] in ("queued", "running") and time.monotonic() < deadline, cur
+        time.sleep(0.05)
+    r = client.delete(f"/v1/jobs/{job['id']}", headers=A).json()
+    assert r["cancel_requested"] is True and r["status"] == "running"
+    done = wait_job(client, job["id"], A, timeout=30)
+    assert done["status"] == "canceled", done
+    assert done["result"] is None and done["info"]["iteration"] < 5000
+    assert client.get(f"/v1/jobs/{job['id']}/result.glb", headers=A).status_code == 409

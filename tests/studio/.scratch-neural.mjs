@@ -8,12 +8,13 @@ await page.fill('#api-key', 'devkey-0123456789'); await page.press('#api-key', '
 await page.locator('#studio').waitFor();
 await page.waitForTimeout(1000);
 await page.selectOption('#neural-style', 'cube');
-await page.fill('#neural-iterations', '40');
+await page.fill('#neural-iterations', '45');
+const known = (await page.evaluate(() => window.__studio.stats().jobs.map(j => j.id)));
 await page.click('#start-neural');
 const t0 = Date.now();
 for (let i = 0; i < 120; i++) {
   await page.waitForTimeout(1000);
-  const s = await page.evaluate(() => window.__studio.stats().jobs.find(j => j.kind === 'stylization'));
+  const s = await page.evaluate((known) => window.__studio.stats().jobs.find(j => j.kind === 'stylization' && !known.includes(j.id)), known);
   const stage = await page.locator('#job-list li').first().innerText();
   if (i % 5 === 0) console.log((Date.now()-t0)/1000, JSON.stringify(s), stage.replace(/\s+/g,' ').slice(0,200));
   if (stage.includes('optimize') && /[4-8]\d %/.test(stage)) await page.locator('#jobs').screenshot({ path: '/tmp/neural-running.png' });

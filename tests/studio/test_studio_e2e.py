@@ -240,7 +240,8 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
         f"--- {k} log ---\n{p.read_text()[-2500:]}" for k, p in live_service["logs"].items()
     )
     assert proc.returncode == 0 and summary.get("ok"), (
-        f"e2e failed: {summary.get('error')}\npage: {summary.get('page')}\n--- e2e stderr ---\n{proc.stderr[-4000:]}\n{logs}"
+        f"e2e failed: {summary.get('error')}\npage: {summary.get('page')}\n"
+        f"--- e2e stderr ---\n{proc.stderr[-4000:]}\n{logs}"
     )
     assert summary["consoleErrors"] == []
     # step timings, shown with `pytest -rP` (the job time dominates: bases + line-up)

@@ -110,7 +110,7 @@ def _artifact(ctx: Ctx, key: Any, what: str) -> bytes:
     summary="The whole result as one GLB (the line-up scene)",
     response_class=Response,
     responses={200: {"description": "glTF 2.0 binary", "content": {"model/gltf-binary": _BINARY}},
-               **problem_responses(401, 404, 409)},
+               **problem_responses(401, 404, 409, 410)},
 )
 def result_glb(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> Response:
     _track(request, job_id)
@@ -129,7 +129,7 @@ def result_glb(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> Respo
     responses={
         200: {"description": "The member mesh.",
               "content": {m: _BINARY for m in sorted(set(_MEDIA.values()))}},
-        **problem_responses(401, 404, 409),
+        **problem_responses(401, 404, 409, 410),
     },
 )
 def member_glb(
@@ -163,7 +163,7 @@ def member_glb(
     summary="Loss curve of a stylization (per content mesh, per iteration)",
     responses={200: {"description": "{member: [{iteration, loss terms...}, ...]}",
                      "content": {"application/json": {"schema": {"type": "object"}}}},
-               **problem_responses(401, 404, 409)},
+               **problem_responses(401, 404, 409, 410)},
     response_class=Response,
 )
 def losses_json(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> Response:
@@ -181,7 +181,7 @@ def losses_json(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> Resp
     summary="Loss curve of a stylization as a PNG plot",
     response_class=Response,
     responses={200: {"description": "PNG", "content": {"image/png": _BINARY}},
-               **problem_responses(401, 404, 409)},
+               **problem_responses(401, 404, 409, 410)},
 )
 def losses_png(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> Response:
     _track(request, job_id)

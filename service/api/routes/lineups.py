@@ -51,7 +51,7 @@ def unique_names(recs: list[MeshRecord]) -> dict[str, MeshRecord]:
     response_model=JobPublic,
     summary="Start a line-up: the style on every prototype",
     dependencies=[JsonBody],
-    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422)},
+    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422, 503)},
 )
 def create_lineup(
     body: LineupCreate,

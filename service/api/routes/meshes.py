@@ -206,7 +206,7 @@ def get_mesh_record(mesh_id: str, tenant: Tenant, ctx: Ctx) -> MeshPublic:
             "content": {ct: {"schema": {"type": "string", "format": "binary"}}
                         for ct in sorted(set(_DOWNLOAD_TYPES.values()))},
         },
-        **problem_responses(401, 404, 422),
+        **problem_responses(401, 404, 410, 422),
     },
 )
 def download_mesh(
@@ -250,7 +250,7 @@ def delete_mesh(mesh_id: str, tenant: Tenant, ctx: Ctx) -> Response:
     response_model=JobPublic,
     summary="Compute (or reuse) a mesh's eigenbasis",
     dependencies=[JsonBody],
-    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422)},
+    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422, 503)},
 )
 def create_basis(
     mesh_id: str,

@@ -29,7 +29,7 @@ BASIS_OF_METHOD = {
     response_model=JobPublic,
     summary="Mix one content mesh with one style mesh",
     dependencies=[JsonBody],
-    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422)},
+    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422, 503)},
 )
 def create_mix(
     body: MixCreate,

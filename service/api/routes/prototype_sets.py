@@ -80,7 +80,7 @@ def get_set(name: str, tenant: Tenant, ctx: Ctx) -> PrototypeSetPublic:
     response_model=PrototypeSetCreated,
     summary="Create a prototype set from uploaded meshes; queues its basis job",
     dependencies=[JsonBody],
-    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 409, 413, 415, 422)},
+    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 409, 413, 415, 422, 503)},
 )
 def create_set(
     body: PrototypeSetCreate,

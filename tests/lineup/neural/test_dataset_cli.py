@@ -6,6 +6,7 @@ import argparse
 import json
 
 import numpy as np
+import pytest
 import trimesh
 
 from lineup.meshio import Mesh, save_mesh
@@ -32,8 +33,13 @@ def test_sample_has_fixed_face_count_and_valid_features() -> None:
     assert feat["neighbors"].min() >= 0 and feat["neighbors"].max() < 500
 
 
-def test_build_is_reproducible_and_splits_are_disjoint() -> None:
-    a_tr, a_te, _ = build_dataset(TOY)
+@pytest.fixture(scope="module")
+def toy() -> tuple:
+    return build_dataset(TOY)
+
+
+def test_build_is_reproducible_and_splits_are_disjoint(toy) -> None:
+    a_tr, a_te, _ = toy
     b_tr, _, _ = build_dataset(TOY)
     assert a_tr.class_names == ["box", "cone", "torus"]
     np.testing.assert_array_equal(a_tr.centers, b_tr.centers)
@@ -45,11 +51,12 @@ def test_build_is_reproducible_and_splits_are_disjoint() -> None:
 
 
 def test_manifold40_layout_reader(tmp_path) -> None:
-    for cls, mk in (("cup", trimesh.creation.cylinder), ("ball", trimesh.creation.icosphere)):
+    shapes = {"cup": trimesh.creation.cylinder(radius=0.5, height=1.0),
+              "ball": trimesh.creation.icosphere()}
+    for cls, m in shapes.items():
         for split in ("train", "test"):
             d = tmp_path / cls / split
             d.mkdir(parents=True)
-            m = mk()
             save_mesh(Mesh(np.array(m.vertices), np.array(m.faces), cls), d / f"{cls}_1.obj")
     train, test = load_manifold40(tmp_path)
     assert train.class_names == ["ball", "cup"]
@@ -57,8 +64,8 @@ def test_manifold40_layout_reader(tmp_path) -> None:
     assert train.labels.tolist() == [0, 1]
 
 
-def test_training_writes_a_loadable_model_card(tmp_path) -> None:
-    train, test, notes = build_dataset(TOY)
+def test_training_writes_a_loadable_model_card(tmp_path, toy) -> None:
+    train, test, notes = toy
     cfg = TrainConfig(epochs=2, batch_size=4, threads=1)
     model, report = train_meshnet(train, test, cfg)
     assert len(report.history) == 2 and 0.0 <= report.test_accuracy <= 1.0
