@@ -110,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     for cname, content in meshes.items():
         base = prepare(content, args.faces)
         for style in STYLES:
-            row = [(base.to_user_mesh(base.vertices, cname), cname),
+            # renders share one scale per row: show everything in the unit-sphere frame
+            row = [(Mesh(base.vertices, base.faces, cname), cname),
                    (builtin_style(style), style)]
             for layer in LAYERS:
                 for reg in (True, False):
@@ -132,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
                           f"chamfer {m['chamfer']:.4f} cube {m['cubeness']:.3f} "
                           f"flips {m['flipped_faces']} {m['seconds']:.1f}s", flush=True)
                     if reg or layer == "L3":
-                        row.append((res.mesh, f"{layer}{'' if reg else ' no reg'}"))
+                        unit = Mesh(base.norm.apply(res.mesh.vertices), res.mesh.faces)
+                        row.append((unit, f"{layer}{'' if reg else ' no reg'}"))
             grid_rows.append(row)
     sweep = [] if args.no_sweep or "spot" not in meshes else run_sweep(
         meshes["spot"], args, cache)

@@ -13,7 +13,15 @@ Celery worker, Redis (the one at ``--redis``, or a private embedded one with
 
 Prints a table (with each throughput as a ratio to the healthz baseline of the same
 run: timings on a shared 2-core machine are noisy, the ratios less so). Targets of
-issue 3: >= 1000 status reads/s, preview p99 < 100 ms.
+issue 3: >= 1000 status reads/s, preview p99 < 100 ms. The status reads are driven by a
+minimal hand-written HTTP/1.1 client (asyncio sockets), so the CPU goes to the server;
+the same load through ``httpx.AsyncClient`` is shown for comparison (there the client
+is the bottleneck).
+
+Measured here (2 cores shared with other jobs, load average 5-6): status reads 618 req/s
+with one API process and 794-1116 req/s with ``--api-workers 2`` (healthz 1800 / 3400-
+4000); preview of a 6082-vertex car: server time p50 1.4-1.7 ms, p99 6-11 ms; client
+p99 12-17 ms at 1 client, 40-50 ms at 4.
 
     python bench/service.py [--requests 3000] [--concurrency 16] [--api-workers 1]
 """
@@ -83,6 +91,46 @@ async def _load(url: str, n: int, conc: int, seconds: float, method: str = "GET"
         await asyncio.gather(*(worker() for _ in range(conc)))
         wall = time.perf_counter() - t0
     return len(lat) / wall, lat, srv, bad
+
+
+async def _load_raw(port: int, path: str, n: int, conc: int, seconds: float,
+                    headers: dict | None = None) -> tuple[float, list[float], int]:
+    """GETs over ``conc`` keep-alive sockets with hand-written HTTP/1.1 (a light client, so
+    the CPU goes to the server): (req/s, latencies ms, non-2xx count)."""
+    head = f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n" + "".join(
+        f"{k}: {v}\r\n" for k, v in (headers or {}).items()) + "\r\n"
+    req = head.encode()
+    lat: list[float] = []
+    bad = 0
+    left = n
+    stop_at = time.perf_counter() + seconds
+
+    async def conn() -> None:
+        nonlocal left, bad
+        reader, writer = await asyncio.open_connection("127.0.0.1", port)
+        try:
+            while left > 0 and time.perf_counter() < stop_at:
+                left -= 1
+                t0 = time.perf_counter()
+                writer.write(req)
+                status_line = await reader.readline()
+                length = 0
+                while True:
+                    line = await reader.readline()
+                    if line in (b"\r\n", b""):
+                        break
+                    if line.lower().startswith(b"content-length:"):
+                        length = int(line.split(b":", 1)[1])
+                await reader.readexactly(length)
+                lat.append((time.perf_counter() - t0) * 1000)
+                if not status_line.startswith(b"HTTP/1.1 2"):
+                    bad += 1
+        finally:
+            writer.close()
+
+    t0 = time.perf_counter()
+    await asyncio.gather(*(conn() for _ in range(conc)))
+    return len(lat) / (time.perf_counter() - t0), lat, bad
 
 
 def _wait(url: str, proc: subprocess.Popen, timeout: float = 60) -> None:
@@ -167,13 +215,17 @@ def main(argv: list[str] | None = None) -> int:
         assert again["cache_hit"], again
         # ------------------------------------------------ baseline and status reads
         n, c, sec = args.requests, args.concurrency, args.seconds
-        rps0, lat0, _, _ = asyncio.run(_load(f"{base}/healthz", n, c, sec))
-        rps1, lat1, _, bad1 = asyncio.run(_load(f"{base}/v1/jobs/{job['id']}", n, c, sec,
-                                                headers=HEAD))
+        rps0, lat0, _ = asyncio.run(_load_raw(port, "/healthz", n, c, sec))
+        rps1, lat1, bad1 = asyncio.run(_load_raw(port, f"/v1/jobs/{job['id']}", n, c, sec,
+                                                 headers=HEAD))
+        rps2, lat2, _, _ = asyncio.run(_load(f"{base}/v1/jobs/{job['id']}", n, c, sec,
+                                             headers=HEAD))
         rows.append(("GET /healthz (baseline)", f"{rps0:.0f}", f"{_pct(lat0, 50):.1f}",
                      f"{_pct(lat0, 99):.1f}", "1.00"))
         rows.append((f"GET /v1/jobs/{{id}} (c={c})", f"{rps1:.0f}", f"{_pct(lat1, 50):.1f}",
                      f"{_pct(lat1, 99):.1f}", f"{rps1 / rps0:.2f}"))
+        rows.append((f"GET /v1/jobs/{{id}} (c={c}, httpx client)", f"{rps2:.0f}",
+                     f"{_pct(lat2, 50):.1f}", f"{_pct(lat2, 99):.1f}", f"{rps2 / rps0:.2f}"))
         # ------------------------------------------------ preview of a 6k-vertex car
         sets = httpx.get(f"{base}/v1/prototype-sets/builtin", headers=HEAD).json()
         sedan = next(m["mesh_id"] for m in sets["members"] if m["name"] == "sedan")
@@ -181,6 +233,9 @@ def main(argv: list[str] | None = None) -> int:
                  "displacement": True}
         first = httpx.post(f"{base}/v1/preview", json=pbody, headers=HEAD)
         assert first.status_code == 200, first.text
+        # each API process decodes the bases once (its own LRU): warm them all up
+        asyncio.run(_load(f"{base}/v1/preview", 4 * args.api_workers, 2 * args.api_workers,
+                          sec, "POST", pbody, HEAD))
         n_v = first.json()["n_vertices"]
         for conc in (1, 4):
             rps, lat, srv, bad = asyncio.run(_load(f"{base}/v1/preview", args.previews, conc,
@@ -197,7 +252,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {r[0]:<44} | {r[1]:>7} | {r[2]:>7} | {r[3]:>7} | {r[4]:>10} |")
         print()
         print(f"line-up job (5 cars, {n_v} vertices, bands [0,{k})+[{k},top)): "
-              f"{cold:.2f} s submit -> succeeded (cold, incl. the built-in set's bases); "
+              f"{cold:.2f} s submit -> succeeded (no cached result; prototype bases from the "
+              f"set's start-up job); "
               f"identical request again: {warm * 1000:.1f} ms (cache hit)")
         print(f"non-2xx status reads: {bad1}; cpu count: {os.cpu_count()}")
     finally:

@@ -65,6 +65,7 @@ from lineup.meshio import Mesh, load_mesh  # noqa: E402
 from lineup.spectral import (  # noqa: E402
     BasisCache,
     MixWeights,
+    Remixer,
     compute_basis,
     mix_from_bases,
     style_lineup,
@@ -185,6 +186,10 @@ def bench_mesh(
         add("one full standard-form solve (evd)", t_std, vs_baseline=round(t_std / t_gen, 3))
         cache_a = fresh_cache()
         t_a, exact = timed(lambda: style_lineup(style, prototypes, weights, cache=cache_a))
+        # the load changes by the minute: time the reference solve again right after
+        t_std2, _ = timed(standard)
+        add("one full standard-form solve (evd), again after (a)", t_std2)
+        t_std = 0.5 * (t_std + t_std2)
         sb = cache_a.get(style, ks_full)
         assert sb is not None
         add(
@@ -196,6 +201,7 @@ def bench_mesh(
             "(a) line-up, 5 cars, exact own bases",
             t_a,
             vs_full_solve=round(t_a / t_std, 3),
+            vs_its_own_style_solve=round(t_a / sb.seconds, 3),
             target="<= 1.15",
         )
     cache_b = fresh_cache()  # the fast route must pay for the style's eigsh too
@@ -233,8 +239,13 @@ def bench_mesh(
     t_mix, _ = timed(one_mix, repeat=5)
     add(f"one mix from cached float32 bases (k_s={ks}, incl. reads)", t_mix)
     cb, sb2 = cache_r.get(proto, kc), cache_r.get(style, ks)
-    t_d, _ = timed(lambda: mix_from_bases(cb, proto.vertices, sb2, style.vertices, w2), repeat=21)
-    add(f"(d) re-mix from cached bases (k_s={ks})", t_d, target="< 20 ms")
+    t_m, _ = timed(lambda: mix_from_bases(cb, proto.vertices, sb2, style.vertices, w2), repeat=21)
+    add(f"mix_from_bases, bases in memory (k_s={ks})", t_m)
+    remixer = Remixer(cb, proto.vertices, sb2, style.vertices)
+    tweaks = [w2.model_copy(update={"style_gain": g}) for g in np.linspace(0.5, 2.0, 21)]
+    it = iter(tweaks)
+    t_d, _ = timed(lambda: remixer.mix(next(it)), repeat=21)
+    add(f"(d) re-mix (Remixer, new gain each time, k_s={ks})", t_d, target="< 20 ms")
     if exact is not None:
         rows.append({"mesh": label, "shared_vs_exact_diag": max_dev(shared, exact)})
     return rows
@@ -243,25 +254,22 @@ def bench_mesh(
 # ------------------------------------------------------------------ own vs shared
 
 
-def compare_own_shared(
-    style: Mesh, content: Mesh, cache: BasisCache, w: MixWeights | None = None
-) -> dict[str, object]:
-    """Own-basis (paper) vs shared-basis mixing of one style onto one prototype, exact.
+def compare_metrics(
+    style: Mesh, content: Mesh, cb, sb, w: MixWeights
+) -> tuple[dict[str, object], np.ndarray, np.ndarray]:
+    """Own-basis (paper) vs shared-basis mix of one style onto one prototype.
 
-    Metrics (all in bbox diagonals of the content car):
+    Metrics (lengths in bbox diagonals of the content car):
 
-    * ``content_leak``: RMS (area-weighted) of ``P_c(V_mix) - P_c(V_c)``, the change of
-      the content's own 100-mode low-pass: how much the mix disturbs the coarse shape it
-      should keep (0 by construction for the shared basis);
-    * ``detail``: RMS of ``V_mix - P_c(V_mix)``, the detail layer that landed;
-    * ``flipped``: fraction of faces whose normal turns by > 90 deg vs the content
-      (fold-overs: visible artefacts);
-    * ``roughness``: sqrt(trace(D^T L_c D) / area) of ``D = V_mix - V_c``.
+    * ``content_leak``: area-RMS of ``P_c(V_mix) - P_c(V_c)``, the change of the
+      content's own low band (its first ``content_band`` modes): how much the mix
+      disturbs the coarse shape it should keep (0 by construction for the shared basis);
+    * ``detail``: area-RMS of ``V_mix - P_c(V_mix)``, the detail layer that landed
+      (compare ``style_detail``, the style's own);
+    * ``flipped_vs_content``: fraction of faces whose normal turns by > 90 degrees
+      against the content (fold-overs);
+    * ``roughness``: ``sqrt(trace(D^T L_c D) / area)`` of ``D = V_mix - V_c``.
     """
-    w = w or MixWeights()
-    k = w.style(content.n_vertices).k
-    cb = cache.get_or_compute(content, k)
-    sb = cache.get_or_compute(style, k)
     own = mix_from_bases(cb, content.vertices, sb, style.vertices, w)
     shared = mix_from_bases(cb, content.vertices, cb, style.vertices, w)
     op = operator(content)
@@ -278,37 +286,103 @@ def compare_own_shared(
         return nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
 
     n0 = normals(content.vertices)
-    ns = normals(style.vertices)
-    out: dict[str, object] = {"content": content.name, "style": style.name}
+    Pc = band_part(cb, content.vertices, low.content(cb.n_modes))
+    out: dict[str, object] = {
+        "content": content.name,
+        "style": style.name,
+        "distance": float(np.linalg.norm(content.vertices - style.vertices, axis=1).mean() / diag),
+        "style_detail": rms(
+            style.vertices - band_part(sb, style.vertices, low.content(sb.n_modes))
+        ),
+    }
     for name, V in (("own", own), ("shared", shared)):
         P = band_part(cb, V, low.content(cb.n_modes))
-        Pc = band_part(cb, content.vertices, low.content(cb.n_modes))
         D = V - content.vertices
-        nm = normals(V)
         out[name] = {
             "content_leak": rms(P - Pc),
             "detail": rms(V - P),
-            "flipped_vs_content": float(np.mean((nm * n0).sum(1) < 0)),
-            "flipped_vs_style": float(np.mean((nm * ns).sum(1) < 0)),
+            "flipped_vs_content": float(np.mean((normals(V) * n0).sum(1) < 0)),
             "roughness": float(np.sqrt(np.einsum("ij,ij->", D, op.L @ D) / area) / diag),
         }
-    out["style_detail"] = rms(
-        style.vertices - band_part(sb, style.vertices, low.content(sb.n_modes))
-    )
-    try:
-        from lineup.render import RenderItem, render_items
+    return out, own, shared
 
-        items = [
-            RenderItem(content, "content (prototype)"),
-            RenderItem(style, "style"),
-            RenderItem(content.with_vertices(own), "own bases (paper)"),
-            RenderItem(content.with_vertices(shared), "shared basis"),
-        ]
-        render_items(items, DOCS / "spectral-own-vs-shared.png", title="own vs shared basis")
-        out["png"] = "docs/spectral-own-vs-shared.png"
-    except Exception as exc:  # rendering is a nice-to-have here
-        out["png_error"] = f"{type(exc).__name__}: {exc}"
+
+def compare_own_shared(
+    style: Mesh,
+    prototypes: dict[str, Mesh],
+    cache: BasisCache,
+    w: MixWeights | None = None,
+    png: Path | None = DOCS / "spectral-own-vs-shared.png",
+) -> dict[str, object]:
+    """Own vs shared on every prototype with the complement band [100, top) (k = 100
+    bases from the cache), and with the paper's bands [0,100)/[100,3000) (k = 3000,
+    dense) on the prototype farthest from the style, rendered to ``png``."""
+    w = w or MixWeights()
+    n = style.n_vertices
+    lo = w.style_band[0]
+    top = MixWeights(content_band=w.content_band, style_band=(lo, None), ramp=w.ramp)
+    kc = top.content(n).k
+    sb_top = cache.get_or_compute(style, top.style(n).k)
+    per = []
+    for name, proto in prototypes.items():
+        cb = cache.get_or_compute(proto, kc)
+        m, _, _ = compare_metrics(style, proto, cb, sb_top, top)
+        m["prototype"] = name
+        m["bands"] = f"[0,{top.content_band[1]})+[{lo},top)"
+        per.append(m)
+    far_name = max(per, key=lambda m: m["distance"])["prototype"]
+    far = prototypes[str(far_name)]
+    k = w.style(n).k
+    paper, own, shared = compare_metrics(
+        style, far, cache.get_or_compute(far, k), cache.get_or_compute(style, k), w
+    )
+    paper["prototype"] = far_name
+    paper["bands"] = f"[0,{w.content_band[1]})+[{lo},{w.style_band[1]})"
+    out: dict[str, object] = {"complement_band": per, "paper_bands": paper}
+    if png is not None:
+        try:
+            from lineup.render import RenderItem, render_items
+
+            items = [
+                RenderItem(far, "content (prototype)"),
+                RenderItem(style, "style"),
+                RenderItem(far.with_vertices(own), "own bases (paper)"),
+                RenderItem(far.with_vertices(shared), "shared basis"),
+            ]
+            render_items(
+                items,
+                png,
+                views=[(35.0, 18.0), (215.0, 18.0), (0.0, 8.0)],
+                panel_inches=5.0,
+                dpi=100,
+                title=f"bands {paper['bands']}: own vs shared basis",
+            )
+            out["png"] = str(png.relative_to(REPO))
+        except Exception as exc:  # rendering is a nice-to-have here
+            out["png_error"] = f"{type(exc).__name__}: {exc}"
     return out
+
+
+def compare_table(cmp: dict[str, object]) -> str:
+    """Markdown table of :func:`compare_own_shared`'s metrics."""
+    lines = [
+        "| prototype | bands | distance to style | content leak own / shared | "
+        "detail own / shared (style's own) | flipped faces own / shared | "
+        "roughness own / shared |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    rows = [*cmp["complement_band"], cmp["paper_bands"]]  # type: ignore[misc]
+    for m in rows:
+        bands = m["bands"]  # type: ignore[index]
+        o, s = m["own"], m["shared"]  # type: ignore[index]
+        lines.append(
+            f"| {m['prototype']} | {bands} | {m['distance']:.3f} | "  # type: ignore[index]
+            f"{o['content_leak']:.1e} / {s['content_leak']:.1e} | "
+            f"{o['detail']:.2e} / {s['detail']:.2e} ({m['style_detail']:.2e}) | "  # type: ignore[index]
+            f"{o['flipped_vs_content']:.2%} / {s['flipped_vs_content']:.2%} | "
+            f"{o['roughness']:.3f} / {s['roughness']:.3f} |"
+        )
+    return "\n".join(lines)
 
 
 # ------------------------------------------------------------------ output
@@ -331,12 +405,12 @@ def table(rows: list[Row]) -> str:
     return "\n".join(lines)
 
 
-def write_docs(md: str) -> None:
+def write_docs(md: str, marker: str = "bench") -> None:
     path = DOCS / "spectral.md"
     if not path.exists():
         return
     text = path.read_text()
-    start, end = "<!-- bench:start -->", "<!-- bench:end -->"
+    start, end = f"<!-- {marker}:start -->", f"<!-- {marker}:end -->"
     if start in text and end in text:
         head, rest = text.split(start, 1)
         _, tail = rest.split(end, 1)
@@ -363,9 +437,9 @@ def main(argv: list[str] | None = None) -> int:
                 "knight-nd", knight, fam, dense=False, cache_dir=Path(tmp), weights=w,
                 basis_ks=(20,),
             )  # fmt: skip
-            cmp = compare_own_shared(knight, fam["proto0"], BasisCache(Path(tmp) / "c"), w)
+            cmp = compare_own_shared(knight, fam, BasisCache(Path(tmp) / "c"), w, png=None)
         print(table(rows))
-        print(json.dumps(cmp, indent=1))
+        print(compare_table(cmp))
         return 0
     paths = sorted(UMETANI.glob("*.obj"))
     if len(paths) < 6:
@@ -403,7 +477,13 @@ def main(argv: list[str] | None = None) -> int:
         (DOCS / "spectral-bench.json").write_text(
             json.dumps({"meta": meta, "rows": rows, "own_vs_shared": comparison}, indent=1)
         )
-        write_docs(md + f"\n\n_Run {meta['date_utc']} UTC, load average {meta['load_avg']}._")
+        load = ", ".join(f"{x:.1f}" for x in meta["load_avg"])  # type: ignore[union-attr]
+        write_docs(
+            md + f"\n\n_Run {meta['date_utc']} UTC, load average {load}, "
+            f"BLAS threads: {meta['blas_threads']}._"
+        )
+        if comparison is not None:
+            write_docs(compare_table(comparison), "compare")
     return 0
 
 

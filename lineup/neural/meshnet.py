@@ -30,7 +30,9 @@ a shared 2-core CPU -- see ``docs/neural.md``.
 During training the reference keeps a random 5 % of the faces (``mask_ratio`` 0.95)
 *after* the concat MLP; since fusion and concat are per-face, we drop the faces
 *before* them, which gives the same output for far less work (only the batch-norm
-statistics of those two layers see the subset instead of all faces).
+statistics of those two layers see the subset instead of all faces). The shipped
+model keeps 50 % (``mask_ratio`` 0.5) and uses dropout 0.3: with the reference's
+0.95 / 0.5 our short schedule under-fitted.
 """
 
 from __future__ import annotations
@@ -68,8 +70,10 @@ class MeshNetConfig:
     fusion: int = 128
     concat: int = 128
     classifier: tuple[int, int] = (128, 64)
-    dropout: float = 0.5
-    mask_ratio: float = 0.95
+    # the reference trains 250 epochs with dropout 0.5 and 95 % face masking; in our
+    # 20-epoch budget that under-fitted (47.5 % vs 79 % test accuracy, docs/neural.md)
+    dropout: float = 0.3
+    mask_ratio: float = 0.5
     class_names: list[str] = field(default_factory=list)
 
     @classmethod
@@ -87,6 +91,8 @@ class MeshNetConfig:
             fusion=1024,
             concat=1024,
             classifier=(512, 256),
+            dropout=0.5,
+            mask_ratio=0.95,
         )
 
     def to_dict(self) -> dict:

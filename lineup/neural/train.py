@@ -1,9 +1,10 @@
 """Train MeshNet on the generated dataset (or Manifold40) and write the weights.
 
 Recipe of the MeshNet reference: AdamW, cosine learning-rate schedule, cross-entropy,
-95 % face masking before pooling, dropout 0.5. Shorter (tens of epochs, not 250) and
-narrower (see :class:`~lineup.neural.meshnet.MeshNetConfig`) so that it runs in a
-few minutes on a shared 2-core CPU.
+random face masking before pooling, dropout. Shorter (20 epochs, not 250), narrower
+(see :class:`~lineup.neural.meshnet.MeshNetConfig`) and less regularised (mask 0.5,
+dropout 0.3 instead of 0.95 / 0.5, which under-fitted in 18 epochs) so that it runs
+in minutes on a shared 2-core CPU.
 
 Reproducibility: one ``seed`` drives the dataset, the initial weights, the batch
 order and the face masks (``torch.manual_seed`` + a dedicated ``Generator``);
@@ -36,9 +37,9 @@ ProgressFn = Callable[[float, str, dict], None]
 class TrainConfig:
     """Optimisation settings (reference values in comments)."""
 
-    epochs: int = 18  # reference: 250
+    epochs: int = 20  # reference: 250
     batch_size: int = 32  # reference: 128
-    lr: float = 2e-3  # reference: 6e-4 at batch 128 over 250 epochs
+    lr: float = 3e-3  # reference: 6e-4 at batch 128 over 250 epochs
     weight_decay: float = 5e-4  # reference
     seed: int = 0
     # one thread: on the shared 2-core CI box two intra-op threads wait on each other

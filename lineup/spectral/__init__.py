@@ -16,7 +16,7 @@ from .laplacian import (
     operator,
 )
 from .lineup import style_lineup
-from .mixing import lowpass, mean_mesh, mix, mix_from_bases, project, reconstruct
+from .mixing import Remixer, lowpass, mean_mesh, mix, mix_from_bases, project, reconstruct
 from .weights import MixWeights
 
 __all__ = [
@@ -24,6 +24,7 @@ __all__ = [
     "BasisCache",
     "MixWeights",
     "Operator",
+    "Remixer",
     "combinatorial_laplacian",
     "compute_basis",
     "cotangent_stiffness",

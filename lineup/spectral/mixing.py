@@ -158,6 +158,57 @@ def mix_from_bases(
     return _pass_through(out, content_basis, Vc)
 
 
+class Remixer:
+    """Real-time re-mixing of one content/style pair while only the weights change.
+
+    The paper's "manual fine-tuning of the eigendecomposition mixing in real time": the
+    coefficients ``C_c = E_c^T M_c V_c`` and ``C_s = E_s^T M_s V_s`` do not depend on the
+    weights, so they are computed once here and :meth:`mix` is a single pass over the
+    band's eigenvectors (``E[:, lo:hi] (w * C)``). Equal to :func:`mix_from_bases`
+    (tested); for the shared mode pass the content basis twice.
+    """
+
+    def __init__(
+        self,
+        content_basis: Basis,
+        content_V: np.ndarray,
+        style_basis: Basis,
+        style_V: np.ndarray,
+    ) -> None:
+        _check_same_topology(content_basis, style_basis)
+        self.content_basis, self.style_basis = content_basis, style_basis
+        self.content_V, self.style_V = _as_array(content_V), _as_array(style_V)
+        self.content_C = project(content_basis, self.content_V)
+        self.style_C = project(style_basis, self.style_V)
+
+    @staticmethod
+    def _part(basis: Basis, V: np.ndarray, C: np.ndarray, w: Resolved) -> np.ndarray:
+        if w.k > basis.k:
+            raise BandError(
+                f"the weights need {w.k} modes but the basis has only {basis.k}",
+                code="invalid-band",
+            )
+        out = w.tail * V if w.tail != 0.0 else np.zeros_like(V)
+        coef = w.head - w.tail
+        nz = np.flatnonzero(coef)
+        if nz.size:
+            lo, hi = int(nz[0]), int(nz[-1]) + 1
+            E = basis.eigenvectors[:, lo:hi]
+            wc = (coef[lo:hi, None] * C[lo:hi]).astype(E.dtype)
+            out += E @ wc
+        return out
+
+    def mix(self, weights: MixWeights | dict | None = None) -> np.ndarray:
+        """Eq. 12 for new weights: reconstruction only, no projection."""
+        w = MixWeights.parse(weights)
+        cb, sb = self.content_basis, self.style_basis
+        wc = w.content(cb.n_modes or cb.n)
+        ws = w.style(sb.n_modes or sb.n)
+        out = self._part(cb, self.content_V, self.content_C, wc)
+        out += self._part(sb, self.style_V, self.style_C, ws)
+        return _pass_through(out, cb, self.content_V)
+
+
 def _pass_through(out: np.ndarray, basis: Basis, Vc: np.ndarray) -> np.ndarray:
     unref = ~basis.referenced
     if unref.any():

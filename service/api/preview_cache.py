@@ -16,6 +16,7 @@ from typing import Any
 from lineup.meshio import Mesh
 from lineup.spectral.basis import Basis
 from lineup.spectral.cache import BasisCache
+from lineup.spectral.mixing import Remixer
 from lineup.store import ArtifactStore, get_mesh
 
 #: Bytes of decoded bases one process keeps at most (a 6k-vertex car with 3000 modes is
@@ -75,6 +76,8 @@ class PreviewCache:
         self.basis_cache = BasisCache(store)
         self._bases = _LRU(bases, max_bytes)
         self._meshes = _LRU(meshes, max_bytes // 4)
+        # content/style pairs with their projections done (a slider drag is one pair)
+        self._remixers = _LRU(64)
         self.hits = 0
         self.misses = 0
 
@@ -98,3 +101,16 @@ class PreviewCache:
         if found is not None and (b is None or found.k > b.k):
             self._bases.put(slot, found)
         return found
+
+    def remixer(self, content: Mesh, content_basis: Basis, style: Mesh, style_basis: Basis
+                ) -> Remixer:
+        """A :class:`~lineup.spectral.mixing.Remixer` of the pair: the spectral
+        coefficients of both meshes are computed once, so each new set of weights costs
+        only the reconstruction."""
+        slot = (content.geometry_hash, content_basis.key, content_basis.k,
+                style.geometry_hash, style_basis.key, style_basis.k)
+        rm = self._remixers.get(slot)
+        if rm is None:
+            rm = Remixer(content_basis, content.vertices, style_basis, style.vertices)
+            self._remixers.put(slot, rm)
+        return rm

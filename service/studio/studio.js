@@ -895,6 +895,7 @@ Object.defineProperty(window, '__studio', {
         status: e.job.status,
         lossPoints: e.losses.length, // points of the loss curve drawn now
         liveLossPoints: e.livePoints || 0, // most points drawn while the job was running
+        cached: Boolean(e.job.cache_hit),
       })),
       previewBusy: state.preview.busy,
     }),

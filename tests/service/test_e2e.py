@@ -194,6 +194,8 @@ def test_user_prototype_set_bases_computed_once(client, blobs, worker) -> None: 
     done = wait_job(client, lj["id"], A)
     assert done["status"] == "succeeded", done
     assert list(done["result"]["members"]) == [m["name"] for m in s["members"]]
+    # style (a member too) + 3 prototypes, every basis from the set's job
+    assert done["result"]["extra"]["basis_cache"] == {"hits": 4, "misses": 0}
 
 
 def test_worker_side_input_failure_is_an_input_problem_and_worker_lives(
@@ -327,3 +329,40 @@ def test_cancel_a_running_job(client, blobs, worker) -> None:  # noqa: ANN001
     assert done["status"] == "canceled", done
     assert done["result"] is None and done["info"]["iteration"] < 5000
     assert client.get(f"/v1/jobs/{job['id']}/result.glb", headers=A).status_code == 409
+
+
+def _ply_vertices(client: TestClient, url: str, **params: str) -> np.ndarray:
+    r = client.get(url, params={"format": "ply", **params}, headers=A)
+    assert r.status_code == 200, r.text
+    return load_mesh(r.content, "ply").vertices
+
+
+def test_mean_lineup_is_the_vertex_average(client, blobs, worker) -> None:  # noqa: ANN001
+    """The paper's baseline through the whole stack: (V_style + V_prototype) / 2."""
+    r = client.post("/v1/lineups", json={"style": blobs[0]["id"], "prototypes": [blobs[1]["id"]],
+                                         "method": "mean"}, headers=A)
+    job = wait_job(client, r.json()["id"], A)
+    assert job["status"] == "succeeded", job
+    (url,) = job["result"]["members"].values()
+    got = _ply_vertices(client, url)
+    v0 = _ply_vertices(client, f"/v1/meshes/{blobs[0]['id']}/download")
+    v1 = _ply_vertices(client, f"/v1/meshes/{blobs[1]['id']}/download")
+    np.testing.assert_allclose(got, 0.5 * (v0 + v1), atol=1e-6)
+
+
+def test_mean_mix_is_the_average_or_clearly_refused(client, blobs, worker) -> None:  # noqa: ANN001
+    from service.api.routes.mixes import _worker_mix_methods
+
+    r = client.post("/v1/mixes", json={"content": blobs[2]["id"], "style": blobs[0]["id"],
+                                       "method": "mean"}, headers=A)
+    if "mean" not in _worker_mix_methods():
+        # the workers would compute a spectral mix instead: refused, with the alternative
+        assert r.status_code == 422 and r.json()["code"] == "unsupported-method"
+        assert "/v1/lineups" in r.json()["detail"]
+        return
+    job = wait_job(client, r.json()["id"], A)
+    assert job["status"] == "succeeded", job
+    (url,) = job["result"]["members"].values()
+    v2 = _ply_vertices(client, f"/v1/meshes/{blobs[2]['id']}/download")
+    v0 = _ply_vertices(client, f"/v1/meshes/{blobs[0]['id']}/download")
+    np.testing.assert_allclose(_ply_vertices(client, url), 0.5 * (v2 + v0), atol=1e-6)

@@ -275,3 +275,15 @@ def test_a_set_survives_deleting_a_member_meshs_record(client) -> None:
                                          "weights": CHEAP}, headers=A)
     assert r.status_code == 202, r.text
     assert r.json()["params"]["prototype_meshes"] == {"del0": ids[0], "del1": ids[1]}
+
+
+def test_mean_lineup_does_not_check_bands(client) -> None:
+    """The vertex average needs no spectrum: default bands on a 4-vertex mesh are fine."""
+    from tests.service.helpers import tetra_obj, upload
+
+    tid = upload(client, A, tetra_obj(), "tet.obj").json()["id"]
+    r = client.post("/v1/lineups", json={"style": tid, "prototypes": [tid], "method": "mean"},
+                    headers=A)
+    assert r.status_code == 202, r.text
+    r = client.post("/v1/lineups", json={"style": tid, "prototypes": [tid]}, headers=A)
+    assert r.status_code == 422 and r.json()["code"] == "invalid-band"

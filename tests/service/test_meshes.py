@@ -168,3 +168,25 @@ def test_stl_triangle_soup_reports_components(client) -> None:
     data = box.export(file_type="stl")
     body = upload(client, A, data, "box.stl").json()
     assert body["n_faces"] == 12
+
+
+def test_format_from_field_content_type_or_first_bytes(client) -> None:
+    import io
+
+    mesh = _family_mesh(2)
+    glb, ply, obj = export_mesh(mesh, "glb"), export_mesh(mesh, "ply"), obj_bytes(mesh)
+    cases = [
+        {"files": {"file": ("blob", io.BytesIO(glb), "model/gltf-binary")}},  # content type
+        {"files": {"file": ("blob", io.BytesIO(ply), "application/octet-stream")}},  # "ply"
+        {"files": {"file": ("blob", io.BytesIO(obj), "application/octet-stream")}},  # "v "
+        {"files": {"file": ("blob", io.BytesIO(ply))}, "data": {"format": "ply"}},  # field
+    ]
+    ids = set()
+    for kw in cases:
+        r = client.post("/v1/meshes", headers=A, **kw)
+        assert r.status_code in (200, 201), r.text
+        ids.add(r.json()["topology_id"])
+    assert ids == {mesh.topology_id}  # every route to the format found the same mesh
+    r = client.post("/v1/meshes", headers=A,
+                    files={"file": ("blob", io.BytesIO(b"\x00\x01garbage"))})
+    assert r.status_code == 422 and r.json()["code"] == "unsupported-format"

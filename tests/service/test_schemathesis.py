@@ -61,7 +61,7 @@ def _cleanup() -> Iterator[None]:
 
 
 @schema.parametrize()
-@settings(max_examples=6, deadline=None, derandomize=True,
+@settings(max_examples=6, deadline=None, derandomize=True, database=None,
           suppress_health_check=list(HealthCheck))
 def test_api_conforms_to_committed_spec(case: schemathesis.Case) -> None:
     case.call_and_validate(headers=A, checks=CHECKS)

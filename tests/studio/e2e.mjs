@@ -80,7 +80,7 @@ try {
   page.on('filechooser', (fc) => choosers.push(fc));
 
   /** Press Tab until the element with this id has focus; returns the ids passed on the way. */
-  async function tabTo(id, max = 25) {
+  async function tabTo(id, max = 40) {
     const seen = [];
     for (let i = 0; i < max; i++) {
       const cur = await page.evaluate(() => document.activeElement && document.activeElement.id);
@@ -271,7 +271,16 @@ try {
   check(head === 'glTF', `the download is a GLB (magic ${JSON.stringify(head)})`);
   const memberButtons = await page.locator(`#job-list li[data-job-id="${job.id}"] button`, { hasText: '.glb' }).count();
   check(memberButtons === 5, `one download button per member (got ${memberButtons})`);
-  step('downloaded', { glbPath, bytes: fs.statSync(glbPath).size, suggested: download.suggestedFilename() });
+  // the next Tab stop is the first member's own download
+  await page.keyboard.press('Tab');
+  const firstMember = members[0].name;
+  const focusedText = await page.evaluate(() => document.activeElement.textContent);
+  check(focusedText === `${firstMember}.glb`, `Tab goes on to the member download (${focusedText})`);
+  const [memberDl] = await Promise.all([page.waitForEvent('download'), page.keyboard.press('Enter')]);
+  const memberPath = path.join(WORK, `member-${firstMember}.glb`);
+  await memberDl.saveAs(memberPath);
+  step('downloaded', { glbPath, bytes: fs.statSync(glbPath).size, suggested: download.suggestedFilename(),
+    member: memberPath });
 
   // ---------------------------------------------------------------- drag and drop
   phase = 'drop';
@@ -309,12 +318,70 @@ try {
   await page.screenshot({ path: path.join(SHOTS, 'studio-mobile.png') });
   step('screenshot 390x844');
 
+  // ---------------------------------------------------------------- neural (keyboard)
+  // A short stylization (40 iterations on a 500-face working mesh): the loss curve must be
+  // drawn while the job runs, and hold every iteration once it is done.
+  phase = 'neural';
+  await page.setViewportSize({ width: 1280, height: 800 });
+  await tabTo('neural-content', 150); // past every job's buttons
+  check((await page.locator('#neural-content').inputValue()) !== '', 'a content mesh is offered');
+  await tabTo('neural-style');
+  check((await page.locator('#neural-style').inputValue()) === 'cube', 'cube is the default style');
+  const styles = await page.locator('#neural-style option').allInnerTexts();
+  check(['Cube', 'Octahedron', 'Icosahedron', 'Decahedron'].every((x) => styles.includes(x))
+    && styles.some((x) => x.startsWith('Mesh: ')), `built-in and uploaded styles offered: ${styles}`);
+  const ITER = 40;
+  await tabTo('neural-iterations');
+  await page.keyboard.press('Control+A');
+  await page.keyboard.type(String(ITER));
+  await tabTo('neural-faces');
+  await page.keyboard.press('Control+A');
+  await page.keyboard.type('500');
+  await tabTo('start-neural');
+  const jobsBefore = (await stats()).jobs.map((j) => j.id);
+  await page.keyboard.press('Enter');
+  const neural = await page.waitForFunction((old) => {
+    const j = window.__studio.stats().jobs.find((x) => x.kind === 'stylization' && !old.includes(x.id));
+    return j && ['succeeded', 'failed', 'canceled'].includes(j.status) ? j : null;
+  }, jobsBefore, { timeout: JOB_TIMEOUT_MS, polling: 250 }).then((h) => h.jsonValue());
+  const neuralText = await page.locator(`#job-list li[data-job-id="${neural.id}"]`).innerText();
+  check(neural.status === 'succeeded', `stylization succeeded (${neuralText.replace(/\s+/g, ' ')})`);
+  // (a rerun against the same service gets the cached result: nothing runs then; the
+  // pytest side asserts that its fresh service really ran it)
+  check(neural.cached || neural.liveLossPoints >= 2,
+    `loss curve drawn while running (${neural.liveLossPoints} points)`);
+  await page.waitForFunction(
+    ([id, n]) => window.__studio.stats().jobs.find((j) => j.id === id).lossPoints === n,
+    [neural.id, ITER], { timeout: 10000 },
+  );
+  check(await page.locator(`#job-list li[data-job-id="${neural.id}"] canvas.loss-plot`).isVisible(),
+    'the loss plot is shown');
+  await page.waitForFunction(() => window.__studio.members().length === 1, null, { timeout: 10000 });
+  step('neural', { job: neural.id, cached: neural.cached, livePoints: neural.liveLossPoints, points: ITER });
+  summary.neural = { cached: neural.cached, livePoints: neural.liveLossPoints, points: ITER };
+
+  // ---------------------------------------------------------------- reload, sign out
+  // the key lives in this tab's session: a reload opens the studio again, with the job
+  // history read back from the API; signing out forgets the key
+  phase = 'reload';
+  await page.reload();
+  await page.locator('#studio').waitFor({ state: 'visible' });
+  check(!page.url().includes(KEY), 'still no key in the URL after a reload');
+  await page.locator(`#job-list li[data-job-id="${job.id}"]`).waitFor();
+  await page.locator('#sign-out').focus();
+  await page.keyboard.press('Enter');
+  await page.locator('#signin').waitFor({ state: 'visible' });
+  check(await page.evaluate(() => sessionStorage.length === 0), 'sign-out removes the key');
+  check((await focusedId()) === 'api-key', 'focus returns to the key field');
+  step('reload and sign out');
+
   check(unexpectedErrors().length === 0, `no console errors: ${JSON.stringify(unexpectedErrors())}`);
   check(consoleErrors.some((e) => e.phase === 'wrong-key'), 'the 401 was seen (the console check works)');
   summary.ok = true;
   summary.expectedConsoleErrors = consoleErrors;
   summary.members = members.map((m) => m.name);
   summary.glb = glbPath;
+  summary.memberGlb = { name: firstMember, path: memberPath };
   summary.preview = { maxDiff, browserMs: st1.lastPreviewMs, serverMs: st1.lastServerMs };
   summary.consoleErrors = unexpectedErrors();
   summary.seconds = (Date.now() - t0) / 1000;

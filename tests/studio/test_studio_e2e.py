@@ -260,11 +260,21 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
         for p in m["primitives"]
     }
     assert counts == {car.n_vertices}
+    # one member on its own: a GLB with that one node and the family's vertex count
+    member = Path(summary["memberGlb"]["path"]).read_bytes()
+    mdoc = _glb_json(member)
+    assert [n["name"] for n in mdoc["nodes"] if "mesh" in n] == [summary["memberGlb"]["name"]]
+    (prim,) = mdoc["meshes"][0]["primitives"]
+    assert mdoc["accessors"][prim["attributes"]["POSITION"]]["count"] == car.n_vertices
     from tests.gltf_validator import assert_valid_glb, validator_missing_reason
 
     if validator_missing_reason() is None:
         assert_valid_glb(glb)
+        assert_valid_glb(member)
 
     assert summary["preview"]["maxDiff"] > 1e-5
+    # a fresh service computed the stylization (no cache), so the live curve was checked
+    assert summary["neural"]["cached"] is False
+    assert summary["neural"]["livePoints"] >= 2
     assert _png_size(SHOTS / "studio-lineup.png") == (1280, 800)
     assert _png_size(SHOTS / "studio-mobile.png") == (390, 844)

@@ -91,7 +91,8 @@ def create_lineup(
                 expected_topology_id=style.topology_id,
                 actual_topology_id=pset.topology_id,
             )
-    check_bands(body.weights, spectrum_size(style))
+    if body.method != "mean":  # the vertex average uses no spectrum
+        check_bands(body.weights, spectrum_size(style))
     params = {
         "weights": body.weights.model_dump(mode="json"),
         "method": body.method,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request, Response
 
+from lineup.errors import LineupInputError
 from service.api.common import job_public, resolve_mesh
 from service.api.deps import Ctx, JsonBody, Tenant
 from service.api.routes.lineups import ACCEPTED, IdempotencyKey
@@ -23,6 +24,18 @@ BASIS_OF_METHOD = {
 }
 
 
+def _worker_mix_methods() -> tuple[str, ...]:
+    """Mix methods the workers implement (``worker.handlers.MIX_METHODS`` when declared).
+
+    A worker that does not declare it computes every mix spectrally, so ``mean`` would
+    silently give a spectral result: refuse it rather than answer wrongly.
+    """
+    from worker import handlers
+
+    return tuple(getattr(handlers, "MIX_METHODS", ("spectral", "spectral-shared",
+                                                    "spectral-combinatorial")))
+
+
 @router.post(
     "/mixes",
     status_code=202,
@@ -39,10 +52,18 @@ def create_mix(
     ctx: Ctx,
     idempotency_key: IdempotencyKey = None,
 ) -> JobPublic:
+    if body.method not in _worker_mix_methods():
+        raise LineupInputError(
+            f"method {body.method!r} is not available for a single mix on this server; for "
+            "the vertex average use POST /v1/lineups with prototypes=[content] and "
+            "method='mean'",
+            code="unsupported-method",
+        )
     content = resolve_mesh(ctx.jobs, tenant, body.content)
     style = resolve_mesh(ctx.jobs, tenant, body.style)
     check_same_topology(content, "content", {"style mesh": style})
-    check_bands(body.weights, spectrum_size(content))
+    if body.method != "mean":  # the vertex average uses no spectrum
+        check_bands(body.weights, spectrum_size(content))
     params = {
         "weights": body.weights.model_dump(mode="json"),
         "method": body.method,

@@ -5,7 +5,9 @@ already (a line-up, a prototype-set job or ``POST /v1/meshes/{id}/basis`` puts t
 there); otherwise the answer is 409 ``bases-not-cached`` with the request to make
 that computes them. The mix is :func:`lineup.spectral.mixing.mix_from_bases` on
 bases decoded once per process (:mod:`service.api.preview_cache`), a few
-milliseconds for a 6k-vertex car; the server time is in ``Server-Timing``.
+milliseconds for a 6k-vertex car; the server time is in ``Server-Timing``. The pair's
+spectral coefficients are kept too (:class:`lineup.spectral.mixing.Remixer`, equal to
+``mix_from_bases``), so a slider move costs only the reconstruction.
 
 Bands that stop below the top of the spectrum need that many modes (the paper's
 ``[100, 3000)`` needs 3000); for live previews use an open band (``[100, null]`` --
@@ -28,7 +30,6 @@ import numpy as np
 from fastapi import APIRouter, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
-from lineup.spectral.mixing import mix_from_bases
 from service.api.common import resolve_mesh
 from service.api.deps import AppContext, Ctx, JsonBody, Tenant
 from service.api.validation import check_same_topology, spectrum_size
@@ -82,7 +83,7 @@ def _compute(ctx: AppContext, content: MeshRecord, style: MeshRecord, body: Prev
     else:
         ms, bs = _basis_or_409(ctx, style, "style", k, body)
     t0 = time.perf_counter()
-    V = mix_from_bases(bc, mc.vertices, bs, ms.vertices, body.weights)
+    V = ctx.preview.remixer(mc, bc, ms, bs).mix(body.weights)
     disp = np.linalg.norm(V - mc.vertices, axis=1) if body.displacement else None
     return V, disp, min(bc.k, bs.k), (time.perf_counter() - t0) * 1000.0
 

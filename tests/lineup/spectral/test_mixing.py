@@ -225,3 +225,25 @@ def test_float32_bases_mix_like_float64(pair) -> None:
     a = mix_from_bases(cb, c.vertices, sb, s.vertices, w)
     b = mix_from_bases(cb32, c.vertices, sb32, s.vertices, w)
     assert np.abs(a - b).max() < 1e-5 * c.diagonal
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    cut=st.integers(1, 300),
+    width=st.integers(1, 200),
+    ramp=st.floats(0.0, 20.0),
+    gain=st.floats(0.0, 3.0),
+    top=st.booleans(),
+)
+def test_remixer_equals_mix_from_bases(cut, width, ramp, gain, top, pair, full_bases) -> None:
+    """Cached projections + one reconstruction pass == the full mix, for any weights."""
+    from lineup.spectral import Remixer
+
+    c, s = pair
+    cb, sb = full_bases
+    hi = None if top else min(cut + width, c.n_vertices)
+    w = MixWeights(content_band=(0, cut), style_band=(cut, hi), ramp=ramp, style_gain=gain)
+    r = Remixer(cb, c.vertices, sb, s.vertices)
+    a = r.mix(w)
+    b = mix_from_bases(cb, c.vertices, sb, s.vertices, w)
+    assert np.abs(a - b).max() < 1e-10 * c.diagonal
