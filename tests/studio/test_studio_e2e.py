@@ -260,10 +260,12 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
         for p in m["primitives"]
     }
     assert counts == {car.n_vertices}
-    # one member on its own: a GLB with that one node and the family's vertex count
+    # one member on its own: a GLB with one mesh node of that member (the service names
+    # it "<member>-<style>") and the family's vertex count
     member = Path(summary["memberGlb"]["path"]).read_bytes()
     mdoc = _glb_json(member)
-    assert [n["name"] for n in mdoc["nodes"] if "mesh" in n] == [summary["memberGlb"]["name"]]
+    (node,) = [n["name"] for n in mdoc["nodes"] if "mesh" in n]
+    assert node.startswith(summary["memberGlb"]["name"])
     (prim,) = mdoc["meshes"][0]["primitives"]
     assert mdoc["accessors"][prim["attributes"]["POSITION"]]["count"] == car.n_vertices
     from tests.gltf_validator import assert_valid_glb, validator_missing_reason
