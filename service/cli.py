@@ -18,7 +18,10 @@ terminal; Ctrl-C stops everything. With no API keys configured it creates a loca
 from __future__ import annotations
 
 import argparse
+import contextlib
+import logging
 import sys
+import threading
 from pathlib import Path
 
 from service.core.config import Settings, get_settings
@@ -41,6 +44,15 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                    help="data directory (meshes, results, Redis AOF); default ~/.cache/lineup")
     p.add_argument("--print-key", action="store_true",
                    help="print the local API key and exit")
+    p.add_argument("--demo", nargs="?", const=Path("lineup-demo"), type=Path, default=None,
+                   metavar="DIR",
+                   help="once up, upload a built-in style car through the API and download "
+                        "its line-up over the built-in family into DIR (./lineup-demo)")
+    p.add_argument("--access-log", action="store_true",
+                   help="log every request (off in serve mode: polling would flood the "
+                        "terminal)")
+    p.add_argument("--exit-after-demo", action="store_true",
+                   help="stop the service when the demo has finished (for scripts)")
     return p
 
 
@@ -98,6 +110,8 @@ def run_serve(args: argparse.Namespace) -> int:
           flush=True)
     with EmbeddedStack(s, workers=int(args.workers)) as stack:
         app = create_app(stack.settings)
+        if not getattr(args, "access_log", False):
+            logging.getLogger("lineup.api.access").setLevel(logging.WARNING)
         url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{port}"
         lines = [
             f"Lineup is running at {url}  (studio: {url}/studio, API docs: {url}/docs)",
@@ -110,8 +124,43 @@ def run_serve(args: argparse.Namespace) -> int:
             ]
         print("\n".join(lines), flush=True)
         config = uvicorn.Config(app, host=host, port=port, log_config=None)
-        uvicorn.Server(config).run()
-    return 0
+        server = uvicorn.Server(config)
+        demo_failed: list[BaseException] = []
+        demo_dir = getattr(args, "demo", None)
+        if demo_dir is not None:
+            demo_key = key or _first_key(s)
+            thread = threading.Thread(
+                target=_demo_thread,
+                args=(server, url, demo_key, demo_dir,
+                      bool(getattr(args, "exit_after_demo", False)), demo_failed),
+                daemon=True,
+            )
+            thread.start()
+        # Ctrl-C: leave quietly; the stack's __exit__ stops Redis and the workers
+        with contextlib.suppress(KeyboardInterrupt):
+            server.run()
+    return 1 if demo_failed else 0
+
+
+def _first_key(settings: Settings) -> str:
+    keys = settings.api_key_map()
+    if not keys:
+        raise SystemExit("lineup serve --demo: no API key configured")
+    return next(iter(keys))
+
+
+def _demo_thread(server, url: str, key: str, out_dir: Path, exit_after: bool,
+                 failed: list[BaseException]) -> None:
+    """Run the README demo against the server started in the main thread."""
+    from service.demo import run_demo
+
+    try:
+        run_demo(url, key, out_dir)
+    except BaseException as exc:  # report, never kill the service from here
+        failed.append(exc)
+        print(f"demo failed: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+    if exit_after or failed:
+        server.should_exit = True
 
 
 def main(argv: list[str] | None = None) -> int:
