@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import json
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -234,6 +235,20 @@ def _sniff(data: bytes, ft: str) -> None:
                 f"a .{ft} file must be text; this looks like binary data",
                 code="unparseable-mesh",
             )
+        if ft == "gltf":
+            # Without this, trimesh takes non-JSON for a file *name* and asks the
+            # resolver for it, and the user would read about an "external reference".
+            try:
+                doc = json.loads(data)
+            except ValueError as exc:
+                raise MeshError(
+                    f"not a glTF file: the JSON does not parse ({exc})", code="unparseable-mesh"
+                ) from None
+            if not isinstance(doc, dict) or "asset" not in doc:
+                raise MeshError(
+                    "not a glTF file: a glTF document is a JSON object with an 'asset' entry",
+                    code="unparseable-mesh",
+                )
     elif ft == "stl":
         # binary STL: 80-byte header, uint32 count, 50 bytes per triangle; else ASCII
         is_ascii = data[:5].lower() == b"solid" and not _looks_binary(data)

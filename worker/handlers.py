@@ -216,7 +216,9 @@ def _store_members(ctx: JobContext, members: list[Any]) -> dict[str, str]:
     out: dict[str, str] = {}
     for m in members:
         key = ctx.result_key(f"members/{names[m.name]}.glb")
-        ctx.store.put_bytes(key, mesh_to_glb(m.mesh, extras=m.extras or None))
+        # the node inside a member's own GLB carries the member's name, as in the line-up
+        named = m.mesh.with_vertices(m.mesh.vertices, name=m.name)
+        ctx.store.put_bytes(key, mesh_to_glb(named, extras=m.extras or None))
         out[m.name] = key
     return out
 
@@ -270,11 +272,15 @@ def handle_lineup(ctx: JobContext) -> dict[str, Any]:
     }
 
 
+#: ``method`` values :func:`handle_mix` implements (the API refuses others up front).
+MIX_METHODS = ("spectral", "spectral-shared", "spectral-combinatorial", "mean")
+
+
 def handle_mix(ctx: JobContext) -> dict[str, Any]:
-    """Content's low frequencies + style's high frequencies (one pair)."""
+    """Content's low frequencies + style's high frequencies (one pair), or the mean."""
     from lineup.gltf import LineupMember, mesh_to_glb
     from lineup.spectral.cache import BasisCache
-    from lineup.spectral.mixing import mix
+    from lineup.spectral.mixing import mean_mesh, mix
     from lineup.spectral.weights import MixWeights
 
     p, inp = ctx.record.params, ctx.record.inputs
@@ -287,7 +293,10 @@ def handle_mix(ctx: JobContext) -> dict[str, Any]:
     for name in ("basis", "solver"):
         if p.get(name):
             kwargs[name] = p[name]
-    V = mix(content, style, weights, progress=ctx.progress.part(0.02, 0.9), **kwargs)
+    if p.get("method") == "mean":  # the paper's baseline (Sec. 3.3): no spectrum at all
+        V = mean_mesh(content, style)
+    else:
+        V = mix(content, style, weights, progress=ctx.progress.part(0.02, 0.9), **kwargs)
     ctx.progress(0.9, "writing glTF")
     out = content.with_vertices(V, name=f"{content.name}-{style.name}")
     extras = _glb_extras(ctx)

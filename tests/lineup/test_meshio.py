@@ -379,3 +379,12 @@ def test_glb_with_external_buffer_refused():
     with pytest.raises(MeshError) as ei:
         load_mesh(glb, "glb")
     assert _code(ei) == "external-reference"
+
+
+@pytest.mark.parametrize("data", [b"hello", b"[1, 2]", b'{"meshes": []}'])
+def test_gltf_that_is_not_a_gltf_json_document_is_unparseable(data: bytes) -> None:
+    # not an "external reference" error: nothing is looked up for a broken document
+    with pytest.raises(MeshError) as err:
+        load_mesh(data, "gltf")
+    assert err.value.code == "unparseable-mesh"
+    assert "glTF" in err.value.detail

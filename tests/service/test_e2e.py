@@ -350,16 +350,10 @@ def test_mean_lineup_is_the_vertex_average(client, blobs, worker) -> None:  # no
     np.testing.assert_allclose(got, 0.5 * (v0 + v1), atol=1e-6)
 
 
-def test_mean_mix_is_the_average_or_clearly_refused(client, blobs, worker) -> None:  # noqa: ANN001
-    from service.api.routes.mixes import _worker_mix_methods
-
+def test_mean_mix_is_the_vertex_average(client, blobs, worker) -> None:  # noqa: ANN001
     r = client.post("/v1/mixes", json={"content": blobs[2]["id"], "style": blobs[0]["id"],
                                        "method": "mean"}, headers=A)
-    if "mean" not in _worker_mix_methods():
-        # the workers would compute a spectral mix instead: refused, with the alternative
-        assert r.status_code == 422 and r.json()["code"] == "unsupported-method"
-        assert "/v1/lineups" in r.json()["detail"]
-        return
+    assert r.status_code == 202, r.json()
     job = wait_job(client, r.json()["id"], A)
     assert job["status"] == "succeeded", job
     (url,) = job["result"]["members"].values()
