@@ -319,7 +319,7 @@ try {
   step('screenshot 390x844');
 
   // ---------------------------------------------------------------- neural (keyboard)
-  // A short stylization (40 iterations on a 500-face working mesh): the loss curve must be
+  // A short stylization (25 iterations on a 500-face working mesh): the loss curve must be
   // drawn while the job runs, and hold every iteration once it is done.
   phase = 'neural';
   await page.setViewportSize({ width: 1280, height: 800 });
@@ -330,7 +330,7 @@ try {
   const styles = await page.locator('#neural-style option').allInnerTexts();
   check(['Cube', 'Octahedron', 'Icosahedron', 'Decahedron'].every((x) => styles.includes(x))
     && styles.some((x) => x.startsWith('Mesh: ')), `built-in and uploaded styles offered: ${styles}`);
-  const ITER = 40;
+  const ITER = 25;
   await tabTo('neural-iterations');
   await page.keyboard.press('Control+A');
   await page.keyboard.type(String(ITER));

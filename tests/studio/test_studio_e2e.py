@@ -245,7 +245,7 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
     )
     assert summary["consoleErrors"] == []
     # step timings, shown with `pytest -rP` (the job time dominates: bases + line-up)
-    print(json.dumps([(st["name"], st["t"]) for st in summary["steps"]]))
+    print(json.dumps([(st["name"], st["t"]) for st in summary["steps"]]), summary.get("neural"))
 
     # the downloaded GLB, checked without the browser: five named member nodes, all
     # with the vertex count of the car family
