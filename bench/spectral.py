@@ -454,10 +454,13 @@ def main(argv: list[str] | None = None) -> int:
         rows += bench_mesh("car", style, protos, dense=True, cache_dir=tmpd)
         if not args.no_compare:
             log("own vs shared comparison (two dense k=3000 bases)")
-            comparison = compare_own_shared(
-                style, cars[1], BasisCache(LocalStore(tmpd / "car-run1"))
-            )
-            log(json.dumps(comparison, indent=1))
+            try:
+                comparison = compare_own_shared(
+                    style, protos, BasisCache(LocalStore(tmpd / "car-run1"))
+                )
+                log("\n" + compare_table(comparison))
+            except Exception as exc:  # never lose the timing table to the comparison
+                log(f"comparison failed: {type(exc).__name__}: {exc}")
         if not args.no_armadillo and ARMADILLO.is_file():
             arm = load_mesh(ARMADILLO)
             rows += bench_mesh("armadillo", arm, smooth_family(arm, 5), dense=False, cache_dir=tmpd)

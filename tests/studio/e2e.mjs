@@ -319,8 +319,11 @@ try {
   step('screenshot 390x844');
 
   // ---------------------------------------------------------------- neural (keyboard)
-  // A short stylization (25 iterations on a 500-face working mesh): the loss curve must be
-  // drawn while the job runs, and hold every iteration once it is done.
+  // Two stylizations on a 500-face working mesh. (1) A long one (2000 iterations): wait
+  // until its loss curve has been drawn with >= 3 points while it runs, whatever the
+  // machine's speed, then cancel it from its job card with the keyboard. (2) A short one
+  // (10 iterations) to the end: the curve then holds every iteration (losses.json) and
+  // the result is shown in the view.
   phase = 'neural';
   await page.setViewportSize({ width: 1280, height: 800 });
   await tabTo('neural-content', 150); // past every job's buttons
@@ -330,35 +333,66 @@ try {
   const styles = await page.locator('#neural-style option').allInnerTexts();
   check(['Cube', 'Octahedron', 'Icosahedron', 'Decahedron'].every((x) => styles.includes(x))
     && styles.some((x) => x.startsWith('Mesh: ')), `built-in and uploaded styles offered: ${styles}`);
-  const ITER = 25;
-  await tabTo('neural-iterations');
-  await page.keyboard.press('Control+A');
-  await page.keyboard.type(String(ITER));
-  await tabTo('neural-faces');
-  await page.keyboard.press('Control+A');
-  await page.keyboard.type('500');
+  const setNumber = async (id, value) => {
+    await tabTo(id);
+    await page.keyboard.press('Control+A');
+    await page.keyboard.type(String(value));
+  };
+  const newStylization = (old) => page.waitForFunction((ids) => {
+    const j = window.__studio.stats().jobs.find((x) => x.kind === 'stylization' && !ids.includes(x.id));
+    return j ? j.id : null;
+  }, old, { timeout: 10000 }).then((h) => h.jsonValue());
+  const jobOf = (id) => page.evaluate((i) => window.__studio.stats().jobs.find((j) => j.id === i), id);
+
+  // (1) long, canceled once the live curve has points
+  await setNumber('neural-iterations', 2000);
+  await setNumber('neural-faces', 500);
   await tabTo('start-neural');
-  const jobsBefore = (await stats()).jobs.map((j) => j.id);
+  let known2 = (await stats()).jobs.map((j) => j.id);
   await page.keyboard.press('Enter');
-  const neural = await page.waitForFunction((old) => {
-    const j = window.__studio.stats().jobs.find((x) => x.kind === 'stylization' && !old.includes(x.id));
-    return j && ['succeeded', 'failed', 'canceled'].includes(j.status) ? j : null;
-  }, jobsBefore, { timeout: JOB_TIMEOUT_MS, polling: 250 }).then((h) => h.jsonValue());
-  const neuralText = await page.locator(`#job-list li[data-job-id="${neural.id}"]`).innerText();
+  const longId = await newStylization(known2);
+  await page.waitForFunction((id) => {
+    const j = window.__studio.stats().jobs.find((x) => x.id === id);
+    return j.status === 'running' && j.liveLossPoints >= 3;
+  }, longId, { timeout: JOB_TIMEOUT_MS, polling: 200 });
+  const live = await jobOf(longId);
+  const card = page.locator(`#job-list li[data-job-id="${longId}"]`);
+  check(await card.locator('canvas.loss-plot').isVisible(), 'the loss plot is shown while running');
+  // back from the Start button to the job's Cancel button (Shift+Tab)
+  const cancel = card.locator('button', { hasText: 'Cancel' });
+  let onCancel = false;
+  for (let i = 0; i < 60 && !onCancel; i++) {
+    await page.keyboard.press('Shift+Tab');
+    onCancel = await cancel.evaluate((b) => b === document.activeElement);
+  }
+  check(onCancel, 'the Cancel button is reachable with Shift+Tab');
+  await page.keyboard.press('Enter');
+  await page.waitForFunction((id) => window.__studio.stats().jobs.find((x) => x.id === id).status === 'canceled',
+    longId, { timeout: 30000, polling: 200 });
+  step('neural live + cancel', { job: longId, livePoints: live.liveLossPoints });
+
+  // (2) short, to the end
+  const ITER = 10;
+  await setNumber('neural-iterations', ITER);
+  await tabTo('start-neural');
+  known2 = (await stats()).jobs.map((j) => j.id);
+  await page.keyboard.press('Enter');
+  const shortId = await newStylization(known2);
+  const neural = await page.waitForFunction((id) => {
+    const j = window.__studio.stats().jobs.find((x) => x.id === id);
+    return ['succeeded', 'failed', 'canceled'].includes(j.status) ? j : null;
+  }, shortId, { timeout: JOB_TIMEOUT_MS, polling: 250 }).then((h) => h.jsonValue());
+  const neuralText = await page.locator(`#job-list li[data-job-id="${shortId}"]`).innerText();
   check(neural.status === 'succeeded', `stylization succeeded (${neuralText.replace(/\s+/g, ' ')})`);
-  // (a rerun against the same service gets the cached result: nothing runs then; the
-  // pytest side asserts that its fresh service really ran it)
-  check(neural.cached || neural.liveLossPoints >= 2,
-    `loss curve drawn while running (${neural.liveLossPoints} points)`);
   await page.waitForFunction(
     ([id, n]) => window.__studio.stats().jobs.find((j) => j.id === id).lossPoints === n,
-    [neural.id, ITER], { timeout: 10000 },
+    [shortId, ITER], { timeout: 10000 },
   );
-  check(await page.locator(`#job-list li[data-job-id="${neural.id}"] canvas.loss-plot`).isVisible(),
+  check(await page.locator(`#job-list li[data-job-id="${shortId}"] canvas.loss-plot`).isVisible(),
     'the loss plot is shown');
   await page.waitForFunction(() => window.__studio.members().length === 1, null, { timeout: 10000 });
-  step('neural', { job: neural.id, cached: neural.cached, livePoints: neural.liveLossPoints, points: ITER });
-  summary.neural = { cached: neural.cached, livePoints: neural.liveLossPoints, points: ITER };
+  step('neural', { job: shortId, cached: neural.cached, points: ITER });
+  summary.neural = { livePoints: live.liveLossPoints, cached: neural.cached, points: ITER };
 
   // ---------------------------------------------------------------- reload, sign out
   // the key lives in this tab's session: a reload opens the studio again, with the job

@@ -275,8 +275,9 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
         assert_valid_glb(member)
 
     assert summary["preview"]["maxDiff"] > 1e-5
-    # a fresh service computed the stylization (no cache), so the live curve was checked
+    # the long stylization drew its curve live (>= 3 points before it was canceled), and
+    # the short one was computed by this fresh service, not answered from a cache
+    assert summary["neural"]["livePoints"] >= 3
     assert summary["neural"]["cached"] is False
-    assert summary["neural"]["livePoints"] >= 2
     assert _png_size(SHOTS / "studio-lineup.png") == (1280, 800)
     assert _png_size(SHOTS / "studio-mobile.png") == (390, 844)
