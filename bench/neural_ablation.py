@@ -60,7 +60,8 @@ def _png_rows(rows: list[list], path: Path) -> None:
     images = []
     for row in rows:
         items = [RenderItem(mesh=m, title=t) for m, t in row]
-        png = render_items(items, views=((30.0, 20.0),), panel_inches=1.45, dpi=72)
+        # a side-ish view: lineup.render frames panels car-like (height 0.62 x width)
+        png = render_items(items, views=((65.0, 12.0),), panel_inches=1.45, dpi=72)
         images.append(mpimg.imread(io.BytesIO(png)))
     width = max(im.shape[1] for im in images)
     padded = [np.pad(im, ((0, 0), (0, width - im.shape[1]), (0, 0)), constant_values=1.0)

@@ -175,6 +175,9 @@ def bench_mesh(
         Ld, Md = op.L.toarray(), np.diag(op.mass)
         t_gen, _ = timed(lambda: sla.eigh(Ld, Md))
         add("baseline scipy.linalg.eigh(L.toarray(), M.toarray())", t_gen)
+        for r in rows:  # the eigsh rows above, as ratios to this baseline
+            if str(r.get("what", "")).startswith("basis k="):
+                r["vs_baseline"] = round(float(r["seconds"]) / t_gen, 4)  # type: ignore[arg-type]
         del Ld, Md
         isq = 1 / np.sqrt(op.mass)
 
@@ -255,7 +258,12 @@ def bench_mesh(
 
 
 def compare_metrics(
-    style: Mesh, content: Mesh, cb, sb, w: MixWeights
+    style: Mesh,
+    content: Mesh,
+    cb,
+    sb,
+    w: MixWeights,
+    extra: dict[str, np.ndarray] | None = None,
 ) -> tuple[dict[str, object], np.ndarray, np.ndarray]:
     """Own-basis (paper) vs shared-basis mix of one style onto one prototype.
 
@@ -295,7 +303,7 @@ def compare_metrics(
             style.vertices - band_part(sb, style.vertices, low.content(sb.n_modes))
         ),
     }
-    for name, V in (("own", own), ("shared", shared)):
+    for name, V in (("own", own), ("shared", shared), *(extra or {}).items()):
         P = band_part(cb, V, low.content(cb.n_modes))
         D = V - content.vertices
         out[name] = {
@@ -333,8 +341,16 @@ def compare_own_shared(
     far_name = max(per, key=lambda m: m["distance"])["prototype"]
     far = prototypes[str(far_name)]
     k = w.style(n).k
+    # two variants of the shared basis that avoid a hard cut at mode 3000: the fast
+    # route's smooth Chebyshev roll-off, and the band to the top (no upper cut)
+    from lineup.spectral import mix
+
+    extra = {
+        "shared_fast": mix(far, style, w, basis="shared", solver="fast", cache=cache),
+        "shared_top": mix(far, style, top, basis="shared", cache=cache),
+    }
     paper, own, shared = compare_metrics(
-        style, far, cache.get_or_compute(far, k), cache.get_or_compute(style, k), w
+        style, far, cache.get_or_compute(far, k), cache.get_or_compute(style, k), w, extra
     )
     paper["prototype"] = far_name
     paper["bands"] = f"[0,{w.content_band[1]})+[{lo},{w.style_band[1]})"
@@ -348,12 +364,14 @@ def compare_own_shared(
                 RenderItem(style, "style"),
                 RenderItem(far.with_vertices(own), "own bases (paper)"),
                 RenderItem(far.with_vertices(shared), "shared basis"),
+                RenderItem(far.with_vertices(extra["shared_fast"]), "shared, fast roll-off"),
+                RenderItem(far.with_vertices(extra["shared_top"]), f"shared, [{lo}, top)"),
             ]
             render_items(
                 items,
                 png,
                 views=[(35.0, 18.0), (215.0, 18.0), (0.0, 8.0)],
-                panel_inches=5.0,
+                panel_inches=4.2,
                 dpi=100,
                 title=f"bands {paper['bands']}: own vs shared basis",
             )
@@ -372,6 +390,12 @@ def compare_table(cmp: dict[str, object]) -> str:
         "|---|---|---:|---:|---:|---:|---:|",
     ]
     rows = [*cmp["complement_band"], cmp["paper_bands"]]  # type: ignore[misc]
+    paper = cmp["paper_bands"]
+    for variant in ("shared_fast", "shared_top"):
+        if variant in paper:  # type: ignore[operator]
+            rows.append(
+                {**paper, "shared": paper[variant], "bands": f"{paper['bands']} vs {variant}"}  # type: ignore[index,dict-item]
+            )
     for m in rows:
         bands = m["bands"]  # type: ignore[index]
         o, s = m["own"], m["shared"]  # type: ignore[index]
@@ -417,10 +441,51 @@ def write_docs(md: str, marker: str = "bench") -> None:
         path.write_text(f"{head}{start}\n{md}\n{end}{tail}")
 
 
+def only_a(style: Mesh, protos: dict[str, Mesh], rounds: int) -> int:
+    """Target (a) with alternating rounds, robust to a machine whose load changes."""
+    weights = MixWeights()
+    op = operator(style)
+    isq = 1 / np.sqrt(op.mass)
+
+    def standard() -> object:
+        S = op.L.toarray() * isq[:, None] * isq[None, :]
+        return sla.eigh(S, driver="evd", overwrite_a=True, check_finite=False)
+
+    t_std, t_a = [], []
+    with tempfile.TemporaryDirectory(prefix="lineup-bench-a-") as tmp:
+        base = BasisCache(LocalStore(Path(tmp) / "protos"))
+        for p in protos.values():
+            base.get_or_compute(p, weights.content(p.n_vertices).k)
+        keys = list(base.store.list("bases/"))
+        for r in range(rounds):
+            t_std.append(timed(standard)[0])
+            c = BasisCache(LocalStore(Path(tmp) / f"r{r}"))
+            for key in keys:
+                c.store.put_bytes(key, base.store.get_bytes(key))
+            t_a.append(timed(lambda c=c: style_lineup(style, protos, weights, cache=c))[0])
+            log(f"round {r}: full solve {t_std[-1]:.2f} s, exact line-up {t_a[-1]:.2f} s")
+    ratio = min(t_a) / min(t_std)
+    log(f"(a) min/min ratio {ratio:.3f} (target <= 1.15); all: std {t_std}, lineup {t_a}")
+    out = DOCS / "spectral-bench.json"
+    if out.exists():
+        data = json.loads(out.read_text())
+        data["target_a_rounds"] = {"full_solve_s": t_std, "lineup_s": t_a, "min_ratio": ratio}
+        out.write_text(json.dumps(data, indent=1))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--no-armadillo", action="store_true")
     ap.add_argument("--smoke", action="store_true", help="tiny run on the knight (checks code)")
+    ap.add_argument("--only-compare", action="store_true", help="only own vs shared")
+    ap.add_argument(
+        "--only-a",
+        type=int,
+        default=0,
+        metavar="N",
+        help="only target (a): N alternating rounds of full solve / exact line-up, min/min",
+    )
     ap.add_argument("--no-compare", action="store_true")
     ap.add_argument("--no-write", action="store_true", help="do not update docs/")
     ap.add_argument("--threads", default="", help="BLAS threads (default: 1 if overloaded)")
@@ -447,6 +512,19 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     cars = [load_mesh(p) for p in paths]
     style, protos = cars[0], {c.name[:8]: c for c in cars[1:]}
+    if args.only_a:
+        return only_a(style, protos, args.only_a)
+    if args.only_compare:
+        with tempfile.TemporaryDirectory(prefix="lineup-bench-c-") as tmp:
+            cmp = compare_own_shared(style, protos, BasisCache(LocalStore(tmp)))
+        print(compare_table(cmp))
+        if not args.no_write:
+            write_docs(compare_table(cmp), "compare")
+            out = DOCS / "spectral-bench.json"
+            data = json.loads(out.read_text()) if out.exists() else {}
+            data["own_vs_shared"] = cmp
+            out.write_text(json.dumps(data, indent=1))
+        return 0
     rows: list[Row] = []
     comparison = None
     with tempfile.TemporaryDirectory(prefix="lineup-bench-") as tmp:

@@ -33,11 +33,19 @@ if command -v npm >/dev/null 2>&1 && [ -f package-lock.json ]; then
   npm ci --no-audit --no-fund --loglevel=error
 fi
 
-if [ $want_test = 1 ] && [ ! -x /usr/bin/chromium ] && command -v apt-get >/dev/null 2>&1; then
+if [ $want_test = 1 ] && command -v apt-get >/dev/null 2>&1; then
   # Debian's Chromium for the studio's browser tests (Playwright's own browser
-  # download cannot work offline).
-  export DEBIAN_FRONTEND=noninteractive
-  apt-get update -qq >/dev/null
-  apt-get install -y -qq chromium chromium-driver >/dev/null
+  # download cannot work offline) and a compose tool for `compose config` of
+  # docker-compose.yml (no Docker engine is needed for that).
+  pkgs=()
+  [ -x /usr/bin/chromium ] || pkgs+=(chromium chromium-driver)
+  if ! docker compose version >/dev/null 2>&1 && ! command -v docker-compose >/dev/null; then
+    pkgs+=(docker-compose)
+  fi
+  if [ ${#pkgs[@]} -gt 0 ]; then
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -qq >/dev/null
+    apt-get install -y -qq --no-install-recommends "${pkgs[@]}" >/dev/null
+  fi
 fi
 echo "installed: $(python -c 'import lineup; print("lineup", lineup.__version__)') in .venv"

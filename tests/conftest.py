@@ -31,3 +31,23 @@ def umetani_paths() -> list[Path]:
     if len(paths) < 2:
         pytest.skip(f"Umetani cars not found in {UMETANI_DIR}")
     return paths
+
+
+# CI sets LINEUP_STRICT_SKIPS=1: there every tool the tests need (Redis, node_modules,
+# Chromium, a compose tool, ../shared) is installed by .ci/run, so a skip would only
+# hide a broken install. Tests that are legitimately optional (e.g. GPU timing) carry
+# @pytest.mark.optional.
+STRICT_SKIPS = os.environ.get("LINEUP_STRICT_SKIPS") == "1"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "optional: may skip even in strict CI mode")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):  # noqa: ANN201
+    outcome = yield
+    rep = outcome.get_result()
+    if STRICT_SKIPS and rep.skipped and item.get_closest_marker("optional") is None:
+        rep.outcome = "failed"
+        rep.longrepr = f"skipped in strict CI mode (LINEUP_STRICT_SKIPS=1): {rep.longrepr}"

@@ -247,3 +247,14 @@ def test_remixer_equals_mix_from_bases(cut, width, ramp, gain, top, pair, full_b
     a = r.mix(w)
     b = mix_from_bases(cb, c.vertices, sb, s.vertices, w)
     assert np.abs(a - b).max() < 1e-10 * c.diagonal
+
+
+def test_fast_without_upper_cut_is_the_exact_complement(pair) -> None:
+    """A style band to the top needs no polynomial: fast == exact, bit for bit."""
+    c, s = pair
+    w = MixWeights(content_band=(0, 30), style_band=(30, None), ramp=6)
+    assert mixing_mod.fast_split(w, c.n_vertices) is None
+    assert np.array_equal(mix(c, s, w, solver="fast"), mix(c, s, w))
+    seen: list[float] = []
+    mix(c, s, w, progress=lambda f, _s: seen.append(f))
+    assert seen == sorted(seen) and seen[-1] == 1.0
