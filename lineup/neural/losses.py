@@ -20,14 +20,15 @@ lambda_l = 0.1`` are exactly those of PyTorch3D's mesh-deformation recipe
 (``mesh_edge_loss``, ``mesh_normal_consistency``, ``mesh_laplacian_smoothing``), whose
 Laplacian term is the 1-norm over vertices of the Laplacian-coordinate lengths
 *averaged* over the vertices, ``1/nv sum_i |(L V)_i|_2``; that is what we compute.
-The un-averaged entry-wise sum would be ~3 nv times larger and, times
-``lambda_r = 30000``, would swamp every other term (measured: 1e5 vs a style term of
-5e2 on Spot at 2000 faces), i.e. the stylization would reduce to Laplacian smoothing.
+The un-averaged entry-wise sum would be ~3 nv times larger (measured on Spot at 2000
+faces: 38 instead of 0.026) and would dominate every other regularizer term.
 
 The paper samples content and style to the same face count, so the unnormalised
 Gram matrices are comparable. We allow different counts by caching the style Gram
 per face, ``G(F_S) / m_S``, and scaling it by the generated mesh's ``m_M``: equal to
-the paper's formula whenever ``m_S = m_M``.
+the paper's formula whenever ``m_S = m_M``. ``StylizeParams.gram_norm="faces"``
+compares per-face Grams instead (``Ls / m^2``), which makes ``lambda_s`` independent
+of the face count (see ``docs/neural.md`` for why that matters with our network).
 """
 
 from __future__ import annotations

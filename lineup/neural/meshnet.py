@@ -71,7 +71,7 @@ class MeshNetConfig:
     concat: int = 128
     classifier: tuple[int, int] = (128, 64)
     # the reference trains 250 epochs with dropout 0.5 and 95 % face masking; in our
-    # 20-epoch budget that under-fitted (47.5 % vs 79 % test accuracy, docs/neural.md)
+    # 20-epoch budget that under-fitted (47.5 % vs 72 % test accuracy, docs/neural.md)
     dropout: float = 0.3
     mask_ratio: float = 0.5
     class_names: list[str] = field(default_factory=list)
