@@ -60,7 +60,8 @@ class ArtifactStore(ABC):
     def ping(self) -> bool:
         """Whether the store is reachable (for ``/readyz``)."""
         try:
-            self.exists("__ping__")
+            # any valid key will do: a round trip to the back end is what is checked
+            self.exists("readyz-ping")
             return True
         except Exception:
             return False

@@ -1,0 +1,147 @@
+"""The artifact store: one interface, a local directory and S3-compatible object storage.
+
+The S3 tests run s3fs against moto's S3 server (a real HTTP endpoint on 127.0.0.1), the
+same code path as MinIO in docker-compose.yml.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lineup.meshio import Mesh
+from lineup.store import (
+    ArtifactStore,
+    FsspecStore,
+    LocalStore,
+    check_key,
+    get_mesh,
+    mesh_key,
+    open_store,
+    put_mesh,
+)
+
+
+def _tetra() -> Mesh:
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float)
+    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    return Mesh(v, f, "tetra")
+
+
+def _contract(store: ArtifactStore) -> None:
+    """What every back end must do (shared by all store tests)."""
+    assert not store.exists("a/b.bin")
+    with pytest.raises(KeyError):
+        store.get_bytes("a/b.bin")
+    store.put_bytes("a/b.bin", b"one")
+    store.put_bytes("a/b.bin", b"two")  # replaced whole
+    store.put_bytes("a/c/d.bin", b"\x00" * 1000)
+    assert store.get_bytes("a/b.bin") == b"two"
+    assert store.exists("a/b.bin")
+    assert sorted(store.list("a")) == ["a/b.bin", "a/c/d.bin"]
+    store.delete("a/b.bin")
+    store.delete("a/b.bin")  # deleting twice is fine
+    assert not store.exists("a/b.bin")
+    assert store.ping()
+    mesh = _tetra()
+    key = put_mesh(store, mesh)
+    assert key == mesh_key(mesh.geometry_hash)
+    back = get_mesh(store, key)
+    # exact: float64 positions and the face array survive bit for bit
+    assert np.array_equal(back.vertices, mesh.vertices)
+    assert np.array_equal(back.faces, mesh.faces)
+    assert back.topology_id == mesh.topology_id and back.name == "tetra"
+
+
+@pytest.mark.parametrize(
+    "key", ["../etc/passwd", "/abs", "a/../../b", "", "a//b", "a/.hidden", "sp ace", "a\\b"]
+)
+def test_keys_that_could_escape_the_store_are_refused(key: str) -> None:
+    with pytest.raises(ValueError):
+        check_key(key)
+
+
+def test_local_store(tmp_path: Path) -> None:
+    store = LocalStore(tmp_path / "s")
+    _contract(store)
+    # nothing outside the root was written, no temporary files were left behind
+    assert all(p.is_relative_to(tmp_path / "s") for p in tmp_path.rglob("*"))
+    assert not [p for p in (tmp_path / "s").rglob(".tmp-*")]
+
+
+def test_local_store_writes_are_atomic_for_concurrent_readers(tmp_path: Path) -> None:
+    # a reader must see one whole version or the other, never a torn mix
+    store = LocalStore(tmp_path)
+    a, b = b"a" * 2_000_000, b"b" * 2_000_000
+    store.put_bytes("blob", a)
+    seen: set[bytes] = set()
+    stop = threading.Event()
+
+    def read() -> None:
+        while not stop.is_set():
+            data = store.get_bytes("blob")
+            seen.add(data[:1] + data[-1:] + bytes([len(set(data))]))
+
+    t = threading.Thread(target=read)
+    t.start()
+    for i in range(30):
+        store.put_bytes("blob", a if i % 2 else b)
+    stop.set()
+    t.join()
+    assert seen <= {b"aa\x01", b"bb\x01"}
+
+
+def test_memory_fsspec_store() -> None:
+    _contract(FsspecStore(f"memory://lineup-{uuid.uuid4().hex}"))
+
+
+def test_open_store_picks_the_back_end(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    assert isinstance(open_store(tmp_path), LocalStore)
+    assert isinstance(open_store(f"file://{tmp_path}"), LocalStore)
+    assert isinstance(open_store("memory://x"), FsspecStore)
+    monkeypatch.setenv("LINEUP_CACHE_DIR", str(tmp_path / "env"))
+    store = open_store()
+    assert isinstance(store, LocalStore) and store.root == (tmp_path / "env").resolve()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def s3_endpoint() -> str:
+    pytest.importorskip("s3fs")
+    server_mod = pytest.importorskip("moto.server")
+    port = _free_port()
+    server = server_mod.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
+    server.start()
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.stop()
+
+
+def test_s3_store_through_s3fs(s3_endpoint: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    import s3fs
+
+    monkeypatch.setenv("AWS_ACCESS_KEY_ID", "test")
+    monkeypatch.setenv("AWS_SECRET_ACCESS_KEY", "test")
+    monkeypatch.setenv("AWS_DEFAULT_REGION", "us-east-1")
+    bucket = f"lineup-{uuid.uuid4().hex[:8]}"
+    fs = s3fs.S3FileSystem(client_kwargs={"endpoint_url": s3_endpoint}, skip_instance_cache=True)
+    fs.mkdir(bucket)
+    store = FsspecStore(
+        f"s3://{bucket}/prefix",
+        client_kwargs={"endpoint_url": s3_endpoint},
+        skip_instance_cache=True,
+    )
+    _contract(store)
+    # the objects really are in the bucket, under the prefix
+    assert any(p.startswith(f"{bucket}/prefix/meshes/") for p in fs.find(bucket))
