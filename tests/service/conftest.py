@@ -112,3 +112,34 @@ def builtin_set(client: TestClient) -> dict[str, Any]:
     r = client.get("/v1/prototype-sets/builtin", headers=A)
     assert r.status_code == 200, r.text
     return r.json()
+
+
+# ------------------------------------------------------- a namespace with no worker
+
+
+@pytest.fixture(scope="session")
+def idle_client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    """An app on a namespace of its own that no worker ever listens to.
+
+    Tests that need a job to *stay* queued use it: on the session namespace a worker
+    started by an earlier test (the ``worker`` fixture is session-wide) would take it.
+    """
+    if not _redis_up():
+        pytest.skip(f"no Redis at {REDIS_URL}")
+    s = make_api_settings(tmp_path_factory.mktemp("idle-store"), register_builtin=False)
+    with TestClient(create_app(s), raise_server_exceptions=False) as c:
+        yield c
+    from worker.records import JobStore
+
+    JobStore(Redis.from_url(REDIS_URL), s.namespace).purge_namespace()
+
+
+@pytest.fixture(scope="session")
+def idle_blobs(idle_client: TestClient) -> list[dict[str, Any]]:
+    """The icosphere family uploaded to the idle namespace (tenant A)."""
+    out = []
+    for m in sphere_family(3):
+        r = upload(idle_client, A, obj_bytes(m), f"{m.name}.obj")
+        assert r.status_code in (200, 201), r.text
+        out.append(r.json())
+    return out

@@ -189,3 +189,29 @@ def test_lineup_serve_embedded_prints_a_working_local_key(tmp_path: Path) -> Non
     # everything it started is gone with it: nobody answers on its port any more
     with pytest.raises(httpx.HTTPError):
         httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1)
+
+
+@pytest.mark.slow
+def test_readme_demo_serve_uploads_a_style_and_downloads_the_lineup(tmp_path: Path) -> None:
+    """The README's first command: `lineup serve --demo` (here with --exit-after-demo)."""
+    from lineup.cars import prototype_family
+    from lineup.meshio import load_scene_meshes
+    from tests.gltf_validator import assert_valid_glb, require_validator
+
+    out = tmp_path / "demo"
+    cmd = [sys.executable, "-m", "lineup.cli", "serve", "--port", str(_free_port()),
+           "--data-dir", str(tmp_path / "data"), "--demo", str(out), "--exit-after-demo"]
+    env = _clean_env(LINEUP_LOG_LEVEL="WARNING")
+    done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True,  # noqa: S603
+                          timeout=900)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert "demo: wrote" in done.stdout
+    glb = (out / "lineup-demo.glb").read_bytes()
+    require_validator()
+    assert_valid_glb(glb)
+    members = load_scene_meshes(glb, "glb")
+    protos = prototype_family()
+    assert sorted(members) == sorted(protos)  # one node per built-in prototype
+    for name, mesh in members.items():
+        assert (out / f"{name}.glb").is_file()
+        assert mesh.n_vertices == protos[name].n_vertices  # vertex order kept, no merging

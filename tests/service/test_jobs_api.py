@@ -181,30 +181,30 @@ def test_idempotency_race_ends_on_one_job(app, blobs) -> None:
     assert len(ids) == 4 and len(set(ids)) == 1, ids
 
 
-def test_cancel_a_queued_job(client, blobs) -> None:
-    job = client.post("/v1/mixes", json={"content": blobs[0]["id"], "style": blobs[1]["id"],
-                                         "weights": {"content_band": [0, 5],
-                                                     "style_band": [5, None]}},
-                      headers=A).json()
-    r = client.delete(f"/v1/jobs/{job['id']}", headers=A)
+def test_cancel_a_queued_job(idle_client, idle_blobs) -> None:  # noqa: ANN001
+    body = {"content": idle_blobs[0]["id"], "style": idle_blobs[1]["id"],
+            "weights": {"content_band": [0, 5], "style_band": [5, None]}}
+    job = idle_client.post("/v1/mixes", json=body, headers=A).json()
+    assert job["status"] == "queued"  # and it stays so: no worker on this namespace
+    r = idle_client.delete(f"/v1/jobs/{job['id']}", headers=A)
     assert r.status_code == 200 and r.json()["status"] == "canceled"
     assert r.json()["finished_at"] is not None
-    again = client.delete(f"/v1/jobs/{job['id']}", headers=A).json()
+    again = idle_client.delete(f"/v1/jobs/{job['id']}", headers=A).json()
     assert again["status"] == "canceled" and again["finished_at"] == r.json()["finished_at"]
-    listed = client.get("/v1/jobs", params={"status": "canceled"}, headers=A).json()["items"]
+    listed = idle_client.get("/v1/jobs", params={"status": "canceled"},
+                             headers=A).json()["items"]
     assert job["id"] in {j["id"] for j in listed}
     assert all(j["status"] == "canceled" for j in listed)
-    r = client.get(f"/v1/jobs/{job['id']}/result.glb", headers=A)
+    r = idle_client.get(f"/v1/jobs/{job['id']}/result.glb", headers=A)
     assert r.status_code == 409 and r.json()["code"] == "job-has-no-result"
 
 
-def test_unfinished_job_has_no_result_yet(client, blobs) -> None:
-    job = client.post("/v1/mixes", json={"content": blobs[1]["id"], "style": blobs[0]["id"],
-                                         "weights": {"content_band": [0, 7],
-                                                     "style_band": [7, None]}},
-                      headers=A).json()
+def test_unfinished_job_has_no_result_yet(idle_client, idle_blobs) -> None:  # noqa: ANN001
+    body = {"content": idle_blobs[1]["id"], "style": idle_blobs[0]["id"],
+            "weights": {"content_band": [0, 7], "style_band": [7, None]}}
+    job = idle_client.post("/v1/mixes", json=body, headers=A).json()
     for path in ("result.glb", "members/mix.glb", "losses.json", "losses.png"):
-        r = client.get(f"/v1/jobs/{job['id']}/{path}", headers=A)
+        r = idle_client.get(f"/v1/jobs/{job['id']}/{path}", headers=A)
         assert r.status_code == 409 and r.json()["code"] == "job-not-finished", path
 
 
