@@ -10,38 +10,24 @@ died, and those are redelivered (``acks_late``) and counted against
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, get_args
 
 from worker.celery_app import TASK_PREFIX, app
 from worker.handlers import run_job
+from worker.records import JobKind
 
 
-@app.task(name=f"{TASK_PREFIX}lineup")
-def lineup_job(job_id: str) -> dict[str, Any]:
-    return run_job(job_id)
+def _register(kind: str) -> Any:
+    """The task ``lineup.job.<kind>``: named per kind so queues, routes and monitoring
+    can tell kinds apart, while all of them run the same :func:`run_job`."""
+
+    def job(job_id: str) -> dict[str, Any]:
+        return run_job(job_id)
+
+    job.__name__ = job.__qualname__ = f"{kind.replace('-', '_')}_job"
+    return app.task(name=f"{TASK_PREFIX}{kind}")(job)
 
 
-@app.task(name=f"{TASK_PREFIX}mix")
-def mix_job(job_id: str) -> dict[str, Any]:
-    return run_job(job_id)
-
-
-@app.task(name=f"{TASK_PREFIX}basis")
-def basis_job(job_id: str) -> dict[str, Any]:
-    return run_job(job_id)
-
-
-@app.task(name=f"{TASK_PREFIX}prototype-set")
-def prototype_set_job(job_id: str) -> dict[str, Any]:
-    return run_job(job_id)
-
-
-@app.task(name=f"{TASK_PREFIX}stylization")
-def stylization_job(job_id: str) -> dict[str, Any]:
-    return run_job(job_id)
-
-
-@app.task(name=f"{TASK_PREFIX}sleep")
-def sleep_job(job_id: str) -> dict[str, Any]:
-    """Test-only kind (refused unless ``LINEUP_ENABLE_TEST_TASKS``)."""
-    return run_job(job_id)
+#: ``kind -> task``; ``sleep`` is a test-only kind (refused unless
+#: ``LINEUP_ENABLE_TEST_TASKS``).
+TASKS = {kind: _register(kind) for kind in get_args(JobKind)}
