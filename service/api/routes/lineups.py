@@ -32,6 +32,14 @@ ACCEPTED = {
     "headers": {"Location": {"schema": {"type": "string"}, "description": "/v1/jobs/{id}"}},
 }
 
+#: What every job-creating ``POST`` shares: 202 + the job, a JSON body, the same errors.
+JOB_POST: dict = {
+    "status_code": 202,
+    "response_model": JobPublic,
+    "dependencies": [JsonBody],
+    "responses": {202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422, 503)},
+}
+
 
 def unique_names(recs: list[MeshRecord]) -> dict[str, MeshRecord]:
     """Member names from mesh names, made unique and URL-safe (``sedan``, ``sedan-2``)."""
@@ -47,11 +55,8 @@ def unique_names(recs: list[MeshRecord]) -> dict[str, MeshRecord]:
 
 @router.post(
     "/lineups",
-    status_code=202,
-    response_model=JobPublic,
     summary="Start a line-up: the style on every prototype",
-    dependencies=[JsonBody],
-    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422, 503)},
+    **JOB_POST,
 )
 def create_lineup(
     body: LineupCreate,

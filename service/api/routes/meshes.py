@@ -20,8 +20,8 @@ from fastapi.concurrency import run_in_threadpool
 from lineup.errors import MeshError
 from lineup.meshio import READ_FORMATS, MeshLimits, export_mesh, load_mesh
 from service.api.common import job_public, load_record_mesh, mesh_public, resolve_mesh
-from service.api.deps import Ctx, JsonBody, Tenant
-from service.api.routes.lineups import ACCEPTED, IdempotencyKey
+from service.api.deps import Ctx, Tenant
+from service.api.routes.lineups import JOB_POST, IdempotencyKey
 from service.api.submit import submit_job
 from service.api.validation import check_k, spectrum_size
 from service.core.problems import ApiProblem, problem_responses
@@ -246,11 +246,8 @@ def delete_mesh(mesh_id: str, tenant: Tenant, ctx: Ctx) -> Response:
 
 @router.post(
     "/{mesh_id}/basis",
-    status_code=202,
-    response_model=JobPublic,
     summary="Compute (or reuse) a mesh's eigenbasis",
-    dependencies=[JsonBody],
-    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422, 503)},
+    **JOB_POST,
 )
 def create_basis(
     mesh_id: str,

@@ -17,10 +17,10 @@ from pydantic import ValidationError
 
 from lineup.errors import LineupInputError
 from service.api.common import job_public, resolve_mesh
-from service.api.deps import Ctx, JsonBody, Tenant
-from service.api.routes.lineups import ACCEPTED, IdempotencyKey, unique_names
+from service.api.deps import Ctx, Tenant
+from service.api.routes.lineups import JOB_POST, IdempotencyKey, unique_names
 from service.api.submit import submit_job
-from service.core.problems import ApiProblem, problem_responses
+from service.core.problems import ApiProblem
 from service.models import JobPublic, StylizationCreate
 
 router = APIRouter(prefix="/v1", tags=["jobs"])
@@ -73,11 +73,8 @@ def validate_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
 
 @router.post(
     "/stylizations",
-    status_code=202,
-    response_model=JobPublic,
     summary="Start a neural stylization (one mesh, or a line-up of several)",
-    dependencies=[JsonBody],
-    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422, 503)},
+    **JOB_POST,
 )
 def create_stylization(
     body: StylizationCreate,
