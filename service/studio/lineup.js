@@ -1,0 +1,132 @@
+// The line-up panel: the prototype sets and the state of their bases, Start line-up, and
+// opening a finished job (line-up, stylization, mix) in the 3D view, after which a
+// spectral line-up gets live tuning (preview.js).
+
+import { itemsOf, keyStore } from './api.js';
+import { $, announce, option, showProblem } from './dom.js';
+import { describeJob, submitJob } from './jobs.js';
+import { caption, currentWeights, loadSources, prepareTuning, setTuningEnabled, updateSliderRanges } from './preview.js';
+import { api, state } from './state.js';
+
+const BASES_PENDING = new Set(['pending', 'queued', 'running']);
+
+function setLabel(s) {
+  const n = (s.members || []).length;
+  const bases = s.basis_status === 'ready'
+    ? `ready${s.basis_k ? `, k = ${s.basis_k}` : ''}`
+    : BASES_PENDING.has(s.basis_status) ? 'bases computing…' : `bases ${s.basis_status}`;
+  return `${s.name} (${n} cars, ${bases})`;
+}
+
+/**
+ * Prototype sets and the state of their bases. While a set's bases are being computed
+ * (the built-in set right after the service starts) it is re-read every 2 s, so the
+ * label and the sliders' reach (the set's basis k) follow without a reload.
+ */
+export async function refreshSets() {
+  const before = new Map(state.sets.map((x) => [x.name, x.basis_status]));
+  const answer = await api.get('/v1/prototype-sets');
+  state.sets = itemsOf(answer, 'prototype_sets', 'sets');
+  const sel = $('set-select');
+  const keep = sel.value;
+  const names = state.sets.map((x) => x.name);
+  if (names.join('\n') === [...sel.options].map((o) => o.value).join('\n')) {
+    // same sets: relabel in place (keeps the selection and a keyboard user's focus)
+    state.sets.forEach((x, i) => { sel.options[i].textContent = setLabel(x); });
+  } else {
+    sel.replaceChildren(...state.sets.map((x) => option(x.name, setLabel(x))));
+    const builtin = state.sets.find((x) => x.builtin) || state.sets[0];
+    if (keep && names.includes(keep)) sel.value = keep;
+    else if (builtin) sel.value = builtin.name;
+  }
+  for (const x of state.sets) {
+    if (BASES_PENDING.has(before.get(x.name)) && x.basis_status === 'ready') {
+      announce(`The bases of prototype set ${x.name} are ready (k = ${x.basis_k}).`);
+    }
+  }
+  updateSliderRanges(currentSet());
+  stopSetsRefresh();
+  if (state.sets.some((x) => BASES_PENDING.has(x.basis_status)) && keyStore.get()) {
+    state.setsTimer = setTimeout(() => refreshSets().catch(() => {}), 2000);
+  }
+}
+
+function currentSet() {
+  return state.sets.find((s) => s.name === $('set-select').value) || null;
+}
+
+export function stopSetsRefresh() {
+  clearTimeout(state.setsTimer);
+  state.setsTimer = null;
+}
+
+async function startLineup(ev) {
+  ev.preventDefault();
+  const style = $('style-select').value;
+  if (!style) {
+    showProblem($('lineup-error'), { problem: { title: 'No style mesh', detail: 'upload or pick a style mesh first' } });
+    return;
+  }
+  await submitJob('/v1/lineups', {
+    style,
+    prototype_set: $('set-select').value || undefined,
+    method: $('method-select').value,
+    solver: $('solver-select').value,
+    weights: currentWeights(),
+  }, $('lineup-error'));
+}
+
+/** Members of a line-up job: name -> prototype mesh id (what /v1/preview mixes onto). */
+function lineupMembers(job, names) {
+  const p = job.params || {};
+  // the API records the resolved members as params.prototype_meshes {member name: mesh id}
+  const byName = new Map(Object.entries(p.prototype_meshes || {}));
+  if (!byName.size) {
+    const set = state.sets.find((s) => s.name === (p.prototype_set || 'builtin'));
+    if (set) for (const m of set.members || []) byName.set(m.name, m.mesh_id);
+  }
+  return names.map((name) => ({ name, meshId: byName.get(name) || null }));
+}
+
+export async function openJob(id) {
+  const entry = state.jobs.get(id);
+  if (!entry || !entry.job.result || !entry.job.result.glb) return;
+  const job = entry.job;
+  announce(`Loading ${describeJob(job)}…`);
+  try {
+    // the set's basis k is known once its bases are computed (often by this very job)
+    await refreshSets().catch(() => {});
+    const { buffer } = await api.bytes(job.result.glb);
+    const names = await state.viewer.load(buffer);
+    $('viewport-empty').hidden = true;
+    $('viewport').setAttribute('aria-label',
+      `3D view of ${describeJob(job)}: ${names.join(', ')}; arrow keys pan the camera`);
+    for (const e of state.jobs.values()) e.el.classList.toggle('current', e.job.id === id);
+    const members = lineupMembers(job, names);
+    const method = (job.params || {}).method || 'spectral';
+    const spectral = job.kind === 'lineup' && method !== 'mean' && members.every((m) => m.meshId);
+    state.shown = spectral
+      ? { jobId: id, style: job.params.style_mesh, method, members, ready: false }
+      : null;
+    state.preview.rounds = 0;
+    state.preview.dirty = false;
+    setTuningEnabled(false);
+    $('heatmap').checked = false;
+    if (state.shown) {
+      caption();
+      loadSources(state.shown); // for the heat-map; in the background
+      prepareTuning(state.shown);
+    } else {
+      $('viewer-caption').textContent = `${names.length} member${names.length === 1 ? '' : 's'}: ${names.join(', ')}.`;
+    }
+    announce(`Showing ${describeJob(job)}: ${names.length} members (${names.join(', ')}).`);
+  } catch (err) {
+    announce(`Could not show the result: ${err.message}`);
+  }
+}
+
+/** Start line-up, and the sliders' reach following the selected prototype set. */
+export function wireLineup() {
+  $('lineup-form').addEventListener('submit', startLineup);
+  $('set-select').addEventListener('change', () => updateSliderRanges(currentSet()));
+}

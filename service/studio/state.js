@@ -1,0 +1,44 @@
+// The studio's shared state, in one place. Every panel module reads and writes this
+// object (and only this one); none of them keeps mutable state of its own at module
+// level, so what the page knows at any moment is what is written here.
+
+import { Api, keyStore } from './api.js';
+
+/** The public API of the service this page is served by (the page lives at <root>/studio/). */
+export const api = new Api(new URL('../', document.baseURI).href, () => keyStore.get());
+
+export const state = {
+  /** the meshes of this tenant, built-in cars included (GET /v1/meshes?builtin=true) */
+  meshes: [],
+  /** the prototype sets and the state of their bases (GET /v1/prototype-sets) */
+  sets: [],
+  /** the timer that re-reads the sets while their bases are computed (lineup.js) */
+  setsTimer: null,
+  /** id -> {job, el, losses: [], livePoints, onDone, fresh} (jobs.js) */
+  jobs: new Map(),
+  /** the job-status polling: the interval timer, and whether a poll round is in flight */
+  poll: { timer: null, busy: false },
+  /** the line-up shown in the view: {jobId, style, method, members: [{name, meshId}], ready} */
+  shown: null,
+  /** modes the sliders reach: the prototype set's basis k (the server's default is 100) */
+  basisK: 100,
+  /** the live re-mix (preview.js): one round in flight at most, moves during it coalesced */
+  preview: {
+    busy: false, dirty: false, rounds: 0, lastMs: null, lastServerMs: null, errors: 0, lastRoundAt: 0,
+  },
+  /** the three.js view (viewer.js LineupViewer), made at sign-in */
+  viewer: null,
+};
+
+/**
+ * What one panel calls in another without importing it, filled once by studio.js. The
+ * jobs list shows every kind of job, but opening a result (lineup.js) and drawing a loss
+ * curve (neural.js) belong to other panels that themselves import the jobs list; going
+ * through these hooks keeps the module graph free of cycles.
+ */
+export const hooks = {
+  /** open a finished job in the 3D view: (jobId) => Promise */
+  openJob: async () => {},
+  /** per job kind, extra rendering after the common job row: kind -> (entry, prevStatus) => void */
+  renderJob: {},
+};
