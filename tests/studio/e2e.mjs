@@ -5,7 +5,8 @@
 //   STUDIO_URL      e.g. http://127.0.0.1:PORT/studio/
 //   STUDIO_API_KEY  a key of the service
 //   STUDIO_STYLE    path of a style car OBJ to upload
-//   STUDIO_SHOTS    folder for studio-lineup.png / studio-mobile.png (docs/img)
+//   STUDIO_SHOTS    folder for studio-lineup.png / studio-mobile.png (a temporary one;
+//                   scripts/refresh_screenshots.sh copies them into docs/img/)
 //   STUDIO_WORK     scratch folder (downloads, browser profile)
 //   STUDIO_SOLVER   line-up solver to pick (exact | fast)
 //

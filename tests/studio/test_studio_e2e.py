@@ -7,7 +7,11 @@ then runs ``tests/studio/e2e.mjs`` (playwright-core driving Debian's ``/usr/bin/
 sign in, upload a built-in style car as OBJ, start a line-up, see five labelled members
 in the three.js scene graph, move a slider and see the preview rewrite the vertex
 buffer in place, toggle the heat-map, download the line-up GLB; keyboard only on that
-path, no console errors, screenshots at 1280x800 and 390x844 into ``docs/img/``.
+path, no console errors, screenshots at 1280x800 and 390x844.
+
+The screenshots go to a temporary folder (``LINEUP_SCREENSHOT_DIR`` when set), so a test
+run leaves the tree as it was; ``scripts/refresh_screenshots.sh`` runs this test with
+that variable set and copies them into ``docs/img/``.
 
 Here the downloaded GLB is checked independently of the browser: it passes the Khronos
 validator (when installed) and its JSON names the five member nodes the page showed.
@@ -29,6 +33,7 @@ import time
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
+from typing import IO
 
 import pytest
 
@@ -36,7 +41,6 @@ REPO = Path(__file__).resolve().parents[2]
 NODE_MODULES = REPO / "node_modules"
 CHROMIUM = Path("/usr/bin/chromium")
 SCRIPT = Path(__file__).with_name("e2e.mjs")
-SHOTS = REPO / "docs" / "img"
 REDIS_HOST, REDIS_PORT = "127.0.0.1", 6379
 API_KEY = "studio-e2e-key-0123456789"
 #: modes of the prototype bases in this test (the sliders then reach 30, the paper's 100
@@ -66,6 +70,13 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def _spawn(args: list[str], env: dict[str, str], out: IO[bytes]) -> subprocess.Popen:
+    """``python -m <args>`` from the repository root, stdout and stderr into ``out``."""
+    return subprocess.Popen(
+        [sys.executable, "-m", *args], cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT
+    )
 
 
 def _png_size(path: Path) -> tuple[int, int]:
@@ -124,10 +135,8 @@ def live_service(tmp_path: Path) -> Iterator[dict]:
     logs = {"api": tmp_path / "api.log", "worker": tmp_path / "worker.log"}
     outs = {k: p.open("wb") for k, p in logs.items()}
     queues = f"{namespace}.spectral,{namespace}.neural"
-    worker = subprocess.Popen(
+    worker = _spawn(
         [
-            sys.executable,
-            "-m",
             "celery",
             "-A",
             "worker.celery_app",
@@ -146,15 +155,11 @@ def live_service(tmp_path: Path) -> Iterator[dict]:
             "-l",
             "WARNING",
         ],
-        cwd=REPO,
-        env=env,
-        stdout=outs["worker"],
-        stderr=subprocess.STDOUT,
+        env,
+        outs["worker"],
     )
-    api = subprocess.Popen(
+    api = _spawn(
         [
-            sys.executable,
-            "-m",
             "uvicorn",
             "--factory",
             "service.main:create_app",
@@ -165,10 +170,8 @@ def live_service(tmp_path: Path) -> Iterator[dict]:
             "--log-level",
             "warning",
         ],
-        cwd=REPO,
-        env=env,
-        stdout=outs["api"],
-        stderr=subprocess.STDOUT,
+        env,
+        outs["api"],
     )
     r = redis.Redis(host=REDIS_HOST, port=REDIS_PORT, db=0)
     base = f"http://127.0.0.1:{port}"
@@ -207,6 +210,8 @@ def live_service(tmp_path: Path) -> Iterator[dict]:
 
 
 def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
+    # never docs/img/ directly: a test run must not rewrite committed files
+    shots = Path(os.environ.get("LINEUP_SCREENSHOT_DIR") or tmp_path / "shots")
     from lineup.cars import style_cars
     from lineup.meshio import save_mesh
 
@@ -220,7 +225,7 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
         STUDIO_URL=live_service["url"],
         STUDIO_API_KEY=API_KEY,
         STUDIO_STYLE=str(style),
-        STUDIO_SHOTS=str(SHOTS),
+        STUDIO_SHOTS=str(shots),
         STUDIO_WORK=str(work),
         STUDIO_SOLVER=os.environ.get("STUDIO_SOLVER", "exact"),
         STUDIO_BASIS_K=str(BASIS_K),
@@ -279,5 +284,5 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
     # the short one was computed by this fresh service, not answered from a cache
     assert summary["neural"]["livePoints"] >= 3
     assert summary["neural"]["cached"] is False
-    assert _png_size(SHOTS / "studio-lineup.png") == (1280, 800)
-    assert _png_size(SHOTS / "studio-mobile.png") == (390, 844)
+    assert _png_size(shots / "studio-lineup.png") == (1280, 800)
+    assert _png_size(shots / "studio-mobile.png") == (390, 844)
