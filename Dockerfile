@@ -17,6 +17,7 @@ RUN pip install "torch>=2.2" --index-url https://download.pytorch.org/whl/cpu
 COPY pyproject.toml README.md ./
 COPY lineup ./lineup
 COPY lineup_client ./lineup_client
+COPY jobs ./jobs
 COPY service ./service
 COPY worker ./worker
 RUN pip install ".[s3]"

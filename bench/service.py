@@ -32,7 +32,6 @@ import argparse
 import asyncio
 import os
 import re
-import socket
 import statistics
 import subprocess
 import sys
@@ -44,17 +43,13 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from jobs.embedded import free_port
+
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 KEY = "bench-key-0123456789"
 HEAD = {"Authorization": f"Bearer {KEY}"}
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _pct(xs: list[float], q: float) -> float:
@@ -171,11 +166,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="content band [0, K), style band [K, top)")
     args = ap.parse_args(argv)
 
+    from jobs.config import Settings, env_for_subprocess
+    from jobs.embedded import EmbeddedRedis, start_worker, stop_worker, wait_for_workers
+    from jobs.records import JobStore
     from lineup.cars import style_cars
     from lineup.meshio import export_mesh
-    from service.core.config import Settings, env_for_subprocess
-    from worker.embedded import EmbeddedRedis, start_worker, stop_worker, wait_for_workers
-    from worker.records import JobStore
 
     tmp = Path(tempfile.mkdtemp(prefix="lineup-bench-"))
     embedded = EmbeddedRedis(tmp / "redis") if args.embedded else None
@@ -183,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     s = Settings(_env_file=None, redis_url=redis_url, cache_dir=tmp / "store",  # type: ignore[call-arg]
                  namespace=f"lineup-bench-{uuid.uuid4().hex[:8]}", api_keys=f"{KEY}=bench",
                  register_builtin=True, log_level="WARNING", prototype_basis_k=args.content_modes)
-    port = _free_port()
+    port = free_port()
     base = f"http://127.0.0.1:{port}"
     env = env_for_subprocess(s)
     api = subprocess.Popen(  # noqa: S603

@@ -57,7 +57,8 @@ from functools import cache, lru_cache
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
-from .meshio import Mesh, topology_id
+from .errors import LineupInputError
+from .mesh import Mesh, topology_id, vertex_normals
 
 #: Rings along the length (the two poles count as rings 0 and N_RINGS).
 N_RINGS = 96
@@ -430,16 +431,6 @@ def _wheels(
 # --------------------------------------------------------------------------- details
 
 
-def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals."""
-    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    n = np.zeros_like(V)
-    for k in range(3):
-        np.add.at(n, F[:, k], fn)
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    return n
-
-
 def _ridge(t: np.ndarray) -> np.ndarray:
     """Zero-mean crease profile (a Ricker wavelet): a ridge ``|t| < 1`` between two
     grooves, ``(1 - t^2) exp(-t^2 / 2)``, cut off at ``|t| = 4``.
@@ -551,8 +542,6 @@ def _car_vertices(name: str) -> np.ndarray:
 def car(name: str) -> Mesh:
     """One built-in car by name (a prototype or a style car)."""
     if name not in PROTOTYPE_SPECS and name not in STYLE_SPECS:
-        from .errors import LineupInputError
-
         raise LineupInputError(
             f"unknown built-in car {name!r}; choose from "
             f"{', '.join(PROTOTYPE_NAMES + STYLE_NAMES)}",

@@ -28,8 +28,8 @@ from typing import Any
 
 from . import __version__
 from .errors import BandError, LineupInputError, MeshError
-
-Progress = Callable[[float, str], None]
+from .naming import unique_names
+from .progress import Progress
 
 #: Exit codes.
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
@@ -41,7 +41,7 @@ EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
 @contextmanager
 def progress_bar(desc: str, quiet: bool) -> Iterator[Progress]:
     """A tqdm bar driven by the library's ``progress(fraction, stage)`` callbacks."""
-    from tqdm import tqdm
+    from tqdm import tqdm  # lazy: only when a bar is drawn
 
     # disable=None: bars on a terminal only, so logs of scripts stay clean
     bar = tqdm(total=100, desc=desc, unit="%", disable=True if quiet else None,
@@ -77,8 +77,8 @@ def parse_band(text: str) -> tuple[int, int | None]:
 
 def load_input_mesh(spec: str) -> Any:
     """A mesh file, or the name of a built-in car when no such file exists."""
-    from . import cars
-    from .meshio import load_mesh
+    from . import cars  # lazy: `lineup --help` and light commands stay fast
+    from .meshio import load_mesh  # lazy: `lineup --help` and light commands stay fast
 
     path = Path(spec)
     if path.exists() or path.suffix:
@@ -93,7 +93,7 @@ def load_input_mesh(spec: str) -> Any:
 
 
 def weights_from_args(args: argparse.Namespace) -> Any:
-    from .spectral.weights import MixWeights
+    from .spectral.weights import MixWeights  # lazy: `lineup --help` and light commands stay fast
 
     return MixWeights(
         content_band=parse_band(args.content_band),
@@ -108,23 +108,10 @@ def open_cache(args: argparse.Namespace) -> Any:
     """The basis cache: ``--cache`` if given, else ``$LINEUP_CACHE_DIR`` / the default."""
     if getattr(args, "no_cache", False):
         return None
-    from .spectral.cache import BasisCache
-    from .store import open_store
+    from .spectral.cache import BasisCache  # lazy: `lineup --help` and light commands stay fast
+    from .store import open_store  # lazy: `lineup --help` and light commands stay fast
 
     return BasisCache(open_store(args.cache))
-
-
-def _unique_names(names: Sequence[str]) -> list[str]:
-    seen: dict[str, int] = {}
-    out = []
-    for n in names:
-        if n in seen:
-            seen[n] += 1
-            out.append(f"{n}-{seen[n]}")
-        else:
-            seen[n] = 1
-            out.append(n)
-    return out
 
 
 def _say(args: argparse.Namespace, text: str) -> None:
@@ -136,8 +123,8 @@ def _say(args: argparse.Namespace, text: str) -> None:
 
 
 def cmd_basis(args: argparse.Namespace) -> int:
-    from .spectral.basis import compute_basis
-    from .spectral.cache import encode_basis
+    from .spectral.basis import compute_basis  # lazy: `lineup --help` and light commands stay fast
+    from .spectral.cache import encode_basis  # lazy: `lineup --help` and light commands stay fast
 
     mesh = load_input_mesh(args.mesh)
     cache = open_cache(args)
@@ -173,9 +160,23 @@ def cmd_basis(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+#: ``--basis`` of ``lineup mix`` (deprecated) -> the ``--method`` it stands for
+METHOD_OF_BASIS = {"own": "spectral", "shared": "spectral-shared",
+                   "combinatorial": "spectral-combinatorial"}
+
+
+def mix_method(args: argparse.Namespace) -> str:
+    """``--method``, or the method of the deprecated ``--basis`` (with one warning)."""
+    if getattr(args, "basis", None) is None:
+        return args.method
+    method = METHOD_OF_BASIS[args.basis]
+    print(f"warning: --basis is deprecated; use --method {method}", file=sys.stderr)
+    return method
+
+
 def cmd_mix(args: argparse.Namespace) -> int:
-    from .meshio import save_mesh
-    from .spectral.mixing import mix
+    from .meshio import save_mesh  # lazy: `lineup --help` and light commands stay fast
+    from .spectral.mixing import mix_by_method  # lazy: `lineup --help` and light commands stay fast
 
     content = load_input_mesh(args.content)
     style = load_input_mesh(args.style)
@@ -183,8 +184,8 @@ def cmd_mix(args: argparse.Namespace) -> int:
     cache = open_cache(args)
     t0 = time.perf_counter()
     with progress_bar(f"mix {content.name} + {style.name}", args.quiet) as cb:
-        V = mix(content, style, weights, basis=args.basis, solver=args.solver, cache=cache,
-                progress=cb)
+        V = mix_by_method(content, style, weights, method=mix_method(args),
+                          solver=args.solver, cache=cache, progress=cb)
     out = content.with_vertices(V, name=f"{content.name}-{style.name}")
     save_mesh(out, args.out)
     _say(args, f"wrote {args.out} ({out.n_vertices} vertices, vertex order of "
@@ -197,7 +198,7 @@ def _run_lineup(
     prototypes: dict[str, Any],
     args: argparse.Namespace,
 ) -> list[Any]:
-    from .spectral.lineup import style_lineup
+    from .spectral.lineup import style_lineup  # lazy: `lineup --help` and light commands stay fast
 
     weights = weights_from_args(args)
     cache = open_cache(args)
@@ -217,20 +218,20 @@ def _lineup_extras(style: Any, args: argparse.Namespace, seconds: float) -> dict
 
 
 def _export_members(members: Sequence[Any], directory: Path, fmt: str) -> list[Path]:
-    from .meshio import save_mesh
+    from .meshio import save_mesh  # lazy: `lineup --help` and light commands stay fast
 
     return [save_mesh(m.mesh.with_vertices(m.mesh.vertices, name=m.name),
                       directory / f"{m.name}.{fmt}") for m in members]
 
 
 def cmd_lineup(args: argparse.Namespace) -> int:
-    from . import cars
-    from .gltf import lineup_to_glb
+    from . import cars  # lazy: `lineup --help` and light commands stay fast
+    from .gltf import lineup_to_glb  # lazy: `lineup --help` and light commands stay fast
 
     style = load_input_mesh(args.style)
     if args.prototypes:
         meshes = [load_input_mesh(p) for p in args.prototypes]
-        prototypes = dict(zip(_unique_names([m.name for m in meshes]), meshes, strict=True))
+        prototypes = dict(zip(unique_names([m.name for m in meshes]), meshes, strict=True))
     else:
         prototypes = cars.prototype_family()
     t0 = time.perf_counter()
@@ -246,7 +247,7 @@ def cmd_lineup(args: argparse.Namespace) -> int:
         paths = _export_members(members, args.export_dir, args.export_format)
         _say(args, f"wrote {len(paths)} member files to {args.export_dir}")
     if args.png:
-        from .render import render_lineup
+        from .render import render_lineup  # lazy: matplotlib (~0.5 s), only for --png
 
         render_lineup(members, args.png, style=style, displacement_colors=args.colors)
         _say(args, f"wrote {args.png}")
@@ -254,8 +255,10 @@ def cmd_lineup(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from . import cars
-    from .gltf import lineup_to_glb
+    from . import cars  # lazy: `lineup --help` and light commands stay fast
+    from .gltf import lineup_to_glb  # lazy: `lineup --help` and light commands stay fast
+
+    # lazy: matplotlib (~0.5 s), only for --png
     from .render import STYLE_PAINT, VIEW_3Q, VIEW_SIDE, RenderItem, render_items
 
     out: Path = args.out
@@ -297,15 +300,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_cars(args: argparse.Namespace) -> int:
-    from . import cars
-    from .meshio import save_mesh
+    from . import cars  # lazy: `lineup --help` and light commands stay fast
+    from .meshio import save_mesh  # lazy: `lineup --help` and light commands stay fast
 
     out: Path = args.out
     names = list(cars.PROTOTYPE_NAMES) + ([] if args.prototypes_only else
                                           list(cars.STYLE_NAMES))
     paths = [save_mesh(cars.car(n), out / f"{n}.{args.format}") for n in names]
     if args.render:
-        from .render import RenderItem, render_items
+        from .render import RenderItem, render_items  # lazy: matplotlib (~0.5 s), only for --png
 
         render_items([RenderItem(cars.car(n), n) for n in names], out / "cars.png")
         paths.append(out / "cars.png")
@@ -362,7 +365,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     named there gets its real options (importing its package); the others appear in
     ``--help`` without importing anything.
     """
-    from .spectral.lineup import METHODS
+    from .spectral.mixing import METHODS  # lazy: `lineup --help` and light commands stay fast
 
     parser = argparse.ArgumentParser(
         prog="lineup",
@@ -396,9 +399,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("style", help="style mesh (same topology)")
     p.add_argument("-o", "--out", type=Path, required=True, help="output mesh file")
     _add_band_options(p)
-    p.add_argument("--basis", choices=("own", "shared", "combinatorial"), default="own",
-                   help="own: each mesh's basis (the paper); shared: the content's; "
-                   "combinatorial: the family-wide graph basis")
+    p.add_argument("--method", choices=METHODS, default="spectral",
+                   help="spectral: each mesh's own basis (the paper); spectral-shared: the "
+                   "content's; spectral-combinatorial: the family-wide graph basis; mean: "
+                   "the vertex average")
+    p.add_argument("--basis", choices=tuple(METHOD_OF_BASIS), default=None,
+                   help="deprecated: --method spectral|spectral-shared|spectral-combinatorial")
     p.add_argument("--solver", choices=("exact", "fast"), default="exact")
     _add_cache_options(p)
     p.set_defaults(func=cmd_mix)
@@ -492,7 +498,7 @@ def _add_neural_commands(sub: argparse._SubParsersAction, full: bool) -> None:
     in the command list only, so ``lineup mix ...`` does not pay for importing torch."""
     if full:
         try:
-            from .neural.cli import add_parser
+            from .neural.cli import add_parser  # lazy: torch (~3-6 s), only for neural commands
         except ImportError as exc:  # neural package absent: say so when it is asked for
             for name in NEURAL_COMMANDS:
                 p = sub.add_parser(name, help=NEURAL_COMMANDS[name])

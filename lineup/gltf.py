@@ -39,14 +39,13 @@ import json
 import math
 import struct
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from . import __version__
 from .errors import LineupInputError
-from .meshio import Mesh
+from .mesh import LineupMember, Mesh, vertex_normals
 
 # glTF enums
 _FLOAT = 5126
@@ -61,29 +60,6 @@ _CHUNK_BIN = 0x004E4942  # b"BIN\0"
 
 #: Up axis of every mesh we lay out (glTF is y-up).
 UP_AXIS = 1
-
-
-@dataclass
-class LineupMember:
-    """One car of a line-up.
-
-    Attributes
-    ----------
-    name
-        Node and mesh name in the GLB (e.g. the prototype name ``"sedan"``).
-    mesh
-        The stylized geometry.
-    source_mesh
-        The prototype it was made from (same vertex count); used for displacement
-        colours and the ``max_displacement`` extra.
-    extras
-        JSON-able metadata put on the node and the mesh (method, weights, source ids).
-    """
-
-    name: str
-    mesh: Mesh
-    source_mesh: Mesh | None = None
-    extras: dict[str, Any] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- helpers
@@ -112,26 +88,6 @@ def jsonable(obj: Any) -> Any:
     if isinstance(obj, Mesh):
         return {"name": obj.name, "geometry_hash": obj.geometry_hash}
     return str(obj)
-
-
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted vertex normals ``n_i = normalize(sum_{f ni i} (b - a) x (c - a))``.
-
-    The cross product's length is twice the face area, so summing unnormalised face
-    normals weights by area. Vertices with a zero sum (isolated or only degenerate
-    faces) get ``+y`` so that the accessor is still unit length (validator rule).
-    """
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    n = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(n, f[:, k], fn)
-    length = np.linalg.norm(n, axis=1)
-    ok = length > 0
-    n[ok] /= length[ok, None]
-    n[~ok] = (0.0, 1.0, 0.0)
-    return n
 
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:

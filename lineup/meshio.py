@@ -40,11 +40,9 @@ vertices (three per triangle), so it cannot carry a family's correspondence.
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
-from dataclasses import dataclass, field
-from functools import cached_property
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +50,7 @@ import numpy as np
 import trimesh
 
 from .errors import MeshError, MeshTooLargeError
+from .mesh import Mesh, face_areas
 
 #: File types we read; the key is the lower-case extension without the dot.
 READ_FORMATS = ("obj", "ply", "stl", "off", "glb", "gltf")
@@ -81,97 +80,6 @@ class MeshLimits:
 
 
 DEFAULT_LIMITS = MeshLimits()
-
-
-@dataclass(frozen=True, eq=False)
-class Mesh:
-    """A triangle mesh with fixed vertex order.
-
-    Attributes
-    ----------
-    vertices
-        ``(n, 3)`` float64 positions.
-    faces
-        ``(m, 3)`` int64 vertex indices, counter-clockwise as read.
-    name
-        A human label (file stem by default).
-    """
-
-    vertices: np.ndarray
-    faces: np.ndarray
-    name: str = "mesh"
-    metadata: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        v = np.ascontiguousarray(self.vertices, dtype=np.float64)
-        f = np.ascontiguousarray(self.faces, dtype=np.int64)
-        if v.ndim != 2 or v.shape[1] != 3:
-            raise MeshError(f"vertices must be an (n, 3) array, got shape {v.shape}")
-        if f.ndim != 2 or f.shape[1] != 3:
-            raise MeshError(f"faces must be an (m, 3) array of triangles, got shape {f.shape}")
-        v.setflags(write=False)
-        f.setflags(write=False)
-        object.__setattr__(self, "vertices", v)
-        object.__setattr__(self, "faces", f)
-
-    @property
-    def n_vertices(self) -> int:
-        return int(self.vertices.shape[0])
-
-    @property
-    def n_faces(self) -> int:
-        return int(self.faces.shape[0])
-
-    @cached_property
-    def topology_id(self) -> str:
-        """Stable id of the connectivity: meshes with equal ids can be mixed."""
-        return topology_id(self.faces, self.n_vertices)
-
-    @cached_property
-    def geometry_hash(self) -> str:
-        """Hash of connectivity *and* positions: the cache key of anything derived."""
-        h = hashlib.sha256()
-        h.update(self.topology_id.encode())
-        h.update(np.ascontiguousarray(self.vertices, dtype="<f8").tobytes())
-        return h.hexdigest()[:32]
-
-    @property
-    def bounds(self) -> np.ndarray:
-        """``(2, 3)`` array of the axis-aligned bounding box corners."""
-        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
-
-    @property
-    def diagonal(self) -> float:
-        """Length of the bounding-box diagonal (the scale all tolerances use)."""
-        lo, hi = self.bounds
-        return float(np.linalg.norm(hi - lo))
-
-    def with_vertices(self, vertices: np.ndarray, name: str | None = None) -> Mesh:
-        """Same connectivity, new positions."""
-        vertices = np.asarray(vertices, dtype=np.float64)
-        if vertices.shape != self.vertices.shape:
-            raise MeshError(
-                f"new vertices have shape {vertices.shape}, expected {self.vertices.shape}"
-            )
-        return Mesh(vertices, self.faces, name or self.name, dict(self.metadata))
-
-    def to_trimesh(self) -> trimesh.Trimesh:
-        """A trimesh view that will not merge or reorder anything."""
-        return trimesh.Trimesh(
-            vertices=np.array(self.vertices), faces=np.array(self.faces), process=False
-        )
-
-
-def topology_id(faces: np.ndarray, n_vertices: int) -> str:
-    """Hash of the face array and the vertex count.
-
-    Two meshes with the same id have identical triangle lists over the same number of
-    vertices, which is exactly what eigenspace mixing needs.
-    """
-    h = hashlib.sha256()
-    h.update(f"v{int(n_vertices)}:".encode())
-    h.update(np.ascontiguousarray(faces, dtype="<i8").tobytes())
-    return "t" + h.hexdigest()[:20]
 
 
 class _NoResolver(trimesh.resolvers.Resolver):
@@ -393,12 +301,6 @@ def validate(
         )
 
 
-def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Triangle areas, ``0.5 * |(b - a) x (c - a)|``."""
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
-    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-
-
 def load_mesh(
     source: str | Path | bytes,
     file_type: str | None = None,
@@ -504,8 +406,8 @@ def _edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def report(mesh: Mesh) -> MeshReport:
     """Summarise topology: components, boundary / non-manifold edges, watertightness."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
+    import scipy.sparse as sp  # lazy: scipy.sparse, only for reports
+    from scipy.sparse.csgraph import connected_components  # lazy: scipy.sparse, only for reports
 
     edges, counts = _edge_counts(mesh.faces)
     used = np.zeros(mesh.n_vertices, dtype=bool)
@@ -597,7 +499,7 @@ def export_mesh(mesh: Mesh, file_type: str) -> bytes:
     if ft == "stl":
         return mesh.to_trimesh().export(file_type="stl")
     if ft == "glb":
-        from .gltf import mesh_to_glb
+        from .gltf import mesh_to_glb  # lazy: the GLB writer is only needed for glb
 
         return mesh_to_glb(mesh)
     raise MeshError(

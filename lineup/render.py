@@ -18,13 +18,15 @@ prototypes: the content decides where windows and wheels are); plain paint.
 
 from __future__ import annotations
 
+import io
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .meshio import Mesh
+from . import cars
+from .mesh import Mesh
 
 #: Three-quarter front view and side view.
 VIEW_3Q = (35.0, 18.0)
@@ -70,8 +72,6 @@ def builtin_part_colors(
     mesh: Mesh, source: Mesh | None = None, paint: Sequence[float] | None = None
 ) -> np.ndarray | None:
     """Part colours when ``mesh`` (or its source) is a built-in car, else ``None``."""
-    from . import cars
-
     if mesh.topology_id != cars.CAR_TOPOLOGY_ID:
         return None
     name = cars.match_builtin(source) if source is not None else None
@@ -88,7 +88,7 @@ def _vertex_colors(item: RenderItem, disp_scale: float | None) -> np.ndarray:
         c = np.asarray(item.colors, dtype=np.float64)[:, :3]
         return c / 255.0 if c.max() > 1.0 else c
     if disp_scale is not None and item.source is not None:
-        from matplotlib import colormaps
+        from matplotlib import colormaps  # lazy: matplotlib (~0.5 s), only when rendering
 
         d = np.linalg.norm(item.mesh.vertices - item.source.vertices, axis=1)
         t = np.clip(d / disp_scale, 0, 1) if disp_scale > 0 else np.zeros(n)
@@ -101,6 +101,7 @@ def _vertex_colors(item: RenderItem, disp_scale: float | None) -> np.ndarray:
 
 def _draw(ax, mesh: Mesh, vcolors: np.ndarray, view: tuple[float, float]) -> np.ndarray:
     """Draw one shaded mesh into ``ax``; returns its 2-D screen bounding box."""
+    # lazy: matplotlib (~0.5 s), only when rendering
     from matplotlib.collections import PolyCollection
 
     right, up, toward = _camera(view)
@@ -142,10 +143,10 @@ def _figure(
     title: str | None,
     panel_inches: float,
 ):
-    import matplotlib
+    import matplotlib  # lazy: matplotlib (~0.5 s), only when rendering
 
     matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: matplotlib (~0.5 s), only when rendering
 
     disp_scale = None
     if displacement_colors:
@@ -181,9 +182,9 @@ def _figure(
     if title:
         fig.suptitle(title, fontsize=13)
     if disp_scale is not None:
-        from matplotlib import colormaps
-        from matplotlib.cm import ScalarMappable
-        from matplotlib.colors import Normalize
+        from matplotlib import colormaps  # lazy: matplotlib (~0.5 s), only when rendering
+        from matplotlib.cm import ScalarMappable  # lazy: matplotlib (~0.5 s), only when rendering
+        from matplotlib.colors import Normalize  # lazy: matplotlib (~0.5 s), only when rendering
 
         sm = ScalarMappable(norm=Normalize(0, disp_scale), cmap=colormaps["viridis"])
         fig.colorbar(sm, ax=axes.ravel().tolist(), shrink=0.7, fraction=0.03, pad=0.01,
@@ -215,9 +216,7 @@ def render_items(
     Returns:
         The PNG bytes.
     """
-    import io
-
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: matplotlib (~0.5 s), only when rendering
 
     fig = _figure(
         items, views, displacement_colors=displacement_colors, title=title,

@@ -15,6 +15,7 @@ Keys are ``/``-separated relative paths (``meshes/<tenant>/<id>.npz``,
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import re
 import tempfile
@@ -22,7 +23,9 @@ from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from pathlib import Path
 
-from .meshio import Mesh
+import numpy as np
+
+from .mesh import Mesh
 
 _KEY_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._\-]*(/[A-Za-z0-9][A-Za-z0-9._\-]*)*$")
 
@@ -122,7 +125,7 @@ class FsspecStore(ArtifactStore):
     """Any fsspec file system: ``s3://bucket/prefix`` (MinIO, S3), ``memory://x``."""
 
     def __init__(self, url: str, **storage_options: object) -> None:
-        import fsspec
+        import fsspec  # lazy: only for remote stores
 
         self.url = url.rstrip("/")
         self.fs, self.base = fsspec.core.url_to_fs(self.url, **storage_options)
@@ -192,10 +195,6 @@ def mesh_key(geometry_hash: str) -> str:
 
 def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:
     """Store the parsed mesh (float64 vertices, int64 faces, exact) and return its key."""
-    import io
-
-    import numpy as np
-
     key = mesh_key(mesh.geometry_hash)
     if not store.exists(key):
         buf = io.BytesIO()
@@ -206,9 +205,5 @@ def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:
 
 def get_mesh(store: ArtifactStore, key: str) -> Mesh:
     """Load a mesh stored by :func:`put_mesh`; raises :class:`KeyError` if absent."""
-    import io
-
-    import numpy as np
-
     with np.load(io.BytesIO(store.get_bytes(key)), allow_pickle=False) as z:
         return Mesh(z["vertices"], z["faces"], str(z["name"]))

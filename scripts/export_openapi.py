@@ -23,7 +23,7 @@ OUT = REPO / "openapi" / "openapi.json"
 def build_spec() -> dict[str, Any]:
     """The app's OpenAPI document (independent of the local environment)."""
     sys.path.insert(0, str(REPO))
-    from service.core.config import Settings
+    from jobs.config import Settings
     from service.main import create_app
 
     # fixed settings: the document must not depend on who runs the script

@@ -13,13 +13,17 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import httpx
+
+from lineup.cars import style_cars
+from lineup.meshio import export_mesh
+from lineup_client import LineupClient
+
 DEMO_STYLE = "gt"
 
 
 def wait_until_up(base_url: str, timeout: float = 60.0) -> None:
     """Poll ``/healthz`` until the API answers (uvicorn starts in another thread)."""
-    import httpx
-
     deadline = time.monotonic() + timeout
     while True:
         try:
@@ -39,10 +43,6 @@ def run_demo(
 
     Returns the path of the line-up GLB.
     """
-    from lineup.cars import style_cars
-    from lineup.meshio import export_mesh
-    from lineup_client import LineupClient
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     wait_until_up(base_url)

@@ -2,7 +2,7 @@
 
 ``uvicorn --factory service.main:create_app`` (or ``lineup api``) serves it. All
 state lives outside the process -- job records and the catalogue in Redis
-(:mod:`worker.records`), files in the artifact store -- so any number of API
+(:mod:`jobs.records`), files in the artifact store -- so any number of API
 processes can run side by side, and a restarted API sees the whole job history.
 """
 
@@ -14,16 +14,30 @@ from contextlib import asynccontextmanager
 from typing import Any
 
 from fastapi import FastAPI
+from fastapi.concurrency import run_in_threadpool
 from fastapi.openapi.utils import get_openapi
 from redis import Redis
 from starlette.types import Scope
 
 import lineup
+from jobs import runtime
+from jobs.config import Settings, get_settings
+from jobs.logging import configure_logging
+from jobs.records import JobStore
 from lineup.store import ArtifactStore
+from service.api.builtin import ensure_builtin_once
 from service.api.deps import AppContext
 from service.api.preview_cache import PreviewCache
-from service.core.config import Settings, get_settings
-from service.core.logging import configure_logging
+from service.api.routes import (
+    health,
+    jobs,
+    lineups,
+    meshes,
+    mixes,
+    preview,
+    prototype_sets,
+    stylizations,
+)
 from service.core.middleware import (
     MULTIPART_OVERHEAD,
     BodyLimitMiddleware,
@@ -31,7 +45,7 @@ from service.core.middleware import (
 )
 from service.core.problems import PROBLEM_MEDIA_TYPE, Problem, install_problem_handlers
 from service.core.security import KeyRing
-from worker.records import JobStore
+from service.studio_mount import mount_studio
 
 log = logging.getLogger("lineup.api")
 
@@ -65,8 +79,6 @@ def create_app(
         redis: a Redis client (default: one pooled client for ``settings.redis_url``).
         store: the artifact store (default: ``settings.store_location``).
     """
-    from worker import runtime
-
     s = settings or get_settings()
     configure_logging(s.log_level, s.json_logs)
     r = redis if redis is not None else runtime.redis_client(s.redis_url)
@@ -86,10 +98,6 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        from fastapi.concurrency import run_in_threadpool
-
-        from service.api.builtin import ensure_builtin_once
-
         try:
             await run_in_threadpool(ensure_builtin_once, ctx)
         except Exception:  # Redis may come up later; the first request retries
@@ -112,20 +120,9 @@ def create_app(
     app.state.ctx = ctx
     install_problem_handlers(app)
 
-    from service.api.routes import (
-        health,
-        jobs,
-        lineups,
-        meshes,
-        mixes,
-        preview,
-        prototype_sets,
-        stylizations,
-    )
 
     for module in (meshes, prototype_sets, lineups, mixes, stylizations, jobs, preview, health):
         app.include_router(module.router)
-    from service.studio_mount import mount_studio
 
     mount_studio(app)  # Lineup Studio (issue 5) at /studio/, three.js from node_modules
 
@@ -148,7 +145,7 @@ def _document_stylize_params(schemas: dict[str, Any]) -> None:
     torch at start-up; the document still says exactly which fields are accepted.
     """
     try:
-        from lineup.neural.stylize import StylizeParams
+        from lineup.neural.stylize import StylizeParams  # lazy: torch (~3 s), only for the spec
     except ImportError:  # pragma: no cover - neural part absent
         return
     sp = StylizeParams.model_json_schema(ref_template="#/components/schemas/{model}")

@@ -12,6 +12,9 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from jobs.records import JobKind, JobStatusName
+from lineup.spectral.laplacian import LaplacianKind, MassKind
+from lineup.spectral.mixing import Method, Route, SpectralMethod
 from lineup.spectral.weights import MixWeights
 
 MESH_ID_EXAMPLE = "m_3f2a9c0d41b7e85a6c21"
@@ -19,15 +22,6 @@ MESH_ID_EXAMPLE_2 = "m_0a1b2c3d4e5f60718293"
 JOB_ID_EXAMPLE = "j_5d0c1f9a2b3e4d5f6a7b8c9d"
 TOPOLOGY_EXAMPLE = "t0f3c9a1b2d4e5f60718"
 
-#: spectral: each mesh in its own basis (the paper); spectral-shared: the style projected
-#: on the content's basis; spectral-combinatorial: the graph-Laplacian basis shared by the
-#: whole family; mean: the paper's baseline, the vertex average
-Method = Literal["spectral", "spectral-shared", "spectral-combinatorial", "mean"]
-LaplacianKind = Literal["cotangent", "combinatorial", "robust"]
-MassKind = Literal["voronoi", "barycentric"]
-BuiltinStyle = Literal["cube", "octahedron", "decahedron", "icosahedron"]
-JobStatusName = Literal["queued", "running", "succeeded", "failed", "canceled"]
-JobKindName = Literal["lineup", "mix", "basis", "prototype-set", "stylization", "sleep"]
 
 _ID = {"min_length": 1, "max_length": 64, "pattern": r"^[A-Za-z0-9_\-]+$"}
 
@@ -190,7 +184,7 @@ class LineupCreate(_Request):
     )
     weights: MixWeights = Field(default_factory=MixWeights, description=_WEIGHTS_DOC)
     method: Method = "spectral"
-    solver: Literal["exact", "fast"] = Field(
+    solver: Route = Field(
         "exact", description="exact: eigenbases; fast: Chebyshev filters (no eigensolve)."
     )
 
@@ -211,7 +205,7 @@ class MixCreate(_Request):
     style: str = Field(**_ID)
     weights: MixWeights = Field(default_factory=MixWeights, description=_WEIGHTS_DOC)
     method: Method = "spectral"
-    solver: Literal["exact", "fast"] = "exact"
+    solver: Route = "exact"
 
 
 class BasisCreate(_Request):
@@ -302,7 +296,7 @@ class JobPublic(BaseModel):
     )
 
     id: str
-    kind: JobKindName
+    kind: JobKind
     status: JobStatusName
     progress: float = Field(ge=0, le=1)
     stage: str
@@ -364,7 +358,7 @@ class PreviewRequest(_Request):
     content: str = Field(**_ID)
     style: str = Field(**_ID)
     weights: MixWeights = Field(default_factory=MixWeights, description=_WEIGHTS_DOC)
-    method: Literal["spectral", "spectral-shared", "spectral-combinatorial"] = Field(
+    method: SpectralMethod = Field(
         "spectral", description="spectral: each mesh in its own basis; spectral-shared: the "
         "style projected on the content's basis (only the content basis is needed); "
         "spectral-combinatorial: the family's graph-Laplacian basis (laplacian is ignored).",

@@ -11,11 +11,10 @@ the Redis visibility timeout and the redelivery cap are set in
 from __future__ import annotations
 
 import argparse
-import socket
-import uuid
 from collections.abc import Sequence
 
-from service.core.config import Settings, get_settings
+from jobs.config import get_settings
+from jobs.queue import celery_worker_args
 
 
 def add_worker_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -26,26 +25,6 @@ def add_worker_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--loglevel", default=None, help="log level (default LINEUP_LOG_LEVEL)")
     p.add_argument("--name", default=None, help="worker node name (default lineup-<id>@host)")
     return p
-
-
-def celery_worker_args(
-    settings: Settings, *, queues: Sequence[str] | None = None, concurrency: int | None = None,
-    name: str | None = None, loglevel: str | None = None, pool: str = "prefork",
-) -> list[str]:
-    """``celery worker`` arguments (after ``celery -A worker.celery_app``)."""
-    from worker.celery_app import queue_name
-
-    qs = list(queues or []) or [settings.queue_spectral, settings.queue_neural]
-    return [
-        "worker",
-        "-Q", ",".join(queue_name(settings, q) for q in qs),
-        "-c", str(concurrency or settings.worker_concurrency),
-        "-P", pool,
-        "-n", name or f"lineup-{uuid.uuid4().hex[:8]}@{socket.gethostname()}",
-        "-l", (loglevel or settings.log_level).upper(),
-        # gossip/mingle/heartbeat are broadcast chatter we do not use
-        "--without-gossip", "--without-mingle", "--without-heartbeat",
-    ]
 
 
 def worker_argv(args: argparse.Namespace) -> list[str]:
@@ -59,7 +38,7 @@ def worker_argv(args: argparse.Namespace) -> list[str]:
 
 def run_worker(args: argparse.Namespace | None = None) -> int:
     """Run a worker until it is stopped (SIGTERM: finish the current job, then exit)."""
-    from worker.celery_app import app
+    from worker.celery_app import app  # lazy: building the app reads settings and connects signals
 
     app.worker_main(worker_argv(args or argparse.Namespace()))
     return 0

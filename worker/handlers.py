@@ -25,56 +25,46 @@ from __future__ import annotations
 import json
 import logging
 import os
-import re
 import signal
 import socket
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+import numpy as np
+from celery.exceptions import SoftTimeLimitExceeded
 from pydantic import ValidationError
 
-from lineup.errors import LineupInputError
-from lineup.store import ArtifactStore, get_mesh
-from service.core.config import Settings, get_settings
-from service.core.logging import job_id_var
-from worker import metrics
-from worker.records import (
+import lineup
+from jobs import metrics
+from jobs.config import Settings, get_settings
+from jobs.logging import job_id_var
+from jobs.problems import input_problem, problem
+from jobs.records import (
     JobRecord,
     JobStatus,
     JobStore,
     PrototypeSetRecord,
 )
-from worker.runtime import get_job_store, get_store
+from jobs.runtime import get_job_store, get_store
+from lineup.errors import LineupInputError
+from lineup.gltf import lineup_to_glb, mesh_to_glb
+from lineup.mesh import LineupMember, Mesh
+from lineup.naming import file_safe_name, unique_names
+from lineup.spectral.cache import BasisCache
+from lineup.spectral.lineup import style_lineup
+from lineup.spectral.mixing import mix_by_method
+from lineup.spectral.weights import MixWeights
+from lineup.store import ArtifactStore, get_mesh
 
 log = logging.getLogger("lineup.worker")
 
 
 class JobCanceled(Exception):  # noqa: N818 - a signal, not an error
     """Raised inside a job when its cancel was requested."""
-
-
-def problem(
-    code: str, title: str, status: int, detail: str, kind: str, **extra: Any
-) -> dict[str, Any]:
-    """An RFC 9457 problem dict (``type`` = ``/problems/<code>`` like the API's) + ``kind``."""
-    return {
-        "type": f"/problems/{code}",
-        "title": title,
-        "status": status,
-        "detail": detail,
-        "code": code,
-        "kind": kind,
-        **extra,
-    }
-
-
-def input_problem(exc: LineupInputError) -> dict[str, Any]:
-    extra = {k: v for k, v in exc.extra.items() if k not in ("type", "title", "status")}
-    return problem(
-        exc.code, "Invalid input", int(getattr(exc, "status", 422)), exc.detail, "input", **extra
-    )
 
 
 # --------------------------------------------------------------------------- progress
@@ -158,8 +148,6 @@ class JobContext:
 
 
 def _json_default(o: Any) -> Any:
-    import numpy as np
-
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, np.generic):
@@ -167,23 +155,6 @@ def _json_default(o: Any) -> Any:
     if hasattr(o, "model_dump"):
         return o.model_dump(mode="json")
     return str(o)
-
-
-_SAFE = re.compile(r"[^A-Za-z0-9._\-]")
-
-
-def safe_names(names: list[str]) -> dict[str, str]:
-    """Member name -> file-name-safe, unique store name."""
-    out: dict[str, str] = {}
-    used: set[str] = set()
-    for n in names:
-        s = _SAFE.sub("_", n).lstrip("._-")[:64] or "member"
-        base, i = s, 2
-        while s in used:
-            s, i = f"{base}-{i}", i + 1
-        used.add(s)
-        out[n] = s
-    return out
 
 
 def _load(ctx: JobContext, key: str, name: str | None = None) -> Any:
@@ -194,8 +165,6 @@ def _load(ctx: JobContext, key: str, name: str | None = None) -> Any:
             f"input mesh {key!r} is no longer in the store", code="mesh-missing"
         ) from None
     if name is not None:
-        from lineup.meshio import Mesh
-
         mesh = Mesh(mesh.vertices, mesh.faces, name)
     return mesh
 
@@ -210,9 +179,8 @@ def _mesh_name(ctx: JobContext, mesh_id: Any, default: str) -> str:
 
 
 def _store_members(ctx: JobContext, members: list[Any]) -> dict[str, str]:
-    from lineup.gltf import mesh_to_glb
-
-    names = safe_names([m.name for m in members])
+    names = dict(zip([m.name for m in members],
+                     unique_names([m.name for m in members], file_safe_name), strict=True))
     out: dict[str, str] = {}
     for m in members:
         key = ctx.result_key(f"members/{names[m.name]}.glb")
@@ -224,8 +192,6 @@ def _store_members(ctx: JobContext, members: list[Any]) -> dict[str, str]:
 
 
 def _glb_extras(ctx: JobContext) -> dict[str, Any]:
-    import lineup
-
     return {
         "job_id": ctx.job_id,
         "kind": ctx.record.kind,
@@ -239,11 +205,6 @@ def _glb_extras(ctx: JobContext) -> dict[str, Any]:
 
 def handle_lineup(ctx: JobContext) -> dict[str, Any]:
     """One style car -> the whole prototype family wearing it (spectral-lineups paper)."""
-    from lineup.gltf import lineup_to_glb
-    from lineup.spectral.cache import BasisCache
-    from lineup.spectral.lineup import style_lineup
-    from lineup.spectral.weights import MixWeights
-
     p, inp = ctx.record.params, ctx.record.inputs
     ctx.progress(0.0, "loading meshes")
     style = _load(ctx, inp["style"], _mesh_name(ctx, p.get("style_mesh"), "style"))
@@ -272,31 +233,17 @@ def handle_lineup(ctx: JobContext) -> dict[str, Any]:
     }
 
 
-#: ``method`` values :func:`handle_mix` implements (the API refuses others up front).
-MIX_METHODS = ("spectral", "spectral-shared", "spectral-combinatorial", "mean")
-
-
 def handle_mix(ctx: JobContext) -> dict[str, Any]:
     """Content's low frequencies + style's high frequencies (one pair), or the mean."""
-    from lineup.gltf import LineupMember, mesh_to_glb
-    from lineup.spectral.cache import BasisCache
-    from lineup.spectral.mixing import mean_mesh, mix
-    from lineup.spectral.weights import MixWeights
-
     p, inp = ctx.record.params, ctx.record.inputs
     ctx.progress(0.0, "loading meshes")
     content = _load(ctx, inp["content"], _mesh_name(ctx, p.get("content_mesh"), "content"))
     style = _load(ctx, inp["style"], _mesh_name(ctx, p.get("style_mesh"), "style"))
     weights = MixWeights.model_validate(p.get("weights") or {})
     cache = BasisCache(ctx.store)
-    kwargs: dict[str, Any] = {"cache": cache}
-    for name in ("basis", "solver"):
-        if p.get(name):
-            kwargs[name] = p[name]
-    if p.get("method") == "mean":  # the paper's baseline (Sec. 3.3): no spectrum at all
-        V = mean_mesh(content, style)
-    else:
-        V = mix(content, style, weights, progress=ctx.progress.part(0.02, 0.9), **kwargs)
+    kwargs: dict[str, Any] = {"solver": p["solver"]} if p.get("solver") else {}
+    V = mix_by_method(content, style, weights, method=p.get("method") or "spectral",
+                      cache=cache, progress=ctx.progress.part(0.02, 0.9), **kwargs)
     ctx.progress(0.9, "writing glTF")
     out = content.with_vertices(V, name=f"{content.name}-{style.name}")
     extras = _glb_extras(ctx)
@@ -330,8 +277,6 @@ def _get_or_compute(cache: Any, mesh: Any, k: int, lap: str, mass: str, progress
 
 def handle_basis(ctx: JobContext) -> dict[str, Any]:
     """Compute (or find) one mesh's eigenbasis and cache it in the store."""
-    from lineup.spectral.cache import BasisCache
-
     p = ctx.record.params
     k, lap, mass = _basis_params(p, ctx.settings.prototype_basis_k)
     mesh = _load(ctx, ctx.record.inputs["mesh"])
@@ -343,8 +288,6 @@ def handle_basis(ctx: JobContext) -> dict[str, Any]:
 
 def handle_prototype_set(ctx: JobContext) -> dict[str, Any]:
     """Bases for every member of a prototype set, computed once and cached for reuse."""
-    from lineup.spectral.cache import BasisCache
-
     p, inp = ctx.record.params, ctx.record.inputs
     owner, set_name = p.get("owner") or ctx.record.tenant, p.get("set")
     _set_pset(ctx, owner, set_name, "running")
@@ -381,10 +324,8 @@ def _loss_png(losses: list[dict[str, Any]], title: str) -> bytes | None:
     """The loss curve as PNG bytes (lineup.neural.plots, via a temporary file)."""
     if not losses:
         return None
-    import tempfile
-    from pathlib import Path
 
-    from lineup.neural.plots import plot_losses
+    from lineup.neural.plots import plot_losses  # lazy: matplotlib, only in stylization jobs
 
     with tempfile.TemporaryDirectory() as d:
         path = plot_losses(losses, Path(d) / "losses.png", title=title)
@@ -397,8 +338,7 @@ def handle_stylization(ctx: JobContext) -> dict[str, Any]:
     The style's Gram matrices are cached in the artifact store (per style mesh, layer
     and weights version), so every later job with that style skips them.
     """
-    from lineup.gltf import LineupMember, lineup_to_glb, mesh_to_glb
-    from lineup.meshio import Mesh
+    # lazy: torch (~3 s), only in stylization jobs
     from lineup.neural.stylize import GramCache, StylizeParams, stylize
 
     p, inp = ctx.record.params, ctx.record.inputs
@@ -469,7 +409,6 @@ def handle_sleep(ctx: JobContext) -> dict[str, Any]:
         try:
             time.sleep(seconds / steps)
         except Exception as exc:  # only the test of the hard time limit swallows the soft one
-            from celery.exceptions import SoftTimeLimitExceeded
 
             if not (p.get("ignore_soft_limit") and isinstance(exc, SoftTimeLimitExceeded)):
                 raise
@@ -559,7 +498,6 @@ def _run(job_id: str, s: Settings, jobs: JobStore, store: ArtifactStore) -> dict
         log.info("job failed on its input: %s", exc.detail, extra={"code": exc.code})
         return {"status": "failed"}
     except Exception as exc:  # noqa: BLE001 - any fault ends the job, never the worker
-        from celery.exceptions import SoftTimeLimitExceeded
 
         if isinstance(exc, SoftTimeLimitExceeded):
             err = problem(

@@ -23,11 +23,11 @@ __all__ = ["StylizeParams", "StylizeResult", "stylize", "stylize_many", "STYLE_N
 
 def __getattr__(name: str) -> Any:
     if name in ("StylizeParams", "StylizeResult", "stylize", "stylize_many"):
-        from . import stylize as _s
+        from . import stylize as _s  # lazy: torch, only when used
 
         return getattr(_s, name)
     if name == "STYLE_NAMES":
-        from .styles import STYLE_NAMES
+        from .styles import STYLE_NAMES  # lazy: torch, only when used
 
         return STYLE_NAMES
     raise AttributeError(name)

@@ -27,7 +27,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     Each parser sets ``func`` (called with the parsed namespace, returns an exit code).
     Registering imports neither torch nor the network (the main CLI stays fast).
     """
-    from .styles import STYLE_NAMES
+    from .styles import STYLE_NAMES  # lazy: torch, only when the command runs
 
     p = subparsers.add_parser(
         "stylize",
@@ -101,9 +101,9 @@ class _Bar:
 
 
 def _cmd_stylize(args: argparse.Namespace) -> int:
-    from ..meshio import load_mesh, save_mesh
-    from .plots import plot_losses
-    from .stylize import StylizeParams, stylize
+    from ..meshio import load_mesh, save_mesh  # lazy: torch, only when the command runs
+    from .plots import plot_losses  # lazy: torch, only when the command runs
+    from .stylize import StylizeParams, stylize  # lazy: torch, only when the command runs
 
     overrides = {
         "iterations": args.iterations, "layer": args.layer, "style_weight": args.style_weight,
@@ -134,13 +134,16 @@ def _cmd_stylize(args: argparse.Namespace) -> int:
 
 
 def _style_names() -> tuple[str, ...]:
-    from .styles import STYLE_NAMES
+    from .styles import STYLE_NAMES  # lazy: torch, only when the command runs
 
     return STYLE_NAMES
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    # lazy: torch, only when the command runs
     from .dataset import DatasetConfig, cached_dataset, load_manifold40
+
+    # lazy: torch, only when the command runs
     from .train import TrainConfig, save_weights, train_meshnet
 
     tcfg = TrainConfig(seed=args.seed, threads=args.threads)
@@ -191,7 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     add_parser(sub)
     args = parser.parse_args(argv)
-    from ..errors import LineupInputError
+    from ..errors import LineupInputError  # lazy: torch, only when the command runs
 
     try:
         return int(args.func(args))

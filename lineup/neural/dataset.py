@@ -43,7 +43,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -53,10 +52,9 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import LineupInputError, MeshError
 from ..meshio import MeshLimits, face_areas, load_mesh
+from ..progress import Progress
 from .features import numpy_face_input
-from .preprocess import _used_only, normalization, resample
-
-ProgressFn = Callable[[float, str], None]
+from .preprocess import drop_unreferenced, normalization, resample
 
 GENERATED_CLASSES: tuple[str, ...] = (
     "sphere", "box", "cylinder", "cone", "torus", "capsule", "pyramid", "vase",
@@ -168,7 +166,7 @@ def _read_medit_surface(path: Path) -> tuple[np.ndarray, np.ndarray]:
             i += 1
     if V is None or F is None:
         raise MeshError(f"{path}: no Vertices/Triangles block", code="unparseable-mesh")
-    return _used_only(V, F)
+    return drop_unreferenced(V, F)
 
 
 def _load_source(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -179,7 +177,7 @@ def _load_source(path: Path) -> tuple[np.ndarray, np.ndarray]:
         m = load_mesh(path, limits=MeshLimits(degenerate_tolerance=0.5))
         f = np.array(m.faces)
         f = f[face_areas(m.vertices, f) > 1e-12 * m.diagonal**2]
-        v, f = _used_only(np.array(m.vertices), f)
+        v, f = drop_unreferenced(np.array(m.vertices), f)
     return resample(v, f, SOURCE_FACES)
 
 
@@ -286,7 +284,7 @@ def make_sample(
         # collapse can stall on many small components (ModelNet CAD): drop the
         # smallest faces so every sample has exactly cfg.faces
         keep = np.sort(np.argsort(-face_areas(v, f))[: cfg.faces])
-        v, f = _used_only(v, f[keep])
+        v, f = drop_unreferenced(v, f[keep])
     v = normalization(v).apply(v)
     v = v + np.clip(rng.normal(scale=cfg.noise, size=v.shape), -5 * cfg.noise, 5 * cfg.noise)
     feat = numpy_face_input(v, f)
@@ -343,7 +341,7 @@ def build_dataset(
     cfg: DatasetConfig | None = None,
     *,
     data_dir: Path | None = None,
-    progress: ProgressFn | None = None,
+    progress: Progress | None = None,
 ) -> tuple[MeshDataset, MeshDataset, list[str]]:
     """Make the train and test sets; returns ``(train, test, notes)``."""
     cfg = cfg or DatasetConfig()
@@ -374,7 +372,7 @@ def build_dataset(
 
 
 def cached_dataset(
-    cfg: DatasetConfig, cache_dir: Path, *, progress: ProgressFn | None = None
+    cfg: DatasetConfig, cache_dir: Path, *, progress: Progress | None = None
 ) -> tuple[MeshDataset, MeshDataset, list[str]]:
     """:func:`build_dataset` with an ``.npz`` cache keyed by the config hash."""
     cache_dir.mkdir(parents=True, exist_ok=True)
@@ -390,7 +388,7 @@ def cached_dataset(
 
 
 def load_manifold40(
-    root: Path, faces: int = 500, *, progress: ProgressFn | None = None
+    root: Path, faces: int = 500, *, progress: Progress | None = None
 ) -> tuple[MeshDataset, MeshDataset]:
     """Read ``root/<class>/<train|test>/*.obj`` (Manifold40 layout) into datasets.
 
@@ -407,7 +405,7 @@ def load_manifold40(
     rng = np.random.default_rng(0)
     for i, (split, ci, p) in enumerate(paths):
         m = load_mesh(p)
-        v, f = _used_only(np.array(m.vertices), np.array(m.faces))
+        v, f = drop_unreferenced(np.array(m.vertices), np.array(m.faces))
         if f.shape[0] != faces:
             v, f = resample(v, f, faces)
         v = normalization(v).apply(v)

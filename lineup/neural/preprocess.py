@@ -26,7 +26,7 @@ import numpy as np
 import trimesh
 
 from ..errors import MeshError
-from ..meshio import Mesh
+from ..mesh import Mesh
 
 
 @dataclass(frozen=True)
@@ -53,7 +53,7 @@ def normalization(vertices: np.ndarray) -> Normalization:
     return Normalization(center, scale)
 
 
-def _used_only(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def drop_unreferenced(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Drop unreferenced vertices (decimation leaves none, but inputs may)."""
     used = np.unique(f)
     if used.shape[0] == v.shape[0]:
@@ -88,7 +88,7 @@ def resample(
         v, f = fast_simplification.simplify(v, f.astype(np.int32), target_count=target_faces,
                                             agg=agg)
         f = np.asarray(f, dtype=np.int64)
-    v, f = _used_only(np.asarray(v, dtype=np.float64), f)
+    v, f = drop_unreferenced(np.asarray(v, dtype=np.float64), f)
     return v, f
 
 

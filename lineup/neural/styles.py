@@ -12,12 +12,15 @@ keeps every face flat) and resamples them to the working face count.
 
 from __future__ import annotations
 
+from typing import Literal, get_args
+
 import numpy as np
 
 from ..errors import LineupInputError
-from ..meshio import Mesh
+from ..mesh import Mesh
 
-STYLE_NAMES: tuple[str, ...] = ("cube", "octahedron", "decahedron", "icosahedron")
+BuiltinStyle = Literal["cube", "octahedron", "decahedron", "icosahedron"]
+STYLE_NAMES: tuple[str, ...] = get_args(BuiltinStyle)
 
 
 def _orient_outward(v: np.ndarray, f: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import io
 import time
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -33,7 +33,8 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..errors import LineupInputError
-from ..meshio import Mesh
+from ..mesh import LineupMember, Mesh
+from ..progress import DetailedProgress
 from ..store import ArtifactStore
 from . import losses as lo
 from .features import face_neighbors, mesh_input
@@ -42,7 +43,6 @@ from .metrics import quality_metrics
 from .preprocess import Prepared, prepare
 from .styles import STYLE_NAMES, builtin_style
 
-ProgressFn = Callable[[float, str, dict[str, Any]], None]
 StyleSpec = Mesh | str
 
 
@@ -252,7 +252,7 @@ def stylize(
     content: Mesh,
     style: StyleSpec,
     params: StylizeParams | None = None,
-    progress: ProgressFn | None = None,
+    progress: DetailedProgress | None = None,
     *,
     cache: GramCache | None = None,
     model: MeshNet | None = None,
@@ -351,19 +351,17 @@ def stylize_many(
     contents: dict[str, Mesh] | Sequence[Mesh],
     style: StyleSpec,
     params: StylizeParams | None = None,
-    progress: ProgressFn | None = None,
+    progress: DetailedProgress | None = None,
     *,
     cache: GramCache | None = None,
-) -> list[Any]:
-    """Stylize several meshes with one style -> :class:`lineup.gltf.LineupMember` list.
+) -> list[LineupMember]:
+    """Stylize several meshes with one style -> :class:`lineup.mesh.LineupMember` list.
 
     The style Gram matrix is computed once (cached) and shared. Each member's
     ``source_mesh`` is its resampled content (same vertices as the result, for
     displacement colours); ``extras`` carry the method, params and metrics, so
     ``lineup.gltf.lineup_to_glb(members)`` writes the line-up.
     """
-    from ..gltf import LineupMember  # lazy: keeps this module importable on its own
-
     items = list(contents.items()) if isinstance(contents, dict) else [
         (m.name, m) for m in contents]
     if not items:

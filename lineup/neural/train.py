@@ -18,7 +18,6 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -26,11 +25,10 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..progress import DetailedProgress
 from .dataset import DatasetConfig, MeshDataset
 from .features import FaceInput
 from .meshnet import MeshNet, MeshNetConfig, count_parameters
-
-ProgressFn = Callable[[float, str, dict], None]
 
 
 @dataclass
@@ -98,7 +96,7 @@ def train_meshnet(
     test: MeshDataset,
     cfg: TrainConfig | None = None,
     *,
-    progress: ProgressFn | None = None,
+    progress: DetailedProgress | None = None,
     device: str = "cpu",
 ) -> tuple[MeshNet, TrainReport]:
     """Train a classifier and evaluate it on ``test``.

@@ -38,8 +38,7 @@ returns; the cache is what makes that reproducible.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -48,9 +47,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import BandError
+from ..progress import Progress
 from .laplacian import Operator, effective_mass_kind, operator
 
-Progress = Callable[[float, str], None]
 Solver = Literal["auto", "eigsh", "dense"]
 
 #: Code version that goes into every cache key; bump when results would change.
@@ -113,19 +112,9 @@ class Basis:
         """The first ``k`` modes (a view, no copy)."""
         if k > self.k:
             raise BandError(f"basis has {self.k} modes, {k} requested", code="invalid-band")
-        return Basis(
-            self.eigenvalues[:k],
-            self.eigenvectors[:, :k],
-            self.mass,
-            self.laplacian,
-            self.mass_kind,
-            self.key,
-            self.n,
-            self.n_modes,
-            self.topology_id,
-            self.solver,
-            self.seconds,
-            dict(self.extra),
+        return replace(
+            self, eigenvalues=self.eigenvalues[:k], eigenvectors=self.eigenvectors[:, :k],
+            extra=dict(self.extra),
         )
 
 

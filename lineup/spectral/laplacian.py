@@ -59,6 +59,7 @@ from typing import Literal
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshError
 
@@ -266,8 +267,6 @@ class Operator:
 
     def component_labels(self) -> np.ndarray:
         """Connected-component label per vertex, from the faces (edge weights can be 0)."""
-        from scipy.sparse.csgraph import connected_components
-
         graph = adjacency(self.faces, self.n) if self.faces is not None else self.L
         return connected_components(graph, directed=False)[1]
 
@@ -282,7 +281,7 @@ def effective_mass_kind(laplacian: str, mass: str) -> str:
 
 
 def _robust(V: np.ndarray, F: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
-    import robust_laplacian
+    import robust_laplacian  # lazy: only for laplacian='robust'
 
     n = V.shape[0]
     used = np.zeros(n, dtype=bool)

@@ -13,50 +13,33 @@ computational effort is minimal." Accordingly :func:`style_lineup`
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from ..errors import BandError, TopologyMismatchError
+from ..mesh import LineupMember, Mesh
+from ..progress import Progress
 from . import filters
 from .mixing import (
-    _n_modes,
-    _pass_through,
-    _style_fast,
+    METHODS,
+    Method,
     band_part,
     fast_split,
     get_basis,
+    keep_unreferenced,
     mean_mesh,
+    spectrum_size,
+    style_band_fast,
 )
 from .weights import MixWeights
 
 if TYPE_CHECKING:
-    from ..meshio import Mesh
     from .cache import BasisCache
 
-Progress = Callable[[float, str], None]
-Method = Literal["spectral", "spectral-shared", "spectral-combinatorial", "mean"]
-METHODS: tuple[str, ...] = ("spectral", "spectral-shared", "spectral-combinatorial", "mean")
 
 
-@dataclass
-class _FallbackMember:
-    """Stand-in for ``lineup.gltf.LineupMember`` while that module is absent."""
-
-    name: str
-    mesh: Any
-    source_mesh: Any = None
-    extras: dict[str, Any] = field(default_factory=dict)
-
-
-def _member_class() -> type:
-    try:
-        from ..gltf import LineupMember
-    except ImportError:
-        return _FallbackMember
-    return LineupMember
 
 
 def check_family(style: Mesh, prototypes: Mapping[str, Mesh]) -> None:
@@ -122,8 +105,8 @@ def style_lineup(
         raise BandError("a line-up needs at least one prototype", code="no-prototypes")
     check_family(style, prototypes)
     w = MixWeights.parse(weights)
-    Member = _member_class()
-    n_modes = _n_modes(style)
+    Member = LineupMember
+    n_modes = spectrum_size(style)
     wc, ws = w.content(n_modes), w.style(n_modes)
     split = fast_split(w, n_modes) if solver == "fast" else None
     k_style = split[0] if split else ws.k
@@ -144,7 +127,7 @@ def style_lineup(
             style_part = band_part(sb, Vs, ws)
         else:
             k_exact, cut, gain = split
-            style_part = _style_fast(
+            style_part = style_band_fast(
                 style, sb, style, k_exact, cut, gain, ws, lap, mass, degree, cache
             )
     extras_common = {
@@ -172,12 +155,12 @@ def style_lineup(
                     part = band_part(cb, Vs, ws)
                 else:
                     k_exact, cut, gain = split
-                    part = _style_fast(
+                    part = style_band_fast(
                         style, cb, proto, k_exact, cut, gain, ws, lap, mass, degree, cache
                     )
             else:
                 part = style_part
-            V = _pass_through(band_part(cb, Vp, wc) + part, cb, np.asarray(Vp))
+            V = keep_unreferenced(band_part(cb, Vp, wc) + part, cb, np.asarray(Vp))
         mesh = proto.with_vertices(V, name=f"{name}-{style.name}")
         extras = dict(extras_common)
         extras["prototype"] = {"name": name, "geometry_hash": proto.geometry_hash}

@@ -36,24 +36,39 @@ positions.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
 import numpy as np
 
 from ..errors import BandError, TopologyMismatchError
+from ..progress import Progress
 from . import filters
 from .basis import Basis, compute_basis
 from .laplacian import operator
 from .weights import MixWeights, Resolved
 
 if TYPE_CHECKING:
-    from ..meshio import Mesh
+    from ..mesh import Mesh
     from .cache import BasisCache
 
-Progress = Callable[[float, str], None]
 BasisMode = Literal["own", "shared", "combinatorial"]
 Route = Literal["exact", "fast"]
+
+#: The mixing methods, one vocabulary for the library, the CLI and the API:
+#: ``spectral`` each mesh in its own basis (the paper); ``spectral-shared`` the style
+#: projected on the content's basis; ``spectral-combinatorial`` the graph-Laplacian
+#: basis shared by the whole family; ``mean`` the paper's baseline, the vertex average.
+Method = Literal["spectral", "spectral-shared", "spectral-combinatorial", "mean"]
+#: The methods that use a spectrum (all but ``mean``).
+SpectralMethod = Literal["spectral", "spectral-shared", "spectral-combinatorial"]
+METHODS: tuple[str, ...] = get_args(Method)
+#: method -> the ``basis`` mode of :func:`mix` (``None``: no spectrum)
+BASIS_OF_METHOD: dict[str, BasisMode | None] = {
+    "spectral": "own",
+    "spectral-shared": "shared",
+    "spectral-combinatorial": "combinatorial",
+    "mean": None,
+}
 
 #: In the fast route, bands needing at most this many modes are still solved exactly.
 FAST_EXACT_MAX_K = 400
@@ -155,7 +170,7 @@ def mix_from_bases(
     wc = w.content(content_basis.n_modes or content_basis.n)
     ws = w.style(style_basis.n_modes or style_basis.n)
     out = band_part(content_basis, Vc, wc) + band_part(style_basis, Vs, ws)
-    return _pass_through(out, content_basis, Vc)
+    return keep_unreferenced(out, content_basis, Vc)
 
 
 class Remixer:
@@ -206,10 +221,11 @@ class Remixer:
         ws = w.style(sb.n_modes or sb.n)
         out = self._part(cb, self.content_V, self.content_C, wc)
         out += self._part(sb, self.style_V, self.style_C, ws)
-        return _pass_through(out, cb, self.content_V)
+        return keep_unreferenced(out, cb, self.content_V)
 
 
-def _pass_through(out: np.ndarray, basis: Basis, Vc: np.ndarray) -> np.ndarray:
+def keep_unreferenced(out: np.ndarray, basis: Basis, Vc: np.ndarray) -> np.ndarray:
+    """Vertices no face references have no spectrum: they keep the content's position."""
     unref = ~basis.referenced
     if unref.any():
         out[unref] = Vc[unref]
@@ -287,7 +303,7 @@ def filter_parameters(
     return lmax, lam
 
 
-def _style_fast(
+def style_band_fast(
     style: Mesh,
     style_basis: Basis,
     form_mesh: Mesh,
@@ -370,7 +386,7 @@ def mix(
         raise BandError(f"solver must be exact or fast, got {solver!r}")
     w = MixWeights.parse(weights)
     lap = "combinatorial" if basis == "combinatorial" else laplacian
-    n_modes = _n_modes(content)
+    n_modes = spectrum_size(content)
     wc, ws = w.content(n_modes), w.style(n_modes)
     split = fast_split(w, n_modes) if solver == "fast" else None
 
@@ -394,15 +410,38 @@ def mix(
     else:
         k_exact, cut, gain = split
         form_mesh = style if basis == "own" else content
-        out = band_part(cb, Vc, wc) + _style_fast(
+        out = band_part(cb, Vc, wc) + style_band_fast(
             style, sb, form_mesh, k_exact, cut, gain, ws, lap, mass, degree, cache
         )
-        out = _pass_through(out, cb, np.asarray(Vc))
+        out = keep_unreferenced(out, cb, np.asarray(Vc))
     stage(1.0, "done")
     return out
 
 
-def _n_modes(mesh: Mesh) -> int:
+def spectrum_size(mesh: Mesh) -> int:
+    """Number of referenced vertices: the size of the mesh's Laplacian spectrum."""
     used = np.zeros(mesh.n_vertices, dtype=bool)
     used[np.asarray(mesh.faces).ravel()] = True
     return int(used.sum())
+
+
+def mix_by_method(
+    content: Mesh,
+    style: Mesh,
+    weights: MixWeights | dict | None = None,
+    *,
+    method: Method = "spectral",
+    **kwargs: Any,
+) -> np.ndarray:
+    """:func:`mix` named by :data:`Method` (the CLI's and the API's vocabulary).
+
+    ``mean`` is the paper's baseline (Sec. 3.3) and uses no spectrum at all; the other
+    methods are :func:`mix` with ``basis`` = :data:`BASIS_OF_METHOD` ``[method]`` and
+    the remaining keyword arguments passed on.
+    """
+    if method not in BASIS_OF_METHOD:
+        raise BandError(f"unknown method {method!r}; one of {', '.join(METHODS)}")
+    mode = BASIS_OF_METHOD[method]
+    if mode is None:
+        return mean_mesh(content, style)
+    return mix(content, style, weights, basis=mode, **kwargs)

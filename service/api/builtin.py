@@ -1,6 +1,6 @@
 """The built-in car family, registered once per process (the queue side does the work).
 
-``worker.catalog.ensure_builtin`` stores the meshes of :func:`lineup.cars.prototype_family`
+``jobs.catalog.ensure_builtin`` stores the meshes of :func:`lineup.cars.prototype_family`
 under the built-in tenant, creates the prototype set ``builtin`` and queues its basis
 job; it is idempotent across processes. The API calls it at start-up and, should
 that have failed (Redis down at boot), again on the first request that needs it.
@@ -11,8 +11,9 @@ from __future__ import annotations
 import logging
 import threading
 
+from jobs.catalog import ensure_builtin
+from jobs.records import BUILTIN_SET, BUILTIN_TENANT
 from service.api.deps import AppContext
-from worker.records import BUILTIN_SET, BUILTIN_TENANT
 
 log = logging.getLogger("lineup.api")
 _lock = threading.Lock()
@@ -25,7 +26,7 @@ def ensure_builtin_once(ctx: AppContext) -> None:
         if ctx.state.get("builtin_ready"):
             return
         if ctx.jobs.get_prototype_set(BUILTIN_SET, BUILTIN_TENANT) is None:
-            from worker.catalog import ensure_builtin
-
             ensure_builtin(ctx.settings)
-        ctx.state["builtin_ready"] = True
+        # only once it is really there (else the next request tries again)
+        if ctx.jobs.get_prototype_set(BUILTIN_SET, BUILTIN_TENANT) is not None:
+            ctx.state["builtin_ready"] = True

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from lineup.meshio import Mesh
+from jobs.records import BUILTIN_TENANT, JobRecord, JobStore, MeshRecord, PrototypeSetRecord
+from lineup.mesh import Mesh
+from lineup.naming import unique_names, url_safe_name
 from lineup.store import ArtifactStore, get_mesh
 from service.core.problems import ApiProblem
 from service.models import (
@@ -20,7 +22,6 @@ from service.models import (
     PrototypeMember,
     PrototypeSetPublic,
 )
-from worker.records import BUILTIN_TENANT, JobRecord, JobStore, MeshRecord, PrototypeSetRecord
 
 
 def mesh_not_found(mesh_id: str) -> ApiProblem:
@@ -107,13 +108,13 @@ def job_public(rec: JobRecord) -> JobPublic:
     if rec.status.value == "succeeded":
         r: dict[str, Any] = rec.result or {}
         members = r.get("members") or {}
-        extra = {k: v for k, v in r.items() if k not in ("glb", "members", "metrics", "losses",
-                                                          "losses_png", "loss_png", "losses_json")}
+        extra = {k: v for k, v in r.items()
+                 if k not in ("glb", "members", "metrics", "losses", "losses_png")}
         result = JobResult(
             glb=f"{base}/result.glb" if r.get("glb") else None,
             members={name: f"{base}/members/{name}.glb" for name in members},
-            losses_json=f"{base}/losses.json" if _has_losses(r) else None,
-            losses_png=f"{base}/losses.png" if _losses_png_key(r) else None,
+            losses_json=f"{base}/losses.json" if isinstance(r.get("losses"), str) else None,
+            losses_png=f"{base}/losses.png" if isinstance(r.get("losses_png"), str) else None,
             metrics=r.get("metrics") if isinstance(r.get("metrics"), dict) else None,
             extra={k: v for k, v in extra.items() if not _looks_like_key(v)},
         )
@@ -154,15 +155,12 @@ def job_public(rec: JobRecord) -> JobPublic:
     )
 
 
-def _has_losses(r: dict[str, Any]) -> bool:
-    return bool(r.get("losses_json") or r.get("losses"))
-
-
-def _losses_png_key(r: dict[str, Any]) -> str | None:
-    v = r.get("losses_png") or r.get("loss_png")
-    return v if isinstance(v, str) else None
-
-
 def _looks_like_key(v: Any) -> bool:
     # artifact-store keys are internal; never show them
     return isinstance(v, str) and (v.startswith(("results/", "meshes/", "bases/")))
+
+
+def member_names(recs: list[MeshRecord]) -> dict[str, MeshRecord]:
+    """Member names from mesh names, made unique and URL-safe (``sedan``, ``sedan-2``)."""
+    names = unique_names([r.name for r in recs], url_safe_name)
+    return dict(zip(names, recs, strict=True))

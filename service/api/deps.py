@@ -15,11 +15,11 @@ from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from redis import Redis
 
+from jobs.config import Settings
+from jobs.records import JobStore
 from lineup.store import ArtifactStore
-from service.core.config import Settings
 from service.core.problems import ApiProblem
 from service.core.security import KeyRing
-from worker.records import JobStore
 
 
 @dataclass
@@ -66,23 +66,6 @@ async def get_tenant(
 
 
 Tenant = Annotated[str, Depends(get_tenant)]
-
-
-async def get_settings_dep(ctx: Ctx) -> Settings:
-    return ctx.settings
-
-
-async def get_jobs(ctx: Ctx) -> JobStore:
-    return ctx.jobs
-
-
-async def get_store(ctx: Ctx) -> ArtifactStore:
-    return ctx.store
-
-
-SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
-Jobs = Annotated[JobStore, Depends(get_jobs)]
-Store = Annotated[ArtifactStore, Depends(get_store)]
 
 
 async def require_json(request: Request) -> None:

@@ -13,7 +13,7 @@ import threading
 from collections import OrderedDict
 from typing import Any
 
-from lineup.meshio import Mesh
+from lineup.mesh import Mesh
 from lineup.spectral.basis import Basis
 from lineup.spectral.cache import BasisCache
 from lineup.spectral.mixing import Remixer

@@ -12,24 +12,49 @@ body)`` for 24 h. A repeat with the same body answers the same job (and
 Redis: one wins, and the loser cancels its own fresh job and answers the winner's.
 
 The computation cache (same request twice costs one computation) is the queue
-side's :func:`worker.dispatch.submit`: it derives the cache key from the inputs'
+side's :func:`jobs.dispatch.submit`: it derives the cache key from the inputs'
 content and the normalised parameters and reuses a succeeded job's result.
 """
 
 from __future__ import annotations
 
 import logging
-from typing import Any
+from dataclasses import dataclass
+from typing import Annotated, Any
 
-from fastapi import Request, Response
+from fastapi import Depends, Header, Request, Response
 
-from service.api.deps import AppContext
-from service.core.problems import ApiProblem
-from worker.records import JobRecord, body_hash
+from jobs.dispatch import submit
+from jobs.records import JobRecord, body_hash
+from service.api.deps import AppContext, Ctx, JsonBody, Tenant
+from service.core.problems import ApiProblem, problem_responses
+from service.models import JobPublic
 
 log = logging.getLogger("lineup.api.jobs")
 
 IDEMPOTENCY_TTL_S = 24 * 3600
+
+IdempotencyKey = Annotated[
+    str | None,
+    Header(
+        alias="Idempotency-Key",
+        description="Same key + same body -> the same job; same key + other body -> 422.",
+    ),
+]
+
+ACCEPTED = {
+    "description": "The job (queued, or already finished when the result was cached). "
+    "Location: /v1/jobs/{id}.",
+    "headers": {"Location": {"schema": {"type": "string"}, "description": "/v1/jobs/{id}"}},
+}
+
+#: What every job-creating ``POST`` shares: 202 + the job, a JSON body, the same errors.
+JOB_POST: dict = {
+    "status_code": 202,
+    "response_model": JobPublic,
+    "dependencies": [JsonBody],
+    "responses": {202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422, 503)},
+}
 
 
 def check_idempotency_key(key: str | None) -> str | None:
@@ -57,8 +82,6 @@ def submit_job(
     idempotency_key: str | None,
 ) -> JobRecord:
     """Create (or reuse) the job; sets 202's ``Location`` header on ``response``."""
-    from worker.dispatch import submit
-
     key = check_idempotency_key(idempotency_key)
     bhash = body_hash({"route": request.url.path, "body": body})
     if key is not None:
@@ -121,3 +144,33 @@ def _mark(request: Request, response: Response, rec: JobRecord, *, replayed: boo
         rec.kind,
         extra={"job_id": rec.id, "kind": rec.kind, "cache_hit": rec.cache_hit},
     )
+
+
+@dataclass
+class JobSubmitter:
+    """What a job-creating route needs to submit: bound to the request, called once."""
+
+    ctx: AppContext
+    request: Request
+    response: Response
+    tenant: str
+    idempotency_key: str | None
+
+    def __call__(
+        self, *, kind: str, inputs: dict[str, Any], params: dict[str, Any], body: dict[str, Any]
+    ) -> JobRecord:
+        return submit_job(
+            self.ctx, self.request, self.response, self.tenant, kind=kind, inputs=inputs,
+            params=params, body=body, idempotency_key=self.idempotency_key,
+        )
+
+
+async def get_submitter(
+    request: Request, response: Response, tenant: Tenant, ctx: Ctx,
+    idempotency_key: IdempotencyKey = None,
+) -> JobSubmitter:
+    return JobSubmitter(ctx, request, response, tenant, idempotency_key)
+
+
+#: the submit step of a job-creating route (the Idempotency-Key header comes with it)
+Submit = Annotated[JobSubmitter, Depends(get_submitter)]

@@ -9,9 +9,9 @@ with 422 problems *before* a job record or a task exists.
 
 from __future__ import annotations
 
+from jobs.records import MeshRecord
 from lineup.errors import BandError, TopologyMismatchError
 from lineup.spectral.weights import MixWeights
-from worker.records import MeshRecord
 
 
 def spectrum_size(rec: MeshRecord) -> int:

@@ -24,8 +24,8 @@ from collections.abc import Callable
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from .logging import request_id_var, tenant_var
-from .problems import problem_response
+from jobs.logging import request_id_var, tenant_var
+from service.core.problems import problem_response
 
 log = logging.getLogger("lineup.api.access")
 

@@ -30,6 +30,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from jobs.problems import problem_type
 from lineup.errors import LineupInputError
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
@@ -51,11 +52,6 @@ _STATUS_CODES: dict[int, str] = {
     500: "internal-error",
     503: "unavailable",
 }
-
-
-def problem_type(code: str) -> str:
-    """The ``type`` URI reference of a problem code."""
-    return f"/problems/{code}"
 
 
 class ValidationIssue(BaseModel):

@@ -3,7 +3,7 @@
 Every request under ``/v1`` carries ``Authorization: Bearer <key>``; each key belongs
 to one tenant (``LINEUP_API_KEYS="key1=tenant-a,key2=tenant-b"`` and/or a file named
 by ``LINEUP_API_KEYS_FILE`` with one ``key=tenant`` per line, see
-:meth:`service.core.config.Settings.api_key_map`).
+:meth:`jobs.config.Settings.api_key_map`).
 
 Keys are kept only as SHA-256 digests, and a presented key is looked up by its digest:
 the comparison of secrets therefore never runs over the raw key bytes, so response
@@ -22,7 +22,7 @@ import secrets
 from collections.abc import Mapping
 from pathlib import Path
 
-from .problems import ApiProblem
+from service.core.problems import ApiProblem
 
 _TENANT_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")
 _WWW_AUTH = {"WWW-Authenticate": 'Bearer realm="lineup"'}

@@ -88,6 +88,28 @@ def test_mix_matches_the_library_and_keeps_order(tmp_path, capsys):
     np.testing.assert_allclose(load_mesh(same).vertices, load_mesh(src).vertices, atol=1e-6)
 
 
+def test_mix_method_and_its_deprecated_basis_alias(tmp_path, capsys):
+    from lineup.spectral.mixing import mix
+
+    via_method = tmp_path / "method.obj"
+    assert main(["mix", "sedan", "gt", "-o", str(via_method), *FAST, "-q",
+                 "--method", "spectral-shared"]) == 0
+    assert "deprecated" not in capsys.readouterr().err
+    via_basis = tmp_path / "basis.obj"
+    assert main(["mix", "sedan", "gt", "-o", str(via_basis), *FAST, "-q",
+                 "--basis", "shared"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("warning: --basis is deprecated; use --method spectral-shared") == 1
+    assert via_method.read_bytes() == via_basis.read_bytes()
+    expect = mix(cars.car("sedan"), cars.car("gt"), {"content_band": (0, 20),
+                                                     "style_band": (20, None)}, basis="shared")
+    # the CLI projects through its cache's float32 bases: the style's whole geometry goes
+    # through E^T M (not only a difference, as in the own-basis test above), so float32
+    # rounding (~6e-8 relative) summed over 6k vertices reaches ~1e-6 of the diagonal
+    np.testing.assert_allclose(load_mesh(via_method).vertices, expect,
+                               atol=1e-5 * cars.car("sedan").diagonal)
+
+
 def test_lineup_builtin_family_glb(tmp_path):
     out = tmp_path / "family.glb"
     png = tmp_path / "family.png"
@@ -155,7 +177,7 @@ def test_user_errors_exit_2_without_traceback(argv, needle, capsys, tmp_path, mo
 
 
 def test_topology_mismatch_exit_2(tmp_path, capsys):
-    from lineup.meshio import Mesh
+    from lineup.mesh import Mesh
 
     tet = Mesh(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
                np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]), "tet")
@@ -200,7 +222,7 @@ def test_console_script_and_no_web_imports(tmp_path):
 
 def _face_coloured_cube():
     """A unit cube with 4 own vertices per face; the +z (front) face red, others blue."""
-    from lineup.meshio import Mesh
+    from lineup.mesh import Mesh
 
     V, F, C = [], [], []
     for axis in range(3):

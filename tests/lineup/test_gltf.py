@@ -23,9 +23,9 @@ from lineup.gltf import (
     read_glb_json,
     row_axis,
     srgb_to_linear,
-    vertex_normals,
 )
-from lineup.meshio import Mesh, load_mesh
+from lineup.mesh import Mesh, vertex_normals
+from lineup.meshio import load_mesh
 from tests.gltf_validator import (
     assert_valid_glb,
     errors_of,

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lineup.errors import LineupInputError, MeshError, MeshTooLargeError
+from lineup.mesh import topology_id
 from lineup.meshio import Mesh as LMesh
 from lineup.meshio import (
     MeshLimits,
@@ -19,7 +20,6 @@ from lineup.meshio import (
     load_scene_meshes,
     report,
     save_mesh,
-    topology_id,
     validate,
 )
 
@@ -143,7 +143,8 @@ def test_umetani_round_trip_obj_glb(umetani_paths):
 
 
 def test_scene_meshes_by_name():
-    from lineup.gltf import LineupMember, lineup_to_glb
+    from lineup.gltf import lineup_to_glb
+    from lineup.mesh import LineupMember
 
     a, b = _tetra(), _grid()
     glb = lineup_to_glb([LineupMember("a", a), LineupMember("b", b)])

@@ -6,7 +6,6 @@ same code path as MinIO in docker-compose.yml.
 
 from __future__ import annotations
 
-import socket
 import threading
 import uuid
 from pathlib import Path
@@ -14,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lineup.meshio import Mesh
+from jobs.embedded import free_port
+from lineup.mesh import Mesh
 from lineup.store import (
     ArtifactStore,
     FsspecStore,
@@ -109,17 +109,11 @@ def test_open_store_picks_the_back_end(tmp_path: Path, monkeypatch: pytest.Monke
     assert isinstance(store, LocalStore) and store.root == (tmp_path / "env").resolve()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture(scope="module")
 def s3_endpoint() -> str:
     pytest.importorskip("s3fs")
     server_mod = pytest.importorskip("moto.server")
-    port = _free_port()
+    port = free_port()
     server = server_mod.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
     server.start()
     try:

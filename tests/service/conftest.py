@@ -21,7 +21,7 @@ import pytest
 from fastapi.testclient import TestClient
 from redis import Redis
 
-from service.core.config import Settings
+from jobs.config import Settings
 from service.main import create_app
 from tests.service.helpers import (
     REDIS_URL,
@@ -40,7 +40,7 @@ def api_settings(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Settings]
         pytest.skip(f"no Redis at {REDIS_URL}")
     s = make_api_settings(tmp_path_factory.mktemp("api-store"))
     yield s
-    from worker.records import JobStore
+    from jobs.records import JobStore
 
     JobStore(Redis.from_url(REDIS_URL), s.namespace).purge_namespace()
 
@@ -66,7 +66,7 @@ class _Workers:
         self.procs: list[subprocess.Popen[bytes]] = []
 
     def start(self) -> subprocess.Popen[bytes]:
-        from worker.embedded import start_worker, wait_for_workers
+        from jobs.embedded import start_worker, wait_for_workers
 
         p = start_worker(
             self.settings, log_path=self.log_dir / f"worker-{len(self.procs)}.log",
@@ -77,7 +77,7 @@ class _Workers:
         return p
 
     def stop(self) -> None:
-        from worker.embedded import stop_worker
+        from jobs.embedded import stop_worker
 
         for p in self.procs:
             stop_worker(p, timeout=10)
@@ -129,7 +129,7 @@ def idle_client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient
     s = make_api_settings(tmp_path_factory.mktemp("idle-store"), register_builtin=False)
     with TestClient(create_app(s), raise_server_exceptions=False) as c:
         yield c
-    from worker.records import JobStore
+    from jobs.records import JobStore
 
     JobStore(Redis.from_url(REDIS_URL), s.namespace).purge_namespace()
 

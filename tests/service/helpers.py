@@ -13,8 +13,8 @@ import trimesh
 from fastapi.testclient import TestClient
 from redis import Redis
 
+from jobs.config import Settings
 from lineup.meshio import Mesh, export_mesh
-from service.core.config import Settings
 
 REDIS_URL = "redis://127.0.0.1:6379/0"
 KEY_A = "key-tenant-a-0123456789"

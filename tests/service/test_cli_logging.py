@@ -17,14 +17,9 @@ from pathlib import Path
 import httpx
 import pytest
 
-from service.core.logging import JsonFormatter
+from jobs.embedded import free_port
+from jobs.logging import JsonFormatter
 from tests.service.helpers import KEY_A, REDIS_URL, A, _redis_up
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _clean_env(**extra: str) -> dict[str, str]:
@@ -88,7 +83,7 @@ def test_request_log_line_is_json_with_request_tenant_and_job(client, blobs) -> 
 def test_lineup_api_serves_with_keys_from_the_environment(tmp_path: Path) -> None:
     if not _redis_up():
         pytest.skip("no Redis")
-    port = _free_port()
+    port = free_port()
     ns = f"lineup-apitest-cli-{uuid.uuid4().hex[:8]}"
     keyfile = tmp_path / "keys"
     keyfile.write_text("# comment\nfile-key-123456=tenant-f\n")
@@ -114,7 +109,7 @@ def test_lineup_api_serves_with_keys_from_the_environment(tmp_path: Path) -> Non
         _stop(proc)
         from redis import Redis
 
-        from worker.records import JobStore
+        from jobs.records import JobStore
 
         JobStore(Redis.from_url(REDIS_URL), ns).purge_namespace()
     err = proc.stderr.read().decode() if proc.stderr else ""
@@ -157,7 +152,7 @@ def _assert_413_before_the_body_is_sent(port: int) -> None:
 
 @pytest.mark.slow
 def test_lineup_serve_embedded_prints_a_working_local_key(tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_port()
     data = tmp_path / "data"
     env = _clean_env(LINEUP_REGISTER_BUILTIN="false", LINEUP_LOG_LEVEL="WARNING")
     cmd = [sys.executable, "-m", "service.cli", "serve", "--port", str(port),
@@ -199,7 +194,7 @@ def test_readme_demo_serve_uploads_a_style_and_downloads_the_lineup(tmp_path: Pa
     from tests.gltf_validator import assert_valid_glb, require_validator
 
     out = tmp_path / "demo"
-    cmd = [sys.executable, "-m", "lineup.cli", "serve", "--port", str(_free_port()),
+    cmd = [sys.executable, "-m", "lineup.cli", "serve", "--port", str(free_port()),
            "--data-dir", str(tmp_path / "data"), "--demo", str(out), "--exit-after-demo"]
     env = _clean_env(LINEUP_LOG_LEVEL="WARNING")
     done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True,  # noqa: S603

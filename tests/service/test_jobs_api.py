@@ -287,14 +287,3 @@ def test_mean_lineup_does_not_check_bands(client) -> None:
     assert r.status_code == 202, r.text
     r = client.post("/v1/lineups", json={"style": tid, "prototypes": [tid]}, headers=A)
     assert r.status_code == 422 and r.json()["code"] == "invalid-band"
-
-
-def test_every_mix_method_the_api_accepts_is_one_the_workers_compute() -> None:
-    # the request model is the only gate: a method the workers do not implement would
-    # be computed as something else, so the two lists must not drift apart
-    from typing import get_args
-
-    from service.models import Method
-    from worker.handlers import MIX_METHODS
-
-    assert set(get_args(Method)) == set(MIX_METHODS)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lineup.meshio import Mesh
+from lineup.mesh import Mesh
 from service.api.preview_cache import _LRU
 
 

@@ -37,6 +37,8 @@ from typing import IO
 
 import pytest
 
+from jobs.embedded import free_port
+
 REPO = Path(__file__).resolve().parents[2]
 NODE_MODULES = REPO / "node_modules"
 CHROMIUM = Path("/usr/bin/chromium")
@@ -64,12 +66,6 @@ def _missing() -> str | None:
     except OSError as exc:
         return f"Redis is not reachable at {REDIS_HOST}:{REDIS_PORT} ({exc})"
     return None
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _spawn(args: list[str], env: dict[str, str], out: IO[bytes]) -> subprocess.Popen:
@@ -131,7 +127,7 @@ def live_service(tmp_path: Path) -> Iterator[dict]:
         LINEUP_PROTOTYPE_BASIS_K=str(BASIS_K),
         PYTHONPATH=str(REPO) + os.pathsep + env.get("PYTHONPATH", ""),
     )
-    port = _free_port()
+    port = free_port()
     logs = {"api": tmp_path / "api.log", "worker": tmp_path / "worker.log"}
     outs = {k: p.open("wb") for k, p in logs.items()}
     queues = f"{namespace}.spectral,{namespace}.neural"

@@ -16,10 +16,10 @@ from pathlib import Path
 import pytest
 from redis import Redis
 
-from service.core.config import Settings
-from worker.embedded import start_worker, stop_worker, wait_for_workers
-from worker.records import JobStore
-from worker.runtime import get_job_store
+from jobs.config import Settings
+from jobs.embedded import start_worker, stop_worker, wait_for_workers
+from jobs.records import JobStore
+from jobs.runtime import get_job_store
 
 REDIS_URL = "redis://127.0.0.1:6379/0"
 

@@ -10,12 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from service.core.config import env_for_subprocess
+from jobs.config import env_for_subprocess
+from jobs.dispatch import submit
+from jobs.embedded import stop_worker, wait_for_workers
+from jobs.records import JobRecord, JobStatus, wait_for
+from jobs.runtime import get_job_store
 from worker.cli import worker_argv
-from worker.dispatch import submit
-from worker.embedded import stop_worker, wait_for_workers
-from worker.records import JobRecord, JobStatus, wait_for
-from worker.runtime import get_job_store
 
 from .conftest import make_settings
 
@@ -24,7 +24,7 @@ pytestmark = pytest.mark.integration
 
 def test_worker_argv_uses_namespaced_queues(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("LINEUP_NAMESPACE", "ns-x")
-    from service.core.config import get_settings
+    from jobs.config import get_settings
 
     get_settings.cache_clear()
     try:

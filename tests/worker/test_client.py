@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import socket
 import subprocess
 import threading
 import time
@@ -13,7 +12,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from service.core.config import Settings
+from jobs.config import Settings
+from jobs.embedded import free_port
 from tests.gltf_validator import assert_valid_glb, require_validator
 
 pytestmark = pytest.mark.integration
@@ -21,20 +21,15 @@ pytestmark = pytest.mark.integration
 KEY_A, KEY_B = "client-key-a", "client-key-b"
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture(scope="module")
 def base_url(worker: subprocess.Popen[bytes], wsettings: Settings) -> Iterator[str]:
-    main = pytest.importorskip("service.main")
     import uvicorn
+
+    import service.main as main
 
     s = wsettings.model_copy(update={"api_keys": f"{KEY_A}=client-a,{KEY_B}=client-b"})
     app = main.create_app(s)
-    port = _free_port()
+    port = free_port()
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_config=None,
                                            lifespan="on"))
     th = threading.Thread(target=server.run, daemon=True)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from service.core.config import Settings
+from jobs.config import Settings
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE = REPO / "docker-compose.yml"

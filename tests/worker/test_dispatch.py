@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from worker import dispatch
-from worker.dispatch import cache_key
+from jobs import dispatch
+from jobs.dispatch import cache_key
 
 A, B, C = "meshes/aaaa.npz", "meshes/bbbb.npz", "meshes/cccc.npz"
 
@@ -26,7 +26,6 @@ def test_equal_requests_share_a_key() -> None:
 
 
 def test_default_weights_written_out_are_the_default() -> None:
-    pytest.importorskip("lineup.spectral.weights")
     from lineup.spectral.weights import MixWeights
 
     explicit = MixWeights().model_dump(mode="json")

@@ -17,10 +17,10 @@ from pathlib import Path
 import pytest
 from redis import Redis
 
-from worker.dispatch import submit
-from worker.embedded import EmbeddedError, EmbeddedRedis, EmbeddedStack, redis_server_binary
-from worker.records import JobRecord, JobStatus, wait_for
-from worker.runtime import get_job_store
+from jobs.dispatch import submit
+from jobs.embedded import EmbeddedError, EmbeddedRedis, EmbeddedStack, redis_server_binary
+from jobs.records import JobRecord, JobStatus, wait_for
+from jobs.runtime import get_job_store
 
 from .conftest import make_settings
 
@@ -82,7 +82,7 @@ def test_start_stop_persist_and_lock(tmp_path: Path) -> None:
 def test_server_dies_with_a_sigkilled_parent(tmp_path: Path) -> None:
     code = textwrap.dedent(f"""
         import sys, time
-        from worker.embedded import EmbeddedRedis
+        from jobs.embedded import EmbeddedRedis
         er = EmbeddedRedis({str(tmp_path)!r})
         er.start()
         print(er.pid, flush=True)

@@ -15,15 +15,15 @@ import numpy as np
 import pytest
 import trimesh
 
+from jobs import metrics
+from jobs.catalog import create_prototype_set, ensure_builtin, register_mesh
+from jobs.config import Settings
+from jobs.dispatch import submit
+from jobs.records import BUILTIN_SET, BUILTIN_TENANT, JobRecord, JobStatus, JobStore, wait_for
+from jobs.runtime import get_job_store, get_store
 from lineup.meshio import Mesh, load_mesh
 from lineup.store import put_mesh
-from service.core.config import Settings
 from tests.gltf_validator import assert_valid_glb, require_validator
-from worker import metrics
-from worker.catalog import create_prototype_set, ensure_builtin, register_mesh
-from worker.dispatch import submit
-from worker.records import BUILTIN_SET, BUILTIN_TENANT, JobRecord, JobStatus, JobStore, wait_for
-from worker.runtime import get_job_store, get_store
 
 from .conftest import make_settings
 
@@ -65,7 +65,6 @@ def test_prototype_set_then_lineup(
     worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
     family: dict[str, Mesh], catalog: dict[str, object],
 ) -> None:
-    pytest.importorskip("lineup.spectral.lineup")
     protos = {n: catalog[n] for n in ("round", "long", "tall")}
     pset, job = create_prototype_set(jobs, TENANT, "spheres", protos, wsettings)  # type: ignore[arg-type]
     assert job is not None and pset.basis_status == "queued"
@@ -117,7 +116,6 @@ def test_mix_and_basis_jobs(
     worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
     family: dict[str, Mesh], catalog: dict[str, object],
 ) -> None:
-    pytest.importorskip("lineup.spectral.mixing")
     from lineup.spectral.cache import BasisCache
     from lineup.spectral.mixing import mix
 
@@ -143,7 +141,6 @@ def test_library_input_errors_become_input_problems(
     worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
     catalog: dict[str, object],
 ) -> None:
-    pytest.importorskip("lineup.spectral.cache")
     n = catalog["style"].n_vertices  # type: ignore[attr-defined]
     too_many = JobRecord(tenant=TENANT, kind="basis", params={"k": n + 5},
                          inputs={"mesh": catalog["style"].key})  # type: ignore[attr-defined]
@@ -170,7 +167,6 @@ def test_stylization_job(
     catalog: dict[str, object],
 ) -> None:
     """Two content meshes, one built-in style: a line-up GLB, the loss curve, metrics."""
-    pytest.importorskip("lineup.neural.stylize")
     from lineup.neural.meshnet import WEIGHTS_DIR
 
     if not (WEIGHTS_DIR / "meshnet.json").is_file():
@@ -197,7 +193,6 @@ def test_stylization_job(
 
 
 def test_builtin_registration_is_idempotent(tmp_path: object, redis_up: None) -> None:
-    pytest.importorskip("lineup.cars")
     s = make_settings(tmp_path, "-builtin").model_copy(update={"register_builtin": True})  # type: ignore[arg-type]
     jobs = get_job_store(s)
     try:
@@ -247,7 +242,6 @@ def test_handlers_work_on_an_fsspec_store(
 ) -> None:
     """The same handler code on FsspecStore (what s3:// / MinIO uses), here memory://,
     run in this process (a memory file system is not shared with worker processes)."""
-    pytest.importorskip("lineup.spectral.cache")
     from lineup.store import FsspecStore
     from worker.handlers import run_job
 

@@ -7,9 +7,9 @@ from datetime import timedelta
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
-from service.core.config import Settings
-from worker import metrics
-from worker.records import JobRecord, JobStatus, JobStore, utcnow
+from jobs import metrics
+from jobs.config import Settings
+from jobs.records import JobRecord, JobStatus, JobStore, utcnow
 
 pytestmark = pytest.mark.integration
 

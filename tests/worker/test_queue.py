@@ -14,12 +14,12 @@ from pathlib import Path
 
 import pytest
 
-from service.core.config import Settings
-from worker import metrics
-from worker.celery_app import celery_config, live_workers
-from worker.dispatch import enqueue, submit
-from worker.records import JobRecord, JobStatus, JobStore, wait_for
-from worker.runtime import get_job_store
+from jobs import metrics
+from jobs.config import Settings
+from jobs.dispatch import enqueue, submit
+from jobs.queue import celery_config, live_workers
+from jobs.records import JobRecord, JobStatus, JobStore, wait_for
+from jobs.runtime import get_job_store
 
 from .conftest import WorkerPool, make_settings
 
@@ -73,7 +73,7 @@ def test_job_runs_and_reports_progress(
     assert done.status is JobStatus.succeeded, done.error
     assert done.attempts == 1 and done.progress == 1.0
     # the result artifact is in the store the API reads from
-    from worker.runtime import get_store
+    from jobs.runtime import get_store
 
     assert get_store(wsettings).exists(done.result["json"])
 
@@ -102,7 +102,6 @@ def test_missing_input_mesh_is_an_input_problem(
 ) -> None:
     rec = JobRecord(tenant="tenant-q", kind="basis", params={"k": 10},
                     inputs={"mesh": "meshes/" + "0" * 40 + ".npz"})
-    pytest.importorskip("lineup.spectral.cache")
     got = wait_for(jobs, submit(jobs, rec, wsettings).id, timeout=30)
     assert got.status is JobStatus.failed and got.error is not None
     assert (got.error["kind"], got.error["code"]) == ("input", "mesh-missing")

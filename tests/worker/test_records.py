@@ -7,8 +7,8 @@ import threading
 import pytest
 from redis import Redis
 
-from service.core.config import Settings
-from worker.records import (
+from jobs.config import Settings
+from jobs.records import (
     BUILTIN_SET,
     BUILTIN_TENANT,
     JobRecord,

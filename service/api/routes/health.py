@@ -9,6 +9,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Response
 from fastapi.concurrency import run_in_threadpool
 
+from jobs.metrics import render_metrics
 from service.api.deps import Ctx
 from service.core.problems import problem_response, problem_responses
 from service.models import Health, Readiness
@@ -48,8 +49,6 @@ async def readyz(ctx: Ctx) -> Response | Readiness:
                **problem_responses(503)},
 )
 async def metrics(ctx: Ctx) -> Response:
-    from worker.metrics import render_metrics
-
     try:
         body, ctype = await run_in_threadpool(render_metrics, ctx.jobs)
     except Exception as exc:  # Redis down: say so instead of a 500

@@ -1,22 +1,21 @@
 """``/v1/jobs``: status, listing, cancel, and the result downloads.
 
 An unknown job id -- or another tenant's -- is 404, never "pending": the records are
-ours (:mod:`worker.records`), not Celery's.
+ours (:mod:`jobs.records`), not Celery's.
 """
 
 from __future__ import annotations
 
-import json
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
 
+from jobs.records import JobKind, JobRecord, JobStatusName
 from lineup.meshio import export_mesh, load_mesh
 from service.api.common import job_public, resolve_job
 from service.api.deps import Ctx, Tenant
 from service.core.problems import ApiProblem, problem_responses
-from service.models import JobKindName, JobList, JobPublic, JobStatusName
-from worker.records import JobRecord
+from service.models import JobList, JobPublic
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -38,7 +37,7 @@ def list_jobs(
     tenant: Tenant,
     ctx: Ctx,
     status: Annotated[JobStatusName | None, Query()] = None,
-    kind: Annotated[JobKindName | None, Query()] = None,
+    kind: Annotated[JobKind | None, Query()] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0, le=100_000)] = 0,
 ) -> JobList:
@@ -170,10 +169,7 @@ def losses_json(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> Resp
     _track(request, job_id)
     rec = resolve_job(ctx.jobs, tenant, job_id)
     r = _succeeded(rec)
-    key = r.get("losses_json") or r.get("losses")
-    if isinstance(key, list | dict):  # inlined
-        return Response(json.dumps(key), media_type="application/json")
-    return Response(_artifact(ctx, key, "loss curve"), media_type="application/json")
+    return Response(_artifact(ctx, r.get("losses"), "loss curve"), media_type="application/json")
 
 
 @router.get(
@@ -187,5 +183,5 @@ def losses_png(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> Respo
     _track(request, job_id)
     rec = resolve_job(ctx.jobs, tenant, job_id)
     r = _succeeded(rec)
-    return Response(_artifact(ctx, r.get("losses_png") or r.get("loss_png"), "loss plot"),
+    return Response(_artifact(ctx, r.get("losses_png"), "loss plot"),
                     media_type="image/png")

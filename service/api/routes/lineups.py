@@ -2,70 +2,23 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from fastapi import APIRouter
 
-from fastapi import APIRouter, Header, Request, Response
-
+from jobs.records import BUILTIN_SET
 from lineup.errors import TopologyMismatchError
 from service.api.builtin import ensure_builtin_once
-from service.api.common import job_public, resolve_mesh, resolve_set
-from service.api.deps import Ctx, JsonBody, Tenant
-from service.api.submit import submit_job
+from service.api.common import job_public, member_names, resolve_mesh, resolve_set
+from service.api.deps import Ctx, Tenant
+from service.api.submit import JOB_POST, Submit
 from service.api.validation import check_bands, check_same_topology, spectrum_size
-from service.core.problems import ApiProblem, problem_responses
+from service.core.problems import ApiProblem
 from service.models import JobPublic, LineupCreate
-from worker.records import BUILTIN_SET, MeshRecord
 
 router = APIRouter(prefix="/v1", tags=["jobs"])
 
-IdempotencyKey = Annotated[
-    str | None,
-    Header(
-        alias="Idempotency-Key",
-        description="Same key + same body -> the same job; same key + other body -> 422.",
-    ),
-]
-
-ACCEPTED = {
-    "description": "The job (queued, or already finished when the result was cached). "
-    "Location: /v1/jobs/{id}.",
-    "headers": {"Location": {"schema": {"type": "string"}, "description": "/v1/jobs/{id}"}},
-}
-
-#: What every job-creating ``POST`` shares: 202 + the job, a JSON body, the same errors.
-JOB_POST: dict = {
-    "status_code": 202,
-    "response_model": JobPublic,
-    "dependencies": [JsonBody],
-    "responses": {202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422, 503)},
-}
-
-
-def unique_names(recs: list[MeshRecord]) -> dict[str, MeshRecord]:
-    """Member names from mesh names, made unique and URL-safe (``sedan``, ``sedan-2``)."""
-    out: dict[str, MeshRecord] = {}
-    for rec in recs:
-        base = "".join(c if c.isalnum() or c in "-_" else "-" for c in rec.name)[:48] or "mesh"
-        name, i = base, 2
-        while name in out:
-            name, i = f"{base}-{i}", i + 1
-        out[name] = rec
-    return out
-
-
-@router.post(
-    "/lineups",
-    summary="Start a line-up: the style on every prototype",
-    **JOB_POST,
-)
-def create_lineup(
-    body: LineupCreate,
-    request: Request,
-    response: Response,
-    tenant: Tenant,
-    ctx: Ctx,
-    idempotency_key: IdempotencyKey = None,
-) -> JobPublic:
+@router.post("/lineups", summary="Start a line-up: the style on every prototype",
+             **JOB_POST)
+def create_lineup(body: LineupCreate, tenant: Tenant, ctx: Ctx, submit: Submit) -> JobPublic:
     style = resolve_mesh(ctx.jobs, tenant, body.style)
     if body.prototypes is not None and body.prototype_set is not None:
         raise ApiProblem(
@@ -74,7 +27,7 @@ def create_lineup(
         )
     set_name: str | None = None
     if body.prototypes is not None:
-        members = unique_names([resolve_mesh(ctx.jobs, tenant, m) for m in body.prototypes])
+        members = member_names([resolve_mesh(ctx.jobs, tenant, m) for m in body.prototypes])
         check_same_topology(
             style, "style", {f"prototype {n!r}, mesh": r for n, r in members.items()}
         )
@@ -107,8 +60,8 @@ def create_lineup(
         "prototype_meshes": member_ids,
     }
     inputs = {"style": style.key, "prototypes": member_keys}
-    rec = submit_job(
-        ctx, request, response, tenant, kind="lineup", inputs=inputs, params=params,
-        body=body.model_dump(mode="json"), idempotency_key=idempotency_key,
+    rec = submit(
+        kind="lineup", inputs=inputs, params=params,
+        body=body.model_dump(mode="json"),
     )
     return job_public(rec)

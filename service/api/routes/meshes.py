@@ -1,7 +1,7 @@
 """``/v1/meshes``: upload, list, get, download, delete.
 
 Uploads are content-addressed: the id is derived from the tenant and the parsed
-geometry (:func:`worker.records.mesh_id_for` of ``Mesh.geometry_hash``), so the same
+geometry (:func:`jobs.records.mesh_id_for` of ``Mesh.geometry_hash``), so the same
 file uploaded twice is one mesh. The first upload answers **201 Created**, a repeat
 **200 OK** with the same body.
 
@@ -12,22 +12,22 @@ files or the network.
 
 from __future__ import annotations
 
+import json
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, File, Form, Query, Request, Response, UploadFile
 from fastapi.concurrency import run_in_threadpool
 
+from jobs.catalog import register_mesh
+from jobs.records import BUILTIN_TENANT, mesh_id_for
 from lineup.errors import MeshError
 from lineup.meshio import READ_FORMATS, MeshLimits, export_mesh, load_mesh
 from service.api.common import job_public, load_record_mesh, mesh_public, resolve_mesh
 from service.api.deps import Ctx, Tenant
-from service.api.routes.lineups import JOB_POST, IdempotencyKey
-from service.api.submit import submit_job
+from service.api.submit import JOB_POST, Submit
 from service.api.validation import check_k, spectrum_size
 from service.core.problems import ApiProblem, problem_responses
 from service.models import BasisCreate, JobPublic, MeshList, MeshPublic
-from worker.catalog import register_mesh
-from worker.records import BUILTIN_TENANT, mesh_id_for
 
 router = APIRouter(prefix="/v1/meshes", tags=["meshes"])
 
@@ -146,7 +146,6 @@ async def upload_mesh(
 def _check_gltf_json(data: bytes) -> None:
     # trimesh, given a .gltf that is not JSON, goes looking for other files (which our
     # resolver refuses with a confusing "external reference" message): say what is wrong
-    import json
 
     try:
         doc = json.loads(data)
@@ -244,25 +243,16 @@ def delete_mesh(mesh_id: str, tenant: Tenant, ctx: Ctx) -> Response:
     return Response(status_code=204)
 
 
-@router.post(
-    "/{mesh_id}/basis",
-    summary="Compute (or reuse) a mesh's eigenbasis",
-    **JOB_POST,
-)
+@router.post("/{mesh_id}/basis", summary="Compute (or reuse) a mesh's eigenbasis",
+             **JOB_POST)
 def create_basis(
-    mesh_id: str,
-    body: BasisCreate,
-    request: Request,
-    response: Response,
-    tenant: Tenant,
-    ctx: Ctx,
-    idempotency_key: IdempotencyKey = None,
+    mesh_id: str, body: BasisCreate, tenant: Tenant, ctx: Ctx, submit: Submit
 ) -> JobPublic:
     rec = resolve_mesh(ctx.jobs, tenant, mesh_id)
     check_k(body.k, spectrum_size(rec))
-    job = submit_job(
-        ctx, request, response, tenant, kind="basis", inputs={"mesh": rec.key},
+    job = submit(
+        kind="basis", inputs={"mesh": rec.key},
         params={**body.model_dump(mode="json"), "mesh_id": rec.id},
-        body=body.model_dump(mode="json"), idempotency_key=idempotency_key,
+        body=body.model_dump(mode="json"),
     )
     return job_public(job)

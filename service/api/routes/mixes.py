@@ -2,39 +2,19 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request, Response
+from fastapi import APIRouter
 
+from lineup.spectral.mixing import BASIS_OF_METHOD
 from service.api.common import job_public, resolve_mesh
 from service.api.deps import Ctx, Tenant
-from service.api.routes.lineups import JOB_POST, IdempotencyKey
-from service.api.submit import submit_job
+from service.api.submit import JOB_POST, Submit
 from service.api.validation import check_bands, check_same_topology, spectrum_size
 from service.models import JobPublic, MixCreate
 
 router = APIRouter(prefix="/v1", tags=["jobs"])
 
-#: API method -> the library's ``mixing.mix(basis=...)``
-BASIS_OF_METHOD = {
-    "spectral": "own",
-    "spectral-shared": "shared",
-    "spectral-combinatorial": "combinatorial",
-    "mean": None,
-}
-
-
-@router.post(
-    "/mixes",
-    summary="Mix one content mesh with one style mesh",
-    **JOB_POST,
-)
-def create_mix(
-    body: MixCreate,
-    request: Request,
-    response: Response,
-    tenant: Tenant,
-    ctx: Ctx,
-    idempotency_key: IdempotencyKey = None,
-) -> JobPublic:
+@router.post("/mixes", summary="Mix one content mesh with one style mesh", **JOB_POST)
+def create_mix(body: MixCreate, tenant: Tenant, ctx: Ctx, submit: Submit) -> JobPublic:
     content = resolve_mesh(ctx.jobs, tenant, body.content)
     style = resolve_mesh(ctx.jobs, tenant, body.style)
     check_same_topology(content, "content", {"style mesh": style})
@@ -48,9 +28,9 @@ def create_mix(
         "content_mesh": content.id,
         "style_mesh": style.id,
     }
-    rec = submit_job(
-        ctx, request, response, tenant, kind="mix",
+    rec = submit(
+        kind="mix",
         inputs={"content": content.key, "style": style.key}, params=params,
-        body=body.model_dump(mode="json"), idempotency_key=idempotency_key,
+        body=body.model_dump(mode="json"),
     )
     return job_public(rec)

@@ -30,12 +30,12 @@ import numpy as np
 from fastapi import APIRouter, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
+from jobs.records import MeshRecord
 from service.api.common import resolve_mesh
 from service.api.deps import AppContext, Ctx, JsonBody, Tenant
 from service.api.validation import check_same_topology, spectrum_size
 from service.core.problems import ApiProblem, problem_responses
 from service.models import PreviewRequest, PreviewResponse
-from worker.records import MeshRecord
 
 router = APIRouter(prefix="/v1", tags=["preview"])
 

@@ -7,14 +7,14 @@ line-up and preview over it (they are cached by content in the artifact store). 
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request, Response
+from fastapi import APIRouter
 
+from jobs.records import BUILTIN_SET, PrototypeSetRecord
 from lineup.errors import LineupInputError
 from service.api.builtin import ensure_builtin_once
-from service.api.common import job_public, resolve_mesh, resolve_set, set_public
+from service.api.common import job_public, member_names, resolve_mesh, resolve_set, set_public
 from service.api.deps import AppContext, Ctx, JsonBody, Tenant
-from service.api.routes.lineups import ACCEPTED, IdempotencyKey, unique_names
-from service.api.submit import submit_job
+from service.api.submit import ACCEPTED, Submit
 from service.api.validation import check_same_topology
 from service.core.problems import ApiProblem, problem_responses
 from service.models import (
@@ -23,7 +23,6 @@ from service.models import (
     PrototypeSetList,
     PrototypeSetPublic,
 )
-from worker.records import BUILTIN_SET, PrototypeSetRecord
 
 router = APIRouter(prefix="/v1/prototype-sets", tags=["prototype sets"])
 
@@ -84,11 +83,9 @@ def get_set(name: str, tenant: Tenant, ctx: Ctx) -> PrototypeSetPublic:
 )
 def create_set(
     body: PrototypeSetCreate,
-    request: Request,
-    response: Response,
     tenant: Tenant,
     ctx: Ctx,
-    idempotency_key: IdempotencyKey = None,
+    submit: Submit,
 ) -> PrototypeSetCreated:
     if body.name == BUILTIN_SET:
         raise ApiProblem(409, "prototype-set-exists", f"{BUILTIN_SET!r} is the built-in set's name")
@@ -96,7 +93,7 @@ def create_set(
     if len({r.id for r in recs}) != len(recs):
         raise LineupInputError("a prototype set must not list the same mesh twice",
                                code="duplicate-member")
-    members = unique_names(recs)
+    members = member_names(recs)
     first = recs[0]
     check_same_topology(first, "first", {f"member {n!r}, mesh": r for n, r in members.items()})
     member_ids = {n: r.id for n, r in members.items()}
@@ -116,12 +113,12 @@ def create_set(
     )
     # the record first: the basis job's worker updates it as it runs
     ctx.jobs.put_prototype_set(rec)
-    job = submit_job(
-        ctx, request, response, tenant, kind="prototype-set",
+    job = submit(
+        kind="prototype-set",
         inputs={"members": dict(rec.member_keys)},
-        # the same parameters as worker.catalog.create_prototype_set (k: the server default)
+        # the same parameters as jobs.catalog.create_prototype_set (k: the server default)
         params={"set": body.name, "owner": tenant, "k": None},
-        body=body.model_dump(mode="json"), idempotency_key=idempotency_key,
+        body=body.model_dump(mode="json"),
     )
 
     def attach(p: PrototypeSetRecord) -> None:

@@ -12,14 +12,13 @@ from __future__ import annotations
 from functools import lru_cache
 from typing import Any
 
-from fastapi import APIRouter, Request, Response
+from fastapi import APIRouter
 from pydantic import ValidationError
 
 from lineup.errors import LineupInputError
-from service.api.common import job_public, resolve_mesh
+from service.api.common import job_public, member_names, resolve_mesh
 from service.api.deps import Ctx, Tenant
-from service.api.routes.lineups import JOB_POST, IdempotencyKey, unique_names
-from service.api.submit import submit_job
+from service.api.submit import JOB_POST, Submit
 from service.core.problems import ApiProblem
 from service.models import JobPublic, StylizationCreate
 
@@ -32,7 +31,7 @@ MAX_CONTENTS = 16
 @lru_cache(maxsize=1)
 def _params_class() -> Any:
     # imported on first use: the neural package pulls in torch (seconds, hundreds of MB)
-    from lineup.neural.stylize import StylizeParams
+    from lineup.neural.stylize import StylizeParams  # lazy: torch (~3 s), only for stylizations
 
     return StylizeParams
 
@@ -71,18 +70,10 @@ def validate_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in overrides.items() if hasattr(params, k)}
 
 
-@router.post(
-    "/stylizations",
-    summary="Start a neural stylization (one mesh, or a line-up of several)",
-    **JOB_POST,
-)
+@router.post("/stylizations", **JOB_POST,
+             summary="Start a neural stylization (one mesh, or a line-up of several)")
 def create_stylization(
-    body: StylizationCreate,
-    request: Request,
-    response: Response,
-    tenant: Tenant,
-    ctx: Ctx,
-    idempotency_key: IdempotencyKey = None,
+    body: StylizationCreate, tenant: Tenant, ctx: Ctx, submit: Submit
 ) -> JobPublic:
     ids = [body.content] if isinstance(body.content, str) else list(body.content)
     if not ids:
@@ -92,7 +83,7 @@ def create_stylization(
             f"at most {MAX_CONTENTS} content meshes per stylization ({len(ids)} given)",
             code="invalid-request",
         )
-    contents = unique_names([resolve_mesh(ctx.jobs, tenant, m) for m in ids])
+    contents = member_names([resolve_mesh(ctx.jobs, tenant, m) for m in ids])
     style_key = None
     style_mesh_id = None
     if body.style in BUILTIN_STYLES:
@@ -108,9 +99,8 @@ def create_stylization(
     params = {"style": style_spec, **overrides}
     inputs: dict[str, Any] = {"content": {n: r.key for n, r in contents.items()},
                               "style": style_key}
-    rec = submit_job(
-        ctx, request, response, tenant, kind="stylization", inputs=inputs, params=params,
+    rec = submit(
+        kind="stylization", inputs=inputs, params=params,
         body={**body.model_dump(mode="json"), "style_mesh": style_mesh_id},
-        idempotency_key=idempotency_key,
     )
     return job_public(rec)

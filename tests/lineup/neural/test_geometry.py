@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from lineup.meshio import Mesh
+from lineup.mesh import Mesh
 from lineup.neural import metrics as qm
 from lineup.neural.preprocess import normalization, prepare, resample
 from lineup.neural.styles import STYLE_NAMES, builtin_style

@@ -11,7 +11,7 @@ import pytest
 import torch
 import trimesh
 
-from lineup.meshio import Mesh
+from lineup.mesh import Mesh
 from lineup.neural import metrics as qm
 from lineup.neural.meshnet import (
     WEIGHTS_DIR,
@@ -143,7 +143,7 @@ def test_style_gram_cache_memory_and_store(tmp_path) -> None:
 
 
 def test_mesh_style_and_many_contents_make_a_lineup() -> None:
-    gltf = pytest.importorskip("lineup.gltf")
+    import lineup.gltf as gltf
     style = Mesh(trimesh.creation.box().vertices, trimesh.creation.box().faces, "box")
     members = stylize_many({"a": _blob(), "b": _blob(scale=2.0)}, style, _params(iterations=2))
     assert [m.name for m in members] == ["a", "b"]

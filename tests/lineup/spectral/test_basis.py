@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lineup.errors import BandError
-from lineup.meshio import Mesh
+from lineup.mesh import Mesh
 from lineup.spectral import compute_basis, project, reconstruct
 from lineup.spectral.basis import basis_key, choose_solver
 

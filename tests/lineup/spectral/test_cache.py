@@ -7,7 +7,7 @@ import uuid
 import numpy as np
 import pytest
 
-from lineup.meshio import Mesh
+from lineup.mesh import Mesh
 from lineup.spectral import BasisCache, project, reconstruct
 from lineup.spectral.cache import decode_basis, encode_basis
 from lineup.store import FsspecStore, LocalStore

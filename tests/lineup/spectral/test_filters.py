@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lineup.meshio import Mesh
+from lineup.mesh import Mesh
 from lineup.spectral import filters as fl
 from lineup.spectral import project
 from lineup.spectral.laplacian import operator

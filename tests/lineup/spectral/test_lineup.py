@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lineup.errors import BandError, TopologyMismatchError
-from lineup.meshio import Mesh
+from lineup.mesh import Mesh
 from lineup.spectral import BasisCache, MixWeights, mean_mesh, mix, style_lineup
 from lineup.spectral import mixing as mixing_mod
 from lineup.store import LocalStore

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lineup.errors import BandError, TopologyMismatchError
-from lineup.meshio import Mesh
+from lineup.mesh import Mesh
 from lineup.spectral import (
     MixWeights,
     compute_basis,
@@ -143,6 +143,28 @@ def test_mean_mesh(pair) -> None:
     np.testing.assert_allclose(mean_mesh(c, s), (c.vertices + s.vertices) / 2)
     with pytest.raises(TopologyMismatchError):
         mean_mesh(c.vertices, s.vertices[:-1])
+
+
+@pytest.mark.parametrize(
+    ("method", "basis"),
+    [("spectral", "own"), ("spectral-shared", "shared"),
+     ("spectral-combinatorial", "combinatorial")],
+)
+def test_mix_by_method_is_mix_with_the_methods_basis(method: str, basis: str, pair) -> None:
+    c, s = pair
+    w = MixWeights(content_band=(0, 25), style_band=(25, None))
+    got = mixing_mod.mix_by_method(c, s, w, method=method)
+    np.testing.assert_array_equal(got, mix(c, s, w, basis=basis))
+
+
+def test_mix_by_method_covers_the_whole_vocabulary(pair) -> None:
+    from typing import get_args
+
+    c, s = pair
+    assert set(mixing_mod.BASIS_OF_METHOD) == set(get_args(mixing_mod.Method))
+    np.testing.assert_array_equal(mixing_mod.mix_by_method(c, s, method="mean"), mean_mesh(c, s))
+    with pytest.raises(BandError, match="unknown method"):
+        mixing_mod.mix_by_method(c, s, method="average")  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("basis", ["own", "shared"])

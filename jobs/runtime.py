@@ -1,6 +1,6 @@
-"""Process-wide handles built from :class:`~service.core.config.Settings`.
+"""Process-wide handles built from :class:`~jobs.config.Settings`.
 
-One Redis connection pool, one artifact store and one :class:`~worker.records.JobStore`
+One Redis connection pool, one artifact store and one :class:`~jobs.records.JobStore`
 per process and configuration; both the API and the workers get them from here, so
 they always agree on where records and artifacts live.
 """
@@ -11,9 +11,9 @@ from functools import lru_cache
 
 from redis import Redis
 
+from jobs.config import Settings, get_settings
+from jobs.records import JobStore
 from lineup.store import ArtifactStore, open_store
-from service.core.config import Settings, get_settings
-from worker.records import JobStore
 
 
 @lru_cache(maxsize=8)

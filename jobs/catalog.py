@@ -3,7 +3,7 @@
 Shared by the API (uploads, ``POST /v1/prototype-sets``) and the workers (the built-in
 car family is registered when a worker starts). Mesh blobs are content-addressed in
 the artifact store (:func:`lineup.store.put_mesh`); the ids users see are scoped by
-tenant (:func:`worker.records.mesh_id_for`), so the same file uploaded twice is one
+tenant (:func:`jobs.records.mesh_id_for`), so the same file uploaded twice is one
 mesh, and ids say nothing across tenants.
 """
 
@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import time
 from collections.abc import Mapping
 
-from lineup.errors import LineupInputError, TopologyMismatchError
-from lineup.meshio import Mesh, report
-from lineup.store import ArtifactStore, put_mesh
-from service.core.config import Settings, get_settings
-from worker.records import (
+from jobs.config import Settings, get_settings
+from jobs.dispatch import submit
+from jobs.records import (
     BUILTIN_SET,
     BUILTIN_TENANT,
     JobRecord,
@@ -27,8 +26,13 @@ from worker.records import (
     PrototypeSetRecord,
     mesh_id_for,
 )
+from jobs.runtime import get_job_store, get_store
+from lineup.errors import LineupInputError, TopologyMismatchError
+from lineup.mesh import Mesh
+from lineup.meshio import report
+from lineup.store import ArtifactStore, put_mesh
 
-log = logging.getLogger("lineup.worker.catalog")
+log = logging.getLogger("lineup.jobs.catalog")
 
 
 def register_mesh(
@@ -67,8 +71,6 @@ def create_prototype_set(
         LineupInputError: no members.
         TopologyMismatchError: members of different connectivity (both ids named).
     """
-    from worker.dispatch import submit
-
     s = settings or get_settings()
     if not members:
         raise LineupInputError("a prototype set needs at least one mesh", code="empty-set")
@@ -114,8 +116,6 @@ def ensure_builtin(settings: Settings | None = None) -> PrototypeSetRecord | Non
     everyone). The bases job is queued unless one is queued, running or done; a lock
     keeps two workers starting at once from doing it twice.
     """
-    from worker.runtime import get_job_store, get_store
-
     s = settings or get_settings()
     jobs, store = get_job_store(s), get_store(s)
     existing = jobs.get_prototype_set(BUILTIN_SET, BUILTIN_TENANT, builtin=False)
@@ -125,15 +125,17 @@ def ensure_builtin(settings: Settings | None = None) -> PrototypeSetRecord | Non
             JobStatus.queued, JobStatus.running, JobStatus.succeeded
         ):
             return existing
-    lock = jobs._k("builtin", "lock")
-    if not jobs.r.set(lock, "1", nx=True, ex=120):
-        return existing
+    if not jobs.try_lock("builtin", ttl_seconds=120):
+        # another process (a worker starting, another API) is registering it right now:
+        # wait for its result, so a caller never goes on as if the set existed
+        deadline = time.monotonic() + 60
+        while jobs.is_locked("builtin") and time.monotonic() < deadline:
+            time.sleep(0.1)
+        return jobs.get_prototype_set(BUILTIN_SET, BUILTIN_TENANT, builtin=False)
     try:
-        try:
-            from lineup.cars import prototype_family, style_cars
-        except ImportError:  # pragma: no cover - library part not written yet
-            log.warning("lineup.cars is not available; no built-in prototype set")
-            return None
+        # lazy: lineup.cars pulls in scipy.interpolate (~1-2 s), only needed here
+        from lineup.cars import prototype_family, style_cars
+
         family = prototype_family()
         members = {
             n: register_mesh(jobs, store, BUILTIN_TENANT, m.with_vertices(m.vertices, name=n), n)
@@ -150,4 +152,4 @@ def ensure_builtin(settings: Settings | None = None) -> PrototypeSetRecord | Non
         log.info("registered built-in prototype set", extra={"basis_job": job.id if job else None})
         return pset
     finally:
-        jobs.r.delete(lock)
+        jobs.unlock("builtin")

@@ -23,11 +23,12 @@ by a periodic sweep (``restore_visible``) in some *other* live worker, after
 
 Celery has no cap on redeliveries, so a job that kills its worker would loop for
 ever; our job records count attempts and fail a job after ``max_attempts`` starts
-(see :mod:`worker.records`).
+(see :mod:`jobs.records`).
 """
 
 from __future__ import annotations
 
+import json
 import os
 from functools import lru_cache
 from pathlib import Path
@@ -35,6 +36,8 @@ from typing import Literal
 
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from lineup.store import default_data_dir
 
 
 class Settings(BaseSettings):
@@ -148,7 +151,6 @@ class Settings(BaseSettings):
         """Local data directory: ``cache_dir`` or ``lineup.store.default_data_dir()``."""
         if self.cache_dir is not None:
             return Path(self.cache_dir).expanduser()
-        from lineup.store import default_data_dir
 
         return default_data_dir()
 
@@ -186,8 +188,6 @@ def get_settings() -> Settings:
 
 def env_for_subprocess(settings: Settings) -> dict[str, str]:
     """``os.environ`` plus ``LINEUP_*`` variables that reproduce ``settings`` in a child."""
-    import json
-
     env = dict(os.environ)
     for name, value in settings.model_dump(mode="json").items():
         var = f"LINEUP_{name.upper()}"

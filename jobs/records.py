@@ -56,11 +56,16 @@ import uuid
 from collections.abc import Callable, Iterable
 from datetime import UTC, datetime
 from enum import StrEnum
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 from pydantic import BaseModel, Field
 from redis import Redis
+from redis.client import Pipeline
 from redis.exceptions import WatchError
+
+T = TypeVar("T")
+#: queues the writes of one optimistic transaction on a pipeline (see JobStore._watched)
+Writes = Callable[[Pipeline], Any]
 
 JobKind = Literal["lineup", "mix", "basis", "prototype-set", "stylization", "sleep"]
 
@@ -68,6 +73,10 @@ JobKind = Literal["lineup", "mix", "basis", "prototype-set", "stylization", "sle
 BUILTIN_TENANT = "_builtin"
 #: Name of the built-in car family's prototype set.
 BUILTIN_SET = "builtin"
+
+
+#: the statuses as a ``Literal`` (for API models); equal to :class:`JobStatus`'s values
+JobStatusName = Literal["queued", "running", "succeeded", "failed", "canceled"]
 
 
 class JobStatus(StrEnum):
@@ -203,6 +212,16 @@ class JobStore:
     def _k(self, *parts: str) -> str:
         return ":".join((self.ns, *parts))
 
+    def try_lock(self, name: str, ttl_seconds: int) -> bool:
+        """Take the namespace-wide lock ``name`` unless someone holds it (expires by itself)."""
+        return bool(self.r.set(self._k("lock", name), "1", nx=True, ex=ttl_seconds))
+
+    def unlock(self, name: str) -> None:
+        self.r.delete(self._k("lock", name))
+
+    def is_locked(self, name: str) -> bool:
+        return bool(self.r.exists(self._k("lock", name)))
+
     def _job_key(self, job_id: str) -> str:
         return self._k("job", job_id)
 
@@ -280,6 +299,49 @@ class JobStore:
         ``state`` sets in step. Returns the stored record, or ``None`` if unknown.
         """
         key = self._job_key(job_id)
+
+        def step(raw: bytes) -> tuple[JobRecord, Writes | None]:
+            old = JobRecord.model_validate_json(raw)
+            rec = old.model_copy(deep=True)
+            got = fn(rec)
+            # re-validate: fn assigns fields directly (status as a plain string ...)
+            rec = JobRecord.model_validate((got or rec).model_dump())
+            if rec == old:  # nothing changed: no write (and the TTL stays)
+                return old, None
+            rec.updated_at = utcnow()
+
+            def writes(pipe: Pipeline) -> None:
+                if old.status.terminal:
+                    pipe.set(key, rec.model_dump_json(), keepttl=True)
+                elif rec.status.terminal:
+                    pipe.set(key, rec.model_dump_json(), ex=self.ttl)
+                else:
+                    pipe.set(key, rec.model_dump_json())
+                if rec.status != old.status:
+                    pipe.srem(self._k("state", old.status.value), job_id)
+                    if not rec.status.terminal:
+                        pipe.sadd(self._k("state", rec.status.value), job_id)
+                    else:
+                        pipe.hincrby(
+                            self._k("metrics", "finished"), f"{rec.kind}|{rec.status.value}", 1
+                        )
+                        if rec.duration_s is not None:
+                            self._observe_duration(pipe, rec.kind, rec.duration_s)
+
+            return rec, writes
+
+        return self._watched(key, step)
+
+    def _watched(
+        self, key: str, step: Callable[[bytes], tuple[T, Writes | None]]
+    ) -> T | None:
+        """Optimistic read-modify-write of ``key`` (the WATCH/MULTI retry loop).
+
+        ``step(raw)`` returns ``(result, writes)``; ``writes(pipe)`` queues the changes,
+        run in one MULTI/EXEC that fails if ``key`` changed since the read -- then the
+        whole step runs again on the new value. ``writes=None``: nothing to write.
+        Returns ``None`` when the key does not exist.
+        """
         while True:
             with self.r.pipeline() as pipe:
                 try:
@@ -288,36 +350,14 @@ class JobStore:
                     if raw is None:
                         pipe.unwatch()
                         return None
-                    old = JobRecord.model_validate_json(raw)
-                    rec = old.model_copy(deep=True)
-                    got = fn(rec)
-                    # re-validate: fn assigns fields directly (status as a plain string ...)
-                    rec = JobRecord.model_validate((got or rec).model_dump())
-                    if rec == old:  # nothing changed: no write (and the TTL stays)
+                    result, writes = step(raw)
+                    if writes is None:
                         pipe.unwatch()
-                        return old
-                    rec.updated_at = utcnow()
+                        return result
                     pipe.multi()
-                    if old.status.terminal:
-                        pipe.set(key, rec.model_dump_json(), keepttl=True)
-                    elif rec.status.terminal:
-                        pipe.set(key, rec.model_dump_json(), ex=self.ttl)
-                    else:
-                        pipe.set(key, rec.model_dump_json())
-                    if rec.status != old.status:
-                        pipe.srem(self._k("state", old.status.value), job_id)
-                        if not rec.status.terminal:
-                            pipe.sadd(self._k("state", rec.status.value), job_id)
-                        else:
-                            pipe.hincrby(
-                                self._k("metrics", "finished"),
-                                f"{rec.kind}|{rec.status.value}",
-                                1,
-                            )
-                            if rec.duration_s is not None:
-                                self._observe_duration(pipe, rec.kind, rec.duration_s)
+                    writes(pipe)
                     pipe.execute()
-                    return rec
+                    return result
                 except WatchError:
                     continue
 
@@ -593,22 +633,13 @@ class JobStore:
         self, name: str, tenant: str, fn: Callable[[PrototypeSetRecord], None]
     ) -> PrototypeSetRecord | None:
         key = self._k("pset", tenant, name)
-        while True:
-            with self.r.pipeline() as pipe:
-                try:
-                    pipe.watch(key)
-                    raw = pipe.get(key)
-                    if raw is None:
-                        pipe.unwatch()
-                        return None
-                    rec = PrototypeSetRecord.model_validate_json(raw)
-                    fn(rec)
-                    pipe.multi()
-                    pipe.set(key, rec.model_dump_json())
-                    pipe.execute()
-                    return rec
-                except WatchError:
-                    continue
+
+        def step(raw: bytes) -> tuple[PrototypeSetRecord, Writes]:
+            rec = PrototypeSetRecord.model_validate_json(raw)
+            fn(rec)
+            return rec, lambda pipe: pipe.set(key, rec.model_dump_json())
+
+        return self._watched(key, step)
 
     def delete_prototype_set(self, name: str, tenant: str) -> bool:
         n = self.r.delete(self._k("pset", tenant, name))

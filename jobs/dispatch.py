@@ -1,6 +1,6 @@
 """Sending jobs to the queue, and the computation cache in front of it.
 
-The API builds a :class:`~worker.records.JobRecord` and calls :func:`submit`:
+The API builds a :class:`~jobs.records.JobRecord` and calls :func:`submit`:
 
 * :func:`cache_key` hashes what determines the result -- the kind, the normalized
   parameters, the *geometry* of every input (mesh keys are content addresses:
@@ -16,6 +16,7 @@ Eigenbases are cached one level lower, by content, in ``lineup.spectral.cache``.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 from functools import lru_cache
@@ -24,10 +25,13 @@ from typing import Any
 from celery import Celery
 
 import lineup
+from jobs import metrics
+from jobs.config import Settings, get_settings
+from jobs.problems import problem
+from jobs.queue import TASK_PREFIX, celery_config, queue_for_kind
+from jobs.records import JobRecord, JobStatus, JobStore
+from lineup.spectral.weights import MixWeights
 from lineup.store import ArtifactStore
-from service.core.config import Settings, get_settings
-from worker import metrics
-from worker.records import JobRecord, JobStatus, JobStore
 
 #: bump when a handler changes what it writes for the same inputs
 JOBS_VERSION = "1"
@@ -58,14 +62,11 @@ def normalize_params(kind: str, params: dict[str, Any]) -> dict[str, Any]:
     """
     out = dict(params)
     if kind in ("lineup", "mix"):
-        try:
-            from lineup.spectral.weights import MixWeights
-
+        # invalid weights hash as given; the job fails on them with an input problem
+        with contextlib.suppress(ValueError):
             out["weights"] = MixWeights.model_validate(out.get("weights") or {}).model_dump(
                 mode="json"
             )
-        except ValueError:
-            pass  # invalid weights hash as given; the job fails on them with an input problem
     return out
 
 
@@ -95,8 +96,6 @@ def cache_key(kind: str, params: dict[str, Any], inputs: dict[str, Any]) -> str:
 
 @lru_cache(maxsize=8)
 def _producer(config_json: str) -> Celery:
-    from worker.celery_app import celery_config  # noqa: F401 - keeps one source of config
-
     app = Celery("lineup-producer")
     app.conf.update(json.loads(config_json))
     return app
@@ -104,15 +103,11 @@ def _producer(config_json: str) -> Celery:
 
 def celery_for(settings: Settings) -> Celery:
     """A Celery app (producer side) for ``settings``; the worker's when they are equal."""
-    from worker.celery_app import celery_config
-
     return _producer(json.dumps(celery_config(settings), sort_keys=True))
 
 
 def enqueue(record: JobRecord, settings: Settings | None = None) -> str:
     """Send the task of a stored record; returns the Celery task id (= the job id)."""
-    from worker.celery_app import TASK_PREFIX, queue_for_kind
-
     s = settings or get_settings()
     celery_for(s).send_task(
         f"{TASK_PREFIX}{record.kind}",
@@ -170,8 +165,6 @@ def submit(
     try:
         enqueue(record, s)
     except Exception as exc:
-        from worker.handlers import problem
-
         jobs.mark_failed(
             record.id,
             problem("queue-unavailable", "Queue unavailable", 503,

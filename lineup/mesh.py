@@ -1,0 +1,161 @@
+"""The mesh and line-up member types every part of Lineup passes around.
+
+:class:`Mesh` is an immutable triangle mesh whose vertex order is fixed (the
+correspondence between the meshes of a family); :class:`LineupMember` is one car of a
+line-up. They live here, apart from reading and writing (:mod:`lineup.meshio`) and the
+GLB writer (:mod:`lineup.gltf`), so that neither of those imports the other, and with
+the per-mesh quantities several modules need (:func:`topology_id`, :func:`face_areas`,
+:func:`vertex_normals`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from .errors import MeshError
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """A triangle mesh with fixed vertex order.
+
+    Attributes
+    ----------
+    vertices
+        ``(n, 3)`` float64 positions.
+    faces
+        ``(m, 3)`` int64 vertex indices, counter-clockwise as read.
+    name
+        A human label (file stem by default).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    name: str = "mesh"
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        v = np.ascontiguousarray(self.vertices, dtype=np.float64)
+        f = np.ascontiguousarray(self.faces, dtype=np.int64)
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise MeshError(f"vertices must be an (n, 3) array, got shape {v.shape}")
+        if f.ndim != 2 or f.shape[1] != 3:
+            raise MeshError(f"faces must be an (m, 3) array of triangles, got shape {f.shape}")
+        v.setflags(write=False)
+        f.setflags(write=False)
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "faces", f)
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.faces.shape[0])
+
+    @cached_property
+    def topology_id(self) -> str:
+        """Stable id of the connectivity: meshes with equal ids can be mixed."""
+        return topology_id(self.faces, self.n_vertices)
+
+    @cached_property
+    def geometry_hash(self) -> str:
+        """Hash of connectivity *and* positions: the cache key of anything derived."""
+        h = hashlib.sha256()
+        h.update(self.topology_id.encode())
+        h.update(np.ascontiguousarray(self.vertices, dtype="<f8").tobytes())
+        return h.hexdigest()[:32]
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """``(2, 3)`` array of the axis-aligned bounding box corners."""
+        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+    @property
+    def diagonal(self) -> float:
+        """Length of the bounding-box diagonal (the scale all tolerances use)."""
+        lo, hi = self.bounds
+        return float(np.linalg.norm(hi - lo))
+
+    def with_vertices(self, vertices: np.ndarray, name: str | None = None) -> Mesh:
+        """Same connectivity, new positions."""
+        vertices = np.asarray(vertices, dtype=np.float64)
+        if vertices.shape != self.vertices.shape:
+            raise MeshError(
+                f"new vertices have shape {vertices.shape}, expected {self.vertices.shape}"
+            )
+        return Mesh(vertices, self.faces, name or self.name, dict(self.metadata))
+
+    def to_trimesh(self) -> trimesh.Trimesh:
+        """A trimesh view that will not merge or reorder anything."""
+        return trimesh.Trimesh(
+            vertices=np.array(self.vertices), faces=np.array(self.faces), process=False
+        )
+
+
+def topology_id(faces: np.ndarray, n_vertices: int) -> str:
+    """Hash of the face array and the vertex count.
+
+    Two meshes with the same id have identical triangle lists over the same number of
+    vertices, which is exactly what eigenspace mixing needs.
+    """
+    h = hashlib.sha256()
+    h.update(f"v{int(n_vertices)}:".encode())
+    h.update(np.ascontiguousarray(faces, dtype="<i8").tobytes())
+    return "t" + h.hexdigest()[:20]
+
+
+def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Triangle areas, ``0.5 * |(b - a) x (c - a)|``."""
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals ``n_i = normalize(sum_{f ni i} (b - a) x (c - a))``.
+
+    The cross product's length is twice the face area, so summing unnormalised face
+    normals weights by area. Vertices with a zero sum (isolated or only degenerate
+    faces) get ``+y`` so that the accessor is still unit length (validator rule).
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(n, f[:, k], fn)
+    length = np.linalg.norm(n, axis=1)
+    ok = length > 0
+    n[ok] /= length[ok, None]
+    n[~ok] = (0.0, 1.0, 0.0)
+    return n
+
+
+@dataclass
+class LineupMember:
+    """One car of a line-up.
+
+    Attributes
+    ----------
+    name
+        Node and mesh name in the GLB (e.g. the prototype name ``"sedan"``).
+    mesh
+        The stylized geometry.
+    source_mesh
+        The prototype it was made from (same vertex count); used for displacement
+        colours and the ``max_displacement`` extra.
+    extras
+        JSON-able metadata put on the node and the mesh (method, weights, source ids).
+    """
+
+    name: str
+    mesh: Mesh
+    source_mesh: Mesh | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
