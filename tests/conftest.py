@@ -11,6 +11,10 @@ from pathlib import Path
 
 import pytest
 
+# the queue fixtures (real Redis, session namespaces, real worker processes) serve the
+# tests of jobs/, worker/ and the API alike
+pytest_plugins = ["tests.queue_fixtures"]
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("LINEUP_SHARED_DIR", REPO.parent / "shared")).resolve()
 DATA = SHARED / "data"

@@ -15,9 +15,8 @@ from jobs.dispatch import submit
 from jobs.embedded import stop_worker, wait_for_workers
 from jobs.records import JobRecord, JobStatus, wait_for
 from jobs.runtime import get_job_store
+from tests.queue_fixtures import make_settings
 from worker.cli import worker_argv
-
-from .conftest import make_settings
 
 pytestmark = pytest.mark.integration
 

@@ -24,8 +24,7 @@ from jobs.runtime import get_job_store, get_store
 from lineup.meshio import Mesh, load_mesh
 from lineup.store import put_mesh
 from tests.gltf_validator import assert_valid_glb, require_validator
-
-from .conftest import make_settings
+from tests.queue_fixtures import make_settings
 
 pytestmark = pytest.mark.integration
 

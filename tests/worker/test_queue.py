@@ -20,8 +20,7 @@ from jobs.dispatch import enqueue, submit
 from jobs.queue import celery_config, live_workers
 from jobs.records import JobRecord, JobStatus, JobStore, wait_for
 from jobs.runtime import get_job_store
-
-from .conftest import WorkerPool, make_settings
+from tests.queue_fixtures import WorkerPool, make_settings
 
 pytestmark = pytest.mark.integration
 

@@ -21,8 +21,7 @@ from jobs.dispatch import submit
 from jobs.embedded import EmbeddedError, EmbeddedRedis, EmbeddedStack, redis_server_binary
 from jobs.records import JobRecord, JobStatus, wait_for
 from jobs.runtime import get_job_store
-
-from .conftest import make_settings
+from tests.queue_fixtures import make_settings
 
 pytestmark = pytest.mark.integration
 

@@ -1,4 +1,6 @@
-"""Fixtures of the queue tests: the real Redis on 127.0.0.1:6379 and real workers.
+"""Fixtures of the queue tests (jobs/, worker/; a plugin of tests/conftest.py).
+
+The real Redis on 127.0.0.1:6379 and real workers.
 
 Each test session gets its own namespace (Redis key prefix *and* Celery queue names,
 see ``worker.celery_app``), so it never sees another run's jobs, and every key of it
