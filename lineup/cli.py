@@ -184,12 +184,15 @@ def cmd_mix(args: argparse.Namespace) -> int:
     cache = open_cache(args)
     t0 = time.perf_counter()
     with progress_bar(f"mix {content.name} + {style.name}", args.quiet) as cb:
-        V = mix_by_method(content, style, weights, method=mix_method(args),
-                          solver=args.solver, cache=cache, progress=cb)
+        got = mix_by_method(content, style, weights, method=mix_method(args),
+                            solver=args.solver, cache=cache, progress=cb,
+                            tolerance=args.tolerance, return_info=True)
+    # ``mean`` uses no spectrum and returns the vertices only
+    V, info = got if isinstance(got, tuple) else (got, {"route": "mean"})
     out = content.with_vertices(V, name=f"{content.name}-{style.name}")
     save_mesh(out, args.out)
     _say(args, f"wrote {args.out} ({out.n_vertices} vertices, vertex order of "
-               f"{content.name}) in {time.perf_counter() - t0:.2f} s")
+               f"{content.name}) in {time.perf_counter() - t0:.2f} s; {_route_text(info)}")
     return EXIT_OK
 
 
@@ -204,7 +207,32 @@ def _run_lineup(
     cache = open_cache(args)
     with progress_bar(f"line-up {style.name}", args.quiet) as cb:
         return style_lineup(style, prototypes, weights, method=args.method,
-                            solver=args.solver, cache=cache, progress=cb)
+                            solver=args.solver, cache=cache, progress=cb,
+                            tolerance=args.tolerance)
+
+
+def _route_text(info: dict[str, Any]) -> str:
+    """``route fast (error estimate 6.5e-05 of the diagonal, ...)`` for the user."""
+    text = f"route {info.get('route', '?')}"
+    if info.get("route") == "fast":
+        text += (f" (error estimate {info.get('error_estimate', 0.0):.1e} of the diagonal, "
+                 f"tolerance {info.get('tolerance', 0.0):.1e}, degree {info.get('degree')})")
+    elif "fast_rejected" in info:
+        text += " (the fast route's estimate was above the tolerance)"
+    if "level" in info:
+        text += f", on the {info['level']['vertices']}-vertex level"
+    return text
+
+
+def _add_solver_options(p: argparse.ArgumentParser) -> None:
+    from .spectral.mixing import AUTO_TOLERANCE, ROUTES  # lazy: like METHODS above
+
+    p.add_argument("--solver", choices=ROUTES, default="auto",
+                   help="auto (default): the fast Chebyshev route when its a-posteriori "
+                   "error estimate is within --tolerance, else exact; exact; fast")
+    p.add_argument("--tolerance", type=float, default=AUTO_TOLERANCE,
+                   help="auto's bound on the estimated area-RMS deviation from the exact "
+                   f"route, fraction of the bbox diagonal ({AUTO_TOLERANCE:g})")
 
 
 def _lineup_extras(style: Any, args: argparse.Namespace, seconds: float) -> dict[str, Any]:
@@ -243,6 +271,8 @@ def cmd_lineup(args: argparse.Namespace) -> int:
     args.out.write_bytes(glb)
     _say(args, f"wrote {args.out}: {len(members)} members "
                f"({', '.join(m.name for m in members)}) in {dt:.2f} s")
+    if members and "route" in members[0].extras:
+        _say(args, f"style term: {_route_text(members[0].extras)}")
     if args.export_dir:
         paths = _export_members(members, args.export_dir, args.export_format)
         _say(args, f"wrote {len(paths)} member files to {args.export_dir}")
@@ -291,6 +321,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         "prototypes": list(prototypes),
         "method": args.method,
         "solver": args.solver,
+        "route": members[0].extras.get("route") if members else None,
+        "error_estimate": members[0].extras.get("error_estimate") if members else None,
         "seconds": round(dt, 3),
         "files": [str(glb_path), str(png), str(before), str(disp)],
     }
@@ -405,7 +437,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                    "the vertex average")
     p.add_argument("--basis", choices=tuple(METHOD_OF_BASIS), default=None,
                    help="deprecated: --method spectral|spectral-shared|spectral-combinatorial")
-    p.add_argument("--solver", choices=("exact", "fast"), default="exact")
+    _add_solver_options(p)
     _add_cache_options(p)
     p.set_defaults(func=cmd_mix)
 
@@ -417,7 +449,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("-o", "--out", type=Path, required=True, help="output .glb")
     _add_band_options(p)
     p.add_argument("--method", choices=METHODS, default="spectral")
-    p.add_argument("--solver", choices=("exact", "fast"), default="exact")
+    _add_solver_options(p)
     p.add_argument("--colors", action="store_true",
                    help="per-vertex colours of the displacement from each prototype")
     p.add_argument("--spacing", type=float, default=0.25,
@@ -438,8 +470,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--style", default="gt", help="built-in style car (gt rally luxury offroad)")
     _add_band_options(p)
     p.add_argument("--method", choices=METHODS, default="spectral")
-    p.add_argument("--solver", choices=("exact", "fast"), default="fast",
-                   help="fast (default here: no dense solve) or exact")
+    _add_solver_options(p)
     p.add_argument("--colors", action="store_true", help="displacement colours in the GLB")
     _add_cache_options(p)
     p.set_defaults(func=cmd_demo)

@@ -139,27 +139,38 @@ class _GlbBuilder:
     """Accumulates buffer views / accessors / meshes / nodes and packs the GLB."""
 
     def __init__(self) -> None:
-        self.bin = bytearray()
+        # the binary chunk as a list of buffers (the accessors' own float32 / uint32
+        # arrays, no bytes copies), joined once in pack(); a 1.6M-vertex line-up is
+        # ~75 MB per member, so every copy of the whole chunk counts
+        self.chunks: list[memoryview] = []
+        self.bin_size = 0
         self.buffer_views: list[dict[str, Any]] = []
         self.accessors: list[dict[str, Any]] = []
         self.meshes: list[dict[str, Any]] = []
         self.nodes: list[dict[str, Any]] = []
         self.materials: list[dict[str, Any]] = []
 
-    def _view(self, data: bytes, target: int) -> int:
+    def _pad(self) -> None:
+        if self.bin_size % 4:
+            pad = 4 - self.bin_size % 4
+            self.chunks.append(memoryview(b"\0" * pad))
+            self.bin_size += pad
+
+    def _view(self, data: np.ndarray, target: int) -> int:
         # every view starts on a 4-byte boundary (glTF requires accessor alignment)
-        while len(self.bin) % 4:
-            self.bin.append(0)
+        self._pad()
+        buf = memoryview(np.ascontiguousarray(data)).cast("B")
         self.buffer_views.append(
-            {"buffer": 0, "byteOffset": len(self.bin), "byteLength": len(data), "target": target}
+            {"buffer": 0, "byteOffset": self.bin_size, "byteLength": buf.nbytes, "target": target}
         )
-        self.bin.extend(data)
+        self.chunks.append(buf)
+        self.bin_size += buf.nbytes
         return len(self.buffer_views) - 1
 
     def _accessor(self, arr: np.ndarray, *, kind: str, min_max: bool) -> int:
         if kind == "SCALAR":
             data = np.ascontiguousarray(arr, dtype="<u4")
-            view = self._view(data.tobytes(), _ELEMENT_ARRAY_BUFFER)
+            view = self._view(data, _ELEMENT_ARRAY_BUFFER)
             acc: dict[str, Any] = {
                 "bufferView": view,
                 "componentType": _UNSIGNED_INT,
@@ -168,7 +179,7 @@ class _GlbBuilder:
             }
         else:
             data = np.ascontiguousarray(arr, dtype="<f4")
-            view = self._view(data.tobytes(), _ARRAY_BUFFER)
+            view = self._view(data, _ARRAY_BUFFER)
             acc = {
                 "bufferView": view,
                 "componentType": _FLOAT,
@@ -239,8 +250,8 @@ class _GlbBuilder:
         return len(self.nodes) - 1
 
     def pack(self, scene_name: str, scene_extras: dict[str, Any] | None) -> bytes:
-        while len(self.bin) % 4:
-            self.bin.append(0)
+        """The GLB file: header, JSON chunk, BIN chunk -- one join, no other copies."""
+        self._pad()
         scene: dict[str, Any] = {"name": scene_name, "nodes": list(range(len(self.nodes)))}
         if scene_extras:
             scene["extras"] = jsonable(scene_extras)
@@ -253,15 +264,21 @@ class _GlbBuilder:
             "materials": self.materials,
             "accessors": self.accessors,
             "bufferViews": self.buffer_views,
-            "buffers": [{"byteLength": len(self.bin)}],
+            "buffers": [{"byteLength": self.bin_size}],
         }
         js = json.dumps(doc, separators=(",", ":"), allow_nan=False).encode("utf-8")
         js += b" " * (-len(js) % 4)  # JSON chunk padded with spaces (spec)
-        total = 12 + 8 + len(js) + 8 + len(self.bin)
-        out = bytearray(struct.pack("<III", _GLB_MAGIC, 2, total))
-        out += struct.pack("<II", len(js), _CHUNK_JSON) + js
-        out += struct.pack("<II", len(self.bin), _CHUNK_BIN) + self.bin
-        return bytes(out)
+        total = 12 + 8 + len(js) + 8 + self.bin_size
+        head = struct.pack("<III", _GLB_MAGIC, 2, total)
+        return b"".join(
+            [
+                head,
+                struct.pack("<II", len(js), _CHUNK_JSON),
+                js,
+                struct.pack("<II", self.bin_size, _CHUNK_BIN),
+                *self.chunks,
+            ]
+        )
 
 
 #: Body colour of members without vertex colours (a light grey-blue; linear RGBA).

@@ -2,8 +2,9 @@
 
 Modules: :mod:`.laplacian` (operators), :mod:`.basis` (eigenbases), :mod:`.weights`
 (the mix weight spec), :mod:`.mixing` (projections, Eq. 12), :mod:`.filters`
-(Chebyshev filters for the fast route), :mod:`.cache` (stored bases) and
-:mod:`.lineup` (one style -> a family). See docs/spectral.md.
+(Chebyshev filters for the fast route), :mod:`.cache` (stored bases),
+:mod:`.multilevel` (large families on a coarse level) and :mod:`.lineup` (one style ->
+a family). See docs/spectral.md.
 """
 
 from .basis import Basis, compute_basis
@@ -15,7 +16,7 @@ from .laplacian import (
     mass_matrix,
     operator,
 )
-from .lineup import style_lineup
+from .lineup import prepare_prototypes, style_lineup
 from .mixing import Remixer, lowpass, mean_mesh, mix, mix_from_bases, project, reconstruct
 from .weights import MixWeights
 
@@ -34,6 +35,7 @@ __all__ = [
     "mix",
     "mix_from_bases",
     "operator",
+    "prepare_prototypes",
     "project",
     "reconstruct",
     "style_lineup",

@@ -45,6 +45,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from threadpoolctl import threadpool_limits
 
 from ..errors import BandError
 from ..progress import Progress
@@ -154,7 +155,11 @@ def _solve_eigsh(L: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray
     # a deterministic start vector: ARPACK's default is random
     v0 = np.cos(np.arange(n) * 0.7) + 1.5
     ncv = min(n, max(2 * k + 1, k + 32))
-    vals, vecs = spla.eigsh(L.tocsc(), k=k, M=M, sigma=sigma, which="LM", v0=v0, ncv=ncv)
+    # one BLAS thread: ARPACK's work is BLAS-2 on an n x ncv block, which threads do not
+    # speed up but do slow down badly on a loaded machine (car, k = 100: 0.66 s with one
+    # thread, 5.3 s with two while other processes kept both cores busy)
+    with threadpool_limits(limits=1, user_api="blas"):
+        vals, vecs = spla.eigsh(L.tocsc(), k=k, M=M, sigma=sigma, which="LM", v0=v0, ncv=ncv)
     order = np.argsort(vals)
     return vals[order], vecs[:, order]
 

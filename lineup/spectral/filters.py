@@ -23,20 +23,63 @@ Two ingredients come from cheap iterations instead of a solve:
 * ``lambda_cut`` for a *mode index* (the paper's "3000"): :func:`eigenvalue_at_index`
   estimates the eigenvalue counting function with the kernel polynomial method
   (stochastic trace of the same damped step with Rademacher probes, Weisse et al.
-  2006 / Di Napoli, Polizzi & Saad 2016) and inverts it.
+  2006 / Di Napoli, Polizzi & Saad 2016) and inverts it -- where a sparse ``LDL^T`` is
+  not affordable. Where it is, :func:`locate_cut` makes the cut *exact*: by Sylvester's
+  law of inertia the number of negative pivots of ``L - sigma M`` is the number of
+  eigenvalues below ``sigma`` (Parlett, "The Symmetric Eigenvalue Problem", Sec. 3.3),
+  so a root search on that count puts the cut between the eigenvalues of modes
+  ``index - 1`` and ``index``, exactly where the exact route cuts.
+
+**Rational variant** (:class:`StepFilter` ``kind="rational"``). A polynomial in ``A``
+resolves eigenvalues near the cut to about ``(pi / p) sqrt(lam_c (lam_max - lam_c))``;
+meshes with a few tiny triangles have ``lam_max`` thousands of times the cut (the
+built-in cars: 8.5e6 against 1.2e3 at mode 3000), where that needs tens of thousands of
+degrees. The same Chebyshev step in ``T = (L + s M)^-1 M`` -- same eigenvectors,
+eigenvalues ``mu = 1 / (lambda + s)`` in ``(0, 1/s]`` for ``lambda >= 0``, so the range is
+known exactly -- with ``s = lam_c`` puts the cut at the middle of the range and
+resolves ``2 pi lam_c / p`` whatever ``lam_max`` is, at the price of one sparse
+Cholesky-like factorisation and two triangular solves per degree (about 5x a sparse
+product on the car). :func:`step_filter` picks the rational form when
+``lam_max / lam_c > RATIONAL_RATIO`` (where the two resolutions per unit of work cross)
+and the factorisation is affordable.
+
+**A-posteriori error** (:func:`transition_bound`). The damped step ``h`` is a
+convolution of the step with the positive Jackson kernel: ``0 <= h <= 1``, monotone,
+``h = 1/2`` at the cut. So for every eigenvalue, with ``chi`` the hard cut,
+``|h - chi| = min(h, 1 - h) <= 2 h (1 - h)``, and for ``y = h(A) r``
+
+    ||h(A) r - chi(A) r||_M^2 = sum_i (h_i - chi_i)^2 c_i^2
+                              <= sum_i (2 h_i (1 - h_i))^2 c_i^2 = ||2 (y - h(A) y)||_M^2,
+
+one more filter pass. The bound is rigorous when the cut is located exactly (the
+inertia count); with the stochastic KPM cut the modes within its uncertainty are
+added as the energy of a band-pass around the cut.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 #: Default polynomial degree of the fast route's step filter.
 DEFAULT_DEGREE = 300
 #: Rademacher probe vectors for the eigenvalue-count estimate.
 DEFAULT_PROBES = 24
+#: Largest n for which the cut is located exactly by sparse LDL^T inertia counts
+#: (fill of the car, n = 6146: 0.27 M entries, 12 ms per count).
+COUNT_MAX_N = 60_000
+#: ``lam_max / lam_cut`` above which the rational filter resolves the cut better per
+#: unit of work (resolution ratio ``sqrt(lam_max / lam_c) / 2`` against a solve costing
+#: ~5 sparse products, measured on the car).
+RATIONAL_RATIO = 100.0
+#: Starting degree of the rational filter (built-in car at mode 3000: estimate 1.9e-4
+#: of the diagonal at 50, 1.3e-4 at 100, 8.7e-5 at 200); ``solver="auto"`` raises it
+#: from there as its estimate requires.
+RATIONAL_DEGREE = 60
 
 
 def jackson(degree: int) -> np.ndarray:
@@ -198,15 +241,7 @@ def eigenvalue_at_index(
     mu = chebyshev_moments(form, lmax, degree, probes, seed)
     grid = np.linspace(0.0, lmax, 4 * degree + 1)
     counts = np.maximum.accumulate(eigenvalue_count(mu, lmax, grid))
-    target = float(index)
-    if target <= counts[0]:
-        return float(grid[0])
-    if target >= counts[-1]:
-        return float(lmax)
-    pos = int(np.searchsorted(counts, target))
-    c0, c1 = counts[pos - 1], counts[pos]
-    frac = 0.0 if c1 == c0 else (target - c0) / (c1 - c0)
-    return float(grid[pos - 1] + frac * (grid[pos] - grid[pos - 1]))
+    return _invert_count(grid, counts, float(index), lmax)
 
 
 def lowpass_filter(
@@ -219,3 +254,227 @@ def lowpass_filter(
     """``h(A) X`` with ``h`` the Jackson-damped step keeping eigenvalues ``<= lam_cut``."""
     coeffs = step_coefficients(2.0 * lam_cut / lmax - 1.0, degree)
     return apply_series(form, X, coeffs, lmax)
+
+
+def count_below(form: SymmetricForm, sigma: float) -> int:
+    """Exact number of eigenvalues of ``L e = lambda M e`` below ``sigma`` (Sylvester).
+
+    ``L - sigma M = P^T L D L^T P`` by a sparse factorisation with *diagonal* pivots
+    only (SuperLU in symmetric mode, ``diag_pivot_thresh=0``), so ``D = diag(U)`` is
+    congruent to ``L - sigma M`` and its negative entries count the eigenvalues below
+    ``sigma``. Raises ``RuntimeError`` if SuperLU pivoted off the diagonal anyway.
+    """
+    A = (form.L - sp.diags(sigma * form.mass)).tocsc()
+    lu = spla.splu(
+        A,
+        permc_spec="MMD_AT_PLUS_A",
+        diag_pivot_thresh=0.0,
+        options={"SymmetricMode": True},
+    )
+    if not np.array_equal(lu.perm_r, lu.perm_c):
+        raise RuntimeError("LDL^T inertia count: SuperLU pivoted off the diagonal")
+    return int(np.count_nonzero(lu.U.diagonal() < 0.0))
+
+
+@dataclass(frozen=True)
+class Cut:
+    """Where the fast route cuts: ``lam`` with ``index`` eigenvalues below it.
+
+    ``exact``: located by inertia counts (``lam`` lies strictly between the eigenvalues
+    of modes ``index - 1`` and ``index``); otherwise the KPM estimate, uncertain by
+    about ``spread`` modes, bracketed by ``[lam_lo, lam_hi]``.
+    """
+
+    lam: float
+    index: int
+    exact: bool
+    lam_lo: float
+    lam_hi: float
+    counts: int = 0
+
+
+def locate_cut(
+    form: SymmetricForm,
+    index: int,
+    lmax: float,
+    *,
+    degree: int = DEFAULT_DEGREE,
+    probes: int = DEFAULT_PROBES,
+    exact: bool | None = None,
+    max_counts: int = 40,
+) -> Cut:
+    """The eigenvalue cut below mode ``index``: inertia counts, or a KPM estimate.
+
+    ``exact=None`` counts exactly when ``n <= COUNT_MAX_N``: regula falsi on the
+    integer count ``N(sigma)`` (Illinois variant), started from Weyl's law
+    ``N(lambda) ~ area lambda / (4 pi)`` and stopped when ``N(sigma) == index`` --
+    ~4-8 factorisations on the cars, where bisection from a KPM bracket took 15 and
+    the KPM moments themselves cost as much again. Otherwise the KPM estimate,
+    uncertain by ``sqrt(2 index / probes)`` modes (one sigma), with a +-3 sigma bracket.
+    """
+    if exact is None:
+        exact = form.n <= COUNT_MAX_N
+    if not exact:
+        mu = chebyshev_moments(form, lmax, degree, probes, 0)
+        grid = np.linspace(0.0, lmax, 4 * degree + 1)
+        counts = np.maximum.accumulate(eigenvalue_count(mu, lmax, grid))
+        guess = _invert_count(grid, counts, float(index), lmax)
+        spread = 3.0 * np.sqrt(2.0 * max(index, 1) / probes) + 2.0
+        lam_lo = _invert_count(grid, counts, max(index - spread, 0.0), lmax)
+        lam_hi = _invert_count(grid, counts, index + spread, lmax)
+        return Cut(guess, index, False, lam_lo, lam_hi)
+    target = index + 0.5  # aim at the middle of the interval where N == index
+    used = 0
+
+    def count(sig: float) -> int:
+        nonlocal used
+        used += 1
+        return count_below(form, sig)
+
+    lam = min(4.0 * np.pi * max(index, 1) / float(form.mass.sum()), 0.5 * lmax)
+    c = count(lam)
+    if c == index:
+        return Cut(lam, index, True, lam, lam, used)
+    lo, c_lo, hi, c_hi = (lam, c, lmax, form.n) if c < index else (0.0, 0, lam, c)
+    # the second point by proportionality (N roughly linear in lambda from 0)
+    lam = float(np.clip(lam * target / max(c, 1), 0.0, lmax))
+    side = 0
+    while used < max_counts:
+        if not lo < lam < hi:
+            lam = 0.5 * (lo + hi)
+        c = count(lam)
+        if c == index:
+            return Cut(lam, index, True, lo, hi, used)
+        if c < index:
+            lo, c_lo = lam, c
+            if side == -1:
+                c_hi = c_lo + 0.5 * (c_hi - c_lo)  # Illinois: halve the stale end's weight
+            side = -1
+        else:
+            hi, c_hi = lam, c
+            if side == 1:
+                c_lo = c_hi - 0.5 * (c_hi - c_lo)
+            side = 1
+        frac = (target - c_lo) / max(c_hi - c_lo, 1e-12)
+        lam = lo + float(np.clip(frac, 0.02, 0.98)) * (hi - lo)
+    return Cut(lam, index, False, lo, hi, used)
+
+
+def _invert_count(grid: np.ndarray, counts: np.ndarray, target: float, lmax: float) -> float:
+    if target <= counts[0]:
+        return float(grid[0])
+    if target >= counts[-1]:
+        return float(lmax)
+    pos = int(np.searchsorted(counts, target))
+    c0, c1 = counts[pos - 1], counts[pos]
+    frac = 0.0 if c1 == c0 else (target - c0) / (c1 - c0)
+    return float(grid[pos - 1] + frac * (grid[pos] - grid[pos - 1]))
+
+
+def m_norm(mass: np.ndarray, X: np.ndarray) -> float:
+    """``||X||_M = sqrt(sum_i m_i |x_i|^2)`` (rows of ``X`` are vertices)."""
+    X = X.reshape(X.shape[0], -1)
+    return float(np.sqrt(np.einsum("i,ij,ij->", mass, X, X)))
+
+
+def transition_bound(
+    form: SymmetricForm, y: np.ndarray, coeffs: np.ndarray, lmax: float
+) -> float:
+    """``||2 (y - h(A) y)||_M`` for ``y = h(A) r``: bounds ``||h(A) r - chi(A) r||_M``.
+
+    See the module docstring: ``|h - chi| <= 2 h (1 - h)`` pointwise on the spectrum.
+    """
+    yy = apply_series(form, y, coeffs, lmax)
+    return 2.0 * m_norm(form.mass, y - yy)
+
+
+def _recurrence(b_op: Callable[[np.ndarray], np.ndarray], X: np.ndarray,
+                coeffs: np.ndarray) -> np.ndarray:
+    """``sum_j a_j T_j(B) X`` for an operator ``B`` with spectrum in ``[-1, 1]``."""
+    t_prev = X
+    out = coeffs[0] * X
+    if len(coeffs) == 1:
+        return out
+    t_cur = b_op(X)
+    out = out + coeffs[1] * t_cur
+    for a in coeffs[2:]:
+        t_next = 2.0 * b_op(t_cur) - t_prev
+        out += a * t_next
+        t_prev, t_cur = t_cur, t_next
+    return out
+
+
+@dataclass(eq=False)
+class StepFilter:
+    """The Jackson-damped low-pass ``h(A)`` "keep ``lambda < lam_cut``", ready to apply.
+
+    ``kind="polynomial"``: a series in ``B = (2 / lam_max) A - I``; ``"rational"``: a
+    series in ``B = 2 s (L + s M)^-1 M - I`` with ``s = lam_cut`` (see the module
+    docstring). Both are functions of ``A``: same eigenvectors, ``0 <= h <= 1``,
+    ``h(lam_cut) = 1/2``.
+    """
+
+    form: SymmetricForm
+    coeffs: np.ndarray
+    b_op: Callable[[np.ndarray], np.ndarray]
+    kind: str
+    lam_cut: float
+    lmax: float = 0.0
+
+    @property
+    def degree(self) -> int:
+        return len(self.coeffs) - 1
+
+    def apply(self, X: np.ndarray) -> np.ndarray:
+        return _recurrence(self.b_op, np.asarray(X, dtype=np.float64), self.coeffs)
+
+    def transfer(self, lam: np.ndarray) -> np.ndarray:
+        """``h(lambda)`` for eigenvalues ``lam`` (what the filter does to each mode)."""
+        lam = np.asarray(lam, dtype=np.float64)
+        if self.kind == "rational":
+            x = 2.0 * self.lam_cut / (lam + self.lam_cut) - 1.0
+        else:
+            x = 2.0 * lam / self.lmax - 1.0
+        return evaluate_series(self.coeffs, x)
+
+    def bound(self, y: np.ndarray) -> float:
+        """``||2 (y - h(A) y)||_M``, which bounds ``||h(A) r - chi(A) r||_M`` for ``y = h(A) r``."""
+        return 2.0 * m_norm(self.form.mass, y - self.apply(y))
+
+
+def step_filter(
+    form: SymmetricForm,
+    lam_cut: float,
+    lmax: float,
+    degree: int | None = None,
+    kind: str | None = None,
+) -> StepFilter:
+    """The low-pass at ``lam_cut``: polynomial, or rational for stiff spectra (see above)."""
+    if kind is None:
+        stiff = lmax > RATIONAL_RATIO * max(lam_cut, 1e-300)
+        kind = "rational" if stiff and form.n <= COUNT_MAX_N else "polynomial"
+    if kind == "rational":
+        deg = RATIONAL_DEGREE if degree is None else int(degree)
+        s = float(lam_cut)
+        K = (form.L + sp.diags(s * form.mass)).tocsc()
+        # L + s M is symmetric positive definite: diagonal pivots in a fill-reducing
+        # symmetric order are stable
+        lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
+        mass = form.mass
+
+        def b_rat(Y: np.ndarray) -> np.ndarray:
+            MY = Y * mass.reshape((-1,) + (1,) * (Y.ndim - 1))
+            return 2.0 * s * lu.solve(MY) - Y
+
+        # keep mu = 1 / (lambda + s) >= 1 / (2 s), i.e. x >= 0: one minus the low step
+        coeffs = -step_coefficients(0.0, deg)
+        coeffs[0] += 1.0
+        return StepFilter(form, coeffs, b_rat, "rational", s, 0.0)
+    deg = DEFAULT_DEGREE if degree is None else int(degree)
+    coeffs = step_coefficients(2.0 * lam_cut / lmax - 1.0, deg)
+
+    def b_poly(Y: np.ndarray) -> np.ndarray:
+        return (2.0 / lmax) * form.apply_a(Y) - Y
+
+    return StepFilter(form, coeffs, b_poly, "polynomial", float(lam_cut), float(lmax))

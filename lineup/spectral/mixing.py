@@ -35,15 +35,17 @@ positions.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Literal, get_args
 
 import numpy as np
 
 from ..errors import BandError, TopologyMismatchError
 from ..progress import Progress
-from . import filters
-from .basis import Basis, compute_basis
+from . import filters, multilevel
+from .basis import Basis, choose_solver, compute_basis
 from .laplacian import operator
 from .weights import MixWeights, Resolved
 
@@ -52,7 +54,8 @@ if TYPE_CHECKING:
     from .cache import BasisCache
 
 BasisMode = Literal["own", "shared", "combinatorial"]
-Route = Literal["exact", "fast"]
+Route = Literal["auto", "exact", "fast"]
+ROUTES: tuple[str, ...] = ("auto", "exact", "fast")
 
 #: The mixing methods, one vocabulary for the library, the CLI and the API:
 #: ``spectral`` each mesh in its own basis (the paper); ``spectral-shared`` the style
@@ -72,6 +75,15 @@ BASIS_OF_METHOD: dict[str, BasisMode | None] = {
 
 #: In the fast route, bands needing at most this many modes are still solved exactly.
 FAST_EXACT_MAX_K = 400
+#: ``solver="auto"``: largest a-posteriori estimate of the fast route's area-RMS
+#: deviation from the exact route, as a fraction of the bbox diagonal.
+AUTO_TOLERANCE = 1e-4
+#: The fast route raises its degree up to this while its estimate is too large
+#: (polynomial / rational filter).
+MAX_DEGREE = 2400
+MAX_RATIONAL_DEGREE = 800
+#: ``solver="auto"`` does not fall back to an exact eigsh predicted to take longer.
+EXACT_MAX_SECONDS = 600.0
 
 
 def _as_array(V: Any) -> np.ndarray:
@@ -189,8 +201,10 @@ class Remixer:
         content_V: np.ndarray,
         style_basis: Basis,
         style_V: np.ndarray,
+        prolongation: Any = None,
     ) -> None:
         _check_same_topology(content_basis, style_basis)
+        self.prolongation = prolongation
         self.content_basis, self.style_basis = content_basis, style_basis
         self.content_V, self.style_V = _as_array(content_V), _as_array(style_V)
         self.content_C = project(content_basis, self.content_V)
@@ -221,7 +235,10 @@ class Remixer:
         ws = w.style(sb.n_modes or sb.n)
         out = self._part(cb, self.content_V, self.content_C, wc)
         out += self._part(sb, self.style_V, self.style_C, ws)
-        return keep_unreferenced(out, cb, self.content_V)
+        out = keep_unreferenced(out, cb, self.content_V)
+        if self.prolongation is not None:
+            return np.asarray(self.prolongation @ out)
+        return out
 
 
 def keep_unreferenced(out: np.ndarray, basis: Basis, Vc: np.ndarray) -> np.ndarray:
@@ -281,26 +298,26 @@ def filter_parameters(
     form_mesh: Mesh,
     form: filters.SymmetricForm,
     cut: int,
-    degree: int,
     laplacian: str,
     mass: str,
     cache: BasisCache | None = None,
-) -> tuple[float, float]:
-    """``(lambda_max bound, lambda at mode index cut)`` of an operator, memoised in ``cache``.
+) -> tuple[float, filters.Cut]:
+    """``(lambda_max bound, the cut below mode index cut)`` of an operator, memoised.
 
     Both depend only on the mesh and the operator, so a cached prototype never pays
-    the Lanczos / KPM iterations twice (this is what keeps the shared fast route cheap).
+    the Lanczos / KPM / inertia iterations twice (this keeps the shared fast route
+    cheap).
     """
-    name = f"{form_mesh.geometry_hash}-{laplacian}-{mass}-cut{cut}-deg{degree}"
+    name = f"{form_mesh.geometry_hash}-{laplacian}-{mass}-cut{cut}-inertia"
     if cache is not None:
         hit = cache.get_meta(name)
         if hit is not None:
-            return float(hit["lmax"]), float(hit["lam_cut"])
+            return float(hit["lmax"]), filters.Cut(**hit["cut"])
     lmax = filters.spectral_bound(form)
-    lam = filters.eigenvalue_at_index(form, cut, lmax, degree=degree)
+    found = filters.locate_cut(form, cut, lmax)
     if cache is not None:
-        cache.put_meta(name, {"lmax": lmax, "lam_cut": lam, "cut": cut, "degree": degree})
-    return lmax, lam
+        cache.put_meta(name, {"lmax": lmax, "cut": dataclasses.asdict(found)})
+    return lmax, found
 
 
 def style_band_fast(
@@ -313,26 +330,147 @@ def style_band_fast(
     res: Resolved,
     laplacian: str,
     mass: str,
-    degree: int,
+    degree: int | None,
     cache: BasisCache | None = None,
-) -> np.ndarray:
-    """``E_K (w_K * C_K) + g h(A) (V - E_K C_K)`` on the referenced vertices.
+    tolerance_abs: float | None = None,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """``E_K (w_K * C_K) + g h(A) (V - E_K C_K)`` on the referenced vertices, and its info.
 
     ``A`` is the operator of ``form_mesh`` (the style itself for own bases, the
-    content for the shared basis) and ``style_basis`` its first ``K`` modes.
+    content for the shared basis) and ``style_basis`` its first ``K`` modes. The
+    degree starts at ``degree`` and grows (:func:`next_degree`, up to ``MAX_DEGREE``)
+    while the a-posteriori estimate of the area-RMS deviation from the exact route (see
+    :func:`.filters.transition_bound`) exceeds ``tolerance_abs``; ``info`` reports
+    the estimate (absolute, in mesh units), the degree and how the cut was found.
     """
     Vs = _as_array(style)
     op = operator(form_mesh, laplacian, mass)  # type: ignore[arg-type]
     ref = op.referenced
     form = filters.SymmetricForm(op.L[ref][:, ref].tocsr(), op.mass[ref])
-    lmax, lam = filter_parameters(form_mesh, form, cut, degree, laplacian, mass, cache)
+    lmax, found = filter_parameters(form_mesh, form, cut, laplacian, mass, cache)
     C = project(style_basis, Vs, k_exact)
     E = style_basis.eigenvectors[:, :k_exact]
     low_exact = np.asarray(E @ (res.head[:k_exact, None] * C), dtype=np.float64)
-    resid = Vs - np.asarray(E @ C, dtype=np.float64)
+    resid = (Vs - np.asarray(E @ C, dtype=np.float64))[ref]
+    sqrt_area = math.sqrt(float(form.mass.sum()))
+    ambiguity = 0.0
+    if not found.exact:
+        # modes inside the KPM bracket may sit on either side of the true cut: add
+        # their energy (a band-pass of the bracket) to the bound
+        band = filters.step_coefficients(2.0 * found.lam_hi / lmax - 1.0, filters.DEFAULT_DEGREE)
+        band -= filters.step_coefficients(2.0 * found.lam_lo / lmax - 1.0, filters.DEFAULT_DEGREE)
+        ambiguity = filters.m_norm(form.mass, filters.apply_series(form, resid, band, lmax))
+    hint_name = f"{form_mesh.topology_id}-{laplacian}-{mass}-cut{cut}-degree"
+    if degree is None and cache is not None and tolerance_abs is not None:
+        # a family shares its connectivity and (nearly) its spectrum: start at the
+        # degree the last mesh of this topology needed instead of climbing again
+        hint = cache.get_meta(hint_name)
+        if hint is not None:
+            degree = int(hint["degree"])
+    filt_ = filters.step_filter(form, found.lam, lmax, degree)
+    max_degree = MAX_DEGREE if filt_.kind == "polynomial" else MAX_RATIONAL_DEGREE
+    while True:
+        y = filt_.apply(resid)
+        bound = filt_.bound(y) + ambiguity
+        estimate = abs(gain) * bound / sqrt_area
+        if tolerance_abs is None or estimate <= tolerance_abs or filt_.degree >= max_degree:
+            break
+        filt_ = filters.step_filter(
+            form, found.lam, lmax, next_degree(filt_.degree, estimate, tolerance_abs, max_degree),
+            filt_.kind,
+        )
+    deg = filt_.degree
+    if cache is not None and tolerance_abs is not None and estimate <= tolerance_abs:
+        cache.put_meta(hint_name, {"degree": deg, "kind": filt_.kind})
     filt = np.zeros_like(Vs)
-    filt[ref] = filters.lowpass_filter(form, resid[ref], lam, lmax, degree)
-    return low_exact + gain * filt
+    filt[ref] = y
+    info = {
+        "route": "fast",
+        "degree": deg,
+        "filter": filt_.kind,
+        "error_estimate_abs": estimate,
+        "cut_eigenvalue": found.lam,
+        "cut_exact": found.exact,
+        "lambda_max": lmax,
+    }
+    return low_exact + gain * filt, info
+
+
+def next_degree(degree: int, estimate: float, tolerance: float, max_degree: int) -> int:
+    """The degree predicted to bring ``estimate`` below ``0.9 tolerance``.
+
+    The estimate is the energy of the modes inside the roll-off, whose width is
+    ``~1/degree``, so it falls like ``degree^-1/2`` when the residual's spectrum is
+    flat near the cut; measured on the cars it falls like ``degree^-0.55 .. -0.6``
+    (polynomial and rational), so the exponent ``0.55`` over-predicts slightly. At least
+    ``1.25 x`` per step, at most ``max_degree``.
+    """
+    want = degree * (estimate / (0.9 * tolerance)) ** (1.0 / 0.55)
+    return int(min(max_degree, max(math.ceil(1.25 * degree), math.ceil(want / 10.0) * 10)))
+
+
+def exact_feasible(n: int, k: int) -> bool:
+    """Whether the exact route's ``k``-mode basis of an ``n``-vertex mesh is affordable.
+
+    Dense for ``k > 0.1 n`` needs ``n <= DENSE_MAX_N``; ``eigsh`` costs about
+    ``4.8e-9 n k^2`` s (docs/spectral.md), so more than ``EXACT_MAX_SECONDS`` is
+    refused rather than started.
+    """
+    return choose_solver(k, n) == "dense" or 4.8e-9 * n * k * k <= EXACT_MAX_SECONDS
+
+
+def style_term(
+    style: Mesh,
+    basis_for: Callable[[int], Basis],
+    form_mesh: Mesh,
+    w: MixWeights,
+    n_modes: int,
+    *,
+    solver: Route,
+    tolerance_abs: float,
+    laplacian: str,
+    mass: str,
+    degree: int | None,
+    cache: BasisCache | None = None,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """The style term ``E_s W_s C_s`` of Eq. 12 by the requested route, and its info.
+
+    ``basis_for(k)`` returns the basis the style is expanded in (the style's own, or
+    the content's for the shared mode). ``solver="auto"`` tries the fast route and
+    keeps it when its a-posteriori estimate is ``<= tolerance_abs`` (mesh units,
+    area-RMS), else solves exactly -- unless the exact basis is unaffordable
+    (:func:`exact_feasible`), in which case the fast result stays, flagged.
+    """
+    ws = w.style(n_modes)
+    split = fast_split(w, n_modes) if solver != "exact" else None
+    info: dict[str, Any] = {"solver": solver}
+    if split is not None:
+        k_exact, cut, gain = split
+        part, fast_info = style_band_fast(
+            style, basis_for(k_exact), form_mesh, k_exact, cut, gain, ws, laplacian, mass,
+            degree, cache, tolerance_abs if solver == "auto" else None,
+        )
+        info.update(fast_info, tolerance_abs=tolerance_abs)
+        ok = fast_info["error_estimate_abs"] <= tolerance_abs
+        if solver == "fast" or ok:
+            return part, info
+        if not exact_feasible(n_modes, ws.k):
+            info["exact_unavailable"] = True
+            return part, info
+        info["fast_rejected"] = {k: fast_info[k] for k in ("degree", "error_estimate_abs")}
+    sb = basis_for(ws.k)
+    info.update(route="exact", error_estimate_abs=0.0)
+    return band_part(sb, style.vertices, ws), info
+
+
+def relative_info(info: dict[str, Any], diagonal: float) -> dict[str, Any]:
+    """``info`` with the estimate and tolerance also relative to a bbox diagonal."""
+    out = dict(info)
+    d = diagonal if diagonal > 0 else 1.0
+    out["error_estimate"] = info.get("error_estimate_abs", 0.0) / d
+    if "tolerance_abs" in info:
+        out["tolerance"] = info["tolerance_abs"] / d
+    return out
 
 
 def mix(
@@ -341,13 +479,15 @@ def mix(
     weights: MixWeights | dict | None = None,
     *,
     basis: BasisMode = "own",
-    solver: Route = "exact",
+    solver: Route = "auto",
     cache: BasisCache | None = None,
     progress: Progress | None = None,
     laplacian: str = "cotangent",
     mass: str = "voronoi",
-    degree: int = filters.DEFAULT_DEGREE,
-) -> np.ndarray:
+    degree: int | None = None,
+    tolerance: float = AUTO_TOLERANCE,
+    return_info: bool = False,
+) -> np.ndarray | tuple[np.ndarray, dict[str, Any]]:
     """Mix the low band of ``content`` with the high band of ``style`` (Eq. 12).
 
     Parameters
@@ -360,17 +500,26 @@ def mix(
         ``own`` (the paper), ``shared`` (style projected onto the content basis) or
         ``combinatorial`` (the family-wide graph basis; ``laplacian`` is ignored).
     solver
-        ``exact`` (eigenvectors for every mode a band touches) or ``fast`` (the upper
-        end of the style band by a Chebyshev filter, see the module docstring).
+        ``auto`` (default: the fast route when its a-posteriori error estimate is
+        within ``tolerance``, else exact), ``exact`` (eigenvectors for every mode a
+        band touches) or ``fast`` (the upper end of the style band by a Chebyshev
+        filter, see the module docstring).
     cache
         A :class:`~lineup.spectral.cache.BasisCache`; bases are computed once.
     progress
         ``progress(fraction, stage)``.
+    tolerance
+        ``auto``'s bound on the estimated area-RMS deviation from the exact route, as
+        a fraction of the content's bbox diagonal.
+    return_info
+        Also return the route's info: ``route`` (``exact``/``fast``), ``error_estimate``
+        (relative to the diagonal) and ``error_estimate_abs``, ``degree``, ...
 
     Returns
     -------
     numpy.ndarray
-        ``(n, 3)`` mixed vertex positions in the content's vertex order.
+        ``(n, 3)`` mixed vertex positions in the content's vertex order (and the info
+        dict with ``return_info=True``).
     """
     if content.topology_id != style.topology_id:
         raise TopologyMismatchError(
@@ -382,39 +531,59 @@ def mix(
         )
     if basis not in ("own", "shared", "combinatorial"):
         raise BandError(f"basis must be own, shared or combinatorial, got {basis!r}")
-    if solver not in ("exact", "fast"):
-        raise BandError(f"solver must be exact or fast, got {solver!r}")
+    if solver not in ROUTES:
+        raise BandError(f"solver must be auto, exact or fast, got {solver!r}")
     w = MixWeights.parse(weights)
     lap = "combinatorial" if basis == "combinatorial" else laplacian
     n_modes = spectrum_size(content)
-    wc, ws = w.content(n_modes), w.style(n_modes)
-    split = fast_split(w, n_modes) if solver == "fast" else None
+    level = multilevel.level_for(content, w, n_modes) if solver != "exact" else None
+    if level is not None:
+        # a large band-limited mix: on the detected coarse level, prolongated
+        Vl, info = mix(  # type: ignore[misc]
+            level.restrict(content), level.restrict(style), w, basis=basis, solver=solver,
+            cache=cache, progress=progress, laplacian=laplacian, mass=mass, degree=degree,
+            tolerance=tolerance, return_info=True,
+        )
+        out = level.prolongate(Vl)
+        info["level"] = {"vertices": level.coarse.n_vertices, "levels_up": level.levels}
+        return (out, info) if return_info else out
+    wc = w.content(n_modes)
 
     def stage(f: float, s: str) -> None:
         if progress:
             progress(f, s)
 
     stage(0.0, "content basis")
-    k_style = split[0] if split else ws.k
-    kc = wc.k if basis == "own" else max(wc.k, k_style)
+    kc = wc.k
+    if basis != "own":
+        # one basis serves both terms: as many modes as the style term will read first
+        split = fast_split(w, n_modes) if solver != "exact" else None
+        kc = max(kc, split[0] if split else w.style(n_modes).k)
     cb = get_basis(content, kc, laplacian=lap, mass=mass, cache=cache)
     if basis == "own":
         stage(0.4, "style basis")
-        sb = get_basis(style, k_style, laplacian=lap, mass=mass, cache=cache)
+
+        def basis_for(k: int) -> Basis:
+            return get_basis(style, k, laplacian=lap, mass=mass, cache=cache)
+
+        form_mesh = style
     else:
-        sb = cb
+
+        def basis_for(k: int) -> Basis:
+            return cb if cb.k >= k else get_basis(content, k, laplacian=lap, mass=mass, cache=cache)
+
+        form_mesh = content
+    part, info = style_term(
+        style, basis_for, form_mesh, w, n_modes, solver=solver,
+        tolerance_abs=tolerance * content.diagonal, laplacian=lap, mass=mass,
+        degree=degree, cache=cache,
+    )
     stage(0.8, "mixing")
-    Vc, Vs = content.vertices, style.vertices
-    if split is None:
-        out = mix_from_bases(cb, Vc, sb, Vs, w)
-    else:
-        k_exact, cut, gain = split
-        form_mesh = style if basis == "own" else content
-        out = band_part(cb, Vc, wc) + style_band_fast(
-            style, sb, form_mesh, k_exact, cut, gain, ws, lap, mass, degree, cache
-        )
-        out = keep_unreferenced(out, cb, np.asarray(Vc))
+    Vc = np.asarray(content.vertices)
+    out = keep_unreferenced(band_part(cb, Vc, wc) + part, cb, Vc)
     stage(1.0, "done")
+    if return_info:
+        return out, relative_info(info, content.diagonal)
     return out
 
 

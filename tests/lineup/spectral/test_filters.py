@@ -76,3 +76,64 @@ def test_moments_and_eigenvalue_count(setup) -> None:
         lam = fl.eigenvalue_at_index(form, index, lmax)
         count = int((b.eigenvalues <= lam).sum())
         assert abs(count - index) <= 4 * np.sqrt(2 * index / fl.DEFAULT_PROBES) + 5, index
+
+
+def test_inertia_count_equals_the_dense_count(setup) -> None:
+    """Sylvester: negative pivots of L - sigma M == eigenvalues below sigma."""
+    _, b, form = setup
+    vals = b.eigenvalues
+    for i in (1, 7, 100, 250, 499):
+        for sigma in (vals[i] * (1 - 1e-7), vals[i] * (1 + 1e-7), 0.5 * (vals[i] + vals[i + 1])):
+            assert fl.count_below(form, sigma) == int((vals < sigma).sum())
+
+
+@pytest.mark.parametrize("index", [1, 50, 250, 400])
+def test_locate_cut_is_exact(setup, index) -> None:
+    _, b, form = setup
+    lmax = fl.spectral_bound(form)
+    cut = fl.locate_cut(form, index, lmax)
+    assert cut.exact and int((b.eigenvalues < cut.lam).sum()) == index
+    approx = fl.locate_cut(form, index, lmax, exact=False)
+    assert not approx.exact and approx.lam_lo <= approx.lam <= approx.lam_hi
+
+
+@pytest.mark.parametrize(("kind", "degree"), [("polynomial", 20), ("polynomial", 80),
+                                             ("polynomial", 300), ("rational", 20),
+                                             ("rational", 100)])
+def test_transition_bound_bounds_the_hard_cut_error(setup, kind, degree) -> None:
+    """||h(A) r - chi(A) r||_M <= ||2 (h(A) r - h(A)^2 r)||_M, with chi the hard cut.
+
+    Pointwise ``|h - chi| <= 2 h (1 - h)`` needs ``h >= 1/2`` exactly below the cut and
+    ``<= 1/2`` above it: checked on the knight's whole spectrum, then the norms, with
+    the true ``chi(A) r`` from the full eigenbasis. The filter itself equals the
+    eigen-expansion of its transfer function (both kinds).
+    """
+    mesh, b, form = setup
+    lmax = fl.spectral_bound(form)
+    cut = fl.locate_cut(form, 250, lmax)
+    filt = fl.step_filter(form, cut.lam, lmax, degree, kind)
+    assert filt.kind == kind and filt.degree == degree
+    h = filt.transfer(b.eigenvalues)
+    chi = (b.eigenvalues < cut.lam).astype(float)
+    assert np.all(np.abs(h - chi) <= 2 * h * (1 - h) + 1e-12)
+    rng = np.random.default_rng(1)
+    for R in (mesh.vertices, rng.normal(size=(mesh.n_vertices, 3))):
+        y = filt.apply(R)
+        C = project(b, R)
+        np.testing.assert_allclose(y, b.eigenvectors @ (h[:, None] * C),
+                                   atol=1e-9 * np.abs(y).max())
+        hard = b.eigenvectors @ (chi[:, None] * C)
+        true = fl.m_norm(form.mass, y - hard)
+        bound = filt.bound(y)
+        assert true <= bound * (1 + 1e-9)
+        # and it is not vacuous: within a small factor of the truth
+        assert bound <= 3 * true
+
+
+def test_stiff_spectra_get_the_rational_filter(setup) -> None:
+    """lam_max / lam_cut above RATIONAL_RATIO (a mesh with tiny triangles) -> rational."""
+    _, b, form = setup
+    lmax = fl.spectral_bound(form)
+    lam = float(b.eigenvalues[250])
+    assert fl.step_filter(form, lam, lmax).kind == "polynomial"  # knight: ratio ~ 4
+    assert fl.step_filter(form, lmax / (2 * fl.RATIONAL_RATIO), lmax).kind == "rational"

@@ -189,9 +189,10 @@ def test_fast_route_is_its_transfer_function(basis, pair, full_bases, monkeypatc
     B = sb if basis == "own" else cb
     op = operator(s if basis == "own" else c)
     form = filters.SymmetricForm(op.L, op.mass)
-    lmax, lam = mixing_mod.filter_parameters(
-        s if basis == "own" else c, form, 250, filters.DEFAULT_DEGREE, "cotangent", "voronoi"
+    lmax, cut = mixing_mod.filter_parameters(
+        s if basis == "own" else c, form, 250, "cotangent", "voronoi"
     )
+    lam = cut.lam
     coeffs = filters.step_coefficients(2 * lam / lmax - 1, filters.DEFAULT_DEGREE)
     h = filters.evaluate_series(coeffs, 2 * B.eigenvalues / lmax - 1)
     n = c.n_vertices
@@ -199,8 +200,73 @@ def test_fast_route_is_its_transfer_function(basis, pair, full_bases, monkeypatc
     wf = np.where(np.arange(n) < 25, ws, h)
     naive = _naive_mix(cb, c.vertices, B, s.vertices, w.content(n).full(), wf)
     assert np.abs(fast - naive).max() < 1e-9 * c.diagonal
-    # the estimated cut sits near the true eigenvalue of mode 250
-    assert abs(int((B.eigenvalues <= lam).sum()) - 250) <= 15
+    # the inertia counts put the cut exactly between modes 249 and 250
+    assert cut.exact and int((B.eigenvalues < lam).sum()) == 250
+
+
+def _area_rms(mesh: Mesh, X: np.ndarray) -> float:
+    from lineup.spectral.laplacian import mass_matrix
+
+    m = mass_matrix(mesh.vertices, mesh.faces)
+    return float(np.sqrt((m[:, None] * X * X).sum() / m.sum()))
+
+
+@pytest.mark.parametrize("basis", ["own", "shared"])
+def test_auto_estimate_bounds_the_true_error(basis, pair, monkeypatch) -> None:
+    """The fast route's a-posteriori estimate >= its true area-RMS deviation from exact.
+
+    The knight cut at 250 of its 502 modes is the hard case (a cut in the middle of a
+    coarse spectrum, where the roll-off's deviation is ~1e-3 of the diagonal): there
+    ``auto`` must see that the estimate is above the default tolerance and solve
+    exactly; with a loose tolerance it keeps the fast route, whose estimate must still
+    bound the error it actually makes.
+    """
+    c, s = pair
+    monkeypatch.setattr(mixing_mod, "FAST_EXACT_MAX_K", 50)
+    w = MixWeights(content_band=(0, 25), style_band=(25, 250))
+    exact = mix(c, s, w, solver="exact", basis=basis)
+    for degree in (30, 100, 300):
+        fast, info = mix(c, s, w, solver="fast", basis=basis, degree=degree, return_info=True)
+        assert info["route"] == "fast" and info["degree"] == degree and info["cut_exact"]
+        true = _area_rms(c, fast - exact)
+        assert true <= info["error_estimate_abs"] * (1 + 1e-9)
+        assert info["error_estimate"] == pytest.approx(info["error_estimate_abs"] / c.diagonal)
+    # loose tolerance: auto keeps the fast route and reports the same numbers
+    loose, info = mix(c, s, w, basis=basis, tolerance=1.0, return_info=True)
+    assert info["route"] == "fast" and info["solver"] == "auto"
+    np.testing.assert_array_equal(loose, mix(c, s, w, solver="fast", basis=basis))
+    # default tolerance: the estimate is above 1e-4 here, so auto solves exactly
+    got, info = mix(c, s, w, basis=basis, return_info=True)
+    assert info["route"] == "exact" and info["fast_rejected"]["degree"] == mixing_mod.MAX_DEGREE
+    assert info["fast_rejected"]["error_estimate_abs"] > 1e-4 * c.diagonal
+    # (shared: the exact fallback solved the content for 25 and then 250 modes)
+    assert np.abs(got - exact).max() < 1e-10 * c.diagonal
+
+
+def test_auto_raises_the_degree_until_the_estimate_fits(pair, monkeypatch) -> None:
+    """A tolerance between the degree-300 and degree-1200 estimates is met by raising it."""
+    c, s = pair
+    monkeypatch.setattr(mixing_mod, "FAST_EXACT_MAX_K", 50)
+    w = MixWeights(content_band=(0, 25), style_band=(25, 250))
+    e300 = mix(c, s, w, solver="fast", return_info=True)[1]["error_estimate"]
+    e1200 = mix(c, s, w, solver="fast", degree=1200, return_info=True)[1]["error_estimate"]
+    assert e1200 < e300
+    tol = 0.5 * (e300 + e1200)
+    _, info = mix(c, s, w, tolerance=tol, return_info=True)
+    assert info["route"] == "fast" and 300 < info["degree"] <= mixing_mod.MAX_DEGREE
+    assert info["error_estimate"] <= tol
+    # the prediction (estimate ~ degree^-0.55) lands at or past the degree that fits
+    lower = mix(c, s, w, solver="fast", degree=info["degree"] - 10, return_info=True)[1]
+    assert lower["error_estimate"] > 0.8 * tol
+
+
+def test_auto_is_exact_when_no_polynomial_is_needed(pair) -> None:
+    c, s = pair
+    w = MixWeights(content_band=(0, 25), style_band=(25, 250))  # 250 <= FAST_EXACT_MAX_K
+    got, info = mix(c, s, w, return_info=True)
+    assert info == {"solver": "auto", "route": "exact", "error_estimate_abs": 0.0,
+                    "error_estimate": 0.0}
+    np.testing.assert_array_equal(got, mix(c, s, w, solver="exact"))
 
 
 def test_topology_mismatch_names_both_ids(pair, shapes) -> None:

@@ -1,0 +1,233 @@
+"""Large families: the built-in cars subdivided to 24k ... 1.56M vertices (issue 13).
+
+One table per size (6k, 25k, 100k, 400k, 1.6M = the built-in family subdivided 0..4
+times by ``lineup.spectral.multilevel.subdivide``; style car ``gt``, the five
+prototypes, the paper's bands [0, 100) / [100, 3000), default ``solver="auto"``):
+
+* prototype-set preparation (``prepare_prototypes``: the bases a line-up reads, into a
+  fresh cache);
+* a new style's line-up (``style_lineup``, unseen style, prepared family);
+* writing the line-up GLB;
+* a preview re-mix per member (``Remixer`` on the level's bases -- content k = 100,
+  the style's k = 3000 from one dense solve of the 6k level, computed once -- with a new
+  style gain each time, prolongated to the fine mesh);
+* peak RSS of the process that ran the size (each size runs in its own process);
+* the error against the exact route where it can be computed: at 6k the exact line-up
+  (dense k = 3000 style solve); at 25k the fine-level fast route on the 24k mesh itself
+  against the prolongated 6k-level result (how much the answer moves with the level);
+* the baseline in the same run: ``scipy.sparse.linalg.eigsh`` shift-invert, k = 100, of
+  the fine style mesh (up to ``--baseline-max`` vertices; it factorises the whole mesh).
+
+Usage::
+
+    python bench/scale.py [--quick] [--sizes 6k,25k,100k,400k,1.6M] [--baseline-max 400k]
+                          [--no-write]
+
+``--quick``: sizes 6k and 100k, no exact line-up, no re-mix basis, no level check.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+DOCS = REPO / "docs"
+SIZES = {"6k": 0, "25k": 1, "100k": 2, "400k": 3, "1.6M": 4}
+
+
+def _parse_size(text: str) -> int:
+    t = text.strip().lower()
+    mult = {"k": 1_000, "m": 1_000_000}.get(t[-1:], 1)
+    return int(float(t[:-1] if mult > 1 else t) * mult)
+
+
+def _timed(fn: Callable[[], Any]) -> tuple[float, Any]:
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
+
+
+def _rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def run_one(level: int, work: Path, remix_dir: Path, quick: bool, baseline_max: int) -> dict:
+    """Everything for one size, in this process (its peak RSS is the size's)."""
+    import numpy as np
+
+    from lineup import cars
+    from lineup.gltf import lineup_to_glb
+    from lineup.spectral import BasisCache, MixWeights, Remixer, compute_basis
+    from lineup.spectral import multilevel as ml
+    from lineup.spectral.lineup import prepare_prototypes, style_lineup
+    from lineup.store import LocalStore
+
+    rows: list[tuple[str, str, str]] = []
+    t_build0 = time.perf_counter()
+    protos = cars.prototype_family()
+    style = cars.car("gt")
+    for _ in range(level):
+        protos = {k: ml.subdivide(v, name=k) for k, v in protos.items()}
+        style = ml.subdivide(style, name="gt")
+    n = style.n_vertices
+    rows.append(("build the family (subdivide)", f"{time.perf_counter() - t_build0:.2f} s",
+                 f"{len(protos)} prototypes + style, {style.n_faces} faces each"))
+    w = MixWeights()
+    cache = BasisCache(LocalStore(work / f"cache-{level}"))
+    t_prep, prep = _timed(lambda: prepare_prototypes(protos, w, cache=cache))
+    rows.append(("prototype-set preparation", f"{t_prep:.2f} s",
+                 f"k = {prep['k']} on the {prep['level_vertices']}-vertex level"))
+    t_line, members = _timed(lambda: style_lineup(style, protos, w, cache=cache))
+    ex = members[0].extras
+    note = (f"route {ex.get('route')}, filter {ex.get('filter')}, degree {ex.get('degree')}, "
+            f"estimate {ex.get('error_estimate', 0):.1e} of the diagonal")
+    if "level" in ex:
+        note += f", on the {ex['level']['vertices']}-vertex level"
+    rows.append(("new style's line-up (5 members, auto)", f"{t_line:.2f} s", note))
+    t_glb, glb = _timed(lambda: lineup_to_glb(members))
+    rows.append(("line-up GLB", f"{t_glb:.2f} s", f"{len(glb) / 2**20:.0f} MB"))
+    del glb
+    result: dict[str, Any] = {"n": n, "level": level, "prep_s": t_prep, "lineup_s": t_line,
+                              "glb_s": t_glb, "route": ex}
+    lvl = ml.level_for(style, w, n) or None
+    style_l = lvl.restrict(style) if lvl else style
+    P = lvl.P if lvl else None
+    if not quick:
+        remix_cache = BasisCache(LocalStore(remix_dir))
+        t_sb, sb = _timed(lambda: remix_cache.get_or_compute(style_l, 3000))
+        rows.append(("style basis k=3000 for the re-mix (once)", f"{t_sb:.2f} s",
+                     f"{style_l.n_vertices}-vertex level, float32, cached"))
+        name0, p0 = next(iter(protos.items()))
+        p0_l = lvl.restrict(p0) if lvl else p0
+        cb = cache.get(p0_l, 100)
+        assert cb is not None
+        r = Remixer(cb, p0_l.vertices, sb, style_l.vertices, prolongation=P)
+        gains = iter(np.linspace(0.5, 1.5, 64))
+        times = []
+        for _ in range(11):
+            g = float(next(gains))
+            t, V = _timed(lambda g=g: r.mix(MixWeights(style_gain=g)))
+            times.append(t)
+        assert V.shape == (n, 3)
+        t_remix = statistics.median(times)
+        rows.append(("preview re-mix per member (Remixer)", f"{t_remix * 1e3:.1f} ms",
+                     "median of 11, new style gain each" + (", prolongated" if P is not None
+                                                             else "")))
+        result["remix_s"] = t_remix
+        if level == 0:
+            t_ex, exact = _timed(lambda: style_lineup(style, protos, w, solver="exact",
+                                                      cache=remix_cache))
+            dev = np.concatenate([
+                np.linalg.norm(a.mesh.vertices - b.mesh.vertices, axis=1) / b.mesh.diagonal
+                for a, b in zip(members, exact, strict=True)
+            ])
+            rows.append(("exact line-up (dense k=3000 style solve cached above)",
+                         f"{t_ex:.2f} s", ""))
+            rows.append(("auto vs exact: deviation / diagonal", "",
+                         f"max {dev.max():.2e}, median {np.median(dev):.2e}"))
+            result.update(dev_max=float(dev.max()), dev_median=float(np.median(dev)))
+        if level == 1:
+            saved = ml.MULTILEVEL_MIN_N
+            ml.MULTILEVEL_MIN_N = 10**9
+            try:
+                t_f, fine = _timed(lambda: style_lineup(style, protos, w, cache=cache))
+            finally:
+                ml.MULTILEVEL_MIN_N = saved
+            dev = np.concatenate([
+                np.linalg.norm(a.mesh.vertices - b.mesh.vertices, axis=1) / b.mesh.diagonal
+                for a, b in zip(members, fine, strict=True)
+            ])
+            fx = fine[0].extras
+            rows.append(("fine-level fast route on the 24k mesh itself", f"{t_f:.2f} s",
+                         f"estimate {fx.get('error_estimate', 0):.1e}, degree {fx.get('degree')}"))
+            rows.append(("6k-level (prolongated) vs 24k-level: deviation / diagonal", "",
+                         f"max {dev.max():.2e}, median {np.median(dev):.2e}"))
+            result.update(level_dev_max=float(dev.max()), level_dev_median=float(np.median(dev)))
+    if n <= baseline_max:
+        t_b, _ = _timed(lambda: compute_basis(style, 100, solver="eigsh"))
+        rows.append(("baseline: scipy eigsh shift-invert k=100 of the fine style",
+                     f"{t_b:.2f} s", f"line-up / baseline = {t_line / t_b:.3f}"))
+        result["baseline_s"] = t_b
+    else:
+        rows.append(("baseline: scipy eigsh shift-invert k=100 of the fine style", "not run",
+                     f"n > --baseline-max {baseline_max}"))
+    rss = _rss_mb()
+    rows.append(("peak RSS of this size's process", f"{rss / 1024:.2f} GB", ""))
+    result["rss_mb"] = rss
+    result["rows"] = rows
+    return result
+
+
+def table(res: dict) -> str:
+    lines = [f"**n = {res['n']}** (built-in cars subdivided {res['level']}×)", "",
+             "| what | time / size | notes |", "|---|---:|---|"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in res["rows"]]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--sizes", default=None, help="comma list of 6k,25k,100k,400k,1.6M")
+    ap.add_argument("--baseline-max", default="400k")
+    ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--work", type=Path, default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    baseline_max = _parse_size(args.baseline_max)
+    if args.one is not None:
+        res = run_one(args.one, args.work, args.work / "remix", args.quick, baseline_max)
+        print("RESULT " + json.dumps(res))
+        return 0
+    default = "6k,100k" if args.quick else ",".join(SIZES)
+    sizes = [s.strip() for s in (args.sizes or default).split(",")]
+    bad = [s for s in sizes if s not in SIZES]
+    if bad:
+        ap.error(f"unknown sizes {bad}; use {', '.join(SIZES)}")
+    results = []
+    with tempfile.TemporaryDirectory(prefix="lineup-scale-") as tmp:
+        work = Path(tmp)
+        for s in sizes:
+            cmd = [sys.executable, __file__, "--one", str(SIZES[s]), "--work", str(work),
+                   "--baseline-max", args.baseline_max] + (["--quick"] if args.quick else [])
+            print(f"== {s} ...", flush=True)
+            proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
+            line = [x for x in proc.stdout.splitlines() if x.startswith("RESULT ")]
+            if proc.returncode or not line:
+                print(proc.stdout[-2000:], proc.stderr[-4000:], file=sys.stderr)
+                return 1
+            res = json.loads(line[-1][7:])
+            results.append(res)
+            print(table(res), "\n", flush=True)
+    stamp = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    body = "\n\n".join(table(r) for r in results)
+    body += f"\n\n_Run {stamp}, load average {load}{', --quick' if args.quick else ''}._"
+    print(body)
+    if not args.no_write:
+        (DOCS / "scale-bench.json").write_text(json.dumps(results, indent=1) + "\n")
+        doc = DOCS / "spectral.md"
+        text = doc.read_text()
+        a, b = "<!-- scale:start -->", "<!-- scale:end -->"
+        if a in text and b in text:
+            head, rest = text.split(a, 1)
+            _, tail = rest.split(b, 1)
+            doc.write_text(f"{head}{a}\n{body}\n{b}{tail}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
