@@ -76,9 +76,16 @@ class Settings(BaseSettings):
     )
 
     # ------------------------------------------------------------------ input caps
-    max_upload_bytes: int = Field(50 * 1024 * 1024, gt=0, description="Largest upload.")
-    max_vertices: int = Field(250_000, gt=0, description="Largest mesh, in vertices.")
-    max_faces: int = Field(500_000, gt=0, description="Largest mesh, in faces.")
+    # a 2M-vertex mesh is ~80 MB as binary PLY and ~200 MB as OBJ text
+    max_upload_bytes: int = Field(384 * 1024 * 1024, gt=0, description="Largest upload.")
+    max_vertices: int = Field(2_000_000, gt=0, description="Largest mesh, in vertices.")
+    max_faces: int = Field(4_000_000, gt=0, description="Largest mesh, in faces.")
+    max_mesh_memory_bytes: int = Field(
+        4 * 1024**3,
+        gt=0,
+        description="Largest estimated memory to parse and validate one mesh (checked from "
+        "the file's header counts before parsing).",
+    )
     # API only: JSON bodies (job requests, previews) larger than this are a 413
     max_json_bytes: int = Field(
         1024 * 1024, gt=0, description="Largest JSON request body (API)."

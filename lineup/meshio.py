@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -68,14 +69,20 @@ class MeshLimits:
     Attributes
     ----------
     max_vertices, max_faces
-        Larger meshes raise :class:`~lineup.errors.MeshTooLargeError`.
+        Larger meshes raise :class:`~lineup.errors.MeshTooLargeError` (HTTP 413),
+        checked from the file's header counts *before* parsing where the format has
+        them (OBJ, PLY, OFF, binary STL) and again after.
+    max_memory_bytes
+        Largest :func:`estimate_load_bytes` of a mesh; checked before parsing, so a
+        file that would not fit is refused instead of exhausting the worker's memory.
     degenerate_tolerance
         Fraction of faces that may be degenerate or duplicated before the mesh is
         rejected (default 0.001, i.e. 0.1 %).
     """
 
-    max_vertices: int = 250_000
-    max_faces: int = 500_000
+    max_vertices: int = 2_000_000
+    max_faces: int = 4_000_000
+    max_memory_bytes: int = 4 * 1024**3
     degenerate_tolerance: float = 0.001
 
 
@@ -250,16 +257,7 @@ def validate(
         raise MeshError("the mesh has no faces", code="no-faces")
     if f.ndim != 2 or f.shape[1] != 3:
         raise MeshError(f"faces must be triangles, got shape {f.shape}", code="no-faces")
-    if v.shape[0] > limits.max_vertices:
-        raise MeshTooLargeError(
-            f"the mesh has {v.shape[0]} vertices; the limit is {limits.max_vertices}",
-            limit=limits.max_vertices,
-        )
-    if f.shape[0] > limits.max_faces:
-        raise MeshTooLargeError(
-            f"the mesh has {f.shape[0]} faces; the limit is {limits.max_faces}",
-            limit=limits.max_faces,
-        )
+    check_size(int(v.shape[0]), int(f.shape[0]), limits)
     if not np.issubdtype(f.dtype, np.integer):
         raise MeshError("face indices must be integers", code="face-index-out-of-range")
     lo, hi = int(f.min()), int(f.max())
@@ -301,6 +299,74 @@ def validate(
         )
 
 
+def estimate_load_bytes(n_vertices: int, n_faces: int) -> int:
+    """Peak bytes to parse and validate a mesh of this size (an upper estimate).
+
+    float64 vertices (24 B each) and int64 faces (24 B) exist about four times at once
+    while trimesh parses and :func:`validate` checks them (the parsed arrays, our
+    contiguous copies, per-face areas and normals), and the duplicate-face check sorts
+    ``3 m`` edge keys with their argsort (~96 B per face).
+    """
+    return int(96 * n_vertices + 192 * n_faces)
+
+
+def _header_counts(data: bytes, ft: str) -> tuple[int, int] | None:
+    """``(vertices, faces)`` from the file's header or a cheap scan, before parsing."""
+    if ft == "obj":
+        v = data.count(b"\nv ") + data.startswith(b"v ")
+        f = data.count(b"\nf ") + data.startswith(b"f ")
+        return v, f
+    if ft == "ply":
+        end = data.find(b"end_header")
+        head = data[: end if end > 0 else 4096].decode("latin-1", "replace")
+        mv = re.search(r"element\s+vertex\s+(\d+)", head)
+        mf = re.search(r"element\s+face\s+(\d+)", head)
+        return (int(mv.group(1)) if mv else 0, int(mf.group(1)) if mf else 0)
+    if ft == "off":
+        lines = [ln for ln in data[:4096].decode("latin-1", "replace").splitlines()
+                 if ln.strip() and not ln.lstrip().startswith("#")]
+        if not lines:
+            return None
+        first = lines[0].split()
+        nums = first[1:] if first and first[0].upper().endswith("OFF") else first
+        if len(nums) < 2 and len(lines) > 1:
+            nums = lines[1].split()
+        try:
+            return int(nums[0]), int(nums[1])
+        except (IndexError, ValueError):
+            return None
+    if ft == "stl" and len(data) >= 84 and not data[:5].lower().startswith(b"solid"):
+        m = int.from_bytes(data[80:84], "little")
+        if len(data) != 84 + 50 * m:
+            return None  # not a consistent binary STL: the parser says what is wrong
+        return 3 * m, m  # process=False keeps three corners per triangle
+    return None
+
+
+def check_size(n_vertices: int, n_faces: int, limits: MeshLimits = DEFAULT_LIMITS) -> None:
+    """Raise :class:`MeshTooLargeError` naming the cap (and the memory estimate)."""
+    need = estimate_load_bytes(n_vertices, n_faces)
+    gib = need / 1024**3
+    if n_vertices > limits.max_vertices:
+        raise MeshTooLargeError(
+            f"the mesh has {n_vertices} vertices; the limit is {limits.max_vertices} vertices "
+            f"(reading it would need about {gib:.2f} GB)",
+            limit=limits.max_vertices, vertices=n_vertices, estimated_bytes=need,
+        )
+    if n_faces > limits.max_faces:
+        raise MeshTooLargeError(
+            f"the mesh has {n_faces} faces; the limit is {limits.max_faces} faces "
+            f"(reading it would need about {gib:.2f} GB)",
+            limit=limits.max_faces, faces=n_faces, estimated_bytes=need,
+        )
+    if need > limits.max_memory_bytes:
+        raise MeshTooLargeError(
+            f"reading a mesh of {n_vertices} vertices and {n_faces} faces would need about "
+            f"{gib:.2f} GB; the limit is {limits.max_memory_bytes / 1024**3:.2f} GB",
+            limit=limits.max_memory_bytes, estimated_bytes=need,
+        )
+
+
 def load_mesh(
     source: str | Path | bytes,
     file_type: str | None = None,
@@ -337,6 +403,9 @@ def load_mesh(
             raise MeshError(f"no such file: {path}", code="not-found")
         data = path.read_bytes()
         label = name or path.stem
+    counts = _header_counts(data, ft)
+    if counts is not None:
+        check_size(*counts, limits)  # before trimesh allocates anything
     vertices, faces = parse_mesh_bytes(data, ft)
     validate(vertices, faces, limits)
     return Mesh(vertices, faces, label)

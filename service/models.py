@@ -185,7 +185,11 @@ class LineupCreate(_Request):
     weights: MixWeights = Field(default_factory=MixWeights, description=_WEIGHTS_DOC)
     method: Method = "spectral"
     solver: Route = Field(
-        "exact", description="exact: eigenbases; fast: Chebyshev filters (no eigensolve)."
+        "auto",
+        description="auto: the fast route when its a-posteriori estimate of the area-RMS "
+        "deviation from the exact route is within 1e-4 of the bbox diagonal, else exact "
+        "(the job's result says which ran, with the estimate); exact: eigenbases; fast: "
+        "Chebyshev filters for the style band's upper cut.",
     )
 
 
@@ -205,7 +209,7 @@ class MixCreate(_Request):
     style: str = Field(**_ID)
     weights: MixWeights = Field(default_factory=MixWeights, description=_WEIGHTS_DOC)
     method: Method = "spectral"
-    solver: Route = "exact"
+    solver: Route = Field("auto", description="auto, exact or fast: as for line-ups.")
 
 
 class BasisCreate(_Request):

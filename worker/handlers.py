@@ -230,7 +230,18 @@ def handle_lineup(ctx: JobContext) -> dict[str, Any]:
         "glb": key,
         "members": member_keys,
         "basis_cache": ctx.count_basis_cache(cache),
+        "route": _route_summary(members[0].extras if members else {}),
     }
+
+
+#: The route fields a job's result repeats from the library's info (solver="auto").
+ROUTE_FIELDS = ("route", "error_estimate", "tolerance", "degree", "filter", "cut_exact",
+                "exact_unavailable", "fast_rejected", "level")
+
+
+def _route_summary(info: dict[str, Any]) -> dict[str, Any]:
+    """Which route ran (exact / fast / mean) and the fast route's error estimate."""
+    return {k: info[k] for k in ROUTE_FIELDS if k in info}
 
 
 def handle_mix(ctx: JobContext) -> dict[str, Any]:
@@ -242,15 +253,19 @@ def handle_mix(ctx: JobContext) -> dict[str, Any]:
     weights = MixWeights.model_validate(p.get("weights") or {})
     cache = BasisCache(ctx.store)
     kwargs: dict[str, Any] = {"solver": p["solver"]} if p.get("solver") else {}
-    V = mix_by_method(content, style, weights, method=p.get("method") or "spectral",
-                      cache=cache, progress=ctx.progress.part(0.02, 0.9), **kwargs)
+    got = mix_by_method(content, style, weights, method=p.get("method") or "spectral",
+                        cache=cache, progress=ctx.progress.part(0.02, 0.9), return_info=True,
+                        **kwargs)
+    # ``mean`` uses no spectrum and returns the vertices only
+    V, info = got if isinstance(got, tuple) else (got, {"route": "mean"})
     ctx.progress(0.9, "writing glTF")
     out = content.with_vertices(V, name=f"{content.name}-{style.name}")
     extras = _glb_extras(ctx)
     key = ctx.result_key("lineup.glb")
     ctx.store.put_bytes(key, mesh_to_glb(out, extras=extras))
     members = _store_members(ctx, [LineupMember("mix", out, content, extras)])
-    return {"glb": key, "members": members, "basis_cache": ctx.count_basis_cache(cache)}
+    return {"glb": key, "members": members, "basis_cache": ctx.count_basis_cache(cache),
+            "route": _route_summary(info)}
 
 
 def _basis_params(p: dict[str, Any], default_k: int) -> tuple[int, str, str]:

@@ -389,3 +389,29 @@ def test_gltf_that_is_not_a_gltf_json_document_is_unparseable(data: bytes) -> No
         load_mesh(data, "gltf")
     assert err.value.code == "unparseable-mesh"
     assert "glTF" in err.value.detail
+
+
+def test_over_cap_header_is_refused_before_parsing() -> None:
+    """A PLY header claiming 3M vertices is a 413 naming the cap, not a parse attempt.
+
+    The body is empty, so a parser would fail with ``unparseable-mesh``: getting
+    ``mesh-too-large`` proves the check ran on the header, before any allocation.
+    """
+    from lineup.meshio import estimate_load_bytes
+
+    head = (b"ply\nformat binary_little_endian 1.0\nelement vertex 3000000\n"
+            b"property float x\nproperty float y\nproperty float z\n"
+            b"element face 6000000\nproperty list uchar int vertex_indices\nend_header\n")
+    with pytest.raises(MeshError) as ei:
+        load_mesh(head, "ply")
+    assert _code(ei) == "mesh-too-large" and ei.value.status == 413
+    assert "2000000" in str(ei.value) and "GB" in str(ei.value)
+    assert ei.value.extra["limit"] == 2_000_000
+    # 96 B per vertex + 192 B per face (see estimate_load_bytes)
+    assert ei.value.extra["estimated_bytes"] == estimate_load_bytes(3_000_000, 6_000_000)
+    assert estimate_load_bytes(3_000_000, 6_000_000) == 96 * 3_000_000 + 192 * 6_000_000
+    # the memory budget is checked the same way
+    with pytest.raises(MeshError) as ei:
+        load_mesh(head, "ply", limits=MeshLimits(max_vertices=10**8, max_faces=10**8,
+                                                 max_memory_bytes=10**9))
+    assert _code(ei) == "mesh-too-large" and "would need about" in str(ei.value)

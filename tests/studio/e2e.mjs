@@ -8,7 +8,7 @@
 //   STUDIO_SHOTS    folder for studio-lineup.png / studio-mobile.png (a temporary one;
 //                   scripts/refresh_screenshots.sh copies them into docs/img/)
 //   STUDIO_WORK     scratch folder (downloads, browser profile)
-//   STUDIO_SOLVER   line-up solver to pick (exact | fast)
+//   STUDIO_SOLVER   line-up solver to pick (auto | exact | fast)
 //
 // The main path is driven with the keyboard only (Tab / Enter / Space / arrow keys); mouse
 // or direct element actions are used nowhere on that path. The last stdout line is a JSON
@@ -165,9 +165,10 @@ try {
   step('prototype bases ready', { setLabel });
   await tabTo('method-select');
   await tabTo('solver-select');
-  if (SOLVER !== (await page.locator('#solver-select').inputValue())) {
-    // closed <select>: arrow keys change the choice without opening the list
-    await page.keyboard.press(SOLVER === 'fast' ? 'ArrowDown' : 'ArrowUp');
+  // closed <select> (auto, exact, fast; auto preselected): arrow keys change the
+  // choice without opening the list
+  for (let i = 0; i < 3 && SOLVER !== (await page.locator('#solver-select').inputValue()); i++) {
+    await page.keyboard.press('ArrowDown');
   }
   check((await page.locator('#solver-select').inputValue()) === SOLVER, `solver ${SOLVER} chosen with the keyboard`);
   await tabTo('start-lineup');

@@ -90,6 +90,8 @@ def test_prototype_set_then_lineup(
     # the prototypes' bases came from the prototype-set job (truncated 100 -> 20 modes)
     assert out.result["basis_cache"]["hits"] >= 3
     assert jobs.counters(metrics.BASIS_CACHE)["hit"] >= before + 3
+    # the job's result says which route ran (exact asked: exact, no estimate needed)
+    assert out.result["route"] == {"route": "exact", "error_estimate": 0.0}
 
     # what the worker stored is what the library computes here, member by member
     from lineup.spectral.cache import BasisCache
@@ -128,6 +130,8 @@ def test_mix_and_basis_jobs(
     V = mix(family["long"], family["style"], WEIGHTS, cache=BasisCache(store))
     got = load_mesh(store.get_bytes(out.result["glb"]), "glb")
     np.testing.assert_allclose(got.vertices, V, atol=1e-5)
+    # the default solver is auto; these bands need no polynomial, so it solved exactly
+    assert out.result["route"]["route"] == "exact"
 
     basis = JobRecord(tenant=TENANT, kind="basis", params={"k": 30},
                       inputs={"mesh": catalog["style"].key})  # type: ignore[attr-defined]

@@ -130,7 +130,8 @@ async def upload_mesh(
         )
     ft = format or detect_format(file.filename, file.content_type, data[:256])
     label = (name or _stem(file.filename) or "mesh").strip()[:128] or "mesh"
-    limits = MeshLimits(max_vertices=settings.max_vertices, max_faces=settings.max_faces)
+    limits = MeshLimits(max_vertices=settings.max_vertices, max_faces=settings.max_faces,
+                        max_memory_bytes=settings.max_mesh_memory_bytes)
     if ft == "gltf":
         _check_gltf_json(data)
     mesh = await run_in_threadpool(load_mesh, data, ft, name=label, limits=limits)
