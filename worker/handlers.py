@@ -54,6 +54,7 @@ from lineup.errors import LineupInputError
 from lineup.gltf import lineup_to_glb, mesh_to_glb
 from lineup.mesh import LineupMember, Mesh
 from lineup.naming import file_safe_name, unique_names
+from lineup.spectral import multilevel
 from lineup.spectral.cache import BasisCache
 from lineup.spectral.lineup import style_lineup
 from lineup.spectral.mixing import mix_by_method
@@ -312,6 +313,11 @@ def handle_prototype_set(ctx: JobContext) -> dict[str, Any]:
     bases: dict[str, Any] = {}
     for i, (name, key) in enumerate(members):
         mesh = _load(ctx, key, name)
+        # a large family that is a midpoint subdivision is mixed on its coarse level
+        # (lineup.spectral.multilevel): its line-ups and previews read that level's bases
+        level = multilevel.level_for(mesh, MixWeights(), mesh.n_vertices)
+        if level is not None:
+            mesh = level.restrict(mesh, name)
         # a default k larger than a small mesh's spectrum is clamped, not an error
         kk = min(k, max(1, mesh.n_vertices - 1)) if not p.get("k") else k
         part = ctx.progress.part(i / len(members), (i + 1) / len(members), prefix=f"{name}: ")

@@ -458,6 +458,13 @@ def style_term(
             info["exact_unavailable"] = True
             return part, info
         info["fast_rejected"] = {k: fast_info[k] for k in ("degree", "error_estimate_abs")}
+    elif split is None and not exact_feasible(n_modes, ws.k):
+        raise BandError(
+            f"the exact route needs {ws.k} eigenvectors of a {n_modes}-vertex mesh "
+            f"(about {4.8e-9 * n_modes * ws.k**2:.0f} s and {8 * n_modes * ws.k / 2**30:.1f} "
+            "GB); use solver='auto' or a smaller band",
+            code="basis-too-large",
+        )
     sb = basis_for(ws.k)
     info.update(route="exact", error_estimate_abs=0.0)
     return band_part(sb, style.vertices, ws), info

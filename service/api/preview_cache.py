@@ -14,6 +14,7 @@ from collections import OrderedDict
 from typing import Any
 
 from lineup.mesh import Mesh
+from lineup.spectral import multilevel
 from lineup.spectral.basis import Basis
 from lineup.spectral.cache import BasisCache
 from lineup.spectral.mixing import Remixer
@@ -78,6 +79,7 @@ class PreviewCache:
         self._meshes = _LRU(meshes, max_bytes // 4)
         # content/style pairs with their projections done (a slider drag is one pair)
         self._remixers = _LRU(64)
+        self._levels = _LRU(16)
         self.hits = 0
         self.misses = 0
 
@@ -102,15 +104,26 @@ class PreviewCache:
             self._bases.put(slot, found)
         return found
 
-    def remixer(self, content: Mesh, content_basis: Basis, style: Mesh, style_basis: Basis
-                ) -> Remixer:
+    def remixer(self, content: Mesh, content_basis: Basis, style: Mesh, style_basis: Basis,
+                prolongation: Any = None) -> Remixer:
         """A :class:`~lineup.spectral.mixing.Remixer` of the pair: the spectral
         coefficients of both meshes are computed once, so each new set of weights costs
-        only the reconstruction."""
+        only the reconstruction (and, for a coarse level, one sparse prolongation)."""
         slot = (content.geometry_hash, content_basis.key, content_basis.k,
-                style.geometry_hash, style_basis.key, style_basis.k)
+                style.geometry_hash, style_basis.key, style_basis.k, prolongation is not None)
         rm = self._remixers.get(slot)
         if rm is None:
-            rm = Remixer(content_basis, content.vertices, style_basis, style.vertices)
+            rm = Remixer(content_basis, content.vertices, style_basis, style.vertices,
+                         prolongation=prolongation)
             self._remixers.put(slot, rm)
         return rm
+
+    def level(self, mesh: Mesh, weights: Any, n_modes: int) -> multilevel.Level | None:
+        """The coarse level a large band-limited mix of ``mesh`` runs on (memoised: the
+        detection reads every face, ~1 s at 1.6M vertices)."""
+        slot = ("level", mesh.topology_id, n_modes, multilevel.band_top(weights, n_modes))
+        hit = self._levels.get(slot)
+        if hit is None:
+            hit = (multilevel.level_for(mesh, weights, n_modes),)
+            self._levels.put(slot, hit)
+        return hit[0]

@@ -31,6 +31,7 @@ from fastapi import APIRouter, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
 from jobs.records import MeshRecord
+from lineup.spectral import multilevel
 from service.api.common import resolve_mesh
 from service.api.deps import AppContext, Ctx, JsonBody, Tenant
 from service.api.validation import check_same_topology, spectrum_size
@@ -54,8 +55,12 @@ def _operator(body: PreviewRequest) -> tuple[str, str]:
     return body.laplacian, body.mass
 
 
-def _basis_or_409(ctx: AppContext, rec: MeshRecord, role: str, k: int, body: PreviewRequest):  # noqa: ANN202
+def _basis_or_409(ctx: AppContext, rec: MeshRecord, role: str, k: int, body: PreviewRequest,  # noqa: ANN202
+                  level: multilevel.Level | None = None):
     mesh = ctx.preview.mesh(rec.key)
+    if level is not None:
+        # a large family re-mixes on the coarse level its line-ups ran on
+        mesh = level.restrict(mesh)
     lap, mass = _operator(body)
     basis = ctx.preview.basis(mesh, k, lap, mass)
     if basis is None:
@@ -76,15 +81,21 @@ def _basis_or_409(ctx: AppContext, rec: MeshRecord, role: str, k: int, body: Pre
 
 def _compute(ctx: AppContext, content: MeshRecord, style: MeshRecord, body: PreviewRequest):  # noqa: ANN202
     n = spectrum_size(content)
-    k = max(_needed_modes(body, n), body.k or 0)
-    mc, bc = _basis_or_409(ctx, content, "content", k, body)
+    fine = ctx.preview.mesh(content.key)
+    level = ctx.preview.level(fine, body.weights, n)
+    nl = level.coarse.n_vertices if level is not None else n
+    k = max(_needed_modes(body, nl), body.k or 0)
+    mc, bc = _basis_or_409(ctx, content, "content", k, body, level)
     if body.method == "spectral-shared":
         ms, bs = ctx.preview.mesh(style.key), bc
+        if level is not None:
+            ms = level.restrict(ms)
     else:
-        ms, bs = _basis_or_409(ctx, style, "style", k, body)
+        ms, bs = _basis_or_409(ctx, style, "style", k, body, level)
     t0 = time.perf_counter()
-    V = ctx.preview.remixer(mc, bc, ms, bs).mix(body.weights)
-    disp = np.linalg.norm(V - mc.vertices, axis=1) if body.displacement else None
+    P = level.P if level is not None else None
+    V = ctx.preview.remixer(mc, bc, ms, bs, P).mix(body.weights)
+    disp = np.linalg.norm(V - fine.vertices, axis=1) if body.displacement else None
     return V, disp, min(bc.k, bs.k), (time.perf_counter() - t0) * 1000.0
 
 

@@ -346,3 +346,14 @@ def test_fast_without_upper_cut_is_the_exact_complement(pair) -> None:
     seen: list[float] = []
     mix(c, s, w, progress=lambda f, _s: seen.append(f))
     assert seen == sorted(seen) and seen[-1] == 1.0
+
+
+def test_unaffordable_exact_route_is_refused_before_it_starts(pair, monkeypatch) -> None:
+    """An exact band whose eigsh is predicted to exceed EXACT_MAX_SECONDS is a 4xx."""
+    c, s = pair
+    w = MixWeights(content_band=(0, 25), style_band=(25, 250))
+    monkeypatch.setattr(mixing_mod, "choose_solver", lambda k, n: "eigsh")
+    monkeypatch.setattr(mixing_mod, "EXACT_MAX_SECONDS", 1e-6)
+    with pytest.raises(BandError) as ei:
+        mix(c, s, w, solver="exact")
+    assert ei.value.code == "basis-too-large" and "solver='auto'" in str(ei.value)
