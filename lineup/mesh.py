@@ -91,7 +91,11 @@ class Mesh:
             raise MeshError(
                 f"new vertices have shape {vertices.shape}, expected {self.vertices.shape}"
             )
-        return Mesh(vertices, self.faces, name or self.name, dict(self.metadata))
+        out = Mesh(vertices, self.faces, name or self.name, dict(self.metadata))
+        if "topology_id" in self.__dict__:
+            # same face array: its hash (75 MB of faces at 1.6M vertices) carries over
+            out.__dict__["topology_id"] = self.__dict__["topology_id"]
+        return out
 
     def to_trimesh(self) -> trimesh.Trimesh:
         """A trimesh view that will not merge or reorder anything."""
@@ -128,9 +132,12 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    n = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(n, f[:, k], fn)
+    # one bincount per corner and axis: ~30x faster than np.add.at on 3M faces (the
+    # GLB writer calls this for every member of a 1.6M-vertex line-up)
+    n = np.empty_like(v)
+    for j in range(3):
+        n[:, j] = sum(np.bincount(f[:, k], weights=fn[:, j], minlength=v.shape[0])
+                      for k in range(3))
     length = np.linalg.norm(n, axis=1)
     ok = length > 0
     n[ok] /= length[ok, None]
