@@ -170,17 +170,7 @@ def apply_series(form: SymmetricForm, X: np.ndarray, coeffs: np.ndarray, lmax: f
     def b_op(Y: np.ndarray) -> np.ndarray:
         return (2.0 / lmax) * form.apply_a(Y) - Y
 
-    t_prev = X
-    out = coeffs[0] * X
-    if len(coeffs) == 1:
-        return out
-    t_cur = b_op(X)
-    out = out + coeffs[1] * t_cur
-    for a in coeffs[2:]:
-        t_next = 2.0 * b_op(t_cur) - t_prev
-        out += a * t_next
-        t_prev, t_cur = t_cur, t_next
-    return out
+    return _recurrence(b_op, X, coeffs)
 
 
 def chebyshev_moments(

@@ -137,8 +137,9 @@ def test_idempotency_same_key_same_body_same_job(client, blobs) -> None:
     assert r1.json()["id"] == r2.json()["id"]
     assert r2.headers["idempotent-replayed"] == "true"
     assert "idempotent-replayed" not in r1.headers
-    # equal after normalisation (defaults spelled out) is the same body
-    r3 = client.post("/v1/mixes", json={**body, "method": "spectral", "solver": "exact"},
+    # equal after normalisation (defaults spelled out: method spectral, solver auto) is
+    # the same body
+    r3 = client.post("/v1/mixes", json={**body, "method": "spectral", "solver": "auto"},
                      headers={**A, "Idempotency-Key": key})
     assert r3.json()["id"] == r1.json()["id"]
     # other body -> 422; other route with the same key -> 422 too
