@@ -59,6 +59,8 @@ CODE_VERSION = "1"
 DENSE_FRACTION = 0.1
 #: Largest n for the dense solver (two n x n float64 matrices: 2 x 3.2 GB at 20000).
 DENSE_MAX_N = 20_000
+#: Largest estimated memory of one shift-invert eigsh (checked before it starts).
+EIGSH_MAX_BYTES = 6 * 2**30
 #: Relative tolerance for ties in the sign convention.
 SIGN_TIE_RTOL = 1e-6
 
@@ -146,6 +148,16 @@ def _shift(L: sp.csr_matrix, mass: np.ndarray) -> float:
     """
     area = float(mass.sum())
     return -0.01 * 8.0 * np.pi / area
+
+
+def eigsh_bytes(n: int, k: int, nnz: int) -> int:
+    """Estimated peak bytes of :func:`_solve_eigsh`: ARPACK's Lanczos basis and work
+    arrays (``2 n ncv`` doubles), the returned vectors (``n k``), and the sparse LU of
+    ``L - sigma M``, whose fill on surface meshes grows like ``nnz log2 n`` (measured on
+    the car: 0.27 M entries for nnz = 43 k, ~6.3 nnz; 12 + 4 bytes per entry)."""
+    ncv = min(n, max(2 * k + 1, k + 32))
+    fill = nnz * max(1.0, np.log2(max(n, 2))) / 2.0
+    return int(8 * (2 * n * ncv + n * k) + 16 * fill)
 
 
 def _solve_eigsh(L: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -247,6 +259,16 @@ def solve_operator(
     if progress:
         progress(0.05, f"eigensolve ({used}, k={k}, n={m})")
     if used == "eigsh":
+        need = eigsh_bytes(m, k, Lr.nnz)
+        if need > EIGSH_MAX_BYTES:
+            raise BandError(
+                f"{k} modes of a {m}-vertex mesh by shift-invert Lanczos would need about "
+                f"{need / 2**30:.1f} GB (limit {EIGSH_MAX_BYTES / 2**30:.0f} GB); large "
+                "families that are midpoint subdivisions are mixed on their coarse level "
+                "(solver 'auto'), or ask for fewer modes",
+                code="basis-too-large",
+                estimated_bytes=need,
+            )
         vals, vecs = _solve_eigsh(Lr, mr, k)
     elif used == "dense":
         if m > DENSE_MAX_N:

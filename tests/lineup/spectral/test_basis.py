@@ -202,3 +202,16 @@ def test_progress_is_reported(knight: Mesh) -> None:
     fr = [f for f, _ in seen]
     assert fr[0] == 0.0 and fr[-1] == 1.0 and fr == sorted(fr)
     assert all(isinstance(s, str) and s for _, s in seen)
+
+
+def test_eigsh_beyond_its_memory_estimate_is_refused(knight, monkeypatch) -> None:
+    """The estimate is checked before ARPACK allocates: a 4xx, not a dead worker."""
+    import lineup.spectral.basis as basis_mod
+
+    need = basis_mod.eigsh_bytes(knight.n_vertices, 20, 7 * knight.n_vertices)
+    # 2 n ncv + n k doubles of Lanczos work and vectors, at least (ncv = k + 32 = 52)
+    assert need >= 8 * (2 * knight.n_vertices * 52 + knight.n_vertices * 20)
+    monkeypatch.setattr(basis_mod, "EIGSH_MAX_BYTES", 1000)
+    with pytest.raises(BandError) as ei:
+        compute_basis(knight, 20, solver="eigsh")
+    assert ei.value.code == "basis-too-large" and ei.value.extra["estimated_bytes"] > 1000
