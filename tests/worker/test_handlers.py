@@ -261,3 +261,45 @@ def test_handlers_work_on_an_fsspec_store(
     assert store.exists(blob)
     # the session's local directory store never saw it
     assert not get_store(wsettings).exists(blob)
+
+
+def test_large_subdivided_family_runs_on_its_coarse_level(
+    worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
+) -> None:
+    """Prototype set -> line-up for the built-in cars subdivided once (24322 vertices).
+
+    The prototype-set job caches the bases of the detected 6082-vertex base level, the
+    line-up job mixes there (default solver auto, the paper's bands) and prolongates:
+    only the style's basis is computed, and the members equal the library's.
+    """
+    from lineup import cars
+    from lineup.spectral import multilevel
+    from lineup.spectral.cache import BasisCache
+    from lineup.spectral.lineup import style_lineup
+
+    store = get_store(wsettings)
+    fam = {n: multilevel.subdivide(m, name=n) for n, m in cars.prototype_family().items()}
+    style = multilevel.subdivide(cars.car("rally"), name="rally")
+    recs = {n: register_mesh(jobs, store, TENANT, m, n) for n, m in fam.items()}
+    srec = register_mesh(jobs, store, TENANT, style, "rally")
+    _, job = create_prototype_set(jobs, TENANT, "cars-24k", recs, wsettings)  # type: ignore[arg-type]
+    assert job is not None
+    done = wait_for(jobs, job.id, timeout=180)
+    assert done.status is JobStatus.succeeded, done.error
+    assert {b["n"] for b in done.result["bases"].values()} == {6082}
+    rec = JobRecord(
+        tenant=TENANT, kind="lineup", params={"method": "spectral"},
+        inputs={"style": srec.key, "prototypes": {n: r.key for n, r in recs.items()}},  # type: ignore[attr-defined]
+    )
+    out = wait_for(jobs, submit(jobs, rec, wsettings).id, timeout=180)
+    assert out.status is JobStatus.succeeded, out.error
+    route = out.result["route"]
+    assert route["level"] == {"vertices": 6082, "levels_up": 1}
+    assert route["route"] == "fast" and route["error_estimate"] <= route["tolerance"]
+    assert out.result["basis_cache"]["misses"] == 1  # the style's own basis only
+    ref = style_lineup(style, fam, cache=BasisCache(store))
+    for member in ref[:2]:
+        got = load_mesh(store.get_bytes(out.result["members"][member.name]), "glb")
+        assert got.n_vertices == style.n_vertices
+        np.testing.assert_allclose(got.vertices, member.mesh.vertices,
+                                   atol=1e-5 * member.mesh.diagonal)
