@@ -43,7 +43,7 @@ product on the car). :func:`step_filter` picks the rational form when
 ``lam_max / lam_c > RATIONAL_RATIO`` (where the two resolutions per unit of work cross)
 and the factorisation is affordable.
 
-**A-posteriori error** (:func:`transition_bound`). The damped step ``h`` is a
+**A-posteriori error** (:meth:`StepFilter.bound`). The damped step ``h`` is a
 convolution of the step with the positive Jackson kernel: ``0 <= h <= 1``, monotone,
 ``h = 1/2`` at the cut. So for every eigenvalue, with ``chi`` the hard cut,
 ``|h - chi| = min(h, 1 - h) <= 2 h (1 - h)``, and for ``y = h(A) r``
@@ -234,18 +234,6 @@ def eigenvalue_at_index(
     return _invert_count(grid, counts, float(index), lmax)
 
 
-def lowpass_filter(
-    form: SymmetricForm,
-    X: np.ndarray,
-    lam_cut: float,
-    lmax: float,
-    degree: int = DEFAULT_DEGREE,
-) -> np.ndarray:
-    """``h(A) X`` with ``h`` the Jackson-damped step keeping eigenvalues ``<= lam_cut``."""
-    coeffs = step_coefficients(2.0 * lam_cut / lmax - 1.0, degree)
-    return apply_series(form, X, coeffs, lmax)
-
-
 def count_below(form: SymmetricForm, sigma: float) -> int:
     """Exact number of eigenvalues of ``L e = lambda M e`` below ``sigma`` (Sylvester).
 
@@ -365,17 +353,6 @@ def m_norm(mass: np.ndarray, X: np.ndarray) -> float:
     """``||X||_M = sqrt(sum_i m_i |x_i|^2)`` (rows of ``X`` are vertices)."""
     X = X.reshape(X.shape[0], -1)
     return float(np.sqrt(np.einsum("i,ij,ij->", mass, X, X)))
-
-
-def transition_bound(
-    form: SymmetricForm, y: np.ndarray, coeffs: np.ndarray, lmax: float
-) -> float:
-    """``||2 (y - h(A) y)||_M`` for ``y = h(A) r``: bounds ``||h(A) r - chi(A) r||_M``.
-
-    See the module docstring: ``|h - chi| <= 2 h (1 - h)`` pointwise on the spectrum.
-    """
-    yy = apply_series(form, y, coeffs, lmax)
-    return 2.0 * m_norm(form.mass, y - yy)
 
 
 def _recurrence(b_op: Callable[[np.ndarray], np.ndarray], X: np.ndarray,

@@ -340,7 +340,7 @@ def style_band_fast(
     content for the shared basis) and ``style_basis`` its first ``K`` modes. The
     degree starts at ``degree`` and grows (:func:`next_degree`, up to ``MAX_DEGREE``)
     while the a-posteriori estimate of the area-RMS deviation from the exact route (see
-    :func:`.filters.transition_bound`) exceeds ``tolerance_abs``; ``info`` reports
+    :meth:`.filters.StepFilter.bound`) exceeds ``tolerance_abs``; ``info`` reports
     the estimate (absolute, in mesh units), the degree and how the cut was found.
     """
     Vs = _as_array(style)
