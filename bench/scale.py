@@ -172,7 +172,8 @@ def run_one(level: int, work: Path, remix_dir: Path, quick: bool, baseline_max: 
 
 
 def table(res: dict) -> str:
-    lines = [f"**n = {res['n']}** (built-in cars subdivided {res['level']}×)", "",
+    run = f" — run {res['run']}" if res.get("run") else ""
+    lines = [f"**n = {res['n']}** (built-in cars subdivided {res['level']}×){run}", "",
              "| what | time / size | notes |", "|---|---:|---|"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in res["rows"]]
     return "\n".join(lines)
@@ -214,11 +215,18 @@ def main() -> int:
             print(table(res), "\n", flush=True)
     stamp = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-    body = "\n\n".join(table(r) for r in results)
-    body += f"\n\n_Run {stamp}, load average {load}{', --quick' if args.quick else ''}._"
-    print(body)
+    for r in results:
+        r["run"] = f"{stamp}, load average {load}{', --quick' if args.quick else ''}"
+    print("\n\n".join(table(r) for r in results))
     if not args.no_write:
-        (DOCS / "scale-bench.json").write_text(json.dumps(results, indent=1) + "\n")
+        # sizes run now replace their earlier entries; the others are kept, so one size
+        # can be re-measured without re-running the rest
+        path = DOCS / "scale-bench.json"
+        kept = json.loads(path.read_text()) if path.exists() else []
+        now = {r["n"] for r in results}
+        results = sorted([r for r in kept if r["n"] not in now] + results, key=lambda r: r["n"])
+        path.write_text(json.dumps(results, indent=1) + "\n")
+        body = "\n\n".join(table(r) for r in results)
         doc = DOCS / "spectral.md"
         text = doc.read_text()
         a, b = "<!-- scale:start -->", "<!-- scale:end -->"
