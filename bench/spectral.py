@@ -21,6 +21,7 @@ The machine is shared, so absolute timings are noisy: read the ratios. Results g
 Usage::
 
     python bench/spectral.py [--no-armadillo] [--no-compare] [--no-write]
+    python bench/spectral.py --only-b 5    # issue 13: unseen styles, default solver
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ from lineup.spectral import (  # noqa: E402
     Remixer,
     compute_basis,
     mix_from_bases,
+    prepare_prototypes,
     style_lineup,
 )
 from lineup.spectral.laplacian import cotangent_stiffness, mass_matrix, operator  # noqa: E402
@@ -470,6 +472,46 @@ def write_docs(md: str, marker: str = "bench") -> None:
         path.write_text(f"{head}{start}\n{md}\n{end}{tail}")
 
 
+def only_b(style: Mesh, protos: dict[str, Mesh], rounds: int) -> int:
+    """Issue 13's target: unseen style, prepared family, paper bands, default solver.
+
+    ``rounds`` line-ups, each from a style never seen by the cache (the car scaled by
+    ``1 + 1e-9 r``: a new geometry hash, the same shape to 1e-9), against one exact
+    line-up (dense k = 3000 style solve, cached and reused for every round; the 1e-9
+    scale moves the exact answer by ~1e-9 of the diagonal, far below what is measured).
+    Prints the time, the route, the estimate and the true max / median / area-RMS
+    deviations, and stores them under ``target_b_rounds`` in docs/spectral-bench.json.
+    """
+    weights = MixWeights()
+    out: list[dict[str, object]] = []
+    with tempfile.TemporaryDirectory(prefix="lineup-bench-b-") as tmp:
+        cache = BasisCache(LocalStore(Path(tmp)))
+        t_prep, _ = timed(lambda: prepare_prototypes(protos, weights, cache=cache))
+        log(f"prototype preparation (bases + calibration) {t_prep:.2f} s")
+        t_ex, exact = timed(lambda: style_lineup(style, protos, weights, solver="exact",
+                                                 cache=cache))
+        log(f"exact line-up (dense style solve) {t_ex:.2f} s")
+        for r in range(1, rounds + 1):
+            unseen = style.with_vertices(style.vertices * (1 + 1e-9 * r), name=style.name)
+            t, got = timed(lambda u=unseen: style_lineup(u, protos, weights, cache=cache))
+            ex = got[0].extras
+            row = {
+                "seconds": t, "route": ex.get("route"), "filter": ex.get("filter"),
+                "degree": ex.get("degree"), "estimate": ex.get("error_estimate"),
+                "max_dev": max_dev(got, exact), "median_dev": median_dev(got, exact),
+                "rms_dev": max(rms_dev(a, b) for a, b in zip(got, exact, strict=True)),
+                "load": os.getloadavg()[0],
+            }
+            out.append(row)
+            log("(b) " + "  ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
+                                   for k, v in row.items()))
+    path = DOCS / "spectral-bench.json"
+    data = json.loads(path.read_text()) if path.exists() else {}
+    data["target_b_rounds"] = out
+    path.write_text(json.dumps(data, indent=1))
+    return 0
+
+
 def only_a(style: Mesh, protos: dict[str, Mesh], rounds: int) -> int:
     """Target (a) with alternating rounds, robust to a machine whose load changes."""
     weights = MixWeights()
@@ -516,6 +558,14 @@ def main(argv: list[str] | None = None) -> int:
         metavar="N",
         help="only target (a): N alternating rounds of full solve / exact line-up, min/min",
     )
+    ap.add_argument(
+        "--only-b",
+        type=int,
+        default=0,
+        metavar="N",
+        help="only issue 13's target: N unseen-style line-ups with the default solver "
+        "against one exact line-up (time, route, estimate, deviations)",
+    )
     ap.add_argument("--no-compare", action="store_true")
     ap.add_argument("--no-write", action="store_true", help="do not update docs/")
     ap.add_argument("--threads", default="", help="BLAS threads (default: 1 if overloaded)")
@@ -544,6 +594,8 @@ def main(argv: list[str] | None = None) -> int:
     style, protos = cars[0], {c.name[:8]: c for c in cars[1:]}
     if args.only_a:
         return only_a(style, protos, args.only_a)
+    if args.only_b:
+        return only_b(style, protos, args.only_b)
     if args.only_compare:
         with tempfile.TemporaryDirectory(prefix="lineup-bench-c-") as tmp:
             cmp = compare_own_shared(style, protos, BasisCache(LocalStore(tmp)))
