@@ -439,10 +439,15 @@ def style_term(
     the content's for the shared mode). ``solver="auto"`` tries the fast route and
     keeps it when its a-posteriori estimate is ``<= tolerance_abs`` (mesh units,
     area-RMS), else solves exactly -- unless the exact basis is unaffordable
-    (:func:`exact_feasible`), in which case the fast result stays, flagged.
+    (:func:`exact_feasible`), in which case the fast result stays, flagged. Weights with
+    a ramp take the exact route under ``auto`` (the bound is for a hard cut).
     """
     ws = w.style(n_modes)
     split = fast_split(w, n_modes) if solver != "exact" else None
+    if solver == "auto" and w.ramp > 0:
+        # the estimate bounds the deviation from a *hard* upper cut; with a ramp the
+        # exact route's upper edge is a raised cosine, which it does not bound
+        split = None
     info: dict[str, Any] = {"solver": solver}
     if split is not None:
         k_exact, cut, gain = split

@@ -357,3 +357,13 @@ def test_unaffordable_exact_route_is_refused_before_it_starts(pair, monkeypatch)
     with pytest.raises(BandError) as ei:
         mix(c, s, w, solver="exact")
     assert ei.value.code == "basis-too-large" and "solver='auto'" in str(ei.value)
+
+
+def test_auto_with_a_ramp_is_exact(pair, monkeypatch) -> None:
+    """The bound is for a hard upper cut; a ramped upper edge is solved exactly."""
+    c, s = pair
+    monkeypatch.setattr(mixing_mod, "FAST_EXACT_MAX_K", 50)
+    w = MixWeights(content_band=(0, 25), style_band=(25, 250), ramp=6)
+    got, info = mix(c, s, w, tolerance=1.0, return_info=True)
+    assert info["route"] == "exact"
+    np.testing.assert_array_equal(got, mix(c, s, w, solver="exact"))
