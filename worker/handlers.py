@@ -218,7 +218,9 @@ def handle_lineup(ctx: JobContext) -> dict[str, Any]:
     members = style_lineup(
         style, protos, weights, progress=ctx.progress.part(0.02, 0.9), **kwargs
     )
-    ctx.progress(0.9, "writing glTF")
+    route = _route_summary(members[0].extras if members else {})
+    # the route (fast / exact) and its error estimate, in the job's info while it runs on
+    ctx.progress(0.9, "writing glTF", info={"route": route})
     glb = lineup_to_glb(
         members,
         extras=_glb_extras(ctx),
@@ -231,7 +233,7 @@ def handle_lineup(ctx: JobContext) -> dict[str, Any]:
         "glb": key,
         "members": member_keys,
         "basis_cache": ctx.count_basis_cache(cache),
-        "route": _route_summary(members[0].extras if members else {}),
+        "route": route,
     }
 
 
@@ -259,7 +261,7 @@ def handle_mix(ctx: JobContext) -> dict[str, Any]:
                         **kwargs)
     # ``mean`` uses no spectrum and returns the vertices only
     V, info = got if isinstance(got, tuple) else (got, {"route": "mean"})
-    ctx.progress(0.9, "writing glTF")
+    ctx.progress(0.9, "writing glTF", info={"route": _route_summary(info)})
     out = content.with_vertices(V, name=f"{content.name}-{style.name}")
     extras = _glb_extras(ctx)
     key = ctx.result_key("lineup.glb")

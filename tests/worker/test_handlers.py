@@ -294,6 +294,7 @@ def test_large_subdivided_family_runs_on_its_coarse_level(
     out = wait_for(jobs, submit(jobs, rec, wsettings).id, timeout=180)
     assert out.status is JobStatus.succeeded, out.error
     route = out.result["route"]
+    assert out.info["route"] == route  # also in the job's info
     assert route["level"] == {"vertices": 6082, "levels_up": 1}
     assert route["route"] == "fast" and route["error_estimate"] <= route["tolerance"]
     assert out.result["basis_cache"]["misses"] == 1  # the style's own basis only
