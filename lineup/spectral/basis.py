@@ -59,6 +59,8 @@ CODE_VERSION = "1"
 DENSE_FRACTION = 0.1
 #: Largest n for the dense solver (two n x n float64 matrices: 2 x 3.2 GB at 20000).
 DENSE_MAX_N = 20_000
+#: Relative Ritz-residual tolerance of the shift-invert eigsh.
+EIGSH_TOL = 1e-8
 #: Largest estimated memory of one shift-invert eigsh (checked before it starts).
 EIGSH_MAX_BYTES = 6 * 2**30
 #: Relative tolerance for ties in the sign convention.
@@ -170,8 +172,12 @@ def _solve_eigsh(L: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray
     # one BLAS thread: ARPACK's work is BLAS-2 on an n x ncv block, which threads do not
     # speed up but do slow down badly on a loaded machine (car, k = 100: 0.66 s with one
     # thread, 5.3 s with two while other processes kept both cores busy)
+    # tol: Ritz residuals below 1e-8 relative give eigenvalues to ~1e-16 (Rayleigh
+    # quotients are quadratic in the vector error); on the car (k = 100) it saves one
+    # restart, 20 % of the time, with eigenvalues equal to the default's to the last bit
     with threadpool_limits(limits=1, user_api="blas"):
-        vals, vecs = spla.eigsh(L.tocsc(), k=k, M=M, sigma=sigma, which="LM", v0=v0, ncv=ncv)
+        vals, vecs = spla.eigsh(L.tocsc(), k=k, M=M, sigma=sigma, which="LM", v0=v0, ncv=ncv,
+                                tol=EIGSH_TOL)
     order = np.argsort(vals)
     return vals[order], vecs[:, order]
 
