@@ -9,7 +9,14 @@ Method of "Neural Style Transfer for 3D Meshes" (the paper in
 3. minimise ``Lc(C, M) + lambda_s Ls(S, M) + lambda_r Lr(M)`` over the vertex
    positions of ``M`` with Adam (lr 0.002, betas 0.9 / 0.999) for 300 iterations;
    content = spatial features (L1), style = Gram matrix of one layer (L3 default);
-4. map ``M`` back to the user's scale (on the *resampled* connectivity).
+   (:attr:`StylizeParams.flip_guard`: the part of a step that would turn a face over
+   is undone, :func:`reject_flips`);
+4. carry the working deformation to every vertex of the user's own mesh
+   (:mod:`.transfer`: a thin-plate solve with the working displacements as soft
+   constraints) and map it back to the user's frame and units.
+
+:attr:`StylizeParams.preset` picks the loss weights: ``"balanced"`` (default, chosen
+from the ablation in ``docs/neural.md``) or ``"paper"`` (the paper's literal weights).
 
 :func:`stylize` is a pure function of its inputs (plus the shipped weights): the
 service's task and the CLI both call it, passing a ``progress(fraction, stage,
@@ -30,7 +37,7 @@ from typing import Any, Literal
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..errors import LineupInputError
 from ..mesh import LineupMember, Mesh
@@ -39,38 +46,83 @@ from ..store import ArtifactStore
 from . import losses as lo
 from .features import face_neighbors, mesh_input
 from .meshnet import LAYERS, MeshNet, load_pretrained, weights_version
-from .metrics import quality_metrics
+from .metrics import flipped_faces, quality_metrics
 from .preprocess import Prepared, prepare
 from .styles import STYLE_NAMES, builtin_style
+from .transfer import displacement_transfer
 
 StyleSpec = Mesh | str
 
 
+#: the paper's literal loss weights (Sec. 4.1); ``preset="paper"`` fills these in
+PAPER_WEIGHTS: dict[str, Any] = {
+    "style_weight": 0.01, "reg_weight": 30000.0, "gram_norm": "none", "layer": "L3",
+}
+#: the default: chosen from the measured ablation (docs/neural.md, "Presets")
+BALANCED_WEIGHTS: dict[str, Any] = {
+    "style_weight": 3.0, "reg_weight": 30000.0, "gram_norm": "faces", "layer": "L2",
+}
+PRESETS: dict[str, dict[str, Any]] = {"balanced": BALANCED_WEIGHTS, "paper": PAPER_WEIGHTS}
+
+
 class StylizeParams(BaseModel):
-    """Settings of one stylization; defaults are the paper's (Sec. 4.1)."""
+    """Settings of one stylization.
+
+    ``preset`` fills every loss setting the caller leaves out: ``"balanced"`` (the
+    default, chosen from the ablation's numbers) or ``"paper"`` (the paper's literal
+    weights, Sec. 4.1). Explicit fields always win over the preset.
+    """
 
     model_config = ConfigDict(extra="forbid")
 
+    preset: Literal["balanced", "paper"] = Field(
+        "balanced", description="balanced: per-face Gram, lambda_s 3, style layer L2 (the "
+        "default, chosen from the measured ablation); paper: the paper's literal weights "
+        "(unnormalised Gram, lambda_s 0.01, L3). Fields given explicitly override it.")
     iterations: int = Field(300, ge=0, le=5000, description="Adam steps")
     lr: float = Field(0.002, gt=0, le=1.0, description="Adam learning rate")
-    style_weight: float = Field(0.01, ge=0, description="lambda_s")
-    reg_weight: float = Field(30000.0, ge=0, description="lambda_r")
+    style_weight: float = Field(BALANCED_WEIGHTS["style_weight"], ge=0,
+                                description="lambda_s (paper: 0.01)")
+    reg_weight: float = Field(BALANCED_WEIGHTS["reg_weight"], ge=0, description="lambda_r")
     edge_weight: float = Field(1.0, ge=0, description="lambda_e")
     normal_weight: float = Field(0.01, ge=0, description="lambda_n")
     laplacian_weight: float = Field(0.1, ge=0, description="lambda_l")
-    layer: Literal["L1", "L2", "L3", "L4"] = Field("L3", description="style layer")
+    layer: Literal["L1", "L2", "L3", "L4"] = Field(
+        BALANCED_WEIGHTS["layer"], description="style layer (paper: L3)")
     content_layer: Literal["L1", "L2", "L3", "L4"] = Field(
         "L1", description="content layer (the paper: spatial features, L1)")
     target_faces: int = Field(2000, ge=100, le=20000, description="working face count")
     style_faces: int | None = Field(
         None, ge=100, le=20000, description="style face count (None: target_faces)")
     gram_norm: Literal["none", "faces"] = Field(
-        "none", description="none: the paper's unnormalised Gram F^T F (default); faces: "
-        "per-face Gram F^T F / m, which makes lambda_s independent of the face count "
-        "(with our network lambda_s ~ 1 is then the balanced setting)")
+        BALANCED_WEIGHTS["gram_norm"],
+        description="none: the paper's unnormalised Gram F^T F; faces: per-face Gram "
+        "F^T F / m, which makes lambda_s independent of the face count (with our network "
+        "lambda_s ~ 1-10 is then the balanced setting)")
+    flip_guard: bool = Field(
+        True, description="reject the part of an Adam step that would turn a working face "
+        "over (its normal past 90 degrees from the content's): the result has no flipped "
+        "faces by construction")
+    output: Literal["original", "working"] = Field(
+        "original", description="original: the result on the user's own mesh (same "
+        "vertices, order and faces; the working deformation carried over by a thin-plate "
+        "solve); working: the resampled working mesh itself")
+    transfer_stiffness: float = Field(
+        100.0, gt=0, description="alpha h^4 of the thin-plate transfer to the user's mesh")
     device: str = Field("auto", description="cpu, cuda, or auto (cuda when available)")
     seed: int = Field(0, description="seed of the metric sampling (the optimisation is "
                                      "deterministic)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_preset(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        preset = data.get("preset", "balanced")
+        weights = PRESETS.get(preset) if isinstance(preset, str) else None
+        if weights is None:
+            return data  # the Literal check reports the bad name
+        return {**weights, **data}
 
 
 @dataclass
@@ -80,8 +132,8 @@ class StylizeResult:
     Attributes
     ----------
     mesh
-        The stylized mesh in the user's frame and scale, on the resampled (~2000
-        face) connectivity.
+        The stylized mesh in the user's frame and scale: the user's own vertices (same
+        count and order) and faces (``output="working"``: the resampled working mesh).
     losses
         One dict per iteration: ``iteration``, ``total``, ``content``, ``style``,
         ``edge``, ``normal``, ``laplacian`` (unweighted terms) and ``regularizer``
@@ -90,8 +142,12 @@ class StylizeResult:
         :func:`.metrics.quality_metrics` plus ``style_loss_initial/final``,
         ``style_loss_reduction``, timings and sizes.
     content_mesh
-        The resampled content in the user's frame (same connectivity as ``mesh``): the
-        reference for displacement colours.
+        The content on the same connectivity as ``mesh`` (the user's mesh itself, or
+        the resampled content with ``output="working"``): the reference for
+        displacement colours and for the metrics.
+    extras
+        ``working_mesh`` / ``working_content``: the optimised working mesh and the
+        resampled content, in the user's frame.
     """
 
     mesh: Mesh
@@ -301,25 +357,50 @@ def stylize(
                                  (p.content_layer,))[p.content_layer][0]
     V = wc.V.clone().requires_grad_(True)
     opt = torch.optim.Adam([V], lr=p.lr, betas=(0.9, 0.999))
+    n0 = _face_normals(wc.V, wc.F) if p.flip_guard else None
     history: list[dict[str, float]] = []
+    rejected = 0
     t_opt = time.perf_counter()
     for it in range(p.iterations):
         total, terms = _terms(net, V, wc, topo, f_content, g_style, p)
         opt.zero_grad(set_to_none=True)
         total.backward()
+        before = V.detach().clone() if n0 is not None else None
         opt.step()
         row = {"iteration": it, "total": float(total.detach())}
         row.update({k: float(v.detach()) for k, v in terms.items()})
+        if n0 is not None and before is not None:
+            with torch.no_grad():
+                k = reject_flips(V, before, wc.F, n0)
+            rejected += k
+            row["rejected_vertices"] = k
         history.append(row)
-        report(0.02 + 0.95 * (it + 1) / max(p.iterations, 1), "optimize", row)
+        report(0.02 + 0.9 * (it + 1) / max(p.iterations, 1), "optimize", row)
     opt_seconds = time.perf_counter() - t_opt
     with torch.no_grad():
         total, terms = _terms(net, V, wc, topo, f_content, g_style, p)
-    V_out = V.detach().cpu().numpy().astype(np.float64)
+    V_work = V.detach().cpu().numpy().astype(np.float64)
     final_terms = {k: float(v) for k, v in terms.items()}
     ls0 = history[0]["style"] if history else final_terms["style"]
-    metrics: dict[str, Any] = quality_metrics(V_out, wc.prep.vertices, wc.prep.faces)
+    working = quality_metrics(V_work, wc.prep.vertices, wc.prep.faces)
+    report(0.93, "transfer", {})
+    t_tr = time.perf_counter()
+    name = f"{content.name}-{style_label}"
+    if p.output == "working":
+        out_mesh = wc.prep.to_user_mesh(V_work, name)
+        ref_mesh = wc.prep.to_user_mesh(wc.prep.vertices, content.name)
+        metrics: dict[str, Any] = dict(working)
+    else:
+        out_mesh, tinfo = to_user_mesh(content, wc.prep, V_work, name,
+                                       stiffness=p.transfer_stiffness)
+        ref_mesh = content
+        metrics = quality_metrics(out_mesh.vertices, content.vertices, content.faces)
+        metrics.update(tinfo)
+    transfer_seconds = time.perf_counter() - t_tr
+    metrics.update({f"working_{k}": v for k, v in working.items()})
     metrics.update({
+        "method": "neural",
+        "preset": p.preset,
         "style": style_label,
         "layer": p.layer,
         "iterations": p.iterations,
@@ -329,22 +410,99 @@ def stylize(
         "content_loss_final": final_terms["content"],
         "regularizer_final": final_terms["regularizer"],
         "total_loss_final": float(total),
+        "rejected_vertex_steps": rejected,
         "faces": int(wc.prep.faces.shape[0]),
         "source_faces": content.n_faces,
+        "output_vertices": out_mesh.n_vertices,
+        "output_faces": out_mesh.n_faces,
         "seconds": time.perf_counter() - t0,
         "optimize_seconds": opt_seconds,
+        "transfer_seconds": transfer_seconds,
         "device": str(device),
         "weights_version": version,
         "style_gram_cached": hit,
     })
     report(1.0, "done", {"seconds": metrics["seconds"]})
-    name = f"{content.name}-{style_label}"
     return StylizeResult(
-        mesh=wc.prep.to_user_mesh(V_out, name),
+        mesh=out_mesh,
         losses=history,
         metrics=metrics,
-        content_mesh=wc.prep.to_user_mesh(wc.prep.vertices, content.name),
+        content_mesh=ref_mesh,
+        extras={"working_mesh": wc.prep.to_user_mesh(V_work, name),
+                "working_content": wc.prep.to_user_mesh(wc.prep.vertices, content.name)},
     )
+
+
+def to_user_mesh(content: Mesh, prep: Prepared, V_work: np.ndarray, name: str, *,
+                 stiffness: float = 100.0) -> tuple[Mesh, dict[str, Any]]:
+    """The working result ``V_work`` (normalised frame) carried to ``content``'s vertices.
+
+    When the working mesh *is* the user's mesh (resampling left it alone) the result is
+    taken as is; otherwise :func:`.transfer.displacement_transfer` carries the working
+    displacements to every user vertex. Same faces and vertex order as ``content``, in
+    the user's frame and units.
+
+    Flip-free by schedule: the thin-plate solve is smooth, but a stiff fit reproduces
+    the working mesh's facets, and a user triangle smaller than a working one can turn
+    over where neighbouring facets meet at a sharp angle. If the result has flipped
+    faces (w.r.t. the content), the stiffness drops tenfold and the solve repeats (at
+    most four times); the returned ``info`` says which stiffness was used and how many
+    faces stayed flipped (0 unless even the smoothest fit flips).
+    """
+    V_user = prep.norm.apply(content.vertices)
+    same = (prep.faces.shape == content.faces.shape and np.array_equal(prep.faces, content.faces)
+            and prep.vertices.shape == V_user.shape)
+    if same:
+        return content.with_vertices(prep.norm.invert(V_work), name), {
+            "transfer": "identity", "transfer_stiffness": None, "transfer_solves": 0}
+    D = V_work - prep.vertices
+    best: tuple[int, np.ndarray, float] | None = None
+    solves = 0
+    for k in range(4):
+        s = stiffness * 10.0 ** (-k)
+        T = displacement_transfer(V_user, content.faces, prep.vertices, prep.faces,
+                                  stiffness=s)
+        V_new = V_user + T.apply(D)
+        solves += 1
+        flips = flipped_faces(V_new, V_user, content.faces)
+        if best is None or flips < best[0]:
+            best = (flips, V_new, s)
+        if flips == 0:
+            break
+    assert best is not None
+    return content.with_vertices(prep.norm.invert(best[1]), name), {
+        "transfer": "thin-plate", "transfer_stiffness": best[2], "transfer_solves": solves}
+
+
+def _face_normals(V: torch.Tensor, F: torch.Tensor) -> torch.Tensor:
+    """Unnormalised face normals ``(b - a) x (c - a)`` (``(m, 3)``)."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    return torch.linalg.cross(b - a, c - a)
+
+
+def reject_flips(V: torch.Tensor, before: torch.Tensor, F: torch.Tensor, n0: torch.Tensor,
+                 max_rounds: int = 50) -> int:
+    """Undo the step on the vertices of faces it turned over; returns how many were undone.
+
+    A face is flipped when its normal makes more than 90 degrees with the content's
+    (``n . n0 <= 0``). Its three vertices go back to ``before``. Reverting a vertex can
+    flip a neighbour (its other corners still moved), so this repeats; it ends because
+    the set of reverted vertices only grows, and with every vertex reverted the mesh is
+    ``before``, which had no flipped face (by induction from the content, which has
+    none). In place on ``V`` (no grad).
+    """
+    reverted = torch.zeros(V.shape[0], dtype=torch.bool, device=V.device)
+    for _ in range(max_rounds):
+        bad = (_face_normals(V, F) * n0).sum(1) <= 0
+        if not bool(bad.any()):
+            break
+        idx = F[bad].reshape(-1)
+        reverted[idx] = True
+        V.data[idx] = before[idx]
+    else:  # pragma: no cover - a fallback that the induction argument says is never hit
+        V.data.copy_(before)
+        reverted[:] = True
+    return int(reverted.sum())
 
 
 def stylize_many(
@@ -358,8 +516,8 @@ def stylize_many(
     """Stylize several meshes with one style -> :class:`lineup.mesh.LineupMember` list.
 
     The style Gram matrix is computed once (cached) and shared. Each member's
-    ``source_mesh`` is its resampled content (same vertices as the result, for
-    displacement colours); ``extras`` carry the method, params and metrics, so
+    ``source_mesh`` is its content on the result's connectivity (for displacement
+    colours); ``extras`` carry the method, params and metrics, so
     ``lineup.gltf.lineup_to_glb(members)`` writes the line-up.
     """
     items = list(contents.items()) if isinstance(contents, dict) else [
@@ -377,7 +535,7 @@ def stylize_many(
         res = stylize(mesh, style, p, sub, cache=cache)
         members.append(LineupMember(
             name=name,
-            mesh=Mesh(res.mesh.vertices, res.mesh.faces, name),
+            mesh=res.mesh.with_vertices(res.mesh.vertices, name),
             source_mesh=res.content_mesh,
             extras={"method": "neural", "params": p.model_dump(), "metrics": res.metrics},
         ))

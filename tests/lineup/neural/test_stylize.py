@@ -131,14 +131,15 @@ def test_style_gram_cache_memory_and_store(tmp_path) -> None:
     b = stylize(_blob(), "cube", p, cache=cache)
     assert b.metrics["style_gram_cached"] and cache.hits == 1
     keys = list(store.list("neural/gram"))
-    assert len(keys) == 1 and weights_version() in keys[0] and "/L3/" in keys[0]
+    assert len(keys) == 1 and weights_version() in keys[0] and f"/{p.layer}/" in keys[0]
     # a new process (fresh LRU) over the same store hits too, and gives the same result
     fresh = GramCache(store)
     c = stylize(_blob(), "cube", p, cache=fresh)
     assert c.metrics["style_gram_cached"]
     np.testing.assert_array_equal(a.mesh.vertices, c.mesh.vertices)
     # another layer is another key
-    stylize(_blob(), "cube", _params(iterations=1, layer="L2"), cache=fresh)
+    other = "L3" if p.layer != "L3" else "L2"
+    stylize(_blob(), "cube", _params(iterations=1, layer=other), cache=fresh)
     assert len(list(store.list("neural/gram"))) == 2
 
 

@@ -1,0 +1,168 @@
+"""Working-mesh -> user-mesh transfer, the flip guard and the presets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+from pydantic import ValidationError
+
+from lineup.meshio import Mesh
+from lineup.neural import metrics as qm
+from lineup.neural.preprocess import prepare
+from lineup.neural.stylize import (
+    BALANCED_WEIGHTS,
+    PAPER_WEIGHTS,
+    StylizeParams,
+    _face_normals,
+    reject_flips,
+    stylize,
+)
+from lineup.neural.transfer import (
+    closest_points_on_triangles,
+    displacement_transfer,
+    project_to_mesh,
+)
+
+igl = pytest.importorskip("igl")
+
+
+def _lumpy(sub: int = 4) -> Mesh:
+    """A 5120-face bumpy ellipsoid: more faces than the tests' working meshes."""
+    s = trimesh.creation.icosphere(subdivisions=sub)
+    v = np.array(s.vertices) * np.array([1.0, 0.7, 0.5])
+    v = v + 0.05 * np.sin(4 * v[:, [1, 2, 0]])
+    return Mesh(v, np.array(s.faces), "lumpy")
+
+
+def test_closest_point_regions_by_hand() -> None:
+    A, B, C = np.array([[0.0, 0, 0]]), np.array([[1.0, 0, 0]]), np.array([[0.0, 1, 0]])
+    cases = {  # point -> closest point: interior, the three corners, the three edges
+        (0.2, 0.3, 5.0): (0.2, 0.3, 0.0), (-1.0, -1.0, 0.5): (0, 0, 0),
+        (3.0, -0.5, 0.0): (1, 0, 0), (-0.2, 4.0, 1.0): (0, 1, 0),
+        (0.5, -2.0, 0.0): (0.5, 0, 0), (-3.0, 0.5, 0.0): (0, 0.5, 0),
+        (1.0, 1.0, -2.0): (0.5, 0.5, 0),
+    }
+    for p, q in cases.items():
+        Q, b = closest_points_on_triangles(np.array([p]), A, B, C)
+        np.testing.assert_allclose(Q[0], q, atol=1e-12)
+        assert b.min() >= 0 and b.sum() == pytest.approx(1.0)
+        np.testing.assert_allclose(b[0] @ np.vstack([A, B, C]), Q[0], atol=1e-12)
+
+
+def test_projection_matches_libigl_exact_distance() -> None:
+    m = _lumpy(3)
+    rng = np.random.default_rng(0)
+    P = m.vertices[rng.choice(m.n_vertices, 300)] + 0.03 * rng.standard_normal((300, 3))
+    face, bary, dist = project_to_mesh(P, m.vertices, m.faces)
+    d2, _, _ = igl.point_mesh_squared_distance(P, m.vertices, m.faces)
+    np.testing.assert_allclose(dist, np.sqrt(d2), atol=1e-9)
+    Q = np.einsum("pk,pkc->pc", bary, m.vertices[m.faces[face]])
+    np.testing.assert_allclose(np.linalg.norm(Q - P, axis=1), dist, atol=1e-9)
+
+
+def _setup_transfer(stiffness: float = 100.0):
+    m = _lumpy(4)
+    prep = prepare(m, 500)
+    V = prep.norm.apply(m.vertices)
+    return m, prep, V, displacement_transfer(V, m.faces, prep.vertices, prep.faces,
+                                             stiffness=stiffness)
+
+
+def test_zero_and_constant_displacements_are_exact() -> None:
+    # L 1 = 0 and barycentric rows sum to 1, so X = 1 c solves the normal equations up
+    # to the definiteness term, which shrinks it by 1e-8 relative (total mass ~ total
+    # constraint area); the rest is round-off of a system with condition ~1e8
+    m, prep, V, T = _setup_transfer()
+    np.testing.assert_array_equal(T.apply(np.zeros_like(prep.vertices)), 0.0)
+    c = np.array([0.3, -0.1, 0.05])
+    X = T.apply(np.broadcast_to(c, prep.vertices.shape))
+    np.testing.assert_allclose(X, np.broadcast_to(c, V.shape), rtol=1e-6, atol=0)
+
+
+def test_stiff_transfer_meets_the_constraints() -> None:
+    # alpha -> infinity: the constraint term dominates, B X -> D
+    m, prep, V, _ = _setup_transfer()
+    D = 0.05 * np.sin(3 * prep.vertices[:, [1, 2, 0]])
+    res = []
+    for s in (1.0, 100.0, 1e6):
+        T = displacement_transfer(V, m.faces, prep.vertices, prep.faces, stiffness=s)
+        res.append(np.abs(T.rows @ T.apply(D) - D).max())
+    assert res[0] > res[1] > res[2]
+    assert res[2] < 1e-3 * np.abs(D).max()
+
+
+def test_smooth_field_reaches_every_user_vertex_without_flips() -> None:
+    m, prep, V, T = _setup_transfer()
+
+    def f(x: np.ndarray) -> np.ndarray:
+        return 0.05 * np.sin(2 * x[:, [1, 2, 0]])
+
+    X = T.apply(f(prep.vertices))
+    # the field is sampled at 252 working vertices and rebuilt at 2562 user vertices:
+    # the error is a small fraction of the field's size
+    assert np.abs(X - f(V)).max() < 0.1 * np.abs(f(V)).max()
+    assert qm.flipped_faces(V + X, V, m.faces) == 0
+
+
+def test_reject_flips_undoes_only_the_flipping_part_of_a_step() -> None:
+    s = trimesh.creation.icosphere(subdivisions=1)
+    V0 = torch.tensor(s.vertices, dtype=torch.float32)
+    F = torch.tensor(s.faces, dtype=torch.int64)
+    n0 = _face_normals(V0, F)
+    V = V0.clone()
+    V[0] = -2.0 * V0[0]  # drags vertex 0 through the centre: its faces turn over
+    V[5] = V0[5] * 1.01  # a harmless move elsewhere
+    undone = reject_flips(V, V0, F, n0)
+    assert undone >= 1
+    assert ((_face_normals(V, F) * n0).sum(1) > 0).all()
+    torch.testing.assert_close(V[0], V0[0])
+    if not torch.equal(V[5], V0[5]):  # vertex 5 kept its step unless it shares a flip
+        torch.testing.assert_close(V[5], V0[5] * 1.01)
+
+
+def test_result_is_on_the_users_mesh_with_no_flips() -> None:
+    m = _lumpy(4)  # 5120 faces; the working mesh has 500
+    p = StylizeParams(target_faces=500, style_faces=500, iterations=30, lr=0.01,
+                      device="cpu")
+    res = stylize(m, "cube", p)
+    assert res.mesh.n_vertices == m.n_vertices and res.mesh.n_faces == m.n_faces
+    np.testing.assert_array_equal(res.mesh.faces, m.faces)
+    assert res.content_mesh is m
+    assert res.extras["working_mesh"].n_faces <= 550
+    assert res.metrics["output_vertices"] == m.n_vertices
+    assert res.metrics["flipped_faces"] == 0 and res.metrics["working_flipped_faces"] == 0
+    assert 0 < res.metrics["max_vertex_displacement"] < 0.2
+    # every user vertex follows the working mesh's motion, in the user's frame
+    assert res.metrics["chamfer"] < 0.05
+
+
+def test_no_style_no_regularizer_gives_the_users_mesh_back() -> None:
+    m = _lumpy(3)
+    p = StylizeParams(target_faces=320, style_faces=320, iterations=3, style_weight=0.0,
+                      reg_weight=0.0, device="cpu")
+    res = stylize(m, "cube", p)
+    np.testing.assert_allclose(res.mesh.vertices, m.vertices, atol=1e-6)
+
+
+def test_working_output_on_request() -> None:
+    m = _lumpy(3)
+    p = StylizeParams(target_faces=320, style_faces=320, iterations=2, output="working",
+                      device="cpu")
+    res = stylize(m, "cube", p)
+    assert res.mesh.n_faces == res.extras["working_mesh"].n_faces <= 352
+
+
+def test_presets() -> None:
+    assert StylizeParams().preset == "balanced"
+    for k, v in BALANCED_WEIGHTS.items():
+        assert getattr(StylizeParams(), k) == v
+    paper = StylizeParams(preset="paper")
+    for k, v in PAPER_WEIGHTS.items():
+        assert getattr(paper, k) == v
+    assert (paper.style_weight, paper.reg_weight, paper.gram_norm) == (0.01, 30000.0, "none")
+    # explicit fields win over the preset
+    assert StylizeParams(preset="paper", style_weight=2.0).style_weight == 2.0
+    with pytest.raises(ValidationError):
+        StylizeParams(preset="loud")
