@@ -14,6 +14,7 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from tqdm import tqdm
 
@@ -31,16 +32,27 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
     p = subparsers.add_parser(
         "stylize",
-        help="neural style transfer with MeshNet features (Gram matrices)",
+        help="stylize a mesh: neural style transfer (MeshNet Gram matrices) or cubic "
+        "stylization",
         description="Deform CONTENT towards the geometric style of a style mesh "
-        "(paper: neural-mesh-style). Writes OUT, OUT's loss curve as "
-        "<stem>.losses.json and <stem>.losses.png, and prints the quality metrics.",
+        "(--method neural, the paper neural-mesh-style) or into a cube style (--method "
+        "cubic, Liu & Jacobson 2019). The result is on CONTENT's own vertices and faces. "
+        "Writes OUT, the loss / energy curve as <stem>.losses.json and <stem>.losses.png, "
+        "and prints the quality metrics.",
     )
-    p.add_argument("content", type=Path, help="content mesh (obj/ply/off/stl/glb)")
+    p.add_argument("content", help="content mesh file (obj/ply/off/stl/glb) or the name of "
+                   "a built-in car (lineup cars)")
+    p.add_argument("--method", choices=("neural", "cubic"), default="neural",
+                   help="neural (default) or cubic")
+    p.add_argument("--preset", choices=("balanced", "paper"), default=None,
+                   help="neural loss weights: balanced (default) or the paper's literal ones")
+    p.add_argument("--cubeness", type=float, default=None,
+                   help="cubic: lambda, the weight of the L1 term (0.2)")
     p.add_argument("-o", "--out", type=Path, required=True, help="output mesh file")
     p.add_argument("--style", default="cube",
                    help=f"{'|'.join(STYLE_NAMES)} or a mesh file (default cube)")
-    p.add_argument("--iterations", type=int, default=None, help="Adam steps (300)")
+    p.add_argument("--iterations", type=int, default=None,
+                   help="Adam steps (300); cubic: local-global iterations at most (100)")
     p.add_argument("--layer", choices=LAYERS, default=None, help="style layer (L3)")
     p.add_argument("--style-weight", type=float, default=None, help="lambda_s (0.01)")
     p.add_argument("--reg-weight", type=float, default=None, help="lambda_r (30000)")
@@ -101,34 +113,47 @@ class _Bar:
 
 
 def _cmd_stylize(args: argparse.Namespace) -> int:
-    from ..meshio import load_mesh, save_mesh  # lazy: torch, only when the command runs
-    from .plots import plot_losses  # lazy: torch, only when the command runs
-    from .stylize import StylizeParams, stylize  # lazy: torch, only when the command runs
+    from ..cli import load_input_mesh  # lazy: the main CLI imports this module
+    from ..meshio import load_mesh, save_mesh  # lazy: only when the command runs
+    from .plots import plot_losses  # lazy: matplotlib, only when the command runs
 
-    overrides = {
-        "iterations": args.iterations, "layer": args.layer, "style_weight": args.style_weight,
-        "reg_weight": args.reg_weight, "lr": args.lr, "target_faces": args.faces,
-        "device": args.device,
-    }
-    params = StylizeParams(**{k: v for k, v in overrides.items() if v is not None})
-    content = load_mesh(args.content)
-    style = args.style if args.style in _style_names() else load_mesh(Path(args.style))
+    content = load_input_mesh(args.content)
     bar = _Bar(f"stylize {content.name}")
+    params: Any
     try:
-        result = stylize(content, style, params, progress=bar)
+        if args.method == "cubic":
+            from ..cubic import CubicParams, cubic_stylize  # lazy: only for this method
+
+            cubic = {"cubeness": args.cubeness, "iterations": args.iterations}
+            params = CubicParams(**{k: v for k, v in cubic.items() if v is not None})
+            res = cubic_stylize(content, params, progress=bar)
+            mesh, curve_rows, metrics = res.mesh, res.energies, res.metrics
+        else:
+            from .stylize import StylizeParams, stylize  # lazy: torch, only when it runs
+
+            overrides = {
+                "preset": args.preset, "iterations": args.iterations, "layer": args.layer,
+                "style_weight": args.style_weight, "reg_weight": args.reg_weight,
+                "lr": args.lr, "target_faces": args.faces, "device": args.device,
+            }
+            params = StylizeParams(**{k: v for k, v in overrides.items() if v is not None})
+            style = args.style if args.style in _style_names() else load_mesh(Path(args.style))
+            result = stylize(content, style, params, progress=bar)
+            mesh, curve_rows, metrics = result.mesh, result.losses, result.metrics
     finally:
         bar.close()
-    save_mesh(result.mesh, args.out)
+    save_mesh(mesh, args.out)
     stem = args.out.with_suffix("")
     curve = Path(f"{stem}.losses.json")
-    curve.write_text(json.dumps({"params": params.model_dump(), "losses": result.losses,
-                                 "metrics": result.metrics}, indent=1))
+    curve.write_text(json.dumps({"method": args.method, "params": params.model_dump(),
+                                 "losses": curve_rows, "metrics": metrics}, indent=1))
     written = [str(args.out), str(curve)]
     if not args.no_plot:
         png = Path(f"{stem}.losses.png")
-        plot_losses(result.losses, png, title=f"{content.name} <- {result.metrics['style']}")
+        plot_losses(curve_rows, png, title=f"{content.name} <- {metrics['style']} "
+                    f"({args.method})")
         written.append(str(png))
-    print(json.dumps(result.metrics, indent=1))
+    print(json.dumps(metrics, indent=1))
     print("wrote " + ", ".join(written))
     return 0
 

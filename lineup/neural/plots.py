@@ -9,8 +9,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402 - backend first
 
-#: the curves drawn, in order
-TERMS: tuple[str, ...] = ("total", "content", "style", "edge", "normal", "laplacian")
+#: the curves drawn, in order (those a run has: neural loss terms, cubic energies)
+TERMS: tuple[str, ...] = ("total", "content", "style", "edge", "normal", "laplacian",
+                          "arap", "l1")
 
 
 def plot_losses(losses: list[dict[str, float]], path: str | Path, *, title: str = "") -> Path:
@@ -24,7 +25,7 @@ def plot_losses(losses: list[dict[str, float]], path: str | Path, *, title: str 
     its = [row["iteration"] for row in losses]
     for term in TERMS:
         vals = [row.get(term, float("nan")) for row in losses]
-        if not vals:
+        if not vals or not any(term in row for row in losses):
             continue
         v0 = vals[0] if vals[0] > 0 else 1.0
         ax.plot(its, [max(v / v0, 1e-12) for v in vals], label=term, lw=1.2)

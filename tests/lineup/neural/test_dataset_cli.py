@@ -102,6 +102,32 @@ def test_cli_stylize_writes_mesh_and_loss_curve(tmp_path, capsys) -> None:
     assert "chamfer" in capsys.readouterr().out
 
 
+def test_cli_stylizes_a_builtin_car_on_its_own_vertices(tmp_path) -> None:
+    from lineup import cars
+    from lineup.meshio import load_mesh
+
+    sedan = cars.car("sedan")
+    for method, extra in (("cubic", ["--iterations", "2"]),
+                          ("neural", ["--iterations", "2", "--faces", "400",
+                                      "--device", "cpu", "--preset", "paper"])):
+        out = tmp_path / f"sedan-{method}.ply"
+        rc = cli.main(["stylize", "sedan", "-o", str(out), "--method", method, "--no-plot",
+                       *extra])
+        assert rc == 0
+        got = load_mesh(out)
+        assert got.n_vertices == sedan.n_vertices == cars.N_VERTICES
+        np.testing.assert_array_equal(got.faces, sedan.faces)
+        curve = json.loads((tmp_path / f"sedan-{method}.losses.json").read_text())
+        assert curve["method"] == method and curve["metrics"]["output_faces"] == sedan.n_faces
+        assert len(curve["losses"]) == 2
+    assert curve["params"]["preset"] == "paper" and curve["params"]["style_weight"] == 0.01
+
+
+def test_cli_unknown_content_name_is_a_clean_error(tmp_path, capsys) -> None:
+    rc = cli.main(["stylize", "hovercraft", "-o", str(tmp_path / "o.obj")])
+    assert rc == 2 and "built-in car" in capsys.readouterr().err
+
+
 def test_cli_bad_style_path_is_a_clean_error(tmp_path, capsys) -> None:
     s = trimesh.creation.icosphere(subdivisions=1)
     src = tmp_path / "b.obj"
