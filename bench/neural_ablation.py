@@ -1,4 +1,15 @@
-"""Ablation of the neural stylization: contents x styles x style layers x regularizer.
+"""Ablation of the neural stylization, and the issue-11 target table with cubic stylization.
+
+Default run (``--targets``, the table of docs/neural.md "Targets"): Spot, the bunny,
+the cow, a built-in car and the 69k-face Stanford bunny (the "50k-face mesh"), each
+with the cube style by the default preset (``balanced``), the paper's preset and cubic
+stylization (Liu & Jacobson 2019, ``lineup.cubic``, the geometric reference column).
+Every result is on the content's own vertices and faces; cubeness is the area-weighted
+mean ``|n|_1`` of the unit face normals (1 for an axis-aligned cube, 1.5 for a sphere).
+``--sweep`` adds the preset sweep on Spot (how ``balanced`` was chosen); ``--layers``
+runs the older layer / regularizer ablation below.
+
+Layer ablation (``--layers``): contents x styles x style layers x regularizer.
 
 The paper's Figures 3, 6 and 7 as measured tables and pictures: Spot, the bunny
 (libigl-tutorial-data/bunny.off) and one built-in car (lineup.cars), styles cube and
@@ -7,8 +18,8 @@ icosahedron, style layers L1-L4, each with the paper's shape regularizer
 quality measures of :mod:`lineup.neural.metrics`; it prints a markdown table (also
 written to ``--table``) and renders a PNG grid (content, style, results) to ``--png``.
 
-    python bench/neural_ablation.py --iterations 300          # the paper's count
-    python bench/neural_ablation.py --iterations 100 --quick  # when time is short
+    python bench/neural_ablation.py --iterations 300 --sweep          # targets + sweep
+    python bench/neural_ablation.py --layers --iterations 100 --quick  # layer ablation
 """
 
 from __future__ import annotations
@@ -16,6 +27,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -26,14 +38,173 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from lineup.cubic import CubicParams, cubic_stylize  # noqa: E402
 from lineup.meshio import Mesh, load_mesh  # noqa: E402
 from lineup.neural.preprocess import prepare  # noqa: E402
 from lineup.neural.styles import builtin_style  # noqa: E402
 from lineup.neural.stylize import GramCache, StylizeParams, stylize  # noqa: E402
 
-DATA = REPO.parent / "shared/data"
+#: ../shared next to the repo, or LINEUP_SHARED_DIR (a worktree elsewhere)
+DATA = Path(os.environ.get("LINEUP_SHARED_DIR", REPO.parent / "shared")) / "data"
 LAYERS = ("L1", "L2", "L3", "L4")
 STYLES = ("cube", "icosahedron")
+
+
+#: the target table's meshes: name -> path under ../shared/data, or a built-in car name
+TARGET_MESHES: dict[str, str] = {
+    "spot": "common-3d-test-models/spot.obj",
+    "bunny": "libigl-tutorial-data/bunny.off",
+    "cow": "common-3d-test-models/cow.obj",
+    "sedan": "sedan",
+    "stanford-bunny": "common-3d-test-models/stanford-bunny.obj",
+}
+
+
+def target_spec(name: str) -> str | None:
+    """What ``lineup stylize`` takes for a target mesh: a path, a car name, or None."""
+    rel = TARGET_MESHES[name]
+    if "/" not in rel:
+        return rel
+    path = DATA / rel
+    return str(path) if path.is_file() else None
+
+
+def target_mesh(name: str) -> Mesh | None:
+    spec = target_spec(name)
+    if spec is None:
+        return None
+    if "/" not in spec:
+        from lineup import cars
+
+        return cars.car(spec)
+    return load_mesh(spec, name=name)
+
+
+TARGET_COLUMNS = ("output_vertices", "output_faces", "normal_l1", "normal_l1_content",
+                  "chamfer", "hausdorff", "flipped_faces", "min_triangle_quality", "seconds")
+
+
+def run_targets(args: argparse.Namespace) -> list[dict]:
+    """Every target mesh x (neural balanced, neural paper, cubic): measured rows."""
+    rows = []
+    cache = GramCache()
+    for name in TARGET_MESHES:
+        mesh = target_mesh(name)
+        if mesh is None:
+            print(f"note: {name} not found under {DATA}")
+            continue
+        runs = [("neural", "balanced"), ("neural", "paper"), ("cubic", "λ 0.2")]
+        for method, label in runs:
+            if method == "cubic":
+                res = cubic_stylize(mesh, CubicParams())
+                m, out = res.metrics, res.mesh
+            else:
+                p = StylizeParams(preset=label, iterations=args.iterations,
+                                  target_faces=args.faces, device="cpu")
+                r = stylize(mesh, "cube", p, cache=cache)
+                m, out = r.metrics, r.mesh
+            row = {"mesh": name, "vertices": mesh.n_vertices, "faces": mesh.n_faces,
+                   "method": method, "setting": label, **{k: m[k] for k in TARGET_COLUMNS}}
+            row["same_connectivity"] = bool(out.n_vertices == mesh.n_vertices
+                                            and np.array_equal(out.faces, mesh.faces))
+            rows.append(row)
+            print(f"{name:15s} {method:6s} {label:8s} |n|1 {m['normal_l1']:.3f} "
+                  f"({m['normal_l1_content']:.3f}) chamfer {m['chamfer']:.4f} "
+                  f"flips {m['flipped_faces']} {m['seconds']:.1f}s", flush=True)
+    return rows
+
+
+def target_table(rows: list[dict], args: argparse.Namespace) -> str:
+    lines = [
+        f"Cube style, {args.iterations} iterations (neural), {args.faces}-face working mesh, "
+        f"{torch.get_num_threads()} CPU threads. Cubeness = area-weighted mean |n|_1 "
+        "(cube 1.000; target <= 1.25 for Spot); Chamfer / Hausdorff / the content's "
+        "bbox diagonal.",
+        "",
+        "| mesh | vertices / faces | method | setting | output on the mesh's own vertices "
+        "and faces | cubeness (content) | Chamfer | Hausdorff | flipped faces "
+        "| min tri quality | s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['mesh']} | {r['vertices']} / {r['faces']} | {r['method']} | {r['setting']} "
+            f"| {'yes' if r['same_connectivity'] else 'NO'} | {r['normal_l1']:.3f} "
+            f"({r['normal_l1_content']:.3f}) | {r['chamfer']:.4f} | {r['hausdorff']:.4f} "
+            f"| {r['flipped_faces']} | {r['min_triangle_quality']:.3f} | {r['seconds']:.1f} |")
+    return "\n".join(lines)
+
+
+#: the preset sweep on Spot: (gram_norm, layer, lambda_s, lr)
+SWEEP = (("none", "L3", 0.01, 0.002), ("faces", "L3", 1.0, 0.002), ("faces", "L3", 10.0, 0.002),
+         ("faces", "L2", 1.0, 0.002), ("faces", "L2", 3.0, 0.002), ("faces", "L2", 10.0, 0.002),
+         ("faces", "L2", 30.0, 0.002), ("faces", "L2", 10.0, 0.005))
+
+
+def run_preset_sweep(args: argparse.Namespace) -> str:
+    """Spot, cube: the candidate settings for the default preset, on Spot's own mesh."""
+    spot = target_mesh("spot")
+    if spot is None:
+        return ""
+    lines = ["| Gram | layer | λs | lr | cubeness | working-mesh cubeness | Chamfer | Hausdorff "
+             "| flipped faces | min tri quality | transfer stiffness |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    cache = GramCache()
+    for gram_norm, layer, sw, lr in SWEEP:
+        p = StylizeParams(gram_norm=gram_norm, layer=layer, style_weight=sw, lr=lr,
+                          iterations=args.iterations, target_faces=args.faces, device="cpu")
+        m = stylize(spot, "cube", p, cache=cache).metrics
+        lines.append(f"| {gram_norm} | {layer} | {sw:g} | {lr:g} | {m['normal_l1']:.3f} | "
+                     f"{m['working_normal_l1']:.3f} | {m['chamfer']:.4f} | "
+                     f"{m['hausdorff']:.4f} | {m['flipped_faces']} | "
+                     f"{m['min_triangle_quality']:.3f} | {m['transfer_stiffness']} |")
+        print(lines[-1], flush=True)
+    return "\n".join(lines)
+
+
+def run_transfer_comparison(args: argparse.Namespace) -> str:
+    """How the working result reaches the user's vertices: barycentric vs thin-plate.
+
+    One default-preset run per mesh; its working displacements are carried to the
+    user's mesh by (a) plain barycentric interpolation at each user vertex's closest
+    point on the working content and (b) the thin-plate solve at several stiffnesses.
+    """
+    from lineup.neural import metrics as qm
+    from lineup.neural.preprocess import normalization
+    from lineup.neural.transfer import displacement_transfer, project_to_mesh
+
+    lines = ["| mesh | transfer | cubeness | Chamfer | Hausdorff | flipped faces "
+             "| min tri quality |", "|---|---|---|---|---|---|---|"]
+    cache = GramCache()
+    for name in ("spot", "bunny", "cow"):
+        mesh = target_mesh(name)
+        if mesh is None:
+            continue
+        p = StylizeParams(iterations=args.iterations, target_faces=args.faces, device="cpu")
+        res = stylize(mesh, "cube", p, cache=cache)
+        W0, W1 = res.extras["working_content"], res.extras["working_mesh"]
+        norm = normalization(W0.vertices)  # any common frame: the measures are relative
+        V, Wn0, Wn1 = (norm.apply(x) for x in (mesh.vertices, W0.vertices, W1.vertices))
+        D = Wn1 - Wn0
+        face, bary, _ = project_to_mesh(V, Wn0, W0.faces)
+        cands = {"barycentric": V + np.einsum("pk,pkc->pc", bary, D[W0.faces[face]])}
+        for stiff in (100.0, 10.0, 1.0):
+            T = displacement_transfer(V, mesh.faces, Wn0, W0.faces, stiffness=stiff)
+            cands[f"thin-plate {stiff:g}"] = V + T.apply(D)
+        chosen = res.metrics.get("transfer_stiffness")
+        for label, Vout in cands.items():
+            m = qm.quality_metrics(Vout, V, mesh.faces)
+            mark = " (chosen)" if label == f"thin-plate {chosen:g}" else ""
+            lines.append(f"| {name} | {label}{mark} | {m['normal_l1']:.3f} | "
+                         f"{m['chamfer']:.4f} | {m['hausdorff']:.4f} | {m['flipped_faces']} "
+                         f"| {m['min_triangle_quality']:.3f} |")
+        wm = res.metrics
+        lines.append(f"| {name} | (working mesh itself, {wm['faces']} faces) | "
+                     f"{wm['working_normal_l1']:.3f} | {wm['working_chamfer']:.4f} | "
+                     f"{wm['working_hausdorff']:.4f} | {wm['working_flipped_faces']} | "
+                     f"{wm['working_min_triangle_quality']:.3f} |")
+        print("\n".join(lines[-5:]), flush=True)
+    return "\n".join(lines)
 
 
 def contents() -> dict[str, Mesh]:
@@ -76,7 +247,8 @@ def run_sweep(content: Mesh, args: argparse.Namespace, cache: GramCache) -> list
     for gram_norm, sw, reg in (("none", 0.01, True), ("none", 0.01, False),
                                ("faces", 0.01, True), ("faces", 1.0, True),
                                ("faces", 1.0, False), ("faces", 10.0, True)):
-        p = StylizeParams(iterations=args.iterations, target_faces=args.faces, device="cpu",
+        p = StylizeParams(preset="paper", iterations=args.iterations,
+                          target_faces=args.faces, device="cpu", output="working",
                           gram_norm=gram_norm, style_weight=sw,
                           reg_weight=30000.0 if reg else 0.0)
         m = stylize(content, "cube", p, cache=cache).metrics
@@ -100,9 +272,35 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=REPO / "bench/out/neural_ablation.json")
     ap.add_argument("--png", type=Path, default=REPO / "docs/img/neural_ablation.png")
     ap.add_argument("--no-sweep", action="store_true",
-                    help="skip the style-weight / Gram-normalisation sweep on Spot")
+                    help="--layers: skip the style-weight / Gram-normalisation sweep on Spot")
+    ap.add_argument("--layers", action="store_true",
+                    help="run the layer / regularizer ablation instead of the target table")
+    ap.add_argument("--sweep", action="store_true",
+                    help="with the target table: also the preset sweep on Spot")
+    ap.add_argument("--no-targets", action="store_true", help="skip the target table")
+    ap.add_argument("--transfer", action="store_true",
+                    help="with the target table: also barycentric vs thin-plate transfer")
+    ap.add_argument("--targets-table", type=Path,
+                    default=REPO / "bench/out/neural_targets.md")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
+    if not args.layers:
+        t0 = time.perf_counter()
+        rows = [] if args.no_targets else run_targets(args)
+        text = target_table(rows, args)
+        if args.sweep:
+            text += ("\n\nPreset sweep (Spot, cube, on Spot's own mesh):\n\n"
+                     + run_preset_sweep(args))
+        if args.transfer:
+            text += ("\n\nTransfer to the user's mesh (default preset, cube):\n\n"
+                     + run_transfer_comparison(args))
+        text += f"\n\n{time.perf_counter() - t0:.0f} s in all."
+        print(text)
+        args.targets_table.parent.mkdir(parents=True, exist_ok=True)
+        args.targets_table.write_text(text + "\n")
+        args.targets_table.with_suffix(".json").write_text(json.dumps(rows, indent=1))
+        print(f"wrote {args.targets_table}")
+        return 0
     cache = GramCache()
     meshes = contents()
     results = []
@@ -118,8 +316,8 @@ def main(argv: list[str] | None = None) -> int:
                 for reg in (True, False):
                     if not reg and args.quick and layer != "L3":
                         continue
-                    p = StylizeParams(iterations=args.iterations, layer=layer,
-                                      target_faces=args.faces, device="cpu",
+                    p = StylizeParams(preset="paper", iterations=args.iterations, layer=layer,
+                                      target_faces=args.faces, device="cpu", output="working",
                                       reg_weight=30000.0 if reg else 0.0)
                     res = stylize(content, style, p, cache=cache)
                     m = res.metrics

@@ -59,6 +59,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--lr", type=float, default=None, help="Adam learning rate (0.002)")
     p.add_argument("--faces", type=int, default=None, help="working face count (2000)")
     p.add_argument("--device", default=None, help="cpu, cuda or auto (auto)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch CPU threads for this run (default: torch's; on a busy "
+                   "2-core machine 1 thread ran faster than 2)")
     p.add_argument("--no-plot", action="store_true", help="skip the PNG loss plot")
     p.set_defaults(func=_cmd_stylize)
 
@@ -129,7 +132,12 @@ def _cmd_stylize(args: argparse.Namespace) -> int:
             res = cubic_stylize(content, params, progress=bar)
             mesh, curve_rows, metrics = res.mesh, res.energies, res.metrics
         else:
+            import torch  # lazy: only the neural method needs it (start-up time)
+
             from .stylize import StylizeParams, stylize  # lazy: torch, only when it runs
+
+            if args.threads is not None:
+                torch.set_num_threads(args.threads)
 
             overrides = {
                 "preset": args.preset, "iterations": args.iterations, "layer": args.layer,
