@@ -147,7 +147,7 @@ def run_preset_sweep(args: argparse.Namespace) -> str:
     if spot is None:
         return ""
     lines = ["| Gram | layer | λs | lr | cubeness | working-mesh cubeness | Chamfer | Hausdorff "
-             "| flipped faces | min tri quality | transfer stiffness |",
+             "| flipped faces | min tri quality | blended vertices |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     cache = GramCache()
     for gram_norm, layer, sw, lr in SWEEP:
@@ -157,7 +157,7 @@ def run_preset_sweep(args: argparse.Namespace) -> str:
         lines.append(f"| {gram_norm} | {layer} | {sw:g} | {lr:g} | {m['normal_l1']:.3f} | "
                      f"{m['working_normal_l1']:.3f} | {m['chamfer']:.4f} | "
                      f"{m['hausdorff']:.4f} | {m['flipped_faces']} | "
-                     f"{m['min_triangle_quality']:.3f} | {m['transfer_stiffness']} |")
+                     f"{m['min_triangle_quality']:.3f} | {m.get('transfer_blended_vertices', 0)} |")
         print(lines[-1], flush=True)
     return "\n".join(lines)
 
@@ -191,11 +191,12 @@ def run_transfer_comparison(args: argparse.Namespace) -> str:
         for stiff in (100.0, 10.0, 1.0):
             T = displacement_transfer(V, mesh.faces, Wn0, W0.faces, stiffness=stiff)
             cands[f"thin-plate {stiff:g}"] = V + T.apply(D)
-        chosen = res.metrics.get("transfer_stiffness")
+        blended = res.metrics.get("transfer_blended_vertices", 0)
+        cands[f"stiff fit, smooth blend near flips (default; {blended} vertices blended)"] = (
+            norm.apply(res.mesh.vertices))
         for label, Vout in cands.items():
             m = qm.quality_metrics(Vout, V, mesh.faces)
-            mark = " (chosen)" if label == f"thin-plate {chosen:g}" else ""
-            lines.append(f"| {name} | {label}{mark} | {m['normal_l1']:.3f} | "
+            lines.append(f"| {name} | {label} | {m['normal_l1']:.3f} | "
                          f"{m['chamfer']:.4f} | {m['hausdorff']:.4f} | {m['flipped_faces']} "
                          f"| {m['min_triangle_quality']:.3f} |")
         wm = res.metrics
@@ -203,7 +204,7 @@ def run_transfer_comparison(args: argparse.Namespace) -> str:
                      f"{wm['working_normal_l1']:.3f} | {wm['working_chamfer']:.4f} | "
                      f"{wm['working_hausdorff']:.4f} | {wm['working_flipped_faces']} | "
                      f"{wm['working_min_triangle_quality']:.3f} |")
-        print("\n".join(lines[-5:]), flush=True)
+        print("\n".join(lines[-6:]), flush=True)
     return "\n".join(lines)
 
 

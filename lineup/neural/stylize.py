@@ -49,7 +49,7 @@ from .meshnet import LAYERS, MeshNet, load_pretrained, weights_version
 from .metrics import flipped_faces, quality_metrics
 from .preprocess import Prepared, prepare
 from .styles import STYLE_NAMES, builtin_style
-from .transfer import displacement_transfer
+from .transfer import blend_flip_free, displacement_transfer
 
 StyleSpec = Mesh | str
 
@@ -442,12 +442,13 @@ def to_user_mesh(content: Mesh, prep: Prepared, V_work: np.ndarray, name: str, *
     displacements to every user vertex. Same faces and vertex order as ``content``, in
     the user's frame and units.
 
-    Flip-free by schedule: the thin-plate solve is smooth, but a stiff fit reproduces
-    the working mesh's facets, and a user triangle smaller than a working one can turn
-    over where neighbouring facets meet at a sharp angle. If the result has flipped
-    faces (w.r.t. the content), the stiffness drops tenfold and the solve repeats (at
-    most four times); the returned ``info`` says which stiffness was used and how many
-    faces stayed flipped (0 unless even the smoothest fit flips).
+    Flip-free: the thin-plate solve is smooth, but a stiff fit reproduces the working
+    mesh's facets, and a user triangle smaller than a working one can turn over where
+    neighbouring facets meet at a sharp angle. If the stiff fit has flipped faces
+    (w.r.t. the content), a smoother solve (stiffness down tenfold at a time, at most
+    three times, until it has none) replaces it around those faces only
+    (:func:`.transfer.blend_flip_free`); elsewhere the stiff fit stays. ``info`` says
+    which stiffnesses were used and how many vertices were blended.
     """
     V_user = prep.norm.apply(content.vertices)
     same = (prep.faces.shape == content.faces.shape and np.array_equal(prep.faces, content.faces)
@@ -456,22 +457,31 @@ def to_user_mesh(content: Mesh, prep: Prepared, V_work: np.ndarray, name: str, *
         return content.with_vertices(prep.norm.invert(V_work), name), {
             "transfer": "identity", "transfer_stiffness": None, "transfer_solves": 0}
     D = V_work - prep.vertices
-    best: tuple[int, np.ndarray, float] | None = None
-    solves = 0
-    for k in range(4):
-        s = stiffness * 10.0 ** (-k)
+
+    def solve(s: float) -> np.ndarray:
         T = displacement_transfer(V_user, content.faces, prep.vertices, prep.faces,
                                   stiffness=s)
-        V_new = V_user + T.apply(D)
-        solves += 1
-        flips = flipped_faces(V_new, V_user, content.faces)
-        if best is None or flips < best[0]:
-            best = (flips, V_new, s)
-        if flips == 0:
-            break
-    assert best is not None
-    return content.with_vertices(prep.norm.invert(best[1]), name), {
-        "transfer": "thin-plate", "transfer_stiffness": best[2], "transfer_solves": solves}
+        return T.apply(D)
+
+    X_fit = solve(stiffness)
+    solves = 1
+    info: dict[str, Any] = {"transfer": "thin-plate", "transfer_stiffness": stiffness,
+                            "transfer_blended_vertices": 0}
+    if flipped_faces(V_user + X_fit, V_user, content.faces) > 0:
+        X_smooth = X_fit
+        for k in range(1, 4):
+            s = stiffness * 10.0 ** (-k)
+            X_smooth = solve(s)
+            solves += 1
+            if flipped_faces(V_user + X_smooth, V_user, content.faces) == 0:
+                break
+        X, t = blend_flip_free(V_user, content.faces, X_fit, X_smooth)
+        info.update({"transfer": "thin-plate blend", "transfer_smooth_stiffness": s,
+                     "transfer_blended_vertices": int((t < 1.0).sum())})
+    else:
+        X = X_fit
+    info["transfer_solves"] = solves
+    return content.with_vertices(prep.norm.invert(V_user + X), name), info
 
 
 def _face_normals(V: torch.Tensor, F: torch.Tensor) -> torch.Tensor:

@@ -257,3 +257,50 @@ def _unreached(V: np.ndarray, F: np.ndarray, constrained: np.ndarray
     pool = np.flatnonzero(reached)
     _, j = cKDTree(V[pool]).query(V[unreached])
     return unreached, pool[np.asarray(j)]
+
+
+def blend_flip_free(
+    V: np.ndarray,
+    F: np.ndarray,
+    X_fit: np.ndarray,
+    X_smooth: np.ndarray,
+    *,
+    ramp: int = 2,
+    max_rounds: int = 20,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-vertex blend ``t X_fit + (1 - t) X_smooth`` without flipped faces.
+
+    ``X_fit`` follows the working result closely (a stiff transfer) but may turn a few
+    user faces over; ``X_smooth`` is a smoother transfer without flips. ``t`` starts
+    at 1; every vertex of a flipped face gets ``t = 0``, and ``ramp`` rounds of
+    "minimum with the neighbours' mean" make ``t`` rise back to 1 over a few rings, so
+    the two fields meet without a seam. This repeats until no face is flipped (w.r.t.
+    ``V``); at worst ``t = 0`` everywhere, which is ``X_smooth``.
+
+    Returns:
+        ``(X, t)``: the blended displacements and the blend weights ``(n,)``.
+    """
+    from .metrics import _normals_areas  # numpy only
+
+    n = V.shape[0]
+    adj = sp.coo_matrix((np.ones(2 * F.size), (np.r_[F.ravel(), F[:, [1, 2, 0]].ravel()],
+                                                np.r_[F[:, [1, 2, 0]].ravel(), F.ravel()])),
+                        shape=(n, n)).tocsr()
+    adj.data[:] = 1.0
+    deg = np.maximum(np.asarray(adj.sum(axis=1)).ravel(), 1.0)
+    n0, _ = _normals_areas(V, F)
+    allowed = np.ones(n)
+    t = allowed
+    X = X_fit
+    for _ in range(max_rounds):
+        t = allowed.copy()
+        for _ in range(ramp):
+            # (A t) / deg, not (D^-1 A) t: the sum of ones is exact, so t stays 1 far away
+            t = np.minimum(t, (adj @ t) / deg)
+        X = t[:, None] * X_fit + (1.0 - t[:, None]) * X_smooth
+        nrm, _ = _normals_areas(V + X, F)
+        bad = (nrm * n0).sum(1) < 0
+        if not bad.any():
+            return X, t
+        allowed[F[bad].ravel()] = 0.0
+    return X_smooth, np.zeros(n)

@@ -20,6 +20,7 @@ from lineup.neural.stylize import (
     stylize,
 )
 from lineup.neural.transfer import (
+    blend_flip_free,
     closest_points_on_triangles,
     displacement_transfer,
     project_to_mesh,
@@ -104,6 +105,27 @@ def test_smooth_field_reaches_every_user_vertex_without_flips() -> None:
     # the error is a small fraction of the field's size
     assert np.abs(X - f(V)).max() < 0.1 * np.abs(f(V)).max()
     assert qm.flipped_faces(V + X, V, m.faces) == 0
+
+
+def test_blend_keeps_the_fit_away_from_flips_and_removes_them() -> None:
+    s = trimesh.creation.icosphere(subdivisions=3)
+    V, F = np.array(s.vertices), np.array(s.faces)
+    X_smooth = 0.05 * V  # a uniform inflation: no face turns over
+    X_fit = X_smooth.copy()
+    X_fit[0] = -2.2 * V[0]  # vertex 0 pulled through the centre: its faces flip
+    assert qm.flipped_faces(V + X_fit, V, F) > 0
+    X, t = blend_flip_free(V, F, X_fit, X_smooth)
+    assert qm.flipped_faces(V + X, V, F) == 0
+    assert t[0] == 0.0
+    np.testing.assert_allclose(X[0], X_smooth[0])
+    # far from vertex 0 the fit is kept exactly (t = 1)
+    far = np.linalg.norm(V - V[0], axis=1) > 0.8
+    assert np.all(t[far] == 1.0)
+    np.testing.assert_array_equal(X[far], X_fit[far])
+    # a fit without flips comes back unchanged
+    X2, t2 = blend_flip_free(V, F, X_smooth, 0 * X_smooth)
+    np.testing.assert_array_equal(X2, X_smooth)
+    assert np.all(t2 == 1.0)
 
 
 def test_reject_flips_undoes_only_the_flipping_part_of_a_step() -> None:
