@@ -112,6 +112,7 @@ class _Setup:
     weights: np.ndarray      # (m, 3) cot(opposite) / 2
     rest_d: np.ndarray       # (m, 3, 3) rest edge vectors
     incidence: sp.csr_matrix  # (n, m) vertex-face
+    scatter: sp.csr_matrix   # (n, 3m): +1 at each edge's head, -1 at its tail
     normals: np.ndarray      # (n, 3)
     areas: np.ndarray        # (n,)
     solve: Callable[[np.ndarray], np.ndarray]
@@ -133,6 +134,10 @@ def _setup(V: np.ndarray, F: np.ndarray) -> _Setup:
     rest_d = V[ek] - V[ej]
     inc = sp.csr_matrix((np.ones(3 * m), (F.ravel(), np.repeat(np.arange(m), 3))), shape=(n, m))
     inc.data[:] = 1.0  # a degenerate face listing a vertex twice still counts once
+    e_idx = np.arange(3 * m)
+    scatter = sp.csr_matrix((np.r_[np.ones(3 * m), -np.ones(3 * m)],
+                             (np.r_[ek.ravel(), ej.ravel()], np.r_[e_idx, e_idx])),
+                            shape=(n, 3 * m))
     L = cotangent_stiffness(V, F)
     adj = sp.coo_matrix((np.ones(F.size), (F.ravel(), F[:, [1, 2, 0]].ravel())), shape=(n, n))
     _, labels = connected_components(adj, directed=False)
@@ -148,7 +153,7 @@ def _setup(V: np.ndarray, F: np.ndarray) -> _Setup:
     A = sp.csc_matrix(3.0 * L[free][:, free])
     solve = spla.factorized(A) if free.size else (lambda b: b)
     return _Setup(F=F, edges=np.stack([ej, ek], -1), weights=0.5 * cot, rest_d=rest_d,
-                  incidence=inc, normals=vertex_normals(V, F),
+                  incidence=inc, scatter=scatter, normals=vertex_normals(V, F),
                   areas=mass_matrix(V, F, "barycentric"), solve=solve,
                   pull=sp.csr_matrix(3.0 * L[free][:, held]), free=free, held=held,
                   labels=labels)
@@ -174,7 +179,8 @@ def _shrink(x: np.ndarray, k: np.ndarray) -> np.ndarray:
 def _face_covariances(s: _Setup, U: np.ndarray) -> np.ndarray:
     """``sum_e w d d'^T`` per face ``(m, 3, 3)``, ``d'`` the deformed edge vectors."""
     d_new = U[s.edges[..., 1]] - U[s.edges[..., 0]]
-    return np.einsum("fe,fei,fej->fij", s.weights, s.rest_d, d_new)
+    # (w d)^T d' as a batched matmul (3-operand einsum is several times slower)
+    return np.matmul((s.weights[..., None] * s.rest_d).transpose(0, 2, 1), d_new)
 
 
 def _energies(s: _Setup, U: np.ndarray, R: np.ndarray) -> tuple[float, float]:
@@ -184,6 +190,20 @@ def _energies(s: _Setup, U: np.ndarray, R: np.ndarray) -> tuple[float, float]:
     for c in range(3):  # each corner's rotation acts on all three edges of the face
         Rd = np.einsum("fij,fej->fei", R[s.F[:, c]], s.rest_d)
         arap += float((0.5 * s.weights * ((Rd - d_new) ** 2).sum(-1)).sum())
+    l1 = float((s.areas * np.abs(np.einsum("nij,nj->ni", R, s.normals)).sum(1)).sum())
+    return arap, l1
+
+
+def _energies_fast(s: _Setup, U: np.ndarray, R: np.ndarray, r: np.ndarray
+                   ) -> tuple[float, float]:
+    """:func:`_energies` from the global step's ``r = w (R_a + R_b + R_c) d``.
+
+    ``|R d|^2 = |d|^2``, so summing ``w/2 |R_c d - d'|^2`` over a face's three corners
+    gives ``3/2 w (|d|^2 + |d'|^2) - d' . r``: no per-corner rotation products.
+    """
+    d_new = U[s.edges[..., 1]] - U[s.edges[..., 0]]
+    sq = (s.rest_d**2).sum(-1) + (d_new**2).sum(-1)
+    arap = float(1.5 * (s.weights * sq).sum() - (d_new * r).sum())
     l1 = float((s.areas * np.abs(np.einsum("nij,nj->ni", R, s.normals)).sum(1)).sum())
     return arap, l1
 
@@ -279,18 +299,15 @@ def cubic_stylize(
         R, steps = admm.local_step(s, S_arap.reshape(-1, 3, 3), p.cubeness)
         # global step: b_k += w (R_a + R_b + R_c) d, b_j -= the same
         Rsum = R[F[:, 0]] + R[F[:, 1]] + R[F[:, 2]]
-        r = s.weights[..., None] * np.einsum("fij,fej->fei", Rsum, s.rest_d)
-        b = np.zeros_like(U)
-        for e in range(3):
-            np.add.at(b, s.edges[:, e, 1], r[:, e])
-            np.add.at(b, s.edges[:, e, 0], -r[:, e])
+        r = s.weights[..., None] * np.matmul(s.rest_d, Rsum.transpose(0, 2, 1))
+        b = s.scatter @ r.reshape(-1, 3)
         U_new = U.copy()
         if s.free.size:
             rhs = b[s.free] - s.pull @ U[s.held]
             U_new[s.free] = np.column_stack([s.solve(rhs[:, c]) for c in range(3)])
         moved = float(np.linalg.norm(U_new - U, axis=1).max() / max(diag, 1e-300))
         U = U_new
-        arap, l1 = _energies(s, U, R)
+        arap, l1 = _energies_fast(s, U, R, r)
         row = {"iteration": it, "arap": arap, "l1": l1, "total": arap + p.cubeness * l1,
                "moved": moved, "admm_steps": steps}
         energies.append(row)

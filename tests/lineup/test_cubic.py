@@ -151,3 +151,19 @@ def test_progress_and_energies() -> None:
                         progress=lambda f, s, i: seen.append(s))
     assert seen[0] == "prepare" and seen[-1] == "done" and seen.count("optimize") == 3
     assert [r["iteration"] for r in res.energies] == [0, 1, 2]
+
+
+def test_fast_energy_equals_the_direct_sum() -> None:
+    from lineup.cubic import _energies_fast
+
+    rng = np.random.default_rng(2)
+    m = _sphere(1)
+    s = _setup(m.vertices, m.faces)
+    U = m.vertices + 0.05 * rng.standard_normal(m.vertices.shape)
+    R = _best_rotations(rng.standard_normal((m.n_vertices, 3, 3)))
+    F = m.faces
+    Rsum = R[F[:, 0]] + R[F[:, 1]] + R[F[:, 2]]
+    r = s.weights[..., None] * np.einsum("fij,fej->fei", Rsum, s.rest_d)
+    a1, l1 = _energies(s, U, R)
+    a2, l2 = _energies_fast(s, U, R, r)
+    assert a2 == pytest.approx(a1, rel=1e-10) and l2 == pytest.approx(l1, rel=1e-12)
