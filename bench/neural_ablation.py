@@ -39,7 +39,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from lineup.cubic import CubicParams, cubic_stylize  # noqa: E402
-from lineup.meshio import Mesh, load_mesh  # noqa: E402
+from lineup.mesh import Mesh  # noqa: E402
+from lineup.meshio import load_mesh  # noqa: E402
 from lineup.neural.preprocess import prepare  # noqa: E402
 from lineup.neural.styles import builtin_style  # noqa: E402
 from lineup.neural.stylize import GramCache, StylizeParams, stylize  # noqa: E402

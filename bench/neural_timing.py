@@ -37,7 +37,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))  # neural_ablation's list of target meshes
 
-from lineup.meshio import Mesh, load_mesh  # noqa: E402
+from lineup.mesh import Mesh  # noqa: E402
+from lineup.meshio import load_mesh  # noqa: E402
 from lineup.neural import losses as lo  # noqa: E402
 from lineup.neural.features import face_neighbors, mesh_input  # noqa: E402
 from lineup.neural.meshnet import MeshNet, MeshNetConfig, load_pretrained  # noqa: E402

@@ -51,10 +51,9 @@ import scipy.sparse.linalg as spla
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.sparse.csgraph import connected_components
 
-from .meshio import Mesh
+from .mesh import Mesh
+from .progress import DetailedProgress
 from .spectral.laplacian import cotangent_stiffness, cotangents, mass_matrix
-
-ProgressFn = Callable[[float, str, dict[str, Any]], None]
 
 
 class CubicParams(BaseModel):
@@ -258,7 +257,7 @@ class _Admm:
 def cubic_stylize(
     mesh: Mesh,
     params: CubicParams | None = None,
-    progress: ProgressFn | None = None,
+    progress: DetailedProgress | None = None,
 ) -> CubicResult:
     """Cubic stylization of ``mesh`` on its own vertices and faces (deterministic).
 

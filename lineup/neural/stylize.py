@@ -322,7 +322,7 @@ def stylize(
     style
         ``"cube"``, ``"octahedron"``, ``"decahedron"``, ``"icosahedron"`` or a mesh.
     params
-        :class:`StylizeParams` (paper defaults).
+        :class:`StylizeParams` (preset "balanced").
     progress
         ``progress(fraction, stage, info)``; stages ``prepare``, ``style``,
         ``optimize`` (once per iteration, ``info`` = that iteration's loss dict) and

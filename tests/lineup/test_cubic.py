@@ -14,7 +14,7 @@ from lineup.cubic import (
     cubic_stylize,
     vertex_normals,
 )
-from lineup.meshio import Mesh
+from lineup.mesh import Mesh
 from lineup.neural import metrics as qm
 
 

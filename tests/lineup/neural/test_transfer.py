@@ -8,7 +8,7 @@ import torch
 import trimesh
 from pydantic import ValidationError
 
-from lineup.meshio import Mesh
+from lineup.mesh import Mesh
 from lineup.neural import metrics as qm
 from lineup.neural.preprocess import prepare
 from lineup.neural.stylize import (
