@@ -39,7 +39,10 @@ kind               inputs                                          params
 ``prototype-set``  ``members``: {name: key}                        ``set`` (name), ``k``,
                                                                    ``laplacian``, ``mass``
 ``stylization``    ``content``: {name: key}; ``style``: key|None   ``style`` (cube|... or
-                                                                   "mesh") + StylizeParams
+                                                                   "mesh"), ``method``
+                                                                   (neural|cubic) + the
+                                                                   StylizeParams or
+                                                                   CubicParams fields set
 ``sleep``          (test only)                                     ``seconds``, ``fail``
 =================  ==============================================  ===========================
 

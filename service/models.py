@@ -13,6 +13,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from jobs.records import JobKind, JobStatusName
+from lineup.neural.styles import StylizeMethod
 from lineup.spectral.laplacian import LaplacianKind, MassKind
 from lineup.spectral.mixing import Method, Route, SpectralMethod
 from lineup.spectral.weights import MixWeights
@@ -222,7 +223,12 @@ class BasisCreate(_Request):
 
 
 class StylizationCreate(_Request):
-    """Neural style transfer (MeshNet Gram matrices) onto one or several meshes."""
+    """Stylization of one or several meshes, each result on that mesh's own vertices.
+
+    ``method``: ``neural`` (MeshNet Gram-matrix style transfer, any style; the loss
+    weights come from ``overrides.preset``, ``balanced`` unless given) or ``cubic``
+    (cubic stylization, Liu & Jacobson 2019; the cube style only).
+    """
 
     model_config = ConfigDict(
         extra="forbid",
@@ -232,8 +238,10 @@ class StylizationCreate(_Request):
                 {
                     "content": [MESH_ID_EXAMPLE, MESH_ID_EXAMPLE_2],
                     "style": "icosahedron",
-                    "overrides": {"iterations": 200, "layer": "L3", "style_weight": 0.02},
+                    "overrides": {"preset": "paper", "iterations": 200, "layer": "L3"},
                 },
+                {"content": MESH_ID_EXAMPLE, "style": "cube", "method": "cubic",
+                 "overrides": {"cubeness": 0.4}},
             ]
         },
     )
@@ -242,12 +250,18 @@ class StylizationCreate(_Request):
         description="One mesh id, or several (-> a line-up GLB with one member each)."
     )
     style: str = Field(
-        description="cube | octahedron | decahedron | icosahedron, or a mesh id.", max_length=64
+        description="cube | octahedron | decahedron | icosahedron, or a mesh id (method "
+        "cubic: cube only).", max_length=64,
     )
+    method: StylizeMethod = Field(
+        "neural", description="neural (MeshNet Gram-matrix style transfer) or cubic "
+        "(cubic stylization, Liu & Jacobson 2019)")
     overrides: dict[str, Any] = Field(
         default_factory=dict,
-        description="Fields of lineup.neural.stylize.StylizeParams (iterations, layer, "
-        "style_weight, lr, ...); unknown fields are a 422.",
+        description="method neural: fields of lineup.neural.stylize.StylizeParams (preset "
+        "balanced|paper, iterations, layer, style_weight, lr, ...); method cubic: fields "
+        "of lineup.cubic.CubicParams (cubeness, iterations, tolerance, ...); unknown fields "
+        "are a 422.",
     )
 
 

@@ -333,20 +333,42 @@ def _loss_png(losses: list[dict[str, Any]], title: str) -> bytes | None:
 
 
 def handle_stylization(ctx: JobContext) -> dict[str, Any]:
-    """Neural stylization (MeshNet Gram-matrix style) of one or several content meshes.
+    """Stylization of one or several content meshes, each on its own vertices.
 
-    The style's Gram matrices are cached in the artifact store (per style mesh, layer
-    and weights version), so every later job with that style skips them.
+    ``method`` ``neural`` (default): MeshNet Gram-matrix style; the style's Gram
+    matrices are cached in the artifact store (per style mesh, layer and weights
+    version), so every later job with that style skips them. ``cubic``: cubic
+    stylization (Liu & Jacobson 2019), the cube style, no network.
     """
-    # lazy: torch (~3 s), only in stylization jobs
-    from lineup.neural.stylize import GramCache, StylizeParams, stylize
-
     p, inp = ctx.record.params, ctx.record.inputs
-    style: Any = _load(ctx, inp["style"], "style") if inp.get("style") else p.get("style", "cube")
-    params = StylizeParams.model_validate(
-        {k: v for k, v in p.items() if k in StylizeParams.model_fields}
-    )
-    gram_cache = GramCache(ctx.store)
+    method = p.get("method", "neural")
+    if method == "cubic":
+        from lineup.cubic import CubicParams, cubic_stylize  # lazy: only in cubic jobs
+
+        cparams = CubicParams.model_validate(
+            {k: v for k, v in p.items() if k in CubicParams.model_fields})
+
+        def run(content: Mesh, part: Any) -> tuple[Mesh, Mesh, list, dict]:
+            res = cubic_stylize(content, cparams, progress=part)
+            return res.mesh, content, res.energies, res.metrics
+
+        plot_label = f"cubic, lambda {cparams.cubeness:g}"
+    else:
+        # lazy: torch (~3 s), only in neural stylization jobs
+        from lineup.neural.stylize import GramCache, StylizeParams, stylize
+
+        style: Any = (_load(ctx, inp["style"], "style") if inp.get("style")
+                      else p.get("style", "cube"))
+        params = StylizeParams.model_validate(
+            {k: v for k, v in p.items() if k in StylizeParams.model_fields}
+        )
+        gram_cache = GramCache(ctx.store)
+
+        def run(content: Mesh, part: Any) -> tuple[Mesh, Mesh, list, dict]:
+            res = stylize(content, style, params, progress=part, cache=gram_cache)
+            return res.mesh, res.content_mesh or content, res.losses, res.metrics
+
+        plot_label = f"{params.preset}, {params.layer}"
     contents = list(inp["content"].items())
     members: list[Any] = []
     all_losses: dict[str, Any] = {}
@@ -357,15 +379,15 @@ def handle_stylization(ctx: JobContext) -> dict[str, Any]:
             0.9 * i / len(contents), 0.9 * (i + 1) / len(contents),
             prefix=f"{name}: " if len(contents) > 1 else "",
         )
-        res = stylize(content, style, params, progress=part, cache=gram_cache)
+        mesh, source, curve, metrics = run(content, part)
         members.append(LineupMember(
             name=name,
-            mesh=Mesh(res.mesh.vertices, res.mesh.faces, name),
-            source_mesh=res.content_mesh,
-            extras={"method": "neural", "metrics": res.metrics},
+            mesh=Mesh(mesh.vertices, mesh.faces, name),
+            source_mesh=source,
+            extras={"method": method, "metrics": metrics},
         ))
-        all_losses[name] = res.losses
-        all_metrics[name] = res.metrics
+        all_losses[name] = curve
+        all_metrics[name] = metrics
     ctx.progress(0.92, "writing glTF")
     key = ctx.result_key("lineup.glb")
     if len(members) == 1:
@@ -380,7 +402,7 @@ def handle_stylization(ctx: JobContext) -> dict[str, Any]:
     }
     # one plot (of the first member: a line-up's members share style and settings)
     first, losses = next(iter(all_losses.items()))
-    png = _loss_png(losses, f"{first} ({params.layer})")
+    png = _loss_png(losses, f"{first} ({plot_label})")
     if png is not None:
         result["losses_png"] = ctx.result_key("losses.png")
         ctx.store.put_bytes(result["losses_png"], png)

@@ -28,7 +28,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     Each parser sets ``func`` (called with the parsed namespace, returns an exit code).
     Registering imports neither torch nor the network (the main CLI stays fast).
     """
-    from .styles import STYLE_NAMES  # lazy: torch, only when the command runs
+    from .styles import STYLE_NAMES, STYLIZE_METHODS  # lazy: torch, only when the command runs
 
     p = subparsers.add_parser(
         "stylize",
@@ -42,7 +42,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("content", help="content mesh file (obj/ply/off/stl/glb) or the name of "
                    "a built-in car (lineup cars)")
-    p.add_argument("--method", choices=("neural", "cubic"), default="neural",
+    p.add_argument("--method", choices=STYLIZE_METHODS, default="neural",
                    help="neural (default) or cubic")
     p.add_argument("--preset", choices=("balanced", "paper"), default=None,
                    help="neural loss weights: balanced (default) or the paper's literal ones")

@@ -22,6 +22,12 @@ from ..mesh import Mesh
 BuiltinStyle = Literal["cube", "octahedron", "decahedron", "icosahedron"]
 STYLE_NAMES: tuple[str, ...] = get_args(BuiltinStyle)
 
+#: The stylization methods, one vocabulary for the library, the CLI and the API:
+#: ``neural`` the MeshNet Gram-matrix style transfer (lineup.neural.stylize, any style);
+#: ``cubic`` cubic stylization (Liu & Jacobson 2019, lineup.cubic; the cube style only).
+StylizeMethod = Literal["neural", "cubic"]
+STYLIZE_METHODS: tuple[str, ...] = get_args(StylizeMethod)
+
 
 def _orient_outward(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Flip faces whose normal points towards the centre (all shapes are convex)."""

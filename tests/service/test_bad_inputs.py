@@ -226,6 +226,22 @@ CASES: list[Case] = [
         "/v1/stylizations", lambda ctx: {"content": ctx["b0"], "style": "cube",
                                          "overrides": {"layer": "L9", "iterations": -1}}),
          422, "invalid-overrides", "layer"),
+    Case("cubic stylization with another style than the cube", _json(
+        "/v1/stylizations", lambda ctx: {"content": ctx["b0"], "style": "icosahedron",
+                                         "method": "cubic"}),
+         422, "invalid-request", "cube style only"),
+    Case("cubic stylization with a neural override", _json(
+        "/v1/stylizations", lambda ctx: {"content": ctx["b0"], "style": "cube",
+                                         "method": "cubic", "overrides": {"layer": "L2"}}),
+         422, "invalid-overrides", "layer"),
+    Case("stylization with the method inside the overrides", _json(
+        "/v1/stylizations", lambda ctx: {"content": ctx["b0"], "style": "cube",
+                                         "overrides": {"method": "cubic"}}),
+         422, "invalid-overrides", "method"),
+    Case("stylization with an unknown preset", _json(
+        "/v1/stylizations", lambda ctx: {"content": ctx["b0"], "style": "cube",
+                                         "overrides": {"preset": "loud"}}),
+         422, "invalid-overrides", "preset"),
     Case("Idempotency-Key reused with another body",
          lambda c, ctx: c.post("/v1/mixes", json={"content": ctx["b0"], "style": ctx["b2"],
                                                   "weights": {"content_band": [0, 8],

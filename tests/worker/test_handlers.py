@@ -163,7 +163,7 @@ def test_library_input_errors_become_input_problems(
 
 def test_stylization_job(
     worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
-    catalog: dict[str, object],
+    family: dict[str, Mesh], catalog: dict[str, object],
 ) -> None:
     """Two content meshes, one built-in style: a line-up GLB, the loss curve, metrics."""
     from lineup.neural.meshnet import WEIGHTS_DIR
@@ -187,8 +187,41 @@ def test_stylization_job(
     assert store.get_bytes(out.result["losses_png"])[:8] == b"\x89PNG\r\n\x1a\n"
     assert set(out.result["members"]) == {"round", "tall"}
     assert "style_loss_reduction" in out.result["metrics"]["tall"]
+    # each result is on its content's own vertices and faces (not the working mesh)
+    for name in ("round", "tall"):
+        m = out.result["metrics"][name]
+        assert m["output_vertices"] == family[name].n_vertices
+        assert m["output_faces"] == family[name].n_faces
+        assert m["preset"] == "balanced" and m["flipped_faces"] == 0
     require_validator()
     assert_valid_glb(store.get_bytes(out.result["glb"]))
+
+
+def test_cubic_stylization_job(
+    worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
+    family: dict[str, Mesh], catalog: dict[str, object],
+) -> None:
+    """method cubic: no network, the content's own vertex order, the energy curve."""
+    from lineup.meshio import load_scene_meshes
+
+    rec = JobRecord(
+        tenant=TENANT, kind="stylization",
+        params={"style": "cube", "method": "cubic", "cubeness": 0.4, "iterations": 5},
+        inputs={"content": {"round": catalog["round"].key}, "style": None},  # type: ignore[attr-defined]
+    )
+    out = wait_for(jobs, submit(jobs, rec, wsettings).id, timeout=120)
+    assert out.status is JobStatus.succeeded, out.error
+    store = get_store(wsettings)
+    import json
+
+    m = out.result["metrics"]["round"]
+    assert m["method"] == "cubic" and m["cubeness_weight"] == 0.4
+    assert m["normal_l1"] < m["normal_l1_content"]
+    curve = json.loads(store.get_bytes(out.result["losses"]))["round"]
+    assert [r["iteration"] for r in curve] == [0, 1, 2, 3, 4]
+    (got,) = load_scene_meshes(store.get_bytes(out.result["glb"]), "glb").values()
+    assert got.n_vertices == family["round"].n_vertices
+    np.testing.assert_array_equal(got.faces, family["round"].faces)
 
 
 def test_builtin_registration_is_idempotent(tmp_path: object, redis_up: None) -> None:

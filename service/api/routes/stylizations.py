@@ -1,9 +1,11 @@
-"""``POST /v1/stylizations``: neural style transfer (MeshNet Gram matrices), any topology.
+"""``POST /v1/stylizations``: neural style transfer (MeshNet Gram matrices) or cubic
+stylization (Liu & Jacobson 2019), any topology, each result on its mesh's own vertices.
 
 ``content`` is one mesh id or several (several -> one line-up GLB with a member per
 content mesh); ``style`` is a built-in solid (cube, octahedron, decahedron,
-icosahedron) or a mesh id. ``overrides`` are fields of
-:class:`lineup.neural.stylize.StylizeParams`, validated here so a typo or an
+icosahedron) or a mesh id (``method: "cubic"``: ``cube`` only). ``overrides`` are
+fields of :class:`lineup.neural.stylize.StylizeParams` (neural) or
+:class:`lineup.cubic.CubicParams` (cubic), validated here so a typo or an
 out-of-range value is a 422 before anything is queued.
 """
 
@@ -28,23 +30,27 @@ BUILTIN_STYLES = ("cube", "octahedron", "decahedron", "icosahedron")
 MAX_CONTENTS = 16
 
 
-@lru_cache(maxsize=1)
-def _params_class() -> Any:
-    # imported on first use: the neural package pulls in torch (seconds, hundreds of MB)
+@lru_cache(maxsize=2)
+def _params_class(method: str = "neural") -> Any:
+    if method == "cubic":
+        from lineup.cubic import CubicParams  # lazy: only for cubic stylizations
+
+        return CubicParams
     from lineup.neural.stylize import StylizeParams  # lazy: torch (~3 s), only for stylizations
 
     return StylizeParams
 
 
-def validate_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
-    """The overrides as StylizeParams would accept them (JSON-able), or a 422 problem."""
-    reserved = {"style", "content_names"} & set(overrides)
+def validate_overrides(overrides: dict[str, Any], method: str = "neural") -> dict[str, Any]:
+    """The overrides as the method's params (StylizeParams or CubicParams) would accept
+    them (JSON-able), or a 422 problem."""
+    reserved = {"style", "method", "content_names"} & set(overrides)
     if reserved:
         raise LineupInputError(
             f"'{sorted(reserved)[0]}' cannot be given in overrides", code="invalid-overrides"
         )
     try:
-        cls = _params_class()
+        cls = _params_class(method)
     except ImportError as exc:
         raise ApiProblem(
             503, "neural-unavailable", f"neural stylization is not available here ({exc})"
@@ -86,6 +92,11 @@ def create_stylization(
     contents = member_names([resolve_mesh(ctx.jobs, tenant, m) for m in ids])
     style_key = None
     style_mesh_id = None
+    if body.method == "cubic" and body.style != "cube":
+        raise LineupInputError(
+            f"cubic stylization has the cube style only (got {body.style!r})",
+            code="invalid-request",
+        )
     if body.style in BUILTIN_STYLES:
         style_spec = body.style
     else:
@@ -95,8 +106,8 @@ def create_stylization(
             exc.detail += f"; the style is a mesh id or one of {', '.join(BUILTIN_STYLES)}"
             raise
         style_spec, style_key, style_mesh_id = "mesh", style_rec.key, style_rec.id
-    overrides = validate_overrides(body.overrides)
-    params = {"style": style_spec, **overrides}
+    overrides = validate_overrides(body.overrides, body.method)
+    params = {"style": style_spec, "method": body.method, **overrides}
     inputs: dict[str, Any] = {"content": {n: r.key for n, r in contents.items()},
                               "style": style_key}
     rec = submit(
