@@ -68,6 +68,20 @@ def test_lineup_basis_prototype_set_stylization_are_202(client, blobs) -> None:
         assert r.headers["location"] == f"/v1/jobs/{job['id']}"
 
 
+def test_stylization_records_method_preset_and_content_meshes(client, blobs) -> None:
+    mid = blobs[0]["id"]
+    r = client.post("/v1/stylizations", headers=A, json={
+        "content": mid, "style": "cube", "method": "cubic", "overrides": {"cubeness": 0.4}})
+    assert r.status_code == 202, r.text
+    p = r.json()["params"]
+    assert p["method"] == "cubic" and p["cubeness"] == 0.4
+    assert p["content_meshes"] == {blobs[0]["name"]: mid}
+    r = client.post("/v1/stylizations", headers=A, json={
+        "content": mid, "style": "icosahedron", "overrides": {"preset": "paper"}})
+    assert r.status_code == 202, r.text
+    assert r.json()["params"]["method"] == "neural" and r.json()["params"]["preset"] == "paper"
+
+
 def test_prototype_set_record_and_listing(client, blobs) -> None:
     name = f"set-{uuid.uuid4().hex[:6]}"
     r = client.post("/v1/prototype-sets", json={"name": name, "meshes": [b["id"] for b in blobs]},

@@ -44,7 +44,7 @@ def _params_class(method: str = "neural") -> Any:
 def validate_overrides(overrides: dict[str, Any], method: str = "neural") -> dict[str, Any]:
     """The overrides as the method's params (StylizeParams or CubicParams) would accept
     them (JSON-able), or a 422 problem."""
-    reserved = {"style", "method", "content_names"} & set(overrides)
+    reserved = {"style", "method", "content_names", "content_meshes"} & set(overrides)
     if reserved:
         raise LineupInputError(
             f"'{sorted(reserved)[0]}' cannot be given in overrides", code="invalid-overrides"
@@ -107,7 +107,9 @@ def create_stylization(
             raise
         style_spec, style_key, style_mesh_id = "mesh", style_rec.key, style_rec.id
     overrides = validate_overrides(body.overrides, body.method)
-    params = {"style": style_spec, "method": body.method, **overrides}
+    # content_meshes {member name: mesh id}: what the studio shows each result over
+    params = {"style": style_spec, "method": body.method,
+              "content_meshes": {n: r.id for n, r in contents.items()}, **overrides}
     inputs: dict[str, Any] = {"content": {n: r.key for n, r in contents.items()},
                               "style": style_key}
     rec = submit(
