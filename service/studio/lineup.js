@@ -5,6 +5,7 @@
 import { itemsOf, keyStore } from './api.js';
 import { $, announce, option, showProblem } from './dom.js';
 import { describeJob, submitJob } from './jobs.js';
+import { metricsLine } from './neural.js';
 import { caption, currentWeights, loadSources, prepareTuning, setTuningEnabled, updateSliderRanges } from './preview.js';
 import { api, state } from './state.js';
 
@@ -116,12 +117,42 @@ export async function openJob(id) {
       caption();
       loadSources(state.shown); // for the heat-map; in the background
       prepareTuning(state.shown);
+    } else if (job.kind === 'stylization') {
+      showOverOriginal(job, names);
     } else {
       $('viewer-caption').textContent = `${names.length} member${names.length === 1 ? '' : 's'}: ${names.join(', ')}.`;
     }
     announce(`Showing ${describeJob(job)}: ${names.length} members (${names.join(', ')}).`);
   } catch (err) {
     announce(`Could not show the result: ${err.message}`);
+  }
+}
+
+/**
+ * A stylization's result over its original: the content mesh (same vertices, same
+ * order) as a wireframe on each member, and the member's metrics in the caption.
+ */
+function showOverOriginal(job, names) {
+  const p = job.params || {};
+  const ids = Object.entries(p.content_meshes || {});
+  const metrics = (job.result && job.result.metrics) || {};
+  const pairs = names.map((name, i) => {
+    // a single result GLB names its node after the mesh, a line-up after the member
+    const hit = ids.find(([n]) => n === name) || (names.length === 1 ? ids[0] : ids[i]);
+    return { name, meshId: hit ? hit[1] : null, key: hit ? hit[0] : name };
+  });
+  const lines = pairs.map((x) => `${x.name}: ${metricsLine(metrics[x.key])}`);
+  const how = p.method === 'cubic' ? 'cubic stylization' : `neural (${p.preset || 'balanced'})`;
+  $('viewer-caption').textContent = `${how}, over the original (wireframe). ${lines.join('; ')}`;
+  for (const x of pairs) {
+    if (!x.meshId) continue;
+    api.bytes(`/v1/meshes/${encodeURIComponent(x.meshId)}/download`, { format: 'glb' })
+      .then(({ buffer }) => state.viewer.constructor.firstPositions(buffer))
+      .then((xyz) => {
+        state.viewer.setGhost(x.name, xyz);
+        state.viewer.setSource(x.name, xyz); // the heat-map shows how far each vertex moved
+      })
+      .catch((err) => console.warn(`no original for ${x.name}: ${err.message}`));
   }
 }
 

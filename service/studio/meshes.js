@@ -82,7 +82,11 @@ async function uploadFiles(files) {
     }
   }
   await refreshMeshes();
-  if (last) $('style-select').value = last.id;
+  // both forms follow the newest upload: it is what the user wants to work on next
+  if (last) {
+    $('style-select').value = last.id;
+    $('neural-content').value = last.id;
+  }
 }
 
 /** The file dialog (behind a real button, for keyboard users) and the drop zone. */

@@ -13,7 +13,7 @@ import { $, announce, showProblem } from './dom.js';
 import { refreshJobs, stopPolling } from './jobs.js';
 import { openJob, refreshSets, stopSetsRefresh, wireLineup } from './lineup.js';
 import { refreshMeshes, wireMeshes } from './meshes.js';
-import { renderStylization, startStylization } from './neural.js';
+import { renderStylization, startStylization, wireNeural } from './neural.js';
 import { currentWeights, setTuningEnabled, wirePreview } from './preview.js';
 import { api, hooks, state } from './state.js';
 import { LineupViewer } from './viewer.js';
@@ -88,6 +88,7 @@ function init() {
   wireMeshes();
   wireLineup();
   $('neural-form').addEventListener('submit', startStylization);
+  wireNeural();
   wirePreview();
   $('refresh-jobs').addEventListener('click', () => refreshJobs().catch((err) => announce(err.message)));
   const key = keyStore.get();
@@ -116,6 +117,7 @@ Object.defineProperty(window, '__studio', {
         geometryUpdates: viewer ? viewer.updates : 0,
         heatmap: viewer ? viewer.heatmap : false,
         hasSources: viewer ? viewer.hasSources() : false,
+        ghosts: viewer ? [...viewer.members.keys()].filter((n) => viewer.hasGhost(n)) : [],
         webgl: viewer ? viewer.webgl : null,
         shownJob: state.shown ? state.shown.jobId : null,
         jobs: [...state.jobs.values()].map((e) => ({

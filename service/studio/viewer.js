@@ -309,6 +309,41 @@ export class LineupViewer {
     return true;
   }
 
+  /**
+   * Show the original mesh a member was made from as a see-through wireframe over it
+   * (stylizations: the result is on the original's own vertices, so the member's index
+   * buffer draws the original too).
+   * @param {string} name
+   * @param {Float32Array} xyz flat positions, same vertex order and count as the member
+   */
+  setGhost(name, xyz) {
+    const m = this.members.get(name);
+    if (!m || xyz.length !== m.loaded.length) return false;
+    if (m.ghost) {
+      m.mesh.remove(m.ghost);
+      m.ghost.geometry.dispose();
+      m.ghost.material.dispose();
+    }
+    const geom = new THREE.BufferGeometry();
+    geom.setAttribute('position', new THREE.BufferAttribute(Float32Array.from(xyz), 3));
+    if (m.mesh.geometry.index) geom.setIndex(m.mesh.geometry.index.clone());
+    const ghost = new THREE.Mesh(geom, new THREE.MeshBasicMaterial({
+      color: 0x3b6fd8, wireframe: true, transparent: true, opacity: 0.18, depthWrite: false,
+    }));
+    ghost.name = `${name} (original)`;
+    ghost.userData = { ghost: true };
+    m.mesh.add(ghost);
+    m.ghost = ghost;
+    this.requestRender();
+    return true;
+  }
+
+  /** Whether a member shows its original as a wireframe (test hook). */
+  hasGhost(name) {
+    const m = this.members.get(name);
+    return Boolean(m && m.ghost);
+  }
+
   /** Put every member back to the positions of the loaded GLB. */
   resetPositions() {
     for (const [name, m] of this.members) this.setPositions(name, m.loaded);

@@ -392,6 +392,12 @@ try {
   check(await page.locator(`#job-list li[data-job-id="${shortId}"] canvas.loss-plot`).isVisible(),
     'the loss plot is shown');
   await page.waitForFunction(() => window.__studio.members().length === 1, null, { timeout: 10000 });
+  // the result is on the content's own vertices: the original is drawn over it as a
+  // wireframe with the same vertex count, and the caption carries the metrics
+  await page.waitForFunction(() => window.__studio.stats().ghosts.length === 1, null, { timeout: 20000 });
+  const neuralCaption = await page.locator('#viewer-caption').innerText();
+  check(/over the original/.test(neuralCaption) && /cubeness .* → /.test(neuralCaption)
+    && /flipped faces/.test(neuralCaption), `stylization caption with metrics: ${neuralCaption}`);
   step('neural', { job: shortId, cached: neural.cached, points: ITER });
   summary.neural = { livePoints: live.liveLossPoints, cached: neural.cached, points: ITER };
 
