@@ -296,7 +296,13 @@ def test_stylization_job_gives_glb_and_loss_curve(client, blobs, worker) -> None
     assert r.status_code == 202, r.text
     job = wait_job(client, r.json()["id"], A, timeout=120)
     assert job["status"] == "succeeded", job
-    assert job["params"] == {"style": "cube", "iterations": 4, "target_faces": 200}
+    assert job["params"] == {"style": "cube", "method": "neural",
+                             "content_meshes": {blobs[0]["name"]: blobs[0]["id"]},
+                             "iterations": 4, "target_faces": 200}
+    # the result is on the uploaded mesh's own vertices, with the default preset
+    (metrics,) = job["result"]["metrics"].values()
+    assert metrics["output_vertices"] == blobs[0]["n_vertices"]
+    assert metrics["preset"] == "balanced" and metrics["flipped_faces"] == 0
     assert_valid_glb(client.get(job["result"]["glb"], headers=A).content)
     losses = client.get(job["result"]["losses_json"], headers=A).json()
     (curve,) = losses.values()
