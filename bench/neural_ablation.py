@@ -41,7 +41,7 @@ sys.path.insert(0, str(REPO))
 from lineup.cubic import CubicParams, cubic_stylize  # noqa: E402
 from lineup.mesh import Mesh  # noqa: E402
 from lineup.meshio import load_mesh  # noqa: E402
-from lineup.neural.preprocess import prepare  # noqa: E402
+from lineup.neural.preprocess import normalization, prepare  # noqa: E402
 from lineup.neural.styles import builtin_style  # noqa: E402
 from lineup.neural.stylize import GramCache, StylizeParams, stylize  # noqa: E402
 
@@ -86,15 +86,23 @@ TARGET_COLUMNS = ("output_vertices", "output_faces", "normal_l1", "normal_l1_con
 
 
 def run_targets(args: argparse.Namespace) -> list[dict]:
-    """Every target mesh x (neural balanced, neural paper, cubic): measured rows."""
+    """Every target mesh x (neural balanced, neural paper, cubic): measured rows.
+
+    With ``--targets-png`` also a picture: one row per mesh (content, then each result),
+    all in the content's unit-sphere frame.
+    """
     rows = []
     cache = GramCache()
-    for name in TARGET_MESHES:
+    grid: list[list] = []
+    names = args.only.split(",") if args.only else list(TARGET_MESHES)
+    for name in names:
         mesh = target_mesh(name)
         if mesh is None:
             print(f"note: {name} not found under {DATA}")
             continue
         runs = [("neural", "balanced"), ("neural", "paper"), ("cubic", "λ 0.2")]
+        norm = normalization(mesh.vertices)
+        row_items = [(Mesh(norm.apply(mesh.vertices), mesh.faces, name), name)]
         for method, label in runs:
             if method == "cubic":
                 res = cubic_stylize(mesh, CubicParams())
@@ -109,9 +117,16 @@ def run_targets(args: argparse.Namespace) -> list[dict]:
             row["same_connectivity"] = bool(out.n_vertices == mesh.n_vertices
                                             and np.array_equal(out.faces, mesh.faces))
             rows.append(row)
+            row_items.append((Mesh(norm.apply(out.vertices), out.faces),
+                              f"{method} {label}: {m['normal_l1']:.3f}"))
             print(f"{name:15s} {method:6s} {label:8s} |n|1 {m['normal_l1']:.3f} "
                   f"({m['normal_l1_content']:.3f}) chamfer {m['chamfer']:.4f} "
                   f"flips {m['flipped_faces']} {m['seconds']:.1f}s", flush=True)
+        if mesh.n_faces <= 20000:  # matplotlib draws the 69k-face bunny too slowly
+            grid.append(row_items)
+    if args.targets_png and grid:
+        _png_rows(grid, args.targets_png)
+        print(f"wrote {args.targets_png}")
     return rows
 
 
@@ -171,7 +186,6 @@ def run_transfer_comparison(args: argparse.Namespace) -> str:
     point on the working content and (b) the thin-plate solve at several stiffnesses.
     """
     from lineup.neural import metrics as qm
-    from lineup.neural.preprocess import normalization
     from lineup.neural.transfer import displacement_transfer, project_to_mesh
 
     lines = ["| mesh | transfer | cubeness | Chamfer | Hausdorff | flipped faces "
@@ -280,6 +294,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sweep", action="store_true",
                     help="with the target table: also the preset sweep on Spot")
     ap.add_argument("--no-targets", action="store_true", help="skip the target table")
+    ap.add_argument("--only", default="", help="target table: comma-separated mesh names")
+    ap.add_argument("--targets-png", type=Path, default=None,
+                    help="target table: also render content / neural / cubic per mesh")
     ap.add_argument("--transfer", action="store_true",
                     help="with the target table: also barycentric vs thin-plate transfer")
     ap.add_argument("--targets-table", type=Path,

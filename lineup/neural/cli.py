@@ -118,7 +118,6 @@ class _Bar:
 def _cmd_stylize(args: argparse.Namespace) -> int:
     from ..cli import load_input_mesh  # lazy: the main CLI imports this module
     from ..meshio import load_mesh, save_mesh  # lazy: only when the command runs
-    from .plots import plot_losses  # lazy: matplotlib, only when the command runs
 
     content = load_input_mesh(args.content)
     bar = _Bar(f"stylize {content.name}")
@@ -157,6 +156,8 @@ def _cmd_stylize(args: argparse.Namespace) -> int:
                                  "losses": curve_rows, "metrics": metrics}, indent=1))
     written = [str(args.out), str(curve)]
     if not args.no_plot:
+        from .plots import plot_losses  # lazy: matplotlib, only when a plot is asked for
+
         png = Path(f"{stem}.losses.png")
         plot_losses(curve_rows, png, title=f"{content.name} <- {metrics['style']} "
                     f"({args.method})")
