@@ -356,14 +356,14 @@ def stylize(
         f_content = net.features(mesh_input(wc.V, wc.F, wc.nb),
                                  (p.content_layer,))[p.content_layer][0]
     V = wc.V.clone().requires_grad_(True)
-    opt = torch.optim.Adam([V], lr=p.lr, betas=(0.9, 0.999))
+    opt = Adam(V, lr=p.lr, betas=(0.9, 0.999))
     n0 = _face_normals(wc.V, wc.F) if p.flip_guard else None
     history: list[dict[str, float]] = []
     rejected = 0
     t_opt = time.perf_counter()
     for it in range(p.iterations):
         total, terms = _terms(net, V, wc, topo, f_content, g_style, p)
-        opt.zero_grad(set_to_none=True)
+        V.grad = None
         total.backward()
         before = V.detach().clone() if n0 is not None else None
         opt.step()
@@ -482,6 +482,38 @@ def to_user_mesh(content: Mesh, prep: Prepared, V_work: np.ndarray, name: str, *
         X = X_fit
     info["transfer_solves"] = solves
     return content.with_vertices(prep.norm.invert(V_user + X), name), info
+
+
+class Adam:
+    """Adam (Kingma & Ba 2015, Algorithm 1) on one tensor, with ``torch.optim.Adam``'s
+    arithmetic (eps added after the bias-corrected square root).
+
+    Why not ``torch.optim.Adam``: constructing it imports ``torch._dynamo``, 2.5-4 s of
+    start-up on this CPU, which every ``lineup stylize`` run would pay for 300 steps of
+    a few lines of arithmetic (the 15 s target of a whole CLI run). A test checks that
+    the iterates equal ``torch.optim.Adam``'s.
+    """
+
+    def __init__(self, param: torch.Tensor, lr: float, betas: tuple[float, float] = (0.9, 0.999),
+                 eps: float = 1e-8) -> None:
+        self.param, self.lr, self.eps = param, lr, eps
+        self.b1, self.b2 = betas
+        self.m = torch.zeros_like(param)
+        self.v = torch.zeros_like(param)
+        self.t = 0
+
+    @torch.no_grad()
+    def step(self) -> None:
+        g = self.param.grad
+        if g is None:
+            return
+        self.t += 1
+        self.m.mul_(self.b1).add_(g, alpha=1 - self.b1)
+        self.v.mul_(self.b2).addcmul_(g, g, value=1 - self.b2)
+        bc1 = 1 - self.b1**self.t
+        bc2 = 1 - self.b2**self.t
+        denom = (self.v.sqrt() / bc2**0.5).add_(self.eps)
+        self.param.addcdiv_(self.m, denom, value=-self.lr / bc1)
 
 
 def _face_normals(V: torch.Tensor, F: torch.Tensor) -> torch.Tensor:

@@ -188,3 +188,21 @@ def test_presets() -> None:
     assert StylizeParams(preset="paper", style_weight=2.0).style_weight == 2.0
     with pytest.raises(ValidationError):
         StylizeParams(preset="loud")
+
+
+def test_adam_matches_torch_optim() -> None:
+    from lineup.neural.stylize import Adam
+
+    torch.manual_seed(0)
+    target = torch.randn(50, 3)
+    a = torch.randn(50, 3, requires_grad=True)
+    b = a.detach().clone().requires_grad_(True)
+    ours = Adam(a, lr=0.01)
+    ref = torch.optim.Adam([b], lr=0.01, betas=(0.9, 0.999))
+    for _ in range(40):
+        for x in (a, b):
+            x.grad = None
+            (((x - target) ** 2).sum() + (x**4).sum() * 0.1).backward()
+        ours.step()
+        ref.step()
+    torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)
