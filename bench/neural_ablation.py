@@ -117,15 +117,16 @@ def run_targets(args: argparse.Namespace) -> list[dict]:
             row["same_connectivity"] = bool(out.n_vertices == mesh.n_vertices
                                             and np.array_equal(out.faces, mesh.faces))
             rows.append(row)
+            short = "cubic" if method == "cubic" else label
             row_items.append((Mesh(norm.apply(out.vertices), out.faces),
-                              f"{method} {label}: {m['normal_l1']:.3f}"))
+                              f"{short} {m['normal_l1']:.3f}"))
             print(f"{name:15s} {method:6s} {label:8s} |n|1 {m['normal_l1']:.3f} "
                   f"({m['normal_l1_content']:.3f}) chamfer {m['chamfer']:.4f} "
                   f"flips {m['flipped_faces']} {m['seconds']:.1f}s", flush=True)
         if mesh.n_faces <= 20000:  # matplotlib draws the 69k-face bunny too slowly
             grid.append(row_items)
     if args.targets_png and grid:
-        _png_rows(grid, args.targets_png)
+        _png_rows(grid, args.targets_png, panel_inches=2.4, dpi=80)
         print(f"wrote {args.targets_png}")
     return rows
 
@@ -238,7 +239,8 @@ def contents() -> dict[str, Mesh]:
     return out
 
 
-def _png_rows(rows: list[list], path: Path) -> None:
+def _png_rows(rows: list[list], path: Path, *, panel_inches: float = 1.45,
+              dpi: int = 72) -> None:
     """Render each row with lineup.render and stack the row images into one PNG."""
     import matplotlib.image as mpimg
 
@@ -248,7 +250,7 @@ def _png_rows(rows: list[list], path: Path) -> None:
     for row in rows:
         items = [RenderItem(mesh=m, title=t) for m, t in row]
         # a side-ish view: lineup.render frames panels car-like (height 0.62 x width)
-        png = render_items(items, views=((65.0, 12.0),), panel_inches=1.45, dpi=72)
+        png = render_items(items, views=((65.0, 12.0),), panel_inches=panel_inches, dpi=dpi)
         images.append(mpimg.imread(io.BytesIO(png)))
     width = max(im.shape[1] for im in images)
     padded = [np.pad(im, ((0, 0), (0, width - im.shape[1]), (0, 0)), constant_values=1.0)

@@ -53,8 +53,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help=f"{'|'.join(STYLE_NAMES)} or a mesh file (default cube)")
     p.add_argument("--iterations", type=int, default=None,
                    help="Adam steps (300); cubic: local-global iterations at most (100)")
-    p.add_argument("--layer", choices=LAYERS, default=None, help="style layer (L3)")
-    p.add_argument("--style-weight", type=float, default=None, help="lambda_s (0.01)")
+    p.add_argument("--layer", choices=LAYERS, default=None,
+                   help="style layer (preset: L2 balanced, L3 paper)")
+    p.add_argument("--style-weight", type=float, default=None,
+                   help="lambda_s (preset: 3 balanced, 0.01 paper)")
     p.add_argument("--reg-weight", type=float, default=None, help="lambda_r (30000)")
     p.add_argument("--lr", type=float, default=None, help="Adam learning rate (0.002)")
     p.add_argument("--faces", type=int, default=None, help="working face count (2000)")
