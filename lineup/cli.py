@@ -27,7 +27,8 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
-from .errors import BandError, LineupInputError, MeshError
+from .errors import BandError, LineupInputError
+from .inputs import load_input_mesh
 from .naming import unique_names
 from .progress import Progress
 
@@ -73,23 +74,6 @@ def parse_band(text: str) -> tuple[int, int | None]:
             code="invalid-band",
         ) from None
     return band
-
-
-def load_input_mesh(spec: str) -> Any:
-    """A mesh file, or the name of a built-in car when no such file exists."""
-    from . import cars  # lazy: `lineup --help` and light commands stay fast
-    from .meshio import load_mesh  # lazy: `lineup --help` and light commands stay fast
-
-    path = Path(spec)
-    if path.exists() or path.suffix:
-        return load_mesh(path)
-    if spec in cars.PROTOTYPE_NAMES + cars.STYLE_NAMES:
-        return cars.car(spec)
-    raise MeshError(
-        f"{spec!r} is neither a mesh file nor a built-in car "
-        f"({', '.join(cars.PROTOTYPE_NAMES + cars.STYLE_NAMES)})",
-        code="not-found",
-    )
 
 
 def weights_from_args(args: argparse.Namespace) -> Any:

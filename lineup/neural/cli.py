@@ -118,7 +118,7 @@ class _Bar:
 
 
 def _cmd_stylize(args: argparse.Namespace) -> int:
-    from ..cli import load_input_mesh  # lazy: the main CLI imports this module
+    from ..inputs import load_input_mesh  # lazy: `lineup --help` and light commands stay fast
     from ..meshio import load_mesh, save_mesh  # lazy: only when the command runs
 
     content = load_input_mesh(args.content)
