@@ -1,4 +1,4 @@
-"""A small Python client of the Lineup web service (``httpx`` only).
+"""Python client of the Lineup web service (depends on ``httpx`` only).
 
 For PLM integrations and scripts::
 
@@ -7,14 +7,33 @@ For PLM integrations and scripts::
     with LineupClient("http://127.0.0.1:8000", api_key="...") as lc:
         style = lc.upload_mesh("my_style_car.obj")
         job = lc.create_lineup(style["id"])              # the built-in prototype family
-        job = lc.wait(job, progress=True)                # tqdm bar when tqdm is installed
+        job = lc.wait(job, progress=True)                # live events; tqdm bar if installed
         lc.download_result(job, "lineup.glb")
+
+:class:`AsyncLineupClient` has the same methods, awaited. Connection failures, 429 and
+503 are retried with backoff (``Retry-After`` honoured; :class:`RetryPolicy`); job
+``POST`` s carry an ``Idempotency-Key`` so a retry never makes a second job.
+:meth:`LineupClient.wait` follows ``GET /v1/jobs/{id}/events`` (Server-Sent Events) and
+polls when the stream is unavailable. :func:`verify_webhook` checks the Standard
+Webhooks signature of a webhook request for receivers.
 
 Errors of the service (every 4xx/5xx is RFC 9457 ``application/problem+json``) raise
 :class:`LineupAPIError` carrying the problem details; a job that ends ``failed`` makes
-:meth:`LineupClient.wait` raise :class:`JobFailedError` with the job's problem.
+``wait()`` raise :class:`JobFailedError` with the job's problem.
 """
 
-from .client import JobFailedError, LineupAPIError, LineupClient
+from .aio import AsyncLineupClient
+from .client import LineupClient
+from .errors import JobFailedError, LineupAPIError, WebhookVerificationError
+from .retry import RetryPolicy
+from .types import Delivery, Job, JobEvent, Mesh, PrototypeSet, Webhook
+from .waiting import EventStreamUnavailableError
+from .webhooks import verify_webhook
 
-__all__ = ["JobFailedError", "LineupAPIError", "LineupClient"]
+__version__ = "0.2.0"
+
+__all__ = [
+    "AsyncLineupClient", "Delivery", "Job", "JobEvent", "JobFailedError", "LineupAPIError",
+    "LineupClient", "Mesh", "PrototypeSet", "RetryPolicy", "EventStreamUnavailableError", "Webhook",
+    "WebhookVerificationError", "verify_webhook",
+]

@@ -1,64 +1,35 @@
-"""The client itself; see :mod:`lineup_client` for an example."""
+"""The synchronous client; see :mod:`lineup_client` for an example."""
 
 from __future__ import annotations
 
-import base64
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import httpx
 
-Job = dict[str, Any]
-ProgressCallback = Callable[[Job], None]
+from . import calls
+from .calls import Call, JobRef
+from .errors import LineupAPIError, error_from_response
+from .retry import RetryPolicy
+from .types import Delivery, Job, Mesh, PrototypeSet, Webhook
+from .waiting import (
+    Deadline,
+    EventStreamUnavailableError,
+    Progress,
+    ProgressCallback,
+    StreamState,
+    finished,
+)
 
-TERMINAL = ("succeeded", "failed", "canceled")
-
-
-class LineupAPIError(Exception):
-    """An error answer of the service, with its RFC 9457 problem details.
-
-    Attributes:
-        status: HTTP status.
-        problem: the problem object (``type``, ``title``, ``status``, ``detail``,
-            ``code`` and any extension members).
-    """
-
-    def __init__(self, status: int, problem: Mapping[str, Any]) -> None:
-        self.status = int(status)
-        self.problem = dict(problem)
-        super().__init__(f"{self.status} {self.code}: {self.detail}")
-
-    @property
-    def code(self) -> str:
-        return str(self.problem.get("code") or "error")
-
-    @property
-    def detail(self) -> str:
-        return str(self.problem.get("detail") or self.problem.get("title") or "")
-
-    @property
-    def type(self) -> str:
-        return str(self.problem.get("type") or "about:blank")
+USER_AGENT = "lineup-client/0.2"
 
 
-class JobFailedError(LineupAPIError):
-    """A job ended ``failed``; ``problem`` is its error, ``job`` the whole job."""
-
-    def __init__(self, job: Job) -> None:
-        self.job = job
-        err = job.get("error") or {}
-        super().__init__(int(err.get("status") or 500), err)
-
-    @property
-    def kind(self) -> str:
-        """``input`` (the request's data is at fault) or ``internal``."""
-        return str(self.problem.get("kind") or "internal")
-
-
-def _job_id(job: Job | str) -> str:
-    return job if isinstance(job, str) else str(job["id"])
+def client_headers(api_key: str, extra: Mapping[str, str] | None) -> dict[str, str]:
+    headers = {"Authorization": f"Bearer {api_key}", "User-Agent": USER_AGENT}
+    headers.update(extra or {})
+    return headers
 
 
 class LineupClient:
@@ -68,18 +39,20 @@ class LineupClient:
         base_url: e.g. ``http://127.0.0.1:8000``.
         api_key: sent as ``Authorization: Bearer <key>``.
         timeout: seconds per request.
-        transport: an ``httpx`` transport (e.g. ``httpx.ASGITransport`` in tests).
+        retry: when and how long to retry (:class:`~lineup_client.retry.RetryPolicy`;
+            ``RetryPolicy(max_retries=0)`` turns retrying off).
+        transport: an ``httpx`` transport (e.g. ``httpx.MockTransport`` in tests).
     """
 
     def __init__(
         self, base_url: str, api_key: str, *, timeout: float = 60.0,
-        transport: httpx.BaseTransport | None = None, headers: Mapping[str, str] | None = None,
+        retry: RetryPolicy | None = None, transport: httpx.BaseTransport | None = None,
+        headers: Mapping[str, str] | None = None,
     ) -> None:
-        hdrs = {"Authorization": f"Bearer {api_key}", "User-Agent": "lineup-client/0.1"}
-        hdrs.update(headers or {})
-        self._http = httpx.Client(
-            base_url=base_url.rstrip("/"), headers=hdrs, timeout=timeout, transport=transport
-        )
+        self.retry = retry or RetryPolicy()
+        self._http = httpx.Client(base_url=base_url.rstrip("/"),
+                                  headers=client_headers(api_key, headers),
+                                  timeout=timeout, transport=transport)
 
     # ------------------------------------------------------------------ plumbing
     def close(self) -> None:
@@ -91,229 +64,203 @@ class LineupClient:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _request(self, method: str, url: str, **kw: Any) -> httpx.Response:
-        resp = self._http.request(method, url, **kw)
-        if resp.status_code >= 400:
+    def _send(self, call: Call) -> httpx.Response:
+        attempt = 0
+        while True:
             try:
-                problem = resp.json()
-                if not isinstance(problem, dict):
-                    raise ValueError
-            except ValueError:
-                problem = {"status": resp.status_code, "code": "http-error",
-                           "title": resp.reason_phrase, "detail": resp.text[:500]}
-            raise LineupAPIError(resp.status_code, problem)
-        return resp
+                resp = self._http.request(call.method, call.url, **call.kwargs)
+            except httpx.TransportError as exc:
+                delay = self.retry.delay_after_error(attempt, exc, idempotent=call.idempotent)
+                if delay is None:
+                    raise
+            else:
+                delay = self.retry.delay_after_response(attempt, resp)
+                if delay is None:
+                    if resp.status_code >= 400:
+                        raise error_from_response(resp)
+                    return resp
+            time.sleep(delay)
+            attempt += 1
 
-    def _json(self, method: str, url: str, **kw: Any) -> Any:
-        return self._request(method, url, **kw).json()
-
-    def _post_job(self, url: str, body: dict[str, Any], idempotency_key: str | None) -> Job:
-        headers = {"Idempotency-Key": idempotency_key} if idempotency_key else None
-        return self._json("POST", url, json=body, headers=headers)
+    def call(self, call: Call) -> Any:
+        """Send one :class:`~lineup_client.calls.Call` (with retries) and parse it."""
+        return call.parse(self._send(call))
 
     # ------------------------------------------------------------------ meshes
-    def upload_mesh(
-        self, file: str | Path | bytes, *, filename: str | None = None,
-        name: str | None = None, file_type: str | None = None,
-    ) -> dict[str, Any]:
-        """Upload a mesh (OBJ, PLY, STL, OFF, GLB/glTF); returns its record.
+    def upload_mesh(self, file: str | Path | bytes, *, filename: str | None = None,
+                    name: str | None = None, file_type: str | None = None) -> Mesh:
+        """Upload a mesh (OBJ, PLY, STL, OFF, GLB/glTF); the same file twice gives the
+        same id (content-addressed)."""
+        return self.call(calls.upload_mesh(file, filename=filename, name=name,
+                                           file_type=file_type))
 
-        The same file twice gives the same id (content-addressed).
-        """
-        if isinstance(file, bytes):
-            data, fname = file, filename or f"mesh.{file_type or 'bin'}"
-        else:
-            data, fname = Path(file).read_bytes(), filename or Path(file).name
-        form: dict[str, str] = {}
-        if name:
-            form["name"] = name
-        if file_type:
-            form["file_type"] = file_type
-        return self._json("POST", "/v1/meshes", files={"file": (fname, data)}, data=form)
+    def list_meshes(self, *, topology_id: str | None = None, builtin: bool = False,
+                    limit: int = 200) -> list[Mesh]:
+        return self.call(calls.list_meshes(topology_id=topology_id, builtin=builtin,
+                                           limit=limit))
 
-    def list_meshes(
-        self, *, topology_id: str | None = None, builtin: bool = False, limit: int = 200
-    ) -> list[dict[str, Any]]:
-        params: dict[str, Any] = {"builtin": str(builtin).lower(), "limit": limit}
-        if topology_id:
-            params["topology_id"] = topology_id
-        return list(self._json("GET", "/v1/meshes", params=params)["items"])
-
-    def get_mesh(self, mesh_id: str) -> dict[str, Any]:
-        return self._json("GET", f"/v1/meshes/{mesh_id}")
+    def get_mesh(self, mesh_id: str) -> Mesh:
+        return self.call(calls.get_mesh(mesh_id))
 
     def download_mesh(self, mesh_id: str, format: str = "glb") -> bytes:
-        return self._request("GET", f"/v1/meshes/{mesh_id}/download",
-                             params={"format": format}).content
+        return self.call(calls.download_mesh(mesh_id, format))
 
     def delete_mesh(self, mesh_id: str) -> None:
-        self._request("DELETE", f"/v1/meshes/{mesh_id}")
+        self.call(calls.delete_mesh(mesh_id))
 
     # ------------------------------------------------------------------ prototype sets
-    def list_prototype_sets(self) -> list[dict[str, Any]]:
-        return list(self._json("GET", "/v1/prototype-sets")["items"])
+    def list_prototype_sets(self) -> list[PrototypeSet]:
+        return self.call(calls.list_prototype_sets())
 
-    def get_prototype_set(self, name: str) -> dict[str, Any]:
-        return self._json("GET", f"/v1/prototype-sets/{name}")
+    def get_prototype_set(self, name: str) -> PrototypeSet:
+        return self.call(calls.get_prototype_set(name))
 
-    def create_prototype_set(self, name: str, meshes: list[str]) -> dict[str, Any]:
+    def create_prototype_set(self, name: str, meshes: list[str]) -> PrototypeSet:
         """A named set of uploaded meshes (one topology); its bases are computed once."""
-        return self._json("POST", "/v1/prototype-sets", json={"name": name, "meshes": meshes})
+        return self.call(calls.create_prototype_set(name, meshes))
 
     # ------------------------------------------------------------------ jobs
-    def create_lineup(
-        self, style: str, *, prototypes: list[str] | None = None,
-        prototype_set: str | None = None, weights: Mapping[str, Any] | None = None,
-        method: str = "spectral", solver: str | None = None,
-        idempotency_key: str | None = None,
-    ) -> Job:
-        """Queue a line-up: ``style`` on every prototype (default: the built-in family)."""
-        body: dict[str, Any] = {"style": style, "method": method}
-        if prototypes is not None:
-            body["prototypes"] = prototypes
-        if prototype_set is not None:
-            body["prototype_set"] = prototype_set
-        if weights is not None:
-            body["weights"] = dict(weights)
-        if solver is not None:
-            body["solver"] = solver
-        return self._post_job("/v1/lineups", body, idempotency_key)
+    def create_lineup(self, style: str, **kw: Any) -> Job:
+        """Queue a line-up: ``style`` on every prototype (default: the built-in family).
 
-    def create_mix(
-        self, content: str, style: str, *, weights: Mapping[str, Any] | None = None,
-        method: str = "spectral", solver: str | None = None,
-        idempotency_key: str | None = None,
-    ) -> Job:
-        body: dict[str, Any] = {"content": content, "style": style, "method": method}
-        if weights is not None:
-            body["weights"] = dict(weights)
-        if solver is not None:
-            body["solver"] = solver
-        return self._post_job("/v1/mixes", body, idempotency_key)
+        Keywords: ``prototypes``, ``prototype_set``, ``weights``, ``method``, ``solver``,
+        ``callback_url``, ``idempotency_key`` (generated when not given, so retries
+        never create a second job).
+        """
+        return self.call(calls.create_lineup(style, **kw))
 
-    def create_basis(
-        self, mesh_id: str, *, k: int | None = None, laplacian: str | None = None,
-        mass: str | None = None, idempotency_key: str | None = None,
-    ) -> Job:
-        body = {k_: v for k_, v in (("k", k), ("laplacian", laplacian), ("mass", mass))
-                if v is not None}
-        return self._post_job(f"/v1/meshes/{mesh_id}/basis", body, idempotency_key)
+    def create_mix(self, content: str, style: str, **kw: Any) -> Job:
+        return self.call(calls.create_mix(content, style, **kw))
 
-    def create_stylization(
-        self, content: str | list[str], style: str = "cube", *,
-        idempotency_key: str | None = None, **overrides: Any,
-    ) -> Job:
+    def create_basis(self, mesh_id: str, **kw: Any) -> Job:
+        return self.call(calls.create_basis(mesh_id, **kw))
+
+    def create_stylization(self, content: str | list[str], style: str = "cube", *,
+                           callback_url: str | None = None,
+                           idempotency_key: str | None = None, **overrides: Any) -> Job:
         """Neural stylization; ``overrides``: iterations, layer, style_weight, lr, ..."""
-        body = {"content": content, "style": style, "overrides": overrides}
-        return self._post_job("/v1/stylizations", body, idempotency_key)
+        return self.call(calls.create_stylization(
+            content, style, callback_url=callback_url, idempotency_key=idempotency_key,
+            overrides=overrides))
 
-    def get_job(self, job: Job | str) -> Job:
-        return self._json("GET", f"/v1/jobs/{_job_id(job)}")
+    def get_job(self, job: JobRef) -> Job:
+        return self.call(calls.get_job(job))
 
-    def list_jobs(
-        self, *, status: str | None = None, kind: str | None = None, limit: int = 50,
-        offset: int = 0,
-    ) -> list[Job]:
-        params: dict[str, Any] = {"limit": limit, "offset": offset}
-        if status:
-            params["status"] = status
-        if kind:
-            params["kind"] = kind
-        return list(self._json("GET", "/v1/jobs", params=params)["items"])
+    def list_jobs(self, **kw: Any) -> list[Job]:
+        """Keywords: ``status``, ``kind``, ``limit``, ``offset``."""
+        return self.call(calls.list_jobs(**kw))
 
-    def cancel_job(self, job: Job | str) -> Job:
-        resp = self._request("DELETE", f"/v1/jobs/{_job_id(job)}")
-        return resp.json() if resp.content else self.get_job(job)
+    def cancel_job(self, job: JobRef) -> Job:
+        return self.call(calls.cancel_job(job)) or self.get_job(job)
+
+    def download_result(self, job: JobRef, path: str | Path | None = None, *,
+                        member: str | None = None, format: str | None = None) -> bytes:
+        """The result GLB (or one member's, ``format``: glb | obj | ply); written to
+        ``path`` when one is given."""
+        data: bytes = self.call(calls.download_result(job, member=member, format=format))
+        if path is not None:
+            Path(path).write_bytes(data)
+        return data
+
+    def preview(self, content: str, style: str, **kw: Any) -> dict[str, Any]:
+        """Synchronous re-mix from cached bases; ``positions`` decoded to ``(n, 3)``.
+
+        A 409 :class:`LineupAPIError` means the bases are not cached yet (its problem
+        says which basis job to run).
+        """
+        return self.call(calls.preview(content, style, **kw))
+
+    # ------------------------------------------------------------------ following a job
+    def events(self, job: JobRef, *, timeout: float | None = None) -> Iterator[Job]:
+        """Job snapshots from ``GET /v1/jobs/{id}/events`` (Server-Sent Events) until
+        the job ends; reconnects with ``Last-Event-ID`` when the connection drops.
+
+        Raises:
+            EventStreamUnavailableError: the service has no event stream, or it keeps failing.
+            TimeoutError: ``timeout`` seconds passed.
+        """
+        state, deadline = StreamState(calls.job_id(job)), Deadline(timeout)
+        while True:
+            try:
+                with self._http.stream(
+                    "GET", state.url, headers=state.request_headers(),
+                    timeout=httpx.Timeout(10.0, read=deadline.read_timeout()),
+                ) as resp:
+                    state.check_response(resp)
+                    if resp.status_code == 200:
+                        for line in resp.iter_lines():
+                            snap = state.feed(line)
+                            if snap is not None:
+                                yield snap
+                                if finished(snap, raise_on_failure=False):
+                                    return
+                            if deadline.expired():
+                                raise deadline.error({"id": calls.job_id(job)})
+                        state.connection_failed()  # closed before the terminal event
+            except httpx.TransportError:
+                if deadline.expired():
+                    raise deadline.error({"id": calls.job_id(job)}) from None
+                state.connection_failed()
+            time.sleep(state.reconnect_delay())
 
     def wait(
-        self, job: Job | str, *, timeout: float | None = None, poll_interval: float = 0.5,
+        self, job: JobRef, *, timeout: float | None = None, poll_interval: float = 0.5,
         progress: ProgressCallback | bool | None = None, raise_on_failure: bool = True,
+        stream: bool = True,
     ) -> Job:
-        """Poll until the job is ``succeeded``, ``failed`` or ``canceled``.
+        """Follow the job until it is ``succeeded``, ``failed`` or ``canceled``.
+
+        Follows the event stream (one connection, updates as they happen); polls
+        ``GET /v1/jobs/{id}`` every ``poll_interval`` seconds when the service has no
+        stream or it keeps failing (or ``stream=False``).
 
         Args:
-            progress: a callback given each polled job, or ``True`` for a tqdm bar.
+            progress: a callback given each job snapshot, or ``True`` for a tqdm bar.
             raise_on_failure: raise :class:`JobFailedError` for a failed job.
 
         Raises:
             TimeoutError: still running after ``timeout`` seconds.
         """
-        bar = None
-        if progress is True:
-            try:
-                from tqdm import tqdm
-
-                bar = tqdm(total=100, unit="%", desc=_job_id(job))
-            except ImportError:  # tqdm is optional
-                bar = None
-        deadline = None if timeout is None else time.monotonic() + timeout
+        jid = calls.job_id(job)
+        deadline, report = Deadline(timeout), Progress(jid, progress)
         try:
-            while True:
-                cur = self.get_job(job)
-                if bar is not None:
-                    bar.n = round(100 * float(cur.get("progress", 0.0)))
-                    bar.set_postfix_str(str(cur.get("stage", "")), refresh=False)
-                    bar.refresh()
-                elif callable(progress):
-                    progress(cur)
-                if cur["status"] in TERMINAL:
-                    if cur["status"] == "failed" and raise_on_failure:
-                        raise JobFailedError(cur)
+            if stream:
+                try:
+                    for snap in self.events(jid, timeout=deadline.remaining()):
+                        report.update(snap)
+                except EventStreamUnavailableError:
+                    pass
+            while True:  # the final state in full (and the fallback: polling)
+                cur = self.get_job(jid)
+                report.update(cur)
+                if finished(cur, raise_on_failure):
                     return cur
-                if deadline is not None and time.monotonic() > deadline:
-                    raise TimeoutError(f"job {cur['id']} still {cur['status']} after {timeout} s")
+                if deadline.expired():
+                    raise deadline.error(cur)
                 time.sleep(poll_interval)
         finally:
-            if bar is not None:
-                bar.close()
+            report.close()
 
-    def download_result(
-        self, job: Job | str, path: str | Path | None = None, *, member: str | None = None,
-        format: str | None = None,
-    ) -> bytes:
-        """The result GLB (or one member's, ``format``: glb | obj | ply); written to
-        ``path`` when one is given."""
-        jid = _job_id(job)
-        url = f"/v1/jobs/{jid}/result.glb" if member is None else (
-            f"/v1/jobs/{jid}/members/{member}.glb"
-        )
-        params = {"format": format} if format and member is not None else None
-        data = self._request("GET", url, params=params).content
-        if path is not None:
-            Path(path).write_bytes(data)
-        return data
+    # ------------------------------------------------------------------ webhooks
+    def create_webhook(self, url: str, events: list[str] | None = None, *,
+                       description: str | None = None) -> Webhook:
+        """Register a webhook; the answer's ``secret`` is shown this once: keep it."""
+        return self.call(calls.create_webhook(url, events, description=description))
 
-    def preview(
-        self, content: str, style: str, *, weights: Mapping[str, Any] | None = None,
-        method: str = "spectral", **extra: Any,
-    ) -> dict[str, Any]:
-        """Synchronous re-mix from cached bases; ``positions`` decoded to ``(n, 3)`` floats.
+    def list_webhooks(self) -> list[Webhook]:
+        return self.call(calls.list_webhooks())
 
-        ``positions`` is a numpy array when numpy is installed, else a list of triples.
-        A 409 :class:`LineupAPIError` means the bases are not cached yet (its problem
-        says which basis job to run).
-        """
-        body: dict[str, Any] = {"content": content, "style": style, "method": method, **extra}
-        if weights is not None:
-            body["weights"] = dict(weights)
-        out = self._json("POST", "/v1/preview", json=body)
-        for field in ("positions", "displacement"):
-            if isinstance(out.get(field), str):
-                out[field] = _decode_f32(out[field], 3 if field == "positions" else 1)
-        return out
+    def get_webhook(self, webhook_id: str) -> Webhook:
+        return self.call(calls.get_webhook(webhook_id))
+
+    def delete_webhook(self, webhook_id: str) -> None:
+        self.call(calls.delete_webhook(webhook_id))
+
+    def list_deliveries(self, webhook_id: str, *, limit: int = 50) -> list[Delivery]:
+        return self.call(calls.list_deliveries(webhook_id, limit=limit))
+
+    def redeliver(self, webhook_id: str, delivery_id: str) -> Delivery:
+        return self.call(calls.redeliver(webhook_id, delivery_id))
 
 
-def _decode_f32(b64: str, width: int) -> Any:
-    raw = base64.b64decode(b64)
-    try:
-        import numpy as np
-
-        arr = np.frombuffer(raw, dtype="<f4")
-        return arr.reshape(-1, width) if width > 1 else arr
-    except ImportError:  # pragma: no cover - numpy is optional for the client
-        import struct
-
-        vals = struct.unpack(f"<{len(raw) // 4}f", raw)
-        if width == 1:
-            return list(vals)
-        return [vals[i : i + width] for i in range(0, len(vals), width)]
+__all__ = ["LineupAPIError", "LineupClient"]
