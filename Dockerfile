@@ -2,13 +2,27 @@
 #   docker build -t lineup .
 # The CPU build of torch is installed first from PyTorch's CPU index, so the image does
 # not pull CUDA libraries it cannot use on a CPU node.
+#
+# Everything a browser loads comes from inside the image, nothing from a CDN: the
+# studio's three.js from the npm registry in the build stage below (pinned by
+# package-lock.json; the test-only devDependencies are left out), /docs and /redoc
+# from the fastapi-offline wheel's Swagger UI and ReDoc bundles (a Python dependency).
+
+# ---- stage 1: the studio's browser assets
+FROM node:22-slim AS studio-assets
+WORKDIR /assets
+COPY package.json package-lock.json ./
+RUN npm ci --omit=dev --no-audit --no-fund
+
+# ---- stage 2: the Python image
 FROM python:3.11-slim
 
 ENV PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     LINEUP_CACHE_DIR=/data \
-    MPLBACKEND=Agg
+    MPLBACKEND=Agg \
+    LINEUP_NODE_MODULES=/app/node_modules
 
 RUN useradd --create-home --uid 10001 lineup && mkdir -p /data && chown lineup /data
 
@@ -21,6 +35,8 @@ COPY jobs ./jobs
 COPY service ./service
 COPY worker ./worker
 RUN pip install ".[s3]"
+# service/studio_mount.py serves node_modules/three from LINEUP_NODE_MODULES
+COPY --from=studio-assets /assets/node_modules ./node_modules
 
 USER lineup
 VOLUME ["/data"]

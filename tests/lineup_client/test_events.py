@@ -99,9 +99,9 @@ def test_wait_polls_when_there_is_no_stream() -> None:
         return httpx.Response(200, json=body)
 
     with LineupClient("http://lineup.test", "k", retry=FAST,
-                      transport=httpx.MockTransport(handler)) as lc:
-        with pytest.raises(JobFailedError) as ei:
-            lc.wait("j_1", poll_interval=0.01, timeout=10)
+                      transport=httpx.MockTransport(handler)) as lc, \
+            pytest.raises(JobFailedError) as ei:
+        lc.wait("j_1", poll_interval=0.01, timeout=10)
     assert polls == 3 and ei.value.kind == "input" and ei.value.code == "invalid-band"
 
 

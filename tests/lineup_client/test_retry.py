@@ -37,7 +37,7 @@ def test_full_jitter_backoff_stays_in_its_envelope() -> None:
         # uniform in [0, min(cap, base * 2**attempt)]
         ceiling = min(4.0, 0.5 * 2**attempt)
         draws = [p.backoff(attempt) for _ in range(200)]
-        assert 0.0 <= min(draws) and max(draws) <= ceiling
+        assert min(draws) >= 0.0 and max(draws) <= ceiling
         assert max(draws) > 0.8 * ceiling  # it does use the envelope
 
 

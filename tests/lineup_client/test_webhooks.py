@@ -8,7 +8,7 @@ import hmac
 import json
 import os
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 import pytest
 
@@ -26,7 +26,7 @@ def _reference_headers(msg_id: str = "msg_1", ts: int | None = None,
                        body: bytes = BODY) -> dict[str, str]:
     ts = int(time.time()) if ts is None else ts
     sig = standardwebhooks.Webhook(SECRET).sign(
-        msg_id, datetime.fromtimestamp(ts, tz=timezone.utc), body)
+        msg_id, datetime.fromtimestamp(ts, tz=UTC), body)
     return {"webhook-id": msg_id, "webhook-timestamp": str(ts), "webhook-signature": sig}
 
 
