@@ -37,12 +37,15 @@ returns; the cache is what makes that reproducible.
 
 from __future__ import annotations
 
+import math
+import threading
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
@@ -57,7 +60,8 @@ Solver = Literal["auto", "eigsh", "dense"]
 CODE_VERSION = "1"
 #: ``auto`` uses the dense solver above this fraction of the spectrum.
 DENSE_FRACTION = 0.1
-#: Largest n for the dense solver (two n x n float64 matrices: 2 x 3.2 GB at 20000).
+#: Largest n for the dense solver (three n x n float64 matrices at the peak: 3 x 3.2 GB
+#: at 20000).
 DENSE_MAX_N = 20_000
 #: Relative Ritz-residual tolerance of the shift-invert eigsh.
 EIGSH_TOL = 1e-8
@@ -141,6 +145,98 @@ def choose_solver(k: int, n: int) -> str:
     return "eigsh"
 
 
+#: The measured cost model of the module docstring (2-core machine, quiet, float64):
+#: eigsh ~ EIGSH_S_PER_NK2 * n * k^2 s, dense ~ DENSE_S_PER_N3 * n^3 s. Under load from
+#: other work the same solves took 2-7x longer; estimates say "about".
+EIGSH_S_PER_NK2 = 4.8e-9
+DENSE_S_PER_N3 = 6.7e-11
+#: ARPACK applied (L - sigma M)^-1 1.25-1.8 x ncv times on the cars (n = 6082,
+#: k = 10..200, measured by counting): the expected length of a solve, in steps
+EIGSH_STEPS_PER_NCV = 1.6
+#: seconds between two time-based progress reports during a dense (LAPACK) solve
+TICK_SECONDS = 0.5
+
+
+def eigsh_ncv(n: int, k: int) -> int:
+    """Lanczos basis size used by :func:`_solve_eigsh`."""
+    return min(n, max(2 * k + 1, k + 32))
+
+
+def predict_seconds(n: int, k: int | None, solver: str = "auto") -> float:
+    """Expected seconds of one eigensolve of ``k`` modes (all when None) of ``n`` vertices.
+
+    From the measured cost model above; used for progress during solves that report
+    nothing themselves (LAPACK) and for the service's ``estimated_seconds``.
+    """
+    k = n if k is None else min(int(k), n)
+    used = choose_solver(k, n) if solver == "auto" else solver
+    if used == "eigsh" and k < n - 1:
+        return EIGSH_S_PER_NK2 * n * k * k + 2e-6 * n  # + the sparse LU, measured ~10 ms
+    return DENSE_S_PER_N3 * float(n) ** 3
+
+
+def scaled_progress(progress: Progress | None, lo: float, hi: float,
+                    prefix: str = "") -> Progress | None:
+    """``progress`` for a sub-step that covers ``[lo, hi]`` of its caller's range."""
+    if progress is None:
+        return None
+
+    def sub(fraction: float, stage: str) -> None:
+        progress(lo + (hi - lo) * min(1.0, max(0.0, fraction)), prefix + stage)
+
+    return sub
+
+
+def time_fraction(elapsed: float, expected: float) -> float:
+    """Progress of a step that is ``elapsed`` s into an ``expected``-second solve.
+
+    Linear up to 0.9 at the expected time; past it (a loaded machine: the same solves
+    took 2-13x the quiet-machine model here) it keeps creeping toward, never to, 1
+    (0.9 + 0.1 (1 - e^-(t-T)/T)), so the bar still moves and never claims "done".
+    """
+    T = max(expected, 1e-3)
+    if elapsed <= T:
+        return 0.9 * elapsed / T
+    return 0.9 + 0.1 * (1.0 - math.exp(-(elapsed - T) / T)) * 0.98
+
+
+@contextmanager
+def _ticking(progress: Progress | None, stage: str, seconds: float, lo: float,
+             hi: float) -> Iterator[None]:
+    """Report time-based progress every TICK_SECONDS while the body runs.
+
+    For solves that cannot report (one LAPACK call): the fraction is elapsed time over
+    the predicted ``seconds``, held below ``hi``. An exception a report raises (a
+    cancel) is re-raised here once the body is done; the solve itself cannot be
+    interrupted.
+    """
+    if progress is None:
+        yield
+        return
+    stop = threading.Event()
+    raised: list[BaseException] = []
+    t0 = time.perf_counter()
+
+    def tick() -> None:
+        while not stop.wait(TICK_SECONDS):
+            f = time_fraction(time.perf_counter() - t0, seconds)
+            try:
+                progress(lo + (hi - lo) * f, stage)
+            except BaseException as exc:  # noqa: BLE001 - handed to the solving thread
+                raised.append(exc)
+                return
+
+    th = threading.Thread(target=tick, name="eigensolve-progress", daemon=True)
+    th.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        th.join()
+    if raised:
+        raise raised[0]
+
+
 def _shift(L: sp.csr_matrix, mass: np.ndarray) -> float:
     """Shift-invert target below 0, scaled with the mesh.
 
@@ -162,13 +258,34 @@ def eigsh_bytes(n: int, k: int, nnz: int) -> int:
     return int(8 * (2 * n * ncv + n * k) + 16 * fill)
 
 
-def _solve_eigsh(L: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+def _solve_eigsh(
+    L: sp.csr_matrix, mass: np.ndarray, k: int, step: Callable[[int, int], None] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Shift-invert Lanczos; ``step(steps done, steps expected)`` after each step.
+
+    The inverse ``(L - sigma M)^-1`` is the one scipy builds itself (``splu`` of the
+    CSC matrix, as ``arpack.get_OPinv_matvec`` does), passed as ``OPinv`` only to count
+    its applications: the eigenpairs are bit-identical to a plain ``eigsh`` call.
+    """
     n = L.shape[0]
     sigma = _shift(L, mass)
     M = sp.diags(mass).tocsc()
+    A = L.tocsc()
     # a deterministic start vector: ARPACK's default is random
     v0 = np.cos(np.arange(n) * 0.7) + 1.5
-    ncv = min(n, max(2 * k + 1, k + 32))
+    ncv = eigsh_ncv(n, k)
+    lu = spla.splu((A - sigma * M).tocsc())
+    expected = max(1, round(EIGSH_STEPS_PER_NCV * ncv))
+    steps = 0
+
+    def apply_inverse(x: np.ndarray) -> np.ndarray:
+        nonlocal steps
+        steps += 1
+        if step is not None:
+            step(steps, expected)
+        return lu.solve(np.asarray(x, dtype=np.float64))
+
+    OPinv = spla.LinearOperator(A.shape, matvec=apply_inverse, dtype=np.float64)
     # one BLAS thread: ARPACK's work is BLAS-2 on an n x ncv block, which threads do not
     # speed up but do slow down badly on a loaded machine (car, k = 100: 0.66 s with one
     # thread, 5.3 s with two while other processes kept both cores busy)
@@ -176,8 +293,8 @@ def _solve_eigsh(L: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray
     # quotients are quadratic in the vector error); on the car (k = 100) it saves one
     # restart, 20 % of the time, with eigenvalues equal to the default's to the last bit
     with threadpool_limits(limits=1, user_api="blas"):
-        vals, vecs = spla.eigsh(L.tocsc(), k=k, M=M, sigma=sigma, which="LM", v0=v0, ncv=ncv,
-                                tol=EIGSH_TOL)
+        vals, vecs = spla.eigsh(A, k=k, M=M, sigma=sigma, which="LM", v0=v0, ncv=ncv,
+                                tol=EIGSH_TOL, OPinv=OPinv)
     order = np.argsort(vals)
     return vals[order], vecs[:, order]
 
@@ -187,7 +304,12 @@ def _solve_dense(L: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray
     S = L.toarray()
     S *= isq[:, None]
     S *= isq[None, :]
-    vals, U = sla.eigh(S, driver="evd", overwrite_a=True, check_finite=False)
+    # numpy's eigh is the same LAPACK syevd as scipy's driver="evd" (bit-identical
+    # results here), but its gufunc releases the GIL during the solve, so the progress
+    # ticker (and the worker's heartbeat threads) keep running; scipy's f2py wrapper
+    # holds the GIL for the whole call (a 2000 x 2000 solve: 1 tick of 166). The price
+    # is one internal copy of S (3 n x n matrices at the peak instead of 2).
+    vals, U = np.linalg.eigh(S, UPLO="L")
     del S
     U = U[:, :k]
     U *= isq[:, None]
@@ -262,8 +384,11 @@ def solve_operator(
     used = choose_solver(k, m) if solver == "auto" else solver
     if used == "eigsh" and k >= m - 1:
         used = "dense"  # ARPACK needs k < n - 1
+    expect = predict_seconds(m, k, used)
+    stage = f"eigensolve ({used}, k={k}, n={m}, about {expect:.0f} s)" if expect >= 2 else (
+        f"eigensolve ({used}, k={k}, n={m})")
     if progress:
-        progress(0.05, f"eigensolve ({used}, k={k}, n={m})")
+        progress(0.05, stage)
     if used == "eigsh":
         need = eigsh_bytes(m, k, Lr.nnz)
         if need > EIGSH_MAX_BYTES:
@@ -275,7 +400,12 @@ def solve_operator(
                 code="basis-too-large",
                 estimated_bytes=need,
             )
-        vals, vecs = _solve_eigsh(Lr, mr, k)
+
+        def step(done: int, expected: int) -> None:
+            if progress:  # Lanczos steps done of those a solve like this takes
+                progress(0.05 + 0.9 * min(0.99, done / expected), stage)
+
+        vals, vecs = _solve_eigsh(Lr, mr, k, step)
     elif used == "dense":
         if m > DENSE_MAX_N:
             raise BandError(
@@ -283,7 +413,8 @@ def solve_operator(
                 f"{DENSE_MAX_N} vertices; ask for fewer modes or use the fast route",
                 code="basis-too-large",
             )
-        vals, vecs = _solve_dense(Lr, mr, k)
+        with _ticking(progress, stage, expect, 0.05, 0.95):
+            vals, vecs = _solve_dense(Lr, mr, k)
     else:
         raise ValueError(f"unknown solver {solver!r}; use auto, eigsh or dense")
     vals = np.array(vals, dtype=np.float64)

@@ -22,7 +22,7 @@ from ..errors import BandError, TopologyMismatchError
 from ..mesh import LineupMember, Mesh
 from ..progress import Progress
 from . import multilevel
-from .basis import Basis
+from .basis import Basis, scaled_progress
 from .mixing import (
     AUTO_TOLERANCE,
     METHODS,
@@ -137,19 +137,26 @@ def style_lineup(
         if progress:
             progress(min(1.0, i / total), s)
 
-    def bases_of(mesh: Mesh) -> Callable[[int], Basis]:
-        return lambda k: get_basis(mesh, k, laplacian=lap, mass=mass, cache=cache)
+    def within(i: float, j: float, prefix: str) -> Progress | None:
+        """The eigensolve of a step reports inside that step's share of the job."""
+        return scaled_progress(progress, min(1.0, i / total), min(1.0, j / total), prefix)
+
+    def bases_of(mesh: Mesh, report: Progress | None = None) -> Callable[[int], Basis]:
+        return lambda k: get_basis(mesh, k, laplacian=lap, mass=mass, cache=cache,
+                                   progress=report)
 
     style_part = None
     info: dict[str, Any] = {"route": "mean"} if method == "mean" else {}
     sb = None
     if method in ("spectral", "spectral-combinatorial"):
         stage(0, f"style basis ({style.name})")
+        report = within(0, 1, f"style basis ({style.name}): ")
         if method == "spectral":
-            style_bases = bases_of(style)
+            style_bases = bases_of(style, report)
         else:
-            sb = get_basis(style, max(wc.k, k_first), laplacian=lap, mass=mass, cache=cache)
-            style_bases = _grow(sb, bases_of(style))
+            sb = get_basis(style, max(wc.k, k_first), laplacian=lap, mass=mass, cache=cache,
+                           progress=report)
+            style_bases = _grow(sb, bases_of(style, report))
         style_part, info = style_term(style, style_bases, style, w, n_modes, **opts)  # type: ignore[arg-type]
     extras_common = {
         "method": method,
@@ -161,7 +168,7 @@ def style_lineup(
     }
     members = []
     for i, (name, proto) in enumerate(prototypes.items(), start=1):
-        stage(i - 0.5, f"mixing {name}")
+        stage(i, f"mixing {name}")  # step i of `total`: [i, i + 1) / total
         Vp = proto.vertices
         part_info = info
         if method == "mean":
@@ -171,7 +178,8 @@ def style_lineup(
                 cb = sb  # identical across the family: connectivity only
             else:
                 kc = wc.k if method == "spectral" else max(wc.k, k_first)
-                cb = get_basis(proto, kc, laplacian=lap, mass=mass, cache=cache)
+                cb = get_basis(proto, kc, laplacian=lap, mass=mass, cache=cache,
+                               progress=within(i, i + 0.9, f"basis {name}: "))
             assert cb is not None
             if method == "spectral-shared":
                 part, part_info = style_term(
