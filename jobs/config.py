@@ -34,9 +34,10 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from jobs.webhooks import Network, parse_networks
 from lineup.store import default_data_dir
 
 
@@ -136,9 +137,40 @@ class Settings(BaseSettings):
         True, description='Register the built-in car family as prototype set "builtin".'
     )
 
+    # ------------------------------------------------------------------ webhooks
+    webhook_allowed_networks: str = Field(
+        "",
+        description="Comma-separated CIDRs webhook and callback URLs may resolve to; empty "
+        "= public addresses only (loopback, private, link-local ranges refused).",
+    )
+    webhook_timeout: float = Field(
+        5.0, gt=0, le=60, description="Seconds per webhook attempt (connect + answer)."
+    )
+    webhook_threads: int = Field(
+        4, ge=1, le=64, description="Webhook attempts in flight per worker process."
+    )
+    webhook_retry_schedule: str = Field(
+        "5,300,1800,7200,18000,36000",
+        description="Seconds before each retry of a failed webhook delivery (then failed).",
+    )
+
     # ------------------------------------------------------------------ logging
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
     json_logs: bool = Field(True, description="One JSON object per log line.")
+
+    @field_validator("webhook_allowed_networks")
+    @classmethod
+    def _check_networks(cls, v: str) -> str:
+        parse_networks(v)  # a typo in a CIDR fails at start-up, not at the first webhook
+        return v
+
+    @field_validator("webhook_retry_schedule")
+    @classmethod
+    def _check_schedule(cls, v: str) -> str:
+        waits = [float(x) for x in v.split(",") if x.strip()]
+        if any(w < 0 for w in waits):
+            raise ValueError("webhook retry waits must be >= 0 seconds")
+        return v
 
     @model_validator(mode="after")
     def _check_timing(self) -> Settings:
@@ -165,6 +197,14 @@ class Settings(BaseSettings):
     def store_location(self) -> str:
         """What :func:`lineup.store.open_store` is given."""
         return self.store_url or str(self.data_dir)
+
+    @property
+    def webhook_networks(self) -> list[Network]:
+        return parse_networks(self.webhook_allowed_networks)
+
+    @property
+    def webhook_schedule(self) -> tuple[float, ...]:
+        return tuple(float(x) for x in self.webhook_retry_schedule.split(",") if x.strip())
 
     @property
     def result_ttl_seconds(self) -> int:

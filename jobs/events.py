@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
+from jobs.estimates import remaining
 from jobs.webhooks import enqueue_notification, notifications_for
 
 STREAM_MAXLEN = 1000
@@ -43,9 +44,9 @@ def snapshot(rec: Any) -> dict[str, Any]:
         "info": rec.info,
         "updated_at": rec.updated_at.isoformat(),
     }
-    for name in ("estimated_seconds", "queue_position"):
-        if getattr(rec, name, None) is not None:
-            out[name] = getattr(rec, name)
+    eta = remaining(rec.estimate_s, rec.progress, rec.status.value)
+    if eta is not None:
+        out["estimated_seconds"] = eta
     if rec.error:
         out["error"] = rec.error
     return out
@@ -56,9 +57,7 @@ def event_name(old: Any, new: Any) -> str | None:
         return "status"
     if old.stage != new.stage:
         return "stage"
-    if (old.progress, old.info, getattr(old, "estimated_seconds", None)) != (
-        new.progress, new.info, getattr(new, "estimated_seconds", None)
-    ):
+    if (old.progress, old.info) != (new.progress, new.info):
         return "progress"
     return None
 

@@ -38,6 +38,7 @@ import uuid
 from collections.abc import Sequence
 
 from jobs.config import Settings
+from jobs.records import lane
 from jobs.runtime import get_redis
 
 #: task name per job kind (``lineup.job.<kind>``)
@@ -51,7 +52,7 @@ def queue_name(settings: Settings, queue: str) -> str:
 
 def queue_for_kind(settings: Settings, kind: str) -> str:
     return queue_name(
-        settings, settings.queue_neural if kind == "stylization" else settings.queue_spectral
+        settings, settings.queue_neural if lane(kind) == "neural" else settings.queue_spectral
     )
 
 

@@ -66,6 +66,8 @@ from redis import Redis
 from redis.client import Pipeline
 from redis.exceptions import WatchError
 
+from jobs import events
+
 T = TypeVar("T")
 #: queues the writes of one optimistic transaction on a pipeline (see JobStore._watched)
 Writes = Callable[[Pipeline], Any]
@@ -95,6 +97,11 @@ class JobStatus(StrEnum):
 
 
 TERMINAL = frozenset({JobStatus.succeeded, JobStatus.failed, JobStatus.canceled})
+
+
+def lane(kind: str) -> Literal["spectral", "neural"]:
+    """The queue a job kind runs on (stylizations need the neural workers)."""
+    return "neural" if kind == "stylization" else "spectral"
 
 
 def utcnow() -> datetime:
@@ -146,6 +153,12 @@ class JobRecord(BaseModel):
     reused_from: str | None = None
     cancel_requested: bool = False
     worker: str | None = None
+    #: predicted seconds of the whole computation (jobs.estimates), set at submit, and
+    #: what is faster when that is long
+    estimate_s: float | None = None
+    estimate_note: str | None = None
+    #: a one-off webhook notified when the job ends (its secret: jobs.webhooks)
+    callback_url: str | None = None
 
     @property
     def duration_s(self) -> float | None:
@@ -225,6 +238,20 @@ class JobStore:
     def is_locked(self, name: str) -> bool:
         return bool(self.r.exists(self._k("lock", name)))
 
+    def _queued_key(self, kind: str) -> str:
+        return self._k("queued", lane(kind))
+
+    def queue_position(self, rec: JobRecord) -> int | None:
+        """Jobs of the same queue queued before ``rec`` and not started (0 = next)."""
+        if rec.status is not JobStatus.queued:
+            return None
+        rank = self.r.zrank(self._queued_key(rec.kind), rec.id)
+        return None if rank is None else int(rank)
+
+    def record_key(self, job_id: str) -> str:
+        """The Redis key of a job's record (readers that watch it: the event stream)."""
+        return self._job_key(job_id)
+
     def _job_key(self, job_id: str) -> str:
         return self._k("job", job_id)
 
@@ -254,6 +281,9 @@ class JobStore:
             )
         else:
             pipe.sadd(self._k("state", record.status.value), record.id)
+            if record.status is JobStatus.queued:
+                pipe.zadd(self._queued_key(record.kind), {record.id: time.time()})
+        events.record_change(pipe, self.ns, self.ttl, None, record)
         pipe.execute()
         return record
 
@@ -322,6 +352,7 @@ class JobStore:
                     pipe.set(key, rec.model_dump_json())
                 if rec.status != old.status:
                     pipe.srem(self._k("state", old.status.value), job_id)
+                    pipe.zrem(self._queued_key(rec.kind), job_id)
                     if not rec.status.terminal:
                         pipe.sadd(self._k("state", rec.status.value), job_id)
                     else:
@@ -330,6 +361,8 @@ class JobStore:
                         )
                         if rec.duration_s is not None:
                             self._observe_duration(pipe, rec.kind, rec.duration_s)
+                # the live event and any webhook notification, in the same transaction
+                events.record_change(pipe, self.ns, self.ttl, old, rec)
 
             return rec, writes
 
@@ -477,6 +510,7 @@ class JobStore:
         self.r.delete(self._job_key(job_id), self._k("job", job_id, "cancel"))
         self.r.zrem(self._k("jobs", rec.tenant), job_id)
         self.r.srem(self._k("state", rec.status.value), job_id)
+        self.r.zrem(self._queued_key(rec.kind), job_id)
 
     # ------------------------------------------------------------------ computation cache
     def find_cached(self, cache_key: str, tenant: str) -> JobRecord | None:

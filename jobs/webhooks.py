@@ -381,6 +381,7 @@ class Dispatcher:
         self.schedule = tuple(schedule)
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix="webhook")
         self._free = threading.Semaphore(threads)
+        self._freed = threading.Event()  # set whenever an attempt ends and frees a thread
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._http = httpx.Client(timeout=timeout, follow_redirects=False,
@@ -423,7 +424,11 @@ class Dispatcher:
         for m in members:
             self._pool.submit(self._handle, m)
         if not members and block > 0:
-            self.store.wait_for_work(block)
+            if free:  # idle: sleep until something is enqueued (a push to the wake list)
+                self.store.wait_for_work(block)
+            else:  # all threads busy: wait for one to finish, not for the wake list
+                self._freed.wait(block)
+                self._freed.clear()
         return len(members)
 
     def _handle(self, member: str) -> None:
@@ -436,6 +441,7 @@ class Dispatcher:
             log.exception("webhook work item %s failed", member)
         finally:
             self._free.release()
+            self._freed.set()
 
     # -- notifications -> deliveries
     def expand(self, member: str) -> int:

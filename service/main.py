@@ -29,6 +29,7 @@ from service.api.builtin import ensure_builtin_once
 from service.api.deps import AppContext
 from service.api.preview_cache import PreviewCache
 from service.api.routes import (
+    events,
     health,
     jobs,
     lineups,
@@ -37,6 +38,7 @@ from service.api.routes import (
     preview,
     prototype_sets,
     stylizations,
+    webhooks,
 )
 from service.core.middleware import (
     MULTIPART_OVERHEAD,
@@ -45,6 +47,7 @@ from service.core.middleware import (
 )
 from service.core.problems import PROBLEM_MEDIA_TYPE, Problem, install_problem_handlers
 from service.core.security import KeyRing
+from service.docs_mount import mount_docs
 from service.studio_mount import mount_studio
 
 log = logging.getLogger("lineup.api")
@@ -109,10 +112,13 @@ def create_app(
         version=lineup.__version__,
         description=DESCRIPTION,
         lifespan=lifespan,
+        docs_url=None,  # served by mount_docs below, from local files
+        redoc_url=None,
         openapi_tags=[
             {"name": "meshes", "description": "Upload and download meshes."},
             {"name": "prototype sets", "description": "Families of prototypes."},
             {"name": "jobs", "description": "Line-ups, mixes, bases, stylizations."},
+            {"name": "webhooks", "description": "Signed notifications of job events."},
             {"name": "preview", "description": "Real-time re-mix."},
             {"name": "operations", "description": "Health, readiness, metrics."},
         ],
@@ -121,8 +127,10 @@ def create_app(
     install_problem_handlers(app)
 
 
-    for module in (meshes, prototype_sets, lineups, mixes, stylizations, jobs, preview, health):
+    for module in (meshes, prototype_sets, lineups, mixes, stylizations, jobs, events,
+                   webhooks, preview, health):
         app.include_router(module.router)
+    mount_docs(app)  # /docs and /redoc from local Swagger UI / ReDoc bundles (no CDN)
 
     mount_studio(app)  # Lineup Studio (issue 5) at /studio/, three.js from node_modules
 

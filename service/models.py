@@ -12,7 +12,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from jobs.records import JobKind, JobStatusName
+from jobs.views import JOB_ID_EXAMPLE, JobPublic
 from lineup.neural.styles import StylizeMethod
 from lineup.spectral.laplacian import LaplacianKind, MassKind
 from lineup.spectral.mixing import Method, Route, SpectralMethod
@@ -20,7 +20,6 @@ from lineup.spectral.weights import MixWeights
 
 MESH_ID_EXAMPLE = "m_3f2a9c0d41b7e85a6c21"
 MESH_ID_EXAMPLE_2 = "m_0a1b2c3d4e5f60718293"
-JOB_ID_EXAMPLE = "j_5d0c1f9a2b3e4d5f6a7b8c9d"
 TOPOLOGY_EXAMPLE = "t0f3c9a1b2d4e5f60718"
 
 
@@ -29,6 +28,17 @@ _ID = {"min_length": 1, "max_length": 64, "pattern": r"^[A-Za-z0-9_\-]+$"}
 
 class _Request(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+class _JobRequest(_Request):
+    callback_url: str | None = Field(
+        None,
+        description="A one-off webhook for this job: POSTed (signed, Standard Webhooks) when "
+        "the job ends, like a webhook subscribed to job.succeeded/failed/canceled. Must "
+        "resolve to an allowed network (LINEUP_WEBHOOK_ALLOWED_NETWORKS; default: public "
+        "addresses only). The 202 answer holds its secret, callback_secret, once.",
+        examples=["https://plm.example.com/hooks/lineup"],
+    )
 
 
 # ------------------------------------------------------------------ meshes
@@ -158,7 +168,7 @@ _WEIGHTS_DOC = (
 )
 
 
-class LineupCreate(_Request):
+class LineupCreate(_JobRequest):
     """One style mesh applied to every prototype of a set (the paper's portfolio)."""
 
     model_config = ConfigDict(
@@ -194,7 +204,7 @@ class LineupCreate(_Request):
     )
 
 
-class MixCreate(_Request):
+class MixCreate(_JobRequest):
     """One content mesh, one style mesh, same connectivity."""
 
     model_config = ConfigDict(
@@ -213,7 +223,7 @@ class MixCreate(_Request):
     solver: Route = Field("auto", description="auto, exact or fast: as for line-ups.")
 
 
-class BasisCreate(_Request):
+class BasisCreate(_JobRequest):
     """Compute (or reuse) the first k eigenpairs of a mesh's Laplacian."""
 
     model_config = ConfigDict(
@@ -226,7 +236,7 @@ class BasisCreate(_Request):
     mass: MassKind = "voronoi"
 
 
-class StylizationCreate(_Request):
+class StylizationCreate(_JobRequest):
     """Stylization of one or several meshes, each result on that mesh's own vertices.
 
     ``method``: ``neural`` (MeshNet Gram-matrix style transfer, any style; the loss
@@ -270,80 +280,6 @@ class StylizationCreate(_Request):
 
 
 # ------------------------------------------------------------------ jobs: responses
-
-
-class JobErrorPublic(BaseModel):
-    """Why a job failed: RFC 9457 fields plus ``kind`` (input = your data, internal = ours)."""
-
-    model_config = ConfigDict(extra="allow")
-
-    type: str
-    title: str
-    status: int
-    detail: str
-    code: str
-    kind: Literal["input", "internal"]
-
-
-class JobPublic(BaseModel):
-    model_config = ConfigDict(
-        json_schema_extra={
-            "examples": [
-                {
-                    "id": JOB_ID_EXAMPLE,
-                    "kind": "lineup",
-                    "status": "running",
-                    "progress": 0.4,
-                    "stage": "basis sedan",
-                    "info": {},
-                    "params": {"method": "spectral", "prototype_set": "builtin"},
-                    "created_at": "2026-01-01T12:00:00Z",
-                    "started_at": "2026-01-01T12:00:01Z",
-                    "finished_at": None,
-                    "updated_at": "2026-01-01T12:00:03Z",
-                    "attempts": 1,
-                    "cache_hit": False,
-                    "cancel_requested": False,
-                    "reused_from": None,
-                    "error": None,
-                    "result": None,
-                    "links": {"self": f"/v1/jobs/{JOB_ID_EXAMPLE}"},
-                }
-            ]
-        }
-    )
-
-    id: str
-    kind: JobKind
-    status: JobStatusName
-    progress: float = Field(ge=0, le=1)
-    stage: str
-    info: dict[str, Any] = Field(description="Live details of the stage (iteration, losses).")
-    params: dict[str, Any]
-    created_at: datetime
-    started_at: datetime | None
-    finished_at: datetime | None
-    updated_at: datetime
-    attempts: int
-    cache_hit: bool = Field(description="The result was reused from an identical earlier job.")
-    cancel_requested: bool = Field(
-        False, description="DELETE was called; a running job stops at its next progress step."
-    )
-    reused_from: str | None
-    error: JobErrorPublic | None
-    result: JobResult | None
-    links: dict[str, str]
-
-
-class JobResult(BaseModel):
-    """Links to a succeeded job's artifacts (relative URLs), plus small extras."""
-
-    glb: str | None = Field(None, description="The whole result (a line-up scene) as GLB.")
-    members: dict[str, str] = Field(default_factory=dict, description="Member name -> GLB URL.")
-    losses_json: str | None = None
-    losses_png: str | None = None
-    metrics: dict[str, Any] | None = None
-    extra: dict[str, Any] = Field(default_factory=dict)
 
 
 class JobList(BaseModel):

@@ -26,6 +26,8 @@ from jobs.logging import JsonFormatter, configure_logging
 from jobs.problems import problem
 from jobs.queue import WORKER_KEY_TTL, celery_config, worker_key
 from jobs.runtime import get_job_store, get_redis
+from jobs.views import job_public
+from jobs.webhooks import Dispatcher, WebhookStore
 
 
 def make_celery(settings: Settings | None = None) -> Celery:
@@ -79,6 +81,8 @@ def _on_worker_ready(sender: object = None, **_: object) -> None:
     key = worker_key(s, hostname)
     get_redis(s).set(key, str(os.getpid()), ex=WORKER_KEY_TTL)
     _start_heartbeat(key, str(os.getpid()))
+    global _dispatcher
+    _dispatcher = start_webhook_dispatcher(s)
     # the built-in car family is there from the first start (idempotent, one worker wins)
     if s.register_builtin:
         try:
@@ -88,8 +92,31 @@ def _on_worker_ready(sender: object = None, **_: object) -> None:
             logging.getLogger(__name__).exception("registering the built-in set failed")
 
 
+_dispatcher: Dispatcher | None = None
+
+
+def start_webhook_dispatcher(settings: Settings) -> Dispatcher:
+    """The webhook deliveries of this worker: threads of its main process.
+
+    Not pool tasks: a delivery never waits behind a long job, never holds a pool slot,
+    and its retries live in Redis (jobs.webhooks explains why not Celery countdowns).
+    """
+    jobs = get_job_store(settings)
+
+    def load_job(job_id: str) -> tuple[str, dict] | None:
+        rec = jobs.get(job_id)
+        return None if rec is None else (rec.tenant, job_public(rec).model_dump(mode="json"))
+
+    store = WebhookStore(get_redis(settings), settings.namespace, settings.result_ttl_seconds)
+    return Dispatcher(store, load_job, networks=settings.webhook_networks,
+                      timeout=settings.webhook_timeout, threads=settings.webhook_threads,
+                      schedule=settings.webhook_schedule).start()
+
+
 @worker_shutdown.connect
 def _on_worker_shutdown(sender: object = None, **_: object) -> None:
+    if _dispatcher is not None:
+        _dispatcher.stop()
     s = get_settings()
     hostname = getattr(sender, "hostname", None) or "worker"
     with contextlib.suppress(Exception):  # Redis already gone: nothing to clean

@@ -7,21 +7,15 @@ probed across tenants.
 
 from __future__ import annotations
 
-from typing import Any
-
 from jobs.records import BUILTIN_TENANT, JobRecord, JobStore, MeshRecord, PrototypeSetRecord
+from jobs.views import job_public
 from lineup.mesh import Mesh
 from lineup.naming import unique_names, url_safe_name
 from lineup.store import ArtifactStore, get_mesh
 from service.core.problems import ApiProblem
-from service.models import (
-    JobErrorPublic,
-    JobPublic,
-    JobResult,
-    MeshPublic,
-    PrototypeMember,
-    PrototypeSetPublic,
-)
+from service.models import MeshPublic, PrototypeMember, PrototypeSetPublic
+
+__all__ = ["job_public"]  # the routes' one import of everything job-shaped
 
 
 def mesh_not_found(mesh_id: str) -> ApiProblem:
@@ -100,64 +94,6 @@ def resolve_job(jobs: JobStore, tenant: str, job_id: str) -> JobRecord:
     if rec is None:
         raise ApiProblem(404, "job-not-found", f"no job with id {job_id!r}")
     return rec
-
-
-def job_public(rec: JobRecord) -> JobPublic:
-    base = f"/v1/jobs/{rec.id}"
-    result: JobResult | None = None
-    if rec.status.value == "succeeded":
-        r: dict[str, Any] = rec.result or {}
-        members = r.get("members") or {}
-        extra = {k: v for k, v in r.items()
-                 if k not in ("glb", "members", "metrics", "losses", "losses_png")}
-        result = JobResult(
-            glb=f"{base}/result.glb" if r.get("glb") else None,
-            members={name: f"{base}/members/{name}.glb" for name in members},
-            losses_json=f"{base}/losses.json" if isinstance(r.get("losses"), str) else None,
-            losses_png=f"{base}/losses.png" if isinstance(r.get("losses_png"), str) else None,
-            metrics=r.get("metrics") if isinstance(r.get("metrics"), dict) else None,
-            extra={k: v for k, v in extra.items() if not _looks_like_key(v)},
-        )
-    error = None
-    if rec.error:
-        e = dict(rec.error)
-        e.setdefault("type", "about:blank")
-        e.setdefault("title", "Job failed")
-        e.setdefault("status", 500)
-        e.setdefault("detail", "the job failed")
-        e.setdefault("code", "internal-error")
-        e.setdefault("kind", "internal")
-        if e["kind"] not in ("input", "internal"):
-            e["kind"] = "internal"
-        error = JobErrorPublic.model_validate(e)
-    links = {"self": base}
-    if result is not None and result.glb:
-        links["result"] = result.glb
-    return JobPublic(
-        id=rec.id,
-        kind=rec.kind,
-        status=rec.status.value,
-        progress=rec.progress,
-        stage=rec.stage,
-        info=rec.info,
-        params=rec.params,
-        created_at=rec.created_at,
-        started_at=rec.started_at,
-        finished_at=rec.finished_at,
-        updated_at=rec.updated_at,
-        attempts=rec.attempts,
-        cache_hit=rec.cache_hit,
-        cancel_requested=rec.cancel_requested,
-        reused_from=rec.reused_from,
-        error=error,
-        result=result,
-        links=links,
-    )
-
-
-def _looks_like_key(v: Any) -> bool:
-    # artifact-store keys are internal; never show them
-    return isinstance(v, str) and (v.startswith(("results/", "meshes/", "bases/")))
 
 
 def member_names(recs: list[MeshRecord]) -> dict[str, MeshRecord]:

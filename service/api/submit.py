@@ -25,7 +25,10 @@ from typing import Annotated, Any
 from fastapi import Depends, Header, Request, Response
 
 from jobs.dispatch import submit
+from jobs.estimates import Estimate, estimate
 from jobs.records import JobRecord, body_hash
+from jobs.views import job_public
+from jobs.webhooks import WebhookStore, WebhookURLError, check_url, new_secret
 from service.api.deps import AppContext, Ctx, JsonBody, Tenant
 from service.core.problems import ApiProblem, problem_responses
 from service.models import JobPublic
@@ -92,7 +95,17 @@ def submit_job(
                 _mark(request, response, rec, replayed=True)
                 return rec
 
-    record = JobRecord(tenant=tenant, kind=kind, inputs=inputs, params=params)
+    callback_url = body.get("callback_url")
+    params = {k: v for k, v in params.items() if k != "callback_url"}  # not in the cache key
+    record = JobRecord(tenant=tenant, kind=kind, inputs=inputs, params=params,
+                       callback_url=callback_url)
+    est = _estimate(ctx, tenant, kind, params, inputs)
+    if est is not None:
+        record.estimate_s, record.estimate_note = round(est.seconds, 1), est.note
+    secret = None
+    if callback_url is not None:
+        # stored before the job exists in the queue: a cache hit ends it inside submit()
+        secret = register_callback(ctx, record.id, callback_url)
     try:
         rec = submit(ctx.jobs, record, ctx.settings, store=ctx.store)
     except Exception as exc:
@@ -114,7 +127,37 @@ def submit_job(
             if other is not None:
                 rec = other
     _mark(request, response, rec, replayed=False)
+    if secret is not None and rec.id == record.id:
+        request.state.callback_secret = secret
     return rec
+
+
+def register_callback(ctx: AppContext, job_id: str, url: str) -> str:
+    """Check a job's ``callback_url`` (422 when refused) and store it with a new secret."""
+    try:
+        check_url(url, ctx.settings.webhook_networks)
+    except WebhookURLError as exc:
+        raise ApiProblem(422, exc.code, f"callback_url: {exc.detail}") from None
+    secret = new_secret()
+    WebhookStore(ctx.redis, ctx.settings.namespace, ctx.settings.result_ttl_seconds
+                 ).set_callback(job_id, url, secret)
+    return secret
+
+
+def _estimate(
+    ctx: AppContext, tenant: str, kind: str, params: dict[str, Any], inputs: dict[str, Any]
+) -> Estimate | None:
+    """The cost-model estimate from the inputs' sizes (catalogue reads only)."""
+    mesh_id = params.get("style_mesh") or params.get("content_mesh") or params.get("mesh_id")
+    mesh = ctx.jobs.get_mesh(mesh_id, tenant) if isinstance(mesh_id, str) else None
+    n = mesh.n_vertices if mesh is not None else None
+    members = len(inputs.get("prototypes") or inputs.get("content") or inputs.get("members")
+                  or {}) or 1
+    ready = False
+    if isinstance(params.get("prototype_set"), str):
+        pset = ctx.jobs.get_prototype_set(params["prototype_set"], tenant)
+        ready = pset is not None and pset.basis_status == "ready"
+    return estimate(kind, params, n, members=members, bases_ready=ready)
 
 
 def _replay(
@@ -163,6 +206,11 @@ class JobSubmitter:
             self.ctx, self.request, self.response, self.tenant, kind=kind, inputs=inputs,
             params=params, body=body, idempotency_key=self.idempotency_key,
         )
+
+    def public(self, rec: JobRecord) -> JobPublic:
+        """The 202 answer: the job, its queue position, and a new callback's secret."""
+        return job_public(rec, queue_position=self.ctx.jobs.queue_position(rec),
+                          callback_secret=getattr(self.request.state, "callback_secret", None))
 
 
 async def get_submitter(

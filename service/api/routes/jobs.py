@@ -46,7 +46,7 @@ def list_jobs(
     else:
         recs = [r for r in ctx.jobs.list(tenant, status=status, limit=10_000) if r.kind == kind]
         recs = recs[offset : offset + limit]
-    items = [job_public(r) for r in recs]
+    items = [job_public(r, queue_position=ctx.jobs.queue_position(r)) for r in recs]
     return JobList(items=items, count=len(items))
 
 
@@ -60,7 +60,8 @@ async def get_job(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> Re
     # the endpoint clients poll: async (no thread-pool hop; the one Redis GET on a pooled
     # connection takes well under a millisecond) and serialised once, by the model
     _track(request, job_id)
-    pub = job_public(resolve_job(ctx.jobs, tenant, job_id))
+    rec = resolve_job(ctx.jobs, tenant, job_id)
+    pub = job_public(rec, queue_position=ctx.jobs.queue_position(rec))
     return Response(pub.model_dump_json(), media_type="application/json")
 
 

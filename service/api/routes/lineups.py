@@ -7,7 +7,7 @@ from fastapi import APIRouter
 from jobs.records import BUILTIN_SET
 from lineup.errors import TopologyMismatchError
 from service.api.builtin import ensure_builtin_once
-from service.api.common import job_public, member_names, resolve_mesh, resolve_set
+from service.api.common import member_names, resolve_mesh, resolve_set
 from service.api.deps import Ctx, Tenant
 from service.api.submit import JOB_POST, Submit
 from service.api.validation import check_bands, check_same_topology, spectrum_size
@@ -64,4 +64,4 @@ def create_lineup(body: LineupCreate, tenant: Tenant, ctx: Ctx, submit: Submit) 
         kind="lineup", inputs=inputs, params=params,
         body=body.model_dump(mode="json"),
     )
-    return job_public(rec)
+    return submit.public(rec)

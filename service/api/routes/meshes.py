@@ -22,7 +22,7 @@ from jobs.catalog import register_mesh
 from jobs.records import BUILTIN_TENANT, mesh_id_for
 from lineup.errors import MeshError
 from lineup.meshio import READ_FORMATS, MeshLimits, export_mesh, load_mesh
-from service.api.common import job_public, load_record_mesh, mesh_public, resolve_mesh
+from service.api.common import load_record_mesh, mesh_public, resolve_mesh
 from service.api.deps import Ctx, Tenant
 from service.api.submit import JOB_POST, Submit
 from service.api.validation import check_k, spectrum_size
@@ -256,4 +256,4 @@ def create_basis(
         params={**body.model_dump(mode="json"), "mesh_id": rec.id},
         body=body.model_dump(mode="json"),
     )
-    return job_public(job)
+    return submit.public(job)

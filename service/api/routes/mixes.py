@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from lineup.spectral.mixing import BASIS_OF_METHOD
-from service.api.common import job_public, resolve_mesh
+from service.api.common import resolve_mesh
 from service.api.deps import Ctx, Tenant
 from service.api.submit import JOB_POST, Submit
 from service.api.validation import check_bands, check_same_topology, spectrum_size
@@ -33,4 +33,4 @@ def create_mix(body: MixCreate, tenant: Tenant, ctx: Ctx, submit: Submit) -> Job
         inputs={"content": content.key, "style": style.key}, params=params,
         body=body.model_dump(mode="json"),
     )
-    return job_public(rec)
+    return submit.public(rec)

@@ -18,7 +18,7 @@ from fastapi import APIRouter
 from pydantic import ValidationError
 
 from lineup.errors import LineupInputError
-from service.api.common import job_public, member_names, resolve_mesh
+from service.api.common import member_names, resolve_mesh
 from service.api.deps import Ctx, Tenant
 from service.api.submit import JOB_POST, Submit
 from service.core.problems import ApiProblem
@@ -116,4 +116,4 @@ def create_stylization(
         kind="stylization", inputs=inputs, params=params,
         body={**body.model_dump(mode="json"), "style_mesh": style_mesh_id},
     )
-    return job_public(rec)
+    return submit.public(rec)

@@ -1,0 +1,100 @@
+"""How long a job will take, said when it is submitted: ``estimated_seconds``.
+
+The estimate is the sum of the predicted costs of the job's eigensolves
+(:func:`lineup.spectral.basis.predict_seconds`, the measured cost model ``eigsh ~ n k^2``,
+``dense ~ n^3``) plus small measured constants for everything else, from the request's
+parameters and the input meshes' sizes only (no computation). It is the quiet-machine
+figure: under load the same solves took 2-13x longer here (docs/queue.md), which is
+why the public number is called an estimate and the progress keeps moving past it.
+
+A long estimate comes with a note naming what is faster, when there is something:
+``solver="fast"`` (the Chebyshev filter: no eigenvectors above the band's lower edge)
+or ``method="spectral-shared"`` (only the prototypes' cached bases).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from lineup.spectral.basis import predict_seconds
+from lineup.spectral.mixing import FAST_EXACT_MAX_K
+from lineup.spectral.weights import MixWeights
+
+#: an estimate longer than this comes with a note (and the studio shows it up front)
+LONG_SECONDS = 30.0
+#: measured here: one member's mixing and GLB (n ~ 6k) ~ 0.05 s; a neural Adam step on a
+#: 2000-face mesh ~ 0.03 s (bench/neural_timing.py: 300 steps in 8-12 s)
+MIX_MEMBER_S = 0.05
+NEURAL_STEP_S = 0.033
+FIXED_S = 0.2  # loading inputs, writing results
+
+
+@dataclass(frozen=True)
+class Estimate:
+    seconds: float
+    note: str | None = None
+
+
+def _weights(params: dict[str, Any]) -> MixWeights:
+    return MixWeights.parse(params.get("weights") or {})
+
+
+def spectral_estimate(
+    n: int, params: dict[str, Any], *, prototypes: int, prototype_bases_ready: bool
+) -> Estimate:
+    """A line-up (``prototypes`` > 0) or a mix (``prototypes`` = 1, content basis needed)."""
+    method = params.get("method") or "spectral"
+    if method == "mean":
+        return Estimate(FIXED_S + MIX_MEMBER_S * max(prototypes, 1))
+    w = _weights(params)
+    kc, ks = w.content(n).k, w.style(n).k
+    fast = params.get("solver") == "fast" and ks > FAST_EXACT_MAX_K
+    k_style = int(w.style_band[0] + w.ramp) if fast else ks
+    own_style = method in ("spectral", "spectral-combinatorial")
+    style_s = predict_seconds(n, min(n, max(k_style, 1))) if own_style else 0.0
+    proto_k = kc if method == "spectral" else max(kc, ks)
+    proto_s = 0.0 if prototype_bases_ready else prototypes * predict_seconds(n, proto_k)
+    total = FIXED_S + style_s + proto_s + MIX_MEMBER_S * max(prototypes, 1)
+    note = None
+    if total > LONG_SECONDS:
+        if own_style and not fast and ks > FAST_EXACT_MAX_K:
+            faster = spectral_estimate(n, {**params, "solver": "fast"}, prototypes=prototypes,
+                                       prototype_bases_ready=prototype_bases_ready)
+            note = (f"about {total:.0f} s: the style band needs {ks} eigenvectors of a "
+                    f"{n}-vertex mesh; solver='fast' (Chebyshev filter, deviation ~3e-4 of "
+                    f"the diagonal) takes about {faster.seconds:.0f} s")
+        elif own_style:
+            note = (f"about {total:.0f} s of eigensolves; method='spectral-shared' uses only "
+                    "the prototypes' bases")
+        else:
+            note = f"about {total:.0f} s of eigensolves"
+    return Estimate(total, note)
+
+
+def estimate(kind: str, params: dict[str, Any], n: int | None, *,
+             members: int = 1, bases_ready: bool = False) -> Estimate | None:
+    """The estimate of one job, or None when there is none to give (test kinds)."""
+    if kind == "stylization":
+        steps = int(params.get("iterations", 300))
+        return Estimate(FIXED_S + members * steps * NEURAL_STEP_S)
+    if n is None or n < 1:
+        return None
+    if kind == "lineup":
+        return spectral_estimate(n, params, prototypes=members, prototype_bases_ready=bases_ready)
+    if kind == "mix":
+        return spectral_estimate(n, params, prototypes=1, prototype_bases_ready=False)
+    if kind == "basis":
+        return Estimate(FIXED_S + predict_seconds(n, params.get("k") or 100))
+    if kind == "prototype-set":
+        return Estimate(FIXED_S + members * predict_seconds(n, params.get("k") or 100))
+    return None
+
+
+def remaining(total: float | None, progress: float, status: str) -> float | None:
+    """Seconds left of a ``total``-second job at ``progress`` (None once finished)."""
+    if total is None or status in ("succeeded", "failed", "canceled"):
+        return None
+    if status == "queued":
+        return round(total, 1)
+    return round(max(0.0, total * (1.0 - progress)), 1)
