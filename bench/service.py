@@ -30,14 +30,17 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import os
 import re
 import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import uuid
+from datetime import datetime
 from pathlib import Path
 
 import httpx
@@ -151,6 +154,53 @@ def _wait_job(base: str, job_id: str, timeout: float = 300) -> dict:
     raise SystemExit(f"job {job_id} did not finish")
 
 
+def _follow_events(base: str, job_id: str, out: list[float]) -> None:
+    """Read a job's SSE stream; for each live event of the running job, ms from the
+    change (the record's updated_at, written when the worker entered the stage or
+    reported) to its arrival here."""
+    with httpx.stream("GET", f"{base}/v1/jobs/{job_id}/events", headers=HEAD,
+                      timeout=120) as r:
+        event = ""
+        for line in r.iter_lines():
+            if line.startswith("event: "):
+                event = line[7:]
+            elif line.startswith("data: ") and event in ("stage", "status", "progress"):
+                data = json.loads(line[6:])
+                if data["status"] == "running":
+                    started = datetime.fromisoformat(data["updated_at"]).timestamp()
+                    out.append(1000 * (time.time() - started))
+
+
+def _notifications(base: str, mesh_id: str, n: int) -> tuple[list[float], list[float]]:
+    """Webhook delivery latency after each job's end, and SSE latency after each stage
+    start, over ``n`` small basis jobs (distinct k: no cache hits) run one by one."""
+    from tests.jobs.receiver import Receiver  # the tests' loopback receiver (repo root)
+
+    receiver = Receiver()
+    try:
+        r = httpx.post(f"{base}/v1/webhooks", headers=HEAD,
+                       json={"url": receiver.url + "/bench"})
+        assert r.status_code == 201, r.text
+        event_ms: list[float] = []
+        ends: dict[str, float] = {}
+        for i in range(n):
+            job = httpx.post(f"{base}/v1/meshes/{mesh_id}/basis", headers=HEAD,
+                             json={"k": 30 + i}).json()
+            reader = threading.Thread(target=_follow_events, args=(base, job["id"], event_ms))
+            reader.start()
+            done = _wait_job(base, job["id"])
+            reader.join(60)
+            ends[job["id"]] = datetime.fromisoformat(done["finished_at"]).timestamp()
+        got = receiver.wait_for("/bench", n, timeout=60)
+        hook_ms = []
+        for g in got:
+            jid = json.loads(g.body)["data"]["id"]
+            hook_ms.append(1000 * (g.at - ends[jid]))
+        return hook_ms, event_ms
+    finally:
+        receiver.close()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--redis", default="redis://127.0.0.1:6379/0")
@@ -164,7 +214,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="uvicorn with the pure-Python stack (asyncio loop, h11) for comparison")
     ap.add_argument("--content-modes", type=int, default=20,
                     help="content band [0, K), style band [K, top)")
+    ap.add_argument("--webhook-jobs", type=int, default=40,
+                    help="jobs whose webhook delivery and live events are timed")
+    ap.add_argument("--quick", action="store_true", help="small counts: a smoke run")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.requests, args.previews, args.seconds = 500, 50, 3.0
+        args.webhook_jobs = min(args.webhook_jobs, 12)
 
     from jobs.config import Settings, env_for_subprocess
     from jobs.embedded import EmbeddedRedis, start_worker, stop_worker, wait_for_workers
@@ -177,7 +233,8 @@ def main(argv: list[str] | None = None) -> int:
     redis_url = embedded.start() if embedded else args.redis
     s = Settings(_env_file=None, redis_url=redis_url, cache_dir=tmp / "store",  # type: ignore[call-arg]
                  namespace=f"lineup-bench-{uuid.uuid4().hex[:8]}", api_keys=f"{KEY}=bench",
-                 register_builtin=True, log_level="WARNING", prototype_basis_k=args.content_modes)
+                 register_builtin=True, log_level="WARNING", prototype_basis_k=args.content_modes,
+                 webhook_allowed_networks="127.0.0.0/8")
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     env = env_for_subprocess(s)
@@ -239,6 +296,12 @@ def main(argv: list[str] | None = None) -> int:
                          f"{_pct(lat, 50):.1f}", f"{_pct(lat, 99):.1f}", f"{rps / rps0:.2f}"))
             rows.append((f"  server time (Server-Timing, c={conc})", "",
                          f"{statistics.median(srv):.1f}", f"{_pct(srv, 99):.1f}", ""))
+        # ------------------------------------------------ webhooks and live events
+        hook_ms, event_ms = _notifications(base, up["id"], args.webhook_jobs)
+        rows.append((f"webhook: job end -> receiver (n={len(hook_ms)})", "",
+                     f"{_pct(hook_ms, 50):.1f}", f"{_pct(hook_ms, 99):.1f}", ""))
+        rows.append((f"SSE: job change -> client (n={len(event_ms)})", "",
+                     f"{_pct(event_ms, 50):.1f}", f"{_pct(event_ms, 99):.1f}", ""))
         print()
         print(f"| {'operation':<44} | {'req/s':>7} | {'p50 ms':>7} | {'p99 ms':>7} | "
               f"{'x baseline':>10} |")
