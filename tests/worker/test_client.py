@@ -103,3 +103,30 @@ def test_errors_carry_problem_details(base_url: str) -> None:
             lc.upload_mesh(b"\x00garbage\xff" * 10, filename="x.ply")
         assert 400 <= ei.value.status < 500 and ei.value.detail
         assert ei.value.problem["type"].startswith("/problems/")
+
+
+def test_live_events_async_client_and_webhook_refusal(base_url: str) -> None:
+    import asyncio
+
+    from lineup_client import AsyncLineupClient, LineupAPIError, LineupClient
+
+    s = trimesh.creation.icosphere(subdivisions=3)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    with LineupClient(base_url, KEY_A) as lc:
+        mesh = lc.upload_mesh(_obj(V * [1.0, 1.3, 0.9], F), filename="ev.obj")
+        job = lc.create_basis(mesh["id"], k=24)
+        assert job["estimated_seconds"] is not None
+        snaps = list(lc.events(job, timeout=120))  # the server's SSE stream, to its end
+        assert snaps[0]["id"] == job["id"] and snaps[-1]["status"] == "succeeded"
+        assert [x["progress"] for x in snaps] == sorted(x["progress"] for x in snaps)
+        # the default networks refuse loopback destinations: a problem, not a webhook
+        with pytest.raises(LineupAPIError) as ei:
+            lc.create_webhook("http://127.0.0.1:9/hook")
+        assert ei.value.status == 422 and ei.value.code == "webhook-destination-refused"
+
+    async def go() -> dict:
+        async with AsyncLineupClient(base_url, KEY_A) as alc:
+            j = await alc.create_basis(mesh["id"], k=25)
+            return await alc.wait(j, timeout=120)
+
+    assert asyncio.run(go())["status"] == "succeeded"
