@@ -126,6 +126,43 @@ export class Api {
     return this.json('POST', path, { json, headers });
   }
 
+  /**
+   * Follow a Server-Sent Events stream (GET /v1/jobs/{id}/events). EventSource cannot
+   * send the Authorization header, so this reads the fetch body and parses the event
+   * stream format itself (fields "event", "data", "id"; comments are keep-alives).
+   * Resolves when the server closes the stream (after a job's terminal event).
+   * @param {string} path
+   * @param {(event: string, data: any, id: string) => void} onEvent
+   * @param {AbortSignal} [signal]
+   */
+  async events(path, onEvent, signal) {
+    const res = await this.request('GET', path, { headers: { Accept: 'text/event-stream' }, signal });
+    const reader = res.body.pipeThrough(new TextDecoderStream()).getReader();
+    let buf = '';
+    let ev = { event: 'message', data: [], id: '' };
+    for (;;) {
+      const { value, done } = await reader.read();
+      if (done) return;
+      buf += value;
+      let nl;
+      while ((nl = buf.indexOf('\n')) >= 0) {
+        const line = buf.slice(0, nl).replace(/\r$/, '');
+        buf = buf.slice(nl + 1);
+        if (line === '') {
+          if (ev.data.length) onEvent(ev.event, JSON.parse(ev.data.join('\n')), ev.id);
+          ev = { event: 'message', data: [], id: ev.id };
+        } else if (!line.startsWith(':')) {
+          const i = line.indexOf(':');
+          const field = i < 0 ? line : line.slice(0, i);
+          const val = i < 0 ? '' : line.slice(i + 1).replace(/^ /, '');
+          if (field === 'data') ev.data.push(val);
+          else if (field === 'event') ev.event = val;
+          else if (field === 'id') ev.id = val;
+        }
+      }
+    }
+  }
+
   async bytes(path, query) {
     const res = await this.request('GET', path, {
       query,

@@ -1,13 +1,16 @@
 // The jobs panel: one row per job (kind, status badge, progress bar and stage, problem
-// details, actions), newest first; active jobs are polled until they end; submitting a
-// job (line-up, stylization) goes through here so every job shows up in the list.
+// details, actions), newest first; active jobs are followed live on their event stream
+// (GET /v1/jobs/{id}/events) until they end, polled only if a stream fails; submitting
+// a job (line-up, stylization) goes through here so every job shows up in the list.
 
 import { ApiError, itemsOf } from './api.js';
 import { $, announce, button, saveBlob, shortId, showProblem } from './dom.js';
 import { api, hooks, state } from './state.js';
 
-/** job polling period; status reads are cheap, and the loss curve wants samples */
+/** polling period of the fallback (a job whose event stream failed) */
 const POLL_MS = 400;
+/** live streams at once: each holds one of the browser's ~6 HTTP/1.1 connections */
+const MAX_STREAMS = 3;
 export const TERMINAL = new Set(['succeeded', 'failed', 'canceled']);
 
 export function describeJob(job) {
@@ -132,7 +135,57 @@ export async function refreshJobs() {
   ensurePolling();
 }
 
+/** The full job once it ended (events carry only the moving parts), then its onDone. */
+async function finish(e) {
+  const job = await api.get(`/v1/jobs/${encodeURIComponent(e.job.id)}`);
+  renderJob(job);
+  if (TERMINAL.has(job.status) && e.onDone) {
+    const done = e.onDone;
+    e.onDone = null;
+    await done(job);
+  }
+  return job;
+}
+
+/** Follow one job's event stream; on failure the job falls back to polling. */
+function follow(e) {
+  if (e.stream || e.streamFailed) return;
+  if ([...state.jobs.values()].filter((x) => x.stream).length >= MAX_STREAMS) {
+    e.streamFailed = true; // polled instead: keep connections for the page's requests
+    startFallbackPolling();
+    return;
+  }
+  e.stream = new AbortController();
+  api.events(`/v1/jobs/${encodeURIComponent(e.job.id)}/events`, (_name, data) => {
+    // the terminal state is rendered by finish() from the full job (result links), so
+    // the panels that react to "now succeeded" (the loss curve, the viewer) see it whole
+    e.liveEvents = (e.liveEvents || 0) + 1;
+    if (!TERMINAL.has(data.status)) renderJob({ ...e.job, ...data });
+  }, e.stream.signal).then(async () => {
+    e.stream = null;
+    const job = await finish(e);
+    if (!TERMINAL.has(job.status)) follow(e); // closed early (a proxy, a restart): again
+  }).catch((err) => {
+    e.stream = null;
+    if (err && err.name === 'AbortError') return;
+    if (err instanceof ApiError && err.status === 404) {
+      e.job = { ...e.job, status: 'failed', error: err.problem };
+      renderJob(e.job);
+      return;
+    }
+    e.streamFailed = true;
+    startFallbackPolling();
+  });
+}
+
+/** Follow every active job live (the name is kept from the polling days). */
 export function ensurePolling() {
+  for (const e of state.jobs.values()) {
+    if (!TERMINAL.has(e.job.status)) follow(e);
+  }
+}
+
+function startFallbackPolling() {
   if (state.poll.timer) return;
   state.poll.timer = setInterval(pollActive, POLL_MS);
 }
@@ -140,11 +193,16 @@ export function ensurePolling() {
 export function stopPolling() {
   clearInterval(state.poll.timer);
   state.poll.timer = null;
+  for (const e of state.jobs.values()) {
+    if (e.stream) e.stream.abort();
+    e.stream = null;
+  }
 }
 
 async function pollActive() {
   if (state.poll.busy) return;
-  const active = [...state.jobs.values()].filter((e) => !TERMINAL.has(e.job.status));
+  const active = [...state.jobs.values()].filter(
+    (e) => e.streamFailed && !TERMINAL.has(e.job.status));
   if (!active.length) {
     stopPolling();
     return;
@@ -153,13 +211,7 @@ async function pollActive() {
   try {
     await Promise.all(active.map(async (e) => {
       try {
-        const job = await api.get(`/v1/jobs/${encodeURIComponent(e.job.id)}`);
-        renderJob(job);
-        if (TERMINAL.has(job.status) && e.onDone) {
-          const done = e.onDone;
-          e.onDone = null;
-          await done(job);
-        }
+        await finish(e);
       } catch (err) {
         if (err instanceof ApiError && err.status === 404) {
           e.job = { ...e.job, status: 'failed', error: err.problem };

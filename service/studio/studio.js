@@ -127,6 +127,8 @@ Object.defineProperty(window, '__studio', {
           lossPoints: e.losses.length, // points of the loss curve drawn now
           liveLossPoints: e.livePoints || 0, // most points drawn while the job was running
           cached: Boolean(e.job.cache_hit),
+          liveEvents: e.liveEvents || 0, // events received on the job's stream
+          polled: Boolean(e.streamFailed), // followed by the polling fallback instead
         })),
         previewBusy: state.preview.busy,
       };

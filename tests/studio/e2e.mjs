@@ -403,6 +403,11 @@ try {
   summary.neural = { livePoints: live.liveLossPoints, cached: neural.cached, points: ITER };
 
   // ---------------------------------------------------------------- reload, sign out
+  // jobs were followed on their event streams (GET /v1/jobs/{id}/events), not polled
+  const followed = (await stats()).jobs.filter((j) => j.liveEvents > 0);
+  check(followed.length >= 2 && (await stats()).jobs.every((j) => !j.polled),
+    `jobs followed live, none polled: ${JSON.stringify((await stats()).jobs)}`);
+
   // the key lives in this tab's session: a reload opens the studio again, with the job
   // history read back from the API; signing out forgets the key
   phase = 'reload';
