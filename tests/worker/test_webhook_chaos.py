@@ -22,7 +22,7 @@ from jobs.records import JobRecord
 from jobs.runtime import get_job_store
 from jobs.webhooks import WebhookRecord, WebhookStore
 from tests.jobs.receiver import Receiver
-from tests.worker.conftest import WorkerPool, make_settings
+from tests.queue_fixtures import WorkerPool, make_settings
 
 standardwebhooks = pytest.importorskip("standardwebhooks")
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
