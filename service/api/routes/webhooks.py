@@ -112,7 +112,7 @@ def _resolve(ctx: AppContext, tenant: str, webhook_id: str) -> WebhookRecord:
 
 @router.post("", status_code=201, response_model=WebhookPublic, dependencies=[JsonBody],
              summary="Subscribe a URL to job events (the answer shows its secret once)",
-             responses=problem_responses(401, 409, 413, 415, 422))
+             responses=problem_responses(400, 401, 409, 413, 415, 422))
 def create_webhook(body: WebhookCreate, tenant: Tenant, ctx: Ctx) -> WebhookPublic:
     try:
         check_url(body.url, ctx.settings.webhook_networks)
