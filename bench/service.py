@@ -9,7 +9,11 @@ Celery worker, Redis (the one at ``--redis``, or a private embedded one with
 * ``POST /v1/preview`` for a 6k-vertex built-in car (bases cached by the line-up job):
   client p50/p99 and the server's own time from ``Server-Timing``;
 * a line-up job over the built-in family: submit -> succeeded (cold), and the same
-  request again (answered from the computation cache).
+  request again (answered from the computation cache);
+* ``--webhook-jobs`` small basis jobs, one by one, with a webhook to a loopback
+  receiver and an SSE reader on each: job end (``finished_at``) -> the receiver's
+  arrival, and each live event's record change (``updated_at``) -> its arrival
+  (issue 12's targets: webhook p99 <= 1 s, first progress event <= 200 ms).
 
 Prints a table (with each throughput as a ratio to the healthz baseline of the same
 run: timings on a shared 2-core machine are noisy, the ratios less so). Targets of
@@ -23,7 +27,10 @@ with one API process and 794-1116 req/s with ``--api-workers 2`` (healthz 1800 /
 4000); preview of a 6082-vertex car: server time p50 1.4-1.7 ms, p99 6-11 ms; client
 p99 12-17 ms at 1 client, 40-50 ms at 4.
 
-    python bench/service.py [--requests 3000] [--concurrency 16] [--api-workers 1]
+Measured here (issue 12, 40 jobs): webhook p50 14.5 ms / p99 182 ms; SSE p50 3.5 ms /
+p99 47 ms (766 events).
+
+    python bench/service.py [--requests 3000] [--concurrency 16] [--api-workers 1] [--quick]
 """
 
 from __future__ import annotations

@@ -55,6 +55,10 @@ function quantile(values, q) {
 }
 
 const BODY = new THREE.Color(0x8f9bb0);
+/** one paint per member (muted, distinguishable side by side; lineup/render.py's
+ *  renders colour by part, which a line-up GLB does not carry) */
+const MEMBER_PAINTS = [0x8f9bb0, 0xb08f8f, 0x8fb095, 0xb0a58f, 0x9f8fb0, 0x8fadb0]
+  .map((c) => new THREE.Color(c));
 
 export class LineupViewer {
   /**
@@ -181,12 +185,13 @@ export class LineupViewer {
     gltf.scene.traverse((o) => {
       if (o.isMesh) meshes.push(o);
     });
-    for (const src of meshes) {
+    for (const [index, src] of meshes.entries()) {
       src.updateWorldMatrix(true, false);
+      const paint = MEMBER_PAINTS[index % MEMBER_PAINTS.length];
       const mesh = new THREE.Mesh(
         src.geometry,
         new THREE.MeshStandardMaterial({
-          color: BODY,
+          color: paint,
           roughness: 0.55,
           metalness: 0.15,
           vertexColors: false,
@@ -219,6 +224,7 @@ export class LineupViewer {
       this.members.set(src.name, {
         mesh,
         label,
+        paint,
         loaded: Float32Array.from(pos.array),
         source: null,
       });
@@ -377,7 +383,7 @@ export class LineupViewer {
     const on = this.heatmap && Boolean(m.source);
     if (mat.vertexColors !== on) {
       mat.vertexColors = on;
-      mat.color.set(on ? 0xffffff : BODY);
+      mat.color.set(on ? 0xffffff : m.paint || BODY);
       mat.needsUpdate = true;
     }
     if (!on) return;
