@@ -3,7 +3,7 @@
 // spectral line-up gets live tuning (preview.js).
 
 import { itemsOf, keyStore } from './api.js';
-import { $, announce, option, showProblem } from './dom.js';
+import { $, announce, option, shortId, showProblem } from './dom.js';
 import { describeJob, submitJob } from './jobs.js';
 import { metricsLine } from './neural.js';
 import { caption, currentWeights, loadSources, prepareTuning, setTuningEnabled, updateSliderRanges } from './preview.js';
@@ -113,6 +113,8 @@ export async function openJob(id) {
     state.preview.dirty = false;
     setTuningEnabled(false);
     $('heatmap').checked = false;
+    const styleId = job.kind === 'lineup' ? (job.params || {}).style_mesh : null;
+    if (styleId) showStyle(styleId); // beside its family; in the background
     if (state.shown) {
       caption();
       loadSources(state.shown); // for the heat-map; in the background
@@ -153,6 +155,17 @@ function showOverOriginal(job, names) {
         state.viewer.setSource(x.name, xyz); // the heat-map shows how far each vertex moved
       })
       .catch((err) => console.warn(`no original for ${x.name}: ${err.message}`));
+  }
+}
+
+async function showStyle(meshId) {
+  try {
+    const { buffer } = await api.bytes(`/v1/meshes/${encodeURIComponent(meshId)}/download`,
+      { format: 'glb' });
+    const m = state.meshes.find((x) => x.id === meshId);
+    await state.viewer.addStyle(buffer, m ? m.name : shortId(meshId));
+  } catch (err) {
+    announce(`The style car could not be shown beside the line-up: ${err.message}`);
   }
 }
 

@@ -57,6 +57,7 @@ function quantile(values, q) {
 const BODY = new THREE.Color(0x8f9bb0);
 /** one paint per member (muted, distinguishable side by side; lineup/render.py's
  *  renders colour by part, which a line-up GLB does not carry) */
+const STYLE_PAINT = new THREE.Color(0x3d4a63);
 const MEMBER_PAINTS = [0x8f9bb0, 0xb08f8f, 0x8fb095, 0xb0a58f, 0x9f8fb0, 0x8fadb0]
   .map((c) => new THREE.Color(c));
 
@@ -237,6 +238,49 @@ export class LineupViewer {
     this.applyHeatmap();
     this.requestRender();
     return [...this.members.keys()];
+  }
+
+  /**
+   * Show the style car beside its family: to the left of the line-up, on the same
+   * ground, in a paint of its own, labelled; not a member (previews never move it).
+   * @param {ArrayBuffer} glb one mesh (GET /v1/meshes/{id}/download?format=glb)
+   * @param {string} name
+   */
+  async addStyle(glb, name) {
+    const group = this.lineup;
+    if (!group) return;
+    const gltf = await new GLTFLoader().parseAsync(glb, '');
+    let src = null;
+    gltf.scene.traverse((o) => {
+      if (o.isMesh && !src) src = o;
+    });
+    if (!src || this.lineup !== group) return; // another line-up was opened meanwhile
+    const family = new THREE.Box3().setFromObject(this.lineup);
+    const mesh = new THREE.Mesh(src.geometry, new THREE.MeshStandardMaterial({
+      color: STYLE_PAINT, roughness: 0.35, metalness: 0.35,
+    }));
+    mesh.name = `style ${name}`;
+    mesh.userData = { style: true };
+    if (!mesh.geometry.getAttribute('normal')) mesh.geometry.computeVertexNormals();
+    mesh.geometry.computeBoundingBox();
+    const own = mesh.geometry.boundingBox;
+    const width = own.max.x - own.min.x;
+    mesh.position.set(
+      family.min.x - 0.6 * width - own.max.x, // a clear gap: it is not one of them
+      family.min.y - own.min.y,
+      (family.min.z + family.max.z) / 2 - (own.min.z + own.max.z) / 2,
+    );
+    const el = document.createElement('div');
+    el.className = 'member-label style-label';
+    el.textContent = `style: ${name}`;
+    const label = new CSS2DObject(el);
+    label.position.set((own.min.x + own.max.x) / 2, own.max.y + 0.06 * (own.max.y - own.min.y),
+      (own.min.z + own.max.z) / 2);
+    label.center.set(0.5, 1);
+    mesh.add(label);
+    this.lineup.add(mesh);
+    if (!this.userMoved) this.frame();
+    this.requestRender();
   }
 
   /**

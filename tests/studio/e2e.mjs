@@ -192,8 +192,12 @@ try {
   check(members.length === 5, `five members in the scene graph (got ${members.length})`);
   check(members.every((m) => m.label), 'every member carries a label');
   check(members.every((m) => m.vertices === members[0].vertices), 'members share one vertex count');
-  const labels = await page.locator('.member-label').allInnerTexts();
+  const labels = await page.locator('.member-label:not(.style-label)').allInnerTexts();
   check(labels.length === 5, `five labels drawn (got ${labels.length})`);
+  // the style car stands beside its family (loaded in the background)
+  await page.locator('.style-label').waitFor({ timeout: 20000 });
+  const styleLabel = await page.locator('.style-label').innerText();
+  check(/^style: /.test(styleLabel), `the style car is labelled (${styleLabel})`);
   if (BASIS_K) {
     // the sliders reach exactly as far as the prototype set's cached bases
     const max = await page.locator('#content-cut').getAttribute('max');
