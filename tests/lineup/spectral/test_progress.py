@@ -14,6 +14,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import trimesh
+from threadpoolctl import threadpool_limits
 
 from lineup.meshio import Mesh
 from lineup.spectral import basis as B  # noqa: N812 - short, used everywhere
@@ -34,8 +35,10 @@ def test_counted_eigsh_is_bit_identical_to_plain_eigsh(sphere: Mesh) -> None:
     # the call _solve_eigsh made before it counted its steps, written out
     M = sp.diags(op.mass).tocsc()
     v0 = np.cos(np.arange(n) * 0.7) + 1.5
-    ref_vals, ref_vecs = spla.eigsh(op.L.tocsc(), k=k, M=M, sigma=B._shift(op.L, op.mass),
-                                    which="LM", v0=v0, ncv=B.eigsh_ncv(n, k))
+    with threadpool_limits(limits=1, user_api="blas"):
+        ref_vals, ref_vecs = spla.eigsh(op.L.tocsc(), k=k, M=M, sigma=B._shift(op.L, op.mass),
+                                        which="LM", v0=v0, ncv=B.eigsh_ncv(n, k),
+                                        tol=B.EIGSH_TOL)
     order = np.argsort(ref_vals)
     np.testing.assert_array_equal(vals, ref_vals[order])
     np.testing.assert_array_equal(vecs, ref_vecs[:, order])
