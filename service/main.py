@@ -106,6 +106,9 @@ def create_app(
         except Exception:  # Redis may come up later; the first request retries
             log.exception("registering the built-in prototype set failed at start-up")
         yield
+        events_redis = getattr(app.state, "events_redis", None)  # the SSE routes' client
+        if events_redis is not None:
+            await events_redis.aclose()
 
     app = FastAPI(
         title="Lineup",
