@@ -178,7 +178,8 @@ def _follow_events(base: str, job_id: str, out: list[float]) -> None:
                     out.append(1000 * (time.time() - started))
 
 
-def _notifications(base: str, mesh_id: str, n: int) -> tuple[list[float], list[float]]:
+def _notifications(base: str, mesh_id: str, n: int
+                   ) -> tuple[list[float], list[float], list[float]]:
     """Webhook delivery latency after each job's end, and SSE latency after each stage
     start, over ``n`` small basis jobs (distinct k: no cache hits) run one by one."""
     from tests.jobs.receiver import Receiver  # the tests' loopback receiver (repo root)
@@ -189,6 +190,7 @@ def _notifications(base: str, mesh_id: str, n: int) -> tuple[list[float], list[f
                        json={"url": receiver.url + "/bench"})
         assert r.status_code == 201, r.text
         event_ms: list[float] = []
+        ratios: list[float] = []  # actual run time / the 202 answer's estimated_seconds
         ends: dict[str, float] = {}
         for i in range(n):
             job = httpx.post(f"{base}/v1/meshes/{mesh_id}/basis", headers=HEAD,
@@ -198,12 +200,15 @@ def _notifications(base: str, mesh_id: str, n: int) -> tuple[list[float], list[f
             done = _wait_job(base, job["id"])
             reader.join(60)
             ends[job["id"]] = datetime.fromisoformat(done["finished_at"]).timestamp()
+            if job.get("estimated_seconds"):
+                ran = ends[job["id"]] - datetime.fromisoformat(done["started_at"]).timestamp()
+                ratios.append(ran / job["estimated_seconds"])
         got = receiver.wait_for("/bench", n, timeout=60)
         hook_ms = []
         for g in got:
             jid = json.loads(g.body)["data"]["id"]
             hook_ms.append(1000 * (g.at - ends[jid]))
-        return hook_ms, event_ms
+        return hook_ms, event_ms, ratios
     finally:
         receiver.close()
 
@@ -304,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
             rows.append((f"  server time (Server-Timing, c={conc})", "",
                          f"{statistics.median(srv):.1f}", f"{_pct(srv, 99):.1f}", ""))
         # ------------------------------------------------ webhooks and live events
-        hook_ms, event_ms = _notifications(base, up["id"], args.webhook_jobs)
+        hook_ms, event_ms, ratios = _notifications(base, up["id"], args.webhook_jobs)
         rows.append((f"webhook: job end -> receiver (n={len(hook_ms)})", "",
                      f"{_pct(hook_ms, 50):.1f}", f"{_pct(hook_ms, 99):.1f}", ""))
         rows.append((f"SSE: job change -> client (n={len(event_ms)})", "",
@@ -321,6 +326,10 @@ def main(argv: list[str] | None = None) -> int:
               f"set's start-up job); "
               f"identical request again: {warm * 1000:.1f} ms (cache hit)")
         print(f"non-2xx status reads: {bad1}; cpu count: {os.cpu_count()}")
+        if ratios:
+            print(f"basis jobs (k = 30..{29 + len(ratios)}, n = {n_v}): actual / estimated "
+                  f"run time median {statistics.median(ratios):.2f} "
+                  f"(min {min(ratios):.2f}, max {max(ratios):.2f})")
     finally:
         api.terminate()
         api.wait(10)
