@@ -53,3 +53,12 @@ class BandError(LineupInputError):
     """A frequency band or weight spec does not fit the spectrum."""
 
     code = "invalid-band"
+
+
+class FitQualityError(LineupInputError):
+    """The template could not be fitted onto the mesh well enough to be a family car.
+
+    ``extra["report"]`` is the fit's quality report (why it was refused, with numbers).
+    """
+
+    code = "fit-quality-too-low"

@@ -1,0 +1,248 @@
+"""``fit_mesh``: put the family's connectivity onto a car of any mesh.
+
+Stages (each its own module; ``progress(fraction, stage)`` moves through them):
+
+1. ``frame``     unit and axes of the input (:mod:`.frame`), a similarity into the
+                 template frame that keeps the car's own size;
+2. ``prior``     the morphable model of the prototype set fitted by ICP
+                 (:mod:`.morph`), with automatic and user landmarks
+                 (:mod:`.landmarks`); with several axis-sign hypotheses, each is
+                 scored by a short prior fit and the best kept;
+3. ``refine``    bi-Laplacian non-rigid ICP from the prior (:mod:`.nonrigid`);
+4. ``project``   closest-point projection onto the full-resolution input with the
+                 no-flip guard (:mod:`.project`);
+5. ``report``    the quality report and the verdict (:mod:`.quality`).
+
+The result has the template's faces and vertex count exactly (the vertex order *is*
+the family's correspondence), in the template's frame and unit, and carries
+``metadata["fitted_from"]`` (the input's geometry hash) and ``metadata["fit_report"]``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..errors import MeshError, TopologyMismatchError
+from ..meshio import Mesh
+from . import frame, landmarks
+from .frame import Axis, Similarity, Unit
+from .morph import MorphableModel, fit_morph
+from .nonrigid import refine
+from .project import project, untangle
+from .quality import FitReport, face_checks, judge, raise_if_bad, surface_distances
+from .surface import FIT_MAX_FACES, Surface, decimated, used_part
+
+Progress = Callable[[float, str], None]
+
+#: Weights of landmark pulls relative to the mean per-vertex data weight.
+AUTO_LANDMARK_WEIGHT = 5.0
+USER_LANDMARK_WEIGHT = 500.0
+
+
+class FitParams(BaseModel):
+    """Options of :func:`fit_mesh` (the service's request body uses the same fields)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    up_axis: Axis = Field("auto", description="the input's up axis, e.g. 'z' or '-y'")
+    forward_axis: Axis = Field("auto", description="the input's forward (front) axis")
+    unit: Unit = Field("auto", description="the input's length unit")
+    landmarks: dict[int, tuple[float, float, float]] | None = Field(
+        None, description="template vertex index -> point in the input's coordinates")
+    auto_landmarks: bool = Field(True, description="bumper, roof and tyre landmarks")
+    samples: int = Field(10_000, ge=1000, le=200_000, description="input surface samples")
+    max_fit_faces: int = Field(FIT_MAX_FACES, ge=2000, le=1_000_000,
+                               description="faces of the decimated copy used for fitting")
+    check_quality: bool = Field(True, description="raise fit-quality-too-low on a bad fit")
+
+
+@dataclass
+class FitResult:
+    """The fitted mesh, its report, the similarity used and the prior fit."""
+
+    mesh: Mesh
+    report: FitReport
+    similarity: Similarity
+    prior: np.ndarray
+
+
+def _members(template: Mesh, prototypes: Sequence[Mesh] | None) -> list[np.ndarray]:
+    members = [template.vertices]
+    for p in prototypes or ():
+        if p.topology_id != template.topology_id:
+            raise TopologyMismatchError(
+                f"prototype {p.name!r} has topology {p.topology_id}, the template "
+                f"{template.name!r} has {template.topology_id}: a prior needs one "
+                "connectivity", code="topology-mismatch")
+        if not any(np.array_equal(p.vertices, m) for m in members):
+            members.append(p.vertices)
+    return members
+
+
+def _axis_name(R: np.ndarray, row: int) -> str:
+    v = R[row]
+    i = int(np.argmax(np.abs(v)))
+    if abs(v[i]) < 0.999:
+        return "[" + ", ".join(f"{x:.3f}" for x in v) + "]"
+    return ("-" if v[i] < 0 else "") + "xyz"[i]
+
+
+def fit_mesh(
+    mesh: Mesh,
+    template: Mesh,
+    prototypes: Sequence[Mesh] | None = None,
+    params: FitParams | dict | None = None,
+    progress: Progress | None = None,
+) -> FitResult:
+    """Fit ``template``'s connectivity onto ``mesh``; see the module docstring.
+
+    Parameters
+    ----------
+    mesh
+        The user's car: any triangulation (quads arrive fan-triangulated), any
+        vertex order, components, holes; in any axes and unit.
+    template
+        The family member whose faces the result gets (its frame: +y up, +z forward,
+        metres).
+    prototypes
+        Family members sharing the template's connectivity: the morphable prior.
+    params
+        :class:`FitParams`.
+
+    Raises
+    ------
+    FitQualityError
+        ``fit-quality-too-low`` with the report, when ``params.check_quality``.
+    """
+    p = FitParams.model_validate(params or {})
+    t_start = time.perf_counter()
+    seconds: dict[str, float] = {}
+
+    def stage(f: float, s: str) -> None:
+        if progress:
+            progress(f, s)
+
+    def lap(name: str, t0: float) -> float:
+        now = time.perf_counter()
+        seconds[name] = round(now - t0, 3)
+        return now
+
+    stage(0.0, "prepare")
+    if not np.isfinite(mesh.vertices).all():
+        raise MeshError("the mesh has NaN or infinite coordinates", code="non-finite-vertices")
+    V, F = used_part(mesh.vertices, mesh.faces)
+    if len(F) == 0:
+        raise MeshError("the mesh has no faces with area", code="no-faces")
+    fit_src = decimated(V, F, p.max_fit_faces)
+    P0, _ = fit_src.sample(p.samples)
+    t = lap("prepare", t_start)
+
+    # 1. frame
+    stage(0.05, "frame")
+    axes, _ = frame.principal_axes(P0)
+    length = float(np.ptp(P0 @ axes[:, 0]))
+    t_bounds = template.bounds
+    t_length = float(np.ptp(template.vertices[:, frame.FORWARD]))
+    unit = frame.detect_unit(length, t_length) if p.unit == "auto" else p.unit
+    scale = frame.UNITS[unit]
+    rotations, frame_info = frame.candidate_rotations(P0, p.up_axis, p.forward_axis)
+    model = MorphableModel.from_members(_members(template, prototypes), template.faces)
+
+    def similarity_for(R: np.ndarray) -> Similarity:
+        Q = scale * V @ R.T  # the vertices' box: samples fall short of the extremes
+        return Similarity(R, scale, frame.placement(Q, t_bounds))
+
+    scores = []
+    if len(rotations) > 1:
+        for R in rotations:
+            sim = similarity_for(R)
+            surf = Surface(sim.apply(fit_src.vertices), fit_src.faces)
+            Ps, Ns = surf.sample(3000, seed=1)
+            scores.append(fit_morph(model, surf, Ps, Ns, iterations=6).residual)
+        R = rotations[int(np.argmin(scores))]
+    else:
+        R = rotations[0]
+    sim = similarity_for(R)
+    surf = Surface(sim.apply(fit_src.vertices), fit_src.faces)
+    P, N = surf.sample(p.samples)
+    t = lap("frame", t)
+
+    # 2. prior (+ landmarks)
+    stage(0.2, "prior")
+    user = None
+    if p.landmarks:
+        ids = np.array(list(p.landmarks), dtype=np.int64)
+        pts = sim.apply(np.array(list(p.landmarks.values()), dtype=np.float64))
+        user = (ids, pts, USER_LANDMARK_WEIGHT)
+    mf = fit_morph(model, surf, P, N, landmarks=user)
+    lm_info: dict[str, object] = {"user": 0 if user is None else len(user[0])}
+    lm = user
+    if p.auto_landmarks:
+        ids, pts, names = landmarks.pairs(mf.vertices, P)
+        lm_info["automatic"] = names
+        auto = (ids, pts, AUTO_LANDMARK_WEIGHT)
+        if user is not None:
+            lm = (np.concatenate([user[0], ids]), np.concatenate([user[1], pts]),
+                  USER_LANDMARK_WEIGHT)
+        else:
+            lm = auto
+        if len(ids):
+            mf = fit_morph(model, surf, P, N, landmarks=lm)
+    prior = mf.vertices
+    t = lap("prior", t)
+
+    # 3. refine
+    stage(0.35, "refine")
+    # automatic landmarks steer the prior's global shape only: pulling single vertices
+    # in the free stage distorted their neighbourhoods (measured, docs/fit.md)
+    X = refine(prior, template.faces, surf, P, N, landmarks=user,
+               progress=lambda f: stage(0.35 + 0.45 * f, "refine"))
+    X = untangle(X, prior, template.faces)
+    t = lap("refine", t)
+
+    # 4. project onto the full-resolution input
+    stage(0.8, "project")
+    full = surf if fit_src.faces is F or len(fit_src.faces) == len(F) else Surface(
+        sim.apply(V), F)
+    Y = project(X, template.faces, full, reference=prior)
+    t = lap("project", t)
+
+    # 5. report
+    stage(0.9, "report")
+    dist = surface_distances(Y, template.faces, full, count=20_000)
+    prior_dist = surface_distances(prior, template.faces, surf, count=5_000, seed=7)
+    flipped, degenerate = face_checks(Y, prior, template.faces, full.diagonal)
+    seconds["report"] = round(time.perf_counter() - t, 3)
+    seconds["total"] = round(time.perf_counter() - t_start, 3)
+    report = judge(FitReport(
+        **dist,
+        flipped_faces=flipped,
+        degenerate_faces=degenerate,
+        prior_chamfer=prior_dist["chamfer"],
+        transform=sim.to_dict(),
+        unit=unit,
+        up_axis=_axis_name(R, frame.UP),
+        forward_axis=_axis_name(R, frame.FORWARD),
+        input_vertices=mesh.n_vertices,
+        input_faces=mesh.n_faces,
+        fit_faces=int(len(fit_src.faces)),
+        template_vertices=template.n_vertices,
+        seconds=seconds,
+        landmarks={**lm_info, "axis_scores": [float(s) for s in scores],
+                   **{k: v for k, v in frame_info.items() if k == "axis_aligned"}},
+    ))
+    stage(1.0, "done")
+    if p.check_quality:
+        raise_if_bad(report)
+    out = Mesh(Y, template.faces, f"{mesh.name}-fitted", {
+        "fitted_from": mesh.geometry_hash,
+        "template": template.name,
+        "template_topology": template.topology_id,
+        "fit_report": report.to_dict(),
+    })
+    return FitResult(out, report, sim, prior)

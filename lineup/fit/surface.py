@@ -1,0 +1,119 @@
+"""The input surface as the fit sees it: closest-point queries, samples, decimation.
+
+Every stage of the fit asks the same two questions of the user's surface: *where is the
+closest surface point to this template vertex* (libigl's AABB tree: exact point-to-
+triangle distances, not vertex-to-vertex) and *which surface points have we not yet
+covered* (area-weighted random samples with their face normals). Both work on any
+triangle soup: several components, holes, non-manifold edges and unreferenced vertices
+change nothing, which is why the fit is written against this module and not against a
+half-edge structure.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import igl
+import numpy as np
+
+#: A copy for fitting is decimated to at most this many faces (the final projection
+#: still uses the full surface); the template has ~12k faces, so 60k keeps every
+#: detail the template can carry.
+FIT_MAX_FACES = 60_000
+
+
+def face_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit face normals ``(m, 3)`` and areas ``(m,)``; zero-area faces get normal 0."""
+    cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    norm = np.linalg.norm(cross, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = np.where(norm[:, None] > 0, cross / norm[:, None], 0.0)
+    return n, 0.5 * norm
+
+
+def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals (unit; 0 for vertices no face uses)."""
+    cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    N = np.zeros_like(V)
+    for i in range(3):
+        np.add.at(N, F[:, i], cross)
+    norm = np.linalg.norm(N, axis=1, keepdims=True)
+    return np.divide(N, norm, out=np.zeros_like(N), where=norm > 0)
+
+
+def sample_surface(
+    V: np.ndarray, F: np.ndarray, count: int, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Area-weighted uniform samples: points ``(count, 3)``, normals, face indices.
+
+    Uniform in each triangle by the square-root trick (Osada et al. 2002):
+    ``p = (1 - sqrt(r1)) a + sqrt(r1) (1 - r2) b + sqrt(r1) r2 c``.
+    """
+    n, area = face_normals(V, F)
+    rng = np.random.default_rng(seed)
+    total = area.sum()
+    if total <= 0:
+        raise ValueError("the surface has zero area")
+    face = rng.choice(len(F), size=count, p=area / total)
+    r1, r2 = np.sqrt(rng.random(count)), rng.random(count)
+    a, b, c = (V[F[face, i]] for i in range(3))
+    P = (1 - r1)[:, None] * a + (r1 * (1 - r2))[:, None] * b + (r1 * r2)[:, None] * c
+    return P, n[face], face
+
+
+@dataclass
+class Surface:
+    """A triangle surface with an AABB tree for exact closest-point queries."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    _tree: igl.AABB | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float64)
+        self.faces = np.ascontiguousarray(self.faces, dtype=np.int64)
+        self.normals, self.areas = face_normals(self.vertices, self.faces)
+
+    @property
+    def tree(self) -> igl.AABB:
+        if self._tree is None:
+            self._tree = igl.AABB()
+            self._tree.init(self.vertices, self.faces)
+        return self._tree
+
+    @property
+    def diagonal(self) -> float:
+        return float(np.linalg.norm(self.vertices.max(0) - self.vertices.min(0)))
+
+    def closest(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Closest surface points of ``P``: ``(distance, point, face normal)``."""
+        P = np.ascontiguousarray(P, dtype=np.float64)
+        d2, face, C = self.tree.squared_distance(self.vertices, self.faces, P)
+        return np.sqrt(np.maximum(d2, 0.0)), C, self.normals[face]
+
+    def sample(self, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        P, N, _ = sample_surface(self.vertices, self.faces, count, seed)
+        return P, N
+
+
+def used_part(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Drop unreferenced vertices and faces with a repeated index (they carry no area)."""
+    F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])]
+    used = np.unique(F)
+    remap = np.full(len(V), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return V[used], remap[F]
+
+
+def decimated(V: np.ndarray, F: np.ndarray, max_faces: int = FIT_MAX_FACES) -> Surface:
+    """A copy with at most ``max_faces`` faces (quadric decimation, fast_simplification)."""
+    if len(F) <= max_faces:
+        return Surface(V, F)
+    import fast_simplification  # only large inputs need it
+
+    Vd, Fd = fast_simplification.simplify(
+        np.asarray(V, dtype=np.float32), np.asarray(F, dtype=np.int32),
+        target_reduction=1.0 - max_faces / len(F),
+    )
+    Vd, Fd = used_part(np.asarray(Vd, dtype=np.float64), np.asarray(Fd, dtype=np.int64))
+    return Surface(Vd, Fd)

@@ -1,0 +1,141 @@
+"""Re-meshing operators that make fit inputs with a known answer (tests, bench/fit.py).
+
+A family member re-meshed to another connectivity is a car whose true correspondence
+is known: the member's own vertices (they lie on its surface, and they share the
+template's semantics). Every operator here maps ``(vertices, faces, truth)`` to a new
+triangulation of the same surface and carries ``truth`` (``(n, 3)`` positions of the
+member's vertices) through every rigid or scaling change of coordinates, so that after
+a fit ``|fitted - similarity(truth)|`` is the correspondence error.
+
+Operators: ``subdivide`` (midpoint), ``decimate`` (quadric, fast_simplification),
+``flip_quads`` (the other diagonal of each quad), ``shuffle`` (vertex order),
+``zup_mm`` (rotate to Z-up, length along x, millimetres), ``split`` (cut into separate
+components), ``holes`` (remove faces round random points), ``noise`` (normal jitter).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from ..meshio import Mesh
+from .surface import used_part, vertex_normals
+
+#: ``Z-up, x forward`` from the template frame (y up, z forward), then mm.
+ZUP_ROTATION = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+@dataclass
+class Case:
+    """A fit input with its answer: ``truth`` in the input's coordinates."""
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    truth: np.ndarray
+
+    @property
+    def mesh(self) -> Mesh:
+        return Mesh(self.vertices, self.faces, self.name)
+
+
+def subdivide(c: Case) -> Case:
+    V, F = trimesh.remesh.subdivide(c.vertices, c.faces)
+    return Case(c.name, V, F, c.truth)
+
+
+def decimate(c: Case, fraction: float = 0.5) -> Case:
+    import fast_simplification
+
+    V, F = fast_simplification.simplify(c.vertices.astype(np.float32),
+                                        c.faces.astype(np.int32), 1.0 - fraction)
+    V, F = used_part(np.asarray(V, np.float64), np.asarray(F, np.int64))
+    return Case(c.name, V, F, c.truth)
+
+
+def flip_quads(c: Case, quads: np.ndarray) -> Case:
+    """Triangulate ``quads`` ``(q, 4)`` (indices into ``c.vertices``) by the other diagonal."""
+    F = np.concatenate([quads[:, [1, 2, 3]], quads[:, [1, 3, 0]]])
+    return Case(c.name, c.vertices, F, c.truth)
+
+
+def shuffle(c: Case, seed: int = 0) -> Case:
+    perm = np.random.default_rng(seed).permutation(len(c.vertices))
+    inv = np.empty_like(perm)
+    inv[perm] = np.arange(len(perm))
+    return Case(c.name, c.vertices[perm], inv[c.faces], c.truth)
+
+
+def similarity(c: Case, R: np.ndarray, s: float, t: np.ndarray) -> Case:
+    def f(P: np.ndarray) -> np.ndarray:
+        return s * P @ R.T + t
+
+    return Case(c.name, f(c.vertices), c.faces, f(c.truth))
+
+
+def zup_mm(c: Case) -> Case:
+    return similarity(c, ZUP_ROTATION, 1000.0, np.array([120.0, -35.0, 40.0]))
+
+
+def split(c: Case, pieces: int = 3) -> Case:
+    """Cut along the longest axis into ``pieces`` slabs, each with its own vertices."""
+    axis = int(np.argmax(np.ptp(c.vertices, axis=0)))
+    cz = c.vertices[c.faces].mean(axis=1)[:, axis]
+    edges = np.quantile(cz, np.linspace(0, 1, pieces + 1)[1:-1])
+    label = np.searchsorted(edges, cz)
+    Vs, Fs, off = [], [], 0
+    for k in range(pieces):
+        Vk, Fk = used_part(c.vertices, c.faces[label == k])
+        Vs.append(Vk)
+        Fs.append(Fk + off)
+        off += len(Vk)
+    return Case(c.name, np.concatenate(Vs), np.concatenate(Fs), c.truth)
+
+
+def holes(c: Case, count: int = 5, radius: float = 0.02, seed: int = 0) -> Case:
+    """Remove the faces within ``radius`` (fraction of the diagonal) of random vertices."""
+    rng = np.random.default_rng(seed)
+    diag = float(np.linalg.norm(np.ptp(c.vertices, axis=0)))
+    centres = c.vertices[rng.choice(len(c.vertices), count, replace=False)]
+    mid = c.vertices[c.faces].mean(axis=1)
+    d = np.min(np.linalg.norm(mid[:, None, :] - centres[None], axis=2), axis=1)
+    V, F = used_part(c.vertices, c.faces[d > radius * diag])
+    return Case(c.name, V, F, c.truth)
+
+
+def noise(c: Case, sigma: float = 0.001, seed: int = 0) -> Case:
+    """Gaussian jitter along the normals, ``sigma`` as a fraction of the diagonal."""
+    rng = np.random.default_rng(seed)
+    diag = float(np.linalg.norm(np.ptp(c.vertices, axis=0)))
+    N = vertex_normals(c.vertices, c.faces)
+    V = c.vertices + N * (rng.normal(0.0, sigma * diag, len(N)))[:, None]
+    return Case(c.name, V, c.faces, c.truth)
+
+
+OPERATORS: dict[str, Callable[..., Case]] = {
+    "subdivide": subdivide, "decimate": decimate, "shuffle": shuffle, "zup_mm": zup_mm,
+    "split": split, "holes": holes, "noise": noise,
+}
+
+
+def remesh(member: Mesh, recipe: str, name: str | None = None) -> Case:
+    """Apply ``recipe`` (``"subdivide,decimate:0.4,shuffle,zup_mm"``) to ``member``."""
+    c = Case(name or f"{member.name}[{recipe}]", np.array(member.vertices),
+             np.array(member.faces), np.array(member.vertices))
+    for step in filter(None, (s.strip() for s in recipe.split(","))):
+        op, _, arg = step.partition(":")
+        c = OPERATORS[op](c, float(arg)) if arg else OPERATORS[op](c)
+    return c
+
+
+def read_obj_quads(path: str) -> np.ndarray:
+    """The quads of an all-quad OBJ (``f`` lines with four indices), 0-based."""
+    quads = []
+    with open(path) as fh:
+        for line in fh:
+            if line.startswith("f "):
+                quads.append([int(tok.split("/")[0]) - 1 for tok in line.split()[1:]])
+    return np.array(quads, dtype=np.int64)

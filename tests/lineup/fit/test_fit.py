@@ -1,0 +1,132 @@
+"""End-to-end fits with known answers: re-meshed family members onto a template.
+
+A member re-meshed (subdivided, decimated, shuffled, turned Z-up, scaled to mm, split,
+holed, noisy: :mod:`lineup.fit.synthetic`) has a known correspondence: its own
+vertices. Bounds are in units of the template's mean edge length ``h`` (as a fraction
+of the diagonal): an error below ``h`` means the average vertex lands less than one
+vertex spacing from the vertex with its meaning, and a Chamfer distance below ``h/10``
+means the surface is reproduced well inside one triangle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lineup import cars
+from lineup.errors import FitQualityError, MeshError
+from lineup.fit import fit_mesh, synthetic
+from lineup.fit.synthetic import ZUP_ROTATION
+from lineup.meshio import Mesh, load_mesh
+from tests.conftest import shared_mesh
+
+
+def mean_edge(mesh: Mesh) -> float:
+    """Mean edge length of ``mesh`` as a fraction of its diagonal."""
+    F = mesh.faces
+    e = mesh.vertices[F[:, [1, 2, 0]]] - mesh.vertices[F]
+    return float(np.linalg.norm(e, axis=2).mean() / mesh.diagonal)
+
+
+def correspondence(result, case) -> np.ndarray:  # noqa: ANN001
+    truth = result.similarity.apply(case.truth)
+    diag = np.linalg.norm(np.ptp(truth, axis=0))
+    return np.linalg.norm(result.mesh.vertices - truth, axis=1) / diag
+
+
+def test_self_fit_recovers_the_similarity_and_the_vertices() -> None:
+    fam = cars.prototype_family()
+    member = fam["sedan"]
+    case = synthetic.remesh(member, "shuffle,zup_mm")
+    r = fit_mesh(case.mesh, member, list(fam.values()))
+    rep = r.report
+    assert rep.unit == "mm" and rep.up_axis == "z" and rep.forward_axis == "x"
+    np.testing.assert_allclose(r.similarity.rotation, ZUP_ROTATION.T, atol=1e-12)
+    assert r.similarity.scale == 0.001
+    # the floor/centre placement of a member onto itself is the inverse transform
+    np.testing.assert_allclose(r.similarity.apply(case.truth), member.vertices, atol=1e-9)
+    np.testing.assert_array_equal(r.mesh.faces, member.faces)
+    h = mean_edge(member)
+    err = correspondence(r, case)
+    # the prior is regularised towards the family mean and ICP cannot see tangential
+    # offsets, so even a self-fit is not exact (docs/fit.md): below one spacing
+    assert err.mean() < h
+    assert rep.chamfer < 0.1 * h
+    assert rep.flipped_faces == 0 and rep.degenerate_faces == 0 and rep.passed
+    assert r.mesh.metadata["fitted_from"] == case.mesh.geometry_hash
+
+
+def test_builtin_style_car_remeshed_onto_the_sedan() -> None:
+    fam = cars.prototype_family()
+    case = synthetic.remesh(cars.car("gt"), "subdivide,decimate:0.3,shuffle,zup_mm")
+    progress: list[float] = []
+    r = fit_mesh(case.mesh, fam["sedan"], [m for n, m in fam.items() if n != "sport"],
+                 progress=lambda f, s: progress.append(f))
+    h = mean_edge(fam["sedan"])
+    err = correspondence(r, case)
+    assert err.mean() < h
+    assert r.report.chamfer < 0.1 * h
+    assert r.report.flipped_faces == 0 and r.report.degenerate_faces == 0
+    assert progress == sorted(progress) and progress[-1] == 1.0
+
+
+def test_umetani_car_onto_another_cars_connectivity(umetani_paths) -> None:  # noqa: ANN001
+    ms = [load_mesh(p) for p in umetani_paths]
+    case = synthetic.remesh(ms[0], "subdivide,decimate:0.3,shuffle,zup_mm")
+    r = fit_mesh(case.mesh, ms[1], ms[1:])
+    h = mean_edge(ms[1])
+    err = correspondence(r, case)
+    assert err.mean() < h
+    assert r.report.chamfer < 0.1 * h
+    assert r.report.flipped_faces == 0 and r.report.degenerate_faces == 0
+    # the prior alone is worse than the refined fit: the refinement adds information
+    prior_err = np.linalg.norm(r.prior - r.similarity.apply(case.truth), axis=1)
+    assert err.mean() < prior_err.mean() / np.linalg.norm(np.ptp(r.prior, axis=0))
+
+
+def test_quads_retriangulated_components_holes_and_noise(umetani_paths) -> None:  # noqa: ANN001
+    ms = [load_mesh(p) for p in umetani_paths]
+    quads = synthetic.read_obj_quads(str(umetani_paths[2]))
+    base = synthetic.Case("c2", np.array(ms[2].vertices), np.array(ms[2].faces),
+                          np.array(ms[2].vertices))
+    case = synthetic.flip_quads(base, quads)
+    assert not np.array_equal(np.sort(case.faces, axis=1), np.sort(ms[2].faces, axis=1))
+    for op in ("split", "holes", "noise:0.0005", "shuffle", "zup_mm"):
+        name, _, arg = op.partition(":")
+        case = synthetic.OPERATORS[name](case, float(arg)) if arg else \
+            synthetic.OPERATORS[name](case)
+    r = fit_mesh(case.mesh, ms[0], [m for i, m in enumerate(ms) if i != 2])
+    h = mean_edge(ms[0])
+    assert correspondence(r, case).mean() < h
+    assert r.report.passed and r.report.flipped_faces == 0
+
+
+@pytest.mark.parametrize("what", ["sphere", "bunny"])
+def test_not_a_car_is_refused_with_the_report(what: str) -> None:
+    import trimesh
+
+    if what == "sphere":
+        s = trimesh.creation.icosphere(4, radius=2.0)
+        mesh = Mesh(s.vertices, s.faces, "sphere")
+    else:
+        mesh = load_mesh(shared_mesh("libigl-tutorial-data/bunny.off"))
+    fam = cars.prototype_family()
+    with pytest.raises(FitQualityError) as exc:
+        fit_mesh(mesh, fam["sedan"], list(fam.values()))
+    err = exc.value
+    assert err.code == "fit-quality-too-low" and err.status == 422
+    report = err.extra["report"]
+    assert report["passed"] is False and report["prior_chamfer"] > 0.012
+    assert any("prior_chamfer" in r for r in report["reasons"])
+
+
+def test_bad_arrays_are_input_errors() -> None:
+    fam = cars.prototype_family()
+    V = np.array(fam["sedan"].vertices)
+    V[5] = np.nan
+    with pytest.raises(MeshError) as exc:
+        fit_mesh(Mesh(V, fam["sedan"].faces), fam["sedan"])
+    assert exc.value.code == "non-finite-vertices"
+    with pytest.raises(MeshError) as exc:
+        fit_mesh(Mesh(V[:3] * 0 + 1, np.array([[0, 0, 1]])), fam["sedan"])
+    assert exc.value.code == "no-faces"
