@@ -1,6 +1,7 @@
 """The ``lineup`` console script (see docs/cli.md).
 
-Subcommands: ``basis``, ``mix``, ``lineup``, ``demo``, ``cars`` (this module), the
+Subcommands: ``basis``, ``mix``, ``lineup``, ``demo``, ``cars`` (this module), ``fit``
+(:mod:`lineup.fit.cli`), the
 neural ``stylize`` / ``train-meshnet`` (registered from :mod:`lineup.neural.cli` when
 it imports), and ``api`` / ``worker`` / ``serve``, which hand over to the service and
 worker packages -- imported lazily, so the library CLI never imports fastapi or
@@ -159,11 +160,13 @@ def mix_method(args: argparse.Namespace) -> str:
 
 
 def cmd_mix(args: argparse.Namespace) -> int:
+    from .fit.cli import fit_style_if_needed  # lazy: `lineup --help` stays fast
     from .meshio import save_mesh  # lazy: `lineup --help` and light commands stay fast
     from .spectral.mixing import mix_by_method  # lazy: `lineup --help` and light commands stay fast
 
     content = load_input_mesh(args.content)
-    style = load_input_mesh(args.style)
+    style = fit_style_if_needed(load_input_mesh(args.style), content, [content], args.fit,
+                                args.quiet)
     weights = weights_from_args(args)
     cache = open_cache(args)
     t0 = time.perf_counter()
@@ -246,6 +249,10 @@ def cmd_lineup(args: argparse.Namespace) -> int:
         prototypes = dict(zip(unique_names([m.name for m in meshes]), meshes, strict=True))
     else:
         prototypes = cars.prototype_family()
+    from .fit.cli import fit_style_if_needed
+
+    first = next(iter(prototypes.values()))
+    style = fit_style_if_needed(style, first, list(prototypes.values()), args.fit, args.quiet)
     t0 = time.perf_counter()
     members = _run_lineup(style, prototypes, args)
     dt = time.perf_counter() - t0
@@ -367,6 +374,12 @@ def _add_band_options(p: argparse.ArgumentParser) -> None:
                    help="content gain (1)")
 
 
+def _add_fit_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fit", choices=("auto", "never"), default="auto",
+                   help="a style of another connectivity: auto = fit the content's / first "
+                   "prototype's connectivity onto it first (lineup fit); never = refuse")
+
+
 def _add_cache_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache", default=None, metavar="DIR|URL",
                    help="basis cache location (default $LINEUP_CACHE_DIR or ~/.cache/lineup)")
@@ -422,6 +435,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--basis", choices=tuple(METHOD_OF_BASIS), default=None,
                    help="deprecated: --method spectral|spectral-shared|spectral-combinatorial")
     _add_solver_options(p)
+    _add_fit_option(p)
     _add_cache_options(p)
     p.set_defaults(func=cmd_mix)
 
@@ -442,6 +456,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--export-dir", type=Path, default=None,
                    help="also write each member alone into this folder")
     p.add_argument("--export-format", choices=("obj", "ply", "off", "glb"), default="obj")
+    _add_fit_option(p)
     _add_cache_options(p)
     p.set_defaults(func=cmd_lineup)
 
@@ -469,6 +484,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_cars)
 
+    from .fit.cli import add_parser as add_fit_parser
+
+    add_fit_parser(sub)
     _add_service_commands(sub, command)
     _add_neural_commands(sub, command in NEURAL_COMMANDS)
     return parser

@@ -21,14 +21,15 @@ the family's correspondence), in the template's frame and unit, and carries
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..errors import MeshError, TopologyMismatchError
-from ..meshio import Mesh
+from ..mesh import Mesh
+from ..progress import Progress
 from . import frame, landmarks
 from .frame import Axis, Similarity, Unit
 from .morph import MorphableModel, fit_morph
@@ -36,8 +37,6 @@ from .nonrigid import refine
 from .project import project, untangle
 from .quality import FitReport, face_checks, judge, raise_if_bad, surface_distances
 from .surface import FIT_MAX_FACES, Surface, decimated, used_part
-
-Progress = Callable[[float, str], None]
 
 #: Weights of landmark pulls relative to the mean per-vertex data weight.
 AUTO_LANDMARK_WEIGHT = 5.0

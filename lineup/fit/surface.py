@@ -16,6 +16,11 @@ from dataclasses import dataclass, field
 import igl
 import numpy as np
 
+from ..mesh import vertex_normals
+
+__all__ = ["Surface", "decimated", "face_normals", "sample_surface", "used_part",
+           "vertex_normals"]
+
 #: A copy for fitting is decimated to at most this many faces (the final projection
 #: still uses the full surface); the template has ~12k faces, so 60k keeps every
 #: detail the template can carry.
@@ -29,16 +34,6 @@ def face_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     with np.errstate(invalid="ignore", divide="ignore"):
         n = np.where(norm[:, None] > 0, cross / norm[:, None], 0.0)
     return n, 0.5 * norm
-
-
-def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Area-weighted vertex normals (unit; 0 for vertices no face uses)."""
-    cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    N = np.zeros_like(V)
-    for i in range(3):
-        np.add.at(N, F[:, i], cross)
-    norm = np.linalg.norm(N, axis=1, keepdims=True)
-    return np.divide(N, norm, out=np.zeros_like(N), where=norm > 0)
 
 
 def sample_surface(

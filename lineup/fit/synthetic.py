@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from ..meshio import Mesh
+from ..mesh import Mesh
 from .surface import used_part, vertex_normals
 
 #: ``Z-up, x forward`` from the template frame (y up, z forward), then mm.

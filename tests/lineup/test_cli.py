@@ -182,8 +182,12 @@ def test_topology_mismatch_exit_2(tmp_path, capsys):
     tet = Mesh(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
                np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]), "tet")
     path = save_mesh(tet, tmp_path / "tet.obj")
-    assert main(["mix", "sedan", str(path), "-o", str(tmp_path / "x.obj")]) == 2
+    out = str(tmp_path / "x.obj")
+    assert main(["mix", "sedan", str(path), "-o", out, "--fit", "never"]) == 2
     assert "[topology-mismatch]" in capsys.readouterr().err
+    # --fit auto (the default) tries to fit the sedan onto the tetrahedron and refuses
+    assert main(["mix", "sedan", str(path), "-o", out, "-q"]) == 2
+    assert "[fit-quality-too-low]" in capsys.readouterr().err
 
 
 def test_delegated_command_reports_missing_package(capsys):

@@ -17,7 +17,8 @@ from lineup import cars
 from lineup.errors import FitQualityError, MeshError
 from lineup.fit import fit_mesh, synthetic
 from lineup.fit.synthetic import ZUP_ROTATION
-from lineup.meshio import Mesh, load_mesh
+from lineup.mesh import Mesh
+from lineup.meshio import load_mesh
 from tests.conftest import shared_mesh
 
 

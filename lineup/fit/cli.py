@@ -1,0 +1,116 @@
+"""``lineup fit`` and the ``--fit auto|never`` stage of ``lineup mix`` / ``lineup lineup``.
+
+Kept out of :mod:`lineup.cli` so that the main CLI only registers the command and
+calls :func:`fit_style_if_needed`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from ..errors import LineupInputError
+from ..mesh import Mesh
+
+FIT_MODES = ("auto", "never")
+
+
+def prototype_set(spec: str | None, template: Mesh) -> list[Mesh]:
+    """``builtin`` -> the built-in prototypes; a folder -> its meshes of the template's
+    connectivity; None -> the built-in set when the template is a built-in car."""
+    from .. import cars
+    from ..meshio import READ_FORMATS, load_mesh
+
+    if spec is None:
+        return list(cars.prototype_family().values()) \
+            if template.topology_id == cars.CAR_TOPOLOGY_ID else []
+    if spec == "builtin":
+        return list(cars.prototype_family().values())
+    folder = Path(spec)
+    if not folder.is_dir():
+        raise LineupInputError(f"--prototype-set {spec!r} is neither 'builtin' nor a folder",
+                               code="not-found")
+    meshes = [load_mesh(p) for p in sorted(folder.iterdir())
+              if p.suffix.lower().lstrip(".") in READ_FORMATS]
+    same = [m for m in meshes if m.topology_id == template.topology_id]
+    if not same:
+        raise LineupInputError(f"no mesh in {folder} has the template's connectivity "
+                               f"({template.topology_id})", code="topology-mismatch")
+    return same
+
+
+def run_fit(style: Mesh, template: Mesh, prototypes: list[Mesh], params: dict[str, Any],
+            quiet: bool) -> Any:
+    """:func:`lineup.fit.fit_mesh` under a progress bar."""
+    from ..cli import progress_bar
+    from . import fit_mesh
+
+    with progress_bar(f"fit {style.name} -> {template.name}", quiet) as cb:
+        return fit_mesh(style, template, prototypes, params, progress=cb)
+
+
+def fit_style_if_needed(style: Mesh, template: Mesh, prototypes: list[Mesh],
+                        mode: str, quiet: bool) -> Mesh:
+    """The style itself when it shares the template's connectivity; else (``auto``) the
+    template fitted onto it. ``never`` leaves it to the mixer's topology-mismatch."""
+    if mode == "never" or style.topology_id == template.topology_id:
+        return style
+    result = run_fit(style, template, prototypes, {}, quiet)
+    rep = result.report
+    if not quiet:
+        print(f"fitted {style.name} onto {template.name}'s connectivity: chamfer "
+              f"{rep.chamfer:.3%}, hausdorff {rep.hausdorff:.2%} of the diagonal, "
+              f"{rep.seconds['total']:.1f} s", file=sys.stderr)
+    return result.mesh.with_vertices(result.mesh.vertices, name=style.name)
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    from ..cli import load_input_mesh
+    from ..meshio import save_mesh
+    from .landmarks import load_landmarks
+
+    mesh = load_input_mesh(args.mesh)
+    template = load_input_mesh(args.template)
+    prototypes = prototype_set(args.prototype_set, template)
+    params: dict[str, Any] = {"up_axis": args.up, "forward_axis": args.forward,
+                              "unit": args.unit, "check_quality": not args.no_check}
+    if args.landmarks:
+        params["landmarks"] = load_landmarks(args.landmarks, template.n_vertices)
+    result = run_fit(mesh, template, prototypes, params, args.quiet)
+    save_mesh(result.mesh, args.out)
+    report = result.report.to_dict()
+    if args.report:
+        args.report.parent.mkdir(parents=True, exist_ok=True)
+        args.report.write_text(json.dumps(report, indent=2))
+    print(json.dumps({"out": str(args.out), "template": template.name,
+                      "prototypes": len(prototypes), **report}, indent=2))
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "fit", help="fit a family's connectivity onto a car of any mesh",
+        description="Write MESH re-meshed with TEMPLATE's connectivity (same faces, same "
+        "vertex order) in the template's frame, and print the quality report. A fit "
+        "that is clearly bad (not a car) fails with fit-quality-too-low. See docs/fit.md.")
+    p.add_argument("mesh", help="the user's car (any mesh file)")
+    p.add_argument("-o", "--out", type=Path, required=True, help="output mesh file")
+    p.add_argument("--template", default="sedan",
+                   help="template mesh file or built-in car name (sedan)")
+    p.add_argument("--prototype-set", default=None, metavar="DIR|builtin",
+                   help="the prior: a folder of meshes with the template's connectivity, or "
+                   "'builtin' (default: builtin for a built-in template, else none)")
+    axes = ("auto", "x", "y", "z", "-x", "-y", "-z")
+    p.add_argument("--up", choices=axes, default="auto", help="the input's up axis")
+    p.add_argument("--forward", choices=axes, default="auto", help="the input's front axis")
+    p.add_argument("--unit", choices=("auto", "m", "dm", "cm", "mm", "inch"), default="auto")
+    p.add_argument("--landmarks", type=Path, default=None,
+                   help='JSON {"<template vertex>": [x, y, z], ...} in the input\'s coordinates')
+    p.add_argument("--report", type=Path, default=None, help="also write the report as JSON")
+    p.add_argument("--no-check", action="store_true",
+                   help="write the result even when the quality check fails")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=cmd_fit)
