@@ -1,0 +1,239 @@
+"""Benchmark of the fit (issue 10): our fit vs trimesh's NRICPs and closest points.
+
+Cases: Umetani car A re-meshed (subdivided, decimated to ~7k vertices, vertex order
+shuffled, turned Z-up, scaled to mm; optionally the quads re-triangulated, split into
+components, holed and noisy) fitted onto car B's connectivity, B = the next car, the
+prior = the other cars (never A); the built-in style cars re-meshed the same way onto
+the sedan with the five prototypes as the prior. The truth is A's own vertices.
+
+Every method gets the same rigid alignment (ours: detected; on these axis-aligned
+inputs it equals the true inverse transform, which the table checks) and starts from
+the template B as placed:
+
+``ours``       :func:`lineup.fit.fit_mesh`
+``amberg``     ``trimesh.registration.nricp_amberg(B, input)`` (defaults)
+``sumner``     ``trimesh.registration.nricp_sumner(B, input)`` (defaults)
+``closest``    every template vertex moved to its closest input surface point
+
+Columns (fractions of the bbox diagonal, in %): correspondence error mean / p95
+against the truth; Chamfer fitted <-> input; flipped faces (normal against the true
+mesh's face) and collapsed faces (< 5 % of the true face's area); seconds; and style
+fidelity = Chamfer(mix(B, fitted), mix(B, truth)) / Chamfer(B, mix(B, truth)) for the
+paper's spectral mix (own bases, bands [0, 100) / [100, 3000), fast route): 0 = the
+style fully carried, 1 = none of it.
+
+``--large`` adds the timing/memory case: A subdivided twice (~98k vertices, ~197k
+faces) fitted in a fresh process, with its peak resident memory.
+
+Usage::
+
+    python bench/fit.py --quick            # 1 Umetani + 1 built-in case
+    python bench/fit.py [--large] [--json docs/fit-bench.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from lineup import cars  # noqa: E402
+from lineup.fit import fit_mesh, synthetic  # noqa: E402
+from lineup.fit.quality import surface_distances  # noqa: E402
+from lineup.fit.surface import Surface, face_normals  # noqa: E402
+from lineup.meshio import Mesh, load_mesh  # noqa: E402
+from lineup.spectral.mixing import mix  # noqa: E402
+
+SHARED = Path(os.environ.get("LINEUP_SHARED_DIR", REPO.parent / "shared"))
+UMETANI = SHARED / "data" / "umetani_cars_xuyanwen2012"
+RECIPE = "subdivide,decimate:0.3,shuffle,zup_mm"
+HARD = "split,holes,noise:0.0005,shuffle,zup_mm"
+METHODS = ("ours", "amberg", "sumner", "closest")
+
+
+def umetani() -> list[Mesh]:
+    paths = sorted(UMETANI.glob("*.obj"))
+    if len(paths) < 3:
+        sys.exit(f"Umetani cars not found in {UMETANI} (set LINEUP_SHARED_DIR)")
+    return [load_mesh(p) for p in paths]
+
+
+def cases(quick: bool) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
+    """``(label, case, template, prior)``."""
+    ms = umetani()
+    out = []
+    picks = [0] if quick else list(range(len(ms)))
+    for a in picks:
+        b = (a + 1) % len(ms)
+        prior = [m for i, m in enumerate(ms) if i != a]
+        out.append((f"umetani {a}->{b}", synthetic.remesh(ms[a], RECIPE), ms[b], prior))
+    if not quick:
+        quads = synthetic.read_obj_quads(str(sorted(UMETANI.glob("*.obj"))[2]))
+        base = synthetic.Case("c2", np.array(ms[2].vertices), np.array(ms[2].faces),
+                              np.array(ms[2].vertices))
+        hard = synthetic.flip_quads(base, quads)
+        for step in HARD.split(","):
+            op, _, arg = step.partition(":")
+            hard = synthetic.OPERATORS[op](hard, float(arg)) if arg else \
+                synthetic.OPERATORS[op](hard)
+        out.append(("umetani 2->3 quads+split+holes+noise", hard, ms[3],
+                    [m for i, m in enumerate(ms) if i != 2]))
+    fam = cars.prototype_family()
+    for name in (["gt"] if quick else list(cars.STYLE_NAMES)):
+        out.append((f"builtin {name}->sedan", synthetic.remesh(cars.car(name), RECIPE),
+                    fam["sedan"], list(fam.values())))
+    return out
+
+
+def run_method(method: str, template: Mesh, inp: Mesh) -> np.ndarray:
+    """Fitted vertices (template connectivity) for a baseline; input already aligned."""
+    src = template.to_trimesh()
+    tgt = trimesh.Trimesh(inp.vertices, inp.faces, process=False)
+    if method == "amberg":
+        return np.asarray(trimesh.registration.nricp_amberg(src, tgt))
+    if method == "sumner":
+        return np.asarray(trimesh.registration.nricp_sumner(src, tgt))
+    if method == "closest":
+        _, C, _ = Surface(inp.vertices, inp.faces).closest(template.vertices)
+        return C
+    raise ValueError(method)
+
+
+def chamfer_meshes(A: np.ndarray, B: np.ndarray, F: np.ndarray) -> float:
+    return surface_distances(A, F, Surface(B, F), count=20_000)["chamfer"]
+
+
+def style_fidelity(content: Mesh, fitted: np.ndarray, truth: np.ndarray) -> float:
+    w = {"content_band": (0, 100), "style_band": (100, 3000)}
+    m_true = mix(content, content.with_vertices(truth), w, solver="fast")
+    m_fit = mix(content, content.with_vertices(fitted), w, solver="fast")
+    return chamfer_meshes(m_fit, m_true, content.faces) / chamfer_meshes(
+        content.vertices, m_true, content.faces)
+
+
+def evaluate(label: str, case: synthetic.Case, template: Mesh, prior: list[Mesh],
+             methods: tuple[str, ...]) -> list[dict]:
+    t0 = time.perf_counter()
+    ours = fit_mesh(case.mesh, template, prior, {"check_quality": False})
+    t_ours = time.perf_counter() - t0
+    sim = ours.similarity
+    truth = sim.apply(case.truth)
+    diag = float(np.linalg.norm(np.ptp(truth, axis=0)))
+    aligned = Mesh(sim.apply(case.vertices), case.faces, "input")
+    full = Surface(aligned.vertices, aligned.faces)
+    n_true, a_true = face_normals(truth, template.faces)
+    rows = []
+    for method in methods:
+        if method == "ours":
+            X, secs = ours.mesh.vertices, t_ours
+        else:
+            t0 = time.perf_counter()
+            X = run_method(method, template, aligned)
+            secs = time.perf_counter() - t0
+        e = np.linalg.norm(X - truth, axis=1) / diag
+        n, a = face_normals(X, template.faces)
+        rows.append({
+            "case": label, "method": method, "input_vertices": len(case.vertices),
+            "corr_mean": float(e.mean()), "corr_p95": float(np.percentile(e, 95)),
+            "chamfer": surface_distances(X, template.faces, full, 20_000)["chamfer"],
+            "flipped": int((np.einsum("ij,ij->i", n, n_true) < 0).sum()),
+            "collapsed": int((a < 0.05 * a_true).sum()),
+            "seconds": secs,
+            "fidelity": style_fidelity(template, X, truth),
+            "unit": ours.report.unit, "up": ours.report.up_axis,
+            "forward": ours.report.forward_axis,
+        })
+        print(_row(rows[-1]), flush=True)
+    return rows
+
+
+def _row(r: dict) -> str:
+    return (f"| {r['case']:<38} | {r['method']:<7} | {100 * r['corr_mean']:6.2f} | "
+            f"{100 * r['corr_p95']:6.2f} | {100 * r['chamfer']:6.3f} | {r['flipped']:5d} | "
+            f"{r['collapsed']:5d} | {r['seconds']:6.1f} | {r['fidelity']:5.2f} |")
+
+
+HEADER = ("| case | method | corr mean % | corr p95 % | Chamfer % | flips | collapsed | "
+          "s | style fidelity |\n|---|---|---:|---:|---:|---:|---:|---:|---:|")
+
+
+def summary(rows: list[dict]) -> str:
+    lines = ["", "| method | corr mean % | corr p95 % | Chamfer % | flips | s | fidelity |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for m in METHODS:
+        sel = [r for r in rows if r["method"] == m]
+        if not sel:
+            continue
+        lines.append(
+            f"| {m} | {100 * np.mean([r['corr_mean'] for r in sel]):.2f} | "
+            f"{100 * np.mean([r['corr_p95'] for r in sel]):.2f} | "
+            f"{100 * np.mean([r['chamfer'] for r in sel]):.3f} | "
+            f"{sum(r['flipped'] + r['collapsed'] for r in sel)} | "
+            f"{np.mean([r['seconds'] for r in sel]):.1f} | "
+            f"{np.mean([r['fidelity'] for r in sel]):.2f} |")
+    return "\n".join(lines)
+
+
+_LARGE = """
+import json, resource, sys, time
+sys.path.insert(0, {repo!r})
+import numpy as np
+from lineup.fit import fit_mesh, synthetic
+from lineup.meshio import load_mesh
+import glob
+ms = [load_mesh(p) for p in sorted(glob.glob({umetani!r} + '/*.obj'))]
+case = synthetic.remesh(ms[0], 'subdivide,subdivide,shuffle,zup_mm')
+t0 = time.perf_counter()
+r = fit_mesh(case.mesh, ms[1], ms[1:], {{'check_quality': False}})
+dt = time.perf_counter() - t0
+truth = r.similarity.apply(case.truth)
+e = np.linalg.norm(r.mesh.vertices - truth, axis=1) / np.linalg.norm(np.ptp(truth, axis=0))
+print(json.dumps({{'vertices': len(case.vertices), 'faces': len(case.faces), 'seconds': dt,
+                  'stages': r.report.seconds, 'corr_mean': float(e.mean()),
+                  'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
+"""
+
+
+def large_case() -> dict:
+    code = _LARGE.format(repo=str(REPO), umetani=str(UMETANI))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="one Umetani and one built-in case")
+    ap.add_argument("--large", action="store_true", help="also the ~100k-vertex case")
+    ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--json", type=Path, default=None, help="write all rows as JSON")
+    args = ap.parse_args()
+    methods = tuple(args.methods.split(","))
+    print(HEADER)
+    rows = []
+    for label, case, template, prior in cases(args.quick):
+        rows += evaluate(label, case, template, prior, methods)
+    print(summary(rows))
+    result: dict = {"rows": rows}
+    if args.large:
+        big = large_case()
+        result["large"] = big
+        print(f"\nlarge input: {big['vertices']} vertices / {big['faces']} faces -> "
+              f"{big['seconds']:.1f} s, peak RSS {big['peak_rss_mb']:.0f} MB, correspondence "
+              f"mean {100 * big['corr_mean']:.2f} %; stages {big['stages']}")
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()
