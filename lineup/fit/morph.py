@@ -22,13 +22,16 @@ keeps the vertex semantics through the free non-rigid stage that follows.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..errors import LineupInputError
 from .surface import Surface
 from .targets import icp_targets
+
+#: Centre the model at the nearest member only when it is this much nearer than the next.
+NEAREST_RATIO = 0.55
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,7 @@ class MorphableModel:
     modes: np.ndarray
     sigma: np.ndarray
     faces: np.ndarray
+    members: tuple[np.ndarray, ...] = ()
 
     @classmethod
     def from_members(cls, members: Sequence[np.ndarray], faces: np.ndarray,
@@ -50,8 +54,9 @@ class MorphableModel:
         A = np.stack([np.asarray(m, dtype=np.float64) for m in members])
         mean = A.mean(axis=0)
         n = mean.shape[0]
+        kept = tuple(A)
         if len(members) == 1:
-            return cls(mean, np.zeros((0, n, 3)), np.zeros(0), faces)
+            return cls(mean, np.zeros((0, n, 3)), np.zeros(0), faces, kept)
         X = (A - mean).reshape(len(members), -1)
         _, s, Vt = np.linalg.svd(X, full_matrices=False)
         var = s**2
@@ -60,7 +65,7 @@ class MorphableModel:
         keep &= np.arange(len(var)) <= np.searchsorted(cum, energy)
         k = int(keep.sum())
         sigma = s[:k] / np.sqrt(max(len(members) - 1, 1))
-        return cls(mean, Vt[:k].reshape(k, n, 3), sigma, faces)
+        return cls(mean, Vt[:k].reshape(k, n, 3), sigma, faces, kept)
 
     @property
     def k(self) -> int:
@@ -68,6 +73,15 @@ class MorphableModel:
 
     def shape(self, alpha: np.ndarray) -> np.ndarray:
         return self.mean + np.tensordot(alpha, self.modes, axes=1)
+
+    def centred_at(self, index: int) -> MorphableModel:
+        """The same modes around member ``index`` instead of the mean."""
+        return replace(self, mean=self.members[index])
+
+    def scale_only(self, index: int) -> MorphableModel:
+        """Member ``index`` alone (per-axis scale and translation, no modes)."""
+        m = self.members[index]
+        return MorphableModel(m, np.zeros((0, *m.shape)), np.zeros(0), self.faces, (m,))
 
 
 @dataclass
@@ -137,3 +151,41 @@ def fit_morph(
             s[c], t[c] = np.linalg.solve(M, r)
         X = shape * s + t
     return MorphFit(alpha, s, t, X, res)
+
+
+def fit_nearest_member(
+    model: MorphableModel,
+    surface: Surface,
+    samples: np.ndarray,
+    sample_normals: np.ndarray,
+    *,
+    prior: float = 1e-3,
+    landmarks: tuple[np.ndarray, np.ndarray, float] | None = None,
+) -> tuple[MorphFit, int, list[float]]:
+    """The model centred at the member that fits best when only scaled, then fitted.
+
+    The Gaussian prior pulls the coefficients towards the *centre* of the model; around
+    the set's mean that centre is an average car that none of the members is, so a
+    style car built on one of the prototypes was pulled away from it (measured: the
+    built-in ``gt`` on the ``sport`` body, correspondence error 0.66 % -> 0.20 % of the
+    diagonal by centring at the nearest member; re-meshed Umetani car 0.88 % -> 0.73 %).
+    But when no member is clearly nearest (re-meshed Umetani cars: best/second-best
+    score ratios 0.84-0.98) the nearest one is a worse centre than the mean (0.84 % ->
+    1.79 % on one car), so we centre at a member only when its score is below
+    ``NEAREST_RATIO`` times the second best (built-in style cars: 0.17-0.35), else at
+    the mean. Each member is scored by a short scale-only ICP (its mean forward
+    distance). Returns the fit, the centre (member index or -1 for the mean) and the
+    scores.
+    """
+    if len(model.members) < 2:
+        fit = fit_morph(model, surface, samples, sample_normals, prior=prior,
+                        landmarks=landmarks)
+        return fit, -1, [fit.residual]
+    scores = [fit_morph(model.scale_only(i), surface, samples, sample_normals,
+                        iterations=8).residual for i in range(len(model.members))]
+    order = np.argsort(scores)
+    best = int(order[0]) if scores[order[0]] < NEAREST_RATIO * scores[order[1]] else -1
+    centred = model.centred_at(best) if best >= 0 else model
+    fit = fit_morph(centred, surface, samples, sample_normals, prior=prior,
+                    landmarks=landmarks)
+    return fit, best, [float(x) for x in scores]

@@ -32,7 +32,7 @@ from ..mesh import Mesh
 from ..progress import Progress
 from . import frame, landmarks
 from .frame import Axis, Similarity, Unit
-from .morph import MorphableModel, fit_morph
+from .morph import MorphableModel, fit_morph, fit_nearest_member
 from .nonrigid import refine
 from .project import project, untangle
 from .quality import FitReport, face_checks, judge, raise_if_bad, surface_distances
@@ -178,7 +178,8 @@ def fit_mesh(
         ids = np.array(list(p.landmarks), dtype=np.int64)
         pts = sim.apply(np.array(list(p.landmarks.values()), dtype=np.float64))
         user = (ids, pts, USER_LANDMARK_WEIGHT)
-    mf = fit_morph(model, surf, P, N, landmarks=user)
+    mf, nearest, member_scores = fit_nearest_member(model, surf, P, N, landmarks=user)
+    model = model.centred_at(nearest) if nearest >= 0 else model
     lm_info: dict[str, object] = {"user": 0 if user is None else len(user[0])}
     lm = user
     if p.auto_landmarks:
@@ -232,6 +233,9 @@ def fit_mesh(
         fit_faces=int(len(fit_src.faces)),
         template_vertices=template.n_vertices,
         seconds=seconds,
+        prior={"members": len(model.members), "modes": model.k,
+               "centre": "mean" if nearest < 0 else f"member {nearest}",
+               "member_scores": member_scores},
         landmarks={**lm_info, "axis_scores": [float(s) for s in scores],
                    **{k: v for k, v in frame_info.items() if k == "axis_aligned"}},
     ))

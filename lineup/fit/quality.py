@@ -68,6 +68,7 @@ class FitReport:
     template_vertices: int
     seconds: dict[str, float] = field(default_factory=dict)
     landmarks: dict[str, Any] = field(default_factory=dict)
+    prior: dict[str, Any] = field(default_factory=dict)
     passed: bool = True
     reasons: list[str] = field(default_factory=list)
 
