@@ -51,7 +51,8 @@ from lineup import cars  # noqa: E402
 from lineup.fit import fit_mesh, synthetic  # noqa: E402
 from lineup.fit.quality import surface_distances  # noqa: E402
 from lineup.fit.surface import Surface, face_normals  # noqa: E402
-from lineup.meshio import Mesh, load_mesh  # noqa: E402
+from lineup.mesh import Mesh  # noqa: E402
+from lineup.meshio import load_mesh  # noqa: E402
 from lineup.spectral.mixing import mix  # noqa: E402
 
 SHARED = Path(os.environ.get("LINEUP_SHARED_DIR", REPO.parent / "shared"))
