@@ -13,6 +13,7 @@ import dataclasses
 import logging
 import time
 from collections.abc import Mapping
+from typing import Any
 
 from jobs.config import Settings, get_settings
 from jobs.dispatch import submit
@@ -36,9 +37,14 @@ log = logging.getLogger("lineup.jobs.catalog")
 
 
 def register_mesh(
-    jobs: JobStore, store: ArtifactStore, tenant: str, mesh: Mesh, name: str | None = None
+    jobs: JobStore, store: ArtifactStore, tenant: str, mesh: Mesh, name: str | None = None,
+    *, fitted_from: str | None = None, fit_report: dict[str, Any] | None = None,
 ) -> MeshRecord:
-    """Store the mesh blob and its catalogue record; the same mesh again -> same record."""
+    """Store the mesh blob and its catalogue record; the same mesh again -> same record.
+
+    ``fitted_from`` / ``fit_report``: a mesh made by a fit job (the source mesh id and
+    the quality report).
+    """
     key = put_mesh(store, mesh)
     rep = dataclasses.asdict(report(mesh))
     rec = MeshRecord(
@@ -51,6 +57,8 @@ def register_mesh(
         n_vertices=mesh.n_vertices,
         n_faces=mesh.n_faces,
         report=rep,
+        fitted_from=fitted_from,
+        fit_report=fit_report,
     )
     return jobs.put_mesh(rec)
 

@@ -43,11 +43,17 @@ kind               inputs                                          params
                                                                    (neural|cubic) + the
                                                                    StylizeParams or
                                                                    CubicParams fields set
+``fit``            ``mesh``: key; ``template``: key;               FitParams fields,
+                   ``prototypes``: {name: key}                     ``mesh_id``,
+                                                                   ``prototype_set``,
+                                                                   ``template`` (member name)
 ``sleep``          (test only)                                     ``seconds``, ``fail``
 =================  ==============================================  ===========================
 
 ``result`` of a succeeded job: ``glb`` (key of the whole result), ``members``
-({name: key of that member's GLB}), and extras (``metrics``, ``losses``, ``basis``).
+({name: key of that member's GLB}), and extras (``metrics``, ``losses``, ``basis``;
+a fit: ``mesh_id`` of the fitted mesh and ``report``; a line-up or mix whose style was
+fitted first (``params["fit"] == "auto"``): ``fit_report``).
 """
 
 from __future__ import annotations
@@ -72,7 +78,7 @@ T = TypeVar("T")
 #: queues the writes of one optimistic transaction on a pipeline (see JobStore._watched)
 Writes = Callable[[Pipeline], Any]
 
-JobKind = Literal["lineup", "mix", "basis", "prototype-set", "stylization", "sleep"]
+JobKind = Literal["lineup", "mix", "basis", "prototype-set", "stylization", "fit", "sleep"]
 
 #: The tenant that owns the built-in meshes and prototype set; readable by every tenant.
 BUILTIN_TENANT = "_builtin"
@@ -180,6 +186,9 @@ class MeshRecord(BaseModel):
     n_faces: int
     report: dict[str, Any] = Field(default_factory=dict)  # lineup.meshio.report() fields
     created_at: datetime = Field(default_factory=utcnow)
+    #: a fitted mesh: the id of the mesh it was fitted onto, and the fit's quality report
+    fitted_from: str | None = None
+    fit_report: dict[str, Any] | None = None
 
 
 class PrototypeSetRecord(BaseModel):

@@ -166,7 +166,7 @@ def cmd_mix(args: argparse.Namespace) -> int:
 
     content = load_input_mesh(args.content)
     style = fit_style_if_needed(load_input_mesh(args.style), content, [content], args.fit,
-                                args.quiet)
+                                args.quiet, progress_bar)
     weights = weights_from_args(args)
     cache = open_cache(args)
     t0 = time.perf_counter()
@@ -249,10 +249,11 @@ def cmd_lineup(args: argparse.Namespace) -> int:
         prototypes = dict(zip(unique_names([m.name for m in meshes]), meshes, strict=True))
     else:
         prototypes = cars.prototype_family()
-    from .fit.cli import fit_style_if_needed
+    from .fit.cli import fit_style_if_needed  # lazy: only line-ups import the fit
 
     first = next(iter(prototypes.values()))
-    style = fit_style_if_needed(style, first, list(prototypes.values()), args.fit, args.quiet)
+    style = fit_style_if_needed(style, first, list(prototypes.values()), args.fit, args.quiet,
+                                progress_bar)
     t0 = time.perf_counter()
     members = _run_lineup(style, prototypes, args)
     dt = time.perf_counter() - t0
@@ -484,9 +485,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_cars)
 
-    from .fit.cli import add_parser as add_fit_parser
+    from .fit.cli import add_parser as add_fit_parser  # lazy: keeps `lineup --help` fast
 
-    add_fit_parser(sub)
+    add_fit_parser(sub, load=load_input_mesh, bar=progress_bar)
     _add_service_commands(sub, command)
     _add_neural_commands(sub, command in NEURAL_COMMANDS)
     return parser

@@ -13,6 +13,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from jobs.views import JOB_ID_EXAMPLE, JobPublic
+from lineup.fit.frame import Axis, Unit
 from lineup.neural.styles import StylizeMethod
 from lineup.spectral.laplacian import LaplacianKind, MassKind
 from lineup.spectral.mixing import Method, Route, SpectralMethod
@@ -22,6 +23,8 @@ MESH_ID_EXAMPLE = "m_3f2a9c0d41b7e85a6c21"
 MESH_ID_EXAMPLE_2 = "m_0a1b2c3d4e5f60718293"
 TOPOLOGY_EXAMPLE = "t0f3c9a1b2d4e5f60718"
 
+
+FitMode = Literal["auto", "never"]
 
 _ID = {"min_length": 1, "max_length": 64, "pattern": r"^[A-Za-z0-9_\-]+$"}
 
@@ -88,6 +91,10 @@ class MeshPublic(BaseModel):
     unreferenced_vertices: int
     builtin: bool = Field(description="Part of the built-in car family (read-only).")
     created_at: datetime
+    fitted_from: str | None = Field(
+        None, description="A fitted mesh: the id of the mesh it was fitted onto.")
+    fit_report: dict[str, Any] | None = Field(
+        None, description="A fitted mesh: the fit's quality report (docs/fit.md).")
     links: dict[str, str]
 
 
@@ -202,6 +209,9 @@ class LineupCreate(_JobRequest):
         "(the job's result says which ran, with the estimate); exact: eigenbases; fast: "
         "Chebyshev filters for the style band's upper cut.",
     )
+    fit: FitMode = Field(
+        "auto", description="A style of another connectivity: auto = fit the family's "
+        "connectivity onto it first (a stage of this job); never = 422 topology-mismatch.")
 
 
 class MixCreate(_JobRequest):
@@ -221,6 +231,33 @@ class MixCreate(_JobRequest):
     weights: MixWeights = Field(default_factory=MixWeights, description=_WEIGHTS_DOC)
     method: Method = "spectral"
     solver: Route = Field("auto", description="auto, exact or fast: as for line-ups.")
+    fit: FitMode = Field(
+        "auto", description="A style of another connectivity: auto = fit the family's "
+        "connectivity onto it first (a stage of this job); never = 422 topology-mismatch.")
+
+
+class FitCreate(_JobRequest):
+    """Fit a prototype set's connectivity onto a mesh of any connectivity (docs/fit.md)."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"examples": [
+            {"prototype_set": "builtin"},
+            {"prototype_set": "builtin", "template": "sedan", "up_axis": "z", "unit": "mm"},
+        ]},
+    )
+
+    prototype_set: str = Field("builtin", max_length=64,
+                               description="The family whose connectivity and prior are used.")
+    template: str | None = Field(None, max_length=128,
+                                 description="Member whose faces the result gets (default: "
+                                 "the set's first member).")
+    up_axis: Axis = "auto"
+    forward_axis: Axis = "auto"
+    unit: Unit = "auto"
+    landmarks: dict[int, tuple[float, float, float]] | None = Field(
+        None, max_length=200,
+        description="Template vertex index -> point in the mesh's own coordinates.")
 
 
 class BasisCreate(_JobRequest):

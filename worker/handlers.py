@@ -40,6 +40,7 @@ from pydantic import ValidationError
 
 import lineup
 from jobs import metrics
+from jobs.catalog import register_mesh
 from jobs.config import Settings, get_settings
 from jobs.logging import job_id_var
 from jobs.problems import input_problem, problem
@@ -51,6 +52,7 @@ from jobs.records import (
 )
 from jobs.runtime import get_job_store, get_store
 from lineup.errors import LineupInputError
+from lineup.fit import FitParams, fit_mesh
 from lineup.gltf import lineup_to_glb, mesh_to_glb
 from lineup.mesh import LineupMember, Mesh
 from lineup.naming import file_safe_name, unique_names
@@ -204,6 +206,41 @@ def _glb_extras(ctx: JobContext) -> dict[str, Any]:
 # --------------------------------------------------------------------------- handlers
 
 
+def _fit_first(
+    ctx: JobContext, style: Mesh, template: Mesh, prior: list[Mesh]
+) -> tuple[Mesh, dict[str, Any] | None]:
+    """A line-up's / mix's first stage: a style of another connectivity gets the
+    template's fitted onto it (``params["fit"] == "auto"``, the default); with ``never``
+    it goes on unchanged and the mixer refuses it (``topology-mismatch``)."""
+    if style.topology_id == template.topology_id or ctx.record.params.get("fit") == "never":
+        return style, None
+    result = fit_mesh(style, template, prior, progress=ctx.progress.part(0.0, 0.3, "fit: "))
+    return result.mesh.with_vertices(result.mesh.vertices, name=style.name), \
+        result.report.to_dict()
+
+
+def handle_fit(ctx: JobContext) -> dict[str, Any]:
+    """Fit a prototype set's connectivity onto a mesh: the result is a new catalogue
+    mesh (``fitted_from``, the report) that mixes with the set (lineup.fit)."""
+    p, inp = ctx.record.params, ctx.record.inputs
+    ctx.progress(0.0, "loading meshes")
+    source_name = _mesh_name(ctx, p.get("mesh_id"), "mesh")
+    mesh = _load(ctx, inp["mesh"], source_name)
+    template = _load(ctx, inp["template"], p.get("template") or "template")
+    prior = [_load(ctx, key, name) for name, key in inp["prototypes"].items()]
+    params = FitParams.model_validate({k: v for k, v in p.items() if k in FitParams.model_fields})
+    result = fit_mesh(mesh, template, prior, params, progress=ctx.progress.part(0.02, 0.9))
+    ctx.progress(0.9, "storing the fitted mesh")
+    report = result.report.to_dict()
+    fitted = result.mesh.with_vertices(result.mesh.vertices, name=f"{source_name}-fitted")
+    rec = register_mesh(ctx.jobs, ctx.store, ctx.record.tenant, fitted, fitted.name,
+                        fitted_from=p.get("mesh_id"), fit_report=report)
+    key = ctx.result_key("lineup.glb")
+    ctx.store.put_bytes(key, mesh_to_glb(fitted, extras={**_glb_extras(ctx), "fit": report}))
+    members = _store_members(ctx, [LineupMember(fitted.name, fitted, None, {"fit": report})])
+    return {"glb": key, "members": members, "mesh_id": rec.id, "report": report}
+
+
 def handle_lineup(ctx: JobContext) -> dict[str, Any]:
     """One style car -> the whole prototype family wearing it (spectral-lineups paper)."""
     p, inp = ctx.record.params, ctx.record.inputs
@@ -211,12 +248,14 @@ def handle_lineup(ctx: JobContext) -> dict[str, Any]:
     style = _load(ctx, inp["style"], _mesh_name(ctx, p.get("style_mesh"), "style"))
     protos = {name: _load(ctx, key, name) for name, key in inp["prototypes"].items()}
     weights = MixWeights.model_validate(p.get("weights") or {})
+    style, fit_report = _fit_first(ctx, style, next(iter(protos.values())), list(protos.values()))
     cache = BasisCache(ctx.store)
     kwargs: dict[str, Any] = {"method": p.get("method", "spectral"), "cache": cache}
     if p.get("solver"):
         kwargs["solver"] = p["solver"]
     members = style_lineup(
-        style, protos, weights, progress=ctx.progress.part(0.02, 0.9), **kwargs
+        style, protos, weights, progress=ctx.progress.part(0.3 if fit_report else 0.02, 0.9),
+        **kwargs,
     )
     route = _route_summary(members[0].extras if members else {})
     # the route (fast / exact) and its error estimate, in the job's info while it runs on
@@ -229,12 +268,13 @@ def handle_lineup(ctx: JobContext) -> dict[str, Any]:
     key = ctx.result_key("lineup.glb")
     ctx.store.put_bytes(key, glb)
     member_keys = _store_members(ctx, members)
-    return {
+    out = {
         "glb": key,
         "members": member_keys,
         "basis_cache": ctx.count_basis_cache(cache),
         "route": route,
     }
+    return {**out, "fit_report": fit_report} if fit_report else out
 
 
 #: The route fields a job's result repeats from the library's info (solver="auto").
@@ -254,11 +294,12 @@ def handle_mix(ctx: JobContext) -> dict[str, Any]:
     content = _load(ctx, inp["content"], _mesh_name(ctx, p.get("content_mesh"), "content"))
     style = _load(ctx, inp["style"], _mesh_name(ctx, p.get("style_mesh"), "style"))
     weights = MixWeights.model_validate(p.get("weights") or {})
+    style, fit_report = _fit_first(ctx, style, content, [content])
     cache = BasisCache(ctx.store)
     kwargs: dict[str, Any] = {"solver": p["solver"]} if p.get("solver") else {}
     got = mix_by_method(content, style, weights, method=p.get("method") or "spectral",
-                        cache=cache, progress=ctx.progress.part(0.02, 0.9), return_info=True,
-                        **kwargs)
+                        cache=cache, progress=ctx.progress.part(0.3 if fit_report else 0.02, 0.9),
+                        return_info=True, **kwargs)
     # ``mean`` uses no spectrum and returns the vertices only
     V, info = got if isinstance(got, tuple) else (got, {"route": "mean"})
     ctx.progress(0.9, "writing glTF", info={"route": _route_summary(info)})
@@ -267,8 +308,9 @@ def handle_mix(ctx: JobContext) -> dict[str, Any]:
     key = ctx.result_key("lineup.glb")
     ctx.store.put_bytes(key, mesh_to_glb(out, extras=extras))
     members = _store_members(ctx, [LineupMember("mix", out, content, extras)])
-    return {"glb": key, "members": members, "basis_cache": ctx.count_basis_cache(cache),
-            "route": _route_summary(info)}
+    res = {"glb": key, "members": members, "basis_cache": ctx.count_basis_cache(cache),
+           "route": _route_summary(info)}
+    return {**res, "fit_report": fit_report} if fit_report else res
 
 
 def _basis_params(p: dict[str, Any], default_k: int) -> tuple[int, str, str]:
@@ -467,6 +509,7 @@ HANDLERS: dict[str, Callable[[JobContext], dict[str, Any]]] = {
     "basis": handle_basis,
     "prototype-set": handle_prototype_set,
     "stylization": handle_stylization,
+    "fit": handle_fit,
     "sleep": handle_sleep,
 }
 

@@ -1,7 +1,9 @@
 """``lineup fit`` and the ``--fit auto|never`` stage of ``lineup mix`` / ``lineup lineup``.
 
 Kept out of :mod:`lineup.cli` so that the main CLI only registers the command and
-calls :func:`fit_style_if_needed`.
+calls :func:`fit_style_if_needed`. It hands in its mesh loader and progress bar
+(``load``, ``bar``) rather than being imported back: no ``lineup.cli`` <->
+``lineup.fit.cli`` import cycle.
 """
 
 from __future__ import annotations
@@ -9,6 +11,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -42,23 +46,25 @@ def prototype_set(spec: str | None, template: Mesh) -> list[Mesh]:
     return same
 
 
+Bar = Callable[[str, bool], Any]  # lineup.cli.progress_bar: (desc, quiet) -> context
+
+
 def run_fit(style: Mesh, template: Mesh, prototypes: list[Mesh], params: dict[str, Any],
-            quiet: bool) -> Any:
+            quiet: bool, bar: Bar) -> Any:
     """:func:`lineup.fit.fit_mesh` under a progress bar."""
-    from ..cli import progress_bar
     from . import fit_mesh
 
-    with progress_bar(f"fit {style.name} -> {template.name}", quiet) as cb:
+    with bar(f"fit {style.name} -> {template.name}", quiet) as cb:
         return fit_mesh(style, template, prototypes, params, progress=cb)
 
 
 def fit_style_if_needed(style: Mesh, template: Mesh, prototypes: list[Mesh],
-                        mode: str, quiet: bool) -> Mesh:
+                        mode: str, quiet: bool, bar: Bar) -> Mesh:
     """The style itself when it shares the template's connectivity; else (``auto``) the
     template fitted onto it. ``never`` leaves it to the mixer's topology-mismatch."""
     if mode == "never" or style.topology_id == template.topology_id:
         return style
-    result = run_fit(style, template, prototypes, {}, quiet)
+    result = run_fit(style, template, prototypes, {}, quiet, bar)
     rep = result.report
     if not quiet:
         print(f"fitted {style.name} onto {template.name}'s connectivity: chamfer "
@@ -67,19 +73,18 @@ def fit_style_if_needed(style: Mesh, template: Mesh, prototypes: list[Mesh],
     return result.mesh.with_vertices(result.mesh.vertices, name=style.name)
 
 
-def cmd_fit(args: argparse.Namespace) -> int:
-    from ..cli import load_input_mesh
+def cmd_fit(args: argparse.Namespace, *, load: Callable[[str], Mesh], bar: Bar) -> int:
     from ..meshio import save_mesh
     from .landmarks import load_landmarks
 
-    mesh = load_input_mesh(args.mesh)
-    template = load_input_mesh(args.template)
+    mesh = load(args.mesh)
+    template = load(args.template)
     prototypes = prototype_set(args.prototype_set, template)
     params: dict[str, Any] = {"up_axis": args.up, "forward_axis": args.forward,
                               "unit": args.unit, "check_quality": not args.no_check}
     if args.landmarks:
         params["landmarks"] = load_landmarks(args.landmarks, template.n_vertices)
-    result = run_fit(mesh, template, prototypes, params, args.quiet)
+    result = run_fit(mesh, template, prototypes, params, args.quiet, bar)
     save_mesh(result.mesh, args.out)
     report = result.report.to_dict()
     if args.report:
@@ -90,7 +95,8 @@ def cmd_fit(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction, *, load: Callable[[str], Mesh],
+               bar: Bar) -> None:
     p = sub.add_parser(
         "fit", help="fit a family's connectivity onto a car of any mesh",
         description="Write MESH re-meshed with TEMPLATE's connectivity (same faces, same "
@@ -113,4 +119,4 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-check", action="store_true",
                    help="write the result even when the quality check fails")
     p.add_argument("-q", "--quiet", action="store_true")
-    p.set_defaults(func=cmd_fit)
+    p.set_defaults(func=partial(cmd_fit, load=load, bar=bar))

@@ -61,6 +61,8 @@ def mesh_public(rec: MeshRecord) -> MeshPublic:
         unreferenced_vertices=int(r.get("unreferenced_vertices", 0)),
         builtin=rec.tenant == BUILTIN_TENANT,
         created_at=rec.created_at,
+        fitted_from=rec.fitted_from,
+        fit_report=rec.fit_report,
         links={
             "self": f"/v1/meshes/{rec.id}",
             "download": f"/v1/meshes/{rec.id}/download?format=glb",

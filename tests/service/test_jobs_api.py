@@ -119,11 +119,13 @@ def test_rejected_requests_leave_no_job_behind(client, blobs) -> None:
                                                      b"v 0 0 1\nf 1 3 2\nf 1 2 4\nf 2 3 4\n"
                                                      b"f 1 4 3\n")}, headers=A).json()["id"]
     bad = [
-        ("/v1/mixes", {"content": blobs[0]["id"], "style": tet}),
+        ("/v1/mixes", {"content": blobs[0]["id"], "style": tet, "fit": "never"}),
         ("/v1/mixes", {"content": blobs[0]["id"], "style": blobs[1]["id"],
                        "weights": {"style_band": [1000, None]}}),
-        ("/v1/lineups", {"style": tet}),  # the built-in cars have another topology
-        ("/v1/lineups", {"style": blobs[0]["id"], "prototypes": [tet]}),
+        # the built-in cars have another topology (with the default "fit": "auto" this
+        # would be a fit job: tests/service/test_fit_api.py)
+        ("/v1/lineups", {"style": tet, "fit": "never"}),
+        ("/v1/lineups", {"style": blobs[0]["id"], "prototypes": [tet], "fit": "never"}),
         (f"/v1/meshes/{tet}/basis", {"k": 5}),
     ]
     for path, body in bad:
@@ -133,7 +135,7 @@ def test_rejected_requests_leave_no_job_behind(client, blobs) -> None:
 
 
 def test_topology_mismatch_names_both_ids(client, blobs, builtin_set) -> None:
-    r = client.post("/v1/lineups", json={"style": blobs[0]["id"]}, headers=A)
+    r = client.post("/v1/lineups", json={"style": blobs[0]["id"], "fit": "never"}, headers=A)
     p = r.json()
     assert r.status_code == 422 and p["code"] == "topology-mismatch"
     assert blobs[0]["topology_id"] in p["detail"]

@@ -28,9 +28,14 @@ def create_lineup(body: LineupCreate, tenant: Tenant, ctx: Ctx, submit: Submit) 
     set_name: str | None = None
     if body.prototypes is not None:
         members = member_names([resolve_mesh(ctx.jobs, tenant, m) for m in body.prototypes])
+        first = next(iter(members.values()))
+        # with fit "auto" a style of another connectivity is fitted first (by the job);
+        # the prototypes must always share one connectivity
+        reference, what = (style, "style") if body.fit == "never" else (first, "prototype")
         check_same_topology(
-            style, "style", {f"prototype {n!r}, mesh": r for n, r in members.items()}
+            reference, what, {f"prototype {n!r}, mesh": r for n, r in members.items()}
         )
+        spectrum_of = first
         member_ids = {n: r.id for n, r in members.items()}
         member_keys = {n: r.key for n, r in members.items()}
     else:
@@ -40,7 +45,8 @@ def create_lineup(body: LineupCreate, tenant: Tenant, ctx: Ctx, submit: Submit) 
         pset = resolve_set(ctx.jobs, tenant, set_name)
         # the set's own keys: it keeps working if a member's catalogue record is deleted
         member_ids, member_keys = dict(pset.members), dict(pset.member_keys)
-        if style.topology_id != pset.topology_id:
+        spectrum_of = ctx.jobs.get_mesh(next(iter(member_ids.values())), tenant) or style
+        if style.topology_id != pset.topology_id and body.fit == "never":
             raise TopologyMismatchError(
                 f"style mesh {style.id!r} has topology {style.topology_id} ({style.n_vertices} "
                 f"vertices, {style.n_faces} faces) but prototype set {set_name!r} has topology "
@@ -50,7 +56,7 @@ def create_lineup(body: LineupCreate, tenant: Tenant, ctx: Ctx, submit: Submit) 
                 actual_topology_id=pset.topology_id,
             )
     if body.method != "mean":  # the vertex average uses no spectrum
-        check_bands(body.weights, spectrum_size(style))
+        check_bands(body.weights, spectrum_size(spectrum_of))
     params = {
         "weights": body.weights.model_dump(mode="json"),
         "method": body.method,
@@ -58,6 +64,7 @@ def create_lineup(body: LineupCreate, tenant: Tenant, ctx: Ctx, submit: Submit) 
         "prototype_set": set_name,
         "style_mesh": style.id,
         "prototype_meshes": member_ids,
+        "fit": body.fit,
     }
     inputs = {"style": style.key, "prototypes": member_keys}
     rec = submit(

@@ -19,15 +19,16 @@ from fastapi import APIRouter, Depends, File, Form, Query, Request, Response, Up
 from fastapi.concurrency import run_in_threadpool
 
 from jobs.catalog import register_mesh
-from jobs.records import BUILTIN_TENANT, mesh_id_for
+from jobs.records import BUILTIN_SET, BUILTIN_TENANT, mesh_id_for
 from lineup.errors import MeshError
 from lineup.meshio import READ_FORMATS, MeshLimits, export_mesh, load_mesh
-from service.api.common import load_record_mesh, mesh_public, resolve_mesh
+from service.api.builtin import ensure_builtin_once
+from service.api.common import load_record_mesh, mesh_public, resolve_mesh, resolve_set
 from service.api.deps import Ctx, Tenant
 from service.api.submit import JOB_POST, Submit
 from service.api.validation import check_k, spectrum_size
 from service.core.problems import ApiProblem, problem_responses
-from service.models import BasisCreate, JobPublic, MeshList, MeshPublic
+from service.models import BasisCreate, FitCreate, JobPublic, MeshList, MeshPublic
 
 router = APIRouter(prefix="/v1/meshes", tags=["meshes"])
 
@@ -256,4 +257,39 @@ def create_basis(
         params={**body.model_dump(mode="json"), "mesh_id": rec.id},
         body=body.model_dump(mode="json"),
     )
+    return submit.public(job)
+
+
+@router.post("/{mesh_id}/fit", summary="Fit a prototype set's connectivity onto a mesh",
+             **JOB_POST)
+def create_fit(
+    mesh_id: str, body: FitCreate, tenant: Tenant, ctx: Ctx, submit: Submit
+) -> JobPublic:
+    """The job's result is a new mesh (``result.extra.mesh_id``, with ``fitted_from`` and
+    the quality report) that has the template's connectivity; a fit that is clearly bad
+    fails the job with ``fit-quality-too-low`` and the report. Cached by (input geometry,
+    template, prior, parameters)."""
+    rec = resolve_mesh(ctx.jobs, tenant, mesh_id)
+    if body.prototype_set == BUILTIN_SET:
+        ensure_builtin_once(ctx)
+    pset = resolve_set(ctx.jobs, tenant, body.prototype_set)
+    template = body.template or next(iter(pset.member_keys))
+    if template not in pset.member_keys:
+        raise ApiProblem(
+            422, "invalid-template", f"prototype set {body.prototype_set!r} has no member "
+            f"{template!r}; members: {', '.join(pset.member_keys)}",
+        )
+    n_template = ctx.jobs.get_mesh(pset.members[template], tenant)
+    if body.landmarks and n_template is not None:
+        bad = [i for i in body.landmarks if not 0 <= i < n_template.n_vertices]
+        if bad:
+            raise ApiProblem(422, "invalid-landmarks", f"landmark vertex {bad[0]} is not a "
+                             f"vertex of {template!r} (0..{n_template.n_vertices - 1})")
+    params = {
+        **body.model_dump(mode="json", exclude={"prototype_set", "template"}),
+        "mesh_id": rec.id, "prototype_set": body.prototype_set, "template": template,
+    }
+    inputs = {"mesh": rec.key, "template": pset.member_keys[template],
+              "prototypes": dict(pset.member_keys)}
+    job = submit(kind="fit", inputs=inputs, params=params, body=body.model_dump(mode="json"))
     return submit.public(job)

@@ -17,7 +17,8 @@ router = APIRouter(prefix="/v1", tags=["jobs"])
 def create_mix(body: MixCreate, tenant: Tenant, ctx: Ctx, submit: Submit) -> JobPublic:
     content = resolve_mesh(ctx.jobs, tenant, body.content)
     style = resolve_mesh(ctx.jobs, tenant, body.style)
-    check_same_topology(content, "content", {"style mesh": style})
+    if body.fit == "never":  # with "auto" the job fits the content's connectivity first
+        check_same_topology(content, "content", {"style mesh": style})
     if body.method != "mean":  # the vertex average uses no spectrum
         check_bands(body.weights, spectrum_size(content))
     params = {
@@ -27,6 +28,7 @@ def create_mix(body: MixCreate, tenant: Tenant, ctx: Ctx, submit: Submit) -> Job
         "solver": body.solver,
         "content_mesh": content.id,
         "style_mesh": style.id,
+        "fit": body.fit,
     }
     rec = submit(
         kind="mix",
