@@ -16,8 +16,11 @@ the template B as placed:
 ``closest``    every template vertex moved to its closest input surface point
 
 Columns (fractions of the bbox diagonal, in %): correspondence error mean / p95
-against the truth; Chamfer fitted <-> input; flipped faces (normal against the true
-mesh's face) and collapsed faces (< 5 % of the true face's area); seconds; and style
+against the truth; Chamfer fitted <-> input; inverted faces (normal more than 90
+degrees from the input surface's normal at the closest point of the face centre: a
+triangle facing into the car; the truth's own count is in the case column, it is not
+0 where the surface is thinner than a triangle) and collapsed faces (< 5 % of the true
+face's area); seconds; and style
 fidelity = Chamfer(mix(B, fitted), mix(B, truth)) / Chamfer(B, mix(B, truth)) for the
 paper's spectral mix (own bases, bands [0, 100) / [100, 3000), fast route): 0 = the
 style fully carried, 1 = none of it.
@@ -69,11 +72,12 @@ def umetani() -> list[Mesh]:
     return [load_mesh(p) for p in paths]
 
 
-def cases(quick: bool) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
+def cases(quick: bool, picks: list[int] | None = None, styles: list[str] | None = None
+          ) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
     """``(label, case, template, prior)``."""
     ms = umetani()
     out = []
-    picks = [0] if quick else list(range(len(ms)))
+    picks = picks if picks is not None else [0] if quick else list(range(len(ms)))
     for a in picks:
         b = (a + 1) % len(ms)
         prior = [m for i, m in enumerate(ms) if i != a]
@@ -90,7 +94,7 @@ def cases(quick: bool) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
         out.append(("umetani 2->3 quads+split+holes+noise", hard, ms[3],
                     [m for i, m in enumerate(ms) if i != 2]))
     fam = cars.prototype_family()
-    for name in (["gt"] if quick else list(cars.STYLE_NAMES)):
+    for name in styles or (["gt"] if quick else list(cars.STYLE_NAMES)):
         out.append((f"builtin {name}->sedan", synthetic.remesh(cars.car(name), RECIPE),
                     fam["sedan"], list(fam.values())))
     return out
@@ -132,7 +136,14 @@ def evaluate(label: str, case: synthetic.Case, template: Mesh, prior: list[Mesh]
     diag = float(np.linalg.norm(np.ptp(truth, axis=0)))
     aligned = Mesh(sim.apply(case.vertices), case.faces, "input")
     full = Surface(aligned.vertices, aligned.faces)
-    n_true, a_true = face_normals(truth, template.faces)
+    _, a_true = face_normals(truth, template.faces)
+
+    def inverted(X: np.ndarray) -> int:
+        n, _ = face_normals(X, template.faces)
+        _, _, n_in = full.closest(X[template.faces].mean(axis=1))
+        return int((np.einsum("ij,ij->i", n, n_in) < 0).sum())
+
+    label = f"{label} (truth inv. {inverted(truth)})"
     rows = []
     for method in methods:
         if method == "ours":
@@ -142,12 +153,12 @@ def evaluate(label: str, case: synthetic.Case, template: Mesh, prior: list[Mesh]
             X = run_method(method, template, aligned)
             secs = time.perf_counter() - t0
         e = np.linalg.norm(X - truth, axis=1) / diag
-        n, a = face_normals(X, template.faces)
+        _, a = face_normals(X, template.faces)
         rows.append({
             "case": label, "method": method, "input_vertices": len(case.vertices),
             "corr_mean": float(e.mean()), "corr_p95": float(np.percentile(e, 95)),
             "chamfer": surface_distances(X, template.faces, full, 20_000)["chamfer"],
-            "flipped": int((np.einsum("ij,ij->i", n, n_true) < 0).sum()),
+            "flipped": inverted(X),
             "collapsed": int((a < 0.05 * a_true).sum()),
             "seconds": secs,
             "fidelity": style_fidelity(template, X, truth),
@@ -159,17 +170,18 @@ def evaluate(label: str, case: synthetic.Case, template: Mesh, prior: list[Mesh]
 
 
 def _row(r: dict) -> str:
-    return (f"| {r['case']:<38} | {r['method']:<7} | {100 * r['corr_mean']:6.2f} | "
+    return (f"| {r['case']:<48} | {r['method']:<7} | {100 * r['corr_mean']:6.2f} | "
             f"{100 * r['corr_p95']:6.2f} | {100 * r['chamfer']:6.3f} | {r['flipped']:5d} | "
             f"{r['collapsed']:5d} | {r['seconds']:6.1f} | {r['fidelity']:5.2f} |")
 
 
-HEADER = ("| case | method | corr mean % | corr p95 % | Chamfer % | flips | collapsed | "
+HEADER = ("| case | method | corr mean % | corr p95 % | Chamfer % | inverted | collapsed | "
           "s | style fidelity |\n|---|---|---:|---:|---:|---:|---:|---:|---:|")
 
 
 def summary(rows: list[dict]) -> str:
-    lines = ["", "| method | corr mean % | corr p95 % | Chamfer % | flips | s | fidelity |",
+    lines = ["", "| method | corr mean % | corr p95 % | Chamfer % | inverted + collapsed | s | "
+             "fidelity |",
              "|---|---:|---:|---:|---:|---:|---:|"]
     for m in METHODS:
         sel = [r for r in rows if r["method"] == m]
@@ -217,12 +229,16 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="one Umetani and one built-in case")
     ap.add_argument("--large", action="store_true", help="also the ~100k-vertex case")
     ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--umetani", default=None, help="car indices, e.g. 0,2,4 (default all)")
+    ap.add_argument("--styles", default=None, help="built-in style cars (default all)")
     ap.add_argument("--json", type=Path, default=None, help="write all rows as JSON")
     args = ap.parse_args()
     methods = tuple(args.methods.split(","))
     print(HEADER)
     rows = []
-    for label, case, template, prior in cases(args.quick):
+    picks = [int(x) for x in args.umetani.split(",")] if args.umetani else None
+    styles = args.styles.split(",") if args.styles else None
+    for label, case, template, prior in cases(args.quick, picks, styles):
         rows += evaluate(label, case, template, prior, methods)
     print(summary(rows))
     result: dict = {"rows": rows}
