@@ -20,6 +20,9 @@ from ..errors import LineupInputError
 from ..mesh import Mesh
 
 FIT_MODES = ("auto", "never")
+#: ``lineup fit`` reads inputs up to 2.5M vertices (a fit decimates a copy; the default
+#: caps of :class:`lineup.meshio.MeshLimits` are the spectral engine's)
+FIT_LIMITS = {"max_vertices": 2_500_000, "max_faces": 5_000_000}
 
 
 def prototype_set(spec: str | None, template: Mesh) -> list[Mesh]:
@@ -74,10 +77,12 @@ def fit_style_if_needed(style: Mesh, template: Mesh, prototypes: list[Mesh],
 
 
 def cmd_fit(args: argparse.Namespace, *, load: Callable[[str], Mesh], bar: Bar) -> int:
-    from ..meshio import save_mesh
+    from ..meshio import MeshLimits, load_mesh, save_mesh
     from .landmarks import load_landmarks
 
-    mesh = load(args.mesh)
+    path = Path(args.mesh)
+    mesh = load_mesh(path, limits=MeshLimits(**FIT_LIMITS)) if path.is_file() else \
+        load(args.mesh)
     template = load(args.template)
     prototypes = prototype_set(args.prototype_set, template)
     params: dict[str, Any] = {"up_axis": args.up, "forward_axis": args.forward,
