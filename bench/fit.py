@@ -17,9 +17,9 @@ the template B as placed:
 
 Columns (fractions of the bbox diagonal, in %): correspondence error mean / p95
 against the truth; Chamfer fitted <-> input; inverted faces (normal more than 90
-degrees from the input surface's normal at the closest point of the face centre: a
-triangle facing into the car; the truth's own count is in the case column, it is not
-0 where the surface is thinner than a triangle) and collapsed faces (< 5 % of the true
+degrees from the input surface's normals at the closest points of the face centre and
+of all three corners: a triangle facing into the car; the truth's own count is in the
+case column) and collapsed faces (< 5 % of the true
 face's area); seconds; and style
 fidelity = Chamfer(mix(B, fitted), mix(B, truth)) / Chamfer(B, mix(B, truth)) for the
 paper's spectral mix (own bases, bands [0, 100) / [100, 3000), fast route): 0 = the
@@ -139,9 +139,17 @@ def evaluate(label: str, case: synthetic.Case, template: Mesh, prior: list[Mesh]
     _, a_true = face_normals(truth, template.faces)
 
     def inverted(X: np.ndarray) -> int:
-        n, _ = face_normals(X, template.faces)
-        _, _, n_in = full.closest(X[template.faces].mean(axis=1))
-        return int((np.einsum("ij,ij->i", n, n_in) < 0).sum())
+        # against the input's normal at the closest points of the face centre *and* of
+        # its three corners: a triangle cutting a sharp edge has its centre's closest
+        # point on the other side of the edge, but not all of them
+        F = template.faces
+        n, _ = face_normals(X, F)
+        _, _, n_c = full.closest(X[F].mean(axis=1))
+        _, _, n_v = full.closest(X)
+        against = np.einsum("ij,ij->i", n, n_c) < 0
+        for k in range(3):
+            against &= np.einsum("ij,ij->i", n, n_v[F[:, k]]) < 0
+        return int(against.sum())
 
     label = f"{label} (truth inv. {inverted(truth)})"
     rows = []

@@ -25,6 +25,8 @@ TOPOLOGY_EXAMPLE = "t0f3c9a1b2d4e5f60718"
 
 
 FitMode = Literal["auto", "never"]
+_FIT_DOC = ("A style of another connectivity: auto = fit the family's connectivity onto it "
+            "first (a stage of this job); never = 422 topology-mismatch.")
 
 _ID = {"min_length": 1, "max_length": 64, "pattern": r"^[A-Za-z0-9_\-]+$"}
 
@@ -209,9 +211,7 @@ class LineupCreate(_JobRequest):
         "(the job's result says which ran, with the estimate); exact: eigenbases; fast: "
         "Chebyshev filters for the style band's upper cut.",
     )
-    fit: FitMode = Field(
-        "auto", description="A style of another connectivity: auto = fit the family's "
-        "connectivity onto it first (a stage of this job); never = 422 topology-mismatch.")
+    fit: FitMode = Field("auto", description=_FIT_DOC)
 
 
 class MixCreate(_JobRequest):
@@ -231,9 +231,7 @@ class MixCreate(_JobRequest):
     weights: MixWeights = Field(default_factory=MixWeights, description=_WEIGHTS_DOC)
     method: Method = "spectral"
     solver: Route = Field("auto", description="auto, exact or fast: as for line-ups.")
-    fit: FitMode = Field(
-        "auto", description="A style of another connectivity: auto = fit the family's "
-        "connectivity onto it first (a stage of this job); never = 422 topology-mismatch.")
+    fit: FitMode = Field("auto", description=_FIT_DOC)
 
 
 class FitCreate(_JobRequest):
