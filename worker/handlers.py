@@ -52,7 +52,8 @@ from jobs.records import (
 )
 from jobs.runtime import get_job_store, get_store
 from lineup.errors import LineupInputError
-from lineup.fit import FitParams, fit_mesh
+from lineup.fit import FitParams
+from lineup.fit.cache import FitCache
 from lineup.gltf import lineup_to_glb, mesh_to_glb
 from lineup.mesh import LineupMember, Mesh
 from lineup.naming import file_safe_name, unique_names
@@ -214,9 +215,11 @@ def _fit_first(
     it goes on unchanged and the mixer refuses it (``topology-mismatch``)."""
     if style.topology_id == template.topology_id or ctx.record.params.get("fit") == "never":
         return style, None
-    result = fit_mesh(style, template, prior, progress=ctx.progress.part(0.0, 0.3, "fit: "))
-    return result.mesh.with_vertices(result.mesh.vertices, name=style.name), \
-        result.report.to_dict()
+    cache = FitCache(ctx.store)
+    fitted, report = cache.get_or_fit(style, template, prior,
+                                      progress=ctx.progress.part(0.0, 0.3, "fit: "))
+    return fitted.with_vertices(fitted.vertices, name=style.name), \
+        {**report, "cache": "hit" if cache.hits else "miss"}
 
 
 def handle_fit(ctx: JobContext) -> dict[str, Any]:
@@ -229,16 +232,18 @@ def handle_fit(ctx: JobContext) -> dict[str, Any]:
     template = _load(ctx, inp["template"], p.get("template") or "template")
     prior = [_load(ctx, key, name) for name, key in inp["prototypes"].items()]
     params = FitParams.model_validate({k: v for k, v in p.items() if k in FitParams.model_fields})
-    result = fit_mesh(mesh, template, prior, params, progress=ctx.progress.part(0.02, 0.9))
+    cache = FitCache(ctx.store)
+    fitted, report = cache.get_or_fit(mesh, template, prior, params,
+                                      progress=ctx.progress.part(0.02, 0.9))
     ctx.progress(0.9, "storing the fitted mesh")
-    report = result.report.to_dict()
-    fitted = result.mesh.with_vertices(result.mesh.vertices, name=f"{source_name}-fitted")
+    fitted = fitted.with_vertices(fitted.vertices, name=f"{source_name}-fitted")
     rec = register_mesh(ctx.jobs, ctx.store, ctx.record.tenant, fitted, fitted.name,
                         fitted_from=p.get("mesh_id"), fit_report=report)
     key = ctx.result_key("lineup.glb")
     ctx.store.put_bytes(key, mesh_to_glb(fitted, extras={**_glb_extras(ctx), "fit": report}))
     members = _store_members(ctx, [LineupMember(fitted.name, fitted, None, {"fit": report})])
-    return {"glb": key, "members": members, "mesh_id": rec.id, "report": report}
+    return {"glb": key, "members": members, "mesh_id": rec.id, "report": report,
+            "fit_cache": "hit" if cache.hits else "miss"}
 
 
 def handle_lineup(ctx: JobContext) -> dict[str, Any]:

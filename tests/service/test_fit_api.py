@@ -77,9 +77,15 @@ def test_lineup_fits_a_foreign_style_first_unless_never(client, worker, builtin_
     body = {"style": src["id"], "prototype_set": "builtin", "weights": CHEAP}
     r = client.post("/v1/lineups", json={**body, "fit": "never"}, headers=A)
     assert r.status_code == 422 and r.json()["code"] == "topology-mismatch"
+    # the explicit fit of this car first: the line-up's fit stage then finds it cached
+    r = client.post(f"/v1/meshes/{src['id']}/fit", json={}, headers=A)
+    assert wait_job(client, r.json()["id"], A, timeout=180)["status"] == "succeeded"
     r = client.post("/v1/lineups", json=body, headers=A)
     assert r.status_code == 202, r.text
     job = wait_job(client, r.json()["id"], A, timeout=240)
     assert job["status"] == "succeeded", job
-    assert job["result"]["extra"]["fit_report"]["passed"] is True
+    fit_report = job["result"]["extra"]["fit_report"]
+    assert fit_report["passed"] is True
+    # (input geometry, template, prior, parameters) equal to the fit job's: not fitted again
+    assert fit_report["cache"] == "hit"
     assert set(job["result"]["members"]) == set(cars.PROTOTYPE_NAMES)
