@@ -29,8 +29,21 @@ Validation (:func:`validate`) rejects what would make a Laplacian meaningless, w
                         whose triangle count does not fit the file
 ``external-reference``  a glTF names a buffer or image by URI: never resolved against
                         the disk or the network (embed it: .glb or ``data:`` URIs)
+``gltf-too-deep``       glTF JSON nested deeper than 64 levels
+``unsupported-gltf-feature``  Draco / meshopt compression, quantized positions: named
+                        in the message (sparse accessors and accessors without a buffer
+                        view are read, see :mod:`lineup.gltf_input`)
+``mesh-too-complex``    a parse isolated in a child (``MeshLimits.isolate_above_bytes``)
+                        needed more memory or time than allowed
 ``unsupported-format``  an extension we do not read or write
 ``no-vertices``, ``not-found``  an empty vertex list; a path that does not exist
+
+Bounded memory: sizes are counted from the headers *before* anything is built (OBJ
+``v``/``f`` lines, OFF/PLY/STL headers; glTF through node instancing and accessors, see
+:mod:`lineup.gltf_input`) and refused against the caps as ``mesh-too-large``; a caller
+that sets ``isolate_above_bytes`` has larger files parsed in a child process with a
+capped address space. Parse failures are described in the file's terms; trimesh's
+exception text is logged, never shown.
 
 Files with several meshes (a line-up GLB, a multi-object OBJ) are concatenated in
 trimesh's scene-graph order with node transforms applied, never merged;
@@ -41,8 +54,12 @@ vertices (three per triangle), so it cannot carry a family's correspondence.
 from __future__ import annotations
 
 import io
-import json
-from dataclasses import dataclass
+import logging
+import os
+import pickle
+import subprocess
+import sys
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +67,10 @@ import numpy as np
 import trimesh
 
 from .errors import MeshError, MeshTooLargeError
+from .gltf_input import normalize as normalize_gltf
 from .mesh import Mesh, face_areas
+
+_log = logging.getLogger(__name__)
 
 #: File types we read; the key is the lower-case extension without the dot.
 READ_FORMATS = ("obj", "ply", "stl", "off", "glb", "gltf")
@@ -72,11 +92,19 @@ class MeshLimits:
     degenerate_tolerance
         Fraction of faces that may be degenerate or duplicated before the mesh is
         rejected (default 0.001, i.e. 0.1 %).
+    isolate_above_bytes
+        Files larger than this are parsed in a child process with a capped address
+        space (``None``: always in this process). The API sets it: a parse can peak at
+        many times the file size, which a server must not pay in its own memory.
+    parse_memory_bytes
+        How much the child's address space may grow while parsing.
     """
 
     max_vertices: int = 250_000
     max_faces: int = 500_000
     degenerate_tolerance: float = 0.001
+    isolate_above_bytes: int | None = None
+    parse_memory_bytes: int = 2 * 2**30
 
 
 DEFAULT_LIMITS = MeshLimits()
@@ -143,20 +171,6 @@ def _sniff(data: bytes, ft: str) -> None:
                 f"a .{ft} file must be text; this looks like binary data",
                 code="unparseable-mesh",
             )
-        if ft == "gltf":
-            # Without this, trimesh takes non-JSON for a file *name* and asks the
-            # resolver for it, and the user would read about an "external reference".
-            try:
-                doc = json.loads(data)
-            except ValueError as exc:
-                raise MeshError(
-                    f"not a glTF file: the JSON does not parse ({exc})", code="unparseable-mesh"
-                ) from None
-            if not isinstance(doc, dict) or "asset" not in doc:
-                raise MeshError(
-                    "not a glTF file: a glTF document is a JSON object with an 'asset' entry",
-                    code="unparseable-mesh",
-                )
     elif ft == "stl":
         # binary STL: 80-byte header, uint32 count, 50 bytes per triangle; else ASCII
         is_ascii = data[:5].lower() == b"solid" and not _looks_binary(data)
@@ -202,12 +216,35 @@ def _to_single_mesh(loaded: Any) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(loaded.vertices), np.asarray(loaded.faces)
 
 
-def parse_mesh_bytes(data: bytes, file_type: str) -> tuple[np.ndarray, np.ndarray]:
-    """Parse ``data`` into raw ``(vertices, faces)`` without validating geometry."""
+def parse_mesh_bytes(
+    data: bytes, file_type: str, limits: MeshLimits | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Parse ``data`` into raw ``(vertices, faces)`` without validating geometry.
+
+    Vertices and faces are counted from the file's headers (glTF: through node
+    instancing and accessors) and compared with ``limits`` *before* anything is built;
+    with ``limits.isolate_above_bytes`` set, a larger file is parsed in a child process
+    whose address space is capped (:func:`_parse_isolated`).
+    """
+    limits = limits or DEFAULT_LIMITS
     ft = _file_type(None, file_type)
+    if limits.isolate_above_bytes is not None and len(data) > limits.isolate_above_bytes:
+        return _parse_isolated(data, ft, limits)
+    return _to_single_mesh(_load_checked(data, ft, limits))
+
+
+def _load_checked(data: bytes, ft: str, limits: MeshLimits) -> Any:
+    """Sniff, count against the caps, normalise a glTF, then let trimesh build it."""
     _sniff(data, ft)
+    if ft in ("glb", "gltf"):
+        data, _ = normalize_gltf(
+            data, ft, max_vertices=limits.max_vertices, max_faces=limits.max_faces
+        )
+        ft = "glb"
+    else:
+        _count_before_parse(data, ft, limits)
     try:
-        loaded = trimesh.load(
+        return trimesh.load(
             io.BytesIO(data),
             file_type=ft,
             process=False,
@@ -215,25 +252,198 @@ def parse_mesh_bytes(data: bytes, file_type: str) -> tuple[np.ndarray, np.ndarra
             resolver=_NoResolver(),
             skip_materials=True,
         )
-    except MeshError:
+    except (MeshError, MemoryError):  # MemoryError: the isolated child's budget
         raise
     except Exception as exc:  # trimesh raises anything from KeyError to struct.error
         raise _parse_error(exc, ft) from exc
-    return _to_single_mesh(loaded)
 
 
 def _parse_error(exc: Exception, ft: str) -> MeshError:
-    """Classify a trimesh failure: bad face indices get their own code, the rest is
+    """Classify a trimesh failure in the user's terms (the library's exception text is
+    logged, never shown): bad face indices get their own code, the rest is
     ``unparseable-mesh``. (The OBJ and OFF readers index the vertex array while
     parsing, so an out-of-range face fails there rather than in :func:`validate`.)"""
     msg = str(exc)
-    detail = f"could not parse the .{ft} file: {type(exc).__name__}: {msg[:200]}"
+    _log.info("trimesh could not read a .%s file: %s: %s", ft, type(exc).__name__, msg[:300])
     if isinstance(exc, IndexError) or "face index outside" in msg:
         return MeshError(
-            f"a face refers to a vertex that does not exist ({detail})",
+            f"a face of the .{ft} file refers to a vertex that does not exist",
             code="face-index-out-of-range",
         )
-    return MeshError(detail, code="unparseable-mesh")
+    if isinstance(exc, RecursionError):
+        return MeshError(f"the .{ft} file is nested too deeply to read", code="unparseable-mesh")
+    return MeshError(
+        f"could not parse the .{ft} file: it is malformed or truncated (check that it "
+        f"opens in a viewer and re-export it)",
+        code="unparseable-mesh",
+    )
+
+
+# --------------------------------------------------------------------------- counting
+
+
+def _count_before_parse(data: bytes, ft: str, limits: MeshLimits) -> None:
+    """Refuse a text/binary mesh whose headers announce more than the caps.
+
+    OBJ: ``v`` and ``f`` lines (a polygon line is at least one triangle, so the face
+    count is a lower bound); OFF: the counts line; PLY: the ``element`` lines of the
+    header (also checked against the bytes present for binary PLY); STL: three
+    vertices per triangle (binary count, or ``endfacet`` lines).
+    """
+    n_v, n_f = _announced_counts(data, ft)
+    if n_v > limits.max_vertices:
+        raise MeshTooLargeError(
+            f"the .{ft} file has {n_v} vertices; the limit is {limits.max_vertices}",
+            limit=limits.max_vertices,
+        )
+    if n_f > limits.max_faces:
+        raise MeshTooLargeError(
+            f"the .{ft} file has {n_f} faces; the limit is {limits.max_faces}",
+            limit=limits.max_faces,
+        )
+
+
+def _line_count(data: bytes, prefixes: tuple[bytes, ...]) -> int:
+    return sum(data.count(b"\n" + p) + data.startswith(p) for p in prefixes)
+
+
+def _announced_counts(data: bytes, ft: str) -> tuple[int, int]:
+    if ft == "obj":
+        return _line_count(data, (b"v ", b"v\t")), _line_count(data, (b"f ", b"f\t"))
+    if ft == "stl":
+        if data[:5].lower() == b"solid" and not _looks_binary(data):
+            n = data.count(b"endfacet")
+        else:
+            n = int.from_bytes(data[80:84], "little")
+        return 3 * n, n
+    if ft == "off":
+        tokens: list[bytes] = []
+        for line in data[:65536].splitlines():
+            tokens += line.split(b"#", 1)[0].split()
+            if len(tokens) >= 4:
+                break
+        if tokens and tokens[0].upper().endswith(b"OFF"):  # OFF, COFF, NOFF...
+            tokens = tokens[1:]
+        try:
+            return int(tokens[0]), int(tokens[1])
+        except (IndexError, ValueError):
+            raise MeshError(
+                "not an OFF file: the header must give the vertex and face counts",
+                code="unparseable-mesh",
+            ) from None
+    if ft == "ply":
+        end = data.find(b"end_header", 0, 65536)
+        if not data.startswith(b"ply") or end < 0:
+            raise MeshError(
+                "could not parse the .ply file: no 'ply' magic or no 'end_header' in the "
+                "first 64 KiB",
+                code="unparseable-mesh",
+            )
+        counts = {}
+        for line in data[:end].splitlines():
+            parts = line.split()
+            if len(parts) == 3 and parts[0] == b"element":
+                try:
+                    counts[parts[1].decode("ascii", "replace")] = int(parts[2])
+                except ValueError:
+                    raise MeshError(
+                        f"PLY header line {line[:60]!r} has no element count",
+                        code="unparseable-mesh",
+                    ) from None
+        n_v, n_f = counts.get("vertex", 0), counts.get("face", 0)
+        if b"binary" in data[:end] and n_v * 12 + n_f * 13 > len(data) - end:
+            raise MeshError(
+                f"truncated PLY: the header announces {n_v} vertices and {n_f} faces, "
+                f"which need more than the {len(data) - end} bytes that follow it",
+                code="unparseable-mesh",
+            )
+        return n_v, n_f
+    return 0, 0
+
+
+# --------------------------------------------------------------------------- isolation
+
+#: Seconds a child may take to parse one file.
+ISOLATED_PARSE_TIMEOUT = 120.0
+
+
+def _parse_isolated(data: bytes, ft: str, limits: MeshLimits) -> tuple[np.ndarray, np.ndarray]:
+    """Parse in a child process whose address space may grow by
+    ``limits.parse_memory_bytes``; the caller grows only by the arrays returned.
+
+    A plain ``python -c`` child rather than multiprocessing: it works from a threaded
+    server, from a daemonic pool process, and never re-imports the caller's
+    ``__main__``. Its start (~1 s of imports) is paid only by large files.
+    """
+    inner = replace(limits, isolate_above_bytes=None)
+    root = str(Path(__file__).resolve().parent.parent)
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
+               PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]))
+    request = pickle.dumps((ft, inner)) + b"\n"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "from lineup.meshio import _child_main; _child_main()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+    )
+    try:
+        # header and file written separately: no concatenated copy of a 50 MB upload
+        # (the child reads all of stdin before it writes anything)
+        assert proc.stdin is not None
+        try:
+            proc.stdin.write(len(request).to_bytes(8, "little") + request)
+            proc.stdin.write(data)  # communicate() flushes and closes stdin
+        except BrokenPipeError:  # the child died early; its exit status says why
+            pass
+        stdout, stderr = proc.communicate(timeout=ISOLATED_PARSE_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise MeshError(
+            f"reading this .{ft} file took longer than {ISOLATED_PARSE_TIMEOUT:.0f} s",
+            code="mesh-too-complex",
+        ) from None
+    try:
+        outcome = pickle.loads(stdout) if proc.returncode == 0 else ("memory",)
+    except (pickle.UnpicklingError, EOFError):
+        outcome = ("memory",)
+    if outcome[0] == "ok":
+        return outcome[1], outcome[2]
+    if outcome[0] == "memory":
+        _log.info("isolated parse ended with rc=%s: %s", proc.returncode, stderr[-500:])
+        raise MeshError(
+            f"reading this .{ft} file needs more than "
+            f"{limits.parse_memory_bytes // 2**20} MiB; simplify or split it",
+            code="mesh-too-complex",
+        )
+    _, cls, code, detail, extra = outcome
+    raise (MeshTooLargeError if cls == "too-large" else MeshError)(detail, code=code, **extra)
+
+
+def _child_main() -> None:
+    """The child: read ``(ft, limits)`` and the file from stdin, cap the address space,
+    parse, write a pickled tuple (exceptions with keyword arguments do not pickle)."""
+    import resource
+
+    raw = sys.stdin.buffer.read()
+    n = int.from_bytes(raw[:8], "little")
+    ft, limits = pickle.loads(raw[8 : 8 + n])
+    data = raw[8 + n :]
+    del raw
+    try:
+        with open("/proc/self/status") as fh:
+            vm = next(int(ln.split()[1]) * 1024 for ln in fh if ln.startswith("VmSize:"))
+        cap = vm + limits.parse_memory_bytes
+        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+    except (OSError, StopIteration, ValueError):  # not Linux: parse without the cap
+        pass
+    try:
+        v, f = _to_single_mesh(_load_checked(data, ft, limits))
+        outcome: tuple[Any, ...] = ("ok", np.ascontiguousarray(v), np.ascontiguousarray(f))
+    except MemoryError:
+        outcome = ("memory",)
+    except MeshError as exc:
+        cls = "too-large" if isinstance(exc, MeshTooLargeError) else "mesh"
+        outcome = ("error", cls, exc.code, exc.detail, exc.extra)
+    sys.stdout.buffer.write(pickle.dumps(outcome))
 
 
 def validate(
@@ -337,7 +547,7 @@ def load_mesh(
             raise MeshError(f"no such file: {path}", code="not-found")
         data = path.read_bytes()
         label = name or path.stem
-    vertices, faces = parse_mesh_bytes(data, ft)
+    vertices, faces = parse_mesh_bytes(data, ft, limits)
     validate(vertices, faces, limits)
     return Mesh(vertices, faces, label)
 
@@ -362,16 +572,7 @@ def load_scene_meshes(
         if not path.is_file():
             raise MeshError(f"no such file: {path}", code="not-found")
         data = path.read_bytes()
-    _sniff(data, ft)
-    try:
-        loaded = trimesh.load(
-            io.BytesIO(data), file_type=ft, process=False, maintain_order=True,
-            resolver=_NoResolver(), skip_materials=True,
-        )
-    except MeshError:
-        raise
-    except Exception as exc:
-        raise _parse_error(exc, ft) from exc
+    loaded = _load_checked(data, ft, limits)
     geoms = loaded.geometry if isinstance(loaded, trimesh.Scene) else {"mesh": loaded}
     out: dict[str, Mesh] = {}
     for name, g in geoms.items():

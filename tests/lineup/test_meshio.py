@@ -389,3 +389,297 @@ def test_gltf_that_is_not_a_gltf_json_document_is_unparseable(data: bytes) -> No
         load_mesh(data, "gltf")
     assert err.value.code == "unparseable-mesh"
     assert "glTF" in err.value.detail
+
+
+# --------------------------------------------------------------------------- hostile uploads
+#
+# Everything below is refused (or read) from the JSON and headers *before* trimesh builds
+# anything; details speak of the file (accessor, buffer, extension, limit), never of a
+# Python exception.
+
+_PYTHON_WORDS = ("Error:", "Traceback", "KeyError", "UnboundLocalError", "object has no",
+                 "local variable", "NoneType")
+
+
+def _assert_user_terms(err: MeshError) -> None:
+    assert not any(w in err.detail for w in _PYTHON_WORDS), err.detail
+
+
+def _glb_bytes(doc: dict, binary: bytes = b"") -> bytes:
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    binary += b"\0" * (-len(binary) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js
+    if binary:
+        body += struct.pack("<II", len(binary), 0x004E4942) + binary
+    return struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body
+
+
+def _instanced_glb(mesh: LMesh, n_nodes: int) -> bytes:
+    """One glTF mesh, ``n_nodes`` nodes instancing it side by side."""
+    pos = mesh.vertices.astype("<f4").tobytes()
+    ind = mesh.faces.astype("<u4").tobytes()
+    doc = {
+        "asset": {"version": "2.0"},
+        "buffers": [{"byteLength": len(pos) + len(ind)}],
+        "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": len(pos)},
+                        {"buffer": 0, "byteOffset": len(pos), "byteLength": len(ind)}],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": mesh.n_vertices, "type": "VEC3",
+             "min": mesh.vertices.min(0).tolist(), "max": mesh.vertices.max(0).tolist()},
+            {"bufferView": 1, "componentType": 5125, "count": 3 * mesh.n_faces,
+             "type": "SCALAR"},
+        ],
+        "meshes": [{"name": "car", "primitives": [{"attributes": {"POSITION": 0},
+                                                    "indices": 1}]}],
+        "nodes": [{"mesh": 0, "translation": [3.0 * i, 0, 0]} for i in range(n_nodes)],
+        "scenes": [{"nodes": list(range(n_nodes))}],
+        "scene": 0,
+    }
+    return _glb_bytes(doc, pos + ind)
+
+
+def test_instanced_nodes_are_counted_before_the_scene_is_built():
+    """3 instances of a grid flatten to 3n vertices (census == built); 2000 instances of a
+    6082-vertex car are refused from the JSON (12.2 M vertices > the 250 000 cap)."""
+    from lineup.cars import car
+    from lineup.gltf_input import census, split_document
+
+    grid = _grid(6)
+    data = _instanced_glb(grid, 3)
+    counts = census(split_document(data, "glb")[0], 10**9, 10**9)
+    mesh = load_mesh(data, "glb")
+    assert (counts.vertices, counts.faces) == (mesh.n_vertices, mesh.n_faces)
+    assert mesh.n_vertices == 3 * grid.n_vertices and counts.instances == 3
+    # each block is the grid moved by its node's translation (blocks in scene-graph order)
+    blocks = mesh.vertices.reshape(3, grid.n_vertices, 3)
+    shifts = sorted(round(float(b[0, 0] - grid.vertices[0, 0])) for b in blocks)
+    assert shifts == [0, 3, 6]
+    for b in blocks:
+        np.testing.assert_allclose(b - (b[0] - grid.vertices[0]), grid.vertices, atol=1e-5)
+
+    bomb = _instanced_glb(car("gt"), 2000)
+    assert len(bomb) < 400_000
+    with pytest.raises(MeshTooLargeError) as ei:
+        load_mesh(bomb, "glb")
+    assert "instanced" in ei.value.detail and "250000" in ei.value.detail
+    with pytest.raises(MeshTooLargeError):
+        load_scene_meshes(bomb, "glb")
+
+
+def test_instancing_bomb_costs_no_memory(tmp_path):
+    """Peak RSS growth of refusing the 2000-instance GLB, in a fresh interpreter: the
+    flattened scene would be 2000 x 6082 x 3 float64 = 292 MB; we allow 50 MB."""
+    import subprocess
+    import sys
+
+    from lineup.cars import car
+
+    path = tmp_path / "bomb.glb"
+    path.write_bytes(_instanced_glb(car("gt"), 2000))
+    script = (
+        "import resource, sys\n"
+        "from lineup.meshio import load_mesh\n"
+        "from lineup.errors import MeshTooLargeError\n"
+        "data = open(sys.argv[1], 'rb').read()\n"
+        "r0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        "try:\n    load_mesh(data, 'glb')\nexcept MeshTooLargeError:\n    pass\n"
+        "print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - r0) * 1024)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True,
+                         check=True, text=True)
+    assert int(out.stdout.split()[-1]) < 50 * 2**20
+
+
+def test_scene_graph_cycle_is_refused_by_name():
+    doc = json.loads(_gltf_with_uri("data:application/octet-stream;base64," + "A" * 48))
+    doc["nodes"] = [{"mesh": 0, "children": [1]}, {"children": [0]}]
+    with pytest.raises(MeshError) as ei:
+        load_mesh(json.dumps(doc).encode(), "gltf")
+    assert "cycle" in ei.value.detail
+    _assert_user_terms(ei.value)
+
+
+@pytest.mark.parametrize("depth", [70, 100_000])
+def test_deeply_nested_gltf_json_is_a_422(depth):
+    # 100 000 levels: json itself recurses too deep; 70: parses, refused by our bound
+    doc = b'{"asset": {"version": "2.0"}, "extras": ' + b"[" * depth + b"]" * depth + b"}"
+    for data, ft in ((doc, "gltf"), (_glb_bytes(json.loads(doc)) if depth < 900 else None,
+                                     "glb")):
+        if data is None:
+            continue
+        with pytest.raises(MeshError) as ei:
+            load_mesh(data, ft)
+        assert ei.value.code == "gltf-too-deep" and ei.value.status == 422
+        assert "nested too deeply" in ei.value.detail
+
+
+def _triangle_doc(**accessor) -> dict:
+    doc = {
+        "asset": {"version": "2.0"},
+        "accessors": [{"componentType": 5126, "count": 3, "type": "VEC3", **accessor}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+        "nodes": [{"mesh": 0}],
+        "scenes": [{"nodes": [0]}],
+    }
+    return doc
+
+
+def test_accessor_without_buffer_view_reads_as_zeros_per_spec():
+    """glTF 2.0: an accessor without bufferView (and without sparse) is all zeros.
+    trimesh crashed on this (UnboundLocalError) when the file had no bufferViews at all;
+    now it reads, and the all-zero triangle is refused for what it is."""
+    with pytest.raises(MeshError) as ei:
+        load_mesh(json.dumps(_triangle_doc()).encode(), "gltf")
+    assert ei.value.code == "degenerate-faces" and "coincide" in ei.value.detail
+
+
+def test_sparse_accessors_are_densified():
+    """Sparse over zeros (no bufferView) and sparse over a base view: the positions are
+    the base with ``values`` written at ``indices`` (glTF 2.0 §3.6.2.3)."""
+    import base64
+
+    base = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    new1 = np.array([5, 0, 0], np.float32)
+    idx = np.array([1, 2], np.uint16).tobytes()
+    vals = np.array([[1, 0, 0], [0, 1, 0]], np.float32).tobytes()
+    blob = base.tobytes() + idx + vals + new1.tobytes() + np.array([1], np.uint16).tobytes()
+    uri = "data:application/octet-stream;base64," + base64.b64encode(blob).decode()
+    views = [{"buffer": 0, "byteOffset": 0, "byteLength": 36},
+             {"buffer": 0, "byteOffset": 36, "byteLength": 4},
+             {"buffer": 0, "byteOffset": 40, "byteLength": 24},
+             {"buffer": 0, "byteOffset": 64, "byteLength": 12},
+             {"buffer": 0, "byteOffset": 76, "byteLength": 2}]
+    over_zeros = _triangle_doc(sparse={
+        "count": 2, "indices": {"bufferView": 1, "componentType": 5123},
+        "values": {"bufferView": 2}})
+    over_zeros.update(buffers=[{"uri": uri, "byteLength": len(blob)}], bufferViews=views)
+    mesh = load_mesh(json.dumps(over_zeros).encode(), "gltf")
+    np.testing.assert_array_equal(mesh.vertices, base)
+
+    over_base = _triangle_doc(bufferView=0, sparse={
+        "count": 1, "indices": {"bufferView": 4, "componentType": 5123},
+        "values": {"bufferView": 3}})
+    over_base.update(buffers=[{"uri": uri, "byteLength": len(blob)}], bufferViews=views)
+    mesh = load_mesh(json.dumps(over_base).encode(), "gltf")
+    np.testing.assert_array_equal(mesh.vertices, [[0, 0, 0], [5, 0, 0], [0, 1, 0]])
+
+
+@pytest.mark.parametrize("ext", ["KHR_draco_mesh_compression", "EXT_meshopt_compression"])
+def test_compressed_gltf_is_refused_by_name(ext):
+    doc = json.loads(_gltf_with_uri("data:application/octet-stream;base64," + "A" * 48))
+    doc["extensionsUsed"] = [ext]
+    with pytest.raises(MeshError) as ei:
+        load_mesh(json.dumps(doc).encode(), "gltf")
+    assert ei.value.code == "unsupported-gltf-feature" and ext in ei.value.detail
+
+
+@pytest.mark.parametrize(
+    ("mutate", "words"),
+    [
+        (lambda d: d["buffers"][0].pop("uri"), "buffer 0 has no 'uri'"),
+        (lambda d: d["accessors"][0].update(count=1000), "accessor 0 needs"),
+        (lambda d: d["bufferViews"][0].update(byteLength=400), "buffer view 0 spans"),
+        (lambda d: d["meshes"][0]["primitives"][0]["attributes"].update(POSITION=7),
+         "POSITION refers to 7"),
+        (lambda d: d["accessors"][0].update(componentType=1), "unknown componentType"),
+        (lambda d: d["nodes"][0].update(mesh=3), "node 0 refers to 3"),
+    ],
+)
+def test_broken_gltf_is_described_in_the_files_terms(mutate, words):
+    doc = json.loads(_gltf_with_uri("data:application/octet-stream;base64," + "A" * 48))
+    mutate(doc)
+    with pytest.raises(MeshError) as ei:
+        load_mesh(json.dumps(doc).encode(), "gltf")
+    assert words in ei.value.detail
+    _assert_user_terms(ei.value)
+
+
+@pytest.mark.parametrize(
+    ("ft", "data"),
+    [
+        ("obj", b"v 0 0 0\n" * 11 + b"f 1 2 3\n"),
+        ("off", b"OFF\n# a comment\n11 1 0\n" + b"0 0 0\n" * 11 + b"3 0 1 2\n"),
+        ("ply", b"ply\nformat ascii 1.0\nelement vertex 11\nproperty float x\n"
+                b"property float y\nproperty float z\nelement face 1\n"
+                b"property list uchar int vertex_indices\nend_header\n"
+                + b"0 0 0\n" * 11 + b"3 0 1 2\n"),
+    ],
+)
+def test_text_headers_are_counted_before_parsing(ft, data):
+    with pytest.raises(MeshTooLargeError) as ei:
+        load_mesh(data, ft, limits=MeshLimits(max_vertices=10))
+    assert "11 vertices" in ei.value.detail
+
+
+def test_truncated_binary_ply_header_is_refused_before_parsing():
+    data = (b"ply\nformat binary_little_endian 1.0\nelement vertex 100000\n"
+            b"property float x\nproperty float y\nproperty float z\nend_header\n" + b"\0" * 64)
+    with pytest.raises(MeshError) as ei:
+        load_mesh(data, "ply")
+    assert ei.value.code == "unparseable-mesh" and "truncated PLY" in ei.value.detail
+
+
+@pytest.mark.parametrize("ft", ["obj", "off", "ply", "glb", "stl"])
+def test_parse_failures_never_show_library_exceptions(ft):
+    junk = {"obj": b"v 1 2\nf 1 2 x\n", "off": b"OFF\n3 1 0\n0 0\n",
+            "ply": b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nend_header\nq\n",
+            "glb": _glb_bytes({"asset": {"version": "2.0"}, "meshes": 5}),
+            "stl": b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0\nendsolid\n"}[ft]
+    with pytest.raises(MeshError) as ei:
+        load_mesh(junk, ft)
+    _assert_user_terms(ei.value)
+
+
+def _big_obj(path, side: int) -> int:
+    """An OBJ of a side x side grid with normals, texture coordinates and full-precision
+    coordinates: ~250 bytes per vertex, the kind of file an exporter writes."""
+    ij = np.stack(np.meshgrid(np.arange(side), np.arange(side), indexing="ij"), -1)
+    ij = ij.reshape(-1, 2).astype(float)
+    V = np.c_[ij + 0.123456789012345, np.sin(ij[:, 0]) * 0.1]
+    k = (np.arange(side - 1)[:, None] * side + np.arange(side - 1)[None, :]).ravel() + 1
+    with open(path, "w") as fh:
+        np.savetxt(fh, V, fmt="v %.17g %.17g %.17g")
+        np.savetxt(fh, np.tile([0.57735026918962573] * 3, (len(V), 1)), fmt="vn %.17g %.17g %.17g")
+        np.savetxt(fh, V[:, :2] / side, fmt="vt %.17g %.17g")
+        tri = np.r_[np.c_[k, k + side, k + side + 1], np.c_[k, k + side + 1, k + 1]]
+        np.savetxt(fh, np.repeat(tri, 3, axis=1), fmt="f %d/%d/%d %d/%d/%d %d/%d/%d")
+    return path.stat().st_size
+
+
+def test_isolated_parse_bounds_the_callers_memory(tmp_path):
+    """A 20 MB OBJ parsed in the capped child: same mesh as in-process, and the caller's
+    peak RSS grows by less than 4 x the file + 200 MB (the service's bound) -- in fact by
+    about one copy of the file, since only the arrays come back."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "big.obj"
+    size = _big_obj(path, 250)
+    script = (
+        "import resource, sys\n"
+        "from lineup.meshio import load_mesh, MeshLimits\n"
+        "data = open(sys.argv[1], 'rb').read()\n"
+        "r0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        "m = load_mesh(data, 'obj', limits=MeshLimits(isolate_above_bytes=1 << 20))\n"
+        "print(m.n_vertices, m.n_faces, m.geometry_hash,"
+        " (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - r0) * 1024)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True,
+                         check=True, text=True).stdout.split()
+    ref = load_mesh(path)
+    assert (int(out[0]), int(out[1]), out[2]) == (ref.n_vertices, ref.n_faces, ref.geometry_hash)
+    assert int(out[3]) <= 4 * size + 200 * 2**20
+
+
+def test_isolated_parse_over_its_memory_budget_is_a_422(tmp_path):
+    path = tmp_path / "big.obj"
+    _big_obj(path, 250)
+    limits = MeshLimits(isolate_above_bytes=1 << 20, parse_memory_bytes=8 * 2**20)
+    with pytest.raises(MeshError) as ei:
+        load_mesh(path.read_bytes(), "obj", limits=limits)
+    assert ei.value.code == "mesh-too-complex" and "8 MiB" in ei.value.detail
+    # errors found in the child come back as themselves
+    with pytest.raises(MeshTooLargeError):
+        load_mesh(path.read_bytes(), "obj",
+                  limits=MeshLimits(max_vertices=1000, isolate_above_bytes=1 << 20))
