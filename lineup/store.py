@@ -60,6 +60,17 @@ class ArtifactStore(ABC):
     def list(self, prefix: str = "") -> Iterator[str]:
         """Keys under ``prefix``."""
 
+    def age_seconds(self, key: str) -> float | None:
+        """Seconds since ``key`` was last written (``None``: absent or unknown)."""
+        return None
+
+    def delete_prefix(self, prefix: str) -> int:
+        """Remove every key under ``prefix/`` (artifact expiry); returns the count."""
+        keys = list(self.list(prefix.rstrip("/") + "/"))
+        for k in keys:
+            self.delete(k)
+        return len(keys)
+
     def ping(self) -> bool:
         """Whether the store is reachable (for ``/readyz``)."""
         try:
@@ -114,6 +125,25 @@ class LocalStore(ArtifactStore):
             if p.is_file() and not p.name.startswith(".tmp-"):
                 yield p.relative_to(self.root).as_posix()
 
+    def age_seconds(self, key: str) -> float | None:
+        import time
+
+        try:
+            return time.time() - self._path(key).stat().st_mtime
+        except FileNotFoundError:
+            return None
+
+    def delete_prefix(self, prefix: str) -> int:
+        n = super().delete_prefix(prefix)
+        # empty directories left behind (results/<job>/members/)
+        base = self.root / check_key(prefix.rstrip("/"))
+        for d in sorted((p for p in base.rglob("*") if p.is_dir()), reverse=True):
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        with contextlib.suppress(OSError):
+            base.rmdir()
+        return n
+
     def ping(self) -> bool:
         return self.root.is_dir() and os.access(self.root, os.W_OK)
 
@@ -150,6 +180,19 @@ class FsspecStore(ArtifactStore):
     def delete(self, key: str) -> None:
         with contextlib.suppress(FileNotFoundError):
             self.fs.rm_file(self._path(key))
+
+    def age_seconds(self, key: str) -> float | None:
+        import time
+        from datetime import datetime
+
+        try:
+            info = self.fs.info(self._path(key))
+        except FileNotFoundError:
+            return None
+        when = info.get("mtime") or info.get("LastModified") or info.get("created")
+        if isinstance(when, datetime):
+            return time.time() - when.timestamp()
+        return time.time() - float(when) if isinstance(when, int | float) else None
 
     def list(self, prefix: str = "") -> Iterator[str]:
         root = f"{self.base}/{prefix}".rstrip("/")

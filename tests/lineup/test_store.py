@@ -6,6 +6,7 @@ same code path as MinIO in docker-compose.yml.
 
 from __future__ import annotations
 
+import os
 import threading
 import uuid
 from pathlib import Path
@@ -139,3 +140,27 @@ def test_s3_store_through_s3fs(s3_endpoint: str, monkeypatch: pytest.MonkeyPatch
     _contract(store)
     # the objects really are in the bucket, under the prefix
     assert any(p.startswith(f"{bucket}/prefix/meshes/") for p in fs.find(bucket))
+
+
+@pytest.mark.parametrize("kind", ["local", "memory"])
+def test_delete_prefix_and_age(kind: str, tmp_path: Path) -> None:
+    """What artifact expiry needs: a job's result directory goes as a whole, neighbours
+    stay; ages are measured from the last write (an mtime set 100 s back reads ~100)."""
+    import time
+
+    store = LocalStore(tmp_path) if kind == "local" else open_store(
+        f"memory://age-{time.monotonic_ns()}")
+    for k in ("results/j_1/lineup.glb", "results/j_1/members/a.glb", "results/j_10/x.glb"):
+        store.put_bytes(k, b"x")
+    if kind == "local":
+        path = tmp_path / "results/j_1/lineup.glb"
+        os.utime(path, (time.time() - 100, time.time() - 100))
+        assert store.age_seconds("results/j_1/lineup.glb") == pytest.approx(100, abs=5)
+    else:
+        age = store.age_seconds("results/j_1/lineup.glb")
+        assert age is None or 0 <= age < 60
+    assert store.age_seconds("results/none.glb") is None
+    assert store.delete_prefix("results/j_1") == 2
+    assert list(store.list("results/")) == ["results/j_10/x.glb"]
+    if kind == "local":
+        assert not (tmp_path / "results/j_1").exists()
