@@ -16,6 +16,7 @@ Validation (:func:`validate`) rejects what would make a Laplacian meaningless, w
 ``no-faces``            the file has no triangles
 ``face-index-out-of-range``  a face refers to a vertex that does not exist
 ``non-finite-vertices`` NaN or inf coordinates
+``coordinates-out-of-range``  a coordinate beyond ``MeshLimits.max_coordinate`` (1e6)
 ``degenerate-faces``    more than ``degenerate_tolerance`` (default 0.1 %) of the faces
                         have zero area (area <= 1e-14 * bbox_diagonal**2, or a
                         repeated vertex index) -- a few are tolerated and handled by
@@ -98,6 +99,10 @@ class MeshLimits:
         many times the file size, which a server must not pay in its own memory.
     parse_memory_bytes
         How much the child's address space may grow while parsing.
+    max_coordinate
+        Largest ``|x|``, ``|y|``, ``|z|`` accepted (``coordinates-out-of-range``): 1e6 is
+        a thousand kilometres in metres; beyond it squared lengths lose the precision
+        the Laplacian needs (and near 1e154 they overflow).
     """
 
     max_vertices: int = 250_000
@@ -105,6 +110,7 @@ class MeshLimits:
     degenerate_tolerance: float = 0.001
     isolate_above_bytes: int | None = None
     parse_memory_bytes: int = 2 * 2**30
+    max_coordinate: float = 1e6
 
 
 DEFAULT_LIMITS = MeshLimits()
@@ -484,6 +490,13 @@ def validate(
         raise MeshError(
             f"{int(bad.sum())} vertices have NaN or infinite coordinates (first: vertex {first})",
             code="non-finite-vertices",
+        )
+    big = float(np.abs(v).max())
+    if big > limits.max_coordinate:
+        raise MeshError(
+            f"a vertex coordinate has magnitude {big:.3g}; the limit is "
+            f"{limits.max_coordinate:g} (rescale the model, e.g. to metres)",
+            code="coordinates-out-of-range", limit=limits.max_coordinate,
         )
     allowed = int(np.floor(limits.degenerate_tolerance * f.shape[0]))
     diag = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))

@@ -52,12 +52,16 @@ class StylizeParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     iterations: int = Field(300, ge=0, le=5000, description="Adam steps")
-    lr: float = Field(0.002, gt=0, le=1.0, description="Adam learning rate")
-    style_weight: float = Field(0.01, ge=0, description="lambda_s")
-    reg_weight: float = Field(30000.0, ge=0, description="lambda_r")
-    edge_weight: float = Field(1.0, ge=0, description="lambda_e")
-    normal_weight: float = Field(0.01, ge=0, description="lambda_n")
-    laplacian_weight: float = Field(0.1, ge=0, description="lambda_l")
+    lr: float = Field(0.002, gt=0, le=1.0, allow_inf_nan=False, description="Adam learning rate")
+    # finite and bounded: an infinite weight makes every loss NaN at the first step
+    style_weight: float = Field(0.01, ge=0, le=1e6, allow_inf_nan=False, description="lambda_s")
+    reg_weight: float = Field(30000.0, ge=0, le=1e9, allow_inf_nan=False,
+                              description="lambda_r")
+    edge_weight: float = Field(1.0, ge=0, le=1e6, allow_inf_nan=False, description="lambda_e")
+    normal_weight: float = Field(0.01, ge=0, le=1e6, allow_inf_nan=False,
+                                 description="lambda_n")
+    laplacian_weight: float = Field(0.1, ge=0, le=1e6, allow_inf_nan=False,
+                                    description="lambda_l")
     layer: Literal["L1", "L2", "L3", "L4"] = Field("L3", description="style layer")
     content_layer: Literal["L1", "L2", "L3", "L4"] = Field(
         "L1", description="content layer (the paper: spatial features, L1)")
@@ -68,9 +72,11 @@ class StylizeParams(BaseModel):
         "none", description="none: the paper's unnormalised Gram F^T F (default); faces: "
         "per-face Gram F^T F / m, which makes lambda_s independent of the face count "
         "(with our network lambda_s ~ 1 is then the balanced setting)")
-    device: str = Field("auto", description="cpu, cuda, or auto (cuda when available)")
-    seed: int = Field(0, description="seed of the metric sampling (the optimisation is "
-                                     "deterministic)")
+    device: str = Field("auto", pattern=r"^(auto|cpu|cuda(:[0-9]{1,2})?)$",
+                        description="cpu, cuda (or cuda:N), or auto (cuda when available)")
+    seed: int = Field(0, ge=0, le=2**32 - 1,
+                      description="seed of the metric sampling (the optimisation is "
+                                  "deterministic)")
 
 
 @dataclass

@@ -71,6 +71,12 @@ def _edge(x: np.ndarray, edge: float, ramp: float) -> np.ndarray:
     return 0.5 - 0.5 * np.cos(np.pi * t)
 
 
+#: Largest gain or explicit weight accepted (|w| <= MAX_GAIN).
+MAX_GAIN = 100.0
+#: Largest band edge, ramp or explicit-weight count (no mesh has more modes).
+MAX_MODES = 1_000_000
+
+
 class MixWeights(BaseModel):
     """Weight spec of the spectral mix (see the module docstring)."""
 
@@ -78,9 +84,11 @@ class MixWeights(BaseModel):
 
     content_band: Band = (0, 100)
     style_band: Band = (100, 3000)
-    ramp: float = Field(0.0, ge=0.0, allow_inf_nan=False, description="width in modes")
-    content_gain: float = Field(1.0, ge=0.0, allow_inf_nan=False)
-    style_gain: float = Field(1.0, ge=0.0, allow_inf_nan=False)
+    ramp: float = Field(0.0, ge=0.0, le=MAX_MODES, allow_inf_nan=False,
+                        description="width in modes")
+    # a gain above MAX_GAIN only inflates the mesh past any use (and 1e300 overflows)
+    content_gain: float = Field(1.0, ge=0.0, le=MAX_GAIN, allow_inf_nan=False)
+    style_gain: float = Field(1.0, ge=0.0, le=MAX_GAIN, allow_inf_nan=False)
     content_weights: list[float] | None = None
     style_weights: list[float] | None = None
     strict: bool = False
@@ -122,6 +130,8 @@ class MixWeights(BaseModel):
     @classmethod
     def _band(cls, v: Band) -> Band:
         lo, hi = v
+        if lo > MAX_MODES or (hi is not None and hi > MAX_MODES):
+            raise ValueError(f"band [{lo}, {hi}) goes past mode {MAX_MODES}")
         if lo < 0:
             raise ValueError(f"band [{lo}, {hi}) starts below mode 0")
         if hi is not None and hi <= lo:
@@ -134,8 +144,12 @@ class MixWeights(BaseModel):
         if v is not None:
             if len(v) == 0:
                 raise ValueError("explicit weights must not be empty")
+            if len(v) > MAX_MODES:
+                raise ValueError(f"at most {MAX_MODES} explicit weights (one per mode)")
             if not all(math.isfinite(x) for x in v):
                 raise ValueError("explicit weights must be finite")
+            if any(abs(x) > MAX_GAIN for x in v):
+                raise ValueError(f"explicit weights must lie in [-{MAX_GAIN:g}, {MAX_GAIN:g}]")
         return v
 
     # ------------------------------------------------------------------ resolution

@@ -683,3 +683,15 @@ def test_isolated_parse_over_its_memory_budget_is_a_422(tmp_path):
     with pytest.raises(MeshTooLargeError):
         load_mesh(path.read_bytes(), "obj",
                   limits=MeshLimits(max_vertices=1000, isolate_above_bytes=1 << 20))
+
+
+def test_coordinates_beyond_the_magnitude_limit_are_refused():
+    """A car scaled by 1e150 (issue 9) is refused at the door, naming the limit; the
+    limit is the largest |coordinate|, so 1e6 itself passes."""
+    t = _tetra()
+    with pytest.raises(MeshError) as ei:
+        validate(t.vertices * 1e150, t.faces)
+    assert ei.value.code == "coordinates-out-of-range" and "1e+06" in ei.value.detail
+    validate(t.vertices * 1e6, t.faces)
+    with pytest.raises(MeshError):
+        validate(t.vertices * 2e6, t.faces)

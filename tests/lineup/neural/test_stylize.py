@@ -167,3 +167,23 @@ def test_torch_threads_untouched() -> None:
     before = torch.get_num_threads()
     stylize(_blob(), "cube", _params(iterations=1))
     assert torch.get_num_threads() == before
+
+
+@pytest.mark.parametrize(
+    "override",
+    [{"style_weight": float("inf")}, {"reg_weight": float("nan")}, {"device": "meta"},
+     {"device": "cuda:x"}, {"seed": -1}, {"lr": float("inf")}, {"edge_weight": 1e300}],
+)
+def test_params_that_cannot_work_are_refused(override: dict) -> None:
+    """Finite, bounded, devices from an allow-list (issue 9): refused when the params are
+    parsed (the API does that before queueing), not deep inside the optimiser."""
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError) as ei:
+        StylizeParams.model_validate(override)
+    assert next(iter(override)) in str(ei.value)
+
+
+def test_allowed_devices() -> None:
+    for device in ("auto", "cpu", "cuda", "cuda:1"):
+        assert StylizeParams(device=device).device == device

@@ -29,6 +29,11 @@ def test_defaults_are_the_papers_bands() -> None:
         ({"content_weights": []}, "empty"),
         ({"style_weights": [1.0, float("inf")]}, "finite"),
         ({"bogus": 1}, "bogus"),
+        # issue 9: accepted by the API, then failing in the worker
+        ({"style_gain": 1e300}, "style_gain"),
+        ({"content_gain": 101}, "content_gain"),
+        ({"style_weights": [1.0, -1e3]}, "[-100, 100]"),
+        ({"style_band": (0, 10**9)}, "past mode"),
     ],
 )
 def test_invalid_specs_raise_band_error(spec: dict, fragment: str) -> None:
