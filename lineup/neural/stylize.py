@@ -79,6 +79,28 @@ class StylizeParams(BaseModel):
                                   "deterministic)")
 
 
+#: Seconds of one Adam iteration per working face, measured by ``bench/neural_timing.py``
+#: on this 2-core CPU (300 iterations on 2000 faces: 8-12 s, i.e. 1.3-2e-5 s), rounded up
+#: to the slow end so an estimate errs towards refusing.
+SECONDS_PER_FACE_ITERATION = 2.5e-5
+#: Fixed cost per content mesh: resampling, features, the style's Gram matrices.
+SECONDS_PER_CONTENT = 3.0
+
+
+def estimate_seconds(params: StylizeParams, n_contents: int = 1) -> float:
+    """Predicted CPU seconds of a stylization: the optimisation is ``iterations`` Adam
+    steps, each linear in the working face count (MeshNet's convolutions are per face
+    and its neighbours), for each content mesh:
+
+    ``t = n_contents * (SECONDS_PER_CONTENT + iterations * target_faces * c)``,
+    ``c`` = :data:`SECONDS_PER_FACE_ITERATION`.
+
+    A budget check, not a promise: a GPU is ~10x faster, a loaded CPU slower.
+    """
+    work = params.iterations * params.target_faces * SECONDS_PER_FACE_ITERATION
+    return float(n_contents) * (SECONDS_PER_CONTENT + work)
+
+
 @dataclass
 class StylizeResult:
     """Output of :func:`stylize`.

@@ -187,3 +187,20 @@ def test_params_that_cannot_work_are_refused(override: dict) -> None:
 def test_allowed_devices() -> None:
     for device in ("auto", "cpu", "cuda", "cuda:1"):
         assert StylizeParams(device=device).device == device
+
+
+def test_estimate_is_linear_in_iterations_faces_and_contents() -> None:
+    from lineup.neural.stylize import (
+        SECONDS_PER_CONTENT,
+        SECONDS_PER_FACE_ITERATION,
+        estimate_seconds,
+    )
+
+    one = estimate_seconds(StylizeParams(iterations=300, target_faces=2000))
+    assert one == pytest.approx(SECONDS_PER_CONTENT + 300 * 2000 * SECONDS_PER_FACE_ITERATION)
+    assert estimate_seconds(StylizeParams(iterations=600, target_faces=2000)) - one == (
+        pytest.approx(300 * 2000 * SECONDS_PER_FACE_ITERATION))
+    assert estimate_seconds(StylizeParams(), 5) == pytest.approx(5 * estimate_seconds(
+        StylizeParams()))
+    # the largest allowed request is ~40 min per content on this CPU: it needs a bound
+    assert estimate_seconds(StylizeParams(iterations=5000, target_faces=20000)) > 2400
