@@ -24,6 +24,12 @@ by a periodic sweep (``restore_visible``) in some *other* live worker, after
 Celery has no cap on redeliveries, so a job that kills its worker would loop for
 ever; our job records count attempts and fail a job after ``max_attempts`` starts
 (see :mod:`jobs.records`).
+
+None of that decides how soon a dead worker's job runs again any more: running jobs
+hold a lease (``lease_seconds``) their worker renews, and a reaper (every
+``reaper_interval``) re-queues a job whose lease expired (:mod:`jobs.liveness`). The
+visibility timeout only decides when Celery's own copy of the message comes back, and
+that copy then finds the job running or finished and is dropped.
 """
 
 from __future__ import annotations
@@ -109,6 +115,26 @@ class Settings(BaseSettings):
     )
     max_attempts: int = Field(
         3, ge=1, description="Starts of one job before it is failed as a poison job."
+    )
+    lease_seconds: float = Field(
+        5.0, gt=0.5, le=300,
+        description="TTL of a running job's lease; its worker renews it every third of "
+        "this. A job whose lease expired is re-queued by the reaper: this (+ "
+        "reaper_interval) bounds the redelivery time after a worker dies.",
+    )
+    reaper_interval: float = Field(
+        1.0, gt=0, le=60, description="Seconds between the reaper's passes over running jobs."
+    )
+    api_reaper: bool = Field(
+        True, description="Run a reaper in each API process too (besides every worker)."
+    )
+    cancel_poll_seconds: float = Field(
+        0.25, gt=0, le=5, description="How often a running job's watch checks for a cancel."
+    )
+    cancel_grace_seconds: float = Field(
+        0.5, ge=0, le=30,
+        description="After a cancel (or the soft time limit) a job has this long to stop at "
+        "a progress report before its process is killed.",
     )
     result_ttl_days: float = Field(
         7.0, gt=0, description="Days job records, and Celery's own results, are kept."

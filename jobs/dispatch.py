@@ -28,7 +28,13 @@ import lineup
 from jobs import metrics
 from jobs.config import Settings, get_settings
 from jobs.problems import problem
-from jobs.queue import TASK_PREFIX, celery_config, queue_for_kind
+from jobs.queue import (
+    JOB_PRIORITY,
+    REQUEUE_PRIORITY,
+    TASK_PREFIX,
+    celery_config,
+    queue_for_kind,
+)
 from jobs.records import JobRecord, JobStatus, JobStore
 from lineup.spectral.weights import MixWeights
 from lineup.store import ArtifactStore
@@ -106,7 +112,9 @@ def celery_for(settings: Settings) -> Celery:
     return _producer(json.dumps(celery_config(settings), sort_keys=True))
 
 
-def enqueue(record: JobRecord, settings: Settings | None = None) -> str:
+def enqueue(
+    record: JobRecord, settings: Settings | None = None, *, priority: int = JOB_PRIORITY
+) -> str:
     """Send the task of a stored record; returns the Celery task id (= the job id)."""
     s = settings or get_settings()
     celery_for(s).send_task(
@@ -114,8 +122,15 @@ def enqueue(record: JobRecord, settings: Settings | None = None) -> str:
         args=[record.id],
         task_id=record.id,
         queue=queue_for_kind(s, record.kind),
+        priority=priority,
     )
     return record.id
+
+
+def requeue(record: JobRecord, settings: Settings | None = None) -> str:
+    """Send a re-queued job's task ahead of the queue: it had started already (the
+    reaper and ``lineup serve``'s shutdown use this)."""
+    return enqueue(record, settings, priority=REQUEUE_PRIORITY)
 
 
 def _artifacts_present(store: ArtifactStore | None, result: dict[str, Any]) -> bool:

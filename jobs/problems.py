@@ -40,3 +40,19 @@ def input_problem(exc: LineupInputError) -> dict[str, Any]:
     return problem(
         exc.code, "Invalid input", int(getattr(exc, "status", 422)), exc.detail, "input", **extra
     )
+
+
+def time_limit_problem(seconds: float) -> dict[str, Any]:
+    """A job stopped at its soft time limit (by Celery's signal or by its watch)."""
+    return problem("time-limit", "Job ran too long", 500,
+                   f"the job was stopped after its time limit of {seconds:g} s", "internal")
+
+
+def worker_lost_problem(attempts: int, max_attempts: int) -> dict[str, Any]:
+    """A job whose worker stopped renewing its lease on every one of its starts."""
+    return problem(
+        "worker-lost", "Job lost its worker", 500,
+        f"the job's worker stopped (killed, crashed or its machine went away) on each of "
+        f"its {attempts} starts; it is not retried again (max_attempts={max_attempts})",
+        "internal", attempts=attempts,
+    )

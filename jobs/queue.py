@@ -42,6 +42,9 @@ from jobs.runtime import get_redis
 
 #: task name per job kind (``lineup.job.<kind>``)
 TASK_PREFIX = "lineup.job."
+#: message priorities (kombu's Redis transport: 0 is read first; steps 0, 3, 6, 9)
+JOB_PRIORITY = 3
+REQUEUE_PRIORITY = 0
 
 
 def queue_name(settings: Settings, queue: str) -> str:
@@ -53,6 +56,13 @@ def queue_for_kind(settings: Settings, kind: str) -> str:
     return queue_name(
         settings, settings.queue_neural if kind == "stylization" else settings.queue_spectral
     )
+
+
+def queue_redis_keys(settings: Settings, queue: str) -> list[str]:
+    """The Redis lists holding one queue's messages, read-first first: kombu keeps one
+    list per priority step (``<queue>`` for 0, ``<queue>\x06\x16<p>`` for the others)."""
+    base = f"{settings.namespace}:celery:{queue_name(settings, queue)}"
+    return [base] + [f"{base}\x06\x16{p}" for p in (3, 6, 9)]
 
 
 def celery_config(settings: Settings) -> dict[str, object]:
@@ -73,7 +83,12 @@ def celery_config(settings: Settings) -> dict[str, object]:
         "task_reject_on_worker_lost": True,
         "task_acks_on_failure_or_timeout": True,
         "worker_prefetch_multiplier": 1,
-        "worker_cancel_long_running_tasks_on_connection_loss": True,
+        # a Redis blip must not kill running jobs: their lease survives a short outage,
+        # and the duplicate delivery Celery makes after reconnecting is dropped by claim
+        "worker_cancel_long_running_tasks_on_connection_loss": False,
+        # new jobs at JOB_PRIORITY, re-queued ones at REQUEUE_PRIORITY: kombu's Redis
+        # transport reads priority 0 first, so a job that lost its worker runs next
+        "task_default_priority": JOB_PRIORITY,
         "task_soft_time_limit": settings.task_soft_time_limit,
         "task_time_limit": settings.task_time_limit,
         "result_expires": settings.result_ttl_seconds,

@@ -9,6 +9,10 @@ Redis layout (``ns`` = ``Settings.namespace``)::
 
     {ns}:job:{id}                  JSON JobRecord
     {ns}:job:{id}:cancel           "1" once a cancel was requested
+    {ns}:lease:{id}                "<attempt>|<host>:<pid>" while a worker runs the job
+                                   (short TTL, renewed; jobs.liveness)
+    {ns}:reaper:lock               the one active reaper; {ns}:reaper:redis-run-id
+    {ns}:epoch                     JSON data epoch (jobs.epoch)
     {ns}:jobs:{tenant}             sorted set of job ids by created_at (listing)
     {ns}:state:{queued|running}    set of job ids in that state (the metrics gauge)
     {ns}:cache:{tenant}:{key}      id of the tenant's succeeded job with that computation key
@@ -99,7 +103,22 @@ def utcnow() -> datetime:
 
 
 def new_job_id() -> str:
-    return "j_" + uuid.uuid4().hex[:24]
+    """``j_`` + 10 hex digits of the creation time (Unix seconds) + 14 random ones.
+
+    The time lets the API tell an id issued before a Redis data loss (410 ``job-lost``)
+    from one that never existed (404) without keeping anything per id.
+    """
+    return f"j_{int(time.time()):010x}{uuid.uuid4().hex[:14]}"
+
+
+def job_id_time(job_id: str) -> float | None:
+    """Creation time (Unix seconds) encoded in a job id, ``None`` if it has none."""
+    if len(job_id) != 26 or not job_id.startswith("j_"):
+        return None
+    try:
+        return float(int(job_id[2:12], 16))
+    except ValueError:
+        return None
 
 
 class JobError(BaseModel):
@@ -225,6 +244,23 @@ class JobStore:
     def _job_key(self, job_id: str) -> str:
         return self._k("job", job_id)
 
+    # the keys jobs.liveness and jobs.epoch transact on (WATCH over several keys)
+    def job_key(self, job_id: str) -> str:
+        return self._job_key(job_id)
+
+    def lease_key(self, job_id: str) -> str:
+        return self._k("lease", job_id)
+
+    def cancel_key(self, job_id: str) -> str:
+        return self._k("job", job_id, "cancel")
+
+    def state_key(self, status: str) -> str:
+        return self._k("state", status)
+
+    def system_key(self, name: str) -> str:
+        """``{ns}:<name>`` for namespace-wide bookkeeping (epoch, reaper lock ...)."""
+        return self._k(name)
+
     @staticmethod
     def _s(v: Any) -> str | None:
         if v is None:
@@ -291,12 +327,16 @@ class JobStore:
                     return out
         return out
 
-    def update(self, job_id: str, fn: Callable[[JobRecord], JobRecord | None]) -> JobRecord | None:
+    def update(
+        self, job_id: str, fn: Callable[[JobRecord], JobRecord | None],
+        also: Callable[[Pipeline, JobRecord], None] | None = None,
+    ) -> JobRecord | None:
         """Atomically apply ``fn`` to the record (WATCH/MULTI retry loop).
 
         ``fn`` changes the record in place (or returns a new one); returning ``None``
         from ``fn`` after changing nothing is fine. Status changes keep the
-        ``state`` sets in step. Returns the stored record, or ``None`` if unknown.
+        ``state`` sets in step; ``also(pipe, record)`` adds writes to the same
+        transaction. Returns the stored record, or ``None`` if unknown.
         """
         key = self._job_key(job_id)
 
@@ -327,6 +367,8 @@ class JobStore:
                         )
                         if rec.duration_s is not None:
                             self._observe_duration(pipe, rec.kind, rec.duration_s)
+                if also is not None:
+                    also(pipe, rec)
 
             return rec, writes
 
@@ -376,11 +418,14 @@ class JobStore:
 
         return self.update(job_id, fn)
 
-    def mark_running(self, job_id: str, worker: str | None = None) -> JobRecord | None:
-        """A worker starts the job: status running, ``attempts += 1``.
+    def mark_running(
+        self, job_id: str, worker: str | None = None, lease_seconds: float = 60.0
+    ) -> JobRecord | None:
+        """Mark a job running (``attempts += 1``) with a lease of ``lease_seconds``.
 
-        Returns the record as stored; the caller checks ``status`` (a canceled or
-        finished job is left as it is and must not run) and ``attempts``.
+        Workers start jobs through :func:`jobs.liveness.claim` (exclusive, a short
+        lease that the job's watch renews); this direct form is for tools and tests
+        that need a running record the reaper leaves alone for a while.
         """
 
         def fn(rec: JobRecord) -> None:
@@ -392,13 +437,31 @@ class JobStore:
             rec.stage = "starting"
             rec.worker = worker
 
-        return self.update(job_id, fn)
+        def lease(pipe: Pipeline, rec: JobRecord) -> None:
+            if rec.status is JobStatus.running:
+                pipe.set(self.lease_key(rec.id), f"{rec.attempts}|{worker or 'manual'}",
+                         px=int(lease_seconds * 1000))
+
+        return self.update(job_id, fn, lease)
+
+    @staticmethod
+    def _stale(rec: JobRecord, attempt: int | None) -> bool:
+        """A finishing write that must not land: the job ended already, or ``attempt``
+        (the runner's) is not the attempt the record now runs (it was re-queued and
+        taken over; see :mod:`jobs.liveness`)."""
+        if rec.status.terminal:
+            return True
+        return attempt is not None and (rec.status is not JobStatus.running
+                                        or rec.attempts != attempt)
 
     def mark_succeeded(
-        self, job_id: str, result: dict[str, Any], *, reused_from: str | None = None
+        self, job_id: str, result: dict[str, Any], *, reused_from: str | None = None,
+        attempt: int | None = None,
     ) -> JobRecord | None:
+        """End the job succeeded (``attempt``: only if that attempt still runs it)."""
+
         def fn(rec: JobRecord) -> None:
-            if rec.status.terminal:
+            if self._stale(rec, attempt):
                 return
             now = utcnow()
             rec.status = JobStatus.succeeded
@@ -412,16 +475,20 @@ class JobStore:
                 rec.cache_hit = True
                 rec.reused_from = reused_from
 
-        rec = self.update(job_id, fn)
-        if rec is not None and rec.status is JobStatus.succeeded and rec.cache_key:
-            self.r.set(self._k("cache", rec.tenant, rec.cache_key), rec.id, ex=self.ttl)
-        return rec
+        def cache(pipe: Pipeline, rec: JobRecord) -> None:
+            # in the same transaction: whoever sees the job succeeded finds it cached
+            if rec.status is JobStatus.succeeded and rec.cache_key:
+                pipe.set(self._k("cache", rec.tenant, rec.cache_key), rec.id, ex=self.ttl)
 
-    def mark_failed(self, job_id: str, error: dict[str, Any] | JobError) -> JobRecord | None:
+        return self.update(job_id, fn, cache)
+
+    def mark_failed(
+        self, job_id: str, error: dict[str, Any] | JobError, *, attempt: int | None = None
+    ) -> JobRecord | None:
         err = error.model_dump() if isinstance(error, JobError) else dict(error)
 
         def fn(rec: JobRecord) -> None:
-            if rec.status.terminal:
+            if self._stale(rec, attempt):
                 return
             now = utcnow()
             rec.status = JobStatus.failed
@@ -432,9 +499,9 @@ class JobStore:
 
         return self.update(job_id, fn)
 
-    def mark_canceled(self, job_id: str) -> JobRecord | None:
+    def mark_canceled(self, job_id: str, *, attempt: int | None = None) -> JobRecord | None:
         def fn(rec: JobRecord) -> None:
-            if rec.status.terminal:
+            if self._stale(rec, attempt):
                 return
             rec.status = JobStatus.canceled
             rec.stage = "canceled"

@@ -22,6 +22,7 @@ from celery.signals import setup_logging, task_failure, worker_ready, worker_shu
 
 from jobs.catalog import ensure_builtin
 from jobs.config import Settings, get_settings
+from jobs.liveness import start_reaper
 from jobs.logging import JsonFormatter, configure_logging
 from jobs.problems import problem
 from jobs.queue import WORKER_KEY_TTL, celery_config, worker_key
@@ -79,6 +80,8 @@ def _on_worker_ready(sender: object = None, **_: object) -> None:
     key = worker_key(s, hostname)
     get_redis(s).set(key, str(os.getpid()), ex=WORKER_KEY_TTL)
     _start_heartbeat(key, str(os.getpid()))
+    # every worker runs a reaper; a Redis lock lets one of them act at a time
+    start_reaper(s, get_job_store(s), "worker")
     # the built-in car family is there from the first start (idempotent, one worker wins)
     if s.register_builtin:
         try:

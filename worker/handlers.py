@@ -3,21 +3,25 @@
 :func:`run_job` is the whole life of one delivery of a job; the Celery tasks in
 :mod:`worker.tasks` only call it. It
 
-1. refuses to run a job that is unknown, already finished or canceled (a
-   redelivered duplicate or a job canceled while queued);
-2. counts the start (``attempts``) and fails the job as a *poison job* once it has
-   been started more than ``max_attempts`` times -- each extra start means an earlier
-   one killed its worker, and Celery would redeliver it for ever;
-3. runs the kind's handler with a :class:`Reporter` that writes progress into the
-   record and raises :class:`JobCanceled` at the next progress report after a cancel
-   request (so the library's own loops are the stage boundaries);
-4. ends the record: succeeded with result keys; failed with an ``input`` problem for
+1. claims the job (:func:`jobs.liveness.claim`): a job that is unknown, finished,
+   canceled, or running elsewhere under a live lease is not run (a duplicate
+   delivery); the claim counts the start (``attempts``) and takes the lease;
+2. fails the job as a *poison job* once it has been started more than
+   ``max_attempts`` times -- each extra start means an earlier one killed its worker;
+3. runs the kind's handler beside a :class:`~jobs.liveness.JobWatch` (lease renewal,
+   cancel and soft time limit enforced even inside native code) with a
+   :class:`Reporter` that writes progress into the record and raises
+   :class:`JobCanceled` at the next progress report after a cancel request;
+4. ends the record, fenced by its attempt (a re-queued runner cannot overwrite its
+   successor): succeeded with result keys; failed with an ``input`` problem for
    :class:`~lineup.errors.LineupInputError` (the user's data: 4xx-like) or an
-   ``internal`` one for anything else. It never lets an exception out, so bad data
-   never kills a worker.
+   ``internal`` one for anything else; the write waits out a Redis outage. It never
+   lets an exception out, so bad data never kills a worker.
 
 Results are written as ``results/<job id>/lineup.glb`` (the whole result) and
-``results/<job id>/members/<name>.glb`` (each member).
+``results/<job id>/members/<name>.glb`` (each member): fixed keys per job, each file
+written atomically (temporary file + rename), so a job run twice replaces its result
+and never leaves a half-written or a second copy.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import os
 import signal
 import socket
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -37,15 +42,16 @@ from typing import Any
 import numpy as np
 from celery.exceptions import SoftTimeLimitExceeded
 from pydantic import ValidationError
+from redis.exceptions import RedisError
 
 import lineup
 from jobs import metrics
 from jobs.config import Settings, get_settings
+from jobs.liveness import JobWatch, claim
 from jobs.logging import job_id_var
-from jobs.problems import input_problem, problem
+from jobs.problems import input_problem, problem, time_limit_problem
 from jobs.records import (
     JobRecord,
-    JobStatus,
     JobStore,
     PrototypeSetRecord,
 )
@@ -81,9 +87,11 @@ class Reporter:
 
     def __init__(
         self, jobs: JobStore, job_id: str, lo: float = 0.0, hi: float = 1.0,
-        min_interval: float = 0.2, prefix: str = "",
+        min_interval: float = 0.2, prefix: str = "", stop: threading.Event | None = None,
     ) -> None:
         self.jobs, self.job_id = jobs, job_id
+        #: set by the job's watch when its lease was lost: stop at the next report
+        self.stop = stop
         self.lo, self.hi = lo, hi
         self.min_interval = min_interval
         self.prefix = prefix
@@ -96,11 +104,12 @@ class Reporter:
         span = self.hi - self.lo
         return Reporter(
             self.jobs, self.job_id, self.lo + lo * span, self.lo + hi * span,
-            self.min_interval, prefix or self.prefix,
+            self.min_interval, prefix or self.prefix, self.stop,
         )
 
     def check_cancel(self) -> None:
-        if self.jobs.is_cancel_requested(self.job_id):
+        lost = self.stop is not None and self.stop.is_set()
+        if lost or self.jobs.is_cancel_requested(self.job_id):
             raise JobCanceled(self.job_id)
 
     def __call__(
@@ -111,9 +120,12 @@ class Reporter:
         if stage == self._last_stage and now - self._last_t < self.min_interval:
             return
         self._last_t, self._last_stage = now, stage
-        self.check_cancel()
         f = min(1.0, max(0.0, float(fraction)))
-        self.jobs.set_progress(self.job_id, self.lo + f * (self.hi - self.lo), stage, info)
+        try:
+            self.check_cancel()
+            self.jobs.set_progress(self.job_id, self.lo + f * (self.hi - self.lo), stage, info)
+        except RedisError:  # progress is best effort: a Redis blip must not fail the job
+            log.debug("progress not recorded: Redis unreachable")
 
 
 @dataclass
@@ -391,7 +403,8 @@ def handle_sleep(ctx: JobContext) -> dict[str, Any]:
     """Test-only job (``enable_test_tasks``): sleeps in steps, can crash or fail on demand.
 
     params: ``seconds`` (total), ``crash`` (SIGKILL its own process: a poison job),
-    ``fail`` ("input" | "internal"), ``ignore_soft_limit`` (run into the hard limit).
+    ``fail`` ("input" | "internal"), ``ignore_soft_limit`` (swallow the soft-limit signal),
+    ``block`` (one uninterruptible sleep without progress reports).
     """
     if not ctx.settings.enable_test_tasks:
         raise LineupInputError("unknown job kind 'sleep'", code="unknown-kind")
@@ -403,7 +416,10 @@ def handle_sleep(ctx: JobContext) -> dict[str, Any]:
     if p.get("fail") == "internal":
         raise RuntimeError("the test asked for an internal error")
     seconds = float(p.get("seconds", 1.0))
-    steps = max(1, int(seconds / 0.1))
+    if p.get("block"):  # one long call that never reports (like a dense LAPACK solve)
+        ctx.progress(0.0, "blocking", {"pid": os.getpid()})
+        time.sleep(seconds)
+    steps = 0 if p.get("block") else max(1, int(seconds / 0.1))
     for i in range(steps):
         ctx.progress(i / steps, "sleeping", {"step": i, "pid": os.getpid()})
         try:
@@ -413,7 +429,10 @@ def handle_sleep(ctx: JobContext) -> dict[str, Any]:
             if not (p.get("ignore_soft_limit") and isinstance(exc, SoftTimeLimitExceeded)):
                 raise
     ctx.progress.check_cancel()
-    return {"slept": seconds, "pid": os.getpid(), "json": ctx.put_json("sleep.json", p)}
+    out = {"slept": seconds, "pid": os.getpid(), "json": ctx.put_json("sleep.json", p)}
+    # every completed run of a test job: the chaos test counts duplicates with it
+    ctx.jobs.r.rpush(ctx.jobs.system_key("test:completions"), ctx.job_id)
+    return out
 
 
 HANDLERS: dict[str, Callable[[JobContext], dict[str, Any]]] = {
@@ -429,49 +448,67 @@ HANDLERS: dict[str, Callable[[JobContext], dict[str, Any]]] = {
 # --------------------------------------------------------------------------- driver
 
 
-def run_job(job_id: str, settings: Settings | None = None) -> dict[str, Any]:
-    """Run one delivery of a job to its end; never raises. Returns a small summary."""
+def run_job(
+    job_id: str, settings: Settings | None = None, *, killable: bool = False
+) -> dict[str, Any]:
+    """Run one delivery of a job to its end; never raises. Returns a small summary.
+
+    ``killable``: the job runs in a Celery pool child, which its
+    :class:`~jobs.liveness.JobWatch` may SIGKILL to enforce a cancel or the soft time
+    limit inside native code (a dense LAPACK solve never reaches a progress report).
+    """
     s = settings or get_settings()
     jobs, store = get_job_store(s), get_store(s)
     token = job_id_var.set(job_id)
     try:
-        return _run(job_id, s, jobs, store)
+        return _run(job_id, s, jobs, store, killable)
     finally:
         job_id_var.reset(token)
 
 
-def _run(job_id: str, s: Settings, jobs: JobStore, store: ArtifactStore) -> dict[str, Any]:
-    rec = jobs.get(job_id)
-    if rec is None:
+def _run(
+    job_id: str, s: Settings, jobs: JobStore, store: ArtifactStore, killable: bool
+) -> dict[str, Any]:
+    got = claim(jobs, job_id, f"{socket.gethostname()}:{os.getpid()}", s.lease_seconds)
+    if got.outcome == "missing":
         log.warning("job record not found; dropping the task")
         return {"status": "missing"}
-    if rec.status.terminal:
-        log.info("job already %s; not running it again", rec.status.value)
-        return {"status": rec.status.value}
-    if jobs.is_cancel_requested(job_id):
+    if got.outcome == "held":
+        log.info("job is running elsewhere (its lease is held); duplicate delivery dropped")
+        return {"status": "duplicate"}
+    if got.outcome == "canceled":
         jobs.mark_canceled(job_id)
         return {"status": "canceled"}
-    rec = jobs.mark_running(job_id, worker=f"{socket.gethostname()}:{os.getpid()}")
-    if rec is None or rec.status is not JobStatus.running:
-        return {"status": rec.status.value if rec else "missing"}
-    if rec.attempts > 1:
-        jobs.incr_counter(metrics.REDELIVERIES, rec.kind)
-        log.warning("job redelivered (attempt %d of %d)", rec.attempts, s.max_attempts)
-    if rec.attempts > s.max_attempts:
-        # every earlier start ended with its worker dead (else it would be terminal)
-        err = problem(
-            "poison-job", "Job crashed its worker", 500,
-            f"the job was started {rec.attempts - 1} times and each time its worker process "
-            f"died; it is not retried again (max_attempts={s.max_attempts})",
-            "internal", attempts=rec.attempts - 1,
-        )
-        _after(rec, jobs, "failed")
-        jobs.mark_failed(job_id, err)
-        log.error("poison job failed after %d attempts", rec.attempts - 1)
-        return {"status": "failed"}
+    rec = got.record
+    assert rec is not None
+    if got.outcome == "finished":
+        log.info("job already %s; not running it again", rec.status.value)
+        return {"status": rec.status.value}
+    with JobWatch(jobs, job_id, got.attempt, got.lease, s, killable=killable) as watch:
+        status, payload = _execute(rec, got.attempt, s, jobs, store, watch)
+        _finish(jobs, rec, got.attempt, status, payload)
+    return {"status": status}
 
+
+def _execute(
+    rec: JobRecord, attempt: int, s: Settings, jobs: JobStore, store: ArtifactStore,
+    watch: JobWatch,
+) -> tuple[str, Any]:
+    """Run the handler: ``(status, result | problem | None)``; never raises."""
+    if attempt > 1:
+        jobs.incr_counter(metrics.REDELIVERIES, rec.kind)
+        log.warning("job redelivered (attempt %d of %d)", attempt, s.max_attempts)
+    if attempt > s.max_attempts:
+        # every earlier start ended with its worker dead (else it would be terminal)
+        log.error("poison job failed after %d attempts", attempt - 1)
+        return "failed", problem(
+            "poison-job", "Job crashed its worker", 500,
+            f"the job was started {attempt - 1} times and each time its worker process "
+            f"died; it is not retried again (max_attempts={s.max_attempts})",
+            "internal", attempts=attempt - 1,
+        )
     handler = HANDLERS.get(rec.kind)
-    ctx = JobContext(rec, jobs, store, s, Reporter(jobs, job_id))
+    ctx = JobContext(rec, jobs, store, s, Reporter(jobs, rec.id, stop=watch.lost))
     t0 = time.perf_counter()
     try:
         if handler is None:
@@ -479,48 +516,66 @@ def _run(job_id: str, s: Settings, jobs: JobStore, store: ArtifactStore) -> dict
         ctx.progress(0.0, "starting")
         result = handler(ctx)
     except JobCanceled:
-        _after(rec, jobs, "canceled")
-        jobs.mark_canceled(job_id)
         log.info("job canceled")
-        return {"status": "canceled"}
+        return "canceled", None
     except ValidationError as exc:  # parameters that the library's models refuse
         msg = "; ".join(
             f"{'.'.join(map(str, e['loc'])) or 'params'}: {e['msg']}" for e in exc.errors()
         )
-        _after(rec, jobs, "failed")
-        jobs.mark_failed(job_id, problem(
+        return "failed", problem(
             "invalid-parameters", "Invalid input", 422, f"invalid job parameters: {msg}", "input"
-        ))
-        return {"status": "failed"}
+        )
     except LineupInputError as exc:
-        _after(rec, jobs, "failed")
-        jobs.mark_failed(job_id, input_problem(exc))
         log.info("job failed on its input: %s", exc.detail, extra={"code": exc.code})
-        return {"status": "failed"}
+        return "failed", input_problem(exc)
+    except RedisError:
+        # the job's own reads of records (catalogue names, prototype sets) failed: not
+        # the job's fault. Nothing is written; the lease lapses and the reaper re-queues
+        # it (one attempt counted) once Redis is back.
+        log.warning("job interrupted: Redis unreachable; it will be re-queued")
+        return "retry", None
     except Exception as exc:  # noqa: BLE001 - any fault ends the job, never the worker
-
         if isinstance(exc, SoftTimeLimitExceeded):
-            err = problem(
-                "time-limit", "Job ran too long", 500,
-                f"the job was stopped after its time limit of {s.task_soft_time_limit} s",
-                "internal",
-            )
-        else:
-            err = problem(
-                "internal-error", "Internal error", 500,
-                f"the job failed because of an internal error ({type(exc).__name__}); "
-                f"the server log has the details under job id {job_id}",
-                "internal", exception=type(exc).__name__,
-            )
+            return "failed", time_limit_problem(s.task_soft_time_limit)
         log.exception("job failed with an internal error")
-        _after(rec, jobs, "failed")
-        jobs.mark_failed(job_id, err)
-        return {"status": "failed"}
-    # the set's basis status first: whoever sees the job finished sees the set ready
-    _after(rec, jobs, "ready", result)
-    jobs.mark_succeeded(job_id, result)
+        return "failed", problem(
+            "internal-error", "Internal error", 500,
+            f"the job failed because of an internal error ({type(exc).__name__}); "
+            f"the server log has the details under job id {rec.id}",
+            "internal", exception=type(exc).__name__,
+        )
     log.info("job succeeded in %.2f s", time.perf_counter() - t0)
-    return {"status": "succeeded"}
+    return "succeeded", result
+
+
+#: How long a finished job's last write waits for Redis to come back.
+FINISH_RETRY_SECONDS = 120.0
+
+
+def _finish(jobs: JobStore, rec: JobRecord, attempt: int, status: str, payload: Any) -> None:
+    """Write the outcome, fenced by ``attempt``, retrying through a Redis outage: the
+    result files are in the store already, and losing this write would run the job
+    again."""
+    if status == "retry":
+        return
+    deadline = time.monotonic() + FINISH_RETRY_SECONDS
+    while True:
+        try:
+            # the set's basis status first: whoever sees the job finished sees the set ready
+            _after(rec, jobs, "ready" if status == "succeeded" else status,
+                   payload if status == "succeeded" else None)
+            if status == "succeeded":
+                jobs.mark_succeeded(rec.id, payload, attempt=attempt)
+            elif status == "failed":
+                jobs.mark_failed(rec.id, payload, attempt=attempt)
+            else:
+                jobs.mark_canceled(rec.id, attempt=attempt)
+            return
+        except RedisError:
+            if time.monotonic() > deadline:
+                log.error("could not record the job's end: Redis unreachable")
+                return
+            time.sleep(0.5)
 
 
 def _after(rec: JobRecord, jobs: JobStore, status: str, result: dict[str, Any] | None = None

@@ -23,7 +23,7 @@ def _register(kind: str) -> Any:
     can tell kinds apart, while all of them run the same :func:`run_job`."""
 
     def job(job_id: str) -> dict[str, Any]:
-        return run_job(job_id)
+        return run_job(job_id, killable=True)  # a pool child: its watch may kill it
 
     job.__name__ = job.__qualname__ = f"{kind.replace('-', '_')}_job"
     return app.task(name=f"{TASK_PREFIX}{kind}")(job)

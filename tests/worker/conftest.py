@@ -31,9 +31,13 @@ def _redis_up() -> bool:
         return False
 
 
-def make_settings(tmp: Path, suffix: str = "", *, fast_recovery: bool = False) -> Settings:
-    """Settings of a fresh namespace; ``fast_recovery``: the SIGKILL test's timings."""
-    timing = (
+def make_settings(
+    tmp: Path, suffix: str = "", *, fast_recovery: bool = False, production: bool = False
+) -> Settings:
+    """Settings of a fresh namespace; ``fast_recovery``: the SIGKILL test's timings;
+    ``production``: every timing at its production default (lease, reaper, visibility
+    timeout, time limits)."""
+    timing = {} if production else (
         # the measured recovery settings of issue 3: a killed task is back in ~15 s
         {"visibility_timeout": 10, "unacked_restore_interval": 5,
          "task_time_limit": 8, "task_soft_time_limit": 7}

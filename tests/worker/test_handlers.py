@@ -19,6 +19,7 @@ from jobs import metrics
 from jobs.catalog import create_prototype_set, ensure_builtin, register_mesh
 from jobs.config import Settings
 from jobs.dispatch import submit
+from jobs.queue import queue_redis_keys
 from jobs.records import BUILTIN_SET, BUILTIN_TENANT, JobRecord, JobStatus, JobStore, wait_for
 from jobs.runtime import get_job_store, get_store
 from lineup.meshio import Mesh, load_mesh
@@ -209,8 +210,8 @@ def test_builtin_registration_is_idempotent(tmp_path: object, redis_up: None) ->
         # the second start neither re-registers nor queues a second basis job
         again = ensure_builtin(s)
         assert again is not None and again.basis_job_id == job.id
-        queue_key = f"{s.namespace}:celery:{s.namespace}.{s.queue_spectral}"
-        assert jobs.r.llen(queue_key) == 1
+        keys = queue_redis_keys(s, s.queue_spectral)
+        assert sum(jobs.r.llen(k) for k in keys) == 1
     finally:
         jobs.purge_namespace()
 

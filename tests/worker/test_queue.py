@@ -192,13 +192,12 @@ def test_sigkilled_worker_loses_no_job(pool: WorkerPool, tmp_path: Path) -> None
         slow = wait_for(jobs, submit(jobs, _sleep_job(seconds=9.0), s).id, timeout=30)
         assert slow.status is JobStatus.failed and slow.error is not None
         assert (slow.error["code"], slow.error["kind"]) == ("time-limit", "internal")
-        # one that ignores the soft limit is killed at the hard one (8 s); the record still
-        # ends (Celery acknowledges such a task, so nothing else would ever end it)
+        # one that swallows the soft-limit signal is stopped all the same: its watch ends
+        # the record and kills the pool process at the soft limit, before the hard one
         hard = submit(jobs, _sleep_job(seconds=12.0, ignore_soft_limit=True), s)
         hard_rec = wait_for(jobs, hard.id, timeout=30)
         assert hard_rec.status is JobStatus.failed and hard_rec.error is not None
-        assert hard_rec.error["code"] == "time-limit" and hard_rec.error.get("hard") is True
-        assert hard_rec.attempts == 1
+        assert hard_rec.error["code"] == "time-limit" and hard_rec.attempts == 1
         after = wait_for(jobs, submit(jobs, _sleep_job(seconds=0.1), s).id, timeout=30)
         assert after.status is JobStatus.succeeded  # the pool replaced its killed process
     finally:

@@ -1,0 +1,185 @@
+"""Liveness: leases, fenced finishes, the reaper, cancel and time limits that do not
+depend on the job's cooperation -- against the real Redis and real ``celery worker``
+processes with the production lease/reaper defaults.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from jobs import liveness
+from jobs.config import Settings
+from jobs.dispatch import submit
+from jobs.records import JobRecord, JobStatus, JobStore, wait_for
+from jobs.runtime import get_job_store
+
+from .conftest import WorkerPool, make_settings
+
+pytestmark = pytest.mark.integration
+
+
+def _record(jobs: JobStore, **params: object) -> JobRecord:
+    return jobs.create(JobRecord(tenant="tenant-l", kind="sleep", params=params))
+
+
+def _wait_stage(jobs: JobStore, job_id: str, stage: str, timeout: float = 60) -> JobRecord:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        rec = jobs.get(job_id)
+        if rec and rec.status is JobStatus.running and rec.stage == stage:
+            return rec
+        time.sleep(0.05)
+    raise TimeoutError(f"{job_id} never reached {stage!r}: {jobs.get(job_id)}")
+
+
+# --------------------------------------------------------------------------- records level
+
+
+def test_claim_is_exclusive_and_counts_attempts(jobs: JobStore) -> None:
+    rec = _record(jobs, seconds=1)
+    first = liveness.claim(jobs, rec.id, "w1", lease_seconds=30)
+    assert first.outcome == "claimed" and first.attempt == 1
+    assert jobs.get(rec.id).status is JobStatus.running  # type: ignore[union-attr]
+    # a duplicate delivery while the lease is held does nothing
+    again = liveness.claim(jobs, rec.id, "w2", lease_seconds=30)
+    assert again.outcome == "held" and jobs.get(rec.id).attempts == 1  # type: ignore[union-attr]
+    # the runner died (lease gone): the next delivery takes over as attempt 2
+    jobs.r.delete(jobs.lease_key(rec.id))
+    took = liveness.claim(jobs, rec.id, "w2", lease_seconds=30)
+    assert (took.outcome, took.attempt) == ("claimed", 2)
+    jobs.mark_succeeded(rec.id, {"ok": True}, attempt=2)
+    assert liveness.claim(jobs, rec.id, "w3", lease_seconds=30).outcome == "finished"
+
+
+def test_finishing_writes_are_fenced_by_the_attempt(jobs: JobStore) -> None:
+    """A runner whose job was re-queued and taken by another attempt cannot end it."""
+    rec = _record(jobs, seconds=1)
+    stale = liveness.claim(jobs, rec.id, "w1", lease_seconds=30)
+    jobs.r.delete(jobs.lease_key(rec.id))
+    assert liveness.requeue_orphan(jobs, rec.id, max_attempts=3) == "requeued"
+    assert jobs.get(rec.id).status is JobStatus.queued  # type: ignore[union-attr]
+    fresh = liveness.claim(jobs, rec.id, "w2", lease_seconds=30)
+    got = jobs.mark_failed(rec.id, {"code": "late", "detail": "stale runner"},
+                           attempt=stale.attempt)
+    assert got is not None and got.status is JobStatus.running  # refused
+    assert not liveness.renew(jobs, rec.id, stale.lease, 30)  # and it learns it lost
+    done = jobs.mark_succeeded(rec.id, {"ok": 1}, attempt=fresh.attempt)
+    assert done is not None and done.status is JobStatus.succeeded and done.attempts == 2
+
+
+def test_reaper_requeues_fails_and_cancels_orphans(jobs: JobStore, wsettings: Settings
+                                                   ) -> None:
+    """One pass: an orphan under max_attempts goes back to the queue (and its task is
+    sent), one at max_attempts fails ``worker-lost``, one with a cancel request ends
+    canceled; a job with a live lease is left alone."""
+    sent: list[str] = []
+    reaper = liveness.Reaper(wsettings, jobs, lambda rec, s: sent.append(rec.id), "test")
+    orphan, spent, cancel, alive = (_record(jobs, seconds=1) for _ in range(4))
+    for rec in (orphan, spent, cancel, alive):
+        liveness.claim(jobs, rec.id, "dead-worker", lease_seconds=30)
+    for _ in range(wsettings.max_attempts - 1):  # `spent` was started max_attempts times
+        jobs.r.delete(jobs.lease_key(spent.id))
+        liveness.claim(jobs, spent.id, "dead-worker", lease_seconds=30)
+    jobs.r.set(jobs.cancel_key(cancel.id), "1")
+    for rec in (orphan, spent, cancel):
+        jobs.r.delete(jobs.lease_key(rec.id))
+    jobs.r.delete(reaper.lock_key)
+    reaper.tick()
+    assert jobs.get(orphan.id).status is JobStatus.queued and sent == [orphan.id]  # type: ignore[union-attr]
+    lost = jobs.get(spent.id)
+    assert lost is not None and lost.status is JobStatus.failed and lost.error is not None
+    assert lost.error["code"] == "worker-lost" and lost.error["attempts"] == 3
+    assert jobs.get(cancel.id).status is JobStatus.canceled  # type: ignore[union-attr]
+    assert jobs.get(alive.id).status is JobStatus.running  # type: ignore[union-attr]
+    # one reaper at a time: another owner does not get the lock while it is held
+    other = liveness.Reaper(wsettings, jobs, lambda rec, s: None, "other")
+    assert other.tick() == {}
+
+
+def test_reaper_resends_queued_jobs_after_a_redis_restart(jobs: JobStore,
+                                                          wsettings: Settings) -> None:
+    """A restart is a new ``run_id``; queued jobs' messages may be lost with the AOF's
+    last second, so they are sent again (duplicates are harmless: claims)."""
+    sent: list[str] = []
+    reaper = liveness.Reaper(wsettings, jobs, lambda rec, s: sent.append(rec.id), "test")
+    queued = _record(jobs, seconds=1)
+    jobs.r.delete(reaper.lock_key)
+    reaper.tick()  # first sight of this server: nothing to re-send
+    assert queued.id not in sent
+    jobs.r.set(reaper.run_id_key, "a-previous-server")
+    reaper.tick()
+    assert queued.id in sent
+
+
+# --------------------------------------------------------------------------- real workers
+
+
+@pytest.mark.slow
+def test_sigkilled_worker_job_runs_again_within_the_lease(pool: WorkerPool, tmp_path: Path
+                                                          ) -> None:
+    """Production defaults (visibility_timeout 4200 s): the job of a SIGKILLed worker
+    (main process and pool child) is re-queued by the other worker's reaper once its
+    lease expires, and finishes -- long before any visibility timeout."""
+    s = make_settings(tmp_path, "-lease", production=True)
+    assert s.visibility_timeout >= 3600
+    jobs = get_job_store(s)
+    try:
+        victim, survivor = pool.start(s), pool.start(s)
+        rec = submit(jobs, JobRecord(tenant="t", kind="sleep", params={"seconds": 4.0}), s)
+        running = _wait_stage(jobs, rec.id, "sleeping")
+        worker = victim if os.getpgid(int(running.info["pid"])) == victim.pid else survivor
+        os.killpg(worker.pid, signal.SIGKILL)
+        t_kill = time.monotonic()
+        worker.wait(10)
+        again = wait_for(jobs, rec.id, {JobStatus.running, JobStatus.succeeded}, timeout=60)
+        while again.attempts < 2 and time.monotonic() - t_kill < 60:
+            again = jobs.get(rec.id)  # type: ignore[assignment]
+            time.sleep(0.05)
+        took = time.monotonic() - t_kill
+        done = wait_for(jobs, rec.id, timeout=60)
+        assert done.status is JobStatus.succeeded and done.attempts == 2, done
+        print(f"\nre-queued and running again {took:.1f} s after the SIGKILL "
+              f"(lease {s.lease_seconds} s, reaper every {s.reaper_interval} s)")
+        assert took < 60 < s.visibility_timeout
+    finally:
+        jobs.purge_namespace()
+
+
+@pytest.mark.slow
+def test_cancel_and_soft_limit_stop_a_job_that_never_reports(pool: WorkerPool, tmp_path: Path
+                                                            ) -> None:
+    """A job stuck in one long native call (``block``: one time.sleep, like a dense
+    LAPACK solve) cannot stop at a progress report: cancel ends it through its pool
+    process, and so does the soft time limit; the worker serves on."""
+    s = make_settings(tmp_path, "-cancel").model_copy(
+        update={"task_soft_time_limit": 4, "task_time_limit": 60})
+    jobs = get_job_store(s)
+    try:
+        w = pool.start(s)
+        rec = submit(jobs, JobRecord(tenant="t", kind="sleep",
+                                     params={"seconds": 30.0, "block": True}), s)
+        _wait_stage(jobs, rec.id, "blocking")
+        t0 = time.monotonic()
+        jobs.request_cancel(rec.id)
+        got = wait_for(jobs, rec.id, timeout=10)
+        took = time.monotonic() - t0
+        assert got.status is JobStatus.canceled
+        print(f"\ncanceled inside an uninterruptible call in {took:.2f} s")
+        limited = submit(jobs, JobRecord(tenant="t", kind="sleep",
+                                         params={"seconds": 30.0, "block": True, "n": 2}), s)
+        t1 = time.monotonic()
+        failed = wait_for(jobs, limited.id, timeout=30)
+        assert failed.status is JobStatus.failed and failed.error is not None
+        assert failed.error["code"] == "time-limit" and failed.attempts == 1
+        assert time.monotonic() - t1 < 20  # the soft limit (4 s), not the 30 s sleep
+        assert w.poll() is None
+        nxt = wait_for(jobs, submit(jobs, JobRecord(tenant="t", kind="sleep",
+                                                    params={"seconds": 0.2}), s).id, timeout=60)
+        assert nxt.status is JobStatus.succeeded
+    finally:
+        jobs.purge_namespace()
