@@ -207,6 +207,9 @@ class JobWatch:
         self._thread = threading.Thread(target=self._loop, name=f"watch-{job_id}", daemon=True)
 
     def __enter__(self) -> JobWatch:
+        if self.killable:  # a pool child: its worker's main process keeps the lease too
+            with contextlib.suppress(RedisError):
+                self.jobs.r.sadd(keeper_key(self.jobs, os.getppid()), self.job_id)
         self._thread.start()
         return self
 
@@ -214,6 +217,9 @@ class JobWatch:
         self._done.set()
         self._thread.join(timeout=5)
         release(self.jobs, self.job_id, self.lease)
+        if self.killable:
+            with contextlib.suppress(RedisError):
+                self.jobs.r.srem(keeper_key(self.jobs, os.getppid()), self.job_id)
 
     def _loop(self) -> None:
         renew_every = self.s.lease_seconds / 3
@@ -250,6 +256,106 @@ class JobWatch:
         log.info("stopping the job's process (%s)", why)
         release(self.jobs, self.job_id, self.lease)
         os.kill(os.getpid(), signal.SIGKILL)
+
+
+# --------------------------------------------------------------------------- the keeper
+
+
+def keeper_key(jobs: JobStore, main_pid: int) -> str:
+    """The set of jobs the pool children of worker ``main_pid`` on this host run."""
+    return jobs.system_key(f"keeper:{socket.gethostname()}:{main_pid}")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:  # a zombie (died, not yet reaped by the pool) is dead
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[-1].split()[0] not in ("Z", "X")
+    except OSError:
+        return False
+
+
+class LeaseKeeper:
+    """The worker main process's thread that keeps its pool children's leases.
+
+    A pool child inside a long native call that holds the GIL (a dense ``eigh`` of a
+    6000-vertex car runs minutes in LAPACK) cannot run its own :class:`JobWatch`
+    thread, so the main process -- never busy computing -- renews the lease of every
+    job a live child of its own runs, and enforces cancel and the soft time limit by
+    SIGKILLing that child (after ``cancel_grace_seconds``). A SIGKILL of the whole
+    worker stops this thread too: the leases then expire and the reaper re-queues.
+    """
+
+    def __init__(self, settings: Settings, jobs: JobStore) -> None:
+        self.s, self.jobs = settings, jobs
+        self.key = keeper_key(jobs, os.getpid())
+        self._kill_at: dict[str, float] = {}
+        self._halt = threading.Event()
+
+    def start(self) -> LeaseKeeper:
+        threading.Thread(target=self._loop, name="lineup-lease-keeper", daemon=True).start()
+        return self
+
+    def stop(self) -> None:
+        self._halt.set()
+
+    def _loop(self) -> None:
+        while not self._halt.wait(self.s.cancel_poll_seconds):
+            try:
+                self.tick()
+            except RedisError:
+                continue
+            except Exception:  # never let the thread die
+                log.exception("lease keeper pass failed")
+
+    def tick(self) -> None:
+        r = self.jobs.r
+        for raw in r.smembers(self.key):
+            job_id = _text(raw) or ""
+            lease = _text(r.get(self.jobs.lease_key(job_id)))
+            if lease is None:
+                continue  # finished (the child removes it) or already lost
+            attempt_s, _, holder = lease.partition("|")
+            pid_s = holder.rpartition(":")[2]
+            if not pid_s.isdigit() or not _pid_alive(int(pid_s)):
+                r.srem(self.key, job_id)
+                continue
+            pid, attempt = int(pid_s), int(attempt_s)
+            r.eval(_RENEW, 1, self.jobs.lease_key(job_id), lease,
+                   int(self.s.lease_seconds * 1000))
+            self._enforce(job_id, pid, attempt)
+
+    def _enforce(self, job_id: str, pid: int, attempt: int) -> None:
+        """Cancel and the soft time limit, for a child that cannot do it itself."""
+        now = time.monotonic()
+        if job_id in self._kill_at:
+            if now >= self._kill_at[job_id]:
+                log.info("killing pool process %d of a stopped job", pid,
+                         extra={"job_id": job_id})
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
+                del self._kill_at[job_id]
+            return
+        if self.jobs.is_cancel_requested(job_id):
+            self.jobs.mark_canceled(job_id, attempt=attempt)
+        else:
+            rec = self.jobs.get(job_id)
+            if rec is None or rec.started_at is None:
+                return
+            if (utcnow() - rec.started_at).total_seconds() < self.s.task_soft_time_limit:
+                return
+            self.jobs.mark_failed(job_id, time_limit_problem(self.s.task_soft_time_limit),
+                                  attempt=attempt)
+        self._kill_at[job_id] = now + self.s.cancel_grace_seconds
+
+
+def start_lease_keeper(settings: Settings, jobs: JobStore) -> LeaseKeeper:
+    return LeaseKeeper(settings, jobs).start()
 
 
 # --------------------------------------------------------------------------- the reaper

@@ -22,6 +22,7 @@ from starlette.types import Scope
 import lineup
 from jobs import runtime
 from jobs.config import Settings, get_settings
+from jobs.liveness import start_reaper
 from jobs.logging import configure_logging
 from jobs.records import JobStore
 from lineup.store import ArtifactStore
@@ -41,6 +42,7 @@ from service.api.routes import (
 from service.core.middleware import (
     MULTIPART_OVERHEAD,
     BodyLimitMiddleware,
+    ErrorBoundaryMiddleware,
     RequestContextMiddleware,
 )
 from service.core.problems import PROBLEM_MEDIA_TYPE, Problem, install_problem_handlers
@@ -102,7 +104,12 @@ def create_app(
             await run_in_threadpool(ensure_builtin_once, ctx)
         except Exception:  # Redis may come up later; the first request retries
             log.exception("registering the built-in prototype set failed at start-up")
+        # the API runs a reaper too (one of all reapers acts at a time): it outlives the
+        # workers it watches, so a killed worker never takes the active reaper with it
+        reaper = start_reaper(s, ctx.jobs, "api") if s.api_reaper else None
         yield
+        if reaper is not None:
+            reaper.stop()
 
     app = FastAPI(
         title="Lineup",
@@ -131,6 +138,8 @@ def create_app(
             return s.max_upload_bytes + MULTIPART_OVERHEAD
         return s.max_json_bytes
 
+    # added first = innermost: any error ends as a problem right outside the routes
+    app.add_middleware(ErrorBoundaryMiddleware)
     # added last = outermost: the request id is set before the body cap can answer
     app.add_middleware(BodyLimitMiddleware, limit_for=limit_for)
     app.add_middleware(RequestContextMiddleware)

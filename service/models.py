@@ -422,6 +422,11 @@ class Readiness(BaseModel):
 
     status: Literal["ready", "unavailable"]
     checks: dict[str, bool]
+    epoch: str | None = Field(
+        None, description="Id of the Redis data epoch (a new one when Redis lost its data).")
+    redis_data_lost_at: str | None = Field(
+        None, description="When the service noticed that Redis had lost its data (ISO "
+        "8601); null if it never did.")
 
 
 JobPublic.model_rebuild()

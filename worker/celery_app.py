@@ -22,7 +22,7 @@ from celery.signals import setup_logging, task_failure, worker_ready, worker_shu
 
 from jobs.catalog import ensure_builtin
 from jobs.config import Settings, get_settings
-from jobs.liveness import start_reaper
+from jobs.liveness import start_lease_keeper, start_reaper
 from jobs.logging import JsonFormatter, configure_logging
 from jobs.problems import problem
 from jobs.queue import WORKER_KEY_TTL, celery_config, worker_key
@@ -80,7 +80,9 @@ def _on_worker_ready(sender: object = None, **_: object) -> None:
     key = worker_key(s, hostname)
     get_redis(s).set(key, str(os.getpid()), ex=WORKER_KEY_TTL)
     _start_heartbeat(key, str(os.getpid()))
-    # every worker runs a reaper; a Redis lock lets one of them act at a time
+    # the leases of this worker's pool children are kept from here (a child in a long
+    # native call cannot renew its own); every worker also runs a reaper (one acts)
+    start_lease_keeper(s, get_job_store(s))
     start_reaper(s, get_job_store(s), "worker")
     # the built-in car family is there from the first start (idempotent, one worker wins)
     if s.register_builtin:

@@ -404,7 +404,9 @@ def handle_sleep(ctx: JobContext) -> dict[str, Any]:
 
     params: ``seconds`` (total), ``crash`` (SIGKILL its own process: a poison job),
     ``fail`` ("input" | "internal"), ``ignore_soft_limit`` (swallow the soft-limit signal),
-    ``block`` (one uninterruptible sleep without progress reports).
+    ``block`` (one uninterruptible sleep without progress reports), ``hold_gil``
+    (an exponent: ``7 ** hold_gil`` holds the GIL for seconds, so no thread of the
+    process runs).
     """
     if not ctx.settings.enable_test_tasks:
         raise LineupInputError("unknown job kind 'sleep'", code="unknown-kind")
@@ -416,6 +418,9 @@ def handle_sleep(ctx: JobContext) -> dict[str, Any]:
     if p.get("fail") == "internal":
         raise RuntimeError("the test asked for an internal error")
     seconds = float(p.get("seconds", 1.0))
+    if p.get("hold_gil"):  # a long C call that never releases the GIL (7**n in CPython)
+        ctx.progress(0.0, "holding the GIL", {"pid": os.getpid()})
+        _ = 7 ** int(p["hold_gil"])
     if p.get("block"):  # one long call that never reports (like a dense LAPACK solve)
         ctx.progress(0.0, "blocking", {"pid": os.getpid()})
         time.sleep(seconds)

@@ -7,8 +7,10 @@ probed across tenants.
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
 from typing import Any
 
+from jobs.epoch import read_epoch
 from jobs.records import BUILTIN_TENANT, JobRecord, JobStore, MeshRecord, PrototypeSetRecord
 from lineup.mesh import Mesh
 from lineup.naming import unique_names, url_safe_name
@@ -98,8 +100,21 @@ def set_public(rec: PrototypeSetRecord) -> PrototypeSetPublic:
 def resolve_job(jobs: JobStore, tenant: str, job_id: str) -> JobRecord:
     rec = jobs.get(job_id, tenant) if _plausible_id(job_id) else None
     if rec is None:
+        epoch = read_epoch(jobs) if _plausible_id(job_id) else None
+        if epoch is not None and epoch.lost_job(job_id):
+            lost_at = _iso(epoch.lost_at)
+            raise ApiProblem(
+                410, "job-lost",
+                f"job {job_id} was created before the service's Redis lost its data "
+                f"(noticed at {lost_at}); its record is gone: submit it again",
+                data_lost_at=lost_at,
+            )
         raise ApiProblem(404, "job-not-found", f"no job with id {job_id!r}")
     return rec
+
+
+def _iso(t: float | None) -> str | None:
+    return None if t is None else datetime.fromtimestamp(t, UTC).isoformat()
 
 
 def job_public(rec: JobRecord) -> JobPublic:

@@ -25,7 +25,12 @@ from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from jobs.logging import request_id_var, tenant_var
-from service.core.problems import problem_response
+from service.core.problems import (
+    dependency_down_response,
+    internal_error_response,
+    is_dependency_down,
+    problem_response,
+)
 
 log = logging.getLogger("lineup.api.access")
 
@@ -162,3 +167,41 @@ class RequestContextMiddleware:
                 )
             tenant_var.reset(ttoken)
             request_id_var.reset(token)
+
+
+class ErrorBoundaryMiddleware:
+    """Answers an exception no handler took with a problem, *inside* the app.
+
+    Starlette's catch-all handler answers 500 and then re-raises; uvicorn then logs a
+    plain-text traceback and closes the keep-alive connection, so the client's next
+    request on it fails. Here the exception ends with the response: 503 +
+    ``Retry-After`` for an unreachable Redis, else the 500 problem, logged as one JSON
+    line. (Added first, so it sits innermost, right outside the routes.)
+    """
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = False
+
+        async def watched_send(message: Message) -> None:
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, receive, watched_send)
+        except Exception as exc:  # noqa: BLE001 - the boundary: every error ends here
+            path = scope.get("path", "")
+            if is_dependency_down(exc):
+                response = dependency_down_response(exc, path)
+            else:
+                log.exception("unhandled error on %s %s", scope.get("method"), path)
+                response = internal_error_response(path)
+            if not started:
+                await response(scope, receive, send)

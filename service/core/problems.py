@@ -27,7 +27,9 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from kombu.exceptions import OperationalError
 from pydantic import BaseModel, ConfigDict, Field
+from redis.exceptions import RedisError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from jobs.problems import problem_type
@@ -198,8 +200,43 @@ def _validation_problem(exc: RequestValidationError, path: str) -> JSONResponse:
     )
 
 
+#: Seconds a client should wait before retrying while Redis is unreachable.
+RETRY_AFTER_SECONDS = 2
+
+
+def is_dependency_down(exc: BaseException) -> bool:
+    """Redis unreachable: its client's errors, and the broker's (kombu) when sending."""
+    return isinstance(exc, RedisError | OperationalError)
+
+
+def dependency_down_response(exc: BaseException, instance: str | None) -> JSONResponse:
+    """503 + ``Retry-After`` for an unreachable Redis (records, queue): the request was
+    fine and may be repeated as it is."""
+    log.warning("redis unreachable: %s", type(exc).__name__, extra={"path": instance})
+    return problem_response(
+        503, "redis-unavailable",
+        "the service's job database (Redis) is unreachable at the moment; nothing was "
+        f"changed, retry in {RETRY_AFTER_SECONDS} s",
+        instance=instance, headers={"Retry-After": str(RETRY_AFTER_SECONDS)},
+    )
+
+
+def internal_error_response(instance: str | None) -> JSONResponse:
+    return problem_response(
+        500, "internal-error",
+        "an internal error occurred; it has been logged (this is not a problem with "
+        "your request)",
+        instance=instance,
+    )
+
+
 def install_problem_handlers(app: FastAPI) -> None:
     """Route every error the app can produce through :func:`problem_response`."""
+
+    @app.exception_handler(RedisError)
+    @app.exception_handler(OperationalError)
+    async def _dependency_down(request: Request, exc: Exception) -> JSONResponse:
+        return dependency_down_response(exc, request.url.path)
 
     @app.exception_handler(ApiProblem)
     async def _api_problem(request: Request, exc: ApiProblem) -> JSONResponse:
@@ -238,13 +275,10 @@ def install_problem_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(Exception)
     async def _internal(request: Request, exc: Exception) -> JSONResponse:
+        # normally unreached: ErrorBoundaryMiddleware answers first, without the re-raise
+        # after this handler that makes uvicorn close the keep-alive connection
         log.exception("unhandled error on %s %s", request.method, request.url.path)
-        return problem_response(
-            500, "internal-error",
-            "an internal error occurred; it has been logged (this is not a problem with "
-            "your request)",
-            instance=request.url.path,
-        )
+        return internal_error_response(request.url.path)
 
 
 def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:

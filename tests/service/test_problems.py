@@ -157,5 +157,7 @@ def test_readyz_and_metrics_say_503_when_redis_is_down(tmp_path) -> None:  # noq
         assert r.status_code == 503 and r.headers["content-type"] == PROBLEM
         assert r.json()["checks"] == {"redis": False, "store": True}
         assert c.get("/metrics").status_code == 503
+        # a business route needing Redis: 503 + Retry-After, never the 500 of a bug
         r = c.get("/v1/jobs/j_x", headers=A)
-        assert r.status_code == 500 and r.json()["code"] == "internal-error"
+        assert r.status_code == 503 and r.json()["code"] == "redis-unavailable"
+        assert r.headers["retry-after"] == "2" and r.headers["content-type"] == PROBLEM

@@ -183,3 +183,32 @@ def test_cancel_and_soft_limit_stop_a_job_that_never_reports(pool: WorkerPool, t
         assert nxt.status is JobStatus.succeeded
     finally:
         jobs.purge_namespace()
+
+
+@pytest.mark.slow
+def test_a_job_holding_the_gil_keeps_its_lease_and_can_be_canceled(
+    pool: WorkerPool, tmp_path: Path
+) -> None:
+    """``7 ** 12e6`` holds the GIL for longer than the lease (5 s) on this machine: the
+    job's own watch thread cannot run, the worker's main process keeps the lease (no
+    redelivery, attempts stays 1), and a cancel still ends it by killing the child."""
+    s = make_settings(tmp_path, "-gil", production=True)
+    jobs = get_job_store(s)
+    try:
+        w = pool.start(s)
+        slow = submit(jobs, JobRecord(tenant="t", kind="sleep",
+                                      params={"seconds": 0.1, "hold_gil": 12_000_000}), s)
+        done = wait_for(jobs, slow.id, timeout=300)
+        assert done.status is JobStatus.succeeded and done.attempts == 1, done
+        assert (done.duration_s or 0) > s.lease_seconds  # it really outlived one lease
+        held = submit(jobs, JobRecord(tenant="t", kind="sleep",
+                                      params={"seconds": 0.1, "hold_gil": 40_000_000}), s)
+        _wait_stage(jobs, held.id, "holding the GIL")
+        t0 = time.monotonic()
+        jobs.request_cancel(held.id)
+        got = wait_for(jobs, held.id, timeout=30)
+        assert got.status is JobStatus.canceled
+        print(f"\ncanceled while holding the GIL in {time.monotonic() - t0:.2f} s")
+        assert w.poll() is None
+    finally:
+        jobs.purge_namespace()

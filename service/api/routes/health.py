@@ -6,10 +6,14 @@ no tenant data -- ``/metrics`` only has counts summed over all tenants.
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
+
 from fastapi import APIRouter, Response
 from fastapi.concurrency import run_in_threadpool
 
+from jobs.epoch import current_epoch
 from jobs.metrics import render_metrics
+from service.api.builtin import ensure_builtin_once
 from service.api.deps import Ctx
 from service.core.problems import problem_response, problem_responses
 from service.models import Health, Readiness
@@ -26,6 +30,9 @@ async def healthz() -> Health:
     "/readyz",
     response_model=Readiness,
     summary="Readiness: Redis and the artifact store are reachable",
+    description="Also reports the Redis data epoch: `redis_data_lost_at` is set once the "
+    "service noticed that Redis came back without its data (jobs created before then "
+    "answer 410 job-lost; the built-in set is registered again by itself).",
     responses=problem_responses(503),
 )
 async def readyz(ctx: Ctx) -> Response | Readiness:
@@ -37,7 +44,13 @@ async def readyz(ctx: Ctx) -> Response | Readiness:
         return problem_response(
             503, "not-ready", f"not ready: {down} unreachable", instance="/readyz", checks=checks
         )
-    return Readiness(status="ready", checks=checks)
+    epoch, lost_now = await run_in_threadpool(current_epoch, ctx.jobs, ctx.store)
+    if lost_now:  # this request noticed the loss first: the built-in set comes back now
+        ctx.state["builtin_ready"] = False
+        await run_in_threadpool(ensure_builtin_once, ctx)
+    lost_at = (datetime.fromtimestamp(epoch.lost_at, UTC).isoformat()
+               if epoch.lost_at is not None else None)
+    return Readiness(status="ready", checks=checks, epoch=epoch.id, redis_data_lost_at=lost_at)
 
 
 @router.get(
