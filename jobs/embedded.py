@@ -36,8 +36,9 @@ from pathlib import Path
 from types import TracebackType
 
 from jobs.config import Settings, env_for_subprocess, get_settings
+from jobs.liveness import requeue_abandoned
 from jobs.queue import celery_worker_args, worker_key
-from jobs.runtime import redis_client
+from jobs.runtime import get_job_store, redis_client
 
 log = logging.getLogger("lineup.jobs.embedded")
 
@@ -131,6 +132,9 @@ class EmbeddedRedis:
         self.proc = subprocess.Popen(  # noqa: S603 - our own binary, fixed arguments
             cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL, preexec_fn=_die_with_parent,  # noqa: PLW1509
+            # its own session: a Ctrl-C in the terminal (SIGINT to the foreground group)
+            # must not stop Redis before the workers have handed their jobs back
+            start_new_session=True,
         )
         deadline = time.monotonic() + timeout
         from redis import Redis  # lazy: only while waiting for the embedded server
@@ -224,6 +228,15 @@ def stop_worker(proc: subprocess.Popen[bytes], timeout: float = 15.0) -> None:
         os.killpg(proc.pid, signal.SIGKILL)
     with contextlib.suppress(subprocess.TimeoutExpired):
         proc.wait(5)
+    # until the group is gone: whoever looks next (requeue_abandoned) must find the
+    # pool children dead, not dying
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(proc.pid, 0)
+        except (ProcessLookupError, PermissionError):
+            return
+        time.sleep(0.02)
 
 
 def wait_for_workers(
@@ -253,8 +266,10 @@ class EmbeddedStack:
     def __init__(
         self, settings: Settings | None = None, *, workers: int = 1,
         redis_url: str | None = None, wait: bool = True, log_dir: Path | None = None,
+        drain_seconds: float = 10.0,
     ) -> None:
         self.base = settings or get_settings()
+        self.drain_seconds = drain_seconds
         self.n_workers = workers
         self.given_url = redis_url
         self.wait = wait
@@ -290,8 +305,18 @@ class EmbeddedStack:
         return self
 
     def stop(self) -> None:
+        """In order: the workers (a running job gets ``drain_seconds`` to finish), then
+        the jobs they could not finish go back to the front of the queue, then Redis
+        (which writes its AOF on SIGTERM): on the next start nothing is ``running``."""
         for w in self.workers:
-            stop_worker(w)
+            stop_worker(w, timeout=self.drain_seconds)
+        if self.workers:
+            try:
+                n = requeue_abandoned(self.settings, get_job_store(self.settings))
+                if n:
+                    log.info("re-queued %d unfinished job(s) for the next start", n)
+            except Exception:  # Redis already gone: the reaper does it at the next start
+                log.warning("could not re-queue unfinished jobs now", exc_info=True)
         self.workers.clear()
         if self.redis is not None:
             self.redis.stop()

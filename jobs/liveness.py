@@ -213,10 +213,14 @@ class JobWatch:
         self._thread.start()
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: object, *exc: object) -> None:
         self._done.set()
         self._thread.join(timeout=5)
-        release(self.jobs, self.job_id, self.lease)
+        if exc_type is None:
+            release(self.jobs, self.job_id, self.lease)
+        # else the process is being torn down (SIGTERM of a shutting-down pool): the
+        # lease stays until its TTL, so whoever stops the worker can hand the job back
+        # uncharged (requeue_abandoned) before the reaper sees it
         if self.killable:
             with contextlib.suppress(RedisError):
                 self.jobs.r.srem(keeper_key(self.jobs, os.getppid()), self.job_id)
@@ -361,10 +365,13 @@ def start_lease_keeper(settings: Settings, jobs: JobStore) -> LeaseKeeper:
 # --------------------------------------------------------------------------- the reaper
 
 
-def requeue_orphan(jobs: JobStore, job_id: str, max_attempts: int) -> str:
+def requeue_orphan(
+    jobs: JobStore, job_id: str, max_attempts: int, *, charge: bool = True
+) -> str:
     """One ``running`` job without a lease: re-queue it, or end it. Returns what was
     done: ``requeued``, ``failed``, ``canceled`` or ``skipped`` (it has a lease again,
-    or it is not running any more)."""
+    or it is not running any more). ``charge=False`` (an orderly shutdown took the job
+    away, not a fault): the attempt is given back."""
     key, lkey = jobs.job_key(job_id), jobs.lease_key(job_id)
     while True:
         with jobs.r.pipeline() as pipe:
@@ -386,7 +393,7 @@ def requeue_orphan(jobs: JobStore, job_id: str, max_attempts: int) -> str:
     if cancel:
         jobs.mark_canceled(job_id, attempt=rec.attempts)
         return "canceled"
-    if rec.attempts >= max_attempts:
+    if charge and rec.attempts >= max_attempts:
         jobs.mark_failed(job_id, worker_lost_problem(rec.attempts, max_attempts),
                          attempt=rec.attempts)
         return "failed"
@@ -396,6 +403,8 @@ def requeue_orphan(jobs: JobStore, job_id: str, max_attempts: int) -> str:
             r.status = JobStatus.queued
             r.stage = "re-queued: its worker stopped"
             r.worker = None
+            if not charge:
+                r.attempts = max(0, r.attempts - 1)
 
     got = jobs.update(job_id, back_to_queue)
     return "requeued" if got is not None and got.status is JobStatus.queued else "skipped"
@@ -489,6 +498,26 @@ class Reaper:
         run_id = str(self.jobs.r.info("server").get("run_id", ""))
         seen = _text(self.jobs.r.getset(self.run_id_key, run_id))
         return seen is not None and seen != run_id
+
+
+def requeue_abandoned(settings: Settings, jobs: JobStore) -> int:
+    """Re-queue, now and without charging an attempt, every running job whose lease
+    holder is a dead process of this machine (``lineup serve`` after stopping its
+    workers, before it stops Redis): the next start runs them first."""
+    n = 0
+    for raw in jobs.r.smembers(jobs.state_key("running")):
+        job_id = _text(raw) or ""
+        holder = _text(jobs.r.get(jobs.lease_key(job_id)))
+        if holder is not None and not _holder_is_dead(holder):
+            continue
+        if holder is not None:
+            jobs.r.delete(jobs.lease_key(job_id))
+        if requeue_orphan(jobs, job_id, settings.max_attempts, charge=False) == "requeued":
+            rec = jobs.get(job_id)
+            if rec is not None:
+                requeue(rec, settings)
+                n += 1
+    return n
 
 
 def start_reaper(settings: Settings, jobs: JobStore, role: str) -> Reaper:

@@ -113,3 +113,27 @@ def test_stack_runs_a_job_and_leaves_nothing(tmp_path: Path) -> None:
         assert wait_for(jobs, rec.id, timeout=60).status is JobStatus.succeeded
     for pid in pids:
         assert pid is not None and _wait_dead(pid), f"process {pid} left running"
+
+
+def test_stack_stops_in_order_and_the_next_start_runs_the_job(tmp_path: Path) -> None:
+    """Stopping the stack mid-job (what Ctrl-C / SIGTERM of ``lineup serve`` does): the
+    worker gets its drain time, the unfinished job goes back to the queue *before*
+    Redis stops (AOF written), and the next start on the same data dir runs it -- the
+    attempt given back, nothing left ``running``."""
+    s = make_settings(tmp_path).model_copy(update={"redis_url": "redis://unused:1/0",
+                                                   "cache_dir": tmp_path / "data"})
+    with EmbeddedStack(s, workers=1, log_dir=tmp_path, drain_seconds=1) as stack:
+        jobs = get_job_store(stack.settings)
+        rec = submit(jobs, JobRecord(tenant="t", kind="sleep", params={"seconds": 6.0}),
+                     stack.settings)
+        deadline = time.monotonic() + 60
+        while (got := jobs.get(rec.id)) is None or got.stage != "sleeping":
+            assert time.monotonic() < deadline, got
+            time.sleep(0.05)
+    with EmbeddedStack(s, workers=1, log_dir=tmp_path) as stack:
+        jobs = get_job_store(stack.settings)
+        back = jobs.get(rec.id)
+        assert back is not None and back.status in (JobStatus.queued, JobStatus.running)
+        done = wait_for(jobs, rec.id, timeout=90)
+        assert done.status is JobStatus.succeeded and done.attempts == 1, done
+        assert jobs.state_counts()["running"] == 0
