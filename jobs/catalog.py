@@ -39,6 +39,14 @@ def register_mesh(
     jobs: JobStore, store: ArtifactStore, tenant: str, mesh: Mesh, name: str | None = None
 ) -> MeshRecord:
     """Store the mesh blob and its catalogue record; the same mesh again -> same record."""
+    return add_mesh(jobs, store, tenant, mesh, name)[0]
+
+
+def add_mesh(
+    jobs: JobStore, store: ArtifactStore, tenant: str, mesh: Mesh, name: str | None = None
+) -> tuple[MeshRecord, bool]:
+    """:func:`register_mesh`, and whether this call created the record (exactly one of
+    concurrent identical uploads does: the API's one 201)."""
     key = put_mesh(store, mesh)
     rep = dataclasses.asdict(report(mesh))
     rec = MeshRecord(
@@ -52,7 +60,7 @@ def register_mesh(
         n_faces=mesh.n_faces,
         report=rep,
     )
-    return jobs.put_mesh(rec)
+    return jobs.add_mesh(rec)
 
 
 def create_prototype_set(

@@ -167,6 +167,15 @@ class EmbeddedRedis:
             log.info("embedded redis stopped", extra={"pid": self.proc.pid})
         self._release()
 
+    def kill(self) -> None:
+        """``kill -9``: a crash, not a stop (the chaos test and bench/reliability.py).
+        :meth:`start` afterwards restarts it on the same port and data (AOF replay)."""
+        if self.proc is not None:
+            with contextlib.suppress(ProcessLookupError):
+                self.proc.kill()
+            self.proc.wait(10)
+        self._release()
+
     def _release(self) -> None:
         if self._lock_fh is not None:
             with contextlib.suppress(Exception):

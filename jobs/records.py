@@ -620,12 +620,17 @@ class JobStore:
     # ------------------------------------------------------------------ mesh catalogue
     def put_mesh(self, rec: MeshRecord) -> MeshRecord:
         """Add a mesh record; if the same mesh exists already, return the stored one."""
+        return self.add_mesh(rec)[0]
+
+    def add_mesh(self, rec: MeshRecord) -> tuple[MeshRecord, bool]:
+        """:meth:`put_mesh`, and whether *this* call created the record (``SET NX``: of
+        any number of concurrent identical uploads exactly one gets ``True``)."""
         key = self._k("mesh", rec.tenant, rec.id)
         if self.r.set(key, rec.model_dump_json(), nx=True):
             self.r.zadd(self._k("meshes", rec.tenant), {rec.id: rec.created_at.timestamp()})
-            return rec
+            return rec, True
         existing = self.get_mesh(rec.id, rec.tenant, builtin=False)
-        return existing if existing is not None else rec
+        return (existing if existing is not None else rec), False
 
     def get_mesh(self, mesh_id: str, tenant: str, *, builtin: bool = True) -> MeshRecord | None:
         """A tenant's mesh; built-in meshes are readable by every tenant."""

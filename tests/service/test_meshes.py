@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 
 import numpy as np
 import pytest
@@ -190,3 +191,25 @@ def test_format_from_field_content_type_or_first_bytes(client) -> None:
     r = client.post("/v1/meshes", headers=A,
                     files={"file": ("blob", io.BytesIO(b"\x00\x01garbage"))})
     assert r.status_code == 422 and r.json()["code"] == "unsupported-format"
+
+
+def test_concurrent_identical_uploads_get_exactly_one_201(client, tmp_path) -> None:  # noqa: ANN001
+    """50 concurrent uploads of one new mesh by one tenant: one creates it (201), the
+    other 49 find it (200) -- the record is created by SET NX, not by a read-then-write."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(int.from_bytes(os.urandom(4), "little"))
+    V = rng.normal(size=(4, 3))
+    data = ("".join(f"v {x:.17g} {y:.17g} {z:.17g}\n" for x, y, z in V)
+            + "f 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n").encode()
+
+    last: list[str] = []
+
+    def up(_: int) -> int:
+        r = client.post("/v1/meshes", headers=A, files={"file": ("same.obj", data, "text/plain")})
+        last[:] = [r.text[:300]]
+        return r.status_code
+
+    with ThreadPoolExecutor(16) as pool:
+        codes = list(pool.map(up, range(50)))
+    assert sorted(set(codes)) == [200, 201] and codes.count(201) == 1, (codes, last)

@@ -12,14 +12,13 @@ files or the network.
 
 from __future__ import annotations
 
-import json
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, File, Form, Query, Request, Response, UploadFile
 from fastapi.concurrency import run_in_threadpool
 
-from jobs.catalog import register_mesh
-from jobs.records import BUILTIN_TENANT, mesh_id_for
+from jobs.catalog import add_mesh
+from jobs.records import BUILTIN_TENANT
 from lineup.errors import MeshError
 from lineup.meshio import READ_FORMATS, MeshLimits, export_mesh, load_mesh
 from service.api.common import job_public, load_record_mesh, mesh_public, resolve_mesh
@@ -28,6 +27,10 @@ from service.api.submit import JOB_POST, Submit
 from service.api.validation import check_k, spectrum_size
 from service.core.problems import ApiProblem, problem_responses
 from service.models import BasisCreate, JobPublic, MeshList, MeshPublic
+
+#: Uploads larger than this are parsed in a memory-capped child process.
+ISOLATE_UPLOADS_ABOVE = 4 * 2**20
+
 
 router = APIRouter(prefix="/v1/meshes", tags=["meshes"])
 
@@ -130,33 +133,19 @@ async def upload_mesh(
         )
     ft = format or detect_format(file.filename, file.content_type, data[:256])
     label = (name or _stem(file.filename) or "mesh").strip()[:128] or "mesh"
-    limits = MeshLimits(max_vertices=settings.max_vertices, max_faces=settings.max_faces)
-    if ft == "gltf":
-        _check_gltf_json(data)
+    # counted from headers/JSON before anything is built; files above 4 MB parsed in a
+    # child with a capped address space (lineup.meshio): this process only pays copies
+    limits = MeshLimits(max_vertices=settings.max_vertices, max_faces=settings.max_faces,
+                        isolate_above_bytes=ISOLATE_UPLOADS_ABOVE)
     mesh = await run_in_threadpool(load_mesh, data, ft, name=label, limits=limits)
-    existed = ctx.jobs.get_mesh(mesh_id_for(tenant, mesh.geometry_hash), tenant, builtin=False)
-    # always through the catalogue: it re-stores the blob should the store have lost it
-    stored = await run_in_threadpool(register_mesh, ctx.jobs, ctx.store, tenant, mesh, label)
-    if existed is not None:
+    # always through the catalogue: it re-stores the blob should the store have lost it;
+    # SET NX decides who created the record, so concurrent identical uploads get one 201
+    stored, created = await run_in_threadpool(add_mesh, ctx.jobs, ctx.store, tenant, mesh,
+                                              label)
+    if not created:
         response.status_code = 200
     response.headers["Location"] = f"/v1/meshes/{stored.id}"
     return mesh_public(stored)
-
-
-def _check_gltf_json(data: bytes) -> None:
-    # trimesh, given a .gltf that is not JSON, goes looking for other files (which our
-    # resolver refuses with a confusing "external reference" message): say what is wrong
-
-    try:
-        doc = json.loads(data)
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise MeshError(
-            f"a .gltf file must be glTF JSON; this is not valid JSON ({exc})"[:300],
-            code="unparseable-mesh",
-        ) from None
-    if not isinstance(doc, dict) or "asset" not in doc:
-        raise MeshError("not a glTF document: the JSON has no 'asset' object",
-                        code="unparseable-mesh")
 
 
 def _stem(filename: str | None) -> str | None:
