@@ -254,9 +254,16 @@ def run(n_jobs: int, kills: int, redis_kills: int, n_workers: int, job_seconds: 
         probe.start()
         api_rss = RssSampler(stack.api.pid)  # type: ignore[union-attr]
         api_rss.start()
-        redeliveries: list[float] = []
-        undelivered = 0
+        measured: list[float | None] = []
+        watchers: list[threading.Thread] = []
         redis_done = 0
+
+        def measure(job_id: str, attempt: int, t_kill: float) -> None:
+            took = wait_redelivered(jobs, job_id, attempt, t_kill)
+            measured.append(took)
+            print(f"  SIGKILL of a worker running {job_id} (attempt {attempt}): "
+                  f"{'not redelivered' if took is None else f'{took:.1f} s'}", flush=True)
+
         kill_times: list[float] = []
         # spread the faults over the expected run time
         expected = n_jobs * job_seconds / n_workers
@@ -285,14 +292,15 @@ def run(n_jobs: int, kills: int, redis_kills: int, n_workers: int, job_seconds: 
             t_kill = time.monotonic()
             proc.wait(10)
             stack.add_worker(wait=False)  # the supervisor's restart
-            took = wait_redelivered(jobs, job_id, attempt, t_kill)
             kill_times.append(t_kill)
-            print(f"  SIGKILL of a worker running {job_id} (attempt {attempt}): "
-                  f"{'not redelivered' if took is None else f'{took:.1f} s'}", flush=True)
-            if took is None:
-                undelivered += 1
-            elif took >= 0:
-                redeliveries.append(took)
+            # measured beside the run: the next fault does not wait for this one
+            th = threading.Thread(target=measure, args=(job_id, attempt, t_kill), daemon=True)
+            th.start()
+            watchers.append(th)
+        for th in watchers:
+            th.join(150)
+        redeliveries = [t for t in measured if t is not None and t >= 0]
+        undelivered = sum(1 for t in measured if t is None)
         # everything ends, or is stuck
         t_end = time.monotonic() + deadline
         while time.monotonic() < t_end:

@@ -226,6 +226,24 @@ CASES: list[Case] = [
         "/v1/stylizations", lambda ctx: {"content": ctx["b0"], "style": "cube",
                                          "overrides": {"layer": "L9", "iterations": -1}}),
          422, "invalid-overrides", "layer"),
+    # issue 9: parameters that passed the API and then failed in the worker
+    Case("stylization with an infinite weight", _json(
+        "/v1/stylizations", lambda ctx: {"content": ctx["b0"], "style": "cube",
+                                         "overrides": {"style_weight": "Infinity"}}),
+         422, "invalid-overrides", "style_weight"),
+    Case("stylization on a device outside the allow-list", _json(
+        "/v1/stylizations", lambda ctx: {"content": ctx["b0"], "style": "cube",
+                                         "overrides": {"device": "meta"}}),
+         422, "invalid-overrides", "device"),
+    Case("stylization too long for its time limit", _json(
+        "/v1/stylizations", lambda ctx: {"content": ctx["b0"], "style": "cube",
+                                         "overrides": {"iterations": 5000,
+                                                       "target_faces": 20000}}),
+         422, "stylization-too-long", "iterations"),
+    Case("mix with a gain of 1e300", _json(
+        "/v1/mixes", lambda ctx: {"content": ctx["b0"], "style": ctx["b1"],
+                                  "weights": {"style_gain": 1e300}}),
+         422, ("invalid-band", "validation-error"), "style_gain"),
     Case("Idempotency-Key reused with another body",
          lambda c, ctx: c.post("/v1/mixes", json={"content": ctx["b0"], "style": ctx["b2"],
                                                   "weights": {"content_band": [0, 8],

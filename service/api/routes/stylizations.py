@@ -70,6 +70,29 @@ def validate_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in overrides.items() if hasattr(params, k)}
 
 
+#: Share of the soft time limit an estimated stylization may use (the estimate is for
+#: this CPU, and a loaded machine is slower).
+BUDGET_SHARE = 0.8
+
+
+def check_compute_budget(overrides: dict[str, Any], n_contents: int, soft_limit: float) -> None:
+    """422 ``stylization-too-long`` when size x iterations cannot finish in time:
+    ``lineup.neural.stylize.estimate_seconds`` against ``BUDGET_SHARE`` of the soft
+    time limit, so a job is refused at the door rather than killed after an hour."""
+    from lineup.neural.stylize import estimate_seconds  # lazy: torch, as above
+
+    estimate = estimate_seconds(_params_class().model_validate(overrides), n_contents)
+    budget = BUDGET_SHARE * soft_limit
+    if estimate > budget:
+        raise LineupInputError(
+            f"this stylization would take about {estimate:.0f} s ({n_contents} mesh(es) x "
+            f"iterations x target_faces), more than the {budget:.0f} s a job may run here: "
+            "lower overrides.iterations or overrides.target_faces, or split the content",
+            code="stylization-too-long", estimate_seconds=round(estimate, 1),
+            limit_seconds=round(budget, 1),
+        )
+
+
 @router.post("/stylizations", **JOB_POST,
              summary="Start a neural stylization (one mesh, or a line-up of several)")
 def create_stylization(
@@ -96,6 +119,7 @@ def create_stylization(
             raise
         style_spec, style_key, style_mesh_id = "mesh", style_rec.key, style_rec.id
     overrides = validate_overrides(body.overrides)
+    check_compute_budget(overrides, len(contents), ctx.settings.task_soft_time_limit)
     params = {"style": style_spec, **overrides}
     inputs: dict[str, Any] = {"content": {n: r.key for n, r in contents.items()},
                               "style": style_key}
