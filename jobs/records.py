@@ -569,6 +569,10 @@ class JobStore:
         d = json.loads(raw)
         return d["job_id"], d["body_hash"]
 
+    def clear_idempotency(self, tenant: str, key: str) -> None:
+        """Forget a key whose request failed before its job existed."""
+        self.r.delete(self._idem_key(tenant, key))
+
     def set_idempotency(
         self, tenant: str, key: str, job_id: str, body_hash_: str, ttl_seconds: int = 86400
     ) -> tuple[str, str]:

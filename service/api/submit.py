@@ -8,8 +8,10 @@ Idempotency (``Idempotency-Key`` header, any string of 1-200 printable character
 the first request with a key stores ``key -> (job id, hash of route + normalised
 body)`` for 24 h. A repeat with the same body answers the same job (and
 ``Idempotent-Replayed: true``); a repeat with another body is a 422
-``idempotency-key-reused``. Two concurrent first requests race on ``SET NX`` in
-Redis: one wins, and the loser cancels its own fresh job and answers the winner's.
+``idempotency-key-reused``. The key is reserved with ``SET NX`` *before* a record
+exists, so of any number of concurrent first requests exactly one creates a job; the
+others wait for its record and replay it (no phantom records, nothing canceled). A
+request that could not queue its job releases the key.
 
 The computation cache (same request twice costs one computation) is the queue
 side's :func:`jobs.dispatch.submit`: it derives the cache key from the inputs'
@@ -18,7 +20,9 @@ content and the normalised parameters and reuses a succeeded job's result.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import time
 from dataclasses import dataclass
 from typing import Annotated, Any
 
@@ -93,28 +97,51 @@ def submit_job(
                 return rec
 
     record = JobRecord(tenant=tenant, kind=kind, inputs=inputs, params=params)
+    if key is not None:
+        # reserve the key *before* anything exists (SET NX): of any number of concurrent
+        # requests with one key exactly one creates a record, the others replay it
+        won_id, won_hash = ctx.jobs.set_idempotency(
+            tenant, key, record.id, bhash, ttl_seconds=IDEMPOTENCY_TTL_S
+        )
+        if won_id != record.id:
+            rec = _await_winner(ctx, tenant, (won_id, won_hash), bhash)
+            _mark(request, response, rec, replayed=True)
+            return rec
     try:
         rec = submit(ctx.jobs, record, ctx.settings, store=ctx.store)
     except Exception as exc:
         log.exception("could not queue job %s", record.id)
+        if key is not None:  # let a retry with this key start afresh
+            with contextlib.suppress(Exception):
+                ctx.jobs.clear_idempotency(tenant, key)
         raise ApiProblem(
             503, "queue-unavailable", f"the job could not be queued ({type(exc).__name__}); "
-            "try again shortly", job_id=record.id,
+            "try again shortly", job_id=record.id, headers={"Retry-After": "2"},
         ) from exc
-
-    if key is not None:
-        won_id, won_hash = ctx.jobs.set_idempotency(
-            tenant, key, rec.id, bhash, ttl_seconds=IDEMPOTENCY_TTL_S
-        )
-        if won_id != rec.id:
-            # a concurrent request with the same key got there first: drop ours
-            if not rec.cache_hit:
-                ctx.jobs.request_cancel(rec.id, tenant)
-            other = _replay(ctx, tenant, (won_id, won_hash), bhash)
-            if other is not None:
-                rec = other
     _mark(request, response, rec, replayed=False)
     return rec
+
+
+#: How long a request waits for the record of the concurrent request that holds its key.
+WINNER_WAIT_S = 10.0
+
+
+def _await_winner(
+    ctx: AppContext, tenant: str, prior: tuple[str, str], bhash: str
+) -> JobRecord:
+    """The record of the request that reserved the key (it is being created now)."""
+    deadline = time.monotonic() + WINNER_WAIT_S
+    while True:
+        rec = _replay(ctx, tenant, prior, bhash)
+        if rec is not None:
+            return rec
+        if time.monotonic() > deadline:
+            raise ApiProblem(
+                409, "idempotency-key-in-progress",
+                "another request with this Idempotency-Key is still being processed; "
+                "retry shortly", headers={"Retry-After": "1"},
+            )
+        time.sleep(0.02)
 
 
 def _replay(

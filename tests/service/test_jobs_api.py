@@ -164,7 +164,9 @@ def test_idempotency_race_ends_on_one_job(app, blobs) -> None:
     key = "race-" + uuid.uuid4().hex
     body = {"content": blobs[0]["id"], "style": blobs[2]["id"], "weights": CHEAP}
     ids: list[str] = []
-    barrier = threading.Barrier(4)
+    barrier = threading.Barrier(20)
+    jobs = app.state.ctx.jobs
+    before = {r.id for r in jobs.list("tenant-a", limit=10_000)}
 
     def go() -> None:
         with TestClient(app) as c:
@@ -173,12 +175,15 @@ def test_idempotency_race_ends_on_one_job(app, blobs) -> None:
             assert r.status_code == 202, r.text
             ids.append(r.json()["id"])
 
-    threads = [threading.Thread(target=go) for _ in range(4)]
+    threads = [threading.Thread(target=go) for _ in range(20)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    assert len(ids) == 4 and len(set(ids)) == 1, ids
+    assert len(ids) == 20 and len(set(ids)) == 1, ids
+    # one record in all: no phantom (canceled) jobs in the tenant's listing (issue 9)
+    new = {r.id for r in jobs.list("tenant-a", limit=10_000)} - before
+    assert new == set(ids), new
 
 
 def test_cancel_a_queued_job(idle_client, idle_blobs) -> None:  # noqa: ANN001
