@@ -44,13 +44,13 @@ import socket
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, Self
 
 from redis.exceptions import RedisError, WatchError
 
 from jobs.catalog import ensure_builtin
 from jobs.config import Settings
-from jobs.dispatch import requeue
+from jobs.dispatch import enqueue, requeue
 from jobs.epoch import current_epoch
 from jobs.problems import time_limit_problem, worker_lost_problem
 from jobs.records import JobRecord, JobStatus, JobStore, utcnow
@@ -284,7 +284,37 @@ def _pid_alive(pid: int) -> bool:
         return False
 
 
-class LeaseKeeper:
+class _Periodic:
+    """A daemon thread calling :meth:`tick` every ``interval`` seconds until stopped;
+    a Redis outage skips a pass, anything else is logged and never ends the thread."""
+
+    interval: float
+    name = "lineup-periodic"
+
+    def __init__(self) -> None:
+        self._halt = threading.Event()
+
+    def start(self) -> Self:
+        threading.Thread(target=self._loop, name=self.name, daemon=True).start()
+        return self
+
+    def stop(self) -> None:
+        self._halt.set()
+
+    def tick(self) -> Any:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _loop(self) -> None:
+        while not self._halt.wait(self.interval):
+            try:
+                self.tick()
+            except RedisError:  # Redis away: try again next pass
+                continue
+            except Exception:  # never let the thread die
+                log.exception("%s pass failed", self.name)
+
+
+class LeaseKeeper(_Periodic):
     """The worker main process's thread that keeps its pool children's leases.
 
     A pool child inside a long native call that holds the GIL (a dense ``eigh`` of a
@@ -295,27 +325,14 @@ class LeaseKeeper:
     worker stops this thread too: the leases then expire and the reaper re-queues.
     """
 
+    name = "lineup-lease-keeper"
+
     def __init__(self, settings: Settings, jobs: JobStore) -> None:
+        super().__init__()
         self.s, self.jobs = settings, jobs
+        self.interval = settings.cancel_poll_seconds
         self.key = keeper_key(jobs, os.getpid())
         self._kill_at: dict[str, float] = {}
-        self._halt = threading.Event()
-
-    def start(self) -> LeaseKeeper:
-        threading.Thread(target=self._loop, name="lineup-lease-keeper", daemon=True).start()
-        return self
-
-    def stop(self) -> None:
-        self._halt.set()
-
-    def _loop(self) -> None:
-        while not self._halt.wait(self.s.cancel_poll_seconds):
-            try:
-                self.tick()
-            except RedisError:
-                continue
-            except Exception:  # never let the thread die
-                log.exception("lease keeper pass failed")
 
     def tick(self) -> None:
         r = self.jobs.r
@@ -410,7 +427,7 @@ def requeue_orphan(
     return "requeued" if got is not None and got.status is JobStatus.queued else "skipped"
 
 
-class Reaper:
+class Reaper(_Periodic):
     """Re-queues jobs whose lease expired; one active at a time across all workers.
 
     Args:
@@ -419,33 +436,23 @@ class Reaper:
         owner: this process's name in the lock.
     """
 
+    name = "lineup-reaper"
+
     def __init__(
         self, settings: Settings, jobs: JobStore, enqueue: Any, owner: str, *,
-        store: Any = None, on_data_loss: Any = None,
+        store: Any = None, on_data_loss: Any = None, resend: Any = None,
     ) -> None:
+        super().__init__()
         self.s, self.jobs, self.enqueue, self.owner = settings, jobs, enqueue, owner
+        # queued jobs re-sent after a Redis restart go at the normal priority: a job
+        # re-queued after losing its worker must not wait behind all of them
+        self.resend = resend or enqueue
+        self.interval = settings.reaper_interval
         self.store, self.on_data_loss = store, on_data_loss
         self.lock_key = jobs.system_key("reaper:lock")
         #: the Redis run_id last seen by any reaper (survives a restart with AOF)
         self.run_id_key = jobs.system_key("reaper:redis-run-id")
-        self._stop = threading.Event()
         self.stats = {"requeued": 0, "failed": 0, "canceled": 0, "resent": 0}
-
-    def start(self) -> Reaper:
-        threading.Thread(target=self._loop, name="lineup-reaper", daemon=True).start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-
-    def _loop(self) -> None:
-        while not self._stop.wait(self.s.reaper_interval):
-            try:
-                self.tick()
-            except RedisError:  # Redis away: try again next tick
-                continue
-            except Exception:  # never let the thread die
-                log.exception("reaper pass failed")
 
     def _hold_lock(self) -> bool:
         ttl = int(self.s.reaper_interval * 2000)  # a dead holder blocks 2 passes at most
@@ -486,7 +493,7 @@ class Reaper:
             for raw in self.jobs.r.smembers(self.jobs.state_key("queued")):
                 rec = self.jobs.get(_text(raw) or "")
                 if rec is not None and rec.status is JobStatus.queued:
-                    self.enqueue(rec, self.s)
+                    self.resend(rec, self.s)
                     done["resent"] = done.get("resent", 0) + 1
                     self.stats["resent"] += 1
         return done
@@ -528,4 +535,4 @@ def start_reaper(settings: Settings, jobs: JobStore, role: str) -> Reaper:
 
     owner = f"{role}:{socket.gethostname()}:{os.getpid()}"
     return Reaper(settings, jobs, requeue, owner, store=get_store(settings),
-                  on_data_loss=reseed).start()
+                  on_data_loss=reseed, resend=enqueue).start()

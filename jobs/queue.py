@@ -85,6 +85,8 @@ def celery_config(settings: Settings) -> dict[str, object]:
         "worker_prefetch_multiplier": 1,
         # a Redis blip must not kill running jobs: their lease survives a short outage,
         # and the duplicate delivery Celery makes after reconnecting is dropped by claim
+        # (True re-ran every job in flight, and a job killed twice before then ran out
+        # of attempts: measured worker-lost in bench/reliability.py)
         "worker_cancel_long_running_tasks_on_connection_loss": False,
         # new jobs at JOB_PRIORITY, re-queued ones at REQUEUE_PRIORITY: kombu's Redis
         # transport reads priority 0 first, so a job that lost its worker runs next
@@ -101,7 +103,9 @@ def celery_config(settings: Settings) -> dict[str, object]:
         },
         "worker_hijack_root_logger": False,
         "worker_send_task_events": False,
-        "task_ignore_result": False,
+        # job state is in our records; Celery's result entries were never read, and
+        # writing them is one more Redis call that can fail around a finished job
+        "task_ignore_result": True,
         "timezone": "UTC",
     }
 

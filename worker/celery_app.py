@@ -19,6 +19,8 @@ import time
 from celery import Celery
 from celery.exceptions import TimeLimitExceeded
 from celery.signals import setup_logging, task_failure, worker_ready, worker_shutdown
+from kombu.exceptions import OperationalError
+from redis.exceptions import RedisError
 
 from jobs.catalog import ensure_builtin
 from jobs.config import Settings, get_settings
@@ -123,6 +125,10 @@ def _on_task_failure(
             f"the job was killed at its hard time limit of {s.task_time_limit} s",
             "internal", hard=True,
         )
+    elif isinstance(exception, RedisError | OperationalError):
+        # Celery's own bookkeeping around the task met a Redis outage: not the job's
+        # fault, and its record is ours -- finished already, or re-queued by the reaper
+        return
     else:
         err = problem(
             "internal-error", "Internal error", 500,

@@ -156,10 +156,15 @@ def test_poison_job_is_failed_after_max_attempts(
     rec = submit(jobs, _sleep_job(crash=True), wsettings)
     got = wait_for(jobs, rec.id, timeout=60)
     assert got.status is JobStatus.failed and got.error is not None
-    assert got.error["code"] == "poison-job" and got.error["kind"] == "internal"
-    assert got.attempts == wsettings.max_attempts + 1
-    assert got.error["attempts"] == wsettings.max_attempts
-    assert jobs.counters(metrics.REDELIVERIES)["sleep"] >= wsettings.max_attempts
+    assert got.error["kind"] == "internal" and got.error["attempts"] == wsettings.max_attempts
+    # two paths end it, both after exactly max_attempts starts: the next delivery finds
+    # the dead child's lease (poison-job, counted as one more start), or the reaper finds
+    # the lease expired first (worker-lost)
+    if got.error["code"] == "poison-job":
+        assert got.attempts == wsettings.max_attempts + 1
+    else:
+        assert got.error["code"] == "worker-lost" and got.attempts == wsettings.max_attempts
+    assert jobs.counters(metrics.REDELIVERIES)["sleep"] >= wsettings.max_attempts - 1
     # the worker (main process) survived and serves on
     assert worker.poll() is None
     nxt = wait_for(jobs, submit(jobs, _sleep_job(seconds=0.1), wsettings).id, timeout=30)
