@@ -37,6 +37,7 @@ import contextlib
 import json
 import os
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -337,9 +338,93 @@ def run(n_jobs: int, kills: int, redis_kills: int, n_workers: int, job_seconds: 
                               if r and r.status is JobStatus.failed}),
             "wall_s": round(time.monotonic() - t_start, 1),
         })
+        out["uploads"] = hostile_uploads(stack)
         return out
     finally:
         stack.stop()
+
+
+def _glb(doc: dict[str, Any], binary: bytes) -> bytes:
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    binary += b"\0" * (-len(binary) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js
+    body += struct.pack("<II", len(binary), 0x004E4942) + binary
+    return struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body
+
+
+def _instancing_bomb(n_nodes: int = 2000) -> bytes:
+    """One built-in car mesh, ``n_nodes`` nodes instancing it (issue 9: 325 KB)."""
+    from lineup.cars import car
+
+    m = car("gt")
+    pos, ind = m.vertices.astype("<f4").tobytes(), m.faces.astype("<u4").tobytes()
+    doc = {
+        "asset": {"version": "2.0"},
+        "buffers": [{"byteLength": len(pos) + len(ind)}],
+        "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": len(pos)},
+                        {"buffer": 0, "byteOffset": len(pos), "byteLength": len(ind)}],
+        "accessors": [{"bufferView": 0, "componentType": 5126, "count": m.n_vertices,
+                       "type": "VEC3"},
+                      {"bufferView": 1, "componentType": 5125, "count": 3 * m.n_faces,
+                       "type": "SCALAR"}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
+        "nodes": [{"mesh": 0, "translation": [3.0 * i, 0, 0]} for i in range(n_nodes)],
+        "scenes": [{"nodes": list(range(n_nodes))}],
+    }
+    return _glb(doc, pos + ind)
+
+
+def _big_obj(target_bytes: int) -> bytes:
+    """A grid OBJ under the vertex cap, padded with normals, texture coordinates and
+    comments up to ``target_bytes`` (what an exporter writes)."""
+    import numpy as np
+
+    side = 300  # 90 000 vertices, 178 802 triangles
+    ij = np.stack(np.meshgrid(np.arange(side), np.arange(side), indexing="ij"), -1)
+    V = np.c_[ij.reshape(-1, 2) + 0.123456789012345, np.zeros(side * side)]
+    k = (np.arange(side - 1)[:, None] * side + np.arange(side - 1)[None, :]).ravel() + 1
+    tri = np.r_[np.c_[k, k + side, k + side + 1], np.c_[k, k + side + 1, k + 1]]
+    lines = [f"v {x:.17g} {y:.17g} {z:.17g}\nvn 0.57735026918962573 0.57735026918962573 "
+             f"0.57735026918962573\nvt 0.12345678901234567 0.98765432109876543\n"
+             for x, y, z in V]
+    lines += [f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}\n" for a, b, c in tri]
+    data = "".join(lines).encode()
+    pad = max(0, target_bytes - len(data))
+    return data + (b"# padding " + b"x" * 88 + b"\n") * (pad // 99)
+
+
+def hostile_uploads(stack: Stack) -> list[dict[str, Any]]:
+    """Issue 9's hostile uploads against the running API: status, and the API's peak
+    RSS growth against the bound 4 x size + 200 MB."""
+    deep = b'{"asset": {"version": "2.0"}, "extras": ' + b"[" * 100_000 + b"]" * 100_000 + b"}"
+    no_views = json.dumps({"asset": {"version": "2.0"}, "accessors": [
+        {"componentType": 5126, "count": 3, "type": "VEC3"}], "meshes": [
+        {"primitives": [{"attributes": {"POSITION": 0}}]}], "nodes": [{"mesh": 0}],
+        "scenes": [{"nodes": [0]}]}).encode()
+    cases = [("2000-node instancing GLB", "bomb.glb", _instancing_bomb()),
+             ("deeply nested .gltf JSON", "deep.gltf", deep),
+             ("accessors without buffer views", "noview.gltf", no_views),
+             ("OBJ 49 MB (under the caps)", "big.obj", _big_obj(49 * 2**20))]
+    out = []
+    headers = {"Authorization": f"Bearer {API_KEY}"}
+    with httpx.Client(base_url=stack.api_url, headers=headers, timeout=300) as client:
+        for name, filename, data in cases:
+            rss = RssSampler(stack.api.pid)  # type: ignore[union-attr]
+            rss.start()
+            try:
+                r = client.post("/v1/meshes", files={"file": (filename, data)})
+                status, code = r.status_code, r.json().get("code", "")
+            except httpx.TransportError as exc:
+                status, code = 0, type(exc).__name__
+            growth = rss.stop()
+            bound = 4 * len(data) + 200 * 2**20
+            out.append({"case": name, "bytes": len(data), "status": status, "code": code,
+                        "rss_growth_mb": round(growth / 2**20, 1),
+                        "bound_mb": round(bound / 2**20, 1), "within": growth <= bound})
+            print(f"  upload {name}: {status} {code}, API RSS +{growth / 2**20:.0f} MB "
+                  f"(bound {bound / 2**20:.0f} MB)", flush=True)
+    return out
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -372,6 +457,10 @@ def print_table(r: dict[str, Any]) -> None:
     print(f"{'measure':<{w}}  {'measured':>14}  target")
     for a, b, c in rows:
         print(f"{a:<{w}}  {b!s:>14}  {c}")
+    for u in r.get("uploads", []):
+        print(f"upload {u['case']:<34} {u['bytes'] / 2**20:6.1f} MB -> {u['status']} "
+              f"{u['code']:<22} API RSS +{u['rss_growth_mb']:.0f} MB (bound "
+              f"{u['bound_mb']:.0f} MB)")
     if r["http_problems"]:
         print("HTTP problems:", *r["http_problems"], sep="\n  ")
     if r["errors"]:

@@ -37,3 +37,6 @@ def test_nothing_is_lost_or_stuck_under_worker_and_redis_kills(tmp_path: Path) -
     assert r["jobs_with_more_than_one_result_file"] == 0
     assert r["http_5xx_not_503"] == 0 and r["http_dropped_connections"] == 0, r
     assert r["http_requests"] > 100
+    # hostile uploads: 4xx (or 201 for the big, valid OBJ), API memory within the bound
+    for u in r["uploads"]:
+        assert 200 <= u["status"] < 500 and u["within"], u
