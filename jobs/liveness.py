@@ -453,6 +453,7 @@ class Reaper(_Periodic):
         #: the Redis run_id last seen by any reaper (survives a restart with AOF)
         self.run_id_key = jobs.system_key("reaper:redis-run-id")
         self.stats = {"requeued": 0, "failed": 0, "canceled": 0, "resent": 0}
+        self._next_sweep = time.monotonic() + 60.0  # not in the first minute of a start
 
     def _hold_lock(self) -> bool:
         ttl = int(self.s.reaper_interval * 2000)  # a dead holder blocks 2 passes at most
@@ -489,6 +490,9 @@ class Reaper(_Periodic):
             if what != "skipped":
                 done[what] = done.get(what, 0) + 1
                 self.stats[what] += 1
+        if self.store is not None and time.monotonic() >= self._next_sweep:
+            self._next_sweep = time.monotonic() + ARTIFACT_SWEEP_INTERVAL
+            done["artifacts_deleted"] = sweep_expired_artifacts(self.s, self.jobs, self.store)
         if restarted:
             for raw in self.jobs.r.smembers(self.jobs.state_key("queued")):
                 rec = self.jobs.get(_text(raw) or "")
@@ -525,6 +529,35 @@ def requeue_abandoned(settings: Settings, jobs: JobStore) -> int:
                 requeue(rec, settings)
                 n += 1
     return n
+
+
+#: Seconds between artifact sweeps of the active reaper.
+ARTIFACT_SWEEP_INTERVAL = 3600.0
+
+
+def sweep_expired_artifacts(settings: Settings, jobs: JobStore, store: Any) -> int:
+    """Delete ``results/<job>/`` of every job whose record is gone (expired after
+    ``result_ttl_days``, or deleted) once its newest file is older than that TTL too.
+
+    The age check keeps the result of a job whose record was lost with Redis data for
+    one more TTL (410 ``job-lost`` tells its owner; the files are not reachable
+    through the API any more). Returns the number of files deleted.
+    """
+    by_job: dict[str, list[str]] = {}
+    for key in store.list("results/"):
+        parts = key.split("/")
+        if len(parts) >= 3:
+            by_job.setdefault(parts[1], []).append(key)
+    deleted = 0
+    for job_id, keys in by_job.items():
+        if jobs.r.exists(jobs.job_key(job_id)):
+            continue
+        ages = [a for a in (store.age_seconds(k) for k in keys) if a is not None]
+        if ages and min(ages) > settings.result_ttl_seconds:
+            deleted += store.delete_prefix(f"results/{job_id}")
+    if deleted:
+        log.info("deleted %d artifact(s) of expired jobs", deleted)
+    return deleted
 
 
 def start_reaper(settings: Settings, jobs: JobStore, role: str) -> Reaper:

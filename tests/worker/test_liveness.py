@@ -212,3 +212,23 @@ def test_a_job_holding_the_gil_keeps_its_lease_and_can_be_canceled(
         assert w.poll() is None
     finally:
         jobs.purge_namespace()
+
+
+def test_artifacts_of_expired_jobs_are_swept(jobs: JobStore, wsettings: Settings,
+                                             tmp_path: Path) -> None:
+    """results/<job>/ goes once the record is gone and the files are older than the
+    record TTL; a job with a record, or with young files, keeps its files."""
+    from lineup.store import LocalStore
+
+    store = LocalStore(tmp_path / "store")
+    live = _record(jobs, seconds=1)
+    old_t = time.time() - wsettings.result_ttl_seconds - 60
+    for job_id in ("j_gone", live.id, "j_young"):
+        store.put_bytes(f"results/{job_id}/lineup.glb", b"x")
+        store.put_bytes(f"results/{job_id}/members/a.glb", b"y")
+    for job_id in ("j_gone", live.id):
+        for p in (tmp_path / "store" / "results" / job_id).rglob("*.glb"):
+            os.utime(p, (old_t, old_t))
+    assert liveness.sweep_expired_artifacts(wsettings, jobs, store) == 2
+    left = {k.split("/")[1] for k in store.list("results/")}
+    assert left == {live.id, "j_young"}
