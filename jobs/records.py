@@ -13,6 +13,7 @@ Redis layout (``ns`` = ``Settings.namespace``)::
                                    (short TTL, renewed; jobs.liveness)
     {ns}:reaper:lock               the one active reaper; {ns}:reaper:redis-run-id
     {ns}:epoch                     JSON data epoch (jobs.epoch)
+    {ns}:prepared:{tenant}         set of mesh keys whose bases this tenant prepared
     {ns}:jobs:{tenant}             sorted set of job ids by created_at (listing)
     {ns}:state:{queued|running}    set of job ids in that state (the metrics gauge)
     {ns}:cache:{tenant}:{key}      id of the tenant's succeeded job with that computation key
@@ -568,6 +569,18 @@ class JobStore:
             return None
         d = json.loads(raw)
         return d["job_id"], d["body_hash"]
+
+    # ------------------------------------------------------------------ prepared bases
+    def mark_prepared(self, tenant: str, mesh_keys: Iterable[str]) -> None:
+        """Record that ``tenant`` had bases computed (or found) for these meshes, so
+        ``/v1/preview`` readiness reflects only what this tenant prepared -- the basis
+        cache underneath is shared by content, which must not become an oracle."""
+        keys = [k for k in mesh_keys if isinstance(k, str)]
+        if keys:
+            self.r.sadd(self._k("prepared", tenant), *keys)
+
+    def is_prepared(self, tenant: str, mesh_key: str) -> bool:
+        return bool(self.r.sismember(self._k("prepared", tenant), mesh_key))
 
     def clear_idempotency(self, tenant: str, key: str) -> None:
         """Forget a key whose request failed before its job existed."""

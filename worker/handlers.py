@@ -583,9 +583,23 @@ def _finish(jobs: JobStore, rec: JobRecord, attempt: int, status: str, payload: 
             time.sleep(0.5)
 
 
+def _mesh_keys(inputs: dict[str, Any]) -> list[str]:
+    """The artifact-store keys of a job's input meshes (values or {name: key} maps)."""
+    out: list[str] = []
+    for v in inputs.values():
+        if isinstance(v, str):
+            out.append(v)
+        elif isinstance(v, dict):
+            out += [x for x in v.values() if isinstance(x, str)]
+    return out
+
+
 def _after(rec: JobRecord, jobs: JobStore, status: str, result: dict[str, Any] | None = None
            ) -> None:
-    """Side effects of a finished job on other records (prototype-set basis status)."""
+    """Side effects of a finished job on other records: the tenant's prepared bases
+    (for /v1/preview), the prototype-set basis status."""
+    if status == "ready" and rec.kind in ("basis", "lineup", "mix", "prototype-set"):
+        jobs.mark_prepared(rec.tenant, _mesh_keys(rec.inputs))
     if rec.kind != "prototype-set":
         return
     owner, name = rec.params.get("owner") or rec.tenant, rec.params.get("set")

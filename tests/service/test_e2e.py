@@ -162,6 +162,17 @@ def test_preview_without_cached_bases_is_409_with_a_hint(client, worker) -> None
     r = client.post("/v1/preview", json=body, headers=A)
     assert r.status_code == 200, r.text
     assert r.json()["k"] >= 10
+    # tenant B uploads the same meshes: A's bases are in the shared cache, but B's
+    # readiness reflects only what B prepared -- the same 409 as for an unseen mesh
+    b_ids = [upload(client, B, obj_bytes(m), f"fresh{i}.obj").json()["id"]
+             for i, m in enumerate(fam)]
+    b_body = {"content": b_ids[0], "style": b_ids[1], "weights": BLOB_WEIGHTS}
+    r = client.post("/v1/preview", json=b_body, headers=B)
+    assert r.status_code == 409 and r.json()["code"] == "bases-not-cached", r.text
+    for mid in b_ids:  # B asks for them: a cache hit underneath, and now B may preview
+        j = client.post(f"/v1/meshes/{mid}/basis", json={"k": 10}, headers=B).json()
+        assert wait_job(client, j["id"], B)["status"] == "succeeded"
+    assert client.post("/v1/preview", json=b_body, headers=B).status_code == 200
 
 
 def test_mixing_a_mesh_with_itself_returns_it(client, blobs, worker) -> None:  # noqa: ANN001

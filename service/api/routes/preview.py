@@ -30,7 +30,7 @@ import numpy as np
 from fastapi import APIRouter, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
-from jobs.records import MeshRecord
+from jobs.records import BUILTIN_TENANT, MeshRecord
 from service.api.common import resolve_mesh
 from service.api.deps import AppContext, Ctx, JsonBody, Tenant
 from service.api.validation import check_same_topology, spectrum_size
@@ -55,9 +55,13 @@ def _operator(body: PreviewRequest) -> tuple[str, str]:
 
 
 def _basis_or_409(ctx: AppContext, rec: MeshRecord, role: str, k: int, body: PreviewRequest):  # noqa: ANN202
-    mesh = ctx.preview.mesh(rec.key)
     lap, mass = _operator(body)
-    basis = ctx.preview.basis(mesh, k, lap, mass)
+    # only what this tenant (or the built-in set) prepared counts as cached: the basis
+    # cache is shared by content, and "another tenant computed it" must look like
+    # "nobody did" (no cross-tenant oracle)
+    prepared = rec.tenant == BUILTIN_TENANT or ctx.jobs.is_prepared(rec.tenant, rec.key)
+    mesh = ctx.preview.mesh(rec.key)
+    basis = ctx.preview.basis(mesh, k, lap, mass) if prepared else None
     if basis is None:
         raise ApiProblem(
             409,
