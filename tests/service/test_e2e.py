@@ -323,7 +323,7 @@ def test_cancel_a_running_job(client, blobs, worker) -> None:  # noqa: ANN001
 
     r = client.post("/v1/stylizations", json={
         "content": blobs[2]["id"], "style": "octahedron",
-        "overrides": {"iterations": 5000, "target_faces": 200}}, headers=A)
+        "overrides": {"iterations": 2000, "target_faces": 200}}, headers=A)
     if r.status_code == 503:
         pytest.skip(r.json()["detail"])
     job = r.json()
@@ -338,7 +338,7 @@ def test_cancel_a_running_job(client, blobs, worker) -> None:  # noqa: ANN001
     assert r["cancel_requested"] is True and r["status"] == "running"
     done = wait_job(client, job["id"], A, timeout=30)
     assert done["status"] == "canceled", done
-    assert done["result"] is None and done["info"]["iteration"] < 5000
+    assert done["result"] is None and done["info"]["iteration"] < 2000
     assert client.get(f"/v1/jobs/{job['id']}/result.glb", headers=A).status_code == 409
 
 
