@@ -60,6 +60,7 @@ from lineup.errors import LineupInputError
 from lineup.gltf import lineup_to_glb, mesh_to_glb
 from lineup.mesh import LineupMember, Mesh
 from lineup.naming import file_safe_name, unique_names
+from lineup.spectral import multilevel
 from lineup.spectral.cache import BasisCache
 from lineup.spectral.lineup import style_lineup
 from lineup.spectral.mixing import mix_by_method
@@ -229,7 +230,9 @@ def handle_lineup(ctx: JobContext) -> dict[str, Any]:
     members = style_lineup(
         style, protos, weights, progress=ctx.progress.part(0.02, 0.9), **kwargs
     )
-    ctx.progress(0.9, "writing glTF")
+    route = _route_summary(members[0].extras if members else {})
+    # the route (fast / exact) and its error estimate, in the job's info while it runs on
+    ctx.progress(0.9, "writing glTF", info={"route": route})
     glb = lineup_to_glb(
         members,
         extras=_glb_extras(ctx),
@@ -242,7 +245,18 @@ def handle_lineup(ctx: JobContext) -> dict[str, Any]:
         "glb": key,
         "members": member_keys,
         "basis_cache": ctx.count_basis_cache(cache),
+        "route": route,
     }
+
+
+#: The route fields a job's result repeats from the library's info (solver="auto").
+ROUTE_FIELDS = ("route", "error_estimate", "tolerance", "degree", "filter", "cut_exact",
+                "exact_unavailable", "fast_rejected", "level")
+
+
+def _route_summary(info: dict[str, Any]) -> dict[str, Any]:
+    """Which route ran (exact / fast / mean) and the fast route's error estimate."""
+    return {k: info[k] for k in ROUTE_FIELDS if k in info}
 
 
 def handle_mix(ctx: JobContext) -> dict[str, Any]:
@@ -254,15 +268,19 @@ def handle_mix(ctx: JobContext) -> dict[str, Any]:
     weights = MixWeights.model_validate(p.get("weights") or {})
     cache = BasisCache(ctx.store)
     kwargs: dict[str, Any] = {"solver": p["solver"]} if p.get("solver") else {}
-    V = mix_by_method(content, style, weights, method=p.get("method") or "spectral",
-                      cache=cache, progress=ctx.progress.part(0.02, 0.9), **kwargs)
-    ctx.progress(0.9, "writing glTF")
+    got = mix_by_method(content, style, weights, method=p.get("method") or "spectral",
+                        cache=cache, progress=ctx.progress.part(0.02, 0.9), return_info=True,
+                        **kwargs)
+    # ``mean`` uses no spectrum and returns the vertices only
+    V, info = got if isinstance(got, tuple) else (got, {"route": "mean"})
+    ctx.progress(0.9, "writing glTF", info={"route": _route_summary(info)})
     out = content.with_vertices(V, name=f"{content.name}-{style.name}")
     extras = _glb_extras(ctx)
     key = ctx.result_key("lineup.glb")
     ctx.store.put_bytes(key, mesh_to_glb(out, extras=extras))
     members = _store_members(ctx, [LineupMember("mix", out, content, extras)])
-    return {"glb": key, "members": members, "basis_cache": ctx.count_basis_cache(cache)}
+    return {"glb": key, "members": members, "basis_cache": ctx.count_basis_cache(cache),
+            "route": _route_summary(info)}
 
 
 def _basis_params(p: dict[str, Any], default_k: int) -> tuple[int, str, str]:
@@ -309,6 +327,11 @@ def handle_prototype_set(ctx: JobContext) -> dict[str, Any]:
     bases: dict[str, Any] = {}
     for i, (name, key) in enumerate(members):
         mesh = _load(ctx, key, name)
+        # a large family that is a midpoint subdivision is mixed on its coarse level
+        # (lineup.spectral.multilevel): its line-ups and previews read that level's bases
+        level = multilevel.level_for(mesh, MixWeights(), mesh.n_vertices)
+        if level is not None:
+            mesh = level.restrict(mesh, name)
         # a default k larger than a small mesh's spectrum is clamped, not an error
         kk = min(k, max(1, mesh.n_vertices - 1)) if not p.get("k") else k
         part = ctx.progress.part(i / len(members), (i + 1) / len(members), prefix=f"{name}: ")
@@ -345,20 +368,42 @@ def _loss_png(losses: list[dict[str, Any]], title: str) -> bytes | None:
 
 
 def handle_stylization(ctx: JobContext) -> dict[str, Any]:
-    """Neural stylization (MeshNet Gram-matrix style) of one or several content meshes.
+    """Stylization of one or several content meshes, each on its own vertices.
 
-    The style's Gram matrices are cached in the artifact store (per style mesh, layer
-    and weights version), so every later job with that style skips them.
+    ``method`` ``neural`` (default): MeshNet Gram-matrix style; the style's Gram
+    matrices are cached in the artifact store (per style mesh, layer and weights
+    version), so every later job with that style skips them. ``cubic``: cubic
+    stylization (Liu & Jacobson 2019), the cube style, no network.
     """
-    # lazy: torch (~3 s), only in stylization jobs
-    from lineup.neural.stylize import GramCache, StylizeParams, stylize
-
     p, inp = ctx.record.params, ctx.record.inputs
-    style: Any = _load(ctx, inp["style"], "style") if inp.get("style") else p.get("style", "cube")
-    params = StylizeParams.model_validate(
-        {k: v for k, v in p.items() if k in StylizeParams.model_fields}
-    )
-    gram_cache = GramCache(ctx.store)
+    method = p.get("method", "neural")
+    if method == "cubic":
+        from lineup.cubic import CubicParams, cubic_stylize  # lazy: only in cubic jobs
+
+        cparams = CubicParams.model_validate(
+            {k: v for k, v in p.items() if k in CubicParams.model_fields})
+
+        def run(content: Mesh, part: Any) -> tuple[Mesh, Mesh, list, dict]:
+            res = cubic_stylize(content, cparams, progress=part)
+            return res.mesh, content, res.energies, res.metrics
+
+        plot_label = f"cubic, lambda {cparams.cubeness:g}"
+    else:
+        # lazy: torch (~3 s), only in neural stylization jobs
+        from lineup.neural.stylize import GramCache, StylizeParams, stylize
+
+        style: Any = (_load(ctx, inp["style"], "style") if inp.get("style")
+                      else p.get("style", "cube"))
+        params = StylizeParams.model_validate(
+            {k: v for k, v in p.items() if k in StylizeParams.model_fields}
+        )
+        gram_cache = GramCache(ctx.store)
+
+        def run(content: Mesh, part: Any) -> tuple[Mesh, Mesh, list, dict]:
+            res = stylize(content, style, params, progress=part, cache=gram_cache)
+            return res.mesh, res.content_mesh or content, res.losses, res.metrics
+
+        plot_label = f"{params.preset}, {params.layer}"
     contents = list(inp["content"].items())
     members: list[Any] = []
     all_losses: dict[str, Any] = {}
@@ -369,15 +414,15 @@ def handle_stylization(ctx: JobContext) -> dict[str, Any]:
             0.9 * i / len(contents), 0.9 * (i + 1) / len(contents),
             prefix=f"{name}: " if len(contents) > 1 else "",
         )
-        res = stylize(content, style, params, progress=part, cache=gram_cache)
+        mesh, source, curve, metrics = run(content, part)
         members.append(LineupMember(
             name=name,
-            mesh=Mesh(res.mesh.vertices, res.mesh.faces, name),
-            source_mesh=res.content_mesh,
-            extras={"method": "neural", "metrics": res.metrics},
+            mesh=Mesh(mesh.vertices, mesh.faces, name),
+            source_mesh=source,
+            extras={"method": method, "metrics": metrics},
         ))
-        all_losses[name] = res.losses
-        all_metrics[name] = res.metrics
+        all_losses[name] = curve
+        all_metrics[name] = metrics
     ctx.progress(0.92, "writing glTF")
     key = ctx.result_key("lineup.glb")
     if len(members) == 1:
@@ -392,7 +437,7 @@ def handle_stylization(ctx: JobContext) -> dict[str, Any]:
     }
     # one plot (of the first member: a line-up's members share style and settings)
     first, losses = next(iter(all_losses.items()))
-    png = _loss_png(losses, f"{first} ({params.layer})")
+    png = _loss_png(losses, f"{first} ({plot_label})")
     if png is not None:
         result["losses_png"] = ctx.result_key("losses.png")
         ctx.store.put_bytes(result["losses_png"], png)

@@ -45,6 +45,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from threadpoolctl import threadpool_limits
 
 from ..errors import BandError
 from ..progress import Progress
@@ -58,6 +59,10 @@ CODE_VERSION = "1"
 DENSE_FRACTION = 0.1
 #: Largest n for the dense solver (two n x n float64 matrices: 2 x 3.2 GB at 20000).
 DENSE_MAX_N = 20_000
+#: Relative Ritz-residual tolerance of the shift-invert eigsh.
+EIGSH_TOL = 1e-8
+#: Largest estimated memory of one shift-invert eigsh (checked before it starts).
+EIGSH_MAX_BYTES = 6 * 2**30
 #: Relative tolerance for ties in the sign convention.
 SIGN_TIE_RTOL = 1e-6
 
@@ -147,6 +152,16 @@ def _shift(L: sp.csr_matrix, mass: np.ndarray) -> float:
     return -0.01 * 8.0 * np.pi / area
 
 
+def eigsh_bytes(n: int, k: int, nnz: int) -> int:
+    """Estimated peak bytes of :func:`_solve_eigsh`: ARPACK's Lanczos basis and work
+    arrays (``2 n ncv`` doubles), the returned vectors (``n k``), and the sparse LU of
+    ``L - sigma M``, whose fill on surface meshes grows like ``nnz log2 n`` (measured on
+    the car: 0.27 M entries for nnz = 43 k, ~6.3 nnz; 12 + 4 bytes per entry)."""
+    ncv = min(n, max(2 * k + 1, k + 32))
+    fill = nnz * max(1.0, np.log2(max(n, 2))) / 2.0
+    return int(8 * (2 * n * ncv + n * k) + 16 * fill)
+
+
 def _solve_eigsh(L: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     n = L.shape[0]
     sigma = _shift(L, mass)
@@ -154,7 +169,15 @@ def _solve_eigsh(L: sp.csr_matrix, mass: np.ndarray, k: int) -> tuple[np.ndarray
     # a deterministic start vector: ARPACK's default is random
     v0 = np.cos(np.arange(n) * 0.7) + 1.5
     ncv = min(n, max(2 * k + 1, k + 32))
-    vals, vecs = spla.eigsh(L.tocsc(), k=k, M=M, sigma=sigma, which="LM", v0=v0, ncv=ncv)
+    # one BLAS thread: ARPACK's work is BLAS-2 on an n x ncv block, which threads do not
+    # speed up but do slow down badly on a loaded machine (car, k = 100: 0.66 s with one
+    # thread, 5.3 s with two while other processes kept both cores busy)
+    # tol: Ritz residuals below 1e-8 relative give eigenvalues to ~1e-16 (Rayleigh
+    # quotients are quadratic in the vector error); on the car (k = 100) it saves one
+    # restart, 20 % of the time, with eigenvalues equal to the default's to the last bit
+    with threadpool_limits(limits=1, user_api="blas"):
+        vals, vecs = spla.eigsh(L.tocsc(), k=k, M=M, sigma=sigma, which="LM", v0=v0, ncv=ncv,
+                                tol=EIGSH_TOL)
     order = np.argsort(vals)
     return vals[order], vecs[:, order]
 
@@ -242,6 +265,16 @@ def solve_operator(
     if progress:
         progress(0.05, f"eigensolve ({used}, k={k}, n={m})")
     if used == "eigsh":
+        need = eigsh_bytes(m, k, Lr.nnz)
+        if need > EIGSH_MAX_BYTES:
+            raise BandError(
+                f"{k} modes of a {m}-vertex mesh by shift-invert Lanczos would need about "
+                f"{need / 2**30:.1f} GB (limit {EIGSH_MAX_BYTES / 2**30:.0f} GB); large "
+                "families that are midpoint subdivisions are mixed on their coarse level "
+                "(solver 'auto'), or ask for fewer modes",
+                code="basis-too-large",
+                estimated_bytes=need,
+            )
         vals, vecs = _solve_eigsh(Lr, mr, k)
     elif used == "dense":
         if m > DENSE_MAX_N:

@@ -391,6 +391,32 @@ def test_gltf_that_is_not_a_gltf_json_document_is_unparseable(data: bytes) -> No
     assert "glTF" in err.value.detail
 
 
+def test_over_cap_header_is_refused_before_parsing() -> None:
+    """A PLY header claiming 3M vertices is a 413 naming the cap, not a parse attempt.
+
+    The body is empty, so a parser would fail with ``unparseable-mesh``: getting
+    ``mesh-too-large`` proves the check ran on the header, before any allocation.
+    """
+    from lineup.meshio import estimate_load_bytes
+
+    head = (b"ply\nformat binary_little_endian 1.0\nelement vertex 3000000\n"
+            b"property float x\nproperty float y\nproperty float z\n"
+            b"element face 6000000\nproperty list uchar int vertex_indices\nend_header\n")
+    with pytest.raises(MeshError) as ei:
+        load_mesh(head, "ply")
+    assert _code(ei) == "mesh-too-large" and ei.value.status == 413
+    assert "2000000" in str(ei.value) and "GB" in str(ei.value)
+    assert ei.value.extra["limit"] == 2_000_000
+    # 96 B per vertex + 192 B per face (see estimate_load_bytes)
+    assert ei.value.extra["estimated_bytes"] == estimate_load_bytes(3_000_000, 6_000_000)
+    assert estimate_load_bytes(3_000_000, 6_000_000) == 96 * 3_000_000 + 192 * 6_000_000
+    # the memory budget is checked the same way
+    with pytest.raises(MeshError) as ei:
+        load_mesh(head, "ply", limits=MeshLimits(max_vertices=10**8, max_faces=10**8,
+                                                 max_memory_bytes=10**9))
+    assert _code(ei) == "mesh-too-large" and "would need about" in str(ei.value)
+
+
 # --------------------------------------------------------------------------- hostile uploads
 #
 # Everything below is refused (or read) from the JSON and headers *before* trimesh builds
@@ -441,7 +467,7 @@ def _instanced_glb(mesh: LMesh, n_nodes: int) -> bytes:
 
 def test_instanced_nodes_are_counted_before_the_scene_is_built():
     """3 instances of a grid flatten to 3n vertices (census == built); 2000 instances of a
-    6082-vertex car are refused from the JSON (12.2 M vertices > the 250 000 cap)."""
+    6082-vertex car are refused from the JSON (12.2 M vertices > the 2 M cap)."""
     from lineup.cars import car
     from lineup.gltf_input import census, split_document
 
@@ -462,7 +488,7 @@ def test_instanced_nodes_are_counted_before_the_scene_is_built():
     assert len(bomb) < 400_000
     with pytest.raises(MeshTooLargeError) as ei:
         load_mesh(bomb, "glb")
-    assert "instanced" in ei.value.detail and "250000" in ei.value.detail
+    assert "instanced" in ei.value.detail and str(MeshLimits().max_vertices) in ei.value.detail
     with pytest.raises(MeshTooLargeError):
         load_scene_meshes(bomb, "glb")
 

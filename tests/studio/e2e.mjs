@@ -8,7 +8,7 @@
 //   STUDIO_SHOTS    folder for studio-lineup.png / studio-mobile.png (a temporary one;
 //                   scripts/refresh_screenshots.sh copies them into docs/img/)
 //   STUDIO_WORK     scratch folder (downloads, browser profile)
-//   STUDIO_SOLVER   line-up solver to pick (exact | fast)
+//   STUDIO_SOLVER   line-up solver to pick (auto | exact | fast)
 //
 // The main path is driven with the keyboard only (Tab / Enter / Space / arrow keys); mouse
 // or direct element actions are used nowhere on that path. The last stdout line is a JSON
@@ -165,9 +165,10 @@ try {
   step('prototype bases ready', { setLabel });
   await tabTo('method-select');
   await tabTo('solver-select');
-  if (SOLVER !== (await page.locator('#solver-select').inputValue())) {
-    // closed <select>: arrow keys change the choice without opening the list
-    await page.keyboard.press(SOLVER === 'fast' ? 'ArrowDown' : 'ArrowUp');
+  // closed <select> (auto, exact, fast; auto preselected): arrow keys change the
+  // choice without opening the list
+  for (let i = 0; i < 3 && SOLVER !== (await page.locator('#solver-select').inputValue()); i++) {
+    await page.keyboard.press('ArrowDown');
   }
   check((await page.locator('#solver-select').inputValue()) === SOLVER, `solver ${SOLVER} chosen with the keyboard`);
   await tabTo('start-lineup');
@@ -392,6 +393,12 @@ try {
   check(await page.locator(`#job-list li[data-job-id="${shortId}"] canvas.loss-plot`).isVisible(),
     'the loss plot is shown');
   await page.waitForFunction(() => window.__studio.members().length === 1, null, { timeout: 10000 });
+  // the result is on the content's own vertices: the original is drawn over it as a
+  // wireframe with the same vertex count, and the caption carries the metrics
+  await page.waitForFunction(() => window.__studio.stats().ghosts.length === 1, null, { timeout: 20000 });
+  const neuralCaption = await page.locator('#viewer-caption').innerText();
+  check(/over the original/.test(neuralCaption) && /cubeness .* → /.test(neuralCaption)
+    && /flipped faces/.test(neuralCaption), `stylization caption with metrics: ${neuralCaption}`);
   step('neural', { job: shortId, cached: neural.cached, points: ITER });
   summary.neural = { livePoints: live.liveLossPoints, cached: neural.cached, points: ITER };
 

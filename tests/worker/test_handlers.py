@@ -25,8 +25,7 @@ from jobs.runtime import get_job_store, get_store
 from lineup.meshio import Mesh, load_mesh
 from lineup.store import put_mesh
 from tests.gltf_validator import assert_valid_glb, require_validator
-
-from .conftest import make_settings
+from tests.queue_fixtures import make_settings
 
 pytestmark = pytest.mark.integration
 
@@ -92,6 +91,8 @@ def test_prototype_set_then_lineup(
     # the prototypes' bases came from the prototype-set job (truncated 100 -> 20 modes)
     assert out.result["basis_cache"]["hits"] >= 3
     assert jobs.counters(metrics.BASIS_CACHE)["hit"] >= before + 3
+    # the job's result says which route ran (exact asked: exact, no estimate needed)
+    assert out.result["route"] == {"route": "exact", "error_estimate": 0.0}
 
     # what the worker stored is what the library computes here, member by member
     from lineup.spectral.cache import BasisCache
@@ -130,6 +131,8 @@ def test_mix_and_basis_jobs(
     V = mix(family["long"], family["style"], WEIGHTS, cache=BasisCache(store))
     got = load_mesh(store.get_bytes(out.result["glb"]), "glb")
     np.testing.assert_allclose(got.vertices, V, atol=1e-5)
+    # the default solver is auto; these bands need no polynomial, so it solved exactly
+    assert out.result["route"]["route"] == "exact"
 
     basis = JobRecord(tenant=TENANT, kind="basis", params={"k": 30},
                       inputs={"mesh": catalog["style"].key})  # type: ignore[attr-defined]
@@ -165,7 +168,7 @@ def test_library_input_errors_become_input_problems(
 
 def test_stylization_job(
     worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
-    catalog: dict[str, object],
+    family: dict[str, Mesh], catalog: dict[str, object],
 ) -> None:
     """Two content meshes, one built-in style: a line-up GLB, the loss curve, metrics."""
     from lineup.neural.meshnet import WEIGHTS_DIR
@@ -189,8 +192,41 @@ def test_stylization_job(
     assert store.get_bytes(out.result["losses_png"])[:8] == b"\x89PNG\r\n\x1a\n"
     assert set(out.result["members"]) == {"round", "tall"}
     assert "style_loss_reduction" in out.result["metrics"]["tall"]
+    # each result is on its content's own vertices and faces (not the working mesh)
+    for name in ("round", "tall"):
+        m = out.result["metrics"][name]
+        assert m["output_vertices"] == family[name].n_vertices
+        assert m["output_faces"] == family[name].n_faces
+        assert m["preset"] == "balanced" and m["flipped_faces"] == 0
     require_validator()
     assert_valid_glb(store.get_bytes(out.result["glb"]))
+
+
+def test_cubic_stylization_job(
+    worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
+    family: dict[str, Mesh], catalog: dict[str, object],
+) -> None:
+    """method cubic: no network, the content's own vertex order, the energy curve."""
+    from lineup.meshio import load_scene_meshes
+
+    rec = JobRecord(
+        tenant=TENANT, kind="stylization",
+        params={"style": "cube", "method": "cubic", "cubeness": 0.4, "iterations": 5},
+        inputs={"content": {"round": catalog["round"].key}, "style": None},  # type: ignore[attr-defined]
+    )
+    out = wait_for(jobs, submit(jobs, rec, wsettings).id, timeout=120)
+    assert out.status is JobStatus.succeeded, out.error
+    store = get_store(wsettings)
+    import json
+
+    m = out.result["metrics"]["round"]
+    assert m["method"] == "cubic" and m["cubeness_weight"] == 0.4
+    assert m["normal_l1"] < m["normal_l1_content"]
+    curve = json.loads(store.get_bytes(out.result["losses"]))["round"]
+    assert [r["iteration"] for r in curve] == [0, 1, 2, 3, 4]
+    (got,) = load_scene_meshes(store.get_bytes(out.result["glb"]), "glb").values()
+    assert got.n_vertices == family["round"].n_vertices
+    np.testing.assert_array_equal(got.faces, family["round"].faces)
 
 
 def test_builtin_registration_is_idempotent(tmp_path: object, redis_up: None) -> None:
@@ -259,3 +295,46 @@ def test_handlers_work_on_an_fsspec_store(
     assert store.exists(blob)
     # the session's local directory store never saw it
     assert not get_store(wsettings).exists(blob)
+
+
+def test_large_subdivided_family_runs_on_its_coarse_level(
+    worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
+) -> None:
+    """Prototype set -> line-up for the built-in cars subdivided once (24322 vertices).
+
+    The prototype-set job caches the bases of the detected 6082-vertex base level, the
+    line-up job mixes there (default solver auto, the paper's bands) and prolongates:
+    only the style's basis is computed, and the members equal the library's.
+    """
+    from lineup import cars
+    from lineup.spectral import multilevel
+    from lineup.spectral.cache import BasisCache
+    from lineup.spectral.lineup import style_lineup
+
+    store = get_store(wsettings)
+    fam = {n: multilevel.subdivide(m, name=n) for n, m in cars.prototype_family().items()}
+    style = multilevel.subdivide(cars.car("rally"), name="rally")
+    recs = {n: register_mesh(jobs, store, TENANT, m, n) for n, m in fam.items()}
+    srec = register_mesh(jobs, store, TENANT, style, "rally")
+    _, job = create_prototype_set(jobs, TENANT, "cars-24k", recs, wsettings)  # type: ignore[arg-type]
+    assert job is not None
+    done = wait_for(jobs, job.id, timeout=180)
+    assert done.status is JobStatus.succeeded, done.error
+    assert {b["n"] for b in done.result["bases"].values()} == {6082}
+    rec = JobRecord(
+        tenant=TENANT, kind="lineup", params={"method": "spectral"},
+        inputs={"style": srec.key, "prototypes": {n: r.key for n, r in recs.items()}},  # type: ignore[attr-defined]
+    )
+    out = wait_for(jobs, submit(jobs, rec, wsettings).id, timeout=180)
+    assert out.status is JobStatus.succeeded, out.error
+    route = out.result["route"]
+    assert out.info["route"] == route  # also in the job's info
+    assert route["level"] == {"vertices": 6082, "levels_up": 1}
+    assert route["route"] == "fast" and route["error_estimate"] <= route["tolerance"]
+    assert out.result["basis_cache"]["misses"] == 1  # the style's own basis only
+    ref = style_lineup(style, fam, cache=BasisCache(store))
+    for member in ref[:2]:
+        got = load_mesh(store.get_bytes(out.result["members"][member.name]), "glb")
+        assert got.n_vertices == style.n_vertices
+        np.testing.assert_allclose(got.vertices, member.mesh.vertices,
+                                   atol=1e-5 * member.mesh.diagonal)

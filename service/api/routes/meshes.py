@@ -136,6 +136,7 @@ async def upload_mesh(
     # counted from headers/JSON before anything is built; files above 4 MB parsed in a
     # child with a capped address space (lineup.meshio): this process only pays copies
     limits = MeshLimits(max_vertices=settings.max_vertices, max_faces=settings.max_faces,
+                        max_memory_bytes=settings.max_mesh_memory_bytes,
                         isolate_above_bytes=ISOLATE_UPLOADS_ABOVE)
     mesh = await run_in_threadpool(load_mesh, data, ft, name=label, limits=limits)
     # always through the catalogue: it re-stores the blob should the store have lost it;
