@@ -17,8 +17,7 @@ from jobs.config import Settings
 from jobs.dispatch import submit
 from jobs.records import JobRecord, JobStatus, JobStore, wait_for
 from jobs.runtime import get_job_store
-
-from .conftest import WorkerPool, make_settings
+from tests.queue_fixtures import WorkerPool, make_settings
 
 pytestmark = pytest.mark.integration
 
