@@ -122,9 +122,8 @@ class StylizeParams(BaseModel):
 
 
 #: Seconds of one Adam iteration per working face, measured by ``bench/neural_timing.py``
-#: on this 2-core CPU (300 iterations on 2000 faces: 8-12 s, i.e. 1.3-2e-5 s), rounded up
-#: to the slow end so an estimate errs towards refusing.
-SECONDS_PER_FACE_ITERATION = 2.5e-5
+#: on this 2-core CPU (300 iterations on 2000 faces: 8-12 s, i.e. 1.3-2e-5 s; the middle).
+SECONDS_PER_FACE_ITERATION = 1.7e-5
 #: Fixed cost per content mesh: resampling, features, the style's Gram matrices.
 SECONDS_PER_CONTENT = 3.0
 

@@ -203,5 +203,6 @@ def test_estimate_is_linear_in_iterations_faces_and_contents() -> None:
         pytest.approx(300 * 2000 * SECONDS_PER_FACE_ITERATION))
     assert estimate_seconds(StylizeParams(), 5) == pytest.approx(5 * estimate_seconds(
         StylizeParams()))
-    # the largest allowed request is ~40 min per content on this CPU: it needs a bound
-    assert estimate_seconds(StylizeParams(iterations=5000, target_faces=20000)) > 2400
+    # the largest request is ~28 min per content on this CPU: 16 contents of it (the API's
+    # maximum) are far past the production soft limit (3300 s), which the API refuses
+    assert estimate_seconds(StylizeParams(iterations=5000, target_faces=20000), 16) > 3300
