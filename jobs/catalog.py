@@ -45,6 +45,16 @@ def register_mesh(
     ``fitted_from`` / ``fit_report``: a mesh made by a fit job (the source mesh id and
     the quality report).
     """
+    return add_mesh(jobs, store, tenant, mesh, name, fitted_from=fitted_from,
+                    fit_report=fit_report)[0]
+
+
+def add_mesh(
+    jobs: JobStore, store: ArtifactStore, tenant: str, mesh: Mesh, name: str | None = None,
+    *, fitted_from: str | None = None, fit_report: dict[str, Any] | None = None,
+) -> tuple[MeshRecord, bool]:
+    """:func:`register_mesh`, and whether this call created the record (exactly one of
+    concurrent identical uploads does: the API's one 201)."""
     key = put_mesh(store, mesh)
     rep = dataclasses.asdict(report(mesh))
     rec = MeshRecord(
@@ -60,7 +70,7 @@ def register_mesh(
         fitted_from=fitted_from,
         fit_report=fit_report,
     )
-    return jobs.put_mesh(rec)
+    return jobs.add_mesh(rec)
 
 
 def create_prototype_set(

@@ -9,6 +9,11 @@ Redis layout (``ns`` = ``Settings.namespace``)::
 
     {ns}:job:{id}                  JSON JobRecord
     {ns}:job:{id}:cancel           "1" once a cancel was requested
+    {ns}:lease:{id}                "<attempt>|<host>:<pid>" while a worker runs the job
+                                   (short TTL, renewed; jobs.liveness)
+    {ns}:reaper:lock               the one active reaper; {ns}:reaper:redis-run-id
+    {ns}:epoch                     JSON data epoch (jobs.epoch)
+    {ns}:prepared:{tenant}         set of mesh keys whose bases this tenant prepared
     {ns}:jobs:{tenant}             sorted set of job ids by created_at (listing)
     {ns}:state:{queued|running}    set of job ids in that state (the metrics gauge)
     {ns}:cache:{tenant}:{key}      id of the tenant's succeeded job with that computation key
@@ -115,7 +120,22 @@ def utcnow() -> datetime:
 
 
 def new_job_id() -> str:
-    return "j_" + uuid.uuid4().hex[:24]
+    """``j_`` + 10 hex digits of the creation time (Unix seconds) + 14 random ones.
+
+    The time lets the API tell an id issued before a Redis data loss (410 ``job-lost``)
+    from one that never existed (404) without keeping anything per id.
+    """
+    return f"j_{int(time.time()):010x}{uuid.uuid4().hex[:14]}"
+
+
+def job_id_time(job_id: str) -> float | None:
+    """Creation time (Unix seconds) encoded in a job id, ``None`` if it has none."""
+    if len(job_id) != 26 or not job_id.startswith("j_"):
+        return None
+    try:
+        return float(int(job_id[2:12], 16))
+    except ValueError:
+        return None
 
 
 class JobError(BaseModel):
@@ -247,14 +267,14 @@ class JobStore:
     def is_locked(self, name: str) -> bool:
         return bool(self.r.exists(self._k("lock", name)))
 
-    def _queued_key(self, kind: str) -> str:
+    def queued_key(self, kind: str) -> str:
         return self._k("queued", lane(kind))
 
     def queue_position(self, rec: JobRecord) -> int | None:
         """Jobs of the same queue queued before ``rec`` and not started (0 = next)."""
         if rec.status is not JobStatus.queued:
             return None
-        rank = self.r.zrank(self._queued_key(rec.kind), rec.id)
+        rank = self.r.zrank(self.queued_key(rec.kind), rec.id)
         return None if rank is None else int(rank)
 
     def record_key(self, job_id: str) -> str:
@@ -263,6 +283,23 @@ class JobStore:
 
     def _job_key(self, job_id: str) -> str:
         return self._k("job", job_id)
+
+    # the keys jobs.liveness and jobs.epoch transact on (WATCH over several keys)
+    def job_key(self, job_id: str) -> str:
+        return self._job_key(job_id)
+
+    def lease_key(self, job_id: str) -> str:
+        return self._k("lease", job_id)
+
+    def cancel_key(self, job_id: str) -> str:
+        return self._k("job", job_id, "cancel")
+
+    def state_key(self, status: str) -> str:
+        return self._k("state", status)
+
+    def system_key(self, name: str) -> str:
+        """``{ns}:<name>`` for namespace-wide bookkeeping (epoch, reaper lock ...)."""
+        return self._k(name)
 
     @staticmethod
     def _s(v: Any) -> str | None:
@@ -291,7 +328,7 @@ class JobStore:
         else:
             pipe.sadd(self._k("state", record.status.value), record.id)
             if record.status is JobStatus.queued:
-                pipe.zadd(self._queued_key(record.kind), {record.id: time.time()})
+                pipe.zadd(self.queued_key(record.kind), {record.id: time.time()})
         events.record_change(pipe, self.ns, self.ttl, None, record)
         pipe.execute()
         return record
@@ -333,12 +370,16 @@ class JobStore:
                     return out
         return out
 
-    def update(self, job_id: str, fn: Callable[[JobRecord], JobRecord | None]) -> JobRecord | None:
+    def update(
+        self, job_id: str, fn: Callable[[JobRecord], JobRecord | None],
+        also: Callable[[Pipeline, JobRecord], None] | None = None,
+    ) -> JobRecord | None:
         """Atomically apply ``fn`` to the record (WATCH/MULTI retry loop).
 
         ``fn`` changes the record in place (or returns a new one); returning ``None``
         from ``fn`` after changing nothing is fine. Status changes keep the
-        ``state`` sets in step. Returns the stored record, or ``None`` if unknown.
+        ``state`` sets in step; ``also(pipe, record)`` adds writes to the same
+        transaction. Returns the stored record, or ``None`` if unknown.
         """
         key = self._job_key(job_id)
 
@@ -361,7 +402,9 @@ class JobStore:
                     pipe.set(key, rec.model_dump_json())
                 if rec.status != old.status:
                     pipe.srem(self._k("state", old.status.value), job_id)
-                    pipe.zrem(self._queued_key(rec.kind), job_id)
+                    pipe.zrem(self.queued_key(rec.kind), job_id)
+                    if rec.status is JobStatus.queued:  # back in the queue (the reaper)
+                        pipe.zadd(self.queued_key(rec.kind), {job_id: time.time()})
                     if not rec.status.terminal:
                         pipe.sadd(self._k("state", rec.status.value), job_id)
                     else:
@@ -372,6 +415,8 @@ class JobStore:
                             self._observe_duration(pipe, rec.kind, rec.duration_s)
                 # the live event and any webhook notification, in the same transaction
                 events.record_change(pipe, self.ns, self.ttl, old, rec)
+                if also is not None:
+                    also(pipe, rec)
 
             return rec, writes
 
@@ -421,11 +466,14 @@ class JobStore:
 
         return self.update(job_id, fn)
 
-    def mark_running(self, job_id: str, worker: str | None = None) -> JobRecord | None:
-        """A worker starts the job: status running, ``attempts += 1``.
+    def mark_running(
+        self, job_id: str, worker: str | None = None, lease_seconds: float = 60.0
+    ) -> JobRecord | None:
+        """Mark a job running (``attempts += 1``) with a lease of ``lease_seconds``.
 
-        Returns the record as stored; the caller checks ``status`` (a canceled or
-        finished job is left as it is and must not run) and ``attempts``.
+        Workers start jobs through :func:`jobs.liveness.claim` (exclusive, a short
+        lease that the job's watch renews); this direct form is for tools and tests
+        that need a running record the reaper leaves alone for a while.
         """
 
         def fn(rec: JobRecord) -> None:
@@ -437,13 +485,31 @@ class JobStore:
             rec.stage = "starting"
             rec.worker = worker
 
-        return self.update(job_id, fn)
+        def lease(pipe: Pipeline, rec: JobRecord) -> None:
+            if rec.status is JobStatus.running:
+                pipe.set(self.lease_key(rec.id), f"{rec.attempts}|{worker or 'manual'}",
+                         px=int(lease_seconds * 1000))
+
+        return self.update(job_id, fn, lease)
+
+    @staticmethod
+    def _stale(rec: JobRecord, attempt: int | None) -> bool:
+        """A finishing write that must not land: the job ended already, or ``attempt``
+        (the runner's) is not the attempt the record now runs (it was re-queued and
+        taken over; see :mod:`jobs.liveness`)."""
+        if rec.status.terminal:
+            return True
+        return attempt is not None and (rec.status is not JobStatus.running
+                                        or rec.attempts != attempt)
 
     def mark_succeeded(
-        self, job_id: str, result: dict[str, Any], *, reused_from: str | None = None
+        self, job_id: str, result: dict[str, Any], *, reused_from: str | None = None,
+        attempt: int | None = None,
     ) -> JobRecord | None:
+        """End the job succeeded (``attempt``: only if that attempt still runs it)."""
+
         def fn(rec: JobRecord) -> None:
-            if rec.status.terminal:
+            if self._stale(rec, attempt):
                 return
             now = utcnow()
             rec.status = JobStatus.succeeded
@@ -457,16 +523,20 @@ class JobStore:
                 rec.cache_hit = True
                 rec.reused_from = reused_from
 
-        rec = self.update(job_id, fn)
-        if rec is not None and rec.status is JobStatus.succeeded and rec.cache_key:
-            self.r.set(self._k("cache", rec.tenant, rec.cache_key), rec.id, ex=self.ttl)
-        return rec
+        def cache(pipe: Pipeline, rec: JobRecord) -> None:
+            # in the same transaction: whoever sees the job succeeded finds it cached
+            if rec.status is JobStatus.succeeded and rec.cache_key:
+                pipe.set(self._k("cache", rec.tenant, rec.cache_key), rec.id, ex=self.ttl)
 
-    def mark_failed(self, job_id: str, error: dict[str, Any] | JobError) -> JobRecord | None:
+        return self.update(job_id, fn, cache)
+
+    def mark_failed(
+        self, job_id: str, error: dict[str, Any] | JobError, *, attempt: int | None = None
+    ) -> JobRecord | None:
         err = error.model_dump() if isinstance(error, JobError) else dict(error)
 
         def fn(rec: JobRecord) -> None:
-            if rec.status.terminal:
+            if self._stale(rec, attempt):
                 return
             now = utcnow()
             rec.status = JobStatus.failed
@@ -477,9 +547,9 @@ class JobStore:
 
         return self.update(job_id, fn)
 
-    def mark_canceled(self, job_id: str) -> JobRecord | None:
+    def mark_canceled(self, job_id: str, *, attempt: int | None = None) -> JobRecord | None:
         def fn(rec: JobRecord) -> None:
-            if rec.status.terminal:
+            if self._stale(rec, attempt):
                 return
             rec.status = JobStatus.canceled
             rec.stage = "canceled"
@@ -519,7 +589,7 @@ class JobStore:
         self.r.delete(self._job_key(job_id), self._k("job", job_id, "cancel"))
         self.r.zrem(self._k("jobs", rec.tenant), job_id)
         self.r.srem(self._k("state", rec.status.value), job_id)
-        self.r.zrem(self._queued_key(rec.kind), job_id)
+        self.r.zrem(self.queued_key(rec.kind), job_id)
 
     # ------------------------------------------------------------------ computation cache
     def find_cached(self, cache_key: str, tenant: str) -> JobRecord | None:
@@ -547,6 +617,22 @@ class JobStore:
             return None
         d = json.loads(raw)
         return d["job_id"], d["body_hash"]
+
+    # ------------------------------------------------------------------ prepared bases
+    def mark_prepared(self, tenant: str, mesh_keys: Iterable[str]) -> None:
+        """Record that ``tenant`` had bases computed (or found) for these meshes, so
+        ``/v1/preview`` readiness reflects only what this tenant prepared -- the basis
+        cache underneath is shared by content, which must not become an oracle."""
+        keys = [k for k in mesh_keys if isinstance(k, str)]
+        if keys:
+            self.r.sadd(self._k("prepared", tenant), *keys)
+
+    def is_prepared(self, tenant: str, mesh_key: str) -> bool:
+        return bool(self.r.sismember(self._k("prepared", tenant), mesh_key))
+
+    def clear_idempotency(self, tenant: str, key: str) -> None:
+        """Forget a key whose request failed before its job existed."""
+        self.r.delete(self._idem_key(tenant, key))
 
     def set_idempotency(
         self, tenant: str, key: str, job_id: str, body_hash_: str, ttl_seconds: int = 86400
@@ -599,12 +685,17 @@ class JobStore:
     # ------------------------------------------------------------------ mesh catalogue
     def put_mesh(self, rec: MeshRecord) -> MeshRecord:
         """Add a mesh record; if the same mesh exists already, return the stored one."""
+        return self.add_mesh(rec)[0]
+
+    def add_mesh(self, rec: MeshRecord) -> tuple[MeshRecord, bool]:
+        """:meth:`put_mesh`, and whether *this* call created the record (``SET NX``: of
+        any number of concurrent identical uploads exactly one gets ``True``)."""
         key = self._k("mesh", rec.tenant, rec.id)
         if self.r.set(key, rec.model_dump_json(), nx=True):
             self.r.zadd(self._k("meshes", rec.tenant), {rec.id: rec.created_at.timestamp()})
-            return rec
+            return rec, True
         existing = self.get_mesh(rec.id, rec.tenant, builtin=False)
-        return existing if existing is not None else rec
+        return (existing if existing is not None else rec), False
 
     def get_mesh(self, mesh_id: str, tenant: str, *, builtin: bool = True) -> MeshRecord | None:
         """A tenant's mesh; built-in meshes are readable by every tenant."""

@@ -19,9 +19,12 @@ import time
 from celery import Celery
 from celery.exceptions import TimeLimitExceeded
 from celery.signals import setup_logging, task_failure, worker_ready, worker_shutdown
+from kombu.exceptions import OperationalError
+from redis.exceptions import RedisError
 
 from jobs.catalog import ensure_builtin
 from jobs.config import Settings, get_settings
+from jobs.liveness import start_lease_keeper, start_reaper
 from jobs.logging import JsonFormatter, configure_logging
 from jobs.problems import problem
 from jobs.queue import WORKER_KEY_TTL, celery_config, worker_key
@@ -81,6 +84,10 @@ def _on_worker_ready(sender: object = None, **_: object) -> None:
     key = worker_key(s, hostname)
     get_redis(s).set(key, str(os.getpid()), ex=WORKER_KEY_TTL)
     _start_heartbeat(key, str(os.getpid()))
+    # the leases of this worker's pool children are kept from here (a child in a long
+    # native call cannot renew its own); every worker also runs a reaper (one acts)
+    start_lease_keeper(s, get_job_store(s))
+    start_reaper(s, get_job_store(s), "worker")
     global _dispatcher
     _dispatcher = start_webhook_dispatcher(s)
     # the built-in car family is there from the first start (idempotent, one worker wins)
@@ -145,6 +152,10 @@ def _on_task_failure(
             f"the job was killed at its hard time limit of {s.task_time_limit} s",
             "internal", hard=True,
         )
+    elif isinstance(exception, RedisError | OperationalError):
+        # Celery's own bookkeeping around the task met a Redis outage: not the job's
+        # fault, and its record is ours -- finished already, or re-queued by the reaper
+        return
     else:
         err = problem(
             "internal-error", "Internal error", 500,

@@ -80,13 +80,17 @@ class StylizeParams(BaseModel):
         "default, chosen from the measured ablation); paper: the paper's literal weights "
         "(unnormalised Gram, lambda_s 0.01, L3). Fields given explicitly override it.")
     iterations: int = Field(300, ge=0, le=5000, description="Adam steps")
-    lr: float = Field(0.002, gt=0, le=1.0, description="Adam learning rate")
-    style_weight: float = Field(BALANCED_WEIGHTS["style_weight"], ge=0,
-                                description="lambda_s (paper: 0.01)")
-    reg_weight: float = Field(BALANCED_WEIGHTS["reg_weight"], ge=0, description="lambda_r")
-    edge_weight: float = Field(1.0, ge=0, description="lambda_e")
-    normal_weight: float = Field(0.01, ge=0, description="lambda_n")
-    laplacian_weight: float = Field(0.1, ge=0, description="lambda_l")
+    lr: float = Field(0.002, gt=0, le=1.0, allow_inf_nan=False, description="Adam learning rate")
+    # finite and bounded: an infinite weight makes every loss NaN at the first step
+    style_weight: float = Field(BALANCED_WEIGHTS["style_weight"], ge=0, le=1e6,
+                                allow_inf_nan=False, description="lambda_s (paper: 0.01)")
+    reg_weight: float = Field(BALANCED_WEIGHTS["reg_weight"], ge=0, le=1e9,
+                              allow_inf_nan=False, description="lambda_r")
+    edge_weight: float = Field(1.0, ge=0, le=1e6, allow_inf_nan=False, description="lambda_e")
+    normal_weight: float = Field(0.01, ge=0, le=1e6, allow_inf_nan=False,
+                                 description="lambda_n")
+    laplacian_weight: float = Field(0.1, ge=0, le=1e6, allow_inf_nan=False,
+                                    description="lambda_l")
     layer: Literal["L1", "L2", "L3", "L4"] = Field(
         BALANCED_WEIGHTS["layer"], description="style layer (paper: L3)")
     content_layer: Literal["L1", "L2", "L3", "L4"] = Field(
@@ -108,10 +112,34 @@ class StylizeParams(BaseModel):
         "vertices, order and faces; the working deformation carried over by a thin-plate "
         "solve); working: the resampled working mesh itself")
     transfer_stiffness: float = Field(
-        100.0, gt=0, description="alpha h^4 of the thin-plate transfer to the user's mesh")
-    device: str = Field("auto", description="cpu, cuda, or auto (cuda when available)")
-    seed: int = Field(0, description="seed of the metric sampling (the optimisation is "
-                                     "deterministic)")
+        100.0, gt=0, le=1e9, allow_inf_nan=False,
+        description="alpha h^4 of the thin-plate transfer to the user's mesh")
+    device: str = Field("auto", pattern=r"^(auto|cpu|cuda(:[0-9]{1,2})?)$",
+                        description="cpu, cuda (or cuda:N), or auto (cuda when available)")
+    seed: int = Field(0, ge=0, le=2**32 - 1,
+                      description="seed of the metric sampling (the optimisation is "
+                                  "deterministic)")
+
+
+#: Seconds of one Adam iteration per working face, measured by ``bench/neural_timing.py``
+#: on this 2-core CPU (300 iterations on 2000 faces: 8-12 s, i.e. 1.3-2e-5 s; the middle).
+SECONDS_PER_FACE_ITERATION = 1.7e-5
+#: Fixed cost per content mesh: resampling, features, the style's Gram matrices.
+SECONDS_PER_CONTENT = 3.0
+
+
+def estimate_seconds(params: StylizeParams, n_contents: int = 1) -> float:
+    """Predicted CPU seconds of a stylization: the optimisation is ``iterations`` Adam
+    steps, each linear in the working face count (MeshNet's convolutions are per face
+    and its neighbours), for each content mesh:
+
+    ``t = n_contents * (SECONDS_PER_CONTENT + iterations * target_faces * c)``,
+    ``c`` = :data:`SECONDS_PER_FACE_ITERATION`.
+
+    A budget check, not a promise: a GPU is ~10x faster, a loaded CPU slower.
+    """
+    work = params.iterations * params.target_faces * SECONDS_PER_FACE_ITERATION
+    return float(n_contents) * (SECONDS_PER_CONTENT + work)
 
     @model_validator(mode="before")
     @classmethod

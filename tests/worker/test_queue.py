@@ -155,10 +155,15 @@ def test_poison_job_is_failed_after_max_attempts(
     rec = submit(jobs, _sleep_job(crash=True), wsettings)
     got = wait_for(jobs, rec.id, timeout=60)
     assert got.status is JobStatus.failed and got.error is not None
-    assert got.error["code"] == "poison-job" and got.error["kind"] == "internal"
-    assert got.attempts == wsettings.max_attempts + 1
-    assert got.error["attempts"] == wsettings.max_attempts
-    assert jobs.counters(metrics.REDELIVERIES)["sleep"] >= wsettings.max_attempts
+    assert got.error["kind"] == "internal" and got.error["attempts"] == wsettings.max_attempts
+    # two paths end it, both after exactly max_attempts starts: the next delivery finds
+    # the dead child's lease (poison-job, counted as one more start), or the reaper finds
+    # the lease expired first (worker-lost)
+    if got.error["code"] == "poison-job":
+        assert got.attempts == wsettings.max_attempts + 1
+    else:
+        assert got.error["code"] == "worker-lost" and got.attempts == wsettings.max_attempts
+    assert jobs.counters(metrics.REDELIVERIES)["sleep"] >= wsettings.max_attempts - 1
     # the worker (main process) survived and serves on
     assert worker.poll() is None
     nxt = wait_for(jobs, submit(jobs, _sleep_job(seconds=0.1), wsettings).id, timeout=30)
@@ -191,13 +196,12 @@ def test_sigkilled_worker_loses_no_job(pool: WorkerPool, tmp_path: Path) -> None
         slow = wait_for(jobs, submit(jobs, _sleep_job(seconds=9.0), s).id, timeout=30)
         assert slow.status is JobStatus.failed and slow.error is not None
         assert (slow.error["code"], slow.error["kind"]) == ("time-limit", "internal")
-        # one that ignores the soft limit is killed at the hard one (8 s); the record still
-        # ends (Celery acknowledges such a task, so nothing else would ever end it)
+        # one that swallows the soft-limit signal is stopped all the same: its watch ends
+        # the record and kills the pool process at the soft limit, before the hard one
         hard = submit(jobs, _sleep_job(seconds=12.0, ignore_soft_limit=True), s)
         hard_rec = wait_for(jobs, hard.id, timeout=30)
         assert hard_rec.status is JobStatus.failed and hard_rec.error is not None
-        assert hard_rec.error["code"] == "time-limit" and hard_rec.error.get("hard") is True
-        assert hard_rec.attempts == 1
+        assert hard_rec.error["code"] == "time-limit" and hard_rec.attempts == 1
         after = wait_for(jobs, submit(jobs, _sleep_job(seconds=0.1), s).id, timeout=30)
         assert after.status is JobStatus.succeeded  # the pool replaced its killed process
     finally:

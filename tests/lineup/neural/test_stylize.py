@@ -168,3 +168,41 @@ def test_torch_threads_untouched() -> None:
     before = torch.get_num_threads()
     stylize(_blob(), "cube", _params(iterations=1))
     assert torch.get_num_threads() == before
+
+
+@pytest.mark.parametrize(
+    "override",
+    [{"style_weight": float("inf")}, {"reg_weight": float("nan")}, {"device": "meta"},
+     {"device": "cuda:x"}, {"seed": -1}, {"lr": float("inf")}, {"edge_weight": 1e300}],
+)
+def test_params_that_cannot_work_are_refused(override: dict) -> None:
+    """Finite, bounded, devices from an allow-list (issue 9): refused when the params are
+    parsed (the API does that before queueing), not deep inside the optimiser."""
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError) as ei:
+        StylizeParams.model_validate(override)
+    assert next(iter(override)) in str(ei.value)
+
+
+def test_allowed_devices() -> None:
+    for device in ("auto", "cpu", "cuda", "cuda:1"):
+        assert StylizeParams(device=device).device == device
+
+
+def test_estimate_is_linear_in_iterations_faces_and_contents() -> None:
+    from lineup.neural.stylize import (
+        SECONDS_PER_CONTENT,
+        SECONDS_PER_FACE_ITERATION,
+        estimate_seconds,
+    )
+
+    one = estimate_seconds(StylizeParams(iterations=300, target_faces=2000))
+    assert one == pytest.approx(SECONDS_PER_CONTENT + 300 * 2000 * SECONDS_PER_FACE_ITERATION)
+    assert estimate_seconds(StylizeParams(iterations=600, target_faces=2000)) - one == (
+        pytest.approx(300 * 2000 * SECONDS_PER_FACE_ITERATION))
+    assert estimate_seconds(StylizeParams(), 5) == pytest.approx(5 * estimate_seconds(
+        StylizeParams()))
+    # the largest request is ~28 min per content on this CPU: 16 contents of it (the API's
+    # maximum) are far past the production soft limit (3300 s), which the API refuses
+    assert estimate_seconds(StylizeParams(iterations=5000, target_faces=20000), 16) > 3300
