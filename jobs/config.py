@@ -124,6 +124,14 @@ class Settings(BaseSettings):
     max_attempts: int = Field(
         3, ge=1, description="Starts of one job before it is failed as a poison job."
     )
+    tenant_max_active_jobs: int = Field(
+        200, ge=1, description="Queued + running jobs one tenant may have at once; more "
+        "is a 429 quota-exceeded with Retry-After.",
+    )
+    tenant_max_active_compute_seconds: float = Field(
+        8 * 3600.0, gt=0, description="Estimated seconds of compute (the jobs' "
+        "estimated_seconds) one tenant may have queued + running at once; more is a 429.",
+    )
     lease_seconds: float = Field(
         5.0, gt=0.5, le=300,
         description="TTL of a running job's lease; its worker renews it every third of "

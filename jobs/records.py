@@ -327,6 +327,8 @@ class JobStore:
             )
         else:
             pipe.sadd(self._k("state", record.status.value), record.id)
+            # the tenant's active jobs, scored by their estimate (quotas read it)
+            pipe.zadd(self.active_key(record.tenant), {record.id: record.estimate_s or 0.0})
             if record.status is JobStatus.queued:
                 pipe.zadd(self.queued_key(record.kind), {record.id: time.time()})
         events.record_change(pipe, self.ns, self.ttl, None, record)
@@ -408,6 +410,7 @@ class JobStore:
                     if not rec.status.terminal:
                         pipe.sadd(self._k("state", rec.status.value), job_id)
                     else:
+                        pipe.zrem(self.active_key(rec.tenant), job_id)
                         pipe.hincrby(
                             self._k("metrics", "finished"), f"{rec.kind}|{rec.status.value}", 1
                         )
@@ -590,6 +593,31 @@ class JobStore:
         self.r.zrem(self._k("jobs", rec.tenant), job_id)
         self.r.srem(self._k("state", rec.status.value), job_id)
         self.r.zrem(self.queued_key(rec.kind), job_id)
+        self.r.zrem(self.active_key(rec.tenant), job_id)
+
+    # ------------------------------------------------------------------ quotas
+    def active_key(self, tenant: str) -> str:
+        return self._k("active", tenant)
+
+    def tenant_usage(self, tenant: str) -> tuple[int, float]:
+        """``(jobs, estimated seconds)`` the tenant has queued or running right now.
+
+        Entries whose record ended or vanished by another path (a Redis restart, a
+        record deleted) are dropped on the way, so a quota never counts ghosts.
+        """
+        entries = self.r.zrange(self.active_key(tenant), 0, -1, withscores=True)
+        count, seconds, stale = 0, 0.0, []
+        for raw_id, score in entries:
+            job_id = self._s(raw_id)
+            rec = self.get(job_id)
+            if rec is None or rec.status.terminal:
+                stale.append(job_id)
+                continue
+            count += 1
+            seconds += float(score)
+        if stale:
+            self.r.zrem(self.active_key(tenant), *stale)
+        return count, seconds
 
     # ------------------------------------------------------------------ computation cache
     def find_cached(self, cache_key: str, tenant: str) -> JobRecord | None:

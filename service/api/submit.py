@@ -60,7 +60,8 @@ JOB_POST: dict = {
     "status_code": 202,
     "response_model": JobPublic,
     "dependencies": [JsonBody],
-    "responses": {202: ACCEPTED, **problem_responses(400, 401, 404, 413, 415, 422, 503)},
+    "responses": {202: ACCEPTED,
+                  **problem_responses(400, 401, 404, 413, 415, 422, 429, 503)},
 }
 
 
@@ -106,6 +107,7 @@ def submit_job(
     est = _estimate(ctx, tenant, kind, params, inputs)
     if est is not None:
         record.estimate_s, record.estimate_note = round(est.seconds, 1), est.note
+    check_quota(ctx, tenant, record)
     secret = None
     if callback_url is not None:
         # checked (422) before the key is reserved; stored before the job exists in the
@@ -136,6 +138,41 @@ def submit_job(
     if secret is not None and rec.id == record.id:
         request.state.callback_secret = secret
     return rec
+
+
+#: Retry-After of a quota refusal: jobs end and free the quota at their own pace
+QUOTA_RETRY_AFTER_S = 10
+
+
+def check_quota(ctx: AppContext, tenant: str, record: JobRecord) -> None:
+    """429 ``quota-exceeded`` when this job would take the tenant past its limits.
+
+    Two limits (``LINEUP_TENANT_MAX_ACTIVE_JOBS``, ``..._COMPUTE_SECONDS``): queued +
+    running jobs, and their summed ``estimated_seconds``. Checked before anything is
+    stored; concurrent requests of one tenant can pass together, so the limits are
+    soft by at most the number of requests in flight at once.
+    """
+    s = ctx.settings
+    count, seconds = ctx.jobs.tenant_usage(tenant)
+    headers = {"Retry-After": str(QUOTA_RETRY_AFTER_S)}
+    if count + 1 > s.tenant_max_active_jobs:
+        raise ApiProblem(
+            429, "quota-exceeded",
+            f"tenant {tenant!r} has {count} queued or running jobs, the limit is "
+            f"{s.tenant_max_active_jobs}; retry when some have finished",
+            headers=headers, active_jobs=count, limit=s.tenant_max_active_jobs,
+        )
+    this = record.estimate_s or 0.0
+    if seconds + this > s.tenant_max_active_compute_seconds:
+        raise ApiProblem(
+            429, "quota-exceeded",
+            f"tenant {tenant!r} has about {seconds:.0f} s of estimated compute queued or "
+            f"running and this job adds {this:.0f} s, the limit is "
+            f"{s.tenant_max_active_compute_seconds:.0f} s; retry when some have finished",
+            headers=headers, active_compute_seconds=round(seconds, 1),
+            job_estimated_seconds=round(this, 1),
+            limit_seconds=s.tenant_max_active_compute_seconds,
+        )
 
 
 def register_callback(ctx: AppContext, job_id: str, url: str) -> str:
