@@ -152,10 +152,19 @@ def target_table(rows: list[dict], args: argparse.Namespace) -> str:
     return "\n".join(lines)
 
 
-#: the preset sweep on Spot: (gram_norm, layer, lambda_s, lr)
-SWEEP = (("none", "L3", 0.01, 0.002), ("faces", "L3", 1.0, 0.002), ("faces", "L3", 10.0, 0.002),
-         ("faces", "L2", 1.0, 0.002), ("faces", "L2", 3.0, 0.002), ("faces", "L2", 10.0, 0.002),
-         ("faces", "L2", 30.0, 0.002), ("faces", "L2", 10.0, 0.005))
+#: the preset sweep on Spot: (gram_norm, layer, lambda_s, lr, lambda_l, transfer)
+SWEEP = (("none", "L3", 0.01, 0.002, 0.1, "thin-plate"),
+         ("faces", "L3", 1.0, 0.002, 0.1, "thin-plate"),
+         ("faces", "L2", 1.0, 0.002, 0.1, "thin-plate"),
+         ("faces", "L2", 3.0, 0.002, 0.1, "thin-plate"),
+         ("faces", "L2", 10.0, 0.002, 0.1, "thin-plate"),
+         ("faces", "L2", 10.0, 0.005, 0.1, "thin-plate"),
+         ("none", "L3", 0.01, 0.002, 0.1, "facets"),
+         ("faces", "L2", 3.0, 0.002, 0.1, "facets"),
+         ("faces", "L2", 3.0, 0.002, 1.0, "facets"),
+         ("faces", "L2", 3.0, 0.002, 3.0, "facets"),
+         ("faces", "L2", 3.0, 0.002, 10.0, "facets"),
+         ("faces", "L2", 10.0, 0.002, 3.0, "facets"))
 
 
 def run_preset_sweep(args: argparse.Namespace) -> str:
@@ -163,15 +172,17 @@ def run_preset_sweep(args: argparse.Namespace) -> str:
     spot = target_mesh("spot")
     if spot is None:
         return ""
-    lines = ["| Gram | layer | λs | lr | cubeness | working-mesh cubeness | Chamfer | Hausdorff "
-             "| flipped faces | min tri quality | blended vertices |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| Gram | layer | λs | lr | λl | transfer | cubeness | working-mesh cubeness "
+             "| Chamfer | Hausdorff | flipped faces | min tri quality | blended vertices |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     cache = GramCache()
-    for gram_norm, layer, sw, lr in SWEEP:
+    for gram_norm, layer, sw, lr, lap, transfer in SWEEP:
         p = StylizeParams(gram_norm=gram_norm, layer=layer, style_weight=sw, lr=lr,
+                          laplacian_weight=lap, transfer=transfer,
                           iterations=args.iterations, target_faces=args.faces, device="cpu")
         m = stylize(spot, "cube", p, cache=cache).metrics
-        lines.append(f"| {gram_norm} | {layer} | {sw:g} | {lr:g} | {m['normal_l1']:.3f} | "
+        lines.append(f"| {gram_norm} | {layer} | {sw:g} | {lr:g} | {lap:g} | {transfer} | "
+                     f"{m['normal_l1']:.3f} | "
                      f"{m['working_normal_l1']:.3f} | {m['chamfer']:.4f} | "
                      f"{m['hausdorff']:.4f} | {m['flipped_faces']} | "
                      f"{m['min_triangle_quality']:.3f} | {m.get('transfer_blended_vertices', 0)} |")
@@ -184,10 +195,13 @@ def run_transfer_comparison(args: argparse.Namespace) -> str:
 
     One default-preset run per mesh; its working displacements are carried to the
     user's mesh by (a) plain barycentric interpolation at each user vertex's closest
-    point on the working content and (b) the thin-plate solve at several stiffnesses.
+    point on the working content (the facet fit, without the blend), (b) the thin-plate
+    solve at several stiffnesses, (c) the stiff thin-plate fit with the smooth blend
+    near flips (the default before the facet fit) and (d) the default.
     """
     from lineup.neural import metrics as qm
-    from lineup.neural.transfer import displacement_transfer, project_to_mesh
+    from lineup.neural.stylize import to_user_mesh
+    from lineup.neural.transfer import displacement_transfer, facet_transfer
 
     lines = ["| mesh | transfer | cubeness | Chamfer | Hausdorff | flipped faces "
              "| min tri quality |", "|---|---|---|---|---|---|---|"]
@@ -202,13 +216,17 @@ def run_transfer_comparison(args: argparse.Namespace) -> str:
         norm = normalization(W0.vertices)  # any common frame: the measures are relative
         V, Wn0, Wn1 = (norm.apply(x) for x in (mesh.vertices, W0.vertices, W1.vertices))
         D = Wn1 - Wn0
-        face, bary, _ = project_to_mesh(V, Wn0, W0.faces)
-        cands = {"barycentric": V + np.einsum("pk,pkc->pc", bary, D[W0.faces[face]])}
+        cands = {"barycentric (facets, no blend)": V + facet_transfer(V, Wn0, W0.faces, D)}
         for stiff in (100.0, 10.0, 1.0):
             T = displacement_transfer(V, mesh.faces, Wn0, W0.faces, stiffness=stiff)
             cands[f"thin-plate {stiff:g}"] = V + T.apply(D)
         blended = res.metrics.get("transfer_blended_vertices", 0)
-        cands[f"stiff fit, smooth blend near flips (default; {blended} vertices blended)"] = (
+        prep = prepare(mesh, args.faces)  # the same working mesh as the run's
+        old, _ = to_user_mesh(mesh, prep, prep.norm.apply(W1.vertices), name,
+                              mode="thin-plate")
+        cands["stiff thin-plate fit, smooth blend near flips (before)"] = norm.apply(
+            old.vertices)
+        cands[f"facets, thin-plate blend near flips (default; {blended} vertices blended)"] = (
             norm.apply(res.mesh.vertices))
         for label, Vout in cands.items():
             m = qm.quality_metrics(Vout, V, mesh.faces)
@@ -220,7 +238,7 @@ def run_transfer_comparison(args: argparse.Namespace) -> str:
                      f"{wm['working_normal_l1']:.3f} | {wm['working_chamfer']:.4f} | "
                      f"{wm['working_hausdorff']:.4f} | {wm['working_flipped_faces']} | "
                      f"{wm['working_min_triangle_quality']:.3f} |")
-        print("\n".join(lines[-6:]), flush=True)
+        print("\n".join(lines[-(len(cands) + 1):]), flush=True)
     return "\n".join(lines)
 
 

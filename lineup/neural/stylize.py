@@ -12,8 +12,9 @@ Method of "Neural Style Transfer for 3D Meshes" (the paper in
    (:attr:`StylizeParams.flip_guard`: the part of a step that would turn a face over
    is undone, :func:`reject_flips`);
 4. carry the working deformation to every vertex of the user's own mesh
-   (:mod:`.transfer`: a thin-plate solve with the working displacements as soft
-   constraints) and map it back to the user's frame and units.
+   (:mod:`.transfer`: each user vertex follows the working facet it lies on, with a
+   thin-plate solve blended in where that would flip a face) and map it back to the
+   user's frame and units.
 
 :attr:`StylizeParams.preset` picks the loss weights: ``"balanced"`` (default, chosen
 from the ablation in ``docs/neural.md``) or ``"paper"`` (the paper's literal weights).
@@ -49,7 +50,7 @@ from .meshnet import LAYERS, MeshNet, load_pretrained, weights_version
 from .metrics import flipped_faces, quality_metrics
 from .preprocess import Prepared, prepare
 from .styles import STYLE_NAMES, builtin_style
-from .transfer import blend_flip_free, displacement_transfer
+from .transfer import blend_flip_free, displacement_transfer, facet_transfer
 
 StyleSpec = Mesh | str
 
@@ -57,10 +58,15 @@ StyleSpec = Mesh | str
 #: the paper's literal loss weights (Sec. 4.1); ``preset="paper"`` fills these in
 PAPER_WEIGHTS: dict[str, Any] = {
     "style_weight": 0.01, "reg_weight": 30000.0, "gram_norm": "none", "layer": "L3",
+    "laplacian_weight": 0.1,
 }
-#: the default: chosen from the measured ablation (docs/neural.md, "Presets")
+#: the default: chosen from the measured sweep (docs/neural.md, "Presets"). Why a
+#: 30x Laplacian weight: it smooths the working mesh inside the cube-style facets, so
+#: fewer of them fold against each other and the facet-keeping transfer needs less
+#: smoothing blended in (Spot: mean |n|_1 1.339 -> 1.326 at lambda_l 0.1 -> 3)
 BALANCED_WEIGHTS: dict[str, Any] = {
     "style_weight": 3.0, "reg_weight": 30000.0, "gram_norm": "faces", "layer": "L2",
+    "laplacian_weight": 3.0,
 }
 PRESETS: dict[str, dict[str, Any]] = {"balanced": BALANCED_WEIGHTS, "paper": PAPER_WEIGHTS}
 
@@ -76,9 +82,10 @@ class StylizeParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     preset: Literal["balanced", "paper"] = Field(
-        "balanced", description="balanced: per-face Gram, lambda_s 3, style layer L2 (the "
-        "default, chosen from the measured ablation); paper: the paper's literal weights "
-        "(unnormalised Gram, lambda_s 0.01, L3). Fields given explicitly override it.")
+        "balanced", description="balanced: per-face Gram, lambda_s 3, style layer L2, "
+        "lambda_l 3 (the default, chosen from the measured sweep); paper: the paper's "
+        "literal weights (unnormalised Gram, lambda_s 0.01, L3, lambda_l 0.1). Fields given "
+        "explicitly override it.")
     iterations: int = Field(300, ge=0, le=5000, description="Adam steps")
     lr: float = Field(0.002, gt=0, le=1.0, description="Adam learning rate")
     style_weight: float = Field(BALANCED_WEIGHTS["style_weight"], ge=0,
@@ -86,7 +93,8 @@ class StylizeParams(BaseModel):
     reg_weight: float = Field(BALANCED_WEIGHTS["reg_weight"], ge=0, description="lambda_r")
     edge_weight: float = Field(1.0, ge=0, description="lambda_e")
     normal_weight: float = Field(0.01, ge=0, description="lambda_n")
-    laplacian_weight: float = Field(0.1, ge=0, description="lambda_l")
+    laplacian_weight: float = Field(BALANCED_WEIGHTS["laplacian_weight"], ge=0,
+                                    description="lambda_l (paper: 0.1)")
     layer: Literal["L1", "L2", "L3", "L4"] = Field(
         BALANCED_WEIGHTS["layer"], description="style layer (paper: L3)")
     content_layer: Literal["L1", "L2", "L3", "L4"] = Field(
@@ -107,6 +115,11 @@ class StylizeParams(BaseModel):
         "original", description="original: the result on the user's own mesh (same "
         "vertices, order and faces; the working deformation carried over by a thin-plate "
         "solve); working: the resampled working mesh itself")
+    transfer: Literal["facets", "thin-plate"] = Field(
+        "facets", description="how the working result reaches the user's mesh: facets "
+        "(each user vertex follows the working facet it lies on, which keeps the style's "
+        "flat facets; a thin-plate solve blended in around any face that would flip) or "
+        "thin-plate (a smooth thin-plate fit everywhere, smoother but with less style)")
     transfer_stiffness: float = Field(
         100.0, gt=0, description="alpha h^4 of the thin-plate transfer to the user's mesh")
     device: str = Field("auto", description="cpu, cuda, or auto (cuda when available)")
@@ -392,7 +405,7 @@ def stylize(
         metrics: dict[str, Any] = dict(working)
     else:
         out_mesh, tinfo = to_user_mesh(content, wc.prep, V_work, name,
-                                       stiffness=p.transfer_stiffness)
+                                       stiffness=p.transfer_stiffness, mode=p.transfer)
         ref_mesh = content
         metrics = quality_metrics(out_mesh.vertices, content.vertices, content.faces)
         metrics.update(tinfo)
@@ -434,21 +447,25 @@ def stylize(
 
 
 def to_user_mesh(content: Mesh, prep: Prepared, V_work: np.ndarray, name: str, *,
-                 stiffness: float = 100.0) -> tuple[Mesh, dict[str, Any]]:
+                 stiffness: float = 100.0,
+                 mode: Literal["facets", "thin-plate"] = "facets") -> tuple[Mesh, dict[str, Any]]:
     """The working result ``V_work`` (normalised frame) carried to ``content``'s vertices.
 
     When the working mesh *is* the user's mesh (resampling left it alone) the result is
-    taken as is; otherwise :func:`.transfer.displacement_transfer` carries the working
-    displacements to every user vertex. Same faces and vertex order as ``content``, in
-    the user's frame and units.
+    taken as is. Otherwise a first fit carries the working displacements to every user
+    vertex: ``mode="facets"`` (default) :func:`.transfer.facet_transfer`, each user
+    vertex moved with the working facet it lies on (the working result's flat facets
+    stay flat on the user's mesh: that is where the style is); ``mode="thin-plate"`` the
+    stiff :func:`.transfer.displacement_transfer`, smooth everywhere. Same faces and
+    vertex order as ``content``, in the user's frame and units.
 
-    Flip-free: the thin-plate solve is smooth, but a stiff fit reproduces the working
-    mesh's facets, and a user triangle smaller than a working one can turn over where
-    neighbouring facets meet at a sharp angle. If the stiff fit has flipped faces
-    (w.r.t. the content), a smoother solve (stiffness down tenfold at a time, at most
-    three times, until it has none) replaces it around those faces only
-    (:func:`.transfer.blend_flip_free`); elsewhere the stiff fit stays. ``info`` says
-    which stiffnesses were used and how many vertices were blended.
+    Flip-free: either fit can turn a user triangle over where two working facets meet
+    sharply (the facet fit has kinks along working edges; the stiff thin-plate fit
+    follows them closely). If the fit has flipped faces (w.r.t. the content), a
+    smoother thin-plate solve (``stiffness`` itself after the facet fit, then down
+    tenfold at a time, at most four solves, until it has none) replaces it around
+    those faces only (:func:`.transfer.blend_flip_free`); elsewhere the fit stays.
+    ``info`` says which fit and stiffnesses were used and how many vertices were blended.
     """
     V_user = prep.norm.apply(content.vertices)
     same = (prep.faces.shape == content.faces.shape and np.array_equal(prep.faces, content.faces)
@@ -463,20 +480,25 @@ def to_user_mesh(content: Mesh, prep: Prepared, V_work: np.ndarray, name: str, *
                                   stiffness=s)
         return T.apply(D)
 
-    X_fit = solve(stiffness)
-    solves = 1
-    info: dict[str, Any] = {"transfer": "thin-plate", "transfer_stiffness": stiffness,
+    solves = 0
+    if mode == "facets":
+        X_fit = facet_transfer(V_user, prep.vertices, prep.faces, D)
+        smooth_ladder = [stiffness * 10.0 ** (-k) for k in range(4)]
+    else:
+        X_fit = solve(stiffness)
+        solves += 1
+        smooth_ladder = [stiffness * 10.0 ** (-k) for k in range(1, 4)]
+    info: dict[str, Any] = {"transfer": mode, "transfer_stiffness": stiffness,
                             "transfer_blended_vertices": 0}
     if flipped_faces(V_user + X_fit, V_user, content.faces) > 0:
         X_smooth = X_fit
-        for k in range(1, 4):
-            s = stiffness * 10.0 ** (-k)
+        for s in smooth_ladder:
             X_smooth = solve(s)
             solves += 1
             if flipped_faces(V_user + X_smooth, V_user, content.faces) == 0:
                 break
         X, t = blend_flip_free(V_user, content.faces, X_fit, X_smooth)
-        info.update({"transfer": "thin-plate blend", "transfer_smooth_stiffness": s,
+        info.update({"transfer": f"{mode} blend", "transfer_smooth_stiffness": s,
                      "transfer_blended_vertices": int((t < 1.0).sum())})
     else:
         X = X_fit

@@ -25,12 +25,20 @@ about ``|X|^2 / h^4`` per area, so ``stiffness >> 1`` interpolates the constrain
 ``stiffness << 1`` smooths them away. ``eps`` (1e-8 of the constraint scale) only
 makes the system definite on parts no constraint reaches (separate components).
 
-Why not interpolate ``D`` barycentrically at each user vertex: the interpolant is only
-piecewise linear over the *working* triangles, so the user's finer triangles that
-straddle a working edge get a kinked displacement, and its gradient jumps (measured:
-more flipped faces on Spot, see docs/neural.md). The thin-plate solution is smooth
-(C1 away from the constraints) and, where the working result has no flips and the
-displacement gradient stays below one, it keeps the user's triangles oriented.
+Two fits, and which is the default (measured in docs/neural.md, "Result on the
+user's mesh"). :func:`facet_transfer` interpolates ``D`` barycentrically at each user
+vertex's closest point on the working content: the displacement is affine on every
+working face, so the working result's flat facets stay flat on the user's mesh, which
+is where a style such as the cube's lives (Spot, cube style: mean ``|n|_1`` 1.339,
+against 1.371 for the thin-plate fit of the same working result; the working mesh
+itself 1.323). Its price is a kink along the working edges: the user's triangles that
+straddle one can turn over. The thin-plate fit is smooth (C1 away from the
+constraints) and, where the working result has no flips and the displacement gradient
+stays below one, keeps the user's triangles oriented, but it rounds the facets off.
+So the default takes the facet fit and blends a thin-plate solve in around the faces
+it would flip (:func:`blend_flip_free`); ``mode="thin-plate"`` in
+:func:`lineup.neural.stylize.to_user_mesh` is the stiff thin-plate fit with the same
+blend (the default before).
 """
 
 from __future__ import annotations
@@ -155,6 +163,32 @@ def project_to_mesh(
     out_bary[point_of[first]] = bary[first]
     out_d[point_of[first]] = np.sqrt(d2[first])
     return out_face, out_bary, out_d
+
+
+def facet_transfer(V: np.ndarray, W: np.ndarray, FW: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """User-mesh displacements that follow the working facets: ``X_i = sum_k b_ik D_{g_i k}``.
+
+    Each user vertex ``v_i`` is projected onto the working content ``(W, FW)`` (closest
+    point on face ``g_i``, barycentric ``b_i``) and takes the barycentric mix of that
+    face's working displacements ``D``. The displacement is then affine on each working
+    face, so user vertices on one flat working facet stay on one plane after the
+    deformation: the style's facets (where a cube style's axis-aligned normals are)
+    survive on the user's finer mesh. The thin-plate fit smooths them across the
+    working edges instead (measured on Spot, cube style: mean ``|n|_1`` 1.339 here vs
+    1.371, docs/neural.md). The price is a kink along working edges, which can turn a
+    user triangle that straddles one over: :func:`blend_flip_free` removes those.
+
+    Args:
+        V: ``(n, 3)`` user vertices, in the working frame.
+        W, FW: the working content (a resampling of the same surface).
+        D: ``(k, 3)`` working displacements.
+
+    Returns:
+        ``(n, 3)`` user displacements. Exact for displacements affine in space
+        (``D = W A^T + c`` gives ``X = P A^T + c``, ``P`` the closest points).
+    """
+    face, bary, _ = project_to_mesh(np.asarray(V, dtype=np.float64), W, FW)
+    return np.einsum("pk,pkc->pc", bary, np.asarray(D, dtype=np.float64)[np.asarray(FW)[face]])
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ from lineup.neural.transfer import (
     blend_flip_free,
     closest_points_on_triangles,
     displacement_transfer,
+    facet_transfer,
     project_to_mesh,
 )
 
@@ -107,6 +108,36 @@ def test_smooth_field_reaches_every_user_vertex_without_flips() -> None:
     assert qm.flipped_faces(V + X, V, m.faces) == 0
 
 
+def test_facet_transfer_is_exact_for_affine_displacements() -> None:
+    # barycentric interpolation reproduces affine functions: D = W A^T + c on the
+    # working vertices gives X = P A^T + c at every user vertex's closest point P
+    m, prep, V, _ = _setup_transfer()
+    rng = np.random.default_rng(1)
+    A, c = 0.1 * rng.standard_normal((3, 3)), rng.standard_normal(3)
+    X = facet_transfer(V, prep.vertices, prep.faces, prep.vertices @ A.T + c)
+    face, bary, _ = project_to_mesh(V, prep.vertices, prep.faces)
+    P = np.einsum("pk,pkc->pc", bary, prep.vertices[prep.faces[face]])
+    np.testing.assert_allclose(X, P @ A.T + c, atol=1e-12)
+
+
+def test_facet_transfer_keeps_the_working_facets_flat() -> None:
+    # a user mesh = the working mesh midpoint-subdivided twice: every user vertex lies
+    # on a working face, so the displacement is affine on each working face, every child
+    # triangle stays in its parent's displaced plane and an affine map scales all areas
+    # in a plane alike: the area-weighted mean |n|_1 of the result equals the displaced
+    # working mesh's exactly (a smooth thin-plate fit rounds the facets off instead)
+    W = _lumpy(2)
+    Vu, Fu = trimesh.remesh.subdivide(*trimesh.remesh.subdivide(W.vertices, W.faces))
+    D = 0.02 * np.random.default_rng(2).standard_normal(W.vertices.shape)
+    X = facet_transfer(Vu, W.vertices, W.faces, D)
+    ours = qm.quality_metrics(Vu + X, Vu, Fu)["normal_l1"]
+    working = qm.quality_metrics(W.vertices + D, W.vertices, W.faces)["normal_l1"]
+    assert ours == pytest.approx(working, abs=1e-9)
+    T = displacement_transfer(Vu, Fu, W.vertices, W.faces, stiffness=100.0)
+    smooth = qm.quality_metrics(Vu + T.apply(D), Vu, Fu)["normal_l1"]
+    assert abs(smooth - working) > 1e-4
+
+
 def test_blend_keeps_the_fit_away_from_flips_and_removes_them() -> None:
     s = trimesh.creation.icosphere(subdivisions=3)
     V, F = np.array(s.vertices), np.array(s.faces)
@@ -183,7 +214,10 @@ def test_presets() -> None:
     paper = StylizeParams(preset="paper")
     for k, v in PAPER_WEIGHTS.items():
         assert getattr(paper, k) == v
+    # the paper's Sec. 4.1 weights, literally
     assert (paper.style_weight, paper.reg_weight, paper.gram_norm) == (0.01, 30000.0, "none")
+    assert (paper.edge_weight, paper.normal_weight, paper.laplacian_weight) == (1.0, 0.01, 0.1)
+    assert StylizeParams().transfer == StylizeParams(preset="paper").transfer == "facets"
     # explicit fields win over the preset
     assert StylizeParams(preset="paper", style_weight=2.0).style_weight == 2.0
     with pytest.raises(ValidationError):
