@@ -6,7 +6,9 @@ with the cube style by the default preset (``balanced``), the paper's preset and
 stylization (Liu & Jacobson 2019, ``lineup.cubic``, the geometric reference column).
 Every result is on the content's own vertices and faces; cubeness is the area-weighted
 mean ``|n|_1`` of the unit face normals (1 for an axis-aligned cube, 1.5 for a sphere).
-``--sweep`` adds the preset sweep on Spot (how ``balanced`` was chosen); ``--layers``
+``--sweep`` adds the preset sweep on Spot (how ``balanced`` was chosen),
+``--working-sweep`` how far single loss overrides move the working mesh itself;
+``--layers``
 runs the older layer / regularizer ablation below.
 
 Layer ablation (``--layers``): contents x styles x style layers x regularizer.
@@ -155,16 +157,22 @@ def target_table(rows: list[dict], args: argparse.Namespace) -> str:
 #: the preset sweep on Spot: (gram_norm, layer, lambda_s, lr, lambda_l, transfer)
 SWEEP = (("none", "L3", 0.01, 0.002, 0.1, "thin-plate"),
          ("faces", "L3", 1.0, 0.002, 0.1, "thin-plate"),
-         ("faces", "L2", 1.0, 0.002, 0.1, "thin-plate"),
          ("faces", "L2", 3.0, 0.002, 0.1, "thin-plate"),
-         ("faces", "L2", 10.0, 0.002, 0.1, "thin-plate"),
          ("faces", "L2", 10.0, 0.005, 0.1, "thin-plate"),
          ("none", "L3", 0.01, 0.002, 0.1, "facets"),
          ("faces", "L2", 3.0, 0.002, 0.1, "facets"),
-         ("faces", "L2", 3.0, 0.002, 1.0, "facets"),
          ("faces", "L2", 3.0, 0.002, 3.0, "facets"),
          ("faces", "L2", 3.0, 0.002, 10.0, "facets"),
-         ("faces", "L2", 10.0, 0.002, 3.0, "facets"))
+         ("faces", "L2", 10.0, 0.002, 3.0, "facets"),
+         ("faces", "L2", 30.0, 0.002, 10.0, "facets"),
+         ("faces", "L2", 30.0, 0.002, 30.0, "facets"),
+         ("faces", "L2", 30.0, 0.004, 30.0, "facets"),
+         ("faces", "L2", 30.0, 0.008, 30.0, "facets"),
+         ("faces", "L2", 30.0, 0.015, 30.0, "facets"),
+         ("faces", "L2", 30.0, 0.03, 30.0, "facets"),
+         ("faces", "L2", 30.0, 0.006, 20.0, "facets"),
+         ("faces", "L2", 100.0, 0.008, 30.0, "facets"),
+         ("faces", "L2", 10.0, 0.008, 30.0, "facets"))
 
 
 def run_preset_sweep(args: argparse.Namespace) -> str:
@@ -186,6 +194,47 @@ def run_preset_sweep(args: argparse.Namespace) -> str:
                      f"{m['working_normal_l1']:.3f} | {m['chamfer']:.4f} | "
                      f"{m['hausdorff']:.4f} | {m['flipped_faces']} | "
                      f"{m['min_triangle_quality']:.3f} | {m.get('transfer_blended_vertices', 0)} |")
+        print(lines[-1], flush=True)
+    return "\n".join(lines)
+
+
+#: the working-mesh sweep on Spot: overrides of the pre-issue-11b balanced preset
+#: (per-face Gram, L2, lambda_s 3, lambda_l 0.1, lr 0.002); how far any loss setting gets the
+#: 2000-face working mesh itself (before the transfer)
+WORKING_BASE: dict = {"gram_norm": "faces", "layer": "L2", "style_weight": 3.0, "lr": 0.002,
+                      "laplacian_weight": 0.1}
+WORKING_SWEEP: tuple[dict, ...] = (
+    {}, {"reg_weight": 3000.0}, {"reg_weight": 0.0}, {"reg_weight": 100000.0},
+    {"style_weight": 100.0}, {"style_weight": 30.0, "lr": 0.005},
+    {"flip_guard": False}, {"style_weight": 10.0, "reg_weight": 0.0, "flip_guard": False},
+    {"normal_weight": 0.0, "laplacian_weight": 0.0}, {"edge_weight": 0.0},
+    {"normal_weight": 0.1}, {"normal_weight": 1.0},
+    {"laplacian_weight": 1.0}, {"laplacian_weight": 3.0}, {"laplacian_weight": 10.0},
+    {"laplacian_weight": 30.0},
+    {"layer": "L1", "style_weight": 1000.0}, {"layer": "L3", "style_weight": 30.0, "lr": 0.005},
+    {"layer": "L4", "style_weight": 10.0}, {"style_faces": 200}, {"target_faces": 1000},
+    {"target_faces": 5856},
+)
+
+
+def run_working_sweep(args: argparse.Namespace) -> str:
+    """Spot, cube: the working mesh's own cubeness under one override at a time."""
+    spot = target_mesh("spot")
+    if spot is None:
+        return ""
+    lines = ["| override (of per-face Gram, L2, λs 3, λl 0.1, lr 0.002) "
+             "| working-mesh cubeness | Chamfer | Hausdorff | flipped faces "
+             "| style loss reduction |", "|---|---|---|---|---|---|"]
+    cache = GramCache()
+    for over in WORKING_SWEEP:
+        p = StylizeParams(**{**WORKING_BASE, "iterations": args.iterations,
+                             "target_faces": args.faces, "device": "cpu",
+                             "output": "working", **over})
+        m = stylize(spot, "cube", p, cache=cache).metrics
+        label = ", ".join(f"{k} {v}" for k, v in over.items()) or "(none)"
+        lines.append(f"| {label} | {m['normal_l1']:.3f} | {m['chamfer']:.4f} | "
+                     f"{m['hausdorff']:.4f} | {m['flipped_faces']} | "
+                     f"{m['style_loss_reduction']:.3f} |")
         print(lines[-1], flush=True)
     return "\n".join(lines)
 
@@ -313,6 +362,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="run the layer / regularizer ablation instead of the target table")
     ap.add_argument("--sweep", action="store_true",
                     help="with the target table: also the preset sweep on Spot")
+    ap.add_argument("--working-sweep", action="store_true",
+                    help="with the target table: also the working-mesh sweep on Spot")
     ap.add_argument("--no-targets", action="store_true", help="skip the target table")
     ap.add_argument("--only", default="", help="target table: comma-separated mesh names")
     ap.add_argument("--targets-png", type=Path, default=None,
@@ -330,6 +381,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.sweep:
             text += ("\n\nPreset sweep (Spot, cube, on Spot's own mesh):\n\n"
                      + run_preset_sweep(args))
+        if args.working_sweep:
+            text += ("\n\nWorking-mesh sweep (Spot, cube, the 2000-face working mesh):\n\n"
+                     + run_working_sweep(args))
         if args.transfer:
             text += ("\n\nTransfer to the user's mesh (default preset, cube):\n\n"
                      + run_transfer_comparison(args))

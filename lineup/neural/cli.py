@@ -56,9 +56,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--layer", choices=LAYERS, default=None,
                    help="style layer (preset: L2 balanced, L3 paper)")
     p.add_argument("--style-weight", type=float, default=None,
-                   help="lambda_s (preset: 3 balanced, 0.01 paper)")
+                   help="lambda_s (preset: 30 balanced, 0.01 paper)")
     p.add_argument("--reg-weight", type=float, default=None, help="lambda_r (30000)")
-    p.add_argument("--lr", type=float, default=None, help="Adam learning rate (0.002)")
+    p.add_argument("--lr", type=float, default=None,
+                   help="Adam learning rate (preset: 0.008 balanced, 0.002 paper)")
     p.add_argument("--faces", type=int, default=None, help="working face count (2000)")
     p.add_argument("--device", default=None, help="cpu, cuda or auto (auto)")
     p.add_argument("--threads", type=int, default=None,

@@ -7,7 +7,7 @@ Method of "Neural Style Transfer for 3D Meshes" (the paper in
    faces, centred, unit sphere);
 2. initialise the generated mesh ``M`` to ``C`` (same connectivity);
 3. minimise ``Lc(C, M) + lambda_s Ls(S, M) + lambda_r Lr(M)`` over the vertex
-   positions of ``M`` with Adam (lr 0.002, betas 0.9 / 0.999) for 300 iterations;
+   positions of ``M`` with Adam (betas 0.9 / 0.999; paper: lr 0.002) for 300 steps;
    content = spatial features (L1), style = Gram matrix of one layer (L3 default);
    (:attr:`StylizeParams.flip_guard`: the part of a step that would turn a face over
    is undone, :func:`reject_flips`);
@@ -55,18 +55,20 @@ from .transfer import blend_flip_free, displacement_transfer, facet_transfer
 StyleSpec = Mesh | str
 
 
-#: the paper's literal loss weights (Sec. 4.1); ``preset="paper"`` fills these in
+#: the paper's literal loss weights and step size (Sec. 4.1); ``preset="paper"`` fills
+#: these in
 PAPER_WEIGHTS: dict[str, Any] = {
     "style_weight": 0.01, "reg_weight": 30000.0, "gram_norm": "none", "layer": "L3",
-    "laplacian_weight": 0.1,
+    "laplacian_weight": 0.1, "lr": 0.002,
 }
-#: the default: chosen from the measured sweep (docs/neural.md, "Presets"). Why a
-#: 30x Laplacian weight: it smooths the working mesh inside the cube-style facets, so
-#: fewer of them fold against each other and the facet-keeping transfer needs less
-#: smoothing blended in (Spot: mean |n|_1 1.339 -> 1.326 at lambda_l 0.1 -> 3)
+#: the default: chosen from the measured sweep (docs/neural.md, "Presets"). Why a 300x
+#: Laplacian weight: it smooths the working mesh inside the cube style's facets, so
+#: fewer of them fold against each other, a 4x larger step can then be taken without
+#: tearing the surface, and the facet-keeping transfer needs less smoothing blended
+#: in (Spot, mean |n|_1: 1.340 at lambda_l 0.1, lr 0.002 -> 1.302 here)
 BALANCED_WEIGHTS: dict[str, Any] = {
-    "style_weight": 3.0, "reg_weight": 30000.0, "gram_norm": "faces", "layer": "L2",
-    "laplacian_weight": 3.0,
+    "style_weight": 30.0, "reg_weight": 30000.0, "gram_norm": "faces", "layer": "L2",
+    "laplacian_weight": 30.0, "lr": 0.008,
 }
 PRESETS: dict[str, dict[str, Any]] = {"balanced": BALANCED_WEIGHTS, "paper": PAPER_WEIGHTS}
 
@@ -82,12 +84,13 @@ class StylizeParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     preset: Literal["balanced", "paper"] = Field(
-        "balanced", description="balanced: per-face Gram, lambda_s 3, style layer L2, "
-        "lambda_l 3 (the default, chosen from the measured sweep); paper: the paper's "
-        "literal weights (unnormalised Gram, lambda_s 0.01, L3, lambda_l 0.1). Fields given "
-        "explicitly override it.")
+        "balanced", description="balanced: per-face Gram, lambda_s 30, style layer L2, "
+        "lambda_l 30, lr 0.008 (the default, chosen from the measured sweep); paper: the "
+        "paper's literal weights (unnormalised Gram, lambda_s 0.01, L3, lambda_l 0.1, lr "
+        "0.002). Fields given explicitly override it.")
     iterations: int = Field(300, ge=0, le=5000, description="Adam steps")
-    lr: float = Field(0.002, gt=0, le=1.0, description="Adam learning rate")
+    lr: float = Field(BALANCED_WEIGHTS["lr"], gt=0, le=1.0,
+                      description="Adam learning rate (paper: 0.002)")
     style_weight: float = Field(BALANCED_WEIGHTS["style_weight"], ge=0,
                                 description="lambda_s (paper: 0.01)")
     reg_weight: float = Field(BALANCED_WEIGHTS["reg_weight"], ge=0, description="lambda_r")

@@ -174,9 +174,9 @@ def facet_transfer(V: np.ndarray, W: np.ndarray, FW: np.ndarray, D: np.ndarray) 
     face, so user vertices on one flat working facet stay on one plane after the
     deformation: the style's facets (where a cube style's axis-aligned normals are)
     survive on the user's finer mesh. The thin-plate fit smooths them across the
-    working edges instead (measured on Spot, cube style: mean ``|n|_1`` 1.339 here vs
-    1.371, docs/neural.md). The price is a kink along working edges, which can turn a
-    user triangle that straddles one over: :func:`blend_flip_free` removes those.
+    working edges instead (measured on Spot, cube style, default preset: mean ``|n|_1``
+    1.302 here vs 1.331, docs/neural.md). The price is a kink along working edges,
+    which can turn a user triangle that straddles one over: :func:`blend_flip_free` removes those.
 
     Args:
         V: ``(n, 3)`` user vertices, in the working frame.

@@ -11,7 +11,7 @@ import { api } from './state.js';
 
 /** The loss settings of lineup.neural.stylize.PRESETS, shown in the untouched fields. */
 export const PRESETS = {
-  balanced: { layer: 'L2', ls: 3, lr: 30000 },
+  balanced: { layer: 'L2', ls: 30, lr: 30000 },
   paper: { layer: 'L3', ls: 0.01, lr: 30000 },
 };
 const PRESET_FIELDS = { layer: 'neural-layer', ls: 'neural-ls', lr: 'neural-lr' };

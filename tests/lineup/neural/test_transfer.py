@@ -217,6 +217,7 @@ def test_presets() -> None:
     # the paper's Sec. 4.1 weights, literally
     assert (paper.style_weight, paper.reg_weight, paper.gram_norm) == (0.01, 30000.0, "none")
     assert (paper.edge_weight, paper.normal_weight, paper.laplacian_weight) == (1.0, 0.01, 0.1)
+    assert paper.lr == 0.002
     assert StylizeParams().transfer == StylizeParams(preset="paper").transfer == "facets"
     # explicit fields win over the preset
     assert StylizeParams(preset="paper", style_weight=2.0).style_weight == 2.0
