@@ -135,6 +135,17 @@ class StylizeParams(BaseModel):
                       description="seed of the metric sampling (the optimisation is "
                                   "deterministic)")
 
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_preset(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        preset = data.get("preset", "balanced")
+        weights = PRESETS.get(preset) if isinstance(preset, str) else None
+        if weights is None:
+            return data  # the Literal check reports the bad name
+        return {**weights, **data}
+
 
 #: Seconds of one Adam iteration per working face, measured by ``bench/neural_timing.py``
 #: on this 2-core CPU (300 iterations on 2000 faces: 8-12 s, i.e. 1.3-2e-5 s; the middle).
@@ -155,17 +166,6 @@ def estimate_seconds(params: StylizeParams, n_contents: int = 1) -> float:
     """
     work = params.iterations * params.target_faces * SECONDS_PER_FACE_ITERATION
     return float(n_contents) * (SECONDS_PER_CONTENT + work)
-
-    @model_validator(mode="before")
-    @classmethod
-    def _fill_preset(cls, data: Any) -> Any:
-        if not isinstance(data, dict):
-            return data
-        preset = data.get("preset", "balanced")
-        weights = PRESETS.get(preset) if isinstance(preset, str) else None
-        if weights is None:
-            return data  # the Literal check reports the bad name
-        return {**weights, **data}
 
 
 @dataclass

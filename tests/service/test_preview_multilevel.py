@@ -12,7 +12,7 @@ import base64
 import numpy as np
 import pytest
 
-from jobs.runtime import get_store
+from jobs.runtime import get_job_store, get_store
 from lineup.meshio import load_mesh
 from lineup.spectral import BasisCache, Remixer, multilevel
 from lineup.spectral.weights import MixWeights
@@ -35,6 +35,10 @@ def test_preview_of_a_subdivided_family_is_the_prolongated_coarse_remix(
     assert level is not None and level.coarse.n_vertices == coarse[0].n_vertices
     cache = BasisCache(get_store(api_settings))
     bases = [cache.get_or_compute(level.restrict(m), 40) for m in fine]
+    # ... and marked as prepared by this tenant, as a succeeded job of it does (preview
+    # readiness counts only what the asking tenant prepared: no cross-tenant oracle)
+    jobs = get_job_store(api_settings)
+    jobs.mark_prepared("tenant-a", [jobs.get_mesh(i, "tenant-a").key for i in ids])
     r = client.post("/v1/preview", json={"content": ids[0], "style": ids[1],
                                          "weights": WEIGHTS}, headers=A)
     assert r.status_code == 200, r.text
