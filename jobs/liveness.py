@@ -48,7 +48,6 @@ from typing import Any, Literal, Self
 
 from redis.exceptions import RedisError, WatchError
 
-from jobs import events
 from jobs.catalog import ensure_builtin
 from jobs.config import Settings
 from jobs.dispatch import enqueue, requeue
@@ -115,7 +114,6 @@ def claim(jobs: JobStore, job_id: str, worker: str, lease_seconds: float) -> Cla
                     pipe.unwatch()
                     return Claim("canceled", rec)
                 old = rec.model_copy(deep=True)
-                old_status = rec.status
                 rec.status = JobStatus.running
                 rec.attempts += 1
                 rec.started_at = utcnow()
@@ -126,12 +124,7 @@ def claim(jobs: JobStore, job_id: str, worker: str, lease_seconds: float) -> Cla
                 pipe.multi()
                 pipe.set(key, rec.model_dump_json())
                 pipe.set(lkey, value, px=int(lease_seconds * 1000))
-                if old_status is not JobStatus.running:
-                    pipe.srem(jobs.state_key(old_status.value), job_id)
-                    pipe.sadd(jobs.state_key("running"), job_id)
-                    pipe.zrem(jobs.queued_key(rec.kind), job_id)
-                # the live event of the start, in the same transaction (as JobStore.update)
-                events.record_change(pipe, jobs.ns, jobs.ttl, old, rec)
+                jobs.change_writes(pipe, old, rec)  # indexes, live event: as update()
                 pipe.execute()
                 return Claim("claimed", rec, rec.attempts, value)
             except WatchError:

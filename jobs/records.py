@@ -402,28 +402,37 @@ class JobStore:
                     pipe.set(key, rec.model_dump_json(), ex=self.ttl)
                 else:
                     pipe.set(key, rec.model_dump_json())
-                if rec.status != old.status:
-                    pipe.srem(self._k("state", old.status.value), job_id)
-                    pipe.zrem(self.queued_key(rec.kind), job_id)
-                    if rec.status is JobStatus.queued:  # back in the queue (the reaper)
-                        pipe.zadd(self.queued_key(rec.kind), {job_id: time.time()})
-                    if not rec.status.terminal:
-                        pipe.sadd(self._k("state", rec.status.value), job_id)
-                    else:
-                        pipe.zrem(self.active_key(rec.tenant), job_id)
-                        pipe.hincrby(
-                            self._k("metrics", "finished"), f"{rec.kind}|{rec.status.value}", 1
-                        )
-                        if rec.duration_s is not None:
-                            self._observe_duration(pipe, rec.kind, rec.duration_s)
-                # the live event and any webhook notification, in the same transaction
-                events.record_change(pipe, self.ns, self.ttl, old, rec)
+                self.change_writes(pipe, old, rec)
                 if also is not None:
                     also(pipe, rec)
 
             return rec, writes
 
         return self._watched(key, step)
+
+    def change_writes(self, pipe: Pipeline, old: JobRecord, rec: JobRecord) -> None:
+        """Everything a record change writes besides the record itself, in its MULTI.
+
+        The status indexes (state sets, the queue order, the tenant's active jobs), the
+        finished counters and durations, the live event and webhook notifications. Every
+        transaction that changes a stored record calls it (:meth:`update` and
+        :func:`jobs.liveness.claim`), so no path can forget one of them.
+        """
+        job_id = rec.id
+        if rec.status != old.status:
+            pipe.srem(self._k("state", old.status.value), job_id)
+            pipe.zrem(self.queued_key(rec.kind), job_id)
+            if rec.status is JobStatus.queued:  # back in the queue (the reaper)
+                pipe.zadd(self.queued_key(rec.kind), {job_id: time.time()})
+            if not rec.status.terminal:
+                pipe.sadd(self._k("state", rec.status.value), job_id)
+            else:
+                pipe.zrem(self.active_key(rec.tenant), job_id)
+                pipe.hincrby(self._k("metrics", "finished"), f"{rec.kind}|{rec.status.value}", 1)
+                if rec.duration_s is not None:
+                    self._observe_duration(pipe, rec.kind, rec.duration_s)
+        # the live event and any webhook notification, in the same transaction
+        events.record_change(pipe, self.ns, self.ttl, old, rec)
 
     def _watched(
         self, key: str, step: Callable[[bytes], tuple[T, Writes | None]]
