@@ -614,16 +614,18 @@ class JobStore:
         Entries whose record ended or vanished by another path (a Redis restart, a
         record deleted) are dropped on the way, so a quota never counts ghosts.
         """
-        entries = self.r.zrange(self.active_key(tenant), 0, -1, withscores=True)
+        entries = [(self._s(i), float(s)) for i, s in
+                   self.r.zrange(self.active_key(tenant), 0, -1, withscores=True)]
+        # one round trip for all records (this runs on every job POST)
+        raws = self.r.mget([self._job_key(i) for i, _ in entries]) if entries else []
         count, seconds, stale = 0, 0.0, []
-        for raw_id, score in entries:
-            job_id = self._s(raw_id)
-            rec = self.get(job_id)
+        for (job_id, score), raw in zip(entries, raws, strict=True):
+            rec = None if raw is None else JobRecord.model_validate_json(raw)
             if rec is None or rec.status.terminal:
                 stale.append(job_id)
                 continue
             count += 1
-            seconds += float(score)
+            seconds += score
         if stale:
             self.r.zrem(self.active_key(tenant), *stale)
         return count, seconds

@@ -193,3 +193,18 @@ def test_builtin_set_visible_to_all_tenants(jobs: JobStore) -> None:
         "mine", "tenant-p", lambda p: setattr(p, "basis_status", "ready")
     )
     assert got is not None and jobs.get_prototype_set("mine", "tenant-p").basis_status == "ready"  # type: ignore[union-attr]
+
+
+def test_tenant_usage_counts_active_jobs_and_their_estimates(jobs: JobStore) -> None:
+    tenant = "t-usage"
+    a = jobs.create(JobRecord(tenant=tenant, kind="sleep", estimate_s=2.5))
+    jobs.create(JobRecord(tenant=tenant, kind="sleep", estimate_s=4.0))
+    jobs.create(JobRecord(tenant=tenant, kind="sleep"))  # no estimate: counts 0 s
+    assert jobs.tenant_usage(tenant) == (3, 6.5)
+    jobs.request_cancel(a.id, tenant)  # a queued job ends at once and frees its share
+    assert jobs.tenant_usage(tenant) == (2, 4.0)
+    # an entry whose record vanished by another path (a lost key) is pruned, not counted
+    ghost = jobs.create(JobRecord(tenant=tenant, kind="sleep", estimate_s=100.0))
+    jobs.r.delete(jobs.job_key(ghost.id))
+    assert jobs.tenant_usage(tenant) == (2, 4.0)
+    assert ghost.id.encode() not in jobs.r.zrange(jobs.active_key(tenant), 0, -1)
