@@ -25,6 +25,10 @@ export function describeJob(job) {
     const extra = [p.layer, p.iterations ? `${p.iterations} it.` : ''].filter(Boolean).join(', ');
     return `Stylization · ${style}${extra ? ` (${extra})` : ''}`;
   }
+  if (job.kind === 'fit') {
+    const m = state.meshes.find((x) => x.id === p.mesh_id);
+    return `Fit · ${m ? m.name : shortId(p.mesh_id || job.id)} onto ${p.prototype_set || 'builtin'}${p.template ? ` (${p.template})` : ''}`;
+  }
   if (job.kind === 'basis') {
     const m = state.meshes.find((x) => x.id === (p.mesh || p.mesh_id));
     return `Basis · ${m ? m.name : shortId(p.mesh || p.mesh_id || job.id)}${p.k ? ` (k = ${p.k})` : ''}`;
@@ -92,10 +96,11 @@ function renderJobActions(entry) {
   }
   const result = job.result || {};
   if (job.status === 'succeeded' && result.glb) {
-    if (job.kind === 'lineup' || job.kind === 'stylization' || job.kind === 'mix') {
+    if (['lineup', 'stylization', 'mix', 'fit'].includes(job.kind)) {
       box.append(button('View', () => hooks.openJob(job.id), `View ${label} in 3D`));
     }
-    box.append(button('Download line-up GLB', () => download(result.glb, `${job.kind}-${job.id}.glb`),
+    const what = job.kind === 'fit' ? 'Download fitted GLB' : 'Download line-up GLB';
+    box.append(button(what, () => download(result.glb, `${job.kind}-${job.id}.glb`),
       `Download ${label} as one GLB`));
     for (const [name, url] of Object.entries(result.members || {})) {
       box.append(button(`${name}.glb`, () => download(url, `${name}-${job.id}.glb`),
@@ -224,13 +229,23 @@ async function pollActive() {
   }
 }
 
-export async function submitJob(path, body, errorEl) {
+/**
+ * Submit a job, list it and follow it; once it succeeded it opens in the view.
+ * @param {string} path
+ * @param {object} body
+ * @param {HTMLElement} errorEl where a refused submission's problem goes
+ * @param {((job: object) => any) | null} after called with the ended job (any end)
+ */
+export async function submitJob(path, body, errorEl, after = null) {
   showProblem(errorEl, null);
   try {
     const job = await api.post(path, body);
     const entry = renderJob(job);
     announce(`${describeJob(job)}: ${job.status}${job.cache_hit ? ' (cached result)' : ''}.`);
-    const done = (j) => (j.status === 'succeeded' ? hooks.openJob(j.id) : null);
+    const done = async (j) => {
+      if (j.status === 'succeeded') await hooks.openJob(j.id);
+      if (after) await after(j);
+    };
     if (TERMINAL.has(job.status)) {
       await done(job); // answered from the cache: nothing to wait for
     } else {

@@ -4,6 +4,9 @@
 
 import { itemsOf, keyStore } from './api.js';
 import { $, announce, option, shortId, showProblem } from './dom.js';
+import { openFitJob, styleForLineup } from './fit.js';
+import { renderFitNote } from './fitstate.js';
+import { showReport } from './fitview.js';
 import { describeJob, submitJob } from './jobs.js';
 import { metricsLine } from './neural.js';
 import { caption, currentWeights, loadSources, prepareTuning, setTuningEnabled, updateSliderRanges } from './preview.js';
@@ -46,6 +49,7 @@ export async function refreshSets() {
     }
   }
   updateSliderRanges(currentSet());
+  renderFitNote();
   stopSetsRefresh();
   if (state.sets.some((x) => BASES_PENDING.has(x.basis_status)) && keyStore.get()) {
     state.setsTimer = setTimeout(() => refreshSets().catch(() => {}), 2000);
@@ -63,9 +67,15 @@ export function stopSetsRefresh() {
 
 async function startLineup(ev) {
   ev.preventDefault();
-  const style = $('style-select').value;
-  if (!style) {
+  const picked = $('style-select').value;
+  if (!picked) {
     showProblem($('lineup-error'), { problem: { title: 'No style mesh', detail: 'upload or pick a style mesh first' } });
+    return;
+  }
+  // another connectivity than the set's: the fitted version (fitted first if need be)
+  const style = await styleForLineup(picked);
+  if (!style) {
+    announce('No line-up: the style could not be fitted (see the Fit panel and the jobs list).');
     return;
   }
   await submitJob('/v1/lineups', {
@@ -93,12 +103,18 @@ export async function openJob(id) {
   const entry = state.jobs.get(id);
   if (!entry || !entry.job.result || !entry.job.result.glb) return;
   const job = entry.job;
+  if (job.kind === 'fit') {
+    await openFitJob(job).catch((err) => announce(`Could not show the fit: ${err.message}`));
+    return;
+  }
   announce(`Loading ${describeJob(job)}…`);
   try {
     // the set's basis k is known once its bases are computed (often by this very job)
     await refreshSets().catch(() => {});
     const { buffer } = await api.bytes(job.result.glb);
     const names = await state.viewer.load(buffer);
+    state.fitShown = null;
+    $('show-original').disabled = true; // no fit in the view any more
     $('viewport-empty').hidden = true;
     $('viewport').setAttribute('aria-label',
       `3D view of ${describeJob(job)}: ${names.join(', ')}; arrow keys pan the camera`);
@@ -113,6 +129,8 @@ export async function openJob(id) {
     state.preview.dirty = false;
     setTuningEnabled(false);
     $('heatmap').checked = false;
+    const fitReport = ((job.result || {}).extra || {}).fit_report;
+    if (fitReport) showReport(fitReport, { source: `the fit stage of ${describeJob(job)}` });
     const styleId = job.kind === 'lineup' ? (job.params || {}).style_mesh : null;
     if (styleId) showStyle(styleId); // beside its family; in the background
     if (state.shown) {

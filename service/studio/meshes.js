@@ -3,6 +3,7 @@
 
 import { itemsOf } from './api.js';
 import { $, announce, option, showProblem } from './dom.js';
+import { fitStatus, renderFitNote, selectedSet } from './fitstate.js';
 import { api, state } from './state.js';
 
 export async function refreshMeshes() {
@@ -25,7 +26,12 @@ function renderMeshes() {
     tr.dataset.meshId = m.id;
     const name = document.createElement('td');
     name.textContent = m.builtin ? `${m.name} (built-in)` : m.name;
-    name.title = m.id;
+    name.title = m.fitted_from ? `${m.id}, fitted from ${m.fitted_from}` : m.id;
+    // "will be fitted" / "fitted" against the selected set (fitstate.js fills it)
+    const tag = document.createElement('span');
+    tag.className = 'fit-tag';
+    tag.hidden = true;
+    name.append(' ', tag);
     const nv = document.createElement('td');
     nv.className = 'num';
     nv.textContent = String(m.n_vertices);
@@ -47,6 +53,7 @@ function renderMeshes() {
     ns.append(o);
   }
   if ([...ns.options].some((o) => o.value === keep)) ns.value = keep;
+  renderFitNote();
 }
 
 function fillMeshSelect(sel, list, emptyText, keep) {
@@ -75,7 +82,10 @@ async function uploadFiles(files) {
     form.append('name', file.name.replace(/\.[^.]+$/, ''));
     try {
       last = await api.json('POST', '/v1/meshes', { body: form });
-      announce(`Uploaded ${file.name}: ${last.n_vertices} vertices, topology ${last.topology_id}.`);
+      const set = selectedSet();
+      const fit = fitStatus(last, set) === 'will-be-fitted'
+        ? ` Another connectivity than ${set.name}: it will be fitted.` : '';
+      announce(`Uploaded ${file.name}: ${last.n_vertices} vertices, topology ${last.topology_id}.${fit}`);
     } catch (err) {
       showProblem($('upload-error'), err);
       announce(`Upload of ${file.name} failed: ${err.message}`);
@@ -86,12 +96,14 @@ async function uploadFiles(files) {
   if (last) {
     $('style-select').value = last.id;
     $('neural-content').value = last.id;
+    renderFitNote();
   }
 }
 
 /** The file dialog (behind a real button, for keyboard users) and the drop zone. */
 export function wireMeshes() {
   $('choose-files').addEventListener('click', () => $('file-input').click());
+  $('style-select').addEventListener('change', renderFitNote);
   $('file-input').addEventListener('change', (e) => {
     const files = [...e.target.files];
     e.target.value = '';

@@ -26,6 +26,8 @@ export const state = {
   preview: {
     busy: false, dirty: false, rounds: 0, lastMs: null, lastServerMs: null, errors: 0, lastRoundAt: 0,
   },
+  /** the fit shown in the view: {jobId, originalId, fittedId, original: ghost loaded} (fitview.js) */
+  fitShown: null,
   /** the three.js view (viewer.js LineupViewer), made at sign-in */
   viewer: null,
 };

@@ -10,6 +10,9 @@
 
 import { keyStore } from './api.js';
 import { $, announce, showProblem } from './dom.js';
+import { wireFit } from './fit.js';
+import { wireFitView } from './fitview.js';
+import { viewMeshes } from './ghost.js';
 import { refreshJobs, stopPolling } from './jobs.js';
 import { openJob, refreshSets, stopSetsRefresh, wireLineup } from './lineup.js';
 import { refreshMeshes, wireMeshes } from './meshes.js';
@@ -53,6 +56,8 @@ function signOut() {
   stopSetsRefresh();
   state.jobs.clear();
   state.shown = null;
+  state.fitShown = null;
+  $('fit-panel').hidden = true;
   $('job-list').replaceChildren();
   if (state.viewer) state.viewer.clear();
   $('viewport-empty').hidden = false;
@@ -87,6 +92,8 @@ function init() {
   $('sign-out').addEventListener('click', signOut);
   wireMeshes();
   wireLineup();
+  wireFit();
+  wireFitView();
   $('neural-form').addEventListener('submit', startStylization);
   wireNeural();
   wirePreview();
@@ -120,6 +127,7 @@ Object.defineProperty(window, '__studio', {
         ghosts: viewer ? [...viewer.members.keys()].filter((n) => viewer.hasGhost(n)) : [],
         webgl: viewer ? viewer.webgl : null,
         shownJob: state.shown ? state.shown.jobId : null,
+        fitShown: state.fitShown ? { ...state.fitShown } : null,
         jobs: [...state.jobs.values()].map((e) => ({
           id: e.job.id,
           kind: e.job.kind,
@@ -134,6 +142,8 @@ Object.defineProperty(window, '__studio', {
       };
     },
     weights: () => currentWeights(),
+    // every mesh in the view with its role (member, original, style, ghost) and box
+    viewMeshes: () => viewMeshes(state.viewer),
   }),
   writable: false,
   configurable: false,

@@ -149,6 +149,9 @@ try {
   check(/^\w{8,}$/.test(topo), `the mesh row shows a topology id (got ${topo})`);
   const styleId = await row.first().getAttribute('data-mesh-id');
   check((await page.locator('#style-select').inputValue()) === styleId, 'the upload is picked as the style');
+  // a built-in style car has the built-in set's connectivity: it mixes as it is, no fit
+  await page.locator('#style-fit[data-fit="same"]').waitFor();
+  check(await page.locator('#fit-style').isHidden(), 'no Fit button for a car of the set\'s connectivity');
   step('uploaded', { styleId, topology: topo, row: rowText.replace(/\s+/g, ' ') });
 
   // ---------------------------------------------------------------- start line-up (keyboard)

@@ -282,3 +282,65 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
     assert summary["neural"]["cached"] is False
     assert _png_size(shots / "studio-lineup.png") == (1280, 800)
     assert _png_size(shots / "studio-mobile.png") == (390, 844)
+
+
+FIT_SCRIPT = Path(__file__).with_name("fit_e2e.mjs")
+
+
+def test_studio_fits_a_car_of_another_connectivity(live_service: dict, tmp_path: Path) -> None:
+    """Any car in, in the browser: a built-in car re-meshed to another connectivity
+    (subdivided, decimated, vertex order shuffled, Z-up, millimetres: lineup.fit.synthetic)
+    shows as "will be fitted"; the Fit button's job is shown as the fitted mesh over the
+    original with the job's report; the line-up then uses the fitted mesh; a sphere's fit
+    is refused with its report (fit_e2e.mjs)."""
+    import trimesh
+
+    from lineup import cars
+    from lineup.fit import synthetic
+    from lineup.mesh import Mesh
+    from lineup.meshio import save_mesh
+
+    case = synthetic.remesh(cars.car("rally"), "subdivide,decimate:0.3,shuffle,zup_mm")
+    foreign = tmp_path / "rally-cad.obj"
+    save_mesh(case.mesh, foreign)
+    s = trimesh.creation.icosphere(3, radius=2.0)
+    ball = tmp_path / "ball.obj"
+    save_mesh(Mesh(s.vertices, s.faces, "ball"), ball)
+    shots = Path(os.environ.get("LINEUP_SCREENSHOT_DIR") or tmp_path / "shots")
+    work = tmp_path / "browser"
+    work.mkdir()
+    env = dict(live_service["env"])
+    env.update(
+        STUDIO_URL=live_service["url"],
+        STUDIO_API_KEY=API_KEY,
+        STUDIO_FOREIGN=str(foreign),
+        STUDIO_BALL=str(ball),
+        STUDIO_SHOTS=str(shots),
+        STUDIO_WORK=str(work),
+        STUDIO_N_FAMILY=str(cars.N_VERTICES),
+    )
+    proc = subprocess.run(
+        ["node", str(FIT_SCRIPT)],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=280,
+        check=False,
+    )
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    summary = json.loads(lines[-1]) if lines else {}
+    logs = "\n".join(
+        f"--- {k} log ---\n{p.read_text()[-2500:]}" for k, p in live_service["logs"].items()
+    )
+    assert proc.returncode == 0 and summary.get("ok"), (
+        f"fit e2e failed: {summary.get('error')}\npage: {summary.get('page')}\n"
+        f"--- fit e2e stderr ---\n{proc.stderr[-4000:]}\n{logs}"
+    )
+    print(json.dumps([(st["name"], st["t"]) for st in summary["steps"]]))
+    # known from the construction of the input: Z-up millimetres, rendered as the panel
+    # shows them (3 decimals of a percentage)
+    report = summary["report"]
+    assert report["unit"] == "mm" and report["up_axis"] == "z" and report["passed"]
+    assert abs(summary["shown"]["chamfer"] - 100 * report["chamfer"]) <= 5e-4 + 1e-12
+    assert _png_size(shots / "studio-fit.png") == (1280, 800)

@@ -6,7 +6,10 @@
 * ``viewer.displacement`` (|p_i - q_i| per vertex) against ``numpy.linalg.norm``;
 * ``plot.lossSeries`` (the loss curve accumulated from polled job snapshots):
   duplicates dropped, sorted by iteration, restarted per content mesh, a full list wins;
-* ``api.itemsOf`` (list answers).
+* ``api.itemsOf`` (list answers);
+* ``fitreport.applySimilarity`` / ``similarityRows`` (the matrix that places a fit's
+  original under the fitted mesh) against :class:`lineup.fit.frame.Similarity` itself,
+  and ``fitreport.reportRows`` (the Fit panel) on a :class:`lineup.fit.quality.FitReport`.
 
 Fast (one node start, < 2 s); skips when node or node_modules/three is missing.
 """
@@ -35,9 +38,57 @@ P = rng.normal(size=(50, 3))
 Q = rng.normal(size=(50, 3))
 
 
+def _similarity():  # noqa: ANN202
+    from lineup.fit.frame import Similarity
+
+    # a proper rotation (QR of a random matrix, the sign fixed to det +1) and mm -> m
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q @ np.diag(np.sign(np.diag(r)))
+    if np.linalg.det(q) < 0:
+        q[:, 0] = -q[:, 0]
+    return Similarity(q, 0.001, np.array([0.25, -1.5, 3.0]))
+
+
+SIM = _similarity()
+
+
+def _report() -> dict:
+    from lineup.fit.quality import FitReport
+
+    return FitReport(
+        chamfer=0.000657890,
+        hausdorff=0.0185,
+        normal_deviation_deg=7.004,
+        normal_deviation_p95_deg=38.716,
+        flipped_faces=0,
+        degenerate_faces=2,
+        prior_chamfer=0.0247,
+        transform=SIM.to_dict(),
+        unit="mm",
+        up_axis="z",
+        forward_axis="-x",
+        input_vertices=7298,
+        input_faces=14592,
+        fit_faces=14592,
+        template_vertices=6082,
+        seconds={"total": 9.276},
+        passed=False,
+        reasons=["prior_chamfer 0.0247 of the diagonal exceeds 0.0120"],
+    ).to_dict()
+
+
+REPORT = _report()
+
+
 @pytest.fixture(scope="module")
 def out() -> dict:
-    arg = {"t": [*T.tolist(), -0.5, 1.5], "p": P.ravel().tolist(), "q": Q.ravel().tolist()}
+    arg = {
+        "t": [*T.tolist(), -0.5, 1.5],
+        "p": P.ravel().tolist(),
+        "q": Q.ravel().tolist(),
+        "transform": SIM.to_dict(),
+        "report": REPORT,
+    }
     proc = subprocess.run(
         ["node", str(SCRIPT), json.dumps(arg)],
         cwd=REPO,
@@ -80,3 +131,31 @@ def test_loss_series_accumulation(out: dict) -> None:
 
 def test_items_of_list_answers(out: dict) -> None:
     assert out["itemsOf"] == [2, 3, 1, 0]
+
+
+def test_similarity_matrix_is_the_fits_similarity(out: dict) -> None:
+    ref = SIM.apply(P)
+    np.testing.assert_allclose(np.reshape(out["similarity"], (-1, 3)), ref, rtol=0, atol=1e-12)
+    # the row-major 4x4 handed to THREE.Matrix4.set: [[s R, t], [0, 1]] on homogeneous P
+    M = np.reshape(out["similarityRows"], (4, 4))
+    homog = np.c_[P, np.ones(len(P))] @ M.T
+    np.testing.assert_allclose(homog[:, :3], ref, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(homog[:, 3], 1.0)
+
+
+def test_report_rows(out: dict) -> None:
+    rows = {key: text for key, _label, text in out["reportRows"]}
+    r = REPORT
+    assert rows["verdict"] == "refused (fit-quality-too-low)"
+    assert rows["chamfer"] == f"{100 * r['chamfer']:.3f} %"
+    assert rows["hausdorff"] == f"{100 * r['hausdorff']:.3f} %"
+    assert rows["prior_chamfer"] == f"{100 * r['prior_chamfer']:.3f} %"
+    assert rows["normal_deviation_deg"] == (
+        f"{r['normal_deviation_deg']:.2f}° / {r['normal_deviation_p95_deg']:.2f}°"
+    )
+    assert rows["flipped_faces"] == "0" and rows["degenerate_faces"] == "2"
+    assert rows["unit"] == "mm (scale 0.001)"
+    assert rows["axes"] == "up z, forward -x"
+    assert rows["translation"] == "0.250, -1.500, 3.000"
+    assert rows["vertices"] == "7298 → 6082"
+    assert rows["seconds"] == f"{r['seconds']['total']:.1f} s"

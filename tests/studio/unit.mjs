@@ -7,6 +7,7 @@
 import { displacement, viridis } from '../../service/studio/viewer.js';
 import { lossSeries, toSeries } from '../../service/studio/plot.js';
 import { itemsOf } from '../../service/studio/api.js';
+import { applySimilarity, reportRows, similarityRows } from '../../service/studio/fitreport.js';
 
 const input = JSON.parse(process.argv[2]);
 const out = {};
@@ -36,4 +37,9 @@ out.itemsOf = [
   itemsOf({ jobs: [1] }, 'jobs').length,
   itemsOf(null).length,
 ];
+
+// the fit report's similarity as the studio applies it to the original, and its rows
+out.similarity = Array.from(applySimilarity(input.transform, input.p));
+out.similarityRows = similarityRows(input.transform);
+out.reportRows = reportRows(input.report);
 console.log(JSON.stringify(out));

@@ -1,0 +1,68 @@
+// The fit's quality report as the studio shows it, and the similarity it carries as a
+// 4x4 matrix. Pure functions (no DOM, no three.js), so node can test them against
+// Python (tests/studio/unit.mjs).
+//
+// The report is lineup.fit.quality.FitReport.to_dict(): distances are fractions of the
+// input's bounding-box diagonal, angles in degrees, the similarity maps the input's own
+// coordinates into the template's frame, p' = scale * R p + t (lineup.fit.frame).
+
+/** A fraction of the diagonal as a percentage with 3 decimals ("0.042 %"). */
+export const percent = (x) => `${(100 * Number(x)).toFixed(3)} %`;
+
+const degrees = (x) => `${Number(x).toFixed(2)}°`;
+
+/**
+ * The rows of the report panel: [key, label, text] in display order. Keys are the
+ * report's own field names (the e2e test reads the cells by them).
+ * @param {object} r the report
+ * @returns {Array<[string, string, string]>}
+ */
+export function reportRows(r) {
+  const t = r.transform || {};
+  const secs = r.seconds || {};
+  const rows = [
+    ['verdict', 'Verdict', r.passed ? 'passed' : 'refused (fit-quality-too-low)'],
+    ['chamfer', 'Chamfer (of the diagonal)', percent(r.chamfer)],
+    ['hausdorff', 'Hausdorff', percent(r.hausdorff)],
+    ['normal_deviation_deg', 'Normal deviation, mean / p95',
+      `${degrees(r.normal_deviation_deg)} / ${degrees(r.normal_deviation_p95_deg)}`],
+    ['flipped_faces', 'Flipped triangles', String(r.flipped_faces)],
+    ['degenerate_faces', 'Degenerate triangles', String(r.degenerate_faces)],
+    ['prior_chamfer', 'Family prior, Chamfer', percent(r.prior_chamfer)],
+    ['unit', 'Unit detected', `${r.unit} (scale ${Number(Number(t.scale).toPrecision(4))})`],
+    ['axes', 'Axes detected', `up ${r.up_axis}, forward ${r.forward_axis}`],
+    ['translation', 'Translation',
+      (t.translation || []).map((x) => Number(x).toFixed(3)).join(', ')],
+    ['vertices', 'Vertices, input → fitted', `${r.input_vertices} → ${r.template_vertices}`],
+    ['seconds', 'Time', secs.total !== undefined ? `${Number(secs.total).toFixed(1)} s` : '–'],
+  ];
+  return rows;
+}
+
+/**
+ * The similarity of a fit report as a row-major 4x4 (THREE.Matrix4.set takes it in this
+ * order): [[s R, t], [0, 1]].
+ * @param {{rotation: number[][], scale: number, translation: number[]}} transform
+ * @returns {number[]} 16 numbers, row by row
+ */
+export function similarityRows(transform) {
+  const R = transform.rotation;
+  const s = Number(transform.scale);
+  const t = transform.translation;
+  const out = [];
+  for (let i = 0; i < 3; i++) out.push(s * R[i][0], s * R[i][1], s * R[i][2], Number(t[i]));
+  out.push(0, 0, 0, 1);
+  return out;
+}
+
+/** p' = s R p + t for flat xyz positions (what the matrix does; for the unit test). */
+export function applySimilarity(transform, xyz) {
+  const m = similarityRows(transform);
+  const out = new Float64Array(xyz.length);
+  for (let i = 0; i < xyz.length; i += 3) {
+    for (let r = 0; r < 3; r++) {
+      out[i + r] = m[4 * r] * xyz[i] + m[4 * r + 1] * xyz[i + 1] + m[4 * r + 2] * xyz[i + 2] + m[4 * r + 3];
+    }
+  }
+  return out;
+}
