@@ -10,8 +10,8 @@
 // The flow: upload the foreign car -> "will be fitted" before any line-up -> Fit ->
 // the report panel shows the job's report, the view holds the fitted mesh (solid) and
 // the original (wireframe, placed by the report's similarity), the toggle hides it ->
-// Start line-up uses the fitted mesh (no second fit) -> the sphere's fit is refused and
-// its report and reason are shown. Last stdout line: a JSON summary for pytest.
+// Start line-up uses the fitted mesh (no second fit) -> Start line-up on a sphere fits
+// it first, the fit is refused, its report and reason are shown and no line-up starts. Last stdout line: a JSON summary for pytest.
 
 import fs from 'node:fs';
 import path from 'node:path';
@@ -203,8 +203,11 @@ try {
   // ---------------------------------------------------------------- a refused fit
   const ballId = await upload(BALL);
   await page.locator('#style-fit[data-fit="will-be-fitted"]').waitFor();
+  // Start line-up without a fit first: the studio fits it first (a fit job), and the
+  // refused fit stops there (its report shown, no line-up spent on it)
   const fitsNow = await jobIds('fit');
-  await tabTo('fit-style', 80);
+  const lineupsNow = await jobIds('lineup');
+  await tabTo('start-lineup', 80);
   await page.keyboard.press('Enter');
   const refused = await waitNewJob('fit', fitsNow);
   check(refused.status === 'failed', `the sphere's fit failed (${refused.status})`);
@@ -218,7 +221,8 @@ try {
   check(problem.includes('fit-quality-too-low'), `the problem code is shown: ${problem}`);
   const priorShown = Number((await cell('prior_chamfer')).split(' ')[0]);
   check(Math.abs(priorShown - 100 * rjob.error.report.prior_chamfer) <= 5e-4 + 1e-9, 'the refused report\'s numbers');
-  check((await jobIds('lineup')).length === 1, 'no line-up was started for it');
+  await page.locator('#status', { hasText: 'No line-up' }).waitFor();
+  check((await jobIds('lineup')).length === lineupsNow.length, 'no line-up was started for it');
   check(ballId !== foreignId, 'two uploads');
   await page.locator('#fit-panel').scrollIntoViewIfNeeded();
   await page.screenshot({ path: path.join(SHOTS, 'studio-fit-refused.png') });
