@@ -21,7 +21,9 @@ const FIT_REFUSED = 'fit-quality-too-low';
  */
 export function runFit(mesh, set) {
   return new Promise((resolve) => {
-    submitJob(`/v1/meshes/${encodeURIComponent(mesh.id)}/fit`, { prototype_set: set.name },
+    // the axes and unit are detected from the shape unless the user overrides them
+    const body = { prototype_set: set.name, up_axis: $('fit-up').value, unit: $('fit-unit').value };
+    submitJob(`/v1/meshes/${encodeURIComponent(mesh.id)}/fit`, body,
       $('lineup-error'), async (job) => {
         const extra = (job.result && job.result.extra) || {};
         if (job.status !== 'succeeded' || !extra.mesh_id) return resolve(null);

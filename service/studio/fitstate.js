@@ -53,6 +53,8 @@ export function renderFitNote() {
   const status = fitStatus(mesh, set);
   note.dataset.fit = status;
   btn.hidden = status === 'same' || status === 'unknown';
+  // the frame overrides matter when the detection got it wrong (a refused fit says so)
+  $('fit-options').hidden = status !== 'will-be-fitted';
   if (status === 'same') {
     note.textContent = `Same connectivity as ${set.name}: mixes as it is.`;
   } else if (status === 'will-be-fitted') {

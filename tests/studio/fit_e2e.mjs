@@ -116,6 +116,8 @@ try {
   check(await page.locator('#lineup-error').isHidden(), 'no error shown');
   check((await stats()).jobs.every((j) => !['fit', 'lineup'].includes(j.kind)), 'no fit or line-up asked for yet');
   check(await page.locator('#fit-style').isVisible(), 'the Fit button is offered');
+  check((await page.locator('#fit-up').inputValue()) === 'auto'
+    && (await page.locator('#fit-unit').inputValue()) === 'auto', 'axes and unit are detected by default');
   step('will be fitted', { note: noteText });
 
   // ---------------------------------------------------------------- fit (keyboard)
@@ -207,6 +209,11 @@ try {
   // refused fit stops there (its report shown, no line-up spent on it)
   const fitsNow = await jobIds('fit');
   const lineupsNow = await jobIds('lineup');
+  // the frame override, with the keyboard: up axis z (auto -> x -> y -> z)
+  check(await page.locator('#fit-options').isVisible(), 'the axis / unit overrides are offered');
+  await tabTo('fit-up', 80);
+  for (let i = 0; i < 3; i++) await page.keyboard.press('ArrowDown');
+  check((await page.locator('#fit-up').inputValue()) === 'z', 'up axis z picked');
   await tabTo('start-lineup', 80);
   await page.keyboard.press('Enter');
   const refused = await waitNewJob('fit', fitsNow);
@@ -214,6 +221,7 @@ try {
   await page.locator('#fit-panel[data-verdict="refused"]').waitFor();
   const rjob = await apiGet(`/v1/jobs/${refused.id}`);
   check(rjob.error.code === 'fit-quality-too-low', `refused with fit-quality-too-low (${rjob.error.code})`);
+  check(rjob.params.up_axis === 'z' && rjob.params.unit === 'auto', 'the override went with the fit');
   const reasons = await page.locator('#fit-reasons li').allInnerTexts();
   check(reasons.length === rjob.error.report.reasons.length && reasons[0] === rjob.error.report.reasons[0],
     `the reasons are shown: ${reasons}`);
