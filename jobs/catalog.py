@@ -52,9 +52,11 @@ def register_mesh(
 def add_mesh(
     jobs: JobStore, store: ArtifactStore, tenant: str, mesh: Mesh, name: str | None = None,
     *, fitted_from: str | None = None, fit_report: dict[str, Any] | None = None,
+    cad_report: dict[str, Any] | None = None,
 ) -> tuple[MeshRecord, bool]:
     """:func:`register_mesh`, and whether this call created the record (exactly one of
-    concurrent identical uploads does: the API's one 201)."""
+    concurrent identical uploads does: the API's one 201). ``cad_report``: a mesh
+    tessellated from STEP / IGES (:func:`lineup.cad.tessellate`'s report)."""
     key = put_mesh(store, mesh)
     rep = dataclasses.asdict(report(mesh))
     rec = MeshRecord(
@@ -69,6 +71,7 @@ def add_mesh(
         report=rep,
         fitted_from=fitted_from,
         fit_report=fit_report,
+        cad_report=cad_report,
     )
     return jobs.add_mesh(rec)
 

@@ -209,6 +209,8 @@ class MeshRecord(BaseModel):
     #: a fitted mesh: the id of the mesh it was fitted onto, and the fit's quality report
     fitted_from: str | None = None
     fit_report: dict[str, Any] | None = None
+    #: a mesh tessellated from STEP / IGES: lineup.cad.tessellate's report
+    cad_report: dict[str, Any] | None = None
 
 
 class PrototypeSetRecord(BaseModel):

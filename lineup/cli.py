@@ -29,7 +29,7 @@ from typing import Any
 
 from . import __version__
 from .errors import BandError, LineupInputError
-from .inputs import load_input_mesh
+from .inputs import add_cad_options, cad_params, cad_summary, load_input_mesh
 from .naming import unique_names
 from .progress import Progress
 
@@ -104,6 +104,16 @@ def _say(args: argparse.Namespace, text: str) -> None:
         print(text)
 
 
+def _load(args: argparse.Namespace, spec: str) -> Any:
+    """:func:`load_input_mesh` under the command's ``--cad-*`` options; says what a
+    STEP / IGES input was tessellated into."""
+    mesh = load_input_mesh(spec, cad_params(args))
+    summary = cad_summary(mesh)
+    if summary:
+        _say(args, summary)
+    return mesh
+
+
 # --------------------------------------------------------------------------- commands
 
 
@@ -164,8 +174,8 @@ def cmd_mix(args: argparse.Namespace) -> int:
     from .meshio import save_mesh  # lazy: `lineup --help` and light commands stay fast
     from .spectral.mixing import mix_by_method  # lazy: `lineup --help` and light commands stay fast
 
-    content = load_input_mesh(args.content)
-    style = fit_style_if_needed(load_input_mesh(args.style), content, [content], args.fit,
+    content = _load(args, args.content)
+    style = fit_style_if_needed(_load(args, args.style), content, [content], args.fit,
                                 args.quiet, progress_bar)
     weights = weights_from_args(args)
     cache = open_cache(args)
@@ -243,9 +253,9 @@ def cmd_lineup(args: argparse.Namespace) -> int:
     from . import cars  # lazy: `lineup --help` and light commands stay fast
     from .gltf import lineup_to_glb  # lazy: `lineup --help` and light commands stay fast
 
-    style = load_input_mesh(args.style)
+    style = _load(args, args.style)
     if args.prototypes:
-        meshes = [load_input_mesh(p) for p in args.prototypes]
+        meshes = [_load(args, p) for p in args.prototypes]
         prototypes = dict(zip(unique_names([m.name for m in meshes]), meshes, strict=True))
     else:
         prototypes = cars.prototype_family()
@@ -437,6 +447,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                    help="deprecated: --method spectral|spectral-shared|spectral-combinatorial")
     _add_solver_options(p)
     _add_fit_option(p)
+    add_cad_options(p)
     _add_cache_options(p)
     p.set_defaults(func=cmd_mix)
 
@@ -458,6 +469,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                    help="also write each member alone into this folder")
     p.add_argument("--export-format", choices=("obj", "ply", "off", "glb"), default="obj")
     _add_fit_option(p)
+    add_cad_options(p)
     _add_cache_options(p)
     p.set_defaults(func=cmd_lineup)
 

@@ -1,21 +1,27 @@
-"""What the CLI commands accept as a mesh: a file, or the name of a built-in car."""
+"""What the CLI commands accept as a mesh: a file, or the name of a built-in car.
+
+A STEP or IGES file is tessellated on the way in (:mod:`lineup.cad`) under the
+``--cad-*`` options that :func:`add_cad_options` gives a command.
+"""
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
+from .cad import DEFAULT_ANGULAR_TOLERANCE, DEFAULT_CAD, DEFAULT_RELATIVE_TOLERANCE, CadParams
 from .errors import MeshError
 from .mesh import Mesh
 from .meshio import load_mesh
 
 
-def load_input_mesh(spec: str) -> Mesh:
+def load_input_mesh(spec: str, cad: CadParams = DEFAULT_CAD) -> Mesh:
     """A mesh file, or the name of a built-in car when no such file exists."""
     from . import cars  # lazy: lineup.cars pulls in scipy.interpolate (~1-2 s)
 
     path = Path(spec)
     if path.exists() or path.suffix:
-        return load_mesh(path)
+        return load_mesh(path, cad=cad)
     if spec in cars.PROTOTYPE_NAMES + cars.STYLE_NAMES:
         return cars.car(spec)
     raise MeshError(
@@ -23,3 +29,37 @@ def load_input_mesh(spec: str) -> Mesh:
         f"({', '.join(cars.PROTOTYPE_NAMES + cars.STYLE_NAMES)})",
         code="not-found",
     )
+
+
+def add_cad_options(p: argparse.ArgumentParser) -> None:
+    """``--cad-tolerance``, ``--cad-relative-tolerance``, ``--cad-angular-tolerance``."""
+    g = p.add_argument_group("STEP / IGES inputs (tessellated with OpenCASCADE)")
+    g.add_argument("--cad-tolerance", type=float, default=None, metavar="MM",
+                   help="chordal tolerance: largest distance of a triangle from the surface, "
+                   "in mm (default: --cad-relative-tolerance x the bounding-box diagonal)")
+    g.add_argument("--cad-relative-tolerance", type=float, default=DEFAULT_RELATIVE_TOLERANCE,
+                   metavar="F", help="chordal tolerance as a fraction of the bounding-box "
+                   f"diagonal ({DEFAULT_RELATIVE_TOLERANCE:g})")
+    g.add_argument("--cad-angular-tolerance", type=float, default=DEFAULT_ANGULAR_TOLERANCE,
+                   metavar="RAD", help="largest angle between the normals along a triangle "
+                   f"edge, radians ({DEFAULT_ANGULAR_TOLERANCE:g})")
+
+
+def cad_params(args: argparse.Namespace) -> CadParams:
+    """The :class:`CadParams` of a command's ``--cad-*`` options (defaults without them)."""
+    return CadParams(
+        tolerance=getattr(args, "cad_tolerance", None),
+        relative_tolerance=getattr(args, "cad_relative_tolerance", DEFAULT_RELATIVE_TOLERANCE),
+        angular_tolerance=getattr(args, "cad_angular_tolerance", DEFAULT_ANGULAR_TOLERANCE),
+    )
+
+
+def cad_summary(mesh: Mesh) -> str | None:
+    """One line about a tessellated CAD input, None for a mesh file."""
+    rep = mesh.metadata.get("cad")
+    if not rep:
+        return None
+    return (f"tessellated {mesh.name} ({rep['format'].upper()}, {rep['solids']} solids, "
+            f"{rep['faces']} faces, file unit {rep['file_unit'] or '?'} -> mm): "
+            f"{rep['triangles']} triangles, {rep['vertices']} vertices at "
+            f"{rep['chordal_tolerance']:.3g} mm / {rep['angular_tolerance']:g} rad")

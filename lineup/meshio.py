@@ -37,6 +37,8 @@ Validation (:func:`validate`) rejects what would make a Laplacian meaningless, w
 ``mesh-too-complex``    a parse isolated in a child (``MeshLimits.isolate_above_bytes``)
                         needed more memory or time than allowed
 ``unsupported-format``  an extension we do not read or write
+``cad-*``               STEP / IGES (``.step .stp .iges .igs``, also recognised by
+                        content under another name): see :mod:`lineup.cad`
 ``no-vertices``, ``not-found``  an empty vertex list; a path that does not exist
 
 Bounded memory: sizes are counted from the headers *before* anything is built (OBJ
@@ -68,14 +70,16 @@ from typing import Any
 import numpy as np
 import trimesh
 
+from .cad import CAD_EXTENSIONS, DEFAULT_CAD, CadParams, sniff_cad
 from .errors import MeshError, MeshTooLargeError
 from .gltf_input import normalize as normalize_gltf
 from .mesh import Mesh, face_areas
 
 _log = logging.getLogger(__name__)
 
-#: File types we read; the key is the lower-case extension without the dot.
-READ_FORMATS = ("obj", "ply", "stl", "off", "glb", "gltf")
+#: File types we read; the key is the lower-case extension without the dot. STEP and
+#: IGES are tessellated by :mod:`lineup.cad` (the optional ``cad`` extra).
+READ_FORMATS = ("obj", "ply", "stl", "off", "glb", "gltf", "step", "stp", "iges", "igs")
 #: File types :func:`export_mesh` writes.
 WRITE_FORMATS = ("obj", "ply", "off", "stl", "glb")
 
@@ -239,11 +243,38 @@ def parse_mesh_bytes(
     with ``limits.isolate_above_bytes`` set, a larger file is parsed in a child process
     whose address space is capped (:func:`_parse_isolated`).
     """
+    v, f, _ = parse_any_bytes(data, file_type, limits)
+    return v, f
+
+
+def parse_any_bytes(
+    data: bytes, file_type: str, limits: MeshLimits | None = None,
+    cad: CadParams = DEFAULT_CAD,
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any] | None]:
+    """:func:`parse_mesh_bytes` that also reads STEP / IGES (:func:`lineup.cad.tessellate`)
+    and returns its report (None for mesh formats).
+
+    A file whose content is STEP or IGES is read as CAD whatever its name says. CAD is
+    *always* tessellated in the isolated child when ``limits.isolate_above_bytes`` is
+    set: a small file can describe a surface that meshes into millions of triangles.
+    """
     limits = limits or DEFAULT_LIMITS
     ft = _file_type(None, file_type)
+    if ft in CAD_EXTENSIONS or sniff_cad(data) is not None:
+        if limits.isolate_above_bytes is not None:
+            return _parse_isolated(data, ft, limits, cad)
+        return _tessellate(data, ft, limits, cad)
     if limits.isolate_above_bytes is not None and len(data) > limits.isolate_above_bytes:
-        return _parse_isolated(data, ft, limits)
-    return _to_single_mesh(_load_checked(data, ft, limits))
+        return _parse_isolated(data, ft, limits, None)
+    return (*_to_single_mesh(_load_checked(data, ft, limits)), None)
+
+
+def _tessellate(data: bytes, ft: str, limits: MeshLimits, cad: CadParams
+                ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    from .cad import tessellate  # the module is light; OCCT is imported inside
+
+    return tessellate(data, ft, cad, max_vertices=limits.max_vertices,
+                      max_faces=limits.max_faces)
 
 
 def _load_checked(data: bytes, ft: str, limits: MeshLimits) -> Any:
@@ -380,19 +411,23 @@ def _announced_counts(data: bytes, ft: str) -> tuple[int, int]:
 ISOLATED_PARSE_TIMEOUT = 120.0
 
 
-def _parse_isolated(data: bytes, ft: str, limits: MeshLimits) -> tuple[np.ndarray, np.ndarray]:
-    """Parse in a child process whose address space may grow by
-    ``limits.parse_memory_bytes``; the caller grows only by the arrays returned.
+def _parse_isolated(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | None
+                    ) -> tuple[np.ndarray, np.ndarray, dict[str, Any] | None]:
+    """Parse (or, with ``cad``, tessellate) in a child process whose address space may
+    grow by ``limits.parse_memory_bytes``; the caller grows only by the arrays returned.
+    OCCT crashing or running away ends the child, never the caller.
 
     A plain ``python -c`` child rather than multiprocessing: it works from a threaded
     server, from a daemonic pool process, and never re-imports the caller's
-    ``__main__``. Its start (~1 s of imports) is paid only by large files.
+    ``__main__``. Its start (~1 s of imports) is paid only by large files (and by
+    every CAD file: OCCT adds ~1 s more).
     """
+    hint = "use a coarser tolerance" if cad is not None else "simplify or split it"
     inner = replace(limits, isolate_above_bytes=None)
     root = str(Path(__file__).resolve().parent.parent)
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
                PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]))
-    request = pickle.dumps((ft, inner)) + b"\n"
+    request = pickle.dumps((ft, inner, cad)) + b"\n"
     proc = subprocess.Popen(
         [sys.executable, "-c", "from lineup.meshio import _child_main; _child_main()"],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
@@ -411,7 +446,7 @@ def _parse_isolated(data: bytes, ft: str, limits: MeshLimits) -> tuple[np.ndarra
         proc.kill()
         proc.communicate()
         raise MeshError(
-            f"reading this .{ft} file took longer than {ISOLATED_PARSE_TIMEOUT:.0f} s",
+            f"reading this .{ft} file took longer than {ISOLATED_PARSE_TIMEOUT:.0f} s; {hint}",
             code="mesh-too-complex",
         ) from None
     try:
@@ -419,26 +454,34 @@ def _parse_isolated(data: bytes, ft: str, limits: MeshLimits) -> tuple[np.ndarra
     except (pickle.UnpicklingError, EOFError):
         outcome = ("memory",)
     if outcome[0] == "ok":
-        return outcome[1], outcome[2]
+        return outcome[1], outcome[2], outcome[3]
     if outcome[0] == "memory":
         _log.info("isolated parse ended with rc=%s: %s", proc.returncode, stderr[-500:])
         raise MeshError(
             f"reading this .{ft} file needs more than "
-            f"{limits.parse_memory_bytes // 2**20} MiB; simplify or split it",
+            f"{limits.parse_memory_bytes // 2**20} MiB (or it crashed the reader); {hint}",
             code="mesh-too-complex",
         )
     _, cls, code, detail, extra = outcome
-    raise (MeshTooLargeError if cls == "too-large" else MeshError)(detail, code=code, **extra)
+    error = MeshTooLargeError if cls == "too-large" else MeshError
+    if cls == "cad-missing":
+        from .cad import CadSupportMissingError as error
+    raise error(detail, code=code, **extra)
 
 
 def _child_main() -> None:
-    """The child: read ``(ft, limits)`` and the file from stdin, cap the address space,
+    """The child: read ``(ft, limits, cad)`` and the file from stdin, cap the address space,
     parse, write a pickled tuple (exceptions with keyword arguments do not pickle)."""
     import resource
 
     raw = sys.stdin.buffer.read()
     n = int.from_bytes(raw[:8], "little")
-    ft, limits = pickle.loads(raw[8 : 8 + n])
+    ft, limits, cad = pickle.loads(raw[8 : 8 + n])
+    # the result goes to the original stdout; anything a library prints (OCCT writes to
+    # the C++ cout) goes to stderr instead of into the pickle
+    sys.stdout.flush()
+    result = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)
     data = raw[8 + n :]
     del raw
     try:
@@ -449,14 +492,20 @@ def _child_main() -> None:
     except (OSError, StopIteration, ValueError):  # not Linux: parse without the cap
         pass
     try:
-        v, f = _to_single_mesh(_load_checked(data, ft, limits))
-        outcome: tuple[Any, ...] = ("ok", np.ascontiguousarray(v), np.ascontiguousarray(f))
+        if cad is not None:
+            v, f, rep = _tessellate(data, ft, limits, cad)
+        else:
+            (v, f), rep = _to_single_mesh(_load_checked(data, ft, limits)), None
+        outcome: tuple[Any, ...] = ("ok", np.ascontiguousarray(v), np.ascontiguousarray(f),
+                                    rep)
     except MemoryError:
         outcome = ("memory",)
     except MeshError as exc:
-        cls = "too-large" if isinstance(exc, MeshTooLargeError) else "mesh"
+        cls = "too-large" if isinstance(exc, MeshTooLargeError) else \
+            "cad-missing" if exc.code == "cad-support-missing" else "mesh"
         outcome = ("error", cls, exc.code, exc.detail, exc.extra)
-    sys.stdout.buffer.write(pickle.dumps(outcome))
+    result.write(pickle.dumps(outcome))
+    result.flush()
 
 
 def validate(
@@ -596,6 +645,7 @@ def load_mesh(
     *,
     name: str | None = None,
     limits: MeshLimits = DEFAULT_LIMITS,
+    cad: CadParams = DEFAULT_CAD,
 ) -> Mesh:
     """Read and validate a mesh, keeping vertex order.
 
@@ -604,11 +654,15 @@ def load_mesh(
     source
         A path, or the raw bytes of a file (then ``file_type`` is required).
     file_type
-        ``obj``, ``ply``, ``stl``, ``off``, ``glb`` or ``gltf``; inferred from a path.
+        ``obj``, ``ply``, ``stl``, ``off``, ``glb``, ``gltf``, or the CAD formats
+        ``step`` / ``stp`` / ``iges`` / ``igs``; inferred from a path.
     name
         Label of the mesh; defaults to the file stem.
     limits
         Caps and tolerances, see :class:`MeshLimits`.
+    cad
+        Tessellation tolerances for STEP / IGES (:class:`lineup.cad.CadParams`); the
+        tessellation's report is ``mesh.metadata["cad"]``.
 
     Raises
     ------
@@ -626,12 +680,12 @@ def load_mesh(
             raise MeshError(f"no such file: {path}", code="not-found")
         data = path.read_bytes()
         label = name or path.stem
-    counts = _header_counts(data, ft)
+    counts = None if ft in CAD_EXTENSIONS else _header_counts(data, ft)
     if counts is not None:
         check_size(*counts, limits)  # before trimesh allocates anything
-    vertices, faces = parse_mesh_bytes(data, ft, limits)
+    vertices, faces, cad_report = parse_any_bytes(data, ft, limits, cad)
     validate(vertices, faces, limits)
-    return Mesh(vertices, faces, label)
+    return Mesh(vertices, faces, label, {"cad": cad_report} if cad_report else {})
 
 
 def load_scene_meshes(
@@ -654,6 +708,8 @@ def load_scene_meshes(
         if not path.is_file():
             raise MeshError(f"no such file: {path}", code="not-found")
         data = path.read_bytes()
+    if ft in CAD_EXTENSIONS or sniff_cad(data) is not None:  # one tessellated model
+        return {"mesh": load_mesh(data, ft, limits=limits)}
     loaded = _load_checked(data, ft, limits)
     geoms = loaded.geometry if isinstance(loaded, trimesh.Scene) else {"mesh": loaded}
     out: dict[str, Mesh] = {}

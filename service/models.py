@@ -97,6 +97,9 @@ class MeshPublic(BaseModel):
         None, description="A fitted mesh: the id of the mesh it was fitted onto.")
     fit_report: dict[str, Any] | None = Field(
         None, description="A fitted mesh: the fit's quality report (docs/fit.md).")
+    cad_report: dict[str, Any] | None = Field(
+        None, description="A mesh tessellated from STEP / IGES: format, file unit, solids, "
+        "shells, faces, the tolerances used, triangles and vertices (docs/fit.md, CAD in).")
     links: dict[str, str]
 
 

@@ -77,12 +77,13 @@ def fit_style_if_needed(style: Mesh, template: Mesh, prototypes: list[Mesh],
 
 
 def cmd_fit(args: argparse.Namespace, *, load: Callable[[str], Mesh], bar: Bar) -> int:
+    from ..inputs import cad_params
     from ..meshio import MeshLimits, load_mesh, save_mesh
     from .landmarks import load_landmarks
 
     path = Path(args.mesh)
-    mesh = load_mesh(path, limits=MeshLimits(**FIT_LIMITS)) if path.is_file() else \
-        load(args.mesh)
+    mesh = load_mesh(path, limits=MeshLimits(**FIT_LIMITS), cad=cad_params(args)) \
+        if path.is_file() else load(args.mesh)
     template = load(args.template)
     prototypes = prototype_set(args.prototype_set, template)
     params: dict[str, Any] = {"up_axis": args.up, "forward_axis": args.forward,
@@ -95,8 +96,9 @@ def cmd_fit(args: argparse.Namespace, *, load: Callable[[str], Mesh], bar: Bar) 
     if args.report:
         args.report.parent.mkdir(parents=True, exist_ok=True)
         args.report.write_text(json.dumps(report, indent=2))
+    cad = {"cad": mesh.metadata["cad"]} if mesh.metadata.get("cad") else {}
     print(json.dumps({"out": str(args.out), "template": template.name,
-                      "prototypes": len(prototypes), **report}, indent=2))
+                      "prototypes": len(prototypes), **report, **cad}, indent=2))
     return 0
 
 
@@ -107,7 +109,7 @@ def add_parser(sub: argparse._SubParsersAction, *, load: Callable[[str], Mesh],
         description="Write MESH re-meshed with TEMPLATE's connectivity (same faces, same "
         "vertex order) in the template's frame, and print the quality report. A fit "
         "that is clearly bad (not a car) fails with fit-quality-too-low. See docs/fit.md.")
-    p.add_argument("mesh", help="the user's car (any mesh file)")
+    p.add_argument("mesh", help="the user's car (any mesh file, or STEP / IGES)")
     p.add_argument("-o", "--out", type=Path, required=True, help="output mesh file")
     p.add_argument("--template", default="sedan",
                    help="template mesh file or built-in car name (sedan)")
@@ -124,4 +126,7 @@ def add_parser(sub: argparse._SubParsersAction, *, load: Callable[[str], Mesh],
     p.add_argument("--no-check", action="store_true",
                    help="write the result even when the quality check fails")
     p.add_argument("-q", "--quiet", action="store_true")
+    from ..inputs import add_cad_options  # lazy: like the rest of this module's imports
+
+    add_cad_options(p)
     p.set_defaults(func=partial(cmd_fit, load=load, bar=bar))

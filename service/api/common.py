@@ -66,6 +66,7 @@ def mesh_public(rec: MeshRecord) -> MeshPublic:
         created_at=rec.created_at,
         fitted_from=rec.fitted_from,
         fit_report=rec.fit_report,
+        cad_report=rec.cad_report,
         links={
             "self": f"/v1/meshes/{rec.id}",
             "download": f"/v1/meshes/{rec.id}/download?format=glb",

@@ -19,6 +19,16 @@ from fastapi.concurrency import run_in_threadpool
 
 from jobs.catalog import add_mesh
 from jobs.records import BUILTIN_SET, BUILTIN_TENANT
+from lineup.cad import (
+    ANGULAR_RANGE,
+    CAD_EXTENSIONS,
+    DEFAULT_ANGULAR_TOLERANCE,
+    DEFAULT_RELATIVE_TOLERANCE,
+    MAX_RELATIVE_TOLERANCE,
+    MIN_RELATIVE_TOLERANCE,
+    CadParams,
+    sniff_cad,
+)
 from lineup.errors import MeshError
 from lineup.meshio import READ_FORMATS, MeshLimits, export_mesh, load_mesh
 from service.api.builtin import ensure_builtin_once
@@ -45,6 +55,10 @@ _CONTENT_TYPES = {
     "application/x-ply": "ply",
     "model/ply": "ply",
     "application/off": "off",
+    "model/step": "step",
+    "application/step": "step",
+    "model/iges": "iges",
+    "application/iges": "iges",
 }
 _DOWNLOAD_TYPES = {
     "glb": "model/gltf-binary",
@@ -56,7 +70,15 @@ _DOWNLOAD_TYPES = {
 
 
 def detect_format(filename: str | None, content_type: str | None, head: bytes) -> str:
-    """Mesh format from the file name, else its Content-Type, else its first bytes."""
+    """Mesh format from the file name, else its Content-Type, else its first bytes.
+
+    STEP and IGES content is recognised first, whatever the name says (their headers
+    are unambiguous: a STEP named ``car.obj`` is still read as STEP); a file *named*
+    .step that is not STEP is refused by :mod:`lineup.cad` with ``cad-unreadable``.
+    """
+    cad = sniff_cad(head)
+    if cad is not None:
+        return cad
     if filename and "." in filename:
         ext = filename.rsplit(".", 1)[1].lower()
         if ext in READ_FORMATS:
@@ -101,7 +123,8 @@ async def _require_multipart(request: Request) -> None:
     "",
     status_code=201,
     response_model=MeshPublic,
-    summary="Upload a mesh (OBJ, PLY, STL, OFF, GLB, glTF with embedded buffers)",
+    summary="Upload a mesh (OBJ, PLY, STL, OFF, GLB, glTF with embedded buffers) or a CAD "
+    "model (STEP, IGES: tessellated)",
     dependencies=[Depends(_require_multipart)],
     responses={
         201: {"description": "Uploaded: a new mesh (Location: /v1/meshes/{id})."},
@@ -119,10 +142,29 @@ async def upload_mesh(
     name: Annotated[str | None, Form(max_length=128, description="Label (default: file stem).")]
     = None,
     format: Annotated[
-        Literal["obj", "ply", "stl", "off", "glb", "gltf"] | None,
+        Literal["obj", "ply", "stl", "off", "glb", "gltf", "step", "stp", "iges", "igs"] | None,
         Form(description="Format, when the file name has no extension."),
     ] = None,
+    cad_tolerance: Annotated[
+        float | None,
+        Form(gt=0, description="STEP/IGES: chordal tolerance (largest distance of a triangle "
+             "from the surface) in mm; default: cad_relative_tolerance x the bounding-box "
+             "diagonal."),
+    ] = None,
+    cad_relative_tolerance: Annotated[
+        float,
+        Form(ge=MIN_RELATIVE_TOLERANCE, le=MAX_RELATIVE_TOLERANCE,
+             description="STEP/IGES: chordal tolerance as a fraction of the diagonal."),
+    ] = DEFAULT_RELATIVE_TOLERANCE,
+    cad_angular_tolerance: Annotated[
+        float,
+        Form(ge=ANGULAR_RANGE[0], le=ANGULAR_RANGE[1],
+             description="STEP/IGES: angular tolerance in radians."),
+    ] = DEFAULT_ANGULAR_TOLERANCE,
 ) -> MeshPublic:
+    """STEP and IGES are tessellated with OpenCASCADE (in a memory-capped child process)
+    under the ``cad_*`` tolerances; the record's ``cad_report`` says into how many
+    triangles, from how many solids and faces, and in which unit the file was."""
     settings = ctx.settings
     data = await file.read(settings.max_upload_bytes + 1)
     if len(data) > settings.max_upload_bytes:
@@ -139,11 +181,12 @@ async def upload_mesh(
     limits = MeshLimits(max_vertices=settings.max_vertices, max_faces=settings.max_faces,
                         max_memory_bytes=settings.max_mesh_memory_bytes,
                         isolate_above_bytes=ISOLATE_UPLOADS_ABOVE)
-    mesh = await run_in_threadpool(load_mesh, data, ft, name=label, limits=limits)
+    cad = CadParams(cad_tolerance, cad_relative_tolerance, cad_angular_tolerance)
+    mesh = await run_in_threadpool(load_mesh, data, ft, name=label, limits=limits, cad=cad)
     # always through the catalogue: it re-stores the blob should the store have lost it;
     # SET NX decides who created the record, so concurrent identical uploads get one 201
     stored, created = await run_in_threadpool(add_mesh, ctx.jobs, ctx.store, tenant, mesh,
-                                              label)
+                                              label, cad_report=mesh.metadata.get("cad"))
     if not created:
         response.status_code = 200
     response.headers["Location"] = f"/v1/meshes/{stored.id}"

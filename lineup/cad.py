@@ -1,0 +1,511 @@
+"""STEP and IGES in: B-rep models tessellated with OpenCASCADE (``cadquery-ocp``).
+
+What PLM systems exchange is not a mesh but a boundary representation: trimmed
+surfaces bounded by curves. :func:`tessellate` turns one into a single connected
+triangle mesh that goes on like any other upload (the fit, the line-up):
+
+1. **Read** with OCCT's ``STEPControl_Reader`` / ``IGESControl_Reader`` (they want a
+   file: the bytes go to a temporary one). OCCT converts lengths to millimetres
+   (``xstep.cascade.unit``), whatever the file's unit; the report names both, and the
+   fit's unit detection (:mod:`lineup.fit.frame`) sees a car in millimetres.
+2. **Sew** when some faces lie in no closed shell (IGES carries loose trimmed
+   surfaces; a STEP surface model may too): ``BRepBuilderAPI_Sewing`` with a
+   tolerance of :data:`SEW_RELATIVE_TOLERANCE` of the diagonal makes neighbouring
+   faces share their edges, so that step 4 can join them.
+3. **Mesh** with ``BRepMesh_IncrementalMesh`` under two tolerances:
+
+   * chordal (linear deflection) ``d``: the largest distance between a triangle and
+     the surface. Default :data:`DEFAULT_RELATIVE_TOLERANCE` x the bounding-box
+     diagonal ``D`` (4.5 mm on a 4.5 m car): half the fit's own Chamfer budget
+     (0.2 % of ``D``, issue 10), so the tessellation never decides a fit's verdict.
+     A chord of length ``l`` on a circle of radius ``R`` has sagitta ``l^2 / (8 R)``,
+     so ``d`` gives ``l = sqrt(8 R d)``: doubly curved faces get about ``1 / d``
+     triangles, cylinders about ``1 / sqrt(d)``, planes a fixed number.
+   * angular ``a`` (radians): the largest angle between the normals at the two ends
+     of an edge. Default 0.5 rad (OCCT's own default), at least ``2 pi / a`` = 13
+     segments round any circle however small: a 5 mm fillet stays round even where
+     the chordal tolerance alone would cut it to a chamfer.
+
+   Tolerances finer than :data:`MIN_RELATIVE_TOLERANCE` x ``D`` are refused
+   (``cad-tolerance-too-fine``), and after meshing the triangles are counted against
+   the caps *before* any array is built (``mesh-too-large``, 413).
+4. **Gather** every face's triangulation with the face's ``TopLoc_Location``
+   applied; a face whose orientation is ``REVERSED`` (or whose location mirrors)
+   has its triangles' winding flipped, so the normals of a solid point outwards.
+5. **Merge** coincident vertices: OCCT triangulates each face on its own, and the
+   faces on both sides of an edge (and the two sides of a periodic face's seam) carry
+   copies of the edge's nodes at the same positions. Vertices closer than
+   :data:`MERGE_RELATIVE_TOLERANCE` x ``D`` become one (a k-d tree's pairs, joined by
+   connected components), in order of first appearance; triangles that collapse to a
+   repeated vertex are dropped and counted.
+
+Errors are :class:`~lineup.errors.MeshError` codes: ``cad-support-missing`` (415: the
+``cad`` extra is not installed), ``cad-unreadable`` (not STEP / IGES, truncated,
+OCCT could not read it), ``cad-empty`` (no shape or no face), ``cad-mesh-failed``
+(no face could be triangulated), ``cad-tolerance-too-fine`` / ``invalid-cad-tolerance``
+and ``mesh-too-large``. In the service the whole of it runs in the memory-capped
+child of :func:`lineup.meshio._parse_isolated`: a crash or a runaway in OCCT ends that
+child, never the API.
+
+References
+----------
+OCCT 7.8 user guide, "Mesh" (BRepMesh: linear and angular deflection) and "STEP
+translator" / "IGES translator" (unit conversion, shape healing).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import MeshError, MeshTooLargeError
+
+#: File extensions read as CAD, and the format each names.
+CAD_EXTENSIONS: dict[str, str] = {"step": "step", "stp": "step", "iges": "iges", "igs": "iges"}
+#: Default chordal tolerance, a fraction of the bounding-box diagonal.
+DEFAULT_RELATIVE_TOLERANCE = 1e-3
+#: Default angular tolerance in radians (OCCT's BRepMesh default).
+DEFAULT_ANGULAR_TOLERANCE = 0.5
+#: Finer chordal tolerances are refused: on a doubly curved body the triangle count
+#: grows as 1 / d, and 1e-5 D already means millions of triangles for a car.
+MIN_RELATIVE_TOLERANCE = 1e-5
+#: Coarsest chordal tolerance accepted (a tenth of the model's size).
+MAX_RELATIVE_TOLERANCE = 0.1
+#: Angular tolerances accepted, radians: 0.02 rad is 314 segments round a circle;
+#: beyond pi / 2 a circle could become a line.
+ANGULAR_RANGE = (0.02, math.pi / 2)
+#: Sewing tolerance, a fraction of the diagonal (45 um on a 4.5 m car).
+SEW_RELATIVE_TOLERANCE = 1e-5
+#: Vertices closer than this fraction of the diagonal are one vertex.
+MERGE_RELATIVE_TOLERANCE = 1e-9
+
+#: A STEP file (ISO 10303-21) begins with this; an IGES file has 80-column records
+#: with the section letter in column 73 ('S' first).
+STEP_MAGIC = b"ISO-10303-21;"
+_STEP_TRAILER = b"END-ISO-10303-21;"
+
+
+@dataclass(frozen=True)
+class CadParams:
+    """Tessellation tolerances.
+
+    Attributes
+    ----------
+    tolerance
+        Chordal tolerance (linear deflection) in the output unit, millimetres; ``None``:
+        ``relative_tolerance`` x the bounding-box diagonal.
+    relative_tolerance
+        Chordal tolerance as a fraction of the diagonal, used when ``tolerance`` is None.
+    angular_tolerance
+        Angular deflection in radians.
+    """
+
+    tolerance: float | None = None
+    relative_tolerance: float = DEFAULT_RELATIVE_TOLERANCE
+    angular_tolerance: float = DEFAULT_ANGULAR_TOLERANCE
+
+    def __post_init__(self) -> None:
+        if self.tolerance is not None and not (
+            math.isfinite(self.tolerance) and self.tolerance > 0
+        ):
+            raise MeshError(f"the CAD chordal tolerance must be a positive length in mm, got "
+                            f"{self.tolerance}", code="invalid-cad-tolerance")
+        lo, hi = MIN_RELATIVE_TOLERANCE, MAX_RELATIVE_TOLERANCE
+        if not (math.isfinite(self.relative_tolerance) and lo <= self.relative_tolerance <= hi):
+            raise MeshError(f"the relative CAD tolerance must be in [{lo:g}, {hi:g}] of the "
+                            f"bounding-box diagonal, got {self.relative_tolerance}",
+                            code="invalid-cad-tolerance")
+        a_lo, a_hi = ANGULAR_RANGE
+        if not (math.isfinite(self.angular_tolerance) and a_lo <= self.angular_tolerance <= a_hi):
+            raise MeshError(f"the CAD angular tolerance must be in [{a_lo:g}, {a_hi:.4f}] "
+                            f"radians, got {self.angular_tolerance}",
+                            code="invalid-cad-tolerance")
+
+
+DEFAULT_CAD = CadParams()
+
+
+# --------------------------------------------------------------------------- sniffing
+
+
+def sniff_cad(data: bytes) -> str | None:
+    """``"step"`` or ``"iges"`` when the bytes look like one, else None (no OCCT needed).
+
+    STEP: the ``ISO-10303-21;`` header (after an optional UTF-8 BOM and white space).
+    IGES: the first record is 72 columns of text, ``S`` in column 73 and a sequence
+    number in 74-80 (the Start section of the fixed 80-column ASCII form).
+    """
+    head = data[:4096]
+    if head.startswith(b"\xef\xbb\xbf"):
+        head = head[3:]
+    if head.lstrip().startswith(STEP_MAGIC):
+        return "step"
+    first = head.split(b"\n", 1)[0].rstrip(b"\r")
+    if len(first) >= 80 and first[72:73] == b"S" and first[73:80].strip().isdigit():
+        return "iges"
+    return None
+
+
+def cad_format(data: bytes, declared: str) -> str:
+    """The CAD format of ``data``: its content wins over the declared one (a STEP named
+    .igs is read as STEP); neither STEP nor IGES content -> ``cad-unreadable``."""
+    found = sniff_cad(data)
+    if found is not None:
+        return found
+    if not data:
+        raise MeshError("the file is empty", code="cad-unreadable")
+    fmt = CAD_EXTENSIONS.get(declared, declared)
+    what = ("begin with ISO-10303-21;" if fmt == "step"
+            else "have 80-column records with 'S' in column 73")
+    raise MeshError(f"not a {fmt.upper()} file: it does not {what}", code="cad-unreadable")
+
+
+def _check_complete(data: bytes, fmt: str) -> None:
+    """A truncated file is refused before OCCT reads half of it."""
+    tail = data[-4096:]
+    if fmt == "step" and _STEP_TRAILER not in tail:
+        raise MeshError("truncated STEP file: no END-ISO-10303-21; at the end",
+                        code="cad-unreadable")
+    if fmt == "iges":
+        lines = [ln.rstrip(b"\r") for ln in tail.splitlines() if ln.strip()]
+        if not lines or len(lines[-1]) < 73 or lines[-1][72:73] != b"T":
+            raise MeshError("truncated IGES file: no Terminate ('T') record at the end",
+                            code="cad-unreadable")
+
+
+# --------------------------------------------------------------------------- OCCT
+
+
+class CadSupportMissingError(MeshError):
+    """STEP / IGES without the ``cad`` extra: the server cannot take this media type."""
+
+    code = "cad-support-missing"
+    status = 415
+
+
+def _occt() -> Any:
+    """The ``OCP`` package, or ``cad-support-missing`` (415) naming the extra."""
+    try:
+        import OCP  # lazy: OCCT is an optional extra (and ~1 s to import)
+    except ImportError:
+        raise CadSupportMissingError(
+            "this installation cannot read STEP or IGES: install the 'cad' extra "
+            "(pip install 'lineup[cad]', which brings cadquery-ocp)"
+        ) from None
+    return OCP
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr() -> Iterator[None]:
+    """OCCT's translators print to the C++ ``cout``; a CLI's stdout (a JSON report) and
+    the isolated child's stdout (its pickled result) must not get it."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no fd 1 (embedded interpreters): nothing to protect
+        yield
+        return
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _quiet_messenger() -> None:
+    from OCP.Message import Message, Message_Gravity
+
+    for printer in Message.DefaultMessenger_s().Printers():
+        printer.SetTraceLevel(Message_Gravity.Message_Fail)
+
+
+def _read_shape(data: bytes, fmt: str) -> tuple[Any, str | None]:
+    """The file's shape (one compound of its roots) and its length unit's name."""
+    from OCP.IFSelect import IFSelect_RetDone
+
+    with tempfile.TemporaryDirectory(prefix="lineup-cad-") as tmp:
+        path = os.path.join(tmp, "model." + ("step" if fmt == "step" else "igs"))
+        with open(path, "wb") as fh:
+            fh.write(data)
+        if fmt == "step":
+            from OCP.collections import Sequence_TCollection_AsciiString as Names
+            from OCP.STEPControl import STEPControl_Reader
+
+            reader = STEPControl_Reader()
+        else:
+            from OCP.IGESControl import IGESControl_Reader
+
+            reader = IGESControl_Reader()
+        status = reader.ReadFile(path)
+    if status != IFSelect_RetDone:
+        raise MeshError(f"OpenCASCADE could not read this {fmt.upper()} file "
+                        f"({str(status).rsplit('_', 1)[-1]}): it is malformed",
+                        code="cad-unreadable")
+    if reader.NbRootsForTransfer() == 0:
+        raise MeshError(f"the {fmt.upper()} file holds no shape", code="cad-empty")
+    reader.TransferRoots()
+    if reader.NbShapes() == 0:
+        raise MeshError(f"no shape of the {fmt.upper()} file could be translated",
+                        code="cad-empty")
+    shape = reader.OneShape()
+    unit: str | None = None
+    try:
+        if fmt == "step":
+            lengths, angles, solid = Names(), Names(), Names()
+            reader.FileUnits(lengths, angles, solid)
+            names = sorted({lengths.Value(i).ToCString() for i in range(1, lengths.Length() + 1)})
+            unit = ", ".join(names) or None
+        else:
+            unit = reader.IGESModel().GlobalSection().UnitName().ToCString() or None
+    except Exception:  # a unit we cannot name is no reason to refuse the model
+        unit = None
+    return shape, (unit.lower() if unit else None)
+
+
+def _shapes(shape: Any, kind: Any) -> list[Any]:
+    """The distinct sub-shapes of ``shape`` of type ``kind``."""
+    from OCP.collections import IndexedMap_TopoDS_Shape_TopTools_ShapeMapHasher as ShapeMap
+    from OCP.TopExp import TopExp
+
+    found = ShapeMap()
+    TopExp.MapShapes_s(shape, kind, found)
+    return [found.FindKey(i) for i in range(1, found.Extent() + 1)]
+
+
+def _diagonal(shape: Any) -> float:
+    from OCP.Bnd import Bnd_Box
+    from OCP.BRepBndLib import BRepBndLib
+
+    box = Bnd_Box()
+    BRepBndLib.Add_s(shape, box, False)  # geometry only: no triangulation exists yet
+    if box.IsVoid():
+        return 0.0
+    lo, hi = np.array(box.CornerMin().Coord()), np.array(box.CornerMax().Coord())
+    return float(np.linalg.norm(hi - lo))
+
+
+def _needs_sewing(shape: Any) -> bool:
+    """Some face lies outside every closed shell (loose IGES surfaces, open shells)."""
+    from OCP.BRep import BRep_Tool
+    from OCP.TopAbs import TopAbs_FACE, TopAbs_SHELL
+
+    closed: set[int] = set()
+    for shell in _shapes(shape, TopAbs_SHELL):
+        if BRep_Tool.IsClosed_s(shell):
+            closed.update(hash(f) for f in _shapes(shell, TopAbs_FACE))
+    return any(hash(f) not in closed for f in _shapes(shape, TopAbs_FACE))
+
+
+def _sew(shape: Any, tolerance: float) -> Any:
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_Sewing
+
+    sewing = BRepBuilderAPI_Sewing(tolerance)
+    sewing.Add(shape)
+    sewing.Perform()
+    sewn = sewing.SewedShape()
+    return shape if sewn.IsNull() else sewn
+
+
+def _face_triangulations(shape: Any) -> tuple[list[tuple[Any, Any, bool]], int]:
+    """``(triangulation, location transform, flip)`` per face occurrence, and how many
+    faces have no triangulation."""
+    from OCP.BRep import BRep_Tool
+    from OCP.TopAbs import TopAbs_FACE, TopAbs_REVERSED
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.TopoDS import TopoDS
+
+    out: list[tuple[Any, Any, bool]] = []
+    missing = 0
+    explorer = TopExp_Explorer(shape, TopAbs_FACE)
+    while explorer.More():
+        face = TopoDS.Face(explorer.Current())
+        loc = TopLoc_Location()
+        tri = BRep_Tool.Triangulation_s(face, loc)
+        if tri is None or tri.NbTriangles() == 0:
+            missing += 1
+        else:
+            trsf = loc.Transformation()
+            # a mirroring placement turns the winding as a reversed face does
+            flip = (face.Orientation() == TopAbs_REVERSED) != trsf.IsNegative()
+            out.append((tri, trsf, flip))
+        explorer.Next()
+    return out, missing
+
+
+def _arrays(faces: list[tuple[Any, Any, bool]]) -> tuple[np.ndarray, np.ndarray]:
+    """Every face's nodes (placed) and triangles (0-based, offset, winding fixed)."""
+    points: list[np.ndarray] = []
+    tris: list[np.ndarray] = []
+    offset = 0
+    for tri, trsf, flip in faces:
+        n, m = tri.NbNodes(), tri.NbTriangles()
+        p = np.array([tri.Node(i).Coord() for i in range(1, n + 1)], dtype=np.float64)
+        if trsf.Form().name != "gp_Identity":
+            rot = np.array([[trsf.Value(r, c) for c in (1, 2, 3)] for r in (1, 2, 3)])
+            move = np.array([trsf.Value(r, 4) for r in (1, 2, 3)])
+            p = p @ rot.T + move
+        t = np.array([tri.Triangle(i).Get() for i in range(1, m + 1)], dtype=np.int64) - 1
+        if flip:
+            t = t[:, [0, 2, 1]]
+        points.append(p)
+        tris.append(t + offset)
+        offset += n
+    return np.concatenate(points), np.concatenate(tris)
+
+
+def merge_vertices(points: np.ndarray, triangles: np.ndarray, radius: float
+                   ) -> tuple[np.ndarray, np.ndarray, int]:
+    """Join points closer than ``radius`` (transitively); keep first-appearance order.
+
+    Returns the merged vertices, the re-indexed triangles without the ones that
+    collapsed onto a repeated vertex, and how many were dropped.
+    """
+    import scipy.sparse as sp  # lazy: only CAD input merges
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    n = len(points)
+    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
+    graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    n_comp, labels = connected_components(graph, directed=False)
+    first = np.full(n_comp, n, dtype=np.int64)
+    np.minimum.at(first, labels, np.arange(n))
+    order = np.argsort(first, kind="stable")  # components by their first point
+    new_id = np.empty(n_comp, dtype=np.int64)
+    new_id[order] = np.arange(n_comp)
+    vertices = points[first[order]]
+    faces = new_id[labels][triangles]
+    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & \
+        (faces[:, 0] != faces[:, 2])
+    return vertices, faces[keep], int((~keep).sum())
+
+
+def tessellate(
+    data: bytes,
+    file_type: str,
+    params: CadParams = DEFAULT_CAD,
+    *,
+    max_vertices: int = 2_000_000,
+    max_faces: int = 4_000_000,
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """Tessellate a STEP or IGES file into ``(vertices, faces, report)``.
+
+    Parameters
+    ----------
+    data
+        The file's bytes.
+    file_type
+        ``step``, ``stp``, ``iges`` or ``igs``; the content decides when it disagrees.
+    params
+        Chordal and angular tolerances, see :class:`CadParams`.
+    max_vertices, max_faces
+        Caps checked on the triangle count after meshing, before arrays are built
+        (``mesh-too-large``).
+
+    Returns
+    -------
+    vertices, faces
+        One mesh in millimetres, vertices merged along shared edges, winding outward
+        for solids.
+    report
+        ``format``, ``file_unit``, ``unit``, ``solids``, ``shells``, ``faces``,
+        ``sewn``, the tolerances used, ``triangles``, ``vertices``, ``raw_nodes``,
+        ``dropped_triangles``, ``untriangulated_faces`` and ``seconds``.
+    """
+    fmt = cad_format(data, file_type.lower().lstrip("."))
+    _check_complete(data, fmt)
+    _occt()
+    t0 = time.perf_counter()
+    with _stdout_to_stderr():
+        _quiet_messenger()
+        from OCP.BRepMesh import BRepMesh_IncrementalMesh
+        from OCP.TopAbs import TopAbs_FACE, TopAbs_SHELL, TopAbs_SOLID
+
+        shape, file_unit = _read_shape(data, fmt)
+        t_read = time.perf_counter()
+        n_faces = len(_shapes(shape, TopAbs_FACE))
+        if shape.IsNull() or n_faces == 0:
+            raise MeshError(f"the {fmt.upper()} file holds no surface (no B-rep face)",
+                            code="cad-empty")
+        diag = _diagonal(shape)
+        if not math.isfinite(diag) or diag <= 0.0:
+            raise MeshError(f"the {fmt.upper()} model has zero extent", code="cad-empty")
+        sewn = _needs_sewing(shape)
+        if sewn:
+            shape = _sew(shape, SEW_RELATIVE_TOLERANCE * diag)
+        deflection = params.tolerance if params.tolerance is not None \
+            else params.relative_tolerance * diag
+        if deflection < MIN_RELATIVE_TOLERANCE * diag:
+            raise MeshError(
+                f"a chordal tolerance of {deflection:.3g} mm is finer than "
+                f"{MIN_RELATIVE_TOLERANCE:g} of the model's {diag:.4g} mm diagonal: it would "
+                f"make millions of triangles; use at least {MIN_RELATIVE_TOLERANCE * diag:.3g}",
+                code="cad-tolerance-too-fine", limit=MIN_RELATIVE_TOLERANCE * diag,
+            )
+        t_sew = time.perf_counter()
+        # not in parallel: deterministic, and no thread pool in the capped child
+        BRepMesh_IncrementalMesh(shape, deflection, False, params.angular_tolerance, False)
+        t_mesh = time.perf_counter()
+        faces, missing = _face_triangulations(shape)
+        if not faces:
+            raise MeshError(f"OpenCASCADE could not triangulate any of the {n_faces} faces",
+                            code="cad-mesh-failed")
+        n_tri = sum(tri.NbTriangles() for tri, _, _ in faces)
+        if n_tri > max_faces:  # counted before a single array exists
+            raise MeshTooLargeError(
+                f"tessellating this {fmt.upper()} model at a chordal tolerance of "
+                f"{deflection:.3g} mm and {params.angular_tolerance:g} rad makes {n_tri} "
+                f"triangles; the limit is {max_faces} faces (use a coarser tolerance)",
+                limit=max_faces, faces=n_tri,
+            )
+        solids = len(_shapes(shape, TopAbs_SOLID))
+        shells = len(_shapes(shape, TopAbs_SHELL))
+        points, triangles = _arrays(faces)
+    vertices, tri_merged, dropped = merge_vertices(points, triangles,
+                                                   MERGE_RELATIVE_TOLERANCE * diag)
+    if len(vertices) > max_vertices:
+        raise MeshTooLargeError(
+            f"tessellating this {fmt.upper()} model makes {len(vertices)} vertices; the "
+            f"limit is {max_vertices} (use a coarser tolerance)",
+            limit=max_vertices, vertices=len(vertices),
+        )
+    t_end = time.perf_counter()
+    report: dict[str, Any] = {
+        "format": fmt,
+        "file_unit": file_unit,
+        "unit": "mm",
+        "solids": solids,
+        "shells": shells,
+        "faces": n_faces,
+        "sewn": sewn,
+        "chordal_tolerance": deflection,
+        "relative_tolerance": deflection / diag,
+        "angular_tolerance": params.angular_tolerance,
+        "diagonal": diag,
+        "triangles": int(len(tri_merged)),
+        "vertices": int(len(vertices)),
+        "raw_nodes": int(len(points)),
+        "dropped_triangles": dropped,
+        "untriangulated_faces": missing,
+        "seconds": {"read": round(t_read - t0, 3), "sew": round(t_sew - t_read, 3),
+                    "mesh": round(t_mesh - t_sew, 3), "gather": round(t_end - t_mesh, 3),
+                    "total": round(t_end - t0, 3)},
+    }
+    return vertices, tri_merged, report
+
+
+def params_dict(params: CadParams) -> dict[str, Any]:
+    """JSON-able form of ``params`` (for the isolated child and for records)."""
+    return asdict(params)

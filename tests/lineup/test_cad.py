@@ -1,0 +1,232 @@
+"""STEP / IGES in (:mod:`lineup.cad`): known answers of tessellated B-rep models.
+
+The models are built with OCCT in the test (:mod:`tests.cad_shapes`) and written as
+STEP / IGES, since no CAD file ships here. Known answers:
+
+* a 1 x 2 x 3 box: 6 planar faces of 2 triangles = 12 triangles, 8 corners after the
+  per-face copies are merged, area 2 (1*2 + 2*3 + 1*3) = 22, volume 6, watertight, and
+  a positive signed volume (outward normals);
+* a cylinder of radius r and height h meshed with chordal tolerance t: the vertices lie
+  on the surface; a circle cut into n equal chords has sagitta r (1 - cos(pi / n)) <= t,
+  and the tessellation is the prism on the regular n-gon, whose area is
+  n 2 r sin(pi / n) h + n r^2 sin(2 pi / n) -> 2 pi r (r + h) as t -> 0. The solid lies
+  between the cylinders of radius r - t and r, which bounds area and volume.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lineup.cad import MIN_RELATIVE_TOLERANCE, CadParams, sniff_cad, tessellate
+from lineup.errors import MeshError
+from lineup.mesh import Mesh
+from lineup.meshio import MeshLimits, load_mesh, load_scene_meshes, report
+
+pytest.importorskip("OCP")
+from tests import cad_shapes  # noqa: E402 - needs OCP
+
+REPO = Path(__file__).resolve().parents[2]
+R, H = 10.0, 30.0
+
+
+@pytest.fixture(scope="module")
+def box_step() -> bytes:
+    return cad_shapes.step_bytes(cad_shapes.box(1.0, 2.0, 3.0))
+
+
+@pytest.fixture(scope="module")
+def cylinder_step() -> bytes:
+    return cad_shapes.step_bytes(cad_shapes.cylinder(R, H))
+
+
+@pytest.fixture(scope="module")
+def car_step(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("cad") / "car.step"
+    path.write_bytes(cad_shapes.step_bytes(cad_shapes.car()))
+    return path
+
+
+def _mesh_facts(v: np.ndarray, f: np.ndarray) -> tuple[float, float, bool]:
+    tm = Mesh(v, f).to_trimesh()
+    return float(tm.area), float(tm.volume), report(Mesh(v, f)).watertight
+
+
+@pytest.mark.parametrize("writer", ["step", "iges"])
+def test_box_is_12_triangles_8_vertices_area_22_volume_6(writer: str) -> None:
+    shape = cad_shapes.box(1.0, 2.0, 3.0)
+    data = cad_shapes.step_bytes(shape) if writer == "step" else cad_shapes.iges_bytes(shape)
+    v, f, rep = tessellate(data, writer)
+    assert (len(v), len(f)) == (8, 12)
+    area, volume, watertight = _mesh_facts(v, f)
+    assert area == pytest.approx(22.0, rel=1e-12)
+    assert volume == pytest.approx(6.0, rel=1e-12)  # signed: > 0 means outward normals
+    assert watertight
+    # every face normal points away from the centre
+    centre = v.mean(axis=0)
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    assert (np.einsum("ij,ij->i", n, v[f].mean(axis=1) - centre) > 0).all()
+    assert rep["triangles"] == 12 and rep["vertices"] == 8 and rep["raw_nodes"] == 24
+    assert rep["faces"] == 6 and rep["shells"] == 1 and rep["format"] == writer
+    # IGES carries loose trimmed surfaces: they are sewn into the closed shell
+    assert rep["solids"] == (1 if writer == "step" else 0)
+    assert rep["sewn"] is (writer == "iges")
+    assert rep["unit"] == "mm" and rep["dropped_triangles"] == 0
+
+
+@pytest.mark.parametrize(("unit", "name"), [("M", "metre"), ("INCH", "inch")])
+def test_file_units_are_converted_to_mm_and_named(unit: str, name: str) -> None:
+    v, _, rep = tessellate(cad_shapes.step_bytes(cad_shapes.box(1.0, 2.0, 3.0), unit), "step")
+    assert name in rep["file_unit"] and rep["unit"] == "mm"
+    np.testing.assert_allclose(v.max(axis=0) - v.min(axis=0), [1.0, 2.0, 3.0], rtol=1e-9)
+
+
+def test_cylinder_vertices_on_the_surface_sagitta_and_area_converge(cylinder_step: bytes) -> None:
+    true_area, true_volume = 2 * math.pi * R * (R + H), math.pi * R * R * H
+    errors = []
+    for t in (0.5, 0.05, 0.005):
+        # the widest angular tolerance: the chordal one decides
+        v, f, rep = tessellate(cylinder_step, "step", CadParams(t, angular_tolerance=math.pi / 2))
+        rho = np.hypot(v[:, 0], v[:, 1])
+        on_surface = np.minimum(np.abs(rho - R), np.minimum(np.abs(v[:, 2]), np.abs(v[:, 2] - H)))
+        assert on_surface.max() <= 1e-9 * R and (rho <= R * (1 + 1e-12)).all()
+        n = int(((np.abs(v[:, 2] - H) < 1e-9) & (np.abs(rho - R) < 1e-9)).sum())
+        # the worst point of a chord is its midpoint: the sagitta
+        tm = Mesh(v, f).to_trimesh()
+        mid = v[tm.edges_unique].mean(axis=1)
+        depth = np.minimum(R - np.hypot(mid[:, 0], mid[:, 1]),
+                           np.minimum(mid[:, 2], H - mid[:, 2]))
+        assert depth.max() == pytest.approx(R * (1 - math.cos(math.pi / n)), rel=1e-9)
+        assert depth.max() <= t
+        area, volume, watertight = _mesh_facts(v, f)
+        assert watertight and report(Mesh(v, f)).components == 1  # the seam is merged
+        prism = H * n * 2 * R * math.sin(math.pi / n) + n * R * R * math.sin(2 * math.pi / n)
+        assert area == pytest.approx(prism, rel=1e-12)
+        assert 2 * math.pi * (R - t) * (R - t + H) <= area <= true_area
+        assert math.pi * (R - t) ** 2 * H <= volume <= true_volume
+        assert rep["chordal_tolerance"] == t
+        errors.append(true_area - area)
+    assert errors[0] > errors[1] > errors[2] > 0
+
+
+def test_relative_default_and_angular_tolerance(cylinder_step: bytes) -> None:
+    _, _, rep = tessellate(cylinder_step, "step")
+    diag = math.sqrt((2 * R) ** 2 + (2 * R) ** 2 + H**2)
+    assert rep["chordal_tolerance"] == pytest.approx(1e-3 * diag, rel=1e-6)
+    # with a coarse chordal tolerance the angular one (at most a rad per chord) decides
+    for a in (0.5, 0.2):
+        v, _, _ = tessellate(cylinder_step, "step", CadParams(5.0, angular_tolerance=a))
+        rho = np.hypot(v[:, 0], v[:, 1])
+        n = int(((np.abs(v[:, 2] - H) < 1e-9) & (np.abs(rho - R) < 1e-9)).sum())
+        assert 2 * math.pi / n <= a
+
+
+def test_iges_cylinder_matches_step(cylinder_step: bytes) -> None:
+    params = CadParams(0.05)
+    vs, fs, _ = tessellate(cylinder_step, "step", params)
+    vi, fi, rep = tessellate(cad_shapes.iges_bytes(cad_shapes.cylinder(R, H)), "iges", params)
+    assert rep["sewn"] and (len(vi), len(fi)) == (len(vs), len(fs))
+    assert _mesh_facts(vi, fi) == pytest.approx(_mesh_facts(vs, fs), rel=1e-9)
+
+
+def test_car_body_solids_components_and_report(car_step: Path) -> None:
+    mesh = load_mesh(car_step)
+    rep = mesh.metadata["cad"]
+    assert rep["solids"] == 5 and rep["shells"] == 5  # body + greenhouse fused, 4 wheels
+    facts = report(mesh)
+    assert facts.watertight and facts.components == 5
+    assert rep["triangles"] == mesh.n_faces and rep["vertices"] == mesh.n_vertices
+    assert mesh.to_trimesh().volume > 0
+    finer = load_mesh(car_step, cad=CadParams(relative_tolerance=2e-4))
+    assert finer.n_faces > mesh.n_faces
+    assert finer.metadata["cad"]["relative_tolerance"] == pytest.approx(2e-4)
+
+
+def test_content_decides_the_format(box_step: bytes) -> None:
+    iges = cad_shapes.iges_bytes(cad_shapes.box(1.0, 2.0, 3.0))
+    assert sniff_cad(box_step) == "step" and sniff_cad(iges) == "iges"
+    assert sniff_cad(b"v 0 0 0\nf 1 1 1\n") is None
+    # a STEP named .obj and an IGES named .step are still read for what they are
+    assert load_mesh(box_step, "obj").metadata["cad"]["format"] == "step"
+    assert load_mesh(iges, "step").metadata["cad"]["format"] == "iges"
+    assert load_scene_meshes(box_step, "stp")["mesh"].n_faces == 12
+
+
+def test_isolated_child_gives_the_same_mesh_and_its_errors(box_step: bytes) -> None:
+    here = load_mesh(box_step, "step")
+    child = load_mesh(box_step, "step", limits=MeshLimits(isolate_above_bytes=0))
+    np.testing.assert_array_equal(child.vertices, here.vertices)
+    np.testing.assert_array_equal(child.faces, here.faces)
+    assert child.metadata["cad"]["triangles"] == 12
+    with pytest.raises(MeshError) as err:
+        load_mesh(box_step, "step", limits=MeshLimits(isolate_above_bytes=0, max_faces=10))
+    assert err.value.code == "mesh-too-large" and err.value.status == 413
+    assert err.value.extra["limit"] == 10
+
+
+def _code(data: bytes, ft: str = "step", **kw: object) -> MeshError:
+    with pytest.raises(MeshError) as err:
+        load_mesh(data, ft, **kw)  # type: ignore[arg-type]
+    return err.value
+
+
+def test_bad_cad_input_is_a_clear_input_error(box_step: bytes) -> None:
+    head = box_step[: box_step.index(b"DATA;")]
+    assert _code(b"").code == "cad-unreadable"
+    assert _code(bytes(range(256)) * 4).code == "cad-unreadable"
+    assert _code(b"not iges at all\n" * 10, "igs").code == "cad-unreadable"
+    truncated = _code(box_step[: len(box_step) // 2])
+    assert truncated.code == "cad-unreadable" and "truncated" in truncated.detail
+    broken = head + b"DATA;\n#1=CARTESIAN_POINT('',(0.,0.;\nENDSEC;\nEND-ISO-10303-21;\n"
+    assert _code(broken).code == "cad-unreadable"
+    assert _code(head + b"DATA;\nENDSEC;\nEND-ISO-10303-21;\n").code == "cad-empty"
+    err = _code(box_step, limits=MeshLimits(max_faces=11))
+    assert err.code == "mesh-too-large" and err.status == 413 and "11" in err.detail
+    fine = _code(box_step, cad=CadParams(1e-7))
+    assert fine.code == "cad-tolerance-too-fine"
+    assert fine.extra["limit"] == pytest.approx(MIN_RELATIVE_TOLERANCE * math.sqrt(14), rel=1e-6)
+    for bad in ({"tolerance": -1.0}, {"relative_tolerance": 0.5},
+                {"angular_tolerance": 0.0}, {"angular_tolerance": float("nan")}):
+        with pytest.raises(MeshError) as e:
+            CadParams(**bad)  # type: ignore[arg-type]
+        assert e.value.code == "invalid-cad-tolerance"
+
+
+def test_without_the_cad_extra_it_is_a_415(box_step: bytes,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "OCP", None)  # import OCP -> ImportError
+    err = _code(box_step)
+    assert err.code == "cad-support-missing" and err.status == 415
+    assert "lineup[cad]" in err.detail
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    env = {"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"}
+    return subprocess.run([sys.executable, "-m", "lineup.cli", *args], capture_output=True,
+                          text=True, env=env, timeout=600, cwd=REPO)
+
+
+def test_lineup_fit_of_a_step_car(car_step: Path, tmp_path: Path) -> None:
+    """The end-to-end one: the STEP car through the fit, the report passes."""
+    out = tmp_path / "fitted.obj"
+    run = _cli("fit", str(car_step), "-o", str(out), "-q", "--cad-angular-tolerance", "0.4")
+    assert run.returncode == 0, run.stderr[-2000:]
+    rep = json.loads(run.stdout)
+    assert rep["passed"] and rep["unit"] == "mm" and rep["up_axis"] == "z"
+    assert rep["cad"]["format"] == "step" and rep["cad"]["angular_tolerance"] == 0.4
+    assert rep["input_faces"] == rep["cad"]["triangles"]
+    from lineup import cars
+
+    assert load_mesh(out).topology_id == cars.CAR_TOPOLOGY_ID
+
+
+def test_cad_options_are_checked_by_the_cli(car_step: Path, tmp_path: Path) -> None:
+    run = _cli("fit", str(car_step), "-o", str(tmp_path / "x.obj"), "-q",
+               "--cad-tolerance", "-1")
+    assert run.returncode != 0 and "invalid-cad-tolerance" in run.stderr
