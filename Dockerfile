@@ -24,6 +24,10 @@ ENV PYTHONUNBUFFERED=1 \
     MPLBACKEND=Agg \
     LINEUP_NODE_MODULES=/app/node_modules
 
+# OpenCASCADE (the cad extra: STEP / IGES uploads) links libGL and libX11 even when
+# it never draws; the slim image has neither
+RUN apt-get update && apt-get install -y --no-install-recommends libgl1 libx11-6 \
+    && rm -rf /var/lib/apt/lists/*
 RUN useradd --create-home --uid 10001 lineup && mkdir -p /data && chown lineup /data
 
 WORKDIR /app
@@ -34,7 +38,7 @@ COPY lineup_client ./lineup_client
 COPY jobs ./jobs
 COPY service ./service
 COPY worker ./worker
-RUN pip install ".[s3]"
+RUN pip install ".[s3,cad]"
 # service/studio_mount.py serves node_modules/three from LINEUP_NODE_MODULES
 COPY --from=studio-assets /assets/node_modules ./node_modules
 

@@ -27,8 +27,10 @@ triangle mesh that goes on like any other upload (the fit, the line-up):
      the chordal tolerance alone would cut it to a chamfer.
 
    Tolerances finer than :data:`MIN_RELATIVE_TOLERANCE` x ``D`` are refused
-   (``cad-tolerance-too-fine``), and after meshing the triangles are counted against
-   the caps *before* any array is built (``mesh-too-large``, 413).
+   (``cad-tolerance-too-fine``); one finer than the default is first meshed 4 x
+   coarser to estimate the count (:func:`_probe_estimate`: a request far over the cap
+   is refused early, ``mesh-too-large``); and after meshing the triangles are counted
+   against the caps *before* any array is built (``mesh-too-large``, 413).
 4. **Gather** every face's triangulation with the face's ``TopLoc_Location``
    applied; a face whose orientation is ``REVERSED`` (or whose location mirrors)
    has its triangles' winding flipped, so the normals of a solid point outwards.
@@ -117,18 +119,24 @@ class CadParams:
         if self.tolerance is not None and not (
             math.isfinite(self.tolerance) and self.tolerance > 0
         ):
-            raise MeshError(f"the CAD chordal tolerance must be a positive length in mm, got "
-                            f"{self.tolerance}", code="invalid-cad-tolerance")
+            raise MeshError(
+                f"the CAD chordal tolerance must be a positive length in mm, got {self.tolerance}",
+                code="invalid-cad-tolerance",
+            )
         lo, hi = MIN_RELATIVE_TOLERANCE, MAX_RELATIVE_TOLERANCE
         if not (math.isfinite(self.relative_tolerance) and lo <= self.relative_tolerance <= hi):
-            raise MeshError(f"the relative CAD tolerance must be in [{lo:g}, {hi:g}] of the "
-                            f"bounding-box diagonal, got {self.relative_tolerance}",
-                            code="invalid-cad-tolerance")
+            raise MeshError(
+                f"the relative CAD tolerance must be in [{lo:g}, {hi:g}] of the "
+                f"bounding-box diagonal, got {self.relative_tolerance}",
+                code="invalid-cad-tolerance",
+            )
         a_lo, a_hi = ANGULAR_RANGE
         if not (math.isfinite(self.angular_tolerance) and a_lo <= self.angular_tolerance <= a_hi):
-            raise MeshError(f"the CAD angular tolerance must be in [{a_lo:g}, {a_hi:.4f}] "
-                            f"radians, got {self.angular_tolerance}",
-                            code="invalid-cad-tolerance")
+            raise MeshError(
+                f"the CAD angular tolerance must be in [{a_lo:g}, {a_hi:.4f}] "
+                f"radians, got {self.angular_tolerance}",
+                code="invalid-cad-tolerance",
+            )
 
 
 DEFAULT_CAD = CadParams()
@@ -164,8 +172,11 @@ def cad_format(data: bytes, declared: str) -> str:
     if not data:
         raise MeshError("the file is empty", code="cad-unreadable")
     fmt = CAD_EXTENSIONS.get(declared, declared)
-    what = ("begin with ISO-10303-21;" if fmt == "step"
-            else "have 80-column records with 'S' in column 73")
+    what = (
+        "begin with ISO-10303-21;"
+        if fmt == "step"
+        else "have 80-column records with 'S' in column 73"
+    )
     raise MeshError(f"not a {fmt.upper()} file: it does not {what}", code="cad-unreadable")
 
 
@@ -173,13 +184,15 @@ def _check_complete(data: bytes, fmt: str) -> None:
     """A truncated file is refused before OCCT reads half of it."""
     tail = data[-4096:]
     if fmt == "step" and _STEP_TRAILER not in tail:
-        raise MeshError("truncated STEP file: no END-ISO-10303-21; at the end",
-                        code="cad-unreadable")
+        raise MeshError(
+            "truncated STEP file: no END-ISO-10303-21; at the end", code="cad-unreadable"
+        )
     if fmt == "iges":
         lines = [ln.rstrip(b"\r") for ln in tail.splitlines() if ln.strip()]
         if not lines or len(lines[-1]) < 73 or lines[-1][72:73] != b"T":
-            raise MeshError("truncated IGES file: no Terminate ('T') record at the end",
-                            code="cad-unreadable")
+            raise MeshError(
+                "truncated IGES file: no Terminate ('T') record at the end", code="cad-unreadable"
+            )
 
 
 # --------------------------------------------------------------------------- OCCT
@@ -249,15 +262,16 @@ def _read_shape(data: bytes, fmt: str) -> tuple[Any, str | None]:
             reader = IGESControl_Reader()
         status = reader.ReadFile(path)
     if status != IFSelect_RetDone:
-        raise MeshError(f"OpenCASCADE could not read this {fmt.upper()} file "
-                        f"({str(status).rsplit('_', 1)[-1]}): it is malformed",
-                        code="cad-unreadable")
+        raise MeshError(
+            f"OpenCASCADE could not read this {fmt.upper()} file "
+            f"({str(status).rsplit('_', 1)[-1]}): it is malformed",
+            code="cad-unreadable",
+        )
     if reader.NbRootsForTransfer() == 0:
         raise MeshError(f"the {fmt.upper()} file holds no shape", code="cad-empty")
     reader.TransferRoots()
     if reader.NbShapes() == 0:
-        raise MeshError(f"no shape of the {fmt.upper()} file could be translated",
-                        code="cad-empty")
+        raise MeshError(f"no shape of the {fmt.upper()} file could be translated", code="cad-empty")
     shape = reader.OneShape()
     unit: str | None = None
     try:
@@ -365,8 +379,63 @@ def _arrays(faces: list[tuple[Any, Any, bool]]) -> tuple[np.ndarray, np.ndarray]
     return np.concatenate(points), np.concatenate(tris)
 
 
-def merge_vertices(points: np.ndarray, triangles: np.ndarray, radius: float
-                   ) -> tuple[np.ndarray, np.ndarray, int]:
+#: Chordal tolerances finer than this fraction of the diagonal are first meshed
+#: :data:`PROBE_RATIO` x coarser to estimate the count (the default never is).
+PROBE_BELOW_RELATIVE = DEFAULT_RELATIVE_TOLERANCE
+PROBE_RATIO = 4.0
+
+
+def _probe_estimate(
+    shape: Any, deflection: float, diag: float, angular: float
+) -> tuple[float, float] | None:
+    """``(estimated triangles, ratio)`` at ``deflection`` from a mesh ``ratio`` x coarser,
+    or None when ``deflection`` is not fine enough to need one.
+
+    Per face, by the sagitta law ``l = sqrt(8 R d)``: singly curved faces (cylinder,
+    cone, extrusion) grow as ``(d0 / d)^(1/2)``, doubly curved ones as ``d0 / d``;
+    planes are counted as fixed (their curved boundaries still refine them, so this
+    errs low there, never high). Each face's estimate is at most ``ratio`` x its probe count,
+    and a finer mesh has at least the probe's triangles, so ``estimate > ratio x cap``
+    proves the real count is over the cap: the refusal is never wrong, and a request
+    far over the cap is refused at a quarter of its meshing time or less.
+    """
+    if deflection >= PROBE_BELOW_RELATIVE * diag:
+        return None
+    from OCP.BRep import BRep_Tool
+    from OCP.BRepAdaptor import BRepAdaptor_Surface
+    from OCP.BRepMesh import BRepMesh_IncrementalMesh
+    from OCP.BRepTools import BRepTools
+    from OCP.GeomAbs import GeomAbs_SurfaceType as S
+    from OCP.TopAbs import TopAbs_FACE
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.TopoDS import TopoDS
+
+    coarse = min(PROBE_RATIO * deflection, PROBE_BELOW_RELATIVE * diag)
+    ratio = coarse / deflection
+    BRepMesh_IncrementalMesh(shape, coarse, False, angular, False)
+    power = {
+        S.GeomAbs_Plane: 0.0,
+        S.GeomAbs_Cylinder: 0.5,
+        S.GeomAbs_Cone: 0.5,
+        S.GeomAbs_SurfaceOfExtrusion: 0.5,
+    }
+    total = 0.0
+    explorer = TopExp_Explorer(shape, TopAbs_FACE)
+    while explorer.More():
+        face = TopoDS.Face(explorer.Current())
+        tri = BRep_Tool.Triangulation_s(face, TopLoc_Location())
+        if tri is not None:
+            p = power.get(BRepAdaptor_Surface(face).GetType(), 1.0)
+            total += tri.NbTriangles() * ratio**p
+        explorer.Next()
+    BRepTools.Clean_s(shape)  # the real mesh starts from scratch
+    return total, ratio
+
+
+def merge_vertices(
+    points: np.ndarray, triangles: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray, int]:
     """Join points closer than ``radius`` (transitively); keep first-appearance order.
 
     Returns the merged vertices, the re-indexed triangles without the ones that
@@ -387,8 +456,9 @@ def merge_vertices(points: np.ndarray, triangles: np.ndarray, radius: float
     new_id[order] = np.arange(n_comp)
     vertices = points[first[order]]
     faces = new_id[labels][triangles]
-    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & \
-        (faces[:, 0] != faces[:, 2])
+    keep = (
+        (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    )
     return vertices, faces[keep], int((~keep).sum())
 
 
@@ -422,7 +492,8 @@ def tessellate(
     report
         ``format``, ``file_unit``, ``unit``, ``solids``, ``shells``, ``faces``,
         ``sewn``, the tolerances used, ``triangles``, ``vertices``, ``raw_nodes``,
-        ``dropped_triangles``, ``untriangulated_faces`` and ``seconds``.
+        ``dropped_triangles``, ``estimated_triangles`` (None without a probe),
+        ``untriangulated_faces`` and ``seconds``.
     """
     fmt = cad_format(data, file_type.lower().lstrip("."))
     _check_complete(data, fmt)
@@ -437,49 +508,67 @@ def tessellate(
         t_read = time.perf_counter()
         n_faces = len(_shapes(shape, TopAbs_FACE))
         if shape.IsNull() or n_faces == 0:
-            raise MeshError(f"the {fmt.upper()} file holds no surface (no B-rep face)",
-                            code="cad-empty")
+            raise MeshError(
+                f"the {fmt.upper()} file holds no surface (no B-rep face)", code="cad-empty"
+            )
         diag = _diagonal(shape)
         if not math.isfinite(diag) or diag <= 0.0:
             raise MeshError(f"the {fmt.upper()} model has zero extent", code="cad-empty")
         sewn = _needs_sewing(shape)
         if sewn:
             shape = _sew(shape, SEW_RELATIVE_TOLERANCE * diag)
-        deflection = params.tolerance if params.tolerance is not None \
-            else params.relative_tolerance * diag
+        deflection = (
+            params.tolerance if params.tolerance is not None else params.relative_tolerance * diag
+        )
         if deflection < MIN_RELATIVE_TOLERANCE * diag:
             raise MeshError(
                 f"a chordal tolerance of {deflection:.3g} mm is finer than "
                 f"{MIN_RELATIVE_TOLERANCE:g} of the model's {diag:.4g} mm diagonal: it would "
                 f"make millions of triangles; use at least {MIN_RELATIVE_TOLERANCE * diag:.3g}",
-                code="cad-tolerance-too-fine", limit=MIN_RELATIVE_TOLERANCE * diag,
+                code="cad-tolerance-too-fine",
+                limit=MIN_RELATIVE_TOLERANCE * diag,
             )
         t_sew = time.perf_counter()
+        estimate = _probe_estimate(shape, deflection, diag, params.angular_tolerance)
+        if estimate is not None and estimate[0] > estimate[1] * max_faces:
+            raise MeshTooLargeError(
+                f"tessellating this {fmt.upper()} model at a chordal tolerance of "
+                f"{deflection:.3g} mm would make about {estimate[0]:.0f} triangles (estimated "
+                f"from a mesh {estimate[1]:g} x coarser); the limit is {max_faces} faces "
+                f"(use a coarser tolerance)",
+                limit=max_faces,
+                estimated_faces=int(estimate[0]),
+            )
         # not in parallel: deterministic, and no thread pool in the capped child
         BRepMesh_IncrementalMesh(shape, deflection, False, params.angular_tolerance, False)
         t_mesh = time.perf_counter()
         faces, missing = _face_triangulations(shape)
         if not faces:
-            raise MeshError(f"OpenCASCADE could not triangulate any of the {n_faces} faces",
-                            code="cad-mesh-failed")
+            raise MeshError(
+                f"OpenCASCADE could not triangulate any of the {n_faces} faces",
+                code="cad-mesh-failed",
+            )
         n_tri = sum(tri.NbTriangles() for tri, _, _ in faces)
         if n_tri > max_faces:  # counted before a single array exists
             raise MeshTooLargeError(
                 f"tessellating this {fmt.upper()} model at a chordal tolerance of "
                 f"{deflection:.3g} mm and {params.angular_tolerance:g} rad makes {n_tri} "
                 f"triangles; the limit is {max_faces} faces (use a coarser tolerance)",
-                limit=max_faces, faces=n_tri,
+                limit=max_faces,
+                faces=n_tri,
             )
         solids = len(_shapes(shape, TopAbs_SOLID))
         shells = len(_shapes(shape, TopAbs_SHELL))
         points, triangles = _arrays(faces)
-    vertices, tri_merged, dropped = merge_vertices(points, triangles,
-                                                   MERGE_RELATIVE_TOLERANCE * diag)
+    vertices, tri_merged, dropped = merge_vertices(
+        points, triangles, MERGE_RELATIVE_TOLERANCE * diag
+    )
     if len(vertices) > max_vertices:
         raise MeshTooLargeError(
             f"tessellating this {fmt.upper()} model makes {len(vertices)} vertices; the "
             f"limit is {max_vertices} (use a coarser tolerance)",
-            limit=max_vertices, vertices=len(vertices),
+            limit=max_vertices,
+            vertices=len(vertices),
         )
     t_end = time.perf_counter()
     report: dict[str, Any] = {
@@ -498,10 +587,15 @@ def tessellate(
         "vertices": int(len(vertices)),
         "raw_nodes": int(len(points)),
         "dropped_triangles": dropped,
+        "estimated_triangles": None if estimate is None else int(estimate[0]),
         "untriangulated_faces": missing,
-        "seconds": {"read": round(t_read - t0, 3), "sew": round(t_sew - t_read, 3),
-                    "mesh": round(t_mesh - t_sew, 3), "gather": round(t_end - t_mesh, 3),
-                    "total": round(t_end - t0, 3)},
+        "seconds": {
+            "read": round(t_read - t0, 3),
+            "sew": round(t_sew - t_read, 3),
+            "mesh": round(t_mesh - t_sew, 3),
+            "gather": round(t_end - t_mesh, 3),
+            "total": round(t_end - t0, 3),
+        },
     }
     return vertices, tri_merged, report
 

@@ -34,15 +34,30 @@ def load_input_mesh(spec: str, cad: CadParams = DEFAULT_CAD) -> Mesh:
 def add_cad_options(p: argparse.ArgumentParser) -> None:
     """``--cad-tolerance``, ``--cad-relative-tolerance``, ``--cad-angular-tolerance``."""
     g = p.add_argument_group("STEP / IGES inputs (tessellated with OpenCASCADE)")
-    g.add_argument("--cad-tolerance", type=float, default=None, metavar="MM",
-                   help="chordal tolerance: largest distance of a triangle from the surface, "
-                   "in mm (default: --cad-relative-tolerance x the bounding-box diagonal)")
-    g.add_argument("--cad-relative-tolerance", type=float, default=DEFAULT_RELATIVE_TOLERANCE,
-                   metavar="F", help="chordal tolerance as a fraction of the bounding-box "
-                   f"diagonal ({DEFAULT_RELATIVE_TOLERANCE:g})")
-    g.add_argument("--cad-angular-tolerance", type=float, default=DEFAULT_ANGULAR_TOLERANCE,
-                   metavar="RAD", help="largest angle between the normals along a triangle "
-                   f"edge, radians ({DEFAULT_ANGULAR_TOLERANCE:g})")
+    g.add_argument(
+        "--cad-tolerance",
+        type=float,
+        default=None,
+        metavar="MM",
+        help="chordal tolerance: largest distance of a triangle from the surface, "
+        "in mm (default: --cad-relative-tolerance x the bounding-box diagonal)",
+    )
+    g.add_argument(
+        "--cad-relative-tolerance",
+        type=float,
+        default=DEFAULT_RELATIVE_TOLERANCE,
+        metavar="F",
+        help="chordal tolerance as a fraction of the bounding-box "
+        f"diagonal ({DEFAULT_RELATIVE_TOLERANCE:g})",
+    )
+    g.add_argument(
+        "--cad-angular-tolerance",
+        type=float,
+        default=DEFAULT_ANGULAR_TOLERANCE,
+        metavar="RAD",
+        help="largest angle between the normals along a triangle "
+        f"edge, radians ({DEFAULT_ANGULAR_TOLERANCE:g})",
+    )
 
 
 def cad_params(args: argparse.Namespace) -> CadParams:
@@ -59,7 +74,9 @@ def cad_summary(mesh: Mesh) -> str | None:
     rep = mesh.metadata.get("cad")
     if not rep:
         return None
-    return (f"tessellated {mesh.name} ({rep['format'].upper()}, {rep['solids']} solids, "
-            f"{rep['faces']} faces, file unit {rep['file_unit'] or '?'} -> mm): "
-            f"{rep['triangles']} triangles, {rep['vertices']} vertices at "
-            f"{rep['chordal_tolerance']:.3g} mm / {rep['angular_tolerance']:g} rad")
+    return (
+        f"tessellated {mesh.name} ({rep['format'].upper()}, {rep['solids']} solids, "
+        f"{rep['faces']} faces, file unit {rep['file_unit'] or '?'} -> mm): "
+        f"{rep['triangles']} triangles, {rep['vertices']} vertices at "
+        f"{rep['chordal_tolerance']:.3g} mm / {rep['angular_tolerance']:g} rad"
+    )

@@ -70,7 +70,14 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from .cad import CAD_EXTENSIONS, DEFAULT_CAD, CadParams, sniff_cad
+from .cad import (
+    CAD_EXTENSIONS,
+    DEFAULT_CAD,
+    CadParams,
+    CadSupportMissingError,
+    sniff_cad,
+    tessellate,
+)
 from .errors import MeshError, MeshTooLargeError
 from .gltf_input import normalize as normalize_gltf
 from .mesh import Mesh, face_areas
@@ -271,8 +278,6 @@ def parse_any_bytes(
 
 def _tessellate(data: bytes, ft: str, limits: MeshLimits, cad: CadParams
                 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    from .cad import tessellate  # the module is light; OCCT is imported inside
-
     return tessellate(data, ft, cad, max_vertices=limits.max_vertices,
                       max_faces=limits.max_faces)
 
@@ -463,10 +468,8 @@ def _parse_isolated(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | N
             code="mesh-too-complex",
         )
     _, cls, code, detail, extra = outcome
-    error = MeshTooLargeError if cls == "too-large" else MeshError
-    if cls == "cad-missing":
-        from .cad import CadSupportMissingError as error
-    raise error(detail, code=code, **extra)
+    kinds = {"too-large": MeshTooLargeError, "cad-missing": CadSupportMissingError}
+    raise kinds.get(cls, MeshError)(detail, code=code, **extra)
 
 
 def _child_main() -> None:

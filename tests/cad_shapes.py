@@ -15,12 +15,25 @@ from typing import Any
 #: proportions (4.6 x 1.8 x 1.43 m): side profiles (x, z) of the lower body and of the
 #: greenhouse, extruded across the car and filleted; wheels at x = +-wheel_x.
 CAR: dict[str, Any] = {
-    "body": ((-2300, 380), (-1900, 200), (1900, 200), (2300, 360), (2300, 640), (1500, 840),
-             (900, 960), (-1100, 990), (-1900, 990), (-2300, 880)),
-    "cabin": ((-1200, 700), (1000, 700), (1000, 960), (400, 1430), (-650, 1430),
-              (-1200, 990)),
-    "width": 1800.0, "cabin_width": 1600.0, "fillet": 150.0,
-    "wheel_x": 1400.0, "wheel_r": 330.0, "wheel_w": 230.0,
+    "body": (
+        (-2300, 380),
+        (-1900, 200),
+        (1900, 200),
+        (2300, 360),
+        (2300, 640),
+        (1500, 840),
+        (900, 960),
+        (-1100, 990),
+        (-1900, 990),
+        (-2300, 880),
+    ),
+    "cabin": ((-1200, 700), (1000, 700), (1000, 960), (400, 1430), (-650, 1430), (-1200, 990)),
+    "width": 1800.0,
+    "cabin_width": 1600.0,
+    "fillet": 150.0,
+    "wheel_x": 1400.0,
+    "wheel_r": 330.0,
+    "wheel_w": 230.0,
 }
 
 
@@ -93,8 +106,9 @@ def car(**overrides: Any) -> Any:
         # each wheel stands 10 mm proud of its side and reaches w - 10 into the body
         for y0 in (-half_w - 10.0, half_w + 10.0 - p["wheel_w"]):
             axis = gp_Ax2(gp_Pnt(x, y0, p["wheel_r"]), gp_Dir(0.0, 1.0, 0.0))
-            builder.Add(compound, BRepPrimAPI_MakeCylinder(axis, p["wheel_r"],
-                                                           p["wheel_w"]).Shape())
+            builder.Add(
+                compound, BRepPrimAPI_MakeCylinder(axis, p["wheel_r"], p["wheel_w"]).Shape()
+            )
     return compound
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lineup.cad import MIN_RELATIVE_TOLERANCE, CadParams, sniff_cad, tessellate
+from lineup.cad import MIN_RELATIVE_TOLERANCE, PROBE_RATIO, CadParams, sniff_cad, tessellate
 from lineup.errors import MeshError
 from lineup.mesh import Mesh
 from lineup.meshio import MeshLimits, load_mesh, load_scene_meshes, report
@@ -100,8 +100,7 @@ def test_cylinder_vertices_on_the_surface_sagitta_and_area_converge(cylinder_ste
         # the worst point of a chord is its midpoint: the sagitta
         tm = Mesh(v, f).to_trimesh()
         mid = v[tm.edges_unique].mean(axis=1)
-        depth = np.minimum(R - np.hypot(mid[:, 0], mid[:, 1]),
-                           np.minimum(mid[:, 2], H - mid[:, 2]))
+        depth = np.minimum(R - np.hypot(mid[:, 0], mid[:, 1]), np.minimum(mid[:, 2], H - mid[:, 2]))
         assert depth.max() == pytest.approx(R * (1 - math.cos(math.pi / n)), rel=1e-9)
         assert depth.max() <= t
         area, volume, watertight = _mesh_facts(v, f)
@@ -148,6 +147,23 @@ def test_car_body_solids_components_and_report(car_step: Path) -> None:
     assert finer.metadata["cad"]["relative_tolerance"] == pytest.approx(2e-4)
 
 
+def test_fine_tolerances_are_estimated_first_and_refused_early(car_step: Path) -> None:
+    """The probe's estimate is at most PROBE_RATIO x the real count (each face's
+    estimate is <= ratio x its coarse count <= ratio x its fine count), so a refusal on
+    ``estimate > ratio x cap`` is never wrong; the default tolerance needs no probe."""
+    assert load_mesh(car_step).metadata["cad"]["estimated_triangles"] is None
+    fine = load_mesh(car_step, cad=CadParams(relative_tolerance=5e-5)).metadata["cad"]
+    assert 0 < fine["estimated_triangles"] <= PROBE_RATIO * fine["triangles"]
+    cap = int(fine["estimated_triangles"] / PROBE_RATIO) - 1
+    with pytest.raises(MeshError) as err:
+        load_mesh(
+            car_step, cad=CadParams(relative_tolerance=5e-5), limits=MeshLimits(max_faces=cap)
+        )
+    assert err.value.code == "mesh-too-large" and "estimated" in err.value.detail
+    assert err.value.extra == {"limit": cap, "estimated_faces": fine["estimated_triangles"]}
+    assert fine["triangles"] > cap  # the refused mesh really was over the cap
+
+
 def test_content_decides_the_format(box_step: bytes) -> None:
     iges = cad_shapes.iges_bytes(cad_shapes.box(1.0, 2.0, 3.0))
     assert sniff_cad(box_step) == "step" and sniff_cad(iges) == "iges"
@@ -191,15 +207,20 @@ def test_bad_cad_input_is_a_clear_input_error(box_step: bytes) -> None:
     fine = _code(box_step, cad=CadParams(1e-7))
     assert fine.code == "cad-tolerance-too-fine"
     assert fine.extra["limit"] == pytest.approx(MIN_RELATIVE_TOLERANCE * math.sqrt(14), rel=1e-6)
-    for bad in ({"tolerance": -1.0}, {"relative_tolerance": 0.5},
-                {"angular_tolerance": 0.0}, {"angular_tolerance": float("nan")}):
+    for bad in (
+        {"tolerance": -1.0},
+        {"relative_tolerance": 0.5},
+        {"angular_tolerance": 0.0},
+        {"angular_tolerance": float("nan")},
+    ):
         with pytest.raises(MeshError) as e:
             CadParams(**bad)  # type: ignore[arg-type]
         assert e.value.code == "invalid-cad-tolerance"
 
 
-def test_without_the_cad_extra_it_is_a_415(box_step: bytes,
-                                           monkeypatch: pytest.MonkeyPatch) -> None:
+def test_without_the_cad_extra_it_is_a_415(
+    box_step: bytes, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setitem(sys.modules, "OCP", None)  # import OCP -> ImportError
     err = _code(box_step)
     assert err.code == "cad-support-missing" and err.status == 415
@@ -208,8 +229,14 @@ def test_without_the_cad_extra_it_is_a_415(box_step: bytes,
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
     env = {"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"}
-    return subprocess.run([sys.executable, "-m", "lineup.cli", *args], capture_output=True,
-                          text=True, env=env, timeout=600, cwd=REPO)
+    return subprocess.run(
+        [sys.executable, "-m", "lineup.cli", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+        cwd=REPO,
+    )
 
 
 def test_lineup_fit_of_a_step_car(car_step: Path, tmp_path: Path) -> None:
@@ -227,6 +254,32 @@ def test_lineup_fit_of_a_step_car(car_step: Path, tmp_path: Path) -> None:
 
 
 def test_cad_options_are_checked_by_the_cli(car_step: Path, tmp_path: Path) -> None:
-    run = _cli("fit", str(car_step), "-o", str(tmp_path / "x.obj"), "-q",
-               "--cad-tolerance", "-1")
+    run = _cli("fit", str(car_step), "-o", str(tmp_path / "x.obj"), "-q", "--cad-tolerance", "-1")
     assert run.returncode != 0 and "invalid-cad-tolerance" in run.stderr
+
+
+@pytest.mark.slow
+def test_lineup_lineup_of_a_step_style_fits_it_first(car_step: Path, tmp_path: Path) -> None:
+    out = tmp_path / "lineup.glb"
+    run = _cli(
+        "lineup",
+        str(car_step),
+        "-o",
+        str(out),
+        "--fit",
+        "auto",
+        "--content-band",
+        "0:30",
+        "--style-band",
+        "30:",
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "tessellated car (STEP, 5 solids" in run.stdout
+    assert "fitted car onto" in run.stderr
+    assert len(load_scene_meshes(out)) == len(cars_prototypes())
+
+
+def cars_prototypes() -> list[str]:
+    from lineup import cars
+
+    return list(cars.PROTOTYPE_NAMES)

@@ -21,7 +21,6 @@ from jobs.catalog import add_mesh
 from jobs.records import BUILTIN_SET, BUILTIN_TENANT
 from lineup.cad import (
     ANGULAR_RANGE,
-    CAD_EXTENSIONS,
     DEFAULT_ANGULAR_TOLERANCE,
     DEFAULT_RELATIVE_TOLERANCE,
     MAX_RELATIVE_TOLERANCE,
