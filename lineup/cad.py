@@ -44,10 +44,10 @@ triangle mesh that goes on like any other upload (the fit, the line-up):
 Errors are :class:`~lineup.errors.MeshError` codes: ``cad-support-missing`` (415: the
 ``cad`` extra is not installed), ``cad-unreadable`` (not STEP / IGES, truncated,
 OCCT could not read it), ``cad-empty`` (no shape or no face), ``cad-mesh-failed``
-(no face could be triangulated), ``cad-tolerance-too-fine`` / ``invalid-cad-tolerance``
-and ``mesh-too-large``. In the service the whole of it runs in the memory-capped
-child of :func:`lineup.meshio._parse_isolated`: a crash or a runaway in OCCT ends that
-child, never the API.
+(no face could be triangulated, or OCCT raised), ``cad-tolerance-too-fine`` /
+``invalid-cad-tolerance`` and ``mesh-too-large``. In the service the whole of it runs
+in the memory-capped child of :func:`lineup.meshio._parse_isolated`: a crash or a
+runaway in OCCT ends that child, never the API.
 
 References
 ----------
@@ -58,6 +58,7 @@ translator" / "IGES translator" (unit conversion, shape healing).
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import os
 import sys
@@ -70,6 +71,8 @@ from typing import Any
 import numpy as np
 
 from .errors import MeshError, MeshTooLargeError
+
+_log = logging.getLogger(__name__)
 
 #: File extensions read as CAD, and the format each names.
 CAD_EXTENSIONS: dict[str, str] = {"step": "step", "stp": "step", "iges": "iges", "igs": "iges"}
@@ -234,6 +237,23 @@ def _stdout_to_stderr() -> Iterator[None]:
         sys.stdout.flush()
         os.dup2(saved, 1)
         os.close(saved)
+
+
+@contextlib.contextmanager
+def _occt_failures(fmt: str) -> Iterator[None]:
+    """OCCT's own exceptions (``Standard_Failure`` and kin, surfaced by pybind11) are a
+    property of the model, not our fault: ``cad-mesh-failed``, 422, never a 500."""
+    try:
+        yield
+    except (MeshError, MemoryError):
+        raise
+    except Exception as exc:
+        _log.info("OCCT failed on a %s model: %s: %s", fmt, type(exc).__name__, str(exc)[:300])
+        raise MeshError(
+            f"OpenCASCADE failed on this {fmt.upper()} model ({type(exc).__name__}): check "
+            "that it opens in a CAD tool and re-export it",
+            code="cad-mesh-failed",
+        ) from exc
 
 
 def _quiet_messenger() -> None:
@@ -499,7 +519,7 @@ def tessellate(
     _check_complete(data, fmt)
     _occt()
     t0 = time.perf_counter()
-    with _stdout_to_stderr():
+    with _stdout_to_stderr(), _occt_failures(fmt):
         _quiet_messenger()
         from OCP.BRepMesh import BRepMesh_IncrementalMesh
         from OCP.TopAbs import TopAbs_FACE, TopAbs_SHELL, TopAbs_SOLID

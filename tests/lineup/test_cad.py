@@ -218,6 +218,19 @@ def test_bad_cad_input_is_a_clear_input_error(box_step: bytes) -> None:
         assert e.value.code == "invalid-cad-tolerance"
 
 
+def test_an_occt_exception_is_an_input_error(
+    box_step: bytes, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import lineup.cad
+
+    def fail(*_: object) -> None:
+        raise RuntimeError("Standard_ConstructionError")  # what pybind11 makes of OCCT's
+
+    monkeypatch.setattr(lineup.cad, "_read_shape", fail)
+    err = _code(box_step)
+    assert err.code == "cad-mesh-failed" and "RuntimeError" in err.detail
+
+
 def test_without_the_cad_extra_it_is_a_415(
     box_step: bytes, monkeypatch: pytest.MonkeyPatch
 ) -> None:
