@@ -109,7 +109,7 @@ def _say(args: argparse.Namespace, text: str) -> None:
 
 def cmd_basis(args: argparse.Namespace) -> int:
     from .spectral.basis import compute_basis  # lazy: `lineup --help` and light commands stay fast
-    from .spectral.cache import encode_basis  # lazy: `lineup --help` and light commands stay fast
+    from .spectral.cache import encode_basis_npz  # lazy: `lineup --help` stays fast
 
     mesh = load_input_mesh(args.mesh)
     cache = open_cache(args)
@@ -125,7 +125,7 @@ def cmd_basis(args: argparse.Namespace) -> int:
     dt = time.perf_counter() - t0
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_bytes(encode_basis(basis))
+        args.out.write_bytes(encode_basis_npz(basis))
     lam = basis.eigenvalues
     summary = {
         "mesh": mesh.name,

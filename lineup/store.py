@@ -1,13 +1,17 @@
 """The artifact store: uploaded meshes, eigenbases and results behind one interface.
 
 Keys are ``/``-separated relative paths (``meshes/<tenant>/<id>.npz``,
-``bases/<key>.npz``, ``results/<job>/lineup.glb``). Two back ends:
+``bases/<key>.npy``, ``results/<job>/lineup.glb``). Two back ends:
 
 * :class:`LocalStore` -- a directory; writes go to a temporary file first and are
   renamed into place, so a reader never sees half a file even with several worker
   processes on one machine.
 * :class:`FsspecStore` -- any fsspec URL (``s3://bucket/prefix`` through s3fs for
   MinIO / S3, ``memory://`` in tests), for several machines.
+
+Large values can be written in pieces (:meth:`ArtifactStore.open_write`), and a local
+store names the file behind a key (:meth:`ArtifactStore.local_path`) so that cached
+eigenbases are memory-mapped instead of read (:mod:`lineup.spectral.cache`).
 
 :func:`open_store` picks one from a URL or path.
 """
@@ -22,6 +26,7 @@ import tempfile
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -64,6 +69,29 @@ class ArtifactStore(ABC):
         """Seconds since ``key`` was last written (``None``: absent or unknown)."""
         return None
 
+    def local_path(self, key: str) -> Path | None:
+        """The file that holds ``key`` on this machine, for memory-mapping; ``None``
+        when the store is remote or ``key`` is absent.
+
+        A caller may map the file (``np.memmap(..., mode="r")``) but must never write
+        to it: values are replaced by rename, so a mapping keeps the old contents.
+        """
+        return None
+
+    @contextlib.contextmanager
+    def open_write(self, key: str) -> Iterator[BinaryIO]:
+        """A binary file object whose contents become ``key`` when the block exits
+        without an exception (nothing is stored otherwise), for writers that produce a
+        large value in pieces (GLBs, bases) instead of one ``bytes``.
+
+        This default buffers in memory and calls :meth:`put_bytes`; :class:`LocalStore`
+        writes a temporary file in place and renames it.
+        """
+        buf = io.BytesIO()
+        yield buf
+        # getvalue() hands over the buffer itself (no copy) when nothing else holds it
+        self.put_bytes(key, buf.getvalue())
+
     def delete_prefix(self, prefix: str) -> int:
         """Remove every key under ``prefix/`` (artifact expiry); returns the count."""
         keys = list(self.list(prefix.rstrip("/") + "/"))
@@ -105,11 +133,29 @@ class LocalStore(ArtifactStore):
             Path(tmp).unlink(missing_ok=True)
             raise
 
+    @contextlib.contextmanager
+    def open_write(self, key: str) -> Iterator[BinaryIO]:
+        # the same write-then-rename as put_bytes, with the caller writing the pieces
+        path = self._path(key)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                yield fh
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
     def get_bytes(self, key: str) -> bytes:
         try:
             return self._path(key).read_bytes()
         except FileNotFoundError:
             raise KeyError(key) from None
+
+    def local_path(self, key: str) -> Path | None:
+        path = self._path(key)
+        return path if path.is_file() else None
 
     def exists(self, key: str) -> bool:
         return self._path(key).is_file()

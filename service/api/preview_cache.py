@@ -1,10 +1,17 @@
-"""In-process LRU of decoded meshes and eigenbases for ``/v1/preview``.
+"""In-process LRU of meshes and eigenbases for ``/v1/preview``.
 
-A cached basis in the artifact store is an ``.npz`` of float32 eigenvectors (6146 x
-300 = 7 MB for a car): decoding it on every slider move would cost more than the
-mix itself. So each API process keeps the last few decoded bases (and meshes) in
-memory, keyed by the mesh's geometry hash and operator; the mix is then only the
-projections of :func:`lineup.spectral.mixing.mix_from_bases`.
+A cached basis in the artifact store is a file of float32 eigenvectors (6146 x 300 =
+7 MB for a car). On a local store (:mod:`lineup.spectral.cache`) a hit maps it
+read-only instead of reading it -- the pages are the kernel's page cache, shared by
+every API and worker process on the machine -- and on a remote store it is one
+download. Either way a slider move should not repeat the look-up, so each API process
+keeps the last few bases (and meshes) here, keyed by the mesh's geometry hash and
+operator; the mix is then only the reconstruction of
+:class:`lineup.spectral.mixing.Remixer`.
+
+The byte cap counts what the process holds on its own heap: a mapped basis's
+eigenvectors are file-backed pages the kernel can drop and re-read, so only its
+eigenvalues and mass count.
 """
 
 from __future__ import annotations
@@ -16,18 +23,19 @@ from typing import Any
 from lineup.mesh import Mesh
 from lineup.spectral import multilevel
 from lineup.spectral.basis import Basis
-from lineup.spectral.cache import BasisCache
+from lineup.spectral.cache import BasisCache, is_mapped
 from lineup.spectral.mixing import Remixer
 from lineup.store import ArtifactStore, get_mesh
 
 #: Bytes of decoded bases one process keeps at most (a 6k-vertex car with 3000 modes is
-#: 74 MB of float32 eigenvectors; with 300 modes 7 MB).
+#: 74 MB of float32 eigenvectors; with 300 modes 7 MB). Mapped eigenvectors do not count.
 DEFAULT_MAX_BYTES = 512 * 1024 * 1024
 
 
 def _nbytes(value: Any) -> int:
     if isinstance(value, Basis):
-        return int(value.eigenvectors.nbytes + value.mass.nbytes + value.eigenvalues.nbytes)
+        heap = 0 if is_mapped(value) else value.eigenvectors.nbytes
+        return int(heap + value.mass.nbytes + value.eigenvalues.nbytes)
     if isinstance(value, Mesh):
         return int(value.vertices.nbytes + value.faces.nbytes)
     return 0
