@@ -35,11 +35,14 @@ glTF requires for ``COLOR_0``.
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import struct
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from functools import partial
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -111,8 +114,10 @@ def colormap_colors(values: np.ndarray, scale: float, cmap: str = "viridis") -> 
     """Map ``values / scale`` (clipped to [0, 1]) through a matplotlib colormap (sRGB)."""
     from matplotlib import colormaps  # lazy: matplotlib costs ~0.3 s to import
 
-    t = np.clip(np.asarray(values, dtype=np.float64) / scale, 0.0, 1.0) if scale > 0 else (
-        np.zeros(len(values))
+    t = (
+        np.clip(np.asarray(values, dtype=np.float64) / scale, 0.0, 1.0)
+        if scale > 0
+        else (np.zeros(len(values)))
     )
     return np.asarray(colormaps[cmap](t))[:, :3]
 
@@ -135,61 +140,83 @@ def _check_colors(colors: np.ndarray | None, n: int) -> np.ndarray | None:
     return srgb_to_linear(c)
 
 
+#: Bytes of one piece written by the GLB writer (a block of rows cast to float32 /
+#: uint32): the whole member is never converted at once.
+WRITE_BLOCK_BYTES = 4 << 20
+
+
+@dataclass
+class _Piece:
+    """One buffer view of the binary chunk, produced only when it is written."""
+
+    offset: int
+    nbytes: int
+    dtype: str
+    #: the source array (cast in blocks while writing), or a function that makes it
+    #: (vertex normals, colours: computed per member at write time, then dropped)
+    source: np.ndarray | Callable[[], np.ndarray]
+
+
 class _GlbBuilder:
-    """Accumulates buffer views / accessors / meshes / nodes and packs the GLB."""
+    """Plans buffer views / accessors / meshes / nodes, then writes the GLB in pieces.
+
+    Nothing of the binary chunk exists until :meth:`write`: each view records its
+    offset, size and where its data comes from; the JSON needs only sizes and the
+    positions' ``min``/``max``, which are taken from the float64 positions and rounded
+    (rounding to nearest is monotone, so ``min(f32(x)) == f32(min(x))`` exactly).
+    :meth:`write` then streams the header, the JSON and each view, cast block by block
+    (``WRITE_BLOCK_BYTES``), to a file object; :meth:`pack` writes into one presized
+    buffer and returns it without a copy. Peak memory: one member's normals and a
+    block, instead of every member's float32 / uint32 arrays plus a joined copy.
+    """
 
     def __init__(self) -> None:
-        # the binary chunk as a list of buffers (the accessors' own float32 / uint32
-        # arrays, no bytes copies), joined once in pack(); a 1.6M-vertex line-up is
-        # ~75 MB per member, so every copy of the whole chunk counts
-        self.chunks: list[memoryview] = []
+        self.pieces: list[_Piece] = []
         self.bin_size = 0
         self.buffer_views: list[dict[str, Any]] = []
         self.accessors: list[dict[str, Any]] = []
         self.meshes: list[dict[str, Any]] = []
         self.nodes: list[dict[str, Any]] = []
         self.materials: list[dict[str, Any]] = []
+        self._doc: bytes | None = None
 
-    def _pad(self) -> None:
-        if self.bin_size % 4:
-            pad = 4 - self.bin_size % 4
-            self.chunks.append(memoryview(b"\0" * pad))
-            self.bin_size += pad
-
-    def _view(self, data: np.ndarray, target: int) -> int:
+    def _view(
+        self, source: np.ndarray | Callable[[], np.ndarray], nbytes: int, dtype: str, target: int
+    ) -> int:
         # every view starts on a 4-byte boundary (glTF requires accessor alignment)
-        self._pad()
-        buf = memoryview(np.ascontiguousarray(data)).cast("B")
+        self.bin_size += -self.bin_size % 4
         self.buffer_views.append(
-            {"buffer": 0, "byteOffset": self.bin_size, "byteLength": buf.nbytes, "target": target}
+            {"buffer": 0, "byteOffset": self.bin_size, "byteLength": nbytes, "target": target}
         )
-        self.chunks.append(buf)
-        self.bin_size += buf.nbytes
+        self.pieces.append(_Piece(self.bin_size, nbytes, dtype, source))
+        self.bin_size += nbytes
         return len(self.buffer_views) - 1
 
-    def _accessor(self, arr: np.ndarray, *, kind: str, min_max: bool) -> int:
-        if kind == "SCALAR":
-            data = np.ascontiguousarray(arr, dtype="<u4")
-            view = self._view(data, _ELEMENT_ARRAY_BUFFER)
-            acc: dict[str, Any] = {
-                "bufferView": view,
-                "componentType": _UNSIGNED_INT,
-                "count": int(data.size),
-                "type": "SCALAR",
-            }
-        else:
-            data = np.ascontiguousarray(arr, dtype="<f4")
-            view = self._view(data, _ARRAY_BUFFER)
-            acc = {
-                "bufferView": view,
-                "componentType": _FLOAT,
-                "count": int(data.shape[0]),
-                "type": kind,
-            }
-        if min_max:
-            # from the *stored* float32 / uint32 values, else the validator flags a mismatch
-            acc["min"] = [v.item() for v in np.atleast_1d(data.min(axis=0))]
-            acc["max"] = [v.item() for v in np.atleast_1d(data.max(axis=0))]
+    def _indices(self, faces: np.ndarray) -> int:
+        count = int(faces.size)
+        view = self._view(faces.reshape(-1), 4 * count, "<u4", _ELEMENT_ARRAY_BUFFER)
+        acc = {"bufferView": view, "componentType": _UNSIGNED_INT, "count": count, "type": "SCALAR"}
+        self.accessors.append(acc)
+        return len(self.accessors) - 1
+
+    def _vec3(
+        self,
+        source: np.ndarray | Callable[[], np.ndarray],
+        count: int,
+        *,
+        min_max_of: np.ndarray | None = None,
+    ) -> int:
+        view = self._view(source, 12 * count, "<f4", _ARRAY_BUFFER)
+        acc: dict[str, Any] = {
+            "bufferView": view,
+            "componentType": _FLOAT,
+            "count": count,
+            "type": "VEC3",
+        }
+        if min_max_of is not None and count:
+            # of the *stored* float32 values, else the validator flags a mismatch
+            acc["min"] = [v.item() for v in np.min(min_max_of, axis=0).astype(np.float32)]
+            acc["max"] = [v.item() for v in np.max(min_max_of, axis=0).astype(np.float32)]
         self.accessors.append(acc)
         return len(self.accessors) - 1
 
@@ -214,15 +241,17 @@ class _GlbBuilder:
         *,
         name: str,
         material: int,
-        colors_linear: np.ndarray | None,
+        colors_linear: np.ndarray | Callable[[], np.ndarray] | None,
         extras: dict[str, Any] | None,
     ) -> int:
-        pos = self._accessor(mesh.vertices, kind="VEC3", min_max=True)
-        nrm = self._accessor(vertex_normals(mesh.vertices, mesh.faces), kind="VEC3", min_max=False)
+        n = mesh.n_vertices
+        V, F = mesh.vertices, mesh.faces
+        pos = self._vec3(V, n, min_max_of=V)
+        nrm = self._vec3(lambda: vertex_normals(V, F), n)
         attributes = {"POSITION": pos, "NORMAL": nrm}
         if colors_linear is not None:
-            attributes["COLOR_0"] = self._accessor(colors_linear, kind="VEC3", min_max=False)
-        idx = self._accessor(mesh.faces.reshape(-1), kind="SCALAR", min_max=False)
+            attributes["COLOR_0"] = self._vec3(colors_linear, n)
+        idx = self._indices(F)
         entry: dict[str, Any] = {
             "name": name,
             "primitives": [
@@ -249,9 +278,9 @@ class _GlbBuilder:
         self.nodes.append(node)
         return len(self.nodes) - 1
 
-    def pack(self, scene_name: str, scene_extras: dict[str, Any] | None) -> bytes:
-        """The GLB file: header, JSON chunk, BIN chunk -- one join, no other copies."""
-        self._pad()
+    def finish(self, scene_name: str, scene_extras: dict[str, Any] | None) -> None:
+        """Fix the JSON chunk (after the last mesh)."""
+        self.bin_size += -self.bin_size % 4
         scene: dict[str, Any] = {"name": scene_name, "nodes": list(range(len(self.nodes)))}
         if scene_extras:
             scene["extras"] = jsonable(scene_extras)
@@ -267,22 +296,67 @@ class _GlbBuilder:
             "buffers": [{"byteLength": self.bin_size}],
         }
         js = json.dumps(doc, separators=(",", ":"), allow_nan=False).encode("utf-8")
-        js += b" " * (-len(js) % 4)  # JSON chunk padded with spaces (spec)
-        total = 12 + 8 + len(js) + 8 + self.bin_size
-        head = struct.pack("<III", _GLB_MAGIC, 2, total)
-        return b"".join(
-            [
-                head,
-                struct.pack("<II", len(js), _CHUNK_JSON),
-                js,
-                struct.pack("<II", self.bin_size, _CHUNK_BIN),
-                *self.chunks,
-            ]
-        )
+        self._doc = js + b" " * (-len(js) % 4)  # JSON chunk padded with spaces (spec)
+
+    @property
+    def total(self) -> int:
+        assert self._doc is not None, "finish() first"
+        return 12 + 8 + len(self._doc) + 8 + self.bin_size
+
+    def write(self, fh: BinaryIO) -> int:
+        """Stream the GLB to ``fh``: header, JSON chunk, BIN chunk view by view."""
+        assert self._doc is not None, "finish() first"
+        fh.write(struct.pack("<III", _GLB_MAGIC, 2, self.total))
+        fh.write(struct.pack("<II", len(self._doc), _CHUNK_JSON))
+        fh.write(self._doc)
+        fh.write(struct.pack("<II", self.bin_size, _CHUNK_BIN))
+        at = 0
+        for piece in self.pieces:
+            if piece.offset > at:
+                fh.write(b"\0" * (piece.offset - at))
+            src = piece.source() if callable(piece.source) else piece.source
+            flat = src.reshape(len(src), -1) if src.ndim > 1 else src.reshape(-1, 1)
+            itemsize = np.dtype(piece.dtype).itemsize
+            if flat.size * itemsize != piece.nbytes:
+                raise ValueError(f"buffer view of {piece.nbytes} bytes got {flat.size} values")
+            rows = max(1, WRITE_BLOCK_BYTES // max(1, itemsize * flat.shape[1]))
+            for i in range(0, flat.shape[0], rows):
+                # a view when dtype and layout already match, else one block's cast
+                block = np.ascontiguousarray(flat[i : i + rows], dtype=piece.dtype)
+                fh.write(memoryview(block).cast("B"))
+            at = piece.offset + piece.nbytes
+            del src, flat
+        if self.bin_size > at:
+            fh.write(b"\0" * (self.bin_size - at))
+        return self.total
+
+    def pack(self) -> bytes:
+        """The GLB as bytes: written into one buffer of the final size, handed over
+        without a copy (``BytesIO.getvalue`` returns its buffer when it fills it)."""
+        buf = io.BytesIO()
+        total = self.total
+        buf.seek(total - 1)
+        buf.write(b"\0")  # allocates the whole file once; the writes below fill it
+        buf.seek(0)
+        self.write(buf)
+        assert buf.tell() == total
+        return buf.getvalue()
 
 
 #: Body colour of members without vertex colours (a light grey-blue; linear RGBA).
 BODY_COLOR = (0.55, 0.6, 0.68, 1.0)
+
+
+def _mesh_builder(
+    mesh: Mesh, colors: np.ndarray | None, extras: dict[str, Any] | None
+) -> _GlbBuilder:
+    b = _GlbBuilder()
+    lin = _check_colors(colors, mesh.n_vertices)
+    mat = b.material(mesh.name, BODY_COLOR, vertex_colors=lin is not None)
+    mi = b.add_mesh(mesh, name=mesh.name, material=mat, colors_linear=lin, extras=extras)
+    b.add_node(mesh.name, mi, None, extras)
+    b.finish(mesh.name, None)
+    return b
 
 
 def mesh_to_glb(
@@ -302,12 +376,19 @@ def mesh_to_glb(
     Returns:
         The GLB bytes.
     """
-    b = _GlbBuilder()
-    lin = _check_colors(colors, mesh.n_vertices)
-    mat = b.material(mesh.name, BODY_COLOR, vertex_colors=lin is not None)
-    mi = b.add_mesh(mesh, name=mesh.name, material=mat, colors_linear=lin, extras=extras)
-    b.add_node(mesh.name, mi, None, extras)
-    return b.pack(mesh.name, None)
+    return _mesh_builder(mesh, colors, extras).pack()
+
+
+def write_mesh_glb(
+    fh: BinaryIO,
+    mesh: Mesh,
+    *,
+    colors: np.ndarray | None = None,
+    extras: dict[str, Any] | None = None,
+) -> int:
+    """:func:`mesh_to_glb` streamed to a binary file object (e.g.
+    :meth:`lineup.store.ArtifactStore.open_write`) in pieces; returns the byte count."""
+    return _mesh_builder(mesh, colors, extras).write(fh)
 
 
 def row_axis(meshes: Sequence[Mesh]) -> int:
@@ -365,17 +446,52 @@ def lineup_to_glb(
         ``n_vertices``, ``topology_id``, ``geometry_hash`` and, with a source,
         ``source`` (name + geometry hash) and ``max_displacement``.
     """
+    return _lineup_builder(members, extras, displacement_colors, spacing).pack()
+
+
+def write_lineup_glb(
+    fh: BinaryIO,
+    members: Sequence[LineupMember],
+    *,
+    extras: dict[str, Any] | None = None,
+    displacement_colors: bool = False,
+    spacing: float = 0.25,
+) -> int:
+    """:func:`lineup_to_glb` streamed to a binary file object in pieces (one member's
+    normals and one block of float32 / uint32 at a time); returns the byte count."""
+    return _lineup_builder(members, extras, displacement_colors, spacing).write(fh)
+
+
+def _lineup_builder(
+    members: Sequence[LineupMember],
+    extras: dict[str, Any] | None,
+    displacement_colors: bool,
+    spacing: float,
+) -> _GlbBuilder:
+    """The planned GLB of a line-up (see :func:`lineup_to_glb`): JSON fixed, no
+    binary data made yet."""
     if not members:
         raise LineupInputError("a line-up needs at least one member", code="empty-lineup")
     names = [m.name for m in members]
     if len(set(names)) != len(names):
         raise LineupInputError(f"member names must be unique, got {names}", code="duplicate-names")
-    disp: list[np.ndarray | None] = []
+    # per member only the two numbers the JSON needs (the displacement arrays are
+    # recomputed for the colours when each member is written: n floats per member
+    # held for the whole line-up would grow the writer's peak with the member count)
+    d_max: list[float | None] = []
+    d_p99: list[float] = []
     for m in members:
-        disp.append(displacement_magnitude(m.mesh, m.source_mesh) if m.source_mesh else None)
+        if m.source_mesh is None:
+            d_max.append(None)
+            continue
+        d = displacement_magnitude(m.mesh, m.source_mesh)
+        d_max.append(float(d.max()) if d.size else 0.0)
+        if displacement_colors:
+            d_p99.append(float(np.percentile(d, 99)) if d.size else 0.0)
+        del d
     scale = 0.0
     if displacement_colors:
-        missing = [m.name for m, d in zip(members, disp, strict=True) if d is None]
+        missing = [m.name for m, dm in zip(members, d_max, strict=True) if dm is None]
         if missing:
             raise LineupInputError(
                 f"displacement colours need a source mesh for every member; missing: {missing}",
@@ -383,9 +499,9 @@ def lineup_to_glb(
             )
         # robust to a few outliers; falls back to the maximum when fewer than 1 % of
         # the vertices moved at all (the 99th percentile is 0 then)
-        scale = max(float(np.percentile(d, 99)) for d in disp if d is not None)
+        scale = max(d_p99)
         if scale <= 0.0:
-            scale = max(float(d.max()) for d in disp if d is not None)
+            scale = max(dm for dm in d_max if dm is not None)
     axis, T = row_layout([m.mesh for m in members], spacing)
 
     b = _GlbBuilder()
@@ -395,7 +511,7 @@ def lineup_to_glb(
         BODY_COLOR,
         vertex_colors=displacement_colors,
     )
-    for k, (m, d) in enumerate(zip(members, disp, strict=True)):
+    for k, (m, dm) in enumerate(zip(members, d_max, strict=True)):
         meta: dict[str, Any] = dict(m.extras)
         meta.update(
             index=k,
@@ -403,23 +519,27 @@ def lineup_to_glb(
             topology_id=m.mesh.topology_id,
             geometry_hash=m.mesh.geometry_hash,
         )
-        if m.source_mesh is not None and d is not None:
+        if m.source_mesh is not None and dm is not None:
             meta.setdefault(
                 "source", {"name": m.source_mesh.name, "geometry_hash": m.source_mesh.geometry_hash}
             )
-            meta["max_displacement"] = float(d.max())
+            meta["max_displacement"] = dm
         lin = None
-        if displacement_colors and d is not None:
-            lin = srgb_to_linear(colormap_colors(d, scale))
+        if displacement_colors and m.source_mesh is not None:
+            # computed when the member is written, then dropped
+            lin = partial(_linear_colors, m.mesh, m.source_mesh, scale)
         mi = b.add_mesh(m.mesh, name=m.name, material=mat, colors_linear=lin, extras=meta)
         b.add_node(m.name, mi, T[k], meta)
     scene_extras: dict[str, Any] = dict(extras or {})
-    scene_extras.update(
-        members=names, row_axis="xyz"[axis], spacing=spacing, up_axis="y"
-    )
+    scene_extras.update(members=names, row_axis="xyz"[axis], spacing=spacing, up_axis="y")
     if displacement_colors:
         scene_extras.update(displacement_scale=scale, colormap="viridis")
-    return b.pack("lineup", scene_extras)
+    b.finish("lineup", scene_extras)
+    return b
+
+
+def _linear_colors(mesh: Mesh, source: Mesh, scale: float) -> np.ndarray:
+    return srgb_to_linear(colormap_colors(displacement_magnitude(mesh, source), scale))
 
 
 def read_glb_json(data: bytes) -> dict[str, Any]:

@@ -122,25 +122,39 @@ def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
 
 
+#: Faces per block of :func:`vertex_normals` (its temporaries are ~1.5 MB each, whatever
+#: the mesh size: the GLB writer calls it for every member of a 1.6M-vertex line-up).
+NORMAL_BLOCK_FACES = 1 << 16
+
+
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Area-weighted vertex normals ``n_i = normalize(sum_{f ni i} (b - a) x (c - a))``.
 
     The cross product's length is twice the face area, so summing unnormalised face
     normals weights by area. Vertices with a zero sum (isolated or only degenerate
     faces) get ``+y`` so that the accessor is still unit length (validator rule).
+    Faces are processed in blocks of ``NORMAL_BLOCK_FACES``, so the gathered corners
+    and face normals never exist for the whole mesh at once.
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    # one bincount per corner and axis: ~30x faster than np.add.at on 3M faces (the
-    # GLB writer calls this for every member of a 1.6M-vertex line-up)
-    n = np.empty_like(v)
-    for j in range(3):
-        n[:, j] = sum(np.bincount(f[:, k], weights=fn[:, j], minlength=v.shape[0])
-                      for k in range(3))
-    length = np.linalg.norm(n, axis=1)
+    nv = v.shape[0]
+    n = np.zeros_like(v)
+    for s in range(0, f.shape[0], NORMAL_BLOCK_FACES):
+        fb = f[s : s + NORMAL_BLOCK_FACES]
+        a = v[fb[:, 0]]
+        fn = np.cross(v[fb[:, 1]] - a, v[fb[:, 2]] - a)
+        del a
+        # one bincount per axis over the block's three corners: ~30x faster than
+        # np.add.at on 3M faces (ravel of C-order faces lists each face's corners in
+        # turn, so each face normal is repeated three times to match)
+        corners = fb.reshape(-1)
+        for j in range(3):
+            n[:, j] += np.bincount(corners, weights=np.repeat(fn[:, j], 3), minlength=nv)
+    # in place: no (n, 3) temporaries besides the result
+    length = np.sqrt(np.einsum("ij,ij->i", n, n))
     ok = length > 0
-    n[ok] /= length[ok, None]
+    np.divide(n, length[:, None], out=n, where=ok[:, None])
     n[~ok] = (0.0, 1.0, 0.0)
     return n
 

@@ -60,7 +60,7 @@ from jobs.runtime import get_job_store, get_store
 from lineup.errors import LineupInputError
 from lineup.fit import FitParams
 from lineup.fit.cache import FitCache
-from lineup.gltf import lineup_to_glb, mesh_to_glb
+from lineup.gltf import write_lineup_glb, write_mesh_glb
 from lineup.mesh import LineupMember, Mesh
 from lineup.naming import file_safe_name, unique_names
 from lineup.spectral import multilevel
@@ -202,7 +202,9 @@ def _store_members(ctx: JobContext, members: list[Any]) -> dict[str, str]:
         key = ctx.result_key(f"members/{names[m.name]}.glb")
         # the node inside a member's own GLB carries the member's name, as in the line-up
         named = m.mesh.with_vertices(m.mesh.vertices, name=m.name)
-        ctx.store.put_bytes(key, mesh_to_glb(named, extras=m.extras or None))
+        # streamed into the store (tmp file + rename locally): no bytes of the GLB
+        with ctx.store.open_write(key) as fh:
+            write_mesh_glb(fh, named, extras=m.extras or None)
         out[m.name] = key
     return out
 
@@ -252,7 +254,8 @@ def handle_fit(ctx: JobContext) -> dict[str, Any]:
     rec = register_mesh(ctx.jobs, ctx.store, ctx.record.tenant, fitted, fitted.name,
                         fitted_from=p.get("mesh_id"), fit_report=report)
     key = ctx.result_key("lineup.glb")
-    ctx.store.put_bytes(key, mesh_to_glb(fitted, extras={**_glb_extras(ctx), "fit": report}))
+    with ctx.store.open_write(key) as fh:
+        write_mesh_glb(fh, fitted, extras={**_glb_extras(ctx), "fit": report})
     members = _store_members(ctx, [LineupMember(fitted.name, fitted, None, {"fit": report})])
     return {"glb": key, "members": members, "mesh_id": rec.id, "report": report,
             "fit_cache": "hit" if cache.hits else "miss"}
@@ -277,13 +280,15 @@ def handle_lineup(ctx: JobContext) -> dict[str, Any]:
     route = _route_summary(members[0].extras if members else {})
     # the route (fast / exact) and its error estimate, in the job's info while it runs on
     ctx.progress(0.9, "writing glTF", info={"route": route})
-    glb = lineup_to_glb(
-        members,
-        extras=_glb_extras(ctx),
-        displacement_colors=bool(p.get("displacement_colors", False)),
-    )
     key = ctx.result_key("lineup.glb")
-    ctx.store.put_bytes(key, glb)
+    # streamed member by member: the line-up's binary chunk never exists as one bytes
+    with ctx.store.open_write(key) as fh:
+        write_lineup_glb(
+            fh,
+            members,
+            extras=_glb_extras(ctx),
+            displacement_colors=bool(p.get("displacement_colors", False)),
+        )
     member_keys = _store_members(ctx, members)
     out = {
         "glb": key,
@@ -323,7 +328,8 @@ def handle_mix(ctx: JobContext) -> dict[str, Any]:
     out = content.with_vertices(V, name=f"{content.name}-{style.name}")
     extras = _glb_extras(ctx)
     key = ctx.result_key("lineup.glb")
-    ctx.store.put_bytes(key, mesh_to_glb(out, extras=extras))
+    with ctx.store.open_write(key) as fh:
+        write_mesh_glb(fh, out, extras=extras)
     members = _store_members(ctx, [LineupMember("mix", out, content, extras)])
     res = {"glb": key, "members": members, "basis_cache": ctx.count_basis_cache(cache),
            "route": _route_summary(info)}
@@ -473,9 +479,11 @@ def handle_stylization(ctx: JobContext) -> dict[str, Any]:
     ctx.progress(0.92, "writing glTF")
     key = ctx.result_key("lineup.glb")
     if len(members) == 1:
-        ctx.store.put_bytes(key, mesh_to_glb(members[0].mesh, extras=_glb_extras(ctx)))
+        with ctx.store.open_write(key) as fh:
+            write_mesh_glb(fh, members[0].mesh, extras=_glb_extras(ctx))
     else:
-        ctx.store.put_bytes(key, lineup_to_glb(members, extras=_glb_extras(ctx)))
+        with ctx.store.open_write(key) as fh:
+            write_lineup_glb(fh, members, extras=_glb_extras(ctx))
     result: dict[str, Any] = {
         "glb": key,
         "members": _store_members(ctx, members),

@@ -66,7 +66,7 @@ def test_basis_writes_npz_and_uses_the_cache(tmp_path, capsys, cache_dir):
     assert abs(summary["eigenvalues_first"][0]) < 1e-8  # the constant mode
     basis = decode_basis(out.read_bytes())
     assert basis.eigenvectors.shape == (cars.N_VERTICES, 12)
-    assert any(cache_dir.rglob("*.npz"))  # LINEUP_CACHE_DIR was used
+    assert any(cache_dir.rglob("bases/*.npy"))  # LINEUP_CACHE_DIR was used (mapped layout)
     assert main(["basis", "sedan", "-k", "12", "-q"]) == 0
     assert json.loads(capsys.readouterr().out)["cache"]["hits"] == 1
 

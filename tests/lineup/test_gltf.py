@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from lineup import cars
+from lineup import cars, gltf
 from lineup.errors import LineupInputError
 from lineup.gltf import (
     LineupMember,
@@ -112,9 +112,16 @@ def test_srgb_to_linear_known_values():
 def test_lineup_nodes_layout_and_extras(family):
     style = cars.car("gt")
     members = [
-        LineupMember(name, proto.with_vertices(proto.vertices), proto,
-                     {"method": "spectral", "weights": {"style_band": [100, 3000]},
-                      "style": {"name": style.name, "geometry_hash": style.geometry_hash}})
+        LineupMember(
+            name,
+            proto.with_vertices(proto.vertices),
+            proto,
+            {
+                "method": "spectral",
+                "weights": {"style_band": [100, 3000]},
+                "style": {"name": style.name, "geometry_hash": style.geometry_hash},
+            },
+        )
         for name, proto in family.items()
     ]
     glb = lineup_to_glb(members, extras={"style": "gt"}, spacing=0.25)
@@ -185,15 +192,17 @@ def test_displacement_colours_hand_computed():
     top = np.argmax(d)
     np.testing.assert_allclose(c0[top], srgb_to_linear(np.array(viridis(1.0))[:3]), atol=1e-6)
     c1 = primitive_arrays(doc, binary, 1)["COLOR_0"]  # no displacement: viridis(0)
-    np.testing.assert_allclose(c1, np.tile(srgb_to_linear(np.array(viridis(0.0))[:3]),
-                                           (n, 1)), atol=1e-6)
+    np.testing.assert_allclose(
+        c1, np.tile(srgb_to_linear(np.array(viridis(0.0))[:3]), (n, 1)), atol=1e-6
+    )
     assert doc["materials"][0]["pbrMetallicRoughness"]["baseColorFactor"] == [1, 1, 1, 1]
     assert_valid_glb(glb, allow_warnings=False)
     # only one vertex moved: the 99th percentile is 0, the scale falls back to the max
     V = sphere.vertices.copy()
     V[3] += [0.0, 0.2, 0.0]
-    one = lineup_to_glb([LineupMember("one", sphere.with_vertices(V), sphere)],
-                        displacement_colors=True)
+    one = lineup_to_glb(
+        [LineupMember("one", sphere.with_vertices(V), sphere)], displacement_colors=True
+    )
     assert read_glb_json(one)["scenes"][0]["extras"]["displacement_scale"] == pytest.approx(0.2)
 
 
@@ -214,8 +223,16 @@ def test_explicit_colours_uint8_and_float():
 def test_extras_become_strict_json():
     from lineup.spectral.weights import MixWeights
 
-    out = jsonable({"a": np.float32(1.5), "b": float("nan"), "c": (1, 2), "w": MixWeights(),
-                    "n": np.int64(3), "arr": np.array([[1.0, np.inf]])})
+    out = jsonable(
+        {
+            "a": np.float32(1.5),
+            "b": float("nan"),
+            "c": (1, 2),
+            "w": MixWeights(),
+            "n": np.int64(3),
+            "arr": np.array([[1.0, np.inf]]),
+        }
+    )
     json.dumps(out, allow_nan=False)
     assert out["b"] is None and out["arr"] == [[1.0, None]] and out["n"] == 3
     assert out["w"]["style_band"] == [100, 3000]
@@ -261,6 +278,88 @@ def test_validator_is_not_vacuous():
 def test_umetani_lineup_valid(umetani_paths):
     meshes = [load_mesh(p) for p in umetani_paths]
     members = [LineupMember(f"car{i}", m, meshes[0]) for i, m in enumerate(meshes)]
-    for glb in validate_many([lineup_to_glb(members, displacement_colors=True),
-                              lineup_to_glb(members)]):
+    for glb in validate_many(
+        [lineup_to_glb(members, displacement_colors=True), lineup_to_glb(members)]
+    ):
         assert glb["issues"]["numErrors"] == 0 and glb["issues"]["numWarnings"] == 0
+
+
+# ------------------------------------------------- the writer in pieces (issue 13)
+
+
+def _moved_family(family: dict[str, Mesh]) -> list[LineupMember]:
+    rng = np.random.default_rng(3)
+    return [
+        LineupMember(
+            k, m.with_vertices(m.vertices + rng.normal(0, 1e-3, m.vertices.shape)), m, {"i": i}
+        )
+        for i, (k, m) in enumerate(family.items())
+    ]
+
+
+def test_streamed_glb_equals_bytes_and_blocks_do_not_matter(family, monkeypatch, tmp_path):
+    """``write_lineup_glb`` to a file = ``lineup_to_glb``; tiny write blocks and face
+    blocks (many pieces per view) give the same file; the stored values are the mesh's
+    (positions rounded once to float32, faces exact, accessor min/max = min/max of the
+    stored values)."""
+    members = _moved_family(family)
+    ref = lineup_to_glb(members, displacement_colors=True, extras={"x": 1})
+    path = tmp_path / "l.glb"
+    with path.open("wb") as fh:
+        n = gltf.write_lineup_glb(fh, members, displacement_colors=True, extras={"x": 1})
+    assert n == len(ref) and path.read_bytes() == ref
+    monkeypatch.setattr(gltf, "WRITE_BLOCK_BYTES", 100)  # 8 vertices per piece
+    assert lineup_to_glb(members, displacement_colors=True, extras={"x": 1}) == ref
+    doc, binary = decode_glb(ref)
+    for i, m in enumerate(members):
+        arr = primitive_arrays(doc, binary, i)
+        np.testing.assert_array_equal(arr["POSITION"], m.mesh.vertices.astype(np.float32))
+        np.testing.assert_array_equal(arr["indices"], m.mesh.faces)
+        acc = doc["accessors"][doc["meshes"][i]["primitives"][0]["attributes"]["POSITION"]]
+        assert acc["min"] == arr["POSITION"].min(axis=0).tolist()
+        assert acc["max"] == arr["POSITION"].max(axis=0).tolist()
+    sphere = _icosphere()
+    one = mesh_to_glb(sphere)
+    with (tmp_path / "s.glb").open("wb") as fh:
+        gltf.write_mesh_glb(fh, sphere)
+    assert (tmp_path / "s.glb").read_bytes() == one
+    assert_valid_glb(ref, allow_warnings=False)
+
+
+def test_blocked_normals_equal_the_whole_mesh_sum(monkeypatch):
+    """Face blocks change only the summation order: the area-weighted normals equal an
+    unblocked ``np.add.at`` reference to rounding."""
+    mesh = cars.car("gt")
+    v, f = mesh.vertices, mesh.faces
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    ref = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(ref, f[:, k], fn)
+    ref /= np.linalg.norm(ref, axis=1, keepdims=True)
+    for block in (7, 1000, 1 << 20):
+        monkeypatch.setattr("lineup.mesh.NORMAL_BLOCK_FACES", block)
+        np.testing.assert_allclose(vertex_normals(v, f), ref, rtol=0, atol=1e-12)
+
+
+def test_streamed_peak_does_not_grow_with_the_member_count(family, tmp_path):
+    """Streaming holds one member's arrays at a time: four members peak like one
+    (within 0.5 MB of bookkeeping), while the bytes of each member are ~0.3 MB."""
+    import tracemalloc
+
+    members = _moved_family(family)
+    for m in members:
+        _ = m.mesh.geometry_hash, m.mesh.topology_id, m.source_mesh.geometry_hash
+
+    def peak(ms: list[LineupMember]) -> int:
+        with (tmp_path / "p.glb").open("wb") as fh:
+            tracemalloc.start()
+            try:
+                gltf.write_lineup_glb(fh, ms, displacement_colors=True)
+                return tracemalloc.get_traced_memory()[1]
+            finally:
+                tracemalloc.stop()
+
+    one, four = peak(members[:1]), peak(members[:4])
+    size_one = len(lineup_to_glb(members[:1]))
+    assert size_one > 250_000
+    assert four - one < 500_000

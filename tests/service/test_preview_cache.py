@@ -35,3 +35,21 @@ def test_lru_evicts_by_bytes_and_keeps_the_newest() -> None:
     tiny = _LRU(capacity=10, max_bytes=10)
     tiny.put("big", m[0])
     assert tiny.get("big") is m[0]  # over the cap alone, but the newest stays
+
+
+def test_mapped_bases_count_only_their_heap_bytes(tmp_path) -> None:
+    """A memory-mapped basis's eigenvectors are page cache, not heap: the byte cap
+    counts its eigenvalues and mass only; a decoded one counts all three arrays."""
+    from lineup import cars
+    from lineup.spectral import BasisCache
+    from lineup.store import LocalStore
+    from service.api.preview_cache import _nbytes
+
+    mesh = cars.car("sedan")
+    BasisCache(LocalStore(tmp_path)).get_or_compute(mesh, 4, solver="eigsh")
+    mapped = BasisCache(LocalStore(tmp_path)).get(mesh, 4)
+    decoded = BasisCache(LocalStore(tmp_path), mmap=False).get(mesh, 4)
+    assert mapped is not None and decoded is not None
+    small = mapped.mass.nbytes + mapped.eigenvalues.nbytes
+    assert _nbytes(mapped) == small
+    assert _nbytes(decoded) == small + mesh.n_vertices * 4 * 4

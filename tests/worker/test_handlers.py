@@ -291,7 +291,7 @@ def test_handlers_work_on_an_fsspec_store(
     assert run_job(rec.id, s) == {"status": "succeeded"}
     done = jobs.get(rec.id)
     assert done is not None and done.result["basis"]["k"] == 12
-    blob = f"bases/{done.result['basis']['key']}.npz"
+    blob = f"bases/{done.result['basis']['key']}.npy"
     assert store.exists(blob)
     # the session's local directory store never saw it
     assert not get_store(wsettings).exists(blob)
