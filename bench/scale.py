@@ -9,8 +9,9 @@ prototypes, the paper's bands [0, 100) / [100, 3000), default ``solver="auto"``)
 * a new style's line-up (``style_lineup``, unseen style, prepared family);
 * writing the line-up GLB;
 * a preview re-mix per member (``Remixer`` on the level's bases -- content k = 100,
-  the style's k = 3000 from one dense solve of the 6k level, computed once -- with a new
-  style gain each time, prolongated to the fine mesh);
+  the style's k = 3000 from one dense solve of the 6k level, computed once, read back
+  memory-mapped -- prolongated to the fine mesh): moving the style band's lower edge
+  (a pass over the band's eigenvectors) and moving the style gain alone;
 * peak RSS of the process that ran the size (each size runs in its own process);
 * the error against the exact route where it can be computed: at 6k the exact line-up
   (dense k = 3000 style solve); at 25k the fine-level fast route on the 24k mesh itself
@@ -115,18 +116,25 @@ def run_one(level: int, work: Path, remix_dir: Path, quick: bool, baseline_max: 
         cb = cache.get(p0_l, 100)
         assert cb is not None
         r = Remixer(cb, p0_l.vertices, sb, style_l.vertices, prolongation=P)
-        gains = iter(np.linspace(0.5, 1.5, 64))
-        times = []
-        for _ in range(11):
-            g = float(next(gains))
-            t, V = _timed(lambda g=g: r.mix(MixWeights(style_gain=g)))
+        # two kinds of slider move: a band edge (a new pass over the band's
+        # eigenvectors) and the style gain alone (the Remixer reuses its gain-1 parts)
+        times, gain_times = [], []
+        for i in range(11):
+            t, V = _timed(lambda i=i: r.mix(MixWeights(content_band=(0, 100),
+                                                       style_band=(95 + i, 3000))))
             times.append(t)
+        r.mix(w)  # the paper's bands, then only the gain moves
+        for g in np.linspace(0.5, 1.5, 11):
+            t, _ = _timed(lambda g=g: r.mix(MixWeights(style_gain=float(g))))
+            gain_times.append(t)
         assert V.shape == (n, 3)
-        t_remix = statistics.median(times)
-        rows.append(("preview re-mix per member (Remixer)", f"{t_remix * 1e3:.1f} ms",
-                     "median of 11, new style gain each" + (", prolongated" if P is not None
-                                                             else "")))
-        result["remix_s"] = t_remix
+        t_remix, t_gain = statistics.median(times), statistics.median(gain_times)
+        prolong = ", prolongated" if P is not None else ""
+        rows.append(("preview re-mix per member (Remixer), band edge moved",
+                     f"{t_remix * 1e3:.1f} ms", "median of 11, style band from 95..105" + prolong))
+        rows.append(("preview re-mix per member (Remixer), style gain moved",
+                     f"{t_gain * 1e3:.1f} ms", "median of 11, gain-1 parts reused" + prolong))
+        result["remix_s"], result["remix_gain_s"] = t_remix, t_gain
         if level == 0:
             t_ex, exact = _timed(lambda: style_lineup(style, protos, w, solver="exact",
                                                       cache=remix_cache))

@@ -12,9 +12,11 @@ Three measurements, all in one run (ratios are what to read; the machine is shar
    memory after the hit and after the first re-mix (anonymous = process heap; file =
    mapped page cache, shared between processes and reclaimable).
 2. **A preview re-mix per member at 100k** (``Remixer`` on those bases, paper bands,
-   a new style gain each time, prolongated to the 97282-vertex mesh): the first
-   preview of a pair (hit + projections + one mix: what ``POST /v1/preview`` costs
-   cold) and the slider move (median of 11), mapped vs decoded.
+   prolongated to the 97282-vertex mesh): the first preview of a pair (hit +
+   projections + one mix: what ``POST /v1/preview`` costs cold) and slider moves
+   (median of 11) -- the style band's lower edge (95..105: a new pass over the band's
+   eigenvectors) and the style gain alone (the Remixer's gain-1 parts are reused),
+   mapped vs decoded.
 3. **The GLB writer** on members of 389122 vertices (the cars subdivided 3 times):
    ``tracemalloc`` peak of ``lineup_to_glb`` (bytes) and ``write_lineup_glb`` (to a
    file), 1 and 5 members, against the file size -- and the same for the writer of
@@ -134,11 +136,18 @@ def one_mode(cache_dir: Path, mmap: bool) -> dict[str, Any]:
     V = r.mix(MixWeights())
     t_first = time.perf_counter() - t0
     rss_mix = _rss_mb()
-    moves = []
+    # slider moves: the style gain alone (the Remixer reuses its gain-1 parts) and the
+    # style band's lower edge (a new reconstruction over the band's eigenvectors)
+    gain_moves, band_moves = [], []
+    for i in range(11):
+        t1 = time.perf_counter()
+        r.mix(MixWeights(content_band=(0, 100), style_band=(95 + i, 3000)))
+        band_moves.append(time.perf_counter() - t1)
+    r.mix(MixWeights())  # the paper's bands, then only the gain moves
     for g in np.linspace(0.5, 1.5, 11):
         t1 = time.perf_counter()
         V = r.mix(MixWeights(style_gain=float(g)))
-        moves.append(time.perf_counter() - t1)
+        gain_moves.append(time.perf_counter() - t1)
     # hit latency alone, repeated (each call opens / maps or reads the file anew)
     hits = []
     for _ in range(7):
@@ -152,7 +161,8 @@ def one_mode(cache_dir: Path, mmap: bool) -> dict[str, Any]:
         "hit_first_s": t_hit,
         "hit_style_median_s": statistics.median(hits),
         "first_preview_s": t_first,
-        "remix_median_s": statistics.median(moves),
+        "remix_median_s": statistics.median(band_moves),
+        "gain_median_s": statistics.median(gain_moves),
         "rss_before": rss0,
         "rss_after_hit": rss_hit,
         "rss_after_mix": rss_mix,
@@ -233,7 +243,8 @@ def report(
     row("first hit of both bases (cold in the process, warm page cache)", "hit_first_s")
     row("a hit of the k = 3000 style basis (median of 7)", "hit_style_median_s")
     row("first preview of the pair (hits + projections + one mix)", "first_preview_s")
-    row("preview re-mix per member, slider move (median of 11)", "remix_median_s")
+    row("re-mix per member, band edge moved (median of 11)", "remix_median_s")
+    row("re-mix per member, style gain moved (median of 11)", "gain_median_s")
     for label, key in (
         ("resident after the hits", "rss_after_hit"),
         ("resident after the first mix", "rss_after_mix"),
@@ -311,7 +322,13 @@ def main() -> int:
         modes = {}
         for first, second in ((runs[0], runs[3]), (runs[1], runs[2])):
             best = dict(first)
-            for key in ("hit_first_s", "hit_style_median_s", "first_preview_s", "remix_median_s"):
+            for key in (
+                "hit_first_s",
+                "hit_style_median_s",
+                "first_preview_s",
+                "remix_median_s",
+                "gain_median_s",
+            ):
                 best[key] = min(first[key], second[key])
             modes[first["mmap"]] = best
         glb = [] if args.skip_glb else sub("glb", d)

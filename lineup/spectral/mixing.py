@@ -193,6 +193,12 @@ class Remixer:
     weights, so they are computed once here and :meth:`mix` is a single pass over the
     band's eigenvectors (``E[:, lo:hi] (w * C)``). Equal to :func:`mix_from_bases`
     (tested); for the shared mode pass the content basis twice.
+
+    Eq. 12 is linear in each gain (:meth:`MixWeights.content` / ``style`` scale the
+    whole resolved weight vector, head and tail), so the two parts are kept at gain 1
+    for the last band shape: a move of a gain slider is two scaled sums of ``(n, 3)``
+    arrays (and the prolongation), not a pass over the eigenvectors -- which for the
+    style band of a 6k car is the 70 MB of float32 that bound a re-mix's time.
     """
 
     def __init__(
@@ -209,6 +215,9 @@ class Remixer:
         self.content_V, self.style_V = _as_array(content_V), _as_array(style_V)
         self.content_C = project(content_basis, self.content_V)
         self.style_C = project(style_basis, self.style_V)
+        # (band shape, content part, style part) at gain 1, replaced as one tuple so
+        # concurrent mixes (the API's thread pool) see a consistent triple
+        self._unit: tuple[str, np.ndarray, np.ndarray] | None = None
 
     @staticmethod
     def _part(basis: Basis, V: np.ndarray, C: np.ndarray, w: Resolved) -> np.ndarray:
@@ -227,15 +236,27 @@ class Remixer:
             out += E @ wc
         return out
 
-    def mix(self, weights: MixWeights | dict | None = None) -> np.ndarray:
-        """Eq. 12 for new weights: reconstruction only, no projection."""
-        w = MixWeights.parse(weights)
+    def _unit_parts(self, w: MixWeights) -> tuple[np.ndarray, np.ndarray]:
+        """Content and style parts of ``w``'s bands at gain 1 (memoised: last shape)."""
+        unit = w.model_copy(update={"content_gain": 1.0, "style_gain": 1.0})
+        key = unit.model_dump_json()
+        memo = self._unit
+        if memo is not None and memo[0] == key:
+            return memo[1], memo[2]
         cb, sb = self.content_basis, self.style_basis
-        wc = w.content(cb.n_modes or cb.n)
-        ws = w.style(sb.n_modes or sb.n)
-        out = self._part(cb, self.content_V, self.content_C, wc)
-        out += self._part(sb, self.style_V, self.style_C, ws)
-        out = keep_unreferenced(out, cb, self.content_V)
+        a = self._part(cb, self.content_V, self.content_C, unit.content(cb.n_modes or cb.n))
+        b = self._part(sb, self.style_V, self.style_C, unit.style(sb.n_modes or sb.n))
+        a.flags.writeable = b.flags.writeable = False  # shared by later calls
+        self._unit = (key, a, b)
+        return a, b
+
+    def mix(self, weights: MixWeights | dict | None = None) -> np.ndarray:
+        """Eq. 12 for new weights: reconstruction only, no projection; a change of the
+        gains alone reuses the last reconstruction (see the class docstring)."""
+        w = MixWeights.parse(weights)
+        a, b = self._unit_parts(w)
+        out = w.content_gain * a + w.style_gain * b
+        out = keep_unreferenced(out, self.content_basis, self.content_V)
         if self.prolongation is not None:
             return np.asarray(self.prolongation @ out)
         return out

@@ -4,10 +4,12 @@ No queue and no eigensolve: the content and style bases must be in the basis cac
 already (a line-up, a prototype-set job or ``POST /v1/meshes/{id}/basis`` puts them
 there); otherwise the answer is 409 ``bases-not-cached`` with the request to make
 that computes them. The mix is :func:`lineup.spectral.mixing.mix_from_bases` on
-bases decoded once per process (:mod:`service.api.preview_cache`), a few
-milliseconds for a 6k-vertex car; the server time is in ``Server-Timing``. The pair's
-spectral coefficients are kept too (:class:`lineup.spectral.mixing.Remixer`, equal to
-``mix_from_bases``), so a slider move costs only the reconstruction.
+bases looked up once per process (:mod:`service.api.preview_cache`; memory-mapped
+read-only from a local store, so a hit reads no eigenvectors), a few milliseconds for
+a 6k-vertex car; the server time is in ``Server-Timing``. The pair's spectral
+coefficients are kept too (:class:`lineup.spectral.mixing.Remixer`, equal to
+``mix_from_bases``), so a slider move costs only the reconstruction -- and a move of
+a gain alone not even that (the parts are kept at gain 1).
 
 Bands that stop below the top of the spectrum need that many modes (the paper's
 ``[100, 3000)`` needs 3000); for live previews use an open band (``[100, null]`` --

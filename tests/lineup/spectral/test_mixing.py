@@ -367,3 +367,35 @@ def test_auto_with_a_ramp_is_exact(pair, monkeypatch) -> None:
     got, info = mix(c, s, w, tolerance=1.0, return_info=True)
     assert info["route"] == "exact"
     np.testing.assert_array_equal(got, mix(c, s, w, solver="exact"))
+
+
+def test_remixer_gain_moves_reuse_the_reconstruction(pair, full_bases) -> None:
+    """Eq. 12 is linear in each gain: one Remixer through a sequence of weights equals
+    the full mix every time, and a change of the gains alone does not read the
+    eigenvectors again (replaced by NaN after the first mix: the answer stays finite
+    and equal until a band edge moves)."""
+    from dataclasses import replace
+
+    from lineup.spectral import Remixer
+
+    c, s = pair
+    cb, sb = full_bases
+    r = Remixer(cb, c.vertices, sb, s.vertices)
+    seq = [
+        MixWeights(content_band=(0, 30), style_band=(30, 120), ramp=4),
+        MixWeights(content_band=(0, 30), style_band=(30, 120), ramp=4, style_gain=2.5),
+        MixWeights(content_band=(0, 30), style_band=(30, 120), ramp=4, content_gain=0.0),
+        MixWeights(content_band=(0, 40), style_band=(40, None), ramp=0, style_gain=0.7),
+        MixWeights(content_band=(0, 30), style_band=(30, 120), ramp=4, style_gain=1.5),
+    ]
+    for w in seq:
+        expect = mix_from_bases(cb, c.vertices, sb, s.vertices, w)
+        assert np.abs(r.mix(w) - expect).max() < 1e-10 * c.diagonal
+    w0 = seq[-1]
+    before = r.mix(w0.model_copy(update={"style_gain": 3.0}))
+    nan = np.full_like(np.asarray(sb.eigenvectors), np.nan)
+    r.style_basis = replace(sb, eigenvectors=nan)
+    r.content_basis = replace(cb, eigenvectors=np.full_like(np.asarray(cb.eigenvectors), np.nan))
+    np.testing.assert_array_equal(r.mix(w0.model_copy(update={"style_gain": 3.0})), before)
+    assert np.isfinite(r.mix(w0.model_copy(update={"style_gain": 0.2}))).all()
+    assert np.isnan(r.mix(w0.model_copy(update={"ramp": 2.0}))).any()
