@@ -130,8 +130,9 @@ def write_basis(basis: Basis, fh: IO[bytes]) -> int:
     E = basis.eigenvectors
     n, k = E.shape
     header = {"descr": "<f4", "fortran_order": False, "shape": (int(n), int(k))}
-    start = fh.tell() if fh.seekable() else 0
-    np.lib.format.write_array_header_1_0(fh, header)
+    head = io.BytesIO()
+    np.lib.format.write_array_header_1_0(head, header)
+    fh.write(head.getvalue())
     rows = max(1, _WRITE_BLOCK_BYTES // max(1, 4 * k))
     for i in range(0, n, rows):
         # float64 -> float32 rounds each entry on its own: blocks = one astype, bitwise
@@ -139,7 +140,7 @@ def write_basis(basis: Basis, fh: IO[bytes]) -> int:
     tail = _trailer(basis)
     fh.write(tail)
     fh.write(_FOOTER.pack(_MAGIC, len(tail)))
-    return (fh.tell() - start) if fh.seekable() else -1
+    return head.tell() + 4 * n * k + len(tail) + _FOOTER.size
 
 
 def encode_basis(basis: Basis) -> bytes:

@@ -198,7 +198,10 @@ def test_writer_blocks_equal_one_cast(knight_full, monkeypatch) -> None:
     """``write_basis`` converts in row blocks; the blocks' float32 rounding is the
     rounding of one ``astype`` (each entry is rounded on its own)."""
     monkeypatch.setattr(cache_mod, "_WRITE_BLOCK_BYTES", 4 * knight_full.k * 7)  # 7 rows
-    b = decode_basis(encode_basis(knight_full))
+    buf = io.BytesIO()
+    written = cache_mod.write_basis(knight_full, buf)
+    assert written == len(buf.getvalue()) == len(encode_basis(knight_full))
+    b = decode_basis(buf.getvalue())
     np.testing.assert_array_equal(b.eigenvectors, knight_full.eigenvectors.astype(np.float32))
     # the file is a plain .npy of the eigenvectors for any numpy tool (trailer ignored)
     np.testing.assert_array_equal(np.load(io.BytesIO(encode_basis(knight_full))), b.eigenvectors)
