@@ -26,12 +26,14 @@ paper's spectral mix (own bases, bands [0, 100) / [100, 3000), fast route): 0 = 
 style fully carried, 1 = none of it.
 
 ``--large`` adds the timing/memory case: A subdivided twice (~98k vertices, ~197k
-faces) fitted in a fresh process, with its peak resident memory.
+faces) fitted in a fresh process, with its peak resident memory. ``--no-cage`` runs
+``ours`` without the cage prior (``lineup.fit.pipeline.CAGE_PRIOR = False``), the
+route before it, for before/after tables on one machine.
 
 Usage::
 
     python bench/fit.py --quick            # 1 Umetani + 1 built-in case
-    python bench/fit.py [--large] [--json docs/fit-bench.json]
+    python bench/fit.py [--large] [--no-cage] [--json docs/fit-bench.json]
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from lineup import cars  # noqa: E402
-from lineup.fit import fit_mesh, synthetic  # noqa: E402
+from lineup.fit import fit_mesh, pipeline, synthetic  # noqa: E402
 from lineup.fit.quality import surface_distances  # noqa: E402
 from lineup.fit.surface import Surface, face_normals  # noqa: E402
 from lineup.mesh import Mesh  # noqa: E402
@@ -209,9 +211,11 @@ _LARGE = """
 import json, resource, sys, time
 sys.path.insert(0, {repo!r})
 import numpy as np
+import lineup.fit.pipeline
 from lineup.fit import fit_mesh, synthetic
 from lineup.meshio import load_mesh
 import glob
+lineup.fit.pipeline.CAGE_PRIOR = {cage!r}
 ms = [load_mesh(p) for p in sorted(glob.glob({umetani!r} + '/*.obj'))]
 case = synthetic.remesh(ms[0], 'subdivide,subdivide,shuffle,zup_mm')
 t0 = time.perf_counter()
@@ -226,7 +230,7 @@ print(json.dumps({{'vertices': len(case.vertices), 'faces': len(case.faces), 'se
 
 
 def large_case() -> dict:
-    code = _LARGE.format(repo=str(REPO), umetani=str(UMETANI))
+    code = _LARGE.format(repo=str(REPO), umetani=str(UMETANI), cage=pipeline.CAGE_PRIOR)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -240,7 +244,9 @@ def main() -> None:
     ap.add_argument("--umetani", default=None, help="car indices, e.g. 0,2,4 (default all)")
     ap.add_argument("--styles", default=None, help="built-in style cars (default all)")
     ap.add_argument("--json", type=Path, default=None, help="write all rows as JSON")
+    ap.add_argument("--no-cage", action="store_true", help="ours without the cage prior")
     args = ap.parse_args()
+    pipeline.CAGE_PRIOR = not args.no_cage
     methods = tuple(args.methods.split(","))
     print(HEADER)
     rows = []
@@ -249,7 +255,7 @@ def main() -> None:
     for label, case, template, prior in cases(args.quick, picks, styles):
         rows += evaluate(label, case, template, prior, methods)
     print(summary(rows))
-    result: dict = {"rows": rows}
+    result: dict = {"rows": rows, "cage_prior": pipeline.CAGE_PRIOR}
     if args.large:
         big = large_case()
         result["large"] = big

@@ -3,9 +3,10 @@
 A fit costs seconds; a line-up with ``"fit": "auto"`` and the explicit fit job of the
 same car, or two line-ups of one style with other bands, need it once. The key hashes
 the geometry hashes (connectivity *and* positions) of the input, the template and every
-prior member, the normalised :class:`~lineup.fit.pipeline.FitParams` and the library
-version; the entry is ``fit/<key>.json`` (the report and the store key of the fitted
-mesh, which :func:`lineup.store.put_mesh` stores content-addressed). Refused fits are
+prior member, the normalised :class:`~lineup.fit.pipeline.FitParams`, the library
+version and the pipeline's ``ALGORITHM`` revision (a changed pipeline is not served
+the old fits); the entry is ``fit/<key>.json`` (the report and the store key of the
+fitted mesh, which :func:`lineup.store.put_mesh` stores content-addressed). Refused fits are
 not cached: they raise again (cheaply enough: the refusal is the common early exit).
 """
 
@@ -20,7 +21,7 @@ from .. import __version__
 from ..mesh import Mesh
 from ..progress import Progress
 from ..store import ArtifactStore, get_mesh, put_mesh
-from .pipeline import FitParams, fit_mesh
+from .pipeline import ALGORITHM, FitParams, fit_mesh
 
 
 class FitCache:
@@ -36,7 +37,7 @@ class FitCache:
             params: FitParams | dict | None) -> str:
         p = FitParams.model_validate(params or {}).model_dump(mode="json")
         doc = [mesh.geometry_hash, template.geometry_hash,
-               [m.geometry_hash for m in prototypes], p, __version__]
+               [m.geometry_hash for m in prototypes], p, __version__, ALGORITHM]
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:40]
 
     def get_or_fit(

@@ -7,7 +7,8 @@ Stages (each its own module; ``progress(fraction, stage)`` moves through them):
 2. ``prior``     the morphable model of the prototype set fitted by ICP
                  (:mod:`.morph`), with automatic and user landmarks
                  (:mod:`.landmarks`); with several axis-sign hypotheses, each is
-                 scored by a short prior fit and the best kept;
+                 scored by a short prior fit and the best kept; where the family's
+                 mean is the centre, the cage model (:mod:`.cage`) refits it;
 3. ``refine``    bi-Laplacian non-rigid ICP from the prior (:mod:`.nonrigid`);
 4. ``project``   closest-point projection onto the full-resolution input with the
                  no-flip guard (:mod:`.project`);
@@ -31,16 +32,24 @@ from ..errors import MeshError, TopologyMismatchError
 from ..mesh import Mesh
 from ..progress import Progress
 from . import frame, landmarks
+from .cage import CageModel, fit_cage
 from .frame import Axis, Similarity, Unit
 from .morph import MorphableModel, fit_morph, fit_nearest_member
 from .nonrigid import refine
-from .project import project, untangle
+from .project import bad_faces, project, untangle
 from .quality import FitReport, face_checks, judge, raise_if_bad, surface_distances
 from .surface import FIT_MAX_FACES, Surface, decimated, used_part
 
 #: Weights of landmark pulls relative to the mean per-vertex data weight.
 AUTO_LANDMARK_WEIGHT = 5.0
 USER_LANDMARK_WEIGHT = 500.0
+
+#: Refit the prior with the cage model (:mod:`.cage`) where no member is clearly
+#: nearest. ``bench/fit.py --no-cage`` turns it off to measure both routes in one run.
+CAGE_PRIOR = True
+
+#: Changes whenever the same input gives another fit (part of the cache key).
+ALGORITHM = 2
 
 
 class FitParams(BaseModel):
@@ -193,7 +202,26 @@ def fit_mesh(
             lm = auto
         if len(ids):
             mf = fit_morph(model, surf, P, N, landmarks=lm)
+    # the cage's 24 degrees of freedom replace the per-axis scale's 6 where the family's
+    # mean is the centre (the Umetani cars: correspondence error 1.25 -> 1.0x % mean,
+    # docs/fit.md); a prototype-based style car keeps its member-centred fit, which the
+    # cage (centred at the mean) made worse (0.20 -> 0.97 %, measured). Only user
+    # landmarks pull in the cage fit (the automatic ones made it worse: measured).
+    cage = CageModel.from_members(model.members, template.faces) if (
+        CAGE_PRIOR and nearest < 0) else None
+    # the verdict's prior_chamfer stays the per-axis model's: its threshold was set on it,
+    # and 18 more degrees of freedom would wrap a box or a bunny closer
+    prior_chamfer_of = mf.vertices
     prior = mf.vertices
+    if cage is not None:
+        cf = fit_cage(cage, surf, P, N, mf.vertices, landmarks=user).vertices
+        # every triangle the guard of :mod:`.project` later measures against must be a
+        # sound one: a cage fit that turns or collapses any of the morphable fit's
+        # triangles (a folded cage) is not used
+        if np.isfinite(cf).all() and not bad_faces(cf, mf.vertices, template.faces).any():
+            prior = cf
+        else:
+            cage = None
     t = lap("prior", t)
 
     # 3. refine
@@ -215,7 +243,7 @@ def fit_mesh(
     # 5. report
     stage(0.9, "report")
     dist = surface_distances(Y, template.faces, full, count=20_000)
-    prior_dist = surface_distances(prior, template.faces, surf, count=5_000, seed=7)
+    prior_dist = surface_distances(prior_chamfer_of, template.faces, surf, count=5_000, seed=7)
     flipped, degenerate = face_checks(Y, prior, template.faces, full.diagonal)
     seconds["report"] = round(time.perf_counter() - t, 3)
     seconds["total"] = round(time.perf_counter() - t_start, 3)
@@ -235,6 +263,7 @@ def fit_mesh(
         seconds=seconds,
         prior={"members": len(model.members), "modes": model.k,
                "centre": "mean" if nearest < 0 else f"member {nearest}",
+               "cage": cage is not None,
                "member_scores": member_scores},
         landmarks={**lm_info, "axis_scores": [float(s) for s in scores],
                    **{k: v for k, v in frame_info.items() if k == "axis_aligned"}},

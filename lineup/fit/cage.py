@@ -1,0 +1,192 @@
+"""A cage-based morphable prior: a trilinear free-form deformation of the family.
+
+The morphable model of :mod:`.morph` places the family's shape space with a per-axis
+scale and translation (6 degrees of freedom). Cars differ by more than that at the
+large scale -- a taller cabin over a shorter nose, a tapered rear -- and the fit's
+correspondence error is almost all there: on re-meshed Umetani cars 81-82 % of the
+error's energy lies in the first 10 Laplacian eigenmodes of the car (measured,
+docs/fit.md), a global tangential slide of the vertices that a surface distance
+cannot see. This model replaces the per-axis scale with a *trilinear cage* (the
+free-form deformation of Sederberg & Parry 1986), 8 corners and 24 degrees of
+freedom, and puts the family's modes in the cage's parameter space:
+
+    X_i = H_C(mu_i + sum_k b_k M_ki),   H_C(q) = sum_c w_c(q) C_c,
+    w_c(q) = prod_a (q_a if bit_a(c) else 1 - q_a)
+
+``C`` are the cage corners, ``mu`` and ``M_k`` the mean and the principal modes of the
+members' parameter coordinates (each member's vertices through the inverse of *its
+own* cage), ``b`` the mode coefficients with the Gaussian prior of :mod:`.morph`.
+The cage corners of a member are its vertices at the 8 corners of the family: the
+vertices of the mean shape that reach farthest along the 8 diagonals of its bounding
+box, so the corners mean the same spot on every member.
+
+ICP alternates two linear least-squares problems on the weighted targets of
+:mod:`.targets`: the corners for fixed ``b`` (``X`` is linear in ``C``), and ``b`` for
+fixed corners by one Gauss-Newton step (``dX_i / db_k = J_i M_ki``, ``J_i`` the
+cage's Jacobian at the vertex's parameter point).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .morph import MorphFit
+from .surface import Surface
+from .targets import icp_targets
+
+#: The 8 corners as bits (lateral, up, forward), in the order of ``corner_weights``.
+BITS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=bool)
+
+
+def corner_weights(Q: np.ndarray) -> np.ndarray:
+    """Trilinear weights ``(n, 8)`` of parameter points ``Q (n, 3)``."""
+    f = np.where(BITS[None], Q[:, None, :], 1.0 - Q[:, None, :])  # (n, 8, 3)
+    return f.prod(axis=2)
+
+
+def cage_jacobian(C: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """``dH_C / dq`` at ``Q``: ``(n, 3, 3)``, rows the world axes."""
+    f = np.where(BITS[None], Q[:, None, :], 1.0 - Q[:, None, :])  # (n, 8, 3)
+    sgn = np.where(BITS, 1.0, -1.0)  # d f_a / d q_a
+    J = np.empty((len(Q), 3, 3))
+    for a in range(3):
+        others = [b for b in range(3) if b != a]
+        dw = sgn[None, :, a] * f[:, :, others[0]] * f[:, :, others[1]]  # (n, 8)
+        J[:, :, a] = dw @ C
+    return J
+
+
+def invert_cage(C: np.ndarray, X: np.ndarray, iterations: int = 30) -> np.ndarray:
+    """Parameter points ``Q`` with ``H_C(Q) = X`` (Newton; the cage must not fold)."""
+    Q = np.full((len(X), 3), 0.5)
+    for _ in range(iterations):
+        r = corner_weights(Q) @ C - X
+        Q = Q - np.linalg.solve(cage_jacobian(C, Q), r[..., None])[..., 0]
+    return Q
+
+
+def corner_vertices(mean: np.ndarray) -> np.ndarray:
+    """The vertices of ``mean`` farthest along the 8 diagonals of its bounding box."""
+    c = 0.5 * (mean.min(axis=0) + mean.max(axis=0))
+    h = np.maximum(0.5 * np.ptp(mean, axis=0), 1e-12)
+    U = (mean - c) / h
+    return np.array([int(np.argmax(U @ (2.0 * b - 1.0))) for b in BITS], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class CageModel:
+    """Corner vertex ids ``(8,)``, mean parameter points ``(n, 3)``, modes ``(k, n, 3)``
+    and their standard deviations ``(k,)``."""
+
+    corners: np.ndarray
+    mean: np.ndarray
+    modes: np.ndarray
+    sigma: np.ndarray
+    faces: np.ndarray
+
+    @classmethod
+    def from_members(
+        cls, members: Sequence[np.ndarray], faces: np.ndarray, energy: float = 0.999
+    ) -> CageModel | None:
+        """PCA of the members' parameter points; ``None`` when the cage is unusable
+        (fewer than two members, repeated corners, or a member whose cage folds)."""
+        if len(members) < 2:
+            return None
+        A = np.stack([np.asarray(m, dtype=np.float64) for m in members])
+        ids = corner_vertices(A.mean(axis=0))
+        if len(np.unique(ids)) < 8:
+            return None
+        Q = []
+        for m in A:
+            q = invert_cage(m[ids], m)
+            size = float(np.linalg.norm(np.ptp(m, axis=0)))
+            if (
+                not np.isfinite(q).all()
+                or np.abs(corner_weights(q) @ m[ids] - m).max() > 1e-6 * size
+            ):
+                return None
+            Q.append(q)
+        P = np.stack(Q)
+        mean = P.mean(axis=0)
+        X = (P - mean).reshape(len(P), -1)
+        _, s, Vt = np.linalg.svd(X, full_matrices=False)
+        var = s**2
+        cum = np.cumsum(var) / max(var.sum(), 1e-300)
+        # parameter points are dimensionless (the cage is the unit cube): below 1e-8 per
+        # vertex a mode is rounding noise, not a shape difference
+        keep = (s > 1e-8 * np.sqrt(X.shape[1])) & (
+            np.arange(len(var)) <= np.searchsorted(cum, energy)
+        )
+        k = int(keep.sum())
+        sigma = s[:k] / np.sqrt(len(P) - 1)
+        return cls(ids, mean, Vt[:k].reshape(k, len(mean), 3), sigma, faces)
+
+    @property
+    def k(self) -> int:
+        return int(self.sigma.shape[0])
+
+    def shape(self, b: np.ndarray) -> np.ndarray:
+        """Parameter points for coefficients ``b``."""
+        return self.mean + np.tensordot(b, self.modes, axes=1)
+
+
+def fit_cage(
+    model: CageModel,
+    surface: Surface,
+    samples: np.ndarray,
+    sample_normals: np.ndarray,
+    start: np.ndarray,
+    *,
+    iterations: int = 20,
+    prior: float = 1e-3,
+    landmarks: tuple[np.ndarray, np.ndarray, float] | None = None,
+) -> MorphFit:
+    """ICP fit of the cage model from the vertices ``start`` (the morphable fit).
+
+    The corners start at the least-squares cage of ``start`` at ``b = 0``. ``prior`` is
+    the Gaussian prior's weight relative to the total data weight, as in
+    :func:`.morph.fit_morph`; ``landmarks = (vertex ids, points, weight)`` pull as
+    there. Returns a :class:`.morph.MorphFit` whose ``scale`` is the
+    cage ``(8, 3)`` and ``translation`` zeros.
+    """
+    b = np.zeros(model.k)
+    Q = model.shape(b)
+    Wc = corner_weights(Q)
+    C = np.linalg.lstsq(Wc, start, rcond=None)[0]
+    X = Wc @ C
+    floor = 0.05 * float(np.linalg.norm(np.ptp(samples, axis=0)))
+    res = np.inf
+    for it in range(iterations):
+        tg = icp_targets(
+            X,
+            model.faces,
+            surface,
+            samples,
+            sample_normals,
+            floor=floor if it < iterations // 2 else floor / 3,
+        )
+        W, T = tg.weight, tg.point
+        if landmarks is not None:
+            ids, pts, lw = landmarks
+            wl = lw * W.mean()
+            W, T = W.copy(), T.copy()
+            T[ids] = (W[ids, None] * T[ids] + wl * pts) / (W[ids] + wl)[:, None]
+            W[ids] += wl
+        res = float(tg.forward_distance.mean())
+        AtW = Wc.T * W  # corners for fixed b: X = Wc C is linear in C
+        C = np.linalg.solve(AtW @ Wc + 1e-12 * max(W.sum(), 1.0) * np.eye(8), AtW @ T)
+        X = Wc @ C
+        if model.k:  # b for fixed corners: one Gauss-Newton step
+            G = np.einsum("ijk,mik->ijm", cage_jacobian(C, Q), model.modes).reshape(-1, model.k)
+            w3 = np.repeat(W, 3)
+            rhs = (T - X).reshape(-1) + G @ b
+            reg = prior * W.sum() / np.maximum(model.sigma, 1e-12) ** 2
+            GtW = G.T * w3
+            b = np.linalg.solve(GtW @ G + np.diag(reg), GtW @ rhs)
+            Q = model.shape(b)
+            Wc = corner_weights(Q)
+            X = Wc @ C
+    return MorphFit(b, C, np.zeros(3), X, res)
