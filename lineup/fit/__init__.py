@@ -4,8 +4,9 @@
 point; the stages live in one flat module each: :mod:`.frame` (axes, unit, the
 similarity), :mod:`.surface` (closest points, samples, decimation), :mod:`.targets`
 (the symmetric ICP data term), :mod:`.morph` (the prototype set's morphable model),
-:mod:`.landmarks`, :mod:`.nonrigid` (bi-Laplacian ICP), :mod:`.project` (final
-projection and the no-flip guard), :mod:`.quality` (the report), and
+:mod:`.cage` (the same family under a trilinear cage), :mod:`.landmarks`,
+:mod:`.nonrigid` (bi-Laplacian ICP), :mod:`.project` (final projection and the
+no-flip guard), :mod:`.quality` (the report), and
 :mod:`.synthetic` (re-meshing operators that make inputs with a known answer).
 """
 

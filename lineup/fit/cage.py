@@ -62,8 +62,11 @@ def cage_jacobian(C: np.ndarray, Q: np.ndarray) -> np.ndarray:
 def invert_cage(C: np.ndarray, X: np.ndarray, iterations: int = 30) -> np.ndarray:
     """Parameter points ``Q`` with ``H_C(Q) = X`` (Newton; the cage must not fold)."""
     Q = np.full((len(X), 3), 0.5)
+    tol = 1e-13 * max(float(np.linalg.norm(np.ptp(C, axis=0))), 1e-300)
     for _ in range(iterations):
         r = corner_weights(Q) @ C - X
+        if not np.abs(r).max() > tol:  # converged (quadratically); NaN goes on and fails
+            break
         Q = Q - np.linalg.solve(cage_jacobian(C, Q), r[..., None])[..., 0]
     return Q
 

@@ -203,7 +203,7 @@ def fit_mesh(
         if len(ids):
             mf = fit_morph(model, surf, P, N, landmarks=lm)
     # the cage's 24 degrees of freedom replace the per-axis scale's 6 where the family's
-    # mean is the centre (the Umetani cars: correspondence error 1.25 -> 1.0x % mean,
+    # mean is the centre (the Umetani cars: correspondence error 1.25 -> 1.11 % mean,
     # docs/fit.md); a prototype-based style car keeps its member-centred fit, which the
     # cage (centred at the mean) made worse (0.20 -> 0.97 %, measured). Only user
     # landmarks pull in the cage fit (the automatic ones made it worse: measured).

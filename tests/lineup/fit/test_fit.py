@@ -75,6 +75,9 @@ def test_umetani_car_onto_another_cars_connectivity(umetani_paths) -> None:  # n
     ms = [load_mesh(p) for p in umetani_paths]
     case = synthetic.remesh(ms[0], "subdivide,decimate:0.3,shuffle,zup_mm")
     r = fit_mesh(case.mesh, ms[1], ms[1:])
+    # no Umetani car is clearly nearest to another: the prior is centred at the mean,
+    # which is where the cage prior refits it
+    assert r.report.prior["centre"] == "mean" and r.report.prior["cage"] is True
     h = mean_edge(ms[1])
     err = correspondence(r, case)
     assert err.mean() < h
