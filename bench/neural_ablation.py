@@ -43,6 +43,7 @@ sys.path.insert(0, str(REPO))
 from lineup.cubic import CubicParams, cubic_stylize  # noqa: E402
 from lineup.mesh import Mesh  # noqa: E402
 from lineup.meshio import load_mesh  # noqa: E402
+from lineup.neural.meshnet import load_pretrained  # noqa: E402
 from lineup.neural.preprocess import normalization, prepare  # noqa: E402
 from lineup.neural.styles import builtin_style  # noqa: E402
 from lineup.neural.stylize import GramCache, StylizeParams, stylize  # noqa: E402
@@ -97,12 +98,15 @@ def run_targets(args: argparse.Namespace) -> list[dict]:
     cache = GramCache()
     grid: list[list] = []
     names = args.only.split(",") if args.only else list(TARGET_MESHES)
+    nets = weight_sets(args)
+    presets = args.presets.split(",")
     for name in names:
         mesh = target_mesh(name)
         if mesh is None:
             print(f"note: {name} not found under {DATA}")
             continue
-        runs = [("neural", "balanced"), ("neural", "paper"), ("cubic", "λ 0.2")]
+        runs = [("neural", f"{preset}{tag}") for tag in nets for preset in presets]
+        runs.append(("cubic", "λ 0.2"))
         norm = normalization(mesh.vertices)
         row_items = [(Mesh(norm.apply(mesh.vertices), mesh.faces, name), name)]
         for method, label in runs:
@@ -110,9 +114,10 @@ def run_targets(args: argparse.Namespace) -> list[dict]:
                 res = cubic_stylize(mesh, CubicParams())
                 m, out = res.metrics, res.mesh
             else:
-                p = StylizeParams(preset=label, iterations=args.iterations,
+                preset, _, tag = label.partition(" ")
+                p = StylizeParams(preset=preset, iterations=args.iterations,
                                   target_faces=args.faces, device="cpu")
-                r = stylize(mesh, "cube", p, cache=cache)
+                r = stylize(mesh, "cube", p, cache=cache, model=nets[f" {tag}" if tag else ""])
                 m, out = r.metrics, r.mesh
             row = {"mesh": name, "vertices": mesh.n_vertices, "faces": mesh.n_faces,
                    "method": method, "setting": label, **{k: m[k] for k in TARGET_COLUMNS}}
@@ -131,6 +136,36 @@ def run_targets(args: argparse.Namespace) -> list[dict]:
         _png_rows(grid, args.targets_png, panel_inches=2.4, dpi=80)
         print(f"wrote {args.targets_png}")
     return rows
+
+
+def weight_sets(args: argparse.Namespace) -> dict:
+    """``{label suffix: model}``: the shipped weights (``""``, model None = default) or
+    each ``--weights DIR`` (suffix `` <dir name>``), to compare weights in one run."""
+    if not args.weights:
+        return {"": None}
+    return {f" {Path(d).name}": load_pretrained("cpu", weights_dir=Path(d))
+            for d in args.weights}
+
+
+def run_balanced_sweep(args: argparse.Namespace) -> str:
+    """Spot, cube: the balanced preset with its style layer / lambda_s varied, per weights."""
+    spot = target_mesh("spot")
+    if spot is None:
+        return ""
+    lines = ["| weights | layer | λs | cubeness | Chamfer | Hausdorff | flipped faces |",
+             "|---|---|---|---|---|---|---|"]
+    cache = GramCache()
+    for tag, net in weight_sets(args).items():
+        for layer in ("L2", "L3"):
+            for sw in (10.0, 30.0, 100.0):
+                p = StylizeParams(layer=layer, style_weight=sw, iterations=args.iterations,
+                                  target_faces=args.faces, device="cpu")
+                m = stylize(spot, "cube", p, cache=cache, model=net).metrics
+                lines.append(f"| {tag.strip() or 'shipped'} | {layer} | {sw:g} | "
+                             f"{m['normal_l1']:.3f} | {m['chamfer']:.4f} | "
+                             f"{m['hausdorff']:.4f} | {m['flipped_faces']} |")
+                print(lines[-1], flush=True)
+    return "\n".join(lines)
 
 
 def target_table(rows: list[dict], args: argparse.Namespace) -> str:
@@ -370,6 +405,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="target table: also render content / neural / cubic per mesh")
     ap.add_argument("--transfer", action="store_true",
                     help="with the target table: also barycentric vs thin-plate transfer")
+    ap.add_argument("--weights", action="append", default=[], type=Path,
+                    help="target table / --balanced-sweep: MeshNet weights folder "
+                    "(meshnet.pt + meshnet.json); repeat to compare weights in one run "
+                    "(default: the shipped weights)")
+    ap.add_argument("--presets", default="balanced,paper",
+                    help="target table: comma-separated neural presets")
+    ap.add_argument("--balanced-sweep", action="store_true",
+                    help="with the target table: balanced preset's layer x λs on Spot, "
+                    "per weights")
     ap.add_argument("--targets-table", type=Path,
                     default=REPO / "bench/out/neural_targets.md")
     args = ap.parse_args(argv)
@@ -381,6 +425,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.sweep:
             text += ("\n\nPreset sweep (Spot, cube, on Spot's own mesh):\n\n"
                      + run_preset_sweep(args))
+        if args.balanced_sweep:
+            text += ("\n\nBalanced preset, layer x λs (Spot, cube):\n\n"
+                     + run_balanced_sweep(args))
         if args.working_sweep:
             text += ("\n\nWorking-mesh sweep (Spot, cube, the 2000-face working mesh):\n\n"
                      + run_working_sweep(args))

@@ -85,6 +85,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="fraction of faces dropped before pooling in training (0.95)")
     t.add_argument("--dropout", type=float, default=None, help="classifier dropout (0.5)")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--widths", choices=("small", "wide", "reference"), default=None,
+                   help="channel widths (MeshNetConfig.preset; default: the shipped ones)")
+    t.add_argument("--rotation", choices=("so3", "octahedral", "none"), default=None,
+                   help="rotation augmentation of the generated set (default: the shipped "
+                   "weights')")
+    t.add_argument("--unseen-per-class", type=int, default=None,
+                   help="samples per class of the unseen-instance split")
     t.add_argument("--threads", type=int, default=1,
                    help="torch threads (1: on a shared CPU, 2 threads ran 3x slower)")
     t.add_argument("--train-per-class", type=int, default=None)
@@ -187,10 +194,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
     for name in ("epochs", "batch_size", "lr"):
         if getattr(args, name) is not None:
             setattr(tcfg, name, getattr(args, name))
+    if args.widths is not None:
+        from .meshnet import MeshNetConfig  # lazy: torch
+
+        tcfg.model = MeshNetConfig.preset(args.widths)
     for name in ("mask_ratio", "dropout"):
         if getattr(args, name) is not None:
             setattr(tcfg.model, name, getattr(args, name))
     dcfg = None
+    unseen = None
     notes: list[str] = []
     bar = _Bar("dataset")
     try:
@@ -204,8 +216,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 dcfg.train_per_class = args.train_per_class
             if args.test_per_class is not None:
                 dcfg.test_per_class = args.test_per_class
-            train, test, notes = cached_dataset(dcfg, args.cache,
-                                                progress=lambda f, s: bar(f, s, None))
+            if args.unseen_per_class is not None:
+                dcfg.unseen_per_class = args.unseen_per_class
+            if args.rotation is not None:
+                dcfg.rotation = args.rotation
+            train, test, unseen, notes = cached_dataset(
+                dcfg, args.cache, progress=lambda f, s: bar(f, s, None))
     finally:
         bar.close()
     for n in notes:
@@ -214,11 +230,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
           f"{', '.join(train.class_names)}")
     bar = _Bar("train-meshnet")
     try:
-        model, report = train_meshnet(train, test, tcfg, progress=bar, device=args.device)
+        model, report = train_meshnet(train, test, tcfg, progress=bar, device=args.device,
+                                      unseen=unseen)
     finally:
         bar.close()
     pt, js = save_weights(model, report, args.out, train_cfg=tcfg, dataset_cfg=dcfg,
                           dataset_notes=notes)
+    if report.unseen_accuracy is not None:
+        print(f"unseen-instance accuracy {report.unseen_accuracy:.3f} "
+              f"({report.n_unseen} samples)")
     print(f"test accuracy {report.test_accuracy:.3f}, train {report.train_seconds:.0f} s, "
           f"{report.n_parameters} parameters, {pt.stat().st_size / 1e6:.2f} MB")
     print(f"wrote {pt} and {js}")

@@ -95,6 +95,16 @@ class MeshNetConfig:
             mask_ratio=0.95,
         )
 
+    @classmethod
+    def preset(cls, name: str, num_classes: int = 10) -> MeshNetConfig:
+        """Named widths (:data:`WIDTHS`): ``small`` (167 k parameters, the issue-11
+        weights), ``wide`` (657 k, about half the reference's per-face widths)."""
+        if name == "reference":
+            return cls.reference(num_classes)
+        if name not in WIDTHS:
+            raise ValueError(f"unknown widths {name!r}; choose from {sorted(WIDTHS)}")
+        return cls(num_classes=num_classes, **WIDTHS[name])
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["conv1"], d["conv2"], d["classifier"] = (
@@ -120,6 +130,15 @@ class MeshNetConfig:
             "L3": self.conv1[0] + self.conv1[1],
             "L4": self.conv2[0] + self.conv2[1],
         }
+
+
+#: named channel widths for :meth:`MeshNetConfig.preset` (``reference`` is the paper's)
+WIDTHS: dict[str, dict] = {
+    "small": {},  # the dataclass defaults
+    "wide": {"spatial": 64, "frc_hidden": 32, "frc_out": 64, "num_kernel": 64,
+             "structural": 131, "conv1": (128, 128), "conv2": (256, 256), "fusion": 256,
+             "concat": 256, "classifier": (256, 128)},
+}
 
 
 class Pointwise1d(nn.Conv1d):

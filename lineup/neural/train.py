@@ -43,7 +43,8 @@ class TrainConfig:
     # one thread: on the shared 2-core CI box two intra-op threads wait on each other
     # and a batch took ~3x longer than with one (measured 00:35 UTC, load ~7)
     threads: int = 1
-    model: MeshNetConfig = field(default_factory=MeshNetConfig)
+    # the shipped weights' widths (issue 11c; "small" = the 167 k-parameter 11a network)
+    model: MeshNetConfig = field(default_factory=lambda: MeshNetConfig.preset("wide"))
 
 
 @dataclass
@@ -64,6 +65,11 @@ class TrainReport:
     threads: int
     history: list[dict] = field(default_factory=list)
     confusion: list[list[int]] = field(default_factory=list)
+    #: the unseen-instance split (``None`` when none was given or it is empty)
+    unseen_accuracy: float | None = None
+    per_class_unseen_accuracy: dict[str, float] = field(default_factory=dict)
+    n_unseen: int = 0
+    confusion_unseen: list[list[int]] = field(default_factory=list)
 
 
 def _batch(ds: MeshDataset, idx: np.ndarray, device: torch.device) -> tuple[FaceInput,
@@ -98,8 +104,10 @@ def train_meshnet(
     *,
     progress: DetailedProgress | None = None,
     device: str = "cpu",
+    unseen: MeshDataset | None = None,
 ) -> tuple[MeshNet, TrainReport]:
-    """Train a classifier and evaluate it on ``test``.
+    """Train a classifier and evaluate it on ``test`` (and, at the end, on ``unseen``:
+    the held-out instances of :func:`~lineup.neural.dataset.build_splits`).
 
     ``progress(fraction, stage, info)`` is called after every batch with the epoch,
     the running loss and (after each epoch) the test accuracy.
@@ -150,15 +158,25 @@ def train_meshnet(
         if progress is not None:
             progress(step / total, "epoch", history[-1])
     train_seconds = time.perf_counter() - t0
-    pred = predict(model, test)
     names = list(train.class_names)
-    conf = np.zeros((len(names), len(names)), dtype=int)
-    np.add.at(conf, (test.labels, pred), 1)
-    per_class = {n: float(conf[i, i] / max(conf[i].sum(), 1)) for i, n in enumerate(names)}
+
+    def evaluate(ds: MeshDataset) -> tuple[float, dict[str, float], np.ndarray]:
+        pred = predict(model, ds)
+        conf = np.zeros((len(names), len(names)), dtype=int)
+        np.add.at(conf, (ds.labels, pred), 1)
+        # classes absent from a split (no held-out instance) are left out, not 0 %
+        per_class = {n: float(conf[i, i] / conf[i].sum()) for i, n in enumerate(names)
+                     if conf[i].sum()}
+        return float((pred == ds.labels).mean()), per_class, conf
+
+    test_acc, per_class, conf = evaluate(test)
+    unseen_acc, unseen_per_class, unseen_conf = None, {}, np.zeros((0, 0), int)
+    if unseen is not None and len(unseen):
+        unseen_acc, unseen_per_class, unseen_conf = evaluate(unseen)
     train_acc = float((predict(model, train) == train.labels).mean())
     report = TrainReport(
         class_names=names,
-        test_accuracy=float((pred == test.labels).mean()),
+        test_accuracy=test_acc,
         train_accuracy=train_acc,
         per_class_accuracy=per_class,
         epochs=cfg.epochs,
@@ -171,6 +189,10 @@ def train_meshnet(
         threads=cfg.threads,
         history=history,
         confusion=conf.tolist(),
+        unseen_accuracy=unseen_acc,
+        per_class_unseen_accuracy=unseen_per_class,
+        n_unseen=len(unseen) if unseen is not None else 0,
+        confusion_unseen=unseen_conf.tolist(),
     )
     model.eval()
     return model, report
@@ -199,8 +221,12 @@ def save_weights(
         "train_accuracy": report.train_accuracy,
         "per_class_test_accuracy": report.per_class_accuracy,
         "confusion_test": report.confusion,
+        "unseen_accuracy": report.unseen_accuracy,
+        "per_class_unseen_accuracy": report.per_class_unseen_accuracy,
+        "confusion_unseen": report.confusion_unseen,
         "n_train": report.n_train,
         "n_test": report.n_test,
+        "n_unseen": report.n_unseen,
         "epochs": report.epochs,
         "train_seconds": round(report.train_seconds, 1),
         "n_parameters": report.n_parameters,

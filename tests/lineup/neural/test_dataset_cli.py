@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 
 import numpy as np
@@ -11,7 +12,14 @@ import trimesh
 
 from lineup.meshio import Mesh, save_mesh
 from lineup.neural import cli
-from lineup.neural.dataset import DatasetConfig, build_dataset, load_manifold40, make_sample
+from lineup.neural.dataset import (
+    DatasetConfig,
+    MeshDataset,
+    build_dataset,
+    build_splits,
+    load_manifold40,
+    make_sample,
+)
 from lineup.neural.features import face_neighbors
 from lineup.neural.meshnet import load_pretrained, model_card
 from lineup.neural.train import TrainConfig, save_weights, train_meshnet
@@ -67,13 +75,27 @@ def test_manifold40_layout_reader(tmp_path) -> None:
 def test_training_writes_a_loadable_model_card(tmp_path, toy) -> None:
     train, test, notes = toy
     cfg = TrainConfig(epochs=2, batch_size=4, threads=1)
-    model, report = train_meshnet(train, test, cfg)
+    # the unseen split of two of the three classes (the cone is left out of it)
+    cone = train.class_names.index("cone")
+    _, _, unseen, _ = build_splits(dataclasses.replace(TOY, unseen_per_class=2))
+    keep = unseen.labels != cone
+    unseen = MeshDataset(unseen.centers[keep], unseen.corners[keep], unseen.normals[keep],
+                         unseen.neighbors[keep], unseen.labels[keep], unseen.class_names)
+    model, report = train_meshnet(train, test, cfg, unseen=unseen)
     assert len(report.history) == 2 and 0.0 <= report.test_accuracy <= 1.0
     assert sum(map(sum, report.confusion)) == len(test)
+    # unseen accuracy: the confusion matrix's trace over its total; a class absent from
+    # the split has no per-class entry (not a 0 %)
+    cu = np.array(report.confusion_unseen)
+    assert cu.sum() == report.n_unseen == 4
+    assert report.unseen_accuracy == pytest.approx(np.trace(cu) / 4)
+    assert sorted(report.per_class_unseen_accuracy) == ["box", "torus"]
     pt, js = save_weights(model, report, tmp_path, train_cfg=cfg, dataset_cfg=TOY,
                           dataset_notes=notes)
     card = model_card(tmp_path)
     assert card["classes"] == ["box", "cone", "torus"] and card["seed"] == 0
+    assert card["n_unseen"] == 4 and card["unseen_accuracy"] == report.unseen_accuracy
+    assert card["dataset_config"]["rotation"] == TOY.rotation
     net = load_pretrained("cpu", weights_dir=tmp_path)
     # the reloaded network predicts exactly what the trained one does
     from lineup.neural.train import predict
@@ -159,3 +181,63 @@ def test_neighbours_of_decimated_dataset_mesh_are_symmetric() -> None:
     for f in range(0, len(nb), 37):
         for g in nb[f]:
             assert f in nb[g]
+
+
+def test_octahedral_rotations_are_the_24_cube_rotations() -> None:
+    from lineup.neural.dataset import octahedral_rotation
+
+    rng = np.random.default_rng(0)
+    seen = set()
+    for _ in range(500):
+        R = octahedral_rotation(rng)
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=0)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        # a signed permutation: each row and column has one +-1
+        assert sorted(np.abs(R).sum(0)) == [1, 1, 1] and set(np.abs(R).ravel()) == {0.0, 1.0}
+        seen.add(tuple(R.ravel()))
+    # |O| = 24 (the rotation group of the cube); 500 draws miss one with p < 1e-8
+    assert len(seen) == 24
+
+
+def _fingerprint(v: np.ndarray) -> float:
+    return round(float(np.abs(np.asarray(v, float)).sum()), 6)
+
+
+def test_unseen_split_only_holds_heldout_instances(tmp_path, monkeypatch) -> None:
+    from lineup.neural import dataset as ds
+
+    # a fake shared-data folder: the quadruped files as distinct small meshes
+    for k, rel in enumerate(p for paths in ds.FILE_CLASSES["quadruped"].values()
+                            for p in paths):
+        m = trimesh.creation.icosphere(subdivisions=2)
+        path = tmp_path / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_mesh(Mesh(np.array(m.vertices) * [1 + 0.1 * k, 1, 1], np.array(m.faces), "q"),
+                  path)
+    cfg = DatasetConfig(train_per_class=4, test_per_class=3, unseen_per_class=4,
+                        classes=["quadruped", "box"], include_cars=False)
+    sources, _ = ds.available_sources(cfg, tmp_path)
+    q = sources["quadruped"]
+    assert sorted({n for n, _ in q.train}) == ["camel", "cow"]
+    assert sorted({n for n, _ in q.heldout}) == ["elephant", "spot"]
+    held = {_fingerprint(v) for _, (v, _) in q.heldout}
+    trained = {_fingerprint(v) for _, (v, _) in q.train}
+    assert not held & trained
+
+    used: list[float] = []
+    real = ds.make_sample
+
+    def spy(v, f, rng, c):
+        used.append(_fingerprint(v))
+        return real(v, f, rng, c)
+
+    monkeypatch.setattr(ds, "make_sample", spy)
+    tr, te, un, _ = ds.build_splits(cfg, data_dir=tmp_path)
+    assert tr.class_names == ["box", "quadruped"]
+    assert un.labels.tolist() == [0] * 4 + [1] * 4
+    box_tr, q_tr, box_te, q_te, box_un, q_un = (
+        used[0:4], used[4:8], used[8:11], used[11:14], used[14:18], used[18:22])
+    assert set(q_tr) <= trained and set(q_te) <= trained and set(q_un) <= held
+    # generated classes: the test split re-deforms the training instances; the unseen
+    # split draws new ones
+    assert box_te == box_tr[:3] and not set(box_un) & set(box_tr)

@@ -62,6 +62,42 @@ def test_model_loads_from_package_files_without_network(monkeypatch) -> None:
         p.numel() for p in net.parameters())
 
 
+def test_model_card_accuracies_derive_from_its_confusion_matrices() -> None:
+    card = model_card()
+    names = card["classes"]
+    for conf_key, acc_key, per_key, n_key in (
+        ("confusion_test", "test_accuracy", "per_class_test_accuracy", "n_test"),
+        ("confusion_unseen", "unseen_accuracy", "per_class_unseen_accuracy", "n_unseen"),
+    ):
+        conf = np.array(card[conf_key])
+        assert conf.shape == (len(names), len(names)) and conf.sum() == card[n_key]
+        assert card[acc_key] == pytest.approx(np.trace(conf) / conf.sum())
+        rows = conf.sum(1)
+        # per-class accuracy = diagonal / row sum, listed only for classes in the split
+        assert card[per_key] == pytest.approx(
+            {n: conf[i, i] / rows[i] for i, n in enumerate(names) if rows[i]})
+
+
+def test_train_meshnet_defaults_are_the_shipped_run() -> None:
+    """``lineup train-meshnet`` with no flags reproduces the shipped weights: its
+    defaults are the configuration the card records (the bits also need the card's
+    torch version and thread count)."""
+    from dataclasses import asdict
+
+    from lineup.neural.dataset import DatasetConfig
+    from lineup.neural.meshnet import MeshNetConfig
+    from lineup.neural.train import TrainConfig
+
+    card = model_card()
+    tc = TrainConfig()
+    assert {k: v for k, v in asdict(tc).items() if k != "model"} == card["train_config"]
+    assert asdict(DatasetConfig()) == card["dataset_config"]
+    shipped = MeshNetConfig.from_dict(card["config"])
+    default = MeshNetConfig.from_dict({**tc.model.to_dict(), "num_classes": shipped.num_classes,
+                                       "class_names": shipped.class_names})
+    assert default == shipped
+
+
 def test_loss_decreases() -> None:
     res = stylize(_blob(), "cube", _params(iterations=15))
     totals = [row["total"] for row in res.losses]
