@@ -23,9 +23,10 @@ invariant:
     max-pool over faces; a 3-layer classifier with dropout.
 
 Widths: :meth:`MeshNetConfig.reference` gives the reference sizes (64 / 131 / 256 /
-512 / 1024 channels, about 4.3 M parameters); the shipped weights use a narrower
-config (:class:`MeshNetConfig` defaults) because training has to fit in minutes on
-a shared 2-core CPU -- see ``docs/neural.md``.
+512 / 1024 channels, about 4.3 M parameters); the shipped weights use the narrower
+``wide`` preset (:data:`WIDTHS`, 657 k parameters; the :class:`MeshNetConfig`
+defaults are the 167 k ``small`` network of issue 11a) because training has to fit
+in under an hour on a shared 2-core CPU -- see ``docs/neural.md``.
 
 During training the reference keeps a random 5 % of the faces (``mask_ratio`` 0.95)
 *after* the concat MLP; since fusion and concat are per-face, we drop the faces

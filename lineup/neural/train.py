@@ -2,7 +2,7 @@
 
 Recipe of the MeshNet reference: AdamW, cosine learning-rate schedule, cross-entropy,
 random face masking before pooling, dropout. Shorter (20 epochs, not 250), narrower
-(see :class:`~lineup.neural.meshnet.MeshNetConfig`) and less regularised (mask 0.5,
+(the ``wide`` preset of :data:`~lineup.neural.meshnet.WIDTHS`) and less regularised (mask 0.5,
 dropout 0.3 instead of 0.95 / 0.5, which under-fitted in 18 epochs) so that it runs
 in minutes on a shared 2-core CPU.
 
