@@ -23,9 +23,10 @@ invariant:
     max-pool over faces; a 3-layer classifier with dropout.
 
 Widths: :meth:`MeshNetConfig.reference` gives the reference sizes (64 / 131 / 256 /
-512 / 1024 channels, about 4.3 M parameters); the shipped weights use a narrower
-config (:class:`MeshNetConfig` defaults) because training has to fit in minutes on
-a shared 2-core CPU -- see ``docs/neural.md``.
+512 / 1024 channels, about 4.3 M parameters); the shipped weights use the narrower
+``wide`` preset (:data:`WIDTHS`, 657 k parameters; the :class:`MeshNetConfig`
+defaults are the 167 k ``small`` network of issue 11a) because training has to fit
+in under an hour on a shared 2-core CPU -- see ``docs/neural.md``.
 
 During training the reference keeps a random 5 % of the faces (``mask_ratio`` 0.95)
 *after* the concat MLP; since fusion and concat are per-face, we drop the faces
@@ -95,6 +96,16 @@ class MeshNetConfig:
             mask_ratio=0.95,
         )
 
+    @classmethod
+    def preset(cls, name: str, num_classes: int = 10) -> MeshNetConfig:
+        """Named widths (:data:`WIDTHS`): ``small`` (167 k parameters, the issue-11
+        weights), ``wide`` (657 k, about half the reference's per-face widths)."""
+        if name == "reference":
+            return cls.reference(num_classes)
+        if name not in WIDTHS:
+            raise ValueError(f"unknown widths {name!r}; choose from {sorted(WIDTHS)}")
+        return cls(num_classes=num_classes, **WIDTHS[name])
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["conv1"], d["conv2"], d["classifier"] = (
@@ -120,6 +131,15 @@ class MeshNetConfig:
             "L3": self.conv1[0] + self.conv1[1],
             "L4": self.conv2[0] + self.conv2[1],
         }
+
+
+#: named channel widths for :meth:`MeshNetConfig.preset` (``reference`` is the paper's)
+WIDTHS: dict[str, dict] = {
+    "small": {},  # the dataclass defaults
+    "wide": {"spatial": 64, "frc_hidden": 32, "frc_out": 64, "num_kernel": 64,
+             "structural": 131, "conv1": (128, 128), "conv2": (256, 256), "fusion": 256,
+             "concat": 256, "classifier": (256, 128)},
+}
 
 
 class Pointwise1d(nn.Conv1d):
