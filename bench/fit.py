@@ -28,12 +28,13 @@ style fully carried, 1 = none of it.
 ``--large`` adds the timing/memory case: A subdivided twice (~98k vertices, ~197k
 faces) fitted in a fresh process, with its peak resident memory. ``--no-cage`` runs
 ``ours`` without the cage prior (``lineup.fit.pipeline.CAGE_PRIOR = False``), the
-route before it, for before/after tables on one machine.
+route before it, for before/after tables on one machine; ``--fitted-corners`` the cage
+with its corners fitted by ICP (``CAGE_CORNERS = False``) instead of read off the input.
 
 Usage::
 
     python bench/fit.py --quick            # 1 Umetani + 1 built-in case
-    python bench/fit.py [--large] [--no-cage] [--json docs/fit-bench.json]
+    python bench/fit.py [--large] [--no-cage] [--fitted-corners] [--json docs/fit-bench.json]
 """
 
 from __future__ import annotations
@@ -74,8 +75,9 @@ def umetani() -> list[Mesh]:
     return [load_mesh(p) for p in paths]
 
 
-def cases(quick: bool, picks: list[int] | None = None, styles: list[str] | None = None
-          ) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
+def cases(
+    quick: bool, picks: list[int] | None = None, styles: list[str] | None = None
+) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
     """``(label, case, template, prior)``."""
     ms = umetani()
     out = []
@@ -86,19 +88,33 @@ def cases(quick: bool, picks: list[int] | None = None, styles: list[str] | None 
         out.append((f"umetani {a}->{b}", synthetic.remesh(ms[a], RECIPE), ms[b], prior))
     if not quick:
         quads = synthetic.read_obj_quads(str(sorted(UMETANI.glob("*.obj"))[2]))
-        base = synthetic.Case("c2", np.array(ms[2].vertices), np.array(ms[2].faces),
-                              np.array(ms[2].vertices))
+        base = synthetic.Case(
+            "c2", np.array(ms[2].vertices), np.array(ms[2].faces), np.array(ms[2].vertices)
+        )
         hard = synthetic.flip_quads(base, quads)
         for step in HARD.split(","):
             op, _, arg = step.partition(":")
-            hard = synthetic.OPERATORS[op](hard, float(arg)) if arg else \
-                synthetic.OPERATORS[op](hard)
-        out.append(("umetani 2->3 quads+split+holes+noise", hard, ms[3],
-                    [m for i, m in enumerate(ms) if i != 2]))
+            hard = (
+                synthetic.OPERATORS[op](hard, float(arg)) if arg else synthetic.OPERATORS[op](hard)
+            )
+        out.append(
+            (
+                "umetani 2->3 quads+split+holes+noise",
+                hard,
+                ms[3],
+                [m for i, m in enumerate(ms) if i != 2],
+            )
+        )
     fam = cars.prototype_family()
     for name in styles or (["gt"] if quick else list(cars.STYLE_NAMES)):
-        out.append((f"builtin {name}->sedan", synthetic.remesh(cars.car(name), RECIPE),
-                    fam["sedan"], list(fam.values())))
+        out.append(
+            (
+                f"builtin {name}->sedan",
+                synthetic.remesh(cars.car(name), RECIPE),
+                fam["sedan"],
+                list(fam.values()),
+            )
+        )
     return out
 
 
@@ -125,11 +141,13 @@ def style_fidelity(content: Mesh, fitted: np.ndarray, truth: np.ndarray) -> floa
     m_true = mix(content, content.with_vertices(truth), w, solver="fast")
     m_fit = mix(content, content.with_vertices(fitted), w, solver="fast")
     return chamfer_meshes(m_fit, m_true, content.faces) / chamfer_meshes(
-        content.vertices, m_true, content.faces)
+        content.vertices, m_true, content.faces
+    )
 
 
-def evaluate(label: str, case: synthetic.Case, template: Mesh, prior: list[Mesh],
-             methods: tuple[str, ...]) -> list[dict]:
+def evaluate(
+    label: str, case: synthetic.Case, template: Mesh, prior: list[Mesh], methods: tuple[str, ...]
+) -> list[dict]:
     t0 = time.perf_counter()
     ours = fit_mesh(case.mesh, template, prior, {"check_quality": False})
     t_ours = time.perf_counter() - t0
@@ -164,35 +182,47 @@ def evaluate(label: str, case: synthetic.Case, template: Mesh, prior: list[Mesh]
             secs = time.perf_counter() - t0
         e = np.linalg.norm(X - truth, axis=1) / diag
         _, a = face_normals(X, template.faces)
-        rows.append({
-            "case": label, "method": method, "input_vertices": len(case.vertices),
-            "corr_mean": float(e.mean()), "corr_p95": float(np.percentile(e, 95)),
-            "chamfer": surface_distances(X, template.faces, full, 20_000)["chamfer"],
-            "flipped": inverted(X),
-            "collapsed": int((a < 0.05 * a_true).sum()),
-            "seconds": secs,
-            "fidelity": style_fidelity(template, X, truth),
-            "unit": ours.report.unit, "up": ours.report.up_axis,
-            "forward": ours.report.forward_axis,
-        })
+        rows.append(
+            {
+                "case": label,
+                "method": method,
+                "input_vertices": len(case.vertices),
+                "corr_mean": float(e.mean()),
+                "corr_p95": float(np.percentile(e, 95)),
+                "chamfer": surface_distances(X, template.faces, full, 20_000)["chamfer"],
+                "flipped": inverted(X),
+                "collapsed": int((a < 0.05 * a_true).sum()),
+                "seconds": secs,
+                "fidelity": style_fidelity(template, X, truth),
+                "unit": ours.report.unit,
+                "up": ours.report.up_axis,
+                "forward": ours.report.forward_axis,
+            }
+        )
         print(_row(rows[-1]), flush=True)
     return rows
 
 
 def _row(r: dict) -> str:
-    return (f"| {r['case']:<48} | {r['method']:<7} | {100 * r['corr_mean']:6.2f} | "
-            f"{100 * r['corr_p95']:6.2f} | {100 * r['chamfer']:6.3f} | {r['flipped']:5d} | "
-            f"{r['collapsed']:5d} | {r['seconds']:6.1f} | {r['fidelity']:5.2f} |")
+    return (
+        f"| {r['case']:<48} | {r['method']:<7} | {100 * r['corr_mean']:6.2f} | "
+        f"{100 * r['corr_p95']:6.2f} | {100 * r['chamfer']:6.3f} | {r['flipped']:5d} | "
+        f"{r['collapsed']:5d} | {r['seconds']:6.1f} | {r['fidelity']:5.2f} |"
+    )
 
 
-HEADER = ("| case | method | corr mean % | corr p95 % | Chamfer % | inverted | collapsed | "
-          "s | style fidelity |\n|---|---|---:|---:|---:|---:|---:|---:|---:|")
+HEADER = (
+    "| case | method | corr mean % | corr p95 % | Chamfer % | inverted | collapsed | "
+    "s | style fidelity |\n|---|---|---:|---:|---:|---:|---:|---:|---:|"
+)
 
 
 def summary(rows: list[dict]) -> str:
-    lines = ["", "| method | corr mean % | corr p95 % | Chamfer % | inverted + collapsed | s | "
-             "fidelity |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        "",
+        "| method | corr mean % | corr p95 % | Chamfer % | inverted + collapsed | s | fidelity |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
     for m in METHODS:
         sel = [r for r in rows if r["method"] == m]
         if not sel:
@@ -203,7 +233,8 @@ def summary(rows: list[dict]) -> str:
             f"{100 * np.mean([r['chamfer'] for r in sel]):.3f} | "
             f"{sum(r['flipped'] + r['collapsed'] for r in sel)} | "
             f"{np.mean([r['seconds'] for r in sel]):.1f} | "
-            f"{np.mean([r['fidelity'] for r in sel]):.2f} |")
+            f"{np.mean([r['fidelity'] for r in sel]):.2f} |"
+        )
     return "\n".join(lines)
 
 
@@ -216,6 +247,7 @@ from lineup.fit import fit_mesh, synthetic
 from lineup.meshio import load_mesh
 import glob
 lineup.fit.pipeline.CAGE_PRIOR = {cage!r}
+lineup.fit.pipeline.CAGE_CORNERS = {corners!r}
 ms = [load_mesh(p) for p in sorted(glob.glob({umetani!r} + '/*.obj'))]
 case = synthetic.remesh(ms[0], 'subdivide,subdivide,shuffle,zup_mm')
 t0 = time.perf_counter()
@@ -230,9 +262,13 @@ print(json.dumps({{'vertices': len(case.vertices), 'faces': len(case.faces), 'se
 
 
 def large_case() -> dict:
-    code = _LARGE.format(repo=str(REPO), umetani=str(UMETANI), cage=pipeline.CAGE_PRIOR)
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True)
+    code = _LARGE.format(
+        repo=str(REPO),
+        umetani=str(UMETANI),
+        cage=pipeline.CAGE_PRIOR,
+        corners=pipeline.CAGE_CORNERS,
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -245,8 +281,14 @@ def main() -> None:
     ap.add_argument("--styles", default=None, help="built-in style cars (default all)")
     ap.add_argument("--json", type=Path, default=None, help="write all rows as JSON")
     ap.add_argument("--no-cage", action="store_true", help="ours without the cage prior")
+    ap.add_argument(
+        "--fitted-corners",
+        action="store_true",
+        help="the cage's corners fitted by ICP, not read off the input",
+    )
     args = ap.parse_args()
     pipeline.CAGE_PRIOR = not args.no_cage
+    pipeline.CAGE_CORNERS = not args.fitted_corners
     methods = tuple(args.methods.split(","))
     print(HEADER)
     rows = []
@@ -255,13 +297,19 @@ def main() -> None:
     for label, case, template, prior in cases(args.quick, picks, styles):
         rows += evaluate(label, case, template, prior, methods)
     print(summary(rows))
-    result: dict = {"rows": rows, "cage_prior": pipeline.CAGE_PRIOR}
+    result: dict = {
+        "rows": rows,
+        "cage_prior": pipeline.CAGE_PRIOR,
+        "cage_corners": "support points" if pipeline.CAGE_CORNERS else "fitted",
+    }
     if args.large:
         big = large_case()
         result["large"] = big
-        print(f"\nlarge input: {big['vertices']} vertices / {big['faces']} faces -> "
-              f"{big['seconds']:.1f} s, peak RSS {big['peak_rss_mb']:.0f} MB, correspondence "
-              f"mean {100 * big['corr_mean']:.2f} %; stages {big['stages']}")
+        print(
+            f"\nlarge input: {big['vertices']} vertices / {big['faces']} faces -> "
+            f"{big['seconds']:.1f} s, peak RSS {big['peak_rss_mb']:.0f} MB, correspondence "
+            f"mean {100 * big['corr_mean']:.2f} %; stages {big['stages']}"
+        )
     if args.json:
         args.json.write_text(json.dumps(result, indent=1))
 

@@ -17,13 +17,24 @@ freedom, and puts the family's modes in the cage's parameter space:
 members' parameter coordinates (each member's vertices through the inverse of *its
 own* cage), ``b`` the mode coefficients with the Gaussian prior of :mod:`.morph`.
 The cage corners of a member are its vertices at the 8 corners of the family: the
-vertices of the mean shape that reach farthest along the 8 diagonals of its bounding
-box, so the corners mean the same spot on every member.
+vertices of the mean shape that reach farthest along the 8 cube diagonals
+``(+-1, +-1, +-1)`` of the template frame (its support points in those directions), so
+the corners mean the same spot on every member.
+
+Where those vertices are, on *every* member, that member's own support points
+(``CageModel.anchored``), the corners are a property of the surface alone and are read
+off the input: the input's points farthest along the same diagonals, found without any
+correspondence. That is the case of the Umetani cars (a quad cube wrapped onto each
+car; its 8 corners, vertices 0-7, are the car's support points along the diagonals on
+all 6 cars, exactly), and it matters because ICP cannot place the corners: a
+tangential slide changes the distances only at second order, and the fitted corners
+were 0.6-6 % of the diagonal off (docs/fit.md).
 
 ICP alternates two linear least-squares problems on the weighted targets of
-:mod:`.targets`: the corners for fixed ``b`` (``X`` is linear in ``C``), and ``b`` for
-fixed corners by one Gauss-Newton step (``dX_i / db_k = J_i M_ki``, ``J_i`` the
-cage's Jacobian at the vertex's parameter point).
+:mod:`.targets`: the corners for fixed ``b`` (``X`` is linear in ``C``; skipped when
+the corners are given), and ``b`` for fixed corners by one Gauss-Newton step
+(``dX_i / db_k = J_i M_ki``, ``J_i`` the cage's Jacobian at the vertex's parameter
+point).
 """
 
 from __future__ import annotations
@@ -71,12 +82,35 @@ def invert_cage(C: np.ndarray, X: np.ndarray, iterations: int = 30) -> np.ndarra
     return Q
 
 
+#: The 8 cube diagonals ``(+-1, +-1, +-1)`` in the template frame, in the order of BITS.
+DIAGONALS = 2.0 * BITS - 1.0
+
+
+def support_points(points: np.ndarray) -> np.ndarray:
+    """The indices of ``points`` farthest along the 8 cube diagonals (``DIAGONALS``)."""
+    return np.argmax(np.asarray(points) @ DIAGONALS.T, axis=0).astype(np.int64)
+
+
 def corner_vertices(mean: np.ndarray) -> np.ndarray:
-    """The vertices of ``mean`` farthest along the 8 diagonals of its bounding box."""
-    c = 0.5 * (mean.min(axis=0) + mean.max(axis=0))
-    h = np.maximum(0.5 * np.ptp(mean, axis=0), 1e-12)
-    U = (mean - c) / h
-    return np.array([int(np.argmax(U @ (2.0 * b - 1.0))) for b in BITS], dtype=np.int64)
+    """The vertices of ``mean`` farthest along the 8 cube diagonals of the template
+    frame (its support points in those directions; see :class:`CageModel`)."""
+    return support_points(mean)
+
+
+def anchored(members: np.ndarray, ids: np.ndarray, rtol: float = 1e-9) -> bool:
+    """Whether the corner vertices ``ids`` are, on *every* member ``(m, n, 3)``, that
+    member's own support points along the cube diagonals (to ``rtol`` of its size).
+
+    Then the corners are a property of the surface alone -- the point of the surface
+    farthest along each diagonal -- and can be read off a new car without any
+    correspondence (:func:`fit_cage`'s ``corners``).
+    """
+    for m in members:
+        h = m @ DIAGONALS.T  # (n, 8) heights along the diagonals
+        size = float(np.linalg.norm(np.ptp(m, axis=0)))
+        if (h.max(axis=0) - h[ids, np.arange(8)] > rtol * size).any():
+            return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -89,6 +123,7 @@ class CageModel:
     modes: np.ndarray
     sigma: np.ndarray
     faces: np.ndarray
+    anchored: bool = False
 
     @classmethod
     def from_members(
@@ -125,7 +160,7 @@ class CageModel:
         )
         k = int(keep.sum())
         sigma = s[:k] / np.sqrt(len(P) - 1)
-        return cls(ids, mean, Vt[:k].reshape(k, len(mean), 3), sigma, faces)
+        return cls(ids, mean, Vt[:k].reshape(k, len(mean), 3), sigma, faces, anchored(A, ids))
 
     @property
     def k(self) -> int:
@@ -146,10 +181,14 @@ def fit_cage(
     iterations: int = 20,
     prior: float = 1e-3,
     landmarks: tuple[np.ndarray, np.ndarray, float] | None = None,
+    corners: np.ndarray | None = None,
 ) -> MorphFit:
     """ICP fit of the cage model from the vertices ``start`` (the morphable fit).
 
-    The corners start at the least-squares cage of ``start`` at ``b = 0``. ``prior`` is
+    The corners start at the least-squares cage of ``start`` at ``b = 0``, or are
+    ``corners (8, 3)`` and stay there (the input's support points of an anchored
+    model: the corner vertices' parameter points are the unit cube's corners in every
+    member, so the modes do not move them and ``X[model.corners] == corners``). ``prior`` is
     the Gaussian prior's weight relative to the total data weight, as in
     :func:`.morph.fit_morph`; ``landmarks = (vertex ids, points, weight)`` pull as
     there. Returns a :class:`.morph.MorphFit` whose ``scale`` is the
@@ -158,7 +197,11 @@ def fit_cage(
     b = np.zeros(model.k)
     Q = model.shape(b)
     Wc = corner_weights(Q)
-    C = np.linalg.lstsq(Wc, start, rcond=None)[0]
+    C = (
+        np.linalg.lstsq(Wc, start, rcond=None)[0]
+        if corners is None
+        else np.array(corners, dtype=np.float64)
+    )
     X = Wc @ C
     floor = 0.05 * float(np.linalg.norm(np.ptp(samples, axis=0)))
     res = np.inf
@@ -179,9 +222,10 @@ def fit_cage(
             T[ids] = (W[ids, None] * T[ids] + wl * pts) / (W[ids] + wl)[:, None]
             W[ids] += wl
         res = float(tg.forward_distance.mean())
-        AtW = Wc.T * W  # corners for fixed b: X = Wc C is linear in C
-        C = np.linalg.solve(AtW @ Wc + 1e-12 * max(W.sum(), 1.0) * np.eye(8), AtW @ T)
-        X = Wc @ C
+        if corners is None:
+            AtW = Wc.T * W  # corners for fixed b: X = Wc C is linear in C
+            C = np.linalg.solve(AtW @ Wc + 1e-12 * max(W.sum(), 1.0) * np.eye(8), AtW @ T)
+            X = Wc @ C
         if model.k:  # b for fixed corners: one Gauss-Newton step
             G = np.einsum("ijk,mik->ijm", cage_jacobian(C, Q), model.modes).reshape(-1, model.k)
             w3 = np.repeat(W, 3)

@@ -32,11 +32,11 @@ from ..errors import MeshError, TopologyMismatchError
 from ..mesh import Mesh
 from ..progress import Progress
 from . import frame, landmarks
-from .cage import CageModel, fit_cage
+from .cage import CageModel, fit_cage, support_points
 from .frame import Axis, Similarity, Unit
 from .morph import MorphableModel, fit_morph, fit_nearest_member
 from .nonrigid import refine
-from .project import bad_faces, project, untangle
+from .project import project, untangle
 from .quality import FitReport, face_checks, judge, raise_if_bad, surface_distances
 from .surface import FIT_MAX_FACES, Surface, decimated, used_part
 
@@ -48,8 +48,13 @@ USER_LANDMARK_WEIGHT = 500.0
 #: nearest. ``bench/fit.py --no-cage`` turns it off to measure both routes in one run.
 CAGE_PRIOR = True
 
+#: Pin the cage's corners to the input's support points along the cube diagonals where
+#: the family's corners are its members' support points (:func:`.cage.anchored`; the
+#: Umetani cars: docs/fit.md). ``bench/fit.py --fitted-corners`` turns it off.
+CAGE_CORNERS = True
+
 #: Changes whenever the same input gives another fit (part of the cache key).
-ALGORITHM = 2
+ALGORITHM = 3
 
 
 class FitParams(BaseModel):
@@ -61,11 +66,16 @@ class FitParams(BaseModel):
     forward_axis: Axis = Field("auto", description="the input's forward (front) axis")
     unit: Unit = Field("auto", description="the input's length unit")
     landmarks: dict[int, tuple[float, float, float]] | None = Field(
-        None, description="template vertex index -> point in the input's coordinates")
+        None, description="template vertex index -> point in the input's coordinates"
+    )
     auto_landmarks: bool = Field(True, description="bumper, roof and tyre landmarks")
     samples: int = Field(10_000, ge=1000, le=200_000, description="input surface samples")
-    max_fit_faces: int = Field(FIT_MAX_FACES, ge=2000, le=1_000_000,
-                               description="faces of the decimated copy used for fitting")
+    max_fit_faces: int = Field(
+        FIT_MAX_FACES,
+        ge=2000,
+        le=1_000_000,
+        description="faces of the decimated copy used for fitting",
+    )
     check_quality: bool = Field(True, description="raise fit-quality-too-low on a bad fit")
 
 
@@ -86,7 +96,9 @@ def _members(template: Mesh, prototypes: Sequence[Mesh] | None) -> list[np.ndarr
             raise TopologyMismatchError(
                 f"prototype {p.name!r} has topology {p.topology_id}, the template "
                 f"{template.name!r} has {template.topology_id}: a prior needs one "
-                "connectivity", code="topology-mismatch")
+                "connectivity",
+                code="topology-mismatch",
+            )
         if not any(np.array_equal(p.vertices, m) for m in members):
             members.append(p.vertices)
     return members
@@ -196,8 +208,11 @@ def fit_mesh(
         lm_info["automatic"] = names
         auto = (ids, pts, AUTO_LANDMARK_WEIGHT)
         if user is not None:
-            lm = (np.concatenate([user[0], ids]), np.concatenate([user[1], pts]),
-                  USER_LANDMARK_WEIGHT)
+            lm = (
+                np.concatenate([user[0], ids]),
+                np.concatenate([user[1], pts]),
+                USER_LANDMARK_WEIGHT,
+            )
         else:
             lm = auto
         if len(ids):
@@ -207,19 +222,30 @@ def fit_mesh(
     # docs/fit.md); a prototype-based style car keeps its member-centred fit, which the
     # cage (centred at the mean) made worse (0.20 -> 0.97 %, measured). Only user
     # landmarks pull in the cage fit (the automatic ones made it worse: measured).
-    cage = CageModel.from_members(model.members, template.faces) if (
-        CAGE_PRIOR and nearest < 0) else None
+    cage = (
+        CageModel.from_members(model.members, template.faces)
+        if (CAGE_PRIOR and nearest < 0)
+        else None
+    )
     # the verdict's prior_chamfer stays the per-axis model's: its threshold was set on it,
     # and 18 more degrees of freedom would wrap a box or a bunny closer
     prior_chamfer_of = mf.vertices
     prior = mf.vertices
+    corners = None
     if cage is not None:
-        cf = fit_cage(cage, surf, P, N, mf.vertices, landmarks=user).vertices
+        if cage.anchored and CAGE_CORNERS:
+            # every member's corner vertex is the point of its surface farthest along its
+            # cube diagonal: on the input that point is read off without correspondence
+            # (from the full-resolution vertices: a support point is a vertex), where the
+            # ICP's tangential blindness left the fitted corners 0.6-6 % off (docs/fit.md)
+            Vs = sim.apply(V)
+            corners = Vs[support_points(Vs)]
+        cf = fit_cage(cage, surf, P, N, mf.vertices, landmarks=user, corners=corners).vertices
         # every triangle the guard of :mod:`.project` later measures against must be a
-        # sound one: a cage fit that turns or collapses any of the morphable fit's
-        # triangles (a folded cage) is not used
-        if np.isfinite(cf).all() and not bad_faces(cf, mf.vertices, template.faces).any():
-            prior = cf
+        # sound one: where the cage fit turns or collapses some of the morphable fit's
+        # triangles, those are blended back towards it (``untangle``)
+        if np.isfinite(cf).all():
+            prior = untangle(cf, mf.vertices, template.faces)
         else:
             cage = None
     t = lap("prior", t)
@@ -228,15 +254,21 @@ def fit_mesh(
     stage(0.35, "refine")
     # automatic landmarks steer the prior's global shape only: pulling single vertices
     # in the free stage distorted their neighbourhoods (measured, docs/fit.md)
-    X = refine(prior, template.faces, surf, P, N, landmarks=user,
-               progress=lambda f: stage(0.35 + 0.45 * f, "refine"))
+    X = refine(
+        prior,
+        template.faces,
+        surf,
+        P,
+        N,
+        landmarks=user,
+        progress=lambda f: stage(0.35 + 0.45 * f, "refine"),
+    )
     X = untangle(X, prior, template.faces)
     t = lap("refine", t)
 
     # 4. project onto the full-resolution input
     stage(0.8, "project")
-    full = surf if fit_src.faces is F or len(fit_src.faces) == len(F) else Surface(
-        sim.apply(V), F)
+    full = surf if fit_src.faces is F or len(fit_src.faces) == len(F) else Surface(sim.apply(V), F)
     Y = project(X, template.faces, full, reference=prior)
     t = lap("project", t)
 
@@ -247,34 +279,50 @@ def fit_mesh(
     flipped, degenerate = face_checks(Y, prior, template.faces, full.diagonal)
     seconds["report"] = round(time.perf_counter() - t, 3)
     seconds["total"] = round(time.perf_counter() - t_start, 3)
-    report = judge(FitReport(
-        **dist,
-        flipped_faces=flipped,
-        degenerate_faces=degenerate,
-        prior_chamfer=prior_dist["chamfer"],
-        transform=sim.to_dict(),
-        unit=unit,
-        up_axis=_axis_name(R, frame.UP),
-        forward_axis=_axis_name(R, frame.FORWARD),
-        input_vertices=mesh.n_vertices,
-        input_faces=mesh.n_faces,
-        fit_faces=int(len(fit_src.faces)),
-        template_vertices=template.n_vertices,
-        seconds=seconds,
-        prior={"members": len(model.members), "modes": model.k,
-               "centre": "mean" if nearest < 0 else f"member {nearest}",
-               "cage": cage is not None,
-               "member_scores": member_scores},
-        landmarks={**lm_info, "axis_scores": [float(s) for s in scores],
-                   **{k: v for k, v in frame_info.items() if k == "axis_aligned"}},
-    ))
+    report = judge(
+        FitReport(
+            **dist,
+            flipped_faces=flipped,
+            degenerate_faces=degenerate,
+            prior_chamfer=prior_dist["chamfer"],
+            transform=sim.to_dict(),
+            unit=unit,
+            up_axis=_axis_name(R, frame.UP),
+            forward_axis=_axis_name(R, frame.FORWARD),
+            input_vertices=mesh.n_vertices,
+            input_faces=mesh.n_faces,
+            fit_faces=int(len(fit_src.faces)),
+            template_vertices=template.n_vertices,
+            seconds=seconds,
+            prior={
+                "members": len(model.members),
+                "modes": model.k,
+                "centre": "mean" if nearest < 0 else f"member {nearest}",
+                "cage": cage is not None,
+                "cage_corners": None
+                if cage is None
+                else ("fitted" if corners is None else "support points"),
+                "member_scores": member_scores,
+            },
+            landmarks={
+                **lm_info,
+                "axis_scores": [float(s) for s in scores],
+                **{k: v for k, v in frame_info.items() if k == "axis_aligned"},
+            },
+        )
+    )
     stage(1.0, "done")
     if p.check_quality:
         raise_if_bad(report)
-    out = Mesh(Y, template.faces, f"{mesh.name}-fitted", {
-        "fitted_from": mesh.geometry_hash,
-        "template": template.name,
-        "template_topology": template.topology_id,
-        "fit_report": report.to_dict(),
-    })
+    out = Mesh(
+        Y,
+        template.faces,
+        f"{mesh.name}-fitted",
+        {
+            "fitted_from": mesh.geometry_hash,
+            "template": template.name,
+            "template_topology": template.topology_id,
+            "fit_report": report.to_dict(),
+        },
+    )
     return FitResult(out, report, sim, prior)

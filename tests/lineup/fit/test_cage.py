@@ -6,16 +6,31 @@ derivative of the map; Newton inverts a non-folded cage. And the model's own ans
 family whose members are *affine* images of one car has no modes (an affine map of
 the corners is the same affine map of the trilinear image, ``H_{A C} = A H_C`` because
 the weights sum to 1, so every member has the same parameter points), and its fit onto
-another affine image of that car is that image.
+another affine image of that car is that image. The corners read off the surface: a
+box's corners are its support points along the cube diagonals under every positive
+scaling, so a family of scaled boxes is anchored and its cage, pinned at a new box's
+support points, *is* that box (no ICP involved); a bump past a corner breaks it.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import trimesh
 
 from lineup import cars
-from lineup.fit.cage import BITS, CageModel, cage_jacobian, corner_weights, fit_cage, invert_cage
+from lineup.fit.cage import (
+    BITS,
+    DIAGONALS,
+    CageModel,
+    anchored,
+    cage_jacobian,
+    corner_weights,
+    fit_cage,
+    invert_cage,
+    support_points,
+)
 from lineup.fit.surface import Surface
+from lineup.meshio import load_mesh
 
 
 def test_unit_cube_cage_is_the_identity_and_weights_sum_to_one() -> None:
@@ -69,3 +84,50 @@ def test_affine_family_has_no_modes_and_fits_an_affine_member_exactly() -> None:
 def test_no_cage_without_a_family() -> None:
     sedan = cars.prototype_family()["sedan"]
     assert CageModel.from_members([sedan.vertices], sedan.faces) is None
+
+
+def _box() -> tuple[np.ndarray, np.ndarray]:
+    box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    V, F = trimesh.remesh.subdivide(box.vertices, box.faces)
+    return trimesh.remesh.subdivide(V, F)
+
+
+def test_scaled_boxes_are_anchored_and_the_pinned_cage_is_the_box() -> None:
+    V, F = _box()
+    # the box's corners, in the order of BITS: the vertex at the signs of the diagonal
+    ids = np.array([int(np.argmin(np.abs(V - 0.5 * d).sum(axis=1))) for d in DIAGONALS])
+    np.testing.assert_allclose(V[ids], 0.5 * DIAGONALS, atol=1e-12)
+    rng = np.random.default_rng(3)
+    members = [V * rng.uniform(0.5, 2.0, 3) + rng.uniform(-1, 1, 3) for _ in range(4)]
+    model = CageModel.from_members(members, F)
+    assert model is not None and model.anchored and model.k == 0
+    np.testing.assert_array_equal(model.corners, ids)
+    target = V * np.array([1.8, 1.3, 4.5]) + np.array([0.2, -0.1, 0.3])
+    np.testing.assert_array_equal(support_points(target), ids)
+    surf = Surface(target, F)
+    P, N = surf.sample(5_000)
+    # H_C of the members' shared parameter points with C = the target's corners is the
+    # target exactly: the scaling is an affine map of the cage (H_{A C} = A H_C)
+    fit = fit_cage(model, surf, P, N, start=members[0], corners=target[ids], iterations=3)
+    np.testing.assert_allclose(fit.vertices, target, atol=1e-9)
+
+
+def test_a_bump_past_a_corner_is_not_anchored() -> None:
+    V, F = _box()
+    ids = support_points(V)
+    bumped = V.copy()
+    j = int(np.argmin(np.abs(V - np.array([0.5, 0.5, 0.25])).sum(axis=1)))  # on an edge
+    bumped[j] += 0.5  # now farther along (1, 1, 1) than corner (1, 1, 1)
+    assert anchored(np.stack([V]), ids) and not anchored(np.stack([V, bumped]), ids)
+
+
+def test_umetani_corners_are_the_cube_corners_and_anchored(umetani_paths) -> None:  # noqa: ANN001
+    ms = [load_mesh(p) for p in umetani_paths]
+    # each Umetani car is a quad cube of 32 x 32 quads a face (6 * 32^2 + 2 vertices)
+    # wrapped onto the car, and its vertices 0-7 (the cube's corners, x fastest, then
+    # up, then forward) are the car's support points along the cube diagonals
+    assert all(m.n_vertices == 6 * 32**2 + 2 for m in ms)
+    model = CageModel.from_members([m.vertices for m in ms], ms[0].faces)
+    assert model is not None and model.anchored
+    umetani_order = [int(b[0]) + 2 * int(b[1]) + 4 * int(b[2]) for b in BITS]
+    np.testing.assert_array_equal(model.corners, umetani_order)

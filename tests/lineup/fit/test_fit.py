@@ -61,8 +61,12 @@ def test_builtin_style_car_remeshed_onto_the_sedan() -> None:
     fam = cars.prototype_family()
     case = synthetic.remesh(cars.car("gt"), "subdivide,decimate:0.3,shuffle,zup_mm")
     progress: list[float] = []
-    r = fit_mesh(case.mesh, fam["sedan"], [m for n, m in fam.items() if n != "sport"],
-                 progress=lambda f, s: progress.append(f))
+    r = fit_mesh(
+        case.mesh,
+        fam["sedan"],
+        [m for n, m in fam.items() if n != "sport"],
+        progress=lambda f, s: progress.append(f),
+    )
     h = mean_edge(fam["sedan"])
     err = correspondence(r, case)
     assert err.mean() < h
@@ -78,6 +82,8 @@ def test_umetani_car_onto_another_cars_connectivity(umetani_paths) -> None:  # n
     # no Umetani car is clearly nearest to another: the prior is centred at the mean,
     # which is where the cage prior refits it
     assert r.report.prior["centre"] == "mean" and r.report.prior["cage"] is True
+    # the family's corners are its members' support points: read off the input
+    assert r.report.prior["cage_corners"] == "support points"
     h = mean_edge(ms[1])
     err = correspondence(r, case)
     assert err.mean() < h
@@ -91,14 +97,16 @@ def test_umetani_car_onto_another_cars_connectivity(umetani_paths) -> None:  # n
 def test_quads_retriangulated_components_holes_and_noise(umetani_paths) -> None:  # noqa: ANN001
     ms = [load_mesh(p) for p in umetani_paths]
     quads = synthetic.read_obj_quads(str(umetani_paths[2]))
-    base = synthetic.Case("c2", np.array(ms[2].vertices), np.array(ms[2].faces),
-                          np.array(ms[2].vertices))
+    base = synthetic.Case(
+        "c2", np.array(ms[2].vertices), np.array(ms[2].faces), np.array(ms[2].vertices)
+    )
     case = synthetic.flip_quads(base, quads)
     assert not np.array_equal(np.sort(case.faces, axis=1), np.sort(ms[2].faces, axis=1))
     for op in ("split", "holes", "noise:0.0005", "shuffle", "zup_mm"):
         name, _, arg = op.partition(":")
-        case = synthetic.OPERATORS[name](case, float(arg)) if arg else \
-            synthetic.OPERATORS[name](case)
+        case = (
+            synthetic.OPERATORS[name](case, float(arg)) if arg else synthetic.OPERATORS[name](case)
+        )
     r = fit_mesh(case.mesh, ms[0], [m for i, m in enumerate(ms) if i != 2])
     h = mean_edge(ms[0])
     assert correspondence(r, case).mean() < h
