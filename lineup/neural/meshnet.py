@@ -229,13 +229,50 @@ class FaceKernelCorrelation(nn.Module):
     def forward(self, normals: torch.Tensor, neighbors: torch.Tensor) -> torch.Tensor:
         nb = gather_neighbors(normals, neighbors)  # (B, 3, m, 3)
         pts = torch.cat([normals.unsqueeze(3), nb], 3).permute(0, 2, 3, 1)  # (B, m, 4, 3)
-        w = self.kernel_points()  # (K, 4, 3)
-        # |p - w|^2 = |p|^2 + |w|^2 - 2 p.w  (|w| = 1); avoids a (B, m, K, 4, 4, 3) tensor
-        dot = torch.einsum("bmic,kjc->bmkij", pts, w)
-        p2 = (pts * pts).sum(-1)[:, :, None, :, None]
-        dist = p2 + 1.0 - 2.0 * dot
-        fea = torch.exp(-dist / (2 * self.sigma**2)).sum(dim=(3, 4)) / 16.0  # (B, m, K)
+        B, m = pts.shape[:2]
+        K = self.num_kernel
+        inv_s2 = 1.0 / self.sigma**2
+        # exp(-|p - w|^2 / 2s^2) with |p - w|^2 = |p|^2 + 1 - 2 p.w (|w| = 1)
+        #   = exp([p, -(|p|^2 + 1)/2] . [w/s^2, 1/s^2]):
+        # one matrix product of 4-vectors gives every exponent of the (B*m*4, 4*K)
+        # block, and _exp_sum takes the exponentials and the sum over the 4 x 4 point
+        # pairs in one pass with a one-pass backward. Spelt as neg/div/sub/mul/exp/sum
+        # over that 16K-value-per-face block, these were ~60 % of a stylization step
+        # on the CPU; now ~30 % (same values to 1e-15 in float64, tests).
+        flat = pts.reshape(B * m * 4, 3)
+        half_sq = (flat * flat).sum(-1, keepdim=True).add(1.0).mul(-0.5)
+        lhs = torch.cat([flat, half_sq], 1)  # (B*m*4, 4)
+        # rows ordered (kernel point j, kernel k), so the pair sum is over the middle
+        # axis of (B*m, 16, K)
+        w = self.kernel_points().transpose(0, 1).reshape(4 * K, 3)
+        rhs = torch.cat([w, torch.ones_like(w[:, :1])], 1) * inv_s2  # (4*K, 4)
+        logits = (lhs @ rhs.t()).reshape(B * m, 16, K)
+        fea = _exp_sum(logits).reshape(B, m, K) / 16.0
         return self.relu(self.bn(fea.transpose(1, 2)))
+
+
+class _ExpSum(torch.autograd.Function):
+    """``exp(x).sum(1)`` for ``x`` of shape ``(N, P, K)``, keeping ``exp(x)`` for backward.
+
+    Autograd's own chain (exp, then sum) materialises the expanded gradient of the sum
+    (a full ``(N, P, K)`` copy) before multiplying it by ``exp(x)``; here the backward
+    is one broadcast product ``g[:, None, :] * exp(x)``.
+    """
+
+    @staticmethod
+    def forward(ctx: object, x: torch.Tensor) -> torch.Tensor:
+        e = torch.exp(x)
+        ctx.save_for_backward(e)  # type: ignore[attr-defined]
+        return e.sum(1)
+
+    @staticmethod
+    def backward(ctx: object, grad: torch.Tensor) -> torch.Tensor:
+        (e,) = ctx.saved_tensors  # type: ignore[attr-defined]
+        return e * grad.unsqueeze(1)
+
+
+def _exp_sum(x: torch.Tensor) -> torch.Tensor:
+    return _ExpSum.apply(x)  # type: ignore[no-any-return]
 
 
 class SpatialDescriptor(nn.Module):

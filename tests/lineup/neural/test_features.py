@@ -152,3 +152,48 @@ def test_gradients_reach_vertices_and_match_finite_differences() -> None:
         Vm[i, k] -= eps
         fd = (loss(Vp) - loss(Vm)).item() / (2 * eps)
         assert fd == pytest.approx(grad[i, k].item(), rel=1e-4, abs=1e-6)
+
+
+def _kernel_correlation_naive(fkc, normals: torch.Tensor, neighbors: torch.Tensor) -> torch.Tensor:
+    """Feng et al.'s face kernel correlation spelt out: for every face, the mean over its
+    4 normals (own + 3 neighbours) and each kernel's 4 points of exp(-|p - w|^2 / 2s^2),
+    one explicit difference vector per pair, then the layer's batch norm and ReLU."""
+    from lineup.neural.meshnet import gather_neighbors
+
+    nb = gather_neighbors(normals, neighbors)
+    pts = torch.cat([normals.unsqueeze(3), nb], 3).permute(0, 2, 3, 1)  # (B, m, 4, 3)
+    w = fkc.kernel_points()  # (K, 4, 3)
+    diff = pts[:, :, None, :, None, :] - w[None, None, :, None, :, :]  # (B, m, K, 4, 4, 3)
+    corr = torch.exp(-(diff * diff).sum(-1) / (2 * fkc.sigma**2)).mean(dim=(3, 4))
+    return fkc.relu(fkc.bn(corr.transpose(1, 2)))
+
+
+def test_kernel_correlation_matches_the_explicit_pairwise_form() -> None:
+    from lineup.neural.meshnet import FaceKernelCorrelation
+
+    torch.manual_seed(0)
+    fkc = FaceKernelCorrelation(num_kernel=16, sigma=0.2).double().eval()
+    with torch.no_grad():  # non-trivial batch-norm statistics, so they are exercised too
+        fkc.bn.running_mean.uniform_(0.0, 0.5)
+        fkc.bn.running_var.uniform_(0.5, 2.0)
+    m = 50
+    normals = torch.nn.functional.normalize(torch.randn(2, 3, m, dtype=torch.float64), dim=1)
+    normals[0, :, 3] = 0.0  # a degenerate face: zero normal, |p| = 0 (not a unit vector)
+    neighbors = torch.randint(0, m, (2, m, 3))
+    torch.testing.assert_close(
+        fkc(normals, neighbors), _kernel_correlation_naive(fkc, normals, neighbors),
+        rtol=1e-12, atol=1e-12,
+    )
+
+
+def test_kernel_correlation_gradients_match_finite_differences() -> None:
+    from lineup.neural.meshnet import FaceKernelCorrelation, _exp_sum
+
+    torch.manual_seed(1)
+    x = torch.randn(4, 16, 5, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(_exp_sum, (x,))
+    fkc = FaceKernelCorrelation(num_kernel=4, sigma=0.3).double().eval()
+    m = 8
+    normals = torch.randn(1, 3, m, dtype=torch.float64, requires_grad=True)
+    neighbors = torch.randint(0, m, (1, m, 3))
+    assert torch.autograd.gradcheck(lambda n: fkc(n, neighbors), (normals,))
