@@ -148,10 +148,11 @@ class StylizeParams(BaseModel):
 
 
 #: Seconds of one Adam iteration per working face, measured by ``bench/neural_timing.py``
-#: on this 2-core CPU (300 iterations on 2000 faces: 8-12 s, i.e. 1.3-2e-5 s, with the 11a
-#: network), times 1.55 for the 11c network's wider structural descriptor (60 vs 39 ms
-#: per 2000-face iteration on Spot, both in one run at 1 thread, load ~4; docs/neural.md)
-SECONDS_PER_FACE_ITERATION = 2.6e-5
+#: on this 2-core CPU with the 11c network and its fused kernel correlation: Spot's
+#: whole CLI 10.3 s = 3.0 s fixed + 300 iterations on 2000 faces (1.2e-5 s at 2 threads,
+#: load ~2); 16.1 s at 1 thread (2.2e-5); 60 iterations at 1 thread, load ~12: 1.7e-5.
+#: The 2e-5 here is a middle value for a budget check (docs/neural.md, Timing).
+SECONDS_PER_FACE_ITERATION = 2.0e-5
 #: Fixed cost per content mesh: resampling, features, the style's Gram matrices.
 SECONDS_PER_CONTENT = 3.0
 
