@@ -76,8 +76,11 @@ def test_stylization_records_method_preset_and_content_meshes(client, blobs) -> 
     p = r.json()["params"]
     assert p["method"] == "cubic" and p["cubeness"] == 0.4
     assert p["content_meshes"] == {blobs[0]["name"]: mid}
+    # few iterations: the API refuses what its time estimate puts past this test app's
+    # short task limit (16 s), and what is checked here is only what the record keeps
     r = client.post("/v1/stylizations", headers=A, json={
-        "content": mid, "style": "icosahedron", "overrides": {"preset": "paper"}})
+        "content": mid, "style": "icosahedron",
+        "overrides": {"preset": "paper", "iterations": 20}})
     assert r.status_code == 202, r.text
     assert r.json()["params"]["method"] == "neural" and r.json()["params"]["preset"] == "paper"
 
