@@ -46,7 +46,7 @@ import numpy as np
 
 from .morph import MorphFit
 from .surface import Surface
-from .targets import icp_targets
+from .targets import icp_targets, with_landmarks
 
 #: The 8 corners as bits (lateral, up, forward), in the order of ``corner_weights``.
 BITS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=bool)
@@ -214,13 +214,7 @@ def fit_cage(
             sample_normals,
             floor=floor if it < iterations // 2 else floor / 3,
         )
-        W, T = tg.weight, tg.point
-        if landmarks is not None:
-            ids, pts, lw = landmarks
-            wl = lw * W.mean()
-            W, T = W.copy(), T.copy()
-            T[ids] = (W[ids, None] * T[ids] + wl * pts) / (W[ids] + wl)[:, None]
-            W[ids] += wl
+        W, T = with_landmarks(tg.weight, tg.point, landmarks)
         res = float(tg.forward_distance.mean())
         if corners is None:
             AtW = Wc.T * W  # corners for fixed b: X = Wc C is linear in C

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import LineupInputError
 from .surface import Surface
-from .targets import icp_targets
+from .targets import icp_targets, with_landmarks
 
 #: Centre the model at the nearest member only when it is this much nearer than the next.
 NEAREST_RATIO = 0.55
@@ -120,13 +120,7 @@ def fit_morph(
     for it in range(iterations):
         tg = icp_targets(X, model.faces, surface, samples, sample_normals,
                          floor=floor if it < iterations // 2 else floor / 3)
-        W, T = tg.weight, tg.point
-        if landmarks is not None:
-            ids, pts, lw = landmarks
-            wl = lw * W.mean()
-            W, T = W.copy(), T.copy()
-            T[ids] = (W[ids, None] * T[ids] + wl * pts) / (W[ids] + wl)[:, None]
-            W[ids] += wl
+        W, T = with_landmarks(tg.weight, tg.point, landmarks)
         res = float(tg.forward_distance.mean())
         shape = model.shape(alpha)
         if model.k:  # (alpha, t) for fixed s: one linear least-squares problem

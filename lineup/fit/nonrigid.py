@@ -27,7 +27,7 @@ from scipy.sparse.linalg import splu
 
 from ..spectral.laplacian import cotangent_stiffness, mass_matrix
 from .surface import Surface
-from .targets import icp_targets
+from .targets import icp_targets, with_landmarks
 
 #: Cut-off wavelengths as fractions of the bounding-box diagonal, coarse to fine.
 SCHEDULE: tuple[float, ...] = (0.25, 0.15, 0.09, 0.06, 0.04)
@@ -76,12 +76,7 @@ def refine(
         floor = diag * (0.02 if level == 0 else 0.01)
         for _ in range(steps_per_level):
             tg = icp_targets(X, F, surface, samples, sample_normals, floor=floor)
-            W, T = tg.weight.copy(), tg.point.copy()
-            if landmarks is not None:
-                ids, pts, lw = landmarks
-                wl = lw * W.mean()
-                T[ids] = (W[ids, None] * T[ids] + wl * pts) / (W[ids] + wl)[:, None]
-                W[ids] += wl
+            W, T = with_landmarks(tg.weight, tg.point, landmarks)
             lam = W.mean() * n * (wavelength * diag) ** 4 / area
             X = solve_regularised(K, lam, W, T, X0)
             done += 1

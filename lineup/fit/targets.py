@@ -65,3 +65,29 @@ def icp_targets(
         np.add.at(S, j, samples * wb[:, None])
     T = np.where(W[:, None] > 0, S / np.maximum(W, 1e-300)[:, None], X)
     return Targets(W, T, d)
+
+
+#: landmarks as the fit stages take them: template vertex ids ``(l,)``, their target
+#: points ``(l, 3)`` and a weight relative to the mean data weight
+Landmarks = tuple[np.ndarray, np.ndarray, float]
+
+
+def with_landmarks(
+    weight: np.ndarray, point: np.ndarray, landmarks: Landmarks | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The per-vertex targets with landmark pulls merged in (new arrays when there are any).
+
+    A landmark vertex's target becomes the weighted mean of its data target and its
+    landmark point, with the landmark weighing ``lw`` times the mean data weight (so the
+    pull does not depend on the number or density of the samples), and its weight grows
+    by that much: the least-squares term ``W_i |x_i - T_i|^2 + w_l |x_i - p_i|^2`` equals
+    ``(W_i + w_l) |x_i - T'_i|^2`` plus a constant.
+    """
+    if landmarks is None:
+        return weight, point
+    ids, pts, lw = landmarks
+    wl = lw * weight.mean()
+    W, T = weight.copy(), point.copy()
+    T[ids] = (W[ids, None] * T[ids] + wl * pts) / (W[ids] + wl)[:, None]
+    W[ids] += wl
+    return W, T

@@ -33,7 +33,7 @@ import time
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import pytest
 
@@ -205,6 +205,32 @@ def live_service(tmp_path: Path) -> Iterator[dict]:
         r.close()
 
 
+
+def _run_browser_script(
+    script: Path, env: dict[str, str], timeout: float, label: str, live_service: dict[str, Any]
+) -> dict[str, Any]:
+    """Run a node/Chromium script; its last JSON line is the summary, which must say ok
+    (else the failure, the page, the script's stderr and the service's logs)."""
+    proc = subprocess.run(
+        ["node", str(script)],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    summary: dict[str, Any] = json.loads(lines[-1]) if lines else {}
+    logs = "\n".join(
+        f"--- {k} log ---\n{p.read_text()[-2500:]}" for k, p in live_service["logs"].items()
+    )
+    assert proc.returncode == 0 and summary.get("ok"), (
+        f"{label} failed: {summary.get('error')}\npage: {summary.get('page')}\n"
+        f"--- {label} stderr ---\n{proc.stderr[-4000:]}\n{logs}"
+    )
+    return summary
+
 def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
     # never docs/img/ directly: a test run must not rewrite committed files
     shots = Path(os.environ.get("LINEUP_SCREENSHOT_DIR") or tmp_path / "shots")
@@ -226,24 +252,7 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
         STUDIO_SOLVER=os.environ.get("STUDIO_SOLVER", "exact"),
         STUDIO_BASIS_K=str(BASIS_K),
     )
-    proc = subprocess.run(
-        ["node", str(SCRIPT)],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=115,
-        check=False,
-    )
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
-    summary = json.loads(lines[-1]) if lines else {}
-    logs = "\n".join(
-        f"--- {k} log ---\n{p.read_text()[-2500:]}" for k, p in live_service["logs"].items()
-    )
-    assert proc.returncode == 0 and summary.get("ok"), (
-        f"e2e failed: {summary.get('error')}\npage: {summary.get('page')}\n"
-        f"--- e2e stderr ---\n{proc.stderr[-4000:]}\n{logs}"
-    )
+    summary = _run_browser_script(SCRIPT, env, 115, "e2e", live_service)
     assert summary["consoleErrors"] == []
     # step timings, shown with `pytest -rP` (the job time dominates: bases + line-up)
     print(json.dumps([(st["name"], st["t"]) for st in summary["steps"]]), summary.get("neural"))
@@ -319,24 +328,7 @@ def test_studio_fits_a_car_of_another_connectivity(live_service: dict, tmp_path:
         STUDIO_WORK=str(work),
         STUDIO_N_FAMILY=str(cars.N_VERTICES),
     )
-    proc = subprocess.run(
-        ["node", str(FIT_SCRIPT)],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=280,
-        check=False,
-    )
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
-    summary = json.loads(lines[-1]) if lines else {}
-    logs = "\n".join(
-        f"--- {k} log ---\n{p.read_text()[-2500:]}" for k, p in live_service["logs"].items()
-    )
-    assert proc.returncode == 0 and summary.get("ok"), (
-        f"fit e2e failed: {summary.get('error')}\npage: {summary.get('page')}\n"
-        f"--- fit e2e stderr ---\n{proc.stderr[-4000:]}\n{logs}"
-    )
+    summary = _run_browser_script(FIT_SCRIPT, env, 280, "fit e2e", live_service)
     print(json.dumps([(st["name"], st["t"]) for st in summary["steps"]]))
     # known from the construction of the input: Z-up millimetres, rendered as the panel
     # shows them (3 decimals of a percentage)
