@@ -141,6 +141,12 @@ class Settings(BaseSettings):
     reaper_interval: float = Field(
         1.0, gt=0, le=60, description="Seconds between the reaper's passes over running jobs."
     )
+    lost_message_seconds: float = Field(
+        30.0, gt=0, le=3600,
+        description="A queued job whose task message has been in no queue (and taken by "
+        "no worker that started it) for this long is sent again by the reaper: the "
+        "message was lost (a worker killed between taking it and recording it).",
+    )
     api_reaper: bool = Field(
         True, description="Run a reaper in each API process too (besides every worker)."
     )

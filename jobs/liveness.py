@@ -28,6 +28,10 @@ it. Every running job holds a **lease**, a Redis key with a short TTL::
   (``attempts < max_attempts``) or failed ``worker-lost``; one with a cancel request is
   canceled. When Redis restarted (its ``run_id`` changed) it also re-sends every
   ``queued`` job, whose message may have been lost with the unsynced tail of the AOF.
+  And every ``lost_message_seconds / 3`` it looks for ``queued`` jobs whose message
+  the broker no longer holds (:meth:`Reaper.resend_lost`): kombu's Redis transport
+  pops a message (``BRPOP``) and only then records it as unacknowledged, so a worker
+  SIGKILLed between the two loses it for good, and Celery has nothing to restore.
 
 Redelivery time after a SIGKILL is therefore at most ``lease_seconds`` +
 ``reaper_interval`` + the time a free worker needs to pick the message up, whatever
@@ -38,6 +42,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import os
 import signal
 import socket
@@ -53,6 +58,7 @@ from jobs.config import Settings
 from jobs.dispatch import enqueue, requeue
 from jobs.epoch import current_epoch
 from jobs.problems import time_limit_problem, worker_lost_problem
+from jobs.queue import broker_task_ids
 from jobs.records import JobRecord, JobStatus, JobStore, utcnow
 from jobs.runtime import get_store
 
@@ -450,8 +456,11 @@ class Reaper(_Periodic):
         self.lock_key = jobs.system_key("reaper:lock")
         #: the Redis run_id last seen by any reaper (survives a restart with AOF)
         self.run_id_key = jobs.system_key("reaper:redis-run-id")
-        self.stats = {"requeued": 0, "failed": 0, "canceled": 0, "resent": 0}
+        #: job id -> unix time this reaper (or another) last re-sent its lost message
+        self.resent_key = jobs.system_key("reaper:lost-resent")
+        self.stats = {"requeued": 0, "failed": 0, "canceled": 0, "resent": 0, "lost": 0}
         self._next_sweep = time.monotonic() + 60.0  # not in the first minute of a start
+        self._next_lost_check = time.monotonic()
 
     def _hold_lock(self) -> bool:
         ttl = int(self.s.reaper_interval * 2000)  # a dead holder blocks 2 passes at most
@@ -498,7 +507,57 @@ class Reaper(_Periodic):
                     self.resend(rec, self.s)
                     done["resent"] = done.get("resent", 0) + 1
                     self.stats["resent"] += 1
+        elif time.monotonic() >= self._next_lost_check:
+            self._next_lost_check = time.monotonic() + max(
+                self.interval, self.s.lost_message_seconds / 3)
+            if lost := self.resend_lost():
+                done["lost"] = lost
+                self.stats["lost"] += lost
         return done
+
+    def resend_lost(self, now: float | None = None) -> int:
+        """Send again every ``queued`` job whose task message is gone (public for tests).
+
+        A job is a suspect when it has been ``queued`` for ``lost_message_seconds``
+        since its record last changed (its submit, or its re-queue) and since our last
+        re-send of it; only then is the broker read (:func:`jobs.queue.broker_task_ids`,
+        one pass over the queues and the unacknowledged hash). A suspect whose message
+        waits in a queue is just behind others. One that a worker took less than
+        ``lost_message_seconds`` ago is about to start. Anything else lost its message:
+        a worker killed between popping it and recording it as taken (gone for good),
+        one killed after taking it but before starting it (Celery would restore it
+        only after ``visibility_timeout``, 70 min), or an API process that stopped
+        between storing the record and sending the task. It is sent again ahead of
+        the queue (it has waited its turn); a duplicate is harmless (:func:`claim`).
+        Returns how many were sent.
+        """
+        s, r = self.s, self.jobs.r
+        now = time.time() if now is None else now
+        ids = [i for i in (_text(x) for x in r.smembers(self.jobs.state_key("queued"))) if i]
+        last = {_text(k) or "": float(v) for k, v in r.hgetall(self.resent_key).items()}
+        if gone := set(last) - set(ids):  # no longer queued: forget our re-sends
+            r.hdel(self.resent_key, *gone)
+        suspects: list[JobRecord] = []
+        raws = r.mget([self.jobs.job_key(i) for i in ids]) if ids else []
+        for job_id, raw in zip(ids, raws, strict=True):
+            if raw is None:
+                continue
+            rec = JobRecord.model_validate_json(raw)
+            since = max(rec.updated_at.timestamp(), last.get(job_id, 0.0))
+            if rec.status is JobStatus.queued and now - since >= s.lost_message_seconds:
+                suspects.append(rec)
+        if not suspects:
+            return 0
+        waiting, taken = broker_task_ids(s, r)
+        sent = 0
+        for rec in suspects:
+            if rec.id in waiting or now - taken.get(rec.id, -math.inf) < s.lost_message_seconds:
+                continue
+            self.enqueue(rec, s)
+            r.hset(self.resent_key, rec.id, now)
+            sent += 1
+            log.warning("job re-sent: its task message was lost", extra={"job_id": rec.id})
+        return sent
 
     def _redis_restarted(self) -> bool:
         """Whether Redis restarted since the last pass: its ``run_id`` is new per start;

@@ -33,9 +33,12 @@ Every choice below is about not losing or repeating work:
 
 from __future__ import annotations
 
+import contextlib
+import json
 import socket
 import uuid
 from collections.abc import Sequence
+from typing import Any
 
 from jobs.config import Settings
 from jobs.records import lane
@@ -64,6 +67,46 @@ def queue_redis_keys(settings: Settings, queue: str) -> list[str]:
     list per priority step (``<queue>`` for 0, ``<queue>\x06\x16<p>`` for the others)."""
     base = f"{settings.namespace}:celery:{queue_name(settings, queue)}"
     return [base] + [f"{base}\x06\x16{p}" for p in (3, 6, 9)]
+
+
+def unacked_redis_keys(settings: Settings) -> tuple[str, str]:
+    """``(hash, index)``: kombu's Redis transport keeps every message a worker took and
+    has not acknowledged in a hash (delivery tag -> ``[message, exchange, routing key]``)
+    and the time it was taken in a sorted set beside it."""
+    prefix = f"{settings.namespace}:celery:"
+    return f"{prefix}unacked", f"{prefix}unacked_index"
+
+
+def _task_id(raw: bytes | str) -> str | None:
+    with contextlib.suppress(ValueError, TypeError, AttributeError):
+        payload = json.loads(raw)
+        if isinstance(payload, list):  # an unacked entry: [message, exchange, routing key]
+            payload = payload[0]
+        return str(payload["headers"]["id"])
+    return None
+
+
+def broker_task_ids(settings: Settings, r: Any) -> tuple[set[str], dict[str, float]]:
+    """What the broker holds of our tasks: the ids waiting in any queue (every
+    priority list), and, for the ones a worker took but has not acknowledged, the time
+    (unix seconds) it took them. Reads the lists and the hash in one pass each: the
+    reaper calls it only when some queued job has waited suspiciously long."""
+    waiting: set[str] = set()
+    for queue in {settings.queue_spectral, settings.queue_neural}:
+        for key in queue_redis_keys(settings, queue):
+            for raw in r.lrange(key, 0, -1):
+                if (tid := _task_id(raw)) is not None:
+                    waiting.add(tid)
+    taken: dict[str, float] = {}
+    hkey, zkey = unacked_redis_keys(settings)
+    when = {(k.decode() if isinstance(k, bytes) else k): score
+            for k, score in r.zrange(zkey, 0, -1, withscores=True)}
+    for tag, raw in r.hgetall(hkey).items():
+        tid = _task_id(raw)
+        if tid is not None:
+            tag = tag.decode() if isinstance(tag, bytes) else tag
+            taken[tid] = max(taken.get(tid, 0.0), when.get(tag, 0.0))
+    return waiting, taken
 
 
 def celery_config(settings: Settings) -> dict[str, object]:

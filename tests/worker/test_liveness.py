@@ -5,17 +5,20 @@ processes with the production lease/reaper defaults.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import time
+from datetime import timedelta
 from pathlib import Path
 
 import pytest
 
 from jobs import liveness
 from jobs.config import Settings
-from jobs.dispatch import submit
-from jobs.records import JobRecord, JobStatus, JobStore, wait_for
+from jobs.dispatch import celery_for, submit
+from jobs.queue import queue_for_kind, queue_redis_keys
+from jobs.records import JobRecord, JobStatus, JobStore, utcnow, wait_for
 from jobs.runtime import get_job_store
 from tests.queue_fixtures import WorkerPool, make_settings
 
@@ -115,6 +118,55 @@ def test_reaper_resends_queued_jobs_after_a_redis_restart(jobs: JobStore,
     assert queued.id in sent
 
 
+def _backdate(jobs: JobStore, rec: JobRecord, seconds: float) -> None:
+    """The record as if it had last changed ``seconds`` ago (its submit, for a queued
+    job), written as it is stored."""
+    rec = jobs.get(rec.id)  # type: ignore[assignment]
+    rec.updated_at = utcnow() - timedelta(seconds=seconds)
+    jobs.r.set(jobs.job_key(rec.id), rec.model_dump_json())
+
+
+def test_reaper_resends_queued_jobs_whose_message_is_lost(tmp_path: Path, redis_up: None
+                                                          ) -> None:
+    """Production defaults, a namespace no worker serves, the broker's real state: a
+    queued job is sent again only when its message is in no queue and taken by no
+    worker lately, and only once per ``lost_message_seconds``."""
+    s = make_settings(tmp_path, "-lost", production=True)
+    jobs, limit = get_job_store(s), s.lost_message_seconds
+    with contextlib.ExitStack() as stack:
+        stack.callback(jobs.purge_namespace)
+        lost = _record(jobs, seconds=1)  # stored; its message popped and gone with a worker
+        waiting = submit(jobs, JobRecord(tenant="t", kind="sleep", params={"n": 1}), s)
+        taken = submit(jobs, JobRecord(tenant="t", kind="sleep", params={"n": 2}), s)
+        fresh = _record(jobs, seconds=2)
+        # a consumer takes `taken`'s message without acknowledging it, as a worker does
+        # (kombu moves it to the unacknowledged hash), and `waiting`'s stays in the
+        # queue; the connection stays open to the end (closing it would put it back)
+        conn = stack.enter_context(celery_for(s).connection_for_read())
+        ch = conn.default_channel
+        got = [ch.basic_get(queue_for_kind(s, "sleep"), no_ack=False) for _ in range(2)]
+        ids = [m.headers["id"] if m is not None else None for m in got]
+        assert sorted(map(str, ids)) == sorted([waiting.id, taken.id])
+        back = got[ids.index(waiting.id)]
+        ch.basic_reject(back.delivery_tag, requeue=True)
+        for rec in (lost, waiting, taken):
+            _backdate(jobs, rec, limit + 1)
+        sent: list[str] = []
+        reaper = liveness.Reaper(s, jobs, lambda rec, _s: sent.append(rec.id), "test")
+        assert reaper.resend_lost() == 1 and sent == [lost.id]
+        assert reaper.resend_lost() == 0  # re-sent just now: not again yet
+        # a limit later: `lost` is still nowhere, `taken` was taken too long ago (its
+        # worker died before starting it), `fresh` has now waited; `waiting` still waits
+        sent.clear()
+        later = time.time() + limit + 1
+        assert reaper.resend_lost(now=later) == 3
+        assert sorted(sent) == sorted([lost.id, taken.id, fresh.id])
+        # a job that is no longer queued is forgotten
+        jobs.update(lost.id, lambda r: setattr(r, "status", JobStatus.canceled))
+        reaper.resend_lost(now=later)
+        assert jobs.r.hget(reaper.resent_key, lost.id) is None
+
+
 # --------------------------------------------------------------------------- real workers
 
 
@@ -145,6 +197,31 @@ def test_sigkilled_worker_job_runs_again_within_the_lease(pool: WorkerPool, tmp_
         print(f"\nre-queued and running again {took:.1f} s after the SIGKILL "
               f"(lease {s.lease_seconds} s, reaper every {s.reaper_interval} s)")
         assert took < 60 < s.visibility_timeout
+    finally:
+        jobs.purge_namespace()
+
+
+@pytest.mark.slow
+def test_a_job_whose_message_a_dying_worker_popped_still_runs(pool: WorkerPool,
+                                                               tmp_path: Path) -> None:
+    """Production defaults: kombu pops a message and only then records it as taken, so
+    a worker SIGKILLed in between leaves a ``queued`` job with no message anywhere
+    (seen once in a CI chaos run). Popped here by hand, as that worker did, with the
+    record as it is ``lost_message_seconds`` later: a worker's reaper sends it again
+    and the job runs once."""
+    s = make_settings(tmp_path, "-popped", production=True)
+    jobs = get_job_store(s)
+    try:
+        rec = submit(jobs, JobRecord(tenant="t", kind="sleep", params={"seconds": 0.2}), s)
+        popped = [m for key in queue_redis_keys(s, s.queue_spectral)
+                  if (m := jobs.r.rpop(key)) is not None]
+        assert len(popped) == 1 and rec.id.encode() in popped[0]
+        _backdate(jobs, rec, s.lost_message_seconds)
+        t0 = time.monotonic()
+        pool.start(s)
+        done = wait_for(jobs, rec.id, timeout=90)
+        assert done.status is JobStatus.succeeded and done.attempts == 1, done
+        print(f"\nthe lost job ran {time.monotonic() - t0:.1f} s after its worker started")
     finally:
         jobs.purge_namespace()
 
