@@ -393,24 +393,16 @@ def requeue_orphan(
     done: ``requeued``, ``failed``, ``canceled`` or ``skipped`` (it has a lease again,
     or it is not running any more). ``charge=False`` (an orderly shutdown took the job
     away, not a fault): the attempt is given back."""
-    key, lkey = jobs.job_key(job_id), jobs.lease_key(job_id)
-    while True:
-        with jobs.r.pipeline() as pipe:
-            try:
-                pipe.watch(key, lkey)
-                raw = pipe.get(key)
-                if raw is None:
-                    pipe.unwatch()
-                    pipe.srem(jobs.state_key("running"), job_id)  # index of a lost record
-                    return "skipped"
-                rec = JobRecord.model_validate_json(raw)
-                if rec.status is not JobStatus.running or pipe.exists(lkey):
-                    pipe.unwatch()
-                    return "skipped"
-                cancel = bool(pipe.exists(jobs.cancel_key(job_id)))
-            except WatchError:
-                continue
-        break
+    # plain reads, no transaction: every write below is fenced by the attempt, so a
+    # claim that slips in between makes them no-ops
+    raw = jobs.r.get(jobs.job_key(job_id))
+    if raw is None:
+        jobs.r.srem(jobs.state_key("running"), job_id)  # index of a lost record
+        return "skipped"
+    rec = JobRecord.model_validate_json(raw)
+    if rec.status is not JobStatus.running or jobs.r.exists(jobs.lease_key(job_id)):
+        return "skipped"
+    cancel = bool(jobs.r.exists(jobs.cancel_key(job_id)))
     if cancel:
         jobs.mark_canceled(job_id, attempt=rec.attempts)
         return "canceled"
