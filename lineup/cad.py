@@ -220,6 +220,29 @@ def _occt() -> Any:
     return OCP
 
 
+#: every OCCT module the tessellation imports (:func:`preload`)
+_OCCT_MODULES = (
+    "BRep", "BRepAdaptor", "BRepBndLib", "BRepBuilderAPI", "BRepMesh", "BRepTools", "Bnd",
+    "GeomAbs", "IFSelect", "IGESControl", "Message", "STEPControl", "TopAbs", "TopExp",
+    "TopLoc", "TopoDS", "collections",
+)
+
+
+def preload() -> None:
+    """Import OCCT's modules now, if the extra is installed (a no-op otherwise).
+
+    The memory-capped child of :mod:`lineup.meshio` calls it *before* it caps its
+    address space: mapping OCCT's ~40 shared libraries is a fixed cost of the reader,
+    not of the file, and an import that failed under the cap would read as
+    ``cad-support-missing``.
+    """
+    import importlib
+
+    with contextlib.suppress(ImportError):
+        for name in _OCCT_MODULES:
+            importlib.import_module(f"OCP.{name}")
+
+
 @contextlib.contextmanager
 def _stdout_to_stderr() -> Iterator[None]:
     """OCCT's translators print to the C++ ``cout``; a CLI's stdout (a JSON report) and

@@ -12,16 +12,26 @@ from pathlib import Path
 from .cad import DEFAULT_ANGULAR_TOLERANCE, DEFAULT_CAD, DEFAULT_RELATIVE_TOLERANCE, CadParams
 from .errors import MeshError
 from .mesh import Mesh
-from .meshio import load_mesh
+from .meshio import DEFAULT_LIMITS, MeshLimits, load_mesh
 
 
-def load_input_mesh(spec: str, cad: CadParams = DEFAULT_CAD) -> Mesh:
-    """A mesh file, or the name of a built-in car when no such file exists."""
+def cli_limits(args: argparse.Namespace | None = None, **caps: int) -> MeshLimits:
+    """The CLI's :class:`MeshLimits`: STEP / IGES always tessellated in the memory-capped
+    child (``--cad-max-memory``), mesh files parsed in-process; ``caps`` override the
+    vertex and face caps."""
+    mib = getattr(args, "cad_max_memory", None) or DEFAULT_LIMITS.parse_memory_bytes // 2**20
+    return MeshLimits(isolate_cad=True, parse_memory_bytes=int(mib) * 2**20, **caps)
+
+
+def load_input_mesh(spec: str, cad: CadParams = DEFAULT_CAD,
+                    limits: MeshLimits | None = None) -> Mesh:
+    """A mesh file, or the name of a built-in car when no such file exists; files are
+    read under ``limits`` (default :func:`cli_limits`)."""
     from . import cars  # lazy: lineup.cars pulls in scipy.interpolate (~1-2 s)
 
     path = Path(spec)
     if path.exists() or path.suffix:
-        return load_mesh(path, cad=cad)
+        return load_mesh(path, cad=cad, limits=limits or cli_limits())
     if spec in cars.PROTOTYPE_NAMES + cars.STYLE_NAMES:
         return cars.car(spec)
     raise MeshError(
@@ -57,6 +67,14 @@ def add_cad_options(p: argparse.ArgumentParser) -> None:
         metavar="RAD",
         help="largest angle between the normals along a triangle "
         f"edge, radians ({DEFAULT_ANGULAR_TOLERANCE:g})",
+    )
+    g.add_argument(
+        "--cad-max-memory",
+        type=int,
+        default=DEFAULT_LIMITS.parse_memory_bytes // 2**20,
+        metavar="MIB",
+        help="memory the tessellation may use (it runs in a capped child process; "
+        f"past it: mesh-too-complex) ({DEFAULT_LIMITS.parse_memory_bytes // 2**20})",
     )
 
 

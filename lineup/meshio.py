@@ -116,6 +116,10 @@ class MeshLimits:
         many times the file size, which a server must not pay in its own memory.
     parse_memory_bytes
         How much the child's address space may grow while parsing.
+    isolate_cad
+        Tessellate STEP / IGES in that child even when ``isolate_above_bytes`` is
+        ``None`` (the CLI sets it): a 10 kB file can describe a surface that meshes into
+        millions of triangles, and OCCT has no memory cap of its own.
     max_coordinate
         Largest ``|x|``, ``|y|``, ``|z|`` accepted (``coordinates-out-of-range``): 1e6 is
         a thousand kilometres in metres; beyond it squared lengths lose the precision
@@ -129,6 +133,7 @@ class MeshLimits:
     isolate_above_bytes: int | None = None
     parse_memory_bytes: int = 2 * 2**30
     max_coordinate: float = 1e6
+    isolate_cad: bool = False
 
 
 DEFAULT_LIMITS = MeshLimits()
@@ -263,12 +268,13 @@ def parse_any_bytes(
 
     A file whose content is STEP or IGES is read as CAD whatever its name says. CAD is
     *always* tessellated in the isolated child when ``limits.isolate_above_bytes`` is
-    set: a small file can describe a surface that meshes into millions of triangles.
+    set, or ``limits.isolate_cad``: a small file can describe a surface that meshes
+    into millions of triangles.
     """
     limits = limits or DEFAULT_LIMITS
     ft = _file_type(None, file_type)
     if ft in CAD_EXTENSIONS or sniff_cad(data) is not None:
-        if limits.isolate_above_bytes is not None:
+        if limits.isolate_above_bytes is not None or limits.isolate_cad:
             return _parse_isolated(data, ft, limits, cad)
         return _tessellate(data, ft, limits, cad)
     if limits.isolate_above_bytes is not None and len(data) > limits.isolate_above_bytes:
@@ -428,7 +434,7 @@ def _parse_isolated(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | N
     every CAD file: OCCT adds ~1 s more).
     """
     hint = "use a coarser tolerance" if cad is not None else "simplify or split it"
-    inner = replace(limits, isolate_above_bytes=None)
+    inner = replace(limits, isolate_above_bytes=None, isolate_cad=False)
     root = str(Path(__file__).resolve().parent.parent)
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
                PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]))
@@ -487,6 +493,10 @@ def _child_main() -> None:
     os.dup2(2, 1)
     data = raw[8 + n :]
     del raw
+    if cad is not None:
+        from .cad import preload
+
+        preload()  # the libraries' mapping is the reader's fixed cost, not the file's
     try:
         with open("/proc/self/status") as fh:
             vm = next(int(ln.split()[1]) * 1024 for ln in fh if ln.startswith("VmSize:"))

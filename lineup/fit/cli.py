@@ -77,12 +77,12 @@ def fit_style_if_needed(style: Mesh, template: Mesh, prototypes: list[Mesh],
 
 
 def cmd_fit(args: argparse.Namespace, *, load: Callable[[str], Mesh], bar: Bar) -> int:
-    from ..inputs import cad_params
-    from ..meshio import MeshLimits, load_mesh, save_mesh
+    from ..inputs import cad_params, cli_limits
+    from ..meshio import load_mesh, save_mesh
     from .landmarks import load_landmarks
 
     path = Path(args.mesh)
-    mesh = load_mesh(path, limits=MeshLimits(**FIT_LIMITS), cad=cad_params(args)) \
+    mesh = load_mesh(path, limits=cli_limits(args, **FIT_LIMITS), cad=cad_params(args)) \
         if path.is_file() else load(args.mesh)
     template = load(args.template)
     prototypes = prototype_set(args.prototype_set, template)

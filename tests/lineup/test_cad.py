@@ -271,6 +271,19 @@ def test_cad_options_are_checked_by_the_cli(car_step: Path, tmp_path: Path) -> N
     assert run.returncode != 0 and "invalid-cad-tolerance" in run.stderr
 
 
+@pytest.mark.parametrize("command", ["fit", "mix"])
+def test_the_cli_tessellates_in_a_memory_capped_child(car_step: Path, tmp_path: Path,
+                                                      command: str) -> None:
+    """The CLI's STEP reading runs in the capped child like the service's: with 1 MiB
+    to grow (OCCT's libraries alone map more) the child fails, and the command says
+    ``mesh-too-complex`` instead of the CLI process running out of memory."""
+    args = (["fit", str(car_step), "-o", str(tmp_path / "x.obj"), "-q"] if command == "fit"
+            else ["mix", "sedan", str(car_step), "-o", str(tmp_path / "x.obj"), "-q"])
+    run = _cli(*args, "--cad-max-memory", "1")
+    assert run.returncode != 0 and "mesh-too-complex" in run.stderr, run.stderr[-2000:]
+    assert "needs more than 1 MiB" in run.stderr
+
+
 @pytest.mark.slow
 def test_lineup_lineup_of_a_step_style_fits_it_first(car_step: Path, tmp_path: Path) -> None:
     out = tmp_path / "lineup.glb"
