@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from lineup.spectral import multilevel
 from lineup.spectral.basis import predict_seconds
 from lineup.spectral.mixing import FAST_EXACT_MAX_K
 from lineup.spectral.weights import MixWeights
@@ -28,6 +29,9 @@ LONG_SECONDS = 30.0
 MIX_MEMBER_S = 0.05
 NEURAL_STEP_S = 0.033
 FIXED_S = 0.2  # loading inputs, writing results
+#: one fine member's prolongation, GLB and member files: 5 members of 1.56M vertices
+#: took 6.7 s + 21 s of GLB (bench/scale.py, load 7-8), 3.6e-6 s per vertex
+MEMBER_S_PER_VERTEX = 3.6e-6
 
 
 @dataclass(frozen=True)
@@ -40,22 +44,42 @@ def _weights(params: dict[str, Any]) -> MixWeights:
     return MixWeights.parse(params.get("weights") or {})
 
 
+def level_size(n: int, w: MixWeights) -> int:
+    """Vertices of the level a mix of ``n``-vertex meshes runs on: above
+    ``MULTILEVEL_MIN_N`` a band-limited mix runs on a coarse level of about
+    ``COARSE_MIN_MODES_RATIO`` x the bands' top vertices (:mod:`lineup.spectral.multilevel`;
+    a subdivision hierarchy's coarsest such level has up to 4x that, and never fewer
+    than its base: an estimate, low rather than high)."""
+    top = multilevel.band_top(w, n)
+    if n <= multilevel.MULTILEVEL_MIN_N or top is None:
+        return n
+    return min(n, multilevel.COARSE_MIN_MODES_RATIO * top)
+
+
 def spectral_estimate(
     n: int, params: dict[str, Any], *, prototypes: int, prototype_bases_ready: bool
 ) -> Estimate:
-    """A line-up (``prototypes`` > 0) or a mix (``prototypes`` = 1, content basis needed)."""
+    """A line-up (``prototypes`` > 0) or a mix (``prototypes`` = 1, content basis needed).
+
+    ``solver="auto"`` is costed as the fast route where the style band needs more
+    than ``FAST_EXACT_MAX_K`` modes (auto keeps it unless its error estimate is too
+    large); a large band-limited mix as its coarse level's solves plus the fine
+    members' prolongation and output, which grow with ``n``.
+    """
     method = params.get("method") or "spectral"
+    per_member = max(MIX_MEMBER_S, MEMBER_S_PER_VERTEX * n)
     if method == "mean":
-        return Estimate(FIXED_S + MIX_MEMBER_S * max(prototypes, 1))
+        return Estimate(FIXED_S + per_member * max(prototypes, 1))
     w = _weights(params)
+    n = level_size(n, w)
     kc, ks = w.content(n).k, w.style(n).k
-    fast = params.get("solver") == "fast" and ks > FAST_EXACT_MAX_K
+    fast = params.get("solver", "auto") in ("fast", "auto") and ks > FAST_EXACT_MAX_K
     k_style = int(w.style_band[0] + w.ramp) if fast else ks
     own_style = method in ("spectral", "spectral-combinatorial")
     style_s = predict_seconds(n, min(n, max(k_style, 1))) if own_style else 0.0
     proto_k = kc if method == "spectral" else max(kc, ks)
     proto_s = 0.0 if prototype_bases_ready else prototypes * predict_seconds(n, proto_k)
-    total = FIXED_S + style_s + proto_s + MIX_MEMBER_S * max(prototypes, 1)
+    total = FIXED_S + style_s + proto_s + per_member * max(prototypes, 1)
     note = None
     if total > LONG_SECONDS:
         if own_style and not fast and ks > FAST_EXACT_MAX_K:
@@ -85,8 +109,12 @@ def estimate(kind: str, params: dict[str, Any], n: int | None, *,
     if kind == "mix":
         return spectral_estimate(n, params, prototypes=1, prototype_bases_ready=False)
     if kind == "basis":
-        return Estimate(FIXED_S + predict_seconds(n, params.get("k") or 100))
-    if kind == "prototype-set":
+        k = params.get("k") or 100
+        if params.get("level", "auto") == "auto":
+            n = level_size(n, MixWeights(content_band=[0, k], style_band=[0, k]))
+        return Estimate(FIXED_S + predict_seconds(n, k))
+    if kind == "prototype-set":  # bases on the level of the paper's bands, as the job does
+        n = level_size(n, MixWeights())
         return Estimate(FIXED_S + members * predict_seconds(n, params.get("k") or 100))
     return None
 

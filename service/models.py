@@ -272,6 +272,12 @@ class BasisCreate(_JobRequest):
     k: int = Field(300, ge=1, le=5000, description="Number of eigenpairs (capped at n).")
     laplacian: LaplacianKind = "cotangent"
     mass: MassKind = "voronoi"
+    level: Literal["auto", "fine"] = Field(
+        "auto",
+        description="auto: for a mesh above 20000 vertices with a coarse level, the basis "
+        "of the level that line-ups and previews whose bands end at k run on (what "
+        "POST /v1/preview reads; the result's basis.level); fine: the mesh itself.",
+    )
 
 
 class StylizationCreate(_JobRequest):

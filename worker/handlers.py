@@ -363,9 +363,19 @@ def handle_basis(ctx: JobContext) -> dict[str, Any]:
     p = ctx.record.params
     k, lap, mass = _basis_params(p, ctx.settings.prototype_basis_k)
     mesh = _load(ctx, ctx.record.inputs["mesh"])
+    level = None
+    if p.get("level", "auto") == "auto":
+        # the level a band-limited mix of bands ending at k runs on: what a preview of
+        # a large family asks for (its 409 names this job), never a fine-level solve
+        level = multilevel.level_for(mesh, MixWeights(content_band=[0, k], style_band=[0, k]),
+                                     mesh.n_vertices)
+        if level is not None:
+            mesh = level.restrict(mesh, mesh.name)
     cache = BasisCache(ctx.store)
     basis = _get_or_compute(cache, mesh, k, lap, mass, ctx.progress.part(0.0, 0.95))
     out = _basis_summary(basis)
+    if level is not None:
+        out["level"] = {"vertices": level.coarse.n_vertices, "levels_up": level.levels}
     return {"basis": out, "basis_cache": ctx.count_basis_cache(cache)}
 
 

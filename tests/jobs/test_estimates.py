@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import pytest
 
-from jobs.estimates import FIXED_S, LONG_SECONDS, MIX_MEMBER_S, estimate, remaining
+from jobs.estimates import (
+    FIXED_S,
+    LONG_SECONDS,
+    MEMBER_S_PER_VERTEX,
+    MIX_MEMBER_S,
+    estimate,
+    remaining,
+)
+from lineup.spectral import multilevel
 from lineup.spectral.basis import predict_seconds
 
 N = 6082  # the built-in cars
@@ -16,21 +24,45 @@ def test_a_basis_is_one_eigensolve() -> None:
 
 
 def test_a_default_lineup_pays_the_style_solve_once() -> None:
-    # the paper's bands [0,100) + [100,3000): style k = 3000 (dense), prototypes k = 100
+    # the paper's bands [0,100) + [100,3000); the default solver (auto) keeps the fast
+    # route there: the style's exact modes end at the band's lower edge (k = 100)
     params = {"method": "spectral", "weights": {}}
     cached = estimate("lineup", params, N, members=5, bases_ready=True)
-    assert cached.seconds == pytest.approx(FIXED_S + predict_seconds(N, 3000) + 5 * MIX_MEMBER_S)
+    assert cached.seconds == pytest.approx(FIXED_S + predict_seconds(N, 100) + 5 * MIX_MEMBER_S)
     cold = estimate("lineup", params, N, members=5, bases_ready=False)
     assert cold.seconds - cached.seconds == pytest.approx(5 * predict_seconds(N, 100))
+    exact = estimate("lineup", {**params, "solver": "exact"}, N, members=5, bases_ready=True)
+    assert exact.seconds == pytest.approx(FIXED_S + predict_seconds(N, 3000) + 5 * MIX_MEMBER_S)
 
 
 def test_a_long_estimate_names_the_faster_solver() -> None:
-    slow = estimate("lineup", {"weights": {}}, 20_000, members=5, bases_ready=True)
+    slow = estimate("lineup", {"weights": {}, "solver": "exact"}, 20_000, members=5,
+                    bases_ready=True)
     assert slow.seconds > LONG_SECONDS and "solver='fast'" in slow.note
     fast = estimate("lineup", {"weights": {}, "solver": "fast"}, 20_000, members=5,
                     bases_ready=True)
     assert fast.seconds < slow.seconds / 10  # only the band's lower edge is solved
     assert f"about {fast.seconds:.0f} s" in slow.note
+
+
+def test_a_large_family_is_costed_on_its_coarse_level() -> None:
+    """Above MULTILEVEL_MIN_N a band-limited mix runs on a level of about
+    COARSE_MIN_MODES_RATIO x the bands' top vertices; what grows with n is the fine
+    members' prolongation and output. The 1.56M-vertex line-up was refused by the
+    compute quota (8 h) while costed as fine-level solves (67 000 s)."""
+    n, coarse = 1_556_482, multilevel.COARSE_MIN_MODES_RATIO * 3000
+    e = estimate("lineup", {"weights": {}}, n, members=5, bases_ready=True)
+    assert e.seconds == pytest.approx(
+        FIXED_S + predict_seconds(coarse, 100) + 5 * MEMBER_S_PER_VERTEX * n)
+    # the preview's basis (k = 3000) is the coarse level's, unless asked for the fine one
+    assert estimate("basis", {"k": 3000}, n).seconds == pytest.approx(
+        FIXED_S + predict_seconds(coarse, 3000))
+    assert estimate("basis", {"k": 3000, "level": "fine"}, n).seconds == pytest.approx(
+        FIXED_S + predict_seconds(n, 3000))
+    # a band to the top keeps the fine mesh's detail: no coarse level
+    top = estimate("lineup", {"weights": {"content_band": [0, 100], "style_band": [100, None]}},
+                   100_000, members=5, bases_ready=True)
+    assert top.seconds > predict_seconds(100_000, 100)
 
 
 def test_short_jobs_have_no_note_and_mean_needs_no_spectrum() -> None:

@@ -338,3 +338,32 @@ def test_large_subdivided_family_runs_on_its_coarse_level(
         assert got.n_vertices == style.n_vertices
         np.testing.assert_allclose(got.vertices, member.mesh.vertices,
                                    atol=1e-5 * member.mesh.diagonal)
+
+
+def test_a_basis_job_of_a_large_family_member_is_its_coarse_levels(
+    worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
+) -> None:
+    """``level: auto`` (the default): the basis of the level that a preview whose bands
+    end at k re-mixes on, i.e. the one its 409 asks for, equal to the library's basis
+    of the restricted mesh; ``level: fine``: the mesh itself."""
+    from lineup import cars
+    from lineup.spectral import multilevel
+    from lineup.spectral.basis import compute_basis
+
+    store = get_store(wsettings)
+    fine = multilevel.subdivide(cars.car("rally"), name="rally")
+    rec = register_mesh(jobs, store, TENANT, fine, "rally-24k")
+    level = multilevel.coarse_level(fine, multilevel.COARSE_MIN_MODES_RATIO * 20)
+    assert level is not None and level.coarse.n_vertices == 6082
+    got = {}
+    for which in ("auto", "fine"):
+        job = JobRecord(tenant=TENANT, kind="basis", params={"k": 20, "level": which},
+                        inputs={"mesh": rec.key})  # type: ignore[attr-defined]
+        got[which] = wait_for(jobs, submit(jobs, job, wsettings).id, timeout=180)
+        assert got[which].status is JobStatus.succeeded, got[which].error
+    auto, fine_b = got["auto"].result["basis"], got["fine"].result["basis"]
+    assert auto["n"] == 6082 and auto["level"] == {"vertices": 6082, "levels_up": 1}
+    assert fine_b["n"] == fine.n_vertices and "level" not in fine_b
+    ref = compute_basis(level.restrict(fine), 20)
+    np.testing.assert_allclose(auto["eigenvalues_head"], ref.eigenvalues[:10], rtol=1e-6,
+                               atol=1e-9)
