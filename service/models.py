@@ -362,8 +362,9 @@ class PreviewRequest(_Request):
         "spectral-combinatorial: the family's graph-Laplacian basis (laplacian is ignored).",
     )
     k: int | None = Field(
-        None, ge=1, le=5000, description="Use at least this many modes (default: what the "
-        "weights need).",
+        None, ge=1, le=5000, description="Use at least this many modes (default: what each "
+        "mesh's band needs: the content band's end for the content, the style band's for "
+        "the style; both for spectral-shared, whose one basis carries both).",
     )
     laplacian: LaplacianKind = "cotangent"
     mass: MassKind = "voronoi"

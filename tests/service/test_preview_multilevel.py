@@ -10,7 +10,6 @@ from __future__ import annotations
 import base64
 
 import numpy as np
-import pytest
 
 from jobs.runtime import get_job_store, get_store
 from lineup.meshio import load_mesh
@@ -56,4 +55,14 @@ def test_preview_of_a_subdivided_family_is_the_prolongated_coarse_remix(
     r = client.post("/v1/preview", json={"content": fresh[0], "style": fresh[1],
                                          "weights": WEIGHTS}, headers=A)
     assert r.status_code == 409 and r.json()["code"] == "bases-not-cached"
-    assert r.json()["k"] == pytest.approx(40)
+    assert r.json()["k"] == 8  # the content needs its own band's modes only: [0, 8)
+    # and that is enough: an 8-mode content basis and a 40-mode style basis re-mix
+    read_back = [load_mesh(obj_bytes(multilevel.subdivide(m)), "obj") for m in other]
+    lvl = multilevel.coarsen(read_back[0])
+    assert lvl is not None
+    for m, k in zip(read_back, (8, 40), strict=True):
+        cache.get_or_compute(lvl.restrict(m), k)
+    jobs.mark_prepared("tenant-a", [jobs.get_mesh(i, "tenant-a").key for i in fresh])
+    r = client.post("/v1/preview", json={"content": fresh[0], "style": fresh[1],
+                                         "weights": WEIGHTS}, headers=A)
+    assert r.status_code == 200, r.text

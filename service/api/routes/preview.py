@@ -90,14 +90,18 @@ def _compute(ctx: AppContext, content: MeshRecord, style: MeshRecord, body: Prev
     fine = ctx.preview.mesh(content.key)
     level = ctx.preview.level(fine, body.weights, n)
     nl = level.coarse.n_vertices if level is not None else n
-    k = max(_needed_modes(body, nl), body.k or 0)
-    mc, bc = _basis_or_409(ctx, content, "content", k, body, level)
-    if body.method == "spectral-shared":
+    shared = body.method == "spectral-shared"
+    # each mesh needs the modes of its own band only (a prepared prototype's k = 100
+    # serves the paper's content band); the shared basis carries both bands
+    kc = max(1, body.weights.content(nl).k) if not shared else _needed_modes(body, nl)
+    ks = max(1, body.weights.style(nl).k)
+    mc, bc = _basis_or_409(ctx, content, "content", max(kc, body.k or 0), body, level)
+    if shared:
         ms, bs = ctx.preview.mesh(style.key), bc
         if level is not None:
             ms = level.restrict(ms)
     else:
-        ms, bs = _basis_or_409(ctx, style, "style", k, body, level)
+        ms, bs = _basis_or_409(ctx, style, "style", max(ks, body.k or 0), body, level)
     t0 = time.perf_counter()
     P = level.P if level is not None else None
     V = ctx.preview.remixer(mc, bc, ms, bs, P).mix(body.weights)
