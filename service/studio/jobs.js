@@ -5,6 +5,7 @@
 
 import { ApiError, itemsOf } from './api.js';
 import { $, announce, button, saveBlob, shortId, showProblem } from './dom.js';
+import { optionsLabel } from './fitoptions.js';
 import { api, hooks, state } from './state.js';
 
 /** polling period of the fallback (a job whose event stream failed) */
@@ -27,7 +28,9 @@ export function describeJob(job) {
   }
   if (job.kind === 'fit') {
     const m = state.meshes.find((x) => x.id === p.mesh_id);
-    return `Fit · ${m ? m.name : shortId(p.mesh_id || job.id)} onto ${p.prototype_set || 'builtin'}${p.template ? ` (${p.template})` : ''}`;
+    // the options tell two fits of one mesh apart (template, axes, unit, landmarks)
+    const asked = optionsLabel(p);
+    return `Fit · ${m ? m.name : shortId(p.mesh_id || job.id)} onto ${p.prototype_set || 'builtin'}${asked ? ` (${asked})` : ''}`;
   }
   if (job.kind === 'basis') {
     const m = state.meshes.find((x) => x.id === (p.mesh || p.mesh_id));

@@ -115,6 +115,7 @@ export async function openJob(id) {
     const names = await state.viewer.load(buffer);
     state.fitShown = null;
     $('show-original').disabled = true; // no fit in the view any more
+    $('use-fit').hidden = true;
     $('viewport-empty').hidden = true;
     $('viewport').setAttribute('aria-label',
       `3D view of ${describeJob(job)}: ${names.join(', ')}; arrow keys pan the camera`);

@@ -28,6 +28,23 @@ export const state = {
   },
   /** the fit shown in the view: {jobId, originalId, fittedId, original: ghost loaded} (fitview.js) */
   fitShown: null,
+  /**
+   * the fit the line-up uses, per original and set: "<mesh id> <set name>" -> fitted mesh
+   * id (fit.js). The last fit that succeeded in this tab (or the one "Use this fit"
+   * picked); not the newest mesh record: a re-fit answered from the cache, or one whose
+   * options give a fit made before, returns an older record
+   */
+  chosenFits: new Map(),
+  /** how the last fit of "<mesh id> <set name>" ended in this tab: 'succeeded' | 'refused' | 'failed' | 'canceled' */
+  fitOutcomes: new Map(),
+  /**
+   * the fit job in flight from the Fit button or Start line-up: {jobId, key, meshId,
+   * setName, previousId (the fit in use when it started, kept in view meanwhile),
+   * progress: [distinct progress values drawn]} (fit.js)
+   */
+  fitAttempt: null,
+  /** the last fit attempt once it ended: fitAttempt plus {status, outcome, fittedId} (test hook) */
+  lastFitAttempt: null,
   /** the three.js view (viewer.js LineupViewer), made at sign-in */
   viewer: null,
 };

@@ -57,7 +57,12 @@ function signOut() {
   state.jobs.clear();
   state.shown = null;
   state.fitShown = null;
+  state.chosenFits.clear();
+  state.fitOutcomes.clear();
+  state.fitAttempt = null;
+  state.lastFitAttempt = null;
   $('fit-panel').hidden = true;
+  $('fit-progress-row').hidden = true;
   $('job-list').replaceChildren();
   if (state.viewer) state.viewer.clear();
   $('viewport-empty').hidden = false;
@@ -128,6 +133,12 @@ Object.defineProperty(window, '__studio', {
         webgl: viewer ? viewer.webgl : null,
         shownJob: state.shown ? state.shown.jobId : null,
         fitShown: state.fitShown ? { ...state.fitShown } : null,
+        // the fit in flight and the last one that ended (distinct progress values drawn)
+        fitAttempt: state.fitAttempt
+          ? { ...state.fitAttempt, done: undefined, progress: [...state.fitAttempt.progress] } : null,
+        lastFitAttempt: state.lastFitAttempt
+          ? { ...state.lastFitAttempt, progress: [...state.lastFitAttempt.progress] } : null,
+        chosenFits: Object.fromEntries(state.chosenFits),
         jobs: [...state.jobs.values()].map((e) => ({
           id: e.job.id,
           kind: e.job.kind,

@@ -7,11 +7,17 @@
 //   STUDIO_BALL      an OBJ sphere (not a car: its fit is refused)
 //   STUDIO_N_FAMILY  vertex count of the built-in family (what a fitted mesh has)
 //
-// The flow: upload the foreign car -> "will be fitted" before any line-up -> Fit ->
-// the report panel shows the job's report, the view holds the fitted mesh (solid) and
-// the original (wireframe, placed by the report's similarity), the toggle hides it ->
-// Start line-up uses the fitted mesh (no second fit) -> Start line-up on a sphere fits
-// it first, the fit is refused, its report and reason are shown and no line-up starts. Last stdout line: a JSON summary for pytest.
+// The flow: upload the foreign car -> "will be fitted" before any line-up -> the fit
+// options: landmarks checked in the page (no job) -> Fit with a wrong up axis: refused
+// -> Re-fit with the axis detected: the report panel shows the job's report, the view
+// holds the fitted mesh (solid) and the original (wireframe, placed by the report's
+// similarity), the toggle hides it -> Start line-up uses the fitted mesh (no second
+// fit) -> Re-fit with another template member: the fit in use stays in view while it
+// runs, its progress moves, then a new fitted mesh replaces it and the next line-up uses
+// it -> a refused re-fit leaves the fit in use in view and in use -> the defaults again
+// (answered from the cache: the first fitted mesh, an older record) -> the line-up uses
+// that one -> Start line-up on a sphere fits it first, the fit is refused, its report
+// and reason are shown and no line-up starts. Last stdout line: a JSON summary for pytest.
 
 import fs from 'node:fs';
 import path from 'node:path';
@@ -116,14 +122,69 @@ try {
   check(await page.locator('#lineup-error').isHidden(), 'no error shown');
   check((await stats()).jobs.every((j) => !['fit', 'lineup'].includes(j.kind)), 'no fit or line-up asked for yet');
   check(await page.locator('#fit-style').isVisible(), 'the Fit button is offered');
-  check((await page.locator('#fit-up').inputValue()) === 'auto'
-    && (await page.locator('#fit-unit').inputValue()) === 'auto', 'axes and unit are detected by default');
+  // the options' defaults are the API's: axes and unit detected, the set's first member
+  // as the template (FitCreate), no landmarks
+  const memberNames = set.members.map((m) => m.name);
+  const templateOptions = await page.locator('#fit-template option').evaluateAll((os) => os.map((o) => o.value));
+  check(JSON.stringify(templateOptions) === JSON.stringify(memberNames), `the template select lists the set's members: ${templateOptions}`);
+  for (const id of ['fit-up', 'fit-forward', 'fit-unit']) {
+    check((await page.locator(`#${id}`).inputValue()) === 'auto', `#${id} detects by default`);
+  }
+  check((await page.locator('#fit-template').inputValue()) === memberNames[0], 'the default template is the set\'s first member');
+  check((await page.locator('#fit-landmarks').inputValue()) === '', 'no landmarks by default');
+  // every option has a label (an accessible name)
+  for (const id of ['fit-up', 'fit-forward', 'fit-unit', 'fit-template', 'fit-landmarks']) {
+    check((await page.locator(`label[for="${id}"]`).count()) === 1, `#${id} is labelled`);
+  }
   step('will be fitted', { note: noteText });
 
-  // ---------------------------------------------------------------- fit (keyboard)
-  await tabTo('fit-style');
+  // ---------------------------------------------------------------- landmarks, checked in the page
+  const fitButton = page.locator('#fit-style');
+  const optionsError = page.locator('#fit-options-error');
+  await page.locator('#fit-landmarks').fill('{"5": [1, 2]}');
+  await fitButton.focus();
   await page.keyboard.press('Enter');
-  const fitJob = await waitNewJob('fit', []);
+  await optionsError.waitFor({ state: 'visible' });
+  let msg = await optionsError.innerText();
+  check(/vertex 5/.test(msg) && /3 finite numbers/.test(msg), `a point needs 3 numbers: ${msg}`);
+  check((await page.locator('#fit-landmarks').getAttribute('aria-invalid')) === 'true', 'the field is marked invalid');
+  check((await page.evaluate(() => document.activeElement.id)) === 'fit-landmarks', 'the focus goes to the field');
+  await page.locator('#fit-landmarks').fill(`{"${N_FAMILY}": [0, 0, 0]}`);
+  await fitButton.focus();
+  await page.keyboard.press('Enter');
+  await optionsError.locator(`text=0..${N_FAMILY - 1}`).waitFor();
+  check((await jobIds('fit')).length === 0, 'no fit job for invalid landmarks');
+  await page.locator('#fit-landmarks').fill('');
+  await optionsError.waitFor({ state: 'hidden' });
+  step('landmarks checked in the page');
+
+  // ---------------------------------------------------------------- a wrong up axis: refused
+  await page.locator('#fit-up').focus();
+  await page.keyboard.press('ArrowDown'); // auto -> x (the car is Z-up)
+  check((await page.locator('#fit-up').inputValue()) === 'x', 'up axis x picked');
+  await fitButton.focus();
+  await page.keyboard.press('Enter');
+  const refused0 = await waitNewJob('fit', []);
+  check(refused0.status === 'failed', `the fit with up x failed (${refused0.status})`);
+  const r0 = await apiGet(`/v1/jobs/${refused0.id}`);
+  check(r0.error.code === 'fit-quality-too-low' && r0.params.up_axis === 'x', `refused, with up x (${r0.error.code})`);
+  await page.locator('#fit-panel[data-verdict="refused"]').waitFor();
+  const cell = (key) => page.locator(`#fit-report-rows tr[data-key="${key}"] td`).innerText();
+  check((await cell('template')) === r0.params.template && r0.params.template === memberNames[0],
+    'the panel names the template the API used (the default)');
+  check((await cell('asked')).startsWith('up x, forward auto, unit auto'), `the options asked: ${await cell('asked')}`);
+  check(await page.locator('#fit-attempt').isHidden(), 'no fit in use to keep');
+  await page.locator('#fit-style', { hasText: 'Re-fit with these options' }).waitFor();
+  check(/was refused/.test(await note.innerText()), 'the note says the fit was refused');
+  step('refused with up x', { job: refused0.id });
+
+  // ---------------------------------------------------------------- re-fit, axis detected
+  await page.locator('#fit-up').focus();
+  await page.keyboard.press('ArrowUp');
+  check((await page.locator('#fit-up').inputValue()) === 'auto', 'up axis back to detect');
+  await fitButton.focus();
+  await page.keyboard.press('Enter');
+  const fitJob = await waitNewJob('fit', [refused0.id]);
   check(fitJob.status === 'succeeded', `the fit job succeeded (${fitJob.status})`);
   check(fitJob.liveEvents > 0, 'the fit was followed on its event stream');
   await page.waitForFunction((id) => {
@@ -152,7 +213,6 @@ try {
   check(off < 0.05 * diag, `the original lies on the fit (box corners ${off} apart, diagonal ${diag})`);
 
   // the report panel: the job's own numbers, formatted
-  const cell = (key) => page.locator(`#fit-report-rows tr[data-key="${key}"] td`).innerText();
   const pct = async (key) => Number((await cell(key)).replace(/[^\d.eE-]+/g, ' ').trim().split(' ')[0]);
   const shown = {
     verdict: await cell('verdict'),
@@ -202,6 +262,137 @@ try {
     && window.__studio.members().length === 5, lineup.id, { timeout: 20000 });
   step('line-up of the fitted style', { job: lineup.id });
 
+  // ---------------------------------------------------------------- re-fit, another template
+  const firstFitId = fitted.id;
+  const inUseKey = `${foreignId} builtin`;
+  await page.locator('#fit-template').focus();
+  await page.keyboard.press('ArrowDown');
+  const templateB = memberNames[1];
+  check((await page.locator('#fit-template').inputValue()) === templateB, `template ${templateB} picked`);
+  await page.locator('#show-fit').focus(); // the fit in use back into the view first
+  await page.keyboard.press('Enter');
+  await page.waitForFunction((id) => {
+    const f = window.__studio.stats().fitShown;
+    return f && f.fittedId === id && f.original;
+  }, firstFitId);
+  const fitsB = await jobIds('fit');
+  await fitButton.focus();
+  await page.keyboard.press('Enter');
+  await page.waitForFunction(() => (window.__studio.stats().fitAttempt || {}).jobId);
+  const during = await stats();
+  check(during.fitShown && during.fitShown.fittedId === firstFitId, 'the fit in use stays in the view while the re-fit runs');
+  check(during.fitAttempt.previousId === firstFitId, 'the re-fit knows the fit it would replace');
+  check(await page.locator('#fit-progress-row').isVisible(), 'the re-fit\'s progress is shown');
+  const refit = await waitNewJob('fit', fitsB);
+  check(refit.status === 'succeeded', `the re-fit succeeded (${refit.status})`);
+  check(refit.liveEvents > 0 && !refit.cached, 'computed, followed live');
+  await page.waitForFunction((id) => {
+    const f = window.__studio.stats().fitShown;
+    return f && f.jobId === id && f.original;
+  }, refit.id, { timeout: 20000 });
+  const refitJob = await apiGet(`/v1/jobs/${refit.id}`);
+  const newFitId = refitJob.result.extra.mesh_id;
+  const newFitted = await apiGet(`/v1/meshes/${newFitId}`);
+  check(newFitId !== firstFitId, `a new fitted mesh (${newFitId} vs ${firstFitId})`);
+  check(newFitted.fitted_from === foreignId && newFitted.topology_id === set.topology_id, 'fitted from the upload, the set\'s connectivity');
+  check(refitJob.params.template === templateB, `the job was asked for ${templateB}`);
+  check((await cell('template')) === templateB, 'the report panel names the new template');
+  check((await cell('asked')).startsWith('up auto, forward auto, unit auto'), 'and the options asked');
+  const last = (await stats()).lastFitAttempt;
+  check(last.jobId === refit.id && last.outcome === 'succeeded' && last.fittedId === newFitId, `the attempt ended: ${JSON.stringify(last)}`);
+  check(last.progress.some((v) => v > 0 && v < 1), `its progress moved: ${last.progress}`);
+  check(await page.locator('#fit-progress-row').isHidden(), 'the progress row is gone');
+  const shownB = await viewMeshes();
+  check(shownB.filter((m) => m.role === 'member').length === 1 && shownB.filter((m) => m.role === 'original').length === 1,
+    'the view: the new fit and the original');
+  await page.locator(`#style-fit[data-fitted-id="${newFitId}"]`).waitFor();
+  check((await stats()).chosenFits[inUseKey] === newFitId, 'line-ups now use the new fit');
+  check((await page.locator(`#job-list li[data-job-id="${refit.id}"] .job-kind`).innerText()).includes(templateB),
+    'the jobs list tells the fits apart by their options');
+  step('re-fit with another template', { job: refit.id, template: templateB, progress: last.progress });
+
+  // the line-up uses the new fit
+  const lineupsB = await jobIds('lineup');
+  await page.locator('#start-lineup').focus();
+  await page.keyboard.press('Enter');
+  const lineupB = await waitNewJob('lineup', lineupsB);
+  check(lineupB.status === 'succeeded', `the second line-up succeeded (${lineupB.status})`);
+  check((await apiGet(`/v1/jobs/${lineupB.id}`)).params.style_mesh === newFitId, 'the line-up got the new fitted mesh');
+  check((await jobIds('fit')).length === fitsB.length + 1, 'no fit for it');
+  step('line-up of the re-fitted style', { job: lineupB.id });
+
+  // ---------------------------------------------------------------- a refused re-fit keeps the fit in use
+  await page.locator('#show-fit').focus();
+  await page.keyboard.press('Enter');
+  await page.waitForFunction((id) => {
+    const f = window.__studio.stats().fitShown;
+    return f && f.fittedId === id && f.original;
+  }, newFitId);
+  await page.locator('#fit-up').focus();
+  await page.keyboard.press('ArrowDown'); // auto -> x, template B kept
+  const fitsC = await jobIds('fit');
+  await fitButton.focus();
+  await page.keyboard.press('Enter');
+  const refusedC = await waitNewJob('fit', fitsC);
+  check(refusedC.status === 'failed', `the re-fit with up x failed (${refusedC.status})`);
+  const rC = await apiGet(`/v1/jobs/${refusedC.id}`);
+  check(rC.error.code === 'fit-quality-too-low' && rC.params.up_axis === 'x' && rC.params.template === templateB,
+    'refused, with what was asked');
+  const attempt = page.locator('#fit-attempt[data-outcome="refused"]');
+  await attempt.waitFor();
+  check((await page.locator('#fit-attempt-problem').innerText()).includes('fit-quality-too-low'), 'the refusal\'s problem is shown');
+  const attemptReasons = await page.locator('#fit-attempt-reasons li').allInnerTexts();
+  check(attemptReasons.length === rC.error.report.reasons.length && attemptReasons[0] === rC.error.report.reasons[0],
+    `its reasons: ${attemptReasons}`);
+  const afterRefusal = await stats();
+  check(afterRefusal.fitShown.fittedId === newFitId, 'the fit in use stays in the view');
+  check(afterRefusal.chosenFits[inUseKey] === newFitId, 'and in use for line-ups');
+  check((await page.locator('#fit-panel').getAttribute('data-verdict')) === 'passed'
+    && (await cell('template')) === templateB, 'the panel\'s report is still the fit in view');
+  await page.locator(`#style-fit[data-fitted-id="${newFitId}"]`).waitFor();
+  await page.locator('#fit-panel').scrollIntoViewIfNeeded();
+  await page.screenshot({ path: path.join(SHOTS, 'studio-refit-refused.png') });
+  step('refused re-fit keeps the fit in use', { job: refusedC.id });
+
+  // ---------------------------------------------------------------- the defaults again: an older fit
+  await page.locator('#fit-up').focus();
+  await page.keyboard.press('ArrowUp');
+  await page.locator('#fit-template').focus();
+  await page.keyboard.press('ArrowUp');
+  check((await page.locator('#fit-template').inputValue()) === memberNames[0], 'the default template again');
+  const fitsD = await jobIds('fit');
+  await fitButton.focus();
+  await page.keyboard.press('Enter');
+  const again = await waitNewJob('fit', fitsD);
+  check(again.status === 'succeeded', `the fit with the defaults succeeded (${again.status})`);
+  const againJob = await apiGet(`/v1/jobs/${again.id}`);
+  check(againJob.result.extra.mesh_id === firstFitId, 'the same options give the first fitted mesh');
+  check(String(newFitted.created_at) > String(fitted.created_at), 'which is the older record (the newest is the template-B fit)');
+  await page.locator(`#style-fit[data-fitted-id="${firstFitId}"]`).waitFor();
+  check((await stats()).chosenFits[inUseKey] === firstFitId, 'line-ups use the fit chosen last, not the newest record');
+  check(await page.locator('#fit-attempt').isHidden(), 'the refused attempt is cleared');
+  const lineupsD = await jobIds('lineup');
+  await page.locator('#start-lineup').focus();
+  await page.keyboard.press('Enter');
+  const lineupD = await waitNewJob('lineup', lineupsD);
+  check(lineupD.status === 'succeeded', `the third line-up succeeded (${lineupD.status})`);
+  check((await apiGet(`/v1/jobs/${lineupD.id}`)).params.style_mesh === firstFitId, 'the line-up got the fit chosen last');
+  step('defaults again', { job: again.id, cached: again.cached, lineup: lineupD.id });
+
+  // an older fit opened from the jobs list can be made the one in use
+  await page.locator(`#job-list li[data-job-id="${refit.id}"] button`, { hasText: 'View' }).click();
+  await page.waitForFunction((id) => {
+    const f = window.__studio.stats().fitShown;
+    return f && f.fittedId === id && f.original;
+  }, newFitId);
+  const useFit = page.locator('#use-fit');
+  await useFit.waitFor({ state: 'visible' });
+  await useFit.focus();
+  await page.keyboard.press('Enter');
+  await page.locator(`#style-fit[data-fitted-id="${newFitId}"]`).waitFor();
+  check((await stats()).chosenFits[inUseKey] === newFitId && await useFit.isHidden(), 'the viewed fit is now in use');
+  step('use an older fit');
+
   // ---------------------------------------------------------------- a refused fit
   const ballId = await upload(BALL);
   await page.locator('#style-fit[data-fit="will-be-fitted"]').waitFor();
@@ -246,6 +437,7 @@ try {
   summary.ok = false;
   summary.error = String(err && err.stack ? err.stack : err);
   summary.consoleErrors = consoleErrors;
+  log('console errors', JSON.stringify(consoleErrors));
   try {
     const p = context.pages()[0];
     if (p) {

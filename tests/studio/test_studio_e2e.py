@@ -299,9 +299,13 @@ FIT_SCRIPT = Path(__file__).with_name("fit_e2e.mjs")
 def test_studio_fits_a_car_of_another_connectivity(live_service: dict, tmp_path: Path) -> None:
     """Any car in, in the browser: a built-in car re-meshed to another connectivity
     (subdivided, decimated, vertex order shuffled, Z-up, millimetres: lineup.fit.synthetic)
-    shows as "will be fitted"; the Fit button's job is shown as the fitted mesh over the
-    original with the job's report; the line-up then uses the fitted mesh; a sphere's fit
-    is refused with its report (fit_e2e.mjs)."""
+    shows as "will be fitted"; invalid landmarks are refused in the page; a fit with a
+    wrong up axis is refused and re-fitted with the axis detected; the Fit button's job
+    is shown as the fitted mesh over the original with the job's report; the line-up then
+    uses the fitted mesh; a re-fit with another template member keeps the fit in use in
+    view while it runs, then gives a new fitted mesh that the next line-up uses; a refused
+    re-fit keeps the fit in use; the defaults again give the first (older) fitted mesh,
+    which the line-up then uses; a sphere's fit is refused with its report (fit_e2e.mjs)."""
     import trimesh
 
     from lineup import cars

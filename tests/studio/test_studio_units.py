@@ -9,7 +9,12 @@
 * ``api.itemsOf`` (list answers);
 * ``fitreport.applySimilarity`` / ``similarityRows`` (the matrix that places a fit's
   original under the fitted mesh) against :class:`lineup.fit.frame.Similarity` itself,
-  and ``fitreport.reportRows`` (the Fit panel) on a :class:`lineup.fit.quality.FitReport`.
+  and ``fitreport.reportRows`` (the Fit panel) on a :class:`lineup.fit.quality.FitReport`;
+* ``fitoptions`` (the fit options form): the axes and units it offers are the API's
+  (``lineup.fit.frame`` Axis / Unit, and the page's selects list them), the landmarks
+  field accepts exactly what ``POST /v1/meshes/{id}/fit`` accepts (``FitCreate`` and the
+  route's vertex-index check), except where it is stricter on purpose, and the body it
+  builds validates as a ``FitCreate``.
 
 Fast (one node start, < 2 s); skips when node or node_modules/three is missing.
 """
@@ -79,6 +84,42 @@ def _report() -> dict:
 
 REPORT = _report()
 
+#: the template's vertex count in the landmark cases (the built-in family's)
+N_TEMPLATE = 6082
+#: landmark field texts; the API's verdict on each is computed below, not written down
+LANDMARKS = [
+    "",
+    "{}",
+    '{"0": [1, 2, 3]}',
+    '{"6081": [0.5, -1, 2e-3], "12": [0, 0, 0]}',
+    '{"03": [0, 0, 0]}',
+    '{"6082": [0, 0, 0]}',
+    '{"-1": [0, 0, 0]}',
+    '{"a": [0, 0, 0]}',
+    '{"1.5": [0, 0, 0]}',
+    '{"3": [1, 2]}',
+    '{"3": [1, 2, 3, 4]}',
+    '{"3": [1, 2, null]}',
+    '{"3": {"x": 1, "y": 2, "z": 3}}',
+    "[1, 2, 3]",
+    "not json",
+    json.dumps({str(i): [0, 0, i] for i in range(200)}),
+    json.dumps({str(i): [0, 0, i] for i in range(201)}),
+]
+#: texts the API coerces (a numeric string, a bool, a padded key) or takes although they
+#: cannot be a point (1e999 = inf): the studio refuses them with a message instead
+STRICTER = [
+    '{"3": [1, 2, "3"]}',
+    '{"3": [true, 0, 0]}',
+    '{" 3": [0, 0, 0]}',
+    '{"3": [1, 2, 1e999]}',
+]
+FIT_OPTIONS = {"set": "builtin", "template": "sedan", "up": "z", "forward": "-x", "unit": "mm",
+               "landmarks": {"12": [0.1, 0.2, 0.3]}}
+FIT_PARAMS = {"template": "sedan", "up_axis": "x", "forward_axis": "auto", "unit": "cm",
+              "landmarks": {"12": [0.1, 0.2, 0.3], "40": [1, 2, 3]}, "mesh_id": "m",
+              "prototype_set": "builtin"}
+
 
 @pytest.fixture(scope="module")
 def out() -> dict:
@@ -88,6 +129,10 @@ def out() -> dict:
         "q": Q.ravel().tolist(),
         "transform": SIM.to_dict(),
         "report": REPORT,
+        "landmarks": LANDMARKS + STRICTER,
+        "nTemplate": N_TEMPLATE,
+        "fitOptions": FIT_OPTIONS,
+        "fitParams": FIT_PARAMS,
     }
     proc = subprocess.run(
         ["node", str(SCRIPT), json.dumps(arg)],
@@ -159,3 +204,90 @@ def test_report_rows(out: dict) -> None:
     assert rows["translation"] == "0.250, -1.500, 3.000"
     assert rows["vertices"] == "7298 → 6082"
     assert rows["seconds"] == f"{r['seconds']['total']:.1f} s"
+
+
+def _api_landmarks(text: str) -> tuple[bool, dict | None]:
+    """What ``POST /v1/meshes/{id}/fit`` does with the field's text as ``landmarks``:
+    (accepted, the landmarks it fits with: None = none). Empty text sends none."""
+    from pydantic import ValidationError
+
+    from service.models import FitCreate
+
+    if not text.strip():
+        return True, None
+    try:
+        body = FitCreate.model_validate({"landmarks": json.loads(text)})
+    except (ValueError, ValidationError):
+        return False, None
+    # the route's check (service/api/routes/meshes.py create_fit)
+    if body.landmarks and any(not 0 <= i < N_TEMPLATE for i in body.landmarks):
+        return False, None
+    return True, body.landmarks or None
+
+
+def test_fit_options_are_the_apis() -> None:
+    """The selects of the page offer exactly the API's axes and units."""
+    import re
+    from typing import get_args
+
+    from lineup.fit.frame import Axis, Unit
+
+    html = (REPO / "service/studio/index.html").read_text()
+
+    def values(select_id: str) -> list[str]:
+        body = re.search(rf'<select id="{select_id}">(.*?)</select>', html, re.S)
+        assert body, select_id
+        out = []
+        for attrs, text in re.findall(r"<option([^>]*)>([^<]*)</option>", body.group(1)):
+            v = re.search(r'value="([^"]*)"', attrs)
+            out.append(v.group(1) if v else text.strip())
+        return out
+
+    assert values("fit-up") == values("fit-forward") == list(get_args(Axis))
+    assert values("fit-unit") == list(get_args(Unit))
+
+
+def test_fit_option_lists_match(out: dict) -> None:
+    from typing import get_args
+
+    from lineup.fit.frame import Axis, Unit
+
+    assert out["axes"] == list(get_args(Axis)) and out["units"] == list(get_args(Unit))
+
+
+def test_landmarks_field_accepts_what_the_api_accepts(out: dict) -> None:
+    js = dict(zip(LANDMARKS + STRICTER, out["landmarks"], strict=True))
+    accepted = 0
+    for text in LANDMARKS:
+        ok, landmarks = _api_landmarks(text)
+        got = js[text]
+        assert (got["error"] is None) == ok, (text[:60], got)
+        if ok:
+            accepted += 1
+            parsed = None if got["landmarks"] is None else {
+                int(k): tuple(v) for k, v in got["landmarks"].items()}
+            assert parsed == landmarks, text[:60]
+        else:
+            assert got["error"].startswith("Landmarks:"), got
+    assert 0 < accepted < len(LANDMARKS)  # both verdicts are exercised
+    for text in STRICTER:
+        assert _api_landmarks(text)[0], f"the API takes {text}: not a stricter case"
+        assert js[text]["error"], f"the studio refuses {text}"
+
+
+def test_fit_body_is_a_fit_request(out: dict) -> None:
+    from service.models import FitCreate
+
+    body = FitCreate.model_validate(out["fitBody"])
+    o = FIT_OPTIONS
+    assert (body.prototype_set, body.template, body.up_axis, body.forward_axis, body.unit) == (
+        o["set"], o["template"], o["up"], o["forward"], o["unit"])
+    assert body.landmarks == {12: (0.1, 0.2, 0.3)}
+
+
+def test_option_rows(out: dict) -> None:
+    rows = {key: text for key, _label, text in out["optionRows"]}
+    assert rows["template"] == "sedan"
+    assert rows["asked"] == "up x, forward auto, unit cm, 2 landmarks"
+    # the jobs list's label: only what is not the default
+    assert out["optionsLabel"] == ["sedan, up x, unit cm, 2 landmarks", "compact"]

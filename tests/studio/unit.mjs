@@ -8,6 +8,7 @@ import { displacement, viridis } from '../../service/studio/viewer.js';
 import { lossSeries, toSeries } from '../../service/studio/plot.js';
 import { itemsOf } from '../../service/studio/api.js';
 import { applySimilarity, reportRows, similarityRows } from '../../service/studio/fitreport.js';
+import { AXES, UNITS, fitBody, optionRows, optionsLabel, parseLandmarks } from '../../service/studio/fitoptions.js';
 
 const input = JSON.parse(process.argv[2]);
 const out = {};
@@ -42,4 +43,12 @@ out.itemsOf = [
 out.similarity = Array.from(applySimilarity(input.transform, input.p));
 out.similarityRows = similarityRows(input.transform);
 out.reportRows = reportRows(input.report);
+
+// the fit options: the landmarks field against the API's own validation, the body
+out.axes = AXES;
+out.units = UNITS;
+out.landmarks = input.landmarks.map((text) => parseLandmarks(text, input.nTemplate));
+out.fitBody = fitBody(input.fitOptions);
+out.optionRows = optionRows(input.fitParams);
+out.optionsLabel = [optionsLabel(input.fitParams), optionsLabel({ template: 'compact', up_axis: 'auto', unit: 'auto' })];
 console.log(JSON.stringify(out));

@@ -37,7 +37,10 @@ def _aredis(app: FastAPI, ctx: AppContext) -> AsyncRedis:
     """One asyncio Redis client per app (blocking XREADs must not hold worker threads)."""
     client = getattr(app.state, "events_redis", None)
     if client is None:
-        client = AsyncRedis.from_url(ctx.settings.redis_url, socket_connect_timeout=5)
+        # the read timeout must outlast XREAD BLOCK: redis-py's default (5 s) cut every
+        # stream whose job was silent for 5 s (a fit's frame stage) with a TimeoutError
+        client = AsyncRedis.from_url(ctx.settings.redis_url, socket_connect_timeout=5,
+                                     socket_timeout=KEEPALIVE_MS / 1000 + 10)
         app.state.events_redis = client
     return client
 
