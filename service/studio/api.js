@@ -3,6 +3,8 @@
 // carrying the problem object so the page can show title, detail and code verbatim.
 
 const KEY_STORAGE = 'lineup.studio.apiKey';
+/** a job's event stream silent this long is dead (the server's keep-alive: every 15 s) */
+export const STREAM_IDLE_MS = 45_000;
 
 /** The API key of this tab: sessionStorage only (gone when the tab closes, never in a URL). */
 export const keyStore = {
@@ -133,15 +135,39 @@ export class Api {
    * Resolves when the server closes the stream (after a job's terminal event).
    * @param {string} path
    * @param {(event: string, data: any, id: string) => void} onEvent
+   * The server writes a keep-alive comment at least every 15 s; a stream silent for
+   * ``idleMs`` is taken as dead (a proxy or server that keeps the connection open but
+   * stopped sending): it is cancelled and the promise rejects with code
+   * ``stream-idle``, so the caller can fall back to polling instead of waiting forever.
    * @param {AbortSignal} [signal]
+   * @param {number} [idleMs]
    */
-  async events(path, onEvent, signal) {
+  async events(path, onEvent, signal, idleMs = STREAM_IDLE_MS) {
     const res = await this.request('GET', path, { headers: { Accept: 'text/event-stream' }, signal });
     const reader = res.body.pipeThrough(new TextDecoderStream()).getReader();
     let buf = '';
     let ev = { event: 'message', data: [], id: '' };
     for (;;) {
-      const { value, done } = await reader.read();
+      let timer;
+      const idle = new Promise((_, reject) => {
+        timer = setTimeout(() => reject(new ApiError({
+          type: 'about:blank',
+          title: 'Event stream idle',
+          status: 0,
+          detail: `no event or keep-alive for ${Math.round(idleMs / 1000)} s`,
+          code: 'stream-idle',
+        })), idleMs);
+      });
+      let chunk;
+      try {
+        chunk = await Promise.race([reader.read(), idle]);
+      } catch (err) {
+        reader.cancel().catch(() => {});
+        throw err;
+      } finally {
+        clearTimeout(timer);
+      }
+      const { value, done } = chunk;
       if (done) return;
       buf += value;
       let nl;

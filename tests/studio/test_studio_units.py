@@ -6,7 +6,9 @@
 * ``viewer.displacement`` (|p_i - q_i| per vertex) against ``numpy.linalg.norm``;
 * ``plot.lossSeries`` (the loss curve accumulated from polled job snapshots):
   duplicates dropped, sorted by iteration, restarted per content mesh, a full list wins;
-* ``api.itemsOf`` (list answers);
+* ``api.itemsOf`` (list answers), and ``Api.events`` on a fake fetch: a stream that
+  stays open but silent is given up (code ``stream-idle``, so the jobs list polls
+  instead of waiting forever), keep-alive comments keep one alive past the idle limit;
 * ``fitreport.applySimilarity`` / ``similarityRows`` (the matrix that places a fit's
   original under the fitted mesh) against :class:`lineup.fit.frame.Similarity` itself,
   and ``fitreport.reportRows`` (the Fit panel) on a :class:`lineup.fit.quality.FitReport`;
@@ -291,3 +293,8 @@ def test_option_rows(out: dict) -> None:
     assert rows["asked"] == "up x, forward auto, unit cm, 2 landmarks"
     # the jobs list's label: only what is not the default
     assert out["optionsLabel"] == ["sedan, up x, unit cm, 2 landmarks", "compact"]
+
+
+def test_event_stream_idle_watchdog(out: dict) -> None:
+    assert out["idleStream"] == {"end": "stream-idle", "events": [["snapshot", "running"]]}
+    assert out["keptAlive"] == {"end": "closed", "events": [["status", "succeeded"]]}

@@ -6,7 +6,7 @@
 
 import { displacement, viridis } from '../../service/studio/viewer.js';
 import { lossSeries, toSeries } from '../../service/studio/plot.js';
-import { itemsOf } from '../../service/studio/api.js';
+import { Api, itemsOf } from '../../service/studio/api.js';
 import { applySimilarity, reportRows, similarityRows } from '../../service/studio/fitreport.js';
 import { AXES, UNITS, fitBody, optionRows, optionsLabel, parseLandmarks } from '../../service/studio/fitoptions.js';
 
@@ -51,4 +51,35 @@ out.landmarks = input.landmarks.map((text) => parseLandmarks(text, input.nTempla
 out.fitBody = fitBody(input.fitOptions);
 out.optionRows = optionRows(input.fitParams);
 out.optionsLabel = [optionsLabel(input.fitParams), optionsLabel({ template: 'compact', up_axis: 'auto', unit: 'auto' })];
+// the event-stream reader: a stream that stays open but silent is given up with
+// code stream-idle (the caller then polls); keep-alive comments keep a stream alive
+// for longer than the idle limit
+globalThis.location ??= { href: 'http://studio.test/studio/' };
+const enc = new TextEncoder();
+const sse = (start) => async () => new Response(new ReadableStream({ start }),
+  { status: 200, headers: { 'content-type': 'text/event-stream' } });
+const client = new Api('http://studio.test/', () => 'key');
+async function follow(idleMs) {
+  const events = [];
+  const end = await client.events('/v1/jobs/j/events', (name, data) => events.push([name, data.status]),
+    undefined, idleMs).then(() => 'closed', (err) => err.code);
+  return { end, events };
+}
+globalThis.fetch = sse((c) => {
+  c.enqueue(enc.encode('retry: 1000\n\nevent: snapshot\ndata: {"status": "running"}\n\n'));
+}); // ... and nothing more, never closed
+out.idleStream = await follow(150);
+globalThis.fetch = sse((c) => {
+  let n = 0;
+  const t = setInterval(() => {
+    n += 1;
+    if (n <= 40) c.enqueue(enc.encode(': keep-alive\n\n'));
+    else {
+      c.enqueue(enc.encode('event: status\ndata: {"status": "succeeded"}\n\n'));
+      clearInterval(t);
+      c.close();
+    }
+  }, 25); // 40 x 25 ms = 1 s of keep-alives, twice the idle limit
+});
+out.keptAlive = await follow(500);
 console.log(JSON.stringify(out));
