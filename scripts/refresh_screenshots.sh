@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Refresh the studio screenshots in docs/img/ (studio-lineup.png 1280x800,
-# studio-mobile.png 390x844, studio-fit.png 1280x800) from one run of the browser
+# studio-mobile.png 390x844, studio-fit.png and studio-refit-refused.png 1280x800) from one run of the browser
 # end-to-end tests.
 #
 #   bash scripts/refresh_screenshots.sh          # uses .venv/bin/python, else python3
@@ -23,7 +23,7 @@ LINEUP_SCREENSHOT_DIR="$shots" LINEUP_STRICT_SKIPS=1 \
   PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" \
   "$PYTHON" -m pytest tests/studio/test_studio_e2e.py -x -q -p no:cacheprovider
 
-for name in studio-lineup.png studio-mobile.png studio-fit.png; do
+for name in studio-lineup.png studio-mobile.png studio-fit.png studio-refit-refused.png; do
   if [ ! -s "$shots/$name" ]; then
     echo "refresh_screenshots: the test passed but wrote no $name" >&2
     exit 1

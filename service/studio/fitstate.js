@@ -108,8 +108,9 @@ export function renderFitNote() {
   if (status === 'same') {
     note.textContent = `Same connectivity as ${set.name}: mixes as it is.`;
   } else if (status === 'will-be-fitted') {
+    const how = { refused: 'was refused', canceled: 'was canceled' }[outcome] || outcome;
     const refused = outcome && outcome !== 'succeeded'
-      ? ` The last fit ${outcome === 'refused' ? 'was refused' : `ended ${outcome}`}: change the options and fit again.`
+      ? ` The last fit ${how}: change the options and fit again.`
       : ' Fit it to check the fit and its report first; Start line-up fits it if you do not.';
     note.textContent = `Will be fitted: ${mesh.name} has another connectivity than ${set.name} `
       + `(topology ${shortId(mesh.topology_id)}, the set's ${shortId(set.topology_id)}).${refused}`;

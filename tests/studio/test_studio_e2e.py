@@ -340,3 +340,4 @@ def test_studio_fits_a_car_of_another_connectivity(live_service: dict, tmp_path:
     assert report["unit"] == "mm" and report["up_axis"] == "z" and report["passed"]
     assert abs(summary["shown"]["chamfer"] - 100 * report["chamfer"]) <= 5e-4 + 1e-12
     assert _png_size(shots / "studio-fit.png") == (1280, 800)
+    assert _png_size(shots / "studio-refit-refused.png") == (1280, 800)
