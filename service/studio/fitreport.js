@@ -15,9 +15,15 @@ const degrees = (x) => `${Number(x).toFixed(2)}°`;
  * The rows of the report panel: [key, label, text] in display order. Keys are the
  * report's own field names (the e2e test reads the cells by them).
  * @param {object} r the report
+ * @param {object|null} [params] the fit job's params, when known: a unit or axis the
+ *   fit was given is labelled "given", not "detected"
  * @returns {Array<[string, string, string]>}
  */
-export function reportRows(r) {
+export function reportRows(r, params = null) {
+  const given = (k) => Boolean(params && params[k] && params[k] !== 'auto');
+  const axes = given('up_axis') || given('forward_axis')
+    ? `Axes (${['up_axis', 'forward_axis'].map((k) => `${k.split('_')[0]} ${given(k) ? 'given' : 'detected'}`).join(', ')})`
+    : 'Axes detected';
   const t = r.transform || {};
   const secs = r.seconds || {};
   const rows = [
@@ -29,8 +35,8 @@ export function reportRows(r) {
     ['flipped_faces', 'Flipped triangles', String(r.flipped_faces)],
     ['degenerate_faces', 'Degenerate triangles', String(r.degenerate_faces)],
     ['prior_chamfer', 'Family prior, Chamfer', percent(r.prior_chamfer)],
-    ['unit', 'Unit detected', `${r.unit} (scale ${Number(Number(t.scale).toPrecision(4))})`],
-    ['axes', 'Axes detected', `up ${r.up_axis}, forward ${r.forward_axis}`],
+    ['unit', given('unit') ? 'Unit (given)' : 'Unit detected', `${r.unit} (scale ${Number(Number(t.scale).toPrecision(4))})`],
+    ['axes', axes, `up ${r.up_axis}, forward ${r.forward_axis}`],
     ['translation', 'Translation',
       (t.translation || []).map((x) => Number(x).toFixed(3)).join(', ')],
     ['vertices', 'Vertices, input → fitted', `${r.input_vertices} → ${r.template_vertices}`],

@@ -57,7 +57,7 @@ export function showReport(report, { source, problem = null, params = null }) {
   panel.hidden = false;
   panel.dataset.verdict = report.passed ? 'passed' : 'refused';
   $('fit-source').textContent = source;
-  fillRows($('fit-report-rows'), [...optionRows(params), ...reportRows(report)], report.passed);
+  fillRows($('fit-report-rows'), [...optionRows(params), ...reportRows(report, params)], report.passed);
   fillReasons($('fit-reasons'), report.reasons);
   showProblem($('fit-problem'), problem ? { problem } : null);
   $('show-original').disabled = true; // until a fit's original is in the view (showFit)
@@ -81,7 +81,7 @@ export function showAttempt(job, inUseId) {
   showProblem($('fit-attempt-problem'), job.error ? { problem: job.error } : null);
   fillReasons($('fit-attempt-reasons'), report ? report.reasons : []);
   $('fit-attempt-details').hidden = !report;
-  if (report) fillRows($('fit-attempt-rows'), [...optionRows(job.params), ...reportRows(report)], report.passed);
+  if (report) fillRows($('fit-attempt-rows'), [...optionRows(job.params), ...reportRows(report, job.params)], report.passed);
 }
 
 export function hideAttempt() {

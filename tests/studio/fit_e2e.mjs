@@ -16,7 +16,8 @@
 // runs, its progress moves, then a new fitted mesh replaces it and the next line-up uses
 // it -> a refused re-fit leaves the fit in use in view and in use -> the defaults again
 // (answered from the cache: the first fitted mesh, an older record) -> the line-up uses
-// that one -> Start line-up on a sphere fits it first, the fit is refused, its report
+// that one -> a re-fit with an explicit unit (the report says it) -> an older fit made
+// the one in use from the jobs list -> Start line-up on a sphere fits it first, the fit is refused, its report
 // and reason are shown and no line-up starts. Last stdout line: a JSON summary for pytest.
 
 import fs from 'node:fs';
@@ -378,6 +379,34 @@ try {
   check(lineupD.status === 'succeeded', `the third line-up succeeded (${lineupD.status})`);
   check((await apiGet(`/v1/jobs/${lineupD.id}`)).params.style_mesh === firstFitId, 'the line-up got the fit chosen last');
   step('defaults again', { job: again.id, cached: again.cached, lineup: lineupD.id });
+
+  // ---------------------------------------------------------------- re-fit, an explicit unit
+  // the car is in millimetres; "cm" is a unit the fit must take as given (the scale is
+  // the unit conversion only: lineup.fit.frame), so the report says cm, scale 0.01
+  await page.locator('#fit-unit').focus();
+  for (let i = 0; i < 3; i++) await page.keyboard.press('ArrowDown'); // auto -> m -> dm -> cm
+  check((await page.locator('#fit-unit').inputValue()) === 'cm', 'unit cm picked');
+  const fitsE = await jobIds('fit');
+  await fitButton.focus();
+  await page.keyboard.press('Enter');
+  const unitFit = await waitNewJob('fit', fitsE);
+  check(unitFit.status === 'succeeded', `the fit with unit cm succeeded (${unitFit.status})`);
+  await page.waitForFunction((id) => {
+    const f = window.__studio.stats().fitShown;
+    return f && f.jobId === id && f.original;
+  }, unitFit.id, { timeout: 20000 });
+  const unitJob = await apiGet(`/v1/jobs/${unitFit.id}`);
+  const unitFitId = unitJob.result.extra.mesh_id;
+  check(![firstFitId, newFitId].includes(unitFitId), `another fitted mesh (${unitFitId})`);
+  check(unitJob.params.unit === 'cm' && unitJob.result.extra.report.unit === 'cm', 'the job was given cm and its report says cm');
+  const unitRow = page.locator('#fit-report-rows tr[data-key="unit"]');
+  check((await unitRow.locator('th').innerText()) === 'Unit (given)' && (await cell('unit')) === 'cm (scale 0.01)',
+    `the panel: ${await unitRow.innerText()}`);
+  await page.locator(`#style-fit[data-fitted-id="${unitFitId}"]`).waitFor();
+  await page.locator('#fit-unit').focus();
+  for (let i = 0; i < 3; i++) await page.keyboard.press('ArrowUp');
+  check((await page.locator('#fit-unit').inputValue()) === 'auto', 'unit back to detect');
+  step('re-fit with unit cm', { job: unitFit.id });
 
   // an older fit opened from the jobs list can be made the one in use
   await page.locator(`#job-list li[data-job-id="${refit.id}"] button`, { hasText: 'View' }).click();

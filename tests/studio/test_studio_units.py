@@ -298,3 +298,10 @@ def test_option_rows(out: dict) -> None:
 def test_event_stream_idle_watchdog(out: dict) -> None:
     assert out["idleStream"] == {"end": "stream-idle", "events": [["snapshot", "running"]]}
     assert out["keptAlive"] == {"end": "closed", "events": [["status", "succeeded"]]}
+
+
+def test_report_labels_say_given_or_detected(out: dict) -> None:
+    default, auto, given = out["reportLabels"]
+    assert default == auto  # "auto" is what no option means
+    assert (auto["unit"], auto["axes"]) == ("Unit detected", "Axes detected")
+    assert (given["unit"], given["axes"]) == ("Unit (given)", "Axes (up given, forward detected)")

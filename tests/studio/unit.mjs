@@ -43,6 +43,9 @@ out.itemsOf = [
 out.similarity = Array.from(applySimilarity(input.transform, input.p));
 out.similarityRows = similarityRows(input.transform);
 out.reportRows = reportRows(input.report);
+// the labels say what was given and what detected
+const labels = (params) => Object.fromEntries(reportRows(input.report, params).map(([k, label]) => [k, label]));
+out.reportLabels = [labels(null), labels({ unit: 'auto', up_axis: 'auto' }), labels({ unit: 'cm', up_axis: 'z', forward_axis: 'auto' })];
 
 // the fit options: the landmarks field against the API's own validation, the body
 out.axes = AXES;
