@@ -456,6 +456,14 @@ try {
   await page.screenshot({ path: path.join(SHOTS, 'studio-fit-refused.png') });
   step('refused fit', { job: refused.id, reasons });
 
+  // on a phone, with the fit options shown (the sphere will be fitted): no sideways scroll
+  check(await page.locator('#fit-options').isVisible(), 'the fit options are shown for the sphere');
+  await page.setViewportSize({ width: 390, height: 844 });
+  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+  const overflow = await page.evaluate(() => document.documentElement.scrollWidth - document.documentElement.clientWidth);
+  check(overflow <= 0, `no horizontal scroll at 390 px with the fit options (${overflow} px)`);
+  step('390 px with the fit options');
+
   check(consoleErrors.length === 0, `no console errors: ${JSON.stringify(consoleErrors)}`);
   summary.ok = true;
   summary.report = report;
