@@ -387,14 +387,17 @@ try {
   for (let i = 0; i < 3; i++) await page.keyboard.press('ArrowDown'); // auto -> m -> dm -> cm
   check((await page.locator('#fit-unit').inputValue()) === 'cm', 'unit cm picked');
   const fitsE = await jobIds('fit');
+  const lineupsE = await jobIds('lineup');
   await fitButton.focus();
+  await page.keyboard.press('Enter');
+  // Start line-up while the re-fit runs: it waits for the re-fit and uses its result
+  await page.waitForFunction(() => (window.__studio.stats().fitAttempt || {}).jobId);
+  await page.locator('#start-lineup').focus();
   await page.keyboard.press('Enter');
   const unitFit = await waitNewJob('fit', fitsE);
   check(unitFit.status === 'succeeded', `the fit with unit cm succeeded (${unitFit.status})`);
-  await page.waitForFunction((id) => {
-    const f = window.__studio.stats().fitShown;
-    return f && f.jobId === id && f.original;
-  }, unitFit.id, { timeout: 20000 });
+  const lineupE = await waitNewJob('lineup', lineupsE);
+  check(lineupE.status === 'succeeded', `the line-up started during the re-fit succeeded (${lineupE.status})`);
   const unitJob = await apiGet(`/v1/jobs/${unitFit.id}`);
   const unitFitId = unitJob.result.extra.mesh_id;
   check(![firstFitId, newFitId].includes(unitFitId), `another fitted mesh (${unitFitId})`);
@@ -403,10 +406,14 @@ try {
   check((await unitRow.locator('th').innerText()) === 'Unit (given)' && (await cell('unit')) === 'cm (scale 0.01)',
     `the panel: ${await unitRow.innerText()}`);
   await page.locator(`#style-fit[data-fitted-id="${unitFitId}"]`).waitFor();
+  check((await apiGet(`/v1/jobs/${lineupE.id}`)).params.style_mesh === unitFitId,
+    'the line-up pressed during the re-fit got the re-fit\'s mesh');
+  check(Date.parse((await apiGet(`/v1/jobs/${lineupE.id}`)).created_at) >= Date.parse(unitJob.finished_at),
+    'and was posted after the re-fit ended');
   await page.locator('#fit-unit').focus();
   for (let i = 0; i < 3; i++) await page.keyboard.press('ArrowUp');
   check((await page.locator('#fit-unit').inputValue()) === 'auto', 'unit back to detect');
-  step('re-fit with unit cm', { job: unitFit.id });
+  step('re-fit with unit cm, a line-up pressed meanwhile', { job: unitFit.id, lineup: lineupE.id });
 
   // an older fit opened from the jobs list can be made the one in use
   await page.locator(`#job-list li[data-job-id="${refit.id}"] button`, { hasText: 'View' }).click();
