@@ -29,12 +29,15 @@ style fully carried, 1 = none of it.
 faces) fitted in a fresh process, with its peak resident memory. ``--no-cage`` runs
 ``ours`` without the cage prior (``lineup.fit.pipeline.CAGE_PRIOR = False``), the
 route before it, for before/after tables on one machine; ``--fitted-corners`` the cage
-with its corners fitted by ICP (``CAGE_CORNERS = False``) instead of read off the input.
+with its corners fitted by ICP (``CAGE_CORNERS = False``) instead of read off the input;
+``--no-lines`` the read-off cage without the final move along the vertex lines
+(``CAGE_LINES = False``).
 
 Usage::
 
     python bench/fit.py --quick            # 1 Umetani + 1 built-in case
-    python bench/fit.py [--large] [--no-cage] [--fitted-corners] [--json docs/fit-bench.json]
+    python bench/fit.py [--large] [--no-cage] [--fitted-corners] [--no-lines]
+        [--json docs/fit-bench.json]
 """
 
 from __future__ import annotations
@@ -248,6 +251,7 @@ from lineup.meshio import load_mesh
 import glob
 lineup.fit.pipeline.CAGE_PRIOR = {cage!r}
 lineup.fit.pipeline.CAGE_CORNERS = {corners!r}
+lineup.fit.pipeline.CAGE_LINES = {lines!r}
 ms = [load_mesh(p) for p in sorted(glob.glob({umetani!r} + '/*.obj'))]
 case = synthetic.remesh(ms[0], 'subdivide,subdivide,shuffle,zup_mm')
 t0 = time.perf_counter()
@@ -267,6 +271,7 @@ def large_case() -> dict:
         umetani=str(UMETANI),
         cage=pipeline.CAGE_PRIOR,
         corners=pipeline.CAGE_CORNERS,
+        lines=pipeline.CAGE_LINES,
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -286,9 +291,13 @@ def main() -> None:
         action="store_true",
         help="the cage's corners fitted by ICP, not read off the input",
     )
+    ap.add_argument(
+        "--no-lines", action="store_true", help="no final move along the vertex lines"
+    )
     args = ap.parse_args()
     pipeline.CAGE_PRIOR = not args.no_cage
     pipeline.CAGE_CORNERS = not args.fitted_corners
+    pipeline.CAGE_LINES = not args.no_lines
     methods = tuple(args.methods.split(","))
     print(HEADER)
     rows = []
@@ -301,6 +310,7 @@ def main() -> None:
         "rows": rows,
         "cage_prior": pipeline.CAGE_PRIOR,
         "cage_corners": "support points" if pipeline.CAGE_CORNERS else "fitted",
+        "cage_lines": pipeline.CAGE_LINES,
     }
     if args.large:
         big = large_case()

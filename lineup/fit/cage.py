@@ -35,6 +35,11 @@ ICP alternates two linear least-squares problems on the weighted targets of
 the corners are given), and ``b`` for fixed corners by one Gauss-Newton step
 (``dX_i / db_k = J_i M_ki``, ``J_i`` the cage's Jacobian at the vertex's parameter
 point).
+
+After the fit, :func:`along_lines` uses the same parameter space once more: each
+vertex's members lie almost on one line of it (:class:`VertexLines`), and with the
+corners read off the input each vertex is moved along its line to where the line
+crosses the input -- a place found without correspondence (docs/fit.md).
 """
 
 from __future__ import annotations
@@ -231,3 +236,105 @@ def fit_cage(
             Wc = corner_weights(Q)
             X = Wc @ C
     return MorphFit(b, C, np.zeros(3), X, res)
+
+
+@dataclass(frozen=True)
+class VertexLines:
+    """Each vertex's line in the cage's parameter space: the members' mean parameter
+    point ``mean (n, 3)``, the principal direction of their spread ``direction (n, 3)``
+    (unit) and the standard deviation along it ``sd (n,)``.
+
+    On the Umetani cars a vertex's parameter points across the members lie almost on
+    one line (3 % of their variance off it, docs/fit.md): a vertex is placed by one
+    number along a line of the cage. The per-vertex covariance of the members' parameter
+    points is ``sum_k sigma_k^2 M_ki M_ki^T`` (the PCA of :class:`CageModel` keeps 99.9 %
+    of it), and its leading eigenvector is the line.
+    """
+
+    mean: np.ndarray
+    direction: np.ndarray
+    sd: np.ndarray
+
+    @classmethod
+    def from_model(cls, model: CageModel) -> VertexLines:
+        if model.k == 0:
+            n = len(model.mean)
+            return cls(model.mean, np.tile([1.0, 0.0, 0.0], (n, 1)), np.zeros(n))
+        cov = np.einsum("k,kni,knj->nij", model.sigma**2, model.modes, model.modes)
+        w, v = np.linalg.eigh(cov)  # ascending: the last is the principal direction
+        return cls(model.mean, v[:, :, -1], np.sqrt(np.maximum(w[:, -1], 0.0)))
+
+
+def along_lines(
+    lines: VertexLines,
+    corners: np.ndarray,
+    X: np.ndarray,
+    surface: Surface,
+    *,
+    span: float = 6.0,
+    count: int = 13,
+    refine: int = 2,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Move each vertex along its line (in the cage ``corners``) onto ``surface``.
+
+    A vertex of ``X`` has the parameter point ``q = H_C^-1(x)`` and the line coordinate
+    ``s0 = (q - mean) . direction``; its line is the curve ``s -> H_C(mean + s
+    direction)`` in the world (straight where the cage is a parallelepiped). The signed
+    distance to the surface is sampled at ``count`` points ``s0 + t sd``, ``t`` in
+    ``[-span, span]``; of the sign changes the one nearest ``s0`` is taken and refined by
+    ``refine`` steps of regula falsi (Illinois; exact on a plane through an affine
+    cage, superlinear elsewhere). So a vertex keeps the family's one-number placement
+    along its line and lands on the surface: where ``X`` slid tangentially (the prior's
+    error: global, tangential, docs/fit.md) the line, fixed by the read-off corners,
+    does not.
+
+    Returns the moved vertices and ``ok (n,)``: whether a crossing was found (the others
+    are returned as they were).
+    """
+    n = len(X)
+    C = np.asarray(corners, dtype=np.float64)
+    q = invert_cage(C, X)
+    s0 = np.einsum("ni,ni->n", q - lines.mean, lines.direction)
+    s0 = np.where(np.isfinite(s0), s0, 0.0)
+    t = np.linspace(-span, span, count)
+    S = s0[:, None] + t[None, :] * lines.sd[:, None]  # (n, count)
+    r = np.arange(n)
+    f = surface.signed_distance(_on_line(lines, C, np.repeat(r, count), S.reshape(-1)))
+    f = f.reshape(n, count)
+    a, b = f[:, :-1], f[:, 1:]
+    cross = (np.sign(a) != np.sign(b)) & (lines.sd[:, None] > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(a != b, a / (a - b), 0.0)
+    guess = S[:, :-1] + frac * (S[:, 1:] - S[:, :-1])
+    j = np.argmin(np.where(cross, np.abs(guess - s0[:, None]), np.inf), axis=1)
+    ok = cross[r, j]
+    lo, hi, flo, fhi = S[r, j], S[r, j + 1], a[r, j], b[r, j]
+    s = np.where(ok, guess[r, j], s0)
+    last = np.zeros(n, dtype=np.int8)  # which end the previous step replaced: -1 lo, 1 hi
+    for _ in range(refine):
+        idx = np.flatnonzero(ok & (flo != 0) & (fhi != 0))
+        if len(idx) == 0:
+            break
+        sl, sh, fl, fh = lo[idx], hi[idx], flo[idx], fhi[idx]
+        sm = (sl * fh - sh * fl) / (fh - fl)
+        fm = surface.signed_distance(_on_line(lines, C, idx, sm))
+        right = np.sign(fm) == np.sign(fl)  # the root is in [sm, sh]: sm replaces lo
+        # Illinois: an end kept twice in a row has its value halved, so the bracket
+        # shrinks from both sides (superlinear, where plain regula falsi stalls)
+        lo[idx], flo[idx] = np.where(right, sm, sl), np.where(
+            ~right & (last[idx] == 1), 0.5 * fl, np.where(right, fm, fl)
+        )
+        hi[idx], fhi[idx] = np.where(right, sh, sm), np.where(
+            right & (last[idx] == -1), 0.5 * fh, np.where(right, fh, fm)
+        )
+        last[idx] = np.where(right, -1, 1)
+        s[idx] = sm
+    # a sample or a regula falsi step exactly on the surface is the crossing
+    s = np.where(ok & (flo == 0), lo, np.where(ok & (fhi == 0), hi, s))
+    Z = np.where(ok[:, None], _on_line(lines, C, r, s), X)
+    return Z, ok
+
+
+def _on_line(lines: VertexLines, C: np.ndarray, idx: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """World points ``H_C(mean_i + s direction_i)`` of vertices ``idx``."""
+    return corner_weights(lines.mean[idx] + s[:, None] * lines.direction[idx]) @ C

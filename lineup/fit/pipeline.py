@@ -12,6 +12,9 @@ Stages (each its own module; ``progress(fraction, stage)`` moves through them):
 3. ``refine``    bi-Laplacian non-rigid ICP from the prior (:mod:`.nonrigid`);
 4. ``project``   closest-point projection onto the full-resolution input with the
                  no-flip guard (:mod:`.project`);
+   ``lines``     where the cage's corners were read off the input, every vertex
+                 moved along its line of the cage onto the input
+                 (:func:`.cage.along_lines`), guarded and projected again;
 5. ``report``    the quality report and the verdict (:mod:`.quality`).
 
 The result has the template's faces and vertex count exactly (the vertex order *is*
@@ -32,7 +35,7 @@ from ..errors import MeshError, TopologyMismatchError
 from ..mesh import Mesh
 from ..progress import Progress
 from . import frame, landmarks
-from .cage import CageModel, fit_cage, support_points
+from .cage import CageModel, VertexLines, along_lines, fit_cage, support_points
 from .frame import Axis, Similarity, Unit
 from .morph import MorphableModel, fit_morph, fit_nearest_member
 from .nonrigid import refine
@@ -53,8 +56,13 @@ CAGE_PRIOR = True
 #: Umetani cars: docs/fit.md). ``bench/fit.py --fitted-corners`` turns it off.
 CAGE_CORNERS = True
 
+#: Where the corners are read off the input, move each vertex along its line of the
+#: cage's parameter space onto the input after the projection (:func:`.cage.along_lines`;
+#: docs/fit.md). ``bench/fit.py --no-lines`` turns it off.
+CAGE_LINES = True
+
 #: Changes whenever the same input gives another fit (part of the cache key).
-ALGORITHM = 3
+ALGORITHM = 4
 
 
 class FitParams(BaseModel):
@@ -272,6 +280,23 @@ def fit_mesh(
     Y = project(X, template.faces, full, reference=prior)
     t = lap("project", t)
 
+    # 4b. along the family's lines: the prior's remaining error is a tangential slide
+    # that no surface distance sees; in the read-off cage each vertex's members lie on
+    # one line of the parameter space, and where that line crosses the input is a place
+    # found without correspondence (Umetani mean 0.67 -> 0.45 %, docs/fit.md)
+    moved = None
+    if cage is not None and corners is not None and CAGE_LINES:
+        stage(0.85, "lines")
+        Z, ok = along_lines(VertexLines.from_model(cage), corners, Y, surf)
+        if user is not None:  # a user's landmark is the user's word: it stays put
+            Z[user[0]], ok[user[0]] = Y[user[0]], False
+        moved = float(ok.mean())
+        # untangled back to Y (sound against the prior), then the light projection onto
+        # the full surface: the crossings are on the fitting copy, and its guard
+        Z = untangle(Z, Y, template.faces, reference=prior)
+        Y = project(Z, template.faces, full, reference=prior)
+        t = lap("lines", t)
+
     # 5. report
     stage(0.9, "report")
     dist = surface_distances(Y, template.faces, full, count=20_000)
@@ -302,6 +327,7 @@ def fit_mesh(
                 "cage_corners": None
                 if cage is None
                 else ("fitted" if corners is None else "support points"),
+                "cage_lines": moved,
                 "member_scores": member_scores,
             },
             landmarks={

@@ -86,6 +86,15 @@ class Surface:
         d2, face, C = self.tree.squared_distance(self.vertices, self.faces, P)
         return np.sqrt(np.maximum(d2, 0.0)), C, self.normals[face]
 
+    def signed_distance(self, P: np.ndarray) -> np.ndarray:
+        """Signed distances of ``P`` (negative inside), signed by libigl's angle-weighted
+        pseudonormal (Baerentzen & Aanaes 2005): the sign is right on any side of an edge
+        or a vertex of a closed surface, where a face normal's is not."""
+        P = np.ascontiguousarray(P, dtype=np.float64)
+        return igl.signed_distance(
+            P, self.vertices, self.faces, sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL
+        )[0]
+
     def sample(self, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
         P, N, _ = sample_surface(self.vertices, self.faces, count, seed)
         return P, N

@@ -22,6 +22,8 @@ from lineup.fit.cage import (
     BITS,
     DIAGONALS,
     CageModel,
+    VertexLines,
+    along_lines,
     anchored,
     cage_jacobian,
     corner_weights,
@@ -131,3 +133,99 @@ def test_umetani_corners_are_the_cube_corners_and_anchored(umetani_paths) -> Non
     assert model is not None and model.anchored
     umetani_order = [int(b[0]) + 2 * int(b[1]) + 4 * int(b[2]) for b in BITS]
     np.testing.assert_array_equal(model.corners, umetani_order)
+
+
+def test_one_mode_gives_each_vertex_the_line_of_its_mode() -> None:
+    # with one mode the members' per-vertex covariance is sigma^2 M_i M_i^T: its
+    # principal direction is M_i / |M_i| and the spread along it sigma |M_i|
+    rng = np.random.default_rng(4)
+    n = 30
+    M = rng.normal(size=(1, n, 3))
+    model = CageModel(
+        np.arange(8), rng.uniform(0.2, 0.8, (n, 3)), M, np.array([0.3]), np.zeros((0, 3))
+    )
+    lines = VertexLines.from_model(model)
+    unit = M[0] / np.linalg.norm(M[0], axis=1, keepdims=True)
+    np.testing.assert_allclose(np.abs(np.einsum("ni,ni->n", lines.direction, unit)), 1.0)
+    np.testing.assert_allclose(lines.sd, 0.3 * np.linalg.norm(M[0], axis=1), rtol=1e-12)
+    np.testing.assert_array_equal(lines.mean, model.mean)
+
+
+def _box_lines(rng: np.random.Generator, n: int = 40) -> tuple[VertexLines, np.ndarray]:
+    """Lines through the centre region of the cage ``[-1, 1]^3`` (``H(q) = 2 q - 1``),
+    each mostly along one axis, so each leaves the box ``[-0.5, 0.5]^3`` through the
+    middle of a face, and ``s+ > 0``, the exact parameter where it does so."""
+    axis = rng.integers(0, 3, n)
+    d = np.eye(3)[axis] * rng.choice([-1.0, 1.0], (n, 1)) + rng.uniform(-0.2, 0.2, (n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    mu = 0.5 + rng.uniform(-0.02, 0.02, (n, 3))
+    c = 2 * mu - 1  # the world point at s = 0
+    # p(s) = c + 2 s d reaches the plane x_a = sign(d_a) / 2 of its dominant axis a
+    r = np.arange(n)
+    s_plus = (0.5 * np.sign(d[r, axis]) - c[r, axis]) / (2 * d[r, axis])
+    return VertexLines(mu, d, np.full(n, 0.05)), s_plus
+
+
+CUBE = 2.0 * BITS - 1.0  # the cage [-1, 1]^3: H(q) = 2 q - 1, affine
+
+
+def test_a_vertex_on_its_line_and_on_the_surface_stays_put() -> None:
+    rng = np.random.default_rng(5)
+    lines, s_plus = _box_lines(rng)
+    V, F = _box()
+    X = 2 * (lines.mean + s_plus[:, None] * lines.direction) - 1
+    np.testing.assert_allclose(np.abs(X).max(axis=1), 0.5, atol=1e-12)  # on the box
+    Z, ok = along_lines(lines, CUBE, X, Surface(V, F))
+    assert ok.all()
+    np.testing.assert_allclose(Z, X, atol=1e-12)
+
+
+def test_a_vertex_off_its_line_moves_to_where_its_line_crosses_the_surface() -> None:
+    rng = np.random.default_rng(6)
+    lines, s_plus = _box_lines(rng)
+    V, F = _box()
+    # start inside the box at 0.8 s+ and off the line: the nearest crossing is at s+
+    # (the other one is at a negative s), and the planar face makes it exact
+    d = lines.direction
+    side = np.cross(d, rng.normal(size=d.shape))
+    side *= 0.01 / np.linalg.norm(side, axis=1, keepdims=True)
+    X = 2 * (lines.mean + 0.8 * s_plus[:, None] * d) - 1 + side
+    Z, ok = along_lines(lines, CUBE, X, Surface(V, F))
+    assert ok.all()
+    np.testing.assert_allclose(Z, 2 * (lines.mean + s_plus[:, None] * d) - 1, atol=1e-12)
+
+
+def test_a_line_that_does_not_reach_the_surface_leaves_the_vertex() -> None:
+    rng = np.random.default_rng(7)
+    lines, s_plus = _box_lines(rng)
+    V, F = _box()
+    tight = VertexLines(lines.mean, lines.direction, np.full(len(s_plus), 1e-4))
+    X = 2 * (lines.mean + 0.5 * s_plus[:, None] * lines.direction) - 1
+    Z, ok = along_lines(tight, CUBE, X, Surface(V, F))  # 6 sd = 6e-4 short of the box
+    assert not ok.any()
+    np.testing.assert_array_equal(Z, X)
+
+
+def test_crossings_through_a_warped_cage_lie_on_the_line_and_the_surface() -> None:
+    # a non-affine cage bends the lines; a sphere is curved: the returned points must
+    # still be on their lines (parameter points along the direction) and on the surface
+    rng = np.random.default_rng(8)
+    C = CUBE + rng.uniform(-0.1, 0.1, (8, 3))
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.6)
+    surf = Surface(np.asarray(sphere.vertices), np.asarray(sphere.faces))
+    n = 50
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    mu = invert_cage(C, rng.uniform(-0.05, 0.05, (n, 3)))
+    lines = VertexLines(mu, d, np.full(n, 0.05))
+    X = corner_weights(mu + 0.25 * d) @ C  # inside the sphere, on the line
+    # regula falsi converges superlinearly (the fit's default of 2 steps leaves ~1e-6 of
+    # the size, which its final projection removes): 20 steps reach rounding
+    Z, ok = along_lines(lines, C, X, surf, refine=20)
+    assert ok.all()
+    assert np.abs(surf.signed_distance(Z)).max() < 1e-9
+    q = invert_cage(C, Z) - mu
+    off = q - np.einsum("ni,ni->n", q, d)[:, None] * d
+    assert np.abs(off).max() < 1e-9
+    # the crossing nearest the start: outwards, where the line leaves the sphere
+    assert (np.einsum("ni,ni->n", q, d) > 0.25).all()

@@ -84,6 +84,9 @@ def test_umetani_car_onto_another_cars_connectivity(umetani_paths) -> None:  # n
     assert r.report.prior["centre"] == "mean" and r.report.prior["cage"] is True
     # the family's corners are its members' support points: read off the input
     assert r.report.prior["cage_corners"] == "support points"
+    # and in that cage the vertices were moved along their lines onto the input: the
+    # share of vertices whose line crosses it within the search span
+    assert 0.0 < r.report.prior["cage_lines"] <= 1.0
     h = mean_edge(ms[1])
     err = correspondence(r, case)
     assert err.mean() < h
