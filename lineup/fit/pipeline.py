@@ -292,7 +292,7 @@ def fit_mesh(
             Z[user[0]], ok[user[0]] = Y[user[0]], False
         moved = float(ok.mean())
         # untangled back to Y (sound against the prior), then the light projection onto
-        # the full surface: the crossings are on the fitting copy, and its guard
+        # the full surface (the crossings are on the fitting copy) with its own guard
         Z = untangle(Z, Y, template.faces, reference=prior)
         Y = project(Z, template.faces, full, reference=prior)
         t = lap("lines", t)
