@@ -380,9 +380,10 @@ def handle_prototype_set(ctx: JobContext) -> dict[str, Any]:
     bases: dict[str, Any] = {}
     for i, (name, key) in enumerate(members):
         mesh = _load(ctx, key, name)
-        # a large family that is a midpoint subdivision is mixed on its coarse level
-        # (lineup.spectral.multilevel): its line-ups and previews read that level's bases
-        level = multilevel.level_for(mesh, MixWeights(), mesh.n_vertices)
+        # a large family is mixed on its coarse level (lineup.spectral.multilevel: a
+        # detected subdivision, else a decimated level stored in the cache, so that the
+        # line-up and preview processes restrict to the same one): they read its bases
+        level = multilevel.level_for(mesh, MixWeights(), mesh.n_vertices, cache)
         if level is not None:
             mesh = level.restrict(mesh, name)
         # a default k larger than a small mesh's spectrum is clamped, not an error

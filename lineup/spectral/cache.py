@@ -382,6 +382,23 @@ class BasisCache:
         key = f"{self.prefix}/meta/{name}-v{CODE_VERSION}.json"
         self.store.put_bytes(key, json.dumps(record).encode())
 
+    def get_arrays(self, name: str) -> dict[str, np.ndarray] | None:
+        """Named arrays stored with :meth:`put_arrays` (a decimated coarse level), or
+        ``None`` (absent, torn or corrupt)."""
+        try:
+            data = self.store.get_bytes(f"{self.prefix}/meta/{name}-v{CODE_VERSION}.npz")
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
+                return {k: z[k] for k in z.files}
+        except (KeyError, ValueError, OSError, zipfile.BadZipFile, EOFError):
+            return None
+
+    def put_arrays(self, name: str, arrays: dict[str, np.ndarray]) -> None:
+        """Store named arrays as one uncompressed ``.npz`` (written to a temporary
+        file and renamed into place: a reader never sees half of it)."""
+        key = f"{self.prefix}/meta/{name}-v{CODE_VERSION}.npz"
+        with self.store.open_write(key) as fh:
+            np.savez(fh, **arrays)
+
     def stats(self) -> dict[str, int]:
         return {"hits": self.hits, "misses": self.misses}
 

@@ -118,7 +118,7 @@ def style_lineup(
     Member = LineupMember
     n_modes = spectrum_size(style)
     coarse_ok = solver != "exact" and method != "mean"
-    level = multilevel.level_for(style, w, n_modes) if coarse_ok else None
+    level = multilevel.level_for(style, w, n_modes, cache) if coarse_ok else None
     if level is not None:
         return _lineup_on_level(level, style, prototypes, w, Member, method=method,
                                 solver=solver, cache=cache, progress=progress,
@@ -219,7 +219,8 @@ def prepare_prototypes(
     w = MixWeights.parse(weights)
     first = next(iter(prototypes.values()))
     check_family(first, prototypes)
-    level = multilevel.level_for(first, w, spectrum_size(first)) if method != "mean" else None
+    level = (multilevel.level_for(first, w, spectrum_size(first), cache) if method != "mean"
+             else None)
     if method in ("mean", "spectral-combinatorial"):
         return {"k": 0, "level_vertices": level.coarse.n_vertices if level else first.n_vertices}
     ref = level.restrict(first) if level else first
@@ -280,7 +281,7 @@ def _lineup_on_level(
         extras["style"] = {"name": style.name, "geometry_hash": style.geometry_hash}
         extras["prototype"] = {"name": name, "geometry_hash": proto.geometry_hash}
         extras["topology_id"] = style.topology_id
-        extras["level"] = {"vertices": level.coarse.n_vertices, "levels_up": level.levels}
+        extras["level"] = level.summary()
         mesh = proto.with_vertices(V, name=f"{name}-{style.name}")
         members.append(Member(name=name, mesh=mesh, source_mesh=proto, extras=extras))
     return members

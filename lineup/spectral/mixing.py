@@ -569,16 +569,16 @@ def mix(
     w = MixWeights.parse(weights)
     lap = "combinatorial" if basis == "combinatorial" else laplacian
     n_modes = spectrum_size(content)
-    level = multilevel.level_for(content, w, n_modes) if solver != "exact" else None
+    level = multilevel.level_for(content, w, n_modes, cache) if solver != "exact" else None
     if level is not None:
-        # a large band-limited mix: on the detected coarse level, prolongated
+        # a large band-limited mix: on the coarse level (detected or decimated), prolongated
         Vl, info = mix(  # type: ignore[misc]
             level.restrict(content), level.restrict(style), w, basis=basis, solver=solver,
             cache=cache, progress=progress, laplacian=laplacian, mass=mass, degree=degree,
             tolerance=tolerance, return_info=True,
         )
         out = level.prolongate(Vl)
-        info["level"] = {"vertices": level.coarse.n_vertices, "levels_up": level.levels}
+        info["level"] = level.summary()
         return (out, info) if return_info else out
     wc = w.content(n_modes)
 

@@ -1,4 +1,4 @@
-"""Midpoint-subdivision hierarchies: large families mixed on a coarse level, prolongated.
+"""Coarse levels: large families mixed on a coarse mesh of their surface, prolongated.
 
 A line-up with the paper's bands keeps only the modes below 3000 of every mesh
 (content ``[0, 100)``, style ``[100, 3000)``). On a family of 10^5..10^6 vertices those
@@ -23,16 +23,32 @@ The hierarchy is *detected* from the connectivity (:func:`coarsen`), so an uploa
 mesh written by :func:`subdivide` (or any mesh with the same face layout) is found
 without extra metadata; the coarse mesh's positions are the fine mesh's positions at
 the coarse vertices (injection), so a deformed style car keeps its own geometry.
+
+Any other large mesh gets a *decimated* level (:func:`decimated_level`): one member
+decimated to about the same size (:mod:`.decimation`), a restriction ``R`` (each coarse
+vertex's closest point on the fine surface, barycentric in a fine triangle) that gives
+every member of the family its own coarse mesh ``R V`` on the same faces, and a
+prolongation ``P`` (each fine vertex's closest point on the coarse surface,
+barycentric in a coarse triangle). The level depends on the geometry it was built
+from, so it is stored in the basis cache by connectivity: every process of a family
+restricts to the same coarse mesh and reads the same cached coarse bases.
 """
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import scipy.sparse as sp
 
 from ..mesh import Mesh
+from . import decimation
+
+if TYPE_CHECKING:
+    from .cache import BasisCache
 
 #: The coarse level must have at least this many vertices per mode of the bands' top
 #: (2: the paper's 3000 on the 6k-vertex base of the built-in cars; docs/spectral.md
@@ -43,6 +59,11 @@ COARSE_MIN_MODES_RATIO = 2
 #: already costs 12-16 s at 24k vertices (rational filter, 22 ms per solve) against
 #: ~2 s on the 6k base.
 MULTILEVEL_MIN_N = 20_000
+#: Part of a decimated level's cache key: a change to the decimation or to the transfer
+#: matrices must never read a level stored by an older construction.
+LEVEL_VERSION = 1
+#: Decimated levels kept per process (the prolongation of a 1.6M-vertex mesh is 58 MB).
+LEVEL_MEMO_SIZE = 4
 
 
 def band_top(weights: object, n_modes: int) -> int | None:
@@ -58,14 +79,45 @@ def band_top(weights: object, n_modes: int) -> int | None:
     return max(wc.k, ws.k)
 
 
-def level_for(mesh: Mesh, weights: object, n_modes: int) -> Level | None:
-    """The coarse level a large band-limited mix runs on, or ``None`` (mix as is)."""
-    if mesh.n_vertices <= MULTILEVEL_MIN_N:
+def wants_level(mesh: Mesh, weights: object, n_modes: int) -> bool:
+    """Whether a mix of ``mesh`` with ``weights`` runs on a coarse level at all (large
+    and band-limited); :func:`level_for` says which."""
+    return mesh.n_vertices > MULTILEVEL_MIN_N and band_top(weights, n_modes) is not None
+
+
+def level_for(mesh: Mesh, weights: object, n_modes: int,
+              cache: BasisCache | None = None, *, build: bool = True) -> Level | None:
+    """The coarse level a large band-limited mix runs on, or ``None`` (mix as is).
+
+    A detected midpoint-subdivision hierarchy first (:func:`coarse_level`: exact
+    injection, no geometry involved); any other mesh -- or a hierarchy whose coarsest
+    level is still above ``MULTILEVEL_MIN_N`` -- gets a decimated level
+    (:func:`decimated_level`), read from / stored in ``cache`` so that every process
+    mixing the family uses the same one. ``build=False`` only reads a stored (or
+    memoised) decimated level and returns ``None`` where none is (the API's preview:
+    no decimation inside a request).
+    """
+    if not wants_level(mesh, weights, n_modes):
         return None
     top = band_top(weights, n_modes)
-    if top is None:
-        return None
-    return coarse_level(mesh, COARSE_MIN_MODES_RATIO * top)
+    assert top is not None
+    min_vertices = COARSE_MIN_MODES_RATIO * top
+    found = coarse_level(mesh, min_vertices)
+    if found is not None and found.coarse.n_vertices <= MULTILEVEL_MIN_N:
+        return found
+    base = found.coarse if found is not None else mesh
+    dec = decimated_level(base, min_vertices, cache=cache, build=build)
+    if dec is None:
+        return found if build else None
+    if found is None:
+        return dec
+    # a subdivision of a large non-nested mesh: decimate its coarsest detected level;
+    # the injection R_sub picks the first n_sub vertices, so R = [R_dec, 0]
+    assert dec.R is not None
+    R = sp.csr_matrix((dec.R.data, dec.R.indices, dec.R.indptr),
+                      shape=(dec.coarse.n_vertices, mesh.n_vertices))
+    return Level(dec.coarse, (found.P @ dec.P).tocsr(), found.levels + 1, R=R,
+                 kind="decimated", error=dec.error)
 
 
 def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -119,21 +171,60 @@ def prolongation(edges: np.ndarray, n_coarse: int) -> sp.csr_matrix:
     return sp.csr_matrix((vals, (rows, cols)), shape=(n_coarse + e, n_coarse))
 
 
+LevelKind = Literal["subdivision", "decimated"]
+
+
 @dataclass(frozen=True, eq=False)
 class Level:
-    """A coarse level of a fine mesh: ``fine.vertices ~ P @ coarse.vertices``."""
+    """A coarse level of a fine mesh: ``fine.vertices ~ P @ coarse.vertices``.
+
+    Attributes
+    ----------
+    coarse
+        The coarse mesh (positions of the member the level was built from).
+    P
+        Prolongation ``(n_fine, n_coarse)``, rows sum to 1 (P1 interpolation).
+    levels
+        How many levels up the coarse mesh is.
+    R
+        Restriction ``(n_coarse, n_fine)``, rows sum to 1: a family member's coarse
+        positions are ``R @ V_member``. ``None``: the injection of the first
+        ``n_coarse`` vertices (a subdivision hierarchy; restricted by slicing, so
+        that route's results stay bit-identical).
+    kind
+        ``"subdivision"`` (detected hierarchy) or ``"decimated"``.
+    error
+        For a decimated level: how far the prolongated coarse surface is from the
+        fine one it was built from, ``{"max", "rms"}`` of ``|P V_coarse - V_fine|``
+        relative to the fine bbox diagonal (0 for an exact subdivision of flat
+        triangles; ``None``: not measured).
+    """
 
     coarse: Mesh
     P: sp.csr_matrix
     levels: int
+    R: sp.csr_matrix | None = None
+    kind: LevelKind = "subdivision"
+    error: dict[str, float] | None = None
 
     def prolongate(self, X: np.ndarray) -> np.ndarray:
         return np.asarray(self.P @ X)
 
     def restrict(self, fine: Mesh, name: str | None = None) -> Mesh:
-        """``fine``'s positions at the coarse vertices, on the coarse connectivity."""
-        n = self.coarse.n_vertices
-        return Mesh(fine.vertices[:n], self.coarse.faces, name or fine.name)
+        """``fine``'s positions on the coarse connectivity: ``R @ V`` (the injection
+        ``V[:n]`` for a subdivision)."""
+        if self.R is None:
+            n = self.coarse.n_vertices
+            return Mesh(fine.vertices[:n], self.coarse.faces, name or fine.name)
+        return Mesh(np.asarray(self.R @ fine.vertices), self.coarse.faces, name or fine.name)
+
+    def summary(self) -> dict[str, Any]:
+        """What a mix reports as ``info["level"]`` / a member's ``extras["level"]``."""
+        out: dict[str, Any] = {"vertices": self.coarse.n_vertices, "levels_up": self.levels,
+                               "kind": self.kind}
+        if self.error is not None:
+            out["error"] = dict(self.error)
+        return out
 
 
 def coarsen(mesh: Mesh) -> Level | None:
@@ -183,3 +274,153 @@ def coarse_level(mesh: Mesh, min_vertices: int) -> Level | None:
         else:
             found = Level(lvl.coarse, (found.P @ lvl.P).tocsr(), found.levels + 1)
         current = lvl.coarse
+
+
+def _three_per_row(ids: np.ndarray, W: np.ndarray, n_cols: int) -> sp.csr_matrix:
+    """A csr matrix with row ``i`` = ``W[i]`` at columns ``ids[i]`` (duplicates summed)."""
+    k = ids.shape[0]
+    M = sp.csr_matrix((W.ravel(), ids.ravel(), np.arange(0, 3 * k + 1, 3)), shape=(k, n_cols))
+    M.sum_duplicates()
+    return M
+
+
+def build_decimated_level(mesh: Mesh, min_vertices: int) -> Level:
+    """A coarse level of any connectivity, built from ``mesh``'s geometry.
+
+    1. ``mesh`` decimated to about ``min_vertices`` vertices
+       (:func:`~lineup.spectral.decimation.decimate`: shortest-edge collapse);
+    2. ``R``: each coarse vertex's closest point on the fine surface, as barycentric
+       weights of that fine triangle's three vertices (so the coarse vertices lie on
+       the surface, and every family member -- same connectivity, corresponding
+       vertices -- gets its own coarse mesh ``R @ V_member`` on the same faces);
+    3. ``P``: each fine vertex's closest point on the coarse surface ``R @ V``, as
+       barycentric weights of that coarse triangle (P1 interpolation: a coarse hat
+       function evaluated at the fine vertices, the same kind of map as a
+       subdivision's midpoint rule, but between non-nested meshes).
+
+    Both have rows of three non-negative weights summing to 1, so constants are kept
+    both ways. ``P R V`` reproduces ``V`` to the distance between the fine vertices
+    and the coarse surface (``Level.error``).
+    """
+    V = mesh.vertices
+    F = mesh.faces[(mesh.faces[:, 0] != mesh.faces[:, 1]) & (mesh.faces[:, 1] != mesh.faces[:, 2])
+                   & (mesh.faces[:, 0] != mesh.faces[:, 2])]
+    Vd, Fd = decimation.decimate(V, F, min_vertices)
+    ids_r, W_r, _ = decimation.closest_barycentric(V, F, Vd)
+    R = _three_per_row(ids_r, W_r, mesh.n_vertices)
+    Vc = np.asarray(R @ V)
+    ids_p, W_p, dist = decimation.closest_barycentric(Vc, Fd, V)
+    P = _three_per_row(ids_p, W_p, Vc.shape[0])
+    diag = mesh.diagonal
+    used = np.zeros(mesh.n_vertices, dtype=bool)
+    used[F.ravel()] = True
+    d = dist[used] / diag
+    err = {"max": float(d.max()), "rms": float(np.sqrt(np.mean(d**2)))}
+    coarse = Mesh(Vc, Fd, f"{mesh.name}-coarse")
+    return Level(coarse, P, 1, R=R, kind="decimated", error=err)
+
+
+_MEMO: OrderedDict[tuple[str, ...], Level] = OrderedDict()
+_MEMO_LOCK = threading.Lock()
+
+
+def _level_name(mesh: Mesh, min_vertices: int) -> str:
+    return f"level-{mesh.topology_id}-m{int(min_vertices)}-l{LEVEL_VERSION}"
+
+
+def _memo_key(name: str, cache: BasisCache | None) -> tuple[str, ...]:
+    # a level read from a store is memoised per store, so two stores never share one
+    return (name, "") if cache is None else (name, repr(cache.store), cache.prefix)
+
+
+def encode_level(level: Level) -> dict[str, np.ndarray]:
+    """The arrays a decimated level is stored as (P and R: three entries per row)."""
+    assert level.R is not None
+
+    def rows3(M: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
+        # every row has 1..3 stored entries; pad to 3 (column 0, weight 0)
+        M = M.tocsr()
+        k = M.shape[0]
+        cnt = np.diff(M.indptr)
+        ids = np.zeros((k, 3), dtype=np.int32)  # n < 2^31; 12 bytes per entry stored
+        W = np.zeros((k, 3), dtype=np.float64)
+        slot = np.arange(M.nnz) - np.repeat(M.indptr[:-1], cnt)
+        row = np.repeat(np.arange(k), cnt)
+        ids[row, slot] = M.indices
+        W[row, slot] = M.data
+        return ids, W
+
+    P_ids, P_w = rows3(level.P)
+    R_ids, R_w = rows3(level.R)
+    err = level.error or {}
+    return {
+        "coarse_vertices": np.asarray(level.coarse.vertices), "coarse_faces": level.coarse.faces,
+        "P_ids": P_ids, "P_w": P_w, "R_ids": R_ids, "R_w": R_w,
+        "n_fine": np.array(level.P.shape[0]), "levels": np.array(level.levels),
+        "error": np.array([err.get("max", np.nan), err.get("rms", np.nan)]),
+        "version": np.array(LEVEL_VERSION),
+    }
+
+
+def decode_level(arrays: dict[str, np.ndarray], name: str = "coarse") -> Level:
+    """Inverse of :func:`encode_level`."""
+    Vc = arrays["coarse_vertices"]
+    n_fine = int(arrays["n_fine"])
+    P = _three_per_row(arrays["P_ids"], arrays["P_w"], Vc.shape[0])
+    R = _three_per_row(arrays["R_ids"], arrays["R_w"], n_fine)
+    P.eliminate_zeros()
+    R.eliminate_zeros()
+    e = arrays["error"]
+    err = None if np.isnan(e).any() else {"max": float(e[0]), "rms": float(e[1])}
+    return Level(Mesh(Vc, arrays["coarse_faces"], name), P, int(arrays["levels"]), R=R,
+                 kind="decimated", error=err)
+
+
+def decimated_level(mesh: Mesh, min_vertices: int, cache: BasisCache | None = None,
+                    *, build: bool = True) -> Level | None:
+    """The decimated level of ``mesh``'s family with about ``min_vertices`` vertices.
+
+    The level depends on the geometry of the member it is built from, while the
+    family's bases must all live on *one* level: a prototype set prepared in one
+    process and a style's line-up in another must restrict to the same coarse mesh,
+    or the prototypes' cached coarse bases would miss. So the level is keyed by the
+    connectivity alone -- ``(topology id, min_vertices, LEVEL_VERSION)`` -- and stored
+    in ``cache``'s store; the first process to need it builds it from the mesh it has,
+    every later one reads it back (same bytes). Without a cache it is memoised in the
+    process by the same key. ``None`` when decimating would not halve the mesh, or,
+    with ``build=False``, when no level is stored or memoised yet.
+    """
+    if 2 * min_vertices > mesh.n_vertices:
+        return None
+    name = _level_name(mesh, min_vertices)
+    key = _memo_key(name, cache)
+    with _MEMO_LOCK:
+        hit = _MEMO.get(key)
+        if hit is not None:
+            _MEMO.move_to_end(key)
+            return hit
+    level = None
+    if cache is not None:
+        stored = cache.get_arrays(name)
+        if stored is not None and int(stored["n_fine"]) == mesh.n_vertices:
+            level = decode_level(stored, f"{mesh.name}-coarse")
+    if level is None and not build:
+        return None
+    if level is None:
+        # the stored form (three padded entries per row) is what every reader gets, so
+        # the builder uses it too: all processes mix with identical matrices
+        level = decode_level(encode_level(build_decimated_level(mesh, min_vertices)),
+                             f"{mesh.name}-coarse")
+        if cache is not None:
+            cache.put_arrays(name, encode_level(level))
+            # read back what the store holds: a concurrent builder may have won the
+            # rename, and then its level is the family's
+            stored = cache.get_arrays(name)
+            if stored is not None:
+                level = decode_level(stored, f"{mesh.name}-coarse")
+    with _MEMO_LOCK:
+        _MEMO[key] = level
+        _MEMO.move_to_end(key)
+        while len(_MEMO) > LEVEL_MEMO_SIZE:
+            _MEMO.popitem(last=False)
+    return level

@@ -128,10 +128,16 @@ class PreviewCache:
 
     def level(self, mesh: Mesh, weights: Any, n_modes: int) -> multilevel.Level | None:
         """The coarse level a large band-limited mix of ``mesh`` runs on (memoised: the
-        detection reads every face, ~1 s at 1.6M vertices)."""
+        detection reads every face, ~1 s at 1.6M vertices; a decimated level is read from
+        the basis cache, where the worker that prepared the family stored it).
+        ``None`` also where the mix wants a decimated level that is not stored yet
+        (:func:`lineup.spectral.multilevel.wants_level` tells the two apart)."""
         slot = ("level", mesh.topology_id, n_modes, multilevel.band_top(weights, n_modes))
         hit = self._levels.get(slot)
         if hit is None:
-            hit = (multilevel.level_for(mesh, weights, n_modes),)
-            self._levels.put(slot, hit)
+            # read only: a decimated level is built by the job that prepares the family,
+            # never inside a request (seconds to minutes at 10^5..10^6 vertices)
+            hit = (multilevel.level_for(mesh, weights, n_modes, self.basis_cache, build=False),)
+            if hit[0] is not None or not multilevel.wants_level(mesh, weights, n_modes):
+                self._levels.put(slot, hit)  # "not stored yet" is asked again next time
         return hit[0]

@@ -57,3 +57,44 @@ def test_preview_of_a_subdivided_family_is_the_prolongated_coarse_remix(
                                          "weights": WEIGHTS}, headers=A)
     assert r.status_code == 409 and r.json()["code"] == "bases-not-cached"
     assert r.json()["k"] == pytest.approx(40)
+
+
+def test_preview_of_a_non_nested_family_reads_its_stored_decimated_level(
+    client, api_settings, monkeypatch  # noqa: ANN001
+) -> None:
+    """A large family that is no subdivision: 409 ``level-not-prepared`` until a job
+    has stored its decimated level (the API never decimates inside a request), then
+    the re-mix on that level, read back from the store, prolongated."""
+    from collections import OrderedDict
+
+    monkeypatch.setattr(multilevel, "MULTILEVEL_MIN_N", 500)
+    coarse = sphere_family(2, seed=79)
+    perm = np.random.default_rng(3).permutation(multilevel.subdivide(coarse[0]).n_vertices)
+    inv = np.argsort(perm)
+
+    def permuted(m):  # noqa: ANN001, ANN202
+        f = multilevel.subdivide(m, name=m.name)
+        return type(f)(f.vertices[perm], inv[f.faces], m.name)
+
+    fine = [load_mesh(obj_bytes(permuted(m)), "obj") for m in coarse]
+    assert multilevel.coarsen(fine[0]) is None and fine[0].n_vertices > 500
+    ids = [upload(client, A, obj_bytes(m), f"perm{i}.obj").json()["id"]
+           for i, m in enumerate(fine)]
+    jobs = get_job_store(api_settings)
+    jobs.mark_prepared("tenant-a", [jobs.get_mesh(i, "tenant-a").key for i in ids])
+    req = {"content": ids[0], "style": ids[1], "weights": WEIGHTS}
+    r = client.post("/v1/preview", json=req, headers=A)
+    assert r.status_code == 409 and r.json()["code"] == "level-not-prepared", r.text
+    # what a prototype-set job does: build the level (stored), the bases on it
+    w = MixWeights.model_validate(WEIGHTS)
+    cache = BasisCache(get_store(api_settings))
+    level = multilevel.level_for(fine[0], w, fine[0].n_vertices, cache)
+    assert level is not None and level.kind == "decimated"
+    bases = [cache.get_or_compute(level.restrict(m), 40) for m in fine]
+    monkeypatch.setattr(multilevel, "_MEMO", OrderedDict())  # the API reads the store
+    r = client.post("/v1/preview", json=req, headers=A)
+    assert r.status_code == 200, r.text
+    V = np.frombuffer(base64.b64decode(r.json()["positions"]), "<f4").reshape(-1, 3)
+    expect = Remixer(bases[0], level.restrict(fine[0]).vertices, bases[1],
+                     level.restrict(fine[1]).vertices, prolongation=level.P).mix(w)
+    np.testing.assert_allclose(V, expect, atol=1e-5 * fine[0].diagonal)

@@ -297,30 +297,45 @@ def test_handlers_work_on_an_fsspec_store(
     assert not get_store(wsettings).exists(blob)
 
 
-def test_large_subdivided_family_runs_on_its_coarse_level(
-    worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings,
+@pytest.mark.parametrize("family", ["nested", "permuted"])
+def test_large_family_runs_on_its_coarse_level(
+    worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings, family: str,
 ) -> None:
     """Prototype set -> line-up for the built-in cars subdivided once (24322 vertices).
 
-    The prototype-set job caches the bases of the detected 6082-vertex base level, the
-    line-up job mixes there (default solver auto, the paper's bands) and prolongates:
-    only the style's basis is computed, and the members equal the library's.
+    ``nested``: the prototype-set job caches the bases of the detected 6082-vertex base
+    level. ``permuted``: the same meshes with their vertex order permuted are no
+    detected subdivision; the prototype-set job builds a decimated level and stores it
+    in the cache, and the line-up job -- and this test process, through the library --
+    read that level back. Either way the line-up mixes there (default solver auto, the
+    paper's bands) and prolongates: only the style's basis is computed, and the
+    members equal the library's.
     """
     from lineup import cars
-    from lineup.spectral import multilevel
+    from lineup.mesh import Mesh
+    from lineup.spectral import MixWeights, multilevel
     from lineup.spectral.cache import BasisCache
     from lineup.spectral.lineup import style_lineup
 
     store = get_store(wsettings)
     fam = {n: multilevel.subdivide(m, name=n) for n, m in cars.prototype_family().items()}
     style = multilevel.subdivide(cars.car("rally"), name="rally")
+    if family == "permuted":
+        perm = np.random.default_rng(13).permutation(style.n_vertices)
+        inv = np.argsort(perm)
+        fam = {n: Mesh(m.vertices[perm], inv[m.faces], n) for n, m in fam.items()}
+        style = Mesh(style.vertices[perm], inv[style.faces], "rally")
     recs = {n: register_mesh(jobs, store, TENANT, m, n) for n, m in fam.items()}
     srec = register_mesh(jobs, store, TENANT, style, "rally")
-    _, job = create_prototype_set(jobs, TENANT, "cars-24k", recs, wsettings)  # type: ignore[arg-type]
+    _, job = create_prototype_set(jobs, TENANT, f"cars-24k-{family}", recs, wsettings)  # type: ignore[arg-type]
     assert job is not None
     done = wait_for(jobs, job.id, timeout=180)
     assert done.status is JobStatus.succeeded, done.error
-    assert {b["n"] for b in done.result["bases"].values()} == {6082}
+    # the level as any other process sees it: read from the store the worker wrote
+    level = multilevel.level_for(style, MixWeights(), style.n_vertices, BasisCache(store))
+    assert level is not None
+    assert level.kind == ("subdivision" if family == "nested" else "decimated")
+    assert {b["n"] for b in done.result["bases"].values()} == {level.coarse.n_vertices}
     rec = JobRecord(
         tenant=TENANT, kind="lineup", params={"method": "spectral"},
         inputs={"style": srec.key, "prototypes": {n: r.key for n, r in recs.items()}},  # type: ignore[attr-defined]
@@ -329,7 +344,9 @@ def test_large_subdivided_family_runs_on_its_coarse_level(
     assert out.status is JobStatus.succeeded, out.error
     route = out.result["route"]
     assert out.info["route"] == route  # also in the job's info
-    assert route["level"] == {"vertices": 6082, "levels_up": 1}
+    assert route["level"] == level.summary()
+    if family == "nested":
+        assert route["level"] == {"vertices": 6082, "levels_up": 1, "kind": "subdivision"}
     assert route["route"] == "fast" and route["error_estimate"] <= route["tolerance"]
     assert out.result["basis_cache"]["misses"] == 1  # the style's own basis only
     ref = style_lineup(style, fam, cache=BasisCache(store))

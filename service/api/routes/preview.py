@@ -57,6 +57,11 @@ def _operator(body: PreviewRequest) -> tuple[str, str]:
     return body.laplacian, body.mass
 
 
+def _prepared(ctx: AppContext, rec: MeshRecord) -> bool:
+    """Prepared by this mesh's tenant (a succeeded job of it) or built in."""
+    return rec.tenant == BUILTIN_TENANT or ctx.jobs.is_prepared(rec.tenant, rec.key)
+
+
 def _basis_or_409(ctx: AppContext, rec: MeshRecord, role: str, k: int, body: PreviewRequest,  # noqa: ANN202
                   level: multilevel.Level | None = None):
     mesh = ctx.preview.mesh(rec.key)
@@ -67,8 +72,7 @@ def _basis_or_409(ctx: AppContext, rec: MeshRecord, role: str, k: int, body: Pre
     # only what this tenant (or the built-in set) prepared counts as cached: the basis
     # cache is shared by content, and "another tenant computed it" must look like
     # "nobody did" (no cross-tenant oracle)
-    prepared = rec.tenant == BUILTIN_TENANT or ctx.jobs.is_prepared(rec.tenant, rec.key)
-    basis = ctx.preview.basis(mesh, k, lap, mass) if prepared else None
+    basis = ctx.preview.basis(mesh, k, lap, mass) if _prepared(ctx, rec) else None
     if basis is None:
         raise ApiProblem(
             409,
@@ -89,6 +93,24 @@ def _compute(ctx: AppContext, content: MeshRecord, style: MeshRecord, body: Prev
     n = spectrum_size(content)
     fine = ctx.preview.mesh(content.key)
     level = ctx.preview.level(fine, body.weights, n)
+    decimated = level is None or level.kind == "decimated"
+    if decimated and multilevel.wants_level(fine, body.weights, n) and (
+        level is None or not _prepared(ctx, content)
+    ):
+        # a large non-nested family: its decimated level (and the bases on it) come
+        # from the job that prepares the family. Not stored yet, or stored but not by
+        # this tenant's doing: the same answer both ways (no cross-tenant oracle on
+        # whether anyone prepared this connectivity)
+        raise ApiProblem(
+            409,
+            "level-not-prepared",
+            f"the content mesh {content.id!r} has {fine.n_vertices} vertices and is mixed "
+            "on a coarse level of its family that has not been prepared yet; create a "
+            "prototype set with these meshes (POST /v1/prototype-sets) or run a line-up "
+            "with them, and retry when that job has succeeded",
+            hint="POST /v1/prototype-sets",
+            mesh_id=content.id,
+        )
     nl = level.coarse.n_vertices if level is not None else n
     k = max(_needed_modes(body, nl), body.k or 0)
     mc, bc = _basis_or_409(ctx, content, "content", k, body, level)

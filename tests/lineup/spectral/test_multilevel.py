@@ -90,7 +90,8 @@ def test_large_lineup_is_the_prolongated_coarse_lineup(knight: Mesh, family, tmp
     for f, c in zip(fine, coarse, strict=True):
         np.testing.assert_array_equal(f.mesh.vertices, lvl.P @ c.mesh.vertices)
         np.testing.assert_array_equal(f.mesh.faces, protos_f[f.name].faces)
-        assert f.extras["level"] == {"vertices": knight.n_vertices, "levels_up": 1}
+        assert f.extras["level"] == {"vertices": knight.n_vertices, "levels_up": 1,
+                                       "kind": "subdivision"}
         assert f.extras["prototype"]["geometry_hash"] == protos_f[f.name].geometry_hash
     # the single mix agrees, and a band to the top stays on the fine mesh
     one, info = mix(protos_f["proto2"], style_f, BANDS, cache=cache, return_info=True)
@@ -127,3 +128,176 @@ def test_prepare_prototypes_caches_what_the_lineup_reads(family, tmp_path, monke
     assert cache.misses - misses == 1  # the style's own k = 20 basis, nothing else
     # the calibrated degree (stored per topology) is where the style's filter started
     assert members[0].extras["degree"] == prep["degree"]
+
+
+# --- decimated levels: large families that are not subdivisions ----------------------
+
+
+def _permuted(m: Mesh, perm: np.ndarray) -> Mesh:
+    """``m`` with new vertex ``i`` = old vertex ``perm[i]`` (faces renumbered)."""
+    return Mesh(m.vertices[perm], np.argsort(perm)[m.faces], m.name)
+
+
+@pytest.fixture(scope="module")
+def cars_24k() -> dict[str, Mesh]:
+    """Three built-in cars subdivided once (24322 vertices): a nested family."""
+    from lineup import cars
+
+    return {n: ml.subdivide(cars.car(n), name=n) for n in ("gt", "compact", "van")}
+
+
+@pytest.fixture(scope="module")
+def perm_24k(cars_24k: dict[str, Mesh]) -> np.ndarray:
+    return np.random.default_rng(13).permutation(cars_24k["gt"].n_vertices)
+
+
+@pytest.fixture()
+def fresh_memo(monkeypatch) -> None:
+    """A fresh in-process level memo (what a new worker process starts with)."""
+    from collections import OrderedDict
+
+    monkeypatch.setattr(ml, "_MEMO", OrderedDict())
+
+
+def test_decimated_level_transfer_identities(cars_24k, perm_24k, fresh_memo) -> None:
+    """P and R rows are partitions of unity; ``R P`` reproduces the coarse vertices and
+    ``P R`` the fine surface to the level's reported fit error; the coarse mesh is clean."""
+    from lineup.spectral import decimation
+
+    fine = _permuted(cars_24k["gt"], perm_24k)
+    assert ml.coarsen(fine) is None  # not a detected subdivision
+    lvl = ml.level_for(fine, MixWeights(), fine.n_vertices)
+    assert lvl is not None and lvl.kind == "decimated" and lvl.R is not None
+    nc = lvl.coarse.n_vertices
+    assert abs(nc - 6000) < 300  # about COARSE_MIN_MODES_RATIO x 3000
+    assert lvl.P.shape == (fine.n_vertices, nc) and lvl.R.shape == (nc, fine.n_vertices)
+    for M in (lvl.P, lvl.R):
+        np.testing.assert_allclose(np.asarray(M.sum(axis=1)).ravel(), 1.0, atol=1e-12)
+        assert M.min() >= 0.0 and np.diff(M.indptr).max() <= 3
+    diag = fine.diagonal
+    eps = lvl.error["max"] * diag
+    # coarse = R V, and (P V_c)_i is within dist_i <= eps of V_i, so every row of R
+    # (weights summing to 1) moves by at most eps: |R P V_c - V_c| <= eps
+    Vc = lvl.coarse.vertices
+    np.testing.assert_allclose(lvl.restrict(fine).vertices, Vc, atol=0)
+    back = lvl.R @ lvl.prolongate(Vc)
+    assert np.linalg.norm(back - Vc, axis=1).max() <= eps * (1 + 1e-9)
+    # P R V is the closest point on the coarse surface: exactly the reported error
+    d = np.linalg.norm(lvl.prolongate(lvl.restrict(fine).vertices) - fine.vertices, axis=1)
+    assert d.max() == pytest.approx(eps, rel=1e-9)
+    assert lvl.error["max"] < 0.02 and lvl.error["rms"] < 0.1 * 0.02
+    # clean: one closed manifold of the fine surface's genus, no slivers
+    F = lvl.coarse.faces
+    _, counts = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]),
+                                  axis=1), axis=0, return_counts=True)
+    assert set(counts) == {2}
+    chi = lambda m: m.n_vertices - ml.unique_edges(m.faces)[0].shape[0] + m.n_faces  # noqa: E731
+    assert chi(lvl.coarse) == chi(fine)
+    assert decimation.triangle_angles(Vc, F).min() > 1.0
+    assert np.isfinite(cotangent_stiffness(Vc, F).data).all()
+    # deterministic: the same mesh decimates to the same bytes
+    one, two = (ml.encode_level(ml.build_decimated_level(fine, 6000)) for _ in range(2))
+    assert all(one[k].tobytes() == two[k].tobytes() for k in one)
+
+
+def test_decimated_lineup_matches_the_subdivision_route(cars_24k, perm_24k, tmp_path,
+                                                        fresh_memo, monkeypatch) -> None:
+    """A permuted subdivided family (decimated level) gives nearly the line-up of the
+    same family un-permuted (its detected 6082-vertex base), reported as such.
+
+    Both results are P1 interpolants, on two ~7000-vertex meshes, of one mix of the same
+    surfaces. The subdivision base reproduces the fine surface exactly (midpoints of
+    flat triangles), the decimated level to ``eps = error["max"]`` (RMS
+    ``error["rms"]``). With a smooth filter -- a raised-cosine ramp 60 modes wide,
+    far wider than the mode spacing, and the bands resolved by 33 vertices per mode
+    (``COARSE_MIN_MODES_RATIO = 33``) -- the mix is a smooth function of the surface,
+    so the positions each level mixes, at most ~eps apart, move it by about that (an
+    M-orthogonal projection does not grow a perturbation), and the two prolongations
+    differ by the interpolation gap, at most ~eps again: ``2 eps``, checked with a
+    margin as ``3 eps`` (max) and ``3 rms`` (RMS). A *hard* cut is not bounded by the
+    geometry: which of two near-degenerate modes at the cut each level keeps moves
+    the answer by their energy (docs/spectral.md, "Families that are not
+    subdivisions").
+    """
+    from lineup.spectral.lineup import prepare_prototypes
+
+    monkeypatch.setattr(ml, "COARSE_MIN_MODES_RATIO", 33)  # 33 x (150 + 60 / 2) <= 6082
+    w = MixWeights(content_band=(0, 30), style_band=(30, 150), ramp=60)
+    style = _permuted(cars_24k["gt"], perm_24k)
+    protos = {n: _permuted(cars_24k[n], perm_24k) for n in ("compact", "van")}
+    cache = BasisCache(LocalStore(tmp_path / "perm"))
+    prep = prepare_prototypes(protos, w, cache=cache)
+    got = style_lineup(style, protos, w, cache=cache)
+    lvl = ml.level_for(style, w, style.n_vertices, cache)
+    assert lvl is not None and prep["level_vertices"] == lvl.coarse.n_vertices
+    nested = {n: cars_24k[n] for n in protos}
+    ref = style_lineup(cars_24k["gt"], nested, w, cache=BasisCache(LocalStore(tmp_path / "sub")))
+    assert ref[0].extras["level"]["kind"] == "subdivision"
+    for g, r in zip(got, ref, strict=True):
+        assert g.extras["level"] == lvl.summary()
+        assert g.extras["level"]["kind"] == "decimated" and g.extras["level"]["levels_up"] == 1
+        np.testing.assert_array_equal(g.mesh.faces, protos[g.name].faces)
+        d = np.linalg.norm(g.mesh.vertices - r.mesh.vertices[perm_24k], axis=1) / r.mesh.diagonal
+        assert d.max() <= 3 * lvl.error["max"]
+        assert np.sqrt(np.mean(d**2)) <= 3 * lvl.error["rms"]
+    # the single mix takes the same level and agrees with the line-up's member
+    one, info = mix(protos["compact"], style, w, cache=cache, return_info=True)
+    assert info["level"] == lvl.summary()
+    np.testing.assert_allclose(one, got[0].mesh.vertices, atol=1e-9 * style.diagonal)
+
+
+def test_decimated_level_is_shared_through_the_cache(cars_24k, perm_24k, tmp_path,
+                                                     monkeypatch) -> None:
+    """The level is keyed by the connectivity and stored: a second process (fresh memo)
+    asking with *another member's* geometry reads the same level back, byte for byte;
+    without the cache it would decimate that member instead and get another level."""
+    from collections import OrderedDict
+
+    a = _permuted(cars_24k["gt"], perm_24k)
+    b = _permuted(cars_24k["van"], perm_24k)
+    cache = BasisCache(LocalStore(tmp_path))
+    monkeypatch.setattr(ml, "_MEMO", OrderedDict())
+    first = ml.level_for(a, MixWeights(), a.n_vertices, cache)
+    stored = [k for k in cache.store.list("bases/meta/") if "level-" in k]
+    assert len(stored) == 1 and a.topology_id in stored[0]
+    blob = cache.store.get_bytes(stored[0])
+    monkeypatch.setattr(ml, "_MEMO", OrderedDict())
+    built = []
+    monkeypatch.setattr(ml, "build_decimated_level",
+                        lambda *args, **kw: built.append(1))  # must not be called
+    second = ml.level_for(b, MixWeights(), b.n_vertices, BasisCache(LocalStore(tmp_path)))
+    assert not built and first is not second
+    assert cache.store.get_bytes(stored[0]) == blob  # read, not rewritten
+    ea, eb = ml.encode_level(first), ml.encode_level(second)
+    assert ea.keys() == eb.keys()
+    assert all(ea[k].tobytes() == eb[k].tobytes() and ea[k].dtype == eb[k].dtype for k in ea)
+    for x, y in ((first.P, second.P), (first.R, second.R)):
+        for attr in ("data", "indices", "indptr"):
+            assert getattr(x, attr).tobytes() == getattr(y, attr).tobytes()
+    np.testing.assert_array_equal(first.coarse.vertices, second.coarse.vertices)
+    np.testing.assert_array_equal(first.coarse.faces, second.coarse.faces)
+    # restricting another member uses the shared level: its own positions, R @ V_b
+    np.testing.assert_array_equal(second.restrict(b).vertices, first.R @ b.vertices)
+    monkeypatch.undo()
+    monkeypatch.setattr(ml, "_MEMO", OrderedDict())
+    other = ml.level_for(b, MixWeights(), b.n_vertices)  # no cache: decimates b itself
+    assert other is not None and not np.array_equal(other.coarse.vertices,
+                                                    first.coarse.vertices)
+
+
+def test_subdivision_of_a_large_non_nested_mesh_decimates_its_base(cars_24k, perm_24k,
+                                                                   fresh_memo) -> None:
+    """A detected hierarchy whose coarsest level is still large is decimated further:
+    P = P_sub P_dec, R = R_dec after the injection."""
+    base = _permuted(cars_24k["gt"], perm_24k)
+    fine = ml.subdivide(base)
+    lvl = ml.level_for(fine, MixWeights(), fine.n_vertices)
+    dec = ml.level_for(base, MixWeights(), base.n_vertices)
+    assert lvl is not None and dec is not None
+    assert lvl.kind == "decimated" and lvl.levels == 2
+    assert lvl.coarse.n_vertices == dec.coarse.n_vertices
+    sub = ml.coarsen(fine)
+    assert sub is not None
+    np.testing.assert_array_equal(lvl.restrict(fine).vertices, dec.restrict(base).vertices)
+    assert abs(lvl.P - sub.P @ dec.P).max() == 0.0
+    np.testing.assert_allclose(np.asarray(lvl.P.sum(axis=1)).ravel(), 1.0, atol=1e-12)
