@@ -27,12 +27,14 @@ subdivision route on the un-permuted family (same surfaces), and at 25k from the
 fine-level fast route; its re-mix rows use bases of the decimated level's real shape,
 mass and keys but synthetic eigenvector values (as ``bench/storage.py``: the costs
 depend on the shapes only, and a dense k = 3000 solve per size's own level would take
-~3 min each).
+~3 min each). ``--family loop``: the built-in cars refined by Loop subdivision
+(``trimesh.remesh.subdivide_loop``: a smooth surface off the base's flat triangles,
+other face layout, so a decimated level too); no subdivision-route reference.
 
 Usage::
 
     python bench/scale.py [--quick] [--sizes 6k,25k,100k,400k,1.6M] [--baseline-max 400k]
-                          [--family nested|permuted] [--no-write]
+                          [--family nested|permuted|loop] [--no-write]
 
 ``--quick``: sizes 6k and 100k, no exact line-up, no re-mix basis, no level check.
 """
@@ -110,10 +112,22 @@ def run_one(level: int, work: Path, remix_dir: Path, quick: bool, baseline_max: 
     t_build0 = time.perf_counter()
     protos = cars.prototype_family()
     style = cars.car("gt")
-    for _ in range(level):
-        protos = {k: ml.subdivide(v, name=k) for k, v in protos.items()}
-        style = ml.subdivide(style, name="gt")
+    if family == "loop":
+        from trimesh.remesh import subdivide_loop
+
+        def loop(m: Any) -> Any:
+            V, F = subdivide_loop(m.vertices, m.faces, iterations=level) if level else (
+                m.vertices, m.faces)
+            return Mesh(V, F, m.name)
+
+        protos = {k: loop(v) for k, v in protos.items()}
+        style = loop(style)
+    else:
+        for _ in range(level):
+            protos = {k: ml.subdivide(v, name=k) for k, v in protos.items()}
+            style = ml.subdivide(style, name="gt")
     n = style.n_vertices
+    decimated_family = family != "nested"
     perm = None
     if family == "permuted":
         # one fixed permutation per size: new vertex i is old vertex perm[i]
@@ -129,12 +143,13 @@ def run_one(level: int, work: Path, remix_dir: Path, quick: bool, baseline_max: 
         def unpermuted(m: Any) -> Any:
             # exactly the subdivided mesh again: V[perm][inv] = V, perm[inv[F]] = F
             return Mesh(m.vertices[inv], perm[m.faces], m.name)
-    how = "subdivide" + (", permute the vertices" if perm is not None else "")
+    how = {"nested": "subdivide", "permuted": "subdivide, permute the vertices",
+           "loop": "Loop-subdivide"}[family]
     rows.append((f"build the family ({how})", f"{time.perf_counter() - t_build0:.2f} s",
                  f"{len(protos)} prototypes + style, {style.n_faces} faces each"))
     w = MixWeights()
     cache = BasisCache(LocalStore(work / f"cache-{family}-{level}"))
-    if perm is not None and n > ml.MULTILEVEL_MIN_N:
+    if decimated_family and n > ml.MULTILEVEL_MIN_N:
         # the decimated level alone (prepare_prototypes builds it first and stores it)
         top = ml.band_top(w, n)
         assert top is not None
@@ -180,7 +195,7 @@ def run_one(level: int, work: Path, remix_dir: Path, quick: bool, baseline_max: 
     P = lvl.P if lvl else None
     if not quick:
         remix_cache = BasisCache(LocalStore(remix_dir))
-        if perm is not None:
+        if decimated_family:
             sys.path.insert(0, str(REPO / "bench"))
             from storage import _synthetic_basis
 
@@ -215,7 +230,7 @@ def run_one(level: int, work: Path, remix_dir: Path, quick: bool, baseline_max: 
         rows.append(("preview re-mix per member (Remixer), style gain moved",
                      f"{t_gain * 1e3:.1f} ms", "median of 11, gain-1 parts reused" + prolong))
         result["remix_s"], result["remix_gain_s"] = t_remix, t_gain
-        if level == 0 and perm is None:
+        if level == 0 and not decimated_family:
             t_ex, exact = _timed(lambda: style_lineup(style, protos, w, solver="exact",
                                                       cache=remix_cache))
             dev = np.concatenate([
@@ -241,7 +256,7 @@ def run_one(level: int, work: Path, remix_dir: Path, quick: bool, baseline_max: 
             fx = fine[0].extras
             rows.append(("fine-level fast route on the 24k mesh itself", f"{t_f:.2f} s",
                          f"estimate {fx.get('error_estimate', 0):.1e}, degree {fx.get('degree')}"))
-            what = "decimated level" if perm is not None else "6k-level"
+            what = "decimated level" if decimated_family else "6k-level"
             rows.append((f"{what} (prolongated) vs 24k-level: deviation / diagonal", "",
                          _stats(dev)))
             result.update(level_dev_max=float(dev.max()), level_dev_median=float(np.median(dev)))
@@ -265,8 +280,11 @@ def run_one(level: int, work: Path, remix_dir: Path, quick: bool, baseline_max: 
 
 def table(res: dict) -> str:
     run = f" — run {res['run']}" if res.get("run") else ""
-    how = ", vertices permuted" if res.get("family") == "permuted" else ""
-    lines = [f"**n = {res['n']}** (built-in cars subdivided {res['level']}×{how}){run}", "",
+    fam = res.get("family", "nested")
+    how = {"nested": "subdivided", "permuted": "subdivided", "loop": "Loop-subdivided"}[fam]
+    how = f"built-in cars {how} {res['level']}×" + (", vertices permuted" if fam == "permuted"
+                                                   else "")
+    lines = [f"**n = {res['n']}** ({how}){run}", "",
              "| what | time / size | notes |", "|---|---:|---|"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in res["rows"]]
     return "\n".join(lines)
@@ -277,7 +295,7 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--sizes", default=None, help="comma list of 6k,25k,100k,400k,1.6M")
     ap.add_argument("--baseline-max", default="400k")
-    ap.add_argument("--family", choices=("nested", "permuted"), default="nested")
+    ap.add_argument("--family", choices=("nested", "permuted", "loop"), default="nested")
     ap.add_argument("--no-write", action="store_true")
     ap.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--work", type=Path, default=None, help=argparse.SUPPRESS)
@@ -327,7 +345,7 @@ def main() -> int:
         body = "\n\n".join(table(r) for r in results)
         doc = DOCS / "spectral.md"
         text = doc.read_text()
-        tag = "scale" if args.family == "nested" else "scale-permuted"
+        tag = "scale" if args.family == "nested" else f"scale-{args.family}"
         a, b = f"<!-- {tag}:start -->", f"<!-- {tag}:end -->"
         if a in text and b in text:
             head, rest = text.split(a, 1)

@@ -21,13 +21,18 @@ A large family that is not a midpoint subdivision (:mod:`.multilevel`) is mixed 
   coordinates -- rows of the prolongation (fine vertex in a coarse triangle) and of
   the restriction (coarse vertex on the fine surface).
 
-Only numpy, libigl: ``lineup.fit`` has its own decimation for fitting and is not
-imported by the spectral engine.
+Only numpy, libigl (and ``fast_simplification`` for non-manifold input):
+``lineup.fit`` has its own decimation for fitting and is not imported by the
+spectral engine.
 """
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 
 def triangle_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -41,25 +46,57 @@ def triangle_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return out
 
 
-def decimate(V: np.ndarray, F: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(V, F)`` decimated to about ``n_vertices`` vertices by shortest-edge collapse.
+def edge_manifold(F: np.ndarray) -> bool:
+    """Every edge in at most two faces, traversed once each way (consistently oriented)
+    -- what ``igl.decimate`` assumes (on other input it returns nothing)."""
+    F = np.asarray(F, dtype=np.int64)
+    a, b = F.ravel(), np.roll(F, -1, axis=1).ravel()
+    base = np.int64(F.max() + 1 if F.size else 1)
+    directed = a * base + b
+    if np.unique(directed).shape[0] != directed.shape[0]:
+        return False
+    undirected = np.minimum(a, b) * base + np.maximum(a, b)
+    return bool(np.unique(undirected, return_counts=True)[1].max(initial=0) <= 2)
 
-    The face target keeps the input's face/vertex ratio (2 on a closed surface:
-    Euler's formula), so the vertex count lands near ``n_vertices``. Faces with a
-    repeated index and unreferenced vertices are dropped.
-    """
-    import igl  # libigl, also used for the closest-point queries
 
-    target = int(round(n_vertices * F.shape[0] / max(1, V.shape[0])))
-    out = igl.decimate(np.asfortranarray(V, dtype=np.float64),
-                       np.asfortranarray(F, dtype=np.int32), min(target, F.shape[0]))
-    Vd = np.ascontiguousarray(out[0], dtype=np.float64)
-    Fd = np.ascontiguousarray(out[1], dtype=np.int64)
+def _compact(Vd: np.ndarray, Fd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Drop faces with a repeated index and unreferenced vertices."""
     Fd = Fd[(Fd[:, 0] != Fd[:, 1]) & (Fd[:, 1] != Fd[:, 2]) & (Fd[:, 0] != Fd[:, 2])]
     used = np.unique(Fd)
     remap = np.full(len(Vd), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return Vd[used], remap[Fd]
+
+
+def decimate(V: np.ndarray, F: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(V, F)`` decimated to about ``n_vertices`` vertices by shortest-edge collapse.
+
+    The face target keeps the input's face/vertex ratio (2 on a closed surface:
+    Euler's formula), so the vertex count lands near ``n_vertices``. Faces with a
+    repeated index and unreferenced vertices are dropped. A mesh that is not edge-
+    manifold (a scan with fins or flipped patches) cannot take ``igl.decimate``; it
+    falls back to quadric collapse (``fast_simplification``, any triangle soup), whose
+    slivers the cotangent Laplacian's clamp then has to absorb (logged).
+    """
+    target = int(round(n_vertices * F.shape[0] / max(1, V.shape[0])))
+    target = min(target, F.shape[0])
+    if edge_manifold(F):
+        import igl  # libigl, also used for the closest-point queries
+
+        out = igl.decimate(np.asfortranarray(V, dtype=np.float64),
+                           np.asfortranarray(F, dtype=np.int32), target)
+        Vd, Fd = _compact(np.ascontiguousarray(out[0], dtype=np.float64),
+                          np.ascontiguousarray(out[1], dtype=np.int64))
+        if Fd.shape[0] >= 4:
+            return Vd, Fd
+    import fast_simplification  # the fallback only
+
+    log.warning("decimate: mesh is not edge-manifold; quadric collapse instead "
+                "(expect slivers)")
+    Vd, Fd = fast_simplification.simplify(np.ascontiguousarray(V, dtype=np.float64),
+                                          np.ascontiguousarray(F, dtype=np.int32),
+                                          target_count=max(1, target - 1))
+    return _compact(np.asarray(Vd, dtype=np.float64), np.asarray(Fd, dtype=np.int64))
 
 
 def barycentric(X: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:

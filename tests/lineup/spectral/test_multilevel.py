@@ -301,3 +301,22 @@ def test_subdivision_of_a_large_non_nested_mesh_decimates_its_base(cars_24k, per
     np.testing.assert_array_equal(lvl.restrict(fine).vertices, dec.restrict(base).vertices)
     assert abs(lvl.P - sub.P @ dec.P).max() == 0.0
     np.testing.assert_allclose(np.asarray(lvl.P.sum(axis=1)).ravel(), 1.0, atol=1e-12)
+
+
+def test_decimation_of_a_non_manifold_mesh_falls_back_to_quadric_collapse() -> None:
+    """``igl.decimate`` returns nothing on a mesh with an edge in three faces; the
+    quadric fallback still gives a coarse mesh whose vertices lie on the input."""
+    import trimesh
+
+    from lineup.spectral import decimation
+
+    s = trimesh.creation.icosphere(subdivisions=4)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    assert decimation.edge_manifold(F)
+    V2 = np.vstack([V, [[2.0, 2.0, 2.0]]])
+    F2 = np.vstack([F, [[F[0, 0], F[0, 1], len(V)]]])  # a fin on an existing edge
+    assert not decimation.edge_manifold(F2)
+    U, G = decimation.decimate(V2, F2, 500)
+    assert 300 < U.shape[0] < 700 and G.shape[0] > 0 and G.max() == U.shape[0] - 1
+    _, _, d = decimation.closest_barycentric(V2, F2, U)
+    assert d.max() < 0.05  # on (near) the input surface
