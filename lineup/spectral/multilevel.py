@@ -62,7 +62,7 @@ MULTILEVEL_MIN_N = 20_000
 #: Part of a decimated level's cache key: a change to the decimation or to the transfer
 #: matrices must never read a level stored by an older construction.
 LEVEL_VERSION = 1
-#: Decimated levels kept per process (the prolongation of a 1.6M-vertex mesh is 58 MB).
+#: Decimated levels kept per process (the prolongation of a 1.56M-vertex mesh is ~56 MB).
 LEVEL_MEMO_SIZE = 4
 
 
