@@ -363,15 +363,15 @@ def handle_basis(ctx: JobContext) -> dict[str, Any]:
     p = ctx.record.params
     k, lap, mass = _basis_params(p, ctx.settings.prototype_basis_k)
     mesh = _load(ctx, ctx.record.inputs["mesh"])
+    cache = BasisCache(ctx.store)
     level = None
     if p.get("level", "auto") == "auto":
         # the level a band-limited mix of bands ending at k runs on: what a preview of
         # a large family asks for (its 409 names this job), never a fine-level solve
         level = multilevel.level_for(mesh, MixWeights(content_band=[0, k], style_band=[0, k]),
-                                     mesh.n_vertices)
+                                     mesh.n_vertices, cache)
         if level is not None:
             mesh = level.restrict(mesh, mesh.name)
-    cache = BasisCache(ctx.store)
     basis = _get_or_compute(cache, mesh, k, lap, mass, ctx.progress.part(0.0, 0.95))
     out = _basis_summary(basis)
     if level is not None:
@@ -390,9 +390,10 @@ def handle_prototype_set(ctx: JobContext) -> dict[str, Any]:
     bases: dict[str, Any] = {}
     for i, (name, key) in enumerate(members):
         mesh = _load(ctx, key, name)
-        # a large family that is a midpoint subdivision is mixed on its coarse level
-        # (lineup.spectral.multilevel): its line-ups and previews read that level's bases
-        level = multilevel.level_for(mesh, MixWeights(), mesh.n_vertices)
+        # a large family is mixed on its coarse level (lineup.spectral.multilevel: a
+        # detected subdivision, else a decimated level stored in the cache, so that the
+        # line-up and preview processes restrict to the same one): they read its bases
+        level = multilevel.level_for(mesh, MixWeights(), mesh.n_vertices, cache)
         if level is not None:
             mesh = level.restrict(mesh, name)
         # a default k larger than a small mesh's spectrum is clamped, not an error
