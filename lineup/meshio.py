@@ -573,9 +573,11 @@ def validate(
             code="degenerate-faces",
             count=n_deg,
         )
+    # duplicates = rows equal to their predecessor in lexicographic order (a lexsort of
+    # three int columns: ~4x faster than np.unique(axis=0)'s void-row sort)
     sorted_f = np.sort(f, axis=1)
-    _, counts = np.unique(sorted_f, axis=0, return_counts=True)
-    n_dup = int((counts - 1).sum())
+    rows = sorted_f[np.lexsort(sorted_f.T[::-1])]
+    n_dup = int(np.all(rows[1:] == rows[:-1], axis=1).sum())
     if n_dup > allowed:
         raise MeshError(
             f"{n_dup} faces duplicate another face; at most {allowed} are tolerated",
@@ -752,8 +754,16 @@ class MeshReport:
 
 
 def _edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    return np.unique(edges, axis=0, return_counts=True)
+    """Unique undirected edges ``(e, 2)`` (rows sorted, in lexicographic order) and how
+    many faces hold each. One int64 key per edge (``lo * n + hi`` < 2^63 for any n
+    below 3e9): ``np.unique`` of a 1-D key is ~10x faster than of ``(e, 2)`` rows
+    (2.1 s -> 0.2 s for the 2.3M edges of a 389k-vertex upload)."""
+    F = np.asarray(faces, dtype=np.int64)
+    a, b = F.ravel(), F[:, [1, 2, 0]].ravel()
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    base = np.int64(hi.max() + 1 if hi.size else 1)
+    keys, counts = np.unique(lo * base + hi, return_counts=True)
+    return np.stack([keys // base, keys % base], axis=1), counts
 
 
 def report(mesh: Mesh) -> MeshReport:

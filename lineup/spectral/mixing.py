@@ -258,7 +258,7 @@ class Remixer:
         out = w.content_gain * a + w.style_gain * b
         out = keep_unreferenced(out, self.content_basis, self.content_V)
         if self.prolongation is not None:
-            return np.asarray(self.prolongation @ out)
+            return multilevel.prolongate(self.prolongation, out)
         return out
 
 

@@ -181,6 +181,16 @@ def prolongation(edges: np.ndarray, n_coarse: int) -> sp.csr_matrix:
 LevelKind = Literal["subdivision", "decimated"]
 
 
+def prolongate(P: Any, X: np.ndarray) -> np.ndarray:
+    """``P @ X`` for a sparse ``P`` and an ``(n, 3)`` ``X``, C-ordered out.
+
+    ``X`` goes in Fortran order: scipy then runs one sparse mat-vec per column, 3.6x
+    faster than its row-interleaved multi-vector kernel on C-ordered rows (24 against
+    88 ms for the 1.56M x 6k prolongation; a preview pays it per request).
+    """
+    return np.ascontiguousarray(P @ np.asfortranarray(X))
+
+
 @dataclass(frozen=True, eq=False)
 class Level:
     """A coarse level of a fine mesh: ``fine.vertices ~ P @ coarse.vertices``.
@@ -215,7 +225,7 @@ class Level:
     error: dict[str, float] | None = None
 
     def prolongate(self, X: np.ndarray) -> np.ndarray:
-        return np.asarray(self.P @ X)
+        return prolongate(self.P, X)
 
     def restrict(self, fine: Mesh, name: str | None = None) -> Mesh:
         """``fine``'s positions on the coarse connectivity: ``R @ V`` (the injection
