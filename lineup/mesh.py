@@ -122,9 +122,9 @@ def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
 
 
-#: Faces per block of :func:`vertex_normals` (its temporaries are ~1.5 MB each, whatever
+#: Faces per block of :func:`vertex_normals` (its temporaries are ~6 MB each, whatever
 #: the mesh size: the GLB writer calls it for every member of a 1.6M-vertex line-up).
-NORMAL_BLOCK_FACES = 1 << 16
+NORMAL_BLOCK_FACES = 1 << 18
 
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -148,9 +148,16 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
         # one bincount per axis over the block's three corners: ~30x faster than
         # np.add.at on 3M faces (ravel of C-order faces lists each face's corners in
         # turn, so each face normal is repeated three times to match)
+        # Over the block's vertex range only: a block's faces mostly reference nearby
+        # vertices, and a bincount of minlength nv per block (and per axis) was 9.6 of
+        # the 15.7 s of a 1.56M-vertex line-up's GLB files.
         corners = fb.reshape(-1)
+        lo = int(corners.min())
+        corners = corners - lo
+        span = int(corners.max()) + 1
         for j in range(3):
-            n[:, j] += np.bincount(corners, weights=np.repeat(fn[:, j], 3), minlength=nv)
+            n[lo : lo + span, j] += np.bincount(corners, weights=np.repeat(fn[:, j], 3),
+                                                minlength=span)
     # in place: no (n, 3) temporaries besides the result
     length = np.sqrt(np.einsum("ij,ij->i", n, n))
     ok = length > 0

@@ -84,7 +84,10 @@ class PreviewCache:
         self.store = store
         self.basis_cache = BasisCache(store)
         self._bases = _LRU(bases, max_bytes)
-        self._meshes = _LRU(meshes, max_bytes // 4)
+        # a budget of its own, as large: a 1.56M-vertex car is 112 MB decoded, and a
+        # preview reads two (content and style) per request; at a quarter of it
+        # (128 MB) every request re-read both from the store (~0.5 s)
+        self._meshes = _LRU(meshes, max_bytes)
         # content/style pairs with their projections done (a slider drag is one pair)
         self._remixers = _LRU(64)
         self._levels = _LRU(16)
