@@ -138,7 +138,6 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    nv = v.shape[0]
     n = np.zeros_like(v)
     for s in range(0, f.shape[0], NORMAL_BLOCK_FACES):
         fb = f[s : s + NORMAL_BLOCK_FACES]
