@@ -44,24 +44,12 @@ import httpx
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from bench.service import _wait as _wait_up  # noqa: E402  (the API's start-up wait)
 from jobs.embedded import free_port  # noqa: E402
 
 KEY = "bench-key-0123456789"
 HEAD = {"Authorization": f"Bearer {KEY}"}
 LEVELS = {"25k": 1, "100k": 2, "400k": 3, "1.6M": 4}
-
-
-def _wait_up(url: str, proc: subprocess.Popen[bytes], timeout: float = 90) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise SystemExit(f"API exited early ({proc.returncode})")
-        try:
-            httpx.get(url, timeout=1)
-            return
-        except httpx.HTTPError:
-            time.sleep(0.2)
-    raise SystemExit("API did not come up")
 
 
 def _wait_job(client: httpx.Client, job_id: str, timeout: float = 1800) -> dict:
