@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
 from fastapi.testclient import TestClient
 
 from jobs.estimates import LONG_SECONDS
@@ -35,7 +36,7 @@ def test_a_long_request_says_so_up_front(idle_client: TestClient) -> None:
         assert r.status_code in (200, 201), r.text
         ids.append(r.json()["id"])
     r = idle_client.post("/v1/lineups", headers=A,
-                         json={"style": ids[0], "prototypes": [ids[1]]})
+                         json={"style": ids[0], "prototypes": [ids[1]], "solver": "exact"})
     assert r.status_code == 202, r.text
     job = r.json()
     assert job["estimated_seconds"] > LONG_SECONDS
@@ -43,3 +44,7 @@ def test_a_long_request_says_so_up_front(idle_client: TestClient) -> None:
     fast = idle_client.post("/v1/lineups", headers=A, json={
         "style": ids[0], "prototypes": [ids[1]], "solver": "fast"}).json()
     assert fast["estimated_seconds"] < job["estimated_seconds"] / 5
+    # the default (auto) keeps the fast route on these bands, and is costed as it
+    auto = idle_client.post("/v1/lineups", headers=A, json={
+        "style": ids[0], "prototypes": [ids[1]], "weights": {"style_gain": 1.1}}).json()
+    assert auto["estimated_seconds"] == pytest.approx(fast["estimated_seconds"], abs=0.2)
