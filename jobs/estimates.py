@@ -111,7 +111,8 @@ def estimate(kind: str, params: dict[str, Any], n: int | None, *,
     if kind == "basis":
         k = params.get("k") or 100
         if params.get("level", "auto") == "auto":
-            n = level_size(n, MixWeights(content_band=[0, k], style_band=[0, k]))
+            top = params.get("band_top") or k
+            n = level_size(n, MixWeights(content_band=[0, top], style_band=[0, top]))
         return Estimate(FIXED_S + predict_seconds(n, k))
     if kind == "prototype-set":  # bases on the level of the paper's bands, as the job does
         n = level_size(n, MixWeights())

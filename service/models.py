@@ -275,8 +275,13 @@ class BasisCreate(_JobRequest):
     level: Literal["auto", "fine"] = Field(
         "auto",
         description="auto: for a mesh above 20000 vertices with a coarse level, the basis "
-        "of the level that line-ups and previews whose bands end at k run on (what "
+        "of the level that line-ups and previews whose bands end at band_top run on (what "
         "POST /v1/preview reads; the result's basis.level); fine: the mesh itself.",
+    )
+    band_top: int | None = Field(
+        None, ge=1, le=100_000, description="With level auto: the highest mode of the bands "
+        "the basis serves, which picks the coarse level (default k). A preview's 409 "
+        "bases-not-cached gives the whole request in its basis_request.",
     )
 
 

@@ -368,8 +368,9 @@ def handle_basis(ctx: JobContext) -> dict[str, Any]:
     if p.get("level", "auto") == "auto":
         # the level a band-limited mix of bands ending at k runs on: what a preview of
         # a large family asks for (its 409 names this job), never a fine-level solve
-        level = multilevel.level_for(mesh, MixWeights(content_band=[0, k], style_band=[0, k]),
-                                     mesh.n_vertices, cache)
+        top = int(p.get("band_top") or k)
+        level = multilevel.level_for(
+            mesh, MixWeights(content_band=[0, top], style_band=[0, top]), mesh.n_vertices, cache)
         if level is not None:
             mesh = level.restrict(mesh, mesh.name)
     basis = _get_or_compute(cache, mesh, k, lap, mass, ctx.progress.part(0.0, 0.95))

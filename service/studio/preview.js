@@ -171,6 +171,7 @@ export async function prepareTuning(shown) {
     return;
   }
   const k = state.basisK;
+  let missing = null;
   try {
     // a probe that needs k modes of both meshes: answered at once when they are cached
     await api.post('/v1/preview', {
@@ -186,9 +187,14 @@ export async function prepareTuning(shown) {
       showProblem($('preview-error'), err);
       return;
     }
+    missing = err.problem;
   }
   try {
-    const job = await api.post(`/v1/meshes/${encodeURIComponent(shown.style)}/basis`, { k });
+    // the basis job the 409 names: its mesh, and its exact request (a large family's
+    // mesh says which level: "fine" for a band to the top)
+    const target = missing.mesh_id || shown.style;
+    const request = missing.basis_request || { k };
+    const job = await api.post(`/v1/meshes/${encodeURIComponent(target)}/basis`, request);
     const entry = renderJob(job);
     if (job.status === 'succeeded') {
       ready();

@@ -59,6 +59,9 @@ def test_a_large_family_is_costed_on_its_coarse_level() -> None:
         FIXED_S + predict_seconds(coarse, 3000))
     assert estimate("basis", {"k": 3000, "level": "fine"}, n).seconds == pytest.approx(
         FIXED_S + predict_seconds(n, 3000))
+    # a preview's content basis: its own band's 100 modes, on the level of the bands' top
+    assert estimate("basis", {"k": 100, "band_top": 3000}, n).seconds == pytest.approx(
+        FIXED_S + predict_seconds(coarse, 100))
     # a band to the top keeps the fine mesh's detail: no coarse level
     top = estimate("lineup", {"weights": {"content_band": [0, 100], "style_band": [100, None]}},
                    100_000, members=5, bases_ready=True)

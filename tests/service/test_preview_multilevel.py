@@ -56,6 +56,14 @@ def test_preview_of_a_subdivided_family_is_the_prolongated_coarse_remix(
                                          "weights": WEIGHTS}, headers=A)
     assert r.status_code == 409 and r.json()["code"] == "bases-not-cached"
     assert r.json()["k"] == 8  # the content needs its own band's modes only: [0, 8)
+    # the job that computes it, whole: on the level of bands ending at 40 (this one's)
+    assert r.json()["basis_request"] == {"k": 8, "laplacian": "cotangent", "mass": "voronoi",
+                                         "band_top": 40}
+    # a band to the top keeps the fine mesh's detail: no coarse level, the fine basis
+    top = client.post("/v1/preview", json={"content": fresh[0], "style": fresh[1], "weights":
+                                           {"content_band": [0, 8], "style_band": [8, None]}},
+                      headers=A)
+    assert top.status_code == 409 and top.json()["basis_request"]["level"] == "fine"
     # and that is enough: an 8-mode content basis and a 40-mode style basis re-mix
     read_back = [load_mesh(obj_bytes(multilevel.subdivide(m)), "obj") for m in other]
     lvl = multilevel.coarsen(read_back[0])

@@ -26,7 +26,9 @@ returns the raw float32 positions instead.
 from __future__ import annotations
 
 import base64
+import json
 import time
+from typing import Any
 
 import numpy as np
 from fastapi import APIRouter, Request, Response
@@ -63,7 +65,7 @@ def _prepared(ctx: AppContext, rec: MeshRecord) -> bool:
 
 
 def _basis_or_409(ctx: AppContext, rec: MeshRecord, role: str, k: int, body: PreviewRequest,  # noqa: ANN202
-                  level: multilevel.Level | None = None):
+                  level: multilevel.Level | None = None, band_top: int | None = None):
     mesh = ctx.preview.mesh(rec.key)
     if level is not None:
         # a large family re-mixes on the coarse level its line-ups ran on
@@ -74,17 +76,25 @@ def _basis_or_409(ctx: AppContext, rec: MeshRecord, role: str, k: int, body: Pre
     # "nobody did" (no cross-tenant oracle)
     basis = ctx.preview.basis(mesh, k, lap, mass) if _prepared(ctx, rec) else None
     if basis is None:
+        # the basis job that computes exactly this basis: on the fine mesh (a large
+        # mesh whose bands reach the top has no coarse level), or on the level of
+        # bands ending at `band_top` (the level this preview restricts to)
+        request: dict[str, Any] = {"k": k, "laplacian": lap, "mass": mass}
+        if level is not None:
+            request["band_top"] = band_top
+        elif mesh.n_vertices > multilevel.MULTILEVEL_MIN_N:
+            request["level"] = "fine"
         raise ApiProblem(
             409,
             "bases-not-cached",
             f"the {role} mesh {rec.id!r} has no cached basis with {k} modes yet "
-            f"({lap}/{mass}); compute it first with POST "
-            f"/v1/meshes/{rec.id}/basis {{\"k\": {k}, \"laplacian\": \"{lap}\", "
-            f"\"mass\": \"{mass}\"}} (or run a line-up with these meshes) and retry "
+            f"({lap}/{mass}); compute it first with POST /v1/meshes/{rec.id}/basis "
+            f"{json.dumps(request)} (or run a line-up with these meshes) and retry "
             "when that job has succeeded",
             hint=f"POST /v1/meshes/{rec.id}/basis",
             mesh_id=rec.id,
             k=k,
+            basis_request=request,
         )
     return mesh, basis
 
@@ -117,13 +127,14 @@ def _compute(ctx: AppContext, content: MeshRecord, style: MeshRecord, body: Prev
     # serves the paper's content band); the shared basis carries both bands
     kc = max(1, body.weights.content(nl).k) if not shared else _needed_modes(body, nl)
     ks = max(1, body.weights.style(nl).k)
-    mc, bc = _basis_or_409(ctx, content, "content", max(kc, body.k or 0), body, level)
+    top = multilevel.band_top(body.weights, n) if level is not None else None
+    mc, bc = _basis_or_409(ctx, content, "content", max(kc, body.k or 0), body, level, top)
     if shared:
         ms, bs = ctx.preview.mesh(style.key), bc
         if level is not None:
             ms = level.restrict(ms)
     else:
-        ms, bs = _basis_or_409(ctx, style, "style", max(ks, body.k or 0), body, level)
+        ms, bs = _basis_or_409(ctx, style, "style", max(ks, body.k or 0), body, level, top)
     t0 = time.perf_counter()
     P = level.P if level is not None else None
     V = ctx.preview.remixer(mc, bc, ms, bs, P).mix(body.weights)
