@@ -44,13 +44,13 @@ def _weights(params: dict[str, Any]) -> MixWeights:
     return MixWeights.parse(params.get("weights") or {})
 
 
-def level_size(n: int, w: MixWeights) -> int:
-    """Vertices of the level a mix of ``n``-vertex meshes runs on: above
-    ``MULTILEVEL_MIN_N`` a band-limited mix runs on a coarse level of about
-    ``COARSE_MIN_MODES_RATIO`` x the bands' top vertices (:mod:`lineup.spectral.multilevel`;
-    a subdivision hierarchy's coarsest such level has up to 4x that, and never fewer
-    than its base: an estimate, low rather than high)."""
-    top = multilevel.band_top(w, n)
+def level_size(n: int, top: int | None) -> int:
+    """Vertices of the level a mix of ``n``-vertex meshes whose bands end at ``top``
+    (``None``: a band reaches the top) runs on: above ``MULTILEVEL_MIN_N`` a
+    band-limited mix runs on a coarse level of about ``COARSE_MIN_MODES_RATIO`` x
+    ``top`` vertices (:mod:`lineup.spectral.multilevel`; a subdivision hierarchy's
+    coarsest such level has up to 4x that, and never fewer than its base: an
+    estimate, low rather than high)."""
     if n <= multilevel.MULTILEVEL_MIN_N or top is None:
         return n
     return min(n, multilevel.COARSE_MIN_MODES_RATIO * top)
@@ -71,7 +71,7 @@ def spectral_estimate(
     if method == "mean":
         return Estimate(FIXED_S + per_member * max(prototypes, 1))
     w = _weights(params)
-    n = level_size(n, w)
+    n = level_size(n, multilevel.band_top(w, n))
     kc, ks = w.content(n).k, w.style(n).k
     fast = params.get("solver", "auto") in ("fast", "auto") and ks > FAST_EXACT_MAX_K
     k_style = int(w.style_band[0] + w.ramp) if fast else ks
@@ -111,11 +111,10 @@ def estimate(kind: str, params: dict[str, Any], n: int | None, *,
     if kind == "basis":
         k = params.get("k") or 100
         if params.get("level", "auto") == "auto":
-            top = params.get("band_top") or k
-            n = level_size(n, MixWeights(content_band=[0, top], style_band=[0, top]))
+            n = level_size(n, params.get("band_top") or k)
         return Estimate(FIXED_S + predict_seconds(n, k))
     if kind == "prototype-set":  # bases on the level of the paper's bands, as the job does
-        n = level_size(n, MixWeights())
+        n = level_size(n, multilevel.band_top(MixWeights(), n))
         return Estimate(FIXED_S + members * predict_seconds(n, params.get("k") or 100))
     return None
 

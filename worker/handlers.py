@@ -368,15 +368,13 @@ def handle_basis(ctx: JobContext) -> dict[str, Any]:
     if p.get("level", "auto") == "auto":
         # the level a band-limited mix of bands ending at k runs on: what a preview of
         # a large family asks for (its 409 names this job), never a fine-level solve
-        top = int(p.get("band_top") or k)
-        level = multilevel.level_for(
-            mesh, MixWeights(content_band=[0, top], style_band=[0, top]), mesh.n_vertices, cache)
+        level = multilevel.level_for_top(mesh, int(p.get("band_top") or k), cache)
         if level is not None:
             mesh = level.restrict(mesh, mesh.name)
     basis = _get_or_compute(cache, mesh, k, lap, mass, ctx.progress.part(0.0, 0.95))
     out = _basis_summary(basis)
     if level is not None:
-        out["level"] = {"vertices": level.coarse.n_vertices, "levels_up": level.levels}
+        out["level"] = level.summary()  # as a line-up's route reports it
     return {"basis": out, "basis_cache": ctx.count_basis_cache(cache)}
 
 

@@ -107,6 +107,16 @@ def level_for(mesh: Mesh, weights: object, n_modes: int,
         return None
     top = band_top(weights, n_modes)
     assert top is not None
+    return level_for_top(mesh, top, cache, build=build)
+
+
+def level_for_top(mesh: Mesh, top: int, cache: BasisCache | None = None, *,
+                  build: bool = True) -> Level | None:
+    """:func:`level_for` of bands whose highest kept mode is ``top`` (a basis job's
+    ``band_top``: the level a preview of such bands restricts to); ``None`` for a mesh
+    of at most ``MULTILEVEL_MIN_N`` vertices."""
+    if mesh.n_vertices <= MULTILEVEL_MIN_N:
+        return None
     min_vertices = COARSE_MIN_MODES_RATIO * top
     found = coarse_level(mesh, min_vertices)
     if found is not None and found.coarse.n_vertices <= MULTILEVEL_MIN_N:

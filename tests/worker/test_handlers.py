@@ -379,7 +379,8 @@ def test_a_basis_job_of_a_large_family_member_is_its_coarse_levels(
         got[which] = wait_for(jobs, submit(jobs, job, wsettings).id, timeout=180)
         assert got[which].status is JobStatus.succeeded, got[which].error
     auto, fine_b = got["auto"].result["basis"], got["fine"].result["basis"]
-    assert auto["n"] == 6082 and auto["level"] == {"vertices": 6082, "levels_up": 1}
+    assert auto["n"] == 6082 and auto["level"] == {"vertices": 6082, "levels_up": 1,
+                                                   "kind": "subdivision"}
     assert fine_b["n"] == fine.n_vertices and "level" not in fine_b
     ref = compute_basis(level.restrict(fine), 20)
     np.testing.assert_allclose(auto["eigenvalues_head"], ref.eigenvalues[:10], rtol=1e-6,
