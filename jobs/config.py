@@ -187,7 +187,12 @@ class Settings(BaseSettings):
         5.0, gt=0, le=60, description="Seconds per webhook attempt (connect + answer)."
     )
     webhook_threads: int = Field(
-        4, ge=1, le=64, description="Webhook attempts in flight per worker process."
+        16, ge=1, le=64, description="Webhook attempts in flight per worker process."
+    )
+    webhook_threads_per_tenant: int = Field(
+        4, ge=1, le=64,
+        description="Webhook attempts of one tenant in flight per worker process (at most "
+        "webhook_threads): a tenant's hanging receivers leave the other threads to others.",
     )
     webhook_retry_schedule: str = Field(
         "5,300,1800,7200,18000,36000",

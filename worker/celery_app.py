@@ -117,6 +117,7 @@ def start_webhook_dispatcher(settings: Settings) -> Dispatcher:
     store = WebhookStore(get_redis(settings), settings.namespace, settings.result_ttl_seconds)
     return Dispatcher(store, load_job, networks=settings.webhook_networks,
                       timeout=settings.webhook_timeout, threads=settings.webhook_threads,
+                      per_tenant=settings.webhook_threads_per_tenant,
                       schedule=settings.webhook_schedule).start()
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from jobs.webhooks import WebhookURLError, check_url, parse_networks
+from jobs.webhooks import WebhookURLError, check_url, embedded_ipv4, parse_networks
 
 LOOPBACK = parse_networks("127.0.0.0/8")
 
@@ -53,3 +53,91 @@ def test_network_list_parsing() -> None:
     nets = parse_networks(" 127.0.0.0/8, ::1/128 ,10.0.0.5")
     assert [str(n) for n in nets] == ["127.0.0.0/8", "::1/128", "10.0.0.5/32"]
     assert parse_networks("") == []
+
+
+# IPv4 carried inside IPv6: each form reaches its IPv4 host (through the kernel, a
+# translator or a tunnel), so the IPv4 rules apply to what it embeds
+@pytest.mark.parametrize("host", [
+    "[64:ff9b::7f00:1]",         # RFC 6052 2.1 NAT64 well-known prefix: 127.0.0.1
+    "[64:ff9b::a9fe:a9fe]",      # ... 169.254.169.254 (metadata)
+    "[64:ff9b::a00:1]",          # ... 10.0.0.1
+    "[64:ff9b:1::a9fe:a9fe]",    # RFC 8215 local-use NAT64, /96 layout
+    "[64:ff9b:1:a9fe:a9:fe00::]",  # ... RFC 6052 2.2 /48 layout: 169.254.169.254
+    "[2002:7f00:1::]",           # RFC 3056 6to4: 2002:V4ADDR::/48, 127.0.0.1
+    "[2002:a9fe:a9fe::]",        # ... 169.254.169.254
+    "[2002:c0a8:1::1]",          # ... 192.168.0.1
+    "[::7f00:1]",                # RFC 4291 2.5.5.1 IPv4-compatible: 127.0.0.1
+    "[::a9fe:a9fe]",             # ... 169.254.169.254
+    "[::127.0.0.1]",             # ... the same, dotted
+    "[::ffff:0:a9fe:a9fe]",      # RFC 2765 2.1 SIIT IPv4-translated: 169.254.169.254
+    "[::ffff:0:7f00:1]",         # ... 127.0.0.1
+    "[::ffff:a9fe:a9fe]",        # RFC 4291 2.5.5.2 IPv4-mapped: 169.254.169.254
+    "[::ffff:7f00:1]",           # ... 127.0.0.1
+    # RFC 4380 4 Teredo: server 65.54.227.120, client 127.0.0.1 (bits inverted)
+    "[2001:0:4136:e378:8000:63bf:80ff:fffe]",
+    "[fec0::1]",                 # RFC 3879 site-local (deprecated; still refused)
+    "[fec0:1:2::3]",
+    "[feff::1]",                 # ... the top of fec0::/10
+])
+def test_ipv6_embedding_an_ipv4_is_judged_by_it(host: str) -> None:
+    with pytest.raises(WebhookURLError) as ei:
+        check_url(f"http://{host}/hook", [])
+    assert ei.value.code == "webhook-destination-refused"
+
+
+@pytest.mark.parametrize(("addr", "v4s", "translated"), [
+    ("64:ff9b::808:808", ["8.8.8.8"], True),
+    ("::ffff:0:808:808", ["8.8.8.8"], True),
+    ("::808:808", ["8.8.8.8"], True),
+    ("2002:808:808::1", ["8.8.8.8"], False),
+    ("2001:0:4136:e378:8000:63bf:3fff:fdd2", ["65.54.227.120", "192.0.2.45"], False),
+    # RFC 6052 2.2 layouts /48, /56, /64, /96 (bits 64-71 are the reserved octet u)
+    ("64:ff9b:1:a9fe:a9:fe00::", ["169.254.169.254", "254.169.254.0", "169.254.0.0",
+                                  "0.0.0.0"], True),
+    ("2001:4860:4860::8888", [], False),
+])
+def test_embedded_ipv4_decoding(addr: str, v4s: list[str], translated: bool) -> None:
+    import ipaddress
+
+    got, is_translated = embedded_ipv4(ipaddress.IPv6Address(addr))
+    assert [str(a) for a in got] == v4s and is_translated is translated
+
+
+@pytest.mark.parametrize("url", [
+    "http://[2001:4860:4860::8888]/hook",   # a public IPv6
+    "http://[2606:4700:4700::1111]/hook",
+    "http://8.8.8.8/hook",                  # a public IPv4
+    "http://[::ffff:8.8.8.8]/hook",         # and public IPv4 in IPv6 forms
+    "http://[64:ff9b::808:808]/hook",
+    "http://[2002:808:808::1]/hook",
+])
+def test_public_destinations_stay_allowed(url: str) -> None:
+    assert check_url(url, [])[2]
+
+
+def test_allowed_networks_judge_the_embedded_ipv4() -> None:
+    assert check_url("http://[64:ff9b::7f00:1]/hook", LOOPBACK)[2] == ["64:ff9b::7f00:1"]
+    with pytest.raises(WebhookURLError):  # an IPv6 range does not open IPv4 hosts
+        check_url("http://[64:ff9b::a9fe:a9fe]/hook", parse_networks("64:ff9b::/96"))
+    with pytest.raises(WebhookURLError):  # a tunnel: the relay itself must be listed too
+        check_url("http://[2002:7f00:1::]/hook", LOOPBACK)
+
+
+# the loopback host in every spelling we know: IPv4 shorthand, integer, octal and hex
+# forms (inet_aton), names, and the IPv6 spellings
+LOOPBACK_ENCODINGS = [
+    "127.0.0.1", "127.1", "127.0.1", "127.000.000.001", "127.255.255.254", "2130706433",
+    "0x7f000001", "0x7f.0.0.1", "0x7f.1", "017700000001", "0177.0.0.1", "0177.1",
+    "localhost", "localhost.", "LOCALHOST", "[::1]", "[0:0:0:0:0:0:0:1]",
+    "[0000:0000:0000:0000:0000:0000:0000:0001]", "[::ffff:127.0.0.1]", "[::ffff:7f00:1]",
+    "[0:0:0:0:0:ffff:127.0.0.1]", "[::ffff:0:127.0.0.1]", "[::127.0.0.1]",
+    "[64:ff9b::127.0.0.1]", "[2002:7f00:1::1]", "[::0:1]",
+    "0.0.0.0", "0", "[::]", "127.0.0.1:80",
+]
+
+
+@pytest.mark.parametrize("host", LOOPBACK_ENCODINGS)
+def test_loopback_encodings_are_refused(host: str) -> None:
+    with pytest.raises(WebhookURLError) as ei:
+        check_url(f"http://{host}/hook", [])
+    assert ei.value.code in ("webhook-destination-refused", "webhook-host-unresolvable")
