@@ -14,6 +14,7 @@ from jobs.records import JobKind, JobRecord, JobStatusName
 from lineup.meshio import export_mesh, load_mesh
 from service.api.common import job_public, resolve_job
 from service.api.deps import Ctx, Tenant
+from service.core.downloads import content_disposition
 from service.core.problems import ApiProblem, problem_responses
 from service.models import JobList, JobPublic
 
@@ -118,7 +119,7 @@ def result_glb(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> Respo
     data = _artifact(ctx, _succeeded(rec).get("glb"), "GLB result")
     return Response(
         data, media_type="model/gltf-binary",
-        headers={"Content-Disposition": f'attachment; filename="{rec.kind}-{rec.id}.glb"'},
+        headers={"Content-Disposition": content_disposition(f"{rec.kind}-{rec.id}.glb")},
     )
 
 
@@ -154,7 +155,7 @@ def member_glb(
         data = export_mesh(load_mesh(data, "glb", name=name), format)
     return Response(
         data, media_type=_MEDIA[format],
-        headers={"Content-Disposition": f'attachment; filename="{name}.{format}"'},
+        headers={"Content-Disposition": content_disposition(f"{name}.{format}")},
     )
 
 

@@ -35,6 +35,7 @@ from service.api.common import load_record_mesh, mesh_public, resolve_mesh, reso
 from service.api.deps import Ctx, Tenant
 from service.api.submit import JOB_POST, Submit
 from service.api.validation import check_k, spectrum_size
+from service.core.downloads import content_disposition
 from service.core.problems import ApiProblem, problem_responses
 from service.models import BasisCreate, FitCreate, JobPublic, MeshList, MeshPublic
 
@@ -253,7 +254,7 @@ def download_mesh(
     return Response(
         data,
         media_type=_DOWNLOAD_TYPES[format],
-        headers={"Content-Disposition": f'attachment; filename="{_safe(rec.name)}.{format}"'},
+        headers={"Content-Disposition": content_disposition(f"{_safe(rec.name)}.{format}")},
     )
 
 

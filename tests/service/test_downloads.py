@@ -1,0 +1,50 @@
+"""Downloads name any file: RFC 6266 ``Content-Disposition`` with an RFC 5987 ``filename*``."""
+
+from __future__ import annotations
+
+from urllib.parse import unquote
+
+import pytest
+from fastapi.testclient import TestClient
+
+from service.core.downloads import content_disposition
+from tests.service.helpers import A, tetra_obj, upload
+
+
+def _filename_star(header: str) -> str:
+    value = header.split("filename*=", 1)[1]
+    charset, _, encoded = value.split("'", 2)
+    assert charset == "UTF-8"
+    return unquote(encoded, encoding="utf-8")
+
+
+@pytest.mark.parametrize(("name", "fallback"), [
+    ("車.obj", '"_.obj"'),
+    ('say "hi" \\ bye.ply', '"say \\"hi\\" \\\\ bye.ply"'),
+    ("mesh-1.glb", '"mesh-1.glb"'),
+    ("evil\r\nSet-Cookie: x=1.obj", '"evil__Set-Cookie: x=1.obj"'),
+])
+def test_content_disposition_has_an_ascii_fallback_and_the_utf8_name(
+        name: str, fallback: str) -> None:
+    header = content_disposition(name)
+    header.encode("latin-1")  # what Starlette does with a header: must not raise
+    assert header.isascii() and "\r" not in header and "\n" not in header
+    assert header.startswith(f"attachment; filename={fallback}; filename*=UTF-8''")
+    assert _filename_star(header) == name
+
+
+def test_plain_name_is_readable_as_it_is() -> None:
+    assert content_disposition("sedan.obj") == (
+        "attachment; filename=\"sedan.obj\"; filename*=UTF-8''sedan.obj")
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("fmt", ["glb", "obj", "ply", "off", "stl"])
+def test_a_mesh_named_in_cjk_downloads_in_every_format(client: TestClient, fmt: str) -> None:
+    r = upload(client, A, tetra_obj(), "車.obj")
+    assert r.status_code in (200, 201), r.text
+    got = client.get(f"/v1/meshes/{r.json()['id']}/download", params={"format": fmt},
+                     headers=A)
+    assert got.status_code == 200, got.text
+    assert _filename_star(got.headers["content-disposition"]) == f"車.{fmt}"
+    assert got.content
