@@ -3,6 +3,7 @@
     python bench/reliability.py            # 50 jobs, 5 worker SIGKILLs, 1 Redis kill -9
     python bench/reliability.py --quick    # 12 jobs, 2 SIGKILLs, 1 Redis kill -9 (~1 min)
     python bench/reliability.py --json out.json
+    python bench/reliability.py --webhooks-only [--webhooks-before ../main]
 
 What runs: a private ``redis-server`` on a free port with the production persistence
 (``--appendonly yes --appendfsync everysec``, as docker-compose.yml), ``--workers``
@@ -28,6 +29,10 @@ fault), redelivery time of each killed job (kill -> the job running again, attem
 +1), duplicate completions (a job whose handler completed more than once: counted by
 the sleep handler in ``{ns}:test:completions``) and result files per job, HTTP 5xx
 other than 503, dropped connections, and the API's peak RSS.
+
+Then the webhook cases (:mod:`bench.reliability_webhooks`): another tenant's delivery
+latency and a retry's lateness while one tenant's 17 receivers hang, beside the same
+without them (the baseline), in the same run.
 """
 
 from __future__ import annotations
@@ -59,6 +64,9 @@ from jobs.config import Settings, env_for_subprocess  # noqa: E402
 from jobs.dispatch import submit  # noqa: E402
 from jobs.embedded import EmbeddedRedis, free_port, start_worker, stop_worker, wait_for_workers  # noqa: E402,E501
 from jobs.records import TERMINAL, JobRecord, JobStatus, JobStore  # noqa: E402
+
+sys.path.insert(0, str(ROOT / "bench"))
+from reliability_webhooks import print_webhook_table, run_webhooks  # noqa: E402
 
 API_KEY = "bench-reliability-key"
 TENANT = "bench"
@@ -478,11 +486,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--deadline", type=float, default=180.0,
                    help="seconds after the last fault before unfinished jobs count as stuck")
     p.add_argument("--json", type=Path, default=None, help="also write the results here")
+    p.add_argument("--webhooks-only", action="store_true", help="only the webhook cases")
+    p.add_argument("--wh-jobs", type=int, default=5, help="tenant b's jobs per webhook phase")
+    p.add_argument("--webhooks-before", type=Path, default=None, metavar="TREE",
+                   help="also run the webhook cases with a worker from this checkout")
     a = p.parse_args(argv)
     if a.quick:
         a.jobs, a.kills = 12, 2
-    r = run(a.jobs, a.kills, a.redis_kills, a.workers, a.job_seconds, a.deadline)
-    print_table(r)
+    r: dict[str, Any] = {}
+    if not a.webhooks_only:
+        r = run(a.jobs, a.kills, a.redis_kills, a.workers, a.job_seconds, a.deadline)
+        print_table(r)
+    tmp = Path(tempfile.mkdtemp(prefix="lineup-reliability-wh-"))
+    r["webhooks"] = run_webhooks(tmp, a.wh_jobs, a.webhooks_before)
+    print_webhook_table(r["webhooks"])
     if a.json:
         a.json.write_text(json.dumps(r, indent=2))
     return 0
