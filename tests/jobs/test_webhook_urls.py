@@ -141,3 +141,21 @@ def test_loopback_encodings_are_refused(host: str) -> None:
     with pytest.raises(WebhookURLError) as ei:
         check_url(f"http://{host}/hook", [])
     assert ei.value.code in ("webhook-destination-refused", "webhook-host-unresolvable")
+
+
+def test_destinations_records_and_schedule_import_no_http_client() -> None:
+    """The settings and the job store import these: they must stay light."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import sys, jobs.webhooks, jobs.webhooks.destinations, jobs.webhooks.store, "
+            "jobs.webhooks.schedule; from jobs.webhooks import Network, parse_networks, "
+            "WebhookRecord, enqueue_notification; WebhookRecord(tenant='t', url='u', "
+            "events=['job.failed']); print(sorted({m.split('.')[0] for m in sys.modules} "
+            "& {'httpx', 'standardwebhooks', 'httpcore'}))")
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=root, env={**os.environ, "PYTHONPATH": str(root)})
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
