@@ -15,6 +15,7 @@ import pytest
 from redis import Redis
 
 from jobs.webhooks import (
+    POLL_SECONDS,
     Dispatcher,
     WebhookRecord,
     WebhookStore,
@@ -30,7 +31,7 @@ REDIS_URL = "redis://127.0.0.1:6379/0"
 LOOPBACK = parse_networks("127.0.0.0/8")
 N_HANGING = 17          # the hostile tenant
 HANG_TIMEOUT = 4.0      # seconds an attempt waits for a hanging receiver
-POLL = 0.25             # the dispatcher's poll interval in these tests
+POLL = POLL_SECONDS     # the dispatcher's poll interval (its default, 0.5 s)
 THREADS, PER_TENANT = 8, 4
 #: another tenant's delivery: the claim after its notification (one poll at most, the
 #: wake list usually sooner), a second look, and a second for a loaded 2-core machine;
