@@ -234,8 +234,12 @@ class Dispatcher:
                 error = exc.detail
             except httpx.TimeoutException:
                 error = f"no answer within {self.timeout:g} s"
-            except httpx.HTTPError as exc:
-                error = f"{type(exc).__name__}: {exc}"
+            except httpx.ConnectError:
+                error = "could not connect (refused or unreachable)"
+            except httpx.RemoteProtocolError:
+                error = "the receiver closed the connection without an HTTP answer"
+            except httpx.HTTPError as exc:  # the class names the failure; no OS wording
+                error = f"the request failed ({type(exc).__name__})"
         now = utcnow()
         rec.attempts += 1
         rec.log = [*rec.log, Attempt(at=now, status_code=status_code, error=error,

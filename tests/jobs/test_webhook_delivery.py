@@ -198,3 +198,20 @@ def test_refused_destination_and_redeliver(store, receiver) -> None:
         d.stop()
     assert len(receiver.on("/again")) == 1
     assert got.headers["webhook-id"] == rec.id
+
+
+def test_an_unreachable_receiver_is_logged_in_plain_words(store) -> None:
+    import socket
+
+    with socket.socket() as sock:  # a port nobody listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    hook = _hook(store, f"http://127.0.0.1:{port}/gone")
+    d = _dispatcher(store).start()
+    try:
+        _notify(store, "j_1", "job.succeeded")
+        _until(lambda: [r.attempts for r in store.deliveries(hook.id)] >= [1])
+    finally:
+        d.stop()
+    error = store.deliveries(hook.id)[0].log[0].error
+    assert error == "could not connect (refused or unreachable)" and "Errno" not in error
