@@ -215,3 +215,23 @@ def test_an_unreachable_receiver_is_logged_in_plain_words(store) -> None:
         d.stop()
     error = store.deliveries(hook.id)[0].log[0].error
     assert error == "could not connect (refused or unreachable)" and "Errno" not in error
+
+
+def test_a_delivery_queued_before_per_tenant_schedules_is_still_sent(store, receiver) -> None:
+    """Upgrade: a pending "d|<msg id>" in the shared due set (the old layout)."""
+    from jobs.webhooks import DeliveryRecord
+
+    receiver.behave = lambda path, n: (500 if n == 0 else 204, 0.0, {})
+    hook = _hook(store, receiver.url + "/old")
+    rec = DeliveryRecord(id="msg_legacy", webhook_id=hook.id, tenant="tenant-a",
+                         url=hook.url, event="job.succeeded", job_id="j_1", body="{}")
+    store.r.set(store.k("wh", "delivery", rec.id), rec.model_dump_json(), ex=600)
+    store.r.zadd(store.k("wh", "log", hook.id), {rec.id: time.time()})
+    store.r.zadd(store.k("wh", "due"), {f"d|{rec.id}": time.time()})
+    d = _dispatcher(store).start()
+    try:
+        receiver.wait_for("/old", 2)  # the 500's retry comes from the tenant's schedule
+        _until(lambda: store.delivery(rec.id).status == "delivered")
+    finally:
+        d.stop()
+    assert store.delivery(rec.id).attempts == 2 and store.pending_count() == 0
