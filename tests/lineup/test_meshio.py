@@ -469,7 +469,7 @@ def test_instanced_nodes_are_counted_before_the_scene_is_built():
     """3 instances of a grid flatten to 3n vertices (census == built); 2000 instances of a
     6082-vertex car are refused from the JSON (12.2 M vertices > the 2 M cap)."""
     from lineup.cars import car
-    from lineup.gltf_input import census, split_document
+    from lineup.meshio.formats.gltf import census, split_document
 
     grid = _grid(6)
     data = _instanced_glb(grid, 3)

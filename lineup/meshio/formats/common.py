@@ -1,0 +1,111 @@
+"""What every format's reader shares: the dispatch record and the one trimesh call.
+
+Vertex order *is* the correspondence between the meshes of a family, so trimesh is
+called in exactly one place, with ``process=False`` (no merging of duplicate vertices,
+no removal of degenerate faces) and ``maintain_order=True`` (OBJ: no re-indexing by
+texture/normal tuples). Its exception text is logged, never shown: failures are
+described in the file's terms (:func:`parse_error`).
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import trimesh
+
+from ...errors import MeshError
+
+if TYPE_CHECKING:  # the limits module imports the dispatch table built from these
+    from ..limits import MeshLimits
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Reader:
+    """One file type's reading side, as the dispatch table holds it.
+
+    Attributes
+    ----------
+    sniff
+        Cheap content checks that refuse random bytes before any parser sees them
+        (``unparseable-mesh``).
+    header_counts
+        ``(vertices, faces)`` the file announces, read without building anything
+        (``None``: the format counts elsewhere, e.g. glTF through its census).
+    read
+        Build the trimesh object (a ``Trimesh`` or a ``Scene``) from checked bytes.
+    """
+
+    sniff: Callable[[bytes], None]
+    header_counts: Callable[[bytes], tuple[int, int] | None]
+    read: Callable[[bytes, MeshLimits], Any]
+
+
+class NoResolver(trimesh.resolvers.Resolver):
+    """Refuses every external reference.
+
+    A glTF may name buffers and images by URI; resolving them against the server's
+    disk or network would be a file-disclosure / SSRF hole, so we never do.
+    """
+
+    def __init__(self) -> None:  # noqa: D107 - nothing to set up
+        pass
+
+    def get(self, name: str) -> bytes:
+        raise MeshError(
+            f"external reference {name!r} is not allowed: embed buffers in the file "
+            "(use .glb or data: URIs)",
+            code="external-reference",
+        )
+
+    def write(self, name: str, data: Any) -> None:  # pragma: no cover - never written
+        raise MeshError("writing external references is not supported")
+
+    def namespaced(self, namespace: str) -> NoResolver:  # pragma: no cover
+        return self
+
+    def keys(self):  # pragma: no cover
+        return iter(())
+
+
+def load_with_trimesh(data: bytes, ft: str) -> Any:
+    """Let trimesh build ``data`` (already sniffed and counted) keeping vertex order."""
+    try:
+        return trimesh.load(
+            io.BytesIO(data),
+            file_type=ft,
+            process=False,
+            maintain_order=True,
+            resolver=NoResolver(),
+            skip_materials=True,
+        )
+    except (MeshError, MemoryError):  # MemoryError: the isolated child's budget
+        raise
+    except Exception as exc:  # trimesh raises anything from KeyError to struct.error
+        raise parse_error(exc, ft) from exc
+
+
+def parse_error(exc: Exception, ft: str) -> MeshError:
+    """Classify a trimesh failure in the user's terms (the library's exception text is
+    logged, never shown): bad face indices get their own code, the rest is
+    ``unparseable-mesh``. (The OBJ and OFF readers index the vertex array while
+    parsing, so an out-of-range face fails there rather than in validation.)"""
+    msg = str(exc)
+    _log.info("trimesh could not read a .%s file: %s: %s", ft, type(exc).__name__, msg[:300])
+    if isinstance(exc, IndexError) or "face index outside" in msg:
+        return MeshError(
+            f"a face of the .{ft} file refers to a vertex that does not exist",
+            code="face-index-out-of-range",
+        )
+    if isinstance(exc, RecursionError):
+        return MeshError(f"the .{ft} file is nested too deeply to read", code="unparseable-mesh")
+    return MeshError(
+        f"could not parse the .{ft} file: it is malformed or truncated (check that it "
+        f"opens in a viewer and re-export it)",
+        code="unparseable-mesh",
+    )
