@@ -55,9 +55,23 @@ def validate(
     faces: np.ndarray,
     limits: MeshLimits = DEFAULT_LIMITS,
 ) -> None:
-    """Raise :class:`MeshError` if the mesh cannot be used (codes: the module docstring)."""
+    """Raise :class:`MeshError` if the mesh cannot be used (codes: the module docstring).
+
+    The checks run cheapest first: shapes and sizes, face indices, coordinates, then the
+    per-face ones (degenerate, duplicated) that cost a pass over the faces each.
+    """
     v = np.asarray(vertices)
     f = np.asarray(faces)
+    check_structure(v, f, limits)
+    check_coordinates(v, limits)
+    allowed = int(np.floor(limits.degenerate_tolerance * f.shape[0]))
+    check_degenerate_faces(v, f, allowed, limits.degenerate_tolerance)
+    check_duplicate_faces(f, allowed)
+
+
+def check_structure(v: np.ndarray, f: np.ndarray, limits: MeshLimits = DEFAULT_LIMITS) -> None:
+    """Vertices ``(n, 3)``, triangles ``(m, 3)`` of integer indices into them, within the
+    caps (``no-vertices``, ``no-faces``, ``mesh-too-large``, ``face-index-out-of-range``)."""
     if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] == 0:
         raise MeshError("the mesh has no vertices", code="no-vertices")
     if f.size == 0:
@@ -73,6 +87,11 @@ def validate(
             f"face indices must be in [0, {v.shape[0] - 1}]; found {lo if lo < 0 else hi}",
             code="face-index-out-of-range",
         )
+
+
+def check_coordinates(v: np.ndarray, limits: MeshLimits = DEFAULT_LIMITS) -> None:
+    """Finite coordinates no larger than ``limits.max_coordinate``
+    (``non-finite-vertices``, ``coordinates-out-of-range``)."""
     bad = ~np.isfinite(v).all(axis=1)
     if bad.any():
         first = int(np.flatnonzero(bad)[0])
@@ -87,7 +106,13 @@ def validate(
             f"{limits.max_coordinate:g} (rescale the model, e.g. to metres)",
             code="coordinates-out-of-range", limit=limits.max_coordinate,
         )
-    allowed = int(np.floor(limits.degenerate_tolerance * f.shape[0]))
+
+
+def check_degenerate_faces(v: np.ndarray, f: np.ndarray, allowed: int, tolerance: float
+                           ) -> None:
+    """At most ``allowed`` faces of zero area (relative to the bounding box, see
+    :data:`ZERO_AREA_RELATIVE`) or with a repeated vertex (``degenerate-faces``);
+    ``tolerance`` is the fraction ``allowed`` came from, for the message."""
     diag = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
     if diag == 0.0:
         raise MeshError("all vertices coincide: the mesh has zero extent", code="degenerate-faces")
@@ -98,10 +123,14 @@ def validate(
     if n_deg > allowed:
         raise MeshError(
             f"{n_deg} of {f.shape[0]} faces are degenerate (zero area or a repeated vertex); "
-            f"at most {allowed} ({limits.degenerate_tolerance:.2%}) are tolerated",
+            f"at most {allowed} ({tolerance:.2%}) are tolerated",
             code="degenerate-faces",
             count=n_deg,
         )
+
+
+def check_duplicate_faces(f: np.ndarray, allowed: int) -> None:
+    """At most ``allowed`` faces repeating another face's vertex set (``duplicate-faces``)."""
     # duplicates = rows equal to their predecessor in lexicographic order (a lexsort of
     # three int columns: ~4x faster than np.unique(axis=0)'s void-row sort)
     sorted_f = np.sort(f, axis=1)

@@ -42,6 +42,8 @@ class Census:
 
 
 def _primitive_counts(doc: dict[str, Any], mesh_index: int) -> tuple[int, int]:
+    """``(vertices, triangles)`` of one glTF mesh: its primitives' POSITION counts, and
+    triangles by mode (lists, strips and fans; points and lines make none)."""
     accessors = items(doc, "accessors")
     mesh = items(doc, "meshes")[mesh_index]
     verts = faces = 0
@@ -84,13 +86,7 @@ def census(doc: dict[str, Any], max_vertices: int, max_faces: int) -> Census:
     per_mesh = [_primitive_counts(doc, m) for m in range(len(meshes))]
     for m, (v, f) in enumerate(per_mesh):
         _cap(v, f, max_vertices, max_faces, f"mesh {m} alone")
-    scenes = items(doc, "scenes")
-    if scenes:
-        s = doc.get("scene", 0)
-        roots = list(scenes[ref(s, len(scenes), "the default 'scene'")].get("nodes", []))
-    else:
-        children = {c for n in nodes for c in n.get("children", []) if isinstance(c, int)}
-        roots = [i for i in range(len(nodes)) if i not in children]
+    roots = _scene_roots(doc, nodes)
     total_v = total_f = instances = visited = 0
     uses: dict[int, int] = {}
     stack = [(ref(r, len(nodes), "a scene root"), 0) for r in roots]
@@ -122,7 +118,18 @@ def census(doc: dict[str, Any], max_vertices: int, max_faces: int) -> Census:
     return Census(total_v, total_f, largest_v, largest_f, instances)
 
 
+def _scene_roots(doc: dict[str, Any], nodes: list[Any]) -> list[Any]:
+    """The root nodes of the default scene; without scenes, the nodes nobody parents."""
+    scenes = items(doc, "scenes")
+    if scenes:
+        s = doc.get("scene", 0)
+        return list(scenes[ref(s, len(scenes), "the default 'scene'")].get("nodes", []))
+    children = {c for n in nodes for c in n.get("children", []) if isinstance(c, int)}
+    return [i for i in range(len(nodes)) if i not in children]
+
+
 def _cap(v: int, f: int, max_v: int, max_f: int, what: str) -> None:
+    """Refuse ``v`` vertices / ``f`` faces past a cap, naming ``what`` would make them."""
     if v > max_v:
         raise MeshTooLargeError(
             f"{what} would make {v} vertices; the limit is {max_v}", limit=max_v
