@@ -29,7 +29,7 @@ def preflight(data: bytes, ft: str, limits: MeshLimits) -> None:
 def read_checked(data: bytes, ft: str, limits: MeshLimits) -> Any:
     """:func:`preflight`, then the format's reader: a ``Trimesh`` or a ``Scene``."""
     preflight(data, ft, limits)
-    return READERS[ft].read(data, limits)
+    return READERS[ft].read(data, limits.max_vertices, limits.max_faces)
 
 
 def single_mesh(loaded: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -50,7 +50,7 @@ def single_mesh(loaded: Any) -> tuple[np.ndarray, np.ndarray]:
 
 def read_arrays(data: bytes, ft: str, limits: MeshLimits) -> tuple[np.ndarray, np.ndarray]:
     """``(vertices, faces)`` of a mesh file that passed :func:`preflight` (not validated)."""
-    return single_mesh(READERS[ft].read(data, limits))
+    return single_mesh(READERS[ft].read(data, limits.max_vertices, limits.max_faces))
 
 
 def tessellate_cad(data: bytes, ft: str, limits: MeshLimits, cad: CadParams

@@ -13,14 +13,11 @@ import io
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import trimesh
 
 from ...errors import MeshError
-
-if TYPE_CHECKING:  # the limits module imports the dispatch table built from these
-    from ..limits import MeshLimits
 
 _log = logging.getLogger(__name__)
 
@@ -38,12 +35,14 @@ class Reader:
         ``(vertices, faces)`` the file announces, read without building anything
         (``None``: the format counts elsewhere, e.g. glTF through its census).
     read
-        Build the trimesh object (a ``Trimesh`` or a ``Scene``) from checked bytes.
+        Build the trimesh object (a ``Trimesh`` or a ``Scene``) from checked bytes,
+        given the vertex and face caps (formats that count while reading, like glTF's
+        census, refuse past them; the others were counted by ``header_counts``).
     """
 
     sniff: Callable[[bytes], None]
     header_counts: Callable[[bytes], tuple[int, int] | None]
-    read: Callable[[bytes, MeshLimits], Any]
+    read: Callable[[bytes, int, int], Any]
 
 
 class NoResolver(trimesh.resolvers.Resolver):

@@ -9,16 +9,13 @@ the ``v`` lines' order (no re-indexing by texture/normal tuples).
 from __future__ import annotations
 
 import io
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from ...mesh import Mesh
 from ..sniff import require_text
 from .common import Reader, load_with_trimesh
-
-if TYPE_CHECKING:
-    from ..limits import MeshLimits
 
 
 def sniff(data: bytes) -> None:
@@ -35,7 +32,7 @@ def header_counts(data: bytes) -> tuple[int, int]:
     return _line_count(data, (b"v ", b"v\t")), _line_count(data, (b"f ", b"f\t"))
 
 
-def read(data: bytes, limits: MeshLimits) -> Any:
+def read(data: bytes, max_vertices: int, max_faces: int) -> Any:
     """The trimesh object of a checked OBJ file (a ``Scene`` for several objects)."""
     return load_with_trimesh(data, "obj")
 

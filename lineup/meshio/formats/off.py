@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import io
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -11,9 +11,6 @@ from ...errors import MeshError
 from ...mesh import Mesh
 from ..sniff import require_text
 from .common import Reader, load_with_trimesh
-
-if TYPE_CHECKING:
-    from ..limits import MeshLimits
 
 
 def sniff(data: bytes) -> None:
@@ -45,7 +42,7 @@ def header_counts(data: bytes) -> tuple[int, int]:
         ) from None
 
 
-def read(data: bytes, limits: MeshLimits) -> Any:
+def read(data: bytes, max_vertices: int, max_faces: int) -> Any:
     """The trimesh object of a checked OFF file."""
     return load_with_trimesh(data, "off")
 

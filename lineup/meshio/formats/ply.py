@@ -6,16 +6,13 @@ by :func:`lineup.meshio.validate` rather than while parsing.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from ...errors import MeshError
 from ...mesh import Mesh
 from .common import Reader, load_with_trimesh
-
-if TYPE_CHECKING:
-    from ..limits import MeshLimits
 
 
 def sniff(data: bytes) -> None:
@@ -58,11 +55,12 @@ def header_counts(data: bytes) -> tuple[int, int]:
     return n_v, n_f
 
 
-def read(data: bytes, limits: MeshLimits) -> Any:
+def read(data: bytes, max_vertices: int, max_faces: int) -> Any:
     """The trimesh object of a PLY file whose header fits the bytes that follow it.
 
-    The truncation check comes after the caps (:func:`lineup.meshio.limits.
-    check_header_size`): a header announcing too much is a 413, whatever follows it.
+    The truncation check comes after the caps
+    (:func:`~lineup.meshio.limits.check_header_size`): a header announcing too much is a
+    413, whatever follows it.
     """
     end, n_v, n_f = _header(data)
     if b"binary" in data[:end] and n_v * 12 + n_f * 13 > len(data) - end:

@@ -6,15 +6,12 @@ family's vertex correspondence; it is read and written for geometry only.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from ...errors import MeshError
 from ...mesh import Mesh
 from ..sniff import looks_binary
 from .common import Reader, load_with_trimesh
-
-if TYPE_CHECKING:
-    from ..limits import MeshLimits
 
 
 def is_ascii(data: bytes) -> bool:
@@ -44,7 +41,7 @@ def header_counts(data: bytes) -> tuple[int, int]:
     return 3 * n, n
 
 
-def read(data: bytes, limits: MeshLimits) -> Any:
+def read(data: bytes, max_vertices: int, max_faces: int) -> Any:
     """The trimesh object of a checked STL file."""
     return load_with_trimesh(data, "stl")
 

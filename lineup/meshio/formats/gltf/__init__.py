@@ -20,7 +20,7 @@ The writer is :func:`lineup.gltf.mesh_to_glb`, shared by single meshes and line-
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from ....errors import MeshError
 from ....mesh import Mesh
@@ -29,9 +29,6 @@ from ..common import Reader, load_with_trimesh
 from .census import MAX_NODE_INSTANCES, Census, census
 from .document import MAX_JSON_DEPTH, UNSUPPORTED_EXTENSIONS, split_document
 from .normalize import normalize
-
-if TYPE_CHECKING:
-    from ...limits import MeshLimits
 
 __all__ = [
     "GLB_READER",
@@ -70,19 +67,17 @@ def header_counts(data: bytes) -> None:
     return None
 
 
-def _read(data: bytes, ft: str, limits: MeshLimits) -> Any:
-    glb, _ = normalize(data, ft, max_vertices=limits.max_vertices, max_faces=limits.max_faces)
+def read_glb(data: bytes, max_vertices: int, max_faces: int) -> Any:
+    """The trimesh scene of a checked, counted and normalised .glb file."""
+    glb, _ = normalize(data, "glb", max_vertices=max_vertices, max_faces=max_faces)
     return load_with_trimesh(glb, "glb")
 
 
-def read_glb(data: bytes, limits: MeshLimits) -> Any:
-    """The trimesh scene of a checked, counted and normalised .glb file."""
-    return _read(data, "glb", limits)
-
-
-def read_gltf(data: bytes, limits: MeshLimits) -> Any:
-    """The trimesh scene of a checked, counted and normalised .gltf file."""
-    return _read(data, "gltf", limits)
+def read_gltf(data: bytes, max_vertices: int, max_faces: int) -> Any:
+    """The trimesh scene of a checked, counted and normalised .gltf file (read as the
+    GLB it is normalised into, so trimesh's failures speak of a .glb)."""
+    glb, _ = normalize(data, "gltf", max_vertices=max_vertices, max_faces=max_faces)
+    return load_with_trimesh(glb, "glb")
 
 
 def write(mesh: Mesh) -> bytes:
