@@ -7,7 +7,7 @@ import pytest
 
 from lineup.errors import MeshError
 from lineup.meshio import export_mesh, load_mesh
-from tests.lineup.meshio.helpers import assert_user_terms, glb_bytes, tetra
+from tests.lineup.meshio.helpers import assert_user_terms, error_code, glb_bytes, grid, tetra
 
 
 def test_stl_round_trip_geometry():
@@ -35,3 +35,39 @@ def test_truncated_binary_ply_header_is_refused_before_parsing():
     with pytest.raises(MeshError) as ei:
         load_mesh(data, "ply")
     assert ei.value.code == "unparseable-mesh" and "truncated PLY" in ei.value.detail
+
+
+def test_dispatch_tables_cover_every_file_type():
+    """Every mesh type we read has a reader, CAD aside; every type we write a writer."""
+    from lineup.cad import CAD_EXTENSIONS
+    from lineup.meshio import READ_FORMATS, WRITE_FORMATS
+    from lineup.meshio.formats import READERS, WRITERS
+
+    assert set(READ_FORMATS) == set(READERS) | set(CAD_EXTENSIONS)
+    assert WRITE_FORMATS == tuple(WRITERS) == ("obj", "ply", "off", "stl", "glb")
+
+
+@pytest.mark.parametrize("fmt", ["obj", "ply", "off", "stl"])
+def test_header_counts_are_what_the_reader_builds(fmt):
+    """The counts checked against the caps before parsing are the built mesh's sizes
+    (STL: three corners per triangle, none shared)."""
+    from lineup.meshio.formats import READERS
+
+    data = export_mesh(grid(7), fmt)
+    mesh = load_mesh(data, fmt)
+    assert READERS[fmt].header_counts(data) == (mesh.n_vertices, mesh.n_faces)
+
+
+def test_header_counts_of_text_variants():
+    """Tab-separated OBJ lines, an ASCII STL and an OFF whose counts line carries a
+    comment are counted too (one counter per format, for every caller)."""
+    from lineup.meshio.formats import READERS
+
+    assert READERS["obj"].header_counts(b"v\t0 0 0\nv 1 0 0\nv\t0 1 0\nf\t1 2 3\n") == (3, 1)
+    stl = tetra().to_trimesh().export(file_type="stl_ascii").encode()
+    assert READERS["stl"].header_counts(stl) == (12, 4)
+    assert READERS["off"].header_counts(b"OFF 4 2 0 # counts\n") == (4, 2)
+    assert READERS["glb"].header_counts(export_mesh(tetra(), "glb")) is None  # the census
+    with pytest.raises(MeshError) as ei:
+        READERS["off"].header_counts(b"OFF\n# no counts\n")
+    assert error_code(ei) == "unparseable-mesh"

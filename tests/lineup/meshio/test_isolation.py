@@ -45,3 +45,18 @@ def test_isolated_parse_over_its_memory_budget_is_a_422(tmp_path):
     with pytest.raises(MeshTooLargeError):
         load_mesh(path.read_bytes(), "obj",
                   limits=MeshLimits(max_vertices=1000, isolate_above_bytes=1 << 20))
+
+
+def test_errors_raised_in_the_child_come_back_as_themselves():
+    """The child's MeshError (with its code and extras) is rebuilt in the caller: a bad
+    face index found while parsing, and the glTF census refusing an instancing bomb."""
+    from lineup.cars import car
+    from lineup.meshio.isolation import parse_isolated
+    from tests.lineup.meshio.helpers import instanced_glb
+
+    with pytest.raises(MeshError) as ei:
+        parse_isolated(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 8\n", "obj", MeshLimits(), None)
+    assert ei.value.code == "face-index-out-of-range"
+    with pytest.raises(MeshTooLargeError) as ei:
+        parse_isolated(instanced_glb(car("gt"), 2000), "glb", MeshLimits(), None)
+    assert "instanced" in ei.value.detail and ei.value.extra["limit"] == 2_000_000

@@ -61,3 +61,35 @@ def test_text_headers_are_counted_before_parsing(ft, data):
     with pytest.raises(MeshTooLargeError) as ei:
         load_mesh(data, ft, limits=MeshLimits(max_vertices=10))
     assert "11 vertices" in ei.value.detail
+
+
+@pytest.mark.parametrize(
+    ("ft", "data"),
+    [
+        ("obj", b"v\t0 0 0\n" * 11 + b"f 1 2 3\n"),
+        ("off", b"OFF 11 1 0 # counts\n" + b"0 0 0\n" * 11 + b"3 0 1 2\n"),
+        ("stl", b"solid x\n" + b"facet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\n"
+                b"vertex 0 1 0\nendloop\nendfacet\n" * 4 + b"endsolid x\n"),
+    ],
+)
+def test_every_header_count_meets_the_same_check(ft, data):
+    """One check for every announced count: the message names the cap and the memory
+    estimate whichever format announced it (ASCII STL: 12 corners of 4 triangles)."""
+    with pytest.raises(MeshTooLargeError) as ei:
+        load_mesh(data, ft, limits=MeshLimits(max_vertices=10))
+    assert ei.value.detail.startswith("the mesh has ") and "would need about" in ei.value.detail
+    assert ei.value.extra["limit"] == 10 and "estimated_bytes" in ei.value.extra
+
+
+def test_scene_meshes_are_counted_before_parsing_too():
+    """load_scene_meshes refuses an over-cap header (the memory budget included)."""
+    from lineup.meshio import load_scene_meshes
+
+    head = (b"ply\nformat binary_little_endian 1.0\nelement vertex 3000000\n"
+            b"property float x\nproperty float y\nproperty float z\nend_header\n")
+    with pytest.raises(MeshTooLargeError):
+        load_scene_meshes(head, "ply")
+    with pytest.raises(MeshTooLargeError) as ei:
+        load_scene_meshes(head, "ply", limits=MeshLimits(max_vertices=10**8,
+                                                         max_memory_bytes=10**8))
+    assert "would need about" in ei.value.detail

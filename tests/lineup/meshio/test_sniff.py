@@ -43,3 +43,33 @@ def test_truncated_glb():
     with pytest.raises(MeshError) as ei:
         load_mesh(patched, "glb")
     assert error_code(ei) == "unparseable-mesh"
+
+
+def test_file_type_from_the_type_or_the_name():
+    from lineup.meshio.sniff import file_type
+
+    assert file_type("car.OBJ", None) == "obj"
+    assert file_type("car.obj", ".PLY") == "ply"  # the given type wins
+    assert file_type(None, "glb") == "glb"
+    with pytest.raises(MeshError) as ei:
+        file_type("car.fbx", None)
+    assert error_code(ei) == "unsupported-format" and "obj" in ei.value.detail
+    with pytest.raises(MeshError):
+        file_type(None, None)
+
+
+def test_binary_is_told_from_text():
+    from lineup.meshio.sniff import looks_binary
+
+    assert looks_binary(b"v 0 0 0\x00")
+    assert looks_binary(b"v 0 0 0\n" * 10 + b"\x01\x02")  # 2 of 82 bytes: > 1 %
+    assert not looks_binary(b"v 0 0 0\n" * 100 + b"\x01")  # 1 of 801 bytes
+    assert not looks_binary(b"# mod\xe8le\tcar\r\nv 0 0 0\n")  # Latin-1, tabs, CRLF
+
+
+def test_cad_is_recognised_by_content_whatever_the_name():
+    from lineup.meshio.sniff import is_cad
+
+    step = b"ISO-10303-21;\nHEADER;\n"
+    assert is_cad(step, "obj") and is_cad(b"anything", "step")
+    assert not is_cad(b"v 0 0 0\n", "obj")
