@@ -15,9 +15,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import trimesh
 
 from ...errors import MeshError
+from ...mesh import Mesh
 
 _log = logging.getLogger(__name__)
 
@@ -108,3 +110,15 @@ def parse_error(exc: Exception, ft: str) -> MeshError:
         f"opens in a viewer and re-export it)",
         code="unparseable-mesh",
     )
+
+
+def write_text(mesh: Mesh, header: str, vertex_line: str, face_line: str, base: int = 0
+               ) -> bytes:
+    """A text mesh file: ``header``, then a ``vertex_line`` per vertex in order and a
+    ``face_line`` per face (indices from ``base``); ``%.9g`` in the vertex format is
+    float32 round-trip exact."""
+    buf = io.StringIO()
+    buf.write(header)
+    np.savetxt(buf, mesh.vertices, fmt=vertex_line)
+    np.savetxt(buf, mesh.faces + base, fmt=face_line)
+    return buf.getvalue().encode()

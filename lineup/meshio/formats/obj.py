@@ -8,14 +8,11 @@ the ``v`` lines' order (no re-indexing by texture/normal tuples).
 
 from __future__ import annotations
 
-import io
 from typing import Any
-
-import numpy as np
 
 from ...mesh import Mesh
 from ..sniff import require_text
-from .common import Reader, load_with_trimesh
+from .common import Reader, load_with_trimesh, write_text
 
 
 def sniff(data: bytes) -> None:
@@ -39,11 +36,8 @@ def read(data: bytes, max_vertices: int, max_faces: int) -> Any:
 
 def write(mesh: Mesh) -> bytes:
     """OBJ text, vertices in order, 9 significant digits (float32 round-trip exact)."""
-    buf = io.StringIO()
-    buf.write(f"# {mesh.name}: {mesh.n_vertices} vertices, {mesh.n_faces} faces (lineup)\n")
-    np.savetxt(buf, mesh.vertices, fmt="v %.9g %.9g %.9g")
-    np.savetxt(buf, mesh.faces + 1, fmt="f %d %d %d")
-    return buf.getvalue().encode()
+    header = f"# {mesh.name}: {mesh.n_vertices} vertices, {mesh.n_faces} faces (lineup)\n"
+    return write_text(mesh, header, "v %.9g %.9g %.9g", "f %d %d %d", base=1)
 
 
 READER = Reader(sniff, header_counts, read)

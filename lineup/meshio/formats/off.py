@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import io
 from typing import Any
-
-import numpy as np
 
 from ...errors import MeshError
 from ...mesh import Mesh
 from ..sniff import require_text
-from .common import Reader, load_with_trimesh
+from .common import Reader, load_with_trimesh, write_text
 
 
 def sniff(data: bytes) -> None:
@@ -49,11 +46,8 @@ def read(data: bytes, max_vertices: int, max_faces: int) -> Any:
 
 def write(mesh: Mesh) -> bytes:
     """OFF text, vertices in order, 9 significant digits (float32 round-trip exact)."""
-    buf = io.StringIO()
-    buf.write(f"OFF\n{mesh.n_vertices} {mesh.n_faces} 0\n")
-    np.savetxt(buf, mesh.vertices, fmt="%.9g %.9g %.9g")
-    np.savetxt(buf, mesh.faces, fmt="3 %d %d %d")
-    return buf.getvalue().encode()
+    header = f"OFF\n{mesh.n_vertices} {mesh.n_faces} 0\n"
+    return write_text(mesh, header, "%.9g %.9g %.9g", "3 %d %d %d")
 
 
 READER = Reader(sniff, header_counts, read)
