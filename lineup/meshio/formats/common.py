@@ -1,4 +1,4 @@
-"""What every format's reader shares: the dispatch record and the one trimesh call.
+"""What the formats share: the dispatch record, the one trimesh call, a text writer.
 
 Vertex order *is* the correspondence between the meshes of a family, so trimesh is
 called in exactly one place, with ``process=False`` (no merging of duplicate vertices,

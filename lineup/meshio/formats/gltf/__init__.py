@@ -27,7 +27,7 @@ from ....mesh import Mesh
 from ...sniff import require_text
 from ..common import Reader, load_with_trimesh
 from .census import MAX_NODE_INSTANCES, Census, census
-from .document import MAX_JSON_DEPTH, UNSUPPORTED_EXTENSIONS, split_document
+from .document import GLB_MAGIC, MAX_JSON_DEPTH, UNSUPPORTED_EXTENSIONS, split_document
 from .normalize import normalize
 
 __all__ = [
@@ -46,7 +46,7 @@ __all__ = [
 
 def sniff_glb(data: bytes) -> None:
     """A GLB starts with the ``glTF`` magic and its header gives the file's length."""
-    if len(data) < 20 or data[:4] != b"glTF":
+    if len(data) < 20 or data[:4] != GLB_MAGIC:
         raise MeshError("not a GLB file: missing 'glTF' magic header", code="unparseable-mesh")
     declared = int.from_bytes(data[8:12], "little")
     if declared != len(data):
