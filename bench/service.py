@@ -236,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from jobs.config import Settings, env_for_subprocess
     from jobs.embedded import EmbeddedRedis, start_worker, stop_worker, wait_for_workers
-    from jobs.records import JobStore
+    from jobs.store import JobStore
     from lineup.cars import style_cars
     from lineup.meshio import export_mesh
 

@@ -3,7 +3,7 @@
 Shared by the API (uploads, ``POST /v1/prototype-sets``) and the workers (the built-in
 car family is registered when a worker starts). Mesh blobs are content-addressed in
 the artifact store (:func:`lineup.store.put_mesh`); the ids users see are scoped by
-tenant (:func:`jobs.records.mesh_id_for`), so the same file uploaded twice is one
+tenant (:func:`jobs.store.mesh_id_for`), so the same file uploaded twice is one
 mesh, and ids say nothing across tenants.
 """
 
@@ -17,7 +17,8 @@ from typing import Any
 
 from jobs.config import Settings, get_settings
 from jobs.dispatch import submit
-from jobs.records import (
+from jobs.runtime import get_job_store, get_store
+from jobs.store import (
     BUILTIN_SET,
     BUILTIN_TENANT,
     JobRecord,
@@ -27,7 +28,6 @@ from jobs.records import (
     PrototypeSetRecord,
     mesh_id_for,
 )
-from jobs.runtime import get_job_store, get_store
 from lineup.errors import LineupInputError, TopologyMismatchError
 from lineup.mesh import Mesh
 from lineup.meshio import report
@@ -104,7 +104,7 @@ def create_prototype_set(
             f"topology {first.topology_id}, {other.name!r} has {other.topology_id}",
             topology_ids=[first.topology_id, other.topology_id],
         )
-    pset = PrototypeSetRecord(
+    prototype_set = PrototypeSetRecord(
         name=name,
         tenant=tenant,
         members={n: m.id for n, m in members.items()},
@@ -118,16 +118,16 @@ def create_prototype_set(
             tenant=tenant,
             kind="prototype-set",
             params={"set": name, "owner": tenant, "k": None},
-            inputs={"members": dict(pset.member_keys)},
+            inputs={"members": dict(prototype_set.member_keys)},
         )
-        pset.basis_status = "queued"
-        pset.basis_job_id = job.id
-    jobs.put_prototype_set(pset)
+        prototype_set.basis_status = "queued"
+        prototype_set.basis_job_id = job.id
+    jobs.put_prototype_set(prototype_set)
     if job is not None:
         # the record is a fresh one per set; the bases underneath are cached by content,
         # so a second set with the same meshes costs no eigensolve
         job = submit(jobs, job, s, use_cache=False)
-    return pset, job
+    return prototype_set, job
 
 
 def ensure_builtin(settings: Settings | None = None) -> PrototypeSetRecord | None:
@@ -139,6 +139,7 @@ def ensure_builtin(settings: Settings | None = None) -> PrototypeSetRecord | Non
     """
     s = settings or get_settings()
     jobs, store = get_job_store(s), get_store(s)
+    jobs.migrate_keys()  # sets stored under an older layout's names are found below
     existing = jobs.get_prototype_set(BUILTIN_SET, BUILTIN_TENANT, builtin=False)
     if existing is not None and existing.basis_job_id:
         job = jobs.get(existing.basis_job_id)
@@ -167,10 +168,10 @@ def ensure_builtin(settings: Settings | None = None) -> PrototypeSetRecord | Non
                 register_mesh(jobs, store, BUILTIN_TENANT, m.with_vertices(m.vertices, name=n), n)
         except Exception:  # style cars are a convenience; the set matters
             log.exception("registering the built-in style cars failed")
-        pset, job = create_prototype_set(
+        prototype_set, job = create_prototype_set(
             jobs, BUILTIN_TENANT, BUILTIN_SET, members, s, builtin=True
         )
         log.info("registered built-in prototype set", extra={"basis_job": job.id if job else None})
-        return pset
+        return prototype_set
     finally:
         jobs.unlock("builtin")

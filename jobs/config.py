@@ -23,13 +23,14 @@ by a periodic sweep (``restore_visible``) in some *other* live worker, after
 
 Celery has no cap on redeliveries, so a job that kills its worker would loop for
 ever; our job records count attempts and fail a job after ``max_attempts`` starts
-(see :mod:`jobs.records`).
+(see :mod:`jobs.store`).
 
 None of that decides how soon a dead worker's job runs again any more: running jobs
 hold a lease (``lease_seconds``) their worker renews, and a reaper (every
-``reaper_interval``) re-queues a job whose lease expired (:mod:`jobs.liveness`). The
-visibility timeout only decides when Celery's own copy of the message comes back, and
-that copy then finds the job running or finished and is dropped.
+``reaper_interval``) re-queues a job whose lease expired (:mod:`jobs.leases`,
+:mod:`jobs.reaper`). The visibility timeout only decides when Celery's own copy of
+the message comes back, and that copy then finds the job running or finished and is
+dropped.
 """
 
 from __future__ import annotations
@@ -43,8 +44,7 @@ from typing import Literal
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from jobs.webhooks import Network, parse_networks
-from lineup.store import default_data_dir
+from jobs.networks import Network, parse_networks
 
 
 class Settings(BaseSettings):
@@ -230,6 +230,9 @@ class Settings(BaseSettings):
         """Local data directory: ``cache_dir`` or ``lineup.store.default_data_dir()``."""
         if self.cache_dir is not None:
             return Path(self.cache_dir).expanduser()
+        # here, not at the top: lineup.store loads numpy and trimesh (~2 s), and every
+        # process reads its settings, most without ever asking for this directory
+        from lineup.store import default_data_dir
 
         return default_data_dir()
 

@@ -1,6 +1,6 @@
 """Sending jobs to the queue, and the computation cache in front of it.
 
-The API builds a :class:`~jobs.records.JobRecord` and calls :func:`submit`:
+The API builds a :class:`~jobs.store.JobRecord` and calls :func:`submit`:
 
 * :func:`cache_key` hashes what determines the result -- the kind, the normalized
   parameters, the *geometry* of every input (mesh keys are content addresses:
@@ -35,7 +35,7 @@ from jobs.queue import (
     celery_config,
     queue_for_kind,
 )
-from jobs.records import JobRecord, JobStatus, JobStore
+from jobs.store import JobRecord, JobStatus, JobStore
 from lineup.spectral.weights import MixWeights
 from lineup.store import ArtifactStore
 

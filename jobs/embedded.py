@@ -36,8 +36,8 @@ from pathlib import Path
 from types import TracebackType
 
 from jobs.config import Settings, env_for_subprocess, get_settings
-from jobs.liveness import requeue_abandoned
 from jobs.queue import celery_worker_args, worker_key
+from jobs.reaper import requeue_abandoned
 from jobs.runtime import get_job_store, redis_client
 
 log = logging.getLogger("lineup.jobs.embedded")

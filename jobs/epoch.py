@@ -13,7 +13,7 @@ missing until a restart. So the service keeps an **epoch**::
 which outlives Redis: a store copy with another id means the data was lost
 (``previous`` and ``lost_at`` are then set, and the caller re-seeds what the service
 needs, e.g. the built-in set). Job ids carry their creation time
-(:func:`~jobs.records.new_job_id`), so an unknown id created before the epoch's
+(:func:`~jobs.store.new_job_id`), so an unknown id created before the epoch's
 ``since`` is a job lost with the data (410 ``job-lost``), not one that never existed.
 """
 
@@ -26,7 +26,7 @@ import uuid
 from dataclasses import dataclass
 from typing import Any
 
-from jobs.records import JobStore, job_id_time
+from jobs.store import JobStore, job_id_time
 from lineup.store import ArtifactStore
 
 log = logging.getLogger("lineup.epoch")
@@ -54,7 +54,7 @@ class Epoch:
 
 def read_epoch(jobs: JobStore) -> Epoch | None:
     """The epoch as stored (``None`` until a reaper or the API created it)."""
-    raw = jobs.r.get(jobs.system_key("epoch"))
+    raw = jobs.read_epoch()
     return None if raw is None else _parse(raw)
 
 
@@ -69,8 +69,7 @@ def _witness_key(jobs: JobStore) -> str:
 
 def current_epoch(jobs: JobStore, store: ArtifactStore | None) -> tuple[Epoch, bool]:
     """The epoch, and whether *this call* found the data lost (then re-seed)."""
-    key = jobs.system_key("epoch")
-    raw = jobs.r.get(key)
+    raw = jobs.read_epoch()
     created_here = False
     if raw is None:
         witness = _read_witness(jobs, store)
@@ -78,11 +77,11 @@ def current_epoch(jobs: JobStore, store: ArtifactStore | None) -> tuple[Epoch, b
         new = {"id": uuid.uuid4().hex[:16], "since": now,
                "previous": witness.get("id") if witness else None,
                "lost_at": now if witness else None}
-        if jobs.r.set(key, json.dumps(new), nx=True):
+        if jobs.create_epoch(json.dumps(new)):
             created_here = True
             if store is not None:
                 store.put_bytes(_witness_key(jobs), json.dumps(new).encode())
-        raw = jobs.r.get(key) or json.dumps(new)
+        raw = jobs.read_epoch() or json.dumps(new)
     epoch = _parse(raw)
     if created_here and epoch.after_loss:
         log.error("Redis lost its data (epoch %s replaced by %s); jobs created before "

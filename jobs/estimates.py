@@ -118,11 +118,3 @@ def estimate(kind: str, params: dict[str, Any], n: int | None, *,
         return Estimate(FIXED_S + members * predict_seconds(n, params.get("k") or 100))
     return None
 
-
-def remaining(total: float | None, progress: float, status: str) -> float | None:
-    """Seconds left of a ``total``-second job at ``progress`` (None once finished)."""
-    if total is None or status in ("succeeded", "failed", "canceled"):
-        return None
-    if status == "queued":
-        return round(total, 1)
-    return round(max(0.0, total * (1.0 - progress)), 1)

@@ -1,13 +1,15 @@
 """Live job events: every change of a job record, in a Redis stream per job.
 
-:meth:`jobs.records.JobStore.update` (and ``create``) call :func:`record_change` inside
-the transaction that writes the record, so the stream and the record never disagree:
-an event is in the stream exactly when its change is in the record, and a reader that
-resumes from a stream id (SSE ``Last-Event-ID``) misses nothing in between.
+:meth:`jobs.store.JobStore.update` (and ``create``, and the claim of a lease) call
+:func:`record_change` inside the transaction that writes the record, so the stream and
+the record never disagree: an event is in the stream exactly when its change is in the
+record, and a reader that resumes from a stream id (SSE ``Last-Event-ID``) misses
+nothing in between.
 
-Redis layout::
+Redis keys (their names: :class:`jobs.store.keys.Keys`)::
 
     {ns}:job:{id}:events   stream of {"event": progress|stage|status, "data": JSON snapshot}
+    {ns}:wh:due, :wh:wake  the webhook notifications a change calls for (jobs.webhooks)
 
 Event names: ``status`` when the status changes (queued -> running -> a terminal
 state), else ``stage`` when the stage changes, else ``progress`` (progress, the live
@@ -16,22 +18,35 @@ enough to send on every progress report. The stream is capped (approximately
 :data:`STREAM_MAXLEN` entries) and expires with the record.
 
 The same call stores the webhook notifications a change calls for
-(:func:`jobs.webhooks.enqueue_notification`), in the same transaction.
+(:func:`enqueue_notification`), in the same transaction; the webhook dispatcher
+(:mod:`jobs.webhooks`) expands and sends them later. What a change *means* lives here
+and not in :mod:`jobs.webhooks` or :mod:`jobs.estimates` so that the store, which
+calls this on every write, imports neither an HTTP client nor the spectral library.
 """
 
 from __future__ import annotations
 
 import json
-from typing import Any
+import time
+from typing import TYPE_CHECKING, Any
 
-from jobs.estimates import remaining
-from jobs.webhooks import enqueue_notification, notifications_for
+if TYPE_CHECKING:
+    from jobs.store.keys import Keys
 
 STREAM_MAXLEN = 1000
+#: progress notifications: one per stage and per tenth of the way
+PROGRESS_BUCKETS = 10
+#: the wake list is a doorbell, not a queue: a few pushes are as good as many
+WAKE_LIST_MAX = 64
 
 
-def stream_key(ns: str, job_id: str) -> str:
-    return f"{ns}:job:{job_id}:events"
+def remaining(total: float | None, progress: float, status: str) -> float | None:
+    """Seconds left of a ``total``-second job at ``progress`` (None once finished)."""
+    if total is None or status in ("succeeded", "failed", "canceled"):
+        return None
+    if status == "queued":
+        return round(total, 1)
+    return round(max(0.0, total * (1.0 - progress)), 1)
 
 
 def snapshot(rec: Any) -> dict[str, Any]:
@@ -62,13 +77,41 @@ def event_name(old: Any, new: Any) -> str | None:
     return None
 
 
-def record_change(pipe: Any, ns: str, ttl: int, old: Any, new: Any) -> None:
+def notifications_for(old: Any, new: Any) -> list[tuple[str, str]]:
+    """``(event, seq)`` pairs a job change calls for (``old`` None: a new record).
+
+    Terminal transitions always; progress (opt-in per webhook, filtered when expanded)
+    when the stage changes or the job passes a tenth of the way.
+    """
+    status = new.status.value
+    if new.status.terminal:
+        if old is None or not old.status.terminal:
+            return [(f"job.{status}", "end")]
+        return []
+    if status != "running":
+        return []
+    bucket = int(new.progress * PROGRESS_BUCKETS)
+    if old is None or old.stage != new.stage or int(old.progress * PROGRESS_BUCKETS) != bucket:
+        return [("job.progress", f"{new.attempts}:{new.stage}:{bucket}")]
+    return []
+
+
+def enqueue_notification(pipe: Any, keys: Keys, job_id: str, event: str, seq: str) -> None:
+    """Within a job update's transaction: store that ``event`` happened to the job."""
+    # the member carries when it happened (for the delivery latency) and, last, its
+    # sequence key (a stage name may hold any character)
+    pipe.zadd(keys.webhook_due, {f"n|{job_id}|{event}|{time.time():.6f}|{seq}": 0})
+    pipe.lpush(keys.webhook_wake, "1")
+    pipe.ltrim(keys.webhook_wake, 0, WAKE_LIST_MAX - 1)
+
+
+def record_change(pipe: Any, keys: Keys, ttl: int, old: Any, new: Any) -> None:
     """Inside the record's MULTI: append the event and store webhook notifications."""
     name = event_name(old, new)
     if name is not None:
-        key = stream_key(ns, new.id)
+        key = keys.job_events(new.id)
         pipe.xadd(key, {"event": name, "data": json.dumps(snapshot(new), default=str)},
                   maxlen=STREAM_MAXLEN, approximate=True)
         pipe.expire(key, ttl)
     for event, seq in notifications_for(old, new):
-        enqueue_notification(pipe, ns, new.id, event, seq)
+        enqueue_notification(pipe, keys, new.id, event, seq)

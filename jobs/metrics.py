@@ -1,7 +1,7 @@
 """Prometheus metrics shared by the API and the workers, counted in Redis.
 
 The API process and every worker process change the same numbers, so the counts
-live in Redis (:meth:`jobs.records.JobStore.incr_counter` and the counters the
+live in Redis (:meth:`jobs.store.JobStore.incr_counter` and the counters the
 record transitions bump) and a custom collector reads them at scrape time: one
 consistent value across any number of processes and machines, no multiprocess
 directory to manage. The API mounts :func:`render_metrics` at ``/metrics``.
@@ -31,7 +31,7 @@ from prometheus_client.core import (
 )
 from prometheus_client.exposition import CONTENT_TYPE_LATEST
 
-from jobs.records import JobStore
+from jobs.store import JobStore
 
 #: counter hash names in Redis (``{ns}:metrics:{name}``), field = label value
 CACHE_HITS = "cache_hits"
@@ -48,8 +48,8 @@ class RedisMetricsCollector:
     def collect(self) -> Iterator[Metric]:
         s = self.store
         g = GaugeMetricFamily("lineup_jobs", "Jobs queued or running now.", labels=["state"])
-        g.add_metric(["queued"], s.r.scard(s._k("state", "queued")))
-        g.add_metric(["running"], s.r.scard(s._k("state", "running")))
+        g.add_metric(["queued"], s.count_in_state("queued"))
+        g.add_metric(["running"], s.count_in_state("running"))
         yield g
 
         c = CounterMetricFamily("lineup_jobs_created", "Jobs created.", labels=["kind"])

@@ -26,7 +26,7 @@ Every choice below is about not losing or repeating work:
   :func:`worker.handlers.run_job` counts starts and fails a job after
   ``max_attempts`` as a "poison job";
 * ``result_expires`` -- Celery's own result entries (which we never read: job state is
-  in :mod:`jobs.records`) expire with ``result_ttl_days``; the daily clean-up is
+  in :mod:`jobs.store`) expire with ``result_ttl_days``; the daily clean-up is
   Redis TTLs, no beat process needed;
 * JSON only, both ways: no pickle from the broker.
 """
@@ -41,8 +41,8 @@ from collections.abc import Sequence
 from typing import Any
 
 from jobs.config import Settings
-from jobs.records import lane
 from jobs.runtime import get_redis
+from jobs.store import Keys, lane
 
 #: task name per job kind (``lineup.job.<kind>``)
 TASK_PREFIX = "lineup.job."
@@ -160,12 +160,12 @@ WORKER_KEY_TTL = 30
 
 def worker_key(settings: Settings, hostname: str) -> str:
     """Redis key a live worker keeps set (tests and /readyz look at it)."""
-    return f"{settings.namespace}:worker:{hostname}"
+    return Keys(settings.namespace).worker(hostname)
 
 
 def live_workers(settings: Settings) -> list[str]:
     """Node names of the workers of this namespace that refreshed their key lately."""
-    prefix = f"{settings.namespace}:worker:"
+    prefix = Keys(settings.namespace).worker("")
     r = get_redis(settings)
     names = [k.decode() if isinstance(k, bytes) else k for k in r.scan_iter(match=prefix + "*")]
     return sorted(n[len(prefix):] for n in names)

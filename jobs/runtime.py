@@ -1,6 +1,6 @@
 """Process-wide handles built from :class:`~jobs.config.Settings`.
 
-One Redis connection pool, one artifact store and one :class:`~jobs.records.JobStore`
+One Redis connection pool, one artifact store and one :class:`~jobs.store.JobStore`
 per process and configuration; both the API and the workers get them from here, so
 they always agree on where records and artifacts live.
 """
@@ -12,7 +12,7 @@ from functools import lru_cache
 from redis import Redis
 
 from jobs.config import Settings, get_settings
-from jobs.records import JobStore
+from jobs.store import JobStore
 from lineup.store import ArtifactStore, open_store
 
 

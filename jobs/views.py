@@ -12,8 +12,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from jobs.estimates import remaining
-from jobs.records import JobKind, JobRecord, JobStatusName
+from jobs.events import remaining
+from jobs.store import JobKind, JobRecord, JobStatusName
 
 JOB_ID_EXAMPLE = "j_5d0c1f9a2b3e4d5f6a7b8c9d"
 

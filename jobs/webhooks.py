@@ -3,7 +3,8 @@
 What happens when a job ends (or, opted in, moves)::
 
     JobStore.update ──MULTI──> record + {ns}:wh:due  "n|<job>|<event>|<seq>"  (+ wake)
-                                              │  (same transaction: a job never ends
+                                              │  (jobs.events.enqueue_notification, in the
+                                              │   same transaction: a job never ends
                                               │   without its notification being stored)
     Dispatcher (a thread in every worker process)
         claim due members with a lease ──> expand "n|..." into one delivery per
@@ -64,6 +65,8 @@ from pydantic import BaseModel, Field
 from redis import Redis
 from standardwebhooks import Webhook as StandardWebhook
 
+from jobs.networks import Network
+
 log = logging.getLogger("lineup.webhooks")
 
 EventName = Literal["job.succeeded", "job.failed", "job.canceled", "job.progress"]
@@ -76,8 +79,6 @@ MAX_URL_LENGTH = 2048
 #: a claimed member is due again after this long unless its attempt reschedules it
 #: (the attempt's timeout plus margin): the redelivery delay after a worker dies
 LEASE_SECONDS = 20.0
-#: progress notifications: one per stage and per tenth of the way
-PROGRESS_BUCKETS = 10
 USER_AGENT = "Lineup-Webhooks/1"
 
 
@@ -91,14 +92,6 @@ class WebhookURLError(ValueError):
 
 
 # ---------------------------------------------------------------------- destinations
-Network = ipaddress.IPv4Network | ipaddress.IPv6Network
-
-
-def parse_networks(spec: str) -> list[Network]:
-    """``"127.0.0.0/8, ::1/128"`` -> networks; ``""`` -> ``[]`` (= public only)."""
-    return [ipaddress.ip_network(p.strip(), strict=False) for p in spec.split(",") if p.strip()]
-
-
 def address_allowed(addr: str, networks: list[Network]) -> bool:
     ip = ipaddress.ip_address(addr.split("%", 1)[0])
     if isinstance(ip, ipaddress.IPv6Address) and ip.ipv4_mapped is not None:
@@ -321,34 +314,6 @@ class WebhookStore:
 
     def wait_for_work(self, timeout: float) -> None:
         self.r.blpop([self.k("wh", "wake")], timeout=max(0.01, timeout))
-
-
-def enqueue_notification(pipe: Any, ns: str, job_id: str, event: str, seq: str) -> None:
-    """Within a job update's transaction: store that ``event`` happened to the job."""
-    # the member carries when it happened (for the delivery latency) and, last, its
-    # sequence key (a stage name may hold any character)
-    pipe.zadd(f"{ns}:wh:due", {f"n|{job_id}|{event}|{time.time():.6f}|{seq}": 0})
-    pipe.lpush(f"{ns}:wh:wake", "1")
-    pipe.ltrim(f"{ns}:wh:wake", 0, 63)
-
-
-def notifications_for(old: Any, new: Any) -> list[tuple[str, str]]:
-    """``(event, seq)`` pairs a job change calls for (``old`` None: a new record).
-
-    Terminal transitions always; progress (opt-in per webhook, filtered when expanded)
-    when the stage changes or the job passes a tenth of the way.
-    """
-    status = new.status.value
-    if new.status.terminal:
-        if old is None or not old.status.terminal:
-            return [(f"job.{status}", "end")]
-        return []
-    if status != "running":
-        return []
-    bucket = int(new.progress * PROGRESS_BUCKETS)
-    if old is None or old.stage != new.stage or int(old.progress * PROGRESS_BUCKETS) != bucket:
-        return [("job.progress", f"{new.attempts}:{new.stage}:{bucket}")]
-    return []
 
 
 def _s(v: Any) -> str:

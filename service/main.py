@@ -2,7 +2,7 @@
 
 ``uvicorn --factory service.main:create_app`` (or ``lineup api``) serves it. All
 state lives outside the process -- job records and the catalogue in Redis
-(:mod:`jobs.records`), files in the artifact store -- so any number of API
+(:mod:`jobs.store`), files in the artifact store -- so any number of API
 processes can run side by side, and a restarted API sees the whole job history.
 """
 
@@ -22,9 +22,9 @@ from starlette.types import Scope
 import lineup
 from jobs import runtime
 from jobs.config import Settings, get_settings
-from jobs.liveness import start_reaper
 from jobs.logging import configure_logging
-from jobs.records import JobStore
+from jobs.reaper import start_reaper
+from jobs.store import JobStore
 from lineup.store import ArtifactStore
 from service.api.builtin import ensure_builtin_once
 from service.api.deps import AppContext

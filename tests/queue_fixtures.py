@@ -20,8 +20,8 @@ from redis import Redis
 
 from jobs.config import Settings
 from jobs.embedded import start_worker, stop_worker, wait_for_workers
-from jobs.records import JobStore
 from jobs.runtime import get_job_store
+from jobs.store import JobStore
 
 REDIS_URL = "redis://127.0.0.1:6379/0"
 

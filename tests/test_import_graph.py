@@ -84,7 +84,7 @@ def raw_imports() -> dict[str, set[str]]:
 
 def test_the_walker_sees_known_edges(graph: dict[str, set[str]]) -> None:
     # a walker that found nothing would pass every rule below
-    assert "jobs.records" in graph["jobs.dispatch"]
+    assert "jobs.store" in graph["jobs.dispatch"]
     assert "jobs.config" in graph["service.main"]
     assert "lineup.meshio" in graph["lineup.cli"]  # a function-local import
     assert "worker.handlers" in graph["worker.tasks"]

@@ -24,10 +24,11 @@ from redis.exceptions import RedisError
 
 from jobs.catalog import ensure_builtin
 from jobs.config import Settings, get_settings
-from jobs.liveness import start_lease_keeper, start_reaper
+from jobs.leases import start_lease_keeper
 from jobs.logging import JsonFormatter, configure_logging
 from jobs.problems import problem
 from jobs.queue import WORKER_KEY_TTL, celery_config, worker_key
+from jobs.reaper import start_reaper
 from jobs.runtime import get_job_store, get_redis
 from jobs.views import job_public
 from jobs.webhooks import Dispatcher, WebhookStore

@@ -3,12 +3,12 @@
 :func:`run_job` is the whole life of one delivery of a job; the Celery tasks in
 :mod:`worker.tasks` only call it. It
 
-1. claims the job (:func:`jobs.liveness.claim`): a job that is unknown, finished,
+1. claims the job (:func:`jobs.leases.claim`): a job that is unknown, finished,
    canceled, or running elsewhere under a live lease is not run (a duplicate
    delivery); the claim counts the start (``attempts``) and takes the lease;
 2. fails the job as a *poison job* once it has been started more than
    ``max_attempts`` times -- each extra start means an earlier one killed its worker;
-3. runs the kind's handler beside a :class:`~jobs.liveness.JobWatch` (lease renewal,
+3. runs the kind's handler beside a :class:`~jobs.leases.JobWatch` (lease renewal,
    cancel and soft time limit enforced even inside native code) with a
    :class:`Reporter` that writes progress into the record and raises
    :class:`JobCanceled` at the next progress report after a cancel request;
@@ -48,15 +48,15 @@ import lineup
 from jobs import metrics
 from jobs.catalog import register_mesh
 from jobs.config import Settings, get_settings
-from jobs.liveness import JobWatch, claim
+from jobs.leases import JobWatch, claim
 from jobs.logging import job_id_var
 from jobs.problems import input_problem, problem, time_limit_problem
-from jobs.records import (
+from jobs.runtime import get_job_store, get_store
+from jobs.store import (
     JobRecord,
     JobStore,
     PrototypeSetRecord,
 )
-from jobs.runtime import get_job_store, get_store
 from lineup.errors import LineupInputError
 from lineup.fit import FitParams
 from lineup.fit.cache import FitCache
@@ -570,7 +570,7 @@ def run_job(
     """Run one delivery of a job to its end; never raises. Returns a small summary.
 
     ``killable``: the job runs in a Celery pool child, which its
-    :class:`~jobs.liveness.JobWatch` may SIGKILL to enforce a cancel or the soft time
+    :class:`~jobs.leases.JobWatch` may SIGKILL to enforce a cancel or the soft time
     limit inside native code (a dense LAPACK solve never reaches a progress report).
     """
     s = settings or get_settings()

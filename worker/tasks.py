@@ -1,7 +1,7 @@
 """Celery tasks: one per job kind, each a one-line call of :func:`worker.handlers.run_job`.
 
 The task argument is only the job id; everything else (inputs, parameters, status)
-is in the job record (:mod:`jobs.records`), so a redelivered message carries no
+is in the job record (:mod:`jobs.store`), so a redelivered message carries no
 stale state. Tasks never raise (``run_job`` ends every job in a record), so Celery
 acknowledges them normally -- the only unacknowledged tasks are those whose worker
 died, and those are redelivered (``acks_late``) and counted against
@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Any, get_args
 
 from jobs.queue import TASK_PREFIX
-from jobs.records import JobKind
+from jobs.store import JobKind
 from worker.celery_app import app
 from worker.handlers import run_job
 

@@ -12,7 +12,7 @@ import logging
 import threading
 
 from jobs.catalog import ensure_builtin
-from jobs.records import BUILTIN_SET, BUILTIN_TENANT
+from jobs.store import BUILTIN_SET, BUILTIN_TENANT
 from service.api.deps import AppContext
 
 log = logging.getLogger("lineup.api")

@@ -10,7 +10,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 
 from jobs.epoch import read_epoch
-from jobs.records import BUILTIN_TENANT, JobRecord, JobStore, MeshRecord, PrototypeSetRecord
+from jobs.store import BUILTIN_TENANT, JobRecord, JobStore, MeshRecord, PrototypeSetRecord
 from jobs.views import job_public
 from lineup.mesh import Mesh
 from lineup.naming import unique_names, url_safe_name

@@ -16,7 +16,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from redis import Redis
 
 from jobs.config import Settings
-from jobs.records import JobStore
+from jobs.store import JobStore
 from lineup.store import ArtifactStore
 from service.core.problems import ApiProblem
 from service.core.security import KeyRing

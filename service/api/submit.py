@@ -30,7 +30,7 @@ from fastapi import Depends, Header, Request, Response
 
 from jobs.dispatch import submit
 from jobs.estimates import Estimate, estimate
-from jobs.records import JobRecord, body_hash
+from jobs.store import JobRecord, body_hash
 from jobs.views import job_public
 from jobs.webhooks import WebhookStore, WebhookURLError, check_url, new_secret
 from service.api.deps import AppContext, Ctx, JsonBody, Tenant

@@ -9,7 +9,7 @@ with 422 problems *before* a job record or a task exists.
 
 from __future__ import annotations
 
-from jobs.records import MeshRecord
+from jobs.store import MeshRecord
 from lineup.errors import BandError, TopologyMismatchError
 from lineup.spectral.weights import MixWeights
 

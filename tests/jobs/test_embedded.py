@@ -19,8 +19,8 @@ from redis import Redis
 
 from jobs.dispatch import submit
 from jobs.embedded import EmbeddedError, EmbeddedRedis, EmbeddedStack, redis_server_binary
-from jobs.records import JobRecord, JobStatus, wait_for
 from jobs.runtime import get_job_store
+from jobs.store import JobRecord, JobStatus, wait_for
 from tests.queue_fixtures import make_settings
 
 pytestmark = pytest.mark.integration

@@ -10,8 +10,8 @@ from jobs.estimates import (
     MEMBER_S_PER_VERTEX,
     MIX_MEMBER_S,
     estimate,
-    remaining,
 )
+from jobs.events import remaining
 from lineup.spectral import multilevel
 from lineup.spectral.basis import predict_seconds
 

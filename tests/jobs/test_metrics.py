@@ -9,7 +9,7 @@ from prometheus_client.parser import text_string_to_metric_families
 
 from jobs import metrics
 from jobs.config import Settings
-from jobs.records import JobRecord, JobStatus, JobStore, utcnow
+from jobs.store import JobRecord, JobStatus, JobStore, utcnow
 
 pytestmark = pytest.mark.integration
 

@@ -13,13 +13,10 @@ from collections.abc import Iterator
 import pytest
 from redis import Redis
 
-from jobs.webhooks import (
-    Dispatcher,
-    WebhookRecord,
-    WebhookStore,
-    enqueue_notification,
-    parse_networks,
-)
+from jobs.events import enqueue_notification
+from jobs.networks import parse_networks
+from jobs.store.keys import Keys
+from jobs.webhooks import Dispatcher, WebhookRecord, WebhookStore
 from tests.jobs.receiver import Receiver
 
 standardwebhooks = pytest.importorskip("standardwebhooks")
@@ -64,7 +61,7 @@ def _dispatcher(store: WebhookStore, **kw) -> Dispatcher:  # noqa: ANN003
 
 def _notify(store: WebhookStore, job_id: str, event: str, seq: str = "end") -> None:
     pipe = store.r.pipeline()
-    enqueue_notification(pipe, store.ns, job_id, event, seq)
+    enqueue_notification(pipe, Keys(store.ns), job_id, event, seq)
     pipe.execute()
 
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from jobs.webhooks import WebhookURLError, check_url, parse_networks
+from jobs.networks import parse_networks
+from jobs.webhooks import WebhookURLError, check_url
 
 LOOPBACK = parse_networks("127.0.0.0/8")
 

@@ -40,7 +40,7 @@ def api_settings(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Settings]
         pytest.skip(f"no Redis at {REDIS_URL}")
     s = make_api_settings(tmp_path_factory.mktemp("api-store"))
     yield s
-    from jobs.records import JobStore
+    from jobs.store import JobStore
 
     JobStore(Redis.from_url(REDIS_URL), s.namespace).purge_namespace()
 
@@ -129,7 +129,7 @@ def idle_client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient
     s = make_api_settings(tmp_path_factory.mktemp("idle-store"), register_builtin=False)
     with TestClient(create_app(s), raise_server_exceptions=False) as c:
         yield c
-    from jobs.records import JobStore
+    from jobs.store import JobStore
 
     JobStore(Redis.from_url(REDIS_URL), s.namespace).purge_namespace()
 

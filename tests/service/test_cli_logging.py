@@ -109,7 +109,7 @@ def test_lineup_api_serves_with_keys_from_the_environment(tmp_path: Path) -> Non
         _stop(proc)
         from redis import Redis
 
-        from jobs.records import JobStore
+        from jobs.store import JobStore
 
         JobStore(Redis.from_url(REDIS_URL), ns).purge_namespace()
     err = proc.stderr.read().decode() if proc.stderr else ""

@@ -13,7 +13,7 @@ import pytest
 from fastapi.testclient import TestClient
 from redis import Redis
 
-from jobs.records import JobStore
+from jobs.store import JobStore
 from service.main import create_app
 from tests.service.helpers import (
     REDIS_URL,

@@ -18,7 +18,7 @@ from redis import Redis
 
 from jobs.config import Settings
 from jobs.embedded import start_worker, stop_worker, wait_for_workers
-from jobs.records import JobStore
+from jobs.store import JobStore
 from service.main import create_app
 from tests.jobs.receiver import Receiver
 from tests.service.helpers import (

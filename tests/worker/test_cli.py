@@ -13,8 +13,8 @@ import pytest
 from jobs.config import env_for_subprocess
 from jobs.dispatch import submit
 from jobs.embedded import stop_worker, wait_for_workers
-from jobs.records import JobRecord, JobStatus, wait_for
 from jobs.runtime import get_job_store
+from jobs.store import JobRecord, JobStatus, wait_for
 from tests.queue_fixtures import make_settings
 from worker.cli import worker_argv
 

@@ -20,8 +20,8 @@ from jobs.catalog import create_prototype_set, ensure_builtin, register_mesh
 from jobs.config import Settings
 from jobs.dispatch import submit
 from jobs.queue import queue_redis_keys
-from jobs.records import BUILTIN_SET, BUILTIN_TENANT, JobRecord, JobStatus, JobStore, wait_for
 from jobs.runtime import get_job_store, get_store
+from jobs.store import BUILTIN_SET, BUILTIN_TENANT, JobRecord, JobStatus, JobStore, wait_for
 from lineup.meshio import Mesh, load_mesh
 from lineup.store import put_mesh
 from tests.gltf_validator import assert_valid_glb, require_validator

@@ -18,8 +18,8 @@ from jobs import metrics
 from jobs.config import Settings
 from jobs.dispatch import enqueue, submit
 from jobs.queue import celery_config, live_workers
-from jobs.records import JobRecord, JobStatus, JobStore, wait_for
 from jobs.runtime import get_job_store
+from jobs.store import JobRecord, JobStatus, JobStore, wait_for
 from tests.queue_fixtures import WorkerPool, make_settings
 
 pytestmark = pytest.mark.integration

@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 
 from jobs.dispatch import submit
-from jobs.records import JobRecord
 from jobs.runtime import get_job_store
+from jobs.store import JobRecord
 from jobs.webhooks import WebhookRecord, WebhookStore
 from tests.jobs.receiver import Receiver
 from tests.queue_fixtures import WorkerPool, make_settings

@@ -21,8 +21,8 @@ from fastapi import APIRouter, FastAPI, Header, Request
 from fastapi.responses import StreamingResponse
 from redis.asyncio import Redis as AsyncRedis
 
-from jobs.events import snapshot, stream_key
-from jobs.records import JobRecord
+from jobs.events import snapshot
+from jobs.store import JobRecord
 from service.api.common import resolve_job
 from service.api.deps import AppContext, Ctx, Tenant
 from service.core.problems import problem_responses
@@ -57,7 +57,7 @@ def _s(v: Any) -> str:
 async def _follow(
     request: Request, r: AsyncRedis, ctx: AppContext, job_id: str, last_id: str | None
 ) -> AsyncIterator[str]:
-    key, job_key = stream_key(ctx.settings.namespace, job_id), ctx.jobs.record_key(job_id)
+    key, job_key = ctx.jobs.keys.job_events(job_id), ctx.jobs.keys.job(job_id)
     yield "retry: 1000\n\n"
     if last_id is None:
         # the record and the stream's last id in one transaction: the snapshot is exactly

@@ -1,7 +1,7 @@
 """``/v1/jobs``: status, listing, cancel, and the result downloads.
 
 An unknown job id -- or another tenant's -- is 404, never "pending": the records are
-ours (:mod:`jobs.records`), not Celery's.
+ours (:mod:`jobs.store`), not Celery's.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
 
-from jobs.records import JobKind, JobRecord, JobStatusName
+from jobs.store import JobKind, JobRecord, JobStatusName
 from lineup.meshio import export_mesh, load_mesh
 from service.api.common import job_public, resolve_job
 from service.api.deps import Ctx, Tenant

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from jobs.records import BUILTIN_SET
+from jobs.store import BUILTIN_SET
 from lineup.errors import TopologyMismatchError
 from service.api.builtin import ensure_builtin_once
 from service.api.common import member_names, resolve_mesh, resolve_set

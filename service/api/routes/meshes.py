@@ -1,7 +1,7 @@
 """``/v1/meshes``: upload, list, get, download, delete.
 
 Uploads are content-addressed: the id is derived from the tenant and the parsed
-geometry (:func:`jobs.records.mesh_id_for` of ``Mesh.geometry_hash``), so the same
+geometry (:func:`jobs.store.mesh_id_for` of ``Mesh.geometry_hash``), so the same
 file uploaded twice is one mesh. The first upload answers **201 Created**, a repeat
 **200 OK** with the same body.
 
@@ -18,7 +18,7 @@ from fastapi import APIRouter, Depends, File, Form, Query, Request, Response, Up
 from fastapi.concurrency import run_in_threadpool
 
 from jobs.catalog import add_mesh
-from jobs.records import BUILTIN_SET, BUILTIN_TENANT
+from jobs.store import BUILTIN_SET, BUILTIN_TENANT
 from lineup.cad import (
     ANGULAR_RANGE,
     DEFAULT_ANGULAR_TOLERANCE,

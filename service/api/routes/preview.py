@@ -34,7 +34,7 @@ import numpy as np
 from fastapi import APIRouter, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
-from jobs.records import BUILTIN_TENANT, MeshRecord
+from jobs.store import BUILTIN_TENANT, MeshRecord
 from lineup.spectral import multilevel
 from service.api.common import resolve_mesh
 from service.api.deps import AppContext, Ctx, JsonBody, Tenant

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from jobs.records import BUILTIN_SET, PrototypeSetRecord
+from jobs.store import BUILTIN_SET, PrototypeSetRecord
 from lineup.errors import LineupInputError
 from service.api.builtin import ensure_builtin_once
 from service.api.common import job_public, member_names, resolve_mesh, resolve_set, set_public
