@@ -7,7 +7,13 @@ never imports FastAPI). Modules (each with one job):
 
 ``config``      Settings (pydantic-settings, ``LINEUP_*`` variables)
 ``logging``     JSON log lines with request, tenant and job ids
-``records``     JobRecord / JobStore (and the mesh and prototype-set catalogue) in Redis
+``store``       JobStore in Redis, in parts: keys, models, lifecycle, catalogue, leases ...
+``events``      the per-job event stream and webhook notifications, in the record's MULTI
+``leases``      claim / renew / release of a running job's lease, JobWatch, LeaseKeeper
+``reaper``      re-queues jobs whose lease lapsed, re-sends lost messages, sweeps artifacts
+``periodic``    the daemon-thread loop of the keeper and the reaper
+``networks``    the allowed webhook networks (so ``config`` needs no HTTP client)
+``epoch``       noticing that Redis came back empty
 ``catalog``     register meshes and prototype sets; the built-in car family
 ``dispatch``    ``submit`` (computation cache in front of the queue), ``enqueue``, ``cache_key``
 ``queue``       task and queue names, the Celery configuration, worker command lines
