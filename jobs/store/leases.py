@@ -114,8 +114,9 @@ class Leases(Lifecycle):
         if got == -1 or not retake:
             return False
         rec = self.get(job_id)
-        if rec is None or rec.status is not JobStatus.running \
-                or rec.attempts != lease_attempt(lease):
+        ours = (rec is not None and rec.status is JobStatus.running
+                and rec.attempts == lease_attempt(lease))
+        if not ours:
             return False
         return bool(self.r.set(lkey, lease, px=_ms(lease_seconds), nx=True))
 
