@@ -46,7 +46,7 @@ from jobs.config import Settings
 from jobs.periodic import Periodic
 from jobs.problems import time_limit_problem
 from jobs.store import Claim, JobStore, utcnow
-from jobs.store.leases import lease_holder_name
+from jobs.store.leases import lease_attempt, lease_holder_name
 
 log = logging.getLogger("lineup.liveness")
 
@@ -211,13 +211,12 @@ class LeaseKeeper(Periodic):
             lease = self.jobs.lease_of(job_id)
             if lease is None:
                 continue  # finished (the child removes it) or already lost
-            attempt_s, _, holder = lease.partition("|")
-            pid_s = holder.rpartition(":")[2]
+            pid_s = lease_holder_name(lease).rpartition(":")[2]
             if not pid_s.isdigit() or _process_state(int(pid_s)) != "alive":
                 self.jobs.unkeep_job(self.host, self.pid, job_id)
                 continue
             self.jobs.renew_lease(job_id, lease, self.s.lease_seconds, retake=False)
-            self._enforce(job_id, int(pid_s), int(attempt_s))
+            self._enforce(job_id, int(pid_s), lease_attempt(lease))
 
     def _enforce(self, job_id: str, pid: int, attempt: int) -> None:
         """Cancel and the soft time limit, for a child that cannot do it itself."""
