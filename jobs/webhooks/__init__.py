@@ -17,26 +17,22 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
+from jobs.networks import Network, parse_networks
 from jobs.webhooks.destinations import (
     MAX_URL_LENGTH,
-    Network,
     WebhookURLError,
     address_allowed,
     check_url,
     embedded_ipv4,
-    parse_networks,
     resolve,
 )
 from jobs.webhooks.schedule import (
     ALL_EVENTS,
     LEASE_SECONDS,
-    PROGRESS_BUCKETS,
     RETRY_SCHEDULE,
     TERMINAL_EVENTS,
     EventName,
     Schedule,
-    enqueue_notification,
-    notifications_for,
 )
 from jobs.webhooks.signing import message_id, new_secret
 from jobs.webhooks.store import Attempt, DeliveryRecord, WebhookRecord, WebhookStore, utcnow
@@ -49,11 +45,11 @@ _LAZY = {"Dispatcher": "jobs.webhooks.dispatcher", "POLL_SECONDS": "jobs.webhook
          "USER_AGENT": "jobs.webhooks.dispatcher", "sign": "jobs.webhooks.signing"}
 
 __all__ = [
-    "ALL_EVENTS", "LEASE_SECONDS", "MAX_URL_LENGTH", "POLL_SECONDS", "PROGRESS_BUCKETS",
+    "ALL_EVENTS", "LEASE_SECONDS", "MAX_URL_LENGTH", "POLL_SECONDS",
     "RETRY_SCHEDULE", "TERMINAL_EVENTS", "USER_AGENT", "Attempt", "DeliveryRecord",
     "Dispatcher", "EventName", "Network", "Schedule", "WebhookRecord", "WebhookStore",
     "WebhookURLError", "address_allowed", "check_url", "embedded_ipv4",
-    "enqueue_notification", "message_id", "new_secret", "notifications_for",
+    "message_id", "new_secret",
     "parse_networks", "resolve", "sign", "utcnow",
 ]
 

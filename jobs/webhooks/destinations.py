@@ -37,9 +37,10 @@ import ipaddress
 import socket
 from urllib.parse import urlsplit
 
+from jobs.networks import Network
+
 MAX_URL_LENGTH = 2048
 
-Network = ipaddress.IPv4Network | ipaddress.IPv6Network
 IPAddress = ipaddress.IPv4Address | ipaddress.IPv6Address
 
 _V6 = ipaddress.IPv6Network
@@ -69,11 +70,6 @@ class WebhookURLError(ValueError):
         super().__init__(detail)
         self.code = code
         self.detail = detail
-
-
-def parse_networks(spec: str) -> list[Network]:
-    """``"127.0.0.0/8, ::1/128"`` -> networks; ``""`` -> ``[]`` (= public only)."""
-    return [ipaddress.ip_network(p.strip(), strict=False) for p in spec.split(",") if p.strip()]
 
 
 def _bits(n: int, start: int, length: int) -> int:

@@ -41,8 +41,6 @@ RETRY_SCHEDULE: tuple[float, ...] = (5, 300, 1800, 7200, 18000, 36000)
 #: a claimed member is due again after this long unless its attempt reschedules it
 #: (the attempt's timeout plus margin): the redelivery delay after a worker dies
 LEASE_SECONDS = 20.0
-#: progress notifications: one per stage and per tenth of the way
-PROGRESS_BUCKETS = 10
 #: notifications one claim takes (each is expanded by the dispatcher's own thread)
 NOTIFICATIONS_PER_CLAIM = 64
 
@@ -216,31 +214,3 @@ class Schedule:
         for t in tenants:
             pipe.zcard(self.tenant_key(t))
         return int(sum(pipe.execute()))
-
-
-def enqueue_notification(pipe: Any, ns: str, job_id: str, event: str, seq: str) -> None:
-    """Within a job update's transaction: store that ``event`` happened to the job."""
-    # the member carries when it happened (for the delivery latency) and, last, its
-    # sequence key (a stage name may hold any character)
-    pipe.zadd(f"{ns}:wh:due", {f"n|{job_id}|{event}|{time.time():.6f}|{seq}": 0})
-    pipe.lpush(f"{ns}:wh:wake", "1")
-    pipe.ltrim(f"{ns}:wh:wake", 0, 63)
-
-
-def notifications_for(old: Any, new: Any) -> list[tuple[str, str]]:
-    """``(event, seq)`` pairs a job change calls for (``old`` None: a new record).
-
-    Terminal transitions always; progress (opt-in per webhook, filtered when expanded)
-    when the stage changes or the job passes a tenth of the way.
-    """
-    status = new.status.value
-    if new.status.terminal:
-        if old is None or not old.status.terminal:
-            return [(f"job.{status}", "end")]
-        return []
-    if status != "running":
-        return []
-    bucket = int(new.progress * PROGRESS_BUCKETS)
-    if old is None or old.stage != new.stage or int(old.progress * PROGRESS_BUCKETS) != bucket:
-        return [("job.progress", f"{new.attempts}:{new.stage}:{bucket}")]
-    return []

@@ -14,12 +14,13 @@ from collections.abc import Iterator
 import pytest
 from redis import Redis
 
+from jobs.events import enqueue_notification
+from jobs.store.keys import Keys
 from jobs.webhooks import (
     POLL_SECONDS,
     Dispatcher,
     WebhookRecord,
     WebhookStore,
-    enqueue_notification,
     parse_networks,
 )
 from tests.jobs.receiver import Receiver
@@ -82,7 +83,7 @@ def dispatcher(store: WebhookStore) -> Iterator[Dispatcher]:
 
 def _notify(store: WebhookStore, job_id: str, event: str = "job.succeeded") -> float:
     pipe = store.r.pipeline()
-    enqueue_notification(pipe, store.ns, job_id, event, "end")
+    enqueue_notification(pipe, Keys(store.ns), job_id, event, "end")
     t = time.time()
     pipe.execute()
     return t

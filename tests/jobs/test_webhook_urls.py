@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from jobs.webhooks import WebhookURLError, check_url, embedded_ipv4, parse_networks
+from jobs.networks import parse_networks
+from jobs.webhooks import WebhookURLError, check_url, embedded_ipv4
 
 LOOPBACK = parse_networks("127.0.0.0/8")
 
@@ -152,7 +153,7 @@ def test_destinations_records_and_schedule_import_no_http_client() -> None:
 
     code = ("import sys, jobs.webhooks, jobs.webhooks.destinations, jobs.webhooks.store, "
             "jobs.webhooks.schedule; from jobs.webhooks import Network, parse_networks, "
-            "WebhookRecord, enqueue_notification; WebhookRecord(tenant='t', url='u', "
+            "WebhookRecord; WebhookRecord(tenant='t', url='u', "
             "events=['job.failed']); print(sorted({m.split('.')[0] for m in sys.modules} "
             "& {'httpx', 'standardwebhooks', 'httpcore'}))")
     root = Path(__file__).resolve().parents[2]
