@@ -31,7 +31,7 @@ from redis import Redis
 from jobs.config import Settings, env_for_subprocess
 from jobs.dispatch import submit
 from jobs.embedded import EmbeddedRedis, free_port, stop_worker, wait_for_workers, worker_command
-from jobs.records import JobRecord, JobStore
+from jobs.store import JobRecord, JobStore
 from jobs.webhooks import DeliveryRecord, WebhookRecord, WebhookStore
 
 N_HANGING = 17
