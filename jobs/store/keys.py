@@ -3,9 +3,9 @@
 The store's parts (:mod:`jobs.store`), the live events (:mod:`jobs.events`), leases
 and the reaper (through the store) all take their key names from a :class:`Keys` built
 from ``Settings.namespace``, so the layout below is the whole truth: no other module
-spells a ``{ns}:...`` key. (Two families keep their own builders: the webhook store's
-``{ns}:wh:*`` records in :mod:`jobs.webhooks`, whose schedule keys are shared here,
-and Celery's broker keys under ``{ns}:celery:`` in :mod:`jobs.queue`.)
+spells a ``{ns}:...`` key (the webhook records and schedule included). Celery's own
+broker keys under ``{ns}:celery:`` are named by Celery; :mod:`jobs.queue` only reads
+them.
 
 Redis layout (``ns`` = ``Settings.namespace``)::
 
@@ -35,7 +35,12 @@ Redis layout (``ns`` = ``Settings.namespace``)::
     {ns}:prototype-sets:{tenant}   set of prototype-set names
     {ns}:worker:{node name}        set while that worker lives (short TTL; jobs.queue)
     {ns}:key-layout                version of this layout (jobs.store.migrations)
-    {ns}:wh:due, {ns}:wh:wake      the webhook schedule and its doorbell (jobs.webhooks)
+    {ns}:wh:due, {ns}:wh:wake      notifications to expand, and the dispatchers' doorbell
+    {ns}:whdue                     sorted set: tenant -> its earliest due delivery
+    {ns}:whdue:{tenant}            sorted set of that tenant's deliveries by due time
+    {ns}:wh:{tenant}:{id}          JSON WebhookRecord; {ns}:whs:{tenant} set of its ids
+    {ns}:wh:callback:{job id}      a job's one-off callback (url, secret)
+    {ns}:wh:delivery:{msg id}      JSON DeliveryRecord; {ns}:wh:log:{webhook id} its log
     {ns}:test:completions          list of test-job runs (test kinds only)
 
 Layout 2 renamed ``{ns}:pset:…`` / ``{ns}:psets:…`` to the glossary's
@@ -153,6 +158,35 @@ class Keys:
     @property
     def webhook_wake(self) -> str:
         return self._k("wh", "wake")
+
+    @property
+    def webhook_tenants_due(self) -> str:
+        return self._k("whdue")
+
+    @property
+    def webhook_tenant_due_prefix(self) -> str:
+        """What :meth:`webhook_tenant_due` puts before the tenant (the claim script
+        builds the per-tenant keys itself)."""
+        return self._k("whdue", "")
+
+    def webhook_tenant_due(self, tenant: str) -> str:
+        return self._k("whdue", tenant)
+
+    # ---------------------------------------------------------------- webhook records
+    def webhook(self, tenant: str, webhook_id: str) -> str:
+        return self._k("wh", tenant, webhook_id)
+
+    def tenant_webhooks(self, tenant: str) -> str:
+        return self._k("whs", tenant)
+
+    def webhook_callback(self, job_id: str) -> str:
+        return self._k("wh", "callback", job_id)
+
+    def webhook_delivery(self, msg_id: str) -> str:
+        return self._k("wh", "delivery", msg_id)
+
+    def webhook_log(self, webhook_id: str) -> str:
+        return self._k("wh", "log", webhook_id)
 
     def system(self, name: str) -> str:
         """``{ns}:<name>`` for namespace-wide bookkeeping of test kinds and tools."""

@@ -1,6 +1,6 @@
 """The schedule: notifications a job change stores, and when each delivery is due.
 
-Redis layout (``ns`` = ``Settings.namespace``)::
+Redis layout (the key names come from :class:`jobs.store.keys.Keys`)::
 
     {ns}:wh:due            sorted set: notification "n|<job>|<event>|<at>|<seq>" -> 0
                            (and, from before per-tenant schedules, "d|<msg id>" -> due)
@@ -31,6 +31,8 @@ from collections.abc import Iterable
 from typing import Any, Literal
 
 from redis import Redis
+
+from jobs.store.keys import Keys
 
 EventName = Literal["job.succeeded", "job.failed", "job.canceled", "job.progress"]
 TERMINAL_EVENTS: tuple[EventName, ...] = ("job.succeeded", "job.failed", "job.canceled")
@@ -158,16 +160,17 @@ class Schedule:
         self.r = redis
         self.ns = namespace
         self.lease = float(lease_seconds)
-        self.shared = f"{namespace}:wh:due"
-        self.tenants = f"{namespace}:whdue"
-        self.wake_key = f"{namespace}:wh:wake"
+        self.keys = Keys(namespace)
+        self.shared = self.keys.webhook_due
+        self.tenants = self.keys.webhook_tenants_due
+        self.wake_key = self.keys.webhook_wake
         self._claim = redis.register_script(_CLAIM)
         self._next_due = redis.register_script(_NEXT_DUE)
         self._set_due = redis.register_script(_SET_DUE)
         self._expand = redis.register_script(_EXPAND)
 
     def tenant_key(self, tenant: str) -> str:
-        return f"{self.ns}:whdue:{tenant}"
+        return self.keys.webhook_tenant_due(tenant)
 
     def claim(self, limit: int, *, busy: dict[str, int] | None = None, cap: int | None = None,
               notifications: int = NOTIFICATIONS_PER_CLAIM, now: float | None = None
@@ -179,7 +182,7 @@ class Schedule:
         pairs = [x for t, n in (busy or {}).items() if n for x in (t, n)]
         out = self._claim(keys=[self.shared, self.tenants],
                           args=[now, now + self.lease, max(0, limit), cap, notifications,
-                                f"{self.ns}:whdue:", *pairs])
+                                self.keys.webhook_tenant_due_prefix, *pairs])
         return [_s(m) for m in out]
 
     def next_due(self, capped: Iterable[str] = ()) -> float | None:

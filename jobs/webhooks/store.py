@@ -23,6 +23,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, Field
 from redis import Redis
 
+from jobs.store.keys import Keys
 from jobs.webhooks.schedule import LEASE_SECONDS, EventName, Schedule
 from jobs.webhooks.signing import new_secret
 
@@ -78,60 +79,59 @@ class WebhookStore:
                  lease_seconds: float = LEASE_SECONDS) -> None:
         self.r = redis
         self.ns = namespace
+        self.keys = Keys(namespace)
         self.ttl = int(ttl_seconds)
         self.lease = float(lease_seconds)
         self.schedule = Schedule(redis, namespace, lease_seconds)
 
-    def k(self, *parts: str) -> str:
-        return ":".join((self.ns, *parts))
 
     # -- webhooks
     def create(self, rec: WebhookRecord) -> WebhookRecord:
         pipe = self.r.pipeline()
-        pipe.set(self.k("wh", rec.tenant, rec.id), rec.model_dump_json())
-        pipe.sadd(self.k("whs", rec.tenant), rec.id)
+        pipe.set(self.keys.webhook(rec.tenant, rec.id), rec.model_dump_json())
+        pipe.sadd(self.keys.tenant_webhooks(rec.tenant), rec.id)
         pipe.execute()
         return rec
 
     def get(self, tenant: str, webhook_id: str) -> WebhookRecord | None:
-        raw = self.r.get(self.k("wh", tenant, webhook_id))
+        raw = self.r.get(self.keys.webhook(tenant, webhook_id))
         return None if raw is None else WebhookRecord.model_validate_json(raw)
 
     def list(self, tenant: str) -> list[WebhookRecord]:
-        ids = sorted(_s(i) for i in self.r.smembers(self.k("whs", tenant)))
-        raws = self.r.mget([self.k("wh", tenant, i) for i in ids]) if ids else []
+        ids = sorted(_s(i) for i in self.r.smembers(self.keys.tenant_webhooks(tenant)))
+        raws = self.r.mget([self.keys.webhook(tenant, i) for i in ids]) if ids else []
         recs = [WebhookRecord.model_validate_json(r) for r in raws if r is not None]
         return sorted(recs, key=lambda w: w.created_at)
 
     def delete(self, tenant: str, webhook_id: str) -> bool:
         pipe = self.r.pipeline()
-        pipe.delete(self.k("wh", tenant, webhook_id))
-        pipe.srem(self.k("whs", tenant), webhook_id)
+        pipe.delete(self.keys.webhook(tenant, webhook_id))
+        pipe.srem(self.keys.tenant_webhooks(tenant), webhook_id)
         return bool(pipe.execute()[0])
 
     def set_callback(self, job_id: str, url: str, secret: str) -> None:
-        self.r.set(self.k("wh", "callback", job_id), json.dumps({"url": url, "secret": secret}),
+        self.r.set(self.keys.webhook_callback(job_id), json.dumps({"url": url, "secret": secret}),
                    ex=self.ttl)
 
     def callback(self, job_id: str) -> dict[str, str] | None:
-        raw = self.r.get(self.k("wh", "callback", job_id))
+        raw = self.r.get(self.keys.webhook_callback(job_id))
         return None if raw is None else json.loads(raw)
 
     # -- deliveries
     def delivery(self, msg_id: str) -> DeliveryRecord | None:
-        raw = self.r.get(self.k("wh", "delivery", msg_id))
+        raw = self.r.get(self.keys.webhook_delivery(msg_id))
         return None if raw is None else DeliveryRecord.model_validate_json(raw)
 
     def deliveries(self, webhook_id: str, limit: int = 50) -> list[DeliveryRecord]:
-        ids = [_s(i) for i in self.r.zrevrange(self.k("wh", "log", webhook_id), 0, limit - 1)]
-        raws = self.r.mget([self.k("wh", "delivery", i) for i in ids]) if ids else []
+        ids = [_s(i) for i in self.r.zrevrange(self.keys.webhook_log(webhook_id), 0, limit - 1)]
+        raws = self.r.mget([self.keys.webhook_delivery(i) for i in ids]) if ids else []
         return [DeliveryRecord.model_validate_json(r) for r in raws if r is not None]
 
     def save_delivery(self, rec: DeliveryRecord, due_at: float | None) -> None:
         """Store an attempt's outcome and the delivery's next due time, together."""
         pipe = self.r.pipeline()
         self.schedule.set_due(rec.tenant, rec.id, due_at, only_if_queued=True, client=pipe)
-        pipe.set(self.k("wh", "delivery", rec.id), rec.model_dump_json(), keepttl=True)
+        pipe.set(self.keys.webhook_delivery(rec.id), rec.model_dump_json(), keepttl=True)
         pipe.execute()
 
     def redeliver(self, msg_id: str) -> DeliveryRecord | None:
@@ -141,7 +141,7 @@ class WebhookStore:
             return None
         rec.status, rec.next_attempt_at = "pending", utcnow()
         pipe = self.r.pipeline()
-        pipe.set(self.k("wh", "delivery", msg_id), rec.model_dump_json(), keepttl=True)
+        pipe.set(self.keys.webhook_delivery(msg_id), rec.model_dump_json(), keepttl=True)
         self.schedule.set_due(rec.tenant, msg_id, time.time(), client=pipe)
         self.schedule.wake(pipe)
         pipe.execute()

@@ -222,9 +222,9 @@ def test_a_delivery_queued_before_per_tenant_schedules_is_still_sent(store, rece
     hook = _hook(store, receiver.url + "/old")
     rec = DeliveryRecord(id="msg_legacy", webhook_id=hook.id, tenant="tenant-a",
                          url=hook.url, event="job.succeeded", job_id="j_1", body="{}")
-    store.r.set(store.k("wh", "delivery", rec.id), rec.model_dump_json(), ex=600)
-    store.r.zadd(store.k("wh", "log", hook.id), {rec.id: time.time()})
-    store.r.zadd(store.k("wh", "due"), {f"d|{rec.id}": time.time()})
+    store.r.set(store.keys.webhook_delivery(rec.id), rec.model_dump_json(), ex=600)
+    store.r.zadd(store.keys.webhook_log(hook.id), {rec.id: time.time()})
+    store.r.zadd(store.keys.webhook_due, {f"d|{rec.id}": time.time()})
     d = _dispatcher(store).start()
     try:
         receiver.wait_for("/old", 2)  # the 500's retry comes from the tenant's schedule
