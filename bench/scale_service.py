@@ -45,7 +45,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from bench.service import _wait as _wait_up  # noqa: E402  (the API's start-up wait)
-from jobs.embedded import free_port  # noqa: E402
+from lineup_server.embedded import free_port  # noqa: E402
 
 KEY = "bench-key-0123456789"
 HEAD = {"Authorization": f"Bearer {KEY}"}
@@ -144,7 +144,7 @@ def _previews(client: httpx.Client, content: str, style: str, n: int, move: str
 
 
 def run_size(label: str, base: str, s: object, tmp: Path, previews: int) -> list[tuple]:
-    from jobs.embedded import start_worker, stop_worker, wait_for_workers
+    from lineup_server.embedded import start_worker, stop_worker, wait_for_workers
     from lineup import cars
     from lineup.meshio import export_mesh
     from lineup.spectral import multilevel

@@ -53,7 +53,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from jobs.embedded import free_port
+from lineup_server.embedded import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -235,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
         args.webhook_jobs = min(args.webhook_jobs, 12)
 
     from jobs.config import Settings, env_for_subprocess
-    from jobs.embedded import EmbeddedRedis, start_worker, stop_worker, wait_for_workers
+    from lineup_server.embedded import EmbeddedRedis, start_worker, stop_worker, wait_for_workers
     from jobs.records import JobStore
     from lineup.cars import style_cars
     from lineup.meshio import export_mesh

@@ -1,9 +1,8 @@
 """Queue naming and the Celery configuration: pure functions of :class:`~jobs.config.Settings`.
 
 Both sides read them: the API's producer (:mod:`jobs.dispatch`) sends tasks with the
-same names, queues and broker options that the workers (:mod:`worker.celery_app`)
-consume, and building either needs no Celery app and connects no worker signal.
-Every choice below is about not losing or repeating work:
+same names, queues and broker options that the workers' Celery app consumes, and
+building either needs no Celery app and connects no worker signal. Every choice below is about not losing or repeating work:
 
 * ``task_acks_late`` -- a task is acknowledged when it *ends*, so a worker that dies
   mid-job leaves the message unacknowledged and it is delivered again;
@@ -22,9 +21,8 @@ Every choice below is about not losing or repeating work:
   ``{namespace}:celery:``, so deployments (and test sessions) sharing one Redis never
   restore each other's unacknowledged tasks with the wrong timeouts;
 * ``task_soft_time_limit`` / ``task_time_limit`` -- a runaway job is stopped;
-* redeliveries are capped by our records, not Celery (it has no cap):
-  :func:`worker.handlers.run_job` counts starts and fails a job after
-  ``max_attempts`` as a "poison job";
+* redeliveries are capped by our records, not Celery (it has no cap): the worker's
+  job runner counts starts and fails a job after ``max_attempts`` as a "poison job";
 * ``result_expires`` -- Celery's own result entries (which we never read: job state is
   in :mod:`jobs.records`) expire with ``result_ttl_days``; the daily clean-up is
   Redis TTLs, no beat process needed;
@@ -175,7 +173,11 @@ def celery_worker_args(
     settings: Settings, *, queues: Sequence[str] | None = None, concurrency: int | None = None,
     name: str | None = None, loglevel: str | None = None, pool: str = "prefork",
 ) -> list[str]:
-    """``celery worker`` arguments (after ``celery -A worker.celery_app``)."""
+    """``celery worker`` arguments (what follows ``celery -A <the workers' app>``).
+
+    Pure: the composition root puts the app module in front of them (``lineup
+    serve``'s worker subprocesses), ``lineup worker`` hands them to the app itself.
+    """
     qs = list(queues or []) or [settings.queue_spectral, settings.queue_neural]
     return [
         "worker",

@@ -19,7 +19,7 @@ import pytest
 from redis import Redis
 
 from jobs.config import Settings
-from jobs.embedded import start_worker, stop_worker, wait_for_workers
+from lineup_server.embedded import start_worker, stop_worker, wait_for_workers
 from jobs.records import JobStore
 from jobs.runtime import get_job_store
 

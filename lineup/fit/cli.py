@@ -3,7 +3,8 @@
 Kept out of :mod:`lineup.cli` so that the main CLI only registers the command and
 calls :func:`fit_style_if_needed`. It hands in its mesh loader and progress bar
 (``load``, ``bar``) rather than being imported back: no ``lineup.cli`` <->
-``lineup.fit.cli`` import cycle.
+``lineup.fit.cli`` import cycle. :func:`read_prototype_set` is the one reading of
+``--prototype-set DIR|builtin`` (``lineup fit`` and ``lineup lineup``).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import LineupInputError
+from ..flags import add_renamed
 from ..mesh import Mesh
 
 FIT_MODES = ("auto", "never")
@@ -25,26 +27,38 @@ FIT_MODES = ("auto", "never")
 FIT_LIMITS = {"max_vertices": 2_500_000, "max_faces": 5_000_000}
 
 
-def prototype_set(spec: str | None, template: Mesh) -> list[Mesh]:
-    """``builtin`` -> the built-in prototypes; a folder -> its meshes of the template's
-    connectivity; None -> the built-in set when the template is a built-in car."""
+def read_prototype_set(spec: str) -> dict[str, Mesh]:
+    """``--prototype-set``: ``builtin`` -> the built-in prototypes; a folder -> its
+    meshes (name -> mesh, names from the file stems made unique)."""
     from .. import cars
     from ..meshio import READ_FORMATS, load_mesh
+    from ..naming import unique_names
 
-    if spec is None:
-        return list(cars.prototype_family().values()) \
-            if template.topology_id == cars.CAR_TOPOLOGY_ID else []
     if spec == "builtin":
-        return list(cars.prototype_family().values())
+        return cars.prototype_family()
     folder = Path(spec)
     if not folder.is_dir():
         raise LineupInputError(f"--prototype-set {spec!r} is neither 'builtin' nor a folder",
                                code="not-found")
     meshes = [load_mesh(p) for p in sorted(folder.iterdir())
               if p.suffix.lower().lstrip(".") in READ_FORMATS]
-    same = [m for m in meshes if m.topology_id == template.topology_id]
+    if not meshes:
+        raise LineupInputError(f"no mesh file in {folder}", code="not-found")
+    return dict(zip(unique_names([m.name for m in meshes]), meshes, strict=True))
+
+
+def prototype_set(spec: str | None, template: Mesh) -> list[Mesh]:
+    """The fit's prior: the meshes of :func:`read_prototype_set` of the template's
+    connectivity; None -> the built-in set when the template is a built-in car."""
+    from .. import cars
+
+    if spec is None:
+        return list(cars.prototype_family().values()) \
+            if template.topology_id == cars.CAR_TOPOLOGY_ID else []
+    same = [m for m in read_prototype_set(spec).values()
+            if m.topology_id == template.topology_id]
     if not same:
-        raise LineupInputError(f"no mesh in {folder} has the template's connectivity "
+        raise LineupInputError(f"no mesh in {spec} has the template's connectivity "
                                f"({template.topology_id})", code="topology-mismatch")
     return same
 
@@ -86,7 +100,7 @@ def cmd_fit(args: argparse.Namespace, *, load: Callable[[str], Mesh], bar: Bar) 
         if path.is_file() else load(args.mesh)
     template = load(args.template)
     prototypes = prototype_set(args.prototype_set, template)
-    params: dict[str, Any] = {"up_axis": args.up, "forward_axis": args.forward,
+    params: dict[str, Any] = {"up_axis": args.up_axis, "forward_axis": args.forward_axis,
                               "unit": args.unit, "check_quality": not args.no_check}
     if args.landmarks:
         params["landmarks"] = load_landmarks(args.landmarks, template.n_vertices)
@@ -117,8 +131,10 @@ def add_parser(sub: argparse._SubParsersAction, *, load: Callable[[str], Mesh],
                    help="the prior: a folder of meshes with the template's connectivity, or "
                    "'builtin' (default: builtin for a built-in template, else none)")
     axes = ("auto", "x", "y", "z", "-x", "-y", "-z")
-    p.add_argument("--up", choices=axes, default="auto", help="the input's up axis")
-    p.add_argument("--forward", choices=axes, default="auto", help="the input's front axis")
+    add_renamed(p, "--up-axis", "--up", choices=axes, default="auto",
+                help="the input's up axis")
+    add_renamed(p, "--forward-axis", "--forward", choices=axes, default="auto",
+                help="the input's front axis")
     p.add_argument("--unit", choices=("auto", "m", "dm", "cm", "mm", "inch"), default="auto")
     p.add_argument("--landmarks", type=Path, default=None,
                    help='JSON {"<template vertex>": [x, y, z], ...} in the input\'s coordinates')

@@ -1,7 +1,7 @@
 """``lineup stylize`` and ``lineup train-meshnet``.
 
 :func:`add_parser` hooks both subcommands into the main ``lineup`` CLI
-(``lineup/cli.py``); :func:`main` runs them standalone::
+(:mod:`lineup.cli`); :func:`main` runs them standalone::
 
     python -m lineup.neural.cli stylize spot.obj -o spot_cube.obj --style cube
     python -m lineup.neural.cli train-meshnet --out lineup/neural/weights
@@ -17,6 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
+
+from ..flags import add_renamed
 
 #: the style layers (same as lineup.neural.meshnet.LAYERS, kept here to avoid torch)
 LAYERS: tuple[str, ...] = ("L1", "L2", "L3", "L4")
@@ -60,7 +62,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--reg-weight", type=float, default=None, help="lambda_r (30000)")
     p.add_argument("--lr", type=float, default=None,
                    help="Adam learning rate (preset: 0.008 balanced, 0.002 paper)")
-    p.add_argument("--faces", type=int, default=None, help="working face count (2000)")
+    add_renamed(p, "--target-faces", "--faces", type=int, default=None, metavar="N",
+                help="working face count (2000)")
     p.add_argument("--device", default=None, help="cpu, cuda or auto (auto)")
     p.add_argument("--threads", type=int, default=None,
                    help="torch CPU threads for this run (default: torch's; on a busy "
@@ -151,7 +154,7 @@ def _cmd_stylize(args: argparse.Namespace) -> int:
             overrides = {
                 "preset": args.preset, "iterations": args.iterations, "layer": args.layer,
                 "style_weight": args.style_weight, "reg_weight": args.reg_weight,
-                "lr": args.lr, "target_faces": args.faces, "device": args.device,
+                "lr": args.lr, "target_faces": args.target_faces, "device": args.device,
             }
             params = StylizeParams(**{k: v for k, v in overrides.items() if v is not None})
             style = args.style if args.style in _style_names() else load_mesh(Path(args.style))

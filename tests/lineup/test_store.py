@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jobs.embedded import free_port
+from lineup_server.embedded import free_port
 from lineup.mesh import Mesh
 from lineup.store import (
     ArtifactStore,

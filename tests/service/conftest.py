@@ -66,7 +66,7 @@ class _Workers:
         self.procs: list[subprocess.Popen[bytes]] = []
 
     def start(self) -> subprocess.Popen[bytes]:
-        from jobs.embedded import start_worker, wait_for_workers
+        from lineup_server.embedded import start_worker, wait_for_workers
 
         p = start_worker(
             self.settings, log_path=self.log_dir / f"worker-{len(self.procs)}.log",
@@ -77,7 +77,7 @@ class _Workers:
         return p
 
     def stop(self) -> None:
-        from jobs.embedded import stop_worker
+        from lineup_server.embedded import stop_worker
 
         for p in self.procs:
             stop_worker(p, timeout=10)

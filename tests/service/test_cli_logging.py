@@ -17,7 +17,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from jobs.embedded import free_port
+from lineup_server.embedded import free_port
 from jobs.logging import JsonFormatter
 from tests.service.helpers import KEY_A, REDIS_URL, A, _redis_up
 
@@ -155,7 +155,7 @@ def test_lineup_serve_embedded_prints_a_working_local_key(tmp_path: Path) -> Non
     port = free_port()
     data = tmp_path / "data"
     env = _clean_env(LINEUP_REGISTER_BUILTIN="false", LINEUP_LOG_LEVEL="WARNING")
-    cmd = [sys.executable, "-m", "service.cli", "serve", "--port", str(port),
+    cmd = [sys.executable, "-m", "lineup_server", "serve", "--port", str(port),
            "--data-dir", str(data)]
     proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE,  # noqa: S603
                             stderr=subprocess.DEVNULL, text=True)
@@ -194,7 +194,7 @@ def test_readme_demo_serve_uploads_a_style_and_downloads_the_lineup(tmp_path: Pa
     from tests.gltf_validator import assert_valid_glb, require_validator
 
     out = tmp_path / "demo"
-    cmd = [sys.executable, "-m", "lineup.cli", "serve", "--port", str(free_port()),
+    cmd = [sys.executable, "-m", "lineup_server", "serve", "--port", str(free_port()),
            "--data-dir", str(tmp_path / "data"), "--demo", str(out), "--exit-after-demo"]
     env = _clean_env(LINEUP_LOG_LEVEL="WARNING")
     done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True,  # noqa: S603

@@ -23,7 +23,7 @@ import pytest
 from redis import Redis
 
 from jobs.config import Settings, env_for_subprocess
-from jobs.embedded import EmbeddedRedis, free_port
+from lineup_server.embedded import EmbeddedRedis, free_port
 
 pytestmark = pytest.mark.integration
 

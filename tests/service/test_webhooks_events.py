@@ -17,7 +17,7 @@ from fastapi.testclient import TestClient
 from redis import Redis
 
 from jobs.config import Settings
-from jobs.embedded import start_worker, stop_worker, wait_for_workers
+from lineup_server.embedded import start_worker, stop_worker, wait_for_workers
 from jobs.records import JobStore
 from service.main import create_app
 from tests.jobs.receiver import Receiver

@@ -37,7 +37,7 @@ from typing import IO, Any
 
 import pytest
 
-from jobs.embedded import free_port
+from lineup_server.embedded import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 NODE_MODULES = REPO / "node_modules"

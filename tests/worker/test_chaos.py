@@ -4,7 +4,7 @@ Its own ``redis-server`` on a free port with AOF, two real workers and the real 
 production timings: jobs run while workers are SIGKILLed (and replaced) and Redis is
 ``kill -9``-ed and restarted. Nothing may be lost, stuck or completed twice; every
 killed job runs again; the API answers nothing 5xx but 503 and drops no keep-alive
-connection. (Stopping ``lineup serve`` mid-job: tests/jobs/test_embedded.py.)
+connection. (Stopping ``lineup serve`` mid-job: tests/lineup_server/test_embedded.py.)
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ import pytest
 
 from jobs.config import env_for_subprocess
 from jobs.dispatch import submit
-from jobs.embedded import stop_worker, wait_for_workers
+from lineup_server.embedded import stop_worker, wait_for_workers
 from jobs.records import JobRecord, JobStatus, wait_for
 from jobs.runtime import get_job_store
 from tests.queue_fixtures import make_settings
@@ -39,9 +39,9 @@ def test_lineup_worker_serves_a_job(redis_up: None, tmp_path: Path) -> None:
     s = make_settings(tmp_path, "-cli")
     name = f"cli-test@{socket.gethostname()}"
     log = open(tmp_path / "worker.log", "wb")  # noqa: SIM115
-    # the console script when installed (`lineup worker`), else the module
-    script = Path(sys.executable).parent / "lineup"
-    cmd = [str(script), "worker"] if script.exists() else [sys.executable, "-m", "worker.cli"]
+    # `lineup worker` through the composition root (`python -m lineup_server` is the
+    # console script without depending on how this checkout was installed)
+    cmd = [sys.executable, "-m", "lineup_server", "worker"]
     proc = subprocess.Popen(
         [*cmd, "--concurrency", "1", "--name", name],
         env=env_for_subprocess(s), stdout=log, stderr=subprocess.STDOUT,

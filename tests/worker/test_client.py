@@ -13,7 +13,7 @@ import pytest
 import trimesh
 
 from jobs.config import Settings
-from jobs.embedded import free_port
+from lineup_server.embedded import free_port
 from tests.gltf_validator import assert_valid_glb, require_validator
 
 pytestmark = pytest.mark.integration

@@ -18,7 +18,7 @@ import pytest
 from redis import Redis
 
 from jobs.dispatch import submit
-from jobs.embedded import EmbeddedError, EmbeddedRedis, EmbeddedStack, redis_server_binary
+from lineup_server.embedded import EmbeddedError, EmbeddedRedis, EmbeddedStack, redis_server_binary
 from jobs.records import JobRecord, JobStatus, wait_for
 from jobs.runtime import get_job_store
 from tests.queue_fixtures import make_settings
@@ -81,7 +81,7 @@ def test_start_stop_persist_and_lock(tmp_path: Path) -> None:
 def test_server_dies_with_a_sigkilled_parent(tmp_path: Path) -> None:
     code = textwrap.dedent(f"""
         import sys, time
-        from jobs.embedded import EmbeddedRedis
+        from lineup_server.embedded import EmbeddedRedis
         er = EmbeddedRedis({str(tmp_path)!r})
         er.start()
         print(er.pid, flush=True)
