@@ -1,7 +1,7 @@
 """Problem details as job records store them: one builder for the API and the workers.
 
 A failed job's ``error`` is an RFC 9457 problem dict (``type`` = ``/problems/<code>``,
-the same URI references the API's :mod:`service.core.problems` answers with) plus our
+the same URI references the API's problem+json answers carry) plus our
 ``kind``: ``input`` (the user's data or parameters: the 4xx family) or ``internal``
 (anything else: time limit, lost worker, poison job). The API writes one when it
 cannot queue a job, the workers when a job fails, so both sides use this module.

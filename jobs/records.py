@@ -29,7 +29,7 @@ Every read-modify-write goes through a WATCH/MULTI transaction
 overwrite each other.
 
 What a job carries (the contract between the API, which builds records, and
-:mod:`worker.handlers`, which runs them). ``inputs`` hold artifact-store keys
+the worker's handlers, which run them). ``inputs`` hold artifact-store keys
 (:func:`lineup.store.mesh_key`), ``params`` the normalized user parameters:
 
 =================  ==============================================  ===========================
