@@ -60,7 +60,14 @@ SERVER_COMMANDS: dict[str, ServerCommand] = {
 
 def missing_modules(names: Sequence[str]) -> list[str]:
     """The top-level modules of ``names`` that cannot be imported (none are imported)."""
-    return [n for n in names if importlib.util.find_spec(n) is None]
+    return [n for n in names if not _importable(n)]
+
+
+def _importable(name: str) -> bool:
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):  # a finder that refuses it, a broken __spec__
+        return False
 
 
 def needs_server_extra(name: str) -> Run:

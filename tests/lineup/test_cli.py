@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from lineup import cars
-from lineup.cli import _delegate, main, parse_band
+from lineup.cli import build_parser, main, parse_band
 from lineup.errors import BandError
 from lineup.meshio import load_mesh, load_scene_meshes, save_mesh
 from tests.gltf_validator import validate_files, validator_missing_reason
@@ -190,18 +190,10 @@ def test_topology_mismatch_exit_2(tmp_path, capsys):
     assert "[fit-quality-too-low]" in capsys.readouterr().err
 
 
-def test_delegated_command_reports_missing_package(capsys):
-    import argparse
-
-    run = _delegate("lineup_no_such_module.cli:run_api", "web service")
-    assert run(argparse.Namespace(command="api")) == 2
-    err = capsys.readouterr().err
-    assert "lineup api" in err and "lineup_no_such_module.cli:run_api" in err
-
-
-def test_console_script_and_no_web_imports(tmp_path):
-    """The installed script runs; building the parser imports neither fastapi nor celery
-    nor torch (the neural commands are registered lazily)."""
+def test_console_script_of_the_library_imports_no_server(tmp_path):
+    """``python -m lineup.cli`` (the library's own commands) runs; building its parser
+    imports neither fastapi nor celery nor torch (the neural commands are registered
+    lazily), and it has no server commands: those are the composition root's."""
     code = (
         "import sys, lineup.cli as c; c.build_parser(); "
         "bad = [m for m in ('fastapi', 'celery', 'torch', 'redis') if m in sys.modules]; "
@@ -210,18 +202,76 @@ def test_console_script_and_no_web_imports(tmp_path):
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           cwd=REPO, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    exe = Path(sys.executable).with_name("lineup")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "lineup.cli"]
-    env = dict(os.environ, LINEUP_CACHE_DIR=str(tmp_path))
-    proc = subprocess.run([*cmd, "mix", "sedan", "missing.obj", "-o", "x.obj"],
-                          capture_output=True, text=True, cwd=tmp_path, env=env, check=False)
+    proc = subprocess.run([sys.executable, "-m", "lineup.cli", "mix", "sedan", "missing.obj",
+                           "-o", "x.obj"], capture_output=True, text=True, cwd=REPO,
+                          env=dict(os.environ, LINEUP_CACHE_DIR=str(tmp_path)),
+                          check=False)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "lineup: error:" in proc.stderr
-    from lineup.cli import build_parser
-
     text = build_parser().format_help()
-    for sub in ("basis", "mix", "lineup", "demo", "cars", "api", "worker", "serve", "stylize"):
+    for sub in ("basis", "mix", "lineup", "demo", "cars", "fit", "stylize"):
         assert sub in text
+    assert not {"api", "worker", "serve"} & set(build_parser()._subparsers._group_actions[0]
+                                                .choices)
+
+
+#: (command line without the flag, old flag, new flag, value, namespace attribute)
+RENAMED = [
+    (["mix", "a", "b", "-o", "x"], "--solver", "--route", "fast", "route"),
+    (["mix", "a", "b", "-o", "x"], "--tolerance", "--route-tolerance", "0.01",
+     "route_tolerance"),
+    (["mix", "a", "b", "-o", "x"], "--gain", "--style-gain", "1.5", "style_gain"),
+    (["lineup", "a", "-o", "x"], "--solver", "--route", "exact", "route"),
+    (["lineup", "a", "-o", "x"], "--tolerance", "--route-tolerance", "0.01",
+     "route_tolerance"),
+    (["lineup", "a", "-o", "x"], "--gain", "--style-gain", "2", "style_gain"),
+    (["lineup", "a", "-o", "x"], "--export-format", "--format", "ply", "format"),
+    (["demo"], "--solver", "--route", "fast", "route"),
+    (["basis", "a"], "--solver", "--eigensolver", "dense", "eigensolver"),
+    (["fit", "a", "-o", "x"], "--up", "--up-axis", "z", "up_axis"),
+    (["fit", "a", "-o", "x"], "--forward", "--forward-axis", "x", "forward_axis"),
+]
+
+
+@pytest.mark.parametrize(("base", "old", "new", "value", "dest"), RENAMED,
+                         ids=[f"{r[0][0]}{r[1]}" for r in RENAMED])
+def test_renamed_flags_keep_their_old_spelling_with_a_warning(base, old, new, value, dest,
+                                                              capsys):
+    parser = build_parser(base[0])
+    via_new = parser.parse_args([*base, new, value])
+    assert "deprecated" not in capsys.readouterr().err
+    via_old = parser.parse_args([*base, old, value])
+    err = capsys.readouterr().err
+    assert err.count(f"warning: {old} is deprecated; use {new}") == 1, err
+    assert getattr(via_old, dest) == getattr(via_new, dest) != getattr(
+        parser.parse_args(base), dest)
+    # the help names only the new spelling (docs/glossary.md)
+    sub = parser._subparsers._group_actions[0].choices[base[0]]
+    text = sub.format_help()
+    assert new in text and f"{old} " not in text and f"{old}\n" not in text
+
+
+def test_lineup_prototype_set_folder_builtin_and_the_format(tmp_path, capsys):
+    folder = tmp_path / "set"
+    folder.mkdir()
+    for name in ("sedan", "van"):
+        save_mesh(cars.car(name), folder / f"{name}.obj")
+    out = tmp_path / "set.glb"
+    assert main(["lineup", "rally", "--prototype-set", str(folder), "-o", str(out),
+                 "--method", "mean", "--export-dir", str(tmp_path / "m"), "--format", "ply",
+                 "-q"]) == 0
+    assert set(load_scene_meshes(out)) == {"sedan", "van"}
+    assert sorted(p.name for p in (tmp_path / "m").iterdir()) == ["sedan.ply", "van.ply"]
+    assert main(["lineup", "rally", "--prototype-set", "builtin", "-o", str(out),
+                 "--method", "mean", "-q"]) == 0
+    assert set(load_scene_meshes(out)) == set(cars.PROTOTYPE_NAMES)
+    capsys.readouterr()
+    assert main(["lineup", "rally", "sedan", "--prototype-set", "builtin", "-o", str(out),
+                 "-q"]) == 2
+    assert "not both" in capsys.readouterr().err
+    assert main(["lineup", "rally", "--prototype-set", str(tmp_path / "nope"), "-o",
+                 str(out), "-q"]) == 2
+    assert "[not-found]" in capsys.readouterr().err
 
 
 def _face_coloured_cube():

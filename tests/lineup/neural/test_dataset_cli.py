@@ -115,7 +115,7 @@ def test_cli_stylize_writes_mesh_and_loss_curve(tmp_path, capsys) -> None:
     out = tmp_path / "ball_cube.obj"
     rc = cli.main(["stylize", str(src), "-o", str(out), "--style", "cube",
                    "--iterations", "3", "--layer", "L2", "--style-weight", "0.02",
-                   "--faces", "320", "--device", "cpu"])
+                   "--target-faces", "320", "--device", "cpu"])
     assert rc == 0 and out.is_file()
     curve = json.loads((tmp_path / "ball_cube.losses.json").read_text())
     assert [r["iteration"] for r in curve["losses"]] == [0, 1, 2]
@@ -130,7 +130,7 @@ def test_cli_stylizes_a_builtin_car_on_its_own_vertices(tmp_path) -> None:
 
     sedan = cars.car("sedan")
     for method, extra in (("cubic", ["--iterations", "2"]),
-                          ("neural", ["--iterations", "2", "--faces", "400",
+                          ("neural", ["--iterations", "2", "--target-faces", "400",
                                       "--device", "cpu", "--preset", "paper"])):
         out = tmp_path / f"sedan-{method}.ply"
         rc = cli.main(["stylize", "sedan", "-o", str(out), "--method", method, "--no-plot",
