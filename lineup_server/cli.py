@@ -87,12 +87,14 @@ def add_server_commands(sub: argparse._SubParsersAction, command: str | None) ->
         if name != command:  # listed in --help, never parsed: no import
             sub.add_parser(name, help=spec.help, add_help=False)
             continue
-        p = sub.add_parser(name, help=spec.help, description=f"{spec.help}.")
         if missing_modules(spec.needs):
-            # accept whatever was given: the one-line error is the answer
-            p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+            # accept whatever was given (its options are unknown without the package):
+            # with a prefix no argument starts with, every word is a positional
+            p = sub.add_parser(name, help=spec.help, add_help=False, prefix_chars="\0")
+            p.add_argument("rest", nargs="*", help=argparse.SUPPRESS)
             p.set_defaults(func=needs_server_extra(name))
             continue
+        p = sub.add_parser(name, help=spec.help, description=f"{spec.help}.")
         add_arguments, run = spec.wire()
         add_arguments(p)
         p.set_defaults(func=run)
