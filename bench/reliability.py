@@ -57,8 +57,14 @@ from redis import Redis  # noqa: E402
 
 from jobs.config import Settings, env_for_subprocess  # noqa: E402
 from jobs.dispatch import submit  # noqa: E402
-from lineup_server.embedded import EmbeddedRedis, free_port, start_worker, stop_worker, wait_for_workers  # noqa: E402,E501
 from jobs.records import TERMINAL, JobRecord, JobStatus, JobStore  # noqa: E402
+from lineup_server.embedded import (  # noqa: E402
+    EmbeddedRedis,
+    free_port,
+    start_worker,
+    stop_worker,
+    wait_for_workers,
+)
 
 API_KEY = "bench-reliability-key"
 TENANT = "bench"

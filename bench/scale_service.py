@@ -144,11 +144,11 @@ def _previews(client: httpx.Client, content: str, style: str, n: int, move: str
 
 
 def run_size(label: str, base: str, s: object, tmp: Path, previews: int) -> list[tuple]:
-    from lineup_server.embedded import start_worker, stop_worker, wait_for_workers
     from lineup import cars
     from lineup.meshio import export_mesh
     from lineup.spectral import multilevel
     from lineup.spectral.lineup import style_lineup
+    from lineup_server.embedded import start_worker, stop_worker, wait_for_workers
 
     level = LEVELS[label]
 

@@ -235,10 +235,10 @@ def main(argv: list[str] | None = None) -> int:
         args.webhook_jobs = min(args.webhook_jobs, 12)
 
     from jobs.config import Settings, env_for_subprocess
-    from lineup_server.embedded import EmbeddedRedis, start_worker, stop_worker, wait_for_workers
     from jobs.records import JobStore
     from lineup.cars import style_cars
     from lineup.meshio import export_mesh
+    from lineup_server.embedded import EmbeddedRedis, start_worker, stop_worker, wait_for_workers
 
     tmp = Path(tempfile.mkdtemp(prefix="lineup-bench-"))
     embedded = EmbeddedRedis(tmp / "redis") if args.embedded else None

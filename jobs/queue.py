@@ -2,7 +2,8 @@
 
 Both sides read them: the API's producer (:mod:`jobs.dispatch`) sends tasks with the
 same names, queues and broker options that the workers' Celery app consumes, and
-building either needs no Celery app and connects no worker signal. Every choice below is about not losing or repeating work:
+building either needs no Celery app and connects no worker signal. Every choice below
+is about not losing or repeating work:
 
 * ``task_acks_late`` -- a task is acknowledged when it *ends*, so a worker that dies
   mid-job leaves the message unacknowledged and it is delivered again;

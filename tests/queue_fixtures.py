@@ -19,9 +19,9 @@ import pytest
 from redis import Redis
 
 from jobs.config import Settings
-from lineup_server.embedded import start_worker, stop_worker, wait_for_workers
 from jobs.records import JobStore
 from jobs.runtime import get_job_store
+from lineup_server.embedded import start_worker, stop_worker, wait_for_workers
 
 REDIS_URL = "redis://127.0.0.1:6379/0"
 

@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lineup_server.embedded import free_port
 from lineup.mesh import Mesh
 from lineup.store import (
     ArtifactStore,
@@ -26,6 +25,7 @@ from lineup.store import (
     open_store,
     put_mesh,
 )
+from lineup_server.embedded import free_port
 
 
 def _tetra() -> Mesh:

@@ -18,9 +18,9 @@ import pytest
 from redis import Redis
 
 from jobs.dispatch import submit
-from lineup_server.embedded import EmbeddedError, EmbeddedRedis, EmbeddedStack, redis_server_binary
 from jobs.records import JobRecord, JobStatus, wait_for
 from jobs.runtime import get_job_store
+from lineup_server.embedded import EmbeddedError, EmbeddedRedis, EmbeddedStack, redis_server_binary
 from tests.queue_fixtures import make_settings
 
 pytestmark = pytest.mark.integration

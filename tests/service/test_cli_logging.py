@@ -17,8 +17,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from lineup_server.embedded import free_port
 from jobs.logging import JsonFormatter
+from lineup_server.embedded import free_port
 from tests.service.helpers import KEY_A, REDIS_URL, A, _redis_up
 
 

@@ -17,8 +17,8 @@ from fastapi.testclient import TestClient
 from redis import Redis
 
 from jobs.config import Settings
-from lineup_server.embedded import start_worker, stop_worker, wait_for_workers
 from jobs.records import JobStore
+from lineup_server.embedded import start_worker, stop_worker, wait_for_workers
 from service.main import create_app
 from tests.jobs.receiver import Receiver
 from tests.service.helpers import (

@@ -12,9 +12,9 @@ import pytest
 
 from jobs.config import env_for_subprocess
 from jobs.dispatch import submit
-from lineup_server.embedded import stop_worker, wait_for_workers
 from jobs.records import JobRecord, JobStatus, wait_for
 from jobs.runtime import get_job_store
+from lineup_server.embedded import stop_worker, wait_for_workers
 from tests.queue_fixtures import make_settings
 from worker.cli import worker_argv
 
