@@ -1,7 +1,10 @@
 # Lineup: one image for the API (`lineup api`) and the workers (`lineup worker`).
 #   docker build -t lineup .
-# The CPU build of torch is installed first from PyTorch's CPU index, so the image does
-# not pull CUDA libraries it cannot use on a CPU node.
+# torch is pinned to the version scripts/install.sh pins (TORCH_VERSION below; a test
+# keeps the two equal) and installed first, as the CPU build from PyTorch's CPU index,
+# so the image does not pull CUDA libraries it cannot use on a CPU node. The image
+# holds the server packages only; the Python client (lineup_client/) is its own
+# distribution and is not installed here.
 #
 # Everything a browser loads comes from inside the image, nothing from a CDN: the
 # studio's three.js from the npm registry in the build stage below (pinned by
@@ -31,14 +34,17 @@ RUN apt-get update && apt-get install -y --no-install-recommends libgl1 libx11-6
 RUN useradd --create-home --uid 10001 lineup && mkdir -p /data && chown lineup /data
 
 WORKDIR /app
-RUN pip install "torch>=2.2" --index-url https://download.pytorch.org/whl/cpu
+ARG TORCH_VERSION=2.13.0
+RUN pip install "torch==${TORCH_VERSION}" --index-url https://download.pytorch.org/whl/cpu
 COPY pyproject.toml README.md ./
 COPY lineup ./lineup
-COPY lineup_client ./lineup_client
 COPY jobs ./jobs
 COPY service ./service
 COPY worker ./worker
-RUN pip install ".[s3,cad]"
+COPY lineup_server ./lineup_server
+# all = server + neural + cad + render (the workers run stylizations and their plots);
+# s3: the artifact store in MinIO / S3 (docker-compose.yml)
+RUN pip install ".[all,s3]"
 # service/studio_mount.py serves node_modules/three from LINEUP_NODE_MODULES
 COPY --from=studio-assets /assets/node_modules ./node_modules
 

@@ -1,11 +1,15 @@
 #!/usr/bin/env bash
 # Install Lineup into ./.venv (and the front-end / test tools with --test).
 #
-#   bash scripts/install.sh          # library, CLI, service, worker
+#   bash scripts/install.sh          # library, CLI, service, worker, neural, CAD, renders
+#                                    # (the `all` extra) and the Python client
 #   bash scripts/install.sh --test   # + test dependencies, node_modules, headless Chromium
 #
-# torch: the CPU wheel is pinned first so pip never pulls a multi-GB CUDA build;
-# where /opt/wheels holds it (this workplace) it installs from disk.
+# torch: pinned and installed first (TORCH_VERSION; the Dockerfile pins the same one),
+# so the rest of the install never picks another build. It comes from wherever pip is
+# configured to look; for the CPU build (no multi-GB CUDA libraries) point pip at
+# PyTorch's CPU index (PIP_EXTRA_INDEX_URL=https://download.pytorch.org/whl/cpu) or,
+# offline, at a folder holding the CPU wheel (PIP_FIND_LINKS=/path/to/wheels).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -18,13 +22,16 @@ if [ ! -x .venv/bin/python ]; then
 fi
 . .venv/bin/activate
 python -m pip install -q --upgrade pip >/dev/null
+TORCH_VERSION=2.13.0
 if ! python -c "import torch" >/dev/null 2>&1; then
-  python -m pip install -q "torch==2.13.0"
+  python -m pip install -q "torch==${TORCH_VERSION}"
 fi
+# the root distribution with every extra the README documents (test: + the test tools),
+# and the client, which is its own distribution (lineup_client/pyproject.toml)
 if [ $want_test = 1 ]; then
-  python -m pip install -q -e ".[test]"
+  python -m pip install -q -e ".[all,test]" -e ./lineup_client
 else
-  python -m pip install -q -e .
+  python -m pip install -q -e ".[all]" -e ./lineup_client
 fi
 
 # three.js (served by the studio) and, for tests, the Khronos glTF validator and

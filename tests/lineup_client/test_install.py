@@ -1,4 +1,5 @@
-"""``pip install ./lineup_client`` into a clean venv: the client alone, httpx only.
+"""One distribution of the client: ``pip install ./lineup_client`` into a clean venv
+gives the client alone, httpx only, and the root wheel does not carry it.
 
 No index is used: the clean venv sees, through one ``.pth`` file, only httpx's own
 dependency closure and setuptools (the build backend), taken from this interpreter's
@@ -14,7 +15,9 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import tomllib
 import venv
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -114,3 +117,53 @@ def test_pip_install_of_the_client_alone(tmp_path: Path) -> None:
     assert {"__init__.py", "client.py", "aio.py", "webhooks.py", "py.typed"} <= files
     assert not {"pyproject.toml", "README.md"} & files
     assert sys.version_info >= (3, 10)
+
+
+def _root_packages() -> list[str]:
+    """The packages of the root wheel, found the way setuptools finds them."""
+    from setuptools import find_packages
+
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())
+    find = project["tool"]["setuptools"]["packages"]["find"]
+    return find_packages(where=str(REPO), include=find["include"],
+                         exclude=find.get("exclude", ()))
+
+
+def test_the_root_wheel_leaves_the_client_to_its_own_distribution() -> None:
+    packages = _root_packages()
+    assert not [p for p in packages if p.split(".")[0] == "lineup_client"], packages
+    assert {"lineup", "lineup.cli", "jobs", "service", "worker", "lineup_server"} <= set(
+        packages)
+    assert not [p for p in packages if p.split(".")[0] == "tests"]
+
+
+@pytest.mark.slow
+def test_root_wheel_contents_and_entry_point(tmp_path: Path) -> None:
+    """A real build (of a copy: pip writes build/ and *.egg-info beside the sources)."""
+    src = tmp_path / "src"
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(REPO / name, src / name)
+    skip = shutil.ignore_patterns("__pycache__", "build", "*.egg-info")
+    for pkg in {p.split(".")[0] for p in _root_packages()} | {"lineup_client"}:
+        shutil.copytree(REPO / pkg, src / pkg, ignore=skip)
+    out = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
+         "--disable-pip-version-check", "-q", "-w", str(tmp_path / "whl"), str(src)],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    (wheel,) = (tmp_path / "whl").glob("lineup-*.whl")
+    with zipfile.ZipFile(wheel) as zf:
+        names = zf.namelist()
+        tops = {n.split("/")[0] for n in names if not n.startswith("lineup-")}
+        entry = next(zf.read(n).decode() for n in names if n.endswith("entry_points.txt"))
+        meta = next(zf.read(n).decode() for n in names if n.endswith("/METADATA"))
+    assert tops == {"lineup", "lineup_server", "jobs", "service", "worker"}, tops
+    assert "lineup = lineup_server.cli:main" in entry
+    base = [line for line in meta.splitlines()
+            if line.startswith("Requires-Dist:") and "extra ==" not in line]
+    for heavy in ("torch", "fastapi", "celery", "matplotlib", "uvicorn", "redis"):
+        assert not [line for line in base if f" {heavy}" in line], (heavy, base)
+    for extra in ("server", "neural", "cad", "render", "all", "s3", "test"):
+        assert f"Provides-Extra: {extra}" in meta
