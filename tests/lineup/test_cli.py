@@ -230,6 +230,8 @@ RENAMED = [
     (["basis", "a"], "--solver", "--eigensolver", "dense", "eigensolver"),
     (["fit", "a", "-o", "x"], "--up", "--up-axis", "z", "up_axis"),
     (["fit", "a", "-o", "x"], "--forward", "--forward-axis", "x", "forward_axis"),
+    # registering stylize imports torch (lineup.neural.styles): a few seconds
+    (["stylize", "a", "-o", "x"], "--faces", "--target-faces", "400", "target_faces"),
 ]
 
 
