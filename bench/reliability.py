@@ -62,8 +62,14 @@ from redis import Redis  # noqa: E402
 
 from jobs.config import Settings, env_for_subprocess  # noqa: E402
 from jobs.dispatch import submit  # noqa: E402
-from jobs.embedded import EmbeddedRedis, free_port, start_worker, stop_worker, wait_for_workers  # noqa: E402,E501
 from jobs.store import TERMINAL, JobRecord, JobStatus, JobStore  # noqa: E402
+from lineup_server.embedded import (  # noqa: E402
+    EmbeddedRedis,
+    free_port,
+    start_worker,
+    stop_worker,
+    wait_for_workers,
+)
 
 sys.path.insert(0, str(ROOT / "bench"))
 from reliability_webhooks import print_webhook_table, run_webhooks  # noqa: E402
