@@ -39,7 +39,7 @@ import json
 import os
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -80,6 +80,14 @@ class Settings(BaseSettings):
     )
     api_keys_file: Path | None = Field(
         None, description="File with one `key=tenant` per line (# comments allowed)."
+    )
+    # OAuth2 / OIDC bearer tokens beside the keys (checked by service/core/tokens.py)
+    oauth_issuers: str = Field(
+        "",
+        description='Trusted JWT issuers, a JSON list: [{"issuer": "https://idp.example/", '
+        '"audience": "lineup", "jwks_url": "https://idp.example/jwks"}]; each entry also '
+        "takes jwks_file | hmac_secret, algorithms, tenant_claim, tenants, leeway_seconds "
+        "(docs/api.md, OAuth2 / OIDC tokens).",
     )
 
     # ------------------------------------------------------------------ input caps
@@ -202,6 +210,22 @@ class Settings(BaseSettings):
     # ------------------------------------------------------------------ logging
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
     json_logs: bool = Field(True, description="One JSON object per log line.")
+
+    @field_validator("oauth_issuers", mode="before")
+    @classmethod
+    def _issuers_json(cls, v: Any) -> Any:
+        if isinstance(v, list | tuple):  # Settings(oauth_issuers=[{...}]) in code
+            return json.dumps(list(v))
+        if isinstance(v, str) and v.strip():
+            doc = json.loads(v)  # a ValueError here is a validation error at start-up
+            if not isinstance(doc, list) or not all(isinstance(i, dict) for i in doc):
+                raise ValueError("oauth_issuers must be a JSON list of objects")
+        return v
+
+    @property
+    def oauth_issuer_list(self) -> list[dict[str, Any]]:
+        """``oauth_issuers`` parsed (each entry is checked by the API when it starts)."""
+        return json.loads(self.oauth_issuers) if self.oauth_issuers.strip() else []
 
     @field_validator("webhook_allowed_networks")
     @classmethod

@@ -48,7 +48,8 @@ from service.core.middleware import (
     RequestContextMiddleware,
 )
 from service.core.problems import PROBLEM_MEDIA_TYPE, Problem, install_problem_handlers
-from service.core.security import KeyRing
+from service.core.security import Authenticator, KeyRing
+from service.core.tokens import TokenVerifier
 from service.docs_mount import mount_docs
 from service.studio_mount import mount_studio
 
@@ -64,6 +65,9 @@ time from cached eigenbases.
 
 **Authentication**: `Authorization: Bearer <API key>`; every key belongs to one
 tenant, and a tenant never sees another tenant's meshes or jobs (they are 404).
+OAuth2 / OIDC access tokens (JWTs) of the issuers the operator configured go in the same
+header: a claim names the tenant, and the scopes `lineup:read` (GET) and
+`lineup:write` (POST, DELETE) say what the token may do.
 
 **Errors** are RFC 9457 `application/problem+json` documents with a stable `code`.
 
@@ -89,12 +93,15 @@ def create_app(
     r = redis if redis is not None else runtime.redis_client(s.redis_url)
     st = store if store is not None else runtime.artifact_store(s.store_location)
     keyring = KeyRing(s.api_key_map())
-    if not len(keyring):
-        log.warning("no API keys configured (LINEUP_API_KEYS / LINEUP_API_KEYS_FILE): "
-                    "every /v1 request will be refused")
+    tokens = TokenVerifier(s.oauth_issuer_list)  # a JWKS file is read (and checked) here
+    if not len(keyring) and not len(tokens):
+        log.warning("no API keys (LINEUP_API_KEYS / LINEUP_API_KEYS_FILE) and no token "
+                    "issuers (LINEUP_OAUTH_ISSUERS) configured: every /v1 request will be "
+                    "refused")
     ctx = AppContext(
         settings=s,
         keyring=keyring,
+        auth=Authenticator(keyring, tokens),
         redis=r,
         jobs=JobStore(r, s.namespace, ttl_seconds=s.result_ttl_seconds),
         store=st,

@@ -19,7 +19,7 @@ from jobs.config import Settings
 from jobs.store import JobStore
 from lineup.store import ArtifactStore
 from service.core.problems import ApiProblem
-from service.core.security import KeyRing
+from service.core.security import Authenticator, KeyRing, Principal
 
 
 @dataclass
@@ -34,6 +34,12 @@ class AppContext:
     #: in-process caches (decoded bases and meshes for /v1/preview)
     preview: Any = None
     state: dict[str, Any] = field(default_factory=dict)
+    #: API keys + bearer tokens (default: the keyring alone, no token issuers)
+    auth: Authenticator | None = None
+
+    def __post_init__(self) -> None:
+        if self.auth is None:
+            self.auth = Authenticator(self.keyring)
 
 
 async def get_ctx(request: Request) -> AppContext:
@@ -46,7 +52,9 @@ Ctx = Annotated[AppContext, Depends(get_ctx)]
 _bearer = HTTPBearer(
     auto_error=False,
     scheme_name="ApiKey",
-    description="API key: `Authorization: Bearer <key>`; each key belongs to one tenant.",
+    description="API key or OAuth2 access token (a JWT of a configured issuer): "
+    "`Authorization: Bearer <key or token>`; each key belongs to one tenant, a token names "
+    "its tenant in a claim and needs the scope `lineup:read` (GET) or `lineup:write`.",
 )
 
 
@@ -55,14 +63,19 @@ async def get_tenant(
     ctx: Ctx,
     _creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> str:
-    """The tenant of the request's API key (401 problem when missing or unknown).
+    """The tenant of the request's API key or token (401 problem when missing or
+    refused, 403 when a token lacks the method's scope).
 
     The small dependencies are ``async``: FastAPI runs a sync one in the thread pool,
     and those hops were most of the cost of a status read.
     """
-    tenant = ctx.keyring.authenticate(request.headers.get("authorization"))
-    request.state.tenant = tenant
-    return tenant
+    assert ctx.auth is not None
+    who: Principal = await ctx.auth.authenticate(
+        request.headers.get("authorization"), request.method
+    )
+    request.state.tenant = who.tenant
+    request.state.principal = who
+    return who.tenant
 
 
 Tenant = Annotated[str, Depends(get_tenant)]

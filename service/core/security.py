@@ -1,4 +1,4 @@
-"""API keys and tenants.
+"""API keys, bearer tokens and tenants.
 
 Every request under ``/v1`` carries ``Authorization: Bearer <key>``; each key belongs
 to one tenant (``LINEUP_API_KEYS="key1=tenant-a,key2=tenant-b"`` and/or a file named
@@ -8,6 +8,13 @@ by ``LINEUP_API_KEYS_FILE`` with one ``key=tenant`` per line, see
 Keys are kept only as SHA-256 digests, and a presented key is looked up by its digest:
 the comparison of secrets therefore never runs over the raw key bytes, so response
 times do not leak how much of a guessed key was right.
+
+Beside the keys, OAuth2 / OIDC access tokens (JWTs) of the configured issuers are
+accepted in the same header (:mod:`service.core.tokens`): a credential with exactly two
+dots is a JWT, anything else an API key (keys with two dots are refused when configured,
+and :func:`generate_key` never makes one). A key has full access; a token only its
+scopes: ``lineup:read`` for GET/HEAD, ``lineup:write`` for every other method
+(:class:`Authenticator`).
 
 Tenant isolation is enforced by the routes (every lookup is scoped by tenant, and a
 resource of another tenant is answered exactly like a missing one: 404, so ids cannot
@@ -20,9 +27,17 @@ import hashlib
 import re
 import secrets
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 from service.core.problems import ApiProblem
+from service.core.tokens import (
+    READ_SCOPE,
+    WRITE_SCOPE,
+    TokenError,
+    TokenVerifier,
+    looks_like_jwt,
+)
 
 _TENANT_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")
 _WWW_AUTH = {"WWW-Authenticate": 'Bearer realm="lineup"'}
@@ -44,6 +59,10 @@ class KeyRing:
                 )
             if len(key) < 8:
                 raise ValueError(f"API key for tenant {tenant!r} is shorter than 8 characters")
+            if looks_like_jwt(key):
+                raise ValueError(
+                    f"API key for tenant {tenant!r} has two '.' and would be taken for a JWT"
+                )
             self._by_digest[_digest(key)] = tenant
 
     def __len__(self) -> int:
@@ -81,6 +100,80 @@ class KeyRing:
                 401, "invalid-credentials", "the API key is not valid", headers=_WWW_AUTH
             )
         return tenant
+
+
+_READ_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+
+
+@dataclass(frozen=True)
+class Principal:
+    """Who is asking: the tenant, and the scopes (``None``: an API key, full access)."""
+
+    tenant: str
+    scopes: frozenset[str] | None = None
+    via: str = "api-key"  # or "token"
+    subject: str | None = None
+
+    def allows(self, scope: str) -> bool:
+        return self.scopes is None or scope in self.scopes
+
+
+def required_scope(method: str) -> str:
+    """``lineup:read`` for GET/HEAD(/OPTIONS), ``lineup:write`` for anything else."""
+    return READ_SCOPE if method.upper() in _READ_METHODS else WRITE_SCOPE
+
+
+class Authenticator:
+    """API keys (:class:`KeyRing`) and bearer tokens (:class:`TokenVerifier`) together."""
+
+    def __init__(self, keyring: KeyRing, tokens: TokenVerifier | None = None) -> None:
+        self.keyring = keyring
+        self.tokens = tokens if tokens is not None else TokenVerifier([])
+
+    async def authenticate(self, authorization: str | None, method: str) -> Principal:
+        """The principal of an ``Authorization`` header, allowed ``method``; else a problem.
+
+        401 for missing or refused credentials (a token's problem code says why), 403
+        ``insufficient-scope`` for a valid token without the method's scope.
+        """
+        credential = _bearer_credential(authorization)
+        if not looks_like_jwt(credential):
+            return Principal(self.keyring.authenticate(authorization))
+        try:
+            tok = await self.tokens.verify_async(credential)
+        except TokenError as exc:
+            if exc.status == 401:
+                raise ApiProblem(401, exc.code, exc.detail, headers=_token_challenge(exc)) from None
+            raise ApiProblem(exc.status, exc.code, exc.detail,
+                             headers={"Retry-After": "30"}) from None
+        who = Principal(tok.tenant, tok.scopes, "token", tok.subject)
+        scope = required_scope(method)
+        if not who.allows(scope):
+            raise ApiProblem(
+                403,
+                "insufficient-scope",
+                f"this token lacks the scope {scope!r} that {method.upper()} requests need "
+                f"(it has: {' '.join(sorted(tok.scopes)) or 'none'})",
+                headers={"WWW-Authenticate":
+                         f'Bearer realm="lineup", error="insufficient_scope", scope="{scope}"'},
+                required_scope=scope,
+            )
+        return who
+
+
+def _bearer_credential(authorization: str | None) -> str:
+    """The credential of a ``Bearer`` header (the KeyRing answers the malformed cases)."""
+    if not authorization:
+        return ""
+    scheme, _, credential = authorization.strip().partition(" ")
+    return credential.strip() if scheme.lower() == "bearer" else ""
+
+
+def _token_challenge(exc: TokenError) -> dict[str, str]:
+    # RFC 6750 section 3: the reason travels in the challenge too
+    desc = "".join(c if " " <= c <= "~" and c not in '"\\' else "'" for c in exc.detail)
+    return {"WWW-Authenticate":
+            f'Bearer realm="lineup", error="invalid_token", error_description="{desc}"'}
 
 
 def generate_key() -> str:
