@@ -10,6 +10,10 @@ For PLM integrations and scripts::
         job = lc.wait(job, progress=True)                # live events; tqdm bar if installed
         lc.download_result(job, "lineup.glb")
 
+Instead of ``api_key=``, ``token_provider=`` takes a callable giving OAuth2 access tokens
+(asked before every request); :class:`ClientCredentials` is one for the
+client-credentials grant, with a cache.
+
 :class:`AsyncLineupClient` has the same methods, awaited. Connection failures, 429 and
 503 are retried with backoff (``Retry-After`` honoured; :class:`RetryPolicy`); job
 ``POST`` s carry an ``Idempotency-Key`` so a retry never makes a second job.
@@ -23,6 +27,7 @@ Errors of the service (every 4xx/5xx is RFC 9457 ``application/problem+json``) r
 """
 
 from .aio import AsyncLineupClient
+from .auth import ClientCredentials, TokenRequestError
 from .client import LineupClient
 from .errors import JobFailedError, LineupAPIError, WebhookVerificationError
 from .retry import RetryPolicy
@@ -33,7 +38,7 @@ from .webhooks import verify_webhook
 __version__ = "0.2.0"
 
 __all__ = [
-    "AsyncLineupClient", "Delivery", "Job", "JobEvent", "JobFailedError", "LineupAPIError",
-    "LineupClient", "Mesh", "PrototypeSet", "RetryPolicy", "EventStreamUnavailableError", "Webhook",
-    "WebhookVerificationError", "verify_webhook",
+    "AsyncLineupClient", "ClientCredentials", "Delivery", "EventStreamUnavailableError", "Job",
+    "JobEvent", "JobFailedError", "LineupAPIError", "LineupClient", "Mesh", "PrototypeSet",
+    "RetryPolicy", "TokenRequestError", "Webhook", "WebhookVerificationError", "verify_webhook",
 ]

@@ -19,8 +19,9 @@ from typing import Any
 import httpx
 
 from . import calls
+from .auth import AsyncTokenProvider
 from .calls import Call, JobRef
-from .client import client_headers
+from .client import client_auth, client_headers
 from .errors import error_from_response
 from .retry import RetryPolicy
 from .types import Delivery, Job, Mesh, PrototypeSet, Webhook
@@ -35,17 +36,24 @@ from .waiting import (
 
 
 class AsyncLineupClient:
-    """Asynchronous client over one ``httpx.AsyncClient`` (arguments as LineupClient)."""
+    """Asynchronous client over one ``httpx.AsyncClient`` (arguments as LineupClient).
+
+    ``token_provider`` may be a plain or an ``async`` callable (or a
+    :class:`~lineup_client.auth.ClientCredentials`, fetched without blocking the loop).
+    """
 
     def __init__(
-        self, base_url: str, api_key: str, *, timeout: float = 60.0,
+        self, base_url: str, api_key: str | None = None, *,
+        token_provider: AsyncTokenProvider | None = None, timeout: float = 60.0,
         retry: RetryPolicy | None = None, transport: httpx.AsyncBaseTransport | None = None,
         headers: Mapping[str, str] | None = None,
     ) -> None:
         self.retry = retry or RetryPolicy()
+        auth = client_auth(api_key, token_provider)
         self._http = httpx.AsyncClient(base_url=base_url.rstrip("/"),
                                        headers=client_headers(api_key, headers),
-                                       timeout=timeout, transport=transport)
+                                       timeout=timeout, transport=transport,
+                                       auth=auth)
 
     async def aclose(self) -> None:
         await self._http.aclose()

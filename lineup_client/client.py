@@ -10,6 +10,7 @@ from typing import Any
 import httpx
 
 from . import calls
+from .auth import BearerAuth, TokenProvider
 from .calls import Call, JobRef
 from .errors import LineupAPIError, error_from_response
 from .retry import RetryPolicy
@@ -26,10 +27,21 @@ from .waiting import (
 USER_AGENT = "lineup-client/0.2"
 
 
-def client_headers(api_key: str, extra: Mapping[str, str] | None) -> dict[str, str]:
-    headers = {"Authorization": f"Bearer {api_key}", "User-Agent": USER_AGENT}
+def client_headers(api_key: str | None, extra: Mapping[str, str] | None) -> dict[str, str]:
+    headers = {"User-Agent": USER_AGENT}
+    if api_key is not None:
+        headers["Authorization"] = f"Bearer {api_key}"
     headers.update(extra or {})
     return headers
+
+
+def client_auth(api_key: str | None, token_provider: object) -> BearerAuth | None:
+    """The ``httpx`` auth of a client: ``None`` for an API key (a fixed header)."""
+    if (api_key is None) == (token_provider is None):
+        raise ValueError("give either api_key or token_provider (not both)")
+    if token_provider is not None and not callable(token_provider):
+        raise TypeError("token_provider must be a callable returning a token")
+    return BearerAuth(token_provider) if token_provider is not None else None  # type: ignore[arg-type]
 
 
 class LineupClient:
@@ -38,6 +50,10 @@ class LineupClient:
     Args:
         base_url: e.g. ``http://127.0.0.1:8000``.
         api_key: sent as ``Authorization: Bearer <key>``.
+        token_provider: instead of ``api_key``: a callable returning an OAuth2 access
+            token, called before every request (so it can refresh; e.g.
+            :class:`~lineup_client.auth.ClientCredentials`). After a 401 a provider with
+            ``invalidate()`` is asked once more and the request sent again.
         timeout: seconds per request.
         retry: when and how long to retry (:class:`~lineup_client.retry.RetryPolicy`;
             ``RetryPolicy(max_retries=0)`` turns retrying off).
@@ -45,14 +61,17 @@ class LineupClient:
     """
 
     def __init__(
-        self, base_url: str, api_key: str, *, timeout: float = 60.0,
+        self, base_url: str, api_key: str | None = None, *,
+        token_provider: TokenProvider | None = None, timeout: float = 60.0,
         retry: RetryPolicy | None = None, transport: httpx.BaseTransport | None = None,
         headers: Mapping[str, str] | None = None,
     ) -> None:
         self.retry = retry or RetryPolicy()
+        auth = client_auth(api_key, token_provider)
         self._http = httpx.Client(base_url=base_url.rstrip("/"),
                                   headers=client_headers(api_key, headers),
-                                  timeout=timeout, transport=transport)
+                                  timeout=timeout, transport=transport,
+                                  auth=auth)
 
     # ------------------------------------------------------------------ plumbing
     def close(self) -> None:
