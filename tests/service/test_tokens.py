@@ -325,3 +325,12 @@ def test_a_missing_jwks_file_fails_at_start(tmp_path: Path) -> None:
 def test_api_keys_that_look_like_jwts_are_refused() -> None:
     with pytest.raises(ValueError, match="taken for a JWT"):
         KeyRing({"part.two.three": "tenant-a"})
+
+
+def test_the_example_configuration_in_the_docs_is_valid() -> None:
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "api.md").read_text()
+    example = doc.split("LINEUP_OAUTH_ISSUERS='", 1)[1].split("'", 1)[0]
+    entries = json.loads(example)
+    assert len(entries) == 2
+    for entry in entries:
+        IssuerConfig.model_validate(entry)
