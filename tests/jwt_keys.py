@@ -44,8 +44,8 @@ class SigningKey:
         return d
 
 
-def rsa_key(kid: str | None = None, alg: str = "RS256") -> SigningKey:
-    priv = rsa.generate_private_key(public_exponent=65537, key_size=2048)
+def rsa_key(kid: str | None = None, alg: str = "RS256", bits: int = 2048) -> SigningKey:
+    priv = rsa.generate_private_key(public_exponent=65537, key_size=bits)
     return SigningKey(kid or f"rsa-{uuid.uuid4().hex[:8]}", alg, priv)
 
 

@@ -8,10 +8,12 @@ when all of this holds:
   :class:`IssuerConfig`), compared exactly;
 * its header's ``alg`` is one of *that issuer's* ``algorithms``. ``none`` is never one,
   and an HMAC algorithm (``HS256`` ...) only for an issuer configured with a shared
-  ``hmac_secret`` (which then has no JWKS): a key from a JWKS is never used as an HMAC
-  secret, so a token "signed" with an issuer's public key is refused;
+  ``hmac_secret`` (then it has no JWKS; the secret has at least the hash's size in
+  bytes): a key from a JWKS is never used as an HMAC secret, so a token "signed" with an
+  issuer's public key is refused;
 * it is signed by a key of the issuer: the JWKS key named by the header's ``kid``
-  (a JWKS with one key serves tokens without ``kid``), of a type that fits ``alg``;
+  (a JWKS with one key serves tokens without ``kid``), of a type that fits ``alg``, RSA
+  keys of at least 2048 bits (the header's ``jwk`` / ``jku`` / ``x5u`` are ignored);
 * ``exp`` is present and not passed, ``nbf`` / ``iat`` not in the future, both with
   ``leeway_seconds`` of clock skew; ``aud`` names the issuer's ``audience``;
 * the claim ``tenant_claim`` (default ``"tenant"``) holds a tenant name (and one of the
@@ -46,6 +48,7 @@ from typing import Any
 import httpx
 import jwt
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from starlette.concurrency import run_in_threadpool
 
 log = logging.getLogger("lineup.api.tokens")
 
@@ -144,8 +147,12 @@ class IssuerConfig(BaseModel):
                 raise ValueError(
                     f"issuer {self.issuer!r} has an hmac_secret: its algorithms must be HS*"
                 )
-            if len(self.hmac_secret.encode()) < 32:
-                raise ValueError(f"issuer {self.issuer!r}: hmac_secret needs >= 32 bytes")
+            need = max(int(a[2:]) // 8 for a in self.algorithms)  # RFC 7518 3.2: >= hash size
+            if len(self.hmac_secret.encode()) < need:
+                raise ValueError(
+                    f"issuer {self.issuer!r}: hmac_secret needs >= {need} bytes for "
+                    f"{', '.join(self.algorithms)}"
+                )
         elif hmac:
             raise ValueError(
                 f"issuer {self.issuer!r}: {', '.join(hmac)} needs an explicit hmac_secret "
@@ -385,7 +392,9 @@ class TokenVerifier:
             claims = jwt.decode(
                 token, key, algorithms=[alg], audience=cfg.audience, issuer=cfg.issuer,
                 leeway=cfg.leeway_seconds,
-                options={"require": ["exp", "iss", "aud"], "verify_iat": True},
+                # short RSA keys (< 2048 bits) are refused, not merely warned about
+                options={"require": ["exp", "iss", "aud"], "verify_iat": True,
+                         "enforce_minimum_key_length": True},
             )
         except jwt.ExpiredSignatureError as exc:
             raise TokenError("token-expired", "the token has expired") from exc
@@ -402,7 +411,9 @@ class TokenVerifier:
             raise TokenError("token-issuer-unknown", str(exc)) from exc
         except jwt.InvalidAlgorithmError as exc:
             raise TokenError("token-algorithm-refused", str(exc)) from exc
-        except jwt.PyJWTError as exc:  # bad signature, malformed claims, unusable key
+        except jwt.InvalidKeyError as exc:
+            raise TokenError("token-invalid", f"the issuer's key is refused: {exc}") from exc
+        except jwt.PyJWTError as exc:  # bad signature, malformed claims
             raise TokenError("token-invalid", f"the token is not valid: {exc}") from exc
         tenant = claims.get(cfg.tenant_claim)
         if not isinstance(tenant, str) or not _TENANT_RE.match(tenant):
@@ -425,6 +436,4 @@ class TokenVerifier:
         try:
             return self.verify(token, fetch=False)
         except _FetchNeeded:
-            from starlette.concurrency import run_in_threadpool
-
             return await run_in_threadpool(self.verify, token)

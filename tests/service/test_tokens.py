@@ -21,7 +21,13 @@ from redis import Redis
 
 from jobs.records import JobStore
 from service.core.security import KeyRing
-from service.core.tokens import IssuerConfig, TokenVerifier
+from service.core.tokens import (
+    IssuerConfig,
+    TokenError,
+    TokenVerifier,
+    _FetchNeeded,
+    _UrlKeys,
+)
 from service.main import create_app
 from tests.jwt_keys import (
     b64url,
@@ -50,6 +56,7 @@ SECRET = "a-shared-secret-of-at-least-32-bytes!"
 RSA_FILE, EC_FILE = rsa_key("file-rsa"), ec_key("file-ec")
 RSA_URL, RSA_URL_NEXT, RSA_RATE = rsa_key("url-1"), rsa_key("url-2"), rsa_key("rate-1")
 IMPOSTOR = rsa_key("file-rsa")  # same kid as RSA_FILE, another key
+SHORT = rsa_key("file-rsa-1024", bits=1024)
 
 
 def _closed_port() -> int:
@@ -72,7 +79,7 @@ def client(idp: Any, tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestC
         pytest.skip(f"no Redis at {REDIS_URL}")
     tmp = tmp_path_factory.mktemp("tokens")
     jwks_file = tmp / "jwks.json"
-    jwks_file.write_text(json.dumps(jwks(RSA_FILE, EC_FILE)))
+    jwks_file.write_text(json.dumps(jwks(RSA_FILE, EC_FILE, SHORT)))
     issuers = [
         {"issuer": FILE_ISS, "audience": AUD, "jwks_file": str(jwks_file),
          "algorithms": ["RS256", "ES256"], "leeway_seconds": 30},
@@ -206,6 +213,9 @@ def test_a_bad_signature_or_a_malformed_token_is_401_token_invalid(client: TestC
     forged = json.loads(b64url_decode(payload)) | {"tenant": "tenant-b"}
     refused(client, f"{head}.{b64url(json.dumps(forged).encode())}.{sig}", "token-invalid")
     refused(client, file_token(exp=None), "token-invalid")  # no expiry: never accepted
+    with pytest.warns(UserWarning, match="1024 bits"):  # PyJWT warns the signer too
+        short = sign(SHORT, claims(FILE_ISS, AUD))
+    assert "1024 bits" in refused(client, short, "token-invalid")["detail"]
 
 
 def test_a_token_without_a_tenant_is_401(client: TestClient) -> None:
@@ -309,6 +319,7 @@ def test_unknown_kids_do_not_hammer_the_issuer(client: TestClient, idp: Any) -> 
     ({"hmac_secret": SECRET}, "exactly one of"),
     ({"jwks_url": None}, "exactly one of"),
     ({"jwks_url": "file:///etc/jwks"}, "http(s) URL"),
+    ({"algorithms": ["HS512"], "hmac_secret": SECRET, "jwks_url": None}, ">= 64 bytes"),
 ])
 def test_unsafe_issuer_configurations_are_refused(entry: dict[str, Any], message: str) -> None:
     base = {"issuer": "https://x.test/", "audience": AUD, "jwks_url": "https://x.test/jwks"}
@@ -334,3 +345,24 @@ def test_the_example_configuration_in_the_docs_is_valid() -> None:
     assert len(entries) == 2
     for entry in entries:
         IssuerConfig.model_validate(entry)
+
+
+def test_a_jwks_url_is_kept_for_its_ttl_and_stale_keys_outlive_an_outage(idp: Any) -> None:
+    now = [0.0]
+    idp.docs["/ttl/jwks"] = jwks(RSA_URL)
+    keys = _UrlKeys(url_of(idp, "/ttl/jwks"), ttl=300, min_refetch=30, timeout=2,
+                    clock=lambda: now[0])
+    assert keys.key(RSA_URL.kid, fetch=True)["kid"] == RSA_URL.kid
+    now[0] = 299
+    keys.key(RSA_URL.kid, fetch=False)  # cached: no fetch needed
+    assert idp.hits["/ttl/jwks"] == 1
+    now[0] = 301
+    with pytest.raises(_FetchNeeded):  # the async path then fetches in a thread
+        keys.key(RSA_URL.kid, fetch=False)
+    del idp.docs["/ttl/jwks"]  # the issuer is down (404)
+    assert keys.key(RSA_URL.kid, fetch=True)["kid"] == RSA_URL.kid  # stale keys keep serving
+    assert idp.hits["/ttl/jwks"] == 2
+    keys.key(RSA_URL.kid, fetch=False)  # and no new attempt within min_refetch
+    with pytest.raises(TokenError) as te:
+        keys.key("unknown", fetch=True)
+    assert te.value.code == "token-key-unknown" and idp.hits["/ttl/jwks"] == 2
