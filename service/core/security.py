@@ -24,6 +24,7 @@ be enumerated across tenants); this module only says *who* is asking.
 from __future__ import annotations
 
 import hashlib
+import math
 import re
 import secrets
 from collections.abc import Mapping
@@ -144,8 +145,9 @@ class Authenticator:
         except TokenError as exc:
             if exc.status == 401:
                 raise ApiProblem(401, exc.code, exc.detail, headers=_token_challenge(exc)) from None
+            wait = math.ceil(exc.retry_after) if exc.retry_after is not None else 5
             raise ApiProblem(exc.status, exc.code, exc.detail,
-                             headers={"Retry-After": "30"}) from None
+                             headers={"Retry-After": str(wait)}) from None
         who = Principal(tok.tenant, tok.scopes, "token", tok.subject)
         scope = required_scope(method)
         if not who.allows(scope):

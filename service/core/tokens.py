@@ -73,11 +73,13 @@ def looks_like_jwt(credential: str) -> bool:
 class TokenError(Exception):
     """A token was refused: ``status`` (401, or 503), problem ``code``, ``detail``."""
 
-    def __init__(self, code: str, detail: str, status: int = 401) -> None:
+    def __init__(self, code: str, detail: str, status: int = 401,
+                 retry_after: float | None = None) -> None:
         super().__init__(detail)
         self.code = code
         self.detail = detail
         self.status = status
+        self.retry_after = retry_after  # for a 503: seconds until the keys are tried again
 
 
 class _FetchNeeded(Exception):  # noqa: N818 - control flow: "run me again, fetching allowed"
@@ -239,8 +241,7 @@ class _UrlKeys(_KeySource):
             if k is None and recent:
                 raise TokenError("token-key-unknown", _unknown_kid(kid))
         elif recent:
-            raise TokenError("token-keys-unavailable",
-                             f"the issuer's keys could not be fetched from {self.url}", 503)
+            raise self._unavailable(self.min_refetch - (now - seen))
         if not fetch:
             raise _FetchNeeded
         self._refresh(seen, stale_ok=keys is not None)
@@ -267,11 +268,15 @@ class _UrlKeys(_KeySource):
             except (httpx.HTTPError, ValueError) as exc:
                 log.warning("fetching the JWKS %s failed: %s", self.url, exc)
                 if not stale_ok:
-                    raise TokenError("token-keys-unavailable",
-                                     f"the issuer's keys could not be fetched from {self.url}",
-                                     503) from exc
+                    raise self._unavailable(self.min_refetch) from exc
                 return  # keep serving the keys already held
             self.keys, self.fetched_at = keys, self.clock()
+
+
+    def _unavailable(self, wait: float) -> TokenError:
+        return TokenError("token-keys-unavailable",
+                          f"the issuer's keys could not be fetched from {self.url}", 503,
+                          retry_after=max(1.0, wait))
 
 
 def _unknown_kid(kid: str | None) -> str:

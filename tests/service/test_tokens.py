@@ -229,6 +229,9 @@ def test_a_token_without_a_tenant_is_401(client: TestClient) -> None:
 def test_unreachable_keys_are_503_not_a_client_error(client: TestClient) -> None:
     body = refused(client, sign(RSA_URL, claims(DOWN_ISS, AUD)), "token-keys-unavailable", 503)
     assert "could not be fetched" in body["detail"]
+    r = client.get("/v1/meshes", headers=bearer(sign(RSA_URL, claims(DOWN_ISS, AUD))))
+    assert r.status_code == 503  # not tried again within jwks_min_refetch_seconds (30) ...
+    assert 1 <= int(r.headers["retry-after"]) <= 30  # ... and Retry-After says when it is
 
 
 # ------------------------------------------------------------------ scopes
