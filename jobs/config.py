@@ -81,7 +81,7 @@ class Settings(BaseSettings):
     api_keys_file: Path | None = Field(
         None, description="File with one `key=tenant` per line (# comments allowed)."
     )
-    # OAuth2 / OIDC bearer tokens beside the keys (checked by service/core/tokens.py)
+    # OAuth2 / OIDC bearer tokens beside the keys (each entry is checked by the API at start)
     oauth_issuers: str = Field(
         "",
         description='Trusted JWT issuers, a JSON list: [{"issuer": "https://idp.example/", '
