@@ -230,7 +230,7 @@ def test_end_to_end_client_credentials_against_the_app(token_endpoint: Any,
         pytest.skip(f"no Redis at {REDIS_URL}")
     from redis import Redis
 
-    from jobs.records import JobStore
+    from jobs.store import JobStore
     from service.main import create_app
 
     key = rsa_key("idp-1")

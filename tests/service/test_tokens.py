@@ -19,7 +19,7 @@ import pytest
 from fastapi.testclient import TestClient
 from redis import Redis
 
-from jobs.records import JobStore
+from jobs.store import JobStore
 from service.core.security import KeyRing
 from service.core.tokens import (
     IssuerConfig,
