@@ -102,6 +102,7 @@ class Reaper(Periodic):
         self.stats = {"requeued": 0, "failed": 0, "canceled": 0, "resent": 0, "lost": 0}
         self._next_sweep = time.monotonic() + 60.0  # not in the first minute of a start
         self._next_lost_check = time.monotonic()
+        self._migrated = False
 
     def _hold_lock(self) -> bool:
         # a dead holder blocks 2 passes at most
@@ -115,6 +116,11 @@ class Reaper(Periodic):
         """One pass (public for tests): reconcile ``running`` records, and re-send the
         ``queued`` ones after a Redis restart. Every reaper also checks the epoch
         (:mod:`jobs.epoch`) and re-seeds after a data loss."""
+        if not self._migrated:
+            # here and not only at start: a process that starts while Redis is down
+            # must still start (and answer 503s), and migrates once Redis is back
+            self.jobs.migrate_keys()
+            self._migrated = True
         _, lost = current_epoch(self.jobs, self.store)
         if lost and self.on_data_loss is not None:
             self.on_data_loss()
@@ -240,14 +246,14 @@ def sweep_expired_artifacts(settings: Settings, jobs: JobStore, store: Any) -> i
 def start_reaper(settings: Settings, jobs: JobStore, role: str) -> Reaper:
     """The reaper thread of a worker's main process or of an API process.
 
-    Starting it also moves the keys an older layout wrote (:meth:`JobStore.migrate_keys`):
-    every worker and every API with a reaper passes here when it starts.
+    Its first pass also moves the keys an older layout wrote (:meth:`JobStore.migrate_keys`):
+    every worker and every API with a reaper runs one (Redis down at start: once it is
+    back).
     """
     def reseed() -> None:
         if settings.register_builtin:
             ensure_builtin(settings)
 
-    jobs.migrate_keys()
     owner = f"{role}:{socket.gethostname()}:{os.getpid()}"
     return Reaper(settings, jobs, requeue, owner, store=get_store(settings),
                   on_data_loss=reseed, resend=enqueue).start()

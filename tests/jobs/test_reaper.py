@@ -139,11 +139,16 @@ def test_abandoned_jobs_go_back_uncharged(private: tuple[Settings, JobStore]) ->
     assert jobs.get(elsewhere.id).status is JobStatus.running  # type: ignore[union-attr]
 
 
-def test_start_reaper_migrates_the_key_layout(private: tuple[Settings, JobStore]) -> None:
-    """Every API and worker passes through start_reaper when it starts."""
+def test_the_reapers_first_pass_migrates_the_key_layout(private: tuple[Settings, JobStore]
+                                                         ) -> None:
+    """Every API and worker starts a reaper; its first pass (not its start, which must
+    work with Redis down) moves the old layout's keys."""
     s, jobs = private
     jobs.r.sadd(f"{jobs.ns}:psets:t", "cars")
-    reaper.start_reaper(s, jobs, "test").stop()
+    r = reaper.start_reaper(s, jobs, "test")
+    r.stop()
+    assert jobs.r.smembers(jobs.keys.prototype_sets("t")) == set()
+    r.tick()
     assert jobs.r.smembers(jobs.keys.prototype_sets("t")) == {b"cars"}
 
 
