@@ -5,6 +5,16 @@ import { ApiError } from './api.js';
 
 export const $ = (id) => document.getElementById(id);
 
+/**
+ * Scroll the page (as little as it takes) so the element is wholly in the window, when
+ * it is not: what a button further down the page just put into the 3D view is seen.
+ */
+export function bringIntoView(el) {
+  const r = el.getBoundingClientRect();
+  if (r.top >= 0 && r.bottom <= window.innerHeight && r.left >= 0 && r.right <= window.innerWidth) return;
+  el.scrollIntoView({ block: r.height <= window.innerHeight ? 'nearest' : 'start', inline: 'nearest' });
+}
+
 export function announce(text) {
   // Clear first so the same sentence twice is announced twice (a timer, not a frame:
   // frames stop in a background tab, the status must not).

@@ -25,8 +25,10 @@ import { hooks, state } from './state.js';
  * @param {object} set the prototype set
  */
 function readFitOptions(set) {
-  const template = $('fit-template').value || ((set.members || [])[0] || {}).name || '';
-  const member = (set.members || []).find((m) => m.name === template);
+  // "" is the default: no template in the request, the API takes the set's first member
+  const template = $('fit-template').value;
+  const used = template || ((set.members || [])[0] || {}).name || '';
+  const member = (set.members || []).find((m) => m.name === used);
   const rec = member ? state.meshes.find((m) => m.id === member.mesh_id) : null;
   const field = $('fit-landmarks');
   const { landmarks, error } = parseLandmarks(field.value, rec ? rec.n_vertices : null);

@@ -67,8 +67,10 @@ export function selectedStyle() {
 }
 
 /**
- * The template select: the set's members, the first (the API's default) selected unless
- * the user picked another member of the same set.
+ * The template select, by the API's rule (FitCreate.template): first "the default", the
+ * value "" (no template in the request: the API takes the set's first member, named in
+ * the option), then the set's other members, each asked for by name. The default stays
+ * selected unless the user picked another member of the same set.
  * @param {object|null} set
  */
 function renderTemplates(set) {
@@ -76,9 +78,11 @@ function renderTemplates(set) {
   const names = set ? (set.members || []).map((m) => m.name) : [];
   if (sel.dataset.set === (set ? set.name : '') && sel.options.length === names.length) return;
   const keep = sel.value;
-  sel.replaceChildren(...names.map((n, i) => option(n, i ? n : `${n} (default)`)));
+  sel.replaceChildren(...names.map((n, i) => (i
+    ? option(n, n)
+    : option('', `${n} (the default: the set's first member)`))));
   sel.dataset.set = set ? set.name : '';
-  if (names.includes(keep)) sel.value = keep;
+  if (names.slice(1).includes(keep)) sel.value = keep;
 }
 
 /**

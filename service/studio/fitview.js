@@ -6,7 +6,7 @@
 // A re-fit that did not replace the fit in use (refused, failed, canceled) is shown
 // under it ("Last re-fit"), so the report above stays the one of what the view shows.
 
-import { $, announce, shortId, showProblem } from './dom.js';
+import { $, announce, bringIntoView, shortId, showProblem } from './dom.js';
 import { optionRows } from './fitoptions.js';
 import { reportRows } from './fitreport.js';
 import { fitKey, fittedVersion, renderFitNote } from './fitstate.js';
@@ -127,6 +127,7 @@ export async function showFit({ originalId, fittedId, report, jobId = null, para
   state.fitShown = { jobId, originalId, fittedId, setName, original: false };
   renderUseFit();
   $('viewport-empty').hidden = true;
+  bringIntoView($('viewport')); // the Fit button may be far down the page (the options)
   $('viewport').setAttribute('aria-label',
     `3D view of the fit of ${original}: the fitted mesh, the original as a wireframe; arrow keys pan the camera`);
   for (const e of state.jobs.values()) e.el.classList.toggle('current', e.job.id === jobId);

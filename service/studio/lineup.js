@@ -3,13 +3,16 @@
 // spectral line-up gets live tuning (preview.js).
 
 import { itemsOf, keyStore } from './api.js';
-import { $, announce, option, shortId, showProblem } from './dom.js';
+import { $, announce, bringIntoView, option, shortId, showProblem } from './dom.js';
 import { openFitJob, styleForLineup } from './fit.js';
 import { renderFitNote } from './fitstate.js';
 import { showReport } from './fitview.js';
 import { describeJob, submitJob } from './jobs.js';
 import { metricsLine } from './neural.js';
-import { caption, currentWeights, loadSources, prepareTuning, setTuningEnabled, updateSliderRanges } from './preview.js';
+import {
+  bandsForNewStyle, bandsFromJob, caption, currentWeights, loadSources, prepareTuning, setTuningEnabled,
+  updateSliderRanges,
+} from './preview.js';
 import { api, state } from './state.js';
 
 const BASES_PENDING = new Set(['pending', 'queued', 'running']);
@@ -82,9 +85,25 @@ async function startLineup(ev) {
     style,
     prototype_set: $('set-select').value || undefined,
     method: $('method-select').value,
-    solver: $('solver-select').value,
-    weights: currentWeights(),
+    [await routeField()]: $('route-select').value,
+    weights: currentWeights(), // what the form's bands note says
   }, $('lineup-error'));
+}
+
+/**
+ * The request body's name of the route (auto, exact, fast): "route" (docs/glossary.md)
+ * where the API's schema has it, else "solver", its name before the rename (an API that
+ * does not know "route" answers it with a 422: its bodies forbid unknown fields). Read
+ * once per page from the API's /openapi.json.
+ */
+function routeField() {
+  if (!state.routeField) {
+    state.routeField = api.get('/openapi.json').then((doc) => {
+      const props = ((((doc || {}).components || {}).schemas || {}).LineupCreate || {}).properties || {};
+      return 'solver' in props && !('route' in props) ? 'solver' : 'route';
+    }).catch(() => 'route');
+  }
+  return state.routeField;
 }
 
 /** Members of a line-up job: name -> prototype mesh id (what /v1/preview mixes onto). */
@@ -117,6 +136,7 @@ export async function openJob(id) {
     $('show-original').disabled = true; // no fit in the view any more
     $('use-fit').hidden = true;
     $('viewport-empty').hidden = true;
+    bringIntoView($('viewport')); // Start line-up or View may be far down the page
     $('viewport').setAttribute('aria-label',
       `3D view of ${describeJob(job)}: ${names.join(', ')}; arrow keys pan the camera`);
     for (const e of state.jobs.values()) e.el.classList.toggle('current', e.job.id === id);
@@ -126,6 +146,8 @@ export async function openJob(id) {
     state.shown = spectral
       ? { jobId: id, style: job.params.style_mesh, method, members, ready: false }
       : null;
+    // the sliders show the bands this line-up was made with (read back from the job)
+    if (spectral) bandsFromJob(job, `the shown line-up (${shortId(id)})`);
     state.preview.rounds = 0;
     state.preview.dirty = false;
     setTuningEnabled(false);
@@ -192,4 +214,5 @@ async function showStyle(meshId) {
 export function wireLineup() {
   $('lineup-form').addEventListener('submit', startLineup);
   $('set-select').addEventListener('change', () => updateSliderRanges(currentSet()));
+  $('style-select').addEventListener('change', bandsForNewStyle);
 }

@@ -94,9 +94,12 @@ async function uploadFiles(files) {
   await refreshMeshes();
   // both forms follow the newest upload: it is what the user wants to work on next
   if (last) {
+    const before = $('style-select').value;
     $('style-select').value = last.id;
     $('neural-content').value = last.id;
-    renderFitNote();
+    // another style: what follows a change of the select (the fit note, the bands' defaults)
+    if (before !== last.id) $('style-select').dispatchEvent(new Event('change'));
+    else renderFitNote();
   }
 }
 

@@ -3,6 +3,7 @@
 // buffers in place; the heat-map toggle; getting the bases ready that the sliders reach.
 
 import { ApiError } from './api.js';
+import { bandsNote, defaultPositions, positionsOf, weightsOf } from './bands.js';
 import { $, announce, showProblem } from './dom.js';
 import { ensurePolling, renderJob } from './jobs.js';
 import { api, state } from './state.js';
@@ -17,6 +18,8 @@ export function updateSliderRanges(set) {
   // The sliders reach as far as the cached bases do (the set's basis k): a live re-mix
   // needs max(content cut-off, style band start, finite style band end) modes.
   const k = (set && set.basis_k) || 100;
+  // the defaults stay the defaults of the new reach (not the old split, silently "tuned")
+  const wasDefault = $('lineup-bands').dataset.bands === 'default';
   state.basisK = k;
   const hi = $('style-hi');
   const hiWasTop = hi.value === hi.max;
@@ -24,6 +27,7 @@ export function updateSliderRanges(set) {
   hi.max = String(k + 1); // the last step means "to the top of the spectrum"
   if (hiWasTop) hi.value = hi.max;
   $('ramp').max = String(Math.max(1, Math.floor(k / 2)));
+  if (wasDefault) setPositions(defaultPositions(k));
   syncOutputs();
 }
 
@@ -40,17 +44,43 @@ export function syncOutputs() {
   hi.setAttribute('aria-valuetext', styleTop() ? 'top of the spectrum' : hi.value);
   $('ramp-out').value = $('ramp').value;
   $('style-gain-out').value = Number($('style-gain').value).toFixed(2);
+  renderBandsNote();
 }
 
-/** The MixWeights of the sliders. The rightmost "to" position means the top of the spectrum. */
-export function currentWeights() {
-  const lo = Number($('style-lo').value);
+/** The sliders' positions (bands.js); styleHi null = the top of the spectrum. */
+function positions() {
   return {
-    content_band: [0, Math.max(1, Number($('content-cut').value))],
-    style_band: [lo, styleTop() ? null : Math.max(Number($('style-hi').value), lo + 1)],
+    contentCut: Number($('content-cut').value),
+    styleLo: Number($('style-lo').value),
+    styleHi: styleTop() ? null : Number($('style-hi').value),
     ramp: Number($('ramp').value),
-    style_gain: Number($('style-gain').value),
+    styleGain: Number($('style-gain').value),
   };
+}
+
+function setPositions(pos) {
+  $('content-cut').value = String(pos.contentCut);
+  $('style-lo').value = String(pos.styleLo);
+  $('style-hi').value = pos.styleHi === null ? $('style-hi').max : String(pos.styleHi);
+  $('ramp').value = String(pos.ramp);
+  $('style-gain').value = String(pos.styleGain);
+}
+
+/** The MixWeights of the sliders: what Start line-up sends (and what a preview mixes). */
+export function currentWeights() {
+  return weightsOf(positions());
+}
+
+/**
+ * The line-up form's note on the bands Start line-up will send: the defaults, the
+ * bands of the line-up opened last, or "your tuned bands", with Reset to defaults.
+ */
+export function renderBandsNote() {
+  const note = bandsNote(positions(), state.basisK, state.bandsFrom);
+  const box = $('lineup-bands');
+  box.dataset.bands = note.state;
+  $('lineup-bands-text').textContent = note.text;
+  $('bands-default').hidden = note.state === 'default';
 }
 
 function onSlider(ev) {
@@ -69,19 +99,47 @@ function onSlider(ev) {
   const room = 2 * (state.basisK - Math.max(...edges));
   const ramp = $('ramp');
   if (Number(ramp.value) > room) ramp.value = String(Math.max(0, room));
+  state.bandsFrom = null; // the user's own bands from now on
+  $('bands-inexact').hidden = true;
   syncOutputs();
   schedulePreview();
 }
 
-function resetBands() {
-  // the paper's split: content = modes [0, 100), style = everything above
-  $('content-cut').value = String(Math.min(100, state.basisK));
-  $('style-lo').value = String(Math.min(100, state.basisK));
-  $('style-hi').value = $('style-hi').max;
-  $('ramp').value = '0';
-  $('style-gain').value = '1';
+/** The defaults (the paper's split within the set's k) on the sliders, and the view re-mixed. */
+export function resetBands() {
+  state.bandsFrom = null;
+  $('bands-inexact').hidden = true;
+  setPositions(defaultPositions(state.basisK));
   syncOutputs();
   schedulePreview();
+}
+
+/**
+ * A new style mesh starts from the default bands: the ones tuned for another style are
+ * not carried over into its line-up without a word.
+ */
+export function bandsForNewStyle() {
+  if ($('lineup-bands').dataset.bands === 'default') return;
+  resetBands();
+  announce('Another style mesh: the bands are back to the defaults.');
+}
+
+/**
+ * The bands a shown line-up was made with (its params.weights) on the sliders, so they
+ * show what the view shows (after a reload too); no re-mix, the view is that job's GLB.
+ * Bands the sliders cannot hold are said in the tuning panel.
+ * @param {object} job a line-up job
+ * @param {string} label how the form's note names it
+ */
+export function bandsFromJob(job, label) {
+  const { pos, exact, why } = positionsOf((job.params || {}).weights, state.basisK);
+  setPositions(pos);
+  state.bandsFrom = { jobId: job.id, label };
+  syncOutputs();
+  const off = $('bands-inexact');
+  off.hidden = exact;
+  off.textContent = exact ? '' : `The shown line-up used bands the sliders cannot show exactly (${why.join('; ')}); `
+    + 'they are at the nearest positions, and a move re-mixes with what they show.';
 }
 
 export function setTuningEnabled(on) {
@@ -238,6 +296,10 @@ export function wirePreview() {
   for (const id of SLIDERS) $(id).addEventListener('input', onSlider);
   $('tune-form').addEventListener('submit', (e) => e.preventDefault());
   $('reset-bands').addEventListener('click', resetBands);
+  $('bands-default').addEventListener('click', () => {
+    resetBands();
+    announce('The bands are back to the defaults.');
+  });
   $('heatmap').addEventListener('change', (e) => {
     state.viewer.setHeatmap(e.target.checked);
     if (e.target.checked && !state.viewer.hasSources()) announce('The heat-map appears once the prototypes are loaded.');

@@ -20,6 +20,11 @@ export const state = {
   poll: { timer: null, busy: false },
   /** the line-up shown in the view: {jobId, style, method, members: [{name, meshId}], ready} */
   shown: null,
+  /**
+   * the line-up whose bands were put on the sliders when it was opened ({jobId, label});
+   * null once the user moves a slider or resets them (preview.js, the form's bands note)
+   */
+  bandsFrom: null,
   /** modes the sliders reach: the prototype set's basis k (the server's default is 100) */
   basisK: 100,
   /** the live re-mix (preview.js): one round in flight at most, moves during it coalesced */
@@ -45,6 +50,8 @@ export const state = {
   fitAttempt: null,
   /** the last fit attempt once it ended: fitAttempt plus {status, outcome, fittedId} (test hook) */
   lastFitAttempt: null,
+  /** the request body's name of the route, a promise of 'route' | 'solver' (lineup.js) */
+  routeField: null,
   /** the three.js view (viewer.js LineupViewer), made at sign-in */
   viewer: null,
 };

@@ -10,6 +10,7 @@ import * as THREE from 'three';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { CSS2DObject, CSS2DRenderer } from 'three/addons/renderers/CSS2DRenderer.js';
+import { separate } from './labels.js';
 
 // Viridis at 21 stops (matplotlib's perceptually uniform map, the one the GLB writer uses),
 // sRGB; linear interpolation between them stays within 0.013 of the full map per channel
@@ -152,6 +153,26 @@ export class LineupViewer {
   renderNow() {
     if (this.renderer) this.renderer.render(this.scene, this.camera);
     this.labels.render(this.scene, this.camera);
+    this.layoutLabels();
+  }
+
+  /**
+   * Labels never overlap: CSS2DRenderer has just put each label above its car (it writes
+   * every label's transform on each render); the ones that would cover another are moved
+   * up or down (labels.js) by one more translation after it.
+   */
+  layoutLabels() {
+    if (!this.lineup) return;
+    const els = [];
+    this.lineup.traverse((o) => {
+      if (o.isCSS2DObject && o.element.style.display !== 'none' && o.element.isConnected) els.push(o.element);
+    });
+    if (els.length < 2) return;
+    const rects = els.map((el) => el.getBoundingClientRect());
+    const dy = separate(rects, this.container.getBoundingClientRect());
+    els.forEach((el, i) => {
+      if (dy[i]) el.style.transform += ` translateY(${dy[i].toFixed(1)}px)`;
+    });
   }
 
   /** Remove the current line-up from the scene and free its GPU buffers. */

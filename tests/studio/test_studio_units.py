@@ -16,7 +16,15 @@
   (``lineup.fit.frame`` Axis / Unit, and the page's selects list them), the landmarks
   field accepts exactly what ``POST /v1/meshes/{id}/fit`` accepts (``FitCreate`` and the
   route's vertex-index check), except where it is stricter on purpose, and the body it
-  builds validates as a ``FitCreate``.
+  builds validates as a ``FitCreate`` (with no template when the default is picked: the
+  API's own rule, the set's first member);
+* ``bands`` (the bands Start line-up sends): the defaults and every slider position are
+  valid ``MixWeights``, a job's weights (the API's own dumps) come back on the sliders
+  exactly when the sliders can hold them and say why not otherwise, and the line-up
+  form's note says "the defaults" / "your tuned bands" / "the bands of" a shown line-up;
+* ``labels.separate`` (the view's labels): no two labels overlap afterwards, in a row
+  of labels all on top of each other, at the top edge of the view and in random rows;
+  labels that were clear do not move.
 
 Fast (one node start, < 2 s); skips when node or node_modules/three is missing.
 """
@@ -123,6 +131,46 @@ FIT_PARAMS = {"template": "sedan", "up_axis": "x", "forward_axis": "auto", "unit
               "prototype_set": "builtin"}
 
 
+def _job_weights() -> list:
+    from lineup.spectral.weights import MixWeights
+
+    dump = lambda **kw: MixWeights(**kw).model_dump(mode="json")  # noqa: E731
+    return [
+        [dump(), 100],  # the API's default: style [100, 3000), not "to the top"
+        [dump(content_band=(0, 20), style_band=(20, None), style_gain=1.5), 100],
+        [dump(content_band=(0, 20), style_band=(20, 60), ramp=4, style_gain=0.25), 100],
+        [dump(content_band=(0, 100), style_band=(100, None)), 30],  # past the sliders' k
+        [dump(content_band=(0, 20), style_band=(20, None), content_gain=2.0), 100],
+        [None, 100],  # no weights recorded: the API's defaults
+    ]
+
+
+JOB_WEIGHTS = _job_weights()
+
+
+def _label_rects() -> list:
+    row = lambda xs, y, w=64: [  # noqa: E731
+        {"left": x, "right": x + w, "top": y, "bottom": y + 18} for x in xs]
+    cases = [
+        {"rects": row(range(100, 400, 40), 200), "bounds": {"top": 0}},  # all on top of each other
+        {"rects": row(range(0, 600, 100), 200), "bounds": {"top": 0}},  # clear: nothing moves
+        {"rects": row(range(100, 400, 30), 4), "bounds": {"top": 0}},  # at the top edge
+        {"rects": row([10, 10, 10, 10], 50, w=120), "bounds": None},  # one over another
+    ]
+    for _ in range(40):
+        n = int(rng.integers(2, 9))
+        xs = rng.uniform(0, 300, n)
+        ys = rng.uniform(0, 200, n)
+        ws = rng.uniform(30, 140, n)
+        cases.append({"rects": [
+            {"left": float(x), "right": float(x + w), "top": float(y), "bottom": float(y + 17)}
+            for x, y, w in zip(xs, ys, ws, strict=True)], "bounds": {"top": 0}})
+    return cases
+
+
+LABEL_RECTS = _label_rects()
+
+
 @pytest.fixture(scope="module")
 def out() -> dict:
     arg = {
@@ -135,6 +183,8 @@ def out() -> dict:
         "nTemplate": N_TEMPLATE,
         "fitOptions": FIT_OPTIONS,
         "fitParams": FIT_PARAMS,
+        "jobWeights": JOB_WEIGHTS,
+        "labelRects": LABEL_RECTS,
     }
     proc = subprocess.run(
         ["node", str(SCRIPT), json.dumps(arg)],
@@ -305,3 +355,54 @@ def test_report_labels_say_given_or_detected(out: dict) -> None:
     assert default == auto  # "auto" is what no option means
     assert (auto["unit"], auto["axes"]) == ("Unit detected", "Axes detected")
     assert (given["unit"], given["axes"]) == ("Unit (given)", "Axes (up given, forward detected)")
+
+
+def test_fit_body_without_a_template_is_the_apis_default(out: dict) -> None:
+    from service.models import FitCreate
+
+    assert "template" not in out["fitBodyDefault"]
+    assert FitCreate.model_validate(out["fitBodyDefault"]).template is None
+
+
+def test_bands_defaults_and_jobs(out: dict) -> None:
+    from lineup.spectral.weights import MixWeights
+
+    bands = out["bands"]
+    for k, w in zip([30, 100, 300], bands["defaults"], strict=True):
+        MixWeights.model_validate(w)
+        split = min(100, k)
+        assert w == {"content_band": [0, split], "style_band": [split, None], "ramp": 0,
+                     "style_gain": 1}
+    got = bands["fromJob"]
+    for case in got:
+        MixWeights.model_validate(case["weights"])
+    # back on the sliders exactly when they can hold it, else it says why
+    assert [c["exact"] for c in got] == [False, True, True, False, False, False]
+    assert got[0]["why"] == ["style band ends at 3000, not the top"]
+    for i in (1, 2):
+        want = MixWeights.model_validate(JOB_WEIGHTS[i][0])
+        assert MixWeights.model_validate(got[i]["weights"]).model_dump() == want.model_dump()
+    assert any("past k = 30" in why for why in got[3]["why"])
+    assert got[4]["why"] == ["content gain 2"]
+
+
+def test_bands_note(out: dict) -> None:
+    notes = out["bands"]["notes"]
+    assert [n["state"] for n in notes] == ["default", "default", "tuned", "job", "default"]
+    assert notes[0]["text"] == ("Bands: the defaults (content [0, 100), style [100, top), ramp 0, "
+                                "style gain 1.00).")
+    assert "within the set's k = 30" in notes[1]["text"] and "content [0, 30)" in notes[1]["text"]
+    assert notes[2]["text"] == ("Using your tuned bands: content [0, 20), style [20, top), ramp 0, "
+                                "style gain 1.50.")
+    assert notes[3]["text"].startswith(
+        "Using the bands of the shown line-up (abc): content [0, 20)")
+    assert out["bands"]["describe"] == "content [0, 20), style [20, 60), ramp 4, style gain 1.50"
+
+
+def test_labels_never_overlap(out: dict) -> None:
+    cases = out["labels"]
+    assert len(cases) == len(LABEL_RECTS)
+    assert [c["overlapsLeft"] for c in cases] == [0] * len(cases)
+    assert [c["aboveBounds"] for c in cases] == [0] * len(cases)
+    assert cases[1]["dy"] == [0] * 6  # clear labels stay where they are
+    assert sum(1 for d in cases[0]["dy"] if d) >= 3  # and the pile was spread

@@ -9,6 +9,8 @@ import { lossSeries, toSeries } from '../../service/studio/plot.js';
 import { Api, itemsOf } from '../../service/studio/api.js';
 import { applySimilarity, reportRows, similarityRows } from '../../service/studio/fitreport.js';
 import { AXES, UNITS, fitBody, optionRows, optionsLabel, parseLandmarks } from '../../service/studio/fitoptions.js';
+import { bandsNote, defaultPositions, describeWeights, positionsOf, weightsOf } from '../../service/studio/bands.js';
+import { overlaps, separate } from '../../service/studio/labels.js';
 
 const input = JSON.parse(process.argv[2]);
 const out = {};
@@ -52,7 +54,38 @@ out.axes = AXES;
 out.units = UNITS;
 out.landmarks = input.landmarks.map((text) => parseLandmarks(text, input.nTemplate));
 out.fitBody = fitBody(input.fitOptions);
+out.fitBodyDefault = fitBody({ ...input.fitOptions, template: '', landmarks: null });
 out.optionRows = optionRows(input.fitParams);
+
+// the bands a line-up is started with: the defaults per reach k, a job's weights put
+// back on the sliders (the API's own dumps, from Python), the form's note
+out.bands = {
+  defaults: [30, 100, 300].map((k) => weightsOf(defaultPositions(k))),
+  fromJob: input.jobWeights.map(([w, k]) => {
+    const { pos, exact, why } = positionsOf(w, k);
+    return { weights: weightsOf(pos), exact, why };
+  }),
+  notes: [
+    bandsNote(defaultPositions(100), 100),
+    bandsNote(defaultPositions(30), 30),
+    bandsNote({ ...defaultPositions(100), contentCut: 20, styleLo: 20, styleGain: 1.5 }, 100),
+    bandsNote({ ...defaultPositions(100), contentCut: 20 }, 100, { label: 'the shown line-up (abc)' }),
+    bandsNote(defaultPositions(100), 100, { label: 'the shown line-up (abc)' }),
+  ],
+  describe: describeWeights({ content_band: [0, 20], style_band: [20, 60], ramp: 4, style_gain: 1.5 }),
+};
+
+// labels: every case of rectangles comes back with no two overlapping, moved only up or down
+const labelCases = input.labelRects.map(({ rects, bounds }) => {
+  const dy = separate(rects, bounds);
+  const moved = rects.map((r, i) => ({ ...r, top: r.top + dy[i], bottom: r.bottom + dy[i] }));
+  let overlapsLeft = 0;
+  for (let i = 0; i < moved.length; i++) {
+    for (let j = i + 1; j < moved.length; j++) if (overlaps(moved[i], moved[j])) overlapsLeft += 1;
+  }
+  return { dy, overlapsLeft, aboveBounds: moved.filter((r) => bounds && r.top < bounds.top).length };
+});
+out.labels = labelCases;
 out.optionsLabel = [optionsLabel(input.fitParams), optionsLabel({ template: 'compact', up_axis: 'auto', unit: 'auto' })];
 // the event-stream reader: a stream that stays open but silent is given up with
 // code stream-idle (the caller then polls); keep-alive comments keep a stream alive
