@@ -8,7 +8,7 @@
 //   STUDIO_SHOTS    folder for studio-lineup.png / studio-mobile.png (a temporary one;
 //                   scripts/refresh_screenshots.sh copies them into docs/img/)
 //   STUDIO_WORK     scratch folder (downloads, browser profile)
-//   STUDIO_SOLVER   line-up solver to pick (auto | exact | fast)
+//   STUDIO_ROUTE    line-up route to pick (auto | exact | fast)
 //
 // The main path is driven with the keyboard only (Tab / Enter / Space / arrow keys); mouse
 // or direct element actions are used nowhere on that path. The last stdout line is a JSON
@@ -28,7 +28,7 @@ const KEY = env('STUDIO_API_KEY');
 const STYLE = env('STUDIO_STYLE');
 const SHOTS = env('STUDIO_SHOTS');
 const WORK = env('STUDIO_WORK');
-const SOLVER = env('STUDIO_SOLVER', 'exact');
+const ROUTE = env('STUDIO_ROUTE', 'exact');
 const BASIS_K = process.env.STUDIO_BASIS_K || null; // the service's prototype basis k
 const JOB_TIMEOUT_MS = Number(env('STUDIO_JOB_TIMEOUT_MS', '85000'));
 
@@ -99,6 +99,46 @@ try {
     return el.matches(':focus-visible') && cs.outlineStyle !== 'none' && parseFloat(cs.outlineWidth) >= 2;
   });
   const stats = () => page.evaluate(() => window.__studio.stats());
+  const frames = () => page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+  /** GET from the API with the key (what the page must agree with). */
+  const apiGet = (p) => page.evaluate(async ([u, key]) => {
+    const r = await fetch(new URL(u, location.href), { headers: { Authorization: `Bearer ${key}` } });
+    return r.json();
+  }, [`../${p.replace(/^\//, '')}`, KEY]);
+  /** The view's labels as drawn, and every pair of them whose boxes overlap. */
+  const labelLayout = () => page.evaluate(() => {
+    const els = [...document.querySelectorAll('#viewport .member-label')]
+      .filter((el) => el.style.display !== 'none' && el.getClientRects().length);
+    const boxes = els.map((el) => ({ text: el.textContent, r: el.getBoundingClientRect() }));
+    const pairs = [];
+    for (let i = 0; i < boxes.length; i++) {
+      for (let j = i + 1; j < boxes.length; j++) {
+        const [a, b] = [boxes[i].r, boxes[j].r];
+        if (a.left < b.right && b.left < a.right && a.top < b.bottom && b.top < a.bottom) {
+          pairs.push([boxes[i].text, boxes[j].text]);
+        }
+      }
+    }
+    const view = document.getElementById('viewport').getBoundingClientRect();
+    return {
+      labels: boxes.map((x) => x.text),
+      overlaps: pairs,
+      moved: els.filter((el) => el.style.transform.includes('translateY')).length,
+      outside: boxes.filter((x) => x.r.top < view.top || x.r.bottom > view.bottom
+        || x.r.left < view.left || x.r.right > view.right).map((x) => x.text),
+    };
+  });
+  /** Whether the 3D view is wholly inside the window. */
+  const viewInWindow = () => page.evaluate(() => {
+    const r = document.getElementById('viewport').getBoundingClientRect();
+    return { ok: r.top >= 0 && r.left >= 0 && r.bottom <= innerHeight && r.right <= innerWidth,
+      top: r.top, bottom: r.bottom, height: innerHeight };
+  });
+  const bandsNote = async () => ({
+    state: await page.locator('#lineup-bands').getAttribute('data-bands'),
+    text: await page.locator('#lineup-bands-text').innerText(),
+    reset: await page.locator('#bands-default').isVisible(),
+  });
 
   // ---------------------------------------------------------------- sign in (keyboard)
   await page.goto(URL_);
@@ -167,13 +207,17 @@ try {
   const setLabel = await page.locator('#set-select option[value="builtin"]').innerText();
   step('prototype bases ready', { setLabel });
   await tabTo('method-select');
-  await tabTo('solver-select');
+  await tabTo('route-select');
   // closed <select> (auto, exact, fast; auto preselected): arrow keys change the
   // choice without opening the list
-  for (let i = 0; i < 3 && SOLVER !== (await page.locator('#solver-select').inputValue()); i++) {
+  for (let i = 0; i < 3 && ROUTE !== (await page.locator('#route-select').inputValue()); i++) {
     await page.keyboard.press('ArrowDown');
   }
-  check((await page.locator('#solver-select').inputValue()) === SOLVER, `solver ${SOLVER} chosen with the keyboard`);
+  check((await page.locator('#route-select').inputValue()) === ROUTE, `route ${ROUTE} chosen with the keyboard`);
+  // the bands it will send are said above the button: the defaults, nothing to reset
+  const note0 = await bandsNote();
+  check(note0.state === 'default' && /^Bands: the defaults \(content \[0, /.test(note0.text) && !note0.reset,
+    `the form says the line-up gets the default bands: ${JSON.stringify(note0)}`);
   await tabTo('start-lineup');
   check(await focusVisible(), 'focus is visible on "Start line-up"');
   const known = (await stats()).jobs.map((j) => j.id);
@@ -186,7 +230,13 @@ try {
   }, known, { timeout: JOB_TIMEOUT_MS, polling: 250 }).then((h) => h.jsonValue());
   const jobText = await page.locator(`#job-list li[data-job-id="${job.id}"]`).innerText();
   check(job.status === 'succeeded', `line-up job succeeded (got ${job.status}: ${jobText})`);
-  step('line-up finished', { job: job.id });
+  const job0 = await apiGet(`/v1/jobs/${job.id}`);
+  const k0 = Number(await page.locator('#content-cut').getAttribute('max'));
+  check(JSON.stringify(job0.params.weights.content_band) === JSON.stringify([0, Math.min(100, k0)])
+    && note0.text.includes(`content [0, ${job0.params.weights.content_band[1]})`),
+  `the job got the bands the form said: ${JSON.stringify(job0.params.weights)} / ${note0.text}`);
+  check((job0.params.route || job0.params.solver) === ROUTE, `the job got route ${ROUTE}`);
+  step('line-up finished', { job: job.id, weights: job0.params.weights });
 
   // the finished line-up opens by itself in the view
   await page.waitForFunction((id) => window.__studio.stats().shownJob === id
@@ -201,6 +251,13 @@ try {
   await page.locator('.style-label').waitFor({ timeout: 20000 });
   const styleLabel = await page.locator('.style-label').innerText();
   check(/^style: /.test(styleLabel), `the style car is labelled (${styleLabel})`);
+  // no two labels overlap (the style car's, the five members'), all inside the view
+  await frames();
+  const layout = await labelLayout();
+  check(layout.labels.length === 6 && layout.overlaps.length === 0 && layout.outside.length === 0,
+    `labels at 1280x800: ${JSON.stringify(layout)}`);
+  check((await viewInWindow()).ok, `the view is in the window once the line-up opened: ${JSON.stringify(await viewInWindow())}`);
+  summary.labels = { desktop: layout };
   if (BASIS_K) {
     // the sliders reach exactly as far as the prototype set's cached bases
     const max = await page.locator('#content-cut').getAttribute('max');
@@ -226,6 +283,10 @@ try {
     return (s.previewRounds > r && !s.previewBusy) || s.previewErrors > 0;
   }, roundsBefore, { timeout: 20000 });
   const st1 = await stats();
+  // the form says so: the next line-up gets the tuned bands, with a way back
+  const note1 = await bandsNote();
+  check(note1.state === 'tuned' && note1.text.startsWith('Using your tuned bands:') && note1.text.includes('style gain 1.50')
+    && note1.reset, `the form says the bands are tuned: ${JSON.stringify(note1)}`);
   const previewError = await page.locator('#preview-error').innerText();
   check(st1.previewErrors === 0, `preview without errors (${previewError})`);
   const after = await page.evaluate((n) => window.__studio.positions(n), name);
@@ -291,6 +352,34 @@ try {
   step('downloaded', { glbPath, bytes: fs.statSync(glbPath).size, suggested: download.suggestedFilename(),
     member: memberPath });
 
+  // ---------------------------------------------------------------- a line-up with tuned bands
+  // content cut-off down by 10 modes (keyboard), gain 1.5 kept: Start line-up sends what
+  // the form says, and the job opened shows its bands on the sliders
+  await page.locator('#content-cut').focus();
+  const cut0 = Number(await page.locator('#content-cut').inputValue());
+  for (let i = 0; i < 10; i++) await page.keyboard.press('ArrowLeft');
+  const cut = cut0 - 10;
+  const note2 = await bandsNote();
+  check(note2.state === 'tuned' && note2.text.includes(`content [0, ${cut})`) && note2.text.includes('style gain 1.50'),
+    `tuned content cut-off in the note: ${JSON.stringify(note2)}`);
+  const knownT = (await stats()).jobs.map((j) => j.id);
+  await page.locator('#start-lineup').focus();
+  await page.keyboard.press('Enter');
+  const tuned = await page.waitForFunction((old) => {
+    const j = window.__studio.stats().jobs.find((x) => x.kind === 'lineup' && !old.includes(x.id));
+    return j && ['succeeded', 'failed', 'canceled'].includes(j.status) ? j : null;
+  }, knownT, { timeout: JOB_TIMEOUT_MS, polling: 250 }).then((h) => h.jsonValue());
+  check(tuned.status === 'succeeded', `the tuned line-up succeeded (${tuned.status})`);
+  const tunedJob = await apiGet(`/v1/jobs/${tuned.id}`);
+  const tw = tunedJob.params.weights;
+  check(tw.content_band[1] === cut && tw.style_gain === 1.5 && note2.text.includes(
+    `style [${tw.style_band[0]}, ${tw.style_band[1] === null ? 'top' : tw.style_band[1]})`),
+  `the job got the note's bands: ${JSON.stringify(tw)} / ${note2.text}`);
+  await page.waitForFunction((id) => window.__studio.stats().shownJob === id, tuned.id, { timeout: 20000 });
+  await page.locator('#lineup-bands[data-bands="job"]').waitFor();
+  check(Number(await page.locator('#content-cut').inputValue()) === cut, 'the sliders show the shown job\'s bands');
+  step('tuned line-up', { job: tuned.id, weights: tw, note: note2.text });
+
   // ---------------------------------------------------------------- drag and drop
   phase = 'drop';
   const drop = (name, text) => page.evaluate(({ name, text }) => {
@@ -308,6 +397,12 @@ try {
   await drop('dropped-car.obj', scaled);
   await page.locator('#mesh-rows tr', { hasText: 'dropped-car' }).waitFor();
   check((await page.locator('#upload-error').isHidden()), 'the dropped car uploads without error');
+  // another style (the upload is picked): the tuned bands are not carried over silently
+  await page.locator('#lineup-bands[data-bands="default"]').waitFor();
+  const note3 = await bandsNote();
+  check(!note3.reset && Number(await page.locator('#content-cut').inputValue()) === Math.min(100, k0)
+    && Number(await page.locator('#style-gain').inputValue()) === 1,
+  `a new style starts from the default bands: ${JSON.stringify(note3)}`);
   // a broken file: its face names vertex 3 of a one-vertex mesh -> the API's problem details
   phase = 'bad-upload';
   await drop('broken.obj', 'v 0 0 0\nf 1 2 3\n');
@@ -323,9 +418,13 @@ try {
   check(overflow <= 0, `no horizontal scrolling at 390 px (overflow ${overflow}px)`);
   await page.locator('#viewer').scrollIntoViewIfNeeded();
   await page.evaluate(() => document.getElementById('viewer').scrollIntoView({ block: 'start' }));
-  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+  await frames();
+  const layoutPhone = await labelLayout();
+  check(layoutPhone.labels.length === 6 && layoutPhone.overlaps.length === 0 && layoutPhone.outside.length === 0,
+    `labels at 390x844: ${JSON.stringify(layoutPhone)}`);
+  summary.labels.phone = layoutPhone;
   await page.screenshot({ path: path.join(SHOTS, 'studio-mobile.png') });
-  step('screenshot 390x844');
+  step('screenshot 390x844', { labels: layoutPhone });
 
   // ---------------------------------------------------------------- neural (keyboard)
   // Two stylizations on a 500-face working mesh. (1) A long one (2000 iterations): wait
@@ -422,6 +521,18 @@ try {
   await page.locator('#studio').waitFor({ state: 'visible' });
   check(!page.url().includes(KEY), 'still no key in the URL after a reload');
   await page.locator(`#job-list li[data-job-id="${job.id}"]`).waitFor();
+  // the tuned line-up opened again: the sliders show the bands it used (its params)
+  await page.locator(`#job-list li[data-job-id="${tuned.id}"] button`, { hasText: 'View' }).focus();
+  await page.keyboard.press('Enter');
+  await page.waitForFunction((id) => window.__studio.stats().shownJob === id, tuned.id, { timeout: 20000 });
+  const back = await page.evaluate(() => window.__studio.weights());
+  check(JSON.stringify(back.content_band) === JSON.stringify(tw.content_band) && back.style_gain === tw.style_gain
+    && JSON.stringify(back.style_band) === JSON.stringify(tw.style_band),
+  `after a reload the sliders show the shown job's bands: ${JSON.stringify(back)} vs ${JSON.stringify(tw)}`);
+  const note4 = await bandsNote();
+  check(note4.state === 'job' && note4.text.includes(`content [0, ${cut})`) && note4.reset,
+    `the form says whose bands they are: ${JSON.stringify(note4)}`);
+  step('reload: the shown job\'s bands', { note: note4.text });
   await page.locator('#sign-out').focus();
   await page.keyboard.press('Enter');
   await page.locator('#signin').waitFor({ state: 'visible' });
@@ -434,6 +545,7 @@ try {
   summary.ok = true;
   summary.expectedConsoleErrors = consoleErrors;
   summary.members = members.map((m) => m.name);
+  summary.tunedWeights = tw;
   summary.glb = glbPath;
   summary.memberGlb = { name: firstMember, path: memberPath };
   summary.preview = { maxDiff, browserMs: st1.lastPreviewMs, serverMs: st1.lastServerMs };

@@ -68,6 +68,33 @@ try {
   const choosers = [];
   page.on('filechooser', (fc) => choosers.push(fc));
   const stats = () => page.evaluate(() => window.__studio.stats());
+  // the bodies of the fit requests the page sent (the template: only when one was picked)
+  const fitBodies = [];
+  page.on('request', (r) => {
+    if (r.method() === 'POST' && /\/v1\/meshes\/[^/]+\/fit$/.test(new URL(r.url()).pathname)) {
+      fitBodies.push(JSON.parse(r.postData() || '{}'));
+    }
+  });
+  /** Whether the 3D view is wholly inside the window. */
+  const viewInWindow = () => page.evaluate(() => {
+    const r = document.getElementById('viewport').getBoundingClientRect();
+    return { ok: r.top >= 0 && r.left >= 0 && r.bottom <= innerHeight && r.right <= innerWidth,
+      top: r.top, bottom: r.bottom, height: innerHeight, scrollY };
+  });
+  /** Every pair of the view's labels whose boxes overlap. */
+  const labelOverlaps = () => page.evaluate(() => {
+    const boxes = [...document.querySelectorAll('#viewport .member-label')]
+      .filter((el) => el.style.display !== 'none' && el.getClientRects().length)
+      .map((el) => ({ text: el.textContent, r: el.getBoundingClientRect() }));
+    const pairs = [];
+    for (let i = 0; i < boxes.length; i++) {
+      for (let j = i + 1; j < boxes.length; j++) {
+        const [a, b] = [boxes[i].r, boxes[j].r];
+        if (a.left < b.right && b.left < a.right && a.top < b.bottom && b.top < a.bottom) pairs.push([boxes[i].text, boxes[j].text]);
+      }
+    }
+    return { labels: boxes.map((x) => x.text), pairs };
+  });
   const viewMeshes = () => page.evaluate(() => window.__studio.viewMeshes());
   /** GET from the API with the tab's key: the numbers the page must agree with. */
   const apiGet = (p) => page.evaluate(async ([u, key]) => {
@@ -126,12 +153,16 @@ try {
   // the options' defaults are the API's: axes and unit detected, the set's first member
   // as the template (FitCreate), no landmarks
   const memberNames = set.members.map((m) => m.name);
-  const templateOptions = await page.locator('#fit-template option').evaluateAll((os) => os.map((o) => o.value));
-  check(JSON.stringify(templateOptions) === JSON.stringify(memberNames), `the template select lists the set's members: ${templateOptions}`);
+  // the API's rule: no template in the request unless one is picked (the default, "",
+  // names the set's first member), then the other members by name
+  const templateOptions = await page.locator('#fit-template option').evaluateAll((os) => os.map((o) => [o.value, o.textContent]));
+  check(JSON.stringify(templateOptions.map(([v]) => v)) === JSON.stringify(['', ...memberNames.slice(1)])
+    && templateOptions[0][1].startsWith(`${memberNames[0]} (the default`),
+  `the template select: the default (the set's first member), then the others: ${JSON.stringify(templateOptions)}`);
   for (const id of ['fit-up', 'fit-forward', 'fit-unit']) {
     check((await page.locator(`#${id}`).inputValue()) === 'auto', `#${id} detects by default`);
   }
-  check((await page.locator('#fit-template').inputValue()) === memberNames[0], 'the default template is the set\'s first member');
+  check((await page.locator('#fit-template').inputValue()) === '', 'the default template is selected');
   check((await page.locator('#fit-landmarks').inputValue()) === '', 'no landmarks by default');
   // every option has a label (an accessible name)
   for (const id of ['fit-up', 'fit-forward', 'fit-unit', 'fit-template', 'fit-landmarks']) {
@@ -173,6 +204,7 @@ try {
   const cell = (key) => page.locator(`#fit-report-rows tr[data-key="${key}"] td`).innerText();
   check((await cell('template')) === r0.params.template && r0.params.template === memberNames[0],
     'the panel names the template the API used (the default)');
+  check(fitBodies.length === 1 && !('template' in fitBodies[0]), `the request named no template: ${JSON.stringify(fitBodies)}`);
   check((await cell('asked')).startsWith('up x, forward auto, unit auto'), `the options asked: ${await cell('asked')}`);
   check(await page.locator('#fit-attempt').isHidden(), 'no fit in use to keep');
   await page.locator('#fit-style', { hasText: 'Re-fit with these options' }).waitFor();
@@ -234,7 +266,11 @@ try {
   check(shown.unit.startsWith(report.unit) && shown.axes === `up ${report.up_axis}, forward ${report.forward_axis}`,
     `frame ${shown.unit} / ${shown.axes}`);
   check(Math.abs(shown.seconds - report.seconds.total) <= 0.05 + 1e-9, `time ${shown.seconds}`);
-  step('fit shown', { job: fitJob.id, shown });
+  // the Fit button is far down the left column (the options above it): the page has
+  // scrolled the view with the fit into the window
+  const inView = await viewInWindow();
+  check(inView.ok, `after Fit the view is in the window: ${JSON.stringify(inView)}`);
+  step('fit shown', { job: fitJob.id, shown, inView });
 
   await page.evaluate(() => window.scrollTo(0, 0));
   await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
@@ -261,7 +297,13 @@ try {
   check((await jobIds('fit')).length === fitsBefore.length, 'no second fit');
   await page.waitForFunction((id) => window.__studio.stats().shownJob === id
     && window.__studio.members().length === 5, lineup.id, { timeout: 20000 });
-  step('line-up of the fitted style', { job: lineup.id });
+  // the fitted style's long label ("style: ...-fitted") and the members': none overlap
+  await page.locator('.style-label').waitFor({ timeout: 20000 });
+  await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+  const fittedLabels = await labelOverlaps();
+  check(fittedLabels.labels.length === 6 && fittedLabels.pairs.length === 0, `labels of the fitted line-up: ${JSON.stringify(fittedLabels)}`);
+  await page.screenshot({ path: path.join(WORK, 'fit-lineup-labels.png') });
+  step('line-up of the fitted style', { job: lineup.id, labels: fittedLabels.labels });
 
   // ---------------------------------------------------------------- re-fit, another template
   const firstFitId = fitted.id;
@@ -296,7 +338,8 @@ try {
   const newFitted = await apiGet(`/v1/meshes/${newFitId}`);
   check(newFitId !== firstFitId, `a new fitted mesh (${newFitId} vs ${firstFitId})`);
   check(newFitted.fitted_from === foreignId && newFitted.topology_id === set.topology_id, 'fitted from the upload, the set\'s connectivity');
-  check(refitJob.params.template === templateB, `the job was asked for ${templateB}`);
+  check(refitJob.params.template === templateB && fitBodies[fitBodies.length - 1].template === templateB,
+    `the job was asked for ${templateB}`);
   check((await cell('template')) === templateB, 'the report panel names the new template');
   check((await cell('asked')).startsWith('up auto, forward auto, unit auto'), 'and the options asked');
   const last = (await stats()).lastFitAttempt;
@@ -360,7 +403,7 @@ try {
   await page.keyboard.press('ArrowUp');
   await page.locator('#fit-template').focus();
   await page.keyboard.press('ArrowUp');
-  check((await page.locator('#fit-template').inputValue()) === memberNames[0], 'the default template again');
+  check((await page.locator('#fit-template').inputValue()) === '', 'the default template again');
   const fitsD = await jobIds('fit');
   await fitButton.focus();
   await page.keyboard.press('Enter');
@@ -470,6 +513,20 @@ try {
   const overflow = await page.evaluate(() => document.documentElement.scrollWidth - document.documentElement.clientWidth);
   check(overflow <= 0, `no horizontal scroll at 390 px with the fit options (${overflow} px)`);
   step('390 px with the fit options');
+
+  // on a phone, Show the fit (the foreign car picked again: its fit in use) from the
+  // form above the view: the page scrolls the view with the fit into the window
+  await page.locator('#style-select').selectOption(foreignId);
+  await page.locator('#show-fit').waitFor({ state: 'visible' });
+  await page.locator('#show-fit').focus();
+  await page.keyboard.press('Enter');
+  await page.waitForFunction((id) => {
+    const f = window.__studio.stats().fitShown;
+    return f && f.fittedId === id && f.original;
+  }, newFitId);
+  const inViewPhone = await viewInWindow();
+  check(inViewPhone.ok, `at 390x844 the view with the fit is in the window: ${JSON.stringify(inViewPhone)}`);
+  step('390 px: the fit in view', { inView: inViewPhone });
 
   check(consoleErrors.length === 0, `no console errors: ${JSON.stringify(consoleErrors)}`);
   summary.ok = true;

@@ -249,7 +249,7 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
         STUDIO_STYLE=str(style),
         STUDIO_SHOTS=str(shots),
         STUDIO_WORK=str(work),
-        STUDIO_SOLVER=os.environ.get("STUDIO_SOLVER", "exact"),
+        STUDIO_ROUTE=os.environ.get("STUDIO_ROUTE", "exact"),
         STUDIO_BASIS_K=str(BASIS_K),
     )
     summary = _run_browser_script(SCRIPT, env, 115, "e2e", live_service)
