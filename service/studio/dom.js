@@ -8,11 +8,16 @@ export const $ = (id) => document.getElementById(id);
 /**
  * Scroll the page (as little as it takes) so the element is wholly in the window, when
  * it is not: what a button further down the page just put into the 3D view is seen.
+ * With a second element (the part that must be seen): the first when it fits the
+ * window, else that one.
+ * @param {HTMLElement} el
+ * @param {HTMLElement} [core]
  */
-export function bringIntoView(el) {
-  const r = el.getBoundingClientRect();
+export function bringIntoView(el, core = el) {
+  const target = el.getBoundingClientRect().height <= window.innerHeight ? el : core;
+  const r = target.getBoundingClientRect();
   if (r.top >= 0 && r.bottom <= window.innerHeight && r.left >= 0 && r.right <= window.innerWidth) return;
-  el.scrollIntoView({ block: r.height <= window.innerHeight ? 'nearest' : 'start', inline: 'nearest' });
+  target.scrollIntoView({ block: 'nearest', inline: 'nearest' });
 }
 
 export function announce(text) {

@@ -127,7 +127,7 @@ export async function showFit({ originalId, fittedId, report, jobId = null, para
   state.fitShown = { jobId, originalId, fittedId, setName, original: false };
   renderUseFit();
   $('viewport-empty').hidden = true;
-  bringIntoView($('viewport')); // the Fit button may be far down the page (the options)
+  bringIntoView($('viewer'), $('viewport')); // the Fit button may be far down the page (the options)
   $('viewport').setAttribute('aria-label',
     `3D view of the fit of ${original}: the fitted mesh, the original as a wireframe; arrow keys pan the camera`);
   for (const e of state.jobs.values()) e.el.classList.toggle('current', e.job.id === jobId);

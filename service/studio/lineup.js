@@ -136,7 +136,7 @@ export async function openJob(id) {
     $('show-original').disabled = true; // no fit in the view any more
     $('use-fit').hidden = true;
     $('viewport-empty').hidden = true;
-    bringIntoView($('viewport')); // Start line-up or View may be far down the page
+    bringIntoView($('viewer'), $('viewport')); // Start line-up or View may be far down the page
     $('viewport').setAttribute('aria-label',
       `3D view of ${describeJob(job)}: ${names.join(', ')}; arrow keys pan the camera`);
     for (const e of state.jobs.values()) e.el.classList.toggle('current', e.job.id === id);

@@ -78,7 +78,8 @@ try {
   /** Whether the 3D view is wholly inside the window. */
   const viewInWindow = () => page.evaluate(() => {
     const r = document.getElementById('viewport').getBoundingClientRect();
-    return { ok: r.top >= 0 && r.left >= 0 && r.bottom <= innerHeight && r.right <= innerWidth,
+    // (1 px: a scroll lands on whole pixels, the layout is in fractions of one)
+    return { ok: r.top >= -1 && r.left >= -1 && r.bottom <= innerHeight + 1 && r.right <= innerWidth + 1,
       top: r.top, bottom: r.bottom, height: innerHeight, scrollY };
   });
   /** Every pair of the view's labels whose boxes overlap. */

@@ -211,15 +211,22 @@ def _run_browser_script(
 ) -> dict[str, Any]:
     """Run a node/Chromium script; its last JSON line is the summary, which must say ok
     (else the failure, the page, the script's stderr and the service's logs)."""
-    proc = subprocess.run(
-        ["node", str(script)],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        check=False,
-    )
+    # a machine under heavy load (other test runs) may need longer: the factor stretches
+    # the limit, never the checks
+    timeout *= float(os.environ.get("STUDIO_TIMEOUT_FACTOR", "1"))
+    try:
+        proc = subprocess.run(
+            ["node", str(script)],
+            cwd=REPO,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+        )
+    except subprocess.TimeoutExpired as exc:  # say which step it got to
+        err = exc.stderr.decode() if isinstance(exc.stderr, bytes) else exc.stderr or ""
+        pytest.fail(f"{label}: no end within {timeout:.0f} s; its last steps:\n{err[-3000:]}")
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
     summary: dict[str, Any] = json.loads(lines[-1]) if lines else {}
     logs = "\n".join(
