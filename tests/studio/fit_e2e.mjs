@@ -303,7 +303,7 @@ try {
   await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
   const fittedLabels = await labelOverlaps();
   check(fittedLabels.labels.length === 6 && fittedLabels.pairs.length === 0, `labels of the fitted line-up: ${JSON.stringify(fittedLabels)}`);
-  await page.screenshot({ path: path.join(WORK, 'fit-lineup-labels.png') });
+  await page.screenshot({ path: path.join(SHOTS, 'studio-fit-lineup.png') }); // not in docs/img: to look at
   step('line-up of the fitted style', { job: lineup.id, labels: fittedLabels.labels });
 
   // ---------------------------------------------------------------- re-fit, another template
@@ -521,10 +521,9 @@ try {
   await page.locator('#show-fit').waitFor({ state: 'visible' });
   await page.locator('#show-fit').focus();
   await page.keyboard.press('Enter');
-  await page.waitForFunction((id) => {
-    const f = window.__studio.stats().fitShown;
-    return f && f.fittedId === id && f.original;
-  }, newFitId);
+  // (that fit is still the one in fitShown from before the sphere: wait for its end)
+  await page.locator('#status', { hasText: 'Showing the fit of' }).waitFor();
+  check((await stats()).fitShown.fittedId === newFitId, 'the fit in use is shown');
   const inViewPhone = await viewInWindow();
   check(inViewPhone.ok, `at 390x844 the view with the fit is in the window: ${JSON.stringify(inViewPhone)}`);
   step('390 px: the fit in view', { inView: inViewPhone });
