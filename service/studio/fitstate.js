@@ -80,7 +80,7 @@ function renderTemplates(set) {
   const keep = sel.value;
   sel.replaceChildren(...names.map((n, i) => (i
     ? option(n, n)
-    : option('', `${n} (the default: the set's first member)`))));
+    : option('', `${n} (default)`))));
   sel.dataset.set = set ? set.name : '';
   if (names.slice(1).includes(keep)) sel.value = keep;
 }

@@ -158,7 +158,7 @@ try {
   // names the set's first member), then the other members by name
   const templateOptions = await page.locator('#fit-template option').evaluateAll((os) => os.map((o) => [o.value, o.textContent]));
   check(JSON.stringify(templateOptions.map(([v]) => v)) === JSON.stringify(['', ...memberNames.slice(1)])
-    && templateOptions[0][1].startsWith(`${memberNames[0]} (the default`),
+    && templateOptions[0][1] === `${memberNames[0]} (default)`,
   `the template select: the default (the set's first member), then the others: ${JSON.stringify(templateOptions)}`);
   for (const id of ['fit-up', 'fit-forward', 'fit-unit']) {
     check((await page.locator(`#${id}`).inputValue()) === 'auto', `#${id} detects by default`);
