@@ -259,7 +259,8 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
         STUDIO_ROUTE=os.environ.get("STUDIO_ROUTE", "exact"),
         STUDIO_BASIS_K=str(BASIS_K),
     )
-    summary = _run_browser_script(SCRIPT, env, 115, "e2e", live_service)
+    # 96 s measured at load 4-8 with the tuned line-up and reload steps of issue 21
+    summary = _run_browser_script(SCRIPT, env, 180, "e2e", live_service)
     assert summary["consoleErrors"] == []
     # step timings, shown with `pytest -rP` (the job time dominates: bases + line-up)
     print(json.dumps([(st["name"], st["t"]) for st in summary["steps"]]), summary.get("neural"))
