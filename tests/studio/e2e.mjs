@@ -99,6 +99,13 @@ try {
     return el.matches(':focus-visible') && cs.outlineStyle !== 'none' && parseFloat(cs.outlineWidth) >= 2;
   });
   const stats = () => page.evaluate(() => window.__studio.stats());
+  // the bodies of the line-ups the page posted (the route's field name: the API's schema)
+  const lineupBodies = [];
+  page.on('request', (r) => {
+    if (r.method() === 'POST' && new URL(r.url()).pathname.endsWith('/v1/lineups')) {
+      lineupBodies.push(JSON.parse(r.postData() || '{}'));
+    }
+  });
   const frames = () => page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
   /** GET from the API with the key (what the page must agree with). */
   const apiGet = (p) => page.evaluate(async ([u, key]) => {
@@ -237,6 +244,14 @@ try {
     && note0.text.includes(`content [0, ${job0.params.weights.content_band[1]})`),
   `the job got the bands the form said: ${JSON.stringify(job0.params.weights)} / ${note0.text}`);
   check((job0.params.route || job0.params.solver) === ROUTE, `the job got route ${ROUTE}`);
+  // "route" (docs/glossary.md) where the API's schema has it, else its older name
+  const schema = await page.evaluate(async () => (await fetch(new URL('../openapi.json', location.href))).json());
+  const props = Object.keys(schema.components.schemas.LineupCreate.properties);
+  const routeField = props.includes('route') ? 'route' : 'solver';
+  check(lineupBodies.length === 1 && lineupBodies[0][routeField] === ROUTE
+    && !(routeField === 'route' && 'solver' in lineupBodies[0]),
+  `the line-up body names the route as the API's schema does (${routeField}): ${JSON.stringify(lineupBodies)}`);
+  summary.routeField = routeField;
   step('line-up finished', { job: job.id, weights: job0.params.weights });
 
   // the finished line-up opens by itself in the view
