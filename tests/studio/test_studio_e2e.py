@@ -211,15 +211,22 @@ def _run_browser_script(
 ) -> dict[str, Any]:
     """Run a node/Chromium script; its last JSON line is the summary, which must say ok
     (else the failure, the page, the script's stderr and the service's logs)."""
-    proc = subprocess.run(
-        ["node", str(script)],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        check=False,
-    )
+    # a machine under heavy load (other test runs) may need longer: the factor stretches
+    # the limit, never the checks
+    timeout *= float(os.environ.get("STUDIO_TIMEOUT_FACTOR", "1"))
+    try:
+        proc = subprocess.run(
+            ["node", str(script)],
+            cwd=REPO,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+        )
+    except subprocess.TimeoutExpired as exc:  # say which step it got to
+        err = exc.stderr.decode() if isinstance(exc.stderr, bytes) else exc.stderr or ""
+        pytest.fail(f"{label}: no end within {timeout:.0f} s; its last steps:\n{err[-3000:]}")
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
     summary: dict[str, Any] = json.loads(lines[-1]) if lines else {}
     logs = "\n".join(
@@ -249,11 +256,16 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
         STUDIO_STYLE=str(style),
         STUDIO_SHOTS=str(shots),
         STUDIO_WORK=str(work),
-        STUDIO_SOLVER=os.environ.get("STUDIO_SOLVER", "exact"),
+        STUDIO_ROUTE=os.environ.get("STUDIO_ROUTE", "exact"),
         STUDIO_BASIS_K=str(BASIS_K),
     )
-    summary = _run_browser_script(SCRIPT, env, 115, "e2e", live_service)
+    # 96 s measured at load 4-8 with the tuned line-up and reload steps of issue 21
+    summary = _run_browser_script(SCRIPT, env, 180, "e2e", live_service)
     assert summary["consoleErrors"] == []
+    from service.models import LineupCreate  # the field the page sent: the API's name
+
+    fields = LineupCreate.model_json_schema()["properties"]
+    assert summary["routeField"] == ("route" if "route" in fields else "solver")
     # step timings, shown with `pytest -rP` (the job time dominates: bases + line-up)
     print(json.dumps([(st["name"], st["t"]) for st in summary["steps"]]), summary.get("neural"))
 
