@@ -22,7 +22,11 @@ __all__ = ["StylizeParams", "StylizeResult", "stylize", "stylize_many", "STYLE_N
 
 
 def __getattr__(name: str) -> Any:
-    if name in ("StylizeParams", "StylizeResult", "stylize", "stylize_many"):
+    if name == "StylizeParams":
+        from .params import StylizeParams  # torch-free: validating settings needs no torch
+
+        return StylizeParams
+    if name in ("StylizeResult", "stylize", "stylize_many"):
         from . import stylize as _s  # lazy: torch, only when used
 
         return getattr(_s, name)
