@@ -16,17 +16,19 @@ Eigenbases are cached one level lower, by content, in ``lineup.spectral.cache``.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
+import warnings
 from functools import lru_cache
 from typing import Any
 
 from celery import Celery
+from pydantic import ValidationError
 
 import lineup
 from jobs import metrics
 from jobs.config import Settings, get_settings
+from jobs.contract import check_kind, job_kinds
 from jobs.problems import problem
 from jobs.queue import (
     JOB_PRIORITY,
@@ -36,7 +38,6 @@ from jobs.queue import (
     queue_for_kind,
 )
 from jobs.records import JobRecord, JobStatus, JobStore
-from lineup.spectral.weights import MixWeights
 from lineup.store import ArtifactStore
 
 #: bump when a handler changes what it writes for the same inputs
@@ -61,19 +62,22 @@ def _normalize(value: Any) -> Any:
 
 
 def normalize_params(kind: str, params: dict[str, Any]) -> dict[str, Any]:
-    """Fill defaults that would otherwise make equal requests hash differently.
+    """The params as their kind's model (:mod:`jobs.contract`) writes them: defaults
+    filled and renamed keys under their new names, so that equal requests hash alike
+    (``{}`` and the paper's default bands written out; ``solver`` and ``route``).
 
-    ``weights`` go through :class:`lineup.spectral.weights.MixWeights`, so ``{}`` and
-    the paper's default bands written out give the same key.
+    Params that the model refuses (and a kind it does not know) hash as given: the
+    job fails on them with an input problem.
     """
-    out = dict(params)
-    if kind in ("lineup", "mix"):
-        # invalid weights hash as given; the job fails on them with an input problem
-        with contextlib.suppress(ValueError):
-            out["weights"] = MixWeights.model_validate(out.get("weights") or {}).model_dump(
-                mode="json"
-            )
-    return out
+    model = job_kinds(test_tasks=True).get(kind)
+    if model is None:
+        return dict(params)
+    try:
+        with warnings.catch_warnings():  # the caller's spelling is warned about elsewhere
+            warnings.simplefilter("ignore", DeprecationWarning)
+            return model.model_validate(params).model_dump(mode="json")
+    except ValidationError:
+        return dict(params)
 
 
 def cache_key(kind: str, params: dict[str, Any], inputs: dict[str, Any]) -> str:
@@ -163,10 +167,14 @@ def submit(
 ) -> JobRecord:
     """Create the record and queue it -- or answer it from an identical earlier job.
 
-    Sets ``record.cache_key`` when it is empty. If sending the task fails (Redis
-    down), the record is failed with an internal problem and the error re-raised.
+    Sets ``record.cache_key`` when it is empty. A kind this deployment does not run
+    is a :class:`~lineup.errors.LineupInputError` (``unknown-kind``) before anything is
+    stored. If sending the task fails (Redis down), the record is failed with an
+    internal problem and the error re-raised.
     """
     s = settings or get_settings()
+    # test-only kinds exist where a test setting registers them (jobs.contract)
+    check_kind(record.kind, s.enable_test_tasks)
     if record.cache_key is None:
         record.cache_key = cache_key(record.kind, record.params, record.inputs)
     prior = find_reusable(jobs, record, store) if use_cache else None

@@ -61,7 +61,7 @@ def spectral_estimate(
 ) -> Estimate:
     """A line-up (``prototypes`` > 0) or a mix (``prototypes`` = 1, content basis needed).
 
-    ``solver="auto"`` is costed as the fast route where the style band needs more
+    route ``auto`` is costed as the fast route where the style band needs more
     than ``FAST_EXACT_MAX_K`` modes (auto keeps it unless its error estimate is too
     large); a large band-limited mix as its coarse level's solves plus the fine
     members' prolongation and output, which grow with ``n``.
@@ -73,7 +73,9 @@ def spectral_estimate(
     w = _weights(params)
     n = level_size(n, multilevel.band_top(w, n))
     kc, ks = w.content(n).k, w.style(n).k
-    fast = params.get("solver", "auto") in ("fast", "auto") and ks > FAST_EXACT_MAX_K
+    # ``route`` (a record written before the rename: ``solver``, jobs.contract)
+    route = params.get("route", params.get("solver", "auto"))
+    fast = route in ("fast", "auto") and ks > FAST_EXACT_MAX_K
     k_style = int(w.style_band[0] + w.ramp) if fast else ks
     own_style = method in ("spectral", "spectral-combinatorial")
     style_s = predict_seconds(n, min(n, max(k_style, 1))) if own_style else 0.0
@@ -83,10 +85,10 @@ def spectral_estimate(
     note = None
     if total > LONG_SECONDS:
         if own_style and not fast and ks > FAST_EXACT_MAX_K:
-            faster = spectral_estimate(n, {**params, "solver": "fast"}, prototypes=prototypes,
+            faster = spectral_estimate(n, {**params, "route": "fast"}, prototypes=prototypes,
                                        prototype_bases_ready=prototype_bases_ready)
             note = (f"about {total:.0f} s: the style band needs {ks} eigenvectors of a "
-                    f"{n}-vertex mesh; solver='fast' (Chebyshev filter, deviation ~3e-4 of "
+                    f"{n}-vertex mesh; route 'fast' (Chebyshev filter, deviation ~3e-4 of "
                     f"the diagonal) takes about {faster.seconds:.0f} s")
         elif own_style:
             note = (f"about {total:.0f} s of eigensolves; method='spectral-shared' uses only "

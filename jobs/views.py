@@ -8,14 +8,21 @@ the workers render webhook payloads with them.
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
 
+from jobs.contract import JobKind
 from jobs.estimates import remaining
-from jobs.records import JobKind, JobRecord, JobStatusName
+from jobs.records import JobRecord, JobStatusName
 
 JOB_ID_EXAMPLE = "j_5d0c1f9a2b3e4d5f6a7b8c9d"
+
+#: A job's kind as the API documents it: the public kinds. A test deployment's
+#: test-only kinds (jobs.contract.testing) are shown too, but never documented.
+ShownKind = Annotated[
+    str, WithJsonSchema({"enum": list(get_args(JobKind)), "title": "Kind", "type": "string"})
+]
 
 
 class JobErrorPublic(BaseModel):
@@ -60,7 +67,7 @@ class JobPublic(BaseModel):
     )
 
     id: str
-    kind: JobKind
+    kind: ShownKind
     status: JobStatusName
     progress: float = Field(ge=0, le=1)
     stage: str
@@ -123,7 +130,8 @@ def job_public(rec: JobRecord, *, queue_position: int | None = None,
             losses_json=f"{base}/losses.json" if isinstance(r.get("losses"), str) else None,
             losses_png=f"{base}/losses.png" if isinstance(r.get("losses_png"), str) else None,
             metrics=r.get("metrics") if isinstance(r.get("metrics"), dict) else None,
-            extra={k: v for k, v in extra.items() if not _looks_like_key(v)},
+            extra=_with_deprecated_copies(
+                {k: v for k, v in extra.items() if not _looks_like_key(v)}),
         )
     error = None
     if rec.error:
@@ -165,6 +173,15 @@ def job_public(rec: JobRecord, *, queue_position: int | None = None,
         callback_url=rec.callback_url,
         callback_secret=callback_secret,
     )
+
+
+def _with_deprecated_copies(extra: dict[str, Any]) -> dict[str, Any]:
+    """A line-up's or mix's ``route_info`` also under its old key ``route`` (0.2.x,
+    deprecated), and a result stored before the rename under its new one."""
+    info = extra.get("route_info", extra.get("route"))
+    if not isinstance(info, dict):
+        return extra
+    return {**extra, "route_info": info, "route": info}
 
 
 def _looks_like_key(v: Any) -> bool:

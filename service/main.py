@@ -158,31 +158,6 @@ def create_app(
     return app
 
 
-def _document_stylize_params(schemas: dict[str, Any]) -> None:
-    """Show the fields of StylizeParams as the schema of ``StylizationCreate.overrides``.
-
-    The request model keeps ``overrides`` a plain object so the API does not import
-    torch at start-up; the document still says exactly which fields are accepted.
-    """
-    try:
-        from lineup.neural.stylize import StylizeParams  # lazy: torch (~3 s), only for the spec
-    except ImportError:  # pragma: no cover - neural part absent
-        return
-    sp = StylizeParams.model_json_schema(ref_template="#/components/schemas/{model}")
-    for name, sub in sp.pop("$defs", {}).items():
-        schemas.setdefault(name, sub)
-    sp["title"] = "StylizeParams"
-    sp["description"] = (
-        "Overrides of the neural stylization (lineup.neural.stylize.StylizeParams); every "
-        "field is optional and defaults to the paper's value."
-    )
-    sp.pop("required", None)
-    schemas["StylizeParams"] = sp
-    create = schemas.get("StylizationCreate", {}).get("properties", {})
-    if "overrides" in create:
-        create["overrides"] = {"$ref": "#/components/schemas/StylizeParams"}
-
-
 def _openapi(app: FastAPI) -> dict[str, Any]:
     """The OpenAPI document, with every error documented as problem+json."""
     if app.openapi_schema:
@@ -217,6 +192,5 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
                     r["content"] = {PROBLEM_MEDIA_TYPE: problem_content[PROBLEM_MEDIA_TYPE]}
     for name in ("HTTPValidationError", "ValidationError"):
         schemas.pop(name, None)
-    _document_stylize_params(schemas)
     app.openapi_schema = doc
     return doc

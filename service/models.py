@@ -1,6 +1,8 @@
 """Request (``...Create``) and response (``...Public``) models of the HTTP API.
 
-Requests forbid unknown fields (a typo such as ``"wieghts"`` is a 422 naming the
+A job request is its kind's *options* from :mod:`jobs.contract` (declared there once,
+shared with the job record the worker reads) plus what names the inputs (mesh ids,
+a prototype set). Requests forbid unknown fields (a typo such as ``"wieghts"`` is a 422 naming the
 field, not silently ignored). Every model carries an example, which ends up in the
 OpenAPI document (``openapi/openapi.json``) and in schemathesis' test cases.
 """
@@ -8,15 +10,31 @@ OpenAPI document (``openapi/openapi.json``) and in schemathesis' test cases.
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationInfo,
+    ValidatorFunctionWrapHandler,
+    field_validator,
+)
 
+from jobs.contract import (
+    WEIGHTS_DOC,
+    BasisJobOptions,
+    ContractModel,
+    FitOptions,
+    SpectralOptions,
+    StylizeSettings,
+    settings_class,
+)
 from jobs.views import JOB_ID_EXAMPLE, JobPublic
-from lineup.fit.frame import Axis, Unit
+from lineup.neural.params import StylizeParams
 from lineup.neural.styles import StylizeMethod
 from lineup.spectral.laplacian import LaplacianKind, MassKind
-from lineup.spectral.mixing import Method, Route, SpectralMethod
+from lineup.spectral.mixing import SpectralMethod
 from lineup.spectral.weights import MixWeights
 
 MESH_ID_EXAMPLE = "m_3f2a9c0d41b7e85a6c21"
@@ -24,15 +42,11 @@ MESH_ID_EXAMPLE_2 = "m_0a1b2c3d4e5f60718293"
 TOPOLOGY_EXAMPLE = "t0f3c9a1b2d4e5f60718"
 
 
-FitMode = Literal["auto", "never"]
-_FIT_DOC = ("A style of another connectivity: auto = fit the family's connectivity onto it "
-            "first (a stage of this job); never = 422 topology-mismatch.")
-
 _ID = {"min_length": 1, "max_length": 64, "pattern": r"^[A-Za-z0-9_\-]+$"}
 
 
-class _Request(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class _Request(ContractModel):
+    """A request body: unknown fields are a 422; renamed fields still accepted."""
 
 
 class _JobRequest(_Request):
@@ -117,12 +131,14 @@ class PrototypeSetCreate(_Request):
     model_config = ConfigDict(
         extra="forbid",
         json_schema_extra={
-            "examples": [{"name": "my-family", "meshes": [MESH_ID_EXAMPLE, MESH_ID_EXAMPLE_2]}]
+            "examples": [{"name": "my-family", "members": [MESH_ID_EXAMPLE, MESH_ID_EXAMPLE_2]}]
         },
     )
+    renamed: ClassVar[dict[str, str]] = {"meshes": "members"}
 
     name: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")
-    meshes: list[str] = Field(min_length=1, max_length=32, description="Mesh ids (same topology).")
+    members: list[str] = Field(min_length=1, max_length=32,
+                               description="Mesh ids of the members (one topology).")
 
 
 class PrototypeMember(BaseModel):
@@ -174,13 +190,8 @@ class PrototypeSetList(BaseModel):
 
 # ------------------------------------------------------------------ jobs: requests
 
-_WEIGHTS_DOC = (
-    "Frequency bands and gains (lineup.spectral.weights.MixWeights); the default is the "
-    "paper's split: content = modes [0, 100), style = modes [100, 3000)."
-)
 
-
-class LineupCreate(_JobRequest):
+class LineupCreate(_JobRequest, SpectralOptions):
     """One style mesh applied to every prototype of a set (the paper's portfolio)."""
 
     model_config = ConfigDict(
@@ -193,6 +204,8 @@ class LineupCreate(_JobRequest):
                     "prototypes": [MESH_ID_EXAMPLE_2],
                     "weights": {"content_band": [0, 60], "style_band": [60, None], "ramp": 10},
                     "method": "spectral-shared",
+                    "route": "auto",
+                    "route_tolerance": 1e-4,
                 },
             ]
         },
@@ -205,19 +218,9 @@ class LineupCreate(_JobRequest):
     prototype_set: str | None = Field(
         None, max_length=64, description='Name of a prototype set (default "builtin").'
     )
-    weights: MixWeights = Field(default_factory=MixWeights, description=_WEIGHTS_DOC)
-    method: Method = "spectral"
-    solver: Route = Field(
-        "auto",
-        description="auto: the fast route when its a-posteriori estimate of the area-RMS "
-        "deviation from the exact route is within 1e-4 of the bbox diagonal, else exact "
-        "(the job's result says which ran, with the estimate); exact: eigenbases; fast: "
-        "Chebyshev filters for the style band's upper cut.",
-    )
-    fit: FitMode = Field("auto", description=_FIT_DOC)
 
 
-class MixCreate(_JobRequest):
+class MixCreate(_JobRequest, SpectralOptions):
     """One content mesh, one style mesh, same connectivity."""
 
     model_config = ConfigDict(
@@ -231,13 +234,9 @@ class MixCreate(_JobRequest):
 
     content: str = Field(**_ID)
     style: str = Field(**_ID)
-    weights: MixWeights = Field(default_factory=MixWeights, description=_WEIGHTS_DOC)
-    method: Method = "spectral"
-    solver: Route = Field("auto", description="auto, exact or fast: as for line-ups.")
-    fit: FitMode = Field("auto", description=_FIT_DOC)
 
 
-class FitCreate(_JobRequest):
+class FitCreate(_JobRequest, FitOptions):
     """Fit a prototype set's connectivity onto a mesh of any connectivity (docs/fit.md)."""
 
     model_config = ConfigDict(
@@ -253,35 +252,17 @@ class FitCreate(_JobRequest):
     template: str | None = Field(None, max_length=128,
                                  description="Member whose faces the result gets (default: "
                                  "the set's first member).")
-    up_axis: Axis = "auto"
-    forward_axis: Axis = "auto"
-    unit: Unit = "auto"
-    landmarks: dict[int, tuple[float, float, float]] | None = Field(
-        None, max_length=200,
-        description="Template vertex index -> point in the mesh's own coordinates.")
 
 
-class BasisCreate(_JobRequest):
+class BasisCreate(_JobRequest, BasisJobOptions):
     """Compute (or reuse) the first k eigenpairs of a mesh's Laplacian."""
 
     model_config = ConfigDict(
         extra="forbid",
-        json_schema_extra={"examples": [{"k": 300, "laplacian": "cotangent", "mass": "voronoi"}]},
-    )
-
-    k: int = Field(300, ge=1, le=5000, description="Number of eigenpairs (capped at n).")
-    laplacian: LaplacianKind = "cotangent"
-    mass: MassKind = "voronoi"
-    level: Literal["auto", "fine"] = Field(
-        "auto",
-        description="auto: for a mesh above 20000 vertices with a coarse level, the basis "
-        "of the level that line-ups and previews whose bands end at band_top run on (what "
-        "POST /v1/preview reads; the result's basis.level); fine: the mesh itself.",
-    )
-    band_top: int | None = Field(
-        None, ge=1, le=100_000, description="With level auto: the highest mode of the bands "
-        "the basis serves, which picks the coarse level (default k). A preview's 409 "
-        "bases-not-cached gives the whole request in its basis_request.",
+        json_schema_extra={"examples": [
+            {"k": 300, "laplacian": "cotangent", "mass": "voronoi"},
+            {"k": 300, "eigensolver": "eigsh", "level": "fine"},
+        ]},
     )
 
 
@@ -301,7 +282,8 @@ class StylizationCreate(_JobRequest):
                 {
                     "content": [MESH_ID_EXAMPLE, MESH_ID_EXAMPLE_2],
                     "style": "icosahedron",
-                    "overrides": {"preset": "paper", "iterations": 200, "layer": "L3"},
+                    "overrides": {"preset": "paper", "iterations": 200, "layer": "L3",
+                                  "target_faces": 2000},
                 },
                 {"content": MESH_ID_EXAMPLE, "style": "cube", "method": "cubic",
                  "overrides": {"cubeness": 0.4}},
@@ -319,13 +301,26 @@ class StylizationCreate(_JobRequest):
     method: StylizeMethod = Field(
         "neural", description="neural (MeshNet Gram-matrix style transfer) or cubic "
         "(cubic stylization, Liu & Jacobson 2019)")
-    overrides: dict[str, Any] = Field(
-        default_factory=dict,
-        description="method neural: fields of lineup.neural.stylize.StylizeParams (preset "
-        "balanced|paper, iterations, layer, style_weight, lr, ...); method cubic: fields "
-        "of lineup.cubic.CubicParams (cubeness, iterations, tolerance, ...); unknown fields "
-        "are a 422.",
+    overrides: StylizeSettings = Field(
+        default_factory=StylizeParams, validate_default=True,
+        description="The method's settings that differ from its defaults: method neural, "
+        "StylizeParams (preset balanced|paper, iterations, layer, style_weight, lr, "
+        "target_faces, ...); method cubic, CubicParams (cubeness, iterations, ...). "
+        "Unknown fields are a 422 invalid-overrides.",
     )
+
+    @field_validator("overrides", mode="wrap")
+    @classmethod
+    def _overrides_of_the_method(
+        cls, value: Any, handler: ValidatorFunctionWrapHandler, info: ValidationInfo
+    ) -> StylizeSettings:
+        """Validate ``overrides`` with the settings model of ``method`` (given before it):
+        the two models share field names (``iterations``), so the union alone cannot."""
+        if isinstance(value, BaseModel):  # the default, or a model built in Python
+            value = value.model_dump(include=value.model_fields_set)
+        if not isinstance(value, dict):
+            return handler(value)  # the union's own type error
+        return settings_class(info.data.get("method", "neural")).model_validate(value)
 
 
 # ------------------------------------------------------------------ jobs: responses
@@ -360,7 +355,7 @@ class PreviewRequest(_Request):
 
     content: str = Field(**_ID)
     style: str = Field(**_ID)
-    weights: MixWeights = Field(default_factory=MixWeights, description=_WEIGHTS_DOC)
+    weights: MixWeights = Field(default_factory=MixWeights, description=WEIGHTS_DOC)
     method: SpectralMethod = Field(
         "spectral", description="spectral: each mesh in its own basis; spectral-shared: the "
         "style projected on the content's basis (only the content basis is needed); "

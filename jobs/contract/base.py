@@ -12,11 +12,14 @@ the document only grows. Giving both spellings is a 422, not a silent choice.
 from __future__ import annotations
 
 import warnings
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Self
 
 from pydantic import BaseModel, ConfigDict, Field, GetJsonSchemaHandler, model_validator
 from pydantic.json_schema import JsonSchemaValue
 from pydantic_core import CoreSchema
+
+#: what a deprecated alias's schema does not copy from its new field's
+_NOT_COPIED = ("title", "description", "default")
 
 
 class ContractModel(BaseModel):
@@ -35,6 +38,13 @@ class ContractModel(BaseModel):
         for base in reversed(cls.__mro__):
             out.update(getattr(base, "renamed", None) or {})
         return out
+
+    @classmethod
+    def from_fields(cls, source: BaseModel, **more: Any) -> Self:
+        """This model from the fields of ``source`` it also declares, plus ``more``: a
+        job's params from its request body and what the API resolved."""
+        shared = set(cls.model_fields) & set(type(source).model_fields)
+        return cls.model_validate({**source.model_dump(include=shared), **more})
 
     @model_validator(mode="before")
     @classmethod
@@ -67,7 +77,7 @@ class ContractModel(BaseModel):
         for old, new in renames.items():
             if new not in props:
                 continue
-            alias = {k: v for k, v in props[new].items() if k not in ("title", "description", "default")}
+            alias = {k: v for k, v in props[new].items() if k not in _NOT_COPIED}
             props[old] = {
                 **alias, "title": old.replace("_", " ").title(), "deprecated": True,
                 "description": f"Deprecated alias of `{new}` (accepted in 0.2.x): use `{new}`.",

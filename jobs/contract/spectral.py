@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any, ClassVar, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from jobs.contract.base import ContractModel, RouteInfo
 from lineup.spectral.laplacian import LaplacianKind, MassKind
@@ -66,13 +66,13 @@ class MixParams(SpectralOptions):
     basis: str | None = Field(
         None, description="Derived from method (lineup.spectral.mixing.BASIS_OF_METHOD); "
         "kept in the record for readers of old records.")
-    content_mesh: str | None = None
-    style_mesh: str | None = None
+    content_mesh: str | None = Field(None, description="Mesh id of the content.")
+    style_mesh: str | None = Field(None, description="Mesh id of the style.")
 
-    @classmethod
-    def of(cls, options: SpectralOptions, **ids: str) -> MixParams:
-        """The params of a request's options and the resolved mesh ids."""
-        return cls(**options.model_dump(), basis=BASIS_OF_METHOD[options.method], **ids)
+    @model_validator(mode="after")
+    def _derive_basis(self) -> MixParams:
+        self.basis = BASIS_OF_METHOD[self.method]
+        return self
 
 
 class BasisOptions(ContractModel):

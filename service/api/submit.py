@@ -28,6 +28,7 @@ from typing import Annotated, Any
 
 from fastapi import Depends, Header, Request, Response
 
+from jobs.contract import ContractModel
 from jobs.dispatch import submit
 from jobs.estimates import Estimate, estimate
 from jobs.records import JobRecord, body_hash
@@ -85,11 +86,14 @@ def submit_job(
     *,
     kind: str,
     inputs: dict[str, Any],
-    params: dict[str, Any],
+    params: ContractModel,
     body: dict[str, Any],
     idempotency_key: str | None,
 ) -> JobRecord:
-    """Create (or reuse) the job; sets 202's ``Location`` header on ``response``."""
+    """Create (or reuse) the job; sets 202's ``Location`` header on ``response``.
+
+    ``params`` is the kind's params model (:mod:`jobs.contract`): the record stores
+    its JSON form, which the worker reads back with the same model."""
     key = check_idempotency_key(idempotency_key)
     bhash = body_hash({"route": request.url.path, "body": body})
     if key is not None:
@@ -100,11 +104,11 @@ def submit_job(
                 _mark(request, response, rec, replayed=True)
                 return rec
 
-    callback_url = body.get("callback_url")
-    params = {k: v for k, v in params.items() if k != "callback_url"}  # not in the cache key
-    record = JobRecord(tenant=tenant, kind=kind, inputs=inputs, params=params,
+    callback_url = body.get("callback_url")  # the record's, not a param: not in the cache key
+    stored = params.model_dump(mode="json")
+    record = JobRecord(tenant=tenant, kind=kind, inputs=inputs, params=stored,
                        callback_url=callback_url)
-    est = _estimate(ctx, tenant, kind, params, inputs)
+    est = _estimate(ctx, tenant, kind, stored, inputs)
     if est is not None:
         record.estimate_s, record.estimate_note = round(est.seconds, 1), est.note
     check_quota(ctx, tenant, record)
@@ -265,7 +269,7 @@ class JobSubmitter:
     idempotency_key: str | None
 
     def __call__(
-        self, *, kind: str, inputs: dict[str, Any], params: dict[str, Any], body: dict[str, Any]
+        self, *, kind: str, inputs: dict[str, Any], params: ContractModel, body: dict[str, Any]
     ) -> JobRecord:
         return submit_job(
             self.ctx, self.request, self.response, self.tenant, kind=kind, inputs=inputs,

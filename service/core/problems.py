@@ -171,6 +171,21 @@ def _loc_str(loc: tuple[Any, ...] | list[Any]) -> str:
     return ".".join(str(p) for p in loc)
 
 
+#: A body field whose every validation error has its own problem code (the code a
+#: client already branches on: a stylization's settings are ``invalid-overrides``).
+FIELD_CODES: dict[str, str] = {"overrides": "invalid-overrides"}
+
+
+def _validation_code(issues: list[dict[str, Any]]) -> str:
+    """``validation-error``, or the field's own code when every issue is inside it."""
+    fields = {tuple(i["loc"][:2]) for i in issues}
+    if len(fields) == 1:
+        where, *name = next(iter(fields))
+        if where == "body" and name and name[0] in FIELD_CODES:
+            return FIELD_CODES[name[0]]
+    return "validation-error"
+
+
 def _validation_problem(exc: RequestValidationError, path: str) -> JSONResponse:
     raw = exc.errors()
     if any(e.get("type") == "json_invalid" for e in raw):
@@ -193,7 +208,7 @@ def _validation_problem(exc: RequestValidationError, path: str) -> JSONResponse:
     more = f" (and {len(issues) - 3} more)" if len(issues) > 3 else ""
     return problem_response(
         422,
-        "validation-error",
+        _validation_code(issues),
         "the request is invalid: " + "; ".join(parts) + more,
         instance=path,
         errors=issues,

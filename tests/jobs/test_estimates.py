@@ -38,7 +38,7 @@ def test_a_default_lineup_pays_the_style_solve_once() -> None:
 def test_a_long_estimate_names_the_faster_solver() -> None:
     slow = estimate("lineup", {"weights": {}, "solver": "exact"}, 20_000, members=5,
                     bases_ready=True)
-    assert slow.seconds > LONG_SECONDS and "solver='fast'" in slow.note
+    assert slow.seconds > LONG_SECONDS and "route 'fast'" in slow.note
     fast = estimate("lineup", {"weights": {}, "solver": "fast"}, 20_000, members=5,
                     bases_ready=True)
     assert fast.seconds < slow.seconds / 10  # only the band's lower edge is solved

@@ -40,7 +40,7 @@ def test_a_long_request_says_so_up_front(idle_client: TestClient) -> None:
     assert r.status_code == 202, r.text
     job = r.json()
     assert job["estimated_seconds"] > LONG_SECONDS
-    assert "3000 eigenvectors" in job["estimate_note"] and "solver='fast'" in job["estimate_note"]
+    assert "3000 eigenvectors" in job["estimate_note"] and "route 'fast'" in job["estimate_note"]
     fast = idle_client.post("/v1/lineups", headers=A, json={
         "style": ids[0], "prototypes": [ids[1]], "solver": "fast"}).json()
     assert fast["estimated_seconds"] < job["estimated_seconds"] / 5

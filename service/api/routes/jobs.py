@@ -10,7 +10,8 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
 
-from jobs.records import JobKind, JobRecord, JobStatusName
+from jobs.contract import JobKind
+from jobs.records import JobRecord, JobStatusName
 from lineup.meshio import export_mesh, load_mesh
 from service.api.common import job_public, resolve_job
 from service.api.deps import Ctx, Tenant

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from jobs.contract import LineupParams
 from jobs.records import BUILTIN_SET
 from lineup.errors import TopologyMismatchError
 from service.api.builtin import ensure_builtin_once
@@ -57,15 +58,8 @@ def create_lineup(body: LineupCreate, tenant: Tenant, ctx: Ctx, submit: Submit) 
             )
     if body.method != "mean":  # the vertex average uses no spectrum
         check_bands(body.weights, spectrum_size(spectrum_of))
-    params = {
-        "weights": body.weights.model_dump(mode="json"),
-        "method": body.method,
-        "solver": body.solver,
-        "prototype_set": set_name,
-        "style_mesh": style.id,
-        "prototype_meshes": member_ids,
-        "fit": body.fit,
-    }
+    params = LineupParams.from_fields(body, prototype_set=set_name, style_mesh=style.id,
+                                      prototype_meshes=member_ids)
     inputs = {"style": style.key, "prototypes": member_keys}
     rec = submit(
         kind="lineup", inputs=inputs, params=params,

@@ -18,6 +18,7 @@ from fastapi import APIRouter, Depends, File, Form, Query, Request, Response, Up
 from fastapi.concurrency import run_in_threadpool
 
 from jobs.catalog import add_mesh
+from jobs.contract import BasisParams, FitJobParams
 from jobs.records import BUILTIN_SET, BUILTIN_TENANT
 from lineup.cad import (
     ANGULAR_RANGE,
@@ -285,7 +286,7 @@ def create_basis(
     check_k(body.k, spectrum_size(rec))
     job = submit(
         kind="basis", inputs={"mesh": rec.key},
-        params={**body.model_dump(mode="json"), "mesh_id": rec.id},
+        params=BasisParams.from_fields(body, mesh_id=rec.id),
         body=body.model_dump(mode="json"),
     )
     return submit.public(job)
@@ -316,10 +317,7 @@ def create_fit(
         if bad:
             raise ApiProblem(422, "invalid-landmarks", f"landmark vertex {bad[0]} is not a "
                              f"vertex of {template!r} (0..{n_template.n_vertices - 1})")
-    params = {
-        **body.model_dump(mode="json", exclude={"prototype_set", "template"}),
-        "mesh_id": rec.id, "prototype_set": body.prototype_set, "template": template,
-    }
+    params = FitJobParams.from_fields(body, mesh_id=rec.id, template=template)
     inputs = {"mesh": rec.key, "template": pset.member_keys[template],
               "prototypes": dict(pset.member_keys)}
     job = submit(kind="fit", inputs=inputs, params=params, body=body.model_dump(mode="json"))

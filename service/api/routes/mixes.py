@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from lineup.spectral.mixing import BASIS_OF_METHOD
+from jobs.contract import MixParams
 from service.api.common import resolve_mesh
 from service.api.deps import Ctx, Tenant
 from service.api.submit import JOB_POST, Submit
@@ -21,15 +21,7 @@ def create_mix(body: MixCreate, tenant: Tenant, ctx: Ctx, submit: Submit) -> Job
         check_same_topology(content, "content", {"style mesh": style})
     if body.method != "mean":  # the vertex average uses no spectrum
         check_bands(body.weights, spectrum_size(content))
-    params = {
-        "weights": body.weights.model_dump(mode="json"),
-        "method": body.method,
-        "basis": BASIS_OF_METHOD[body.method],
-        "solver": body.solver,
-        "content_mesh": content.id,
-        "style_mesh": style.id,
-        "fit": body.fit,
-    }
+    params = MixParams.from_fields(body, content_mesh=content.id, style_mesh=style.id)
     rec = submit(
         kind="mix",
         inputs={"content": content.key, "style": style.key}, params=params,

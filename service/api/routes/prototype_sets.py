@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from jobs.contract import PrototypeSetParams
 from jobs.records import BUILTIN_SET, PrototypeSetRecord
 from lineup.errors import LineupInputError
 from service.api.builtin import ensure_builtin_once
@@ -89,7 +90,7 @@ def create_set(
 ) -> PrototypeSetCreated:
     if body.name == BUILTIN_SET:
         raise ApiProblem(409, "prototype-set-exists", f"{BUILTIN_SET!r} is the built-in set's name")
-    recs = [resolve_mesh(ctx.jobs, tenant, m) for m in body.meshes]
+    recs = [resolve_mesh(ctx.jobs, tenant, m) for m in body.members]
     if len({r.id for r in recs}) != len(recs):
         raise LineupInputError("a prototype set must not list the same mesh twice",
                                code="duplicate-member")
@@ -117,7 +118,7 @@ def create_set(
         kind="prototype-set",
         inputs={"members": dict(rec.member_keys)},
         # the same parameters as jobs.catalog.create_prototype_set (k: the server default)
-        params={"set": body.name, "owner": tenant, "k": None},
+        params=PrototypeSetParams(set=body.name, owner=tenant, k=None),
         body=body.model_dump(mode="json"),
     )
 

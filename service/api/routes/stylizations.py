@@ -4,20 +4,21 @@ stylization (Liu & Jacobson 2019), any topology, each result on its mesh's own v
 ``content`` is one mesh id or several (several -> one line-up GLB with a member per
 content mesh); ``style`` is a built-in solid (cube, octahedron, decahedron,
 icosahedron) or a mesh id (``method: "cubic"``: ``cube`` only). ``overrides`` are
-fields of :class:`lineup.neural.stylize.StylizeParams` (neural) or
-:class:`lineup.cubic.CubicParams` (cubic), validated here so a typo or an
-out-of-range value is a 422 before anything is queued.
+fields of :class:`lineup.neural.params.StylizeParams` (neural) or
+:class:`lineup.cubic.CubicParams` (cubic), validated by the request model (neither
+imports torch), so a typo or an out-of-range value is a 422 ``invalid-overrides``
+before anything is queued.
 """
 
 from __future__ import annotations
 
-from functools import lru_cache
 from typing import Any
 
 from fastapi import APIRouter
-from pydantic import ValidationError
 
+from jobs.contract import StylizationParams
 from lineup.errors import LineupInputError
+from lineup.neural.params import StylizeParams, estimate_seconds
 from service.api.common import member_names, resolve_mesh
 from service.api.deps import Ctx, Tenant
 from service.api.submit import JOB_POST, Submit
@@ -30,64 +31,16 @@ BUILTIN_STYLES = ("cube", "octahedron", "decahedron", "icosahedron")
 MAX_CONTENTS = 16
 
 
-@lru_cache(maxsize=2)
-def _params_class(method: str = "neural") -> Any:
-    if method == "cubic":
-        from lineup.cubic import CubicParams  # lazy: only for cubic stylizations
-
-        return CubicParams
-    from lineup.neural.stylize import StylizeParams  # lazy: torch (~3 s), only for stylizations
-
-    return StylizeParams
-
-
-def validate_overrides(overrides: dict[str, Any], method: str = "neural") -> dict[str, Any]:
-    """The overrides as the method's params (StylizeParams or CubicParams) would accept
-    them (JSON-able), or a 422 problem."""
-    reserved = {"style", "method", "content_names", "content_meshes"} & set(overrides)
-    if reserved:
-        raise LineupInputError(
-            f"'{sorted(reserved)[0]}' cannot be given in overrides", code="invalid-overrides"
-        )
-    try:
-        cls = _params_class(method)
-    except ImportError as exc:
-        raise ApiProblem(
-            503, "neural-unavailable", f"neural stylization is not available here ({exc})"
-        ) from exc
-    try:
-        params = cls.model_validate(overrides) if hasattr(cls, "model_validate") else cls(
-            **overrides
-        )
-    except ValidationError as exc:
-        parts = [
-            f"overrides.{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors()[:3]
-        ]
-        raise LineupInputError(
-            "invalid stylization parameters: " + "; ".join(parts), code="invalid-overrides"
-        ) from None
-    except (TypeError, ValueError) as exc:
-        if isinstance(exc, LineupInputError):
-            raise
-        raise LineupInputError(
-            f"invalid stylization parameters: {exc}", code="invalid-overrides"
-        ) from None
-    # only what the user set (defaults may change with the weights version)
-    return {k: v for k, v in overrides.items() if hasattr(params, k)}
-
-
 #: Share of the soft time limit an estimated stylization may use (the estimate is for
 #: this CPU, and a loaded machine is slower).
 BUDGET_SHARE = 0.8
 
 
-def check_compute_budget(overrides: dict[str, Any], n_contents: int, soft_limit: float) -> None:
+def check_compute_budget(settings: StylizeParams, n_contents: int, soft_limit: float) -> None:
     """422 ``stylization-too-long`` when size x iterations cannot finish in time:
-    ``lineup.neural.stylize.estimate_seconds`` against ``BUDGET_SHARE`` of the soft
+    ``lineup.neural.params.estimate_seconds`` against ``BUDGET_SHARE`` of the soft
     time limit, so a job is refused at the door rather than killed after an hour."""
-    from lineup.neural.stylize import estimate_seconds  # lazy: torch, as above
-
-    estimate = estimate_seconds(_params_class().model_validate(overrides), n_contents)
+    estimate = estimate_seconds(settings, n_contents)
     budget = BUDGET_SHARE * soft_limit
     if estimate > budget:
         raise LineupInputError(
@@ -129,12 +82,11 @@ def create_stylization(
             exc.detail += f"; the style is a mesh id or one of {', '.join(BUILTIN_STYLES)}"
             raise
         style_spec, style_key, style_mesh_id = "mesh", style_rec.key, style_rec.id
-    overrides = validate_overrides(body.overrides, body.method)
-    if body.method == "neural":  # the estimate is of the Adam optimisation
-        check_compute_budget(overrides, len(contents), ctx.settings.task_soft_time_limit)
+    if isinstance(body.overrides, StylizeParams):  # the estimate is of the Adam optimisation
+        check_compute_budget(body.overrides, len(contents), ctx.settings.task_soft_time_limit)
     # content_meshes {member name: mesh id}: what the studio shows each result over
-    params = {"style": style_spec, "method": body.method,
-              "content_meshes": {n: r.id for n, r in contents.items()}, **overrides}
+    params = StylizationParams.of(style_spec, body.method,
+                                  {n: r.id for n, r in contents.items()}, body.overrides)
     inputs: dict[str, Any] = {"content": {n: r.key for n, r in contents.items()},
                               "style": style_key}
     rec = submit(
