@@ -87,7 +87,7 @@ def test_the_walker_sees_known_edges(graph: dict[str, set[str]]) -> None:
     assert "jobs.records" in graph["jobs.dispatch"]
     assert "jobs.config" in graph["service.main"]
     assert "lineup.meshio" in graph["lineup.cli"]  # a function-local import
-    assert "worker.handlers" in graph["worker.tasks"]
+    assert "worker.runner" in graph["worker.tasks"]
 
 
 @pytest.mark.parametrize("package", sorted(FORBIDDEN))

@@ -1,4 +1,4 @@
-"""Celery tasks: one per job kind, each a one-line call of :func:`worker.handlers.run_job`.
+"""Celery tasks: one per job kind, each a one-line call of :func:`worker.runner.run_job`.
 
 The task argument is only the job id; everything else (inputs, parameters, status)
 is in the job record (:mod:`jobs.records`), so a redelivered message carries no
@@ -10,12 +10,12 @@ died, and those are redelivered (``acks_late``) and counted against
 
 from __future__ import annotations
 
-from typing import Any, get_args
+from typing import Any
 
+from jobs.config import get_settings
 from jobs.queue import TASK_PREFIX
-from jobs.records import JobKind
 from worker.celery_app import app
-from worker.handlers import run_job
+from worker.runner import kinds_for, run_job
 
 
 def _register(kind: str) -> Any:
@@ -29,6 +29,6 @@ def _register(kind: str) -> Any:
     return app.task(name=f"{TASK_PREFIX}{kind}")(job)
 
 
-#: ``kind -> task``; ``sleep`` is a test-only kind (refused unless
-#: ``LINEUP_ENABLE_TEST_TASKS``).
-TASKS = {kind: _register(kind) for kind in get_args(JobKind)}
+#: ``kind -> task`` of the kinds this worker runs (the test-only ones only where
+#: ``LINEUP_ENABLE_TEST_TASKS`` registers them)
+TASKS = {kind: _register(kind) for kind in kinds_for(get_settings())}

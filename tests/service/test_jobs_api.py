@@ -271,7 +271,7 @@ def test_history_survives_an_api_restart(api_settings, client, blobs) -> None:
 
 def test_problem_of_a_failed_job_is_shown(client, app, blobs) -> None:
     """A failure recorded by a worker appears as problem details with its kind."""
-    from worker.handlers import problem
+    from jobs.problems import problem
 
     jobs = app.state.ctx.jobs
     job = client.post("/v1/mixes", json={"content": blobs[0]["id"], "style": blobs[1]["id"],

@@ -82,7 +82,7 @@ def test_prototype_set_then_lineup(
     before = jobs.counters(metrics.BASIS_CACHE).get("hit", 0)
     rec = JobRecord(
         tenant=TENANT, kind="lineup",
-        params={"weights": WEIGHTS, "method": "spectral", "solver": "exact"},
+        params={"weights": WEIGHTS, "method": "spectral", "route": "exact"},
         inputs={"style": catalog["style"].key,  # type: ignore[attr-defined]
                 "prototypes": {n: m.key for n, m in protos.items()}},  # type: ignore[attr-defined]
     )
@@ -92,7 +92,7 @@ def test_prototype_set_then_lineup(
     assert out.result["basis_cache"]["hits"] >= 3
     assert jobs.counters(metrics.BASIS_CACHE)["hit"] >= before + 3
     # the job's result says which route ran (exact asked: exact, no estimate needed)
-    assert out.result["route"] == {"route": "exact", "error_estimate": 0.0}
+    assert out.result["route_info"] == {"route": "exact", "error_estimate": 0.0}
 
     # what the worker stored is what the library computes here, member by member
     from lineup.spectral.cache import BasisCache
@@ -132,7 +132,7 @@ def test_mix_and_basis_jobs(
     got = load_mesh(store.get_bytes(out.result["glb"]), "glb")
     np.testing.assert_allclose(got.vertices, V, atol=1e-5)
     # the default solver is auto; these bands need no polynomial, so it solved exactly
-    assert out.result["route"]["route"] == "exact"
+    assert out.result["route_info"]["route"] == "exact"
 
     basis = JobRecord(tenant=TENANT, kind="basis", params={"k": 30},
                       inputs={"mesh": catalog["style"].key})  # type: ignore[attr-defined]
@@ -253,7 +253,7 @@ def test_builtin_registration_is_idempotent(tmp_path: object, redis_up: None) ->
 
 
 def test_reporter_maps_sub_ranges_throttles_and_cancels(jobs: JobStore) -> None:
-    from worker.handlers import JobCanceled, Reporter
+    from worker.runner import JobCanceled, Reporter
 
     rec = jobs.create(JobRecord(tenant=TENANT, kind="basis"))
     jobs.mark_running(rec.id)
@@ -280,7 +280,7 @@ def test_handlers_work_on_an_fsspec_store(
     """The same handler code on FsspecStore (what s3:// / MinIO uses), here memory://,
     run in this process (a memory file system is not shared with worker processes)."""
     from lineup.store import FsspecStore
-    from worker.handlers import run_job
+    from worker.runner import run_job
 
     s = wsettings.model_copy(update={"store_url": "memory://lineup-test-bucket/a"})
     store = get_store(s)
@@ -342,12 +342,12 @@ def test_large_family_runs_on_its_coarse_level(
     )
     out = wait_for(jobs, submit(jobs, rec, wsettings).id, timeout=180)
     assert out.status is JobStatus.succeeded, out.error
-    route = out.result["route"]
-    assert out.info["route"] == route  # also in the job's info
+    route = out.result["route_info"]
+    assert out.info["route_info"] == route  # also in the job's info
     assert route["level"] == level.summary()
     if family == "nested":
         assert route["level"] == {"vertices": 6082, "levels_up": 1, "kind": "subdivision"}
-    assert route["route"] == "fast" and route["error_estimate"] <= route["tolerance"]
+    assert route["route"] == "fast" and route["error_estimate"] <= route["route_tolerance"]
     assert out.result["basis_cache"]["misses"] == 1  # the style's own basis only
     ref = style_lineup(style, fam, cache=BasisCache(store))
     for member in ref[:2]:

@@ -1,0 +1,36 @@
+"""The ``lineup`` kind: one style car -> the whole prototype family wearing it
+(spectral-lineups paper; :func:`lineup.spectral.lineup.style_lineup`)."""
+
+from __future__ import annotations
+
+from jobs.contract import LineupParams, RouteInfo, SpectralResult
+from lineup.gltf import write_lineup_glb
+from lineup.spectral.cache import BasisCache
+from lineup.spectral.lineup import style_lineup
+from worker.context import JobContext
+from worker.kinds.common import fit_first, glb_extras, load, mesh_name, route_options, store_members
+
+
+def run(ctx: JobContext[LineupParams]) -> SpectralResult:
+    p, inp = ctx.params, ctx.record.inputs
+    ctx.progress(0.0, "loading meshes")
+    style = load(ctx, inp["style"], mesh_name(ctx, p.style_mesh, "style"))
+    protos = {name: load(ctx, key, name) for name, key in inp["prototypes"].items()}
+    style, fit_report = fit_first(ctx, style, next(iter(protos.values())), list(protos.values()))
+    cache = BasisCache(ctx.store)
+    members = style_lineup(
+        style, protos, p.weights, method=p.method, cache=cache,
+        progress=ctx.progress.part(0.3 if fit_report else 0.02, 0.9), **route_options(p),
+    )
+    route = RouteInfo.from_info(members[0].extras if members else None)
+    # the route (fast / exact) and its error estimate, in the job's info while it runs on
+    ctx.progress(0.9, "writing glTF", info={"route_info": route.public() if route else {}})
+    key = ctx.result_key("lineup.glb")
+    # streamed member by member: the line-up's binary chunk never exists as one bytes
+    with ctx.store.open_write(key) as fh:
+        write_lineup_glb(fh, members, extras=glb_extras(ctx),
+                         displacement_colors=p.displacement_colors)
+    return SpectralResult(
+        glb=key, members=store_members(ctx, members),
+        basis_cache=ctx.count_basis_cache(cache), route_info=route, fit_report=fit_report,
+    )
