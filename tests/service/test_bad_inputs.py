@@ -212,10 +212,10 @@ CASES: list[Case] = [
          _json("/v1/meshes/{b0}/basis", {"k": 5000}), 422, "invalid-k", "vertices"),
     Case("prototype set with two topologies",
          _json("/v1/prototype-sets", lambda ctx: {"name": "mixed",
-                                                  "meshes": [ctx["b0"], ctx["tet"]]}),
+                                                  "members": [ctx["b0"], ctx["tet"]]}),
          422, "topology-mismatch", "topology"),
     Case("prototype set named like the built-in one",
-         _json("/v1/prototype-sets", lambda ctx: {"name": "builtin", "meshes": [ctx["b0"]]}),
+         _json("/v1/prototype-sets", lambda ctx: {"name": "builtin", "members": [ctx["b0"]]}),
          409, "prototype-set-exists", "built-in"),
     Case("stylization with an unknown style", _json(
         "/v1/stylizations", lambda ctx: {"content": ctx["b0"], "style": "dodecahedron"}),

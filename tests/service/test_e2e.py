@@ -191,7 +191,7 @@ def test_mixing_a_mesh_with_itself_returns_it(client, blobs, worker) -> None:  #
 
 def test_user_prototype_set_bases_computed_once(client, blobs, worker) -> None:  # noqa: ANN001
     ids = [b["id"] for b in blobs]
-    r = client.post("/v1/prototype-sets", json={"name": "blobs-e2e", "meshes": ids}, headers=A)
+    r = client.post("/v1/prototype-sets", json={"name": "blobs-e2e", "members": ids}, headers=A)
     assert r.status_code == 202, r.text
     job = wait_job(client, r.json()["job"]["id"], A)
     assert job["status"] == "succeeded", job
@@ -242,7 +242,7 @@ def test_tenant_isolation_on_every_route(client, app, lineup_job, style_car, blo
         ("POST", "/v1/lineups", "/v1/lineups", {"style": mid, **w}),
         ("POST", "/v1/mixes", "/v1/mixes", {"content": mid, "style": mid, **w}),
         ("POST", "/v1/stylizations", "/v1/stylizations", {"content": mid, "style": "cube"}),
-        ("POST", "/v1/prototype-sets", "/v1/prototype-sets", {"name": "steal", "meshes": [mid]}),
+        ("POST", "/v1/prototype-sets", "/v1/prototype-sets", {"name": "steal", "members": [mid]}),
         ("GET", "/v1/prototype-sets/{name}", "/v1/prototype-sets/blobs-e2e", None),
         ("POST", "/v1/preview", "/v1/preview", {"content": mid, "style": mid, **w}),
         ("GET", "/v1/jobs/{job_id}", f"/v1/jobs/{jid}", None),

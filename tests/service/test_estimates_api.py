@@ -36,13 +36,13 @@ def test_a_long_request_says_so_up_front(idle_client: TestClient) -> None:
         assert r.status_code in (200, 201), r.text
         ids.append(r.json()["id"])
     r = idle_client.post("/v1/lineups", headers=A,
-                         json={"style": ids[0], "prototypes": [ids[1]], "solver": "exact"})
+                         json={"style": ids[0], "prototypes": [ids[1]], "route": "exact"})
     assert r.status_code == 202, r.text
     job = r.json()
     assert job["estimated_seconds"] > LONG_SECONDS
     assert "3000 eigenvectors" in job["estimate_note"] and "route 'fast'" in job["estimate_note"]
     fast = idle_client.post("/v1/lineups", headers=A, json={
-        "style": ids[0], "prototypes": [ids[1]], "solver": "fast"}).json()
+        "style": ids[0], "prototypes": [ids[1]], "route": "fast"}).json()
     assert fast["estimated_seconds"] < job["estimated_seconds"] / 5
     # the default (auto) keeps the fast route on these bands, and is costed as it
     auto = idle_client.post("/v1/lineups", headers=A, json={

@@ -57,7 +57,7 @@ def test_lineup_basis_prototype_set_stylization_are_202(client, blobs) -> None:
     posts = [
         ("/v1/lineups", {"style": ids[0], "prototypes": ids[1:], "weights": CHEAP}, "lineup"),
         (f"/v1/meshes/{ids[0]}/basis", {"k": 8}, "basis"),
-        ("/v1/prototype-sets", {"name": f"fam-{uuid.uuid4().hex[:6]}", "meshes": ids},
+        ("/v1/prototype-sets", {"name": f"fam-{uuid.uuid4().hex[:6]}", "members": ids},
          "prototype-set"),
     ]
     for path, body, kind in posts:
@@ -87,7 +87,7 @@ def test_stylization_records_method_preset_and_content_meshes(client, blobs) -> 
 
 def test_prototype_set_record_and_listing(client, blobs) -> None:
     name = f"set-{uuid.uuid4().hex[:6]}"
-    r = client.post("/v1/prototype-sets", json={"name": name, "meshes": [b["id"] for b in blobs]},
+    r = client.post("/v1/prototype-sets", json={"name": name, "members": [b["id"] for b in blobs]},
                     headers=A)
     assert r.status_code == 202, r.text
     pset = r.json()["prototype_set"]
@@ -101,7 +101,8 @@ def test_prototype_set_record_and_listing(client, blobs) -> None:
     b_names = [s["name"] for s in client.get("/v1/prototype-sets", headers=B).json()["items"]]
     assert "builtin" in b_names and name not in b_names
     assert client.get(f"/v1/prototype-sets/{name}", headers=B).status_code == 404
-    # the same name with other members is a conflict
+    # the same name with other members is a conflict (members under their deprecated
+    # name meshes: accepted alike)
     r2 = client.post("/v1/prototype-sets", json={"name": name, "meshes": [blobs[0]["id"]]},
                      headers=A)
     assert r2.status_code == 409 and r2.json()["code"] == "prototype-set-exists"
@@ -156,11 +157,12 @@ def test_idempotency_same_key_same_body_same_job(client, blobs) -> None:
     assert r1.json()["id"] == r2.json()["id"]
     assert r2.headers["idempotent-replayed"] == "true"
     assert "idempotent-replayed" not in r1.headers
-    # equal after normalisation (defaults spelled out: method spectral, solver auto) is
-    # the same body
-    r3 = client.post("/v1/mixes", json={**body, "method": "spectral", "solver": "auto"},
-                     headers={**A, "Idempotency-Key": key})
-    assert r3.json()["id"] == r1.json()["id"]
+    # equal after normalisation (defaults spelled out: method spectral, route auto; the
+    # route under its deprecated name solver) is the same body
+    for spelled in ({"route": "auto"}, {"solver": "auto"}):
+        r3 = client.post("/v1/mixes", json={**body, "method": "spectral", **spelled},
+                         headers={**A, "Idempotency-Key": key})
+        assert r3.json()["id"] == r1.json()["id"]
     # other body -> 422; other route with the same key -> 422 too
     r4 = client.post("/v1/mixes", json={**body, "method": "spectral-shared"},
                      headers={**A, "Idempotency-Key": key})
@@ -293,7 +295,7 @@ def test_a_set_survives_deleting_a_member_meshs_record(client) -> None:
     fam = sphere_family(2, seed=303)
     ids = [upload(client, A, obj_bytes(m), f"del{i}.obj").json()["id"] for i, m in enumerate(fam)]
     name = f"del-{uuid.uuid4().hex[:6]}"
-    assert client.post("/v1/prototype-sets", json={"name": name, "meshes": ids},
+    assert client.post("/v1/prototype-sets", json={"name": name, "members": ids},
                        headers=A).status_code == 202
     assert client.delete(f"/v1/meshes/{ids[1]}", headers=A).status_code == 204
     r = client.post("/v1/lineups", json={"style": ids[0], "prototype_set": name,
