@@ -60,7 +60,7 @@ from jobs.contract.stylization import (
     StylizeSettings,
     settings_class,
 )
-from jobs.contract.testing import TEST_KINDS, SleepParams, SleepResult
+from jobs.contract.testing import TEST_PARAMS_OF_KIND, SleepParams, SleepResult
 from lineup.errors import LineupInputError
 
 #: The public job kinds (the API's schema; docs/glossary.md, *kind*).
@@ -83,8 +83,6 @@ RESULT_OF_KIND: dict[str, type[ContractModel]] = {
     "stylization": StylizationResult,
     "fit": FitJobResult,
 }
-TEST_PARAMS_OF_KIND: dict[str, type[ContractModel]] = {"sleep": SleepParams}
-assert set(TEST_PARAMS_OF_KIND) == set(TEST_KINDS)
 
 
 def job_kinds(test_tasks: bool = False) -> dict[str, type[ContractModel]]:
@@ -106,8 +104,8 @@ def parse_params(kind: str, params: dict[str, Any], test_tasks: bool = False) ->
 
 
 __all__ = [
-    "FIT_DOC", "JOB_KINDS", "PARAMS_OF_KIND", "RESULT_OF_KIND", "TEST_KINDS",
-    "TEST_PARAMS_OF_KIND", "WEIGHTS_DOC", "Artifacts", "BasisCacheUse", "BasisJobOptions",
+    "FIT_DOC", "JOB_KINDS", "PARAMS_OF_KIND", "RESULT_OF_KIND", "TEST_PARAMS_OF_KIND",
+    "WEIGHTS_DOC", "Artifacts", "BasisCacheUse", "BasisJobOptions",
     "BasisOptions", "BasisParams", "BasisResult", "BasisSummary", "ContractModel",
     "Eigensolver", "FitJobParams", "FitJobResult", "FitMode", "FitOptions", "JobKind",
     "LineupParams", "MixParams", "PrototypeSetParams", "PrototypeSetResult", "RouteInfo",

@@ -12,9 +12,6 @@ from pydantic import ConfigDict, Field
 
 from jobs.contract.base import ContractModel
 
-#: the test kinds and their params, registered by ``enable_test_tasks``
-TEST_KINDS = ("sleep",)
-
 
 class SleepParams(ContractModel):
     """Sleeps in steps; can crash or fail on demand (the queue's reliability tests).
@@ -37,3 +34,7 @@ class SleepResult(ContractModel):
     slept: float
     pid: int
     json_key: str = Field(alias="json", description="Store key of the params as JSON.")
+
+
+#: ``kind -> params`` of the test kinds, registered by ``enable_test_tasks``
+TEST_PARAMS_OF_KIND: dict[str, type[ContractModel]] = {"sleep": SleepParams}
