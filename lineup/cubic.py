@@ -48,9 +48,10 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field, model_validator
 from scipy.sparse.csgraph import connected_components
 
+from .deprecation import warn_renamed
 from .mesh import Mesh
 from .progress import DetailedProgress
 from .spectral.laplacian import cotangent_stiffness, cotangents, mass_matrix
@@ -64,12 +65,30 @@ class CubicParams(BaseModel):
     cubeness: float = Field(0.2, ge=0, le=10, description="lambda: weight of the L1 "
                             "term (0 = ARAP only = the input back; the paper uses 0.2)")
     iterations: int = Field(100, ge=1, le=1000, description="local-global iterations (max)")
-    tolerance: float = Field(1e-4, ge=0, description="stop when no vertex moved more than "
-                             "this fraction of the bounding-box diagonal in one iteration")
+    convergence_tolerance: float = Field(
+        1e-4, ge=0,
+        # ``tolerance``: the old key (one release), so stored job params still validate
+        validation_alias=AliasChoices("convergence_tolerance", "tolerance"),
+        description="stop when no vertex moved more than this fraction of the "
+        "bounding-box diagonal in one iteration (the old key 'tolerance' is deprecated)",
+    )
     admm_iterations: int = Field(100, ge=1, le=1000, description="ADMM steps per local step")
     rho: float = Field(1e-4, gt=0, description="initial ADMM penalty")
     abs_tol: float = Field(1e-5, gt=0, description="ADMM absolute tolerance")
     rel_tol: float = Field(1e-3, gt=0, description="ADMM relative tolerance")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _old_tolerance_key(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "tolerance" in data:
+            warn_renamed("CubicParams", "tolerance", "convergence_tolerance", stacklevel=5)
+        return data
+
+    @property
+    def tolerance(self) -> float:
+        """Deprecated (one release): :attr:`convergence_tolerance`."""
+        warn_renamed("CubicParams", "tolerance", "convergence_tolerance")
+        return self.convergence_tolerance
 
 
 @dataclass
@@ -311,7 +330,7 @@ def cubic_stylize(
                "moved": moved, "admm_steps": steps}
         energies.append(row)
         report((it + 1) / p.iterations, "optimize", row)
-        if moved < p.tolerance:
+        if moved < p.convergence_tolerance:
             break
     U = _recentre(U, V, s)
     out = mesh.with_vertices(U * scale + centre, f"{mesh.name}-cubic")

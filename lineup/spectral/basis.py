@@ -50,11 +50,14 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
+from ..deprecation import renamed
 from ..errors import BandError
 from ..progress import Progress
 from .laplacian import Operator, effective_mass_kind, operator
 
-Solver = Literal["auto", "eigsh", "dense"]
+#: how a basis is computed (docs/glossary.md: the eigensolver, not the route)
+Eigensolver = Literal["auto", "eigsh", "dense"]
+Solver = Eigensolver  # the old name of the type, kept for one release
 
 #: Code version that goes into every cache key; bump when results would change.
 CODE_VERSION = "1"
@@ -93,7 +96,8 @@ class Basis:
         Size of the full spectrum (number of referenced vertices): the top index a band
         may reach.
     topology_id, solver, seconds
-        Provenance: connectivity id, solver used, solve time.
+        Provenance: connectivity id, the eigensolver used (``solver``: the field's
+        stored name, also read as :attr:`eigensolver`), solve time.
     """
 
     eigenvalues: np.ndarray
@@ -108,6 +112,11 @@ class Basis:
     solver: str = ""
     seconds: float = 0.0
     extra: dict = field(default_factory=dict)
+
+    @property
+    def eigensolver(self) -> str:
+        """The eigensolver that computed the basis (``eigsh``, ``dense``; ``""`` unknown)."""
+        return self.solver
 
     @property
     def k(self) -> int:
@@ -361,13 +370,17 @@ def solve_operator(
     op: Operator,
     k: int | None,
     *,
-    solver: Solver = "auto",
+    eigensolver: Eigensolver = "auto",
     progress: Progress | None = None,
+    solver: Eigensolver | None = None,
 ) -> tuple[np.ndarray, np.ndarray, str]:
     """Solve ``L e = lambda M e`` on the referenced vertices; return full-size vectors.
 
-    Returns ``(eigenvalues (k,), eigenvectors (n, k), solver used)``.
+    Returns ``(eigenvalues (k,), eigenvectors (n, k), eigensolver used)``; ``solver``
+    is the deprecated spelling of ``eigensolver``.
     """
+    eigensolver = renamed("solve_operator", "solver", solver, "eigensolver", eigensolver,
+                          "auto")
     ref = op.referenced
     idx = np.flatnonzero(ref)
     m = len(idx)
@@ -381,7 +394,7 @@ def solve_operator(
         )
     Lr = op.L[idx][:, idx].tocsr() if m < op.n else op.L
     mr = op.mass[idx]
-    used = choose_solver(k, m) if solver == "auto" else solver
+    used = choose_solver(k, m) if eigensolver == "auto" else eigensolver
     if used == "eigsh" and k >= m - 1:
         used = "dense"  # ARPACK needs k < n - 1
     expect = predict_seconds(m, k, used)
@@ -416,7 +429,7 @@ def solve_operator(
         with _ticking(progress, stage, expect, 0.05, 0.95):
             vals, vecs = _solve_dense(Lr, mr, k)
     else:
-        raise ValueError(f"unknown solver {solver!r}; use auto, eigsh or dense")
+        raise ValueError(f"unknown eigensolver {eigensolver!r}; use auto, eigsh or dense")
     vals = np.array(vals, dtype=np.float64)
     vecs = np.array(vecs, dtype=np.float64)
     vals, vecs = _fix_null_space(op.component_labels()[idx], mr, vals, vecs)
@@ -437,8 +450,9 @@ def compute_basis(
     *,
     laplacian: str = "cotangent",
     mass: str = "voronoi",
-    solver: Solver = "auto",
+    eigensolver: Eigensolver = "auto",
     progress: Progress | None = None,
+    solver: Eigensolver | None = None,
 ) -> Basis:
     """Eigenbasis of the first ``k`` modes of ``mesh`` (all of them for ``k=None``).
 
@@ -450,21 +464,25 @@ def compute_basis(
         Number of modes (``1 <= k <=`` number of referenced vertices).
     laplacian, mass
         See :func:`lineup.spectral.laplacian.operator`.
-    solver
+    eigensolver
         ``auto`` (by k and n, see the module docstring), ``eigsh`` or ``dense``.
     progress
         ``progress(fraction, stage)``.
+    solver
+        The deprecated spelling of ``eigensolver`` (it warns).
 
     Raises
     ------
     BandError
         ``k`` outside ``[1, n_modes]``.
     """
+    eigensolver = renamed("compute_basis", "solver", solver, "eigensolver", eigensolver,
+                          "auto")
     if progress:
         progress(0.0, f"assembling {laplacian} Laplacian")
     op = operator(mesh, laplacian, mass)  # type: ignore[arg-type]
     t0 = time.perf_counter()
-    vals, vecs, used = solve_operator(op, k, solver=solver, progress=progress)
+    vals, vecs, used = solve_operator(op, k, eigensolver=eigensolver, progress=progress)
     dt = time.perf_counter() - t0
     kk = vals.shape[0]
     return Basis(

@@ -58,8 +58,9 @@ from typing import IO, Any
 
 import numpy as np
 
+from ..deprecation import renamed
 from ..store import ArtifactStore, open_store
-from .basis import CODE_VERSION, Basis, Progress, Solver, basis_key, compute_basis
+from .basis import CODE_VERSION, Basis, Eigensolver, Progress, basis_key, compute_basis
 
 _K_RE = re.compile(r"-k(\d+)-v")
 #: Footer of the mapped layout: magic + little-endian uint64 length of the trailer.
@@ -350,21 +351,25 @@ class BasisCache:
         laplacian: str = "cotangent",
         mass: str = "voronoi",
         *,
-        solver: Solver = "auto",
+        eigensolver: Eigensolver = "auto",
         progress: Progress | None = None,
+        solver: Eigensolver | None = None,
     ) -> Basis:
-        """A hit, or a solve that is stored before it is returned.
+        """A hit, or a solve by ``eigensolver`` that is stored before it is returned.
 
         On a miss the *stored* (float32; mapped for a local store) version is returned
-        too, so the first call and every later hit give bit-identical mixes.
+        too, so the first call and every later hit give bit-identical mixes. ``solver``
+        is the deprecated spelling of ``eigensolver``.
         """
+        eigensolver = renamed("BasisCache.get_or_compute", "solver", solver, "eigensolver",
+                              eigensolver, "auto")
         hit = self.get(mesh, k, laplacian, mass)
         if hit is not None:
             if progress:
                 progress(1.0, "basis from cache")
             return hit
         basis = compute_basis(
-            mesh, k, laplacian=laplacian, mass=mass, solver=solver, progress=progress
+            mesh, k, laplacian=laplacian, mass=mass, eigensolver=eigensolver, progress=progress
         )
         key = self.put(basis)
         return replace(self._stored(basis, key), extra=dict(basis.extra))

@@ -14,10 +14,12 @@ computational effort is minimal." Accordingly :func:`style_lineup`
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..deprecation import renamed
 from ..errors import BandError, TopologyMismatchError
 from ..mesh import LineupMember, Mesh
 from ..progress import Progress
@@ -26,10 +28,11 @@ from .basis import Basis, scaled_progress
 from .mixing import (
     AUTO_TOLERANCE,
     METHODS,
-    ROUTES,
     Method,
     Route,
     band_part,
+    bases_of_mesh,
+    check_route,
     fast_split,
     get_basis,
     keep_unreferenced,
@@ -38,11 +41,10 @@ from .mixing import (
     spectrum_size,
     style_term,
 )
-from .weights import MixWeights
+from .weights import MixWeights, Resolved
 
 if TYPE_CHECKING:
     from .cache import BasisCache
-
 
 
 def check_family(style: Mesh, prototypes: Mapping[str, Mesh]) -> None:
@@ -65,14 +67,16 @@ def style_lineup(
     weights: MixWeights | dict | None = None,
     *,
     method: Method = "spectral",
-    solver: Route = "auto",
+    route: Route = "auto",
     cache: BasisCache | None = None,
     progress: Progress | None = None,
     laplacian: str = "cotangent",
     mass: str = "voronoi",
     degree: int | None = None,
-    tolerance: float = AUTO_TOLERANCE,
-) -> list[Any]:
+    route_tolerance: float = AUTO_TOLERANCE,
+    solver: Route | None = None,
+    tolerance: float | None = None,
+) -> list[LineupMember]:
     """Transfer the style of ``style`` to every prototype.
 
     Parameters
@@ -88,50 +92,45 @@ def style_lineup(
         ``spectral`` (own bases, the paper), ``spectral-shared`` (style projected onto
         each prototype's basis), ``spectral-combinatorial`` (the family-wide graph
         basis) or ``mean`` (the paper's baseline: vertex average).
-    solver
+    route
         ``auto`` (default: the fast route when its a-posteriori estimate of the
-        area-RMS deviation from the exact route is ``<= tolerance`` of the smallest
-        prototype diagonal, else exact), ``exact`` or ``fast`` (Chebyshev filter for
-        the style band's upper cut).
+        area-RMS deviation from the exact route is ``<= route_tolerance`` of the
+        smallest prototype diagonal, else exact), ``exact`` or ``fast`` (Chebyshev
+        filter for the style band's upper cut).
     cache
         Where prototype (and style) bases live; without one, everything is solved.
     progress
         ``progress(fraction, stage)``.
-    tolerance
-        See ``solver``.
+    route_tolerance
+        See ``route``.
+    solver, tolerance
+        Deprecated spellings of ``route`` and ``route_tolerance`` (they warn).
 
     Returns
     -------
     list[LineupMember]
         One member per prototype, in the mapping's order; ``extras`` carries the
-        method, solver, the route taken with its ``error_estimate`` (relative to the
-        member's diagonal), weights and the source ids.
+        method, the route asked for (``solver``), the route taken with its
+        ``error_estimate`` (relative to the member's diagonal), weights and the source
+        ids.
     """
-    if method not in METHODS:
-        raise BandError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
-    if solver not in ROUTES:
-        raise BandError(f"solver must be auto, exact or fast, got {solver!r}")
-    if not prototypes:
-        raise BandError("a line-up needs at least one prototype", code="no-prototypes")
-    check_family(style, prototypes)
+    route = renamed("style_lineup", "solver", solver, "route", route, "auto")
+    route_tolerance = renamed("style_lineup", "tolerance", tolerance, "route_tolerance",
+                              route_tolerance, AUTO_TOLERANCE)
+    check_lineup(style, prototypes, method, route)
     w = MixWeights.parse(weights)
-    Member = LineupMember
     n_modes = spectrum_size(style)
-    coarse_ok = solver != "exact" and method != "mean"
+    coarse_ok = route != "exact" and method != "mean"
     level = multilevel.level_for(style, w, n_modes, cache) if coarse_ok else None
     if level is not None:
-        return _lineup_on_level(level, style, prototypes, w, Member, method=method,
-                                solver=solver, cache=cache, progress=progress,
-                                laplacian=laplacian, mass=mass, degree=degree,
-                                tolerance=tolerance)
-    wc, ws = w.content(n_modes), w.style(n_modes)
-    split = fast_split(w, n_modes) if solver != "exact" else None
-    k_first = split[0] if split else ws.k
-    lap = "combinatorial" if method == "spectral-combinatorial" else laplacian
+        return _lineup_on_level(level, style, prototypes, w, method=method, route=route,
+                                cache=cache, progress=progress, laplacian=laplacian,
+                                mass=mass, degree=degree, route_tolerance=route_tolerance)
+    plan = LineupPlan.build(style, w, n_modes, method=method, route=route, cache=cache,
+                            laplacian=laplacian, mass=mass, degree=degree,
+                            tolerance_abs=route_tolerance
+                            * min(p.diagonal for p in prototypes.values()))
     total = len(prototypes) + 1
-    tol_abs = tolerance * min(p.diagonal for p in prototypes.values())
-    opts = {"solver": solver, "tolerance_abs": tol_abs, "laplacian": lap, "mass": mass,
-            "degree": degree, "cache": cache}
 
     def stage(i: float, s: str) -> None:
         if progress:
@@ -141,60 +140,158 @@ def style_lineup(
         """The eigensolve of a step reports inside that step's share of the job."""
         return scaled_progress(progress, min(1.0, i / total), min(1.0, j / total), prefix)
 
-    def bases_of(mesh: Mesh, report: Progress | None = None) -> Callable[[int], Basis]:
-        return lambda k: get_basis(mesh, k, laplacian=lap, mass=mass, cache=cache,
-                                   progress=report)
-
-    style_part = None
-    info: dict[str, Any] = {"route": "mean"} if method == "mean" else {}
-    sb = None
     if method in ("spectral", "spectral-combinatorial"):
         stage(0, f"style basis ({style.name})")
-        report = within(0, 1, f"style basis ({style.name}): ")
-        if method == "spectral":
-            style_bases = bases_of(style, report)
-        else:
-            sb = get_basis(style, max(wc.k, k_first), laplacian=lap, mass=mass, cache=cache,
-                           progress=report)
-            style_bases = _grow(sb, bases_of(style, report))
-        style_part, info = style_term(style, style_bases, style, w, n_modes, **opts)  # type: ignore[arg-type]
-    extras_common = {
-        "method": method,
-        "solver": solver,
-        "laplacian": lap,
-        "weights": w.summary(),
-        "style": {"name": style.name, "geometry_hash": style.geometry_hash},
-        "topology_id": style.topology_id,
-    }
+    style_part = plan.style_once(within(0, 1, f"style basis ({style.name}): "))
+    extras_common = plan.extras()
     members = []
     for i, (name, proto) in enumerate(prototypes.items(), start=1):
         stage(i, f"mixing {name}")  # step i of `total`: [i, i + 1) / total
-        Vp = proto.vertices
-        part_info = info
-        if method == "mean":
-            V = mean_mesh(proto, style)
-        else:
-            if method == "spectral-combinatorial":
-                cb = sb  # identical across the family: connectivity only
-            else:
-                kc = wc.k if method == "spectral" else max(wc.k, k_first)
-                cb = get_basis(proto, kc, laplacian=lap, mass=mass, cache=cache,
-                               progress=within(i, i + 0.9, f"basis {name}: "))
-            assert cb is not None
-            if method == "spectral-shared":
-                part, part_info = style_term(
-                    style, _grow(cb, bases_of(proto)), proto, w, n_modes, **opts  # type: ignore[arg-type]
-                )
-            else:
-                part = style_part
-            V = keep_unreferenced(band_part(cb, Vp, wc) + part, cb, np.asarray(Vp))
-        mesh = proto.with_vertices(V, name=f"{name}-{style.name}")
-        extras = dict(extras_common)
-        extras.update(_route_extras(part_info, proto.diagonal))
-        extras["prototype"] = {"name": name, "geometry_hash": proto.geometry_hash}
-        members.append(Member(name=name, mesh=mesh, source_mesh=proto, extras=extras))
+        V, part_info = plan.mix_member(proto, style_part,
+                                       within(i, i + 0.9, f"basis {name}: "))
+        members.append(lineup_member(name, proto, style, V,
+                                     {**extras_common, **_route_extras(part_info, proto.diagonal)}))
     stage(total, "line-up done")
     return members
+
+
+def check_lineup(style: Mesh, prototypes: Mapping[str, Mesh], method: str, route: str) -> None:
+    """Raise :class:`BandError` on an unknown method or route or no prototypes, and
+    :class:`TopologyMismatchError` on a prototype of another connectivity."""
+    if method not in METHODS:
+        raise BandError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    check_route(route)
+    if not prototypes:
+        raise BandError("a line-up needs at least one prototype", code="no-prototypes")
+    check_family(style, prototypes)
+
+
+@dataclass(frozen=True)
+class StylePart:
+    """What a line-up computes of the style once, for every member.
+
+    ``term`` is the style term ``E_s W_s C_s`` of Eq. 12 where it does not depend on
+    the prototype (own and combinatorial bases), with its route ``info``; ``basis`` is
+    the combinatorial basis, identical across the family (connectivity only).
+    """
+
+    term: np.ndarray | None
+    info: dict[str, Any]
+    basis: Basis | None
+
+
+@dataclass(frozen=True)
+class LineupPlan:
+    """The parts of one line-up every member shares: bands, bases' options, the route.
+
+    :meth:`style_once` is the style's share (its basis and, where it does not depend
+    on the prototype, the style term), :meth:`mix_member` one prototype's Eq. 12.
+    """
+
+    style: Mesh
+    weights: MixWeights
+    method: Method
+    n_modes: int
+    laplacian: str
+    mass: str
+    cache: BasisCache | None
+    route: Route
+    route_options: dict[str, Any]
+    content: Resolved
+    k_first: int
+
+    @classmethod
+    def build(
+        cls,
+        style: Mesh,
+        w: MixWeights,
+        n_modes: int,
+        *,
+        method: Method,
+        route: Route,
+        cache: BasisCache | None,
+        laplacian: str,
+        mass: str,
+        degree: int | None,
+        tolerance_abs: float,
+    ) -> LineupPlan:
+        """The plan of a line-up with the style's spectrum of ``n_modes`` modes.
+
+        ``k_first`` is the number of style modes the style term reads first: the fast
+        route's exact head where it splits the band, else the whole style band.
+        """
+        split = fast_split(w, n_modes) if route != "exact" else None
+        lap = "combinatorial" if method == "spectral-combinatorial" else laplacian
+        options = {"route": route, "tolerance_abs": tolerance_abs, "laplacian": lap,
+                   "mass": mass, "degree": degree, "cache": cache}
+        return cls(style, w, method, n_modes, lap, mass, cache, route, options,
+                   w.content(n_modes), split[0] if split else w.style(n_modes).k)
+
+    def bases_of(self, mesh: Mesh, report: Progress | None = None) -> Callable[[int], Basis]:
+        """``k -> the first k modes of mesh`` with this line-up's operator."""
+        return bases_of_mesh(mesh, self.laplacian, self.mass, self.cache, report)
+
+    def style_once(self, report: Progress | None) -> StylePart:
+        """The style's share of the line-up; ``report`` follows its eigensolve."""
+        if self.method == "mean":
+            return StylePart(None, {"route": "mean"}, None)
+        if self.method == "spectral-shared":
+            return StylePart(None, {}, None)  # in each prototype's basis: per member
+        style, sb = self.style, None
+        if self.method == "spectral":
+            style_bases = self.bases_of(style, report)
+        else:
+            sb = get_basis(style, max(self.content.k, self.k_first), laplacian=self.laplacian,
+                           mass=self.mass, cache=self.cache, progress=report)
+            style_bases = _grow(sb, self.bases_of(style, report))
+        term, info = style_term(style, style_bases, style, self.weights, self.n_modes,
+                                **self.route_options)
+        return StylePart(term, info, sb)
+
+    def mix_member(
+        self, proto: Mesh, style_part: StylePart, report: Progress | None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Eq. 12 for one prototype: its vertices and the route info of its style term.
+
+        ``report`` follows the prototype's eigensolve (a cache miss).
+        """
+        if self.method == "mean":
+            return mean_mesh(proto, self.style), style_part.info
+        if self.method == "spectral-combinatorial":
+            cb = style_part.basis  # identical across the family: connectivity only
+        else:
+            kc = self.content.k if self.method == "spectral" else max(self.content.k,
+                                                                     self.k_first)
+            cb = get_basis(proto, kc, laplacian=self.laplacian, mass=self.mass,
+                           cache=self.cache, progress=report)
+        assert cb is not None
+        part, info = style_part.term, style_part.info
+        if self.method == "spectral-shared":
+            part, info = style_term(self.style, _grow(cb, self.bases_of(proto)), proto,
+                                    self.weights, self.n_modes, **self.route_options)
+        Vp = proto.vertices
+        return keep_unreferenced(band_part(cb, Vp, self.content) + part, cb, np.asarray(Vp)), info
+
+    def extras(self) -> dict[str, Any]:
+        """The extras every member of the line-up carries."""
+        style = self.style
+        return {
+            "method": self.method,
+            "solver": self.route,  # the route asked for (the key the extras always had)
+            "laplacian": self.laplacian,
+            "weights": self.weights.summary(),
+            "style": {"name": style.name, "geometry_hash": style.geometry_hash},
+            "topology_id": style.topology_id,
+        }
+
+
+def lineup_member(
+    name: str, proto: Mesh, style: Mesh, V: np.ndarray, extras: dict[str, Any]
+) -> LineupMember:
+    """The member ``name``: ``proto`` with the vertices ``V``, named after both meshes."""
+    mesh = proto.with_vertices(V, name=f"{name}-{style.name}")
+    extras = {**extras, "prototype": {"name": name, "geometry_hash": proto.geometry_hash}}
+    return LineupMember(name=name, mesh=mesh, source_mesh=proto, extras=extras)
 
 
 def prepare_prototypes(
@@ -243,7 +340,7 @@ def prepare_prototypes(
             progress(0.9, "calibrating the fast route")
         _, info = style_term(
             ref, bases_of_mesh(ref, laplacian, mass, cache), ref, w, n_modes,
-            solver="auto", tolerance_abs=AUTO_TOLERANCE * ref.diagonal, laplacian=laplacian,
+            route="auto", tolerance_abs=AUTO_TOLERANCE * ref.diagonal, laplacian=laplacian,
             mass=mass, degree=None, cache=cache,
         )
         degree = info.get("degree")
@@ -252,21 +349,13 @@ def prepare_prototypes(
     return {"k": k, "level_vertices": ref.n_vertices, "degree": degree}
 
 
-def bases_of_mesh(
-    mesh: Mesh, laplacian: str, mass: str, cache: BasisCache | None
-) -> Callable[[int], Basis]:
-    """``k -> the first k modes of mesh`` (from the cache when given)."""
-    return lambda k: get_basis(mesh, k, laplacian=laplacian, mass=mass, cache=cache)
-
-
 def _lineup_on_level(
     level: multilevel.Level,
     style: Mesh,
     prototypes: Mapping[str, Mesh],
     w: MixWeights,
-    Member: type,
     **kwargs: Any,
-) -> list[Any]:
+) -> list[LineupMember]:
     """The line-up of the coarse level, prolongated to the fine meshes (see multilevel)."""
     coarse = style_lineup(
         level.restrict(style),
@@ -283,7 +372,7 @@ def _lineup_on_level(
         extras["topology_id"] = style.topology_id
         extras["level"] = level.summary()
         mesh = proto.with_vertices(V, name=f"{name}-{style.name}")
-        members.append(Member(name=name, mesh=mesh, source_mesh=proto, extras=extras))
+        members.append(LineupMember(name=name, mesh=mesh, source_mesh=proto, extras=extras))
     return members
 
 
@@ -293,11 +382,13 @@ def _grow(basis: Basis, more: Callable[[int], Basis]) -> Callable[[int], Basis]:
 
 
 def _route_extras(info: dict[str, Any], diagonal: float) -> dict[str, Any]:
-    """The JSON-safe route fields of a member's extras (estimate relative to its diagonal)."""
+    """The JSON-safe route fields of a member's extras (estimate relative to its diagonal).
+
+    ``tolerance`` repeats ``route_tolerance`` for one release (its old name).
+    """
     if not info:
         return {}
     rel = relative_info(info, diagonal)
-    keys = ("route", "error_estimate", "tolerance", "degree", "filter", "cut_exact",
-            "exact_unavailable",
-            "fast_rejected")
+    keys = ("route", "error_estimate", "route_tolerance", "tolerance", "degree", "filter",
+            "cut_exact", "exact_unavailable", "fast_rejected")
     return {k: rel[k] for k in keys if k in rel}

@@ -22,7 +22,7 @@ A band that reaches the top of the spectrum is never summed mode by mode: with
     sum_i w_i e_i c_i = tail * V + sum_{i<K} (w_i - tail) e_i c_i,
 
 i.e. high-pass = ``V - low-pass`` from only ``K`` eigenvectors (exact: the full basis
-reproduces ``V``). With ``solver="fast"`` a band whose *upper* end is below the top
+reproduces ``V``). With ``route="fast"`` a band whose *upper* end is below the top
 (the paper's ``[100, 3000)``) is split as
 
     sum_i w_i e_i c_i ~ E_K (w_K * C_K) + g * h(A) (V - E_K C_K),
@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any, Literal, get_args
 
 import numpy as np
 
+from ..deprecation import renamed, warn_renamed
 from ..errors import BandError, TopologyMismatchError
 from ..progress import Progress
 from . import filters, multilevel
@@ -72,17 +73,19 @@ BASIS_OF_METHOD: dict[str, BasisMode | None] = {
     "spectral-combinatorial": "combinatorial",
     "mean": None,
 }
+#: the deprecated ``basis=`` modes of :func:`mix` -> the method each stands for
+METHOD_OF_BASIS: dict[str, str] = {m: method for method, m in BASIS_OF_METHOD.items() if m}
 
 #: In the fast route, bands needing at most this many modes are still solved exactly.
 FAST_EXACT_MAX_K = 400
-#: ``solver="auto"``: largest a-posteriori estimate of the fast route's area-RMS
+#: ``route="auto"``: largest a-posteriori estimate of the fast route's area-RMS
 #: deviation from the exact route, as a fraction of the bbox diagonal.
 AUTO_TOLERANCE = 1e-4
 #: The fast route raises its degree up to this while its estimate is too large
 #: (polynomial / rational filter).
 MAX_DEGREE = 2400
 MAX_RATIONAL_DEGREE = 800
-#: ``solver="auto"`` does not fall back to an exact eigsh predicted to take longer.
+#: ``route="auto"`` does not fall back to an exact eigsh predicted to take longer.
 EXACT_MAX_SECONDS = 600.0
 
 
@@ -281,6 +284,18 @@ def mean_mesh(a: Any, b: Any) -> np.ndarray:
 # ------------------------------------------------------------------ bases on demand
 
 
+def bases_of_mesh(
+    mesh: Mesh,
+    laplacian: str,
+    mass: str,
+    cache: BasisCache | None,
+    progress: Progress | None = None,
+) -> Callable[[int], Basis]:
+    """``k -> the first k modes of mesh`` (from the cache when given)."""
+    return lambda k: get_basis(mesh, k, laplacian=laplacian, mass=mass, cache=cache,
+                               progress=progress)
+
+
 def get_basis(
     mesh: Mesh,
     k: int,
@@ -447,7 +462,7 @@ def style_term(
     w: MixWeights,
     n_modes: int,
     *,
-    solver: Route,
+    route: Route,
     tolerance_abs: float,
     laplacian: str,
     mass: str,
@@ -457,28 +472,29 @@ def style_term(
     """The style term ``E_s W_s C_s`` of Eq. 12 by the requested route, and its info.
 
     ``basis_for(k)`` returns the basis the style is expanded in (the style's own, or
-    the content's for the shared mode). ``solver="auto"`` tries the fast route and
+    the content's for the shared mode). ``route="auto"`` tries the fast route and
     keeps it when its a-posteriori estimate is ``<= tolerance_abs`` (mesh units,
     area-RMS), else solves exactly -- unless the exact basis is unaffordable
     (:func:`exact_feasible`), in which case the fast result stays, flagged. Weights with
     a ramp take the exact route under ``auto`` (the bound is for a hard cut).
     """
     ws = w.style(n_modes)
-    split = fast_split(w, n_modes) if solver != "exact" else None
-    if solver == "auto" and w.ramp > 0:
+    split = fast_split(w, n_modes) if route != "exact" else None
+    if route == "auto" and w.ramp > 0:
         # the estimate bounds the deviation from a *hard* upper cut; with a ramp the
         # exact route's upper edge is a raised cosine, which it does not bound
         split = None
-    info: dict[str, Any] = {"solver": solver}
+    # "solver": the route asked for (the key the route info has always had)
+    info: dict[str, Any] = {"solver": route}
     if split is not None:
         k_exact, cut, gain = split
         part, fast_info = style_band_fast(
             style, basis_for(k_exact), form_mesh, k_exact, cut, gain, ws, laplacian, mass,
-            degree, cache, tolerance_abs if solver == "auto" else None,
+            degree, cache, tolerance_abs if route == "auto" else None,
         )
         info.update(fast_info, tolerance_abs=tolerance_abs)
         ok = fast_info["error_estimate_abs"] <= tolerance_abs
-        if solver == "fast" or ok:
+        if route == "fast" or ok:
             return part, info
         if not exact_feasible(n_modes, ws.k):
             info["exact_unavailable"] = True
@@ -488,7 +504,7 @@ def style_term(
         raise BandError(
             f"the exact route needs {ws.k} eigenvectors of a {n_modes}-vertex mesh "
             f"(about {4.8e-9 * n_modes * ws.k**2:.0f} s and {8 * n_modes * ws.k / 2**30:.1f} "
-            "GB); use solver='auto' or a smaller band",
+            "GB); use route='auto' or a smaller band",
             code="basis-too-large",
         )
     sb = basis_for(ws.k)
@@ -497,12 +513,15 @@ def style_term(
 
 
 def relative_info(info: dict[str, Any], diagonal: float) -> dict[str, Any]:
-    """``info`` with the estimate and tolerance also relative to a bbox diagonal."""
+    """``info`` with the estimate and the route tolerance also relative to a bbox diagonal.
+
+    ``tolerance`` repeats ``route_tolerance`` for one release (its old name).
+    """
     out = dict(info)
     d = diagonal if diagonal > 0 else 1.0
     out["error_estimate"] = info.get("error_estimate_abs", 0.0) / d
     if "tolerance_abs" in info:
-        out["tolerance"] = info["tolerance_abs"] / d
+        out["route_tolerance"] = out["tolerance"] = info["tolerance_abs"] / d
     return out
 
 
@@ -511,15 +530,18 @@ def mix(
     style: Mesh,
     weights: MixWeights | dict | None = None,
     *,
-    basis: BasisMode = "own",
-    solver: Route = "auto",
+    method: Method = "spectral",
+    route: Route = "auto",
     cache: BasisCache | None = None,
     progress: Progress | None = None,
     laplacian: str = "cotangent",
     mass: str = "voronoi",
     degree: int | None = None,
-    tolerance: float = AUTO_TOLERANCE,
+    route_tolerance: float = AUTO_TOLERANCE,
     return_info: bool = False,
+    basis: BasisMode | None = None,
+    solver: Route | None = None,
+    tolerance: float | None = None,
 ) -> np.ndarray | tuple[np.ndarray, dict[str, Any]]:
     """Mix the low band of ``content`` with the high band of ``style`` (Eq. 12).
 
@@ -529,24 +551,30 @@ def mix(
         Meshes with identical connectivity.
     weights
         :class:`MixWeights` (or a dict of its fields); default: the paper's bands.
-    basis
-        ``own`` (the paper), ``shared`` (style projected onto the content basis) or
-        ``combinatorial`` (the family-wide graph basis; ``laplacian`` is ignored).
-    solver
+    method
+        ``spectral`` (each mesh in its own basis, the paper), ``spectral-shared`` (style
+        projected onto the content basis), ``spectral-combinatorial`` (the family-wide
+        graph basis; ``laplacian`` is ignored) or ``mean`` (the paper's baseline, the
+        vertex average: no spectrum, the other options are ignored).
+    route
         ``auto`` (default: the fast route when its a-posteriori error estimate is
-        within ``tolerance``, else exact), ``exact`` (eigenvectors for every mode a
-        band touches) or ``fast`` (the upper end of the style band by a Chebyshev
+        within ``route_tolerance``, else exact), ``exact`` (eigenvectors for every mode
+        a band touches) or ``fast`` (the upper end of the style band by a Chebyshev
         filter, see the module docstring).
     cache
         A :class:`~lineup.spectral.cache.BasisCache`; bases are computed once.
     progress
         ``progress(fraction, stage)``.
-    tolerance
+    route_tolerance
         ``auto``'s bound on the estimated area-RMS deviation from the exact route, as
         a fraction of the content's bbox diagonal.
     return_info
-        Also return the route's info: ``route`` (``exact``/``fast``), ``error_estimate``
-        (relative to the diagonal) and ``error_estimate_abs``, ``degree``, ...
+        Also return the route info: ``route`` (``exact``/``fast``/``mean``),
+        ``error_estimate`` (relative to the diagonal) and ``error_estimate_abs``,
+        ``route_tolerance``, ``degree``, ...
+    basis, solver, tolerance
+        Deprecated spellings of ``method`` (``own``/``shared``/``combinatorial``),
+        ``route`` and ``route_tolerance``; they warn and still work for one release.
 
     Returns
     -------
@@ -554,6 +582,58 @@ def mix(
         ``(n, 3)`` mixed vertex positions in the content's vertex order (and the info
         dict with ``return_info=True``).
     """
+    method = renamed("mix", "basis", method_of_basis(basis), "method", method, "spectral")
+    route = renamed("mix", "solver", solver, "route", route, "auto")
+    route_tolerance = renamed("mix", "tolerance", tolerance, "route_tolerance",
+                              route_tolerance, AUTO_TOLERANCE)
+    mode = basis_mode(method)
+    if mode is None:
+        V = mean_mesh(content, style)
+        return (V, {"route": "mean"}) if return_info else V
+    check_pair(content, style)
+    check_route(route)
+    w = MixWeights.parse(weights)
+    n_modes = spectrum_size(content)
+    level = multilevel.level_for(content, w, n_modes, cache) if route != "exact" else None
+    if level is not None:
+        # a large band-limited mix: on the coarse level (detected or decimated), prolongated
+        Vl, info = mix(  # type: ignore[misc]
+            level.restrict(content), level.restrict(style), w, method=method, route=route,
+            cache=cache, progress=progress, laplacian=laplacian, mass=mass, degree=degree,
+            route_tolerance=route_tolerance, return_info=True,
+        )
+        out = level.prolongate(Vl)
+        info["level"] = level.summary()
+        return (out, info) if return_info else out
+    out, info = mix_on_mesh(
+        content, style, w, mode=mode, route=route, route_tolerance=route_tolerance,
+        cache=cache, progress=progress, laplacian=laplacian, mass=mass, degree=degree,
+    )
+    return (out, info) if return_info else out
+
+
+def method_of_basis(basis: str | None) -> str | None:
+    """The :data:`Method` a deprecated ``basis=`` mode stands for (unknown ones pass on)."""
+    if basis is None:
+        return None
+    return METHOD_OF_BASIS.get(basis, basis)
+
+
+def basis_mode(method: str) -> BasisMode | None:
+    """The basis mode of ``method`` (``None`` for ``mean``); unknown methods raise."""
+    if method not in BASIS_OF_METHOD:
+        raise BandError(f"unknown method {method!r}; one of {', '.join(METHODS)}")
+    return BASIS_OF_METHOD[method]
+
+
+def check_route(route: str) -> None:
+    """Raise :class:`BandError` unless ``route`` is one of :data:`ROUTES`."""
+    if route not in ROUTES:
+        raise BandError(f"route must be auto, exact or fast, got {route!r}")
+
+
+def check_pair(content: Mesh, style: Mesh) -> None:
+    """Raise :class:`TopologyMismatchError` naming both topology ids on a mismatch."""
     if content.topology_id != style.topology_id:
         raise TopologyMismatchError(
             f"content {content.name!r} has topology {content.topology_id} but style "
@@ -562,62 +642,86 @@ def mix(
             content_topology=content.topology_id,
             style_topology=style.topology_id,
         )
-    if basis not in ("own", "shared", "combinatorial"):
-        raise BandError(f"basis must be own, shared or combinatorial, got {basis!r}")
-    if solver not in ROUTES:
-        raise BandError(f"solver must be auto, exact or fast, got {solver!r}")
-    w = MixWeights.parse(weights)
-    lap = "combinatorial" if basis == "combinatorial" else laplacian
+
+
+def mix_on_mesh(
+    content: Mesh,
+    style: Mesh,
+    w: MixWeights,
+    *,
+    mode: BasisMode,
+    route: Route,
+    route_tolerance: float,
+    cache: BasisCache | None,
+    progress: Progress | None,
+    laplacian: str,
+    mass: str,
+    degree: int | None,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Eq. 12 on the meshes themselves (no coarse level): ``E_c W_c C_c + E_s W_s C_s``.
+
+    The content term is :func:`band_part` of the content basis, the style term
+    :func:`style_term` by ``route``; returns the mixed vertices and the route info with
+    the estimate relative to the content's diagonal (:func:`relative_info`).
+    """
+    lap = "combinatorial" if mode == "combinatorial" else laplacian
     n_modes = spectrum_size(content)
-    level = multilevel.level_for(content, w, n_modes, cache) if solver != "exact" else None
-    if level is not None:
-        # a large band-limited mix: on the coarse level (detected or decimated), prolongated
-        Vl, info = mix(  # type: ignore[misc]
-            level.restrict(content), level.restrict(style), w, basis=basis, solver=solver,
-            cache=cache, progress=progress, laplacian=laplacian, mass=mass, degree=degree,
-            tolerance=tolerance, return_info=True,
-        )
-        out = level.prolongate(Vl)
-        info["level"] = level.summary()
-        return (out, info) if return_info else out
-    wc = w.content(n_modes)
 
     def stage(f: float, s: str) -> None:
         if progress:
             progress(f, s)
 
     stage(0.0, "content basis")
-    kc = wc.k
-    if basis != "own":
-        # one basis serves both terms: as many modes as the style term will read first
-        split = fast_split(w, n_modes) if solver != "exact" else None
-        kc = max(kc, split[0] if split else w.style(n_modes).k)
-    cb = get_basis(content, kc, laplacian=lap, mass=mass, cache=cache)
-    if basis == "own":
-        stage(0.4, "style basis")
-
-        def basis_for(k: int) -> Basis:
-            return get_basis(style, k, laplacian=lap, mass=mass, cache=cache)
-
-        form_mesh = style
-    else:
-
-        def basis_for(k: int) -> Basis:
-            return cb if cb.k >= k else get_basis(content, k, laplacian=lap, mass=mass, cache=cache)
-
-        form_mesh = content
+    cb, basis_for, form_mesh = pair_bases(content, style, w, n_modes, mode=mode, route=route,
+                                          laplacian=lap, mass=mass, cache=cache, stage=stage)
     part, info = style_term(
-        style, basis_for, form_mesh, w, n_modes, solver=solver,
-        tolerance_abs=tolerance * content.diagonal, laplacian=lap, mass=mass,
+        style, basis_for, form_mesh, w, n_modes, route=route,
+        tolerance_abs=route_tolerance * content.diagonal, laplacian=lap, mass=mass,
         degree=degree, cache=cache,
     )
     stage(0.8, "mixing")
     Vc = np.asarray(content.vertices)
-    out = keep_unreferenced(band_part(cb, Vc, wc) + part, cb, Vc)
+    out = keep_unreferenced(band_part(cb, Vc, w.content(n_modes)) + part, cb, Vc)
     stage(1.0, "done")
-    if return_info:
-        return out, relative_info(info, content.diagonal)
-    return out
+    return out, relative_info(info, content.diagonal)
+
+
+def pair_bases(
+    content: Mesh,
+    style: Mesh,
+    w: MixWeights,
+    n_modes: int,
+    *,
+    mode: BasisMode,
+    route: Route,
+    laplacian: str,
+    mass: str,
+    cache: BasisCache | None,
+    stage: Callable[[float, str], None],
+) -> tuple[Basis, Callable[[int], Basis], Mesh]:
+    """``(content basis, k -> the basis the style term reads, the filter's mesh)``.
+
+    ``own``: the content basis has the content band's modes; the style term reads the
+    style's own basis and its filter is of the style's operator. ``shared`` and
+    ``combinatorial``: one basis serves both terms, so the content basis is solved for
+    as many modes as the style term will read first (the fast route's exact head, or
+    the whole style band), and the filter is of the content's operator.
+    """
+    kc = w.content(n_modes).k
+    if mode != "own":
+        split = fast_split(w, n_modes) if route != "exact" else None
+        kc = max(kc, split[0] if split else w.style(n_modes).k)
+    cb = get_basis(content, kc, laplacian=laplacian, mass=mass, cache=cache)
+    if mode == "own":
+        stage(0.4, "style basis")
+        return cb, bases_of_mesh(style, laplacian, mass, cache), style
+
+    def basis_for(k: int) -> Basis:
+        if cb.k >= k:
+            return cb
+        return get_basis(content, k, laplacian=laplacian, mass=mass, cache=cache)
+
+    return cb, basis_for, content
 
 
 def spectrum_size(mesh: Mesh) -> int:
@@ -634,16 +738,7 @@ def mix_by_method(
     *,
     method: Method = "spectral",
     **kwargs: Any,
-) -> np.ndarray:
-    """:func:`mix` named by :data:`Method` (the CLI's and the API's vocabulary).
-
-    ``mean`` is the paper's baseline (Sec. 3.3) and uses no spectrum at all; the other
-    methods are :func:`mix` with ``basis`` = :data:`BASIS_OF_METHOD` ``[method]`` and
-    the remaining keyword arguments passed on.
-    """
-    if method not in BASIS_OF_METHOD:
-        raise BandError(f"unknown method {method!r}; one of {', '.join(METHODS)}")
-    mode = BASIS_OF_METHOD[method]
-    if mode is None:
-        return mean_mesh(content, style)
-    return mix(content, style, weights, basis=mode, **kwargs)
+) -> np.ndarray | tuple[np.ndarray, dict[str, Any]]:
+    """Deprecated (one release): :func:`mix`, which now takes ``method=`` itself."""
+    warn_renamed("mix_by_method()", "mix_by_method()", "mix(method=...)")
+    return mix(content, style, weights, method=method, **kwargs)

@@ -147,7 +147,7 @@ def test_user_mesh_kept_deterministic_and_stray_vertices_stay() -> None:
 
 def test_progress_and_energies() -> None:
     seen: list[str] = []
-    res = cubic_stylize(_sphere(1), CubicParams(iterations=3, tolerance=0.0),
+    res = cubic_stylize(_sphere(1), CubicParams(iterations=3, convergence_tolerance=0.0),
                         progress=lambda f, s, i: seen.append(s))
     assert seen[0] == "prepare" and seen[-1] == "done" and seen.count("optimize") == 3
     assert [r["iteration"] for r in res.energies] == [0, 1, 2]

@@ -26,7 +26,7 @@ def test_full_basis_reconstructs_exactly(knight: Mesh, knight_full) -> None:
 
 
 def test_first_mode_is_constant_with_zero_eigenvalue(knight: Mesh) -> None:
-    b = compute_basis(knight, 10, solver="eigsh")
+    b = compute_basis(knight, 10, eigensolver="eigsh")
     assert b.eigenvalues[0] == 0.0
     area = b.mass.sum()
     np.testing.assert_allclose(b.eigenvectors[:, 0], 1.0 / np.sqrt(area), rtol=1e-12)
@@ -39,8 +39,8 @@ def test_first_mode_is_constant_with_zero_eigenvalue(knight: Mesh) -> None:
 
 def test_eigsh_and_dense_agree_including_signs(knight: Mesh) -> None:
     k = 40
-    a = compute_basis(knight, k, solver="eigsh")
-    d = compute_basis(knight, k, solver="dense")
+    a = compute_basis(knight, k, eigensolver="eigsh")
+    d = compute_basis(knight, k, eigensolver="dense")
     assert (a.solver, d.solver) == ("eigsh", "dense")
     np.testing.assert_allclose(a.eigenvalues, d.eigenvalues, rtol=1e-9, atol=1e-12)
     lam = d.eigenvalues
@@ -52,12 +52,12 @@ def test_eigsh_and_dense_agree_including_signs(knight: Mesh) -> None:
 
 
 def test_sign_convention(knight: Mesh) -> None:
-    b = compute_basis(knight, 30, solver="eigsh")
+    b = compute_basis(knight, 30, eigensolver="eigsh")
     E = b.eigenvectors[:, 1:]
     a = np.abs(E)
     first_max = np.argmax(a >= (1 - 1e-6) * a.max(axis=0), axis=0)
     assert np.all(E[first_max, np.arange(E.shape[1])] > 0)
-    again = compute_basis(knight, 30, solver="eigsh")
+    again = compute_basis(knight, 30, eigensolver="eigsh")
     assert np.array_equal(b.eigenvectors, again.eigenvectors)  # deterministic start vector
 
 
@@ -117,7 +117,7 @@ def test_two_components_two_zero_modes(shapes) -> None:
     ind0 = np.r_[np.ones(6), np.zeros(12)]
     np.testing.assert_allclose(b.eigenvectors[:, 0], ind0 / np.sqrt(b.mass @ ind0))
     assert _gram_error(b) < 1e-12
-    cot = compute_basis(m, 5, laplacian="cotangent", solver="eigsh")
+    cot = compute_basis(m, 5, laplacian="cotangent", eigensolver="eigsh")
     assert cot.eigenvalues[:2].tolist() == [0.0, 0.0] and cot.eigenvalues[2] > 0
 
 
@@ -127,8 +127,8 @@ def test_unreferenced_vertices_are_left_out(knight: Mesh) -> None:
              np.where(knight.faces >= 100, knight.faces + 3, knight.faces))  # fmt: skip
     ref = np.ones(m.n_vertices, bool)
     ref[100:103] = False
-    b = compute_basis(m, 20, solver="eigsh")
-    base = compute_basis(knight, 20, solver="eigsh")
+    b = compute_basis(m, 20, eigensolver="eigsh")
+    base = compute_basis(knight, 20, eigensolver="eigsh")
     assert b.n == knight.n_vertices + 3 and b.n_modes == knight.n_vertices
     np.testing.assert_allclose(b.eigenvalues, base.eigenvalues, rtol=1e-9, atol=1e-12)
     assert np.all(b.eigenvectors[~ref] == 0)
@@ -149,8 +149,8 @@ def test_scale_invariance_mm_vs_m(knight: Mesh) -> None:
     """
     s = 1000.0
     mm = knight.with_vertices(knight.vertices * s)
-    a = compute_basis(knight, 25, solver="eigsh")
-    b = compute_basis(mm, 25, solver="eigsh")
+    a = compute_basis(knight, 25, eigensolver="eigsh")
+    b = compute_basis(mm, 25, eigensolver="eigsh")
     np.testing.assert_allclose(b.eigenvalues * s * s, a.eigenvalues, rtol=1e-8)
     lam = a.eigenvalues
     gap = np.minimum(np.diff(lam, prepend=-np.inf), np.diff(lam, append=np.inf)) / lam[-1]
@@ -177,10 +177,10 @@ def test_combinatorial_basis_identical_across_family(umetani_paths) -> None:
 
 
 def test_robust_basis(knight: Mesh) -> None:
-    b = compute_basis(knight, 12, laplacian="robust", solver="eigsh")
+    b = compute_basis(knight, 12, laplacian="robust", eigensolver="eigsh")
     assert b.eigenvalues[0] == 0.0 and b.eigenvalues[1] > 0
     assert _gram_error(b) < 1e-8
-    cot = compute_basis(knight, 12, solver="eigsh")
+    cot = compute_basis(knight, 12, eigensolver="eigsh")
     # a decent mesh is nearly Delaunay already: the low spectrum barely changes
     np.testing.assert_allclose(b.eigenvalues[1:], cot.eigenvalues[1:], rtol=0.05)
 
@@ -193,7 +193,7 @@ def test_solver_choice_and_bad_k(knight: Mesh) -> None:
     with pytest.raises(BandError):
         compute_basis(knight, 0)
     with pytest.raises(ValueError):
-        compute_basis(knight, 5, solver="lobpcg")  # type: ignore[arg-type]
+        compute_basis(knight, 5, eigensolver="lobpcg")  # type: ignore[arg-type]
 
 
 def test_progress_is_reported(knight: Mesh) -> None:
@@ -213,5 +213,5 @@ def test_eigsh_beyond_its_memory_estimate_is_refused(knight, monkeypatch) -> Non
     assert need >= 8 * (2 * knight.n_vertices * 52 + knight.n_vertices * 20)
     monkeypatch.setattr(basis_mod, "EIGSH_MAX_BYTES", 1000)
     with pytest.raises(BandError) as ei:
-        compute_basis(knight, 20, solver="eigsh")
+        compute_basis(knight, 20, eigensolver="eigsh")
     assert ei.value.code == "basis-too-large" and ei.value.extra["estimated_bytes"] > 1000

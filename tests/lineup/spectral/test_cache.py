@@ -184,8 +184,8 @@ def test_mapped_and_decoded_give_bit_identical_mixes(tmp_path, knight: Mesh, fam
     for g in (0.5, 1.0, 2.0):
         same(rm.mix(MixWeights(style_gain=g)), rd.mix(MixWeights(style_gain=g)))
     # the line-up reads every basis from the cache: mapped vs decoded, same bits
-    a = style_lineup(knight, family, W_KNIGHT, solver="exact", cache=mapped)
-    b = style_lineup(knight, family, W_KNIGHT, solver="exact", cache=decoded)
+    a = style_lineup(knight, family, W_KNIGHT, route="exact", cache=mapped)
+    b = style_lineup(knight, family, W_KNIGHT, route="exact", cache=decoded)
     for x, y in zip(a, b, strict=True):
         same(x.mesh.vertices, y.mesh.vertices)
     # and the mapped answers equal a fresh float64 solve to float32 storage precision

@@ -53,21 +53,37 @@ def test_methods(knight: Mesh, family, cache) -> None:
         np.testing.assert_allclose(m.mesh.vertices, mean_mesh(family[m.name], knight))
     shared = style_lineup(knight, family, W_TOP, method="spectral-shared", cache=cache)
     for m in shared:
-        expect = mix(family[m.name], knight, W_TOP, basis="shared")
+        expect = mix(family[m.name], knight, W_TOP, method="spectral-shared")
         assert np.abs(m.mesh.vertices - expect).max() < 1e-5 * knight.diagonal
     comb = style_lineup(knight, family, W_TOP, method="spectral-combinatorial", cache=cache)
     for m in comb:
-        expect = mix(family[m.name], knight, W_TOP, basis="combinatorial")
+        expect = mix(family[m.name], knight, W_TOP, method="spectral-combinatorial")
         assert np.abs(m.mesh.vertices - expect).max() < 1e-5 * knight.diagonal
 
 
 def test_fast_lineup_equals_fast_mix(knight: Mesh, family, cache, monkeypatch) -> None:
     monkeypatch.setattr(mixing_mod, "FAST_EXACT_MAX_K", 50)
-    members = style_lineup(knight, family, W, solver="fast", cache=cache)
+    members = style_lineup(knight, family, W, route="fast", cache=cache)
     for m in members:
-        expect = mix(family[m.name], knight, W, solver="fast")
+        expect = mix(family[m.name], knight, W, route="fast")
         assert np.abs(m.mesh.vertices - expect).max() < 1e-5 * knight.diagonal
         assert m.extras["solver"] == "fast"
+
+
+def test_deprecated_route_keywords_still_work(knight: Mesh, family, cache, monkeypatch) -> None:
+    """``solver=`` / ``tolerance=`` warn and mean ``route=`` / ``route_tolerance=``;
+    the extras name the route tolerance under both keys for one release."""
+    monkeypatch.setattr(mixing_mod, "FAST_EXACT_MAX_K", 50)
+    new = style_lineup(knight, family, W, route="fast", route_tolerance=0.5, cache=cache)
+    with pytest.warns(DeprecationWarning, match="use route="):
+        old = style_lineup(knight, family, W, solver="fast", route_tolerance=0.5, cache=cache)
+    with pytest.warns(DeprecationWarning, match="use route_tolerance="):
+        style_lineup(knight, family, W_TOP, tolerance=0.5, cache=cache)
+    for a, b in zip(new, old, strict=True):
+        np.testing.assert_array_equal(a.mesh.vertices, b.mesh.vertices)
+        assert a.extras["route_tolerance"] == a.extras["tolerance"]
+        assert a.extras["route_tolerance"] == pytest.approx(
+            0.5 * min(p.diagonal for p in family.values()) / family[a.name].diagonal)
 
 
 def test_topology_mismatch_names_both_ids(knight: Mesh, family, shapes) -> None:

@@ -101,26 +101,26 @@ def test_shared_basis_against_naive(pair, full_bases) -> None:
     cb, _ = full_bases
     n = c.n_vertices
     w = MixWeights(content_band=(0, 25), style_band=(25, 300))
-    got = mix(c, s, w, basis="shared")
+    got = mix(c, s, w, method="spectral-shared")
     # the style is projected onto the content basis with the content mass
     naive = _naive_mix(cb, c.vertices, cb, s.vertices, w.content(n).full(), w.style(n).full())
     assert np.abs(got - naive).max() < 1e-8 * c.diagonal
     # mixing a mesh with itself: the shared and own routes coincide
     own = mix(s, s, w)
-    shared = mix(s, s, w, basis="shared")
+    shared = mix(s, s, w, method="spectral-shared")
     assert np.abs(own - shared).max() < 1e-9 * s.diagonal
 
 
 def test_combinatorial_basis_mix(pair) -> None:
     c, s = pair
     w = MixWeights(content_band=(0, 25), style_band=(25, None))
-    got = mix(c, s, w, basis="combinatorial")
+    got = mix(c, s, w, method="spectral-combinatorial")
     b = compute_basis(c, 25, laplacian="combinatorial")
     # identical basis for both meshes: V_c's low band + V_s - V_s's low band
     E = b.eigenvectors
     expect = E @ project(b, c.vertices) + s.vertices - E @ project(b, s.vertices)
     assert np.abs(got - expect).max() < 1e-9 * c.diagonal
-    self_mix = mix(s, s, w, basis="combinatorial")
+    self_mix = mix(s, s, w, method="spectral-combinatorial")
     assert np.abs(self_mix - s.vertices).max() < 1e-9 * s.diagonal
 
 
@@ -150,25 +150,45 @@ def test_mean_mesh(pair) -> None:
     [("spectral", "own"), ("spectral-shared", "shared"),
      ("spectral-combinatorial", "combinatorial")],
 )
-def test_mix_by_method_is_mix_with_the_methods_basis(method: str, basis: str, pair) -> None:
+def test_deprecated_basis_and_mix_by_method_are_mix_with_the_method(
+    method: str, basis: str, pair
+) -> None:
+    """``mix(basis=)`` and ``mix_by_method`` still work for one release, and warn."""
     c, s = pair
     w = MixWeights(content_band=(0, 25), style_band=(25, None))
-    got = mixing_mod.mix_by_method(c, s, w, method=method)
-    np.testing.assert_array_equal(got, mix(c, s, w, basis=basis))
+    expect = mix(c, s, w, method=method)
+    with pytest.warns(DeprecationWarning, match="use method="):
+        np.testing.assert_array_equal(mix(c, s, w, basis=basis), expect)
+    with pytest.warns(DeprecationWarning, match=r"use mix\(method=...\)"):
+        np.testing.assert_array_equal(mixing_mod.mix_by_method(c, s, w, method=method), expect)
+    with pytest.warns(DeprecationWarning), pytest.raises(TypeError, match="both basis="):
+        mix(c, s, w, basis=basis, method="mean")
 
 
-def test_mix_by_method_covers_the_whole_vocabulary(pair) -> None:
+def test_deprecated_route_keywords_warn_and_still_work(pair) -> None:
+    c, s = pair
+    w = MixWeights(content_band=(0, 25), style_band=(25, 250))
+    got = mix(c, s, w, route="exact")
+    with pytest.warns(DeprecationWarning, match="solver= is deprecated"):
+        np.testing.assert_array_equal(mix(c, s, w, solver="exact"), got)
+    with pytest.warns(DeprecationWarning, match="tolerance= is deprecated"):
+        mix(c, s, w, route="exact", tolerance=0.5)
+
+
+def test_mix_covers_the_whole_method_vocabulary(pair) -> None:
     from typing import get_args
 
     c, s = pair
     assert set(mixing_mod.BASIS_OF_METHOD) == set(get_args(mixing_mod.Method))
-    np.testing.assert_array_equal(mixing_mod.mix_by_method(c, s, method="mean"), mean_mesh(c, s))
+    np.testing.assert_array_equal(mix(c, s, method="mean"), mean_mesh(c, s))
+    V, info = mix(c, s, method="mean", return_info=True)
+    assert info == {"route": "mean"}
     with pytest.raises(BandError, match="unknown method"):
-        mixing_mod.mix_by_method(c, s, method="average")  # type: ignore[arg-type]
+        mix(c, s, method="average")  # type: ignore[arg-type]
 
 
-@pytest.mark.parametrize("basis", ["own", "shared"])
-def test_fast_route_is_its_transfer_function(basis, pair, full_bases, monkeypatch) -> None:
+@pytest.mark.parametrize("method", ["spectral", "spectral-shared"])
+def test_fast_route_is_its_transfer_function(method, pair, full_bases, monkeypatch) -> None:
     """fast = E_K (w_K C_K) + sum_{i >= K} h(lambda_i) e_i c_i, exactly.
 
     ``h`` is the Jackson-damped Chebyshev step the route evaluates with the recurrence;
@@ -185,12 +205,13 @@ def test_fast_route_is_its_transfer_function(basis, pair, full_bases, monkeypatc
     monkeypatch.setattr(mixing_mod, "FAST_EXACT_MAX_K", 50)
     w = MixWeights(content_band=(0, 25), style_band=(25, 250))
     assert mixing_mod.fast_split(w, c.n_vertices) == (25, 250, 1.0)
-    fast = mix(c, s, w, solver="fast", basis=basis)
-    B = sb if basis == "own" else cb
-    op = operator(s if basis == "own" else c)
+    fast = mix(c, s, w, route="fast", method=method)
+    own = method == "spectral"
+    B = sb if own else cb
+    op = operator(s if own else c)
     form = filters.SymmetricForm(op.L, op.mass)
     lmax, cut = mixing_mod.filter_parameters(
-        s if basis == "own" else c, form, 250, "cotangent", "voronoi"
+        s if own else c, form, 250, "cotangent", "voronoi"
     )
     lam = cut.lam
     coeffs = filters.step_coefficients(2 * lam / lmax - 1, filters.DEFAULT_DEGREE)
@@ -211,8 +232,8 @@ def _area_rms(mesh: Mesh, X: np.ndarray) -> float:
     return float(np.sqrt((m[:, None] * X * X).sum() / m.sum()))
 
 
-@pytest.mark.parametrize("basis", ["own", "shared"])
-def test_auto_estimate_bounds_the_true_error(basis, pair, monkeypatch) -> None:
+@pytest.mark.parametrize("method", ["spectral", "spectral-shared"])
+def test_auto_estimate_bounds_the_true_error(method, pair, monkeypatch) -> None:
     """The fast route's a-posteriori estimate >= its true area-RMS deviation from exact.
 
     The knight cut at 250 of its 502 modes is the hard case (a cut in the middle of a
@@ -224,19 +245,21 @@ def test_auto_estimate_bounds_the_true_error(basis, pair, monkeypatch) -> None:
     c, s = pair
     monkeypatch.setattr(mixing_mod, "FAST_EXACT_MAX_K", 50)
     w = MixWeights(content_band=(0, 25), style_band=(25, 250))
-    exact = mix(c, s, w, solver="exact", basis=basis)
+    exact = mix(c, s, w, route="exact", method=method)
     for degree in (30, 100, 300):
-        fast, info = mix(c, s, w, solver="fast", basis=basis, degree=degree, return_info=True)
+        fast, info = mix(c, s, w, route="fast", method=method, degree=degree, return_info=True)
         assert info["route"] == "fast" and info["degree"] == degree and info["cut_exact"]
         true = _area_rms(c, fast - exact)
         assert true <= info["error_estimate_abs"] * (1 + 1e-9)
         assert info["error_estimate"] == pytest.approx(info["error_estimate_abs"] / c.diagonal)
     # loose tolerance: auto keeps the fast route and reports the same numbers
-    loose, info = mix(c, s, w, basis=basis, tolerance=1.0, return_info=True)
+    loose, info = mix(c, s, w, method=method, route_tolerance=1.0, return_info=True)
     assert info["route"] == "fast" and info["solver"] == "auto"
-    np.testing.assert_array_equal(loose, mix(c, s, w, solver="fast", basis=basis))
+    # the route tolerance, relative to the diagonal, under its name and its old one
+    assert info["route_tolerance"] == info["tolerance"] == pytest.approx(1.0)
+    np.testing.assert_array_equal(loose, mix(c, s, w, route="fast", method=method))
     # default tolerance: the estimate is above 1e-4 here, so auto solves exactly
-    got, info = mix(c, s, w, basis=basis, return_info=True)
+    got, info = mix(c, s, w, method=method, return_info=True)
     assert info["route"] == "exact" and info["fast_rejected"]["degree"] == mixing_mod.MAX_DEGREE
     assert info["fast_rejected"]["error_estimate_abs"] > 1e-4 * c.diagonal
     # (shared: the exact fallback solved the content for 25 and then 250 modes)
@@ -248,15 +271,15 @@ def test_auto_raises_the_degree_until_the_estimate_fits(pair, monkeypatch) -> No
     c, s = pair
     monkeypatch.setattr(mixing_mod, "FAST_EXACT_MAX_K", 50)
     w = MixWeights(content_band=(0, 25), style_band=(25, 250))
-    e300 = mix(c, s, w, solver="fast", return_info=True)[1]["error_estimate"]
-    e1200 = mix(c, s, w, solver="fast", degree=1200, return_info=True)[1]["error_estimate"]
+    e300 = mix(c, s, w, route="fast", return_info=True)[1]["error_estimate"]
+    e1200 = mix(c, s, w, route="fast", degree=1200, return_info=True)[1]["error_estimate"]
     assert e1200 < e300
     tol = 0.5 * (e300 + e1200)
-    _, info = mix(c, s, w, tolerance=tol, return_info=True)
+    _, info = mix(c, s, w, route_tolerance=tol, return_info=True)
     assert info["route"] == "fast" and 300 < info["degree"] <= mixing_mod.MAX_DEGREE
     assert info["error_estimate"] <= tol
     # the prediction (estimate ~ degree^-0.55) lands at or past the degree that fits
-    lower = mix(c, s, w, solver="fast", degree=info["degree"] - 10, return_info=True)[1]
+    lower = mix(c, s, w, route="fast", degree=info["degree"] - 10, return_info=True)[1]
     assert lower["error_estimate"] > 0.8 * tol
 
 
@@ -266,7 +289,7 @@ def test_auto_is_exact_when_no_polynomial_is_needed(pair) -> None:
     got, info = mix(c, s, w, return_info=True)
     assert info == {"solver": "auto", "route": "exact", "error_estimate_abs": 0.0,
                     "error_estimate": 0.0}
-    np.testing.assert_array_equal(got, mix(c, s, w, solver="exact"))
+    np.testing.assert_array_equal(got, mix(c, s, w, route="exact"))
 
 
 def test_topology_mismatch_names_both_ids(pair, shapes) -> None:
@@ -288,9 +311,9 @@ def test_band_needs_more_modes_than_the_basis(pair) -> None:
     with pytest.raises(BandError, match="need"):
         mix_from_bases(b, c.vertices, b, s.vertices, MixWeights(content_band=(0, 20)))
     with pytest.raises(BandError):
-        mix(c, s, basis="nope")  # type: ignore[arg-type]
+        mix(c, s, method="nope")  # type: ignore[arg-type]
     with pytest.raises(BandError):
-        mix(c, s, solver="slow")  # type: ignore[arg-type]
+        mix(c, s, route="slow")  # type: ignore[arg-type]
 
 
 def test_unreferenced_vertices_pass_through(knight: Mesh, shapes) -> None:
@@ -342,7 +365,7 @@ def test_fast_without_upper_cut_is_the_exact_complement(pair) -> None:
     c, s = pair
     w = MixWeights(content_band=(0, 30), style_band=(30, None), ramp=6)
     assert mixing_mod.fast_split(w, c.n_vertices) is None
-    assert np.array_equal(mix(c, s, w, solver="fast"), mix(c, s, w))
+    assert np.array_equal(mix(c, s, w, route="fast"), mix(c, s, w))
     seen: list[float] = []
     mix(c, s, w, progress=lambda f, _s: seen.append(f))
     assert seen == sorted(seen) and seen[-1] == 1.0
@@ -355,8 +378,8 @@ def test_unaffordable_exact_route_is_refused_before_it_starts(pair, monkeypatch)
     monkeypatch.setattr(mixing_mod, "choose_solver", lambda k, n: "eigsh")
     monkeypatch.setattr(mixing_mod, "EXACT_MAX_SECONDS", 1e-6)
     with pytest.raises(BandError) as ei:
-        mix(c, s, w, solver="exact")
-    assert ei.value.code == "basis-too-large" and "solver='auto'" in str(ei.value)
+        mix(c, s, w, route="exact")
+    assert ei.value.code == "basis-too-large" and "route='auto'" in str(ei.value)
 
 
 def test_auto_with_a_ramp_is_exact(pair, monkeypatch) -> None:
@@ -364,9 +387,9 @@ def test_auto_with_a_ramp_is_exact(pair, monkeypatch) -> None:
     c, s = pair
     monkeypatch.setattr(mixing_mod, "FAST_EXACT_MAX_K", 50)
     w = MixWeights(content_band=(0, 25), style_band=(25, 250), ramp=6)
-    got, info = mix(c, s, w, tolerance=1.0, return_info=True)
+    got, info = mix(c, s, w, route_tolerance=1.0, return_info=True)
     assert info["route"] == "exact"
-    np.testing.assert_array_equal(got, mix(c, s, w, solver="exact"))
+    np.testing.assert_array_equal(got, mix(c, s, w, route="exact"))
 
 
 def test_remixer_gain_moves_reuse_the_reconstruction(pair, full_bases) -> None:

@@ -124,7 +124,7 @@ def test_prepare_prototypes_caches_what_the_lineup_reads(family, tmp_path, monke
     prep = prepare_prototypes(protos, w, cache=cache)
     assert prep["k"] == 20 and prep["degree"] is not None
     misses = cache.misses
-    members = style_lineup(family["proto1"], protos, w, cache=cache, tolerance=1.0)
+    members = style_lineup(family["proto1"], protos, w, cache=cache, route_tolerance=1.0)
     assert cache.misses - misses == 1  # the style's own k = 20 basis, nothing else
     # the calibrated degree (stored per topology) is where the style's filter started
     assert members[0].extras["degree"] == prep["degree"]

@@ -70,7 +70,7 @@ def _collect(mesh: Mesh, k: int, **kw) -> list[tuple[float, str, str]]:  # noqa:
 
 
 def test_eigsh_progress_moves_with_the_lanczos_steps(sphere: Mesh) -> None:
-    seen = _collect(sphere, 24, solver="eigsh")
+    seen = _collect(sphere, 24, eigensolver="eigsh")
     fr = [f for f, _, _ in seen]
     assert fr == sorted(fr) and fr[-1] == 1.0
     solving = [f for f, s, _ in seen if s.startswith("eigensolve (eigsh")]
@@ -81,7 +81,7 @@ def test_eigsh_progress_moves_with_the_lanczos_steps(sphere: Mesh) -> None:
 def test_dense_progress_ticks_from_a_helper_thread(sphere: Mesh, monkeypatch) -> None:
     monkeypatch.setattr(B, "TICK_SECONDS", 0.002)
     monkeypatch.setattr(B, "DENSE_S_PER_N3", 1e-8)  # 2.6 s predicted: ticks stay low
-    seen = _collect(sphere, 300, solver="dense")
+    seen = _collect(sphere, 300, eigensolver="dense")
     ticks = [f for f, s, th in seen if th == "eigensolve-progress"]
     assert ticks and ticks == sorted(ticks) and max(ticks) < 0.95
     assert seen[-1][:2] == (1.0, "eigensolve done")
@@ -97,7 +97,7 @@ def test_a_report_that_raises_stops_the_solve(sphere: Mesh, monkeypatch) -> None
             raise CanceledError
 
     with pytest.raises(CanceledError):
-        B.compute_basis(sphere, 24, solver="eigsh", progress=eigsh_cancel)
+        B.compute_basis(sphere, 24, eigensolver="eigsh", progress=eigsh_cancel)
     # from the ticker thread: re-raised in the caller once LAPACK returns
     monkeypatch.setattr(B, "TICK_SECONDS", 0.001)
 
@@ -106,7 +106,7 @@ def test_a_report_that_raises_stops_the_solve(sphere: Mesh, monkeypatch) -> None
             raise CanceledError
 
     with pytest.raises(CanceledError):
-        B.compute_basis(sphere, 300, solver="dense", progress=tick_cancel)
+        B.compute_basis(sphere, 300, eigensolver="dense", progress=tick_cancel)
 
 
 def test_time_fraction_is_monotone_and_never_done() -> None:
