@@ -24,6 +24,7 @@ the family's correspondence), in the template's frame and unit, and carries
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -148,199 +149,74 @@ def fit_mesh(
         ``fit-quality-too-low`` with the report, when ``params.check_quality``.
     """
     p = FitParams.model_validate(params or {})
-    t_start = time.perf_counter()
-    seconds: dict[str, float] = {}
+    clock = _Clock()
 
     def stage(f: float, s: str) -> None:
         if progress:
             progress(f, s)
 
-    def lap(name: str, t0: float) -> float:
-        now = time.perf_counter()
-        seconds[name] = round(now - t0, 3)
-        return now
-
     stage(0.0, "prepare")
-    if not np.isfinite(mesh.vertices).all():
-        raise MeshError("the mesh has NaN or infinite coordinates", code="non-finite-vertices")
-    V, F = used_part(mesh.vertices, mesh.faces)
-    if len(F) == 0:
-        raise MeshError("the mesh has no faces with area", code="no-faces")
-    fit_src = decimated(V, F, p.max_fit_faces)
-    P0, _ = fit_src.sample(p.samples)
-    t = lap("prepare", t_start)
+    src = prepare_input(mesh, p)
+    clock.lap("prepare")
 
     # 1. frame
     stage(0.05, "frame")
-    axes, _ = frame.principal_axes(P0)
-    length = float(np.ptp(P0 @ axes[:, 0]))
-    t_bounds = template.bounds
-    t_length = float(np.ptp(template.vertices[:, frame.FORWARD]))
-    unit = frame.detect_unit(length, t_length) if p.unit == "auto" else p.unit
-    scale = frame.UNITS[unit]
-    rotations, frame_info = frame.candidate_rotations(P0, p.up_axis, p.forward_axis)
     model = MorphableModel.from_members(_members(template, prototypes), template.faces)
-
-    def similarity_for(R: np.ndarray) -> Similarity:
-        Q = scale * V @ R.T  # the vertices' box: samples fall short of the extremes
-        return Similarity(R, scale, frame.placement(Q, t_bounds))
-
-    scores = []
-    if len(rotations) > 1:
-        for R in rotations:
-            sim = similarity_for(R)
-            surf = Surface(sim.apply(fit_src.vertices), fit_src.faces)
-            Ps, Ns = surf.sample(3000, seed=1)
-            scores.append(fit_morph(model, surf, Ps, Ns, iterations=6).residual)
-        R = rotations[int(np.argmin(scores))]
-    else:
-        R = rotations[0]
-    sim = similarity_for(R)
-    surf = Surface(sim.apply(fit_src.vertices), fit_src.faces)
+    fr = choose_frame(src, template, model, p)
+    surf = Surface(fr.similarity.apply(src.fit.vertices), src.fit.faces)
     P, N = surf.sample(p.samples)
-    t = lap("frame", t)
+    clock.lap("frame")
 
     # 2. prior (+ landmarks)
     stage(0.2, "prior")
-    user = None
-    if p.landmarks:
-        ids = np.array(list(p.landmarks), dtype=np.int64)
-        pts = sim.apply(np.array(list(p.landmarks.values()), dtype=np.float64))
-        user = (ids, pts, USER_LANDMARK_WEIGHT)
-    mf, nearest, member_scores = fit_nearest_member(model, surf, P, N, landmarks=user)
-    model = model.centred_at(nearest) if nearest >= 0 else model
-    lm_info: dict[str, object] = {"user": 0 if user is None else len(user[0])}
-    lm = user
-    if p.auto_landmarks:
-        ids, pts, names = landmarks.pairs(mf.vertices, P)
-        lm_info["automatic"] = names
-        auto = (ids, pts, AUTO_LANDMARK_WEIGHT)
-        if user is not None:
-            lm = (
-                np.concatenate([user[0], ids]),
-                np.concatenate([user[1], pts]),
-                USER_LANDMARK_WEIGHT,
-            )
-        else:
-            lm = auto
-        if len(ids):
-            mf = fit_morph(model, surf, P, N, landmarks=lm)
-    # the cage's 24 degrees of freedom replace the per-axis scale's 6 where the family's
-    # mean is the centre (the Umetani cars: correspondence error 1.25 -> 1.11 % mean,
-    # docs/fit.md); a prototype-based style car keeps its member-centred fit, which the
-    # cage (centred at the mean) made worse (0.20 -> 0.97 %, measured). Only user
-    # landmarks pull in the cage fit (the automatic ones made it worse: measured).
-    cage = (
-        CageModel.from_members(model.members, template.faces)
-        if (CAGE_PRIOR and nearest < 0)
-        else None
-    )
-    # the verdict's prior_chamfer stays the per-axis model's: its threshold was set on it,
-    # and 18 more degrees of freedom would wrap a box or a bunny closer
-    prior_chamfer_of = mf.vertices
-    prior = mf.vertices
-    corners = None
-    if cage is not None:
-        if cage.anchored and CAGE_CORNERS:
-            # every member's corner vertex is the point of its surface farthest along its
-            # cube diagonal: on the input that point is read off without correspondence
-            # (from the full-resolution vertices: a support point is a vertex), where the
-            # ICP's tangential blindness left the fitted corners 0.6-6 % off (docs/fit.md)
-            Vs = sim.apply(V)
-            corners = Vs[support_points(Vs)]
-        cf = fit_cage(cage, surf, P, N, mf.vertices, landmarks=user, corners=corners).vertices
-        # every triangle the guard of :mod:`.project` later measures against must be a
-        # sound one: where the cage fit turns or collapses some of the morphable fit's
-        # triangles, those are blended back towards it (``untangle``)
-        if np.isfinite(cf).all():
-            prior = untangle(cf, mf.vertices, template.faces)
-        else:
-            cage = None
-    t = lap("prior", t)
+    user = user_landmarks(p, fr.similarity)
+    pr = fit_prior(model, surf, P, N, user, p.auto_landmarks)
+    prior = pr.morph
+    if pr.cage is not None:
+        prior, cage_fit = cage_prior(pr, surf, P, N, user, fr.similarity.apply(src.V),
+                                     template.faces)
+        pr = dataclasses.replace(pr, cage=cage_fit.cage, corners=cage_fit.corners)
+    clock.lap("prior")
 
     # 3. refine
     stage(0.35, "refine")
     # automatic landmarks steer the prior's global shape only: pulling single vertices
     # in the free stage distorted their neighbourhoods (measured, docs/fit.md)
-    X = refine(
-        prior,
-        template.faces,
-        surf,
-        P,
-        N,
-        landmarks=user,
-        progress=lambda f: stage(0.35 + 0.45 * f, "refine"),
-    )
+    X = refine(prior, template.faces, surf, P, N, landmarks=user,
+               progress=lambda f: stage(0.35 + 0.45 * f, "refine"))
     X = untangle(X, prior, template.faces)
-    t = lap("refine", t)
+    clock.lap("refine")
 
     # 4. project onto the full-resolution input
     stage(0.8, "project")
-    full = surf if fit_src.faces is F or len(fit_src.faces) == len(F) else Surface(sim.apply(V), F)
+    full = (surf if src.fit.faces is src.F or len(src.fit.faces) == len(src.F)
+            else Surface(fr.similarity.apply(src.V), src.F))
     Y = project(X, template.faces, full, reference=prior)
-    t = lap("project", t)
+    clock.lap("project")
 
     # 4b. along the family's lines: the prior's remaining error is a tangential slide
     # that no surface distance sees; in the read-off cage each vertex's members lie on
     # one line of the parameter space, and where that line crosses the input is a place
     # found without correspondence (Umetani mean 0.67 -> 0.45 %, docs/fit.md)
     moved = None
-    if cage is not None and corners is not None and CAGE_LINES:
+    if pr.cage is not None and pr.corners is not None and CAGE_LINES:
         stage(0.85, "lines")
-        Z, ok = along_lines(VertexLines.from_model(cage), corners, Y, surf)
-        if user is not None:  # a user's landmark is the user's word: it stays put
-            Z[user[0]], ok[user[0]] = Y[user[0]], False
-        moved = float(ok.mean())
-        # untangled back to Y (sound against the prior), then the light projection onto
-        # the full surface (the crossings are on the fitting copy) with its own guard
-        Z = untangle(Z, Y, template.faces, reference=prior)
-        Y = project(Z, template.faces, full, reference=prior)
-        t = lap("lines", t)
+        Y, moved = follow_lines(pr.cage, pr.corners, Y, surf, full, user, template.faces,
+                                prior)
+        clock.lap("lines")
 
     # 5. report
     stage(0.9, "report")
-    dist = surface_distances(Y, template.faces, full, count=20_000)
-    prior_dist = surface_distances(prior_chamfer_of, template.faces, surf, count=5_000, seed=7)
-    flipped, degenerate = face_checks(Y, prior, template.faces, full.diagonal)
-    seconds["report"] = round(time.perf_counter() - t, 3)
-    seconds["total"] = round(time.perf_counter() - t_start, 3)
-    report = judge(
-        FitReport(
-            **dist,
-            flipped_faces=flipped,
-            degenerate_faces=degenerate,
-            prior_chamfer=prior_dist["chamfer"],
-            transform=sim.to_dict(),
-            unit=unit,
-            up_axis=_axis_name(R, frame.UP),
-            forward_axis=_axis_name(R, frame.FORWARD),
-            input_vertices=mesh.n_vertices,
-            input_faces=mesh.n_faces,
-            fit_faces=int(len(fit_src.faces)),
-            template_vertices=template.n_vertices,
-            seconds=seconds,
-            prior={
-                "members": len(model.members),
-                "modes": model.k,
-                "centre": "mean" if nearest < 0 else f"member {nearest}",
-                "cage": cage is not None,
-                "cage_corners": None
-                if cage is None
-                else ("fitted" if corners is None else "support points"),
-                "cage_lines": moved,
-                "member_scores": member_scores,
-            },
-            landmarks={
-                **lm_info,
-                "axis_scores": [float(s) for s in scores],
-                **{k: v for k, v in frame_info.items() if k == "axis_aligned"},
-            },
-        )
-    )
+    report = fit_report(mesh, template, src, fr, pr, Y, prior, surf, full, moved, clock)
     stage(1.0, "done")
     if p.check_quality:
         raise_if_bad(report)
-    out = Mesh(
+    return FitResult(fitted_mesh(mesh, template, Y, report), report, fr.similarity, prior)
+
+
+def fitted_mesh(mesh: Mesh, template: Mesh, Y: np.ndarray, report: FitReport) -> Mesh:
+    """The template's faces on the fitted vertices ``Y``, with the fit's provenance."""
+    return Mesh(
         Y,
         template.faces,
         f"{mesh.name}-fitted",
@@ -351,4 +227,295 @@ def fit_mesh(
             "fit_report": report.to_dict(),
         },
     )
-    return FitResult(out, report, sim, prior)
+
+
+class _Clock:
+    """The seconds of each stage of a fit, for the report (``seconds``)."""
+
+    def __init__(self) -> None:
+        self.start = self.last = time.perf_counter()
+        self.seconds: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.seconds[name] = round(now - self.last, 3)
+        self.last = now
+
+    def finish(self) -> dict[str, float]:
+        """The laps with ``report`` (the time since the last lap) and ``total``."""
+        now = time.perf_counter()
+        self.seconds["report"] = round(now - self.last, 3)
+        self.seconds["total"] = round(now - self.start, 3)
+        return self.seconds
+
+
+@dataclass(frozen=True)
+class FitInput:
+    """The input's referenced part ``(V, F)``, its decimated fitting copy and samples."""
+
+    V: np.ndarray
+    F: np.ndarray
+    fit: Surface
+    samples: np.ndarray
+
+
+def prepare_input(mesh: Mesh, p: FitParams) -> FitInput:
+    """Check the input's coordinates, drop what no face uses, decimate for fitting.
+
+    Raises
+    ------
+    MeshError
+        ``non-finite-vertices`` or ``no-faces`` (no face with area).
+    """
+    if not np.isfinite(mesh.vertices).all():
+        raise MeshError("the mesh has NaN or infinite coordinates", code="non-finite-vertices")
+    V, F = used_part(mesh.vertices, mesh.faces)
+    if len(F) == 0:
+        raise MeshError("the mesh has no faces with area", code="no-faces")
+    fit_src = decimated(V, F, p.max_fit_faces)
+    P0, _ = fit_src.sample(p.samples)
+    return FitInput(V, F, fit_src, P0)
+
+
+@dataclass(frozen=True)
+class FrameChoice:
+    """The input's unit and rotation into the template's frame, and how they were found.
+
+    ``scores`` are the short prior fits' residuals of the axis-sign hypotheses (empty
+    when only one was left); ``info`` is :func:`.frame.candidate_rotations`' report.
+    """
+
+    similarity: Similarity
+    rotation: np.ndarray
+    unit: str
+    scores: list[float]
+    info: dict[str, object]
+
+
+def choose_frame(src: FitInput, template: Mesh, model: MorphableModel, p: FitParams) -> FrameChoice:
+    """Unit and axes of the input (:mod:`.frame`) as a similarity into the template frame.
+
+    The unit is read off the car's length against the template's unless given; of
+    several axis-sign hypotheses each is scored by a 6-iteration prior fit on 3000
+    samples and the smallest residual wins. The similarity keeps the car's own size.
+    """
+    P0 = src.samples
+    axes, _ = frame.principal_axes(P0)
+    length = float(np.ptp(P0 @ axes[:, 0]))
+    t_bounds = template.bounds
+    t_length = float(np.ptp(template.vertices[:, frame.FORWARD]))
+    unit = frame.detect_unit(length, t_length) if p.unit == "auto" else p.unit
+    scale = frame.UNITS[unit]
+    rotations, frame_info = frame.candidate_rotations(P0, p.up_axis, p.forward_axis)
+
+    def similarity_for(R: np.ndarray) -> Similarity:
+        Q = scale * src.V @ R.T  # the vertices' box: samples fall short of the extremes
+        return Similarity(R, scale, frame.placement(Q, t_bounds))
+
+    scores = []
+    if len(rotations) > 1:
+        for R in rotations:
+            sim = similarity_for(R)
+            surf = Surface(sim.apply(src.fit.vertices), src.fit.faces)
+            Ps, Ns = surf.sample(3000, seed=1)
+            scores.append(fit_morph(model, surf, Ps, Ns, iterations=6).residual)
+        R = rotations[int(np.argmin(scores))]
+    else:
+        R = rotations[0]
+    return FrameChoice(similarity_for(R), R, unit, scores, frame_info)
+
+
+Landmarks = tuple[np.ndarray, np.ndarray, float]
+
+
+def user_landmarks(p: FitParams, sim: Similarity) -> Landmarks | None:
+    """The user's landmarks ``(template ids, points in the template frame, weight)``."""
+    if not p.landmarks:
+        return None
+    ids = np.array(list(p.landmarks), dtype=np.int64)
+    pts = sim.apply(np.array(list(p.landmarks.values()), dtype=np.float64))
+    return ids, pts, USER_LANDMARK_WEIGHT
+
+
+@dataclass(frozen=True)
+class PriorFit:
+    """The morphable prior fitted to the input, before the cage.
+
+    ``morph`` is the morphable model's fit (the verdict's ``prior_chamfer`` is
+    measured on it), ``model`` the model (member-centred where a member is nearest,
+    ``nearest >= 0``), ``cage`` the cage model that refits it (``None``: no cage) and
+    ``corners`` the input's support points the cage is pinned to (``None``: fitted).
+    """
+
+    morph: np.ndarray
+    model: MorphableModel
+    nearest: int
+    member_scores: object
+    landmarks: dict[str, object]
+    cage: CageModel | None
+    corners: np.ndarray | None = None
+
+
+def fit_prior(
+    model: MorphableModel,
+    surf: Surface,
+    P: np.ndarray,
+    N: np.ndarray,
+    user: Landmarks | None,
+    auto_landmarks: bool,
+) -> PriorFit:
+    """The morphable prior (:mod:`.morph`) with user and automatic landmarks.
+
+    The nearest member's fit first; where one member is clearly nearest the model is
+    centred at it. Automatic landmarks (bumper, roof, tyres: :mod:`.landmarks`) join
+    the user's for a second fit. Where the family's mean is the centre the result
+    names the cage model that refits it (:func:`cage_prior`).
+    """
+    mf, nearest, member_scores = fit_nearest_member(model, surf, P, N, landmarks=user)
+    model = model.centred_at(nearest) if nearest >= 0 else model
+    lm_info: dict[str, object] = {"user": 0 if user is None else len(user[0])}
+    if auto_landmarks:
+        ids, pts, names = landmarks.pairs(mf.vertices, P)
+        lm_info["automatic"] = names
+        lm: Landmarks = (ids, pts, AUTO_LANDMARK_WEIGHT)
+        if user is not None:
+            lm = (
+                np.concatenate([user[0], ids]),
+                np.concatenate([user[1], pts]),
+                USER_LANDMARK_WEIGHT,
+            )
+        if len(ids):
+            mf = fit_morph(model, surf, P, N, landmarks=lm)
+    # the cage's 24 degrees of freedom replace the per-axis scale's 6 where the family's
+    # mean is the centre (the Umetani cars: correspondence error 1.25 -> 1.11 % mean,
+    # docs/fit.md); a prototype-based style car keeps its member-centred fit, which the
+    # cage (centred at the mean) made worse (0.20 -> 0.97 %, measured)
+    cage = (
+        CageModel.from_members(model.members, model.faces)
+        if (CAGE_PRIOR and nearest < 0)
+        else None
+    )
+    return PriorFit(mf.vertices, model, nearest, member_scores, lm_info, cage)
+
+
+@dataclass(frozen=True)
+class CageFit:
+    """The cage that refit the prior (``None``: it failed) and its pinned corners."""
+
+    cage: CageModel | None
+    corners: np.ndarray | None
+
+
+def cage_prior(
+    pr: PriorFit,
+    surf: Surface,
+    P: np.ndarray,
+    N: np.ndarray,
+    user: Landmarks | None,
+    V_template_frame: np.ndarray,
+    faces: np.ndarray,
+) -> tuple[np.ndarray, CageFit]:
+    """The prior refit by the cage model (:mod:`.cage`), untangled against the morph fit.
+
+    Only user landmarks pull in the cage fit (the automatic ones made it worse:
+    measured). A non-finite cage fit is dropped: the morphable fit stays the prior.
+    """
+    assert pr.cage is not None
+    corners = None
+    if pr.cage.anchored and CAGE_CORNERS:
+        # every member's corner vertex is the point of its surface farthest along its
+        # cube diagonal: on the input that point is read off without correspondence
+        # (from the full-resolution vertices: a support point is a vertex), where the
+        # ICP's tangential blindness left the fitted corners 0.6-6 % off (docs/fit.md)
+        Vs = V_template_frame
+        corners = Vs[support_points(Vs)]
+    cf = fit_cage(pr.cage, surf, P, N, pr.morph, landmarks=user, corners=corners).vertices
+    # every triangle the guard of :mod:`.project` later measures against must be a
+    # sound one: where the cage fit turns or collapses some of the morphable fit's
+    # triangles, those are blended back towards it (``untangle``)
+    if np.isfinite(cf).all():
+        return untangle(cf, pr.morph, faces), CageFit(pr.cage, corners)
+    return pr.morph, CageFit(None, corners)
+
+
+def follow_lines(
+    cage: CageModel,
+    corners: np.ndarray,
+    Y: np.ndarray,
+    surf: Surface,
+    full: Surface,
+    user: Landmarks | None,
+    faces: np.ndarray,
+    prior: np.ndarray,
+) -> tuple[np.ndarray, float]:
+    """Each vertex moved along its line of the read-off cage onto the input.
+
+    Returns the new vertices and the fraction of vertices that moved. A user's
+    landmark is the user's word: it stays put. The moved vertices are untangled back
+    to ``Y`` (sound against the prior), then lightly projected onto the full surface
+    (the crossings are on the fitting copy) with its own guard.
+    """
+    Z, ok = along_lines(VertexLines.from_model(cage), corners, Y, surf)
+    if user is not None:
+        Z[user[0]], ok[user[0]] = Y[user[0]], False
+    moved = float(ok.mean())
+    Z = untangle(Z, Y, faces, reference=prior)
+    return project(Z, faces, full, reference=prior), moved
+
+
+def fit_report(
+    mesh: Mesh,
+    template: Mesh,
+    src: FitInput,
+    fr: FrameChoice,
+    pr: PriorFit,
+    Y: np.ndarray,
+    prior: np.ndarray,
+    surf: Surface,
+    full: Surface,
+    moved: float | None,
+    clock: _Clock,
+) -> FitReport:
+    """The quality report of the fit ``Y`` (:mod:`.quality`) with its verdict.
+
+    The verdict's ``prior_chamfer`` stays the per-axis model's: its threshold was set
+    on it, and the cage's 18 more degrees of freedom would wrap a box or a bunny closer.
+    """
+    dist = surface_distances(Y, template.faces, full, count=20_000)
+    prior_dist = surface_distances(pr.morph, template.faces, surf, count=5_000, seed=7)
+    flipped, degenerate = face_checks(Y, prior, template.faces, full.diagonal)
+    seconds = clock.finish()
+    cage, corners = pr.cage, pr.corners
+    return judge(
+        FitReport(
+            **dist,
+            flipped_faces=flipped,
+            degenerate_faces=degenerate,
+            prior_chamfer=prior_dist["chamfer"],
+            transform=fr.similarity.to_dict(),
+            unit=fr.unit,
+            up_axis=_axis_name(fr.rotation, frame.UP),
+            forward_axis=_axis_name(fr.rotation, frame.FORWARD),
+            input_vertices=mesh.n_vertices,
+            input_faces=mesh.n_faces,
+            fit_faces=int(len(src.fit.faces)),
+            template_vertices=template.n_vertices,
+            seconds=seconds,
+            prior={
+                "members": len(pr.model.members),
+                "modes": pr.model.k,
+                "centre": "mean" if pr.nearest < 0 else f"member {pr.nearest}",
+                "cage": cage is not None,
+                "cage_corners": None
+                if cage is None
+                else ("fitted" if corners is None else "support points"),
+                "cage_lines": moved,
+                "member_scores": pr.member_scores,
+            },
+            landmarks={
+                **pr.landmarks,
+                "axis_scores": [float(s) for s in fr.scores],
+                **{k: v for k, v in fr.info.items() if k == "axis_aligned"},
+            },
+        )
+    )
