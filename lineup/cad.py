@@ -541,65 +541,23 @@ def tessellate(
     fmt = cad_format(data, file_type.lower().lstrip("."))
     _check_complete(data, fmt)
     _occt()
-    t0 = time.perf_counter()
+    t = {"start": time.perf_counter()}
     with _stdout_to_stderr(), _occt_failures(fmt):
         _quiet_messenger()
-        from OCP.BRepMesh import BRepMesh_IncrementalMesh
-        from OCP.TopAbs import TopAbs_FACE, TopAbs_SHELL, TopAbs_SOLID
+        from OCP.TopAbs import TopAbs_SHELL, TopAbs_SOLID
 
-        shape, file_unit = _read_shape(data, fmt)
-        t_read = time.perf_counter()
-        n_faces = len(_shapes(shape, TopAbs_FACE))
-        if shape.IsNull() or n_faces == 0:
-            raise MeshError(
-                f"the {fmt.upper()} file holds no surface (no B-rep face)", code="cad-empty"
-            )
-        diag = _diagonal(shape)
-        if not math.isfinite(diag) or diag <= 0.0:
-            raise MeshError(f"the {fmt.upper()} model has zero extent", code="cad-empty")
+        shape, file_unit, n_faces, diag = _read_model(data, fmt)
+        t["read"] = time.perf_counter()
         sewn = _needs_sewing(shape)
         if sewn:
             shape = _sew(shape, SEW_RELATIVE_TOLERANCE * diag)
-        deflection = (
-            params.tolerance if params.tolerance is not None else params.relative_tolerance * diag
-        )
-        if deflection < MIN_RELATIVE_TOLERANCE * diag:
-            raise MeshError(
-                f"a chordal tolerance of {deflection:.3g} mm is finer than "
-                f"{MIN_RELATIVE_TOLERANCE:g} of the model's {diag:.4g} mm diagonal: it would "
-                f"make millions of triangles; use at least {MIN_RELATIVE_TOLERANCE * diag:.3g}",
-                code="cad-tolerance-too-fine",
-                limit=MIN_RELATIVE_TOLERANCE * diag,
-            )
-        t_sew = time.perf_counter()
+        deflection = chordal_deflection(params, diag)
+        t["sew"] = time.perf_counter()
         estimate = _probe_estimate(shape, deflection, diag, params.angular_tolerance)
-        if estimate is not None and estimate[0] > estimate[1] * max_faces:
-            raise MeshTooLargeError(
-                f"tessellating this {fmt.upper()} model at a chordal tolerance of "
-                f"{deflection:.3g} mm would make about {estimate[0]:.0f} triangles (estimated "
-                f"from a mesh {estimate[1]:g} x coarser); the limit is {max_faces} faces "
-                f"(use a coarser tolerance)",
-                limit=max_faces,
-                estimated_faces=int(estimate[0]),
-            )
-        # not in parallel: deterministic, and no thread pool in the capped child
-        BRepMesh_IncrementalMesh(shape, deflection, False, params.angular_tolerance, False)
-        t_mesh = time.perf_counter()
-        faces, missing = _face_triangulations(shape)
-        if not faces:
-            raise MeshError(
-                f"OpenCASCADE could not triangulate any of the {n_faces} faces",
-                code="cad-mesh-failed",
-            )
-        n_tri = sum(tri.NbTriangles() for tri, _, _ in faces)
-        if n_tri > max_faces:  # counted before a single array exists
-            raise MeshTooLargeError(
-                f"tessellating this {fmt.upper()} model at a chordal tolerance of "
-                f"{deflection:.3g} mm and {params.angular_tolerance:g} rad makes {n_tri} "
-                f"triangles; the limit is {max_faces} faces (use a coarser tolerance)",
-                limit=max_faces,
-                faces=n_tri,
-            )
+        _check_estimate(estimate, fmt, deflection, max_faces)
+        faces, missing = _mesh_shape(shape, fmt, deflection, params.angular_tolerance,
+                                     n_faces, max_faces)
+        t["mesh"] = time.perf_counter()
         solids = len(_shapes(shape, TopAbs_SOLID))
         shells = len(_shapes(shape, TopAbs_SHELL))
         points, triangles = _arrays(faces)
@@ -613,7 +571,7 @@ def tessellate(
             limit=max_vertices,
             vertices=len(vertices),
         )
-    t_end = time.perf_counter()
+    t["end"] = time.perf_counter()
     report: dict[str, Any] = {
         "format": fmt,
         "file_unit": file_unit,
@@ -632,15 +590,111 @@ def tessellate(
         "dropped_triangles": dropped,
         "estimated_triangles": None if estimate is None else int(estimate[0]),
         "untriangulated_faces": missing,
-        "seconds": {
-            "read": round(t_read - t0, 3),
-            "sew": round(t_sew - t_read, 3),
-            "mesh": round(t_mesh - t_sew, 3),
-            "gather": round(t_end - t_mesh, 3),
-            "total": round(t_end - t0, 3),
-        },
+        "seconds": _stage_seconds(t),
     }
     return vertices, tri_merged, report
+
+
+def _read_model(data: bytes, fmt: str) -> tuple[Any, str, int, float]:
+    """``(shape, file unit, B-rep faces, bbox diagonal in mm)`` of a STEP / IGES file.
+
+    Raises ``cad-empty`` for a file without a surface or of zero extent. Call inside
+    :func:`_occt_failures` (OpenCASCADE's exceptions become mesh errors there).
+    """
+    from OCP.TopAbs import TopAbs_FACE
+
+    shape, file_unit = _read_shape(data, fmt)
+    n_faces = len(_shapes(shape, TopAbs_FACE))
+    if shape.IsNull() or n_faces == 0:
+        raise MeshError(
+            f"the {fmt.upper()} file holds no surface (no B-rep face)", code="cad-empty"
+        )
+    diag = _diagonal(shape)
+    if not math.isfinite(diag) or diag <= 0.0:
+        raise MeshError(f"the {fmt.upper()} model has zero extent", code="cad-empty")
+    return shape, file_unit, n_faces, diag
+
+
+def chordal_deflection(params: CadParams, diag: float) -> float:
+    """The chordal tolerance (mm) of a tessellation: ``params.tolerance``, else the
+    relative tolerance times the model's diagonal ``diag``.
+
+    Raises
+    ------
+    MeshError
+        ``cad-tolerance-too-fine`` below :data:`MIN_RELATIVE_TOLERANCE` of the diagonal
+        (millions of triangles), with the finest allowed value as ``limit``.
+    """
+    deflection = (
+        params.tolerance if params.tolerance is not None else params.relative_tolerance * diag
+    )
+    if deflection < MIN_RELATIVE_TOLERANCE * diag:
+        raise MeshError(
+            f"a chordal tolerance of {deflection:.3g} mm is finer than "
+            f"{MIN_RELATIVE_TOLERANCE:g} of the model's {diag:.4g} mm diagonal: it would "
+            f"make millions of triangles; use at least {MIN_RELATIVE_TOLERANCE * diag:.3g}",
+            code="cad-tolerance-too-fine",
+            limit=MIN_RELATIVE_TOLERANCE * diag,
+        )
+    return deflection
+
+
+def _check_estimate(
+    estimate: tuple[float, float] | None, fmt: str, deflection: float, max_faces: int
+) -> None:
+    """Refuse a tessellation the probe proves to be over ``max_faces`` (see
+    :func:`_probe_estimate`: ``estimate > ratio x cap`` is never a wrong refusal)."""
+    if estimate is not None and estimate[0] > estimate[1] * max_faces:
+        raise MeshTooLargeError(
+            f"tessellating this {fmt.upper()} model at a chordal tolerance of "
+            f"{deflection:.3g} mm would make about {estimate[0]:.0f} triangles (estimated "
+            f"from a mesh {estimate[1]:g} x coarser); the limit is {max_faces} faces "
+            f"(use a coarser tolerance)",
+            limit=max_faces,
+            estimated_faces=int(estimate[0]),
+        )
+
+
+def _mesh_shape(
+    shape: Any, fmt: str, deflection: float, angular: float, n_faces: int, max_faces: int
+) -> tuple[list[tuple[Any, Any, bool]], int]:
+    """BRepMesh at ``deflection`` / ``angular``; every face's triangulation and how many
+    faces have none.
+
+    The triangle count is checked against ``max_faces`` before a single array exists
+    (``mesh-too-large``); no face triangulated at all is ``cad-mesh-failed``.
+    """
+    from OCP.BRepMesh import BRepMesh_IncrementalMesh
+
+    # not in parallel: deterministic, and no thread pool in the capped child
+    BRepMesh_IncrementalMesh(shape, deflection, False, angular, False)
+    faces, missing = _face_triangulations(shape)
+    if not faces:
+        raise MeshError(
+            f"OpenCASCADE could not triangulate any of the {n_faces} faces",
+            code="cad-mesh-failed",
+        )
+    n_tri = sum(tri.NbTriangles() for tri, _, _ in faces)
+    if n_tri > max_faces:  # counted before a single array exists
+        raise MeshTooLargeError(
+            f"tessellating this {fmt.upper()} model at a chordal tolerance of "
+            f"{deflection:.3g} mm and {angular:g} rad makes {n_tri} "
+            f"triangles; the limit is {max_faces} faces (use a coarser tolerance)",
+            limit=max_faces,
+            faces=n_tri,
+        )
+    return faces, missing
+
+
+def _stage_seconds(t: dict[str, float]) -> dict[str, float]:
+    """The report's ``seconds`` from the time stamps of :func:`tessellate`'s stages."""
+    return {
+        "read": round(t["read"] - t["start"], 3),
+        "sew": round(t["sew"] - t["read"], 3),
+        "mesh": round(t["mesh"] - t["sew"], 3),
+        "gather": round(t["end"] - t["mesh"], 3),
+        "total": round(t["end"] - t["start"], 3),
+    }
 
 
 def params_dict(params: CadParams) -> dict[str, Any]:
