@@ -394,10 +394,86 @@ def stylize(
     style_label = style if isinstance(style, str) else style_mesh.name
     report(0.0, "prepare", {})
     wc = _working(prepare(content, p.target_faces), device)
-    topo = lo.topology(wc.prep.faces, wc.prep.vertices.shape[0]).to(device)
     report(0.01, "style", {})
     g_style, _, hit = style_gram(net, style_mesh, p.layer, p.style_faces or p.target_faces,
                                  device, cache, version)
+    run = optimize(net, wc, g_style, p, report)
+    V_work = run.vertices
+    working = quality_metrics(V_work, wc.prep.vertices, wc.prep.faces)
+    report(0.93, "transfer", {})
+    t_tr = time.perf_counter()
+    name = f"{content.name}-{style_label}"
+    out_mesh, ref_mesh, metrics = _output_mesh(content, wc.prep, V_work, name, p, working)
+    transfer_seconds = time.perf_counter() - t_tr
+    metrics.update({f"working_{k}": v for k, v in working.items()})
+    metrics.update({"method": "neural", "preset": p.preset, "style": style_label,
+                    "layer": p.layer, "iterations": p.iterations})
+    metrics.update(run.summary())
+    metrics.update({
+        "faces": int(wc.prep.faces.shape[0]),
+        "source_faces": content.n_faces,
+        "output_vertices": out_mesh.n_vertices,
+        "output_faces": out_mesh.n_faces,
+        "seconds": time.perf_counter() - t0,
+        "optimize_seconds": run.seconds,
+        "transfer_seconds": transfer_seconds,
+        "device": str(device),
+        "weights_version": version,
+        "style_gram_cached": hit,
+    })
+    report(1.0, "done", {"seconds": metrics["seconds"]})
+    return StylizeResult(
+        mesh=out_mesh,
+        losses=run.history,
+        metrics=metrics,
+        content_mesh=ref_mesh,
+        extras={"working_mesh": wc.prep.to_user_mesh(V_work, name),
+                "working_content": wc.prep.to_user_mesh(wc.prep.vertices, content.name)},
+    )
+
+
+@dataclass
+class Optimization:
+    """The optimised working vertices, one loss row per iteration and the final terms."""
+
+    vertices: np.ndarray
+    history: list[dict[str, float]]
+    final_terms: dict[str, float]
+    final_total: float
+    rejected: int
+    seconds: float
+
+    def summary(self) -> dict[str, Any]:
+        """The loss fields of the result's metrics (the reduction is of the style loss
+        from the first iteration to the end)."""
+        final = self.final_terms
+        ls0 = self.history[0]["style"] if self.history else final["style"]
+        return {
+            "style_loss_initial": ls0,
+            "style_loss_final": final["style"],
+            "style_loss_reduction": 1.0 - final["style"] / ls0 if ls0 > 0 else 0.0,
+            "content_loss_final": final["content"],
+            "regularizer_final": final["regularizer"],
+            "total_loss_final": self.final_total,
+            "rejected_vertex_steps": self.rejected,
+        }
+
+
+def optimize(
+    net: MeshNet,
+    wc: _Working,
+    g_style: torch.Tensor,
+    p: StylizeParams,
+    report: DetailedProgress,
+) -> Optimization:
+    """Step 3 of the module docstring: Adam on the working vertices from the content.
+
+    Minimises ``Lc + lambda_s Ls + lambda_r Lr`` (:func:`_terms`) for
+    ``p.iterations`` steps; with :attr:`StylizeParams.flip_guard` the part of a step
+    that would turn a face over is undone (:func:`reject_flips`). ``report`` gets
+    each iteration's loss row (stage ``optimize``).
+    """
+    topo = lo.topology(wc.prep.faces, wc.prep.vertices.shape[0]).to(wc.V.device)
     with torch.no_grad():
         f_content = net.features(mesh_input(wc.V, wc.F, wc.nb),
                                  (p.content_layer,))[p.content_layer][0]
@@ -422,61 +498,38 @@ def stylize(
             row["rejected_vertices"] = k
         history.append(row)
         report(0.02 + 0.9 * (it + 1) / max(p.iterations, 1), "optimize", row)
-    opt_seconds = time.perf_counter() - t_opt
+    seconds = time.perf_counter() - t_opt
     with torch.no_grad():
         total, terms = _terms(net, V, wc, topo, f_content, g_style, p)
-    V_work = V.detach().cpu().numpy().astype(np.float64)
-    final_terms = {k: float(v) for k, v in terms.items()}
-    ls0 = history[0]["style"] if history else final_terms["style"]
-    working = quality_metrics(V_work, wc.prep.vertices, wc.prep.faces)
-    report(0.93, "transfer", {})
-    t_tr = time.perf_counter()
-    name = f"{content.name}-{style_label}"
-    if p.output == "working":
-        out_mesh = wc.prep.to_user_mesh(V_work, name)
-        ref_mesh = wc.prep.to_user_mesh(wc.prep.vertices, content.name)
-        metrics: dict[str, Any] = dict(working)
-    else:
-        out_mesh, tinfo = to_user_mesh(content, wc.prep, V_work, name,
-                                       stiffness=p.transfer_stiffness, mode=p.transfer)
-        ref_mesh = content
-        metrics = quality_metrics(out_mesh.vertices, content.vertices, content.faces)
-        metrics.update(tinfo)
-    transfer_seconds = time.perf_counter() - t_tr
-    metrics.update({f"working_{k}": v for k, v in working.items()})
-    metrics.update({
-        "method": "neural",
-        "preset": p.preset,
-        "style": style_label,
-        "layer": p.layer,
-        "iterations": p.iterations,
-        "style_loss_initial": ls0,
-        "style_loss_final": final_terms["style"],
-        "style_loss_reduction": 1.0 - final_terms["style"] / ls0 if ls0 > 0 else 0.0,
-        "content_loss_final": final_terms["content"],
-        "regularizer_final": final_terms["regularizer"],
-        "total_loss_final": float(total),
-        "rejected_vertex_steps": rejected,
-        "faces": int(wc.prep.faces.shape[0]),
-        "source_faces": content.n_faces,
-        "output_vertices": out_mesh.n_vertices,
-        "output_faces": out_mesh.n_faces,
-        "seconds": time.perf_counter() - t0,
-        "optimize_seconds": opt_seconds,
-        "transfer_seconds": transfer_seconds,
-        "device": str(device),
-        "weights_version": version,
-        "style_gram_cached": hit,
-    })
-    report(1.0, "done", {"seconds": metrics["seconds"]})
-    return StylizeResult(
-        mesh=out_mesh,
-        losses=history,
-        metrics=metrics,
-        content_mesh=ref_mesh,
-        extras={"working_mesh": wc.prep.to_user_mesh(V_work, name),
-                "working_content": wc.prep.to_user_mesh(wc.prep.vertices, content.name)},
+    return Optimization(
+        vertices=V.detach().cpu().numpy().astype(np.float64),
+        history=history,
+        final_terms={k: float(v) for k, v in terms.items()},
+        final_total=float(total),
+        rejected=rejected,
+        seconds=seconds,
     )
+
+
+def _output_mesh(
+    content: Mesh,
+    prep: Prepared,
+    V_work: np.ndarray,
+    name: str,
+    p: StylizeParams,
+    working: dict[str, Any],
+) -> tuple[Mesh, Mesh, dict[str, Any]]:
+    """``(result, the mesh it is measured against, its quality metrics)`` of the output
+    :attr:`StylizeParams.output` asks for: the working mesh itself, or the working
+    deformation carried to the user's own vertices (:func:`to_user_mesh`)."""
+    if p.output == "working":
+        out_mesh = prep.to_user_mesh(V_work, name)
+        return out_mesh, prep.to_user_mesh(prep.vertices, content.name), dict(working)
+    out_mesh, tinfo = to_user_mesh(content, prep, V_work, name,
+                                   stiffness=p.transfer_stiffness, mode=p.transfer)
+    metrics = quality_metrics(out_mesh.vertices, content.vertices, content.faces)
+    metrics.update(tinfo)
+    return out_mesh, content, metrics
 
 
 def to_user_mesh(content: Mesh, prep: Prepared, V_work: np.ndarray, name: str, *,
