@@ -475,33 +475,7 @@ def _lineup_builder(
     names = [m.name for m in members]
     if len(set(names)) != len(names):
         raise LineupInputError(f"member names must be unique, got {names}", code="duplicate-names")
-    # per member only the two numbers the JSON needs (the displacement arrays are
-    # recomputed for the colours when each member is written: n floats per member
-    # held for the whole line-up would grow the writer's peak with the member count)
-    d_max: list[float | None] = []
-    d_p99: list[float] = []
-    for m in members:
-        if m.source_mesh is None:
-            d_max.append(None)
-            continue
-        d = displacement_magnitude(m.mesh, m.source_mesh)
-        d_max.append(float(d.max()) if d.size else 0.0)
-        if displacement_colors:
-            d_p99.append(float(np.percentile(d, 99)) if d.size else 0.0)
-        del d
-    scale = 0.0
-    if displacement_colors:
-        missing = [m.name for m, dm in zip(members, d_max, strict=True) if dm is None]
-        if missing:
-            raise LineupInputError(
-                f"displacement colours need a source mesh for every member; missing: {missing}",
-                code="missing-source",
-            )
-        # robust to a few outliers; falls back to the maximum when fewer than 1 % of
-        # the vertices moved at all (the 99th percentile is 0 then)
-        scale = max(d_p99)
-        if scale <= 0.0:
-            scale = max(dm for dm in d_max if dm is not None)
+    d_max, scale = displacement_scale(members, displacement_colors)
     axis, T = row_layout([m.mesh for m in members], spacing)
 
     b = _GlbBuilder()
@@ -512,18 +486,7 @@ def _lineup_builder(
         vertex_colors=displacement_colors,
     )
     for k, (m, dm) in enumerate(zip(members, d_max, strict=True)):
-        meta: dict[str, Any] = dict(m.extras)
-        meta.update(
-            index=k,
-            n_vertices=m.mesh.n_vertices,
-            topology_id=m.mesh.topology_id,
-            geometry_hash=m.mesh.geometry_hash,
-        )
-        if m.source_mesh is not None and dm is not None:
-            meta.setdefault(
-                "source", {"name": m.source_mesh.name, "geometry_hash": m.source_mesh.geometry_hash}
-            )
-            meta["max_displacement"] = dm
+        meta = _member_extras(k, m, dm)
         lin = None
         if displacement_colors and m.source_mesh is not None:
             # computed when the member is written, then dropped
@@ -536,6 +499,66 @@ def _lineup_builder(
         scene_extras.update(displacement_scale=scale, colormap="viridis")
     b.finish("lineup", scene_extras)
     return b
+
+
+def displacement_scale(
+    members: Sequence[LineupMember], displacement_colors: bool
+) -> tuple[list[float | None], float]:
+    """Each member's largest displacement from its source (``None``: no source) and the
+    colour scale of the line-up (0 without colours).
+
+    The scale is the largest of the members' 99th percentiles (robust to a few
+    outliers), or the largest displacement when fewer than 1 % of the vertices moved
+    at all (every 99th percentile is 0 then). Only these numbers are kept per member:
+    the displacement arrays are recomputed for the colours when each member is
+    written (n floats per member held for the whole line-up would grow the writer's
+    peak with the member count).
+
+    Raises
+    ------
+    LineupInputError
+        ``missing-source``: colours asked for and a member has no source mesh.
+    """
+    d_max: list[float | None] = []
+    d_p99: list[float] = []
+    for m in members:
+        if m.source_mesh is None:
+            d_max.append(None)
+            continue
+        d = displacement_magnitude(m.mesh, m.source_mesh)
+        d_max.append(float(d.max()) if d.size else 0.0)
+        if displacement_colors:
+            d_p99.append(float(np.percentile(d, 99)) if d.size else 0.0)
+        del d
+    if not displacement_colors:
+        return d_max, 0.0
+    missing = [m.name for m, dm in zip(members, d_max, strict=True) if dm is None]
+    if missing:
+        raise LineupInputError(
+            f"displacement colours need a source mesh for every member; missing: {missing}",
+            code="missing-source",
+        )
+    scale = max(d_p99)
+    if scale <= 0.0:
+        scale = max(dm for dm in d_max if dm is not None)
+    return d_max, scale
+
+
+def _member_extras(k: int, m: LineupMember, d_max: float | None) -> dict[str, Any]:
+    """The extras of member ``k``'s node: its own, its index, size, ids and source."""
+    meta: dict[str, Any] = dict(m.extras)
+    meta.update(
+        index=k,
+        n_vertices=m.mesh.n_vertices,
+        topology_id=m.mesh.topology_id,
+        geometry_hash=m.mesh.geometry_hash,
+    )
+    if m.source_mesh is not None and d_max is not None:
+        meta.setdefault(
+            "source", {"name": m.source_mesh.name, "geometry_hash": m.source_mesh.geometry_hash}
+        )
+        meta["max_displacement"] = d_max
+    return meta
 
 
 def _linear_colors(mesh: Mesh, source: Mesh, scale: float) -> np.ndarray:
