@@ -58,6 +58,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -229,6 +230,9 @@ def _load_source(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return resample(v, f, SOURCE_FACES)
 
 
+# whole: a flat table of the generated classes, one shape per branch and no state shared
+# between branches; each branch's draws from ``rng`` (their order is the data set) stay
+# next to the shape they parametrise
 def _random_generated(cls: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """One random member of a generated class, roughly ``SOURCE_FACES`` faces."""
     u = rng.uniform
@@ -536,46 +540,60 @@ def available_sources(cfg: DatasetConfig, data_dir: Path | None = None
     def wanted(cls: str) -> bool:
         return not cfg.classes or cls in cfg.classes
 
-    def add(cs: ClassSources, cls: str, inst: str, shape: tuple) -> None:
-        (cs.heldout if inst in HELDOUT_INSTANCES.get(cls, ()) else cs.train).append(
-            (inst, shape))
-
     for cls in filter(wanted, GENERATED_CLASSES):
         cs = ClassSources(generated=True)
-        for inst, rels in EXTRA_FILES.get(cls, {}).items():
-            for p in (data_dir / r for r in rels):
-                if p.is_file():
-                    add(cs, cls, inst, _load_source(p))
+        _load_instances(cs, cls, EXTRA_FILES.get(cls, {}), data_dir)
         sources[cls] = cs
     for cls, instances in FILE_CLASSES.items():
-        if not wanted(cls):
-            continue
-        cs = ClassSources(generated=False)
-        missing = 0
-        for inst, rels in instances.items():
-            for p in (data_dir / r for r in rels):
-                if p.is_file():
-                    add(cs, cls, inst, _load_source(p))
-                else:
-                    missing += 1
-        if missing:
-            notes.append(f"{cls}: {missing} files missing")
-        if not cs.train and cs.heldout:
-            # a class needs training shapes: use the held-out ones, and say so
-            notes.append(f"{cls}: only held-out instances found; trained on them")
-            cs.train, cs.heldout = cs.heldout, []
-        if cs.train:
-            sources[cls] = cs
+        if wanted(cls):
+            cs = _file_class(cls, instances, data_dir, notes)
+            if cs.train:
+                sources[cls] = cs
     if cfg.include_cars and wanted("car"):
         cars = _car_sources()
         if cars:
             cs = ClassSources(generated=False)
             for inst, shape in cars:
-                add(cs, "car", inst, shape)
+                _add_instance(cs, "car", inst, shape)
             sources["car"] = cs
         else:
             notes.append("car: lineup.cars not available, class skipped")
     return sources, notes
+
+
+def _add_instance(cs: ClassSources, cls: str, inst: str, shape: tuple) -> None:
+    """``shape`` as a training instance of ``cls``, or held out (:data:`HELDOUT_INSTANCES`)."""
+    (cs.heldout if inst in HELDOUT_INSTANCES.get(cls, ()) else cs.train).append((inst, shape))
+
+
+def _load_instances(
+    cs: ClassSources, cls: str, instances: dict[str, tuple[str, ...]], data_dir: Path
+) -> int:
+    """Load every file of ``instances`` (paths relative to ``data_dir``) into ``cs``;
+    returns how many files are missing."""
+    missing = 0
+    for inst, rels in instances.items():
+        for p in (data_dir / r for r in rels):
+            if p.is_file():
+                _add_instance(cs, cls, inst, _load_source(p))
+            else:
+                missing += 1
+    return missing
+
+
+def _file_class(
+    cls: str, instances: dict[str, tuple[str, ...]], data_dir: Path, notes: list[str]
+) -> ClassSources:
+    """The sources of a file class; what is missing goes to ``notes``."""
+    cs = ClassSources(generated=False)
+    missing = _load_instances(cs, cls, instances, data_dir)
+    if missing:
+        notes.append(f"{cls}: {missing} files missing")
+    if not cs.train and cs.heldout:
+        # a class needs training shapes: use the held-out ones, and say so
+        notes.append(f"{cls}: only held-out instances found; trained on them")
+        cs.train, cs.heldout = cs.heldout, []
+    return cs
 
 
 def build_splits(
@@ -609,33 +627,56 @@ def build_splits(
         notes.append("unseen split: no held-out instance for " + ", ".join(no_unseen))
     total = len(names) * (cfg.train_per_class + cfg.test_per_class + cfg.unseen_per_class)
     done = 0
-    parts = []
-    for split, per_class, stream in (("train", cfg.train_per_class, 0),
-                                     ("test", cfg.test_per_class, 1),
-                                     ("unseen", cfg.unseen_per_class, 2)):
-        samples, labels = [], []
-        for ci, cls in enumerate(names):
-            cs = sources[cls]
-            rng = np.random.default_rng([cfg.seed, stream, ci])
-            # generated instances: training ones from stream 10, held-out from 11;
-            # regenerated identically for the train and the test split
-            inst_rng = np.random.default_rng([cfg.seed, 11 if split == "unseen" else 10, ci])
-            files = cs.heldout if split == "unseen" else cs.train
-            if split == "unseen" and not files and not cs.generated:
-                continue
-            for j in range(per_class):
-                if cs.generated and (not files or j % 4 != 3):
-                    # one in four generated samples uses a file instance when there is one
-                    v, f = _random_generated(cls, inst_rng)
-                else:
-                    v, f = files[j % len(files)][1]
-                samples.append(make_sample(v, f, rng, cfg))
-                labels.append(ci)
-                done += 1
-                if progress is not None:
-                    progress(done / total, f"dataset {split}")
-        parts.append(_stack(samples, labels, names) if samples else _empty(cfg, names))
+
+    def tick(split: str) -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done / total, f"dataset {split}")
+
+    parts = [_split(split, per_class, stream, names, sources, cfg, tick)
+             for split, per_class, stream in (("train", cfg.train_per_class, 0),
+                                              ("test", cfg.test_per_class, 1),
+                                              ("unseen", cfg.unseen_per_class, 2))]
     return parts[0], parts[1], parts[2], notes
+
+
+def _split(
+    split: str,
+    per_class: int,
+    stream: int,
+    names: list[str],
+    sources: dict[str, ClassSources],
+    cfg: DatasetConfig,
+    tick: Callable[[str], None],
+) -> MeshDataset:
+    """``per_class`` samples of every class for one split (see :func:`build_splits`).
+
+    Each class draws its deformations from the stream ``(seed, stream, class index)``
+    and its generated instances from ``(seed, 10, class index)`` (train and test:
+    the same instances) or ``(seed, 11, class index)`` (unseen). ``tick(split)`` is
+    called once per sample.
+    """
+    samples, labels = [], []
+    for ci, cls in enumerate(names):
+        cs = sources[cls]
+        rng = np.random.default_rng([cfg.seed, stream, ci])
+        # generated instances: training ones from stream 10, held-out from 11;
+        # regenerated identically for the train and the test split
+        inst_rng = np.random.default_rng([cfg.seed, 11 if split == "unseen" else 10, ci])
+        files = cs.heldout if split == "unseen" else cs.train
+        if split == "unseen" and not files and not cs.generated:
+            continue
+        for j in range(per_class):
+            if cs.generated and (not files or j % 4 != 3):
+                # one in four generated samples uses a file instance when there is one
+                v, f = _random_generated(cls, inst_rng)
+            else:
+                v, f = files[j % len(files)][1]
+            samples.append(make_sample(v, f, rng, cfg))
+            labels.append(ci)
+            tick(split)
+    return _stack(samples, labels, names) if samples else _empty(cfg, names)
 
 
 def _empty(cfg: DatasetConfig, names: list[str]) -> MeshDataset:
