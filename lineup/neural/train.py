@@ -97,6 +97,62 @@ def predict(model: MeshNet, ds: MeshDataset, batch_size: int = 64,
     return np.concatenate(out) if out else np.zeros(0, np.int64)
 
 
+def evaluate(
+    model: MeshNet, ds: MeshDataset, names: list[str]
+) -> tuple[float, dict[str, float], np.ndarray]:
+    """``(accuracy, accuracy per class, confusion matrix)`` of ``model`` on ``ds``.
+
+    ``confusion[i, j]`` counts samples of class ``i`` predicted as ``j``; classes
+    absent from ``ds`` (no held-out instance) are left out of the per-class
+    accuracies, not reported as 0 %.
+    """
+    pred = predict(model, ds)
+    conf = np.zeros((len(names), len(names)), dtype=int)
+    np.add.at(conf, (ds.labels, pred), 1)
+    per_class = {n: float(conf[i, i] / conf[i].sum()) for i, n in enumerate(names)
+                 if conf[i].sum()}
+    return float((pred == ds.labels).mean()), per_class, conf
+
+
+def _epoch(
+    model: MeshNet,
+    train: MeshDataset,
+    perm: np.ndarray,
+    batch_size: int,
+    opt: torch.optim.Optimizer,
+    sched: torch.optim.lr_scheduler.LRScheduler,
+    loss_fn: nn.Module,
+    dev: torch.device,
+    step: int,
+    report: tuple[DetailedProgress | None, int, int],
+) -> tuple[int, float, int]:
+    """One pass over ``train`` in the order ``perm``; ``(step, summed loss, correct)``.
+
+    ``step`` counts optimiser steps over the whole run; ``report`` is ``(progress,
+    total steps, epoch)``: ``progress`` hears of every batch. A last batch of one
+    sample is skipped: batch norm needs two.
+    """
+    progress, total, epoch = report
+    running, correct = 0.0, 0
+    for b in range(int(np.ceil(len(train) / batch_size))):
+        idx = perm[b * batch_size : (b + 1) * batch_size]
+        if len(idx) < 2:  # batch norm needs two samples
+            continue
+        x, y = _batch(train, idx, dev)
+        logits = model(x)
+        loss = loss_fn(logits, y)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        step += 1
+        running += loss.item() * len(idx)
+        correct += int((logits.argmax(1) == y).sum())
+        if progress is not None:
+            progress(step / total, "train", {"epoch": epoch + 1, "loss": loss.item()})
+    return step, running, correct
+
+
 def train_meshnet(
     train: MeshDataset,
     test: MeshDataset,
@@ -134,23 +190,8 @@ def train_meshnet(
     for epoch in range(cfg.epochs):
         model.train()
         perm = order_rng.permutation(len(train))
-        running, correct = 0.0, 0
-        for b in range(steps_per_epoch):
-            idx = perm[b * cfg.batch_size : (b + 1) * cfg.batch_size]
-            if len(idx) < 2:  # batch norm needs two samples
-                continue
-            x, y = _batch(train, idx, dev)
-            logits = model(x)
-            loss = loss_fn(logits, y)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            sched.step()
-            step += 1
-            running += loss.item() * len(idx)
-            correct += int((logits.argmax(1) == y).sum())
-            if progress is not None:
-                progress(step / total, "train", {"epoch": epoch + 1, "loss": loss.item()})
+        step, running, correct = _epoch(model, train, perm, cfg.batch_size, opt, sched,
+                                        loss_fn, dev, step, (progress, total, epoch))
         test_acc = float((predict(model, test) == test.labels).mean()) if len(test) else 0.0
         history.append({"epoch": epoch + 1, "loss": running / len(train),
                         "train_acc_masked": correct / len(train), "test_acc": test_acc,
@@ -159,20 +200,10 @@ def train_meshnet(
             progress(step / total, "epoch", history[-1])
     train_seconds = time.perf_counter() - t0
     names = list(train.class_names)
-
-    def evaluate(ds: MeshDataset) -> tuple[float, dict[str, float], np.ndarray]:
-        pred = predict(model, ds)
-        conf = np.zeros((len(names), len(names)), dtype=int)
-        np.add.at(conf, (ds.labels, pred), 1)
-        # classes absent from a split (no held-out instance) are left out, not 0 %
-        per_class = {n: float(conf[i, i] / conf[i].sum()) for i, n in enumerate(names)
-                     if conf[i].sum()}
-        return float((pred == ds.labels).mean()), per_class, conf
-
-    test_acc, per_class, conf = evaluate(test)
+    test_acc, per_class, conf = evaluate(model, test, names)
     unseen_acc, unseen_per_class, unseen_conf = None, {}, np.zeros((0, 0), int)
     if unseen is not None and len(unseen):
-        unseen_acc, unseen_per_class, unseen_conf = evaluate(unseen)
+        unseen_acc, unseen_per_class, unseen_conf = evaluate(model, unseen, names)
     train_acc = float((predict(model, train) == train.labels).mean())
     report = TrainReport(
         class_names=names,
