@@ -366,6 +366,51 @@ def _fix_signs(vecs: np.ndarray, start: int) -> np.ndarray:
     return vecs
 
 
+def _eigsh_within_limits(
+    Lr: sp.csr_matrix, mr: np.ndarray, k: int, stage: str, progress: Progress | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_solve_eigsh` unless its memory (:func:`eigsh_bytes`) is over
+    :data:`EIGSH_MAX_BYTES` (``basis-too-large``); progress by Lanczos steps."""
+    m = Lr.shape[0]
+    need = eigsh_bytes(m, k, Lr.nnz)
+    if need > EIGSH_MAX_BYTES:
+        raise BandError(
+            f"{k} modes of a {m}-vertex mesh by shift-invert Lanczos would need about "
+            f"{need / 2**30:.1f} GB (limit {EIGSH_MAX_BYTES / 2**30:.0f} GB); large "
+            "families that are midpoint subdivisions are mixed on their coarse level "
+            "(route 'auto'), or ask for fewer modes",
+            code="basis-too-large",
+            estimated_bytes=need,
+        )
+
+    def step(done: int, expected: int) -> None:
+        if progress:  # Lanczos steps done of those a solve like this takes
+            progress(0.05 + 0.9 * min(0.99, done / expected), stage)
+
+    return _solve_eigsh(Lr, mr, k, step)
+
+
+def _dense_within_limits(
+    Lr: sp.csr_matrix,
+    mr: np.ndarray,
+    k: int,
+    stage: str,
+    expect: float,
+    progress: Progress | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_solve_dense` unless the mesh is over :data:`DENSE_MAX_N` vertices
+    (``basis-too-large``); progress ticks by the predicted time ``expect``."""
+    m = Lr.shape[0]
+    if m > DENSE_MAX_N:
+        raise BandError(
+            f"{k} modes of a {m}-vertex mesh would need a dense solve larger than "
+            f"{DENSE_MAX_N} vertices; ask for fewer modes or use the fast route",
+            code="basis-too-large",
+        )
+    with _ticking(progress, stage, expect, 0.05, 0.95):
+        return _solve_dense(Lr, mr, k)
+
+
 def solve_operator(
     op: Operator,
     k: int | None,
@@ -403,31 +448,9 @@ def solve_operator(
     if progress:
         progress(0.05, stage)
     if used == "eigsh":
-        need = eigsh_bytes(m, k, Lr.nnz)
-        if need > EIGSH_MAX_BYTES:
-            raise BandError(
-                f"{k} modes of a {m}-vertex mesh by shift-invert Lanczos would need about "
-                f"{need / 2**30:.1f} GB (limit {EIGSH_MAX_BYTES / 2**30:.0f} GB); large "
-                "families that are midpoint subdivisions are mixed on their coarse level "
-                "(solver 'auto'), or ask for fewer modes",
-                code="basis-too-large",
-                estimated_bytes=need,
-            )
-
-        def step(done: int, expected: int) -> None:
-            if progress:  # Lanczos steps done of those a solve like this takes
-                progress(0.05 + 0.9 * min(0.99, done / expected), stage)
-
-        vals, vecs = _solve_eigsh(Lr, mr, k, step)
+        vals, vecs = _eigsh_within_limits(Lr, mr, k, stage, progress)
     elif used == "dense":
-        if m > DENSE_MAX_N:
-            raise BandError(
-                f"{k} modes of a {m}-vertex mesh would need a dense solve larger than "
-                f"{DENSE_MAX_N} vertices; ask for fewer modes or use the fast route",
-                code="basis-too-large",
-            )
-        with _ticking(progress, stage, expect, 0.05, 0.95):
-            vals, vecs = _solve_dense(Lr, mr, k)
+        vals, vecs = _dense_within_limits(Lr, mr, k, stage, expect, progress)
     else:
         raise ValueError(f"unknown eigensolver {eigensolver!r}; use auto, eigsh or dense")
     vals = np.array(vals, dtype=np.float64)
