@@ -6,8 +6,8 @@ Issue 18's targets, read from the AST:
   lines;
 * in ``lineup/`` no function is over :data:`MAX_FUNCTION_LINES` lines or
   :data:`MAX_BRANCHES` branches, unless it says why it must stay whole: a comment
-  ``# whole: <reason>`` on the line above its ``def`` (above its decorators) or on the
-  first lines of its body (up to the docstring's first line).
+  ``# whole: <reason>`` in the comment block right above its ``def`` (above its
+  decorators) or on the first line of its body (up to the docstring's first line).
 
 A function's lines run from its ``def`` to its last line, less its docstring: the
 derivations and paper references the library keeps in docstrings are what a reader
@@ -82,12 +82,15 @@ def function_lines(fn: Function) -> int:
 
 
 def says_whole(fn: Function, lines: list[str]) -> bool:
-    """The ``# whole: <reason>`` marker above the ``def`` (its decorators), or on a line
-    from the ``def`` to the first lines of its body (up to the docstring's first line)."""
-    top = min([fn.lineno, *(d.lineno for d in fn.decorator_list)])
-    # 0-based line indices
-    candidates = [top - 2, *range(fn.lineno - 1, fn.body[0].lineno)]
-    return any(0 <= i < len(lines) and WHOLE.search(lines[i]) for i in candidates)
+    """The ``# whole: <reason>`` marker in the comment block right above the ``def``
+    (above its decorators), or on a line from the ``def`` to the first line of its
+    body (the docstring's first line)."""
+    top = min([fn.lineno, *(d.lineno for d in fn.decorator_list)]) - 1  # 0-based
+    above = top - 1
+    while above >= 0 and lines[above].lstrip().startswith("#"):
+        above -= 1
+    candidates = [*range(above + 1, top), *range(fn.lineno - 1, fn.body[0].lineno)]
+    return any(WHOLE.search(lines[i]) for i in candidates)
 
 
 def functions(path: Path) -> Iterator[Function]:
@@ -173,8 +176,13 @@ def test_lines_leave_out_the_docstring_and_the_marker_is_found() -> None:
     assert says_whole(fn, lines)
     fn, lines = _fn("def f():\n    # whole: one loop over the faces\n    return 1\n")
     assert says_whole(fn, lines)
+    fn, lines = _fn("# whole: a table of cases,\n# one per line\n@deco\ndef f():\n"
+                    "    return 1\n")
+    assert says_whole(fn, lines)  # a comment block above the decorators
     fn, lines = _fn("# whole:\ndef f():\n    return 1\n")
     assert not says_whole(fn, lines)  # a marker needs its reason
+    fn, lines = _fn("# whole: not this one\nx = 1\ndef f():\n    return 1\n")
+    assert not says_whole(fn, lines)  # only the block right above counts
 
 
 @pytest.mark.parametrize("package", [*SERVER_PACKAGES, LIBRARY])
