@@ -309,3 +309,15 @@ def cars_prototypes() -> list[str]:
     from lineup import cars
 
     return list(cars.PROTOTYPE_NAMES)
+
+
+def test_chordal_deflection_absolute_relative_and_too_fine() -> None:
+    """The chordal tolerance is the absolute one when given, else relative x diagonal;
+    finer than MIN_RELATIVE_TOLERANCE of the diagonal is refused, naming the limit."""
+    from lineup.cad import chordal_deflection
+
+    assert chordal_deflection(CadParams(2.0), 1000.0) == 2.0
+    assert chordal_deflection(CadParams(relative_tolerance=1e-3), 500.0) == pytest.approx(0.5)
+    with pytest.raises(MeshError) as ei:
+        chordal_deflection(CadParams(MIN_RELATIVE_TOLERANCE * 100.0 / 2), 100.0)
+    assert ei.value.code == "cad-tolerance-too-fine"

@@ -167,3 +167,14 @@ def test_fast_energy_equals_the_direct_sum() -> None:
     a1, l1 = _energies(s, U, R)
     a2, l2 = _energies_fast(s, U, R, r)
     assert a2 == pytest.approx(a1, rel=1e-10) and l2 == pytest.approx(l1, rel=1e-12)
+
+
+def test_old_tolerance_key_still_validates_and_warns() -> None:
+    """``tolerance`` is the deprecated key of ``convergence_tolerance`` (one release):
+    stored job params and old dicts still validate, with a DeprecationWarning."""
+    with pytest.warns(DeprecationWarning, match="use convergence_tolerance"):
+        old = CubicParams.model_validate({"tolerance": 0.25, "iterations": 3})
+    assert old == CubicParams(convergence_tolerance=0.25, iterations=3)
+    with pytest.warns(DeprecationWarning):
+        assert old.tolerance == 0.25
+    assert "tolerance" not in CubicParams().model_dump()

@@ -363,3 +363,24 @@ def test_streamed_peak_does_not_grow_with_the_member_count(family, tmp_path):
     size_one = len(lineup_to_glb(members[:1]))
     assert size_one > 250_000
     assert four - one < 500_000
+
+
+def test_displacement_scale_is_the_largest_p99_else_the_largest_move():
+    """The colour scale: the members' largest 99th percentile of displacement; when
+    fewer than 1 % of the vertices moved (every p99 is 0) the largest displacement."""
+    from lineup.gltf import displacement_scale
+    from lineup.mesh import LineupMember
+
+    base = cars.car("sedan")
+    V = base.vertices.copy()
+    V[0] += [0.0, 0.5, 0.0]  # one vertex of thousands moved: every p99 is 0
+    one = LineupMember("one", base.with_vertices(V), base)
+    d_max, scale = displacement_scale([one], displacement_colors=True)
+    assert d_max == [pytest.approx(0.5)] and scale == pytest.approx(0.5)
+    shifted = LineupMember("all", base.with_vertices(base.vertices + [0.0, 0.1, 0.0]), base)
+    _, scale = displacement_scale([one, shifted], displacement_colors=True)
+    assert scale == pytest.approx(0.1)
+    assert displacement_scale([one], displacement_colors=False) == ([pytest.approx(0.5)], 0.0)
+    with pytest.raises(LineupInputError) as ei:
+        displacement_scale([one, LineupMember("bare", base)], displacement_colors=True)
+    assert ei.value.code == "missing-source"

@@ -145,3 +145,35 @@ def test_bad_arrays_are_input_errors() -> None:
     with pytest.raises(MeshError) as exc:
         fit_mesh(Mesh(V[:3] * 0 + 1, np.array([[0, 0, 1]])), fam["sedan"])
     assert exc.value.code == "no-faces"
+
+
+def test_choose_frame_reads_unit_and_axes_off_the_input() -> None:
+    """The frame step alone: a member turned Z-up and scaled to mm is read as mm, up
+    ``z``, forward ``x`` (the inverse of the turn), and the similarity maps it back."""
+    from lineup.fit.morph import MorphableModel
+    from lineup.fit.pipeline import FitParams, choose_frame, prepare_input
+
+    fam = cars.prototype_family()
+    member = fam["sedan"]
+    case = synthetic.remesh(member, "zup_mm")
+    p = FitParams()
+    src = prepare_input(case.mesh, p)
+    model = MorphableModel.from_members([m.vertices for m in fam.values()], member.faces)
+    fr = choose_frame(src, member, model, p)
+    assert fr.unit == "mm" and fr.similarity.scale == 0.001
+    np.testing.assert_allclose(fr.rotation, ZUP_ROTATION.T, atol=1e-12)
+    np.testing.assert_allclose(fr.similarity.apply(case.truth), member.vertices, atol=1e-9)
+
+
+def test_prepare_input_refuses_what_cannot_be_fitted() -> None:
+    from lineup.fit.pipeline import FitParams, prepare_input
+
+    sedan = cars.prototype_family()["sedan"]
+    V = sedan.vertices.copy()
+    V[3] = np.nan
+    with pytest.raises(MeshError) as ei:
+        prepare_input(Mesh(V, sedan.faces), FitParams())
+    assert ei.value.code == "non-finite-vertices"
+    with pytest.raises(MeshError) as ei:
+        prepare_input(Mesh(V[:3] * 0 + 1, np.array([[0, 0, 1]])), FitParams())
+    assert ei.value.code == "no-faces"

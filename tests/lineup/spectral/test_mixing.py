@@ -422,3 +422,21 @@ def test_remixer_gain_moves_reuse_the_reconstruction(pair, full_bases) -> None:
     np.testing.assert_array_equal(r.mix(w0.model_copy(update={"style_gain": 3.0})), before)
     assert np.isfinite(r.mix(w0.model_copy(update={"style_gain": 0.2}))).all()
     assert np.isnan(r.mix(w0.model_copy(update={"ramp": 2.0}))).any()
+
+
+def test_pair_bases_solve_what_the_style_term_reads(pair) -> None:
+    """``own``: the content basis has the content band's modes and the style term reads
+    the style's basis; ``shared``: one content basis of the style band's modes serves
+    both terms (no second solve) and the filter is the content's."""
+    c, s = pair
+    w = MixWeights(content_band=(0, 20), style_band=(20, 60))
+    n = mixing_mod.spectrum_size(c)
+    cb, basis_for, form = mixing_mod.pair_bases(
+        c, s, w, n, mode="own", route="exact", laplacian="cotangent", mass="voronoi",
+        cache=None, stage=lambda f, st: None)
+    assert cb.k == 20 and form is s
+    assert basis_for(60).k == 60 and basis_for(60).n == s.n_vertices
+    cb, basis_for, form = mixing_mod.pair_bases(
+        c, s, w, n, mode="shared", route="exact", laplacian="cotangent", mass="voronoi",
+        cache=None, stage=lambda f, st: None)
+    assert cb.k == 60 and form is c and basis_for(60) is cb
