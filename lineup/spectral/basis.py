@@ -171,14 +171,19 @@ def eigsh_ncv(n: int, k: int) -> int:
     return min(n, max(2 * k + 1, k + 32))
 
 
-def predict_seconds(n: int, k: int | None, solver: str = "auto") -> float:
+def predict_seconds(
+    n: int, k: int | None, eigensolver: str = "auto", *, solver: str | None = None
+) -> float:
     """Expected seconds of one eigensolve of ``k`` modes (all when None) of ``n`` vertices.
 
     From the measured cost model above; used for progress during solves that report
-    nothing themselves (LAPACK) and for the service's ``estimated_seconds``.
+    nothing themselves (LAPACK) and for the service's ``estimated_seconds``. ``solver``
+    is the deprecated spelling of ``eigensolver``.
     """
+    eigensolver = renamed("predict_seconds", "solver", solver, "eigensolver", eigensolver,
+                          "auto")
     k = n if k is None else min(int(k), n)
-    used = choose_solver(k, n) if solver == "auto" else solver
+    used = choose_solver(k, n) if eigensolver == "auto" else eigensolver
     if used == "eigsh" and k < n - 1:
         return EIGSH_S_PER_NK2 * n * k * k + 2e-6 * n  # + the sparse LU, measured ~10 ms
     return DENSE_S_PER_N3 * float(n) ** 3

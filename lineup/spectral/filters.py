@@ -77,7 +77,7 @@ COUNT_MAX_N = 60_000
 #: ~5 sparse products, measured on the car).
 RATIONAL_RATIO = 100.0
 #: Starting degree of the rational filter (built-in car at mode 3000: estimate 1.9e-4
-#: of the diagonal at 50, 1.3e-4 at 100, 8.7e-5 at 200); ``solver="auto"`` raises it
+#: of the diagonal at 50, 1.3e-4 at 100, 8.7e-5 at 200); ``route="auto"`` raises it
 #: from there as its estimate requires.
 RATIONAL_DEGREE = 60
 

@@ -8,13 +8,17 @@ basis. Mixing (Eq. 12) is
     V_mix = E_c W_c C_c + E_s W_s C_s,
 
 with the diagonal weights of :class:`~lineup.spectral.weights.MixWeights`. Three
-choices of bases:
+choices of bases, one per spectral :data:`Method` (its basis mode in brackets):
 
-``own``            the paper: each mesh in its own basis.
-``shared``         the style mesh is projected onto the *content* mesh's basis
-                   (``C_s = E_c^T M_c V_s``): no eigensolve of the style car at all.
-``combinatorial``  both in the graph-Laplacian basis ``1 - D^-1 A``, which depends on
-                   connectivity only and is therefore identical across the family.
+``spectral``                the paper: each mesh in its own basis (``own``).
+``spectral-shared``         the style mesh is projected onto the *content* mesh's basis
+                            (``C_s = E_c^T M_c V_s``): no eigensolve of the style car at
+                            all (``shared``).
+``spectral-combinatorial``  both in the graph-Laplacian basis ``1 - D^-1 A``, which
+                            depends on connectivity only and is therefore identical
+                            across the family (``combinatorial``).
+
+``mean``, the paper's baseline, is the vertex average and uses no spectrum.
 
 A band that reaches the top of the spectrum is never summed mode by mode: with
 ``tail`` the constant weight above the resolved head (see :class:`Resolved`),

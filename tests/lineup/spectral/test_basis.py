@@ -215,3 +215,14 @@ def test_eigsh_beyond_its_memory_estimate_is_refused(knight, monkeypatch) -> Non
     with pytest.raises(BandError) as ei:
         compute_basis(knight, 20, eigensolver="eigsh")
     assert ei.value.code == "basis-too-large" and ei.value.extra["estimated_bytes"] > 1000
+
+
+def test_deprecated_solver_keyword_is_the_eigensolver(knight: Mesh) -> None:
+    """``compute_basis(solver=)`` (and the cache's) warn and mean ``eigensolver=``."""
+    new = compute_basis(knight, 8, eigensolver="dense")
+    with pytest.warns(DeprecationWarning, match="use eigensolver="):
+        old = compute_basis(knight, 8, solver="dense")
+    np.testing.assert_array_equal(old.eigenvectors, new.eigenvectors)
+    assert old.eigensolver == old.solver == "dense"
+    with pytest.raises(TypeError, match="both solver="), pytest.warns(DeprecationWarning):
+        compute_basis(knight, 8, solver="dense", eigensolver="eigsh")
