@@ -48,10 +48,10 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from pydantic import AliasChoices, BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy.sparse.csgraph import connected_components
 
-from .deprecation import warn_renamed
+from .deprecation import renamed
 from .mesh import Mesh
 from .progress import DetailedProgress
 from .spectral.laplacian import cotangent_stiffness, cotangents, mass_matrix
@@ -66,29 +66,28 @@ class CubicParams(BaseModel):
                             "term (0 = ARAP only = the input back; the paper uses 0.2)")
     iterations: int = Field(100, ge=1, le=1000, description="local-global iterations (max)")
     convergence_tolerance: float = Field(
-        1e-4, ge=0,
-        # ``tolerance``: the old key (one release), so stored job params still validate
-        validation_alias=AliasChoices("convergence_tolerance", "tolerance"),
-        description="stop when no vertex moved more than this fraction of the "
-        "bounding-box diagonal in one iteration (the old key 'tolerance' is deprecated)",
-    )
+        1e-4, ge=0, description="stop when no vertex moved more than this fraction of "
+        "the bounding-box diagonal in one iteration")
+    # a field, not only an alias: old job params and dicts still validate, and the
+    # field lists (``model_fields``) that callers filter stored params by still name it
+    tolerance: float | None = Field(
+        None, ge=0, exclude=True, deprecated="use convergence_tolerance",
+        description="Deprecated (one release): the old name of convergence_tolerance.")
     admm_iterations: int = Field(100, ge=1, le=1000, description="ADMM steps per local step")
     rho: float = Field(1e-4, gt=0, description="initial ADMM penalty")
     abs_tol: float = Field(1e-5, gt=0, description="ADMM absolute tolerance")
     rel_tol: float = Field(1e-3, gt=0, description="ADMM relative tolerance")
 
-    @model_validator(mode="before")
-    @classmethod
-    def _old_tolerance_key(cls, data: Any) -> Any:
-        if isinstance(data, dict) and "tolerance" in data:
-            warn_renamed("CubicParams", "tolerance", "convergence_tolerance", stacklevel=5)
-        return data
-
-    @property
-    def tolerance(self) -> float:
-        """Deprecated (one release): :attr:`convergence_tolerance`."""
-        warn_renamed("CubicParams", "tolerance", "convergence_tolerance")
-        return self.convergence_tolerance
+    @model_validator(mode="after")
+    def _old_tolerance_key(self) -> CubicParams:
+        old = self.__dict__["tolerance"]  # not the attribute: reading it warns
+        if old is not None and "tolerance" in self.model_fields_set:
+            self.convergence_tolerance = renamed(
+                "CubicParams", "tolerance", old, "convergence_tolerance",
+                self.convergence_tolerance, 1e-4)
+        # both names read the same value for one release
+        self.__dict__["tolerance"] = self.convergence_tolerance
+        return self
 
 
 @dataclass

@@ -178,3 +178,5 @@ def test_old_tolerance_key_still_validates_and_warns() -> None:
     with pytest.warns(DeprecationWarning):
         assert old.tolerance == 0.25
     assert "tolerance" not in CubicParams().model_dump()
+    # still a field, so callers filtering stored params by the field names keep it
+    assert "tolerance" in CubicParams.model_fields
