@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 # the queue fixtures (real Redis, session namespaces, real worker processes) serve the
-# tests of jobs/, worker/ and the API alike
+# tests of jobs/, worker/ and the API alike; the plugin also marks every test that
+# reaches Redis through them ``integration``
 pytest_plugins = ["tests.queue_fixtures"]
 
 REPO = Path(__file__).resolve().parents[1]

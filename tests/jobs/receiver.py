@@ -8,6 +8,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
+from tests.waiting import wait_until
+
 
 @dataclass
 class Received:
@@ -65,13 +67,10 @@ class Receiver:
             return [g for g in self.got if g.path == path]
 
     def wait_for(self, path: str, n: int = 1, timeout: float = 30.0) -> list[Received]:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            got = self.on(path)
-            if len(got) >= n:
-                return got
-            time.sleep(0.01)
-        raise AssertionError(f"{path}: {len(self.on(path))} of {n} requests in {timeout} s")
+        """The requests to ``path`` once there are at least ``n`` (``n`` >= 1)."""
+        return wait_until(lambda: got if len(got := self.on(path)) >= n else None, timeout,
+                          interval=0.01,
+                          message=lambda: f"{n} requests to {path} ({len(self.on(path))} came)")
 
     def close(self) -> None:
         self.server.shutdown()

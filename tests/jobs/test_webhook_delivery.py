@@ -21,22 +21,19 @@ from jobs.webhooks import (
     parse_networks,
 )
 from tests.jobs.receiver import Receiver
+from tests.queue_fixtures import REDIS_URL
+from tests.waiting import wait_until
 
 standardwebhooks = pytest.importorskip("standardwebhooks")
 pytestmark = pytest.mark.integration
 
-REDIS_URL = "redis://127.0.0.1:6379/0"
 LOOPBACK = parse_networks("127.0.0.0/8")
 FAST = (0.3, 0.3, 0.3)
 
 
 @pytest.fixture()
-def store() -> Iterator[WebhookStore]:
+def store(redis_up: None) -> Iterator[WebhookStore]:
     r = Redis.from_url(REDIS_URL)
-    try:
-        r.ping()
-    except Exception:
-        pytest.skip(f"no Redis at {REDIS_URL}")
     ns = f"lineup-whtest-{uuid.uuid4().hex[:10]}"
     yield WebhookStore(r, ns, ttl_seconds=600, lease_seconds=1.0)
     keys = list(r.scan_iter(f"{ns}:*"))
@@ -66,13 +63,6 @@ def _notify(store: WebhookStore, job_id: str, event: str, seq: str = "end") -> N
     pipe = store.r.pipeline()
     enqueue_notification(pipe, store.ns, job_id, event, seq)
     pipe.execute()
-
-
-def _until(pred, timeout: float = 10.0) -> None:  # noqa: ANN001
-    deadline = time.monotonic() + timeout
-    while not pred():
-        assert time.monotonic() < deadline, "condition not reached"
-        time.sleep(0.05)
 
 
 def _hook(store: WebhookStore, url: str, events: list[str] | None = None) -> WebhookRecord:
@@ -137,7 +127,8 @@ def test_redirects_are_not_followed_and_the_schedule_ends(store, receiver) -> No
     d = _dispatcher(store).start()
     try:
         _notify(store, "j_1", "job.succeeded")
-        _until(lambda: [r.status for r in store.deliveries(hook.id)] == ["failed"])
+        wait_until(lambda: [r.status for r in store.deliveries(hook.id)] == ["failed"], 10,
+                   message="the one delivery to end failed")
     finally:
         d.stop()
     rec = store.deliveries(hook.id)[0]
@@ -184,7 +175,8 @@ def test_refused_destination_and_redeliver(store, receiver) -> None:
     d = _dispatcher(store, networks=[]).start()  # the default: public addresses only
     try:
         _notify(store, "j_1", "job.succeeded")
-        _until(lambda: [r.attempts for r in store.deliveries(hook.id)] == [1])
+        wait_until(lambda: [r.attempts for r in store.deliveries(hook.id)] == [1], 10,
+                   message="the one delivery to have one attempt")
     finally:
         d.stop()
     rec = store.deliveries(hook.id)[0]

@@ -4,8 +4,9 @@
   nothing here ever sees another run's keys; every key is deleted at the end.
 * ``client`` / ``A`` / ``B``: a ``TestClient`` over the real app (lifespan included)
   and the headers of tenant A and tenant B.
-* ``worker``: one real ``celery worker`` subprocess on the session's queues, started by
-  the first test that asks for it (tests that only check the HTTP side never pay).
+* ``worker``: one real ``celery worker`` subprocess (solo pool) on the session's queues,
+  from the one worker pool of tests/queue_fixtures.py, started by the first test that
+  asks for it (tests that only check the HTTP side never pay).
 * small meshes made in code (a tetrahedron, an icosphere family sharing one
   connectivity) -- the built-in cars are used where the product flow needs them.
 """
@@ -14,35 +15,23 @@ from __future__ import annotations
 
 import subprocess
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from redis import Redis
 
 from jobs.config import Settings
 from service.main import create_app
-from tests.service.helpers import (
-    REDIS_URL,
-    A,
-    _redis_up,
-    make_api_settings,
-    obj_bytes,
-    sphere_family,
-    upload,
-)
+from tests.queue_fixtures import WorkerPool, make_settings, purge
+from tests.service.helpers import A, obj_bytes, sphere_family, upload
 
 
 @pytest.fixture(scope="session")
-def api_settings(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Settings]:
-    if not _redis_up():
-        pytest.skip(f"no Redis at {REDIS_URL}")
-    s = make_api_settings(tmp_path_factory.mktemp("api-store"))
+def api_settings(redis_up: None, tmp_path_factory: pytest.TempPathFactory
+                 ) -> Iterator[Settings]:
+    s = make_settings(tmp_path_factory.mktemp("api-store"), api=True)
     yield s
-    from jobs.records import JobStore
-
-    JobStore(Redis.from_url(REDIS_URL), s.namespace).purge_namespace()
+    purge(s)
 
 
 @pytest.fixture(scope="session")
@@ -59,41 +48,12 @@ def client(app) -> Iterator[TestClient]:  # noqa: ANN001
 # ------------------------------------------------------------------ workers
 
 
-class _Workers:
-    def __init__(self, settings: Settings, log_dir: Path) -> None:
-        self.settings = settings
-        self.log_dir = log_dir
-        self.procs: list[subprocess.Popen[bytes]] = []
-
-    def start(self) -> subprocess.Popen[bytes]:
-        from jobs.embedded import start_worker, wait_for_workers
-
-        p = start_worker(
-            self.settings, log_path=self.log_dir / f"worker-{len(self.procs)}.log",
-            concurrency=1, pool="solo",
-        )
-        self.procs.append(p)
-        wait_for_workers(self.settings, [p], timeout=90)
-        return p
-
-    def stop(self) -> None:
-        from jobs.embedded import stop_worker
-
-        for p in self.procs:
-            stop_worker(p, timeout=10)
-
-
 @pytest.fixture(scope="session")
-def workers(api_settings: Settings, tmp_path_factory: pytest.TempPathFactory) -> Iterator[_Workers]:
-    w = _Workers(api_settings, tmp_path_factory.mktemp("api-worker-logs"))
-    yield w
-    w.stop()
-
-
-@pytest.fixture(scope="session")
-def worker(workers: _Workers) -> subprocess.Popen[bytes]:
-    """One real worker process for the session namespace."""
-    return workers.start()
+def worker(pool: WorkerPool, api_settings: Settings) -> Iterator[subprocess.Popen[bytes]]:
+    """One real worker process for the session namespace (stopped before it is purged)."""
+    p = pool.start(api_settings, pool="solo")
+    yield p
+    pool.stop(p)
 
 
 @pytest.fixture(scope="session")
@@ -118,20 +78,17 @@ def builtin_set(client: TestClient) -> dict[str, Any]:
 
 
 @pytest.fixture(scope="session")
-def idle_client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+def idle_client(redis_up: None, tmp_path_factory: pytest.TempPathFactory
+                ) -> Iterator[TestClient]:
     """An app on a namespace of its own that no worker ever listens to.
 
     Tests that need a job to *stay* queued use it: on the session namespace a worker
     started by an earlier test (the ``worker`` fixture is session-wide) would take it.
     """
-    if not _redis_up():
-        pytest.skip(f"no Redis at {REDIS_URL}")
-    s = make_api_settings(tmp_path_factory.mktemp("idle-store"), register_builtin=False)
+    s = make_settings(tmp_path_factory.mktemp("idle-store"), api=True, register_builtin=False)
     with TestClient(create_app(s), raise_server_exceptions=False) as c:
         yield c
-    from jobs.records import JobStore
-
-    JobStore(Redis.from_url(REDIS_URL), s.namespace).purge_namespace()
+    purge(s)
 
 
 @pytest.fixture(scope="session")

@@ -1,71 +1,41 @@
-"""Helpers of the API tests (constants, mesh makers, polling); fixtures are in conftest."""
+"""Helpers of the API tests (tenants, mesh makers, polling); fixtures are in conftest.
+
+The Redis URL and the settings factory are tests/queue_fixtures.py's (``REDIS_URL``,
+``make_settings(..., api=True)``)."""
 
 from __future__ import annotations
 
 import io
-import time
-import uuid
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import trimesh
 from fastapi.testclient import TestClient
-from redis import Redis
 
-from jobs.config import Settings
 from lineup.meshio import Mesh, export_mesh
+from tests.queue_fixtures import KEY_A, KEY_B
+from tests.waiting import wait_until
 
-REDIS_URL = "redis://127.0.0.1:6379/0"
-KEY_A = "key-tenant-a-0123456789"
-KEY_B = "key-tenant-b-9876543210"
 A = {"Authorization": f"Bearer {KEY_A}"}
 B = {"Authorization": f"Bearer {KEY_B}"}
 
-
-def _redis_up() -> bool:
-    try:
-        return bool(Redis.from_url(REDIS_URL, socket_connect_timeout=1).ping())
-    except Exception:
-        return False
-
-
-def make_api_settings(data_dir: Path, **over: Any) -> Settings:
-    base: dict[str, Any] = {
-        "redis_url": REDIS_URL,
-        "namespace": f"lineup-apitest-{uuid.uuid4().hex[:10]}",
-        "cache_dir": data_dir,
-        "api_keys": f"{KEY_A}=tenant-a,{KEY_B}=tenant-b",
-        "register_builtin": True,
-        # small bases: the built-in set's job must stay cheap on a 2-core box
-        "prototype_basis_k": 16,
-        "max_upload_bytes": 2_000_000,
-        "max_json_bytes": 64 * 1024,
-        "max_vertices": 20_000,
-        "visibility_timeout": 30,
-        "task_time_limit": 25,
-        "task_soft_time_limit": 20,
-        "unacked_restore_interval": 5,
-        "json_logs": False,
-        "log_level": "WARNING",
-    }
-    base.update(over)
-    return Settings(_env_file=None, **base)  # type: ignore[call-arg]
+TERMINAL = ("succeeded", "failed", "canceled")
 
 
 def wait_job(client: TestClient, job_id: str, headers: dict[str, str],
              timeout: float = 90.0) -> dict[str, Any]:
     """Poll GET /v1/jobs/{id} until the job is terminal; returns the last body."""
-    deadline = time.monotonic() + timeout
-    while True:
+    last: dict[str, Any] = {}
+
+    def terminal() -> dict[str, Any] | None:
         r = client.get(f"/v1/jobs/{job_id}", headers=headers)
         assert r.status_code == 200, r.text
-        body = r.json()
-        if body["status"] in ("succeeded", "failed", "canceled"):
-            return body
-        if time.monotonic() > deadline:
-            raise AssertionError(f"job {job_id} still {body['status']} after {timeout} s: {body}")
-        time.sleep(0.1)
+        last.clear()
+        last.update(r.json())
+        return last if last["status"] in TERMINAL else None
+
+    return wait_until(terminal, timeout, interval=0.1,
+                      message=lambda: f"job {job_id} to end (still {last.get('status')}: {last})")
 
 
 # ------------------------------------------------------------------ meshes

@@ -1,4 +1,8 @@
-"""``lineup api`` / ``lineup serve`` as real processes, and the structured request logs."""
+"""``lineup api`` / ``lineup serve`` as real processes, and the structured request logs.
+
+``lineup serve`` starts its own redis-server and real workers: those tests are
+``integration``, like every test that reaches the session's Redis.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +14,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 import uuid
 from pathlib import Path
 
@@ -19,7 +22,9 @@ import pytest
 
 from jobs.embedded import free_port
 from jobs.logging import JsonFormatter
-from tests.service.helpers import KEY_A, REDIS_URL, A, _redis_up
+from tests.queue_fixtures import REDIS_URL, purge
+from tests.service.helpers import KEY_A, A
+from tests.waiting import wait_until
 
 
 def _clean_env(**extra: str) -> dict[str, str]:
@@ -29,16 +34,15 @@ def _clean_env(**extra: str) -> dict[str, str]:
 
 
 def _wait_http(url: str, proc: subprocess.Popen, timeout: float = 60.0) -> httpx.Response:
-    deadline = time.monotonic() + timeout
-    while True:
+    """The first answer of ``url``; fails at once if ``proc`` exits first."""
+
+    def answer() -> httpx.Response:
         if proc.poll() is not None:
             raise AssertionError(f"process exited with {proc.returncode}")
-        try:
-            return httpx.get(url, timeout=2)
-        except httpx.HTTPError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.2)
+        return httpx.get(url, timeout=2)
+
+    return wait_until(answer, timeout, interval=0.2, message=f"{url} to answer",
+                      ignore=(httpx.HTTPError,))
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -80,9 +84,8 @@ def test_request_log_line_is_json_with_request_tenant_and_job(client, blobs) -> 
     assert line["ts"].endswith("Z") and line["level"] == "INFO"
 
 
-def test_lineup_api_serves_with_keys_from_the_environment(tmp_path: Path) -> None:
-    if not _redis_up():
-        pytest.skip("no Redis")
+def test_lineup_api_serves_with_keys_from_the_environment(redis_up: None, tmp_path: Path
+                                                           ) -> None:
     port = free_port()
     ns = f"lineup-apitest-cli-{uuid.uuid4().hex[:8]}"
     keyfile = tmp_path / "keys"
@@ -107,11 +110,7 @@ def test_lineup_api_serves_with_keys_from_the_environment(tmp_path: Path) -> Non
         _assert_413_before_the_body_is_sent(port)
     finally:
         _stop(proc)
-        from redis import Redis
-
-        from jobs.records import JobStore
-
-        JobStore(Redis.from_url(REDIS_URL), ns).purge_namespace()
+        purge(ns)
     err = proc.stderr.read().decode() if proc.stderr else ""
     # the access log is JSON, one object per line
     access = [json.loads(x) for x in err.splitlines() if x.startswith("{")]
@@ -151,6 +150,7 @@ def _assert_413_before_the_body_is_sent(port: int) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.integration
 def test_lineup_serve_embedded_prints_a_working_local_key(tmp_path: Path) -> None:
     port = free_port()
     data = tmp_path / "data"
@@ -159,17 +159,16 @@ def test_lineup_serve_embedded_prints_a_working_local_key(tmp_path: Path) -> Non
            "--data-dir", str(data)]
     proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE,  # noqa: S603
                             stderr=subprocess.DEVNULL, text=True)
-    key = None
+    stdout = proc.stdout
+    assert stdout is not None
+
+    def key_line() -> str | None:  # one line of its output per call
+        line = stdout.readline()
+        assert line, "serve ended its output without printing the local API key"
+        return line.rsplit(" ", 1)[-1].strip() if line.startswith("Local API key") else None
+
     try:
-        deadline = time.monotonic() + 90
-        assert proc.stdout is not None
-        while key is None and time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            if line.startswith("Local API key"):
-                key = line.rsplit(" ", 1)[-1].strip()
-        assert key, "serve did not print the local API key"
+        key = wait_until(key_line, 90, interval=0, message="serve to print the local API key")
         base = f"http://127.0.0.1:{port}"
         assert _wait_http(f"{base}/readyz", proc).json()["status"] == "ready"
         r = httpx.get(f"{base}/v1/jobs", headers={"Authorization": f"Bearer {key}"})
@@ -187,6 +186,7 @@ def test_lineup_serve_embedded_prints_a_working_local_key(tmp_path: Path) -> Non
 
 
 @pytest.mark.slow
+@pytest.mark.integration
 def test_readme_demo_serve_uploads_a_style_and_downloads_the_lineup(tmp_path: Path) -> None:
     """The README's first command: `lineup serve --demo` (here with --exit-after-demo)."""
     from lineup.cars import prototype_family

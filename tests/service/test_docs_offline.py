@@ -12,7 +12,6 @@ import re
 import shutil
 import subprocess
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -20,6 +19,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from jobs.embedded import free_port
+from tests.waiting import wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 NODE_MODULES = REPO / "node_modules"
@@ -53,10 +53,12 @@ def live_app(app) -> Iterator[str]:  # noqa: ANN001 - the session's create_app()
                                            log_config=None, lifespan="off"))
     th = threading.Thread(target=server.run, daemon=True)
     th.start()
-    deadline = time.monotonic() + 30
-    while not server.started:
-        assert time.monotonic() < deadline and th.is_alive(), "uvicorn did not start"
-        time.sleep(0.05)
+
+    def started() -> bool:
+        assert th.is_alive(), "uvicorn exited while starting"
+        return bool(server.started)
+
+    wait_until(started, 30, message="uvicorn to start")
     yield f"http://127.0.0.1:{port}"
     server.should_exit = True
     th.join(10)

@@ -20,6 +20,7 @@ from fastapi.testclient import TestClient
 
 from lineup.meshio import export_mesh, load_mesh
 from tests.service.helpers import A, B, obj_bytes, sphere_family, upload, wait_job
+from tests.waiting import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -61,11 +62,11 @@ def lineup_job(client: TestClient, style_car, builtin_set) -> dict[str, Any]:  #
 
 
 def test_builtin_set_bases_get_ready(client, lineup_job) -> None:  # noqa: ANN001
-    s = client.get("/v1/prototype-sets/builtin", headers=A).json()
-    for _ in range(300):
-        if s["basis_status"] != "queued" and s["basis_status"] != "running":
-            break
+    def settled() -> dict[str, Any] | None:
         s = client.get("/v1/prototype-sets/builtin", headers=A).json()
+        return s if s["basis_status"] not in ("queued", "running") else None
+
+    s = wait_until(settled, 30, message="the built-in set's bases to settle")
     assert s["basis_status"] == "ready", s
 
 
@@ -325,21 +326,19 @@ def test_stylization_job_gives_glb_and_loss_curve(client, blobs, worker) -> None
 
 def test_cancel_a_running_job(client, blobs, worker) -> None:  # noqa: ANN001
     """DELETE while running: the worker stops at its next progress report."""
-    import time
-
     r = client.post("/v1/stylizations", json={
         "content": blobs[2]["id"], "style": "octahedron",
         "overrides": {"iterations": 2000, "target_faces": 200}}, headers=A)
     if r.status_code == 503:
         pytest.skip(r.json()["detail"])
     job = r.json()
-    deadline = time.monotonic() + 60
-    while True:  # until the optimisation loop is reporting iterations
+
+    def iterating() -> dict[str, Any] | None:  # the optimisation loop is reporting iterations
         cur = client.get(f"/v1/jobs/{job['id']}", headers=A).json()
-        if cur["status"] == "running" and "iteration" in cur["info"]:
-            break
-        assert cur["status"] in ("queued", "running") and time.monotonic() < deadline, cur
-        time.sleep(0.05)
+        assert cur["status"] in ("queued", "running"), cur
+        return cur if cur["status"] == "running" and "iteration" in cur["info"] else None
+
+    wait_until(iterating, 60, message="the stylization to report iterations")
     r = client.delete(f"/v1/jobs/{job['id']}", headers=A).json()
     assert r["cancel_requested"] is True and r["status"] == "running"
     done = wait_job(client, job["id"], A, timeout=30)

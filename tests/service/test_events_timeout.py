@@ -13,11 +13,12 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 from service.api.routes.events import KEEPALIVE_MS, _aredis
+from tests.queue_fixtures import REDIS_URL
 
 
 def test_read_timeout_outlasts_the_block() -> None:
     app = SimpleNamespace(state=SimpleNamespace())
-    ctx = SimpleNamespace(settings=SimpleNamespace(redis_url="redis://127.0.0.1:6379/0"))
+    ctx = SimpleNamespace(settings=SimpleNamespace(redis_url=REDIS_URL))
     client = _aredis(app, ctx)  # type: ignore[arg-type]
     conn = client.connection_pool.make_connection()
     assert conn.socket_timeout is not None, "a dead Redis must still end the read"

@@ -24,6 +24,7 @@ from redis import Redis
 
 from jobs.config import Settings, env_for_subprocess
 from jobs.embedded import EmbeddedRedis, free_port
+from tests.waiting import wait_until
 
 pytestmark = pytest.mark.integration
 
@@ -52,16 +53,14 @@ class Api:
             stdout=open(self.log, "ab"), stderr=subprocess.STDOUT,  # noqa: SIM115
         )
         self.url = f"http://127.0.0.1:{self.port}"
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline or self.proc.poll() is not None:
+
+        def healthy() -> bool:
+            if self.proc.poll() is not None:
                 raise RuntimeError(self.log.read_text()[-3000:])
-            time.sleep(0.2)
+            return httpx.get(self.url + "/healthz", timeout=1).status_code == 200
+
+        wait_until(healthy, 60, interval=0.2, ignore=(httpx.HTTPError,),
+                   message=lambda: f"the API to start: {self.log.read_text()[-3000:]}")
 
     def redis_client(self) -> Redis:
         return Redis.from_url(self.redis.url)
@@ -124,10 +123,8 @@ def test_redis_down_is_a_503_on_one_keep_alive_connection(api: Api) -> None:
         assert ready.status_code == 503 and ready.json()["checks"]["redis"] is False
         assert client.get("/healthz").status_code == 200  # the process itself is fine
         api.redis.start()  # back, with its AOF: the job is still there
-        deadline = time.monotonic() + 30
-        while client.get("/readyz").status_code != 200:
-            assert time.monotonic() < deadline
-            time.sleep(0.2)
+        wait_until(lambda: client.get("/readyz").status_code == 200, 30, interval=0.2,
+                   message="/readyz to be 200 again")
         assert client.get(f"/v1/jobs/{job_id}").status_code == 200
     lines = [ln for ln in api.log.read_text().splitlines() if ln.strip()]
     not_json = [ln for ln in lines if not ln.startswith("{")]

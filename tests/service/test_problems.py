@@ -13,9 +13,11 @@ from lineup.errors import MeshTooLargeError, TopologyMismatchError
 from service.core.problems import ApiProblem, problem_body
 from service.core.security import KeyRing, ensure_local_key_file
 from service.main import create_app
-from tests.service.helpers import A, make_api_settings
+from tests.queue_fixtures import make_settings
+from tests.service.helpers import A
 
 PROBLEM = "application/problem+json"
+DEAD_REDIS = "redis://127.0.0.1:1/0"  # nothing listens on port 1
 
 
 # ------------------------------------------------------------------ key ring
@@ -48,7 +50,7 @@ def test_keyring_validates_its_configuration() -> None:
 def test_settings_read_keys_from_variable_and_file(tmp_path) -> None:  # noqa: ANN001
     f = tmp_path / "keys"
     f.write_text("# team keys\nfile-key-0001=tenant-f  # trailing comment\n\n")
-    s = make_api_settings(tmp_path, api_keys="env-key-0001=tenant-e", api_keys_file=f)
+    s = make_settings(tmp_path, api=True, api_keys="env-key-0001=tenant-e", api_keys_file=f)
     assert s.api_key_map() == {"env-key-0001": "tenant-e", "file-key-0001": "tenant-f"}
 
 
@@ -74,8 +76,11 @@ def test_problem_body_fields() -> None:
 
 @pytest.fixture(scope="module")
 def faulty_client(tmp_path_factory) -> Iterator[TestClient]:  # noqa: ANN001
-    """An app with extra routes that raise, to see what the handlers make of it."""
-    s = make_api_settings(tmp_path_factory.mktemp("faulty"), register_builtin=False)
+    """An app with extra routes that raise, to see what the handlers make of it.
+
+    On a Redis that is not there (nothing here needs one): no key to purge after."""
+    s = make_settings(tmp_path_factory.mktemp("faulty"), api=True, register_builtin=False,
+                      redis_url=DEAD_REDIS)
     app = create_app(s)
     r = APIRouter()
 
@@ -94,7 +99,6 @@ def faulty_client(tmp_path_factory) -> Iterator[TestClient]:  # noqa: ANN001
     app.include_router(r)
     with TestClient(app, raise_server_exceptions=False) as c:
         yield c
-    app.state.ctx.jobs.purge_namespace()
 
 
 def test_internal_errors_are_500_problems_without_internals(faulty_client) -> None:  # noqa: ANN001
@@ -150,7 +154,7 @@ def test_validation_problem_lists_every_field(client) -> None:  # noqa: ANN001
 
 
 def test_readyz_and_metrics_say_503_when_redis_is_down(tmp_path) -> None:  # noqa: ANN001
-    s = make_api_settings(tmp_path, redis_url="redis://127.0.0.1:1/0", register_builtin=False)
+    s = make_settings(tmp_path, api=True, redis_url=DEAD_REDIS, register_builtin=False)
     with TestClient(create_app(s), raise_server_exceptions=False) as c:
         assert c.get("/healthz").json() == {"status": "ok"}  # alive, just not ready
         r = c.get("/readyz")

@@ -11,20 +11,10 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from redis import Redis
 
-from jobs.records import JobStore
 from service.main import create_app
-from tests.service.helpers import (
-    REDIS_URL,
-    A,
-    B,
-    _redis_up,
-    make_api_settings,
-    obj_bytes,
-    sphere_family,
-    upload,
-)
+from tests.queue_fixtures import make_settings, purge
+from tests.service.helpers import A, B, obj_bytes, sphere_family, upload
 
 pytestmark = pytest.mark.integration
 
@@ -32,14 +22,13 @@ LIMIT = 2
 
 
 @pytest.fixture(scope="module")
-def quota_client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
-    if not _redis_up():
-        pytest.skip(f"no Redis at {REDIS_URL}")
-    s = make_api_settings(tmp_path_factory.mktemp("quota-store"), register_builtin=False,
-                          tenant_max_active_jobs=LIMIT)
+def quota_client(redis_up: None, tmp_path_factory: pytest.TempPathFactory
+                 ) -> Iterator[TestClient]:
+    s = make_settings(tmp_path_factory.mktemp("quota-store"), api=True, register_builtin=False,
+                      tenant_max_active_jobs=LIMIT)
     with TestClient(create_app(s), raise_server_exceptions=False) as c:
         yield c
-    JobStore(Redis.from_url(REDIS_URL), s.namespace).purge_namespace()
+    purge(s)
 
 
 def _mesh_ids(client: TestClient, headers: dict[str, str]) -> list[str]:
@@ -76,12 +65,11 @@ def test_active_jobs_quota_is_a_429_that_frees_up(quota_client: TestClient) -> N
     assert _basis(quota_client, A, ids[0], 7).status_code == 202
 
 
-def test_compute_quota_names_the_estimate(tmp_path_factory: pytest.TempPathFactory) -> None:
-    if not _redis_up():
-        pytest.skip(f"no Redis at {REDIS_URL}")
+def test_compute_quota_names_the_estimate(redis_up: None,
+                                          tmp_path_factory: pytest.TempPathFactory) -> None:
     # a budget below any real estimate: the first job that carries one is refused
-    s = make_api_settings(tmp_path_factory.mktemp("quota-compute"), register_builtin=False,
-                          tenant_max_active_compute_seconds=1e-6)
+    s = make_settings(tmp_path_factory.mktemp("quota-compute"), api=True, register_builtin=False,
+                      tenant_max_active_compute_seconds=1e-6)
     try:
         with TestClient(create_app(s), raise_server_exceptions=False) as c:
             ids = _mesh_ids(c, A)
@@ -94,4 +82,4 @@ def test_compute_quota_names_the_estimate(tmp_path_factory: pytest.TempPathFacto
             # nothing was stored for the refused request
             assert c.get("/v1/jobs", headers=A).json()["items"] == []
     finally:
-        JobStore(Redis.from_url(REDIS_URL), s.namespace).purge_namespace()
+        purge(s)

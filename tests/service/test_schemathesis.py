@@ -29,7 +29,8 @@ from schemathesis.specs.openapi.checks import (
 )
 
 from service.main import create_app
-from tests.service.helpers import A, _redis_up, make_api_settings
+from tests.queue_fixtures import make_settings
+from tests.service.helpers import A
 
 SPEC = Path(__file__).resolve().parents[2] / "openapi" / "openapi.json"
 CHECKS = [
@@ -40,21 +41,21 @@ CHECKS = [
     response_schema_conformance,
 ]
 
-
-
-if not _redis_up():  # pragma: no cover - CI has Redis
-    pytest.skip("no Redis at 127.0.0.1:6379", allow_module_level=True)
+pytestmark = pytest.mark.integration
 
 # the app and its document are bound at import: schemathesis' pytest integration
-# parametrizes the test at collection time (one test per operation)
-_settings = make_api_settings(Path(tempfile.mkdtemp(prefix="lineup-st-")), register_builtin=False)
+# parametrizes the test at collection time (one test per operation); making the app
+# contacts no Redis (its lifespan would, and the requests do), so collecting this module
+# needs none
+_settings = make_settings(Path(tempfile.mkdtemp(prefix="lineup-st-")), api=True,
+                          register_builtin=False)
 _app = create_app(_settings)
 schema = schemathesis.openapi.from_path(str(SPEC))
 schema.app = _app  # requests go to the ASGI app in-process, no server
 
 
 @pytest.fixture(scope="module", autouse=True)
-def _cleanup() -> Iterator[None]:
+def _cleanup(redis_up: None) -> Iterator[None]:
     yield
     _app.state.ctx.jobs.purge_namespace()
     shutil.rmtree(_settings.cache_dir, ignore_errors=True)

@@ -8,43 +8,30 @@ from __future__ import annotations
 
 import json
 import subprocess
-import time
 from collections.abc import Iterator
 from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from redis import Redis
 
 from jobs.config import Settings
-from jobs.embedded import start_worker, stop_worker, wait_for_workers
-from jobs.records import JobStore
 from service.main import create_app
 from tests.jobs.receiver import Receiver
-from tests.service.helpers import (
-    REDIS_URL,
-    A,
-    B,
-    _redis_up,
-    make_api_settings,
-    obj_bytes,
-    sphere_family,
-    upload,
-)
+from tests.queue_fixtures import WorkerPool, make_settings, purge
+from tests.service.helpers import A, B, obj_bytes, sphere_family, upload
+from tests.waiting import wait_until
 
 standardwebhooks = pytest.importorskip("standardwebhooks")
 pytestmark = pytest.mark.integration
 
 
 @pytest.fixture(scope="module")
-def settings(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Settings]:
-    if not _redis_up():
-        pytest.skip(f"no Redis at {REDIS_URL}")
-    s = make_api_settings(tmp_path_factory.mktemp("wh-store"), register_builtin=False,
-                          webhook_allowed_networks="127.0.0.0/8",
-                          webhook_retry_schedule="0.5,0.5,1", webhook_timeout=2.0)
+def settings(redis_up: None, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Settings]:
+    s = make_settings(tmp_path_factory.mktemp("wh-store"), api=True, register_builtin=False,
+                      webhook_allowed_networks="127.0.0.0/8",
+                      webhook_retry_schedule="0.5,0.5,1", webhook_timeout=2.0)
     yield s
-    JobStore(Redis.from_url(REDIS_URL), s.namespace).purge_namespace()
+    purge(s)
 
 
 @pytest.fixture(scope="module")
@@ -54,13 +41,10 @@ def client(settings: Settings) -> Iterator[TestClient]:
 
 
 @pytest.fixture(scope="module")
-def worker(settings: Settings, tmp_path_factory: pytest.TempPathFactory
-           ) -> Iterator[subprocess.Popen[bytes]]:
-    p = start_worker(settings, log_path=tmp_path_factory.mktemp("wh-logs") / "worker.log",
-                     concurrency=1)
-    wait_for_workers(settings, [p], timeout=90)
+def worker(pool: WorkerPool, settings: Settings) -> Iterator[subprocess.Popen[bytes]]:
+    p = pool.start(settings)
     yield p
-    stop_worker(p, timeout=10)
+    pool.stop(p)
 
 
 @pytest.fixture()
@@ -196,10 +180,8 @@ def test_a_failing_receiver_is_retried_and_never_blocks_jobs(
     ids = [client.post(f"/v1/meshes/{mesh['id']}/basis", headers=A, json={"k": k}).json()["id"]
            for k in (10, 11, 12)]
     for jid in ids:
-        deadline = time.monotonic() + 60
-        while client.get(f"/v1/jobs/{jid}", headers=A).json()["status"] != "succeeded":
-            assert time.monotonic() < deadline
-            time.sleep(0.05)
+        wait_until(lambda jid=jid: client.get(f"/v1/jobs/{jid}", headers=A).json()["status"]
+                   == "succeeded", 60, message=f"job {jid} to succeed")
     # the jobs are done while their hanging notifications are still being retried
     # (each /hang attempt times out after 2 s, four attempts): jobs never wait for them
     hang = next(w for w in client.get("/v1/webhooks", headers=A).json()["items"]
@@ -209,11 +191,12 @@ def test_a_failing_receiver_is_retried_and_never_blocks_jobs(
     assert "pending" in states, states
     got = receiver.wait_for("/down", 3 * 4, timeout=30)  # 1 try + 3 retries per job
     assert len({g.headers["webhook-id"] for g in got}) == 3
-    deadline = time.monotonic() + 20
-    while True:
-        items = client.get(f"/v1/webhooks/{down['id']}/deliveries", headers=A).json()["items"]
-        if len(items) == 3 and all(i["status"] == "failed" for i in items):
-            break
-        assert time.monotonic() < deadline, items
-        time.sleep(0.1)
+    seen: list[dict[str, Any]] = []
+
+    def three_failed() -> list[dict[str, Any]]:
+        seen[:] = client.get(f"/v1/webhooks/{down['id']}/deliveries", headers=A).json()["items"]
+        return seen if len(seen) == 3 and all(i["status"] == "failed" for i in seen) else []
+
+    items = wait_until(three_failed, 20, interval=0.1,
+                       message=lambda: f"the three /down deliveries to end failed: {seen}")
     assert all(i["attempts"] == 4 and i["log"][-1]["status_code"] == 500 for i in items)

@@ -1,13 +1,13 @@
 """End-to-end test of Lineup Studio: headless Chromium against the real service.
 
 Starts the real API (``uvicorn --factory service.main:create_app`` on a free port) and a
-real Celery worker (``celery -A worker.celery_app worker``) on the real Redis at
-127.0.0.1:6379, under a unique ``LINEUP_NAMESPACE`` so nothing is shared with other runs,
-then runs ``tests/studio/e2e.mjs`` (playwright-core driving Debian's ``/usr/bin/chromium``):
-sign in, upload a built-in style car as OBJ, start a line-up, see five labelled members
-in the three.js scene graph, move a slider and see the preview rewrite the vertex
-buffer in place, toggle the heat-map, download the line-up GLB; keyboard only on that
-path, no console errors, screenshots at 1280x800 and 390x844.
+real Celery worker (``celery -A worker.celery_app worker``) on the real Redis
+(``tests.queue_fixtures.REDIS_URL``), under a unique ``LINEUP_NAMESPACE`` so nothing is
+shared with other runs, then runs ``tests/studio/e2e.mjs`` (playwright-core driving
+Debian's ``/usr/bin/chromium``): sign in, upload a built-in style car as OBJ, start a
+line-up, see five labelled members in the three.js scene graph, move a slider and see
+the preview rewrite the vertex buffer in place, toggle the heat-map, download the
+line-up GLB; keyboard only on that path, no console errors, screenshots at 1280x800 and 390x844.
 
 The screenshots go to a temporary folder (``LINEUP_SCREENSHOT_DIR`` when set), so a test
 run leaves the tree as it was; ``scripts/refresh_screenshots.sh`` runs this test with
@@ -25,11 +25,9 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import socket
 import struct
 import subprocess
 import sys
-import time
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -38,12 +36,13 @@ from typing import IO, Any
 import pytest
 
 from jobs.embedded import free_port
+from tests.queue_fixtures import REDIS_URL
+from tests.waiting import wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 NODE_MODULES = REPO / "node_modules"
 CHROMIUM = Path("/usr/bin/chromium")
 SCRIPT = Path(__file__).with_name("e2e.mjs")
-REDIS_HOST, REDIS_PORT = "127.0.0.1", 6379
 API_KEY = "studio-e2e-key-0123456789"
 #: modes of the prototype bases in this test (the sliders then reach 30, the paper's 100
 #: needs ~10x the eigensolver time, see below)
@@ -60,11 +59,6 @@ def _missing() -> str | None:
     for pkg in ("three", "playwright-core"):
         if not (NODE_MODULES / pkg / "package.json").is_file():
             return f"{NODE_MODULES / pkg} is missing: run `npm ci` in {REPO}"
-    try:
-        with socket.create_connection((REDIS_HOST, REDIS_PORT), timeout=1.0):
-            pass
-    except OSError as exc:
-        return f"Redis is not reachable at {REDIS_HOST}:{REDIS_PORT} ({exc})"
     return None
 
 
@@ -102,7 +96,7 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 @pytest.fixture()
-def live_service(tmp_path: Path) -> Iterator[dict]:
+def live_service(redis_up: None, tmp_path: Path) -> Iterator[dict]:
     """The real API + one real worker on a private namespace; yields url, env, log paths."""
     reason = _missing()
     if reason:
@@ -115,7 +109,7 @@ def live_service(tmp_path: Path) -> Iterator[dict]:
     env = dict(os.environ)
     env.update(
         LINEUP_NAMESPACE=namespace,
-        LINEUP_REDIS_URL=f"redis://{REDIS_HOST}:{REDIS_PORT}/0",
+        LINEUP_REDIS_URL=REDIS_URL,
         LINEUP_API_KEYS=f"{API_KEY}=studio-tenant",
         LINEUP_CACHE_DIR=str(data),
         LINEUP_STORE_URL=str(data / "store"),
@@ -169,27 +163,32 @@ def live_service(tmp_path: Path) -> Iterator[dict]:
         env,
         outs["api"],
     )
-    r = redis.Redis(host=REDIS_HOST, port=REDIS_PORT, db=0)
+    r = redis.Redis.from_url(REDIS_URL)
     base = f"http://127.0.0.1:{port}"
     try:
         import httpx
 
-        deadline = time.monotonic() + 40
-        up = worker_up = False
-        while time.monotonic() < deadline and not (up and worker_up):
+        up = {"api": False, "worker": False}
+
+        def both_up() -> bool:
             for name, proc in (("api", api), ("worker", worker)):
                 if proc.poll() is not None:
                     pytest.fail(f"{name} exited early:\n{logs[name].read_text()[-3000:]}")
-            if not up:
+            if not up["api"]:
                 try:
-                    up = httpx.get(f"{base}/healthz", timeout=1.0).status_code == 200
+                    up["api"] = httpx.get(f"{base}/healthz", timeout=1.0).status_code == 200
                 except httpx.HTTPError:
-                    up = False
-            if not worker_up:
-                worker_up = any(True for _ in r.scan_iter(f"{namespace}:worker:*", count=100))
-            time.sleep(0.2)
-        assert up, f"the API did not come up:\n{logs['api'].read_text()[-3000:]}"
-        assert worker_up, f"the worker did not come up:\n{logs['worker'].read_text()[-3000:]}"
+                    up["api"] = False
+            if not up["worker"]:
+                up["worker"] = any(True for _ in r.scan_iter(f"{namespace}:worker:*", count=100))
+            return up["api"] and up["worker"]
+
+        def not_up() -> str:
+            return "the API and the worker to come up: " + "\n".join(
+                f"the {k} did not:\n{logs[k].read_text()[-3000:]}"
+                for k, ok in up.items() if not ok)
+
+        wait_until(both_up, 40, interval=0.2, message=not_up)
         page = httpx.get(f"{base}/studio/", timeout=5.0)
         assert page.status_code == 200 and "importmap" in page.text, (
             "create_app() does not mount the studio (service.studio_mount.mount_studio)"

@@ -5,7 +5,6 @@ from __future__ import annotations
 import io
 import subprocess
 import threading
-import time
 from collections.abc import Iterator
 
 import numpy as np
@@ -15,6 +14,7 @@ import trimesh
 from jobs.config import Settings
 from jobs.embedded import free_port
 from tests.gltf_validator import assert_valid_glb, require_validator
+from tests.waiting import wait_until
 
 pytestmark = pytest.mark.integration
 
@@ -34,11 +34,12 @@ def base_url(worker: subprocess.Popen[bytes], wsettings: Settings) -> Iterator[s
                                            lifespan="on"))
     th = threading.Thread(target=server.run, daemon=True)
     th.start()
-    deadline = time.monotonic() + 30
-    while not server.started:
-        if time.monotonic() > deadline or not th.is_alive():
-            pytest.fail("uvicorn did not start")
-        time.sleep(0.05)
+
+    def started() -> bool:
+        assert th.is_alive(), "uvicorn exited while starting"
+        return bool(server.started)
+
+    wait_until(started, 30, message="uvicorn to start")
     yield f"http://127.0.0.1:{port}"
     server.should_exit = True
     th.join(10)

@@ -20,23 +20,14 @@ from jobs.dispatch import celery_for, submit
 from jobs.queue import queue_for_kind, queue_redis_keys
 from jobs.records import JobRecord, JobStatus, JobStore, utcnow, wait_for
 from jobs.runtime import get_job_store
-from tests.queue_fixtures import WorkerPool, make_settings
+from tests.queue_fixtures import WorkerPool, make_settings, wait_running
+from tests.waiting import wait_until
 
 pytestmark = pytest.mark.integration
 
 
 def _record(jobs: JobStore, **params: object) -> JobRecord:
     return jobs.create(JobRecord(tenant="tenant-l", kind="sleep", params=params))
-
-
-def _wait_stage(jobs: JobStore, job_id: str, stage: str, timeout: float = 60) -> JobRecord:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        rec = jobs.get(job_id)
-        if rec and rec.status is JobStatus.running and rec.stage == stage:
-            return rec
-        time.sleep(0.05)
-    raise TimeoutError(f"{job_id} never reached {stage!r}: {jobs.get(job_id)}")
 
 
 # --------------------------------------------------------------------------- records level
@@ -182,15 +173,15 @@ def test_sigkilled_worker_job_runs_again_within_the_lease(pool: WorkerPool, tmp_
     try:
         victim, survivor = pool.start(s), pool.start(s)
         rec = submit(jobs, JobRecord(tenant="t", kind="sleep", params={"seconds": 4.0}), s)
-        running = _wait_stage(jobs, rec.id, "sleeping")
+        running = wait_running(jobs, rec.id, "sleeping", 60)
         worker = victim if os.getpgid(int(running.info["pid"])) == victim.pid else survivor
         os.killpg(worker.pid, signal.SIGKILL)
         t_kill = time.monotonic()
         worker.wait(10)
-        again = wait_for(jobs, rec.id, {JobStatus.running, JobStatus.succeeded}, timeout=60)
-        while again.attempts < 2 and time.monotonic() - t_kill < 60:
-            again = jobs.get(rec.id)  # type: ignore[assignment]
-            time.sleep(0.05)
+        # the lease expires, a reaper re-queues the job, the survivor claims it: attempt 2
+        wait_until(lambda: (again := jobs.get(rec.id)) is not None and again.attempts >= 2,
+                   60 - (time.monotonic() - t_kill),
+                   message=lambda: f"the job's second attempt: {jobs.get(rec.id)}")
         took = time.monotonic() - t_kill
         done = wait_for(jobs, rec.id, timeout=60)
         assert done.status is JobStatus.succeeded and done.attempts == 2, done
@@ -239,7 +230,7 @@ def test_cancel_and_soft_limit_stop_a_job_that_never_reports(pool: WorkerPool, t
         w = pool.start(s)
         rec = submit(jobs, JobRecord(tenant="t", kind="sleep",
                                      params={"seconds": 30.0, "block": True}), s)
-        _wait_stage(jobs, rec.id, "blocking")
+        wait_running(jobs, rec.id, "blocking", 60)
         t0 = time.monotonic()
         jobs.request_cancel(rec.id)
         got = wait_for(jobs, rec.id, timeout=10)
@@ -279,7 +270,7 @@ def test_a_job_holding_the_gil_keeps_its_lease_and_can_be_canceled(
         assert (done.duration_s or 0) > s.lease_seconds  # it really outlived one lease
         held = submit(jobs, JobRecord(tenant="t", kind="sleep",
                                       params={"seconds": 0.1, "hold_gil": 40_000_000}), s)
-        _wait_stage(jobs, held.id, "holding the GIL")
+        wait_running(jobs, held.id, "holding the GIL", 60)
         t0 = time.monotonic()
         jobs.request_cancel(held.id)
         got = wait_for(jobs, held.id, timeout=30)

@@ -20,24 +20,13 @@ from jobs.dispatch import enqueue, submit
 from jobs.queue import celery_config, live_workers
 from jobs.records import JobRecord, JobStatus, JobStore, wait_for
 from jobs.runtime import get_job_store
-from tests.queue_fixtures import WorkerPool, make_settings
+from tests.queue_fixtures import WorkerPool, make_settings, wait_running
 
 pytestmark = pytest.mark.integration
 
 
 def _sleep_job(tenant: str = "tenant-q", **params: object) -> JobRecord:
     return JobRecord(tenant=tenant, kind="sleep", params=params)
-
-
-def _wait_running(jobs: JobStore, job_id: str, timeout: float = 30) -> JobRecord:
-    """Until the job reports progress from inside the handler."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        rec = jobs.get(job_id)
-        if rec and rec.status is JobStatus.running and rec.stage == "sleeping":
-            return rec
-        time.sleep(0.05)
-    raise TimeoutError(f"{job_id} never ran: {jobs.get(job_id)}")
 
 
 def test_config_sets_the_recovery_options(tmp_path: Path) -> None:
@@ -66,7 +55,7 @@ def test_job_runs_and_reports_progress(
     worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings
 ) -> None:
     rec = submit(jobs, _sleep_job(seconds=1.0), wsettings)
-    seen = _wait_running(jobs, rec.id)
+    seen = wait_running(jobs, rec.id, "sleeping", 30)
     assert 0.0 <= seen.progress < 1.0 and seen.info.get("pid")
     done = wait_for(jobs, rec.id, timeout=30)
     assert done.status is JobStatus.succeeded, done.error
@@ -110,7 +99,7 @@ def test_cancel_running_and_queued(
     worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings
 ) -> None:
     rec = submit(jobs, _sleep_job(seconds=6.0), wsettings)
-    _wait_running(jobs, rec.id)
+    wait_running(jobs, rec.id, "sleeping", 30)
     t0 = time.monotonic()
     jobs.request_cancel(rec.id, "tenant-q")
     got = wait_for(jobs, rec.id, timeout=10)
@@ -181,7 +170,7 @@ def test_sigkilled_worker_loses_no_job(pool: WorkerPool, tmp_path: Path) -> None
     try:
         first = pool.start(s)
         rec = submit(jobs, _sleep_job(seconds=3.0), s)
-        running = _wait_running(jobs, rec.id)
+        running = wait_running(jobs, rec.id, "sleeping", 30)
         assert running.attempts == 1
         os.killpg(first.pid, signal.SIGKILL)  # main process and pool child, no goodbye
         first.wait(10)

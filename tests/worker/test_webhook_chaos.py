@@ -21,8 +21,9 @@ from jobs.dispatch import submit
 from jobs.records import JobRecord
 from jobs.runtime import get_job_store
 from jobs.webhooks import WebhookRecord, WebhookStore
-from tests.jobs.receiver import Receiver
+from tests.jobs.receiver import Received, Receiver
 from tests.queue_fixtures import WorkerPool, make_settings
+from tests.waiting import wait_until
 
 standardwebhooks = pytest.importorskip("standardwebhooks")
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -54,22 +55,24 @@ def test_no_notification_is_lost_across_worker_sigkills(pool: WorkerPool,
             os.killpg(victim.pid, signal.SIGKILL)  # main process (dispatcher) + pool child
             victim.wait(10)
             live.append(pool.start(s))
-        deadline = time.monotonic() + 180
         pending = set(ids)
-        while pending and time.monotonic() < deadline:
-            pending = {j for j in pending if not jobs.get(j).status.terminal}
-            time.sleep(0.2)
-        assert not pending, f"{len(pending)} jobs never ended"
+
+        def all_ended() -> bool:
+            pending.difference_update({j for j in pending if jobs.get(j).status.terminal})
+            return not pending
+
+        wait_until(all_ended, 180, interval=0.2,
+                   message=lambda: f"every job to end ({len(pending)} never did)")
         wh = standardwebhooks.Webhook(hook.secret)
-        deadline = time.monotonic() + 120
-        while True:
+        lost = set(ids)
+
+        def all_notified() -> list[Received]:
             got = receiver.on("/hook")
-            notified = {wh.verify(g.body, g.headers)["data"]["id"] for g in got}
-            if notified >= set(ids) or time.monotonic() > deadline:
-                break
-            time.sleep(0.2)
-        lost = set(ids) - notified
-        assert not lost, f"{len(lost)} terminal notifications lost: {sorted(lost)[:5]}"
+            lost.difference_update({wh.verify(g.body, g.headers)["data"]["id"] for g in got})
+            return got if not lost else []
+
+        got = wait_until(all_notified, 120, interval=0.2, message=lambda: (
+            f"every terminal notification ({len(lost)} lost: {sorted(lost)[:5]})"))
         unique = {g.headers["webhook-id"] for g in got}
         assert len(unique) == N_JOBS  # one message per job, however often it came
         print(f"\n{N_JOBS} jobs, {N_KILLS} SIGKILLs: 0 lost, "
