@@ -18,22 +18,19 @@ from jobs.networks import parse_networks
 from jobs.store.keys import Keys
 from jobs.webhooks import Dispatcher, WebhookRecord, WebhookStore
 from tests.jobs.receiver import Receiver
+from tests.queue_fixtures import REDIS_URL
+from tests.waiting import wait_until
 
 standardwebhooks = pytest.importorskip("standardwebhooks")
 pytestmark = pytest.mark.integration
 
-REDIS_URL = "redis://127.0.0.1:6379/0"
 LOOPBACK = parse_networks("127.0.0.0/8")
 FAST = (0.3, 0.3, 0.3)
 
 
 @pytest.fixture()
-def store() -> Iterator[WebhookStore]:
+def store(redis_up: None) -> Iterator[WebhookStore]:
     r = Redis.from_url(REDIS_URL)
-    try:
-        r.ping()
-    except Exception:
-        pytest.skip(f"no Redis at {REDIS_URL}")
     ns = f"lineup-whtest-{uuid.uuid4().hex[:10]}"
     yield WebhookStore(r, ns, ttl_seconds=600, lease_seconds=1.0)
     keys = list(r.scan_iter(f"{ns}:*"))
@@ -63,13 +60,6 @@ def _notify(store: WebhookStore, job_id: str, event: str, seq: str = "end") -> N
     pipe = store.r.pipeline()
     enqueue_notification(pipe, Keys(store.ns), job_id, event, seq)
     pipe.execute()
-
-
-def _until(pred, timeout: float = 10.0) -> None:  # noqa: ANN001
-    deadline = time.monotonic() + timeout
-    while not pred():
-        assert time.monotonic() < deadline, "condition not reached"
-        time.sleep(0.05)
 
 
 def _hook(store: WebhookStore, url: str, events: list[str] | None = None) -> WebhookRecord:
@@ -134,7 +124,8 @@ def test_redirects_are_not_followed_and_the_schedule_ends(store, receiver) -> No
     d = _dispatcher(store).start()
     try:
         _notify(store, "j_1", "job.succeeded")
-        _until(lambda: [r.status for r in store.deliveries(hook.id)] == ["failed"])
+        wait_until(lambda: [r.status for r in store.deliveries(hook.id)] == ["failed"], 10,
+                   message="the one delivery to end failed")
     finally:
         d.stop()
     rec = store.deliveries(hook.id)[0]
@@ -181,7 +172,8 @@ def test_refused_destination_and_redeliver(store, receiver) -> None:
     d = _dispatcher(store, networks=[]).start()  # the default: public addresses only
     try:
         _notify(store, "j_1", "job.succeeded")
-        _until(lambda: [r.attempts for r in store.deliveries(hook.id)] == [1])
+        wait_until(lambda: [r.attempts for r in store.deliveries(hook.id)] == [1], 10,
+                   message="the one delivery to have one attempt")
     finally:
         d.stop()
     rec = store.deliveries(hook.id)[0]
@@ -207,7 +199,8 @@ def test_an_unreachable_receiver_is_logged_in_plain_words(store) -> None:
     d = _dispatcher(store).start()
     try:
         _notify(store, "j_1", "job.succeeded")
-        _until(lambda: [r.attempts for r in store.deliveries(hook.id)] >= [1])
+        wait_until(lambda: [r.attempts for r in store.deliveries(hook.id)] >= [1], 10,
+                   message="the first attempt")
     finally:
         d.stop()
     error = store.deliveries(hook.id)[0].log[0].error
@@ -228,7 +221,8 @@ def test_a_delivery_queued_before_per_tenant_schedules_is_still_sent(store, rece
     d = _dispatcher(store).start()
     try:
         receiver.wait_for("/old", 2)  # the 500's retry comes from the tenant's schedule
-        _until(lambda: store.delivery(rec.id).status == "delivered")
+        wait_until(lambda: store.delivery(rec.id).status == "delivered", 10,
+                   message="the old delivery to be delivered")
     finally:
         d.stop()
     assert store.delivery(rec.id).attempts == 2 and store.pending_count() == 0
