@@ -46,7 +46,7 @@ Errors are :class:`~lineup.errors.MeshError` codes: ``cad-support-missing`` (415
 OCCT could not read it), ``cad-empty`` (no shape or no face), ``cad-mesh-failed``
 (no face could be triangulated, or OCCT raised), ``cad-tolerance-too-fine`` /
 ``invalid-cad-tolerance`` and ``mesh-too-large``. In the service the whole of it runs
-in the memory-capped child of :func:`lineup.meshio._parse_isolated`: a crash or a
+in the memory-capped child of :func:`lineup.meshio.isolation.parse_isolated`: a crash or a
 runaway in OCCT ends that child, never the API.
 
 References

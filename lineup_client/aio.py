@@ -104,8 +104,9 @@ class AsyncLineupClient:
     async def get_prototype_set(self, name: str) -> PrototypeSet:
         return await self.call(calls.get_prototype_set(name))
 
-    async def create_prototype_set(self, name: str, meshes: list[str]) -> PrototypeSet:
-        return await self.call(calls.create_prototype_set(name, meshes))
+    async def create_prototype_set(self, name: str, members: list[str] | None = None, *,
+                                   meshes: list[str] | None = None) -> PrototypeSet:
+        return await self.call(calls.create_prototype_set(name, members, meshes=meshes))
 
     # jobs
     async def create_lineup(self, style: str, **kw: Any) -> Job:

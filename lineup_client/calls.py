@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import base64
 import uuid
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -104,30 +105,49 @@ def get_prototype_set(name: str) -> Call:
     return Call("GET", f"/v1/prototype-sets/{name}")
 
 
-def create_prototype_set(name: str, meshes: list[str]) -> Call:
-    return Call("POST", "/v1/prototype-sets", {"json": {"name": name, "meshes": meshes}})
+def _renamed(new: Any, old: Any, new_name: str, old_name: str) -> Any:
+    """``new``, or the deprecated ``old`` spelling's value with a warning (one release)."""
+    if old is None:
+        return new
+    if new is not None:
+        raise TypeError(f"give {new_name}, not both {new_name} and {old_name}")
+    warnings.warn(f"{old_name}= is deprecated; use {new_name}=", DeprecationWarning,
+                  stacklevel=3)
+    return old
+
+
+def create_prototype_set(name: str, members: list[str] | None = None, *,
+                         meshes: list[str] | None = None) -> Call:
+    members = _renamed(members, meshes, "members", "meshes")
+    return Call("POST", "/v1/prototype-sets", {"json": {"name": name, "members": members}})
 
 
 # ---------------------------------------------------------------------- jobs
 def create_lineup(
     style: str, *, prototypes: list[str] | None = None, prototype_set: str | None = None,
     weights: Mapping[str, Any] | None = None, method: str = "spectral",
-    solver: str | None = None, callback_url: str | None = None,
-    idempotency_key: str | None = None,
+    route: str | None = None, route_tolerance: float | None = None,
+    callback_url: str | None = None, idempotency_key: str | None = None,
+    solver: str | None = None,
 ) -> Call:
+    route = _renamed(route, solver, "route", "solver")
     body = {"style": style, "method": method, **_drop_none(
-        prototypes=prototypes, prototype_set=prototype_set, solver=solver,
+        prototypes=prototypes, prototype_set=prototype_set, route=route,
+        route_tolerance=route_tolerance,
         weights=dict(weights) if weights is not None else None, callback_url=callback_url)}
     return _job_post("/v1/lineups", body, idempotency_key)
 
 
 def create_mix(
     content: str, style: str, *, weights: Mapping[str, Any] | None = None,
-    method: str = "spectral", solver: str | None = None, callback_url: str | None = None,
-    idempotency_key: str | None = None,
+    method: str = "spectral", route: str | None = None,
+    route_tolerance: float | None = None, callback_url: str | None = None,
+    idempotency_key: str | None = None, solver: str | None = None,
 ) -> Call:
+    route = _renamed(route, solver, "route", "solver")
     body = {"content": content, "style": style, "method": method, **_drop_none(
-        solver=solver, weights=dict(weights) if weights is not None else None,
+        route=route, route_tolerance=route_tolerance,
+        weights=dict(weights) if weights is not None else None,
         callback_url=callback_url)}
     return _job_post("/v1/mixes", body, idempotency_key)
 

@@ -134,17 +134,18 @@ class LineupClient:
     def get_prototype_set(self, name: str) -> PrototypeSet:
         return self.call(calls.get_prototype_set(name))
 
-    def create_prototype_set(self, name: str, meshes: list[str]) -> PrototypeSet:
+    def create_prototype_set(self, name: str, members: list[str] | None = None, *,
+                             meshes: list[str] | None = None) -> PrototypeSet:
         """A named set of uploaded meshes (one topology); its bases are computed once."""
-        return self.call(calls.create_prototype_set(name, meshes))
+        return self.call(calls.create_prototype_set(name, members, meshes=meshes))
 
     # ------------------------------------------------------------------ jobs
     def create_lineup(self, style: str, **kw: Any) -> Job:
         """Queue a line-up: ``style`` on every prototype (default: the built-in family).
 
-        Keywords: ``prototypes``, ``prototype_set``, ``weights``, ``method``, ``solver``,
-        ``callback_url``, ``idempotency_key`` (generated when not given, so retries
-        never create a second job).
+        Keywords: ``prototypes``, ``prototype_set``, ``weights``, ``method``, ``route``,
+        ``route_tolerance``, ``callback_url``, ``idempotency_key`` (generated when not
+        given, so retries never create a second job).
         """
         return self.call(calls.create_lineup(style, **kw))
 

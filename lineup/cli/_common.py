@@ -107,7 +107,7 @@ def route_text(info: dict[str, Any]) -> str:
     text = f"route {info.get('route', '?')}"
     if info.get("route") == "fast":
         text += (f" (error estimate {info.get('error_estimate', 0.0):.1e} of the diagonal, "
-                 f"route tolerance {info.get('tolerance', 0.0):.1e}, "
+                 f"route tolerance {info.get('route_tolerance', 0.0):.1e}, "
                  f"degree {info.get('degree')})")
     elif "fast_rejected" in info:
         text += " (the fast route's estimate was above the route tolerance)"

@@ -50,7 +50,7 @@ def cmd_basis(args: argparse.Namespace) -> int:
             basis = cache.get_or_compute(mesh, args.k, args.laplacian, args.mass, progress=cb)
         else:
             basis = compute_basis(mesh, args.k, laplacian=args.laplacian, mass=args.mass,
-                                  solver=args.eigensolver, progress=cb)
+                                  eigensolver=args.eigensolver, progress=cb)
             if cache is not None:
                 cache.put(basis)
     dt = time.perf_counter() - t0
@@ -65,9 +65,9 @@ def cmd_basis(args: argparse.Namespace) -> int:
         "k": basis.k,
         "laplacian": basis.laplacian,
         "mass": basis.mass_kind,
-        "eigensolver": basis.solver or "cache",
+        "eigensolver": basis.eigensolver or "cache",
         # the old key, kept for one release (docs/glossary.md: eigensolver)
-        "solver": basis.solver or "cache",
+        "solver": basis.eigensolver or "cache",
         "seconds": round(dt, 3),
         "cache": None if cache is None else cache.stats(),
         "eigenvalues_first": [float(x) for x in lam[:6]],
@@ -93,7 +93,7 @@ def mix_method(args: argparse.Namespace) -> str:
 def cmd_mix(args: argparse.Namespace) -> int:
     from ..fit.cli import fit_style_if_needed  # lazy: `lineup --help` stays fast
     from ..meshio import save_mesh  # lazy: `lineup --help` stays fast
-    from ..spectral.mixing import mix_by_method  # lazy: `lineup --help` stays fast
+    from ..spectral.mixing import mix  # lazy: `lineup --help` stays fast
 
     content = load(args, args.content)
     style = fit_style_if_needed(load(args, args.style), content, [content], args.fit,
@@ -102,11 +102,9 @@ def cmd_mix(args: argparse.Namespace) -> int:
     cache = open_cache(args)
     t0 = time.perf_counter()
     with progress_bar(f"mix {content.name} + {style.name}", args.quiet) as cb:
-        got = mix_by_method(content, style, weights, method=mix_method(args),
-                            solver=args.route, cache=cache, progress=cb,
-                            tolerance=args.route_tolerance, return_info=True)
-    # ``mean`` uses no spectrum and returns the vertices only
-    V, info = got if isinstance(got, tuple) else (got, {"route": "mean"})
+        V, info = mix(content, style, weights, method=mix_method(args), route=args.route,
+                      route_tolerance=args.route_tolerance, cache=cache, progress=cb,
+                      return_info=True)
     out = content.with_vertices(V, name=f"{content.name}-{style.name}")
     save_mesh(out, args.out)
     say(args, f"wrote {args.out} ({out.n_vertices} vertices, vertex order of "
@@ -125,8 +123,8 @@ def run_lineup(style: Any, prototypes: dict[str, Any], args: argparse.Namespace)
     cache = open_cache(args)
     with progress_bar(f"line-up {style.name}", args.quiet) as cb:
         return style_lineup(style, prototypes, weights, method=args.method,
-                            solver=args.route, cache=cache, progress=cb,
-                            tolerance=args.route_tolerance)
+                            route=args.route, route_tolerance=args.route_tolerance,
+                            cache=cache, progress=cb)
 
 
 def lineup_extras(style: Any, args: argparse.Namespace, seconds: float) -> dict[str, Any]:

@@ -85,25 +85,9 @@ async function startLineup(ev) {
     style,
     prototype_set: $('set-select').value || undefined,
     method: $('method-select').value,
-    [await routeField()]: $('route-select').value,
+    route: $('route-select').value,
     weights: currentWeights(), // what the form's bands note says
   }, $('lineup-error'));
-}
-
-/**
- * The request body's name of the route (auto, exact, fast): "route" (docs/glossary.md)
- * where the API's schema has it, else "solver", its name before the rename (an API that
- * does not know "route" answers it with a 422: its bodies forbid unknown fields). Read
- * once per page from the API's /openapi.json.
- */
-function routeField() {
-  if (!state.routeField) {
-    state.routeField = api.get('/openapi.json').then((doc) => {
-      const props = ((((doc || {}).components || {}).schemas || {}).LineupCreate || {}).properties || {};
-      return 'solver' in props && !('route' in props) ? 'solver' : 'route';
-    }).catch(() => 'route');
-  }
-  return state.routeField;
 }
 
 /** Members of a line-up job: name -> prototype mesh id (what /v1/preview mixes onto). */

@@ -50,8 +50,6 @@ export const state = {
   fitAttempt: null,
   /** the last fit attempt once it ended: fitAttempt plus {status, outcome, fittedId} (test hook) */
   lastFitAttempt: null,
-  /** the request body's name of the route, a promise of 'route' | 'solver' (lineup.js) */
-  routeField: null,
   /** the three.js view (viewer.js LineupViewer), made at sign-in */
   viewer: null,
 };

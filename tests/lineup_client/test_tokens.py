@@ -223,15 +223,10 @@ ISS, AUD = "https://idp.test/", "lineup-api"
 
 
 def test_end_to_end_client_credentials_against_the_app(token_endpoint: Any,
-                                                       tmp_path: Path) -> None:
-    from tests.service.helpers import REDIS_URL, _redis_up, make_api_settings, tetra_obj
-
-    if not _redis_up():
-        pytest.skip(f"no Redis at {REDIS_URL}")
-    from redis import Redis
-
-    from jobs.store import JobStore
+                                                       tmp_path: Path, redis_up: None) -> None:
     from service.main import create_app
+    from tests.queue_fixtures import make_settings, purge
+    from tests.service.helpers import tetra_obj
 
     key = rsa_key("idp-1")
     (tmp_path / "jwks.json").write_text(json.dumps(jwks(key)))
@@ -243,9 +238,9 @@ def test_end_to_end_client_credentials_against_the_app(token_endpoint: Any,
         return 200, {"access_token": tok, "token_type": "Bearer", "expires_in": 300}
 
     token_endpoint.post["/mint"] = mint
-    s = make_api_settings(tmp_path / "store", register_builtin=False, api_reaper=False,
-                          oauth_issuers=[{"issuer": ISS, "audience": AUD,
-                                          "jwks_file": str(tmp_path / "jwks.json")}])
+    s = make_settings(tmp_path / "store", api=True, register_builtin=False, api_reaper=False,
+                      oauth_issuers=[{"issuer": ISS, "audience": AUD,
+                                      "jwks_file": str(tmp_path / "jwks.json")}])
     app = create_app(s)
     url = url_of(token_endpoint, "/mint")
 
@@ -274,4 +269,4 @@ def test_end_to_end_client_credentials_against_the_app(token_endpoint: Any,
     try:
         asyncio.run(run())
     finally:
-        JobStore(Redis.from_url(REDIS_URL), s.namespace).purge_namespace()
+        purge(s)

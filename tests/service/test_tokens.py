@@ -17,9 +17,7 @@ from typing import Any
 import jwt
 import pytest
 from fastapi.testclient import TestClient
-from redis import Redis
 
-from jobs.store import JobStore
 from service.core.security import KeyRing
 from service.core.tokens import (
     IssuerConfig,
@@ -42,7 +40,8 @@ from tests.jwt_keys import (
     unsigned,
     url_of,
 )
-from tests.service.helpers import REDIS_URL, A, _redis_up, make_api_settings, tetra_obj, upload
+from tests.queue_fixtures import make_settings, purge
+from tests.service.helpers import A, tetra_obj, upload
 
 PROBLEM = "application/problem+json"
 AUD = "lineup-api"
@@ -74,9 +73,8 @@ def idp() -> Iterator[Any]:
 
 
 @pytest.fixture(scope="module")
-def client(idp: Any, tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
-    if not _redis_up():
-        pytest.skip(f"no Redis at {REDIS_URL}")
+def client(idp: Any, tmp_path_factory: pytest.TempPathFactory, redis_up: None
+           ) -> Iterator[TestClient]:
     tmp = tmp_path_factory.mktemp("tokens")
     jwks_file = tmp / "jwks.json"
     jwks_file.write_text(json.dumps(jwks(RSA_FILE, EC_FILE, SHORT)))
@@ -91,11 +89,11 @@ def client(idp: Any, tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestC
         {"issuer": DOWN_ISS, "audience": AUD,
          "jwks_url": f"http://127.0.0.1:{_closed_port()}/jwks", "jwks_timeout_seconds": 1},
     ]
-    s = make_api_settings(tmp / "store", register_builtin=False, api_reaper=False,
-                          oauth_issuers=issuers)
+    s = make_settings(tmp / "store", api=True, register_builtin=False, api_reaper=False,
+                      oauth_issuers=issuers)
     with TestClient(create_app(s), raise_server_exceptions=False) as c:
         yield c
-    JobStore(Redis.from_url(REDIS_URL), s.namespace).purge_namespace()
+    purge(s)
 
 
 def bearer(token: str) -> dict[str, str]:

@@ -243,15 +243,11 @@ try {
   check(JSON.stringify(job0.params.weights.content_band) === JSON.stringify([0, Math.min(100, k0)])
     && note0.text.includes(`content [0, ${job0.params.weights.content_band[1]})`),
   `the job got the bands the form said: ${JSON.stringify(job0.params.weights)} / ${note0.text}`);
-  check((job0.params.route || job0.params.solver) === ROUTE, `the job got route ${ROUTE}`);
-  // "route" (docs/glossary.md) where the API's schema has it, else its older name
-  const schema = await page.evaluate(async () => (await fetch(new URL('../openapi.json', location.href))).json());
-  const props = Object.keys(schema.components.schemas.LineupCreate.properties);
-  const routeField = props.includes('route') ? 'route' : 'solver';
-  check(lineupBodies.length === 1 && lineupBodies[0][routeField] === ROUTE
-    && !(routeField === 'route' && 'solver' in lineupBodies[0]),
-  `the line-up body names the route as the API's schema does (${routeField}): ${JSON.stringify(lineupBodies)}`);
-  summary.routeField = routeField;
+  check(job0.params.route === ROUTE, `the job got route ${ROUTE}`);
+  // the glossary's name, never the deprecated one (docs/glossary.md)
+  check(lineupBodies.length === 1 && lineupBodies[0].route === ROUTE && !('solver' in lineupBodies[0]),
+    `the line-up body names the route "route": ${JSON.stringify(lineupBodies)}`);
+  summary.routeField = 'route';
   step('line-up finished', { job: job.id, weights: job0.params.weights });
 
   // the finished line-up opens by itself in the view

@@ -261,10 +261,7 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
     # 96 s measured at load 4-8 with the tuned line-up and reload steps of issue 21
     summary = _run_browser_script(SCRIPT, env, 180, "e2e", live_service)
     assert summary["consoleErrors"] == []
-    from service.models import LineupCreate  # the field the page sent: the API's name
-
-    fields = LineupCreate.model_json_schema()["properties"]
-    assert summary["routeField"] == ("route" if "route" in fields else "solver")
+    assert summary["routeField"] == "route"
     # step timings, shown with `pytest -rP` (the job time dominates: bases + line-up)
     print(json.dumps([(st["name"], st["t"]) for st in summary["steps"]]), summary.get("neural"))
 

@@ -18,7 +18,7 @@ def get_or_compute(cache: BasisCache, mesh: Mesh, k: int, options: BasisOptions,
     """The basis of ``mesh`` with the options' operator and eigensolver (the one place
     that spells the library's keyword arguments)."""
     return cache.get_or_compute(mesh, k, laplacian=options.laplacian, mass=options.mass,
-                                solver=options.eigensolver, progress=progress)
+                                eigensolver=options.eigensolver, progress=progress)
 
 
 def run(ctx: JobContext[BasisParams]) -> BasisResult:

@@ -82,5 +82,5 @@ def fit_first(
 
 def route_options(params: SpectralOptions) -> dict[str, Any]:
     """The library's keyword arguments of a line-up's or mix's route (the one place
-    that spells them: ``lineup.spectral`` names them ``solver`` and ``tolerance``)."""
-    return {"solver": params.route, "tolerance": params.route_tolerance}
+    that spells them)."""
+    return {"route": params.route, "route_tolerance": params.route_tolerance}

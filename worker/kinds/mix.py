@@ -1,5 +1,5 @@
 """The ``mix`` kind: content's low frequencies + style's high frequencies (one pair),
-or the mean mesh (:func:`lineup.spectral.mixing.mix_by_method`)."""
+or the mean mesh (:func:`lineup.spectral.mixing.mix`)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from jobs.contract import MixParams, RouteInfo, SpectralResult
 from lineup.gltf import write_mesh_glb
 from lineup.mesh import LineupMember
 from lineup.spectral.cache import BasisCache
-from lineup.spectral.mixing import mix_by_method
+from lineup.spectral.mixing import mix
 from worker.context import JobContext
 from worker.kinds.common import fit_first, glb_extras, load, mesh_name, route_options, store_members
 
@@ -19,11 +19,9 @@ def run(ctx: JobContext[MixParams]) -> SpectralResult:
     style = load(ctx, inp["style"], mesh_name(ctx, p.style_mesh, "style"))
     style, fit_report = fit_first(ctx, style, content, [content])
     cache = BasisCache(ctx.store)
-    got = mix_by_method(content, style, p.weights, method=p.method, cache=cache,
-                        progress=ctx.progress.part(0.3 if fit_report else 0.02, 0.9),
-                        return_info=True, **route_options(p))
-    # ``mean`` uses no spectrum and returns the vertices only
-    V, info = got if isinstance(got, tuple) else (got, {"route": "mean"})
+    V, info = mix(content, style, p.weights, method=p.method, cache=cache,
+                  progress=ctx.progress.part(0.3 if fit_report else 0.02, 0.9),
+                  return_info=True, **route_options(p))
     route = RouteInfo.from_info(info)
     ctx.progress(0.9, "writing glTF", info={"route_info": route.public() if route else {}})
     out = content.with_vertices(V, name=f"{content.name}-{style.name}")
