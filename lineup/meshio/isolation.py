@@ -7,19 +7,30 @@ server, from a daemonic pool process, and never re-imports the caller's ``__main
 Its start (~1 s of imports) is paid only by large files (and by every CAD file: OCCT
 adds ~1 s more).
 
-The protocol: the parent writes an 8-byte length, the pickled ``(ft, limits, cad)``
-and the file to the child's stdin; the child writes one pickled tuple to its stdout
-(``("ok", V, F, report)``, ``("memory",)`` or ``("error", kind, code, detail,
-extra)``: exceptions with keyword arguments do not pickle).
+The protocol: the parent writes an 8-byte length, the pickled ``(ft, limits, cad,
+validated)`` and the file to the child's stdin; the child writes one tuple to its
+stdout (``("ok", V, F, report)``, ``("memory",)`` or ``("error", kind, code, detail,
+extra)``: exceptions with keyword arguments do not pickle), pickled with protocol 5
+and the arrays' bytes out of band, so the parent holds each array once.
+
+CAD is bounded three ways: the address-space cap, a CPU-time limit
+(``RLIMIT_CPU`` = ``MeshLimits.cad_cpu_seconds``: OCCT past it gets SIGXCPU) and at
+most ``MeshLimits.cad_concurrency`` CAD children per process (a semaphore).
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import pickle
+import signal
 import subprocess
 import sys
+import tempfile
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -27,9 +38,10 @@ from typing import Any
 import numpy as np
 
 from ..cad import CadParams, CadSupportMissingError
-from ..errors import MeshError, MeshTooLargeError
+from ..errors import CadBusyError, MeshError, MeshTooLargeError
 from .limits import MeshLimits
 from .parse import read_arrays, tessellate_cad
+from .validation import validate
 
 _log = logging.getLogger(__name__)
 
@@ -40,30 +52,44 @@ ISOLATED_PARSE_TIMEOUT = 120.0
 _ROOT = str(Path(__file__).resolve().parents[2])
 
 
-def parse_isolated(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | None
+def parse_isolated(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | None, *,
+                   validated: bool = False
                    ) -> tuple[np.ndarray, np.ndarray, dict[str, Any] | None]:
     """Parse (or, with ``cad``, tessellate) in a child process whose address space may
-    grow by ``limits.parse_memory_bytes``; the caller grows only by the arrays returned.
+    grow by ``limits.parse_memory_bytes``; the caller grows only by the arrays returned
+    (they come back as out-of-band pickle buffers, read straight into their arrays).
     OCCT crashing or running away ends the child, never the caller.
 
     A mesh file must have passed :func:`lineup.meshio.parse.preflight` in the caller.
+    ``validated``: the child also runs :func:`~lineup.meshio.validate` on the result
+    (its copies are paid in the child). CAD children run under a CPU-time limit
+    (``limits.cad_cpu_seconds``) and at most ``limits.cad_concurrency`` at once in
+    this process (:data:`CAD_SLOT_WAIT` for a slot, then ``cad-busy``).
 
     Raises
     ------
     MeshError
-        ``mesh-too-complex`` past the memory budget or :data:`ISOLATED_PARSE_TIMEOUT`;
-        any error the child raised comes back as itself.
+        ``mesh-too-complex`` past the memory budget, the CPU-time limit or
+        :data:`ISOLATED_PARSE_TIMEOUT`; ``cad-busy`` (503) when every CAD slot stayed
+        taken; any error the child raised comes back as itself.
     """
     hint = "use a coarser tolerance" if cad is not None else "simplify or split it"
-    stdout, stderr, returncode = _run_child(data, ft, limits, cad, hint)
-    try:
-        outcome = pickle.loads(stdout) if returncode == 0 else ("memory",)
-    except (pickle.UnpicklingError, EOFError):
+    if cad is None:
+        outcome, stderr, rc = _run_child(data, ft, limits, None, hint, validated)
+    else:
+        with _cad_slot(limits.cad_concurrency):
+            outcome, stderr, rc = _run_child(data, ft, limits, cad, hint, validated)
+    if outcome is None and rc == -signal.SIGXCPU:
+        raise MeshError(
+            f"reading this .{ft} file took more than {limits.cad_cpu_seconds:g} s of CPU "
+            f"time; {hint}", code="mesh-too-complex", limit_seconds=limits.cad_cpu_seconds,
+        )
+    if outcome is None:
         outcome = ("memory",)
     if outcome[0] == "ok":
         return outcome[1], outcome[2], outcome[3]
     if outcome[0] == "memory":
-        _log.info("isolated parse ended with rc=%s: %s", returncode, stderr[-500:])
+        _log.info("isolated parse ended with rc=%s: %s", rc, stderr[-500:])
         raise MeshError(
             f"reading this .{ft} file needs more than "
             f"{limits.parse_memory_bytes // 2**20} MiB (or it crashed the reader); {hint}",
@@ -74,43 +100,110 @@ def parse_isolated(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | No
     raise kinds.get(cls, MeshError)(detail, code=code, **extra)
 
 
-def _run_child(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | None, hint: str
-               ) -> tuple[bytes, bytes, int]:
-    """Start the child, hand it the request and the file, wait for its answer."""
-    inner = replace(limits, isolate_above_bytes=None, isolate_cad=False)
+#: Seconds a CAD parse waits for one of this process's CAD slots before ``cad-busy``.
+CAD_SLOT_WAIT = 30.0
+_cad_slots: dict[int, threading.BoundedSemaphore] = {}
+_cad_slots_lock = threading.Lock()
+
+
+@contextmanager
+def _cad_slot(n: int) -> Iterator[None]:
+    """One of ``n`` CAD tessellations of this process (threads of a server share them)."""
+    with _cad_slots_lock:
+        sem = _cad_slots.setdefault(n, threading.BoundedSemaphore(n))
+    if not sem.acquire(timeout=CAD_SLOT_WAIT):
+        raise CadBusyError(
+            f"{n} CAD file(s) are being tessellated on this server already; try again "
+            "shortly", retry_after_seconds=5,
+        )
+    try:
+        yield
+    finally:
+        sem.release()
+
+
+def _run_child(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | None, hint: str,
+               validated: bool = False) -> tuple[tuple[Any, ...] | None, str, int]:
+    """Start the child, hand it the request and the file, read its answer:
+    ``(outcome or None when it gave none, the tail of its stderr, exit status)``."""
+    inner = replace(limits, isolate_above_bytes=None, isolate_estimate_above_bytes=None,
+                    isolate_cad=False)
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
                PYTHONPATH=os.pathsep.join([_ROOT, os.environ.get("PYTHONPATH", "")]))
-    request = pickle.dumps((ft, inner, cad)) + b"\n"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", "from lineup.meshio.isolation import child_main; child_main()"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
-    )
-    try:
-        # header and file written separately: no concatenated copy of a 50 MB upload
-        # (the child reads all of stdin before it writes anything)
-        assert proc.stdin is not None
+    request = pickle.dumps((ft, inner, cad, validated)) + b"\n"
+    with tempfile.TemporaryFile() as err:  # a file, not a pipe: never a full-pipe stall
+        proc = subprocess.Popen(
+            [sys.executable, "-c",
+             "from lineup.meshio.isolation import child_main; child_main()"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err, env=env,
+        )
+        timer = threading.Timer(ISOLATED_PARSE_TIMEOUT, proc.kill)
+        timer.start()
         try:
-            proc.stdin.write(len(request).to_bytes(8, "little") + request)
-            proc.stdin.write(data)  # communicate() flushes and closes stdin
-        except BrokenPipeError:  # the child died early; its exit status says why
-            pass
-        stdout, stderr = proc.communicate(timeout=ISOLATED_PARSE_TIMEOUT)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
+            outcome = _exchange(proc, request, data)
+            proc.wait()
+        finally:
+            timer.cancel()
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        timed_out = not timer.is_alive() and proc.returncode == -signal.SIGKILL
+        err.seek(0)
+        stderr = err.read()[-2000:].decode("utf-8", "replace")
+    if timed_out and outcome is None:
         raise MeshError(
             f"reading this .{ft} file took longer than {ISOLATED_PARSE_TIMEOUT:.0f} s; {hint}",
             code="mesh-too-complex",
-        ) from None
-    return stdout, stderr, proc.returncode
+        )
+    return outcome, stderr, proc.returncode
+
+
+def _exchange(proc: subprocess.Popen[bytes], request: bytes, data: bytes
+              ) -> tuple[Any, ...] | None:
+    """Write the request and the file, read the answer (None when the child died)."""
+    assert proc.stdin is not None and proc.stdout is not None
+    try:
+        # header and file written separately: no concatenated copy of a 50 MB upload
+        # (the child reads all of stdin before it writes anything)
+        proc.stdin.write(len(request).to_bytes(8, "little") + request)
+        proc.stdin.write(data)
+        proc.stdin.close()
+    except BrokenPipeError:  # the child died early; its exit status says why
+        return None
+    try:
+        head = _read_exact(proc.stdout, int.from_bytes(_read_exact(proc.stdout, 8), "little"))
+        buffers = []
+        for _ in range(int.from_bytes(_read_exact(proc.stdout, 8), "little")):
+            buf = bytearray(int.from_bytes(_read_exact(proc.stdout, 8), "little"))
+            _read_into(proc.stdout, buf)
+            buffers.append(buf)
+        return pickle.loads(head, buffers=buffers)  # the arrays are views of the buffers
+    except (EOFError, pickle.UnpicklingError):
+        return None
+
+
+def _read_exact(fh: Any, n: int) -> bytes:
+    buf = bytearray(n)
+    _read_into(fh, buf)
+    return bytes(buf)
+
+
+def _read_into(fh: Any, buf: bytearray) -> None:
+    view, pos = memoryview(buf), 0
+    while pos < len(buf):
+        got = fh.readinto(view[pos:])
+        if not got:
+            raise EOFError("the parse child ended its answer early")
+        pos += got
 
 
 def child_main() -> None:
-    """The child: read ``(ft, limits, cad)`` and the file from stdin, cap the address space,
-    parse, write a pickled tuple (exceptions with keyword arguments do not pickle)."""
+    """The child: read ``(ft, limits, cad, validated)`` and the file from stdin, cap the
+    address space (and, for CAD, the CPU time), parse, write the outcome (exceptions
+    with keyword arguments do not pickle; arrays go out of band, see :func:`_write`)."""
     raw = sys.stdin.buffer.read()
     n = int.from_bytes(raw[:8], "little")
-    ft, limits, cad = pickle.loads(raw[8 : 8 + n])
+    ft, limits, cad, validated = pickle.loads(raw[8 : 8 + n])
     # the result goes to the original stdout; anything a library prints (OCCT writes to
     # the C++ cout) goes to stderr instead of into the pickle
     sys.stdout.flush()
@@ -122,12 +215,15 @@ def child_main() -> None:
         from ..cad import preload
 
         preload()  # the libraries' mapping is the reader's fixed cost, not the file's
+        _cap_cpu(limits.cad_cpu_seconds)
     _cap_address_space(limits.parse_memory_bytes)
     try:
         if cad is not None:
             v, f, rep = tessellate_cad(data, ft, limits, cad)
         else:
             (v, f), rep = read_arrays(data, ft, limits), None
+        if validated:
+            validate(v, f, limits)
         outcome: tuple[Any, ...] = ("ok", np.ascontiguousarray(v), np.ascontiguousarray(f),
                                     rep)
     except MemoryError:
@@ -136,8 +232,31 @@ def child_main() -> None:
         cls = "too-large" if isinstance(exc, MeshTooLargeError) else \
             "cad-missing" if exc.code == "cad-support-missing" else "mesh"
         outcome = ("error", cls, exc.code, exc.detail, exc.extra)
-    result.write(pickle.dumps(outcome))
-    result.flush()
+    _write(result, outcome)
+
+
+def _write(fh: Any, outcome: tuple[Any, ...]) -> None:
+    """Length-prefixed pickle (protocol 5), then each out-of-band buffer length-prefixed:
+    the parent reads the arrays' bytes straight into their buffers, no second copy."""
+    buffers: list[pickle.PickleBuffer] = []
+    head = pickle.dumps(outcome, protocol=5, buffer_callback=buffers.append)
+    fh.write(len(head).to_bytes(8, "little") + head + len(buffers).to_bytes(8, "little"))
+    for b in buffers:
+        raw = b.raw()
+        fh.write(raw.nbytes.to_bytes(8, "little"))
+        fh.write(raw)
+    fh.flush()
+
+
+def _cap_cpu(seconds: float) -> None:
+    """SIGXCPU (the child ends, :func:`parse_isolated` says why) after ``seconds`` of CPU."""
+    import resource  # lazy: POSIX only, and only the child needs it
+
+    used = resource.getrusage(resource.RUSAGE_SELF)
+    soft = int(used.ru_utime + used.ru_stime + seconds) + 1
+    # not permitted here: the wall-clock timeout remains
+    with contextlib.suppress(OSError, ValueError):
+        resource.setrlimit(resource.RLIMIT_CPU, (soft, soft + 5))
 
 
 def _cap_address_space(extra_bytes: int) -> None:

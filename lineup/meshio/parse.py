@@ -19,11 +19,12 @@ from .limits import MeshLimits, check_header_size
 from .sniff import require_content
 
 
-def preflight(data: bytes, ft: str, limits: MeshLimits) -> None:
-    """The cheap checks before any parser: not empty, the format's magic, the caps."""
+def preflight(data: bytes, ft: str, limits: MeshLimits) -> tuple[int, int] | None:
+    """The cheap checks before any parser: not empty, the format's magic, the caps;
+    the announced ``(vertices, faces)`` (None where the format cannot tell)."""
     require_content(data)
     READERS[ft].sniff(data)
-    check_header_size(data, ft, limits)
+    return check_header_size(data, ft, limits)
 
 
 def read_checked(data: bytes, ft: str, limits: MeshLimits) -> Any:

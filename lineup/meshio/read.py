@@ -3,8 +3,9 @@
 The order is the same for every file: the type (from ``file_type`` or the name), CAD
 by content whatever the name, the format's sniff and header counts against the caps
 (:func:`~lineup.meshio.parse.preflight`), then the parse -- in a memory-capped child
-above ``MeshLimits.isolate_above_bytes`` -- and :func:`~lineup.meshio.validate` on
-what was built.
+above ``MeshLimits.isolate_above_bytes`` of file or ``isolate_estimate_above_bytes``
+of estimated parse memory -- and :func:`~lineup.meshio.validate` on what was built
+(in that child too, when it parsed).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from ..cad import DEFAULT_CAD, CadParams
 from ..errors import MeshError
 from ..mesh import Mesh
 from .isolation import parse_isolated
-from .limits import DEFAULT_LIMITS, MeshLimits
+from .limits import DEFAULT_LIMITS, MeshLimits, needs_isolation
 from .parse import preflight, read_arrays, read_checked, tessellate_cad
 from .sniff import file_type as resolve_file_type
 from .sniff import is_cad
@@ -50,18 +51,30 @@ def parse_any_bytes(
     A file whose content is STEP or IGES is read as CAD whatever its name says. CAD is
     *always* tessellated in the isolated child when ``limits.isolate_above_bytes`` is
     set, or ``limits.isolate_cad``: a small file can describe a surface that meshes
-    into millions of triangles.
+    into millions of triangles. A mesh file goes to the child when it is large or
+    when its announced counts estimate a large parse
+    (:func:`~lineup.meshio.limits.needs_isolation`: a small GLB can instance one mesh
+    hundreds of times).
     """
-    limits = limits or DEFAULT_LIMITS
+    v, f, rep, _ = _parse(data, file_type, limits or DEFAULT_LIMITS, cad, validated=False)
+    return v, f, rep
+
+
+def _parse(data: bytes, file_type: str, limits: MeshLimits, cad: CadParams, *,
+           validated: bool) -> tuple[np.ndarray, np.ndarray, dict[str, Any] | None, bool]:
+    """The parse of :func:`parse_any_bytes`; with ``validated`` an isolated parse also
+    validates in the child (this process then never pays validation's copies), and the
+    last element says whether it did."""
     ft = resolve_file_type(None, file_type)
     if is_cad(data, ft):
         if limits.isolate_above_bytes is not None or limits.isolate_cad:
-            return parse_isolated(data, ft, limits, cad)
-        return tessellate_cad(data, ft, limits, cad)
-    preflight(data, ft, limits)  # here, before a child is started or anything allocated
-    if limits.isolate_above_bytes is not None and len(data) > limits.isolate_above_bytes:
-        return parse_isolated(data, ft, limits, None)
-    return (*read_arrays(data, ft, limits), None)
+            return (*parse_isolated(data, ft, limits, cad, validated=validated), validated)
+        return (*tessellate_cad(data, ft, limits, cad), False)
+    # here, before a child is started or anything allocated
+    counts = preflight(data, ft, limits)
+    if needs_isolation(data, counts, limits):
+        return (*parse_isolated(data, ft, limits, None, validated=validated), validated)
+    return (*read_arrays(data, ft, limits), None, False)
 
 
 def _read_source(source: str | Path | bytes, file_type: str | None
@@ -107,8 +120,9 @@ def load_mesh(
         With a ``code`` naming the problem (see :mod:`lineup.meshio.validation`).
     """
     data, ft, stem = _read_source(source, file_type)
-    vertices, faces, cad_report = parse_any_bytes(data, ft, limits, cad)
-    validate(vertices, faces, limits)
+    vertices, faces, cad_report, validated = _parse(data, ft, limits, cad, validated=True)
+    if not validated:
+        validate(vertices, faces, limits)
     label = name or (stem if stem is not None else "mesh")
     return Mesh(vertices, faces, label, {"cad": cad_report} if cad_report else {})
 

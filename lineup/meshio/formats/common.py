@@ -24,6 +24,19 @@ from ...mesh import Mesh
 _log = logging.getLogger(__name__)
 
 
+class Counts(tuple):
+    """``(vertices, faces)`` a file announces, with ``note``: how they were counted
+    (glTF: through node instancing), for the refusal's message. Equal to the plain
+    pair, so a format may return either."""
+
+    note: str | None
+
+    def __new__(cls, vertices: int, faces: int, note: str | None = None) -> Counts:
+        self = super().__new__(cls, (int(vertices), int(faces)))
+        self.note = note
+        return self
+
+
 @dataclass(frozen=True)
 class Reader:
     """One file type's reading side, as the dispatch table holds it.
@@ -35,7 +48,9 @@ class Reader:
         (``unparseable-mesh``).
     header_counts
         ``(vertices, faces)`` the file announces, read without building anything
-        (``None``: the format counts elsewhere, e.g. glTF through its census).
+        (``None``: the format cannot tell before parsing). glTF counts through node
+        instancing (its census), so a small file whose nodes instance one mesh many
+        times announces what flattening it would build.
     read
         Build the trimesh object (a ``Trimesh`` or a ``Scene``) from checked bytes,
         given the vertex and face caps (formats that count while reading, like glTF's

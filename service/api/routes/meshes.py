@@ -42,6 +42,9 @@ from service.models import BasisCreate, FitCreate, JobPublic, MeshList, MeshPubl
 
 #: Uploads larger than this are parsed in a memory-capped child process.
 ISOLATE_UPLOADS_ABOVE = 4 * 2**20
+#: ... and so are uploads whose parse is estimated (from the header counts; glTF through
+#: its node instances) above this, however small the file (~100k vertices)
+ISOLATE_ESTIMATE_ABOVE = 32 * 2**20
 
 
 router = APIRouter(prefix="/v1/meshes", tags=["meshes"])
@@ -177,11 +180,13 @@ async def upload_mesh(
         )
     ft = format or detect_format(file.filename, file.content_type, data[:256])
     label = (name or _stem(file.filename) or "mesh").strip()[:128] or "mesh"
-    # counted from headers/JSON before anything is built; files above 4 MB parsed in a
-    # child with a capped address space (lineup.meshio): this process only pays copies
+    # counted from headers/JSON before anything is built; files above 4 MB, or whose
+    # counts estimate a parse above 32 MiB, parsed and validated in a child with a capped
+    # address space (lineup.meshio): this process only pays the arrays
     limits = MeshLimits(max_vertices=settings.max_vertices, max_faces=settings.max_faces,
                         max_memory_bytes=settings.max_mesh_memory_bytes,
-                        isolate_above_bytes=ISOLATE_UPLOADS_ABOVE)
+                        isolate_above_bytes=ISOLATE_UPLOADS_ABOVE,
+                        isolate_estimate_above_bytes=ISOLATE_ESTIMATE_ABOVE)
     cad = CadParams(cad_tolerance, cad_relative_tolerance, cad_angular_tolerance)
     mesh = await run_in_threadpool(load_mesh, data, ft, name=label, limits=limits, cad=cad)
     # always through the catalogue: it re-stores the blob should the store have lost it;

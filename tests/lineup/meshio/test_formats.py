@@ -67,7 +67,7 @@ def test_header_counts_of_text_variants():
     stl = tetra().to_trimesh().export(file_type="stl_ascii").encode()
     assert READERS["stl"].header_counts(stl) == (12, 4)
     assert READERS["off"].header_counts(b"OFF 4 2 0 # counts\n") == (4, 2)
-    assert READERS["glb"].header_counts(export_mesh(tetra(), "glb")) is None  # the census
+    assert READERS["glb"].header_counts(export_mesh(tetra(), "glb")) == (4, 4)  # the census
     with pytest.raises(MeshError) as ei:
         READERS["off"].header_counts(b"OFF\n# no counts\n")
     assert error_code(ei) == "unparseable-mesh"

@@ -25,7 +25,7 @@ from typing import Any
 from ....errors import MeshError
 from ....mesh import Mesh
 from ...sniff import require_text
-from ..common import Reader, load_with_trimesh
+from ..common import Counts, Reader, load_with_trimesh
 from .census import MAX_NODE_INSTANCES, Census, census
 from .document import GLB_MAGIC, MAX_JSON_DEPTH, UNSUPPORTED_EXTENSIONS, split_document
 from .normalize import normalize
@@ -61,10 +61,28 @@ def sniff_gltf(data: bytes) -> None:
     require_text(data, "gltf")
 
 
-def header_counts(data: bytes) -> None:
-    """None: a glTF is counted by :func:`census` while it is read (through instancing,
-    which needs the whole document)."""
-    return None
+def _header_counts(data: bytes, ft: str) -> Counts:
+    """What flattening the scene would build, counted by :func:`census` from the JSON
+    alone (through node instancing: a 313 KB GLB whose 300 nodes instance one
+    6082-vertex car announces 300 x 6082 vertices), before any accessor is decoded."""
+    doc, _ = split_document(data, ft)
+    c = census(doc, _UNCAPPED, _UNCAPPED)
+    n_meshes = len(doc.get("meshes") or [])
+    note = (f"the scene's {c.instances} node instances of {n_meshes} glTF mesh(es): "
+            "each instanced mesh counts once per node" if c.instances > n_meshes else None)
+    return Counts(c.vertices, c.faces, note)
+
+
+#: the census of :func:`_header_counts` counts only; the caps are compared by the caller
+_UNCAPPED = 2**62
+
+
+def header_counts_glb(data: bytes) -> Counts:
+    return _header_counts(data, "glb")
+
+
+def header_counts_gltf(data: bytes) -> Counts:
+    return _header_counts(data, "gltf")
 
 
 def read_glb(data: bytes, max_vertices: int, max_faces: int) -> Any:
@@ -87,5 +105,5 @@ def write(mesh: Mesh) -> bytes:
     return mesh_to_glb(mesh)
 
 
-GLB_READER = Reader(sniff_glb, header_counts, read_glb)
-GLTF_READER = Reader(sniff_gltf, header_counts, read_gltf)
+GLB_READER = Reader(sniff_glb, header_counts_glb, read_glb)
+GLTF_READER = Reader(sniff_gltf, header_counts_gltf, read_gltf)
