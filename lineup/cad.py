@@ -27,10 +27,13 @@ triangle mesh that goes on like any other upload (the fit, the line-up):
      the chordal tolerance alone would cut it to a chamfer.
 
    Tolerances finer than :data:`MIN_RELATIVE_TOLERANCE` x ``D`` are refused
-   (``cad-tolerance-too-fine``); one finer than the default is first meshed 4 x
-   coarser to estimate the count (:func:`_probe_estimate`: a request far over the cap
-   is refused early, ``mesh-too-large``); and after meshing the triangles are counted
-   against the caps *before* any array is built (``mesh-too-large``, 413).
+   (``cad-tolerance-too-fine``), and so is one that makes (or, by the probe, would
+   make) more triangles than the file's :func:`triangle_budget` (the amplification
+   bound: a 2 KB sphere cannot ask for 145k vertices); one finer than the default is
+   first meshed 4 x coarser to estimate the count (:func:`_probe_estimate`: a request
+   far over the cap is refused early, ``mesh-too-large``); and after meshing the
+   triangles are counted against the caps *before* any array is built
+   (``mesh-too-large``, 413).
 4. **Gather** every face's triangulation with the face's ``TopLoc_Location``
    applied; a face whose orientation is ``REVERSED`` (or whose location mirrors)
    has its triangles' winding flipped, so the normals of a solid point outwards.
@@ -555,8 +558,12 @@ def tessellate(
         t["sew"] = time.perf_counter()
         estimate = _probe_estimate(shape, deflection, diag, params.angular_tolerance)
         _check_estimate(estimate, fmt, deflection, max_faces)
+        if estimate is not None:
+            check_amplification(estimate[0], len(data), fmt, deflection, diag, True)
         faces, missing = _mesh_shape(shape, fmt, deflection, params.angular_tolerance,
                                      n_faces, max_faces)
+        check_amplification(sum(tri.NbTriangles() for tri, _, _ in faces), len(data), fmt,
+                            deflection, diag, False)
         t["mesh"] = time.perf_counter()
         solids = len(_shapes(shape, TopAbs_SOLID))
         shells = len(_shapes(shape, TopAbs_SHELL))
@@ -637,6 +644,42 @@ def chordal_deflection(params: CadParams, diag: float) -> float:
             limit=MIN_RELATIVE_TOLERANCE * diag,
         )
     return deflection
+
+
+#: The amplification bound: a tessellation may make at most this many triangles per
+#: byte of its file, and never fewer than :data:`MIN_TRIANGLE_BUDGET` are allowed. A
+#: 2 KB STEP sphere at 1e-5 of its diagonal would make ~290k triangles (27 s, 1.65 GB);
+#: its budget is 50k, i.e. a relative tolerance of ~6e-5 and coarser.
+TRIANGLES_PER_FILE_BYTE = 20
+MIN_TRIANGLE_BUDGET = 50_000
+
+
+def triangle_budget(file_bytes: int) -> int:
+    """Most triangles a CAD file of ``file_bytes`` may tessellate into (its
+    amplification bound, below the face cap)."""
+    return max(MIN_TRIANGLE_BUDGET, TRIANGLES_PER_FILE_BYTE * int(file_bytes))
+
+
+def check_amplification(triangles: float, file_bytes: int, fmt: str, deflection: float,
+                        diag: float, estimated: bool) -> None:
+    """``cad-tolerance-too-fine`` when ``triangles`` (made, or estimated by the probe)
+    pass :func:`triangle_budget`: the floor on the tolerance relative to the model's
+    size and its file's. The coarsest tolerance suggested assumes doubly curved faces
+    (triangles ~ 1 / d), the ones a fine tolerance multiplies most."""
+    budget = triangle_budget(file_bytes)
+    if triangles <= budget:
+        return
+    floor = deflection * triangles / budget
+    made = "would make about" if estimated else "makes"
+    raise MeshError(
+        f"tessellating this {file_bytes}-byte {fmt.upper()} model at a chordal tolerance "
+        f"of {deflection:.3g} mm ({deflection / diag:.2g} of its diagonal) {made} "
+        f"{triangles:.0f} triangles; a file this size may make at most {budget} "
+        f"(max({MIN_TRIANGLE_BUDGET}, {TRIANGLES_PER_FILE_BYTE} per byte)): use a "
+        f"tolerance of at least {floor:.3g} mm (relative {floor / diag:.2g})",
+        code="cad-tolerance-too-fine", limit=round(floor, 6),
+        relative_limit=float(f"{floor / diag:.3g}"), triangle_budget=budget,
+    )
 
 
 def _check_estimate(

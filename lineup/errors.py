@@ -43,6 +43,14 @@ class MeshTooLargeError(MeshError):
     status = 413
 
 
+class CadBusyError(MeshError):
+    """Every CAD tessellation slot of this process stayed taken (not the file's fault:
+    503 with ``retry_after_seconds``, which the service sends as ``Retry-After``)."""
+
+    code = "cad-busy"
+    status = 503
+
+
 class TopologyMismatchError(LineupInputError):
     """Two meshes that must share connectivity do not."""
 

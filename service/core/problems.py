@@ -263,9 +263,11 @@ def install_problem_handlers(app: FastAPI) -> None:
     @app.exception_handler(LineupInputError)
     async def _input_error(request: Request, exc: LineupInputError) -> JSONResponse:
         fields = from_input_error(exc)
+        retry = fields.get("retry_after_seconds")  # a busy server (cad-busy): when to retry
         return problem_response(
             fields.pop("status"), fields.pop("code"), fields.pop("detail"),
-            instance=request.url.path, **fields,
+            instance=request.url.path,
+            headers={"Retry-After": str(retry)} if isinstance(retry, int) else None, **fields,
         )
 
     @app.exception_handler(RequestValidationError)
