@@ -170,6 +170,14 @@ class Settings(BaseSettings):
         7.0, gt=0, description="Days job records, and Celery's own results, are kept."
     )
     worker_concurrency: int = Field(1, ge=1, description="Processes per `lineup worker`.")
+    worker_memory_bytes: int | None = Field(
+        None, gt=0,
+        description="Memory one job may use (jobs.budget): a job estimated above it is a "
+        "413 job-too-large at submit, and each job runs capped a little above its own "
+        "estimate, never above this. Default: 75 % of the machine's (or its cgroup's) "
+        "memory / worker_concurrency, read where the setting is used; set it when the API "
+        "and the workers run on different machines.",
+    )
     enable_test_tasks: bool = Field(
         False, description="Accept the test-only `sleep` job kind (never in production)."
     )
@@ -269,6 +277,13 @@ class Settings(BaseSettings):
     def store_location(self) -> str:
         """What :func:`lineup.store.open_store` is given."""
         return self.store_url or str(self.data_dir)
+
+    @property
+    def job_memory_budget(self) -> int:
+        """Bytes one job may use (:func:`jobs.budget.worker_budget`)."""
+        from jobs.budget import worker_budget  # lazy: the model imports the library
+
+        return worker_budget(self.worker_memory_bytes, self.worker_concurrency)
 
     @property
     def webhook_networks(self) -> list[Network]:

@@ -1,11 +1,15 @@
 """How long a job will take, said when it is submitted: ``estimated_seconds``.
 
-The estimate is the sum of the predicted costs of the job's eigensolves
+The estimate is the sum of the predicted costs of the job's stages: its eigensolves
 (:func:`lineup.spectral.basis.predict_seconds`, the measured cost model ``eigsh ~ n k^2``,
-``dense ~ n^3``) plus small measured constants for everything else, from the request's
-parameters and the input meshes' sizes only (no computation). It is the quiet-machine
-figure: under load the same solves took 2-13x longer here (docs/queue.md), which is
-why the public number is called an estimate and the progress keeps moving past it.
+``dense ~ n^3``; a band or ramp past the prototypes' cached modes recomputes their
+bases, dense at ``k = n``), the fit of a style of another connectivity
+(:func:`fit_seconds`), a stylization's steps and per-vertex stages, plus small measured
+constants for everything else, from the request's parameters and the input meshes'
+sizes only (no computation); ``bench/estimates.py`` compares it with the actual. It is
+the quiet-machine figure: under load the same solves took 2-13x longer here
+(docs/queue.md), which is why the public number is called an estimate and the progress
+keeps moving past it.
 
 A long estimate comes with a note naming what is faster, when there is something:
 ``solver="fast"`` (the Chebyshev filter: no eigenvectors above the band's lower edge)
@@ -17,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from lineup.neural.params import SECONDS_PER_CONTENT, SECONDS_PER_FACE_ITERATION
 from lineup.spectral import multilevel
 from lineup.spectral.basis import predict_seconds
 from lineup.spectral.mixing import FAST_EXACT_MAX_K
@@ -32,6 +37,15 @@ FIXED_S = 0.2  # loading inputs, writing results
 #: one fine member's prolongation, GLB and member files: 5 members of 1.56M vertices
 #: took 6.7 s + 21 s of GLB (bench/scale.py, load 7-8), 3.6e-6 s per vertex
 MEMBER_S_PER_VERTEX = 3.6e-6
+#: the fit of a style of another connectivity (lineup.fit): a fixed part (the frame's
+#: four sign choices each scored by a short prior fit, the template's targets) and a
+#: part per input vertex: 13.5 s for a 98k-vertex input at load ~3.5 (docs/fit.md),
+#: 10 s for the 6k-vertex cars (issue 20: a line-up's fit stage took 11.5 s)
+FIT_FIXED_S = 9.0
+FIT_S_PER_VERTEX = 5e-5
+#: a stylization's work per content vertex beyond the Adam steps on the working mesh
+#: (resampling, features, the transfer's solve to the user's mesh)
+STYLIZE_S_PER_CONTENT_VERTEX = 2e-5
 
 
 @dataclass(frozen=True)
@@ -56,8 +70,14 @@ def level_size(n: int, top: int | None) -> int:
     return min(n, multilevel.COARSE_MIN_MODES_RATIO * top)
 
 
+def fit_seconds(n: int) -> float:
+    """Seconds of one fit of an ``n``-vertex input onto the family's template."""
+    return FIT_FIXED_S + FIT_S_PER_VERTEX * n
+
+
 def spectral_estimate(
-    n: int, params: dict[str, Any], *, prototypes: int, prototype_bases_ready: bool
+    n: int, params: dict[str, Any], *, prototypes: int, prototype_bases_ready: bool,
+    bases_k: int | None = None,
 ) -> Estimate:
     """A line-up (``prototypes`` > 0) or a mix (``prototypes`` = 1, content basis needed).
 
@@ -80,13 +100,17 @@ def spectral_estimate(
     own_style = method in ("spectral", "spectral-combinatorial")
     style_s = predict_seconds(n, min(n, max(k_style, 1))) if own_style else 0.0
     proto_k = kc if method == "spectral" else max(kc, ks)
-    proto_s = 0.0 if prototype_bases_ready else prototypes * predict_seconds(n, proto_k)
+    # ready bases serve only the modes they have: a band past them (a huge ramp, the
+    # whole spectrum) recomputes every member's basis, dense at k = n
+    ready = prototype_bases_ready and (bases_k is None or bases_k >= proto_k)
+    proto_s = 0.0 if ready else prototypes * predict_seconds(n, proto_k)
     total = FIXED_S + style_s + proto_s + per_member * max(prototypes, 1)
     note = None
     if total > LONG_SECONDS:
         if own_style and not fast and ks > FAST_EXACT_MAX_K:
             faster = spectral_estimate(n, {**params, "route": "fast"}, prototypes=prototypes,
-                                       prototype_bases_ready=prototype_bases_ready)
+                                       prototype_bases_ready=prototype_bases_ready,
+                                       bases_k=bases_k)
             note = (f"about {total:.0f} s: the style band needs {ks} eigenvectors of a "
                     f"{n}-vertex mesh; route 'fast' (Chebyshev filter, deviation ~3e-4 of "
                     f"the diagonal) takes about {faster.seconds:.0f} s")
@@ -99,24 +123,46 @@ def spectral_estimate(
 
 
 def estimate(kind: str, params: dict[str, Any], n: int | None, *,
-             members: int = 1, bases_ready: bool = False) -> Estimate | None:
-    """The estimate of one job, or None when there is none to give (test kinds)."""
+             members: int = 1, bases_ready: bool = False, bases_k: int | None = None,
+             fit_n: int | None = None, content_vertices: int | None = None
+             ) -> Estimate | None:
+    """The estimate of one job, or None when there is none to give (test kinds).
+
+    ``bases_k``: the modes of a prototype set's ready bases (ready when given);
+    ``fit_n``: vertices of a style fitted onto the family first (its fit is a stage
+    of the line-up's estimate); ``content_vertices``: a stylization's largest content.
+    """
     if kind == "stylization":
-        steps = int(params.get("iterations", 300))
-        return Estimate(FIXED_S + members * steps * NEURAL_STEP_S)
+        return Estimate(FIXED_S + members * _stylize_seconds(params, content_vertices))
     if n is None or n < 1:
         return None
+    if kind == "fit":
+        return Estimate(FIXED_S + fit_seconds(n))
     if kind == "lineup":
-        return spectral_estimate(n, params, prototypes=members, prototype_bases_ready=bases_ready)
+        est = spectral_estimate(n, params, prototypes=members,
+                                prototype_bases_ready=bases_ready or bases_k is not None,
+                                bases_k=bases_k)
+        if fit_n:
+            return Estimate(est.seconds + fit_seconds(fit_n), est.note)
+        return est
     if kind == "mix":
         return spectral_estimate(n, params, prototypes=1, prototype_bases_ready=False)
     if kind == "basis":
         k = params.get("k") or 100
         if params.get("level", "auto") == "auto":
             n = level_size(n, params.get("band_top") or k)
-        return Estimate(FIXED_S + predict_seconds(n, k))
+        return Estimate(FIXED_S + predict_seconds(n, k, params.get("eigensolver") or "auto"))
     if kind == "prototype-set":  # bases on the level of the paper's bands, as the job does
         n = level_size(n, multilevel.band_top(MixWeights(), n))
         return Estimate(FIXED_S + members * predict_seconds(n, params.get("k") or 100))
     return None
 
+
+def _stylize_seconds(params: dict[str, Any], content_vertices: int | None) -> float:
+    """One content: the neural model of :func:`lineup.neural.params.estimate_seconds`
+    (iterations x working faces) or cubic's steps, plus the per-vertex stages."""
+    steps = int(params.get("iterations", 300))  # the settings the caller gave, or defaults
+    faces = int(params.get("target_faces", 2000))
+    work = steps * faces * SECONDS_PER_FACE_ITERATION if params.get("method") != "cubic" \
+        else steps * NEURAL_STEP_S
+    return SECONDS_PER_CONTENT + work + STYLIZE_S_PER_CONTENT_VERTEX * (content_vertices or 0)

@@ -12,7 +12,10 @@ the Celery tasks in :mod:`worker.tasks` only call it. It
    :class:`~jobs.leases.JobWatch` (lease renewal, cancel and soft time limit
    enforced even inside native code) with a :class:`~worker.context.Reporter` that
    writes progress into the record and raises :class:`~worker.context.JobCanceled` at
-   the next progress report after a cancel request;
+   the next progress report after a cancel request, under the job's memory cap
+   (:class:`worker.memory.JobMemory`: :func:`jobs.budget.job_cap` of the record's
+   ``memory_estimate_bytes``; an allocation past it fails the job
+   ``job-exceeded-memory``, not retried, and the process runs the next job);
 4. ends the record, fenced by its attempt (a re-queued runner cannot overwrite its
    successor): succeeded with the result model's JSON; failed with an ``input``
    problem for :class:`~lineup.errors.LineupInputError` or params the contract
@@ -39,6 +42,7 @@ from pydantic import ValidationError
 from redis.exceptions import RedisError
 
 from jobs import metrics
+from jobs.budget import CAP_FACTOR, CAP_SLACK_BYTES, gib, job_cap
 from jobs.config import Settings, get_settings
 from jobs.contract import parse_params
 from jobs.leases import JobWatch, claim
@@ -50,6 +54,7 @@ from lineup.errors import LineupInputError
 from lineup.store import ArtifactStore
 from worker.context import JobCanceled, JobContext, JobKindSpec, Reporter
 from worker.kinds import KINDS
+from worker.memory import JobMemory, is_memory_error
 
 __all__ = ["JobCanceled", "JobContext", "Reporter", "kinds_for", "run_job"]
 
@@ -120,16 +125,33 @@ def _poison(attempt: int, s: Settings) -> dict[str, Any]:
 
 
 def _handle(rec: JobRecord, s: Settings, jobs: JobStore, store: ArtifactStore,
-            watch: JobWatch) -> dict[str, Any]:
-    """The kind's handler on the record's typed params: the result's JSON form."""
+            watch: JobWatch, mem: JobMemory) -> dict[str, Any]:
+    """The kind's handler on the record's typed params, under the job's memory cap
+    (``mem``): the result's JSON form."""
     spec = kinds_for(s).get(rec.kind)
     if spec is None:
         raise LineupInputError(f"unknown job kind {rec.kind!r}", code="unknown-kind")
     params = parse_params(rec.kind, rec.params, s.enable_test_tasks)
     ctx = JobContext(rec, params, jobs, store, s, Reporter(jobs, rec.id, stop=watch.lost))
     ctx.progress(0.0, "starting")
-    result = spec.run(ctx)
+    with mem:
+        result = spec.run(ctx)
     return result.model_dump(mode="json", by_alias=True, exclude_none=True)
+
+
+def _memory_problem(rec: JobRecord, mem: JobMemory) -> dict[str, Any]:
+    """A job that met its memory cap: its estimate was wrong; the worker lives."""
+    cap, est = mem.cap_bytes or 0, rec.memory_estimate_bytes
+    rec.memory_peak_bytes = mem.peak_bytes
+    log.warning("job exceeded its memory cap of %s", gib(cap))
+    said = f"it was estimated at {gib(est)}, " if est else ""
+    return problem(
+        "job-exceeded-memory", "Job exceeded its memory", 413,
+        f"the job needed more memory than its cap of {gib(cap)} ({said}the cap is "
+        f"{CAP_FACTOR:g} x the estimate + {CAP_SLACK_BYTES // 2**20} MiB); it is not "
+        "retried: make it smaller (fewer modes, a smaller mesh, narrower bands)",
+        "input", cap_bytes=cap, estimated_bytes=est, peak_bytes=mem.peak_bytes,
+    )
 
 
 def _execute(
@@ -143,8 +165,9 @@ def _execute(
     if attempt > s.max_attempts:
         return "failed", _poison(attempt, s)
     t0 = time.perf_counter()
+    mem = JobMemory(job_cap(rec.memory_estimate_bytes, s.job_memory_budget))
     try:
-        result = _handle(rec, s, jobs, store, watch)
+        result = _handle(rec, s, jobs, store, watch, mem)
     except JobCanceled:
         log.info("job canceled")
         return "canceled", None
@@ -165,6 +188,8 @@ def _execute(
         log.warning("job interrupted: Redis unreachable; it will be re-queued")
         return "retry", None
     except Exception as exc:  # noqa: BLE001 - any fault ends the job, never the worker
+        if is_memory_error(exc):
+            return "failed", _memory_problem(rec, mem)
         if isinstance(exc, SoftTimeLimitExceeded):
             return "failed", time_limit_problem(s.task_soft_time_limit)
         log.exception("job failed with an internal error")
@@ -174,7 +199,9 @@ def _execute(
             f"the server log has the details under job id {rec.id}",
             "internal", exception=type(exc).__name__,
         )
-    log.info("job succeeded in %.2f s", time.perf_counter() - t0)
+    log.info("job succeeded in %.2f s (memory peak %s)", time.perf_counter() - t0,
+             gib(mem.peak_bytes))
+    rec.memory_peak_bytes = mem.peak_bytes
     return "succeeded", result
 
 
@@ -196,6 +223,8 @@ def _finish(jobs: JobStore, rec: JobRecord, attempt: int, status: str, payload: 
             if spec is not None:
                 _after(spec, rec, jobs, "ready" if status == "succeeded" else status,
                        payload if status == "succeeded" else None)
+            if rec.memory_peak_bytes is not None:
+                _record_peak(jobs, rec.id, rec.memory_peak_bytes)
             if status == "succeeded":
                 jobs.mark_succeeded(rec.id, payload, attempt=attempt)
             elif status == "failed":
@@ -208,6 +237,11 @@ def _finish(jobs: JobStore, rec: JobRecord, attempt: int, status: str, payload: 
                 log.error("could not record the job's end: Redis unreachable")
                 return
             time.sleep(0.5)
+
+
+def _record_peak(jobs: JobStore, job_id: str, peak: int) -> None:
+    """The memory peak the job's run reached, in its record (bench/estimates.py)."""
+    jobs.update(job_id, lambda r: setattr(r, "memory_peak_bytes", peak))
 
 
 def _mesh_keys(inputs: dict[str, Any]) -> list[str]:

@@ -28,6 +28,9 @@ class SleepParams(ContractModel):
     block: bool = Field(False, description="One uninterruptible sleep, no progress reports.")
     hold_gil: int | None = Field(
         None, ge=0, description="Compute 7 ** hold_gil: holds the GIL that long.")
+    allocate_mb: int = Field(
+        0, ge=0, le=65536, description="Allocate (and touch) this many MiB first: the "
+        "memory cap's tests.")
 
 
 class SleepResult(ContractModel):

@@ -121,6 +121,10 @@ class JobRecord(BaseModel):
     #: what is faster when that is long
     estimate_s: float | None = None
     estimate_note: str | None = None
+    #: predicted peak bytes (jobs.budget), set at submit: the worker caps the job a
+    #: little above it; and the peak the job's run reached (sampled by the worker)
+    memory_estimate_bytes: int | None = None
+    memory_peak_bytes: int | None = None
     #: a one-off webhook notified when the job ends (its secret: jobs.webhooks)
     callback_url: str | None = None
 

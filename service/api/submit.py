@@ -30,11 +30,11 @@ from fastapi import Depends, Header, Request, Response
 
 from jobs.contract import ContractModel
 from jobs.dispatch import submit
-from jobs.estimates import Estimate, estimate
 from jobs.store import JobRecord, body_hash
 from jobs.views import job_public
 from jobs.webhooks import WebhookStore, WebhookURLError, check_url, new_secret
 from service.api.deps import AppContext, Ctx, JsonBody, Tenant
+from service.api.sizing import check_memory, estimates
 from service.core.problems import ApiProblem, problem_responses
 from service.models import JobPublic
 
@@ -108,9 +108,11 @@ def submit_job(
     stored = params.model_dump(mode="json")
     record = JobRecord(tenant=tenant, kind=kind, inputs=inputs, params=stored,
                        callback_url=callback_url)
-    est = _estimate(ctx, tenant, kind, stored, inputs)
+    est, memory = estimates(ctx, tenant, kind, stored, inputs)
     if est is not None:
         record.estimate_s, record.estimate_note = round(est.seconds, 1), est.note
+    check_memory(ctx, memory)  # 413 before anything is stored: never a job that will OOM
+    record.memory_estimate_bytes = memory.bytes if memory is not None else None
     check_quota(ctx, tenant, record)
     secret = None
     if callback_url is not None:
@@ -189,22 +191,6 @@ def register_callback(ctx: AppContext, job_id: str, url: str) -> str:
     WebhookStore(ctx.redis, ctx.settings.namespace, ctx.settings.result_ttl_seconds
                  ).set_callback(job_id, url, secret)
     return secret
-
-
-def _estimate(
-    ctx: AppContext, tenant: str, kind: str, params: dict[str, Any], inputs: dict[str, Any]
-) -> Estimate | None:
-    """The cost-model estimate from the inputs' sizes (catalogue reads only)."""
-    mesh_id = params.get("style_mesh") or params.get("content_mesh") or params.get("mesh_id")
-    mesh = ctx.jobs.get_mesh(mesh_id, tenant) if isinstance(mesh_id, str) else None
-    n = mesh.n_vertices if mesh is not None else None
-    members = len(inputs.get("prototypes") or inputs.get("content") or inputs.get("members")
-                  or {}) or 1
-    ready = False
-    if isinstance(params.get("prototype_set"), str):
-        pset = ctx.jobs.get_prototype_set(params["prototype_set"], tenant)
-        ready = pset is not None and pset.basis_status == "ready"
-    return estimate(kind, params, n, members=members, bases_ready=ready)
 
 
 #: How long a request waits for the record of the concurrent request that holds its key.

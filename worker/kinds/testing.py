@@ -5,7 +5,8 @@ It sleeps in steps and can crash or fail on demand, which the queue's reliabilit
 tests need: ``crash`` SIGKILLs its own process (a poison job), ``fail`` ("input" |
 "internal"), ``ignore_soft_limit`` swallows the soft-limit signal, ``block`` is one
 uninterruptible sleep without progress reports, ``hold_gil`` (an exponent:
-``7 ** hold_gil`` holds the GIL for seconds, so no thread of the process runs).
+``7 ** hold_gil`` holds the GIL for seconds, so no thread of the process runs),
+``allocate_mb`` holds that much memory while it sleeps (the memory cap's tests).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ def run(ctx: JobContext[SleepParams]) -> SleepResult:
         raise LineupInputError("the test asked for an input error", code="test-input-error")
     if p.fail == "internal":
         raise RuntimeError("the test asked for an internal error")
+    held = bytearray(p.allocate_mb * 2**20) if p.allocate_mb else None  # zeroed: touched
     if p.hold_gil:  # a long C call that never releases the GIL (7**n in CPython)
         ctx.progress(0.0, "holding the GIL", {"pid": os.getpid()})
         _ = 7 ** p.hold_gil
@@ -44,6 +46,7 @@ def run(ctx: JobContext[SleepParams]) -> SleepResult:
             if not p.ignore_soft_limit:
                 raise
     ctx.progress.check_cancel()
+    del held
     out = SleepResult(slept=p.seconds, pid=os.getpid(),
                       json=ctx.put_json("sleep.json", ctx.record.params))
     # every completed run of a test job: the chaos test counts duplicates with it

@@ -1,0 +1,88 @@
+"""A job's size at submit: the inputs' vertex counts from the catalogue, the time and
+memory estimates from them (:mod:`jobs.estimates`, :mod:`jobs.budget`), and the 413
+of a job whose memory estimate is over what a worker has.
+
+Catalogue reads only, no computation. A line-up whose style has another connectivity
+than its prototypes is fitted first (``fit`` ``auto``): its solves then run on the
+prototypes' size, and the fit of the style is a stage of its own in both estimates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from jobs.budget import MemoryEstimate, gib, memory_estimate
+from jobs.estimates import Estimate, estimate
+from service.api.deps import AppContext
+from service.core.problems import ApiProblem
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """What the estimates need of a job's inputs."""
+
+    n: int | None  # vertices the solves run on
+    members: int
+    fit_n: int | None = None  # vertices of a style fitted first
+    content_vertices: int | None = None  # a stylization's largest content
+    bases_k: int | None = None  # modes of a prototype set's ready bases
+
+
+def job_sizes(ctx: AppContext, tenant: str, kind: str, params: dict[str, Any],
+              inputs: dict[str, Any]) -> Sizes:
+    def vertices(mesh_id: Any) -> int | None:
+        rec = ctx.jobs.get_mesh(mesh_id, tenant) if isinstance(mesh_id, str) else None
+        return rec.n_vertices if rec is not None else None
+
+    def topology(mesh_id: Any) -> str | None:
+        rec = ctx.jobs.get_mesh(mesh_id, tenant) if isinstance(mesh_id, str) else None
+        return rec.topology_id if rec is not None else None
+
+    members = len(inputs.get("prototypes") or inputs.get("content") or inputs.get("members")
+                  or {}) or 1
+    bases_k = None
+    if isinstance(params.get("prototype_set"), str):
+        pset = ctx.jobs.get_prototype_set(params["prototype_set"], tenant)
+        if pset is not None and pset.basis_status == "ready":
+            bases_k = pset.basis_k or ctx.settings.prototype_basis_k
+    if kind == "stylization":
+        counts = [vertices(m) for m in (params.get("content_meshes") or {}).values()]
+        largest = max((c for c in counts if c), default=None)
+        return Sizes(largest, members, content_vertices=largest)
+    main = params.get("style_mesh") or params.get("content_mesh") or params.get("mesh_id")
+    n = vertices(main)
+    fit_n = None
+    protos = list((params.get("prototype_meshes") or {}).values())
+    if kind == "lineup" and protos and params.get("fit", "auto") != "never" \
+            and topology(main) not in (None, topology(protos[0])):
+        fit_n, n = n, vertices(protos[0]) or n
+    if kind == "fit":
+        fit_n = n
+    return Sizes(n, members, fit_n, bases_k=bases_k)
+
+
+def estimates(ctx: AppContext, tenant: str, kind: str, params: dict[str, Any],
+              inputs: dict[str, Any]) -> tuple[Estimate | None, MemoryEstimate | None]:
+    """The time and memory estimates of a job about to be submitted."""
+    z = job_sizes(ctx, tenant, kind, params, inputs)
+    seconds = estimate(kind, params, z.n, members=z.members, bases_k=z.bases_k,
+                       fit_n=z.fit_n, content_vertices=z.content_vertices)
+    memory = memory_estimate(kind, params, z.n, members=z.members, fit_n=z.fit_n,
+                             content_vertices=z.content_vertices)
+    return seconds, memory
+
+
+def check_memory(ctx: AppContext, est: MemoryEstimate | None) -> None:
+    """413 ``job-too-large`` when the job's memory estimate is over what one job may
+    use on a worker (``LINEUP_WORKER_MEMORY_BYTES`` or its derived default)."""
+    if est is None:
+        return
+    budget = ctx.settings.job_memory_budget
+    if est.bytes > budget:
+        raise ApiProblem(
+            413, "job-too-large",
+            f"this job would need about {gib(est.bytes)} of memory ({est.stage}); a "
+            f"worker gives one job at most {gib(budget)}: {est.advice}",
+            estimated_bytes=est.bytes, limit_bytes=budget, stage=est.stage,
+        )

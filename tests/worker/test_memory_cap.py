@@ -1,0 +1,70 @@
+"""A job runs under a memory cap a little above its estimate (worker.memory); a wrong
+estimate fails that job ``job-exceeded-memory`` -- not retried -- and the same worker
+process runs the next job (issue 20). Real Redis, a real ``celery worker``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from jobs.budget import CAP_FACTOR, CAP_SLACK_BYTES, job_cap
+from jobs.dispatch import submit
+from jobs.runtime import get_job_store
+from jobs.store import JobRecord, JobStatus, wait_for
+from tests.queue_fixtures import WorkerPool, make_settings, purge
+from worker.memory import JobMemory, is_memory_error
+
+pytestmark = pytest.mark.integration
+
+MIB = 2**20
+
+
+def test_an_allocation_past_the_cap_is_a_memory_error_and_the_cap_goes_away() -> None:
+    with JobMemory(64 * MIB) as mem:
+        with pytest.raises(MemoryError) as ei:
+            bytearray(256 * MIB)
+        assert is_memory_error(ei.value)
+        ok = bytearray(16 * MIB)
+    assert mem.peak_bytes >= 16 * MIB
+    del ok
+    after = bytearray(256 * MIB)  # the soft limit is back where it was
+    assert len(after) == 256 * MIB
+    assert is_memory_error(RuntimeError("DefaultCPUAllocator: can't allocate memory: ..."))
+    assert not is_memory_error(RuntimeError("something else"))
+
+
+def test_a_job_over_its_cap_fails_cleanly_and_the_worker_runs_the_next(
+    pool: WorkerPool, tmp_path: Path
+) -> None:
+    """Estimated at 1 MiB, the cap is 1.5 x 1 MiB + 256 MiB = 257.5 MiB; the job holds
+    1024 MiB -> job-exceeded-memory after one attempt; a 32 MiB job then succeeds in
+    the same pool process (same pid), and a job without an estimate runs under the
+    worker's budget."""
+    s = make_settings(tmp_path, worker_memory_bytes=4096 * MIB)
+    jobs = get_job_store(s)
+    try:
+        pool.start(s)
+        big = JobRecord(tenant="t-mem", kind="sleep", memory_estimate_bytes=MIB,
+                        params={"seconds": 0.2, "allocate_mb": 1024})
+        rec = wait_for(jobs, submit(jobs, big, s).id, timeout=60)
+        assert rec.status is JobStatus.failed, rec
+        err = rec.error
+        assert err["code"] == "job-exceeded-memory" and err["kind"] == "input"
+        assert err["cap_bytes"] == job_cap(MIB, 4096 * MIB) == int(CAP_FACTOR * MIB) + \
+            CAP_SLACK_BYTES
+        assert err["estimated_bytes"] == MIB and rec.attempts == 1
+        small = JobRecord(tenant="t-mem", kind="sleep", memory_estimate_bytes=64 * MIB,
+                          params={"seconds": 0.2, "allocate_mb": 32})
+        ok = wait_for(jobs, submit(jobs, small, s).id, timeout=60)
+        assert ok.status is JobStatus.succeeded, ok.error
+        assert ok.memory_peak_bytes is not None and ok.memory_peak_bytes >= 32 * MIB
+        free = JobRecord(tenant="t-mem", kind="sleep", params={"seconds": 0.1, "n": 1})
+        done = wait_for(jobs, submit(jobs, free, s).id, timeout=60)
+        assert done.status is JobStatus.succeeded
+        # the pool process that met the cap ran both later jobs: it lived on
+        assert rec.worker == ok.worker == done.worker is not None
+        assert done.result["pid"] == ok.result["pid"]
+    finally:
+        pool.stop_all()
+        purge(s)
