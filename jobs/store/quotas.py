@@ -8,6 +8,7 @@ only reads it, pruning what ended by another path.
 from __future__ import annotations
 
 from jobs.store.lifecycle import Lifecycle
+from jobs.store.models import utcnow
 from jobs.store.part import text
 
 
@@ -17,8 +18,11 @@ class Quotas(Lifecycle):
     def tenant_usage(self, tenant: str) -> tuple[int, float]:
         """``(jobs, estimated seconds)`` the tenant has queued or running right now.
 
-        Entries whose record ended or vanished by another path (a Redis restart, a
-        record deleted) are dropped on the way, so a quota never counts ghosts.
+        A queued job is charged its estimate; a running one its estimate or the time
+        it has taken so far, whichever is more (the charge settles with the actual:
+        an estimate that was low cannot be used to walk around the quota). Entries
+        whose record ended or vanished by another path (a Redis restart, a record
+        deleted) are dropped on the way, so a quota never counts ghosts.
         """
         active = self.keys.active(tenant)
         entries = [(text(i) or "", float(s))
@@ -31,6 +35,8 @@ class Quotas(Lifecycle):
                 stale.append(job_id)
                 continue
             count += 1
+            if rec.started_at is not None and rec.status.value == "running":
+                score = max(score, (utcnow() - rec.started_at).total_seconds())
             seconds += score
         if stale:
             self.r.zrem(active, *stale)
