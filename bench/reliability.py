@@ -417,6 +417,9 @@ def hostile_uploads(stack: Stack) -> list[dict[str, Any]]:
         {"primitives": [{"attributes": {"POSITION": 0}}]}], "nodes": [{"mesh": 0}],
         "scenes": [{"nodes": [0]}]}).encode()
     cases = [("2000-node instancing GLB", "bomb.glb", _instancing_bomb()),
+             # issue 20: under the vertex cap (1.82 M), parsed in the capped child by its
+             # estimated memory; a stylization of it is refused (413 job-too-large)
+             ("300-node instancing GLB", "instanced.glb", _instancing_bomb(300)),
              ("deeply nested .gltf JSON", "deep.gltf", deep),
              ("accessors without buffer views", "noview.gltf", no_views),
              ("OBJ 49 MB (under the caps)", "big.obj", _big_obj(49 * 2**20))]
@@ -429,6 +432,10 @@ def hostile_uploads(stack: Stack) -> list[dict[str, Any]]:
             try:
                 r = client.post("/v1/meshes", files={"file": (filename, data)})
                 status, code = r.status_code, r.json().get("code", "")
+                if status in (200, 201) and r.json().get("n_vertices", 0) > 10**6:
+                    job = client.post("/v1/stylizations", json={
+                        "content": r.json()["id"], "style": "cube"})
+                    code = f"{code} stylization {job.status_code} {job.json().get('code', '')}"
             except httpx.TransportError as exc:
                 status, code = 0, type(exc).__name__
             growth = rss.stop()

@@ -134,7 +134,8 @@ async def _require_multipart(request: Request) -> None:
         201: {"description": "Uploaded: a new mesh (Location: /v1/meshes/{id})."},
         200: {"description": "This tenant uploaded the same mesh before: the existing record.",
               "model": MeshPublic},
-        **problem_responses(400, 401, 413, 415, 422),
+        # 503: cad-busy (every CAD tessellation slot of this process taken; Retry-After)
+        **problem_responses(400, 401, 413, 415, 422, 503),
     },
 )
 async def upload_mesh(
