@@ -37,16 +37,19 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
+from jobs.estimates import level_size
 from lineup.meshio.limits import estimate_load_bytes
 from lineup.spectral import multilevel
-from lineup.spectral.basis import DENSE_MAX_N, choose_solver, eigsh_bytes
+from lineup.spectral.basis import choose_solver, eigsh_bytes
+from lineup.spectral.mixing import FAST_EXACT_MAX_K
 from lineup.spectral.weights import MixWeights
 
 MIB = 2**20
 
 #: What a job adds to an idle pool process before its own data: numpy/scipy work
-#: arrays, trimesh, the store's buffers, a GLB being written (measured ~60-120 MB).
-JOB_FIXED_BYTES = 160 * MIB
+#: arrays, trimesh, the store's buffers, a GLB being written: a basis of 100 modes of the
+#: car peaked at 89 MB in all, a default line-up at 130 MB (bench/estimates.py).
+JOB_FIXED_BYTES = 96 * MIB
 #: The cotangent Laplacian and mass of one mesh with their COO / CSC copies.
 OPERATOR_BYTES_PER_VERTEX = 1_200
 #: A fit's working set per input vertex (targets, k-d trees, the prior's modes): 300 MB
@@ -58,6 +61,9 @@ TORCH_BYTES = 700 * MIB
 #: per content vertex: resampling, the facet / thin-plate transfer and the result mesh
 #: (the 1.82 M-vertex instanced car grew a worker to > 20 GB: ~11 kB a vertex).
 STYLIZE_BYTES_PER_VERTEX = 12_000
+#: A basis stored in the cache: its float32 copy and the npz writer's buffers (dense
+#: k = 5000 of the car peaked 1456 MB against 1251 MB without them).
+STORED_BYTES_PER_VALUE = 8
 #: Faces per vertex of a closed triangle mesh (Euler: F ~ 2V); the estimates use the
 #: real face count when the catalogue has it.
 FACES_PER_VERTEX = 2
@@ -94,18 +100,36 @@ def solve_bytes(n: int, k: int, eigensolver: str = "auto") -> int:
 
 
 def basis_job_bytes(n: int, k: int, eigensolver: str = "auto") -> int:
-    return mesh_bytes(n) + OPERATOR_BYTES_PER_VERTEX * n + solve_bytes(n, k, eigensolver)
+    """A basis computed and stored: the mesh, the operator, the solve and the cache's
+    float32 copy with its compression buffers."""
+    return (mesh_bytes(n) + OPERATOR_BYTES_PER_VERTEX * n + solve_bytes(n, k, eigensolver)
+            + STORED_BYTES_PER_VALUE * n * min(k, n))
 
 
 def _spectral(n: int, params: dict[str, Any], members: int, *, fit_n: int | None
               ) -> MemoryEstimate:
-    """A line-up or a mix: the largest of its solves, with the members' bases held."""
+    """A line-up or a mix: the largest of its solves, with the members' bases held.
+
+    The route is costed as :func:`jobs.estimates.spectral_estimate` costs it: ``auto``
+    and ``fast`` solve the style only up to its band's lower edge (+ the ramp) where
+    the band needs more than ``FAST_EXACT_MAX_K`` modes (the filter works on a few
+    vectors); a band reaching the top is then ``k = n``, the dense route."""
+    method = params.get("method") or "spectral"
+    if method == "mean":
+        meshes = (members + 1) * 2 * mesh_bytes(n)
+        return MemoryEstimate(JOB_FIXED_BYTES + meshes, f"{members + 1} meshes of {n} "
+                              "vertices", "use fewer members or a smaller mesh")
     w = MixWeights.parse(params.get("weights") or {})
-    level = n if (params.get("method") or "spectral") == "mean" else _level(n, w)
+    level = level_size(n, multilevel.band_top(w, n))
     kc, ks = w.content(level).k, w.style(level).k
-    k = max(kc, ks, 1)
-    solve = solve_bytes(level, k)
-    held = 8 * level * (kc * members + ks)
+    route = params.get("route", params.get("solver", "auto"))
+    fast = route in ("fast", "auto") and ks > FAST_EXACT_MAX_K
+    k_style = min(level, int(w.style_band[0] + w.ramp)) if fast else ks
+    own_style = method in ("spectral", "spectral-combinatorial")
+    proto_k = kc if method == "spectral" else max(kc, ks)
+    k = max(proto_k, k_style if own_style else 0, 1)
+    solve = solve_bytes(level, k) + STORED_BYTES_PER_VALUE * level * k
+    held = 8 * level * (proto_k * members + (k_style if own_style else 0))
     meshes = (members + 1) * 2 * mesh_bytes(n)  # inputs and their results
     parts = {"meshes": meshes, "eigensolve": solve, "bases": held,
              "operator": OPERATOR_BYTES_PER_VERTEX * level}
@@ -120,13 +144,6 @@ def _spectral(n: int, params: dict[str, Any], members: int, *, fit_n: int | None
               "spectrum is a dense solve of every mode" if dense
               else "use fewer members or a smaller mesh")
     return MemoryEstimate(int(total), stage, advice, parts)
-
-
-def _level(n: int, w: MixWeights) -> int:
-    top = multilevel.band_top(w, n)
-    if n <= multilevel.MULTILEVEL_MIN_N or top is None:
-        return n
-    return min(n, multilevel.COARSE_MIN_MODES_RATIO * top)
 
 
 def memory_estimate(kind: str, params: dict[str, Any], n: int | None, *,
@@ -160,10 +177,10 @@ def memory_estimate(kind: str, params: dict[str, Any], n: int | None, *,
             JOB_FIXED_BYTES + mesh_bytes(n) + solve,
             f"{min(k, level)} modes of a {level}-vertex mesh"
             + (" (a dense solve)" if dense else ""),
-            "ask for fewer modes (k)" + ("" if level <= DENSE_MAX_N else ""))
+            "ask for fewer modes (k)")
     if kind == "prototype-set":
         k = int(params.get("k") or 100)
-        level = _level(n, MixWeights())
+        level = level_size(n, multilevel.band_top(MixWeights(), n))
         total = JOB_FIXED_BYTES + members * mesh_bytes(n) + basis_job_bytes(level, k) \
             + 8 * level * k * members
         return MemoryEstimate(int(total), f"{members} bases of {k} modes",
