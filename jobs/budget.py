@@ -19,8 +19,8 @@ sizes only (no computation), built from the stages the job runs and measured her
   296-316 MB measured for a 98k-vertex input, docs/fit.md);
 * **a stylization**: torch and the network (:data:`TORCH_BYTES`) plus, per content
   vertex, the resampling, the transfer's solve and the result
-  (:data:`STYLIZE_BYTES_PER_VERTEX`; the 2000-face working mesh's activations are in
-  the fixed part).
+  (:data:`STYLIZE_BYTES_PER_VERTEX`, ~24 kB measured; the 2000-face working mesh's
+  activations are in the fixed part).
 
 Every estimate includes the worker's own fixed cost (:data:`JOB_FIXED_BYTES`: the
 imports a job pulls in beyond an idle pool process). At submit the API refuses a job
@@ -56,11 +56,13 @@ OPERATOR_BYTES_PER_VERTEX = 1_200
 #: for 98k vertices with the template's share (docs/fit.md).
 FIT_BYTES_PER_VERTEX = 2_500
 FIT_FIXED_BYTES = 200 * MIB
-#: torch, the MeshNet weights and the 2000-face working mesh's activations and grads.
-TORCH_BYTES = 700 * MIB
-#: per content vertex: resampling, the facet / thin-plate transfer and the result mesh
-#: (the 1.82 M-vertex instanced car grew a worker to > 20 GB: ~11 kB a vertex).
-STYLIZE_BYTES_PER_VERTEX = 12_000
+#: torch, the MeshNet weights and the 2000-face working mesh's activations and grads
+#: (importing lineup.neural.stylize: 68 MB).
+TORCH_BYTES = 160 * MIB
+#: per content vertex: resampling, the facet / thin-plate transfer and the result mesh,
+#: measured 25.7 / 21.2 / 23.7 kB a vertex on the car and its subdivisions (6k, 24k,
+#: 97k vertices); the 1.82 M-vertex instanced car grew a worker past 20 GB.
+STYLIZE_BYTES_PER_VERTEX = 24_000
 #: A basis stored in the cache: its float32 copy and the npz writer's buffers (dense
 #: k = 5000 of the car peaked 1456 MB against 1251 MB without them).
 STORED_BYTES_PER_VALUE = 8

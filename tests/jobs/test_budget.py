@@ -39,8 +39,8 @@ def test_a_huge_ramp_is_a_dense_lineup_and_says_what_to_change() -> None:
 
 
 def test_the_instanced_car_stylization_is_over_a_24_gb_machine() -> None:
-    """The 1.82 M-vertex stylization of issue 20 grew a worker to 21 GB: estimated
-    160 MB + 700 MB + 12 kB x 1 824 600 = 22.8 GB > 0.75 x 24 GB / 1 worker."""
+    """The 1.82 M-vertex stylization of issue 20 grew a worker past 20 GB: estimated
+    96 MiB + 160 MiB + 24 kB x 1 824 600 = 44 GB > 0.75 x 24 GB / 1 worker."""
     est = memory_estimate("stylization", {}, None, content_vertices=300 * N)
     assert est.bytes == JOB_FIXED_BYTES + TORCH_BYTES + STYLIZE_BYTES_PER_VERTEX * 300 * N
     assert est.bytes > worker_budget(None, 1) or machine_memory_bytes() > 30 * 2**30
