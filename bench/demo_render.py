@@ -78,12 +78,12 @@ def main() -> int:
             cache.get_or_compute(p, 100)
         rows.append(("prototype bases k=100 (once, cached)", time.perf_counter() - t0, ""))
         t0 = time.perf_counter()
-        fast = style_lineup(style, protos, weights, solver="fast", cache=cache)
+        fast = style_lineup(style, protos, weights, route="fast", cache=cache)
         t_fast = time.perf_counter() - t0
         rows.append(("line-up, fast route (eigsh + Chebyshev)", t_fast, "unseen style"))
         if args.exact:
             t0 = time.perf_counter()
-            exact = style_lineup(style, protos, weights, solver="exact", cache=cache)
+            exact = style_lineup(style, protos, weights, route="exact", cache=cache)
             t_exact = time.perf_counter() - t0
             dev = max(
                 float(np.linalg.norm(a.mesh.vertices - b.mesh.vertices, axis=1).max())

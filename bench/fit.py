@@ -141,8 +141,8 @@ def chamfer_meshes(A: np.ndarray, B: np.ndarray, F: np.ndarray) -> float:
 
 def style_fidelity(content: Mesh, fitted: np.ndarray, truth: np.ndarray) -> float:
     w = {"content_band": (0, 100), "style_band": (100, 3000)}
-    m_true = mix(content, content.with_vertices(truth), w, solver="fast")
-    m_fit = mix(content, content.with_vertices(fitted), w, solver="fast")
+    m_true = mix(content, content.with_vertices(truth), w, route="fast")
+    m_fit = mix(content, content.with_vertices(fitted), w, route="fast")
     return chamfer_meshes(m_fit, m_true, content.faces) / chamfer_meshes(
         content.vertices, m_true, content.faces
     )

@@ -2,7 +2,7 @@
 
 One table per size (6k, 25k, 100k, 400k, 1.6M = the built-in family subdivided 0..4
 times by ``lineup.spectral.multilevel.subdivide``; style car ``gt``, the five
-prototypes, the paper's bands [0, 100) / [100, 3000), default ``solver="auto"``):
+prototypes, the paper's bands [0, 100) / [100, 3000), default ``route="auto"``):
 
 * prototype-set preparation (``prepare_prototypes``: the bases a line-up reads, into a
   fresh cache);
@@ -231,7 +231,7 @@ def run_one(level: int, work: Path, remix_dir: Path, quick: bool, baseline_max: 
                      f"{t_gain * 1e3:.1f} ms", "median of 11, gain-1 parts reused" + prolong))
         result["remix_s"], result["remix_gain_s"] = t_remix, t_gain
         if level == 0 and not decimated_family:
-            t_ex, exact = _timed(lambda: style_lineup(style, protos, w, solver="exact",
+            t_ex, exact = _timed(lambda: style_lineup(style, protos, w, route="exact",
                                                       cache=remix_cache))
             dev = np.concatenate([
                 np.linalg.norm(a.mesh.vertices - b.mesh.vertices, axis=1) / b.mesh.diagonal
@@ -261,7 +261,7 @@ def run_one(level: int, work: Path, remix_dir: Path, quick: bool, baseline_max: 
                          _stats(dev)))
             result.update(level_dev_max=float(dev.max()), level_dev_median=float(np.median(dev)))
     if n <= baseline_max:
-        t_b, _ = _timed(lambda: compute_basis(style, 100, solver="eigsh"))
+        t_b, _ = _timed(lambda: compute_basis(style, 100, eigensolver="eigsh"))
         rows.append(("baseline: scipy eigsh shift-invert k=100 of the fine style",
                      f"{t_b:.2f} s", f"line-up / baseline = {t_line / t_b:.3f}"))
         result["baseline_s"] = t_b

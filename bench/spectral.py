@@ -160,7 +160,7 @@ def bench_mesh(
     add("Laplacian assembly (cotangent + Voronoi)", t)
 
     for k in basis_ks:
-        t, b = timed(lambda k=k: compute_basis(style, k, solver="auto"))
+        t, b = timed(lambda k=k: compute_basis(style, k, eigensolver="auto"))
         add(f"basis k={k} ({b.solver})", t)
 
     weights = weights or MixWeights()  # the paper's content [0, 100), style [100, 3000)
@@ -208,7 +208,7 @@ def bench_mesh(
         add("one full standard-form solve (evd)", t_std, vs_baseline=round(t_std / t_gen, 3))
         cache_a = fresh_cache()
         t_a, exact = timed(
-            lambda: style_lineup(style, prototypes, weights, solver="exact", cache=cache_a)
+            lambda: style_lineup(style, prototypes, weights, route="exact", cache=cache_a)
         )
         # the load changes by the minute: time the reference solve again right after
         t_std2, _ = timed(standard)
@@ -248,10 +248,10 @@ def bench_mesh(
     add("(b) line-up, 5 cars, default solver (auto)", t_b, **kw)
     # (c) shared basis: the Chebyshev parameters of each prototype are prototype
     # properties (computed once with its basis); warm them, then time
-    style_lineup(style, prototypes, weights, method="spectral-shared", solver="fast", cache=cache)
+    style_lineup(style, prototypes, weights, method="spectral-shared", route="fast", cache=cache)
     t_c, shared = timed(
         lambda: style_lineup(
-            style, prototypes, weights, method="spectral-shared", solver="fast", cache=cache
+            style, prototypes, weights, method="spectral-shared", route="fast", cache=cache
         ),
         repeat=3,
     )
@@ -377,8 +377,8 @@ def compare_own_shared(
     from lineup.spectral import mix
 
     extra = {
-        "shared_fast": mix(far, style, w, basis="shared", solver="fast", cache=cache),
-        "shared_top": mix(far, style, top, basis="shared", cache=cache),
+        "shared_fast": mix(far, style, w, method="spectral-shared", route="fast", cache=cache),
+        "shared_top": mix(far, style, top, method="spectral-shared", cache=cache),
     }
     paper, own, shared = compare_metrics(
         style, far, cache.get_or_compute(far, k), cache.get_or_compute(style, k), w, extra
@@ -488,7 +488,7 @@ def only_b(style: Mesh, protos: dict[str, Mesh], rounds: int) -> int:
         cache = BasisCache(LocalStore(Path(tmp)))
         t_prep, _ = timed(lambda: prepare_prototypes(protos, weights, cache=cache))
         log(f"prototype preparation (bases + calibration) {t_prep:.2f} s")
-        t_ex, exact = timed(lambda: style_lineup(style, protos, weights, solver="exact",
+        t_ex, exact = timed(lambda: style_lineup(style, protos, weights, route="exact",
                                                  cache=cache))
         log(f"exact line-up (dense style solve) {t_ex:.2f} s")
         for r in range(1, rounds + 1):
@@ -533,7 +533,7 @@ def only_a(style: Mesh, protos: dict[str, Mesh], rounds: int) -> int:
             c = BasisCache(LocalStore(Path(tmp) / f"r{r}"))
             for key in keys:
                 c.store.put_bytes(key, base.store.get_bytes(key))
-            t_a.append(timed(lambda c=c: style_lineup(style, protos, weights, solver="exact",
+            t_a.append(timed(lambda c=c: style_lineup(style, protos, weights, route="exact",
                                                       cache=c))[0])
             log(f"round {r}: full solve {t_std[-1]:.2f} s, exact line-up {t_a[-1]:.2f} s")
     ratio = min(t_a) / min(t_std)
