@@ -22,7 +22,6 @@ from . import calls
 from .auth import AsyncTokenProvider
 from .calls import Call, JobRef
 from .client import client_auth, client_headers
-from .errors import error_from_response
 from .retry import RetryPolicy
 from .types import Delivery, Job, Mesh, PrototypeSet, Webhook
 from .waiting import (
@@ -67,18 +66,16 @@ class AsyncLineupClient:
     async def call(self, call: Call) -> Any:
         attempt = 0
         while True:
+            resp, error = None, None
             try:
                 resp = await self._http.request(call.method, call.url, **call.kwargs)
             except httpx.TransportError as exc:
-                delay = self.retry.delay_after_error(attempt, exc, idempotent=call.idempotent)
-                if delay is None:
-                    raise
-            else:
-                delay = self.retry.delay_after_response(attempt, resp)
-                if delay is None:
-                    if resp.status_code >= 400:
-                        raise error_from_response(resp)
-                    return call.parse(resp)
+                error = exc
+            delay = self.retry.after_attempt(attempt, idempotent=call.idempotent,
+                                             response=resp, error=error)
+            if delay is None:
+                assert resp is not None
+                return call.parse(resp)
             await asyncio.sleep(delay)
             attempt += 1
 

@@ -12,7 +12,7 @@ import httpx
 from . import calls
 from .auth import BearerAuth, TokenProvider
 from .calls import Call, JobRef
-from .errors import LineupAPIError, error_from_response
+from .errors import LineupAPIError
 from .retry import RetryPolicy
 from .types import Delivery, Job, Mesh, PrototypeSet, Webhook
 from .waiting import (
@@ -86,18 +86,16 @@ class LineupClient:
     def _send(self, call: Call) -> httpx.Response:
         attempt = 0
         while True:
+            resp, error = None, None
             try:
                 resp = self._http.request(call.method, call.url, **call.kwargs)
             except httpx.TransportError as exc:
-                delay = self.retry.delay_after_error(attempt, exc, idempotent=call.idempotent)
-                if delay is None:
-                    raise
-            else:
-                delay = self.retry.delay_after_response(attempt, resp)
-                if delay is None:
-                    if resp.status_code >= 400:
-                        raise error_from_response(resp)
-                    return resp
+                error = exc
+            delay = self.retry.after_attempt(attempt, idempotent=call.idempotent,
+                                             response=resp, error=error)
+            if delay is None:
+                assert resp is not None
+                return resp
             time.sleep(delay)
             attempt += 1
 

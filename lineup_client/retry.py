@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 
 import httpx
 
+from .errors import error_from_response
+
 RETRY_STATUSES = frozenset({429, 503})
 # raised before the request left this machine: always safe to send again
 NOT_SENT = (httpx.ConnectError, httpx.ConnectTimeout, httpx.PoolTimeout)
@@ -90,6 +92,29 @@ class RetryPolicy:
         if isinstance(exc, NOT_SENT) or (idempotent and isinstance(exc, MAYBE_SENT)):
             return self.backoff(attempt)
         return None
+
+    def after_attempt(
+        self, attempt: int, *, idempotent: bool,
+        response: httpx.Response | None = None, error: Exception | None = None,
+    ) -> float | None:
+        """What follows attempt number ``attempt`` (0-based) of one request.
+
+        The sync and async clients share this decision and differ only in how they
+        send and sleep (a "sans-I/O" step). Returns None when ``response`` is the
+        answer to hand back, or the seconds to wait before the next attempt; raises
+        when the attempt was the last: ``error`` itself, or the problem of a 4xx/5xx
+        ``response`` (:func:`~lineup_client.errors.error_from_response`).
+        """
+        if error is not None:
+            delay = self.delay_after_error(attempt, error, idempotent=idempotent)
+            if delay is None:
+                raise error
+            return delay
+        assert response is not None
+        delay = self.delay_after_response(attempt, response)
+        if delay is None and response.status_code >= 400:
+            raise error_from_response(response)
+        return delay
 
 
 NO_RETRIES = RetryPolicy(max_retries=0)
