@@ -16,13 +16,8 @@
 
 import fs from 'node:fs';
 import path from 'node:path';
-import { chromium } from 'playwright-core';
+import { env, finish, launchStudioBrowser, recordFailure, startRun } from './harness.mjs';
 
-const env = (k, d) => {
-  const v = process.env[k] ?? d;
-  if (v === undefined) throw new Error(`${k} is not set`);
-  return v;
-};
 const URL_ = env('STUDIO_URL');
 const KEY = env('STUDIO_API_KEY');
 const STYLE = env('STUDIO_STYLE');
@@ -32,11 +27,7 @@ const ROUTE = env('STUDIO_ROUTE', 'exact');
 const BASIS_K = process.env.STUDIO_BASIS_K || null; // the service's prototype basis k
 const JOB_TIMEOUT_MS = Number(env('STUDIO_JOB_TIMEOUT_MS', '85000'));
 
-const t0 = Date.now();
-const log = (...a) => console.error(`[e2e ${((Date.now() - t0) / 1000).toFixed(1)}s]`, ...a);
-function check(cond, msg) {
-  if (!cond) throw new Error(`assertion failed: ${msg}`);
-}
+const { t0, log, summary, step, check } = startRun('e2e');
 
 // Console errors, each tagged with the step it happened in. Two steps provoke an error
 // answer on purpose (a wrong key: 401, a broken file: 422), and Chromium logs every 4xx
@@ -48,24 +39,7 @@ const EXPECTED = {
   'bad-upload': /Failed to load resource: .*status of 422/,
 };
 const unexpectedErrors = () => consoleErrors.filter((e) => !(EXPECTED[e.phase] && EXPECTED[e.phase].test(e.text)));
-const summary = { steps: [] };
-const step = (name, extra = {}) => {
-  summary.steps.push({ name, t: (Date.now() - t0) / 1000, ...extra });
-  log(name, Object.keys(extra).length ? JSON.stringify(extra) : '');
-};
-
-const profile = fs.mkdtempSync(path.join(WORK, 'chromium-profile-'));
-const context = await chromium.launchPersistentContext(profile, {
-  executablePath: '/usr/bin/chromium',
-  headless: true,
-  args: [
-    '--headless', '--no-sandbox', '--disable-gpu', '--disable-background-networking',
-    '--disable-quic', '--no-first-run', '--disable-component-update', '--disable-sync',
-  ],
-  viewport: { width: 1280, height: 800 },
-  deviceScaleFactor: 1,
-  acceptDownloads: true,
-});
+const { context, profile } = await launchStudioBrowser(WORK, { acceptDownloads: true });
 
 try {
   const page = context.pages()[0] || (await context.newPage());
@@ -564,25 +538,9 @@ try {
   summary.consoleErrors = unexpectedErrors();
   summary.seconds = (Date.now() - t0) / 1000;
 } catch (err) {
-  summary.ok = false;
-  summary.error = String(err && err.stack ? err.stack : err);
+  await recordFailure(summary, context, err, path.join(WORK, 'failure.png'),
+    { sets: '#set-select' });
   summary.consoleErrors = unexpectedErrors();
-  try {
-    const p = context.pages()[0];
-    if (p) {
-      summary.page = {
-        status: await p.locator('#status').innerText(),
-        jobs: (await p.locator('#job-list').innerText()).replace(/\s+/g, ' ').slice(0, 1500),
-        sets: await p.locator('#set-select').innerText(),
-      };
-      await p.screenshot({ path: path.join(WORK, 'failure.png'), fullPage: true });
-    }
-  } catch {
-    /* the failure itself is what matters */
-  }
 } finally {
-  await context.close();
-  fs.rmSync(profile, { recursive: true, force: true });
+  await finish(summary, context, profile);
 }
-console.log(JSON.stringify(summary));
-process.exit(summary.ok ? 0 : 1);

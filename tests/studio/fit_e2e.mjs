@@ -22,13 +22,8 @@
 
 import fs from 'node:fs';
 import path from 'node:path';
-import { chromium } from 'playwright-core';
+import { env, finish, launchStudioBrowser, recordFailure, startRun } from './harness.mjs';
 
-const env = (k) => {
-  const v = process.env[k];
-  if (v === undefined) throw new Error(`${k} is not set`);
-  return v;
-};
 const URL_ = env('STUDIO_URL');
 const KEY = env('STUDIO_API_KEY');
 const FOREIGN = env('STUDIO_FOREIGN');
@@ -38,27 +33,10 @@ const WORK = env('STUDIO_WORK');
 const N_FAMILY = Number(env('STUDIO_N_FAMILY'));
 const JOB_TIMEOUT_MS = Number(process.env.STUDIO_JOB_TIMEOUT_MS || '150000');
 
-const t0 = Date.now();
-const log = (...a) => console.error(`[fit-e2e ${((Date.now() - t0) / 1000).toFixed(1)}s]`, ...a);
-function check(cond, msg) {
-  if (!cond) throw new Error(`assertion failed: ${msg}`);
-}
-const summary = { steps: [] };
-const step = (name, extra = {}) => {
-  summary.steps.push({ name, t: (Date.now() - t0) / 1000, ...extra });
-  log(name, Object.keys(extra).length ? JSON.stringify(extra) : '');
-};
+const { t0, log, summary, step, check } = startRun('fit-e2e');
 const consoleErrors = [];
 
-const profile = fs.mkdtempSync(path.join(WORK, 'chromium-profile-'));
-const context = await chromium.launchPersistentContext(profile, {
-  executablePath: '/usr/bin/chromium',
-  headless: true,
-  args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-background-networking',
-    '--no-first-run', '--disable-component-update', '--disable-sync'],
-  viewport: { width: 1280, height: 800 },
-  deviceScaleFactor: 1,
-});
+const { context, profile } = await launchStudioBrowser(WORK);
 
 try {
   const page = context.pages()[0] || (await context.newPage());
@@ -535,26 +513,10 @@ try {
   summary.fitJob = fitJob.id;
   summary.seconds = (Date.now() - t0) / 1000;
 } catch (err) {
-  summary.ok = false;
-  summary.error = String(err && err.stack ? err.stack : err);
+  await recordFailure(summary, context, err, path.join(WORK, 'fit-failure.png'),
+    { note: '#style-fit' });
   summary.consoleErrors = consoleErrors;
   log('console errors', JSON.stringify(consoleErrors));
-  try {
-    const p = context.pages()[0];
-    if (p) {
-      summary.page = {
-        status: await p.locator('#status').innerText(),
-        jobs: (await p.locator('#job-list').innerText()).replace(/\s+/g, ' ').slice(0, 1500),
-        note: await p.locator('#style-fit').innerText(),
-      };
-      await p.screenshot({ path: path.join(WORK, 'fit-failure.png'), fullPage: true });
-    }
-  } catch {
-    /* the failure itself is what matters */
-  }
 } finally {
-  await context.close();
-  fs.rmSync(profile, { recursive: true, force: true });
+  await finish(summary, context, profile);
 }
-console.log(JSON.stringify(summary));
-process.exit(summary.ok ? 0 : 1);
