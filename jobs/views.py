@@ -10,9 +10,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, WithJsonSchema
 
-from jobs.contract import JobKind
+from jobs.contract import JobKind, RouteInfo
 from jobs.events import remaining
 from jobs.store import JobRecord, JobStatusName
 
@@ -110,6 +110,8 @@ class JobResult(BaseModel):
     losses_json: str | None = None
     losses_png: str | None = None
     metrics: dict[str, Any] | None = None
+    route_info: RouteInfo | None = Field(
+        None, description="A line-up's or mix's route (also in ``extra.route_info``).")
     extra: dict[str, Any] = Field(default_factory=dict)
 
 
@@ -130,6 +132,7 @@ def job_public(rec: JobRecord, *, queue_position: int | None = None,
             losses_json=f"{base}/losses.json" if isinstance(r.get("losses"), str) else None,
             losses_png=f"{base}/losses.png" if isinstance(r.get("losses_png"), str) else None,
             metrics=r.get("metrics") if isinstance(r.get("metrics"), dict) else None,
+            route_info=_route_info(r),
             extra=_with_deprecated_copies(
                 {k: v for k, v in extra.items() if not _looks_like_key(v)}),
         )
@@ -173,6 +176,15 @@ def job_public(rec: JobRecord, *, queue_position: int | None = None,
         callback_url=rec.callback_url,
         callback_secret=callback_secret,
     )
+
+
+def _route_info(r: dict[str, Any]) -> RouteInfo | None:
+    # a record written by an older worker may lack fields: it shows in extra only
+    info = r.get("route_info", r.get("route"))
+    try:
+        return RouteInfo.model_validate(info) if isinstance(info, dict) else None
+    except ValidationError:
+        return None
 
 
 def _with_deprecated_copies(extra: dict[str, Any]) -> dict[str, Any]:
