@@ -4,8 +4,8 @@ Each kind has a memory model from the request's parameters and the input meshes'
 sizes only (no computation), built from the stages the job runs and measured here
 (``bench/estimates.py`` compares it with the peak each case really reached):
 
-* **meshes** in memory: :func:`lineup.meshio.limits.estimate_load_bytes` per mesh held
-  (float64 vertices, int64 faces and their working copies);
+* **meshes** in memory: float64 vertices and int64 faces and one working copy per
+  mesh held (:func:`mesh_bytes`);
 * **the operator** (cotangent Laplacian + mass, ~7 nonzeros per row, built through COO
   and CSC copies): :data:`OPERATOR_BYTES_PER_VERTEX`;
 * **an eigensolve** of ``k`` modes on ``n`` vertices: shift-invert Lanczos
@@ -38,7 +38,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from jobs.estimates import level_size
-from lineup.meshio.limits import estimate_load_bytes
 from lineup.spectral import multilevel
 from lineup.spectral.basis import choose_solver, eigsh_bytes
 from lineup.spectral.mixing import FAST_EXACT_MAX_K
@@ -47,9 +46,10 @@ from lineup.spectral.weights import MixWeights
 MIB = 2**20
 
 #: What a job adds to an idle pool process before its own data: numpy/scipy work
-#: arrays, trimesh, the store's buffers, a GLB being written: a basis of 100 modes of the
-#: car peaked at 89 MB in all, a default line-up at 130 MB (bench/estimates.py).
-JOB_FIXED_BYTES = 96 * MIB
+#: arrays, trimesh, the store's buffers, a GLB being written: in a warm process a basis
+#: of 100 modes of the car peaked at 83 MB in all, a default line-up at 61 MB
+#: (bench/estimates.py).
+JOB_FIXED_BYTES = 48 * MIB
 #: The cotangent Laplacian and mass of one mesh with their COO / CSC copies.
 OPERATOR_BYTES_PER_VERTEX = 1_200
 #: A fit's working set per input vertex (targets, k-d trees, the prior's modes): 300 MB
@@ -89,7 +89,11 @@ class MemoryEstimate:
 
 
 def mesh_bytes(n: int, faces: int | None = None) -> int:
-    return estimate_load_bytes(n, faces if faces is not None else FACES_PER_VERTEX * n)
+    """A mesh a job holds: float64 vertices and int64 faces, and one working copy (the
+    parse's larger peak, :func:`~lineup.meshio.limits.estimate_load_bytes`, is the
+    upload's, paid by the API's parse child)."""
+    m = faces if faces is not None else FACES_PER_VERTEX * n
+    return 2 * (24 * n + 24 * m)
 
 
 def solve_bytes(n: int, k: int, eigensolver: str = "auto") -> int:
