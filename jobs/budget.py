@@ -15,8 +15,7 @@ sizes only (no computation), built from the stages the job runs and measured her
   bytes: 0.9 GB at ``n = 6082``); a ramp or band that reaches the top of the spectrum
   is the dense route with ``k = n``;
 * **bases held**: a line-up keeps every member's ``n x k`` basis (8 bytes a value);
-* **the fit** of a style of another connectivity (:data:`FIT_BYTES_PER_VERTEX`,
-  296-316 MB measured for a 98k-vertex input, docs/fit.md);
+* **the fit** of a style of another connectivity (:data:`FIT_BYTES_PER_VERTEX`);
 * **a stylization**: torch and the network (:data:`TORCH_BYTES`) plus, per content
   vertex, the resampling, the transfer's solve and the result
   (:data:`STYLIZE_BYTES_PER_VERTEX`, ~24 kB measured; the 2000-face working mesh's
@@ -52,10 +51,11 @@ MIB = 2**20
 JOB_FIXED_BYTES = 48 * MIB
 #: The cotangent Laplacian and mass of one mesh with their COO / CSC copies.
 OPERATOR_BYTES_PER_VERTEX = 1_200
-#: A fit's working set per input vertex (targets, k-d trees, the prior's modes): 300 MB
-#: for 98k vertices with the template's share (docs/fit.md).
-FIT_BYTES_PER_VERTEX = 2_500
-FIT_FIXED_BYTES = 200 * MIB
+#: A fit's working set per vertex of the input and the template (targets, k-d trees,
+#: the prior's modes): a 24k-vertex car onto the 6k template peaked at 97 MB in a warm
+#: process (bench/estimates.py); 300 MB RSS with the imports for 98k (docs/fit.md).
+FIT_BYTES_PER_VERTEX = 1_000
+FIT_FIXED_BYTES = 32 * MIB
 #: torch, the MeshNet weights and the 2000-face working mesh's activations and grads
 #: (importing lineup.neural.stylize: 68 MB).
 TORCH_BYTES = 160 * MIB

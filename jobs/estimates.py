@@ -39,10 +39,11 @@ FIXED_S = 0.2  # loading inputs, writing results
 MEMBER_S_PER_VERTEX = 3.6e-6
 #: the fit of a style of another connectivity (lineup.fit): a fixed part (the frame's
 #: four sign choices each scored by a short prior fit, the template's targets) and a
-#: part per input vertex: 13.5 s for a 98k-vertex input at load ~3.5 (docs/fit.md),
-#: 10 s for the 6k-vertex cars (issue 20: a line-up's fit stage took 11.5 s)
-FIT_FIXED_S = 9.0
-FIT_S_PER_VERTEX = 5e-5
+#: part per input vertex, through the two quiet measurements: 12.8 s for a 98k-vertex
+#: input (docs/fit.md) and ~6.2 s for a 24k-vertex car (bench/estimates.py, its time
+#: divided by the machine's slowness at that moment)
+FIT_FIXED_S = 4.0
+FIT_S_PER_VERTEX = 9e-5
 #: a stylization's work per content vertex beyond the Adam steps on the working mesh
 #: (resampling, features, the transfer's solve to the user's mesh)
 STYLIZE_S_PER_CONTENT_VERTEX = 2e-5
