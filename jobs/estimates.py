@@ -45,8 +45,9 @@ MEMBER_S_PER_VERTEX = 3.6e-6
 FIT_FIXED_S = 4.0
 FIT_S_PER_VERTEX = 9e-5
 #: a stylization's work per content vertex beyond the Adam steps on the working mesh
-#: (resampling, features, the transfer's solve to the user's mesh)
-STYLIZE_S_PER_CONTENT_VERTEX = 2e-5
+#: (resampling, features, the transfer's solve to the user's mesh): the 24k-vertex car
+#: took ~4.7 s more than the 6k one (bench/estimates.py, slowness divided out)
+STYLIZE_S_PER_CONTENT_VERTEX = 1e-4
 
 
 @dataclass(frozen=True)
