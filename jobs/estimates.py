@@ -46,8 +46,9 @@ FIT_FIXED_S = 4.0
 FIT_S_PER_VERTEX = 9e-5
 #: a stylization's work per content vertex beyond the Adam steps on the working mesh
 #: (resampling, features, the transfer's solve to the user's mesh): the 24k-vertex car
-#: took ~4.7 s more than the 6k one (bench/estimates.py, slowness divided out)
-STYLIZE_S_PER_CONTENT_VERTEX = 1e-4
+#: took 4.7-13 s more than the 6k one (bench/estimates.py, slowness divided out: torch
+#: suffers more from a loaded machine than the reference solve, so this is noisy)
+STYLIZE_S_PER_CONTENT_VERTEX = 3e-4
 
 
 @dataclass(frozen=True)
