@@ -74,7 +74,7 @@ from lineup_server.embedded import (  # noqa: E402
 sys.path.insert(0, str(ROOT / "bench"))
 from reliability_webhooks import print_webhook_table, run_webhooks  # noqa: E402
 
-API_KEY = "bench-reliability-key"
+API_KEY = "bench-reliability-key-0123"
 TENANT = "bench"
 
 

@@ -37,6 +37,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import sys
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
@@ -45,6 +47,41 @@ from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from jobs.networks import Network, parse_networks
+
+#: the shortest API key the service accepts (a generated one, ``lk_`` + 43, has 46)
+MIN_API_KEY_LENGTH = 16
+#: what a tenant name may be: it is part of Redis keys and store paths
+TENANT_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")
+#: a value of LINEUP_API_KEYS that the service accepts (the docs use the same shape)
+API_KEYS_EXAMPLE = "lk_3Jq9dXo2cV7tLm4pRw8s=tenant-a,lk_Z6nB1yHk5gQe0uFa9jTc=tenant-b"
+
+
+def parse_api_keys(pairs: list[str], source: str = "LINEUP_API_KEYS") -> dict[str, str]:
+    """``{key: tenant}`` of ``key=tenant`` entries; ``ValueError`` naming what is wrong.
+
+    A key must have at least :data:`MIN_API_KEY_LENGTH` characters and a tenant match
+    :data:`TENANT_RE`; ``source`` names where the entries came from (in the message).
+    """
+    out: dict[str, str] = {}
+    for pair in pairs:
+        key, sep, tenant = pair.strip().partition("=")
+        key, tenant = key.strip(), tenant.strip()
+        if not sep or not key or not tenant:
+            raise ValueError(f"{source}: entry {_masked(pair.strip())!r} is not key=tenant")
+        if not TENANT_RE.match(tenant):
+            raise ValueError(f"{source}: tenant name {tenant!r} must be 1-64 letters, digits, "
+                             "'.', '_' or '-', starting with a letter or digit")
+        if len(key) < MIN_API_KEY_LENGTH:
+            raise ValueError(f"{source}: the key of tenant {tenant!r} has {len(key)} "
+                             f"characters; API keys need at least {MIN_API_KEY_LENGTH}")
+        out[key] = tenant
+    return out
+
+
+def _masked(entry: str) -> str:
+    """An entry as an error message may show it: never a whole key."""
+    key, sep, tenant = entry.partition("=")
+    return (key[:3] + "..." if len(key) > 3 else key) + sep + tenant
 
 
 class Settings(BaseSettings):
@@ -76,7 +113,8 @@ class Settings(BaseSettings):
 
     # ------------------------------------------------------------------ access
     api_keys: str = Field(
-        "", description='API keys and their tenants: "key1=tenant-a,key2=tenant-b".'
+        "", description="API keys and their tenants, comma-separated key=tenant pairs, "
+        f"keys of at least {MIN_API_KEY_LENGTH} characters: \"{API_KEYS_EXAMPLE}\".",
     )
     api_keys_file: Path | None = Field(
         None, description="File with one `key=tenant` per line (# comments allowed)."
@@ -88,6 +126,19 @@ class Settings(BaseSettings):
         '"audience": "lineup", "jwks_url": "https://idp.example/jwks"}]; each entry also '
         "takes jwks_file | hmac_secret, algorithms, tenant_claim, tenants, leeway_seconds "
         "(docs/api.md, OAuth2 / OIDC tokens).",
+    )
+
+    # ------------------------------------------------------------------ binding
+    host: str = Field(
+        "127.0.0.1",
+        description="Interface `lineup api` and `lineup serve` bind (--host); 0.0.0.0 "
+        "listens on every interface (what the container's command passes).",
+    )
+    port: int = Field(8000, ge=1, le=65535, description="Port of the API (--port).")
+    redis_port: int | None = Field(
+        None, ge=1, le=65535,
+        description="Port of the Redis that `lineup serve` starts on 127.0.0.1 "
+        "(--redis-port); default: a free one. Its URL is printed at start.",
     )
 
     # ------------------------------------------------------------------ input caps
@@ -209,7 +260,29 @@ class Settings(BaseSettings):
 
     # ------------------------------------------------------------------ logging
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
-    json_logs: bool = Field(True, description="One JSON object per log line.")
+    log_format: Literal["auto", "json", "text"] = Field(
+        "auto",
+        description="json: one JSON object per log line; text: one short line per event "
+        "(for a person at a terminal); auto: text when stderr is a terminal, else json.",
+    )
+    json_logs: bool = Field(
+        True, description="Deprecated (use log_format): false = log_format text, when "
+        "log_format is auto.",
+    )
+
+    @field_validator("api_keys")
+    @classmethod
+    def _check_api_keys(cls, v: str) -> str:
+        # a key the API would refuse fails every process at start (api, worker, serve)
+        parse_api_keys([p for p in v.split(",") if p.strip()])
+        return v
+
+    @field_validator("api_keys_file")
+    @classmethod
+    def _check_api_keys_file(cls, v: Path | None) -> Path | None:
+        if v is not None and Path(v).is_file():
+            _read_key_file(Path(v))
+        return v
 
     @field_validator("oauth_issuers", mode="before")
     @classmethod
@@ -246,11 +319,16 @@ class Settings(BaseSettings):
         # a visibility timeout below the hard limit redelivers healthy long jobs
         if self.visibility_timeout <= self.task_time_limit:
             raise ValueError(
-                f"visibility_timeout ({self.visibility_timeout} s) must exceed "
-                f"task_time_limit ({self.task_time_limit} s)"
+                f"LINEUP_VISIBILITY_TIMEOUT ({self.visibility_timeout} s) must exceed "
+                f"LINEUP_TASK_TIME_LIMIT ({self.task_time_limit} s), e.g. "
+                f"LINEUP_VISIBILITY_TIMEOUT={self.task_time_limit + 600}"
             )
         if self.task_soft_time_limit >= self.task_time_limit:
-            raise ValueError("task_soft_time_limit must be below task_time_limit")
+            raise ValueError(
+                f"LINEUP_TASK_SOFT_TIME_LIMIT ({self.task_soft_time_limit} s) must be below "
+                f"LINEUP_TASK_TIME_LIMIT ({self.task_time_limit} s), e.g. "
+                f"LINEUP_TASK_SOFT_TIME_LIMIT={max(1, self.task_time_limit - 300)}"
+            )
         return self
 
     # ------------------------------------------------------------------ derived
@@ -282,21 +360,33 @@ class Settings(BaseSettings):
     def result_ttl_seconds(self) -> int:
         return int(self.result_ttl_days * 86400)
 
+    @property
+    def json_log_lines(self) -> bool:
+        """Whether log lines are JSON objects (``log_format``, see its description)."""
+        if self.log_format != "auto":
+            return self.log_format == "json"
+        if "json_logs" in self.model_fields_set:  # the deprecated switch, set explicitly
+            return self.json_logs
+        return not _isatty(sys.stderr)
+
     def api_key_map(self) -> dict[str, str]:
         """``{api_key: tenant}`` from ``api_keys`` and ``api_keys_file`` (file wins)."""
-        pairs = [p for p in self.api_keys.split(",") if p.strip()]
+        out = parse_api_keys([p for p in self.api_keys.split(",") if p.strip()])
         if self.api_keys_file is not None and Path(self.api_keys_file).is_file():
-            for line in Path(self.api_keys_file).read_text().splitlines():
-                line = line.split("#", 1)[0].strip()
-                if line:
-                    pairs.append(line)
-        out: dict[str, str] = {}
-        for pair in pairs:
-            key, sep, tenant = pair.strip().partition("=")
-            if not sep or not key.strip() or not tenant.strip():
-                raise ValueError(f"API key entry {pair.strip()!r} is not key=tenant")
-            out[key.strip()] = tenant.strip()
+            out.update(_read_key_file(Path(self.api_keys_file)))
         return out
+
+
+def _read_key_file(path: Path) -> dict[str, str]:
+    lines = [line.split("#", 1)[0].strip() for line in path.read_text().splitlines()]
+    return parse_api_keys([line for line in lines if line], f"LINEUP_API_KEYS_FILE ({path})")
+
+
+def _isatty(stream: object) -> bool:
+    try:
+        return bool(stream.isatty())  # type: ignore[attr-defined]
+    except (AttributeError, ValueError):  # no isatty, or a closed stream
+        return False
 
 
 @lru_cache(maxsize=1)
@@ -310,6 +400,11 @@ def env_for_subprocess(settings: Settings) -> dict[str, str]:
     env = dict(os.environ)
     for name, value in settings.model_dump(mode="json").items():
         var = f"LINEUP_{name.upper()}"
+        if name == "json_logs":  # the child logs as the parent does (log_format below)
+            env.pop(var, None)
+            continue
+        if name == "log_format":
+            value = "json" if settings.json_log_lines else "text"
         if value is None:
             env.pop(var, None)
         elif isinstance(value, bool):

@@ -58,8 +58,37 @@ def _is_json(value: Any) -> bool:
     return isinstance(value, str | int | float | bool | type(None) | list | dict)
 
 
+#: the short source names of the text format, by logger name prefix (first match wins)
+_SOURCES = (("lineup.api", "api"), ("lineup.service", "api"), ("lineup.worker", "worker"),
+            ("lineup.jobs", "jobs"), ("lineup.server", "serve"), ("celery", "worker"),
+            ("kombu", "worker"), ("uvicorn", "api"))
+
+
+class TextFormatter(logging.Formatter):
+    """One short line per event, for a person at a terminal::
+
+        21:42:57 worker  job j_006b2c40 succeeded in 10.09 s
+        21:43:01 api     WARNING no API keys configured ...
+    """
+
+    def format(self, record: logging.LogRecord) -> str:
+        source = next((short for prefix, short in _SOURCES if record.name.startswith(prefix)),
+                      record.name.rsplit(".", 1)[-1])
+        stamp = time.strftime("%H:%M:%S", time.localtime(record.created))
+        level = "" if record.levelno == logging.INFO else f"{record.levelname} "
+        msg = record.getMessage()
+        job = job_id_var.get() or getattr(record, "job_id", None)
+        if job and str(job) not in msg:
+            msg = f"job {job} {msg[4:]}" if msg.startswith("job ") else f"{msg} (job {job})"
+        line = f"{stamp} {source:<7} {level}{msg}"
+        if record.exc_info:
+            line += "\n" + self.formatException(record.exc_info)
+        return line
+
+
 def configure_logging(level: str = "INFO", json_logs: bool = True) -> None:
-    """Install one stderr handler on the ``lineup`` logger tree (idempotent)."""
+    """Install one stderr handler on the ``lineup`` logger tree (idempotent); JSON lines
+    or, with ``json_logs=False``, the short lines of :class:`TextFormatter`."""
     root = logging.getLogger("lineup")
     root.setLevel(level)
     for h in list(root.handlers):
@@ -68,7 +97,7 @@ def configure_logging(level: str = "INFO", json_logs: bool = True) -> None:
     handler = logging.StreamHandler(sys.stderr)
     handler._lineup = True  # type: ignore[attr-defined]
     handler.setFormatter(
-        JsonFormatter() if json_logs else logging.Formatter("%(asctime)s %(levelname)s %(message)s")
+        JsonFormatter() if json_logs else TextFormatter()
     )
     root.addHandler(handler)
     root.propagate = False

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import os
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -81,6 +82,34 @@ def needs_server_extra(name: str) -> Run:
     return run
 
 
+def checked_settings(name: str, run: Run) -> Run:
+    """``run`` after the settings were read: a configuration the service cannot accept
+    ends the command with one line per problem (variable, what is wrong, an example
+    that works) and exit status 2, never with a traceback."""
+
+    def checked(args: argparse.Namespace) -> int:
+        from pydantic import ValidationError  # lazy: only for a server command
+
+        from jobs.config import get_settings
+
+        from .config_errors import problem_lines
+
+        if getattr(args, "log_format", None):  # before the settings are read (children too)
+            os.environ["LINEUP_LOG_FORMAT"] = args.log_format
+        try:
+            get_settings.cache_clear()
+            get_settings()
+            return run(args)
+        except ValidationError as exc:
+            if exc.title != "Settings":
+                raise
+            for line in problem_lines(exc):
+                print(f"lineup {name}: error: {line}", file=sys.stderr)
+            return EXIT_USAGE
+
+    return checked
+
+
 def add_server_commands(sub: argparse._SubParsersAction, command: str | None) -> None:
     """The ``extra_commands`` hook of :func:`lineup.cli.build_parser`."""
     for name, spec in SERVER_COMMANDS.items():
@@ -97,7 +126,10 @@ def add_server_commands(sub: argparse._SubParsersAction, command: str | None) ->
         p = sub.add_parser(name, help=spec.help, description=f"{spec.help}.")
         add_arguments, run = spec.wire()
         add_arguments(p)
-        p.set_defaults(func=run)
+        p.add_argument("--log-format", choices=("auto", "json", "text"), default=None,
+                       help="json: one JSON object per line; text: one short line per event; "
+                            "auto (default, LINEUP_LOG_FORMAT): text on a terminal, else json")
+        p.set_defaults(func=checked_settings(name, run))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -57,7 +57,7 @@ def run_demo(
             "(the first run also computes the built-in prototypes' bases once)")
         job = client.wait(job, progress=True, timeout=1800)
         glb = client.download_result(job)
-        path = out_dir / "lineup-demo.glb"
+        path = out_dir / "lineup.glb"
         path.write_bytes(glb)
         for name in job.get("result", {}).get("members", {}):
             (out_dir / f"{name}.glb").write_bytes(client.download_result(job, member=name))

@@ -77,6 +77,18 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def port_free(host: str, port: int) -> bool:
+    """Whether ``port`` can be bound on ``host`` right now."""
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET,
+                       socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+        return True
+
+
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child
     # Linux: the kernel sends SIGTERM to the child when the parent dies, whatever kills it
     with contextlib.suppress(Exception):
@@ -202,7 +214,8 @@ def worker_command(
     queues: list[str] | None = None, pool: str = "prefork", loglevel: str | None = None,
 ) -> list[str]:
     """The ``celery worker`` command line for ``settings`` (used by tests and serve)."""
-    return [sys.executable, "-m", "celery", "-A", CELERY_APP, *celery_worker_args(
+    # --quiet: no start-up banner (the ready line is logged; lineup serve prints its own)
+    return [sys.executable, "-m", "celery", "-A", CELERY_APP, "--quiet", *celery_worker_args(
         settings, queues=queues, concurrency=concurrency, name=name, loglevel=loglevel,
         pool=pool,
     )]
@@ -282,8 +295,9 @@ class EmbeddedStack:
     def __init__(
         self, settings: Settings | None = None, *, workers: int = 1,
         redis_url: str | None = None, wait: bool = True, log_dir: Path | None = None,
-        drain_seconds: float = 10.0,
+        drain_seconds: float = 10.0, redis_port: int | None = None,
     ) -> None:
+        self.redis_port = redis_port
         self.base = settings or get_settings()
         self.drain_seconds = drain_seconds
         self.n_workers = workers
@@ -301,7 +315,7 @@ class EmbeddedStack:
     def start(self) -> EmbeddedStack:
         url = self.given_url
         if url is None:
-            self.redis = EmbeddedRedis(self.base.data_dir)
+            self.redis = EmbeddedRedis(self.base.data_dir, port=self.redis_port)
             url = self.redis.start()
         self.settings = self.base.model_copy(update={"redis_url": url})
         try:

@@ -29,8 +29,14 @@ LOCAL_TENANT = "local"
 
 def add_serve_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The options of ``lineup serve``."""
-    p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+    p.add_argument("--host", default=None,
+                   help="interface to bind (default LINEUP_HOST, else 127.0.0.1: this "
+                        "machine only; 0.0.0.0 = every interface)")
+    p.add_argument("--port", type=int, default=None,
+                   help="port of the API (default LINEUP_PORT, else 8000)")
+    p.add_argument("--redis-port", type=int, default=None,
+                   help="port of the private Redis on 127.0.0.1 (default LINEUP_REDIS_PORT, "
+                        "else a free one); its URL is printed at start")
     p.add_argument("--workers", type=int, default=1, help="Celery worker processes (default 1)")
     p.add_argument("--data-dir", type=Path, default=None,
                    help="data directory (meshes, results, Redis AOF); default ~/.cache/lineup")
@@ -65,7 +71,7 @@ def run_serve(args: argparse.Namespace) -> int:
 
     from service.main import create_app  # lazy: `lineup serve --help` stays fast
 
-    from .embedded import EmbeddedStack  # lazy: `lineup serve --help` stays fast
+    from .embedded import EmbeddedError, EmbeddedStack, free_port, port_free  # lazy
 
     s = get_settings()
     if getattr(args, "data_dir", None):
@@ -78,15 +84,32 @@ def run_serve(args: argparse.Namespace) -> int:
         print(key)
         return 0
 
-    host, port = args.host, int(args.port)
+    host = args.host or s.host
+    port = int(args.port if args.port is not None else s.port)
+    redis_port = args.redis_port if getattr(args, "redis_port", None) else s.redis_port
+    for what, h, p_ in (("the API", host, port), ("Redis", "127.0.0.1", redis_port)):
+        if p_ and not port_free(h, int(p_)):
+            flag = "--port / LINEUP_PORT" if what == "the API" else \
+                "--redis-port / LINEUP_REDIS_PORT"
+            print(f"lineup serve: error: port {p_} on {h} (for {what}) is in use; choose "
+                  f"another with {flag}, e.g. --port {free_port()}"
+                  if what == "the API" else
+                  f"lineup serve: error: port {p_} on {h} (for {what}) is in use; choose "
+                  f"another with {flag}, or leave it out for a free one", file=sys.stderr)
+            return 2
     print(f"lineup serve: starting Redis and {args.workers} worker(s) in {s.data_dir} ...",
           flush=True)
-    with EmbeddedStack(s, workers=int(args.workers)) as stack:
+    try:
+        stack = EmbeddedStack(s, workers=int(args.workers), redis_port=redis_port).start()
+    except EmbeddedError as exc:
+        print(f"lineup serve: error: {exc}", file=sys.stderr)
+        return 1
+    try:
         app = create_app(stack.settings)
         if not getattr(args, "access_log", False):
             logging.getLogger("lineup.api.access").setLevel(logging.WARNING)
-        url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{port}"
-        _print_banner(url, key, key_file)
+        url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '', '::') else host}:{port}"
+        _print_banner(url, key, key_file, stack.redis_url)
         server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_config=None))
         demo_failed: list[BaseException] = []
         demo_dir = getattr(args, "demo", None)
@@ -97,14 +120,18 @@ def run_serve(args: argparse.Namespace) -> int:
                       bool(getattr(args, "exit_after_demo", False)), demo_failed),
                 daemon=True,
             ).start()
-        # Ctrl-C: leave quietly; the stack's __exit__ stops Redis and the workers
+        # Ctrl-C: leave quietly; stop() then stops the workers and Redis
         with contextlib.suppress(KeyboardInterrupt):
             server.run()
+    finally:
+        stack.stop()
     return 1 if demo_failed else 0
 
 
-def _print_banner(url: str, key: str | None, key_file: Path | None) -> None:
-    lines = [f"Lineup is running at {url}  (studio: {url}/studio, API docs: {url}/docs)"]
+def _print_banner(url: str, key: str | None, key_file: Path | None, redis_url: str) -> None:
+    lines = [f"Lineup is running at {url}  (studio: {url}/studio, API docs: {url}/docs)",
+             f"Redis (this serve's own, on 127.0.0.1): {redis_url}  "
+             f"(watch it: redis-cli -u {redis_url} monitor)"]
     if key is not None:
         lines += [
             f"Local API key (tenant '{LOCAL_TENANT}'): {key}",

@@ -89,7 +89,7 @@ def create_app(
         store: the artifact store (default: ``settings.store_location``).
     """
     s = settings or get_settings()
-    configure_logging(s.log_level, s.json_logs)
+    configure_logging(s.log_level, s.json_log_lines)
     r = redis if redis is not None else runtime.redis_client(s.redis_url)
     st = store if store is not None else runtime.artifact_store(s.store_location)
     keyring = KeyRing(s.api_key_map())

@@ -15,17 +15,24 @@ import logging
 import os
 import threading
 import time
+import warnings
 
 from celery import Celery
-from celery.exceptions import TimeLimitExceeded
-from celery.signals import setup_logging, task_failure, worker_ready, worker_shutdown
+from celery.exceptions import SecurityWarning, TimeLimitExceeded
+from celery.signals import (
+    setup_logging,
+    task_failure,
+    task_prerun,
+    worker_ready,
+    worker_shutdown,
+)
 from kombu.exceptions import OperationalError
 from redis.exceptions import RedisError
 
 from jobs.catalog import ensure_builtin
 from jobs.config import Settings, get_settings
 from jobs.leases import start_lease_keeper
-from jobs.logging import JsonFormatter, configure_logging
+from jobs.logging import JsonFormatter, TextFormatter, configure_logging
 from jobs.problems import problem
 from jobs.queue import WORKER_KEY_TTL, celery_config, worker_key
 from jobs.reaper import start_reaper
@@ -44,19 +51,40 @@ def make_celery(settings: Settings | None = None) -> Celery:
 app = make_celery()
 
 
+# Celery warns (SecurityWarning) when a worker runs as root. What makes root dangerous
+# there is a pickle-accepting worker (it would run any pickled message); ours accept
+# JSON only (jobs.queue.celery_config), so the warning names a risk that is not there
+# and that a user of `lineup serve` in a container can do nothing about. With pickle
+# accepted it stays (Celery then refuses to start as root anyway).
+if not {"pickle", "application/x-python-serialize"} & set(app.conf.accept_content or ()):
+    warnings.filterwarnings("ignore", category=SecurityWarning, module="celery.platforms")
+
+#: celery's per-task chatter, which our own lines (job started / succeeded in s) replace
+#: in the text format; ``celery.apps.worker`` (ready, warm shutdown) stays
+CHATTY_LOGGERS = ("celery.worker.strategy", "celery.app.trace", "celery.worker.consumer",
+                  "celery.worker.control", "kombu")
+
+
 @setup_logging.connect
 def _setup_logging(**_: object) -> None:
-    # Celery would install its own plain handlers; ours writes JSON lines with job ids
-
-
+    # Celery would install its own plain handlers; ours writes JSON lines with job ids,
+    # or one short line per event on a terminal (LINEUP_LOG_FORMAT)
     s = get_settings()
-    configure_logging(s.log_level, s.json_logs)
+    json_lines = s.json_log_lines
+    configure_logging(s.log_level, json_lines)
     root = logging.getLogger()  # celery's own loggers (task received, worker ready, ...)
     handler = logging.StreamHandler()
-    if s.json_logs:
-        handler.setFormatter(JsonFormatter())
+    handler.setFormatter(JsonFormatter() if json_lines else TextFormatter())
     root.handlers[:] = [handler]
     root.setLevel(s.log_level)
+    for name in CHATTY_LOGGERS:
+        logging.getLogger(name).setLevel(s.log_level if json_lines else "WARNING")
+
+
+@task_prerun.connect
+def _on_task_prerun(task_id: str | None = None, task: object = None, **_: object) -> None:
+    kind = str(getattr(task, "name", "") or "").rsplit(".", 1)[-1]
+    logging.getLogger("lineup.worker").info("job %s (%s) started", task_id, kind)
 
 
 def _start_heartbeat(key: str, value: str) -> None:

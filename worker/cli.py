@@ -40,7 +40,8 @@ def run_worker(args: argparse.Namespace | None = None) -> int:
     """Run a worker until it is stopped (SIGTERM: finish the current job, then exit)."""
     from worker.celery_app import app  # lazy: building the app reads settings and connects signals
 
-    app.worker_main(worker_argv(args or argparse.Namespace()))
+    # --quiet: no ASCII banner (the settings are in the log lines; "ready" is logged)
+    app.worker_main(["--quiet", *worker_argv(args or argparse.Namespace())])
     return 0
 
 

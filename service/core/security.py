@@ -25,12 +25,12 @@ from __future__ import annotations
 
 import hashlib
 import math
-import re
 import secrets
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from jobs.config import MIN_API_KEY_LENGTH, TENANT_RE
 from service.core.problems import ApiProblem
 from service.core.tokens import (
     READ_SCOPE,
@@ -40,7 +40,7 @@ from service.core.tokens import (
     looks_like_jwt,
 )
 
-_TENANT_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")
+_TENANT_RE = TENANT_RE
 _WWW_AUTH = {"WWW-Authenticate": 'Bearer realm="lineup"'}
 
 
@@ -58,8 +58,9 @@ class KeyRing:
                 raise ValueError(
                     f"tenant name {tenant!r} must be 1-64 letters, digits, '.', '_' or '-'"
                 )
-            if len(key) < 8:
-                raise ValueError(f"API key for tenant {tenant!r} is shorter than 8 characters")
+            if len(key) < MIN_API_KEY_LENGTH:
+                raise ValueError(f"API key for tenant {tenant!r} is shorter than "
+                                 f"{MIN_API_KEY_LENGTH} characters")
             if looks_like_jwt(key):
                 raise ValueError(
                     f"API key for tenant {tenant!r} has two '.' and would be taken for a JWT"

@@ -201,7 +201,7 @@ def test_readme_demo_serve_uploads_a_style_and_downloads_the_lineup(tmp_path: Pa
                           timeout=900)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     assert "demo: wrote" in done.stdout
-    glb = (out / "lineup-demo.glb").read_bytes()
+    glb = (out / "lineup.glb").read_bytes()
     require_validator()
     assert_valid_glb(glb)
     members = load_scene_meshes(glb, "glb")

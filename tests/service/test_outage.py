@@ -27,7 +27,7 @@ from lineup_server.embedded import EmbeddedRedis, free_port
 
 pytestmark = pytest.mark.integration
 
-KEY = "outage-key"
+KEY = "outage-key-0123456789"
 AUTH = {"Authorization": f"Bearer {KEY}"}
 ROOT = Path(__file__).resolve().parents[2]
 TET = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"

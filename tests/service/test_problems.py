@@ -22,16 +22,16 @@ PROBLEM = "application/problem+json"
 
 
 def test_keyring_maps_keys_to_tenants_and_rejects_the_rest() -> None:
-    ring = KeyRing({"alpha-key-1": "t1", "beta-key-22": "t2"})
-    assert ring.tenant_for("alpha-key-1") == "t1"
-    assert ring.tenant_for("beta-key-22") == "t2"
-    assert ring.tenant_for("alpha-key-") is None  # a prefix is not the key
-    assert ring.authenticate("Bearer beta-key-22") == "t2"
-    assert ring.authenticate("bearer   beta-key-22  ") == "t2"  # scheme is case-insensitive
+    ring = KeyRing({"alpha-key-1-0123456": "t1", "beta-key-22-0123456": "t2"})
+    assert ring.tenant_for("alpha-key-1-0123456") == "t1"
+    assert ring.tenant_for("beta-key-22-0123456") == "t2"
+    assert ring.tenant_for("alpha-key-1-012345") is None  # a prefix is not the key
+    assert ring.authenticate("Bearer beta-key-22-0123456") == "t2"
+    assert ring.authenticate("bearer   beta-key-22-0123456  ") == "t2"  # scheme is case-insensitive
     for header, code in [(None, "missing-credentials"), ("", "missing-credentials"),
-                         ("Bearer", "invalid-credentials"), ("Token alpha-key-1",
+                         ("Bearer", "invalid-credentials"), ("Token alpha-key-1-0123456",
                                                              "invalid-credentials"),
-                         ("Bearer wrong-key-xx", "invalid-credentials")]:
+                         ("Bearer wrong-key-xx-012345", "invalid-credentials")]:
         with pytest.raises(ApiProblem) as e:
             ring.authenticate(header)
         assert e.value.status == 401 and e.value.code == code
@@ -39,17 +39,17 @@ def test_keyring_maps_keys_to_tenants_and_rejects_the_rest() -> None:
 
 
 def test_keyring_validates_its_configuration() -> None:
-    with pytest.raises(ValueError, match="shorter than 8"):
+    with pytest.raises(ValueError, match="shorter than 16"):
         KeyRing({"short": "t1"})
     with pytest.raises(ValueError, match="tenant name"):
-        KeyRing({"long-enough-key": "bad tenant!"})
+        KeyRing({"long-enough-key-0123": "bad tenant!"})
 
 
 def test_settings_read_keys_from_variable_and_file(tmp_path) -> None:  # noqa: ANN001
     f = tmp_path / "keys"
-    f.write_text("# team keys\nfile-key-0001=tenant-f  # trailing comment\n\n")
-    s = make_api_settings(tmp_path, api_keys="env-key-0001=tenant-e", api_keys_file=f)
-    assert s.api_key_map() == {"env-key-0001": "tenant-e", "file-key-0001": "tenant-f"}
+    f.write_text("# team keys\nfile-key-0001-0123456=tenant-f  # trailing comment\n\n")
+    s = make_api_settings(tmp_path, api_keys="env-key-0001-0123456=tenant-e", api_keys_file=f)
+    assert s.api_key_map() == {"env-key-0001-0123456": "tenant-e", "file-key-0001-0123456": "tenant-f"}
 
 
 def test_local_key_file_is_created_once_and_reused(tmp_path) -> None:  # noqa: ANN001

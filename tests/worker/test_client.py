@@ -18,7 +18,7 @@ from tests.gltf_validator import assert_valid_glb, require_validator
 
 pytestmark = pytest.mark.integration
 
-KEY_A, KEY_B = "client-key-a", "client-key-b"
+KEY_A, KEY_B = "client-key-a-0123456789", "client-key-b-0123456789"
 
 
 @pytest.fixture(scope="module")
