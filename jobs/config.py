@@ -74,6 +74,9 @@ def parse_api_keys(pairs: list[str], source: str = "LINEUP_API_KEYS") -> dict[st
         if len(key) < MIN_API_KEY_LENGTH:
             raise ValueError(f"{source}: the key of tenant {tenant!r} has {len(key)} "
                              f"characters; API keys need at least {MIN_API_KEY_LENGTH}")
+        if key.count(".") == 2:  # the shape of a JWT: the API would take it for a token
+            raise ValueError(f"{source}: the key of tenant {tenant!r} has two '.' and would "
+                             "be taken for a JWT; use letters, digits, '-' and '_'")
         out[key] = tenant
     return out
 

@@ -296,6 +296,10 @@ def handle_lineup(ctx: JobContext) -> dict[str, Any]:
         "basis_cache": ctx.count_basis_cache(cache),
         "route": route,
     }
+    # bands past the top of the spectrum were used up to it: say so (docs/api.md)
+    clamped = weights.clamped(style.n_vertices)
+    if clamped:
+        out["weights_clamped"] = clamped
     return {**out, "fit_report": fit_report} if fit_report else out
 
 
@@ -333,6 +337,9 @@ def handle_mix(ctx: JobContext) -> dict[str, Any]:
     members = _store_members(ctx, [LineupMember("mix", out, content, extras)])
     res = {"glb": key, "members": members, "basis_cache": ctx.count_basis_cache(cache),
            "route": _route_summary(info)}
+    clamped = weights.clamped(min(content.n_vertices, style.n_vertices))
+    if clamped:
+        res["weights_clamped"] = clamped
     return {**res, "fit_report": fit_report} if fit_report else res
 
 

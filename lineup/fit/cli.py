@@ -98,8 +98,13 @@ def cmd_fit(args: argparse.Namespace, *, load: Callable[[str], Mesh], bar: Bar) 
     path = Path(args.mesh)
     mesh = load_mesh(path, limits=cli_limits(args, **FIT_LIMITS), cad=cad_params(args)) \
         if path.is_file() else load(args.mesh)
-    template = load(args.template)
-    prototypes = prototype_set(args.prototype_set, template)
+    if args.template is None:  # the set's first member, as the API's fit does
+        members = read_prototype_set(args.prototype_set or "builtin")
+        template = next(iter(members.values()))
+        prototypes = [m for m in members.values() if m.topology_id == template.topology_id]
+    else:
+        template = load(args.template)
+        prototypes = prototype_set(args.prototype_set, template)
     params: dict[str, Any] = {"up_axis": args.up_axis, "forward_axis": args.forward_axis,
                               "unit": args.unit, "check_quality": not args.no_check}
     if args.landmarks:
@@ -125,8 +130,9 @@ def add_parser(sub: argparse._SubParsersAction, *, load: Callable[[str], Mesh],
         "that is clearly bad (not a car) fails with fit-quality-too-low. See docs/fit.md.")
     p.add_argument("mesh", help="the user's car (any mesh file, or STEP / IGES)")
     p.add_argument("-o", "--out", type=Path, required=True, help="output mesh file")
-    p.add_argument("--template", default="sedan",
-                   help="template mesh file or built-in car name (sedan)")
+    p.add_argument("--template", default=None,
+                   help="template mesh file or built-in car name (default: the prototype "
+                        "set's first member, compact for builtin -- as the API's fit)")
     p.add_argument("--prototype-set", default=None, metavar="DIR|builtin",
                    help="the prior: a folder of meshes with the template's connectivity, or "
                    "'builtin' (default: builtin for a built-in template, else none)")

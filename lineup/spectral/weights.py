@@ -21,7 +21,8 @@ what lets the mixing code compute it as ``gain * V - (low-pass)`` with only
 ``len(head)`` eigenvectors ("high-pass = V - low-pass").
 
 Band upper ends beyond ``n`` are clipped to ``n`` (so the paper's 3000 works on a
-coarser mesh) unless ``strict=True``; a band that starts at or beyond ``n`` is an error.
+coarser mesh) unless ``strict=True``, and :meth:`MixWeights.clamped` says which were;
+a band that starts at or beyond ``n`` is an error.
 Every validation failure raises :class:`lineup.errors.BandError`.
 """
 
@@ -204,6 +205,18 @@ class MixWeights(BaseModel):
         if self.style_weights is not None:
             return self._resolve_explicit(self.style_weights, self.style_gain, n, "style")
         return self._resolve_band(self.style_band, self.style_gain, n, "style")
+
+    def clamped(self, n: int) -> dict[str, list[int]]:
+        """The bands whose upper end lies beyond a spectrum of ``n`` modes, as they are
+        used: ``{"style_band": [60, n]}`` for ``style_band=(60, 99999)`` (without
+        ``strict``; with it, resolving them is a :class:`BandError`). Empty when none."""
+        out: dict[str, list[int]] = {}
+        for name, band, explicit in (("content_band", self.content_band, self.content_weights),
+                                     ("style_band", self.style_band, self.style_weights)):
+            lo, hi = band
+            if explicit is None and hi is not None and lo < n < hi:
+                out[name] = [int(lo), int(n)]
+        return out
 
     def summary(self) -> dict[str, Any]:
         """JSON-friendly description (for glTF extras)."""
