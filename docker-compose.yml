@@ -1,21 +1,27 @@
 # Lineup on several processes / machines: Redis (AOF), the API, N workers, MinIO.
 #
-#   docker compose up -d --build                  # API on http://localhost:8000
+#   export LINEUP_API_KEYS="$(python3 -c "import secrets; print('lk_' + secrets.token_urlsafe(32))")=tenant-a"
+#   docker compose up -d --build                  # API on http://127.0.0.1:8000
 #   docker compose up -d --scale worker=4         # more workers (default: deploy.replicas)
 #   docker compose config -q                      # checked in CI
 #
 # Artifacts (meshes, bases, results) live in MinIO through s3fs (the `[s3]` extra):
 # LINEUP_STORE_URL=s3://lineup/artifacts, endpoint and keys from FSSPEC_S3_* / AWS_*.
 # Job records, the broker and Celery's results are in Redis, persisted with AOF.
-# Set LINEUP_API_KEYS ("key1=tenant-a,key2=tenant-b") and the MinIO credentials in
-# the environment or an .env file next to this one; the defaults are for a local try.
+# LINEUP_API_KEYS is required (compose refuses to start without it): comma-separated
+# key=tenant pairs, keys of at least 16 characters, e.g.
+# "lk_3Jq9dXo2cV7tLm4pRw8s=tenant-a,lk_Z6nB1yHk5gQe0uFa9jTc=tenant-b" (examples: make
+# your own). Set it and the MinIO credentials in the environment or an .env file next
+# to this one; the MinIO defaults are for a local try. The API (8000) and MinIO's
+# console (9001) are published on 127.0.0.1 only; LINEUP_BIND=0.0.0.0 publishes them
+# on every interface (put TLS in front first).
 
 x-lineup-env: &lineup-env
   LINEUP_REDIS_URL: redis://redis:6379/0
   LINEUP_STORE_URL: s3://lineup/artifacts
-  LINEUP_API_KEYS: ${LINEUP_API_KEYS:-dev-key=dev}
+  LINEUP_API_KEYS: ${LINEUP_API_KEYS:?set LINEUP_API_KEYS, e.g. LINEUP_API_KEYS=lk_3Jq9dXo2cV7tLm4pRw8s=tenant-a (keys of at least 16 characters)}
   LINEUP_LOG_LEVEL: ${LINEUP_LOG_LEVEL:-INFO}
-  LINEUP_JSON_LOGS: "true"
+  LINEUP_LOG_FORMAT: json
   # a job may run up to task_time_limit; an unacknowledged task of a dead worker is
   # redelivered visibility_timeout after it was taken (must exceed the time limit)
   LINEUP_TASK_SOFT_TIME_LIMIT: "3300"
@@ -50,7 +56,7 @@ services:
     volumes:
       - minio-data:/data
     ports:
-      - "9001:9001"
+      - "${LINEUP_BIND:-127.0.0.1}:9001:9001"
     healthcheck:
       test: ["CMD", "mc", "ready", "local"]
       interval: 5s
@@ -80,7 +86,7 @@ services:
     command: ["lineup", "api", "--host", "0.0.0.0", "--port", "8000"]
     environment: *lineup-env
     ports:
-      - "8000:8000"
+      - "${LINEUP_BIND:-127.0.0.1}:8000:8000"
     depends_on:
       redis:
         condition: service_healthy

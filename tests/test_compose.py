@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
@@ -9,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from jobs.config import Settings
+from jobs.config import API_KEYS_EXAMPLE, Settings
 
 REPO = Path(__file__).resolve().parents[1]
 COMPOSE = REPO / "docker-compose.yml"
@@ -29,8 +30,10 @@ def test_compose_config_passes() -> None:
     cmd = _compose_cmd()
     if cmd is None:
         pytest.skip("neither `docker compose` nor docker-compose is installed")
+    # LINEUP_API_KEYS is required (${...:?}): compose refuses without it
+    env = {**os.environ, "LINEUP_API_KEYS": API_KEYS_EXAMPLE}
     out = subprocess.run([*cmd, "-f", str(COMPOSE), "config", "-q"], capture_output=True,
-                         text=True, timeout=60, cwd=REPO)
+                         text=True, timeout=60, cwd=REPO, env=env)
     assert out.returncode == 0, out.stderr
 
 
@@ -53,8 +56,10 @@ def test_compose_wiring() -> None:
     )
     # the environment is a valid Settings (visibility timeout above the time limit ...)
     # ${VAR:-default} as compose resolves it with VAR unset
+    # (and ${VAR:?message}, a required one, as given: the documented example)
     fields = {
-        k[len("LINEUP_"):].lower(): re.sub(r"\$\{[A-Z_]+:-([^}]*)\}", r"\1", str(v))
+        k[len("LINEUP_"):].lower(): re.sub(r"\$\{[A-Z_]+:-([^}]*)\}", r"\1", re.sub(
+            r"\$\{LINEUP_API_KEYS:\?[^}]*\}", API_KEYS_EXAMPLE, str(v)))
         for k, v in env.items() if k.startswith("LINEUP_")
     }
     s = Settings(**fields)
