@@ -1,9 +1,9 @@
 """API keys, bearer tokens and tenants.
 
 Every request under ``/v1`` carries ``Authorization: Bearer <key>``; each key belongs
-to one tenant (``LINEUP_API_KEYS="key1=tenant-a,key2=tenant-b"`` and/or a file named
-by ``LINEUP_API_KEYS_FILE`` with one ``key=tenant`` per line, see
-:meth:`jobs.config.Settings.api_key_map`).
+to one tenant (``LINEUP_API_KEYS="<key>=tenant-a,<key>=tenant-b"``, keys of at least
+16 characters, and/or a file named by ``LINEUP_API_KEYS_FILE`` with one
+``key=tenant`` per line, see :meth:`jobs.config.Settings.api_key_map`).
 
 Keys are kept only as SHA-256 digests, and a presented key is looked up by its digest:
 the comparison of secrets therefore never runs over the raw key bytes, so response

@@ -371,14 +371,13 @@ def test_a_config_the_service_cannot_accept_is_one_line_not_a_traceback() -> Non
     # the worker and serve read the same Settings: one case each is enough
     runs += [("LINEUP_API_KEYS", cases["LINEUP_API_KEYS"], c) for c in ("worker", "serve")]
     for var, value, command in runs:
-        if True:  # noqa: SIM108
-            run = subprocess.run([sys.executable, "-m", "lineup_server", command],  # noqa: S603
-                                 env=_clean_env(**{var: value}), capture_output=True,
-                                 text=True, timeout=120, cwd=REPO)
-            err = run.stderr.strip()
-            assert run.returncode == 2, (var, command, run.stdout, err)
-            assert "Traceback" not in err and len(err.splitlines()) == 1, err
-            assert err.startswith(f"lineup {command}: error: {var}") and "e.g. LINEUP_" in err, err
+        run = subprocess.run([sys.executable, "-m", "lineup_server", command],  # noqa: S603
+                             env=_clean_env(**{var: value}), capture_output=True,
+                             text=True, timeout=120, cwd=REPO)
+        err = run.stderr.strip()
+        assert run.returncode == 2, (var, command, run.stdout, err)
+        assert "Traceback" not in err and len(err.splitlines()) == 1, err
+        assert err.startswith(f"lineup {command}: error: {var}") and "e.g. LINEUP_" in err, err
 
 
 def test_documented_keys_start_the_api(tmp_path: Path) -> None:
