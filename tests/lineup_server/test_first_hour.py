@@ -1,11 +1,17 @@
 """The first hour (issue 21): every command and config the README and docs/api.md show
 runs as written, against a ``lineup serve`` this test starts on free ports.
 
-* the ``bash`` / ``sh`` blocks of README.md and docs/api.md run, one script per page, in
-  a fresh folder, with ``set -o pipefail`` and an ``ERR`` trap: a command that exits
-  non-zero anywhere is a failure (``curl`` gets ``--fail-with-body``, so an HTTP error
-  answer is one too); the variables the docs define (``LINEUP``, ``KEY``, ``HOOK``) come
-  from the environment, as the docs' ``${VAR:-...}`` lines allow;
+* the ``bash`` / ``sh`` blocks of docs/api.md (the curl walk-through, the webhook) run
+  as one script in a fresh folder, with ``set -o pipefail`` and an ``ERR`` trap: a
+  command that exits non-zero anywhere is a failure (``curl`` gets ``--fail-with-body``,
+  so an HTTP error answer is one too); the variables the docs define (``LINEUP``,
+  ``KEY``, ``HOOK``) come from the environment, as the docs' ``${VAR:-...}`` lines allow;
+* every ``lineup ...`` line of README.md's blocks parses with the real ``lineup``
+  parser and reads only files an earlier line (or the user: "your car") made. Running
+  them as written is minutes of CPU (a neural stylization alone is ~1-8 min on 2 cores),
+  so that run is opt-in: ``LINEUP_FIRST_HOUR_FULL=1`` runs README.md's blocks too, in
+  the same folder, before docs/api.md's (each command also has its own test under
+  tests/lineup/);
 * what cannot run here is skipped by name, each with its reason (:data:`SKIPPED`): the
   installers, the whole test suite, Docker, and the commands that start a server that
   runs until stopped (this test's own ``serve`` stands for them);
@@ -45,7 +51,12 @@ pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[2]
 VENV_BIN = Path(sys.executable).parent
 KEY = "lk_first-hour-" + uuid.uuid4().hex
-PAGES = ("README.md", "docs/api.md")
+#: the opt-in run of README.md's commands as written (minutes; see the docstring)
+FULL = os.environ.get("LINEUP_FIRST_HOUR_FULL") == "1"
+PAGES = ("README.md", "docs/api.md") if FULL else ("docs/api.md",)
+#: what the README's commands write (checked when they ran)
+README_OUTPUTS = ("lineup-demo/lineup.glb", "out.glb", "mixed.ply", "sedan-cube.glb",
+                  "sedan-cubic.glb", "my-car.obj")
 
 #: what the docs show but this test does not run, and why (the wrappers print it)
 SKIPPED = {
@@ -248,9 +259,8 @@ def test_the_readme_and_the_api_walk_through_run_as_written(
     print("skipped, with their reasons:\n" + "\n".join(
         f"  {line}  -- {SKIPPED[line.split(':', 1)[0]]}" for line in skips))
 
-    # what the commands made: the README's CLI outputs, the walk-through's downloads
-    for name in ("lineup-demo/lineup.glb", "out.glb", "mixed.ply", "sedan-cube.glb",
-                 "sedan-cubic.glb", "my-car.obj", "cars/gt.obj", "lineup.glb", "suv.obj"):
+    # what the commands made: the walk-through's downloads (and the README's CLI outputs)
+    for name in ("cars/gt.obj", "lineup.glb", "suv.obj", *(README_OUTPUTS if FULL else ())):
         assert (work / name).is_file() and (work / name).stat().st_size > 0, name
     assert (work / "lineup.glb").read_bytes()[:4] == b"glTF"
 
@@ -263,12 +273,62 @@ def test_the_readme_and_the_api_walk_through_run_as_written(
 
     # the Python client example of docs/api.md, in the same folder
     for i, code in enumerate(python_blocks("docs/api.md")):
-        if "LineupClient(" not in code:
+        if "LineupClient(" not in code or "example.com" in code:  # a placeholder server
             continue
         run = subprocess.run([sys.executable, "-c", code], cwd=work, env=env,  # noqa: S603
                              capture_output=True, text=True, timeout=600)
         assert run.returncode == 0, f"python block {i}:\n{run.stdout}\n{run.stderr}"
     assert (work / "lineup-client.glb").read_bytes()[:4] == b"glTF"
+
+
+def readme_lineup_commands() -> list[list[str]]:
+    """The ``lineup ...`` command lines of README.md's shell blocks (``.venv/bin/lineup``
+    too), as argument lists, without their comments."""
+    import shlex
+
+    out = []
+    for block in shell_blocks("README.md"):
+        for line in block.splitlines():
+            for part in re.split(r"&&|;", line.split(" #", 1)[0]):
+                words = shlex.split(part)
+                if words and words[0] in ("lineup", ".venv/bin/lineup"):
+                    out.append(words[1:])
+    return out
+
+
+#: what the user brings (the README says "your car"): the rest an earlier line writes
+USER_FILES = {"my-cad-car.stl", "my-car.step"}
+
+
+def test_every_readme_lineup_command_parses_and_reads_what_an_earlier_one_wrote() -> None:
+    from lineup.cars import PROTOTYPE_NAMES, STYLE_NAMES
+    from lineup.cli import build_parser, command_of
+    from lineup_server.cli import add_server_commands
+
+    commands = readme_lineup_commands()
+    assert {c[0] for c in commands} >= {"serve", "demo", "cars", "lineup", "mix", "stylize",
+                                        "fit"}, commands
+    written: set[str] = set(USER_FILES)
+    for argv in commands:
+        args = build_parser(command_of(argv), extra_commands=(add_server_commands,)
+                            ).parse_args(argv)
+        for name in ("mesh", "content", "style"):
+            for value in _as_list(getattr(args, name, None)):
+                v = str(value)
+                if v in (*PROTOTYPE_NAMES, *STYLE_NAMES, "cube", "octahedron",
+                         "decahedron", "icosahedron"):
+                    continue
+                assert v in written or any(v.startswith(f"{d}/") for d in written), (
+                    f"`lineup {' '.join(argv)}` reads {v}, which no earlier line writes")
+        for name in ("out",):
+            for value in _as_list(getattr(args, name, None)):
+                written.add(str(value))
+
+
+def _as_list(value: object) -> list[object]:
+    if value is None or isinstance(value, bool):
+        return []
+    return list(value) if isinstance(value, list | tuple) else [value]
 
 
 def test_a_band_past_the_spectrum_is_clamped_and_reported(served: dict[str, str]) -> None:
@@ -309,8 +369,16 @@ def documented_api_keys() -> list[str]:
     found = []
     pages = [REPO / "README.md", REPO / "docker-compose.yml", *sorted((REPO / "docs").glob("*.md"))]
     for path in pages:
-        found += re.findall(r'LINEUP_API_KEYS="([^"$]+)"', path.read_text())
+        # not the transcripts of a refused config ("$ LINEUP_API_KEYS=... lineup api")
+        found += re.findall(r'(?<!\$ )LINEUP_API_KEYS="([^"$]+)"', path.read_text())
     return found
+
+
+def documented_refusals() -> list[tuple[str, str, str, str]]:
+    """The transcripts of docs/cli.md that show a refused config: ``(variable, value,
+    command, the one line it prints)``."""
+    return re.findall(r'^\$ (LINEUP_\w+)="([^"]*)" lineup (\w+)\n(lineup \w+: error: .*)$',
+                      (REPO / "docs" / "cli.md").read_text(), flags=re.M)
 
 
 def test_every_documented_api_key_config_is_accepted() -> None:
@@ -360,7 +428,12 @@ def test_compose_environment_goes_through_the_real_settings_loader(
                else str(p).startswith("127.0.0.1:") for p in ports), ports
 
 
-def test_a_config_the_service_cannot_accept_is_one_line_not_a_traceback() -> None:
+def test_a_config_the_service_cannot_accept_is_one_line_not_a_traceback(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+) -> None:
+    from jobs.config import get_settings
+    from lineup_server.cli import main
+
     cases = {
         "LINEUP_API_KEYS": "key1=tenant-a,key2=tenant-b",  # the keys the docs once showed
         "LINEUP_PORT": "http",
@@ -370,14 +443,32 @@ def test_a_config_the_service_cannot_accept_is_one_line_not_a_traceback() -> Non
     runs = [(var, value, "api") for var, value in cases.items()]
     # the worker and serve read the same Settings: one case each is enough
     runs += [("LINEUP_API_KEYS", cases["LINEUP_API_KEYS"], c) for c in ("worker", "serve")]
-    for var, value, command in runs:
-        run = subprocess.run([sys.executable, "-m", "lineup_server", command],  # noqa: S603
-                             env=_clean_env(**{var: value}), capture_output=True,
-                             text=True, timeout=120, cwd=REPO)
-        err = run.stderr.strip()
-        assert run.returncode == 2, (var, command, run.stdout, err)
-        assert "Traceback" not in err and len(err.splitlines()) == 1, err
-        assert err.startswith(f"lineup {command}: error: {var}") and "e.g. LINEUP_" in err, err
+    shown = {(v, val, c): line for v, val, c, line in documented_refusals()}
+    assert shown
+    runs += list(shown)
+    # in this process (the console script's main; an exception would end the test):
+    # an interpreter start per case would be most of this test's time
+    for k in [k for k in os.environ if k.startswith("LINEUP_")]:
+        monkeypatch.delenv(k)
+    try:
+        for var, value, command in runs:
+            monkeypatch.setenv(var, value)
+            assert main([command]) == 2, (var, command)
+            monkeypatch.delenv(var)
+            err = capsys.readouterr().err.strip()
+            assert len(err.splitlines()) == 1, err
+            assert err.startswith(f"lineup {command}: error: {var}") and "e.g. LINEUP_" in err
+            if (var, value, command) in shown:
+                assert err == shown[var, value, command]  # the docs show what it prints
+    finally:
+        get_settings.cache_clear()
+    # and once as the process a user starts: exit status 2, one line, no traceback
+    run = subprocess.run([sys.executable, "-m", "lineup_server", "serve"],  # noqa: S603
+                         env=_clean_env(LINEUP_API_KEYS=cases["LINEUP_API_KEYS"]),
+                         capture_output=True, text=True, timeout=120, cwd=REPO)
+    err = run.stderr.strip()
+    assert run.returncode == 2 and "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert err.startswith("lineup serve: error: LINEUP_API_KEYS: "), err
 
 
 def test_documented_keys_start_the_api(tmp_path: Path) -> None:
