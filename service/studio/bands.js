@@ -75,6 +75,21 @@ export function positionsOf(w, k) {
   return { pos, exact: !why.length, why };
 }
 
+/**
+ * What a line-up's result says of bands that ended past the spectrum (its
+ * result.extra.weights_clamped, {style_band: [60, 6082]}): "the style band ran as
+ * [60, 6082), the top of the spectrum", or '' when none did (docs/api.md).
+ * @param {object} job a line-up or mix job
+ * @returns {string}
+ */
+export function clampedNote(job) {
+  const clamped = ((job && job.result && job.result.extra) || {}).weights_clamped || {};
+  const used = Object.entries(clamped).map(
+    ([band, [lo, hi]]) => `the ${band.replace('_band', '')} band ran as [${lo}, ${hi})`);
+  if (!used.length) return '';
+  return `Past the spectrum: ${used.join(', ')}, the top of the spectrum.`;
+}
+
 /** "content [0, 20), style [20, top), ramp 0, style gain 1.50" (half-open bands). */
 export function describeWeights(w) {
   const [c0, c1] = w.content_band;

@@ -3,7 +3,7 @@
 // buffers in place; the heat-map toggle; getting the bases ready that the sliders reach.
 
 import { ApiError } from './api.js';
-import { bandsNote, defaultPositions, positionsOf, weightsOf } from './bands.js';
+import { bandsNote, clampedNote, defaultPositions, positionsOf, weightsOf } from './bands.js';
 import { $, announce, showProblem } from './dom.js';
 import { ensurePolling, renderJob } from './jobs.js';
 import { api, state } from './state.js';
@@ -137,9 +137,11 @@ export function bandsFromJob(job, label) {
   state.bandsFrom = { jobId: job.id, label };
   syncOutputs();
   const off = $('bands-inexact');
-  off.hidden = exact;
-  off.textContent = exact ? '' : `The shown line-up used bands the sliders cannot show exactly (${why.join('; ')}); `
-    + 'they are at the nearest positions, and a move re-mixes with what they show.';
+  const clamped = clampedNote(job); // the server's word on bands past the spectrum
+  off.hidden = exact && !clamped;
+  off.textContent = [exact ? '' : `The shown line-up used bands the sliders cannot show exactly (${why.join('; ')}); `
+    + 'they are at the nearest positions, and a move re-mixes with what they show.', clamped]
+    .filter(Boolean).join(' ');
 }
 
 export function setTuningEnabled(on) {

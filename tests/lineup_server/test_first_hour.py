@@ -164,8 +164,9 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]]
                      LINEUP_WEBHOOK_ALLOWED_NETWORKS="127.0.0.1/32")
     log = open(tmp / "serve.log", "wb")  # noqa: SIM115 - closed below
     proc = subprocess.Popen(  # noqa: S603 - our own command
+        # the console a person reads (a terminal's default; a pipe's is JSON lines)
         [sys.executable, "-m", "lineup_server", "serve", "--port", str(port),
-         "--redis-port", str(redis_port)],
+         "--redis-port", str(redis_port), "--log-format", "text"],
         env=env, stdout=log, stderr=subprocess.STDOUT, cwd=tmp, start_new_session=True)
     base = f"http://127.0.0.1:{port}"
     try:
@@ -355,10 +356,13 @@ def test_the_serve_console_is_one_line_per_event(served: dict[str, str]) -> None
     text = Path(served["log"]).read_text()
     assert f"redis://127.0.0.1:{served['redis_port']}/0" in text  # its Redis URL printed
     assert "SecurityWarning" not in text and "-------------- " not in text  # no banner
+    print(text)
     lines = [line for line in text.splitlines() if line.strip()]
-    # not a terminal: JSON lines after the banner (the text format is for terminals)
-    json_lines = [line for line in lines if line.startswith("{")]
-    assert json_lines and all(json.loads(line)["msg"] for line in json_lines)
+    events = [line for line in lines if re.match(r"\d\d:\d\d:\d\d \S+ ", line)]
+    assert not [line for line in lines if line.startswith("{")]  # no JSON in text mode
+    # the jobs the walk-through ran: started, and succeeded with their time
+    assert any(re.search(r"job j_\w+ \(lineup\) started", line) for line in events), text
+    assert any(re.search(r"job j_\w+ succeeded in \d+\.\d+ s", line) for line in events), text
 
 
 # ---------------------------------------------------------------------- configs

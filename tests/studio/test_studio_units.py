@@ -148,6 +148,21 @@ def _job_weights() -> list:
 JOB_WEIGHTS = _job_weights()
 
 
+def _clamped_results() -> list[dict]:
+    """Line-up results' extra as the worker writes it (MixWeights.clamped, none: absent)."""
+    from lineup.spectral.weights import MixWeights
+
+    out = []
+    for bands in ({"content_band": (0, 60), "style_band": (60, 99999)},
+                  {"content_band": (0, 7000), "style_band": (100, 8000)}, {}):
+        clamped = MixWeights(**bands).clamped(6082)
+        out.append({"weights_clamped": clamped} if clamped else {})
+    return out
+
+
+CLAMPED_RESULTS = _clamped_results()
+
+
 def _label_rects() -> list:
     row = lambda xs, y, w=64: [  # noqa: E731
         {"left": x, "right": x + w, "top": y, "bottom": y + 18} for x in xs]
@@ -184,6 +199,7 @@ def out() -> dict:
         "fitOptions": FIT_OPTIONS,
         "fitParams": FIT_PARAMS,
         "jobWeights": JOB_WEIGHTS,
+        "clampedResults": CLAMPED_RESULTS,
         "labelRects": LABEL_RECTS,
     }
     proc = subprocess.run(
@@ -397,6 +413,16 @@ def test_bands_note(out: dict) -> None:
     assert notes[3]["text"].startswith(
         "Using the bands of the shown line-up (abc): content [0, 20)")
     assert out["bands"]["describe"] == "content [0, 20), style [20, 60), ramp 4, style gain 1.50"
+
+
+def test_bands_past_the_spectrum_are_said(out: dict) -> None:
+    # CLAMPED_RESULTS: what MixWeights.clamped puts in a line-up's result (docs/api.md)
+    assert out["bands"]["clamped"] == [
+        "Past the spectrum: the style band ran as [60, 6082), the top of the spectrum.",
+        "Past the spectrum: the content band ran as [0, 6082), the style band ran as "
+        "[100, 6082), the top of the spectrum.",
+        "",
+    ]
 
 
 def test_labels_never_overlap(out: dict) -> None:

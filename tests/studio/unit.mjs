@@ -9,7 +9,7 @@ import { lossSeries, toSeries } from '../../service/studio/plot.js';
 import { Api, itemsOf } from '../../service/studio/api.js';
 import { applySimilarity, reportRows, similarityRows } from '../../service/studio/fitreport.js';
 import { AXES, UNITS, fitBody, optionRows, optionsLabel, parseLandmarks } from '../../service/studio/fitoptions.js';
-import { bandsNote, defaultPositions, describeWeights, positionsOf, weightsOf } from '../../service/studio/bands.js';
+import { bandsNote, clampedNote, defaultPositions, describeWeights, positionsOf, weightsOf } from '../../service/studio/bands.js';
 import { overlaps, separate } from '../../service/studio/labels.js';
 
 const input = JSON.parse(process.argv[2]);
@@ -73,6 +73,7 @@ out.bands = {
     bandsNote(defaultPositions(100), 100, { label: 'the shown line-up (abc)' }),
   ],
   describe: describeWeights({ content_band: [0, 20], style_band: [20, 60], ramp: 4, style_gain: 1.5 }),
+  clamped: input.clampedResults.map((extra) => clampedNote({ result: { extra } })),
 };
 
 // labels: every case of rectangles comes back with no two overlapping, moved only up or down
