@@ -59,3 +59,27 @@ def test_mix_fits_a_foreign_style_unless_told_never(
     assert main([*base, "-o", str(tmp_path / "auto.obj")]) == 0
     mixed = load_mesh(tmp_path / "auto.obj")
     assert mixed.topology_id == cars.CAR_TOPOLOGY_ID
+
+
+def test_fit_without_a_template_takes_the_sets_first_member(
+    rally_mm: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The README's `lineup fit my-car.stl -o my-car.obj`: the template is the prototype
+    set's first member (compact for builtin), the rule of POST /v1/meshes/{id}/fit
+    (``body.template or`` the set's first member) and the studio's "compact (default)"."""
+    import lineup.fit.cli as fit_cli
+
+    seen: dict[str, object] = {}
+
+    class StopError(Exception):
+        pass
+
+    def fake_run_fit(style, template, prototypes, params, quiet, bar):  # noqa: ANN001, ANN202
+        seen.update(template=template.name, prototypes=[p.name for p in prototypes])
+        raise StopError
+
+    monkeypatch.setattr(fit_cli, "run_fit", fake_run_fit)
+    with pytest.raises(StopError):
+        main(["fit", str(rally_mm), "-o", str(tmp_path / "out.obj"), "-q"])
+    assert seen["template"] == cars.PROTOTYPE_NAMES[0] == "compact"
+    assert seen["prototypes"] == list(cars.PROTOTYPE_NAMES)
