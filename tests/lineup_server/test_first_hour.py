@@ -281,6 +281,16 @@ def test_the_readme_and_the_api_walk_through_run_as_written(
         assert run.returncode == 0, f"python block {i}:\n{run.stdout}\n{run.stderr}"
     assert (work / "lineup-client.glb").read_bytes()[:4] == b"glTF"
 
+    # the walk-through's "or a STEP / IGES model": the served install reads CAD (the
+    # README's install has the cad extra), tessellated at the documented tolerance
+    up = httpx.post(f"{served['LINEUP']}/v1/meshes", timeout=120,
+                    headers={"Authorization": f"Bearer {served['KEY']}"},
+                    files={"file": ("my-car.step", (work / "my-car.step").read_bytes())},
+                    data={"cad_tolerance": "2"})
+    assert up.status_code in (200, 201), up.text
+    rec = up.json()
+    assert rec["n_vertices"] > 0 and rec.get("cad_report"), rec
+
 
 def readme_lineup_commands() -> list[list[str]]:
     """The ``lineup ...`` command lines of README.md's shell blocks (``.venv/bin/lineup``
@@ -354,7 +364,11 @@ def test_a_band_past_the_spectrum_is_clamped_and_reported(served: dict[str, str]
 
 def test_the_serve_console_is_one_line_per_event(served: dict[str, str]) -> None:
     text = Path(served["log"]).read_text()
-    assert f"redis://127.0.0.1:{served['redis_port']}/0" in text  # its Redis URL printed
+    url = f"redis://127.0.0.1:{served['redis_port']}/0"
+    assert url in text  # its Redis URL printed, and a client can watch it there
+    from redis import Redis
+
+    assert Redis.from_url(url, socket_connect_timeout=5).ping()
     assert "SecurityWarning" not in text and "-------------- " not in text  # no banner
     print(text)
     lines = [line for line in text.splitlines() if line.strip()]
