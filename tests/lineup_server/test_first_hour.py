@@ -374,6 +374,7 @@ def test_the_serve_console_is_one_line_per_event(served: dict[str, str]) -> None
     lines = [line for line in text.splitlines() if line.strip()]
     events = [line for line in lines if re.match(r"\d\d:\d\d:\d\d \S+ ", line)]
     assert not [line for line in lines if line.startswith("{")]  # no JSON in text mode
+    assert "%|" not in text  # no progress bars (those are the demo client's)
     # the jobs the walk-through ran: started, and succeeded with their time
     assert any(re.search(r"job j_\w+ \(lineup\) started", line) for line in events), text
     assert any(re.search(r"job j_\w+ succeeded in \d+\.\d+ s", line) for line in events), text
