@@ -527,3 +527,18 @@ def test_mix_weights_say_which_bands_were_clamped() -> None:
         "content_band": [0, 6082]}
     assert MixWeights().clamped(6082) == {}  # [100, 3000) fits
     assert MixWeights(style_band=(100, 6082)).clamped(6082) == {}  # exactly the top
+
+
+@pytest.mark.parametrize("command", ["api", "serve"])
+def test_the_server_commands_say_where_they_listen(
+    command: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from lineup_server.cli import main
+
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--host" in text and "127.0.0.1: this machine only" in text and "LINEUP_HOST" in text
+    assert "LINEUP_PORT, else 8000" in text
+    if command == "serve":
+        assert "--redis-port" in text and "its URL is printed" in text
