@@ -109,6 +109,33 @@ class Settings(BaseSettings):
         32, ge=1, description="Decoded eigenbases each API process keeps for /v1/preview."
     )
 
+    # ------------------------------------------------------------------ fair shares (issue 20)
+    max_streams_per_tenant: int = Field(
+        25, ge=1, description="Event streams (GET /v1/jobs/{id}/events) one tenant may "
+        "hold open per API process; one more is a 429 too-many-streams. The default is a "
+        "quarter of the asyncio pool size (100) the streams once exhausted.",
+    )
+    max_streams: int = Field(
+        1000, ge=1, description="Event streams open per API process, all tenants (they "
+        "share one Redis reader connection, so this bounds memory, not connections).",
+    )
+    events_redis_connections: int = Field(
+        16, ge=1, le=256, description="Connections of the event streams' short reads "
+        "(snapshots, record checks) per API process; a burst waits for one.",
+    )
+    tenant_max_stored_bytes: int = Field(
+        2 * 1024**3, gt=0, description="Bytes of stored meshes one tenant may have; more "
+        "is a 413 storage-quota-exceeded (delete meshes: DELETE /v1/meshes/{id}).",
+    )
+    tenant_max_meshes: int = Field(
+        1000, ge=1, description="Meshes one tenant may have stored; more is a 429 "
+        "mesh-quota-exceeded (delete meshes: DELETE /v1/meshes/{id}).",
+    )
+    metrics_token: str = Field(
+        "", description="Bearer token of GET /metrics (Prometheus' scrape). Unset: /metrics "
+        "answers everyone, with totals only (no tenant labels).",
+    )
+
     # ------------------------------------------------------------------ queue
     queue_spectral: str = Field(
         "spectral", description="Celery queue of line-up, mix, basis and prototype-set jobs."

@@ -28,6 +28,7 @@ from jobs.store import JobStore
 from lineup.store import ArtifactStore
 from service.api.builtin import ensure_builtin_once
 from service.api.deps import AppContext
+from service.api.event_hub import end_streams_on_signals
 from service.api.preview_cache import PreviewCache
 from service.api.routes import (
     events,
@@ -117,12 +118,15 @@ def create_app(
         # the API runs a reaper too (one of all reapers acts at a time): it outlives the
         # workers it watches, so a killed worker never takes the active reaper with it
         reaper = start_reaper(s, ctx.jobs, "api") if s.api_reaper else None
+        # a stop signal ends the open event streams first (uvicorn waits for them)
+        restore_signals = end_streams_on_signals(lambda: getattr(app.state, "event_hub", None))
         yield
+        restore_signals()
         if reaper is not None:
             reaper.stop()
-        events_redis = getattr(app.state, "events_redis", None)  # the SSE routes' client
-        if events_redis is not None:
-            await events_redis.aclose()
+        event_hub = getattr(app.state, "event_hub", None)  # the SSE routes' reader
+        if event_hub is not None:
+            await event_hub.aclose()  # ends the open streams quietly
 
     app = FastAPI(
         title="Lineup",

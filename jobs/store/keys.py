@@ -41,6 +41,7 @@ Redis layout (``ns`` = ``Settings.namespace``)::
     {ns}:wh:{tenant}:{id}          JSON WebhookRecord; {ns}:whs:{tenant} set of its ids
     {ns}:wh:callback:{job id}      a job's one-off callback (url, secret)
     {ns}:wh:delivery:{msg id}      JSON DeliveryRecord; {ns}:wh:log:{webhook id} its log
+    {ns}:events-wake:{hub}         an API process's doorbell of its event-stream reader
     {ns}:test:completions          list of test-job runs (test kinds only)
 
 Layout 2 renamed ``{ns}:pset:…`` / ``{ns}:psets:…`` to the glossary's
@@ -77,6 +78,10 @@ class Keys:
 
     def job_events(self, job_id: str) -> str:
         return self._k("job", job_id, "events")
+
+    def events_wake(self, hub_id: str) -> str:
+        """The wake stream of one API process's event reader (service event hub)."""
+        return self._k("events-wake", hub_id)
 
     def lease(self, job_id: str) -> str:
         return self._k("lease", job_id)

@@ -12,14 +12,19 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from service.api.routes.events import KEEPALIVE_MS, _aredis
+from jobs.store import Keys
+from service.api.routes.events import KEEPALIVE_MS, _aredis, hub
 
 
 def test_read_timeout_outlasts_the_block() -> None:
     app = SimpleNamespace(state=SimpleNamespace())
-    ctx = SimpleNamespace(settings=SimpleNamespace(redis_url="redis://127.0.0.1:6379/0"))
-    client = _aredis(app, ctx)  # type: ignore[arg-type]
-    conn = client.connection_pool.make_connection()
+    ctx = SimpleNamespace(
+        settings=SimpleNamespace(redis_url="redis://127.0.0.1:6379/0",
+                                 events_redis_connections=4),
+        jobs=SimpleNamespace(keys=Keys("lineup-timeout-test")))
+    h = hub(app, ctx)  # type: ignore[arg-type]
+    conn = h._reader.connection_pool.make_connection()  # the one blocking reader
     assert conn.socket_timeout is not None, "a dead Redis must still end the read"
     assert conn.socket_timeout > KEEPALIVE_MS / 1000
-    assert _aredis(app, ctx) is client  # one client per app
+    assert _aredis(app, ctx) is h.short  # one hub (and short-read client) per app
+    assert hub(app, ctx) is h
