@@ -26,6 +26,8 @@ from jobs.store import (
     JobStore,
     MeshRecord,
     PrototypeSetRecord,
+    StorageQuotaExceeded,
+    mesh_charge,
     mesh_id_for,
 )
 from lineup.errors import LineupInputError, TopologyMismatchError
@@ -49,18 +51,61 @@ def register_mesh(
                     fit_report=fit_report)[0]
 
 
+class StorageQuotaError(LineupInputError):
+    """One more mesh would pass the tenant's storage quota (413 bytes, 429 meshes)."""
+
+    code = "storage-quota-exceeded"
+    status = 413
+
+
+def _quota_error(exc: StorageQuotaExceeded) -> StorageQuotaError:
+    if exc.which == "meshes":
+        err = StorageQuotaError(
+            f"this tenant has {exc.used} meshes stored, the most it may (the mesh quota, "
+            f"LINEUP_TENANT_MAX_MESHES = {exc.limit}); delete meshes it no longer needs "
+            "(DELETE /v1/meshes/{id}) and upload again",
+            code="mesh-quota-exceeded", quota="meshes", used=exc.used, limit=exc.limit)
+        err.status = 429
+        return err
+    return StorageQuotaError(
+        f"this mesh needs {exc.needed} bytes of storage and this tenant uses {exc.used} of "
+        f"its {exc.limit} (the storage quota, LINEUP_TENANT_MAX_STORED_BYTES); delete "
+        "meshes it no longer needs (DELETE /v1/meshes/{id}) and upload again",
+        quota="bytes", used=exc.used, limit=exc.limit, needed=exc.needed)
+
+
 def add_mesh(
     jobs: JobStore, store: ArtifactStore, tenant: str, mesh: Mesh, name: str | None = None,
     *, fitted_from: str | None = None, fit_report: dict[str, Any] | None = None,
-    cad_report: dict[str, Any] | None = None,
+    cad_report: dict[str, Any] | None = None, quota: Settings | None = None,
 ) -> tuple[MeshRecord, bool]:
     """:func:`register_mesh`, and whether this call created the record (exactly one of
     concurrent identical uploads does: the API's one 201). ``cad_report``: a mesh
-    tessellated from STEP / IGES (:func:`lineup.cad.tessellate`'s report)."""
+    tessellated from STEP / IGES (:func:`lineup.cad.tessellate`'s report).
+
+    ``quota``: the settings whose storage quotas (``tenant_max_stored_bytes``,
+    ``tenant_max_meshes``) the new record must fit (an upload); a refusal is a
+    :class:`StorageQuotaError` and stores nothing.
+    """
+    mesh_id = mesh_id_for(tenant, mesh.geometry_hash)
+    if quota is not None and tenant != BUILTIN_TENANT:
+        # before the blob is written: a refused upload leaves nothing in the store (the
+        # record's creation checks again, atomically, for concurrent uploads)
+        existing = jobs.get_mesh(mesh_id, tenant, builtin=False)
+        if existing is not None:
+            return existing, False
+        used_bytes, used_meshes = jobs.storage_usage(tenant)
+        need = mesh_charge(mesh.n_vertices, mesh.n_faces)
+        if used_meshes >= quota.tenant_max_meshes:
+            raise _quota_error(StorageQuotaExceeded("meshes", used_meshes,
+                                                    quota.tenant_max_meshes, 1))
+        if used_bytes + need > quota.tenant_max_stored_bytes:
+            raise _quota_error(StorageQuotaExceeded("bytes", used_bytes,
+                                                    quota.tenant_max_stored_bytes, need))
     key = put_mesh(store, mesh)
     rep = dataclasses.asdict(report(mesh))
     rec = MeshRecord(
-        id=mesh_id_for(tenant, mesh.geometry_hash),
+        id=mesh_id,
         tenant=tenant,
         name=name or mesh.name or "mesh",
         key=key,
@@ -73,7 +118,17 @@ def add_mesh(
         fit_report=fit_report,
         cad_report=cad_report,
     )
-    return jobs.add_mesh(rec)
+    if quota is None:
+        return jobs.add_mesh(rec)
+    try:
+        created = jobs.add_mesh_within_quota(rec, max_bytes=quota.tenant_max_stored_bytes,
+                                             max_meshes=quota.tenant_max_meshes)
+    except StorageQuotaExceeded as exc:
+        raise _quota_error(exc) from None
+    if created:
+        return rec, True
+    existing = jobs.get_mesh(rec.id, tenant, builtin=False)
+    return (existing if existing is not None else rec), False
 
 
 def create_prototype_set(

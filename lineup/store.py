@@ -23,6 +23,7 @@ import io
 import os
 import re
 import tempfile
+import zipfile
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from pathlib import Path
@@ -282,17 +283,76 @@ def mesh_key(geometry_hash: str) -> str:
     return f"meshes/{check_key(geometry_hash)}.npz"
 
 
+#: the blob layout :func:`put_mesh` writes (readers take every older one too)
+MESH_BLOB_VERSION = 2
+
+
+def encode_mesh(mesh: Mesh) -> bytes:
+    """The compact, lossless blob of a mesh (an ``.npz``, layout 2).
+
+    Exact on the way back (:func:`decode_mesh` gives the same float64 vertices, in the
+    same order, and the same faces), smaller than the decoded arrays:
+
+    * ``vertices``: float32 when every coordinate is a float32 exactly (meshes read
+      from glTF, STL and most binary PLY), else float64 with its bytes regrouped by
+      significance (``vertex_planes``: the sign/exponent bytes of all coordinates, then
+      the next ones...), which deflates far better than interleaved doubles;
+    * ``faces``: int32 differences of the flattened corner list (neighbouring corners
+      are near each other, and an instanced scene repeats one pattern), summed back in
+      int64;
+    * every member deflated at level 1 (fast: ~2 s for 1.8M vertices).
+
+    Layout 1 (``np.savez``, float64 + int64, uncompressed) stored a 313 KB GLB that
+    instances one car 300 times as 131 MB; see docs/api.md (storage quotas) for sizes.
+    """
+    V = np.ascontiguousarray(mesh.vertices, dtype="<f8")  # the planes are little-endian
+    v32 = V.astype(np.float32)
+    members: dict[str, np.ndarray] = {
+        "version": np.array(MESH_BLOB_VERSION), "name": np.array(mesh.name),
+        "vertex_shape": np.array(V.shape),
+    }
+    if np.array_equal(v32.astype(np.float64), V):
+        members["vertices32"] = v32
+    else:
+        members["vertex_planes"] = np.ascontiguousarray(
+            V.reshape(-1).view(np.uint8).reshape(-1, 8).T)
+    flat = np.asarray(mesh.faces, dtype=np.int64).reshape(-1)
+    deltas = np.diff(flat, prepend=np.int64(0))
+    i32 = np.iinfo(np.int32)
+    fits = not deltas.size or (deltas.min() >= i32.min and deltas.max() <= i32.max)
+    members["face_deltas"] = deltas.astype(np.int32) if fits else deltas
+    members["face_shape"] = np.array(np.shape(mesh.faces))
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+        for name, arr in members.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, arr, allow_pickle=False)
+    return buf.getvalue()
+
+
+def decode_mesh(data: bytes) -> Mesh:
+    """The mesh of a blob of any layout :func:`put_mesh` ever wrote."""
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        if "face_deltas" not in z.files:  # layout 1
+            return Mesh(z["vertices"], z["faces"], str(z["name"]))
+        shape = tuple(int(n) for n in z["vertex_shape"])
+        if "vertices32" in z.files:
+            V = z["vertices32"].astype(np.float64)
+        else:
+            V = np.ascontiguousarray(z["vertex_planes"].T).view("<f8").reshape(shape)
+        F = np.cumsum(z["face_deltas"].astype(np.int64)).reshape(
+            tuple(int(n) for n in z["face_shape"]))
+        return Mesh(V.reshape(shape), F, str(z["name"]))
+
+
 def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:
-    """Store the parsed mesh (float64 vertices, int64 faces, exact) and return its key."""
+    """Store the parsed mesh (exact: :func:`encode_mesh`) and return its key."""
     key = mesh_key(mesh.geometry_hash)
     if not store.exists(key):
-        buf = io.BytesIO()
-        np.savez(buf, vertices=mesh.vertices, faces=mesh.faces, name=np.array(mesh.name))
-        store.put_bytes(key, buf.getvalue())
+        store.put_bytes(key, encode_mesh(mesh))
     return key
 
 
 def get_mesh(store: ArtifactStore, key: str) -> Mesh:
     """Load a mesh stored by :func:`put_mesh`; raises :class:`KeyError` if absent."""
-    with np.load(io.BytesIO(store.get_bytes(key)), allow_pickle=False) as z:
-        return Mesh(z["vertices"], z["faces"], str(z["name"]))
+    return decode_mesh(store.get_bytes(key))

@@ -18,6 +18,7 @@ namespace and TTL), each a module of this package:
 ``idempotency``     ``Idempotency-Key`` -> job
 ``cache``           the computation cache's look-up; the bases each tenant prepared
 ``quotas``          a tenant's jobs in flight and their estimated seconds
+``storage``         a tenant's stored meshes and bytes, the storage quotas
 ``counters``        metrics counters and state counts shared by all processes
 ``catalogue``       mesh and prototype-set records
 ``leases``          the claim transaction, lease renewal and release, the keepers' sets
@@ -63,11 +64,12 @@ from jobs.store.models import (
 )
 from jobs.store.purge import Purge
 from jobs.store.quotas import Quotas
+from jobs.store.storage import Storage, StorageQuotaExceeded, mesh_charge
 from jobs.store.transitions import Transitions
 
 
 class JobStore(
-    Leases, Transitions, Cache, Quotas, Idempotency, Catalogue, Locks, Bookkeeping,
+    Leases, Transitions, Cache, Quotas, Storage, Idempotency, Catalogue, Locks, Bookkeeping,
     Migrations, Purge,
 ):
     """Job records and the catalogue in Redis under ``namespace`` (see the parts).
@@ -94,9 +96,11 @@ __all__ = [
     "Keys",
     "MeshRecord",
     "PrototypeSetRecord",
+    "StorageQuotaExceeded",
     "body_hash",
     "job_id_time",
     "lane",
+    "mesh_charge",
     "mesh_id_for",
     "new_job_id",
     "utcnow",

@@ -26,8 +26,9 @@ class Catalogue(StorePart):
     def add_mesh(self, rec: MeshRecord) -> tuple[MeshRecord, bool]:
         """:meth:`put_mesh`, and whether *this* call created the record (``SET NX``: of
         any number of concurrent identical uploads exactly one gets ``True``)."""
-        if self.r.set(self.keys.mesh(rec.tenant, rec.id), rec.model_dump_json(), nx=True):
-            self.r.zadd(self.keys.meshes(rec.tenant), {rec.id: rec.created_at.timestamp()})
+        # no quota here (fits, the built-in set); uploads pass theirs (jobs.store.storage)
+        if self.add_mesh_within_quota(rec, max_bytes=None,  # type: ignore[attr-defined]
+                                      max_meshes=None):
             return rec, True
         existing = self.get_mesh(rec.id, rec.tenant, builtin=False)
         return (existing if existing is not None else rec), False
@@ -63,10 +64,9 @@ class Catalogue(StorePart):
 
     def delete_mesh(self, mesh_id: str, tenant: str) -> bool:
         """Remove a tenant's mesh record (the content-addressed blob may be shared and
-        stays). Built-in meshes cannot be deleted through a tenant."""
-        n = self.r.delete(self.keys.mesh(tenant, mesh_id))
-        self.r.zrem(self.keys.meshes(tenant), mesh_id)
-        return bool(n)
+        stays) and refund its storage charge. Built-in meshes cannot be deleted through
+        a tenant."""
+        return self.delete_charged_mesh(mesh_id, tenant)  # type: ignore[attr-defined]
 
     # ---------------------------------------------------------------- prototype sets
     def put_prototype_set(self, rec: PrototypeSetRecord) -> PrototypeSetRecord:

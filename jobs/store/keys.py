@@ -31,6 +31,8 @@ Redis layout (``ns`` = ``Settings.namespace``)::
     {ns}:idem:{tenant}:{sha(key)}  JSON {"job_id", "body_hash"} (Idempotency-Key)
     {ns}:mesh:{tenant}:{mesh_id}   JSON MeshRecord
     {ns}:meshes:{tenant}           sorted set of mesh ids by created_at
+    {ns}:storage:{tenant}          hash mesh id -> bytes charged (storage quota; .storage)
+    {ns}:storage-total:{tenant}    the tenant's charged bytes in all
     {ns}:prototype-set:{tenant}:{name}   JSON PrototypeSetRecord
     {ns}:prototype-sets:{tenant}   set of prototype-set names
     {ns}:worker:{node name}        set while that worker lives (short TTL; jobs.queue)
@@ -118,6 +120,12 @@ class Keys:
 
     def meshes(self, tenant: str) -> str:
         return self._k("meshes", tenant)
+
+    def storage(self, tenant: str) -> str:
+        return self._k("storage", tenant)
+
+    def storage_total(self, tenant: str) -> str:
+        return self._k("storage-total", tenant)
 
     def prototype_set(self, tenant: str, name: str) -> str:
         return self._k("prototype-set", tenant, name)

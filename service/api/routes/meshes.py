@@ -130,7 +130,7 @@ async def _require_multipart(request: Request) -> None:
         201: {"description": "Uploaded: a new mesh (Location: /v1/meshes/{id})."},
         200: {"description": "This tenant uploaded the same mesh before: the existing record.",
               "model": MeshPublic},
-        **problem_responses(400, 401, 413, 415, 422),
+        **problem_responses(400, 401, 413, 415, 422, 429),
     },
 )
 async def upload_mesh(
@@ -186,7 +186,8 @@ async def upload_mesh(
     # always through the catalogue: it re-stores the blob should the store have lost it;
     # SET NX decides who created the record, so concurrent identical uploads get one 201
     stored, created = await run_in_threadpool(add_mesh, ctx.jobs, ctx.store, tenant, mesh,
-                                              label, cad_report=mesh.metadata.get("cad"))
+                                              label, cad_report=mesh.metadata.get("cad"),
+                                              quota=settings)
     if not created:
         response.status_code = 200
     response.headers["Location"] = f"/v1/meshes/{stored.id}"
