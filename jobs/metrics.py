@@ -15,6 +15,13 @@ Exposed families (names are stable):
 ``lineup_cache_hits_total{kind}``            requests answered from an earlier identical job
 ``lineup_basis_cache_total{result}``         eigenbasis look-ups in BasisCache (hit / miss)
 ``lineup_job_redeliveries_total{kind}``      starts after the first (worker died mid-job)
+
+With ``per_tenant=True`` (the API shows them only to a scrape with the metrics token,
+``LINEUP_METRICS_TOKEN``), also:
+
+``lineup_tenant_active_jobs{tenant}``        gauge: the tenant's queued + running jobs
+``lineup_tenant_stored_bytes{tenant}``       gauge: bytes its meshes are charged (quota)
+``lineup_tenant_meshes{tenant}``             gauge: its stored meshes
 """
 
 from __future__ import annotations
@@ -42,8 +49,9 @@ REDELIVERIES = "redeliveries"
 class RedisMetricsCollector:
     """A prometheus_client collector that reads the shared counters from Redis."""
 
-    def __init__(self, store: JobStore) -> None:
+    def __init__(self, store: JobStore, *, per_tenant: bool = False) -> None:
         self.store = store
+        self.per_tenant = per_tenant
 
     def collect(self) -> Iterator[Metric]:
         s = self.store
@@ -101,10 +109,33 @@ class RedisMetricsCollector:
         for kind, n in sorted(s.counters(REDELIVERIES).items()):
             rd.add_metric([kind], n)
         yield rd
+        if self.per_tenant:
+            yield from self._tenants()
+
+    def _tenants(self) -> Iterator[Metric]:
+        s = self.store
+        act = GaugeMetricFamily("lineup_tenant_active_jobs",
+                                "A tenant's queued + running jobs.", labels=["tenant"])
+        prefix = s.keys.active("")
+        for raw in sorted(s.r.scan_iter(match=prefix + "*", count=1000)):
+            key = raw.decode() if isinstance(raw, bytes) else str(raw)
+            act.add_metric([key[len(prefix):]], s.r.zcard(key))
+        yield act
+        usage = s.storage_tenants()
+        sb = GaugeMetricFamily("lineup_tenant_stored_bytes",
+                               "Bytes a tenant's meshes are charged.", labels=["tenant"])
+        sm = GaugeMetricFamily("lineup_tenant_meshes", "A tenant's stored meshes.",
+                               labels=["tenant"])
+        for tenant, (nbytes, meshes) in sorted(usage.items()):
+            sb.add_metric([tenant], nbytes)
+            sm.add_metric([tenant], meshes)
+        yield sb
+        yield sm
 
 
-def render_metrics(store: JobStore) -> tuple[bytes, str]:
-    """The Prometheus text exposition of the shared metrics and its content type."""
+def render_metrics(store: JobStore, *, per_tenant: bool = False) -> tuple[bytes, str]:
+    """The Prometheus text exposition of the shared metrics and its content type
+    (``per_tenant``: the tenant-labelled families too)."""
     reg = CollectorRegistry(auto_describe=False)
-    reg.register(RedisMetricsCollector(store))
+    reg.register(RedisMetricsCollector(store, per_tenant=per_tenant))
     return generate_latest(reg), CONTENT_TYPE_LATEST

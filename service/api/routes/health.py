@@ -1,14 +1,19 @@
 """Operations: ``/healthz`` (alive), ``/readyz`` (Redis + store reachable), ``/metrics``.
 
-These three need no API key (probes and Prometheus scrapers have none); they show
-no tenant data -- ``/metrics`` only has counts summed over all tenants.
+``/healthz`` and ``/readyz`` need no key (probes have none) and show no tenant data.
+``/metrics`` takes its own bearer token, ``LINEUP_METRICS_TOKEN`` (not an API key: a
+tenant's key never sees other tenants' numbers): with it configured, a scrape without
+the token is a 401 and one with it also gets the per-tenant families
+(``lineup_tenant_*{tenant}``); with none configured, anyone gets the totals only.
 """
 
 from __future__ import annotations
 
+import hmac
 from datetime import UTC, datetime
+from functools import partial
 
-from fastapi import APIRouter, Response
+from fastapi import APIRouter, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
 from jobs.epoch import current_epoch
@@ -59,11 +64,22 @@ async def readyz(ctx: Ctx) -> Response | Readiness:
     response_class=Response,
     responses={200: {"description": "Prometheus text exposition format.",
                      "content": {"text/plain": {"schema": {"type": "string"}}}},
-               **problem_responses(503)},
+               **problem_responses(401, 503)},
 )
-async def metrics(ctx: Ctx) -> Response:
+async def metrics(ctx: Ctx, request: Request) -> Response:
+    token = ctx.settings.metrics_token
+    if token:
+        scheme, _, given = (request.headers.get("authorization") or "").partition(" ")
+        if scheme.lower() != "bearer" or not hmac.compare_digest(given.strip().encode(),
+                                                                 token.encode()):
+            return problem_response(
+                401, "metrics-token-required", "send the metrics token: "
+                "Authorization: Bearer <LINEUP_METRICS_TOKEN> (an API key is not one)",
+                instance="/metrics", headers={"WWW-Authenticate": 'Bearer realm="metrics"'},
+            )
     try:
-        body, ctype = await run_in_threadpool(render_metrics, ctx.jobs)
+        body, ctype = await run_in_threadpool(
+            partial(render_metrics, ctx.jobs, per_tenant=bool(token)))
     except Exception as exc:  # Redis down: say so instead of a 500
         return problem_response(
             503, "metrics-unavailable", f"metrics are unavailable: {type(exc).__name__}",
