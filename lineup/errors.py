@@ -62,3 +62,41 @@ class FitQualityError(LineupInputError):
     """
 
     code = "fit-quality-too-low"
+
+
+#: ``json`` module messages -> what they mean, in words a user of any language knows
+_JSON_MESSAGES = {
+    "Expecting value": "a value is missing or is not JSON (strings need double quotes)",
+    "Expecting property name enclosed in double quotes": "a key is not a double-quoted "
+    "string (or there is a comma too many)",
+    "Expecting ',' delimiter": "a comma is missing between two items",
+    "Expecting ':' delimiter": "a colon is missing after a key",
+    "Unterminated string starting at": "a string is not closed",
+    "Invalid control character at": "a string holds a raw control character (escape it)",
+    "Invalid \\escape": "a string holds an invalid backslash escape",
+    "Invalid \\uXXXX escape": "a string holds an invalid \\u escape",
+    "Extra data": "there is more after the end of the JSON value",
+}
+
+
+def describe_unreadable_text(exc: BaseException, what: str = "the JSON") -> str:
+    """A sentence for why ``what`` could not be read, without Python's wording.
+
+    Covers :class:`json.JSONDecodeError` (where and what), the integer-size guard
+    (``ValueError`` of a number with more than 4300 digits) and
+    :class:`UnicodeDecodeError` (binary data where text is expected).
+    """
+    if isinstance(exc, UnicodeDecodeError):
+        return (f"{what} is not UTF-8 text (byte {exc.start} cannot be read as text); "
+                "send text, not binary data")
+    msg = getattr(exc, "msg", None)
+    if isinstance(exc, ValueError) and msg is not None and hasattr(exc, "lineno"):
+        meaning = _JSON_MESSAGES.get(str(msg), "it is malformed")
+        return (f"{what} cannot be read at line {exc.lineno}, column "  # type: ignore[attr-defined]
+                f"{exc.colno}: {meaning}")  # type: ignore[attr-defined]
+    if isinstance(exc, ValueError) and "integer string conversion" in str(exc):
+        return f"{what} holds a number with more than 4300 digits, larger than any this " \
+               "service takes"
+    if isinstance(exc, RecursionError):
+        return f"{what} is nested too deeply"
+    return f"{what} cannot be read: it is malformed"

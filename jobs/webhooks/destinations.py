@@ -146,8 +146,10 @@ def check_url(url: str, networks: list[Network]) -> tuple[str, int, list[str]]:
     try:
         parts = urlsplit(url)
         port = parts.port or (443 if parts.scheme == "https" else 80)
-    except ValueError as exc:
-        raise WebhookURLError("invalid-webhook-url", f"not a URL: {exc}") from None
+    except ValueError:  # urllib's words ("Port out of range 0-65535") are not the user's
+        raise WebhookURLError("invalid-webhook-url", "not a URL: it cannot be read (a port "
+                              "must be a number from 1 to 65535, an IPv6 host goes in "
+                              "[brackets])") from None
     if parts.scheme not in ("http", "https"):
         raise WebhookURLError("webhook-url-scheme",
                               f"scheme {parts.scheme!r} is not http or https")

@@ -33,7 +33,7 @@ from redis.exceptions import RedisError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from jobs.problems import problem_type
-from lineup.errors import LineupInputError
+from lineup.errors import _JSON_MESSAGES, LineupInputError, describe_unreadable_text
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 log = logging.getLogger("lineup.api")
@@ -171,14 +171,31 @@ def _loc_str(loc: tuple[Any, ...] | list[Any]) -> str:
     return ".".join(str(p) for p in loc)
 
 
+#: what FastAPI says when a body is no JSON it can decode (the cause is Python's error)
+_BODY_PARSE_ERROR = "There was an error parsing the body"
+
+
+def unreadable_body(request: Request, cause: BaseException | None) -> tuple[str, str]:
+    """``(code, detail)`` of a body FastAPI could not decode, in the user's terms."""
+    ctype = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
+    if ctype.startswith("multipart/") or ctype == "application/x-www-form-urlencoded":
+        return "invalid-form", ("the form could not be read: send multipart/form-data with "
+                                "the file in the field 'file'")
+    reason = describe_unreadable_text(cause, "the request body") if cause is not None \
+        else "the request body cannot be read as JSON"
+    return "invalid-json", reason
+
+
 def _validation_problem(exc: RequestValidationError, path: str) -> JSONResponse:
     raw = exc.errors()
     if any(e.get("type") == "json_invalid" for e in raw):
         e = next(e for e in raw if e.get("type") == "json_invalid")
-        reason = (e.get("ctx") or {}).get("error", "invalid JSON")
+        reason = str((e.get("ctx") or {}).get("error", ""))
         pos = e.get("loc", ("body", "?"))[-1]
+        meaning = _JSON_MESSAGES.get(reason, "it is malformed")
         return problem_response(
-            400, "invalid-json", f"the request body is not valid JSON: {reason} at {pos}",
+            400, "invalid-json",
+            f"the request body is not valid JSON: at character {pos}, {meaning}",
             instance=path,
         )
     issues = [
@@ -262,7 +279,9 @@ def install_problem_handlers(app: FastAPI) -> None:
         status = exc.status_code
         code = _STATUS_CODES.get(status, "http-error")
         detail = exc.detail if isinstance(exc.detail, str) else HTTPStatus(status).phrase
-        if status == 404 and detail == "Not Found":
+        if status == 400 and detail == _BODY_PARSE_ERROR:  # FastAPI's own words
+            code, detail = unreadable_body(request, exc.__cause__)
+        elif status == 404 and detail == "Not Found":
             detail = f"there is no resource at {request.url.path}"
         elif status == 405:
             allow = (exc.headers or {}).get("Allow", "")

@@ -34,9 +34,11 @@ def _header(data: bytes) -> tuple[int, int, int]:
         if len(parts) == 3 and parts[0] == b"element":
             try:
                 counts[parts[1].decode("ascii", "replace")] = int(parts[2])
-            except ValueError:
+            except ValueError:  # not digits, or more of them than any count (4300+)
+                shown = line[:60].decode("ascii", "replace")
                 raise MeshError(
-                    f"PLY header line {line[:60]!r} has no element count",
+                    f"the PLY header line '{shown}' has no element count (a whole "
+                    "number of at most 19 digits)",
                     code="unparseable-mesh",
                 ) from None
     return end, counts.get("vertex", 0), counts.get("face", 0)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ....errors import MeshError
+from ....errors import MeshError, describe_unreadable_text
 
 #: Deepest JSON nesting accepted (real glTF documents stay under 10; extras rarely 20).
 MAX_JSON_DEPTH = 64
@@ -84,7 +84,8 @@ def _parse_json(text: bytes) -> Any:
             code="gltf-too-deep",
         ) from None
     except (UnicodeDecodeError, ValueError) as exc:
-        raise invalid(f"not a glTF file: the JSON does not parse ({exc})"[:300]) from None
+        reason = describe_unreadable_text(exc, "its JSON")
+        raise invalid(f"not a glTF file: {reason}"[:300]) from None
     _check_depth(doc)
     return doc
 
