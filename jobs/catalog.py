@@ -17,6 +17,7 @@ from typing import Any
 
 from jobs.config import Settings, get_settings
 from jobs.dispatch import submit
+from jobs.recovery import write_mesh_witness
 from jobs.runtime import get_job_store, get_store
 from jobs.store import (
     BUILTIN_SET,
@@ -119,13 +120,17 @@ def add_mesh(
         cad_report=cad_report,
     )
     if quota is None:
-        return jobs.add_mesh(rec)
+        out = jobs.add_mesh(rec)
+        if out[1]:
+            write_mesh_witness(store, jobs.ns, out[0])
+        return out
     try:
         created = jobs.add_mesh_within_quota(rec, max_bytes=quota.tenant_max_stored_bytes,
                                              max_meshes=quota.tenant_max_meshes)
     except StorageQuotaExceeded as exc:
         raise _quota_error(exc) from None
     if created:
+        write_mesh_witness(store, jobs.ns, rec)  # what a later Redis data loss re-indexes
         return rec, True
     existing = jobs.get_mesh(rec.id, tenant, builtin=False)
     return (existing if existing is not None else rec), False

@@ -27,6 +27,7 @@ from jobs.reaper import start_reaper
 from jobs.store import JobStore
 from lineup.store import ArtifactStore
 from service.api.builtin import ensure_builtin_once
+from service.api.common import register_artifacts
 from service.api.deps import AppContext
 from service.api.event_hub import end_streams_on_signals
 from service.api.preview_cache import PreviewCache
@@ -108,6 +109,8 @@ def create_app(
         store=st,
         preview=PreviewCache(st, bases=s.preview_cache_bases),
     )
+
+    register_artifacts(ctx.jobs, st)  # the look-ups' witnesses after a data loss
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

@@ -33,6 +33,8 @@ Redis layout (``ns`` = ``Settings.namespace``)::
     {ns}:meshes:{tenant}           sorted set of mesh ids by created_at
     {ns}:storage:{tenant}          hash mesh id -> bytes charged (storage quota; .storage)
     {ns}:storage-total:{tenant}    the tenant's charged bytes in all
+    {ns}:reindexed:{tenant}:{epoch} set once the tenant's meshes were re-indexed after a
+                                   Redis data loss (jobs.recovery)
     {ns}:prototype-set:{tenant}:{name}   JSON PrototypeSetRecord
     {ns}:prototype-sets:{tenant}   set of prototype-set names
     {ns}:worker:{node name}        set while that worker lives (short TTL; jobs.queue)
@@ -126,6 +128,9 @@ class Keys:
 
     def storage_total(self, tenant: str) -> str:
         return self._k("storage-total", tenant)
+
+    def reindexed(self, tenant: str, epoch_id: str) -> str:
+        return self._k("reindexed", tenant, epoch_id)
 
     def prototype_set(self, tenant: str, name: str) -> str:
         return self._k("prototype-set", tenant, name)

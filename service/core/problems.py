@@ -318,7 +318,9 @@ _DESCRIPTIONS = {
     401: "Missing or unknown API key.",
     404: "No such resource for this tenant.",
     409: "The request conflicts with the current state (see the problem's hint).",
-    410: "The data behind this resource is no longer in the artifact store.",
+    410: ("Gone: the data behind this resource left the artifact store, or its record was "
+          "lost with Redis' data (the code says which: e.g. job-lost, mesh-lost)."),
+    429: "Too many requests, streams or stored meshes for this tenant (see the code).",
     413: "The request body, file or mesh is larger than the configured limits.",
     415: "Wrong Content-Type for this operation.",
     422: "The request is well-formed but its content cannot be used.",

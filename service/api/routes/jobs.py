@@ -12,7 +12,7 @@ from fastapi import APIRouter, Query, Request, Response
 
 from jobs.store import JobKind, JobRecord, JobStatusName
 from lineup.meshio import export_mesh, load_mesh
-from service.api.common import job_public, resolve_job
+from service.api.common import DataLossHeader, job_public, resolve_job
 from service.api.deps import Ctx, Tenant
 from service.core.downloads import content_disposition
 from service.core.problems import ApiProblem, problem_responses
@@ -33,6 +33,7 @@ def _track(request: Request, job_id: str) -> None:
     response_model=JobList,
     summary="List this tenant's jobs, newest first",
     responses=problem_responses(401, 422),
+    dependencies=[DataLossHeader],
 )
 def list_jobs(
     tenant: Tenant,
@@ -55,7 +56,7 @@ def list_jobs(
     "/{job_id}",
     response_model=JobPublic,
     summary="A job's status, progress, parameters, error and result links",
-    responses=problem_responses(401, 404),
+    responses=problem_responses(401, 404, 410),
 )
 async def get_job(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> Response:
     # the endpoint clients poll: async (no thread-pool hop; the one Redis GET on a pooled
@@ -73,7 +74,7 @@ async def get_job(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> Re
     description="A queued job is canceled at once; a running one stops at its next "
     "progress report (the record shows cancel_requested until then). Canceling a "
     "finished job changes nothing.",
-    responses=problem_responses(401, 404),
+    responses=problem_responses(401, 404, 410),
 )
 def cancel_job(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> JobPublic:
     _track(request, job_id)

@@ -18,6 +18,7 @@ from fastapi import APIRouter, Depends, File, Form, Query, Request, Response, Up
 from fastapi.concurrency import run_in_threadpool
 
 from jobs.catalog import add_mesh
+from jobs.recovery import delete_witness
 from jobs.store import BUILTIN_SET, BUILTIN_TENANT
 from lineup.cad import (
     ANGULAR_RANGE,
@@ -31,7 +32,13 @@ from lineup.cad import (
 from lineup.errors import MeshError
 from lineup.meshio import READ_FORMATS, MeshLimits, export_mesh, load_mesh
 from service.api.builtin import ensure_builtin_once
-from service.api.common import load_record_mesh, mesh_public, resolve_mesh, resolve_set
+from service.api.common import (
+    DataLossHeader,
+    load_record_mesh,
+    mesh_public,
+    resolve_mesh,
+    resolve_set,
+)
 from service.api.deps import Ctx, Tenant
 from service.api.submit import JOB_POST, Submit
 from service.api.validation import check_k, spectrum_size
@@ -206,6 +213,7 @@ def _stem(filename: str | None) -> str | None:
     response_model=MeshList,
     summary="List meshes",
     responses=problem_responses(401, 422),
+    dependencies=[DataLossHeader],
 )
 def list_meshes(
     tenant: Tenant,
@@ -224,7 +232,7 @@ def list_meshes(
     "/{mesh_id}",
     response_model=MeshPublic,
     summary="Get a mesh's record",
-    responses=problem_responses(401, 404),
+    responses=problem_responses(401, 404, 410),
 )
 def get_mesh_record(mesh_id: str, tenant: Tenant, ctx: Ctx) -> MeshPublic:
     return mesh_public(resolve_mesh(ctx.jobs, tenant, mesh_id))
@@ -268,13 +276,14 @@ def _safe(name: str) -> str:
     status_code=204,
     summary="Delete a mesh from this tenant's catalogue",
     response_class=Response,
-    responses=problem_responses(401, 403, 404),
+    responses=problem_responses(401, 403, 404, 410),
 )
 def delete_mesh(mesh_id: str, tenant: Tenant, ctx: Ctx) -> Response:
     rec = resolve_mesh(ctx.jobs, tenant, mesh_id)
     if rec.tenant == BUILTIN_TENANT:
         raise ApiProblem(403, "builtin-read-only", "built-in meshes cannot be deleted")
     ctx.jobs.delete_mesh(rec.id, tenant)
+    delete_witness(ctx.store, ctx.jobs.ns, tenant, "meshes", rec.id)
     return Response(status_code=204)
 
 

@@ -9,10 +9,18 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from jobs.recovery import write_witness
 from jobs.store import BUILTIN_SET, PrototypeSetRecord
 from lineup.errors import LineupInputError
 from service.api.builtin import ensure_builtin_once
-from service.api.common import job_public, member_names, resolve_mesh, resolve_set, set_public
+from service.api.common import (
+    DataLossHeader,
+    job_public,
+    member_names,
+    resolve_mesh,
+    resolve_set,
+    set_public,
+)
 from service.api.deps import AppContext, Ctx, JsonBody, Tenant
 from service.api.submit import ACCEPTED, Submit
 from service.api.validation import check_same_topology
@@ -52,6 +60,7 @@ def _current(ctx: AppContext, rec: PrototypeSetRecord) -> PrototypeSetPublic:
     response_model=PrototypeSetList,
     summary="List prototype sets (the built-in one first)",
     responses=problem_responses(401),
+    dependencies=[DataLossHeader],
 )
 def list_sets(tenant: Tenant, ctx: Ctx) -> PrototypeSetList:
     ensure_builtin_once(ctx)
@@ -65,7 +74,7 @@ def list_sets(tenant: Tenant, ctx: Ctx) -> PrototypeSetList:
     "/{name}",
     response_model=PrototypeSetPublic,
     summary="Get a prototype set",
-    responses=problem_responses(401, 404),
+    responses=problem_responses(401, 404, 410),
 )
 def get_set(name: str, tenant: Tenant, ctx: Ctx) -> PrototypeSetPublic:
     if name == BUILTIN_SET:
@@ -113,6 +122,8 @@ def create_set(
     )
     # the record first: the basis job's worker updates it as it runs
     ctx.jobs.put_prototype_set(rec)
+    if existing is None:  # what a later Redis data loss answers 410 for
+        write_witness(ctx.store, ctx.jobs.ns, tenant, "prototype-sets", body.name)
     job = submit(
         kind="prototype-set",
         inputs={"members": dict(rec.member_keys)},

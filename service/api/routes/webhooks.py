@@ -13,6 +13,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Query, Response
 from pydantic import BaseModel, ConfigDict, Field
 
+from jobs.recovery import delete_witness, write_witness
 from jobs.webhooks import (
     ALL_EVENTS,
     TERMINAL_EVENTS,
@@ -23,6 +24,7 @@ from jobs.webhooks import (
     WebhookURLError,
     check_url,
 )
+from service.api.common import DataLossHeader, lost_resource
 from service.api.deps import AppContext, Ctx, JsonBody, Tenant
 from service.core.problems import ApiProblem, problem_responses
 
@@ -106,7 +108,9 @@ def _delivery(rec: DeliveryRecord) -> DeliveryPublic:
 def _resolve(ctx: AppContext, tenant: str, webhook_id: str) -> WebhookRecord:
     rec = _store(ctx).get(tenant, webhook_id) if len(webhook_id) <= 64 else None
     if rec is None:
-        raise ApiProblem(404, "webhook-not-found", f"no webhook with id {webhook_id!r}")
+        lost = lost_resource(ctx.jobs, tenant, "webhooks", webhook_id, "webhook-lost",
+                             f"webhook {webhook_id}") if len(webhook_id) <= 64 else None
+        raise lost or ApiProblem(404, "webhook-not-found", f"no webhook with id {webhook_id!r}")
     return rec
 
 
@@ -125,33 +129,35 @@ def create_webhook(body: WebhookCreate, tenant: Tenant, ctx: Ctx) -> WebhookPubl
     rec = store.create(WebhookRecord(tenant=tenant, url=body.url,
                                      events=sorted(set(body.events)),
                                      description=body.description))
+    write_witness(ctx.store, ctx.jobs.ns, tenant, "webhooks", rec.id)  # (no secret in it)
     return _public(rec, with_secret=True)
 
 
 @router.get("", response_model=WebhookList, summary="This tenant's webhooks",
-            responses=problem_responses(401))
+            responses=problem_responses(401), dependencies=[DataLossHeader])
 def list_webhooks(tenant: Tenant, ctx: Ctx) -> WebhookList:
     return WebhookList(items=[_public(w) for w in _store(ctx).list(tenant)])
 
 
 @router.get("/{webhook_id}", response_model=WebhookPublic, summary="One webhook",
-            responses=problem_responses(401, 404))
+            responses=problem_responses(401, 404, 410))
 def get_webhook(webhook_id: str, tenant: Tenant, ctx: Ctx) -> WebhookPublic:
     return _public(_resolve(ctx, tenant, webhook_id))
 
 
 @router.delete("/{webhook_id}", status_code=204, response_class=Response,
                summary="Unsubscribe (pending deliveries of it are dropped)",
-               responses=problem_responses(401, 404))
+               responses=problem_responses(401, 404, 410))
 def delete_webhook(webhook_id: str, tenant: Tenant, ctx: Ctx) -> Response:
     _resolve(ctx, tenant, webhook_id)
     _store(ctx).delete(tenant, webhook_id)
+    delete_witness(ctx.store, ctx.jobs.ns, tenant, "webhooks", webhook_id)
     return Response(status_code=204)
 
 
 @router.get("/{webhook_id}/deliveries", response_model=DeliveryList,
             summary="The delivery log, newest first (attempts, answers, latency)",
-            responses=problem_responses(401, 404, 422))
+            responses=problem_responses(401, 404, 410, 422))
 def list_deliveries(
     webhook_id: str, tenant: Tenant, ctx: Ctx,
     limit: Annotated[int, Query(ge=1, le=1000)] = 50,
@@ -163,7 +169,7 @@ def list_deliveries(
 @router.post("/{webhook_id}/deliveries/{delivery_id}/redeliver", status_code=202,
              response_model=DeliveryPublic,
              summary="Send a delivery again now (same message id, fresh signature)",
-             responses=problem_responses(401, 404))
+             responses=problem_responses(401, 404, 410))
 def redeliver(webhook_id: str, delivery_id: str, tenant: Tenant, ctx: Ctx) -> DeliveryPublic:
     _resolve(ctx, tenant, webhook_id)
     store = _store(ctx)
