@@ -48,9 +48,10 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy.sparse.csgraph import connected_components
 
+from .deprecation import renamed
 from .mesh import Mesh
 from .progress import DetailedProgress
 from .spectral.laplacian import cotangent_stiffness, cotangents, mass_matrix
@@ -64,12 +65,29 @@ class CubicParams(BaseModel):
     cubeness: float = Field(0.2, ge=0, le=10, description="lambda: weight of the L1 "
                             "term (0 = ARAP only = the input back; the paper uses 0.2)")
     iterations: int = Field(100, ge=1, le=1000, description="local-global iterations (max)")
-    tolerance: float = Field(1e-4, ge=0, description="stop when no vertex moved more than "
-                             "this fraction of the bounding-box diagonal in one iteration")
+    convergence_tolerance: float = Field(
+        1e-4, ge=0, description="stop when no vertex moved more than this fraction of "
+        "the bounding-box diagonal in one iteration")
+    # a field, not only an alias: old job params and dicts still validate, and the
+    # field lists (``model_fields``) that callers filter stored params by still name it
+    tolerance: float | None = Field(
+        None, ge=0, exclude=True, deprecated="use convergence_tolerance",
+        description="Deprecated (one release): the old name of convergence_tolerance.")
     admm_iterations: int = Field(100, ge=1, le=1000, description="ADMM steps per local step")
     rho: float = Field(1e-4, gt=0, description="initial ADMM penalty")
     abs_tol: float = Field(1e-5, gt=0, description="ADMM absolute tolerance")
     rel_tol: float = Field(1e-3, gt=0, description="ADMM relative tolerance")
+
+    @model_validator(mode="after")
+    def _old_tolerance_key(self) -> CubicParams:
+        old = self.__dict__["tolerance"]  # not the attribute: reading it warns
+        if old is not None and "tolerance" in self.model_fields_set:
+            self.convergence_tolerance = renamed(
+                "CubicParams", "tolerance", old, "convergence_tolerance",
+                self.convergence_tolerance, 1e-4)
+        # both names read the same value for one release
+        self.__dict__["tolerance"] = self.convergence_tolerance
+        return self
 
 
 @dataclass
@@ -311,7 +329,7 @@ def cubic_stylize(
                "moved": moved, "admm_steps": steps}
         energies.append(row)
         report((it + 1) / p.iterations, "optimize", row)
-        if moved < p.tolerance:
+        if moved < p.convergence_tolerance:
             break
     U = _recentre(U, V, s)
     out = mesh.with_vertices(U * scale + centre, f"{mesh.name}-cubic")

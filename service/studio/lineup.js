@@ -3,13 +3,16 @@
 // spectral line-up gets live tuning (preview.js).
 
 import { itemsOf, keyStore } from './api.js';
-import { $, announce, option, shortId, showProblem } from './dom.js';
+import { $, announce, bringIntoView, option, shortId, showProblem } from './dom.js';
 import { openFitJob, styleForLineup } from './fit.js';
 import { renderFitNote } from './fitstate.js';
 import { showReport } from './fitview.js';
 import { describeJob, submitJob } from './jobs.js';
 import { metricsLine } from './neural.js';
-import { caption, currentWeights, loadSources, prepareTuning, setTuningEnabled, updateSliderRanges } from './preview.js';
+import {
+  bandsForNewStyle, bandsFromJob, caption, currentWeights, loadSources, prepareTuning, setTuningEnabled,
+  updateSliderRanges,
+} from './preview.js';
 import { api, state } from './state.js';
 
 const BASES_PENDING = new Set(['pending', 'queued', 'running']);
@@ -82,8 +85,8 @@ async function startLineup(ev) {
     style,
     prototype_set: $('set-select').value || undefined,
     method: $('method-select').value,
-    solver: $('solver-select').value,
-    weights: currentWeights(),
+    route: $('route-select').value,
+    weights: currentWeights(), // what the form's bands note says
   }, $('lineup-error'));
 }
 
@@ -117,6 +120,7 @@ export async function openJob(id) {
     $('show-original').disabled = true; // no fit in the view any more
     $('use-fit').hidden = true;
     $('viewport-empty').hidden = true;
+    bringIntoView($('viewer'), $('viewport')); // Start line-up or View may be far down the page
     $('viewport').setAttribute('aria-label',
       `3D view of ${describeJob(job)}: ${names.join(', ')}; arrow keys pan the camera`);
     for (const e of state.jobs.values()) e.el.classList.toggle('current', e.job.id === id);
@@ -126,6 +130,8 @@ export async function openJob(id) {
     state.shown = spectral
       ? { jobId: id, style: job.params.style_mesh, method, members, ready: false }
       : null;
+    // the sliders show the bands this line-up was made with (read back from the job)
+    if (spectral) bandsFromJob(job, `the shown line-up (${shortId(id)})`);
     state.preview.rounds = 0;
     state.preview.dirty = false;
     setTuningEnabled(false);
@@ -192,4 +198,5 @@ async function showStyle(meshId) {
 export function wireLineup() {
   $('lineup-form').addEventListener('submit', startLineup);
   $('set-select').addEventListener('change', () => updateSliderRanges(currentSet()));
+  $('style-select').addEventListener('change', bandsForNewStyle);
 }

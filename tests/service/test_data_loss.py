@@ -19,16 +19,8 @@ from redis import Redis
 
 from jobs.store import JobStore
 from service.main import create_app
-from tests.service.helpers import (
-    REDIS_URL,
-    A,
-    B,
-    _redis_up,
-    make_api_settings,
-    obj_bytes,
-    sphere_family,
-    upload,
-)
+from tests.queue_fixtures import REDIS_URL, make_settings, redis_reachable
+from tests.service.helpers import A, B, obj_bytes, sphere_family, upload
 
 pytestmark = pytest.mark.integration
 
@@ -37,9 +29,9 @@ FAMILY = sphere_family(4, subdivisions=1)
 
 @pytest.fixture()
 def app_and_jobs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[TestClient, JobStore]]:
-    if not _redis_up():
+    if not redis_reachable():
         pytest.skip(f"no Redis at {REDIS_URL}")
-    s = make_api_settings(tmp_path_factory.mktemp("loss"), register_builtin=False,
+    s = make_settings(tmp_path_factory.mktemp("loss"), api=True, register_builtin=False,
                           webhook_allowed_networks="127.0.0.0/8")
     jobs = JobStore(Redis.from_url(REDIS_URL), s.namespace)
     with TestClient(create_app(s), raise_server_exceptions=False) as c:
@@ -57,7 +49,7 @@ def test_every_kind_answers_410_or_comes_back(app_and_jobs: tuple[TestClient, Jo
     client, jobs = app_and_jobs
     kept, blobless, deleted, member = (_mesh(client, i) for i in range(4))
     r = client.post("/v1/prototype-sets", headers=A,
-                    json={"name": "fam", "meshes": [kept, member]})
+                    json={"name": "fam", "members": [kept, member]})
     assert r.status_code == 202, r.text
     r = client.post("/v1/webhooks", headers=A, json={"url": "http://127.0.0.1:9/hook"})
     assert r.status_code == 201, r.text
@@ -105,7 +97,7 @@ def test_every_kind_answers_410_or_comes_back(app_and_jobs: tuple[TestClient, Jo
         assert r.status_code == 404 and r.json()["code"] == code, (path, r.text)
     # created again after the loss: a normal resource (and a later delete forgets it)
     r = client.post("/v1/prototype-sets", headers=A,
-                    json={"name": "fam", "meshes": [kept, member]})
+                    json={"name": "fam", "members": [kept, member]})
     assert r.status_code == 202, r.text
     assert client.get("/v1/prototype-sets/fam", headers=A).status_code == 200
     assert client.delete(f"/v1/webhooks/{hook}", headers=A).status_code == 410

@@ -33,7 +33,8 @@ from jobs.config import env_for_subprocess
 from jobs.store import JobRecord, JobStore
 from lineup_server.embedded import free_port
 from service.main import create_app
-from tests.service.helpers import REDIS_URL, A, B, _redis_up, make_api_settings
+from tests.queue_fixtures import REDIS_URL, make_settings, redis_reachable
+from tests.service.helpers import A, B
 
 pytestmark = pytest.mark.integration
 
@@ -66,9 +67,9 @@ class _Server:
 
 @pytest.fixture(scope="module")
 def env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[_Server, JobStore]]:
-    if not _redis_up():
+    if not redis_reachable():
         pytest.skip(f"no Redis at {REDIS_URL}")
-    s = make_api_settings(tmp_path_factory.mktemp("streams"), register_builtin=False,
+    s = make_settings(tmp_path_factory.mktemp("streams"), api=True, register_builtin=False,
                           api_reaper=False, max_streams_per_tenant=CAP)
     store = JobStore(Redis.from_url(REDIS_URL), s.namespace)
     srv = _Server(s)
@@ -173,9 +174,9 @@ def test_server_shutdown_ends_open_streams_quietly(tmp_path: Path) -> None:
     """SIGTERM to ``uvicorn`` with open streams: they end, the server stops, no traceback
     (uvicorn waits for open connections before the app's shutdown: the streams must end
     on the signal itself)."""
-    if not _redis_up():
+    if not redis_reachable():
         pytest.skip(f"no Redis at {REDIS_URL}")
-    s = make_api_settings(tmp_path / "store", register_builtin=False, api_reaper=False)
+    s = make_settings(tmp_path / "store", api=True, register_builtin=False, api_reaper=False)
     store = JobStore(Redis.from_url(REDIS_URL), s.namespace)
     port = free_port()
     env = env_for_subprocess(s)

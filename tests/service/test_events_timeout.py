@@ -14,13 +14,13 @@ from types import SimpleNamespace
 
 from jobs.store import Keys
 from service.api.routes.events import KEEPALIVE_MS, _aredis, hub
+from tests.queue_fixtures import REDIS_URL
 
 
 def test_read_timeout_outlasts_the_block() -> None:
     app = SimpleNamespace(state=SimpleNamespace())
     ctx = SimpleNamespace(
-        settings=SimpleNamespace(redis_url="redis://127.0.0.1:6379/0",
-                                 events_redis_connections=4),
+        settings=SimpleNamespace(redis_url=REDIS_URL, events_redis_connections=4),
         jobs=SimpleNamespace(keys=Keys("lineup-timeout-test")))
     h = hub(app, ctx)  # type: ignore[arg-type]
     conn = h._reader.connection_pool.make_connection()  # the one blocking reader

@@ -12,23 +12,16 @@ from redis import Redis
 
 from jobs.store import JobRecord, JobStore
 from service.main import create_app
-from tests.service.helpers import (
-    REDIS_URL,
-    A,
-    _redis_up,
-    make_api_settings,
-    obj_bytes,
-    sphere_family,
-    upload,
-)
+from tests.queue_fixtures import REDIS_URL, make_settings, redis_reachable
+from tests.service.helpers import A, obj_bytes, sphere_family, upload
 
 pytestmark = pytest.mark.integration
 
 
 def _app(tmp_path: Path, token: str) -> tuple[TestClient, JobStore]:
-    if not _redis_up():
+    if not redis_reachable():
         pytest.skip(f"no Redis at {REDIS_URL}")
-    s = make_api_settings(tmp_path, register_builtin=False, api_reaper=False,
+    s = make_settings(tmp_path, api=True, register_builtin=False, api_reaper=False,
                           metrics_token=token)
     store = JobStore(Redis.from_url(REDIS_URL), s.namespace)
     store.create(JobRecord(tenant="tenant-a", kind="mix"))

@@ -12,16 +12,8 @@ from redis import Redis
 
 from jobs.store import JobStore, mesh_charge
 from service.main import create_app
-from tests.service.helpers import (
-    REDIS_URL,
-    A,
-    B,
-    _redis_up,
-    make_api_settings,
-    obj_bytes,
-    sphere_family,
-    upload,
-)
+from tests.queue_fixtures import REDIS_URL, make_settings, redis_reachable
+from tests.service.helpers import A, B, obj_bytes, sphere_family, upload
 
 pytestmark = pytest.mark.integration
 
@@ -31,9 +23,9 @@ ONE = mesh_charge(FAMILY[0].n_vertices, FAMILY[0].n_faces)
 
 @pytest.fixture(scope="module")
 def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
-    if not _redis_up():
+    if not redis_reachable():
         pytest.skip(f"no Redis at {REDIS_URL}")
-    s = make_api_settings(tmp_path_factory.mktemp("quota"), register_builtin=False,
+    s = make_settings(tmp_path_factory.mktemp("quota"), api=True, register_builtin=False,
                           api_reaper=False, tenant_max_meshes=3,
                           tenant_max_stored_bytes=int(2.5 * ONE))
     with TestClient(create_app(s), raise_server_exceptions=False) as c:

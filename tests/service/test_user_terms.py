@@ -16,7 +16,8 @@ from redis import Redis
 
 from jobs.store import JobStore
 from service.main import create_app
-from tests.service.helpers import REDIS_URL, A, _redis_up, make_api_settings, tetra_obj
+from tests.queue_fixtures import REDIS_URL, make_settings, redis_reachable
+from tests.service.helpers import A, tetra_obj
 
 pytestmark = pytest.mark.integration
 
@@ -32,9 +33,9 @@ J = {**A, "Content-Type": "application/json"}
 
 @pytest.fixture(scope="module")
 def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
-    if not _redis_up():
+    if not redis_reachable():
         pytest.skip(f"no Redis at {REDIS_URL}")
-    s = make_api_settings(tmp_path_factory.mktemp("terms"), register_builtin=False,
+    s = make_settings(tmp_path_factory.mktemp("terms"), api=True, register_builtin=False,
                           api_reaper=False)
     with TestClient(create_app(s), raise_server_exceptions=False) as c:
         yield c
