@@ -32,7 +32,10 @@ other than 503, dropped connections, and the API's peak RSS.
 
 Then the webhook cases (:mod:`bench.reliability_webhooks`): another tenant's delivery
 latency and a retry's lateness while one tenant's 17 receivers hang, beside the same
-without them (the baseline), in the same run.
+without them (the baseline), in the same run. And the fairness case
+(:mod:`bench.reliability_fairness`, ``--fairness-only``): tenant b's first job while
+tenant a's ``--flood`` jobs wait, under FIFO (the baseline) and fair scheduling, in
+the same run.
 """
 
 from __future__ import annotations
@@ -72,6 +75,7 @@ from lineup_server.embedded import (  # noqa: E402
 )
 
 sys.path.insert(0, str(ROOT / "bench"))
+from reliability_fairness import print_fairness_table, run_fairness  # noqa: E402
 from reliability_webhooks import print_webhook_table, run_webhooks  # noqa: E402
 
 API_KEY = "bench-reliability-key"
@@ -494,18 +498,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, default=None, help="also write the results here")
     p.add_argument("--webhooks-only", action="store_true", help="only the webhook cases")
     p.add_argument("--wh-jobs", type=int, default=5, help="tenant b's jobs per webhook phase")
+    p.add_argument("--fairness-only", action="store_true", help="only the fairness case")
+    p.add_argument("--flood", type=int, default=200, help="tenant a's backlog (fairness)")
+    p.add_argument("--flood-seconds", type=float, default=0.2,
+                   help="each job's sleep in the fairness case")
     p.add_argument("--webhooks-before", type=Path, default=None, metavar="TREE",
                    help="also run the webhook cases with a worker from this checkout")
     a = p.parse_args(argv)
     if a.quick:
         a.jobs, a.kills = 12, 2
     r: dict[str, Any] = {}
-    if not a.webhooks_only:
+    if not (a.webhooks_only or a.fairness_only):
         r = run(a.jobs, a.kills, a.redis_kills, a.workers, a.job_seconds, a.deadline)
         print_table(r)
-    tmp = Path(tempfile.mkdtemp(prefix="lineup-reliability-wh-"))
-    r["webhooks"] = run_webhooks(tmp, a.wh_jobs, a.webhooks_before)
-    print_webhook_table(r["webhooks"])
+    if not a.fairness_only:
+        tmp = Path(tempfile.mkdtemp(prefix="lineup-reliability-wh-"))
+        r["webhooks"] = run_webhooks(tmp, a.wh_jobs, a.webhooks_before)
+        print_webhook_table(r["webhooks"])
+    if not a.webhooks_only:
+        tmp = Path(tempfile.mkdtemp(prefix="lineup-reliability-fair-"))
+        r["fairness"] = run_fairness(tmp, 50 if a.quick else a.flood, a.flood_seconds)
+        print_fairness_table(r["fairness"])
     if a.json:
         a.json.write_text(json.dumps(r, indent=2))
     return 0

@@ -197,6 +197,18 @@ class Settings(BaseSettings):
         7.0, gt=0, description="Days job records, and Celery's own results, are kept."
     )
     worker_concurrency: int = Field(1, ge=1, description="Processes per `lineup worker`.")
+    scheduling: Literal["fair", "fifo"] = Field(
+        "fair",
+        description="`fair`: jobs wait per tenant and a dispatcher gives Celery only as "
+        "many as the live workers have processes, the tenant with the fewest in flight "
+        "first (a backlog delays another tenant's job by about one job); `fifo`: every "
+        "job goes to Celery's queue at once, in submit order (jobs.store.fair).",
+    )
+    dispatch_headroom: int = Field(
+        0, ge=0, le=1000,
+        description="Fair scheduling: jobs given to Celery beyond the live workers' "
+        "processes, per lane (0: a worker's next job is dispatched as its last one ends).",
+    )
     enable_test_tasks: bool = Field(
         False, description="Accept the test-only `sleep` job kind (never in production)."
     )

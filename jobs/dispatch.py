@@ -9,7 +9,10 @@ The API builds a :class:`~jobs.store.JobRecord` and calls :func:`submit`:
   in the store, the new job is recorded as succeeded at once with the same result
   (``cache_hit=True``, ``reused_from``) and ``lineup_cache_hits_total`` goes up: the
   second identical request costs no computation;
-* otherwise the record is stored and :func:`enqueue` sends its task.
+* otherwise the record is stored and its task sent: at once (``scheduling = "fifo"``),
+  or, by default, through the fair dispatcher (:func:`dispatch_ready`,
+  :mod:`jobs.store.fair`): the job waits in its tenant's pending set until a worker
+  process is free for it, the tenant with the fewest jobs in flight first.
 
 Eigenbases are cached one level lower, by content, in ``lineup.spectral.cache``.
 """
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import warnings
 from functools import lru_cache
 from typing import Any
@@ -37,8 +41,12 @@ from jobs.queue import (
     celery_config,
     queue_for_kind,
 )
-from jobs.store import JobRecord, JobStatus, JobStore
+from jobs.store import JobRecord, JobStatus, JobStore, lane
 from lineup.store import ArtifactStore
+
+_log = logging.getLogger("lineup.dispatch")
+#: the lanes of the fair dispatcher (:func:`jobs.store.lane`)
+LANES = ("spectral", "neural")
 
 #: bump when a handler changes what it writes for the same inputs
 JOBS_VERSION = "1"
@@ -184,10 +192,18 @@ def submit(
         done = jobs.mark_succeeded(record.id, dict(prior.result), reused_from=prior.id)
         return done if done is not None else record
     record.status = JobStatus.queued
-    jobs.create(record)
+    fair = s.scheduling == "fair"
+    jobs.create(record, pending=fair)
     try:
-        enqueue(record, s)
+        if fair:  # the dispatcher sends it when its turn comes (maybe now)
+            dispatch_ready(jobs, s, lane(record.kind))
+        else:
+            enqueue(record, s)
     except Exception as exc:
+        if fair:  # pending in Redis: a later dispatch (a worker, the reaper) sends it
+            _log.warning("dispatching after a submit failed (%s); the job stays pending",
+                         type(exc).__name__, extra={"job_id": record.id})
+            return jobs.get(record.id) or record
         jobs.mark_failed(
             record.id,
             problem("queue-unavailable", "Queue unavailable", 503,
@@ -195,3 +211,40 @@ def submit(
         )
         raise
     return jobs.get(record.id) or record
+
+
+def dispatch_ready(jobs: JobStore, settings: Settings, *lanes: str) -> int:
+    """Give Celery the pending jobs the dispatch window has room for (fair scheduling;
+    all lanes when none is named) and send their tasks; returns how many were sent.
+
+    Any process may call it at any time: the choice of jobs is one atomic script
+    (:meth:`~jobs.store.JobStore.fill`), so concurrent callers never hand out a job
+    twice; a caller that dies before sending leaves the job in flight without a
+    message, which the reaper sends (:meth:`jobs.reaper.Reaper.resend_lost`).
+    """
+    if settings.scheduling != "fair":
+        return 0
+    sent = 0
+    for ln in lanes or LANES:
+        ids = jobs.fill(ln, headroom=settings.dispatch_headroom)
+        for rec in jobs.records(ids):
+            if rec is not None and rec.status is JobStatus.queued:
+                enqueue(rec, settings)
+                sent += 1
+    return sent
+
+
+def restore_queued(jobs: JobStore, settings: Settings, rec: JobRecord, send: Any) -> str:
+    """A ``queued`` job whose task may be lost (the reaper's look, a Redis restart):
+    ``"pending"`` -- it waits its turn and has no task yet, nothing to do; ``"sent"``
+    -- in flight (fair) or FIFO: ``send(rec, settings)`` sends its task again;
+    ``"admitted"`` -- fair, and in no set (stored, then its submit died, or an AOF
+    tail lost the entry): made pending again, its task comes with its turn."""
+    if settings.scheduling == "fair":
+        if jobs.is_pending(rec):
+            return "pending"
+        if not jobs.is_in_flight(rec):
+            jobs.admit(rec)
+            return "admitted"
+    send(rec, settings)
+    return "sent"

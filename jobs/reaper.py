@@ -31,7 +31,7 @@ from typing import Any, Literal
 
 from jobs.catalog import ensure_builtin
 from jobs.config import Settings
-from jobs.dispatch import enqueue, requeue
+from jobs.dispatch import LANES, dispatch_ready, enqueue, requeue, restore_queued
 from jobs.epoch import current_epoch
 from jobs.leases import holder_is_dead
 from jobs.periodic import Periodic
@@ -146,14 +146,22 @@ class Reaper(Periodic):
         if restarted:
             for job_id in self.jobs.ids_in_state("queued"):
                 rec = self.jobs.get(job_id)
-                if rec is not None and rec.status is JobStatus.queued:
-                    self.resend(rec, self.s)
+                # a pending job has no message to lose: it waits for its turn
+                if (rec is not None and rec.status is JobStatus.queued
+                        and restore_queued(self.jobs, self.s, rec, self.resend) != "pending"):
                     self._count(done, "resent")
         elif time.monotonic() >= self._next_lost_check:
             self._next_lost_check = time.monotonic() + max(
                 self.interval, self.s.lost_message_seconds / 3)
             if lost := self.resend_lost():
                 self._count(done, "lost", lost)
+        if self.s.scheduling == "fair":
+            # the backstop of the fair dispatcher: slots freed without a dispatch (a
+            # worker killed, a record lost) and a window grown by a new worker
+            for ln in LANES:
+                self.jobs.prune_in_flight(ln)
+            if sent := dispatch_ready(self.jobs, self.s):
+                done["dispatched"] = sent
         return done
 
     def resend_lost(self, now: float | None = None) -> int:
@@ -170,19 +178,26 @@ class Reaper(Periodic):
         only after ``visibility_timeout``, 70 min), or an API process that stopped
         between storing the record and sending the task. It is sent again ahead of
         the queue (it has waited its turn); a duplicate is harmless
-        (:func:`jobs.leases.claim`). Returns how many were sent.
+        (:func:`jobs.leases.claim`). Under fair scheduling a *pending* job is no
+        suspect (it has no message until its turn), the clock of an in-flight one
+        starts when the dispatcher gave it out, and a job in no set at all is made
+        pending again (:func:`jobs.dispatch.restore_queued`). Returns how many were
+        sent or made pending.
         """
         s, jobs = self.s, self.jobs
         now = time.time() if now is None else now
         ids = jobs.ids_in_state("queued")
         last = jobs.resent_times()
         jobs.forget_resent(set(last) - set(ids))  # no longer queued: forget our re-sends
+        queued = [r for r in jobs.records(ids) if r is not None and r.status is JobStatus.queued]
+        states = jobs.fair_states(queued) if s.scheduling == "fair" else [(False, None)] * len(
+            queued)
         suspects: list[JobRecord] = []
-        for job_id, rec in zip(ids, jobs.records(ids), strict=True):
-            if rec is None:
+        for rec, (pending, flying_since) in zip(queued, states, strict=True):
+            if pending:  # waits for its turn (fair scheduling): it has no message yet
                 continue
-            since = max(rec.updated_at.timestamp(), last.get(job_id, 0.0))
-            if rec.status is JobStatus.queued and now - since >= s.lost_message_seconds:
+            since = max(rec.updated_at.timestamp(), last.get(rec.id, 0.0), flying_since or 0.0)
+            if now - since >= s.lost_message_seconds:
                 suspects.append(rec)
         if not suspects:
             return 0
@@ -192,10 +207,11 @@ class Reaper(Periodic):
         for rec in suspects:
             if rec.id in waiting or now - taken.get(rec.id, -math.inf) < s.lost_message_seconds:
                 continue
-            self.enqueue(rec, s)
+            what = restore_queued(jobs, s, rec, self.enqueue)  # fair: maybe made pending
             jobs.note_resent(rec.id, now)
             sent += 1
-            log.warning("job re-sent: its task message was lost", extra={"job_id": rec.id})
+            log.warning("job re-sent: its task message was lost" if what == "sent" else
+                        "job made pending again: it was in no queue", extra={"job_id": rec.id})
         return sent
 
 

@@ -91,8 +91,10 @@ class JobPublic(BaseModel):
         "computation; running: what is left of it), from the measured cost model of its "
         "eigensolves; null when there is no estimate (cache hits, finished jobs).")
     queue_position: int | None = Field(
-        None, description="While queued: how many jobs of its queue were queued before it "
-        "and have not started (0 = next).")
+        None, description="While queued: how many jobs of its queue will start before it "
+        "(0 = next): under fair scheduling the jobs already given to the workers' queue, "
+        "then the other tenants' pending jobs of earlier turns; FIFO: the jobs queued "
+        "before it that have not started.")
     estimate_note: str | None = Field(
         None, description="Set when the estimate is long: why, and what is faster.")
     callback_url: str | None = Field(

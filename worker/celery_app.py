@@ -15,19 +15,27 @@ import logging
 import os
 import threading
 import time
+from collections.abc import Callable
 
 from celery import Celery
 from celery.exceptions import TimeLimitExceeded
-from celery.signals import setup_logging, task_failure, worker_ready, worker_shutdown
+from celery.signals import (
+    setup_logging,
+    task_failure,
+    task_postrun,
+    worker_ready,
+    worker_shutdown,
+)
 from kombu.exceptions import OperationalError
 from redis.exceptions import RedisError
 
 from jobs.catalog import ensure_builtin
 from jobs.config import Settings, get_settings
+from jobs.dispatch import dispatch_ready
 from jobs.leases import start_lease_keeper
 from jobs.logging import JsonFormatter, configure_logging
 from jobs.problems import problem
-from jobs.queue import WORKER_KEY_TTL, celery_config, worker_key
+from jobs.queue import WORKER_KEY_TTL, celery_config, queue_name, worker_key
 from jobs.reaper import start_reaper
 from jobs.runtime import get_job_store, get_redis
 from jobs.views import job_public
@@ -59,8 +67,9 @@ def _setup_logging(**_: object) -> None:
     root.setLevel(s.log_level)
 
 
-def _start_heartbeat(key: str, value: str) -> None:
-    """A daemon thread of the worker's main process that keeps ``key`` alive.
+def _start_heartbeat(key: str, value: str, also: Callable[[], None]) -> None:
+    """A daemon thread of the worker's main process that keeps ``key`` alive, and
+    calls ``also`` (the worker's slots of the dispatch window) on every beat.
 
     (Celery's own heartbeats are broadcast events we switch off; a key with a TTL is
     all /readyz and the tests need, and it disappears by itself when the worker dies.)
@@ -72,6 +81,7 @@ def _start_heartbeat(key: str, value: str) -> None:
             time.sleep(WORKER_KEY_TTL / 3)
             try:
                 get_redis(s).set(key, value, ex=WORKER_KEY_TTL)
+                also()
             except Exception:  # Redis away for a moment: try again next beat
                 continue
 
@@ -84,7 +94,18 @@ def _on_worker_ready(sender: object = None, **_: object) -> None:
     hostname = getattr(sender, "hostname", None) or "worker"
     key = worker_key(s, hostname)
     get_redis(s).set(key, str(os.getpid()), ex=WORKER_KEY_TTL)
-    _start_heartbeat(key, str(os.getpid()))
+    processes, lanes = _slots_of(sender, s)
+    jobs = get_job_store(s)
+
+    def publish() -> None:  # this worker's processes in the fair dispatch window
+        for ln in lanes:
+            jobs.publish_slots(ln, hostname, processes, WORKER_KEY_TTL)
+
+    publish()
+    _lanes[hostname] = lanes
+    _start_heartbeat(key, str(os.getpid()), publish)
+    with contextlib.suppress(Exception):  # the window grew: hand out what waits
+        dispatch_ready(jobs, s)
     # the leases of this worker's pool children are kept from here (a child in a long
     # native call cannot renew its own); every worker also runs a reaper (one acts)
     start_lease_keeper(s, get_job_store(s))
@@ -101,6 +122,32 @@ def _on_worker_ready(sender: object = None, **_: object) -> None:
 
 
 _dispatcher: Dispatcher | None = None
+#: the lanes whose dispatch window each worker node of this process joined
+_lanes: dict[str, list[str]] = {}
+
+
+def _slots_of(sender: object, s: Settings) -> tuple[int, list[str]]:
+    """``(processes, lanes)`` of this worker: its pool's size (1 for the solo pool) and
+    the lanes whose queues it consumes (both when Celery does not say)."""
+    controller = getattr(sender, "controller", None)
+    solo = "solo" in str(getattr(controller, "pool_cls", "")).lower()
+    processes = 1 if solo else int(getattr(controller, "concurrency", 0) or
+                                   s.worker_concurrency)
+    names: set[str] = set()
+    with contextlib.suppress(Exception):
+        names = {q.name for q in sender.task_consumer.queues}  # type: ignore[attr-defined]
+    lanes = [ln for ln, q in (("spectral", s.queue_spectral), ("neural", s.queue_neural))
+             if not names or queue_name(s, q) in names]
+    return processes, lanes or ["spectral", "neural"]
+
+
+@task_postrun.connect
+def _after_task(**_: object) -> None:
+    """A job ended in this pool process: its slot is free, give out the next job
+    (fair scheduling; the reaper's pass is the backstop)."""
+    s = get_settings()
+    with contextlib.suppress(Exception):
+        dispatch_ready(get_job_store(s), s)
 
 
 def start_webhook_dispatcher(settings: Settings) -> Dispatcher:
@@ -130,6 +177,8 @@ def _on_worker_shutdown(sender: object = None, **_: object) -> None:
     hostname = getattr(sender, "hostname", None) or "worker"
     with contextlib.suppress(Exception):  # Redis already gone: nothing to clean
         get_redis(s).delete(worker_key(s, hostname))
+        for ln in _lanes.pop(hostname, []):
+            get_job_store(s).withdraw_slots(ln, hostname)
 
 
 @task_failure.connect

@@ -14,6 +14,8 @@ namespace and TTL), each a module of this package:
 ``models``          JobRecord, JobStatus, JobError, MeshRecord, PrototypeSetRecord, ids
 ``part``            the shared base: client, keys, TTL and the WATCH/MULTI loop
 ``lifecycle``       create, get, list, update (and the writes every change carries), delete
+``fair``            per-tenant pending jobs, the jobs in flight, the dispatch window
+``fairsets``        the writes that keep those sets in step with every record change
 ``transitions``     progress, running, succeeded / failed / canceled, re-queue, cancel
 ``idempotency``     ``Idempotency-Key`` -> job
 ``cache``           the computation cache's look-up; the bases each tenant prepared
@@ -38,6 +40,7 @@ from __future__ import annotations
 from jobs.store.bookkeeping import Bookkeeping
 from jobs.store.cache import Cache
 from jobs.store.catalogue import Catalogue
+from jobs.store.fair import Fair
 from jobs.store.idempotency import Idempotency
 from jobs.store.keys import Keys
 from jobs.store.leases import Claim, ClaimOutcome, Leases
@@ -68,7 +71,7 @@ from jobs.store.transitions import Transitions
 
 
 class JobStore(
-    Leases, Transitions, Cache, Quotas, Storage, Idempotency, Catalogue, Locks, Bookkeeping,
+    Fair, Leases, Transitions, Cache, Quotas, Storage, Idempotency, Catalogue, Locks, Bookkeeping,
     Migrations, Purge,
 ):
     """Job records and the catalogue in Redis under ``namespace`` (see the parts).

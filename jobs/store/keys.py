@@ -26,6 +26,16 @@ Redis layout (``ns`` = ``Settings.namespace``)::
     {ns}:active:{tenant}           sorted set of queued/running job ids by estimate (quotas)
     {ns}:state:{queued|running}    set of job ids in that state (the metrics gauge)
     {ns}:queued:{lane}             sorted set of queued job ids by queue time (positions)
+    {ns}:pending:{lane}:{tenant}   sorted set of the tenant's jobs not yet given to Celery,
+                                   by submit time (fair scheduling; jobs.store.fair)
+    {ns}:pending-tenants:{lane}    sorted set: tenant with pending jobs -> when it was
+                                   last served (the dispatcher's ring)
+    {ns}:inflight:{lane}           sorted set of the jobs given to Celery and not finished
+    {ns}:inflight:{lane}:{tenant}  the same, one tenant's (its share of the slots)
+    {ns}:dispatched:{lane}         sorted set of the in-flight jobs no worker started yet
+    {ns}:slots:{lane}              hash worker node -> "<processes>|<expires at>" (the
+                                   dispatch window: the live workers' processes)
+    {ns}:fair-serial               counter ordering the tenants' turns
     {ns}:cache:{tenant}:{key}      id of the tenant's succeeded job with that computation key
     {ns}:metrics:{name}            hashes of counters shared by the API and all workers
     {ns}:idem:{tenant}:{sha(key)}  JSON {"job_id", "body_hash"} (Idempotency-Key)
@@ -102,6 +112,31 @@ class Keys:
 
     def queued(self, lane: str) -> str:
         return self._k("queued", lane)
+
+    # ---------------------------------------------------------------- fair scheduling
+    def pending(self, lane: str, tenant: str) -> str:
+        """A tenant's pending jobs (``pending(lane, "")``: the prefix the script extends)."""
+        return self._k("pending", lane, tenant)
+
+    def pending_tenants(self, lane: str) -> str:
+        return self._k("pending-tenants", lane)
+
+    def inflight(self, lane: str) -> str:
+        return self._k("inflight", lane)
+
+    def inflight_of(self, lane: str, tenant: str) -> str:
+        """A tenant's in-flight jobs (``inflight_of(lane, "")``: the script's prefix)."""
+        return self._k("inflight", lane, tenant)
+
+    def dispatched(self, lane: str) -> str:
+        return self._k("dispatched", lane)
+
+    def slots(self, lane: str) -> str:
+        return self._k("slots", lane)
+
+    @property
+    def fair_serial(self) -> str:
+        return self._k("fair-serial")
 
     def cache(self, tenant: str, cache_key: str) -> str:
         return self._k("cache", tenant, cache_key)

@@ -16,6 +16,7 @@ from redis.client import Pipeline
 
 from jobs import events
 from jobs.store.counters import Counters
+from jobs.store.fairsets import admit_writes, forget_writes, status_writes
 from jobs.store.models import TERMINAL, JobRecord, JobStatus, lane, utcnow
 from jobs.store.part import Writes, text
 
@@ -29,8 +30,10 @@ class Lifecycle(Counters):
     def _queued_key(self, kind: str) -> str:
         return self.keys.queued(lane(kind))
 
-    def create(self, record: JobRecord) -> JobRecord:
-        """Store a new record (status as given, normally ``queued``)."""
+    def create(self, record: JobRecord, *, pending: bool = False) -> JobRecord:
+        """Store a new record (status as given, normally ``queued``). ``pending``: a
+        queued job waits in its tenant's pending set for the fair dispatcher
+        (:mod:`jobs.store.fair`), in the same MULTI as the record."""
         key = self.keys.job(record.id)
         pipe = self.r.pipeline()
         pipe.set(key, record.model_dump_json())
@@ -45,6 +48,8 @@ class Lifecycle(Counters):
             pipe.zadd(self.keys.active(record.tenant), {record.id: record.estimate_s or 0.0})
             if record.status is JobStatus.queued:
                 pipe.zadd(self._queued_key(record.kind), {record.id: time.time()})
+                if pending:
+                    admit_writes(pipe, self.keys, record)
         events.record_change(pipe, self.keys, self.ttl, None, record)
         pipe.execute()
         return record
@@ -153,7 +158,8 @@ class Lifecycle(Counters):
     def change_writes(self, pipe: Pipeline, old: JobRecord, rec: JobRecord) -> None:
         """Everything a record change writes besides the record itself, in its MULTI.
 
-        The status indexes (state sets, the queue order, the tenant's active jobs), the
+        The status indexes (state sets, the queue order, the tenant's active jobs, the fair
+        scheduling's pending and in-flight sets), the
         finished counters and durations, the live event and webhook notifications. Every
         transaction that changes a stored record calls it (:meth:`update` and the claim
         of a lease, :meth:`jobs.store.leases.Leases.claim_job`), so no path can forget
@@ -172,6 +178,7 @@ class Lifecycle(Counters):
                 self._count_finished(pipe, rec.kind, rec.status)
                 if rec.duration_s is not None:
                     self._observe_duration(pipe, rec.kind, rec.duration_s)
+            status_writes(pipe, self.keys, old, rec)  # pending, dispatched, in flight
         # the live event and any webhook notification, in the same transaction
         events.record_change(pipe, self.keys, self.ttl, old, rec)
 
@@ -184,6 +191,9 @@ class Lifecycle(Counters):
         self.r.srem(self.keys.state(rec.status.value), job_id)
         self.r.zrem(self._queued_key(rec.kind), job_id)
         self.r.zrem(self.keys.active(rec.tenant), job_id)
+        pipe = self.r.pipeline()
+        forget_writes(pipe, self.keys, rec)
+        pipe.execute()
 
 
 def wait_for(

@@ -80,7 +80,10 @@ def test_reaper_resends_queued_jobs_after_a_redis_restart(
     assert queued.id not in sent
     jobs.r.set(jobs.keys.reaper_run_id, "a-previous-server")
     r.tick()
-    assert queued.id in sent
+    if wsettings.scheduling == "fifo":
+        assert queued.id in sent
+    else:  # fair: a queued job in no set gets back in its tenant's line (no worker here)
+        assert queued.id not in sent and jobs.is_pending(queued)
 
 
 def test_reaper_resends_queued_jobs_whose_message_is_lost(tmp_path: Path, redis_up: None
@@ -88,7 +91,9 @@ def test_reaper_resends_queued_jobs_whose_message_is_lost(tmp_path: Path, redis_
     """Production defaults, a namespace no worker serves, the broker's real state: a
     queued job is sent again only when its message is in no queue and taken by no
     worker lately, and only once per ``lost_message_seconds``."""
-    s = make_settings(tmp_path, "-lost", production=True)
+    # FIFO: every message in Celery's queue from the submit (fair scheduling's own
+    # cases of lost messages: tests/worker/test_fair_scheduling.py)
+    s = make_settings(tmp_path, "-lost", production=True, scheduling="fifo")
     jobs, limit = get_job_store(s), s.lost_message_seconds
     with contextlib.ExitStack() as stack:
         stack.callback(jobs.purge_namespace)

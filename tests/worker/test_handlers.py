@@ -247,7 +247,8 @@ def test_builtin_registration_is_idempotent(tmp_path: object, redis_up: None) ->
         again = ensure_builtin(s)
         assert again is not None and again.basis_job_id == job.id
         keys = queue_redis_keys(s, s.queue_spectral)
-        assert sum(jobs.r.llen(k) for k in keys) == 1
+        waiting = jobs.r.zcard(jobs.keys.pending("spectral", job.tenant))  # no worker yet
+        assert sum(jobs.r.llen(k) for k in keys) + waiting == 1
     finally:
         jobs.purge_namespace()
 

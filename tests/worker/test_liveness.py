@@ -66,7 +66,10 @@ def test_a_job_whose_message_a_dying_worker_popped_still_runs(pool: WorkerPool,
     (seen once in a CI chaos run). Popped here by hand, as that worker did, with the
     record as it is ``lost_message_seconds`` later: a worker's reaper sends it again
     and the job runs once."""
-    s = make_settings(tmp_path, "-popped", production=True)
+    # FIFO: the message is in Celery's queue before any worker exists (under fair
+    # scheduling it is given out when a worker has room: the same loss is then an
+    # in-flight job without a message, tests/worker/test_fair_scheduling.py)
+    s = make_settings(tmp_path, "-popped", production=True, scheduling="fifo")
     jobs = get_job_store(s)
     try:
         rec = submit(jobs, JobRecord(tenant="t", kind="sleep", params={"seconds": 0.2}), s)
