@@ -67,6 +67,12 @@ def test_bad_fit_requests_are_4xx_before_a_job(client, builtin_set) -> None:  # 
     r = client.post(f"/v1/meshes/{src['id']}/fit", json={"landmarks": {"999999": [0, 0, 0]}},
                     headers=A)
     assert r.status_code == 422 and r.json()["code"] == "invalid-landmarks"
+    for odd in ("NaN", "Infinity", "-Infinity"):  # JSON literals Python's parser accepts
+        body = '{"landmarks": {"0": [0, ODD, 0]}}'.replace("ODD", odd)
+        r = client.post(f"/v1/meshes/{src['id']}/fit", content=body,
+                        headers={**A, "Content-Type": "application/json"})
+        assert r.status_code == 422 and r.json()["code"] == "invalid-landmarks", r.text
+        assert "finite" in r.json()["detail"]
     r = client.post(f"/v1/meshes/{src['id']}/fit", json={"unit": "furlong"}, headers=A)
     assert r.status_code == 422
     assert client.post("/v1/meshes/m_nope/fit", json={}, headers=A).status_code == 404

@@ -12,6 +12,7 @@ files or the network.
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, File, Form, Query, Request, Response, UploadFile
@@ -323,6 +324,11 @@ def create_fit(
             f"{template!r}; members: {', '.join(pset.member_keys)}",
         )
     n_template = ctx.jobs.get_mesh(pset.members[template], tenant)
+    # JSON's NaN / Infinity literals parse to floats: refuse them here, not in the worker
+    odd = [i for i, pt in (body.landmarks or {}).items() if not all(map(math.isfinite, pt))]
+    if odd:
+        raise ApiProblem(422, "invalid-landmarks", f"landmark {odd[0]}'s point must be three "
+                         "finite numbers (not NaN or Infinity)")
     if body.landmarks and n_template is not None:
         bad = [i for i in body.landmarks if not 0 <= i < n_template.n_vertices]
         if bad:
