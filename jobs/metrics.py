@@ -9,6 +9,8 @@ directory to manage. The API mounts :func:`render_metrics` at ``/metrics``.
 Exposed families (names are stable):
 
 ``lineup_jobs{state}``                       gauge: jobs queued / running now
+``lineup_dispatch{lane,what}``               gauge, fair scheduling: jobs ``in_flight``,
+                                             ``dispatched`` (not started), the ``window``
 ``lineup_jobs_created_total{kind}``          jobs created
 ``lineup_jobs_finished_total{kind,status}``  jobs that ended succeeded / failed / canceled
 ``lineup_job_duration_seconds{kind}``        histogram of start -> finish time
@@ -59,6 +61,14 @@ class RedisMetricsCollector:
         g.add_metric(["queued"], s.count_in_state("queued"))
         g.add_metric(["running"], s.count_in_state("running"))
         yield g
+
+        d = GaugeMetricFamily("lineup_dispatch", "Fair scheduling per lane: jobs in flight, "
+                              "given out and not started, the dispatch window.",
+                              labels=["lane", "what"])
+        for ln in ("spectral", "neural"):
+            for what, n in s.dispatch_counts(ln).items():
+                d.add_metric([ln, what], n)
+        yield d
 
         c = CounterMetricFamily("lineup_jobs_created", "Jobs created.", labels=["kind"])
         for kind, n in sorted(s.counters("created").items()):

@@ -132,6 +132,21 @@ class Fair(Lifecycle):
     def in_flight(self, ln: str) -> list[str]:
         return [i for i in (text(x) for x in self.r.zrange(self.keys.inflight(ln), 0, -1)) if i]
 
+    def dispatch_counts(self, ln: str) -> dict[str, int]:
+        """``in_flight``, ``dispatched`` (given out, not started) and ``window`` (the live
+        workers' processes) of a lane, for the metrics."""
+        pipe = self.r.pipeline()
+        pipe.zcard(self.keys.inflight(ln))
+        pipe.zcard(self.keys.dispatched(ln))
+        pipe.hvals(self.keys.slots(ln))
+        flying, sent, slots = pipe.execute()
+        now, window = time.time(), 0
+        for v in slots:
+            n, _, exp = (text(v) or "").partition("|")
+            if n.isdigit() and float(exp or 0) > now:
+                window += int(n)
+        return {"in_flight": int(flying), "dispatched": int(sent), "window": window}
+
     def prune_in_flight(self, ln: str) -> int:
         """Free the slots of in-flight ids whose record is finished or gone (a record
         lost by another path); returns how many. The reaper calls it each pass."""

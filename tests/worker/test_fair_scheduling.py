@@ -81,6 +81,7 @@ def test_the_dispatcher_serves_the_tenant_with_fewest_in_flight(
     _finish(jobs, a[1].id)
     assert dispatch_ready(jobs, s) == 1 and a[3].id in jobs.in_flight(LANE)
     assert jobs.queue_position(jobs.get(a[4].id)) == 2  # b and a[3] given out first
+    assert jobs.dispatch_counts(LANE) == {"in_flight": 2, "dispatched": 2, "window": 2}
 
 
 def test_no_worker_no_dispatch_and_a_new_worker_gets_the_backlog(
