@@ -19,9 +19,10 @@ A record's ``inputs`` hold artifact-store keys (:func:`lineup.store.mesh_key`):
 ``template``, ``prototypes`` {name: key}; ``stylization`` ``content`` {name: key},
 ``style`` (key or None).
 
-The API's request models derive from the *options* models here, so a field is declared once and the OpenAPI document comes from it. Renamed
-keys are accepted as deprecated aliases (:class:`ContractModel`), in requests and in
-records written before the rename. Test-only kinds (:mod:`.testing`) are known only
+The API's request models derive from the *options* models here, so a field is
+declared once and the OpenAPI document comes from it. Renamed keys are accepted as
+deprecated aliases (:class:`ContractModel`), in requests and in records written before
+the rename. Test-only kinds (:mod:`.testing`) are known only
 where a test setting registers them (:func:`job_kinds`).
 
 Only pydantic and torch-free library models are imported: the API validates every
