@@ -26,11 +26,25 @@ Redis layout (``ns`` = ``Settings.namespace``)::
     {ns}:active:{tenant}           sorted set of queued/running job ids by estimate (quotas)
     {ns}:state:{queued|running}    set of job ids in that state (the metrics gauge)
     {ns}:queued:{lane}             sorted set of queued job ids by queue time (positions)
+    {ns}:pending:{lane}:{tenant}   sorted set of the tenant's jobs not yet given to Celery,
+                                   by submit time (fair scheduling; jobs.store.fair)
+    {ns}:pending-tenants:{lane}    sorted set: tenant with pending jobs -> when it was
+                                   last served (the dispatcher's ring)
+    {ns}:inflight:{lane}           sorted set of the jobs given to Celery and not finished
+    {ns}:inflight:{lane}:{tenant}  the same, one tenant's (its share of the slots)
+    {ns}:dispatched:{lane}         sorted set of the in-flight jobs no worker started yet
+    {ns}:slots:{lane}              hash worker node -> "<processes>|<expires at>" (the
+                                   dispatch window: the live workers' processes)
+    {ns}:fair-serial               counter ordering the tenants' turns
     {ns}:cache:{tenant}:{key}      id of the tenant's succeeded job with that computation key
     {ns}:metrics:{name}            hashes of counters shared by the API and all workers
     {ns}:idem:{tenant}:{sha(key)}  JSON {"job_id", "body_hash"} (Idempotency-Key)
     {ns}:mesh:{tenant}:{mesh_id}   JSON MeshRecord
     {ns}:meshes:{tenant}           sorted set of mesh ids by created_at
+    {ns}:storage:{tenant}          hash mesh id -> bytes charged (storage quota; .storage)
+    {ns}:storage-total:{tenant}    the tenant's charged bytes in all
+    {ns}:reindexed:{tenant}:{epoch} set once the tenant's meshes were re-indexed after a
+                                   Redis data loss (jobs.recovery)
     {ns}:prototype-set:{tenant}:{name}   JSON PrototypeSetRecord
     {ns}:prototype-sets:{tenant}   set of prototype-set names
     {ns}:worker:{node name}        set while that worker lives (short TTL; jobs.queue)
@@ -41,6 +55,7 @@ Redis layout (``ns`` = ``Settings.namespace``)::
     {ns}:wh:{tenant}:{id}          JSON WebhookRecord; {ns}:whs:{tenant} set of its ids
     {ns}:wh:callback:{job id}      a job's one-off callback (url, secret)
     {ns}:wh:delivery:{msg id}      JSON DeliveryRecord; {ns}:wh:log:{webhook id} its log
+    {ns}:events-wake:{hub}         an API process's doorbell of its event-stream reader
     {ns}:test:completions          list of test-job runs (test kinds only)
 
 Layout 2 renamed ``{ns}:pset:…`` / ``{ns}:psets:…`` to the glossary's
@@ -78,6 +93,10 @@ class Keys:
     def job_events(self, job_id: str) -> str:
         return self._k("job", job_id, "events")
 
+    def events_wake(self, hub_id: str) -> str:
+        """The wake stream of one API process's event reader (service event hub)."""
+        return self._k("events-wake", hub_id)
+
     def lease(self, job_id: str) -> str:
         return self._k("lease", job_id)
 
@@ -93,6 +112,31 @@ class Keys:
 
     def queued(self, lane: str) -> str:
         return self._k("queued", lane)
+
+    # ---------------------------------------------------------------- fair scheduling
+    def pending(self, lane: str, tenant: str) -> str:
+        """A tenant's pending jobs (``pending(lane, "")``: the prefix the script extends)."""
+        return self._k("pending", lane, tenant)
+
+    def pending_tenants(self, lane: str) -> str:
+        return self._k("pending-tenants", lane)
+
+    def inflight(self, lane: str) -> str:
+        return self._k("inflight", lane)
+
+    def inflight_of(self, lane: str, tenant: str) -> str:
+        """A tenant's in-flight jobs (``inflight_of(lane, "")``: the script's prefix)."""
+        return self._k("inflight", lane, tenant)
+
+    def dispatched(self, lane: str) -> str:
+        return self._k("dispatched", lane)
+
+    def slots(self, lane: str) -> str:
+        return self._k("slots", lane)
+
+    @property
+    def fair_serial(self) -> str:
+        return self._k("fair-serial")
 
     def cache(self, tenant: str, cache_key: str) -> str:
         return self._k("cache", tenant, cache_key)
@@ -113,6 +157,15 @@ class Keys:
 
     def meshes(self, tenant: str) -> str:
         return self._k("meshes", tenant)
+
+    def storage(self, tenant: str) -> str:
+        return self._k("storage", tenant)
+
+    def storage_total(self, tenant: str) -> str:
+        return self._k("storage-total", tenant)
+
+    def reindexed(self, tenant: str, epoch_id: str) -> str:
+        return self._k("reindexed", tenant, epoch_id)
 
     def prototype_set(self, tenant: str, name: str) -> str:
         return self._k("prototype-set", tenant, name)
