@@ -89,7 +89,7 @@ def test_lineup_api_serves_with_keys_from_the_environment(redis_up: None, tmp_pa
     port = free_port()
     ns = f"lineup-apitest-cli-{uuid.uuid4().hex[:8]}"
     keyfile = tmp_path / "keys"
-    keyfile.write_text("# comment\nfile-key-123456=tenant-f\n")
+    keyfile.write_text("# comment\nfile-key-0123456789=tenant-f\n")
     env = _clean_env(LINEUP_REDIS_URL=REDIS_URL, LINEUP_NAMESPACE=ns,
                      LINEUP_API_KEYS=f"{KEY_A}=tenant-a", LINEUP_API_KEYS_FILE=str(keyfile),
                      LINEUP_REGISTER_BUILTIN="false", LINEUP_CACHE_DIR=str(tmp_path / "d"))
@@ -103,7 +103,7 @@ def test_lineup_api_serves_with_keys_from_the_environment(redis_up: None, tmp_pa
         assert httpx.get(f"{base}/readyz").json()["status"] == "ready"
         r = httpx.get(f"{base}/v1/jobs", headers=A)
         assert r.status_code == 200 and r.json() == {"items": [], "count": 0}
-        r = httpx.get(f"{base}/v1/jobs", headers={"Authorization": "Bearer file-key-123456"})
+        r = httpx.get(f"{base}/v1/jobs", headers={"Authorization": "Bearer file-key-0123456789"})
         assert r.status_code == 200  # the keys file works next to the variable
         r = httpx.get(f"{base}/v1/jobs")
         assert r.status_code == 401 and r.headers["content-type"] == "application/problem+json"
