@@ -41,7 +41,10 @@ def test_plain_name_is_readable_as_it_is() -> None:
 @pytest.mark.integration
 @pytest.mark.parametrize("fmt", ["glb", "obj", "ply", "off", "stl"])
 def test_a_mesh_named_in_cjk_downloads_in_every_format(client: TestClient, fmt: str) -> None:
-    r = upload(client, A, tetra_obj(), "車.obj")
+    # a geometry no other test uploads: uploads are content-addressed, and a tetrahedron
+    # another test sent first would keep that upload's name
+    tall = tetra_obj().replace(b"v 0 0 1\n", b"v 0 0 3.25\n")
+    r = upload(client, A, tall, "車.obj")
     assert r.status_code in (200, 201), r.text
     got = client.get(f"/v1/meshes/{r.json()['id']}/download", params={"format": fmt},
                      headers=A)
