@@ -336,7 +336,7 @@ def test_a_missing_jwks_file_fails_at_start(tmp_path: Path) -> None:
 
 def test_api_keys_that_look_like_jwts_are_refused() -> None:
     with pytest.raises(ValueError, match="taken for a JWT"):
-        KeyRing({"part.two.three": "tenant-a"})
+        KeyRing({"part-one.two.three-0123": "tenant-a"})  # 16+ characters
 
 
 def test_the_example_configuration_in_the_docs_is_valid() -> None:
