@@ -241,7 +241,7 @@ def _run_page(
                           text=True, timeout=timeout)
 
 
-def test_the_readme_and_the_api_walk_through_run_as_written(
+def test_the_api_walk_through_runs_as_written(
     served: dict[str, str], receiver: Receiver, tmp_path: Path
 ) -> None:
     work, extra = _user_folder(tmp_path)
