@@ -1,16 +1,11 @@
-"""``lineup api`` / ``lineup serve`` as real processes, and the structured request logs.
-
-``lineup serve`` starts its own redis-server and real workers: those tests are
-``integration``, like every test that reaches the session's Redis.
-"""
+"""``lineup api`` as a real process, and the structured request logs (``lineup serve``:
+tests/lineup_server/test_serve.py)."""
 
 from __future__ import annotations
 
 import io
 import json
 import logging
-import os
-import signal
 import socket
 import subprocess
 import sys
@@ -18,41 +13,12 @@ import uuid
 from pathlib import Path
 
 import httpx
-import pytest
 
 from jobs.logging import JsonFormatter
 from lineup_server.embedded import free_port
+from tests.processes import clean_env, stop_process, wait_http
 from tests.queue_fixtures import REDIS_URL, purge
 from tests.service.helpers import KEY_A, A
-from tests.waiting import wait_until
-
-
-def _clean_env(**extra: str) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("LINEUP_")}
-    env.update(extra)
-    return env
-
-
-def _wait_http(url: str, proc: subprocess.Popen, timeout: float = 60.0) -> httpx.Response:
-    """The first answer of ``url``; fails at once if ``proc`` exits first."""
-
-    def answer() -> httpx.Response:
-        if proc.poll() is not None:
-            raise AssertionError(f"process exited with {proc.returncode}")
-        return httpx.get(url, timeout=2)
-
-    return wait_until(answer, timeout, interval=0.2, message=f"{url} to answer",
-                      ignore=(httpx.HTTPError,))
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
 
 
 def test_request_log_line_is_json_with_request_tenant_and_job(client, blobs) -> None:  # noqa: ANN001
@@ -90,7 +56,7 @@ def test_lineup_api_serves_with_keys_from_the_environment(redis_up: None, tmp_pa
     ns = f"lineup-apitest-cli-{uuid.uuid4().hex[:8]}"
     keyfile = tmp_path / "keys"
     keyfile.write_text("# comment\nfile-key-0123456789=tenant-f\n")
-    env = _clean_env(LINEUP_REDIS_URL=REDIS_URL, LINEUP_NAMESPACE=ns,
+    env = clean_env(LINEUP_REDIS_URL=REDIS_URL, LINEUP_NAMESPACE=ns,
                      LINEUP_API_KEYS=f"{KEY_A}=tenant-a", LINEUP_API_KEYS_FILE=str(keyfile),
                      LINEUP_REGISTER_BUILTIN="false", LINEUP_CACHE_DIR=str(tmp_path / "d"))
     proc = subprocess.Popen(  # noqa: S603
@@ -99,7 +65,7 @@ def test_lineup_api_serves_with_keys_from_the_environment(redis_up: None, tmp_pa
     )
     try:
         base = f"http://127.0.0.1:{port}"
-        assert _wait_http(f"{base}/healthz", proc).json() == {"status": "ok"}
+        assert wait_http(f"{base}/healthz", proc).json() == {"status": "ok"}
         assert httpx.get(f"{base}/readyz").json()["status"] == "ready"
         r = httpx.get(f"{base}/v1/jobs", headers=A)
         assert r.status_code == 200 and r.json() == {"items": [], "count": 0}
@@ -109,7 +75,7 @@ def test_lineup_api_serves_with_keys_from_the_environment(redis_up: None, tmp_pa
         assert r.status_code == 401 and r.headers["content-type"] == "application/problem+json"
         _assert_413_before_the_body_is_sent(port)
     finally:
-        _stop(proc)
+        stop_process(proc)
         purge(ns)
     err = proc.stderr.read().decode() if proc.stderr else ""
     # the access log is JSON, one object per line
@@ -147,66 +113,3 @@ def _assert_413_before_the_body_is_sent(port: int) -> None:
             + b"Content-Type: application/json\r\nTransfer-Encoding: chunked\r\n\r\n")
     resp = _raw_response(port, head, chunk)  # no terminating chunk: the body is unfinished
     assert resp.startswith(b"HTTP/1.1 413"), resp[:200]
-
-
-@pytest.mark.slow
-@pytest.mark.integration
-def test_lineup_serve_embedded_prints_a_working_local_key(tmp_path: Path) -> None:
-    port = free_port()
-    data = tmp_path / "data"
-    env = _clean_env(LINEUP_REGISTER_BUILTIN="false", LINEUP_LOG_LEVEL="WARNING")
-    cmd = [sys.executable, "-m", "lineup_server", "serve", "--port", str(port),
-           "--data-dir", str(data)]
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE,  # noqa: S603
-                            stderr=subprocess.DEVNULL, text=True)
-    stdout = proc.stdout
-    assert stdout is not None
-
-    def key_line() -> str | None:  # one line of its output per call
-        line = stdout.readline()
-        assert line, "serve ended its output without printing the local API key"
-        return line.rsplit(" ", 1)[-1].strip() if line.startswith("Local API key") else None
-
-    try:
-        key = wait_until(key_line, 90, interval=0, message="serve to print the local API key")
-        base = f"http://127.0.0.1:{port}"
-        assert _wait_http(f"{base}/readyz", proc).json()["status"] == "ready"
-        r = httpx.get(f"{base}/v1/jobs", headers={"Authorization": f"Bearer {key}"})
-        assert r.status_code == 200
-        again = subprocess.run(cmd + ["--print-key"], cwd=tmp_path, env=env,  # noqa: S603
-                               capture_output=True, text=True, timeout=60, check=True)
-        assert again.stdout.strip() == key
-        assert oct((data / "api-keys").stat().st_mode & 0o777) == "0o600"
-    finally:
-        _stop(proc)
-    assert proc.returncode is not None
-    # everything it started is gone with it: nobody answers on its port any more
-    with pytest.raises(httpx.HTTPError):
-        httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1)
-
-
-@pytest.mark.slow
-@pytest.mark.integration
-def test_readme_demo_serve_uploads_a_style_and_downloads_the_lineup(tmp_path: Path) -> None:
-    """The README's first command: `lineup serve --demo` (here with --exit-after-demo)."""
-    from lineup.cars import prototype_family
-    from lineup.meshio import load_scene_meshes
-    from tests.gltf_validator import assert_valid_glb, require_validator
-
-    out = tmp_path / "demo"
-    cmd = [sys.executable, "-m", "lineup_server", "serve", "--port", str(free_port()),
-           "--data-dir", str(tmp_path / "data"), "--demo", str(out), "--exit-after-demo"]
-    env = _clean_env(LINEUP_LOG_LEVEL="WARNING")
-    done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True,  # noqa: S603
-                          timeout=900)
-    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    assert "demo: wrote" in done.stdout
-    glb = (out / "lineup.glb").read_bytes()
-    require_validator()
-    assert_valid_glb(glb)
-    members = load_scene_meshes(glb, "glb")
-    protos = prototype_family()
-    assert sorted(members) == sorted(protos)  # one node per built-in prototype
-    for name, mesh in members.items():
-        assert (out / f"{name}.glb").is_file()
-        assert mesh.n_vertices == protos[name].n_vertices  # vertex order kept, no merging
