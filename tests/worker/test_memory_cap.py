@@ -21,15 +21,17 @@ MIB = 2**20
 
 
 def test_an_allocation_past_the_cap_is_a_memory_error_and_the_cap_goes_away() -> None:
-    with JobMemory(64 * MIB) as mem:
+    # 48 MiB: above glibc's largest mmap threshold (32 MiB), so a fresh mapping that
+    # the data size counts whole, whatever free heap earlier tests left behind
+    with JobMemory(128 * MIB) as mem:
         with pytest.raises(MemoryError) as ei:
-            bytearray(256 * MIB)
+            bytearray(512 * MIB)
         assert is_memory_error(ei.value)
-        ok = bytearray(16 * MIB)
-    assert mem.peak_bytes >= 16 * MIB
+        ok = bytearray(48 * MIB)
+    assert mem.peak_bytes >= 48 * MIB
     del ok
-    after = bytearray(256 * MIB)  # the soft limit is back where it was
-    assert len(after) == 256 * MIB
+    after = bytearray(512 * MIB)  # the soft limit is back where it was
+    assert len(after) == 512 * MIB
     assert is_memory_error(RuntimeError("DefaultCPUAllocator: can't allocate memory: ..."))
     assert not is_memory_error(RuntimeError("something else"))
 
