@@ -47,12 +47,15 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from . import __version__
+from . import gltf_compression as gc
 from .errors import LineupInputError
 from .mesh import LineupMember, Mesh, vertex_normals
 
 # glTF enums
 _FLOAT = 5126
 _UNSIGNED_INT = 5125
+_UNSIGNED_SHORT = 5123
+_BYTE = 5120
 _ARRAY_BUFFER = 34962
 _ELEMENT_ARRAY_BUFFER = 34963
 _TRIANGLES = 4
@@ -170,9 +173,16 @@ class _GlbBuilder:
     block, instead of every member's float32 / uint32 arrays plus a joined copy.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, compression: str = "none") -> None:
+        self.compression = gc.check_compression(compression)
+        if self.compression != "none":
+            gc.require(self.compression)  # a clear error before any work
         self.pieces: list[_Piece] = []
         self.bin_size = 0
+        #: EXT_meshopt_compression: size of the fallback buffer (no data) the views use
+        self.fallback_size = 0
+        self.extensions: set[str] = set()
+        self.roots: list[int] = []
         self.buffer_views: list[dict[str, Any]] = []
         self.accessors: list[dict[str, Any]] = []
         self.meshes: list[dict[str, Any]] = []
@@ -191,6 +201,56 @@ class _GlbBuilder:
         self.pieces.append(_Piece(self.bin_size, nbytes, dtype, source))
         self.bin_size += nbytes
         return len(self.buffer_views) - 1
+
+    def _bytes_view(self, data: bytes, target: int | None) -> int:
+        """A view of already encoded bytes (compressed data, Draco primitives)."""
+        v = self._view(np.frombuffer(data, np.uint8), len(data), "u1", target or 0)
+        if target is None:
+            self.buffer_views[v].pop("target")
+        return v
+
+    def _meshopt_view(self, rows: np.ndarray, mode: str, target: int, filt: str = "NONE"
+                      ) -> int:
+        """``rows`` compressed by meshopt's codec into the binary chunk; the view itself
+        spans the same bytes of the fallback buffer (buffer 1, no data), as
+        EXT_meshopt_compression lays it out."""
+        rows = np.ascontiguousarray(rows)
+        count = len(rows)
+        stride = rows.nbytes // max(count, 1) if rows.ndim > 1 else rows.dtype.itemsize
+        data = (gc.meshopt_attributes(rows) if mode == "ATTRIBUTES"
+                else gc.meshopt_indices(rows.reshape(-1)))
+        v = self._bytes_view(data, None)
+        packed = self.buffer_views[v]
+        self.fallback_size += -self.fallback_size % 4
+        ext: dict[str, Any] = {
+            "buffer": 0, "byteOffset": packed["byteOffset"], "byteLength": len(data),
+            "byteStride": stride, "count": count, "mode": mode,
+        }
+        if filt != "NONE":
+            ext["filter"] = filt
+        view: dict[str, Any] = {
+            "buffer": 1, "byteOffset": self.fallback_size, "byteLength": rows.nbytes,
+            "target": target, "extensions": {gc.EXT_MESHOPT: ext},
+        }
+        if mode == "ATTRIBUTES":
+            view["byteStride"] = stride
+        self.buffer_views[v] = view
+        self.fallback_size += rows.nbytes
+        self.extensions.add(gc.EXT_MESHOPT)
+        return v
+
+    def _accessor(self, view: int | None, ctype: int, count: int, atype: str, *,
+                  normalized: bool = False, lo: Any = None, hi: Any = None) -> int:
+        acc: dict[str, Any] = {"componentType": ctype, "count": count, "type": atype}
+        if view is not None:
+            acc["bufferView"] = view
+        if normalized:
+            acc["normalized"] = True
+        if lo is not None and count:
+            acc["min"] = [v.item() for v in np.asarray(lo)]
+            acc["max"] = [v.item() for v in np.asarray(hi)]
+        self.accessors.append(acc)
+        return len(self.accessors) - 1
 
     def _indices(self, faces: np.ndarray) -> int:
         count = int(faces.size)
@@ -246,22 +306,90 @@ class _GlbBuilder:
     ) -> int:
         n = mesh.n_vertices
         V, F = mesh.vertices, mesh.faces
-        pos = self._vec3(V, n, min_max_of=V)
-        nrm = self._vec3(lambda: vertex_normals(V, F), n)
-        attributes = {"POSITION": pos, "NORMAL": nrm}
-        if colors_linear is not None:
-            attributes["COLOR_0"] = self._vec3(colors_linear, n)
-        idx = self._indices(F)
-        entry: dict[str, Any] = {
-            "name": name,
-            "primitives": [
-                {"attributes": attributes, "indices": idx, "mode": _TRIANGLES, "material": material}
-            ],
-        }
+        primitive: dict[str, Any]
+        if self.compression == "meshopt":
+            primitive = self._meshopt_primitive(V, F, colors_linear)
+        elif self.compression == "draco":
+            primitive = self._draco_primitive(V, F, colors_linear)
+        else:
+            pos = self._vec3(V, n, min_max_of=V)
+            nrm = self._vec3(lambda: vertex_normals(V, F), n)
+            attributes = {"POSITION": pos, "NORMAL": nrm}
+            if colors_linear is not None:
+                attributes["COLOR_0"] = self._vec3(colors_linear, n)
+            primitive = {"attributes": attributes, "indices": self._indices(F)}
+        primitive.update(mode=_TRIANGLES, material=material)
+        entry: dict[str, Any] = {"name": name, "primitives": [primitive]}
         if extras:
             entry["extras"] = jsonable(extras)
         self.meshes.append(entry)
         return len(self.meshes) - 1
+
+    def _colors(self, colors_linear: Any, n: int, draco: bool) -> int:
+        """COLOR_0 as 16-bit unorm RGBA (meshopt-compressed, or plain beside Draco)."""
+        c = colors_linear() if callable(colors_linear) else colors_linear
+        rows = gc.quantize_colors(c)
+        if draco:
+            view = self._bytes_view(rows.tobytes(), _ARRAY_BUFFER)
+            self.buffer_views[view]["byteStride"] = 8
+        else:
+            view = self._meshopt_view(rows, "ATTRIBUTES", _ARRAY_BUFFER)
+        return self._accessor(view, _UNSIGNED_SHORT, n, "VEC4", normalized=True)
+
+    def _meshopt_primitive(self, V: np.ndarray, F: np.ndarray, colors_linear: Any
+                           ) -> dict[str, Any]:
+        """POSITION u16 normalized over the bounding cube (the child node undoes it),
+        NORMAL int8 octahedral, COLOR_0 u16, indices u16/u32, all meshopt-compressed."""
+        n = len(V)
+        lo, r = gc.position_quantization(V)
+        q = gc.quantize_positions(V, lo, r)
+        pos = self._accessor(
+            self._meshopt_view(q, "ATTRIBUTES", _ARRAY_BUFFER), _UNSIGNED_SHORT, n, "VEC3",
+            normalized=True, lo=q[:, :3].min(axis=0) if n else None,
+            hi=q[:, :3].max(axis=0) if n else None,
+        )
+        del q
+        normals = gc.meshopt_normals(vertex_normals(V, F))
+        nrm = self._accessor(
+            self._meshopt_view(normals, "ATTRIBUTES", _ARRAY_BUFFER, "OCTAHEDRAL"),
+            _BYTE, n, "VEC3", normalized=True,
+        )
+        del normals
+        attributes = {"POSITION": pos, "NORMAL": nrm}
+        if colors_linear is not None:
+            attributes["COLOR_0"] = self._colors(colors_linear, n, draco=False)
+        small = n <= 65535
+        idx_rows = np.ascontiguousarray(F.reshape(-1), np.uint16 if small else np.uint32)
+        idx = self._accessor(
+            self._meshopt_view(idx_rows, "INDICES", _ELEMENT_ARRAY_BUFFER),
+            _UNSIGNED_SHORT if small else _UNSIGNED_INT, int(F.size), "SCALAR",
+        )
+        self.extensions.add(gc.KHR_QUANTIZATION)
+        self._dequantize = (lo, r)
+        return {"attributes": attributes, "indices": idx}
+
+    def _draco_primitive(self, V: np.ndarray, F: np.ndarray, colors_linear: Any
+                         ) -> dict[str, Any]:
+        """One KHR_draco_mesh_compression primitive (positions and normals, order kept);
+        its accessors have no views (the decoder fills them)."""
+        n = len(V)
+        data, ids, lo, hi = gc.draco_encode(V, F, vertex_normals(V, F))
+        view = self._bytes_view(data, None)
+        attributes = {
+            "POSITION": self._accessor(None, _FLOAT, n, "VEC3", lo=lo, hi=hi),
+            "NORMAL": self._accessor(None, _FLOAT, n, "VEC3"),
+        }
+        draco_attrs = {k: ids[k] for k in ("POSITION", "NORMAL") if k in ids}
+        if colors_linear is not None:
+            attributes["COLOR_0"] = self._colors(colors_linear, n, draco=True)
+        idx = self._accessor(None, _UNSIGNED_INT, int(F.size), "SCALAR")
+        self.extensions.add(gc.KHR_DRACO)
+        return {
+            "attributes": attributes, "indices": idx,
+            "extensions": {gc.KHR_DRACO: {"bufferView": view, "attributes": draco_attrs}},
+        }
+
+    _dequantize: tuple[np.ndarray, float] | None = None
 
     def add_node(
         self,
@@ -270,18 +398,34 @@ class _GlbBuilder:
         translation: Sequence[float] | None,
         extras: dict[str, Any] | None,
     ) -> int:
-        node: dict[str, Any] = {"name": name, "mesh": mesh_index}
+        """The member's node; with quantized positions (meshopt) the mesh sits on a child
+        node whose ``translation``/``scale`` dequantize it (the member node keeps the
+        name, the row-layout translation and the extras, exactly as uncompressed)."""
+        node: dict[str, Any] = {"name": name}
         if translation is not None and any(t != 0.0 for t in translation):
             node["translation"] = [float(t) for t in translation]
         if extras:
             node["extras"] = jsonable(extras)
         self.nodes.append(node)
-        return len(self.nodes) - 1
+        index = len(self.nodes) - 1
+        self.roots.append(index)
+        deq, self._dequantize = self._dequantize, None
+        if deq is None:
+            node["mesh"] = mesh_index
+        else:
+            lo, r = deq
+            self.nodes.append({
+                "mesh": mesh_index,
+                "translation": [float(t) for t in lo],
+                "scale": [r, r, r],
+            })
+            node["children"] = [len(self.nodes) - 1]
+        return index
 
     def finish(self, scene_name: str, scene_extras: dict[str, Any] | None) -> None:
         """Fix the JSON chunk (after the last mesh)."""
         self.bin_size += -self.bin_size % 4
-        scene: dict[str, Any] = {"name": scene_name, "nodes": list(range(len(self.nodes)))}
+        scene: dict[str, Any] = {"name": scene_name, "nodes": list(self.roots)}
         if scene_extras:
             scene["extras"] = jsonable(scene_extras)
         doc = {
@@ -295,6 +439,15 @@ class _GlbBuilder:
             "bufferViews": self.buffer_views,
             "buffers": [{"byteLength": self.bin_size}],
         }
+        if gc.EXT_MESHOPT in self.extensions:
+            doc["buffers"].append({
+                "byteLength": self.fallback_size,
+                "extensions": {gc.EXT_MESHOPT: {"fallback": True}},
+            })
+        if self.extensions:
+            # all three are required: quantized attributes, no fallback data, Draco data
+            doc["extensionsUsed"] = sorted(self.extensions)
+            doc["extensionsRequired"] = sorted(self.extensions)
         js = json.dumps(doc, separators=(",", ":"), allow_nan=False).encode("utf-8")
         self._doc = js + b" " * (-len(js) % 4)  # JSON chunk padded with spaces (spec)
 
@@ -348,9 +501,10 @@ BODY_COLOR = (0.55, 0.6, 0.68, 1.0)
 
 
 def _mesh_builder(
-    mesh: Mesh, colors: np.ndarray | None, extras: dict[str, Any] | None
+    mesh: Mesh, colors: np.ndarray | None, extras: dict[str, Any] | None,
+    compression: str = "none",
 ) -> _GlbBuilder:
-    b = _GlbBuilder()
+    b = _GlbBuilder(compression)
     lin = _check_colors(colors, mesh.n_vertices)
     mat = b.material(mesh.name, BODY_COLOR, vertex_colors=lin is not None)
     mi = b.add_mesh(mesh, name=mesh.name, material=mat, colors_linear=lin, extras=extras)
@@ -364,6 +518,7 @@ def mesh_to_glb(
     *,
     colors: np.ndarray | None = None,
     extras: dict[str, Any] | None = None,
+    compression: str = "none",
 ) -> bytes:
     """One mesh as a GLB: a single node and mesh named after ``mesh.name``.
 
@@ -372,11 +527,13 @@ def mesh_to_glb(
         colors: optional ``(n, 3|4)`` per-vertex sRGB colours, floats in [0, 1] or
             uint8; written linear as ``COLOR_0``.
         extras: JSON-able metadata on the node and the mesh.
+        compression: ``"none"``, ``"meshopt"`` or ``"draco"``
+            (:mod:`lineup.gltf_compression`; vertex order kept by all three).
 
     Returns:
         The GLB bytes.
     """
-    return _mesh_builder(mesh, colors, extras).pack()
+    return _mesh_builder(mesh, colors, extras, compression).pack()
 
 
 def write_mesh_glb(
@@ -385,10 +542,11 @@ def write_mesh_glb(
     *,
     colors: np.ndarray | None = None,
     extras: dict[str, Any] | None = None,
+    compression: str = "none",
 ) -> int:
     """:func:`mesh_to_glb` streamed to a binary file object (e.g.
     :meth:`lineup.store.ArtifactStore.open_write`) in pieces; returns the byte count."""
-    return _mesh_builder(mesh, colors, extras).write(fh)
+    return _mesh_builder(mesh, colors, extras, compression).write(fh)
 
 
 def row_axis(meshes: Sequence[Mesh]) -> int:
@@ -430,6 +588,7 @@ def lineup_to_glb(
     extras: dict[str, Any] | None = None,
     displacement_colors: bool = False,
     spacing: float = 0.25,
+    compression: str = "none",
 ) -> bytes:
     """A whole line-up as one GLB: one named node + mesh per member, in a row.
 
@@ -440,13 +599,15 @@ def lineup_to_glb(
             ``source_mesh``); see the module docstring for the scale.
         spacing: gap between neighbours as a fraction of the median member extent
             along the row axis.
+        compression: ``"none"``, ``"meshopt"`` (a quarter of the bytes or less) or
+            ``"draco"``; see :mod:`lineup.gltf_compression`.
 
     Returns:
         The GLB bytes. Each node's ``extras`` holds the member's extras plus ``index``,
         ``n_vertices``, ``topology_id``, ``geometry_hash`` and, with a source,
         ``source`` (name + geometry hash) and ``max_displacement``.
     """
-    return _lineup_builder(members, extras, displacement_colors, spacing).pack()
+    return _lineup_builder(members, extras, displacement_colors, spacing, compression).pack()
 
 
 def write_lineup_glb(
@@ -456,10 +617,11 @@ def write_lineup_glb(
     extras: dict[str, Any] | None = None,
     displacement_colors: bool = False,
     spacing: float = 0.25,
+    compression: str = "none",
 ) -> int:
     """:func:`lineup_to_glb` streamed to a binary file object in pieces (one member's
     normals and one block of float32 / uint32 at a time); returns the byte count."""
-    return _lineup_builder(members, extras, displacement_colors, spacing).write(fh)
+    return _lineup_builder(members, extras, displacement_colors, spacing, compression).write(fh)
 
 
 def _lineup_builder(
@@ -467,6 +629,7 @@ def _lineup_builder(
     extras: dict[str, Any] | None,
     displacement_colors: bool,
     spacing: float,
+    compression: str = "none",
 ) -> _GlbBuilder:
     """The planned GLB of a line-up (see :func:`lineup_to_glb`): JSON fixed, no
     binary data made yet."""
@@ -504,7 +667,7 @@ def _lineup_builder(
             scale = max(dm for dm in d_max if dm is not None)
     axis, T = row_layout([m.mesh for m in members], spacing)
 
-    b = _GlbBuilder()
+    b = _GlbBuilder(compression)
     # one shared material: white base (multiplied by COLOR_0) or the body colour
     mat = b.material(
         "displacement" if displacement_colors else "body",
@@ -550,3 +713,58 @@ def read_glb_json(data: bytes) -> dict[str, Any]:
     if ctype != _CHUNK_JSON:
         raise LineupInputError("GLB has no JSON chunk first", code="unparseable-mesh")
     return json.loads(data[20 : 20 + length].decode("utf-8"))
+
+
+def _glb_bin(data: bytes) -> bytes:
+    length = struct.unpack_from("<I", data, 12)[0]
+    pos = 20 + length
+    if pos + 8 > len(data):
+        return b""
+    blen = struct.unpack_from("<I", data, pos)[0]
+    return data[pos + 8 : pos + 8 + blen]
+
+
+def _plain_accessor(doc: dict[str, Any], binary: bytes, i: int) -> np.ndarray:
+    """A float32 / uint accessor of an uncompressed GLB of ours, as ``(count, k)``."""
+    acc = doc["accessors"][i]
+    view = doc["bufferViews"][acc["bufferView"]]
+    dtype = {_FLOAT: "<f4", _UNSIGNED_INT: "<u4", _UNSIGNED_SHORT: "<u2"}[acc["componentType"]]
+    k = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}[acc["type"]]
+    start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+    return np.frombuffer(binary, dtype, count=acc["count"] * k, offset=start).reshape(-1, k)
+
+
+def recompress_glb(data: bytes, compression: str) -> bytes:
+    """An uncompressed GLB written by this module, re-encoded with ``compression``.
+
+    Names, extras, materials, the row layout and the vertex order are kept; normals are
+    recomputed as the writer computes them. ``"none"`` returns ``data`` unchanged.
+    """
+    gc.check_compression(compression)
+    if compression == "none":
+        return data
+    doc = read_glb_json(data)
+    if doc.get("extensionsUsed"):
+        raise LineupInputError(
+            "only an uncompressed GLB of Lineup's own can be re-encoded",
+            code="unsupported-gltf-feature",
+        )
+    binary = _glb_bin(data)
+    b = _GlbBuilder(compression)
+    b.materials = list(doc.get("materials", []))
+    scene = doc["scenes"][doc.get("scene", 0)]
+    for ni in scene.get("nodes", []):
+        node = doc["nodes"][ni]
+        mdef = doc["meshes"][node["mesh"]]
+        prim = mdef["primitives"][0]
+        V = _plain_accessor(doc, binary, prim["attributes"]["POSITION"])
+        F = _plain_accessor(doc, binary, prim["indices"]).reshape(-1, 3)
+        colors = None
+        if "COLOR_0" in prim["attributes"]:
+            colors = _plain_accessor(doc, binary, prim["attributes"]["COLOR_0"])[:, :3]
+        name = mdef.get("name", node.get("name", "mesh"))
+        mi = b.add_mesh(Mesh(V, F, name), name=name, material=prim.get("material", 0),
+                        colors_linear=colors, extras=mdef.get("extras"))
+        b.add_node(node.get("name", name), mi, node.get("translation"), node.get("extras"))
+    b.finish(scene.get("name", "scene"), scene.get("extras"))
+    return b.pack()

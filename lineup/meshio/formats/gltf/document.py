@@ -3,12 +3,12 @@
 trimesh trusts the document; here it is read once, with a **depth bound**
 (:data:`MAX_JSON_DEPTH`: deeper documents are refused by name, not a
 ``RecursionError``), **extensions we cannot decode refused by name**
-(:data:`UNSUPPORTED_EXTENSIONS`: Draco, meshopt -- trimesh would hand back zero-filled
-placeholders), and **every buffer, buffer view and accessor checked** against the bytes
-that are really there, with messages naming the accessor and what it is used for. A
-``.gltf`` buffer without ``uri`` (a ``KeyError`` in trimesh) and external URIs are
-refused here too. The census (:mod:`.census`) and the normalisation (:mod:`.normalize`)
-build on these readers.
+(:data:`UNSUPPORTED_EXTENSIONS`; Draco, meshopt and quantized attributes are decoded
+by :mod:`.decode` -- trimesh would hand back zero-filled placeholders), and **every
+buffer, buffer view and accessor checked** against the bytes that are really there,
+with messages naming the accessor and what it is used for. A ``.gltf`` buffer without
+``uri`` (a ``KeyError`` in trimesh) and external URIs are refused here too. The census
+(:mod:`.census`) and the normalisation (:mod:`.normalize`) build on these readers.
 """
 
 from __future__ import annotations
@@ -26,14 +26,11 @@ from ....errors import MeshError
 #: Deepest JSON nesting accepted (real glTF documents stay under 10; extras rarely 20).
 MAX_JSON_DEPTH = 64
 
-#: Extensions whose data trimesh cannot decode here (no Draco or meshopt decoder is
-#: installed): refused by name rather than read as zero-filled placeholders.
-UNSUPPORTED_EXTENSIONS = {
-    "KHR_draco_mesh_compression": "Draco-compressed geometry",
-    "EXT_meshopt_compression": "meshopt-compressed buffers",
-    "KHR_meshopt_compression": "meshopt-compressed buffers",
-    "KHR_mesh_quantization": "quantized (integer) vertex positions",
-}
+#: Extensions whose data cannot be read here: refused by name rather than read as
+#: zero-filled placeholders. (Draco, meshopt and quantized attributes are decoded by
+#: :mod:`.decode` before trimesh; without their optional decoders they are refused there,
+#: naming the extra to install.)
+UNSUPPORTED_EXTENSIONS: dict[str, str] = {}
 
 GLB_MAGIC = b"glTF"
 CHUNK_JSON = 0x4E4F534A
@@ -145,6 +142,11 @@ def read_buffers(doc: dict[str, Any], binary: bytes | None, file_type: str) -> l
         if uri is None:
             if file_type == "glb" and i == 0 and binary is not None:
                 out.append(binary)
+                continue
+            ext = buf.get("extensions") or {}
+            if any(isinstance(ext.get(e), dict) and ext[e].get("fallback")
+                   for e in ("EXT_meshopt_compression", "KHR_meshopt_compression")):
+                out.append(b"")  # a meshopt fallback: its views are decoded instead
                 continue
             raise invalid(
                 f"buffer {i} has no 'uri' and the file has no binary chunk for it: a .gltf "

@@ -1,5 +1,9 @@
 """One self-contained GLB that trimesh reads safely, from a checked .glb or .gltf.
 
+Compressed and quantized data (Draco, meshopt, ``KHR_mesh_quantization``) is decoded
+first (:mod:`.decode`), after the census has held the declared counts against the caps;
+the decoded document is then bounds-checked like any other.
+
 All buffers (``data:`` URIs decoded, external URIs refused) are concatenated into one
 binary chunk, sparse accessors densified (glTF 2.0 §3.6.2.3: the base view, or zeros,
 with ``values`` written at ``indices``), accessors without a buffer view kept as the
@@ -16,6 +20,7 @@ import struct
 from typing import Any
 
 from .census import Census, census
+from .decode import decode
 from .document import (
     CHUNK_BIN,
     CHUNK_JSON,
@@ -36,8 +41,13 @@ def normalize(
 
     Raises :class:`MeshError` naming the accessor, buffer, extension or limit at fault.
     """
-    doc, buffers = check_document(data, file_type)
+    doc, binary = split_document(data, file_type)
+    check_extensions(doc)
+    buffers = read_buffers(doc, binary, file_type)
+    # counted from the JSON before anything is decoded or allocated
     counts = census(doc, max_vertices, max_faces)
+    doc, buffers = decode(doc, buffers, max_vertices=max_vertices, max_faces=max_faces)
+    _check(doc, buffers)
     out, binary = _one_buffer(doc, buffers)
     _drop_materials(out)
     return _glb(out, binary), counts
@@ -48,11 +58,15 @@ def check_document(data: bytes, file_type: str) -> tuple[dict[str, Any], list[by
     doc, binary = split_document(data, file_type)
     check_extensions(doc)
     buffers = read_buffers(doc, binary, file_type)
+    _check(doc, buffers)
+    return doc, buffers
+
+
+def _check(doc: dict[str, Any], buffers: list[bytes]) -> None:
     for v in range(len(items(doc, "bufferViews"))):
         view_bytes(doc, buffers, v)
     for i in range(len(items(doc, "accessors"))):
         check_accessor(doc, buffers, i)
-    return doc, buffers
 
 
 def _one_buffer(doc: dict[str, Any], buffers: list[bytes]) -> tuple[dict[str, Any], bytes]:
