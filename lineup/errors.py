@@ -43,6 +43,14 @@ class MeshTooLargeError(MeshError):
     status = 413
 
 
+class DecoderMissingError(MeshError):
+    """The file is compressed (Draco, meshopt) and its optional decoder is not installed:
+    the detail names the extra to install."""
+
+    code = "unsupported-gltf-feature"
+    status = 415
+
+
 class TopologyMismatchError(LineupInputError):
     """Two meshes that must share connectivity do not."""
 

@@ -58,7 +58,11 @@ _U16 = 65535
 
 
 class CompressionUnavailableError(LineupInputError):
-    """A compression was asked for whose encoder is not installed."""
+    """A compression was asked for whose encoder is not installed (406: this server
+    cannot produce that representation)."""
+
+    code = "compression-unavailable"
+    status = 406
 
 
 def check_compression(compression: str) -> str:
@@ -79,8 +83,8 @@ def require(kind: str) -> Any:
         return __import__(module)
     except ImportError:
         raise CompressionUnavailableError(
-            f"{kind} compression needs the {dist!r} package: pip install '{EXTRA}'",
-            code="compression-unavailable",
+            f"{kind} compression needs the {dist!r} package, which is not installed here: "
+            f"pip install '{EXTRA}' (or ask for compression=none)"
         ) from None
 
 

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..cad import CadParams, CadSupportMissingError
-from ..errors import MeshError, MeshTooLargeError
+from ..errors import DecoderMissingError, MeshError, MeshTooLargeError
 from .limits import MeshLimits
 from .parse import read_arrays, tessellate_cad
 
@@ -70,7 +70,8 @@ def parse_isolated(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | No
             code="mesh-too-complex",
         )
     _, cls, code, detail, extra = outcome
-    kinds = {"too-large": MeshTooLargeError, "cad-missing": CadSupportMissingError}
+    kinds = {"too-large": MeshTooLargeError, "cad-missing": CadSupportMissingError,
+             "decoder-missing": DecoderMissingError}
     raise kinds.get(cls, MeshError)(detail, code=code, **extra)
 
 
@@ -134,7 +135,8 @@ def child_main() -> None:
         outcome = ("memory",)
     except MeshError as exc:
         cls = "too-large" if isinstance(exc, MeshTooLargeError) else \
-            "cad-missing" if exc.code == "cad-support-missing" else "mesh"
+            "cad-missing" if exc.code == "cad-support-missing" else \
+            "decoder-missing" if isinstance(exc, DecoderMissingError) else "mesh"
         outcome = ("error", cls, exc.code, exc.detail, exc.extra)
     result.write(pickle.dumps(outcome))
     result.flush()

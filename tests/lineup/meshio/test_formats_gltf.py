@@ -188,12 +188,17 @@ def test_sparse_accessors_are_densified():
 
 
 @pytest.mark.parametrize("ext", ["KHR_draco_mesh_compression", "EXT_meshopt_compression"])
-def test_compressed_gltf_is_refused_by_name(ext):
-    doc = json.loads(gltf_with_uri("data:application/octet-stream;base64," + "A" * 48))
+def test_compression_named_but_unused_reads_plainly(ext):
+    """Draco / meshopt data is decoded (tests/lineup/test_gltf_compression.py, where a
+    missing decoder is a 415 naming the extra); a file that only *names* the extension
+    reads as the plain file it is."""
+    import base64
+
+    pos = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32).tobytes()
+    doc = json.loads(gltf_with_uri("data:application/octet-stream;base64,"
+                                   + base64.b64encode(pos).decode()))
     doc["extensionsUsed"] = [ext]
-    with pytest.raises(MeshError) as ei:
-        load_mesh(json.dumps(doc).encode(), "gltf")
-    assert ei.value.code == "unsupported-gltf-feature" and ext in ei.value.detail
+    assert load_mesh(json.dumps(doc).encode(), "gltf").n_vertices == 3
 
 
 @pytest.mark.parametrize(

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from ....errors import MeshError
+from ....errors import DecoderMissingError, MeshError
 from .document import _read_accessor, densify_sparse, invalid, items, ref, view_bytes
 
 EXTRA = "lineup[gltf-compression]"
@@ -56,10 +56,10 @@ def _module(name: str, what: str) -> Any:
     try:
         return __import__(name)
     except ImportError:
-        raise MeshError(
-            f"the glTF uses {what}; decoding it needs the {name!r} package: "
-            f"pip install '{EXTRA}' (or export the file without that compression)",
-            code="unsupported-gltf-feature",
+        raise DecoderMissingError(
+            f"the glTF uses {what}; decoding it needs the {name!r} package, which is not "
+            f"installed here: pip install '{EXTRA}' (or export the file without that "
+            "compression)"
         ) from None
 
 
