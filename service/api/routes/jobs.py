@@ -11,6 +11,7 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Query, Request, Response
 
 from jobs.store import JobKind, JobRecord, JobStatusName
+from lineup.gltf_compression import COMPRESSIONS, Compression
 from lineup.meshio import export_mesh, load_mesh
 from service.api.common import job_public, resolve_job
 from service.api.deps import Ctx, Tenant
@@ -22,6 +23,32 @@ router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
 _BINARY = {"schema": {"type": "string", "format": "binary"}}
 _MEDIA = {"glb": "model/gltf-binary", "obj": "model/obj", "ply": "application/octet-stream"}
+
+
+#: ``?compression=`` of every GLB download (the stored GLB is uncompressed; the
+#: compressed form is made on the first request and kept beside it in the store)
+CompressionQuery = Annotated[Compression, Query(
+    description="none (default), meshopt (EXT_meshopt_compression + KHR_mesh_quantization: "
+    "about a fifth of the bytes, geometry within 1e-5 of the bounding-box diagonal) or draco "
+    "(KHR_draco_mesh_compression); vertex order and faces are kept by all three. "
+    f"One of: {', '.join(COMPRESSIONS)}.",
+)]
+
+
+def _compressed(ctx: Ctx, key: str, data: bytes, compression: str) -> bytes:
+    """``data`` (the GLB stored at ``key``) re-encoded, cached in the store by key."""
+    if compression == "none":
+        return data
+    from lineup.gltf import recompress_glb  # lazy: the encoders load on first use
+
+    cached = f"{key}.{compression}.glb"
+    try:
+        return ctx.store.get_bytes(cached)
+    except KeyError:
+        pass
+    out = recompress_glb(data, compression)
+    ctx.store.put_bytes(cached, out)
+    return out
 
 
 def _track(request: Request, job_id: str) -> None:
@@ -111,12 +138,14 @@ def _artifact(ctx: Ctx, key: Any, what: str) -> bytes:
     summary="The whole result as one GLB (the line-up scene)",
     response_class=Response,
     responses={200: {"description": "glTF 2.0 binary", "content": {"model/gltf-binary": _BINARY}},
-               **problem_responses(401, 404, 409, 410)},
+               **problem_responses(401, 404, 406, 409, 410)},
 )
-def result_glb(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> Response:
+def result_glb(job_id: str, request: Request, tenant: Tenant, ctx: Ctx,
+               compression: CompressionQuery = "none") -> Response:
     _track(request, job_id)
     rec = resolve_job(ctx.jobs, tenant, job_id)
-    data = _artifact(ctx, _succeeded(rec).get("glb"), "GLB result")
+    key = _succeeded(rec).get("glb")
+    data = _compressed(ctx, key, _artifact(ctx, key, "GLB result"), compression)
     return Response(
         data, media_type="model/gltf-binary",
         headers={"Content-Disposition": content_disposition(f"{rec.kind}-{rec.id}.glb")},
@@ -130,7 +159,7 @@ def result_glb(job_id: str, request: Request, tenant: Tenant, ctx: Ctx) -> Respo
     responses={
         200: {"description": "The member mesh.",
               "content": {m: _BINARY for m in sorted(set(_MEDIA.values()))}},
-        **problem_responses(401, 404, 409, 410),
+        **problem_responses(401, 404, 406, 409, 410, 422),
     },
 )
 def member_glb(
@@ -140,6 +169,7 @@ def member_glb(
     tenant: Tenant,
     ctx: Ctx,
     format: Annotated[Literal["glb", "obj", "ply"], Query()] = "glb",
+    compression: CompressionQuery = "none",
 ) -> Response:
     _track(request, job_id)
     rec = resolve_job(ctx.jobs, tenant, job_id)
@@ -149,7 +179,11 @@ def member_glb(
             404, "member-not-found",
             f"job {rec.id} has no member {name!r}; members: {', '.join(members) or 'none'}",
         )
+    if format != "glb" and compression != "none":
+        raise ApiProblem(422, "invalid-compression",
+                         f"compression={compression} applies to GLB downloads, not {format}")
     data = _artifact(ctx, members[name], f"member {name!r}")
+    data = _compressed(ctx, members[name], data, compression)
     if format != "glb":
         # the member GLB is our own file; reading it back keeps the vertex order
         data = export_mesh(load_mesh(data, "glb", name=name), format)
