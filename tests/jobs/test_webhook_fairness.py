@@ -7,6 +7,7 @@ derived from the dispatcher's poll interval and the attempt timeout, not measure
 
 from __future__ import annotations
 
+import contextlib
 import time
 import uuid
 from collections.abc import Iterator
@@ -24,6 +25,7 @@ from jobs.webhooks import (
     parse_networks,
 )
 from tests.jobs.receiver import Receiver
+from tests.waiting import wait_until
 
 pytest.importorskip("standardwebhooks")
 pytestmark = pytest.mark.integration
@@ -76,9 +78,9 @@ def dispatcher(store: WebhookStore) -> Iterator[Dispatcher]:
                    poll_interval=POLL).start()
     yield d
     d.stop()
-    deadline = time.monotonic() + HANG_TIMEOUT + 3  # let the hanging attempts end
-    while d.in_flight() and time.monotonic() < deadline:
-        time.sleep(0.05)
+    # let the hanging attempts end (no assertion: teardown only waits for them)
+    with contextlib.suppress(AssertionError):
+        wait_until(lambda: not d.in_flight(), HANG_TIMEOUT + 3, message="in-flight attempts")
 
 
 def _notify(store: WebhookStore, job_id: str, event: str = "job.succeeded") -> float:
@@ -98,21 +100,23 @@ def _hang(store: WebhookStore, receiver: Receiver) -> list[WebhookRecord]:
     """Tenant a's 17 hanging receivers, each holding an attempt until the timeout."""
     hooks = [_hook(store, "tenant-a", f"{receiver.url}/hang/{i}") for i in range(N_HANGING)]
     _notify(store, "a_1")
-    deadline = time.monotonic() + 10
-    while sum(len(receiver.on(f"/hang/{i}")) for i in range(N_HANGING)) < PER_TENANT:
-        assert time.monotonic() < deadline, "the hanging deliveries never started"
-        time.sleep(0.01)
+    wait_until(lambda: _hanging_seen(receiver) >= PER_TENANT, 10, interval=0.01,
+               message="the hanging deliveries to start")
     return hooks
 
 
 def _settled(store: WebhookStore, webhook_id: str):  # noqa: ANN202
     """The delivery once its last attempt is recorded (the receiver answers first)."""
-    deadline = time.monotonic() + 5
-    while True:
+    def settled():  # noqa: ANN202
         (rec,) = store.deliveries(webhook_id)
-        if rec.status != "pending" or time.monotonic() > deadline:
-            return rec
-        time.sleep(0.02)
+        return rec if rec.status != "pending" else None
+
+    # past 5 s the delivery is returned as it is (still pending): the test's asserts
+    # then say what it is
+    try:
+        return wait_until(settled, 5, interval=0.02, message="the delivery to settle")
+    except AssertionError:
+        return store.deliveries(webhook_id)[0]
 
 
 def _hanging_seen(receiver: Receiver) -> int:

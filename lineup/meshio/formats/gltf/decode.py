@@ -137,6 +137,43 @@ def decode(doc: dict[str, Any], buffers: list[bytes], *, max_vertices: int, max_
 # ------------------------------------------------------------------------------ meshopt
 
 
+def _meshopt_ext(out: _Out, v: int, view: dict[str, Any], name: str, ext: Any
+                 ) -> tuple[int, int, str, str, int, bytes]:
+    """The checked ``(count, stride, mode, filter, declared, compressed bytes)`` of one
+    meshopt-compressed buffer view."""
+    if not isinstance(ext, dict):
+        raise invalid(f"buffer view {v}: its {name} entry is not an object")
+    count, stride = ext.get("count"), ext.get("byteStride")
+    mode, filt = ext.get("mode"), ext.get("filter", "NONE")
+    _check_meshopt_layout(v, name, count, stride, mode, filt)
+    declared = view.get("byteLength")
+    if not isinstance(declared, int) or count * stride > declared:
+        raise invalid(
+            f"buffer view {v}: {count} x {stride} decoded bytes do not fit its byteLength "
+            f"{declared!r}"
+        )
+    b = ref(ext.get("buffer"), len(out.buffers), f"buffer view {v} ({name})")
+    start, length = ext.get("byteOffset", 0), ext.get("byteLength")
+    if not (isinstance(start, int) and isinstance(length, int) and start >= 0 and length >= 0
+            and start + length <= len(out.buffers[b])):
+        raise invalid(f"buffer view {v}: its compressed bytes are not inside buffer {b}")
+    return count, stride, mode, filt, declared, out.buffers[b][start : start + length]
+
+
+def _check_meshopt_layout(v: int, name: str, count: Any, stride: Any, mode: Any, filt: Any
+                          ) -> None:
+    if not (isinstance(count, int) and isinstance(stride, int) and count >= 0):
+        raise invalid(f"buffer view {v}: {name} needs integer count and byteStride")
+    if mode not in _MODES or filt not in _FILTERS:
+        raise invalid(f"buffer view {v}: {name} mode {mode!r} / filter {filt!r} unknown")
+    if mode == "ATTRIBUTES" and not (0 < stride <= 256 and stride % 4 == 0):
+        raise invalid(f"buffer view {v}: attribute byteStride {stride} is not 4..256 in fours")
+    if mode != "ATTRIBUTES" and stride not in (2, 4):
+        raise invalid(f"buffer view {v}: index byteStride {stride} is not 2 or 4")
+    if mode == "TRIANGLES" and count % 3:
+        raise invalid(f"buffer view {v}: a triangle list of {count} indices")
+
+
 def _meshopt_views(out: _Out) -> None:
     mo = None
     for v, view in enumerate(items(out.doc, "bufferViews")):
@@ -144,35 +181,9 @@ def _meshopt_views(out: _Out) -> None:
         name = next((e for e in MESHOPT_EXTENSIONS if e in exts), None)
         if name is None:
             continue
-        ext = exts[name]
-        if not isinstance(ext, dict):
-            raise invalid(f"buffer view {v}: its {name} entry is not an object")
-        count, stride = ext.get("count"), ext.get("byteStride")
-        mode, filt = ext.get("mode"), ext.get("filter", "NONE")
-        if not (isinstance(count, int) and isinstance(stride, int) and count >= 0):
-            raise invalid(f"buffer view {v}: {name} needs integer count and byteStride")
-        if mode not in _MODES or filt not in _FILTERS:
-            raise invalid(f"buffer view {v}: {name} mode {mode!r} / filter {filt!r} unknown")
-        if mode == "ATTRIBUTES" and not (0 < stride <= 256 and stride % 4 == 0):
-            raise invalid(f"buffer view {v}: attribute byteStride {stride} is not 4..256 in fours")
-        if mode != "ATTRIBUTES" and stride not in (2, 4):
-            raise invalid(f"buffer view {v}: index byteStride {stride} is not 2 or 4")
-        if mode == "TRIANGLES" and count % 3:
-            raise invalid(f"buffer view {v}: a triangle list of {count} indices")
-        declared = view.get("byteLength")
-        if not isinstance(declared, int) or count * stride > declared:
-            raise invalid(
-                f"buffer view {v}: {count} x {stride} decoded bytes do not fit its byteLength "
-                f"{declared!r}"
-            )
-        b = ref(ext.get("buffer"), len(out.buffers), f"buffer view {v} ({name})")
-        start, length = ext.get("byteOffset", 0), ext.get("byteLength")
-        if not (isinstance(start, int) and isinstance(length, int) and start >= 0 and length >= 0
-                and start + length <= len(out.buffers[b])):
-            raise invalid(f"buffer view {v}: its compressed bytes are not inside buffer {b}")
+        count, stride, mode, filt, declared, data = _meshopt_ext(out, v, view, name, exts[name])
         out.reserve(count * stride, f"buffer view {v}")
         mo = mo or _module("meshopt", f"{name} (meshopt-compressed buffers)")
-        data = out.buffers[b][start : start + length]
         try:
             rows = mo.decode_gltf_buffer(data, count, stride, mode,
                                          None if filt == "NONE" else filt) if count else b""
@@ -196,58 +207,62 @@ def _meshopt_views(out: _Out) -> None:
 
 
 def _draco_primitives(out: _Out) -> None:
-    dp = None
-    accessors = items(out.doc, "accessors")
+    dp: list[Any] = []  # the module, imported at the first Draco primitive
     for m, mesh in enumerate(items(out.doc, "meshes")):
         for p, prim in enumerate(mesh.get("primitives", [])):
             ext = (prim.get("extensions") or {}).get(DRACO) if isinstance(prim, dict) else None
-            if ext is None:
-                continue
-            what = f"mesh {m} primitive {p}"
-            if not isinstance(ext, dict) or not isinstance(ext.get("attributes"), dict):
-                raise invalid(f"{what}: its {DRACO} entry has no 'attributes'")
-            attrs = prim.get("attributes", {})
-            if "POSITION" not in attrs or "indices" not in prim:
-                raise invalid(f"{what}: a Draco primitive needs POSITION and indices")
-            n = accessors[ref(attrs["POSITION"], len(accessors), f"{what} POSITION")]["count"]
-            k = accessors[ref(prim["indices"], len(accessors), f"{what} indices")]["count"]
-            need = 4 * k + sum(
-                4 * _SIZES.get(accessors[ref(attrs[s], len(accessors), f"{what} {s}")]["type"], 16)
-                * n for s in ext["attributes"] if s in attrs
-            )
-            out.reserve(need, what)  # the declared counts, capped by the census already
-            v = ref(ext.get("bufferView"), len(out.doc["bufferViews"]), f"{what} ({DRACO})")
-            b, start, length = view_bytes(out.doc, out.buffers, v)
-            dp = dp or _module("DracoPy", f"{DRACO} (Draco-compressed geometry)")
-            try:
-                decoded = dp.decode(out.buffers[b][start : start + length])
-            except Exception as exc:  # DracoPy raises its own failure types
-                raise invalid(f"{what}: the Draco data does not decode ({exc})"[:300]) from None
-            faces = np.asarray(getattr(decoded, "faces", np.zeros((0, 3))), np.uint32)
-            points = np.asarray(decoded.points)
-            if len(points) != n or faces.size != k:
-                raise invalid(
-                    f"{what}: Draco decoded {len(points)} points and {faces.size} indices; "
-                    f"the accessors declare {n} and {k}"
-                )
-            for semantic, uid in ext["attributes"].items():
-                if semantic not in attrs:
-                    continue
-                att = decoded.get_attribute_by_unique_id(uid) if isinstance(uid, int) else None
-                if att is None:
-                    raise invalid(f"{what}: Draco has no attribute {uid!r} for {semantic}")
-                data = np.ascontiguousarray(att["data"], np.float32).reshape(n, -1)
-                acc = accessors[attrs[semantic]]
-                acc.update(bufferView=out.view(data.tobytes()), byteOffset=0,
-                           componentType=5126)
-                acc.pop("normalized", None)
-                acc.pop("sparse", None)
-                if _SIZES.get(acc.get("type")) != data.shape[1]:
-                    acc["type"] = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}[data.shape[1]]
-            ind = accessors[prim["indices"]]
-            ind.update(bufferView=out.view(faces.reshape(-1).tobytes()), byteOffset=0,
-                       componentType=5125)
-            prim["extensions"].pop(DRACO)
+            if ext is not None:
+                _draco_primitive(out, f"mesh {m} primitive {p}", prim, ext, dp)
+
+
+def _draco_primitive(out: _Out, what: str, prim: dict[str, Any], ext: Any, dp: list[Any]
+                     ) -> None:
+    """One Draco primitive decoded into plain float32 / uint32 accessors."""
+    accessors = items(out.doc, "accessors")
+    if not isinstance(ext, dict) or not isinstance(ext.get("attributes"), dict):
+        raise invalid(f"{what}: its {DRACO} entry has no 'attributes'")
+    attrs = prim.get("attributes", {})
+    if "POSITION" not in attrs or "indices" not in prim:
+        raise invalid(f"{what}: a Draco primitive needs POSITION and indices")
+    n = accessors[ref(attrs["POSITION"], len(accessors), f"{what} POSITION")]["count"]
+    k = accessors[ref(prim["indices"], len(accessors), f"{what} indices")]["count"]
+    need = 4 * k + sum(
+        4 * _SIZES.get(accessors[ref(attrs[s], len(accessors), f"{what} {s}")]["type"], 16)
+        * n for s in ext["attributes"] if s in attrs
+    )
+    out.reserve(need, what)  # the declared counts, capped by the census already
+    v = ref(ext.get("bufferView"), len(out.doc["bufferViews"]), f"{what} ({DRACO})")
+    b, start, length = view_bytes(out.doc, out.buffers, v)
+    if not dp:
+        dp.append(_module("DracoPy", f"{DRACO} (Draco-compressed geometry)"))
+    try:
+        decoded = dp[0].decode(out.buffers[b][start : start + length])
+    except Exception as exc:  # DracoPy raises its own failure types
+        raise invalid(f"{what}: the Draco data does not decode ({exc})"[:300]) from None
+    faces = np.asarray(getattr(decoded, "faces", np.zeros((0, 3))), np.uint32)
+    points = np.asarray(decoded.points)
+    if len(points) != n or faces.size != k:
+        raise invalid(
+            f"{what}: Draco decoded {len(points)} points and {faces.size} indices; "
+            f"the accessors declare {n} and {k}"
+        )
+    for semantic, uid in ext["attributes"].items():
+        if semantic not in attrs:
+            continue
+        att = decoded.get_attribute_by_unique_id(uid) if isinstance(uid, int) else None
+        if att is None:
+            raise invalid(f"{what}: Draco has no attribute {uid!r} for {semantic}")
+        data = np.ascontiguousarray(att["data"], np.float32).reshape(n, -1)
+        acc = accessors[attrs[semantic]]
+        acc.update(bufferView=out.view(data.tobytes()), byteOffset=0, componentType=5126)
+        acc.pop("normalized", None)
+        acc.pop("sparse", None)
+        if _SIZES.get(acc.get("type")) != data.shape[1]:
+            acc["type"] = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}[data.shape[1]]
+    ind = accessors[prim["indices"]]
+    ind.update(bufferView=out.view(faces.reshape(-1).tobytes()), byteOffset=0,
+               componentType=5125)
+    prim["extensions"].pop(DRACO)
 
 
 # ------------------------------------------------------------------------- quantization
@@ -325,19 +340,25 @@ def _bake_dequantization(out: _Out, meshes: set[int]) -> None:
         M = _local_matrix(node)
         if np.allclose(M, np.eye(4)):
             continue
-        positions = {prim["attributes"]["POSITION"] for prim in doc["meshes"][m]["primitives"]
-                     if isinstance(prim, dict) and "POSITION" in prim.get("attributes", {})}
-        shared = any(
-            prim.get("attributes", {}).get("POSITION") in positions
-            for k, mesh in enumerate(items(doc, "meshes")) if k != m
-            for prim in mesh.get("primitives", []) if isinstance(prim, dict)
-        )
-        if shared:
+        positions = _own_positions(doc, m)
+        if positions is None:
             continue
         for a in positions:
             _transform_accessor(out, accessors[a], M)
         for key in ("matrix", "translation", "rotation", "scale"):
             node.pop(key, None)
+
+
+def _own_positions(doc: dict[str, Any], m: int) -> set[int] | None:
+    """The POSITION accessors of mesh ``m``, or None when another mesh shares one."""
+    positions = {prim["attributes"]["POSITION"] for prim in doc["meshes"][m]["primitives"]
+                 if isinstance(prim, dict) and "POSITION" in prim.get("attributes", {})}
+    shared = any(
+        prim.get("attributes", {}).get("POSITION") in positions
+        for k, mesh in enumerate(items(doc, "meshes")) if k != m
+        for prim in mesh.get("primitives", []) if isinstance(prim, dict)
+    )
+    return None if shared else positions
 
 
 def _transform_accessor(out: _Out, acc: dict[str, Any], M: np.ndarray) -> None:
