@@ -50,6 +50,16 @@ from . import __version__
 from . import gltf_compression as gc
 from .errors import LineupInputError
 from .mesh import LineupMember, Mesh, vertex_normals
+from .surface import (
+    SOURCE_VERTEX,
+    Material,
+    Surface,
+    Texture,
+    fold_seams,
+    split_seams,
+    surface_of,
+    with_surface,
+)
 
 # glTF enums
 _FLOAT = 5126
@@ -160,6 +170,43 @@ class _Piece:
     source: np.ndarray | Callable[[], np.ndarray]
 
 
+@dataclass
+class _Geometry:
+    """What one glTF mesh stores: the mesh's vertices, or with a surface the seam-split
+    ones (``source``: the mesh vertex of each file vertex, None when nothing split)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: Callable[[], np.ndarray]
+    colors: np.ndarray | Callable[[], np.ndarray] | None
+    uv: np.ndarray | None
+    source: np.ndarray | None
+    surface: Surface | None
+    runs: list[tuple[int, int, int | None]]
+
+    @classmethod
+    def of(cls, mesh: Mesh, colors: np.ndarray | Callable[[], np.ndarray] | None
+           ) -> _Geometry:
+        V, F = mesh.vertices, mesh.faces
+        surf = surface_of(mesh)
+        runs = surf.material_runs() if surf is not None else [(0, len(F), None)]
+        if surf is None or surf.uv is None:
+            return cls(V, F, partial(vertex_normals, V, F), colors, None, None, surf, runs)
+        split = split_seams(len(V), F, surf.uv)
+        if not split.copies:
+            return cls(V, F, partial(vertex_normals, V, F), colors, split.uv, None, surf, runs)
+        src = split.source
+
+        def normals() -> np.ndarray:  # one normal per mesh vertex: no shading seam
+            return vertex_normals(V, F)[src]
+
+        def split_colors() -> np.ndarray:
+            return np.asarray(colors() if callable(colors) else colors)[src]
+
+        return cls(V[src], split.faces, normals, None if colors is None else split_colors,
+                   split.uv, src.astype(np.float32), surf, runs)
+
+
 class _GlbBuilder:
     """Plans buffer views / accessors / meshes / nodes, then writes the GLB in pieces.
 
@@ -188,6 +235,11 @@ class _GlbBuilder:
         self.meshes: list[dict[str, Any]] = []
         self.nodes: list[dict[str, Any]] = []
         self.materials: list[dict[str, Any]] = []
+        self.images: list[dict[str, Any]] = []
+        self.textures: list[dict[str, Any]] = []
+        self.samplers: list[dict[str, Any]] = []
+        self._material_keys: dict[Any, int] = {}
+        self._textures: dict[str, int] = {}
         self._doc: bytes | None = None
 
     def _view(
@@ -295,35 +347,97 @@ class _GlbBuilder:
         )
         return len(self.materials) - 1
 
+    def surface_material(self, mat: Material) -> int:
+        """A user's material (its texture embedded as it came), once per distinct one."""
+        key = (mat.name, mat.base_color, mat.metallic, mat.roughness, mat.double_sided,
+               mat.texture.digest if mat.texture is not None else None)
+        if key in self._material_keys:
+            return self._material_keys[key]
+        pbr: dict[str, Any] = {
+            "baseColorFactor": [float(min(max(c, 0.0), 1.0)) for c in mat.base_color],
+            "metallicFactor": float(min(max(mat.metallic, 0.0), 1.0)),
+            "roughnessFactor": float(min(max(mat.roughness, 0.0), 1.0)),
+        }
+        if mat.texture is not None:
+            pbr["baseColorTexture"] = {"index": self._texture(mat.texture), "texCoord": 0}
+        entry: dict[str, Any] = {"name": mat.name, "pbrMetallicRoughness": pbr,
+                                 "doubleSided": bool(mat.double_sided)}
+        if mat.source:
+            entry["extras"] = {"source": mat.source}
+        self.materials.append(entry)
+        self._material_keys[key] = len(self.materials) - 1
+        return len(self.materials) - 1
+
+    def _texture(self, tex: Texture) -> int:
+        if tex.digest not in self._textures:
+            view = self._bytes_view(tex.data, None)
+            self.images.append({"bufferView": view, "mimeType": tex.mime, "name": tex.name})
+            if not self.samplers:
+                # linear filtering, mipmaps, repeat: what a UV-mapped car needs
+                self.samplers.append({"magFilter": 9729, "minFilter": 9987,
+                                      "wrapS": 10497, "wrapT": 10497})
+            self.textures.append({"source": len(self.images) - 1, "sampler": 0})
+            self._textures[tex.digest] = len(self.textures) - 1
+        return self._textures[tex.digest]
+
     def add_mesh(
         self,
         mesh: Mesh,
         *,
         name: str,
-        material: int,
+        material: int | Callable[[], int],
         colors_linear: np.ndarray | Callable[[], np.ndarray] | None,
         extras: dict[str, Any] | None,
     ) -> int:
-        n = mesh.n_vertices
-        V, F = mesh.vertices, mesh.faces
-        primitive: dict[str, Any]
+        """One glTF mesh of ``mesh`` (``material``: the default, or a function that
+        makes it when first needed): with a :class:`~lineup.surface.Surface`, split at
+        UV seams (vertex ``i < n`` stays vertex ``i``; copies after, named by
+        ``_LINEUP_VERTEX``) and one primitive per run of faces with one material, all
+        sharing the attributes (face order kept). Displacement colours replace the
+        user's materials (the UVs stay)."""
+        g = _Geometry.of(mesh, colors_linear)
+        runs = g.runs if colors_linear is None else [(0, len(g.faces), None)]
+        if self.compression == "draco" and len(runs) > 1:
+            raise LineupInputError(
+                f"{name}: Draco output holds one material per mesh and this one has "
+                f"{len(runs)} runs of materials; use compression=meshopt",
+                code="draco-one-material",
+            )
         if self.compression == "meshopt":
-            primitive = self._meshopt_primitive(V, F, colors_linear)
+            attributes, index = self._meshopt_attributes(g)
         elif self.compression == "draco":
-            primitive = self._draco_primitive(V, F, colors_linear)
+            attributes, index = self._draco_attributes(g)
         else:
-            pos = self._vec3(V, n, min_max_of=V)
-            nrm = self._vec3(lambda: vertex_normals(V, F), n)
-            attributes = {"POSITION": pos, "NORMAL": nrm}
-            if colors_linear is not None:
-                attributes["COLOR_0"] = self._vec3(colors_linear, n)
-            primitive = {"attributes": attributes, "indices": self._indices(F)}
-        primitive.update(mode=_TRIANGLES, material=material)
-        entry: dict[str, Any] = {"name": name, "primitives": [primitive]}
+            attributes, index = self._plain_attributes(g)
+        primitives = []
+        for start, stop, m in runs:
+            prim = dict(index(g.faces[start:stop]))
+            if m is None:
+                material = material() if callable(material) else material
+                mi = material
+            else:
+                mi = self.surface_material(g.surface.materials[m])  # type: ignore[union-attr]
+            prim.update(attributes=dict(attributes), mode=_TRIANGLES, material=mi)
+            primitives.append(prim)
+        entry: dict[str, Any] = {"name": name, "primitives": primitives}
         if extras:
             entry["extras"] = jsonable(extras)
         self.meshes.append(entry)
         return len(self.meshes) - 1
+
+    def _plain_attributes(self, g: _Geometry) -> tuple[dict[str, int], Callable[..., Any]]:
+        n = len(g.vertices)
+        attributes = {"POSITION": self._vec3(g.vertices, n, min_max_of=g.vertices),
+                      "NORMAL": self._vec3(g.normals, n)}
+        if g.uv is not None:
+            attributes["TEXCOORD_0"] = self._accessor(
+                self._view(g.uv, 8 * n, "<f4", _ARRAY_BUFFER), _FLOAT, n, "VEC2")
+        if g.source is not None:
+            attributes[SOURCE_VERTEX] = self._accessor(
+                self._view(g.source, 4 * n, "<f4", _ARRAY_BUFFER), _FLOAT, n, "SCALAR")
+        if g.colors is not None:
+            attributes["COLOR_0"] = self._vec3(g.colors, n)
+        return attributes, lambda F: {"indices": self._indices(F)}
 
     def _colors(self, colors_linear: Any, n: int, draco: bool) -> int:
         """COLOR_0 as 16-bit unorm RGBA (meshopt-compressed, or plain beside Draco)."""
@@ -336,10 +450,23 @@ class _GlbBuilder:
             view = self._meshopt_view(rows, "ATTRIBUTES", _ARRAY_BUFFER)
         return self._accessor(view, _UNSIGNED_SHORT, n, "VEC4", normalized=True)
 
-    def _meshopt_primitive(self, V: np.ndarray, F: np.ndarray, colors_linear: Any
-                           ) -> dict[str, Any]:
+    def _float_rows(self, rows: np.ndarray, atype: str, draco: bool) -> int:
+        """float32 rows (UVs, source vertices): meshopt-compressed, or plain beside
+        Draco."""
+        rows = np.ascontiguousarray(rows, np.float32).reshape(len(rows), -1)
+        if draco:
+            view = self._bytes_view(rows.tobytes(), _ARRAY_BUFFER)
+            if rows.shape[1] > 1:
+                self.buffer_views[view]["byteStride"] = 4 * rows.shape[1]
+        else:
+            view = self._meshopt_view(rows, "ATTRIBUTES", _ARRAY_BUFFER)
+        return self._accessor(view, _FLOAT, len(rows), atype)
+
+    def _meshopt_attributes(self, g: _Geometry) -> tuple[dict[str, int], Callable[..., Any]]:
         """POSITION u16 normalized over the bounding cube (the child node undoes it),
-        NORMAL int8 octahedral, COLOR_0 u16, indices u16/u32, all meshopt-compressed."""
+        NORMAL int8 octahedral, COLOR_0 u16, TEXCOORD_0 float32, indices u16/u32, all
+        meshopt-compressed."""
+        V = g.vertices
         n = len(V)
         lo, r = gc.position_quantization(V)
         q = gc.quantize_positions(V, lo, r)
@@ -349,45 +476,58 @@ class _GlbBuilder:
             hi=q[:, :3].max(axis=0) if n else None,
         )
         del q
-        normals = gc.meshopt_normals(vertex_normals(V, F))
+        normals = gc.meshopt_normals(g.normals())
         nrm = self._accessor(
             self._meshopt_view(normals, "ATTRIBUTES", _ARRAY_BUFFER, "OCTAHEDRAL"),
             _BYTE, n, "VEC3", normalized=True,
         )
         del normals
         attributes = {"POSITION": pos, "NORMAL": nrm}
-        if colors_linear is not None:
-            attributes["COLOR_0"] = self._colors(colors_linear, n, draco=False)
+        if g.uv is not None:
+            attributes["TEXCOORD_0"] = self._float_rows(g.uv, "VEC2", draco=False)
+        if g.source is not None:
+            attributes[SOURCE_VERTEX] = self._float_rows(g.source, "SCALAR", draco=False)
+        if g.colors is not None:
+            attributes["COLOR_0"] = self._colors(g.colors, n, draco=False)
         small = n <= 65535
-        idx_rows = np.ascontiguousarray(F.reshape(-1), np.uint16 if small else np.uint32)
-        idx = self._accessor(
-            self._meshopt_view(idx_rows, "INDICES", _ELEMENT_ARRAY_BUFFER),
-            _UNSIGNED_SHORT if small else _UNSIGNED_INT, int(F.size), "SCALAR",
-        )
         self.extensions.add(gc.KHR_QUANTIZATION)
         self._dequantize = (lo, r)
-        return {"attributes": attributes, "indices": idx}
 
-    def _draco_primitive(self, V: np.ndarray, F: np.ndarray, colors_linear: Any
-                         ) -> dict[str, Any]:
+        def index(F: np.ndarray) -> dict[str, Any]:
+            rows = np.ascontiguousarray(F.reshape(-1), np.uint16 if small else np.uint32)
+            return {"indices": self._accessor(
+                self._meshopt_view(rows, "INDICES", _ELEMENT_ARRAY_BUFFER),
+                _UNSIGNED_SHORT if small else _UNSIGNED_INT, int(F.size), "SCALAR")}
+
+        return attributes, index
+
+    def _draco_attributes(self, g: _Geometry) -> tuple[dict[str, int], Callable[..., Any]]:
         """One KHR_draco_mesh_compression primitive (positions and normals, order kept);
-        its accessors have no views (the decoder fills them)."""
+        its accessors have no views (the decoder fills them); UVs, source vertices and
+        colours plain beside it."""
+        V, F = g.vertices, g.faces
         n = len(V)
-        data, ids, lo, hi = gc.draco_encode(V, F, vertex_normals(V, F))
+        data, ids, lo, hi = gc.draco_encode(V, F, g.normals())
         view = self._bytes_view(data, None)
         attributes = {
             "POSITION": self._accessor(None, _FLOAT, n, "VEC3", lo=lo, hi=hi),
             "NORMAL": self._accessor(None, _FLOAT, n, "VEC3"),
         }
         draco_attrs = {k: ids[k] for k in ("POSITION", "NORMAL") if k in ids}
-        if colors_linear is not None:
-            attributes["COLOR_0"] = self._colors(colors_linear, n, draco=True)
-        idx = self._accessor(None, _UNSIGNED_INT, int(F.size), "SCALAR")
+        if g.uv is not None:
+            attributes["TEXCOORD_0"] = self._float_rows(g.uv, "VEC2", draco=True)
+        if g.source is not None:
+            attributes[SOURCE_VERTEX] = self._float_rows(g.source, "SCALAR", draco=True)
+        if g.colors is not None:
+            attributes["COLOR_0"] = self._colors(g.colors, n, draco=True)
         self.extensions.add(gc.KHR_DRACO)
-        return {
-            "attributes": attributes, "indices": idx,
-            "extensions": {gc.KHR_DRACO: {"bufferView": view, "attributes": draco_attrs}},
-        }
+
+        def index(Fr: np.ndarray) -> dict[str, Any]:
+            return {"indices": self._accessor(None, _UNSIGNED_INT, int(Fr.size), "SCALAR"),
+                    "extensions": {gc.KHR_DRACO: {"bufferView": view,
+                                                  "attributes": draco_attrs}}}
+
+        return attributes, index
 
     _dequantize: tuple[np.ndarray, float] | None = None
 
@@ -439,6 +579,9 @@ class _GlbBuilder:
             "bufferViews": self.buffer_views,
             "buffers": [{"byteLength": self.bin_size}],
         }
+        for key in ("images", "textures", "samplers"):
+            if getattr(self, key):
+                doc[key] = getattr(self, key)
         if gc.EXT_MESHOPT in self.extensions:
             doc["buffers"].append({
                 "byteLength": self.fallback_size,
@@ -506,7 +649,7 @@ def _mesh_builder(
 ) -> _GlbBuilder:
     b = _GlbBuilder(compression)
     lin = _check_colors(colors, mesh.n_vertices)
-    mat = b.material(mesh.name, BODY_COLOR, vertex_colors=lin is not None)
+    mat = partial(b.material, mesh.name, BODY_COLOR, vertex_colors=lin is not None)
     mi = b.add_mesh(mesh, name=mesh.name, material=mat, colors_linear=lin, extras=extras)
     b.add_node(mesh.name, mi, None, extras)
     b.finish(mesh.name, None)
@@ -642,12 +785,16 @@ def _lineup_builder(
     axis, T = row_layout([m.mesh for m in members], spacing)
 
     b = _GlbBuilder(compression)
-    # one shared material: white base (multiplied by COLOR_0) or the body colour
-    mat = b.material(
-        "displacement" if displacement_colors else "body",
-        BODY_COLOR,
-        vertex_colors=displacement_colors,
-    )
+    # one shared material: white base (multiplied by COLOR_0) or the body colour (made
+    # when a member first needs it: members wearing their own materials do not)
+    shared: list[int] = []
+
+    def mat() -> int:
+        if not shared:
+            shared.append(b.material("displacement" if displacement_colors else "body",
+                                     BODY_COLOR, vertex_colors=displacement_colors))
+        return shared[0]
+
     for k, (m, dm) in enumerate(zip(members, d_max, strict=True)):
         meta = _member_extras(k, m, dm)
         lin = None
@@ -752,17 +899,46 @@ def _plain_accessor(doc: dict[str, Any], binary: bytes, i: int) -> np.ndarray:
     acc = doc["accessors"][i]
     view = doc["bufferViews"][acc["bufferView"]]
     dtype = {_FLOAT: "<f4", _UNSIGNED_INT: "<u4", _UNSIGNED_SHORT: "<u2"}[acc["componentType"]]
-    k = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}[acc["type"]]
+    k = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}[acc["type"]]
     start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
     return np.frombuffer(binary, dtype, count=acc["count"] * k, offset=start).reshape(-1, k)
+
+
+def _member_of_glb(doc: dict[str, Any], binary: bytes, mdef: dict[str, Any], name: str,
+                   materials: list[Material]) -> tuple[Mesh, np.ndarray | None]:
+    """One mesh of an uncompressed GLB of ours (seams folded back, its surface read
+    from the primitives) and its linear colours."""
+    prims = mdef["primitives"]
+    attrs = prims[0]["attributes"]
+    V = _plain_accessor(doc, binary, attrs["POSITION"])
+    runs = [_plain_accessor(doc, binary, p["indices"]).reshape(-1, 3).astype(np.int64)
+            for p in prims]
+    F_file = np.concatenate(runs)
+    src = (_plain_accessor(doc, binary, attrs[SOURCE_VERTEX]).reshape(-1)
+           if SOURCE_VERTEX in attrs else np.arange(len(V)))
+    Vm, F, _ = fold_seams(V, F_file, src)
+    colors = None
+    if "COLOR_0" in attrs:
+        colors = _plain_accessor(doc, binary, attrs["COLOR_0"])[: len(Vm), :3]
+    uv = (_plain_accessor(doc, binary, attrs["TEXCOORD_0"])[F_file]
+          if "TEXCOORD_0" in attrs else None)
+    face_material = np.concatenate([np.full(len(r), p.get("material", 0), np.int32)
+                                    for r, p in zip(runs, prims, strict=True)])
+    surf = Surface(len(F), uv, tuple(materials), face_material)
+    return with_surface(Mesh(Vm, F, name), surf), colors
 
 
 def recompress_glb(data: bytes, compression: str) -> bytes:
     """An uncompressed GLB written by this module, re-encoded with ``compression``.
 
-    Names, extras, materials, the row layout and the vertex order are kept; normals are
-    recomputed as the writer computes them. ``"none"`` returns ``data`` unchanged.
+    Names, extras, materials (textures included), UVs, the row layout and the vertex
+    order are kept; normals are recomputed as the writer computes them. ``"none"``
+    returns ``data`` unchanged.
     """
+    from dataclasses import replace
+
+    from .meshio.formats.gltf.surface import read_materials  # lazy: meshio imports us
+
     gc.check_compression(compression)
     if compression == "none":
         return data
@@ -773,21 +949,23 @@ def recompress_glb(data: bytes, compression: str) -> bytes:
             code="unsupported-gltf-feature",
         )
     binary = _glb_bin(data)
+    # the provenance our writer recorded (none on our own default materials)
+    materials = [replace(m, source=str((d.get("extras") or {}).get("source", "")))
+                 for m, d in zip(read_materials(doc, [binary]), doc.get("materials", []),
+                                 strict=True)]
+    if not materials:
+        materials = [Material("body", BODY_COLOR, 0.1, 0.55)]
     b = _GlbBuilder(compression)
-    b.materials = list(doc.get("materials", []))
     scene = doc["scenes"][doc.get("scene", 0)]
     for ni in scene.get("nodes", []):
         node = doc["nodes"][ni]
         mdef = doc["meshes"][node["mesh"]]
-        prim = mdef["primitives"][0]
-        V = _plain_accessor(doc, binary, prim["attributes"]["POSITION"])
-        F = _plain_accessor(doc, binary, prim["indices"]).reshape(-1, 3)
-        colors = None
-        if "COLOR_0" in prim["attributes"]:
-            colors = _plain_accessor(doc, binary, prim["attributes"]["COLOR_0"])[:, :3]
         name = mdef.get("name", node.get("name", "mesh"))
-        mi = b.add_mesh(Mesh(V, F, name), name=name, material=prim.get("material", 0),
-                        colors_linear=colors, extras=mdef.get("extras"))
+        mesh, colors = _member_of_glb(doc, binary, mdef, name, materials)
+        first = materials[min(mdef["primitives"][0].get("material", 0), len(materials) - 1)]
+        mi = b.add_mesh(mesh, name=name, material=partial(b.surface_material, first),
+                        colors_linear=colors,
+                        extras=mdef.get("extras"))
         b.add_node(node.get("name", name), mi, node.get("translation"), node.get("extras"))
     b.finish(scene.get("name", "scene"), scene.get("extras"))
     return b.pack()

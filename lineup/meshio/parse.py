@@ -7,6 +7,7 @@ announced size has passed :func:`~lineup.meshio.limits.check_header_size`.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -14,6 +15,7 @@ import trimesh
 
 from ..cad import CadParams, tessellate
 from ..errors import MeshError
+from ..surface import SOURCE_VERTEX, TAG_MATERIAL, TAG_UV, fold_seams
 from .formats import READERS
 from .limits import MeshLimits, check_header_size
 from .sniff import require_content
@@ -32,20 +34,112 @@ def read_checked(data: bytes, ft: str, limits: MeshLimits) -> Any:
     return READERS[ft].read(data, limits.max_vertices, limits.max_faces)
 
 
-def single_mesh(loaded: Any) -> tuple[np.ndarray, np.ndarray]:
-    """``(vertices, faces)`` of everything a file holds, as one mesh.
-
-    Several meshes are concatenated in trimesh's scene-graph order with node transforms
-    applied; ``util.concatenate`` only offsets indices, it never merges vertices.
-    """
+def _geometries(loaded: Any) -> list[Any]:
     if isinstance(loaded, trimesh.Scene):
         geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
         if not geoms:
             raise MeshError("the file contains no triangle mesh", code="no-faces")
-        loaded = geoms[0] if len(geoms) == 1 else trimesh.util.concatenate(geoms)
+        return geoms
     if isinstance(loaded, trimesh.PointCloud) or not hasattr(loaded, "faces"):
         raise MeshError("the file contains points but no faces", code="no-faces")
-    return np.asarray(loaded.vertices), np.asarray(loaded.faces)
+    return [loaded]
+
+
+def _seam_groups(geoms: list[Any]) -> list[list[Any]]:
+    """Consecutive geometries that are one seam-split mesh of ours (the primitives of
+    one glTF mesh share their vertices and carry ``_LINEUP_VERTEX``), else one each."""
+    groups: list[list[Any]] = []
+    for g in geoms:
+        prev = groups[-1][-1] if groups else None
+        if (prev is not None and SOURCE_VERTEX in g.vertex_attributes
+                and SOURCE_VERTEX in prev.vertex_attributes
+                and len(g.vertices) == len(prev.vertices)
+                and np.array_equal(g.vertices, prev.vertices)):
+            groups[-1].append(g)
+        else:
+            groups.append([g])
+    return groups
+
+
+@dataclass
+class Flat:
+    """Everything a file holds as one mesh, and per face what it wore (glTF tags)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    #: per corner ``(m, 3, 2)`` UVs (NaN where a face had none), per face material
+    #: index into the file's materials (-1: none) and node name
+    uv: np.ndarray | None = None
+    material: np.ndarray | None = None
+    part: list[str] | None = None
+
+
+def flatten(loaded: Any, *, surface: bool = False) -> Flat:
+    """``(vertices, faces)`` of everything a file holds, as one mesh.
+
+    Several meshes are concatenated in trimesh's scene-graph order with node transforms
+    applied (only indices are offset, vertices are never merged); a seam-split mesh of
+    ours is folded back onto its own vertices (:func:`lineup.surface.fold_seams`).
+    With ``surface``, the glTF tags (:mod:`.formats.gltf.surface`) come along per face.
+    """
+    Vs, Fs, UVs, Ms, Ps, offset = [], [], [], [], [], 0
+    for group in _seam_groups(_geometries(loaded)):
+        g0 = group[0]
+        V, F, F_file = _fold_group(group)
+        Vs.append(V)
+        Fs.append(F + offset)
+        offset += len(V)
+        if surface:
+            uv = g0.vertex_attributes.get(TAG_UV)
+            UVs.append(np.asarray(uv, np.float32)[F_file] if uv is not None and
+                       np.shape(uv) == (len(g0.vertices), 2) else
+                       np.full((len(F_file), 3, 2), np.nan, np.float32))
+            Ms += [_face_materials(g) for g in group]
+            Ps += [str(g0.metadata.get("node") or g0.metadata.get("name") or "mesh")] * len(F)
+    V = Vs[0] if len(Vs) == 1 else np.concatenate(Vs)
+    F = Fs[0] if len(Fs) == 1 else np.concatenate(Fs)
+    if not surface:
+        return Flat(V, F)
+    return Flat(V, F, np.concatenate(UVs), np.concatenate(Ms), Ps)
+
+
+def _face_materials(g: Any) -> np.ndarray:
+    """Material index per face of a tagged geometry (-1: none / not tagged)."""
+    mat = g.vertex_attributes.get(TAG_MATERIAL)
+    F = np.asarray(g.faces, np.int64)
+    if mat is None or not len(F):
+        return np.full(len(F), -1, np.int32)
+    return np.rint(np.asarray(mat, np.float64).reshape(-1)[F[:, 0]]).astype(np.int32)
+
+
+def fold_geometries(geoms: list[Any]) -> list[tuple[Any, np.ndarray, np.ndarray]]:
+    """``(first geometry, vertices, faces)`` of each seam group (see :func:`flatten`),
+    in each geometry's own coordinates."""
+    out = []
+    for group in _seam_groups(geoms):
+        V, F, _ = _fold_group(group)
+        out.append((group[0], V, F))
+    return out
+
+
+def _fold_group(group: list[Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(vertices, faces, faces over the file's vertices)`` of one seam group."""
+    g0 = group[0]
+    F_file = np.concatenate([np.asarray(g.faces, np.int64) for g in group])
+    V = np.asarray(g0.vertices)
+    if SOURCE_VERTEX in g0.vertex_attributes:
+        try:
+            V, F, _ = fold_seams(V, F_file, g0.vertex_attributes[SOURCE_VERTEX])
+            return V, F, F_file
+        except ValueError:
+            pass
+    return V, F_file, F_file
+
+
+def single_mesh(loaded: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(vertices, faces)`` of everything a file holds, as one mesh (:func:`flatten`)."""
+    flat = flatten(loaded)
+    return flat.vertices, flat.faces
 
 
 def read_arrays(data: bytes, ft: str, limits: MeshLimits) -> tuple[np.ndarray, np.ndarray]:

@@ -18,9 +18,15 @@ import trimesh
 from ..cad import DEFAULT_CAD, CadParams
 from ..errors import MeshError
 from ..mesh import Mesh
+from ..surface import Material, Surface
+from .formats.common import load_with_trimesh
+from .formats.gltf.document import split_document
+from .formats.gltf.normalize import normalize_tagged
+from .formats.gltf.surface import wears_something
+from .formats.obj_surface import read_obj_surface
 from .isolation import parse_isolated
 from .limits import DEFAULT_LIMITS, MeshLimits
-from .parse import preflight, read_arrays, read_checked, tessellate_cad
+from .parse import flatten, fold_geometries, preflight, read_arrays, read_checked, tessellate_cad
 from .sniff import file_type as resolve_file_type
 from .sniff import is_cad
 from .validation import validate
@@ -83,6 +89,7 @@ def load_mesh(
     name: str | None = None,
     limits: MeshLimits = DEFAULT_LIMITS,
     cad: CadParams = DEFAULT_CAD,
+    surface: bool = True,
 ) -> Mesh:
     """Read and validate a mesh, keeping vertex order.
 
@@ -100,6 +107,10 @@ def load_mesh(
     cad
         Tessellation tolerances for STEP / IGES (:class:`lineup.cad.CadParams`); the
         tessellation's report is ``mesh.metadata["cad"]``.
+    surface
+        Also read what the mesh wears (:mod:`lineup.surface`: per-corner UVs,
+        materials with textures, part names) into ``mesh.metadata["surface"]`` --
+        OBJ (+ its MTL beside a file on disk) and glTF; see :func:`read_surface`.
 
     Raises
     ------
@@ -110,7 +121,13 @@ def load_mesh(
     vertices, faces, cad_report = parse_any_bytes(data, ft, limits, cad)
     validate(vertices, faces, limits)
     label = name or (stem if stem is not None else "mesh")
-    return Mesh(vertices, faces, label, {"cad": cad_report} if cad_report else {})
+    meta: dict[str, Any] = {"cad": cad_report} if cad_report else {}
+    if surface and not cad_report:
+        path = None if isinstance(source, bytes | bytearray | memoryview) else Path(source)
+        worn = read_surface(data, ft, np.asarray(faces, np.int64), path, limits)
+        if worn is not None:
+            meta["surface"] = worn
+    return Mesh(vertices, faces, label, meta)
 
 
 def load_scene_meshes(
@@ -131,11 +148,62 @@ def load_scene_meshes(
     loaded = read_checked(data, ft, limits)
     geoms = loaded.geometry if isinstance(loaded, trimesh.Scene) else {"mesh": loaded}
     out: dict[str, Mesh] = {}
-    for name, g in geoms.items():
-        if not isinstance(g, trimesh.Trimesh):
-            continue
-        validate(g.vertices, g.faces, limits)
-        out[str(name)] = Mesh(np.asarray(g.vertices), np.asarray(g.faces), str(name))
+    names = {id(g): str(k) for k, g in geoms.items()}
+    meshes = [g for g in geoms.values() if isinstance(g, trimesh.Trimesh)]
+    for g, V, F in fold_geometries(meshes):  # our seam-split members folded back
+        validate(V, F, limits)
+        out[names[id(g)]] = Mesh(V, F, names[id(g)])
     if not out:
         raise MeshError("the file contains no triangle mesh", code="no-faces")
     return out
+
+
+def read_surface(data: bytes, ft: str, faces: np.ndarray, path: Path | None,
+                 limits: MeshLimits = DEFAULT_LIMITS) -> Surface | None:
+    """What a mesh file's faces wear, or None.
+
+    OBJ: ``vt`` per corner, ``usemtl`` materials (from the ``mtllib`` beside ``path``,
+    with ``map_Kd`` images; never for bytes), ``o`` / ``g`` parts. glTF: TEXCOORD_0 per
+    corner, PBR materials with their embedded base-colour images, node names as parts
+    (read in-process, so not for a file above ``limits.isolate_above_bytes``). Used
+    only when its faces are the geometry's, face for face; anything unreadable is
+    None, never an error (the geometry was read already).
+    """
+    try:
+        if ft == "obj":
+            return read_obj_surface(data, faces, path)
+        if ft in ("glb", "gltf"):
+            return _gltf_surface(data, ft, faces, limits)
+    except (MeshError, ValueError, KeyError, TypeError, IndexError):
+        return None
+    return None
+
+
+def _gltf_surface(data: bytes, ft: str, faces: np.ndarray, limits: MeshLimits
+                  ) -> Surface | None:
+    if limits.isolate_above_bytes is not None and len(data) > limits.isolate_above_bytes:
+        return None
+    doc, _ = split_document(data, ft)
+    if not wears_something(doc):
+        return None
+    glb, materials = normalize_tagged(data, ft, max_vertices=limits.max_vertices,
+                                      max_faces=limits.max_faces)
+    flat = flatten(load_with_trimesh(glb, "glb"), surface=True)
+    if not np.array_equal(flat.faces, faces):
+        return None
+    assert flat.uv is not None and flat.material is not None and flat.part is not None
+    has_uv = ~np.isnan(flat.uv).any(axis=(1, 2))
+    uv = np.where(has_uv[:, None, None], flat.uv, 0.0) if has_uv.any() else None
+    # materials in order of first use; faces without one get a default
+    fm = np.where((flat.material >= 0) & (flat.material < len(materials)), flat.material, -1)
+    used, face_material = np.unique(fm, return_inverse=True)
+    table = tuple(materials[i] if i >= 0 else Material(name="default", roughness=1.0,
+                                                        metallic=1.0, source="gltf:none")
+                  for i in used)
+    parts = list(dict.fromkeys(flat.part))
+    face_part = np.asarray([parts.index(p) for p in flat.part], np.int32) if len(parts) > 1 \
+        else None
+    s = Surface(len(faces), uv, table if materials else (),
+                face_material if materials else None,
+                tuple(parts) if len(parts) > 1 else (), face_part)
+    return None if s.empty else s

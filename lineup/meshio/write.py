@@ -6,7 +6,8 @@ from pathlib import Path
 
 from ..errors import MeshError
 from ..mesh import Mesh
-from .formats import WRITE_FORMATS, WRITERS
+from ..surface import surface_of
+from .formats import WRITE_FORMATS, WRITERS, obj
 
 
 def export_mesh(mesh: Mesh, file_type: str) -> bytes:
@@ -28,8 +29,18 @@ def export_mesh(mesh: Mesh, file_type: str) -> bytes:
 
 
 def save_mesh(mesh: Mesh, path: str | Path) -> Path:
-    """Write ``mesh`` to ``path``; the format comes from the extension."""
+    """Write ``mesh`` to ``path``; the format comes from the extension (an OBJ that
+    wears materials gets its ``.mtl`` and texture images beside it)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() == ".obj" and surface_of(mesh) is not None:
+        # the materials and textures beside it, as OBJ keeps them
+        text, files = obj.write_mtl(mesh, path.stem)
+        if text:
+            (path.with_suffix(".mtl")).write_text(text)
+            for name, data in files.items():
+                (path.parent / name).write_bytes(data)
+        path.write_bytes(obj.write(mesh, path.with_suffix(".mtl").name if text else None))
+        return path
     path.write_bytes(export_mesh(mesh, path.suffix))
     return path

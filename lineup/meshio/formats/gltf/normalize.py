@@ -19,6 +19,7 @@ import json
 import struct
 from typing import Any
 
+from ....surface import Material
 from .census import Census, census
 from .decode import decode
 from .document import (
@@ -32,6 +33,7 @@ from .document import (
     split_document,
     view_bytes,
 )
+from .surface import read_materials, tag_primitives
 
 
 def normalize(
@@ -41,6 +43,21 @@ def normalize(
 
     Raises :class:`MeshError` naming the accessor, buffer, extension or limit at fault.
     """
+    glb, counts, _ = _normalize(data, file_type, max_vertices, max_faces, tag=False)
+    return glb, counts
+
+
+def normalize_tagged(
+    data: bytes, file_type: str, *, max_vertices: int, max_faces: int
+) -> tuple[bytes, list[Material]]:
+    """:func:`normalize` with every primitive tagged with its UVs and material index
+    (:mod:`.surface`), and the document's materials."""
+    glb, _, materials = _normalize(data, file_type, max_vertices, max_faces, tag=True)
+    return glb, materials
+
+
+def _normalize(data: bytes, file_type: str, max_vertices: int, max_faces: int, *, tag: bool
+               ) -> tuple[bytes, Census, list[Material]]:
     doc, binary = split_document(data, file_type)
     check_extensions(doc)
     buffers = read_buffers(doc, binary, file_type)
@@ -48,9 +65,12 @@ def normalize(
     counts = census(doc, max_vertices, max_faces)
     doc, buffers = decode(doc, buffers, max_vertices=max_vertices, max_faces=max_faces)
     _check(doc, buffers)
+    materials = read_materials(doc, buffers) if tag else []
     out, binary = _one_buffer(doc, buffers)
+    if tag:
+        binary = tag_primitives(out, binary)
     _drop_materials(out)
-    return _glb(out, binary), counts
+    return _glb(out, binary), counts, materials
 
 
 def check_document(data: bytes, file_type: str) -> tuple[dict[str, Any], list[bytes]]:
