@@ -20,17 +20,19 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import os
 import re
 import tempfile
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from .mesh import Mesh
+from .surface import Material, Surface, Texture, surface_of, with_surface
 
 _KEY_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._\-]*(/[A-Za-z0-9][A-Za-z0-9._\-]*)*$")
 
@@ -283,11 +285,17 @@ def mesh_key(geometry_hash: str) -> str:
 
 
 def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:
-    """Store the parsed mesh (float64 vertices, int64 faces, exact) and return its key."""
+    """Store the parsed mesh (float64 vertices, int64 faces, exact) and return its key.
+
+    What it wears (:mod:`lineup.surface`) is stored with it: per-corner UVs, per-face
+    material and part indices, the materials as JSON and each texture's bytes. The key
+    is the geometry's, so the first upload of a geometry decides what it wears.
+    """
     key = mesh_key(mesh.geometry_hash)
     if not store.exists(key):
         buf = io.BytesIO()
-        np.savez(buf, vertices=mesh.vertices, faces=mesh.faces, name=np.array(mesh.name))
+        np.savez(buf, vertices=mesh.vertices, faces=mesh.faces, name=np.array(mesh.name),
+                 **_surface_arrays(surface_of(mesh)))
         store.put_bytes(key, buf.getvalue())
     return key
 
@@ -295,4 +303,39 @@ def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:
 def get_mesh(store: ArtifactStore, key: str) -> Mesh:
     """Load a mesh stored by :func:`put_mesh`; raises :class:`KeyError` if absent."""
     with np.load(io.BytesIO(store.get_bytes(key)), allow_pickle=False) as z:
-        return Mesh(z["vertices"], z["faces"], str(z["name"]))
+        mesh = Mesh(z["vertices"], z["faces"], str(z["name"]))
+        if "surface" in z.files:
+            mesh = with_surface(mesh, _surface_from(z, mesh.n_faces))
+        return mesh
+
+
+def _surface_arrays(surf: Surface | None) -> dict[str, np.ndarray]:
+    if surf is None:
+        return {}
+    mats = []
+    out: dict[str, np.ndarray] = {}
+    for i, m in enumerate(surf.materials):
+        doc = {"name": m.name, "base_color": list(m.base_color), "metallic": m.metallic,
+               "roughness": m.roughness, "double_sided": m.double_sided, "source": m.source}
+        if m.texture is not None:
+            doc["texture"] = {"mime": m.texture.mime, "name": m.texture.name}
+            out[f"texture{i}"] = np.frombuffer(m.texture.data, np.uint8)
+        mats.append(doc)
+    out["surface"] = np.array(json.dumps({"materials": mats, "parts": list(surf.parts)}))
+    for name in ("uv", "face_material", "face_part"):
+        if getattr(surf, name) is not None:
+            out[name] = getattr(surf, name)
+    return out
+
+
+def _surface_from(z: Any, n_faces: int) -> Surface:
+    doc = json.loads(str(z["surface"]))
+    mats = []
+    for i, m in enumerate(doc["materials"]):
+        tex = m.pop("texture", None)
+        texture = (Texture(z[f"texture{i}"].tobytes(), tex["mime"], tex["name"])
+                   if tex is not None else None)
+        mats.append(Material(**{**m, "base_color": tuple(m["base_color"])}, texture=texture))
+    get = {k: (z[k] if k in z.files else None) for k in ("uv", "face_material", "face_part")}
+    return Surface(n_faces, get["uv"], tuple(mats), get["face_material"], tuple(doc["parts"]),
+                   get["face_part"])

@@ -16,6 +16,7 @@ from lineup.gltf import lineup_to_glb, read_glb_json
 from lineup.gltf_compression import available
 from lineup.mesh import LineupMember
 from lineup.meshio import load_mesh
+from lineup.surface import surface_of
 from tests.service.helpers import A, B, sphere_family
 
 pytestmark = pytest.mark.integration
@@ -87,3 +88,40 @@ def test_another_tenant_sees_no_compressed_form(idle_client: TestClient, done) -
     r = idle_client.get(f"/v1/jobs/{done['id']}/result.glb", params={"compression": "meshopt"},
                         headers=B)
     assert r.status_code == 404
+
+
+@pytest.mark.slow
+def test_cubic_stylization_of_a_textured_upload_keeps_uvs_and_texture(
+        client: TestClient, worker) -> None:  # noqa: ANN001
+    """Figure 8 through the service: a textured GLB upload, cubic-stylized by the worker;
+    the result wears the upload's UVs (bit for bit) and its PNG."""
+    from lineup.surface import Material, Surface, Texture, with_surface
+    from tests.conftest import shared_mesh
+    from tests.gltf_validator import assert_valid_glb
+    from tests.lineup.test_surface import checker_png
+    from tests.service.helpers import upload, wait_job
+
+    spot = load_mesh(shared_mesh("common-3d-test-models/spot.obj"))
+    uv = surface_of(spot).uv
+    png = checker_png()
+    worn = with_surface(spot, Surface(spot.n_faces, uv, (
+        Material("checker", texture=Texture(png, "image/png", "checker")),),
+        np.zeros(spot.n_faces, np.int32)))
+    from lineup.gltf import mesh_to_glb
+
+    r = upload(client, A, mesh_to_glb(worn), "spot.glb")
+    assert r.status_code in (200, 201), r.text
+    job = client.post("/v1/stylizations", json={
+        "content": r.json()["id"], "style": "cube", "method": "cubic",
+        "overrides": {"iterations": 5}}, headers=A)
+    assert job.status_code == 202, job.text
+    done = wait_job(client, job.json()["id"], A, timeout=150)
+    assert done["status"] == "succeeded", done
+    glb = client.get(done["result"]["glb"], headers=A).content
+    assert assert_valid_glb(glb)["issues"]["numErrors"] == 0
+    back = load_mesh(glb, "glb")
+    assert back.n_vertices == spot.n_vertices and np.array_equal(back.faces, spot.faces)
+    assert not np.allclose(back.vertices, spot.vertices.astype(np.float32))
+    got = surface_of(back)
+    assert np.array_equal(got.uv.view(np.uint32), uv.view(np.uint32))
+    assert got.materials[0].texture.data == png

@@ -25,7 +25,7 @@ def load(ctx: JobContext[Any], key: str, name: str | None = None) -> Mesh:
             f"input mesh {key!r} is no longer in the store", code="mesh-missing"
         ) from None
     if name is not None:
-        mesh = Mesh(mesh.vertices, mesh.faces, name)
+        mesh = mesh.with_vertices(mesh.vertices, name)  # what it wears comes along
     return mesh
 
 

@@ -79,7 +79,9 @@ def run(ctx: JobContext[StylizationParams]) -> StylizationResult:
             prefix=f"{name}: " if len(contents) > 1 else "",
         )
         mesh, source, curves[name], metrics[name] = stylizer(load(ctx, key, name), part)
-        members.append(LineupMember(name=name, mesh=Mesh(mesh.vertices, mesh.faces, name),
+        # with_vertices: on the user's own mesh the result keeps what it wears (UVs,
+        # materials; lineup.surface)
+        members.append(LineupMember(name=name, mesh=mesh.with_vertices(mesh.vertices, name),
                                     source_mesh=source,
                                     extras={"method": method, "metrics": metrics[name]}))
     ctx.progress(0.92, "writing glTF")
