@@ -397,12 +397,6 @@ class _GlbBuilder:
         user's materials (the UVs stay)."""
         g = _Geometry.of(mesh, colors_linear)
         runs = g.runs if colors_linear is None else [(0, len(g.faces), None)]
-        if self.compression == "draco" and len(runs) > 1:
-            raise LineupInputError(
-                f"{name}: Draco output holds one material per mesh and this one has "
-                f"{len(runs)} runs of materials; use compression=meshopt",
-                code="draco-one-material",
-            )
         if self.compression == "meshopt":
             attributes, index = self._meshopt_attributes(g)
         elif self.compression == "draco":
@@ -412,12 +406,13 @@ class _GlbBuilder:
         primitives = []
         for start, stop, m in runs:
             prim = dict(index(g.faces[start:stop]))
+            own = prim.pop("attributes", {})
             if m is None:
                 material = material() if callable(material) else material
                 mi = material
             else:
                 mi = self.surface_material(g.surface.materials[m])  # type: ignore[union-attr]
-            prim.update(attributes=dict(attributes), mode=_TRIANGLES, material=mi)
+            prim.update(attributes={**own, **attributes}, mode=_TRIANGLES, material=mi)
             primitives.append(prim)
         entry: dict[str, Any] = {"name": name, "primitives": primitives}
         if extras:
@@ -502,18 +497,14 @@ class _GlbBuilder:
         return attributes, index
 
     def _draco_attributes(self, g: _Geometry) -> tuple[dict[str, int], Callable[..., Any]]:
-        """One KHR_draco_mesh_compression primitive (positions and normals, order kept);
-        its accessors have no views (the decoder fills them); UVs, source vertices and
-        colours plain beside it."""
-        V, F = g.vertices, g.faces
+        """KHR_draco_mesh_compression primitives (positions and normals, order kept), one
+        per run of materials, each encoding all the mesh's vertices with its own
+        triangles; their accessors have no views (the decoder fills them); UVs, source
+        vertices and colours plain beside them, shared."""
+        V = g.vertices
         n = len(V)
-        data, ids, lo, hi = gc.draco_encode(V, F, g.normals())
-        view = self._bytes_view(data, None)
-        attributes = {
-            "POSITION": self._accessor(None, _FLOAT, n, "VEC3", lo=lo, hi=hi),
-            "NORMAL": self._accessor(None, _FLOAT, n, "VEC3"),
-        }
-        draco_attrs = {k: ids[k] for k in ("POSITION", "NORMAL") if k in ids}
+        normals = g.normals()
+        attributes: dict[str, int] = {}
         if g.uv is not None:
             attributes["TEXCOORD_0"] = self._float_rows(g.uv, "VEC2", draco=True)
         if g.source is not None:
@@ -523,9 +514,15 @@ class _GlbBuilder:
         self.extensions.add(gc.KHR_DRACO)
 
         def index(Fr: np.ndarray) -> dict[str, Any]:
-            return {"indices": self._accessor(None, _UNSIGNED_INT, int(Fr.size), "SCALAR"),
-                    "extensions": {gc.KHR_DRACO: {"bufferView": view,
-                                                  "attributes": draco_attrs}}}
+            data, ids, lo, hi = gc.draco_encode(V, Fr, normals)
+            view = self._bytes_view(data, None)
+            own = {"POSITION": self._accessor(None, _FLOAT, n, "VEC3", lo=lo, hi=hi),
+                   "NORMAL": self._accessor(None, _FLOAT, n, "VEC3")}
+            return {"attributes": own,
+                    "indices": self._accessor(None, _UNSIGNED_INT, int(Fr.size), "SCALAR"),
+                    "extensions": {gc.KHR_DRACO: {
+                        "bufferView": view,
+                        "attributes": {k: ids[k] for k in ("POSITION", "NORMAL") if k in ids}}}}
 
         return attributes, index
 
@@ -969,3 +966,27 @@ def recompress_glb(data: bytes, compression: str) -> bytes:
         b.add_node(node.get("name", name), mi, node.get("translation"), node.get("extras"))
     b.finish(scene.get("name", "scene"), scene.get("extras"))
     return b.pack()
+
+
+def read_lineup_glb(data: bytes) -> tuple[list[LineupMember], np.ndarray]:
+    """The members of an uncompressed GLB written by this module (each in its own
+    coordinates and vertex order, wearing its UVs and materials) and their node
+    translations (the row layout): what the USD and STEP writers take."""
+    from .meshio.formats.gltf.surface import read_materials  # lazy: meshio imports us
+
+    doc = read_glb_json(data)
+    if doc.get("extensionsUsed"):
+        raise LineupInputError("only an uncompressed GLB of Lineup's own can be converted",
+                               code="unsupported-gltf-feature")
+    binary = _glb_bin(data)
+    materials = read_materials(doc, [binary]) or [Material("body", BODY_COLOR, 0.1, 0.55)]
+    scene = doc["scenes"][doc.get("scene", 0)]
+    members, T = [], []
+    for ni in scene.get("nodes", []):
+        node = doc["nodes"][ni]
+        mdef = doc["meshes"][node["mesh"]]
+        name = node.get("name") or mdef.get("name", "mesh")
+        mesh, _ = _member_of_glb(doc, binary, mdef, name, materials)
+        members.append(LineupMember(name, mesh, extras=dict(node.get("extras") or {})))
+        T.append(node.get("translation", [0.0, 0.0, 0.0]))
+    return members, np.asarray(T, np.float64).reshape(-1, 3)

@@ -161,8 +161,9 @@ def lineup_prototypes(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def cmd_lineup(args: argparse.Namespace) -> int:
+    from ..exports import export_lineup, scene_format  # lazy: `lineup --help` stays fast
     from ..fit.cli import fit_style_if_needed  # lazy: only line-ups import the fit
-    from ..gltf import lineup_to_glb  # lazy: `lineup --help` stays fast
+    from ..gltf import lineup_to_glb
 
     style = load(args, args.style)
     prototypes = lineup_prototypes(args)
@@ -172,10 +173,14 @@ def cmd_lineup(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     members = run_lineup(style, prototypes, args)
     dt = time.perf_counter() - t0
-    glb = lineup_to_glb(members, extras=lineup_extras(style, args, dt),
-                        displacement_colors=args.colors, spacing=args.spacing)
+    fmt = scene_format(args.out.suffix) or "glb"
+    if fmt == "glb":
+        data = lineup_to_glb(members, extras=lineup_extras(style, args, dt),
+                             displacement_colors=args.colors, spacing=args.spacing)
+    else:  # .usdz / .usd / .step: members, names, layout and materials (lineup.exports)
+        data = export_lineup(members, fmt, spacing=args.spacing)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_bytes(glb)
+    args.out.write_bytes(data)
     say(args, f"wrote {args.out}: {len(members)} members "
               f"({', '.join(m.name for m in members)}) in {dt:.2f} s")
     if members and "route" in members[0].extras:
@@ -246,7 +251,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--prototype-set", default=None, metavar="DIR|builtin",
                    help="the prototypes: a folder of meshes of one connectivity, or "
                    "'builtin' (the default when no prototype files are named)")
-    p.add_argument("-o", "--out", type=Path, required=True, help="output .glb")
+    p.add_argument("-o", "--out", type=Path, required=True,
+                   help="output .glb, or .usdz / .usd / .step (members, names, layout, "
+                   "materials)")
     add_band_options(p)
     add_method_option(p)
     add_route_options(p)

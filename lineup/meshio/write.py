@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import MeshError
-from ..mesh import Mesh
+from ..exports import export_lineup, scene_format
+from ..mesh import LineupMember, Mesh
 from ..surface import surface_of
 from .formats import WRITE_FORMATS, WRITERS, obj
 
@@ -30,9 +31,15 @@ def export_mesh(mesh: Mesh, file_type: str) -> bytes:
 
 def save_mesh(mesh: Mesh, path: str | Path) -> Path:
     """Write ``mesh`` to ``path``; the format comes from the extension (an OBJ that
-    wears materials gets its ``.mtl`` and texture images beside it)."""
+    wears materials gets its ``.mtl`` and texture images beside it; ``.usdz``,
+    ``.usd``/``.usda`` and ``.step``/``.stp`` are one-member scenes of
+    :mod:`lineup.exports`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    fmt = scene_format(path.suffix)
+    if fmt in ("usd", "usdz", "step"):  # a one-member scene (lineup.exports)
+        path.write_bytes(export_lineup([LineupMember(mesh.name, mesh)], fmt))
+        return path
     if path.suffix.lower() == ".obj" and surface_of(mesh) is not None:
         # the materials and textures beside it, as OBJ keeps them
         text, files = obj.write_mtl(mesh, path.stem)

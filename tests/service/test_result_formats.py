@@ -1,4 +1,4 @@
-"""Result downloads in other forms: ``?compression=`` on the GLBs.
+"""Result downloads in other forms: ``?compression=`` on the GLBs, ``?format=usdz|usd|step``.
 
 No worker: a job on the idle namespace is marked succeeded by hand with a line-up GLB
 the library wrote (what a worker stores), so every form is derived from a known scene.
@@ -34,7 +34,10 @@ def done(idle_client: TestClient, idle_blobs, family) -> dict[str, Any]:  # noqa
             "weights": {"content_band": [0, 4], "style_band": [4, None]}}
     job = idle_client.post("/v1/mixes", json=body, headers=A).json()
     ctx = idle_client.app.state.ctx
+    from tests.lineup.test_surface import _two_material_quad_strip
+
     members = [LineupMember(m.name, m, m) for m in family]
+    members.append(LineupMember("strip", _two_material_quad_strip()))
     ctx.store.put_bytes(f"results/{job['id']}/lineup.glb", lineup_to_glb(members))
     keys = {}
     for m in members:
@@ -125,3 +128,76 @@ def test_cubic_stylization_of_a_textured_upload_keeps_uvs_and_texture(
     got = surface_of(back)
     assert np.array_equal(got.uv.view(np.uint32), uv.view(np.uint32))
     assert got.materials[0].texture.data == png
+
+
+def _scene(idle_client: TestClient, done: dict[str, Any], fmt: str) -> bytes:
+    r = idle_client.get(f"/v1/jobs/{done['id']}/result.glb", params={"format": fmt}, headers=A)
+    assert r.status_code == 200, r.text
+    return r.content
+
+
+@pytest.mark.parametrize("fmt", ["usdz", "usd"])
+def test_usd_result_passes_the_compliance_checker_one_prim_per_member(
+        idle_client: TestClient, done, family, fmt: str, tmp_path) -> None:  # noqa: ANN001
+    pxr = pytest.importorskip("pxr")
+    from tests.usd_checker import assert_compliant
+
+    data = _scene(idle_client, done, fmt)
+    r = idle_client.get(f"/v1/jobs/{done['id']}/result.glb", params={"format": fmt}, headers=A)
+    suffix = {"usdz": ".usdz", "usd": ".usda"}[fmt]
+    assert r.headers["content-disposition"].endswith(f"{suffix}")
+    assert_compliant(data, suffix)
+    path = tmp_path / f"scene{suffix}"
+    path.write_bytes(data)
+    stage = pxr.Usd.Stage.Open(str(path))
+    root = stage.GetDefaultPrim()
+    members = [p for p in root.GetChildren() if p.GetName() != "Materials"]
+    assert [p.GetName() for p in members] == [m.name for m in family] + ["strip"]
+    for prim, m in zip(members, family, strict=False):
+        geom = pxr.UsdGeom.Mesh(prim.GetChild("geom"))
+        pts = np.asarray(geom.GetPointsAttr().Get())
+        np.testing.assert_array_equal(pts, m.vertices.astype(np.float32))
+        np.testing.assert_array_equal(
+            np.asarray(geom.GetFaceVertexIndicesAttr().Get()).reshape(-1, 3), m.faces)
+    strip = pxr.UsdGeom.Mesh(members[-1].GetChild("geom"))
+    st = pxr.UsdGeom.PrimvarsAPI(strip).GetPrimvar("st")
+    assert st.GetInterpolation() == "faceVarying"
+    from tests.lineup.test_surface import _two_material_quad_strip
+
+    want = surface_of(_two_material_quad_strip())
+    np.testing.assert_array_equal(np.asarray(st.Get()), want.uv.reshape(-1, 2))
+    subsets = pxr.UsdGeom.Subset.GetGeomSubsets(strip)
+    assert sorted(s.GetPrim().GetName() for s in subsets) == ["glass", "paint"]
+    textures = [p for p in stage.Traverse()
+                if p.GetAttribute("info:id").Get() == "UsdUVTexture"]
+    assert len(textures) == (1 if fmt == "usdz" else 0)
+
+
+def test_step_result_reads_back_with_the_same_triangles_and_bounds(
+        idle_client: TestClient, done, family) -> None:  # noqa: ANN001
+    from lineup.gltf import read_lineup_glb
+    from lineup.step import available, read_step_triangulations
+
+    if not available():
+        pytest.skip("needs OCP (the cad extra)")
+    data = _scene(idle_client, done, "step")
+    text = data.decode("ascii", "replace")
+    assert "AP242_MANAGED_MODEL_BASED_3D_ENGINEERING" in text
+    assert "TRIANGULATED_SURFACE_SET" in text and "SI_UNIT($,.METRE.)" in text
+    back = read_step_triangulations(data)
+    glb = idle_client.get(f"/v1/jobs/{done['id']}/result.glb", headers=A).content
+    members, T = read_lineup_glb(glb)
+    assert len(back) == len(members)
+    for (V, F), m, t in zip(back, members, T, strict=True):
+        placed = m.mesh.vertices + t
+        assert len(F) == m.mesh.n_faces
+        np.testing.assert_array_equal(F, m.mesh.faces)  # vertex and face order kept
+        # float64 in STEP: the float32 GLB values, placed by the float32 translation
+        np.testing.assert_allclose(V.min(0), placed.min(0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(V.max(0), placed.max(0), rtol=0, atol=1e-12)
+
+
+def test_scene_format_with_compression_is_refused(idle_client: TestClient, done) -> None:  # noqa: ANN001
+    r = idle_client.get(f"/v1/jobs/{done['id']}/result.glb",
+                        params={"format": "usdz", "compression": "draco"}, headers=A)
+    assert r.status_code == 422 and r.json()["code"] == "invalid-compression"

@@ -12,6 +12,7 @@ from fastapi import APIRouter, Query, Request, Response
 
 from jobs.contract import JobKind
 from jobs.store import JobRecord, JobStatusName
+from lineup.exports import MEDIA_TYPES, SUFFIXES
 from lineup.gltf_compression import COMPRESSIONS, Compression
 from lineup.meshio import export_mesh, load_mesh
 from service.api.common import job_public, resolve_job
@@ -23,7 +24,17 @@ from service.models import JobList, JobPublic
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
 _BINARY = {"schema": {"type": "string", "format": "binary"}}
-_MEDIA = {"glb": "model/gltf-binary", "obj": "model/obj", "ply": "application/octet-stream"}
+_MEDIA = {"glb": "model/gltf-binary", "obj": "model/obj", "ply": "application/octet-stream",
+          **MEDIA_TYPES}
+#: ``?format=`` of the result scene (lineup.exports): made on the first request from the
+#: stored GLB and kept beside it in the store, like the compressed forms
+SceneFormat = Literal["glb", "usdz", "usd", "step"]
+_FORMAT_HELP = (
+    "glb (default); usdz (USD package: one prim per member, UsdPreviewSurface materials "
+    "with their textures), usd (one text .usda layer: materials without textures) or step "
+    "(tessellated AP242: one named triangulated body per member, no UVs or textures; "
+    "docs/formats.md says what each carries)"
+)
 
 
 #: ``?compression=`` of every GLB download (the stored GLB is uncompressed; the
@@ -50,6 +61,28 @@ def _compressed(ctx: Ctx, key: str, data: bytes, compression: str) -> bytes:
     out = recompress_glb(data, compression)
     ctx.store.put_bytes(cached, out)
     return out
+
+
+def _converted(ctx: Ctx, key: str, data: bytes, fmt: str) -> bytes:
+    """``data`` (the GLB stored at ``key``) as ``fmt``, cached in the store by key."""
+    if fmt == "glb":
+        return data
+    from lineup.exports import convert_glb  # lazy: usd-core / OCP load on first use
+
+    cached = f"{key}.{fmt}"
+    try:
+        return ctx.store.get_bytes(cached)
+    except KeyError:
+        pass
+    out = convert_glb(data, fmt)
+    ctx.store.put_bytes(cached, out)
+    return out
+
+
+def _glb_only(fmt: str, compression: str) -> None:
+    if fmt != "glb" and compression != "none":
+        raise ApiProblem(422, "invalid-compression",
+                         f"compression={compression} applies to GLB downloads, not {fmt}")
 
 
 def _track(request: Request, job_id: str) -> None:
@@ -136,26 +169,31 @@ def _artifact(ctx: Ctx, key: Any, what: str) -> bytes:
 
 @router.get(
     "/{job_id}/result.glb",
-    summary="The whole result as one GLB (the line-up scene)",
+    summary="The whole result as one scene: GLB, or ?format=usdz|usd|step",
     response_class=Response,
-    responses={200: {"description": "glTF 2.0 binary", "content": {"model/gltf-binary": _BINARY}},
-               **problem_responses(401, 404, 406, 409, 410)},
+    responses={200: {"description": "glTF 2.0 binary, or the scene in ?format",
+                     "content": {m: _BINARY for m in sorted(set(MEDIA_TYPES.values()))}},
+               **problem_responses(401, 404, 406, 409, 410, 422)},
 )
 def result_glb(job_id: str, request: Request, tenant: Tenant, ctx: Ctx,
-               compression: CompressionQuery = "none") -> Response:
+               compression: CompressionQuery = "none",
+               format: Annotated[SceneFormat, Query(description=_FORMAT_HELP)] = "glb",
+               ) -> Response:
     _track(request, job_id)
     rec = resolve_job(ctx.jobs, tenant, job_id)
+    _glb_only(format, compression)
     key = _succeeded(rec).get("glb")
-    data = _compressed(ctx, key, _artifact(ctx, key, "GLB result"), compression)
-    return Response(
-        data, media_type="model/gltf-binary",
-        headers={"Content-Disposition": content_disposition(f"{rec.kind}-{rec.id}.glb")},
-    )
+    data = _artifact(ctx, key, "GLB result")
+    data = _converted(ctx, key, _compressed(ctx, key, data, compression), format)
+    name = f"{rec.kind}-{rec.id}.{SUFFIXES[format]}"
+    return Response(data, media_type=MEDIA_TYPES[format],
+                    headers={"Content-Disposition": content_disposition(name)})
 
 
 @router.get(
     "/{job_id}/members/{name}.glb",
-    summary="One member of the result (GLB, or ?format=obj|ply with vertex order kept)",
+    summary="One member of the result (GLB, or ?format=obj|ply with vertex order kept, "
+    "or usdz|usd|step)",
     response_class=Response,
     responses={
         200: {"description": "The member mesh.",
@@ -169,7 +207,7 @@ def member_glb(
     request: Request,
     tenant: Tenant,
     ctx: Ctx,
-    format: Annotated[Literal["glb", "obj", "ply"], Query()] = "glb",
+    format: Annotated[Literal["glb", "obj", "ply", "usdz", "usd", "step"], Query()] = "glb",
     compression: CompressionQuery = "none",
 ) -> Response:
     _track(request, job_id)
@@ -180,17 +218,18 @@ def member_glb(
             404, "member-not-found",
             f"job {rec.id} has no member {name!r}; members: {', '.join(members) or 'none'}",
         )
-    if format != "glb" and compression != "none":
-        raise ApiProblem(422, "invalid-compression",
-                         f"compression={compression} applies to GLB downloads, not {format}")
+    _glb_only(format, compression)
     data = _artifact(ctx, members[name], f"member {name!r}")
     data = _compressed(ctx, members[name], data, compression)
-    if format != "glb":
+    if format in ("obj", "ply"):
         # the member GLB is our own file; reading it back keeps the vertex order
         data = export_mesh(load_mesh(data, "glb", name=name), format)
+    else:
+        data = _converted(ctx, members[name], data, format)
+    suffix = SUFFIXES.get(format, format)
     return Response(
         data, media_type=_MEDIA[format],
-        headers={"Content-Disposition": content_disposition(f"{name}.{format}")},
+        headers={"Content-Disposition": content_disposition(f"{name}.{suffix}")},
     )
 
 
