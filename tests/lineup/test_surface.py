@@ -221,3 +221,28 @@ def test_textured_glb_from_elsewhere_keeps_its_uvs() -> None:
     worn = surface_of(mesh)
     assert worn is not None and worn.materials[0].texture is not None
     assert np.array_equal(worn.uv, raw[mesh.faces])
+
+
+def test_obj_bytes_keep_uvs_material_runs_and_groups_fast_and_slow_paths() -> None:
+    from lineup.meshio.formats.obj_surface import _fast, _slow
+
+    mesh = _two_material_quad_strip()
+    text = export_mesh(mesh, "obj")
+    back = load_mesh(text, "obj")  # bytes: no MTL is looked for, the names are kept
+    worn = surface_of(back)
+    assert [m.name for m in worn.materials] == ["paint", "glass"]
+    assert np.array_equal(worn.face_material, [0, 1, 0, 1])
+    assert np.array_equal(worn.uv, surface_of(mesh).uv)
+    fast, slow = _fast(text), _slow(text, 10)
+    assert fast is not None
+    for a, b in zip(fast, slow, strict=True):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+    # a quad with vt and two groups: the line-by-line path, fanned like trimesh
+    quad = (b"v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 2 0 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+            b"o left\nf 1/1 2/2 3/3 4/4\no right\nf 2/1 5/2 3/4\n")
+    assert _fast(quad) is None
+    q = load_mesh(quad, "obj")
+    qs = surface_of(q)
+    assert qs.parts == ("left", "right") and np.array_equal(qs.face_part, [0, 0, 1])
+    # trimesh splits the quad as (1, 2, 3), (3, 4, 1): the second triangle's corners
+    assert np.array_equal(qs.uv[1], [[1, 1], [0, 1], [0, 0]])

@@ -9,6 +9,7 @@ the ``v`` lines' order (no re-indexing by texture/normal tuples).
 from __future__ import annotations
 
 import io
+import re
 from typing import Any
 
 import numpy as np
@@ -33,9 +34,23 @@ def header_counts(data: bytes) -> tuple[int, int]:
     return _line_count(data, (b"v ", b"v\t")), _line_count(data, (b"f ", b"f\t"))
 
 
+_APPEARANCE = re.compile(rb"(?m)^[ \t]*(?:usemtl|vt|vn)\b[^\n]*")
+_CORNER_REFS = re.compile(rb"(?<=\d)/[-\d/]*")
+
+
+def geometry_only(data: bytes) -> bytes:
+    """The OBJ with only what trimesh must see: ``usemtl``, ``vt`` and ``vn`` lines
+    blanked to ``#`` (trimesh finds the word ``usemtl`` even in a comment) and the ``/vt/vn`` parts of the face corners removed. trimesh splits
+    a file at each material into meshes of their own, and re-indexes the vertices by
+    ``(v, vt)`` in some files (the same number of ``vt`` and ``v`` lines) -- either way
+    the ``v`` order, the correspondence, would be lost. What a mesh wears is read beside
+    it from the original text (:mod:`.obj_surface`)."""
+    return _CORNER_REFS.sub(b"", _APPEARANCE.sub(b"#", data))
+
+
 def read(data: bytes, max_vertices: int, max_faces: int) -> Any:
     """The trimesh object of a checked OBJ file (a ``Scene`` for several objects)."""
-    return load_with_trimesh(data, "obj")
+    return load_with_trimesh(geometry_only(data), "obj")
 
 
 def write(mesh: Mesh, mtllib: str | None = None) -> bytes:

@@ -1,8 +1,8 @@
 """OBJ's appearance: ``vt`` per corner, ``usemtl`` / ``o`` / ``g`` per face, MTL files.
 
 Read beside trimesh's geometry (which keeps the ``v`` order and drops the rest): the
-``f`` lines are parsed again for their ``vt`` indices and fan-triangulated the way
-trimesh does (``(0, i, i + 1)``); the result is used only when its triangles equal the
+``f`` lines are parsed again for their ``vt`` indices and triangulated the way trimesh
+does (a quad as ``(0, 1, 2), (2, 3, 0)``, larger polygons as a fan); the result is used only when its triangles equal the
 mesh's, face for face, so a UV can never land on the wrong corner. The MTL file and
 its ``map_Kd`` images are read only beside a file on disk (never for uploaded bytes:
 no path from a file is ever resolved there).
@@ -63,12 +63,72 @@ def _parse(text: str) -> tuple[list[list[int]], list[list[int]], list[list[float
 
 
 def _fan(poly: list[int]) -> list[list[int]]:
+    """trimesh's triangles of one polygon: a quad as (0, 1, 2), (2, 3, 0), larger ones
+    as the fan (0, i, i + 1) (the result is compared with trimesh's faces anyway)."""
+    if len(poly) == 4:
+        return [[poly[0], poly[1], poly[2]], [poly[2], poly[3], poly[0]]]
     return [[poly[0], poly[i], poly[i + 1]] for i in range(1, len(poly) - 1)]
 
 
-def read_obj_surface(data: bytes, faces: np.ndarray, path: Path | None) -> Surface | None:
-    """The surface of an OBJ whose trimesh faces are ``faces``, or None (no ``vt``, no
-    materials and groups, or triangles that do not match)."""
+#: Faces above which an OBJ that is not all triangles in one corner layout (the numpy
+#: path) is not re-read for its surface (the line-by-line path: ~16 us per face).
+MAX_SLOW_FACES = 500_000
+_Parsed = tuple[np.ndarray, np.ndarray, list[str], list[str], list[list[float]], list[str]]
+
+
+def _last_before(marks: list[int], names: list[str], at: np.ndarray) -> list[str]:
+    """The name of the last mark before each line of ``at`` ("" before the first)."""
+    k = np.searchsorted(np.asarray(marks, np.int64), at) - 1
+    table = ["", *names]
+    return [table[i + 1] for i in k.tolist()]
+
+
+def _fast(data: bytes) -> _Parsed | None:
+    """All-triangle OBJs with one corner layout (``v``, ``v/vt`` or ``v/vt/vn``, positive
+    indices), parsed with numpy; None for anything else."""
+    lines = data.split(b"\n")
+    heads = [line[:2] for line in lines]
+    f_at = [i for i, h in enumerate(heads) if h == b"f "]
+    if not f_at:
+        return None
+    blob = b" ".join(lines[i][2:] for i in f_at)
+    first = blob.split(None, 1)[0]
+    per = first.count(b"/") + 1
+    if b"//" in blob or b"-" in blob:
+        return None
+    tokens = blob.replace(b"/", b" ").split()
+    if len(tokens) != 3 * per * len(f_at):
+        return None  # polygons, or mixed corner layouts
+    arr = np.fromiter(map(int, tokens), np.int64, len(tokens)).reshape(len(f_at), 3, per) - 1
+    tris = arr[..., 0]
+    ttris = arr[..., 1] if per > 1 else np.full_like(tris, -1)
+    vt_at = [i for i, h in enumerate(heads) if h == b"vt"]
+    vts: list[list[float]] = []
+    if vt_at:
+        words = b" ".join(lines[i][3:] for i in vt_at).split()
+        vals = np.fromiter(map(float, words), np.float64, len(words))
+        if len(vals) % len(vt_at):
+            return None
+        vts = vals.reshape(len(vt_at), -1)[:, :2].tolist()
+
+    def marks(prefixes: tuple[bytes, ...]) -> tuple[list[int], list[str]]:
+        at = [i for i, h in enumerate(heads) if h in prefixes and lines[i].split(None, 1)[0]
+              in {p.strip() for p in prefixes} | {b"usemtl", b"mtllib"}]
+        return at, [lines[i].split(None, 1)[1].decode("utf-8", "replace").strip()
+                    if len(lines[i].split(None, 1)) > 1 else "" for i in at]
+
+    at = np.asarray(f_at, np.int64)
+    m_at, m_names = marks((b"us",))
+    g_at, g_names = marks((b"o ", b"g "))
+    _, libs = marks((b"mt",))
+    return (tris, ttris, _last_before(m_at, m_names, at), _last_before(g_at, g_names, at),
+            vts, libs)
+
+
+def _slow(data: bytes, n_faces: int) -> _Parsed | None:
+    if n_faces > MAX_SLOW_FACES:
+        _log.info("OBJ surface skipped: %d faces of polygons or mixed layouts", n_faces)
+        return None
     try:
         polys, tpolys, vts, mats, groups, libs = _parse(data.decode("utf-8", "replace"))
     except (ValueError, IndexError):
@@ -80,10 +140,25 @@ def read_obj_surface(data: bytes, faces: np.ndarray, path: Path | None) -> Surfa
         ttris += tfan
         fmat += [m] * len(fan)
         fgrp += [g] * len(fan)
-    if len(tris) != len(faces) or not np.array_equal(np.asarray(tris).reshape(-1, 3), faces):
+    return (np.asarray(tris, np.int64).reshape(-1, 3), np.asarray(ttris, np.int64).reshape(-1, 3),
+            fmat, fgrp, vts, libs)
+
+
+def read_obj_surface(data: bytes, faces: np.ndarray, path: Path | None) -> Surface | None:
+    """The surface of an OBJ whose trimesh faces are ``faces``, or None (no ``vt``, no
+    materials and groups, or triangles that do not match)."""
+    if not any(k in data for k in (b"\nvt ", b"usemtl", b"\no ", b"\ng ")):
+        return None
+    try:
+        parsed = _fast(data) or _slow(data, len(faces))
+    except (ValueError, IndexError):
+        return None
+    if parsed is None:
+        return None
+    tris, T, fmat, fgrp, vts, libs = parsed
+    if len(tris) != len(faces) or not np.array_equal(tris, faces):
         _log.info("OBJ surface skipped: its triangles differ from the mesh's")
         return None
-    T = np.asarray(ttris, np.int64).reshape(-1, 3)
     uv = None
     if vts and len(T) and T.min() >= 0 and T.max() < len(vts):
         uv = np.asarray(vts, np.float32)[T]
