@@ -5,7 +5,7 @@
 // fit's similarity p' = s R p + t as its matrix, which puts it where the fit saw it.
 
 import * as THREE from 'three';
-import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { gltfLoader } from './gltf.js';
 import { similarityRows } from './fitreport.js';
 
 /**
@@ -19,7 +19,7 @@ import { similarityRows } from './fitreport.js';
 export async function addOriginal(viewer, glb, transform, name) {
   const group = viewer.lineup;
   if (!group) return null;
-  const gltf = await new GLTFLoader().parseAsync(glb, '');
+  const gltf = await gltfLoader().parseAsync(glb, '');
   let src = null;
   gltf.scene.traverse((o) => {
     if (o.isMesh && !src) src = o;

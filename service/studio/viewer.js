@@ -7,7 +7,7 @@
 // a member should not burn a CPU core (and headless CI runs on software GL).
 
 import * as THREE from 'three';
-import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { gltfLoader } from './gltf.js';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { CSS2DObject, CSS2DRenderer } from 'three/addons/renderers/CSS2DRenderer.js';
 import { separate } from './labels.js';
@@ -197,7 +197,7 @@ export class LineupViewer {
    * @returns {Promise<string[]>} member names in file order
    */
   async load(glb) {
-    const gltf = await new GLTFLoader().parseAsync(glb, '');
+    const gltf = await gltfLoader().parseAsync(glb, '');
     this.clear();
     const group = new THREE.Group();
     group.name = 'lineup';
@@ -270,7 +270,7 @@ export class LineupViewer {
   async addStyle(glb, name) {
     const group = this.lineup;
     if (!group) return;
-    const gltf = await new GLTFLoader().parseAsync(glb, '');
+    const gltf = await gltfLoader().parseAsync(glb, '');
     let src = null;
     gltf.scene.traverse((o) => {
       if (o.isMesh && !src) src = o;
@@ -470,7 +470,7 @@ export class LineupViewer {
    * @returns {Promise<Float32Array>}
    */
   static async firstPositions(glb) {
-    const gltf = await new GLTFLoader().parseAsync(glb, '');
+    const gltf = await gltfLoader().parseAsync(glb, '');
     let found = null;
     gltf.scene.traverse((o) => {
       if (!found && o.isMesh) found = o;

@@ -406,3 +406,29 @@ def test_labels_never_overlap(out: dict) -> None:
     assert [c["aboveBounds"] for c in cases] == [0] * len(cases)
     assert cases[1]["dy"] == [0] * 6  # clear labels stay where they are
     assert sum(1 for d in cases[0]["dy"] if d) >= 3  # and the pile was spread
+
+
+def test_the_studio_loader_reads_meshopt_glbs_with_threes_decoder(tmp_path: Path) -> None:
+    """service/studio/gltf.js: GLTFLoader + MeshoptDecoder from node_modules/three reads a
+    meshopt-compressed line-up as the plain one: same members, vertex counts, and bounds
+    within the quantization step (r / 131070 per member, r its bounding-cube edge).
+    (Draco decodes in a Web Worker: only in a page.)"""
+    from lineup.gltf import lineup_to_glb
+    from lineup.gltf_compression import available
+    from tests.lineup.test_gltf_compression import _members
+
+    if not available("meshopt"):
+        pytest.skip("needs the gltf-compression extra")
+    members = _members()
+    paths = []
+    for c in ("none", "meshopt"):
+        paths.append(tmp_path / f"{c}.glb")
+        paths[-1].write_bytes(lineup_to_glb(members, compression=c))
+    proc = subprocess.run(["node", str(SCRIPT.with_name("gltf_decode.mjs")), *map(str, paths)],
+                          cwd=REPO, capture_output=True, text=True, timeout=60, check=True)
+    plain, packed = (json.loads(line)["meshes"] for line in proc.stdout.splitlines())
+    assert [m["vertices"] for m in packed] == [m.mesh.n_vertices for m in members]
+    for a, b, m in zip(plain, packed, members, strict=True):
+        step = float(np.max(np.ptp(m.mesh.vertices, axis=0))) / 131070
+        np.testing.assert_allclose(b["min"], a["min"], rtol=0, atol=step + 1e-6)
+        np.testing.assert_allclose(b["max"], a["max"], rtol=0, atol=step + 1e-6)
