@@ -56,7 +56,8 @@ class FitCache:
                 self.hits += 1
                 if progress:
                     progress(1.0, "fit (cached)")
-                return Mesh(fitted.vertices, fitted.faces, f"{mesh.name}-fitted"), doc["report"]
+                # with_vertices: the template's surface, stored with the blob, comes along
+                return fitted.with_vertices(fitted.vertices, f"{mesh.name}-fitted"), doc["report"]
         self.misses += 1
         result = fit_mesh(mesh, template, prototypes, params, progress)
         report = result.report.to_dict()

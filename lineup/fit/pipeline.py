@@ -28,6 +28,7 @@ import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -35,6 +36,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from ..errors import MeshError, TopologyMismatchError
 from ..mesh import Mesh
 from ..progress import Progress
+from ..surface import surface_of
 from . import frame, landmarks
 from .cage import CageModel, VertexLines, along_lines, fit_cage, support_points
 from .frame import Axis, Similarity, Unit
@@ -215,18 +217,18 @@ def fit_mesh(
 
 
 def fitted_mesh(mesh: Mesh, template: Mesh, Y: np.ndarray, report: FitReport) -> Mesh:
-    """The template's faces on the fitted vertices ``Y``, with the fit's provenance."""
-    return Mesh(
-        Y,
-        template.faces,
-        f"{mesh.name}-fitted",
-        {
-            "fitted_from": mesh.geometry_hash,
-            "template": template.name,
-            "template_topology": template.topology_id,
-            "fit_report": report.to_dict(),
-        },
-    )
+    """The template's faces on the fitted vertices ``Y``, with the fit's provenance; it
+    wears the template's UVs and materials (:mod:`lineup.surface`), whose faces it has."""
+    meta: dict[str, Any] = {
+        "fitted_from": mesh.geometry_hash,
+        "template": template.name,
+        "template_topology": template.topology_id,
+        "fit_report": report.to_dict(),
+    }
+    worn = surface_of(template)
+    if worn is not None:
+        meta["surface"] = worn
+    return Mesh(Y, template.faces, f"{mesh.name}-fitted", meta)
 
 
 class _Clock:

@@ -246,3 +246,18 @@ def test_obj_bytes_keep_uvs_material_runs_and_groups_fast_and_slow_paths() -> No
     assert qs.parts == ("left", "right") and np.array_equal(qs.face_part, [0, 0, 1])
     # trimesh splits the quad as (1, 2, 3), (3, 4, 1): the second triangle's corners
     assert np.array_equal(qs.uv[1], [[1, 1], [0, 1], [0, 0]])
+
+
+def test_a_fitted_mesh_wears_its_templates_surface() -> None:
+    from lineup.fit.pipeline import fitted_mesh
+
+    template = _two_material_quad_strip()
+
+    class _Report:
+        def to_dict(self) -> dict:
+            return {}
+
+    user = Mesh(np.random.default_rng(1).random((9, 3)), np.array([[0, 1, 2]]), "car")
+    fitted = fitted_mesh(user, template, template.vertices * 2.0, _Report())
+    assert np.array_equal(fitted.faces, template.faces)
+    assert surface_of(fitted) is surface_of(template)
