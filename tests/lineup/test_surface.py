@@ -261,3 +261,24 @@ def test_a_fitted_mesh_wears_its_templates_surface() -> None:
     fitted = fitted_mesh(user, template, template.vertices * 2.0, _Report())
     assert np.array_equal(fitted.faces, template.faces)
     assert surface_of(fitted) is surface_of(template)
+
+
+def test_spectral_lineup_members_wear_their_prototypes_surfaces(tmp_path: Path) -> None:
+    """Through style_lineup: each member is its prototype's mesh with new positions, so
+    it wears that prototype's UVs and materials (and a prototype without one, none)."""
+    from lineup.spectral import BasisCache, MixWeights, style_lineup
+    from lineup.store import LocalStore
+    from tests.service.helpers import sphere_family
+
+    a, b, style = sphere_family(3)
+    rng = np.random.default_rng(3)
+    worn = Surface(a.n_faces, rng.random((a.n_faces, 3, 2)).astype(np.float32),
+                   (Material("paint", (0.7, 0.1, 0.1, 1.0)),), np.zeros(a.n_faces))
+    members = style_lineup(style, {"a": with_surface(a, worn), "b": b},
+                           MixWeights(content_band=(0, 8), style_band=(8, None)),
+                           route="exact", cache=BasisCache(LocalStore(tmp_path)))
+    assert surface_of(members[0].mesh) is worn and surface_of(members[1].mesh) is None
+    assert not np.allclose(members[0].mesh.vertices, a.vertices)
+    doc = read_glb_json(lineup_to_glb(members))
+    assert [doc["materials"][m["primitives"][0]["material"]]["name"] for m in doc["meshes"]] \
+        == ["paint", "body"]
