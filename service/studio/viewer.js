@@ -55,6 +55,67 @@ function quantile(values, q) {
   return s[Math.min(s.length - 1, Math.floor(q * (s.length - 1)))];
 }
 
+/**
+ * A member's positions in mesh vertex order, spread onto the file's vertices: a GLB
+ * that wears a texture is split at its UV seams (lineup/surface.py), file vertex j being
+ * mesh vertex seam[j] (the `_LINEUP_VERTEX` attribute; three names it `_lineup_vertex`).
+ * @param {ArrayLike<number>} xyz flat positions of the n mesh vertices
+ * @param {ArrayLike<number> | null} seam mesh vertex of each file vertex, or null (no split)
+ * @param {Float32Array} [out] the file's position array to fill
+ * @returns {Float32Array}
+ */
+export function spread(xyz, seam, out) {
+  if (!seam) {
+    const o = out || new Float32Array(xyz.length);
+    o.set(xyz);
+    return o;
+  }
+  const o = out || new Float32Array(3 * seam.length);
+  for (let j = 0; j < seam.length; j++) {
+    const i = 3 * seam[j];
+    o[3 * j] = xyz[i];
+    o[3 * j + 1] = xyz[i + 1];
+    o[3 * j + 2] = xyz[i + 2];
+  }
+  return o;
+}
+
+/**
+ * A mesh of a compressed GLB (meshopt's KHR_mesh_quantization: 16-bit positions under a
+ * dequantizing child node, lineup/gltf_compression.py) as the plain file has it: float32
+ * positions with that node's transform baked in, on the member node (its name, extras,
+ * world matrix), so re-mixes write positions in the member's own coordinates. A plain
+ * mesh is returned as it is.
+ * @param {THREE.Mesh} src
+ * @returns {{geometry: THREE.BufferGeometry, material: any, name: string, userData: object,
+ *            matrixWorld: THREE.Matrix4}}
+ */
+function plainPositions(src) {
+  const p = src.geometry.getAttribute('position');
+  if (p.isBufferAttribute && !p.isInterleavedBufferAttribute && !p.normalized
+      && p.array instanceof Float32Array) return src;
+  const f = new Float32Array(3 * p.count);
+  for (let i = 0; i < p.count; i++) {
+    f[3 * i] = p.getX(i);
+    f[3 * i + 1] = p.getY(i);
+    f[3 * i + 2] = p.getZ(i);
+  }
+  const geometry = src.geometry.clone();
+  geometry.setAttribute('position', new THREE.BufferAttribute(f, 3));
+  geometry.deleteAttribute('normal');
+  geometry.applyMatrix4(src.matrix);
+  const member = src.parent && src.parent.type !== 'Scene' ? src.parent : src;
+  return { geometry, material: src.material, name: member.name,
+           userData: { ...member.userData, ...src.userData }, matrixWorld: member.matrixWorld };
+}
+
+/** The mesh vertex count of a seam map: its leading vertices are their own source. */
+export function seamHead(seam) {
+  let n = 0;
+  while (n < seam.length && seam[n] === n) n++;
+  return n;
+}
+
 const BODY = new THREE.Color(0x8f9bb0);
 /** one paint per member (muted, distinguishable side by side; lineup/render.py's
  *  renders colour by part, which a line-up GLB does not carry) */
@@ -207,18 +268,24 @@ export class LineupViewer {
     gltf.scene.traverse((o) => {
       if (o.isMesh) meshes.push(o);
     });
-    for (const [index, src] of meshes.entries()) {
-      src.updateWorldMatrix(true, false);
-      const paint = MEMBER_PAINTS[index % MEMBER_PAINTS.length];
+    for (const [index, found] of meshes.entries()) {
+      found.updateWorldMatrix(true, false);
+      const src = plainPositions(found);
+      // a member that wears a base-colour texture keeps it (white paint under it)
+      const map = (src.material && src.material.map) || null;
+      const paint = map ? 0xffffff : MEMBER_PAINTS[index % MEMBER_PAINTS.length];
       const mesh = new THREE.Mesh(
         src.geometry,
         new THREE.MeshStandardMaterial({
           color: paint,
+          map,
           roughness: 0.55,
           metalness: 0.15,
           vertexColors: false,
         }),
       );
+      const seamAttr = src.geometry.getAttribute('_lineup_vertex');
+      const seam = seamAttr ? Int32Array.from(seamAttr.array, Math.round) : null;
       mesh.name = src.name;
       mesh.userData = { ...src.userData, member: true };
       src.matrixWorld.decompose(mesh.position, mesh.quaternion, mesh.scale);
@@ -247,7 +314,9 @@ export class LineupViewer {
         mesh,
         label,
         paint,
-        loaded: Float32Array.from(pos.array),
+        seam,
+        // in mesh vertex order (a seam-split file's leading vertices are the mesh's own)
+        loaded: Float32Array.from(seam ? pos.array.subarray(0, 3 * seamHead(seam)) : pos.array),
         source: null,
       });
     }
@@ -367,10 +436,10 @@ export class LineupViewer {
     const m = this.members.get(name);
     if (!m) return false;
     const attr = m.mesh.geometry.getAttribute('position');
-    if (xyz.length !== attr.array.length) {
-      throw new Error(`member ${name}: got ${xyz.length / 3} vertices, has ${attr.count}`);
+    if (xyz.length !== m.loaded.length) {
+      throw new Error(`member ${name}: got ${xyz.length / 3} vertices, has ${m.loaded.length / 3}`);
     }
-    attr.array.set(xyz);
+    spread(xyz, m.seam, attr.array);
     attr.needsUpdate = true;
     m.mesh.geometry.computeVertexNormals();
     m.mesh.geometry.computeBoundingSphere();
@@ -396,7 +465,7 @@ export class LineupViewer {
       m.ghost.material.dispose();
     }
     const geom = new THREE.BufferGeometry();
-    geom.setAttribute('position', new THREE.BufferAttribute(Float32Array.from(xyz), 3));
+    geom.setAttribute('position', new THREE.BufferAttribute(spread(xyz, m.seam), 3));
     if (m.mesh.geometry.index) geom.setIndex(m.mesh.geometry.index.clone());
     const ghost = new THREE.Mesh(geom, new THREE.MeshBasicMaterial({
       color: 0x3b6fd8, wireframe: true, transparent: true, opacity: 0.18, depthWrite: false,
@@ -453,19 +522,19 @@ export class LineupViewer {
     }
     if (!on) return;
     const pos = m.mesh.geometry.getAttribute('position').array;
-    const d = displacement(pos, m.source);
+    const d = displacement(pos.subarray(0, m.loaded.length), m.source);
     const col = m.mesh.geometry.getAttribute('color');
     const c = new THREE.Color();
-    for (let i = 0; i < d.length; i++) {
-      const [r, g, b] = viridis(d[i] / this.heatScale);
+    for (let j = 0; j < col.count; j++) {
+      const [r, g, b] = viridis(d[m.seam ? m.seam[j] : j] / this.heatScale);
       c.setRGB(r, g, b, THREE.SRGBColorSpace); // stored linear, as three.js expects
-      col.setXYZ(i, c.r, c.g, c.b);
+      col.setXYZ(j, c.r, c.g, c.b);
     }
     col.needsUpdate = true;
   }
 
   /**
-   * Positions of the first mesh of a GLB (a single-mesh download), in file vertex order.
+   * Positions of the first mesh of a GLB (a single-mesh download), in mesh vertex order.
    * @param {ArrayBuffer} glb
    * @returns {Promise<Float32Array>}
    */
@@ -476,7 +545,10 @@ export class LineupViewer {
       if (!found && o.isMesh) found = o;
     });
     if (!found) throw new Error('the GLB has no mesh');
-    const xyz = Float32Array.from(found.geometry.getAttribute('position').array);
+    const pos = found.geometry.getAttribute('position').array;
+    const seam = found.geometry.getAttribute('_lineup_vertex');
+    // a seam-split file: its leading vertices are the mesh's own, in mesh order
+    const xyz = Float32Array.from(seam ? pos.subarray(0, 3 * seamHead(seam.array)) : pos);
     found.geometry.dispose();
     return xyz;
   }
@@ -506,6 +578,8 @@ export class LineupViewer {
   /** A copy of a member's current position buffer. */
   positions(name) {
     const m = this.members.get(name);
-    return m ? Array.from(m.mesh.geometry.getAttribute('position').array) : null;
+    if (!m) return null;
+    const pos = m.mesh.geometry.getAttribute('position').array;
+    return Array.from(pos.subarray(0, m.loaded.length)); // mesh vertex order
   }
 }

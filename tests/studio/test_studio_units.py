@@ -408,6 +408,21 @@ def test_labels_never_overlap(out: dict) -> None:
     assert sum(1 for d in cases[0]["dy"] if d) >= 3  # and the pile was spread
 
 
+def test_seam_split_members_show_their_mesh_vertices(out: dict) -> None:
+    """viewer.js spread(): mesh-order positions onto a seam-split file's vertices, as
+    lineup.surface.split_seams lays them out (copies after the n mesh vertices)."""
+    from lineup.surface import split_seams
+
+    F = np.array([[0, 1, 2], [2, 1, 3]])
+    uv = np.array([[[0, 0], [1, 0], [0, 1]], [[0, 1], [1, .5], [1, 1]]], np.float32)
+    s = split_seams(4, F, uv)
+    xyz = P[:4].astype(np.float32)
+    assert s.source.tolist() == [0, 1, 2, 3, 1]
+    want = xyz[[0, 1, 2, 3, 1, 2]].reshape(-1)  # the seam map the node side was given
+    np.testing.assert_array_equal(np.asarray(out["spread"], np.float32), want)
+    assert out["seamHead"] == [4, 3, 0]
+
+
 def test_the_studio_loader_reads_meshopt_glbs_with_threes_decoder(tmp_path: Path) -> None:
     """service/studio/gltf.js: GLTFLoader + MeshoptDecoder from node_modules/three reads a
     meshopt-compressed line-up as the plain one: same members, vertex counts, and bounds

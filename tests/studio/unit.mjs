@@ -4,7 +4,7 @@
 //
 // Input: a JSON object on argv[2] {t: [...], p: [...], q: [...]}; output: one JSON line.
 
-import { displacement, viridis } from '../../service/studio/viewer.js';
+import { displacement, seamHead, spread, viridis } from '../../service/studio/viewer.js';
 import { lossSeries, toSeries } from '../../service/studio/plot.js';
 import { Api, itemsOf } from '../../service/studio/api.js';
 import { applySimilarity, reportRows, similarityRows } from '../../service/studio/fitreport.js';
@@ -16,6 +16,9 @@ const input = JSON.parse(process.argv[2]);
 const out = {};
 out.viridis = input.t.map((t) => viridis(t));
 out.displacement = Array.from(displacement(Float32Array.from(input.p), Float32Array.from(input.q)));
+// a seam-split member: file vertex j shows mesh vertex seam[j] (lineup/surface.py)
+out.spread = Array.from(spread(Float32Array.from(input.p.slice(0, 12)), [0, 1, 2, 3, 1, 2]));
+out.seamHead = [seamHead([0, 1, 2, 3, 1, 2]), seamHead([0, 1, 2]), seamHead([])];
 
 // loss series as the studio accumulates it from polled job snapshots
 const entry = { losses: [] };
