@@ -81,6 +81,49 @@ export function spread(xyz, seam, out) {
 }
 
 /**
+ * One entry per member: GLTFLoader turns a glTF mesh of several primitives (a member
+ * wearing several materials, one primitive per run of faces, lineup/gltf.py) into a
+ * Group of Meshes on one vertex set; they become one geometry (the first primitive's
+ * attributes) whose groups are the primitives, in order, with one material each.
+ * @param {THREE.Mesh[]} meshes every Mesh of the scene, in traversal order
+ */
+function onePerMember(meshes) {
+  const out = [];
+  const seen = new Set();
+  for (const o of meshes) {
+    const g = o.parent;
+    const prims = g && g.isGroup ? g.children.filter((c) => c.isMesh) : [];
+    // ours: one vertex set for all primitives (shared, or -- Draco: one copy each -- the
+    // same vertices in the same order, named by _LINEUP_VERTEX)
+    const pos = o.geometry.getAttribute('position');
+    const same = (p) => p.geometry.getAttribute('position') === pos || (
+      p.geometry.getAttribute('position').count === pos.count
+      && p.geometry.getAttribute('_lineup_vertex') && o.geometry.getAttribute('_lineup_vertex'));
+    if (prims.length < 2 || !prims.every(same)) {
+      out.push(o);
+      continue;
+    }
+    if (seen.has(g)) continue;
+    seen.add(g);
+    const geometry = o.geometry.clone();
+    geometry.clearGroups();
+    const total = prims.reduce((k, p) => k + p.geometry.index.count, 0);
+    const index = new Uint32Array(total);
+    let start = 0;
+    prims.forEach((p, k) => {
+      index.set(p.geometry.index.array, start);
+      geometry.addGroup(start, p.geometry.index.count, k);
+      start += p.geometry.index.count;
+    });
+    geometry.setIndex(new THREE.BufferAttribute(index, 1));
+    out.push({ geometry, material: prims.map((p) => p.material), name: g.name,
+               userData: { ...g.userData }, matrix: g.matrix, matrixWorld: g.matrixWorld,
+               parent: g.parent, isMerged: true });
+  }
+  return out;
+}
+
+/**
  * A mesh of a compressed GLB (meshopt's KHR_mesh_quantization: 16-bit positions under a
  * dequantizing child node, lineup/gltf_compression.py) as the plain file has it: float32
  * positions with that node's transform baked in, on the member node (its name, extras,
@@ -268,22 +311,22 @@ export class LineupViewer {
     gltf.scene.traverse((o) => {
       if (o.isMesh) meshes.push(o);
     });
-    for (const [index, found] of meshes.entries()) {
-      found.updateWorldMatrix(true, false);
+    gltf.scene.updateMatrixWorld(true);
+    for (const [index, found] of onePerMember(meshes).entries()) {
       const src = plainPositions(found);
       // a member that wears a base-colour texture keeps it (white paint under it)
-      const map = (src.material && src.material.map) || null;
-      const paint = map ? 0xffffff : MEMBER_PAINTS[index % MEMBER_PAINTS.length];
-      const mesh = new THREE.Mesh(
-        src.geometry,
-        new THREE.MeshStandardMaterial({
-          color: paint,
-          map,
-          roughness: 0.55,
-          metalness: 0.15,
-          vertexColors: false,
-        }),
-      );
+      const own = Array.isArray(src.material) ? src.material : [src.material];
+      const maps = own.map((mat) => (mat && mat.map) || null);
+      const paint = maps.some(Boolean) ? 0xffffff : MEMBER_PAINTS[index % MEMBER_PAINTS.length];
+      const materials = maps.map((map) => new THREE.MeshStandardMaterial({
+        color: paint,
+        map,
+        roughness: 0.55,
+        metalness: 0.15,
+        vertexColors: false,
+      }));
+      const mesh = new THREE.Mesh(src.geometry,
+                                  materials.length === 1 ? materials[0] : materials);
       const seamAttr = src.geometry.getAttribute('_lineup_vertex');
       const seam = seamAttr ? Int32Array.from(seamAttr.array, Math.round) : null;
       mesh.name = src.name;
@@ -513,12 +556,14 @@ export class LineupViewer {
   }
 
   colourMember(m) {
-    const mat = m.mesh.material;
     const on = this.heatmap && Boolean(m.source);
-    if (mat.vertexColors !== on) {
-      mat.vertexColors = on;
-      mat.color.set(on ? 0xffffff : m.paint || BODY);
-      mat.needsUpdate = true;
+    const mats = Array.isArray(m.mesh.material) ? m.mesh.material : [m.mesh.material];
+    for (const mat of mats) {
+      if (mat.vertexColors !== on) {
+        mat.vertexColors = on;
+        mat.color.set(on ? 0xffffff : m.paint || BODY);
+        mat.needsUpdate = true;
+      }
     }
     if (!on) return;
     const pos = m.mesh.geometry.getAttribute('position').array;

@@ -5,7 +5,8 @@ on a page served with the studio's own URLs, three.js's decoders from node_modul
 Spot with its checker texture (the paper's Figure 8) stays textured in all three
 encodings, shows its 2930 mesh vertices while the file has one vertex per distinct
 (v, vt) pair, and a re-mix moves the seam copies with their vertices; a meshopt line-up
-shows the plain one's members and positions (within the quantization step).
+shows the plain one's members and positions (within the quantization step); a member
+of several materials (one primitive per run) is one member, each run in its material.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,8 +22,9 @@ import pytest
 
 from lineup.gltf import lineup_to_glb, mesh_to_glb
 from lineup.gltf_compression import available
+from lineup.mesh import LineupMember, Mesh
 from lineup.meshio import load_mesh
-from lineup.surface import split_seams, surface_of
+from lineup.surface import Material, split_seams, surface_of, with_surface
 
 REPO = Path(__file__).resolve().parents[2]
 SCRIPT = Path(__file__).with_name("viewer_textured.mjs")
@@ -47,7 +50,7 @@ def test_textured_and_compressed_glbs_in_the_studio_viewer(tmp_path: Path) -> No
         pytest.skip(reason)
     from tests.conftest import shared_mesh
     from tests.lineup.test_gltf_compression import _members
-    from tests.lineup.test_surface import checker_png
+    from tests.lineup.test_surface import _two_material_quad_strip, checker_png
 
     d = tmp_path / "spot"
     d.mkdir()
@@ -64,6 +67,20 @@ def test_textured_and_compressed_glbs_in_the_studio_viewer(tmp_path: Path) -> No
     for c in ("none", "meshopt"):
         files.append(tmp_path / f"five-{c}.glb")
         files[-1].write_bytes(lineup_to_glb(members, compression=c))
+    # several materials: one primitive per run of faces, one member in the viewer
+    strip = _two_material_quad_strip()
+    for c in ("none", "meshopt"):
+        files.append(tmp_path / f"strip-{c}.glb")
+        files[-1].write_bytes(lineup_to_glb(
+            [LineupMember("strip", strip), LineupMember("plain", Mesh(strip.vertices,
+                                                                      strip.faces, "p"))],
+            compression=c))
+    worn = surface_of(spot)
+    halves = (np.arange(spot.n_faces) >= spot.n_faces // 2).astype(np.int32)
+    two = with_surface(spot, replace(worn, materials=(worn.materials[0], Material("glass")),
+                                     face_material=halves))
+    files.append(tmp_path / "spot-two-draco.glb")
+    files[-1].write_bytes(mesh_to_glb(two, compression="draco"))
     proc = subprocess.run(["node", str(SCRIPT), *map(str, files)], cwd=REPO,
                           capture_output=True, text=True, timeout=240)
     out = json.loads(proc.stdout.splitlines()[-1])
@@ -74,6 +91,13 @@ def test_textured_and_compressed_glbs_in_the_studio_viewer(tmp_path: Path) -> No
         assert m["textured"] and m["n"] == spot.n_vertices
         assert m["fileVertices"] == len(split.source)
         assert m["doubled"] and m["copiesFollow"]
+    (m,) = out["spot-two-draco.glb"]  # two Draco primitives, one vertex set
+    assert m["textured"] and m["n"] == spot.n_vertices and m["copiesFollow"]
+    for c in ("none", "meshopt"):
+        got = out[f"strip-{c}.glb"]
+        assert [g["name"] for g in got] == ["strip", "plain"]
+        assert got[0]["textured"] and got[0]["n"] == 6 and got[0]["copiesFollow"]
+        assert not got[1]["textured"] and got[1]["fileVertices"] == 6
     plain, packed = out["five-none.glb"], out["five-meshopt.glb"]
     assert [m["name"] for m in packed] == [m["name"] for m in plain] == [
         m.name for m in members]

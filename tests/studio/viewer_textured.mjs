@@ -22,7 +22,12 @@ const PAGE = `<!doctype html><html><head><meta charset="utf-8"><script type="imp
 import { LineupViewer } from './viewer.js';
 window.check = async (url) => {
   const v = new LineupViewer(document.getElementById('view'));
-  const names = await v.load(await (await fetch(url)).arrayBuffer());
+  let names;
+  try {
+    names = await v.load(await (await fetch(url)).arrayBuffer());
+  } catch (e) {
+    return { error: String(e && e.stack ? e.stack : (e && e.message) || JSON.stringify(e)) };
+  }
   const out = [];
   for (const name of names) {
     const m = v.members.get(name);
