@@ -319,3 +319,37 @@ def test_render_camera_culling_and_colours(tmp_path):
         r, _, b = img[h // 2, w // 2]
         assert (r > b + 50) if red_expected else (b > r + 50), (view, r, b)
     assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("suffix", [".usdz", ".step"])
+def test_lineup_writes_usdz_and_step_by_the_output_suffix(tmp_path, suffix):
+    """``-o x.usdz`` / ``-o x.step``: the same members (mean method: derived positions),
+    one prim / one tessellated body per member."""
+    a = save_mesh(cars.car("sedan"), tmp_path / "a.obj")
+    b = save_mesh(cars.car("suv"), tmp_path / "b.obj")
+    out = tmp_path / f"two{suffix}"
+    if suffix == ".usdz":
+        pytest.importorskip("pxr")
+    else:
+        pytest.importorskip("OCP")
+    assert main(["lineup", "rally", str(a), str(b), "-o", str(out), "--method", "mean",
+                 "-q"]) == 0
+    expect = 0.5 * (load_mesh(a).vertices + cars.car("rally").vertices)
+    if suffix == ".usdz":
+        from pxr import Usd, UsdGeom
+
+        from tests.usd_checker import assert_compliant
+
+        assert_compliant(out.read_bytes(), ".usdz")
+        stage = Usd.Stage.Open(str(out))
+        prims = [p for p in stage.GetDefaultPrim().GetChildren() if p.GetName() != "Materials"]
+        assert [p.GetName() for p in prims] == ["a", "b"]
+        pts = np.asarray(UsdGeom.Mesh(prims[0].GetChild("geom")).GetPointsAttr().Get())
+        np.testing.assert_allclose(pts, expect, atol=1e-5)
+    else:
+        from lineup.step import read_step_triangulations
+
+        (Va, Fa), (Vb, _) = read_step_triangulations(out.read_bytes())
+        assert len(Fa) == cars.car("sedan").n_faces
+        # placed at its row slot: the shape is the member's, moved
+        np.testing.assert_allclose(Va - Va.mean(0), expect - expect.mean(0), atol=1e-5)
