@@ -15,19 +15,29 @@ import logging
 import os
 import threading
 import time
+import warnings
+from collections.abc import Callable
 
 from celery import Celery
-from celery.exceptions import TimeLimitExceeded
-from celery.signals import setup_logging, task_failure, worker_ready, worker_shutdown
+from celery.exceptions import SecurityWarning, TimeLimitExceeded
+from celery.signals import (
+    setup_logging,
+    task_failure,
+    task_postrun,
+    task_prerun,
+    worker_ready,
+    worker_shutdown,
+)
 from kombu.exceptions import OperationalError
 from redis.exceptions import RedisError
 
 from jobs.catalog import ensure_builtin
 from jobs.config import Settings, get_settings
+from jobs.dispatch import dispatch_ready
 from jobs.leases import start_lease_keeper
-from jobs.logging import JsonFormatter, configure_logging
+from jobs.logging import JsonFormatter, TextFormatter, configure_logging
 from jobs.problems import problem
-from jobs.queue import WORKER_KEY_TTL, celery_config, worker_key
+from jobs.queue import WORKER_KEY_TTL, celery_config, queue_name, worker_key
 from jobs.reaper import start_reaper
 from jobs.runtime import get_job_store, get_redis
 from jobs.views import job_public
@@ -44,23 +54,45 @@ def make_celery(settings: Settings | None = None) -> Celery:
 app = make_celery()
 
 
+# Celery warns (SecurityWarning) when a worker runs as root. What makes root dangerous
+# there is a pickle-accepting worker (it would run any pickled message); ours accept
+# JSON only (jobs.queue.celery_config), so the warning names a risk that is not there
+# and that a user of `lineup serve` in a container can do nothing about. With pickle
+# accepted it stays (Celery then refuses to start as root anyway).
+if not {"pickle", "application/x-python-serialize"} & set(app.conf.accept_content or ()):
+    warnings.filterwarnings("ignore", category=SecurityWarning, module="celery.platforms")
+
+#: celery's per-task chatter, which our own lines (job started / succeeded in s) replace
+#: in the text format; ``celery.apps.worker`` (ready, warm shutdown) stays
+CHATTY_LOGGERS = ("celery.worker.strategy", "celery.app.trace", "celery.worker.consumer",
+                  "celery.worker.control", "kombu")
+
+
 @setup_logging.connect
 def _setup_logging(**_: object) -> None:
-    # Celery would install its own plain handlers; ours writes JSON lines with job ids
-
-
+    # Celery would install its own plain handlers; ours writes JSON lines with job ids,
+    # or one short line per event on a terminal (LINEUP_LOG_FORMAT)
     s = get_settings()
-    configure_logging(s.log_level, s.json_logs)
+    json_lines = s.json_log_lines
+    configure_logging(s.log_level, json_lines)
     root = logging.getLogger()  # celery's own loggers (task received, worker ready, ...)
     handler = logging.StreamHandler()
-    if s.json_logs:
-        handler.setFormatter(JsonFormatter())
+    handler.setFormatter(JsonFormatter() if json_lines else TextFormatter())
     root.handlers[:] = [handler]
     root.setLevel(s.log_level)
+    for name in CHATTY_LOGGERS:
+        logging.getLogger(name).setLevel(s.log_level if json_lines else "WARNING")
 
 
-def _start_heartbeat(key: str, value: str) -> None:
-    """A daemon thread of the worker's main process that keeps ``key`` alive.
+@task_prerun.connect
+def _on_task_prerun(task_id: str | None = None, task: object = None, **_: object) -> None:
+    kind = str(getattr(task, "name", "") or "").rsplit(".", 1)[-1]
+    logging.getLogger("lineup.worker").info("job %s (%s) started", task_id, kind)
+
+
+def _start_heartbeat(key: str, value: str, also: Callable[[], None]) -> None:
+    """A daemon thread of the worker's main process that keeps ``key`` alive, and
+    calls ``also`` (the worker's slots of the dispatch window) on every beat.
 
     (Celery's own heartbeats are broadcast events we switch off; a key with a TTL is
     all /readyz and the tests need, and it disappears by itself when the worker dies.)
@@ -72,6 +104,7 @@ def _start_heartbeat(key: str, value: str) -> None:
             time.sleep(WORKER_KEY_TTL / 3)
             try:
                 get_redis(s).set(key, value, ex=WORKER_KEY_TTL)
+                also()
             except Exception:  # Redis away for a moment: try again next beat
                 continue
 
@@ -84,7 +117,18 @@ def _on_worker_ready(sender: object = None, **_: object) -> None:
     hostname = getattr(sender, "hostname", None) or "worker"
     key = worker_key(s, hostname)
     get_redis(s).set(key, str(os.getpid()), ex=WORKER_KEY_TTL)
-    _start_heartbeat(key, str(os.getpid()))
+    processes, lanes = _slots_of(sender, s)
+    jobs = get_job_store(s)
+
+    def publish() -> None:  # this worker's processes in the fair dispatch window
+        for ln in lanes:
+            jobs.publish_slots(ln, hostname, processes, WORKER_KEY_TTL)
+
+    publish()
+    _lanes[hostname] = lanes
+    _start_heartbeat(key, str(os.getpid()), publish)
+    with contextlib.suppress(Exception):  # the window grew: hand out what waits
+        dispatch_ready(jobs, s)
     # the leases of this worker's pool children are kept from here (a child in a long
     # native call cannot renew its own); every worker also runs a reaper (one acts)
     start_lease_keeper(s, get_job_store(s))
@@ -101,6 +145,32 @@ def _on_worker_ready(sender: object = None, **_: object) -> None:
 
 
 _dispatcher: Dispatcher | None = None
+#: the lanes whose dispatch window each worker node of this process joined
+_lanes: dict[str, list[str]] = {}
+
+
+def _slots_of(sender: object, s: Settings) -> tuple[int, list[str]]:
+    """``(processes, lanes)`` of this worker: its pool's size (1 for the solo pool) and
+    the lanes whose queues it consumes (both when Celery does not say)."""
+    controller = getattr(sender, "controller", None)
+    solo = "solo" in str(getattr(controller, "pool_cls", "")).lower()
+    processes = 1 if solo else int(getattr(controller, "concurrency", 0) or
+                                   s.worker_concurrency)
+    names: set[str] = set()
+    with contextlib.suppress(Exception):
+        names = {q.name for q in sender.task_consumer.queues}  # type: ignore[attr-defined]
+    lanes = [ln for ln, q in (("spectral", s.queue_spectral), ("neural", s.queue_neural))
+             if not names or queue_name(s, q) in names]
+    return processes, lanes or ["spectral", "neural"]
+
+
+@task_postrun.connect
+def _after_task(**_: object) -> None:
+    """A job ended in this pool process: its slot is free, give out the next job
+    (fair scheduling; the reaper's pass is the backstop)."""
+    s = get_settings()
+    with contextlib.suppress(Exception):
+        dispatch_ready(get_job_store(s), s)
 
 
 def start_webhook_dispatcher(settings: Settings) -> Dispatcher:
@@ -130,6 +200,8 @@ def _on_worker_shutdown(sender: object = None, **_: object) -> None:
     hostname = getattr(sender, "hostname", None) or "worker"
     with contextlib.suppress(Exception):  # Redis already gone: nothing to clean
         get_redis(s).delete(worker_key(s, hostname))
+        for ln in _lanes.pop(hostname, []):
+            get_job_store(s).withdraw_slots(ln, hostname)
 
 
 @task_failure.connect

@@ -33,4 +33,6 @@ def run(ctx: JobContext[LineupParams]) -> SpectralResult:
     return SpectralResult(
         glb=key, members=store_members(ctx, members),
         basis_cache=ctx.count_basis_cache(cache), route_info=route, fit_report=fit_report,
+        # bands past the top of the spectrum were used up to it: say so (docs/api.md)
+        weights_clamped=p.weights.clamped(style.n_vertices) or None,
     )
