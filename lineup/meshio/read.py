@@ -164,11 +164,14 @@ def read_surface(data: bytes, ft: str, faces: np.ndarray, path: Path | None,
 
     OBJ: ``vt`` per corner, ``usemtl`` materials (from the ``mtllib`` beside ``path``,
     with ``map_Kd`` images; never for bytes), ``o`` / ``g`` parts. glTF: TEXCOORD_0 per
-    corner, PBR materials with their embedded base-colour images, node names as parts
-    (read in-process, so not for a file above ``limits.isolate_above_bytes``). Used
+    corner, PBR materials with their embedded base-colour images, node names as parts.
+    Read in-process, so not for a file above ``limits.isolate_above_bytes`` (whose
+    geometry the memory-capped child parsed: it keeps its geometry only). Used
     only when its faces are the geometry's, face for face; anything unreadable is
     None, never an error (the geometry was read already).
     """
+    if limits.isolate_above_bytes is not None and len(data) > limits.isolate_above_bytes:
+        return None  # its geometry was parsed in the capped child: no big parse here
     try:
         if ft == "obj":
             return read_obj_surface(data, faces, path)
@@ -181,8 +184,6 @@ def read_surface(data: bytes, ft: str, faces: np.ndarray, path: Path | None,
 
 def _gltf_surface(data: bytes, ft: str, faces: np.ndarray, limits: MeshLimits
                   ) -> Surface | None:
-    if limits.isolate_above_bytes is not None and len(data) > limits.isolate_above_bytes:
-        return None
     doc, _ = split_document(data, ft)
     if not wears_something(doc):
         return None

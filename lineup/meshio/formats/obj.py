@@ -40,11 +40,14 @@ _CORNER_REFS = re.compile(rb"(?<=\d)/[-\d/]*")
 
 def geometry_only(data: bytes) -> bytes:
     """The OBJ with only what trimesh must see: ``usemtl``, ``vt`` and ``vn`` lines
-    blanked to ``#`` (trimesh finds the word ``usemtl`` even in a comment) and the ``/vt/vn`` parts of the face corners removed. trimesh splits
-    a file at each material into meshes of their own, and re-indexes the vertices by
-    ``(v, vt)`` in some files (the same number of ``vt`` and ``v`` lines) -- either way
-    the ``v`` order, the correspondence, would be lost. What a mesh wears is read beside
-    it from the original text (:mod:`.obj_surface`)."""
+    blanked to ``#`` (trimesh finds the word ``usemtl`` even in a comment) and the
+    ``/vt/vn`` parts of the face corners removed. trimesh splits a file at each material
+    into meshes of their own, and re-indexes the vertices by ``(v, vt)`` in some files
+    (the same number of ``vt`` and ``v`` lines) -- either way the ``v`` order, the
+    correspondence, would be lost. What a mesh wears is read beside it from the original
+    text (:mod:`.obj_surface`)."""
+    if b"usemtl" not in data and b"vt" not in data:
+        return data  # nothing trimesh would re-index by (no copy of a large file)
     return _CORNER_REFS.sub(b"", _APPEARANCE.sub(b"#", data))
 
 

@@ -2,8 +2,10 @@
 
 Read beside trimesh's geometry (which keeps the ``v`` order and drops the rest): the
 ``f`` lines are parsed again for their ``vt`` indices and triangulated the way trimesh
-does (a quad as ``(0, 1, 2), (2, 3, 0)``, larger polygons as a fan); the result is used only when its triangles equal the
-mesh's, face for face, so a UV can never land on the wrong corner. The MTL file and
+does (a quad as ``(0, 1, 2), (2, 3, 0)``, larger polygons as a fan); the result is used
+only when its triangles equal the mesh's, face for face, so a UV can never land on the
+wrong corner. All-triangle files are parsed with numpy; others line by line, up to
+``MAX_SLOW_FACES``. The MTL file and
 its ``map_Kd`` images are read only beside a file on disk (never for uploaded bytes:
 no path from a file is ever resolved there).
 """
