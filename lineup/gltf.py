@@ -47,12 +47,25 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from . import __version__
+from . import gltf_compression as gc
 from .errors import LineupInputError
 from .mesh import LineupMember, Mesh, vertex_normals
+from .surface import (
+    SOURCE_VERTEX,
+    Material,
+    Surface,
+    Texture,
+    fold_seams,
+    split_seams,
+    surface_of,
+    with_surface,
+)
 
 # glTF enums
 _FLOAT = 5126
 _UNSIGNED_INT = 5125
+_UNSIGNED_SHORT = 5123
+_BYTE = 5120
 _ARRAY_BUFFER = 34962
 _ELEMENT_ARRAY_BUFFER = 34963
 _TRIANGLES = 4
@@ -157,6 +170,43 @@ class _Piece:
     source: np.ndarray | Callable[[], np.ndarray]
 
 
+@dataclass
+class _Geometry:
+    """What one glTF mesh stores: the mesh's vertices, or with a surface the seam-split
+    ones (``source``: the mesh vertex of each file vertex, None when nothing split)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: Callable[[], np.ndarray]
+    colors: np.ndarray | Callable[[], np.ndarray] | None
+    uv: np.ndarray | None
+    source: np.ndarray | None
+    surface: Surface | None
+    runs: list[tuple[int, int, int | None]]
+
+    @classmethod
+    def of(cls, mesh: Mesh, colors: np.ndarray | Callable[[], np.ndarray] | None
+           ) -> _Geometry:
+        V, F = mesh.vertices, mesh.faces
+        surf = surface_of(mesh)
+        runs = surf.material_runs() if surf is not None else [(0, len(F), None)]
+        if surf is None or surf.uv is None:
+            return cls(V, F, partial(vertex_normals, V, F), colors, None, None, surf, runs)
+        split = split_seams(len(V), F, surf.uv)
+        if not split.copies:
+            return cls(V, F, partial(vertex_normals, V, F), colors, split.uv, None, surf, runs)
+        src = split.source
+
+        def normals() -> np.ndarray:  # one normal per mesh vertex: no shading seam
+            return vertex_normals(V, F)[src]
+
+        def split_colors() -> np.ndarray:
+            return np.asarray(colors() if callable(colors) else colors)[src]
+
+        return cls(V[src], split.faces, normals, None if colors is None else split_colors,
+                   split.uv, src.astype(np.float32), surf, runs)
+
+
 class _GlbBuilder:
     """Plans buffer views / accessors / meshes / nodes, then writes the GLB in pieces.
 
@@ -170,14 +220,26 @@ class _GlbBuilder:
     block, instead of every member's float32 / uint32 arrays plus a joined copy.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, compression: str = "none") -> None:
+        self.compression = gc.check_compression(compression)
+        if self.compression != "none":
+            gc.require(self.compression)  # a clear error before any work
         self.pieces: list[_Piece] = []
         self.bin_size = 0
+        #: EXT_meshopt_compression: size of the fallback buffer (no data) the views use
+        self.fallback_size = 0
+        self.extensions: set[str] = set()
+        self.roots: list[int] = []
         self.buffer_views: list[dict[str, Any]] = []
         self.accessors: list[dict[str, Any]] = []
         self.meshes: list[dict[str, Any]] = []
         self.nodes: list[dict[str, Any]] = []
         self.materials: list[dict[str, Any]] = []
+        self.images: list[dict[str, Any]] = []
+        self.textures: list[dict[str, Any]] = []
+        self.samplers: list[dict[str, Any]] = []
+        self._material_keys: dict[Any, int] = {}
+        self._textures: dict[str, int] = {}
         self._doc: bytes | None = None
 
     def _view(
@@ -191,6 +253,56 @@ class _GlbBuilder:
         self.pieces.append(_Piece(self.bin_size, nbytes, dtype, source))
         self.bin_size += nbytes
         return len(self.buffer_views) - 1
+
+    def _bytes_view(self, data: bytes, target: int | None) -> int:
+        """A view of already encoded bytes (compressed data, Draco primitives)."""
+        v = self._view(np.frombuffer(data, np.uint8), len(data), "u1", target or 0)
+        if target is None:
+            self.buffer_views[v].pop("target")
+        return v
+
+    def _meshopt_view(self, rows: np.ndarray, mode: str, target: int, filt: str = "NONE"
+                      ) -> int:
+        """``rows`` compressed by meshopt's codec into the binary chunk; the view itself
+        spans the same bytes of the fallback buffer (buffer 1, no data), as
+        EXT_meshopt_compression lays it out."""
+        rows = np.ascontiguousarray(rows)
+        count = len(rows)
+        stride = rows.nbytes // max(count, 1) if rows.ndim > 1 else rows.dtype.itemsize
+        data = (gc.meshopt_attributes(rows) if mode == "ATTRIBUTES"
+                else gc.meshopt_indices(rows.reshape(-1)))
+        v = self._bytes_view(data, None)
+        packed = self.buffer_views[v]
+        self.fallback_size += -self.fallback_size % 4
+        ext: dict[str, Any] = {
+            "buffer": 0, "byteOffset": packed["byteOffset"], "byteLength": len(data),
+            "byteStride": stride, "count": count, "mode": mode,
+        }
+        if filt != "NONE":
+            ext["filter"] = filt
+        view: dict[str, Any] = {
+            "buffer": 1, "byteOffset": self.fallback_size, "byteLength": rows.nbytes,
+            "target": target, "extensions": {gc.EXT_MESHOPT: ext},
+        }
+        if mode == "ATTRIBUTES":
+            view["byteStride"] = stride
+        self.buffer_views[v] = view
+        self.fallback_size += rows.nbytes
+        self.extensions.add(gc.EXT_MESHOPT)
+        return v
+
+    def _accessor(self, view: int | None, ctype: int, count: int, atype: str, *,
+                  normalized: bool = False, lo: Any = None, hi: Any = None) -> int:
+        acc: dict[str, Any] = {"componentType": ctype, "count": count, "type": atype}
+        if view is not None:
+            acc["bufferView"] = view
+        if normalized:
+            acc["normalized"] = True
+        if lo is not None and count:
+            acc["min"] = [v.item() for v in np.asarray(lo)]
+            acc["max"] = [v.item() for v in np.asarray(hi)]
+        self.accessors.append(acc)
+        return len(self.accessors) - 1
 
     def _indices(self, faces: np.ndarray) -> int:
         count = int(faces.size)
@@ -235,33 +347,186 @@ class _GlbBuilder:
         )
         return len(self.materials) - 1
 
+    def surface_material(self, mat: Material) -> int:
+        """A user's material (its texture embedded as it came), once per distinct one."""
+        key = (mat.name, mat.base_color, mat.metallic, mat.roughness, mat.double_sided,
+               mat.texture.digest if mat.texture is not None else None)
+        if key in self._material_keys:
+            return self._material_keys[key]
+        pbr: dict[str, Any] = {
+            "baseColorFactor": [float(min(max(c, 0.0), 1.0)) for c in mat.base_color],
+            "metallicFactor": float(min(max(mat.metallic, 0.0), 1.0)),
+            "roughnessFactor": float(min(max(mat.roughness, 0.0), 1.0)),
+        }
+        if mat.texture is not None:
+            pbr["baseColorTexture"] = {"index": self._texture(mat.texture), "texCoord": 0}
+        entry: dict[str, Any] = {"name": mat.name, "pbrMetallicRoughness": pbr,
+                                 "doubleSided": bool(mat.double_sided)}
+        if mat.source:
+            entry["extras"] = {"source": mat.source}
+        self.materials.append(entry)
+        self._material_keys[key] = len(self.materials) - 1
+        return len(self.materials) - 1
+
+    def _texture(self, tex: Texture) -> int:
+        if tex.digest not in self._textures:
+            view = self._bytes_view(tex.data, None)
+            self.images.append({"bufferView": view, "mimeType": tex.mime, "name": tex.name})
+            if not self.samplers:
+                # linear filtering, mipmaps, repeat: what a UV-mapped car needs
+                self.samplers.append({"magFilter": 9729, "minFilter": 9987,
+                                      "wrapS": 10497, "wrapT": 10497})
+            self.textures.append({"source": len(self.images) - 1, "sampler": 0})
+            self._textures[tex.digest] = len(self.textures) - 1
+        return self._textures[tex.digest]
+
     def add_mesh(
         self,
         mesh: Mesh,
         *,
         name: str,
-        material: int,
+        material: int | Callable[[], int],
         colors_linear: np.ndarray | Callable[[], np.ndarray] | None,
         extras: dict[str, Any] | None,
     ) -> int:
-        n = mesh.n_vertices
-        V, F = mesh.vertices, mesh.faces
-        pos = self._vec3(V, n, min_max_of=V)
-        nrm = self._vec3(lambda: vertex_normals(V, F), n)
-        attributes = {"POSITION": pos, "NORMAL": nrm}
-        if colors_linear is not None:
-            attributes["COLOR_0"] = self._vec3(colors_linear, n)
-        idx = self._indices(F)
-        entry: dict[str, Any] = {
-            "name": name,
-            "primitives": [
-                {"attributes": attributes, "indices": idx, "mode": _TRIANGLES, "material": material}
-            ],
-        }
+        """One glTF mesh of ``mesh`` (``material``: the default, or a function that
+        makes it when first needed): with a :class:`~lineup.surface.Surface`, split at
+        UV seams (vertex ``i < n`` stays vertex ``i``; copies after, named by
+        ``_LINEUP_VERTEX``) and one primitive per run of faces with one material, all
+        sharing the attributes (face order kept). Displacement colours replace the
+        user's materials (the UVs stay)."""
+        g = _Geometry.of(mesh, colors_linear)
+        runs = g.runs if colors_linear is None else [(0, len(g.faces), None)]
+        if self.compression == "meshopt":
+            attributes, index = self._meshopt_attributes(g)
+        elif self.compression == "draco":
+            attributes, index = self._draco_attributes(g)
+        else:
+            attributes, index = self._plain_attributes(g)
+        primitives = []
+        for start, stop, m in runs:
+            prim = dict(index(g.faces[start:stop]))
+            own = prim.pop("attributes", {})
+            if m is None:
+                material = material() if callable(material) else material
+                mi = material
+            else:
+                mi = self.surface_material(g.surface.materials[m])  # type: ignore[union-attr]
+            prim.update(attributes={**own, **attributes}, mode=_TRIANGLES, material=mi)
+            primitives.append(prim)
+        entry: dict[str, Any] = {"name": name, "primitives": primitives}
         if extras:
             entry["extras"] = jsonable(extras)
         self.meshes.append(entry)
         return len(self.meshes) - 1
+
+    def _plain_attributes(self, g: _Geometry) -> tuple[dict[str, int], Callable[..., Any]]:
+        n = len(g.vertices)
+        attributes = {"POSITION": self._vec3(g.vertices, n, min_max_of=g.vertices),
+                      "NORMAL": self._vec3(g.normals, n)}
+        if g.uv is not None:
+            attributes["TEXCOORD_0"] = self._accessor(
+                self._view(g.uv, 8 * n, "<f4", _ARRAY_BUFFER), _FLOAT, n, "VEC2")
+        if g.source is not None:
+            attributes[SOURCE_VERTEX] = self._accessor(
+                self._view(g.source, 4 * n, "<f4", _ARRAY_BUFFER), _FLOAT, n, "SCALAR")
+        if g.colors is not None:
+            attributes["COLOR_0"] = self._vec3(g.colors, n)
+        return attributes, lambda F: {"indices": self._indices(F)}
+
+    def _colors(self, colors_linear: Any, n: int, draco: bool) -> int:
+        """COLOR_0 as 16-bit unorm RGBA (meshopt-compressed, or plain beside Draco)."""
+        c = colors_linear() if callable(colors_linear) else colors_linear
+        rows = gc.quantize_colors(c)
+        if draco:
+            view = self._bytes_view(rows.tobytes(), _ARRAY_BUFFER)
+            self.buffer_views[view]["byteStride"] = 8
+        else:
+            view = self._meshopt_view(rows, "ATTRIBUTES", _ARRAY_BUFFER)
+        return self._accessor(view, _UNSIGNED_SHORT, n, "VEC4", normalized=True)
+
+    def _float_rows(self, rows: np.ndarray, atype: str, draco: bool) -> int:
+        """float32 rows (UVs, source vertices): meshopt-compressed, or plain beside
+        Draco."""
+        rows = np.ascontiguousarray(rows, np.float32).reshape(len(rows), -1)
+        if draco:
+            view = self._bytes_view(rows.tobytes(), _ARRAY_BUFFER)
+            if rows.shape[1] > 1:
+                self.buffer_views[view]["byteStride"] = 4 * rows.shape[1]
+        else:
+            view = self._meshopt_view(rows, "ATTRIBUTES", _ARRAY_BUFFER)
+        return self._accessor(view, _FLOAT, len(rows), atype)
+
+    def _meshopt_attributes(self, g: _Geometry) -> tuple[dict[str, int], Callable[..., Any]]:
+        """POSITION u16 normalized over the bounding cube (the child node undoes it),
+        NORMAL int8 octahedral, COLOR_0 u16, TEXCOORD_0 float32, indices u16/u32, all
+        meshopt-compressed."""
+        V = g.vertices
+        n = len(V)
+        lo, r = gc.position_quantization(V)
+        q = gc.quantize_positions(V, lo, r)
+        pos = self._accessor(
+            self._meshopt_view(q, "ATTRIBUTES", _ARRAY_BUFFER), _UNSIGNED_SHORT, n, "VEC3",
+            normalized=True, lo=q[:, :3].min(axis=0) if n else None,
+            hi=q[:, :3].max(axis=0) if n else None,
+        )
+        del q
+        normals = gc.meshopt_normals(g.normals())
+        nrm = self._accessor(
+            self._meshopt_view(normals, "ATTRIBUTES", _ARRAY_BUFFER, "OCTAHEDRAL"),
+            _BYTE, n, "VEC3", normalized=True,
+        )
+        del normals
+        attributes = {"POSITION": pos, "NORMAL": nrm}
+        if g.uv is not None:
+            attributes["TEXCOORD_0"] = self._float_rows(g.uv, "VEC2", draco=False)
+        if g.source is not None:
+            attributes[SOURCE_VERTEX] = self._float_rows(g.source, "SCALAR", draco=False)
+        if g.colors is not None:
+            attributes["COLOR_0"] = self._colors(g.colors, n, draco=False)
+        small = n <= 65535
+        self.extensions.add(gc.KHR_QUANTIZATION)
+        self._dequantize = (lo, r)
+
+        def index(F: np.ndarray) -> dict[str, Any]:
+            rows = np.ascontiguousarray(F.reshape(-1), np.uint16 if small else np.uint32)
+            return {"indices": self._accessor(
+                self._meshopt_view(rows, "INDICES", _ELEMENT_ARRAY_BUFFER),
+                _UNSIGNED_SHORT if small else _UNSIGNED_INT, int(F.size), "SCALAR")}
+
+        return attributes, index
+
+    def _draco_attributes(self, g: _Geometry) -> tuple[dict[str, int], Callable[..., Any]]:
+        """KHR_draco_mesh_compression primitives (positions and normals, order kept), one
+        per run of materials, each encoding all the mesh's vertices with its own
+        triangles; their accessors have no views (the decoder fills them); UVs, source
+        vertices and colours plain beside them, shared."""
+        V = g.vertices
+        n = len(V)
+        normals = g.normals()
+        attributes: dict[str, int] = {}
+        if g.uv is not None:
+            attributes["TEXCOORD_0"] = self._float_rows(g.uv, "VEC2", draco=True)
+        if g.source is not None:
+            attributes[SOURCE_VERTEX] = self._float_rows(g.source, "SCALAR", draco=True)
+        if g.colors is not None:
+            attributes["COLOR_0"] = self._colors(g.colors, n, draco=True)
+        self.extensions.add(gc.KHR_DRACO)
+
+        def index(Fr: np.ndarray) -> dict[str, Any]:
+            data, ids, lo, hi = gc.draco_encode(V, Fr, normals)
+            view = self._bytes_view(data, None)
+            own = {"POSITION": self._accessor(None, _FLOAT, n, "VEC3", lo=lo, hi=hi),
+                   "NORMAL": self._accessor(None, _FLOAT, n, "VEC3")}
+            return {"attributes": own,
+                    "indices": self._accessor(None, _UNSIGNED_INT, int(Fr.size), "SCALAR"),
+                    "extensions": {gc.KHR_DRACO: {
+                        "bufferView": view,
+                        "attributes": {k: ids[k] for k in ("POSITION", "NORMAL") if k in ids}}}}
+
+        return attributes, index
+
+    _dequantize: tuple[np.ndarray, float] | None = None
 
     def add_node(
         self,
@@ -270,18 +535,34 @@ class _GlbBuilder:
         translation: Sequence[float] | None,
         extras: dict[str, Any] | None,
     ) -> int:
-        node: dict[str, Any] = {"name": name, "mesh": mesh_index}
+        """The member's node; with quantized positions (meshopt) the mesh sits on a child
+        node whose ``translation``/``scale`` dequantize it (the member node keeps the
+        name, the row-layout translation and the extras, exactly as uncompressed)."""
+        node: dict[str, Any] = {"name": name}
         if translation is not None and any(t != 0.0 for t in translation):
             node["translation"] = [float(t) for t in translation]
         if extras:
             node["extras"] = jsonable(extras)
         self.nodes.append(node)
-        return len(self.nodes) - 1
+        index = len(self.nodes) - 1
+        self.roots.append(index)
+        deq, self._dequantize = self._dequantize, None
+        if deq is None:
+            node["mesh"] = mesh_index
+        else:
+            lo, r = deq
+            self.nodes.append({
+                "mesh": mesh_index,
+                "translation": [float(t) for t in lo],
+                "scale": [r, r, r],
+            })
+            node["children"] = [len(self.nodes) - 1]
+        return index
 
     def finish(self, scene_name: str, scene_extras: dict[str, Any] | None) -> None:
         """Fix the JSON chunk (after the last mesh)."""
         self.bin_size += -self.bin_size % 4
-        scene: dict[str, Any] = {"name": scene_name, "nodes": list(range(len(self.nodes)))}
+        scene: dict[str, Any] = {"name": scene_name, "nodes": list(self.roots)}
         if scene_extras:
             scene["extras"] = jsonable(scene_extras)
         doc = {
@@ -295,6 +576,18 @@ class _GlbBuilder:
             "bufferViews": self.buffer_views,
             "buffers": [{"byteLength": self.bin_size}],
         }
+        for key in ("images", "textures", "samplers"):
+            if getattr(self, key):
+                doc[key] = getattr(self, key)
+        if gc.EXT_MESHOPT in self.extensions:
+            doc["buffers"].append({
+                "byteLength": self.fallback_size,
+                "extensions": {gc.EXT_MESHOPT: {"fallback": True}},
+            })
+        if self.extensions:
+            # all three are required: quantized attributes, no fallback data, Draco data
+            doc["extensionsUsed"] = sorted(self.extensions)
+            doc["extensionsRequired"] = sorted(self.extensions)
         js = json.dumps(doc, separators=(",", ":"), allow_nan=False).encode("utf-8")
         self._doc = js + b" " * (-len(js) % 4)  # JSON chunk padded with spaces (spec)
 
@@ -348,11 +641,12 @@ BODY_COLOR = (0.55, 0.6, 0.68, 1.0)
 
 
 def _mesh_builder(
-    mesh: Mesh, colors: np.ndarray | None, extras: dict[str, Any] | None
+    mesh: Mesh, colors: np.ndarray | None, extras: dict[str, Any] | None,
+    compression: str = "none",
 ) -> _GlbBuilder:
-    b = _GlbBuilder()
+    b = _GlbBuilder(compression)
     lin = _check_colors(colors, mesh.n_vertices)
-    mat = b.material(mesh.name, BODY_COLOR, vertex_colors=lin is not None)
+    mat = partial(b.material, mesh.name, BODY_COLOR, vertex_colors=lin is not None)
     mi = b.add_mesh(mesh, name=mesh.name, material=mat, colors_linear=lin, extras=extras)
     b.add_node(mesh.name, mi, None, extras)
     b.finish(mesh.name, None)
@@ -364,6 +658,7 @@ def mesh_to_glb(
     *,
     colors: np.ndarray | None = None,
     extras: dict[str, Any] | None = None,
+    compression: str = "none",
 ) -> bytes:
     """One mesh as a GLB: a single node and mesh named after ``mesh.name``.
 
@@ -372,11 +667,13 @@ def mesh_to_glb(
         colors: optional ``(n, 3|4)`` per-vertex sRGB colours, floats in [0, 1] or
             uint8; written linear as ``COLOR_0``.
         extras: JSON-able metadata on the node and the mesh.
+        compression: ``"none"``, ``"meshopt"`` or ``"draco"``
+            (:mod:`lineup.gltf_compression`; vertex order kept by all three).
 
     Returns:
         The GLB bytes.
     """
-    return _mesh_builder(mesh, colors, extras).pack()
+    return _mesh_builder(mesh, colors, extras, compression).pack()
 
 
 def write_mesh_glb(
@@ -385,10 +682,11 @@ def write_mesh_glb(
     *,
     colors: np.ndarray | None = None,
     extras: dict[str, Any] | None = None,
+    compression: str = "none",
 ) -> int:
     """:func:`mesh_to_glb` streamed to a binary file object (e.g.
     :meth:`lineup.store.ArtifactStore.open_write`) in pieces; returns the byte count."""
-    return _mesh_builder(mesh, colors, extras).write(fh)
+    return _mesh_builder(mesh, colors, extras, compression).write(fh)
 
 
 def row_axis(meshes: Sequence[Mesh]) -> int:
@@ -430,6 +728,7 @@ def lineup_to_glb(
     extras: dict[str, Any] | None = None,
     displacement_colors: bool = False,
     spacing: float = 0.25,
+    compression: str = "none",
 ) -> bytes:
     """A whole line-up as one GLB: one named node + mesh per member, in a row.
 
@@ -440,13 +739,15 @@ def lineup_to_glb(
             ``source_mesh``); see the module docstring for the scale.
         spacing: gap between neighbours as a fraction of the median member extent
             along the row axis.
+        compression: ``"none"``, ``"meshopt"`` (a quarter of the bytes or less) or
+            ``"draco"``; see :mod:`lineup.gltf_compression`.
 
     Returns:
         The GLB bytes. Each node's ``extras`` holds the member's extras plus ``index``,
         ``n_vertices``, ``topology_id``, ``geometry_hash`` and, with a source,
         ``source`` (name + geometry hash) and ``max_displacement``.
     """
-    return _lineup_builder(members, extras, displacement_colors, spacing).pack()
+    return _lineup_builder(members, extras, displacement_colors, spacing, compression).pack()
 
 
 def write_lineup_glb(
@@ -456,10 +757,11 @@ def write_lineup_glb(
     extras: dict[str, Any] | None = None,
     displacement_colors: bool = False,
     spacing: float = 0.25,
+    compression: str = "none",
 ) -> int:
     """:func:`lineup_to_glb` streamed to a binary file object in pieces (one member's
     normals and one block of float32 / uint32 at a time); returns the byte count."""
-    return _lineup_builder(members, extras, displacement_colors, spacing).write(fh)
+    return _lineup_builder(members, extras, displacement_colors, spacing, compression).write(fh)
 
 
 def _lineup_builder(
@@ -467,6 +769,7 @@ def _lineup_builder(
     extras: dict[str, Any] | None,
     displacement_colors: bool,
     spacing: float,
+    compression: str = "none",
 ) -> _GlbBuilder:
     """The planned GLB of a line-up (see :func:`lineup_to_glb`): JSON fixed, no
     binary data made yet."""
@@ -478,13 +781,17 @@ def _lineup_builder(
     d_max, scale = displacement_scale(members, displacement_colors)
     axis, T = row_layout([m.mesh for m in members], spacing)
 
-    b = _GlbBuilder()
-    # one shared material: white base (multiplied by COLOR_0) or the body colour
-    mat = b.material(
-        "displacement" if displacement_colors else "body",
-        BODY_COLOR,
-        vertex_colors=displacement_colors,
-    )
+    b = _GlbBuilder(compression)
+    # one shared material: white base (multiplied by COLOR_0) or the body colour (made
+    # when a member first needs it: members wearing their own materials do not)
+    shared: list[int] = []
+
+    def mat() -> int:
+        if not shared:
+            shared.append(b.material("displacement" if displacement_colors else "body",
+                                     BODY_COLOR, vertex_colors=displacement_colors))
+        return shared[0]
+
     for k, (m, dm) in enumerate(zip(members, d_max, strict=True)):
         meta = _member_extras(k, m, dm)
         lin = None
@@ -573,3 +880,113 @@ def read_glb_json(data: bytes) -> dict[str, Any]:
     if ctype != _CHUNK_JSON:
         raise LineupInputError("GLB has no JSON chunk first", code="unparseable-mesh")
     return json.loads(data[20 : 20 + length].decode("utf-8"))
+
+
+def _glb_bin(data: bytes) -> bytes:
+    length = struct.unpack_from("<I", data, 12)[0]
+    pos = 20 + length
+    if pos + 8 > len(data):
+        return b""
+    blen = struct.unpack_from("<I", data, pos)[0]
+    return data[pos + 8 : pos + 8 + blen]
+
+
+def _plain_accessor(doc: dict[str, Any], binary: bytes, i: int) -> np.ndarray:
+    """A float32 / uint accessor of an uncompressed GLB of ours, as ``(count, k)``."""
+    acc = doc["accessors"][i]
+    view = doc["bufferViews"][acc["bufferView"]]
+    dtype = {_FLOAT: "<f4", _UNSIGNED_INT: "<u4", _UNSIGNED_SHORT: "<u2"}[acc["componentType"]]
+    k = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}[acc["type"]]
+    start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+    return np.frombuffer(binary, dtype, count=acc["count"] * k, offset=start).reshape(-1, k)
+
+
+def _member_of_glb(doc: dict[str, Any], binary: bytes, mdef: dict[str, Any], name: str,
+                   materials: list[Material]) -> tuple[Mesh, np.ndarray | None]:
+    """One mesh of an uncompressed GLB of ours (seams folded back, its surface read
+    from the primitives) and its linear colours."""
+    prims = mdef["primitives"]
+    attrs = prims[0]["attributes"]
+    V = _plain_accessor(doc, binary, attrs["POSITION"])
+    runs = [_plain_accessor(doc, binary, p["indices"]).reshape(-1, 3).astype(np.int64)
+            for p in prims]
+    F_file = np.concatenate(runs)
+    src = (_plain_accessor(doc, binary, attrs[SOURCE_VERTEX]).reshape(-1)
+           if SOURCE_VERTEX in attrs else np.arange(len(V)))
+    Vm, F, _ = fold_seams(V, F_file, src)
+    colors = None
+    if "COLOR_0" in attrs:
+        colors = _plain_accessor(doc, binary, attrs["COLOR_0"])[: len(Vm), :3]
+    uv = (_plain_accessor(doc, binary, attrs["TEXCOORD_0"])[F_file]
+          if "TEXCOORD_0" in attrs else None)
+    face_material = np.concatenate([np.full(len(r), p.get("material", 0), np.int32)
+                                    for r, p in zip(runs, prims, strict=True)])
+    surf = Surface(len(F), uv, tuple(materials), face_material)
+    return with_surface(Mesh(Vm, F, name), surf), colors
+
+
+def recompress_glb(data: bytes, compression: str) -> bytes:
+    """An uncompressed GLB written by this module, re-encoded with ``compression``.
+
+    Names, extras, materials (textures included), UVs, the row layout and the vertex
+    order are kept; normals are recomputed as the writer computes them. ``"none"``
+    returns ``data`` unchanged.
+    """
+    from dataclasses import replace
+
+    from .meshio.formats.gltf.surface import read_materials  # lazy: meshio imports us
+
+    gc.check_compression(compression)
+    if compression == "none":
+        return data
+    doc = read_glb_json(data)
+    if doc.get("extensionsUsed"):
+        raise LineupInputError(
+            "only an uncompressed GLB of Lineup's own can be re-encoded",
+            code="unsupported-gltf-feature",
+        )
+    binary = _glb_bin(data)
+    # the provenance our writer recorded (none on our own default materials)
+    materials = [replace(m, source=str((d.get("extras") or {}).get("source", "")))
+                 for m, d in zip(read_materials(doc, [binary]), doc.get("materials", []),
+                                 strict=True)]
+    if not materials:
+        materials = [Material("body", BODY_COLOR, 0.1, 0.55)]
+    b = _GlbBuilder(compression)
+    scene = doc["scenes"][doc.get("scene", 0)]
+    for ni in scene.get("nodes", []):
+        node = doc["nodes"][ni]
+        mdef = doc["meshes"][node["mesh"]]
+        name = mdef.get("name", node.get("name", "mesh"))
+        mesh, colors = _member_of_glb(doc, binary, mdef, name, materials)
+        first = materials[min(mdef["primitives"][0].get("material", 0), len(materials) - 1)]
+        mi = b.add_mesh(mesh, name=name, material=partial(b.surface_material, first),
+                        colors_linear=colors,
+                        extras=mdef.get("extras"))
+        b.add_node(node.get("name", name), mi, node.get("translation"), node.get("extras"))
+    b.finish(scene.get("name", "scene"), scene.get("extras"))
+    return b.pack()
+
+
+def read_lineup_glb(data: bytes) -> tuple[list[LineupMember], np.ndarray]:
+    """The members of an uncompressed GLB written by this module (each in its own
+    coordinates and vertex order, wearing its UVs and materials) and their node
+    translations (the row layout): what the USD and STEP writers take."""
+    from .meshio.formats.gltf.surface import read_materials  # lazy: meshio imports us
+
+    doc = read_glb_json(data)
+    if doc.get("extensionsUsed"):
+        raise LineupInputError("only an uncompressed GLB of Lineup's own can be converted",
+                               code="unsupported-gltf-feature")
+    binary = _glb_bin(data)
+    materials = read_materials(doc, [binary]) or [Material("body", BODY_COLOR, 0.1, 0.55)]
+    scene = doc["scenes"][doc.get("scene", 0)]
+    members, T = [], []
+    for ni in scene.get("nodes", []):
+        node = doc["nodes"][ni]
+        mdef = doc["meshes"][node["mesh"]]
+        name = node.get("name") or mdef.get("name", "mesh")
+        mesh, _ = _member_of_glb(doc, binary, mdef, name, materials)
+        members.append(LineupMember(name, mesh, extras=dict(node.get("extras") or {})))
+        T.append(node.get("translation", [0.0, 0.0, 0.0]))
+    return members, np.asarray(T, np.float64).reshape(-1, 3)

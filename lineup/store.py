@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import os
 import re
 import tempfile
@@ -27,11 +28,12 @@ import zipfile
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from .mesh import Mesh
+from .surface import Material, Surface, Texture, surface_of, with_surface
 
 _KEY_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._\-]*(/[A-Za-z0-9][A-Za-z0-9._\-]*)*$")
 
@@ -300,7 +302,10 @@ def encode_mesh(mesh: Mesh) -> bytes:
     * ``faces``: int32 differences of the flattened corner list (neighbouring corners
       are near each other, and an instanced scene repeats one pattern), summed back in
       int64;
-    * every member deflated at level 1 (fast: ~2 s for 1.8M vertices).
+    * every member deflated at level 1 (fast: ~2 s for 1.8M vertices);
+    * with a :class:`~lineup.surface.Surface`: ``uv`` (float32 per corner),
+      ``face_material`` / ``face_part``, ``surface`` (the materials and parts as JSON) and
+      ``texture<i>`` (each texture's bytes as they came).
 
     Layout 1 (``np.savez``, float64 + int64, uncompressed) stored a 313 KB GLB that
     instances one car 300 times as 131 MB; see docs/api.md (storage quotas) for sizes.
@@ -322,6 +327,7 @@ def encode_mesh(mesh: Mesh) -> bytes:
     fits = not deltas.size or (deltas.min() >= i32.min and deltas.max() <= i32.max)
     members["face_deltas"] = deltas.astype(np.int32) if fits else deltas
     members["face_shape"] = np.array(np.shape(mesh.faces))
+    members.update(_surface_arrays(surface_of(mesh)))  # what it wears, when it does
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
         for name, arr in members.items():
@@ -342,11 +348,18 @@ def decode_mesh(data: bytes) -> Mesh:
             V = np.ascontiguousarray(z["vertex_planes"].T).view("<f8").reshape(shape)
         F = np.cumsum(z["face_deltas"].astype(np.int64)).reshape(
             tuple(int(n) for n in z["face_shape"]))
-        return Mesh(V.reshape(shape), F, str(z["name"]))
+        mesh = Mesh(V.reshape(shape), F, str(z["name"]))
+        if "surface" in z.files:
+            mesh = with_surface(mesh, _surface_from(z, mesh.n_faces))
+        return mesh
 
 
 def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:
-    """Store the parsed mesh (exact: :func:`encode_mesh`) and return its key."""
+    """Store the parsed mesh (exact: :func:`encode_mesh`) and return its key.
+
+    What it wears (:mod:`lineup.surface`) is stored with it (:func:`encode_mesh`). The key
+    is the geometry's, so the first upload of a geometry decides what it wears.
+    """
     key = mesh_key(mesh.geometry_hash)
     if not store.exists(key):
         store.put_bytes(key, encode_mesh(mesh))
@@ -356,3 +369,35 @@ def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:
 def get_mesh(store: ArtifactStore, key: str) -> Mesh:
     """Load a mesh stored by :func:`put_mesh`; raises :class:`KeyError` if absent."""
     return decode_mesh(store.get_bytes(key))
+
+
+def _surface_arrays(surf: Surface | None) -> dict[str, np.ndarray]:
+    if surf is None:
+        return {}
+    mats = []
+    out: dict[str, np.ndarray] = {}
+    for i, m in enumerate(surf.materials):
+        doc = {"name": m.name, "base_color": list(m.base_color), "metallic": m.metallic,
+               "roughness": m.roughness, "double_sided": m.double_sided, "source": m.source}
+        if m.texture is not None:
+            doc["texture"] = {"mime": m.texture.mime, "name": m.texture.name}
+            out[f"texture{i}"] = np.frombuffer(m.texture.data, np.uint8)
+        mats.append(doc)
+    out["surface"] = np.array(json.dumps({"materials": mats, "parts": list(surf.parts)}))
+    for name in ("uv", "face_material", "face_part"):
+        if getattr(surf, name) is not None:
+            out[name] = getattr(surf, name)
+    return out
+
+
+def _surface_from(z: Any, n_faces: int) -> Surface:
+    doc = json.loads(str(z["surface"]))
+    mats = []
+    for i, m in enumerate(doc["materials"]):
+        tex = m.pop("texture", None)
+        texture = (Texture(z[f"texture{i}"].tobytes(), tex["mime"], tex["name"])
+                   if tex is not None else None)
+        mats.append(Material(**{**m, "base_color": tuple(m["base_color"])}, texture=texture))
+    get = {k: (z[k] if k in z.files else None) for k in ("uv", "face_material", "face_part")}
+    return Surface(n_faces, get["uv"], tuple(mats), get["face_material"], tuple(doc["parts"]),
+                   get["face_part"])

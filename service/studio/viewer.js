@@ -7,7 +7,7 @@
 // a member should not burn a CPU core (and headless CI runs on software GL).
 
 import * as THREE from 'three';
-import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { gltfLoader } from './gltf.js';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { CSS2DObject, CSS2DRenderer } from 'three/addons/renderers/CSS2DRenderer.js';
 import { separate } from './labels.js';
@@ -53,6 +53,110 @@ function quantile(values, q) {
   if (!values.length) return 0;
   const s = Float32Array.from(values).sort();
   return s[Math.min(s.length - 1, Math.floor(q * (s.length - 1)))];
+}
+
+/**
+ * A member's positions in mesh vertex order, spread onto the file's vertices: a GLB
+ * that wears a texture is split at its UV seams (lineup/surface.py), file vertex j being
+ * mesh vertex seam[j] (the `_LINEUP_VERTEX` attribute; three names it `_lineup_vertex`).
+ * @param {ArrayLike<number>} xyz flat positions of the n mesh vertices
+ * @param {ArrayLike<number> | null} seam mesh vertex of each file vertex, or null (no split)
+ * @param {Float32Array} [out] the file's position array to fill
+ * @returns {Float32Array}
+ */
+export function spread(xyz, seam, out) {
+  if (!seam) {
+    const o = out || new Float32Array(xyz.length);
+    o.set(xyz);
+    return o;
+  }
+  const o = out || new Float32Array(3 * seam.length);
+  for (let j = 0; j < seam.length; j++) {
+    const i = 3 * seam[j];
+    o[3 * j] = xyz[i];
+    o[3 * j + 1] = xyz[i + 1];
+    o[3 * j + 2] = xyz[i + 2];
+  }
+  return o;
+}
+
+/**
+ * One entry per member: GLTFLoader turns a glTF mesh of several primitives (a member
+ * wearing several materials, one primitive per run of faces, lineup/gltf.py) into a
+ * Group of Meshes on one vertex set; they become one geometry (the first primitive's
+ * attributes) whose groups are the primitives, in order, with one material each.
+ * @param {THREE.Mesh[]} meshes every Mesh of the scene, in traversal order
+ */
+function onePerMember(meshes) {
+  const out = [];
+  const seen = new Set();
+  for (const o of meshes) {
+    const g = o.parent;
+    const prims = g && g.isGroup ? g.children.filter((c) => c.isMesh) : [];
+    // ours: one vertex set for all primitives (shared, or -- Draco: one copy each -- the
+    // same vertices in the same order, named by _LINEUP_VERTEX)
+    const pos = o.geometry.getAttribute('position');
+    const same = (p) => p.geometry.getAttribute('position') === pos || (
+      p.geometry.getAttribute('position').count === pos.count
+      && p.geometry.getAttribute('_lineup_vertex') && o.geometry.getAttribute('_lineup_vertex'));
+    if (prims.length < 2 || !prims.every(same)) {
+      out.push(o);
+      continue;
+    }
+    if (seen.has(g)) continue;
+    seen.add(g);
+    const geometry = o.geometry.clone();
+    geometry.clearGroups();
+    const total = prims.reduce((k, p) => k + p.geometry.index.count, 0);
+    const index = new Uint32Array(total);
+    let start = 0;
+    prims.forEach((p, k) => {
+      index.set(p.geometry.index.array, start);
+      geometry.addGroup(start, p.geometry.index.count, k);
+      start += p.geometry.index.count;
+    });
+    geometry.setIndex(new THREE.BufferAttribute(index, 1));
+    out.push({ geometry, material: prims.map((p) => p.material), name: g.name,
+               userData: { ...g.userData }, matrix: g.matrix, matrixWorld: g.matrixWorld,
+               parent: g.parent, isMerged: true });
+  }
+  return out;
+}
+
+/**
+ * A mesh of a compressed GLB (meshopt's KHR_mesh_quantization: 16-bit positions under a
+ * dequantizing child node, lineup/gltf_compression.py) as the plain file has it: float32
+ * positions with that node's transform baked in, on the member node (its name, extras,
+ * world matrix), so re-mixes write positions in the member's own coordinates. A plain
+ * mesh is returned as it is.
+ * @param {THREE.Mesh} src
+ * @returns {{geometry: THREE.BufferGeometry, material: any, name: string, userData: object,
+ *            matrixWorld: THREE.Matrix4}}
+ */
+function plainPositions(src) {
+  const p = src.geometry.getAttribute('position');
+  if (p.isBufferAttribute && !p.isInterleavedBufferAttribute && !p.normalized
+      && p.array instanceof Float32Array) return src;
+  const f = new Float32Array(3 * p.count);
+  for (let i = 0; i < p.count; i++) {
+    f[3 * i] = p.getX(i);
+    f[3 * i + 1] = p.getY(i);
+    f[3 * i + 2] = p.getZ(i);
+  }
+  const geometry = src.geometry.clone();
+  geometry.setAttribute('position', new THREE.BufferAttribute(f, 3));
+  geometry.deleteAttribute('normal');
+  geometry.applyMatrix4(src.matrix);
+  const member = src.parent && src.parent.type !== 'Scene' ? src.parent : src;
+  return { geometry, material: src.material, name: member.name,
+           userData: { ...member.userData, ...src.userData }, matrixWorld: member.matrixWorld };
+}
+
+/** The mesh vertex count of a seam map: its leading vertices are their own source. */
+export function seamHead(seam) {
+  let n = 0;
+  while (n < seam.length && seam[n] === n) n++;
+  return n;
 }
 
 const BODY = new THREE.Color(0x8f9bb0);
@@ -197,7 +301,7 @@ export class LineupViewer {
    * @returns {Promise<string[]>} member names in file order
    */
   async load(glb) {
-    const gltf = await new GLTFLoader().parseAsync(glb, '');
+    const gltf = await gltfLoader().parseAsync(glb, '');
     this.clear();
     const group = new THREE.Group();
     group.name = 'lineup';
@@ -207,18 +311,24 @@ export class LineupViewer {
     gltf.scene.traverse((o) => {
       if (o.isMesh) meshes.push(o);
     });
-    for (const [index, src] of meshes.entries()) {
-      src.updateWorldMatrix(true, false);
-      const paint = MEMBER_PAINTS[index % MEMBER_PAINTS.length];
-      const mesh = new THREE.Mesh(
-        src.geometry,
-        new THREE.MeshStandardMaterial({
-          color: paint,
-          roughness: 0.55,
-          metalness: 0.15,
-          vertexColors: false,
-        }),
-      );
+    gltf.scene.updateMatrixWorld(true);
+    for (const [index, found] of onePerMember(meshes).entries()) {
+      const src = plainPositions(found);
+      // a member that wears a base-colour texture keeps it (white paint under it)
+      const own = Array.isArray(src.material) ? src.material : [src.material];
+      const maps = own.map((mat) => (mat && mat.map) || null);
+      const paint = maps.some(Boolean) ? 0xffffff : MEMBER_PAINTS[index % MEMBER_PAINTS.length];
+      const materials = maps.map((map) => new THREE.MeshStandardMaterial({
+        color: paint,
+        map,
+        roughness: 0.55,
+        metalness: 0.15,
+        vertexColors: false,
+      }));
+      const mesh = new THREE.Mesh(src.geometry,
+                                  materials.length === 1 ? materials[0] : materials);
+      const seamAttr = src.geometry.getAttribute('_lineup_vertex');
+      const seam = seamAttr ? Int32Array.from(seamAttr.array, Math.round) : null;
       mesh.name = src.name;
       mesh.userData = { ...src.userData, member: true };
       src.matrixWorld.decompose(mesh.position, mesh.quaternion, mesh.scale);
@@ -247,7 +357,9 @@ export class LineupViewer {
         mesh,
         label,
         paint,
-        loaded: Float32Array.from(pos.array),
+        seam,
+        // in mesh vertex order (a seam-split file's leading vertices are the mesh's own)
+        loaded: Float32Array.from(seam ? pos.array.subarray(0, 3 * seamHead(seam)) : pos.array),
         source: null,
       });
     }
@@ -270,7 +382,7 @@ export class LineupViewer {
   async addStyle(glb, name) {
     const group = this.lineup;
     if (!group) return;
-    const gltf = await new GLTFLoader().parseAsync(glb, '');
+    const gltf = await gltfLoader().parseAsync(glb, '');
     let src = null;
     gltf.scene.traverse((o) => {
       if (o.isMesh && !src) src = o;
@@ -367,10 +479,10 @@ export class LineupViewer {
     const m = this.members.get(name);
     if (!m) return false;
     const attr = m.mesh.geometry.getAttribute('position');
-    if (xyz.length !== attr.array.length) {
-      throw new Error(`member ${name}: got ${xyz.length / 3} vertices, has ${attr.count}`);
+    if (xyz.length !== m.loaded.length) {
+      throw new Error(`member ${name}: got ${xyz.length / 3} vertices, has ${m.loaded.length / 3}`);
     }
-    attr.array.set(xyz);
+    spread(xyz, m.seam, attr.array);
     attr.needsUpdate = true;
     m.mesh.geometry.computeVertexNormals();
     m.mesh.geometry.computeBoundingSphere();
@@ -396,7 +508,7 @@ export class LineupViewer {
       m.ghost.material.dispose();
     }
     const geom = new THREE.BufferGeometry();
-    geom.setAttribute('position', new THREE.BufferAttribute(Float32Array.from(xyz), 3));
+    geom.setAttribute('position', new THREE.BufferAttribute(spread(xyz, m.seam), 3));
     if (m.mesh.geometry.index) geom.setIndex(m.mesh.geometry.index.clone());
     const ghost = new THREE.Mesh(geom, new THREE.MeshBasicMaterial({
       color: 0x3b6fd8, wireframe: true, transparent: true, opacity: 0.18, depthWrite: false,
@@ -444,39 +556,44 @@ export class LineupViewer {
   }
 
   colourMember(m) {
-    const mat = m.mesh.material;
     const on = this.heatmap && Boolean(m.source);
-    if (mat.vertexColors !== on) {
-      mat.vertexColors = on;
-      mat.color.set(on ? 0xffffff : m.paint || BODY);
-      mat.needsUpdate = true;
+    const mats = Array.isArray(m.mesh.material) ? m.mesh.material : [m.mesh.material];
+    for (const mat of mats) {
+      if (mat.vertexColors !== on) {
+        mat.vertexColors = on;
+        mat.color.set(on ? 0xffffff : m.paint || BODY);
+        mat.needsUpdate = true;
+      }
     }
     if (!on) return;
     const pos = m.mesh.geometry.getAttribute('position').array;
-    const d = displacement(pos, m.source);
+    const d = displacement(pos.subarray(0, m.loaded.length), m.source);
     const col = m.mesh.geometry.getAttribute('color');
     const c = new THREE.Color();
-    for (let i = 0; i < d.length; i++) {
-      const [r, g, b] = viridis(d[i] / this.heatScale);
+    for (let j = 0; j < col.count; j++) {
+      const [r, g, b] = viridis(d[m.seam ? m.seam[j] : j] / this.heatScale);
       c.setRGB(r, g, b, THREE.SRGBColorSpace); // stored linear, as three.js expects
-      col.setXYZ(i, c.r, c.g, c.b);
+      col.setXYZ(j, c.r, c.g, c.b);
     }
     col.needsUpdate = true;
   }
 
   /**
-   * Positions of the first mesh of a GLB (a single-mesh download), in file vertex order.
+   * Positions of the first mesh of a GLB (a single-mesh download), in mesh vertex order.
    * @param {ArrayBuffer} glb
    * @returns {Promise<Float32Array>}
    */
   static async firstPositions(glb) {
-    const gltf = await new GLTFLoader().parseAsync(glb, '');
+    const gltf = await gltfLoader().parseAsync(glb, '');
     let found = null;
     gltf.scene.traverse((o) => {
       if (!found && o.isMesh) found = o;
     });
     if (!found) throw new Error('the GLB has no mesh');
-    const xyz = Float32Array.from(found.geometry.getAttribute('position').array);
+    const pos = found.geometry.getAttribute('position').array;
+    const seam = found.geometry.getAttribute('_lineup_vertex');
+    // a seam-split file: its leading vertices are the mesh's own, in mesh order
+    const xyz = Float32Array.from(seam ? pos.subarray(0, 3 * seamHead(seam.array)) : pos);
     found.geometry.dispose();
     return xyz;
   }
@@ -506,6 +623,8 @@ export class LineupViewer {
   /** A copy of a member's current position buffer. */
   positions(name) {
     const m = this.members.get(name);
-    return m ? Array.from(m.mesh.geometry.getAttribute('position').array) : null;
+    if (!m) return null;
+    const pos = m.mesh.geometry.getAttribute('position').array;
+    return Array.from(pos.subarray(0, m.loaded.length)); // mesh vertex order
   }
 }
