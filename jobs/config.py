@@ -170,6 +170,12 @@ class Settings(BaseSettings):
         7.0, gt=0, description="Days job records, and Celery's own results, are kept."
     )
     worker_concurrency: int = Field(1, ge=1, description="Processes per `lineup worker`.")
+    threads: int | None = Field(
+        None, ge=1,
+        description="CPU threads (torch, BLAS, OpenMP) per job, replacing the thread "
+        "policy's division of the usable cores among the worker's processes (capped at the "
+        "cores; lineup.threads, `lineup doctor`). Unset, `auto` or 0: the policy.",
+    )
     enable_test_tasks: bool = Field(
         False, description="Accept the test-only `sleep` job kind (never in production)."
     )
@@ -226,6 +232,14 @@ class Settings(BaseSettings):
     def oauth_issuer_list(self) -> list[dict[str, Any]]:
         """``oauth_issuers`` parsed (each entry is checked by the API when it starts)."""
         return json.loads(self.oauth_issuers) if self.oauth_issuers.strip() else []
+
+    @field_validator("threads", mode="before")
+    @classmethod
+    def _threads_auto(cls, v: Any) -> Any:
+        # LINEUP_THREADS is also read by lineup.threads: "auto", "" and 0 mean the policy
+        if isinstance(v, str) and v.strip().lower() in ("", "0", "auto"):
+            return None
+        return None if v == 0 else v
 
     @field_validator("webhook_allowed_networks")
     @classmethod

@@ -26,6 +26,7 @@ from jobs.logging import configure_logging
 from jobs.reaper import start_reaper
 from jobs.store import JobStore
 from lineup.store import ArtifactStore
+from lineup.threads import apply_thread_policy
 from service.api.builtin import ensure_builtin_once
 from service.api.deps import AppContext
 from service.api.preview_cache import PreviewCache
@@ -90,6 +91,9 @@ def create_app(
     """
     s = settings or get_settings()
     configure_logging(s.log_level, s.json_logs)
+    # the thread policy (lineup.threads) of this process: previews mix in its threads,
+    # one request's BLAS at a time per core budget; reported in /readyz
+    apply_thread_policy(1, override=s.threads)
     r = redis if redis is not None else runtime.redis_client(s.redis_url)
     st = store if store is not None else runtime.artifact_store(s.store_location)
     keyring = KeyRing(s.api_key_map())

@@ -431,6 +431,12 @@ class Readiness(BaseModel):
     redis_data_lost_at: str | None = Field(
         None, description="When the service noticed that Redis had lost its data (ISO "
         "8601); null if it never did.")
+    threads: dict[str, Any] | None = Field(
+        None, description="The thread policy: `api`, this API process's (usable `cores` "
+        "from the affinity and the cgroup quota, `reserved`, `jobs_at_once`, `threads` per "
+        "job, `source` policy or override, the BLAS / OpenMP `pools` and `torch` as set), "
+        "and `worker`, what a worker of LINEUP_WORKER_CONCURRENCY processes on this "
+        "machine sets in each pool process.")
 
 
 JobPublic.model_rebuild()

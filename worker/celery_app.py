@@ -18,7 +18,14 @@ import time
 
 from celery import Celery
 from celery.exceptions import TimeLimitExceeded
-from celery.signals import setup_logging, task_failure, worker_ready, worker_shutdown
+from celery.signals import (
+    setup_logging,
+    task_failure,
+    worker_init,
+    worker_process_init,
+    worker_ready,
+    worker_shutdown,
+)
 from kombu.exceptions import OperationalError
 from redis.exceptions import RedisError
 
@@ -32,6 +39,7 @@ from jobs.reaper import start_reaper
 from jobs.runtime import get_job_store, get_redis
 from jobs.views import job_public
 from jobs.webhooks import Dispatcher, WebhookStore
+from lineup.threads import apply_thread_policy
 
 
 def make_celery(settings: Settings | None = None) -> Celery:
@@ -57,6 +65,26 @@ def _setup_logging(**_: object) -> None:
         handler.setFormatter(JsonFormatter())
     root.handlers[:] = [handler]
     root.setLevel(s.log_level)
+
+
+#: Pool processes of this worker (its concurrency: the jobs that run at once), set in
+#: the main process at worker_init and inherited by the forked pool processes.
+_jobs_at_once = 1
+
+
+@worker_init.connect
+def _on_worker_init(sender: object = None, **_: object) -> None:
+    # the thread policy (lineup.threads): the usable cores divided among the pool's
+    # processes; set here too so that env vars reach the pool and a solo pool has it
+    global _jobs_at_once
+    _jobs_at_once = max(1, int(getattr(sender, "concurrency", None) or 1))
+    apply_thread_policy(_jobs_at_once, override=get_settings().threads)
+
+
+@worker_process_init.connect
+def _on_worker_process_init(**_: object) -> None:
+    policy = apply_thread_policy(_jobs_at_once, override=get_settings().threads)
+    logging.getLogger("lineup.worker").info("thread policy: %s", policy.summary())
 
 
 def _start_heartbeat(key: str, value: str) -> None:

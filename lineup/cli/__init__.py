@@ -1,11 +1,13 @@
 """The library's command line: ``lineup basis|mix|lineup|demo|cars|fit|stylize|...``.
 
 Subcommands: ``basis``, ``mix``, ``lineup`` (:mod:`lineup.cli.spectral`), ``demo``,
-``cars`` (:mod:`lineup.cli.cars`), ``fit`` (:mod:`lineup.fit.cli`) and the neural
-``stylize`` / ``train-meshnet`` (registered from :mod:`lineup.neural.cli` when it
-imports). :func:`build_parser` and :func:`main` take ``extra_commands``: hooks that
-add more subcommands to the same parser, which is how the server's composition root
-adds ``api``, ``worker`` and ``serve`` -- the library itself names no server package.
+``cars`` (:mod:`lineup.cli.cars`), ``doctor`` (:mod:`lineup.cli.doctor`: versions and
+the thread policy, which every run applies first: :mod:`lineup.threads`), ``fit``
+(:mod:`lineup.fit.cli`) and the neural ``stylize`` / ``train-meshnet`` (registered
+from :mod:`lineup.neural.cli` when it imports). :func:`build_parser` and :func:`main`
+take ``extra_commands``: hooks that add more subcommands to the same parser, which is
+how the server's composition root adds ``api``, ``worker`` and ``serve`` -- the
+library itself names no server package.
 
 Bad user input (:class:`~lineup.errors.LineupInputError`: an unreadable mesh, a band
 outside the spectrum, meshes of different topology) prints one ``lineup: error:``
@@ -24,7 +26,7 @@ from collections.abc import Callable, Sequence
 from .. import __version__
 from ..errors import LineupInputError
 from ..inputs import load_input_mesh
-from . import cars, spectral
+from . import cars, doctor, spectral
 from ._common import EXIT_FAILURE, EXIT_OK, EXIT_USAGE, parse_band, progress_bar
 
 __all__ = ["EXIT_FAILURE", "EXIT_OK", "EXIT_USAGE", "CommandHook", "build_parser", "main",
@@ -65,6 +67,7 @@ def build_parser(command: str | None = None, *,
     sub.required = True
     spectral.add_parsers(sub)
     cars.add_parsers(sub)
+    doctor.add_parsers(sub)
     from ..fit.cli import add_parser as add_fit_parser  # lazy: keeps `lineup --help` fast
 
     add_fit_parser(sub, load=load_input_mesh, bar=progress_bar)
@@ -116,6 +119,15 @@ def main(argv: Sequence[str] | None = None, *,
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(command_of(argv), extra_commands=extra_commands)
     args = parser.parse_args(argv)
+    # the thread policy (lineup.threads): one job at once; LINEUP_THREADS overrides,
+    # `stylize --threads` too (for torch)
+    from ..threads import apply_thread_policy  # threadpoolctl: light, torch not imported
+
+    try:
+        apply_thread_policy(1)
+    except ValueError as exc:  # a LINEUP_THREADS that is no number
+        print(f"lineup: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     try:
         return int(args.func(args) or 0)
     except LineupInputError as exc:

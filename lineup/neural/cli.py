@@ -66,8 +66,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                 help="working face count (2000)")
     p.add_argument("--device", default=None, help="cpu, cuda or auto (auto)")
     p.add_argument("--threads", type=int, default=None,
-                   help="torch CPU threads for this run (default: torch's; on a busy "
-                   "2-core machine 1 thread ran faster than 2)")
+                   help="torch CPU threads for this run (default: the thread policy, "
+                   "see `lineup doctor`; on a busy 2-core machine 1 thread ran faster than 2)")
     p.add_argument("--no-plot", action="store_true", help="skip the PNG loss plot")
     p.set_defaults(func=_cmd_stylize)
 
@@ -144,12 +144,13 @@ def _cmd_stylize(args: argparse.Namespace) -> int:
             res = cubic_stylize(content, params, progress=bar)
             mesh, curve_rows, metrics = res.mesh, res.energies, res.metrics
         else:
-            import torch  # lazy: only the neural method needs it (start-up time)
+            import torch  # noqa: F401  (lazy: start-up time; imported before the override)
 
+            from ..threads import apply_thread_policy
             from .stylize import StylizeParams, stylize  # lazy: torch, only when it runs
 
-            if args.threads is not None:
-                torch.set_num_threads(args.threads)
+            if args.threads is not None:  # the policy's override for this run
+                apply_thread_policy(1, override=args.threads)
 
             overrides = {
                 "preset": args.preset, "iterations": args.iterations, "layer": args.layer,

@@ -13,6 +13,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from jobs.epoch import current_epoch
 from jobs.metrics import render_metrics
+from lineup.threads import describe, plan_threads
 from service.api.builtin import ensure_builtin_once
 from service.api.deps import Ctx
 from service.core.problems import problem_response, problem_responses
@@ -50,7 +51,11 @@ async def readyz(ctx: Ctx) -> Response | Readiness:
         await run_in_threadpool(ensure_builtin_once, ctx)
     lost_at = (datetime.fromtimestamp(epoch.lost_at, UTC).isoformat()
                if epoch.lost_at is not None else None)
-    return Readiness(status="ready", checks=checks, epoch=epoch.id, redis_data_lost_at=lost_at)
+    s = ctx.settings
+    worker = plan_threads(s.worker_concurrency, override=s.threads).as_dict()
+    worker.pop("applied")
+    return Readiness(status="ready", checks=checks, epoch=epoch.id, redis_data_lost_at=lost_at,
+                     threads={"api": describe(), "worker": worker})
 
 
 @router.get(
