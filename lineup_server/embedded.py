@@ -42,6 +42,7 @@ from jobs.config import Settings, env_for_subprocess, get_settings
 from jobs.queue import celery_worker_args, worker_key
 from jobs.reaper import requeue_abandoned
 from jobs.runtime import get_job_store, redis_client
+from lineup.threads import plan_threads
 
 log = logging.getLogger("lineup.server.embedded")
 
@@ -310,6 +311,12 @@ class EmbeddedStack:
                 self.settings = self.settings.model_copy(
                     update={"cache_dir": self.base.data_dir}
                 )
+            if self.n_workers > 1 and self.settings.threads is None:
+                # N workers of `worker_concurrency` processes each share the machine: the
+                # thread policy divides its cores among all of them (lineup.threads)
+                jobs = self.n_workers * self.settings.worker_concurrency
+                self.settings = self.settings.model_copy(
+                    update={"threads": plan_threads(jobs).threads})
             for i in range(self.n_workers):
                 log_path = (self.log_dir / f"worker-{i}.log") if self.log_dir else None
                 self.workers.append(start_worker(self.settings, log_path=log_path))

@@ -104,6 +104,11 @@ class RouteInfo(ContractModel):
 
     route: str = Field(description="exact (eigenbases), fast (Chebyshev filters) or mean "
                        "(the vertex average, no spectrum).")
+    reason: str | None = Field(
+        None, description="Why this route: cached (auto found an exact basis covering the "
+        "band in the cache), estimate (the fast route's estimate met the tolerance), "
+        "estimate-above-tolerance (it did not: solved exactly), exact-unaffordable, ramp, "
+        "few-modes (the band needs no filter) or requested.")
     error_estimate: float | None = Field(
         None, description="The fast route's estimated area-RMS deviation from the exact "
         "route, a fraction of the bounding-box diagonal (0 for exact).")

@@ -111,6 +111,8 @@ def route_text(info: dict[str, Any]) -> str:
                  f"degree {info.get('degree')})")
     elif "fast_rejected" in info:
         text += " (the fast route's estimate was above the route tolerance)"
+    elif info.get("reason") == "cached":
+        text += " (a cached basis covers the band)"
     if "level" in info:
         text += f", on the {info['level']['vertices']}-vertex level"
     return text

@@ -43,6 +43,7 @@ from ..errors import LineupInputError
 from ..mesh import LineupMember, Mesh
 from ..progress import DetailedProgress
 from ..store import ArtifactStore
+from ..threads import torch_follows_policy
 from . import losses as lo
 from .features import face_neighbors, mesh_input
 from .meshnet import LAYERS, MeshNet, load_pretrained, weights_version
@@ -277,6 +278,7 @@ def stylize(
     p = params or StylizeParams()
     cache = cache if cache is not None else DEFAULT_GRAM_CACHE
     report = progress or (lambda f, s, i: None)
+    torch_follows_policy()  # the thread policy of this process, if one was applied
     t0 = time.perf_counter()
     device = resolve_device(p.device)
     net = model if model is not None else load_pretrained(device)

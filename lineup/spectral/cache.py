@@ -305,6 +305,19 @@ class BasisCache:
         self, mesh: Any, k: int, laplacian: str = "cotangent", mass: str = "voronoi"
     ) -> Basis | None:
         """The cached basis of ``mesh`` with ``k`` modes (truncated from a larger one)."""
+        basis = self.peek(mesh, k, laplacian, mass)
+        with self._lock:
+            if basis is None:
+                self.misses += 1
+            else:
+                self.hits += 1
+        return basis
+
+    def peek(
+        self, mesh: Any, k: int, laplacian: str = "cotangent", mass: str = "voronoi"
+    ) -> Basis | None:
+        """:meth:`get` without counting: whether (and which) a basis is there
+        (route ``auto`` asks before it chooses; a miss is no miss of a solve)."""
         bk = basis_key(mesh, k, laplacian, mass)
         keys = [key for key in (self._key(bk), self._key(bk, "npz")) if self.store.exists(key)]
         if not keys:
@@ -316,11 +329,7 @@ class BasisCache:
                 continue  # vanished, torn or corrupt: treat as a miss
             if basis.n != mesh.n_vertices or basis.k < k:
                 continue
-            with self._lock:
-                self.hits += 1
             return basis if basis.k == k else basis.truncated(k)
-        with self._lock:
-            self.misses += 1
         return None
 
     def put(self, basis: Basis) -> str:

@@ -389,6 +389,6 @@ def _route_extras(info: dict[str, Any], diagonal: float) -> dict[str, Any]:
     if not info:
         return {}
     rel = relative_info(info, diagonal)
-    keys = ("route", "error_estimate", "route_tolerance", "tolerance", "degree", "filter",
-            "cut_exact", "exact_unavailable", "fast_rejected")
+    keys = ("route", "reason", "error_estimate", "route_tolerance", "tolerance", "degree",
+            "filter", "cut_exact", "exact_unavailable", "fast_rejected")
     return {k: rel[k] for k in keys if k in rel}

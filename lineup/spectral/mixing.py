@@ -459,6 +459,17 @@ def exact_feasible(n: int, k: int) -> bool:
     return choose_solver(k, n) == "dense" or 4.8e-9 * n * k * k <= EXACT_MAX_SECONDS
 
 
+def cached_exact(
+    cache: BasisCache | None, form_mesh: Mesh, k: int, laplacian: str, mass: str
+) -> Basis | None:
+    """A basis of ``form_mesh`` with ``>= k`` modes that ``cache`` holds already (the
+    exact route at the cost of a lookup and, for a local store, a memory map), else
+    ``None``. Nothing is computed and a miss is not counted."""
+    if cache is None:
+        return None
+    return cache.peek(form_mesh, k, laplacian, mass)
+
+
 def style_term(
     style: Mesh,
     basis_for: Callable[[int], Basis],
@@ -476,35 +487,52 @@ def style_term(
     """The style term ``E_s W_s C_s`` of Eq. 12 by the requested route, and its info.
 
     ``basis_for(k)`` returns the basis the style is expanded in (the style's own, or
-    the content's for the shared mode). ``route="auto"`` tries the fast route and
-    keeps it when its a-posteriori estimate is ``<= tolerance_abs`` (mesh units,
-    area-RMS), else solves exactly -- unless the exact basis is unaffordable
-    (:func:`exact_feasible`), in which case the fast result stays, flagged. Weights with
-    a ramp take the exact route under ``auto`` (the bound is for a hard cut).
+    the content's for the shared mode) of ``form_mesh``. ``route="auto"`` takes the
+    cheapest route that meets ``tolerance_abs`` given what is cached:
+
+    1. a cached exact basis of ``form_mesh`` that covers the style band (``>= k``
+       modes, :func:`cached_exact`): the exact route, nearly free (``reason``
+       ``cached``);
+    2. else the fast route, kept when its a-posteriori estimate is ``<= tolerance_abs``
+       (mesh units, area-RMS; ``estimate``), else the exact solve (``fast_rejected``,
+       ``estimate-above-tolerance``) -- unless that is unaffordable
+       (:func:`exact_feasible`): the fast result stays, flagged (``exact-unaffordable``).
+
+    A band that needs no filter (it reaches the top, is small, or is given mode by
+    mode) is exact (``few-modes``), and so are weights with a ramp under ``auto``
+    (``ramp``: the bound is for a hard cut). ``exact`` and ``fast`` are ``requested``.
+    The ``reason`` is in the info.
     """
     ws = w.style(n_modes)
     split = fast_split(w, n_modes) if route != "exact" else None
-    if route == "auto" and w.ramp > 0:
-        # the estimate bounds the deviation from a *hard* upper cut; with a ramp the
-        # exact route's upper edge is a raised cosine, which it does not bound
-        split = None
     # "solver": the route asked for (the key the route info has always had)
     info: dict[str, Any] = {"solver": route}
+    if route == "auto" and split is not None:
+        hit = cached_exact(cache, form_mesh, ws.k, laplacian, mass)
+        if hit is not None:
+            info.update(route="exact", error_estimate_abs=0.0, reason="cached",
+                        tolerance_abs=tolerance_abs)
+            return band_part(hit, style.vertices, ws), info
+        if w.ramp > 0:
+            # the estimate bounds the deviation from a *hard* upper cut; with a ramp the
+            # exact route's upper edge is a raised cosine, which it does not bound
+            split, info["reason"] = None, "ramp"
     if split is not None:
-        k_exact, cut, gain = split
         part, fast_info = style_band_fast(
-            style, basis_for(k_exact), form_mesh, k_exact, cut, gain, ws, laplacian, mass,
+            style, basis_for(split[0]), form_mesh, *split, ws, laplacian, mass,
             degree, cache, tolerance_abs if route == "auto" else None,
         )
         info.update(fast_info, tolerance_abs=tolerance_abs)
         ok = fast_info["error_estimate_abs"] <= tolerance_abs
         if route == "fast" or ok:
+            info["reason"] = "requested" if route == "fast" else "estimate"
             return part, info
         if not exact_feasible(n_modes, ws.k):
-            info["exact_unavailable"] = True
+            info.update(exact_unavailable=True, reason="exact-unaffordable")
             return part, info
         info["fast_rejected"] = {k: fast_info[k] for k in ("degree", "error_estimate_abs")}
-    elif split is None and not exact_feasible(n_modes, ws.k):
+        info["reason"] = "estimate-above-tolerance"
+    elif not exact_feasible(n_modes, ws.k):
         raise BandError(
             f"the exact route needs {ws.k} eigenvectors of a {n_modes}-vertex mesh "
             f"(about {4.8e-9 * n_modes * ws.k**2:.0f} s and {8 * n_modes * ws.k / 2**30:.1f} "
@@ -512,6 +540,7 @@ def style_term(
             code="basis-too-large",
         )
     sb = basis_for(ws.k)
+    info.setdefault("reason", "requested" if route == "exact" else "few-modes")
     info.update(route="exact", error_estimate_abs=0.0)
     return band_part(sb, style.vertices, ws), info
 

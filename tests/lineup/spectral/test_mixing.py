@@ -288,7 +288,7 @@ def test_auto_is_exact_when_no_polynomial_is_needed(pair) -> None:
     w = MixWeights(content_band=(0, 25), style_band=(25, 250))  # 250 <= FAST_EXACT_MAX_K
     got, info = mix(c, s, w, return_info=True)
     assert info == {"solver": "auto", "route": "exact", "error_estimate_abs": 0.0,
-                    "error_estimate": 0.0}
+                    "error_estimate": 0.0, "reason": "few-modes"}
     np.testing.assert_array_equal(got, mix(c, s, w, route="exact"))
 
 
