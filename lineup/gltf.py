@@ -48,7 +48,7 @@ import numpy as np
 
 from . import __version__
 from .errors import LineupInputError
-from .mesh import LineupMember, Mesh, vertex_normals
+from .mesh import LineupMember, Mesh
 
 # glTF enums
 _FLOAT = 5126
@@ -178,6 +178,8 @@ class _GlbBuilder:
         self.meshes: list[dict[str, Any]] = []
         self.nodes: list[dict[str, Any]] = []
         self.materials: list[dict[str, Any]] = []
+        #: topology id (or id of the face array) -> (the array, its indices accessor)
+        self._shared_indices: dict[Any, tuple[np.ndarray, int]] = {}
         self._doc: bytes | None = None
 
     def _view(
@@ -192,11 +194,18 @@ class _GlbBuilder:
         self.bin_size += nbytes
         return len(self.buffer_views) - 1
 
-    def _indices(self, faces: np.ndarray) -> int:
+    def _indices(self, faces: np.ndarray, topology: str | None = None) -> int:
+        # the members of a family have one connectivity (equal topology ids: equal face
+        # arrays): one indices accessor serves them all, written and cast to uint32 once
+        key: Any = topology if topology is not None else id(faces)
+        shared = self._shared_indices.get(key)
+        if shared is not None and (topology is not None or shared[0] is faces):
+            return shared[1]
         count = int(faces.size)
         view = self._view(faces.reshape(-1), 4 * count, "<u4", _ELEMENT_ARRAY_BUFFER)
         acc = {"bufferView": view, "componentType": _UNSIGNED_INT, "count": count, "type": "SCALAR"}
         self.accessors.append(acc)
+        self._shared_indices[key] = (faces, len(self.accessors) - 1)
         return len(self.accessors) - 1
 
     def _vec3(
@@ -247,11 +256,13 @@ class _GlbBuilder:
         n = mesh.n_vertices
         V, F = mesh.vertices, mesh.faces
         pos = self._vec3(V, n, min_max_of=V)
-        nrm = self._vec3(lambda: vertex_normals(V, F), n)
+        # computed once per mesh and kept (Mesh.normals): every GLB of it reuses them
+        nrm = self._vec3(lambda: mesh.normals, n)
         attributes = {"POSITION": pos, "NORMAL": nrm}
         if colors_linear is not None:
             attributes["COLOR_0"] = self._vec3(colors_linear, n)
-        idx = self._indices(F)
+        # a topology id already computed (a line-up's check_family did) names the faces
+        idx = self._indices(F, mesh.__dict__.get("topology_id"))
         entry: dict[str, Any] = {
             "name": name,
             "primitives": [

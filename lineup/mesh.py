@@ -73,6 +73,15 @@ class Mesh:
         h.update(np.ascontiguousarray(self.vertices, dtype="<f8").tobytes())
         return h.hexdigest()[:32]
 
+    @cached_property
+    def normals(self) -> np.ndarray:
+        """Unit area-weighted vertex normals (:func:`vertex_normals`) as the glTF
+        ``NORMAL`` accessor stores them (float32, read-only), computed once per mesh:
+        a line-up's GLB and the member's own GLB read the same array."""
+        n = vertex_normals(self.vertices, self.faces).astype(np.float32)
+        n.setflags(write=False)
+        return n
+
     @property
     def bounds(self) -> np.ndarray:
         """``(2, 3)`` array of the axis-aligned bounding box corners."""
@@ -95,6 +104,11 @@ class Mesh:
         if "topology_id" in self.__dict__:
             # same face array: its hash (75 MB of faces at 1.6M vertices) carries over
             out.__dict__["topology_id"] = self.__dict__["topology_id"]
+        if vertices is self.vertices:
+            # the same positions (a rename): what was derived from them carries over
+            for name in ("geometry_hash", "normals"):
+                if name in self.__dict__:
+                    out.__dict__[name] = self.__dict__[name]
         return out
 
     def to_trimesh(self) -> trimesh.Trimesh:

@@ -22,7 +22,9 @@ import contextlib
 import io
 import os
 import re
+import struct
 import tempfile
+import zipfile
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from pathlib import Path
@@ -292,7 +294,56 @@ def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:
     return key
 
 
-def get_mesh(store: ArtifactStore, key: str) -> Mesh:
-    """Load a mesh stored by :func:`put_mesh`; raises :class:`KeyError` if absent."""
+def _map_npz_member(path: Path, zf: zipfile.ZipFile, name: str) -> np.ndarray:
+    """A read-only ``np.memmap`` of one stored (uncompressed) ``.npy`` member of an
+    ``.npz``; ``ValueError`` when it cannot be mapped (compressed, Fortran order)."""
+    info = zf.getinfo(name)
+    if info.compress_type != zipfile.ZIP_STORED:
+        raise ValueError(f"{name} is compressed")
+    with open(path, "rb") as fh:
+        fh.seek(info.header_offset)
+        local = fh.read(30)
+        if local[:4] != b"PK\x03\x04":
+            raise ValueError("not a zip local header")
+        n_name, n_extra = struct.unpack("<HH", local[26:30])
+        start = info.header_offset + 30 + n_name + n_extra
+        fh.seek(start)
+        version = np.lib.format.read_magic(fh)
+        read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                       else np.lib.format.read_array_header_2_0)
+        shape, fortran, dtype = read_header(fh)
+        offset = fh.tell()
+    if fortran or dtype.hasobject:
+        raise ValueError(f"{name} cannot be mapped")
+    if int(np.prod(shape)) == 0:
+        return np.zeros(shape, dtype)
+    return np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape)
+
+
+def map_mesh(path: str | Path) -> Mesh:
+    """A mesh file of :func:`put_mesh` with its vertices and faces memory-mapped
+    read-only (no bytes read until used; the pages are the kernel's page cache, shared
+    by every process that maps the same mesh). ``ValueError`` / ``OSError`` when the
+    file cannot be mapped."""
+    path = Path(path)
+    with zipfile.ZipFile(path) as zf:
+        V = _map_npz_member(path, zf, "vertices.npy")
+        F = _map_npz_member(path, zf, "faces.npy")
+        name = str(np.load(io.BytesIO(zf.read("name.npy")), allow_pickle=False))
+    if V.dtype != np.float64 or F.dtype != np.int64:
+        raise ValueError("stored mesh of other dtypes: decoded instead")
+    return Mesh(V, F, name)
+
+
+def get_mesh(store: ArtifactStore, key: str, *, mmap: bool = True) -> Mesh:
+    """Load a mesh stored by :func:`put_mesh`; raises :class:`KeyError` if absent.
+
+    From a local store the arrays are memory-mapped (:func:`map_mesh`; ``mmap=False``
+    reads and decodes the file as a remote store's bytes are).
+    """
+    path = store.local_path(key) if mmap else None
+    if path is not None:
+        with contextlib.suppress(ValueError, OSError, KeyError, zipfile.BadZipFile):
+            return map_mesh(path)
     with np.load(io.BytesIO(store.get_bytes(key)), allow_pickle=False) as z:
         return Mesh(z["vertices"], z["faces"], str(z["name"]))

@@ -348,7 +348,10 @@ def test_streamed_peak_does_not_grow_with_the_member_count(family, tmp_path):
 
     members = _moved_family(family)
     for m in members:
+        # normals are computed once per mesh and kept with it (Mesh.normals: the line-up
+        # GLB and the member's own GLB share them), like the hashes
         _ = m.mesh.geometry_hash, m.mesh.topology_id, m.source_mesh.geometry_hash
+        _ = m.mesh.normals
 
     def peak(ms: list[LineupMember]) -> int:
         with (tmp_path / "p.glb").open("wb") as fh:
@@ -384,3 +387,46 @@ def test_displacement_scale_is_the_largest_p99_else_the_largest_move():
     with pytest.raises(LineupInputError) as ei:
         displacement_scale([one, LineupMember("bare", base)], displacement_colors=True)
     assert ei.value.code == "missing-source"
+
+
+def test_normals_are_computed_once_per_member(family, monkeypatch, tmp_path):
+    """The line-up GLB and each member's own GLB (a renamed mesh, as the worker writes
+    it) read one normals array per member: vertex_normals runs once per member."""
+    import lineup.mesh as mesh_mod
+
+    calls = []
+    real = mesh_mod.vertex_normals
+    monkeypatch.setattr(mesh_mod, "vertex_normals",
+                        lambda V, F: calls.append(len(V)) or real(V, F))
+    members = _moved_family(family)
+    with (tmp_path / "l.glb").open("wb") as fh:
+        gltf.write_lineup_glb(fh, members)
+    for m in members:
+        named = m.mesh.with_vertices(m.mesh.vertices, name=m.name)
+        with (tmp_path / f"{m.name}.glb").open("wb") as fh:
+            gltf.write_mesh_glb(fh, named)
+        doc, binary = decode_glb((tmp_path / f"{m.name}.glb").read_bytes())
+        got = primitive_arrays(doc, binary, 0)["NORMAL"]
+        np.testing.assert_array_equal(got, real(m.mesh.vertices, m.mesh.faces)
+                                      .astype(np.float32))
+    assert len(calls) == len(members)
+
+
+def test_a_family_shares_one_indices_accessor(family):
+    """Members of one connectivity (equal topology ids) reference one indices accessor:
+    the faces are written once per line-up, not once per member."""
+    members = _moved_family(family)
+    for m in members:
+        _ = m.mesh.topology_id  # what check_family computed in a line-up
+    doc, binary = decode_glb(lineup_to_glb(members))
+    idx = {mesh["primitives"][0]["indices"] for mesh in doc["meshes"]}
+    assert len(idx) == 1 and len(doc["meshes"]) == len(members)
+    for k, m in enumerate(members):
+        np.testing.assert_array_equal(primitive_arrays(doc, binary, k)["indices"], m.mesh.faces)
+    # a member of another connectivity gets its own
+    other = _icosphere()
+    mixed = [*members, LineupMember("sphere", other)]
+    doc, binary = decode_glb(lineup_to_glb(mixed))
+    assert len({mesh["primitives"][0]["indices"] for mesh in doc["meshes"]}) == 2
+    np.testing.assert_array_equal(primitive_arrays(doc, binary, len(members))["indices"],
+                                  other.faces)

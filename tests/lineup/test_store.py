@@ -164,3 +164,23 @@ def test_delete_prefix_and_age(kind: str, tmp_path: Path) -> None:
     assert list(store.list("results/")) == ["results/j_10/x.glb"]
     if kind == "local":
         assert not (tmp_path / "results/j_1").exists()
+
+
+def test_local_mesh_is_memory_mapped_and_equal(tmp_path: Path) -> None:
+    from lineup.store import map_mesh
+
+    rng = np.random.default_rng(3)
+    mesh = Mesh(rng.normal(size=(50, 3)), rng.integers(0, 50, size=(80, 3)), "m")
+    store = LocalStore(tmp_path)
+    key = put_mesh(store, mesh)
+    mapped = get_mesh(store, key)
+    decoded = get_mesh(store, key, mmap=False)
+    assert isinstance(mapped.vertices.base, np.memmap)  # no bytes read until used
+    assert isinstance(map_mesh(store.local_path(key)).faces.base, np.memmap)
+    assert not mapped.vertices.flags.writeable and not mapped.faces.flags.writeable
+    np.testing.assert_array_equal(mapped.vertices, mesh.vertices)
+    np.testing.assert_array_equal(mapped.faces, mesh.faces)
+    assert mapped.name == decoded.name == "m"
+    assert mapped.geometry_hash == decoded.geometry_hash == mesh.geometry_hash
+    with pytest.raises(KeyError):
+        get_mesh(store, mesh_key("0" * 32))
