@@ -385,6 +385,8 @@ class PreviewResponse(BaseModel):
                     "displacement_max": None,
                     "k": 300,
                     "server_ms": 4.2,
+                    "route": "exact",
+                    "reason": "cached",
                 }
             ]
         }
@@ -403,6 +405,12 @@ class PreviewResponse(BaseModel):
     displacement_max: float | None = None
     k: int = Field(description="Basis size used.")
     server_ms: float = Field(description="Server time of the re-mix (also in Server-Timing).")
+    route: Literal["exact"] = Field(
+        "exact", description="The route of the preview: always exact, from cached bases "
+        "that cover the bands (route auto's first choice; a band no cached basis covers "
+        "is a 409 bases-not-cached, never a filter).")
+    reason: Literal["cached"] = Field(
+        "cached", description="Why: the cached bases cover the bands (as route info's reason).")
 
 
 # ------------------------------------------------------------------ operations

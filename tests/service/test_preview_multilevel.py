@@ -43,6 +43,8 @@ def test_preview_of_a_subdivided_family_is_the_prolongated_coarse_remix(
     assert r.status_code == 200, r.text
     body = r.json()
     assert body["n_vertices"] == fine[0].n_vertices
+    # route auto's rule: cached bases that cover the bands, exact; never the filter
+    assert (body["route"], body["reason"]) == ("exact", "cached")
     V = np.frombuffer(base64.b64decode(body["positions"]), "<f4").reshape(-1, 3)
     w = MixWeights.model_validate(WEIGHTS)
     expect = Remixer(bases[0], level.restrict(fine[0]).vertices, bases[1],
