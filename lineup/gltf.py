@@ -213,7 +213,7 @@ class _GlbBuilder:
         source: np.ndarray | Callable[[], np.ndarray],
         count: int,
         *,
-        min_max_of: np.ndarray | None = None,
+        bounds: np.ndarray | None = None,
     ) -> int:
         view = self._view(source, 12 * count, "<f4", _ARRAY_BUFFER)
         acc: dict[str, Any] = {
@@ -222,10 +222,11 @@ class _GlbBuilder:
             "count": count,
             "type": "VEC3",
         }
-        if min_max_of is not None and count:
-            # of the *stored* float32 values, else the validator flags a mismatch
-            acc["min"] = [v.item() for v in np.min(min_max_of, axis=0).astype(np.float32)]
-            acc["max"] = [v.item() for v in np.max(min_max_of, axis=0).astype(np.float32)]
+        if bounds is not None and count:
+            # of the *stored* float32 values, else the validator flags a mismatch:
+            # rounding is monotone, so f32(min(x)) == min(f32(x)) (the mesh's bounds)
+            acc["min"] = [v.item() for v in np.asarray(bounds[0]).astype(np.float32)]
+            acc["max"] = [v.item() for v in np.asarray(bounds[1]).astype(np.float32)]
         self.accessors.append(acc)
         return len(self.accessors) - 1
 
@@ -255,7 +256,7 @@ class _GlbBuilder:
     ) -> int:
         n = mesh.n_vertices
         V, F = mesh.vertices, mesh.faces
-        pos = self._vec3(V, n, min_max_of=V)
+        pos = self._vec3(V, n, bounds=mesh.bounds)
         # computed once per mesh and kept (Mesh.normals): every GLB of it reuses them
         nrm = self._vec3(lambda: mesh.normals, n)
         attributes = {"POSITION": pos, "NORMAL": nrm}

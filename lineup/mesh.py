@@ -82,10 +82,13 @@ class Mesh:
         n.setflags(write=False)
         return n
 
-    @property
+    @cached_property
     def bounds(self) -> np.ndarray:
-        """``(2, 3)`` array of the axis-aligned bounding box corners."""
-        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+        """``(2, 3)`` array of the axis-aligned bounding box corners (computed once: a
+        line-up's layout and its GLB's accessors read them several times; read-only)."""
+        b = np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+        b.setflags(write=False)
+        return b
 
     @property
     def diagonal(self) -> float:
@@ -106,7 +109,7 @@ class Mesh:
             out.__dict__["topology_id"] = self.__dict__["topology_id"]
         if vertices is self.vertices:
             # the same positions (a rename): what was derived from them carries over
-            for name in ("geometry_hash", "normals"):
+            for name in ("geometry_hash", "normals", "bounds"):
                 if name in self.__dict__:
                     out.__dict__[name] = self.__dict__[name]
         return out
