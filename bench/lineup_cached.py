@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -47,14 +48,20 @@ def cars() -> tuple[Path, list[Path]]:
     return style, protos
 
 
-def cli(style: Path, protos: list[Path], route: str, cache: Path, out: Path) -> float:
+def cli(style: Path, protos: list[Path], route: str, cache: Path, out: Path
+        ) -> tuple[float, float]:
+    """``(wall s, CPU s)`` of one whole CLI run (CPU: user + system of the child, which
+    a loaded machine inflates far less than the wall time)."""
     env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
            "LINEUP_CACHE_DIR": str(cache)}
     cmd = [sys.executable, "-m", "lineup_server.cli", "lineup", str(style), *map(str, protos),
            "--method", "spectral-shared", "--route", route, "-o", str(out), "-q"]
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)  # noqa: S603
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -109,21 +116,25 @@ def main(argv: list[str] | None = None) -> int:
     uncovered = style_lineup(style, protos, method="spectral-shared", cache=small)
     t_uncovered = time.perf_counter() - t
     load1 = os.getloadavg()
-    base = statistics.median(rows["fast"])
+    base = statistics.median(w for w, _ in rows["fast"])
+    base_cpu = statistics.median(c for _, c in rows["fast"])
     print(f"\nload average before {load0[0]:.1f}, after {load1[0]:.1f} (1 min); "
           f"{os.cpu_count()} cores; median of {args.repeat}\n")
-    print("| route asked | route taken (reason) | whole CLI run s | ratio to fast | "
-          "in process s | max deviation from exact (of the diagonal) |")
-    print("|---|---|---:|---:|---:|---:|")
+    print("| route asked | route taken (reason) | whole CLI run: wall s | CPU s | "
+          "wall / fast's | CPU / fast's | in process s | max deviation from exact "
+          "(of the diagonal) |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
     for route in ("auto", "exact", "fast"):
         m = members[route][0].extras
-        print(f"| {route} | {m.get('route')} ({m.get('reason')}) | "
-              f"{statistics.median(rows[route]):.2f} | {statistics.median(rows[route]) / base:.2f} "
-              f"| {inproc[route]:.3f} | {dev(route):.1e} |")
+        wall = statistics.median(w for w, _ in rows[route])
+        cpu = statistics.median(c for _, c in rows[route])
+        print(f"| {route} | {m.get('route')} ({m.get('reason')}) | {wall:.2f} | {cpu:.2f} | "
+              f"{wall / base:.2f} | {cpu / base_cpu:.2f} | {inproc[route]:.3f} | "
+              f"{dev(route):.1e} |")
     u = uncovered[0].extras
     print(f"| auto, no covering basis (prepared only) | {u.get('route')} ({u.get('reason')}, "
-          f"degree {u.get('degree')}, estimate {u.get('error_estimate', 0):.1e}) | - | - | "
-          f"{t_uncovered:.3f} | - |")
+          f"degree {u.get('degree')}, estimate {u.get('error_estimate', 0):.1e}) | - | - | - "
+          f"| - | {t_uncovered:.3f} | - |")
     print(f"\nauto's route info: route {info.get('route')}, reason {info.get('reason')}, "
           f"error_estimate {info.get('error_estimate')}")
     return 0

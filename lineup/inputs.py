@@ -27,11 +27,13 @@ def load_input_mesh(spec: str, cad: CadParams = DEFAULT_CAD,
                     limits: MeshLimits | None = None) -> Mesh:
     """A mesh file, or the name of a built-in car when no such file exists; files are
     read under ``limits`` (default :func:`cli_limits`)."""
-    from . import cars  # lazy: lineup.cars pulls in scipy.interpolate (~1-2 s)
-
     path = Path(spec)
     if path.exists() or path.suffix:
         return load_mesh(path, cad=cad, limits=limits or cli_limits())
+    # only for a name: lineup.cars pulls in scipy.interpolate and builds the template
+    # faces at import (~0.4-2 s of a CLI run that reads files)
+    from . import cars
+
     if spec in cars.PROTOTYPE_NAMES + cars.STYLE_NAMES:
         return cars.car(spec)
     raise MeshError(

@@ -92,7 +92,8 @@ def test_prototype_set_then_lineup(
     assert out.result["basis_cache"]["hits"] >= 3
     assert jobs.counters(metrics.BASIS_CACHE)["hit"] >= before + 3
     # the job's result says which route ran (exact asked: exact, no estimate needed)
-    assert out.result["route_info"] == {"route": "exact", "error_estimate": 0.0}
+    assert out.result["route_info"] == {"route": "exact", "reason": "requested",
+                                        "error_estimate": 0.0}
 
     # what the worker stored is what the library computes here, member by member
     from lineup.spectral.cache import BasisCache
