@@ -15,7 +15,8 @@ the built-in family subdivided to ``--size`` (389k or 1.56M vertices), prepared 
   accessor for the family, and the members' GLBs reusing each member's normals
   (:attr:`lineup.mesh.Mesh.normals`).
 
-Each path's stages are timed; the ratio is to the library line-up plus its GLB.
+Each path's stages are timed after one warm-up line-up (the first line-up of a process
+detects the family's level); the ratio is to the library line-up plus its GLB.
 
     python bench/service_path.py [--size 400k|1.6M] [--repeat 1]
 """
@@ -111,6 +112,9 @@ def main(argv: list[str] | None = None) -> int:
         out["total"] = time.perf_counter() - t
         return out
 
+    # warm-up: the first line-up of a process detects the family's level and maps the
+    # cached bases; every path below then starts from the same warm process
+    lineup({n: get_mesh(store, k) for n, k in keys.items()})
     load0 = os.getloadavg()
     runs: dict[str, list[dict[str, float]]] = {"library": [], "before": [], "now": []}
     for _ in range(args.repeat):

@@ -96,7 +96,7 @@ def child(case: str, config: str, jobs: int, iterations: int) -> dict:
 
         a, b = car("sedan"), car("rally")
         t0 = time.perf_counter()
-        mix(a, b, solver="fast")
+        mix(a, b, route="fast")
         out["seconds"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         compute_basis(a, 300)
