@@ -117,10 +117,11 @@ def main(argv: list[str] | None = None) -> int:
     lineup({n: get_mesh(store, k) for n, k in keys.items()})
     load0 = os.getloadavg()
     runs: dict[str, list[dict[str, float]]] = {"library": [], "before": [], "now": []}
-    for _ in range(args.repeat):
-        runs["library"].append(library())
-        runs["before"].append(worker(True))
-        runs["now"].append(worker(False))
+    paths = {"library": library, "before": lambda: worker(True), "now": lambda: worker(False)}
+    order = list(paths)
+    for i in range(args.repeat):
+        for name in order[i % 3:] + order[: i % 3]:  # each path first once in three
+            runs[name].append(paths[name]())
     load1 = os.getloadavg()
 
     def med(name: str, key: str) -> float:
