@@ -12,6 +12,7 @@ files or the network.
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, File, Form, Query, Request, Response, UploadFile
@@ -19,6 +20,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from jobs.catalog import add_mesh
 from jobs.contract import BasisParams, FitJobParams
+from jobs.recovery import delete_witness
 from jobs.store import BUILTIN_SET, BUILTIN_TENANT
 from lineup.cad import (
     ANGULAR_RANGE,
@@ -32,7 +34,13 @@ from lineup.cad import (
 from lineup.errors import MeshError
 from lineup.meshio import READ_FORMATS, MeshLimits, export_mesh, load_mesh
 from service.api.builtin import ensure_builtin_once
-from service.api.common import load_record_mesh, mesh_public, resolve_mesh, resolve_set
+from service.api.common import (
+    DataLossHeader,
+    load_record_mesh,
+    mesh_public,
+    resolve_mesh,
+    resolve_set,
+)
 from service.api.deps import Ctx, Tenant
 from service.api.submit import JOB_POST, Submit
 from service.api.validation import check_k, spectrum_size
@@ -131,7 +139,7 @@ async def _require_multipart(request: Request) -> None:
         201: {"description": "Uploaded: a new mesh (Location: /v1/meshes/{id})."},
         200: {"description": "This tenant uploaded the same mesh before: the existing record.",
               "model": MeshPublic},
-        **problem_responses(400, 401, 413, 415, 422),
+        **problem_responses(400, 401, 413, 415, 422, 429),
     },
 )
 async def upload_mesh(
@@ -187,7 +195,8 @@ async def upload_mesh(
     # always through the catalogue: it re-stores the blob should the store have lost it;
     # SET NX decides who created the record, so concurrent identical uploads get one 201
     stored, created = await run_in_threadpool(add_mesh, ctx.jobs, ctx.store, tenant, mesh,
-                                              label, cad_report=mesh.metadata.get("cad"))
+                                              label, cad_report=mesh.metadata.get("cad"),
+                                              quota=settings)
     if not created:
         response.status_code = 200
     response.headers["Location"] = f"/v1/meshes/{stored.id}"
@@ -206,6 +215,7 @@ def _stem(filename: str | None) -> str | None:
     response_model=MeshList,
     summary="List meshes",
     responses=problem_responses(401, 422),
+    dependencies=[DataLossHeader],
 )
 def list_meshes(
     tenant: Tenant,
@@ -224,7 +234,7 @@ def list_meshes(
     "/{mesh_id}",
     response_model=MeshPublic,
     summary="Get a mesh's record",
-    responses=problem_responses(401, 404),
+    responses=problem_responses(401, 404, 410),
 )
 def get_mesh_record(mesh_id: str, tenant: Tenant, ctx: Ctx) -> MeshPublic:
     return mesh_public(resolve_mesh(ctx.jobs, tenant, mesh_id))
@@ -268,13 +278,14 @@ def _safe(name: str) -> str:
     status_code=204,
     summary="Delete a mesh from this tenant's catalogue",
     response_class=Response,
-    responses=problem_responses(401, 403, 404),
+    responses=problem_responses(401, 403, 404, 410),
 )
 def delete_mesh(mesh_id: str, tenant: Tenant, ctx: Ctx) -> Response:
     rec = resolve_mesh(ctx.jobs, tenant, mesh_id)
     if rec.tenant == BUILTIN_TENANT:
         raise ApiProblem(403, "builtin-read-only", "built-in meshes cannot be deleted")
     ctx.jobs.delete_mesh(rec.id, tenant)
+    delete_witness(ctx.store, ctx.jobs.ns, tenant, "meshes", rec.id)
     return Response(status_code=204)
 
 
@@ -313,6 +324,11 @@ def create_fit(
             f"{template!r}; members: {', '.join(pset.member_keys)}",
         )
     n_template = ctx.jobs.get_mesh(pset.members[template], tenant)
+    # JSON's NaN / Infinity literals parse to floats: refuse them here, not in the worker
+    odd = [i for i, pt in (body.landmarks or {}).items() if not all(map(math.isfinite, pt))]
+    if odd:
+        raise ApiProblem(422, "invalid-landmarks", f"landmark {odd[0]}'s point must be three "
+                         "finite numbers (not NaN or Infinity)")
     if body.landmarks and n_template is not None:
         bad = [i for i in body.landmarks if not 0 <= i < n_template.n_vertices]
         if bad:
