@@ -10,8 +10,10 @@ the built-in family subdivided to ``--size`` (389k or 1.56M vertices), prepared 
   meshes read from the store by decoding the ``.npz`` bytes, the line-up, the line-up
   GLB (each member's faces written again), then each member's own GLB with its normals
   computed a second time;
-* **worker path, now**: the meshes memory-mapped from the local store
-  (:func:`lineup.store.map_mesh`), the line-up, the line-up GLB with one shared indices
+* **worker path, now**: the meshes memory-mapped from the local store where the blob
+  allows it (:func:`lineup.store.map_mesh`: the uncompressed layout 1; the compact
+  layout 2 that :func:`lineup.store.put_mesh` writes now is decoded, in both paths),
+  the line-up, the line-up GLB with one shared indices
   accessor for the family, and the members' GLBs reusing each member's normals
   (:attr:`lineup.mesh.Mesh.normals`).
 
