@@ -92,7 +92,7 @@ def create_app(
         store: the artifact store (default: ``settings.store_location``).
     """
     s = settings or get_settings()
-    configure_logging(s.log_level, s.json_logs)
+    configure_logging(s.log_level, s.json_log_lines)
     # the thread policy (lineup.threads) of this process: previews mix in its threads,
     # one request's BLAS at a time per core budget; reported in /readyz
     apply_thread_policy(1, override=s.threads)

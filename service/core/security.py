@@ -1,9 +1,9 @@
 """API keys, bearer tokens and tenants.
 
 Every request under ``/v1`` carries ``Authorization: Bearer <key>``; each key belongs
-to one tenant (``LINEUP_API_KEYS="key1=tenant-a,key2=tenant-b"`` and/or a file named
-by ``LINEUP_API_KEYS_FILE`` with one ``key=tenant`` per line, see
-:meth:`jobs.config.Settings.api_key_map`).
+to one tenant (``LINEUP_API_KEYS="<key>=tenant-a,<key>=tenant-b"``, keys of at least
+16 characters, and/or a file named by ``LINEUP_API_KEYS_FILE`` with one
+``key=tenant`` per line, see :meth:`jobs.config.Settings.api_key_map`).
 
 Keys are kept only as SHA-256 digests, and a presented key is looked up by its digest:
 the comparison of secrets therefore never runs over the raw key bytes, so response
@@ -25,12 +25,12 @@ from __future__ import annotations
 
 import hashlib
 import math
-import re
 import secrets
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from jobs.config import MIN_API_KEY_LENGTH, TENANT_RE
 from service.core.problems import ApiProblem
 from service.core.tokens import (
     READ_SCOPE,
@@ -40,7 +40,7 @@ from service.core.tokens import (
     looks_like_jwt,
 )
 
-_TENANT_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")
+_TENANT_RE = TENANT_RE
 _WWW_AUTH = {"WWW-Authenticate": 'Bearer realm="lineup"'}
 
 
@@ -58,8 +58,9 @@ class KeyRing:
                 raise ValueError(
                     f"tenant name {tenant!r} must be 1-64 letters, digits, '.', '_' or '-'"
                 )
-            if len(key) < 8:
-                raise ValueError(f"API key for tenant {tenant!r} is shorter than 8 characters")
+            if len(key) < MIN_API_KEY_LENGTH:
+                raise ValueError(f"API key for tenant {tenant!r} is shorter than "
+                                 f"{MIN_API_KEY_LENGTH} characters")
             if looks_like_jwt(key):
                 raise ValueError(
                     f"API key for tenant {tenant!r} has two '.' and would be taken for a JWT"
