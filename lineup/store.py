@@ -19,14 +19,17 @@ eigenbases are memory-mapped instead of read (:mod:`lineup.spectral.cache`).
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import os
 import re
 import struct
 import tempfile
+import threading
+import weakref
 import zipfile
 from abc import ABC, abstractmethod
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
@@ -341,9 +344,55 @@ def decode_mesh(data: bytes) -> Mesh:
             V = z["vertices32"].astype(np.float64)
         else:
             V = np.ascontiguousarray(z["vertex_planes"].T).view("<f8").reshape(shape)
-        F = np.cumsum(z["face_deltas"].astype(np.int64)).reshape(
-            tuple(int(n) for n in z["face_shape"]))
+        face_shape = tuple(int(n) for n in z["face_shape"])
+        F = _shared_faces(data, face_shape, lambda: np.cumsum(
+            z["face_deltas"], dtype=np.int64).reshape(face_shape))
         return Mesh(V.reshape(shape), F, str(z["name"]))
+
+
+#: Decoded face arrays by the digest of their compressed bytes, held weakly: while a
+#: mesh of that connectivity is alive (a line-up's six meshes of one family), another
+#: decode of the same faces returns the same array -- decoded once, one copy in memory.
+_FACES: weakref.WeakValueDictionary[tuple[bytes, tuple[int, ...]], np.ndarray] = (
+    weakref.WeakValueDictionary())
+_FACES_LOCK = threading.Lock()
+
+
+def _raw_member(data: bytes, name: str) -> bytes | None:
+    """The stored (compressed) bytes of one member of a zip blob, without inflating."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as zf:
+            info = zf.getinfo(name)
+        at = info.header_offset
+        if data[at : at + 4] != b"PK\x03\x04":
+            return None
+        n_name, n_extra = struct.unpack("<HH", data[at + 26 : at + 30])
+        start = at + 30 + n_name + n_extra
+        return data[start : start + info.compress_size]
+    except (KeyError, ValueError, zipfile.BadZipFile, struct.error):
+        return None
+
+
+def _shared_faces(data: bytes, shape: tuple[int, ...], decode: Callable[[], np.ndarray]
+                  ) -> np.ndarray:
+    """The faces of a layout-2 blob: the array decoded earlier from the same compressed
+    bytes (equal bytes, equal faces: exact), else ``decode()`` -- read-only either way.
+
+    The inflate and the prefix sum of a 1.56M-vertex mesh's face deltas took ~1.7 s of
+    its 1.9 s decode; a line-up reads six meshes of one connectivity."""
+    raw = _raw_member(data, "face_deltas.npy")
+    key = (hashlib.blake2b(raw, digest_size=32).digest(), shape) if raw is not None else None
+    if key is not None:
+        with _FACES_LOCK:
+            hit = _FACES.get(key)
+        if hit is not None:
+            return hit
+    F = decode()
+    F.setflags(write=False)
+    if key is not None:
+        with _FACES_LOCK:
+            _FACES[key] = F
+    return F
 
 
 def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:

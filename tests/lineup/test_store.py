@@ -198,3 +198,28 @@ def test_layout1_mesh_is_memory_mapped_and_layout2_decoded(tmp_path: Path) -> No
     assert got.geometry_hash == mesh.geometry_hash
     with pytest.raises(KeyError):
         get_mesh(store, mesh_key("0" * 32))
+
+
+def test_a_family_decodes_its_faces_once(tmp_path: Path) -> None:
+    """Layout-2 blobs of one connectivity: equal compressed face bytes give the same
+    (read-only) array while one is alive; other faces decode on their own; exact."""
+    import gc
+
+    from lineup import store as store_mod
+
+    rng = np.random.default_rng(5)
+    faces = rng.integers(0, 60, size=(90, 3))
+    a = Mesh(rng.normal(size=(60, 3)), faces, "a")
+    b = a.with_vertices(a.vertices * 1.5, name="b")
+    c = Mesh(a.vertices, faces[::-1].copy(), "c")
+    store = LocalStore(tmp_path)
+    keys = [put_mesh(store, m) for m in (a, b, c)]
+    ga, gb, gc_ = (get_mesh(store, k) for k in keys)
+    assert ga.faces is gb.faces and gc_.faces is not ga.faces
+    assert not ga.faces.flags.writeable
+    for got, want in ((ga, a), (gb, b), (gc_, c)):
+        assert got.geometry_hash == want.geometry_hash
+        np.testing.assert_array_equal(got.faces, want.faces)
+    del ga, gb, gc_, got
+    gc.collect()
+    assert not store_mod._FACES  # held weakly: gone with the meshes
