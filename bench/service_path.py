@@ -12,7 +12,8 @@ the built-in family subdivided to ``--size`` (389k or 1.56M vertices), prepared 
   computed a second time;
 * **worker path, now**: the meshes memory-mapped from the local store where the blob
   allows it (:func:`lineup.store.map_mesh`: the uncompressed layout 1; the compact
-  layout 2 that :func:`lineup.store.put_mesh` writes now is decoded, in both paths),
+  layout 2 that :func:`lineup.store.put_mesh` writes now is decoded, its faces once
+  per family: :func:`lineup.store.decode_mesh`; before, each blob's on its own),
   the line-up, the line-up GLB with one shared indices
   accessor for the family, and the members' GLBs reusing each member's normals
   (:attr:`lineup.mesh.Mesh.normals`).
@@ -88,10 +89,18 @@ def main(argv: list[str] | None = None) -> int:
             write_lineup_glb(fh, members)
         return {"line-up": t_l, "line-up + GLB": time.perf_counter() - t}
 
+    import lineup.store as store_mod
+
+    shared_faces = store_mod._shared_faces
+
     def worker(before: bool) -> dict[str, float]:
         out: dict[str, float] = {}
+        # before: every blob's faces decoded on their own (no family sharing)
+        store_mod._shared_faces = ((lambda data, shape, decode: decode()) if before
+                                   else shared_faces)
         t = time.perf_counter()
         meshes = {n: get_mesh(store, k, mmap=not before) for n, k in keys.items()}
+        store_mod._shared_faces = shared_faces
         out["read 6 meshes"] = time.perf_counter() - t
         t1 = time.perf_counter()
         members = lineup(meshes)
