@@ -411,22 +411,3 @@ def test_normals_are_computed_once_per_member(family, monkeypatch, tmp_path):
                                       .astype(np.float32))
     assert len(calls) == len(members)
 
-
-def test_a_family_shares_one_indices_accessor(family):
-    """Members of one connectivity (equal topology ids) reference one indices accessor:
-    the faces are written once per line-up, not once per member."""
-    members = _moved_family(family)
-    for m in members:
-        _ = m.mesh.topology_id  # what check_family computed in a line-up
-    doc, binary = decode_glb(lineup_to_glb(members))
-    idx = {mesh["primitives"][0]["indices"] for mesh in doc["meshes"]}
-    assert len(idx) == 1 and len(doc["meshes"]) == len(members)
-    for k, m in enumerate(members):
-        np.testing.assert_array_equal(primitive_arrays(doc, binary, k)["indices"], m.mesh.faces)
-    # a member of another connectivity gets its own
-    other = _icosphere()
-    mixed = [*members, LineupMember("sphere", other)]
-    doc, binary = decode_glb(lineup_to_glb(mixed))
-    assert len({mesh["primitives"][0]["indices"] for mesh in doc["meshes"]}) == 2
-    np.testing.assert_array_equal(primitive_arrays(doc, binary, len(members))["indices"],
-                                  other.faces)

@@ -1,5 +1,9 @@
 """One self-contained GLB that trimesh reads safely, from a checked .glb or .gltf.
 
+Compressed and quantized data (Draco, meshopt, ``KHR_mesh_quantization``) is decoded
+first (:mod:`.decode`), after the census has held the declared counts against the caps;
+the decoded document is then bounds-checked like any other.
+
 All buffers (``data:`` URIs decoded, external URIs refused) are concatenated into one
 binary chunk, sparse accessors densified (glTF 2.0 §3.6.2.3: the base view, or zeros,
 with ``values`` written at ``indices``), accessors without a buffer view kept as the
@@ -15,7 +19,9 @@ import json
 import struct
 from typing import Any
 
+from ....surface import Material
 from .census import Census, census
+from .decode import decode
 from .document import (
     CHUNK_BIN,
     CHUNK_JSON,
@@ -27,6 +33,7 @@ from .document import (
     split_document,
     view_bytes,
 )
+from .surface import read_materials, tag_primitives
 
 
 def normalize(
@@ -36,11 +43,34 @@ def normalize(
 
     Raises :class:`MeshError` naming the accessor, buffer, extension or limit at fault.
     """
-    doc, buffers = check_document(data, file_type)
+    glb, counts, _ = _normalize(data, file_type, max_vertices, max_faces, tag=False)
+    return glb, counts
+
+
+def normalize_tagged(
+    data: bytes, file_type: str, *, max_vertices: int, max_faces: int
+) -> tuple[bytes, list[Material]]:
+    """:func:`normalize` with every primitive tagged with its UVs and material index
+    (:mod:`.surface`), and the document's materials."""
+    glb, _, materials = _normalize(data, file_type, max_vertices, max_faces, tag=True)
+    return glb, materials
+
+
+def _normalize(data: bytes, file_type: str, max_vertices: int, max_faces: int, *, tag: bool
+               ) -> tuple[bytes, Census, list[Material]]:
+    doc, binary = split_document(data, file_type)
+    check_extensions(doc)
+    buffers = read_buffers(doc, binary, file_type)
+    # counted from the JSON before anything is decoded or allocated
     counts = census(doc, max_vertices, max_faces)
+    doc, buffers = decode(doc, buffers, max_vertices=max_vertices, max_faces=max_faces)
+    _check(doc, buffers)
+    materials = read_materials(doc, buffers) if tag else []
     out, binary = _one_buffer(doc, buffers)
+    if tag:
+        binary = tag_primitives(out, binary)
     _drop_materials(out)
-    return _glb(out, binary), counts
+    return _glb(out, binary), counts, materials
 
 
 def check_document(data: bytes, file_type: str) -> tuple[dict[str, Any], list[bytes]]:
@@ -48,11 +78,15 @@ def check_document(data: bytes, file_type: str) -> tuple[dict[str, Any], list[by
     doc, binary = split_document(data, file_type)
     check_extensions(doc)
     buffers = read_buffers(doc, binary, file_type)
+    _check(doc, buffers)
+    return doc, buffers
+
+
+def _check(doc: dict[str, Any], buffers: list[bytes]) -> None:
     for v in range(len(items(doc, "bufferViews"))):
         view_bytes(doc, buffers, v)
     for i in range(len(items(doc, "accessors"))):
         check_accessor(doc, buffers, i)
-    return doc, buffers
 
 
 def _one_buffer(doc: dict[str, Any], buffers: list[bytes]) -> tuple[dict[str, Any], bytes]:
