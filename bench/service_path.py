@@ -9,13 +9,13 @@ the built-in family subdivided to ``--size`` (389k or 1.56M vertices), prepared 
 * **worker path, before** (issue 22's baseline, reproduced in the same run): the six
   meshes read from the store by decoding the ``.npz`` bytes, the line-up, the line-up
   GLB (each member's faces written again), then each member's own GLB with its normals
-  computed a second time;
+  computed a second time (the faces copied per member: the old writer wrote them
+  per member; a no-op for the merged writer, which always does);
 * **worker path, now**: the meshes memory-mapped from the local store where the blob
   allows it (:func:`lineup.store.map_mesh`: the uncompressed layout 1; the compact
   layout 2 that :func:`lineup.store.put_mesh` writes now is decoded, its faces once
   per family: :func:`lineup.store.decode_mesh`; before, each blob's on its own),
-  the line-up, the line-up GLB with one shared indices
-  accessor for the family, and the members' GLBs reusing each member's normals
+  the line-up, the line-up GLB, and the members' GLBs reusing each member's normals
   (:attr:`lineup.mesh.Mesh.normals`).
 
 Each path's stages are timed after one warm-up line-up (the first line-up of a process
