@@ -204,6 +204,7 @@ def test_a_family_decodes_its_faces_once(tmp_path: Path) -> None:
     """Layout-2 blobs of one connectivity: equal compressed face bytes give the same
     (read-only) array while one is alive; other faces decode on their own; exact."""
     import gc
+    import weakref
 
     from lineup import store as store_mod
 
@@ -220,6 +221,8 @@ def test_a_family_decodes_its_faces_once(tmp_path: Path) -> None:
     for got, want in ((ga, a), (gb, b), (gc_, c)):
         assert got.geometry_hash == want.geometry_hash
         np.testing.assert_array_equal(got.faces, want.faces)
+    shared = weakref.ref(ga.faces)
+    key = next(k for k, v in store_mod._FACES.items() if v is ga.faces)
     del ga, gb, gc_, got
     gc.collect()
-    assert not store_mod._FACES  # held weakly: gone with the meshes
+    assert shared() is None and key not in store_mod._FACES  # held weakly: gone with them
