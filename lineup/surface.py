@@ -26,11 +26,11 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
-from .mesh import Mesh
+from .mesh import LineupMember, Mesh
 
 #: The glTF vertex attribute that names each file vertex's mesh vertex (float32: exact
 #: for indices below 2**24).
@@ -162,6 +162,26 @@ def with_surface(mesh: Mesh, surface: Surface | None) -> Mesh:
     if "topology_id" in mesh.__dict__:
         out.__dict__["topology_id"] = mesh.__dict__["topology_id"]
     return out
+
+
+#: what line-up members wear: their prototype's materials (each member is made from
+#: its prototype with ``with_vertices``, so it has them already) or the style car's
+MaterialsSource = Literal["prototype", "style"]
+
+
+def wear_materials(members: list[LineupMember], style: Mesh,
+                   materials: MaterialsSource = "prototype") -> list[LineupMember]:
+    """The line-up's members in the materials chosen.
+
+    Every member has the style's connectivity (the paper's premise: one vertex order
+    for the whole family), so the style's per-corner UVs, materials and parts index the
+    member's faces as they are: ``"style"`` puts them on every member (a style without
+    any leaves the members plain). ``"prototype"`` returns ``members`` unchanged.
+    """
+    if materials == "prototype":
+        return members
+    surface = surface_of(style)
+    return [replace(m, mesh=with_surface(m.mesh, surface)) for m in members]
 
 
 def restyle(surface: Surface, materials: tuple[Material, ...]) -> Surface:

@@ -26,6 +26,7 @@ from jobs.contract import (
     BasisJobOptions,
     ContractModel,
     FitOptions,
+    LineupOptions,
     SpectralOptions,
     StylizeSettings,
     settings_class,
@@ -191,7 +192,7 @@ class PrototypeSetList(BaseModel):
 # ------------------------------------------------------------------ jobs: requests
 
 
-class LineupCreate(_JobRequest, SpectralOptions):
+class LineupCreate(_JobRequest, LineupOptions):
     """One style mesh applied to every prototype of a set (the paper's portfolio)."""
 
     model_config = ConfigDict(

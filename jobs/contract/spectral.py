@@ -15,6 +15,7 @@ from jobs.contract.base import ContractModel, RouteInfo
 from lineup.spectral.laplacian import LaplacianKind, MassKind
 from lineup.spectral.mixing import AUTO_TOLERANCE, BASIS_OF_METHOD, Method, Route
 from lineup.spectral.weights import MixWeights
+from lineup.surface import MaterialsSource
 
 FitMode = Literal["auto", "never"]
 Eigensolver = Literal["auto", "eigsh", "dense"]
@@ -48,7 +49,16 @@ class SpectralOptions(ContractModel):
     fit: FitMode = Field("auto", description=FIT_DOC)
 
 
-class LineupParams(SpectralOptions):
+class LineupOptions(SpectralOptions):
+    """What a line-up adds to the shared spectral options."""
+
+    materials: MaterialsSource = Field(
+        "prototype", description="What the members wear: their prototype's UVs and "
+        "materials, or the style car's (same connectivity, so its UVs fit every member; "
+        "a fitted style wears the template's).")
+
+
+class LineupParams(LineupOptions):
     """A line-up job: one style onto every prototype."""
 
     prototype_set: str | None = Field(None, description="The set's name; None: ad-hoc "

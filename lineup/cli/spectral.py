@@ -164,6 +164,7 @@ def cmd_lineup(args: argparse.Namespace) -> int:
     from ..exports import export_lineup, scene_format  # lazy: `lineup --help` stays fast
     from ..fit.cli import fit_style_if_needed  # lazy: only line-ups import the fit
     from ..gltf import lineup_to_glb
+    from ..surface import wear_materials
 
     style = load(args, args.style)
     prototypes = lineup_prototypes(args)
@@ -171,7 +172,7 @@ def cmd_lineup(args: argparse.Namespace) -> int:
     style = fit_style_if_needed(style, first, list(prototypes.values()), args.fit, args.quiet,
                                 progress_bar)
     t0 = time.perf_counter()
-    members = run_lineup(style, prototypes, args)
+    members = wear_materials(run_lineup(style, prototypes, args), style, args.materials)
     dt = time.perf_counter() - t0
     fmt = scene_format(args.out.suffix) or "glb"
     if fmt == "glb":
@@ -257,6 +258,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     add_band_options(p)
     add_method_option(p)
     add_route_options(p)
+    p.add_argument("--materials", choices=("prototype", "style"), default="prototype",
+                   help="what the members wear: their prototype's UVs and materials "
+                   "(default) or the style car's")
     p.add_argument("--colors", action="store_true",
                    help="per-vertex colours of the displacement from each prototype")
     p.add_argument("--spacing", type=float, default=0.25,

@@ -90,3 +90,14 @@ def test_route_info_reads_the_librarys_info() -> None:
     assert contract.RouteInfo.from_info({}) is None
     both = {"route": "exact", "tolerance": 1.0, "route_tolerance": 2.0}
     assert contract.RouteInfo.from_info(both).route_tolerance == 2.0
+
+
+def test_lineup_materials_default_to_the_prototypes_and_refuse_other_values() -> None:
+    from pydantic import ValidationError
+
+    from jobs.contract import LineupParams
+
+    assert LineupParams().materials == "prototype"
+    assert LineupParams.model_validate({"materials": "style"}).materials == "style"
+    with pytest.raises(ValidationError):
+        LineupParams.model_validate({"materials": "paint"})

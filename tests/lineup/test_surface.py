@@ -282,3 +282,30 @@ def test_spectral_lineup_members_wear_their_prototypes_surfaces(tmp_path: Path) 
     doc = read_glb_json(lineup_to_glb(members))
     assert [doc["materials"][m["primitives"][0]["material"]]["name"] for m in doc["meshes"]] \
         == ["paint", "body"]
+
+
+def test_members_wear_the_style_cars_materials_by_choice(tmp_path: Path) -> None:
+    """``materials="style"``: every member wears the style's surface (its per-corner UVs
+    index faces every member shares); the geometry is the line-up's, untouched."""
+    from lineup.spectral import BasisCache, MixWeights, style_lineup
+    from lineup.store import LocalStore
+    from lineup.surface import wear_materials
+    from tests.service.helpers import sphere_family
+
+    a, b, style = sphere_family(3)
+    rng = np.random.default_rng(4)
+    paint = Surface(a.n_faces, rng.random((a.n_faces, 3, 2)).astype(np.float32),
+                    (Material("proto-paint", (0.1, 0.1, 0.7, 1.0)),), np.zeros(a.n_faces))
+    livery = Surface(a.n_faces, rng.random((a.n_faces, 3, 2)).astype(np.float32),
+                     (Material("livery", (0.9, 0.6, 0.0, 1.0)),), np.zeros(a.n_faces))
+    members = style_lineup(with_surface(style, livery), {"a": with_surface(a, paint), "b": b},
+                           MixWeights(content_band=(0, 8), style_band=(8, None)),
+                           route="exact", cache=BasisCache(LocalStore(tmp_path)))
+    assert wear_materials(members, style, "prototype") is members
+    dressed = wear_materials(members, with_surface(style, livery), "style")
+    assert [surface_of(m.mesh) for m in dressed] == [livery, livery]
+    for before, after in zip(members, dressed, strict=True):
+        assert after.name == before.name and after.extras == before.extras
+        assert after.mesh.vertices is before.mesh.vertices  # positions untouched
+    # a style without a surface leaves the members plain
+    assert [surface_of(m.mesh) for m in wear_materials(members, style, "style")] == [None, None]

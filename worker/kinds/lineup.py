@@ -7,6 +7,7 @@ from jobs.contract import LineupParams, RouteInfo, SpectralResult
 from lineup.gltf import write_lineup_glb
 from lineup.spectral.cache import BasisCache
 from lineup.spectral.lineup import style_lineup
+from lineup.surface import wear_materials
 from worker.context import JobContext
 from worker.kinds.common import fit_first, glb_extras, load, mesh_name, route_options, store_members
 
@@ -22,6 +23,7 @@ def run(ctx: JobContext[LineupParams]) -> SpectralResult:
         style, protos, p.weights, method=p.method, cache=cache,
         progress=ctx.progress.part(0.3 if fit_report else 0.02, 0.9), **route_options(p),
     )
+    members = wear_materials(members, style, p.materials)
     route = RouteInfo.from_info(members[0].extras if members else None)
     # the route (fast / exact) and its error estimate, in the job's info while it runs on
     ctx.progress(0.9, "writing glTF", info={"route_info": route.public() if route else {}})
