@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import statistics
 import sys
 import tempfile
@@ -41,6 +42,14 @@ LEVELS = {"25k": 1, "100k": 2, "400k": 3, "1.6M": 4}
 
 
 def main(argv: list[str] | None = None) -> int:
+    tmp = Path(tempfile.mkdtemp(prefix="lineup-bench-path-"))
+    try:  # the store of a 1.56M family is ~1.5 GB: never left behind
+        return run(argv, tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def run(argv: list[str] | None, tmp: Path) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--size", default="400k", choices=tuple(LEVELS))
     ap.add_argument("--repeat", type=int, default=1)
@@ -54,7 +63,6 @@ def main(argv: list[str] | None = None) -> int:
     from lineup.spectral.lineup import prepare_prototypes, style_lineup
     from lineup.store import LocalStore, get_mesh, put_mesh
 
-    tmp = Path(tempfile.mkdtemp(prefix="lineup-bench-path-"))
     store = LocalStore(tmp / "store")
     level = LEVELS[args.size]
 
