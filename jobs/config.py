@@ -259,6 +259,12 @@ class Settings(BaseSettings):
         "memory / worker_concurrency, read where the setting is used; set it when the API "
         "and the workers run on different machines.",
     )
+    threads: int | None = Field(
+        None, ge=1,
+        description="CPU threads (torch, BLAS, OpenMP) per job, replacing the thread "
+        "policy's division of the usable cores among the worker's processes (capped at the "
+        "cores; lineup.threads, `lineup doctor`). Unset, `auto` or 0: the policy.",
+    )
     scheduling: Literal["fair", "fifo"] = Field(
         "fair",
         description="`fair`: jobs wait per tenant and a dispatcher gives Celery only as "
@@ -349,6 +355,14 @@ class Settings(BaseSettings):
     def oauth_issuer_list(self) -> list[dict[str, Any]]:
         """``oauth_issuers`` parsed (each entry is checked by the API when it starts)."""
         return json.loads(self.oauth_issuers) if self.oauth_issuers.strip() else []
+
+    @field_validator("threads", mode="before")
+    @classmethod
+    def _threads_auto(cls, v: Any) -> Any:
+        # LINEUP_THREADS is also read by lineup.threads: "auto", "" and 0 mean the policy
+        if isinstance(v, str) and v.strip().lower() in ("", "0", "auto"):
+            return None
+        return None if v == 0 else v
 
     @field_validator("webhook_allowed_networks")
     @classmethod

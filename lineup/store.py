@@ -19,14 +19,18 @@ eigenbases are memory-mapped instead of read (:mod:`lineup.spectral.cache`).
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import json
 import os
 import re
+import struct
 import tempfile
+import threading
+import weakref
 import zipfile
 from abc import ABC, abstractmethod
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -346,12 +350,58 @@ def decode_mesh(data: bytes) -> Mesh:
             V = z["vertices32"].astype(np.float64)
         else:
             V = np.ascontiguousarray(z["vertex_planes"].T).view("<f8").reshape(shape)
-        F = np.cumsum(z["face_deltas"].astype(np.int64)).reshape(
-            tuple(int(n) for n in z["face_shape"]))
+        face_shape = tuple(int(n) for n in z["face_shape"])
+        F = _shared_faces(data, face_shape, lambda: np.cumsum(
+            z["face_deltas"], dtype=np.int64).reshape(face_shape))
         mesh = Mesh(V.reshape(shape), F, str(z["name"]))
         if "surface" in z.files:
             mesh = with_surface(mesh, _surface_from(z, mesh.n_faces))
         return mesh
+
+
+#: Decoded face arrays by the digest of their compressed bytes, held weakly: while a
+#: mesh of that connectivity is alive (a line-up's six meshes of one family), another
+#: decode of the same faces returns the same array -- decoded once, one copy in memory.
+_FACES: weakref.WeakValueDictionary[tuple[bytes, tuple[int, ...]], np.ndarray] = (
+    weakref.WeakValueDictionary())
+_FACES_LOCK = threading.Lock()
+
+
+def _raw_member(data: bytes, name: str) -> bytes | None:
+    """The stored (compressed) bytes of one member of a zip blob, without inflating."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as zf:
+            info = zf.getinfo(name)
+        at = info.header_offset
+        if data[at : at + 4] != b"PK\x03\x04":
+            return None
+        n_name, n_extra = struct.unpack("<HH", data[at + 26 : at + 30])
+        start = at + 30 + n_name + n_extra
+        return data[start : start + info.compress_size]
+    except (KeyError, ValueError, zipfile.BadZipFile, struct.error):
+        return None
+
+
+def _shared_faces(data: bytes, shape: tuple[int, ...], decode: Callable[[], np.ndarray]
+                  ) -> np.ndarray:
+    """The faces of a layout-2 blob: the array decoded earlier from the same compressed
+    bytes (equal bytes, equal faces: exact), else ``decode()`` -- read-only either way.
+
+    The inflate and the prefix sum of a 1.56M-vertex mesh's face deltas took ~1.7 s of
+    its 1.9 s decode; a line-up reads six meshes of one connectivity."""
+    raw = _raw_member(data, "face_deltas.npy")
+    key = (hashlib.blake2b(raw, digest_size=32).digest(), shape) if raw is not None else None
+    if key is not None:
+        with _FACES_LOCK:
+            hit = _FACES.get(key)
+        if hit is not None:
+            return hit
+    F = decode()
+    F.setflags(write=False)
+    if key is not None:
+        with _FACES_LOCK:
+            _FACES[key] = F
+    return F
 
 
 def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:
@@ -366,8 +416,58 @@ def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:
     return key
 
 
-def get_mesh(store: ArtifactStore, key: str) -> Mesh:
-    """Load a mesh stored by :func:`put_mesh`; raises :class:`KeyError` if absent."""
+def _map_npz_member(path: Path, zf: zipfile.ZipFile, name: str) -> np.ndarray:
+    """A read-only ``np.memmap`` of one stored (uncompressed) ``.npy`` member of an
+    ``.npz``; ``ValueError`` when it cannot be mapped (compressed, Fortran order)."""
+    info = zf.getinfo(name)
+    if info.compress_type != zipfile.ZIP_STORED:
+        raise ValueError(f"{name} is compressed")
+    with open(path, "rb") as fh:
+        fh.seek(info.header_offset)
+        local = fh.read(30)
+        if local[:4] != b"PK\x03\x04":
+            raise ValueError("not a zip local header")
+        n_name, n_extra = struct.unpack("<HH", local[26:30])
+        start = info.header_offset + 30 + n_name + n_extra
+        fh.seek(start)
+        version = np.lib.format.read_magic(fh)
+        read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                       else np.lib.format.read_array_header_2_0)
+        shape, fortran, dtype = read_header(fh)
+        offset = fh.tell()
+    if fortran or dtype.hasobject:
+        raise ValueError(f"{name} cannot be mapped")
+    if int(np.prod(shape)) == 0:
+        return np.zeros(shape, dtype)
+    return np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape)
+
+
+def map_mesh(path: str | Path) -> Mesh:
+    """A layout-1 mesh file (uncompressed float64 / int64 ``.npz``) with its vertices
+    and faces memory-mapped read-only (no bytes read until used; the pages are the
+    kernel's page cache, shared by every process that maps the same mesh).
+    ``ValueError`` / ``OSError`` / ``KeyError`` when the file cannot be mapped -- a
+    compact layout-2 blob (:func:`encode_mesh`: deflated, face deltas) never can."""
+    path = Path(path)
+    with zipfile.ZipFile(path) as zf:
+        V = _map_npz_member(path, zf, "vertices.npy")
+        F = _map_npz_member(path, zf, "faces.npy")
+        name = str(np.load(io.BytesIO(zf.read("name.npy")), allow_pickle=False))
+    if V.dtype != np.float64 or F.dtype != np.int64:
+        raise ValueError("stored mesh of other dtypes: decoded instead")
+    return Mesh(V, F, name)
+
+
+def get_mesh(store: ArtifactStore, key: str, *, mmap: bool = True) -> Mesh:
+    """Load a mesh stored by :func:`put_mesh`; raises :class:`KeyError` if absent.
+
+    A layout-1 blob in a local store is memory-mapped (:func:`map_mesh`), any other
+    is decoded (:func:`decode_mesh`; ``mmap=False`` decodes a layout-1 blob too).
+    """
+    path = store.local_path(key) if mmap else None
+    if path is not None:
+        with contextlib.suppress(ValueError, OSError, KeyError, zipfile.BadZipFile):
+            return map_mesh(path)
     return decode_mesh(store.get_bytes(key))
 
 

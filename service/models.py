@@ -26,6 +26,7 @@ from jobs.contract import (
     BasisJobOptions,
     ContractModel,
     FitOptions,
+    LineupOptions,
     SpectralOptions,
     StylizeSettings,
     settings_class,
@@ -191,7 +192,7 @@ class PrototypeSetList(BaseModel):
 # ------------------------------------------------------------------ jobs: requests
 
 
-class LineupCreate(_JobRequest, SpectralOptions):
+class LineupCreate(_JobRequest, LineupOptions):
     """One style mesh applied to every prototype of a set (the paper's portfolio)."""
 
     model_config = ConfigDict(
@@ -385,6 +386,8 @@ class PreviewResponse(BaseModel):
                     "displacement_max": None,
                     "k": 300,
                     "server_ms": 4.2,
+                    "route": "exact",
+                    "reason": "cached",
                 }
             ]
         }
@@ -403,6 +406,12 @@ class PreviewResponse(BaseModel):
     displacement_max: float | None = None
     k: int = Field(description="Basis size used.")
     server_ms: float = Field(description="Server time of the re-mix (also in Server-Timing).")
+    route: Literal["exact"] = Field(
+        "exact", description="The route of the preview: always exact, from cached bases "
+        "that cover the bands (route auto's first choice; a band no cached basis covers "
+        "is a 409 bases-not-cached, never a filter).")
+    reason: Literal["cached"] = Field(
+        "cached", description="Why: the cached bases cover the bands (as route info's reason).")
 
 
 # ------------------------------------------------------------------ operations
@@ -426,6 +435,12 @@ class Readiness(BaseModel):
     redis_data_lost_at: str | None = Field(
         None, description="When the service noticed that Redis had lost its data (ISO "
         "8601); null if it never did.")
+    threads: dict[str, Any] | None = Field(
+        None, description="The thread policy: `api`, this API process's (usable `cores` "
+        "from the affinity and the cgroup quota, `reserved`, `jobs_at_once`, `threads` per "
+        "job, `source` policy or override, the BLAS / OpenMP `pools` and `torch` as set), "
+        "and `worker`, what a worker of LINEUP_WORKER_CONCURRENCY processes on this "
+        "machine sets in each pool process.")
 
 
 JobPublic.model_rebuild()

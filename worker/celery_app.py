@@ -25,6 +25,8 @@ from celery.signals import (
     task_failure,
     task_postrun,
     task_prerun,
+    worker_init,
+    worker_process_init,
     worker_ready,
     worker_shutdown,
 )
@@ -42,6 +44,7 @@ from jobs.reaper import start_reaper
 from jobs.runtime import get_job_store, get_redis
 from jobs.views import job_public
 from jobs.webhooks import Dispatcher, WebhookStore
+from lineup.threads import apply_thread_policy
 
 
 def make_celery(settings: Settings | None = None) -> Celery:
@@ -88,6 +91,26 @@ def _setup_logging(**_: object) -> None:
 def _on_task_prerun(task_id: str | None = None, task: object = None, **_: object) -> None:
     kind = str(getattr(task, "name", "") or "").rsplit(".", 1)[-1]
     logging.getLogger("lineup.worker").info("job %s (%s) started", task_id, kind)
+
+
+#: Pool processes of this worker (its concurrency: the jobs that run at once), set in
+#: the main process at worker_init and inherited by the forked pool processes.
+_jobs_at_once = 1
+
+
+@worker_init.connect
+def _on_worker_init(sender: object = None, **_: object) -> None:
+    # the thread policy (lineup.threads): the usable cores divided among the pool's
+    # processes; set here too so that env vars reach the pool and a solo pool has it
+    global _jobs_at_once
+    _jobs_at_once = max(1, int(getattr(sender, "concurrency", None) or 1))
+    apply_thread_policy(_jobs_at_once, override=get_settings().threads)
+
+
+@worker_process_init.connect
+def _on_worker_process_init(**_: object) -> None:
+    policy = apply_thread_policy(_jobs_at_once, override=get_settings().threads)
+    logging.getLogger("lineup.worker").info("thread policy: %s", policy.summary())
 
 
 def _start_heartbeat(key: str, value: str, also: Callable[[], None]) -> None:
