@@ -31,8 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..errors import MeshError, TopologyMismatchError
+from ..errors import TopologyMismatchError
 from ..mesh import Mesh
+from ..meshio.repair import repair_mesh
 from ..progress import Progress
 from . import frame, landmarks
 from .cage import CageModel, VertexLines, along_lines, fit_cage, support_points
@@ -41,7 +42,7 @@ from .morph import MorphableModel, fit_morph, fit_nearest_member
 from .nonrigid import refine
 from .project import project, untangle
 from .quality import FitReport, face_checks, judge, raise_if_bad, surface_distances
-from .surface import FIT_MAX_FACES, Surface, decimated, used_part
+from .surface import FIT_MAX_FACES, Surface, decimated
 
 #: Weights of landmark pulls relative to the mean per-vertex data weight.
 AUTO_LANDMARK_WEIGHT = 5.0
@@ -161,11 +162,9 @@ def fit_mesh(
         return now
 
     stage(0.0, "prepare")
-    if not np.isfinite(mesh.vertices).all():
-        raise MeshError("the mesh has NaN or infinite coordinates", code="non-finite-vertices")
-    V, F = used_part(mesh.vertices, mesh.faces)
-    if len(F) == 0:
-        raise MeshError("the mesh has no faces with area", code="no-faces")
+    # the input stage (lineup.meshio.repair): weld, drop what has no area, orient
+    repaired, repair = repair_mesh(mesh)
+    V, F = repaired.vertices, repaired.faces
     fit_src = decimated(V, F, p.max_fit_faces)
     P0, _ = fit_src.sample(p.samples)
     t = lap("prepare", t_start)
@@ -319,6 +318,7 @@ def fit_mesh(
             fit_faces=int(len(fit_src.faces)),
             template_vertices=template.n_vertices,
             seconds=seconds,
+            repair=repair.model_dump(),
             prior={
                 "members": len(model.members),
                 "modes": model.k,

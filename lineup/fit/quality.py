@@ -69,6 +69,9 @@ class FitReport:
     seconds: dict[str, float] = field(default_factory=dict)
     landmarks: dict[str, Any] = field(default_factory=dict)
     prior: dict[str, Any] = field(default_factory=dict)
+    #: the input stage's :class:`lineup.meshio.RepairReport` (what was welded, dropped,
+    #: flipped before fitting)
+    repair: dict[str, Any] = field(default_factory=dict)
     passed: bool = True
     reasons: list[str] = field(default_factory=list)
 

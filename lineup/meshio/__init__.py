@@ -33,6 +33,8 @@ The modules, along the seams of the work (like trimesh's ``exchange/``):
 ``parse``       the in-process parse: preflight, read, flatten to one mesh
 ``isolation``   the same parse in a memory-capped child process
 ``validation``  :func:`validate`, :func:`report` and the rejection codes
+``repair``      :func:`repair_mesh`: weld, drop degenerate / sliver / duplicate faces and
+                unreferenced vertices, orient; its :class:`RepairReport`
 ``read``        :func:`load_mesh`, :func:`load_scene_meshes` (the pipeline)
 ``write``       :func:`export_mesh`, :func:`save_mesh`
 """
@@ -46,6 +48,7 @@ from .formats import WRITE_FORMATS
 from .isolation import ISOLATED_PARSE_TIMEOUT
 from .limits import DEFAULT_LIMITS, MeshLimits, check_size, estimate_load_bytes
 from .read import load_mesh, load_scene_meshes, parse_any_bytes, parse_mesh_bytes
+from .repair import RepairReport, repair_mesh
 from .sniff import READ_FORMATS
 from .validation import ZERO_AREA_RELATIVE, MeshReport, report, validate
 from .write import export_mesh, save_mesh
@@ -59,6 +62,7 @@ __all__ = [
     "Mesh",
     "MeshLimits",
     "MeshReport",
+    "RepairReport",
     "check_size",
     "estimate_load_bytes",
     "export_mesh",
@@ -67,6 +71,7 @@ __all__ = [
     "load_scene_meshes",
     "parse_any_bytes",
     "parse_mesh_bytes",
+    "repair_mesh",
     "report",
     "save_mesh",
     "validate",

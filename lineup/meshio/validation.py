@@ -8,12 +8,20 @@ wrong (these codes are the API's problem types, so they never change):
 ``face-index-out-of-range``  a face refers to a vertex that does not exist
 ``non-finite-vertices`` NaN or inf coordinates
 ``coordinates-out-of-range``  a coordinate beyond ``MeshLimits.max_coordinate`` (1e6)
-``degenerate-faces``    more than ``degenerate_tolerance`` (default 0.1 %) of the faces
-                        have zero area (area <= 1e-14 * bbox_diagonal**2, or a
-                        repeated vertex index) -- a few are tolerated and handled by
-                        clamping in the Laplacian, many mean a broken mesh
-``duplicate-faces``     more than ``degenerate_tolerance`` of the faces repeat
-                        another face's vertex set
+``degenerate-faces``    the mesh has zero extent, or no face with area is left once
+                        the repair (:mod:`lineup.meshio.repair`) dropped the zero-area,
+                        sliver and duplicate ones; with ``validate(as_is=True)`` also:
+                        more than ``degenerate_tolerance`` (default 0.1 %) of the faces
+                        have zero area (area <= 1e-14 * bbox_diagonal**2, or a repeated
+                        vertex index)
+``duplicate-faces``     only with ``validate(as_is=True)``: more than
+                        ``degenerate_tolerance`` of the faces repeat another face's
+                        vertex set
+
+Zero-area, sliver and duplicate faces are *repairable*: :func:`validate` does not refuse
+them (the repair drops them where a mesh is repaired, and reports them where its vertex
+order must be kept). ``as_is=True`` keeps the old refusal for a caller that uses a mesh
+exactly as read and wants no more than a few such faces.
 ``mesh-too-large``      more vertices/faces than the configured cap (HTTP 413)
 ``unparseable-mesh``    not a mesh file of that type: random or truncated bytes, a
                         GLB whose header length disagrees with the file, binary data
@@ -54,16 +62,23 @@ def validate(
     vertices: np.ndarray,
     faces: np.ndarray,
     limits: MeshLimits = DEFAULT_LIMITS,
+    *,
+    as_is: bool = False,
 ) -> None:
     """Raise :class:`MeshError` if the mesh cannot be used (codes: the module docstring).
 
-    The checks run cheapest first: shapes and sizes, face indices, coordinates, then the
-    per-face ones (degenerate, duplicated) that cost a pass over the faces each.
+    The checks run cheapest first: shapes and sizes, face indices, coordinates, the
+    extent; with ``as_is`` then the per-face ones (degenerate, duplicated) that cost a
+    pass over the faces each -- without it those are left to the repair, which drops
+    or reports them.
     """
     v = np.asarray(vertices)
     f = np.asarray(faces)
     check_structure(v, f, limits)
     check_coordinates(v, limits)
+    check_extent(v)
+    if not as_is:
+        return
     allowed = int(np.floor(limits.degenerate_tolerance * f.shape[0]))
     check_degenerate_faces(v, f, allowed, limits.degenerate_tolerance)
     check_duplicate_faces(f, allowed)
@@ -106,6 +121,14 @@ def check_coordinates(v: np.ndarray, limits: MeshLimits = DEFAULT_LIMITS) -> Non
             f"{limits.max_coordinate:g} (rescale the model, e.g. to metres)",
             code="coordinates-out-of-range", limit=limits.max_coordinate,
         )
+
+
+def check_extent(v: np.ndarray) -> None:
+    """Not every vertex in one point (``degenerate-faces``: no repair gives it a surface)."""
+    if float(np.ptp(v, axis=0).max()) == 0.0:
+        raise MeshError("all vertices coincide: the mesh has zero extent (no surface to "
+                        "use; check the export's units and precision)",
+                        code="degenerate-faces")
 
 
 def check_degenerate_faces(v: np.ndarray, f: np.ndarray, allowed: int, tolerance: float
