@@ -52,11 +52,12 @@ def register_mesh(
 def add_mesh(
     jobs: JobStore, store: ArtifactStore, tenant: str, mesh: Mesh, name: str | None = None,
     *, fitted_from: str | None = None, fit_report: dict[str, Any] | None = None,
-    cad_report: dict[str, Any] | None = None,
+    cad_report: dict[str, Any] | None = None, repair: dict[str, Any] | None = None,
 ) -> tuple[MeshRecord, bool]:
     """:func:`register_mesh`, and whether this call created the record (exactly one of
     concurrent identical uploads does: the API's one 201). ``cad_report``: a mesh
-    tessellated from STEP / IGES (:func:`lineup.cad.tessellate`'s report)."""
+    tessellated from STEP / IGES (:func:`lineup.cad.tessellate`'s report); ``repair``:
+    :func:`lineup.meshio.repair_mesh`'s report on the mesh as stored."""
     key = put_mesh(store, mesh)
     rep = dataclasses.asdict(report(mesh))
     rec = MeshRecord(
@@ -72,6 +73,7 @@ def add_mesh(
         fitted_from=fitted_from,
         fit_report=fit_report,
         cad_report=cad_report,
+        repair=repair,
     )
     return jobs.add_mesh(rec)
 

@@ -29,7 +29,14 @@ from typing import Any
 
 from . import __version__
 from .errors import BandError, LineupInputError
-from .inputs import add_cad_options, cad_params, cad_summary, cli_limits, load_input_mesh
+from .inputs import (
+    add_cad_options,
+    cad_params,
+    cad_summary,
+    cli_limits,
+    load_input_mesh,
+    repair_note,
+)
 from .naming import unique_names
 from .progress import Progress
 
@@ -108,9 +115,9 @@ def _load(args: argparse.Namespace, spec: str) -> Any:
     """:func:`load_input_mesh` under the command's ``--cad-*`` options; says what a
     STEP / IGES input was tessellated into."""
     mesh = load_input_mesh(spec, cad_params(args), cli_limits(args))
-    summary = cad_summary(mesh)
-    if summary:
-        _say(args, summary)
+    for line in (cad_summary(mesh), repair_note(mesh)):
+        if line:
+            _say(args, line)
     return mesh
 
 

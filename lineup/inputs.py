@@ -12,7 +12,7 @@ from pathlib import Path
 from .cad import DEFAULT_ANGULAR_TOLERANCE, DEFAULT_CAD, DEFAULT_RELATIVE_TOLERANCE, CadParams
 from .errors import MeshError
 from .mesh import Mesh
-from .meshio import DEFAULT_LIMITS, MeshLimits, load_mesh
+from .meshio import DEFAULT_LIMITS, MeshLimits, load_mesh, repair_mesh
 
 
 def cli_limits(args: argparse.Namespace | None = None, **caps: int) -> MeshLimits:
@@ -98,3 +98,11 @@ def cad_summary(mesh: Mesh) -> str | None:
         f"{rep['triangles']} triangles, {rep['vertices']} vertices at "
         f"{rep['chordal_tolerance']:.3g} mm / {rep['angular_tolerance']:g} rad"
     )
+
+
+def repair_note(mesh: Mesh) -> str | None:
+    """One line about an input with something to repair (None when it is clean): what
+    :func:`lineup.meshio.repair_mesh` finds on the mesh as read; the mesh itself is not
+    changed here (a fit or a stylization repairs its input, a mixer uses it as is)."""
+    _, rep = repair_mesh(mesh, keep_order=True)
+    return f"{mesh.name}: {rep.summary}" if rep.changed else None

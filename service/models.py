@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from jobs.views import JOB_ID_EXAMPLE, JobPublic
 from lineup.fit.frame import Axis, Unit
+from lineup.meshio.repair import RepairReport
 from lineup.neural.styles import StylizeMethod
 from lineup.spectral.laplacian import LaplacianKind, MassKind
 from lineup.spectral.mixing import Method, Route, SpectralMethod
@@ -100,6 +101,13 @@ class MeshPublic(BaseModel):
     cad_report: dict[str, Any] | None = Field(
         None, description="A mesh tessellated from STEP / IGES: format, file unit, solids, "
         "shells, faces, the tolerances used, triangles and vertices (docs/fit.md, CAD in).")
+    repair: RepairReport | None = Field(
+        None, description="What the input stage found on this mesh (docs/fit.md, Repair on "
+        "the way in): welded vertices, degenerate / sliver / duplicate faces, unreferenced "
+        "vertices, faces to flip, components and watertightness before and after, a "
+        "one-line summary. `applied` is false: the mesh is stored as uploaded (its vertex "
+        "order kept for prototype sets and `fit: never`); a fit or a stylization applies "
+        "this repair when it uses the mesh.")
     links: dict[str, str]
 
 

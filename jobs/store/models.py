@@ -177,6 +177,9 @@ class MeshRecord(BaseModel):
     fit_report: dict[str, Any] | None = None
     #: a mesh tessellated from STEP / IGES: lineup.cad.tessellate's report
     cad_report: dict[str, Any] | None = None
+    #: lineup.meshio.repair_mesh's report on the mesh as stored (applied false: the blob
+    #: is the mesh as uploaded; a fit or a stylization repairs it the same way on use)
+    repair: dict[str, Any] | None = None
 
 
 class PrototypeSetRecord(BaseModel):

@@ -58,7 +58,10 @@ def run_fit(style: Mesh, template: Mesh, prototypes: list[Mesh], params: dict[st
     from . import fit_mesh
 
     with bar(f"fit {style.name} -> {template.name}", quiet) as cb:
-        return fit_mesh(style, template, prototypes, params, progress=cb)
+        result = fit_mesh(style, template, prototypes, params, progress=cb)
+    if not quiet and result.report.repair:
+        print(f"{style.name}: {result.report.repair['summary']}", file=sys.stderr)
+    return result
 
 
 def fit_style_if_needed(style: Mesh, template: Mesh, prototypes: list[Mesh],

@@ -435,5 +435,6 @@ def repair_summary(r: RepairReport) -> str:
                 f"{str(r.watertight_before).lower()})")
     if r.applied:
         return "repaired: " + "; ".join(acts) + f" ({shape})"
-    return ("kept as is (vertex order is the correspondence), not repaired: would have "
-            + "; ".join(acts) + f" ({shape})")
+    return ("as read, not repaired: the repair would have " + "; ".join(acts)
+            + f" ({shape}); kept as is where vertex order is the correspondence, "
+            "repaired where the mesh is fitted or stylized")

@@ -173,6 +173,8 @@ def _cmd_stylize(args: argparse.Namespace) -> int:
                     f"({args.method})")
         written.append(str(png))
     print(json.dumps(metrics, indent=1))
+    if metrics.get("repair"):
+        print(f"{content.name}: {metrics['repair']['summary']}")
     print("wrote " + ", ".join(written))
     return 0
 

@@ -42,6 +42,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..errors import LineupInputError
 from ..mesh import LineupMember, Mesh
+from ..meshio.repair import repair_mesh
 from ..progress import DetailedProgress
 from ..store import ArtifactStore
 from . import losses as lo
@@ -393,7 +394,10 @@ def stylize(
     style_mesh = resolve_style(style)
     style_label = style if isinstance(style, str) else style_mesh.name
     report(0.0, "prepare", {})
-    wc = _working(prepare(content, p.target_faces), device)
+    # the input stage (lineup.meshio.repair): the working mesh is made from the
+    # repaired content; the result still lands on the content's own vertices
+    repaired, repair = repair_mesh(content)
+    wc = _working(prepare(repaired, p.target_faces), device)
     topo = lo.topology(wc.prep.faces, wc.prep.vertices.shape[0]).to(device)
     report(0.01, "style", {})
     g_style, _, hit = style_gram(net, style_mesh, p.layer, p.style_faces or p.target_faces,
@@ -467,6 +471,7 @@ def stylize(
         "device": str(device),
         "weights_version": version,
         "style_gram_cached": hit,
+        "repair": repair.model_dump(),
     })
     report(1.0, "done", {"seconds": metrics["seconds"]})
     return StylizeResult(

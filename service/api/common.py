@@ -67,6 +67,7 @@ def mesh_public(rec: MeshRecord) -> MeshPublic:
         fitted_from=rec.fitted_from,
         fit_report=rec.fit_report,
         cad_report=rec.cad_report,
+        repair=rec.repair,
         links={
             "self": f"/v1/meshes/{rec.id}",
             "download": f"/v1/meshes/{rec.id}/download?format=glb",

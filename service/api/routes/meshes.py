@@ -29,7 +29,7 @@ from lineup.cad import (
     sniff_cad,
 )
 from lineup.errors import MeshError
-from lineup.meshio import READ_FORMATS, MeshLimits, export_mesh, load_mesh
+from lineup.meshio import READ_FORMATS, MeshLimits, export_mesh, load_mesh, repair_mesh
 from service.api.builtin import ensure_builtin_once
 from service.api.common import load_record_mesh, mesh_public, resolve_mesh, resolve_set
 from service.api.deps import Ctx, Tenant
@@ -164,7 +164,9 @@ async def upload_mesh(
 ) -> MeshPublic:
     """STEP and IGES are tessellated with OpenCASCADE (in a memory-capped child process)
     under the ``cad_*`` tolerances; the record's ``cad_report`` says into how many
-    triangles, from how many solids and faces, and in which unit the file was."""
+    triangles, from how many solids and faces, and in which unit the file was. The
+    mesh is stored as uploaded; its ``repair`` says what a fit or a stylization will
+    repair (coincident vertices, zero-area, sliver and duplicate faces, orientation)."""
     settings = ctx.settings
     data = await file.read(settings.max_upload_bytes + 1)
     if len(data) > settings.max_upload_bytes:
@@ -183,10 +185,15 @@ async def upload_mesh(
                         isolate_above_bytes=ISOLATE_UPLOADS_ABOVE)
     cad = CadParams(cad_tolerance, cad_relative_tolerance, cad_angular_tolerance)
     mesh = await run_in_threadpool(load_mesh, data, ft, name=label, limits=limits, cad=cad)
+    # the input stage's report on the mesh as uploaded (stored unchanged: vertex order is
+    # the correspondence for prototype sets and fit: never); refuses only a mesh with no
+    # surface left once repaired (degenerate-faces)
+    _, repair = await run_in_threadpool(repair_mesh, mesh, keep_order=True)
     # always through the catalogue: it re-stores the blob should the store have lost it;
     # SET NX decides who created the record, so concurrent identical uploads get one 201
     stored, created = await run_in_threadpool(add_mesh, ctx.jobs, ctx.store, tenant, mesh,
-                                              label, cad_report=mesh.metadata.get("cad"))
+                                              label, cad_report=mesh.metadata.get("cad"),
+                                              repair=repair.model_dump())
     if not created:
         response.status_code = 200
     response.headers["Location"] = f"/v1/meshes/{stored.id}"

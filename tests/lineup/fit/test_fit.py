@@ -144,4 +144,4 @@ def test_bad_arrays_are_input_errors() -> None:
     assert exc.value.code == "non-finite-vertices"
     with pytest.raises(MeshError) as exc:
         fit_mesh(Mesh(V[:3] * 0 + 1, np.array([[0, 0, 1]])), fam["sedan"])
-    assert exc.value.code == "no-faces"
+    assert exc.value.code == "degenerate-faces"  # no surface: the input stage refuses

@@ -52,19 +52,23 @@ def test_non_finite_vertices(bad):
 
 
 def test_degenerate_faces_beyond_tolerance():
+    """Repairable: :func:`validate` accepts them (the repair drops or reports them);
+    ``as_is=True`` keeps the old refusal beyond ``degenerate_tolerance``."""
     mesh = grid(12)  # 242 faces: 0.1 % tolerates 0
     V, F = mesh.vertices.copy(), mesh.faces.copy()
     F[5] = [F[5, 0], F[5, 0], F[5, 1]]  # repeated index
+    validate(V, F)
     with pytest.raises(MeshError) as ei:
-        validate(V, F)
+        validate(V, F, as_is=True)
     assert error_code(ei) == "degenerate-faces" and ei.value.extra["count"] == 1
-    validate(V, F, MeshLimits(degenerate_tolerance=0.01))  # 1 of 242 <= 2: accepted
+    validate(V, F, MeshLimits(degenerate_tolerance=0.01), as_is=True)  # 1 of 242 <= 2
     # zero area by collinear distinct vertices, relative to the bounding box
     V2 = V.copy()
     a, b, c = F[7]
     V2[c] = 0.5 * (V2[a] + V2[b])
+    validate(V2, mesh.faces)
     with pytest.raises(MeshError) as ei:
-        validate(V2, mesh.faces)
+        validate(V2, mesh.faces, as_is=True)
     assert error_code(ei) == "degenerate-faces"
     with pytest.raises(MeshError) as ei:
         validate(np.zeros((3, 3)), np.array([[0, 1, 2]]))
@@ -80,20 +84,22 @@ def test_degenerate_tolerance_counts():
     validate(V, F)
     F1 = F.copy()
     F1[10] = [10, 10, 11]
-    validate(V, F1)
+    validate(V, F1, as_is=True)
     F1[20] = [20, 21, 21]
+    validate(V, F1)
     with pytest.raises(MeshError) as ei:
-        validate(V, F1)
+        validate(V, F1, as_is=True)
     assert ei.value.code == "degenerate-faces" and ei.value.extra["count"] == 2
 
 
 def test_duplicate_faces():
     mesh = grid(12)
     F = np.vstack([mesh.faces, mesh.faces[3][[1, 2, 0]]])  # same vertex set, rotated
+    validate(mesh.vertices, F)
     with pytest.raises(MeshError) as ei:
-        validate(mesh.vertices, F)
+        validate(mesh.vertices, F, as_is=True)
     assert error_code(ei) == "duplicate-faces"
-    validate(mesh.vertices, F, MeshLimits(degenerate_tolerance=0.01))
+    validate(mesh.vertices, F, MeshLimits(degenerate_tolerance=0.01), as_is=True)
 
 
 def test_coordinates_beyond_the_magnitude_limit_are_refused():
