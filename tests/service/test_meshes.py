@@ -213,3 +213,64 @@ def test_concurrent_identical_uploads_get_exactly_one_201(client, tmp_path) -> N
     with ThreadPoolExecutor(16) as pool:
         codes = list(pool.map(up, range(50)))
     assert sorted(set(codes)) == [200, 201] and codes.count(201) == 1, (codes, last)
+
+
+# ------------------------------------------------------------ repair on the way in
+
+
+def _repair_case(name: str) -> tuple[bytes, str, Mesh]:
+    from lineup import cars
+    from lineup.meshio import messy
+
+    suv = cars.car("suv")
+    if name == "decimated":
+        return export_mesh(messy.decimated(suv, 0.5), "obj"), "car.obj", suv
+    if name == "soup":  # the test service caps uploads at 20k vertices: a small shell
+        ball = _family_mesh(2)
+        return export_mesh(ball, "stl"), "ball.stl", ball
+    return obj_bytes(suv), "car.obj", suv
+
+
+def test_a_decimated_car_is_accepted_with_its_repair_report(client) -> None:
+    """Issue 19: fast_simplification's near-zero-area triangles are repaired on use,
+    not refused; the record stores the mesh as uploaded and says what the repair does."""
+    data, fname, _ = _repair_case("decimated")
+    uploaded = load_mesh(data, "obj")
+    r = upload(client, A, data, fname)
+    assert r.status_code == 201, r.text
+    body = r.json()
+    rep = body["repair"]
+    assert rep["applied"] is False and rep["degenerate_faces"] > 0
+    assert body["n_vertices"] == uploaded.n_vertices == rep["vertices_before"]
+    assert rep["vertices_after"] == uploaded.n_vertices - rep["welded_vertices"]
+    assert "not repaired" in rep["summary"]
+    # stored unchanged: the download keeps the uploaded vertices in their order
+    got = load_mesh(client.get(f"/v1/meshes/{body['id']}/download?format=ply",
+                               headers=A).content, "ply")
+    assert np.allclose(got.vertices, uploaded.vertices, rtol=0, atol=1e-6)  # float32 PLY
+
+
+def test_an_stl_soup_reports_the_weld_back_to_one_shell(client) -> None:
+    data, fname, ball = _repair_case("soup")
+    r = upload(client, A, data, fname)
+    assert r.status_code == 201, r.text
+    body = r.json()
+    rep = body["repair"]
+    assert body["n_vertices"] == 3 * ball.n_faces  # as uploaded
+    assert rep["vertices_after"] == ball.n_vertices and rep["components_after"] == 1
+    assert rep["watertight_after"] is True and rep["watertight_before"] is False
+    assert body["components"] == ball.n_faces
+
+
+def test_a_clean_upload_has_nothing_to_repair_and_bad_ones_stay_4xx(client) -> None:
+    from lineup import cars
+    from lineup.meshio import messy
+
+    data, fname, _ = _repair_case("clean")
+    rep = upload(client, A, data, fname).json()["repair"]
+    assert rep["summary"].startswith("nothing to repair")
+    r = upload(client, A, messy.with_nan(cars.car("suv")), "nan.obj")
+    assert r.status_code == 422 and r.json()["code"] == "non-finite-vertices"
+    cloud = upload(client, A, obj_bytes(messy.triangle_cloud(200)), "cloud.obj")
+    assert cloud.status_code == 201, cloud.text
+    assert cloud.json()["repair"]["components_after"] == 200
