@@ -52,6 +52,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from scipy.sparse.csgraph import connected_components
 
 from .mesh import Mesh
+from .meshio.repair import repair_with_map
 from .progress import DetailedProgress
 from .spectral.laplacian import cotangent_stiffness, cotangents, mass_matrix
 
@@ -282,6 +283,10 @@ def cubic_stylize(
     report = progress or (lambda f, s, i: None)
     t0 = time.perf_counter()
     report(0.0, "prepare", {})
+    # the input stage (lineup.meshio.repair) on a copy; carried back onto the user's own
+    # vertices at the end (a soup's corners all move with their welded vertex)
+    user = mesh
+    mesh, repair, vmap = repair_with_map(user)
     V0 = np.asarray(mesh.vertices, dtype=np.float64)
     F = np.asarray(mesh.faces, dtype=np.int64)
     centre = V0.mean(axis=0)
@@ -318,8 +323,15 @@ def cubic_stylize(
     metrics: dict[str, Any] = quality_metrics(out.vertices, V0, F)
     metrics.update({"method": "cubic", "style": "cube", "cubeness_weight": p.cubeness,
                     "iterations": len(energies), "output_vertices": out.n_vertices,
-                    "output_faces": out.n_faces, "source_faces": mesh.n_faces,
-                    "seconds": time.perf_counter() - t0})
+                    "output_faces": out.n_faces, "source_faces": user.n_faces,
+                    "repair": repair.model_dump()})
+    if mesh is not user:
+        Vu = np.array(user.vertices)
+        kept = vmap >= 0
+        Vu[kept] = out.vertices[vmap[kept]]
+        out = user.with_vertices(Vu, out.name)
+        metrics.update(output_vertices=out.n_vertices, output_faces=out.n_faces)
+    metrics["seconds"] = time.perf_counter() - t0
     report(1.0, "done", {"seconds": metrics["seconds"]})
     return CubicResult(mesh=out, energies=energies, metrics=metrics)
 

@@ -262,3 +262,26 @@ def test_validate_as_is_keeps_the_old_refusal() -> None:
     with pytest.raises(MeshError) as ei:
         validate(bad.vertices, F, MeshLimits(), as_is=True)
     assert ei.value.code == "degenerate-faces"
+
+
+def test_cubic_stylization_of_a_soup_lands_on_the_soups_own_vertices() -> None:
+    """The input stage inside cubic stylization: a soup is stylized as the shell it
+    welds to and carried back (count and order of the soup's vertices)."""
+    from lineup.cubic import CubicParams, cubic_stylize
+
+    ball = messy.stl_soup(Mesh(*_icosphere(), "ball"))
+    shell, _ = repair_mesh(ball)
+    p = CubicParams(iterations=5)
+    soup_res = cubic_stylize(ball, p)
+    shell_res = cubic_stylize(shell, p)
+    assert soup_res.mesh.n_vertices == ball.n_vertices
+    assert soup_res.metrics["repair"]["welded_vertices"] > 0
+    _, _, vmap = repair_with_map(ball)
+    assert np.allclose(soup_res.mesh.vertices, shell_res.mesh.vertices[vmap], atol=1e-9)
+
+
+def _icosphere() -> tuple[np.ndarray, np.ndarray]:
+    import trimesh
+
+    s = trimesh.creation.icosphere(subdivisions=2)
+    return np.asarray(s.vertices), np.asarray(s.faces)
