@@ -32,6 +32,32 @@ def flipped(mesh: Mesh, fraction: float = 0.3, seed: int = 0) -> tuple[Mesh, np.
     return Mesh(mesh.vertices, F, f"{mesh.name}-flipped"), mask
 
 
+def panels(mesh: Mesh, pieces: int = 8, flip: tuple[int, ...] = (1, 4, 6)
+           ) -> tuple[Mesh, np.ndarray]:
+    """A per-panel export: the mesh cut into ``pieces`` slabs along its longest axis,
+    each with its own copy of its vertices (the cut edges duplicated), and the panels
+    ``flip`` facing inwards; and the mask of the flipped faces (in the output's order)."""
+    axis = int(np.argmax(np.ptp(mesh.vertices, axis=0)))
+    cz = mesh.vertices[mesh.faces].mean(axis=1)[:, axis]
+    edges = np.quantile(cz, np.linspace(0, 1, pieces + 1)[1:-1])
+    label = np.searchsorted(edges, cz)
+    Vs, Fs, masks, off = [], [], [], 0
+    for k in range(pieces):
+        Fk = mesh.faces[label == k]
+        used = np.unique(Fk)
+        remap = np.full(mesh.n_vertices, -1, dtype=np.int64)
+        remap[used] = np.arange(len(used))
+        Fk = remap[Fk]
+        if k in flip:
+            Fk = Fk[:, [0, 2, 1]]
+        Vs.append(mesh.vertices[used])
+        Fs.append(Fk + off)
+        masks.append(np.full(len(Fk), k in flip))
+        off += len(used)
+    return Mesh(np.concatenate(Vs), np.concatenate(Fs), f"{mesh.name}-panels"), \
+        np.concatenate(masks)
+
+
 def with_duplicates(mesh: Mesh, count: int = 50, seed: int = 0) -> Mesh:
     """``count`` faces appended again at the end, half of them rotated, half reversed."""
     rng = np.random.default_rng(seed)

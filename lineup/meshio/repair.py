@@ -56,6 +56,9 @@ __all__ = ["DEFAULT_TOLERANCE_REL", "RepairReport", "repair_mesh", "repair_summa
 #: Weld tolerance as a fraction of the bounding-box diagonal (see the module docstring).
 DEFAULT_TOLERANCE_REL = 1e-6
 
+#: Rounds of :func:`flip_slivers` at most.
+SLIVER_ROUNDS = 4
+
 
 class RepairReport(BaseModel):
     """What the input stage did to a mesh (or, with ``applied`` false, would do)."""
@@ -376,11 +379,16 @@ def repair_with_map(
     F2, sl2 = F1[keep], sliver[keep]
     # 3. orient, then the slivers
     F2, flipped = orient(V1, F2)
-    # one round: the faces a flip makes are kept as they are (a second round on them
+    # rounds over the slivers found, while they resolve (a flip can free a sliver whose
+    # neighbour was one); the faces a flip makes are kept as they are (re-testing them
     # made more slivers than it resolved on a decimated car: measured)
-    F2, done = flip_slivers(V1, F2, sl2)
-    n_resolved = int(done.sum())
-    sl2 &= ~done
+    n_resolved = 0
+    for _ in range(SLIVER_ROUNDS):
+        F2, done = flip_slivers(V1, F2, sl2)
+        n_resolved += int(done.sum())
+        sl2 &= ~done
+        if not done.any() or not sl2.any():
+            break
     F2 = F2[~sl2]
     # 4. unreferenced vertices
     used = np.zeros(len(V1), dtype=bool)

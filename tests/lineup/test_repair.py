@@ -285,3 +285,18 @@ def _icosphere() -> tuple[np.ndarray, np.ndarray]:
 
     s = trimesh.creation.icosphere(subdivisions=2)
     return np.asarray(s.vertices), np.asarray(s.faces)
+
+
+def test_panels_facing_inwards_weld_into_one_outward_shell(sedan: Mesh) -> None:
+    """A per-panel export (8 bodies, cut edges duplicated, 3 panels inwards): one
+    watertight component again, the source's vertices, every face outward."""
+    bad, flipped_mask = messy.panels(sedan, 8, flip=(1, 4, 6))
+    out, rep = repair_mesh(bad)
+    assert rep.components_before == 8 and rep.components_after == 1
+    assert out.n_vertices == sedan.n_vertices and rep.watertight_after
+    assert rep.flipped_faces == int(flipped_mask.sum())
+    # the same oriented triangles as the source, by position
+    key = {tuple(v): i for i, v in enumerate(sedan.vertices.tolist())}
+    to_src = np.array([key[tuple(v)] for v in out.vertices.tolist()])
+    got = {tuple(f) for f in _canonical(to_src[out.faces]).tolist()}
+    assert got == {tuple(f) for f in _canonical(sedan.faces).tolist()}
