@@ -11,9 +11,12 @@ one run:
               (with its counts) or refused, with the code
 ``s``         seconds of the repair (median of 3 runs)
 
+``--fit`` also fits the decimated Umetani cars (each onto the next car's connectivity):
+the fit's verdict, Chamfer / Hausdorff and the repair its report carries.
+
 Usage::
 
-    python bench/repair.py [--json docs/repair-bench.json]
+    python bench/repair.py [--fit] [--json docs/repair-bench.json]
 """
 
 from __future__ import annotations
@@ -153,6 +156,39 @@ def refusals() -> list[dict[str, Any]]:
     return rows
 
 
+def fits(n: int = 3) -> list[dict[str, Any]]:
+    """``--fit``: the decimated Umetani cars fitted onto the next car's connectivity
+    (prior: all six cars but the input, as in ``bench/fit.py``), through the input stage;
+    before this stage ``load_mesh`` refused each of them (``degenerate-faces``)."""
+    from lineup.errors import FitQualityError
+    from lineup.fit import fit_mesh
+
+    paths = sorted(UMETANI.glob("*.obj"))[:6]
+    family = [load_mesh(p) for p in paths]
+    rows = []
+    for i in range(min(n, len(family))):
+        src = messy.decimated(family[i], 0.45)
+        template = family[(i + 1) % len(family)]
+        prior = [m for j, m in enumerate(family) if j != i]
+        t0 = time.perf_counter()
+        try:
+            rep = fit_mesh(src, template, prior).report
+            verdict = "passed"
+        except FitQualityError as e:
+            rep, verdict = None, f"fit-quality-too-low: {e}"
+        row = {"case": f"Umetani {i} decimated 45 % -> {(i + 1) % len(family)}",
+               "before": _before(src), "after": verdict,
+               "seconds": round(time.perf_counter() - t0, 1)}
+        if rep is not None:
+            row.update({"chamfer_pct": round(100 * rep.chamfer, 3),
+                        "hausdorff_pct": round(100 * rep.hausdorff, 2),
+                        "flipped": rep.flipped_faces, "degenerate": rep.degenerate_faces,
+                        "repair": rep.repair["summary"]})
+        rows.append(row)
+        print(row, flush=True)
+    return rows
+
+
 def table(rows: list[dict[str, Any]]) -> str:
     head = ("| case | faces | before | after | s | welded | degenerate | sliver (flipped / "
             "dropped) | duplicate | unreferenced | flipped | components | watertight | "
@@ -173,14 +209,18 @@ def table(rows: list[dict[str, Any]]) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--fit", action="store_true",
+                    help="also fit the decimated Umetani cars (about 20-40 s each)")
     args = ap.parse_args(argv)
     rows = [run_case(*c) for c in cases()]
     print(table(rows))
     refused = refusals()
     for r in refused:
         print(f"- {r['case']}: {r['after']}")
+    fitted = fits() if args.fit else []
     if args.json:
-        args.json.write_text(json.dumps({"rows": rows, "refusals": refused}, indent=1))
+        args.json.write_text(json.dumps({"rows": rows, "refusals": refused, "fits": fitted},
+                                        indent=1))
     return 0
 
 

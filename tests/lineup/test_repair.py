@@ -300,3 +300,17 @@ def test_panels_facing_inwards_weld_into_one_outward_shell(sedan: Mesh) -> None:
     to_src = np.array([key[tuple(v)] for v in out.vertices.tolist()])
     got = {tuple(f) for f in _canonical(to_src[out.faces]).tolist()}
     assert got == {tuple(f) for f in _canonical(sedan.faces).tolist()}
+
+
+def test_a_triangle_cloud_ends_in_fit_quality_too_low() -> None:
+    """Issue 19: bad input (a cloud of disconnected triangles) through the fit ends in a
+    clear refusal with the report, its repair included -- not a crash."""
+    from lineup.errors import FitQualityError
+    from lineup.fit import fit_mesh
+
+    fam = cars.prototype_family()
+    with pytest.raises(FitQualityError) as ei:
+        fit_mesh(messy.triangle_cloud(300), fam["sedan"], list(fam.values()))
+    assert ei.value.code == "fit-quality-too-low"
+    rep = ei.value.extra["report"]["repair"]
+    assert rep["components_after"] == 300 and rep["applied"]
