@@ -274,3 +274,26 @@ def test_a_clean_upload_has_nothing_to_repair_and_bad_ones_stay_4xx(client) -> N
     cloud = upload(client, A, obj_bytes(messy.triangle_cloud(200)), "cloud.obj")
     assert cloud.status_code == 201, cloud.text
     assert cloud.json()["repair"]["components_after"] == 200
+
+
+def test_the_fit_job_repairs_the_upload_and_reports_it(client, worker, builtin_set) -> None:  # noqa: ANN001
+    """Stored as uploaded, repaired on use: the fit job's report carries the repair
+    the record announced (applied this time), and the fit passes."""
+    from lineup import cars
+    from lineup.meshio import messy
+    from tests.service.helpers import wait_job
+
+    data = export_mesh(messy.decimated(cars.car("rally"), 0.5), "obj")
+    rec = upload(client, A, data, "rally-decimated.obj").json()
+    announced = rec["repair"]
+    assert announced["applied"] is False and announced["degenerate_faces"] > 0
+    r = client.post(f"/v1/meshes/{rec['id']}/fit", json={"prototype_set": "builtin"},
+                    headers=A)
+    assert r.status_code == 202, r.text
+    job = wait_job(client, r.json()["id"], A, timeout=240)
+    assert job["status"] == "succeeded", job
+    done = job["result"]["extra"]["report"]["repair"]
+    assert done["applied"] is True
+    skip = {"applied", "summary", "seconds"}
+    assert {k: v for k, v in done.items() if k not in skip} == \
+        {k: v for k, v in announced.items() if k not in skip}
