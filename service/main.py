@@ -48,7 +48,8 @@ from service.core.middleware import (
     RequestContextMiddleware,
 )
 from service.core.problems import PROBLEM_MEDIA_TYPE, Problem, install_problem_handlers
-from service.core.security import KeyRing
+from service.core.security import Authenticator, KeyRing
+from service.core.tokens import TokenVerifier
 from service.docs_mount import mount_docs
 from service.studio_mount import mount_studio
 
@@ -64,6 +65,9 @@ time from cached eigenbases.
 
 **Authentication**: `Authorization: Bearer <API key>`; every key belongs to one
 tenant, and a tenant never sees another tenant's meshes or jobs (they are 404).
+OAuth2 / OIDC access tokens (JWTs) of the issuers the operator configured go in the same
+header: a claim names the tenant, and the scopes `lineup:read` (GET) and
+`lineup:write` (POST, DELETE) say what the token may do.
 
 **Errors** are RFC 9457 `application/problem+json` documents with a stable `code`.
 
@@ -89,12 +93,15 @@ def create_app(
     r = redis if redis is not None else runtime.redis_client(s.redis_url)
     st = store if store is not None else runtime.artifact_store(s.store_location)
     keyring = KeyRing(s.api_key_map())
-    if not len(keyring):
-        log.warning("no API keys configured (LINEUP_API_KEYS / LINEUP_API_KEYS_FILE): "
-                    "every /v1 request will be refused")
+    tokens = TokenVerifier(s.oauth_issuer_list)  # a JWKS file is read (and checked) here
+    if not len(keyring) and not len(tokens):
+        log.warning("no API keys (LINEUP_API_KEYS / LINEUP_API_KEYS_FILE) and no token "
+                    "issuers (LINEUP_OAUTH_ISSUERS) configured: every /v1 request will be "
+                    "refused")
     ctx = AppContext(
         settings=s,
         keyring=keyring,
+        auth=Authenticator(keyring, tokens),
         redis=r,
         jobs=JobStore(r, s.namespace, ttl_seconds=s.result_ttl_seconds),
         store=st,
@@ -158,31 +165,6 @@ def create_app(
     return app
 
 
-def _document_stylize_params(schemas: dict[str, Any]) -> None:
-    """Show the fields of StylizeParams as the schema of ``StylizationCreate.overrides``.
-
-    The request model keeps ``overrides`` a plain object so the API does not import
-    torch at start-up; the document still says exactly which fields are accepted.
-    """
-    try:
-        from lineup.neural.stylize import StylizeParams  # lazy: torch (~3 s), only for the spec
-    except ImportError:  # pragma: no cover - neural part absent
-        return
-    sp = StylizeParams.model_json_schema(ref_template="#/components/schemas/{model}")
-    for name, sub in sp.pop("$defs", {}).items():
-        schemas.setdefault(name, sub)
-    sp["title"] = "StylizeParams"
-    sp["description"] = (
-        "Overrides of the neural stylization (lineup.neural.stylize.StylizeParams); every "
-        "field is optional and defaults to the paper's value."
-    )
-    sp.pop("required", None)
-    schemas["StylizeParams"] = sp
-    create = schemas.get("StylizationCreate", {}).get("properties", {})
-    if "overrides" in create:
-        create["overrides"] = {"$ref": "#/components/schemas/StylizeParams"}
-
-
 def _openapi(app: FastAPI) -> dict[str, Any]:
     """The OpenAPI document, with every error documented as problem+json."""
     if app.openapi_schema:
@@ -217,6 +199,5 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
                     r["content"] = {PROBLEM_MEDIA_TYPE: problem_content[PROBLEM_MEDIA_TYPE]}
     for name in ("HTTPValidationError", "ValidationError"):
         schemas.pop(name, None)
-    _document_stylize_params(schemas)
     app.openapi_schema = doc
     return doc

@@ -4,37 +4,9 @@ Plain pydantic models and the small functions that name them (ids, hashes, the q
 lane of a kind); no Redis here, so the API's models and the views can use them
 without a connection.
 
-What a job carries (the contract between the API, which builds records, and the
-workers, which run them). ``inputs`` hold artifact-store keys
-(:func:`lineup.store.mesh_key`), ``params`` the normalized user parameters:
-
-=================  ==============================================  ===========================
-kind               inputs                                          params
-=================  ==============================================  ===========================
-``lineup``         ``style``: key; ``prototypes``: {name: key}      ``weights`` (MixWeights
-                                                                   dict), ``method``,
-                                                                   ``solver``, ``prototype_set``
-``mix``            ``content``: key; ``style``: key                ``weights``, ``basis``,
-                                                                   ``solver``
-``basis``          ``mesh``: key                                   ``k``, ``laplacian``, ``mass``
-``prototype-set``  ``members``: {name: key}                        ``set`` (name), ``k``,
-                                                                   ``laplacian``, ``mass``
-``stylization``    ``content``: {name: key}; ``style``: key|None   ``style`` (cube|... or
-                                                                   "mesh"), ``method``
-                                                                   (neural|cubic) + the
-                                                                   StylizeParams or
-                                                                   CubicParams fields set
-``fit``            ``mesh``: key; ``template``: key;               FitParams fields,
-                   ``prototypes``: {name: key}                     ``mesh_id``,
-                                                                   ``prototype_set``,
-                                                                   ``template`` (member name)
-``sleep``          (test only)                                     ``seconds``, ``fail``
-=================  ==============================================  ===========================
-
-``result`` of a succeeded job: ``glb`` (key of the whole result), ``members``
-({name: key of that member's GLB}), and extras (``metrics``, ``losses``, ``basis``;
-a fit: ``mesh_id`` of the fitted mesh and ``report``; a line-up or mix whose style was
-fitted first (``params["fit"] == "auto"``): ``fit_report``).
+What a job carries: ``inputs`` hold artifact-store keys (:func:`lineup.store.mesh_key`),
+``params`` and ``result`` the typed models of its kind in :mod:`jobs.contract` (stored
+here as their JSON dicts, so the store needs neither the models nor their imports).
 """
 
 from __future__ import annotations
@@ -48,8 +20,6 @@ from enum import StrEnum
 from typing import Any, Literal
 
 from pydantic import BaseModel, Field
-
-JobKind = Literal["lineup", "mix", "basis", "prototype-set", "stylization", "fit", "sleep"]
 
 #: The tenant that owns the built-in meshes and prototype set; readable by every tenant.
 BUILTIN_TENANT = "_builtin"
@@ -122,7 +92,9 @@ class JobRecord(BaseModel):
 
     id: str = Field(default_factory=new_job_id)
     tenant: str
-    kind: JobKind
+    #: a kind of the job contract (jobs.contract.job_kinds(): the registry checks it,
+    #: so the store needs no list of kinds, test kinds included)
+    kind: str
     status: JobStatus = JobStatus.queued
     progress: float = Field(0.0, ge=0.0, le=1.0)
     stage: str = "queued"
