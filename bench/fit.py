@@ -25,6 +25,13 @@ fidelity = Chamfer(mix(B, fitted), mix(B, truth)) / Chamfer(B, mix(B, truth)) fo
 paper's spectral mix (own bases, bands [0, 100) / [100, 3000), fast route): 0 = the
 style fully carried, 1 = none of it.
 
+``--messy`` runs issue 19's CAD-like cases instead (:data:`CAD`, :data:`CAD_HOLES`:
+panels with gaps, two facing inwards, interior parts and inner walls, holes, mm or
+inches, Z or X up); the Chamfer column is then to the *outer* surface (the input
+without the interior it was given), and the last columns say what the fit set aside,
+and which share of the known interior faces it set aside and of the outer faces it
+kept. ``--outer`` picks the outer-skin method (``lineup.fit.outer``) to compare them.
+
 ``--large`` adds the timing/memory case: A subdivided twice (~98k vertices, ~197k
 faces) fitted in a fresh process, with its peak resident memory. ``--no-cage`` runs
 ``ours`` without the cage prior (``lineup.fit.pipeline.CAGE_PRIOR = False``), the
@@ -36,6 +43,7 @@ with its corners fitted by ICP (``CAGE_CORNERS = False``) instead of read off th
 Usage::
 
     python bench/fit.py --quick            # 1 Umetani + 1 built-in case
+    python bench/fit.py --messy --methods ours [--outer visibility] [--umetani 0,3]
     python bench/fit.py [--large] [--no-cage] [--fitted-corners] [--no-lines]
         [--json docs/fit-bench.json]
 """
@@ -58,16 +66,24 @@ sys.path.insert(0, str(REPO))
 
 from lineup import cars  # noqa: E402
 from lineup.fit import fit_mesh, pipeline, synthetic  # noqa: E402
+from lineup.fit.outer import outer_skin  # noqa: E402
 from lineup.fit.quality import surface_distances  # noqa: E402
 from lineup.fit.surface import Surface, face_normals  # noqa: E402
 from lineup.mesh import Mesh  # noqa: E402
 from lineup.meshio import load_mesh  # noqa: E402
+from lineup.meshio.repair import repair_with_maps  # noqa: E402
 from lineup.spectral.mixing import mix  # noqa: E402
 
 SHARED = Path(os.environ.get("LINEUP_SHARED_DIR", REPO.parent / "shared"))
 UMETANI = SHARED / "data" / "umetani_cars_xuyanwen2012"
 RECIPE = "subdivide,decimate:0.3,shuffle,zup_mm"
 HARD = "split,holes,noise:0.0005,shuffle,zup_mm"
+#: issue 19's CAD-like export: panels with gaps (two facing inwards), decimated to
+#: ~30k triangles, seats, bench, engine block, dashboard and inner side walls inside
+CAD = "subdivide,subdivide,gaps,decimate:0.15,interior,shuffle,zup_mm"
+#: the same with holes, in inches, X up
+CAD_HOLES = "subdivide,subdivide,gaps,holes:4,decimate:0.15,interior,shuffle,xup_inch"
+OUTER_METHODS = ("shrinkwrap", "visibility", "winding", "largest", "none")
 METHODS = ("ours", "amberg", "sumner", "closest")
 
 
@@ -76,6 +92,22 @@ def umetani() -> list[Mesh]:
     if len(paths) < 3:
         sys.exit(f"Umetani cars not found in {UMETANI} (set LINEUP_SHARED_DIR)")
     return [load_mesh(p) for p in paths]
+
+
+def messy_cases(picks: list[int] | None) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
+    """Issue 19's CAD-like cases (``--messy``): every pick with :data:`CAD`, the first
+    two with :data:`CAD_HOLES` too."""
+    ms = umetani()
+    picks = picks if picks is not None else list(range(len(ms)))
+    out = []
+    for k, a in enumerate(picks):
+        b = (a + 1) % len(ms)
+        prior = [m for i, m in enumerate(ms) if i != a]
+        out.append((f"cad {a}->{b}", synthetic.remesh(ms[a], CAD), ms[b], prior))
+        if k < 2:
+            out.append((f"cad+holes,inch,x-up {a}->{b}", synthetic.remesh(ms[a], CAD_HOLES),
+                        ms[b], prior))
+    return out
 
 
 def cases(
@@ -158,7 +190,14 @@ def evaluate(
     truth = sim.apply(case.truth)
     diag = float(np.linalg.norm(np.ptp(truth, axis=0)))
     aligned = Mesh(sim.apply(case.vertices), case.faces, "input")
-    full = Surface(aligned.vertices, aligned.faces)
+    # the truth's outer surface: the input without the interior parts it was given
+    skin = case.faces if case.interior is None else case.faces[~case.interior]
+    full = Surface(aligned.vertices, skin)
+    outer = outer_columns(case, ours.report.interior)
+    # which way is out: the member's own surface where the case kept it (an input
+    # with panels facing inwards has them the wrong way round itself)
+    messy = case.interior is not None or "bodies" in case.metadata
+    normals = Surface(truth, case.shell_faces) if messy else full
     _, a_true = face_normals(truth, template.faces)
 
     def inverted(X: np.ndarray) -> int:
@@ -167,8 +206,8 @@ def evaluate(
         # point on the other side of the edge, but not all of them
         F = template.faces
         n, _ = face_normals(X, F)
-        _, _, n_c = full.closest(X[F].mean(axis=1))
-        _, _, n_v = full.closest(X)
+        _, _, n_c = normals.closest(X[F].mean(axis=1))
+        _, _, n_v = normals.closest(X)
         against = np.einsum("ij,ij->i", n, n_c) < 0
         for k in range(3):
             against &= np.einsum("ij,ij->i", n, n_v[F[:, k]]) < 0
@@ -193,6 +232,7 @@ def evaluate(
                 "corr_mean": float(e.mean()),
                 "corr_p95": float(np.percentile(e, 95)),
                 "chamfer": surface_distances(X, template.faces, full, 20_000)["chamfer"],
+                **outer,
                 "flipped": inverted(X),
                 "collapsed": int((a < 0.05 * a_true).sum()),
                 "seconds": secs,
@@ -206,17 +246,38 @@ def evaluate(
     return rows
 
 
+def outer_columns(case: synthetic.Case, interior: dict) -> dict:
+    """What the fit set aside (its report) and, where the case knows its interior
+    faces, the share of them set aside and of the outer faces kept (the outer-skin
+    stage run again on the repaired input, with the repair's face map)."""
+    cols = {"set_aside": interior.get("interior_faces", 0),
+            "set_aside_area": interior.get("interior_area_fraction", 0.0),
+            "outer_method": interior.get("method", "")}
+    if case.interior is None:
+        return cols
+    repaired, _, _, fmap = repair_with_maps(case.mesh)
+    truth = case.interior[fmap]
+    skin = outer_skin(repaired.vertices, repaired.faces, pipeline.OUTER_METHOD)
+    cols["interior_set_aside"] = float((~skin.outer[truth]).mean())
+    cols["outer_kept"] = float(skin.outer[~truth].mean())
+    return cols
+
+
 def _row(r: dict) -> str:
+    extra = (f" {100 * r['interior_set_aside']:5.1f} | {100 * r['outer_kept']:5.1f} |"
+             if "interior_set_aside" in r else "  - | - |")
     return (
         f"| {r['case']:<48} | {r['method']:<7} | {100 * r['corr_mean']:6.2f} | "
         f"{100 * r['corr_p95']:6.2f} | {100 * r['chamfer']:6.3f} | {r['flipped']:5d} | "
-        f"{r['collapsed']:5d} | {r['seconds']:6.1f} | {r['fidelity']:5.2f} |"
+        f"{r['collapsed']:5d} | {r['seconds']:6.1f} | {r['fidelity']:5.2f} | "
+        f"{r['set_aside']:5d} ({100 * r['set_aside_area']:4.1f} %) |" + extra
     )
 
 
 HEADER = (
-    "| case | method | corr mean % | corr p95 % | Chamfer % | inverted | collapsed | "
-    "s | style fidelity |\n|---|---|---:|---:|---:|---:|---:|---:|---:|"
+    "| case | method | corr mean % | corr p95 % | Chamfer to outer % | inverted | "
+    "collapsed | s | style fidelity | set aside (area) | interior set aside % | "
+    "outer kept % |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
 )
 
 
@@ -294,7 +355,12 @@ def main() -> None:
     ap.add_argument(
         "--no-lines", action="store_true", help="no final move along the vertex lines"
     )
+    ap.add_argument("--messy", action="store_true",
+                    help="issue 19's CAD-like cases (panels, gaps, interior, holes, units)")
+    ap.add_argument("--outer", default=pipeline.OUTER_METHOD, choices=OUTER_METHODS,
+                    help="how the outer skin is found (lineup.fit.outer)")
     args = ap.parse_args()
+    pipeline.OUTER_METHOD = args.outer
     pipeline.CAGE_PRIOR = not args.no_cage
     pipeline.CAGE_CORNERS = not args.fitted_corners
     pipeline.CAGE_LINES = not args.no_lines
@@ -303,7 +369,8 @@ def main() -> None:
     rows = []
     picks = [int(x) for x in args.umetani.split(",")] if args.umetani else None
     styles = args.styles.split(",") if args.styles else None
-    for label, case, template, prior in cases(args.quick, picks, styles):
+    todo = messy_cases(picks) if args.messy else cases(args.quick, picks, styles)
+    for label, case, template, prior in todo:
         rows += evaluate(label, case, template, prior, methods)
     print(summary(rows))
     result: dict = {
@@ -311,6 +378,7 @@ def main() -> None:
         "cage_prior": pipeline.CAGE_PRIOR,
         "cage_corners": "support points" if pipeline.CAGE_CORNERS else "fitted",
         "cage_lines": pipeline.CAGE_LINES,
+        "outer_method": pipeline.OUTER_METHOD,
     }
     if args.large:
         big = large_case()

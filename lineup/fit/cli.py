@@ -75,6 +75,8 @@ def run_fit(style: Mesh, template: Mesh, prototypes: list[Mesh], params: dict[st
         result = fit_mesh(style, template, prototypes, params, progress=cb)
     if not quiet and result.report.repair:
         print(f"{style.name}: {result.report.repair['summary']}", file=sys.stderr)
+    if not quiet and result.report.interior.get("interior_faces"):
+        print(f"{style.name}: {result.report.interior['summary']}", file=sys.stderr)
     return result
 
 

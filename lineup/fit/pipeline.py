@@ -34,16 +34,17 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ..errors import TopologyMismatchError
 from ..mesh import Mesh
-from ..meshio.repair import RepairReport, repair_mesh
+from ..meshio.repair import RepairReport, repair_with_maps
 from ..progress import Progress
 from . import frame, landmarks
 from .cage import CageModel, VertexLines, along_lines, fit_cage, support_points
 from .frame import Axis, Similarity, Unit
 from .morph import MorphableModel, fit_morph, fit_nearest_member
 from .nonrigid import refine
+from .outer import OuterMethod, OuterReport, body_labels, outer_skin
 from .project import project, untangle
 from .quality import FitReport, face_checks, judge, raise_if_bad, surface_distances
-from .surface import FIT_MAX_FACES, Surface, decimated
+from .surface import FIT_MAX_FACES, Surface, decimated, used_part
 
 #: Weights of landmark pulls relative to the mean per-vertex data weight.
 AUTO_LANDMARK_WEIGHT = 5.0
@@ -63,8 +64,12 @@ CAGE_CORNERS = True
 #: docs/fit.md). ``bench/fit.py --no-lines`` turns it off.
 CAGE_LINES = True
 
+#: How the outer skin, the fit's target, is found (:mod:`.outer`; docs/fit.md).
+#: ``bench/fit.py --outer`` changes it to measure the alternatives in one run.
+OUTER_METHOD: OuterMethod = "shrinkwrap"
+
 #: Changes whenever the same input gives another fit (part of the cache key).
-ALGORITHM = 4
+ALGORITHM = 5
 
 
 class FitParams(BaseModel):
@@ -252,30 +257,36 @@ class _Clock:
 
 @dataclass(frozen=True)
 class FitInput:
-    """The input as repaired ``(V, F)``, its decimated fitting copy and samples, and the
-    input stage's report (:func:`lineup.meshio.repair_mesh`)."""
+    """The input's outer skin as repaired ``(V, F)``, its decimated fitting copy and
+    samples, the input stage's report (:func:`lineup.meshio.repair_mesh`) and the outer
+    skin's (:func:`.outer.outer_skin`: what was set aside as interior)."""
 
     V: np.ndarray
     F: np.ndarray
     fit: Surface
     samples: np.ndarray
     repair: RepairReport
+    outer: OuterReport | None = None
 
 
 def prepare_input(mesh: Mesh, p: FitParams) -> FitInput:
     """The input stage (:mod:`lineup.meshio.repair`: weld, drop what has no area and
-    what no face uses, orient), then a decimated copy for fitting.
+    what no face uses, orient), the outer skin (:mod:`.outer`: interior parts set
+    aside, outer panels turned outwards), then a decimated copy for fitting.
 
     Raises
     ------
     MeshError
         ``non-finite-vertices``, or ``degenerate-faces`` (zero extent, no face with area).
     """
-    repaired, repair = repair_mesh(mesh)
-    V, F = repaired.vertices, repaired.faces
+    repaired, repair, _, face_map = repair_with_maps(mesh)
+    named = body_labels(mesh.metadata, mesh.n_faces)
+    bodies, names = (named[0][face_map], named[1]) if named else (None, None)
+    skin = outer_skin(repaired.vertices, repaired.faces, OUTER_METHOD, bodies, names)
+    V, F = used_part(repaired.vertices, skin.faces[skin.outer])
     fit_src = decimated(V, F, p.max_fit_faces)
     P0, _ = fit_src.sample(p.samples)
-    return FitInput(V, F, fit_src, P0, repair)
+    return FitInput(V, F, fit_src, P0, repair, skin.report)
 
 
 @dataclass(frozen=True)
@@ -503,6 +514,7 @@ def fit_report(
             template_vertices=template.n_vertices,
             seconds=seconds,
             repair=src.repair.model_dump(),
+            interior=src.outer.model_dump() if src.outer else {},
             prior={
                 "members": len(pr.model.members),
                 "modes": pr.model.k,

@@ -72,6 +72,10 @@ class FitReport:
     #: the input stage's :class:`lineup.meshio.RepairReport` (what was welded, dropped,
     #: flipped before fitting)
     repair: dict[str, Any] = field(default_factory=dict)
+    #: the outer skin's :class:`lineup.fit.outer.OuterReport`: the faces (and their
+    #: share of the area) set aside as interior, per body where the input names them;
+    #: every distance above is measured against the outer skin
+    interior: dict[str, Any] = field(default_factory=dict)
     passed: bool = True
     reasons: list[str] = field(default_factory=list)
 

@@ -15,8 +15,9 @@ components), ``holes`` (remove faces round random points), ``noise`` (normal jit
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
@@ -36,15 +37,26 @@ class Case:
     vertices: np.ndarray
     faces: np.ndarray
     truth: np.ndarray
+    #: the member's own faces: ``(truth, shell_faces)`` is the clean outer surface
+    shell_faces: np.ndarray | None = None
+    #: faces added as interior (``interior``); None: none
+    interior: np.ndarray | None = None
+    metadata: dict = field(default_factory=dict)
 
     @property
     def mesh(self) -> Mesh:
-        return Mesh(self.vertices, self.faces, self.name)
+        return Mesh(self.vertices, self.faces, self.name, dict(self.metadata))
+
+    def again(self, V: np.ndarray, F: np.ndarray, **kw: object) -> Case:
+        """A new triangulation of the same case (the interior parts must come last)."""
+        if self.interior is not None and F is not self.faces:
+            raise ValueError("add interior parts after every operator that changes faces")
+        return dataclasses.replace(self, vertices=V, faces=F, **kw)
 
 
 def subdivide(c: Case) -> Case:
     V, F = trimesh.remesh.subdivide(c.vertices, c.faces)
-    return Case(c.name, V, F, c.truth)
+    return c.again(V, F, metadata={})
 
 
 def decimate(c: Case, fraction: float = 0.5) -> Case:
@@ -53,7 +65,7 @@ def decimate(c: Case, fraction: float = 0.5) -> Case:
     V, F = fast_simplification.simplify(c.vertices.astype(np.float32),
                                         c.faces.astype(np.int32), 1.0 - fraction)
     V, F = used_part(np.asarray(V, np.float64), np.asarray(F, np.int64))
-    return Case(c.name, V, F, c.truth)
+    return c.again(V, F, metadata={})
 
 
 def flip_quads(c: Case, quads: np.ndarray) -> Case:
@@ -66,14 +78,14 @@ def shuffle(c: Case, seed: int = 0) -> Case:
     perm = np.random.default_rng(seed).permutation(len(c.vertices))
     inv = np.empty_like(perm)
     inv[perm] = np.arange(len(perm))
-    return Case(c.name, c.vertices[perm], inv[c.faces], c.truth)
+    return dataclasses.replace(c, vertices=c.vertices[perm], faces=inv[c.faces])
 
 
 def similarity(c: Case, R: np.ndarray, s: float, t: np.ndarray) -> Case:
     def f(P: np.ndarray) -> np.ndarray:
         return s * P @ R.T + t
 
-    return Case(c.name, f(c.vertices), c.faces, f(c.truth))
+    return dataclasses.replace(c, vertices=f(c.vertices), truth=f(c.truth))
 
 
 def zup_mm(c: Case) -> Case:
@@ -92,18 +104,18 @@ def split(c: Case, pieces: int = 3) -> Case:
         Vs.append(Vk)
         Fs.append(Fk + off)
         off += len(Vk)
-    return Case(c.name, np.concatenate(Vs), np.concatenate(Fs), c.truth)
+    return c.again(np.concatenate(Vs), np.concatenate(Fs), metadata={})
 
 
 def holes(c: Case, count: int = 5, radius: float = 0.02, seed: int = 0) -> Case:
     """Remove the faces within ``radius`` (fraction of the diagonal) of random vertices."""
     rng = np.random.default_rng(seed)
     diag = float(np.linalg.norm(np.ptp(c.vertices, axis=0)))
-    centres = c.vertices[rng.choice(len(c.vertices), count, replace=False)]
+    centres = c.vertices[rng.choice(len(c.vertices), int(count), replace=False)]
     mid = c.vertices[c.faces].mean(axis=1)
     d = np.min(np.linalg.norm(mid[:, None, :] - centres[None], axis=2), axis=1)
     V, F = used_part(c.vertices, c.faces[d > radius * diag])
-    return Case(c.name, V, F, c.truth)
+    return c.again(V, F, metadata={})
 
 
 def noise(c: Case, sigma: float = 0.001, seed: int = 0) -> Case:
@@ -112,19 +124,52 @@ def noise(c: Case, sigma: float = 0.001, seed: int = 0) -> Case:
     diag = float(np.linalg.norm(np.ptp(c.vertices, axis=0)))
     N = vertex_normals(c.vertices, c.faces)
     V = c.vertices + N * (rng.normal(0.0, sigma * diag, len(N)))[:, None]
-    return Case(c.name, V, c.faces, c.truth)
+    return dataclasses.replace(c, vertices=V)
+
+
+#: ``X-up, -y forward`` from the template frame, then inches.
+XUP_ROTATION = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])
+
+
+def xup_inch(c: Case) -> Case:
+    return similarity(c, XUP_ROTATION, 1.0 / 0.0254, np.array([-10.0, 300.0, 7.0]))
+
+
+def gaps(c: Case, pieces: float = 6) -> Case:
+    """A per-panel export (:func:`lineup.meshio.messy.gapped_panels`): ``pieces``
+    panels with a gap one face wide between neighbours, two of them facing inwards."""
+    from ..meshio.messy import gapped_panels
+
+    m, _ = gapped_panels(c.mesh, int(pieces))
+    return c.again(m.vertices, m.faces, metadata=m.metadata)
+
+
+def interior(c: Case, depth: float = 0.01) -> Case:
+    """Interior parts and inner walls ``depth`` x the diagonal behind the sides
+    (:func:`lineup.meshio.messy.interior_parts`, :func:`~lineup.meshio.messy.inner_walls`)
+    built inside the member's own surface; ``interior`` marks their faces."""
+    from ..meshio.messy import inner_walls, interior_parts, with_parts
+
+    if c.shell_faces is None:
+        raise ValueError("interior needs the member's surface (remesh keeps it)")
+    shell = Mesh(c.truth, c.shell_faces)
+    m, mask = with_parts(Mesh(c.vertices, c.faces, metadata=c.metadata),
+                         interior_parts(shell), inner_walls(shell, depth))
+    return dataclasses.replace(c, vertices=m.vertices, faces=m.faces, interior=mask,
+                               metadata=m.metadata)
 
 
 OPERATORS: dict[str, Callable[..., Case]] = {
     "subdivide": subdivide, "decimate": decimate, "shuffle": shuffle, "zup_mm": zup_mm,
-    "split": split, "holes": holes, "noise": noise,
+    "split": split, "holes": holes, "noise": noise, "xup_inch": xup_inch, "gaps": gaps,
+    "interior": interior,
 }
 
 
 def remesh(member: Mesh, recipe: str, name: str | None = None) -> Case:
     """Apply ``recipe`` (``"subdivide,decimate:0.4,shuffle,zup_mm"``) to ``member``."""
     c = Case(name or f"{member.name}[{recipe}]", np.array(member.vertices),
-             np.array(member.faces), np.array(member.vertices))
+             np.array(member.faces), np.array(member.vertices), np.array(member.faces))
     for step in filter(None, (s.strip() for s in recipe.split(","))):
         op, _, arg = step.partition(":")
         c = OPERATORS[op](c, float(arg)) if arg else OPERATORS[op](c)

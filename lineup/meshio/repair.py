@@ -51,7 +51,7 @@ from ..mesh import Mesh
 from .validation import ZERO_AREA_RELATIVE
 
 __all__ = ["DEFAULT_TOLERANCE_REL", "RepairReport", "repair_mesh", "repair_summary",
-           "repair_with_map"]
+           "repair_with_map", "repair_with_maps"]
 
 #: Weld tolerance as a fraction of the bounding-box diagonal (see the module docstring).
 DEFAULT_TOLERANCE_REL = 1e-6
@@ -348,6 +348,17 @@ def repair_with_map(
     vertex (-1 for an unreferenced one), so that a result computed on the repaired mesh
     can be carried back onto the input's own vertices (``V_in[k] = V_rep[map[k]]``).
     With ``keep_order`` (or nothing to repair) the map is the identity."""
+    out, report, vmap, _ = repair_with_maps(mesh, keep_order=keep_order,
+                                            tolerance_rel=tolerance_rel)
+    return out, report, vmap
+
+
+def repair_with_maps(
+    mesh: Mesh, *, keep_order: bool = False, tolerance_rel: float = DEFAULT_TOLERANCE_REL,
+) -> tuple[Mesh, RepairReport, np.ndarray, np.ndarray]:
+    """:func:`repair_with_map` and the face map ``(m',)``: the input face each repaired
+    face came from (in order; faces are dropped, never reordered), so that per-face
+    labels (the body a face belongs to) follow the repair."""
     t0 = time.perf_counter()
     V0, F0 = mesh.vertices, mesh.faces
     if not np.isfinite(V0).all():
@@ -411,10 +422,10 @@ def repair_with_map(
     )
     report.summary = repair_summary(report)
     if keep_order or not report.changed:
-        return mesh, report, np.arange(n0)
+        return mesh, report, np.arange(n0), np.arange(m0)
     out = Mesh(V3, F4, mesh.name, {**mesh.metadata, "repair": report.model_dump()})
     vmap = np.where(used[new], remap[new], -1)
-    return out, report, vmap
+    return out, report, vmap, np.flatnonzero(keep)[~sl2]
 
 
 def repair_summary(r: RepairReport) -> str:
