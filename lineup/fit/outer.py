@@ -8,25 +8,39 @@ finds the faces that can be seen from outside and sets the others aside:
 ``visibility`` (the default, :data:`DEFAULT_METHOD`)
     From each face's centre a ray along each of :data:`DIRECTIONS` directions (a
     Fibonacci sphere: about uniform over all directions, both sides of the face);
-    the face is *outer* when at least :data:`MIN_ESCAPES` of them leave the model
-    without hitting another face (libigl's AABB ray queries). The side the escaping
+    a face is *seen* when at least :data:`MIN_ESCAPES` of them leave the model
+    without hitting another face (libigl's AABB ray queries). A gap between panels or
+    a hole lets some rays out of the interior, so one more rule, per connected piece
+    of the input: a piece that sees out along less than :data:`MIN_OPENNESS` of the
+    directions (area-weighted; an outer panel sees about half the sphere, a seat
+    seen through a hole a few per cent) is set aside whole. The side the escaping
     rays leave from is the outside: each connected piece of outer faces is turned so
     that its normals point there (area-weighted vote), which mends panels facing
-    inwards whatever the repair could do (a panel cut from its neighbours by a gap is
-    an open component on its own, whose orientation no walk over edges can decide).
-    Needs no orientation, no closed surface; a gap or a hole lets rays in: an
-    interior part seen through one is visible and stays (how much: bench/fit.py).
+    inwards that no walk over edges can orient (a panel cut from its neighbours by a
+    gap is an open component of its own). Needs no orientation, no closed surface.
+``shrinkwrap``
+    A voxel closing and flood fill: the surface's voxels (:data:`SHRINKWRAP_RESOLUTION`
+    across the diagonal) dilated by :data:`SHRINKWRAP_CLOSING`, the outside flood
+    filled from the grid's corner and grown back; a face is outer when its centre
+    lies within :data:`SHRINKWRAP_BAND` voxels of it. Seals gaps up to about twice
+    the closing radius, but a hole wider than that lets the flood in, and a part
+    closer to the skin than the band stays.
 ``winding``
     The generalized winding number (Jacobson et al. 2013, libigl's fast version) at
     points just off both sides of each face centre: the face is outer when one side
     is outside (``|w| < 1/2``). Exact for closed, consistently oriented shells; a
-    panel facing inwards flips its own contribution, which is what the visibility
-    test does not need (measured against it in bench/fit.py).
+    panel facing inwards flips its own contribution.
 ``largest``
     The connected component with the most area (a naive baseline: a car cut into
     panels loses all but one).
 ``none``
     Everything is fitted (the route before issue 19).
+
+Measured against each other in ``bench/fit.py --messy --outer ...`` (docs/fit.md):
+on the CAD-like Umetani cases visibility and the shrink-wrap both set aside 99.7-99.9 %
+of the interior and keep 99.6-99.9 % of the skin; with holes the shrink-wrap's flood
+gets in (0.3 % set aside) where visibility still sets aside 99.7 %; the winding number
+sets aside 2-8 % (the panels facing inwards). Hence visibility.
 
 A single closed, watertight component can hide nothing (an interior part is another
 component, or the mesh intersects itself): it is taken whole without casting a ray
@@ -53,7 +67,7 @@ OuterMethod = Literal["visibility", "shrinkwrap", "winding", "largest", "none"]
 
 #: The default method of :func:`outer_skin` (the fit's is
 #: :data:`lineup.fit.pipeline.OUTER_METHOD`).
-DEFAULT_METHOD: OuterMethod = "shrinkwrap"
+DEFAULT_METHOD: OuterMethod = "visibility"
 
 #: Ray directions per face centre (both sides of the face together). On the six
 #: Umetani cars the least visible outer face (inside a wheel arch) sees 1-3 of 64.

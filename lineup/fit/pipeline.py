@@ -66,7 +66,7 @@ CAGE_LINES = True
 
 #: How the outer skin, the fit's target, is found (:mod:`.outer`; docs/fit.md).
 #: ``bench/fit.py --outer`` changes it to measure the alternatives in one run.
-OUTER_METHOD: OuterMethod = "shrinkwrap"
+OUTER_METHOD: OuterMethod = "visibility"
 
 #: Changes whenever the same input gives another fit (part of the cache key).
 ALGORITHM = 5

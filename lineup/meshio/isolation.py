@@ -29,7 +29,7 @@ import numpy as np
 from ..cad import CadParams, CadSupportMissingError
 from ..errors import MeshError, MeshTooLargeError
 from .limits import MeshLimits
-from .parse import read_arrays, tessellate_cad
+from .parse import read_with_bodies, tessellate_cad
 
 _log = logging.getLogger(__name__)
 
@@ -127,7 +127,7 @@ def child_main() -> None:
         if cad is not None:
             v, f, rep = tessellate_cad(data, ft, limits, cad)
         else:
-            (v, f), rep = read_arrays(data, ft, limits), None
+            v, f, rep = read_with_bodies(data, ft, limits)
         outcome: tuple[Any, ...] = ("ok", np.ascontiguousarray(v), np.ascontiguousarray(f),
                                     rep)
     except MemoryError:

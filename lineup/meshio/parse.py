@@ -53,6 +53,30 @@ def read_arrays(data: bytes, ft: str, limits: MeshLimits) -> tuple[np.ndarray, n
     return single_mesh(READERS[ft].read(data, limits.max_vertices, limits.max_faces))
 
 
+def read_with_bodies(data: bytes, ft: str, limits: MeshLimits
+                     ) -> tuple[np.ndarray, np.ndarray, dict[str, Any] | None]:
+    """:func:`read_arrays` and, for a file of several meshes (a glTF scene's nodes),
+    ``{"bodies": [{"name", "faces"}, ...]}``: each body's name (its node's, else its
+    mesh's) and triangle count in face order, so that a body's name survives into the
+    fit's report (:func:`lineup.fit.outer.body_labels`); None for a single mesh."""
+    loaded = READERS[ft].read(data, limits.max_vertices, limits.max_faces)
+    v, f = single_mesh(loaded)
+    return v, f, scene_bodies(loaded, len(f))
+
+
+def scene_bodies(loaded: Any, n_faces: int) -> dict[str, Any] | None:
+    """The bodies of a scene in :func:`single_mesh`'s order (None: one mesh, or the
+    counts do not add up to ``n_faces``)."""
+    if not isinstance(loaded, trimesh.Scene):
+        return None
+    geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
+    if len(geoms) < 2:
+        return None
+    runs = [{"name": str(g.metadata.get("node") or g.metadata.get("name") or f"body-{k}"),
+             "faces": int(len(g.faces))} for k, g in enumerate(geoms)]
+    return {"bodies": runs} if sum(r["faces"] for r in runs) == n_faces else None
+
+
 def tessellate_cad(data: bytes, ft: str, limits: MeshLimits, cad: CadParams
                    ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """STEP / IGES through :func:`lineup.cad.tessellate`, under the vertex and face caps."""

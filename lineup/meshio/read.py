@@ -20,7 +20,7 @@ from ..errors import MeshError
 from ..mesh import Mesh
 from .isolation import parse_isolated
 from .limits import DEFAULT_LIMITS, MeshLimits
-from .parse import preflight, read_arrays, read_checked, tessellate_cad
+from .parse import preflight, read_checked, read_with_bodies, tessellate_cad
 from .sniff import file_type as resolve_file_type
 from .sniff import is_cad
 from .validation import validate
@@ -45,7 +45,8 @@ def parse_any_bytes(
     cad: CadParams = DEFAULT_CAD,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any] | None]:
     """:func:`parse_mesh_bytes` that also reads STEP / IGES (:func:`lineup.cad.tessellate`)
-    and returns its report (None for mesh formats).
+    and returns its report; for mesh formats ``{"bodies": ...}`` where the file holds
+    several meshes (:func:`lineup.meshio.parse.read_with_bodies`), else None.
 
     A file whose content is STEP or IGES is read as CAD whatever its name says. CAD is
     *always* tessellated in the isolated child when ``limits.isolate_above_bytes`` is
@@ -61,7 +62,7 @@ def parse_any_bytes(
     preflight(data, ft, limits)  # here, before a child is started or anything allocated
     if limits.isolate_above_bytes is not None and len(data) > limits.isolate_above_bytes:
         return parse_isolated(data, ft, limits, None)
-    return (*read_arrays(data, ft, limits), None)
+    return read_with_bodies(data, ft, limits)
 
 
 def _read_source(source: str | Path | bytes, file_type: str | None
@@ -110,7 +111,15 @@ def load_mesh(
     vertices, faces, cad_report = parse_any_bytes(data, ft, limits, cad)
     validate(vertices, faces, limits)
     label = name or (stem if stem is not None else "mesh")
-    return Mesh(vertices, faces, label, {"cad": cad_report} if cad_report else {})
+    return Mesh(vertices, faces, label, report_metadata(cad_report))
+
+
+def report_metadata(report: dict[str, Any] | None) -> dict[str, Any]:
+    """The mesh's metadata from :func:`parse_any_bytes`' report: a scene's bodies
+    (``{"bodies": ...}``) as they are, a CAD tessellation's report under ``cad``."""
+    if not report:
+        return {}
+    return dict(report) if set(report) == {"bodies"} else {"cad": report}
 
 
 def load_scene_meshes(

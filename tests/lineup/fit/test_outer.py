@@ -109,3 +109,21 @@ def test_the_fit_is_fitted_to_the_outer_skin_and_reports_the_interior(boxed) -> 
         "body": 0, **{name: 192 for name in messy.INTERIOR_PARTS}}
     assert result.report.passed
     assert result.report.fit_faces == int((~interior).sum())
+
+
+def test_a_glb_scene_names_its_bodies_and_they_survive_into_the_outer_skin(car) -> None:
+    import trimesh
+
+    from lineup.meshio import load_mesh
+
+    engine = messy.interior_parts(car, ("engine",))
+    scene = trimesh.Scene()
+    scene.add_geometry(car.to_trimesh(), node_name="shell", geom_name="shell-mesh")
+    scene.add_geometry(engine.to_trimesh(), node_name="engine-block", geom_name="block")
+    mesh = load_mesh(scene.export(file_type="glb"), "glb")
+    runs = {r["name"]: r["faces"] for r in mesh.metadata["bodies"]}
+    assert runs == {"shell": car.n_faces, "engine-block": engine.n_faces}
+    skin = outer_skin(mesh.vertices, mesh.faces, "visibility",
+                      *body_labels(mesh.metadata, mesh.n_faces))
+    by_body = {b["body"]: b["interior_faces"] for b in skin.report.bodies}
+    assert by_body == {"shell": 0, "engine-block": engine.n_faces}
