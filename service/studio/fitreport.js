@@ -42,7 +42,27 @@ export function reportRows(r, params = null) {
     ['vertices', 'Vertices, input → fitted', `${r.input_vertices} → ${r.template_vertices}`],
     ['seconds', 'Time', secs.total !== undefined ? `${Number(secs.total).toFixed(1)} s` : '–'],
   ];
+  // the input stage (lineup.meshio.repair) and the outer skin (lineup.fit.outer): what
+  // was mended and what was set aside as interior before fitting
+  if (r.repair && r.repair.summary) rows.push(['repair', 'Repair', r.repair.summary]);
+  if (r.interior && r.interior.summary) {
+    rows.push(['interior', 'Interior set aside', interiorText(r.interior)]);
+  }
   return rows;
+}
+
+/**
+ * The outer skin's report in one line: faces and area share set aside, the bodies
+ * they came from (lineup.fit.outer.OuterReport).
+ * @param {object} o the report's ``interior``
+ * @returns {string}
+ */
+export function interiorText(o) {
+  if (!o.interior_faces) return `none (${o.summary})`;
+  const bodies = (o.bodies || []).filter((b) => b.interior_faces);
+  const from = bodies.length
+    ? `; from ${bodies.map((b) => `${b.body} ${b.interior_faces}/${b.faces}`).join(', ')}` : '';
+  return `${o.interior_faces} of ${o.faces} faces (${(100 * Number(o.interior_area_fraction)).toFixed(1)} % of the area)${from}`;
 }
 
 /**

@@ -6,6 +6,10 @@ import { $, announce, option, showProblem } from './dom.js';
 import { fitStatus, renderFitNote, selectedSet } from './fitstate.js';
 import { api, state } from './state.js';
 
+/** Whether an upload's repair report (lineup.meshio.RepairReport) names any problem. */
+export const repairNeeded = (r) => ['welded_vertices', 'degenerate_faces', 'sliver_faces',
+  'duplicate_faces', 'unreferenced_vertices', 'flipped_faces'].some((k) => Number(r[k]) > 0);
+
 export async function refreshMeshes() {
   const answer = await api.get('/v1/meshes', { limit: 500, builtin: true });
   state.meshes = itemsOf(answer, 'meshes');
@@ -27,6 +31,7 @@ function renderMeshes() {
     const name = document.createElement('td');
     name.textContent = m.builtin ? `${m.name} (built-in)` : m.name;
     name.title = m.fitted_from ? `${m.id}, fitted from ${m.fitted_from}` : m.id;
+    if (m.repair && repairNeeded(m.repair)) name.title += ` · ${m.repair.summary}`;
     // "will be fitted" / "fitted" against the selected set (fitstate.js fills it)
     const tag = document.createElement('span');
     tag.className = 'fit-tag';
@@ -85,7 +90,8 @@ async function uploadFiles(files) {
       const set = selectedSet();
       const fit = fitStatus(last, set) === 'will-be-fitted'
         ? ` Another connectivity than ${set.name}: it will be fitted.` : '';
-      announce(`Uploaded ${file.name}: ${last.n_vertices} vertices, topology ${last.topology_id}.${fit}`);
+      const repair = last.repair && repairNeeded(last.repair) ? ` ${last.repair.summary}.` : '';
+      announce(`Uploaded ${file.name}: ${last.n_vertices} vertices, topology ${last.topology_id}.${fit}${repair}`);
     } catch (err) {
       showProblem($('upload-error'), err);
       announce(`Upload of ${file.name} failed: ${err.message}`);

@@ -87,6 +87,11 @@ def _report() -> dict:
         fit_faces=14592,
         template_vertices=6082,
         seconds={"total": 9.276},
+        repair={"summary": "repaired: dropped 155 degenerate faces"},
+        interior={"summary": "outer skin (visibility): set aside 960 of 13120 faces",
+                  "faces": 13120, "interior_faces": 960, "interior_area_fraction": 0.0612,
+                  "bodies": [{"body": "shell", "faces": 12160, "interior_faces": 0},
+                             {"body": "engine", "faces": 960, "interior_faces": 960}]},
         passed=False,
         reasons=["prior_chamfer 0.0247 of the diagonal exceeds 0.0120"],
     ).to_dict()
@@ -256,6 +261,8 @@ def test_report_rows(out: dict) -> None:
     assert rows["translation"] == "0.250, -1.500, 3.000"
     assert rows["vertices"] == "7298 → 6082"
     assert rows["seconds"] == f"{r['seconds']['total']:.1f} s"
+    assert rows["repair"] == r["repair"]["summary"]
+    assert rows["interior"] == "960 of 13120 faces (6.1 % of the area); from engine 960/960"
 
 
 def _api_landmarks(text: str) -> tuple[bool, dict | None]:
