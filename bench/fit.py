@@ -237,6 +237,7 @@ def evaluate(
                 "collapsed": int((a < 0.05 * a_true).sum()),
                 "seconds": secs,
                 "fidelity": style_fidelity(template, X, truth),
+                "stages": ours.report.seconds,
                 "unit": ours.report.unit,
                 "up": ours.report.up_axis,
                 "forward": ours.report.forward_axis,

@@ -293,6 +293,8 @@ def outer_skin(V: np.ndarray, F: np.ndarray, method: OuterMethod = DEFAULT_METHO
         outer = _largest(V, F)
     else:
         raise ValueError(f"unknown outer-skin method {method!r}")
+    if not outer.any():  # nothing seen (cannot happen with rays): fit all of it
+        outer, faces = np.ones(len(F), dtype=bool), F
     _, area = face_normals(V, F)
     report = OuterReport(
         method=used, faces=len(F), interior_faces=int((~outer).sum()),
