@@ -484,6 +484,14 @@ def merge_vertices(
     Returns the merged vertices, the re-indexed triangles without the ones that
     collapsed onto a repeated vertex, and how many were dropped.
     """
+    vertices, faces, keep = merge_with_mask(points, triangles, radius)
+    return vertices, faces, int((~keep).sum())
+
+
+def merge_with_mask(
+    points: np.ndarray, triangles: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`merge_vertices` with the mask of the triangles kept (for the bodies)."""
     import scipy.sparse as sp  # lazy: only CAD input merges
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
@@ -502,7 +510,56 @@ def merge_vertices(
     keep = (
         (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
     )
-    return vertices, faces[keep], int((~keep).sum())
+    return vertices, faces[keep], keep
+
+
+def solid_runs(shape: Any) -> list[tuple[str, int]] | None:
+    """``(body name, triangulated B-rep faces)`` runs in the order
+    :func:`_face_triangulations` visits the faces: each face's solid (``solid k``, in
+    the order the solids are found) or ``faces in no solid``; None for one body."""
+    from OCP.BRep import BRep_Tool
+    from OCP.collections import IndexedMap_TopoDS_Shape_TopTools_ShapeMapHasher as ShapeMap
+    from OCP.TopAbs import TopAbs_FACE, TopAbs_SOLID
+    from OCP.TopExp import TopExp, TopExp_Explorer
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.TopoDS import TopoDS
+
+    maps = []
+    for solid in _shapes(shape, TopAbs_SOLID):
+        found = ShapeMap()
+        TopExp.MapShapes_s(solid, TopAbs_FACE, found)
+        maps.append(found)
+    runs: list[tuple[str, int]] = []
+    explorer = TopExp_Explorer(shape, TopAbs_FACE)
+    while explorer.More():
+        face = TopoDS.Face(explorer.Current())
+        explorer.Next()
+        tri = BRep_Tool.Triangulation_s(face, TopLoc_Location())
+        if tri is None or tri.NbTriangles() == 0:
+            continue  # as _face_triangulations: no triangles, no entry
+        owner = next((k for k, m in enumerate(maps) if m.Contains(face)), -1)
+        name = f"solid {owner + 1}" if owner >= 0 else "faces in no solid"
+        if runs and runs[-1][0] == name:
+            runs[-1] = (name, runs[-1][1] + 1)
+        else:
+            runs.append((name, 1))
+    return runs if len(runs) > 1 else None
+
+
+def body_runs(runs: list[tuple[str, int]] | None, faces: list[tuple[Any, Any, bool]],
+              keep: np.ndarray) -> list[dict[str, Any]] | None:
+    """The report's ``bodies``: ``{name, faces}`` runs of the merged mesh's triangles
+    in face order (:func:`lineup.fit.outer.body_labels` reads them), the triangles of
+    each body's B-rep faces less those the merge dropped."""
+    if runs is None:
+        return None
+    counts = np.array([tri.NbTriangles() for tri, _, _ in faces], dtype=np.int64)
+    out, face0, tri0 = [], 0, 0
+    for name, n in runs:
+        n_tri = int(counts[face0:face0 + n].sum())
+        out.append({"name": name, "faces": int(keep[tri0:tri0 + n_tri].sum())})
+        face0, tri0 = face0 + n, tri0 + n_tri
+    return out
 
 
 def tessellate(
@@ -560,10 +617,11 @@ def tessellate(
         t["mesh"] = time.perf_counter()
         solids = len(_shapes(shape, TopAbs_SOLID))
         shells = len(_shapes(shape, TopAbs_SHELL))
+        runs = solid_runs(shape)
         points, triangles = _arrays(faces)
-    vertices, tri_merged, dropped = merge_vertices(
-        points, triangles, MERGE_RELATIVE_TOLERANCE * diag
-    )
+    vertices, tri_merged, keep = merge_with_mask(points, triangles,
+                                                 MERGE_RELATIVE_TOLERANCE * diag)
+    dropped = int((~keep).sum())
     if len(vertices) > max_vertices:
         raise MeshTooLargeError(
             f"tessellating this {fmt.upper()} model makes {len(vertices)} vertices; the "
@@ -590,6 +648,7 @@ def tessellate(
         "dropped_triangles": dropped,
         "estimated_triangles": None if estimate is None else int(estimate[0]),
         "untriangulated_faces": missing,
+        "bodies": body_runs(runs, faces, keep),
         "seconds": _stage_seconds(t),
     }
     return vertices, tri_merged, report

@@ -116,10 +116,13 @@ def load_mesh(
 
 def report_metadata(report: dict[str, Any] | None) -> dict[str, Any]:
     """The mesh's metadata from :func:`parse_any_bytes`' report: a scene's bodies
-    (``{"bodies": ...}``) as they are, a CAD tessellation's report under ``cad``."""
+    (``{"bodies": ...}``) as they are, a CAD tessellation's report under ``cad`` (and
+    its solids' ``bodies`` beside it)."""
     if not report:
         return {}
-    return dict(report) if set(report) == {"bodies"} else {"cad": report}
+    if set(report) == {"bodies"}:
+        return dict(report)
+    return {"cad": report, **({"bodies": report["bodies"]} if report.get("bodies") else {})}
 
 
 def load_scene_meshes(

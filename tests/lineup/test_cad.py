@@ -147,6 +147,26 @@ def test_car_body_solids_components_and_report(car_step: Path) -> None:
     assert finer.metadata["cad"]["relative_tolerance"] == pytest.approx(2e-4)
 
 
+def test_the_solids_are_named_bodies_and_the_outer_skin_counts_them(car_step: Path) -> None:
+    """Every triangle's solid survives the merge (``bodies`` runs cover the faces in
+    order); the wheels, half inside the body, have their inner part set aside."""
+    from lineup.fit.outer import body_labels, outer_skin
+
+    mesh = load_mesh(car_step)
+    bodies = mesh.metadata["bodies"]
+    assert [b["name"] for b in bodies] == [f"solid {k}" for k in range(1, 6)]
+    assert sum(b["faces"] for b in bodies) == mesh.n_faces
+    assert mesh.metadata["cad"]["bodies"] == bodies
+    wheels = {b["faces"] for b in bodies[1:]}
+    assert len(wheels) == 1  # four identical cylinders
+    skin = outer_skin(mesh.vertices, mesh.faces, "visibility",
+                      *body_labels(mesh.metadata, mesh.n_faces))
+    by_body = {b["body"]: b["interior_faces"] for b in skin.report.bodies}
+    n_wheel = wheels.pop()
+    assert all(0 < by_body[f"solid {k}"] < n_wheel for k in range(2, 6))
+    assert len({by_body[f"solid {k}"] for k in range(2, 6)}) == 1
+
+
 def test_fine_tolerances_are_estimated_first_and_refused_early(car_step: Path) -> None:
     """The probe's estimate is at most PROBE_RATIO x the real count (each face's
     estimate is <= ratio x its coarse count <= ratio x its fine count), so a refusal on
