@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import os
 import re
 import tempfile
@@ -283,11 +284,18 @@ def mesh_key(geometry_hash: str) -> str:
 
 
 def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:
-    """Store the parsed mesh (float64 vertices, int64 faces, exact) and return its key."""
+    """Store the parsed mesh (float64 vertices, int64 faces, exact) and return its key.
+
+    An assembly's ``metadata["bodies"]`` (the body of every face, as runs: a glTF
+    scene's nodes, a STEP file's solids) is stored with it, so that a fit of the stored
+    mesh reports what it set aside per body (:mod:`lineup.fit.outer`)."""
     key = mesh_key(mesh.geometry_hash)
     if not store.exists(key):
         buf = io.BytesIO()
-        np.savez(buf, vertices=mesh.vertices, faces=mesh.faces, name=np.array(mesh.name))
+        extra = ({"bodies": np.array(json.dumps(mesh.metadata["bodies"]))}
+                 if mesh.metadata.get("bodies") else {})
+        np.savez(buf, vertices=mesh.vertices, faces=mesh.faces, name=np.array(mesh.name),
+                 **extra)
         store.put_bytes(key, buf.getvalue())
     return key
 
@@ -295,4 +303,5 @@ def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:
 def get_mesh(store: ArtifactStore, key: str) -> Mesh:
     """Load a mesh stored by :func:`put_mesh`; raises :class:`KeyError` if absent."""
     with np.load(io.BytesIO(store.get_bytes(key)), allow_pickle=False) as z:
-        return Mesh(z["vertices"], z["faces"], str(z["name"]))
+        meta = {"bodies": json.loads(str(z["bodies"]))} if "bodies" in z.files else {}
+        return Mesh(z["vertices"], z["faces"], str(z["name"]), meta)

@@ -57,6 +57,11 @@ def _contract(store: ArtifactStore) -> None:
     assert np.array_equal(back.vertices, mesh.vertices)
     assert np.array_equal(back.faces, mesh.faces)
     assert back.topology_id == mesh.topology_id and back.name == "tetra"
+    # an assembly's bodies travel with it (the fit of the stored mesh names them)
+    runs = [{"name": "door", "faces": 1}, {"name": "roof", "faces": 3}]
+    moved = Mesh(mesh.vertices + 1.0, mesh.faces, "tetra", {"bodies": runs})
+    assert get_mesh(store, put_mesh(store, moved)).metadata == {"bodies": runs}
+    assert back.metadata == {}
 
 
 @pytest.mark.parametrize(

@@ -297,3 +297,29 @@ def test_the_fit_job_repairs_the_upload_and_reports_it(client, worker, builtin_s
     skip = {"applied", "summary", "seconds"}
     assert {k: v for k, v in done.items() if k not in skip} == \
         {k: v for k, v in announced.items() if k not in skip}
+
+
+def test_a_glb_assembly_is_fitted_to_its_skin_and_the_report_names_its_bodies(
+        client, worker, builtin_set) -> None:  # noqa: ANN001
+    """A glTF scene of a car and an engine block inside it: one mesh record; the fit
+    job sets the block aside, all of it, and says so per node."""
+    from lineup import cars
+    from lineup.meshio import messy
+    from tests.service.helpers import wait_job
+
+    car = cars.car("rally")
+    engine = messy.interior_parts(car, ("engine",))
+    scene = trimesh.Scene()
+    scene.add_geometry(car.to_trimesh(), node_name="shell", geom_name="shell-mesh")
+    scene.add_geometry(engine.to_trimesh(), node_name="engine-block", geom_name="block")
+    rec = upload(client, A, scene.export(file_type="glb"), "assembly.glb").json()
+    assert rec["n_faces"] == car.n_faces + engine.n_faces
+    r = client.post(f"/v1/meshes/{rec['id']}/fit", json={"prototype_set": "builtin"},
+                    headers=A)
+    assert r.status_code == 202, r.text
+    job = wait_job(client, r.json()["id"], A, timeout=240)
+    assert job["status"] == "succeeded", job
+    interior = job["result"]["extra"]["report"]["interior"]
+    assert interior["interior_faces"] == engine.n_faces
+    assert {b["body"]: b["interior_faces"] for b in interior["bodies"]} == {
+        "shell": 0, "engine-block": engine.n_faces}
