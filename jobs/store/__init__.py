@@ -14,10 +14,13 @@ namespace and TTL), each a module of this package:
 ``models``          JobRecord, JobStatus, JobError, MeshRecord, PrototypeSetRecord, ids
 ``part``            the shared base: client, keys, TTL and the WATCH/MULTI loop
 ``lifecycle``       create, get, list, update (and the writes every change carries), delete
+``fair``            per-tenant pending jobs, the jobs in flight, the dispatch window
+``fairsets``        the writes that keep those sets in step with every record change
 ``transitions``     progress, running, succeeded / failed / canceled, re-queue, cancel
 ``idempotency``     ``Idempotency-Key`` -> job
 ``cache``           the computation cache's look-up; the bases each tenant prepared
 ``quotas``          a tenant's jobs in flight and their estimated seconds
+``storage``         a tenant's stored meshes and bytes, the storage quotas
 ``counters``        metrics counters and state counts shared by all processes
 ``catalogue``       mesh and prototype-set records
 ``leases``          the claim transaction, lease renewal and release, the keepers' sets
@@ -37,6 +40,7 @@ from __future__ import annotations
 from jobs.store.bookkeeping import Bookkeeping
 from jobs.store.cache import Cache
 from jobs.store.catalogue import Catalogue
+from jobs.store.fair import Fair
 from jobs.store.idempotency import Idempotency
 from jobs.store.keys import Keys
 from jobs.store.leases import Claim, ClaimOutcome, Leases
@@ -62,11 +66,12 @@ from jobs.store.models import (
 )
 from jobs.store.purge import Purge
 from jobs.store.quotas import Quotas
+from jobs.store.storage import Storage, StorageQuotaExceeded, mesh_charge
 from jobs.store.transitions import Transitions
 
 
 class JobStore(
-    Leases, Transitions, Cache, Quotas, Idempotency, Catalogue, Locks, Bookkeeping,
+    Fair, Leases, Transitions, Cache, Quotas, Storage, Idempotency, Catalogue, Locks, Bookkeeping,
     Migrations, Purge,
 ):
     """Job records and the catalogue in Redis under ``namespace`` (see the parts).
@@ -92,9 +97,11 @@ __all__ = [
     "Keys",
     "MeshRecord",
     "PrototypeSetRecord",
+    "StorageQuotaExceeded",
     "body_hash",
     "job_id_time",
     "lane",
+    "mesh_charge",
     "mesh_id_for",
     "new_job_id",
     "utcnow",
