@@ -25,10 +25,11 @@ fidelity = Chamfer(mix(B, fitted), mix(B, truth)) / Chamfer(B, mix(B, truth)) fo
 paper's spectral mix (own bases, bands [0, 100) / [100, 3000), fast route): 0 = the
 style fully carried, 1 = none of it.
 
-``--messy`` runs issue 19's CAD-like cases instead (:data:`CAD`, :data:`CAD_HOLES`:
-panels with gaps, two facing inwards, interior parts and inner walls, holes, mm or
-inches, Z or X up); the Chamfer column is then to the *outer* surface (the input
-without the interior it was given), and the last columns say what the fit set aside,
+``--messy`` runs issue 19's CAD-like cases instead (:data:`CAD`, :data:`CAD_HOLES`,
+:data:`CAD_SOUP`: panels with gaps, two facing inwards, interior parts and inner walls,
+holes, an STL soup, mm, inches or m, Z, X or Y up); the Chamfer column is then to the
+*outer* surface (the input without the interior it was given), and the last columns
+say what the fit set aside,
 and which share of the known interior faces it set aside and of the outer faces it
 kept. ``--outer`` picks the outer-skin method (``lineup.fit.outer``) to compare them.
 
@@ -83,6 +84,8 @@ HARD = "split,holes,noise:0.0005,shuffle,zup_mm"
 CAD = "subdivide,subdivide,gaps,decimate:0.15,interior,shuffle,zup_mm"
 #: the same with holes, in inches, X up
 CAD_HOLES = "subdivide,subdivide,gaps,holes:4,decimate:0.15,interior,shuffle,xup_inch"
+#: the same as an STL triangle soup, Y up facing -z, in metres
+CAD_SOUP = "subdivide,subdivide,gaps,decimate:0.15,interior,soup,shuffle,back_m"
 OUTER_METHODS = ("shrinkwrap", "visibility", "winding", "largest", "none")
 METHODS = ("ours", "amberg", "sumner", "closest")
 
@@ -96,7 +99,7 @@ def umetani() -> list[Mesh]:
 
 def messy_cases(picks: list[int] | None) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
     """Issue 19's CAD-like cases (``--messy``): every pick with :data:`CAD`, the first
-    two with :data:`CAD_HOLES` too."""
+    two with :data:`CAD_HOLES` too, the first with :data:`CAD_SOUP`."""
     ms = umetani()
     picks = picks if picks is not None else list(range(len(ms)))
     out = []
@@ -106,6 +109,9 @@ def messy_cases(picks: list[int] | None) -> list[tuple[str, synthetic.Case, Mesh
         out.append((f"cad {a}->{b}", synthetic.remesh(ms[a], CAD), ms[b], prior))
         if k < 2:
             out.append((f"cad+holes,inch,x-up {a}->{b}", synthetic.remesh(ms[a], CAD_HOLES),
+                        ms[b], prior))
+        if k == 0:
+            out.append((f"cad as STL soup,m,-z {a}->{b}", synthetic.remesh(ms[a], CAD_SOUP),
                         ms[b], prior))
     return out
 

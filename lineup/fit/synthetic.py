@@ -135,6 +135,20 @@ def xup_inch(c: Case) -> Case:
     return similarity(c, XUP_ROTATION, 1.0 / 0.0254, np.array([-10.0, 300.0, 7.0]))
 
 
+def back_m(c: Case) -> Case:
+    """Y up, facing -z (turned round), metres, moved."""
+    return similarity(c, np.diag([-1.0, 1.0, -1.0]), 1.0, np.array([0.4, 0.1, -2.0]))
+
+
+def soup(c: Case) -> Case:
+    """Written as binary STL and read back (:func:`lineup.meshio.messy.stl_soup`): three
+    float32 vertices per face, the faces (and an interior mask) in their order."""
+    from ..meshio.messy import stl_soup
+
+    m = stl_soup(Mesh(c.vertices, c.faces, c.name))
+    return dataclasses.replace(c, vertices=m.vertices, faces=m.faces)
+
+
 def gaps(c: Case, pieces: float = 6) -> Case:
     """A per-panel export (:func:`lineup.meshio.messy.gapped_panels`): ``pieces``
     panels with a gap one face wide between neighbours, two of them facing inwards."""
@@ -162,7 +176,7 @@ def interior(c: Case, depth: float = 0.01) -> Case:
 OPERATORS: dict[str, Callable[..., Case]] = {
     "subdivide": subdivide, "decimate": decimate, "shuffle": shuffle, "zup_mm": zup_mm,
     "split": split, "holes": holes, "noise": noise, "xup_inch": xup_inch, "gaps": gaps,
-    "interior": interior,
+    "interior": interior, "back_m": back_m, "soup": soup,
 }
 
 
