@@ -84,6 +84,9 @@ ENOUGH_ESCAPES = 4
 #: seen through a panel gap or a hole. Outer panels of the Umetani cars: 0.3-0.5.
 MIN_OPENNESS = 0.1
 
+#: Most ranges :func:`index_ranges` lists.
+MAX_RANGES = 2000
+
 #: Offset of a ray's origin off its face, a fraction of the diagonal (so that the
 #: face itself is not hit at ``t = 0``).
 RAY_OFFSET = 1e-6
@@ -111,6 +114,12 @@ class OuterReport(BaseModel):
     bodies: list[dict[str, Any]] = Field(
         default_factory=list,
         description="Per named body of the input: name, faces, interior_faces.")
+    interior_ranges: list[tuple[int, int]] = Field(
+        default_factory=list,
+        description="The faces set aside as ranges [start, stop) of the input's own face "
+        "indices (as uploaded, before the repair), at most MAX_RANGES of them: what a "
+        "viewer dims.")
+    ranges_complete: bool = Field(True, description="False: more ranges than listed.")
     summary: str = ""
 
 
@@ -318,6 +327,20 @@ def _per_body(outer: np.ndarray, bodies: np.ndarray | None,
             out.append({"body": name, "faces": int(sel.sum()),
                         "interior_faces": int((sel & ~outer).sum())})
     return out
+
+
+def index_ranges(indices: np.ndarray, limit: int = MAX_RANGES
+                  ) -> tuple[list[tuple[int, int]], bool]:
+    """Sorted ``indices`` as ``[start, stop)`` ranges, at most ``limit``; and whether
+    they are all there."""
+    idx = np.unique(np.asarray(indices, dtype=np.int64))
+    if not len(idx):
+        return [], True
+    breaks = np.flatnonzero(np.diff(idx) > 1)
+    starts = np.r_[idx[0], idx[breaks + 1]]
+    stops = np.r_[idx[breaks] + 1, idx[-1] + 1]
+    ranges = [(int(a), int(b)) for a, b in zip(starts, stops, strict=True)]
+    return ranges[:limit], len(ranges) <= limit
 
 
 def body_labels(metadata: dict[str, Any], n_faces: int

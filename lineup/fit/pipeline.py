@@ -41,7 +41,7 @@ from .cage import CageModel, VertexLines, along_lines, fit_cage, support_points
 from .frame import Axis, Similarity, Unit
 from .morph import MorphableModel, fit_morph, fit_nearest_member
 from .nonrigid import refine
-from .outer import OuterMethod, OuterReport, body_labels, outer_skin
+from .outer import OuterMethod, OuterReport, body_labels, index_ranges, outer_skin
 from .project import project, untangle
 from .quality import FitReport, face_checks, judge, raise_if_bad, surface_distances
 from .surface import FIT_MAX_FACES, Surface, decimated, used_part
@@ -283,10 +283,14 @@ def prepare_input(mesh: Mesh, p: FitParams) -> FitInput:
     named = body_labels(mesh.metadata, mesh.n_faces)
     bodies, names = (named[0][face_map], named[1]) if named else (None, None)
     skin = outer_skin(repaired.vertices, repaired.faces, OUTER_METHOD, bodies, names)
+    # what a viewer dims: the input's own face indices (the repair drops, never reorders)
+    ranges, complete = index_ranges(face_map[~skin.outer])
+    outer = skin.report.model_copy(update={"interior_ranges": ranges,
+                                           "ranges_complete": complete})
     V, F = used_part(repaired.vertices, skin.faces[skin.outer])
     fit_src = decimated(V, F, p.max_fit_faces)
     P0, _ = fit_src.sample(p.samples)
-    return FitInput(V, F, fit_src, P0, repair, skin.report)
+    return FitInput(V, F, fit_src, P0, repair, outer)
 
 
 @dataclass(frozen=True)

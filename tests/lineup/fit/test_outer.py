@@ -109,6 +109,17 @@ def test_the_fit_is_fitted_to_the_outer_skin_and_reports_the_interior(boxed) -> 
         "body": 0, **{name: 192 for name in messy.INTERIOR_PARTS}}
     assert result.report.passed
     assert result.report.fit_faces == int((~interior).sum())
+    # the boxes were appended after the car: one range of the input's own faces
+    assert [list(r) for r in inter["interior_ranges"]] == [[mesh.n_faces - 960, mesh.n_faces]]
+    assert inter["ranges_complete"] is True
+
+
+def test_index_ranges() -> None:
+    from lineup.fit.outer import index_ranges
+
+    assert index_ranges(np.array([7, 1, 2, 3, 9, 8])) == ([(1, 4), (7, 10)], True)
+    assert index_ranges(np.array([], dtype=int)) == ([], True)
+    assert index_ranges(np.arange(0, 10, 2), limit=2) == ([(0, 1), (2, 3)], False)
 
 
 def test_a_glb_scene_names_its_bodies_and_they_survive_into_the_outer_skin(car) -> None:
