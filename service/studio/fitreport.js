@@ -66,6 +66,30 @@ export function interiorText(o) {
 }
 
 /**
+ * The geometry groups of the original under a fit, ``[start, count, material]`` in
+ * index units (3 per triangle): material 1 on the faces the fit set aside as interior
+ * (the report's ``interior.interior_ranges``, ``[start, stop)`` ranges of the input's
+ * own faces), 0 on the rest. Ranges past ``nFaces`` are clipped.
+ * @param {Array<[number, number]>|null|undefined} ranges
+ * @param {number} nFaces
+ * @returns {Array<[number, number, number]>}
+ */
+export function interiorGroups(ranges, nFaces) {
+  const out = [];
+  let at = 0;
+  for (const [a, b] of ranges || []) {
+    const s = Math.max(a, at);
+    const e = Math.min(b, nFaces);
+    if (e <= s) continue;
+    if (s > at) out.push([3 * at, 3 * (s - at), 0]);
+    out.push([3 * s, 3 * (e - s), 1]);
+    at = e;
+  }
+  if (at < nFaces) out.push([3 * at, 3 * (nFaces - at), 0]);
+  return out;
+}
+
+/**
  * The similarity of a fit report as a row-major 4x4 (THREE.Matrix4.set takes it in this
  * order): [[s R, t], [0, 1]].
  * @param {{rotation: number[][], scale: number, translation: number[]}} transform

@@ -135,11 +135,14 @@ export async function showFit({ originalId, fittedId, report, jobId = null, para
   const member = state.viewer.members.get(names[0]);
   if (member) member.label.element.textContent = `fitted: ${fittedName}`;
   $('viewer-caption').textContent = `Fit of ${original}: ${fittedName} (solid, the family's `
-    + `connectivity) over the original (orange wireframe), Chamfer ${(100 * report.chamfer).toFixed(3)} %.`;
+    + `connectivity) over the original (orange wireframe), Chamfer ${(100 * report.chamfer).toFixed(3)} %.`
+    + (report.interior && report.interior.interior_faces
+      ? ` The interior set aside (${report.interior.interior_faces} faces) is dimmed grey.` : '');
   const shown = state.fitShown;
   try {
     const orig = await glbOf(originalId);
-    const ghost = await addOriginal(state.viewer, orig.buffer, report.transform, original);
+    const ranges = report.interior ? report.interior.interior_ranges : null;
+    const ghost = await addOriginal(state.viewer, orig.buffer, report.transform, original, ranges);
     if (ghost && state.fitShown === shown) {
       shown.original = true;
       setOriginalVisible(state.viewer, $('show-original').checked);

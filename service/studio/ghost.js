@@ -6,7 +6,7 @@
 
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
-import { similarityRows } from './fitreport.js';
+import { interiorGroups, similarityRows } from './fitreport.js';
 
 /**
  * Add the original into the shown line-up group (cleared with it by viewer.clear()).
@@ -14,9 +14,11 @@ import { similarityRows } from './fitreport.js';
  * @param {ArrayBuffer} glb the original (GET /v1/meshes/{id}/download?format=glb)
  * @param {object} transform the fit report's transform {rotation, scale, translation}
  * @param {string} name
+ * @param {Array<[number, number]>|null} [interiorRanges] the faces the fit set aside as
+ *   interior (report.interior.interior_ranges): drawn dimmed, in grey
  * @returns {Promise<THREE.Mesh|null>} null when another view was opened meanwhile
  */
-export async function addOriginal(viewer, glb, transform, name) {
+export async function addOriginal(viewer, glb, transform, name, interiorRanges = null) {
   const group = viewer.lineup;
   if (!group) return null;
   const gltf = await new GLTFLoader().parseAsync(glb, '');
@@ -25,11 +27,27 @@ export async function addOriginal(viewer, glb, transform, name) {
     if (o.isMesh && !src) src = o;
   });
   if (!src || viewer.lineup !== group) return null;
-  const mesh = new THREE.Mesh(src.geometry, new THREE.MeshBasicMaterial({
+  const geom = src.geometry;
+  const skin = new THREE.MeshBasicMaterial({
     color: 0xd9822b, wireframe: true, transparent: true, opacity: 0.35, depthWrite: false,
-  }));
+  });
+  const nFaces = (geom.index ? geom.index.count : geom.getAttribute('position').count) / 3;
+  const groups = interiorGroups(interiorRanges, nFaces);
+  let material = skin;
+  let dimmed = 0;
+  if (groups.some((g) => g[2] === 1)) {
+    geom.clearGroups();
+    for (const [start, count, m] of groups) {
+      geom.addGroup(start, count, m);
+      if (m === 1) dimmed += count / 3;
+    }
+    material = [skin, new THREE.MeshBasicMaterial({
+      color: 0x8a8f98, wireframe: true, transparent: true, opacity: 0.12, depthWrite: false,
+    })];
+  }
+  const mesh = new THREE.Mesh(geom, material);
   mesh.name = `${name} (original)`;
-  mesh.userData = { original: true };
+  mesh.userData = { original: true, dimmedFaces: dimmed };
   mesh.matrixAutoUpdate = false;
   mesh.matrix.set(...similarityRows(transform));
   mesh.renderOrder = 1; // after the solid fit, so the lines stay visible on it
@@ -47,6 +65,9 @@ export function setOriginalVisible(viewer, on) {
   viewer.requestRender();
 }
 
+// the first material of a mesh (an original with interior set aside has two)
+const mat = (o) => (Array.isArray(o.material) ? o.material[0] : o.material);
+
 /** Every mesh in the view, with its role (test hook): member, original or style. */
 export function viewMeshes(viewer) {
   const out = [];
@@ -62,8 +83,9 @@ export function viewMeshes(viewer) {
       role,
       vertices: o.geometry.getAttribute('position').count,
       visible: o.visible,
-      wireframe: Boolean(o.material.wireframe),
-      transparent: Boolean(o.material.transparent),
+      wireframe: Boolean(mat(o).wireframe),
+      transparent: Boolean(mat(o).transparent),
+      dimmedFaces: u.dimmedFaces || 0,
       box: [box.min.toArray(), box.max.toArray()],
     });
   });

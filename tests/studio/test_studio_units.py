@@ -176,6 +176,10 @@ def _label_rects() -> list:
 LABEL_RECTS = _label_rects()
 
 
+#: (interior ranges, faces): none, the boxes appended at the end, two runs, one past the end
+INTERIOR_CASES = [[None, 10], [[[8, 10]], 10], [[[0, 2], [5, 6]], 10], [[[7, 20]], 10]]
+
+
 @pytest.fixture(scope="module")
 def out() -> dict:
     arg = {
@@ -190,6 +194,7 @@ def out() -> dict:
         "fitParams": FIT_PARAMS,
         "jobWeights": JOB_WEIGHTS,
         "labelRects": LABEL_RECTS,
+        "interiorCases": INTERIOR_CASES,
     }
     proc = subprocess.run(
         ["node", str(SCRIPT), json.dumps(arg)],
@@ -243,6 +248,16 @@ def test_similarity_matrix_is_the_fits_similarity(out: dict) -> None:
     homog = np.c_[P, np.ones(len(P))] @ M.T
     np.testing.assert_allclose(homog[:, :3], ref, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(homog[:, 3], 1.0)
+
+
+def test_interior_groups_dim_exactly_the_faces_set_aside(out: dict) -> None:
+    for (ranges, n), groups in zip(INTERIOR_CASES, out["interiorGroups"], strict=True):
+        # the groups tile the index buffer, material 1 exactly on the ranges' faces
+        assert groups[0][0] == 0 and sum(c for _, c, _ in groups) == 3 * n
+        assert all(a[0] + a[1] == b[0] for a, b in zip(groups, groups[1:], strict=False))
+        dim = {f for s, c, m in groups if m == 1 for f in range(s // 3, (s + c) // 3)}
+        want = {f for a, b in (ranges or []) for f in range(a, min(b, n))}
+        assert dim == want
 
 
 def test_report_rows(out: dict) -> None:

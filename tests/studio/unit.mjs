@@ -7,7 +7,7 @@
 import { displacement, viridis } from '../../service/studio/viewer.js';
 import { lossSeries, toSeries } from '../../service/studio/plot.js';
 import { Api, itemsOf } from '../../service/studio/api.js';
-import { applySimilarity, reportRows, similarityRows } from '../../service/studio/fitreport.js';
+import { applySimilarity, interiorGroups, reportRows, similarityRows } from '../../service/studio/fitreport.js';
 import { AXES, UNITS, fitBody, optionRows, optionsLabel, parseLandmarks } from '../../service/studio/fitoptions.js';
 import { bandsNote, defaultPositions, describeWeights, positionsOf, weightsOf } from '../../service/studio/bands.js';
 import { overlaps, separate } from '../../service/studio/labels.js';
@@ -45,6 +45,7 @@ out.itemsOf = [
 out.similarity = Array.from(applySimilarity(input.transform, input.p));
 out.similarityRows = similarityRows(input.transform);
 out.reportRows = reportRows(input.report);
+out.interiorGroups = input.interiorCases.map(([ranges, n]) => interiorGroups(ranges, n));
 // the labels say what was given and what detected
 const labels = (params) => Object.fromEntries(reportRows(input.report, params).map(([k, label]) => [k, label]));
 out.reportLabels = [labels(null), labels({ unit: 'auto', up_axis: 'auto' }), labels({ unit: 'cm', up_axis: 'z', forward_axis: 'auto' })];
