@@ -40,7 +40,7 @@ Measured against each other in ``bench/fit.py --messy --outer ...`` (docs/fit.md
 on the CAD-like Umetani cases visibility and the shrink-wrap both set aside 99.7-99.9 %
 of the interior and keep 99.6-99.9 % of the skin; with holes the shrink-wrap's flood
 gets in (0.3 % set aside) where visibility still sets aside 99.7 %; the winding number
-sets aside 2-8 % (the panels facing inwards). Hence visibility.
+sets aside 0.9 % on car 0 (the panels facing inwards flip it). Hence visibility.
 
 A single closed, watertight component can hide nothing (an interior part is another
 component, or the mesh intersects itself): it is taken whole without casting a ray

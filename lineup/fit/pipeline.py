@@ -2,6 +2,9 @@
 
 Stages (each its own module; ``progress(fraction, stage)`` moves through them):
 
+0. ``prepare``   the input stage (:mod:`lineup.meshio.repair`) and the outer skin
+                 (:mod:`.outer`: interior parts set aside, outer panels turned
+                 outwards): every later stage sees the outer skin only;
 1. ``frame``     unit and axes of the input (:mod:`.frame`), a similarity into the
                  template frame that keeps the car's own size;
 2. ``prior``     the morphable model of the prototype set fitted by ICP
