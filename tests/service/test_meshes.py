@@ -307,7 +307,7 @@ def test_a_glb_assembly_is_fitted_to_its_skin_and_the_report_names_its_bodies(
     from lineup.meshio import messy
     from tests.service.helpers import wait_job
 
-    car = cars.car("rally")
+    car = cars.car("sedan")  # every face of it seen from outside (tests/lineup/fit)
     engine = messy.interior_parts(car, ("engine",))
     scene = trimesh.Scene()
     scene.add_geometry(car.to_trimesh(), node_name="shell", geom_name="shell-mesh")
