@@ -291,7 +291,7 @@ def test_the_fit_job_repairs_the_upload_and_reports_it(client, worker, builtin_s
                     headers=A)
     assert r.status_code == 202, r.text
     job = wait_job(client, r.json()["id"], A, timeout=240)
-    assert job["status"] == "succeeded", job
+    assert job["status"] == "succeeded", job.get("error")
     done = job["result"]["extra"]["report"]["repair"]
     assert done["applied"] is True
     skip = {"applied", "summary", "seconds"}
@@ -318,7 +318,7 @@ def test_a_glb_assembly_is_fitted_to_its_skin_and_the_report_names_its_bodies(
                     headers=A)
     assert r.status_code == 202, r.text
     job = wait_job(client, r.json()["id"], A, timeout=240)
-    assert job["status"] == "succeeded", job
+    assert job["status"] == "succeeded", job.get("error")
     interior = job["result"]["extra"]["report"]["interior"]
     assert interior["interior_faces"] == engine.n_faces
     assert {b["body"]: b["interior_faces"] for b in interior["bodies"]} == {

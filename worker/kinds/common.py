@@ -24,8 +24,8 @@ def load(ctx: JobContext[Any], key: str, name: str | None = None) -> Mesh:
         raise LineupInputError(
             f"input mesh {key!r} is no longer in the store", code="mesh-missing"
         ) from None
-    if name is not None:
-        mesh = Mesh(mesh.vertices, mesh.faces, name)
+    if name is not None:  # what the blob carries (an assembly's bodies) stays
+        mesh = Mesh(mesh.vertices, mesh.faces, name, dict(mesh.metadata))
     return mesh
 
 
