@@ -78,7 +78,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 from reliability_fairness import print_fairness_table, run_fairness  # noqa: E402
 from reliability_webhooks import print_webhook_table, run_webhooks  # noqa: E402
 
-API_KEY = "bench-reliability-key"
+API_KEY = "bench-reliability-key-0123"
 TENANT = "bench"
 
 

@@ -141,6 +141,9 @@ class SpectralResult(Artifacts):
     route_info: RouteInfo | None = None
     fit_report: dict[str, Any] | None = Field(
         None, description="The style was fitted first (fit auto): the fit's report.")
+    weights_clamped: dict[str, list[int]] | None = Field(
+        None, description="Bands whose upper end lay past the spectrum, as they were used "
+        "({\"style_band\": [60, 6082]}; MixWeights.clamped); absent when none was.")
 
 
 class BasisSummary(ContractModel):

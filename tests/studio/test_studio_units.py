@@ -153,6 +153,21 @@ def _job_weights() -> list:
 JOB_WEIGHTS = _job_weights()
 
 
+def _clamped_results() -> list[dict]:
+    """Line-up results' extra as the worker writes it (MixWeights.clamped, none: absent)."""
+    from lineup.spectral.weights import MixWeights
+
+    out = []
+    for bands in ({"content_band": (0, 60), "style_band": (60, 99999)},
+                  {"content_band": (0, 7000), "style_band": (100, 8000)}, {}):
+        clamped = MixWeights(**bands).clamped(6082)
+        out.append({"weights_clamped": clamped} if clamped else {})
+    return out
+
+
+CLAMPED_RESULTS = _clamped_results()
+
+
 def _label_rects() -> list:
     row = lambda xs, y, w=64: [  # noqa: E731
         {"left": x, "right": x + w, "top": y, "bottom": y + 18} for x in xs]
@@ -193,6 +208,7 @@ def out() -> dict:
         "fitOptions": FIT_OPTIONS,
         "fitParams": FIT_PARAMS,
         "jobWeights": JOB_WEIGHTS,
+        "clampedResults": CLAMPED_RESULTS,
         "labelRects": LABEL_RECTS,
         "interiorCases": INTERIOR_CASES,
     }
@@ -421,6 +437,16 @@ def test_bands_note(out: dict) -> None:
     assert out["bands"]["describe"] == "content [0, 20), style [20, 60), ramp 4, style gain 1.50"
 
 
+def test_bands_past_the_spectrum_are_said(out: dict) -> None:
+    # CLAMPED_RESULTS: what MixWeights.clamped puts in a line-up's result (docs/api.md)
+    assert out["bands"]["clamped"] == [
+        "Past the spectrum: the style band ran as [60, 6082), the top of the spectrum.",
+        "Past the spectrum: the content band ran as [0, 6082), the style band ran as "
+        "[100, 6082), the top of the spectrum.",
+        "",
+    ]
+
+
 def test_labels_never_overlap(out: dict) -> None:
     cases = out["labels"]
     assert len(cases) == len(LABEL_RECTS)
@@ -428,3 +454,44 @@ def test_labels_never_overlap(out: dict) -> None:
     assert [c["aboveBounds"] for c in cases] == [0] * len(cases)
     assert cases[1]["dy"] == [0] * 6  # clear labels stay where they are
     assert sum(1 for d in cases[0]["dy"] if d) >= 3  # and the pile was spread
+
+
+def test_seam_split_members_show_their_mesh_vertices(out: dict) -> None:
+    """viewer.js spread(): mesh-order positions onto a seam-split file's vertices, as
+    lineup.surface.split_seams lays them out (copies after the n mesh vertices)."""
+    from lineup.surface import split_seams
+
+    F = np.array([[0, 1, 2], [2, 1, 3]])
+    uv = np.array([[[0, 0], [1, 0], [0, 1]], [[0, 1], [1, .5], [1, 1]]], np.float32)
+    s = split_seams(4, F, uv)
+    xyz = P[:4].astype(np.float32)
+    assert s.source.tolist() == [0, 1, 2, 3, 1]
+    want = xyz[[0, 1, 2, 3, 1, 2]].reshape(-1)  # the seam map the node side was given
+    np.testing.assert_array_equal(np.asarray(out["spread"], np.float32), want)
+    assert out["seamHead"] == [4, 3, 0]
+
+
+def test_the_studio_loader_reads_meshopt_glbs_with_threes_decoder(tmp_path: Path) -> None:
+    """service/studio/gltf.js: GLTFLoader + MeshoptDecoder from node_modules/three reads a
+    meshopt-compressed line-up as the plain one: same members, vertex counts, and bounds
+    within the quantization step (r / 131070 per member, r its bounding-cube edge).
+    (Draco decodes in a Web Worker: only in a page.)"""
+    from lineup.gltf import lineup_to_glb
+    from lineup.gltf_compression import available
+    from tests.lineup.test_gltf_compression import _members
+
+    if not available("meshopt"):
+        pytest.skip("needs the gltf-compression extra")
+    members = _members()
+    paths = []
+    for c in ("none", "meshopt"):
+        paths.append(tmp_path / f"{c}.glb")
+        paths[-1].write_bytes(lineup_to_glb(members, compression=c))
+    proc = subprocess.run(["node", str(SCRIPT.with_name("gltf_decode.mjs")), *map(str, paths)],
+                          cwd=REPO, capture_output=True, text=True, timeout=60, check=True)
+    plain, packed = (json.loads(line)["meshes"] for line in proc.stdout.splitlines())
+    assert [m["vertices"] for m in packed] == [m.mesh.n_vertices for m in members]
+    for a, b, m in zip(plain, packed, members, strict=True):
+        step = float(np.max(np.ptp(m.mesh.vertices, axis=0))) / 131070
+        np.testing.assert_allclose(b["min"], a["min"], rtol=0, atol=step + 1e-6)
+        np.testing.assert_allclose(b["max"], a["max"], rtol=0, atol=step + 1e-6)

@@ -4,18 +4,21 @@
 //
 // Input: a JSON object on argv[2] {t: [...], p: [...], q: [...]}; output: one JSON line.
 
-import { displacement, viridis } from '../../service/studio/viewer.js';
+import { displacement, seamHead, spread, viridis } from '../../service/studio/viewer.js';
 import { lossSeries, toSeries } from '../../service/studio/plot.js';
 import { Api, itemsOf } from '../../service/studio/api.js';
 import { applySimilarity, interiorGroups, reportRows, similarityRows } from '../../service/studio/fitreport.js';
 import { AXES, UNITS, fitBody, optionRows, optionsLabel, parseLandmarks } from '../../service/studio/fitoptions.js';
-import { bandsNote, defaultPositions, describeWeights, positionsOf, weightsOf } from '../../service/studio/bands.js';
+import { bandsNote, clampedNote, defaultPositions, describeWeights, positionsOf, weightsOf } from '../../service/studio/bands.js';
 import { overlaps, separate } from '../../service/studio/labels.js';
 
 const input = JSON.parse(process.argv[2]);
 const out = {};
 out.viridis = input.t.map((t) => viridis(t));
 out.displacement = Array.from(displacement(Float32Array.from(input.p), Float32Array.from(input.q)));
+// a seam-split member: file vertex j shows mesh vertex seam[j] (lineup/surface.py)
+out.spread = Array.from(spread(Float32Array.from(input.p.slice(0, 12)), [0, 1, 2, 3, 1, 2]));
+out.seamHead = [seamHead([0, 1, 2, 3, 1, 2]), seamHead([0, 1, 2]), seamHead([])];
 
 // loss series as the studio accumulates it from polled job snapshots
 const entry = { losses: [] };
@@ -74,6 +77,7 @@ out.bands = {
     bandsNote(defaultPositions(100), 100, { label: 'the shown line-up (abc)' }),
   ],
   describe: describeWeights({ content_band: [0, 20], style_band: [20, 60], ramp: 4, style_gain: 1.5 }),
+  clamped: input.clampedResults.map((extra) => clampedNote({ result: { extra } })),
 };
 
 // labels: every case of rectangles comes back with no two overlapping, moved only up or down

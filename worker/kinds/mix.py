@@ -32,4 +32,5 @@ def run(ctx: JobContext[MixParams]) -> SpectralResult:
     return SpectralResult(
         glb=key, members=store_members(ctx, [LineupMember("mix", out, content, extras)]),
         basis_cache=ctx.count_basis_cache(cache), route_info=route, fit_report=fit_report,
+        weights_clamped=p.weights.clamped(min(content.n_vertices, style.n_vertices)) or None,
     )
