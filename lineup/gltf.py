@@ -49,7 +49,7 @@ import numpy as np
 from . import __version__
 from . import gltf_compression as gc
 from .errors import LineupInputError
-from .mesh import LineupMember, Mesh, vertex_normals
+from .mesh import LineupMember, Mesh
 from .surface import (
     SOURCE_VERTEX,
     Material,
@@ -190,15 +190,17 @@ class _Geometry:
         V, F = mesh.vertices, mesh.faces
         surf = surface_of(mesh)
         runs = surf.material_runs() if surf is not None else [(0, len(F), None)]
+        # the normals are computed once per mesh and kept (Mesh.normals): a line-up's GLB
+        # and the member's own GLB read the same array
         if surf is None or surf.uv is None:
-            return cls(V, F, partial(vertex_normals, V, F), colors, None, None, surf, runs)
+            return cls(V, F, lambda: mesh.normals, colors, None, None, surf, runs)
         split = split_seams(len(V), F, surf.uv)
         if not split.copies:
-            return cls(V, F, partial(vertex_normals, V, F), colors, split.uv, None, surf, runs)
+            return cls(V, F, lambda: mesh.normals, colors, split.uv, None, surf, runs)
         src = split.source
 
         def normals() -> np.ndarray:  # one normal per mesh vertex: no shading seam
-            return vertex_normals(V, F)[src]
+            return mesh.normals[src]
 
         def split_colors() -> np.ndarray:
             return np.asarray(colors() if callable(colors) else colors)[src]

@@ -169,3 +169,65 @@ def test_delete_prefix_and_age(kind: str, tmp_path: Path) -> None:
     assert list(store.list("results/")) == ["results/j_10/x.glb"]
     if kind == "local":
         assert not (tmp_path / "results/j_1").exists()
+
+
+def test_layout1_mesh_is_memory_mapped_and_layout2_decoded(tmp_path: Path) -> None:
+    import io
+
+    from lineup.store import map_mesh
+
+    rng = np.random.default_rng(3)
+    mesh = Mesh(rng.normal(size=(50, 3)), rng.integers(0, 50, size=(80, 3)), "m")
+    store = LocalStore(tmp_path)
+    # layout 1 (np.savez, float64 + int64, uncompressed): mapped where it lies
+    old = mesh_key(mesh.geometry_hash)
+    buf = io.BytesIO()
+    np.savez(buf, vertices=mesh.vertices, faces=mesh.faces, name=np.array(mesh.name))
+    store.put_bytes(old, buf.getvalue())
+    mapped = get_mesh(store, old)
+    decoded = get_mesh(store, old, mmap=False)
+    assert isinstance(mapped.vertices.base, np.memmap)  # no bytes read until used
+    assert isinstance(map_mesh(store.local_path(old)).faces.base, np.memmap)
+    assert not mapped.vertices.flags.writeable and not mapped.faces.flags.writeable
+    np.testing.assert_array_equal(mapped.vertices, mesh.vertices)
+    np.testing.assert_array_equal(mapped.faces, mesh.faces)
+    assert mapped.name == decoded.name == "m"
+    assert mapped.geometry_hash == decoded.geometry_hash == mesh.geometry_hash
+    # layout 2 (put_mesh now: compact, deflated) cannot be mapped: decoded, exact
+    store.delete(old)
+    key = put_mesh(store, mesh)
+    with pytest.raises((KeyError, ValueError)):
+        map_mesh(store.local_path(key))
+    got = get_mesh(store, key)
+    assert not isinstance(got.vertices.base, np.memmap)
+    assert got.geometry_hash == mesh.geometry_hash
+    with pytest.raises(KeyError):
+        get_mesh(store, mesh_key("0" * 32))
+
+
+def test_a_family_decodes_its_faces_once(tmp_path: Path) -> None:
+    """Layout-2 blobs of one connectivity: equal compressed face bytes give the same
+    (read-only) array while one is alive; other faces decode on their own; exact."""
+    import gc
+    import weakref
+
+    from lineup import store as store_mod
+
+    rng = np.random.default_rng(5)
+    faces = rng.integers(0, 60, size=(90, 3))
+    a = Mesh(rng.normal(size=(60, 3)), faces, "a")
+    b = a.with_vertices(a.vertices * 1.5, name="b")
+    c = Mesh(a.vertices, faces[::-1].copy(), "c")
+    store = LocalStore(tmp_path)
+    keys = [put_mesh(store, m) for m in (a, b, c)]
+    ga, gb, gc_ = (get_mesh(store, k) for k in keys)
+    assert ga.faces is gb.faces and gc_.faces is not ga.faces
+    assert not ga.faces.flags.writeable
+    for got, want in ((ga, a), (gb, b), (gc_, c)):
+        assert got.geometry_hash == want.geometry_hash
+        np.testing.assert_array_equal(got.faces, want.faces)
+    shared = weakref.ref(ga.faces)
+    key = next(k for k, v in store_mod._FACES.items() if v is ga.faces)
+    del ga, gb, gc_, got
+    gc.collect()
+    assert shared() is None and key not in store_mod._FACES  # held weakly: gone with them
