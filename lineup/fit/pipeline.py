@@ -44,6 +44,7 @@ from ..surface import surface_of
 from . import frame, landmarks
 from .cage import CageModel, VertexLines, along_lines, fit_cage, support_points
 from .frame import Axis, Similarity, Unit
+from .materials import input_materials
 from .morph import MorphableModel, fit_morph, fit_nearest_member
 from .nonrigid import refine
 from .outer import OuterMethod, OuterReport, body_labels, index_ranges, outer_skin
@@ -524,6 +525,7 @@ def fit_report(
             seconds=seconds,
             repair=src.repair.model_dump(),
             interior=src.outer.model_dump() if src.outer else {},
+            input_materials=input_materials(mesh, template, fr.similarity, Y),
             prior={
                 "members": len(pr.model.members),
                 "modes": pr.model.k,

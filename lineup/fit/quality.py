@@ -76,6 +76,9 @@ class FitReport:
     #: share of the area) set aside as interior, per body where the input names them;
     #: every distance above is measured against the outer skin
     interior: dict[str, Any] = field(default_factory=dict)
+    #: which input material each region came from (:mod:`lineup.fit.materials`): per
+    #: material the fitted faces and area share, per template part its dominant one
+    input_materials: dict[str, Any] = field(default_factory=dict)
     passed: bool = True
     reasons: list[str] = field(default_factory=list)
 
