@@ -241,3 +241,22 @@ def test_adam_matches_torch_optim() -> None:
         ours.step()
         ref.step()
     torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)
+
+
+def test_the_users_uvs_and_materials_survive_a_neural_stylization() -> None:
+    """The result is on the user's own mesh (``with_vertices``), so it wears the user's
+    per-corner UVs and materials bit for bit (docs/formats.md)."""
+    from lineup.surface import Material, Surface, surface_of, with_surface
+
+    m = _lumpy(3)
+    uv = np.random.default_rng(2).random((m.n_faces, 3, 2)).astype(np.float32)
+    worn = Surface(m.n_faces, uv, (Material("paint", (0.6, 0.2, 0.1, 1.0)),
+                                   Material("trim")),
+                   (np.arange(m.n_faces) % 2).astype(np.int32))
+    p = StylizeParams(target_faces=320, style_faces=320, iterations=3, device="cpu")
+    res = stylize(with_surface(m, worn), "cube", p)
+    got = surface_of(res.mesh)
+    assert got is not None
+    assert got.uv is not None and got.uv.tobytes() == uv.tobytes()
+    assert [x.name for x in got.materials] == ["paint", "trim"]
+    np.testing.assert_array_equal(got.face_material, np.arange(m.n_faces) % 2)
