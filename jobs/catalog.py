@@ -78,11 +78,13 @@ def _quota_error(exc: StorageQuotaExceeded) -> StorageQuotaError:
 def add_mesh(
     jobs: JobStore, store: ArtifactStore, tenant: str, mesh: Mesh, name: str | None = None,
     *, fitted_from: str | None = None, fit_report: dict[str, Any] | None = None,
-    cad_report: dict[str, Any] | None = None, quota: Settings | None = None,
+    cad_report: dict[str, Any] | None = None, repair: dict[str, Any] | None = None,
+    quota: Settings | None = None,
 ) -> tuple[MeshRecord, bool]:
     """:func:`register_mesh`, and whether this call created the record (exactly one of
     concurrent identical uploads does: the API's one 201). ``cad_report``: a mesh
-    tessellated from STEP / IGES (:func:`lineup.cad.tessellate`'s report).
+    tessellated from STEP / IGES (:func:`lineup.cad.tessellate`'s report); ``repair``:
+    :func:`lineup.meshio.repair_mesh`'s report on the mesh as stored.
 
     ``quota``: the settings whose storage quotas (``tenant_max_stored_bytes``,
     ``tenant_max_meshes``) the new record must fit (an upload); a refusal is a
@@ -118,6 +120,7 @@ def add_mesh(
         fitted_from=fitted_from,
         fit_report=fit_report,
         cad_report=cad_report,
+        repair=repair,
     )
     if quota is None:
         out = jobs.add_mesh(rec)

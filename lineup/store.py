@@ -332,6 +332,8 @@ def encode_mesh(mesh: Mesh) -> bytes:
     members["face_deltas"] = deltas.astype(np.int32) if fits else deltas
     members["face_shape"] = np.array(np.shape(mesh.faces))
     members.update(_surface_arrays(surface_of(mesh)))  # what it wears, when it does
+    if mesh.metadata.get("bodies"):  # an assembly's bodies, as runs (put_mesh)
+        members["bodies"] = np.array(json.dumps(mesh.metadata["bodies"]))
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
         for name, arr in members.items():
@@ -353,7 +355,8 @@ def decode_mesh(data: bytes) -> Mesh:
         face_shape = tuple(int(n) for n in z["face_shape"])
         F = _shared_faces(data, face_shape, lambda: np.cumsum(
             z["face_deltas"], dtype=np.int64).reshape(face_shape))
-        mesh = Mesh(V.reshape(shape), F, str(z["name"]))
+        meta = {"bodies": json.loads(str(z["bodies"]))} if "bodies" in z.files else {}
+        mesh = Mesh(V.reshape(shape), F, str(z["name"]), meta)
         if "surface" in z.files:
             mesh = with_surface(mesh, _surface_from(z, mesh.n_faces))
         return mesh
@@ -407,8 +410,11 @@ def _shared_faces(data: bytes, shape: tuple[int, ...], decode: Callable[[], np.n
 def put_mesh(store: ArtifactStore, mesh: Mesh) -> str:
     """Store the parsed mesh (exact: :func:`encode_mesh`) and return its key.
 
-    What it wears (:mod:`lineup.surface`) is stored with it (:func:`encode_mesh`). The key
-    is the geometry's, so the first upload of a geometry decides what it wears.
+    What it wears (:mod:`lineup.surface`) is stored with it (:func:`encode_mesh`), and
+    so is an assembly's ``metadata["bodies"]`` (the body of every face, as runs: a glTF
+    scene's nodes, a STEP file's solids), so that a fit of the stored mesh reports what
+    it set aside per body (:mod:`lineup.fit.outer`). The key is the geometry's, so the
+    first upload of a geometry decides what it wears and its bodies.
     """
     key = mesh_key(mesh.geometry_hash)
     if not store.exists(key):

@@ -15,7 +15,7 @@ from typing import Any
 
 from ..errors import BandError
 from ..flags import add_renamed
-from ..inputs import cad_params, cad_summary, cli_limits, load_input_mesh
+from ..inputs import cad_params, cad_summary, cli_limits, load_input_mesh, repair_note
 from ..progress import Progress
 
 #: Exit codes.
@@ -94,11 +94,11 @@ def say(args: argparse.Namespace, text: str) -> None:
 
 def load(args: argparse.Namespace, spec: str) -> Any:
     """:func:`load_input_mesh` under the command's ``--cad-*`` options; says what a
-    STEP / IGES input was tessellated into."""
+    STEP / IGES input was tessellated into, and what the input stage finds on it."""
     mesh = load_input_mesh(spec, cad_params(args), cli_limits(args))
-    summary = cad_summary(mesh)
-    if summary:
-        say(args, summary)
+    for line in (cad_summary(mesh), repair_note(mesh)):
+        if line:
+            say(args, line)
     return mesh
 
 

@@ -2,6 +2,9 @@
 
 Stages (each its own module; ``progress(fraction, stage)`` moves through them):
 
+0. ``prepare``   the input stage (:mod:`lineup.meshio.repair`) and the outer skin
+                 (:mod:`.outer`: interior parts set aside, outer panels turned
+                 outwards): every later stage sees the outer skin only;
 1. ``frame``     unit and axes of the input (:mod:`.frame`), a similarity into the
                  template frame that keeps the car's own size;
 2. ``prior``     the morphable model of the prototype set fitted by ICP
@@ -33,15 +36,18 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..errors import MeshError, TopologyMismatchError
+from ..errors import TopologyMismatchError
 from ..mesh import Mesh
+from ..meshio.repair import RepairReport, repair_with_maps
 from ..progress import Progress
 from ..surface import surface_of
 from . import frame, landmarks
 from .cage import CageModel, VertexLines, along_lines, fit_cage, support_points
 from .frame import Axis, Similarity, Unit
+from .materials import input_materials
 from .morph import MorphableModel, fit_morph, fit_nearest_member
 from .nonrigid import refine
+from .outer import OuterMethod, OuterReport, body_labels, index_ranges, outer_skin
 from .project import project, untangle
 from .quality import FitReport, face_checks, judge, raise_if_bad, surface_distances
 from .surface import FIT_MAX_FACES, Surface, decimated, used_part
@@ -64,8 +70,12 @@ CAGE_CORNERS = True
 #: docs/fit.md). ``bench/fit.py --no-lines`` turns it off.
 CAGE_LINES = True
 
+#: How the outer skin, the fit's target, is found (:mod:`.outer`; docs/fit.md).
+#: ``bench/fit.py --outer`` changes it to measure the alternatives in one run.
+OUTER_METHOD: OuterMethod = "visibility"
+
 #: Changes whenever the same input gives another fit (part of the cache key).
-ALGORITHM = 4
+ALGORITHM = 5
 
 
 class FitParams(BaseModel):
@@ -253,30 +263,40 @@ class _Clock:
 
 @dataclass(frozen=True)
 class FitInput:
-    """The input's referenced part ``(V, F)``, its decimated fitting copy and samples."""
+    """The input's outer skin as repaired ``(V, F)``, its decimated fitting copy and
+    samples, the input stage's report (:func:`lineup.meshio.repair_mesh`) and the outer
+    skin's (:func:`.outer.outer_skin`: what was set aside as interior)."""
 
     V: np.ndarray
     F: np.ndarray
     fit: Surface
     samples: np.ndarray
+    repair: RepairReport
+    outer: OuterReport | None = None
 
 
 def prepare_input(mesh: Mesh, p: FitParams) -> FitInput:
-    """Check the input's coordinates, drop what no face uses, decimate for fitting.
+    """The input stage (:mod:`lineup.meshio.repair`: weld, drop what has no area and
+    what no face uses, orient), the outer skin (:mod:`.outer`: interior parts set
+    aside, outer panels turned outwards), then a decimated copy for fitting.
 
     Raises
     ------
     MeshError
-        ``non-finite-vertices`` or ``no-faces`` (no face with area).
+        ``non-finite-vertices``, or ``degenerate-faces`` (zero extent, no face with area).
     """
-    if not np.isfinite(mesh.vertices).all():
-        raise MeshError("the mesh has NaN or infinite coordinates", code="non-finite-vertices")
-    V, F = used_part(mesh.vertices, mesh.faces)
-    if len(F) == 0:
-        raise MeshError("the mesh has no faces with area", code="no-faces")
+    repaired, repair, _, face_map = repair_with_maps(mesh)
+    named = body_labels(mesh.metadata, mesh.n_faces)
+    bodies, names = (named[0][face_map], named[1]) if named else (None, None)
+    skin = outer_skin(repaired.vertices, repaired.faces, OUTER_METHOD, bodies, names)
+    # what a viewer dims: the input's own face indices (the repair drops, never reorders)
+    ranges, complete = index_ranges(face_map[~skin.outer])
+    outer = skin.report.model_copy(update={"interior_ranges": ranges,
+                                           "ranges_complete": complete})
+    V, F = used_part(repaired.vertices, skin.faces[skin.outer])
     fit_src = decimated(V, F, p.max_fit_faces)
     P0, _ = fit_src.sample(p.samples)
-    return FitInput(V, F, fit_src, P0)
+    return FitInput(V, F, fit_src, P0, repair, outer)
 
 
 @dataclass(frozen=True)
@@ -503,6 +523,9 @@ def fit_report(
             fit_faces=int(len(src.fit.faces)),
             template_vertices=template.n_vertices,
             seconds=seconds,
+            repair=src.repair.model_dump(),
+            interior=src.outer.model_dump() if src.outer else {},
+            input_materials=input_materials(mesh, template, fr.similarity, Y),
             prior={
                 "members": len(pr.model.members),
                 "modes": pr.model.k,

@@ -27,7 +27,14 @@ from .formats.gltf.surface import wears_something
 from .formats.obj_surface import read_obj_surface
 from .isolation import parse_isolated
 from .limits import DEFAULT_LIMITS, MeshLimits, needs_isolation
-from .parse import flatten, fold_geometries, preflight, read_arrays, read_checked, tessellate_cad
+from .parse import (
+    flatten,
+    fold_geometries,
+    preflight,
+    read_checked,
+    read_with_bodies,
+    tessellate_cad,
+)
 from .sniff import file_type as resolve_file_type
 from .sniff import is_cad
 from .validation import validate
@@ -52,7 +59,8 @@ def parse_any_bytes(
     cad: CadParams = DEFAULT_CAD,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any] | None]:
     """:func:`parse_mesh_bytes` that also reads STEP / IGES (:func:`lineup.cad.tessellate`)
-    and returns its report (None for mesh formats).
+    and returns its report; for mesh formats ``{"bodies": ...}`` where the file holds
+    several meshes (:func:`lineup.meshio.parse.read_with_bodies`), else None.
 
     A file whose content is STEP or IGES is read as CAD whatever its name says. CAD is
     *always* tessellated in the isolated child when ``limits.isolate_above_bytes`` is
@@ -80,7 +88,7 @@ def _parse(data: bytes, file_type: str, limits: MeshLimits, cad: CadParams, *,
     counts = preflight(data, ft, limits)
     if needs_isolation(data, counts, limits):
         return (*parse_isolated(data, ft, limits, None, validated=validated), validated)
-    return (*read_arrays(data, ft, limits), None, False)
+    return (*read_with_bodies(data, ft, limits), False)
 
 
 def _read_source(source: str | Path | bytes, file_type: str | None
@@ -135,16 +143,27 @@ def load_mesh(
     if not isolated:
         validate(vertices, faces, limits)
     label = name or (stem if stem is not None else "mesh")
-    meta: dict[str, Any] = {"cad": cad_report} if cad_report else {}
+    meta = report_metadata(cad_report)
     # a file the capped child parsed (large, or a large estimated parse: a small GLB
     # instancing one mesh hundreds of times) keeps its geometry only: no second,
     # in-process parse for what it wears
-    if surface and not cad_report and not isolated:
+    if surface and "cad" not in meta and not isolated:
         path = None if isinstance(source, bytes | bytearray | memoryview) else Path(source)
         worn = read_surface(data, ft, np.asarray(faces, np.int64), path, limits)
         if worn is not None:
             meta["surface"] = worn
     return Mesh(vertices, faces, label, meta)
+
+
+def report_metadata(report: dict[str, Any] | None) -> dict[str, Any]:
+    """The mesh's metadata from :func:`parse_any_bytes`' report: a scene's bodies
+    (``{"bodies": ...}``) as they are, a CAD tessellation's report under ``cad`` (and
+    its solids' ``bodies`` beside it)."""
+    if not report:
+        return {}
+    if set(report) == {"bodies"}:
+        return dict(report)
+    return {"cad": report, **({"bodies": report["bodies"]} if report.get("bodies") else {})}
 
 
 def load_scene_meshes(

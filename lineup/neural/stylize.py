@@ -41,6 +41,7 @@ import torch
 
 from ..errors import LineupInputError
 from ..mesh import LineupMember, Mesh
+from ..meshio.repair import repair_mesh
 from ..progress import DetailedProgress
 from ..store import ArtifactStore
 from ..threads import torch_follows_policy
@@ -287,7 +288,10 @@ def stylize(
     style_mesh = resolve_style(style)
     style_label = style if isinstance(style, str) else style_mesh.name
     report(0.0, "prepare", {})
-    wc = _working(prepare(content, p.target_faces), device)
+    # the input stage (lineup.meshio.repair): the working mesh is made from the
+    # repaired content; the result still lands on the content's own vertices
+    repaired, repair = repair_mesh(content)
+    wc = _working(prepare(repaired, p.target_faces), device)
     report(0.01, "style", {})
     g_style, _, hit = style_gram(net, style_mesh, p.layer, p.style_faces or p.target_faces,
                                  device, cache, version)
@@ -314,6 +318,7 @@ def stylize(
         "device": str(device),
         "weights_version": version,
         "style_gram_cached": hit,
+        "repair": repair.model_dump(),
     })
     report(1.0, "done", {"seconds": metrics["seconds"]})
     return StylizeResult(

@@ -42,7 +42,51 @@ export function reportRows(r, params = null) {
     ['vertices', 'Vertices, input → fitted', `${r.input_vertices} → ${r.template_vertices}`],
     ['seconds', 'Time', secs.total !== undefined ? `${Number(secs.total).toFixed(1)} s` : '–'],
   ];
+  // the input stage (lineup.meshio.repair) and the outer skin (lineup.fit.outer): what
+  // was mended and what was set aside as interior before fitting
+  if (r.repair && r.repair.summary) rows.push(['repair', 'Repair', r.repair.summary]);
+  if (r.interior && r.interior.summary) {
+    rows.push(['interior', 'Interior set aside', interiorText(r.interior)]);
+  }
   return rows;
+}
+
+/**
+ * The outer skin's report in one line: faces and area share set aside, the bodies
+ * they came from (lineup.fit.outer.OuterReport).
+ * @param {object} o the report's ``interior``
+ * @returns {string}
+ */
+export function interiorText(o) {
+  if (!o.interior_faces) return `none (${o.summary})`;
+  const bodies = (o.bodies || []).filter((b) => b.interior_faces);
+  const from = bodies.length
+    ? `; from ${bodies.map((b) => `${b.body} ${b.interior_faces}/${b.faces}`).join(', ')}` : '';
+  return `${o.interior_faces} of ${o.faces} faces (${(100 * Number(o.interior_area_fraction)).toFixed(1)} % of the area)${from}`;
+}
+
+/**
+ * The geometry groups of the original under a fit, ``[start, count, material]`` in
+ * index units (3 per triangle): material 1 on the faces the fit set aside as interior
+ * (the report's ``interior.interior_ranges``, ``[start, stop)`` ranges of the input's
+ * own faces), 0 on the rest. Ranges past ``nFaces`` are clipped.
+ * @param {Array<[number, number]>|null|undefined} ranges
+ * @param {number} nFaces
+ * @returns {Array<[number, number, number]>}
+ */
+export function interiorGroups(ranges, nFaces) {
+  const out = [];
+  let at = 0;
+  for (const [a, b] of ranges || []) {
+    const s = Math.max(a, at);
+    const e = Math.min(b, nFaces);
+    if (e <= s) continue;
+    if (s > at) out.push([3 * at, 3 * (s - at), 0]);
+    out.push([3 * s, 3 * (e - s), 1]);
+    at = e;
+  }
+  if (at < nFaces) out.push([3 * at, 3 * (nFaces - at), 0]);
+  return out;
 }
 
 /**

@@ -87,6 +87,11 @@ def _report() -> dict:
         fit_faces=14592,
         template_vertices=6082,
         seconds={"total": 9.276},
+        repair={"summary": "repaired: dropped 155 degenerate faces"},
+        interior={"summary": "outer skin (visibility): set aside 960 of 13120 faces",
+                  "faces": 13120, "interior_faces": 960, "interior_area_fraction": 0.0612,
+                  "bodies": [{"body": "shell", "faces": 12160, "interior_faces": 0},
+                             {"body": "engine", "faces": 960, "interior_faces": 960}]},
         passed=False,
         reasons=["prior_chamfer 0.0247 of the diagonal exceeds 0.0120"],
     ).to_dict()
@@ -186,6 +191,10 @@ def _label_rects() -> list:
 LABEL_RECTS = _label_rects()
 
 
+#: (interior ranges, faces): none, the boxes appended at the end, two runs, one past the end
+INTERIOR_CASES = [[None, 10], [[[8, 10]], 10], [[[0, 2], [5, 6]], 10], [[[7, 20]], 10]]
+
+
 @pytest.fixture(scope="module")
 def out() -> dict:
     arg = {
@@ -201,6 +210,7 @@ def out() -> dict:
         "jobWeights": JOB_WEIGHTS,
         "clampedResults": CLAMPED_RESULTS,
         "labelRects": LABEL_RECTS,
+        "interiorCases": INTERIOR_CASES,
     }
     proc = subprocess.run(
         ["node", str(SCRIPT), json.dumps(arg)],
@@ -256,6 +266,16 @@ def test_similarity_matrix_is_the_fits_similarity(out: dict) -> None:
     np.testing.assert_array_equal(homog[:, 3], 1.0)
 
 
+def test_interior_groups_dim_exactly_the_faces_set_aside(out: dict) -> None:
+    for (ranges, n), groups in zip(INTERIOR_CASES, out["interiorGroups"], strict=True):
+        # the groups tile the index buffer, material 1 exactly on the ranges' faces
+        assert groups[0][0] == 0 and sum(c for _, c, _ in groups) == 3 * n
+        assert all(a[0] + a[1] == b[0] for a, b in zip(groups, groups[1:], strict=False))
+        dim = {f for s, c, m in groups if m == 1 for f in range(s // 3, (s + c) // 3)}
+        want = {f for a, b in (ranges or []) for f in range(a, min(b, n))}
+        assert dim == want
+
+
 def test_report_rows(out: dict) -> None:
     rows = {key: text for key, _label, text in out["reportRows"]}
     r = REPORT
@@ -272,6 +292,8 @@ def test_report_rows(out: dict) -> None:
     assert rows["translation"] == "0.250, -1.500, 3.000"
     assert rows["vertices"] == "7298 → 6082"
     assert rows["seconds"] == f"{r['seconds']['total']:.1f} s"
+    assert rows["repair"] == r["repair"]["summary"]
+    assert rows["interior"] == "960 of 13120 faces (6.1 % of the area); from engine 960/960"
 
 
 def _api_landmarks(text: str) -> tuple[bool, dict | None]:

@@ -144,7 +144,7 @@ def test_bad_arrays_are_input_errors() -> None:
     assert exc.value.code == "non-finite-vertices"
     with pytest.raises(MeshError) as exc:
         fit_mesh(Mesh(V[:3] * 0 + 1, np.array([[0, 0, 1]])), fam["sedan"])
-    assert exc.value.code == "no-faces"
+    assert exc.value.code == "degenerate-faces"  # no surface: the input stage refuses
 
 
 def test_choose_frame_reads_unit_and_axes_off_the_input() -> None:
@@ -176,4 +176,4 @@ def test_prepare_input_refuses_what_cannot_be_fitted() -> None:
     assert ei.value.code == "non-finite-vertices"
     with pytest.raises(MeshError) as ei:
         prepare_input(Mesh(V[:3] * 0 + 1, np.array([[0, 0, 1]])), FitParams())
-    assert ei.value.code == "no-faces"
+    assert ei.value.code == "degenerate-faces"  # no surface: the input stage refuses
