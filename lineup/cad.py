@@ -292,7 +292,11 @@ def _quiet_messenger() -> None:
 def _read_shape(data: bytes, fmt: str) -> tuple[Any, str | None]:
     """The file's shape (one compound of its roots) and its length unit's name."""
     from OCP.IFSelect import IFSelect_RetDone
+    from OCP.Interface import Interface_Static
 
+    # OCCT's unit of the transferred shape is a process-wide setting: millimetres here,
+    # whatever else in this process (a STEP writer) set it to
+    Interface_Static.SetCVal_s("xstep.cascade.unit", "MM")
     with tempfile.TemporaryDirectory(prefix="lineup-cad-") as tmp:
         path = os.path.join(tmp, "model." + ("step" if fmt == "step" else "igs"))
         with open(path, "wb") as fh:

@@ -69,6 +69,33 @@ def _quiet() -> Iterator[None]:
         yield
 
 
+@contextmanager
+def _occt_settings(**values: str | int) -> Iterator[None]:
+    """OCCT's translator settings (``Interface_Static``) for one read or write, then
+    back to what they were: they are process-wide, and a STEP written here in metres
+    must not make the next CAD upload of this process read in metres
+    (:mod:`lineup.cad` tessellates in millimetres). Names use ``__`` for ``.``."""
+    from OCP.Interface import Interface_Static
+
+    saved: list[tuple[str, str | int]] = []
+    for key, value in values.items():
+        name = key.replace("__", ".")
+        if isinstance(value, int):
+            saved.append((name, Interface_Static.IVal_s(name)))
+            Interface_Static.SetIVal_s(name, value)
+        else:
+            saved.append((name, Interface_Static.CVal_s(name)))
+            Interface_Static.SetCVal_s(name, value)
+    try:
+        yield
+    finally:
+        for name, old in reversed(saved):
+            if isinstance(old, int):
+                Interface_Static.SetIVal_s(name, old)
+            else:
+                Interface_Static.SetCVal_s(name, old)
+
+
 def _face(mesh: Mesh, translation: Sequence[float]) -> Any:
     from OCP.BRep import BRep_Builder
     from OCP.gp import gp_Pnt
@@ -101,7 +128,6 @@ def lineup_to_step(members: Sequence[LineupMember], *, spacing: float = 0.25,
     docstring); ``translations``: the row slots (default: :func:`lineup.gltf.row_layout`)."""
     require()
     from OCP.IFSelect import IFSelect_RetDone
-    from OCP.Interface import Interface_Static
     from OCP.Quantity import Quantity_Color, Quantity_TOC_RGB
     from OCP.STEPCAFControl import STEPCAFControl_Writer
     from OCP.STEPControl import STEPControl_AsIs
@@ -126,18 +152,16 @@ def lineup_to_step(members: Sequence[LineupMember], *, spacing: float = 0.25,
         colors.SetColor(label, Quantity_Color(*_color(m.mesh), Quantity_TOC_RGB),
                         XCAFDoc_ColorSurf)
     with _quiet(), tempfile.TemporaryDirectory(prefix="lineup-step-") as d:
-        writer = STEPCAFControl_Writer()
-        Interface_Static.SetCVal_s("write.step.schema", "AP242DIS")
-        Interface_Static.SetIVal_s("write.step.tessellated", 1)
-        Interface_Static.SetCVal_s("write.step.unit", "M")
-        Interface_Static.SetCVal_s("xstep.cascade.unit", "M")
-        writer.SetNameMode(True)
-        writer.SetColorMode(True)
-        if not writer.Transfer(doc, STEPControl_AsIs):
-            raise RuntimeError("OpenCASCADE could not transfer the line-up to STEP")
-        path = Path(d) / "lineup.step"
-        if writer.Write(str(path)) != IFSelect_RetDone:
-            raise RuntimeError("OpenCASCADE could not write the STEP file")
+        writer = STEPCAFControl_Writer()  # before the settings: its init resets them
+        with _occt_settings(write__step__schema="AP242DIS", write__step__tessellated=1,
+                            write__step__unit="M", xstep__cascade__unit="M"):
+            writer.SetNameMode(True)
+            writer.SetColorMode(True)
+            if not writer.Transfer(doc, STEPControl_AsIs):
+                raise RuntimeError("OpenCASCADE could not transfer the line-up to STEP")
+            path = Path(d) / "lineup.step"
+            if writer.Write(str(path)) != IFSelect_RetDone:
+                raise RuntimeError("OpenCASCADE could not write the STEP file")
         return path.read_bytes()
 
 
@@ -152,7 +176,6 @@ def read_step_triangulations(data: bytes) -> list[tuple[np.ndarray, np.ndarray]]
     require()
     from OCP.BRep import BRep_Tool
     from OCP.IFSelect import IFSelect_RetDone
-    from OCP.Interface import Interface_Static
     from OCP.STEPControl import STEPControl_Reader
     from OCP.TopAbs import TopAbs_FACE
     from OCP.TopExp import TopExp_Explorer
@@ -163,13 +186,12 @@ def read_step_triangulations(data: bytes) -> list[tuple[np.ndarray, np.ndarray]]
     with _quiet(), tempfile.TemporaryDirectory(prefix="lineup-step-") as d:
         path = Path(d) / "in.step"
         path.write_bytes(data)
-        reader = STEPControl_Reader()
-        Interface_Static.SetIVal_s("read.step.tessellated", 1)
-        Interface_Static.SetCVal_s("xstep.cascade.unit", "M")
-        if reader.ReadFile(str(path)) != IFSelect_RetDone:
-            raise LineupInputError("OpenCASCADE could not read the STEP file",
-                                   code="cad-unreadable")
-        reader.TransferRoots()
+        reader = STEPControl_Reader()  # before the settings: its init resets them
+        with _occt_settings(read__step__tessellated=1, xstep__cascade__unit="M"):
+            if reader.ReadFile(str(path)) != IFSelect_RetDone:
+                raise LineupInputError("OpenCASCADE could not read the STEP file",
+                                       code="cad-unreadable")
+            reader.TransferRoots()
         ex = TopExp_Explorer(reader.OneShape(), TopAbs_FACE)
         while ex.More():
             loc = TopLoc_Location()

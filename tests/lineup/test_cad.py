@@ -87,6 +87,20 @@ def test_file_units_are_converted_to_mm_and_named(unit: str, name: str) -> None:
     np.testing.assert_allclose(v.max(axis=0) - v.min(axis=0), [1.0, 2.0, 3.0], rtol=1e-9)
 
 
+def test_a_step_written_in_metres_leaves_the_next_read_in_millimetres() -> None:
+    """OCCT's unit settings are process-wide: writing a result as STEP (metres,
+    :mod:`lineup.step`) and reading it back must not make the next CAD upload in this
+    process read in metres (a 1000x larger model: refused as too fine a tolerance)."""
+    from lineup.mesh import Mesh
+    from lineup.step import mesh_to_step, read_step_triangulations
+
+    tri = Mesh(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]]), "t")
+    read_step_triangulations(mesh_to_step(tri))
+    v, _, rep = tessellate(cad_shapes.step_bytes(cad_shapes.box(1.0, 2.0, 3.0)), "step")
+    np.testing.assert_allclose(v.max(axis=0) - v.min(axis=0), [1.0, 2.0, 3.0], rtol=1e-9)
+    assert rep["unit"] == "mm"
+
+
 def test_cylinder_vertices_on_the_surface_sagitta_and_area_converge(cylinder_step: bytes) -> None:
     true_area, true_volume = 2 * math.pi * R * (R + H), math.pi * R * R * H
     errors = []
