@@ -45,8 +45,8 @@ def test_a_job_over_its_cap_fails_cleanly_and_the_worker_runs_the_next(
     worker's budget."""
     s = make_settings(tmp_path, worker_memory_bytes=4096 * MIB)
     jobs = get_job_store(s)
+    p = pool.start(s)
     try:
-        pool.start(s)
         big = JobRecord(tenant="t-mem", kind="sleep", memory_estimate_bytes=MIB,
                         params={"seconds": 0.2, "allocate_mb": 1024})
         rec = wait_for(jobs, submit(jobs, big, s).id, timeout=60)
@@ -68,5 +68,5 @@ def test_a_job_over_its_cap_fails_cleanly_and_the_worker_runs_the_next(
         assert rec.worker == ok.worker == done.worker is not None
         assert done.result["pid"] == ok.result["pid"]
     finally:
-        pool.stop_all()
+        pool.stop(p)  # only this test's worker: the session's own serves later tests
         purge(s)
