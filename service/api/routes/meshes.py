@@ -53,6 +53,11 @@ ISOLATE_UPLOADS_ABOVE = 4 * 2**20
 #: ... and so are uploads whose parse is estimated (from the header counts; glTF through
 #: its node instances) above this, however small the file (~100k vertices)
 ISOLATE_ESTIMATE_ABOVE = 32 * 2**20
+#: The upload's repair report is made here, in the API process, only up to this many
+#: faces: its working arrays cost about 0.5 KB per face (a 300-instance GLB of 3.6M
+#: faces took the API to 2 GB, past the bound of 4 x the upload + 200 MB). A larger
+#: mesh is stored with no report; the fit or stylization that repairs it reports it.
+REPAIR_REPORT_MAX_FACES = 250_000
 
 
 router = APIRouter(prefix="/v1/meshes", tags=["meshes"])
@@ -203,12 +208,15 @@ async def upload_mesh(
     # the input stage's report on the mesh as uploaded (stored unchanged: vertex order is
     # the correspondence for prototype sets and fit: never); refuses only a mesh with no
     # surface left once repaired (degenerate-faces)
-    _, repair = await run_in_threadpool(repair_mesh, mesh, keep_order=True)
+    repair = None
+    if mesh.n_faces <= REPAIR_REPORT_MAX_FACES:
+        _, repair = await run_in_threadpool(repair_mesh, mesh, keep_order=True)
     # always through the catalogue: it re-stores the blob should the store have lost it;
     # SET NX decides who created the record, so concurrent identical uploads get one 201
     stored, created = await run_in_threadpool(add_mesh, ctx.jobs, ctx.store, tenant, mesh,
                                               label, cad_report=mesh.metadata.get("cad"),
-                                              repair=repair.model_dump(), quota=settings)
+                                              repair=repair.model_dump() if repair else None,
+                                              quota=settings)
     if not created:
         response.status_code = 200
     response.headers["Location"] = f"/v1/meshes/{stored.id}"
