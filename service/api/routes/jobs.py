@@ -6,6 +6,7 @@ ours (:mod:`jobs.store`), not Celery's.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
@@ -47,20 +48,25 @@ CompressionQuery = Annotated[Compression, Query(
 )]
 
 
+def _derived(ctx: Ctx, cached: str, make: Callable[[], bytes]) -> bytes:
+    """A file derived from a stored result, made on the first request and kept in the
+    store under ``cached``."""
+    try:
+        return ctx.store.get_bytes(cached)
+    except KeyError:
+        pass
+    out = make()
+    ctx.store.put_bytes(cached, out)
+    return out
+
+
 def _compressed(ctx: Ctx, key: str, data: bytes, compression: str) -> bytes:
     """``data`` (the GLB stored at ``key``) re-encoded, cached in the store by key."""
     if compression == "none":
         return data
     from lineup.gltf import recompress_glb  # lazy: the encoders load on first use
 
-    cached = f"{key}.{compression}.glb"
-    try:
-        return ctx.store.get_bytes(cached)
-    except KeyError:
-        pass
-    out = recompress_glb(data, compression)
-    ctx.store.put_bytes(cached, out)
-    return out
+    return _derived(ctx, f"{key}.{compression}.glb", lambda: recompress_glb(data, compression))
 
 
 def _converted(ctx: Ctx, key: str, data: bytes, fmt: str) -> bytes:
@@ -69,14 +75,7 @@ def _converted(ctx: Ctx, key: str, data: bytes, fmt: str) -> bytes:
         return data
     from lineup.exports import convert_glb  # lazy: usd-core / OCP load on first use
 
-    cached = f"{key}.{fmt}"
-    try:
-        return ctx.store.get_bytes(cached)
-    except KeyError:
-        pass
-    out = convert_glb(data, fmt)
-    ctx.store.put_bytes(cached, out)
-    return out
+    return _derived(ctx, f"{key}.{fmt}", lambda: convert_glb(data, fmt))
 
 
 def _glb_only(fmt: str, compression: str) -> None:
