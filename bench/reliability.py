@@ -506,6 +506,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--webhooks-only", action="store_true", help="only the webhook cases")
     p.add_argument("--wh-jobs", type=int, default=5, help="tenant b's jobs per webhook phase")
     p.add_argument("--fairness-only", action="store_true", help="only the fairness case")
+    p.add_argument("--chaos-only", action="store_true",
+                   help="only the kills and the hostile uploads (no webhook or fairness case: "
+                        "tests/worker/test_chaos.py; those have tests of their own)")
     p.add_argument("--flood", type=int, default=200, help="tenant a's backlog (fairness)")
     p.add_argument("--flood-seconds", type=float, default=0.2,
                    help="each job's sleep in the fairness case")
@@ -518,11 +521,11 @@ def main(argv: list[str] | None = None) -> int:
     if not (a.webhooks_only or a.fairness_only):
         r = run(a.jobs, a.kills, a.redis_kills, a.workers, a.job_seconds, a.deadline)
         print_table(r)
-    if not a.fairness_only:
+    if not (a.fairness_only or a.chaos_only):
         tmp = Path(tempfile.mkdtemp(prefix="lineup-reliability-wh-"))
         r["webhooks"] = run_webhooks(tmp, a.wh_jobs, a.webhooks_before)
         print_webhook_table(r["webhooks"])
-    if not a.webhooks_only:
+    if not (a.webhooks_only or a.chaos_only):
         tmp = Path(tempfile.mkdtemp(prefix="lineup-reliability-fair-"))
         r["fairness"] = run_fairness(tmp, 50 if a.quick else a.flood, a.flood_seconds)
         print_fairness_table(r["fairness"])

@@ -4,7 +4,9 @@ Its own ``redis-server`` on a free port with AOF, two real workers and the real 
 production timings: jobs run while workers are SIGKILLed (and replaced) and Redis is
 ``kill -9``-ed and restarted. Nothing may be lost, stuck or completed twice; every
 killed job runs again; the API answers nothing 5xx but 503 and drops no keep-alive
-connection. (Stopping ``lineup serve`` mid-job: tests/lineup_server/test_embedded.py.)
+connection. (Stopping ``lineup serve`` mid-job: tests/lineup_server/test_embedded.py;
+the bench's webhook and fairness cases have their own tests, tests/jobs/test_webhook_fairness.py
+and tests/worker/test_fair_scheduling.py, so ``--chaos-only`` leaves them out here.)
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_nothing_is_lost_or_stuck_under_worker_and_redis_kills(tmp_path: Path) -> None:
     out = tmp_path / "reliability.json"
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "bench" / "reliability.py"), "--quick", "--json", str(out)],
+        [sys.executable, str(ROOT / "bench" / "reliability.py"), "--quick", "--chaos-only",
+         "--json", str(out)],
         cwd=ROOT, capture_output=True, text=True, timeout=600, check=False,
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
