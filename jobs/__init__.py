@@ -15,6 +15,7 @@ never imports FastAPI). Modules (each with one job):
 ``networks``    the allowed webhook networks (so ``config`` needs no HTTP client)
 ``epoch``       noticing that Redis came back empty
 ``catalog``     register meshes and prototype sets; the built-in car family
+``uploads``     a mesh's record and stored blob, made where it was parsed (the parse child)
 ``dispatch``    ``submit`` (computation cache in front of the queue), ``enqueue``, ``cache_key``
 ``queue``       task and queue names, the Celery configuration, worker command lines
 ``problems``    the problem dicts stored in failed job records

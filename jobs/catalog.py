@@ -9,7 +9,6 @@ mesh, and ids say nothing across tenants.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import time
 from collections.abc import Mapping
@@ -31,10 +30,10 @@ from jobs.store import (
     mesh_charge,
     mesh_id_for,
 )
+from jobs.uploads import PreparedMesh, StorageBudget, prepare_mesh, storage_budget
 from lineup.errors import LineupInputError, TopologyMismatchError
 from lineup.mesh import Mesh
-from lineup.meshio import report
-from lineup.store import ArtifactStore, put_mesh
+from lineup.store import ArtifactStore
 
 log = logging.getLogger("lineup.jobs.catalog")
 
@@ -88,45 +87,53 @@ def add_mesh(
 
     ``quota``: the settings whose storage quotas (``tenant_max_stored_bytes``,
     ``tenant_max_meshes``) the new record must fit (an upload); a refusal is a
-    :class:`StorageQuotaError` and stores nothing.
+    :class:`StorageQuotaError` and stores nothing. (The API's uploads prepare the
+    record where the mesh was parsed, :mod:`jobs.uploads`, and call
+    :func:`add_prepared`; this is the same for a mesh in this process.)
     """
-    mesh_id = mesh_id_for(tenant, mesh.geometry_hash)
-    if quota is not None and tenant != BUILTIN_TENANT:
-        # before the blob is written: a refused upload leaves nothing in the store (the
-        # record's creation checks again, atomically, for concurrent uploads)
-        existing = jobs.get_mesh(mesh_id, tenant, builtin=False)
+    budget = storage_budget(jobs, tenant, quota) if quota is not None else None
+    if budget is not None:
+        # before the blob is written: a repeat upload is the record it made
+        existing = jobs.get_mesh(mesh_id_for(tenant, mesh.geometry_hash), tenant,
+                                 builtin=False)
         if existing is not None:
             return existing, False
-        used_bytes, used_meshes = jobs.storage_usage(tenant)
-        need = mesh_charge(mesh.n_vertices, mesh.n_faces)
-        if used_meshes >= quota.tenant_max_meshes:
-            raise _quota_error(StorageQuotaExceeded("meshes", used_meshes,
-                                                    quota.tenant_max_meshes, 1))
-        if used_bytes + need > quota.tenant_max_stored_bytes:
-            raise _quota_error(StorageQuotaExceeded("bytes", used_bytes,
-                                                    quota.tenant_max_stored_bytes, need))
-    key = put_mesh(store, mesh)
-    rep = dataclasses.asdict(report(mesh))
-    rec = MeshRecord(
-        id=mesh_id,
-        tenant=tenant,
-        name=name or mesh.name or "mesh",
-        key=key,
-        geometry_hash=mesh.geometry_hash,
-        topology_id=mesh.topology_id,
-        n_vertices=mesh.n_vertices,
-        n_faces=mesh.n_faces,
-        report=rep,
-        fitted_from=fitted_from,
-        fit_report=fit_report,
-        cad_report=cad_report,
-        repair=repair,
-    )
+    prepared = prepare_mesh(mesh, tenant=tenant, store=store, name=name, budget=budget,
+                            repair=repair, fitted_from=fitted_from, fit_report=fit_report)
+    if cad_report is not None:
+        prepared = PreparedMesh(prepared.record.model_copy(update={"cad_report": cad_report}),
+                                prepared.stored)
+    return add_prepared(jobs, store, prepared, quota=quota, budget=budget)
+
+
+def add_prepared(
+    jobs: JobStore, store: ArtifactStore, prepared: PreparedMesh, *,
+    quota: Settings | None = None, budget: StorageBudget | None = None,
+) -> tuple[MeshRecord, bool]:
+    """Register a record :func:`jobs.uploads.prepare_mesh` made (in the parse child or
+    here; its blob is stored already), without any array: ``(record, created)``, where
+    exactly one of concurrent identical uploads creates it (``SET NX``).
+
+    ``quota`` / ``budget``: an upload's, as :func:`add_mesh` says; a repeat upload is
+    the existing record (200) even at the quota, a new one past the budget the prepared
+    mesh was given (its blob then not written) or past the quotas now (checked with
+    the creation, atomically) a :class:`StorageQuotaError`.
+    """
+    rec = prepared.record
     if quota is None:
         out = jobs.add_mesh(rec)
         if out[1]:
             write_mesh_witness(store, jobs.ns, out[0])
         return out
+    if rec.tenant != BUILTIN_TENANT:
+        existing = jobs.get_mesh(rec.id, rec.tenant, builtin=False)
+        if existing is not None:
+            return existing, False
+    if not prepared.stored:
+        refusal = budget.refusal(rec.n_vertices, rec.n_faces) if budget else None
+        raise _quota_error(refusal or StorageQuotaExceeded(
+            "bytes", 0, quota.tenant_max_stored_bytes, mesh_charge(rec.n_vertices,
+                                                                   rec.n_faces)))
     try:
         created = jobs.add_mesh_within_quota(rec, max_bytes=quota.tenant_max_stored_bytes,
                                              max_meshes=quota.tenant_max_meshes)
@@ -135,7 +142,7 @@ def add_mesh(
     if created:
         write_mesh_witness(store, jobs.ns, rec)  # what a later Redis data loss re-indexes
         return rec, True
-    existing = jobs.get_mesh(rec.id, tenant, builtin=False)
+    existing = jobs.get_mesh(rec.id, tenant=rec.tenant, builtin=False)
     return (existing if existing is not None else rec), False
 
 

@@ -76,6 +76,13 @@ class ArtifactStore(ABC):
         """Seconds since ``key`` was last written (``None``: absent or unknown)."""
         return None
 
+    @property
+    def location(self) -> str | None:
+        """Where another process opens this same store (:func:`open_store`), or ``None``
+        when it cannot (an in-memory store, or one opened with options a URL does not
+        carry): a parse child that stores an upload's blob itself needs it."""
+        return None
+
     def local_path(self, key: str) -> Path | None:
         """The file that holds ``key`` on this machine, for memory-mapping; ``None``
         when the store is remote or ``key`` is absent.
@@ -122,6 +129,10 @@ class LocalStore(ArtifactStore):
     def __init__(self, root: str | Path) -> None:
         self.root = Path(root).expanduser().resolve()
         self.root.mkdir(parents=True, exist_ok=True)
+
+    @property
+    def location(self) -> str | None:
+        return str(self.root)
 
     def _path(self, key: str) -> Path:
         return self.root / check_key(key)
@@ -213,6 +224,14 @@ class FsspecStore(ArtifactStore):
         self.url = url.rstrip("/")
         self.fs, self.base = fsspec.core.url_to_fs(self.url, **storage_options)
         self.base = self.base.rstrip("/")
+        protocols = (self.fs.protocol,) if isinstance(self.fs.protocol, str) else \
+            tuple(self.fs.protocol)
+        # memory:// lives in this process only; options (credentials) are not in the URL
+        self._shared = not storage_options and "memory" not in protocols
+
+    @property
+    def location(self) -> str | None:
+        return self.url if self._shared else None
 
     def _path(self, key: str) -> str:
         return f"{self.base}/{check_key(key)}"

@@ -35,7 +35,9 @@ The modules, along the seams of the work (like trimesh's ``exchange/``):
 ``validation``  :func:`validate`, :func:`report` and the rejection codes
 ``repair``      :func:`repair_mesh`: weld, drop degenerate / sliver / duplicate faces and
                 unreferenced vertices, orient; its :class:`RepairReport`
-``read``        :func:`load_mesh`, :func:`load_scene_meshes` (the pipeline)
+``read``        :func:`load_mesh`, :func:`load_scene_meshes` (the pipeline);
+                :func:`ingest_mesh`: load and hand the mesh to a ``finish`` that runs
+                in the parse child when there is one (only its value comes back)
 ``write``       :func:`export_mesh`, :func:`save_mesh`
 """
 
@@ -47,7 +49,7 @@ from ..mesh import Mesh, face_areas
 from .formats import WRITE_FORMATS
 from .isolation import ISOLATED_PARSE_TIMEOUT
 from .limits import DEFAULT_LIMITS, MeshLimits, check_size, estimate_load_bytes
-from .read import load_mesh, load_scene_meshes, parse_any_bytes, parse_mesh_bytes
+from .read import ingest_mesh, load_mesh, load_scene_meshes, parse_any_bytes, parse_mesh_bytes
 from .repair import RepairReport, repair_mesh
 from .sniff import READ_FORMATS
 from .validation import ZERO_AREA_RELATIVE, MeshReport, report, validate
@@ -67,6 +69,7 @@ __all__ = [
     "estimate_load_bytes",
     "export_mesh",
     "face_areas",
+    "ingest_mesh",
     "load_mesh",
     "load_scene_meshes",
     "parse_any_bytes",

@@ -8,10 +8,19 @@ Its start (~1 s of imports) is paid only by large files (and by every CAD file: 
 adds ~1 s more).
 
 The protocol: the parent writes an 8-byte length, the pickled ``(ft, limits, cad,
-validated)`` and the file to the child's stdin; the child writes one tuple to its
-stdout (``("ok", V, F, report)``, ``("memory",)`` or ``("error", kind, code, detail,
-extra)``: exceptions with keyword arguments do not pickle), pickled with protocol 5
-and the arrays' bytes out of band, so the parent holds each array once.
+validated, finish)`` and the file to the child's stdin; the child writes one tuple to
+its stdout (``("ok", V, F, report)``, ``("finished", value)``, ``("memory",)``,
+``("error", kind, code, detail, extra)``: exceptions with keyword arguments do not
+pickle, or ``("failed", type name, message)``: anything else ``finish`` raised),
+pickled with protocol 5 and the arrays' bytes out of band, so the parent holds each
+array once.
+
+``finish``: a caller that needs only what is *derived* from the arrays (a server
+storing an upload: hashes, reports, the encoded blob) passes a picklable callable
+(a module-level function, or a :func:`functools.partial` of one) that the child
+calls on ``(V, F, report)``; only its small return value comes back, and the arrays
+never enter the caller. It is unpickled -- its module imported -- before the
+address-space cap, so its imports are not charged to the parse.
 
 CAD is bounded three ways: the address-space cap, a CPU-time limit
 (``RLIMIT_CPU`` = ``MeshLimits.cad_cpu_seconds``: OCCT past it gets SIGXCPU) and at
@@ -29,11 +38,12 @@ import subprocess
 import sys
 import tempfile
 import threading
-from collections.abc import Iterator
+import traceback
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -52,9 +62,19 @@ ISOLATED_PARSE_TIMEOUT = 120.0
 _ROOT = str(Path(__file__).resolve().parents[2])
 
 
+class Finished(NamedTuple):
+    """What the child's ``finish`` returned (:func:`parse_isolated` with ``finish``)."""
+
+    value: Any
+
+
+#: ``finish`` of :func:`parse_isolated`: ``(V, F, parse report) -> small picklable value``
+Finish = Callable[[np.ndarray, np.ndarray, "dict[str, Any] | None"], Any]
+
+
 def parse_isolated(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | None, *,
-                   validated: bool = False
-                   ) -> tuple[np.ndarray, np.ndarray, dict[str, Any] | None]:
+                   validated: bool = False, finish: Finish | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, dict[str, Any] | None] | Finished:
     """Parse (or, with ``cad``, tessellate) in a child process whose address space may
     grow by ``limits.parse_memory_bytes``; the caller grows only by the arrays returned
     (they come back as out-of-band pickle buffers, read straight into their arrays).
@@ -62,7 +82,9 @@ def parse_isolated(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | No
 
     A mesh file must have passed :func:`lineup.meshio.parse.preflight` in the caller.
     ``validated``: the child also runs :func:`~lineup.meshio.validate` on the result
-    (its copies are paid in the child). CAD children run under a CPU-time limit
+    (its copies are paid in the child). ``finish``: the child also calls it on the
+    (validated) arrays and only its return value comes back, as :class:`Finished` (see
+    the module docstring). CAD children run under a CPU-time limit
     (``limits.cad_cpu_seconds``) and at most ``limits.cad_concurrency`` at once in
     this process (:data:`CAD_SLOT_WAIT` for a slot, then ``cad-busy``).
 
@@ -72,13 +94,16 @@ def parse_isolated(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | No
         ``mesh-too-complex`` past the memory budget, the CPU-time limit or
         :data:`ISOLATED_PARSE_TIMEOUT`; ``cad-busy`` (503) when every CAD slot stayed
         taken; any error the child raised comes back as itself.
+    IsolatedFinishError
+        ``finish`` raised something other than a :class:`MeshError` or MemoryError (a
+        store that failed): not the file's fault.
     """
     hint = "use a coarser tolerance" if cad is not None else "simplify or split it"
     if cad is None:
-        outcome, stderr, rc = _run_child(data, ft, limits, None, hint, validated)
+        outcome, stderr, rc = _run_child(data, ft, limits, None, hint, validated, finish)
     else:
         with _cad_slot(limits.cad_concurrency):
-            outcome, stderr, rc = _run_child(data, ft, limits, cad, hint, validated)
+            outcome, stderr, rc = _run_child(data, ft, limits, cad, hint, validated, finish)
     if outcome is None and rc == -signal.SIGXCPU:
         raise MeshError(
             f"reading this .{ft} file took more than {limits.cad_cpu_seconds:g} s of CPU "
@@ -88,6 +113,12 @@ def parse_isolated(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | No
         outcome = ("memory",)
     if outcome[0] == "ok":
         return outcome[1], outcome[2], outcome[3]
+    if outcome[0] == "finished":
+        return Finished(outcome[1])
+    if outcome[0] == "failed":
+        _log.warning("the parse child's finish failed: %s: %s; %s", outcome[1], outcome[2],
+                     stderr[-1500:])
+        raise IsolatedFinishError(f"{outcome[1]}: {outcome[2]}")
     if outcome[0] == "memory":
         _log.info("isolated parse ended with rc=%s: %s", rc, stderr[-500:])
         raise MeshError(
@@ -99,6 +130,10 @@ def parse_isolated(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | No
     kinds = {"too-large": MeshTooLargeError, "cad-missing": CadSupportMissingError,
              "decoder-missing": DecoderMissingError}
     raise kinds.get(cls, MeshError)(detail, code=code, **extra)
+
+
+class IsolatedFinishError(RuntimeError):
+    """The child parsed the file but its ``finish`` failed (not the file's fault)."""
 
 
 #: Seconds a CAD parse waits for one of this process's CAD slots before ``cad-busy``.
@@ -124,14 +159,15 @@ def _cad_slot(n: int) -> Iterator[None]:
 
 
 def _run_child(data: bytes, ft: str, limits: MeshLimits, cad: CadParams | None, hint: str,
-               validated: bool = False) -> tuple[tuple[Any, ...] | None, str, int]:
+               validated: bool = False, finish: Finish | None = None
+               ) -> tuple[tuple[Any, ...] | None, str, int]:
     """Start the child, hand it the request and the file, read its answer:
     ``(outcome or None when it gave none, the tail of its stderr, exit status)``."""
     inner = replace(limits, isolate_above_bytes=None, isolate_estimate_above_bytes=None,
                     isolate_cad=False)
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
                PYTHONPATH=os.pathsep.join([_ROOT, os.environ.get("PYTHONPATH", "")]))
-    request = pickle.dumps((ft, inner, cad, validated)) + b"\n"
+    request = pickle.dumps((ft, inner, cad, validated, finish)) + b"\n"
     with tempfile.TemporaryFile() as err:  # a file, not a pipe: never a full-pipe stall
         proc = subprocess.Popen(
             [sys.executable, "-c",
@@ -199,12 +235,14 @@ def _read_into(fh: Any, buf: bytearray) -> None:
 
 
 def child_main() -> None:
-    """The child: read ``(ft, limits, cad, validated)`` and the file from stdin, cap the
-    address space (and, for CAD, the CPU time), parse, write the outcome (exceptions
-    with keyword arguments do not pickle; arrays go out of band, see :func:`_write`)."""
+    """The child: read ``(ft, limits, cad, validated, finish)`` and the file from stdin,
+    cap the address space (and, for CAD, the CPU time), parse, write the outcome
+    (exceptions with keyword arguments do not pickle; arrays go out of band, see
+    :func:`_write`)."""
     raw = sys.stdin.buffer.read()
     n = int.from_bytes(raw[:8], "little")
-    ft, limits, cad, validated = pickle.loads(raw[8 : 8 + n])
+    # unpickling imports finish's module: here, before the cap
+    ft, limits, cad, validated, finish = pickle.loads(raw[8 : 8 + n])
     # the result goes to the original stdout; anything a library prints (OCCT writes to
     # the C++ cout) goes to stderr instead of into the pickle
     sys.stdout.flush()
@@ -225,8 +263,9 @@ def child_main() -> None:
             v, f, rep = read_with_bodies(data, ft, limits)
         if validated:
             validate(v, f, limits)
-        outcome: tuple[Any, ...] = ("ok", np.ascontiguousarray(v), np.ascontiguousarray(f),
-                                    rep)
+        outcome: tuple[Any, ...] = (
+            ("ok", np.ascontiguousarray(v), np.ascontiguousarray(f), rep) if finish is None
+            else _finished(finish, v, f, rep))
     except MemoryError:
         outcome = ("memory",)
     except MeshError as exc:
@@ -235,6 +274,20 @@ def child_main() -> None:
             "decoder-missing" if isinstance(exc, DecoderMissingError) else "mesh"
         outcome = ("error", cls, exc.code, exc.detail, exc.extra)
     _write(result, outcome)
+
+
+def _finished(finish: Finish, v: np.ndarray, f: np.ndarray, rep: dict[str, Any] | None
+              ) -> tuple[Any, ...]:
+    """``finish``'s outcome: its value, or ``("failed", ...)`` when it raised anything but
+    a :class:`MeshError` (the file's problem) or MemoryError (the cap) -- a store that
+    failed is the server's problem, never a 413 in the user's terms."""
+    try:
+        return ("finished", finish(v, f, rep))
+    except (MemoryError, MeshError):
+        raise
+    except Exception as exc:  # noqa: BLE001 - told to the parent, which raises it
+        traceback.print_exc()  # to the child's stderr, which the parent logs
+        return ("failed", type(exc).__name__, str(exc)[:500])
 
 
 def _write(fh: Any, outcome: tuple[Any, ...]) -> None:

@@ -10,8 +10,10 @@ of estimated parse memory -- and :func:`~lineup.meshio.validate` on what was bui
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import trimesh
@@ -25,7 +27,7 @@ from .formats.gltf.document import split_document
 from .formats.gltf.normalize import normalize_tagged
 from .formats.gltf.surface import wears_something
 from .formats.obj_surface import read_obj_surface
-from .isolation import parse_isolated
+from .isolation import Finished, parse_isolated
 from .limits import DEFAULT_LIMITS, MeshLimits, needs_isolation
 from .parse import (
     flatten,
@@ -70,25 +72,33 @@ def parse_any_bytes(
     (:func:`~lineup.meshio.limits.needs_isolation`: a small GLB can instance one mesh
     hundreds of times).
     """
-    v, f, rep, _ = _parse(data, file_type, limits or DEFAULT_LIMITS, cad, validated=False)
-    return v, f, rep
+    parsed = _parse(data, file_type, limits or DEFAULT_LIMITS, cad, validated=False)
+    assert not isinstance(parsed, Finished)  # no finish: the arrays
+    return parsed[0], parsed[1], parsed[2]
+
+
+_Parsed = tuple[np.ndarray, np.ndarray, dict[str, Any] | None, bool]
 
 
 def _parse(data: bytes, file_type: str, limits: MeshLimits, cad: CadParams, *,
-           validated: bool) -> tuple[np.ndarray, np.ndarray, dict[str, Any] | None, bool]:
+           validated: bool, finish: Callable[..., Any] | None = None) -> _Parsed | Finished:
     """The parse of :func:`parse_any_bytes`; with ``validated`` an isolated parse also
     validates in the child (this process then never pays validation's copies), and the
-    last element says whether it did."""
+    last element says whether it did. ``finish``: an isolated parse also runs it in the
+    child and returns only its value (:class:`Finished`)."""
     ft = resolve_file_type(None, file_type)
+    isolated: tuple[np.ndarray, np.ndarray, dict[str, Any] | None] | Finished
     if is_cad(data, ft):
-        if limits.isolate_above_bytes is not None or limits.isolate_cad:
-            return (*parse_isolated(data, ft, limits, cad, validated=validated), validated)
-        return (*tessellate_cad(data, ft, limits, cad), False)
-    # here, before a child is started or anything allocated
-    counts = preflight(data, ft, limits)
-    if needs_isolation(data, counts, limits):
-        return (*parse_isolated(data, ft, limits, None, validated=validated), validated)
-    return (*read_with_bodies(data, ft, limits), False)
+        if not (limits.isolate_above_bytes is not None or limits.isolate_cad):
+            return (*tessellate_cad(data, ft, limits, cad), False)
+        isolated = parse_isolated(data, ft, limits, cad, validated=validated, finish=finish)
+    else:
+        # here, before a child is started or anything allocated
+        counts = preflight(data, ft, limits)
+        if not needs_isolation(data, counts, limits):
+            return (*read_with_bodies(data, ft, limits), False)
+        isolated = parse_isolated(data, ft, limits, None, validated=validated, finish=finish)
+    return isolated if isinstance(isolated, Finished) else (*isolated, validated)
 
 
 def _read_source(source: str | Path | bytes, file_type: str | None
@@ -139,10 +149,18 @@ def load_mesh(
         With a ``code`` naming the problem (see :mod:`lineup.meshio.validation`).
     """
     data, ft, stem = _read_source(source, file_type)
-    vertices, faces, cad_report, isolated = _parse(data, ft, limits, cad, validated=True)
+    parsed = _parse(data, ft, limits, cad, validated=True)
+    assert not isinstance(parsed, Finished)  # no finish: the arrays
+    label = name or (stem if stem is not None else "mesh")
+    return _mesh_of(parsed, data, ft, source, label, limits, surface=surface)
+
+
+def _mesh_of(parsed: _Parsed, data: bytes, ft: str, source: str | Path | bytes, label: str,
+             limits: MeshLimits, *, surface: bool) -> Mesh:
+    """The validated :class:`Mesh` of what :func:`_parse` returned (with what it wears)."""
+    vertices, faces, cad_report, isolated = parsed
     if not isolated:
         validate(vertices, faces, limits)
-    label = name or (stem if stem is not None else "mesh")
     meta = report_metadata(cad_report)
     # a file the capped child parsed (large, or a large estimated parse: a small GLB
     # instancing one mesh hundreds of times) keeps its geometry only: no second,
@@ -153,6 +171,50 @@ def load_mesh(
         if worn is not None:
             meta["surface"] = worn
     return Mesh(vertices, faces, label, meta)
+
+
+T = TypeVar("T")
+
+
+def ingest_mesh(
+    source: str | Path | bytes,
+    file_type: str | None = None,
+    *,
+    finish: Callable[[Mesh], T],
+    name: str | None = None,
+    limits: MeshLimits = DEFAULT_LIMITS,
+    cad: CadParams = DEFAULT_CAD,
+    surface: bool = True,
+    finish_in_child: bool = True,
+) -> T:
+    """:func:`load_mesh`, handing the mesh to ``finish``: ``finish(mesh)``'s value.
+
+    Where the file is parsed in the memory-capped child (large, a large estimated
+    parse, CAD), ``finish`` runs *in that child* too (``finish_in_child``, the default)
+    and only its value comes back: a server that keeps only what is derived from a
+    mesh (its hashes, reports, the blob it stores) never holds the arrays. ``finish``
+    must then pickle (a module-level function, or a :func:`functools.partial` of one
+    with picklable arguments), and so must its value; what it raises comes back as
+    :func:`lineup.meshio.isolation.parse_isolated` says (a :class:`MeshError` as
+    itself, MemoryError as ``mesh-too-complex``, anything else as
+    :class:`~lineup.meshio.isolation.IsolatedFinishError`). Elsewhere (a small file,
+    or ``finish_in_child=False``) it runs here on the mesh :func:`load_mesh` returns.
+    The mesh is the same either way, but a child-parsed one wears nothing (as with
+    :func:`load_mesh`). Parameters and errors: :func:`load_mesh`.
+    """
+    data, ft, stem = _read_source(source, file_type)
+    label = name or (stem if stem is not None else "mesh")
+    in_child = partial(_finish_arrays, finish, label) if finish_in_child else None
+    parsed = _parse(data, ft, limits, cad, validated=True, finish=in_child)
+    if isinstance(parsed, Finished):
+        return parsed.value  # type: ignore[no-any-return]
+    return finish(_mesh_of(parsed, data, ft, source, label, limits, surface=surface))
+
+
+def _finish_arrays(finish: Callable[[Mesh], T], label: str, vertices: np.ndarray,
+                   faces: np.ndarray, report: dict[str, Any] | None) -> T:
+    """In the parse child: the mesh of the (validated) arrays, handed to ``finish``."""
+    return finish(Mesh(vertices, faces, label, report_metadata(report)))
 
 
 def report_metadata(report: dict[str, Any] | None) -> dict[str, Any]:

@@ -13,15 +13,17 @@ files or the network.
 from __future__ import annotations
 
 import math
+from functools import partial
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, File, Form, Query, Request, Response, UploadFile
 from fastapi.concurrency import run_in_threadpool
 
-from jobs.catalog import add_mesh
+from jobs.catalog import add_prepared
 from jobs.contract import BasisParams, FitJobParams
 from jobs.recovery import delete_witness
 from jobs.store import BUILTIN_SET, BUILTIN_TENANT
+from jobs.uploads import prepare_mesh, repair_report_max_faces, storage_budget
 from lineup.cad import (
     ANGULAR_RANGE,
     DEFAULT_ANGULAR_TOLERANCE,
@@ -32,7 +34,7 @@ from lineup.cad import (
     sniff_cad,
 )
 from lineup.errors import MeshError
-from lineup.meshio import READ_FORMATS, MeshLimits, export_mesh, load_mesh, repair_mesh
+from lineup.meshio import READ_FORMATS, MeshLimits, export_mesh, ingest_mesh
 from service.api.builtin import ensure_builtin_once
 from service.api.common import (
     DataLossHeader,
@@ -53,10 +55,13 @@ ISOLATE_UPLOADS_ABOVE = 4 * 2**20
 #: ... and so are uploads whose parse is estimated (from the header counts; glTF through
 #: its node instances) above this, however small the file (~100k vertices)
 ISOLATE_ESTIMATE_ABOVE = 32 * 2**20
-#: The upload's repair report is made here, in the API process, only up to this many
-#: faces: its working arrays cost about 0.5 KB per face (a 300-instance GLB of 3.6M
-#: faces took the API to 2 GB, past the bound of 4 x the upload + 200 MB). A larger
-#: mesh is stored with no report; the fit or stylization that repairs it reports it.
+#: The upload's repair report costs about 0.5 KB per face. Where the parse child does
+#: an upload's per-mesh work (jobs.uploads; the store is one it can open), the report
+#: is made up to what half the child's memory cap pays for (2.1 M faces at the default
+#: 2 GiB); where this process does it itself (a store only it can reach: in-memory),
+#: only up to this many faces (a 300-instance GLB of 3.6M faces took the API to 2 GB,
+#: past the bound of 4 x the upload + 200 MB). A larger mesh is stored with no report;
+#: the fit or stylization that repairs it reports it.
 REPAIR_REPORT_MAX_FACES = 250_000
 
 
@@ -198,25 +203,30 @@ async def upload_mesh(
     label = (name or _stem(file.filename) or "mesh").strip()[:128] or "mesh"
     # counted from headers/JSON before anything is built; files above 4 MB, or whose
     # counts estimate a parse above 32 MiB, parsed and validated in a child with a capped
-    # address space (lineup.meshio): this process only pays the arrays
+    # address space (lineup.meshio)
     limits = MeshLimits(max_vertices=settings.max_vertices, max_faces=settings.max_faces,
                         max_memory_bytes=settings.max_mesh_memory_bytes,
                         isolate_above_bytes=ISOLATE_UPLOADS_ABOVE,
                         isolate_estimate_above_bytes=ISOLATE_ESTIMATE_ABOVE)
     cad = CadParams(cad_tolerance, cad_relative_tolerance, cad_angular_tolerance)
-    mesh = await run_in_threadpool(load_mesh, data, ft, name=label, limits=limits, cad=cad)
-    # the input stage's report on the mesh as uploaded (stored unchanged: vertex order is
-    # the correspondence for prototype sets and fit: never); refuses only a mesh with no
-    # surface left once repaired (degenerate-faces)
-    repair = None
-    if mesh.n_faces <= REPAIR_REPORT_MAX_FACES:
-        _, repair = await run_in_threadpool(repair_mesh, mesh, keep_order=True)
-    # always through the catalogue: it re-stores the blob should the store have lost it;
-    # SET NX decides who created the record, so concurrent identical uploads get one 201
-    stored, created = await run_in_threadpool(add_mesh, ctx.jobs, ctx.store, tenant, mesh,
-                                              label, cad_report=mesh.metadata.get("cad"),
-                                              repair=repair.model_dump() if repair else None,
-                                              quota=settings)
+    # the record and the blob are made where the mesh is parsed (jobs.uploads): a file
+    # parsed in the capped child is hashed, reported (topology, repair: the mesh as
+    # uploaded -- vertex order is the correspondence -- is what is stored), encoded and
+    # stored there, and only its record comes back; the blob is written only if the
+    # tenant's storage budget, read here first, has room for it
+    budget = await run_in_threadpool(storage_budget, ctx.jobs, tenant, settings)
+    location = ctx.store.location
+    finish = partial(
+        prepare_mesh, tenant=tenant, name=label, store=location or ctx.store, budget=budget,
+        repair_max_faces=repair_report_max_faces(limits.parse_memory_bytes) if location
+        else REPAIR_REPORT_MAX_FACES)
+    prepared = await run_in_threadpool(ingest_mesh, data, ft, name=label, limits=limits,
+                                       cad=cad, finish=finish,
+                                       finish_in_child=location is not None)
+    # SET NX decides who created the record, so concurrent identical uploads get one
+    # 201; the quotas are checked again with the creation
+    stored, created = await run_in_threadpool(add_prepared, ctx.jobs, ctx.store, prepared,
+                                              quota=settings, budget=budget)
     if not created:
         response.status_code = 200
     response.headers["Location"] = f"/v1/meshes/{stored.id}"
