@@ -147,8 +147,13 @@ class MixWeights(BaseModel):
                 raise ValueError("explicit weights must not be empty")
             if len(v) > MAX_MODES:
                 raise ValueError(f"at most {MAX_MODES} explicit weights (one per mode)")
-            if not all(math.isfinite(x) for x in v):
-                raise ValueError("explicit weights must be finite")
+            odd = next((i for i, x in enumerate(v) if not math.isfinite(x)), None)
+            if odd is not None:
+                # JSON's NaN / Infinity literals parse to floats: named as the user wrote them
+                x = v[odd]
+                word = "NaN" if math.isnan(x) else "Infinity" if x > 0 else "-Infinity"
+                raise ValueError(f"weight {odd} is {word}: explicit weights must be finite "
+                                 "numbers (not NaN or Infinity)")
             if any(abs(x) > MAX_GAIN for x in v):
                 raise ValueError(f"explicit weights must lie in [-{MAX_GAIN:g}, {MAX_GAIN:g}]")
         return v

@@ -9,6 +9,7 @@ Redis and the store are ready.
 from __future__ import annotations
 
 import io
+import json
 import os
 import struct
 from collections.abc import Callable, Iterator
@@ -43,6 +44,17 @@ def _json(path: str, body: Any, headers: dict[str, str] | None = None):  # noqa:
         b = body(ctx) if callable(body) else body
         # paths may name the fixture's ids: "/v1/meshes/{b0}/basis"
         return c.post(path.format(**ctx), json=b, headers={**A, **(headers or {})})
+
+    return send
+
+
+def _json_literals(path: str, body: Callable[[dict[str, Any]], Any]):  # noqa: ANN202
+    """``_json`` for bodies with JSON's NaN / Infinity literals (httpx refuses to send
+    them; Python's json module, and so FastAPI, reads them as floats)."""
+    def send(c: TestClient, ctx: dict[str, Any]) -> Any:
+        content = json.dumps(body(ctx), allow_nan=True).encode()
+        return c.post(path, content=content,
+                      headers={**A, "content-type": "application/json"})
 
     return send
 
@@ -242,6 +254,21 @@ CASES: list[Case] = [
                                          "overrides": {"iterations": 5000,
                                                        "target_faces": 20000}}),
          422, "stylization-too-long", "iterations"),
+    # issue 20: explicit per-mode weights that are not numbers, refused at submit (the
+    # worker would have made a NaN mesh of them)
+    Case("mix with a NaN explicit content weight", _json_literals(
+        "/v1/mixes", lambda ctx: {"content": ctx["b0"], "style": ctx["b1"],
+                                  "weights": {"content_weights": [1.0, float("nan")]}}),
+         422, "validation-error", "content_weights: weight 1 is NaN"),
+    Case("line-up with an infinite explicit style weight", _json_literals(
+        "/v1/lineups", lambda ctx: {"style": ctx["b0"], "prototypes": [ctx["b1"], ctx["b2"]],
+                                    "fit": "never",
+                                    "weights": {"style_weights": [0.5, float("inf")]}}),
+         422, "validation-error", "style_weights: weight 1 is Infinity"),
+    Case("preview with a -Infinity explicit style weight", _json_literals(
+        "/v1/preview", lambda ctx: {"content": ctx["b0"], "style": ctx["b1"],
+                                    "weights": {"style_weights": [float("-inf")]}}),
+         422, "validation-error", "weight 0 is -Infinity"),
     Case("mix with a gain of 1e300", _json(
         "/v1/mixes", lambda ctx: {"content": ctx["b0"], "style": ctx["b1"],
                                   "weights": {"style_gain": 1e300}}),

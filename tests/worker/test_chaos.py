@@ -37,12 +37,11 @@ def test_nothing_is_lost_or_stuck_under_worker_and_redis_kills(tmp_path: Path) -
     assert r["jobs_with_more_than_one_result_file"] == 0
     assert r["http_5xx_not_503"] == 0 and r["http_dropped_connections"] == 0, r
     assert r["http_requests"] > 100
-    # hostile uploads: 4xx (or 201 for the big, valid OBJ), API memory within the bound
+    # hostile uploads: 4xx (or 201 for the big, valid OBJ and the 300-instance GLB), API
+    # memory within the bound 4 x size + 200 MB -- the 1.82 M-vertex instanced scene too
+    # (issue 20: parsed *and finished* in the capped child, the API holds its record
+    # only), and a stylization of that scene is refused at submit, not in a worker
     for u in r["uploads"]:
-        if u["case"] == "300-node instancing GLB":
-            # issue 20, still open: the 1.82M-vertex scene is decoded in the API process
-            # (about 0.7 GB over its bound; bench/reliability.py prints it), but a
-            # stylization of it is refused at submit instead of killing a worker
-            assert u["status"] == 201 and "stylization 413 job-too-large" in u["code"], u
-            continue
         assert 200 <= u["status"] < 500 and u["within"], u
+        if u["case"] == "300-node instancing GLB":
+            assert u["status"] == 201 and "stylization 413 job-too-large" in u["code"], u

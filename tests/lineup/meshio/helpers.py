@@ -136,3 +136,25 @@ def big_obj(path, side: int) -> int:
         tri = np.r_[np.c_[k, k + side, k + side + 1], np.c_[k, k + side + 1, k + 1]]
         np.savetxt(fh, np.repeat(tri, 3, axis=1), fmt="f %d/%d/%d %d/%d/%d %d/%d/%d")
     return path.stat().st_size
+
+
+# the ``finish`` callables of lineup.meshio.ingest_mesh's tests: module-level, so that
+# they pickle by reference into the parse child
+
+
+def finish_where(mesh: LMesh) -> tuple[int, int, str, int]:
+    """The mesh's counts and hash, and the process that saw it."""
+    import os
+
+    return mesh.n_vertices, mesh.n_faces, mesh.geometry_hash, os.getpid()
+
+
+def finish_refusing(mesh: LMesh) -> None:
+    """A finish that finds the file at fault."""
+    raise MeshError(f"no surface left of {mesh.n_faces} faces", code="degenerate-faces",
+                    faces=mesh.n_faces)
+
+
+def finish_failing(mesh: LMesh) -> None:
+    """A finish whose own resource fails (a store): not the file's fault."""
+    raise OSError("the store is read-only")

@@ -60,3 +60,42 @@ def test_errors_raised_in_the_child_come_back_as_themselves():
     with pytest.raises(MeshTooLargeError) as ei:
         parse_isolated(instanced_glb(car("gt"), 2000), "glb", MeshLimits(), None)
     assert "instanced" in ei.value.detail and ei.value.extra["limit"] == 2_000_000
+
+
+def test_ingest_runs_finish_in_the_child_and_returns_only_its_value():
+    """A file the estimate sends to the child is finished there (another process saw
+    the mesh, the same mesh as here); a small file, or finish_in_child=False, here."""
+    import os
+
+    from lineup.cars import car
+    from lineup.meshio import ingest_mesh
+    from tests.lineup.meshio.helpers import finish_where, instanced_glb
+
+    limits = MeshLimits(isolate_estimate_above_bytes=32 * 2**20)
+    data = instanced_glb(car("gt"), 40)
+    ref = load_mesh(data, "glb")
+    want = (ref.n_vertices, ref.n_faces, ref.geometry_hash)
+    *got, pid = ingest_mesh(data, "glb", finish=finish_where, limits=limits)
+    assert tuple(got) == want and pid != os.getpid()
+    *got, pid = ingest_mesh(data, "glb", finish=finish_where, limits=limits,
+                            finish_in_child=False)
+    assert tuple(got) == want and pid == os.getpid()
+    small = instanced_glb(car("gt"), 1)
+    assert ingest_mesh(small, "glb", finish=finish_where, limits=limits)[3] == os.getpid()
+
+
+def test_what_finish_raises_in_the_child_comes_back_as_what_it_is():
+    """A MeshError (the file's fault) as itself, with its extras; anything else (a store
+    that failed) as IsolatedFinishError, never as the file's mesh-too-complex."""
+    from lineup.cars import car
+    from lineup.meshio import ingest_mesh
+    from lineup.meshio.isolation import IsolatedFinishError
+    from tests.lineup.meshio.helpers import finish_failing, finish_refusing, instanced_glb
+
+    limits = MeshLimits(isolate_estimate_above_bytes=32 * 2**20)
+    data = instanced_glb(car("gt"), 40)
+    with pytest.raises(MeshError) as ei:
+        ingest_mesh(data, "glb", finish=finish_refusing, limits=limits)
+    assert ei.value.code == "degenerate-faces" and ei.value.extra["faces"] == 40 * 12160
+    with pytest.raises(IsolatedFinishError, match="OSError: the store is read-only"):
+        ingest_mesh(data, "glb", finish=finish_failing, limits=limits)

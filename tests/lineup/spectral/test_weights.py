@@ -121,3 +121,17 @@ def test_model_validate_paths_raise_band_error() -> None:
     w = MixWeights.model_validate({"style_band": [100, None]})
     assert w.style_band == (100, None)
     assert MixWeights.model_validate(w.model_dump(mode="json")) == w
+
+
+@pytest.mark.parametrize(("value", "word"), [(float("nan"), "NaN"), (float("inf"), "Infinity"),
+                                             (float("-inf"), "-Infinity")])
+def test_explicit_weights_that_are_not_numbers_are_named_as_sent(value: float, word: str
+                                                                 ) -> None:
+    """JSON's NaN / Infinity literals parse to floats: refused naming the field, the
+    index and the literal (the API's 422 says the same), from a dict and from JSON."""
+    for field in ("content_weights", "style_weights"):
+        with pytest.raises(BandError, match=f"{field}: weight 2 is {word}: explicit weights "
+                           "must be finite"):
+            MixWeights.parse({field: [1.0, 0.5, value]})
+    with pytest.raises(BandError, match="weight 0 is NaN"):
+        MixWeights.model_validate_json('{"style_weights": [NaN]}')
