@@ -11,7 +11,7 @@ in the memory-capped child (large, or whose counts estimate a large parse: 300 n
 instancing one 6082-vertex car are 1.82 M vertices in 234 KB) is hashed, reported,
 repaired on paper, encoded and stored *in that child*, and the API process receives
 only the :class:`PreparedMesh` (about a kilobyte): it never holds the arrays (issue
-20: that upload took the API to +697 MB RSS, against a bound of 4 x the upload + 200
+20: that upload took the API to +696 MB RSS, against a bound of 4 x the upload + 200
 MB). The child opens the store from :attr:`lineup.store.ArtifactStore.location`;
 :func:`jobs.catalog.add_prepared` then registers the record (``SET NX``, the quota
 checked again atomically) without touching an array.

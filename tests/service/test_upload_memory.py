@@ -1,7 +1,7 @@
 """An upload the API parses in the memory-capped child is finished there too (issue 20):
 hashed, reported, encoded and stored by the child, so the API process holds only its
 record -- within the bound of 4 x the upload + 200 MB of RSS growth even for 300 nodes
-instancing one car (1.82 M vertices from 234 KB; +697 MB before).
+instancing one car (1.82 M vertices from 234 KB; +696 MB before).
 
 The record and the blob are the ones an in-process upload makes (same id, hashes,
 report, vertex order), identical uploads still get one 201, storage quotas still refuse
