@@ -186,6 +186,7 @@ def ingest_mesh(
     cad: CadParams = DEFAULT_CAD,
     surface: bool = True,
     finish_in_child: bool = True,
+    child_finish: Callable[[Mesh], T] | None = None,
 ) -> T:
     """:func:`load_mesh`, handing the mesh to ``finish``: ``finish(mesh)``'s value.
 
@@ -200,11 +201,14 @@ def ingest_mesh(
     :class:`~lineup.meshio.isolation.IsolatedFinishError`). Elsewhere (a small file,
     or ``finish_in_child=False``) it runs here on the mesh :func:`load_mesh` returns.
     The mesh is the same either way, but a child-parsed one wears nothing (as with
-    :func:`load_mesh`). Parameters and errors: :func:`load_mesh`.
+    :func:`load_mesh`). ``child_finish``: what the child runs instead of ``finish``
+    (the same work within the child's own allowances: it has a memory cap of its own,
+    this process has its caller's bound). Parameters and errors: :func:`load_mesh`.
     """
     data, ft, stem = _read_source(source, file_type)
     label = name or (stem if stem is not None else "mesh")
-    in_child = partial(_finish_arrays, finish, label) if finish_in_child else None
+    in_child = (partial(_finish_arrays, child_finish or finish, label) if finish_in_child
+                else None)
     parsed = _parse(data, ft, limits, cad, validated=True, finish=in_child)
     if isinstance(parsed, Finished):
         return parsed.value  # type: ignore[no-any-return]

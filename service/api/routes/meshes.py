@@ -58,10 +58,10 @@ ISOLATE_ESTIMATE_ABOVE = 32 * 2**20
 #: The upload's repair report costs about 0.5 KB per face. Where the parse child does
 #: an upload's per-mesh work (jobs.uploads; the store is one it can open), the report
 #: is made up to what half the child's memory cap pays for (2.1 M faces at the default
-#: 2 GiB); where this process does it itself (a store only it can reach: in-memory),
-#: only up to this many faces (a 300-instance GLB of 3.6M faces took the API to 2 GB,
-#: past the bound of 4 x the upload + 200 MB). A larger mesh is stored with no report;
-#: the fit or stylization that repairs it reports it.
+#: 2 GiB); where this process does it itself (a file parsed here, or a store only it
+#: can reach: in-memory), only up to this many faces (a 300-instance GLB of 3.6M faces
+#: took the API to 2 GB, past the bound of 4 x the upload + 200 MB). A larger mesh is
+#: stored with no report; the fit or stylization that repairs it reports it.
 REPAIR_REPORT_MAX_FACES = 250_000
 
 
@@ -216,12 +216,13 @@ async def upload_mesh(
     # tenant's storage budget, read here first, has room for it
     budget = await run_in_threadpool(storage_budget, ctx.jobs, tenant, settings)
     location = ctx.store.location
-    finish = partial(
-        prepare_mesh, tenant=tenant, name=label, store=location or ctx.store, budget=budget,
-        repair_max_faces=repair_report_max_faces(limits.parse_memory_bytes) if location
-        else REPAIR_REPORT_MAX_FACES)
+    finish = partial(prepare_mesh, tenant=tenant, name=label, store=ctx.store, budget=budget,
+                     repair_max_faces=REPAIR_REPORT_MAX_FACES)
+    in_child = partial(prepare_mesh, tenant=tenant, name=label, store=location or ctx.store,
+                       budget=budget,
+                       repair_max_faces=repair_report_max_faces(limits.parse_memory_bytes))
     prepared = await run_in_threadpool(ingest_mesh, data, ft, name=label, limits=limits,
-                                       cad=cad, finish=finish,
+                                       cad=cad, finish=finish, child_finish=in_child,
                                        finish_in_child=location is not None)
     # SET NX decides who created the record, so concurrent identical uploads get one
     # 201; the quotas are checked again with the creation
