@@ -23,8 +23,9 @@ never enter the caller. It is unpickled -- its module imported -- before the
 address-space cap, so its imports are not charged to the parse.
 
 CAD is bounded three ways: the address-space cap, a CPU-time limit
-(``RLIMIT_CPU`` = ``MeshLimits.cad_cpu_seconds``: OCCT past it gets SIGXCPU) and at
-most ``MeshLimits.cad_concurrency`` CAD children per process (a semaphore).
+(``RLIMIT_CPU`` = ``MeshLimits.cad_cpu_seconds``: OCCT past it gets SIGXCPU; a
+``finish`` gets as much again after the tessellation) and at most
+``MeshLimits.cad_concurrency`` CAD children per process (a semaphore).
 """
 
 from __future__ import annotations
@@ -254,7 +255,9 @@ def child_main() -> None:
         from ..cad import preload
 
         preload()  # the libraries' mapping is the reader's fixed cost, not the file's
-        _cap_cpu(limits.cad_cpu_seconds)
+        # a finish (hashes, reports, the stored blob) gets an allowance of its own after
+        # the tessellation's: kept under the hard limit here
+        _cap_cpu(limits.cad_cpu_seconds, then=limits.cad_cpu_seconds if finish else 0.0)
     _cap_address_space(limits.parse_memory_bytes)
     try:
         if cad is not None:
@@ -263,6 +266,8 @@ def child_main() -> None:
             v, f, rep = read_with_bodies(data, ft, limits)
         if validated:
             validate(v, f, limits)
+        if cad is not None and finish is not None:
+            _cap_cpu(limits.cad_cpu_seconds, extend=True)
         outcome: tuple[Any, ...] = (
             ("ok", np.ascontiguousarray(v), np.ascontiguousarray(f), rep) if finish is None
             else _finished(finish, v, f, rep))
@@ -303,15 +308,24 @@ def _write(fh: Any, outcome: tuple[Any, ...]) -> None:
     fh.flush()
 
 
-def _cap_cpu(seconds: float) -> None:
-    """SIGXCPU (the child ends, :func:`parse_isolated` says why) after ``seconds`` of CPU."""
+def _cap_cpu(seconds: float, *, then: float = 0.0, extend: bool = False) -> None:
+    """SIGXCPU (the child ends, :func:`parse_isolated` says why) after ``seconds`` of CPU
+    from now. ``then``: room kept under the hard limit for one more such allowance,
+    which a later call with ``extend`` grants (an unprivileged process may lower its
+    hard limit, never raise it)."""
     import resource  # lazy: POSIX only, and only the child needs it
 
     used = resource.getrusage(resource.RUSAGE_SELF)
     soft = int(used.ru_utime + used.ru_stime + seconds) + 1
     # not permitted here: the wall-clock timeout remains
     with contextlib.suppress(OSError, ValueError):
-        resource.setrlimit(resource.RLIMIT_CPU, (soft, soft + 5))
+        if extend:
+            hard = resource.getrlimit(resource.RLIMIT_CPU)[1]
+            if hard != resource.RLIM_INFINITY:
+                soft = min(soft, hard)
+            resource.setrlimit(resource.RLIMIT_CPU, (soft, hard))
+        else:
+            resource.setrlimit(resource.RLIMIT_CPU, (soft, soft + int(then) + 5))
 
 
 def _cap_address_space(extra_bytes: int) -> None:
