@@ -36,7 +36,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
-from jobs.estimates import level_size
+from jobs.estimates import level_size, mix_level_size
 from lineup.spectral import multilevel
 from lineup.spectral.basis import choose_solver, eigsh_bytes
 from lineup.spectral.mixing import FAST_EXACT_MAX_K
@@ -126,7 +126,7 @@ def _spectral(n: int, params: dict[str, Any], members: int, *, fit_n: int | None
         return MemoryEstimate(JOB_FIXED_BYTES + meshes, f"{members + 1} meshes of {n} "
                               "vertices", "use fewer members or a smaller mesh")
     w = MixWeights.parse(params.get("weights") or {})
-    level = level_size(n, multilevel.band_top(w, n))
+    level = mix_level_size(n, params)
     kc, ks = w.content(level).k, w.style(level).k
     route = params.get("route", params.get("solver", "auto"))
     fast = route in ("fast", "auto") and ks > FAST_EXACT_MAX_K
@@ -175,8 +175,8 @@ def memory_estimate(kind: str, params: dict[str, Any], n: int | None, *,
     if kind == "basis":
         k = int(params.get("k") or 100)
         level = n
-        if params.get("level", "auto") == "auto" and n > multilevel.MULTILEVEL_MIN_N:
-            level = min(n, multilevel.COARSE_MIN_MODES_RATIO * (params.get("band_top") or k))
+        if params.get("level", "auto") == "auto":
+            level = level_size(n, params.get("band_top") or k)
         solve = basis_job_bytes(level, k, params.get("eigensolver") or "auto")
         dense = solve_bytes(level, k, params.get("eigensolver") or "auto") >= 24 * level**2
         return MemoryEstimate(
@@ -186,7 +186,7 @@ def memory_estimate(kind: str, params: dict[str, Any], n: int | None, *,
             "ask for fewer modes (k)")
     if kind == "prototype-set":
         k = int(params.get("k") or 100)
-        level = level_size(n, multilevel.band_top(MixWeights(), n))
+        level = level_size(n, multilevel.head_top(MixWeights(), n))
         total = JOB_FIXED_BYTES + members * mesh_bytes(n) + basis_job_bytes(level, k) \
             + 8 * level * k * members
         return MemoryEstimate(int(total), f"{members} bases of {k} modes",

@@ -62,15 +62,26 @@ def _weights(params: dict[str, Any]) -> MixWeights:
 
 
 def level_size(n: int, top: int | None) -> int:
-    """Vertices of the level a mix of ``n``-vertex meshes whose bands end at ``top``
-    (``None``: a band reaches the top) runs on: above ``MULTILEVEL_MIN_N`` a
-    band-limited mix runs on a coarse level of about ``COARSE_MIN_MODES_RATIO`` x
-    ``top`` vertices (:mod:`lineup.spectral.multilevel`; a subdivision hierarchy's
-    coarsest such level has up to 4x that, and never fewer than its base: an
-    estimate, low rather than high)."""
+    """Vertices of the level a mix of ``n``-vertex meshes whose bands' heads need
+    ``top`` modes runs on (:func:`lineup.spectral.multilevel.head_top`: a band-limited
+    mix's top, a band to the top's lower edge): above ``MULTILEVEL_MIN_N`` every mix
+    runs on a coarse level of about ``COARSE_MIN_MODES_RATIO`` x ``top`` vertices, at
+    least ``DECIMATED_MIN_VERTICES`` (:mod:`lineup.spectral.multilevel`; a subdivision
+    hierarchy's coarsest such level has up to 4x that, or fewer where its base is
+    smaller: an estimate). ``None``: the mesh itself (``route="exact"``)."""
     if n <= multilevel.MULTILEVEL_MIN_N or top is None:
         return n
-    return min(n, multilevel.COARSE_MIN_MODES_RATIO * top)
+    return min(n, max(multilevel.DECIMATED_MIN_VERTICES,
+                      multilevel.COARSE_MIN_MODES_RATIO * top))
+
+
+def mix_level_size(n: int, params: dict[str, Any]) -> int:
+    """:func:`level_size` of a line-up's or a mix's parameters: ``route="exact"`` mixes
+    the mesh itself, any other route the level of its bands' heads (a band to the top
+    included: only its low modes are solved there, its detail is the fine mesh's)."""
+    if params.get("route", params.get("solver", "auto")) == "exact":
+        return n
+    return level_size(n, multilevel.head_top(_weights(params), n))
 
 
 def fit_seconds(n: int) -> float:
@@ -94,7 +105,7 @@ def spectral_estimate(
     if method == "mean":
         return Estimate(FIXED_S + per_member * max(prototypes, 1))
     w = _weights(params)
-    n = level_size(n, multilevel.band_top(w, n))
+    n = mix_level_size(n, params)
     kc, ks = w.content(n).k, w.style(n).k
     # ``route`` (a record written before the rename: ``solver``, jobs.contract)
     route = params.get("route", params.get("solver", "auto"))
@@ -156,7 +167,7 @@ def estimate(kind: str, params: dict[str, Any], n: int | None, *,
             n = level_size(n, params.get("band_top") or k)
         return Estimate(FIXED_S + predict_seconds(n, k, params.get("eigensolver") or "auto"))
     if kind == "prototype-set":  # bases on the level of the paper's bands, as the job does
-        n = level_size(n, multilevel.band_top(MixWeights(), n))
+        n = level_size(n, multilevel.head_top(MixWeights(), n))
         return Estimate(FIXED_S + members * predict_seconds(n, params.get("k") or 100))
     return None
 

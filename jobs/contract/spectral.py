@@ -107,8 +107,9 @@ class BasisJobOptions(BasisOptions):
     )
     band_top: int | None = Field(
         None, ge=1, le=100_000, description="With level auto: the highest mode of the bands "
-        "the basis serves, which picks the coarse level (default k). A preview's 409 "
-        "bases-not-cached gives the whole request in its basis_request.",
+        "the basis serves (of a band to the top: its lower edge, the only modes it reads), "
+        "which picks the coarse level (default k). A preview's 409 bases-not-cached gives "
+        "the whole request in its basis_request.",
     )
 
 

@@ -356,21 +356,24 @@ def _lineup_on_level(
     w: MixWeights,
     **kwargs: Any,
 ) -> list[LineupMember]:
-    """The line-up of the coarse level, prolongated to the fine meshes (see multilevel)."""
-    coarse = style_lineup(
-        level.restrict(style),
-        {name: level.restrict(p) for name, p in prototypes.items()},
-        w,
-        **kwargs,
-    )
+    """The line-up of the coarse level, prolongated to the fine meshes; a band to the
+    top adds back the fine meshes' detail (:func:`multilevel.lift`)."""
+    style_l = level.restrict(style)
+    protos_l = {name: level.restrict(p) for name, p in prototypes.items()}
+    coarse = style_lineup(style_l, protos_l, w, **kwargs)
+    n_modes = spectrum_size(style)
+    tc, ts = multilevel.tails(w, n_modes)
+    summary = multilevel.lift_summary(level, w, n_modes)
     members = []
     for (name, proto), cm in zip(prototypes.items(), coarse, strict=True):
-        V = level.prolongate(cm.mesh.vertices)
+        V = multilevel.lift(level, cm.mesh.vertices,
+                            [(tc, proto.vertices, protos_l[name].vertices),
+                             (ts, style.vertices, style_l.vertices)])
         extras = dict(cm.extras)
         extras["style"] = {"name": style.name, "geometry_hash": style.geometry_hash}
         extras["prototype"] = {"name": name, "geometry_hash": proto.geometry_hash}
         extras["topology_id"] = style.topology_id
-        extras["level"] = level.summary()
+        extras["level"] = summary
         mesh = proto.with_vertices(V, name=f"{name}-{style.name}")
         members.append(LineupMember(name=name, mesh=mesh, source_mesh=proto, extras=extras))
     return members

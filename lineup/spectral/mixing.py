@@ -206,6 +206,10 @@ class Remixer:
     for the last band shape: a move of a gain slider is two scaled sums of ``(n, 3)``
     arrays (and the prolongation), not a pass over the eigenvectors -- which for the
     style band of a 6k car is the 70 MB of float32 that bound a re-mix's time.
+
+    On a coarse level (``prolongation`` = the level's ``P``) with ``fine`` = the fine
+    content and style vertices, a band to the top keeps the fine meshes' detail as
+    :func:`~lineup.spectral.multilevel.lift` does: ``P (X_c - t R V) + t V``.
     """
 
     def __init__(
@@ -215,9 +219,14 @@ class Remixer:
         style_basis: Basis,
         style_V: np.ndarray,
         prolongation: Any = None,
+        fine: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         _check_same_topology(content_basis, style_basis)
         self.prolongation = prolongation
+        # with a prolongation: the fine content and style vertices, which a band to the
+        # top keeps its detail from (multilevel.lift); without them such a band is the
+        # prolongated coarse mix
+        self.fine = None if fine is None else (_as_array(fine[0]), _as_array(fine[1]))
         self.content_basis, self.style_basis = content_basis, style_basis
         self.content_V, self.style_V = _as_array(content_V), _as_array(style_V)
         self.content_C = project(content_basis, self.content_V)
@@ -264,9 +273,24 @@ class Remixer:
         a, b = self._unit_parts(w)
         out = w.content_gain * a + w.style_gain * b
         out = keep_unreferenced(out, self.content_basis, self.content_V)
-        if self.prolongation is not None:
-            return multilevel.prolongate(self.prolongation, out)
-        return out
+        if self.prolongation is None:
+            return out
+        if self.fine is not None:
+            # the fine mesh's tails, as the library's lift reads them (a band to the top
+            # has its gain there, on any spectrum its lower edge lies in)
+            n_fine = self.fine[0].shape[0]
+            tc, ts = w.content(n_fine).tail, w.style(n_fine).tail
+            if tc != 0.0 or ts != 0.0:
+                # the same arithmetic as multilevel.lift, on this level's matrices
+                for t, Vl in ((tc, self.content_V), (ts, self.style_V)):
+                    if t != 0.0:
+                        out = out - t * Vl
+                fine = multilevel.prolongate(self.prolongation, out)
+                for t, V in zip((tc, ts), self.fine, strict=True):
+                    if t != 0.0:
+                        fine += t * V
+                return fine
+        return multilevel.prolongate(self.prolongation, out)
 
 
 def keep_unreferenced(out: np.ndarray, basis: Basis, Vc: np.ndarray) -> np.ndarray:
@@ -591,8 +615,11 @@ def mix(
         vertex average: no spectrum, the other options are ignored).
     route
         ``auto`` (default: the fast route when its a-posteriori error estimate is
-        within ``route_tolerance``, else exact), ``exact`` (eigenvectors for every mode
-        a band touches) or ``fast`` (the upper end of the style band by a Chebyshev
+        within ``route_tolerance``, else exact; a mesh above
+        ``multilevel.MULTILEVEL_MIN_N`` mixes on a coarse level, a band to the top
+        with its fine detail added back, ``info["level"]``), ``exact`` (eigenvectors
+        of the mesh itself for every mode a band touches, never a coarse level) or
+        ``fast`` (the upper end of the style band by a Chebyshev
         filter, see the module docstring).
     cache
         A :class:`~lineup.spectral.cache.BasisCache`; bases are computed once.
@@ -629,14 +656,18 @@ def mix(
     n_modes = spectrum_size(content)
     level = multilevel.level_for(content, w, n_modes, cache) if route != "exact" else None
     if level is not None:
-        # a large band-limited mix: on the coarse level (detected or decimated), prolongated
+        # a large mix: on the coarse level (detected or decimated), prolongated; a band
+        # to the top adds back its fine detail (multilevel.lift: no fine eigensolve)
+        lc, ls = level.restrict(content), level.restrict(style)
         Vl, info = mix(  # type: ignore[misc]
-            level.restrict(content), level.restrict(style), w, method=method, route=route,
+            lc, ls, w, method=method, route=route,
             cache=cache, progress=progress, laplacian=laplacian, mass=mass, degree=degree,
             route_tolerance=route_tolerance, return_info=True,
         )
-        out = level.prolongate(Vl)
-        info["level"] = level.summary()
+        tc, ts = multilevel.tails(w, n_modes)
+        out = multilevel.lift(level, Vl, [(tc, content.vertices, lc.vertices),
+                                          (ts, style.vertices, ls.vertices)])
+        info["level"] = multilevel.lift_summary(level, w, n_modes)
         return (out, info) if return_info else out
     out, info = mix_on_mesh(
         content, style, w, mode=mode, route=route, route_tolerance=route_tolerance,

@@ -24,6 +24,11 @@ mesh written by :func:`subdivide` (or any mesh with the same face layout) is fou
 without extra metadata; the coarse mesh's positions are the fine mesh's positions at
 the coarse vertices (injection), so a deformed style car keeps its own geometry.
 
+A band that reaches the top (the style band ``[100, null]``) runs on the same kind of
+level for its *head* only: ``E W C = t V + E_k0 (W_k0 - t) C_k0`` needs the modes below
+``k0`` alone, which the level resolves, and the high band ``t (V - P(low))`` keeps every
+fine detail exactly (:func:`lift`: the derivation). No fine-level eigensolve at all.
+
 Any other large mesh gets a *decimated* level (:func:`decimated_level`): one member
 decimated to about the same size (:mod:`.decimation`), a restriction ``R`` (each coarse
 vertex's closest point on the fine surface, barycentric in a fine triangle) that gives
@@ -75,9 +80,10 @@ DECIMATED_STEP = 2000
 def band_top(weights: object, n_modes: int) -> int | None:
     """The highest mode index the bands keep, or ``None`` if one reaches the top.
 
-    Only band-limited weights (both bands with finite upper ends, no explicit arrays
-    with a non-zero tail) can be computed on a coarse level: a band to the top keeps
-    the fine mesh's own detail.
+    Band-limited weights (both bands with finite upper ends, no explicit arrays with a
+    non-zero tail) are a smooth mix, computed wholly on a coarse level; a band to the
+    top keeps the fine mesh's own detail, and only its head comes from the level
+    (:func:`head_top`, :func:`lift`).
     """
     wc, ws = weights.content(n_modes), weights.style(n_modes)  # type: ignore[attr-defined]
     if wc.tail != 0.0 or ws.tail != 0.0:
@@ -85,29 +91,94 @@ def band_top(weights: object, n_modes: int) -> int | None:
     return max(wc.k, ws.k)
 
 
+def head_top(weights: object, n_modes: int) -> int:
+    """The modes the bands' heads need: ``max(k_content, k_style)`` of the resolved
+    weights (:class:`~lineup.spectral.weights.Resolved`). For band-limited weights it
+    is :func:`band_top`; for a band to the top, its lower edge (+ half the ramp) -- the
+    only modes a mix of it reads (high-pass = ``V`` - low-pass)."""
+    wc, ws = weights.content(n_modes), weights.style(n_modes)  # type: ignore[attr-defined]
+    return max(wc.k, ws.k)
+
+
+def tails(weights: object, n_modes: int) -> tuple[float, float]:
+    """``(content tail, style tail)``: the constant weight of each band above its head
+    (the gain of a band to the top, else 0)."""
+    wc, ws = weights.content(n_modes), weights.style(n_modes)  # type: ignore[attr-defined]
+    return float(wc.tail), float(ws.tail)
+
+
 def wants_level(mesh: Mesh, weights: object, n_modes: int) -> bool:
-    """Whether a mix of ``mesh`` with ``weights`` runs on a coarse level at all (large
-    and band-limited); :func:`level_for` says which."""
-    return mesh.n_vertices > MULTILEVEL_MIN_N and band_top(weights, n_modes) is not None
+    """Whether a mix of ``mesh`` with ``weights`` runs on a coarse level at all: every
+    mix of a large mesh does -- a band-limited one wholly, a band to the top for its
+    head (:func:`lift`); :func:`level_for` says which level."""
+    return mesh.n_vertices > MULTILEVEL_MIN_N
 
 
 def level_for(mesh: Mesh, weights: object, n_modes: int,
               cache: BasisCache | None = None, *, build: bool = True) -> Level | None:
-    """The coarse level a large band-limited mix runs on, or ``None`` (mix as is).
+    """The coarse level a large mix runs on, or ``None`` (mix as is).
 
-    A detected midpoint-subdivision hierarchy first (:func:`coarse_level`: exact
-    injection, no geometry involved); any other mesh -- or a hierarchy whose coarsest
-    level is still above ``MULTILEVEL_MIN_N`` -- gets a decimated level
-    (:func:`decimated_level`), read from / stored in ``cache`` so that every process
-    mixing the family uses the same one. ``build=False`` only reads a stored (or
-    memoised) decimated level and returns ``None`` where none is (the API's preview:
-    no decimation inside a request).
+    The level of the modes the bands' heads need (:func:`head_top`: a band-limited
+    mix's top, a band to the top's lower edge). A detected midpoint-subdivision
+    hierarchy first (:func:`coarse_level`: exact injection, no geometry involved); any
+    other mesh -- or a hierarchy whose coarsest level is still above
+    ``MULTILEVEL_MIN_N`` -- gets a decimated level (:func:`decimated_level`), read from /
+    stored in ``cache`` so that every process mixing the family uses the same one.
+    ``build=False`` only reads a stored (or memoised) decimated level and returns
+    ``None`` where none is (the API's preview: no decimation inside a request).
     """
     if not wants_level(mesh, weights, n_modes):
         return None
-    top = band_top(weights, n_modes)
-    assert top is not None
-    return level_for_top(mesh, top, cache, build=build)
+    return level_for_top(mesh, head_top(weights, n_modes), cache, build=build)
+
+
+def lift(level: Level, coarse_mix: np.ndarray,
+         terms: list[tuple[float, np.ndarray, np.ndarray]]) -> np.ndarray:
+    """The fine mix from the level's: ``P (X_c - sum t_i R V_i) + sum t_i V_i``.
+
+    ``terms`` are ``(tail t_i, fine V_i, coarse R V_i)`` of the content and the style.
+    Why it is right, for a band to the top (the paper's Eq. 12 with a ``W`` that stays
+    ``t`` above its head of ``k0`` modes, e.g. the style band ``[100, null]``,
+    spectral-lineups.txt Sec. 3.3): with ``E`` the fine M-orthonormal basis, the full
+    reconstruction ``E E^T M V = V`` (Eq. 10-11 on the whole spectrum) gives
+
+        E W C = t V + E_k0 (W_k0 - t) E_k0^T M V,
+
+    so the band to the top needs only the *low* modes ``E_k0``, and nothing of the
+    fine spectrum above them. Those are smooth at the mesh scale (k0 = 100 of a
+    389k-vertex car), so the level resolves them: ``E_k0 (W_k0 - t) E_k0^T M V ~
+    P E^c_k0 (W_k0 - t) E^c_k0^T M^c R V`` with the level's own basis ``E^c``, its
+    prolongation ``P`` and restriction ``R``. The level's mix of the restricted meshes
+    is ``X_c = sum_i (t_i R V_i + E^c (W_i - t_i) C^c_i)``, hence the formula: the high
+    band ``t (V - P(low))`` keeps *every* fine detail exactly -- also what the level
+    cannot represent, ``V - P R V``, which is high-frequency by construction. The only
+    approximation is the low band's (the level's modes for the fine ones, and ``P``'s
+    interpolation of them); a band-limited mix (all ``t_i = 0``) is ``P X_c``, as
+    before. Checks: mixing a mesh with itself with complementary bands gives ``X_c =
+    R V`` and so ``V`` back exactly; ``W = t`` everywhere (head empty) gives ``t V``.
+    """
+    live = [(t, V, Vl) for t, V, Vl in terms if t != 0.0]
+    if not live:
+        return level.prolongate(coarse_mix)
+    low = np.array(coarse_mix, dtype=np.float64, copy=True)
+    for t, _, Vl in live:
+        low -= t * np.asarray(Vl)
+    out = level.prolongate(low)
+    for t, V, _ in live:
+        out += t * np.asarray(V)
+    return out
+
+
+def lift_summary(level: Level, weights: object, n_modes: int) -> dict[str, Any]:
+    """``level.summary()``, and for a band to the top why only its head ran there:
+    ``band_to_top = {"low_modes": k0, "tails": {"content": t_c, "style": t_s},
+    "high": "fine"}`` (the modes from ``k0`` up are the fine mesh's own, exact)."""
+    out = level.summary()
+    tc, ts = tails(weights, n_modes)
+    if tc != 0.0 or ts != 0.0:
+        out["band_to_top"] = {"low_modes": head_top(weights, n_modes),
+                              "tails": {"content": tc, "style": ts}, "high": "fine"}
+    return out
 
 
 def level_for_top(mesh: Mesh, top: int, cache: BasisCache | None = None, *,

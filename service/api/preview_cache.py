@@ -116,26 +116,30 @@ class PreviewCache:
         return found
 
     def remixer(self, content: Mesh, content_basis: Basis, style: Mesh, style_basis: Basis,
-                prolongation: Any = None) -> Remixer:
+                prolongation: Any = None, fine: tuple[Mesh, Mesh] | None = None) -> Remixer:
         """A :class:`~lineup.spectral.mixing.Remixer` of the pair: the spectral
         coefficients of both meshes are computed once, so each new set of weights costs
-        only the reconstruction (and, for a coarse level, one sparse prolongation)."""
+        only the reconstruction (and, for a coarse level, one sparse prolongation; a
+        band to the top adds the ``fine`` meshes' detail)."""
+        fine_ids = tuple(m.geometry_hash for m in fine) if fine is not None else None
         slot = (content.geometry_hash, content_basis.key, content_basis.k,
-                style.geometry_hash, style_basis.key, style_basis.k, prolongation is not None)
+                style.geometry_hash, style_basis.key, style_basis.k, prolongation is not None,
+                fine_ids)
         rm = self._remixers.get(slot)
         if rm is None:
             rm = Remixer(content_basis, content.vertices, style_basis, style.vertices,
-                         prolongation=prolongation)
+                         prolongation=prolongation,
+                         fine=(fine[0].vertices, fine[1].vertices) if fine is not None else None)
             self._remixers.put(slot, rm)
         return rm
 
     def level(self, mesh: Mesh, weights: Any, n_modes: int) -> multilevel.Level | None:
-        """The coarse level a large band-limited mix of ``mesh`` runs on (memoised: the
+        """The coarse level a large mix of ``mesh`` runs on (memoised: the
         detection reads every face, ~1 s at 1.6M vertices; a decimated level is read from
         the basis cache, where the worker that prepared the family stored it).
         ``None`` also where the mix wants a decimated level that is not stored yet
         (:func:`lineup.spectral.multilevel.wants_level` tells the two apart)."""
-        slot = ("level", mesh.topology_id, n_modes, multilevel.band_top(weights, n_modes))
+        slot = ("level", mesh.topology_id, n_modes, multilevel.head_top(weights, n_modes))
         hit = self._levels.get(slot)
         if hit is None:
             # read only: a decimated level is built by the job that prepares the family,

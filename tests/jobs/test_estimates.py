@@ -62,10 +62,17 @@ def test_a_large_family_is_costed_on_its_coarse_level() -> None:
     # a preview's content basis: its own band's 100 modes, on the level of the bands' top
     assert estimate("basis", {"k": 100, "band_top": 3000}, n).seconds == pytest.approx(
         FIXED_S + predict_seconds(coarse, 100))
-    # a band to the top keeps the fine mesh's detail: no coarse level
-    top = estimate("lineup", {"weights": {"content_band": [0, 100], "style_band": [100, None]}},
-                   100_000, members=5, bases_ready=True)
-    assert top.seconds > predict_seconds(100_000, 100)
+    # a band to the top solves only its low modes, on the level (its detail is the fine
+    # mesh's own, multilevel.lift); route exact solves the fine mesh itself
+    to_top = {"content_band": [0, 100], "style_band": [100, None]}
+    top = estimate("lineup", {"weights": to_top}, 100_000, members=5, bases_ready=True)
+    assert top.seconds == pytest.approx(
+        FIXED_S + predict_seconds(multilevel.DECIMATED_MIN_VERTICES, 100)
+        + 5 * MEMBER_S_PER_VERTEX * 100_000)
+    fine = estimate("lineup", {"weights": to_top, "route": "exact"}, 100_000, members=5,
+                    bases_ready=True)
+    assert fine.seconds == pytest.approx(
+        FIXED_S + predict_seconds(100_000, 100) + 5 * MEMBER_S_PER_VERTEX * 100_000)
 
 
 def test_short_jobs_have_no_note_and_mean_needs_no_spectrum() -> None:

@@ -14,6 +14,7 @@ import numpy as np
 from jobs.runtime import get_job_store, get_store
 from lineup.meshio import load_mesh
 from lineup.spectral import BasisCache, Remixer, multilevel
+from lineup.spectral.mixing import mix
 from lineup.spectral.weights import MixWeights
 from tests.service.helpers import A, obj_bytes, sphere_family, upload
 
@@ -50,6 +51,15 @@ def test_preview_of_a_subdivided_family_is_the_prolongated_coarse_remix(
     expect = Remixer(bases[0], level.restrict(fine[0]).vertices, bases[1],
                      level.restrict(fine[1]).vertices, prolongation=level.P).mix(w)
     np.testing.assert_allclose(V, expect, atol=1e-5 * fine[0].diagonal)
+    # a band to the top re-mixes on the same level and adds the fine meshes' detail
+    # (multilevel.lift): what the library's mix gives, to float32
+    to_top = {"content_band": [0, 8], "style_band": [8, None]}
+    r = client.post("/v1/preview", json={"content": ids[0], "style": ids[1],
+                                         "weights": to_top}, headers=A)
+    assert r.status_code == 200, r.text
+    V = np.frombuffer(base64.b64decode(r.json()["positions"]), "<f4").reshape(-1, 3)
+    lib = mix(fine[0], fine[1], MixWeights.model_validate(to_top), cache=cache)
+    np.testing.assert_allclose(V, lib, atol=1e-5 * fine[0].diagonal)
     # without the coarse bases the problem still says what to do
     other = sphere_family(2, seed=78)
     fresh = [upload(client, A, obj_bytes(multilevel.subdivide(m)), f"new{i}.obj").json()["id"]
@@ -61,11 +71,12 @@ def test_preview_of_a_subdivided_family_is_the_prolongated_coarse_remix(
     # the job that computes it, whole: on the level of bands ending at 40 (this one's)
     assert r.json()["basis_request"] == {"k": 8, "laplacian": "cotangent", "mass": "voronoi",
                                          "band_top": 40}
-    # a band to the top keeps the fine mesh's detail: no coarse level, the fine basis
+    # a band to the top needs only its low modes, on the level: never a fine basis
     top = client.post("/v1/preview", json={"content": fresh[0], "style": fresh[1], "weights":
                                            {"content_band": [0, 8], "style_band": [8, None]}},
                       headers=A)
-    assert top.status_code == 409 and top.json()["basis_request"]["level"] == "fine"
+    assert top.status_code == 409 and top.json()["basis_request"] == {
+        "k": 8, "laplacian": "cotangent", "mass": "voronoi", "band_top": 8}
     # and that is enough: an 8-mode content basis and a 40-mode style basis re-mix
     read_back = [load_mesh(obj_bytes(multilevel.subdivide(m)), "obj") for m in other]
     lvl = multilevel.coarsen(read_back[0])

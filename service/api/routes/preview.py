@@ -14,7 +14,11 @@ a gain alone not even that (the parts are kept at gain 1).
 Bands that stop below the top of the spectrum need that many modes (the paper's
 ``[100, 3000)`` needs 3000); for live previews use an open band (``[100, null]`` --
 "everything above 100", computed as ``V - low-pass``), which needs only the modes
-below its lower edge.
+below its lower edge. A large family (above ``MULTILEVEL_MIN_N`` vertices) re-mixes
+on its coarse level either way: an open band's low modes come from the level's bases
+and its detail from the fine meshes (:func:`lineup.spectral.multilevel.lift`), so
+the 409s ask for bases on that level (``band_top`` = the heads' top), never the
+fine mesh's.
 
 The answer is compact: the mixed positions as base64 of little-endian float32
 ``x0 y0 z0 x1 ...`` in the content mesh's vertex order (a three.js
@@ -76,9 +80,9 @@ def _basis_or_409(ctx: AppContext, rec: MeshRecord, role: str, k: int, body: Pre
     # "nobody did" (no cross-tenant oracle)
     basis = ctx.preview.basis(mesh, k, lap, mass) if _prepared(ctx, rec) else None
     if basis is None:
-        # the basis job that computes exactly this basis: on the fine mesh (a large
-        # mesh whose bands reach the top has no coarse level), or on the level of
-        # bands ending at `band_top` (the level this preview restricts to)
+        # the basis job that computes exactly this basis: on the level of bands whose
+        # heads end at `band_top` (the level this preview restricts to; a band to the
+        # top included), or on the fine mesh where a large mesh has no such level
         request: dict[str, Any] = {"k": k, "laplacian": lap, "mass": mass}
         if level is not None:
             request["band_top"] = band_top
@@ -127,7 +131,7 @@ def _compute(ctx: AppContext, content: MeshRecord, style: MeshRecord, body: Prev
     # serves the paper's content band); the shared basis carries both bands
     kc = max(1, body.weights.content(nl).k) if not shared else _needed_modes(body, nl)
     ks = max(1, body.weights.style(nl).k)
-    top = multilevel.band_top(body.weights, n) if level is not None else None
+    top = max(1, multilevel.head_top(body.weights, n)) if level is not None else None
     mc, bc = _basis_or_409(ctx, content, "content", max(kc, body.k or 0), body, level, top)
     if shared:
         ms, bs = ctx.preview.mesh(style.key), bc
@@ -137,7 +141,10 @@ def _compute(ctx: AppContext, content: MeshRecord, style: MeshRecord, body: Prev
         ms, bs = _basis_or_409(ctx, style, "style", max(ks, body.k or 0), body, level, top)
     t0 = time.perf_counter()
     P = level.P if level is not None else None
-    V = ctx.preview.remixer(mc, bc, ms, bs, P).mix(body.weights)
+    # a band to the top keeps the fine meshes' detail (multilevel.lift): the remixer
+    # adds it back from the fine vertices
+    fine_pair = (fine, ctx.preview.mesh(style.key)) if level is not None else None
+    V = ctx.preview.remixer(mc, bc, ms, bs, P, fine_pair).mix(body.weights)
     disp = np.linalg.norm(V - fine.vertices, axis=1) if body.displacement else None
     return V, disp, min(bc.k, bs.k), (time.perf_counter() - t0) * 1000.0
 

@@ -93,12 +93,90 @@ def test_large_lineup_is_the_prolongated_coarse_lineup(knight: Mesh, family, tmp
         assert f.extras["level"] == {"vertices": knight.n_vertices, "levels_up": 1,
                                        "kind": "subdivision"}
         assert f.extras["prototype"]["geometry_hash"] == protos_f[f.name].geometry_hash
-    # the single mix agrees, and a band to the top stays on the fine mesh
+    # the single mix agrees, and a band to the top runs its head on the same level
     one, info = mix(protos_f["proto2"], style_f, BANDS, cache=cache, return_info=True)
     np.testing.assert_array_equal(one, fine[0].mesh.vertices)
     assert info["level"]["vertices"] == knight.n_vertices
+    assert "band_to_top" not in info["level"]  # band-limited: P X_c, nothing added
     top = MixWeights(content_band=(0, 20), style_band=(20, None))
-    assert ml.level_for(style_f, top, style_f.n_vertices) is None
+    assert ml.level_for(style_f, top, style_f.n_vertices).coarse.n_vertices == knight.n_vertices
+
+
+TOP = MixWeights(content_band=(0, 20), style_band=(20, None))
+
+
+@pytest.fixture()
+def nested_top(family, monkeypatch):  # noqa: ANN001, ANN201
+    """The test family subdivided once and "large" (threshold lowered): its detected
+    level is the family itself. The style's midpoints are moved off the coarse
+    triangles: fine detail that no coarse level represents (``V - P R V != 0``)."""
+    monkeypatch.setattr(ml, "MULTILEVEL_MIN_N", 1000)
+    style_c = family["proto1"]
+    flat = ml.subdivide(style_c, name="style")
+    V = flat.vertices.copy()
+    n = style_c.n_vertices
+    V[n:] += 0.01 * flat.diagonal * np.random.default_rng(5).standard_normal((len(V) - n, 3))
+    style_f = Mesh(V, flat.faces, "style")
+    protos_f = {k: ml.subdivide(v, name=k) for k, v in family.items() if k != "proto1"}
+    return style_c, style_f, protos_f
+
+
+@pytest.mark.parametrize("method", ["spectral", "spectral-shared", "spectral-combinatorial"])
+def test_band_to_top_is_the_level_low_band_plus_the_fine_detail(nested_top, method) -> None:
+    """A band to the top on a large mesh: no fine basis; the result is the lift
+    ``P (X_c - t R V_s) + t V_s`` of the level's mix ``X_c`` (multilevel.lift), with
+    ``info["level"]["band_to_top"]`` saying why, and the line-up's members agree."""
+    style_c, style_f, protos_f = nested_top
+    content_f = protos_f["proto2"]
+    lvl = ml.coarsen(style_f)
+    assert lvl is not None
+    out, info = mix(content_f, style_f, TOP, method=method, return_info=True)
+    Xc = mix(lvl.restrict(content_f), lvl.restrict(style_f), TOP, method=method)
+    expect = lvl.P @ (Xc - lvl.restrict(style_f).vertices) + style_f.vertices
+    np.testing.assert_allclose(out, expect, atol=1e-12 * style_f.diagonal)
+    assert info["level"]["band_to_top"] == {"low_modes": 20, "high": "fine",
+                                            "tails": {"content": 0.0, "style": 1.0}}
+    # every fine detail of the style that the level cannot represent is kept exactly
+    detail = style_f.vertices - lvl.P @ lvl.restrict(style_f).vertices
+    assert np.abs(detail).max() > 1e-3 * style_f.diagonal
+    np.testing.assert_allclose(out - lvl.P @ (Xc - lvl.restrict(style_f).vertices)
+                               - lvl.P @ lvl.restrict(style_f).vertices, detail,
+                               atol=1e-12 * style_f.diagonal)
+    members = style_lineup(style_f, protos_f, TOP, method=method)
+    np.testing.assert_allclose(members[0].mesh.vertices, out, atol=1e-12 * style_f.diagonal)
+    assert members[0].extras["level"] == info["level"]
+
+
+def test_band_to_top_identities_on_a_level(nested_top) -> None:
+    """Complementary bands of a mesh with itself give it back; ``W_s = 1`` everywhere
+    with no content gives the style back exactly; route ``exact`` stays on the fine mesh."""
+    _, style_f, protos_f = nested_top
+    same = mix(style_f, style_f, TOP, method="spectral-shared")
+    np.testing.assert_allclose(same, style_f.vertices, atol=1e-12 * style_f.diagonal)
+    identity = MixWeights(content_gain=0.0, style_band=(0, None))
+    out, info = mix(protos_f["proto2"], style_f, identity, return_info=True)
+    np.testing.assert_array_equal(out, style_f.vertices)
+    assert info["level"]["band_to_top"]["low_modes"] == 100  # the (zero) content head
+    twice = mix(protos_f["proto2"], style_f, identity.model_copy(update={"style_gain": 2.0}))
+    np.testing.assert_allclose(twice, 2 * style_f.vertices, atol=1e-12 * style_f.diagonal)
+    _, exact = mix(protos_f["proto2"], style_f, TOP, route="exact", return_info=True)
+    assert "level" not in exact
+
+
+def test_remixer_lifts_a_band_to_the_top(nested_top) -> None:
+    """The preview's Remixer on the level, given the fine vertices, is the library's mix."""
+    style_c, style_f, protos_f = nested_top
+    content_f = protos_f["proto2"]
+    lvl = ml.coarsen(style_f)
+    lc, ls = lvl.restrict(content_f), lvl.restrict(style_f)
+    cb, sb = compute_basis(lc, 20), compute_basis(ls, 20)
+    r = Remixer(cb, lc.vertices, sb, ls.vertices, prolongation=lvl.P,
+                fine=(content_f.vertices, style_f.vertices))
+    want = mix(content_f, style_f, TOP)
+    np.testing.assert_allclose(r.mix(TOP), want, atol=2e-6 * style_f.diagonal)  # float32 bases
+    # band-limited weights through the same Remixer: the prolongated coarse mix
+    w = MixWeights(content_band=(0, 10), style_band=(10, 20))
+    np.testing.assert_allclose(r.mix(w), mix(content_f, style_f, w), atol=2e-6 * style_f.diagonal)
 
 
 def test_remixer_prolongates(family) -> None:
@@ -320,3 +398,41 @@ def test_decimation_of_a_non_manifold_mesh_falls_back_to_quadric_collapse() -> N
     assert 300 < U.shape[0] < 700 and G.shape[0] > 0 and G.max() == U.shape[0] - 1
     _, _, d = decimation.closest_barycentric(V2, F2, U)
     assert d.max() < 0.05  # on (near) the input surface
+
+
+def test_band_to_top_on_a_decimated_level_against_the_exact_fine_answer(
+        cars_24k, perm_24k, tmp_path, fresh_memo) -> None:
+    """The README's look for the cars (shared basis, style band ``[100, null]``) on a
+    24k-vertex family that is no subdivision, small enough for the exact fine solve
+    (``route="exact"``: ``eigsh`` k = 100 of the 24k mesh) to compare against.
+
+    The route's result minus the exact one is the difference of the *low* bands only
+    (``P E^c E^c^T M^c R V`` against ``E E^T M V``, content minus style): the style's
+    fine detail is the same on both sides. Measured here: max 3.9e-3, median 1.0e-3
+    of the diagonal, on a level whose fit error is max 7.4e-3 / RMS 7.6e-4 -- the same
+    order as the band-limited route's level deviation (docs/spectral.md); checked with
+    a margin against the level's reported fit error. A prepared family's line-up
+    computes no basis at all (only the level's, prepared).
+    """
+    from lineup.spectral.lineup import prepare_prototypes
+
+    w = MixWeights(content_band=(0, 100), style_band=(100, None))
+    style = _permuted(cars_24k["gt"], perm_24k)
+    content = _permuted(cars_24k["compact"], perm_24k)
+    cache = BasisCache(LocalStore(tmp_path))
+    prep = prepare_prototypes({"compact": content}, w, method="spectral-shared", cache=cache)
+    misses = cache.misses
+    got, info = mix(content, style, w, method="spectral-shared", cache=cache, return_info=True)
+    assert cache.misses == misses  # the prepared 100 modes of the level: nothing solved
+    lvl = ml.level_for(content, w, content.n_vertices, cache)
+    assert lvl is not None and lvl.kind == "decimated"
+    assert prep["level_vertices"] == lvl.coarse.n_vertices == info["level"]["vertices"]
+    assert info["level"]["band_to_top"]["low_modes"] == 100
+    exact, ex_info = mix(content, style, w, method="spectral-shared", route="exact",
+                         return_info=True)
+    assert "level" not in ex_info
+    d = np.linalg.norm(got - exact, axis=1) / content.diagonal
+    assert d.max() <= lvl.error["max"] and np.median(d) <= 2 * lvl.error["rms"]
+    # the mix moved the content by much more than that: the deviation is not the answer
+    moved = np.linalg.norm(exact - content.vertices, axis=1) / content.diagonal
+    assert np.median(d) < 0.5 * np.median(moved)
