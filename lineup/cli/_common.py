@@ -115,6 +115,11 @@ def route_text(info: dict[str, Any]) -> str:
         text += " (a cached basis covers the band)"
     if "level" in info:
         text += f", on the {info['level']['vertices']}-vertex level"
+        top = info["level"].get("band_to_top")
+        if top:
+            # a band to the top: only its low modes ran on the level (multilevel.lift)
+            text += (f" (modes below {top['low_modes']}; the band to the top keeps the "
+                     "fine mesh's detail)")
     return text
 
 
