@@ -137,3 +137,15 @@ def test_preview_of_a_non_nested_family_reads_its_stored_decimated_level(
     moved = {**req, "weights": {"content_band": [0, 8], "style_band": [8, 34]}}
     r = client.post("/v1/preview", json=moved, headers=A)
     assert r.status_code == 200, r.text
+    # a band to the top: the same stored level (its head needs 8 modes: the 80-vertex
+    # floor), the fine meshes' detail added back -- the library's mix, to float32
+    to_top = {"content_band": [0, 8], "style_band": [8, None]}
+    r = client.post("/v1/preview", json={**req, "weights": to_top}, headers=A)
+    assert r.status_code == 200, r.text
+    V = np.frombuffer(base64.b64decode(r.json()["positions"]), "<f4").reshape(-1, 3)
+    wt = MixWeights.model_validate(to_top)
+    lib = mix(fine[0], fine[1], wt, cache=cache)
+    np.testing.assert_allclose(V, lib, atol=1e-5 * fine[0].diagonal)
+    # not the prolongated coarse mix: the style's fine detail V - P R V is in it
+    coarse_mix = mix(level.restrict(fine[0]), level.restrict(fine[1]), wt, cache=cache)
+    assert np.abs(lib - level.prolongate(coarse_mix)).max() > 1e-3 * fine[0].diagonal
