@@ -137,9 +137,10 @@ def lift(level: Level, coarse_mix: np.ndarray,
     """The fine mix from the level's: ``P (X_c - sum t_i R V_i) + sum t_i V_i``.
 
     ``terms`` are ``(tail t_i, fine V_i, coarse R V_i)`` of the content and the style.
-    Why it is right, for a band to the top (the paper's Eq. 12 with a ``W`` that stays
-    ``t`` above its head of ``k0`` modes, e.g. the style band ``[100, null]``,
-    spectral-lineups.txt Sec. 3.3): with ``E`` the fine M-orthonormal basis, the full
+    Why it is right, for a band to the top (the paper's Eq. 12, ``V_mix = E_c W_c C_c +
+    E_s W_s C_s``, with a ``W`` that stays ``t`` above its head of ``k0`` modes, e.g. the
+    style band ``[100, null]``; ../shared/papers/spectral-lineups.txt Sec. 3.2, and
+    Sec. 2.5 for Eq. 10-11): with ``E`` the fine M-orthonormal basis, the full
     reconstruction ``E E^T M V = V`` (Eq. 10-11 on the whole spectrum) gives
 
         E W C = t V + E_k0 (W_k0 - t) E_k0^T M V,
