@@ -56,3 +56,16 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):  # noqa
     if STRICT_SKIPS and rep.skipped and item.get_closest_marker("optional") is None:
         rep.outcome = "failed"
         rep.longrepr = f"skipped in strict CI mode (LINEUP_STRICT_SKIPS=1): {rep.longrepr}"
+
+
+@pytest.hookimpl(trylast=True)  # after ``-m`` / ``-k`` have deselected
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Files holding a ``slow`` test run first, each file's tests in their own order.
+
+    Why: the suite runs on two xdist workers grouped by file (``-n 2 --dist loadfile``,
+    the README's command); a minute-long file handed out last would leave one worker
+    idle while the other finishes it. Within a file nothing moves, so module fixtures
+    and any order a file relies on are kept."""
+    slow_files = {item.path for item in items if item.get_closest_marker("slow")}
+    order = {item.nodeid: i for i, item in enumerate(items)}
+    items.sort(key=lambda item: (item.path not in slow_files, order[item.nodeid]))

@@ -19,6 +19,7 @@ import os
 import subprocess
 import uuid
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -181,8 +182,11 @@ class WorkerPool:
         stop_worker(p, timeout=10)
 
     def stop_all(self) -> None:
-        for p in list(self.procs):
-            self.stop(p)
+        """Every worker at once: each warm shutdown may wait out its timeout, and
+        one after another they added up to tens of seconds at the session's end."""
+        procs, self.procs = list(self.procs), []
+        with ThreadPoolExecutor(max_workers=max(1, len(procs))) as ex:
+            list(ex.map(lambda p: stop_worker(p, timeout=10), procs))
 
 
 @pytest.fixture(scope="session")

@@ -39,6 +39,7 @@ def test_the_budget_grows_with_the_file() -> None:
     assert triangle_budget(10**6) == TRIANGLES_PER_FILE_BYTE * 10**6
 
 
+@pytest.mark.slow
 def test_a_tiny_sphere_cannot_ask_for_a_fine_tessellation(sphere_step: bytes) -> None:
     assert len(sphere_step) < 4096
     v, f, rep = tessellate(sphere_step, "step", CadParams(relative_tolerance=1e-4))

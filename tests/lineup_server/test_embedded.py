@@ -110,6 +110,7 @@ def test_stack_runs_a_job_and_leaves_nothing(tmp_path: Path) -> None:
         _wait_dead(pid, "every process of the stack")
 
 
+@pytest.mark.slow
 def test_stack_stops_in_order_and_the_next_start_runs_the_job(tmp_path: Path) -> None:
     """Stopping the stack mid-job (what Ctrl-C / SIGTERM of ``lineup serve`` does): the
     worker gets its drain time, the unfinished job goes back to the queue *before*

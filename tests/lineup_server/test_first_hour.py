@@ -241,6 +241,7 @@ def _run_page(
                           text=True, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_the_api_walk_through_runs_as_written(
     served: dict[str, str], receiver: Receiver, tmp_path: Path
 ) -> None:

@@ -82,6 +82,7 @@ def test_tessellation_over_the_vertex_cap_is_413(
     assert p["code"] == "mesh-too-large" and p["limit"] == 11
 
 
+@pytest.mark.slow
 def test_a_step_car_fits_onto_the_builtin_connectivity(
     client,
     worker,

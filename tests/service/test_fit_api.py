@@ -7,6 +7,7 @@ give a new mesh of the built-in connectivity that the built-in set mixes with.
 
 from __future__ import annotations
 
+import pytest
 import trimesh
 
 from lineup import cars
@@ -24,6 +25,7 @@ def _upload_rally(client) -> dict:  # noqa: ANN001
     return r.json()
 
 
+@pytest.mark.slow
 def test_fit_job_makes_a_fitted_mesh_and_is_cached(client, worker, builtin_set) -> None:  # noqa: ANN001
     src = _upload_rally(client)
     assert src["topology_id"] != builtin_set["topology_id"]
@@ -48,6 +50,7 @@ def test_fit_job_makes_a_fitted_mesh_and_is_cached(client, worker, builtin_set) 
     assert client.post(f"/v1/meshes/{src['id']}/fit", json={}, headers=B).status_code == 404
 
 
+@pytest.mark.slow
 def test_not_a_car_fails_the_job_with_the_report(client, worker) -> None:  # noqa: ANN001
     s = trimesh.creation.icosphere(3, radius=2.0)
     ball = upload(client, A, obj_bytes(Mesh(s.vertices, s.faces, "ball")), "ball.obj").json()

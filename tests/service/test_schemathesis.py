@@ -64,5 +64,6 @@ def _cleanup(redis_up: None) -> Iterator[None]:
 @schema.parametrize()
 @settings(max_examples=6, deadline=None, derandomize=True, database=None,
           suppress_health_check=list(HealthCheck))
+@pytest.mark.slow
 def test_api_conforms_to_committed_spec(case: schemathesis.Case) -> None:
     case.call_and_validate(headers=A, checks=CHECKS)

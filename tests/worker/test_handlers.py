@@ -299,6 +299,7 @@ def test_handlers_work_on_an_fsspec_store(
     assert not get_store(wsettings).exists(blob)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family", ["nested", "permuted"])
 def test_large_family_runs_on_its_coarse_level(
     worker: subprocess.Popen[bytes], jobs: JobStore, wsettings: Settings, family: str,

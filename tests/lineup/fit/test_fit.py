@@ -75,6 +75,7 @@ def test_builtin_style_car_remeshed_onto_the_sedan() -> None:
     assert progress == sorted(progress) and progress[-1] == 1.0
 
 
+@pytest.mark.slow
 def test_umetani_car_onto_another_cars_connectivity(umetani_paths) -> None:  # noqa: ANN001
     ms = [load_mesh(p) for p in umetani_paths]
     case = synthetic.remesh(ms[0], "subdivide,decimate:0.3,shuffle,zup_mm")
@@ -97,6 +98,7 @@ def test_umetani_car_onto_another_cars_connectivity(umetani_paths) -> None:  # n
     assert err.mean() < prior_err.mean() / np.linalg.norm(np.ptp(r.prior, axis=0))
 
 
+@pytest.mark.slow
 def test_quads_retriangulated_components_holes_and_noise(umetani_paths) -> None:  # noqa: ANN001
     ms = [load_mesh(p) for p in umetani_paths]
     quads = synthetic.read_obj_quads(str(umetani_paths[2]))
@@ -116,6 +118,7 @@ def test_quads_retriangulated_components_holes_and_noise(umetani_paths) -> None:
     assert r.report.passed and r.report.flipped_faces == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("what", ["sphere", "bunny"])
 def test_not_a_car_is_refused_with_the_report(what: str) -> None:
     import trimesh

@@ -22,6 +22,7 @@ def rally_mm(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return save_mesh(c.mesh, tmp_path_factory.mktemp("fit") / "rally-mm.obj")
 
 
+@pytest.mark.slow
 def test_fit_writes_the_template_connectivity_and_the_report(
     rally_mm: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -40,6 +41,7 @@ def test_fit_writes_the_template_connectivity_and_the_report(
                                                           rel=0.01)
 
 
+@pytest.mark.slow
 def test_fit_refuses_a_ball(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     s = trimesh.creation.icosphere(3, radius=2.0)
     ball = save_mesh(Mesh(s.vertices, s.faces, "ball"), tmp_path / "ball.obj")
@@ -49,6 +51,7 @@ def test_fit_refuses_a_ball(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert not (tmp_path / "x.obj").exists()
 
 
+@pytest.mark.slow
 def test_mix_fits_a_foreign_style_unless_told_never(
     rally_mm: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

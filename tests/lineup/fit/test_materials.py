@@ -71,6 +71,7 @@ def test_an_input_without_materials_reports_none(sedan: Mesh) -> None:
     assert input_materials(sedan, sedan, IDENTITY, sedan.vertices) == {}
 
 
+@pytest.mark.slow
 def test_a_fit_reports_a_left_right_paint_of_a_symmetric_car(sedan: Mesh) -> None:
     """Through fit_mesh: the sedan shuffled, Z-up, in mm, painted by the side of the
     mid-plane (input axis 1 is the template's x: :data:`synthetic.ZUP_ROTATION`)."""

@@ -99,6 +99,7 @@ def test_body_labels_need_runs_that_cover_the_faces() -> None:
     assert body_labels(meta, 6) is None and body_labels({}, 5) is None
 
 
+@pytest.mark.slow
 def test_the_fit_is_fitted_to_the_outer_skin_and_reports_the_interior(boxed) -> None:
     mesh, interior = boxed
     fam = cars.prototype_family()

@@ -278,6 +278,7 @@ def test_decimated_level_transfer_identities(cars_24k, perm_24k, fresh_memo) -> 
     assert all(one[k].tobytes() == two[k].tobytes() for k in one)
 
 
+@pytest.mark.slow
 def test_decimated_lineup_matches_the_subdivision_route(cars_24k, perm_24k, tmp_path,
                                                         fresh_memo, monkeypatch) -> None:
     """A permuted subdivided family (decimated level) gives nearly the line-up of the
