@@ -226,8 +226,9 @@ def _occt() -> Any:
 #: every OCCT module the tessellation imports (:func:`preload`)
 _OCCT_MODULES = (
     "BRep", "BRepAdaptor", "BRepBndLib", "BRepBuilderAPI", "BRepMesh", "BRepTools", "Bnd",
-    "GeomAbs", "IFSelect", "IGESControl", "Message", "STEPControl", "TopAbs", "TopExp",
-    "TopLoc", "TopoDS", "collections",
+    "GeomAbs", "IFSelect", "IGESCAFControl", "IGESControl", "Interface", "Message",
+    "STEPCAFControl", "STEPControl", "TCollection", "TDF", "TDataStd", "TDocStd", "TopAbs",
+    "TopExp", "TopLoc", "TopoDS", "XCAFDoc", "collections",
 )
 
 
@@ -289,28 +290,34 @@ def _quiet_messenger() -> None:
         printer.SetTraceLevel(Message_Gravity.Message_Fail)
 
 
-def _read_shape(data: bytes, fmt: str) -> tuple[Any, str | None]:
-    """The file's shape (one compound of its roots) and its length unit's name."""
+def _read_shape(data: bytes, fmt: str) -> tuple[Any, str | None, list[tuple[Any, str | None]]]:
+    """The file's shape (one compound of its parts), its length unit's name, and its
+    parts: ``(placed shape, name or None)`` in the compound's order (:func:`_parts`)."""
     from OCP.IFSelect import IFSelect_RetDone
     from OCP.Interface import Interface_Static
+    from OCP.TCollection import TCollection_ExtendedString
+    from OCP.TDocStd import TDocStd_Document
 
     # OCCT's unit of the transferred shape is a process-wide setting: millimetres here,
     # whatever else in this process (a STEP writer) set it to
     Interface_Static.SetCVal_s("xstep.cascade.unit", "MM")
+    # the XCAF readers (the plain translators plus the document: product and instance
+    # names, the assembly tree); their translator is the plain one (units, roots)
     with tempfile.TemporaryDirectory(prefix="lineup-cad-") as tmp:
         path = os.path.join(tmp, "model." + ("step" if fmt == "step" else "igs"))
         with open(path, "wb") as fh:
             fh.write(data)
         if fmt == "step":
-            from OCP.collections import Sequence_TCollection_AsciiString as Names
-            from OCP.STEPControl import STEPControl_Reader
+            from OCP.STEPCAFControl import STEPCAFControl_Reader
 
-            reader = STEPControl_Reader()
+            caf = STEPCAFControl_Reader()
+            status = caf.ReadFile(path)
+            reader = caf.ChangeReader()
         else:
-            from OCP.IGESControl import IGESControl_Reader
+            from OCP.IGESCAFControl import IGESCAFControl_Reader
 
-            reader = IGESControl_Reader()
-        status = reader.ReadFile(path)
+            caf = reader = IGESCAFControl_Reader()
+            status = caf.ReadFile(path)
     if status != IFSelect_RetDone:
         raise MeshError(
             f"OpenCASCADE could not read this {fmt.upper()} file "
@@ -319,13 +326,21 @@ def _read_shape(data: bytes, fmt: str) -> tuple[Any, str | None]:
         )
     if reader.NbRootsForTransfer() == 0:
         raise MeshError(f"the {fmt.upper()} file holds no shape", code="cad-empty")
-    reader.TransferRoots()
-    if reader.NbShapes() == 0:
+    doc = TDocStd_Document(TCollection_ExtendedString("XmlXCAF"))
+    caf.SetNameMode(True)
+    caf.Transfer(doc)
+    parts = _parts(doc)
+    if not parts:
         raise MeshError(f"no shape of the {fmt.upper()} file could be translated", code="cad-empty")
-    shape = reader.OneShape()
-    unit: str | None = None
+    return _compound(parts), _file_unit(reader, fmt), parts
+
+
+def _file_unit(reader: Any, fmt: str) -> str | None:
+    """The name of the file's length unit (lower case), None where OCCT cannot say."""
     try:
         if fmt == "step":
+            from OCP.collections import Sequence_TCollection_AsciiString as Names
+
             lengths, angles, solid = Names(), Names(), Names()
             reader.FileUnits(lengths, angles, solid)
             names = sorted({lengths.Value(i).ToCString() for i in range(1, lengths.Length() + 1)})
@@ -334,7 +349,88 @@ def _read_shape(data: bytes, fmt: str) -> tuple[Any, str | None]:
             unit = reader.IGESModel().GlobalSection().UnitName().ToCString() or None
     except Exception:  # a unit we cannot name is no reason to refuse the model
         unit = None
-    return shape, (unit.lower() if unit else None)
+    return unit.lower() if unit else None
+
+
+#: Names OCCT makes up where a file gives none: an instance's label entry
+#: (``=>[0:1:1:2]``), the products of a plain ``STEPControl_Writer`` (``Open CASCADE
+#: STEP translator 8.0 1.2``) and of an unnamed XCAF label (its shape type, ``SOLID``).
+#: They name nothing: such a part is numbered.
+_MADE_UP_NAMES = ("=>[", "Open CASCADE STEP translator")
+_SHAPE_TYPE_NAMES = frozenset({"COMPOUND", "COMPSOLID", "SOLID", "SHELL", "FACE"})
+
+
+def _label_name(label: Any, instance: bool = False) -> str | None:
+    """The ``TDataStd_Name`` of an XCAF label, None where it has none or a made-up one;
+    for an ``instance`` also a bare number (an unnamed NEXT_ASSEMBLY_USAGE_OCCURRENCE is
+    read as its id, ``'1'``, ``'2'``: a count, not a name)."""
+    from OCP.TDataStd import TDataStd_Name
+
+    attr = TDataStd_Name()
+    if not label.FindAttribute(TDataStd_Name.GetID_s(), attr):
+        return None
+    name = attr.Get().ToExtString().strip()
+    if not name or name.startswith(_MADE_UP_NAMES) or name in _SHAPE_TYPE_NAMES or (
+            instance and name.isdigit()):
+        return None
+    return name
+
+
+def _parts(doc: Any) -> list[tuple[Any, str | None]]:
+    """Every part of an XCAF document, ``(shape placed in the model, name)``, depth
+    first through the assembly tree in the file's order. A part's name is the name of
+    the instance that places it (STEP's NEXT_ASSEMBLY_USAGE_OCCURRENCE: "wheel-FL"),
+    else its product's ("wheel"), else None; a name used twice gets `` (2)``, ...
+    (four instances of one unnamed-instance wheel: ``wheel``, ``wheel (2)``, ...)."""
+    from OCP.collections import Sequence_TDF_Label as Labels
+    from OCP.TDF import TDF_Label
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.XCAFDoc import XCAFDoc_DocumentTool
+    from OCP.XCAFDoc import XCAFDoc_ShapeTool as Tool
+
+    out: list[tuple[Any, str | None]] = []
+
+    def walk(label: Any, place: Any, instance: str | None, depth: int) -> None:
+        if Tool.IsAssembly_s(label) and depth < 64:  # depth: a cyclic file ends here
+            comps = Labels()
+            Tool.GetComponents_s(label, comps, False)
+            for i in range(1, comps.Length() + 1):
+                comp, ref = comps.Value(i), TDF_Label()
+                if Tool.GetReferredShape_s(comp, ref):
+                    walk(ref, place.Multiplied(Tool.GetLocation_s(comp)),
+                         _label_name(comp, instance=True), depth + 1)
+            return
+        shape = Tool.GetShape_s(label)
+        if not shape.IsNull():
+            out.append((shape.Moved(place), instance or _label_name(label)))
+
+    free = Labels()
+    XCAFDoc_DocumentTool.ShapeTool_s(doc.Main()).GetFreeShapes(free)
+    for i in range(1, free.Length() + 1):
+        walk(free.Value(i), TopLoc_Location(), None, 0)
+    seen: dict[str, int] = {}
+    named = []
+    for shape, name in out:
+        if name is not None:
+            seen[name] = seen.get(name, 0) + 1
+            name = name if seen[name] == 1 else f"{name} ({seen[name]})"
+        named.append((shape, name))
+    return named
+
+
+def _compound(parts: list[tuple[Any, str | None]]) -> Any:
+    """The parts as one shape (the part itself where there is one)."""
+    from OCP.BRep import BRep_Builder
+    from OCP.TopoDS import TopoDS_Compound
+
+    if len(parts) == 1:
+        return parts[0][0]
+    builder = BRep_Builder()
+    compound = TopoDS_Compound()
+    builder.MakeCompound(compound)
+    for shape, _ in parts:
+        builder.Add(compound, shape)
+    return compound
 
 
 def _shapes(shape: Any, kind: Any) -> list[Any]:
@@ -371,14 +467,16 @@ def _needs_sewing(shape: Any) -> bool:
     return any(hash(f) not in closed for f in _shapes(shape, TopAbs_FACE))
 
 
-def _sew(shape: Any, tolerance: float) -> Any:
+def _sew(shape: Any, tolerance: float) -> tuple[Any, Any]:
+    """The sewn shape, and the sewing (its ``Modified`` follows a face into it), or
+    None where the sewing gave nothing and ``shape`` goes on as it was."""
     from OCP.BRepBuilderAPI import BRepBuilderAPI_Sewing
 
     sewing = BRepBuilderAPI_Sewing(tolerance)
     sewing.Add(shape)
     sewing.Perform()
     sewn = sewing.SewedShape()
-    return shape if sewn.IsNull() else sewn
+    return (shape, None) if sewn.IsNull() else (sewn, sewing)
 
 
 def _face_triangulations(shape: Any) -> tuple[list[tuple[Any, Any, bool]], int]:
@@ -520,22 +618,57 @@ def merge_with_mask(
     return vertices, faces[keep], keep
 
 
-def solid_runs(shape: Any) -> list[tuple[str, int]] | None:
+def named_faces(parts: list[tuple[Any, str | None]], sewing: Any = None
+                ) -> list[tuple[str, list[Any]]]:
+    """``(body name, B-rep faces)`` of every named part (:func:`_parts`), in order: a
+    part of one solid (or none) is one body of its name, a part of several solids one
+    body per solid (``name/solid j``), its faces in no solid a body of its name. After
+    a sewing the faces are followed into the sewn shape (``ModifiedSubShape``)."""
+    from OCP.TopAbs import TopAbs_FACE, TopAbs_SOLID
+
+    def placed(face: Any) -> Any:
+        if sewing is not None and sewing.IsModifiedSubShape(face):
+            return sewing.ModifiedSubShape(face)
+        return face
+
+    out: list[tuple[str, list[Any]]] = []
+    for shape, name in parts:
+        if name is None:
+            continue  # numbered by its solid (solid_runs)
+        solids = _shapes(shape, TopAbs_SOLID)
+        pieces = [(name if len(solids) == 1 else f"{name}/solid {j}", solid)
+                  for j, solid in enumerate(solids, 1)]
+        for body, piece in [*pieces, (name, shape)]:  # the last: faces in no solid
+            out.append((body, [placed(f) for f in _shapes(piece, TopAbs_FACE)]))
+    return out
+
+
+def solid_runs(shape: Any, named: list[tuple[str, list[Any]]] | None = None
+               ) -> list[tuple[str, int]] | None:
     """``(body name, triangulated B-rep faces)`` runs in the order
-    :func:`_face_triangulations` visits the faces: each face's solid (``solid k``, in
-    the order the solids are found) or ``faces in no solid``; None for one body."""
+    :func:`_face_triangulations` visits the faces: each face's named body (``named``,
+    :func:`named_faces`: the first that holds it), else its solid (``solid k``, in the
+    order the solids are found), else ``faces in no solid``; None for one body."""
     from OCP.BRep import BRep_Tool
     from OCP.collections import IndexedMap_TopoDS_Shape_TopTools_ShapeMapHasher as ShapeMap
     from OCP.TopAbs import TopAbs_FACE, TopAbs_SOLID
-    from OCP.TopExp import TopExp, TopExp_Explorer
+    from OCP.TopExp import TopExp_Explorer
     from OCP.TopLoc import TopLoc_Location
     from OCP.TopoDS import TopoDS
 
-    maps = []
-    for solid in _shapes(shape, TopAbs_SOLID):
-        found = ShapeMap()
-        TopExp.MapShapes_s(solid, TopAbs_FACE, found)
-        maps.append(found)
+    # one map of every face to its body's index (native look-ups: a car of thousands
+    # of parts and 100k faces must not loop over its parts per face)
+    owner_of, owners, bodies = ShapeMap(), [], []
+    for name, faces in named or []:
+        bodies.append(name)
+        for face in faces:
+            if owner_of.Add(face) > len(owners):
+                owners.append(len(bodies) - 1)
+    for k, solid in enumerate(_shapes(shape, TopAbs_SOLID), 1):
+        bodies.append(f"solid {k}")
+        for face in _shapes(solid, TopAbs_FACE):
+            if owner_of.Add(face) > len(owners):
+                owners.append(len(bodies) - 1)
     runs: list[tuple[str, int]] = []
     explorer = TopExp_Explorer(shape, TopAbs_FACE)
     while explorer.More():
@@ -544,8 +677,8 @@ def solid_runs(shape: Any) -> list[tuple[str, int]] | None:
         tri = BRep_Tool.Triangulation_s(face, TopLoc_Location())
         if tri is None or tri.NbTriangles() == 0:
             continue  # as _face_triangulations: no triangles, no entry
-        owner = next((k for k, m in enumerate(maps) if m.Contains(face)), -1)
-        name = f"solid {owner + 1}" if owner >= 0 else "faces in no solid"
+        k = owner_of.FindIndex(face)
+        name = bodies[owners[k - 1]] if k else "faces in no solid"
         if runs and runs[-1][0] == name:
             runs[-1] = (name, runs[-1][1] + 1)
         else:
@@ -610,11 +743,11 @@ def tessellate(
         _quiet_messenger()
         from OCP.TopAbs import TopAbs_SHELL, TopAbs_SOLID
 
-        shape, file_unit, n_faces, diag = _read_model(data, fmt)
+        shape, file_unit, n_faces, diag, parts = _read_model(data, fmt)
         t["read"] = time.perf_counter()
-        sewn = _needs_sewing(shape)
+        sewn, sewing = _needs_sewing(shape), None
         if sewn:
-            shape = _sew(shape, SEW_RELATIVE_TOLERANCE * diag)
+            shape, sewing = _sew(shape, SEW_RELATIVE_TOLERANCE * diag)
         deflection = chordal_deflection(params, diag)
         t["sew"] = time.perf_counter()
         estimate = _probe_estimate(shape, deflection, diag, params.angular_tolerance)
@@ -628,7 +761,7 @@ def tessellate(
         t["mesh"] = time.perf_counter()
         solids = len(_shapes(shape, TopAbs_SOLID))
         shells = len(_shapes(shape, TopAbs_SHELL))
-        runs = solid_runs(shape)
+        runs = solid_runs(shape, named_faces(parts, sewing))
         points, triangles = _arrays(faces)
     vertices, tri_merged, keep = merge_with_mask(points, triangles,
                                                  MERGE_RELATIVE_TOLERANCE * diag)
@@ -665,15 +798,17 @@ def tessellate(
     return vertices, tri_merged, report
 
 
-def _read_model(data: bytes, fmt: str) -> tuple[Any, str, int, float]:
-    """``(shape, file unit, B-rep faces, bbox diagonal in mm)`` of a STEP / IGES file.
+def _read_model(data: bytes, fmt: str
+                ) -> tuple[Any, str | None, int, float, list[tuple[Any, str | None]]]:
+    """``(shape, file unit, B-rep faces, bbox diagonal in mm, parts)`` of a STEP / IGES
+    file (the parts: :func:`_parts`).
 
     Raises ``cad-empty`` for a file without a surface or of zero extent. Call inside
     :func:`_occt_failures` (OpenCASCADE's exceptions become mesh errors there).
     """
     from OCP.TopAbs import TopAbs_FACE
 
-    shape, file_unit = _read_shape(data, fmt)
+    shape, file_unit, parts = _read_shape(data, fmt)
     n_faces = len(_shapes(shape, TopAbs_FACE))
     if shape.IsNull() or n_faces == 0:
         raise MeshError(
@@ -682,7 +817,7 @@ def _read_model(data: bytes, fmt: str) -> tuple[Any, str, int, float]:
     diag = _diagonal(shape)
     if not math.isfinite(diag) or diag <= 0.0:
         raise MeshError(f"the {fmt.upper()} model has zero extent", code="cad-empty")
-    return shape, file_unit, n_faces, diag
+    return shape, file_unit, n_faces, diag, parts
 
 
 def chordal_deflection(params: CadParams, diag: float) -> float:

@@ -89,18 +89,15 @@ def car(**overrides: Any) -> Any:
     greenhouse (one solid), and four cylinder wheels as separate solids of the same
     compound (as CAD assemblies export them): five solids in all."""
     from OCP.BRep import BRep_Builder
-    from OCP.BRepAlgoAPI import BRepAlgoAPI_Fuse
     from OCP.BRepPrimAPI import BRepPrimAPI_MakeCylinder
     from OCP.gp import gp_Ax2, gp_Dir, gp_Pnt
     from OCP.TopoDS import TopoDS_Compound
 
     p = {**CAR, **overrides}
-    body = _fillet_all(_prism(p["body"], p["width"]), p["fillet"])
-    cabin = _fillet_all(_prism(p["cabin"], p["cabin_width"]), p["fillet"])
     builder = BRep_Builder()
     compound = TopoDS_Compound()
     builder.MakeCompound(compound)
-    builder.Add(compound, BRepAlgoAPI_Fuse(body, cabin).Shape())
+    builder.Add(compound, _body(p))
     half_w = p["width"] / 2
     for x in (-p["wheel_x"], p["wheel_x"]):
         # each wheel stands 10 mm proud of its side and reaches w - 10 into the body
@@ -110,6 +107,93 @@ def car(**overrides: Any) -> Any:
                 compound, BRepPrimAPI_MakeCylinder(axis, p["wheel_r"], p["wheel_w"]).Shape()
             )
     return compound
+
+
+#: the instance names of :func:`named_car_step`'s wheels, front left first; the last
+#: instance has none (its product's name, ``wheel``, stands in)
+WHEEL_INSTANCES = ("wheel-FL", "wheel-FR", "wheel-RL", None)
+
+
+def _body(p: dict[str, Any]) -> Any:
+    from OCP.BRepAlgoAPI import BRepAlgoAPI_Fuse
+
+    body = _fillet_all(_prism(p["body"], p["width"]), p["fillet"])
+    cabin = _fillet_all(_prism(p["cabin"], p["cabin_width"]), p["fillet"])
+    return BRepAlgoAPI_Fuse(body, cabin).Shape()
+
+
+def _wheel_places(p: dict[str, Any]) -> list[tuple[float, float, float]]:
+    """Where each wheel's axis starts, front left, front right, rear left, rear right:
+    each wheel stands 10 mm proud of its side and reaches w - 10 into the body."""
+    half_w = p["width"] / 2
+    return [(x, y0, p["wheel_r"]) for x in (p["wheel_x"], -p["wheel_x"])
+            for y0 in (-half_w - 10.0, half_w + 10.0 - p["wheel_w"])]
+
+
+def named_car_step(unnamed_part: bool = False,
+                   instances: tuple[str | None, ...] = WHEEL_INSTANCES) -> bytes:
+    """:func:`car` as a STEP assembly with names, written by OCCT's XCAF writer
+    (``STEPCAFControl_Writer``), as a CAD system exports one: the product
+    ``body-in-white`` placed once, the product ``wheel`` (one cylinder) placed four
+    times, the instances named ``instances`` (None: no name); with ``unnamed_part`` also a
+    roof box whose product and instance have no name."""
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox, BRepPrimAPI_MakeCylinder
+    from OCP.gp import gp_Ax2, gp_Dir, gp_Pnt, gp_Trsf, gp_Vec
+    from OCP.STEPCAFControl import STEPCAFControl_Writer
+    from OCP.STEPControl import STEPControl_AsIs
+    from OCP.TCollection import TCollection_ExtendedString as Text
+    from OCP.TDataStd import TDataStd_Name
+    from OCP.TDocStd import TDocStd_Document
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.XCAFDoc import XCAFDoc_DocumentTool
+
+    _quiet()
+    p = dict(CAR)
+    doc = TDocStd_Document(Text("XmlXCAF"))
+    tool = XCAFDoc_DocumentTool.ShapeTool_s(doc.Main())
+    assembly = tool.NewShape()
+    TDataStd_Name.Set_s(assembly, Text("car"))
+    body = tool.AddShape(_body(p), False)
+    TDataStd_Name.Set_s(body, Text("body-in-white"))
+    tool.AddComponent(assembly, body, TopLoc_Location())
+    wheel = tool.AddShape(BRepPrimAPI_MakeCylinder(
+        gp_Ax2(gp_Pnt(0.0, 0.0, 0.0), gp_Dir(0.0, 1.0, 0.0)), p["wheel_r"], p["wheel_w"]
+    ).Shape(), False)
+    TDataStd_Name.Set_s(wheel, Text("wheel"))
+    for name, place in zip(instances, _wheel_places(p), strict=True):
+        move = gp_Trsf()
+        move.SetTranslation(gp_Vec(*place))
+        instance = tool.AddComponent(assembly, wheel, TopLoc_Location(move))
+        if name is not None:
+            TDataStd_Name.Set_s(instance, Text(name))
+    if unnamed_part:
+        box_ = tool.AddShape(BRepPrimAPI_MakeBox(gp_Pnt(-600.0, -400.0, 1430.0),
+                                                 1000.0, 800.0, 80.0).Shape(), False)
+        tool.AddComponent(assembly, box_, TopLoc_Location())
+    tool.UpdateAssemblies()
+    writer = STEPCAFControl_Writer()
+    writer.SetNameMode(True)
+    writer.Transfer(doc, STEPControl_AsIs)
+    return _written(writer.Write, ".step")
+
+
+def named_iges(shapes: dict[str, Any]) -> bytes:
+    """Each named shape a root entity of an IGES file (XCAF writer: names as 406)."""
+    from OCP.IGESCAFControl import IGESCAFControl_Writer
+    from OCP.TCollection import TCollection_ExtendedString as Text
+    from OCP.TDataStd import TDataStd_Name
+    from OCP.TDocStd import TDocStd_Document
+    from OCP.XCAFDoc import XCAFDoc_DocumentTool
+
+    _quiet()
+    doc = TDocStd_Document(Text("XmlXCAF"))
+    tool = XCAFDoc_DocumentTool.ShapeTool_s(doc.Main())
+    for name, shape in shapes.items():
+        TDataStd_Name.Set_s(tool.AddShape(shape, False), Text(name))
+    writer = IGESCAFControl_Writer()
+    writer.SetNameMode(True)
+    writer.Transfer(doc)
+    return _written(writer.Write, ".igs")
 
 
 def step_bytes(shape: Any, unit: str = "MM") -> bytes:

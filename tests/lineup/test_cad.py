@@ -181,6 +181,40 @@ def test_the_solids_are_named_bodies_and_the_outer_skin_counts_them(car_step: Pa
     assert len({by_body[f"solid {k}"] for k in range(2, 6)}) == 1
 
 
+def test_a_step_assembly_names_its_bodies_by_instance_then_product() -> None:
+    """Read with OCCT's XCAF reader: a wheel's body is its instance's name (``wheel-FL``),
+    else its product's (``wheel``); the body product is ``body-in-white``; a part with
+    no name of its own (OCCT writes its product as ``SOLID``) keeps the number of its
+    solid. Same triangles as the plain car of five solids, in the same order."""
+    v, f, rep = tessellate(cad_shapes.named_car_step(unnamed_part=True), "step")
+    names = [b["name"] for b in rep["bodies"]]
+    assert names == ["body-in-white", "wheel-FL", "wheel-FR", "wheel-RL", "wheel", "solid 6"]
+    assert rep["solids"] == 6 and sum(b["faces"] for b in rep["bodies"]) == len(f)
+    assert rep["bodies"][-1]["faces"] == 12  # the roof box: 6 planar faces, 2 triangles each
+    _, f_plain, plain = tessellate(cad_shapes.step_bytes(cad_shapes.car()), "step")
+    assert [b["faces"] for b in plain["bodies"]] == [b["faces"] for b in rep["bodies"][:5]]
+    assert len(f) == len(f_plain) + 12
+
+
+def test_an_assembly_of_unnamed_instances_numbers_the_repeats() -> None:
+    """Four wheels placed from one product, no instance named: ``wheel``, ``wheel (2)``,
+    ... (one name per body, so the fit's per-body report keeps them apart)."""
+    _, _, rep = tessellate(cad_shapes.named_car_step(instances=(None,) * 4), "step")
+    assert [b["name"] for b in rep["bodies"]] == [
+        "body-in-white", "wheel", "wheel (2)", "wheel (3)", "wheel (4)"]
+
+
+def test_iges_root_entities_are_named_bodies_through_the_sewing() -> None:
+    """IGES: OCCT's XCAF reader names each root entity (its 406 name property); the
+    faces are followed through the sewing. OCCT's IGES writer flattens an assembly into
+    one root, so a flattened file has one name and no bodies."""
+    iges = cad_shapes.named_iges({"body-in-white": cad_shapes.box(1000.0, 500.0, 400.0),
+                                  "wheel": cad_shapes.cylinder(100.0, 50.0)})
+    _, f, rep = tessellate(iges, "iges")
+    assert rep["sewn"] and [b["name"] for b in rep["bodies"]] == ["body-in-white", "wheel"]
+    assert rep["bodies"][0]["faces"] == 12 and sum(b["faces"] for b in rep["bodies"]) == len(f)
+
+
 def test_fine_tolerances_are_estimated_first_and_refused_early(car_step: Path) -> None:
     """The probe's estimate is at most PROBE_RATIO x the real count (each face's
     estimate is <= ratio x its coarse count <= ratio x its fine count), so a refusal on

@@ -88,13 +88,18 @@ def test_a_step_car_fits_onto_the_builtin_connectivity(
     builtin_set,  # noqa: ANN001
     tmp_path,
 ) -> None:  # noqa: ANN001
-    car = upload(client, A, cad_shapes.step_bytes(cad_shapes.car()), "car.step").json()
+    """The XCAF-named assembly (tests/cad_shapes.named_car_step): its product and
+    instance names are the record's bodies and the fit report's, per body."""
+    car = upload(client, A, cad_shapes.named_car_step(), "car.step").json()
     assert car["cad_report"]["solids"] == 5 and car["components"] == 5
+    names = ["body-in-white", *[n or "wheel" for n in cad_shapes.WHEEL_INSTANCES]]
+    assert [b["name"] for b in car["cad_report"]["bodies"]] == names
     r = client.post(f"/v1/meshes/{car['id']}/fit", json={"prototype_set": "builtin"}, headers=A)
     assert r.status_code == 202, r.text
     job = wait_job(client, r.json()["id"], A, timeout=240)
     assert job["status"] == "succeeded", job
     report = job["result"]["extra"]["report"]
     assert report["passed"] and report["unit"] == "mm" and report["up_axis"] == "z"
+    assert [b["body"] for b in report["interior"]["bodies"]] == names
     fitted = client.get(f"/v1/meshes/{job['result']['extra']['mesh_id']}", headers=A).json()
     assert fitted["fitted_from"] == car["id"] and fitted["n_vertices"] == cars.N_VERTICES
