@@ -33,6 +33,15 @@ say what the fit set aside,
 and which share of the known interior faces it set aside and of the outer faces it
 kept. ``--outer`` picks the outer-skin method (``lineup.fit.outer``) to compare them.
 
+``--outside`` runs issue 19's cases outside the family and without wheels
+(:func:`outside_cases`): held-out Umetani cars deformed smoothly before the re-mesh
+(:data:`OUTSIDE`: longer with a blend, roof lower, nose narrower; the truth is the
+deformed car's own vertices) with the shape descriptors that put them outside the
+prior's range, and built-in cars less their tyre and rim faces (the template's part
+labels) with the error measured on the body vertices, the wheel vertices' error
+apart, and how many body vertices landed on the true wheels / wheel vertices on the
+true body.
+
 ``--large`` adds the timing/memory case: A subdivided twice (~98k vertices, ~197k
 faces) fitted in a fresh process, with its peak resident memory. ``--no-cage`` runs
 ``ours`` without the cage prior (``lineup.fit.pipeline.CAGE_PRIOR = False``), the
@@ -45,6 +54,7 @@ Usage::
 
     python bench/fit.py --quick            # 1 Umetani + 1 built-in case
     python bench/fit.py --messy --methods ours [--outer visibility] [--umetani 0,3]
+    python bench/fit.py --outside --methods ours [--umetani 0,3] [--styles gt]
     python bench/fit.py [--large] [--no-cage] [--fitted-corners] [--no-lines]
         [--json docs/fit-bench.json]
 """
@@ -86,6 +96,10 @@ CAD = "subdivide,subdivide,gaps,decimate:0.15,interior,shuffle,zup_mm"
 CAD_HOLES = "subdivide,subdivide,gaps,holes:4,decimate:0.15,interior,shuffle,xup_inch"
 #: the same as an STL triangle soup, Y up facing -z, in metres
 CAD_SOUP = "subdivide,subdivide,gaps,decimate:0.15,interior,soup,shuffle,back_m"
+#: issue 19's car outside the family: 15 % longer (blended), roof 10 % lower, front
+#: third tapered to 80 % width, all at once (before the re-mesh, on the truth too);
+#: the Umetani cars' front is their -z end (hood, sloped windscreen), so -z is tapered
+OUTSIDE = "longer:0.15,lower:0.10,taper_minus_z:0.2"
 OUTER_METHODS = ("shrinkwrap", "visibility", "winding", "largest", "none")
 METHODS = ("ours", "amberg", "sumner", "closest")
 
@@ -114,6 +128,66 @@ def messy_cases(picks: list[int] | None) -> list[tuple[str, synthetic.Case, Mesh
             out.append((f"cad as STL soup,m,-z {a}->{b}", synthetic.remesh(ms[a], CAD_SOUP),
                         ms[b], prior))
     return out
+
+
+def descriptors(V: np.ndarray) -> dict[str, float]:
+    """Shape numbers of a Umetani car (y up, length along z, front at -z): length /
+    height, width / length, nose width (front 10 % of the length) / mid width."""
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    ext = hi - lo
+    t = (V[:, 2] - lo[2]) / ext[2]
+
+    def width(a: float, b: float) -> float:
+        sel = (t >= a) & (t < b)
+        return float(np.ptp(V[sel, 0])) if sel.any() else 0.0
+
+    return {"L/H": float(ext[2] / ext[1]), "W/L": float(ext[0] / ext[2]),
+            "nose": width(0.0, 0.1) / width(0.45, 0.55)}
+
+
+Row = tuple[str, synthetic.Case, Mesh, list[Mesh], np.ndarray | None]
+
+
+def outside_cases(picks: list[int] | None, styles: list[str] | None, deform: str = OUTSIDE,
+                  baseline: bool = True) -> list[Row]:
+    """Issue 19's held-out cars outside the family (:data:`OUTSIDE`), each with its
+    undeformed baseline in the same run, and built-in cars without wheels (their
+    tyre and rim faces removed; the 5th element: the member's body-vertex mask)."""
+    ms = umetani()
+    out: list[Row] = []
+    for a in picks if picks is not None else [0, 3]:
+        b = (a + 1) % len(ms)
+        prior = [m for i, m in enumerate(ms) if i != a]
+        deformed = synthetic.remesh(ms[a], deform, name=f"car {a} deformed")
+        rng = {k: (min(d[k] for d in map(descriptors, (m.vertices for m in prior))),
+                   max(d[k] for d in map(descriptors, (m.vertices for m in prior))))
+               for k in descriptors(ms[a].vertices)}
+        print(f"car {a}: own {_fmt(descriptors(ms[a].vertices))}; deformed "
+              f"{_fmt(descriptors(deformed.truth))}; prior's range "
+              + ", ".join(f"{k} {lo:.3f}-{hi:.3f}" for k, (lo, hi) in rng.items()),
+              flush=True)
+        if baseline:
+            out.append((f"umetani {a}->{b} (baseline)", synthetic.remesh(ms[a], RECIPE),
+                        ms[b], prior, None))
+        what = "outside" if deform == OUTSIDE else deform
+        out.append((f"umetani {a}->{b} {what}", synthetic.remesh(deformed, RECIPE), ms[b],
+                    prior, None))
+    fam = cars.prototype_family()
+    for name in [s for s in styles or ["gt", "offroad"] if s != "none"]:
+        member = cars.car(name)
+        labels = cars.part_labels(name)
+        wheel = np.isin(labels, (cars.PART_TYRE, cars.PART_RIM))
+        whole = synthetic.remesh(member, "", name=f"{name} without wheels")
+        bare = synthetic.without_faces(whole, wheel[member.faces].any(axis=1))
+        out.append((f"builtin {name}->sedan (baseline)", synthetic.remesh(member, RECIPE),
+                    fam["sedan"], list(fam.values()), ~wheel))
+        out.append((f"builtin {name}->sedan no wheels", synthetic.remesh(bare, RECIPE),
+                    fam["sedan"], list(fam.values()), ~wheel))
+    return out
+
+
+def _fmt(d: dict[str, float]) -> str:
+    return ", ".join(f"{k} {v:.3f}" for k, v in d.items())
 
 
 def cases(
@@ -187,8 +261,11 @@ def style_fidelity(content: Mesh, fitted: np.ndarray, truth: np.ndarray) -> floa
 
 
 def evaluate(
-    label: str, case: synthetic.Case, template: Mesh, prior: list[Mesh], methods: tuple[str, ...]
+    label: str, case: synthetic.Case, template: Mesh, prior: list[Mesh], methods: tuple[str, ...],
+    body: np.ndarray | None = None,
 ) -> list[dict]:
+    """The table's rows for one case; ``body`` (a vertex mask): the correspondence
+    error on those vertices only, and the wheel columns (:func:`wheel_columns`)."""
     t0 = time.perf_counter()
     ours = fit_mesh(case.mesh, template, prior, {"check_quality": False})
     t_ours = time.perf_counter() - t0
@@ -202,7 +279,7 @@ def evaluate(
     outer = outer_columns(case, ours.report.interior)
     # which way is out: the member's own surface where the case kept it (an input
     # with panels facing inwards has them the wrong way round itself)
-    messy = case.interior is not None or "bodies" in case.metadata
+    messy = case.interior is not None or "bodies" in case.metadata or body is not None
     normals = Surface(truth, case.shell_faces) if messy else full
     _, a_true = face_normals(truth, template.faces)
 
@@ -229,6 +306,9 @@ def evaluate(
             X = run_method(method, template, aligned)
             secs = time.perf_counter() - t0
         e = np.linalg.norm(X - truth, axis=1) / diag
+        wheels = {} if body is None else wheel_columns(X, truth, e, body, template.faces, diag)
+        if body is not None:
+            e = e[body]
         _, a = face_normals(X, template.faces)
         rows.append(
             {
@@ -239,7 +319,12 @@ def evaluate(
                 "corr_p95": float(np.percentile(e, 95)),
                 "chamfer": surface_distances(X, template.faces, full, 20_000)["chamfer"],
                 **outer,
+                **wheels,
                 "flipped": inverted(X),
+                # the fit report's own counts (against the prior: untangle's guarantee)
+                **({"report_flipped": ours.report.flipped_faces,
+                    "report_degenerate": ours.report.degenerate_faces}
+                   if method == "ours" else {}),
                 "collapsed": int((a < 0.05 * a_true).sum()),
                 "seconds": secs,
                 "fidelity": style_fidelity(template, X, truth),
@@ -251,6 +336,23 @@ def evaluate(
         )
         print(_row(rows[-1]), flush=True)
     return rows
+
+
+def wheel_columns(X: np.ndarray, truth: np.ndarray, e: np.ndarray, body: np.ndarray,
+                  F: np.ndarray, diag: float) -> dict:
+    """Did the fit turn body into wheel or wheel into body? The truth's faces are body
+    or wheel (all three corners of the part); a body vertex that landed nearer the
+    true wheel surface than the true body surface is body turned wheel, a wheel vertex
+    nearer the true body than its wheel by more than 1 % of the diagonal is wheel
+    turned body; and the wheel vertices' own correspondence error."""
+    wheel_f = (~body)[F].all(axis=1)
+    d_body = Surface(truth, F[~wheel_f]).closest(X)[0]
+    d_wheel = Surface(truth, F[wheel_f]).closest(X)[0]
+    return {"wheel_vertices": int((~body).sum()),
+            "body_to_wheel": int((body & (d_wheel < d_body)).sum()),
+            "wheel_to_body": int((~body & (d_body + 0.01 * diag < d_wheel)).sum()),
+            "wheel_mean": float(e[~body].mean()),
+            "wheel_p95": float(np.percentile(e[~body], 95))}
 
 
 def outer_columns(case: synthetic.Case, interior: dict) -> dict:
@@ -273,6 +375,10 @@ def outer_columns(case: synthetic.Case, interior: dict) -> dict:
 def _row(r: dict) -> str:
     extra = (f" {100 * r['interior_set_aside']:5.1f} | {100 * r['outer_kept']:5.1f} |"
              if "interior_set_aside" in r else "  - | - |")
+    if "wheel_vertices" in r:
+        extra += (f" wheels: {r['body_to_wheel']} body->wheel, {r['wheel_to_body']} of "
+                  f"{r['wheel_vertices']} wheel->body, wheel error "
+                  f"{100 * r['wheel_mean']:.2f} / {100 * r['wheel_p95']:.2f} % |")
     return (
         f"| {r['case']:<48} | {r['method']:<7} | {100 * r['corr_mean']:6.2f} | "
         f"{100 * r['corr_p95']:6.2f} | {100 * r['chamfer']:6.3f} | {r['flipped']:5d} | "
@@ -364,6 +470,12 @@ def main() -> None:
     )
     ap.add_argument("--messy", action="store_true",
                     help="issue 19's CAD-like cases (panels, gaps, interior, holes, units)")
+    ap.add_argument("--outside", action="store_true",
+                    help="issue 19's deformed held-out cars and cars without wheels")
+    ap.add_argument("--deform", default=OUTSIDE,
+                    help="--outside's deformation recipe (default: all three at once)")
+    ap.add_argument("--no-baseline", action="store_true",
+                    help="--outside without the undeformed cars")
     ap.add_argument("--outer", default=pipeline.OUTER_METHOD, choices=OUTER_METHODS,
                     help="how the outer skin is found (lineup.fit.outer)")
     args = ap.parse_args()
@@ -376,9 +488,13 @@ def main() -> None:
     rows = []
     picks = [int(x) for x in args.umetani.split(",")] if args.umetani else None
     styles = args.styles.split(",") if args.styles else None
-    todo = messy_cases(picks) if args.messy else cases(args.quick, picks, styles)
-    for label, case, template, prior in todo:
-        rows += evaluate(label, case, template, prior, methods)
+    if args.outside:
+        todo = outside_cases(picks, styles, args.deform, not args.no_baseline)
+    else:
+        todo = [(*c, None) for c in (messy_cases(picks) if args.messy
+                                     else cases(args.quick, picks, styles))]
+    for label, case, template, prior, body in todo:
+        rows += evaluate(label, case, template, prior, methods, body)
     print(summary(rows))
     result: dict = {
         "rows": rows,

@@ -10,7 +10,11 @@ a fit ``|fitted - similarity(truth)|`` is the correspondence error.
 Operators: ``subdivide`` (midpoint), ``decimate`` (quadric, fast_simplification),
 ``flip_quads`` (the other diagonal of each quad), ``shuffle`` (vertex order),
 ``zup_mm`` (rotate to Z-up, length along x, millimetres), ``split`` (cut into separate
-components), ``holes`` (remove faces round random points), ``noise`` (normal jitter).
+components), ``holes`` (remove faces round random points), ``noise`` (normal jitter);
+the smooth deformations ``longer``, ``lower`` and ``taper_plus_z`` / ``taper_minus_z``
+(a narrower nose or tail; in the template
+frame, before ``zup_mm``: a car outside the family's shape space, its truth deformed
+with it) and :func:`without_faces` (a part removed, e.g. the wheels).
 """
 
 from __future__ import annotations
@@ -173,17 +177,98 @@ def interior(c: Case, depth: float = 0.01) -> Case:
                                metadata=m.metadata)
 
 
+def _deformed(c: Case, warp: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+              ) -> Case:
+    """``warp(P, lo, hi)`` applied to the vertices and to the truth alike (one smooth
+    map of space, so the truth stays on the deformed surface), the box of the truth."""
+    lo, hi = c.truth.min(axis=0), c.truth.max(axis=0)
+    return dataclasses.replace(c, vertices=warp(c.vertices, lo, hi),
+                               truth=warp(c.truth, lo, hi))
+
+
+def _smoothstep(u: np.ndarray) -> np.ndarray:
+    u = np.clip(u, 0.0, 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+def longer(c: Case, amount: float = 0.15) -> Case:
+    """``amount`` longer (template frame: z forward) with a smooth blend: the local
+    stretch ``dz'/dz = 1 + 2 amount sin^2(pi t)`` (t = 0 at the rear, 1 at the front)
+    is 1 at both bumpers and ``1 + 2 amount`` mid-car, so the length grows by
+    ``amount`` and the cabin and doors, not the ends, get longer (no affine map does it)."""
+    def warp(P: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        L = hi[2] - lo[2]
+        t = (P[:, 2] - lo[2]) / L
+        Q = P.copy()
+        Q[:, 2] = lo[2] + L * (t + 2 * amount * (t / 2 - np.sin(2 * np.pi * t) / (4 * np.pi)))
+        return Q
+
+    return _deformed(c, warp)
+
+
+def lower(c: Case, amount: float = 0.10) -> Case:
+    """The roof ``amount`` x the height lower (y up): what lies above mid-height comes
+    down by ``amount H smoothstep(u)``, ``u`` from 0 at mid-height to 1 at the roof,
+    so the lower body keeps its shape and the greenhouse flattens (slope >= 0.7)."""
+    def warp(P: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        H = hi[1] - lo[1]
+        u = ((P[:, 1] - lo[1]) / H - 0.5) / 0.5
+        Q = P.copy()
+        Q[:, 1] -= amount * H * _smoothstep(u)
+        return Q
+
+    return _deformed(c, warp)
+
+
+def taper(c: Case, amount: float = 0.2, end: float = 1.0) -> Case:
+    """One third of the length tapered (x lateral, length along z): the width scaled
+    about the centre plane by ``1 - amount smoothstep(s)``, ``s`` from 0 at a third of
+    the length from the ``end`` (+1: the +z end, -1: the -z end) to 1 at that end.
+    A narrower nose is the taper of the front end: +z for the built-in cars, -z for the
+    Umetani cars (their hood and sloped windscreen are at -z; docs/fit.md)."""
+    def warp(P: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        t = (P[:, 2] - lo[2]) / (hi[2] - lo[2])
+        t = t if end > 0 else 1.0 - t
+        xc = 0.5 * (lo[0] + hi[0])
+        Q = P.copy()
+        Q[:, 0] = xc + (P[:, 0] - xc) * (1.0 - amount * _smoothstep((t - 2 / 3) * 3))
+        return Q
+
+    return _deformed(c, warp)
+
+
+def taper_plus_z(c: Case, amount: float = 0.2) -> Case:
+    return taper(c, amount, 1.0)
+
+
+def taper_minus_z(c: Case, amount: float = 0.2) -> Case:
+    return taper(c, amount, -1.0)
+
+
+def without_faces(c: Case, drop: np.ndarray) -> Case:
+    """The case less the faces ``drop`` (a mask over ``c.faces``, e.g. the wheels);
+    the truth and the member's own faces (``shell_faces``) are kept whole."""
+    V, F = used_part(c.vertices, c.faces[~drop])
+    return c.again(V, F, metadata={})
+
+
 OPERATORS: dict[str, Callable[..., Case]] = {
+    "longer": longer, "lower": lower, "taper_plus_z": taper_plus_z,
+    "taper_minus_z": taper_minus_z,
     "subdivide": subdivide, "decimate": decimate, "shuffle": shuffle, "zup_mm": zup_mm,
     "split": split, "holes": holes, "noise": noise, "xup_inch": xup_inch, "gaps": gaps,
     "interior": interior, "back_m": back_m, "soup": soup,
 }
 
 
-def remesh(member: Mesh, recipe: str, name: str | None = None) -> Case:
-    """Apply ``recipe`` (``"subdivide,decimate:0.4,shuffle,zup_mm"``) to ``member``."""
-    c = Case(name or f"{member.name}[{recipe}]", np.array(member.vertices),
-             np.array(member.faces), np.array(member.vertices), np.array(member.faces))
+def remesh(member: Mesh | Case, recipe: str, name: str | None = None) -> Case:
+    """Apply ``recipe`` (``"subdivide,decimate:0.4,shuffle,zup_mm"``) to ``member`` (a
+    mesh, or a case already on its way: a deformed member, one less its wheels)."""
+    if isinstance(member, Case):
+        c = dataclasses.replace(member, name=name or f"{member.name}[{recipe}]")
+    else:
+        c = Case(name or f"{member.name}[{recipe}]", np.array(member.vertices),
+                 np.array(member.faces), np.array(member.vertices), np.array(member.faces))
     for step in filter(None, (s.strip() for s in recipe.split(","))):
         op, _, arg = step.partition(":")
         c = OPERATORS[op](c, float(arg)) if arg else OPERATORS[op](c)
