@@ -4,10 +4,15 @@ What PLM systems exchange is not a mesh but a boundary representation: trimmed
 surfaces bounded by curves. :func:`tessellate` turns one into a single connected
 triangle mesh that goes on like any other upload (the fit, the line-up):
 
-1. **Read** with OCCT's ``STEPControl_Reader`` / ``IGESControl_Reader`` (they want a
-   file: the bytes go to a temporary one). OCCT converts lengths to millimetres
-   (``xstep.cascade.unit``), whatever the file's unit; the report names both, and the
-   fit's unit detection (:mod:`lineup.fit.frame`) sees a car in millimetres.
+1. **Read** with OCCT's XCAF readers ``STEPCAFControl_Reader`` /
+   ``IGESCAFControl_Reader`` (they want a file: the bytes go to a temporary one): the
+   plain translators plus a document with the assembly tree and the names. OCCT
+   converts lengths to millimetres (``xstep.cascade.unit``), whatever the file's unit;
+   the report names both, and the fit's unit detection (:mod:`lineup.fit.frame`) sees
+   a car in millimetres. The model is the document's parts (:func:`_parts`), each
+   placed by its path through the assembly; each part names its triangles' body (the
+   report's ``bodies``): its instance's name, else its product's, else its solid's
+   number (:func:`named_faces`, :func:`solid_runs`).
 2. **Sew** when some faces lie in no closed shell (IGES carries loose trimmed
    surfaces; a STEP surface model may too): ``BRepBuilderAPI_Sewing`` with a
    tolerance of :data:`SEW_RELATIVE_TOLERANCE` of the diagonal makes neighbouring
@@ -733,7 +738,8 @@ def tessellate(
         ``format``, ``file_unit``, ``unit``, ``solids``, ``shells``, ``faces``,
         ``sewn``, the tolerances used, ``triangles``, ``vertices``, ``raw_nodes``,
         ``dropped_triangles``, ``estimated_triangles`` (None without a probe),
-        ``untriangulated_faces`` and ``seconds``.
+        ``untriangulated_faces``, ``bodies`` (``{name, faces}`` runs in face order, None
+        for one body) and ``seconds``.
     """
     fmt = cad_format(data, file_type.lower().lstrip("."))
     _check_complete(data, fmt)
