@@ -72,14 +72,28 @@ class Runner:
     def __init__(self, settings: Any) -> None:
         from jobs.config import env_for_subprocess
 
-        code = ("import sys\nfrom worker.runner import run_job\n"
+        # the thread policy a pool child sets (worker.celery_app at worker_process_init:
+        # on this 2-core machine one thread a job); BENCH_PROFILE=dir writes a cProfile
+        # of each job there (which stage takes the time)
+        code = ("import os, sys, cProfile\nfrom lineup.threads import apply_thread_policy\n"
+                f"apply_thread_policy({settings.worker_concurrency})\n"
+                "from worker.runner import run_job\n"
+                "prof = os.environ.get('BENCH_PROFILE')\n"
                 "for line in sys.stdin:\n"
-                "    run_job(line.strip(), killable=True)\n"
+                "    job = line.strip()\n"
+                "    if prof:\n"
+                "        cProfile.run('run_job(job, killable=True)', f'{prof}/{job}.prof')\n"
+                "    else:\n"
+                "        run_job(job, killable=True)\n"
                 "    print('done', flush=True)\n")
+        # a fixed mmap threshold (glibc's is dynamic: after a large array is freed it
+        # rises to 32 MB and later arrays come from a heap that never shrinks), so each
+        # job's VmData growth is its own peak, not what the previous jobs left free: the
+        # memory column is then the fresh pool process's peak, the one the cap must hold
         self.proc = subprocess.Popen(
             [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-            env={**env_for_subprocess(settings), "PYTHONPATH": str(ROOT)}, cwd=ROOT,
-            text=True,
+            env={**env_for_subprocess(settings), "PYTHONPATH": str(ROOT),
+                 "MALLOC_MMAP_THRESHOLD_": str(2**20)}, cwd=ROOT, text=True,
         )
 
     def run(self, job_id: str) -> float:
@@ -118,9 +132,18 @@ def _cases(client: Any) -> list[tuple[str, str, dict[str, Any]]]:
     rng = np.random.default_rng(0)
     small = [_upload(client, _obj(ico.vertices * (1 + 0.1 * rng.random(3)), ico.faces),
                      f"ball{i}.obj") for i in range(3)]
+    # a large family that is no detected subdivision (issue 22): three prototypes and the
+    # style car subdivided once (24k vertices), vertices permuted as bench/band_top.py
+    # does; a band to the top runs its low modes on a decimated level (multilevel.lift)
+    large = _large_family(client)
+    to_top = {"method": "spectral-shared",
+              "weights": {"content_band": [0, 100], "style_band": [100, None]}}
     return [
         # not reported: pays the runner's lazy imports, as a pool child's first job does
         ("warm-up", "/v1/lineups", {"style": small[0], "prototypes": small[1:]}),
+        # and a stylization's (torch, the network): measured, not in the table
+        ("warm-up stylization", "/v1/stylizations",
+         {"content": small[0], "style": "cube", "overrides": {"iterations": 2}}),
         ("basis k=100", f"/v1/meshes/{gt}/basis", {"k": 100}),
         ("basis k=600", f"/v1/meshes/{gt}/basis", {"k": 600}),
         ("basis k=5000 (dense)", f"/v1/meshes/{gt}/basis", {"k": 5000}),
@@ -136,7 +159,28 @@ def _cases(client: Any) -> list[tuple[str, str, dict[str, Any]]]:
         ("stylization 60 steps, 24k vertices", "/v1/stylizations",
          {"content": other, "style": "cube", "overrides": {"iterations": 60}}),
         ("mix default", "/v1/mixes", {"content": members[0], "style": gt}),
+        # cold: the family's level is decimated in the job, the prototypes' k = 100
+        # bases solved on it; then a mix of a third member on the stored level
+        ("lineup band to top, 24k, 2 prototypes", "/v1/lineups",
+         {"style": large[0], "prototypes": large[1:3], **to_top}),
+        ("mix band to top, 24k (decimated level)", "/v1/mixes",
+         {"content": large[3], "style": large[0], **to_top}),
     ]
+
+
+def _large_family(client: Any) -> list[str]:
+    """Mesh ids of ``gt`` and three prototypes, subdivided once, vertices permuted."""
+    import numpy as np
+
+    from lineup.cars import car, prototype_family
+    from lineup.spectral import multilevel as ml
+
+    meshes = [car("gt")] + list(prototype_family().values())[:3]
+    fine = [ml.subdivide(m) for m in meshes]
+    perm = np.random.default_rng(13).permutation(fine[0].n_vertices)
+    inv = np.argsort(perm)
+    return [_upload(client, _obj(m.vertices[perm], inv[m.faces]), f"large{i}.obj")
+            for i, m in enumerate(fine)]
 
 
 def run(only: set[str] | None = None) -> list[dict[str, Any]]:
@@ -144,11 +188,14 @@ def run(only: set[str] | None = None) -> list[dict[str, Any]]:
 
     from jobs.leases import start_lease_keeper
     from jobs.runtime import get_job_store
+    from lineup.threads import apply_thread_policy
     from service.main import create_app
 
     rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as d:
         s = _settings(Path(d))
+        # the reference solve at the jobs' thread count (lineup.threads: one here)
+        apply_thread_policy(s.worker_concurrency)
         jobs = get_job_store(s)
         # this process is the runs' parent, as a worker's main process is its pool's:
         # it keeps their leases while they are in long native calls
@@ -161,7 +208,7 @@ def run(only: set[str] | None = None) -> list[dict[str, Any]]:
                     rows.append(_measure(runner, jobs, "prototype-set (builtin)",
                                          pset["basis_job_id"]))
                 for name, path, body in _cases(client):
-                    if only and name != "warm-up" and not any(o in name for o in only):
+                    if only and not name.startswith("warm-up") and not any(o in name for o in only):
                         continue
                     r = client.post(path, headers=H, json=body)
                     if r.status_code != 202:
@@ -170,7 +217,10 @@ def run(only: set[str] | None = None) -> list[dict[str, Any]]:
                         continue
                     rows.append(_measure(runner, jobs, name, r.json()["id"]))
                     print(json.dumps(rows[-1]), flush=True)
-            rows = [r for r in rows if r["case"] != "warm-up"]
+            for r in rows:
+                if r["case"].startswith("warm-up"):
+                    print(f"{r['case']}: {r['actual_s']} s (lazy imports)", flush=True)
+            rows = [r for r in rows if not r["case"].startswith("warm-up")]
         finally:
             runner.close()
             jobs.purge_namespace()
@@ -214,13 +264,13 @@ def _measure(runner: Runner, jobs: Any, name: str, job_id: str) -> dict[str, Any
 
 
 def print_table(rows: list[dict[str, Any]]) -> None:
-    print(f"\n{'case':34} {'est s':>7} {'act s':>7} {'ratio':>6} {'/slow':>6} {'est MB':>7} "
+    print(f"\n{'case':40} {'est s':>7} {'act s':>7} {'ratio':>6} {'/slow':>6} {'est MB':>7} "
           f"{'peak MB':>7} {'ratio':>6} {'load':>5} {'slow':>5}")
     for r in rows:
         if "refused" in r:
-            print(f"{r['case']:34} refused {r['refused']}: {r['detail']}")
+            print(f"{r['case']:40} refused {r['refused']}: {r['detail']}")
             continue
-        print(f"{r['case']:34} {r['estimated_s'] or 0:7.1f} {r['actual_s']:7.1f} "
+        print(f"{r['case']:40} {r['estimated_s'] or 0:7.2f} {r['actual_s']:7.2f} "
               f"{r.get('time_ratio', 0):6.2f} {r.get('time_ratio_quiet', 0):6.2f} "
               f"{r['estimated_mb']:7d} {r['peak_mb']:7d} "
               f"{r.get('memory_ratio', 0):6.2f} {r['load']:5.1f} {r['load_factor']:5.1f}"

@@ -18,10 +18,11 @@ or ``method="spectral-shared"`` (only the prototypes' cached bases).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from lineup.neural.params import SECONDS_PER_CONTENT, SECONDS_PER_FACE_ITERATION
+from lineup.neural.params import SECONDS_PER_FACE_ITERATION
 from lineup.spectral import multilevel
 from lineup.spectral.basis import predict_seconds
 from lineup.spectral.mixing import FAST_EXACT_MAX_K
@@ -29,11 +30,14 @@ from lineup.spectral.weights import MixWeights
 
 #: an estimate longer than this comes with a note (and the studio shows it up front)
 LONG_SECONDS = 30.0
-#: measured here: one member's mixing and GLB (n ~ 6k) ~ 0.05 s; a neural Adam step on a
-#: 2000-face mesh ~ 0.03 s (bench/neural_timing.py: 300 steps in 8-12 s)
-MIX_MEMBER_S = 0.05
+#: measured here: a mix of two cars whose bases were cached took 0.03 s in all, loading
+#: both, mixing, the GLB and the member files (bench/estimates.py, load 4.9, reference
+#: slowness 0.85): ~0.02 s fixed, ~0.03 s a member of ~6k vertices (0.2 s / 0.05 s
+#: before made that job 0.25 s, 8x its actual); a neural Adam step on a 2000-face mesh
+#: ~ 0.03 s (bench/neural_timing.py: 300 steps in 8-12 s)
+MIX_MEMBER_S = 0.03
 NEURAL_STEP_S = 0.033
-FIXED_S = 0.2  # loading inputs, writing results
+FIXED_S = 0.02  # loading inputs, writing results
 #: one fine member's prolongation, GLB and member files: 5 members of 1.56M vertices
 #: took 6.7 s + 21 s of GLB (bench/scale.py, load 7-8), 3.6e-6 s per vertex
 MEMBER_S_PER_VERTEX = 3.6e-6
@@ -42,13 +46,28 @@ MEMBER_S_PER_VERTEX = 3.6e-6
 #: part per input vertex, through the two quiet measurements: 12.8 s for a 98k-vertex
 #: input (docs/fit.md) and ~6.2 s for a 24k-vertex car (bench/estimates.py, its time
 #: divided by the machine's slowness at that moment)
+#: building a family's decimated level (decimation, the P / R fit; lineup.spectral.
+#: multilevel.decimated_level), once per family and level, then stored: 0.55 s at 24k
+#: vertices (bench/estimates.py with BENCH_PROFILE, reference slowness 2.5), 2.85 s /
+#: 8.19 s at 97k / 389k (bench/band_top.py, load 5-6), ~2.2e-5 s a vertex loaded, about
+#: half that quiet. Charged where the level is not stored yet (``cached("level", top)``;
+#: no answer: charged). A detected subdivision hierarchy needs no decimation, which the
+#: catalogue does not know: its estimate is this much too high (1.56M vertices: +19 s).
+LEVEL_S_PER_VERTEX = 1.2e-5
 FIT_FIXED_S = 4.0
 FIT_S_PER_VERTEX = 9e-5
 #: a stylization's work per content vertex beyond the Adam steps on the working mesh
-#: (resampling, features, the transfer's solve to the user's mesh): the 24k-vertex car
-#: took 4.7-13 s more than the 6k one (bench/estimates.py, slowness divided out: torch
-#: suffers more from a loaded machine than the reference solve, so this is noisy)
-STYLIZE_S_PER_CONTENT_VERTEX = 3e-4
+#: (the transfer to the user's mesh: its sparse LU and closest points): 0.52 s for the
+#: 6082-vertex car, 3.41 s for the 24k one (bench/estimates.py with BENCH_PROFILE,
+#: one thread as a pool child has, load 2.0, reference slowness 0.9); the 3e-4 before
+#: was measured with two threads on a loaded machine, where torch lost 3-10x
+STYLIZE_S_PER_CONTENT_VERTEX = 1.5e-4
+#: a stylization's fixed part per content in a warm pool process (resampling,
+#: features, the style's Gram matrices, the GLB and the loss plot): 0.29 s / 0.44 s in
+#: the same two profiles. The first stylization of a process also imports torch and
+#: matplotlib (~2 s, the bench's warm-up); lineup.neural.params.SECONDS_PER_CONTENT
+#: (3 s) is the CLI's, a whole process with those imports.
+STYLIZE_S_PER_CONTENT = 0.5
 
 
 @dataclass(frozen=True)
@@ -84,47 +103,70 @@ def mix_level_size(n: int, params: dict[str, Any]) -> int:
     return level_size(n, multilevel.head_top(_weights(params), n))
 
 
+def level_build_seconds(n: int, top: int | None, cached: Cached | None = None) -> float:
+    """The decimated level's build in a job on ``n`` fine vertices whose bands' heads
+    need ``top`` modes: 0 where it runs on the mesh itself or the level is stored."""
+    if level_size(n, top) == n or top is None:
+        return 0.0
+    return 0.0 if cached is not None and cached("level", top) else LEVEL_S_PER_VERTEX * n
+
+
 def fit_seconds(n: int) -> float:
     """Seconds of one fit of an ``n``-vertex input onto the family's template."""
     return FIT_FIXED_S + FIT_S_PER_VERTEX * n
 
 
+#: ``cached(role, k)``: whether the bases of a job's ``"style"`` or every one of its
+#: ``"prototypes"`` (a mix's content) with ``k`` modes are stored already
+Cached = Callable[[str, int], bool]
+
+
 def spectral_estimate(
     n: int, params: dict[str, Any], *, prototypes: int, prototype_bases_ready: bool,
-    bases_k: int | None = None,
+    bases_k: int | None = None, cached: Cached | None = None,
 ) -> Estimate:
     """A line-up (``prototypes`` > 0) or a mix (``prototypes`` = 1, content basis needed).
 
     route ``auto`` is costed as the fast route where the style band needs more
     than ``FAST_EXACT_MAX_K`` modes (auto keeps it unless its error estimate is too
     large); a large band-limited mix as its coarse level's solves plus the fine
-    members' prolongation and output, which grow with ``n``.
+    members' prolongation and output, which grow with ``n``. A solve whose basis
+    ``cached`` says is stored is not counted (on the mesh itself only: a level's bases
+    are another mesh's): a mix of two cached cars took 0.07 s against 0.9 s costed
+    with both solves (bench/estimates.py).
     """
     method = params.get("method") or "spectral"
     per_member = max(MIX_MEMBER_S, MEMBER_S_PER_VERTEX * n)
     if method == "mean":
         return Estimate(FIXED_S + per_member * max(prototypes, 1))
     w = _weights(params)
-    n = mix_level_size(n, params)
+    fine_n, n = n, mix_level_size(n, params)
+    on_mesh = cached is not None and n == fine_n
     kc, ks = w.content(n).k, w.style(n).k
     # ``route`` (a record written before the rename: ``solver``, jobs.contract)
     route = params.get("route", params.get("solver", "auto"))
     fast = route in ("fast", "auto") and ks > FAST_EXACT_MAX_K
     k_style = int(w.style_band[0] + w.ramp) if fast else ks
     own_style = method in ("spectral", "spectral-combinatorial")
-    style_s = predict_seconds(n, min(n, max(k_style, 1))) if own_style else 0.0
+    k_style = min(n, max(k_style, 1))
+    style_ready = on_mesh and cached is not None and cached("style", k_style)
+    style_s = predict_seconds(n, k_style) if own_style and not style_ready else 0.0
     proto_k = kc if method == "spectral" else max(kc, ks)
     # ready bases serve only the modes they have: a band past them (a huge ramp, the
     # whole spectrum) recomputes every member's basis, dense at k = n
     ready = prototype_bases_ready and (bases_k is None or bases_k >= proto_k)
+    ready = ready or (on_mesh and cached is not None and cached("prototypes", min(n, proto_k)))
     proto_s = 0.0 if ready else prototypes * predict_seconds(n, proto_k)
-    total = FIXED_S + style_s + proto_s + per_member * max(prototypes, 1)
+    level_s = 0.0 if n == fine_n else level_build_seconds(
+        fine_n, multilevel.head_top(w, fine_n), cached)
+    total = FIXED_S + level_s + style_s + proto_s + per_member * max(prototypes, 1)
     note = None
     if total > LONG_SECONDS:
         if own_style and not fast and ks > FAST_EXACT_MAX_K:
-            faster = spectral_estimate(n, {**params, "route": "fast"}, prototypes=prototypes,
+            faster = spectral_estimate(fine_n, {**params, "route": "fast"},
+                                       prototypes=prototypes,
                                        prototype_bases_ready=prototype_bases_ready,
-                                       bases_k=bases_k)
+                                       bases_k=bases_k, cached=cached)
             note = (f"about {total:.0f} s: the style band needs {ks} eigenvectors of a "
                     f"{n}-vertex mesh; route 'fast' (Chebyshev filter, deviation ~3e-4 of "
                     f"the diagonal) takes about {faster.seconds:.0f} s")
@@ -138,13 +180,14 @@ def spectral_estimate(
 
 def estimate(kind: str, params: dict[str, Any], n: int | None, *,
              members: int = 1, bases_ready: bool = False, bases_k: int | None = None,
-             fit_n: int | None = None, content_vertices: int | None = None
-             ) -> Estimate | None:
+             fit_n: int | None = None, content_vertices: int | None = None,
+             cached: Cached | None = None) -> Estimate | None:
     """The estimate of one job, or None when there is none to give (test kinds).
 
     ``bases_k``: the modes of a prototype set's ready bases (ready when given);
     ``fit_n``: vertices of a style fitted onto the family first (its fit is a stage
-    of the line-up's estimate); ``content_vertices``: a stylization's largest content.
+    of the line-up's estimate); ``content_vertices``: a stylization's largest content;
+    ``cached``: which of a line-up's or a mix's bases are stored (:data:`Cached`).
     """
     if kind == "stylization":
         return Estimate(FIXED_S + members * _stylize_seconds(params, content_vertices))
@@ -155,20 +198,25 @@ def estimate(kind: str, params: dict[str, Any], n: int | None, *,
     if kind == "lineup":
         est = spectral_estimate(n, params, prototypes=members,
                                 prototype_bases_ready=bases_ready or bases_k is not None,
-                                bases_k=bases_k)
+                                bases_k=bases_k, cached=None if fit_n else cached)
         if fit_n:
             return Estimate(est.seconds + fit_seconds(fit_n), est.note)
         return est
     if kind == "mix":
-        return spectral_estimate(n, params, prototypes=1, prototype_bases_ready=False)
+        return spectral_estimate(n, params, prototypes=1, prototype_bases_ready=False,
+                                 cached=cached)
     if kind == "basis":
         k = params.get("k") or 100
+        level_s = 0.0
         if params.get("level", "auto") == "auto":
-            n = level_size(n, params.get("band_top") or k)
-        return Estimate(FIXED_S + predict_seconds(n, k, params.get("eigensolver") or "auto"))
+            top = params.get("band_top") or k
+            level_s, n = level_build_seconds(n, top), level_size(n, top)
+        return Estimate(FIXED_S + level_s
+                        + predict_seconds(n, k, params.get("eigensolver") or "auto"))
     if kind == "prototype-set":  # bases on the level of the paper's bands, as the job does
-        n = level_size(n, multilevel.head_top(MixWeights(), n))
-        return Estimate(FIXED_S + members * predict_seconds(n, params.get("k") or 100))
+        top = multilevel.head_top(MixWeights(), n)
+        level_s, n = level_build_seconds(n, top), level_size(n, top)
+        return Estimate(FIXED_S + level_s + members * predict_seconds(n, params.get("k") or 100))
     return None
 
 
@@ -179,4 +227,4 @@ def _stylize_seconds(params: dict[str, Any], content_vertices: int | None) -> fl
     faces = int(params.get("target_faces", 2000))
     work = steps * faces * SECONDS_PER_FACE_ITERATION if params.get("method") != "cubic" \
         else steps * NEURAL_STEP_S
-    return SECONDS_PER_CONTENT + work + STYLIZE_S_PER_CONTENT_VERTEX * (content_vertices or 0)
+    return STYLIZE_S_PER_CONTENT + work + STYLIZE_S_PER_CONTENT_VERTEX * (content_vertices or 0)

@@ -41,12 +41,13 @@ WAKE_LIST_MAX = 64
 
 
 def remaining(total: float | None, progress: float, status: str) -> float | None:
-    """Seconds left of a ``total``-second job at ``progress`` (None once finished)."""
+    """Seconds left of a ``total``-second job at ``progress`` (None once finished), to
+    the hundredth: a mix of cached bases is a few hundredths of a second."""
     if total is None or status in ("succeeded", "failed", "canceled"):
         return None
     if status == "queued":
-        return round(total, 1)
-    return round(max(0.0, total * (1.0 - progress)), 1)
+        return round(total, 2)
+    return round(max(0.0, total * (1.0 - progress)), 2)
 
 
 def snapshot(rec: Any) -> dict[str, Any]:

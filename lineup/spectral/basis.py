@@ -13,7 +13,8 @@ n = 6146, float64; see docs/spectral.md):
            *slower than the full solve* (52-57 s), so they are never used.
 ``auto``   dense when ``k > DENSE_FRACTION * n`` and the dense matrices fit
            (``n <= DENSE_MAX_N``), otherwise eigsh. From the anchors above eigsh costs
-           ~4.8e-9 n k^2 s and dense ~6.7e-11 n^3 s; they cross at k ~ 0.12 n.
+           ~4.8e-9 n k^2 s and dense ~6.7e-11 n^3 s at two threads (1.2e-10 at the
+           one thread a job gets on this machine, :data:`DENSE_S_PER_N3`).
 
 Float32 *solves* are not accurate enough (low eigenvalues off by up to 3 %), so all
 solves are float64; float32 is only used to *store* bases (:mod:`.cache`).
@@ -158,7 +159,13 @@ def choose_solver(k: int, n: int) -> str:
 #: eigsh ~ EIGSH_S_PER_NK2 * n * k^2 s, dense ~ DENSE_S_PER_N3 * n^3 s. Under load from
 #: other work the same solves took 2-7x longer; estimates say "about".
 EIGSH_S_PER_NK2 = 4.8e-9
-DENSE_S_PER_N3 = 6.7e-11
+#: at one BLAS thread, what the thread policy (lineup.threads) gives a job or a CLI run
+#: on a machine of up to 4 cores: the dense k = 5000 basis of the car (n = 6082) took
+#: 27.0 s in its job (bench/estimates.py, 2026-12-24, load 2.0, reference slowness
+#: 0.93), 1.2e-10 n^3. The two-thread quiet figure was 6.7e-11 (15.5 s at n = 6146):
+#: the 15.3 s promised in issue 20 against 94 s taken was that constant on one thread
+#: of a loaded machine.
+DENSE_S_PER_N3 = 1.2e-10
 #: ARPACK applied (L - sigma M)^-1 1.25-1.8 x ncv times on the cars (n = 6082,
 #: k = 10..200, measured by counting): the expected length of a solve, in steps
 EIGSH_STEPS_PER_NCV = 1.6

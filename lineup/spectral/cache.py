@@ -332,6 +332,16 @@ class BasisCache:
             return basis if basis.k == k else basis.truncated(k)
         return None
 
+    def has(self, mesh: Any, k: int, laplacian: str = "cotangent", mass: str = "voronoi"
+            ) -> bool:
+        """Whether a basis of exactly ``k`` modes of ``mesh`` (anything with the
+        ``geometry_hash`` / ``topology_id`` of :func:`basis_key`, a catalogue record
+        too) is stored: two existence checks, no listing, no read -- what a job's
+        estimate asks at submit (a larger stored basis also serves, but is not looked
+        for: the estimate then counts a solve that will not run, the safe side)."""
+        bk = basis_key(mesh, k, laplacian, mass)
+        return any(self.store.exists(self._key(bk, ext)) for ext in ("npy", "npz"))
+
     def put(self, basis: Basis) -> str:
         """Store ``basis`` under its key (written in pieces, renamed into place)."""
         key = self._key(basis.key)
@@ -405,6 +415,10 @@ class BasisCache:
                 return {k: z[k] for k in z.files}
         except (KeyError, ValueError, OSError, zipfile.BadZipFile, EOFError):
             return None
+
+    def has_arrays(self, name: str) -> bool:
+        """Whether :meth:`put_arrays` stored ``name`` (one existence check, no read)."""
+        return self.store.exists(f"{self.prefix}/meta/{name}-v{CODE_VERSION}.npz")
 
     def put_arrays(self, name: str, arrays: dict[str, np.ndarray]) -> None:
         """Store named arrays as one uncompressed ``.npz`` (written to a temporary

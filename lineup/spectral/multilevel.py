@@ -194,8 +194,7 @@ def level_for_top(mesh: Mesh, top: int, cache: BasisCache | None = None, *,
     if found is not None and found.coarse.n_vertices <= MULTILEVEL_MIN_N:
         return found
     base = found.coarse if found is not None else mesh
-    dec_min = max(DECIMATED_MIN_VERTICES, -(-min_vertices // DECIMATED_STEP) * DECIMATED_STEP)
-    dec = decimated_level(base, dec_min, cache=cache, build=build)
+    dec = decimated_level(base, decimated_min_vertices(top), cache=cache, build=build)
     if dec is None:
         return found if build else None
     if found is None:
@@ -444,8 +443,21 @@ _MEMO: OrderedDict[tuple[str, ...], Level] = OrderedDict()
 _MEMO_LOCK = threading.Lock()
 
 
+def decimated_min_vertices(top: int) -> int:
+    """The ``min_vertices`` of the decimated level of bands whose heads end at ``top``
+    (:func:`level_for_top`): ``COARSE_MIN_MODES_RATIO x top`` rounded up to
+    ``DECIMATED_STEP``, at least ``DECIMATED_MIN_VERTICES``."""
+    need = COARSE_MIN_MODES_RATIO * int(top)
+    return max(DECIMATED_MIN_VERTICES, -(-need // DECIMATED_STEP) * DECIMATED_STEP)
+
+
+def level_name(topology_id: str, min_vertices: int) -> str:
+    """The stored name of a family's decimated level (:meth:`BasisCache.put_arrays`)."""
+    return f"level-{topology_id}-m{int(min_vertices)}-l{LEVEL_VERSION}"
+
+
 def _level_name(mesh: Mesh, min_vertices: int) -> str:
-    return f"level-{mesh.topology_id}-m{int(min_vertices)}-l{LEVEL_VERSION}"
+    return level_name(mesh.topology_id, min_vertices)
 
 
 def _memo_key(name: str, cache: BasisCache | None) -> tuple[str, ...]:

@@ -2,9 +2,10 @@
 memory estimates from them (:mod:`jobs.estimates`, :mod:`jobs.budget`), and the 413
 of a job whose memory estimate is over what a worker has.
 
-Catalogue reads only, no computation. A line-up whose style has another connectivity
-than its prototypes is fitted first (``fit`` ``auto``): its solves then run on the
-prototypes' size, and the fit of the style is a stage of its own in both estimates.
+Catalogue reads and existence checks in the basis cache only, no computation. A
+line-up whose style has another connectivity than its prototypes is fitted first
+(``fit`` ``auto``): its solves then run on the prototypes' size, and the fit of the
+style is a stage of its own in both estimates.
 """
 
 from __future__ import annotations
@@ -13,7 +14,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from jobs.budget import MemoryEstimate, gib, memory_estimate
-from jobs.estimates import Estimate, estimate
+from jobs.estimates import Cached, Estimate, estimate
+from jobs.store import BUILTIN_TENANT, MeshRecord
+from lineup.spectral import multilevel
+from lineup.spectral.cache import BasisCache
 from service.api.deps import AppContext
 from service.core.problems import ApiProblem
 
@@ -62,12 +66,49 @@ def job_sizes(ctx: AppContext, tenant: str, kind: str, params: dict[str, Any],
     return Sizes(n, members, fit_n, bases_k=bases_k)
 
 
+def stored_bases(ctx: AppContext, tenant: str, kind: str, params: dict[str, Any]
+                 ) -> Cached | None:
+    """:data:`jobs.estimates.Cached` of a mix or a line-up: whether the basis cache
+    holds its meshes' bases, or the family's decimated level (existence checks of the
+    exact keys). Only what this
+    tenant prepared or the built-in family counts, as for the preview (the cache is
+    shared by content: "another tenant computed it" must not show in an estimate)."""
+    if kind == "mix":
+        roles = {"style": [params.get("style_mesh")],
+                 "prototypes": [params.get("content_mesh")]}
+    elif kind == "lineup":
+        roles = {"style": [params.get("style_mesh")],
+                 "prototypes": list((params.get("prototype_meshes") or {}).values())}
+    else:
+        return None
+    lap = "combinatorial" if params.get("method") == "spectral-combinatorial" else "cotangent"
+    cache = BasisCache(ctx.store)
+
+    def mine(rec: MeshRecord | None) -> bool:
+        return rec is not None and (rec.tenant == BUILTIN_TENANT
+                                    or ctx.jobs.is_prepared(tenant, rec.key))
+
+    def cached(role: str, k: int) -> bool:
+        recs = [ctx.jobs.get_mesh(m, tenant) if isinstance(m, str) else None
+                for m in roles.get("prototypes" if role == "level" else role) or []]
+        if not recs or not all(mine(r) for r in recs):
+            return False
+        if role == "level":  # the family's decimated level, keyed by its connectivity
+            name = multilevel.level_name(recs[0].topology_id,  # type: ignore[union-attr]
+                                         multilevel.decimated_min_vertices(k))
+            return cache.has_arrays(name)
+        return all(cache.has(r, k, lap, "voronoi") for r in recs)
+
+    return cached
+
+
 def estimates(ctx: AppContext, tenant: str, kind: str, params: dict[str, Any],
               inputs: dict[str, Any]) -> tuple[Estimate | None, MemoryEstimate | None]:
     """The time and memory estimates of a job about to be submitted."""
     z = job_sizes(ctx, tenant, kind, params, inputs)
     seconds = estimate(kind, params, z.n, members=z.members, bases_k=z.bases_k,
-                       fit_n=z.fit_n, content_vertices=z.content_vertices)
+                       fit_n=z.fit_n, content_vertices=z.content_vertices,
+                       cached=stored_bases(ctx, tenant, kind, params))
     memory = memory_estimate(kind, params, z.n, members=z.members, fit_n=z.fit_n,
                              content_vertices=z.content_vertices)
     return seconds, memory

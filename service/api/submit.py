@@ -110,7 +110,7 @@ def submit_job(
                        callback_url=callback_url)
     est, memory = estimates(ctx, tenant, kind, stored, inputs)
     if est is not None:
-        record.estimate_s, record.estimate_note = round(est.seconds, 1), est.note
+        record.estimate_s, record.estimate_note = round(est.seconds, 3), est.note
     check_memory(ctx, memory)  # 413 before anything is stored: never a job that will OOM
     record.memory_estimate_bytes = memory.bytes if memory is not None else None
     check_quota(ctx, tenant, record)

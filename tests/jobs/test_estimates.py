@@ -6,14 +6,18 @@ import pytest
 
 from jobs.estimates import (
     FIXED_S,
+    LEVEL_S_PER_VERTEX,
     LONG_SECONDS,
     MEMBER_S_PER_VERTEX,
     MIX_MEMBER_S,
+    STYLIZE_S_PER_CONTENT,
+    STYLIZE_S_PER_CONTENT_VERTEX,
     estimate,
 )
 from jobs.events import remaining
+from lineup.neural.params import SECONDS_PER_FACE_ITERATION
 from lineup.spectral import multilevel
-from lineup.spectral.basis import predict_seconds
+from lineup.spectral.basis import DENSE_S_PER_N3, EIGSH_S_PER_NK2, predict_seconds
 
 N = 6082  # the built-in cars
 
@@ -51,21 +55,27 @@ def test_a_large_family_is_costed_on_its_coarse_level() -> None:
     members' prolongation and output. The 1.56M-vertex line-up was refused by the
     compute quota (8 h) while costed as fine-level solves (67 000 s)."""
     n, coarse = 1_556_482, multilevel.COARSE_MIN_MODES_RATIO * 3000
-    e = estimate("lineup", {"weights": {}}, n, members=5, bases_ready=True)
+    # the level's build is charged unless it is stored (cached("level", top))
+    stored = {"cached": lambda role, k: role == "level"}
+    e = estimate("lineup", {"weights": {}}, n, members=5, bases_ready=True, **stored)
     assert e.seconds == pytest.approx(
         FIXED_S + predict_seconds(coarse, 100) + 5 * MEMBER_S_PER_VERTEX * n)
+    cold = estimate("lineup", {"weights": {}}, n, members=5, bases_ready=True)
+    assert cold.seconds - e.seconds == pytest.approx(LEVEL_S_PER_VERTEX * n)
+    build = LEVEL_S_PER_VERTEX * n  # basis jobs are not asked: their level is charged
     # the preview's basis (k = 3000) is the coarse level's, unless asked for the fine one
     assert estimate("basis", {"k": 3000}, n).seconds == pytest.approx(
-        FIXED_S + predict_seconds(coarse, 3000))
+        FIXED_S + build + predict_seconds(coarse, 3000))
     assert estimate("basis", {"k": 3000, "level": "fine"}, n).seconds == pytest.approx(
         FIXED_S + predict_seconds(n, 3000))
     # a preview's content basis: its own band's 100 modes, on the level of the bands' top
     assert estimate("basis", {"k": 100, "band_top": 3000}, n).seconds == pytest.approx(
-        FIXED_S + predict_seconds(coarse, 100))
+        FIXED_S + build + predict_seconds(coarse, 100))
     # a band to the top solves only its low modes, on the level (its detail is the fine
     # mesh's own, multilevel.lift); route exact solves the fine mesh itself
     to_top = {"content_band": [0, 100], "style_band": [100, None]}
-    top = estimate("lineup", {"weights": to_top}, 100_000, members=5, bases_ready=True)
+    top = estimate("lineup", {"weights": to_top}, 100_000, members=5, bases_ready=True,
+                   **stored)
     assert top.seconds == pytest.approx(
         FIXED_S + predict_seconds(multilevel.DECIMATED_MIN_VERTICES, 100)
         + 5 * MEMBER_S_PER_VERTEX * 100_000)
@@ -89,3 +99,51 @@ def test_remaining_shrinks_with_progress() -> None:
     assert remaining(40.0, 0.25, "running") == 30.0
     assert remaining(40.0, 1.0, "running") == 0.0
     assert remaining(40.0, 0.5, "succeeded") is None and remaining(None, 0.5, "running") is None
+
+
+def test_a_dense_basis_is_the_cubic_model_and_a_sparse_one_the_nk2_model() -> None:
+    """k = 5000 of the car is past DENSE_FRACTION: the whole dense solve, n^3."""
+    assert estimate("basis", {"k": 5000}, N).seconds == pytest.approx(
+        FIXED_S + DENSE_S_PER_N3 * N**3)
+    assert estimate("basis", {"k": 600}, N).seconds == pytest.approx(
+        FIXED_S + EIGSH_S_PER_NK2 * N * 600**2 + 2e-6 * N)
+
+
+def test_a_stylization_is_its_steps_and_its_content_size() -> None:
+    params = {"iterations": 60, "target_faces": 2000}
+    small = estimate("stylization", params, None, content_vertices=6082)
+    big = estimate("stylization", params, None, content_vertices=24_330)
+    assert small.seconds == pytest.approx(
+        FIXED_S + STYLIZE_S_PER_CONTENT + 60 * 2000 * SECONDS_PER_FACE_ITERATION
+        + STYLIZE_S_PER_CONTENT_VERTEX * 6082)
+    assert big.seconds - small.seconds == pytest.approx(
+        STYLIZE_S_PER_CONTENT_VERTEX * (24_330 - 6082))
+    two = estimate("stylization", params, None, members=2, content_vertices=6082)
+    assert two.seconds - FIXED_S == pytest.approx(2 * (small.seconds - FIXED_S))
+
+
+def test_stored_bases_are_not_solved_again() -> None:
+    """A mix (or an ad-hoc line-up) whose bases ``cached`` says are stored pays no
+    solve for them; the question is asked with the modes the route solves."""
+    bands = {"content_band": [0, 40], "style_band": [40, 200]}
+    asked: list[tuple[str, int]] = []
+
+    def all_cached(role: str, k: int) -> bool:
+        asked.append((role, k))
+        return True
+
+    cold = estimate("mix", {"weights": bands}, N)
+    warm = estimate("mix", {"weights": bands}, N, cached=all_cached)
+    assert sorted(asked) == [("prototypes", 40), ("style", 200)]
+    assert warm.seconds == pytest.approx(FIXED_S + MIX_MEMBER_S)
+    assert cold.seconds - warm.seconds == pytest.approx(
+        predict_seconds(N, 40) + predict_seconds(N, 200))
+    only_style = estimate("mix", {"weights": bands}, N, cached=lambda r, k: r == "style")
+    assert only_style.seconds == pytest.approx(warm.seconds + predict_seconds(N, 40))
+    # on a large family the solves run on a level, another mesh: only the level's build
+    # is asked about
+    big, asked[:] = 100_000, []
+    assert estimate("mix", {"weights": bands}, big, cached=all_cached).seconds == \
+        pytest.approx(estimate("mix", {"weights": bands}, big).seconds
+                      - LEVEL_S_PER_VERTEX * big)
+    assert asked == [("level", 200)]

@@ -8,7 +8,11 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from jobs.estimates import LONG_SECONDS
+from jobs.estimates import FIXED_S, LONG_SECONDS, MIX_MEMBER_S
+from lineup.spectral import multilevel
+from lineup.spectral.basis import CODE_VERSION, basis_key, predict_seconds
+from lineup.spectral.cache import BasisCache
+from service.api.sizing import estimates, stored_bases
 from tests.service.helpers import A, obj_bytes, sphere_family, upload
 
 
@@ -48,3 +52,38 @@ def test_a_long_request_says_so_up_front(idle_client: TestClient) -> None:
     auto = idle_client.post("/v1/lineups", headers=A, json={
         "style": ids[0], "prototypes": [ids[1]], "weights": {"style_gain": 1.1}}).json()
     assert auto["estimated_seconds"] == pytest.approx(fast["estimated_seconds"], abs=0.2)
+
+
+def test_a_mix_of_stored_bases_is_costed_without_their_solves(idle_client: TestClient) -> None:
+    """The estimate asks the basis cache for the exact keys of the modes the route
+    solves; only what the tenant prepared counts (no cross-tenant oracle)."""
+    ctx = idle_client.app.state.ctx
+    ids = []
+    for m in sphere_family(2, seed=7):
+        r = upload(idle_client, A, obj_bytes(m), f"stored-{m.name}.obj")
+        assert r.status_code in (200, 201), r.text
+        ids.append(r.json()["id"])
+    params = {"content_mesh": ids[0], "style_mesh": ids[1],
+              "weights": {"content_band": [0, 10], "style_band": [10, 30]}}
+    cold, _ = estimates(ctx, "tenant-a", "mix", params, {})
+    recs = [ctx.jobs.get_mesh(i, "tenant-a") for i in ids]
+    cache = BasisCache(ctx.store)
+    for rec, k in zip(recs, (10, 30), strict=True):  # content's 10 modes, style's 30
+        with ctx.store.open_write(
+                f"{cache.prefix}/{basis_key(rec, k, 'cotangent', 'voronoi')}.npy") as fh:
+            fh.write(b"a stored basis")
+    assert estimates(ctx, "tenant-a", "mix", params, {})[0] == cold  # not this tenant's
+    ctx.jobs.mark_prepared("tenant-a", [rec.key for rec in recs])
+    warm, _ = estimates(ctx, "tenant-a", "mix", params, {})
+    n = recs[0].n_vertices
+    assert warm.seconds == pytest.approx(FIXED_S + MIX_MEMBER_S)
+    assert cold.seconds - warm.seconds == pytest.approx(
+        predict_seconds(n, 10) + predict_seconds(n, 30))
+    # a family's decimated level is asked for by its connectivity, under its stored name
+    cached = stored_bases(ctx, "tenant-a", "lineup", {
+        "style_mesh": ids[1], "prototype_meshes": {"p": ids[0]}})
+    assert cached is not None and not cached("level", 100)
+    name = multilevel.level_name(recs[0].topology_id, multilevel.decimated_min_vertices(100))
+    with ctx.store.open_write(f"{cache.prefix}/meta/{name}-v{CODE_VERSION}.npz") as fh:
+        fh.write(b"a stored level")
+    assert cached("level", 100) and cached("style", 30) and not cached("style", 31)

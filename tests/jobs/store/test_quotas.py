@@ -44,3 +44,7 @@ def test_a_running_job_is_charged_what_it_has_taken_once_past_its_estimate(
         jobs.update(rec.id, run)
     count, seconds = jobs.tenant_usage(tenant)
     assert count == 2 and seconds == pytest.approx(100.0 + 50.0, abs=1.0)
+    # at its end the job's charge is gone: what it took is settled, not carried on
+    jobs.mark_succeeded(late.id, {})
+    assert jobs.tenant_usage(tenant)[0] == 1
+    assert jobs.tenant_usage(tenant)[1] == pytest.approx(50.0, abs=1.0)
