@@ -91,13 +91,15 @@ def stored_bases(ctx: AppContext, tenant: str, kind: str, params: dict[str, Any]
     def cached(role: str, k: int) -> bool:
         recs = [ctx.jobs.get_mesh(m, tenant) if isinstance(m, str) else None
                 for m in roles.get("prototypes" if role == "level" else role) or []]
-        if not recs or not all(mine(r) for r in recs):
+        if not recs or recs[0] is None:
             return False
-        if role == "level":  # the family's decimated level, keyed by its connectivity
-            name = multilevel.level_name(recs[0].topology_id,  # type: ignore[union-attr]
-                                         multilevel.decimated_min_vertices(k))
-            return cache.has_arrays(name)
-        return all(cache.has(r, k, lap, "voronoi") for r in recs)
+        if role == "level":
+            # the family's decimated level is keyed by its connectivity alone and read
+            # by every job (and the preview) of that connectivity, whoever stored it:
+            # a new member of a prepared family finds it
+            return cache.has_arrays(multilevel.level_name(
+                recs[0].topology_id, multilevel.decimated_min_vertices(k)))
+        return all(mine(r) and cache.has(r, k, lap, "voronoi") for r in recs)
 
     return cached
 
