@@ -14,6 +14,15 @@ the issue's target is within 2x either way. Seconds depend on the machine's load
 estimates are the quiet machine's), so before each case one reference solve (eigsh,
 100 modes of the car, 0.3 s by the model) is timed: ``slow`` is how much slower than
 the model the machine is at that moment, and ``/slow`` the time ratio divided by it.
+
+The child is set up as a worker's pool child: the thread policy of
+``worker.celery_app`` (``lineup.threads``: one BLAS / torch thread a job on this 2-core
+machine -- the reference solve runs at the same count), and a warm-up line-up and
+stylization pay the lazy imports (torch, matplotlib) first. Its glibc mmap threshold is
+fixed (``MALLOC_MMAP_THRESHOLD_``) so that a job's sampled growth is its own peak, not
+what earlier jobs left free in the heap: the memory column is then what the per-job cap
+must hold. ``BENCH_PROFILE=dir`` writes a cProfile of each job there (which stage took
+the time: how the constants of ``jobs/estimates.py`` were re-fitted).
 """
 
 from __future__ import annotations

@@ -41,11 +41,6 @@ FIXED_S = 0.02  # loading inputs, writing results
 #: one fine member's prolongation, GLB and member files: 5 members of 1.56M vertices
 #: took 6.7 s + 21 s of GLB (bench/scale.py, load 7-8), 3.6e-6 s per vertex
 MEMBER_S_PER_VERTEX = 3.6e-6
-#: the fit of a style of another connectivity (lineup.fit): a fixed part (the frame's
-#: four sign choices each scored by a short prior fit, the template's targets) and a
-#: part per input vertex, through the two quiet measurements: 12.8 s for a 98k-vertex
-#: input (docs/fit.md) and ~6.2 s for a 24k-vertex car (bench/estimates.py, its time
-#: divided by the machine's slowness at that moment)
 #: building a family's decimated level (decimation, the P / R fit; lineup.spectral.
 #: multilevel.decimated_level), once per family and level, then stored: 0.55 s at 24k
 #: vertices (bench/estimates.py with BENCH_PROFILE, reference slowness 2.5), 2.85 s /
@@ -54,7 +49,13 @@ MEMBER_S_PER_VERTEX = 3.6e-6
 #: no answer: charged). A detected subdivision hierarchy needs no decimation, which the
 #: catalogue does not know: its estimate is this much too high (1.56M vertices: +19 s).
 LEVEL_S_PER_VERTEX = 1.2e-5
-FIT_FIXED_S = 4.0
+#: the fit of a style of another connectivity (lineup.fit): a fixed part (the frame's
+#: four sign choices each scored by a short prior fit, the template's targets) and a
+#: part per input vertex, through two measurements: 12.8 s for a 98k-vertex input
+#: (docs/fit.md) and 3.8 s for the 24k-vertex car in its job at one thread
+#: (bench/estimates.py, 2026-12-24, load 4.1, reference slowness 0.81; 4.0 s fixed
+#: before made it 6.2 s, 0.61x)
+FIT_FIXED_S = 2.5
 FIT_S_PER_VERTEX = 9e-5
 #: a stylization's work per content vertex beyond the Adam steps on the working mesh
 #: (the transfer to the user's mesh: its sparse LU and closest points): 0.52 s for the

@@ -175,8 +175,8 @@ def check_quota(ctx: AppContext, tenant: str, record: JobRecord) -> None:
             f"tenant {tenant!r} has about {seconds:.0f} s of estimated compute queued or "
             f"running and this job adds {this:.0f} s, the limit is "
             f"{s.tenant_max_active_compute_seconds:.0f} s; retry when some have finished",
-            headers=headers, active_compute_seconds=round(seconds, 1),
-            job_estimated_seconds=round(this, 1),
+            headers=headers, active_compute_seconds=round(seconds, 3),
+            job_estimated_seconds=round(this, 3),
             limit_seconds=s.tenant_max_active_compute_seconds,
         )
 
