@@ -15,9 +15,20 @@ reused from ``--cache`` when it is there). Then, in the same run:
 * ``auto`` on a cache that holds only what ``prepare_prototypes`` stores (no basis covers
   the style band): the filter, and its reason.
 
+With ``--before DIR`` (a checkout of the code before a change, e.g. ``git worktree add
+DIR <commit>``) the same whole CLI runs of ``auto`` are timed with that tree's code too,
+in the same run: the baseline of a change to the CLI path (issue 22: the plain OBJ
+reader, the lazy imports).
+
+Every CLI run gets a bytecode cache (``PYTHONPYCACHEPREFIX`` in the run's temporary
+folder, ``PYTHONDONTWRITEBYTECODE`` unset): an installed package has its ``.pyc`` files
+(pip compiles them), and a checkout run with ``PYTHONDONTWRITEBYTECODE=1`` would compile
+every module of the project on every run (~0.1 s of the CLI run here). The first,
+untimed run of each route fills the cache.
+
 The load average is printed with the table (the machine is shared: read the ratios).
 
-    python bench/lineup_cached.py [--cache DIR] [--repeat 3]
+    python bench/lineup_cached.py [--cache DIR] [--repeat 3] [--before DIR]
 """
 
 from __future__ import annotations
@@ -48,17 +59,24 @@ def cars() -> tuple[Path, list[Path]]:
     return style, protos
 
 
-def cli(style: Path, protos: list[Path], route: str, cache: Path, out: Path
-        ) -> tuple[float, float]:
-    """``(wall s, CPU s)`` of one whole CLI run (CPU: user + system of the child, which
-    a loaded machine inflates far less than the wall time)."""
-    env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
-           "LINEUP_CACHE_DIR": str(cache)}
+#: where every CLI run keeps its bytecode (set by main: the run's temporary folder)
+PYCACHE: Path | None = None
+
+
+def cli(style: Path, protos: list[Path], route: str, cache: Path, out: Path,
+        repo: Path = REPO) -> tuple[float, float]:
+    """``(wall s, CPU s)`` of one whole CLI run of the code in ``repo`` (CPU: user +
+    system of the child, which a loaded machine inflates far less than the wall time)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env.update(PYTHONPATH=str(repo) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+               LINEUP_CACHE_DIR=str(cache))
+    if PYCACHE is not None:  # one folder per tree: its modules' paths differ
+        env["PYTHONPYCACHEPREFIX"] = str(PYCACHE)
     cmd = [sys.executable, "-m", "lineup_server.cli", "lineup", str(style), *map(str, protos),
            "--method", "spectral-shared", "--route", route, "-o", str(out), "-q"]
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)  # noqa: S603
+    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, cwd=repo)  # noqa: S603
     wall = time.perf_counter() - t0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
@@ -69,7 +87,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", type=Path, default=None,
                     help="a basis cache to reuse (default: a temporary one)")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--before", type=Path, default=None,
+                    help="a checkout of the code before a change: its auto runs too")
     args = ap.parse_args(argv)
+    global PYCACHE
     import numpy as np
 
     from lineup.meshio import load_mesh
@@ -78,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
 
     style_f, proto_f = cars()
     tmp = Path(tempfile.mkdtemp(prefix="lineup-bench-cached-"))
-    cache_dir = args.cache or tmp / "cache"
+    PYCACHE = tmp / "pycache"
+    cache_dir = (args.cache or tmp / "cache").resolve()
     out = tmp / "out.glb"
     t0 = time.perf_counter()
     cli(style_f, proto_f, "exact", cache_dir, out)  # prepares (a no-op when cached)
@@ -90,6 +112,12 @@ def main(argv: list[str] | None = None) -> int:
         cli(style_f, proto_f, route, cache_dir, out)  # warm the page cache
         rows[route] = [cli(style_f, proto_f, route, cache_dir, out)
                        for _ in range(args.repeat)]
+    before = None
+    if args.before is not None:
+        repo = args.before.resolve()
+        cli(style_f, proto_f, "auto", cache_dir, out, repo)
+        before = [cli(style_f, proto_f, "auto", cache_dir, out, repo)
+                  for _ in range(args.repeat)]
     # in process
     style = load_mesh(style_f)
     protos = {f.stem[:8]: load_mesh(f) for f in proto_f}
@@ -131,6 +159,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {route} | {m.get('route')} ({m.get('reason')}) | {wall:.2f} | {cpu:.2f} | "
               f"{wall / base:.2f} | {cpu / base_cpu:.2f} | {inproc[route]:.3f} | "
               f"{dev(route):.1e} |")
+    if before is not None:
+        wall = statistics.median(w for w, _ in before)
+        cpu = statistics.median(c for _, c in before)
+        print(f"| auto, the code of {args.before} (before) | - | {wall:.2f} | {cpu:.2f} | "
+              f"{wall / base:.2f} | {cpu / base_cpu:.2f} | - | - |")
     u = uncovered[0].extras
     print(f"| auto, no covering basis (prepared only) | {u.get('route')} ({u.get('reason')}, "
           f"degree {u.get('degree')}, estimate {u.get('error_estimate', 0):.1e}) | - | - | - "

@@ -24,7 +24,11 @@ Baseline in the same run: ``GET /healthz`` (the HTTP stack itself) and the libra
 call of the same line-up in this process (what the service adds to it). Prints one
 table per size.
 
-    python bench/scale_service.py [--sizes 100k,400k,1.6M] [--previews 11]
+``--lineup-only`` stops after the download (no preview basis, no previews) and runs
+the line-up twice (the second with another gain); the worker logs at INFO and its
+``line-up stages`` lines (read, line-up, line-up GLB, member GLBs) join the table.
+
+    python bench/scale_service.py [--sizes 100k,400k,1.6M] [--previews 11] [--lineup-only]
 """
 
 from __future__ import annotations
@@ -143,7 +147,23 @@ def _previews(client: httpx.Client, content: str, style: str, n: int, move: str
     return client_ms, server_ms
 
 
-def run_size(label: str, base: str, s: object, tmp: Path, previews: int) -> list[tuple]:
+def _stage_lines(log: Path) -> list[str]:
+    """The worker's ``line-up stages: ...`` messages (INFO, JSON or text lines)."""
+    import json
+
+    out = []
+    for line in log.read_text(errors="replace").splitlines() if log.is_file() else []:
+        if "line-up stages" not in line:
+            continue
+        try:
+            out.append(str(json.loads(line)["msg"]).split(": ", 1)[1])
+        except (ValueError, KeyError, IndexError):
+            out.append(line.split("line-up stages: ", 1)[-1])
+    return out
+
+
+def run_size(label: str, base: str, s: object, tmp: Path, previews: int,
+             lineup_only: bool = False) -> list[tuple]:
     from lineup import cars
     from lineup.meshio import export_mesh
     from lineup.spectral import multilevel
@@ -182,17 +202,26 @@ def run_size(label: str, base: str, s: object, tmp: Path, previews: int) -> list
             _, dt = _job(client, "/v1/prototype-sets",
                          {"name": set_name, "meshes": [ids[n] for n in family]})
             rows.append(("prototype set (bases once)", f"{dt:.2f} s", "submit -> succeeded"))
-            job, dt = _job(client, "/v1/lineups",
-                           {"style": ids["rally"], "prototype_set": set_name})
-            info = _find(job, "route") or {}
-            note = ", ".join(f"{k} {info[k]}" for k in ("route", "filter", "level") if k in info)
-            rows.append(("new style's line-up (5 members)", f"{dt:.2f} s",
-                         f"submit -> succeeded; {note}" if note else "submit -> succeeded"))
-            t0 = time.perf_counter()
-            glb = client.get(f"/v1/jobs/{job['id']}/result.glb")
-            glb.raise_for_status()
-            rows.append(("GET result.glb", f"{time.perf_counter() - t0:.2f} s",
-                         f"{len(glb.content) / 2**20:.0f} MiB"))
+            for i in range(2 if lineup_only else 1):
+                body: dict = {"style": ids["rally"], "prototype_set": set_name}
+                if i:  # another job (no cached result), the same family and style
+                    body["weights"] = {"style_gain": 1.1}
+                job, dt = _job(client, "/v1/lineups", body)
+                info = _find(job, "route") or {}
+                note = ", ".join(f"{k} {info[k]}" for k in ("route", "filter", "level")
+                                 if k in info)
+                rows.append((f"new style's line-up (5 members){' again' if i else ''}",
+                             f"{dt:.2f} s", f"submit -> succeeded (load "
+                             f"{os.getloadavg()[0]:.1f}); {note}"))
+                t0 = time.perf_counter()
+                glb = client.get(f"/v1/jobs/{job['id']}/result.glb")
+                glb.raise_for_status()
+                rows.append(("GET result.glb", f"{time.perf_counter() - t0:.2f} s",
+                             f"{len(glb.content) / 2**20:.0f} MiB"))
+            if lineup_only:
+                for k, line in enumerate(_stage_lines(tmp / f"worker-{label}.log")):
+                    rows.append((f"worker's stages, line-up {k + 1}", "-", line))
+                raise _LineupOnly
             _, dt = _job(client, f"/v1/meshes/{ids['rally']}/basis", {"k": 3000})
             rows.append(("style basis k=3000 for the preview (once)", f"{dt:.2f} s",
                          "on the coarse level"))
@@ -203,9 +232,11 @@ def run_size(label: str, base: str, s: object, tmp: Path, previews: int) -> list
                              f"{statistics.median(c_ms):.1f} ms",
                              f"server {statistics.median(s_ms):.1f} ms, "
                              f"p90 client {sorted(c_ms)[int(0.9 * (len(c_ms) - 1))]:.1f} ms"))
+    except _LineupOnly:
+        pass
+    finally:
         rows.append(("peak RSS, worker (main + pool child)",
                      f"{_hwm_bytes(_group_pids(worker.pid)) / 2**30:.2f} GB", ""))
-    finally:
         stop_worker(worker, timeout=30)
     # baseline: the same line-up by the library in this process, from a fresh cache
     from lineup.spectral.cache import BasisCache
@@ -223,6 +254,10 @@ def run_size(label: str, base: str, s: object, tmp: Path, previews: int) -> list
     return rows
 
 
+class _LineupOnly(Exception):  # noqa: N818 - control flow of --lineup-only, not an error
+    """The end of the steps of ``--lineup-only``."""
+
+
 def _one_size(label: str, args: argparse.Namespace) -> list[tuple]:
     """A fresh API, store and namespace per size: no size reuses another's cached bases
     (the subdivided families share their 6k base level)."""
@@ -232,7 +267,8 @@ def _one_size(label: str, args: argparse.Namespace) -> list[tuple]:
     tmp = Path(tempfile.mkdtemp(prefix=f"lineup-scale-service-{label}-"))
     s = Settings(_env_file=None, redis_url=args.redis, cache_dir=tmp / "store",  # type: ignore[call-arg]
                  namespace=f"lineup-bench-{uuid.uuid4().hex[:8]}", api_keys=f"{KEY}=bench",
-                 register_builtin=False, log_level="WARNING")
+                 register_builtin=False,
+                 log_level="INFO" if args.lineup_only else "WARNING")
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     api = subprocess.Popen(  # noqa: S603
@@ -248,7 +284,7 @@ def _one_size(label: str, args: argparse.Namespace) -> list[tuple]:
             for _ in range(50):
                 c.get("/healthz")
             healthz_ms = (time.perf_counter() - t0) * 1000.0 / 50
-        rows = run_size(label, base, s, tmp, args.previews)
+        rows = run_size(label, base, s, tmp, args.previews, args.lineup_only)
         rows.append(("peak RSS, API process", f"{_hwm_bytes([api.pid]) / 2**30:.2f} GB", ""))
         rows.append(("baseline: GET /healthz", f"{healthz_ms:.1f} ms", "mean of 50, keep-alive"))
         return rows
@@ -263,6 +299,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--redis", default="redis://127.0.0.1:6379/0")
     ap.add_argument("--sizes", default="100k,400k,1.6M", help=f"of {', '.join(LEVELS)}")
     ap.add_argument("--previews", type=int, default=11)
+    ap.add_argument("--lineup-only", action="store_true",
+                    help="stop after the line-up (twice) and its download; worker stages")
     args = ap.parse_args(argv)
 
     for label in args.sizes.split(","):

@@ -90,12 +90,13 @@ def run(argv: list[str] | None, tmp: Path) -> int:
         meshes = {n: get_mesh(store, k, mmap=False) for n, k in keys.items()}
         for m in meshes.values():
             _ = m.topology_id  # the library user's meshes: in memory, hashed
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         members = lineup(meshes)
-        t_l = time.perf_counter() - t
+        t_l, c_l = time.perf_counter() - t, time.process_time() - c
         with open(tmp / "lib.glb", "wb") as fh:
             write_lineup_glb(fh, members)
-        return {"line-up": t_l, "line-up + GLB": time.perf_counter() - t}
+        return {"line-up": t_l, "line-up + GLB": time.perf_counter() - t,
+                "cpu line-up": c_l, "cpu": time.process_time() - c}
 
     import lineup.store as store_mod
 
@@ -106,7 +107,7 @@ def run(argv: list[str] | None, tmp: Path) -> int:
         # before: every blob's faces decoded on their own (no family sharing)
         store_mod._shared_faces = ((lambda data, shape, decode: decode()) if before
                                    else shared_faces)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         meshes = {n: get_mesh(store, k, mmap=not before) for n, k in keys.items()}
         store_mod._shared_faces = shared_faces
         out["read 6 meshes"] = time.perf_counter() - t
@@ -129,6 +130,7 @@ def run(argv: list[str] | None, tmp: Path) -> int:
                 write_mesh_glb(fh, named, extras=m.extras or None)
         out["5 member GLBs"] = time.perf_counter() - t1
         out["total"] = time.perf_counter() - t
+        out["cpu"] = time.process_time() - c
         return out
 
     # warm-up: the first line-up of a process detects the family's level and maps the
@@ -149,16 +151,24 @@ def run(argv: list[str] | None, tmp: Path) -> int:
     ref = med("library", "line-up + GLB")
     print(f"\n{args.size} family; load average before {load0[0]:.1f}, after {load1[0]:.1f} "
           f"(1 min); {os.cpu_count()} cores; median of {args.repeat}\n")
+    ref_cpu = med("library", "cpu")
+    lib_l, lib_cpu_l = med("library", "line-up"), med("library", "cpu line-up")
+    # CPU seconds (this process's user + system): what a loaded machine inflates far
+    # less than the wall times, which swing by 2x between runs here
     print("| path | read 6 meshes s | line-up s | line-up GLB s | 5 member GLBs s | total s "
-          "| ratio to library line-up + GLB |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
-    print(f"| library (line-up {med('library', 'line-up'):.2f} s) | - | "
-          f"{med('library', 'line-up'):.2f} | {ref - med('library', 'line-up'):.2f} | - | "
-          f"{ref:.2f} | 1.00 |")
+          "| CPU s | ratio to library line-up + GLB (wall / CPU) | to library line-up "
+          "(wall / CPU) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print(f"| library | - | {lib_l:.2f} | {ref - lib_l:.2f} | - | {ref:.2f} | {ref_cpu:.2f} | "
+          f"1.00 / 1.00 | {ref / lib_l:.2f} / {ref_cpu / lib_cpu_l:.2f} |")
     for name, label in (("before", "worker path, before"), ("now", "worker path, now")):
         cells = " | ".join(f"{med(name, k):.2f}" for k in
-                           ("read 6 meshes", "line-up", "line-up GLB", "5 member GLBs", "total"))
-        print(f"| {label} | {cells} | {med(name, 'total') / ref:.2f} |")
+                           ("read 6 meshes", "line-up", "line-up GLB", "5 member GLBs", "total",
+                            "cpu"))
+        print(f"| {label} | {cells} | {med(name, 'total') / ref:.2f} / "
+              f"{med(name, 'cpu') / ref_cpu:.2f} | {med(name, 'total') / lib_l:.2f} / "
+              f"{med(name, 'cpu') / lib_cpu_l:.2f} |")
+    print(f"\nlibrary line-up alone: {lib_l:.2f} s wall, {lib_cpu_l:.2f} s CPU")
     return 0
 
 

@@ -242,6 +242,8 @@ class _GlbBuilder:
         self.samplers: list[dict[str, Any]] = []
         self._material_keys: dict[Any, int] = {}
         self._textures: dict[str, int] = {}
+        #: (faces, accessor) of every indices accessor written (see _indices)
+        self._index_accessors: list[tuple[np.ndarray, int]] = []
         self._doc: bytes | None = None
 
     def _view(
@@ -307,10 +309,19 @@ class _GlbBuilder:
         return len(self.accessors) - 1
 
     def _indices(self, faces: np.ndarray) -> int:
+        """The indices accessor of ``faces``: one per connectivity in a GLB. A line-up's
+        members share their prototypes' faces, so the second member on refers to the
+        first one's accessor (glTF lets primitives share accessors) instead of writing
+        the same indices again: 4 x 37 MB less to cast and write for five 1.56M-vertex
+        members."""
+        for known, acc_index in self._index_accessors:
+            if known is faces or (known.shape == faces.shape and np.array_equal(known, faces)):
+                return acc_index
         count = int(faces.size)
         view = self._view(faces.reshape(-1), 4 * count, "<u4", _ELEMENT_ARRAY_BUFFER)
         acc = {"bufferView": view, "componentType": _UNSIGNED_INT, "count": count, "type": "SCALAR"}
         self.accessors.append(acc)
+        self._index_accessors.append((faces, len(self.accessors) - 1))
         return len(self.accessors) - 1
 
     def _vec3(
@@ -697,6 +708,14 @@ def row_axis(meshes: Sequence[Mesh]) -> int:
     return 0 if float(np.max(ext[:, 0])) <= float(np.max(ext[:, 2])) else 2
 
 
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a 1-d float array, bit for bit (the middle one, or the mean of
+    the middle two), without the ~25 ms of ``numpy.ma`` that ``np.median`` imports."""
+    s = np.sort(np.asarray(x, dtype=np.float64))
+    h = len(s) // 2
+    return float(s[h]) if len(s) % 2 else float((s[h - 1] + s[h]) / 2.0)
+
+
 def row_layout(meshes: Sequence[Mesh], spacing: float = 0.25) -> tuple[int, np.ndarray]:
     """Node translations that put ``meshes`` in a non-overlapping row.
 
@@ -714,7 +733,7 @@ def row_layout(meshes: Sequence[Mesh], spacing: float = 0.25) -> tuple[int, np.n
     lo = np.array([m.bounds[0] for m in meshes])
     hi = np.array([m.bounds[1] for m in meshes])
     width = hi[:, axis] - lo[:, axis]
-    gap = spacing * float(np.median(width))
+    gap = spacing * _median(width)
     starts = np.concatenate([[0.0], np.cumsum(width + gap)[:-1]])
     total = float(starts[-1] + width[-1])
     T = np.zeros((len(meshes), 3))

@@ -11,14 +11,18 @@ the per-mesh quantities several modules need (:func:`topology_id`, :func:`face_a
 from __future__ import annotations
 
 import hashlib
+import threading
+import weakref
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import trimesh
 
 from .errors import MeshError
+
+if TYPE_CHECKING:  # trimesh costs ~0.8 s of imports (scipy.spatial, networkx): lazy
+    import trimesh
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,14 +67,15 @@ class Mesh:
     @cached_property
     def topology_id(self) -> str:
         """Stable id of the connectivity: meshes with equal ids can be mixed."""
-        return topology_id(self.faces, self.n_vertices)
+        return shared_topology_id(self.faces, self.n_vertices)
 
     @cached_property
     def geometry_hash(self) -> str:
         """Hash of connectivity *and* positions: the cache key of anything derived."""
         h = hashlib.sha256()
         h.update(self.topology_id.encode())
-        h.update(np.ascontiguousarray(self.vertices, dtype="<f8").tobytes())
+        # the array's own buffer: no bytes copy (37 MB per 1.56M-vertex member)
+        h.update(np.ascontiguousarray(self.vertices, dtype="<f8").data)
         return h.hexdigest()[:32]
 
     @cached_property
@@ -116,6 +121,8 @@ class Mesh:
 
     def to_trimesh(self) -> trimesh.Trimesh:
         """A trimesh view that will not merge or reorder anything."""
+        import trimesh  # lazy: a CLI run that reads plain OBJs never imports it
+
         return trimesh.Trimesh(
             vertices=np.array(self.vertices), faces=np.array(self.faces), process=False
         )
@@ -129,8 +136,41 @@ def topology_id(faces: np.ndarray, n_vertices: int) -> str:
     """
     h = hashlib.sha256()
     h.update(f"v{int(n_vertices)}:".encode())
-    h.update(np.ascontiguousarray(faces, dtype="<i8").tobytes())
+    # the array's own buffer: no bytes copy (75 MB at 1.56M vertices)
+    h.update(np.ascontiguousarray(faces, dtype="<i8").data)
     return "t" + h.hexdigest()[:20]
+
+
+#: Topology ids of large face arrays, by the array's identity while it lives: a
+#: family's meshes read from the store share one face array (lineup.store.decode_mesh),
+#: so its 75 MB (1.56M vertices) are hashed once per line-up, not once per mesh.
+_TOPOLOGY_IDS: dict[int, tuple[weakref.ReferenceType, int, str]] = {}
+_TOPOLOGY_LOCK = threading.Lock()
+#: Face arrays below this many bytes are hashed each time (nothing worth remembering).
+SHARED_TOPOLOGY_MIN_BYTES = 1 << 20
+
+
+def shared_topology_id(faces: np.ndarray, n_vertices: int) -> str:
+    """:func:`topology_id`, remembered for the very array object ``faces`` (not for an
+    equal copy: only the identity is looked up) as long as it lives. An entry is no
+    more stale than each :class:`Mesh`'s own cached id of the same array."""
+    if faces.nbytes < SHARED_TOPOLOGY_MIN_BYTES:
+        return topology_id(faces, n_vertices)
+    key = id(faces)
+    with _TOPOLOGY_LOCK:
+        entry = _TOPOLOGY_IDS.get(key)
+    if entry is not None and entry[0]() is faces and entry[1] == n_vertices:
+        return entry[2]
+    tid = topology_id(faces, n_vertices)
+
+    def forget(ref: weakref.ReferenceType) -> None:
+        with _TOPOLOGY_LOCK:
+            if _TOPOLOGY_IDS.get(key, (None,))[0] is ref:
+                del _TOPOLOGY_IDS[key]
+
+    with _TOPOLOGY_LOCK:
+        _TOPOLOGY_IDS[key] = (weakref.ref(faces, forget), int(n_vertices), tid)
+    return tid
 
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -156,11 +196,14 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     n = np.zeros_like(v)
+    # the coordinates as three contiguous columns: a gather of one float64 per corner
+    # from each is ~2x faster than of (n, 3) rows (the GLB writer runs this for every
+    # member of a 1.56M-vertex line-up); the arithmetic is np.cross's, term for term,
+    # so the normals are bit for bit what np.cross(b - a, c - a) gave
+    xyz = [np.ascontiguousarray(v[:, j]) for j in range(3)]
     for s in range(0, f.shape[0], NORMAL_BLOCK_FACES):
         fb = f[s : s + NORMAL_BLOCK_FACES]
-        a = v[fb[:, 0]]
-        fn = np.cross(v[fb[:, 1]] - a, v[fb[:, 2]] - a)
-        del a
+        fn = _face_normals(xyz, fb)
         # one bincount per axis over the block's three corners: ~30x faster than
         # np.add.at on 3M faces (ravel of C-order faces lists each face's corners in
         # turn, so each face normal is repeated three times to match)
@@ -172,7 +215,7 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
         corners = corners - lo
         span = int(corners.max()) + 1
         for j in range(3):
-            n[lo : lo + span, j] += np.bincount(corners, weights=np.repeat(fn[:, j], 3),
+            n[lo : lo + span, j] += np.bincount(corners, weights=np.repeat(fn[j], 3),
                                                 minlength=span)
     # in place: no (n, 3) temporaries besides the result
     length = np.sqrt(np.einsum("ij,ij->i", n, n))
@@ -180,6 +223,15 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     np.divide(n, length[:, None], out=n, where=ok[:, None])
     n[~ok] = (0.0, 1.0, 0.0)
     return n
+
+
+def _face_normals(xyz: list[np.ndarray], fb: np.ndarray) -> list[np.ndarray]:
+    """``(b - a) x (c - a)`` of the faces ``fb`` as three component arrays, computed as
+    ``np.cross`` computes it (``u1 w2 - u2 w1``, ...) from the coordinate columns."""
+    i0, i1, i2 = (np.ascontiguousarray(fb[:, k]) for k in range(3))
+    u = [c[i1] - c[i0] for c in xyz]  # b - a
+    w = [c[i2] - c[i0] for c in xyz]  # c - a
+    return [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]]
 
 
 @dataclass

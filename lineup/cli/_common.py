@@ -8,6 +8,7 @@ function that needs it, so that ``lineup --help`` and the light commands stay fa
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -29,10 +30,14 @@ FORMATS = ("obj", "ply", "off", "stl", "glb")
 @contextmanager
 def progress_bar(desc: str, quiet: bool) -> Iterator[Progress]:
     """A tqdm bar driven by the library's ``progress(fraction, stage)`` callbacks."""
+    if quiet or (hasattr(sys.stderr, "isatty") and not sys.stderr.isatty()):
+        # no bar -- tqdm's disable=None: none off a terminal, so logs of scripts stay
+        # clean -- and no tqdm import either (~70 ms of a CLI run)
+        yield lambda fraction, stage: None
+        return
     from tqdm import tqdm  # lazy: only when a bar is drawn
 
-    # disable=None: bars on a terminal only, so logs of scripts stay clean
-    bar = tqdm(total=100, desc=desc, unit="%", disable=True if quiet else None,
+    bar = tqdm(total=100, desc=desc, unit="%",
                bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed} {postfix}",
                file=sys.stderr, leave=False)
 
@@ -96,10 +101,35 @@ def load(args: argparse.Namespace, spec: str) -> Any:
     """:func:`load_input_mesh` under the command's ``--cad-*`` options; says what a
     STEP / IGES input was tessellated into, and what the input stage finds on it."""
     mesh = load_input_mesh(spec, cad_params(args), cli_limits(args))
-    for line in (cad_summary(mesh), repair_note(mesh)):
+    if getattr(args, "quiet", False):
+        return mesh  # nothing is said: the repair check (scipy, ~0.3 s) is not made
+    for line in (cad_summary(mesh), known_repair_note(args, mesh)):
         if line:
             say(args, line)
     return mesh
+
+
+#: bump when :func:`lineup.meshio.repair_mesh` would say something else of a mesh
+REPAIR_NOTE_VERSION = 1
+
+
+def known_repair_note(args: argparse.Namespace, mesh: Any) -> str | None:
+    """:func:`repair_note`, remembered per geometry (``geometry_hash``) beside the bases
+    of a local cache: the check imports scipy and walks the mesh (~0.3 s of a CLI
+    run for six cars) to print the same line, or none, for the same file every run."""
+    from ..store import LocalStore  # lazy: `lineup --help` stays fast
+
+    cache = open_cache(args)
+    if cache is None or not isinstance(cache.store, LocalStore):
+        return repair_note(mesh)
+    name = f"repair-note-{mesh.geometry_hash}-r{REPAIR_NOTE_VERSION}"
+    known = cache.get_meta(name)
+    if known is not None and "note" in known:
+        return known["note"]
+    note = repair_note(mesh)
+    with contextlib.suppress(OSError):  # a read-only cache: said, not remembered
+        cache.put_meta(name, {"note": note})
+    return note
 
 
 def route_text(info: dict[str, Any]) -> str:

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import trimesh
 
 from ..cad import CadParams, tessellate
 from ..errors import MeshError
@@ -36,6 +35,8 @@ def read_checked(data: bytes, ft: str, limits: MeshLimits) -> Any:
 
 
 def _geometries(loaded: Any) -> list[Any]:
+    import trimesh  # lazy: loaded by trimesh, so already imported (not for plain OBJs)
+
     if isinstance(loaded, trimesh.Scene):
         geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
         if not geoms:
@@ -143,8 +144,18 @@ def single_mesh(loaded: Any) -> tuple[np.ndarray, np.ndarray]:
     return flat.vertices, flat.faces
 
 
+def plain_arrays(data: bytes, ft: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(vertices, faces)`` of a file its format reads without trimesh (a plain OBJ:
+    :mod:`.formats.obj_plain`), exactly what trimesh would build; else None."""
+    arrays = READERS[ft].arrays
+    return None if arrays is None else arrays(data)
+
+
 def read_arrays(data: bytes, ft: str, limits: MeshLimits) -> tuple[np.ndarray, np.ndarray]:
     """``(vertices, faces)`` of a mesh file that passed :func:`preflight` (not validated)."""
+    plain = plain_arrays(data, ft)
+    if plain is not None:
+        return plain
     return single_mesh(READERS[ft].read(data, limits.max_vertices, limits.max_faces))
 
 
@@ -154,6 +165,9 @@ def read_with_bodies(data: bytes, ft: str, limits: MeshLimits
     ``{"bodies": [{"name", "faces"}, ...]}``: each body's name (its node's, else its
     mesh's) and triangle count in face order, so that a body's name survives into the
     fit's report (:func:`lineup.fit.outer.body_labels`); None for a single mesh."""
+    plain = plain_arrays(data, ft)
+    if plain is not None:  # one mesh, no trimesh (nor its ~0.8 s of imports)
+        return (*plain, None)
     loaded = READERS[ft].read(data, limits.max_vertices, limits.max_faces)
     v, f = single_mesh(loaded)
     return v, f, scene_bodies(loaded, len(f))
@@ -162,6 +176,8 @@ def read_with_bodies(data: bytes, ft: str, limits: MeshLimits
 def scene_bodies(loaded: Any, n_faces: int) -> dict[str, Any] | None:
     """The bodies of a scene in :func:`single_mesh`'s order (None: one mesh, or the
     counts do not add up to ``n_faces``)."""
+    import trimesh  # lazy: as in _geometries
+
     if not isinstance(loaded, trimesh.Scene):
         return None
     runs: list[dict[str, Any]] = []

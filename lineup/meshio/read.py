@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import trimesh
 
 from ..cad import DEFAULT_CAD, CadParams
 from ..errors import MeshError
@@ -181,6 +180,8 @@ def load_scene_meshes(
     data, ft, _ = _read_source(source, file_type)
     if is_cad(data, ft):  # one tessellated model
         return {"mesh": load_mesh(data, ft, limits=limits)}
+    import trimesh  # lazy: a plain OBJ's load_mesh never imports it
+
     loaded = read_checked(data, ft, limits)
     geoms = loaded.geometry if isinstance(loaded, trimesh.Scene) else {"mesh": loaded}
     out: dict[str, Mesh] = {}

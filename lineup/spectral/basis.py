@@ -43,17 +43,18 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
 from ..deprecation import renamed
 from ..errors import BandError
 from ..progress import Progress
 from .laplacian import Operator, effective_mass_kind, operator
+
+if TYPE_CHECKING:  # annotations only; scipy is imported where it is used
+    import scipy.sparse as sp
 
 #: how a basis is computed (docs/glossary.md: the eigensolver, not the route)
 Eigensolver = Literal["auto", "eigsh", "dense"]
@@ -281,6 +282,9 @@ def _solve_eigsh(
     CSC matrix, as ``arpack.get_OPinv_matvec`` does), passed as ``OPinv`` only to count
     its applications: the eigenpairs are bit-identical to a plain ``eigsh`` call.
     """
+    import scipy.sparse as sp  # lazy: a cached basis's line-up never needs scipy
+    import scipy.sparse.linalg as spla  # lazy: as scipy.sparse
+
     n = L.shape[0]
     sigma = _shift(L, mass)
     M = sp.diags(mass).tocsc()

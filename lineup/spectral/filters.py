@@ -60,10 +60,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+
+if TYPE_CHECKING:  # annotations only; scipy is imported where it is used
+    import scipy.sparse as sp
 
 #: Default polynomial degree of the fast route's step filter.
 DEFAULT_DEGREE = 300
@@ -242,6 +244,9 @@ def count_below(form: SymmetricForm, sigma: float) -> int:
     congruent to ``L - sigma M`` and its negative entries count the eigenvalues below
     ``sigma``. Raises ``RuntimeError`` if SuperLU pivoted off the diagonal anyway.
     """
+    import scipy.sparse as sp  # lazy: a cached basis's line-up never needs scipy
+    import scipy.sparse.linalg as spla  # lazy: as scipy.sparse
+
     A = (form.L - sp.diags(sigma * form.mass)).tocsc()
     lu = spla.splu(
         A,
@@ -417,6 +422,9 @@ def step_filter(
     kind: str | None = None,
 ) -> StepFilter:
     """The low-pass at ``lam_cut``: polynomial, or rational for stiff spectra (see above)."""
+    import scipy.sparse as sp  # lazy: a cached basis's line-up never needs scipy
+    import scipy.sparse.linalg as spla  # lazy: as scipy.sparse
+
     if kind is None:
         stiff = lmax > RATIONAL_RATIO * max(lam_cut, 1e-300)
         kind = "rational" if stiff and form.n <= COUNT_MAX_N else "polynomial"

@@ -55,13 +55,14 @@ depend on positions at all.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshError
+
+if TYPE_CHECKING:  # annotations only; scipy is imported where it is used
+    import scipy.sparse as sp
 
 LaplacianKind = Literal["cotangent", "combinatorial", "robust"]
 MassKind = Literal["voronoi", "barycentric"]
@@ -134,6 +135,8 @@ def cotangent_stiffness(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
     scipy.sparse.csr_matrix
         ``(n, n)`` float64.
     """
+    import scipy.sparse as sp  # lazy: a cached basis's line-up never needs scipy
+
     V, F = _check(V, F)
     n = V.shape[0]
     F = _proper_faces(F)
@@ -201,6 +204,8 @@ def mass_matrix(V: np.ndarray, F: np.ndarray, kind: MassKind = "voronoi") -> np.
 
 def adjacency(F: np.ndarray, n: int) -> sp.csr_matrix:
     """Binary symmetric vertex adjacency of the mesh edges (the paper's Eq. 4)."""
+    import scipy.sparse as sp  # lazy: a cached basis's line-up never needs scipy
+
     F = _proper_faces(np.asarray(F, dtype=np.int64))
     e = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
     r = np.concatenate([e[:, 0], e[:, 1]])
@@ -221,6 +226,8 @@ def combinatorial_laplacian(
     ``symmetric``: ``1 - D^-1/2 A D^-1/2`` (same spectrum, symmetric).
     Isolated (unreferenced) vertices get an all-zero row.
     """
+    import scipy.sparse as sp  # lazy: a cached basis's line-up never needs scipy
+
     A = adjacency(F, n)
     d = np.asarray(A.sum(axis=1)).ravel()
     present = d > 0
@@ -267,6 +274,8 @@ class Operator:
 
     def component_labels(self) -> np.ndarray:
         """Connected-component label per vertex, from the faces (edge weights can be 0)."""
+        from scipy.sparse.csgraph import connected_components  # lazy: as scipy.sparse
+
         graph = adjacency(self.faces, self.n) if self.faces is not None else self.L
         return connected_components(graph, directed=False)[1]
 
@@ -282,6 +291,7 @@ def effective_mass_kind(laplacian: str, mass: str) -> str:
 
 def _robust(V: np.ndarray, F: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
     import robust_laplacian  # lazy: only for laplacian='robust'
+    import scipy.sparse as sp  # lazy: a cached basis's line-up never needs scipy
 
     n = V.shape[0]
     used = np.zeros(n, dtype=bool)
@@ -315,6 +325,8 @@ def operator(
         ``voronoi`` (default) or ``barycentric``; ignored by the combinatorial and
         robust operators, which bring their own.
     """
+    import scipy.sparse as sp  # lazy: a cached basis's line-up never needs scipy
+
     V = np.asarray(mesh.vertices, dtype=np.float64)  # type: ignore[attr-defined]
     F = np.asarray(mesh.faces, dtype=np.int64)  # type: ignore[attr-defined]
     V, F = _check(V, F)

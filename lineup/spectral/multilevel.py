@@ -42,12 +42,13 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..mesh import Mesh
 from . import decimation
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # annotations only; scipy is imported where it is used
+    import scipy.sparse as sp
+
     from .cache import BasisCache
 
 #: The coarse level must have at least this many vertices per mode of the bands' top
@@ -115,6 +116,8 @@ def level_for_top(mesh: Mesh, top: int, cache: BasisCache | None = None, *,
     """:func:`level_for` of bands whose highest kept mode is ``top`` (a basis job's
     ``band_top``: the level a preview of such bands restricts to); ``None`` for a mesh
     of at most ``MULTILEVEL_MIN_N`` vertices."""
+    import scipy.sparse as sp  # lazy: a cached basis's line-up never needs scipy
+
     if mesh.n_vertices <= MULTILEVEL_MIN_N:
         return None
     min_vertices = COARSE_MIN_MODES_RATIO * top
@@ -181,6 +184,8 @@ def subdivide(mesh: Mesh, name: str | None = None) -> Mesh:
 def prolongation(edges: np.ndarray, n_coarse: int) -> sp.csr_matrix:
     """``P`` ``(n_coarse + e, n_coarse)``: identity on the coarse vertices, then the mean
     of each edge's two ends (the nested P1 spaces of a midpoint subdivision)."""
+    import scipy.sparse as sp  # lazy: a cached basis's line-up never needs scipy
+
     e = edges.shape[0]
     rows = np.concatenate([np.arange(n_coarse), np.repeat(np.arange(n_coarse, n_coarse + e), 2)])
     cols = np.concatenate([np.arange(n_coarse), edges.ravel()])
@@ -326,6 +331,8 @@ def coarse_level(mesh: Mesh, min_vertices: int) -> Level | None:
 
 def _three_per_row(ids: np.ndarray, W: np.ndarray, n_cols: int) -> sp.csr_matrix:
     """A csr matrix with row ``i`` = ``W[i]`` at columns ``ids[i]`` (duplicates summed)."""
+    import scipy.sparse as sp  # lazy: a cached basis's line-up never needs scipy
+
     k = ids.shape[0]
     M = sp.csr_matrix((W.ravel(), ids.ravel(), np.arange(0, 3 * k + 1, 3)), shape=(k, n_cols))
     M.sum_duplicates()

@@ -3,6 +3,9 @@
 
 from __future__ import annotations
 
+import logging
+import time
+
 from jobs.contract import LineupParams, RouteInfo, SpectralResult
 from lineup.gltf import write_lineup_glb
 from lineup.spectral.cache import BasisCache
@@ -11,19 +14,24 @@ from lineup.surface import wear_materials
 from worker.context import JobContext
 from worker.kinds.common import fit_first, glb_extras, load, mesh_name, route_options, store_members
 
+log = logging.getLogger("lineup.worker")
+
 
 def run(ctx: JobContext[LineupParams]) -> SpectralResult:
     p, inp = ctx.params, ctx.record.inputs
+    t = [time.perf_counter()]  # the stages' ends, for the log line (issue 22)
     ctx.progress(0.0, "loading meshes")
     style = load(ctx, inp["style"], mesh_name(ctx, p.style_mesh, "style"))
     protos = {name: load(ctx, key, name) for name, key in inp["prototypes"].items()}
     style, fit_report = fit_first(ctx, style, next(iter(protos.values())), list(protos.values()))
+    t.append(time.perf_counter())
     cache = BasisCache(ctx.store)
     members = style_lineup(
         style, protos, p.weights, method=p.method, cache=cache,
         progress=ctx.progress.part(0.3 if fit_report else 0.02, 0.9), **route_options(p),
     )
     members = wear_materials(members, style, p.materials)
+    t.append(time.perf_counter())
     route = RouteInfo.from_info(members[0].extras if members else None)
     # the route (fast / exact) and its error estimate, in the job's info while it runs on
     ctx.progress(0.9, "writing glTF", info={"route_info": route.public() if route else {}})
@@ -32,8 +40,13 @@ def run(ctx: JobContext[LineupParams]) -> SpectralResult:
     with ctx.store.open_write(key) as fh:
         write_lineup_glb(fh, members, extras=glb_extras(ctx),
                          displacement_colors=p.displacement_colors)
+    t.append(time.perf_counter())
+    stored = store_members(ctx, members)
+    t.append(time.perf_counter())
+    log.info("line-up stages: read + fit %.2f s, line-up %.2f s, line-up GLB %.2f s, "
+             "member GLBs %.2f s", *(b - a for a, b in zip(t, t[1:], strict=False)))
     return SpectralResult(
-        glb=key, members=store_members(ctx, members),
+        glb=key, members=stored,
         basis_cache=ctx.count_basis_cache(cache), route_info=route, fit_report=fit_report,
         # bands past the top of the spectrum were used up to it: say so (docs/api.md)
         weights_clamped=p.weights.clamped(style.n_vertices) or None,

@@ -9,6 +9,7 @@ described in the file's terms (:func:`parse_error`).
 
 from __future__ import annotations
 
+import functools
 import io
 import logging
 from collections.abc import Callable
@@ -16,7 +17,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import trimesh
 
 from ...errors import MeshError
 from ...mesh import Mesh
@@ -55,49 +55,64 @@ class Reader:
         Build the trimesh object (a ``Trimesh`` or a ``Scene``) from checked bytes,
         given the vertex and face caps (formats that count while reading, like glTF's
         census, refuse past them; the others were counted by ``header_counts``).
+    arrays
+        Optional: ``(vertices, faces)`` of a file this format can read without
+        trimesh, exactly as ``read`` + flattening would give them, or None (then
+        ``read`` reads it). OBJ's plain files (:mod:`.obj_plain`).
     """
 
     sniff: Callable[[bytes], None]
     header_counts: Callable[[bytes], tuple[int, int] | None]
     read: Callable[[bytes, int, int], Any]
+    arrays: Callable[[bytes], tuple[np.ndarray, np.ndarray] | None] | None = None
 
 
-class NoResolver(trimesh.resolvers.Resolver):
-    """Refuses every external reference.
+@functools.cache
+def no_resolver_class() -> type:
+    """The trimesh resolver that refuses every external reference (a class made on
+    first use: trimesh is imported only when a file needs it, not by a plain OBJ)."""
+    import trimesh  # lazy: ~0.8 s of imports (scipy.spatial, networkx)
 
-    A glTF may name buffers and images by URI; resolving them against the server's
-    disk or network would be a file-disclosure / SSRF hole, so we never do.
-    """
+    class NoResolver(trimesh.resolvers.Resolver):
+        """Refuses every external reference.
 
-    def __init__(self) -> None:  # noqa: D107 - nothing to set up
-        pass
+        A glTF may name buffers and images by URI; resolving them against the server's
+        disk or network would be a file-disclosure / SSRF hole, so we never do.
+        """
 
-    def get(self, name: str) -> bytes:
-        raise MeshError(
-            f"external reference {name!r} is not allowed: embed buffers in the file "
-            "(use .glb or data: URIs)",
-            code="external-reference",
-        )
+        def __init__(self) -> None:  # noqa: D107 - nothing to set up
+            pass
 
-    def write(self, name: str, data: Any) -> None:  # pragma: no cover - never written
-        raise MeshError("writing external references is not supported")
+        def get(self, name: str) -> bytes:
+            raise MeshError(
+                f"external reference {name!r} is not allowed: embed buffers in the file "
+                "(use .glb or data: URIs)",
+                code="external-reference",
+            )
 
-    def namespaced(self, namespace: str) -> NoResolver:  # pragma: no cover
-        return self
+        def write(self, name: str, data: Any) -> None:  # pragma: no cover - never written
+            raise MeshError("writing external references is not supported")
 
-    def keys(self):  # pragma: no cover
-        return iter(())
+        def namespaced(self, namespace: str) -> NoResolver:  # pragma: no cover
+            return self
+
+        def keys(self):  # pragma: no cover
+            return iter(())
+
+    return NoResolver
 
 
 def load_with_trimesh(data: bytes, ft: str) -> Any:
     """Let trimesh build ``data`` (already sniffed and counted) keeping vertex order."""
+    import trimesh  # lazy: see no_resolver_class
+
     try:
         return trimesh.load(
             io.BytesIO(data),
             file_type=ft,
             process=False,
             maintain_order=True,
-            resolver=NoResolver(),
+            resolver=no_resolver_class()(),
             skip_materials=True,
         )
     except (MeshError, MemoryError):  # MemoryError: the isolated child's budget

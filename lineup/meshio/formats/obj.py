@@ -18,6 +18,7 @@ from ...mesh import Mesh
 from ...surface import surface_of
 from ..sniff import require_text
 from .common import Reader, load_with_trimesh, write_text
+from .obj_plain import parse_plain_obj
 
 
 def sniff(data: bytes) -> None:
@@ -106,4 +107,4 @@ def write_mtl(mesh: Mesh, stem: str) -> tuple[str, dict[str, bytes]]:
     return out.getvalue(), files
 
 
-READER = Reader(sniff, header_counts, read)
+READER = Reader(sniff, header_counts, read, parse_plain_obj)
