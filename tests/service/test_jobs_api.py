@@ -1,8 +1,10 @@
 """Job submission over HTTP without a worker: 202 + Location, checks before queueing,
 idempotency, cancel of a queued job, 404 for unknown ids, history across an API restart.
 
-(Jobs here stay queued -- no worker is asked for -- and are canceled at the end, so the
-end-to-end module's worker never spends time on them.)
+(Jobs here are canceled at the end, so the end-to-end module's worker never spends time
+on them; a test that needs its job to *stay* queued submits on ``idle_client``'s
+namespace, which no worker serves: with the suite on two xdist workers, another file may
+have started the session's worker first.)
 """
 
 from __future__ import annotations
@@ -31,7 +33,9 @@ def _job_count(client: TestClient, h: dict[str, str]) -> int:
     return len(client.get("/v1/jobs", params={"limit": 500}, headers=h).json()["items"])
 
 
-def test_mix_is_202_with_location_and_a_queued_record(client, blobs) -> None:
+def test_mix_is_202_with_location_and_a_queued_record(idle_client, idle_blobs) -> None:
+    # (the idle namespace: on the session's a worker started by another file would take it)
+    client, blobs = idle_client, idle_blobs
     r = client.post("/v1/mixes", json={"content": blobs[0]["id"], "style": blobs[1]["id"],
                                        "weights": CHEAP}, headers=A)
     assert r.status_code == 202, r.text
