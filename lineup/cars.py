@@ -2,8 +2,9 @@
 
 Every car is the same *template connectivity* -- a closed genus-0 grid surface -- with
 different vertex positions, so all of them share :data:`CAR_TOPOLOGY_ID` and can be
-mixed with each other by the spectral method, exactly like the Umetani cars (y up,
-length along z, front at ``+z``, metres).
+mixed with each other by the spectral method, exactly like the Umetani cars. The
+built-in cars have y up, length along z, front at ``+z``, metres; the Umetani cars are
+also y up and long along z, but their front (hood, sloped windscreen) is at ``-z``.
 
 Template
 --------
