@@ -35,8 +35,8 @@ def _table(chars: bytes) -> np.ndarray:
 
 
 #: the bytes a plain ``v`` / ``f`` line may hold once its keyword is blanked
-_NUMBER_BYTES = _table(b"0123456789.+-eE \n")
-_INDEX_BYTES = _table(b"0123456789 \n")
+_NUMBER_BYTES = _table(b"0123456789.+-eE ")
+_INDEX_BYTES = _table(b"0123456789 ")
 
 
 def _usable(data: bytes) -> bytes | None:
@@ -77,20 +77,24 @@ def _numbers(b: np.ndarray, starts: np.ndarray, lines: np.ndarray, allowed: np.n
              dtype: type, per_line: tuple[int, ...] = (3,)) -> np.ndarray | None:
     """The numbers of the lines ``lines`` marks, as an ``(lines, p)`` array, parsed as
     trimesh does (``np.fromstring``); ``b`` holds only those lines' bytes after their
-    keyword (all else blanked to spaces). None unless every such line holds the same
-    number ``p`` (one of ``per_line``) of tokens of ``allowed`` bytes that parse into
-    ``p`` numbers."""
+    keyword (all else, newlines too, blanked to spaces). None unless every such line
+    holds the same number ``p`` (one of ``per_line``) of tokens of ``allowed`` bytes
+    that parse into ``p`` numbers."""
     if not allowed[b].all():
         return None
-    sep = (b == _SP) | (b == _NL)
+    sep = b == _SP
     token = ~sep
     token[1:] &= sep[:-1]  # the first byte of each token
-    counts = np.add.reduceat(token, starts, dtype=np.int64)[lines]
-    del sep, token
+    del sep
+    total = int(np.count_nonzero(token))
+    # tokens per line, modulo 256 (a uint8 reduceat: 20x faster than a bool one cast to
+    # int64 on short lines); with the exact total below it is exact: each line's count
+    # is p + 256 k with k >= 0, and they sum to p * lines only if every k is 0
+    counts = np.add.reduceat(token.view(np.uint8), starts, dtype=np.uint8)[lines]
+    del token
     p = int(counts[0])
-    if p not in per_line or (counts != p).any():
+    if p not in per_line or (counts != p).any() or total != p * len(counts):
         return None
-    b[b == _NL] = _SP
     with warnings.catch_warnings():  # a malformed number: fewer values, trimesh reads it
         warnings.simplefilter("ignore")
         values = np.fromstring(b.tobytes(), dtype=dtype, sep=" ")
@@ -100,12 +104,13 @@ def _numbers(b: np.ndarray, starts: np.ndarray, lines: np.ndarray, allowed: np.n
 
 
 def _only(a: np.ndarray, starts: np.ndarray, lines: np.ndarray) -> np.ndarray:
-    """A copy of ``a`` with every byte outside the marked lines, and each marked line's
-    keyword byte, blanked to a space (newlines kept)."""
-    ends = np.empty_like(starts)
-    ends[:-1], ends[-1] = starts[1:], len(a)
-    keep = np.repeat(lines, ends - starts)
-    b = np.where(keep | (a == _NL), a, _SP).astype(np.uint8)
+    """A copy of ``a`` with every byte outside the marked lines, each marked line's
+    keyword byte and every newline blanked to a space (one byte per byte of the file:
+    the peak of a parse is a few times the file, below trimesh's)."""
+    lengths = np.diff(starts, append=len(a))
+    b = np.where(np.repeat(lines, lengths), a, np.uint8(_SP))
+    b[starts[1:] - 1] = _SP  # the newlines (the last byte is one too)
+    b[-1] = _SP
     b[starts[lines]] = _SP
     return b
 

@@ -93,6 +93,9 @@ NOT_PLAIN = {
     "no faces": V4,
     "non-ascii": "# caf\u00e9\n" + V4 + "f 1 2 3\n",
     "lone cr": V4 + "f 1 2 3\rf 1 3 4\n",
+    # 259 = 3 modulo 256: the per-line counts are bytes, the exact total catches it
+    "259 numbers on a line": V4 + "v " + " ".join(["1"] * 259) + "\nf 1 2 3\n",
+    "a face of 260 corners": V4 + "f " + " ".join(["1"] * 260) + "\n",
 }
 
 
@@ -144,3 +147,26 @@ def test_reading_plain_objs_imports_no_trimesh(umetani_paths: list[Path]) -> Non
                           cwd=REPO, env=dict(os.environ, PYTHONPATH=str(REPO)), check=False)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
+
+
+def test_the_plain_parse_stays_below_the_load_estimate() -> None:
+    """The isolated parse's memory cap is sized by ``estimate_load_bytes`` (trimesh's
+    parse and validation): the plain reader's peak stays below it, a few times the file."""
+    import tracemalloc
+
+    from lineup import cars
+    from lineup.meshio import export_mesh
+    from lineup.meshio.limits import estimate_load_bytes
+    from lineup.spectral import multilevel
+
+    mesh = multilevel.subdivide(multilevel.subdivide(cars.car("sedan")))
+    data = export_mesh(mesh, "obj")
+    tracemalloc.start()
+    try:
+        got = parse_plain_obj(data)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert got is not None and np.array_equal(got[1], mesh.faces)
+    assert peak < estimate_load_bytes(mesh.n_vertices, mesh.n_faces)
+    assert peak < 5 * len(data)
