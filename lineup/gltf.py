@@ -120,7 +120,13 @@ def displacement_magnitude(mesh: Mesh, source: Mesh) -> np.ndarray:
             f"{source.name!r} has {source.n_vertices}",
             code="topology-mismatch",
         )
-    return np.linalg.norm(mesh.vertices - source.vertices, axis=1)
+    # by columns: the same ((dx^2 + dy^2) + dz^2) that norm(axis=1) sums, bit for bit,
+    # ~3x faster on (n, 3) rows (five members of a 1.56M-vertex line-up: 0.3 -> 0.1 s)
+    d = np.asarray(mesh.vertices, dtype=np.float64) - np.asarray(source.vertices, np.float64)
+    sq = d[:, 0] * d[:, 0]
+    sq += d[:, 1] * d[:, 1]
+    sq += d[:, 2] * d[:, 2]
+    return np.sqrt(sq, out=sq)
 
 
 def colormap_colors(values: np.ndarray, scale: float, cmap: str = "viridis") -> np.ndarray:
@@ -340,8 +346,12 @@ class _GlbBuilder:
         }
         if min_max_of is not None and count:
             # of the *stored* float32 values, else the validator flags a mismatch
-            acc["min"] = [v.item() for v in np.min(min_max_of, axis=0).astype(np.float32)]
-            acc["max"] = [v.item() for v in np.max(min_max_of, axis=0).astype(np.float32)]
+            # one column at a time: np.min(axis=0) of (n, 3) rows is ~13x slower (0.03 s
+            # against 2.4 ms at 1.56M vertices); the float32 cast is monotonic, so the
+            # cast of the float64 extreme is the extreme of the cast values
+            cols = [min_max_of[:, j] for j in range(min_max_of.shape[1])]
+            acc["min"] = [np.float32(c.min()).item() for c in cols]
+            acc["max"] = [np.float32(c.max()).item() for c in cols]
         self.accessors.append(acc)
         return len(self.accessors) - 1
 
@@ -502,10 +512,17 @@ class _GlbBuilder:
         self._dequantize = (lo, r)
 
         def index(F: np.ndarray) -> dict[str, Any]:
+            # one compressed indices accessor per connectivity, as _indices does for the
+            # plain writer: members sharing their prototypes' faces refer to the first
+            for known, acc_index in self._index_accessors:
+                if known is F or (known.shape == F.shape and np.array_equal(known, F)):
+                    return {"indices": acc_index}
             rows = np.ascontiguousarray(F.reshape(-1), np.uint16 if small else np.uint32)
-            return {"indices": self._accessor(
+            acc_index = self._accessor(
                 self._meshopt_view(rows, "INDICES", _ELEMENT_ARRAY_BUFFER),
-                _UNSIGNED_SHORT if small else _UNSIGNED_INT, int(F.size), "SCALAR")}
+                _UNSIGNED_SHORT if small else _UNSIGNED_INT, int(F.size), "SCALAR")
+            self._index_accessors.append((F, acc_index))
+            return {"indices": acc_index}
 
         return attributes, index
 
