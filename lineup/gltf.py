@@ -120,7 +120,13 @@ def displacement_magnitude(mesh: Mesh, source: Mesh) -> np.ndarray:
             f"{source.name!r} has {source.n_vertices}",
             code="topology-mismatch",
         )
-    return np.linalg.norm(mesh.vertices - source.vertices, axis=1)
+    # by columns: the same ((dx^2 + dy^2) + dz^2) that norm(axis=1) sums, bit for bit,
+    # ~3x faster on (n, 3) rows (five members of a 1.56M-vertex line-up: 0.3 -> 0.1 s)
+    d = np.asarray(mesh.vertices, dtype=np.float64) - np.asarray(source.vertices, np.float64)
+    sq = d[:, 0] * d[:, 0]
+    sq += d[:, 1] * d[:, 1]
+    sq += d[:, 2] * d[:, 2]
+    return np.sqrt(sq, out=sq)
 
 
 def colormap_colors(values: np.ndarray, scale: float, cmap: str = "viridis") -> np.ndarray:
@@ -242,6 +248,8 @@ class _GlbBuilder:
         self.samplers: list[dict[str, Any]] = []
         self._material_keys: dict[Any, int] = {}
         self._textures: dict[str, int] = {}
+        #: (faces, accessor) of every indices accessor written (see _indices)
+        self._index_accessors: list[tuple[np.ndarray, int]] = []
         self._doc: bytes | None = None
 
     def _view(
@@ -307,10 +315,19 @@ class _GlbBuilder:
         return len(self.accessors) - 1
 
     def _indices(self, faces: np.ndarray) -> int:
+        """The indices accessor of ``faces``: one per connectivity in a GLB. A line-up's
+        members share their prototypes' faces, so the second member on refers to the
+        first one's accessor (glTF lets primitives share accessors) instead of writing
+        the same indices again: 4 x 37 MB less to cast and write for five 1.56M-vertex
+        members."""
+        for known, acc_index in self._index_accessors:
+            if known is faces or (known.shape == faces.shape and np.array_equal(known, faces)):
+                return acc_index
         count = int(faces.size)
         view = self._view(faces.reshape(-1), 4 * count, "<u4", _ELEMENT_ARRAY_BUFFER)
         acc = {"bufferView": view, "componentType": _UNSIGNED_INT, "count": count, "type": "SCALAR"}
         self.accessors.append(acc)
+        self._index_accessors.append((faces, len(self.accessors) - 1))
         return len(self.accessors) - 1
 
     def _vec3(
@@ -329,8 +346,12 @@ class _GlbBuilder:
         }
         if min_max_of is not None and count:
             # of the *stored* float32 values, else the validator flags a mismatch
-            acc["min"] = [v.item() for v in np.min(min_max_of, axis=0).astype(np.float32)]
-            acc["max"] = [v.item() for v in np.max(min_max_of, axis=0).astype(np.float32)]
+            # one column at a time: np.min(axis=0) of (n, 3) rows is ~13x slower (0.03 s
+            # against 2.4 ms at 1.56M vertices); the float32 cast is monotonic, so the
+            # cast of the float64 extreme is the extreme of the cast values
+            cols = [min_max_of[:, j] for j in range(min_max_of.shape[1])]
+            acc["min"] = [np.float32(c.min()).item() for c in cols]
+            acc["max"] = [np.float32(c.max()).item() for c in cols]
         self.accessors.append(acc)
         return len(self.accessors) - 1
 
@@ -491,10 +512,17 @@ class _GlbBuilder:
         self._dequantize = (lo, r)
 
         def index(F: np.ndarray) -> dict[str, Any]:
+            # one compressed indices accessor per connectivity, as _indices does for the
+            # plain writer: members sharing their prototypes' faces refer to the first
+            for known, acc_index in self._index_accessors:
+                if known is F or (known.shape == F.shape and np.array_equal(known, F)):
+                    return {"indices": acc_index}
             rows = np.ascontiguousarray(F.reshape(-1), np.uint16 if small else np.uint32)
-            return {"indices": self._accessor(
+            acc_index = self._accessor(
                 self._meshopt_view(rows, "INDICES", _ELEMENT_ARRAY_BUFFER),
-                _UNSIGNED_SHORT if small else _UNSIGNED_INT, int(F.size), "SCALAR")}
+                _UNSIGNED_SHORT if small else _UNSIGNED_INT, int(F.size), "SCALAR")
+            self._index_accessors.append((F, acc_index))
+            return {"indices": acc_index}
 
         return attributes, index
 
@@ -697,6 +725,14 @@ def row_axis(meshes: Sequence[Mesh]) -> int:
     return 0 if float(np.max(ext[:, 0])) <= float(np.max(ext[:, 2])) else 2
 
 
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a 1-d float array, bit for bit (the middle one, or the mean of
+    the middle two), without the ~25 ms of ``numpy.ma`` that ``np.median`` imports."""
+    s = np.sort(np.asarray(x, dtype=np.float64))
+    h = len(s) // 2
+    return float(s[h]) if len(s) % 2 else float((s[h - 1] + s[h]) / 2.0)
+
+
 def row_layout(meshes: Sequence[Mesh], spacing: float = 0.25) -> tuple[int, np.ndarray]:
     """Node translations that put ``meshes`` in a non-overlapping row.
 
@@ -714,7 +750,7 @@ def row_layout(meshes: Sequence[Mesh], spacing: float = 0.25) -> tuple[int, np.n
     lo = np.array([m.bounds[0] for m in meshes])
     hi = np.array([m.bounds[1] for m in meshes])
     width = hi[:, axis] - lo[:, axis]
-    gap = spacing * float(np.median(width))
+    gap = spacing * _median(width)
     starts = np.concatenate([[0.0], np.cumsum(width + gap)[:-1]])
     total = float(starts[-1] + width[-1])
     T = np.zeros((len(meshes), 3))
