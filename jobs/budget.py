@@ -36,10 +36,9 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
-from jobs.estimates import level_size, mix_level_size
+from jobs.estimates import filtered_modes, level_size, mix_level_size
 from lineup.spectral import multilevel
 from lineup.spectral.basis import choose_solver, eigsh_bytes
-from lineup.spectral.mixing import FAST_EXACT_MAX_K
 from lineup.spectral.weights import MixWeights
 
 MIB = 2**20
@@ -129,8 +128,10 @@ def _spectral(n: int, params: dict[str, Any], members: int, *, fit_n: int | None
     level = mix_level_size(n, params)
     kc, ks = w.content(level).k, w.style(level).k
     route = params.get("route", params.get("solver", "auto"))
-    fast = route in ("fast", "auto") and ks > FAST_EXACT_MAX_K
-    k_style = min(level, int(w.style_band[0] + w.ramp)) if fast else ks
+    # the style's exact modes as the route runs them (auto with a ramp solves its
+    # whole band: costing it as filtered would estimate it far too low)
+    k_fast = filtered_modes(w, level, route)
+    k_style = min(level, k_fast) if k_fast is not None else ks
     own_style = method in ("spectral", "spectral-combinatorial")
     proto_k = kc if method == "spectral" else max(kc, ks)
     k = max(proto_k, k_style if own_style else 0, 1)

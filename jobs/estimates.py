@@ -25,7 +25,7 @@ from typing import Any
 from lineup.neural.params import SECONDS_PER_FACE_ITERATION
 from lineup.spectral import multilevel
 from lineup.spectral.basis import predict_seconds
-from lineup.spectral.mixing import FAST_EXACT_MAX_K
+from lineup.spectral.mixing import FAST_EXACT_MAX_K, fast_split
 from lineup.spectral.weights import MixWeights
 
 #: an estimate longer than this comes with a note (and the studio shows it up front)
@@ -41,6 +41,12 @@ FIXED_S = 0.02  # loading inputs, writing results
 #: one fine member's prolongation, GLB and member files: 5 members of 1.56M vertices
 #: took 6.7 s + 21 s of GLB (bench/scale.py, load 7-8), 3.6e-6 s per vertex
 MEMBER_S_PER_VERTEX = 3.6e-6
+#: the fast route's filters (Chebyshev / rational, lineup.spectral.filters: sparse LU
+#: solves on the mix's mesh) for a style band past FAST_EXACT_MAX_K: 0.21-0.23 s of a
+#: mix of the 6082-vertex car with the paper's bands [100, 3000), 0.37 s of the default
+#: line-up's style term (bench/estimates.py with BENCH_PROFILE, one thread, slowness
+#: 0.8; not costed before: a mix of two cached cars was estimated 0.05 s, took 0.25 s)
+FAST_FILTER_S_PER_VERTEX = 4e-5
 #: building a family's decimated level (decimation, the P / R fit; lineup.spectral.
 #: multilevel.decimated_level), once per family and level, then stored: 0.55 s at 24k
 #: vertices (bench/estimates.py with BENCH_PROFILE, reference slowness 2.5), 2.85 s /
@@ -112,6 +118,18 @@ def level_build_seconds(n: int, top: int | None, cached: Cached | None = None) -
     return 0.0 if cached is not None and cached("level", top) else LEVEL_S_PER_VERTEX * n
 
 
+def filtered_modes(w: MixWeights, n: int, route: str) -> int | None:
+    """The style's exact modes where its band is filtered (the fast route:
+    :func:`lineup.spectral.mixing.fast_split`'s lower edge), ``None`` where the band is
+    solved exactly: ``route="exact"``, a band that needs no filter (it reaches the top,
+    it has at most ``FAST_EXACT_MAX_K`` modes, explicit weights), or ``auto`` with a
+    ramp (its bound is for a hard cut: ``mixing.style_term`` solves such a band)."""
+    if route not in ("fast", "auto") or (route == "auto" and w.ramp > 0):
+        return None
+    split = fast_split(w, n)
+    return None if split is None else split[0]
+
+
 def fit_seconds(n: int) -> float:
     """Seconds of one fit of an ``n``-vertex input onto the family's template."""
     return FIT_FIXED_S + FIT_S_PER_VERTEX * n
@@ -146,10 +164,15 @@ def spectral_estimate(
     kc, ks = w.content(n).k, w.style(n).k
     # ``route`` (a record written before the rename: ``solver``, jobs.contract)
     route = params.get("route", params.get("solver", "auto"))
-    fast = route in ("fast", "auto") and ks > FAST_EXACT_MAX_K
-    k_style = int(w.style_band[0] + w.ramp) if fast else ks
     own_style = method in ("spectral", "spectral-combinatorial")
-    k_style = min(n, max(k_style, 1))
+    k_fast = filtered_modes(w, n, route)
+    # auto takes the exact route where a stored basis covers the style band (the
+    # style's own, or the content's in the shared mode: mixing.style_term, "cached")
+    if k_fast is not None and route == "auto" and on_mesh and cached is not None \
+            and cached("style" if own_style else "prototypes", ks):
+        k_fast = None
+    fast = k_fast is not None
+    k_style = min(n, max(k_fast if k_fast is not None else ks, 1))
     style_ready = on_mesh and cached is not None and cached("style", k_style)
     style_s = predict_seconds(n, k_style) if own_style and not style_ready else 0.0
     proto_k = kc if method == "spectral" else max(kc, ks)
@@ -160,7 +183,9 @@ def spectral_estimate(
     proto_s = 0.0 if ready else prototypes * predict_seconds(n, proto_k)
     level_s = 0.0 if n == fine_n else level_build_seconds(
         fine_n, multilevel.head_top(w, fine_n), cached)
-    total = FIXED_S + level_s + style_s + proto_s + per_member * max(prototypes, 1)
+    filter_s = FAST_FILTER_S_PER_VERTEX * n if fast else 0.0
+    total = (FIXED_S + level_s + style_s + filter_s + proto_s
+             + per_member * max(prototypes, 1))
     note = None
     if total > LONG_SECONDS:
         if own_style and not fast and ks > FAST_EXACT_MAX_K:

@@ -334,13 +334,15 @@ class BasisCache:
 
     def has(self, mesh: Any, k: int, laplacian: str = "cotangent", mass: str = "voronoi"
             ) -> bool:
-        """Whether a basis of exactly ``k`` modes of ``mesh`` (anything with the
-        ``geometry_hash`` / ``topology_id`` of :func:`basis_key`, a catalogue record
-        too) is stored: two existence checks, no listing, no read -- what a job's
-        estimate asks at submit (a larger stored basis also serves, but is not looked
-        for: the estimate then counts a solve that will not run, the safe side)."""
+        """Whether a basis of ``mesh`` (anything with the ``geometry_hash`` /
+        ``topology_id`` of :func:`basis_key`, a catalogue record too) with at least
+        ``k`` modes is stored, as :meth:`peek` finds one, without reading it: the exact
+        keys' existence, then one listing of the cache for a larger ``k`` -- what a
+        job's estimate asks at submit."""
         bk = basis_key(mesh, k, laplacian, mass)
-        return any(self.store.exists(self._key(bk, ext)) for ext in ("npy", "npz"))
+        if any(self.store.exists(self._key(bk, ext)) for ext in ("npy", "npz")):
+            return True
+        return bool(self._candidates(mesh, k, laplacian, mass))
 
     def put(self, basis: Basis) -> str:
         """Store ``basis`` under its key (written in pieces, renamed into place)."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from jobs.estimates import (
+    FAST_FILTER_S_PER_VERTEX,
     FIXED_S,
     LEVEL_S_PER_VERTEX,
     LONG_SECONDS,
@@ -29,10 +30,16 @@ def test_a_basis_is_one_eigensolve() -> None:
 
 def test_a_default_lineup_pays_the_style_solve_once() -> None:
     # the paper's bands [0,100) + [100,3000); the default solver (auto) keeps the fast
-    # route there: the style's exact modes end at the band's lower edge (k = 100)
+    # route there: the style's exact modes end at the band's lower edge (k = 100), the
+    # filters do the rest
     params = {"method": "spectral", "weights": {}}
     cached = estimate("lineup", params, N, members=5, bases_ready=True)
-    assert cached.seconds == pytest.approx(FIXED_S + predict_seconds(N, 100) + 5 * MIX_MEMBER_S)
+    assert cached.seconds == pytest.approx(FIXED_S + predict_seconds(N, 100)
+                                           + FAST_FILTER_S_PER_VERTEX * N + 5 * MIX_MEMBER_S)
+    # a stored basis covering the whole style band: auto takes the exact route from it
+    stored = estimate("lineup", params, N, members=5, bases_ready=True,
+                      cached=lambda role, k: role == "style" and k == 3000)
+    assert stored.seconds == pytest.approx(FIXED_S + 5 * MIX_MEMBER_S)
     cold = estimate("lineup", params, N, members=5, bases_ready=False)
     assert cold.seconds - cached.seconds == pytest.approx(5 * predict_seconds(N, 100))
     exact = estimate("lineup", {**params, "solver": "exact"}, N, members=5, bases_ready=True)
@@ -59,7 +66,8 @@ def test_a_large_family_is_costed_on_its_coarse_level() -> None:
     stored = {"cached": lambda role, k: role == "level"}
     e = estimate("lineup", {"weights": {}}, n, members=5, bases_ready=True, **stored)
     assert e.seconds == pytest.approx(
-        FIXED_S + predict_seconds(coarse, 100) + 5 * MEMBER_S_PER_VERTEX * n)
+        FIXED_S + predict_seconds(coarse, 100) + FAST_FILTER_S_PER_VERTEX * coarse
+        + 5 * MEMBER_S_PER_VERTEX * n)
     cold = estimate("lineup", {"weights": {}}, n, members=5, bases_ready=True)
     assert cold.seconds - e.seconds == pytest.approx(LEVEL_S_PER_VERTEX * n)
     build = LEVEL_S_PER_VERTEX * n  # basis jobs are not asked: their level is charged
@@ -147,3 +155,25 @@ def test_stored_bases_are_not_solved_again() -> None:
         pytest.approx(estimate("mix", {"weights": bands}, big).seconds
                       - LEVEL_S_PER_VERTEX * big)
     assert asked == [("level", 200)]
+
+
+def test_auto_with_a_ramp_is_costed_as_the_exact_solve_it_runs() -> None:
+    """mixing.style_term solves a ramped band under auto (the fast route's bound is for
+    a hard cut), so the estimate and the memory budget cost its whole band; route fast
+    filters above the band's lower edge + half the ramp (mixing.fast_split)."""
+    from jobs.budget import memory_estimate
+
+    from lineup.spectral.weights import MixWeights
+
+    ramped = {"weights": {"ramp": 10}}
+    w = MixWeights.parse(ramped["weights"])
+    kc, ks = w.content(N).k, w.style(N).k  # the ramp widens both bands' modes
+    auto = estimate("mix", ramped, N)
+    assert auto.seconds == pytest.approx(
+        FIXED_S + predict_seconds(N, ks) + predict_seconds(N, kc) + MIX_MEMBER_S)
+    fast = estimate("mix", {**ramped, "route": "fast"}, N)
+    assert fast.seconds == pytest.approx(
+        FIXED_S + predict_seconds(N, 105) + FAST_FILTER_S_PER_VERTEX * N
+        + predict_seconds(N, kc) + MIX_MEMBER_S)
+    assert memory_estimate("mix", ramped, N).bytes > memory_estimate(
+        "mix", {**ramped, "route": "fast"}, N).bytes
