@@ -162,7 +162,6 @@ def test_auto_with_a_ramp_is_costed_as_the_exact_solve_it_runs() -> None:
     a hard cut), so the estimate and the memory budget cost its whole band; route fast
     filters above the band's lower edge + half the ramp (mixing.fast_split)."""
     from jobs.budget import memory_estimate
-
     from lineup.spectral.weights import MixWeights
 
     ramped = {"weights": {"ramp": 10}}
