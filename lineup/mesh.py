@@ -91,7 +91,11 @@ class Mesh:
     def bounds(self) -> np.ndarray:
         """``(2, 3)`` array of the axis-aligned bounding box corners (computed once: a
         line-up's layout and its GLB's accessors read them several times; read-only)."""
-        b = np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+        # column by column: min(axis=0) over (n, 3) rows is ~13x slower (64 ms against
+        # 5 ms per 1.56M-vertex member, and a line-up's layout reads every member's)
+        cols = [self.vertices[:, j] for j in range(self.vertices.shape[1])]
+        b = np.array([[c.min() for c in cols], [c.max() for c in cols]],
+                     dtype=self.vertices.dtype)
         b.setflags(write=False)
         return b
 
