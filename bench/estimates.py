@@ -212,10 +212,13 @@ def run(only: set[str] | None = None) -> list[dict[str, Any]]:
         runner = Runner(s)
         try:
             with TestClient(create_app(s), raise_server_exceptions=False) as client:
-                pset = client.get("/v1/prototype-sets/builtin", headers=H).json()
-                if pset.get("basis_job_id"):  # the built-in set's bases, as a case too
+                # the built-in set's bases, as a case too (its job id is the store's:
+                # the API never shows a tenant the built-in tenant's job)
+                pset = jobs.get_prototype_set("builtin", "bench")
+                if pset is not None and pset.basis_job_id:
                     rows.append(_measure(runner, jobs, "prototype-set (builtin)",
-                                         pset["basis_job_id"]))
+                                         pset.basis_job_id))
+                    print(json.dumps(rows[-1]), flush=True)
                 for name, path, body in _cases(client):
                     if only and not name.startswith("warm-up") and not any(o in name for o in only):
                         continue

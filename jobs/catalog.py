@@ -190,6 +190,7 @@ def create_prototype_set(
             params={"set": name, "owner": tenant, "k": None},
             inputs={"members": dict(prototype_set.member_keys)},
         )
+        _size(job, members, s.prototype_basis_k)
         prototype_set.basis_status = "queued"
         prototype_set.basis_job_id = job.id
     jobs.put_prototype_set(prototype_set)
@@ -198,6 +199,20 @@ def create_prototype_set(
         # so a second set with the same meshes costs no eigensolve
         job = submit(jobs, job, s, use_cache=False)
     return prototype_set, job
+
+
+def _size(job: JobRecord, members: Mapping[str, MeshRecord], k: int) -> None:
+    """The set's bases job's time and memory estimates, as the API gives any job (the
+    worker caps the job at its memory estimate; without one the cap was the budget)."""
+    from jobs.budget import memory_estimate  # lazy: numpy and lineup.spectral
+    from jobs.estimates import estimate
+
+    n = max((m.n_vertices for m in members.values()), default=0)
+    params = {**job.params, "k": k}
+    est = estimate("prototype-set", params, n, members=len(members))
+    mem = memory_estimate("prototype-set", params, n, members=len(members))
+    job.estimate_s = round(est.seconds, 3) if est is not None else None
+    job.memory_estimate_bytes = mem.bytes if mem is not None else None
 
 
 def ensure_builtin(settings: Settings | None = None) -> PrototypeSetRecord | None:

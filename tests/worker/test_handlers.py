@@ -239,6 +239,15 @@ def test_builtin_registration_is_idempotent(tmp_path: object, redis_up: None) ->
         assert set(pset.members) == {"compact", "sedan", "suv", "sport", "van"}
         job = jobs.get(pset.basis_job_id)  # type: ignore[arg-type]
         assert job is not None and job.kind == "prototype-set" and job.status is JobStatus.queued
+        # sized as any job: the worker caps it at its memory estimate, the quota charges it
+        from jobs.budget import memory_estimate
+        from jobs.estimates import estimate
+
+        n, params = 6082, {**job.params, "k": s.prototype_basis_k}
+        assert job.estimate_s == pytest.approx(
+            estimate("prototype-set", params, n, members=5).seconds, abs=1e-3)
+        assert job.memory_estimate_bytes == memory_estimate(
+            "prototype-set", params, n, members=5).bytes
         # visible to every tenant, with its meshes
         seen = jobs.get_prototype_set(BUILTIN_SET, "anyone")
         assert seen is not None and seen.basis_job_id == job.id
