@@ -50,8 +50,10 @@ FAST_FILTER_S_PER_VERTEX = 4e-5
 #: building a family's decimated level (decimation, the P / R fit; lineup.spectral.
 #: multilevel.decimated_level), once per family and level, then stored: 0.55 s at 24k
 #: vertices (bench/estimates.py with BENCH_PROFILE, reference slowness 2.5), 2.85 s /
-#: 8.19 s at 97k / 389k (bench/band_top.py, load 5-6), ~2.2e-5 s a vertex loaded, about
-#: half that quiet. Charged where the level is not stored yet (``cached("level", top)``;
+#: 8.19 s at 97k / 389k (bench/band_top.py, load 5-6); alone, at load 1.5 (2026-12-24):
+#: 0.19 / 1.00 / 6.44 s at 24k / 97k / 389k (7.8e-6 - 1.65e-5 s a vertex; a cold mix of
+#: the 389k family took 7.6 s against 6.4 s estimated). Charged where the level is not
+#: stored yet (``cached("level", top)``;
 #: no answer: charged). A detected subdivision hierarchy needs no decimation, which the
 #: catalogue does not know: its estimate is this much too high (1.56M vertices: +19 s).
 LEVEL_S_PER_VERTEX = 1.2e-5
