@@ -22,12 +22,8 @@ export async function addOriginal(viewer, glb, transform, name, interiorRanges =
   const group = viewer.lineup;
   if (!group) return null;
   const gltf = await gltfLoader().parseAsync(glb, '');
-  let src = null;
-  gltf.scene.traverse((o) => {
-    if (o.isMesh && !src) src = o;
-  });
-  if (!src || viewer.lineup !== group) return null;
-  const geom = src.geometry;
+  const geom = originalGeometry(gltf.scene);
+  if (!geom || viewer.lineup !== group) return null;
   const skin = new THREE.MeshBasicMaterial({
     color: 0xd9822b, wireframe: true, transparent: true, opacity: 0.35, depthWrite: false,
   });
@@ -54,6 +50,56 @@ export async function addOriginal(viewer, glb, transform, name, interiorRanges =
   group.add(mesh);
   viewer.requestRender();
   return mesh;
+}
+
+/**
+ * The original's triangles as one geometry, in the stored mesh's face order.
+ *
+ * Why: a mesh with several materials downloads as one glTF mesh with a primitive per
+ * material run, in face order (lineup/gltf.py), which three.js loads as one Mesh per
+ * primitive; the fit report's interior ranges index the faces of all of them in turn,
+ * so drawing only the first (as before) dimmed the wrong faces, or none. Each part's
+ * node transform is applied (a quantized GLB's child node holds its dequantization).
+ * @param {THREE.Object3D} scene the loaded glTF scene
+ * @returns {THREE.BufferGeometry|null} positions and a triangle index; null: no mesh
+ */
+export function originalGeometry(scene) {
+  scene.updateMatrixWorld(true);
+  const parts = [];
+  scene.traverse((o) => {
+    if (o.isMesh) parts.push(o);
+  });
+  if (!parts.length) return null;
+  let nv = 0;
+  let ni = 0;
+  for (const m of parts) {
+    const n = m.geometry.getAttribute('position').count;
+    nv += n;
+    ni += m.geometry.index ? m.geometry.index.count : n;
+  }
+  const pos = new Float32Array(3 * nv);
+  const index = new Uint32Array(ni);
+  const v = new THREE.Vector3();
+  let vo = 0;
+  let io = 0;
+  for (const m of parts) {
+    const g = m.geometry;
+    const p = g.getAttribute('position');
+    for (let i = 0; i < p.count; i++) {
+      v.fromBufferAttribute(p, i).applyMatrix4(m.matrixWorld);
+      pos[3 * (vo + i)] = v.x;
+      pos[3 * (vo + i) + 1] = v.y;
+      pos[3 * (vo + i) + 2] = v.z;
+    }
+    const count = g.index ? g.index.count : p.count;
+    for (let k = 0; k < count; k++) index[io + k] = vo + (g.index ? g.index.getX(k) : k);
+    vo += p.count;
+    io += count;
+  }
+  const out = new THREE.BufferGeometry();
+  out.setAttribute('position', new THREE.BufferAttribute(pos, 3));
+  out.setIndex(new THREE.BufferAttribute(index, 1));
+  return out;
 }
 
 /** Show or hide the originals of the shown fit. */

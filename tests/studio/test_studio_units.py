@@ -495,3 +495,34 @@ def test_the_studio_loader_reads_meshopt_glbs_with_threes_decoder(tmp_path: Path
         step = float(np.max(np.ptp(m.mesh.vertices, axis=0))) / 131070
         np.testing.assert_allclose(b["min"], a["min"], rtol=0, atol=step + 1e-6)
         np.testing.assert_allclose(b["max"], a["max"], rtol=0, atol=step + 1e-6)
+
+
+def test_a_multi_material_original_is_drawn_whole_in_face_order(tmp_path: Path) -> None:
+    """service/studio/ghost.js ``originalGeometry``: the original under a fit is every
+    primitive of the downloaded GLB in turn (a material run each, in face order), so the
+    report's interior ranges (indices of the stored mesh's faces) dim the right faces.
+    The corners of face ``f`` must be the stored mesh's ``V[F[f]]`` (float32), for all
+    faces: drawing the first primitive only gave a quarter of them here."""
+    import trimesh
+
+    from lineup.gltf import mesh_to_glb, read_glb_json
+    from lineup.mesh import Mesh
+    from lineup.surface import Material, Surface, with_surface
+
+    s = trimesh.creation.icosphere(2)
+    V, F = np.asarray(s.vertices) * 1.7 + (0.5, -2.0, 3.0), np.asarray(s.faces)
+    # four runs of two materials (A B A B), the way a CAD export lists its panels
+    runs = np.repeat([0, 1, 0, 1], len(F) // 4)
+    runs = np.concatenate([runs, np.full(len(F) - len(runs), 1)])
+    surf = Surface(len(F), None, (Material("paint", (0.8, 0.1, 0.1, 1.0)), Material("glass")),
+                   runs.astype(np.int32))
+    glb = mesh_to_glb(with_surface(Mesh(V, F, "car"), surf))
+    assert len(read_glb_json(glb)["meshes"][0]["primitives"]) == 4
+    path = tmp_path / "original.glb"
+    path.write_bytes(glb)
+    proc = subprocess.run(["node", str(SCRIPT.with_name("ghost_geometry.mjs")), str(path)],
+                          cwd=REPO, capture_output=True, text=True, timeout=60, check=True)
+    got = json.loads(proc.stdout.splitlines()[-1])
+    assert got["parts"] == 4 and got["faces"] == len(F)
+    corners = np.asarray(got["corners"]).reshape(len(F), 3, 3)
+    np.testing.assert_allclose(corners, V[F].astype(np.float32), rtol=0, atol=1e-6)
