@@ -316,6 +316,10 @@ def stylize(
         "optimize_seconds": run.seconds,
         "transfer_seconds": transfer_seconds,
         "device": str(device),
+        # what the thread policy left torch with (lineup.threads): the CLI and a
+        # worker's pool process are compared by it (bench/service_step.py)
+        "torch_threads": {"intra_op": int(torch.get_num_threads()),
+                          "inter_op": int(torch.get_num_interop_threads())},
         "weights_version": version,
         "style_gram_cached": hit,
         "repair": repair.model_dump(),
@@ -341,6 +345,8 @@ class Optimization:
     final_total: float
     rejected: int
     seconds: float
+    #: wall seconds of each iteration (loss, backward, Adam step, flip guard, report)
+    step_times: list[float] = field(default_factory=list)
 
     def summary(self) -> dict[str, Any]:
         """The loss fields of the result's metrics (the reduction is of the style loss
@@ -355,6 +361,11 @@ class Optimization:
             "regularizer_final": final["regularizer"],
             "total_loss_final": self.final_total,
             "rejected_vertex_steps": self.rejected,
+            # the median, not seconds / iterations: one slow step (a busy neighbour, the
+            # first step's allocations) does not move it; what the CLI and a service
+            # job are compared by (bench/service_step.py)
+            "step_seconds": (float(np.median(self.step_times)) if self.step_times
+                             else None),
         }
 
 
@@ -382,7 +393,9 @@ def optimize(
     history: list[dict[str, float]] = []
     rejected = 0
     t_opt = time.perf_counter()
+    step_times: list[float] = []
     for it in range(p.iterations):
+        t_step = time.perf_counter()
         total, terms = _terms(net, V, wc, topo, f_content, g_style, p)
         V.grad = None
         total.backward()
@@ -397,6 +410,7 @@ def optimize(
             row["rejected_vertices"] = k
         history.append(row)
         report(0.02 + 0.9 * (it + 1) / max(p.iterations, 1), "optimize", row)
+        step_times.append(time.perf_counter() - t_step)
     seconds = time.perf_counter() - t_opt
     with torch.no_grad():
         total, terms = _terms(net, V, wc, topo, f_content, g_style, p)
@@ -407,6 +421,7 @@ def optimize(
         final_total=float(total),
         rejected=rejected,
         seconds=seconds,
+        step_times=step_times,
     )
 
 

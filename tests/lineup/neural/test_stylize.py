@@ -242,3 +242,24 @@ def test_estimate_is_linear_in_iterations_faces_and_contents() -> None:
     # the largest request is ~28 min per content on this CPU: 16 contents of it (the API's
     # maximum) are far past the production soft limit (3300 s), which the API refuses
     assert estimate_seconds(StylizeParams(iterations=5000, target_faces=20000), 16) > 3300
+
+
+def test_step_seconds_is_the_median_of_the_iterations_wall_times(monkeypatch) -> None:
+    """``metrics.step_seconds`` (what bench/service_step.py compares the CLI and a
+    service job by) is the median of the iterations' own times, the report included:
+    a fake clock that the progress callback moves by a known amount per iteration."""
+    import types
+
+    import lineup.neural.stylize as st
+
+    clock = [0.0]
+    monkeypatch.setattr(st, "time", types.SimpleNamespace(perf_counter=lambda: clock[0]))
+    durations = iter([5.0, 1.0, 2.0, 9.0, 3.0])
+
+    def progress(fraction: float, stage: str, info: dict | None = None) -> None:
+        if stage == "optimize":
+            clock[0] += next(durations)  # a slow report (Redis) counts in its step
+
+    res = stylize(_blob(), "cube", _params(iterations=5), progress=progress)
+    assert res.metrics["step_seconds"] == 3.0  # median of 5, 1, 2, 9, 3
+    assert res.metrics["optimize_seconds"] == 20.0
