@@ -9,7 +9,8 @@ The same content, style and settings run two ways, alternately, ``--repeat`` tim
   (Celery prefork, production defaults: concurrency, memory cap, progress reports),
   each a subprocess, on the Redis at ``--redis`` under a fresh namespace -- the mesh
   uploaded once, then ``POST /v1/stylizations`` with the same overrides, polled to
-  ``succeeded``; the step time is read from the job's result metrics. The fresh
+  ``succeeded`` while a second connection reads its event stream (as the studio
+  does; the progress events counted); the step time is read from the job's result metrics. The fresh
   worker's first job has its own row: it pays the pool process's lazy imports and the
   style's Gram matrices (not in the step time: the metrics time the Adam loop only),
   and its steps are the process's first, as every CLI run's are; the later jobs run
@@ -28,12 +29,14 @@ job from ``POST`` to ``succeeded`` as the client sees it) and the job's
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import uuid
 from datetime import datetime
@@ -104,6 +107,16 @@ def _when(stamp: str) -> float:
     return datetime.fromisoformat(stamp.replace("Z", "+00:00")).timestamp()
 
 
+def _follow(client: httpx.Client, job_id: str, seen: list[str]) -> None:
+    """Read the job's event stream (as the studio does) until it closes; the event
+    names go to ``seen``."""
+    with contextlib.suppress(httpx.HTTPError), client.stream(
+            "GET", f"/v1/jobs/{job_id}/events", timeout=600) as r:
+        for line in r.iter_lines():
+            if line.startswith("event: "):
+                seen.append(line[7:])
+
+
 def run_job(client: httpx.Client, mesh_id: str, style: str, iterations: int, run: int
             ) -> dict[str, Any]:
     body = {"content": mesh_id, "style": style,
@@ -114,6 +127,9 @@ def run_job(client: httpx.Client, mesh_id: str, style: str, iterations: int, run
         raise SystemExit(f"POST /v1/stylizations: {r.status_code} {r.text[:500]}")
     job = r.json().get("job", r.json())
     estimate = job.get("estimated_seconds")
+    events: list[str] = []
+    reader = threading.Thread(target=_follow, args=(client, job["id"], events), daemon=True)
+    reader.start()
     deadline = time.monotonic() + 1800
     while time.monotonic() < deadline:
         job = client.get(f"/v1/jobs/{job['id']}").json()
@@ -121,6 +137,7 @@ def run_job(client: httpx.Client, mesh_id: str, style: str, iterations: int, run
             break
         time.sleep(0.1)
     wall = time.perf_counter() - t0
+    reader.join(30)
     if job["status"] != "succeeded":
         raise SystemExit(f"job {job['id']} ended {job['status']}: {job.get('error')}")
     if job.get("cache_hit"):
@@ -128,6 +145,7 @@ def run_job(client: httpx.Client, mesh_id: str, style: str, iterations: int, run
     metrics = next(iter(job["result"]["metrics"].values()))
     run_s = _when(job["finished_at"]) - _when(job["started_at"])
     return {"step_ms": _step_ms(metrics), "whole_s": wall, "run_s": run_s, **_same(metrics),
+            "events": events.count("progress"),
             "estimate_s": estimate, "optimize_s": float(metrics["optimize_seconds"])}
 
 
@@ -236,7 +254,8 @@ def main(argv: list[str] | None = None) -> int:
               f"| **{ms / c_ms:.2f}** | {_med(rows, 'optimize_s'):.1f} "
               f"| {_med(rows, 'whole_s'):.1f} | {est:.1f} | {run_s:.1f} | {run_s / est:.2f} |")
     print("\nper run (step ms): CLI " + ", ".join(f"{r['step_ms']:.0f}" for r in cli)
-          + "; service " + ", ".join(f"{r['step_ms']:.0f}" for r in svc))
+          + "; service " + ", ".join(f"{r['step_ms']:.0f}" for r in svc)
+          + "; progress events read per job " + ", ".join(str(r["events"]) for r in svc))
     return 0
 
 

@@ -193,6 +193,10 @@ def test_stylization_job(
     assert store.get_bytes(out.result["losses_png"])[:8] == b"\x89PNG\r\n\x1a\n"
     assert set(out.result["members"]) == {"round", "tall"}
     assert "style_loss_reduction" in out.result["metrics"]["tall"]
+    # the per-step time bench/service_step.py reads, and the pool process's torch under
+    # the thread policy (inter-op 1; torch's own default is one per core)
+    tall = out.result["metrics"]["tall"]
+    assert tall["step_seconds"] > 0 and tall["torch_threads"]["inter_op"] == 1
     # each result is on its content's own vertices and faces (not the working mesh)
     for name in ("round", "tall"):
         m = out.result["metrics"][name]
