@@ -44,6 +44,7 @@ from jobs.reaper import start_reaper
 from jobs.runtime import get_job_store, get_redis
 from jobs.views import job_public
 from jobs.webhooks import Dispatcher, WebhookStore
+from lineup.allocator import keep_freed_memory
 from lineup.threads import apply_thread_policy
 
 
@@ -110,6 +111,9 @@ def _on_worker_init(sender: object = None, **_: object) -> None:
 @worker_process_init.connect
 def _on_worker_process_init(**_: object) -> None:
     policy = apply_thread_policy(_jobs_at_once, override=get_settings().threads)
+    # a stylize step's freed memory kept for the next step from the first job on
+    # (lineup.allocator: glibc's thresholds at the top of their dynamic range)
+    keep_freed_memory()
     logging.getLogger("lineup.worker").info("thread policy: %s", policy.summary())
 
 

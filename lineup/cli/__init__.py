@@ -128,6 +128,10 @@ def main(argv: Sequence[str] | None = None, *,
     except ValueError as exc:  # a LINEUP_THREADS that is no number
         print(f"lineup: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    # every CLI run is a process's first: keep the steps' freed memory (lineup.allocator)
+    from ..allocator import keep_freed_memory
+
+    keep_freed_memory()
     try:
         return int(args.func(args) or 0)
     except LineupInputError as exc:

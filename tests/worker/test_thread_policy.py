@@ -30,3 +30,14 @@ def test_pool_process_divides_the_cores_by_the_concurrency(restore_policy, monke
     if celery_app.get_settings().threads is None:
         assert p.source == "policy" and p.threads == th.threads_per_job(p.cores, 2)
     assert p.threads <= p.cores
+
+
+def test_pool_process_keeps_freed_memory(restore_policy, monkeypatch) -> None:
+    """Each pool process fixes glibc's malloc thresholds (lineup.allocator), so a
+    fresh worker's first stylize steps do not fault their memory in every step."""
+    from worker import celery_app
+
+    calls: list[int] = []
+    monkeypatch.setattr(celery_app, "keep_freed_memory", lambda: calls.append(1) or True)
+    celery_app._on_worker_process_init()
+    assert calls == [1]
