@@ -87,9 +87,17 @@ def _lr(run: int) -> float:
     return 0.008 + 1e-9 * run
 
 
-def run_cli(mesh: Path, style: str, iterations: int, tmp: Path, run: int) -> dict[str, Any]:
+#: the console script with lineup.allocator switched off: glibc's dynamic thresholds,
+#: the CLI before it (the baseline row)
+GLIBC_DEFAULT = ("import sys; import lineup.allocator as a; a.keep_freed_memory = lambda: False; "
+                 "from lineup_server.cli import main; sys.exit(main())")
+
+
+def run_cli(mesh: Path, style: str, iterations: int, tmp: Path, run: int, *,
+            keep_freed: bool = True) -> dict[str, Any]:
     out = tmp / f"cli-{uuid.uuid4().hex[:6]}.obj"
-    cmd = [sys.executable, "-m", "lineup_server", "stylize", str(mesh), "--style", style,
+    head = ["-m", "lineup_server"] if keep_freed else ["-c", GLIBC_DEFAULT]
+    cmd = [sys.executable, *head, "stylize", str(mesh), "--style", style,
            "--iterations", str(iterations), "--lr", repr(_lr(run)), "-o", str(out),
            "--no-plot"]
     t0 = time.perf_counter()
@@ -204,9 +212,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     load0 = os.getloadavg()
-    cli: list[dict[str, Any]] = []
+    got: dict[str, list[dict[str, Any]]] = {"cli": [], "glibc": [], "svc": []}
     first: dict[str, Any] = {}
-    svc: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="lineup-service-step-") as d:
         tmp = Path(d)
         stack = Stack(args.redis, tmp)
@@ -221,40 +228,44 @@ def main(argv: list[str] | None = None) -> int:
                 # the style's Gram matrices, and its steps run in a process that has not
                 # stepped before -- as every CLI run's do; its own row
                 first = run_job(client, mesh_id, args.style, args.iterations, -1)
+                paths = list(got)
                 for i in range(args.repeat):
-                    # alternate which goes first: a load swing hits both sides alike
-                    order = ("cli", "svc") if i % 2 == 0 else ("svc", "cli")
-                    for which in order:
-                        if which == "cli":
-                            cli.append(run_cli(args.mesh, args.style, args.iterations, tmp, i))
+                    # rotate which goes first: a load swing hits every path alike
+                    for which in paths[i % 3:] + paths[:i % 3]:
+                        if which == "svc":
+                            row = run_job(client, mesh_id, args.style, args.iterations, i)
                         else:
-                            svc.append(run_job(client, mesh_id, args.style,
-                                               args.iterations, i))
-                        print(f"  {which}: {(cli if which == 'cli' else svc)[-1]}",
-                              file=sys.stderr)
+                            row = run_cli(args.mesh, args.style, args.iterations, tmp, i,
+                                          keep_freed=which == "cli")
+                        got[which].append(row)
+                        print(f"  {which}: {row}", file=sys.stderr)
         finally:
             stack.close()
     load1 = os.getloadavg()
 
+    cli, svc = got["cli"], got["svc"]
     c_ms = _med(cli, "step_ms")
     print(f"\n{args.mesh.name} -> {args.style}, {args.iterations} iterations; load average "
           f"{load0[0]:.1f} before, {load1[0]:.1f} after (1 min); {os.cpu_count()} cores; "
-          f"median of {args.repeat} (each pair alternating which runs first)\n")
+          f"median of {args.repeat} (rotating which path runs first)\n")
     print("| path | torch threads (intra/inter) | working faces | step ms (median step) "
           "| ratio to CLI | optimize loop s | whole call s | estimated_seconds | job run s "
           "| run / estimate |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-    print(f"| CLI (`lineup stylize`, fresh process) | {cli[0]['threads']} | {cli[0]['faces']} "
-          f"| {c_ms:.0f} | 1.00 | {_med(cli, 'optimize_s'):.1f} | {_med(cli, 'whole_s'):.1f} "
-          "| - | - | - |")
+    for label, rows in (("CLI (`lineup stylize`, fresh process)", cli),
+                        ("CLI, glibc's default malloc thresholds (before)", got["glibc"])):
+        ms = _med(rows, "step_ms")
+        print(f"| {label} | {rows[0]['threads']} | {rows[0]['faces']} | {ms:.0f} "
+              f"| {ms / c_ms:.2f} | {_med(rows, 'optimize_s'):.1f} "
+              f"| {_med(rows, 'whole_s'):.1f} | - | - | - |")
     for label, rows in (("service, the fresh worker's first job", [first]),
                         ("service (API + `lineup worker`)", svc)):
         est, run_s, ms = _med(rows, "estimate_s"), _med(rows, "run_s"), _med(rows, "step_ms")
         print(f"| {label} | {rows[0]['threads']} | {rows[0]['faces']} | {ms:.0f} "
               f"| **{ms / c_ms:.2f}** | {_med(rows, 'optimize_s'):.1f} "
               f"| {_med(rows, 'whole_s'):.1f} | {est:.1f} | {run_s:.1f} | {run_s / est:.2f} |")
-    print("\nper run (step ms): CLI " + ", ".join(f"{r['step_ms']:.0f}" for r in cli)
-          + "; service " + ", ".join(f"{r['step_ms']:.0f}" for r in svc)
+    print("\nper run (step ms): " + "; ".join(
+        f"{k} " + ", ".join(f"{r['step_ms']:.0f}" for r in v) for k, v in got.items())
           + "; progress events read per job " + ", ".join(str(r["events"]) for r in svc))
     return 0
 
