@@ -1,20 +1,25 @@
 """A stylize step through the service against a CLI step (issue 22: <= 1.3x).
 
-The same content, style and settings run two ways, alternately, ``--repeat`` times:
+The same content, style and settings run three ways, the order rotating, ``--repeat``
+times:
 
 * **CLI**: ``lineup stylize MESH --style cube --iterations N -o OUT --no-plot`` in a
   fresh process (the console script's own code path: its thread policy, its imports);
   the step time is read from the metrics it writes (``<stem>.losses.json``);
+* **CLI, glibc's defaults**: the same command with :mod:`lineup.allocator` switched
+  off (its ``keep_freed_memory`` replaced by a no-op before the console script runs):
+  the CLI before the malloc thresholds were fixed, the baseline of that change;
 * **service**: the real stack -- the API under uvicorn and one ``lineup worker``
   (Celery prefork, production defaults: concurrency, memory cap, progress reports),
   each a subprocess, on the Redis at ``--redis`` under a fresh namespace -- the mesh
   uploaded once, then ``POST /v1/stylizations`` with the same overrides, polled to
   ``succeeded`` while a second connection reads its event stream (as the studio
-  does; the progress events counted); the step time is read from the job's result metrics. The fresh
-  worker's first job has its own row: it pays the pool process's lazy imports and the
-  style's Gram matrices (not in the step time: the metrics time the Adam loop only),
-  and its steps are the process's first, as every CLI run's are; the later jobs run
-  in a pool process that has stepped before, as a long-running worker's do.
+  does; the progress events counted); the step time is read from the job's result
+  metrics. The fresh worker's first job has its own row: it pays the pool process's
+  lazy imports and the style's Gram matrices (not in the step time: the metrics time
+  the Adam loop only), and its steps are the process's first, as every CLI run's are;
+  the later jobs run in a pool process that has stepped before, as a long-running
+  worker's do.
 
 The step time is the median wall time of one Adam iteration (``metrics.step_seconds``:
 loss, backward, step, flip guard, progress report), so model loading and imports are
