@@ -20,7 +20,6 @@ and each worker pool process. A library caller keeps its own allocator settings.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import functools
 
 #: mallopt parameters (glibc malloc.h)
@@ -34,9 +33,10 @@ TRIM_THRESHOLD_BYTES = 64 * 2**20
 @functools.lru_cache(maxsize=1)
 def _libc() -> ctypes.CDLL | None:
     """glibc, or None where there is no ``mallopt`` (musl, macOS, Windows)."""
-    name = ctypes.util.find_library("c")
     try:
-        libc = ctypes.CDLL(name or "libc.so.6")
+        # the process's own symbols (libc among them): no ctypes.util.find_library,
+        # which runs ldconfig (~20 ms of every CLI run)
+        libc = ctypes.CDLL(None)
         libc.mallopt  # noqa: B018 - an AttributeError off glibc
         libc.gnu_get_libc_version  # noqa: B018 - musl has mallopt as a no-op stub
     except (OSError, AttributeError):
