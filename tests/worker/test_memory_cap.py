@@ -12,6 +12,7 @@ from jobs.budget import CAP_FACTOR, CAP_SLACK_BYTES, job_cap
 from jobs.dispatch import submit
 from jobs.runtime import get_job_store
 from jobs.store import JobRecord, JobStatus, wait_for
+from lineup.allocator import TRIM_THRESHOLD_BYTES
 from tests.queue_fixtures import WorkerPool, make_settings, purge
 from worker.memory import JobMemory, is_memory_error
 
@@ -21,14 +22,17 @@ MIB = 2**20
 
 
 def test_an_allocation_past_the_cap_is_a_memory_error_and_the_cap_goes_away() -> None:
-    # 48 MiB: above glibc's largest mmap threshold (32 MiB), so a fresh mapping that
-    # the data size counts whole, whatever free heap earlier tests left behind
-    with JobMemory(128 * MIB) as mem:
+    # above glibc's largest mmap threshold (32 MiB) *and* the free heap top that
+    # lineup.allocator lets a process keep (64 MiB; an in-process CLI test of the same
+    # xdist worker may have set it): a request the heap's top chunk could serve maps
+    # nothing new, and the data size would not see it (a 48 MiB one did not, once)
+    size = TRIM_THRESHOLD_BYTES + 32 * MIB
+    with JobMemory(size + 64 * MIB) as mem:
         with pytest.raises(MemoryError) as ei:
             bytearray(512 * MIB)
         assert is_memory_error(ei.value)
-        ok = bytearray(48 * MIB)
-    assert mem.peak_bytes >= 48 * MIB
+        ok = bytearray(size)
+    assert mem.peak_bytes >= size
     del ok
     after = bytearray(512 * MIB)  # the soft limit is back where it was
     assert len(after) == 512 * MIB
@@ -40,7 +44,7 @@ def test_a_job_over_its_cap_fails_cleanly_and_the_worker_runs_the_next(
     pool: WorkerPool, tmp_path: Path
 ) -> None:
     """Estimated at 1 MiB, the cap is 1.5 x 1 MiB + 256 MiB = 257.5 MiB; the job holds
-    1024 MiB -> job-exceeded-memory after one attempt; a 32 MiB job then succeeds in
+    1024 MiB -> job-exceeded-memory after one attempt; a 96 MiB job then succeeds in
     the same pool process (same pid), and a job without an estimate runs under the
     worker's budget."""
     s = make_settings(tmp_path, worker_memory_bytes=4096 * MIB)
@@ -56,11 +60,13 @@ def test_a_job_over_its_cap_fails_cleanly_and_the_worker_runs_the_next(
         assert err["cap_bytes"] == job_cap(MIB, 4096 * MIB) == int(CAP_FACTOR * MIB) + \
             CAP_SLACK_BYTES
         assert err["estimated_bytes"] == MIB and rec.attempts == 1
-        small = JobRecord(tenant="t-mem", kind="sleep", memory_estimate_bytes=64 * MIB,
-                          params={"seconds": 0.2, "allocate_mb": 32})
+        # 96 MiB: more than the free heap a pool process may keep (lineup.allocator's
+        # 64 MiB), so the job's own mapping shows in its sampled peak
+        small = JobRecord(tenant="t-mem", kind="sleep", memory_estimate_bytes=128 * MIB,
+                          params={"seconds": 0.2, "allocate_mb": 96})
         ok = wait_for(jobs, submit(jobs, small, s).id, timeout=60)
         assert ok.status is JobStatus.succeeded, ok.error
-        assert ok.memory_peak_bytes is not None and ok.memory_peak_bytes >= 32 * MIB
+        assert ok.memory_peak_bytes is not None and ok.memory_peak_bytes >= 96 * MIB
         free = JobRecord(tenant="t-mem", kind="sleep", params={"seconds": 0.1, "n": 1})
         done = wait_for(jobs, submit(jobs, free, s).id, timeout=60)
         assert done.status is JobStatus.succeeded
