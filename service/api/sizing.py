@@ -50,6 +50,11 @@ def job_sizes(ctx: AppContext, tenant: str, kind: str, params: dict[str, Any],
         pset = ctx.jobs.get_prototype_set(params["prototype_set"], tenant)
         if pset is not None and pset.basis_status == "ready":
             bases_k = pset.basis_k or ctx.settings.prototype_basis_k
+    if kind == "prototype-set":
+        # the set's record is stored before its job is submitted: its members' sizes
+        pset = ctx.jobs.get_prototype_set(params.get("set") or "", tenant, builtin=False)
+        counts = [vertices(m) for m in (pset.members.values() if pset else ())]
+        return Sizes(max((c for c in counts if c), default=None), len(counts) or 1)
     if kind == "stylization":
         counts = [vertices(m) for m in (params.get("content_meshes") or {}).values()]
         largest = max((c for c in counts if c), default=None)
@@ -108,6 +113,9 @@ def estimates(ctx: AppContext, tenant: str, kind: str, params: dict[str, Any],
               inputs: dict[str, Any]) -> tuple[Estimate | None, MemoryEstimate | None]:
     """The time and memory estimates of a job about to be submitted."""
     z = job_sizes(ctx, tenant, kind, params, inputs)
+    if kind == "prototype-set" and params.get("k") is None:
+        # k None: the server's default, as the job (and jobs.catalog's own sizing) reads it
+        params = {**params, "k": ctx.settings.prototype_basis_k}
     seconds = estimate(kind, params, z.n, members=z.members, bases_k=z.bases_k,
                        fit_n=z.fit_n, content_vertices=z.content_vertices,
                        cached=stored_bases(ctx, tenant, kind, params))

@@ -83,3 +83,23 @@ def test_compute_quota_names_the_estimate(redis_up: None,
             assert c.get("/v1/jobs", headers=A).json()["items"] == []
     finally:
         purge(s)
+
+
+def test_a_prototype_set_past_the_quota_is_a_429_and_leaves_no_set(
+        redis_up: None, tmp_path_factory: pytest.TempPathFactory) -> None:
+    """A set's basis job is charged like any job (issue 20): past the compute quota the
+    create is a 429 and nothing of it stays -- no set stuck at ``queued`` with no job."""
+    s = make_settings(tmp_path_factory.mktemp("quota-set"), api=True, register_builtin=False,
+                      tenant_max_active_compute_seconds=1e-6)
+    try:
+        with TestClient(create_app(s), raise_server_exceptions=False) as c:
+            ids = _mesh_ids(c, A)
+            r = c.post("/v1/prototype-sets", json={"name": "over", "members": ids}, headers=A)
+            assert r.status_code == 429, r.text
+            assert r.json()["code"] == "quota-exceeded"
+            assert c.get("/v1/prototype-sets/over", headers=A).status_code == 404
+            assert [p["name"] for p in c.get("/v1/prototype-sets", headers=A).json()["items"]
+                    ] == []
+            assert c.get("/v1/jobs", headers=A).json()["items"] == []
+    finally:
+        purge(s)

@@ -10,7 +10,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from jobs.contract import PrototypeSetParams
-from jobs.recovery import write_witness
+from jobs.recovery import delete_witness, write_witness
 from jobs.store import BUILTIN_SET, PrototypeSetRecord
 from lineup.errors import LineupInputError
 from service.api.builtin import ensure_builtin_once
@@ -89,7 +89,7 @@ def get_set(name: str, tenant: Tenant, ctx: Ctx) -> PrototypeSetPublic:
     response_model=PrototypeSetCreated,
     summary="Create a prototype set from uploaded meshes; queues its basis job",
     dependencies=[JsonBody],
-    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 409, 413, 415, 422, 503)},
+    responses={202: ACCEPTED, **problem_responses(400, 401, 404, 409, 413, 415, 422, 429, 503)},
 )
 def create_set(
     body: PrototypeSetCreate,
@@ -125,13 +125,21 @@ def create_set(
     ctx.jobs.put_prototype_set(rec)
     if existing is None:  # what a later Redis data loss answers 410 for
         write_witness(ctx.store, ctx.jobs.ns, tenant, "prototype-sets", body.name)
-    job = submit(
-        kind="prototype-set",
-        inputs={"members": dict(rec.member_keys)},
-        # the same parameters as jobs.catalog.create_prototype_set (k: the server default)
-        params=PrototypeSetParams(set=body.name, owner=tenant, k=None),
-        body=body.model_dump(mode="json"),
-    )
+    try:
+        job = submit(
+            kind="prototype-set",
+            inputs={"members": dict(rec.member_keys)},
+            # the same parameters as jobs.catalog.create_prototype_set (k: the server default)
+            params=PrototypeSetParams(set=body.name, owner=tenant, k=None),
+            body=body.model_dump(mode="json"),
+        )
+    except Exception:
+        # refused (413 job-too-large, 429 quota-exceeded) or not queued (503): a new set
+        # must not stay behind, "queued" with no job that will ever compute its bases
+        if existing is None:
+            ctx.jobs.delete_prototype_set(body.name, tenant)
+            delete_witness(ctx.store, ctx.jobs.ns, tenant, "prototype-sets", body.name)
+        raise
 
     def attach(p: PrototypeSetRecord) -> None:
         p.basis_job_id = job.id
