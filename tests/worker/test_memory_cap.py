@@ -19,6 +19,8 @@ from worker.memory import JobMemory, is_memory_error
 pytestmark = pytest.mark.integration
 
 MIB = 2**20
+#: what else the process may free while a job's peak is sampled
+SLACK = MIB
 
 
 def test_an_allocation_past_the_cap_is_a_memory_error_and_the_cap_goes_away() -> None:
@@ -32,7 +34,9 @@ def test_an_allocation_past_the_cap_is_a_memory_error_and_the_cap_goes_away() ->
             bytearray(512 * MIB)
         assert is_memory_error(ei.value)
         ok = bytearray(size)
-    assert mem.peak_bytes >= size
+    # (less up to a page or so that the process let go meanwhile: the peak is the data
+    # size's growth, and a 48 MiB allocation was once seen as 12 KiB short of it)
+    assert mem.peak_bytes >= size - SLACK
     del ok
     after = bytearray(512 * MIB)  # the soft limit is back where it was
     assert len(after) == 512 * MIB
@@ -66,7 +70,7 @@ def test_a_job_over_its_cap_fails_cleanly_and_the_worker_runs_the_next(
                           params={"seconds": 0.2, "allocate_mb": 96})
         ok = wait_for(jobs, submit(jobs, small, s).id, timeout=60)
         assert ok.status is JobStatus.succeeded, ok.error
-        assert ok.memory_peak_bytes is not None and ok.memory_peak_bytes >= 96 * MIB
+        assert ok.memory_peak_bytes is not None and ok.memory_peak_bytes >= 96 * MIB - SLACK
         free = JobRecord(tenant="t-mem", kind="sleep", params={"seconds": 0.1, "n": 1})
         done = wait_for(jobs, submit(jobs, free, s).id, timeout=60)
         assert done.status is JobStatus.succeeded
