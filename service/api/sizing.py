@@ -18,6 +18,7 @@ from jobs.estimates import Cached, Estimate, estimate
 from jobs.store import BUILTIN_TENANT, MeshRecord
 from lineup.spectral import multilevel
 from lineup.spectral.cache import BasisCache
+from lineup.spectral.weights import MixWeights
 from service.api.deps import AppContext
 from service.core.problems import ApiProblem
 
@@ -88,6 +89,9 @@ def stored_bases(ctx: AppContext, tenant: str, kind: str, params: dict[str, Any]
         return None
     lap = "combinatorial" if params.get("method") == "spectral-combinatorial" else "cotangent"
     cache = BasisCache(ctx.store)
+    pset = (ctx.jobs.get_prototype_set(params["prototype_set"], tenant)
+            if isinstance(params.get("prototype_set"), str) else None)
+    set_ready = pset is not None and pset.basis_status == "ready"
 
     def mine(rec: MeshRecord | None) -> bool:
         return rec is not None and (rec.tenant == BUILTIN_TENANT
@@ -102,8 +106,20 @@ def stored_bases(ctx: AppContext, tenant: str, kind: str, params: dict[str, Any]
             # the family's decimated level is keyed by its connectivity alone and read
             # by every job (and the preview) of that connectivity, whoever stored it:
             # a new member of a prepared family finds it
-            return cache.has_arrays(multilevel.level_name(
-                recs[0].topology_id, multilevel.decimated_min_vertices(k)))
+            def stored(top: int) -> bool:
+                return cache.has_arrays(multilevel.level_name(
+                    recs[0].topology_id, multilevel.decimated_min_vertices(top)))
+
+            if stored(k):
+                return True
+            # a ready prototype set prepared its family's level for the paper's bands;
+            # where that stored no decimated level, the family is a detected
+            # subdivision, whose levels are its own coarser meshes: nothing to build
+            # for any band (a 1.56M line-up was charged an 18.7 s build it never ran)
+            n = recs[0].n_vertices
+            if not set_ready or n <= multilevel.MULTILEVEL_MIN_N:
+                return False  # (a family this small has no level: nothing is charged)
+            return not stored(multilevel.head_top(MixWeights(), n))
         return all(mine(r) and cache.has(r, k, lap, "voronoi") for r in recs)
 
     return cached

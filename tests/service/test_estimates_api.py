@@ -8,6 +8,7 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
+from jobs.catalog import add_mesh
 from jobs.estimates import FIXED_S, LONG_SECONDS, MIX_MEMBER_S
 from lineup.spectral import multilevel
 from lineup.spectral.basis import CODE_VERSION, basis_key, predict_seconds
@@ -87,3 +88,40 @@ def test_a_mix_of_stored_bases_is_costed_without_their_solves(idle_client: TestC
     with ctx.store.open_write(f"{cache.prefix}/meta/{name}-v{CODE_VERSION}.npz") as fh:
         fh.write(b"a stored level")
     assert cached("level", 100) and cached("style", 30) and not cached("style", 31)
+
+
+def test_a_ready_set_without_a_decimated_level_is_a_subdivision_family(
+        idle_client: TestClient) -> None:
+    """A line-up on a ready prototype set whose preparation stored no decimated level
+    (the family is a detected subdivision: its levels are its own coarser meshes) is not
+    charged a level build for any band; one whose preparation stored a level (a
+    decimated family) is charged for a level of another size until that one is stored."""
+    from jobs.store import PrototypeSetRecord
+    from lineup.spectral.weights import MixWeights
+
+    ctx = idle_client.app.state.ctx
+    # 40962 vertices: above multilevel.MULTILEVEL_MIN_N, a connectivity of its own
+    # (stored through the catalogue: the file is over the test API's upload limit)
+    recs = [add_mesh(ctx.jobs, ctx.store, "tenant-a", m, f"subdiv-{m.name}")[0]
+            for m in sphere_family(2, subdivisions=6, seed=11)]
+    ids = [r.id for r in recs]
+    ctx.jobs.put_prototype_set(PrototypeSetRecord(
+        name="subdiv", tenant="tenant-a", members={"p": ids[0]},
+        member_keys={"p": recs[0].key}, topology_id=recs[0].topology_id,
+        basis_status="queued"))
+    params = {"style_mesh": ids[1], "prototype_meshes": {"p": ids[0]},
+              "prototype_set": "subdiv"}
+    cached = stored_bases(ctx, "tenant-a", "lineup", params)
+    assert not cached("level", 100) and not cached("level", 900)  # not prepared yet
+    ctx.jobs.update_prototype_set("subdiv", "tenant-a",
+                                  lambda p: setattr(p, "basis_status", "ready"))
+    cached = stored_bases(ctx, "tenant-a", "lineup", params)
+    assert cached("level", 100) and cached("level", 900)  # a subdivision: none to build
+    # the preparation's own level stored: a decimated family, each size on its own
+    cache = BasisCache(ctx.store)
+    paper = multilevel.head_top(MixWeights(), recs[0].n_vertices)
+    name = multilevel.level_name(recs[0].topology_id, multilevel.decimated_min_vertices(paper))
+    with ctx.store.open_write(f"{cache.prefix}/meta/{name}-v{CODE_VERSION}.npz") as fh:
+        fh.write(b"a stored level")
+    big = 10 * multilevel.decimated_min_vertices(paper)  # a head needing a larger level
+    assert cached("level", paper) and not cached("level", big)
