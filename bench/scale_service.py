@@ -78,6 +78,12 @@ def _job(client: httpx.Client, path: str, body: dict) -> tuple[dict, float]:
     return _wait_job(client, job["id"]), time.perf_counter() - t0
 
 
+def _estimated(job: dict) -> str:
+    """The job's ``estimated_seconds`` (issue 20: estimates within 2x of the actual)."""
+    est = job.get("estimated_seconds")
+    return "no estimate" if est is None else f"estimated {est:.2f} s"
+
+
 def _find(tree: object, key: str) -> dict | None:
     """The first dict value under ``key`` anywhere in a JSON answer."""
     if isinstance(tree, dict):
@@ -199,9 +205,10 @@ def run_size(label: str, base: str, s: object, tmp: Path, previews: int,
             rows.append(("upload 6 meshes (PLY)", f"{time.perf_counter() - t0:.2f} s",
                          f"{sent / 2**20:.0f} MiB in all"))
             set_name = f"fam-{label.replace('.', '_')}-{uuid.uuid4().hex[:6]}"
-            _, dt = _job(client, "/v1/prototype-sets",
-                         {"name": set_name, "meshes": [ids[n] for n in family]})
-            rows.append(("prototype set (bases once)", f"{dt:.2f} s", "submit -> succeeded"))
+            pjob, dt = _job(client, "/v1/prototype-sets",
+                            {"name": set_name, "meshes": [ids[n] for n in family]})
+            rows.append(("prototype set (bases once)", f"{dt:.2f} s",
+                         f"submit -> succeeded; {_estimated(pjob)}"))
             for i in range(2 if lineup_only else 1):
                 body: dict = {"style": ids["rally"], "prototype_set": set_name}
                 if i:  # another job (no cached result), the same family and style
@@ -212,7 +219,7 @@ def run_size(label: str, base: str, s: object, tmp: Path, previews: int,
                                  if k in info)
                 rows.append((f"new style's line-up (5 members){' again' if i else ''}",
                              f"{dt:.2f} s", f"submit -> succeeded (load "
-                             f"{os.getloadavg()[0]:.1f}); {note}"))
+                             f"{os.getloadavg()[0]:.1f}); {_estimated(job)}; {note}"))
                 t0 = time.perf_counter()
                 glb = client.get(f"/v1/jobs/{job['id']}/result.glb")
                 glb.raise_for_status()

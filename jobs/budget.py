@@ -36,8 +36,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
-from jobs.estimates import filtered_modes, level_size, mix_level_size
-from lineup.spectral import multilevel
+from jobs.estimates import filtered_modes, level_size, mix_level_size, paper_head_top
 from lineup.spectral.basis import choose_solver, eigsh_bytes
 from lineup.spectral.weights import MixWeights
 
@@ -187,7 +186,7 @@ def memory_estimate(kind: str, params: dict[str, Any], n: int | None, *,
             "ask for fewer modes (k)")
     if kind == "prototype-set":
         k = int(params.get("k") or 100)
-        level = level_size(n, multilevel.head_top(MixWeights(), n))
+        level = level_size(n, paper_head_top(n))
         total = JOB_FIXED_BYTES + members * mesh_bytes(n) + basis_job_bytes(level, k) \
             + 8 * level * k * members
         return MemoryEstimate(int(total), f"{members} bases of {k} modes",

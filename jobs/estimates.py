@@ -112,6 +112,16 @@ def mix_level_size(n: int, params: dict[str, Any]) -> int:
     return level_size(n, multilevel.head_top(_weights(params), n))
 
 
+def paper_head_top(n: int) -> int | None:
+    """The modes the paper's bands' heads need on an ``n``-vertex family (a prototype
+    set's preparation level: :func:`level_size` of it); ``None`` for a family of at most
+    ``MULTILEVEL_MIN_N`` vertices, which has no level -- and whose spectrum may end
+    below the paper's bands (a 42-vertex family: the bands are the job's to clamp)."""
+    if n <= multilevel.MULTILEVEL_MIN_N:
+        return None
+    return multilevel.head_top(MixWeights(), n)
+
+
 def level_build_seconds(n: int, top: int | None, cached: Cached | None = None) -> float:
     """The decimated level's build in a job on ``n`` fine vertices whose bands' heads
     need ``top`` modes: 0 where it runs on the mesh itself or the level is stored."""
@@ -242,7 +252,7 @@ def estimate(kind: str, params: dict[str, Any], n: int | None, *,
         return Estimate(FIXED_S + level_s
                         + predict_seconds(n, k, params.get("eigensolver") or "auto"))
     if kind == "prototype-set":  # bases on the level of the paper's bands, as the job does
-        top = multilevel.head_top(MixWeights(), n)
+        top = paper_head_top(n)
         level_s, n = level_build_seconds(n, top), level_size(n, top)
         return Estimate(FIXED_S + level_s + members * predict_seconds(n, params.get("k") or 100))
     return None

@@ -14,11 +14,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from jobs.budget import MemoryEstimate, gib, memory_estimate
-from jobs.estimates import Cached, Estimate, estimate
+from jobs.estimates import Cached, Estimate, estimate, paper_head_top
 from jobs.store import BUILTIN_TENANT, MeshRecord
 from lineup.spectral import multilevel
 from lineup.spectral.cache import BasisCache
-from lineup.spectral.weights import MixWeights
 from service.api.deps import AppContext
 from service.core.problems import ApiProblem
 
@@ -116,10 +115,10 @@ def stored_bases(ctx: AppContext, tenant: str, kind: str, params: dict[str, Any]
             # where that stored no decimated level, the family is a detected
             # subdivision, whose levels are its own coarser meshes: nothing to build
             # for any band (a 1.56M line-up was charged an 18.7 s build it never ran)
-            n = recs[0].n_vertices
-            if not set_ready or n <= multilevel.MULTILEVEL_MIN_N:
+            top = paper_head_top(recs[0].n_vertices)
+            if not set_ready or top is None:
                 return False  # (a family this small has no level: nothing is charged)
-            return not stored(multilevel.head_top(MixWeights(), n))
+            return not stored(top)
         return all(mine(r) and cache.has(r, k, lap, "voronoi") for r in recs)
 
     return cached
