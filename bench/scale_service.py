@@ -75,7 +75,12 @@ def _job(client: httpx.Client, path: str, body: dict) -> tuple[dict, float]:
         raise SystemExit(f"POST {path}: {r.status_code} {r.text[:500]}")
     payload = r.json()
     job = payload.get("job", payload)
-    return _wait_job(client, job["id"]), time.perf_counter() - t0
+    done = _wait_job(client, job["id"])
+    # the estimate is in the 202 answer (a finished job's view no longer carries it)
+    done.setdefault("estimated_seconds", job.get("estimated_seconds"))
+    if done.get("estimated_seconds") is None:
+        done["estimated_seconds"] = job.get("estimated_seconds")
+    return done, time.perf_counter() - t0
 
 
 def _estimated(job: dict) -> str:

@@ -38,9 +38,14 @@ LONG_SECONDS = 30.0
 MIX_MEMBER_S = 0.03
 NEURAL_STEP_S = 0.033
 FIXED_S = 0.02  # loading inputs, writing results
-#: one fine member's prolongation, GLB and member files: 5 members of 1.56M vertices
-#: took 6.7 s + 21 s of GLB (bench/scale.py, load 7-8), 3.6e-6 s per vertex
-MEMBER_S_PER_VERTEX = 3.6e-6
+#: one fine member's prolongation, GLB and member files, per vertex: re-measured
+#: 2026-12-24 at load 1.6-2.1 through the service (bench/scale_service.py --sizes 1.6M
+#: --lineup-only, after the GLB writer's column-wise bounds and shared indices): five
+#: 1.56M-vertex members' line-up GLB 1.17-1.66 s, member GLBs 0.34-0.59 s, their
+#: prolongation ~0.3 s and reads ~0.5 s, 0.47-0.6 s a member, 3.0-3.9e-7 s per vertex.
+#: (3.6e-6 before: 6.7 s + 21 s of GLB at load 7-8 with the older writer, which
+#: estimated that line-up at 28.6 s against 3.2-3.7 s.)
+MEMBER_S_PER_VERTEX = 3.5e-7
 #: the fast route's filters (Chebyshev / rational, lineup.spectral.filters: sparse LU
 #: solves on the mix's mesh) for a style band past FAST_EXACT_MAX_K: 0.21-0.23 s of a
 #: mix of the 6082-vertex car with the paper's bands [100, 3000), 0.37 s of the default
@@ -248,12 +253,12 @@ def estimate(kind: str, params: dict[str, Any], n: int | None, *,
         level_s = 0.0
         if params.get("level", "auto") == "auto":
             top = params.get("band_top") or k
-            level_s, n = level_build_seconds(n, top), level_size(n, top)
+            level_s, n = level_build_seconds(n, top, cached), level_size(n, top)
         return Estimate(FIXED_S + level_s
                         + predict_seconds(n, k, params.get("eigensolver") or "auto"))
     if kind == "prototype-set":  # bases on the level of the paper's bands, as the job does
         top = paper_head_top(n)
-        level_s, n = level_build_seconds(n, top), level_size(n, top)
+        level_s, n = level_build_seconds(n, top, cached), level_size(n, top)
         return Estimate(FIXED_S + level_s + members * predict_seconds(n, params.get("k") or 100))
     return None
 

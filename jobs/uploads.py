@@ -121,13 +121,25 @@ def prepare_mesh(
         name=name or mesh.name or "mesh", key=mesh_key(mesh.geometry_hash),
         geometry_hash=mesh.geometry_hash, topology_id=mesh.topology_id,
         n_vertices=mesh.n_vertices, n_faces=mesh.n_faces,
-        report=dataclasses.asdict(report(mesh)), fitted_from=fitted_from,
+        report=_report(mesh), fitted_from=fitted_from,
         fit_report=fit_report, cad_report=mesh.metadata.get("cad"), repair=repair,
     )
     fits = budget is None or budget.refusal(mesh.n_vertices, mesh.n_faces) is None
     if fits:
         put_mesh(store if isinstance(store, ArtifactStore) else open_store(store), mesh)
     return PreparedMesh(rec, fits)
+
+
+def _report(mesh: Mesh) -> dict[str, Any]:
+    """The record's ``report``: :func:`lineup.meshio.report`'s fields, and the vertex
+    counts of the subdivision levels the face layout shows (``subdivision_vertices``:
+    read by the estimates, jobs.estimates' level build, before any job has run)."""
+    from lineup.spectral.multilevel import MULTILEVEL_MIN_N, subdivision_layout  # lazy
+
+    out = dataclasses.asdict(report(mesh))
+    if mesh.n_vertices > MULTILEVEL_MIN_N:
+        out["subdivision_vertices"] = subdivision_layout(mesh.faces)
+    return out
 
 
 def _repair_report(mesh: Mesh) -> dict[str, Any] | None:

@@ -364,6 +364,33 @@ def coarsen(mesh: Mesh) -> Level | None:
     return Level(coarse, prolongation(edges, n), 1)
 
 
+def subdivision_layout(faces: np.ndarray, max_levels: int = 8) -> list[int]:
+    """Vertex counts of the coarser meshes :func:`coarsen` would undo, finest first,
+    read off the face layout alone: each group of four faces in ``(a, ab, ca), (ab, b,
+    bc), (ca, bc, c), (ab, bc, ca)`` order with the midpoints numbered after the
+    corners. Without :func:`coarsen`'s edge check (one ``np.unique`` of the edges per
+    level, ~1 s at 1.56M vertices) it is a few integer comparisons per face (~30 ms
+    at 3.1M faces), cheap enough for every upload: what an estimate needs to know
+    before any job has run -- whether a large family has a subdivision level of its
+    own (nothing to decimate) -- and a necessary condition of :func:`coarse_level`."""
+    F = np.asarray(faces, dtype=np.int64)
+    out: list[int] = []
+    while F.shape[0] and F.shape[0] % 4 == 0 and len(out) < max_levels:
+        g = F.reshape(-1, 4, 3)
+        ab, ca, bc = g[:, 0, 1], g[:, 0, 2], g[:, 1, 2]
+        ok = ((g[:, 1, 0] == ab) & (g[:, 2, 0] == ca) & (g[:, 2, 1] == bc)
+              & (g[:, 3, 0] == ab) & (g[:, 3, 1] == bc) & (g[:, 3, 2] == ca))
+        if not ok.all():
+            break
+        coarse = np.stack([g[:, 0, 0], g[:, 1, 1], g[:, 2, 2]], axis=1)
+        n = int(coarse.max()) + 1
+        if min(int(ab.min()), int(bc.min()), int(ca.min())) < n:
+            break
+        out.append(n)
+        F = coarse
+    return out
+
+
 #: Detected hierarchies kept per process, by the fine mesh's topology id: every level
 #: found, with its composed prolongation (the coarse positions are the first such
 #: mesh's; every user restricts its own mesh). Detection reads every face (~1 s at

@@ -84,6 +84,11 @@ def stored_bases(ctx: AppContext, tenant: str, kind: str, params: dict[str, Any]
     elif kind == "lineup":
         roles = {"style": [params.get("style_mesh")],
                  "prototypes": list((params.get("prototype_meshes") or {}).values())}
+    elif kind == "basis":  # its level only
+        roles = {"prototypes": [params.get("mesh_id")]}
+    elif kind == "prototype-set":  # its level only; the record is stored before the job
+        own = ctx.jobs.get_prototype_set(params.get("set") or "", tenant, builtin=False)
+        roles = {"prototypes": list(own.members.values()) if own else []}
     else:
         return None
     lap = "combinatorial" if params.get("method") == "spectral-combinatorial" else "cotangent"
@@ -110,6 +115,14 @@ def stored_bases(ctx: AppContext, tenant: str, kind: str, params: dict[str, Any]
                     recs[0].topology_id, multilevel.decimated_min_vertices(top)))
 
             if stored(k):
+                return True
+            # the face layout read at upload (jobs.uploads: subdivision_vertices) shows
+            # a subdivision level of the size this band's head needs: no decimation
+            # (level_for_top takes the coarsest detected level of at least
+            # COARSE_MIN_MODES_RATIO x top vertices, if it is small enough)
+            sub = [c for c in recs[0].report.get("subdivision_vertices") or ()
+                   if c >= multilevel.COARSE_MIN_MODES_RATIO * k]
+            if sub and sub[-1] <= multilevel.MULTILEVEL_MIN_N:
                 return True
             # a ready prototype set prepared its family's level for the paper's bands;
             # where that stored no decimated level, the family is a detected

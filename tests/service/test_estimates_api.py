@@ -96,13 +96,19 @@ def test_a_ready_set_without_a_decimated_level_is_a_subdivision_family(
     (the family is a detected subdivision: its levels are its own coarser meshes) is not
     charged a level build for any band; one whose preparation stored a level (a
     decimated family) is charged for a level of another size until that one is stored."""
+    import numpy as np
+
     from jobs.store import PrototypeSetRecord
+    from lineup.mesh import Mesh
     from lineup.spectral.weights import MixWeights
 
     ctx = idle_client.app.state.ctx
-    # 40962 vertices: above multilevel.MULTILEVEL_MIN_N, a connectivity of its own
-    # (stored through the catalogue: the file is over the test API's upload limit)
-    recs = [add_mesh(ctx.jobs, ctx.store, "tenant-a", m, f"subdiv-{m.name}")[0]
+    # 40962 vertices: above multilevel.MULTILEVEL_MIN_N, a connectivity of its own, its
+    # faces shuffled so that no subdivision layout shows at upload (the test below);
+    # stored through the catalogue: the file is over the test API's upload limit
+    perm = np.random.default_rng(5).permutation(81920)
+    recs = [add_mesh(ctx.jobs, ctx.store, "tenant-a", Mesh(m.vertices, m.faces[perm],
+                                                           m.name), f"subdiv-{m.name}")[0]
             for m in sphere_family(2, subdivisions=6, seed=11)]
     ids = [r.id for r in recs]
     ctx.jobs.put_prototype_set(PrototypeSetRecord(
@@ -125,3 +131,49 @@ def test_a_ready_set_without_a_decimated_level_is_a_subdivision_family(
         fh.write(b"a stored level")
     big = 10 * multilevel.decimated_min_vertices(paper)  # a head needing a larger level
     assert cached("level", paper) and not cached("level", big)
+
+
+def test_a_subdivision_family_is_charged_no_level_build(idle_client: TestClient) -> None:
+    """The face layout read at upload (``report.subdivision_vertices``) tells the
+    estimate, before any job has run, that a large family has a subdivision level of
+    its own: its prototype set and its line-ups are charged no decimation, which the
+    same family with its faces in another order (no layout: a decimated level) is."""
+    import numpy as np
+
+    from jobs.estimates import LEVEL_S_PER_VERTEX
+    from jobs.store import PrototypeSetRecord
+    from lineup.mesh import Mesh
+
+    ctx = idle_client.app.state.ctx
+    fams = {}
+    for label in ("nested", "shuffled"):
+        meshes = []
+        for m in sphere_family(2, subdivisions=2, seed=21):  # 162 vertices
+            fine = m
+            for _ in range(4):  # 40962 vertices: above MULTILEVEL_MIN_N
+                fine = multilevel.subdivide(fine)
+            if label == "shuffled":
+                perm = np.random.default_rng(3).permutation(fine.n_faces)
+                fine = Mesh(fine.vertices, fine.faces[perm], fine.name)
+            meshes.append(fine)
+        recs = [add_mesh(ctx.jobs, ctx.store, "tenant-a", m, f"{label}-{m.name}")[0]
+                for m in meshes]
+        name = f"fam-{label}"
+        ctx.jobs.put_prototype_set(PrototypeSetRecord(
+            name=name, tenant="tenant-a", members={r.name: r.id for r in recs},
+            member_keys={r.name: r.key for r in recs}, topology_id=recs[0].topology_id))
+        fams[label] = (recs, name)
+    nested, shuffled = fams["nested"][0], fams["shuffled"][0]
+    # (trimesh's icosphere is itself a subdivision of the icosahedron, in that layout)
+    assert nested[0].report["subdivision_vertices"] == [10242, 2562, 642, 162, 42, 12]
+    assert shuffled[0].report["subdivision_vertices"] == []
+    n = nested[0].n_vertices
+    est = {label: estimates(ctx, "tenant-a", "prototype-set",
+                            {"set": name, "owner": "tenant-a", "k": None}, {})[0]
+           for label, (_, name) in fams.items()}
+    assert est["shuffled"].seconds - est["nested"].seconds == pytest.approx(
+        LEVEL_S_PER_VERTEX * n)
+    for recs, _ in fams.values():  # a line-up on the family, no set named
+        params = {"style_mesh": recs[1].id, "prototype_meshes": {"p": recs[0].id}}
+        cached = stored_bases(ctx, "tenant-a", "lineup", params)
+        assert cached("level", 100) == (recs is nested)

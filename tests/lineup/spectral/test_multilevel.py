@@ -437,3 +437,23 @@ def test_band_to_top_on_a_decimated_level_against_the_exact_fine_answer(
     # the mix moved the content by much more than that: the deviation is not the answer
     moved = np.linalg.norm(exact - content.vertices, axis=1) / content.diagonal
     assert np.median(d) < 0.5 * np.median(moved)
+
+
+def test_subdivision_layout_is_what_the_hierarchy_detects() -> None:
+    """ml.subdivision_layout (the face layout only, read at upload) gives the
+    vertex counts of every level coarsen() undoes, and nothing for a mesh whose faces
+    are not in subdivide()'s layout (the same faces in another order, a plain mesh)."""
+    from lineup import cars
+
+    base = cars.car("sedan")
+    fine = base
+    for _ in range(2):
+        fine = ml.subdivide(fine)
+    detected = [lvl.coarse.n_vertices for lvl in ml._hierarchy(fine)]
+    assert ml.subdivision_layout(fine.faces) == detected
+    # each level: n + edges of the one below (V - E + F = 2 for the closed genus-0 car)
+    n0, f0 = base.n_vertices, base.n_faces
+    assert detected == [n0 + 3 * f0 // 2, n0]
+    shuffled = fine.faces[np.random.default_rng(1).permutation(fine.n_faces)]
+    assert ml.subdivision_layout(shuffled) == []
+    assert ml.subdivision_layout(base.faces) == []
