@@ -46,6 +46,11 @@ FIXED_S = 0.02  # loading inputs, writing results
 #: (3.6e-6 before: 6.7 s + 21 s of GLB at load 7-8 with the older writer, which
 #: estimated that line-up at 28.6 s against 3.2-3.7 s.)
 MEMBER_S_PER_VERTEX = 3.5e-7
+#: a prototype set's work besides its bases, per fine vertex: reading the members and
+#: finding (or restricting to) the family's level -- 1.31 s of the 2.83 s that the
+#: 1.56M subdivided family's set took at load 0.8 (bench/scale_service.py, same run as
+#: above; its bases on the 6082-vertex level 1.5 s), 8.4e-7 s per vertex
+SET_S_PER_VERTEX = 8e-7
 #: the fast route's filters (Chebyshev / rational, lineup.spectral.filters: sparse LU
 #: solves on the mix's mesh) for a style band past FAST_EXACT_MAX_K: 0.21-0.23 s of a
 #: mix of the 6082-vertex car with the paper's bands [100, 3000), 0.37 s of the default
@@ -257,9 +262,10 @@ def estimate(kind: str, params: dict[str, Any], n: int | None, *,
         return Estimate(FIXED_S + level_s
                         + predict_seconds(n, k, params.get("eigensolver") or "auto"))
     if kind == "prototype-set":  # bases on the level of the paper's bands, as the job does
-        top = paper_head_top(n)
+        top, fine_n = paper_head_top(n), n
         level_s, n = level_build_seconds(n, top, cached), level_size(n, top)
-        return Estimate(FIXED_S + level_s + members * predict_seconds(n, params.get("k") or 100))
+        return Estimate(FIXED_S + level_s + SET_S_PER_VERTEX * fine_n
+                        + members * predict_seconds(n, params.get("k") or 100))
     return None
 
 
