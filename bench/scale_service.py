@@ -21,7 +21,9 @@ cars midpoint-subdivided 2, 3 and 4 times (97k, 389k, 1.56M vertices):
 
 Peak RSS is ``VmHWM`` of the worker's processes (main + pool child) and of the API.
 Baseline in the same run: ``GET /healthz`` (the HTTP stack itself) and the library
-call of the same line-up in this process (what the service adds to it). Prints one
+call of the same line-up in this process (what the service adds to it), and the same
+line-up as a file by the ``lineup lineup`` CLI in a fresh process (the library user's
+whole path: reading the meshes, the line-up on a prepared cache, the GLB). Prints one
 table per size.
 
 ``--lineup-only`` stops after the download (no preview basis, no previews) and runs
@@ -263,7 +265,39 @@ def run_size(label: str, base: str, s: object, tmp: Path, previews: int,
     lib = time.perf_counter() - t0
     rows.append(("baseline: the same line-up, library, in process", f"{lib:.2f} s",
                  "prepared prototypes, fresh style"))
+    rows.append(_cli_baseline(family, style, tmp / f"cli-{label}"))
     return rows
+
+
+def _cli_baseline(family: dict, style: object, work: Path) -> tuple:
+    """The same line-up as a library user gets it as a file: ``lineup lineup STYLE
+    PROTOS -o out.glb`` in a fresh process (reading the six PLY files, the line-up on
+    the prototypes' cached bases, the GLB), after one run with another style has
+    prepared the cache."""
+    from lineup import cars
+    from lineup.meshio import export_mesh
+    from lineup.spectral import multilevel
+
+    work.mkdir(parents=True, exist_ok=True)
+    protos = []
+    for name, mesh in family.items():
+        protos.append(str(work / f"{name}.ply"))
+        Path(protos[-1]).write_bytes(export_mesh(mesh, "ply"))
+    other = cars.car("gt")
+    while other.n_vertices < style.n_vertices:  # type: ignore[attr-defined]
+        other = multilevel.subdivide(other, name="gt")
+    (work / "gt.ply").write_bytes(export_mesh(other, "ply"))
+    (work / "style.ply").write_bytes(export_mesh(style, "ply"))  # type: ignore[arg-type]
+    exe = Path(sys.executable).with_name("lineup")
+    cmd = [str(exe), "lineup", "STYLE", *protos, "-o", str(work / "out.glb"),
+           "--cache", str(work / "cache"), "-q"]
+    subprocess.run([*cmd[:2], str(work / "gt.ply"), *cmd[3:]], check=True)
+    t0 = time.perf_counter()
+    subprocess.run([*cmd[:2], str(work / "style.ply"), *cmd[3:]], check=True)
+    dt = time.perf_counter() - t0
+    return ("baseline: the same line-up, `lineup lineup` CLI, fresh process", f"{dt:.2f} s",
+            f"reads the 6 PLYs, prepared cache, writes the GLB "
+            f"({(work / 'out.glb').stat().st_size / 2**20:.0f} MiB)")
 
 
 class _LineupOnly(Exception):  # noqa: N818 - control flow of --lineup-only, not an error
