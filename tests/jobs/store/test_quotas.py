@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from jobs.store import JobRecord, JobStore
+from jobs.store import JobRecord, JobStatus, JobStore
 
 pytestmark = pytest.mark.integration
 
@@ -38,7 +38,7 @@ def test_a_running_job_is_charged_what_it_has_taken_once_past_its_estimate(
     early = jobs.create(JobRecord(tenant=tenant, kind="sleep", estimate_s=50.0))
     for rec, ago in ((late, 100.0), (early, 10.0)):
         def run(r: JobRecord, ago: float = ago) -> None:
-            r.status = "running"
+            r.status = JobStatus.running
             r.started_at = utcnow() - timedelta(seconds=ago)
 
         jobs.update(rec.id, run)
