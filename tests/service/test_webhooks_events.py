@@ -129,8 +129,10 @@ def test_a_job_notifies_its_webhook_and_callback_and_streams_events(
     job = r.json()
     assert job["callback_url"] == receiver.url + "/callback"
     assert job["callback_secret"].startswith("whsec_")
-    assert job["estimated_seconds"] > 0 and job["status"] == "queued"
-    assert job["queue_position"] == 0
+    assert job["estimated_seconds"] > 0
+    # the session's worker may have claimed it already when the 202 is written
+    assert job["status"] == "running" or (job["status"] == "queued"
+                                          and job["queue_position"] == 0), job
     events = _events(client, job["id"])  # follows the job until it ends
     (hooked,) = receiver.wait_for("/hook", timeout=30)
     (called,) = receiver.wait_for("/callback", timeout=30)
