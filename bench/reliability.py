@@ -344,6 +344,11 @@ def run(n_jobs: int, kills: int, redis_kills: int, n_workers: int, job_seconds: 
             "succeeded": status.count("succeeded"), "failed": status.count("failed"),
             "stuck": sum(s not in ("succeeded", "failed", "canceled") for s in status),
             "missing": status.count("missing"),
+            # what a stuck job was doing when the deadline passed (for the diagnosis)
+            "stuck_jobs": [{"id": r.id, "status": r.status.value, "attempts": r.attempts,
+                            "stage": r.stage, "worker": r.worker,
+                            "updated_at": str(r.updated_at)}
+                           for r in recs if r and r.status not in TERMINAL],
             "redelivery_s": sorted(round(x, 2) for x in redeliveries),
             "not_redelivered": undelivered,
             "duplicate_completions": dup,
