@@ -36,8 +36,10 @@ import logging
 import os
 import signal
 import socket
+import tempfile
 import threading
 import time
+from pathlib import Path
 from typing import Literal
 
 from redis.exceptions import RedisError
@@ -81,6 +83,22 @@ def holder_is_dead(lease: str) -> bool:
     if host != socket.gethostname() or not pid.isdigit():
         return False
     return _process_state(int(pid)) == "dead"
+
+
+def running_marker(main_pid: int, child_pid: int) -> Path:
+    """The local file in which a pool child says which job it runs (its main process's
+    lease keeper reads it). Local, not in Redis: a kill -9 of Redis loses the last
+    second of writes, and with it the child's "done" (the keeper's set, the lease's
+    release), so the keeper renewed the lease of a job its live child no longer ran --
+    "running" for ever; the file is the child's word that survives it."""
+    return Path(tempfile.gettempdir()) / "lineup-running" / f"{main_pid}-{child_pid}"
+
+
+def _marked_job(main_pid: int, child_pid: int) -> str | None:
+    try:
+        return running_marker(main_pid, child_pid).read_text().strip() or None
+    except OSError:
+        return None
 
 
 def claim(jobs: JobStore, job_id: str, worker: str, lease_seconds: float) -> Claim:
@@ -129,6 +147,10 @@ class JobWatch:
 
     def __enter__(self) -> JobWatch:
         if self.killable:  # a pool child: its worker's main process keeps the lease too
+            with contextlib.suppress(OSError):
+                marker = running_marker(os.getppid(), os.getpid())
+                marker.parent.mkdir(parents=True, exist_ok=True)
+                marker.write_text(self.job_id)
             with contextlib.suppress(RedisError):
                 self.jobs.keep_job(socket.gethostname(), os.getppid(), self.job_id)
         self._thread.start()
@@ -143,8 +165,23 @@ class JobWatch:
         # lease stays until its TTL, so whoever stops the worker can hand the job back
         # uncharged (requeue_abandoned) before the reaper sees it
         if self.killable:
-            with contextlib.suppress(RedisError):
-                self.jobs.unkeep_job(socket.gethostname(), os.getppid(), self.job_id)
+            with contextlib.suppress(OSError):
+                running_marker(os.getppid(), os.getpid()).unlink()
+            # Retried through a Redis outage: the keeper renews the lease of every kept
+            # job whose holder process lives, and a pool process lives on after its
+            # task. A job that ended while Redis was down (its last writes lost) stayed
+            # kept, so its lease was renewed for ever and the reaper never re-queued it:
+            # "running" for good (bench/reliability.py, ~1 run in 10 with a kill -9 of
+            # Redis). Once it is unkept, the lease expires and the reaper re-queues it.
+            deadline = time.monotonic() + 2 * self.s.lease_seconds
+            while True:
+                try:
+                    self.jobs.unkeep_job(socket.gethostname(), os.getppid(), self.job_id)
+                    break
+                except RedisError:
+                    if time.monotonic() >= deadline:
+                        break
+                    time.sleep(0.5)
 
     def _loop(self) -> None:
         renew_every = self.s.lease_seconds / 3
@@ -213,6 +250,12 @@ class LeaseKeeper(Periodic):
                 continue  # finished (the child removes it) or already lost
             pid_s = lease_holder_name(lease).rpartition(":")[2]
             if not pid_s.isdigit() or _process_state(int(pid_s)) != "alive":
+                self.jobs.unkeep_job(self.host, self.pid, job_id)
+                continue
+            if _marked_job(self.pid, int(pid_s)) != job_id:
+                # the live child runs another job or none (running_marker): its "done"
+                # was lost with Redis's last second; the lease expires, the reaper
+                # re-queues the job
                 self.jobs.unkeep_job(self.host, self.pid, job_id)
                 continue
             self.jobs.renew_lease(job_id, lease, self.s.lease_seconds, retake=False)

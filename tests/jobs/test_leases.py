@@ -106,11 +106,21 @@ def test_the_keeper_renews_live_children_and_forgets_dead_ones(
     leases.claim(jobs, gone.id, f"{host}:{_dead_pid()}", lease_seconds=30)
     for rec in (alive, gone):
         jobs.keep_job(host, keeper.pid, rec.id)
+    # what the live child's JobWatch writes: the job it runs
+    marker = leases.running_marker(keeper.pid, live_pid)
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    marker.write_text(alive.id)
     try:
         keeper.tick()
         assert jobs.kept_jobs(host, keeper.pid) == [alive.id]
         assert jobs.r.pttl(jobs.keys.lease(alive.id)) > 1000  # renewed to lease_seconds
         assert jobs.lease_of(alive.id) == a.lease
+        # the live child now runs another job (its "done" lost with Redis's last
+        # second): the keeper lets this lease go, and the reaper will re-queue the job
+        marker.write_text("j_another")
+        keeper.tick()
+        assert jobs.kept_jobs(host, keeper.pid) == []
     finally:
+        marker.unlink(missing_ok=True)
         for rec in (alive, gone):
             jobs.unkeep_job(host, keeper.pid, rec.id)
