@@ -36,7 +36,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -46,16 +45,9 @@ sys.path.insert(0, str(REPO))
 SIZES = {"25k": 1, "100k": 2, "400k": 3}
 
 
-def _parse_size(text: str) -> int:
-    t = text.strip().lower()
-    mult = {"k": 1_000, "m": 1_000_000}.get(t[-1:], 1)
-    return int(float(t[:-1] if mult > 1 else t) * mult)
-
-
-def _timed(fn: Callable[[], Any]) -> tuple[float, Any]:
-    t0 = time.perf_counter()
-    out = fn()
-    return time.perf_counter() - t0, out
+# the size parser and the timer of bench/scale.py (this script's sibling)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from scale import _parse_size, _timed  # noqa: E402
 
 
 def _family(level: int) -> tuple[dict, Any]:
