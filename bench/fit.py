@@ -40,7 +40,9 @@ deformed car's own vertices) with the shape descriptors that put them outside th
 prior's range, and built-in cars less their tyre and rim faces (the template's part
 labels) with the error measured on the body vertices, the wheel vertices' error
 apart, and how many body vertices landed on the true wheels / wheel vertices on the
-true body.
+true body. Every row of ``ours`` says how many template vertices the fit placed by
+extension (``extended``, the report's ``extended_vertices``: no input near them;
+printed where it is not 0).
 
 ``--large`` adds the timing/memory case: A subdivided twice (~98k vertices, ~197k
 faces) fitted in a fresh process, with its peak resident memory. ``--no-cage`` runs
@@ -323,7 +325,8 @@ def evaluate(
                 "flipped": inverted(X),
                 # the fit report's own counts (against the prior: untangle's guarantee)
                 **({"report_flipped": ours.report.flipped_faces,
-                    "report_degenerate": ours.report.degenerate_faces}
+                    "report_degenerate": ours.report.degenerate_faces,
+                    "extended": ours.report.extended_vertices}
                    if method == "ours" else {}),
                 "collapsed": int((a < 0.05 * a_true).sum()),
                 "seconds": secs,
@@ -375,6 +378,8 @@ def outer_columns(case: synthetic.Case, interior: dict) -> dict:
 def _row(r: dict) -> str:
     extra = (f" {100 * r['interior_set_aside']:5.1f} | {100 * r['outer_kept']:5.1f} |"
              if "interior_set_aside" in r else "  - | - |")
+    if r.get("extended"):
+        extra += f" extended: {r['extended']} |"
     if "wheel_vertices" in r:
         extra += (f" wheels: {r['body_to_wheel']} body->wheel, {r['wheel_to_body']} of "
                   f"{r['wheel_vertices']} wheel->body, wheel error "

@@ -77,6 +77,10 @@ def run_fit(style: Mesh, template: Mesh, prototypes: list[Mesh], params: dict[st
         print(f"{style.name}: {result.report.repair['summary']}", file=sys.stderr)
     if not quiet and result.report.interior.get("interior_faces"):
         print(f"{style.name}: {result.report.interior['summary']}", file=sys.stderr)
+    if not quiet and result.report.extended_vertices:
+        print(f"{style.name}: {result.report.extended_vertices} template vertices had no "
+              "input near them (a missing part?): placed by extending their surroundings'"
+              " deformation", file=sys.stderr)
     return result
 
 

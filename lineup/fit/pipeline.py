@@ -18,6 +18,9 @@ Stages (each its own module; ``progress(fraction, stage)`` moves through them):
    ``lines``     where the cage's corners were read off the input, every vertex
                  moved along its line of the cage onto the input
                  (:func:`.cage.along_lines`), guarded and projected again;
+   ``extend``    the vertices the input does not support (a car without wheels) moved
+                 by a smooth spatial extension of their surroundings' displacement
+                 (:mod:`.extend`); nothing moves where every vertex is supported;
 5. ``report``    the quality report and the verdict (:mod:`.quality`).
 
 The result has the template's faces and vertex count exactly (the vertex order *is*
@@ -43,6 +46,7 @@ from ..progress import Progress
 from ..surface import surface_of
 from . import frame, landmarks
 from .cage import CageModel, VertexLines, along_lines, fit_cage, support_points
+from .extend import extend, unsupported
 from .frame import Axis, Similarity, Unit
 from .materials import input_materials
 from .morph import MorphableModel, fit_morph, fit_nearest_member
@@ -75,7 +79,7 @@ CAGE_LINES = True
 OUTER_METHOD: OuterMethod = "visibility"
 
 #: Changes whenever the same input gives another fit (part of the cache key).
-ALGORITHM = 5
+ALGORITHM = 6
 
 
 class FitParams(BaseModel):
@@ -217,9 +221,18 @@ def fit_mesh(
                                 prior)
         clock.lap("lines")
 
+    # 4c. what the input does not support (no wheels to land on) follows the smooth
+    # deformation of its surroundings instead of the pull towards the hole's rim
+    # (offroad without wheels: wheel vertices' error 1.39 -> 0.42 %, docs/fit.md)
+    stage(0.88, "extend")
+    placed = unsupported(Y, template.faces, full, None if user is None else user[0])
+    Y = extend(Y, prior, template.faces, placed)
+    clock.lap("extend")
+
     # 5. report
     stage(0.9, "report")
     report = fit_report(mesh, template, src, fr, pr, Y, prior, surf, full, moved, clock)
+    report.extended_vertices = int(placed.sum())
     stage(1.0, "done")
     if p.check_quality:
         raise_if_bad(report)

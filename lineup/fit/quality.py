@@ -79,6 +79,9 @@ class FitReport:
     #: which input material each region came from (:mod:`lineup.fit.materials`): per
     #: material the fitted faces and area share, per template part its dominant one
     input_materials: dict[str, Any] = field(default_factory=dict)
+    #: template vertices with no input near them (a car without its wheels), placed
+    #: by the smooth extension of their surroundings' displacement (:mod:`lineup.fit.extend`)
+    extended_vertices: int = 0
     passed: bool = True
     reasons: list[str] = field(default_factory=list)
 

@@ -48,6 +48,12 @@ export function reportRows(r, params = null) {
   if (r.interior && r.interior.summary) {
     rows.push(['interior', 'Interior set aside', interiorText(r.interior)]);
   }
+  // template vertices with no input near them (a car without its wheels), placed by
+  // the smooth extension of their surroundings (lineup.fit.extend)
+  if (r.extended_vertices) {
+    rows.push(['extended_vertices', 'Placed by extension',
+      `${r.extended_vertices} of ${r.template_vertices} vertices (no input near them)`]);
+  }
   return rows;
 }
 

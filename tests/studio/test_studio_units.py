@@ -92,6 +92,7 @@ def _report() -> dict:
                   "faces": 13120, "interior_faces": 960, "interior_area_fraction": 0.0612,
                   "bodies": [{"body": "shell", "faces": 12160, "interior_faces": 0},
                              {"body": "engine", "faces": 960, "interior_faces": 960}]},
+        extended_vertices=363,
         passed=False,
         reasons=["prior_chamfer 0.0247 of the diagonal exceeds 0.0120"],
     ).to_dict()
@@ -294,6 +295,7 @@ def test_report_rows(out: dict) -> None:
     assert rows["seconds"] == f"{r['seconds']['total']:.1f} s"
     assert rows["repair"] == r["repair"]["summary"]
     assert rows["interior"] == "960 of 13120 faces (6.1 % of the area); from engine 960/960"
+    assert rows["extended_vertices"] == "363 of 6082 vertices (no input near them)"
 
 
 def _api_landmarks(text: str) -> tuple[bool, dict | None]:
