@@ -31,7 +31,8 @@ which the side conditions make the unique solution. A wheel follows its arch: a
 bigger arch gives a bigger wheel. Sources within :data:`BAND_RINGS` rings of the
 unsupported vertices are left out (they keep their place: their displacement carries
 the pull towards the hole's rim) and only those within :data:`REACH` of the diagonal
-beyond that band are used (the surroundings; also what keeps the dense solve small). The result is
+beyond that band are used (the surroundings; also what keeps the dense solve small: at most
+:data:`MAX_SOURCES`). The result is
 blended back where triangles go bad (:func:`.project.untangle`, against the prior),
 so the guarantee of no flipped or degenerate triangle holds.
 
@@ -59,6 +60,10 @@ GROW_RINGS = 1
 BAND_RINGS = 3
 #: Sources are the vertices within this fraction of the diagonal beyond the band.
 REACH = 0.1
+#: At most this many sources (a fixed random subset beyond): the spline's solve is
+#: dense, ``O(m^3)`` time and ``O(m^2)`` memory (72 MB here); any subset of an affine
+#: displacement is affine, so the exactness holds. The bench's cars use 1.2-1.4k.
+MAX_SOURCES = 3000
 
 
 def rings(F: np.ndarray, n: int) -> sp.csr_matrix:
@@ -103,6 +108,11 @@ def extend(Y: np.ndarray, prior: np.ndarray, F: np.ndarray,
     source = ~band & np.isfinite(near)
     if source.sum() < 4:
         return Y
+    if source.sum() > MAX_SOURCES:  # a large template or a large missing part
+        keep = np.random.default_rng(0).choice(np.flatnonzero(source), MAX_SOURCES,
+                                               replace=False)
+        source = np.zeros_like(source)
+        source[keep] = True
     try:
         f = RBFInterpolator(prior[source], (Y - prior)[source], kernel="linear", degree=1)
     except np.linalg.LinAlgError:  # sources on one plane: no affine map to reproduce

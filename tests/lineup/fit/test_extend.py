@@ -13,6 +13,7 @@ import numpy as np
 import trimesh
 
 from lineup import cars
+from lineup.fit import extend as extend_module
 from lineup.fit import fit_mesh, synthetic
 from lineup.fit.extend import UNSUPPORTED, extend, rings, unsupported
 from lineup.fit.project import bad_faces
@@ -52,6 +53,17 @@ def test_a_detached_part_follows_the_affine_map_of_its_surroundings() -> None:
     np.testing.assert_allclose(Z[wheel], _affine(prior[wheel]), rtol=0, atol=1e-9)
     np.testing.assert_array_equal(Z[~wheel], Y[~wheel])  # the supported stay put
     assert not bad_faces(Z, prior, F).any()
+
+
+def test_a_subset_of_the_sources_keeps_the_answer_exact(monkeypatch) -> None:  # noqa: ANN001
+    # any subset of an affine displacement is affine: the cap on the sources (the dense
+    # solve's size) leaves the known answer
+    monkeypatch.setattr(extend_module, "MAX_SOURCES", 20)
+    prior, F, wheel = _body_and_wheel()
+    Y = prior.copy()
+    Y[~wheel] = _affine(prior[~wheel])
+    Z = extend(Y, prior, F, wheel)
+    np.testing.assert_allclose(Z[wheel], _affine(prior[wheel]), rtol=0, atol=1e-9)
 
 
 def test_a_patch_over_a_hole_follows_the_affine_map_too() -> None:
