@@ -259,6 +259,11 @@ class Settings(BaseSettings):
         "memory / worker_concurrency, read where the setting is used; set it when the API "
         "and the workers run on different machines.",
     )
+    worker_mesh_cache_bytes: int = Field(
+        512 * 1024 * 1024, ge=0,
+        description="Decoded meshes each worker process keeps between jobs (a prototype "
+        "set read by every line-up; lineup.mesh_cache), most recently used first; 0: none.",
+    )
     threads: int | None = Field(
         None, ge=1,
         description="CPU threads (torch, BLAS, OpenMP) per job, replacing the thread "

@@ -50,6 +50,7 @@ from . import __version__
 from . import gltf_compression as gc
 from .errors import LineupInputError
 from .mesh import LineupMember, Mesh
+from .normals import prime_normals
 from .surface import (
     SOURCE_VERTEX,
     Material,
@@ -120,13 +121,33 @@ def displacement_magnitude(mesh: Mesh, source: Mesh) -> np.ndarray:
             f"{source.name!r} has {source.n_vertices}",
             code="topology-mismatch",
         )
-    # by columns: the same ((dx^2 + dy^2) + dz^2) that norm(axis=1) sums, bit for bit,
-    # ~3x faster on (n, 3) rows (five members of a 1.56M-vertex line-up: 0.3 -> 0.1 s)
-    d = np.asarray(mesh.vertices, dtype=np.float64) - np.asarray(source.vertices, np.float64)
-    sq = d[:, 0] * d[:, 0]
-    sq += d[:, 1] * d[:, 1]
-    sq += d[:, 2] * d[:, 2]
+    sq = _squared_displacement(mesh, source)
     return np.sqrt(sq, out=sq)
+
+
+def _squared_displacement(mesh: Mesh, source: Mesh) -> np.ndarray:
+    # by columns: the same ((dx^2 + dy^2) + dz^2) that norm(axis=1) sums, bit for bit,
+    # without an (n, 3) difference (five members of a 1.56M-vertex line-up: 0.3 s on
+    # rows, 0.1 s with the difference array, ~0.05 s like this)
+    a = np.asarray(mesh.vertices, dtype=np.float64)
+    b = np.asarray(source.vertices, dtype=np.float64)
+    sq = np.subtract(a[:, 0], b[:, 0])
+    sq *= sq
+    for j in (1, 2):
+        dj = np.subtract(a[:, j], b[:, j])
+        dj *= dj
+        sq += dj
+    return sq
+
+
+def displacement_max(mesh: Mesh, source: Mesh) -> float:
+    """``max_i |v_i - v_i^source|`` (0 for no vertices): the square root of the largest
+    square, which is the largest root bit for bit (the root is monotone and correctly
+    rounded), without the roots of every vertex."""
+    if source.n_vertices != mesh.n_vertices:
+        return float(displacement_magnitude(mesh, source).max())  # raises the mismatch
+    sq = _squared_displacement(mesh, source)
+    return float(np.sqrt(sq.max())) if sq.size else 0.0
 
 
 def colormap_colors(values: np.ndarray, scale: float, cmap: str = "viridis") -> np.ndarray:
@@ -174,6 +195,10 @@ class _Piece:
     #: the source array (cast in blocks while writing), or a function that makes it
     #: (vertex normals, colours: computed per member at write time, then dropped)
     source: np.ndarray | Callable[[], np.ndarray]
+    #: what the bytes are, the same in every builder that writes them (e.g.
+    #: ``("POSITION", *_Geometry.ident)``): a member GLB's views are found by it in the
+    #: line-up GLB that holds the same bytes (:mod:`lineup.glb_parts`); None: not shared
+    key: tuple[Any, ...] | None = None
 
 
 @dataclass
@@ -189,6 +214,9 @@ class _Geometry:
     source: np.ndarray | None
     surface: Surface | None
     runs: list[tuple[int, int, int | None]]
+    #: the mesh's vertex, face and surface objects: equal idents, equal file arrays
+    #: (a renamed mesh shares them; see _Piece.key)
+    ident: tuple[int, int, int]
 
     @classmethod
     def of(cls, mesh: Mesh, colors: np.ndarray | Callable[[], np.ndarray] | None
@@ -196,13 +224,14 @@ class _Geometry:
         V, F = mesh.vertices, mesh.faces
         surf = surface_of(mesh)
         runs = surf.material_runs() if surf is not None else [(0, len(F), None)]
+        ident = (id(V), id(F), id(surf))
         # the normals are computed once per mesh and kept (Mesh.normals): a line-up's GLB
         # and the member's own GLB read the same array
         if surf is None or surf.uv is None:
-            return cls(V, F, lambda: mesh.normals, colors, None, None, surf, runs)
+            return cls(V, F, lambda: mesh.normals, colors, None, None, surf, runs, ident)
         split = split_seams(len(V), F, surf.uv)
         if not split.copies:
-            return cls(V, F, lambda: mesh.normals, colors, split.uv, None, surf, runs)
+            return cls(V, F, lambda: mesh.normals, colors, split.uv, None, surf, runs, ident)
         src = split.source
 
         def normals() -> np.ndarray:  # one normal per mesh vertex: no shading seam
@@ -212,7 +241,7 @@ class _Geometry:
             return np.asarray(colors() if callable(colors) else colors)[src]
 
         return cls(V[src], split.faces, normals, None if colors is None else split_colors,
-                   split.uv, src.astype(np.float32), surf, runs)
+                   split.uv, src.astype(np.float32), surf, runs, ident)
 
 
 class _GlbBuilder:
@@ -250,23 +279,30 @@ class _GlbBuilder:
         self._textures: dict[str, int] = {}
         #: (faces, accessor) of every indices accessor written (see _indices)
         self._index_accessors: list[tuple[np.ndarray, int]] = []
+        #: the piece of every keyed view (_Piece.key), aliases of shared indices included
+        self.piece_of_key: dict[tuple[Any, ...], int] = {}
+        self._index_pieces: dict[int, int] = {}  # plain indices accessor -> its piece
         self._doc: bytes | None = None
 
     def _view(
-        self, source: np.ndarray | Callable[[], np.ndarray], nbytes: int, dtype: str, target: int
+        self, source: np.ndarray | Callable[[], np.ndarray], nbytes: int, dtype: str, target: int,
+        key: tuple[Any, ...] | None = None,
     ) -> int:
         # every view starts on a 4-byte boundary (glTF requires accessor alignment)
         self.bin_size += -self.bin_size % 4
         self.buffer_views.append(
             {"buffer": 0, "byteOffset": self.bin_size, "byteLength": nbytes, "target": target}
         )
-        self.pieces.append(_Piece(self.bin_size, nbytes, dtype, source))
+        self.pieces.append(_Piece(self.bin_size, nbytes, dtype, source, key))
+        if key is not None:
+            self.piece_of_key[key] = len(self.pieces) - 1
         self.bin_size += nbytes
         return len(self.buffer_views) - 1
 
-    def _bytes_view(self, data: bytes, target: int | None) -> int:
+    def _bytes_view(self, data: bytes, target: int | None, key: tuple[Any, ...] | None = None
+                    ) -> int:
         """A view of already encoded bytes (compressed data, Draco primitives)."""
-        v = self._view(np.frombuffer(data, np.uint8), len(data), "u1", target or 0)
+        v = self._view(np.frombuffer(data, np.uint8), len(data), "u1", target or 0, key)
         if target is None:
             self.buffer_views[v].pop("target")
         return v
@@ -314,7 +350,7 @@ class _GlbBuilder:
         self.accessors.append(acc)
         return len(self.accessors) - 1
 
-    def _indices(self, faces: np.ndarray) -> int:
+    def _indices(self, faces: np.ndarray, key: tuple[Any, ...] | None = None) -> int:
         """The indices accessor of ``faces``: one per connectivity in a GLB. A line-up's
         members share their prototypes' faces, so the second member on refers to the
         first one's accessor (glTF lets primitives share accessors) instead of writing
@@ -322,12 +358,16 @@ class _GlbBuilder:
         members."""
         for known, acc_index in self._index_accessors:
             if known is faces or (known.shape == faces.shape and np.array_equal(known, faces)):
+                if key is not None and acc_index in self._index_pieces:
+                    # these indices are that view's bytes too
+                    self.piece_of_key[key] = self._index_pieces[acc_index]
                 return acc_index
         count = int(faces.size)
-        view = self._view(faces.reshape(-1), 4 * count, "<u4", _ELEMENT_ARRAY_BUFFER)
+        view = self._view(faces.reshape(-1), 4 * count, "<u4", _ELEMENT_ARRAY_BUFFER, key)
         acc = {"bufferView": view, "componentType": _UNSIGNED_INT, "count": count, "type": "SCALAR"}
         self.accessors.append(acc)
         self._index_accessors.append((faces, len(self.accessors) - 1))
+        self._index_pieces[len(self.accessors) - 1] = len(self.pieces) - 1
         return len(self.accessors) - 1
 
     def _vec3(
@@ -336,8 +376,9 @@ class _GlbBuilder:
         count: int,
         *,
         min_max_of: np.ndarray | None = None,
+        key: tuple[Any, ...] | None = None,
     ) -> int:
-        view = self._view(source, 12 * count, "<f4", _ARRAY_BUFFER)
+        view = self._view(source, 12 * count, "<f4", _ARRAY_BUFFER, key)
         acc: dict[str, Any] = {
             "bufferView": view,
             "componentType": _FLOAT,
@@ -393,7 +434,7 @@ class _GlbBuilder:
 
     def _texture(self, tex: Texture) -> int:
         if tex.digest not in self._textures:
-            view = self._bytes_view(tex.data, None)
+            view = self._bytes_view(tex.data, None, ("image", tex.digest))
             self.images.append({"bufferView": view, "mimeType": tex.mime, "name": tex.name})
             if not self.samplers:
                 # linear filtering, mipmaps, repeat: what a UV-mapped car needs
@@ -428,7 +469,7 @@ class _GlbBuilder:
             attributes, index = self._plain_attributes(g)
         primitives = []
         for start, stop, m in runs:
-            prim = dict(index(g.faces[start:stop]))
+            prim = dict(index(g.faces[start:stop], ("indices", *g.ident, start, stop)))
             own = prim.pop("attributes", {})
             if m is None:
                 material = material() if callable(material) else material
@@ -445,17 +486,22 @@ class _GlbBuilder:
 
     def _plain_attributes(self, g: _Geometry) -> tuple[dict[str, int], Callable[..., Any]]:
         n = len(g.vertices)
-        attributes = {"POSITION": self._vec3(g.vertices, n, min_max_of=g.vertices),
-                      "NORMAL": self._vec3(g.normals, n)}
+        attributes = {
+            "POSITION": self._vec3(g.vertices, n, min_max_of=g.vertices,
+                                   key=("POSITION", *g.ident)),
+            "NORMAL": self._vec3(g.normals, n, key=("NORMAL", *g.ident)),
+        }
         if g.uv is not None:
             attributes["TEXCOORD_0"] = self._accessor(
-                self._view(g.uv, 8 * n, "<f4", _ARRAY_BUFFER), _FLOAT, n, "VEC2")
+                self._view(g.uv, 8 * n, "<f4", _ARRAY_BUFFER, ("TEXCOORD_0", *g.ident)),
+                _FLOAT, n, "VEC2")
         if g.source is not None:
             attributes[SOURCE_VERTEX] = self._accessor(
-                self._view(g.source, 4 * n, "<f4", _ARRAY_BUFFER), _FLOAT, n, "SCALAR")
+                self._view(g.source, 4 * n, "<f4", _ARRAY_BUFFER, (SOURCE_VERTEX, *g.ident)),
+                _FLOAT, n, "SCALAR")
         if g.colors is not None:
-            attributes["COLOR_0"] = self._vec3(g.colors, n)
-        return attributes, lambda F: {"indices": self._indices(F)}
+            attributes["COLOR_0"] = self._vec3(g.colors, n)  # a line-up's only: no key
+        return attributes, lambda F, key=None: {"indices": self._indices(F, key)}
 
     def _colors(self, colors_linear: Any, n: int, draco: bool) -> int:
         """COLOR_0 as 16-bit unorm RGBA (meshopt-compressed, or plain beside Draco)."""
@@ -511,7 +557,7 @@ class _GlbBuilder:
         self.extensions.add(gc.KHR_QUANTIZATION)
         self._dequantize = (lo, r)
 
-        def index(F: np.ndarray) -> dict[str, Any]:
+        def index(F: np.ndarray, key: object = None) -> dict[str, Any]:
             # one compressed indices accessor per connectivity, as _indices does for the
             # plain writer: members sharing their prototypes' faces refer to the first
             for known, acc_index in self._index_accessors:
@@ -543,7 +589,7 @@ class _GlbBuilder:
             attributes["COLOR_0"] = self._colors(g.colors, n, draco=True)
         self.extensions.add(gc.KHR_DRACO)
 
-        def index(Fr: np.ndarray) -> dict[str, Any]:
+        def index(Fr: np.ndarray, key: object = None) -> dict[str, Any]:
             data, ids, lo, hi = gc.draco_encode(V, Fr, normals)
             view = self._bytes_view(data, None)
             own = {"POSITION": self._accessor(None, _FLOAT, n, "VEC3", lo=lo, hi=hi),
@@ -626,13 +672,17 @@ class _GlbBuilder:
         assert self._doc is not None, "finish() first"
         return 12 + 8 + len(self._doc) + 8 + self.bin_size
 
+    def prefix(self) -> bytes:
+        """The file's bytes before the binary data: header, JSON chunk, BIN chunk header
+        (a piece at ``offset`` is at ``len(prefix()) + offset`` in the file)."""
+        assert self._doc is not None, "finish() first"
+        return b"".join((struct.pack("<III", _GLB_MAGIC, 2, self.total),
+                         struct.pack("<II", len(self._doc), _CHUNK_JSON), self._doc,
+                         struct.pack("<II", self.bin_size, _CHUNK_BIN)))
+
     def write(self, fh: BinaryIO) -> int:
         """Stream the GLB to ``fh``: header, JSON chunk, BIN chunk view by view."""
-        assert self._doc is not None, "finish() first"
-        fh.write(struct.pack("<III", _GLB_MAGIC, 2, self.total))
-        fh.write(struct.pack("<II", len(self._doc), _CHUNK_JSON))
-        fh.write(self._doc)
-        fh.write(struct.pack("<II", self.bin_size, _CHUNK_BIN))
+        fh.write(self.prefix())
         at = 0
         for piece in self.pieces:
             if piece.offset > at:
@@ -681,6 +731,12 @@ def _mesh_builder(
     b.add_node(mesh.name, mi, None, extras)
     b.finish(mesh.name, None)
     return b
+
+
+def plan_mesh_glb(mesh: Mesh, *, extras: dict[str, Any] | None = None) -> _GlbBuilder:
+    """The planned GLB of :func:`write_mesh_glb` (JSON fixed, no binary data made yet:
+    ``.write(fh)`` streams it; :mod:`lineup.glb_parts` maps its views to a line-up's)."""
+    return _mesh_builder(mesh, None, extras)
 
 
 def mesh_to_glb(
@@ -788,6 +844,19 @@ def lineup_to_glb(
     return _lineup_builder(members, extras, displacement_colors, spacing, compression).pack()
 
 
+def plan_lineup_glb(
+    members: Sequence[LineupMember],
+    *,
+    extras: dict[str, Any] | None = None,
+    displacement_colors: bool = False,
+    spacing: float = 0.25,
+    compression: str = "none",
+) -> _GlbBuilder:
+    """The planned GLB of :func:`write_lineup_glb`: ``.write(fh)`` streams it, and
+    :func:`lineup.glb_parts.member_part` finds a member's own GLB in its bytes."""
+    return _lineup_builder(members, extras, displacement_colors, spacing, compression)
+
+
 def write_lineup_glb(
     fh: BinaryIO,
     members: Sequence[LineupMember],
@@ -818,6 +887,8 @@ def _lineup_builder(
         raise LineupInputError(f"member names must be unique, got {names}", code="duplicate-names")
     d_max, scale = displacement_scale(members, displacement_colors)
     axis, T = row_layout([m.mesh for m in members], spacing)
+    # the members share their prototypes' faces: their normals in one pass over them
+    prime_normals([m.mesh for m in members])
 
     b = _GlbBuilder(compression)
     # one shared material: white base (multiplied by COLOR_0) or the body colour (made
@@ -870,10 +941,12 @@ def displacement_scale(
         if m.source_mesh is None:
             d_max.append(None)
             continue
+        if not displacement_colors:  # the largest move only (the node's extras)
+            d_max.append(displacement_max(m.mesh, m.source_mesh))
+            continue
         d = displacement_magnitude(m.mesh, m.source_mesh)
         d_max.append(float(d.max()) if d.size else 0.0)
-        if displacement_colors:
-            d_p99.append(float(np.percentile(d, 99)) if d.size else 0.0)
+        d_p99.append(float(np.percentile(d, 99)) if d.size else 0.0)
         del d
     if not displacement_colors:
         return d_max, 0.0

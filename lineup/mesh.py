@@ -80,12 +80,14 @@ class Mesh:
 
     @cached_property
     def normals(self) -> np.ndarray:
-        """Unit area-weighted vertex normals (:func:`vertex_normals`) as the glTF
-        ``NORMAL`` accessor stores them (float32, read-only), computed once per mesh:
-        a line-up's GLB and the member's own GLB read the same array."""
-        n = vertex_normals(self.vertices, self.faces).astype(np.float32)
-        n.setflags(write=False)
-        return n
+        """Unit area-weighted vertex normals as the glTF ``NORMAL`` accessor stores
+        them (float32, read-only; :func:`lineup.normals.shared_vertex_normals`),
+        computed once per mesh: a line-up's GLB and the member's own GLB read the same
+        array, and :func:`lineup.normals.prime_normals` fills it for all the members
+        of one connectivity in one pass."""
+        from .normals import shared_vertex_normals
+
+        return shared_vertex_normals([self.vertices], self.faces)[0]
 
     @cached_property
     def bounds(self) -> np.ndarray:

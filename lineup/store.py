@@ -60,6 +60,13 @@ class ArtifactStore(ABC):
     def get_bytes(self, key: str) -> bytes:
         """Return the bytes under ``key``; raise :class:`KeyError` if absent."""
 
+    def get_range(self, key: str, offset: int, length: int) -> bytes:
+        """``length`` bytes of ``key`` from ``offset`` (fewer at its end); raise
+        :class:`KeyError` if absent. This default reads the whole value; the local and
+        fsspec stores read the range only (a member's GLB is assembled from ranges of
+        its line-up's: :mod:`lineup.glb_parts`)."""
+        return self.get_bytes(key)[offset : offset + length]
+
     @abstractmethod
     def exists(self, key: str) -> bool:
         """Whether ``key`` is present."""
@@ -171,6 +178,14 @@ class LocalStore(ArtifactStore):
         except FileNotFoundError:
             raise KeyError(key) from None
 
+    def get_range(self, key: str, offset: int, length: int) -> bytes:
+        try:
+            with self._path(key).open("rb") as fh:
+                fh.seek(offset)
+                return fh.read(length)
+        except FileNotFoundError:
+            raise KeyError(key) from None
+
     def local_path(self, key: str) -> Path | None:
         path = self._path(key)
         return path if path.is_file() else None
@@ -243,6 +258,12 @@ class FsspecStore(ArtifactStore):
     def get_bytes(self, key: str) -> bytes:
         try:
             return self.fs.cat_file(self._path(key))
+        except FileNotFoundError:
+            raise KeyError(key) from None
+
+    def get_range(self, key: str, offset: int, length: int) -> bytes:
+        try:  # a ranged GET on object stores
+            return self.fs.cat_file(self._path(key), start=offset, end=offset + length)
         except FileNotFoundError:
             raise KeyError(key) from None
 

@@ -391,13 +391,15 @@ def test_displacement_scale_is_the_largest_p99_else_the_largest_move():
 
 def test_normals_are_computed_once_per_member(family, monkeypatch, tmp_path):
     """The line-up GLB and each member's own GLB (a renamed mesh, as the worker writes
-    it) read one normals array per member: vertex_normals runs once per member."""
-    import lineup.mesh as mesh_mod
+    it) read one normals array per member, and the members of one connectivity get
+    theirs in one pass over the faces (lineup.normals.prime_normals) -- the same bits
+    each would have alone."""
+    import lineup.normals as normals_mod
 
-    calls = []
-    real = mesh_mod.vertex_normals
-    monkeypatch.setattr(mesh_mod, "vertex_normals",
-                        lambda V, F: calls.append(len(V)) or real(V, F))
+    calls: list[int] = []
+    real = normals_mod.shared_vertex_normals
+    monkeypatch.setattr(normals_mod, "shared_vertex_normals",
+                        lambda sets, F: calls.append(len(sets)) or real(sets, F))
     members = _moved_family(family)
     with (tmp_path / "l.glb").open("wb") as fh:
         gltf.write_lineup_glb(fh, members)
@@ -407,7 +409,6 @@ def test_normals_are_computed_once_per_member(family, monkeypatch, tmp_path):
             gltf.write_mesh_glb(fh, named)
         doc, binary = decode_glb((tmp_path / f"{m.name}.glb").read_bytes())
         got = primitive_arrays(doc, binary, 0)["NORMAL"]
-        np.testing.assert_array_equal(got, real(m.mesh.vertices, m.mesh.faces)
-                                      .astype(np.float32))
-    assert len(calls) == len(members)
+        np.testing.assert_array_equal(got, real([m.mesh.vertices], m.mesh.faces)[0])
+    assert calls == [len(members)]
 

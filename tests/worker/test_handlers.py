@@ -22,6 +22,7 @@ from jobs.dispatch import submit
 from jobs.queue import queue_redis_keys
 from jobs.runtime import get_job_store, get_store
 from jobs.store import BUILTIN_SET, BUILTIN_TENANT, JobRecord, JobStatus, JobStore, wait_for
+from lineup.glb_parts import PART_SUFFIX, read_member_glb
 from lineup.meshio import Mesh, load_mesh
 from lineup.store import put_mesh
 from tests.gltf_validator import assert_valid_glb, require_validator
@@ -106,13 +107,16 @@ def test_prototype_set_then_lineup(
     )
     assert list(out.result["members"]) == ["round", "long", "tall"]
     for member in ref:
-        glb = store.get_bytes(out.result["members"][member.name])
+        key = out.result["members"][member.name]
+        assert key.endswith(PART_SUFFIX)  # a part of the line-up GLB, not a copy
+        glb = read_member_glb(store, key)
         mesh = load_mesh(glb, "glb")
         np.testing.assert_allclose(mesh.vertices, member.mesh.vertices, atol=1e-5)
         assert np.array_equal(mesh.faces, family["round"].faces)
     whole = store.get_bytes(out.result["glb"])
     require_validator()
     assert_valid_glb(whole)
+    assert_valid_glb(read_member_glb(store, out.result["members"]["round"]))
 
 
 def test_mix_and_basis_jobs(
@@ -367,7 +371,7 @@ def test_large_family_runs_on_its_coarse_level(
     assert out.result["basis_cache"]["misses"] == 1  # the style's own basis only
     ref = style_lineup(style, fam, cache=BasisCache(store))
     for member in ref[:2]:
-        got = load_mesh(store.get_bytes(out.result["members"][member.name]), "glb")
+        got = load_mesh(read_member_glb(store, out.result["members"][member.name]), "glb")
         assert got.n_vertices == style.n_vertices
         np.testing.assert_allclose(got.vertices, member.mesh.vertices,
                                    atol=1e-5 * member.mesh.diagonal)

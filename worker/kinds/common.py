@@ -9,17 +9,28 @@ import lineup
 from jobs.contract import SpectralOptions
 from lineup.errors import LineupInputError
 from lineup.fit.cache import FitCache
+from lineup.glb_parts import PART_SUFFIX, member_part
 from lineup.gltf import write_mesh_glb
 from lineup.mesh import LineupMember, Mesh
+from lineup.mesh_cache import MeshCache
 from lineup.naming import file_safe_name, unique_names
-from lineup.store import get_mesh
 from worker.context import JobContext
+
+#: This process's decoded meshes between jobs (created with the first job's settings).
+_MESHES: list[MeshCache] = []
+
+
+def _mesh_cache(ctx: JobContext[Any]) -> MeshCache:
+    if not _MESHES:
+        _MESHES.append(MeshCache(ctx.settings.worker_mesh_cache_bytes))
+    return _MESHES[0]
 
 
 def load(ctx: JobContext[Any], key: str, name: str | None = None) -> Mesh:
-    """An input mesh from the store (an input error when it is gone), renamed."""
+    """An input mesh from the store (an input error when it is gone), renamed; a mesh
+    read by an earlier job of this process comes decoded (:mod:`lineup.mesh_cache`)."""
     try:
-        mesh = get_mesh(ctx.store, key)
+        mesh = _mesh_cache(ctx).get(ctx.store, key)
     except KeyError:
         raise LineupInputError(
             f"input mesh {key!r} is no longer in the store", code="mesh-missing"
@@ -38,18 +49,32 @@ def mesh_name(ctx: JobContext[Any], mesh_id: str | None, default: str) -> str:
     return default
 
 
-def store_members(ctx: JobContext[Any], members: list[LineupMember]) -> dict[str, str]:
-    """Each member as its own GLB (``results/<job>/members/<name>.glb``): name -> key."""
+def store_members(ctx: JobContext[Any], members: list[LineupMember],
+                  lineup: Any = None, lineup_key: str | None = None) -> dict[str, str]:
+    """Each member as its own GLB (``results/<job>/members/<name>.glb``): name -> key.
+
+    With the line-up GLB just stored (``lineup``: its plan, :func:`lineup.gltf.
+    plan_lineup_glb`, at ``lineup_key``) a member whose bytes are all in it is stored
+    as a part (``<name>.glb.part.json``, a few KB: :mod:`lineup.glb_parts`) that the
+    download assembles from the line-up file -- the same bytes as its own GLB, without
+    casting and writing them again (~0.45 s and 215 MB for five 1.56M-vertex members).
+    """
     names = dict(zip([m.name for m in members],
                      unique_names([m.name for m in members], file_safe_name), strict=True))
     out: dict[str, str] = {}
     for m in members:
-        key = ctx.result_key(f"members/{names[m.name]}.glb")
         # the node inside a member's own GLB carries the member's name, as in the line-up
         named = m.mesh.with_vertices(m.mesh.vertices, name=m.name)
-        # streamed into the store (tmp file + rename locally): no bytes of the GLB
-        with ctx.store.open_write(key) as fh:
-            write_mesh_glb(fh, named, extras=m.extras or None)
+        part = (member_part(lineup, named, m.extras or None, lineup_key)
+                if lineup is not None and lineup_key is not None else None)
+        if part is not None:
+            key = ctx.result_key(f"members/{names[m.name]}{PART_SUFFIX}")
+            ctx.store.put_bytes(key, part.to_json())
+        else:
+            key = ctx.result_key(f"members/{names[m.name]}.glb")
+            # streamed into the store (tmp file + rename locally): no bytes of the GLB
+            with ctx.store.open_write(key) as fh:
+                write_mesh_glb(fh, named, extras=m.extras or None)
         out[m.name] = key
     return out
 

@@ -7,7 +7,7 @@ import logging
 import time
 
 from jobs.contract import LineupParams, RouteInfo, SpectralResult
-from lineup.gltf import write_lineup_glb
+from lineup.gltf import plan_lineup_glb
 from lineup.spectral.cache import BasisCache
 from lineup.spectral.lineup import style_lineup
 from lineup.surface import wear_materials
@@ -37,11 +37,12 @@ def run(ctx: JobContext[LineupParams]) -> SpectralResult:
     ctx.progress(0.9, "writing glTF", info={"route_info": route.public() if route else {}})
     key = ctx.result_key("lineup.glb")
     # streamed member by member: the line-up's binary chunk never exists as one bytes
+    planned = plan_lineup_glb(members, extras=glb_extras(ctx),
+                              displacement_colors=p.displacement_colors)
     with ctx.store.open_write(key) as fh:
-        write_lineup_glb(fh, members, extras=glb_extras(ctx),
-                         displacement_colors=p.displacement_colors)
+        planned.write(fh)
     t.append(time.perf_counter())
-    stored = store_members(ctx, members)
+    stored = store_members(ctx, members, planned, key)
     t.append(time.perf_counter())
     log.info("line-up stages: read + fit %.2f s, line-up %.2f s, line-up GLB %.2f s, "
              "member GLBs %.2f s", *(b - a for a, b in zip(t, t[1:], strict=False)))

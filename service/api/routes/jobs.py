@@ -156,12 +156,13 @@ def _succeeded(rec: JobRecord) -> dict[str, Any]:
     return rec.result or {}
 
 
-def _artifact(ctx: Ctx, key: Any, what: str) -> bytes:
+def _artifact(ctx: Ctx, key: Any, what: str, read: Callable[[str], bytes] | None = None
+              ) -> bytes:
     if not isinstance(key, str):
         raise ApiProblem(404, "artifact-not-found", f"this job has no {what}")
     try:
-        return ctx.store.get_bytes(key)
-    except KeyError:
+        return (read or ctx.store.get_bytes)(key)
+    except (KeyError, ValueError):  # ValueError: a member part whose line-up GLB changed
         raise ApiProblem(
             410, "artifact-expired", f"the {what} of this job is no longer in the store"
         ) from None
@@ -219,7 +220,11 @@ def member_glb(
             f"job {rec.id} has no member {name!r}; members: {', '.join(members) or 'none'}",
         )
     _glb_only(format, compression)
-    data = _artifact(ctx, members[name], f"member {name!r}")
+    from lineup.glb_parts import read_member_glb  # lazy, as the encoders below
+
+    # a whole file, or a part assembled from ranges of the line-up GLB (lineup.glb_parts)
+    data = _artifact(ctx, members[name], f"member {name!r}",
+                     lambda key: read_member_glb(ctx.store, key))
     data = _compressed(ctx, members[name], data, compression)
     if format in ("obj", "ply"):
         # the member GLB is our own file; reading it back keeps the vertex order
