@@ -27,8 +27,11 @@ whole path: reading the meshes, the line-up on a prepared cache, the GLB). Print
 table per size.
 
 ``--lineup-only`` stops after the download (no preview basis, no previews) and runs
-the line-up twice (the second with another gain); the worker logs at INFO and its
-``line-up stages`` lines (read, line-up, line-up GLB, member GLBs) join the table.
+three line-ups: on a worker restarted after the set's job (it has read nothing: the
+meshes come from their blobs), then with another new style (the family decoded in the
+worker, :mod:`lineup.mesh_cache`: the steady state), then the first style with another
+gain; the worker logs at INFO and its ``line-up stages`` lines (read, line-up, line-up
+GLB, member GLBs) join the table.
 
     python bench/scale_service.py [--sizes 100k,400k,1.6M] [--previews 11] [--lineup-only]
 """
@@ -194,6 +197,9 @@ def run_size(label: str, base: str, s: object, tmp: Path, previews: int,
     t0 = time.perf_counter()
     family = {n: fine(m, n) for n, m in cars.prototype_family().items()}
     style = fine(cars.car("rally"), "rally")
+    # a second new style (--lineup-only): the steady state, a warm worker that has the
+    # family decoded (lineup.mesh_cache) and a style it has never read
+    styles = [("rally", style)] + ([("gt", fine(cars.car("gt"), "gt"))] if lineup_only else [])
     n_v = style.n_vertices  # type: ignore[attr-defined]
     rows.append(("build the family (subdivide)", f"{time.perf_counter() - t0:.2f} s",
                  f"{n_v} vertices, {style.n_faces} faces each"))  # type: ignore[attr-defined]
@@ -202,7 +208,7 @@ def run_size(label: str, base: str, s: object, tmp: Path, previews: int,
         wait_for_workers(s, [worker], timeout=120)  # type: ignore[arg-type]
         with httpx.Client(base_url=base, headers=HEAD, timeout=600) as client:
             ids, sent, t0 = {}, 0, time.perf_counter()
-            for name, mesh in [*family.items(), ("rally", style)]:
+            for name, mesh in [*family.items(), *styles]:
                 data = export_mesh(mesh, "ply")  # type: ignore[arg-type]
                 sent += len(data)
                 r = client.post("/v1/meshes", files={"file": (f"{name}-{label}.ply", data)})
@@ -216,15 +222,25 @@ def run_size(label: str, base: str, s: object, tmp: Path, previews: int,
                             {"name": set_name, "meshes": [ids[n] for n in family]})
             rows.append(("prototype set (bases once)", f"{dt:.2f} s",
                          f"submit -> succeeded; {_estimated(pjob)}"))
-            for i in range(2 if lineup_only else 1):
-                body: dict = {"style": ids["rally"], "prototype_set": set_name}
-                if i:  # another job (no cached result), the same family and style
-                    body["weights"] = {"style_gain": 1.1}
+            if lineup_only:  # the first line-up on a worker that has read nothing yet
+                stop_worker(worker, timeout=30)
+                worker = start_worker(s, log_path=tmp / f"worker-{label}.log",  # type: ignore[arg-type]
+                                      concurrency=1)
+                wait_for_workers(s, [worker], timeout=120)  # type: ignore[arg-type]
+            runs = [("rally", None, "")]
+            if lineup_only:
+                runs = [("rally", None, ", cold worker (restarted after the set)"),
+                        ("gt", None, ", warm worker, another new style"),
+                        ("rally", {"style_gain": 1.1}, ", warm worker, same style, other gain")]
+            for sname, weights, label_note in runs:
+                body: dict = {"style": ids[sname], "prototype_set": set_name}
+                if weights:  # another job (no cached result), the same family and style
+                    body["weights"] = weights
                 job, dt = _job(client, "/v1/lineups", body)
                 info = _find(job, "route") or {}
                 note = ", ".join(f"{k} {info[k]}" for k in ("route", "filter", "level")
                                  if k in info)
-                rows.append((f"new style's line-up (5 members){' again' if i else ''}",
+                rows.append((f"{sname}'s line-up (5 members){label_note}",
                              f"{dt:.2f} s", f"submit -> succeeded (load "
                              f"{os.getloadavg()[0]:.1f}); {_estimated(job)}; {note}"))
                 t0 = time.perf_counter()
