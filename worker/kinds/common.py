@@ -35,9 +35,9 @@ def load(ctx: JobContext[Any], key: str, name: str | None = None) -> Mesh:
         raise LineupInputError(
             f"input mesh {key!r} is no longer in the store", code="mesh-missing"
         ) from None
-    if name is not None:
-        mesh = mesh.with_vertices(mesh.vertices, name)  # what it wears comes along
-    return mesh
+    # always a new Mesh (what it wears comes along, the arrays are shared): the kept
+    # one's metadata dict is never the job's to change
+    return mesh.with_vertices(mesh.vertices, name)
 
 
 def mesh_name(ctx: JobContext[Any], mesh_id: str | None, default: str) -> str:
