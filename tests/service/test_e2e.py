@@ -376,3 +376,28 @@ def test_mean_mix_is_the_vertex_average(client, blobs, worker) -> None:  # noqa:
     v2 = _ply_vertices(client, f"/v1/meshes/{blobs[2]['id']}/download")
     v0 = _ply_vertices(client, f"/v1/meshes/{blobs[0]['id']}/download")
     np.testing.assert_allclose(_ply_vertices(client, url), 0.5 * (v2 + v0), atol=1e-6)
+
+
+def test_a_member_part_reads_back_and_is_gone_with_its_line_up_glb(
+    client, app, style_car  # noqa: ANN001
+) -> None:
+    """A line-up's members are stored as parts of its GLB (lineup.glb_parts): each
+    downloads as a GLB whose geometry is that member of the line-up GLB; with the line-up
+    GLB gone from the store the member is 410 artifact-expired, never a 500."""
+    from lineup.gltf import read_lineup_glb
+
+    r = client.post("/v1/lineups", json={"style": style_car["id"], "weights": {
+        **CAR_WEIGHTS, "style_gain": 1.3}}, headers=A)
+    done = wait_job(client, r.json()["id"], A)
+    assert done["status"] == "succeeded", done
+    rec = app.state.ctx.jobs.get(done["id"])
+    assert all(k.endswith(".glb.part.json") for k in rec.result["members"].values())
+    whole, _ = read_lineup_glb(client.get(done["result"]["glb"], headers=A).content)
+    for member in whole:
+        got = client.get(done["result"]["members"][member.name], headers=A)
+        assert got.status_code == 200, got.text
+        np.testing.assert_array_equal(load_mesh(got.content, "glb").vertices,
+                                      member.mesh.vertices)
+    app.state.ctx.store.delete(rec.result["glb"])
+    gone = client.get(next(iter(done["result"]["members"].values())), headers=A)
+    assert gone.status_code == 410 and gone.json()["code"] == "artifact-expired", gone.text
