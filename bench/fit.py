@@ -473,6 +473,8 @@ def main() -> None:
     ap.add_argument(
         "--no-lines", action="store_true", help="no final move along the vertex lines"
     )
+    ap.add_argument("--line-blend", type=float, default=pipeline.LINE_BLEND,
+                    help="the share of the projected fit kept in the line step")
     ap.add_argument("--messy", action="store_true",
                     help="issue 19's CAD-like cases (panels, gaps, interior, holes, units)")
     ap.add_argument("--outside", action="store_true",
@@ -488,6 +490,7 @@ def main() -> None:
     pipeline.CAGE_PRIOR = not args.no_cage
     pipeline.CAGE_CORNERS = not args.fitted_corners
     pipeline.CAGE_LINES = not args.no_lines
+    pipeline.LINE_BLEND = args.line_blend
     methods = tuple(args.methods.split(","))
     print(HEADER)
     rows = []

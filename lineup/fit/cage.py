@@ -335,6 +335,20 @@ def along_lines(
     return Z, ok
 
 
+def blend_crossings(Z: np.ndarray, X: np.ndarray, keep: float) -> np.ndarray:
+    """``(1 - keep) Z + keep X``: the crossings ``Z`` of :func:`along_lines` pulled back
+    towards the vertices ``X`` they started from.
+
+    Two estimates of a vertex's place on the surface with errors ``e_Z`` (the line's:
+    the input car off the members' line) and ``e_X`` (the prior's tangential slide, what
+    the line step corrects): where the two are independent with variances ``v_Z`` and
+    ``v_X``, the convex combination of least variance keeps ``v_Z / (v_Z + v_X)`` of
+    ``X``. On a planar piece of the surface the blend stays on it; elsewhere it is off by
+    the sagitta of the chord, which the projection after the line step removes.
+    """
+    return (1.0 - keep) * np.asarray(Z, dtype=np.float64) + keep * np.asarray(X, dtype=np.float64)
+
+
 def _on_line(lines: VertexLines, C: np.ndarray, idx: np.ndarray, s: np.ndarray) -> np.ndarray:
     """World points ``H_C(mean_i + s direction_i)`` of vertices ``idx``."""
     return corner_weights(lines.mean[idx] + s[:, None] * lines.direction[idx]) @ C

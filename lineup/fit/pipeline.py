@@ -45,7 +45,14 @@ from ..meshio.repair import RepairReport, repair_with_maps
 from ..progress import Progress
 from ..surface import surface_of
 from . import frame, landmarks
-from .cage import CageModel, VertexLines, along_lines, fit_cage, support_points
+from .cage import (
+    CageModel,
+    VertexLines,
+    along_lines,
+    blend_crossings,
+    fit_cage,
+    support_points,
+)
 from .extend import extend, unsupported
 from .frame import Axis, Similarity, Unit
 from .materials import input_materials
@@ -74,12 +81,18 @@ CAGE_CORNERS = True
 #: docs/fit.md). ``bench/fit.py --no-lines`` turns it off.
 CAGE_LINES = True
 
+#: The share of the projected fit kept in each vertex moved along its line (the rest is
+#: the line's crossing): two estimates of the vertex's place whose errors are not the
+#: same -- the prior's tangential slide and the line's off-line part (docs/fit.md).
+#: ``bench/fit.py --line-blend`` changes it.
+LINE_BLEND = 0.3
+
 #: How the outer skin, the fit's target, is found (:mod:`.outer`; docs/fit.md).
 #: ``bench/fit.py --outer`` changes it to measure the alternatives in one run.
 OUTER_METHOD: OuterMethod = "visibility"
 
 #: Changes whenever the same input gives another fit (part of the cache key).
-ALGORITHM = 6
+ALGORITHM = 7
 
 
 class FitParams(BaseModel):
@@ -494,6 +507,11 @@ def follow_lines(
     if user is not None:
         Z[user[0]], ok[user[0]] = Y[user[0]], False
     moved = float(ok.mean())
+    # the crossing's error is the line's (the input car off the members' line), the
+    # projected fit's the prior's slide; partly independent, so a convex blend of the two
+    # is nearer the truth than either (the inverse-variance weight of their mean errors
+    # over the Umetani cars, 0.46 and 0.66 %: 0.46^2 / (0.46^2 + 0.66^2) = 0.33; docs/fit.md)
+    Z = blend_crossings(Z, Y, LINE_BLEND)
     Z = untangle(Z, Y, faces, reference=prior)
     return project(Z, faces, full, reference=prior), moved
 

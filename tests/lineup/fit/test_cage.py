@@ -25,6 +25,7 @@ from lineup.fit.cage import (
     VertexLines,
     along_lines,
     anchored,
+    blend_crossings,
     cage_jacobian,
     corner_weights,
     fit_cage,
@@ -229,3 +230,27 @@ def test_crossings_through_a_warped_cage_lie_on_the_line_and_the_surface() -> No
     assert np.abs(off).max() < 1e-9
     # the crossing nearest the start: outwards, where the line leaves the sphere
     assert (np.einsum("ni,ni->n", q, d) > 0.25).all()
+
+
+def test_blended_crossings_are_the_convex_combination_and_stay_on_a_planar_face() -> None:
+    # vertices on the box, slid along their face (the prior's tangential error): their
+    # lines cross the same face at s+, exactly (planar face, affine cage); the blend
+    # keeps `keep` of the start and, both ends on one plane, stays on that plane
+    rng = np.random.default_rng(9)
+    lines, s_plus = _box_lines(rng)
+    V, F = _box()
+    P = 2 * (lines.mean + s_plus[:, None] * lines.direction) - 1  # the crossings
+    axis = np.argmax(np.abs(P), axis=1)
+    slide = rng.uniform(-0.05, 0.05, P.shape)
+    slide[np.arange(len(P)), axis] = 0.0  # along the face the crossing is on
+    X = P + slide
+    Z, ok = along_lines(lines, CUBE, X, Surface(V, F))
+    assert ok.all()
+    np.testing.assert_allclose(Z, P, atol=1e-12)
+    np.testing.assert_allclose(blend_crossings(Z, X, 0.0), P, atol=1e-12)
+    np.testing.assert_allclose(blend_crossings(Z, X, 1.0), X, atol=1e-12)
+    B = blend_crossings(Z, X, 0.3)
+    np.testing.assert_allclose(B, 0.7 * P + 0.3 * X, atol=1e-12)
+    np.testing.assert_allclose(np.abs(B).max(axis=1), 0.5, atol=1e-12)  # on the box
+    np.testing.assert_allclose(np.linalg.norm(B - P, axis=1), 0.3 * np.linalg.norm(slide, axis=1),
+                               atol=1e-12)
