@@ -17,7 +17,8 @@ Stages (each its own module; ``progress(fraction, stage)`` moves through them):
                  no-flip guard (:mod:`.project`);
    ``lines``     where the cage's corners were read off the input, every vertex
                  moved along its line of the cage onto the input
-                 (:func:`.cage.along_lines`), guarded and projected again;
+                 (:func:`.cage.along_lines`), guarded and projected again (a blend
+                 back towards the projected fit, ``LINE_BLEND``, is off);
    ``extend``    the vertices the input does not support (a car without wheels) moved
                  by a smooth spatial extension of their surroundings' displacement
                  (:mod:`.extend`); nothing moves where every vertex is supported;
@@ -83,16 +84,19 @@ CAGE_LINES = True
 
 #: The share of the projected fit kept in each vertex moved along its line (the rest is
 #: the line's crossing): two estimates of the vertex's place whose errors are not the
-#: same -- the prior's tangential slide and the line's off-line part (docs/fit.md).
-#: ``bench/fit.py --line-blend`` changes it.
-LINE_BLEND = 0.3
+#: same -- the prior's tangential slide and the line's off-line part. Off: at 0.3 every
+#: clean and CAD-like Umetani mean is lower (0.456 -> 0.409 % over the 6 cars) but car
+#: 4's p95 is higher (1.763 -> 1.788) and so is the deformed car 3's error (0.871 ->
+#: 0.939 %), measured in docs/fit.md. ``bench/fit.py --line-blend`` sets it; turning it
+#: on changes the fit's output (bump ``ALGORITHM``).
+LINE_BLEND = 0.0
 
 #: How the outer skin, the fit's target, is found (:mod:`.outer`; docs/fit.md).
 #: ``bench/fit.py --outer`` changes it to measure the alternatives in one run.
 OUTER_METHOD: OuterMethod = "visibility"
 
 #: Changes whenever the same input gives another fit (part of the cache key).
-ALGORITHM = 7
+ALGORITHM = 6
 
 
 class FitParams(BaseModel):
@@ -496,7 +500,8 @@ def follow_lines(
     faces: np.ndarray,
     prior: np.ndarray,
 ) -> tuple[np.ndarray, float]:
-    """Each vertex moved along its line of the read-off cage onto the input.
+    """Each vertex moved along its line of the read-off cage onto the input, then
+    ``LINE_BLEND`` of the way back to ``Y`` (:func:`.cage.blend_crossings`; 0: off).
 
     Returns the new vertices and the fraction of vertices that moved. A user's
     landmark is the user's word: it stays put. The moved vertices are untangled back
@@ -511,7 +516,8 @@ def follow_lines(
     # projected fit's the prior's slide; partly independent, so a convex blend of the two
     # is nearer the truth than either (the inverse-variance weight of their mean errors
     # over the Umetani cars, 0.46 and 0.66 %: 0.46^2 / (0.46^2 + 0.66^2) = 0.33; docs/fit.md)
-    Z = blend_crossings(Z, Y, LINE_BLEND)
+    if LINE_BLEND:
+        Z = blend_crossings(Z, Y, LINE_BLEND)
     Z = untangle(Z, Y, faces, reference=prior)
     return project(Z, faces, full, reference=prior), moved
 
