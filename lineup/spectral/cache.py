@@ -36,6 +36,11 @@ rename / unlink removes the *name*, the mapped inode lives until the last mappin
 closed, so the reader keeps the old, complete contents. Each live mapping holds one
 file descriptor (Python's ``mmap`` keeps a duplicate) until its array is collected.
 
+Besides bases the cache holds a family's coarse level under ``<prefix>/meta/``: a
+decimated one as an ``.npz`` (:meth:`BasisCache.put_arrays`), a detected subdivision
+level in the mapped layout of :mod:`.mapped_arrays` (:meth:`BasisCache.put_mapped`,
+memory-mapped on a hit like the eigenvectors).
+
 A request for ``k`` modes is also served by a stored basis with more modes
 (truncated: a column slice of the mapping, still no read), so computing 3000 modes
 once also answers every smaller request. Counters ``hits`` / ``misses`` say what
@@ -61,6 +66,7 @@ import numpy as np
 from ..deprecation import renamed
 from ..store import ArtifactStore, open_store
 from .basis import CODE_VERSION, Basis, Eigensolver, Progress, basis_key, compute_basis
+from .mapped_arrays import decode_arrays, map_arrays, write_arrays
 
 _K_RE = re.compile(r"-k(\d+)-v")
 #: Footer of the mapped layout: magic + little-endian uint64 length of the trailer.
@@ -428,6 +434,29 @@ class BasisCache:
         key = f"{self.prefix}/meta/{name}-v{CODE_VERSION}.npz"
         with self.store.open_write(key) as fh:
             np.savez(fh, **arrays)
+
+    def _mapped_key(self, name: str) -> str:
+        return f"{self.prefix}/meta/{name}-v{CODE_VERSION}.arrays"
+
+    def get_mapped(self, name: str) -> dict[str, np.ndarray] | None:
+        """Named arrays stored with :meth:`put_mapped` (a subdivision family's level):
+        memory-mapped read-only where the store is local and :attr:`mmap` is on,
+        read-only views of one download otherwise; ``None`` if absent, torn or
+        corrupt (:mod:`.mapped_arrays`)."""
+        key = self._mapped_key(name)
+        try:
+            path = self.store.local_path(key) if self.mmap else None
+            if path is not None:
+                return map_arrays(path)
+            return decode_arrays(self.store.get_bytes(key))
+        except _BAD_ENTRY:
+            return None
+
+    def put_mapped(self, name: str, arrays: dict[str, np.ndarray]) -> None:
+        """Store named arrays in the mapped layout (:mod:`.mapped_arrays`; written in
+        place and renamed: a reader never sees half of it)."""
+        with self.store.open_write(self._mapped_key(name)) as fh:
+            write_arrays(arrays, fh)
 
     def stats(self) -> dict[str, int]:
         return {"hits": self.hits, "misses": self.misses}

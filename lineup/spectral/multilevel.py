@@ -23,6 +23,9 @@ The hierarchy is *detected* from the connectivity (:func:`coarsen`), so an uploa
 mesh written by :func:`subdivide` (or any mesh with the same face layout) is found
 without extra metadata; the coarse mesh's positions are the fine mesh's positions at
 the coarse vertices (injection), so a deformed style car keeps its own geometry.
+Detection reads every face (~0.5 s at 1.56M vertices), so with a basis cache the
+detected level is stored by connectivity and read back, memory-mapped, by every later
+process (:func:`coarse_level`).
 
 A band that reaches the top (the style band ``[100, null]``) runs on the same kind of
 level for its *head* only: ``E W C = t V + E_k0 (W_k0 - t) C_k0`` needs the modes below
@@ -68,6 +71,9 @@ MULTILEVEL_MIN_N = 20_000
 #: Part of a decimated level's cache key: a change to the decimation or to the transfer
 #: matrices must never read a level stored by an older construction.
 LEVEL_VERSION = 1
+#: Part of a stored subdivision level's key (:func:`coarse_level`): a change to the
+#: detection or to how ``P`` is composed must never read a level stored by older code.
+SUBDIVISION_VERSION = 1
 #: Decimated levels kept per process (the prolongation of a 1.56M-vertex mesh is ~56 MB).
 LEVEL_MEMO_SIZE = 4
 #: A decimated level has at least the vertices of the paper's style band (modes below
@@ -193,7 +199,7 @@ def level_for_top(mesh: Mesh, top: int, cache: BasisCache | None = None, *,
     if mesh.n_vertices <= MULTILEVEL_MIN_N:
         return None
     min_vertices = COARSE_MIN_MODES_RATIO * top
-    found = coarse_level(mesh, min_vertices)
+    found = coarse_level(mesh, min_vertices, cache)
     if found is not None and found.coarse.n_vertices <= MULTILEVEL_MIN_N:
         return found
     base = found.coarse if found is not None else mesh
@@ -421,10 +427,137 @@ def _hierarchy(mesh: Mesh) -> list[Level]:
     return levels
 
 
-def coarse_level(mesh: Mesh, min_vertices: int) -> Level | None:
-    """The coarsest detected level with ``>= min_vertices`` vertices (``None``: none)."""
+def _detected_level(mesh: Mesh, min_vertices: int) -> Level | None:
     fit = [lvl for lvl in _hierarchy(mesh) if lvl.coarse.n_vertices >= min_vertices]
     return fit[-1] if fit else None
+
+
+def coarse_level(mesh: Mesh, min_vertices: int, cache: BasisCache | None = None
+                 ) -> Level | None:
+    """The coarsest detected level with ``>= min_vertices`` vertices (``None``: none).
+
+    Detection reads every face (:func:`coarsen`: an ``np.unique`` of the edges per
+    level, the composed ``P``; ~0.5 s at 1.56M vertices), so with a ``cache`` the
+    answer is stored by connectivity the first time a process detects it and read back
+    by every later one (:func:`stored_subdivision_level`): the family's hierarchy (its
+    levels' vertex counts, a small record) and the chosen level (its coarse faces and
+    ``P``'s csr arrays, memory-mapped where the store is local). The level is a
+    function of the connectivity alone -- the coarse positions are the mesh's own
+    first vertices (injection) -- so a stored level is bit for bit the one detection
+    builds (tested). A process that has detected the hierarchy already uses its own.
+    """
+    with _MEMO_LOCK:
+        detected = mesh.topology_id in _HIERARCHIES
+    if cache is None or detected:
+        return _detected_level(mesh, min_vertices)
+    counts = _stored_hierarchy(mesh, cache)
+    if counts is not None:
+        fit = [c for c in counts if c >= min_vertices]
+        if not fit:
+            return None
+        level = stored_subdivision_level(mesh, fit[-1], cache)
+        if level is not None:
+            return level
+    level = _detected_level(mesh, min_vertices)
+    _store_subdivision(mesh, level, cache)
+    return level
+
+
+def hierarchy_name(topology_id: str) -> str:
+    """The stored name of a family's detected hierarchy (:meth:`BasisCache.put_meta`:
+    ``{"vertices": [...]}``, each level's vertex count, finest first; empty: the
+    connectivity is no subdivision)."""
+    return f"hierarchy-{topology_id}-s{SUBDIVISION_VERSION}"
+
+
+def subdivision_level_name(topology_id: str, n_coarse: int) -> str:
+    """The stored name of a family's detected level of ``n_coarse`` vertices
+    (:meth:`BasisCache.put_mapped`)."""
+    return f"sublevel-{topology_id}-n{int(n_coarse)}-s{SUBDIVISION_VERSION}"
+
+
+def _stored_hierarchy(mesh: Mesh, cache: BasisCache) -> list[int] | None:
+    record = cache.get_meta(hierarchy_name(mesh.topology_id))
+    try:
+        return None if record is None else [int(c) for c in record["vertices"]]
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _store_subdivision(mesh: Mesh, level: Level | None, cache: BasisCache) -> None:
+    """Store the detected ``level`` (if any) and then the hierarchy's record: a reader
+    that finds the record finds the level, or builds it (a level another band's
+    reader asked for first is stored by whoever detects it next)."""
+    if level is not None:
+        cache.put_mapped(subdivision_level_name(mesh.topology_id, level.coarse.n_vertices),
+                         encode_subdivision_level(level))
+    counts = [lvl.coarse.n_vertices for lvl in _hierarchy(mesh)]
+    cache.put_meta(hierarchy_name(mesh.topology_id), {"vertices": counts})
+
+
+def encode_subdivision_level(level: Level) -> dict[str, np.ndarray]:
+    """The arrays a detected level is stored as: ``P``'s own csr arrays (bit for bit;
+    the composed product's index order kept), the coarse faces, ``levels``."""
+    P = level.P.tocsr()
+    return {"P_data": P.data, "P_indices": P.indices, "P_indptr": P.indptr,
+            "P_shape": np.array(P.shape, dtype=np.int64), "coarse_faces": level.coarse.faces,
+            "levels": np.array(level.levels, dtype=np.int64)}
+
+
+def decode_subdivision_level(arrays: dict[str, np.ndarray], fine: Mesh) -> Level:
+    """Inverse of :func:`encode_subdivision_level` for ``fine`` (whose first vertices
+    are the coarse mesh's); ``ValueError`` for arrays that are not a level of it.
+
+    What is checked is what a wrong entry could do harm with: the shapes against
+    ``fine``, ``indptr`` non-decreasing from 0 to ``nnz``, every column and face index
+    inside the coarse mesh (scipy's kernels do not check bounds), and rows of ``P``
+    summing to 1 (a P1 interpolation's; the sums of the dyadic weights are exact).
+    """
+    import scipy.sparse as sp  # lazy: a cached basis's line-up never needs scipy
+
+    try:
+        n_fine, n = (int(x) for x in arrays["P_shape"])
+        data, ind, ptr = arrays["P_data"], arrays["P_indices"], arrays["P_indptr"]
+        faces, levels = arrays["coarse_faces"], int(arrays["levels"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"not a stored subdivision level: {exc}") from None
+    shapes = (n_fine == fine.n_vertices, 0 < n < n_fine, levels >= 1,
+              data.ndim == ind.ndim == ptr.ndim == 1, ptr.shape[0] == n_fine + 1,
+              data.shape == ind.shape, faces.ndim == 2, faces.shape[1:] == (3,),
+              faces.size > 0)
+    # the contents only once the shapes hold (ptr has n_fine + 1 >= 2 entries then)
+    if not all(shapes) or not all((
+            ptr[0] == 0, ptr[-1] == data.shape[0], (np.diff(ptr) >= 0).all(),
+            ind.min(initial=0) >= 0, ind.max(initial=0) < n, faces.min() >= 0,
+            faces.max() < n)):
+        raise ValueError("stored subdivision level does not fit the mesh")
+    P = sp.csr_matrix((data, ind, ptr), shape=(n_fine, n))
+    if not np.array_equal(P @ np.ones(n), np.ones(n_fine)):
+        raise ValueError("stored subdivision level's P is no interpolation")
+    name = fine.name + "-coarse" * levels  # what coarsen names each level up
+    return Level(Mesh(fine.vertices[:n], faces, name), P, levels)
+
+
+def stored_subdivision_level(mesh: Mesh, n_coarse: int, cache: BasisCache) -> Level | None:
+    """The detected level of ``n_coarse`` vertices of ``mesh``'s family as stored in
+    ``cache``, or ``None`` (absent, torn, or not a level of ``mesh``: then detection
+    runs). Memoised per store, as a decimated level is."""
+    name = subdivision_level_name(mesh.topology_id, n_coarse)
+    key = _memo_key(name, cache)
+    with _MEMO_LOCK:
+        hit = _MEMO.get(key)
+        if hit is not None:
+            _MEMO.move_to_end(key)
+            return hit
+    arrays = cache.get_mapped(name)
+    if arrays is None:
+        return None
+    try:
+        level = decode_subdivision_level(arrays, mesh)
+    except ValueError:
+        return None
+    _memoise(key, level)
+    return level
 
 
 def _three_per_row(ids: np.ndarray, W: np.ndarray, n_cols: int) -> sp.csr_matrix:
@@ -584,9 +717,13 @@ def decimated_level(mesh: Mesh, min_vertices: int, cache: BasisCache | None = No
             stored = cache.get_arrays(name)
             if stored is not None:
                 level = decode_level(stored, f"{mesh.name}-coarse")
+    _memoise(key, level)
+    return level
+
+
+def _memoise(key: tuple[str, ...], level: Level) -> None:
     with _MEMO_LOCK:
         _MEMO[key] = level
         _MEMO.move_to_end(key)
         while len(_MEMO) > LEVEL_MEMO_SIZE:
             _MEMO.popitem(last=False)
-    return level

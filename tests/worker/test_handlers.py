@@ -352,6 +352,10 @@ def test_large_family_runs_on_its_coarse_level(
     done = wait_for(jobs, job.id, timeout=180)
     assert done.status is JobStatus.succeeded, done.error
     # the level as any other process sees it: read from the store the worker wrote
+    # (a detected subdivision level too: stored by connectivity, read without detecting)
+    stored = BasisCache(store).get_mapped(
+        multilevel.subdivision_level_name(style.topology_id, 6082))
+    assert (stored is not None) == (family == "nested")
     level = multilevel.level_for(style, MixWeights(), style.n_vertices, BasisCache(store))
     assert level is not None
     assert level.kind == ("subdivision" if family == "nested" else "decimated")

@@ -267,3 +267,51 @@ def test_open_write_is_atomic(tmp_path) -> None:
         assert store.get_bytes("a/x.bin") == b"one two"
         assert list(store.list("a/")) == ["a/x.bin"]
     assert not list(tmp_path.rglob(".tmp-*"))
+
+
+def _is_mmap_view(a: np.ndarray) -> bool:
+    import mmap
+
+    base = a
+    while isinstance(base, np.ndarray):
+        base = base.base
+    # np.frombuffer of a mapping: the array's base is a memoryview of it
+    return isinstance(base.obj if isinstance(base, memoryview) else base, mmap.mmap)
+
+
+def test_mapped_arrays_round_trip(tmp_path) -> None:
+    """put_mapped / get_mapped: every array back with its dtype, shape and bytes (a 0-d
+    and an empty one too), read-only, 64-byte aligned and a view of one mapping on a
+    local store; decoded views of the download on a remote one."""
+    rng = np.random.default_rng(3)
+    arrays = {"f8": rng.standard_normal((7, 3)), "i4": np.arange(13, dtype=np.int32),
+              "scalar": np.array(5, dtype=np.int64), "empty": np.zeros((0, 3), np.int64),
+              "u1": np.array([1, 2, 3], dtype=np.uint8), "last": np.arange(3.0)}
+    stores = (LocalStore(tmp_path), FsspecStore(f"memory://lineup-test-{uuid.uuid4().hex}"))
+    for store, mapped in zip(stores, (True, False), strict=True):
+        cache = BasisCache(store)
+        assert cache.get_mapped("x") is None
+        cache.put_mapped("x", arrays)
+        got = cache.get_mapped("x")
+        assert got is not None and got.keys() == arrays.keys()
+        for name, a in arrays.items():
+            b = got[name]
+            assert b.dtype == a.dtype and b.shape == a.shape and b.tobytes() == a.tobytes()
+            assert not b.flags.writeable
+            if mapped and b.size:
+                assert _is_mmap_view(b) and b.ctypes.data % 64 == 0
+            elif b.size:
+                assert not _is_mmap_view(b)
+
+
+def test_mapped_arrays_torn_or_foreign_is_a_miss(cache: BasisCache) -> None:
+    from lineup.spectral.mapped_arrays import encode_arrays
+
+    blob = encode_arrays({"a": np.arange(100.0), "b": np.arange(5, dtype=np.int32)})
+    key = "bases/meta/x-v" + str(cache_mod.CODE_VERSION) + ".arrays"
+    for bad in (blob[:-1], blob[:100], blob[:10], b"", b"not an array file at all......",
+                blob[:24] + b"x" * (len(blob) - 24)):
+        cache.store.put_bytes(key, bad)
+        assert cache.get_mapped("x") is None
+    cache.store.put_bytes(key, blob)
+    assert cache.get_mapped("x") is not None

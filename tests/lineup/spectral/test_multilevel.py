@@ -457,3 +457,109 @@ def test_subdivision_layout_is_what_the_hierarchy_detects() -> None:
     shuffled = fine.faces[np.random.default_rng(1).permutation(fine.n_faces)]
     assert ml.subdivision_layout(shuffled) == []
     assert ml.subdivision_layout(base.faces) == []
+
+
+@pytest.fixture()
+def knight_x3(knight: Mesh, monkeypatch) -> Mesh:
+    """The knight subdivided three times (32k vertices: levels of 8002, 2002 and 502),
+    with fresh in-process memos (what a new worker process starts with)."""
+    from collections import OrderedDict
+
+    fine = knight
+    for _ in range(3):
+        fine = ml.subdivide(fine, name="knight-x")
+    monkeypatch.setattr(ml, "_MEMO", OrderedDict())
+    monkeypatch.setattr(ml, "_HIERARCHIES", OrderedDict())
+    return fine
+
+
+def _assert_same_level(a: ml.Level, b: ml.Level) -> None:
+    assert (a.levels, a.kind, a.R, a.error) == (b.levels, b.kind, b.R, b.error)
+    assert a.P.shape == b.P.shape and a.coarse.name == b.coarse.name
+    for attr in ("data", "indices", "indptr"):
+        x, y = getattr(a.P, attr), getattr(b.P, attr)
+        assert x.dtype == y.dtype and x.tobytes() == y.tobytes()
+    for x, y in ((a.coarse.vertices, b.coarse.vertices), (a.coarse.faces, b.coarse.faces)):
+        assert x.dtype == y.dtype and x.tobytes() == y.tobytes()
+
+
+def test_subdivision_level_is_stored_and_read_back_bit_for_bit(knight_x3, tmp_path,
+                                                               monkeypatch) -> None:
+    """A detected level with a cache is stored by connectivity; a later process (fresh
+    memos) reads it -- memory-mapped, no detection -- equal to the freshly built one
+    in every bit, ``P``'s csr arrays included, and so prolongates to the same bits.
+    The stored hierarchy also answers a band no level fits without detecting; a level
+    of another band not stored yet is detected and stored then."""
+    from collections import OrderedDict
+
+    fine = knight_x3
+    built = ml.coarse_level(fine, 2000)  # no cache: detection, as before
+    assert built is not None and built.coarse.n_vertices == 2002 and built.levels == 2
+    monkeypatch.setattr(ml, "_HIERARCHIES", OrderedDict())
+    cache = BasisCache(LocalStore(tmp_path))
+    first = ml.coarse_level(fine, 2000, cache)
+    _assert_same_level(first, built)
+    assert cache.get_meta(ml.hierarchy_name(fine.topology_id)) == {"vertices": [8002, 2002, 502]}
+    assert cache.get_mapped(ml.subdivision_level_name(fine.topology_id, 2002)) is not None
+
+    monkeypatch.setattr(ml, "_MEMO", OrderedDict())
+    monkeypatch.setattr(ml, "_HIERARCHIES", OrderedDict())
+    detect = []
+    real_coarsen = ml.coarsen
+    monkeypatch.setattr(ml, "coarsen", lambda m: detect.append(m) or real_coarsen(m))
+    read = ml.coarse_level(fine, 2000, BasisCache(LocalStore(tmp_path)))
+    assert not detect and read is not built
+    _assert_same_level(read, built)
+    from tests.lineup.spectral.test_cache import _is_mmap_view
+
+    assert _is_mmap_view(read.P.data) and _is_mmap_view(read.P.indices)
+    X = np.random.default_rng(2).standard_normal((2002, 3))
+    assert read.prolongate(X).tobytes() == built.prolongate(X).tobytes()
+    # another member restricts to its own positions on the stored level
+    other = Mesh(fine.vertices * 1.5, fine.faces, "other")
+    np.testing.assert_array_equal(read.restrict(other).vertices, other.vertices[:2002])
+    # the stored hierarchy: no level of 10^5 vertices, without detecting
+    assert ml.coarse_level(fine, 100_000, cache) is None and not detect
+    # a band whose level is not stored yet: detected, then stored for the next process
+    coarsest = ml.coarse_level(fine, 500, cache)
+    assert detect and coarsest.coarse.n_vertices == 502 and coarsest.levels == 3
+    assert cache.get_mapped(ml.subdivision_level_name(fine.topology_id, 502)) is not None
+
+
+@pytest.mark.parametrize("damage", ["missing", "truncated", "garbage", "index-out-of-range",
+                                    "weights", "other-mesh"])
+def test_a_damaged_stored_subdivision_level_is_rebuilt(knight_x3, tmp_path, monkeypatch,
+                                                       damage) -> None:
+    """A missing, torn, corrupt or foreign stored level is a miss: detection runs, its
+    level is the freshly built one, and the entry is written again."""
+    from collections import OrderedDict
+
+    from lineup.spectral.mapped_arrays import encode_arrays
+
+    fine = knight_x3
+    cache = BasisCache(LocalStore(tmp_path))
+    built = ml.coarse_level(fine, 2000, cache)
+    name = ml.subdivision_level_name(fine.topology_id, 2002)
+    key = cache._mapped_key(name)
+    blob = cache.store.get_bytes(key)
+    arrays = {k: np.array(v) for k, v in cache.get_mapped(name).items()}
+    if damage == "missing":
+        cache.store.delete(key)
+    elif damage == "truncated":
+        cache.store.put_bytes(key, blob[: len(blob) // 2])
+    elif damage == "garbage":
+        cache.store.put_bytes(key, b"\0" * len(blob))
+    else:
+        if damage == "index-out-of-range":
+            arrays["P_indices"][7] = 2002  # a column past the coarse mesh
+        elif damage == "weights":
+            arrays["P_data"][3] = 0.3  # a row that no longer sums to 1
+        else:
+            arrays["P_shape"] = np.array([fine.n_vertices - 1, 2002])
+        cache.store.put_bytes(key, encode_arrays(arrays))
+    monkeypatch.setattr(ml, "_MEMO", OrderedDict())
+    monkeypatch.setattr(ml, "_HIERARCHIES", OrderedDict())
+    assert ml.stored_subdivision_level(fine, 2002, cache) is None
+    again = ml.coarse_level(fine, 2000, cache)
+    _assert_same_level(again, built)
+    assert cache.store.get_bytes(key) == blob  # written again, the same bytes
