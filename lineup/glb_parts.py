@@ -97,8 +97,9 @@ class MemberPart:
 def member_part(lineup: Any, mesh: Mesh, extras: dict[str, Any] | None, source: str
                 ) -> MemberPart | None:
     """The part of ``mesh``'s own GLB (:func:`lineup.gltf.write_mesh_glb` with
-    ``extras``) in the planned line-up GLB ``lineup`` (:func:`lineup.gltf.plan_lineup_glb`,
-    stored at ``source``), or None when some of its bytes are not in it.
+    ``extras``) in the planned GLB ``lineup`` (:func:`lineup.gltf.plan_lineup_glb`, or a
+    job's single-mesh :func:`~lineup.gltf.plan_mesh_glb`, stored at ``source``), or None
+    when some of its bytes are not in it.
 
     ``mesh`` must hold the member's own arrays (a renamed member: ``with_vertices`` of
     the same vertices keeps them), which is what the keys compare.

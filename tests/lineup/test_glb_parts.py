@@ -129,3 +129,19 @@ def test_read_member_glb_from_a_store(kind, tmp_path):
     store.delete("results/j/lineup.glb")
     with pytest.raises(KeyError):
         read_member_glb(store, f"results/j/members/b{PART_SUFFIX}")
+
+
+def test_a_single_mesh_glb_holds_its_member_too():
+    """A mix's or a fit's result GLB is one mesh with the job's extras; the member's own
+    file (another name, other extras) is a part of it, byte for byte."""
+    from lineup.gltf import plan_mesh_glb
+
+    mesh = with_surface(cars.car("gt"), _paint(cars.car("gt")))
+    planned = plan_mesh_glb(mesh, extras={"job_id": "j", "kind": "mix"})
+    whole = _written(planned)
+    named = mesh.with_vertices(mesh.vertices, name="mix")
+    own = io.BytesIO()
+    write_mesh_glb(own, named, extras={"route": "exact"})
+    part = member_part(planned, named, {"route": "exact"}, "k")
+    assert part is not None
+    assert part.assemble(lambda at, n: whole[at : at + n]) == own.getvalue()

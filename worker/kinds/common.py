@@ -53,11 +53,12 @@ def store_members(ctx: JobContext[Any], members: list[LineupMember],
                   lineup: Any = None, lineup_key: str | None = None) -> dict[str, str]:
     """Each member as its own GLB (``results/<job>/members/<name>.glb``): name -> key.
 
-    With the line-up GLB just stored (``lineup``: its plan, :func:`lineup.gltf.
-    plan_lineup_glb`, at ``lineup_key``) a member whose bytes are all in it is stored
-    as a part (``<name>.glb.part.json``, a few KB: :mod:`lineup.glb_parts`) that the
-    download assembles from the line-up file -- the same bytes as its own GLB, without
-    casting and writing them again (~0.45 s and 215 MB for five 1.56M-vertex members).
+    With the job's GLB just stored (``lineup``: its plan, :func:`lineup.gltf.
+    plan_lineup_glb` or :func:`~lineup.gltf.plan_mesh_glb`, at ``lineup_key``) a member
+    whose bytes are all in it is stored as a part (``<name>.glb.part.json``, a few KB:
+    :mod:`lineup.glb_parts`) that the download assembles from that file -- the same
+    bytes as its own GLB, without casting and writing them again (~0.45 s and 215 MB
+    for five 1.56M-vertex members).
     """
     names = dict(zip([m.name for m in members],
                      unique_names([m.name for m in members], file_safe_name), strict=True))

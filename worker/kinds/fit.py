@@ -7,7 +7,7 @@ from __future__ import annotations
 from jobs.catalog import register_mesh
 from jobs.contract import FitJobParams, FitJobResult
 from lineup.fit.cache import FitCache
-from lineup.gltf import write_mesh_glb
+from lineup.gltf import plan_mesh_glb
 from lineup.mesh import LineupMember
 from worker.context import JobContext
 from worker.kinds.common import glb_extras, load, mesh_name, store_members
@@ -28,8 +28,10 @@ def run(ctx: JobContext[FitJobParams]) -> FitJobResult:
     rec = register_mesh(ctx.jobs, ctx.store, ctx.record.tenant, fitted, fitted.name,
                         fitted_from=p.mesh_id, fit_report=report)
     key = ctx.result_key("lineup.glb")
+    planned = plan_mesh_glb(fitted, extras={**glb_extras(ctx), "fit": report})
     with ctx.store.open_write(key) as fh:
-        write_mesh_glb(fh, fitted, extras={**glb_extras(ctx), "fit": report})
-    members = store_members(ctx, [LineupMember(fitted.name, fitted, None, {"fit": report})])
+        planned.write(fh)
+    members = store_members(ctx, [LineupMember(fitted.name, fitted, None, {"fit": report})],
+                            planned, key)
     return FitJobResult(glb=key, members=members, mesh_id=rec.id, report=report,
                         fit_cache="hit" if cache.hits else "miss")

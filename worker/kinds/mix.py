@@ -4,7 +4,7 @@ or the mean mesh (:func:`lineup.spectral.mixing.mix`)."""
 from __future__ import annotations
 
 from jobs.contract import MixParams, RouteInfo, SpectralResult
-from lineup.gltf import write_mesh_glb
+from lineup.gltf import plan_mesh_glb
 from lineup.mesh import LineupMember
 from lineup.spectral.cache import BasisCache
 from lineup.spectral.mixing import mix
@@ -27,10 +27,12 @@ def run(ctx: JobContext[MixParams]) -> SpectralResult:
     out = content.with_vertices(V, name=f"{content.name}-{style.name}")
     extras = glb_extras(ctx)
     key = ctx.result_key("lineup.glb")
+    planned = plan_mesh_glb(out, extras=extras)
     with ctx.store.open_write(key) as fh:
-        write_mesh_glb(fh, out, extras=extras)
+        planned.write(fh)
+    members = [LineupMember("mix", out, content, extras)]
     return SpectralResult(
-        glb=key, members=store_members(ctx, [LineupMember("mix", out, content, extras)]),
+        glb=key, members=store_members(ctx, members, planned, key),
         basis_cache=ctx.count_basis_cache(cache), route_info=route, fit_report=fit_report,
         weights_clamped=p.weights.clamped(min(content.n_vertices, style.n_vertices)) or None,
     )

@@ -18,7 +18,7 @@ from typing import Any
 
 from jobs.contract import StylizationParams, StylizationResult
 from lineup.cubic import CubicParams
-from lineup.gltf import write_lineup_glb, write_mesh_glb
+from lineup.gltf import plan_lineup_glb, plan_mesh_glb
 from lineup.mesh import LineupMember, Mesh
 from worker.context import JobContext, Reporter
 from worker.kinds.common import glb_extras, load, store_members
@@ -86,12 +86,12 @@ def run(ctx: JobContext[StylizationParams]) -> StylizationResult:
                                     extras={"method": method, "metrics": metrics[name]}))
     ctx.progress(0.92, "writing glTF")
     key = ctx.result_key("lineup.glb")
+    planned = (plan_mesh_glb(members[0].mesh, extras=glb_extras(ctx)) if len(members) == 1
+               else plan_lineup_glb(members, extras=glb_extras(ctx)))
     with ctx.store.open_write(key) as fh:
-        if len(members) == 1:
-            write_mesh_glb(fh, members[0].mesh, extras=glb_extras(ctx))
-        else:
-            write_lineup_glb(fh, members, extras=glb_extras(ctx))
-    result = StylizationResult(glb=key, members=store_members(ctx, members), metrics=metrics,
+        planned.write(fh)
+    result = StylizationResult(glb=key, members=store_members(ctx, members, planned, key),
+                               metrics=metrics,
                                losses=ctx.put_json("losses.json", curves))
     # one plot (of the first member: a line-up's members share style and settings)
     first, curve = next(iter(curves.items()))
