@@ -544,11 +544,8 @@ def stored_subdivision_level(mesh: Mesh, n_coarse: int, cache: BasisCache) -> Le
     runs). Memoised per store, as a decimated level is."""
     name = subdivision_level_name(mesh.topology_id, n_coarse)
     key = _memo_key(name, cache)
-    with _MEMO_LOCK:
-        hit = _MEMO.get(key)
-        if hit is not None:
-            _MEMO.move_to_end(key)
-            return hit
+    if (hit := _memoised(key)) is not None:
+        return hit
     arrays = cache.get_mapped(name)
     if arrays is None:
         return None
@@ -693,11 +690,8 @@ def decimated_level(mesh: Mesh, min_vertices: int, cache: BasisCache | None = No
         return None
     name = _level_name(mesh, min_vertices)
     key = _memo_key(name, cache)
-    with _MEMO_LOCK:
-        hit = _MEMO.get(key)
-        if hit is not None:
-            _MEMO.move_to_end(key)
-            return hit
+    if (hit := _memoised(key)) is not None:
+        return hit
     level = None
     if cache is not None:
         stored = cache.get_arrays(name)
@@ -719,6 +713,15 @@ def decimated_level(mesh: Mesh, min_vertices: int, cache: BasisCache | None = No
                 level = decode_level(stored, f"{mesh.name}-coarse")
     _memoise(key, level)
     return level
+
+
+def _memoised(key: tuple[str, ...]) -> Level | None:
+    """The level memoised under ``key`` (now the most recently used), or None."""
+    with _MEMO_LOCK:
+        hit = _MEMO.get(key)
+        if hit is not None:
+            _MEMO.move_to_end(key)
+        return hit
 
 
 def _memoise(key: tuple[str, ...], level: Level) -> None:
