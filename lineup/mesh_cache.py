@@ -29,10 +29,14 @@ class MeshCache:
     Args:
         max_bytes: the bound on the arrays held (vertices and faces, each distinct
             array counted once); 0 keeps nothing (every read decodes).
+        verify: check on every hit that the key is still in the store (a stat, or a
+            HEAD on an object store); a caller that has just checked the mesh's record
+            (the API's preview) passes False.
     """
 
-    def __init__(self, max_bytes: int) -> None:
+    def __init__(self, max_bytes: int, *, verify: bool = True) -> None:
         self.max_bytes = max(0, int(max_bytes))
+        self.verify = verify
         self._meshes: OrderedDict[tuple[str, str], Mesh] = OrderedDict()
         self._lock = threading.Lock()
         self.hits = 0
@@ -47,7 +51,7 @@ class MeshCache:
             if hit is not None:
                 self._meshes.move_to_end(ident)
         if hit is not None:
-            if not store.exists(key):  # deleted since: never served from here
+            if self.verify and not store.exists(key):  # deleted since: never served
                 self._forget(ident)
                 raise KeyError(key)
             self.hits += 1

@@ -21,11 +21,12 @@ from collections import OrderedDict
 from typing import Any
 
 from lineup.mesh import Mesh
+from lineup.mesh_cache import MeshCache
 from lineup.spectral import multilevel
 from lineup.spectral.basis import Basis
 from lineup.spectral.cache import BasisCache, is_mapped
 from lineup.spectral.mixing import Remixer
-from lineup.store import ArtifactStore, get_mesh
+from lineup.store import ArtifactStore
 
 #: Bytes of decoded bases one process keeps at most (a 6k-vertex car with 3000 modes is
 #: 74 MB of float32 eigenvectors; with 300 modes 7 MB). Mapped eigenvectors do not count.
@@ -78,7 +79,7 @@ class PreviewCache:
     """Decoded meshes and bases, most recently used kept."""
 
     def __init__(
-        self, store: ArtifactStore, bases: int = 32, meshes: int = 128,
+        self, store: ArtifactStore, bases: int = 32,
         max_bytes: int = DEFAULT_MAX_BYTES,
     ) -> None:
         self.store = store
@@ -86,8 +87,10 @@ class PreviewCache:
         self._bases = _LRU(bases, max_bytes)
         # a budget of its own, as large: a 1.56M-vertex car is 112 MB decoded, and a
         # preview reads two (content and style) per request; at a quarter of it
-        # (128 MB) every request re-read both from the store (~0.5 s)
-        self._meshes = _LRU(meshes, max_bytes)
+        # (128 MB) every request re-read both from the store (~0.5 s). The workers'
+        # mesh cache (a family's shared faces counted once); no store check per hit:
+        # the route has resolved the meshes' records just before
+        self._meshes = MeshCache(max_bytes, verify=False)
         # content/style pairs with their projections done (a slider drag is one pair)
         self._remixers = _LRU(64)
         self._levels = _LRU(16)
@@ -96,11 +99,7 @@ class PreviewCache:
 
     def mesh(self, key: str) -> Mesh:
         """The parsed mesh under a store key (KeyError if absent)."""
-        m = self._meshes.get(key)
-        if m is None:
-            m = get_mesh(self.store, key)
-            self._meshes.put(key, m)
-        return m
+        return self._meshes.get(self.store, key)
 
     def basis(self, mesh: Mesh, k: int, laplacian: str, mass: str) -> Basis | None:
         """A basis of ``mesh`` with at least ``k`` modes, or ``None`` if none is stored."""

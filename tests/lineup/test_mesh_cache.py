@@ -61,3 +61,13 @@ def test_a_deleted_mesh_is_not_served_and_zero_keeps_nothing(stored):
     none = MeshCache(0)
     one = none.get(store, keys["van"])
     assert none.get(store, keys["van"]) is not one and none.nbytes == 0
+
+
+def test_without_verification_a_hit_does_not_ask_the_store(stored):
+    """verify=False (the API's preview, which has just resolved the mesh's record):
+    a hit is the kept mesh without a store round trip, even once the blob is gone."""
+    store, keys, _ = stored
+    cache = MeshCache(1 << 30, verify=False)
+    kept = cache.get(store, keys["suv"])
+    store.delete(keys["suv"])
+    assert cache.get(store, keys["suv"]) is kept
