@@ -50,7 +50,8 @@ faces) fitted in a fresh process, with its peak resident memory. ``--no-cage`` r
 route before it, for before/after tables on one machine; ``--fitted-corners`` the cage
 with its corners fitted by ICP (``CAGE_CORNERS = False``) instead of read off the input;
 ``--no-lines`` the read-off cage without the final move along the vertex lines
-(``CAGE_LINES = False``).
+(``CAGE_LINES = False``); ``--feature-slide`` the feature slide after the line step
+(``FEATURE_SLIDE = True``, :mod:`lineup.fit.features`; measured, off).
 
 Usage::
 
@@ -431,6 +432,7 @@ import glob
 lineup.fit.pipeline.CAGE_PRIOR = {cage!r}
 lineup.fit.pipeline.CAGE_CORNERS = {corners!r}
 lineup.fit.pipeline.CAGE_LINES = {lines!r}
+lineup.fit.pipeline.FEATURE_SLIDE = {features!r}
 ms = [load_mesh(p) for p in sorted(glob.glob({umetani!r} + '/*.obj'))]
 case = synthetic.remesh(ms[0], 'subdivide,subdivide,shuffle,zup_mm')
 t0 = time.perf_counter()
@@ -451,6 +453,7 @@ def large_case() -> dict:
         cage=pipeline.CAGE_PRIOR,
         corners=pipeline.CAGE_CORNERS,
         lines=pipeline.CAGE_LINES,
+        features=pipeline.FEATURE_SLIDE,
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -475,6 +478,8 @@ def main() -> None:
     )
     ap.add_argument("--line-blend", type=float, default=pipeline.LINE_BLEND,
                     help="the share of the projected fit kept in the line step")
+    ap.add_argument("--feature-slide", action="store_true",
+                    help="the feature slide after the line step (lineup.fit.features; off)")
     ap.add_argument("--messy", action="store_true",
                     help="issue 19's CAD-like cases (panels, gaps, interior, holes, units)")
     ap.add_argument("--outside", action="store_true",
@@ -491,6 +496,7 @@ def main() -> None:
     pipeline.CAGE_CORNERS = not args.fitted_corners
     pipeline.CAGE_LINES = not args.no_lines
     pipeline.LINE_BLEND = args.line_blend
+    pipeline.FEATURE_SLIDE = args.feature_slide
     methods = tuple(args.methods.split(","))
     print(HEADER)
     rows = []
@@ -509,6 +515,7 @@ def main() -> None:
         "cage_prior": pipeline.CAGE_PRIOR,
         "cage_corners": "support points" if pipeline.CAGE_CORNERS else "fitted",
         "cage_lines": pipeline.CAGE_LINES,
+        "feature_slide": pipeline.FEATURE_SLIDE,
         "outer_method": pipeline.OUTER_METHOD,
     }
     if args.large:

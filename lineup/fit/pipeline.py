@@ -19,6 +19,9 @@ Stages (each its own module; ``progress(fraction, stage)`` moves through them):
                  moved along its line of the cage onto the input
                  (:func:`.cage.along_lines`), guarded and projected again (a blend
                  back towards the projected fit, ``LINE_BLEND``, is off);
+   ``features``  (off, ``FEATURE_SLIDE``) every vertex slid tangentially on the input
+                 until its feature matches the prior members' (:mod:`.features`),
+                 untangled and projected again; measured not to help;
    ``extend``    the vertices the input does not support (a car without wheels) moved
                  by a smooth spatial extension of their surroundings' displacement
                  (:mod:`.extend`); nothing moves where every vertex is supported;
@@ -55,6 +58,7 @@ from .cage import (
     support_points,
 )
 from .extend import extend, unsupported
+from .features import Target, slide
 from .frame import Axis, Similarity, Unit
 from .materials import input_materials
 from .morph import MorphableModel, fit_morph, fit_nearest_member
@@ -90,6 +94,14 @@ CAGE_LINES = True
 #: 0.939 %), measured in docs/fit.md. ``bench/fit.py --line-blend`` sets it; turning it
 #: on changes the fit's output (bump ``ALGORITHM``).
 LINE_BLEND = 0.0
+
+#: Where the prior is centred at the family's mean, slide every vertex tangentially on the
+#: input until its feature (the scale-free signed bending of :mod:`.features`) matches
+#: the prior members' mean at that vertex. Off: the held-out Umetani cars' true vertices
+#: match the members' mean feature worse than the fit does, and the slide made every
+#: measured Umetani car worse (docs/fit.md, *The feature slide*). ``bench/fit.py
+#: --feature-slide`` turns it on; turning it on changes the fit's output (bump ``ALGORITHM``).
+FEATURE_SLIDE = False
 
 #: How the outer skin, the fit's target, is found (:mod:`.outer`; docs/fit.md).
 #: ``bench/fit.py --outer`` changes it to measure the alternatives in one run.
@@ -237,6 +249,12 @@ def fit_mesh(
         Y, moved = follow_lines(pr.cage, pr.corners, Y, surf, full, user, template.faces,
                                 prior)
         clock.lap("lines")
+
+    # 4b'. the feature slide (off: measured to move the vertices away from the truth)
+    if FEATURE_SLIDE and pr.cage is not None:
+        stage(0.87, "features")
+        Y = slide_features(pr, Y, template.faces, full, prior)
+        clock.lap("features")
 
     # 4c. what the input does not support (no wheels to land on) follows the smooth
     # deformation of its surroundings instead of the pull towards the hole's rim
@@ -520,6 +538,16 @@ def follow_lines(
         Z = blend_crossings(Z, Y, LINE_BLEND)
     Z = untangle(Z, Y, faces, reference=prior)
     return project(Z, faces, full, reference=prior), moved
+
+
+def slide_features(pr: PriorFit, Y: np.ndarray, faces: np.ndarray, full: Surface,
+                   prior: np.ndarray) -> np.ndarray:
+    """``Y`` slid on the input towards the prior members' features (:func:`.features.slide`),
+    untangled back to ``Y`` (sound against the prior) and projected with its guard, as the
+    line step's result is: the report's flipped / degenerate count stays 0."""
+    Z = slide(Y, faces, full, Target.from_members(pr.model.members, faces))
+    Z = untangle(Z, Y, faces, reference=prior)
+    return project(Z, faces, full, reference=prior)
 
 
 def fit_report(
