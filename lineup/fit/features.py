@@ -37,9 +37,9 @@ with ``g_i`` the tangential gradient of the input's ``h`` (central differences o
 surface), ``D = (x - x_0) + T u`` the total displacement from the start and ``K = L M^-1
 L`` the bi-Laplacian of :mod:`.nonrigid` (a smooth slide is cheap, a jittery one is
 not: the error to fix is smooth, docs/fit.md), ``lam`` set by the cut-off wavelength
-rule of :mod:`.nonrigid` and a small Levenberg-Marquardt damping ``mu`` (relative to each unknown's own
-curvature ``w_i g_i g_i^T`` and the mean one), each step cut to 0.3 ``r`` (the probes'
-spacing: where the linear model was read off); then every vertex goes
+rule of :mod:`.nonrigid` and a small Levenberg-Marquardt damping ``mu`` (relative to
+each unknown's own curvature ``w_i g_i g_i^T`` plus the mean one); each step is cut to
+0.3 ``r`` (the probes' spacing: where the linear model was read off), then every vertex goes
 to its closest input point. The caller untangles the result against the fit it
 started from (:func:`.project.untangle`), so no triangle turns or collapses.
 
