@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -250,19 +250,8 @@ def fit_mesh(
                                 prior)
         clock.lap("lines")
 
-    # 4b'. the feature slide (off: measured to move the vertices away from the truth)
-    if FEATURE_SLIDE and pr.cage is not None:
-        stage(0.87, "features")
-        Y = slide_features(pr, Y, template.faces, full, prior)
-        clock.lap("features")
-
-    # 4c. what the input does not support (no wheels to land on) follows the smooth
-    # deformation of its surroundings instead of the pull towards the hole's rim
-    # (offroad without wheels: wheel vertices' error 1.39 -> 0.42 %, docs/fit.md)
-    stage(0.88, "extend")
-    placed = unsupported(Y, template.faces, full, None if user is None else user[0])
-    Y = extend(Y, prior, template.faces, placed)
-    clock.lap("extend")
+    # 4b'. the feature slide (off); 4c. the vertices the input does not support
+    Y, placed = slide_and_extend(pr, Y, template.faces, full, prior, user, stage, clock)
 
     # 5. report
     stage(0.9, "report")
@@ -538,6 +527,33 @@ def follow_lines(
         Z = blend_crossings(Z, Y, LINE_BLEND)
     Z = untangle(Z, Y, faces, reference=prior)
     return project(Z, faces, full, reference=prior), moved
+
+
+def slide_and_extend(
+    pr: PriorFit,
+    Y: np.ndarray,
+    faces: np.ndarray,
+    full: Surface,
+    prior: np.ndarray,
+    user: Landmarks | None,
+    stage: Callable[[float, str], None],
+    clock: _Clock,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``features`` stage where ``FEATURE_SLIDE`` is on and the prior is the family's
+    mean (:func:`slide_features`), then the ``extend`` stage; returns the vertices and the
+    mask of those the extension placed."""
+    if FEATURE_SLIDE and pr.cage is not None:  # off: measured to move away from the truth
+        stage(0.87, "features")
+        Y = slide_features(pr, Y, faces, full, prior)
+        clock.lap("features")
+    # what the input does not support (no wheels to land on) follows the smooth
+    # deformation of its surroundings instead of the pull towards the hole's rim
+    # (offroad without wheels: wheel vertices' error 1.39 -> 0.42 %, docs/fit.md)
+    stage(0.88, "extend")
+    placed = unsupported(Y, faces, full, None if user is None else user[0])
+    Y = extend(Y, prior, faces, placed)
+    clock.lap("extend")
+    return Y, placed
 
 
 def slide_features(pr: PriorFit, Y: np.ndarray, faces: np.ndarray, full: Surface,
