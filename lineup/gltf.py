@@ -217,6 +217,10 @@ class _Geometry:
     #: the mesh's vertex, face and surface objects: equal idents, equal file arrays
     #: (a renamed mesh shares them; see _Piece.key)
     ident: tuple[int, int, int]
+    #: ``(2, 3)`` lowest / highest position: the mesh's own (:attr:`Mesh.bounds`); the
+    #: seam-split vertices are the mesh's (``source[:n]`` is ``0 .. n - 1``) and copies
+    #: of them, so their extremes are the same
+    bounds: np.ndarray
 
     @classmethod
     def of(cls, mesh: Mesh, colors: np.ndarray | Callable[[], np.ndarray] | None
@@ -228,10 +232,12 @@ class _Geometry:
         # the normals are computed once per mesh and kept (Mesh.normals): a line-up's GLB
         # and the member's own GLB read the same array
         if surf is None or surf.uv is None:
-            return cls(V, F, lambda: mesh.normals, colors, None, None, surf, runs, ident)
+            return cls(V, F, lambda: mesh.normals, colors, None, None, surf, runs, ident,
+                       mesh.bounds)
         split = split_seams(len(V), F, surf.uv)
         if not split.copies:
-            return cls(V, F, lambda: mesh.normals, colors, split.uv, None, surf, runs, ident)
+            return cls(V, F, lambda: mesh.normals, colors, split.uv, None, surf, runs, ident,
+                       mesh.bounds)
         src = split.source
 
         def normals() -> np.ndarray:  # one normal per mesh vertex: no shading seam
@@ -241,7 +247,7 @@ class _Geometry:
             return np.asarray(colors() if callable(colors) else colors)[src]
 
         return cls(V[src], split.faces, normals, None if colors is None else split_colors,
-                   split.uv, src.astype(np.float32), surf, runs, ident)
+                   split.uv, src.astype(np.float32), surf, runs, ident, mesh.bounds)
 
 
 class _GlbBuilder:
@@ -375,7 +381,7 @@ class _GlbBuilder:
         source: np.ndarray | Callable[[], np.ndarray],
         count: int,
         *,
-        min_max_of: np.ndarray | None = None,
+        bounds: np.ndarray | None = None,
         key: tuple[Any, ...] | None = None,
     ) -> int:
         view = self._view(source, 12 * count, "<f4", _ARRAY_BUFFER, key)
@@ -385,14 +391,13 @@ class _GlbBuilder:
             "count": count,
             "type": "VEC3",
         }
-        if min_max_of is not None and count:
-            # of the *stored* float32 values, else the validator flags a mismatch
-            # one column at a time: np.min(axis=0) of (n, 3) rows is ~13x slower (0.03 s
-            # against 2.4 ms at 1.56M vertices); the float32 cast is monotonic, so the
-            # cast of the float64 extreme is the extreme of the cast values
-            cols = [min_max_of[:, j] for j in range(min_max_of.shape[1])]
-            acc["min"] = [np.float32(c.min()).item() for c in cols]
-            acc["max"] = [np.float32(c.max()).item() for c in cols]
+        if bounds is not None and count:
+            # of the *stored* float32 values, else the validator flags a mismatch: the
+            # float32 cast is monotonic, so the cast of the float64 extreme is the
+            # extreme of the cast values (the mesh's cached bounds: the line-up's layout
+            # read them already, and a pass over 5 x 1.56M vertices costs ~0.05 s)
+            acc["min"] = [np.float32(v).item() for v in bounds[0]]
+            acc["max"] = [np.float32(v).item() for v in bounds[1]]
         self.accessors.append(acc)
         return len(self.accessors) - 1
 
@@ -487,7 +492,7 @@ class _GlbBuilder:
     def _plain_attributes(self, g: _Geometry) -> tuple[dict[str, int], Callable[..., Any]]:
         n = len(g.vertices)
         attributes = {
-            "POSITION": self._vec3(g.vertices, n, min_max_of=g.vertices,
+            "POSITION": self._vec3(g.vertices, n, bounds=g.bounds,
                                    key=("POSITION", *g.ident)),
             "NORMAL": self._vec3(g.normals, n, key=("NORMAL", *g.ident)),
         }
@@ -684,6 +689,12 @@ class _GlbBuilder:
         """Stream the GLB to ``fh``: header, JSON chunk, BIN chunk view by view."""
         fh.write(self.prefix())
         at = 0
+        # one block buffer for every cast: a fresh 4 MiB array per block would ask the
+        # kernel for a new huge page each time (numpy madvises arrays from 4 MiB), which
+        # in a worker whose memory has been through a line-up costs a compaction per
+        # block (measured: the 214 MiB line-up written in 0.28-0.52 s in a worker
+        # against 0.05-0.17 s in a fresh process)
+        scratch = np.empty(WRITE_BLOCK_BYTES, np.uint8)
         for piece in self.pieces:
             if piece.offset > at:
                 fh.write(b"\0" * (piece.offset - at))
@@ -693,9 +704,15 @@ class _GlbBuilder:
             if flat.size * itemsize != piece.nbytes:
                 raise ValueError(f"buffer view of {piece.nbytes} bytes got {flat.size} values")
             rows = max(1, WRITE_BLOCK_BYTES // max(1, itemsize * flat.shape[1]))
+            same = flat.dtype == np.dtype(piece.dtype) and flat.flags.c_contiguous
             for i in range(0, flat.shape[0], rows):
-                # a view when dtype and layout already match, else one block's cast
-                block = np.ascontiguousarray(flat[i : i + rows], dtype=piece.dtype)
+                part = flat[i : i + rows]
+                if same:  # the array's own bytes
+                    fh.write(memoryview(part).cast("B"))
+                    continue
+                # cast into the block buffer (unsafe: what ascontiguousarray's cast does)
+                block = scratch[: part.size * itemsize].view(piece.dtype).reshape(part.shape)
+                np.copyto(block, part, casting="unsafe")
                 fh.write(memoryview(block).cast("B"))
             at = piece.offset + piece.nbytes
             del src, flat

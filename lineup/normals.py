@@ -10,6 +10,13 @@ faces (``N += A_b F_b``, ``A_b`` the block's vertex-face incidence). At 1.56M ve
 five members' normals took 1.2 s with the float64 per-member routine
 (:func:`lineup.mesh.vertex_normals`) and take ~0.4 s here (``bench/scale_service.py``).
 
+The pass's two large arrays (the stacked positions and the sums, ``n x 3k`` float32 each)
+are kept between passes in a process (:class:`Workspace`): numpy asks for transparent
+huge pages for large arrays, and on a machine whose memory has been through a line-up
+and a store write the kernel must compact memory to find them on every fresh
+allocation; measured at 1.56M vertices x 5 members, such a pass took 0.78-0.81 s
+against 0.37-0.43 s in kept buffers (``bench/normals.py``).
+
 The arithmetic is float32, which is what the accessor holds: against the float64
 normals cast to float32 the difference is ~2e-6 per component at the median and at
 most ~3e-3 (a 0.2 degree turn) where faces of very different size meet at a vertex
@@ -19,7 +26,9 @@ code (the fit) keeps the float64 routine.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any, Protocol
 
 import numpy as np
@@ -92,12 +101,20 @@ def shared_vertex_normals(vertex_sets: Sequence[np.ndarray], faces: np.ndarray
 def _normals_of_group(sets: list[np.ndarray], n: int, corners: list[np.ndarray],
                       flat: np.ndarray) -> list[np.ndarray]:
     k = len(sets)
-    X = np.empty((n, 3 * k), np.float32)  # member j's x, y, z in columns 3j .. 3j + 2
     for j, V in enumerate(sets):
         if np.shape(V) != (n, 3):
             raise ValueError(f"vertex set {j} has shape {np.shape(V)}, expected {(n, 3)}")
-        X[:, 3 * j : 3 * j + 3] = V
-    N = np.zeros((n, 3 * k), np.float32)
+    with WORKSPACE.arrays(n, 3 * k) as (X, N):
+        for j, V in enumerate(sets):  # member j's x, y, z in columns 3j .. 3j + 2
+            X[:, 3 * j : 3 * j + 3] = V
+        N.fill(0.0)
+        return _summed_normals(X, N, n, k, corners, flat)
+
+
+def _summed_normals(X: np.ndarray, N: np.ndarray, n: int, k: int,
+                    corners: list[np.ndarray], flat: np.ndarray) -> list[np.ndarray]:
+    """Sum the face normals of the stacked positions ``X`` into ``N`` (zero), then
+    normalise into one new array per member (the members outlive the workspace)."""
     m = len(corners[0])
     add = _sparse_adder(n, k) if m >= SPARSE_MIN_FACES else None
     for s in range(0, m, NORMAL_BLOCK_FACES):
@@ -112,14 +129,61 @@ def _normals_of_group(sets: list[np.ndarray], n: int, corners: list[np.ndarray],
     N3 = N.reshape(n, k, 3)
     length = np.sqrt(np.einsum("ikj,ikj->ik", N3, N3))
     ok = np.isfinite(length) & (length > 0)
-    np.divide(N3, length[..., None], out=N3, where=ok[..., None])
-    N3[~ok] = (0.0, 1.0, 0.0)
     out = []
     for j in range(k):
-        nj = np.ascontiguousarray(N3[:, j])  # its own array: a member outlives the group
+        # divided straight into the member's own array: one pass, no in-place copy
+        nj = np.empty((n, 3), np.float32)
+        with np.errstate(divide="ignore", invalid="ignore"):  # those rows are set below
+            np.divide(N3[:, j], length[:, j, None], out=nj)
+        nj[~ok[:, j]] = (0.0, 1.0, 0.0)
         nj.setflags(write=False)
         out.append(nj)
     return out
+
+
+class Workspace:
+    """The stacked positions and the sums of :func:`shared_vertex_normals`, kept
+    between passes (see the module docstring: fresh huge pages cost a compaction).
+
+    At most two float32 buffers of ``NORMAL_GROUP_BYTES`` (plus one group's row) stay
+    allocated after a pass; a pass that finds them in use by another thread (the
+    API's request threads) allocates its own for that pass instead of waiting.
+    :meth:`release` frees them (a process that is done with large meshes).
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._buffers: list[np.ndarray] = []
+
+    @contextmanager
+    def arrays(self, rows: int, cols: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """Two ``(rows, cols)`` float32 arrays (contents undefined) for one pass."""
+        if not self._lock.acquire(blocking=False):  # another thread's pass: its own pair
+            yield np.empty((rows, cols), np.float32), np.empty((rows, cols), np.float32)
+            return
+        try:
+            size = rows * cols
+            if len(self._buffers) != 2 or self._buffers[0].size < size:
+                self._buffers = []  # the old pair goes before the new one is made
+                self._buffers = [np.empty(size, np.float32) for _ in range(2)]
+            a, b = (buf[:size].reshape(rows, cols) for buf in self._buffers)
+            yield a, b
+        finally:
+            self._lock.release()
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes kept now."""
+        return sum(b.nbytes for b in self._buffers)
+
+    def release(self) -> None:
+        """Free the kept buffers (the next pass allocates afresh)."""
+        with self._lock:
+            self._buffers = []
+
+
+#: The process's workspace (one pass at a time uses it; see :class:`Workspace`).
+WORKSPACE = Workspace()
 
 
 def _sparse_adder(n: int, k: int) -> Callable[[np.ndarray, np.ndarray, np.ndarray], None]:

@@ -144,3 +144,38 @@ def test_prime_normals_groups_by_connectivity_and_keeps_what_is_there(monkeypatc
     assert done.normals is kept
     for m in (a, b, c, other):
         np.testing.assert_array_equal(m.normals, real([m.vertices], m.faces)[0])
+
+
+def test_the_kept_workspace_gives_the_same_bits_and_yields_to_another_thread():
+    """The workspace's buffers are reused pass after pass (stale contents from a larger
+    mesh, then a smaller one, must not leak into the sums); a pass that finds them in use
+    gets its own arrays; release() frees them. Each result equals a fresh workspace's and
+    the float64 loop to float32 rounding."""
+    ws = normals.Workspace()
+    small = cars.car("sedan")
+    big = trimesh.creation.icosphere(subdivisions=5)
+    Vb, Fb = np.asarray(big.vertices), np.asarray(big.faces)
+    rng = np.random.default_rng(1)
+    sets = [small.vertices + rng.normal(0, 0.01, small.vertices.shape) for _ in range(3)]
+    expected = shared_vertex_normals(sets, small.faces)  # the module's own workspace
+    old, normals.WORKSPACE = normals.WORKSPACE, ws
+    try:
+        # six sets of 10242 vertices: more than three of 6146 (stale sums left behind)
+        nb, *_ = shared_vertex_normals([Vb] * 6, Fb)
+        kept = ws.nbytes
+        assert kept == 2 * 4 * 18 * len(Vb) > 2 * 4 * 9 * small.n_vertices
+        for a, b in zip(expected, shared_vertex_normals(sets, small.faces), strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert ws.nbytes == kept  # the smaller pass used the kept pair, no new one
+        np.testing.assert_allclose(nb, _naive(Vb, Fb), rtol=0, atol=1e-5)
+        with ws.arrays(len(Vb), 3) as (X, N):  # another thread's pass holds the pair
+            X.fill(np.nan)
+            N.fill(np.nan)
+            for a, b in zip(expected, shared_vertex_normals(sets, small.faces), strict=True):
+                np.testing.assert_array_equal(a, b)
+        ws.release()
+        assert ws.nbytes == 0
+        for a, b in zip(expected, shared_vertex_normals(sets, small.faces), strict=True):
+            np.testing.assert_array_equal(a, b)
+    finally:
+        normals.WORKSPACE = old

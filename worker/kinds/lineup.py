@@ -39,13 +39,15 @@ def run(ctx: JobContext[LineupParams]) -> SpectralResult:
     # streamed member by member: the line-up's binary chunk never exists as one bytes
     planned = plan_lineup_glb(members, extras=glb_extras(ctx),
                               displacement_colors=p.displacement_colors)
+    t.append(time.perf_counter())  # the plan: the members' normals, hashes, JSON
     with ctx.store.open_write(key) as fh:
         planned.write(fh)
     t.append(time.perf_counter())
     stored = store_members(ctx, members, planned, key)
     t.append(time.perf_counter())
-    log.info("line-up stages: read + fit %.2f s, line-up %.2f s, line-up GLB %.2f s, "
-             "member GLBs %.2f s", *(b - a for a, b in zip(t, t[1:], strict=False)))
+    log.info("line-up stages: read + fit %.2f s, line-up %.2f s, line-up GLB %.2f s "
+             "(plan %.2f s, write %.2f s), member GLBs %.2f s",
+             t[1] - t[0], t[2] - t[1], t[4] - t[2], t[3] - t[2], t[4] - t[3], t[5] - t[4])
     return SpectralResult(
         glb=key, members=stored,
         basis_cache=ctx.count_basis_cache(cache), route_info=route, fit_report=fit_report,
