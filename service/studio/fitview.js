@@ -137,7 +137,7 @@ export async function showFit({ originalId, fittedId, report, jobId = null, para
   $('viewer-caption').textContent = `Fit of ${original}: ${fittedName} (solid, the family's `
     + `connectivity) over the original (orange wireframe), Chamfer ${(100 * report.chamfer).toFixed(3)} %.`
     + (report.interior && report.interior.interior_faces
-      ? ` The interior set aside (${report.interior.interior_faces} faces) is dimmed grey.` : '');
+      ? ` The interior set aside (${report.interior.interior_faces} faces) shows through it in dark grey.` : '');
   const shown = state.fitShown;
   try {
     const orig = await glbOf(originalId);

@@ -8,6 +8,20 @@ import * as THREE from 'three';
 import { gltfLoader } from './gltf.js';
 import { interiorGroups, similarityRows } from './fitreport.js';
 
+/** How the original is drawn: an orange see-through wireframe over the solid fit
+ * (depth-tested: the lines of its far side stay hidden behind the fit). */
+export const ORIGINAL_LOOK = Object.freeze({ color: 0xd9822b, opacity: 0.35, depthTest: true });
+/** Its faces the fit set aside as interior: a dark grey wireframe drawn *through* the
+ * solid fit. Why not depth-tested: interior parts lie inside the car, so behind the
+ * fitted surface from every side; depth-tested (as before, light grey at 0.12) the view
+ * was pixel for pixel the one without them (tests/studio/interior_e2e.mjs, docs/fit.md).
+ * Dark and at 0.3 opacity they read as parts inside, dimmer than the orange skin. */
+export const INTERIOR_LOOK = Object.freeze({ color: 0x2f343b, opacity: 0.3, depthTest: false });
+
+const ghostMaterial = ({ color, opacity, depthTest }) => new THREE.MeshBasicMaterial({
+  color, wireframe: true, transparent: true, opacity, depthWrite: false, depthTest,
+});
+
 /**
  * Add the original into the shown line-up group (cleared with it by viewer.clear()).
  * @param {import('./viewer.js').LineupViewer} viewer
@@ -15,7 +29,7 @@ import { interiorGroups, similarityRows } from './fitreport.js';
  * @param {object} transform the fit report's transform {rotation, scale, translation}
  * @param {string} name
  * @param {Array<[number, number]>|null} [interiorRanges] the faces the fit set aside as
- *   interior (report.interior.interior_ranges): drawn dimmed, in grey
+ *   interior (report.interior.interior_ranges): drawn in dark grey through the fit
  * @returns {Promise<THREE.Mesh|null>} null when another view was opened meanwhile
  */
 export async function addOriginal(viewer, glb, transform, name, interiorRanges = null) {
@@ -24,9 +38,7 @@ export async function addOriginal(viewer, glb, transform, name, interiorRanges =
   const gltf = await gltfLoader().parseAsync(glb, '');
   const geom = originalGeometry(gltf.scene);
   if (!geom || viewer.lineup !== group) return null;
-  const skin = new THREE.MeshBasicMaterial({
-    color: 0xd9822b, wireframe: true, transparent: true, opacity: 0.35, depthWrite: false,
-  });
+  const skin = ghostMaterial(ORIGINAL_LOOK);
   const nFaces = (geom.index ? geom.index.count : geom.getAttribute('position').count) / 3;
   const groups = interiorGroups(interiorRanges, nFaces);
   let material = skin;
@@ -37,9 +49,7 @@ export async function addOriginal(viewer, glb, transform, name, interiorRanges =
       geom.addGroup(start, count, m);
       if (m === 1) dimmed += count / 3;
     }
-    material = [skin, new THREE.MeshBasicMaterial({
-      color: 0x8a8f98, wireframe: true, transparent: true, opacity: 0.12, depthWrite: false,
-    })];
+    material = [skin, ghostMaterial(INTERIOR_LOOK)];
   }
   const mesh = new THREE.Mesh(geom, material);
   mesh.name = `${name} (original)`;
@@ -114,7 +124,23 @@ export function setOriginalVisible(viewer, on) {
 // the first material of a mesh (an original with interior set aside has two)
 const mat = (o) => (Array.isArray(o.material) ? o.material[0] : o.material);
 
-/** Every mesh in the view, with its role (test hook): member, original or style. */
+/** The box [min, max] of the corners of each group's triangles, in the geometry's own
+ * coordinates (for an original: the uploaded mesh's frame, before the fit's similarity). */
+function groupBoxes(geom) {
+  const p = geom.getAttribute('position');
+  const v = new THREE.Vector3();
+  return geom.groups.map(({ start, count }) => {
+    const box = new THREE.Box3();
+    for (let k = start; k < start + count; k++) {
+      box.expandByPoint(v.fromBufferAttribute(p, geom.index ? geom.index.getX(k) : k));
+    }
+    return [box.min.toArray(), box.max.toArray()];
+  });
+}
+
+/** Every mesh in the view, with its role (test hook): member, original or style; its
+ * geometry groups ``[start, count, materialIndex]`` (index units, 3 per triangle) and
+ * its materials' look, so a test can see which faces are drawn how. */
 export function viewMeshes(viewer) {
   const out = [];
   if (!viewer || !viewer.lineup) return out;
@@ -132,6 +158,12 @@ export function viewMeshes(viewer) {
       wireframe: Boolean(mat(o).wireframe),
       transparent: Boolean(mat(o).transparent),
       dimmedFaces: u.dimmedFaces || 0,
+      groups: o.geometry.groups.map((g) => [g.start, g.count, g.materialIndex]),
+      groupBoxes: groupBoxes(o.geometry),
+      materials: (Array.isArray(o.material) ? o.material : [o.material]).map((m) => ({
+        color: m.color ? m.color.getHex() : null, opacity: m.opacity,
+        wireframe: Boolean(m.wireframe), transparent: Boolean(m.transparent), depthTest: m.depthTest,
+      })),
       box: [box.min.toArray(), box.max.toArray()],
     });
   });

@@ -286,7 +286,9 @@ export class LineupViewer {
     this.lineup.traverse((o) => {
       if (o.isMesh) {
         o.geometry.dispose();
-        o.material.dispose();
+        // a fit's original with interior set aside has two materials (ghost.js): an
+        // array here once threw, so the next view (a line-up, another fit) never loaded
+        for (const m of [].concat(o.material)) m.dispose();
       }
       if (o.isCSS2DObject) o.element.remove();
     });

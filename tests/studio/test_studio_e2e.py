@@ -349,3 +349,101 @@ def test_studio_fits_a_car_of_another_connectivity(live_service: dict, tmp_path:
     assert abs(summary["shown"]["chamfer"] - 100 * report["chamfer"]) <= 5e-4 + 1e-12
     assert _png_size(shots / "studio-fit.png") == (1280, 800)
     assert _png_size(shots / "studio-refit-refused.png") == (1280, 800)
+
+
+INTERIOR_SCRIPT = Path(__file__).with_name("interior_e2e.mjs")
+
+
+def _assembly(path: Path) -> dict[str, Any]:
+    """A CAD-like GLB assembly written to ``path``: the built-in sedan's shell cut into
+    two bodies (front and rear half of its faces, each its own node and material) with an
+    engine block (``lineup.meshio.messy.interior_parts``, a box shrunk until it is inside
+    the shell) as a third node between them; and what a fit of it must report and the
+    studio draw, known from that construction.
+
+    The sedan's every face is seen from outside (tests/lineup/fit/test_outer.py) and the
+    engine lies wholly inside the closed shell, so the outer skin sets aside exactly the
+    engine's faces: one ``[start, stop)`` range at the engine body's run, in the face
+    order the service reads the file in (the same reader: ``lineup.meshio.load_mesh``).
+    The bodies wear materials (paint, metal, paint), as a CAD export's do."""
+    import trimesh
+    from trimesh.visual import TextureVisuals
+    from trimesh.visual.material import PBRMaterial
+
+    from lineup import cars
+    from lineup.meshio import load_mesh, messy
+
+    car = cars.car("sedan")
+    engine = messy.interior_parts(car, ("engine",))
+    half = car.n_faces // 2
+
+    def node(V: Any, F: Any, material: str, rgba: list[int]) -> trimesh.Trimesh:
+        t = trimesh.Trimesh(V, F, process=False)
+        t.visual = TextureVisuals(material=PBRMaterial(name=material, baseColorFactor=rgba))
+        return t
+
+    scene = trimesh.Scene()
+    scene.add_geometry(node(car.vertices, car.faces[:half], "paint", [200, 30, 30, 255]),
+                       node_name="shell-front", geom_name="front")
+    scene.add_geometry(node(engine.vertices, engine.faces, "metal", [90, 90, 90, 255]),
+                       node_name="engine-block", geom_name="block")
+    scene.add_geometry(node(car.vertices, car.faces[half:], "paint", [200, 30, 30, 255]),
+                       node_name="shell-rear", geom_name="rear")
+    path.write_bytes(scene.export(file_type="glb"))
+
+    read = load_mesh(path)
+    runs = read.metadata["bodies"]
+    assert [r["name"] for r in runs][1] == "engine-block", runs  # the middle of three
+    start = sum(r["faces"] for r in runs[:1])
+    n = read.n_faces
+    assert n == car.n_faces + engine.n_faces
+    stop = start + engine.n_faces
+    # the groups ghost.js must draw (index units, 3 per triangle): skin, interior, skin
+    groups = [[0, 3 * start, 0], [3 * start, 3 * engine.n_faces, 1], [3 * stop, 3 * (n - stop), 0]]
+    area = trimesh.Trimesh(car.vertices, car.faces, process=False).area
+    area_engine = trimesh.Trimesh(engine.vertices, engine.faces, process=False).area
+    lo, hi = car.bounds
+    return {
+        "faces": n,
+        "interiorFaces": engine.n_faces,
+        "interiorRanges": [[start, stop]],
+        "groups": groups,
+        "areaFraction": area_engine / (area + area_engine),
+        "interiorBox": [list(map(float, b)) for b in engine.bounds],
+        "skinBox": [list(map(float, lo)), list(map(float, hi))],
+        "diagonal": float(((hi - lo) ** 2).sum() ** 0.5),
+        "bodies": [{"body": r["name"], "faces": r["faces"],
+                    "interior_faces": engine.n_faces if r["name"] == "engine-block" else 0}
+                   for r in runs],
+    }
+
+
+def test_studio_dims_the_interior_a_fit_set_aside(live_service: dict, tmp_path: Path) -> None:
+    """Interior parts set aside, in the browser: a GLB assembly (the sedan's shell in two
+    bodies, an engine block between them) is uploaded and fitted with the Fit button; the
+    job's report sets aside the engine's faces (one range, known from the construction,
+    see :func:`_assembly`); the view's original is drawn with exactly those faces in the
+    dimmed group and material of ghost.js (the triangles there are the engine's: their
+    box is its box), as many dimmed triangles as the report's interior faces; the panel's
+    "Interior set aside" row and the caption say it; "Show the fit" (the fitted mesh's
+    record) draws the same (interior_e2e.mjs)."""
+    expect = _assembly(tmp_path / "sedan-assembly.glb")
+    shots = Path(os.environ.get("LINEUP_SCREENSHOT_DIR") or tmp_path / "shots")
+    work = tmp_path / "browser"
+    work.mkdir()
+    env = dict(live_service["env"])
+    env.update(
+        STUDIO_URL=live_service["url"],
+        STUDIO_API_KEY=API_KEY,
+        STUDIO_ASSEMBLY=str(tmp_path / "sedan-assembly.glb"),
+        STUDIO_EXPECT=json.dumps(expect),
+        STUDIO_SHOTS=str(shots),
+        STUDIO_WORK=str(work),
+    )
+    summary = _run_browser_script(INTERIOR_SCRIPT, env, 150, "interior e2e", live_service)
+    print(json.dumps([(st["name"], st["t"]) for st in summary["steps"]]), summary["panel"])
+    interior = summary["report"]["interior"]
+    assert interior["interior_ranges"] == expect["interiorRanges"]
+    assert {b["body"]: b["interior_faces"] for b in interior["bodies"]} == {
+        b["body"]: b["interior_faces"] for b in expect["bodies"]}
+    assert _png_size(shots / "studio-fit-interior.png") == (1280, 800)
