@@ -10,7 +10,7 @@ import { $, announce, bringIntoView, shortId, showProblem } from './dom.js';
 import { optionRows } from './fitoptions.js';
 import { reportRows } from './fitreport.js';
 import { fitKey, fittedVersion, renderFitNote } from './fitstate.js';
-import { addOriginal, setOriginalVisible } from './ghost.js';
+import { addOriginal, setInteriorVisible, setOriginalVisible } from './ghost.js';
 import { describeJob } from './jobs.js';
 import { api, state } from './state.js';
 
@@ -61,6 +61,7 @@ export function showReport(report, { source, problem = null, params = null }) {
   fillReasons($('fit-reasons'), report.reasons);
   showProblem($('fit-problem'), problem ? { problem } : null);
   $('show-original').disabled = true; // until a fit's original is in the view (showFit)
+  $('show-interior-row').hidden = true; // until it is in the view with interior set aside
   $('use-fit').hidden = true;
 }
 
@@ -146,6 +147,8 @@ export async function showFit({ originalId, fittedId, report, jobId = null, para
     if (ghost && state.fitShown === shown) {
       shown.original = true;
       setOriginalVisible(state.viewer, $('show-original').checked);
+      setInteriorVisible(state.viewer, $('show-interior').checked);
+      $('show-interior-row').hidden = !ghost.userData.dimmedFaces;
     }
   } catch (err) {
     announce(`The original could not be shown under the fit: ${err.message}`);
@@ -159,5 +162,8 @@ export function wireFitView() {
   $('use-fit').addEventListener('click', useShownFit);
   $('show-original').addEventListener('change', (e) => {
     if (state.viewer) setOriginalVisible(state.viewer, e.target.checked);
+  });
+  $('show-interior').addEventListener('change', (e) => {
+    if (state.viewer) setInteriorVisible(state.viewer, e.target.checked);
   });
 }

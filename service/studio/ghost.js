@@ -112,6 +112,16 @@ export function originalGeometry(scene) {
   return out;
 }
 
+/** Show or hide the interior set aside of the shown fit's originals (their second
+ * material: the skin stays as it is). */
+export function setInteriorVisible(viewer, on) {
+  if (!viewer.lineup) return;
+  viewer.lineup.traverse((o) => {
+    if (o.userData && o.userData.original && Array.isArray(o.material)) o.material[1].visible = Boolean(on);
+  });
+  viewer.requestRender();
+}
+
 /** Show or hide the originals of the shown fit. */
 export function setOriginalVisible(viewer, on) {
   if (!viewer.lineup) return;
@@ -135,6 +145,27 @@ function groupBoxes(geom) {
       box.expandByPoint(v.fromBufferAttribute(p, geom.index ? geom.index.getX(k) : k));
     }
     return [box.min.toArray(), box.max.toArray()];
+  });
+}
+
+/** Each group's box projected into the view: [[left, top], [right, bottom]] in CSS
+ * pixels of the canvas, the bounds of the 8 projected corners of the group's box (its
+ * triangles project inside it while the box is in front of the camera). */
+function groupScreenBoxes(o, viewer) {
+  const el = viewer.renderer ? viewer.renderer.domElement : null;
+  if (!el) return [];
+  const { width, height } = el.getBoundingClientRect();
+  const v = new THREE.Vector3();
+  return groupBoxes(o.geometry).map(([lo, hi]) => {
+    const xs = [];
+    const ys = [];
+    for (let c = 0; c < 8; c++) {
+      v.set(c & 1 ? hi[0] : lo[0], c & 2 ? hi[1] : lo[1], c & 4 ? hi[2] : lo[2]);
+      v.applyMatrix4(o.matrixWorld).project(viewer.camera);
+      xs.push(((v.x + 1) / 2) * width);
+      ys.push(((1 - v.y) / 2) * height);
+    }
+    return [[Math.min(...xs), Math.min(...ys)], [Math.max(...xs), Math.max(...ys)]];
   });
 }
 
@@ -163,7 +194,9 @@ export function viewMeshes(viewer) {
       materials: (Array.isArray(o.material) ? o.material : [o.material]).map((m) => ({
         color: m.color ? m.color.getHex() : null, opacity: m.opacity,
         wireframe: Boolean(m.wireframe), transparent: Boolean(m.transparent), depthTest: m.depthTest,
+        visible: m.visible,
       })),
+      groupScreenBoxes: groupScreenBoxes(o, viewer),
       box: [box.min.toArray(), box.max.toArray()],
     });
   });

@@ -118,6 +118,7 @@ export async function openJob(id) {
     const names = await state.viewer.load(buffer);
     state.fitShown = null;
     $('show-original').disabled = true; // no fit in the view any more
+    $('show-interior-row').hidden = true;
     $('use-fit').hidden = true;
     $('viewport-empty').hidden = true;
     bringIntoView($('viewer'), $('viewport')); // Start line-up or View may be far down the page

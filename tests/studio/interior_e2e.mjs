@@ -15,8 +15,10 @@
 // mesh whose geometry groups are those faces on the second, dimmed material and the rest
 // on the first, with the looks ghost.js gives them; the dimmed triangles lie where the
 // engine is (so the download was drawn in the report's face order) and number the
-// report's interior faces -> the panel and the caption say what was set aside ->
-// "Show the fit" (the fitted mesh's record, not the job) draws the same groups.
+// report's interior faces -> the panel and the caption say what was set aside -> it
+// shows: hidden with its checkbox, the canvas changes, and only inside the engine's
+// projected box -> "Show the fit" (the fitted mesh's record, not the job) draws the
+// same groups.
 // Last stdout line: a JSON summary for pytest.
 
 import path from 'node:path';
@@ -164,8 +166,69 @@ try {
     `the caption: ${caption}`);
   await page.locator('#viewer').scrollIntoViewIfNeeded();
   await page.screenshot({ path: path.join(SHOTS, 'studio-fit-interior.png') });
-  await page.locator('#viewport').screenshot({ path: path.join(SHOTS, 'studio-fit-interior-view.png') });
   step('the interior dimmed in the view', { groups: fromJob.groups, panel: text });
+
+  // ---------------------------------------------------------------- it shows (pixels)
+  // The interior lies inside the car, behind the solid fit from every side: drawn, it
+  // must change pixels of the view, and only where the engine block projects. Two
+  // screenshots of the canvas, the interior shown and hidden with its checkbox
+  // (keyboard), compared in the page; depth-tested, as before, not one pixel changed.
+  const canvas = page.locator('#viewport canvas').first();
+  const frames = () => page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+  const interiorShown = (on) => page.waitForFunction((x) => {
+    const o = window.__studio.viewMeshes().find((m) => m.role === 'original');
+    return o && o.materials[1] && o.materials[1].visible === x;
+  }, on);
+  const shot = async () => { await frames(); return (await canvas.screenshot()).toString('base64'); };
+  /** Pixels whose largest channel change exceeds 8 levels, their box, the largest change. */
+  const compare = (a, b) => page.evaluate(async ([pa, pb]) => {
+    const pixels = async (b64) => {
+      const img = new Image();
+      img.src = `data:image/png;base64,${b64}`;
+      await img.decode();
+      const c = document.createElement('canvas');
+      [c.width, c.height] = [img.width, img.height];
+      const g = c.getContext('2d');
+      g.drawImage(img, 0, 0);
+      return { w: img.width, d: g.getImageData(0, 0, img.width, img.height).data };
+    };
+    const [x, y] = [await pixels(pa), await pixels(pb)];
+    let n = 0;
+    let max = 0;
+    const box = [[Infinity, Infinity], [-Infinity, -Infinity]];
+    for (let i = 0; i < x.d.length; i += 4) {
+      const d = Math.max(...[0, 1, 2].map((k) => Math.abs(x.d[i + k] - y.d[i + k])));
+      max = Math.max(max, d);
+      if (d <= 8) continue;
+      n += 1;
+      const [px, py] = [(i / 4) % x.w, Math.floor(i / 4 / x.w)];
+      box[0] = [Math.min(box[0][0], px), Math.min(box[0][1], py)];
+      box[1] = [Math.max(box[1][0], px + 1), Math.max(box[1][1], py + 1)];
+    }
+    return { changed: n, max, box };
+  }, [a, b]);
+  check(await page.locator('#show-interior-row').isVisible(), 'the interior\'s checkbox is offered');
+  const withInterior = await shot();
+  await page.locator('#show-interior').focus();
+  await page.keyboard.press('Space');
+  await interiorShown(false);
+  const without = await shot();
+  const seen = await compare(withInterior, without);
+  const o = (await viewMeshes()).find((m) => m.role === 'original');
+  const [engineOnScreen] = o.groupScreenBoxes.filter((_, i) => o.groups[i][2] === 1);
+  // in whole pixels (box: [first, past-the-last)), and 1 px more for the antialiased
+  // edge of a line that runs along the box's border
+  const inside = seen.box[0].every((v, i) => v >= Math.floor(engineOnScreen[0][i]) - 1)
+    && seen.box[1].every((v, i) => v <= Math.ceil(engineOnScreen[1][i]) + 1);
+  // a channel changes by opacity x (paint - line colour): 0.3 x (>= 130 - 59) > 20 on
+  // the lit paint; more than 8 levels on some pixels is the least to call it visible
+  check(seen.changed > 0, `the interior changes pixels of the view: ${JSON.stringify(seen)}`);
+  check(inside, `only where the engine projects: ${JSON.stringify(seen.box)} in ${JSON.stringify(engineOnScreen)}`);
+  await page.keyboard.press('Space');
+  await interiorShown(true);
+  const back = await compare(withInterior, await shot());
+  check(back.changed === 0, `shown again, the view is as before: ${JSON.stringify(back)}`);
+  step('the interior shows through the fit', { pixels: seen, engineOnScreen });
 
   // ---------------------------------------------------------------- from the fitted mesh's record
   await page.locator('#show-fit').waitFor({ state: 'visible' });

@@ -441,7 +441,7 @@ def test_studio_dims_the_interior_a_fit_set_aside(live_service: dict, tmp_path: 
         STUDIO_WORK=str(work),
     )
     summary = _run_browser_script(INTERIOR_SCRIPT, env, 150, "interior e2e", live_service)
-    print(json.dumps([(st["name"], st["t"]) for st in summary["steps"]]), summary["panel"])
+    print(json.dumps(summary["steps"]), summary["panel"])
     interior = summary["report"]["interior"]
     assert interior["interior_ranges"] == expect["interiorRanges"]
     assert {b["body"]: b["interior_faces"] for b in interior["bodies"]} == {
