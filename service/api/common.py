@@ -75,14 +75,15 @@ def _plausible_id(s: str) -> bool:
 
 
 def load_record_mesh(store: ArtifactStore, rec: MeshRecord) -> Mesh:
-    """The parsed mesh of a record (float64 exactly as uploaded)."""
+    """The parsed mesh of a record (float64 exactly as uploaded), wearing what it was
+    uploaded with (UVs, materials, textures: a GLB download keeps them) and its bodies."""
     try:
         mesh = get_mesh(store, rec.key)
     except KeyError:
         raise ApiProblem(
             410, "mesh-data-missing", f"the data of mesh {rec.id!r} is no longer in the store"
         ) from None
-    return Mesh(mesh.vertices, mesh.faces, rec.name)
+    return mesh.with_vertices(mesh.vertices, name=rec.name)  # the record's name
 
 
 def mesh_public(rec: MeshRecord) -> MeshPublic:

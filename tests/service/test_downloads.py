@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from urllib.parse import unquote
 
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
@@ -51,3 +52,35 @@ def test_a_mesh_named_in_cjk_downloads_in_every_format(client: TestClient, fmt: 
     assert got.status_code == 200, got.text
     assert _filename_star(got.headers["content-disposition"]) == f"車.{fmt}"
     assert got.content
+
+
+@pytest.mark.integration
+def test_a_textured_upload_downloads_as_a_glb_wearing_its_uvs_materials_and_texture(
+        client: TestClient) -> None:
+    """The GLB download is the mesh as uploaded, what it wears included: the UVs bit
+    for bit, both materials in face order and the PNG's bytes (it came back bare: the
+    route rebuilt the mesh from its vertices and faces only)."""
+    from lineup.gltf import mesh_to_glb
+    from lineup.meshio import load_mesh
+    from lineup.surface import surface_of
+    from tests.lineup.test_surface import _two_material_quad_strip
+
+    strip = _two_material_quad_strip()
+    # a geometry of its own (uploads are content-addressed: the first decides what
+    # a geometry wears)
+    strip = strip.with_vertices(strip.vertices * 1.375)
+    sent = surface_of(strip)
+    r = upload(client, A, mesh_to_glb(strip), "strip.glb")
+    assert r.status_code in (200, 201), r.text
+    got = client.get(f"/v1/meshes/{r.json()['id']}/download", params={"format": "glb"},
+                     headers=A)
+    assert got.status_code == 200, got.text
+    back = load_mesh(got.content, "glb")
+    assert np.array_equal(back.faces, strip.faces)
+    np.testing.assert_array_equal(back.vertices, strip.vertices.astype(np.float32))
+    worn = surface_of(back)
+    assert worn is not None
+    assert np.array_equal(worn.uv.view(np.uint32), sent.uv.view(np.uint32))
+    assert [m.name for m in worn.materials] == ["paint", "glass"]
+    assert np.array_equal(worn.face_material, sent.face_material)
+    assert worn.materials[0].texture.data == sent.materials[0].texture.data
