@@ -74,7 +74,7 @@ import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -231,7 +231,8 @@ def _occt() -> Any:
 #: every OCCT module the tessellation imports (:func:`preload`)
 _OCCT_MODULES = (
     "BRep", "BRepAdaptor", "BRepBndLib", "BRepBuilderAPI", "BRepMesh", "BRepTools", "Bnd",
-    "GeomAbs", "IFSelect", "IGESCAFControl", "IGESControl", "Interface", "Message",
+    "GeomAbs", "IFSelect", "IGESCAFControl", "IGESControl", "IGESData", "IGESToBRep",
+    "Interface", "Message",
     "STEPCAFControl", "STEPControl", "TCollection", "TDF", "TDataStd", "TDocStd", "TopAbs",
     "TopExp", "TopLoc", "TopoDS", "XCAFDoc", "collections",
 )
@@ -295,9 +296,11 @@ def _quiet_messenger() -> None:
         printer.SetTraceLevel(Message_Gravity.Message_Fail)
 
 
-def _read_shape(data: bytes, fmt: str) -> tuple[Any, str | None, list[tuple[Any, str | None]]]:
-    """The file's shape (one compound of its parts), its length unit's name, and its
-    parts: ``(placed shape, name or None)`` in the compound's order (:func:`_parts`)."""
+def _read_shape(data: bytes, fmt: str
+                ) -> tuple[Any, str | None, list[tuple[Any, str | None]], IgesBodies | None]:
+    """The file's shape (one compound of its parts), its length unit's name, its
+    parts: ``(placed shape, name or None)`` in the compound's order (:func:`_parts`),
+    and for IGES the bodies its entities name below the roots (:func:`iges_bodies`)."""
     from OCP.IFSelect import IFSelect_RetDone
     from OCP.Interface import Interface_Static
     from OCP.TCollection import TCollection_ExtendedString
@@ -337,7 +340,8 @@ def _read_shape(data: bytes, fmt: str) -> tuple[Any, str | None, list[tuple[Any,
     parts = _parts(doc)
     if not parts:
         raise MeshError(f"no shape of the {fmt.upper()} file could be translated", code="cad-empty")
-    return _compound(parts), _file_unit(reader, fmt), parts
+    below = iges_bodies(reader, parts) if fmt == "iges" else None
+    return _compound(parts), _file_unit(reader, fmt), parts, below
 
 
 def _file_unit(reader: Any, fmt: str) -> str | None:
@@ -421,6 +425,138 @@ def _parts(doc: Any) -> list[tuple[Any, str | None]]:
             name = name if seen[name] == 1 else f"{name} ({seen[name]})"
         named.append((shape, name))
     return named
+
+
+class IgesBodies(NamedTuple):
+    """The bodies an IGES file names below its roots (:func:`iges_bodies`), each a list
+    of ``(body name, B-rep faces of the model)`` in the file's order.
+
+    Attributes
+    ----------
+    names
+        Faces whose nearest named entity is not a part of the document (a trimmed
+        surface, a face, a shell, an MSBO, a subfigure, a group below a root, or a
+        root that is a single face): grouped by that entity's name.
+    levels
+        Every face the entities reach, grouped by the level of its nearest entity on a
+        level other than 0 (``level 7``; ``level 0`` for the rest); empty where no
+        entity of the file is on another level than 0.
+    """
+
+    names: list[tuple[str, list[Any]]]
+    levels: list[tuple[str, list[Any]]]
+
+
+def _entity_name(ent: Any) -> str | None:
+    """An IGES entity's name: its name property (406 form 15) if it has one, else its
+    Directory Entry label (field 18) with its subscript (field 19) as ``label(n)``
+    (OCCT's ``NameValue``, less a subscript of 0: the field's default, which OCCT's own
+    writer fills in); None for none, or for one that is not text."""
+    from OCP.IGESData import IGESData_NameEntity
+
+    try:
+        if ent.NbTypedProperties(IGESData_NameEntity.get_type_descriptor_s()) > 0:
+            value = ent.NameValue()
+            return (value.ToCString().strip() or None) if value is not None else None
+        if not ent.HasShortLabel():
+            return None
+        label, sub = ent.ShortLabel().ToCString().strip(), ent.SubScriptNumber()
+    except (UnicodeDecodeError, ValueError):  # Latin-1 bytes OCP cannot decode
+        return None
+    return (f"{label}({sub})" if sub > 0 else label) if label else None
+
+
+def _iges_entities(reader: Any, parts: list[tuple[Any, str | None]]
+                   ) -> list[tuple[str | None, int, bool, list[Any]]]:
+    """Every IGES entity the transfer made faces from, in the file's order (by its
+    Directory Entry): ``(name, level, names a part, faces of its result)``.
+
+    ``names a part``: a root entity, or one whose result is the shape of a part of
+    the document (a located subfigure the XCAF reader made a component of), unless
+    its result is a single face: such an entity's name is the part's (:func:`_parts`
+    numbers its repeats), not an entity body's.
+    """
+    from OCP.collections import IndexedMap_TopoDS_Shape_TopTools_ShapeMapHasher as ShapeMap
+    from OCP.IGESData import IGESData_DefList, IGESData_IGESEntity
+    from OCP.IGESToBRep import IGESToBRep_CurveAndSurface
+    from OCP.TopAbs import TopAbs_FACE
+    from OCP.TopLoc import TopLoc_Location
+
+    process = reader.WS().TransferReader().TransientProcess()
+    model = reader.IGESModel()
+    # the binders' shapes through an accessor typed IGESData_IGESEntity: OCP hands a
+    # null handle to arguments typed Standard_Transient (TransientProcess.Find,
+    # InterfaceModel.Number, XSControl_Utils.BinderShape find nothing), and the
+    # TransferBRep helpers are not wrapped
+    results = IGESToBRep_CurveAndSurface()
+    results.SetTransferProcess(process)
+    roots = {model.DNum(process.Root(j)) for j in range(1, process.NbRoots() + 1)}
+    part_shapes = ShapeMap()
+    for shape, _ in parts:
+        part_shapes.Add(shape.Located(TopLoc_Location()))
+    found = []
+    for k in range(1, process.NbMapped() + 1):
+        ent = process.Mapped(k)
+        if not isinstance(ent, IGESData_IGESEntity) or not results.HasShapeResult(ent):
+            continue
+        shape = results.GetShapeResult(ent)
+        faces = [] if shape.IsNull() else _shapes(shape, TopAbs_FACE)
+        if not faces:
+            continue  # curves, points, the surfaces below a trimmed surface's face
+        number = model.DNum(ent)
+        part = (number in roots or part_shapes.Contains(shape.Located(TopLoc_Location()))
+                ) and shape.ShapeType() != TopAbs_FACE
+        level = ent.Level() if ent.DefLevel() == IGESData_DefList.IGESData_DefOne else 0
+        found.append((number, _entity_name(ent), level, part, faces))
+    found.sort(key=lambda e: e[0])
+    return [e[1:] for e in found]
+
+
+def iges_bodies(reader: Any, parts: list[tuple[Any, str | None]]) -> IgesBodies:
+    """The bodies of an IGES file below its roots: each face of the model (``parts``,
+    :func:`_parts`) named by the nearest named entity it came from, and its level.
+
+    OCCT's transfer keeps every entity's result (``Transfer_TransientProcess``): a
+    trimmed surface (144) or face (510) gives a face, a shell (514), an MSBO (186), a
+    group (402) or a subfigure (308 / 408) the compound of its members' faces. An
+    entity *holds* a face when its result has the face's ``TShape``: the placement
+    may differ, because the reader moves a result by its entity's transformation
+    matrix (124) after it records it. A face's *nearest* holder is the one with the
+    fewest faces, then the one holding it in the same placement (of four instances of
+    one wheel, the one that places this wheel), then the first in the file. Its name
+    (:func:`_entity_name`) comes from its nearest named holder, unless that holder
+    names a part (:func:`_iges_entities`: the roots keep today's names); its level
+    from its nearest holder on a level other than 0.
+    """
+    from OCP.collections import IndexedMap_TopoDS_Shape_TopTools_ShapeMapHasher as ShapeMap
+    from OCP.TopAbs import TopAbs_FACE
+    from OCP.TopLoc import TopLoc_Location
+
+    entities = _iges_entities(reader, parts)
+    bare, holders = ShapeMap(), []  # a TShape's index -> (size, entity, its face)
+    for j, (_, _, _, faces) in enumerate(entities):
+        for face in faces:
+            k = bare.Add(face.Located(TopLoc_Location()))
+            if k > len(holders):
+                holders.append([])
+            holders[k - 1].append((len(faces), j, face))
+    names: dict[str, tuple[int, list[Any]]] = {}
+    levels: dict[int, tuple[int, list[Any]]] = {}
+    for shape, _ in parts:
+        for face in _shapes(shape, TopAbs_FACE):
+            k = bare.FindIndex(face.Located(TopLoc_Location()))
+            if not k:
+                continue  # no entity's result holds it
+            near = sorted(holders[k - 1], key=lambda h: (h[0], not h[2].IsSame(face), h[1]))
+            named = next((h[1] for h in near if entities[h[1]][0] is not None), None)
+            if named is not None and not entities[named][2]:
+                names.setdefault(entities[named][0], (named, []))[1].append(face)
+            level = next((entities[h[1]][1] for h in near if entities[h[1]][1]), 0)
+            levels.setdefault(level, (near[0][1], []))[1].append(face)
+    by_file = sorted(names.items(), key=lambda item: item[1][0])
+    by_level = sorted(levels.items(), key=lambda item: item[1][0]) if any(levels) else []
+    return IgesBodies([(name, faces) for name, (_, faces) in by_file],
+                      [(f"level {n}", faces) for n, (_, faces) in by_level])
 
 
 def _compound(parts: list[tuple[Any, str | None]]) -> Any:
@@ -623,12 +759,18 @@ def merge_with_mask(
     return vertices, faces[keep], keep
 
 
-def named_faces(parts: list[tuple[Any, str | None]], sewing: Any = None
-                ) -> list[tuple[str, list[Any]]]:
+def named_faces(parts: list[tuple[Any, str | None]], sewing: Any = None,
+                below: IgesBodies | None = None) -> list[tuple[str, list[Any]]]:
     """``(body name, B-rep faces)`` of every named part (:func:`_parts`), in order: a
     part of one solid (or none) is one body of its name, a part of several solids one
     body per solid (``name/solid j``), its faces in no solid a body of its name. After
-    a sewing the faces are followed into the sewn shape (``ModifiedSubShape``)."""
+    a sewing the faces are followed into the sewn shape (``ModifiedSubShape``).
+
+    An IGES file's bodies below its roots (``below``, :func:`iges_bodies`) come first
+    (:func:`solid_runs` gives a face to the first body that holds it): the entity
+    names, then the levels and the parts -- the levels before the parts where fewer
+    than two part names split the model (a flattened file of one named root), after
+    them where the roots name the bodies."""
     from OCP.TopAbs import TopAbs_FACE, TopAbs_SOLID
 
     def placed(face: Any) -> Any:
@@ -645,7 +787,12 @@ def named_faces(parts: list[tuple[Any, str | None]], sewing: Any = None
                   for j, solid in enumerate(solids, 1)]
         for body, piece in [*pieces, (name, shape)]:  # the last: faces in no solid
             out.append((body, [placed(f) for f in _shapes(piece, TopAbs_FACE)]))
-    return out
+    if below is None:
+        return out
+    names = [(body, [placed(f) for f in faces]) for body, faces in below.names]
+    levels = [(body, [placed(f) for f in faces]) for body, faces in below.levels]
+    split = len({name for _, name in parts if name is not None}) > 1
+    return names + (out + levels if split else levels + out)
 
 
 def solid_runs(shape: Any, named: list[tuple[str, list[Any]]] | None = None
@@ -749,7 +896,7 @@ def tessellate(
         _quiet_messenger()
         from OCP.TopAbs import TopAbs_SHELL, TopAbs_SOLID
 
-        shape, file_unit, n_faces, diag, parts = _read_model(data, fmt)
+        shape, file_unit, n_faces, diag, parts, below = _read_model(data, fmt)
         t["read"] = time.perf_counter()
         sewn, sewing = _needs_sewing(shape), None
         if sewn:
@@ -767,7 +914,7 @@ def tessellate(
         t["mesh"] = time.perf_counter()
         solids = len(_shapes(shape, TopAbs_SOLID))
         shells = len(_shapes(shape, TopAbs_SHELL))
-        runs = solid_runs(shape, named_faces(parts, sewing))
+        runs = solid_runs(shape, named_faces(parts, sewing, below))
         points, triangles = _arrays(faces)
     vertices, tri_merged, keep = merge_with_mask(points, triangles,
                                                  MERGE_RELATIVE_TOLERANCE * diag)
@@ -804,17 +951,18 @@ def tessellate(
     return vertices, tri_merged, report
 
 
-def _read_model(data: bytes, fmt: str
-                ) -> tuple[Any, str | None, int, float, list[tuple[Any, str | None]]]:
-    """``(shape, file unit, B-rep faces, bbox diagonal in mm, parts)`` of a STEP / IGES
-    file (the parts: :func:`_parts`).
+def _read_model(data: bytes, fmt: str) -> tuple[
+        Any, str | None, int, float, list[tuple[Any, str | None]], IgesBodies | None]:
+    """``(shape, file unit, B-rep faces, bbox diagonal in mm, parts, IGES bodies)`` of a
+    STEP / IGES file (the parts: :func:`_parts`; the IGES bodies: :func:`iges_bodies`,
+    None for STEP).
 
     Raises ``cad-empty`` for a file without a surface or of zero extent. Call inside
     :func:`_occt_failures` (OpenCASCADE's exceptions become mesh errors there).
     """
     from OCP.TopAbs import TopAbs_FACE
 
-    shape, file_unit, parts = _read_shape(data, fmt)
+    shape, file_unit, parts, below = _read_shape(data, fmt)
     n_faces = len(_shapes(shape, TopAbs_FACE))
     if shape.IsNull() or n_faces == 0:
         raise MeshError(
@@ -823,7 +971,7 @@ def _read_model(data: bytes, fmt: str
     diag = _diagonal(shape)
     if not math.isfinite(diag) or diag <= 0.0:
         raise MeshError(f"the {fmt.upper()} model has zero extent", code="cad-empty")
-    return shape, file_unit, n_faces, diag, parts
+    return shape, file_unit, n_faces, diag, parts, below
 
 
 def chordal_deflection(params: CadParams, diag: float) -> float:

@@ -229,3 +229,75 @@ def _written(write: Any, suffix: str) -> bytes:
         write(path)
         with open(path, "rb") as fh:
             return fh.read()
+
+
+def labelled_iges(data: bytes, entity_type: int, labels: list[dict[str, Any] | None]) -> bytes:
+    """``data``, an IGES file, with its k-th entity of type ``entity_type`` labelled as
+    ``labels[k]`` says (None: left alone), as CAD systems label what OCCT's writer
+    leaves bare: ``level`` (Directory Entry field 5), ``label`` (field 18, 8 columns)
+    and ``subscript`` (field 19), ``name`` (a Name property, type 406 form 15, added at
+    the end and pointed to from the entity's second group of additional pointers).
+
+    The fixed-column form of IGES 5.3 (section 2): 80-column records, the section
+    letter in column 73; a Directory Entry is two records of ten 8-column fields; an
+    entity's parameter data fills columns 1-64 of its Parameter records, its Directory
+    Entry's sequence number in 65-72. The Parameter section is written anew (its line
+    pointers, field 2, and line counts, field 14, follow) and the Terminate record
+    counts the sections.
+    """
+    lines = [ln.ljust(80) for ln in data.decode("ascii").splitlines() if ln.strip()]
+    section = {c: [ln for ln in lines if ln[72] == c] for c in "SGDPT"}
+    d = section["D"]
+    entries = [[list(d[i][:72]), list(d[i + 1][:72])] for i in range(0, len(d), 2)]
+    params: dict[int, str] = {}
+    for ln in section["P"]:
+        de = int(ln[64:72])
+        params[de] = params.get(de, "") + ln[:64].rstrip()
+
+    def put(entry: list[list[str]], record: int, field: int, text: str) -> None:
+        entry[record][8 * field:8 * field + 8] = list(text.rjust(8)[:8])
+
+    of_type = [k for k, e in enumerate(entries) if int("".join(e[0][:8])) == entity_type]
+    for k, label in zip(of_type, labels, strict=False):
+        if not label:
+            continue
+        entry = entries[k]
+        if "level" in label:
+            put(entry, 0, 4, str(label["level"]))
+        if "label" in label:
+            put(entry, 1, 7, label["label"])
+        if "subscript" in label:
+            put(entry, 1, 8, str(label["subscript"]))
+        if "name" in label:
+            name_de = 2 * len(entries) + 1
+            text = params[2 * k + 1]
+            assert text.endswith(";") and text.count(",") < 40, "no extra pointers yet"
+            params[2 * k + 1] = f"{text[:-1]},0,1,{name_de};"
+            params[name_de] = f"406,1,{len(label['name'])}H{label['name']};"
+            entries.append([list(f"{406:8d}{0:8d}" + f"{0:8d}" * 5 + "        00000000"),
+                            list(f"{406:8d}{0:8d}{0:8d}{1:8d}{15:8d}" + " " * 24 + f"{0:8d}")])
+    p_lines: list[str] = []
+    for k, entry in enumerate(entries):
+        chunks = _chunks(params[2 * k + 1], 64)
+        put(entry, 0, 1, str(len(p_lines) + 1))
+        put(entry, 1, 3, str(len(chunks)))
+        p_lines += [f"{c:<64}{2 * k + 1:8d}P{len(p_lines) + i + 1:7d}"
+                    for i, c in enumerate(chunks)]
+    d_lines = [f"{''.join(r):<72}D{2 * k + i + 1:7d}"
+               for k, e in enumerate(entries) for i, r in enumerate(e)]
+    counts = (f"S{len(section['S']):7d}G{len(section['G']):7d}D{len(d_lines):7d}"
+              f"P{len(p_lines):7d}")
+    out = section["S"] + section["G"] + d_lines + p_lines + [f"{counts:<72}T{1:7d}"]
+    return ("\n".join(ln[:80] for ln in out) + "\n").encode("ascii")
+
+
+def _chunks(text: str, width: int) -> list[str]:
+    """Free-format parameter data cut into records of at most ``width`` columns, at
+    the delimiters (a number is never cut)."""
+    out, line = [], ""
+    for token in text.replace(",", ",\0").replace(";", ";\0").split("\0"):
+        if line and len(line) + len(token) > width:
+            out.append(line)
+            line = ""
+        line += token
+    return [*out, line] if line else out
