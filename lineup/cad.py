@@ -12,7 +12,9 @@ triangle mesh that goes on like any other upload (the fit, the line-up):
    a car in millimetres. The model is the document's parts (:func:`_parts`), each
    placed by its path through the assembly; each part names its triangles' body (the
    report's ``bodies``): its instance's name, else its product's, else its solid's
-   number (:func:`named_faces`, :func:`solid_runs`).
+   number (:func:`named_faces`, :func:`solid_runs`). An IGES face below the roots is
+   named by the nearest named entity it came from, else by its level
+   (:func:`iges_bodies`).
 2. **Sew** when some faces lie in no closed shell (IGES carries loose trimmed
    surfaces; a STEP surface model may too): ``BRepBuilderAPI_Sewing`` with a
    tolerance of :data:`SEW_RELATIVE_TOLERANCE` of the diagonal makes neighbouring

@@ -215,6 +215,114 @@ def test_iges_root_entities_are_named_bodies_through_the_sewing() -> None:
     assert rep["bodies"][0]["faces"] == 12 and sum(b["faces"] for b in rep["bodies"]) == len(f)
 
 
+#: :func:`_panels_and_wheels`'s box and wheels, and the absolute tolerance they are
+#: meshed at (a relative one would follow each file's diagonal)
+BOX, WHEEL_R, WHEEL_W, IGES_PARAMS = (1000.0, 500.0, 400.0), 100.0, 50.0, CadParams(tolerance=2.0)
+
+
+def _panels_and_wheels() -> object:
+    """One compound, as a flattened CAD export holds it: a 1000 x 500 x 400 box (six
+    planar panels) and four wheels, cylinders of radius 100 and width 50 on axes along
+    y that stick out of its sides."""
+    from OCP.BRep import BRep_Builder
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeCylinder
+    from OCP.gp import gp_Ax2, gp_Dir, gp_Pnt
+    from OCP.TopoDS import TopoDS_Compound
+
+    builder, compound = BRep_Builder(), TopoDS_Compound()
+    builder.MakeCompound(compound)
+    builder.Add(compound, cad_shapes.box(*BOX))
+    for x in (200.0, 800.0):
+        for y in (-WHEEL_W, BOX[1]):
+            axis = gp_Ax2(gp_Pnt(x, y, 0.0), gp_Dir(0.0, 1.0, 0.0))
+            builder.Add(compound, BRepPrimAPI_MakeCylinder(axis, WHEEL_R, WHEEL_W).Shape())
+    return compound
+
+
+def _iges_brep(shape: object) -> bytes:
+    """``shape`` as IGES in OCCT's B-rep mode: MSBO solids (186) of shells (514) of
+    faces (510)."""
+    from OCP.IGESControl import IGESControl_Writer
+
+    writer = IGESControl_Writer("MM", 1)
+    writer.AddShape(shape)
+    writer.ComputeModel()
+    return cad_shapes._written(writer.Write, ".igs")
+
+
+def _body_boxes(v: np.ndarray, f: np.ndarray, bodies: list[dict]) -> dict[str, np.ndarray]:
+    """Each body's bounding box ``[min, max]`` from its run of triangles."""
+    out, t0 = {}, 0
+    for b in bodies:
+        pts = v[f[t0:t0 + b["faces"]]].reshape(-1, 3)
+        out[b["name"]] = np.array([pts.min(0), pts.max(0)])
+        t0 += b["faces"]
+    return out
+
+
+def test_a_flattened_iges_names_its_panels_and_puts_the_wheels_on_their_level() -> None:
+    """One root, each trimmed surface (144) labelled as CAD systems do: the box's six
+    panels, in OCCT's face order x0, x1, y0, y1, z0, z1, by name property (406) or by
+    Directory Entry label and subscript (a subscript of 0 is the field's default, no
+    part of the name), the floor and the roof one name across both; the 12 wheel faces
+    unnamed on level 7. A planar rectangle is 2 triangles, so each panel body is 2 (the
+    FLOOR 4); the level-7 body is four wheels of a lone wheel's triangles at the same
+    tolerance. The same file unlabelled gives no bodies, as before."""
+    plain = cad_shapes.iges_bytes(_panels_and_wheels())
+    labels = [{"name": "rear-panel"}, {"name": "front-panel"},
+              {"label": "DOOR", "subscript": 1}, {"label": "DOOR", "subscript": 2},
+              {"label": "FLOOR", "subscript": 0}, {"name": "FLOOR"}] + [{"level": 7}] * 12
+    v, f, rep = tessellate(cad_shapes.labelled_iges(plain, 144, labels), "iges", IGES_PARAMS)
+    _, f_wheel, _ = tessellate(cad_shapes.iges_bytes(cad_shapes.cylinder(WHEEL_R, WHEEL_W)),
+                               "iges", IGES_PARAMS)
+    faces = {b["name"]: b["faces"] for b in rep["bodies"]}
+    assert faces == {"rear-panel": 2, "front-panel": 2, "DOOR(1)": 2, "DOOR(2)": 2,
+                     "FLOOR": 4, "level 7": 4 * len(f_wheel)}
+    assert len(rep["bodies"]) == 6 and sum(faces.values()) == len(f)  # FLOOR: one run
+    box = _body_boxes(v, f, rep["bodies"])
+    for name, axis, at in (("rear-panel", 0, 0.0), ("front-panel", 0, BOX[0]),
+                           ("DOOR(1)", 1, 0.0), ("DOOR(2)", 1, BOX[1])):
+        assert box[name][:, axis] == pytest.approx([at, at], abs=1e-9), name
+    assert box["FLOOR"][:, 2] == pytest.approx([0.0, BOX[2]], abs=1e-9)
+    assert box["level 7"][:, 1] == pytest.approx([-WHEEL_W, BOX[1] + WHEEL_W], abs=1e-9)
+    v0, f0, before = tessellate(plain, "iges", IGES_PARAMS)
+    assert before["bodies"] is None and len(f0) == len(f) and np.array_equal(v0, v)
+
+
+def test_an_iges_solid_is_named_by_its_msbo_and_a_face_by_its_own_name() -> None:
+    """B-rep IGES: faces (510) in shells (514) in MSBOs (186), one root group. Each
+    face's body is its nearest named entity: the MSBO (the body's 406 name, the wheels'
+    labels WHEEL(1)..(4)), or the face itself where it has a name (the roof). Body:
+    five panels of 2 triangles, roof 2; each wheel a lone B-rep wheel's triangles."""
+    msbo = cad_shapes.labelled_iges(
+        _iges_brep(_panels_and_wheels()), 186,
+        [{"name": "body-in-white"}] + [{"label": "WHEEL", "subscript": k} for k in range(1, 5)])
+    named = cad_shapes.labelled_iges(msbo, 510, [None] * 5 + [{"name": "roof"}])
+    v, f, rep = tessellate(named, "iges", IGES_PARAMS)
+    _, f_wheel, _ = tessellate(_iges_brep(cad_shapes.cylinder(WHEEL_R, WHEEL_W)), "iges",
+                               IGES_PARAMS)
+    assert not rep["sewn"] and [(b["name"], b["faces"]) for b in rep["bodies"]] == [
+        ("body-in-white", 10), ("roof", 2), *[(f"WHEEL({k})", len(f_wheel)) for k in range(1, 5)]]
+    assert _body_boxes(v, f, rep["bodies"])["roof"][:, 2] == pytest.approx([BOX[2]] * 2)
+
+
+def test_iges_levels_split_a_single_named_root_and_roots_keep_their_names() -> None:
+    """Levels where the names do not split the model: one root named ``car`` (OCCT's
+    XCAF writer) whose wheel faces are on level 7 gives ``level 0`` (the box, 12
+    triangles) and ``level 7``; where two named roots split it, the roots' names win
+    over their faces' levels."""
+    one_root = cad_shapes.named_iges({"car": _panels_and_wheels()})
+    labels = [None] * 6 + [{"level": 7}] * 12
+    _, f, rep = tessellate(cad_shapes.labelled_iges(one_root, 144, labels), "iges", IGES_PARAMS)
+    assert [b["name"] for b in rep["bodies"]] == ["level 0", "level 7"]
+    assert rep["bodies"][0]["faces"] == 12 and sum(b["faces"] for b in rep["bodies"]) == len(f)
+    two_roots = cad_shapes.named_iges({"body-in-white": cad_shapes.box(*BOX),
+                                       "wheel": cad_shapes.cylinder(WHEEL_R, WHEEL_W)})
+    _, _, rep = tessellate(cad_shapes.labelled_iges(two_roots, 144, [{"level": 3}] * 6),
+                           "iges", IGES_PARAMS)
+    assert [b["name"] for b in rep["bodies"]] == ["body-in-white", "wheel"]
+
+
 def test_fine_tolerances_are_estimated_first_and_refused_early(car_step: Path) -> None:
     """The probe's estimate is at most PROBE_RATIO x the real count (each face's
     estimate is <= ratio x its coarse count <= ratio x its fine count), so a refusal on
