@@ -459,13 +459,22 @@ def _entity_name(ent: Any) -> str | None:
     try:
         if ent.NbTypedProperties(IGESData_NameEntity.get_type_descriptor_s()) > 0:
             value = ent.NameValue()
-            return (value.ToCString().strip() or None) if value is not None else None
+            return _real_name(value.ToCString().strip()) if value is not None else None
         if not ent.HasShortLabel():
             return None
         label, sub = ent.ShortLabel().ToCString().strip(), ent.SubScriptNumber()
     except (UnicodeDecodeError, ValueError):  # Latin-1 bytes OCP cannot decode
         return None
-    return (f"{label}({sub})" if sub > 0 else label) if label else None
+    return _real_name(f"{label}({sub})" if label and sub > 0 else label)
+
+
+def _real_name(name: str | None) -> str | None:
+    """``name``, or None where it is empty or one OCCT makes up (:data:`_MADE_UP_NAMES`:
+    OCCT's XCAF IGES writer labels an unnamed instance's group by its label entry,
+    ``=>[0:1:1:2]``; :data:`_SHAPE_TYPE_NAMES`)."""
+    if not name or name.startswith(_MADE_UP_NAMES) or name in _SHAPE_TYPE_NAMES:
+        return None
+    return name
 
 
 def _iges_entities(reader: Any, parts: list[tuple[Any, str | None]]

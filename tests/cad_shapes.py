@@ -177,6 +177,33 @@ def named_car_step(unnamed_part: bool = False,
     return _written(writer.Write, ".step")
 
 
+def named_car_iges() -> bytes:
+    """:func:`named_car_step` read by OCCT's XCAF STEP reader and written by its XCAF
+    IGES writer (a STEP assembly converted to IGES): one root group ``car`` of a group
+    per instance, each named (406) by its instance's name, an unnamed one by its label
+    entry (``=>[0:1:1:2]``). Through STEP, because an IGES of :func:`car`'s own shapes
+    reads back with two side faces untrimmed (no edges: infinite planes), whose
+    bounding box makes the tessellation fail (a reader problem, not a naming one)."""
+    from OCP.IGESCAFControl import IGESCAFControl_Writer
+    from OCP.STEPCAFControl import STEPCAFControl_Reader
+    from OCP.TCollection import TCollection_ExtendedString as Text
+    from OCP.TDocStd import TDocStd_Document
+
+    _quiet()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "car.step")
+        with open(path, "wb") as fh:
+            fh.write(named_car_step())
+        reader = STEPCAFControl_Reader()
+        reader.ReadFile(path)
+    doc = TDocStd_Document(Text("XmlXCAF"))
+    reader.Transfer(doc)
+    writer = IGESCAFControl_Writer()
+    writer.SetNameMode(True)
+    writer.Transfer(doc)
+    return _written(writer.Write, ".igs")
+
+
 def named_iges(shapes: dict[str, Any]) -> bytes:
     """Each named shape a root entity of an IGES file (XCAF writer: names as 406)."""
     from OCP.IGESCAFControl import IGESCAFControl_Writer
@@ -229,6 +256,38 @@ def _written(write: Any, suffix: str) -> bytes:
         write(path)
         with open(path, "rb") as fh:
             return fh.read()
+
+
+#: :func:`panels_and_wheels`: the box (mm), the wheels' radius and width
+PANEL_BOX, WHEEL_R, WHEEL_W = (1000.0, 500.0, 400.0), 100.0, 50.0
+#: :func:`labelled_iges` labels of the 144 entities of :func:`panels_and_wheels`
+#: written by :func:`iges_bytes` (OCCT's face order: the box's x0, x1, y0, y1, z0, z1
+#: panels, then the wheels' 12 faces): two panels by name property, two by label and
+#: subscript, the floor and the roof one name ``FLOOR`` (a label with subscript 0,
+#: and a name property), the wheels unnamed on level 7
+PANEL_LABELS: list[dict[str, Any] | None] = [
+    {"name": "rear-panel"}, {"name": "front-panel"},
+    {"label": "DOOR", "subscript": 1}, {"label": "DOOR", "subscript": 2},
+    {"label": "FLOOR", "subscript": 0}, {"name": "FLOOR"}, *[{"level": 7}] * 12]
+
+
+def panels_and_wheels() -> Any:
+    """One compound, as a flattened CAD export holds it: a 1000 x 500 x 400 box (six
+    planar panels) and four wheels, cylinders of radius 100 and width 50 on axes along
+    y that stick out of its sides."""
+    from OCP.BRep import BRep_Builder
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeCylinder
+    from OCP.gp import gp_Ax2, gp_Dir, gp_Pnt
+    from OCP.TopoDS import TopoDS_Compound
+
+    builder, compound = BRep_Builder(), TopoDS_Compound()
+    builder.MakeCompound(compound)
+    builder.Add(compound, box(*PANEL_BOX))
+    for x in (200.0, 800.0):
+        for y in (-WHEEL_W, PANEL_BOX[1]):
+            axis = gp_Ax2(gp_Pnt(x, y, 0.0), gp_Dir(0.0, 1.0, 0.0))
+            builder.Add(compound, BRepPrimAPI_MakeCylinder(axis, WHEEL_R, WHEEL_W).Shape())
+    return compound
 
 
 def labelled_iges(data: bytes, entity_type: int, labels: list[dict[str, Any] | None]) -> bytes:

@@ -215,28 +215,10 @@ def test_iges_root_entities_are_named_bodies_through_the_sewing() -> None:
     assert rep["bodies"][0]["faces"] == 12 and sum(b["faces"] for b in rep["bodies"]) == len(f)
 
 
-#: :func:`_panels_and_wheels`'s box and wheels, and the absolute tolerance they are
-#: meshed at (a relative one would follow each file's diagonal)
-BOX, WHEEL_R, WHEEL_W, IGES_PARAMS = (1000.0, 500.0, 400.0), 100.0, 50.0, CadParams(tolerance=2.0)
-
-
-def _panels_and_wheels() -> object:
-    """One compound, as a flattened CAD export holds it: a 1000 x 500 x 400 box (six
-    planar panels) and four wheels, cylinders of radius 100 and width 50 on axes along
-    y that stick out of its sides."""
-    from OCP.BRep import BRep_Builder
-    from OCP.BRepPrimAPI import BRepPrimAPI_MakeCylinder
-    from OCP.gp import gp_Ax2, gp_Dir, gp_Pnt
-    from OCP.TopoDS import TopoDS_Compound
-
-    builder, compound = BRep_Builder(), TopoDS_Compound()
-    builder.MakeCompound(compound)
-    builder.Add(compound, cad_shapes.box(*BOX))
-    for x in (200.0, 800.0):
-        for y in (-WHEEL_W, BOX[1]):
-            axis = gp_Ax2(gp_Pnt(x, y, 0.0), gp_Dir(0.0, 1.0, 0.0))
-            builder.Add(compound, BRepPrimAPI_MakeCylinder(axis, WHEEL_R, WHEEL_W).Shape())
-    return compound
+#: :func:`tests.cad_shapes.panels_and_wheels`'s box and wheels, and the absolute
+#: tolerance they are meshed at (a relative one would follow each file's diagonal)
+BOX, WHEEL_R, WHEEL_W = cad_shapes.PANEL_BOX, cad_shapes.WHEEL_R, cad_shapes.WHEEL_W
+IGES_PARAMS = CadParams(tolerance=2.0)
 
 
 def _iges_brep(shape: object) -> bytes:
@@ -268,11 +250,9 @@ def test_a_flattened_iges_names_its_panels_and_puts_the_wheels_on_their_level() 
     unnamed on level 7. A planar rectangle is 2 triangles, so each panel body is 2 (the
     FLOOR 4); the level-7 body is four wheels of a lone wheel's triangles at the same
     tolerance. The same file unlabelled gives no bodies, as before."""
-    plain = cad_shapes.iges_bytes(_panels_and_wheels())
-    labels = [{"name": "rear-panel"}, {"name": "front-panel"},
-              {"label": "DOOR", "subscript": 1}, {"label": "DOOR", "subscript": 2},
-              {"label": "FLOOR", "subscript": 0}, {"name": "FLOOR"}] + [{"level": 7}] * 12
-    v, f, rep = tessellate(cad_shapes.labelled_iges(plain, 144, labels), "iges", IGES_PARAMS)
+    plain = cad_shapes.iges_bytes(cad_shapes.panels_and_wheels())
+    v, f, rep = tessellate(cad_shapes.labelled_iges(plain, 144, cad_shapes.PANEL_LABELS),
+                           "iges", IGES_PARAMS)
     _, f_wheel, _ = tessellate(cad_shapes.iges_bytes(cad_shapes.cylinder(WHEEL_R, WHEEL_W)),
                                "iges", IGES_PARAMS)
     faces = {b["name"]: b["faces"] for b in rep["bodies"]}
@@ -295,7 +275,7 @@ def test_an_iges_solid_is_named_by_its_msbo_and_a_face_by_its_own_name() -> None
     labels WHEEL(1)..(4)), or the face itself where it has a name (the roof). Body:
     five panels of 2 triangles, roof 2; each wheel a lone B-rep wheel's triangles."""
     msbo = cad_shapes.labelled_iges(
-        _iges_brep(_panels_and_wheels()), 186,
+        _iges_brep(cad_shapes.panels_and_wheels()), 186,
         [{"name": "body-in-white"}] + [{"label": "WHEEL", "subscript": k} for k in range(1, 5)])
     named = cad_shapes.labelled_iges(msbo, 510, [None] * 5 + [{"name": "roof"}])
     v, f, rep = tessellate(named, "iges", IGES_PARAMS)
@@ -311,7 +291,7 @@ def test_iges_levels_split_a_single_named_root_and_roots_keep_their_names() -> N
     XCAF writer) whose wheel faces are on level 7 gives ``level 0`` (the box, 12
     triangles) and ``level 7``; where two named roots split it, the roots' names win
     over their faces' levels."""
-    one_root = cad_shapes.named_iges({"car": _panels_and_wheels()})
+    one_root = cad_shapes.named_iges({"car": cad_shapes.panels_and_wheels()})
     labels = [None] * 6 + [{"level": 7}] * 12
     _, f, rep = tessellate(cad_shapes.labelled_iges(one_root, 144, labels), "iges", IGES_PARAMS)
     assert [b["name"] for b in rep["bodies"]] == ["level 0", "level 7"]
@@ -321,6 +301,20 @@ def test_iges_levels_split_a_single_named_root_and_roots_keep_their_names() -> N
     _, _, rep = tessellate(cad_shapes.labelled_iges(two_roots, 144, [{"level": 3}] * 6),
                            "iges", IGES_PARAMS)
     assert [b["name"] for b in rep["bodies"]] == ["body-in-white", "wheel"]
+
+
+def test_an_iges_assembly_names_its_instances_below_the_root() -> None:
+    """OCCT's XCAF IGES writer flattens the named car into one root group ``car`` of a
+    group per instance, named by the instance (406): the wheels are ``wheel-FL``,
+    ``-FR``, ``-RL`` with the STEP file's triangles (the same cylinder, the same
+    diagonal); the unnamed body and fourth wheel carry their label entry (a name OCCT
+    made up, none) and keep the root's name. Before, the whole car was one body."""
+    _, f, rep = tessellate(cad_shapes.named_car_iges(), "iges")
+    names = [b["name"] for b in rep["bodies"]]
+    assert names == ["car", "wheel-FL", "wheel-FR", "wheel-RL", "car"]
+    _, _, step = tessellate(cad_shapes.named_car_step(), "step")
+    assert [b["faces"] for b in rep["bodies"][1:]] == [b["faces"] for b in step["bodies"][1:]]
+    assert sum(b["faces"] for b in rep["bodies"]) == len(f)
 
 
 def test_fine_tolerances_are_estimated_first_and_refused_early(car_step: Path) -> None:

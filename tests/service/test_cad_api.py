@@ -49,6 +49,19 @@ def test_iges_upload_and_tolerances_as_form_fields(client) -> None:  # noqa: ANN
     assert coarse["watertight"] and fine["watertight"]
 
 
+def test_iges_bodies_below_the_root_reach_the_upload_record(client) -> None:  # noqa: ANN001
+    """A flattened IGES whose trimmed surfaces carry names and levels
+    (tests/cad_shapes.PANEL_LABELS): the record's bodies are the panels' names and
+    ``level 7`` for the wheels, as tests/lineup/test_cad.py derives them."""
+    iges = cad_shapes.labelled_iges(cad_shapes.iges_bytes(cad_shapes.panels_and_wheels()),
+                                    144, cad_shapes.PANEL_LABELS)
+    rec = upload(client, A, iges, "car.igs", cad_tolerance="2.0").json()
+    bodies = rec["cad_report"]["bodies"]
+    assert {b["name"] for b in bodies} == {
+        "rear-panel", "front-panel", "DOOR(1)", "DOOR(2)", "FLOOR", "level 7"}
+    assert sum(b["faces"] for b in bodies) == rec["n_faces"]
+
+
 def _problem(r) -> dict:  # noqa: ANN001
     assert r.headers["content-type"].startswith(PROBLEM), r.text
     return r.json()
