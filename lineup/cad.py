@@ -849,6 +849,24 @@ def solid_runs(shape: Any, named: list[tuple[str, list[Any]]] | None = None
     return runs if len(runs) > 1 else None
 
 
+def grouped_runs(runs: list[tuple[str, int]] | None, faces: list[tuple[Any, Any, bool]]
+                 ) -> tuple[list[tuple[str, int]] | None, list[tuple[Any, Any, bool]]]:
+    """One run per body name: where a name's faces lie apart (an IGES file lists a
+    panel's trimmed surfaces among others'), the triangulated faces (``faces``, in the
+    order of ``runs``) are stably reordered by the first appearance of their body's
+    name, so that each body is one run; otherwise both come back as they are."""
+    if runs is None or len({name for name, _ in runs}) == len(runs):
+        return runs, faces
+    first: dict[str, int] = {}
+    for name, _ in runs:
+        first.setdefault(name, len(first))
+    labels = np.repeat([first[name] for name, _ in runs], [n for _, n in runs])
+    order = np.argsort(labels, kind="stable")
+    counts = np.bincount(labels, minlength=len(first))
+    return ([(name, int(counts[k])) for name, k in first.items()],
+            [faces[i] for i in order])
+
+
 def body_runs(runs: list[tuple[str, int]] | None, faces: list[tuple[Any, Any, bool]],
               keep: np.ndarray) -> list[dict[str, Any]] | None:
     """The report's ``bodies``: ``{name, faces}`` runs of the merged mesh's triangles
@@ -925,7 +943,7 @@ def tessellate(
         t["mesh"] = time.perf_counter()
         solids = len(_shapes(shape, TopAbs_SOLID))
         shells = len(_shapes(shape, TopAbs_SHELL))
-        runs = solid_runs(shape, named_faces(parts, sewing, below))
+        runs, faces = grouped_runs(solid_runs(shape, named_faces(parts, sewing, below)), faces)
         points, triangles = _arrays(faces)
     vertices, tri_merged, keep = merge_with_mask(points, triangles,
                                                  MERGE_RELATIVE_TOLERANCE * diag)

@@ -262,11 +262,12 @@ def _written(write: Any, suffix: str) -> bytes:
 PANEL_BOX, WHEEL_R, WHEEL_W = (1000.0, 500.0, 400.0), 100.0, 50.0
 #: :func:`labelled_iges` labels of the 144 entities of :func:`panels_and_wheels`
 #: written by :func:`iges_bytes` (OCCT's face order: the box's x0, x1, y0, y1, z0, z1
-#: panels, then the wheels' 12 faces): two panels by name property, two by label and
-#: subscript, the floor and the roof one name ``FLOOR`` (a label with subscript 0,
-#: and a name property), the wheels unnamed on level 7
+#: panels, then the wheels' 12 faces): the two end panels one name property
+#: ``end-panel``, the doors a label and subscript each, the floor and the roof one
+#: name ``FLOOR`` (a label with subscript 0, and a name property), the wheels unnamed
+#: on level 7
 PANEL_LABELS: list[dict[str, Any] | None] = [
-    {"name": "rear-panel"}, {"name": "front-panel"},
+    {"name": "end-panel"}, {"name": "end-panel"},
     {"label": "DOOR", "subscript": 1}, {"label": "DOOR", "subscript": 2},
     {"label": "FLOOR", "subscript": 0}, {"name": "FLOOR"}, *[{"level": 7}] * 12]
 

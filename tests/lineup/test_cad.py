@@ -243,30 +243,35 @@ def _body_boxes(v: np.ndarray, f: np.ndarray, bodies: list[dict]) -> dict[str, n
 
 
 def test_a_flattened_iges_names_its_panels_and_puts_the_wheels_on_their_level() -> None:
-    """One root, each trimmed surface (144) labelled as CAD systems do: the box's six
-    panels, in OCCT's face order x0, x1, y0, y1, z0, z1, by name property (406) or by
-    Directory Entry label and subscript (a subscript of 0 is the field's default, no
-    part of the name), the floor and the roof one name across both; the 12 wheel faces
-    unnamed on level 7. A planar rectangle is 2 triangles, so each panel body is 2 (the
-    FLOOR 4); the level-7 body is four wheels of a lone wheel's triangles at the same
-    tolerance. The same file unlabelled gives no bodies, as before."""
+    """One root, each trimmed surface (144) labelled as CAD systems do
+    (:data:`tests.cad_shapes.PANEL_LABELS`): the box's six panels, in OCCT's face order
+    x0, x1, y0, y1, z0, z1, by name property (406) or by Directory Entry label and
+    subscript (a subscript of 0 is the field's default, no part of the name), the two
+    end panels one name, the floor and the roof one name across both sources; the 12
+    wheel faces unnamed on level 7. A planar rectangle is 2 triangles: each door body
+    is 2, ``end-panel`` and ``FLOOR`` 4; the level-7 body is four wheels of a lone
+    wheel's triangles at the same tolerance. Each name is one run, though the end
+    panels' faces are apart in the mesh (a door between them). The same file
+    unlabelled gives no bodies, as before, and the same triangles."""
     plain = cad_shapes.iges_bytes(cad_shapes.panels_and_wheels())
     v, f, rep = tessellate(cad_shapes.labelled_iges(plain, 144, cad_shapes.PANEL_LABELS),
                            "iges", IGES_PARAMS)
     _, f_wheel, _ = tessellate(cad_shapes.iges_bytes(cad_shapes.cylinder(WHEEL_R, WHEEL_W)),
                                "iges", IGES_PARAMS)
     faces = {b["name"]: b["faces"] for b in rep["bodies"]}
-    assert faces == {"rear-panel": 2, "front-panel": 2, "DOOR(1)": 2, "DOOR(2)": 2,
-                     "FLOOR": 4, "level 7": 4 * len(f_wheel)}
-    assert len(rep["bodies"]) == 6 and sum(faces.values()) == len(f)  # FLOOR: one run
+    assert faces == {"end-panel": 4, "DOOR(1)": 2, "DOOR(2)": 2, "FLOOR": 4,
+                     "level 7": 4 * len(f_wheel)}
+    assert len(rep["bodies"]) == 5 and sum(faces.values()) == len(f)  # one run a name
     box = _body_boxes(v, f, rep["bodies"])
-    for name, axis, at in (("rear-panel", 0, 0.0), ("front-panel", 0, BOX[0]),
-                           ("DOOR(1)", 1, 0.0), ("DOOR(2)", 1, BOX[1])):
-        assert box[name][:, axis] == pytest.approx([at, at], abs=1e-9), name
-    assert box["FLOOR"][:, 2] == pytest.approx([0.0, BOX[2]], abs=1e-9)
-    assert box["level 7"][:, 1] == pytest.approx([-WHEEL_W, BOX[1] + WHEEL_W], abs=1e-9)
+    for name, axis, lo, hi in (("end-panel", 0, 0.0, BOX[0]), ("DOOR(1)", 1, 0.0, 0.0),
+                               ("DOOR(2)", 1, BOX[1], BOX[1]), ("FLOOR", 2, 0.0, BOX[2]),
+                               ("level 7", 1, -WHEEL_W, BOX[1] + WHEEL_W)):
+        assert box[name][:, axis] == pytest.approx([lo, hi], abs=1e-9), name
     v0, f0, before = tessellate(plain, "iges", IGES_PARAMS)
-    assert before["bodies"] is None and len(f0) == len(f) and np.array_equal(v0, v)
+    assert before["bodies"] is None and len(f0) == len(f)
+    assert np.array_equal(np.unique(v0, axis=0), np.unique(v, axis=0))
+    on = [np.flatnonzero((v0[f0][:, :, 0] == x).all(axis=1)) for x in (0.0, BOX[0])]
+    assert on[1].min() > on[0].max() + 1  # the end panels were apart
 
 
 def test_an_iges_solid_is_named_by_its_msbo_and_a_face_by_its_own_name() -> None:
@@ -308,13 +313,15 @@ def test_an_iges_assembly_names_its_instances_below_the_root() -> None:
     group per instance, named by the instance (406): the wheels are ``wheel-FL``,
     ``-FR``, ``-RL`` with the STEP file's triangles (the same cylinder, the same
     diagonal); the unnamed body and fourth wheel carry their label entry (a name OCCT
-    made up, none) and keep the root's name. Before, the whole car was one body."""
+    made up, none) and keep the root's name, one body ``car`` of both (its faces moved
+    together, :func:`lineup.cad.grouped_runs`). Before, the whole car was one body."""
     _, f, rep = tessellate(cad_shapes.named_car_iges(), "iges")
     names = [b["name"] for b in rep["bodies"]]
-    assert names == ["car", "wheel-FL", "wheel-FR", "wheel-RL", "car"]
+    assert names == ["car", "wheel-FL", "wheel-FR", "wheel-RL"]
     _, _, step = tessellate(cad_shapes.named_car_step(), "step")
-    assert [b["faces"] for b in rep["bodies"][1:]] == [b["faces"] for b in step["bodies"][1:]]
-    assert sum(b["faces"] for b in rep["bodies"]) == len(f)
+    wheel = step["bodies"][-1]["faces"]
+    assert [b["faces"] for b in rep["bodies"][1:]] == [b["faces"] for b in step["bodies"][1:4]]
+    assert rep["bodies"][0]["faces"] == len(f) - 3 * wheel
 
 
 def test_fine_tolerances_are_estimated_first_and_refused_early(car_step: Path) -> None:

@@ -58,7 +58,7 @@ def test_iges_bodies_below_the_root_reach_the_upload_record(client) -> None:  # 
     rec = upload(client, A, iges, "car.igs", cad_tolerance="2.0").json()
     bodies = rec["cad_report"]["bodies"]
     assert {b["name"] for b in bodies} == {
-        "rear-panel", "front-panel", "DOOR(1)", "DOOR(2)", "FLOOR", "level 7"}
+        "end-panel", "DOOR(1)", "DOOR(2)", "FLOOR", "level 7"}
     assert sum(b["faces"] for b in bodies) == rec["n_faces"]
 
 
