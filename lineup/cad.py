@@ -43,7 +43,8 @@ triangle mesh that goes on like any other upload (the fit, the line-up):
    (``mesh-too-large``, 413).
 4. **Gather** every face's triangulation with the face's ``TopLoc_Location``
    applied; a face whose orientation is ``REVERSED`` (or whose location mirrors)
-   has its triangles' winding flipped, so the normals of a solid point outwards.
+   has its triangles' winding flipped, so the normals of a solid point outwards. The
+   faces of one body name are gathered together (:func:`grouped_runs`).
 5. **Merge** coincident vertices: OCCT triangulates each face on its own, and the
    faces on both sides of an edge (and the two sides of a periodic face's seam) carry
    copies of the edge's nodes at the same positions. Vertices closer than
@@ -342,8 +343,21 @@ def _read_shape(data: bytes, fmt: str
     parts = _parts(doc)
     if not parts:
         raise MeshError(f"no shape of the {fmt.upper()} file could be translated", code="cad-empty")
-    below = iges_bodies(reader, parts) if fmt == "iges" else None
-    return _compound(parts), _file_unit(reader, fmt), parts, below
+    return _compound(parts), _file_unit(reader, fmt), parts, _bodies_below(reader, fmt, parts)
+
+
+def _bodies_below(reader: Any, fmt: str, parts: list[tuple[Any, str | None]]
+                  ) -> IgesBodies | None:
+    """:func:`iges_bodies` for an IGES file, None for STEP, and None where OCCT fails
+    on the look-up: the names are the report's, no reason to refuse a model that
+    translated."""
+    if fmt != "iges":
+        return None
+    try:
+        return iges_bodies(reader, parts)
+    except Exception as exc:  # OCCT's Standard_Failure and kin, surfaced by pybind11
+        _log.info("IGES body names unavailable: %s: %s", type(exc).__name__, str(exc)[:300])
+        return None
 
 
 def _file_unit(reader: Any, fmt: str) -> str | None:
