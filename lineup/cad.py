@@ -610,15 +610,35 @@ def _shapes(shape: Any, kind: Any) -> list[Any]:
 
 
 def _diagonal(shape: Any) -> float:
+    """The bounding-box diagonal of the faces that have a boundary.
+
+    A face with no edges is its whole surface -- an IGES trimmed surface whose
+    trimming curves did not read back leaves an infinite plane --, whose box (~1e100)
+    would set every tolerance derived from the diagonal and make every face fail to
+    mesh; such a face cannot be meshed anyway (it is counted in the report's
+    ``untriangulated_faces``), so it is left out of the extent.
+    """
     from OCP.Bnd import Bnd_Box
     from OCP.BRepBndLib import BRepBndLib
+    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE
 
     box = Bnd_Box()
-    BRepBndLib.Add_s(shape, box, False)  # geometry only: no triangulation exists yet
+    for face in _shapes(shape, TopAbs_FACE):
+        if _shapes(face, TopAbs_EDGE):  # geometry only: no triangulation exists yet
+            BRepBndLib.Add_s(face, box, False)
     if box.IsVoid():
         return 0.0
     lo, hi = np.array(box.CornerMin().Coord()), np.array(box.CornerMax().Coord())
     return float(np.linalg.norm(hi - lo))
+
+
+def unbounded_faces(shape: Any) -> int:
+    """Faces with no edges: surfaces whose boundary did not read back (see
+    :func:`_diagonal`); they give no triangles (the sewing drops them), so the mesh has
+    a hole where each was, and the report says how many (``unbounded_faces``)."""
+    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE
+
+    return sum(1 for face in _shapes(shape, TopAbs_FACE) if not _shapes(face, TopAbs_EDGE))
 
 
 def _needs_sewing(shape: Any) -> bool:
@@ -928,7 +948,8 @@ def tessellate(
         ``format``, ``file_unit``, ``unit``, ``solids``, ``shells``, ``faces``,
         ``sewn``, the tolerances used, ``triangles``, ``vertices``, ``raw_nodes``,
         ``dropped_triangles``, ``estimated_triangles`` (None without a probe),
-        ``untriangulated_faces``, ``bodies`` (``{name, faces}`` runs in face order, None
+        ``untriangulated_faces``, ``unbounded_faces`` (faces without a boundary, left
+        out: :func:`unbounded_faces`), ``bodies`` (``{name, faces}`` runs in face order, None
         for one body) and ``seconds``.
     """
     fmt = cad_format(data, file_type.lower().lstrip("."))
@@ -940,6 +961,7 @@ def tessellate(
         from OCP.TopAbs import TopAbs_SHELL, TopAbs_SOLID
 
         shape, file_unit, n_faces, diag, parts, below = _read_model(data, fmt)
+        unbounded = unbounded_faces(shape)
         t["read"] = time.perf_counter()
         sewn, sewing = _needs_sewing(shape), None
         if sewn:
@@ -988,6 +1010,7 @@ def tessellate(
         "dropped_triangles": dropped,
         "estimated_triangles": None if estimate is None else int(estimate[0]),
         "untriangulated_faces": missing,
+        "unbounded_faces": unbounded,
         "bodies": body_runs(runs, faces, keep),
         "seconds": _stage_seconds(t),
     }

@@ -498,3 +498,30 @@ def test_chordal_deflection_absolute_relative_and_too_fine() -> None:
     with pytest.raises(MeshError) as ei:
         chordal_deflection(CadParams(MIN_RELATIVE_TOLERANCE * 100.0 / 2), 100.0)
     assert ei.value.code == "cad-tolerance-too-fine"
+
+
+def test_an_iges_face_whose_boundary_did_not_read_back_is_left_out_and_counted() -> None:
+    """OCCT's IGES writer (trimmed surfaces) and reader round-trip two of the test
+    car's four flat side faces untrimmed: no edges, the whole infinite plane. Their box
+    (~1e100 mm) set the diagonal, so every tolerance and no face meshed
+    (``cad-mesh-failed``). Now they are left out of the extent and counted: the car is
+    read with the STEP car's exact box (the construction: x +-2300, y +-910, z 0-1430
+    mm), nothing outside it, and the same surface as the STEP car except the side
+    planes (y = +-910, whose missing area is the hole the report names)."""
+    car = cad_shapes.car()
+    V, F, rep = tessellate(cad_shapes.iges_bytes(car), "igs")
+    Vs, Fs, reps = tessellate(cad_shapes.step_bytes(car), "step")
+    assert rep["unbounded_faces"] == 2 and reps["unbounded_faces"] == 0
+    np.testing.assert_allclose(V.min(axis=0), [-2300, -910, 0], atol=1e-6)
+    np.testing.assert_allclose(V.max(axis=0), [2300, 910, 1430], atol=1e-6)
+
+    def areas(V: np.ndarray, F: np.ndarray) -> tuple[float, float]:
+        n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+        a = 0.5 * np.linalg.norm(n, axis=1)
+        side = np.abs(n[:, 1]) > 0.999 * 2 * a  # unit normal +-y
+        return float(a.sum()), float(a[side].sum())
+
+    (total, side), (total_s, side_s) = areas(V, F), areas(Vs, Fs)
+    assert side < 0.6 * side_s  # two of the four side faces are holes
+    # everything else is the same surface, to the tessellations' chordal difference
+    assert abs((total - side) - (total_s - side_s)) < 1e-2 * total_s
