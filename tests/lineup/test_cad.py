@@ -215,6 +215,115 @@ def test_iges_root_entities_are_named_bodies_through_the_sewing() -> None:
     assert rep["bodies"][0]["faces"] == 12 and sum(b["faces"] for b in rep["bodies"]) == len(f)
 
 
+#: :func:`tests.cad_shapes.panels_and_wheels`'s box and wheels, and the absolute
+#: tolerance they are meshed at (a relative one would follow each file's diagonal)
+BOX, WHEEL_R, WHEEL_W = cad_shapes.PANEL_BOX, cad_shapes.WHEEL_R, cad_shapes.WHEEL_W
+IGES_PARAMS = CadParams(tolerance=2.0)
+
+
+def _iges_brep(shape: object) -> bytes:
+    """``shape`` as IGES in OCCT's B-rep mode: MSBO solids (186) of shells (514) of
+    faces (510)."""
+    from OCP.IGESControl import IGESControl_Writer
+
+    writer = IGESControl_Writer("MM", 1)
+    writer.AddShape(shape)
+    writer.ComputeModel()
+    return cad_shapes._written(writer.Write, ".igs")
+
+
+def _body_boxes(v: np.ndarray, f: np.ndarray, bodies: list[dict]) -> dict[str, np.ndarray]:
+    """Each body's bounding box ``[min, max]`` from its run of triangles."""
+    out, t0 = {}, 0
+    for b in bodies:
+        pts = v[f[t0:t0 + b["faces"]]].reshape(-1, 3)
+        out[b["name"]] = np.array([pts.min(0), pts.max(0)])
+        t0 += b["faces"]
+    return out
+
+
+def test_a_flattened_iges_names_its_panels_and_puts_the_wheels_on_their_level() -> None:
+    """One root, each trimmed surface (144) labelled as CAD systems do
+    (:data:`tests.cad_shapes.PANEL_LABELS`): the box's six panels, in OCCT's face order
+    x0, x1, y0, y1, z0, z1, by name property (406) or by Directory Entry label and
+    subscript (a subscript of 0 is the field's default, no part of the name), the two
+    end panels one name, the floor and the roof one name across both sources; the 12
+    wheel faces unnamed on level 7. A planar rectangle is 2 triangles: each door body
+    is 2, ``end-panel`` and ``FLOOR`` 4; the level-7 body is four wheels of a lone
+    wheel's triangles at the same tolerance. Each name is one run, though the end
+    panels' faces are apart in the mesh (a door between them). The same file
+    unlabelled gives no bodies, as before, and the same triangles."""
+    plain = cad_shapes.iges_bytes(cad_shapes.panels_and_wheels())
+    v, f, rep = tessellate(cad_shapes.labelled_iges(plain, 144, cad_shapes.PANEL_LABELS),
+                           "iges", IGES_PARAMS)
+    _, f_wheel, _ = tessellate(cad_shapes.iges_bytes(cad_shapes.cylinder(WHEEL_R, WHEEL_W)),
+                               "iges", IGES_PARAMS)
+    faces = {b["name"]: b["faces"] for b in rep["bodies"]}
+    assert faces == {"end-panel": 4, "DOOR(1)": 2, "DOOR(2)": 2, "FLOOR": 4,
+                     "level 7": 4 * len(f_wheel)}
+    assert len(rep["bodies"]) == 5 and sum(faces.values()) == len(f)  # one run a name
+    box = _body_boxes(v, f, rep["bodies"])
+    for name, axis, lo, hi in (("end-panel", 0, 0.0, BOX[0]), ("DOOR(1)", 1, 0.0, 0.0),
+                               ("DOOR(2)", 1, BOX[1], BOX[1]), ("FLOOR", 2, 0.0, BOX[2]),
+                               ("level 7", 1, -WHEEL_W, BOX[1] + WHEEL_W)):
+        assert box[name][:, axis] == pytest.approx([lo, hi], abs=1e-9), name
+    v0, f0, before = tessellate(plain, "iges", IGES_PARAMS)
+    assert before["bodies"] is None and len(f0) == len(f)
+    assert np.array_equal(np.unique(v0, axis=0), np.unique(v, axis=0))
+    on = [np.flatnonzero((v0[f0][:, :, 0] == x).all(axis=1)) for x in (0.0, BOX[0])]
+    assert on[1].min() > on[0].max() + 1  # the end panels were apart
+
+
+def test_an_iges_solid_is_named_by_its_msbo_and_a_face_by_its_own_name() -> None:
+    """B-rep IGES: faces (510) in shells (514) in MSBOs (186), one root group. Each
+    face's body is its nearest named entity: the MSBO (the body's 406 name, the wheels'
+    labels WHEEL(1)..(4)), or the face itself where it has a name (the roof). Body:
+    five panels of 2 triangles, roof 2; each wheel a lone B-rep wheel's triangles."""
+    msbo = cad_shapes.labelled_iges(
+        _iges_brep(cad_shapes.panels_and_wheels()), 186,
+        [{"name": "body-in-white"}] + [{"label": "WHEEL", "subscript": k} for k in range(1, 5)])
+    named = cad_shapes.labelled_iges(msbo, 510, [None] * 5 + [{"name": "roof"}])
+    v, f, rep = tessellate(named, "iges", IGES_PARAMS)
+    _, f_wheel, _ = tessellate(_iges_brep(cad_shapes.cylinder(WHEEL_R, WHEEL_W)), "iges",
+                               IGES_PARAMS)
+    assert not rep["sewn"] and [(b["name"], b["faces"]) for b in rep["bodies"]] == [
+        ("body-in-white", 10), ("roof", 2), *[(f"WHEEL({k})", len(f_wheel)) for k in range(1, 5)]]
+    assert _body_boxes(v, f, rep["bodies"])["roof"][:, 2] == pytest.approx([BOX[2]] * 2)
+
+
+def test_iges_levels_split_a_single_named_root_and_roots_keep_their_names() -> None:
+    """Levels where the names do not split the model: one root named ``car`` (OCCT's
+    XCAF writer) whose wheel faces are on level 7 gives ``level 0`` (the box, 12
+    triangles) and ``level 7``; where two named roots split it, the roots' names win
+    over their faces' levels."""
+    one_root = cad_shapes.named_iges({"car": cad_shapes.panels_and_wheels()})
+    labels = [None] * 6 + [{"level": 7}] * 12
+    _, f, rep = tessellate(cad_shapes.labelled_iges(one_root, 144, labels), "iges", IGES_PARAMS)
+    assert [b["name"] for b in rep["bodies"]] == ["level 0", "level 7"]
+    assert rep["bodies"][0]["faces"] == 12 and sum(b["faces"] for b in rep["bodies"]) == len(f)
+    two_roots = cad_shapes.named_iges({"body-in-white": cad_shapes.box(*BOX),
+                                       "wheel": cad_shapes.cylinder(WHEEL_R, WHEEL_W)})
+    _, _, rep = tessellate(cad_shapes.labelled_iges(two_roots, 144, [{"level": 3}] * 6),
+                           "iges", IGES_PARAMS)
+    assert [b["name"] for b in rep["bodies"]] == ["body-in-white", "wheel"]
+
+
+def test_an_iges_assembly_names_its_instances_below_the_root() -> None:
+    """OCCT's XCAF IGES writer flattens the named car into one root group ``car`` of a
+    group per instance, named by the instance (406): the wheels are ``wheel-FL``,
+    ``-FR``, ``-RL`` with the STEP file's triangles (the same cylinder, the same
+    diagonal); the unnamed body and fourth wheel carry their label entry (a name OCCT
+    made up, none) and keep the root's name, one body ``car`` of both (its faces moved
+    together, :func:`lineup.cad.grouped_runs`). Before, the whole car was one body."""
+    _, f, rep = tessellate(cad_shapes.named_car_iges(), "iges")
+    names = [b["name"] for b in rep["bodies"]]
+    assert names == ["car", "wheel-FL", "wheel-FR", "wheel-RL"]
+    _, _, step = tessellate(cad_shapes.named_car_step(), "step")
+    wheel = step["bodies"][-1]["faces"]
+    assert [b["faces"] for b in rep["bodies"][1:]] == [b["faces"] for b in step["bodies"][1:4]]
+    assert rep["bodies"][0]["faces"] == len(f) - 3 * wheel
+
+
 def test_fine_tolerances_are_estimated_first_and_refused_early(car_step: Path) -> None:
     """The probe's estimate is at most PROBE_RATIO x the real count (each face's
     estimate is <= ratio x its coarse count <= ratio x its fine count), so a refusal on
@@ -389,3 +498,30 @@ def test_chordal_deflection_absolute_relative_and_too_fine() -> None:
     with pytest.raises(MeshError) as ei:
         chordal_deflection(CadParams(MIN_RELATIVE_TOLERANCE * 100.0 / 2), 100.0)
     assert ei.value.code == "cad-tolerance-too-fine"
+
+
+def test_an_iges_face_whose_boundary_did_not_read_back_is_left_out_and_counted() -> None:
+    """OCCT's IGES writer (trimmed surfaces) and reader round-trip two of the test
+    car's four flat side faces untrimmed: no edges, the whole infinite plane. Their box
+    (~1e100 mm) set the diagonal, so every tolerance and no face meshed
+    (``cad-mesh-failed``). Now they are left out of the extent and counted: the car is
+    read with the STEP car's exact box (the construction: x +-2300, y +-910, z 0-1430
+    mm), nothing outside it, and the same surface as the STEP car except the side
+    planes (y = +-910, whose missing area is the hole the report names)."""
+    car = cad_shapes.car()
+    V, F, rep = tessellate(cad_shapes.iges_bytes(car), "igs")
+    Vs, Fs, reps = tessellate(cad_shapes.step_bytes(car), "step")
+    assert rep["unbounded_faces"] == 2 and reps["unbounded_faces"] == 0
+    np.testing.assert_allclose(V.min(axis=0), [-2300, -910, 0], atol=1e-6)
+    np.testing.assert_allclose(V.max(axis=0), [2300, 910, 1430], atol=1e-6)
+
+    def areas(V: np.ndarray, F: np.ndarray) -> tuple[float, float]:
+        n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+        a = 0.5 * np.linalg.norm(n, axis=1)
+        side = np.abs(n[:, 1]) > 0.999 * 2 * a  # unit normal +-y
+        return float(a.sum()), float(a[side].sum())
+
+    (total, side), (total_s, side_s) = areas(V, F), areas(Vs, Fs)
+    assert side < 0.6 * side_s  # two of the four side faces are holes
+    # everything else is the same surface, to the tessellations' chordal difference
+    assert abs((total - side) - (total_s - side_s)) < 1e-2 * total_s
