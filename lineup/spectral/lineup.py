@@ -332,21 +332,39 @@ def prepare_prototypes(
         mesh = level.restrict(proto) if level else proto
         get_basis(mesh, k, laplacian=laplacian, mass=mass, cache=cache)
     degree = None
-    if cache is not None and fast_split(w, n_modes) is not None:
-        # calibrate the fast route once on the family (a prototype standing in for a
-        # style): its filter parameters and the degree its estimate needed are cached
-        # per topology, so a new style starts at that degree instead of climbing
+    if cache is not None:
         if progress:
             progress(0.9, "calibrating the fast route")
-        _, info = style_term(
-            ref, bases_of_mesh(ref, laplacian, mass, cache), ref, w, n_modes,
-            route="auto", tolerance_abs=AUTO_TOLERANCE * ref.diagonal, laplacian=laplacian,
-            mass=mass, degree=None, cache=cache,
-        )
-        degree = info.get("degree")
+        degree = calibrate_fast_route(ref, w, cache, laplacian=laplacian, mass=mass)
     if progress:
         progress(1.0, "prototype bases ready")
     return {"k": k, "level_vertices": ref.n_vertices, "degree": degree}
+
+
+def calibrate_fast_route(
+    reference: Mesh, weights: MixWeights | dict | None, cache: BasisCache, *,
+    laplacian: str = "cotangent", mass: str = "voronoi",
+) -> int | None:
+    """Calibrate the fast route once on a family: the degree its style filter needs.
+
+    ``reference`` is a prototype (on the level the family is mixed on) standing in
+    for a style; its filter parameters and the degree its a-posteriori estimate needed
+    are cached per topology (:func:`.mixing.degree_hint_name`), so every later style
+    of the family starts at that degree instead of climbing from the default (and a
+    hard style that climbs further does not move it). Returns the degree, None where
+    the weights have no fast split (no upper cut in the style band). Reads the
+    reference's own basis from ``cache`` (computed if missing).
+    """
+    w = MixWeights.parse(weights)
+    n_modes = spectrum_size(reference)
+    if fast_split(w, n_modes) is None:
+        return None
+    _, info = style_term(
+        reference, bases_of_mesh(reference, laplacian, mass, cache), reference, w, n_modes,
+        route="auto", tolerance_abs=AUTO_TOLERANCE * reference.diagonal,
+        laplacian=laplacian, mass=mass, degree=None, cache=cache,
+    )
+    return info.get("degree")
 
 
 def _lineup_on_level(

@@ -424,10 +424,13 @@ def style_band_fast(
         band = filters.step_coefficients(2.0 * found.lam_hi / lmax - 1.0, filters.DEFAULT_DEGREE)
         band -= filters.step_coefficients(2.0 * found.lam_lo / lmax - 1.0, filters.DEFAULT_DEGREE)
         ambiguity = filters.m_norm(form.mass, filters.apply_series(form, resid, band, lmax))
-    hint_name = f"{form_mesh.topology_id}-{laplacian}-{mass}-cut{cut}-degree"
-    if degree is None and cache is not None and tolerance_abs is not None:
+    hint_name = degree_hint_name(form_mesh.topology_id, laplacian, mass, cut)
+    hint = None
+    auto = degree is None
+    if auto and cache is not None and tolerance_abs is not None:
         # a family shares its connectivity and (nearly) its spectrum: start at the
-        # degree the last mesh of this topology needed instead of climbing again
+        # degree the first mesh of this topology needed (the prototype set's
+        # calibration) instead of climbing from the default again
         hint = cache.get_meta(hint_name)
         if hint is not None:
             degree = int(hint["degree"])
@@ -444,7 +447,12 @@ def style_band_fast(
             filt_.kind,
         )
     deg = filt_.degree
-    if cache is not None and tolerance_abs is not None and estimate <= tolerance_abs:
+    if (auto and hint is None and cache is not None and tolerance_abs is not None
+            and estimate <= tolerance_abs):
+        # written once, never raised: a style that needs more climbs from here on its
+        # own; raising the start for every later style (what this did) made a family's
+        # line-ups after one hard style 3x the work (degree 630 for styles that meet
+        # the tolerance at 220: bench/scale_service.py, docs/performance.md)
         cache.put_meta(hint_name, {"degree": deg, "kind": filt_.kind})
     filt = np.zeros_like(Vs)
     filt[ref] = y
@@ -458,6 +466,13 @@ def style_band_fast(
         "lambda_max": lmax,
     }
     return low_exact + gain * filt, info
+
+
+def degree_hint_name(topology_id: str, laplacian: str, mass: str, cut: int) -> str:
+    """The cache entry of the degree a topology's fast route starts at
+    (:func:`style_band_fast`). ``start-degree``: the entries named ``degree`` were raised
+    by every style that needed more, so a store keeps those it has and ignores them."""
+    return f"{topology_id}-{laplacian}-{mass}-cut{cut}-start-degree"
 
 
 def next_degree(degree: int, estimate: float, tolerance: float, max_degree: int) -> int:

@@ -9,6 +9,7 @@ errors into ``input`` problems.
 
 from __future__ import annotations
 
+import json
 import subprocess
 
 import numpy as np
@@ -360,6 +361,14 @@ def test_large_family_runs_on_its_coarse_level(
     assert level is not None
     assert level.kind == ("subdivision" if family == "nested" else "decimated")
     assert {b["n"] for b in done.result["bases"].values()} == {level.coarse.n_vertices}
+    # the set's job calibrated the fast route's start degree on the family, as
+    # prepare_prototypes does (before, the first line-up's style set it: a hard one
+    # made every later line-up start high)
+    cache = BasisCache(store)
+    starts = [k for k in store.list(f"{cache.prefix}/meta/")
+              if f"{level.coarse.topology_id}-" in k and "-start-degree" in k]
+    assert len(starts) == 1
+    calibrated = json.loads(store.get_bytes(starts[0]))["degree"]
     rec = JobRecord(
         tenant=TENANT, kind="lineup", params={"method": "spectral"},
         inputs={"style": srec.key, "prototypes": {n: r.key for n, r in recs.items()}},  # type: ignore[attr-defined]
@@ -372,6 +381,7 @@ def test_large_family_runs_on_its_coarse_level(
     if family == "nested":
         assert route["level"] == {"vertices": 6082, "levels_up": 1, "kind": "subdivision"}
     assert route["route"] == "fast" and route["error_estimate"] <= route["route_tolerance"]
+    assert route["degree"] >= calibrated  # started there (climbs only if it must)
     assert out.result["basis_cache"]["misses"] == 1  # the style's own basis only
     ref = style_lineup(style, fam, cache=BasisCache(store))
     for member in ref[:2]:

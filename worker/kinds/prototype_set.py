@@ -17,6 +17,7 @@ from jobs.contract import BasisSummary, PrototypeSetParams, PrototypeSetResult
 from jobs.store import JobRecord, JobStore, PrototypeSetRecord
 from lineup.spectral import multilevel
 from lineup.spectral.cache import BasisCache
+from lineup.spectral.lineup import calibrate_fast_route
 from lineup.spectral.weights import MixWeights
 from worker.context import JobContext
 from worker.kinds.basis import get_or_compute
@@ -48,6 +49,7 @@ def run(ctx: JobContext[PrototypeSetParams]) -> PrototypeSetResult:
     cache = BasisCache(ctx.store)
     members = list(ctx.record.inputs["members"].items())
     bases: dict[str, BasisSummary] = {}
+    reference = None  # the first member, on the level the family is mixed on
     for i, (name, key) in enumerate(members):
         mesh = load(ctx, key, name)
         # a large family is mixed on its coarse level (lineup.spectral.multilevel: a
@@ -58,8 +60,17 @@ def run(ctx: JobContext[PrototypeSetParams]) -> PrototypeSetResult:
             mesh = level.restrict(mesh, name)
         # a default k larger than a small mesh's spectrum is clamped, not an error
         kk = min(k, max(1, mesh.n_vertices - 1)) if not p.k else k
-        part = ctx.progress.part(i / len(members), (i + 1) / len(members), prefix=f"{name}: ")
+        part = ctx.progress.part(0.9 * i / len(members), 0.9 * (i + 1) / len(members),
+                                 prefix=f"{name}: ")
         bases[name] = BasisSummary.of(get_or_compute(cache, mesh, kk, p, part))
+        reference = mesh if reference is None else reference
+    if reference is not None:
+        # what prepare_prototypes does for a library caller: the fast route's start
+        # degree for this family, from a prototype standing in for a style (without it
+        # the first line-up's style set it, however hard that style was)
+        ctx.progress(0.9, "calibrating the fast route")
+        calibrate_fast_route(reference, MixWeights(), cache, laplacian=p.laplacian,
+                             mass=p.mass)
     return PrototypeSetResult(bases=bases, basis_cache=ctx.count_basis_cache(cache))
 
 

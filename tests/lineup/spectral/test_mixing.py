@@ -440,3 +440,36 @@ def test_pair_bases_solve_what_the_style_term_reads(pair) -> None:
         c, s, w, n, mode="shared", route="exact", laplacian="cotangent", mass="voronoi",
         cache=None, stage=lambda f, st: None)
     assert cb.k == 60 and form is c and basis_for(60) is cb
+
+
+def test_the_fast_routes_start_degree_is_the_first_styles_not_raised_by_a_hard_one(
+        tmp_path) -> None:
+    """The degree a topology's fast route starts at is written once (by the first
+    style: a prototype set's calibration) and never raised: a noisy style climbs to
+    its own degree, and the styles after it start where the first did -- a style's
+    degree is the same whatever came between (a fresh cache seeded by the first style
+    alone gives the same), and below the hard style's."""
+    from lineup import cars
+    from lineup.spectral.cache import BasisCache
+    from lineup.store import LocalStore
+
+    content = cars.prototype_family()["sedan"]
+    first, later = cars.car("gt"), cars.car("rally")
+    rng = np.random.default_rng(0)
+    # noise at 0.2 % of the diagonal: energy in every mode, also at the cut
+    hard = first.with_vertices(first.vertices + rng.normal(0, 2e-3 * first.diagonal,
+                                                           first.vertices.shape))
+
+    def degree(style: Mesh, cache: BasisCache) -> int:
+        _, info = mix(content, style, None, route="auto", cache=cache,
+                      route_tolerance=1e-4, return_info=True)
+        assert info["route"] == "fast"
+        return int(info["degree"])
+
+    cache = BasisCache(LocalStore(tmp_path / "a"))
+    d_first, d_hard, d_later = (degree(m, cache) for m in (first, hard, later))
+    assert d_hard > d_first and d_later < d_hard
+    seeded = BasisCache(LocalStore(tmp_path / "b"))
+    assert degree(first, seeded) == d_first
+    assert degree(later, seeded) == d_later  # no trace of the hard style
+    assert degree(first, cache) == d_first
