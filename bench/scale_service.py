@@ -21,13 +21,16 @@ cars midpoint-subdivided 2, 3 and 4 times (97k, 389k, 1.56M vertices):
 
 Peak RSS is ``VmHWM`` of the worker's processes (main + pool child) and of the API.
 Baseline in the same run: ``GET /healthz`` (the HTTP stack itself) and the library
-call of the same line-up in this process (what the service adds to it), and the same
+call of each style's line-up in this process (what the service adds to it; each
+job's ratio is against its own style's, whose filter costs differ), and the same
 line-up as a file by the ``lineup lineup`` CLI in a fresh process (the library user's
 whole path: reading the meshes, the line-up on a prepared cache, the GLB). Prints one
 table per size.
 
 ``--lineup-only`` stops after the download (no preview basis, no previews) and runs
-three line-ups: on a worker restarted after the set's job (it has read nothing: the
+four line-ups: the first right after the set's job on the same worker (what a user
+does next: that worker has read the family for the set), then on a worker restarted
+after it (it has read nothing: the
 meshes come from their blobs), then with another new style (the family decoded in the
 worker, :mod:`lineup.mesh_cache`: the steady state), then the first style with another
 gain; the worker logs at INFO and its ``line-up stages`` lines (read, line-up, line-up
@@ -178,6 +181,28 @@ def _stage_lines(log: Path) -> list[str]:
     return out
 
 
+def _lineup_row(client: httpx.Client, rows: list[tuple], style_id: str, set_name: str,
+                weights: dict | None, label_note: str, sname: str) -> float:
+    """One line-up job (submit -> succeeded) and its download, as two table rows;
+    returns the job's seconds."""
+    body: dict = {"style": style_id, "prototype_set": set_name}
+    if weights:  # another job (no cached result), the same family and style
+        body["weights"] = weights
+    job, dt = _job(client, "/v1/lineups", body)
+    info = _find(job, "route") or {}
+    note = ", ".join(f"{k} {info[k]}" for k in ("route", "filter", "degree",
+                                                "error_estimate", "level") if k in info)
+    rows.append((f"{sname}'s line-up (5 members){label_note}", f"{dt:.2f} s",
+                 f"submit -> succeeded (load {os.getloadavg()[0]:.1f}); "
+                 f"{_estimated(job)}; {note}"))
+    t0 = time.perf_counter()
+    glb = client.get(f"/v1/jobs/{job['id']}/result.glb")
+    glb.raise_for_status()
+    rows.append(("GET result.glb", f"{time.perf_counter() - t0:.2f} s",
+                 f"{len(glb.content) / 2**20:.0f} MiB"))
+    return dt
+
+
 def run_size(label: str, base: str, s: object, tmp: Path, previews: int,
              lineup_only: bool = False) -> list[tuple]:
     from lineup import cars
@@ -194,12 +219,14 @@ def run_size(label: str, base: str, s: object, tmp: Path, previews: int,
         return mesh
 
     rows: list[tuple] = []
+    done: list[tuple[str, str, float]] = []  # (which line-up, style, job seconds)
     t0 = time.perf_counter()
     family = {n: fine(m, n) for n, m in cars.prototype_family().items()}
     style = fine(cars.car("rally"), "rally")
     # a second new style (--lineup-only): the steady state, a warm worker that has the
     # family decoded (lineup.mesh_cache) and a style it has never read
-    styles = [("rally", style)] + ([("gt", fine(cars.car("gt"), "gt"))] if lineup_only else [])
+    styles = [("rally", style)] + ([(n, fine(cars.car(n), n)) for n in ("gt", "luxury")]
+                                   if lineup_only else [])
     n_v = style.n_vertices  # type: ignore[attr-defined]
     rows.append(("build the family (subdivide)", f"{time.perf_counter() - t0:.2f} s",
                  f"{n_v} vertices, {style.n_faces} faces each"))  # type: ignore[attr-defined]
@@ -215,14 +242,18 @@ def run_size(label: str, base: str, s: object, tmp: Path, previews: int,
                 if r.status_code not in (200, 201):
                     raise SystemExit(f"upload {name}: {r.status_code} {r.text[:300]}")
                 ids[name] = r.json()["id"]
-            rows.append(("upload 6 meshes (PLY)", f"{time.perf_counter() - t0:.2f} s",
+            rows.append((f"upload {len(ids)} meshes (PLY)", f"{time.perf_counter() - t0:.2f} s",
                          f"{sent / 2**20:.0f} MiB in all"))
             set_name = f"fam-{label.replace('.', '_')}-{uuid.uuid4().hex[:6]}"
             pjob, dt = _job(client, "/v1/prototype-sets",
                             {"name": set_name, "meshes": [ids[n] for n in family]})
             rows.append(("prototype set (bases once)", f"{dt:.2f} s",
                          f"submit -> succeeded; {_estimated(pjob)}"))
-            if lineup_only:  # the first line-up on a worker that has read nothing yet
+            if lineup_only:  # what a user does next: a line-up on the worker of the set
+                done.append(("first after the set, same worker", "luxury", _lineup_row(
+                    client, rows, ids["luxury"], set_name, None,
+                    ", first after the set, same worker", "luxury")))
+                # the first line-up on a worker that has read nothing yet
                 stop_worker(worker, timeout=30)
                 worker = start_worker(s, log_path=tmp / f"worker-{label}.log",  # type: ignore[arg-type]
                                       concurrency=1)
@@ -233,21 +264,8 @@ def run_size(label: str, base: str, s: object, tmp: Path, previews: int,
                         ("gt", None, ", warm worker, another new style"),
                         ("rally", {"style_gain": 1.1}, ", warm worker, same style, other gain")]
             for sname, weights, label_note in runs:
-                body: dict = {"style": ids[sname], "prototype_set": set_name}
-                if weights:  # another job (no cached result), the same family and style
-                    body["weights"] = weights
-                job, dt = _job(client, "/v1/lineups", body)
-                info = _find(job, "route") or {}
-                note = ", ".join(f"{k} {info[k]}" for k in ("route", "filter", "level")
-                                 if k in info)
-                rows.append((f"{sname}'s line-up (5 members){label_note}",
-                             f"{dt:.2f} s", f"submit -> succeeded (load "
-                             f"{os.getloadavg()[0]:.1f}); {_estimated(job)}; {note}"))
-                t0 = time.perf_counter()
-                glb = client.get(f"/v1/jobs/{job['id']}/result.glb")
-                glb.raise_for_status()
-                rows.append(("GET result.glb", f"{time.perf_counter() - t0:.2f} s",
-                             f"{len(glb.content) / 2**20:.0f} MiB"))
+                done.append((label_note.strip(", ") or "line-up", sname, _lineup_row(
+                    client, rows, ids[sname], set_name, weights, label_note, sname)))
             if lineup_only:
                 for k, line in enumerate(_stage_lines(tmp / f"worker-{label}.log")):
                     rows.append((f"worker's stages, line-up {k + 1}", "-", line))
@@ -276,11 +294,19 @@ def run_size(label: str, base: str, s: object, tmp: Path, previews: int,
     from lineup.spectral.lineup import prepare_prototypes
 
     prepare_prototypes(family, cache=cache)
-    t0 = time.perf_counter()
-    style_lineup(style, family, cache=cache)
-    lib = time.perf_counter() - t0
-    rows.append(("baseline: the same line-up, library, in process", f"{lib:.2f} s",
-                 "prepared prototypes, fresh style"))
+    lib: dict[str, float] = {}
+    for sname, smesh in styles:  # each style's own: their filters differ in cost
+        t0 = time.perf_counter()
+        members = style_lineup(smesh, family, cache=cache)
+        lib[sname] = time.perf_counter() - t0
+        info = members[0].extras or {}
+        note = ", ".join(f"{k} {info[k]}" for k in ("route", "filter", "degree",
+                                                    "error_estimate") if k in info)
+        rows.append((f"baseline: {sname}'s line-up, library, in process",
+                     f"{lib[sname]:.2f} s", f"prepared prototypes, fresh style; {note}"))
+    for what, sname, dt in done:
+        rows.append((f"job / library, {what}", f"{dt / lib[sname]:.2f}",
+                     f"{sname}: {dt:.2f} s / {lib[sname]:.2f} s"))
     rows.append(_cli_baseline(family, style, tmp / f"cli-{label}"))
     return rows
 

@@ -15,12 +15,28 @@ than the dynamic rule may keep, only kept from the first step on.
 Set once per process, next to the thread policy (:mod:`lineup.threads`): every
 ``lineup`` command (so also the processes of ``lineup api`` / ``worker`` / ``serve``)
 and each worker pool process. A library caller keeps its own allocator settings.
+
+:func:`transient_arrays_in_small_pages` is the same kind of setting for the kernel's
+pages: numpy asks for transparent huge pages (``madvise``) for every array from 4 MiB,
+and on a machine whose THP mode is ``madvise`` with ``defrag=madvise`` (this one) a
+fault in such an array compacts memory synchronously whenever no 2 MiB block is free --
+which after a line-up and a 214 MiB store write is most of the time. Measured with the
+job's own loop (line-up, GLB plan, GLB write of five 1.56M-vertex members, a new style
+each time, one process; medians): plan 0.80-0.81 s with numpy's huge pages, 0.56-0.59 s
+without, the whole job 2.08-2.14 s against 1.81-1.92 s. The long-lived buffers that are
+gathered and scattered at random (the normals' workspace) ask for huge pages
+themselves (:func:`huge_page_buffer`): compacted once, then few TLB misses.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
+import mmap
+import os
+import sys
+from typing import Any
 
 #: mallopt parameters (glibc malloc.h)
 M_TRIM_THRESHOLD = -1
@@ -54,3 +70,39 @@ def keep_freed_memory() -> bool:
         return False
     ok = libc.mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES) == 1
     return bool(libc.mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES) == 1 and ok)
+
+
+#: numpy's own switch, read when numpy is imported (numpy/__init__.py)
+NUMPY_HUGEPAGE_ENV = "NUMPY_MADVISE_HUGEPAGE"
+
+
+def transient_arrays_in_small_pages() -> bool:
+    """numpy's arrays without the huge-page request (module docstring); False where
+    the caller chose already (``NUMPY_MADVISE_HUGEPAGE`` set) or numpy has no switch.
+
+    Before numpy is imported only the environment variable is set (so a CLI run that
+    never imports numpy does not pay for it here; child processes inherit it)."""
+    if NUMPY_HUGEPAGE_ENV in os.environ:
+        return False
+    os.environ[NUMPY_HUGEPAGE_ENV] = "0"
+    np = sys.modules.get("numpy")
+    if np is None:
+        return True
+    setter = getattr(getattr(getattr(np, "_core", None), "multiarray", None),
+                     "_set_madvise_hugepage", None)
+    if setter is None:
+        return False
+    setter(False)
+    return True
+
+
+def huge_page_buffer(nbytes: int) -> Any:
+    """A zero-filled anonymous mapping of ``nbytes`` that asks the kernel for huge pages
+    (``MADV_HUGEPAGE``), for ``np.frombuffer``; a plain ``bytearray`` where the platform
+    has no such advice. For buffers kept and reused (the compaction is paid once)."""
+    if nbytes <= 0 or not hasattr(mmap, "MADV_HUGEPAGE"):
+        return bytearray(max(0, nbytes))
+    buf = mmap.mmap(-1, nbytes)
+    with contextlib.suppress(OSError):  # a kernel without THP: small pages, as any array
+        buf.madvise(mmap.MADV_HUGEPAGE)
+    return buf

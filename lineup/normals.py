@@ -8,7 +8,8 @@ one row of ``3k`` floats (one or two cache lines) instead of ``3k`` scattered on
 the face normals are added into their vertices by one sparse product per block of
 faces (``N += A_b F_b``, ``A_b`` the block's vertex-face incidence). At 1.56M vertices
 five members' normals took 1.2 s with the float64 per-member routine
-(:func:`lineup.mesh.vertex_normals`) and take ~0.4 s here (``bench/scale_service.py``).
+(:func:`lineup.mesh.vertex_normals`) and take ~0.27 s here (``bench/normals.py``; the
+corners gathered by ``np.take``, the workspace kept).
 
 The pass's two large arrays (the stacked positions and the sums, ``n x 3k`` float32 each)
 are kept between passes in a process (:class:`Workspace`): numpy asks for transparent
@@ -32,6 +33,8 @@ from contextlib import contextmanager
 from typing import Any, Protocol
 
 import numpy as np
+
+from .allocator import huge_page_buffer
 
 
 class _Geometry(Protocol):
@@ -128,14 +131,15 @@ def _summed_normals(X: np.ndarray, N: np.ndarray, n: int, k: int,
             np.add.at(N, flat[3 * s : 3 * e], np.repeat(fn, 3, axis=0))
     N3 = N.reshape(n, k, 3)
     length = np.sqrt(np.einsum("ikj,ikj->ik", N3, N3))
-    ok = np.isfinite(length) & (length > 0)
+    # the (rare) zero / non-finite sums, found once: not a masked pass per member
+    bad_rows, bad_cols = np.nonzero(~(np.isfinite(length) & (length > 0)))
     out = []
     for j in range(k):
         # divided straight into the member's own array: one pass, no in-place copy
         nj = np.empty((n, 3), np.float32)
         with np.errstate(divide="ignore", invalid="ignore"):  # those rows are set below
             np.divide(N3[:, j], length[:, j, None], out=nj)
-        nj[~ok[:, j]] = (0.0, 1.0, 0.0)
+        nj[bad_rows[bad_cols == j]] = (0.0, 1.0, 0.0)
         nj.setflags(write=False)
         out.append(nj)
     return out
@@ -165,7 +169,10 @@ class Workspace:
             size = rows * cols
             if len(self._buffers) != 2 or self._buffers[0].size < size:
                 self._buffers = []  # the old pair goes before the new one is made
-                self._buffers = [np.empty(size, np.float32) for _ in range(2)]
+                # in huge pages whatever numpy does for its own arrays: the pass gathers
+                # and scatters rows at random all over them (lineup.allocator)
+                self._buffers = [np.frombuffer(huge_page_buffer(4 * size), np.float32)
+                                 for _ in range(2)]
             a, b = (buf[:size].reshape(rows, cols) for buf in self._buffers)
             yield a, b
         finally:
@@ -214,7 +221,9 @@ def _sparse_adder(n: int, k: int) -> Callable[[np.ndarray, np.ndarray, np.ndarra
 def _face_normals(X: np.ndarray, idx: list[np.ndarray], k: int) -> np.ndarray:
     """``(b - a) x (c - a)`` of one block of faces for each of the ``k`` stacked vertex
     sets, as ``(faces, 3k)``; the terms as ``np.cross`` forms them (``u1 w2 - u2 w1``...)."""
-    a, b, c = (X[i] for i in idx)  # one row of 3k floats per corner
+    # np.take, not X[i]: the same rows, 4.5x faster for (n, 15) float32 (measured:
+    # 0.24 against 1.09 ms per block of 65536 corners; fancy indexing takes a slow path)
+    a, b, c = (np.take(X, i, axis=0) for i in idx)  # one row of 3k floats per corner
     b -= a
     c -= a
     u, w = b.reshape(-1, k, 3), c.reshape(-1, k, 3)

@@ -44,7 +44,7 @@ from jobs.reaper import start_reaper
 from jobs.runtime import get_job_store, get_redis
 from jobs.views import job_public
 from jobs.webhooks import Dispatcher, WebhookStore
-from lineup.allocator import keep_freed_memory
+from lineup.allocator import keep_freed_memory, transient_arrays_in_small_pages
 from lineup.threads import apply_thread_policy
 
 
@@ -112,8 +112,10 @@ def _on_worker_init(sender: object = None, **_: object) -> None:
 def _on_worker_process_init(**_: object) -> None:
     policy = apply_thread_policy(_jobs_at_once, override=get_settings().threads)
     # a stylize step's freed memory kept for the next step from the first job on
-    # (lineup.allocator: glibc's thresholds at the top of their dynamic range)
+    # (lineup.allocator: glibc's thresholds at the top of their dynamic range), and no
+    # memory compaction for a job's passing arrays (numpy's huge-page requests off)
     keep_freed_memory()
+    transient_arrays_in_small_pages()
     logging.getLogger("lineup.worker").info("thread policy: %s", policy.summary())
 
 

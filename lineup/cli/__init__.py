@@ -128,10 +128,12 @@ def main(argv: Sequence[str] | None = None, *,
     except ValueError as exc:  # a LINEUP_THREADS that is no number
         print(f"lineup: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    # every CLI run is a process's first: keep the steps' freed memory (lineup.allocator)
-    from ..allocator import keep_freed_memory
+    # every CLI run is a process's first: keep the steps' freed memory, and no huge
+    # pages for numpy's passing arrays (lineup.allocator)
+    from ..allocator import keep_freed_memory, transient_arrays_in_small_pages
 
     keep_freed_memory()
+    transient_arrays_in_small_pages()
     try:
         return int(args.func(args) or 0)
     except LineupInputError as exc:

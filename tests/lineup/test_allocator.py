@@ -9,6 +9,7 @@ trimmed back to the kernel) and not at all after :func:`keep_freed_memory`.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -78,3 +79,48 @@ def test_every_cli_run_keeps_freed_memory(monkeypatch, capsys) -> None:
             th._LIMITER.restore_original_limits()
         th._CURRENT = before
     assert calls == [1]
+
+
+HUGEPAGE_CHILD = """
+import json, os, sys
+sys.path.insert(0, {root!r})
+{before}
+from lineup.allocator import transient_arrays_in_small_pages
+set_now = transient_arrays_in_small_pages()
+import numpy as np
+from numpy._core import multiarray
+# the switch's current value: setting it returns the previous one
+was = multiarray._set_madvise_hugepage(True)
+print(json.dumps({{"set": set_now, "env": os.environ.get("NUMPY_MADVISE_HUGEPAGE"),
+                   "numpy_hugepage": bool(was)}}))
+"""
+
+
+@pytest.mark.parametrize(("before", "expected"), [
+    ("", {"set": True, "env": "0", "numpy_hugepage": False}),  # before numpy: the env
+    ("import numpy", {"set": True, "env": "0", "numpy_hugepage": False}),  # after: the switch
+    # the caller's own choice wins
+    ("os.environ['NUMPY_MADVISE_HUGEPAGE'] = '1'",
+     {"set": False, "env": "1", "numpy_hugepage": True}),
+])
+def test_numpy_arrays_stop_asking_for_huge_pages_unless_the_caller_chose(
+        before: str, expected: dict) -> None:
+    env = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
+    out = subprocess.run([sys.executable, "-c", HUGEPAGE_CHILD.format(root=str(ROOT),
+                                                                     before=before)],
+                         capture_output=True, text=True, check=True, env=env)
+    got = json.loads(out.stdout)
+    if sys.platform != "linux":  # numpy asks for huge pages on Linux only
+        got["numpy_hugepage"] = expected["numpy_hugepage"]
+    assert got == expected
+
+
+def test_a_huge_page_buffer_is_zeroed_writable_memory_of_the_size() -> None:
+    import numpy as np
+
+    buf = allocator.huge_page_buffer(3 << 20)
+    a = np.frombuffer(buf, np.float32)
+    assert a.size == (3 << 20) // 4 and a.flags.writeable and not a.any()
+    a[:] = 1.5
+    assert float(a.sum()) == 1.5 * a.size
+    assert len(allocator.huge_page_buffer(0)) == 0
