@@ -32,11 +32,15 @@ class MeshCache:
         verify: check on every hit that the key is still in the store (a stat, or a
             HEAD on an object store); a caller that has just checked the mesh's record
             (the API's preview) passes False.
+        mapped: on a miss, read a prototype's mapped copy when the store has one
+            (:mod:`lineup.mapped_meshes`: no decode) -- only while the blob's key
+            exists -- else decode the blob.
     """
 
-    def __init__(self, max_bytes: int, *, verify: bool = True) -> None:
+    def __init__(self, max_bytes: int, *, verify: bool = True, mapped: bool = False) -> None:
         self.max_bytes = max(0, int(max_bytes))
         self.verify = verify
+        self.mapped = mapped
         self._meshes: OrderedDict[tuple[str, str], Mesh] = OrderedDict()
         self._lock = threading.Lock()
         self.hits = 0
@@ -56,11 +60,21 @@ class MeshCache:
                 raise KeyError(key)
             self.hits += 1
             return hit
-        mesh = get_mesh(store, key)
+        mesh = self._read(store, key)
         self.misses += 1
         if self.max_bytes:
             self._keep(ident, mesh)
         return mesh
+
+    def _read(self, store: ArtifactStore, key: str) -> Mesh:
+        if self.mapped and store.exists(key):  # the blob is the truth: no blob, no copy
+            from .mapped_meshes import get_mapped_mesh  # lazy: the basis cache's module
+            from .spectral.cache import BasisCache
+
+            mesh = get_mapped_mesh(BasisCache(store), key)
+            if mesh is not None:
+                return mesh
+        return get_mesh(store, key)
 
     @property
     def nbytes(self) -> int:

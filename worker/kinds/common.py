@@ -22,7 +22,7 @@ _MESHES: list[MeshCache] = []
 
 def _mesh_cache(ctx: JobContext[Any]) -> MeshCache:
     if not _MESHES:
-        _MESHES.append(MeshCache(ctx.settings.worker_mesh_cache_bytes))
+        _MESHES.append(MeshCache(ctx.settings.worker_mesh_cache_bytes, mapped=True))
     return _MESHES[0]
 
 

@@ -15,6 +15,7 @@ from pydantic import ValidationError
 
 from jobs.contract import BasisSummary, PrototypeSetParams, PrototypeSetResult
 from jobs.store import JobRecord, JobStore, PrototypeSetRecord
+from lineup.mapped_meshes import put_mapped_mesh
 from lineup.spectral import multilevel
 from lineup.spectral.cache import BasisCache
 from lineup.spectral.lineup import calibrate_fast_route
@@ -52,6 +53,9 @@ def run(ctx: JobContext[PrototypeSetParams]) -> PrototypeSetResult:
     reference = None  # the first member, on the level the family is mixed on
     for i, (name, key) in enumerate(members):
         mesh = load(ctx, key, name)
+        # a large member's mapped copy beside its blob: every later process maps it
+        # instead of decoding it (lineup.mapped_meshes)
+        put_mapped_mesh(cache, mesh, key)
         # a large family is mixed on its coarse level (lineup.spectral.multilevel: a
         # detected subdivision, else a decimated level stored in the cache, so that the
         # line-up and preview processes restrict to the same one): they read its bases
