@@ -88,9 +88,10 @@ class PreviewCache:
         # a budget of its own, as large: a 1.56M-vertex car is 112 MB decoded, and a
         # preview reads two (content and style) per request; at a quarter of it
         # (128 MB) every request re-read both from the store (~0.5 s). The workers'
-        # mesh cache (a family's shared faces counted once); no store check per hit:
-        # the route has resolved the meshes' records just before
-        self._meshes = MeshCache(max_bytes, verify=False)
+        # mesh cache (a family's shared faces counted once; a prototype's mapped copy
+        # mapped, not decoded); no store check per hit: the route has resolved the
+        # meshes' records just before
+        self._meshes = MeshCache(max_bytes, verify=False, mapped=True)
         # content/style pairs with their projections done (a slider drag is one pair)
         self._remixers = _LRU(64)
         self._levels = _LRU(16)
