@@ -72,10 +72,11 @@ def put_mapped_mesh(cache: BasisCache, mesh: Mesh, key: str) -> bool:
     geometry_hash = geometry_hash_of_key(key)
     if geometry_hash is None or not eligible(mesh):
         return False
-    if cache.get_mapped(_faces_name(mesh.topology_id)) is None:
+    # existence only: on an object store a read would download the arrays
+    if not cache.has_mapped(_faces_name(mesh.topology_id)):
         cache.put_mapped(_faces_name(mesh.topology_id),
                          {"faces": np.asarray(mesh.faces, dtype=np.int64)})
-    if cache.get_mapped(_vertices_name(geometry_hash)) is None:
+    if not cache.has_mapped(_vertices_name(geometry_hash)):
         # the layout holds numbers only: the two strings as their UTF-8 bytes
         cache.put_mapped(_vertices_name(geometry_hash), {
             "vertices": np.asarray(mesh.vertices, dtype=np.float64),

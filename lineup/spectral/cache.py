@@ -452,6 +452,10 @@ class BasisCache:
         except _BAD_ENTRY:
             return None
 
+    def has_mapped(self, name: str) -> bool:
+        """Whether named arrays are stored (:meth:`put_mapped`), without reading them."""
+        return self.store.exists(self._mapped_key(name))
+
     def put_mapped(self, name: str, arrays: dict[str, np.ndarray]) -> None:
         """Store named arrays in the mapped layout (:mod:`.mapped_arrays`; written in
         place and renamed: a reader never sees half of it)."""
