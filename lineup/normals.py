@@ -15,8 +15,9 @@ The pass's two large arrays (the stacked positions and the sums, ``n x 3k`` floa
 are kept between passes in a process (:class:`Workspace`): numpy asks for transparent
 huge pages for large arrays, and on a machine whose memory has been through a line-up
 and a store write the kernel must compact memory to find them on every fresh
-allocation; measured at 1.56M vertices x 5 members, such a pass took 0.78-0.81 s
-against 0.37-0.43 s in kept buffers (``bench/normals.py``).
+allocation; measured at 1.56M vertices x 5 members, each pass right after a line-up
+(``bench/normals.py``): fresh arrays 0.37-0.66 s (median 0.44), kept 0.27-0.48 s
+(median 0.30).
 
 The arithmetic is float32, which is what the accessor holds: against the float64
 normals cast to float32 the difference is ~2e-6 per component at the median and at

@@ -22,7 +22,9 @@
 
 import fs from 'node:fs';
 import path from 'node:path';
-import { env, finish, launchStudioBrowser, recordFailure, startRun } from './harness.mjs';
+import {
+  env, finish, launchStudioBrowser, recordFailure, startRun, studioPage,
+} from './harness.mjs';
 
 const URL_ = env('STUDIO_URL');
 const KEY = env('STUDIO_API_KEY');
@@ -39,10 +41,7 @@ const consoleErrors = [];
 const { context, profile } = await launchStudioBrowser(WORK);
 
 try {
-  const page = context.pages()[0] || (await context.newPage());
-  page.setDefaultTimeout(20000);
-  page.on('console', (m) => { if (m.type() === 'error') consoleErrors.push(m.text()); });
-  page.on('pageerror', (e) => consoleErrors.push(`pageerror: ${e.message}`));
+  const page = await studioPage(context, consoleErrors);
   const choosers = [];
   page.on('filechooser', (fc) => choosers.push(fc));
   const stats = () => page.evaluate(() => window.__studio.stats());

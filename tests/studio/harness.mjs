@@ -47,6 +47,16 @@ export async function launchStudioBrowser(work, options = {}) {
   return { context, profile };
 }
 
+/** The context's page, with a 20 s default timeout and every console error and page
+ * error pushed onto `errors` (as text). */
+export async function studioPage(context, errors) {
+  const page = context.pages()[0] || (await context.newPage());
+  page.setDefaultTimeout(20000);
+  page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
+  page.on('pageerror', (e) => errors.push(`pageerror: ${e.message}`));
+  return page;
+}
+
 /** Record `err` in the summary with what the page showed (`fields`: name -> selector,
  * besides the status line and the job list) and a full-page screenshot `shot`. */
 export async function recordFailure(summary, context, err, shot, fields = {}) {

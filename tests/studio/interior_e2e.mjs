@@ -22,7 +22,9 @@
 // Last stdout line: a JSON summary for pytest.
 
 import path from 'node:path';
-import { env, finish, launchStudioBrowser, recordFailure, startRun } from './harness.mjs';
+import {
+  env, finish, launchStudioBrowser, recordFailure, startRun, studioPage,
+} from './harness.mjs';
 
 const URL_ = env('STUDIO_URL');
 const KEY = env('STUDIO_API_KEY');
@@ -39,10 +41,7 @@ const same = (a, b) => JSON.stringify(a) === JSON.stringify(b);
 const { context, profile } = await launchStudioBrowser(WORK);
 
 try {
-  const page = context.pages()[0] || (await context.newPage());
-  page.setDefaultTimeout(20000);
-  page.on('console', (m) => { if (m.type() === 'error') consoleErrors.push(m.text()); });
-  page.on('pageerror', (e) => consoleErrors.push(`pageerror: ${e.message}`));
+  const page = await studioPage(context, consoleErrors);
   const stats = () => page.evaluate(() => window.__studio.stats());
   const viewMeshes = () => page.evaluate(() => window.__studio.viewMeshes());
   const apiGet = (p) => page.evaluate(async ([u, key]) => {

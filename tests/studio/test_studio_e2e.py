@@ -205,6 +205,18 @@ def live_service(redis_up: None, tmp_path: Path) -> Iterator[dict]:
 
 
 
+def _script_env(live_service: dict[str, Any], tmp_path: Path, shots: Path,
+                **extra: str) -> dict[str, str]:
+    """The environment of a browser script: the service's, its URL and key, where the
+    screenshots go, a fresh browser working folder, and the script's own ``extra``."""
+    work = tmp_path / "browser"
+    work.mkdir()
+    env = dict(live_service["env"])
+    env.update(STUDIO_URL=live_service["url"], STUDIO_API_KEY=API_KEY,
+               STUDIO_SHOTS=str(shots), STUDIO_WORK=str(work), **extra)
+    return env
+
+
 def _run_browser_script(
     script: Path, env: dict[str, str], timeout: float, label: str, live_service: dict[str, Any]
 ) -> dict[str, Any]:
@@ -246,18 +258,9 @@ def test_studio_end_to_end(live_service: dict, tmp_path: Path) -> None:
     name, car = next(iter(style_cars().items()))
     style = tmp_path / f"style-{name}.obj"
     save_mesh(car, style)
-    work = tmp_path / "browser"
-    work.mkdir()
-    env = dict(live_service["env"])
-    env.update(
-        STUDIO_URL=live_service["url"],
-        STUDIO_API_KEY=API_KEY,
-        STUDIO_STYLE=str(style),
-        STUDIO_SHOTS=str(shots),
-        STUDIO_WORK=str(work),
-        STUDIO_ROUTE=os.environ.get("STUDIO_ROUTE", "exact"),
-        STUDIO_BASIS_K=str(BASIS_K),
-    )
+    env = _script_env(live_service, tmp_path, shots, STUDIO_STYLE=str(style),
+                      STUDIO_ROUTE=os.environ.get("STUDIO_ROUTE", "exact"),
+                      STUDIO_BASIS_K=str(BASIS_K))
     # 96 s measured at load 4-8 with the tuned line-up and reload steps of issue 21
     summary = _run_browser_script(SCRIPT, env, 180, "e2e", live_service)
     assert summary["consoleErrors"] == []
@@ -328,18 +331,8 @@ def test_studio_fits_a_car_of_another_connectivity(live_service: dict, tmp_path:
     ball = tmp_path / "ball.obj"
     save_mesh(Mesh(s.vertices, s.faces, "ball"), ball)
     shots = Path(os.environ.get("LINEUP_SCREENSHOT_DIR") or tmp_path / "shots")
-    work = tmp_path / "browser"
-    work.mkdir()
-    env = dict(live_service["env"])
-    env.update(
-        STUDIO_URL=live_service["url"],
-        STUDIO_API_KEY=API_KEY,
-        STUDIO_FOREIGN=str(foreign),
-        STUDIO_BALL=str(ball),
-        STUDIO_SHOTS=str(shots),
-        STUDIO_WORK=str(work),
-        STUDIO_N_FAMILY=str(cars.N_VERTICES),
-    )
+    env = _script_env(live_service, tmp_path, shots, STUDIO_FOREIGN=str(foreign),
+                      STUDIO_BALL=str(ball), STUDIO_N_FAMILY=str(cars.N_VERTICES))
     summary = _run_browser_script(FIT_SCRIPT, env, 280, "fit e2e", live_service)
     print(json.dumps([(st["name"], st["t"]) for st in summary["steps"]]))
     # known from the construction of the input: Z-up millimetres, rendered as the panel
@@ -429,17 +422,9 @@ def test_studio_dims_the_interior_a_fit_set_aside(live_service: dict, tmp_path: 
     record) draws the same (interior_e2e.mjs)."""
     expect = _assembly(tmp_path / "sedan-assembly.glb")
     shots = Path(os.environ.get("LINEUP_SCREENSHOT_DIR") or tmp_path / "shots")
-    work = tmp_path / "browser"
-    work.mkdir()
-    env = dict(live_service["env"])
-    env.update(
-        STUDIO_URL=live_service["url"],
-        STUDIO_API_KEY=API_KEY,
-        STUDIO_ASSEMBLY=str(tmp_path / "sedan-assembly.glb"),
-        STUDIO_EXPECT=json.dumps(expect),
-        STUDIO_SHOTS=str(shots),
-        STUDIO_WORK=str(work),
-    )
+    env = _script_env(live_service, tmp_path, shots,
+                      STUDIO_ASSEMBLY=str(tmp_path / "sedan-assembly.glb"),
+                      STUDIO_EXPECT=json.dumps(expect))
     summary = _run_browser_script(INTERIOR_SCRIPT, env, 150, "interior e2e", live_service)
     print(json.dumps(summary["steps"]), summary["panel"])
     interior = summary["report"]["interior"]
