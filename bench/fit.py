@@ -327,7 +327,8 @@ def evaluate(
                 # the fit report's own counts (against the prior: untangle's guarantee)
                 **({"report_flipped": ours.report.flipped_faces,
                     "report_degenerate": ours.report.degenerate_faces,
-                    "extended": ours.report.extended_vertices}
+                    "extended": ours.report.extended_vertices,
+                    "replayed": ours.report.prior.get("replayed")}
                    if method == "ours" else {}),
                 "collapsed": int((a < 0.05 * a_true).sum()),
                 "seconds": secs,
@@ -433,6 +434,7 @@ lineup.fit.pipeline.CAGE_PRIOR = {cage!r}
 lineup.fit.pipeline.CAGE_CORNERS = {corners!r}
 lineup.fit.pipeline.CAGE_LINES = {lines!r}
 lineup.fit.pipeline.FEATURE_SLIDE = {features!r}
+lineup.fit.pipeline.REPLAY = {replay!r}
 ms = [load_mesh(p) for p in sorted(glob.glob({umetani!r} + '/*.obj'))]
 case = synthetic.remesh(ms[0], 'subdivide,subdivide,shuffle,zup_mm')
 t0 = time.perf_counter()
@@ -454,6 +456,7 @@ def large_case() -> dict:
         corners=pipeline.CAGE_CORNERS,
         lines=pipeline.CAGE_LINES,
         features=pipeline.FEATURE_SLIDE,
+        replay=pipeline.REPLAY,
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -480,6 +483,8 @@ def main() -> None:
                     help="the share of the projected fit kept in the line step")
     ap.add_argument("--feature-slide", action="store_true",
                     help="the feature slide after the line step (lineup.fit.features; off)")
+    ap.add_argument("--no-replay", action="store_true",
+                    help="no replay of the family's construction (lineup.fit.replay)")
     ap.add_argument("--messy", action="store_true",
                     help="issue 19's CAD-like cases (panels, gaps, interior, holes, units)")
     ap.add_argument("--outside", action="store_true",
@@ -497,6 +502,7 @@ def main() -> None:
     pipeline.CAGE_LINES = not args.no_lines
     pipeline.LINE_BLEND = args.line_blend
     pipeline.FEATURE_SLIDE = args.feature_slide
+    pipeline.REPLAY = not args.no_replay
     methods = tuple(args.methods.split(","))
     print(HEADER)
     rows = []
@@ -516,6 +522,7 @@ def main() -> None:
         "cage_corners": "support points" if pipeline.CAGE_CORNERS else "fitted",
         "cage_lines": pipeline.CAGE_LINES,
         "feature_slide": pipeline.FEATURE_SLIDE,
+        "replay": pipeline.REPLAY,
         "outer_method": pipeline.OUTER_METHOD,
     }
     if args.large:

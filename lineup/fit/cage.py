@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .morph import MorphFit
+from .roots import illinois
 from .surface import Surface
 from .targets import icp_targets, with_landmarks
 
@@ -309,28 +310,8 @@ def along_lines(
     j = np.argmin(np.where(cross, np.abs(guess - s0[:, None]), np.inf), axis=1)
     ok = cross[r, j]
     lo, hi, flo, fhi = S[r, j], S[r, j + 1], a[r, j], b[r, j]
-    s = np.where(ok, guess[r, j], s0)
-    last = np.zeros(n, dtype=np.int8)  # which end the previous step replaced: -1 lo, 1 hi
-    for _ in range(refine):
-        idx = np.flatnonzero(ok & (flo != 0) & (fhi != 0))
-        if len(idx) == 0:
-            break
-        sl, sh, fl, fh = lo[idx], hi[idx], flo[idx], fhi[idx]
-        sm = (sl * fh - sh * fl) / (fh - fl)
-        fm = surface.signed_distance(_on_line(lines, C, idx, sm))
-        right = np.sign(fm) == np.sign(fl)  # the root is in [sm, sh]: sm replaces lo
-        # Illinois: an end kept twice in a row has its value halved, so the bracket
-        # shrinks from both sides (superlinear, where plain regula falsi stalls)
-        lo[idx], flo[idx] = np.where(right, sm, sl), np.where(
-            ~right & (last[idx] == 1), 0.5 * fl, np.where(right, fm, fl)
-        )
-        hi[idx], fhi[idx] = np.where(right, sh, sm), np.where(
-            right & (last[idx] == -1), 0.5 * fh, np.where(right, fh, fm)
-        )
-        last[idx] = np.where(right, -1, 1)
-        s[idx] = sm
-    # a sample or a regula falsi step exactly on the surface is the crossing
-    s = np.where(ok & (flo == 0), lo, np.where(ok & (fhi == 0), hi, s))
+    s = illinois(lambda idx, sm: surface.signed_distance(_on_line(lines, C, idx, sm)),
+                 np.where(ok, guess[r, j], s0), lo, hi, flo, fhi, ok, refine)
     Z = np.where(ok[:, None], _on_line(lines, C, r, s), X)
     return Z, ok
 

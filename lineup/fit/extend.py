@@ -93,11 +93,12 @@ def unsupported(Y: np.ndarray, F: np.ndarray, surface: Surface,
 
 
 def extend(Y: np.ndarray, prior: np.ndarray, F: np.ndarray,
-           placed: np.ndarray) -> np.ndarray:
+           placed: np.ndarray, surface: Surface | None = None) -> np.ndarray:
     """The ``placed`` vertices of ``Y`` moved by the spline of the displacement
     ``Y - prior`` through their supported surroundings, then untangled against the
-    prior (see the module docstring). ``Y`` itself where nothing is to be placed or
-    too few sources are left for an affine map (4)."""
+    prior (and, given, the input ``surface``: :func:`.project.bad_faces`; ``Y`` must pass
+    the same judgement) (see the module docstring). ``Y`` itself where nothing is to
+    be placed or too few sources are left for an affine map (4)."""
     if not placed.any():
         return Y
     diag = float(np.linalg.norm(np.ptp(prior, axis=0)))
@@ -121,4 +122,4 @@ def extend(Y: np.ndarray, prior: np.ndarray, F: np.ndarray,
     Z[placed] = prior[placed] + f(prior[placed])
     # ``Y`` is sound against the prior (it came out of the projection's guard), so the
     # blend between them ends with no flipped or collapsed triangle
-    return untangle(Z, Y, F, reference=prior)
+    return untangle(Z, Y, F, reference=prior, surface=surface)

@@ -19,6 +19,10 @@ Stages (each its own module; ``progress(fraction, stage)`` moves through them):
                  moved along its line of the cage onto the input
                  (:func:`.cage.along_lines`), guarded and projected again (a blend
                  back towards the projected fit, ``LINE_BLEND``, is off);
+   ``replay``    where the family's members are a subdivided cube cast onto each car
+                 (the Umetani cars: :mod:`.replay`), the construction replayed on the
+                 input from its read-off corners, level by level; guarded against
+                 the line step's fit;
    ``features``  (off, ``FEATURE_SLIDE``) every vertex slid tangentially on the input
                  until its feature matches the prior members' (:mod:`.features`),
                  untangled and projected again; measured not to help;
@@ -66,6 +70,7 @@ from .nonrigid import refine
 from .outer import OuterMethod, OuterReport, body_labels, index_ranges, outer_skin
 from .project import project, untangle
 from .quality import FitReport, face_checks, judge, raise_if_bad, surface_distances
+from .replay import SubdivisionModel, replay
 from .surface import FIT_MAX_FACES, Surface, decimated, used_part
 
 #: Weights of landmark pulls relative to the mean per-vertex data weight.
@@ -95,6 +100,13 @@ CAGE_LINES = True
 #: on changes the fit's output (bump ``ALGORITHM``).
 LINE_BLEND = 0.0
 
+#: Where the family's members are a subdivided cube cast onto each car (checked on the
+#: members: :meth:`.replay.SubdivisionModel.from_members`) and its corners were read off
+#: the input, replay that construction on the input after the line step
+#: (:func:`.replay.replay`; Umetani mean 0.45 -> 0.01 %, docs/fit.md). ``bench/fit.py
+#: --no-replay`` turns it off.
+REPLAY = True
+
 #: Where the prior is centred at the family's mean, slide every vertex tangentially on the
 #: input until its feature (the scale-free signed bending of :mod:`.features`) matches
 #: the prior members' mean at that vertex. Off: the held-out Umetani cars' true vertices
@@ -108,7 +120,7 @@ FEATURE_SLIDE = False
 OUTER_METHOD: OuterMethod = "visibility"
 
 #: Changes whenever the same input gives another fit (part of the cache key).
-ALGORITHM = 6
+ALGORITHM = 7
 
 
 class FitParams(BaseModel):
@@ -243,19 +255,24 @@ def fit_mesh(
     # that no surface distance sees; in the read-off cage each vertex's members lie on
     # one line of the parameter space, and where that line crosses the input is a place
     # found without correspondence (Umetani mean 0.67 -> 0.45 %, docs/fit.md)
-    moved = None
+    moved = replayed = None
     if pr.cage is not None and pr.corners is not None and CAGE_LINES:
         stage(0.85, "lines")
         Y, moved = follow_lines(pr.cage, pr.corners, Y, surf, full, user, template.faces,
                                 prior)
         clock.lap("lines")
+    if pr.cage is not None and pr.corners is not None and REPLAY:
+        stage(0.86, "replay")
+        Y, replayed = replay_construction(pr, Y, full, user, template.faces, prior)
+        clock.lap("replay")
 
     # 4b'. the feature slide (off); 4c. the vertices the input does not support
     Y, placed = slide_and_extend(pr, Y, template.faces, full, prior, user, stage, clock)
 
     # 5. report
     stage(0.9, "report")
-    report = fit_report(mesh, template, src, fr, pr, Y, prior, surf, full, moved, clock)
+    report = fit_report(mesh, template, src, fr, pr, Y, prior, surf, full, clock,
+                        cage_lines=moved, replayed=replayed)
     report.extended_vertices = int(placed.sum())
     stage(1.0, "done")
     if p.check_quality:
@@ -529,6 +546,37 @@ def follow_lines(
     return project(Z, faces, full, reference=prior), moved
 
 
+def replay_construction(
+    pr: PriorFit,
+    Y: np.ndarray,
+    full: Surface,
+    user: Landmarks | None,
+    faces: np.ndarray,
+    prior: np.ndarray,
+) -> tuple[np.ndarray, float | None]:
+    """The family's construction replayed on the input (:func:`.replay.replay`) where
+    its members are one (:meth:`.replay.SubdivisionModel.from_members`) and the cube's
+    corners are the cage's read-off corners; returns the vertices and the share placed
+    by the replay (``None``: the family is not such a subdivision, ``Y`` unchanged).
+
+    The crossings are on the full-resolution surface, so no projection follows; the
+    replayed vertices are untangled back to ``Y`` (sound against the prior) and the
+    report's flipped / degenerate count stays 0 by the same construction as the line
+    step's. A user's landmark stays put and its children are cast from it.
+    """
+    assert pr.cage is not None and pr.corners is not None
+    model = SubdivisionModel.from_members(pr.model.members, faces)
+    if model is None or set(pr.cage.corners.tolist()) != set(model.corners.tolist()):
+        return Y, None
+    corners = np.empty((len(Y), 3))
+    corners[pr.cage.corners] = pr.corners  # the cage's corner order -> vertex order
+    Z, placed = replay(model, corners[model.corners], full, Y,
+                       None if user is None else user[0])
+    # the prior folds where the cube's edges run over the car's creases: the held-out
+    # cars' own triangles are turned from it there, facing the way the input does
+    return untangle(Z, Y, faces, reference=prior, surface=full), float(placed.mean())
+
+
 def slide_and_extend(
     pr: PriorFit,
     Y: np.ndarray,
@@ -551,7 +599,7 @@ def slide_and_extend(
     # (offroad without wheels: wheel vertices' error 1.39 -> 0.42 %, docs/fit.md)
     stage(0.88, "extend")
     placed = unsupported(Y, faces, full, None if user is None else user[0])
-    Y = extend(Y, prior, faces, placed)
+    Y = extend(Y, prior, faces, placed, full)
     clock.lap("extend")
     return Y, placed
 
@@ -576,8 +624,10 @@ def fit_report(
     prior: np.ndarray,
     surf: Surface,
     full: Surface,
-    moved: float | None,
     clock: _Clock,
+    *,
+    cage_lines: float | None = None,
+    replayed: float | None = None,
 ) -> FitReport:
     """The quality report of the fit ``Y`` (:mod:`.quality`) with its verdict.
 
@@ -586,7 +636,7 @@ def fit_report(
     """
     dist = surface_distances(Y, template.faces, full, count=20_000)
     prior_dist = surface_distances(pr.morph, template.faces, surf, count=5_000, seed=7)
-    flipped, degenerate = face_checks(Y, prior, template.faces, full.diagonal)
+    flipped, degenerate = face_checks(Y, prior, template.faces, full.diagonal, full)
     seconds = clock.finish()
     cage, corners = pr.cage, pr.corners
     return judge(
@@ -615,7 +665,8 @@ def fit_report(
                 "cage_corners": None
                 if cage is None
                 else ("fitted" if corners is None else "support points"),
-                "cage_lines": moved,
+                "cage_lines": cage_lines,
+                "replayed": replayed,
                 "member_scores": pr.member_scores,
             },
             landmarks={

@@ -30,29 +30,45 @@ MIN_AREA_RATIO = 0.05
 MAX_TURN_DEGREES = 75.0
 
 
-def bad_faces(X: np.ndarray, R: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Faces of ``X`` flipped or collapsed relative to the reference ``R``."""
+def bad_faces(
+    X: np.ndarray, R: np.ndarray, F: np.ndarray, surface: Surface | None = None
+) -> np.ndarray:
+    """Faces of ``X`` flipped or collapsed relative to the reference ``R``.
+
+    With ``surface`` (the input), a face turned from its reference counts only where it
+    also faces against the input at its centre (the normal of the input's closest
+    point more than 90 degrees from its own): the reference is a guess, the input the
+    evidence. The family's construction replayed on the input (:mod:`.replay`) gives
+    the held-out Umetani cars' own triangles, 79-166 of which are turned more than 75
+    degrees from the prior's -- where the prior folds along the cube's edges -- and not
+    one of which faces against the input (docs/fit.md).
+    """
     n, a = face_normals(X, F)
     nr, ar = face_normals(R, F)
     turned = np.einsum("ij,ij->i", n, nr) < np.cos(np.radians(MAX_TURN_DEGREES))
+    if surface is not None and turned.any():
+        _, _, normal = surface.closest(X[F[turned]].mean(axis=1))
+        turned[turned] = np.einsum("ij,ij->i", n[turned], normal) < 0
     return (turned | (a < MIN_AREA_RATIO * ar)) & (ar > 0)
 
 
 def untangle(
     P: np.ndarray, R: np.ndarray, F: np.ndarray, reference: np.ndarray | None = None,
-    max_rounds: int = 40,
+    max_rounds: int = 40, surface: Surface | None = None,
 ) -> np.ndarray:
     """Blend ``P`` back towards ``R`` where triangles go bad; see the module docstring.
 
-    Faces are judged against ``reference`` (default ``R``); ``R`` itself must pass that
-    judgement (it does when it came out of an earlier ``untangle`` against the same
-    reference), which is what makes the loop end with no bad face.
+    Faces are judged against ``reference`` (default ``R``) and, given, the input
+    ``surface`` (:func:`bad_faces`); ``R`` itself must pass that judgement (it does when
+    it came out of an earlier ``untangle`` against the same reference: a face sound
+    against the reference is sound with a surface too), which is what makes the loop
+    end with no bad face.
     """
     ref = R if reference is None else reference
     t = np.ones(len(P))
     X = P.copy()
     for rounds in range(max_rounds + len(P)):
-        bad = bad_faces(X, ref, F)
+        bad = bad_faces(X, ref, F, surface)
         if not bad.any():
             return X
         idx = np.unique(F[bad])

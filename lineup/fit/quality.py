@@ -108,11 +108,22 @@ def surface_distances(
     }
 
 
-def face_checks(X: np.ndarray, R: np.ndarray, F: np.ndarray, diag: float) -> tuple[int, int]:
-    """``(flipped, degenerate)`` face counts of ``X`` against the reference ``R``."""
+def face_checks(
+    X: np.ndarray, R: np.ndarray, F: np.ndarray, diag: float, surface: Surface | None = None
+) -> tuple[int, int]:
+    """``(flipped, degenerate)`` face counts of ``X`` against the reference ``R``.
+
+    A face is flipped when it faces against its reference face (more than 90 degrees)
+    and, given the input ``surface``, against the input at its centre too: the rule of
+    the fit's guard (:func:`.project.bad_faces`), where the prior is a guess and the
+    input the evidence."""
     n, a = face_normals(X, F)
     nr, ar = face_normals(R, F)
-    flipped = int((np.einsum("ij,ij->i", n, nr) < 0).sum())
+    over = np.einsum("ij,ij->i", n, nr) < 0
+    if surface is not None and over.any():
+        _, _, normal = surface.closest(X[F[over]].mean(axis=1))
+        over[over] = np.einsum("ij,ij->i", n[over], normal) < 0
+    flipped = int(over.sum())
     degenerate = int(((a <= ZERO_AREA_RELATIVE * diag * diag) | (a < MIN_AREA_RATIO * ar)).sum())
     return flipped, degenerate
 

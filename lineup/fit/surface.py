@@ -63,6 +63,7 @@ class Surface:
     vertices: np.ndarray
     faces: np.ndarray
     _tree: igl.AABB | None = field(default=None, repr=False)
+    _winding: igl.FastWindingNumberBVH | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float64)
@@ -94,6 +95,27 @@ class Surface:
         return igl.signed_distance(
             P, self.vertices, self.faces, sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL
         )[0]
+
+    def winding_number(self, P: np.ndarray) -> np.ndarray:
+        """The generalized winding number at ``P`` (Jacobson et al. 2013; libigl's fast
+        Barnes-Hut evaluation, Barill et al. 2018, its hierarchy built once per surface):
+        1 inside a closed surface, 0 outside, and in between a smooth closing of holes
+        and gaps -- so ``> 1/2`` is an inside that a soup or a panelled car has too.
+        Within rounding of a mesh vertex it is near 1/2 on both sides."""
+        if self._winding is None:
+            self._winding = igl.FastWindingNumberBVH()
+            self._winding.init(self.vertices, self.faces)
+        return self._winding.winding_number(np.ascontiguousarray(P, dtype=np.float64))
+
+    def first_hits(self, origin: np.ndarray, direction: np.ndarray, reach: np.ndarray
+                   ) -> np.ndarray:
+        """The distance along each ray ``origin + s direction`` (unit directions) to the
+        first triangle it meets within ``reach``, ``nan`` where it meets none (exact
+        ray-triangle tests on the AABB tree)."""
+        o = np.ascontiguousarray(origin, dtype=np.float64)
+        d = np.ascontiguousarray(direction, dtype=np.float64)
+        face, s, _ = self.tree.intersect_ray_first(self.vertices, self.faces, o, d)
+        return np.where((face >= 0) & (s <= reach), s, np.nan)
 
     def sample(self, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
         P, N, _ = sample_surface(self.vertices, self.faces, count, seed)

@@ -88,9 +88,15 @@ def test_umetani_car_onto_another_cars_connectivity(umetani_paths) -> None:  # n
     # and in that cage the vertices were moved along their lines onto the input: the
     # share of vertices whose line crosses it within the search span
     assert 0.0 < r.report.prior["cage_lines"] <= 1.0
+    # the Umetani cars are a subdivided cube cast onto each car: that construction,
+    # replayed on the input from its corners, places (nearly) every vertex
+    assert r.report.prior["replayed"] > 0.99
     h = mean_edge(ms[1])
     err = correspondence(r, case)
-    assert err.mean() < h
+    # ... where the car's own vertex is, to within the re-meshed input's distance from
+    # the car (its decimation keeps it well inside a tenth of a vertex spacing): the line
+    # step alone ended at 0.35 % of the diagonal here, about half a spacing
+    assert err.mean() < 0.1 * h
     assert r.report.chamfer < 0.1 * h
     assert r.report.flipped_faces == 0 and r.report.degenerate_faces == 0
     # the prior alone is worse than the refined fit: the refinement adds information
