@@ -26,8 +26,9 @@ paper's spectral mix (own bases, bands [0, 100) / [100, 3000), fast route): 0 = 
 style fully carried, 1 = none of it.
 
 ``--messy`` runs issue 19's CAD-like cases instead (:data:`CAD`, :data:`CAD_HOLES`,
-:data:`CAD_SOUP`: panels with gaps, two facing inwards, interior parts and inner walls,
-holes, an STL soup, mm, inches or m, Z, X or Y up); the Chamfer column is then to the
+:data:`CAD_SOUP`, :data:`CAD_TILTED`: panels with gaps, two facing inwards, interior
+parts and inner walls, holes, an STL soup, mm, inches or m, Z, X or Y up, 8 degrees
+off level); the Chamfer column is then to the
 *outer* surface (the input without the interior it was given), and the last columns
 say what the fit set aside,
 and which share of the known interior faces it set aside and of the outer faces it
@@ -99,6 +100,8 @@ CAD = "subdivide,subdivide,gaps,decimate:0.15,interior,shuffle,zup_mm"
 CAD_HOLES = "subdivide,subdivide,gaps,holes:4,decimate:0.15,interior,shuffle,xup_inch"
 #: the same as an STL triangle soup, Y up facing -z, in metres
 CAD_SOUP = "subdivide,subdivide,gaps,decimate:0.15,interior,soup,shuffle,back_m"
+#: the same, Z up in mm, tilted 8 degrees off level (a scan on an uneven floor)
+CAD_TILTED = "subdivide,subdivide,gaps,decimate:0.15,interior,shuffle,zup_mm,tilt:8"
 #: issue 19's car outside the family: 15 % longer (blended), roof 10 % lower, front
 #: third tapered to 80 % width, all at once (before the re-mesh, on the truth too);
 #: the Umetani cars' front is their -z end (hood, sloped windscreen), so -z is tapered
@@ -116,7 +119,8 @@ def umetani() -> list[Mesh]:
 
 def messy_cases(picks: list[int] | None) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
     """Issue 19's CAD-like cases (``--messy``): every pick with :data:`CAD`, the first
-    two with :data:`CAD_HOLES` too, the first with :data:`CAD_SOUP`."""
+    two with :data:`CAD_HOLES` too, the first with :data:`CAD_SOUP`, the last with
+    :data:`CAD_TILTED`."""
     ms = umetani()
     picks = picks if picks is not None else list(range(len(ms)))
     out = []
@@ -129,6 +133,9 @@ def messy_cases(picks: list[int] | None) -> list[tuple[str, synthetic.Case, Mesh
                         ms[b], prior))
         if k == 0:
             out.append((f"cad as STL soup,m,-z {a}->{b}", synthetic.remesh(ms[a], CAD_SOUP),
+                        ms[b], prior))
+        if k == len(picks) - 1:
+            out.append((f"cad tilted 8 deg {a}->{b}", synthetic.remesh(ms[a], CAD_TILTED),
                         ms[b], prior))
     return out
 

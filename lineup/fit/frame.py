@@ -26,6 +26,18 @@ axes
     4 proper rotations (up +-, forward +-), which :mod:`lineup.fit.pipeline` scores by
     how well the family's morphable model fits each (a car upside down or backwards
     fits the family much worse than the right way up).
+tilt
+    A car's principal axes are 2-6 degrees off its own (front and rear differ), so
+    snapping alone cannot tell a level car from one tilted by up to 10 degrees, and a
+    kept tilt of 8-12 degrees made the sign scores pick a backwards car. The mirror
+    plane can: it is found to 0.02-0.12 degrees on the bench's level cars
+    (:func:`symmetry_normal`), and where it is more than ``SYMMETRY_SNAP_DEGREES``
+    (0.4) off the snapped lateral axis -- or nothing was snapped -- the lateral axis is
+    its normal and the length the plane's principal direction (:func:`level_axes`);
+    the pitch about the lateral axis is then the prior fit's
+    (:func:`lineup.fit.pipeline.level_pitch`). A car tilted about its lateral axis
+    alone keeps a snapped frame (its mirror plane is level): give ``up_axis`` and
+    ``forward_axis`` then, or level it.
 translation
     The bounding box's lateral and longitudinal centre to the template's, its floor to
     the template's floor.
@@ -33,6 +45,7 @@ translation
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -50,6 +63,11 @@ AXIS_NAMES = ("x", "y", "z")
 UP, FORWARD = 1, 2
 #: Principal axes closer than this to a coordinate axis are snapped onto it.
 SNAP_DEGREES = 10.0
+#: ... unless the car's mirror plane is farther than this from the snapped lateral
+#: axis's: then the car is tilted, not a CAD export, and snapping would leave the tilt
+#: in the frame (8-12 degrees of it made the sign scores pick a backwards car); level
+#: cars' planes are 0.02-0.12 degrees off on the bench, a 1-degree tilt's 0.6
+SYMMETRY_SNAP_DEGREES = 0.4
 
 
 @dataclass(frozen=True)
@@ -120,6 +138,67 @@ def mirror_asymmetry(P: np.ndarray, axis: np.ndarray, tree: cKDTree) -> float:
     return float(d.mean())
 
 
+def golden_minimum(f: Callable[[float], float], lo: float, hi: float,
+                   evaluations: int = 12) -> float:
+    """The minimiser of a unimodal ``f`` on ``[lo, hi]`` by golden-section search: the
+    bracket shrinks by 0.618 per evaluation (12 of them: to 0.3 % of its width)."""
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+    fa, fb = f(a), f(b)
+    for _ in range(evaluations - 2):
+        if fa <= fb:
+            hi, b, fb = b, a, fa
+            a = hi - g * (hi - lo)
+            fa = f(a)
+        else:
+            lo, a, fa = a, b, fb
+            b = lo + g * (hi - lo)
+            fb = f(b)
+    return a if fa <= fb else b
+
+
+def turn(v: np.ndarray, axis: np.ndarray, degrees: float) -> np.ndarray:
+    """``v`` turned about the unit ``axis`` (Rodrigues' formula)."""
+    a = np.radians(degrees)
+    return (v * np.cos(a) + np.cross(axis, v) * np.sin(a)
+            + axis * (axis @ v) * (1.0 - np.cos(a)))
+
+
+def symmetry_normal(P: np.ndarray, start: np.ndarray, tree: cKDTree,
+                    span: float = 6.0, rounds: int = 2) -> np.ndarray:
+    """The unit normal of the samples' mirror plane near ``start``: the normal turned
+    about the two directions across it, each by the angle (within ``+-span`` degrees)
+    of least :func:`mirror_asymmetry`, ``rounds`` times in turn.
+
+    A mirror-symmetric shape's plane normal is a principal axis, so ``start`` (the
+    principal axis of least asymmetry) is already near it -- except where two principal
+    variances are close (a car as wide as it is tall: the van's axis is 4 degrees off),
+    and the turns settle that.
+    """
+    n = start / np.linalg.norm(start)
+    for _ in range(rounds):
+        for k in range(2):
+            e = np.linalg.svd(n[None, :])[2][1 + k]  # the two directions across n
+            best = golden_minimum(
+                lambda d, n=n, e=e: mirror_asymmetry(P, turn(n, e, d), tree),
+                -span, span)
+            n = turn(n, e, best)
+        span /= 4.0
+    return n / np.linalg.norm(n)
+
+
+def level_axes(P: np.ndarray, lateral: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(length, up)`` in the mirror plane of normal ``lateral``: the plane's principal
+    direction of the samples (the length) and the direction across it (a pitch of a
+    few degrees is left for the caller's prior fit to settle)."""
+    X = P - P.mean(axis=0)
+    X = X - np.outer(X @ lateral, lateral)
+    _, _, Vt = np.linalg.svd(X, full_matrices=False)
+    length = Vt[0] - (Vt[0] @ lateral) * lateral
+    length /= np.linalg.norm(length)
+    return length, np.cross(lateral, length)
+
+
 def rotation_from(up: np.ndarray, forward: np.ndarray) -> np.ndarray:
     """The proper rotation taking ``up`` to +y and ``forward`` to +z (rows: x, y, z)."""
     up = up / np.linalg.norm(up)
@@ -158,6 +237,7 @@ def candidate_rotations(
         up_axis_v = rest[int(np.argmax(asym))]
         ups = [up_axis_v, -up_axis_v]
     else:
+        axes, info = _unsnapped_if_tilted(P, axes, snapped, tree, info)
         length = axes[:, 0]
         others = [axes[:, 1], axes[:, 2]]
         asym = [mirror_asymmetry(P, a, tree) for a in others]
@@ -166,6 +246,21 @@ def candidate_rotations(
         ups, fws = [up_axis_v, -up_axis_v], [length, -length]
     rotations = [rotation_from(u, f) for u in ups for f in fws]
     return rotations, info
+
+
+def _unsnapped_if_tilted(P: np.ndarray, axes: np.ndarray, snapped: bool, tree: cKDTree,
+                         info: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
+    """The axes with the lateral one the car's mirror plane's normal, where the car is
+    tilted: not snapped, or snapped while its mirror plane is more than
+    ``SYMMETRY_SNAP_DEGREES`` off the snapped lateral axis. ``info["axis_aligned"]``
+    says which: only a snapped frame is taken as level."""
+    others = [axes[:, 1], axes[:, 2]]
+    lateral = others[int(np.argmin([mirror_asymmetry(P, a, tree) for a in others]))]
+    n = symmetry_normal(P, lateral, tree)
+    if snapped and float(abs(n @ lateral)) >= np.cos(np.radians(SYMMETRY_SNAP_DEGREES)):
+        return axes, info
+    length, up = level_axes(P, n)
+    return np.stack([length, up, n], axis=1), {**info, "axis_aligned": False}
 
 
 def placement(P: np.ndarray, template_bounds: np.ndarray) -> np.ndarray:

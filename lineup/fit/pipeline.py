@@ -388,17 +388,33 @@ def choose_frame(src: FitInput, template: Mesh, model: MorphableModel, p: FitPar
         Q = scale * src.V @ R.T  # the vertices' box: samples fall short of the extremes
         return Similarity(R, scale, frame.placement(Q, t_bounds))
 
-    scores = []
-    if len(rotations) > 1:
-        for R in rotations:
-            sim = similarity_for(R)
-            surf = Surface(sim.apply(src.fit.vertices), src.fit.faces)
-            Ps, Ns = surf.sample(3000, seed=1)
-            scores.append(fit_morph(model, surf, Ps, Ns, iterations=6).residual)
-        R = rotations[int(np.argmin(scores))]
-    else:
-        R = rotations[0]
+    def score(R: np.ndarray) -> float:
+        surf = Surface(similarity_for(R).apply(src.fit.vertices), src.fit.faces)
+        Ps, Ns = surf.sample(3000, seed=1)
+        return fit_morph(model, surf, Ps, Ns, iterations=6).residual
+
+    scores = [score(R) for R in rotations] if len(rotations) > 1 else []
+    R = rotations[int(np.argmin(scores))] if scores else rotations[0]
+    if len(rotations) == 4 and not frame_info["axis_aligned"]:
+        # a tilted car: its mirror plane fixed the lateral axis, its principal axes leave
+        # the pitch 2-6 degrees off (front and rear differ); the family is level
+        R, pitch = level_pitch(R, score)
+        frame_info = {**frame_info, "pitch_degrees": pitch}
     return FrameChoice(similarity_for(R), R, unit, scores, frame_info)
+
+
+def level_pitch(R: np.ndarray, score: Callable[[np.ndarray], float],
+                span: float = 8.0) -> tuple[np.ndarray, float]:
+    """``R`` turned about the template's lateral axis by the pitch (degrees, within
+    ``+-span``) whose short prior fit ``score`` is least (:func:`.frame.golden_minimum`;
+    on level cars that optimum scatters by 1-2 degrees)."""
+    lateral = np.array([1.0, 0.0, 0.0])
+
+    def turned(deg: float) -> np.ndarray:
+        return np.stack([frame.turn(row, lateral, deg) for row in np.eye(3)], axis=1) @ R
+
+    best = frame.golden_minimum(lambda d: score(turned(d)), -span, span)
+    return turned(best), float(best)
 
 
 Landmarks = tuple[np.ndarray, np.ndarray, float]
@@ -672,7 +688,7 @@ def fit_report(
             landmarks={
                 **pr.landmarks,
                 "axis_scores": [float(s) for s in fr.scores],
-                **{k: v for k, v in fr.info.items() if k == "axis_aligned"},
+                **{k: v for k, v in fr.info.items() if k in ("axis_aligned", "pitch_degrees")},
             },
         )
     )

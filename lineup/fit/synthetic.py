@@ -139,6 +139,19 @@ def xup_inch(c: Case) -> Case:
     return similarity(c, XUP_ROTATION, 1.0 / 0.0254, np.array([-10.0, 300.0, 7.0]))
 
 
+def tilt(c: Case, degrees: float = 8.0) -> Case:
+    """Turned off level by ``(degrees / 2, degrees, 0.3 degrees)`` about the x, y and z
+    axes (a scanned car on an uneven floor): within the frame's snapping angle of every
+    axis, where snapping alone kept the tilt."""
+    a = np.radians(degrees) * np.array([0.5, 1.0, 0.3])
+    cx, cy, cz = np.cos(a)
+    sx, sy, sz = np.sin(a)
+    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return similarity(c, Rz @ Ry @ Rx, 1.0, np.zeros(3))
+
+
 def back_m(c: Case) -> Case:
     """Y up, facing -z (turned round), metres, moved."""
     return similarity(c, np.diag([-1.0, 1.0, -1.0]), 1.0, np.array([0.4, 0.1, -2.0]))
@@ -257,7 +270,7 @@ OPERATORS: dict[str, Callable[..., Case]] = {
     "taper_minus_z": taper_minus_z,
     "subdivide": subdivide, "decimate": decimate, "shuffle": shuffle, "zup_mm": zup_mm,
     "split": split, "holes": holes, "noise": noise, "xup_inch": xup_inch, "gaps": gaps,
-    "interior": interior, "back_m": back_m, "soup": soup,
+    "interior": interior, "back_m": back_m, "soup": soup, "tilt": tilt,
 }
 
 

@@ -75,6 +75,29 @@ def test_builtin_style_car_remeshed_onto_the_sedan() -> None:
     assert progress == sorted(progress) and progress[-1] == 1.0
 
 
+def test_a_tilted_car_is_fitted_the_right_way_round() -> None:
+    # 8 degrees off level in all three angles: within the snapping angle of every axis,
+    # where the snapped frame kept the tilt and the sign scores chose the car backwards
+    # (59 % of the diagonal off on an Umetani car); now the mirror plane sets the lateral
+    # axis and a pitch search the rest
+    from scipy.spatial.transform import Rotation
+
+    fam = cars.prototype_family()
+    case = synthetic.remesh(cars.car("gt"), "subdivide,decimate:0.3,shuffle,zup_mm")
+    R = Rotation.from_euler("xyz", [4.0, 8.0, 2.4], degrees=True).as_matrix()
+    case = synthetic.similarity(case, R, 1.0, np.zeros(3))
+    r = fit_mesh(case.mesh, fam["sedan"], list(fam.values()))
+    assert r.report.landmarks["axis_aligned"] is False
+    assert abs(r.report.landmarks["pitch_degrees"]) <= 8.0
+    # the similarity's up and forward are the truth's to within the pitch search's ~2
+    # degrees (the prior fit's own optimum scatters by 1-2 degrees on level cars)
+    true = ZUP_ROTATION.T @ R.T
+    cos = np.einsum("ij,ij->i", r.similarity.rotation, true)
+    assert (cos > np.cos(np.radians(3.0))).all()
+    h = mean_edge(fam["sedan"])
+    assert correspondence(r, case).mean() < h
+
+
 @pytest.mark.slow
 def test_umetani_car_onto_another_cars_connectivity(umetani_paths) -> None:  # noqa: ANN001
     ms = [load_mesh(p) for p in umetani_paths]

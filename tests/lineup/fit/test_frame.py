@@ -49,9 +49,9 @@ def test_rotation_from_is_proper_and_maps_axes() -> None:
     np.testing.assert_allclose(R, ZUP_ROTATION.T, atol=1e-15)
 
 
-def _zup_samples(name: str = "suv") -> np.ndarray:
+def _zup_samples(name: str = "suv", count: int = 4000) -> np.ndarray:
     c = cars.car(name)
-    P, _, _ = sample_surface(c.vertices, c.faces, 4000)
+    P, _, _ = sample_surface(c.vertices, c.faces, count)
     return 1000.0 * P @ ZUP_ROTATION.T
 
 
@@ -89,6 +89,43 @@ def test_principal_axes_of_a_tilted_car_are_not_snapped() -> None:
     assert not snapped
     # the length axis (input x) turned by 25 degrees about z
     assert abs(axes[:, 0] @ (Rz @ [1.0, 0.0, 0.0])) > 0.99
+
+
+def _turned(deg_xyz: tuple[float, float, float]) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_euler("xyz", deg_xyz, degrees=True).as_matrix()
+
+
+def test_the_mirror_plane_of_a_tilted_car_is_found_to_a_fraction_of_a_degree() -> None:
+    # the built-in car is mirror symmetric across x = 0 by construction; turned by R, its
+    # plane's normal is R's first column. Its principal axes are 2-6 degrees off its own
+    # axes (front and rear differ), which is what the mirror plane does not suffer from
+    from scipy.spatial import cKDTree
+
+    R = _turned((4.0, 8.0, 2.4))
+    # the fit's sample count (FitParams.samples): the pairing noise falls with it
+    P = _zup_samples(count=10_000) @ ZUP_ROTATION @ R.T  # the car's own frame, turned
+    start = R @ [1.0, 0.1, 0.1]  # a few degrees off, as a principal axis would be
+    n = frame.symmetry_normal(P, start / np.linalg.norm(start), cKDTree(P))
+    # the samples' pairing leaves noise: on the bench's cars 0.002-0.35 degrees
+    assert np.degrees(np.arccos(min(1.0, abs(n @ R[:, 0])))) < 0.5
+
+
+def test_a_slightly_tilted_car_is_not_snapped_a_level_one_is() -> None:
+    P = _zup_samples(count=10_000)
+    _, info = frame.candidate_rotations(P)
+    assert info["axis_aligned"] is True  # its mirror plane is the snapped lateral plane
+    # 4 degrees of tilt, within SNAP_DEGREES of every axis: snapping alone would keep it
+    R = _turned((2.0, 4.0, 1.2))
+    axes, snapped = frame.principal_axes(P @ R.T)
+    assert snapped
+    rots, info = frame.candidate_rotations(P @ R.T)
+    assert info["axis_aligned"] is False
+    # the true rotation's lateral row (the mirror normal) is among the candidates' to
+    # within the plane's noise; the pitch is the prior fit's (pipeline.level_pitch)
+    true = ZUP_ROTATION.T @ R.T
+    assert max(abs(Q[0] @ true[0]) for Q in rots) > np.cos(np.radians(0.5))
 
 
 def test_placement_puts_the_floor_and_centre_on_the_template() -> None:
