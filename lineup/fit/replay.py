@@ -152,41 +152,76 @@ def _parallel(A: np.ndarray, size: np.ndarray, v: np.ndarray, P: np.ndarray) -> 
 def _classify_level(
     G: sp.csr_matrix, A: np.ndarray, size: np.ndarray, parents: np.ndarray, lo: int, hi: int
 ) -> bool:
-    """Fill ``parents[lo:hi]`` for one level; ``False`` where a vertex is neither.
+    """Fill ``parents[lo:hi]`` for one level; ``False`` where the level is not one.
 
-    An edge vertex is joined to exactly its two parents among the lower levels (a
-    quad's diagonal never joins it to a lower vertex); a face vertex to none or some of
-    its quad's corners, and to the four edge vertices around it, whose parents are
-    those corners. Which of the two a vertex is, the members' displacements decide.
+    Which vertices are quad centres follows from the graph (:func:`_quad_centres`), for
+    any triangulation of the quads; an edge vertex's parents are its two lower
+    neighbours, a quad centre's the parents of the four edge vertices around it. The
+    members' displacements must then be parallel at every vertex (:func:`_parallel`).
     """
     nbrs = [G.indices[G.indptr[v]:G.indptr[v + 1]] for v in range(lo, hi)]
     low = [nb[nb < lo] for nb in nbrs]
-    cand = np.array([v for v, lw in zip(range(lo, hi), low, strict=True) if len(lw) == 2])
-    if len(cand):
-        two = np.stack([low[v - lo] for v in cand])
-        edge = _parallel(A, size, cand, two)
-        parents[cand[edge]] = np.concatenate([two[edge], two[edge]], axis=1)
-    rest = [v for v in range(lo, hi) if parents[v, 0] < 0]
-    # a level of a cube's subdivision splits every edge and centres every quad of the
-    # level below: (hi - lo) / 3 of its vertices are quad centres. A quad centre joined
-    # by two diagonals to opposite corners of a near-parallelogram on every member could
-    # pass for an edge vertex; the count catches it (the family is then not used)
-    if 3 * len(rest) != hi - lo:
-        return False
-    quads = []
-    for v in rest:
-        nb = nbrs[v - lo]
-        around = nb[(nb >= lo) & (parents[nb, 0] >= 0) & (parents[nb, 0] < lo)]
-        corners = np.unique(parents[around, :2])
-        if len(corners) != 4:
-            return False
-        quads.append(corners)
-    if rest:
-        face = _parallel(A, size, np.array(rest), np.stack(quads))
-        if not face.all():
-            return False
-        parents[rest] = np.stack(quads)
-    return True
+    same = [nb[(nb >= lo) & (nb < hi)] - lo for nb in nbrs]
+    for face in _quad_centres(low, same):
+        P = np.full((hi - lo, 4), -1, dtype=np.int64)
+        edges = np.flatnonzero(~face)
+        two = np.stack([low[i] for i in edges])
+        P[edges] = np.concatenate([two, two], axis=1)
+        quads = [np.unique(P[same[i], :2]) for i in np.flatnonzero(face)]
+        if any(len(q) != 4 for q in quads):
+            continue
+        P[np.flatnonzero(face)] = np.stack(quads)
+        if _parallel(A, size, np.arange(lo, hi), P).all():
+            parents[lo:hi] = P
+            return True
+    return False
+
+
+def _quad_centres(low: list[np.ndarray], same: list[np.ndarray]) -> list[np.ndarray]:
+    """The reading of a level's graph as quad centres (a mask, in a list; empty where
+    the level is not a subdivision's or the graph does not settle it).
+
+    In the triangulated level a quad centre is joined to the four edge vertices around
+    it and to none or some of the quad's corners (the diagonals it carries); an edge
+    vertex to exactly its two parents among the lower vertices, to the two quad centres
+    beside it and to none to four other edge vertices (the other diagonals). So a vertex
+    with other than two lower neighbours is a centre, one with other than four of its
+    own level an edge vertex, a centre's neighbours of its level are edge vertices, and
+    an edge vertex has exactly two centres among them; a third of a level are centres.
+    The quads cut along one diagonal throughout (either one) or along random ones settle
+    every vertex; cut so that every vertex has two lower and four own-level neighbours
+    (every other quad the other way) nothing seeds the rules, and the family is not used.
+    """
+    state = np.zeros(len(low), dtype=np.int8)  # 1 centre, -1 edge vertex, 0 not known
+    state[[len(lw) != 2 for lw in low]] = 1
+    state[(state == 0) & np.array([len(s) != 4 for s in same])] = -1
+    settled = _propagate(state, same)
+    if settled is None or (settled == 0).any() or 3 * int((settled == 1).sum()) != len(low):
+        return []
+    return [settled == 1]
+
+
+def _propagate(state: np.ndarray, same: list[np.ndarray]) -> np.ndarray | None:
+    """``state`` with the rules applied until nothing changes; ``None`` on a
+    contradiction (two centres joined, an edge vertex without two centres)."""
+    changed = True
+    while changed:
+        changed = False
+        for i in np.flatnonzero(state != 0):
+            nb = same[i]
+            if state[i] == 1:
+                if (state[nb] == 1).any():
+                    return None
+                new, value = nb[state[nb] == 0], -1
+            else:
+                centres, open_ = int((state[nb] == 1).sum()), nb[state[nb] == 0]
+                if centres > 2 or centres + len(open_) < 2:
+                    return None
+                new = open_ if centres == 2 or centres + len(open_) == 2 else open_[:0]
+                value = -1 if centres == 2 else 1
+            state[new] = value
+            changed |= len(new) > 0
+    return state
 
 
 def _directions(

@@ -127,6 +127,21 @@ def test_the_model_finds_the_generators_hierarchy_and_directions(family: dict) -
     np.testing.assert_allclose(cos, 1.0, atol=1e-9)
 
 
+def test_any_diagonal_of_the_quads_gives_the_same_model(family: dict) -> None:
+    # the hierarchy is read from the graph: a quad cut along its other diagonal, or each
+    # quad along a random one, joins other vertices but leaves the same parents
+    Q, members = family["quads"], family["members"]
+    cut = np.random.default_rng(2).random(len(Q)) < 0.5
+    for F in (np.concatenate([Q[:, [1, 2, 3]], Q[:, [1, 3, 0]]]),
+              np.concatenate([Q[cut][:, [0, 1, 2]], Q[cut][:, [0, 2, 3]],
+                              Q[~cut][:, [1, 2, 3]], Q[~cut][:, [1, 3, 0]]])):
+        model = SubdivisionModel.from_members(members, F)
+        assert model is not None
+        for lv in model.levels:
+            np.testing.assert_array_equal(np.sort(lv.parents, axis=1),
+                                          np.sort(family["parents"][lv.vertices], axis=1))
+
+
 def test_replayed_on_a_members_own_mesh_it_gives_back_the_member(family: dict) -> None:
     members = family["members"]
     model = SubdivisionModel.from_members(members[:3], family["faces"])
