@@ -24,8 +24,8 @@ vertex ``v`` *is* where that line meets the car. So, where it holds, the input's
 vertices follow from its 8 corners -- the support points along the cube diagonals, read
 off as for the cage (:func:`.cage.support_points`) -- and its surface alone, level by
 level, with no prior shape and no correspondence: on the bench's re-meshed held-out
-cars it reproduces their vertices to 0.006 % of the diagonal (mean) where the line step
-ends at 0.35-0.63 %.
+cars the fit ends 0.007-0.048 % of the diagonal (mean per car) from their own vertices,
+where the line step ended at 0.34-0.63 %.
 
 :meth:`SubdivisionModel.from_members` finds the hierarchy in the template's connectivity
 and vertex order and checks the directions on the members; it returns ``None`` for any

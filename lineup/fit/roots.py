@@ -1,10 +1,10 @@
 """Many scalar roots at once: regula falsi with the Illinois modification.
 
-The line step (:func:`.cage.along_lines`) and the subdivision replay (:mod:`.replay`)
-both bracket, for every vertex, a sign change of the signed distance along a curve and
-then refine it. One batched solver serves both: each step evaluates the function only
-on the brackets still open (one signed-distance query per open bracket), so the cost is
-one AABB query per vertex and step.
+The line step (:func:`.cage.along_lines`) brackets, for every vertex, a sign change of
+the signed distance along a curve of the cage and then refines it. The batched solver
+evaluates the function only on the brackets still open (one signed-distance query per
+open bracket), so the cost is one AABB query per vertex and step. (The subdivision
+replay, :mod:`.replay`, finds its crossings exactly by ray tests instead.)
 """
 
 from __future__ import annotations
