@@ -66,7 +66,8 @@ SNAP_DEGREES = 10.0
 #: ... unless the car's mirror plane is farther than this from the snapped lateral
 #: axis's: then the car is tilted, not a CAD export, and snapping would leave the tilt
 #: in the frame (8-12 degrees of it made the sign scores pick a backwards car); level
-#: cars' planes are 0.02-0.12 degrees off on the bench, a 1-degree tilt's 0.6
+#: cars' planes are 0.11 degrees off on the bench (the check's last step), a 1-degree
+#: tilt's 0.6
 SYMMETRY_SNAP_DEGREES = 0.4
 
 
@@ -165,7 +166,7 @@ def turn(v: np.ndarray, axis: np.ndarray, degrees: float) -> np.ndarray:
 
 
 def symmetry_normal(P: np.ndarray, start: np.ndarray, tree: cKDTree,
-                    span: float = 6.0, rounds: int = 2) -> np.ndarray:
+                    span: float = 6.0, rounds: int = 2, evaluations: int = 12) -> np.ndarray:
     """The unit normal of the samples' mirror plane near ``start``: the normal turned
     about the two directions across it, each by the angle (within ``+-span`` degrees)
     of least :func:`mirror_asymmetry`, ``rounds`` times in turn.
@@ -181,7 +182,7 @@ def symmetry_normal(P: np.ndarray, start: np.ndarray, tree: cKDTree,
             e = np.linalg.svd(n[None, :])[2][1 + k]  # the two directions across n
             best = golden_minimum(
                 lambda d, n=n, e=e: mirror_asymmetry(P, turn(n, e, d), tree),
-                -span, span)
+                -span, span, evaluations)
             n = turn(n, e, best)
         span /= 4.0
     return n / np.linalg.norm(n)
@@ -256,9 +257,12 @@ def _unsnapped_if_tilted(P: np.ndarray, axes: np.ndarray, snapped: bool, tree: c
     says which: only a snapped frame is taken as level."""
     others = [axes[:, 1], axes[:, 2]]
     lateral = others[int(np.argmin([mirror_asymmetry(P, a, tree) for a in others]))]
-    n = symmetry_normal(P, lateral, tree)
+    # one round settles a level car's plane to ~0.1 degree (the check); a tilted car's
+    # gets a second, finer one
+    n = symmetry_normal(P, lateral, tree, rounds=1, evaluations=9)
     if snapped and float(abs(n @ lateral)) >= np.cos(np.radians(SYMMETRY_SNAP_DEGREES)):
         return axes, info
+    n = symmetry_normal(P, n, tree, span=1.5, rounds=2)
     length, up = level_axes(P, n)
     return np.stack([length, up, n], axis=1), {**info, "axis_aligned": False}
 
