@@ -54,6 +54,18 @@ export function reportRows(r, params = null) {
     rows.push(['extended_vertices', 'Placed by extension',
       `${r.extended_vertices} of ${r.template_vertices} vertices (no input near them)`]);
   }
+  // the family's own construction replayed on the input (lineup.fit.replay): null where
+  // the family is not a subdivided cube cast onto each car
+  const replayed = r.prior ? r.prior.replayed : null;
+  if (replayed !== null && replayed !== undefined) {
+    rows.push(['replayed', "Placed by the family's construction",
+      `${(100 * Number(replayed)).toFixed(1)} % of the vertices`]);
+  }
+  // a tilted input levelled by its mirror plane and a pitch search (lineup.fit.frame)
+  const pitch = r.landmarks ? r.landmarks.pitch_degrees : undefined;
+  if (pitch !== undefined && pitch !== null) {
+    rows.push(['pitch_degrees', 'Levelled (tilted input)', `pitch ${degrees(pitch)}`]);
+  }
   return rows;
 }
 
