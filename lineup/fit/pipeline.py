@@ -57,7 +57,9 @@ from .cage import (
     CageModel,
     VertexLines,
     along_lines,
+    anchored,
     blend_crossings,
+    corner_vertices,
     fit_cage,
     support_points,
 )
@@ -101,8 +103,8 @@ CAGE_LINES = True
 LINE_BLEND = 0.0
 
 #: Where the family's members are a subdivided cube cast onto each car (checked on the
-#: members: :meth:`.replay.SubdivisionModel.from_members`) and its corners were read off
-#: the input, replay that construction on the input after the line step
+#: members: :meth:`.replay.SubdivisionModel.from_members`), replay that construction on
+#: the input from its support points after the projection and the line step
 #: (:func:`.replay.replay`; Umetani mean 0.45 -> 0.01 %, docs/fit.md). ``bench/fit.py
 #: --no-replay`` turns it off.
 REPLAY = True
@@ -261,7 +263,7 @@ def fit_mesh(
         Y, moved = follow_lines(pr.cage, pr.corners, Y, surf, full, user, template.faces,
                                 prior)
         clock.lap("lines")
-    if pr.cage is not None and pr.corners is not None and REPLAY:
+    if REPLAY:
         stage(0.86, "replay")
         Y, replayed = replay_construction(pr, Y, full, user, template.faces, prior)
         clock.lap("replay")
@@ -571,21 +573,28 @@ def replay_construction(
     prior: np.ndarray,
 ) -> tuple[np.ndarray, float | None]:
     """The family's construction replayed on the input (:func:`.replay.replay`) where
-    its members are one (:meth:`.replay.SubdivisionModel.from_members`) and the cube's
-    corners are the cage's read-off corners; returns the vertices and the share placed
-    by the replay (``None``: the family is not such a subdivision, ``Y`` unchanged).
+    its members are one (:meth:`.replay.SubdivisionModel.from_members`) whose cube
+    corners are each member's support points along the cube diagonals
+    (:func:`.cage.anchored`): the input's are read off its full-resolution vertices,
+    as the cage's are. Returns the vertices and the share placed by the replay
+    (``None``: the family is not such a subdivision, ``Y`` unchanged). Whatever the
+    prior's centre: an input car that is a member of the set is replayed too.
 
     The crossings are on the full-resolution surface, so no projection follows; the
     replayed vertices are untangled back to ``Y`` (sound against the prior) and the
     report's flipped / degenerate count stays 0 by the same construction as the line
     step's. A user's landmark stays put and its children are cast from it.
     """
-    assert pr.cage is not None and pr.corners is not None
     model = SubdivisionModel.from_members(pr.model.members, faces)
-    if model is None or set(pr.cage.corners.tolist()) != set(model.corners.tolist()):
+    if model is None:
         return Y, None
+    members = np.stack(pr.model.members)
+    ids = corner_vertices(members.mean(axis=0))  # the family's corner vertex per diagonal
+    if set(ids.tolist()) != set(model.corners.tolist()) or not anchored(members, ids):
+        return Y, None
+    used = full.vertices[np.unique(full.faces)]
     corners = np.empty((len(Y), 3))
-    corners[pr.cage.corners] = pr.corners  # the cage's corner order -> vertex order
+    corners[ids] = used[support_points(used)]  # diagonal order -> vertex order
     Z, placed = replay(model, corners[model.corners], full, Y,
                        None if user is None else user[0])
     # the prior folds where the cube's edges run over the car's creases: the held-out

@@ -99,6 +99,20 @@ def test_a_tilted_car_is_fitted_the_right_way_round() -> None:
 
 
 @pytest.mark.slow
+def test_an_umetani_car_of_the_set_is_replayed_too(umetani_paths) -> None:  # noqa: ANN001
+    # with the input's own car in the prior the prior is centred at that member (no
+    # cage, no line step); the family's construction is replayed all the same, from the
+    # input's own support points
+    ms = [load_mesh(p) for p in umetani_paths]
+    case = synthetic.remesh(ms[4], "subdivide,decimate:0.3,shuffle,zup_mm")
+    r = fit_mesh(case.mesh, ms[5], ms)
+    assert r.report.prior["centre"].startswith("member") and r.report.prior["cage"] is False
+    assert r.report.prior["replayed"] > 0.99
+    assert correspondence(r, case).mean() < 0.1 * mean_edge(ms[5])
+    assert r.report.flipped_faces == 0 and r.report.degenerate_faces == 0
+
+
+@pytest.mark.slow
 def test_umetani_car_onto_another_cars_connectivity(umetani_paths) -> None:  # noqa: ANN001
     ms = [load_mesh(p) for p in umetani_paths]
     case = synthetic.remesh(ms[0], "subdivide,decimate:0.3,shuffle,zup_mm")
