@@ -262,7 +262,7 @@ def _unsnapped_if_tilted(P: np.ndarray, axes: np.ndarray, snapped: bool, tree: c
     n = symmetry_normal(P, lateral, tree, rounds=1, evaluations=9)
     if snapped and float(abs(n @ lateral)) >= np.cos(np.radians(SYMMETRY_SNAP_DEGREES)):
         return axes, info
-    n = symmetry_normal(P, n, tree, span=1.5, rounds=2)
+    n = symmetry_normal(P, n, tree, span=1.5, rounds=1, evaluations=10)
     length, up = level_axes(P, n)
     return np.stack([length, up, n], axis=1), {**info, "axis_aligned": False}
 

@@ -415,7 +415,8 @@ def level_pitch(R: np.ndarray, score: Callable[[np.ndarray], float],
     def turned(deg: float) -> np.ndarray:
         return np.stack([frame.turn(row, lateral, deg) for row in np.eye(3)], axis=1) @ R
 
-    best = frame.golden_minimum(lambda d: score(turned(d)), -span, span)
+    # 9 evaluations leave a 0.3-degree bracket, well inside the optimum's own scatter
+    best = frame.golden_minimum(lambda d: score(turned(d)), -span, span, evaluations=9)
     return turned(best), float(best)
 
 
