@@ -105,7 +105,7 @@ LINE_BLEND = 0.0
 #: Where the family's members are a subdivided cube cast onto each car (checked on the
 #: members: :meth:`.replay.SubdivisionModel.from_members`), replay that construction on
 #: the input from its support points after the projection and the line step
-#: (:func:`.replay.replay`; Umetani mean 0.45 -> 0.01 %, docs/fit.md). ``bench/fit.py
+#: (:func:`.replay.replay`; Umetani mean 0.456 -> 0.019 %, docs/fit.md). ``bench/fit.py
 #: --no-replay`` turns it off.
 REPLAY = True
 

@@ -23,7 +23,7 @@
 import fs from 'node:fs';
 import path from 'node:path';
 import {
-  env, finish, launchStudioBrowser, recordFailure, startRun, studioPage,
+  env, finish, launchStudioBrowser, recordFailure, signIn, startRun, studioPage,
 } from './harness.mjs';
 
 const URL_ = env('STUDIO_URL');
@@ -106,12 +106,7 @@ try {
   }, [kind, old], { timeout: JOB_TIMEOUT_MS, polling: 250 }).then((h) => h.jsonValue());
 
   // ---------------------------------------------------------------- sign in, upload
-  await page.goto(URL_);
-  await page.waitForFunction(() => window.__studio !== undefined);
-  await page.keyboard.type(KEY);
-  await page.keyboard.press('Enter');
-  await page.locator('#studio').waitFor({ state: 'visible' });
-  await page.locator('#set-select option[value="builtin"]').waitFor({ state: 'attached' });
+  await signIn(page, URL_, KEY);
   const foreignId = await upload(FOREIGN);
   const foreign = await apiGet(`/v1/meshes/${foreignId}`);
   const set = await apiGet('/v1/prototype-sets/builtin');

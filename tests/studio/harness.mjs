@@ -57,6 +57,17 @@ export async function studioPage(context, errors) {
   return page;
 }
 
+/** Open the studio at `url`, sign in with `key` by the keyboard and wait until the
+ * studio and the built-in set are there. */
+export async function signIn(page, url, key) {
+  await page.goto(url);
+  await page.waitForFunction(() => window.__studio !== undefined);
+  await page.keyboard.type(key);
+  await page.keyboard.press('Enter');
+  await page.locator('#studio').waitFor({ state: 'visible' });
+  await page.locator('#set-select option[value="builtin"]').waitFor({ state: 'attached' });
+}
+
 /** Record `err` in the summary with what the page showed (`fields`: name -> selector,
  * besides the status line and the job list) and a full-page screenshot `shot`. */
 export async function recordFailure(summary, context, err, shot, fields = {}) {

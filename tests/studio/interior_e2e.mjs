@@ -23,7 +23,7 @@
 
 import path from 'node:path';
 import {
-  env, finish, launchStudioBrowser, recordFailure, startRun, studioPage,
+  env, finish, launchStudioBrowser, recordFailure, signIn, startRun, studioPage,
 } from './harness.mjs';
 
 const URL_ = env('STUDIO_URL');
@@ -55,12 +55,7 @@ try {
   }, pred, { timeout: 20000 });
 
   // ---------------------------------------------------------------- sign in, upload
-  await page.goto(URL_);
-  await page.waitForFunction(() => window.__studio !== undefined);
-  await page.keyboard.type(KEY);
-  await page.keyboard.press('Enter');
-  await page.locator('#studio').waitFor({ state: 'visible' });
-  await page.locator('#set-select option[value="builtin"]').waitFor({ state: 'attached' });
+  await signIn(page, URL_, KEY);
   const chooser = page.waitForEvent('filechooser');
   await page.locator('#choose-files').focus();
   await page.keyboard.press('Enter');
