@@ -46,10 +46,22 @@ def bad_faces(
     n, a = face_normals(X, F)
     nr, ar = face_normals(R, F)
     turned = np.einsum("ij,ij->i", n, nr) < np.cos(np.radians(MAX_TURN_DEGREES))
-    if surface is not None and turned.any():
-        _, _, normal = surface.closest(X[F[turned]].mean(axis=1))
-        turned[turned] = np.einsum("ij,ij->i", n[turned], normal) < 0
+    if surface is not None:
+        turned = facing_against(surface, X, F, n, turned)
     return (turned | (a < MIN_AREA_RATIO * ar)) & (ar > 0)
+
+
+def facing_against(
+    surface: Surface, X: np.ndarray, F: np.ndarray, normals: np.ndarray, among: np.ndarray
+) -> np.ndarray:
+    """Which of the faces ``among`` (a mask) of ``(X, F)``, with unit ``normals``, face
+    against ``surface``: their normal more than 90 degrees from that of the surface's
+    point closest to their centre."""
+    out = among.copy()
+    if out.any():
+        _, _, normal = surface.closest(X[F[out]].mean(axis=1))
+        out[out] = np.einsum("ij,ij->i", normals[out], normal) < 0
+    return out
 
 
 def untangle(

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import FitQualityError
 from ..meshio import ZERO_AREA_RELATIVE
-from .project import MIN_AREA_RATIO
+from .project import MIN_AREA_RATIO, facing_against
 from .surface import Surface, face_normals, sample_surface
 
 #: Fits above any of these are refused with ``fit-quality-too-low``.
@@ -120,9 +120,8 @@ def face_checks(
     n, a = face_normals(X, F)
     nr, ar = face_normals(R, F)
     over = np.einsum("ij,ij->i", n, nr) < 0
-    if surface is not None and over.any():
-        _, _, normal = surface.closest(X[F[over]].mean(axis=1))
-        over[over] = np.einsum("ij,ij->i", n[over], normal) < 0
+    if surface is not None:
+        over = facing_against(surface, X, F, n, over)
     flipped = int(over.sum())
     degenerate = int(((a <= ZERO_AREA_RELATIVE * diag * diag) | (a < MIN_AREA_RATIO * ar)).sum())
     return flipped, degenerate
