@@ -335,7 +335,8 @@ def evaluate(
                 **({"report_flipped": ours.report.flipped_faces,
                     "report_degenerate": ours.report.degenerate_faces,
                     "extended": ours.report.extended_vertices,
-                    "replayed": ours.report.prior.get("replayed")}
+                    "replayed": ours.report.prior.get("replayed"),
+                    "ring_planes": ours.report.prior.get("ring_planes")}
                    if method == "ours" else {}),
                 "collapsed": int((a < 0.05 * a_true).sum()),
                 "seconds": secs,
@@ -492,6 +493,8 @@ def main() -> None:
                     help="the feature slide after the line step (lineup.fit.features; off)")
     ap.add_argument("--no-replay", action="store_true",
                     help="no replay of the family's construction (lineup.fit.replay)")
+    ap.add_argument("--no-rings", action="store_true",
+                    help="no planar rings on a ring family (lineup.fit.rings)")
     ap.add_argument("--messy", action="store_true",
                     help="issue 19's CAD-like cases (panels, gaps, interior, holes, units)")
     ap.add_argument("--outside", action="store_true",
@@ -510,6 +513,7 @@ def main() -> None:
     pipeline.LINE_BLEND = args.line_blend
     pipeline.FEATURE_SLIDE = args.feature_slide
     pipeline.REPLAY = not args.no_replay
+    pipeline.RING_PLANES = not args.no_rings
     methods = tuple(args.methods.split(","))
     print(HEADER)
     rows = []
@@ -530,6 +534,7 @@ def main() -> None:
         "cage_lines": pipeline.CAGE_LINES,
         "feature_slide": pipeline.FEATURE_SLIDE,
         "replay": pipeline.REPLAY,
+        "ring_planes": pipeline.RING_PLANES,
         "outer_method": pipeline.OUTER_METHOD,
     }
     if args.large:

@@ -23,6 +23,9 @@ Stages (each its own module; ``progress(fraction, stage)`` moves through them):
                  (the Umetani cars: :mod:`.replay`), the construction replayed on the
                  input from its read-off corners, level by level; guarded against
                  the line step's fit;
+   ``rings``     where every member's rings lie in one cross-section each (the
+                 built-in family: :mod:`.rings`), each fitted ring brought to the
+                 median of its length coordinate, its vertices onto the input;
    ``features``  (off, ``FEATURE_SLIDE``) every vertex slid tangentially on the input
                  until its feature matches the prior members' (:mod:`.features`),
                  untangled and projected again; measured not to help;
@@ -48,7 +51,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..errors import TopologyMismatchError
-from ..mesh import Mesh
+from ..mesh import Mesh, vertex_normals
 from ..meshio.repair import RepairReport, repair_with_maps
 from ..progress import Progress
 from ..surface import surface_of
@@ -73,6 +76,7 @@ from .outer import OuterMethod, OuterReport, body_labels, index_ranges, outer_sk
 from .project import project, untangle
 from .quality import FitReport, face_checks, judge, raise_if_bad, surface_distances
 from .replay import SubdivisionModel, replay
+from .rings import RingPlanes, planar_rings
 from .surface import FIT_MAX_FACES, Surface, decimated, used_part
 
 #: Weights of landmark pulls relative to the mean per-vertex data weight.
@@ -109,6 +113,13 @@ LINE_BLEND = 0.0
 #: --no-replay`` turns it off.
 REPLAY = True
 
+#: Where every member's rings lie in one cross-section each (checked on the members:
+#: :meth:`.rings.RingPlanes.from_members`; the built-in family), bring each fitted ring
+#: to one plane, its vertices onto the input (:func:`.rings.planar_rings`; built-in
+#: style fidelity rally 0.561 -> 0.483, docs/fit.md). ``bench/fit.py --no-rings`` turns
+#: it off.
+RING_PLANES = True
+
 #: Where the prior is centred at the family's mean, slide every vertex tangentially on the
 #: input until its feature (the scale-free signed bending of :mod:`.features`) matches
 #: the prior members' mean at that vertex. Off: the held-out Umetani cars' true vertices
@@ -122,7 +133,7 @@ FEATURE_SLIDE = False
 OUTER_METHOD: OuterMethod = "visibility"
 
 #: Changes whenever the same input gives another fit (part of the cache key).
-ALGORITHM = 7
+ALGORITHM = 8
 
 
 class FitParams(BaseModel):
@@ -257,16 +268,13 @@ def fit_mesh(
     # that no surface distance sees; in the read-off cage each vertex's members lie on
     # one line of the parameter space, and where that line crosses the input is a place
     # found without correspondence (Umetani mean 0.67 -> 0.45 %, docs/fit.md)
-    moved = replayed = None
+    moved = None
     if pr.cage is not None and pr.corners is not None and CAGE_LINES:
         stage(0.85, "lines")
         Y, moved = follow_lines(pr.cage, pr.corners, Y, surf, full, user, template.faces,
                                 prior)
         clock.lap("lines")
-    if REPLAY:
-        stage(0.86, "replay")
-        Y, replayed = replay_construction(pr, Y, full, user, template.faces, prior)
-        clock.lap("replay")
+    Y, replayed, ringed = family_rules(pr, Y, full, user, template.faces, prior, stage, clock)
 
     # 4b'. the feature slide (off); 4c. the vertices the input does not support
     Y, placed = slide_and_extend(pr, Y, template.faces, full, prior, user, stage, clock)
@@ -274,7 +282,7 @@ def fit_mesh(
     # 5. report
     stage(0.9, "report")
     report = fit_report(mesh, template, src, fr, pr, Y, prior, surf, full, clock,
-                        cage_lines=moved, replayed=replayed)
+                        cage_lines=moved, replayed=replayed, ring_planes=ringed)
     report.extended_vertices = int(placed.sum())
     stage(1.0, "done")
     if p.check_quality:
@@ -565,6 +573,32 @@ def follow_lines(
     return project(Z, faces, full, reference=prior), moved
 
 
+def family_rules(
+    pr: PriorFit,
+    Y: np.ndarray,
+    full: Surface,
+    user: Landmarks | None,
+    faces: np.ndarray,
+    prior: np.ndarray,
+    stage: Callable[[float, str], None],
+    clock: _Clock,
+) -> tuple[np.ndarray, float | None, float | None]:
+    """The stages that apply a rule read off the family's members: the ``replay`` of
+    its construction (:func:`replay_construction`), then its ``rings`` kept planar
+    (:func:`keep_rings_planar`); each is a no-op (``None``) on a family without its
+    rule. Returns the vertices and the two shares (``prior.replayed``, ``prior.ring_planes``)."""
+    replayed = ringed = None
+    if REPLAY:
+        stage(0.86, "replay")
+        Y, replayed = replay_construction(pr, Y, full, user, faces, prior)
+        clock.lap("replay")
+    if RING_PLANES:
+        stage(0.865, "rings")
+        Y, ringed = keep_rings_planar(pr, Y, full, user, faces, prior)
+        clock.lap("rings")
+    return Y, replayed, ringed
+
+
 def replay_construction(
     pr: PriorFit,
     Y: np.ndarray,
@@ -601,6 +635,28 @@ def replay_construction(
     # the prior folds where the cube's edges run over the car's creases: the held-out
     # cars' own triangles are turned from it there, facing the way the input does
     return untangle(Z, Y, faces, reference=prior, surface=full), float(placed.mean())
+
+
+def keep_rings_planar(
+    pr: PriorFit,
+    Y: np.ndarray,
+    full: Surface,
+    user: Landmarks | None,
+    faces: np.ndarray,
+    prior: np.ndarray,
+) -> tuple[np.ndarray, float | None]:
+    """Each ring of the family (:meth:`.rings.RingPlanes.from_members`) brought to one
+    cross-section on the input (:func:`.rings.planar_rings`); returns the vertices and
+    the share moved (``None``: the family has no rings, ``Y`` unchanged). A user's
+    landmark stays put; the result is untangled back to ``Y`` (sound against the prior),
+    so the report's flipped / degenerate count stays 0 as after the line step."""
+    rings = RingPlanes.from_members(pr.model.members)
+    if rings is None:
+        return Y, None
+    Z, share = planar_rings(rings, Y, full, vertex_normals(prior, faces))
+    if user is not None:
+        Z[user[0]] = Y[user[0]]
+    return untangle(Z, Y, faces, reference=prior, surface=full), share
 
 
 def slide_and_extend(
@@ -654,6 +710,7 @@ def fit_report(
     *,
     cage_lines: float | None = None,
     replayed: float | None = None,
+    ring_planes: float | None = None,
 ) -> FitReport:
     """The quality report of the fit ``Y`` (:mod:`.quality`) with its verdict.
 
@@ -693,6 +750,7 @@ def fit_report(
                 else ("fitted" if corners is None else "support points"),
                 "cage_lines": cage_lines,
                 "replayed": replayed,
+                "ring_planes": ring_planes,
                 "member_scores": pr.member_scores,
             },
             landmarks={

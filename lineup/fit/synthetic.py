@@ -11,7 +11,8 @@ Operators: ``subdivide`` (midpoint), ``decimate`` (quadric, fast_simplification)
 ``flip_quads`` (the other diagonal of each quad), ``shuffle`` (vertex order),
 ``zup_mm`` (rotate to Z-up, length along x, millimetres), ``split`` (cut into separate
 components), ``holes`` (remove faces round random points), ``noise`` (normal jitter);
-the smooth deformations ``longer``, ``lower`` and ``taper_plus_z`` / ``taper_minus_z``
+the smooth deformations ``stretch`` (uniformly longer), ``longer`` (longer mid-car),
+``lower`` and ``taper_plus_z`` / ``taper_minus_z``
 (a narrower nose or tail; in the template
 frame, before ``zup_mm``: a car outside the family's shape space, its truth deformed
 with it) and :func:`without_faces` (a part removed, e.g. the wheels).
@@ -204,6 +205,18 @@ def _smoothstep(u: np.ndarray) -> np.ndarray:
     return u * u * (3.0 - 2.0 * u)
 
 
+def stretch(c: Case, amount: float = 0.15) -> Case:
+    """``amount`` longer uniformly (template frame: z forward): ``z' = z_0 + (1 +
+    amount)(z - z_0)``, an affine map, the ends as much as the cabin (:func:`longer`
+    stretches the middle only)."""
+    def warp(P: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        Q = P.copy()
+        Q[:, 2] = lo[2] + (1.0 + amount) * (P[:, 2] - lo[2])
+        return Q
+
+    return _deformed(c, warp)
+
+
 def longer(c: Case, amount: float = 0.15) -> Case:
     """``amount`` longer (template frame: z forward) with a smooth blend: the local
     stretch ``dz'/dz = 1 + 2 amount sin^2(pi t)`` (t = 0 at the rear, 1 at the front)
@@ -266,7 +279,7 @@ def without_faces(c: Case, drop: np.ndarray) -> Case:
 
 
 OPERATORS: dict[str, Callable[..., Case]] = {
-    "longer": longer, "lower": lower, "taper_plus_z": taper_plus_z,
+    "stretch": stretch, "longer": longer, "lower": lower, "taper_plus_z": taper_plus_z,
     "taper_minus_z": taper_minus_z,
     "subdivide": subdivide, "decimate": decimate, "shuffle": shuffle, "zup_mm": zup_mm,
     "split": split, "holes": holes, "noise": noise, "xup_inch": xup_inch, "gaps": gaps,

@@ -61,6 +61,13 @@ export function reportRows(r, params = null) {
     rows.push(['replayed', "Placed by the family's construction",
       `${(100 * Number(replayed)).toFixed(1)} % of the vertices`]);
   }
+  // each ring of a ring family (the built-in one) brought to one cross-section on the
+  // input (lineup.fit.rings): null where the members have no such rings
+  const rings = r.prior ? r.prior.ring_planes : null;
+  if (rings !== null && rings !== undefined) {
+    rows.push(['ring_planes', 'Rings kept planar',
+      `${(100 * Number(rings)).toFixed(1)} % of the vertices`]);
+  }
   // a tilted input levelled by its mirror plane and a pitch search (lineup.fit.frame)
   const pitch = r.landmarks ? r.landmarks.pitch_degrees : undefined;
   if (pitch !== undefined && pitch !== null) {

@@ -93,7 +93,7 @@ def _report() -> dict:
                   "bodies": [{"body": "shell", "faces": 12160, "interior_faces": 0},
                              {"body": "engine", "faces": 960, "interior_faces": 960}]},
         extended_vertices=363,
-        prior={"centre": "mean", "replayed": 0.99967},
+        prior={"centre": "mean", "replayed": 0.99967, "ring_planes": 0.76669},
         landmarks={"axis_aligned": False, "pitch_degrees": -1.2345},
         passed=False,
         reasons=["prior_chamfer 0.0247 of the diagonal exceeds 0.0120"],
@@ -299,6 +299,7 @@ def test_report_rows(out: dict) -> None:
     assert rows["interior"] == "960 of 13120 faces (6.1 % of the area); from engine 960/960"
     assert rows["extended_vertices"] == "363 of 6082 vertices (no input near them)"
     assert rows["replayed"] == f"{100 * r['prior']['replayed']:.1f} % of the vertices"
+    assert rows["ring_planes"] == f"{100 * r['prior']['ring_planes']:.1f} % of the vertices"
     assert rows["pitch_degrees"] == f"pitch {r['landmarks']['pitch_degrees']:.2f}°"
 
 

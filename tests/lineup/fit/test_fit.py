@@ -72,6 +72,14 @@ def test_builtin_style_car_remeshed_onto_the_sedan() -> None:
     assert err.mean() < h
     assert r.report.chamfer < 0.1 * h
     assert r.report.flipped_faces == 0 and r.report.degenerate_faces == 0
+    # the built-in family's rings: every vertex whose surface runs along the length
+    # (lineup.fit.rings.FACING, on the prior) is moved, less the few a 2 % move refused
+    from lineup.fit.rings import FACING
+    from lineup.mesh import vertex_normals
+
+    along = np.count_nonzero(np.abs(vertex_normals(r.prior, fam["sedan"].faces)[1:-1, 2])
+                             <= FACING) / fam["sedan"].n_vertices
+    assert 0.9 * along < r.report.prior["ring_planes"] <= along
     assert progress == sorted(progress) and progress[-1] == 1.0
 
 
@@ -108,6 +116,7 @@ def test_an_umetani_car_of_the_set_is_replayed_too(umetani_paths) -> None:  # no
     r = fit_mesh(case.mesh, ms[5], ms)
     assert r.report.prior["centre"].startswith("member") and r.report.prior["cage"] is False
     assert r.report.prior["replayed"] > 0.99
+    assert r.report.prior["ring_planes"] is None  # no cross-section rings: not the stage's
     assert correspondence(r, case).mean() < 0.1 * mean_edge(ms[5])
     assert r.report.flipped_faces == 0 and r.report.degenerate_faces == 0
 

@@ -33,7 +33,17 @@ def test_longer_adds_its_amount_to_the_length_and_keeps_the_ends(sedan: syntheti
     assert np.all(np.diff(z1[order]) >= 0)
 
 
-def test_the_stretch_is_one_at_the_bumpers_and_doubled_amount_mid_car() -> None:
+def test_stretch_scales_every_length_along_z_by_its_amount(sedan: synthetic.Case) -> None:
+    """An affine map: every z-distance from the rear end grows by ``1 + a``, x and y
+    are kept, vertices and truth alike."""
+    c = synthetic.stretch(sedan, 0.15)
+    assert np.array_equal(c.vertices, c.truth)
+    assert np.array_equal(c.truth[:, :2], sedan.truth[:, :2])
+    z0 = sedan.truth[:, 2] - sedan.truth[:, 2].min()
+    assert c.truth[:, 2] - c.truth[:, 2].min() == pytest.approx(1.15 * z0, abs=1e-12)
+
+
+def test_longers_local_slope_is_one_at_the_bumpers_and_doubled_amount_mid_car() -> None:
     z = np.array([0.0, 1e-4, 0.5 - 1e-4, 0.5, 1 - 1e-4, 1.0]) * 4.0
     P = np.c_[np.zeros((6, 2)), z]
     q = synthetic.longer(synthetic.Case("p", P, np.zeros((0, 3), int), P), 0.15).truth[:, 2]
