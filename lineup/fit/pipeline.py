@@ -648,14 +648,17 @@ def keep_rings_planar(
     """Each ring of the family (:meth:`.rings.RingPlanes.from_members`) brought to one
     cross-section on the input (:func:`.rings.planar_rings`); returns the vertices and
     the share moved (``None``: the family has no rings, ``Y`` unchanged). A user's
-    landmark stays put; the result is untangled back to ``Y`` (sound against the prior),
-    so the report's flipped / degenerate count stays 0 as after the line step."""
+    landmark stays put, and so do the vertices the input does not support (the
+    ``extend`` stage's, :func:`.extend.unsupported`: a wheel over an empty arch); the
+    result is untangled back to ``Y`` (sound against the prior), so the report's flipped
+    / degenerate count stays 0 as after the line step."""
     rings = RingPlanes.from_members(pr.model.members)
     if rings is None:
         return Y, None
-    Z, share = planar_rings(rings, Y, full, vertex_normals(prior, faces))
+    fixed = unsupported(Y, faces, full)
     if user is not None:
-        Z[user[0]] = Y[user[0]]
+        fixed[user[0]] = True
+    Z, share = planar_rings(rings, Y, full, vertex_normals(prior, faces), fixed)
     return untangle(Z, Y, faces, reference=prior, surface=full), share
 
 

@@ -19,9 +19,10 @@ does not do: move a ring as a whole along the length (the station is the fit's; 
 built-in luxury's error, a slide of every ring together, stays, docs/fit.md).
 
 Measured on the built-in style cars re-meshed onto the sedan (``bench/fit.py
---styles``, docs/fit.md *Rings kept planar*): style fidelity gt 0.379 -> 0.319, rally
-0.561 -> 0.483, offroad 0.490 -> 0.446, luxury 0.614 -> 0.612; the correspondence mean
-within 0.01 points either way.
+--outside``, docs/fit.md *Rings kept planar*): style fidelity gt 0.379 -> 0.324, rally
+0.561 -> 0.487, offroad 0.490 -> 0.443, luxury 0.614 -> 0.607, without wheels 0.396 ->
+0.341, 0.602 -> 0.544, 0.532 -> 0.4996, 0.658 -> 0.650; the correspondence mean within
+0.01 points either way.
 """
 
 from __future__ import annotations
@@ -83,19 +84,24 @@ class RingPlanes:
 
 
 def planar_rings(
-    rings: RingPlanes, Y: np.ndarray, surface: Surface, normals: np.ndarray
+    rings: RingPlanes, Y: np.ndarray, surface: Surface, normals: np.ndarray,
+    fixed: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:
     """``Y`` with each ring at the median of its length coordinate, each vertex the
     surface point closest to its place on that plane; ``(vertices, share moved)``.
 
     Only the vertices whose unit ``normals (n, 3)`` (the prior's) are within
     :data:`FACING` of perpendicular to the length axis take part, in the median and in
-    the move; a vertex whose move would exceed :data:`MAX_MOVE` of the diagonal keeps
-    its place. The moved vertices lie on ``surface``; the triangles are the caller's to
-    untangle.
+    the move; so do none of ``fixed`` (a vertex mask: the user's landmarks, the vertices
+    with no input near them, which the extension places and which a move onto the
+    closest surface point would hide from it); a vertex whose move would exceed
+    :data:`MAX_MOVE` of the diagonal keeps its place. The moved vertices lie on
+    ``surface``; the triangles are the caller's to untangle.
     """
     X = np.array(Y, dtype=np.float64)
     along = np.abs(np.asarray(normals)[:, LENGTH_AXIS]) <= FACING
+    if fixed is not None:
+        along &= ~fixed
     rings_along = [r[along[r]] for r in rings.rings]
     rings_along = [r for r in rings_along if len(r)]
     if not rings_along:

@@ -101,6 +101,26 @@ def test_where_the_surface_faces_the_length_axis_nothing_moves(members: list[np.
     assert np.array_equal(X[facing], pushed[facing])
 
 
+def test_fixed_vertices_neither_move_nor_count_in_the_median(members: list[np.ndarray]
+                                                             ) -> None:
+    rings = RingPlanes.from_members(members)
+    assert rings is not None
+    V = members[1]
+    F = cars.template_faces()
+    N = vertex_normals(V, F)
+    ring = rings.rings[40]
+    slid = V.copy()
+    slid[ring, 2] += 0.001 * Surface(V, F).diagonal  # the whole ring, off the surface
+    fixed = np.zeros(len(V), dtype=bool)
+    fixed[ring[: len(ring) // 2]] = True
+    X, _ = planar_rings(rings, slid, Surface(V, F), N, fixed)
+    assert np.array_equal(X[fixed], slid[fixed])  # left off the surface, as given
+    free = ring[len(ring) // 2:]
+    free = free[np.abs(N[free, 2]) <= FACING]
+    assert len(free) > 0
+    assert Surface(V, F).closest(X[free])[0].max() < 1e-9  # moved onto it
+
+
 def test_a_vertex_that_would_move_too_far_keeps_its_place(members: list[np.ndarray]) -> None:
     rings = RingPlanes.from_members(members)
     assert rings is not None
