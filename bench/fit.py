@@ -102,6 +102,9 @@ CAD_HOLES = "subdivide,subdivide,gaps,holes:4,decimate:0.15,interior,shuffle,xup
 CAD_SOUP = "subdivide,subdivide,gaps,decimate:0.15,interior,soup,shuffle,back_m"
 #: the same, Z up in mm, tilted 8 degrees off level (a scan on an uneven floor)
 CAD_TILTED = "subdivide,subdivide,gaps,decimate:0.15,interior,shuffle,zup_mm,tilt:8"
+#: the same, pitched 6 degrees about its lateral axis alone (a car on a ramp: its mirror
+#: plane stays level), Z up in mm
+CAD_PITCHED = "subdivide,subdivide,gaps,decimate:0.15,interior,pitch:6,shuffle,zup_mm"
 #: issue 19's car outside the family: 15 % longer (blended), roof 10 % lower, front
 #: third tapered to 80 % width, all at once (before the re-mesh, on the truth too);
 #: the Umetani cars' front is their -z end (hood, sloped windscreen), so -z is tapered
@@ -120,7 +123,7 @@ def umetani() -> list[Mesh]:
 def messy_cases(picks: list[int] | None) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
     """Issue 19's CAD-like cases (``--messy``): every pick with :data:`CAD`, the first
     two with :data:`CAD_HOLES` too, the first with :data:`CAD_SOUP`, the last with
-    :data:`CAD_TILTED`."""
+    :data:`CAD_TILTED` and :data:`CAD_PITCHED`."""
     ms = umetani()
     picks = picks if picks is not None else list(range(len(ms)))
     out = []
@@ -136,6 +139,8 @@ def messy_cases(picks: list[int] | None) -> list[tuple[str, synthetic.Case, Mesh
                         ms[b], prior))
         if k == len(picks) - 1:
             out.append((f"cad tilted 8 deg {a}->{b}", synthetic.remesh(ms[a], CAD_TILTED),
+                        ms[b], prior))
+            out.append((f"cad pitched 6 deg {a}->{b}", synthetic.remesh(ms[a], CAD_PITCHED),
                         ms[b], prior))
     return out
 

@@ -51,6 +51,19 @@ def detect(P: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
+def ground_pitch(P: np.ndarray) -> float | None:
+    """The pitch (degrees, front up positive) of the ground a point set in the template
+    frame stands on: the line from the rear tyre contact patches' midpoint to the front
+    ones' (:func:`detect`), in the vertical plane along the length; ``None`` where a
+    patch is missing."""
+    d = detect(P)
+    if not all(k in d for k in ("wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr")):
+        return None
+    front = 0.5 * (d["wheel_fl"] + d["wheel_fr"])
+    rear = 0.5 * (d["wheel_rl"] + d["wheel_rr"])
+    return float(np.degrees(np.arctan2(front[1] - rear[1], front[2] - rear[2])))
+
+
 def pairs(
     model_vertices: np.ndarray, input_points: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, list[str]]:

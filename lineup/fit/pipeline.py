@@ -116,7 +116,7 @@ REPLAY = True
 #: Where every member's rings lie in one cross-section each (checked on the members:
 #: :meth:`.rings.RingPlanes.from_members`; the built-in family), bring each fitted ring
 #: to one plane, its vertices onto the input (:func:`.rings.planar_rings`; built-in
-#: style fidelity rally 0.561 -> 0.483, docs/fit.md). ``bench/fit.py --no-rings`` turns
+#: style fidelity rally 0.561 -> 0.487, docs/fit.md). ``bench/fit.py --no-rings`` turns
 #: it off.
 RING_PLANES = True
 
@@ -132,8 +132,17 @@ FEATURE_SLIDE = False
 #: ``bench/fit.py --outer`` changes it to measure the alternatives in one run.
 OUTER_METHOD: OuterMethod = "visibility"
 
+#: A snapped frame is turned about the lateral axis where the input's ground (its four
+#: tyre contact patches, :func:`.landmarks.ground_pitch`) is pitched more than this
+#: (degrees) from the family's mean: a car tilted about its lateral axis alone (a ramp)
+#: keeps a level mirror plane and a frame within the snapping angle, so the snap kept
+#: its pitch (Umetani car 4 pitched 8 degrees: fitted backwards, 60 % off; the built-in
+#: gt at 3 degrees: 0.81 %). The members' own ground pitch: Umetani 0.0-1.6 degrees,
+#: built-in -0.8-0.3, at most 1.0 from their mean (docs/fit.md)
+GROUND_PITCH_DEGREES = 2.0
+
 #: Changes whenever the same input gives another fit (part of the cache key).
-ALGORITHM = 8
+ALGORITHM = 9
 
 
 class FitParams(BaseModel):
@@ -393,6 +402,11 @@ def choose_frame(src: FitInput, template: Mesh, model: MorphableModel, p: FitPar
     unit = frame.detect_unit(length, t_length) if p.unit == "auto" else p.unit
     scale = frame.UNITS[unit]
     rotations, frame_info = frame.candidate_rotations(P0, p.up_axis, p.forward_axis)
+    levelled = [0.0] * len(rotations)
+    if len(rotations) == 4 and frame_info["axis_aligned"]:
+        family = float(np.mean([landmarks.ground_pitch(m) or 0.0 for m in model.members]))
+        rotations, levelled = map(list, zip(*(ground_levelled(R, scale * P0, family)
+                                              for R in rotations), strict=True))
 
     def similarity_for(R: np.ndarray) -> Similarity:
         Q = scale * src.V @ R.T  # the vertices' box: samples fall short of the extremes
@@ -404,13 +418,36 @@ def choose_frame(src: FitInput, template: Mesh, model: MorphableModel, p: FitPar
         return fit_morph(model, surf, Ps, Ns, iterations=6).residual
 
     scores = [score(R) for R in rotations] if len(rotations) > 1 else []
-    R = rotations[int(np.argmin(scores))] if scores else rotations[0]
+    best = int(np.argmin(scores)) if scores else 0
+    R = rotations[best]
+    if levelled[best]:
+        # the ground's pitch is the members' to +-1 degree: the short prior fit settles it
+        R, finer = level_pitch(R, score, span=2.0)
+        frame_info = {**frame_info, "pitch_degrees": levelled[best] + finer}
     if len(rotations) == 4 and not frame_info["axis_aligned"]:
         # a tilted car: its mirror plane fixed the lateral axis, its principal axes leave
         # the pitch 2-6 degrees off (front and rear differ); the family is level
         R, pitch = level_pitch(R, score)
         frame_info = {**frame_info, "pitch_degrees": pitch}
     return FrameChoice(similarity_for(R), R, unit, scores, frame_info)
+
+
+def ground_levelled(R: np.ndarray, P: np.ndarray, family: float) -> tuple[np.ndarray, float]:
+    """``R`` turned about the template's lateral axis so that the ground under the
+    points ``P`` (:func:`.landmarks.ground_pitch`, in the frame ``R`` gives) has the
+    family's pitch ``family``, where it is more than :data:`GROUND_PITCH_DEGREES` off;
+    returns the rotation and the turn (degrees; 0: left as it was)."""
+    pitch = landmarks.ground_pitch(P @ R.T)
+    if pitch is None or abs(pitch - family) <= GROUND_PITCH_DEGREES:
+        return R, 0.0
+    lateral = np.array([1.0, 0.0, 0.0])
+    # the turn's sign convention is frame.turn's: take the one that levels the ground
+    turns = [family - pitch, pitch - family]
+    Rs = [np.stack([frame.turn(row, lateral, d) for row in np.eye(3)], axis=1) @ R
+          for d in turns]
+    after = [abs((landmarks.ground_pitch(P @ Rt.T) or pitch) - family) for Rt in Rs]
+    k = int(np.argmin(after))
+    return Rs[k], float(turns[k])
 
 
 def level_pitch(R: np.ndarray, score: Callable[[np.ndarray], float],

@@ -9,8 +9,9 @@ a fit ``|fitted - similarity(truth)|`` is the correspondence error.
 
 Operators: ``subdivide`` (midpoint), ``decimate`` (quadric, fast_simplification),
 ``flip_quads`` (the other diagonal of each quad), ``shuffle`` (vertex order),
-``zup_mm`` (rotate to Z-up, length along x, millimetres), ``split`` (cut into separate
-components), ``holes`` (remove faces round random points), ``noise`` (normal jitter);
+``zup_mm`` (rotate to Z-up, length along x, millimetres), ``tilt`` / ``pitch`` (off
+level), ``split`` (cut into separate components), ``holes`` (remove faces round random
+points), ``noise`` (normal jitter);
 the smooth deformations ``stretch`` (uniformly longer), ``longer`` (longer mid-car),
 ``lower`` and ``taper_plus_z`` / ``taper_minus_z``
 (a narrower nose or tail; in the template
@@ -153,6 +154,14 @@ def tilt(c: Case, degrees: float = 8.0) -> Case:
     return similarity(c, Rz @ Ry @ Rx, 1.0, np.zeros(3))
 
 
+def pitch(c: Case, degrees: float = 6.0) -> Case:
+    """Turned by ``degrees`` about the lateral axis (x in the template frame) alone: a
+    car on a ramp, whose mirror plane stays level (:func:`tilt` turns about all three)."""
+    a = np.radians(degrees)
+    R = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)], [0.0, np.sin(a), np.cos(a)]])
+    return similarity(c, R, 1.0, np.zeros(3))
+
+
 def back_m(c: Case) -> Case:
     """Y up, facing -z (turned round), metres, moved."""
     return similarity(c, np.diag([-1.0, 1.0, -1.0]), 1.0, np.array([0.4, 0.1, -2.0]))
@@ -283,7 +292,7 @@ OPERATORS: dict[str, Callable[..., Case]] = {
     "taper_minus_z": taper_minus_z,
     "subdivide": subdivide, "decimate": decimate, "shuffle": shuffle, "zup_mm": zup_mm,
     "split": split, "holes": holes, "noise": noise, "xup_inch": xup_inch, "gaps": gaps,
-    "interior": interior, "back_m": back_m, "soup": soup, "tilt": tilt,
+    "interior": interior, "back_m": back_m, "soup": soup, "tilt": tilt, "pitch": pitch,
 }
 
 

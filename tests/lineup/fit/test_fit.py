@@ -83,6 +83,29 @@ def test_builtin_style_car_remeshed_onto_the_sedan() -> None:
     assert progress == sorted(progress) and progress[-1] == 1.0
 
 
+def test_a_car_pitched_about_its_lateral_axis_alone_is_levelled_by_its_ground() -> None:
+    # 4 degrees nose up, nothing else: the mirror plane stays level and the frame is
+    # snapped, which kept the pitch (0.81 % of the diagonal at 3 degrees before); the
+    # tyres' contact patches show it, and the frame is turned back by it
+    fam = cars.prototype_family()
+    level = synthetic.remesh(cars.car("gt"), "subdivide,decimate:0.3,shuffle")
+    a = np.radians(4.0)
+    R = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)], [0.0, np.sin(a), np.cos(a)]])
+    pitched = synthetic.similarity(level, R, 1.0, np.zeros(3))
+    r = fit_mesh(pitched.mesh, fam["sedan"], list(fam.values()))
+    assert r.report.landmarks["axis_aligned"] is True
+    # the turn undoes the tilt, to the ground's +-1 degree (the members' spread) and the
+    # short prior fit's settling of it
+    assert abs(r.report.landmarks["pitch_degrees"]) == pytest.approx(4.0, abs=1.0)
+    true = R.T  # the input's rows back into the template frame
+    cos = np.einsum("ij,ij->i", r.similarity.rotation, true)
+    assert (cos > np.cos(np.radians(1.0))).all()
+    ref = fit_mesh(level.mesh, fam["sedan"], list(fam.values()))
+    assert "pitch_degrees" not in ref.report.landmarks  # level: the ground is the family's
+    # levelled, it is fitted as the level car is, to a tenth of the level fit's error
+    assert correspondence(r, pitched).mean() < 1.1 * correspondence(ref, level).mean()
+
+
 def test_a_tilted_car_is_fitted_the_right_way_round() -> None:
     # 8 degrees off level in all three angles: within the snapping angle of every axis,
     # where the snapped frame kept the tilt and the sign scores chose the car backwards

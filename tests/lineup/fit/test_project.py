@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lineup.errors import LineupInputError
-from lineup.fit.landmarks import detect, parse_landmarks
+from lineup.fit.landmarks import detect, ground_pitch, parse_landmarks
 from lineup.fit.project import bad_faces, untangle
 from lineup.fit.surface import face_normals
 
@@ -64,3 +64,18 @@ def test_detect_landmarks_on_a_box_with_feet() -> None:
     np.testing.assert_allclose(lm["wheel_rr"], feet[3], atol=1e-12)
     assert lm["front"][2] == P[:, 2].max() or lm["front"][2] > 1.9
     assert lm["roof"][1] > 1.15
+
+
+def test_ground_pitch_is_the_slope_of_the_line_through_the_feet() -> None:
+    # the box with feet of the test above, the front feet raised by dy: the patches are
+    # the feet themselves, so the pitch is atan(dy / wheelbase) exactly
+    rng = np.random.default_rng(0)
+    P = rng.uniform([-0.5, 0.2, -2.0], [0.5, 1.2, 2.0], size=(4000, 3))
+    dy = 0.1
+    feet = np.array([[-0.4, dy, 1.3], [0.4, dy, 1.3], [-0.4, 0.0, -1.2], [0.4, 0.0, -1.2]])
+    P = np.concatenate([P, np.repeat(feet, 30, axis=0)])
+    assert ground_pitch(P) == pytest.approx(np.degrees(np.arctan2(dy, 2.5)), abs=1e-9)
+    # points on the centre plane only: no outer points, no patches, no ground
+    line = np.c_[np.zeros(200), rng.uniform(0, 1, 200), rng.uniform(-2, 2, 200)]
+    line[0, 0], line[1, 0] = -0.5, 0.5  # the width, so that the centre is not all
+    assert ground_pitch(line) is None
