@@ -14,9 +14,11 @@ keeps one station up to the style's own details (displacements along the normal,
 few millimetres of ``z`` except on the front and rear faces). So each fitted ring is
 brought to the median of its vertices' ``z`` -- the estimate of its station the fit
 itself gives, robust to the few vertices that slid farthest -- and each vertex to the
-input surface point closest to its place on that plane (:func:`planar_rings`). What it
-does not do: move a ring as a whole along the length (the station is the fit's; the
-built-in luxury's error, a slide of every ring together, stays, docs/fit.md).
+input surface point closest to its place on that plane (:func:`planar_rings`), where
+the surface runs along the length (:data:`FACING`; on the front and rear faces ``z`` is
+the place along the normal) and the input supports the vertex. What it does not do:
+move a ring as a whole along the length (the station is the fit's; the built-in
+luxury's error, a slide of every ring together, stays, docs/fit.md).
 
 Measured on the built-in style cars re-meshed onto the sedan (``bench/fit.py
 --outside``, docs/fit.md *Rings kept planar*): style fidelity gt 0.379 -> 0.324, rally
