@@ -19,8 +19,8 @@ Columns (fractions of the bbox diagonal, in %): correspondence error mean / p95
 against the truth; Chamfer fitted <-> input; inverted faces (normal more than 90
 degrees from the input surface's normals at the closest points of the face centre and
 of all three corners: a triangle facing into the car; the truth's own count is in the
-case column) and collapsed faces (< 5 % of the true
-face's area); seconds; and style
+case column), collapsed faces (< 5 % of the true face's area) and flipped against the
+truth (normal more than 90 degrees from the true mesh's own face); seconds; and style
 fidelity = Chamfer(mix(B, fitted), mix(B, truth)) / Chamfer(B, mix(B, truth)) for the
 paper's spectral mix (own bases, bands [0, 100) / [100, 3000), fast route): 0 = the
 style fully carried, 1 = none of it.
@@ -296,7 +296,7 @@ def evaluate(
     # with panels facing inwards has them the wrong way round itself)
     messy = case.interior is not None or "bodies" in case.metadata or body is not None
     normals = Surface(truth, case.shell_faces) if messy else full
-    _, a_true = face_normals(truth, template.faces)
+    n_true, a_true = face_normals(truth, template.faces)
 
     def inverted(X: np.ndarray) -> int:
         # against the input's normal at the closest points of the face centre *and* of
@@ -324,7 +324,7 @@ def evaluate(
         wheels = {} if body is None else wheel_columns(X, truth, e, body, template.faces, diag)
         if body is not None:
             e = e[body]
-        _, a = face_normals(X, template.faces)
+        n, a = face_normals(X, template.faces)
         rows.append(
             {
                 "case": label,
@@ -344,6 +344,10 @@ def evaluate(
                     "ring_planes": ours.report.prior.get("ring_planes")}
                    if method == "ours" else {}),
                 "collapsed": int((a < 0.05 * a_true).sum()),
+                # the plainest count: faces whose normal is more than 90 degrees from the
+                # true mesh's own face (a fold a vertex 1-2 % off makes, even where the
+                # surface tests above see nothing wrong)
+                "flipped_vs_truth": int((np.einsum("ij,ij->i", n, n_true) < 0).sum()),
                 "seconds": secs,
                 "fidelity": style_fidelity(template, X, truth),
                 "stages": ours.report.seconds,
@@ -402,15 +406,16 @@ def _row(r: dict) -> str:
     return (
         f"| {r['case']:<48} | {r['method']:<7} | {100 * r['corr_mean']:6.2f} | "
         f"{100 * r['corr_p95']:6.2f} | {100 * r['chamfer']:6.3f} | {r['flipped']:5d} | "
-        f"{r['collapsed']:5d} | {r['seconds']:6.1f} | {r['fidelity']:5.2f} | "
+        f"{r['collapsed']:5d} | {r['flipped_vs_truth']:5d} | {r['seconds']:6.1f} | "
+        f"{r['fidelity']:5.2f} | "
         f"{r['set_aside']:5d} ({100 * r['set_aside_area']:4.1f} %) |" + extra
     )
 
 
 HEADER = (
     "| case | method | corr mean % | corr p95 % | Chamfer to outer % | inverted | "
-    "collapsed | s | style fidelity | set aside (area) | interior set aside % | "
-    "outer kept % |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    "collapsed | vs truth | s | style fidelity | set aside (area) | interior set aside % | "
+    "outer kept % |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
 )
 
 
