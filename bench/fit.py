@@ -236,7 +236,7 @@ def cases(
             )
         )
     fam = cars.prototype_family()
-    for name in styles or (["gt"] if quick else list(cars.STYLE_NAMES)):
+    for name in [s for s in styles or (["gt"] if quick else list(cars.STYLE_NAMES)) if s != "none"]:
         out.append(
             (
                 f"builtin {name}->sedan",
