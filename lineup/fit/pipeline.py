@@ -441,13 +441,10 @@ def ground_levelled(R: np.ndarray, P: np.ndarray, family: float) -> tuple[np.nda
     if pitch is None or abs(pitch - family) <= GROUND_PITCH_DEGREES:
         return R, 0.0
     lateral = np.array([1.0, 0.0, 0.0])
-    # the turn's sign convention is frame.turn's: take the one that levels the ground
-    turns = [family - pitch, pitch - family]
-    Rs = [np.stack([frame.turn(row, lateral, d) for row in np.eye(3)], axis=1) @ R
-          for d in turns]
-    after = [abs((landmarks.ground_pitch(P @ Rt.T) or pitch) - family) for Rt in Rs]
-    k = int(np.argmin(after))
-    return Rs[k], float(turns[k])
+    # frame.turn is right-handed about +x: a turn by d takes +z (the front) towards -y,
+    # lowering the ground's pitch by d
+    d = pitch - family
+    return np.stack([frame.turn(row, lateral, d) for row in np.eye(3)], axis=1) @ R, float(d)
 
 
 def level_pitch(R: np.ndarray, score: Callable[[np.ndarray], float],
