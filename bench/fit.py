@@ -52,7 +52,9 @@ route before it, for before/after tables on one machine; ``--fitted-corners`` th
 with its corners fitted by ICP (``CAGE_CORNERS = False``) instead of read off the input;
 ``--no-lines`` the read-off cage without the final move along the vertex lines
 (``CAGE_LINES = False``); ``--feature-slide`` the feature slide after the line step
-(``FEATURE_SLIDE = True``, :mod:`lineup.fit.features`; measured, off).
+(``FEATURE_SLIDE = True``, :mod:`lineup.fit.features`; measured, off); ``--no-replay``,
+``--no-rings`` and ``--no-axles`` turn off the replay of the family's construction, the
+planar rings and the wheelbase matched to the tyres (:mod:`lineup.fit.axles`).
 
 Usage::
 
@@ -60,7 +62,7 @@ Usage::
     python bench/fit.py --messy --methods ours [--outer visibility] [--umetani 0,3]
     python bench/fit.py --outside --methods ours [--umetani 0,3] [--styles gt]
     python bench/fit.py [--large] [--no-cage] [--fitted-corners] [--no-lines]
-        [--json docs/fit-bench.json]
+        [--no-replay] [--no-rings] [--no-axles] [--json docs/fit-bench.json]
 """
 
 from __future__ import annotations
@@ -341,7 +343,8 @@ def evaluate(
                     "report_degenerate": ours.report.degenerate_faces,
                     "extended": ours.report.extended_vertices,
                     "replayed": ours.report.prior.get("replayed"),
-                    "ring_planes": ours.report.prior.get("ring_planes")}
+                    "ring_planes": ours.report.prior.get("ring_planes"),
+                    "axles_moved": (ours.report.landmarks.get("axles") or {}).get("moved")}
                    if method == "ours" else {}),
                 "collapsed": int((a < 0.05 * a_true).sum()),
                 # the plainest count: faces whose normal is more than 90 degrees from the
@@ -505,6 +508,8 @@ def main() -> None:
                     help="no replay of the family's construction (lineup.fit.replay)")
     ap.add_argument("--no-rings", action="store_true",
                     help="no planar rings on a ring family (lineup.fit.rings)")
+    ap.add_argument("--no-axles", action="store_true",
+                    help="no wheelbase matched to the tyres (lineup.fit.axles)")
     ap.add_argument("--messy", action="store_true",
                     help="issue 19's CAD-like cases (panels, gaps, interior, holes, units)")
     ap.add_argument("--outside", action="store_true",
@@ -524,6 +529,7 @@ def main() -> None:
     pipeline.FEATURE_SLIDE = args.feature_slide
     pipeline.REPLAY = not args.no_replay
     pipeline.RING_PLANES = not args.no_rings
+    pipeline.WHEELBASE = not args.no_axles
     methods = tuple(args.methods.split(","))
     print(HEADER)
     rows = []
@@ -545,6 +551,7 @@ def main() -> None:
         "feature_slide": pipeline.FEATURE_SLIDE,
         "replay": pipeline.REPLAY,
         "ring_planes": pipeline.RING_PLANES,
+        "wheelbase": pipeline.WHEELBASE,
         "outer_method": pipeline.OUTER_METHOD,
     }
     if args.large:

@@ -5,6 +5,7 @@ point; the stages live in one flat module each: :mod:`.frame` (axes, unit, the
 similarity), :mod:`.surface` (closest points, samples, decimation), :mod:`.targets`
 (the symmetric ICP data term), :mod:`.morph` (the prototype set's morphable model),
 :mod:`.cage` (the same family under a trilinear cage), :mod:`.landmarks`,
+:mod:`.axles` (axle stations; a member-centred prior's wheelbase matched to them),
 :mod:`.nonrigid` (bi-Laplacian ICP), :mod:`.project` (final projection and the
 no-flip guard), :mod:`.quality` (the report), and
 :mod:`.synthetic` (re-meshing operators that make inputs with a known answer).

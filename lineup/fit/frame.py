@@ -60,7 +60,7 @@ Unit = Literal["auto", "m", "dm", "cm", "mm", "inch"]
 Axis = Literal["auto", "x", "y", "z", "-x", "-y", "-z"]
 AXIS_NAMES = ("x", "y", "z")
 #: The template frame: x lateral, y up, z forward.
-UP, FORWARD = 1, 2
+LATERAL, UP, FORWARD = 0, 1, 2
 #: Principal axes closer than this to a coordinate axis are snapped onto it.
 SNAP_DEGREES = 10.0
 #: ... unless the car's mirror plane is farther than this from the snapped lateral

@@ -12,6 +12,8 @@ Stages (each its own module; ``progress(fraction, stage)`` moves through them):
                  (:mod:`.landmarks`); with several axis-sign hypotheses, each is
                  scored by a short prior fit and the best kept; where the family's
                  mean is the centre, the cage model (:mod:`.cage`) refits it;
+                 where a member is, its wheelbase is matched to the input's axles
+                 (:mod:`.axles`: the tyres' lower arcs, or the arch openings);
 3. ``refine``    bi-Laplacian non-rigid ICP from the prior (:mod:`.nonrigid`);
 4. ``project``   closest-point projection onto the full-resolution input with the
                  no-flip guard (:mod:`.project`);
@@ -56,6 +58,7 @@ from ..meshio.repair import RepairReport, repair_with_maps
 from ..progress import Progress
 from ..surface import surface_of
 from . import frame, landmarks
+from .axles import axle_stations, matched_wheelbase
 from .cage import (
     CageModel,
     VertexLines,
@@ -120,6 +123,12 @@ REPLAY = True
 #: it off.
 RING_PLANES = True
 
+#: Where the prior is centred at a member (no cage), warp it along its length so that
+#: its axles land on the input's, read off the tyres' lower arcs
+#: (:func:`.axles.matched_wheelbase`; built-in luxury 0.61 -> 0.32 %, docs/fit.md).
+#: ``bench/fit.py --no-axles`` turns it off.
+WHEELBASE = True
+
 #: Where the prior is centred at the family's mean, slide every vertex tangentially on the
 #: input until its feature (the scale-free signed bending of :mod:`.features`) matches
 #: the prior members' mean at that vertex. Off: the held-out Umetani cars' true vertices
@@ -142,7 +151,7 @@ OUTER_METHOD: OuterMethod = "visibility"
 GROUND_PITCH_DEGREES = 2.0
 
 #: Changes whenever the same input gives another fit (part of the cache key).
-ALGORITHM = 9
+ALGORITHM = 10
 
 
 class FitParams(BaseModel):
@@ -506,7 +515,9 @@ def fit_prior(
     The nearest member's fit first; where one member is clearly nearest the model is
     centred at it. Automatic landmarks (bumper, roof, tyres: :mod:`.landmarks`) join
     the user's for a second fit. Where the family's mean is the centre the result
-    names the cage model that refits it (:func:`cage_prior`).
+    names the cage model that refits it (:func:`cage_prior`); elsewhere the fit's
+    wheelbase is matched to the input's axles (:func:`.axles.matched_wheelbase`;
+    ``landmarks["axles"]``, ``None`` where either shows no tyres).
     """
     mf, nearest, member_scores = fit_nearest_member(model, surf, P, N, landmarks=user)
     model = model.centred_at(nearest) if nearest >= 0 else model
@@ -532,7 +543,13 @@ def fit_prior(
         if (CAGE_PRIOR and nearest < 0)
         else None
     )
-    return PriorFit(mf.vertices, model, nearest, member_scores, lm_info, cage)
+    X = mf.vertices
+    if cage is None and WHEELBASE:
+        # a member's wheelbase is not the input's: the refinement would keep its rings
+        # at the member's stations (the luxury: 0.61 -> 0.32 %, docs/fit.md)
+        X, lm_info["axles"] = matched_wheelbase(X, model.faces,
+                                                axle_stations(surf.vertices, surf.faces))
+    return PriorFit(X, model, nearest, member_scores, lm_info, cage)
 
 
 @dataclass(frozen=True)

@@ -68,6 +68,14 @@ export function reportRows(r, params = null) {
     rows.push(['ring_planes', 'Rings kept planar',
       `${(100 * Number(rings)).toFixed(1)} % of the vertices`]);
   }
+  // a member-centred prior's axles moved onto the input's, read off its tyres or its
+  // arch openings (lineup.fit.axles): null where either shows no axles
+  const axles = r.landmarks ? r.landmarks.axles : null;
+  if (axles && axles.moved) {
+    const cm = (x) => `${(100 * Number(x)).toFixed(1)} cm`;
+    rows.push(['axles', 'Wheelbase matched to the tyres',
+      `front axle ${cm(axles.moved[0])}, rear ${cm(axles.moved[1])} (wheelbase ${(Number(axles.input.front) - Number(axles.input.rear)).toFixed(3)})`]);
+  }
   // a tilted input levelled by its mirror plane and a pitch search (lineup.fit.frame)
   const pitch = r.landmarks ? r.landmarks.pitch_degrees : undefined;
   if (pitch !== undefined && pitch !== null) {

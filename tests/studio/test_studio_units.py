@@ -94,7 +94,10 @@ def _report() -> dict:
                              {"body": "engine", "faces": 960, "interior_faces": 960}]},
         extended_vertices=363,
         prior={"centre": "mean", "replayed": 0.99967, "ring_planes": 0.76669},
-        landmarks={"axis_aligned": False, "pitch_degrees": -1.2345},
+        landmarks={"axis_aligned": False, "pitch_degrees": -1.2345,
+                   "axles": {"input": {"front": 1.4919, "rear": -1.4584, "radius": [0.32, 0.318]},
+                             "prior": {"front": 1.4796, "rear": -1.3947, "radius": [0.35, 0.35]},
+                             "moved": [0.0123, -0.06367]}},
         passed=False,
         reasons=["prior_chamfer 0.0247 of the diagonal exceeds 0.0120"],
     ).to_dict()
@@ -301,6 +304,11 @@ def test_report_rows(out: dict) -> None:
     assert rows["replayed"] == f"{100 * r['prior']['replayed']:.1f} % of the vertices"
     assert rows["ring_planes"] == f"{100 * r['prior']['ring_planes']:.1f} % of the vertices"
     assert rows["pitch_degrees"] == f"pitch {r['landmarks']['pitch_degrees']:.2f}°"
+    ax = r["landmarks"]["axles"]
+    assert rows["axles"] == (
+        f"front axle {100 * ax['moved'][0]:.1f} cm, rear {100 * ax['moved'][1]:.1f} cm "
+        f"(wheelbase {ax['input']['front'] - ax['input']['rear']:.3f})"
+    )
 
 
 def _api_landmarks(text: str) -> tuple[bool, dict | None]:

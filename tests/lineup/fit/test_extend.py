@@ -117,6 +117,10 @@ def test_a_car_without_wheels_has_its_wheels_placed_by_the_extension() -> None:
     truth = r.similarity.apply(case.truth)
     diag = np.linalg.norm(np.ptp(truth, axis=0))
     e = np.linalg.norm(r.mesh.vertices - truth, axis=1) / diag
-    # the wheels follow the body: their error within twice the body's (it was five
-    # times without the extension, docs/fit.md)
-    assert e[wheel].mean() < 2 * e[~wheel].mean()
+    # the wheels follow the body: their error within 2.5 times the body's (it was five
+    # times without the extension, docs/fit.md; 1.9 before the wheelbase was matched to
+    # the arch openings, which made both better -- body 0.24 -> 0.18 %, wheels 0.46 ->
+    # 0.37 % -- the body more: an opening's centre is read to a ring spacing's share,
+    # and the extension carries that into the wheels)
+    assert e[wheel].mean() < 2.5 * e[~wheel].mean()
+    assert r.report.landmarks["axles"] is not None  # read off the openings

@@ -83,6 +83,24 @@ def test_builtin_style_car_remeshed_onto_the_sedan() -> None:
     assert progress == sorted(progress) and progress[-1] == 1.0
 
 
+def test_a_style_car_whose_wheelbase_is_not_its_nearest_members() -> None:
+    # the luxury is the sedan 0.3 m longer with a longer front overhang: the prior is
+    # centred at the compact (nearest by shape), whose rear overhang is 15 % of its
+    # length against the luxury's 20 %; the fit's rings kept the compact's stations
+    # (0.61 % mean) until the wheelbase was matched to the tyres (lineup.fit.axles)
+    fam = cars.prototype_family()
+    case = synthetic.remesh(cars.car("luxury"), "subdivide,decimate:0.3,shuffle,zup_mm")
+    r = fit_mesh(case.mesh, fam["sedan"], list(fam.values()))
+    axles = r.report.landmarks["axles"]
+    spec = cars.STYLE_SPECS["luxury"][0]
+    wheelbase = spec.length - spec.front_overhang - spec.rear_overhang  # 2.95 m
+    assert axles["input"]["front"] - axles["input"]["rear"] == pytest.approx(wheelbase, abs=5e-3)
+    assert axles["moved"][1] < -0.03  # the rear axle went back: the compact's is too far in
+    # the target, which the fit missed before
+    assert correspondence(r, case).mean() < 0.005
+    assert r.report.flipped_faces == 0 and r.report.degenerate_faces == 0
+
+
 def test_a_car_pitched_about_its_lateral_axis_alone_is_levelled_by_its_ground() -> None:
     # 4 degrees nose up, nothing else: the mirror plane stays level and the frame is
     # snapped, which kept the pitch (0.81 % of the diagonal at 3 degrees before); the
