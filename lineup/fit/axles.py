@@ -6,16 +6,19 @@ whose axles sit elsewhere -- the built-in luxury, a sedan 0.3 m longer with a lo
 front overhang, is fitted nearest the compact, whose rear overhang is 15 % of its length
 against the luxury's 20 % -- keeps the member's rings at the member's stations: the
 refinement moves vertices along the surface normal, and nothing on a flat flank pulls
-them along the length. Measured: rings 6.5 cm behind their place at the rear axle,
+them along the length. Measured: the prior's rear axle 6.4 cm forward of the input's,
 correspondence 0.61 % (docs/fit.md, *The wheelbase, read off the tyres*).
 
 The tyres say where the axles are. Below the sill a tyre is a circle standing on the
 ground: its lowest points, seen from the side, lie on ``(z - z_a)^2 + (u - r)^2 = r^2``
 with ``u`` the height over the ground. That is linear in ``(z_a, r)`` and one constant,
 so a least-squares fit of the lower envelope gives the axle station ``z_a`` -- to
-0.03 % of the diagonal on the built-in cars, whatever their flares do to the radius --
-and the prior is warped along its length (a monotone cubic through its two ends, fixed,
-and its axles, moved onto the input's) before the refinement starts from it.
+2.5 mm (0.05 % of the diagonal) on the built-in cars, whatever their flares do to the
+radius. A car without its wheels has a hole where each tyre was, centred on its axle:
+the centre of the circle fitted to that boundary loop, seen from the side (to 2 cm).
+The prior is measured the same way and warped along its length (a monotone cubic
+through its two ends, fixed, and its axles, moved onto the input's) before the
+refinement starts from it.
 """
 
 from __future__ import annotations
@@ -29,16 +32,18 @@ from scipy.sparse.csgraph import connected_components
 
 from .frame import FORWARD, LATERAL, UP
 
-__all__ = ["AxleStations", "axle_stations", "matched_wheelbase", "tangent_circle"]
+__all__ = ["AxleStations", "axle_stations", "boundary_loops", "circle", "matched_wheelbase",
+           "tangent_circle"]
 
 #: The part of the car a tyre's lower arc is looked for in: below this fraction of the
-#: car's height over the ground (the built-in cars' sills sit at 9-21 %, the arcs' feet
-#: at 0) and outside this fraction of the half width from the centre (the floor between
-#: the wheels is higher anyway; the tyres stand at 70-95 %).
+#: car's height over the tyre's lowest point (the built-in cars' sills, away from the
+#: tyres, sit at 8.7-15.4 % of the height) and outside this fraction of the half width
+#: from the centre (the floor between the wheels is higher anyway; the tyres' inner
+#: faces stand at 68-77 %).
 ARC_HEIGHT = 0.06
 ARC_OUTSIDE = 0.3
 #: A tyre's radius lies within this range of the car's length (the built-in family:
-#: 6.7-8.2 %); a flat sill fitted as a circle has a radius of metres, an empty arch none.
+#: 6.5-8.2 %); a flat sill fitted as a circle has a radius of metres, an empty arch none.
 RADIUS_RANGE = (0.04, 0.12)
 #: The arc's points are within this fraction of its radius of the circle (the built-in
 #: tyres: 0-0.7 %, their flares included).
@@ -121,7 +126,9 @@ def boundary_loops(V: np.ndarray, F: np.ndarray) -> list[np.ndarray]:
     g = sp.coo_matrix((np.ones(len(inv)), (inv[:, 0], inv[:, 1])), shape=(len(ids),) * 2)
     _, label = connected_components(g, directed=False)
     P = np.asarray(V, dtype=np.float64)[ids]
-    return [P[label == k] for k in range(label.max() + 1)]
+    # one sort, not one mask per loop: a cloud of loose triangles has a loop per face
+    order = np.argsort(label, kind="stable")
+    return np.split(P[order], np.cumsum(np.bincount(label))[:-1])
 
 
 def _opening(loop: np.ndarray, length: float) -> tuple[float, float, float] | None:
@@ -196,7 +203,9 @@ def axle_stations(V: np.ndarray, F: np.ndarray) -> AxleStations | None:
         return None
     X = np.asarray(V, dtype=np.float64)[used]
     E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    loops = boundary_loops(V, F)
+    # an opening has a tyre's perimeter of vertices: the loose triangles of a cloud and
+    # the small holes of a scan are no candidates, and are not looked at one by one
+    loops = [c for c in boundary_loops(V, F) if len(c) >= OPENING_MIN]
     step = float(np.median(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1))) / 3.0
     height = float(np.ptp(X[:, UP]))
     length = float(np.ptp(X[:, FORWARD]))

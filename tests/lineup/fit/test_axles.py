@@ -60,11 +60,14 @@ def test_a_car_without_its_tyres_is_read_off_its_arch_openings(name: str) -> Non
     assert abs(got.front - front) < 0.02 and abs(got.rear - rear) < 0.02
 
 
-def test_a_box_and_a_sphere_show_no_axles() -> None:
+def test_a_box_a_sphere_and_a_cloud_of_triangles_show_no_axles() -> None:
     import trimesh
 
     for m in (trimesh.creation.box((1.8, 1.4, 4.5)), trimesh.creation.icosphere(4, 2.0)):
         assert axle_stations(np.asarray(m.vertices), np.asarray(m.faces)) is None
+    # loose triangles: every one a boundary loop of three vertices, none an opening
+    V = np.random.default_rng(0).normal(size=(3000, 3)) * [0.9, 0.7, 2.3]
+    assert axle_stations(V, np.arange(3000).reshape(-1, 3)) is None
 
 
 def test_the_wheelbase_is_matched_and_the_ends_stay() -> None:
