@@ -86,7 +86,7 @@ from lineup.fit import fit_mesh, pipeline, synthetic  # noqa: E402
 from lineup.fit.outer import outer_skin  # noqa: E402
 from lineup.fit.quality import surface_distances  # noqa: E402
 from lineup.fit.surface import Surface, face_normals  # noqa: E402
-from lineup.mesh import Mesh  # noqa: E402
+from lineup.mesh import Mesh, vertex_normals  # noqa: E402
 from lineup.meshio import load_mesh  # noqa: E402
 from lineup.meshio.repair import repair_with_maps  # noqa: E402
 from lineup.spectral.mixing import mix  # noqa: E402
@@ -299,6 +299,8 @@ def evaluate(
     messy = case.interior is not None or "bodies" in case.metadata or body is not None
     normals = Surface(truth, case.shell_faces) if messy else full
     n_true, a_true = face_normals(truth, template.faces)
+    n_surf = vertex_normals(truth, template.faces)[template.faces].mean(axis=1)
+    truth_folds = int((np.einsum("ij,ij->i", n_true, n_surf) < 0).sum())
 
     def inverted(X: np.ndarray) -> int:
         # against the input's normal at the closest points of the face centre *and* of
@@ -327,6 +329,8 @@ def evaluate(
         if body is not None:
             e = e[body]
         n, a = face_normals(X, template.faces)
+        against_face = np.einsum("ij,ij->i", n, n_true) < 0
+        against_surface = np.einsum("ij,ij->i", n, n_surf) < 0
         rows.append(
             {
                 "case": label,
@@ -350,7 +354,15 @@ def evaluate(
                 # the plainest count: faces whose normal is more than 90 degrees from the
                 # true mesh's own face (a fold a vertex 1-2 % off makes, even where the
                 # surface tests above see nothing wrong)
-                "flipped_vs_truth": int((np.einsum("ij,ij->i", n, n_true) < 0).sum()),
+                "flipped_vs_truth": int(against_face.sum()),
+                # against the true *surface* (the mean of the true vertex normals at the
+                # face's corners): where the true mesh folds -- its own face against its
+                # own vertex normals (truth_folds) -- a fit that reproduces the fold is
+                # against the surface, one that does not is against the face; against
+                # both, a face is wrong by either reading
+                "flipped_vs_truth_surface": int(against_surface.sum()),
+                "flipped_vs_truth_both": int((against_face & against_surface).sum()),
+                "truth_folds": truth_folds,
                 "seconds": secs,
                 "fidelity": style_fidelity(template, X, truth),
                 "stages": ours.report.seconds,
@@ -402,6 +414,10 @@ def _row(r: dict) -> str:
              if "interior_set_aside" in r else "  - | - |")
     if r.get("extended"):
         extra += f" extended: {r['extended']} |"
+    if "flipped_vs_truth_surface" in r:
+        extra += (f" vs truth's surface: {r['flipped_vs_truth_surface']}, against face and "
+                  f"surface: {r['flipped_vs_truth_both']} (the truth's own folds "
+                  f"{r['truth_folds']}) |")
     if "wheel_vertices" in r:
         extra += (f" wheels: {r['body_to_wheel']} body->wheel, {r['wheel_to_body']} of "
                   f"{r['wheel_vertices']} wheel->body, wheel error "

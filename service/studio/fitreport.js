@@ -74,7 +74,7 @@ export function reportRows(r, params = null) {
   if (axles && axles.moved) {
     const cm = (x) => `${(100 * Number(x)).toFixed(1)} cm`;
     rows.push(['axles', 'Wheelbase matched to the tyres',
-      `front axle ${cm(axles.moved[0])}, rear ${cm(axles.moved[1])} (wheelbase ${(Number(axles.input.front) - Number(axles.input.rear)).toFixed(3)})`]);
+      `front axle ${cm(axles.moved[0])}, rear ${cm(axles.moved[1])} (wheelbase ${(Number(axles.input.front) - Number(axles.input.rear)).toFixed(3)} m)`]);
   }
   // a tilted input levelled by its mirror plane and a pitch search (lineup.fit.frame)
   const pitch = r.landmarks ? r.landmarks.pitch_degrees : undefined;

@@ -307,7 +307,7 @@ def test_report_rows(out: dict) -> None:
     ax = r["landmarks"]["axles"]
     assert rows["axles"] == (
         f"front axle {100 * ax['moved'][0]:.1f} cm, rear {100 * ax['moved'][1]:.1f} cm "
-        f"(wheelbase {ax['input']['front'] - ax['input']['rear']:.3f})"
+        f"(wheelbase {ax['input']['front'] - ax['input']['rear']:.3f} m)"
     )
 
 
