@@ -81,6 +81,12 @@ def run_fit(style: Mesh, template: Mesh, prototypes: list[Mesh], params: dict[st
         print(f"{style.name}: {result.report.extended_vertices} template vertices had no "
               "input near them (a missing part?): placed by extending their surroundings'"
               " deformation", file=sys.stderr)
+    from .noise import NOISE_WARN
+
+    if not quiet and result.report.input_noise > NOISE_WARN:
+        print(f"{style.name}: noisy, {result.report.input_noise:.2%} of the diagonal along "
+              f"the normals (a scan?): above {NOISE_WARN:.1%} the fit's correspondence is "
+              "less exact (docs/fit.md)", file=sys.stderr)
     return result
 
 

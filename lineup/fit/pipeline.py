@@ -74,6 +74,7 @@ from .features import Target, slide
 from .frame import Axis, Similarity, Unit
 from .materials import input_materials
 from .morph import MorphableModel, fit_morph, fit_nearest_member
+from .noise import noise_level
 from .nonrigid import refine
 from .outer import OuterMethod, OuterReport, body_labels, index_ranges, outer_skin
 from .project import project, untangle
@@ -347,7 +348,9 @@ class _Clock:
 class FitInput:
     """The input's outer skin as repaired ``(V, F)``, its decimated fitting copy and
     samples, the input stage's report (:func:`lineup.meshio.repair_mesh`) and the outer
-    skin's (:func:`.outer.outer_skin`: what was set aside as interior)."""
+    skin's (:func:`.outer.outer_skin`: what was set aside as interior); ``noise`` is the
+    outer skin's along its normals (:func:`.noise.noise_level`, a fraction of the
+    diagonal)."""
 
     V: np.ndarray
     F: np.ndarray
@@ -355,6 +358,7 @@ class FitInput:
     samples: np.ndarray
     repair: RepairReport
     outer: OuterReport | None = None
+    noise: float = 0.0
 
 
 def prepare_input(mesh: Mesh, p: FitParams) -> FitInput:
@@ -378,7 +382,7 @@ def prepare_input(mesh: Mesh, p: FitParams) -> FitInput:
     V, F = used_part(repaired.vertices, skin.faces[skin.outer])
     fit_src = decimated(V, F, p.max_fit_faces)
     P0, _ = fit_src.sample(p.samples)
-    return FitInput(V, F, fit_src, P0, repair, outer)
+    return FitInput(V, F, fit_src, P0, repair, outer, noise_level(V, F))
 
 
 @dataclass(frozen=True)
@@ -789,6 +793,7 @@ def fit_report(
             input_vertices=mesh.n_vertices,
             input_faces=mesh.n_faces,
             fit_faces=int(len(src.fit.faces)),
+            input_noise=src.noise,
             template_vertices=template.n_vertices,
             seconds=seconds,
             repair=src.repair.model_dump(),

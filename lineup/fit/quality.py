@@ -82,6 +82,10 @@ class FitReport:
     #: template vertices with no input near them (a car without its wheels), placed
     #: by the smooth extension of their surroundings' displacement (:mod:`lineup.fit.extend`)
     extended_vertices: int = 0
+    #: the input's noise along its normals, a fraction of the diagonal
+    #: (:func:`lineup.fit.noise.noise_level`); above :data:`lineup.fit.noise.NOISE_WARN`
+    #: the correspondence degrades (a scan: docs/fit.md)
+    input_noise: float = 0.0
     passed: bool = True
     reasons: list[str] = field(default_factory=list)
 

@@ -11,6 +11,10 @@ export const percent = (x) => `${(100 * Number(x)).toFixed(3)} %`;
 
 const degrees = (x) => `${Number(x).toFixed(2)}°`;
 
+/** lineup.fit.noise.NOISE_WARN: the noise (fraction of the diagonal) above which the
+ * fit's correspondence degrades. */
+export const NOISE_WARN = 1e-3;
+
 /**
  * The rows of the report panel: [key, label, text] in display order. Keys are the
  * report's own field names (the e2e test reads the cells by them).
@@ -42,6 +46,13 @@ export function reportRows(r, params = null) {
     ['vertices', 'Vertices, input → fitted', `${r.input_vertices} → ${r.template_vertices}`],
     ['seconds', 'Time', secs.total !== undefined ? `${Number(secs.total).toFixed(1)} s` : '–'],
   ];
+  // the input's noise along its normals (lineup.fit.noise): above NOISE_WARN (0.1 % of
+  // the diagonal) the correspondence degrades, and the panel says so
+  if (r.input_noise !== undefined && r.input_noise !== null) {
+    const noisy = Number(r.input_noise) > NOISE_WARN;
+    rows.push(['input_noise', 'Noise along the normals',
+      `${percent(r.input_noise)}${noisy ? ' (noisy, a scan? the fit is less exact above 0.100 %)' : ''}`]);
+  }
   // the input stage (lineup.meshio.repair) and the outer skin (lineup.fit.outer): what
   // was mended and what was set aside as interior before fitting
   if (r.repair && r.repair.summary) rows.push(['repair', 'Repair', r.repair.summary]);

@@ -93,6 +93,7 @@ def _report() -> dict:
                   "bodies": [{"body": "shell", "faces": 12160, "interior_faces": 0},
                              {"body": "engine", "faces": 960, "interior_faces": 960}]},
         extended_vertices=363,
+        input_noise=0.00213,
         prior={"centre": "mean", "replayed": 0.99967, "ring_planes": 0.76669},
         landmarks={"axis_aligned": False, "pitch_degrees": -1.2345,
                    "axles": {"input": {"front": 1.4919, "rear": -1.4584, "radius": [0.32, 0.318]},
@@ -304,6 +305,14 @@ def test_report_rows(out: dict) -> None:
     assert rows["replayed"] == f"{100 * r['prior']['replayed']:.1f} % of the vertices"
     assert rows["ring_planes"] == f"{100 * r['prior']['ring_planes']:.1f} % of the vertices"
     assert rows["pitch_degrees"] == f"pitch {r['landmarks']['pitch_degrees']:.2f}°"
+    from lineup.fit.noise import NOISE_WARN
+
+    assert out["noiseWarn"] == NOISE_WARN  # the page's copy of the threshold
+    assert rows["input_noise"] == (
+        f"{100 * r['input_noise']:.3f} % (noisy, a scan? the fit is less exact above "
+        f"{100 * NOISE_WARN:.3f} %)"
+    )
+    assert out["cleanNoiseRow"][2] == "0.020 %"  # below the threshold: the number only
     ax = r["landmarks"]["axles"]
     assert rows["axles"] == (
         f"front axle {100 * ax['moved'][0]:.1f} cm, rear {100 * ax['moved'][1]:.1f} cm "

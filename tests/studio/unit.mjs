@@ -7,7 +7,7 @@
 import { displacement, seamHead, spread, viridis } from '../../service/studio/viewer.js';
 import { lossSeries, toSeries } from '../../service/studio/plot.js';
 import { Api, itemsOf } from '../../service/studio/api.js';
-import { applySimilarity, interiorGroups, reportRows, similarityRows } from '../../service/studio/fitreport.js';
+import { NOISE_WARN, applySimilarity, interiorGroups, reportRows, similarityRows } from '../../service/studio/fitreport.js';
 import { AXES, UNITS, fitBody, optionRows, optionsLabel, parseLandmarks } from '../../service/studio/fitoptions.js';
 import { bandsNote, clampedNote, defaultPositions, describeWeights, positionsOf, weightsOf } from '../../service/studio/bands.js';
 import { overlaps, separate } from '../../service/studio/labels.js';
@@ -48,6 +48,8 @@ out.itemsOf = [
 out.similarity = Array.from(applySimilarity(input.transform, input.p));
 out.similarityRows = similarityRows(input.transform);
 out.reportRows = reportRows(input.report);
+out.noiseWarn = NOISE_WARN;
+out.cleanNoiseRow = reportRows({ ...input.report, input_noise: 0.0002 }).find(([k]) => k === 'input_noise');
 out.interiorGroups = input.interiorCases.map(([ranges, n]) => interiorGroups(ranges, n));
 // the labels say what was given and what detected
 const labels = (params) => Object.fromEntries(reportRows(input.report, params).map(([k, label]) => [k, label]));

@@ -209,6 +209,11 @@ def test_quads_retriangulated_components_holes_and_noise(umetani_paths) -> None:
     h = mean_edge(ms[0])
     assert correspondence(r, case).mean() < h
     assert r.report.passed and r.report.flipped_faces == 0
+    # the noise put on it is read back (with the car's own sampling, 3.5e-4, added in
+    # quadrature), and it is too little to warn of (lineup.fit.noise)
+    from lineup.fit.noise import NOISE_WARN
+
+    assert 0.0005 <= r.report.input_noise < NOISE_WARN
 
 
 @pytest.mark.slow
