@@ -30,6 +30,7 @@ import scipy.sparse as sp
 from scipy.interpolate import PchipInterpolator
 from scipy.sparse.csgraph import connected_components
 
+from ..meshio.validation import edge_counts
 from .frame import FORWARD, LATERAL, UP
 
 __all__ = ["AxleStations", "axle_stations", "boundary_loops", "circle", "matched_wheelbase",
@@ -116,9 +117,8 @@ def circle(z: np.ndarray, y: np.ndarray) -> tuple[float, float, float, float]:
 def boundary_loops(V: np.ndarray, F: np.ndarray) -> list[np.ndarray]:
     """The positions of the vertices of each boundary of ``(V, F)`` (the edges one face
     uses, joined where they share a vertex): one array per hole or open border."""
-    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-    key, count = np.unique(E, axis=0, return_counts=True)
-    rim = key[count == 1]
+    edges, count = edge_counts(F)
+    rim = edges[count == 1]
     if not len(rim):
         return []
     ids, inv = np.unique(rim, return_inverse=True)

@@ -14,9 +14,9 @@ clean ones, so the fit does not act on the noise; it measures it and says so
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..mesh import vertex_normals
+from ..spectral.laplacian import combinatorial_laplacian
 
 __all__ = ["MEASURED_MAX", "NOISE_WARN", "noise_level"]
 
@@ -33,27 +33,17 @@ NOISE_WARN = 1e-3
 MEASURED_MAX = 20_000
 
 
-def _mean_of_neighbours(F: np.ndarray, n: int) -> sp.csr_matrix:
-    """The row-normalised vertex adjacency ``A``: ``(A x)_i`` is the mean of ``x`` over
-    the vertices sharing an edge with ``i`` (an edge of two faces counts once); rows of
-    vertices in no face are 0."""
-    i = np.concatenate([F[:, 0], F[:, 1], F[:, 2], F[:, 1], F[:, 2], F[:, 0]])
-    j = np.concatenate([F[:, 1], F[:, 2], F[:, 0], F[:, 0], F[:, 1], F[:, 2]])
-    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
-    A.data[:] = 1.0
-    deg = np.asarray(A.sum(axis=1)).ravel()
-    return sp.diags(np.where(deg > 0, 1.0 / np.maximum(deg, 1.0), 0.0)) @ A
-
-
 def noise_level(V: np.ndarray, F: np.ndarray) -> float:
     """The normal-direction noise of the surface ``(V, F)``: its standard deviation as a
     fraction of the bounding-box diagonal (0.0 with fewer than 10 vertices in faces).
 
-    With ``A`` the mean over a vertex's neighbours, the umbrella ``d = n . (I - A) V`` of
-    a smooth surface is its curvature times the squared edge length, which varies
-    slowly; one more difference, ``e = (I - A) d``, cancels it to the next order, while
-    independent noise ``eps`` along the normals passes as ``e = (I - A)^2 eps``, so that
-    ``var(e_i) = sigma^2 c_i`` with ``c_i`` the squared norm of row ``i`` of
+    With ``A`` the mean over a vertex's neighbours (``I - A`` is
+    :func:`lineup.spectral.laplacian.combinatorial_laplacian`), the umbrella
+    ``d = n . (I - A) V`` of a smooth surface is its curvature times the squared edge
+    length, which varies slowly; one more difference, ``e = (I - A) d``, cancels it to
+    the next order, while independent noise ``eps`` along the normals passes as
+    ``e = (I - A)^2 eps``, so that ``var(e_i) = sigma^2 c_i`` with ``c_i`` the squared
+    norm of row ``i`` of
     ``(I - A)^2`` (1.847 on a regular valence-6 grid: ``(7/6)^2 + 6 (5/18)^2 + 6 (1/36)^2
     + 6 (2/36)^2``). A robust scale of ``e / sqrt(c)`` -- 1.4826 times the median absolute
     deviation, the standard deviation for Gaussian noise, blind to the creases' few large
@@ -66,11 +56,11 @@ def noise_level(V: np.ndarray, F: np.ndarray) -> float:
     used = np.unique(F)
     if len(used) < 10:
         return 0.0
-    A = _mean_of_neighbours(F, len(V))
-    d = np.einsum("ij,ij->i", vertex_normals(V, F), V - A @ V)
+    # I - A, the random-walk graph Laplacian (the spectral paper's Eq. 3)
+    D = combinatorial_laplacian(F, len(V))
+    d = np.einsum("ij,ij->i", vertex_normals(V, F), D @ V)
     rows = used[np.linspace(0, len(used) - 1, min(len(used), MEASURED_MAX)).astype(np.int64)]
-    e = d[rows] - A[rows] @ d
-    D = sp.identity(len(V), format="csr") - A
+    e = D[rows] @ d
     D2 = D[rows] @ D  # the measured rows of (I - A)^2
     c = np.asarray(D2.multiply(D2).sum(axis=1)).ravel()
     z = e / np.sqrt(np.maximum(c, 1e-300))

@@ -182,7 +182,7 @@ class MeshReport:
     unreferenced_vertices: int
 
 
-def _edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unique undirected edges ``(e, 2)`` (rows sorted, in lexicographic order) and how
     many faces hold each. One int64 key per edge (``lo * n + hi`` < 2^63 for any n
     below 3e9): ``np.unique`` of a 1-D key is ~10x faster than of ``(e, 2)`` rows
@@ -200,7 +200,7 @@ def report(mesh: Mesh) -> MeshReport:
     import scipy.sparse as sp  # lazy: scipy.sparse, only for reports
     from scipy.sparse.csgraph import connected_components  # lazy: scipy.sparse, only for reports
 
-    edges, counts = _edge_counts(mesh.faces)
+    edges, counts = edge_counts(mesh.faces)
     used = np.zeros(mesh.n_vertices, dtype=bool)
     used[mesh.faces.ravel()] = True
     n = mesh.n_vertices
