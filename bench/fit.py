@@ -55,12 +55,17 @@ with its corners fitted by ICP (``CAGE_CORNERS = False``) instead of read off th
 (``FEATURE_SLIDE = True``, :mod:`lineup.fit.features`; measured, off); ``--no-replay``,
 ``--no-rings`` and ``--no-axles`` turn off the replay of the family's construction, the
 planar rings and the wheelbase matched to the tyres (:mod:`lineup.fit.axles`).
+``--noisy 0.001,0.002,0.003`` fits the held-out Umetani cars with Gaussian noise along
+the normals (a scan's: sigma a fraction of the diagonal, added after the re-mesh);
+``--no-denoise`` fits them raw (:mod:`lineup.fit.noise`). Every row also has the
+Chamfer to the *true* mesh (``chamfer_truth``), which a noisy input does not show.
 
 Usage::
 
     python bench/fit.py --quick            # 1 Umetani + 1 built-in case
     python bench/fit.py --messy --methods ours [--outer visibility] [--umetani 0,3]
     python bench/fit.py --outside --methods ours [--umetani 0,3] [--styles gt]
+    python bench/fit.py --noisy 0.002,0.003 --methods ours [--no-denoise]
     python bench/fit.py [--large] [--no-cage] [--fitted-corners] [--no-lines]
         [--no-replay] [--no-rings] [--no-axles] [--json docs/fit-bench.json]
 """
@@ -111,6 +116,9 @@ CAD_PITCHED = "subdivide,subdivide,gaps,decimate:0.15,interior,pitch:6,shuffle,z
 #: third tapered to 80 % width, all at once (before the re-mesh, on the truth too);
 #: the Umetani cars' front is their -z end (hood, sloped windscreen), so -z is tapered
 OUTSIDE = "longer:0.15,lower:0.10,taper_minus_z:0.2"
+#: the same for the built-in cars, whose front is their +z end; ``--outside`` fits each
+#: built-in style car deformed by it, and by each of its three parts alone
+OUTSIDE_BUILTIN = "longer:0.15,lower:0.10,taper_plus_z:0.2"
 OUTER_METHODS = ("shrinkwrap", "visibility", "winding", "largest", "none")
 METHODS = ("ours", "amberg", "sumner", "closest")
 
@@ -144,6 +152,22 @@ def messy_cases(picks: list[int] | None) -> list[tuple[str, synthetic.Case, Mesh
                         ms[b], prior))
             out.append((f"cad pitched 6 deg {a}->{b}", synthetic.remesh(ms[a], CAD_PITCHED),
                         ms[b], prior))
+    return out
+
+
+def noisy_cases(picks: list[int] | None, levels: list[float]
+                ) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
+    """The held-out Umetani cars re-meshed as usual with Gaussian noise along the normals
+    (``--noisy``): ``sigma`` of each of ``levels``, a fraction of the diagonal."""
+    ms = umetani()
+    out = []
+    for a in picks if picks is not None else range(len(ms)):
+        b = (a + 1) % len(ms)
+        prior = [m for i, m in enumerate(ms) if i != a]
+        for s in levels:
+            recipe = f"subdivide,decimate:0.3,noise:{s},shuffle,zup_mm"
+            out.append((f"umetani {a}->{b} noise {100 * s:g} %",
+                        synthetic.remesh(ms[a], recipe), ms[b], prior))
     return out
 
 
@@ -200,6 +224,11 @@ def outside_cases(picks: list[int] | None, styles: list[str] | None, deform: str
                     fam["sedan"], list(fam.values()), ~wheel))
         out.append((f"builtin {name}->sedan no wheels", synthetic.remesh(bare, RECIPE),
                     fam["sedan"], list(fam.values()), ~wheel))
+        for deform in [OUTSIDE_BUILTIN, *OUTSIDE_BUILTIN.split(",")]:
+            what = "outside" if deform == OUTSIDE_BUILTIN else deform
+            out.append((f"builtin {name}->sedan {what}",
+                        synthetic.remesh(member, f"{deform},{RECIPE}"), fam["sedan"],
+                        list(fam.values()), None))
     return out
 
 
@@ -339,6 +368,8 @@ def evaluate(
                 "corr_mean": float(e.mean()),
                 "corr_p95": float(np.percentile(e, 95)),
                 "chamfer": surface_distances(X, template.faces, full, 20_000)["chamfer"],
+                # to the true mesh: a noisy input's surface is not the car's
+                "chamfer_truth": chamfer_meshes(X, truth, template.faces),
                 **outer,
                 **wheels,
                 "flipped": inverted(X),
@@ -347,8 +378,11 @@ def evaluate(
                     "report_degenerate": ours.report.degenerate_faces,
                     "extended": ours.report.extended_vertices,
                     "replayed": ours.report.prior.get("replayed"),
+                    "centre": ours.report.prior.get("centre"),
                     "ring_planes": ours.report.prior.get("ring_planes"),
-                    "axles_moved": (ours.report.landmarks.get("axles") or {}).get("moved")}
+                    "axles_moved": (ours.report.landmarks.get("axles") or {}).get("moved"),
+                    "input_noise": ours.report.input_noise,
+                    "input_denoised": ours.report.input_denoised}
                    if method == "ours" else {}),
                 "collapsed": int((a < 0.05 * a_true).sum()),
                 # the plainest count: faces whose normal is more than 90 degrees from the
@@ -504,7 +538,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="one Umetani and one built-in case")
     ap.add_argument("--large", action="store_true", help="also the ~100k-vertex case")
     ap.add_argument("--methods", default=",".join(METHODS))
-    ap.add_argument("--umetani", default=None, help="car indices, e.g. 0,2,4 (default all)")
+    ap.add_argument("--umetani", default=None,
+                    help="car indices, e.g. 0,2,4 (default all; none: no Umetani case)")
     ap.add_argument("--styles", default=None, help="built-in style cars (default all)")
     ap.add_argument("--json", type=Path, default=None, help="write all rows as JSON")
     ap.add_argument("--no-cage", action="store_true", help="ours without the cage prior")
@@ -532,6 +567,10 @@ def main() -> None:
                     help="issue 19's deformed held-out cars and cars without wheels")
     ap.add_argument("--deform", default=OUTSIDE,
                     help="--outside's deformation recipe (default: all three at once)")
+    ap.add_argument("--noisy", default=None,
+                    help="noise levels, e.g. 0.001,0.002 (fractions of the diagonal)")
+    ap.add_argument("--no-denoise", action="store_true",
+                    help="noisy inputs fitted raw (lineup.fit.noise)")
     ap.add_argument("--no-baseline", action="store_true",
                     help="--outside without the undeformed cars")
     ap.add_argument("--outer", default=pipeline.OUTER_METHOD, choices=OUTER_METHODS,
@@ -546,13 +585,18 @@ def main() -> None:
     pipeline.REPLAY = not args.no_replay
     pipeline.RING_PLANES = not args.no_rings
     pipeline.WHEELBASE = not args.no_axles
+    pipeline.DENOISE = not args.no_denoise
     methods = tuple(args.methods.split(","))
     print(HEADER)
     rows = []
-    picks = [int(x) for x in args.umetani.split(",")] if args.umetani else None
+    picks = ([] if args.umetani == "none" else [int(x) for x in args.umetani.split(",")]
+             ) if args.umetani else None
     styles = args.styles.split(",") if args.styles else None
     if args.outside:
         todo = outside_cases(picks, styles, args.deform, not args.no_baseline)
+    elif args.noisy:
+        todo = [(*c, None) for c in noisy_cases(picks, [float(x) for x in
+                                                        args.noisy.split(",")])]
     else:
         todo = [(*c, None) for c in (messy_cases(picks) if args.messy
                                      else cases(args.quick, picks, styles))]

@@ -193,11 +193,40 @@ def _axle(X: np.ndarray, loops: list[np.ndarray], front: bool, height: float, xc
     return arcs[0][1], arcs[0][2]
 
 
+#: Points sampled on the faces of the lowest band (per unit of the band's area, at
+#: most this many): a decimated tyre has a vertex here and there across its tread, and
+#: the lowest *vertex* of a slice is seldom on the tread's lowest line (the built-in gt,
+#: 15 % longer and re-meshed: 8-10 vertices per arc, 3-9 cm up and down, no arc read).
+LOW_SAMPLES = 20_000
+
+
+def _low_band_samples(V: np.ndarray, F: np.ndarray, top: float, seed: int = 0
+                      ) -> np.ndarray:
+    """Area-uniform points on the faces of ``(V, F)`` with a corner below height
+    ``top`` (:data:`LOW_SAMPLES` of them; fixed seed: the same car, the same points)."""
+    low = F[(V[F][:, :, UP] < top).any(axis=1)]
+    if not len(low):
+        return np.empty((0, 3))
+    T = V[low]
+    area = 0.5 * np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    if not area.sum() > 0:
+        return np.empty((0, 3))
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(low), LOW_SAMPLES, p=area / area.sum())
+    a, b = rng.random((2, LOW_SAMPLES))
+    flip = a + b > 1.0  # fold the unit square onto the triangle
+    a[flip], b[flip] = 1.0 - a[flip], 1.0 - b[flip]
+    t = T[pick]
+    return t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
+
+
 def axle_stations(V: np.ndarray, F: np.ndarray) -> AxleStations | None:
     """The axles of the car ``(V, F)`` in the template frame (+y up, +z forward), read
     off the lower arcs of its tyres (:func:`tangent_circle` on the lower envelope of
-    each side's lowest points, sliced at a third of the median edge); ``None`` where
-    either end shows no tyre (a car without wheels, not a car)."""
+    each side's lowest points, sliced at a third of the median edge: its vertices, and
+    where they show no arc, points sampled on its lowest faces as well,
+    :func:`_low_band_samples`); ``None`` where either end shows no tyre (a car without
+    wheels, not a car)."""
     used = np.unique(np.asarray(F, dtype=np.int64))
     if len(used) < 10:
         return None
@@ -215,6 +244,18 @@ def axle_stations(V: np.ndarray, F: np.ndarray) -> AxleStations | None:
         return None
     front = _axle(X, loops, True, height, xc, half, length, step)
     rear = _axle(X, loops, False, height, xc, half, length, step)
+    if front is None or rear is None:
+        # no arc in the vertices: points on the lowest faces as well. A tyre's lowest arc
+        # lies within ARC_HEIGHT of its own ground, which is within a few per cent of the
+        # height of the car's lowest point: the band below twice that holds every arc.
+        # (Only then: on a tyre whose vertices do show the arc the samples add the
+        # facets' chords, and the stations of the cars read fine move by 1-3 mm.)
+        band = _low_band_samples(np.asarray(V, dtype=np.float64),
+                                 np.asarray(F, dtype=np.int64),
+                                 float(X[:, UP].min()) + 2.0 * ARC_HEIGHT * height)
+        Xs = np.concatenate([X, band])
+        front = front or _axle(Xs, loops, True, height, xc, half, length, step)
+        rear = rear or _axle(Xs, loops, False, height, xc, half, length, step)
     if front is None or rear is None or not rear[0] < front[0]:
         return None
     return AxleStations(front[0], rear[0], (front[1], rear[1]))

@@ -86,7 +86,9 @@ def run_fit(style: Mesh, template: Mesh, prototypes: list[Mesh], params: dict[st
     if not quiet and result.report.input_noise > NOISE_WARN:
         print(f"{style.name}: noisy, {result.report.input_noise:.2%} of the diagonal along "
               f"the normals (a scan?): above {NOISE_WARN:.1%} the fit's correspondence is "
-              "less exact (docs/fit.md)", file=sys.stderr)
+              "less exact (docs/fit.md)"
+              + ("; fitted to a copy smoothed along the normals"
+                 if result.report.input_denoised else ""), file=sys.stderr)
     return result
 
 

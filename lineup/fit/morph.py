@@ -155,6 +155,7 @@ def fit_nearest_member(
     *,
     prior: float = 1e-3,
     landmarks: tuple[np.ndarray, np.ndarray, float] | None = None,
+    nearest_ratio: float = NEAREST_RATIO,
 ) -> tuple[MorphFit, int, list[float]]:
     """The model centred at the member that fits best when only scaled, then fitted.
 
@@ -166,10 +167,10 @@ def fit_nearest_member(
     But when no member is clearly nearest (re-meshed Umetani cars: best/second-best
     score ratios 0.84-0.98) the nearest one is a worse centre than the mean (0.84 % ->
     1.79 % on one car), so we centre at a member only when its score is below
-    ``NEAREST_RATIO`` times the second best (built-in style cars: 0.17-0.35), else at
-    the mean. Each member is scored by a short scale-only ICP (its mean forward
-    distance). Returns the fit, the centre (member index or -1 for the mean) and the
-    scores.
+    ``nearest_ratio`` (:data:`NEAREST_RATIO`) times the second best (built-in style
+    cars: 0.17-0.35), else at the mean; a ratio above 1 always centres at the nearest
+    member. Each member is scored by a short scale-only ICP (its mean forward distance).
+    Returns the fit, the centre (member index or -1 for the mean) and the scores.
     """
     if len(model.members) < 2:
         fit = fit_morph(model, surface, samples, sample_normals, prior=prior,
@@ -178,7 +179,7 @@ def fit_nearest_member(
     scores = [fit_morph(model.scale_only(i), surface, samples, sample_normals,
                         iterations=8).residual for i in range(len(model.members))]
     order = np.argsort(scores)
-    best = int(order[0]) if scores[order[0]] < NEAREST_RATIO * scores[order[1]] else -1
+    best = int(order[0]) if scores[order[0]] < nearest_ratio * scores[order[1]] else -1
     centred = model.centred_at(best) if best >= 0 else model
     fit = fit_morph(centred, surface, samples, sample_normals, prior=prior,
                     landmarks=landmarks)

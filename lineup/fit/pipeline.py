@@ -67,14 +67,13 @@ from .cage import (
     blend_crossings,
     corner_vertices,
     fit_cage,
-    support_points,
 )
 from .extend import extend, unsupported
 from .features import Target, slide
 from .frame import Axis, Similarity, Unit
 from .materials import input_materials
-from .morph import MorphableModel, fit_morph, fit_nearest_member
-from .noise import noise_level
+from .morph import NEAREST_RATIO, MorphableModel, fit_morph, fit_nearest_member
+from .noise import DENOISE_ABOVE, corner_points, denoise, noise_level
 from .nonrigid import refine
 from .outer import OuterMethod, OuterReport, body_labels, index_ranges, outer_skin
 from .project import project, untangle
@@ -129,6 +128,19 @@ RING_PLANES = True
 #: (:func:`.axles.matched_wheelbase`; built-in luxury 0.61 -> 0.32 %, docs/fit.md).
 #: ``bench/fit.py --no-axles`` turns it off.
 WHEELBASE = True
+
+#: A ring family's prior is centred at its nearest member whatever the ratio of the
+#: members' scores (:func:`.morph.fit_nearest_member`; a ratio above 1 always picks
+#: the nearest): its style cars are each built on one member, and the family's mean
+#: with the cage fitted the built-in cars outside the family worse (offroad, roof 10 %
+#: lower: 0.83 -> 0.30 %; rally 0.71 -> 0.30 %; docs/fit.md).
+NEAREST_ALWAYS = 2.0
+
+#: Above :data:`.noise.DENOISE_ABOVE` the fit works on the input smoothed along its
+#: normals and reads its corners off smoothed heights (:mod:`.noise`; Umetani cars at
+#: 0.2 % noise 0.20-0.70 -> 0.13-0.45 %, docs/fit.md). ``bench/fit.py --no-denoise`` turns it
+#: off.
+DENOISE = True
 
 #: Where the prior is centred at the family's mean, slide every vertex tangentially on the
 #: input until its feature (the scale-free signed bending of :mod:`.features`) matches
@@ -263,8 +275,14 @@ def fit_mesh(
     prior = pr.morph
     if pr.cage is not None:
         prior, cage_fit = cage_prior(pr, surf, P, N, user, fr.similarity.apply(src.V),
-                                     template.faces)
+                                     template.faces, src.noise if src.denoised else 0.0)
         pr = dataclasses.replace(pr, cage=cage_fit.cage, corners=cage_fit.corners)
+        if WHEELBASE:
+            # the cage's trilinear map stretches the car as a whole: a car longer between
+            # its axles than at its ends (the built-in rally 15 % longer, lower, narrower:
+            # rear axle 0.2 m off) keeps the family's stations (docs/fit.md)
+            prior, pr.landmarks["axles"] = matched_wheelbase(
+                prior, template.faces, axle_stations(surf.vertices, surf.faces))
     clock.lap("prior")
 
     # 3. refine
@@ -293,7 +311,8 @@ def fit_mesh(
         Y, moved = follow_lines(pr.cage, pr.corners, Y, surf, full, user, template.faces,
                                 prior)
         clock.lap("lines")
-    Y, replayed, ringed = family_rules(pr, Y, full, user, template.faces, prior, stage, clock)
+    Y, replayed, ringed = family_rules(pr, Y, full, user, template.faces, prior, stage, clock,
+                                       src.noise if src.denoised else 0.0)
 
     # 4b'. the feature slide (off); 4c. the vertices the input does not support
     Y, placed = slide_and_extend(pr, Y, template.faces, full, prior, user, stage, clock)
@@ -350,7 +369,8 @@ class FitInput:
     samples, the input stage's report (:func:`lineup.meshio.repair_mesh`) and the outer
     skin's (:func:`.outer.outer_skin`: what was set aside as interior); ``noise`` is the
     outer skin's along its normals (:func:`.noise.noise_level`, a fraction of the
-    diagonal)."""
+    diagonal); where it is above :data:`.noise.DENOISE_ABOVE`, ``V`` and the fitting copy
+    are smoothed along the normals (:func:`.noise.denoise`, ``denoised``)."""
 
     V: np.ndarray
     F: np.ndarray
@@ -359,6 +379,7 @@ class FitInput:
     repair: RepairReport
     outer: OuterReport | None = None
     noise: float = 0.0
+    denoised: bool = False
 
 
 def prepare_input(mesh: Mesh, p: FitParams) -> FitInput:
@@ -380,9 +401,16 @@ def prepare_input(mesh: Mesh, p: FitParams) -> FitInput:
     outer = skin.report.model_copy(update={"interior_ranges": ranges,
                                            "ranges_complete": complete})
     V, F = used_part(repaired.vertices, skin.faces[skin.outer])
+    # a scan's noise moves the corners the construction is replayed from, and every
+    # vertex lands on the noisy surface: smoothed along the normals, the six Umetani
+    # cars at 0.2 % noise 0.20-0.70 -> 0.13-0.45 % (docs/fit.md, *Noisy inputs*)
+    noise = noise_level(V, F)
+    smoothed = DENOISE and noise > DENOISE_ABOVE
+    if smoothed:
+        V = denoise(V, F)
     fit_src = decimated(V, F, p.max_fit_faces)
     P0, _ = fit_src.sample(p.samples)
-    return FitInput(V, F, fit_src, P0, repair, outer, noise_level(V, F))
+    return FitInput(V, F, fit_src, P0, repair, outer, noise, smoothed)
 
 
 @dataclass(frozen=True)
@@ -523,7 +551,13 @@ def fit_prior(
     wheelbase is matched to the input's axles (:func:`.axles.matched_wheelbase`;
     ``landmarks["axles"]``, ``None`` where either shows no tyres).
     """
-    mf, nearest, member_scores = fit_nearest_member(model, surf, P, N, landmarks=user)
+    # a ring family's style cars are each built on one member (the built-in family):
+    # centred at the nearest member even where none is clearly nearest -- a car outside
+    # the family (the offroad with its roof 10 % lower: no member within the ratio) was
+    # fitted from the family's mean through the cage, 0.83 % against 0.30 % (docs/fit.md)
+    ratio = NEAREST_ALWAYS if RingPlanes.from_members(model.members) else NEAREST_RATIO
+    mf, nearest, member_scores = fit_nearest_member(model, surf, P, N, landmarks=user,
+                                                    nearest_ratio=ratio)
     model = model.centred_at(nearest) if nearest >= 0 else model
     lm_info: dict[str, object] = {"user": 0 if user is None else len(user[0])}
     if auto_landmarks:
@@ -572,8 +606,10 @@ def cage_prior(
     user: Landmarks | None,
     V_template_frame: np.ndarray,
     faces: np.ndarray,
+    noise: float = 0.0,
 ) -> tuple[np.ndarray, CageFit]:
     """The prior refit by the cage model (:mod:`.cage`), untangled against the morph fit.
+    ``noise``: the input's (:func:`.noise.corner_points` reads its corners).
 
     Only user landmarks pull in the cage fit (the automatic ones made it worse:
     measured). A non-finite cage fit is dropped: the morphable fit stays the prior.
@@ -586,7 +622,7 @@ def cage_prior(
         # (from the full-resolution vertices: a support point is a vertex), where the
         # ICP's tangential blindness left the fitted corners 0.6-6 % off (docs/fit.md)
         Vs = V_template_frame
-        corners = Vs[support_points(Vs)]
+        corners = Vs[corner_points(Vs, noise)]
     cf = fit_cage(pr.cage, surf, P, N, pr.morph, landmarks=user, corners=corners).vertices
     # every triangle the guard of :mod:`.project` later measures against must be a
     # sound one: where the cage fit turns or collapses some of the morphable fit's
@@ -637,6 +673,7 @@ def family_rules(
     prior: np.ndarray,
     stage: Callable[[float, str], None],
     clock: _Clock,
+    noise: float = 0.0,
 ) -> tuple[np.ndarray, float | None, float | None]:
     """The stages that apply a rule read off the family's members: the ``replay`` of
     its construction (:func:`replay_construction`), then its ``rings`` kept planar
@@ -645,7 +682,7 @@ def family_rules(
     replayed = ringed = None
     if REPLAY:
         stage(0.86, "replay")
-        Y, replayed = replay_construction(pr, Y, full, user, faces, prior)
+        Y, replayed = replay_construction(pr, Y, full, user, faces, prior, noise)
         clock.lap("replay")
     if RING_PLANES:
         stage(0.865, "rings")
@@ -661,12 +698,14 @@ def replay_construction(
     user: Landmarks | None,
     faces: np.ndarray,
     prior: np.ndarray,
+    noise: float = 0.0,
 ) -> tuple[np.ndarray, float | None]:
     """The family's construction replayed on the input (:func:`.replay.replay`) where
     its members are one (:meth:`.replay.SubdivisionModel.from_members`) whose cube
     corners are each member's support points along the cube diagonals
     (:func:`.cage.anchored`): the input's are read off its full-resolution vertices,
-    as the cage's are. Returns the vertices and the share placed by the replay
+    as the cage's are (smoothed where the input is noisy, ``noise``:
+    :func:`.noise.corner_points`). Returns the vertices and the share placed by the replay
     (``None``: the family is not such a subdivision, ``Y`` unchanged). Whatever the
     prior's centre: an input car that is a member of the set is replayed too.
 
@@ -684,7 +723,7 @@ def replay_construction(
         return Y, None
     used = full.vertices[np.unique(full.faces)]
     corners = np.empty((len(Y), 3))
-    corners[ids] = used[support_points(used)]  # diagonal order -> vertex order
+    corners[ids] = used[corner_points(used, noise)]  # diagonal order -> vertex order
     Z, placed = replay(model, corners[model.corners], full, Y,
                        None if user is None else user[0])
     # the prior folds where the cube's edges run over the car's creases: the held-out
@@ -794,6 +833,7 @@ def fit_report(
             input_faces=mesh.n_faces,
             fit_faces=int(len(src.fit.faces)),
             input_noise=src.noise,
+            input_denoised=src.denoised,
             template_vertices=template.n_vertices,
             seconds=seconds,
             repair=src.repair.model_dump(),

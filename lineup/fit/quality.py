@@ -86,6 +86,10 @@ class FitReport:
     #: (:func:`lineup.fit.noise.noise_level`); above :data:`lineup.fit.noise.NOISE_WARN`
     #: the correspondence degrades (a scan: docs/fit.md)
     input_noise: float = 0.0
+    #: whether the fit worked on a copy of the input smoothed along its normals
+    #: (:func:`lineup.fit.noise.denoise`: above ``DENOISE_ABOVE``); its distances are then
+    #: to that copy
+    input_denoised: bool = False
     passed: bool = True
     reasons: list[str] = field(default_factory=list)
 

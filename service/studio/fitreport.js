@@ -47,11 +47,13 @@ export function reportRows(r, params = null) {
     ['seconds', 'Time', secs.total !== undefined ? `${Number(secs.total).toFixed(1)} s` : '–'],
   ];
   // the input's noise along its normals (lineup.fit.noise): above NOISE_WARN (0.1 % of
-  // the diagonal) the correspondence degrades, and the panel says so
+  // the diagonal) the fit smooths its copy of the input and is less exact, and the
+  // panel says so
   if (r.input_noise !== undefined && r.input_noise !== null) {
     const noisy = Number(r.input_noise) > NOISE_WARN;
+    const smoothed = r.input_denoised ? ', smoothed along the normals before the fit' : '';
     rows.push(['input_noise', 'Noise along the normals',
-      `${percent(r.input_noise)}${noisy ? ' (noisy, a scan? the fit is less exact above 0.100 %)' : ''}`]);
+      `${percent(r.input_noise)}${noisy ? ` (noisy, a scan? the fit is less exact above 0.100 %${smoothed})` : ''}`]);
   }
   // the input stage (lineup.meshio.repair) and the outer skin (lineup.fit.outer): what
   // was mended and what was set aside as interior before fitting

@@ -94,6 +94,7 @@ def _report() -> dict:
                              {"body": "engine", "faces": 960, "interior_faces": 960}]},
         extended_vertices=363,
         input_noise=0.00213,
+        input_denoised=True,
         prior={"centre": "mean", "replayed": 0.99967, "ring_planes": 0.76669},
         landmarks={"axis_aligned": False, "pitch_degrees": -1.2345,
                    "axles": {"input": {"front": 1.4919, "rear": -1.4584, "radius": [0.32, 0.318]},
@@ -310,7 +311,7 @@ def test_report_rows(out: dict) -> None:
     assert out["noiseWarn"] == NOISE_WARN  # the page's copy of the threshold
     assert rows["input_noise"] == (
         f"{100 * r['input_noise']:.3f} % (noisy, a scan? the fit is less exact above "
-        f"{100 * NOISE_WARN:.3f} %)"
+        f"{100 * NOISE_WARN:.3f} %, smoothed along the normals before the fit)"
     )
     assert out["cleanNoiseRow"][2] == "0.020 %"  # below the threshold: the number only
     ax = r["landmarks"]["axles"]

@@ -97,3 +97,31 @@ def test_an_axle_far_from_the_priors_is_not_taken() -> None:
     Y, info = matched_wheelbase(compact.vertices, compact.faces, far)
     assert info is None and Y is compact.vertices
     assert matched_wheelbase(compact.vertices, compact.faces, None) == (compact.vertices, None)
+
+
+@pytest.mark.parametrize("name", ["gt", "luxury"])
+def test_a_stretched_remeshed_car_is_read_through_its_lowest_faces(
+    name: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from lineup.fit import axles, synthetic
+
+    car = cars.car(name)
+    # 15 % longer with the stretch mid-car (10 % across each tyre: an ellipse), then
+    # re-meshed: the decimation leaves a vertex here and there on each tread
+    case = synthetic.remesh(car, "longer:0.15,subdivide,decimate:0.3")
+    lo, hi = float(car.vertices[:, FORWARD].min()), float(car.vertices[:, FORWARD].max())
+
+    def warped(z: float) -> float:  # synthetic.longer's map of the length coordinate
+        t = (z - lo) / (hi - lo)
+        return lo + (hi - lo) * (t + 0.3 * (t / 2 - np.sin(2 * np.pi * t) / (4 * np.pi)))
+
+    front, rear = spec_axles(name)
+    got = axle_stations(case.vertices, case.faces)
+    assert got is not None
+    # the stretch varies across each tyre (dz'/dz about 1.17 -> 1.04 over the gt's front
+    # one), so its lower arc is lopsided and the circle fitted to it is centred a few mm
+    # from the image of the axle (3.1 mm measured on the gt's front: 0.07 % of the
+    # diagonal)
+    assert abs(got.front - warped(front)) < 5e-3 and abs(got.rear - warped(rear)) < 5e-3
+    monkeypatch.setattr(axles, "LOW_SAMPLES", 0)  # the vertices alone show no arc
+    assert axle_stations(case.vertices, case.faces) is None

@@ -217,6 +217,42 @@ def test_quads_retriangulated_components_holes_and_noise(umetani_paths) -> None:
 
 
 @pytest.mark.slow
+def test_a_builtin_car_outside_the_family_is_fitted_from_its_nearest_member() -> None:
+    fam = cars.prototype_family()
+    # the offroad with its roof 10 % lower: no prototype is clearly nearest (the two best
+    # scores' ratio over 0.55), where the family's mean and the cage fitted it to 0.85 %
+    case = synthetic.remesh(cars.car("offroad"), "lower:0.10,subdivide,decimate:0.3,"
+                            "shuffle,zup_mm")
+    r = fit_mesh(case.mesh, fam["sedan"], list(fam.values()))
+    assert r.report.prior["centre"] != "mean"  # a ring family: its nearest member
+    assert correspondence(r, case).mean() < 0.005  # issue 19's target
+    assert r.report.passed and r.report.flipped_faces == 0
+
+
+@pytest.mark.slow
+def test_a_noisy_scan_is_smoothed_before_the_fit(umetani_paths, monkeypatch) -> None:  # noqa: ANN001
+    from lineup.fit import pipeline
+    from lineup.fit.noise import DENOISE_ABOVE
+
+    ms = [load_mesh(p) for p in umetani_paths]
+    if len(ms) < 5:
+        pytest.skip("needs the held-out car 3 and its template 4")
+    case = synthetic.remesh(ms[3], "subdivide,decimate:0.3,noise:0.002,shuffle,zup_mm")
+    prior = [m for i, m in enumerate(ms) if i != 3]
+    r = fit_mesh(case.mesh, ms[4], prior)
+    # the noise put on it is read back (the car's own sampling, 3.5e-4, in quadrature)
+    assert r.report.input_noise == pytest.approx(0.002, rel=0.1)
+    assert r.report.input_noise > DENOISE_ABOVE and r.report.input_denoised
+    smoothed = correspondence(r, case).mean()  # a fraction of the diagonal
+    assert smoothed < 0.005  # issue 19's target, which the raw input misses
+    assert r.report.passed and r.report.flipped_faces == 0
+    monkeypatch.setattr(pipeline, "DENOISE", False)
+    raw = fit_mesh(case.mesh, ms[4], prior, {"check_quality": False})
+    assert not raw.report.input_denoised
+    assert correspondence(raw, case).mean() > max(0.005, 2 * smoothed)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("what", ["sphere", "bunny"])
 def test_not_a_car_is_refused_with_the_report(what: str) -> None:
     import trimesh
