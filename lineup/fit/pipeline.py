@@ -274,15 +274,8 @@ def fit_mesh(
     pr = fit_prior(model, surf, P, N, user, p.auto_landmarks)
     prior = pr.morph
     if pr.cage is not None:
-        prior, cage_fit = cage_prior(pr, surf, P, N, user, fr.similarity.apply(src.V),
-                                     template.faces, src.noise if src.denoised else 0.0)
-        pr = dataclasses.replace(pr, cage=cage_fit.cage, corners=cage_fit.corners)
-        if WHEELBASE:
-            # the cage's trilinear map stretches the car as a whole: a car longer between
-            # its axles than at its ends (the built-in rally 15 % longer, lower, narrower:
-            # rear axle 0.2 m off) keeps the family's stations (docs/fit.md)
-            prior, pr.landmarks["axles"] = matched_wheelbase(
-                prior, template.faces, axle_stations(surf.vertices, surf.faces))
+        prior, pr = refit_by_cage(pr, surf, P, N, user, fr.similarity.apply(src.V),
+                                  template.faces, src.noise if src.denoised else 0.0)
     clock.lap("prior")
 
     # 3. refine
@@ -630,6 +623,32 @@ def cage_prior(
     if np.isfinite(cf).all():
         return untangle(cf, pr.morph, faces), CageFit(pr.cage, corners)
     return pr.morph, CageFit(None, corners)
+
+
+def refit_by_cage(
+    pr: PriorFit,
+    surf: Surface,
+    P: np.ndarray,
+    N: np.ndarray,
+    user: Landmarks | None,
+    V_template_frame: np.ndarray,
+    faces: np.ndarray,
+    noise: float,
+) -> tuple[np.ndarray, PriorFit]:
+    """The prior refit by the cage (:func:`cage_prior`), then its wheelbase matched to
+    the input's axles as a member-centred prior's is (:func:`.axles.matched_wheelbase`;
+    a family without tyres, the Umetani cars, is unchanged). Returns the prior and
+    ``pr`` with the cage, its corners and ``landmarks["axles"]``."""
+    prior, cage_fit = cage_prior(pr, surf, P, N, user, V_template_frame, faces, noise)
+    pr = dataclasses.replace(pr, cage=cage_fit.cage, corners=cage_fit.corners)
+    if WHEELBASE:
+        # the cage's trilinear map stretches the car as a whole: a car longer between its
+        # axles than at its ends (the built-in rally 15 % longer, lower, narrower, fitted
+        # through the cage: rear axle 0.2 m off, 1.97 -> 0.66 %) keeps the family's
+        # stations (docs/fit.md, *The built-in family outside itself*)
+        prior, pr.landmarks["axles"] = matched_wheelbase(
+            prior, faces, axle_stations(surf.vertices, surf.faces))
+    return prior, pr
 
 
 def follow_lines(
