@@ -230,6 +230,34 @@ def test_a_builtin_car_outside_the_family_is_fitted_from_its_nearest_member() ->
 
 
 @pytest.mark.slow
+def test_a_prior_refit_by_the_cage_gets_the_inputs_wheelbase_too() -> None:
+    fam = cars.prototype_family()
+    # the same prototypes with their length coordinates jittered by 1e-9 m: no longer a
+    # ring family (rings are exact), so the rally with its roof 10 % lower, which no
+    # prototype is clearly nearest, is fitted from the family's mean through the cage
+    rng = np.random.default_rng(0)
+    members = [m.with_vertices(m.vertices + np.c_[np.zeros((m.n_vertices, 2)),
+                                                   rng.normal(0, 1e-9, m.n_vertices)])
+               for m in fam.values()]
+    case = synthetic.remesh(cars.car("rally"), "lower:0.10,subdivide,decimate:0.3")
+    r = fit_mesh(case.mesh, members[1], members, {"check_quality": False})
+    assert r.report.prior["centre"] == "mean"
+    axles = r.report.landmarks["axles"]
+    assert axles is not None  # the cage's prior was warped onto the input's axles
+    # ... which land where the input's tyres are, the prior measured again: to within a
+    # centimetre (0.2 % of the diagonal; the warp moves the stations exactly, but the
+    # mean's tyres refit by the trilinear map are no circles -- the front one reads a
+    # radius of 0.40 m against 0.32 m at the rear -- and are read 7 mm off), from the
+    # moves the report gives
+    from lineup.fit.axles import axle_stations
+
+    got = axle_stations(r.prior, members[1].faces)
+    left = [abs(getattr(got, end) - axles["input"][end]) for end in ("front", "rear")]
+    assert max(left) < 0.01
+    assert abs(axles["moved"][1]) > 0.1  # the rear axle was 12 cm off the input's
+
+
+@pytest.mark.slow
 def test_a_noisy_scan_is_smoothed_before_the_fit(umetani_paths, monkeypatch) -> None:  # noqa: ANN001
     from lineup.fit import pipeline
     from lineup.fit.noise import DENOISE_ABOVE
