@@ -193,10 +193,11 @@ def _axle(X: np.ndarray, loops: list[np.ndarray], front: bool, height: float, xc
     return arcs[0][1], arcs[0][2]
 
 
-#: Points sampled on the faces of the lowest band (per unit of the band's area, at
-#: most this many): a decimated tyre has a vertex here and there across its tread, and
-#: the lowest *vertex* of a slice is seldom on the tread's lowest line (the built-in gt,
-#: 15 % longer and re-meshed: 8-10 vertices per arc, 3-9 cm up and down, no arc read).
+#: Points sampled on the faces of the lowest band, where the vertices show no tyre's
+#: arc (area-uniform, this many in all): a decimated tyre has a vertex here and there
+#: across its tread, and the lowest *vertex* of a slice is seldom on the tread's lowest
+#: line (the built-in gt, 15 % longer and re-meshed: 8-10 vertices per arc, 3-9 cm up
+#: and down, no arc read).
 LOW_SAMPLES = 20_000
 
 
@@ -249,7 +250,8 @@ def axle_stations(V: np.ndarray, F: np.ndarray) -> AxleStations | None:
         # lies within ARC_HEIGHT of its own ground, which is within a few per cent of the
         # height of the car's lowest point: the band below twice that holds every arc.
         # (Only then: on a tyre whose vertices do show the arc the samples add the
-        # facets' chords, and the stations of the cars read fine move by 1-3 mm.)
+        # facets' chords: the prototypes' stations 0.2-2 mm off their specs, radii 2-3 %
+        # small, against exact from the vertices.)
         band = _low_band_samples(np.asarray(V, dtype=np.float64),
                                  np.asarray(F, dtype=np.int64),
                                  float(X[:, UP].min()) + 2.0 * ARC_HEIGHT * height)

@@ -274,8 +274,8 @@ def fit_mesh(
     pr = fit_prior(model, surf, P, N, user, p.auto_landmarks)
     prior = pr.morph
     if pr.cage is not None:
-        prior, pr = refit_by_cage(pr, surf, P, N, user, fr.similarity.apply(src.V),
-                                  template.faces, src.noise if src.denoised else 0.0)
+        prior, pr = cage_prior(pr, surf, P, N, user, fr.similarity.apply(src.V),
+                               template.faces, src.noise if src.denoised else 0.0)
     clock.lap("prior")
 
     # 3. refine
@@ -583,14 +583,6 @@ def fit_prior(
     return PriorFit(X, model, nearest, member_scores, lm_info, cage)
 
 
-@dataclass(frozen=True)
-class CageFit:
-    """The cage that refit the prior (``None``: it failed) and its pinned corners."""
-
-    cage: CageModel | None
-    corners: np.ndarray | None
-
-
 def cage_prior(
     pr: PriorFit,
     surf: Surface,
@@ -600,9 +592,13 @@ def cage_prior(
     V_template_frame: np.ndarray,
     faces: np.ndarray,
     noise: float = 0.0,
-) -> tuple[np.ndarray, CageFit]:
-    """The prior refit by the cage model (:mod:`.cage`), untangled against the morph fit.
-    ``noise``: the input's (:func:`.noise.corner_points` reads its corners).
+) -> tuple[np.ndarray, PriorFit]:
+    """The prior refit by the cage model (:mod:`.cage`), untangled against the morph fit,
+    then its wheelbase matched to the input's axles as a member-centred prior's is
+    (:func:`.axles.matched_wheelbase`; a family without tyres, the Umetani cars, is
+    unchanged). ``noise``: the input's (:func:`.noise.corner_points` reads its corners).
+    Returns the prior and ``pr`` with the cage (``None``: it failed), its pinned corners
+    and ``landmarks["axles"]``.
 
     Only user landmarks pull in the cage fit (the automatic ones made it worse:
     measured). A non-finite cage fit is dropped: the morphable fit stays the prior.
@@ -620,27 +616,9 @@ def cage_prior(
     # every triangle the guard of :mod:`.project` later measures against must be a
     # sound one: where the cage fit turns or collapses some of the morphable fit's
     # triangles, those are blended back towards it (``untangle``)
-    if np.isfinite(cf).all():
-        return untangle(cf, pr.morph, faces), CageFit(pr.cage, corners)
-    return pr.morph, CageFit(None, corners)
-
-
-def refit_by_cage(
-    pr: PriorFit,
-    surf: Surface,
-    P: np.ndarray,
-    N: np.ndarray,
-    user: Landmarks | None,
-    V_template_frame: np.ndarray,
-    faces: np.ndarray,
-    noise: float,
-) -> tuple[np.ndarray, PriorFit]:
-    """The prior refit by the cage (:func:`cage_prior`), then its wheelbase matched to
-    the input's axles as a member-centred prior's is (:func:`.axles.matched_wheelbase`;
-    a family without tyres, the Umetani cars, is unchanged). Returns the prior and
-    ``pr`` with the cage, its corners and ``landmarks["axles"]``."""
-    prior, cage_fit = cage_prior(pr, surf, P, N, user, V_template_frame, faces, noise)
-    pr = dataclasses.replace(pr, cage=cage_fit.cage, corners=cage_fit.corners)
+    finite = bool(np.isfinite(cf).all())
+    prior = untangle(cf, pr.morph, faces) if finite else pr.morph
+    pr = dataclasses.replace(pr, cage=pr.cage if finite else None, corners=corners)
     if WHEELBASE:
         # the cage's trilinear map stretches the car as a whole: a car longer between its
         # axles than at its ends (the built-in rally 15 % longer, lower, narrower, fitted
