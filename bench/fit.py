@@ -53,8 +53,9 @@ with its corners fitted by ICP (``CAGE_CORNERS = False``) instead of read off th
 ``--no-lines`` the read-off cage without the final move along the vertex lines
 (``CAGE_LINES = False``); ``--feature-slide`` the feature slide after the line step
 (``FEATURE_SLIDE = True``, :mod:`lineup.fit.features`; measured, off); ``--no-replay``,
-``--no-rings`` and ``--no-axles`` turn off the replay of the family's construction, the
-planar rings and the wheelbase matched to the tyres (:mod:`lineup.fit.axles`).
+``--no-rings``, ``--no-tyres`` and ``--no-axles`` turn off the replay of the family's
+construction, the planar rings, the rings stood on the tyres (:mod:`lineup.fit.tyres`)
+and the wheelbase matched to the tyres (:mod:`lineup.fit.axles`).
 ``--noisy 0.001,0.002,0.003`` fits the held-out Umetani cars with Gaussian noise along
 the normals (a scan's: sigma a fraction of the diagonal, added after the re-mesh);
 ``--no-denoise`` fits them raw (:mod:`lineup.fit.noise`). Every row also has the
@@ -67,7 +68,7 @@ Usage::
     python bench/fit.py --outside --methods ours [--umetani 0,3] [--styles gt]
     python bench/fit.py --noisy 0.002,0.003 --methods ours [--no-denoise]
     python bench/fit.py [--large] [--no-cage] [--fitted-corners] [--no-lines]
-        [--no-replay] [--no-rings] [--no-axles] [--json docs/fit-bench.json]
+        [--no-replay] [--no-rings] [--no-tyres] [--no-axles] [--json docs/fit-bench.json]
 """
 
 from __future__ import annotations
@@ -380,6 +381,7 @@ def evaluate(
                     "replayed": ours.report.prior.get("replayed"),
                     "centre": ours.report.prior.get("centre"),
                     "ring_planes": ours.report.prior.get("ring_planes"),
+                    "tyre_rings": ours.report.prior.get("tyre_rings"),
                     "axles_moved": (ours.report.landmarks.get("axles") or {}).get("moved"),
                     "input_noise": ours.report.input_noise,
                     "input_denoised": ours.report.input_denoised}
@@ -559,6 +561,8 @@ def main() -> None:
                     help="no replay of the family's construction (lineup.fit.replay)")
     ap.add_argument("--no-rings", action="store_true",
                     help="no planar rings on a ring family (lineup.fit.rings)")
+    ap.add_argument("--no-tyres", action="store_true",
+                    help="no rings stood on the tyres on a ring family (lineup.fit.tyres)")
     ap.add_argument("--no-axles", action="store_true",
                     help="no wheelbase matched to the tyres (lineup.fit.axles)")
     ap.add_argument("--messy", action="store_true",
@@ -584,6 +588,7 @@ def main() -> None:
     pipeline.FEATURE_SLIDE = args.feature_slide
     pipeline.REPLAY = not args.no_replay
     pipeline.RING_PLANES = not args.no_rings
+    pipeline.TYRE_RINGS = not args.no_tyres
     pipeline.WHEELBASE = not args.no_axles
     pipeline.DENOISE = not args.no_denoise
     methods = tuple(args.methods.split(","))
@@ -611,6 +616,7 @@ def main() -> None:
         "feature_slide": pipeline.FEATURE_SLIDE,
         "replay": pipeline.REPLAY,
         "ring_planes": pipeline.RING_PLANES,
+        "tyre_rings": pipeline.TYRE_RINGS,
         "wheelbase": pipeline.WHEELBASE,
         "outer_method": pipeline.OUTER_METHOD,
     }

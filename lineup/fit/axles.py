@@ -83,15 +83,19 @@ def tangent_circle(z: np.ndarray, u: np.ndarray) -> tuple[float, float, float]:
 
 @dataclass(frozen=True)
 class AxleStations:
-    """The front and rear axle stations (length coordinate, template frame) and the
-    tyre radius measured at each."""
+    """The front and rear axle stations (length coordinate, template frame), the tyre
+    radius measured at each, and the height of the ground its tyres stand on (their
+    lower arcs' lowest point; ``None`` where the axle was read off a wheel arch's
+    opening: a car without that end's wheels)."""
 
     front: float
     rear: float
     radius: tuple[float, float]
+    ground: tuple[float | None, float | None] = (None, None)
 
-    def to_dict(self) -> dict[str, float | list[float]]:
-        return {"front": self.front, "rear": self.rear, "radius": list(self.radius)}
+    def to_dict(self) -> dict[str, float | list[float] | list[float | None]]:
+        return {"front": self.front, "rear": self.rear, "radius": list(self.radius),
+                "ground": list(self.ground)}
 
 
 def _lower_envelope(P: np.ndarray, step: float) -> np.ndarray:
@@ -131,22 +135,23 @@ def boundary_loops(V: np.ndarray, F: np.ndarray) -> list[np.ndarray]:
     return np.split(P[order], np.cumsum(np.bincount(label))[:-1])
 
 
-def _opening(loop: np.ndarray, length: float) -> tuple[float, float, float] | None:
-    """``(rms, station, radius)`` of a wheel arch's opening from the vertices of one
+def _opening(loop: np.ndarray, length: float) -> tuple[float, float, float, float] | None:
+    """``(rms, station, radius, nan)`` of a wheel arch's opening from the vertices of one
     boundary ``loop`` (a car without its wheels: the tyre's disc is a hole, centred on
-    the axle), or ``None`` where it is not a circle of a tyre's size in the side view."""
+    the axle; no tyre, so no ground under it), or ``None`` where it is not a circle of a
+    tyre's size in the side view."""
     if len(loop) < OPENING_MIN:
         return None
     zc, _, r, rms = circle(loop[:, FORWARD], loop[:, UP])
     if RADIUS_RANGE[0] * length <= r <= RADIUS_RANGE[1] * length and rms <= OPENING_RMS * r:
-        return rms, zc, r
+        return rms, zc, r, float("nan")
     return None
 
 
 def _tyre_arc(P: np.ndarray, height: float, length: float, step: float
-              ) -> tuple[float, float, float] | None:
-    """``(rms, station, radius)`` of the tyre whose side is the points ``P`` (one end,
-    one side, outside the floor), from the lower envelope of its lowest points, or
+              ) -> tuple[float, float, float, float] | None:
+    """``(rms, station, radius, ground)`` of the tyre whose side is the points ``P`` (one
+    end, one side, outside the floor), from the lower envelope of its lowest points, or
     ``None`` where they are not a tyre's lower arc."""
     if not len(P):
         return None
@@ -162,14 +167,14 @@ def _tyre_arc(P: np.ndarray, height: float, length: float, step: float
     lo, hi = z.min(), z.max()
     inside = lo + 0.25 * (hi - lo) <= za <= hi - 0.25 * (hi - lo)  # an arc, not an end
     ok = RADIUS_RANGE[0] * length <= r <= RADIUS_RANGE[1] * length and rms <= ARC_RMS * r
-    return (rms, za, r) if ok and inside else None
+    return (rms, za, r, y0) if ok and inside else None
 
 
 def _axle(X: np.ndarray, loops: list[np.ndarray], front: bool, height: float, xc: float,
-          half: float, length: float, step: float) -> tuple[float, float] | None:
-    """One axle's station and radius from the two tyres of one end (their lower arcs;
-    where a side shows none, its arch's opening among the boundary ``loops``), or
-    ``None``."""
+          half: float, length: float, step: float) -> tuple[float, float, float] | None:
+    """One axle's station, radius and ground (``nan`` unless every side taken is a
+    tyre) from the two tyres of one end (their lower arcs; where a side shows none, its
+    arch's opening among the boundary ``loops``), or ``None``."""
     mid = 0.5 * (X[:, FORWARD].min() + X[:, FORWARD].max())
     end = X[(X[:, FORWARD] > mid) == front]
     lateral = end[:, LATERAL] - xc
@@ -189,8 +194,9 @@ def _axle(X: np.ndarray, loops: list[np.ndarray], front: bool, height: float, xc
         return None
     arcs.sort()
     if len(arcs) == 2 and abs(arcs[0][1] - arcs[1][1]) <= SIDES_AGREE * length:
-        return 0.5 * (arcs[0][1] + arcs[1][1]), 0.5 * (arcs[0][2] + arcs[1][2])
-    return arcs[0][1], arcs[0][2]
+        (_, z0, r0, g0), (_, z1, r1, g1) = arcs
+        return 0.5 * (z0 + z1), 0.5 * (r0 + r1), 0.5 * (g0 + g1)  # nan with an opening
+    return arcs[0][1], arcs[0][2], arcs[0][3]
 
 
 #: Points sampled on the faces of the lowest band, where the vertices show no tyre's
@@ -260,7 +266,12 @@ def axle_stations(V: np.ndarray, F: np.ndarray) -> AxleStations | None:
         rear = rear or _axle(Xs, loops, False, height, xc, half, length, step)
     if front is None or rear is None or not rear[0] < front[0]:
         return None
-    return AxleStations(front[0], rear[0], (front[1], rear[1]))
+    return AxleStations(front[0], rear[0], (front[1], rear[1]),
+                        (_known(front[2]), _known(rear[2])))
+
+
+def _known(x: float) -> float | None:
+    return None if np.isnan(x) else float(x)
 
 
 def matched_wheelbase(

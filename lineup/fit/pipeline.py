@@ -28,6 +28,9 @@ Stages (each its own module; ``progress(fraction, stage)`` moves through them):
    ``rings``     where every member's rings lie in one cross-section each (the
                  built-in family: :mod:`.rings`), each fitted ring brought to the
                  median of its length coordinate, its vertices onto the input;
+   ``tyres``     where every member's rings over a tyre stand on its lower arc (the
+                 built-in family: :mod:`.tyres`), each such ring of the fit stood on
+                 the input's tyre read off its lower arc;
    ``features``  (off, ``FEATURE_SLIDE``) every vertex slid tangentially on the input
                  until its feature matches the prior members' (:mod:`.features`),
                  untangled and projected again; measured not to help;
@@ -81,6 +84,7 @@ from .quality import FitReport, face_checks, judge, raise_if_bad, surface_distan
 from .replay import SubdivisionModel, replay
 from .rings import RingPlanes, planar_rings
 from .surface import FIT_MAX_FACES, Surface, decimated, used_part
+from .tyres import ground_tyre_rings, holds_on_members
 
 #: Weights of landmark pulls relative to the mean per-vertex data weight.
 AUTO_LANDMARK_WEIGHT = 5.0
@@ -123,6 +127,13 @@ REPLAY = True
 #: it off.
 RING_PLANES = True
 
+#: Where every member's rings over a tyre stand on its lower arc (checked on the
+#: members: :func:`.tyres.holds_on_members`; the built-in family), stand the fit's on
+#: the input's tyres (:func:`.tyres.ground_tyre_rings`; built-in offroad with a lower
+#: roof, style fidelity 0.587 -> 0.500, docs/fit.md). ``bench/fit.py --no-tyres`` turns
+#: it off.
+TYRE_RINGS = True
+
 #: Where the prior is centred at a member (no cage), warp it along its length so that
 #: its axles land on the input's, read off the tyres' lower arcs
 #: (:func:`.axles.matched_wheelbase`; built-in luxury 0.61 -> 0.32 %, docs/fit.md).
@@ -164,7 +175,7 @@ OUTER_METHOD: OuterMethod = "visibility"
 GROUND_PITCH_DEGREES = 2.0
 
 #: Changes whenever the same input gives another fit (part of the cache key).
-ALGORITHM = 10
+ALGORITHM = 11
 
 
 class FitParams(BaseModel):
@@ -304,8 +315,8 @@ def fit_mesh(
         Y, moved = follow_lines(pr.cage, pr.corners, Y, surf, full, user, template.faces,
                                 prior)
         clock.lap("lines")
-    Y, replayed, ringed = family_rules(pr, Y, full, user, template.faces, prior, stage, clock,
-                                       src.noise if src.denoised else 0.0)
+    Y, shares = family_rules(pr, Y, full, user, template.faces, prior, stage, clock,
+                             src.noise if src.denoised else 0.0)
 
     # 4b'. the feature slide (off); 4c. the vertices the input does not support
     Y, placed = slide_and_extend(pr, Y, template.faces, full, prior, user, stage, clock)
@@ -313,7 +324,7 @@ def fit_mesh(
     # 5. report
     stage(0.9, "report")
     report = fit_report(mesh, template, src, fr, pr, Y, prior, surf, full, clock,
-                        cage_lines=moved, replayed=replayed, ring_planes=ringed)
+                        cage_lines=moved, **shares)
     report.extended_vertices = int(placed.sum())
     stage(1.0, "done")
     if p.check_quality:
@@ -671,32 +682,61 @@ def family_rules(
     stage: Callable[[float, str], None],
     clock: _Clock,
     noise: float = 0.0,
-) -> tuple[np.ndarray, float | None, float | None]:
+) -> tuple[np.ndarray, dict[str, float | None]]:
     """The stages that apply a rule read off the family's members: the ``replay`` of
-    its construction (:func:`replay_construction`), then its ``rings`` kept planar
-    (:func:`keep_rings_planar`); each is a no-op (``None``) on a family without its
-    rule. Returns the vertices and the two shares (``prior.replayed``, ``prior.ring_planes``)."""
-    replayed = ringed = None
+    its construction (:func:`replay_construction`), its ``rings`` kept planar
+    (:func:`keep_rings_planar`), then its rings over the ``tyres`` stood on them
+    (:func:`stand_on_tyres`); each is a no-op (``None``) on a family without its rule.
+    Returns the vertices and the shares moved (``prior.replayed``,
+    ``prior.ring_planes``, ``prior.tyre_rings``)."""
+    shares: dict[str, float | None] = {"replayed": None, "ring_planes": None,
+                                       "tyre_rings": None}
+    rule = FamilyRule(pr, full, user, faces, prior)
     if REPLAY:
         stage(0.86, "replay")
-        Y, replayed = replay_construction(pr, Y, full, user, faces, prior, noise)
+        Y, shares["replayed"] = replay_construction(rule, Y, noise)
         clock.lap("replay")
     if RING_PLANES:
         stage(0.865, "rings")
-        Y, ringed = keep_rings_planar(pr, Y, full, user, faces, prior)
+        Y, shares["ring_planes"] = keep_rings_planar(rule, Y)
         clock.lap("rings")
-    return Y, replayed, ringed
+    if TYRE_RINGS:
+        stage(0.867, "tyres")
+        Y, shares["tyre_rings"] = stand_on_tyres(rule, Y)
+        clock.lap("tyres")
+    return Y, shares
 
 
-def replay_construction(
-    pr: PriorFit,
-    Y: np.ndarray,
-    full: Surface,
-    user: Landmarks | None,
-    faces: np.ndarray,
-    prior: np.ndarray,
-    noise: float = 0.0,
-) -> tuple[np.ndarray, float | None]:
+@dataclass(frozen=True)
+class FamilyRule:
+    """What a family rule's stage reads: the prior fit (its model's members), the
+    input's full-resolution surface, the user's landmarks, the template's faces and the
+    prior's vertices (the reference every untangle judges against)."""
+
+    pr: PriorFit
+    full: Surface
+    user: Landmarks | None
+    faces: np.ndarray
+    prior: np.ndarray
+
+    def held(self, Y: np.ndarray) -> np.ndarray:
+        """The vertices a rule leaves where they are (a mask): the user's landmarks and
+        those the input does not support (the ``extend`` stage's,
+        :func:`.extend.unsupported`: a wheel over an empty arch, which a move onto the
+        closest surface point would hide from it)."""
+        fixed = unsupported(Y, self.faces, self.full)
+        if self.user is not None:
+            fixed[self.user[0]] = True
+        return fixed
+
+    def untangled(self, Z: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """``Z`` untangled back to ``Y``, sound against the prior and facing the way the
+        input does: the report's flipped / degenerate count stays 0."""
+        return untangle(Z, Y, self.faces, reference=self.prior, surface=self.full)
+
+
+def replay_construction(rule: FamilyRule, Y: np.ndarray, noise: float = 0.0
+                        ) -> tuple[np.ndarray, float | None]:
     """The family's construction replayed on the input (:func:`.replay.replay`) where
     its members are one (:meth:`.replay.SubdivisionModel.from_members`) whose cube
     corners are each member's support points along the cube diagonals
@@ -711,6 +751,7 @@ def replay_construction(
     report's flipped / degenerate count stays 0 by the same construction as the line
     step's. A user's landmark stays put and its children are cast from it.
     """
+    pr, full, user, faces = rule.pr, rule.full, rule.user, rule.faces
     model = SubdivisionModel.from_members(pr.model.members, faces)
     if model is None:
         return Y, None
@@ -725,17 +766,10 @@ def replay_construction(
                        None if user is None else user[0])
     # the prior folds where the cube's edges run over the car's creases: the held-out
     # cars' own triangles are turned from it there, facing the way the input does
-    return untangle(Z, Y, faces, reference=prior, surface=full), float(placed.mean())
+    return rule.untangled(Z, Y), float(placed.mean())
 
 
-def keep_rings_planar(
-    pr: PriorFit,
-    Y: np.ndarray,
-    full: Surface,
-    user: Landmarks | None,
-    faces: np.ndarray,
-    prior: np.ndarray,
-) -> tuple[np.ndarray, float | None]:
+def keep_rings_planar(rule: FamilyRule, Y: np.ndarray) -> tuple[np.ndarray, float | None]:
     """Each ring of the family (:meth:`.rings.RingPlanes.from_members`) brought to one
     cross-section on the input (:func:`.rings.planar_rings`); returns the vertices and
     the share moved (``None``: the family has no rings, ``Y`` unchanged). A user's
@@ -743,14 +777,30 @@ def keep_rings_planar(
     ``extend`` stage's, :func:`.extend.unsupported`: a wheel over an empty arch); the
     result is untangled back to ``Y`` (sound against the prior), so the report's flipped
     / degenerate count stays 0 as after the line step."""
-    rings = RingPlanes.from_members(pr.model.members)
+    rings = RingPlanes.from_members(rule.pr.model.members)
     if rings is None:
         return Y, None
-    fixed = unsupported(Y, faces, full)
-    if user is not None:
-        fixed[user[0]] = True
-    Z, share = planar_rings(rings, Y, full, vertex_normals(prior, faces), fixed)
-    return untangle(Z, Y, faces, reference=prior, surface=full), share
+    Z, share = planar_rings(rings, Y, rule.full, vertex_normals(rule.prior, rule.faces),
+                            rule.held(Y))
+    return rule.untangled(Z, Y), share
+
+
+def stand_on_tyres(rule: FamilyRule, Y: np.ndarray) -> tuple[np.ndarray, float | None]:
+    """Each ring of the family over a tyre stood on the input's tyre
+    (:func:`.tyres.ground_tyre_rings`) where every member stands so on its own
+    (:func:`.tyres.holds_on_members`) and the input shows tyres; returns the vertices
+    and the share moved (``None``: no such rule or no tyres, ``Y`` unchanged). Landmarks
+    and unsupported vertices stay put, and the result is untangled back to ``Y`` as the
+    rings' is."""
+    members = rule.pr.model.members
+    rings = RingPlanes.from_members(members)
+    if rings is None or not holds_on_members(rings, members, rule.faces):
+        return Y, None
+    axles = axle_stations(rule.full.vertices, rule.full.faces)
+    if axles is None or axles.ground == (None, None):
+        return Y, None
+    Z, share = ground_tyre_rings(rings, Y, rule.full, axles, rule.held(Y))
+    return rule.untangled(Z, Y), share
 
 
 def slide_and_extend(
@@ -805,6 +855,7 @@ def fit_report(
     cage_lines: float | None = None,
     replayed: float | None = None,
     ring_planes: float | None = None,
+    tyre_rings: float | None = None,
 ) -> FitReport:
     """The quality report of the fit ``Y`` (:mod:`.quality`) with its verdict.
 
@@ -847,6 +898,7 @@ def fit_report(
                 "cage_lines": cage_lines,
                 "replayed": replayed,
                 "ring_planes": ring_planes,
+                "tyre_rings": tyre_rings,
                 "member_scores": pr.member_scores,
             },
             landmarks={

@@ -81,6 +81,13 @@ export function reportRows(r, params = null) {
     rows.push(['ring_planes', 'Rings kept planar',
       `${(100 * Number(rings)).toFixed(1)} % of the vertices`]);
   }
+  // each ring of a ring family over a tyre stood on the input's tyre (lineup.fit.tyres):
+  // null where the members do not stand so or the input shows no tyres
+  const tyres = r.prior ? r.prior.tyre_rings : null;
+  if (tyres !== null && tyres !== undefined) {
+    rows.push(['tyre_rings', 'Rings stood on the tyres',
+      `${(100 * Number(tyres)).toFixed(1)} % of the vertices`]);
+  }
   // a member-centred prior's axles moved onto the input's, read off its tyres or its
   // arch openings (lineup.fit.axles): null where either shows no axles
   const axles = r.landmarks ? r.landmarks.axles : null;

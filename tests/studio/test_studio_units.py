@@ -95,7 +95,8 @@ def _report() -> dict:
         extended_vertices=363,
         input_noise=0.00213,
         input_denoised=True,
-        prior={"centre": "mean", "replayed": 0.99967, "ring_planes": 0.76669},
+        prior={"centre": "mean", "replayed": 0.99967, "ring_planes": 0.76669,
+               "tyre_rings": 0.01074},
         landmarks={"axis_aligned": False, "pitch_degrees": -1.2345,
                    "axles": {"input": {"front": 1.4919, "rear": -1.4584, "radius": [0.32, 0.318]},
                              "prior": {"front": 1.4796, "rear": -1.3947, "radius": [0.35, 0.35]},
@@ -305,6 +306,7 @@ def test_report_rows(out: dict) -> None:
     assert rows["extended_vertices"] == "363 of 6082 vertices (no input near them)"
     assert rows["replayed"] == f"{100 * r['prior']['replayed']:.1f} % of the vertices"
     assert rows["ring_planes"] == f"{100 * r['prior']['ring_planes']:.1f} % of the vertices"
+    assert rows["tyre_rings"] == f"{100 * r['prior']['tyre_rings']:.1f} % of the vertices"
     assert rows["pitch_degrees"] == f"pitch {r['landmarks']['pitch_degrees']:.2f}°"
     from lineup.fit.noise import NOISE_WARN
 

@@ -45,6 +45,10 @@ def test_axles_of_the_builtin_cars_are_their_specs(name: str) -> None:
     assert abs(got.front - front) < tol and abs(got.rear - rear) < tol
     if name in cars.PROTOTYPE_NAMES:
         np.testing.assert_allclose(got.radius, spec_of(name).wheel_radius, rtol=0.02)
+    # the built-in cars stand on y = 0 (lineup.cars: every tyre touches the ground): the
+    # ground under each axle is its tyres' lowest point
+    assert got.ground[0] is not None and got.ground[1] is not None
+    np.testing.assert_allclose(got.ground, 0.0, atol=1e-3)
 
 
 @pytest.mark.parametrize("name", ["sedan", "gt", "luxury", "offroad"])
@@ -58,6 +62,7 @@ def test_a_car_without_its_tyres_is_read_off_its_arch_openings(name: str) -> Non
     # not spaced alike fore and aft of it: its centre is off by up to a ring spacing's
     # share (12 mm measured; 2 cm is 0.4 % of the diagonal)
     assert abs(got.front - front) < 0.02 and abs(got.rear - rear) < 0.02
+    assert got.ground == (None, None)  # an opening is no tyre: nothing stands there
 
 
 def test_a_box_a_sphere_and_a_cloud_of_triangles_show_no_axles() -> None:

@@ -16,7 +16,10 @@ import pytest
 from lineup import cars
 from lineup.errors import FitQualityError, MeshError
 from lineup.fit import fit_mesh, synthetic
+from lineup.fit.axles import axle_stations
+from lineup.fit.rings import RingPlanes
 from lineup.fit.synthetic import ZUP_ROTATION
+from lineup.fit.tyres import GAP, tyre_ring_gaps
 from lineup.mesh import Mesh
 from lineup.meshio import load_mesh
 from tests.conftest import shared_mesh
@@ -227,6 +230,37 @@ def test_a_builtin_car_outside_the_family_is_fitted_from_its_nearest_member() ->
     assert r.report.prior["centre"] != "mean"  # a ring family: its nearest member
     assert correspondence(r, case).mean() < 0.005  # issue 19's target
     assert r.report.passed and r.report.flipped_faces == 0
+    # the rings over its tyres stand on them, as the truth's do (every built-in car's
+    # lowest outer vertex over a tyre is within GAP above the tyre's arc: test_tyres.py):
+    # each ring's lowest goes to the input's section, whose bottom is the truth's up to
+    # the re-mesh's chords, so the typical ring is within GAP / 2 of the arc read off the
+    # input (0.1 % of the diagonal), where without the rule the typical one is 0.5-1 %
+    # up (the next test); a few the untangle holds back, none as far as 0.5 %
+    rings = RingPlanes.from_members([m.vertices for m in fam.values()])
+    axles = axle_stations(r.similarity.apply(case.vertices), case.faces)
+    assert rings is not None and axles is not None
+    gaps = tyre_ring_gaps(rings, r.mesh.vertices, axles) / r.mesh.diagonal
+    assert len(gaps) >= 36
+    assert np.median(np.abs(gaps)) <= GAP / 2 and gaps.max() < 0.005
+    assert r.report.prior["tyre_rings"] > 0
+
+
+@pytest.mark.slow
+def test_without_the_tyre_rule_the_rings_float_over_the_tyres(monkeypatch) -> None:  # noqa: ANN001
+    from lineup.fit import pipeline
+
+    monkeypatch.setattr(pipeline, "TYRE_RINGS", False)
+    fam = cars.prototype_family()
+    case = synthetic.remesh(cars.car("offroad"), "lower:0.10,subdivide,decimate:0.3,"
+                            "shuffle,zup_mm")
+    r = fit_mesh(case.mesh, fam["sedan"], list(fam.values()))
+    rings = RingPlanes.from_members([m.vertices for m in fam.values()])
+    axles = axle_stations(r.similarity.apply(case.vertices), case.faces)
+    gaps = tyre_ring_gaps(rings, r.mesh.vertices, axles) / r.mesh.diagonal
+    # the test above's guarantee is the rule's: without it the typical ring over a tyre
+    # stands more than 0.5 % of the diagonal above the arc (2.6 cm), the highest 1 %
+    assert np.median(gaps) > 0.005 and gaps.max() > 0.01
+    assert r.report.prior["tyre_rings"] is None
 
 
 @pytest.mark.slow
