@@ -47,6 +47,7 @@ the family's correspondence), in the template's frame and unit, and carries
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -719,6 +720,12 @@ class FamilyRule:
     faces: np.ndarray
     prior: np.ndarray
 
+    @functools.cached_property
+    def rings(self) -> RingPlanes | None:
+        """The members' rings (:meth:`.rings.RingPlanes.from_members`), read once for the
+        stages that use them."""
+        return RingPlanes.from_members(self.pr.model.members)
+
     def held(self, Y: np.ndarray) -> np.ndarray:
         """The vertices a rule leaves where they are (a mask): the user's landmarks and
         those the input does not support (the ``extend`` stage's,
@@ -777,7 +784,7 @@ def keep_rings_planar(rule: FamilyRule, Y: np.ndarray) -> tuple[np.ndarray, floa
     ``extend`` stage's, :func:`.extend.unsupported`: a wheel over an empty arch); the
     result is untangled back to ``Y`` (sound against the prior), so the report's flipped
     / degenerate count stays 0 as after the line step."""
-    rings = RingPlanes.from_members(rule.pr.model.members)
+    rings = rule.rings
     if rings is None:
         return Y, None
     Z, share = planar_rings(rings, Y, rule.full, vertex_normals(rule.prior, rule.faces),
@@ -792,9 +799,8 @@ def stand_on_tyres(rule: FamilyRule, Y: np.ndarray) -> tuple[np.ndarray, float |
     and the share moved (``None``: no such rule or no tyres, ``Y`` unchanged). Landmarks
     and unsupported vertices stay put, and the result is untangled back to ``Y`` as the
     rings' is."""
-    members = rule.pr.model.members
-    rings = RingPlanes.from_members(members)
-    if rings is None or not holds_on_members(rings, members, rule.faces):
+    rings = rule.rings
+    if rings is None or not holds_on_members(rings, rule.pr.model.members, rule.faces):
         return Y, None
     axles = axle_stations(rule.full.vertices, rule.full.faces)
     if axles is None or axles.ground == (None, None):
