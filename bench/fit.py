@@ -33,6 +33,8 @@ off level); the Chamfer column is then to the
 say what the fit set aside,
 and which share of the known interior faces it set aside and of the outer faces it
 kept. ``--outer`` picks the outer-skin method (``lineup.fit.outer``) to compare them.
+With ``--styles`` the built-in style cars join them made the same way, as they are and
+deformed outside the family, wheels and all (``--umetani none``: those alone).
 
 ``--outside`` runs issue 19's cases outside the family and without wheels
 (:func:`outside_cases`): held-out Umetani cars deformed smoothly before the re-mesh
@@ -65,6 +67,7 @@ Usage::
 
     python bench/fit.py --quick            # 1 Umetani + 1 built-in case
     python bench/fit.py --messy --methods ours [--outer visibility] [--umetani 0,3]
+        [--styles gt,offroad]      # + built-in cars as CAD-like exports, wheels and all
     python bench/fit.py --outside --methods ours [--umetani 0,3] [--styles gt]
     python bench/fit.py --noisy 0.002,0.003 --methods ours [--no-denoise]
     python bench/fit.py [--large] [--no-cage] [--fitted-corners] [--no-lines]
@@ -131,13 +134,24 @@ def umetani() -> list[Mesh]:
     return [load_mesh(p) for p in paths]
 
 
-def messy_cases(picks: list[int] | None) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
+def messy_cases(picks: list[int] | None, styles: list[str] | None = None
+                ) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
     """Issue 19's CAD-like cases (``--messy``): every pick with :data:`CAD`, the first
     two with :data:`CAD_HOLES` too, the first with :data:`CAD_SOUP`, the last with
-    :data:`CAD_TILTED` and :data:`CAD_PITCHED`."""
-    ms = umetani()
+    :data:`CAD_TILTED` and :data:`CAD_PITCHED`; and each of ``styles`` (built-in style
+    cars, none by default) with :data:`CAD` and :data:`CAD_HOLES` onto the sedan, as it
+    is and deformed outside the family (:data:`OUTSIDE_BUILTIN`): wheels and all, the
+    tyres cut by the panel gaps."""
+    ms = umetani() if picks != [] else []
     picks = picks if picks is not None else list(range(len(ms)))
     out = []
+    fam = cars.prototype_family()
+    for name in [s for s in styles or [] if s != "none"]:
+        for deform, what in (("", ""), (OUTSIDE_BUILTIN + ",", " outside")):
+            for recipe, how in ((CAD, "cad"), (CAD_HOLES, "cad+holes,inch,x-up")):
+                out.append((f"builtin {how}{what} {name}->sedan",
+                            synthetic.remesh(cars.car(name), deform + recipe),
+                            fam["sedan"], list(fam.values())))
     for k, a in enumerate(picks):
         b = (a + 1) % len(ms)
         prior = [m for i, m in enumerate(ms) if i != a]
@@ -603,7 +617,7 @@ def main() -> None:
         todo = [(*c, None) for c in noisy_cases(picks, [float(x) for x in
                                                         args.noisy.split(",")])]
     else:
-        todo = [(*c, None) for c in (messy_cases(picks) if args.messy
+        todo = [(*c, None) for c in (messy_cases(picks, styles) if args.messy
                                      else cases(args.quick, picks, styles))]
     for label, case, template, prior, body in todo:
         rows += evaluate(label, case, template, prior, methods, body)

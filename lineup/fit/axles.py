@@ -49,6 +49,13 @@ RADIUS_RANGE = (0.04, 0.12)
 #: The arc's points are within this fraction of its radius of the circle (the built-in
 #: tyres: 0-0.7 %, their flares included).
 ARC_RMS = 0.02
+#: ... and within this fraction where the arc is read through points sampled on the
+#: lowest faces (:func:`_low_band_samples`): a coarse CAD-like re-mesh's facets put the
+#: envelope 1.3-2.8 % of the radius off the tyre (the built-in cars with panel gaps,
+#: decimated to ~30k faces: 9 of 24 rear arcs over 2 %, no axles read), where what else
+#: passes the radius and the position tests -- the Umetani cars' shrink-wrapped bottoms,
+#: which show no tyres -- is 19 % or more off a circle
+ARC_RMS_SAMPLED = 0.04
 #: A wheel arch's opening (a car without its wheels) is read where at least this many
 #: boundary vertices lie within this fraction of their circle's radius of it, in the
 #: side view (the built-in cars' openings: 12-19 %, the disc lies on the curved lower
@@ -148,8 +155,8 @@ def _opening(loop: np.ndarray, length: float) -> tuple[float, float, float, floa
     return None
 
 
-def _tyre_arc(P: np.ndarray, height: float, length: float, step: float
-              ) -> tuple[float, float, float, float] | None:
+def _tyre_arc(P: np.ndarray, height: float, length: float, step: float,
+              rms_max: float = ARC_RMS) -> tuple[float, float, float, float] | None:
     """``(rms, station, radius, ground)`` of the tyre whose side is the points ``P`` (one
     end, one side, outside the floor), from the lower envelope of its lowest points, or
     ``None`` where they are not a tyre's lower arc."""
@@ -166,22 +173,24 @@ def _tyre_arc(P: np.ndarray, height: float, length: float, step: float
     za, r, rms = tangent_circle(z, env[:, UP] - y0)
     lo, hi = z.min(), z.max()
     inside = lo + 0.25 * (hi - lo) <= za <= hi - 0.25 * (hi - lo)  # an arc, not an end
-    ok = RADIUS_RANGE[0] * length <= r <= RADIUS_RANGE[1] * length and rms <= ARC_RMS * r
+    ok = RADIUS_RANGE[0] * length <= r <= RADIUS_RANGE[1] * length and rms <= rms_max * r
     return (rms, za, r, y0) if ok and inside else None
 
 
 def _axle(X: np.ndarray, loops: list[np.ndarray], front: bool, height: float, xc: float,
-          half: float, length: float, step: float) -> tuple[float, float, float] | None:
+          half: float, length: float, step: float, rms_max: float = ARC_RMS
+          ) -> tuple[float, float, float] | None:
     """One axle's station, radius and ground (``nan`` unless every side taken is a
-    tyre) from the two tyres of one end (their lower arcs; where a side shows none, its
-    arch's opening among the boundary ``loops``), or ``None``."""
+    tyre) from the two tyres of one end (their lower arcs, within ``rms_max`` of the
+    radius of a circle; where a side shows none, its arch's opening among the boundary
+    ``loops``), or ``None``."""
     mid = 0.5 * (X[:, FORWARD].min() + X[:, FORWARD].max())
     end = X[(X[:, FORWARD] > mid) == front]
     lateral = end[:, LATERAL] - xc
     arcs = []
     for side in (1.0, -1.0):
         ours = (np.sign(lateral) == side) & (np.abs(lateral) > ARC_OUTSIDE * half)
-        arc = _tyre_arc(end[ours], height, length, step)
+        arc = _tyre_arc(end[ours], height, length, step, rms_max)
         if arc is None:
             here = [c for c in loops if (c[:, FORWARD].mean() > mid) == front
                     and (c[:, LATERAL].mean() - xc) * side > ARC_OUTSIDE * half
@@ -262,8 +271,10 @@ def axle_stations(V: np.ndarray, F: np.ndarray) -> AxleStations | None:
                                  np.asarray(F, dtype=np.int64),
                                  float(X[:, UP].min()) + 2.0 * ARC_HEIGHT * height)
         Xs = np.concatenate([X, band])
-        front = front or _axle(Xs, loops, True, height, xc, half, length, step)
-        rear = rear or _axle(Xs, loops, False, height, xc, half, length, step)
+        front = front or _axle(Xs, loops, True, height, xc, half, length, step,
+                               ARC_RMS_SAMPLED)
+        rear = rear or _axle(Xs, loops, False, height, xc, half, length, step,
+                             ARC_RMS_SAMPLED)
     if front is None or rear is None or not rear[0] < front[0]:
         return None
     return AxleStations(front[0], rear[0], (front[1], rear[1]),

@@ -130,3 +130,25 @@ def test_a_stretched_remeshed_car_is_read_through_its_lowest_faces(
     assert abs(got.front - warped(front)) < 5e-3 and abs(got.rear - warped(rear)) < 5e-3
     monkeypatch.setattr(axles, "LOW_SAMPLES", 0)  # the vertices alone show no arc
     assert axle_stations(case.vertices, case.faces) is None
+
+
+def test_a_cad_like_export_is_read_through_its_coarse_facets(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from lineup.fit import axles, synthetic
+
+    # the luxury as bench/fit.py's CAD-like export: cut into panels with gaps (through
+    # the tyres too), decimated to ~30k faces, interior parts inside (set aside here as
+    # the fit's outer skin would). Its two rear arcs, read through the samples, are 2.2
+    # and 2.4 % of the radius off a circle: within ARC_RMS_SAMPLED, not ARC_RMS
+    case = synthetic.remesh(cars.car("luxury"), "subdivide,subdivide,gaps,decimate:0.15,"
+                            "interior,shuffle")
+    skin = case.faces[~case.interior]
+    front, rear = spec_axles("luxury")
+    got = axle_stations(case.vertices, skin)
+    assert got is not None
+    # the facets' chords and the gaps: within 5 mm of the spec (0.1 % of the diagonal)
+    assert abs(got.front - front) < 5e-3 and abs(got.rear - rear) < 5e-3
+    assert got.ground[0] is not None and got.ground[1] is not None
+    monkeypatch.setattr(axles, "ARC_RMS_SAMPLED", axles.ARC_RMS)
+    assert axle_stations(case.vertices, skin) is None

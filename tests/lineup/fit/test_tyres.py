@@ -105,15 +105,29 @@ def test_fixed_vertices_and_cars_without_tyres_stay(rings: RingPlanes) -> None:
 def test_a_family_whose_member_floats_over_its_tyres_has_no_such_rule(
     rings: RingPlanes,
 ) -> None:
+    from lineup.fit.tyres import _sides
+
     fam = cars.prototype_family()
     F = cars.template_faces()
     members = [m.vertices for m in fam.values()]
     suv = members[2]
-    members[2], _ = _lifted(rings, suv, axle_stations(suv, F), 0.03)
+    # the ring over each axle lifted 3 cm off the SUV's tyres, the rest left: the tyres'
+    # arcs, read off the rest, stay where they were and that ring floats above them
+    # (every ring lifted would lift the tyre itself, and its arc with it)
+    axles = axle_stations(suv, F)
+    floating = np.array(suv, dtype=np.float64)
+    for za in (axles.front, axles.rear):
+        over = [s for s in _sides(rings, suv, axles) if abs(suv[s.chain[0], 2] - za) < 0.05]
+        for s in over:
+            floating[s.outer, UP] += 0.03
+    members[2] = floating
     assert not holds_on_members(rings, members, F)
-    # a member without tyres to read: no rule either
-    members[2] = suv + np.array([0.0, 1.0, 0.0]) * (suv[:, 1:2] < 0.2) * 0.2
-    assert not holds_on_members(rings, members, F)
+    # members without their tyres (the sedan's tyre and rim faces cut from every one:
+    # an arch's opening is read, which has no ground): no rule either
+    members[2] = suv
+    assert holds_on_members(rings, members, F)
+    wheel = np.isin(cars.part_labels("sedan"), [cars.PART_TYRE, cars.PART_RIM])
+    assert not holds_on_members(rings, members, F[~wheel[F].any(axis=1)])
 
 
 def test_the_vertex_over_the_tread_goes_down_not_the_fits_lowest(rings: RingPlanes) -> None:
