@@ -131,7 +131,7 @@ RING_PLANES = True
 #: Where every member's rings over a tyre stand on its lower arc (checked on the
 #: members: :func:`.tyres.holds_on_members`; the built-in family), stand the fit's on
 #: the input's tyres (:func:`.tyres.ground_tyre_rings`; built-in offroad with a lower
-#: roof, style fidelity 0.587 -> 0.500, docs/fit.md). ``bench/fit.py --no-tyres`` turns
+#: roof, style fidelity 0.587 -> 0.391, docs/fit.md). ``bench/fit.py --no-tyres`` turns
 #: it off.
 TYRE_RINGS = True
 

@@ -18,22 +18,27 @@ which 0.23 goes when its 60 worst vertices, these, are put right).
 
 The input's tyres say where the arc is (:func:`.axles.axle_stations`: each axle's
 station, radius and ground, read off the tyres' lower arcs to a few millimetres). On
-each ring over a tyre, each side, the lowest outer vertex of the fit (outside
-:data:`OUTSIDE` of the half width) goes down onto the arc, ``b = g + r - sqrt(r^2 -
-dz^2)`` at the ring's station ``dz`` from the axle, and the outer vertices above it
-follow a linear remap of their heights ``[u_0, g + r] -> [b, g + r]`` (the lowest to the
-arc, the axle's height fixed); the moved vertices are then put on the input surface at
-their own station (:func:`ground_tyre_rings`). Like the planes of :mod:`.rings`, the rule
-is read off the members, never assumed: it is applied only to a family it leaves as it
-is, member by member, each with its own tyres (:func:`holds_on_members`, from
-:func:`tyre_ring_gaps`); a family
-without tyres (the Umetani cars, no tyres in the surface) or a car without its wheels
-(an axle read off an arch's opening has no ground) is left alone.
+each ring over a tyre, each side, where the fit's lowest outer vertex (outside
+:data:`OUTSIDE` of the half width) stands more than :data:`GAP` above the arc, ``b = g
++ r - sqrt(r^2 - dz^2)`` at the ring's station ``dz`` from the axle, the vertex
+laterally nearest the bottom of the input's own cross-section there
+(:func:`section_bottom`) goes onto that point, and the outer vertices outside it follow
+a linear remap of their heights ``[u_0, g + r] -> [b, g + r]`` (that vertex to the
+bottom, the axle's height fixed), then onto the input surface at their own station
+(:func:`ground_tyre_rings`). The vertices inside it, on the floor's side, keep their
+places: the fit's lowest is often an inner vertex the truth has higher up, and brought
+down it folded over the tread (measured). Like the planes of :mod:`.rings`, the rule is
+read off the members, never assumed: it is applied only to a family it leaves as it is,
+member by member, each with its own tyres (:func:`holds_on_members`, from
+:func:`tyre_ring_gaps`); a family without tyres (the Umetani cars, no tyres in the
+surface) or a car without its wheels (an axle read off an arch's opening has no ground)
+is left alone.
 
 Measured on the built-in style cars re-meshed onto the sedan and deformed outside the
 family (``bench/fit.py --outside``, docs/fit.md *The rings over a tyre*): style
-fidelity of the offroad with a lower roof 0.587 -> 0.500, outside the family on all
-three counts 0.540 -> 0.498, the luxury with a lower roof 0.570 -> 0.540.
+fidelity of the offroad with a lower roof 0.587 -> 0.391, all three at once 0.540 ->
+0.494, the luxury with a lower roof 0.570 -> 0.539, the undeformed offroad 0.444 ->
+0.301; no row worse.
 """
 
 from __future__ import annotations
