@@ -62,7 +62,7 @@ from ..meshio.repair import RepairReport, repair_with_maps
 from ..progress import Progress
 from ..surface import surface_of
 from . import frame, landmarks
-from .axles import axle_stations, matched_wheelbase
+from .axles import AxleStations, axle_stations, matched_wheelbase
 from .cage import (
     CageModel,
     VertexLines,
@@ -528,6 +528,9 @@ class PriorFit:
     measured on it), ``model`` the model (member-centred where a member is nearest,
     ``nearest >= 0``), ``cage`` the cage model that refits it (``None``: no cage) and
     ``corners`` the input's support points the cage is pinned to (``None``: fitted).
+    ``input_axles`` are the input's axles (:func:`.axles.axle_stations` on the fitting
+    surface, read once for the wheelbase and the tyre rings; ``None``: no tyres or
+    openings shown).
     """
 
     morph: np.ndarray
@@ -537,6 +540,7 @@ class PriorFit:
     landmarks: dict[str, object]
     cage: CageModel | None
     corners: np.ndarray | None = None
+    input_axles: AxleStations | None = None
 
 
 def fit_prior(
@@ -587,12 +591,12 @@ def fit_prior(
         else None
     )
     X = mf.vertices
+    axles = axle_stations(surf.vertices, surf.faces) if WHEELBASE or TYRE_RINGS else None
     if cage is None and WHEELBASE:
         # a member's wheelbase is not the input's: the refinement would keep its rings
         # at the member's stations (the luxury: 0.61 -> 0.32 %, docs/fit.md)
-        X, lm_info["axles"] = matched_wheelbase(X, model.faces,
-                                                axle_stations(surf.vertices, surf.faces))
-    return PriorFit(X, model, nearest, member_scores, lm_info, cage)
+        X, lm_info["axles"] = matched_wheelbase(X, model.faces, axles)
+    return PriorFit(X, model, nearest, member_scores, lm_info, cage, input_axles=axles)
 
 
 def cage_prior(
@@ -636,8 +640,7 @@ def cage_prior(
         # axles than at its ends (the built-in rally 15 % longer, lower, narrower, fitted
         # through the cage: rear axle 0.2 m off, 1.97 -> 0.66 %) keeps the family's
         # stations (docs/fit.md, *The built-in family outside itself*)
-        prior, pr.landmarks["axles"] = matched_wheelbase(
-            prior, faces, axle_stations(surf.vertices, surf.faces))
+        prior, pr.landmarks["axles"] = matched_wheelbase(prior, faces, pr.input_axles)
     return prior, pr
 
 
@@ -802,7 +805,7 @@ def stand_on_tyres(rule: FamilyRule, Y: np.ndarray) -> tuple[np.ndarray, float |
     rings = rule.rings
     if rings is None or not holds_on_members(rings, rule.pr.model.members, rule.faces):
         return Y, None
-    axles = axle_stations(rule.full.vertices, rule.full.faces)
+    axles = rule.pr.input_axles
     if axles is None or axles.ground == (None, None):
         return Y, None
     Z, share = ground_tyre_rings(rings, Y, rule.full, axles, rule.held(Y))

@@ -118,12 +118,14 @@ def tyre_ring_gaps(rings: RingPlanes, Y: np.ndarray, axles: AxleStations) -> np.
 
 
 def section_bottom(surface: Surface, station: float, centre: float, half: float,
-                   side: float) -> np.ndarray | None:
+                   side: float, faces: np.ndarray | None = None) -> np.ndarray | None:
     """The lowest point of the cross-section ``z = station`` of ``surface`` on ``side``
     (``+1.0`` / ``-1.0``: the sign of ``x - centre``) outside :data:`OUTSIDE` of the half
     width ``half``, from where each edge of the faces crossing the plane meets it;
-    ``None`` where the section does not reach that side."""
-    V, F = surface.vertices, surface.faces
+    ``None`` where the section does not reach that side. ``faces``: the ones to look at
+    (default all; :func:`ground_tyre_rings` passes those round the tyres, once)."""
+    V = surface.vertices
+    F = surface.faces if faces is None else faces
     z = V[F][:, :, FORWARD]
     crossing = F[(z.min(axis=1) <= station) & (z.max(axis=1) >= station)]
     a = V[crossing[:, [0, 1, 2]].reshape(-1)]
@@ -135,6 +137,21 @@ def section_bottom(surface: Surface, station: float, centre: float, half: float,
     P = a[ok] + t[ok, None] * (b[ok] - a[ok])
     P = P[(P[:, LATERAL] - centre) * side > OUTSIDE * half]
     return P[np.argmin(P[:, UP])] if len(P) else None
+
+
+def _tyre_faces(surface: Surface, axles: AxleStations) -> np.ndarray:
+    """The faces of ``surface`` that reach below an axle's height within a tyre's radius
+    of it along the length: all a section over a tyre can cross below the axle. Picked
+    once, one column at a time -- a section through every face of a 4M-face input costs
+    0.1 s and 300 MB, and a fit takes some 40 of them."""
+    V, F = surface.vertices, surface.faces
+    keep = np.zeros(len(F), dtype=bool)
+    z = [V[F[:, k], FORWARD] for k in range(3)]
+    low = np.minimum.reduce([V[F[:, k], UP] for k in range(3)])
+    z_lo, z_hi = np.minimum.reduce(z), np.maximum.reduce(z)
+    for za, r, g in _tyres(axles):
+        keep |= (low < g + r) & (z_lo <= za + r) & (z_hi >= za - r)
+    return F[keep]
 
 
 def ground_tyre_rings(
@@ -163,12 +180,13 @@ def ground_tyre_rings(
     half = 0.5 * float(np.ptp(X[:, LATERAL]))
     moved = np.zeros(len(X), dtype=bool)
     placed = np.zeros(len(X), dtype=bool)  # put on the section's bottom itself
+    near = _tyre_faces(surface, axles)
     for s in _sides(rings, X, axles):
         if X[s.chain[0], UP] - s.bottom <= gap:
             continue
         station = float(np.median(X[s.outer, FORWARD]))
         side = 1.0 if X[s.chain[0], LATERAL] >= centre else -1.0
-        bottom = section_bottom(surface, station, centre, half, side)
+        bottom = section_bottom(surface, station, centre, half, side, near)
         if bottom is None:
             continue
         lateral = (X[s.outer, LATERAL] - centre) * side
