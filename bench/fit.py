@@ -60,7 +60,9 @@ construction, the planar rings, the rings stood on the tyres (:mod:`lineup.fit.t
 and the wheelbase matched to the tyres (:mod:`lineup.fit.axles`).
 ``--noisy 0.001,0.002,0.003`` fits the held-out Umetani cars with Gaussian noise along
 the normals (a scan's: sigma a fraction of the diagonal, added after the re-mesh);
-``--no-denoise`` fits them raw (:mod:`lineup.fit.noise`). Every row also has the
+``--no-denoise`` fits them raw (:mod:`lineup.fit.noise`); ``--coarse 0.2,0.5`` the
+held-out cars decimated straight to those fractions of their vertices, clean and with
+``--noisy``'s levels (an input coarser than the template is never smoothed). Every row also has the
 Chamfer to the *true* mesh (``chamfer_truth``), which a noisy input does not show.
 
 Usage::
@@ -70,6 +72,7 @@ Usage::
         [--styles gt,offroad]      # + built-in cars as CAD-like exports, wheels and all
     python bench/fit.py --outside --methods ours [--umetani 0,3] [--styles gt]
     python bench/fit.py --noisy 0.002,0.003 --methods ours [--no-denoise]
+    python bench/fit.py --coarse 0.2,0.5,0.8 [--noisy 0.0015] --methods ours
     python bench/fit.py [--large] [--no-cage] [--fitted-corners] [--no-lines]
         [--no-replay] [--no-rings] [--no-tyres] [--no-axles] [--json docs/fit-bench.json]
 """
@@ -183,6 +186,26 @@ def noisy_cases(picks: list[int] | None, levels: list[float]
             recipe = f"subdivide,decimate:0.3,noise:{s},shuffle,zup_mm"
             out.append((f"umetani {a}->{b} noise {100 * s:g} %",
                         synthetic.remesh(ms[a], recipe), ms[b], prior))
+    return out
+
+
+def coarse_cases(picks: list[int] | None, fractions: list[float], levels: list[float]
+                 ) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
+    """The held-out Umetani cars decimated straight from their own 6 146 vertices to
+    each of ``fractions`` of them (``--coarse``: an input as coarse as the template or
+    coarser), clean and with each Gaussian noise of ``levels`` (``--noisy``)."""
+    ms = umetani()
+    out = []
+    for a in picks if picks is not None else range(len(ms)):
+        b = (a + 1) % len(ms)
+        prior = [m for i, m in enumerate(ms) if i != a]
+        for f in fractions:
+            for s in [0.0, *levels]:
+                noise = f",noise:{s}" if s else ""
+                out.append((f"umetani {a}->{b} decimated to {100 * f:g} %"
+                            + (f" noise {100 * s:g} %" if s else ""),
+                            synthetic.remesh(ms[a], f"decimate:{f}{noise},shuffle,zup_mm"),
+                            ms[b], prior))
     return out
 
 
@@ -587,6 +610,9 @@ def main() -> None:
                     help="--outside's deformation recipe (default: all three at once)")
     ap.add_argument("--noisy", default=None,
                     help="noise levels, e.g. 0.001,0.002 (fractions of the diagonal)")
+    ap.add_argument("--coarse", default=None,
+                    help="Umetani cars decimated straight to these fractions of their "
+                         "vertices, e.g. 0.2,0.5 (clean, and with --noisy's levels)")
     ap.add_argument("--no-denoise", action="store_true",
                     help="noisy inputs fitted raw (lineup.fit.noise)")
     ap.add_argument("--no-baseline", action="store_true",
@@ -613,6 +639,10 @@ def main() -> None:
     styles = args.styles.split(",") if args.styles else None
     if args.outside:
         todo = outside_cases(picks, styles, args.deform, not args.no_baseline)
+    elif args.coarse:
+        levels = [float(x) for x in args.noisy.split(",")] if args.noisy else []
+        todo = [(*c, None) for c in coarse_cases(
+            picks, [float(x) for x in args.coarse.split(",")], levels)]
     elif args.noisy:
         todo = [(*c, None) for c in noisy_cases(picks, [float(x) for x in
                                                         args.noisy.split(",")])]

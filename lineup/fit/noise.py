@@ -11,7 +11,10 @@ So the noise is measured (:func:`noise_level`, ``FitReport.input_noise``), warne
 above :data:`NOISE_WARN` and, above :data:`DENOISE_ABOVE`, acted on: the fit works on a
 copy smoothed along its normals (:func:`denoise`) and reads the corners off heights
 smoothed over space (:func:`smoothed_support_points`); below it nothing changes (a clean
-input's corners are exact support points, and every smoothing tried moved them).
+input's corners are exact support points, and every smoothing tried moved them). Nor
+does it on an input sampled more coarsely than the template (:func:`smooths`): there the
+estimate reads the car's own shape between the sparse vertices, and the smoothing,
+a filter at the input's own spacing, takes off shape the fit would have kept.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..mesh import vertex_normals
+from ..mesh import face_areas, vertex_normals
 from ..spectral.laplacian import combinatorial_laplacian
 from .cage import DIAGONALS, support_points
 
@@ -33,6 +36,8 @@ __all__ = [
     "denoise",
     "noise_level",
     "smoothed_support_points",
+    "smooths",
+    "vertex_spacing",
 ]
 
 #: Above this noise (fraction of the diagonal) the fit's correspondence is measurably
@@ -103,6 +108,44 @@ def noise_level(V: np.ndarray, F: np.ndarray) -> float:
     sigma = 1.4826 * float(np.median(np.abs(z - np.median(z))))
     diag = float(np.linalg.norm(np.ptp(V[used], axis=0)))
     return sigma / diag if diag > 0 else 0.0
+
+
+def vertex_spacing(V: np.ndarray, F: np.ndarray) -> float:
+    """The mean spacing of the vertices that faces use, scale-free: ``sqrt(A / n) / d``
+    with ``A`` the surface area, ``n`` the vertices and ``d`` the bounding-box diagonal
+    (0.0 for an empty or flat-less surface). Two meshes of one car with the same value
+    sample it equally finely, whatever their units."""
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    used = np.unique(F)
+    if len(used) == 0:
+        return 0.0
+    diag = float(np.linalg.norm(np.ptp(V[used], axis=0)))
+    area = float(face_areas(V, F).sum())
+    return float(np.sqrt(area / len(used)) / diag) if diag > 0 else 0.0
+
+
+def smooths(noise: float, spacing: float, template_spacing: float) -> bool:
+    """Whether the fit works on the smoothed input (:func:`denoise`): its ``noise``
+    (:func:`noise_level`) is above :data:`DENOISE_ABOVE` *and* it samples the car at
+    least as finely as the template does (``spacing <= template_spacing``,
+    :func:`vertex_spacing`).
+
+    Why the second test: :func:`noise_level` cannot tell noise from shape between
+    sparse vertices -- the Umetani cars decimated to 1 230 vertices (a fifth of the
+    template's) read 1.4-1.5e-3 clean, over the gate -- and Taubin's filter works at the
+    mesh's own spacing, so on a coarse input it takes off shape the template resolves.
+    Measured on the six held-out Umetani cars (``bench/fit.py --coarse``, docs/fit.md,
+    *Noisy inputs*; correspondence mean, smoothed against raw): clean at 1 230 vertices
+    (spacing 2.25 times the template's) the three read over the gate 0.47-0.60 % against
+    0.08-0.12 %; with 0.15 % noise at 1 230 vertices better raw on 5 of 6, at 3 074
+    (1.43 times) on 4 of 6 (the worst car's p95 0.73 against 0.61 %), at 4 917 (1.13
+    times) a draw (the mean of six 0.15 against 0.17 %, the worst car 0.24 against
+    0.23 %); at 7 374 vertices (0.92 times: the bench's noisy cases) smoothing is what
+    brings 0.15-0.2 % noise inside the targets. The template's own spacing is the line:
+    the fit resolves nothing finer, and finer than it the smoothing was measured to help.
+    """
+    return noise > DENOISE_ABOVE and spacing <= template_spacing
 
 
 def denoise(V: np.ndarray, F: np.ndarray, steps: int = DENOISE_STEPS) -> np.ndarray:

@@ -77,7 +77,7 @@ from .features import Target, slide
 from .frame import Axis, Similarity, Unit
 from .materials import input_materials
 from .morph import NEAREST_RATIO, MorphableModel, fit_morph, fit_nearest_member
-from .noise import DENOISE_ABOVE, corner_points, denoise, noise_level
+from .noise import corner_points, denoise, noise_level, smooths, vertex_spacing
 from .nonrigid import refine
 from .outer import OuterMethod, OuterReport, body_labels, index_ranges, outer_skin
 from .project import project, untangle
@@ -269,7 +269,7 @@ def fit_mesh(
             progress(f, s)
 
     stage(0.0, "prepare")
-    src = prepare_input(mesh, p)
+    src = prepare_input(mesh, p, vertex_spacing(template.vertices, template.faces))
     clock.lap("prepare")
 
     # 1. frame
@@ -374,7 +374,8 @@ class FitInput:
     samples, the input stage's report (:func:`lineup.meshio.repair_mesh`) and the outer
     skin's (:func:`.outer.outer_skin`: what was set aside as interior); ``noise`` is the
     outer skin's along its normals (:func:`.noise.noise_level`, a fraction of the
-    diagonal); where it is above :data:`.noise.DENOISE_ABOVE`, ``V`` and the fitting copy
+    diagonal); where it is above :data:`.noise.DENOISE_ABOVE` on an input sampled at
+    least as finely as the template (:func:`.noise.smooths`), ``V`` and the fitting copy
     are smoothed along the normals (:func:`.noise.denoise`, ``denoised``)."""
 
     V: np.ndarray
@@ -387,10 +388,12 @@ class FitInput:
     denoised: bool = False
 
 
-def prepare_input(mesh: Mesh, p: FitParams) -> FitInput:
+def prepare_input(mesh: Mesh, p: FitParams, template_spacing: float = 0.0) -> FitInput:
     """The input stage (:mod:`lineup.meshio.repair`: weld, drop what has no area and
     what no face uses, orient), the outer skin (:mod:`.outer`: interior parts set
-    aside, outer panels turned outwards), then a decimated copy for fitting.
+    aside, outer panels turned outwards), smoothed where it is noisy and sampled at
+    least as finely as the template (``template_spacing``, :func:`.noise.smooths`; 0:
+    never), then a decimated copy for fitting.
 
     Raises
     ------
@@ -410,7 +413,7 @@ def prepare_input(mesh: Mesh, p: FitParams) -> FitInput:
     # vertex lands on the noisy surface: smoothed along the normals, the six Umetani
     # cars at 0.2 % noise 0.20-0.70 -> 0.13-0.45 % (docs/fit.md, *Noisy inputs*)
     noise = noise_level(V, F)
-    smoothed = DENOISE and noise > DENOISE_ABOVE
+    smoothed = DENOISE and smooths(noise, vertex_spacing(V, F), template_spacing)
     if smoothed:
         V = denoise(V, F)
     fit_src = decimated(V, F, p.max_fit_faces)

@@ -87,7 +87,8 @@ class FitReport:
     #: the correspondence degrades (a scan: docs/fit.md)
     input_noise: float = 0.0
     #: whether the fit worked on a copy of the input smoothed along its normals
-    #: (:func:`lineup.fit.noise.denoise`: above ``DENOISE_ABOVE``); its distances are then
+    #: (:func:`lineup.fit.noise.denoise`: above ``DENOISE_ABOVE`` on an input sampled at
+    #: least as finely as the template, :func:`lineup.fit.noise.smooths`); its distances are then
     #: to that copy
     input_denoised: bool = False
     passed: bool = True

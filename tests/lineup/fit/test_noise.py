@@ -21,6 +21,8 @@ from lineup.fit.noise import (
     denoise,
     noise_level,
     smoothed_support_points,
+    smooths,
+    vertex_spacing,
 )
 from lineup.mesh import vertex_normals
 from lineup.spectral.laplacian import combinatorial_laplacian
@@ -61,6 +63,21 @@ def test_noise_put_on_a_remeshed_car_is_read_back(sigma: float) -> None:
 def test_clean_cars_are_below_the_warning(name: str) -> None:
     car = cars.car(name)  # creases, grille and lamp pockets included
     assert noise_level(car.vertices, car.faces) < 0.5 * NOISE_WARN
+
+
+def test_vertex_spacing_of_a_grid_is_its_closed_form() -> None:
+    # n x n vertices on the unit square: area 1, diagonal sqrt(2), sqrt(1 / n^2) / sqrt(2)
+    V, F = grid(50)
+    assert vertex_spacing(V, F) == pytest.approx(1.0 / (50 * np.sqrt(2.0)), rel=1e-12)
+    assert vertex_spacing(V * 1000.0, F) == pytest.approx(vertex_spacing(V, F), rel=1e-12)
+    assert vertex_spacing(V, F[:0]) == 0.0
+
+
+def test_only_a_noisy_input_as_fine_as_the_template_is_smoothed() -> None:
+    noisy, clean = 1.01 * DENOISE_ABOVE, 0.99 * DENOISE_ABOVE
+    assert smooths(noisy, 0.010, 0.012) and smooths(noisy, 0.012, 0.012)
+    assert not smooths(noisy, 0.013, 0.012)  # coarser than the template
+    assert not smooths(clean, 0.010, 0.012)
 
 
 def test_too_little_to_measure() -> None:
