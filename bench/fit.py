@@ -62,7 +62,9 @@ and the wheelbase matched to the tyres (:mod:`lineup.fit.axles`).
 the normals (a scan's: sigma a fraction of the diagonal, added after the re-mesh);
 ``--no-denoise`` fits them raw (:mod:`lineup.fit.noise`); ``--coarse 0.2,0.5`` the
 held-out cars decimated straight to those fractions of their vertices, clean and with
-``--noisy``'s levels (an input coarser than the template is never smoothed). Every row also has the
+``--noisy``'s levels (an input coarser than the template is never smoothed); ``--scan``
+the held-out cars without their underside (a scanner's view; ``corr_mean_seen`` /
+``corr_p95_seen``: the error on the vertices the input shows). Every row also has the
 Chamfer to the *true* mesh (``chamfer_truth``), which a noisy input does not show.
 
 Usage::
@@ -73,6 +75,7 @@ Usage::
     python bench/fit.py --outside --methods ours [--umetani 0,3] [--styles gt]
     python bench/fit.py --noisy 0.002,0.003 --methods ours [--no-denoise]
     python bench/fit.py --coarse 0.2,0.5,0.8 [--noisy 0.0015] --methods ours
+    python bench/fit.py --scan [--noisy 0.0015] --methods ours
     python bench/fit.py [--large] [--no-cage] [--fitted-corners] [--no-lines]
         [--no-replay] [--no-rings] [--no-tyres] [--no-axles] [--json docs/fit-bench.json]
 """
@@ -206,6 +209,26 @@ def coarse_cases(picks: list[int] | None, fractions: list[float], levels: list[f
                             + (f" noise {100 * s:g} %" if s else ""),
                             synthetic.remesh(ms[a], f"decimate:{f}{noise},shuffle,zup_mm"),
                             ms[b], prior))
+    return out
+
+
+def scan_cases(picks: list[int] | None, levels: list[float]
+               ) -> list[tuple[str, synthetic.Case, Mesh, list[Mesh]]]:
+    """The held-out Umetani cars as a scanner walked round them sees them
+    (``--scan``): re-meshed as the bench's cars, the underside dropped
+    (:func:`lineup.fit.synthetic.no_underside`), clean and with each Gaussian noise of
+    ``levels`` (``--noisy``)."""
+    ms = umetani()
+    out = []
+    for a in picks if picks is not None else range(len(ms)):
+        b = (a + 1) % len(ms)
+        prior = [m for i, m in enumerate(ms) if i != a]
+        for s in [0.0, *levels]:
+            noise = f"noise:{s}," if s else ""
+            out.append((f"umetani {a}->{b} without its underside"
+                        + (f" noise {100 * s:g} %" if s else ""),
+                        synthetic.remesh(ms[a], f"subdivide,decimate:0.3,{noise}no_underside,"
+                                         "shuffle,zup_mm"), ms[b], prior))
     return out
 
 
@@ -383,6 +406,8 @@ def evaluate(
         return int(against.sum())
 
     label = f"{label} (truth inv. {inverted(truth)})"
+    # the true vertices the input shows (within 1 % of it): all but a missing part's
+    seen = full.closest(truth)[0] < 0.01 * diag
     rows = []
     for method in methods:
         if method == "ours":
@@ -391,7 +416,7 @@ def evaluate(
             t0 = time.perf_counter()
             X = run_method(method, template, aligned)
             secs = time.perf_counter() - t0
-        e = np.linalg.norm(X - truth, axis=1) / diag
+        e = e_all = np.linalg.norm(X - truth, axis=1) / diag
         wheels = {} if body is None else wheel_columns(X, truth, e, body, template.faces, diag)
         if body is not None:
             e = e[body]
@@ -421,8 +446,14 @@ def evaluate(
                     "tyre_rings": ours.report.prior.get("tyre_rings"),
                     "axles_moved": (ours.report.landmarks.get("axles") or {}).get("moved"),
                     "input_noise": ours.report.input_noise,
-                    "input_denoised": ours.report.input_denoised}
+                    "input_denoised": ours.report.input_denoised,
+                    "unsupported_share": ours.report.unsupported_share,
+                    "passed": ours.report.passed}
                    if method == "ours" else {}),
+                # where a part is missing (a scan's underside), the error on the rest
+                **({"corr_mean_seen": float(e_all[seen].mean()),
+                    "corr_p95_seen": float(np.percentile(e_all[seen], 95))}
+                   if not seen.all() else {}),
                 "collapsed": int((a < 0.05 * a_true).sum()),
                 # the plainest count: faces whose normal is more than 90 degrees from the
                 # true mesh's own face (a fold a vertex 1-2 % off makes, even where the
@@ -613,6 +644,9 @@ def main() -> None:
     ap.add_argument("--coarse", default=None,
                     help="Umetani cars decimated straight to these fractions of their "
                          "vertices, e.g. 0.2,0.5 (clean, and with --noisy's levels)")
+    ap.add_argument("--scan", action="store_true",
+                    help="Umetani cars without their underside, as a scan sees them "
+                         "(clean, and with --noisy's levels)")
     ap.add_argument("--no-denoise", action="store_true",
                     help="noisy inputs fitted raw (lineup.fit.noise)")
     ap.add_argument("--no-baseline", action="store_true",
@@ -639,6 +673,9 @@ def main() -> None:
     styles = args.styles.split(",") if args.styles else None
     if args.outside:
         todo = outside_cases(picks, styles, args.deform, not args.no_baseline)
+    elif args.scan:
+        levels = [float(x) for x in args.noisy.split(",")] if args.noisy else []
+        todo = [(*c, None) for c in scan_cases(picks, levels)]
     elif args.coarse:
         levels = [float(x) for x in args.noisy.split(",")] if args.noisy else []
         todo = [(*c, None) for c in coarse_cases(

@@ -79,8 +79,9 @@ def run_fit(style: Mesh, template: Mesh, prototypes: list[Mesh], params: dict[st
         print(f"{style.name}: {result.report.interior['summary']}", file=sys.stderr)
     if not quiet and result.report.extended_vertices:
         print(f"{style.name}: {result.report.extended_vertices} template vertices had no "
-              "input near them (a missing part?): placed by extending their surroundings'"
-              " deformation", file=sys.stderr)
+              f"input near them ({result.report.unsupported_share:.0%} of the surface: a "
+              "missing part?): placed by extending their surroundings' deformation",
+              file=sys.stderr)
     from .noise import NOISE_WARN
 
     if not quiet and result.report.input_noise > NOISE_WARN:

@@ -84,7 +84,7 @@ from .project import project, untangle
 from .quality import FitReport, face_checks, judge, raise_if_bad, surface_distances
 from .replay import SubdivisionModel, replay
 from .rings import RingPlanes, planar_rings
-from .surface import FIT_MAX_FACES, Surface, decimated, used_part
+from .surface import FIT_MAX_FACES, Surface, decimated, face_normals, used_part
 from .tyres import ground_tyre_rings, holds_on_members
 
 #: Weights of landmark pulls relative to the mean per-vertex data weight.
@@ -324,9 +324,8 @@ def fit_mesh(
 
     # 5. report
     stage(0.9, "report")
-    report = fit_report(mesh, template, src, fr, pr, Y, prior, surf, full, clock,
+    report = fit_report(mesh, template, src, fr, pr, Y, prior, surf, full, clock, placed,
                         cage_lines=moved, **shares)
-    report.extended_vertices = int(placed.sum())
     stage(1.0, "done")
     if p.check_quality:
         raise_if_bad(report)
@@ -863,6 +862,7 @@ def fit_report(
     surf: Surface,
     full: Surface,
     clock: _Clock,
+    placed: np.ndarray | None = None,
     *,
     cage_lines: float | None = None,
     replayed: float | None = None,
@@ -873,9 +873,17 @@ def fit_report(
 
     The verdict's ``prior_chamfer`` stays the per-axis model's: its threshold was set
     on it, and the cage's 18 more degrees of freedom would wrap a box or a bunny closer.
+    ``placed`` (the vertices the extension placed: no input near them) marks the faces
+    left out of the fit-to-input half of every distance (:mod:`.quality`).
     """
-    dist = surface_distances(Y, template.faces, full, count=20_000)
-    prior_dist = surface_distances(pr.morph, template.faces, surf, count=5_000, seed=7)
+    faces = template.faces
+    unheld = (np.zeros(len(faces), dtype=bool) if placed is None
+              else placed[faces].any(axis=1))
+    areas = face_normals(Y, faces)[1]
+    share = float(areas[unheld].sum() / areas.sum()) if areas.sum() > 0 else 0.0
+    dist = surface_distances(Y, faces, full, count=20_000, supported=~unheld)
+    prior_dist = surface_distances(pr.morph, faces, surf, count=5_000, seed=7,
+                                   supported=~unheld)
     flipped, degenerate = face_checks(Y, prior, template.faces, full.diagonal, full)
     seconds = clock.finish()
     cage, corners = pr.cage, pr.corners
@@ -894,6 +902,8 @@ def fit_report(
             fit_faces=int(len(src.fit.faces)),
             input_noise=src.noise,
             input_denoised=src.denoised,
+            extended_vertices=0 if placed is None else int(placed.sum()),
+            unsupported_share=share,
             template_vertices=template.n_vertices,
             seconds=seconds,
             repair=src.repair.model_dump(),

@@ -6,9 +6,17 @@ fractions of the input's bounding-box diagonal ``D`` (in the template frame):
 chamfer
     ``(mean_a d(a, input) + mean_b d(b, fitted)) / 2 / D`` over area-uniform samples
     ``a`` of the fitted surface and ``b`` of the input (point-to-triangle distances,
-    libigl AABB), the symmetric Chamfer distance.
+    libigl AABB), the symmetric Chamfer distance. The samples ``a`` are drawn from the
+    fitted faces the input *supports* only (no vertex of theirs placed by the
+    extension, :mod:`lineup.fit.extend`): a scan without its underside or a car without
+    its wheels leaves template surface with nothing under it by design, which the
+    input-to-fit direction ``b`` and ``unsupported_share`` account for.
 hausdorff
     ``max(max_a d(a, input), max_b d(b, fitted)) / D`` over the same samples.
+unsupported_share
+    the share of the fitted surface's area the input does not support (faces with a
+    vertex placed by the extension); above :data:`MAX_UNSUPPORTED_SHARE` the input is
+    too little of a car to fit.
 normal_deviation_deg
     mean (and p95) angle between the fitted surface's normal at ``a`` and the input's
     normal at the closest point.
@@ -45,6 +53,11 @@ THRESHOLDS: dict[str, float] = {
     "chamfer": 0.005,
     "hausdorff": 0.08,
 }
+#: A fit whose input supports less than this share of its surface's area is refused:
+#: the Umetani cars scanned without their underside leave 33-37 % unsupported, the
+#: built-in cars without wheels 12 % (docs/fit.md, *A scan without its underside*);
+#: half a car is not fitted as a car
+MAX_UNSUPPORTED_SHARE = 0.5
 
 
 @dataclass
@@ -82,6 +95,9 @@ class FitReport:
     #: template vertices with no input near them (a car without its wheels), placed
     #: by the smooth extension of their surroundings' displacement (:mod:`lineup.fit.extend`)
     extended_vertices: int = 0
+    #: the share of the fitted surface's area with no input under it (faces with a
+    #: vertex the extension placed); the Chamfer's fitted-to-input half leaves it out
+    unsupported_share: float = 0.0
     #: the input's noise along its normals, a fraction of the diagonal
     #: (:func:`lineup.fit.noise.noise_level`); above :data:`lineup.fit.noise.NOISE_WARN`
     #: the correspondence degrades (a scan: docs/fit.md)
@@ -99,11 +115,15 @@ class FitReport:
 
 
 def surface_distances(
-    X: np.ndarray, F: np.ndarray, surface: Surface, count: int, seed: int = 0
+    X: np.ndarray, F: np.ndarray, surface: Surface, count: int, seed: int = 0,
+    supported: np.ndarray | None = None,
 ) -> dict[str, float]:
-    """Chamfer, Hausdorff and normal deviation between ``(X, F)`` and ``surface``."""
+    """Chamfer, Hausdorff and normal deviation between ``(X, F)`` and ``surface``;
+    ``supported`` (a mask of ``F``): the faces of ``(X, F)`` its own samples are drawn
+    from (default all), the input's samples are measured to all of ``(X, F)``."""
     fitted = Surface(X, F)
-    A, NA, _ = sample_surface(X, F, count, seed)
+    own = F if supported is None or not supported.any() else F[supported]
+    A, NA, _ = sample_surface(X, own, count, seed)
     B, _, _ = sample_surface(surface.vertices, surface.faces, count, seed + 1)
     da, _, NC = surface.closest(A)
     db, _, _ = fitted.closest(B)
@@ -146,6 +166,9 @@ def judge(report: FitReport, thresholds: dict[str, float] | None = None) -> FitR
     if report.flipped_faces or report.degenerate_faces:
         reasons.append(f"{report.flipped_faces} flipped and {report.degenerate_faces} "
                        "degenerate faces")
+    if report.unsupported_share > MAX_UNSUPPORTED_SHARE:
+        reasons.append(f"the input covers only {100 * (1 - report.unsupported_share):.0f} % "
+                       "of the fitted car's surface")
     report.reasons = reasons
     report.passed = not reasons
     return report

@@ -11,7 +11,8 @@ Operators: ``subdivide`` (midpoint), ``decimate`` (quadric, fast_simplification)
 ``flip_quads`` (the other diagonal of each quad), ``shuffle`` (vertex order),
 ``zup_mm`` (rotate to Z-up, length along x, millimetres), ``tilt`` / ``pitch`` (off
 level), ``split`` (cut into separate components), ``holes`` (remove faces round random
-points), ``noise`` (normal jitter);
+points), ``noise`` (normal jitter), ``no_underside`` (a scan's view: the faces facing
+down near the ground dropped);
 the smooth deformations ``stretch`` (uniformly longer), ``longer`` (longer mid-car),
 ``lower`` and ``taper_plus_z`` / ``taper_minus_z``
 (a narrower nose or tail; in the template
@@ -29,7 +30,7 @@ import numpy as np
 import trimesh
 
 from ..mesh import Mesh
-from .surface import used_part, vertex_normals
+from .surface import face_normals, used_part, vertex_normals
 
 #: ``Z-up, x forward`` from the template frame (y up, z forward), then mm.
 ZUP_ROTATION = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -287,12 +288,24 @@ def without_faces(c: Case, drop: np.ndarray) -> Case:
     return c.again(V, F, metadata={})
 
 
+def no_underside(c: Case, height: float = 0.3) -> Case:
+    """A scan's view of a car on its wheels: the faces facing down (the normal's ``y``
+    below -0.3; template frame, y up, before ``zup_mm``) whose centres are in the lowest
+    ``height`` of the car, dropped -- the floor pan, the bumpers' lower faces, the
+    sills' undersides. The Umetani cars lose 19-22 % of their faces."""
+    n, _ = face_normals(c.vertices, c.faces)
+    y = c.vertices[c.faces].mean(axis=1)[:, 1]
+    lo, hi = c.vertices[:, 1].min(), c.vertices[:, 1].max()
+    return without_faces(c, (n[:, 1] < -0.3) & (y < lo + height * (hi - lo)))
+
+
 OPERATORS: dict[str, Callable[..., Case]] = {
     "stretch": stretch, "longer": longer, "lower": lower, "taper_plus_z": taper_plus_z,
     "taper_minus_z": taper_minus_z,
     "subdivide": subdivide, "decimate": decimate, "shuffle": shuffle, "zup_mm": zup_mm,
     "split": split, "holes": holes, "noise": noise, "xup_inch": xup_inch, "gaps": gaps,
     "interior": interior, "back_m": back_m, "soup": soup, "tilt": tilt, "pitch": pitch,
+    "no_underside": no_underside,
 }
 
 

@@ -64,8 +64,10 @@ export function reportRows(r, params = null) {
   // template vertices with no input near them (a car without its wheels), placed by
   // the smooth extension of their surroundings (lineup.fit.extend)
   if (r.extended_vertices) {
+    // the share of the fitted surface they hold (a scan without its underside: a third)
+    const share = r.unsupported_share ? `, ${(100 * r.unsupported_share).toFixed(1)} % of the surface` : '';
     rows.push(['extended_vertices', 'Placed by extension',
-      `${r.extended_vertices} of ${r.template_vertices} vertices (no input near them)`]);
+      `${r.extended_vertices} of ${r.template_vertices} vertices (no input near them${share})`]);
   }
   // the family's own construction replayed on the input (lineup.fit.replay): null where
   // the family is not a subdivided cube cast onto each car

@@ -93,6 +93,7 @@ def _report() -> dict:
                   "bodies": [{"body": "shell", "faces": 12160, "interior_faces": 0},
                              {"body": "engine", "faces": 960, "interior_faces": 960}]},
         extended_vertices=363,
+        unsupported_share=0.0412,
         input_noise=0.00213,
         input_denoised=True,
         prior={"centre": "mean", "replayed": 0.99967, "ring_planes": 0.76669,
@@ -303,7 +304,8 @@ def test_report_rows(out: dict) -> None:
     assert rows["seconds"] == f"{r['seconds']['total']:.1f} s"
     assert rows["repair"] == r["repair"]["summary"]
     assert rows["interior"] == "960 of 13120 faces (6.1 % of the area); from engine 960/960"
-    assert rows["extended_vertices"] == "363 of 6082 vertices (no input near them)"
+    assert rows["extended_vertices"] == (
+        "363 of 6082 vertices (no input near them, 4.1 % of the surface)")
     assert rows["replayed"] == f"{100 * r['prior']['replayed']:.1f} % of the vertices"
     assert rows["ring_planes"] == f"{100 * r['prior']['ring_planes']:.1f} % of the vertices"
     assert rows["tyre_rings"] == f"{100 * r['prior']['tyre_rings']:.1f} % of the vertices"
