@@ -315,49 +315,6 @@ def test_a_noisy_scan_is_smoothed_before_the_fit(umetani_paths, monkeypatch) -> 
 
 
 @pytest.mark.slow
-def test_a_coarse_decimation_is_not_taken_for_noise(umetani_paths) -> None:  # noqa: ANN001
-    from lineup.fit.noise import DENOISE_ABOVE
-
-    ms = [load_mesh(p) for p in umetani_paths]
-    if len(ms) < 6:
-        pytest.skip("needs the held-out car 4 and its template 5")
-    # a fifth of the car's vertices (1 230, fewer than the template's 6 146): clean, but
-    # the shape between the sparse vertices reads as noise over the gate
-    case = synthetic.remesh(ms[4], "decimate:0.2,shuffle,zup_mm")
-    r = fit_mesh(case.mesh, ms[5], [m for i, m in enumerate(ms) if i != 4])
-    assert r.report.input_noise > DENOISE_ABOVE
-    assert not r.report.input_denoised  # coarser than the template: left as it is
-    # issue 19's target (smoothed, as before this rule, it ended at 0.60 % / p95 2.06 %)
-    e = correspondence(r, case)
-    assert e.mean() < 0.005 and np.percentile(e, 95) < 0.015
-    assert r.report.passed and r.report.flipped_faces == 0
-
-
-@pytest.mark.slow
-def test_a_scan_without_its_underside_is_fitted_not_refused(umetani_paths) -> None:  # noqa: ANN001
-    from lineup.fit.quality import MAX_UNSUPPORTED_SHARE
-    from lineup.fit.surface import Surface
-
-    ms = [load_mesh(p) for p in umetani_paths]
-    if len(ms) < 6:
-        pytest.skip("needs the held-out car 4 and its template 5")
-    case = synthetic.remesh(ms[4], "subdivide,decimate:0.3,no_underside,shuffle,zup_mm")
-    # refused before the Chamfer left out the surface with no input under it: the
-    # template's floor pan is a car's width from the nearest input (Hausdorff 19 %)
-    r = fit_mesh(case.mesh, ms[5], [m for i, m in enumerate(ms) if i != 4])
-    rep = r.report
-    assert rep.passed and rep.flipped_faces == 0 and rep.degenerate_faces == 0
-    assert rep.extended_vertices > 0 and 0.0 < rep.unsupported_share < MAX_UNSUPPORTED_SHARE
-    assert rep.chamfer < 0.005
-    # issue 19's targets on the vertices the input shows (the floor pan's own are a guess)
-    truth = r.similarity.apply(case.truth)
-    seen = Surface(r.similarity.apply(case.vertices), case.faces).closest(truth)[0] < (
-        0.01 * np.linalg.norm(np.ptp(truth, axis=0)))
-    e = correspondence(r, case)[seen]
-    assert e.mean() < 0.005 and np.percentile(e, 95) < 0.015
-
-
-@pytest.mark.slow
 @pytest.mark.parametrize("what", ["sphere", "bunny"])
 def test_not_a_car_is_refused_with_the_report(what: str) -> None:
     import trimesh

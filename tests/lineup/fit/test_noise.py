@@ -26,6 +26,7 @@ from lineup.fit.noise import (
 )
 from lineup.mesh import vertex_normals
 from lineup.spectral.laplacian import combinatorial_laplacian
+from tests.lineup.fit.heldout import correspondence, held_out_fit
 
 
 def grid(n: int = 120) -> tuple[np.ndarray, np.ndarray]:
@@ -163,3 +164,16 @@ def test_corner_points_smooth_only_a_noisy_input() -> None:
     assert np.array_equal(corner_points(W, 0.99 * DENOISE_ABOVE), support_points(W))
     assert np.array_equal(corner_points(W, 1.01 * DENOISE_ABOVE), smoothed_support_points(W))
     assert DENOISE_ABOVE > NOISE_WARN  # warned of before anything is done about it
+
+
+@pytest.mark.slow
+def test_a_coarse_decimation_is_not_taken_for_noise(umetani_paths) -> None:  # noqa: ANN001
+    # a fifth of the car's vertices (1 230, fewer than the template's 6 146): clean, but
+    # the shape between the sparse vertices reads as noise over the gate
+    r, case = held_out_fit(umetani_paths, 4, "decimate:0.2,shuffle,zup_mm")
+    assert r.report.input_noise > DENOISE_ABOVE
+    assert not r.report.input_denoised  # coarser than the template: left as it is
+    # issue 19's target (smoothed, as before this rule, it ended at 0.60 % / p95 2.06 %)
+    e = correspondence(r, case)
+    assert e.mean() < 0.005 and np.percentile(e, 95) < 0.015
+    assert r.report.passed and r.report.flipped_faces == 0

@@ -7,6 +7,7 @@ import pytest
 
 from lineup.fit.quality import MAX_UNSUPPORTED_SHARE, FitReport, judge, surface_distances
 from lineup.fit.surface import Surface
+from tests.lineup.fit.heldout import correspondence, held_out_fit
 
 SQUARE_V = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]])
 SQUARE_F = np.array([[0, 1, 2], [0, 2, 3]])
@@ -52,3 +53,20 @@ def test_too_little_input_under_the_fit_is_refused() -> None:
     r = judge(report(unsupported_share=MAX_UNSUPPORTED_SHARE + 0.01))
     assert not r.passed
     assert r.reasons == ["the input covers only 49 % of the fitted car's surface"]
+
+
+@pytest.mark.slow
+def test_a_scan_without_its_underside_is_fitted_not_refused(umetani_paths) -> None:  # noqa: ANN001
+    # refused before the Chamfer left out the surface with no input under it: the
+    # template's floor pan is a car's width from the nearest input (Hausdorff 19 %)
+    r, case = held_out_fit(umetani_paths, 4, "subdivide,decimate:0.3,no_underside,shuffle,zup_mm")
+    rep = r.report
+    assert rep.passed and rep.flipped_faces == 0 and rep.degenerate_faces == 0
+    assert rep.extended_vertices > 0 and 0.0 < rep.unsupported_share < MAX_UNSUPPORTED_SHARE
+    assert rep.chamfer < 0.005
+    # issue 19's targets on the vertices the input shows (the floor pan's own are a guess)
+    truth = r.similarity.apply(case.truth)
+    seen = Surface(r.similarity.apply(case.vertices), case.faces).closest(truth)[0] < (
+        0.01 * np.linalg.norm(np.ptp(truth, axis=0)))
+    e = correspondence(r, case)[seen]
+    assert e.mean() < 0.005 and np.percentile(e, 95) < 0.015
