@@ -647,6 +647,9 @@ def main() -> None:
     ap.add_argument("--scan", action="store_true",
                     help="Umetani cars without their underside, as a scan sees them "
                          "(clean, and with --noisy's levels)")
+    ap.add_argument("--extend-at-prior", action="store_true",
+                    help="unsupported vertices at the prior's places, not by the spline "
+                         "of their surroundings' displacement (lineup.fit.extend)")
     ap.add_argument("--no-denoise", action="store_true",
                     help="noisy inputs fitted raw (lineup.fit.noise)")
     ap.add_argument("--no-baseline", action="store_true",
@@ -665,6 +668,7 @@ def main() -> None:
     pipeline.TYRE_RINGS = not args.no_tyres
     pipeline.WHEELBASE = not args.no_axles
     pipeline.DENOISE = not args.no_denoise
+    pipeline.EXTEND_AT_PRIOR = args.extend_at_prior
     methods = tuple(args.methods.split(","))
     print(HEADER)
     rows = []
@@ -696,6 +700,7 @@ def main() -> None:
         "cage_lines": pipeline.CAGE_LINES,
         "feature_slide": pipeline.FEATURE_SLIDE,
         "replay": pipeline.REPLAY,
+        "extend_at_prior": pipeline.EXTEND_AT_PRIOR,
         "ring_planes": pipeline.RING_PLANES,
         "tyre_rings": pipeline.TYRE_RINGS,
         "wheelbase": pipeline.WHEELBASE,

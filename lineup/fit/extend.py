@@ -38,6 +38,15 @@ so the guarantee of no flipped or degenerate triangle holds.
 
 Where every vertex is supported nothing happens: the result *is* the input array.
 No part labels are used: the family a user brings has none.
+
+*At the prior* (:func:`at_prior`, ``pipeline.EXTEND_AT_PRIOR``, off): the unsupported
+vertices simply where the prior has them, untangled the same way. Measured against the
+spline (docs/fit.md, *A scan without its underside*): a scan without its floor pan
+0.16-0.40 % mean / p95 0.58-1.55 % on the six held-out Umetani cars against 0.25-0.53 /
+0.83-2.06 % (the spline carries the sills' tangential slides into the floor), the
+built-in cars without wheels the same or better (wheels 0.32-0.57 % against 0.37-0.62
+%, style fidelity within 0.004) -- but the floor pan's style fidelity worse (car 4 0.46
+-> 0.67: the step where the prior's floor meets the fitted sills), so not the default.
 """
 
 from __future__ import annotations
@@ -90,6 +99,19 @@ def unsupported(Y: np.ndarray, F: np.ndarray, surface: Surface,
     if keep is not None:
         out[keep] = False
     return out
+
+
+def at_prior(Y: np.ndarray, prior: np.ndarray, F: np.ndarray, placed: np.ndarray,
+             surface: Surface | None = None) -> np.ndarray:
+    """The ``placed`` vertices of ``Y`` moved to the ``prior``'s places, then untangled
+    against the prior (and, given, the input ``surface``) as :func:`extend`'s are: a
+    face between a placed vertex and a fitted one that goes bad is blended back towards
+    ``Y``. ``Y`` itself where nothing is to be placed."""
+    if not placed.any():
+        return Y
+    Z = Y.copy()
+    Z[placed] = prior[placed]
+    return untangle(Z, Y, F, reference=prior, surface=surface)
 
 
 def extend(Y: np.ndarray, prior: np.ndarray, F: np.ndarray,

@@ -72,7 +72,7 @@ from .cage import (
     corner_vertices,
     fit_cage,
 )
-from .extend import extend, unsupported
+from .extend import at_prior, extend, unsupported
 from .features import Target, slide
 from .frame import Axis, Similarity, Unit
 from .materials import input_materials
@@ -153,6 +153,13 @@ NEAREST_ALWAYS = 2.0
 #: 0.2 % noise 0.20-0.70 -> 0.13-0.45 %, docs/fit.md). ``bench/fit.py --no-denoise`` turns it
 #: off.
 DENOISE = True
+#: The vertices the input does not support stay at the prior's places
+#: (:func:`.extend.at_prior`) instead of following the spline of their surroundings'
+#: displacement (:func:`.extend.extend`): off -- measured better on a scan's floor pan
+#: (correspondence) and as good on the wheels, but worse in style fidelity on a floor
+#: pan (car 4 0.46 -> 0.67: the step at the band's edge; docs/fit.md, *A scan without
+#: its underside*)
+EXTEND_AT_PRIOR = False
 
 #: Where the prior is centred at the family's mean, slide every vertex tangentially on the
 #: input until its feature (the scale-free signed bending of :mod:`.features`) matches
@@ -836,7 +843,7 @@ def slide_and_extend(
     # (offroad without wheels: wheel vertices' error 1.39 -> 0.42 %, docs/fit.md)
     stage(0.88, "extend")
     placed = unsupported(Y, faces, full, None if user is None else user[0])
-    Y = extend(Y, prior, faces, placed, full)
+    Y = (at_prior if EXTEND_AT_PRIOR else extend)(Y, prior, faces, placed, full)
     clock.lap("extend")
     return Y, placed
 

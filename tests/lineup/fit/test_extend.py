@@ -15,7 +15,7 @@ import trimesh
 from lineup import cars
 from lineup.fit import extend as extend_module
 from lineup.fit import fit_mesh, synthetic
-from lineup.fit.extend import UNSUPPORTED, extend, rings, unsupported
+from lineup.fit.extend import UNSUPPORTED, at_prior, extend, rings, unsupported
 from lineup.fit.project import bad_faces
 from lineup.fit.surface import Surface
 
@@ -124,3 +124,22 @@ def test_a_car_without_wheels_has_its_wheels_placed_by_the_extension() -> None:
     # and the extension carries that into the wheels)
     assert e[wheel].mean() < 2.5 * e[~wheel].mean()
     assert r.report.landmarks["axles"] is not None  # read off the openings
+
+
+def test_at_prior_puts_the_unsupported_vertices_where_the_prior_has_them() -> None:
+    # a fitted grid lifted by 0.1 everywhere, its middle unsupported: the middle goes to
+    # the prior's (flat) places and, no face going bad (the rim's faces tilt by 45
+    # degrees at most, under the guard's 75), stays there
+    n = 11
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    V = np.column_stack([i.ravel() / (n - 1), j.ravel() / (n - 1), np.zeros(n * n)])
+    k = (i[:-1, :-1] * n + j[:-1, :-1]).ravel()
+    F = np.concatenate([np.column_stack([k, k + n, k + 1]),
+                        np.column_stack([k + 1, k + n, k + n + 1])])
+    Y = V + [0.0, 0.0, 0.1]
+    placed = np.linalg.norm(V[:, :2] - 0.5, axis=1) < 0.25
+    Z = at_prior(Y, V, F, placed)
+    np.testing.assert_array_equal(Z[placed], V[placed])
+    np.testing.assert_array_equal(Z[~placed], Y[~placed])
+    assert not bad_faces(Z, V, F).any()
+    assert at_prior(Y, V, F, np.zeros(len(V), dtype=bool)) is Y  # nothing to place
