@@ -54,7 +54,7 @@ THRESHOLDS: dict[str, float] = {
     "hausdorff": 0.08,
 }
 #: A fit whose input supports less than this share of its surface's area is refused:
-#: the Umetani cars scanned without their underside leave 33-37 % unsupported, the
+#: the Umetani cars scanned without their underside leave 33-38 % unsupported, the
 #: built-in cars without wheels 12 % (docs/fit.md, *A scan without its underside*);
 #: half a car is not fitted as a car
 MAX_UNSUPPORTED_SHARE = 0.5
